@@ -1,0 +1,80 @@
+"""The backend contract: set-up untimed in ``__init__``, one timed ``solve`` per control step.
+
+A backend receives the shared `OCP` (never re-deriving dynamics, cost or bounds), a
+`SolverPreset`, the parameter vector ``p`` of the step and a warm-start `Iterate`. It
+returns a `StepSolution` whose ``status`` is one of `STATUSES`.
+"""
+from __future__ import annotations
+
+import abc
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mpcbench.ocp import OCP, Iterate
+
+STATUSES = ("optimal", "inaccurate", "max_iter", "time_limit", "infeasible", "numerical_error", "exception")
+USABLE = frozenset({"optimal", "inaccurate"})   # statuses whose solution the controller applies
+
+
+def map_status(table: dict, native, backend: str) -> str:
+    """Native status -> common status; an unknown one becomes numerical_error with a warning."""
+    try:
+        return table[native]
+    except (KeyError, TypeError):
+        warnings.warn(f"{backend}: unknown native status {native!r} mapped to numerical_error", stacklevel=2)
+        return "numerical_error"
+
+
+@dataclass
+class StepSolution:
+    """Result of one control-step solve (physical units)."""
+
+    status: str
+    iterate: Iterate | None        # scaled primal (and duals) for warm starts
+    X: np.ndarray | None           # (N+1, nx) predicted states
+    U: np.ndarray | None           # (N, nu) [N] planned thrusts
+    iterations: int = 0            # NLP / SQP iterations (QP iterations summed in info)
+    objective: float = float("nan")
+    times: dict = field(default_factory=dict)   # [s] linearize, qp_build, qp_solve, other
+    native_status: str = ""
+    info: dict = field(default_factory=dict)
+
+    @property
+    def usable(self) -> bool:
+        return self.status in USABLE and self.U is not None and bool(np.all(np.isfinite(self.U)))
+
+
+@dataclass(frozen=True)
+class SolverPreset:
+    """A solver preset file (``solvers/NAME.toml``): backend and every option, explicitly."""
+
+    name: str
+    backend: str                  # "ipopt" | "sqp" | "cvxpy" | ...
+    description: str = ""
+    options: dict = field(default_factory=dict)   # backend options (mode, qp_solver, tolerances, max_iter, ...)
+    native: dict = field(default_factory=dict)    # passed verbatim to the solver
+    source: str = ""
+
+
+class Backend(abc.ABC):
+    """Solve the common OCP for one control step."""
+
+    name: str = ""
+    stateless: bool = False        # True: a new solver object every call (qpsolvers route)
+
+    def __init__(self, ocp: OCP, preset: SolverPreset):
+        self.ocp, self.preset = ocp, preset
+
+    @abc.abstractmethod
+    def solve(self, p: np.ndarray, guess: Iterate) -> StepSolution:
+        """Timed: parameter update, solver call(s), extraction of the solution."""
+
+    def settings(self) -> dict:
+        """Every option actually handed to the solver (for the run result)."""
+        return {"backend": self.name, **self.preset.options, "native": dict(self.preset.native)}
+
+    @staticmethod
+    def versions() -> dict:
+        return {}

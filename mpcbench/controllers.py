@@ -1,0 +1,132 @@
+"""Controllers (spec section 11 names): pid, nominal-mpc, oracle-mpc, offline-gp-mpc, online-gp-mpc.
+
+An MPC controller owns one `OCP` (built once) and one backend (built once). Each step it
+packs the parameters (x0, reference window, GP support and alpha), warm-starts from its
+own shifted previous solution and solves. A solve without a usable solution is recorded
+with its status and the controller applies the shifted previous plan (first step: zero
+thrust). The online GP's estimator (`observe`) is timed separately from the solve.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from mpcbench import gp
+from mpcbench.backends import make_backend
+from mpcbench.backends.base import SolverPreset
+from mpcbench.ocp import OCP, Iterate
+from mpcbench.pid import PidController
+from mpcbench.problem import Problem
+from mpcbench.residual import fit_residual_model
+from mpcbench.vehicle import rk4
+
+MPC_MODEL = {"nominal-mpc": "nominal", "oracle-mpc": "oracle", "offline-gp-mpc": "gp", "online-gp-mpc": "gp"}
+
+
+class MpcController:
+    """Receding-horizon controller over one backend."""
+
+    def __init__(self, problem: Problem, name: str, preset: SolverPreset, support_size: int | None = None,
+                 ocp: OCP | None = None):
+        self.problem, self.name, self.preset = problem, name, preset
+        self.model = MPC_MODEL[name]
+        t0 = time.perf_counter()
+        self.gp_info: dict = {}
+        self.window = None
+        M = 0
+        if self.model == "gp":
+            rm = fit_residual_model(problem)
+            self.residual = rm
+            g = problem.gp
+            if name == "offline-gp-mpc":
+                M = support_size or g.support_size
+                Xs, Ys, info = rm.support(M, g.selection)
+                self.gp_params = gp.casadi_params(Xs, gp.fit_alpha(Xs, Ys, rm.hyper), rm.hyper)
+            else:
+                n_off = g.online_offline
+                if support_size is not None:
+                    n_off = support_size - g.online_window
+                    if n_off < 1:
+                        raise ValueError(f"online support size {support_size} must exceed the window "
+                                         f"({g.online_window})")
+                M = n_off + g.online_window
+                self.Xoff, self.Yoff, info = rm.support(n_off, g.selection)
+                self.window = gp.OnlineWindow(g.online_window, rm.X.shape[1], rm.Y.shape[1])
+                self._refit()
+            self.gp_info = {"support_size": M, "selection": info, "hyper_fit_s": rm.fit_seconds,
+                            "at_bound": rm.report.at_bound, "n_samples": g.n_samples}
+        self.ocp = ocp or OCP(problem, self.model, M)
+        self.backend = make_backend(self.ocp, preset)
+        self.support_size = M if self.model == "gp" else None
+        veh = problem.vehicle
+        nom = veh.f_nominal
+        import casadi as ca
+        x, u = ca.SX.sym("x", veh.nx), ca.SX.sym("u", veh.nu)
+        self._nominal_step = ca.Function("nominal_step", [x, u], [rk4(nom, x, u, problem.dt)])
+        self.setup_s = time.perf_counter() - t0
+        self.reset()
+
+    def reset(self):
+        self.prev: Iterate | None = None
+        self.prev_U: np.ndarray | None = None
+        if self.window is not None:
+            self.window = gp.OnlineWindow(self.window.size, self.window.n_in, self.window.n_out)
+            self._refit()
+
+    def settings(self) -> dict:
+        return {"model": self.model, "solver": self.preset.name, **self.backend.settings(), "gp": self.gp_info}
+
+    # ---- online GP estimator --------------------------------------------------------------
+    def _refit(self):
+        Xs, alpha = gp.online_support(self.Xoff, self.Yoff, self.window, self.residual.hyper)
+        self.gp_params = gp.casadi_params(Xs, alpha, self.residual.hyper)
+
+    def observe(self, x_k: np.ndarray, u_k: np.ndarray, x_next: np.ndarray) -> float | None:
+        """Online GP: add the newest sample (eq. 32) and refit alpha; returns the refit time [s]."""
+        if self.window is None:
+            return None
+        t0 = time.perf_counter()
+        veh = self.problem.vehicle
+        vi = veh.vel_idx
+        nu_hat = np.asarray(self._nominal_step(x_k, u_k)).ravel()[vi]
+        a_e = (x_next[vi] - nu_hat) / self.problem.dt
+        self.window.push(np.concatenate([x_k[vi], u_k]), a_e)
+        self._refit()
+        return time.perf_counter() - t0
+
+    # ---- one step --------------------------------------------------------------------------
+    def step(self, k: int, t: float, x: np.ndarray):
+        """Thrusts [N] for the measured state x at time t [s], and the step's record."""
+        ocp = self.ocp
+        x_ref = ocp.reference_window(t, x[ocp.vehicle.yaw_idx])
+        p = ocp.pack(x, x_ref, self.gp_params if self.model == "gp" else None)
+        guess = ocp.shift(self.prev, x) if self.prev is not None else Iterate(ocp.initial_guess(x))
+        try:
+            sol = self.backend.solve(p, guess)
+        except Exception as exc:  # a solver exception never ends a run: it is a recorded failure
+            from mpcbench.backends.base import StepSolution
+            sol = StepSolution("exception", None, None, None, native_status=f"{type(exc).__name__}: {exc}"[:200])
+        rec = {"status": sol.status, "native_status": sol.native_status, "iterations": sol.iterations,
+               "objective": sol.objective, "fallback": False, **{f"t_{a}": b for a, b in sol.times.items()}}
+        if sol.usable:
+            self.prev, self.prev_U = sol.iterate, sol.U
+            u = sol.U[0]
+        else:
+            rec["fallback"] = True
+            if self.prev_U is not None:   # shifted previous plan
+                self.prev_U = np.vstack([self.prev_U[1:], self.prev_U[-1:]])
+                u = self.prev_U[0]
+                self.prev = ocp.shift(self.prev, x)
+            else:
+                u = np.zeros(ocp.nu)
+        return np.asarray(u, float), rec
+
+
+def make_controller(problem: Problem, name: str, preset: SolverPreset | None = None,
+                    support_size: int | None = None):
+    if name == "pid":
+        return PidController(problem)
+    if name not in MPC_MODEL:
+        raise ValueError(f"unknown controller {name!r}")
+    return MpcController(problem, name, preset, support_size)

@@ -1,0 +1,1 @@
+"""Shipped data: problems/ and solvers/ are mapped here by setuptools."""

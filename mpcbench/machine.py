@@ -1,0 +1,40 @@
+"""Machine and version facts recorded with every result."""
+from __future__ import annotations
+
+import os
+import platform
+import sys
+
+
+def cpu_name() -> str:
+    try:
+        for line in open("/proc/cpuinfo", encoding="utf-8"):
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OMP_DYNAMIC")
+
+
+def machine_info() -> dict:
+    try:
+        aff = sorted(os.sched_getaffinity(0))
+    except AttributeError:   # pragma: no cover
+        aff = None
+    return {"cpu": cpu_name(), "cores": os.cpu_count(), "affinity": aff,
+            "threads": {k: os.environ.get(k) for k in THREAD_VARS}, "platform": platform.platform()}
+
+
+def versions(extra: dict | None = None) -> dict:
+    import casadi
+    import numpy
+    import scipy
+
+    from mpcbench import __version__
+    out = {"mpcbench": __version__, "python": sys.version.split()[0], "casadi": casadi.__version__,
+           "numpy": numpy.__version__, "scipy": scipy.__version__}
+    out.update(extra or {})
+    return out

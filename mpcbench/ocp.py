@@ -1,0 +1,203 @@
+"""The one optimal control problem (spec section 6) and its shared transcription.
+
+`OCP` is built once per ``(problem, model, M)``. Everything that changes per control step,
+the measured state ``x0``, the reference window and the GP support set with its ``alpha``,
+is a *parameter* ``p``, so nothing is rebuilt when values change.
+
+Transcription (shared by every backend): multiple shooting in *scaled* variables
+``z = [x_0, ..., x_N, u_0, ..., u_{N-1}]``, physical = scale * scaled: thrust in units of
+its limit, body velocities in units of theirs, positions in m and yaw in rad. Equality
+constraints ``g(z, p) = 0`` are the initial-state and RK4 defects (scaled the same way);
+bounds are simple bounds on ``z``. The cost is quadratic with a constant Hessian ``H``, so
+the Gauss-Newton QP at ``zbar`` is ``min 1/2 dz' H dz + grad' dz`` subject to
+``g + Jg dz = 0`` and ``lbz - zbar <= dz <= ubz - zbar``; ``Jg``'s sparsity is CasADi's
+structural one, fixed at set-up.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+import scipy.sparse as sp
+
+from mpcbench.problem import Problem
+from mpcbench.references import shift_yaw_window
+from mpcbench.vehicle import rk4
+
+MODELS = ("nominal", "gp", "oracle")
+builds = {"ocp": 0}   # OCP constructions in this process (tests prove nothing is rebuilt)
+
+
+@dataclass
+class Iterate:
+    """Primal (scaled ``z``) and, where a backend has them, dual values of one solution."""
+
+    z: np.ndarray
+    lam_g: np.ndarray | None = None
+    lam_z: np.ndarray | None = None
+
+
+class OCP:
+    """GP-MPC problem for one problem file, model kind and support size ``M``."""
+
+    def __init__(self, problem: Problem, model: str = "nominal", M: int = 0):
+        if model not in MODELS:
+            raise ValueError(f"model must be one of {MODELS}, got {model!r}")
+        if model == "gp" and M < 1:
+            raise ValueError("a GP model needs a support size M >= 1")
+        builds["ocp"] += 1
+        self.problem, self.model, self.M = problem, model, (M if model == "gp" else 0)
+        veh = problem.vehicle
+        self.vehicle = veh
+        self.nx, self.nu, self.N, self.dt = veh.nx, veh.nu, problem.horizon, problem.dt
+        nx, nu, N = self.nx, self.nu, self.N
+        self.n_in, self.n_out = veh.nv + veh.nu, veh.nv
+
+        # ---- scaling ---------------------------------------------------------------------
+        sx = np.ones(nx)
+        sx[veh.vel_idx] = problem.velocity_limits
+        self.scale_x, self.scale_u = sx, np.full(nu, problem.thrust_limit)
+        self.scale_z = np.concatenate([np.tile(sx, N + 1), np.tile(self.scale_u, N)])
+
+        # ---- parameter layout -------------------------------------------------------------
+        sizes = [("x0", nx), ("x_ref", (N + 1) * nx)]
+        if self.model == "gp":
+            Mi = self.M
+            sizes += [("Xs", Mi * self.n_in), ("alpha", Mi * self.n_out), ("inv_l2", self.n_out * self.n_in),
+                      ("sf2", self.n_out)]
+        self.layout, off = {}, 0
+        for name, n in sizes:
+            self.layout[name] = slice(off, off + n)
+            off += n
+        self.np = off
+        p = ca.SX.sym("p", self.np)
+        pm = p[self.layout["Xs"].start:] if self.model == "gp" else ca.SX.zeros(0)
+        self.n_model_params = pm.numel()
+
+        # ---- model and discretisation ------------------------------------------------------
+        x, u = ca.SX.sym("x", nx), ca.SX.sym("u", nu)
+        pms = ca.SX.sym("pm", self.n_model_params)
+        if self.model == "nominal":
+            xdot = veh.f_nominal(x, u)
+        elif self.model == "oracle":
+            xdot = veh.f_oracle(x, u)
+        else:
+            from mpcbench.gp import casadi_mean
+            mean = casadi_mean(self.n_in, self.n_out, self.M)
+            L = self.layout
+            base = L["Xs"].start
+            parts = [pms[L[k].start - base:L[k].stop - base] for k in ("Xs", "alpha", "inv_l2", "sf2")]
+            nu_ = x[veh.vel_idx]
+            mu = mean(ca.vertcat(nu_, u), *parts)
+            xdot = veh.f_nominal(x, u) + ca.vertcat(ca.SX.zeros(veh.npos + 1), mu)
+        self.f = ca.Function("f_model", [x, u, pms], [xdot], ["x", "u", "pm"], ["xdot"])
+        fx = lambda xx, uu: self.f(xx, uu, pms)  # noqa: E731
+        self.F = ca.Function("F", [x, u, pms], [rk4(fx, x, u, self.dt)], ["x", "u", "pm"], ["x_next"])
+
+        # ---- transcription in scaled variables --------------------------------------------
+        self.nz = (N + 1) * nx + N * nu
+        z = ca.SX.sym("z", self.nz)
+        Z = z * ca.DM(self.scale_z)
+        X = [Z[k * nx:(k + 1) * nx] for k in range(N + 1)]
+        U = [Z[(N + 1) * nx + k * nu:(N + 1) * nx + (k + 1) * nu] for k in range(N)]
+        x0 = p[self.layout["x0"]]
+        xr = ca.reshape(p[self.layout["x_ref"]], nx, N + 1)
+        isx = ca.DM(1.0 / sx)
+        g = [(X[0] - x0) * isx]
+        for k in range(N):
+            g.append((self.F(X[k], U[k], pm) - X[k + 1]) * isx)
+        g = ca.vertcat(*g)
+        Q, R, Qe = (ca.DM(np.asarray(v, float)) for v in (problem.Q, problem.R, problem.Qend))
+        J = 0
+        for k in range(N):
+            e = X[k] - xr[:, k]
+            J += ca.sum1(Q * e ** 2) + ca.sum1(R * U[k] ** 2)
+        eN = X[N] - xr[:, N]
+        J += ca.sum1(Qe * eN ** 2)
+        self.ng = g.numel()
+        self.z_sym, self.p_sym, self.J_expr, self.g_expr = z, p, J, g
+
+        self.cost = ca.Function("cost", [z, p], [J], ["z", "p"], ["J"])
+        self.constraints = ca.Function("g", [z, p], [g], ["z", "p"], ["g"])
+        grad = ca.gradient(J, z)
+        Jg = ca.jacobian(g, z)
+        self.linearization = ca.Function("lin", [z, p], [grad, g, Jg], ["z", "p"], ["grad", "g", "Jg"])
+        Hs = ca.Function("H", [z, p], [ca.hessian(J, z)[0]])(np.zeros(self.nz), np.zeros(self.np))
+        self.H = sp.csc_matrix(Hs.sparse())    # constant (quadratic cost), scaled variables
+        self.Jg_sparsity = Jg.sparsity()       # structural, fixed
+        rows, cols = self.Jg_sparsity.get_triplet()
+        self.Jg_rows, self.Jg_cols = np.asarray(rows), np.asarray(cols)   # CasADi's column-major nz order
+
+        # ---- bounds (scaled) ----------------------------------------------------------------
+        lb, ub = np.full(self.nz, -np.inf), np.full(self.nz, np.inf)
+        for k in range(1, N + 1):   # velocity bounds on x_1..x_N (x_0 is the measurement)
+            idx = k * nx + np.asarray(veh.vel_idx)
+            lb[idx], ub[idx] = -1.0, 1.0
+        lb[(N + 1) * nx:], ub[(N + 1) * nx:] = -1.0, 1.0
+        self.lbz, self.ubz = lb, ub
+        self.bounded = np.flatnonzero(np.isfinite(lb) | np.isfinite(ub))
+
+    # ---- packing ---------------------------------------------------------------------------
+    def pack(self, x0, x_ref, gp_params=None) -> np.ndarray:
+        """Parameter vector from x0 (nx), x_ref (N+1, nx) and, for GP models, casadi_params(...) values."""
+        p = np.empty(self.np)
+        p[self.layout["x0"]] = x0
+        p[self.layout["x_ref"]] = np.asarray(x_ref, float).reshape(-1)   # stage-major: x_ref_0, x_ref_1, ...
+        if self.model == "gp":
+            if gp_params is None:
+                raise ValueError("GP model needs gp_params (Xs, alpha, inv_l2, sf2)")
+            for key, val in zip(("Xs", "alpha", "inv_l2", "sf2"), gp_params):
+                p[self.layout[key]] = np.asarray(val, float).reshape(-1)
+        return p
+
+    def reference_window(self, t: float, psi_measured: float) -> np.ndarray:
+        """(N+1, nx) reference from t, yaw shifted by 2 pi k toward the measured yaw."""
+        xr = self.problem.reference.window(t, self.N, self.dt)
+        return shift_yaw_window(xr, psi_measured, self.vehicle.yaw_idx)
+
+    def split(self, z) -> tuple[np.ndarray, np.ndarray]:
+        """Physical (X (N+1, nx), U (N, nu)) from scaled z."""
+        Z = np.asarray(z, float).ravel() * self.scale_z
+        n = (self.N + 1) * self.nx
+        return Z[:n].reshape(self.N + 1, self.nx), Z[n:].reshape(self.N, self.nu)
+
+    def join(self, X, U) -> np.ndarray:
+        """Scaled z from physical X, U."""
+        return np.concatenate([np.asarray(X, float).ravel(), np.asarray(U, float).ravel()]) / self.scale_z
+
+    def initial_guess(self, x0) -> np.ndarray:
+        """Cold start: hold x0 over the horizon (velocities clipped into bounds), zero thrust."""
+        X = np.tile(np.asarray(x0, float), (self.N + 1, 1))
+        return np.clip(self.join(X, np.zeros((self.N, self.nu))), self.lbz, self.ubz)
+
+    def shift(self, it: Iterate, x0) -> Iterate:
+        """Warm start for the next step: drop stage 0, repeat the last stage; x_0 <- measurement."""
+        X, U = self.split(it.z)
+        X = np.vstack([X[1:], X[-1:]])
+        X[0] = x0
+        U = np.vstack([U[1:], U[-1:]])
+        z = np.clip(self.join(X, U), self.lbz, self.ubz)
+        lam_g = lam_z = None
+        if it.lam_g is not None:
+            lg = it.lam_g.reshape(self.N + 1, self.nx)
+            lam_g = np.vstack([lg[1:], lg[-1:]]).ravel()
+        if it.lam_z is not None:
+            n = (self.N + 1) * self.nx
+            lx, lu = it.lam_z[:n].reshape(self.N + 1, self.nx), it.lam_z[n:].reshape(self.N, self.nu)
+            lam_z = np.concatenate([np.vstack([lx[1:], lx[-1:]]).ravel(), np.vstack([lu[1:], lu[-1:]]).ravel()])
+        return Iterate(z, lam_g, lam_z)
+
+    # ---- independent checks of a returned solution ----------------------------------------------
+    def residuals(self, z, p) -> dict:
+        """Dynamics defect (physical units, max abs), bound violation (physical), objective."""
+        X, U = self.split(z)
+        pm = p[self.layout["Xs"].start:] if self.model == "gp" else np.zeros(0)
+        x0 = p[self.layout["x0"]]
+        defect = [np.max(np.abs(X[0] - x0))]
+        for k in range(self.N):
+            defect.append(np.max(np.abs(np.asarray(self.F(X[k], U[k], pm)).ravel() - X[k + 1])))
+        Z = np.asarray(z).ravel()
+        viol = np.maximum(0, np.maximum(self.lbz - Z, Z - self.ubz)) * self.scale_z
+        return {"dynamics": float(max(defect)), "bounds": float(np.max(viol, initial=0.0)),
+                "objective": float(self.cost(z, p))}

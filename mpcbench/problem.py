@@ -1,0 +1,399 @@
+"""Problem files (TOML, spec section 10): strict parsing into one frozen `Problem`.
+
+Only ``id`` and ``[reference]`` are required; everything else defaults to the spec
+(AUV of Table 1, sections 6-7). Unknown keys, wrong types and bad values raise
+`ProblemError` (``FILE: KEY: expected ..., got ...``). Expressions are parsed by
+`mpcbench.expressions` (a whitelist, never ``eval``).
+"""
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from mpcbench.errors import ProblemError
+from mpcbench.expressions import ExpressionError, parse_expression
+from mpcbench.references import (FAMILIES, FAMILY_PARAMS, Disturbance, Reference, build_disturbance,
+                                 build_reference)
+from mpcbench.vehicle import Vehicle, VehicleParams, make_vehicle
+
+R_SPEC = 1e-6    # [1/N^2] the spec's input weight (section 6)
+R_PAPER = 1e-3   # [1/N^2] the paper's literal value, kept as the named override R = "paper"
+CONTROLLERS = ("pid", "nominal-mpc", "offline-gp-mpc", "online-gp-mpc", "oracle-mpc")
+_ID = re.compile(r"^[a-z0-9]+(-[a-z0-9]+)*$")
+
+
+@dataclass(frozen=True)
+class PidGains:
+    """Cascade PID [choice, spec 7a]: position P (world, velocity feed-forward), velocity PI."""
+
+    kp: tuple            # [1/s] position (x, y[, z]) and yaw gains -> velocity command
+    kv: tuple            # [N s/m, N m s/rad] velocity-loop proportional gains (u, v[, w], r)
+    ki: tuple            # [N/m, N m/rad] velocity-loop integral gains
+
+
+def default_pid(vehicle: Vehicle) -> PidGains:
+    n = vehicle.npos + 1
+    return PidGains(kp=(2.0,) * n, kv=(40.0,) * (n - 1) + (2.0,), ki=(20.0,) * (n - 1) + (1.0,))
+
+
+@dataclass(frozen=True)
+class GpSettings:
+    """GP residual model settings (spec section 5)."""
+
+    n_samples: int = 100              # offline LHS samples
+    seed: int = 0                     # LHS and hyperparameter restarts
+    support_size: int = 20            # M for offline GP-MPC
+    selection: str = "greedy_dmin"    # "greedy_dmin" (paper) | "farthest"
+    online_offline: int = 15          # offline points kept by online GP-MPC
+    online_window: int = 5            # FIFO window of closed-loop samples
+    restarts: int = 3                 # hyperparameter-fit restarts beyond the first start
+    box_velocity: tuple | None = None  # [m/s, rad/s] sampling box |nu| <=; default: the velocity limits
+    box_thrust: float | None = None   # [N] sampling box |F| <=; default: the thrust limit
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One scenario: vehicle, reference, disturbance, horizon, weights and limits (SI units)."""
+
+    id: str
+    description: str
+    source: str                         # file it came from
+    vehicle: Vehicle
+    reference: Reference
+    disturbance: Disturbance
+    duration: float = 10.0              # [s]
+    dt: float = 0.05                    # [s] control period
+    horizon: int = 5                    # N
+    initial_state: tuple = ()           # vehicle state order
+    Q: tuple = ()                       # stage state weights (nx)
+    R: tuple = ()                       # [1/N^2] input weights (nu)
+    Qend: tuple = ()                    # terminal weights (nx) [choice: Q]
+    thrust_limit: float = 60.0          # [N] |F_i| <= [choice]
+    velocity_limits: tuple = ()         # [m/s, rad/s] |nu_i| <=
+    noise_std: tuple = ()               # measurement noise std per state
+    noise_seed: int = 0
+    plant_substeps: int = 10            # [choice] RK4 substeps of the plant per control step
+    pid: PidGains | None = None
+    gp: GpSettings = field(default_factory=GpSettings)
+    paper: dict = field(default_factory=dict)
+
+    @property
+    def steps(self) -> int:
+        """Control steps: errors are sampled at t_k = k dt, k = 0..steps-1 (spec section 7)."""
+        return int(round(self.duration / self.dt))
+
+    def settings(self) -> dict:
+        """Every resolved setting as plain data (for the run result)."""
+        return {
+            "problem": self.id, "source": self.source, "vehicle": self.vehicle.kind,
+            "vehicle_params": {f.name: getattr(self.vehicle.params, f.name) for f in fields(VehicleParams)},
+            "duration": self.duration, "dt": self.dt, "horizon": self.horizon,
+            "initial_state": list(self.initial_state), "reference": self.reference.kind,
+            "disturbance": {"kind": self.disturbance.kind, "frame": self.disturbance.frame},
+            "Q": list(self.Q), "R": list(self.R), "Qend": list(self.Qend), "thrust_limit": self.thrust_limit,
+            "velocity_limits": list(self.velocity_limits), "noise_std": list(self.noise_std),
+            "noise_seed": self.noise_seed, "plant_substeps": self.plant_substeps,
+            "pid": None if self.pid is None else {"kp": list(self.pid.kp), "kv": list(self.pid.kv),
+                                                  "ki": list(self.pid.ki)},
+            "gp": {f.name: getattr(self.gp, f.name) for f in fields(GpSettings)},
+        }
+
+    def replace(self, **changes) -> "Problem":
+        import dataclasses
+        return dataclasses.replace(self, **changes)
+
+
+# ---- strict reading helpers ---------------------------------------------------------------------
+class _Table:
+    """A TOML table being read: every key must be consumed, so unknown keys are errors."""
+
+    def __init__(self, file: str, data: dict, prefix: str = ""):
+        self.file, self.data, self.prefix, self.used = file, data, prefix, set()
+
+    def key(self, k: str) -> str:
+        return f"{self.prefix}{k}"
+
+    def has(self, k: str) -> bool:
+        return k in self.data
+
+    def raw(self, k, default=None):
+        self.used.add(k)
+        return self.data.get(k, default)
+
+    def err(self, k: str, expected: str, got) -> ProblemError:
+        return ProblemError(self.file, self.key(k), expected, got)
+
+    def number(self, k, default=None, *, positive=False, nonneg=False, integer=False, minimum=None):
+        v = self.raw(k, default)
+        if v is None:
+            raise self.err(k, "a number" if not integer else "an integer", "nothing (missing)")
+        kind = "an integer" if integer else "a number"
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or (integer and not isinstance(v, int)):
+            raise self.err(k, kind, v)
+        if not math.isfinite(v):
+            raise self.err(k, f"a finite {kind[2:] if integer else 'number'}", v)
+        if positive and v <= 0:
+            raise self.err(k, f"{kind} > 0", v)
+        if nonneg and v < 0:
+            raise self.err(k, f"{kind} >= 0", v)
+        if minimum is not None and v < minimum:
+            raise self.err(k, f"{kind} >= {minimum}", v)
+        return v
+
+    def string(self, k, default=None, *, choices=None):
+        v = self.raw(k, default)
+        if v is None:
+            raise self.err(k, "a string", "nothing (missing)")
+        if not isinstance(v, str):
+            raise self.err(k, "a string", v)
+        if choices is not None and v not in choices:
+            raise self.err(k, "one of " + ", ".join(f'"{c}"' for c in choices), v)
+        return v
+
+    def numbers(self, k, n, default=None, *, nonneg=False, positive=False, allow_scalar=False):
+        v = self.raw(k, default)
+        if allow_scalar and isinstance(v, (int, float)) and not isinstance(v, bool):
+            v = [v] * n
+        what = f"a list of {n} numbers" + (" (or one number)" if allow_scalar else "")
+        if not isinstance(v, (list, tuple)) or len(v) != n or any(
+                isinstance(a, bool) or not isinstance(a, (int, float)) or not math.isfinite(a) for a in v):
+            raise self.err(k, what, v)
+        if nonneg and any(a < 0 for a in v):
+            raise self.err(k, what.replace("numbers", "numbers >= 0"), v)
+        if positive and any(a <= 0 for a in v):
+            raise self.err(k, what.replace("numbers", "numbers > 0"), v)
+        return tuple(float(a) for a in v)
+
+    def table(self, k) -> "_Table":
+        v = self.raw(k, {})
+        if not isinstance(v, dict):
+            raise self.err(k, "a table", v)
+        return _Table(self.file, v, f"{self.prefix}{k}.")
+
+    def expr(self, k, t, *, required=True):
+        if k not in self.data:
+            if required:
+                raise self.err(k, "an expression of t (string) or a number", "nothing (missing)")
+            return None
+        v = self.raw(k)
+        try:
+            return parse_expression(v, t)
+        except ExpressionError as exc:
+            raise self.err(k, "a valid expression of t", f"{v!r} ({exc})") from None
+
+    def finish(self):
+        extra = sorted(set(self.data) - self.used)
+        if extra:
+            raise self.err(extra[0], "no such key (unknown)", self.data[extra[0]])
+
+
+# ---- loading --------------------------------------------------------------------------------------
+def load_problem(path: str | Path) -> Problem:
+    """Read and validate one problem file. Raises ProblemError on any mistake."""
+    path = Path(path)
+    name = str(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ProblemError(name, "(file)", "a readable TOML file", exc.strerror or str(exc)) from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ProblemError(name, "(syntax)", "valid TOML", str(exc)) from None
+    return parse_problem(data, name)
+
+
+def parse_problem(data: dict, name: str = "<problem>") -> Problem:
+    top = _Table(name, data)
+    pid_ = top.string("id")
+    if not _ID.match(pid_):
+        raise top.err("id", "a kebab-case id (lowercase letters, digits, '-')", pid_)
+    description = top.string("description", "")
+    kind = top.string("vehicle", "auv", choices=("auv", "surface"))
+    vp = top.table("vehicle_params")
+    overrides = {}
+    for f in fields(VehicleParams):
+        if vp.has(f.name):
+            overrides[f.name] = float(vp.number(f.name, positive=f.name not in ("Xu", "Yv", "Zw", "Nr"),
+                                                nonneg=True))
+    vp.finish()
+    vehicle = make_vehicle(kind, overrides)
+    nx, nu, nv = vehicle.nx, vehicle.nu, vehicle.nv
+
+    duration = float(top.number("duration", 10.0, positive=True))
+    dt = float(top.number("dt", 0.05, positive=True))
+    if dt > duration:
+        raise top.err("dt", f"a control period <= duration ({duration} s)", dt)
+    horizon = top.number("horizon", 5, integer=True, minimum=1)
+    x_init = top.numbers("initial_state", nx, [0.0] * nx)
+
+    t = ca.SX.sym("t")
+    if "reference" not in data:
+        raise top.err("reference", "a [reference] table", "nothing (missing)")
+    reference = _parse_reference(top.table("reference"), vehicle, t)
+    disturbance = _parse_disturbance(top.table("disturbance"), vehicle, t)
+
+    w = top.table("weights")
+    default_Q = [10, 10, 10, 1, 0.1, 0.1, 0.1, 0.1] if vehicle.heave else [10, 10, 10, 0.01, 0.01, 0.01]
+    Q = w.numbers("Q", nx, default_Q, nonneg=True)
+    R = _parse_R(w, nu)
+    Qend = _parse_qend(w, Q)
+    w.finish()
+
+    lim = top.table("limits")
+    thrust = float(lim.number("thrust", 60.0, positive=True))
+    default_v = [2.5, 1.5, 1.0, math.pi / 2] if vehicle.heave else [1.0, 0.5, math.pi]
+    vel = lim.numbers("velocity", nv, default_v, positive=True)
+    lim.finish()
+    for i, vi in enumerate(vehicle.vel_idx):
+        if abs(x_init[vi]) > vel[i]:
+            raise top.err("initial_state", f"|{vehicle.state_names[vi]}| <= limits.velocity[{i}] = {vel[i]}",
+                          x_init[vi])
+
+    sen = top.table("sensor")
+    noise = sen.numbers("noise_std", nx, [0.0] * nx, nonneg=True)
+    seed = sen.number("seed", 0, integer=True, nonneg=True)
+    sen.finish()
+
+    sim = top.table("sim")
+    substeps = sim.number("plant_substeps", 10, integer=True, minimum=1)
+    sim.finish()
+
+    pid = None
+    if top.has("pid"):
+        pt = top.table("pid")
+        n = vehicle.npos + 1
+        pid = PidGains(kp=pt.numbers("kp", n, nonneg=True), kv=pt.numbers("kv", nv, nonneg=True),
+                       ki=pt.numbers("ki", nv, nonneg=True))
+        pt.finish()
+    else:
+        top.raw("pid")
+
+    gp = _parse_gp(top.table("gp"), nv)
+    paper = _parse_paper(top.table("paper"))
+    top.finish()
+    return Problem(id=pid_, description=description, source=name, vehicle=vehicle, reference=reference,
+                   disturbance=disturbance, duration=duration, dt=dt, horizon=horizon, initial_state=x_init,
+                   Q=Q, R=R, Qend=Qend, thrust_limit=thrust, velocity_limits=vel, noise_std=noise,
+                   noise_seed=seed, plant_substeps=substeps, pid=pid, gp=gp, paper=paper)
+
+
+def _parse_reference(tab: _Table, vehicle: Vehicle, t) -> Reference:
+    kind = tab.string("kind", choices=("circle", "l-shape", "lemniscate", "expression"))
+    if kind == "expression":
+        names = ["x", "y", "z"][: vehicle.npos] + ["psi"]
+        exprs = {n: tab.expr(n, t) for n in names}
+        for n in vehicle.state_names[vehicle.npos + 1:]:
+            exprs[n] = tab.expr(n, t, required=False)
+    else:
+        if not vehicle.heave:
+            raise tab.err("kind", 'kind = "expression" for a surface vehicle (families are 3-D)', kind)
+        kwargs = {}
+        for k, (typ, default) in FAMILY_PARAMS[kind].items():
+            if not tab.has(k):
+                continue
+            if typ is float:
+                kwargs[k] = float(tab.number(k))
+            elif typ is list:
+                kwargs[k] = tab.numbers(k, len(default))
+            else:
+                kwargs[k] = tab.string(k, choices=("sine", "ramp"))
+        exprs = FAMILIES[kind](t, **kwargs)
+    tab.finish()
+    ref = build_reference(vehicle, kind, exprs, t)
+    probe = np.asarray(ref.fun(0.0)).ravel()
+    if not np.all(np.isfinite(probe)):
+        raise tab.err("kind" if kind != "expression" else "x", "a reference finite at t = 0", probe.tolist())
+    return ref
+
+
+def _parse_disturbance(tab: _Table, vehicle: Vehicle, t) -> Disturbance:
+    kind = tab.string("kind", "none", choices=("none", "constant", "sinusoidal", "expression"))
+    frame = tab.string("frame", "world", choices=("world", "body"))
+    n = vehicle.ndist
+    axes = ["x", "y", "z"][:n]
+    if kind == "none":
+        comps = [0 * t] * n
+    elif kind == "constant":
+        comps = [v + 0 * t for v in tab.numbers("value", n)]
+    elif kind == "sinusoidal":
+        amp = tab.numbers("amplitude", n)
+        waves = tab.raw("wave", ["sin"] * n)
+        if not isinstance(waves, list) or len(waves) != n or any(wv not in ("sin", "cos") for wv in waves):
+            raise tab.err("wave", f'a list of {n} of "sin" / "cos"', waves)
+        omega = float(tab.number("omega", 1.0, positive=True))
+        phase = tab.numbers("phase", n, [0.0] * n)
+        comps = [a * (ca.sin if wv == "sin" else ca.cos)(omega * t + ph) for a, wv, ph in zip(amp, waves, phase)]
+    else:
+        comps = [tab.expr(a, t, required=False) for a in axes]
+        comps = [0 * t if c is None else c for c in comps]
+    tab.finish()
+    return build_disturbance(kind, frame, comps, t)
+
+
+def _parse_R(w: _Table, nu: int) -> tuple:
+    v = w.raw("R", R_SPEC)
+    if isinstance(v, str):
+        named = {"spec": R_SPEC, "paper": R_PAPER}
+        if v not in named:
+            raise w.err("R", 'a number, a list of numbers, "spec" (1e-6) or "paper" (1e-3)', v)
+        return (named[v],) * nu
+    w.data = dict(w.data, R=v)
+    return w.numbers("R", nu, nonneg=True, allow_scalar=True)
+
+
+def _parse_qend(w: _Table, Q: tuple) -> tuple:
+    v = w.raw("Qend", "Q")
+    if isinstance(v, str):
+        m = re.fullmatch(r"\s*([0-9]*\.?[0-9]+(?:[eE][-+]?[0-9]+)?)?\s*\*?\s*Q\s*", v)
+        if not m:
+            raise w.err("Qend", '"Q", a factor like "3Q", or a list of numbers', v)
+        factor = float(m.group(1)) if m.group(1) else 1.0
+        return tuple(factor * q for q in Q)
+    return w.numbers("Qend", len(Q), nonneg=True)
+
+
+def _parse_gp(tab: _Table, nv: int) -> GpSettings:
+    d = GpSettings()
+    g = GpSettings(
+        n_samples=tab.number("n_samples", d.n_samples, integer=True, minimum=2),
+        seed=tab.number("seed", d.seed, integer=True, nonneg=True),
+        support_size=tab.number("support_size", d.support_size, integer=True, minimum=1),
+        selection=tab.string("selection", d.selection, choices=("greedy_dmin", "farthest")),
+        online_offline=tab.number("online_offline", d.online_offline, integer=True, minimum=1),
+        online_window=tab.number("online_window", d.online_window, integer=True, minimum=1),
+        restarts=tab.number("restarts", d.restarts, integer=True, nonneg=True),
+        box_velocity=tab.numbers("box_velocity", nv, positive=True) if tab.has("box_velocity") else None,
+        box_thrust=float(tab.number("box_thrust", positive=True)) if tab.has("box_thrust") else None,
+    )
+    if g.support_size > g.n_samples:
+        raise tab.err("support_size", f"an integer <= gp.n_samples ({g.n_samples})", g.support_size)
+    if g.online_offline > g.n_samples:
+        raise tab.err("online_offline", f"an integer <= gp.n_samples ({g.n_samples})", g.online_offline)
+    tab.finish()
+    return g
+
+
+def _parse_paper(tab: _Table) -> dict:
+    """[paper]: ``table`` (int), ``columns`` (controller names), and metric rows (lists, one per column)."""
+    out = {}
+    if not tab.data:
+        return out
+    out["table"] = tab.number("table", integer=True, minimum=1)
+    cols = tab.raw("columns")
+    if not isinstance(cols, list) or not cols or any(c not in CONTROLLERS for c in cols):
+        raise tab.err("columns", "a list of controller names (" + ", ".join(CONTROLLERS) + ")", cols)
+    out["columns"] = cols
+    rows = {}
+    for k in list(tab.data):
+        if k in ("table", "columns"):
+            continue
+        rows[k] = list(tab.numbers(k, len(cols), nonneg=True))
+    out["metrics"] = rows
+    return out
