@@ -2,7 +2,7 @@
 
 Position loop (P, world frame, reference velocity fed forward) -> world velocity command,
 rotated into the body frame; yaw loop (P on the wrapped error, yaw-rate feed-forward);
-velocity loop (PI) -> surge/sway/(heave)/yaw generalised forces; thrusts by the
+velocity loop (PI, conditional integration against wind-up) -> surge/sway/(heave)/yaw generalised forces; thrusts by the
 pseudo-inverse of the allocation matrix, saturated at the thrust limit.
 """
 from __future__ import annotations
@@ -53,7 +53,10 @@ class PidController:
         cmd.append(ref[-1] + self.kp[npos] * wrap_angle(psi_r - psi))
         cmd = np.clip(np.array(cmd), -np.asarray(pb.velocity_limits), np.asarray(pb.velocity_limits))
         e_vel = cmd - x[veh.vel_idx]
-        self.integral += e_vel * pb.dt
-        force = self.kv * e_vel + self.ki * self.integral
-        F = self.Binv @ force
+        trial = self.integral + e_vel * pb.dt
+        F = self.Binv @ (self.kv * e_vel + self.ki * trial)
+        if np.max(np.abs(F)) <= pb.thrust_limit:   # conditional integration: no wind-up while saturated
+            self.integral = trial
+        else:
+            F = self.Binv @ (self.kv * e_vel + self.ki * self.integral)
         return np.clip(F, -pb.thrust_limit, pb.thrust_limit), {"status": "ok"}

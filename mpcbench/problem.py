@@ -37,9 +37,16 @@ class PidGains:
     ki: tuple            # [N/m, N m/rad] velocity-loop integral gains
 
 
+PID_POSITION_BANDWIDTH = 4.0   # [rad/s] default position-loop gain [choice]
+PID_VELOCITY_BANDWIDTH = 20.0  # [rad/s] default velocity-loop bandwidth [choice]
+
+
 def default_pid(vehicle: Vehicle) -> PidGains:
+    """Bandwidth design on the nominal (rigid-body) masses: kp = wp, kv = m wv, ki = m wv^2 / 4."""
     n = vehicle.npos + 1
-    return PidGains(kp=(2.0,) * n, kv=(40.0,) * (n - 1) + (2.0,), ki=(20.0,) * (n - 1) + (1.0,))
+    wp, wv = PID_POSITION_BANDWIDTH, PID_VELOCITY_BANDWIDTH
+    mass = [vehicle.params.m] * (n - 1) + [vehicle.params.Iz]
+    return PidGains(kp=(wp,) * n, kv=tuple(m * wv for m in mass), ki=tuple(m * wv ** 2 / 4 for m in mass))
 
 
 @dataclass(frozen=True)
