@@ -1,0 +1,17 @@
+"""Shared fixtures. Thread counts are pinned before numpy loads, as in the CLI."""
+import os
+
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")
+
+import pytest  # noqa: E402
+
+from mpcbench.catalog import get_problem  # noqa: E402
+
+PAPER_SCENARIOS = ["circle-1", "circle-2", "l-shape", "lemniscate", "lemniscate-const", "lemniscate-tv",
+                   "lemniscate-tv-offset"]
+
+
+@pytest.fixture(scope="session")
+def lemniscate():
+    return get_problem("lemniscate")
