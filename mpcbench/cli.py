@@ -55,6 +55,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--solver", default="ipopt")
     p.add_argument("--problems", default=None, help="comma-separated subset of problem ids")
     p.add_argument("--no-pool", action="store_true", help="skip the pool scenarios")
+    p.add_argument("--render-only", action="store_true", help="regenerate report and figures from OUT/runs only")
     dirs(p)
 
     p = sub.add_parser("tune-pid", help="tune the cascade PID gains on a problem; prints a TOML snippet")
