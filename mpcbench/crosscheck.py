@@ -105,6 +105,15 @@ def replay(ctl: MpcController, preset, recorded) -> dict:
             "statuses": statuses, "du0_limit_N": None, "thrust_range_N": rng_thrust}
 
 
+# tight native settings for the one-QP comparison: the solvers are compared, not their default tolerances
+QP_TIGHT = {
+    "osqp": {"eps_abs": 1e-10, "eps_rel": 0.0, "polishing": True, "max_iter": 100000},
+    "proxqp": {"eps_abs": 1e-10, "eps_rel": 0.0, "eps_duality_gap_abs": 1e-10, "check_duality_gap": True},
+    "clarabel": {"tol_feas": 1e-10, "tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_ktratio": 1e-8},
+    "daqp": {},
+}
+
+
 def qp_agreement(ctl: MpcController, recorded, tol: CrossTolerance) -> dict:
     """Solve the QP linearised at the first recorded sample's reference solution with every QP solver."""
     try:
@@ -126,7 +135,7 @@ def qp_agreement(ctl: MpcController, recorded, tol: CrossTolerance) -> dict:
     for solver, route in routes:
         name = f"{solver}" if route == "native" else f"qpsolvers-{solver}"
         try:
-            ad = make_adapter(solver, route, ocp.H, ocp.Jg_rows, ocp.Jg_cols, ocp.ng, b, {})
+            ad = make_adapter(solver, route, ocp.H, ocp.Jg_rows, ocp.Jg_cols, ocp.ng, b, QP_TIGHT.get(solver, {}))
             r = ad.solve(q, Jv, beq, lb, ub)
         except Exception as exc:
             info[name] = {"status": "exception", "reason": str(exc)[:200]}
@@ -143,7 +152,7 @@ def qp_agreement(ctl: MpcController, recorded, tol: CrossTolerance) -> dict:
             d = float(np.max(np.abs(sols[a][nU:] - sols[bname][nU:])))
             pairs[f"{a} vs {bname}"] = d
             worst = max(worst, d)
-    return {"step": k, "linearised_at": "cold start (x0 held, zero thrust)", "solvers": info,
+    return {"step": k, "linearised_at": "cold start (x0 held, zero thrust)", "settings": QP_TIGHT, "solvers": info,
             "max_abs_du_scaled": worst, "pairs": pairs, "tolerance": tol.qp_du_scaled,
             "passed": bool(len(names) >= 2 and worst <= tol.qp_du_scaled)}
 
