@@ -1,0 +1,79 @@
+"""CLI odds and ends: shipped data found from anywhere, tune-pid, listing commands, bad arguments."""
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from mpcbench.catalog import get_problem
+from mpcbench.tuning import pid_objective, tune_pid
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _run(args, cwd=None, timeout=300):
+    return subprocess.run([sys.executable, "-m", "mpcbench", *args], capture_output=True, text=True, cwd=cwd,
+                          timeout=timeout)
+
+
+def test_shipped_problems_and_solvers_found_outside_checkout(tmp_path):
+    code = ("from mpcbench.catalog import index; import json; "
+            "print(json.dumps([sorted(index('problems')), sorted(index('solvers'))]))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    problems, solvers = json.loads(r.stdout)
+    assert {"lemniscate", "circle-1", "pool-figure"} <= set(problems) and len(problems) >= 9
+    assert {"ipopt", "ipopt-plain", "sqp-osqp", "rti-clarabel", "cvxpy-osqp"} <= set(solvers)
+
+
+def test_working_directory_problems_are_added(tmp_path):
+    (tmp_path / "problems").mkdir()
+    (tmp_path / "problems" / "my-helix.toml").write_text(
+        'id = "my-helix"\ndescription = "user scenario"\n[reference]\nkind = "expression"\n'
+        'x = "2*sin(0.3*t)"\ny = "2 - 2*cos(0.3*t)"\nz = "0.1*t"\npsi = "0.3*t"\n')
+    r = _run(["problems"], cwd=tmp_path)
+    assert r.returncode == 0 and "my-helix" in r.stdout and "lemniscate" in r.stdout
+
+
+def test_solvers_lists_availability():
+    r = _run(["solvers"])
+    assert r.returncode == 0
+    assert "sqp-osqp" in r.stdout and "ipopt" in r.stdout and "sqp-qpsolvers-" in r.stdout
+
+
+@pytest.mark.parametrize("args,fragment", [
+    (["run", "nosuch"], "expected a problem name"),
+    (["run", "lemniscate", "--solver", "nosuch"], "expected a solver name"),
+    (["run", "lemniscate", "--controller", "nominal-mpc", "--support-size", "20"], "only with a GP controller"),
+    (["run", "lemniscate", "--controller", "offline-gp-mpc", "--support-size", "0"], "integer >= 1"),
+    (["run", "missing.toml"], "expected an existing .toml file"),
+    (["run", "lemniscate", "--solver", "sqp-qpsolvers-nosuchqp"], "unavailable"),
+])
+def test_bad_arguments_exit_2_one_line(tmp_path, args, fragment):
+    r = _run(args + ["--out", str(tmp_path)])
+    assert r.returncode == 2, r.stderr
+    assert fragment in r.stderr and "Traceback" not in r.stderr
+    assert not list(tmp_path.glob("*.json"))
+
+
+def test_tune_pid_improves_the_objective():
+    pb = get_problem("lemniscate").replace(duration=2.0, pid=None)
+    gains, before, after = tune_pid(pb, maxiter=40)
+    assert after < before
+    assert pid_objective(pb, gains) == pytest.approx(after, rel=1e-9)   # the reported value is reproducible
+
+
+def test_tune_pid_write_keeps_comments(tmp_path):
+    src = ROOT / "problems" / "lemniscate.toml"
+    f = tmp_path / "lemniscate.toml"
+    shutil.copy(src, f)
+    text = f.read_text().replace('id = "lemniscate"', 'id = "lemniscate-copy"')
+    f.write_text(text.replace("[reference]", "duration = 1.0\n\n[reference]", 1))
+    r = _run(["tune-pid", str(f), "--maxiter", "5", "--write"])
+    assert r.returncode == 0, r.stderr
+    out = f.read_text()
+    assert "# [rad/s] pi/5" in out and "[pid]" in out and "kp = [" in out
+    from mpcbench.problem import load_problem
+    assert load_problem(f).pid is not None
