@@ -76,6 +76,7 @@ class Ipopt(Backend):
         elapsed = time.perf_counter() - t0
         st = self.solver.stats()
         native = st.get("return_status", "unknown")
+        nlp = float(st.get("t_wall_total", elapsed))   # IPOPT's own wall time (record_time=True)
         status = map_status(NATIVE_STATUS, native, "ipopt")
         z = np.asarray(sol["x"]).ravel()
         it = Iterate(z, np.asarray(sol["lam_g"]).ravel(), np.asarray(sol["lam_x"]).ravel())
@@ -84,7 +85,7 @@ class Ipopt(Backend):
             status = "numerical_error"
         return StepSolution(status, it, X, U, iterations=int(st.get("iter_count", 0)),
                             objective=float(sol["f"]), native_status=native,
-                            times={"solver": float(st.get("t_wall_total", elapsed)), "other": elapsed})
+                            times={"nlp_solve": nlp, "other": max(elapsed - nlp, 0.0)})
 
     def settings(self) -> dict:
         return {"backend": self.name, "warm_start": self.warm, "native": dict(self.native)}
