@@ -71,12 +71,19 @@ def _gp_fit_section(problem_name: str, problems_dir) -> tuple[list[str], dict]:
               "| support | " + " | ".join(names_out) + " |", "|---" * (len(names_out) + 1) + "|"]
     lines.append("| target std | " + " | ".join(f"{s:.3g}" for s in Yt.std(axis=0)) + " |")
     held = {}
+    sel = []
+    for M in sorted({pb.gp.support_size, pb.gp.online_offline}):
+        _, _, info = rm.support(M, pb.gp.selection)
+        how = "exact" if info["exact"] else f"not reachable exactly: {info['dropped']} point(s) dropped"
+        dmin = "-" if info["d_min"] is None else f"{info['d_min']:.4f}"
+        sel.append(f"M = {M}: rule {info['rule']}, d_min = {dmin}, {how}")
     for M in (20, pb.gp.n_samples):
         Xs, Ys, info = rm.support(M, pb.gp.selection)
         pred = gp.predict_mean(Xt, Xs, gp.fit_alpha(Xs, Ys, rm.hyper), rm.hyper)
         err = np.sqrt(np.mean((pred - Yt) ** 2, axis=0))
         held[M] = err.tolist()
         lines.append(f"| M = {M} | " + " | ".join(f"{e:.3g}" for e in err) + " |")
+    lines += ["", "Support selection (min-max normalised inputs): " + "; ".join(sel) + "."]
     return lines, held
 
 
