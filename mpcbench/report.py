@@ -169,9 +169,12 @@ def render_report(out: Path, problems_dir=None) -> Path:
         if name in DISTURBED and off and onl:
             for m in ("pos_rmse", "yaw_rmse"):
                 ok = onl["metrics"][m] < off["metrics"][m]
+                ch = 100 * (1 - onl["metrics"][m] / off["metrics"][m])
+                orc = recs.get((name, "oracle-mpc"))
+                ctx = f"; oracle-mpc {orc['metrics'][m]:.4f}" if orc else ""
                 verdicts.append((f"{name}: online GP-MPC {m} below offline GP-MPC", ok,
                                  f"{onl['metrics'][m]:.4f} vs {off['metrics'][m]:.4f} "
-                                 f"({100 * (1 - onl['metrics'][m] / off['metrics'][m]):+.0f}% lower)"))
+                                 f"({abs(ch):.0f}% {'lower' if ch >= 0 else 'higher'}{ctx})"))
     # Table 8: online over offline under disturbance
     rows8 = [(n, recs.get((n, "offline-gp-mpc")), recs.get((n, "online-gp-mpc"))) for n in DISTURBED]
     rows8 = [r for r in rows8 if r[1] and r[2]]
@@ -192,6 +195,22 @@ def render_report(out: Path, problems_dir=None) -> Path:
                          f"{ours_imp:.1f}% / {pap_imp} |")
                 series[label].append(onl["metrics"][m] / off["metrics"][m])
             groups.append(n)
+        L += ["", "Diagnostic (not a verdict): the same runs after the start-up transient, t >= 2 s, and the share "
+              "of the squared position error that falls in the first second (every reference starts at full speed "
+              "from rest, so the first second is thrust-saturated and dominates the RMSE of the offset case).", "",
+              "| case | controller | pos RMSE t >= 2 s | yaw RMSE t >= 2 s | first-second share of sum e_pos^2 |",
+              "|---|---|---|---|---|"]
+        from mpcbench.metrics import tracking_errors
+        for n, _, _ in rows8:
+            pb = get_problem(n, problems_dir)
+            for c in ("offline-gp-mpc", "online-gp-mpc", "oracle-mpc"):
+                if (n, c) not in recs:
+                    continue
+                lg = _load_log(out, pb, c)
+                ep, ey = tracking_errors(lg.X[:-1], lg.Xref, pb.vehicle.npos, pb.vehicle.yaw_idx)
+                late, early = lg.t >= 2.0, lg.t < 1.0
+                L.append(f"| {n} | {c} | {np.sqrt(np.mean(ep[late] ** 2)):.4f} | {np.sqrt(np.mean(ey[late] ** 2)):.4f} "
+                         f"| {np.sum(ep[early] ** 2) / np.sum(ep ** 2):.2f} |")
         bar_chart(figs / "online_vs_offline.png", groups, series, "online / offline RMSE",
                   "Online GP-MPC RMSE normalised by offline GP-MPC (< 1: online better)")
         L += ["", "![online vs offline](figures/online_vs_offline.png)", ""]
