@@ -25,7 +25,7 @@ def run_figure(path, problem, logs: dict, title: str | None = None):
     veh = problem.vehicle
     first = next(iter(logs.values()))
     fig = plt.figure(figsize=(14, 4.4))
-    fig.subplots_adjust(wspace=0.38)
+    fig.subplots_adjust(wspace=0.5)
     if veh.heave:
         ax = fig.add_subplot(1, 3, 1, projection="3d")
         ax.plot(*first.Xref[:, :3].T, "k--", lw=1.2, label="reference")
