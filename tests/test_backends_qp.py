@@ -108,6 +108,58 @@ def test_adapter_matrices_match_finite_differences_and_update(name, lem):
     assert np.max(np.abs(sols[0] - sols[1])) > 1e-3
 
 
+@pytest.mark.parametrize("name", NATIVE)
+def test_adapter_duals_follow_the_documented_convention(name, circ):
+    """Independent check of the returned duals: H x + q + Aeq' y_eq + E' y_b = 0 (dense algebra on
+    the FD-free CasADi data), y_b >= 0 at an active upper bound, <= 0 at an active lower one, and
+    y agrees with DAQP's (exact active set). The SQP's merit penalty and warm starts use these."""
+    pb, ocp = circ
+    z, p, qp = _hard_qp(pb, ocp)   # saturated: several active bounds
+    q, Av, beq, lb, ub = qp
+    args = (ocp.H, ocp.Jg_rows, ocp.Jg_cols, ocp.ng, ocp.bounded)
+    preset = {"osqp": {}, "proxqp": dict(get_preset("sqp-proxqp").native), "clarabel": {}}[name]
+    ad = make_adapter(name, "native", *args, preset)
+    r = ad.solve(*qp)
+    ref = make_adapter("daqp", "qpsolvers", *args).solve(*qp)
+    assert r.status == "optimal" and ref.status == "optimal", (name, r.native_status)
+    ng, nb, b = ocp.ng, len(ocp.bounded), ocp.bounded
+    Aeq = ad.pat.eq_matrix(Av).toarray()
+    E = np.zeros((nb, ocp.nz))
+    E[np.arange(nb), b] = 1.0
+    H = ocp.H.toarray() if hasattr(ocp.H, "toarray") else np.asarray(ocp.H)
+    y_eq, y_b = r.y[:ng], r.y[ng:]
+    stat = H @ r.x + q + Aeq.T @ y_eq + E.T @ y_b
+    scale = max(1.0, np.max(np.abs(q)), np.max(np.abs(Aeq.T @ y_eq)))
+    assert np.max(np.abs(stat)) <= 1e-6 * scale, (name, np.max(np.abs(stat)))
+    flipped = H @ r.x + q - Aeq.T @ y_eq - E.T @ y_b   # the wrong sign is far off: the check has teeth
+    assert np.max(np.abs(flipped)) > 1e-2 * scale
+    xb = r.x[b]
+    at_up, at_lo = np.abs(xb - ub) <= 1e-6, np.abs(xb - lb) <= 1e-6
+    assert (at_up | at_lo).sum() >= 3, name   # the sign test below is not vacuous
+    assert np.all(y_b[at_up] >= -1e-6) and np.all(y_b[at_lo] <= 1e-6), name
+    assert np.all(np.abs(y_b[~(at_up | at_lo)]) <= 1e-5), name   # complementarity
+    np.testing.assert_allclose(r.y, ref.y, atol=1e-4 * max(1.0, np.max(np.abs(ref.y))), err_msg=name)
+
+
+def test_proxqp_sqp_does_not_stall_at_its_own_tolerance(lem):
+    """Regression: with eps_abs 1e-8, ProxQP's steps left |Jg dz + g| ~ 1e-9 once |g| ~ 5e-10 (warm
+    start: 1 iteration), not a descent direction for the L1 merit: the line search failed 27 times and
+    the first lemniscate solve ended max_iter at kkt 1.7e-6. The preset's QP accuracy must sit below
+    the SQP's acceptable_tol floor."""
+    pb, ocp = lem
+    x0 = pb.initial_state
+    p = ocp.pack(x0, ocp.reference_window(0.0, x0[3]))
+    guess = Iterate(ocp.initial_guess(x0))
+    s = make_backend(ocp, get_preset("sqp-proxqp")).solve(p, guess)
+    ref = make_backend(ocp, get_preset("sqp-osqp")).solve(p, guess)
+    assert s.status in ("optimal", "inaccurate") and s.info["kkt"] <= 1e-6, (s.status, s.info)
+    assert s.iterations <= 10 and s.info["ls_failures"] <= 1, s.info
+    assert np.max(np.abs(s.U[0] - ref.U[0])) <= 1e-4 * 2 * pb.thrust_limit
+    with pytest.raises(ValueError):
+        make_adapter("proxqp", "native", ocp.H, ocp.Jg_rows, ocp.Jg_cols, ocp.ng, ocp.bounded,
+                     {"initial_guess": "warm"})
+
+
 def test_cold_start_jacobian_has_numeric_zeros_that_later_fill(lem):
     """Why the structural pattern matters: at a cold start some structural nonzeros are 0."""
     pb, ocp = lem
@@ -196,10 +248,7 @@ def _states_from_ipopt(pb, steps):
     return out
 
 
-@pytest.mark.parametrize("qp", ["osqp", "clarabel",
-                                pytest.param("proxqp", marks=pytest.mark.xfail(
-                                    reason="known issue: SQP over persistent ProxQP stalls (line search fails, "
-                                           "step floor 1e-6..1e-5) on some states, see report", strict=False))])
+@pytest.mark.parametrize("qp", NATIVE)
 @pytest.mark.parametrize("problem", ["lemniscate", "circle-2"])
 def test_converged_sqp_matches_ipopt(problem, qp):
     pb = get_problem(problem)

@@ -39,6 +39,8 @@ OSQP_DEFAULTS = {
     "scaling": 10, "adaptive_rho": True, "rho": 0.1, "sigma": 1e-6, "alpha": 1.6, "warm_starting": True,
     "time_limit": 0.0, "verbose": False,
 }
+# ProxQP stops at absolute residuals <= eps_abs, so its step leaves |Aeq x - beq| ~ eps_abs: fine for
+# RTI, but a converged SQP needs it below |g| near the solution (sqp-proxqp.toml: 1e-10, see there).
 PROXQP_DEFAULTS = {
     "eps_abs": 1e-6, "eps_rel": 0.0, "max_iter": 10000, "max_iter_in": 1500, "check_duality_gap": True,
     "eps_duality_gap_abs": 1e-6, "eps_duality_gap_rel": 0.0,
@@ -47,6 +49,13 @@ PROXQP_DEFAULTS = {
     "eps_primal_inf": 1e-4, "eps_dual_inf": 1e-4, "verbose": False, "compute_timings": False,
     # "first": equilibrate on the first real QP's values, then keep (true: every update, 0.3 ms each)
     "update_preconditioner": "first",
+    "initial_guess": "warm_start",
+}
+# adapter's initial_guess -> proxsuite.proxqp.InitialGuess member. "warm_start": the caller's
+# (x, y, z) from `solve(warm=...)`; the others ignore it.
+PROXQP_INITIAL_GUESS = {
+    "warm_start": "WARM_START", "equality_constrained": "EQUALITY_CONSTRAINED_INITIAL_GUESS",
+    "none": "NO_INITIAL_GUESS", "previous_result": "WARM_START_WITH_PREVIOUS_RESULT",
 }
 # Clarabel at 1e-7, not 1e-6: an interior point's gap of 1e-6 left u 1.1e-5 (scaled) from the
 # exact QP solution on a saturated circle-2 first step; 1e-7 gives 1.1e-7 for one more iteration.
@@ -251,10 +260,15 @@ class ProxqpAdapter(QpAdapter):
         if up not in ("first", True, False):
             raise ValueError(f"proxqp update_preconditioner must be 'first', true or false, got {up!r}")
         self.update_preconditioner, self._first = up, True
+        ig = s.pop("initial_guess")
+        if ig not in PROXQP_INITIAL_GUESS:
+            raise ValueError(f"proxqp initial_guess must be one of {sorted(PROXQP_INITIAL_GUESS)}, got {ig!r}")
+        self.initial_guess = ig
         self.qp = proxsuite.proxqp.sparse.QP(self.n, n_eq, self.nb)
         for k, v in s.items():
             setattr(self.qp.settings, k, v)
-        self.qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START
+        self._ig = getattr(proxsuite.proxqp.InitialGuess, PROXQP_INITIAL_GUESS[ig])
+        self.qp.settings.initial_guess = self._ig
         A0 = self.pat.eq_matrix(np.ones(self.pat.nnz_eq))
         self.C = self.pat.E.tocsc()
         t0 = time.perf_counter()
@@ -277,13 +291,19 @@ class ProxqpAdapter(QpAdapter):
         self.qp.update(g=q, A=A, b=beq, l=lb, u=ub, update_preconditioner=bool(upd))
         self.last = {"P": self.H, "q": q.copy(), "Ax": A.data.copy(), "l": np.concatenate([beq, lb]),
                      "u": np.concatenate([beq, ub])}
-        if warm is None:
-            x0, y0, z0 = np.zeros(self.n), np.zeros(self.n_eq), np.zeros(self.nb)
-        else:
-            x0, y0, z0 = warm[0], warm[1][: self.n_eq], warm[1][self.n_eq:]
+        use_warm = self.initial_guess == "warm_start"
+        if use_warm:
+            if warm is None:
+                x0, y0, z0 = np.zeros(self.n), np.zeros(self.n_eq), np.zeros(self.nb)
+            else:
+                x0, y0, z0 = warm[0], warm[1][: self.n_eq], warm[1][self.n_eq:]
         t1 = time.perf_counter()
         try:
-            self.qp.solve(x0, y0, z0)
+            if use_warm:
+                self.qp.solve(x0, y0, z0)   # (sets settings.initial_guess = WARM_START itself)
+            else:
+                self.qp.settings.initial_guess = self._ig
+                self.qp.solve()
         except Exception as exc:
             return QpResult(None, None, "exception", 0, f"{type(exc).__name__}: {exc}"[:200],
                             time.perf_counter() - t1, t1 - t0)
