@@ -1,7 +1,6 @@
 """Implementations of the CLI subcommands (argument parsing lives in `mpcbench.cli`)."""
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 from mpcbench.errors import UserError

@@ -10,11 +10,12 @@ from __future__ import annotations
 
 import time
 
+import casadi as ca
 import numpy as np
 
 from mpcbench import gp
 from mpcbench.backends import make_backend
-from mpcbench.backends.base import SolverPreset
+from mpcbench.backends.base import SolverPreset, StepSolution
 from mpcbench.ocp import OCP, Iterate
 from mpcbench.pid import PidController
 from mpcbench.problem import Problem
@@ -60,10 +61,8 @@ class MpcController:
         self.backend = make_backend(self.ocp, preset)
         self.support_size = M if self.model == "gp" else None
         veh = problem.vehicle
-        nom = veh.f_nominal
-        import casadi as ca
-        x, u = ca.SX.sym("x", veh.nx), ca.SX.sym("u", veh.nu)
-        self._nominal_step = ca.Function("nominal_step", [x, u], [rk4(nom, x, u, problem.dt)])
+        x, u = ca.SX.sym("x", veh.nx), ca.SX.sym("u", veh.nu)   # the estimator's one-step nominal RK4 (eq. 32)
+        self._nominal_step = ca.Function("nominal_step", [x, u], [rk4(veh.f_nominal, x, u, problem.dt)])
         self.setup_s = time.perf_counter() - t0
         self.reset()
 
@@ -105,7 +104,6 @@ class MpcController:
         try:
             sol = self.backend.solve(p, guess)
         except Exception as exc:  # a solver exception never ends a run: it is a recorded failure
-            from mpcbench.backends.base import StepSolution
             sol = StepSolution("exception", None, None, None, native_status=f"{type(exc).__name__}: {exc}"[:200])
         rec = {"status": sol.status, "native_status": sol.native_status, "iterations": sol.iterations,
                "objective": sol.objective, "fallback": False, **{f"t_{a}": b for a, b in sol.times.items()}}

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mpcbench.backends import BACKENDS, UNAVAILABLE, availability, make_backend
+from mpcbench.backends import availability, make_backend
 from mpcbench.backends.base import USABLE
 from mpcbench.catalog import all_presets, get_preset
 from mpcbench.controllers import MpcController
@@ -81,7 +81,7 @@ def replay(ctl: MpcController, preset, recorded) -> dict:
         guess = ocp.shift(prev, x0) if prev is not None else Iterate(ocp.initial_guess(x0))
         try:
             sol = backend.solve(p, guess)
-        except Exception as exc:   # an exception is a recorded status, not a crash
+        except Exception:   # an exception is a recorded status, not a crash
             statuses["exception"] = statuses.get("exception", 0) + 1
             du0.append(np.inf)
             continue

@@ -13,7 +13,6 @@ from pathlib import Path
 
 import numpy as np
 
-from mpcbench.machine import machine_info
 
 PAPER_SCENARIOS = ["circle-1", "circle-2", "l-shape", "lemniscate", "lemniscate-const", "lemniscate-tv",
                    "lemniscate-tv-offset"]

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import time
 
-from mpcbench.backends import availability
 from mpcbench.catalog import get_preset
 from mpcbench.controllers import make_controller
 from mpcbench.machine import machine_info, versions

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from mpcbench.backends.base import USABLE
 from mpcbench.metrics import axis_metrics, time_summary_ms, tracking_metrics
 from mpcbench.problem import Problem
 
@@ -44,7 +45,6 @@ def simulate(problem: Problem, controller, progress=None) -> RunLog:
     step_s, refit_s = np.zeros(K), np.full(K, np.nan)
     records = []
     observe = getattr(controller, "observe", None)
-    y_prev = None
     for k in range(K):
         y = X[k] + (noise * rng.standard_normal(veh.nx) if noise.any() else 0.0)   # measurement
         t0 = time.perf_counter()
@@ -69,7 +69,7 @@ def summarize(problem: Problem, controller, log: RunLog, setup_s: float) -> dict
     veh = problem.vehicle
     K = len(log.t)
     recs = log.records
-    failures = sum(1 for r in recs if r.get("status") not in (None, "ok", "optimal", "inaccurate"))
+    failures = sum(1 for r in recs if r.get("status", "ok") != "ok" and r["status"] not in USABLE)
     fallbacks = sum(1 for r in recs if r.get("fallback"))
     sat = int(np.sum(np.any(np.abs(log.U) >= problem.thrust_limit * (1 - 1e-6), axis=1)))
     metrics = tracking_metrics(log.X[:K], log.Xref, veh.npos, veh.yaw_idx)

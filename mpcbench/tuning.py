@@ -5,7 +5,6 @@ the log-gains by Nelder-Mead (scipy) from the problem's gains (or the defaults).
 """
 from __future__ import annotations
 
-import math
 
 import numpy as np
 from scipy.optimize import minimize

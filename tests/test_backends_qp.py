@@ -6,7 +6,6 @@ DAQP (exact active set) through qpsolvers; reference NLP solutions from IPOPT.
 """
 from __future__ import annotations
 
-import warnings
 from unittest import mock
 
 import numpy as np

@@ -99,10 +99,7 @@ def test_cli_bad_file_exits_2_with_one_line(tmp_path):
 
 def _as_expression_file(tmp_path, name):
     """Write a shipped family scenario as an expression file with positions and yaw only."""
-    import casadi as ca
     pb = load_problem(index("problems")[name])
-    t = ca.SX.sym("t")
-    # positions and yaw as expression strings, re-derived from the family's own formula text
     fam = FAMILY_TEXT[name]
     f = tmp_path / f"{name}-expr.toml"
     f.write_text(f'id = "{name}-expr"\n[reference]\nkind = "expression"\n' +
