@@ -83,7 +83,7 @@ def replay(ctl: MpcController, preset, recorded) -> dict:
             sol = backend.solve(p, guess)
         except Exception:   # an exception is a recorded status, not a crash
             statuses["exception"] = statuses.get("exception", 0) + 1
-            du0.append(np.inf)
+            du0.append(np.inf)   # no solution: counted in failed_samples
             continue
         statuses[sol.status] = statuses.get(sol.status, 0) + 1
         if not sol.usable:
@@ -97,9 +97,10 @@ def replay(ctl: MpcController, preset, recorded) -> dict:
         bnd.append(r["bounds"])
         jr = ocp.residuals(ref.iterate.z, p)["objective"]
         drel.append(abs(r["objective"] - jr) / max(abs(jr), 1e-12))
-    arr = np.asarray(du0)
+    arr = np.asarray([d for d in du0 if np.isfinite(d)])   # over the samples that returned a usable solution
     return {"max_abs_du0_N": float(np.max(arr)) if len(arr) else None,
             "median_abs_du0_N": float(np.median(arr)) if len(arr) else None,
+            "failed_samples": int(len(du0) - len(arr)),
             "max_abs_dU_N": max(dU) if dU else None, "rel_objective": max(drel) if drel else None,
             "max_dynamics_residual": max(dyn) if dyn else None, "max_bound_violation": max(bnd) if bnd else None,
             "statuses": statuses, "du0_limit_N": None, "thrust_range_N": rng_thrust}
@@ -179,7 +180,7 @@ def crosscheck(problem: Problem, controller: str = "offline-gp-mpc", support_siz
             continue
         entry = replay(ctl, preset, recorded)
         entry["du0_limit_N"] = lim
-        failed_status = sum(v for s, v in entry["statuses"].items() if s not in USABLE)
+        failed_status = entry["failed_samples"]
         if is_rti(preset):
             cl = MpcController(problem, controller, preset, support_size, ocp=ctl.ocp)
             res = summarize(problem, cl, simulate(problem, cl), 0.0)
@@ -218,7 +219,7 @@ def crosscheck_command(args) -> int:
     presets = args.solvers.split(",") if args.solvers else None
     res = crosscheck(pb, args.controller, args.support_size, args.samples, args.reference, presets,
                      solvers_dir=args.solvers_dir)
-    print(f"crosscheck {pb.id} / {args.controller} (M = {res['support_size']}), reference {args.reference}, "
+    print(f"crosscheck {pb.id} / {args.controller} (M = {res['support_size'] or '-'}), reference {args.reference}, "
           f"{res['samples']} samples; reference pos RMSE {res['reference_metrics']['pos_rmse']:.4f} m")
     hdr = f"{'backend':24s} {'mode':9s} {'passed':7s} {'max|du0| N':>11s} {'max|dU| N':>10s} {'rel obj':>9s} " \
           f"{'dyn res':>9s} {'bound viol':>10s}  statuses / note"
@@ -229,9 +230,12 @@ def crosscheck_command(args) -> int:
             print(f"{name:24s} {'-':9s} {'skipped':7s} {'':>11s} {'':>10s} {'':>9s} {'':>9s} {'':>10s}  {b['reason']}")
             continue
         note = ", ".join(f"{k}={v}" for k, v in b["statuses"].items())
+        if b["failed_samples"]:
+            note += f"; {b['failed_samples']} sample(s) without a usable solution"
         if b.get("closed_loop"):
             cl = b["closed_loop"]
-            note += f"; closed-loop pos RMSE {cl['pos_rmse']:.4f} vs {cl['reference_pos_rmse']:.4f}"
+            note += (f"; judged on closed-loop pos RMSE {cl['pos_rmse']:.4f} vs {cl['reference_pos_rmse']:.4f} "
+                     "(one QP per step: its du0 is reported, not judged)")
         print(f"{name:24s} {b['mode']:9s} {str(b['passed']):7s} {_fmt(b['max_abs_du0_N']):>11s} "
               f"{_fmt(b['max_abs_dU_N']):>10s} {_fmt(b['rel_objective']):>9s} {_fmt(b['max_dynamics_residual']):>9s} "
               f"{_fmt(b['max_bound_violation']):>10s}  {note}")

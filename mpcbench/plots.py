@@ -24,30 +24,36 @@ def run_figure(path, problem, logs: dict, title: str | None = None):
     and position / yaw error vs time."""
     veh = problem.vehicle
     first = next(iter(logs.values()))
-    fig = plt.figure(figsize=(14, 4.4))
-    fig.subplots_adjust(wspace=0.5)
+    fig = plt.figure(figsize=(15, 5.0))
+    gs = fig.add_gridspec(1, 3, width_ratios=[1.5, 1, 1], wspace=0.3, bottom=0.2)
     if veh.heave:
-        ax = fig.add_subplot(1, 3, 1, projection="3d")
+        ax = fig.add_subplot(gs[0], projection="3d")
         ax.plot(*first.Xref[:, :3].T, "k--", lw=1.2, label="reference")
         for name, log in logs.items():
             ax.plot(*log.X[:-1, :3].T, lw=1, label=name)
-        ax.set_zlabel("z [m]")
+        ax.set_title("path: x, y, z [m] (vertical axis z)", fontsize=9)
+        ax.tick_params(labelsize=7)
+        span = np.ptp(first.Xref[:, :3], axis=0)
+        ax.set_box_aspect(np.maximum(span, 0.15 * span.max()))   # true proportions, flat axes kept visible
     else:
-        ax = fig.add_subplot(1, 3, 1)
+        ax = fig.add_subplot(gs[0])
         ax.plot(*first.Xref[:, :2].T, "k--", lw=1.2, label="reference")
         for name, log in logs.items():
             ax.plot(*log.X[:-1, :2].T, lw=1, label=name)
         ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
-    ax.legend(fontsize=7, loc="best")
-    ax1, ax2 = fig.add_subplot(1, 3, 2), fig.add_subplot(1, 3, 3)
+    fig.legend(*ax.get_legend_handles_labels(), loc="lower center", ncol=len(logs) + 1, fontsize=8, frameon=False)
+    ax1, ax2 = fig.add_subplot(gs[1]), fig.add_subplot(gs[2])
     for name, log in logs.items():
         ep, ey = tracking_errors(log.X[:-1], log.Xref, veh.npos, veh.yaw_idx)
         ax1.plot(log.t, ep, lw=1, label=name)
         ax2.plot(log.t, ey, lw=1, label=name)
     ax1.set(xlabel="t [s]", ylabel="position error [m]", yscale="log")
     ax2.set(xlabel="t [s]", ylabel="|yaw error| [rad]", yscale="log")
+    for a in (ax1, ax2):   # errors are exactly 0 at t = 0 on most scenarios: keep 5 decades below the peak
+        top = max((ln.get_ydata().max() for ln in a.get_lines()), default=1.0)
+        a.set_ylim(bottom=max(top * 1e-5, 1e-9))
     ax1.grid(alpha=0.3)
     ax2.grid(alpha=0.3)
     fig.suptitle(title or problem.id)

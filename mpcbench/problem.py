@@ -237,13 +237,15 @@ def parse_problem(data: dict, name: str = "<problem>") -> Problem:
     dt = float(top.number("dt", 0.05, positive=True))
     if dt > duration:
         raise top.err("dt", f"a control period <= duration ({duration} s)", dt)
+    if abs(duration / dt - round(duration / dt)) > 1e-9 * max(1.0, duration / dt):
+        raise top.err("dt", f"a control period that divides duration ({duration} s) into whole steps", dt)
     horizon = top.number("horizon", 5, integer=True, minimum=1)
     x_init = top.numbers("initial_state", nx, [0.0] * nx)
 
     t = ca.SX.sym("t")
     if "reference" not in data:
         raise top.err("reference", "a [reference] table", "nothing (missing)")
-    reference = _parse_reference(top.table("reference"), vehicle, t)
+    reference = _parse_reference(top.table("reference"), vehicle, t, duration + horizon * dt, dt)
     disturbance = _parse_disturbance(top.table("disturbance"), vehicle, t)
 
     w = top.table("weights")
@@ -291,7 +293,7 @@ def parse_problem(data: dict, name: str = "<problem>") -> Problem:
                    noise_seed=seed, plant_substeps=substeps, pid=pid, gp=gp, paper=paper)
 
 
-def _parse_reference(tab: _Table, vehicle: Vehicle, t) -> Reference:
+def _parse_reference(tab: _Table, vehicle: Vehicle, t, t_end: float, dt: float) -> Reference:
     kind = tab.string("kind", choices=("circle", "l-shape", "lemniscate", "expression"))
     if kind == "expression":
         names = ["x", "y", "z"][: vehicle.npos] + ["psi"]
@@ -314,9 +316,17 @@ def _parse_reference(tab: _Table, vehicle: Vehicle, t) -> Reference:
         exprs = FAMILIES[kind](t, **kwargs)
     tab.finish()
     ref = build_reference(vehicle, kind, exprs, t)
-    probe = np.asarray(ref.fun(0.0)).ravel()
-    if not np.all(np.isfinite(probe)):
-        raise tab.err("kind" if kind != "expression" else "x", "a reference finite at t = 0", probe.tolist())
+    ts = np.arange(0.0, t_end + 0.5 * dt, dt)   # every time the controller's reference window can reach
+    vals = ref.at(ts)
+    bad = ~np.isfinite(vals)
+    if bad.any():
+        k, j = np.argwhere(bad)[0]
+        name = vehicle.state_names[j]
+        expected = f"a reference finite over 0 <= t <= {t_end:g} s"
+        got = f"{name} = {vals[k, j]} at t = {ts[k]:g} s"
+        if kind == "expression" and tab.has(name):
+            raise tab.err(name, expected, got)
+        raise ProblemError(tab.file, "reference", expected, got + f" ({'derived from the positions and yaw' if kind == 'expression' else kind})")
     return ref
 
 

@@ -126,8 +126,9 @@ def render_report(out: Path, problems_dir=None) -> Path:
          "`mpcbench reproduce --render-only`). Spec: `shared/spec/gp_mpc_auv.md`; R = 1e-6 (spec section 6), "
          f"solver preset `{any_rec['solver'] if any_rec['solver'] else 'ipopt'}`.", "",
          f"Machine: {any_rec['machine']['cpu']}, {any_rec['machine']['cores']} cores, affinity "
-         f"{any_rec['machine']['affinity']}, threads {any_rec['machine']['threads']}; versions "
-         f"{any_rec['versions']}.", "",
+         f"{any_rec['machine']['affinity']}, threads "
+         + ", ".join(f"{k}={v if v is not None else 'unset'}" for k, v in any_rec['machine']['threads'].items())
+         + "; versions " + ", ".join(f"{k} {v}" for k, v in any_rec["versions"].items()) + ".", "",
          "Position in m, yaw in rad; each cell is *ours / paper*; in brackets our change against our nominal MPC. "
          "`oracle-mpc` (the exact disturbance-free plant as model) bounds what a learned model can reach; the paper "
          "has no such column.", ""]
@@ -221,7 +222,7 @@ def render_report(out: Path, problems_dir=None) -> Path:
         L += [f"## Table {paper.get('table', '?')}: {name} (a physical experiment in the paper: compare loosely)", "",
               f"{pb.description}. Simulated surface vehicle: Table 1 coefficients scaled by 12.5/7.3 [choice]; "
               "R = 1e-3 as the paper gives it for the pool.", "",
-              "| controller | X RMSE | X ME | Y RMSE | Y ME | yaw RMSE | yaw ME | failures | saturated steps |",
+              "| controller | X RMSE | X ME | Y RMSE | Y ME | yaw RMSE | yaw ME | failures | saturated steps (of all) |",
               "|---" * 9 + "|"]
         for c in POOL_CONTROLLERS:
             r = recs.get((name, c))
@@ -239,8 +240,10 @@ def render_report(out: Path, problems_dir=None) -> Path:
         if orc and orc["saturated_steps"] > orc["steps"] / 2:
             L += ["", f"Even `oracle-mpc` saturates a thruster on {orc['saturated_steps']} of {orc['steps']} steps: "
                   "with the scaled Table 1 damping and |F| <= 15 N the simulated vehicle cannot follow this "
-                  "reference, so these numbers measure the thrust limit, not the model. The paper's vehicle must "
-                  "have had less damping or more thrust; its coefficients are not given."]
+                  "reference's position *and* yaw together, so each controller trades one for the other (the MPCs "
+                  "weight yaw like position, Q = 10; the PID gives up yaw). These numbers measure the thrust limit "
+                  "more than the model. The paper's vehicle must have had less damping or more thrust; its "
+                  "coefficients are not given."]
         run_figure(figs / f"{name}.png", pb, {c: _load_log(out, pb, c) for c in POOL_CONTROLLERS if (name, c) in recs},
                    f"{name}: ours")
         L += ["", f"![{name}](figures/{name}.png)", ""]
@@ -276,7 +279,7 @@ def render_report(out: Path, problems_dir=None) -> Path:
         med = np.median([r["solve_time_ms"]["median"] for r in rs])
         refit = [r["gp_refit_ms"]["median"] for r in rs if r.get("gp_refit_ms")]
         L.append(f"| {c} | {med:.2f} | {max(r['solve_time_ms']['p99'] for r in rs):.2f} | "
-                 f"{max(r['solve_time_ms']['max'] for r in rs):.2f} | {np.median(refit) if refit else '-'} |")
+                 f"{max(r['solve_time_ms']['max'] for r in rs):.2f} | {f'{np.median(refit):.2f}' if refit else '-'} |")
     L.append("")
     path = out / "report.md"
     write_text(path, "\n".join(L))

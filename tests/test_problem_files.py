@@ -72,6 +72,11 @@ BROKEN = [
     ('id = "a"\ninitial_state = [0, 0, 0, 0, 9, 0, 0, 0]\n[reference]\nkind = "circle"\n', "initial_state",
      "<= limits.velocity"),
     ('id = "a"\n[reference\nkind = "circle"\n', "(syntax)", "valid TOML"),
+    ('id = "a"\ndt = 0.3\nduration = 1.0\n[reference]\nkind = "circle"\n', "dt", "divides duration"),
+    ('id = "a"\n[reference]\nkind = "expression"\nx = "t"\ny = "0"\nz = "0"\npsi = "log(t)"\n', "reference.psi",
+     "finite over 0 <= t"),
+    ('id = "a"\n[reference]\nkind = "expression"\nx = "sqrt(5 - t)"\ny = "0"\nz = "0"\npsi = "0"\n', "reference",
+     "finite over 0 <= t"),
 ]
 
 
