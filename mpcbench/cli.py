@@ -48,6 +48,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--reference", default="ipopt")
     p.add_argument("--solvers", default=None, help="comma-separated presets (default: all)")
     p.add_argument("--json", default=None)
+    p.add_argument("--closed-loop", action="store_true",
+                   help="also run every converged backend in closed loop and record its tracking and step times")
     dirs(p)
 
     p = sub.add_parser("reproduce", help="reproduce the paper's tables into a Markdown report")

@@ -160,7 +160,9 @@ def qp_agreement(ctl: MpcController, recorded, tol: CrossTolerance) -> dict:
 
 def crosscheck(problem: Problem, controller: str = "offline-gp-mpc", support_size: int | None = 20,
                samples: int = 20, reference: str = "ipopt", presets: list[str] | None = None,
-               tol: CrossTolerance = CrossTolerance(), solvers_dir=None) -> dict:
+               tol: CrossTolerance = CrossTolerance(), solvers_dir=None, closed_loop: bool = False) -> dict:
+    """Cross-check every preset against ``reference``; ``closed_loop`` also runs each converged
+    backend in closed loop (RTI presets always are) and records its tracking and step times."""
     if controller not in ("offline-gp-mpc", "online-gp-mpc"):
         support_size = None
     ref_preset = get_preset(reference, solvers_dir)
@@ -169,7 +171,8 @@ def crosscheck(problem: Problem, controller: str = "offline-gp-mpc", support_siz
     lim = tol.du0_rel_range * 2 * problem.thrust_limit
     out = {"problem": problem.id, "controller": controller, "support_size": ctl.support_size,
            "reference": reference, "samples": len(recorded), "sample_steps": [k for k, _, _ in recorded],
-           "tolerances": tol.__dict__, "reference_metrics": ref_res["metrics"], "backends": {}}
+           "tolerances": tol.__dict__, "reference_metrics": ref_res["metrics"],
+           "reference_solve_time_ms": ref_res["solve_time_ms"], "backends": {}}
     for name in names:
         if name == reference:
             continue
@@ -181,13 +184,15 @@ def crosscheck(problem: Problem, controller: str = "offline-gp-mpc", support_siz
         entry = replay(ctl, preset, recorded)
         entry["du0_limit_N"] = lim
         failed_status = entry["failed_samples"]
-        if is_rti(preset):
+        if is_rti(preset) or closed_loop:
             cl = MpcController(problem, controller, preset, support_size, ocp=ctl.ocp)
             res = summarize(problem, cl, simulate(problem, cl), 0.0)
             r_ref, r = ref_res["metrics"]["pos_rmse"], res["metrics"]["pos_rmse"]
-            entry["mode"] = "rti"
             entry["closed_loop"] = {"pos_rmse": r, "reference_pos_rmse": r_ref, "yaw_rmse": res["metrics"]["yaw_rmse"],
-                                    "failures": res["failures"]}
+                                    "reference_yaw_rmse": ref_res["metrics"]["yaw_rmse"], "failures": res["failures"],
+                                    "statuses": res["statuses"], "solve_time_ms": res["solve_time_ms"]}
+        if is_rti(preset):
+            entry["mode"] = "rti"
             entry["passed"] = bool(res["failures"] == 0 and abs(r - r_ref) <= max(tol.rti_rmse_rel * r_ref,
                                                                                       tol.rti_rmse_abs))
         else:
@@ -218,7 +223,7 @@ def crosscheck_command(args) -> int:
         raise UserError(f"--support-size: expected an integer >= 1, got {args.support_size}")
     presets = args.solvers.split(",") if args.solvers else None
     res = crosscheck(pb, args.controller, args.support_size, args.samples, args.reference, presets,
-                     solvers_dir=args.solvers_dir)
+                     solvers_dir=args.solvers_dir, closed_loop=args.closed_loop)
     print(f"crosscheck {pb.id} / {args.controller} (M = {res['support_size'] or '-'}), reference {args.reference}, "
           f"{res['samples']} samples; reference pos RMSE {res['reference_metrics']['pos_rmse']:.4f} m")
     hdr = f"{'backend':24s} {'mode':9s} {'passed':7s} {'max|du0| N':>11s} {'max|dU| N':>10s} {'rel obj':>9s} " \
@@ -232,7 +237,10 @@ def crosscheck_command(args) -> int:
         note = ", ".join(f"{k}={v}" for k, v in b["statuses"].items())
         if b["failed_samples"]:
             note += f"; {b['failed_samples']} sample(s) without a usable solution"
-        if b.get("closed_loop"):
+        if b.get("closed_loop") and b["mode"] == "converged":
+            cl = b["closed_loop"]
+            note += f"; closed loop: pos RMSE {cl['pos_rmse']:.4f} vs {cl['reference_pos_rmse']:.4f}"
+        elif b.get("closed_loop"):
             cl = b["closed_loop"]
             note += (f"; judged on closed-loop pos RMSE {cl['pos_rmse']:.4f} vs {cl['reference_pos_rmse']:.4f} "
                      "(one QP per step: its du0 is reported, not judged)")
