@@ -77,3 +77,18 @@ def test_tune_pid_write_keeps_comments(tmp_path):
     assert "# [rad/s] pi/5" in out and "[pid]" in out and "kp = [" in out
     from mpcbench.problem import load_problem
     assert load_problem(f).pid is not None
+
+
+def test_missing_optional_backend_is_unavailable_with_reason(tmp_path):
+    """With cvxpy not importable, its presets are listed as unavailable (with the pip fix), never a crash."""
+    code = ("import sys; sys.modules['cvxpy'] = None\n"
+            "from mpcbench.cli import main\n"
+            "sys.exit(main(sys.argv[1:]))\n")
+    r = subprocess.run([sys.executable, "-c", code, "solvers"], capture_output=True, text=True, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    line = next(ln for ln in r.stdout.splitlines() if ln.startswith("cvxpy-osqp"))
+    assert "no:" in line and "pip install 'mpcbench[cvxpy]'" in line
+    assert any(ln.startswith("sqp-osqp") and " yes " in ln for ln in r.stdout.splitlines())
+    r = subprocess.run([sys.executable, "-c", code, "run", "lemniscate", "--solver", "cvxpy-osqp", "--out",
+                        str(tmp_path)], capture_output=True, text=True, cwd=tmp_path)
+    assert r.returncode == 2 and "unavailable" in r.stderr and "Traceback" not in r.stderr
