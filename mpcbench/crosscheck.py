@@ -259,3 +259,65 @@ def crosscheck_command(args) -> int:
         write_json(args.json, res)
         print(f"wrote {args.json}")
     return 0 if res["passed"] else 1
+
+
+def render_summary(directory) -> str:
+    """Markdown summary of every crosscheck JSON in ``directory`` (regenerates reports/crosscheck/README.md)."""
+    import json
+    from pathlib import Path
+    files = sorted(Path(directory).glob("*.json"))
+    runs = [json.loads(f.read_text()) for f in files]
+    if not runs:
+        return "no crosscheck results\n"
+    presets = list(runs[0]["backends"])
+    L = ["# Cross-check of every backend against the IPOPT reference", "",
+         "Regenerate with `python -c \"from mpcbench.crosscheck import render_summary; "
+         "print(render_summary('reports/crosscheck'), end='')\" > reports/crosscheck/README.md`.",
+         "Each JSON: `mpcbench crosscheck PROBLEM --controller C --samples 20 --closed-loop --solvers "
+         + ",".join(presets) + " --json PROBLEM_C.json` (reference `ipopt`; M = 20 for offline-gp-mpc).", "",
+         "## Open-loop replay: max |du0| [N] against the reference (converged backends; limit 1e-4 x thrust range "
+         "= 0.012 N), and the QP agreement (max |du|, thrust in units of its limit)", "",
+         "| case | passed | QP agreement | " + " | ".join(presets) + " |", "|---" * (len(presets) + 3) + "|"]
+    for d in runs:
+        cells = []
+        for p in presets:
+            b = d["backends"].get(p, {"passed": None})
+            if b["passed"] is None:
+                cells.append("skipped")
+            elif b["mode"] == "rti":
+                cells.append(f"({b['max_abs_du0_N']:.1e})" + ("" if b["passed"] else " FAIL"))
+            else:
+                cells.append(f"{b['max_abs_du0_N']:.1e}" + ("" if b["passed"] else " FAIL"))
+        L.append(f"| {d['problem']} / {d['controller']} | {d['passed']} | "
+                 f"{d['qp_agreement'].get('max_abs_du_scaled', float('nan')):.1e} | " + " | ".join(cells) + " |")
+    L += ["", "RTI cells in brackets: one QP per step by design; its |du0| is reported, not judged (RTI is judged on "
+          "closed-loop tracking below).", "",
+          "## Closed loop: position RMSE [m] of each backend (reference `ipopt` first)", "",
+          "| case | ipopt | " + " | ".join(presets) + " |", "|---" * (len(presets) + 2) + "|"]
+    for d in runs:
+        cells = []
+        for p in presets:
+            cl = d["backends"].get(p, {}).get("closed_loop")
+            cells.append("-" if cl is None else f"{cl['pos_rmse']:.4f}" + (f" ({cl['failures']} fail)" if cl["failures"]
+                                                                             else ""))
+        L.append(f"| {d['problem']} / {d['controller']} | {d['reference_metrics']['pos_rmse']:.4f} | "
+                 + " | ".join(cells) + " |")
+    L += ["", "## Closed loop: median / p99 step time [ms] (one run each, this machine)", "",
+          "| case | ipopt | " + " | ".join(presets) + " |", "|---" * (len(presets) + 2) + "|"]
+    for d in runs:
+        cells = []
+        for p in presets:
+            cl = d["backends"].get(p, {}).get("closed_loop")
+            cells.append("-" if cl is None else f"{cl['solve_time_ms']['median']:.1f} / {cl['solve_time_ms']['p99']:.1f}")
+        rt = d.get("reference_solve_time_ms") or {}
+        ref = f"{rt['median']:.1f} / {rt['p99']:.1f}" if rt else "-"
+        L.append(f"| {d['problem']} / {d['controller']} | {ref} | " + " | ".join(cells) + " |")
+    n_pass = sum(d["passed"] for d in runs)
+    L += ["", f"{n_pass} of {len(runs)} cases passed.", "", "## Statuses over all replayed samples", ""]
+    for p in presets:
+        tot: dict = {}
+        for d in runs:
+            for s, n in d["backends"].get(p, {}).get("statuses", {}).items():
+                tot[s] = tot.get(s, 0) + n
+        L.append(f"- {p}: " + ", ".join(f"{s} {n}" for s, n in sorted(tot.items())))
+    return "\n".join(L) + "\n"

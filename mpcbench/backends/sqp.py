@@ -28,6 +28,9 @@ Preset options (``[options]``):
   multipliers; ``mu`` is reset each control step), sufficient decrease ``armijo`` (1e-4),
   ``backtrack`` factor (0.5), smallest step ``min_step`` (1e-4; if reached the step is taken
   and counted in ``info["ls_failures"]``). Multipliers move with the accepted step.
+  ``full_step_tol`` (1e-4): when the line search fails with the measure below it, the full
+  step is taken and the iteration goes on (near the solution the merit test rejects good
+  Gauss-Newton steps: stalls at ~1e-6 were measured with DAQP, an exact QP solver, too).
 
 ``[native]`` is passed to the QP solver over the adapter's explicit defaults.
 """
@@ -44,6 +47,7 @@ from mpcbench.ocp import OCP, Iterate
 DEFAULT_OPTIONS = {
     "mode": "sqp", "qp_solver": "osqp", "route": "native", "max_iter": 30, "tol": 1e-8, "acceptable_tol": 1e-6,
     "line_search": True, "armijo": 1e-4, "backtrack": 0.5, "min_step": 1e-4, "merit_mu_factor": 1.1,
+    "full_step_tol": 1e-4,
 }
 _USABLE = ("optimal", "inaccurate")
 
@@ -158,6 +162,11 @@ class Sqp(Backend):
                         ls_fail += 1
                         if kkt <= o["acceptable_tol"]:   # merit differences are round-off here
                             alpha, floor = 1.0, True
+                        elif kkt <= o["full_step_tol"]:
+                            # local region: the L1 merit rejects the full Gauss-Newton step (Maratos-like,
+                            # measured on lemniscate-const / circle-2 / l-shape: stalls at |dz| ~ 1e-6 with an
+                            # exact QP solver too); take the full step and keep iterating to tol
+                            alpha = 1.0
                         break
                     alpha *= o["backtrack"]
                 times["other"] += time.perf_counter() - tl
