@@ -56,11 +56,13 @@ def record_reference(problem: Problem, controller: str, support_size, ref_preset
     state = {"k": 0}
 
     def spy(p, guess):
-        sol = orig(p, guess)
-        if state["k"] in idx:
-            taken[state["k"]] = (p.copy(), sol)
-        state["k"] += 1
-        return sol
+        try:
+            sol = orig(p, guess)
+            if state["k"] in idx and sol.usable:   # a step the reference could not solve is not a sample
+                taken[state["k"]] = (p.copy(), sol)
+            return sol
+        finally:
+            state["k"] += 1
 
     ctl.backend.solve = spy
     log = simulate(problem, ctl)
@@ -153,9 +155,12 @@ def qp_agreement(ctl: MpcController, recorded, tol: CrossTolerance) -> dict:
             d = float(np.max(np.abs(sols[a][nU:] - sols[bname][nU:])))
             pairs[f"{a} vs {bname}"] = d
             worst = max(worst, d)
-    return {"step": k, "linearised_at": "cold start (x0 held, zero thrust)", "settings": QP_TIGHT, "solvers": info,
-            "max_abs_du_scaled": worst, "pairs": pairs, "tolerance": tol.qp_du_scaled,
-            "passed": bool(len(names) >= 2 and worst <= tol.qp_du_scaled)}
+    out = {"step": k, "linearised_at": "cold start (x0 held, zero thrust)", "settings": QP_TIGHT, "solvers": info,
+           "max_abs_du_scaled": worst, "pairs": pairs, "tolerance": tol.qp_du_scaled,
+           "passed": bool(worst <= tol.qp_du_scaled) if len(names) >= 2 else None}
+    if len(names) < 2:
+        out["reason"] = f"fewer than two QP solvers returned a solution ({names}); nothing to compare"
+    return out
 
 
 def crosscheck(problem: Problem, controller: str = "offline-gp-mpc", support_size: int | None = 20,

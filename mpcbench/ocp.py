@@ -181,11 +181,15 @@ class OCP:
         lam_g = lam_z = None
         if it.lam_g is not None:
             lg = it.lam_g.reshape(self.N + 1, self.nx)
-            lam_g = np.vstack([lg[1:], lg[-1:]]).ravel()
+            # block 0 (x_0 - x0) enters the Lagrangian with +x_0, the dynamics blocks with -x_{k+1}:
+            # the multiplier of the new initial-state block is minus the old block 1
+            lam_g = np.vstack([-lg[1:2], lg[2:], lg[-1:]]).ravel()
         if it.lam_z is not None:
             n = (self.N + 1) * self.nx
             lx, lu = it.lam_z[:n].reshape(self.N + 1, self.nx), it.lam_z[n:].reshape(self.N, self.nu)
-            lam_z = np.concatenate([np.vstack([lx[1:], lx[-1:]]).ravel(), np.vstack([lu[1:], lu[-1:]]).ravel()])
+            lx = np.vstack([lx[1:], lx[-1:]])
+            lx[0] = 0.0   # x_0 has no bounds
+            lam_z = np.concatenate([lx.ravel(), np.vstack([lu[1:], lu[-1:]]).ravel()])
         return Iterate(z, lam_g, lam_z)
 
     # ---- independent checks of a returned solution ----------------------------------------------

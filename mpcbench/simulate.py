@@ -45,19 +45,21 @@ def simulate(problem: Problem, controller, progress=None) -> RunLog:
     step_s, refit_s = np.zeros(K), np.full(K, np.nan)
     records = []
     observe = getattr(controller, "observe", None)
-    for k in range(K):
-        y = X[k] + (noise * rng.standard_normal(veh.nx) if noise.any() else 0.0)   # measurement
+    measure = lambda x: x + (noise * rng.standard_normal(veh.nx) if noise.any() else 0.0)  # noqa: E731
+    y = measure(X[0])
+    for k in range(K):   # y: the measurement of X[k], seen by the controller and (as x_k) by the estimator
         t0 = time.perf_counter()
         u, rec = controller.step(k, t[k], y)
         step_s[k] = time.perf_counter() - t0
         U[k] = u
         D = problem.disturbance.plant_samples(t[k], dt, problem.plant_substeps)
         X[k + 1] = np.asarray(step_fn(X[k], u, D, problem.disturbance.body)).ravel()
+        y_next = measure(X[k + 1])   # one measurement per state, shared by estimator and controller
         if observe is not None:
-            y_next = X[k + 1] + (noise * rng.standard_normal(veh.nx) if noise.any() else 0.0)
             r = observe(y, u, y_next)
             if r is not None:
                 refit_s[k] = r
+        y = y_next
         records.append(rec)
         if progress:
             progress(k, K)

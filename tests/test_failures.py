@@ -69,3 +69,49 @@ def test_ocp_built_once_across_online_support_changes(preset):
     log = simulate(pb, ctl)
     assert builds["ocp"] == before + 1
     assert ctl.window.count == 5 and summarize(pb, ctl, log, 0)["failures"] == 0
+
+
+def test_shifted_duals_point_the_right_way():
+    """The shifted multiplier guess of the initial-state block matches the next solve's sign."""
+    from mpcbench.ocp import Iterate
+    pb = get_problem("lemniscate")
+    ctl = make_controller(pb, "nominal-mpc", get_preset("ipopt"))
+    log = simulate(pb.replace(duration=0.5), ctl)
+    ocp, prev = ctl.ocp, ctl.prev
+    x = log.X[-1]
+    t = 0.5
+    p = ocp.pack(x, ocp.reference_window(t, x[ocp.vehicle.yaw_idx]))
+    guess = ocp.shift(prev, x)
+    sol = ctl.backend.solve(p, guess)
+    new0, guess0 = sol.iterate.lam_g[:ocp.nx], guess.lam_g[:ocp.nx]
+    assert np.linalg.norm(new0 - guess0) < np.linalg.norm(new0 + guess0)
+
+
+def test_ipopt_cold_start_ignores_the_guess():
+    from mpcbench.backends import make_backend
+    from mpcbench.ocp import OCP, Iterate
+    pb = get_problem("lemniscate")
+    ocp = OCP(pb, "nominal")
+    be = make_backend(ocp, get_preset("ipopt-plain"))
+    x0 = np.asarray(pb.initial_state)
+    p = ocp.pack(x0, ocp.reference_window(1.0, 0.0))
+    a = be.solve(p, Iterate(ocp.initial_guess(x0)))
+    b = be.solve(p, Iterate(np.clip(ocp.initial_guess(x0) + 0.3, ocp.lbz, ocp.ubz)))
+    assert a.iterations == b.iterations and np.array_equal(a.U, b.U)
+
+
+def test_noisy_state_is_measured_once_for_controller_and_estimator():
+    pb = get_problem("lemniscate").replace(duration=0.5, noise_std=(0.01,) * 8, noise_seed=1)
+    ctl = make_controller(pb, "online-gp-mpc", get_preset("rti-osqp"))
+    seen = []
+    real = ctl.step
+    ctl.step = lambda k, t, y: (seen.append(np.array(y)), real(k, t, y))[1]
+    log = simulate(pb, ctl)
+    Xw, Yw = ctl.window.arrays()
+    seen = np.array(seen)
+    np.testing.assert_array_equal(Xw[:, :4], seen[5:10, 4:])   # estimator's x_k = controller's measurement
+    # eq. 32 with the controller's own next measurement as x_{k+1} (only the last sample has no next step)
+    for j, k in enumerate(range(5, 9)):
+        nu_hat = np.asarray(ctl._nominal_step(seen[k], log.U[k])).ravel()[4:]
+        np.testing.assert_allclose(Yw[j], (seen[k + 1, 4:] - nu_hat) / pb.dt, rtol=1e-12, atol=1e-12)
+    assert np.max(np.abs(seen - log.X[:-1])) > 0                  # and it is noisy

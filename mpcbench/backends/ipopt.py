@@ -55,7 +55,7 @@ class Ipopt(Backend):
         super().__init__(ocp, preset)
         self.native = {**DEFAULT_NATIVE, **preset.native}
         self.warm = preset.options.get("warm_start", "primal-dual")
-        if self.warm == "none":
+        if self.warm in ("none", "primal"):   # no duals to start from: IPOPT's own initialisation of them
             self.native["warm_start_init_point"] = "no"
         opts = {"ipopt": self.native, "print_time": False, "record_time": True, "error_on_fail": False}
         nlp = {"x": ocp.z_sym, "p": ocp.p_sym, "f": ocp.J_expr, "g": ocp.g_expr}
@@ -64,7 +64,8 @@ class Ipopt(Backend):
 
     def solve(self, p: np.ndarray, guess: Iterate) -> StepSolution:
         ocp = self.ocp
-        args = {"x0": guess.z, "p": p, "lbx": ocp.lbz, "ubx": ocp.ubz, "lbg": self.lbg, "ubg": self.lbg}
+        z0 = ocp.initial_guess(p[ocp.layout["x0"]]) if self.warm == "none" else guess.z   # "none": a true cold start
+        args = {"x0": z0, "p": p, "lbx": ocp.lbz, "ubx": ocp.ubz, "lbg": self.lbg, "ubg": self.lbg}
         if self.warm == "primal-dual" and guess.lam_g is not None:
             args["lam_g0"], args["lam_x0"] = guess.lam_g, guess.lam_z
         t0 = time.perf_counter()
