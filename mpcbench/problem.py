@@ -7,6 +7,7 @@ Only ``id`` and ``[reference]`` are required; everything else defaults to the sp
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 import tomllib
@@ -112,7 +113,6 @@ class Problem:
         }
 
     def replace(self, **changes) -> "Problem":
-        import dataclasses
         return dataclasses.replace(self, **changes)
 
 

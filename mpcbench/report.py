@@ -294,3 +294,31 @@ def reproduce_command(args) -> int:
     path = render_report(out, args.problems_dir)
     print(f"wrote {path}")
     return 0
+
+
+def render_runs_table(directory, title: str = "Run results") -> str:
+    """Markdown table of every run-result JSON in ``directory`` (spec section 12 records), one row each.
+
+    Regenerates e.g. ``reports/backends-lemniscate-m20/README.md`` from its records.
+    """
+    files = sorted(Path(directory).glob("*.json"))
+    runs = [json.loads(f.read_text()) for f in files]
+    L = [f"# {title}", "",
+         "Regenerate with `python -c \"from mpcbench.report import render_runs_table; "
+         f"print(render_runs_table('{directory}', '{title}'), end='')\" > {directory}/README.md`. "
+         "Each JSON was written by `mpcbench run PROBLEM --controller C [--support-size M] --solver PRESET "
+         "--no-plot --json PRESET.json`, one run after another on an otherwise idle machine. Step time = controller "
+         "step from x_k in to u_k out, steps k >= 1 (`first` is step 0); split = per-step medians inside the backend "
+         "(linearize, qp_build, qp_solve, nlp_solve, other). Single runs on a shared machine: compare within the table.",
+         "", "| problem | controller | M | preset | median ms | p95 | p99 | max | first | failures | statuses | "
+         "pos RMSE m | yaw RMSE rad | split medians ms |", "|---" * 14 + "|"]
+    for d in runs:
+        t, m = d["solve_time_ms"], d["metrics"]
+        sp = ", ".join(f"{k} {v['median']:.2f}" for k, v in d.get("time_split_ms", {}).items())
+        L.append(f"| {d['problem']} | {d['controller']} | {d['support_size'] or '-'} | {d['solver'] or '-'} | "
+                 f"{t['median']:.2f} | {t['p95']:.2f} | {t['p99']:.2f} | {t['max']:.2f} | {t['first']:.1f} | "
+                 f"{d['failures']} | {d['statuses']} | {m['pos_rmse']:.5f} | {m['yaw_rmse']:.5f} | {sp} |")
+    if runs:
+        mc = runs[-1]["machine"]
+        L += ["", f"Machine: {mc['cpu']}, {mc['cores']} cores, affinity {mc['affinity']}, threads {mc['threads']}."]
+    return "\n".join(L) + "\n"
