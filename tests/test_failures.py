@@ -73,7 +73,6 @@ def test_ocp_built_once_across_online_support_changes(preset):
 
 def test_shifted_duals_point_the_right_way():
     """The shifted multiplier guess of the initial-state block matches the next solve's sign."""
-    from mpcbench.ocp import Iterate
     pb = get_problem("lemniscate")
     ctl = make_controller(pb, "nominal-mpc", get_preset("ipopt"))
     log = simulate(pb.replace(duration=0.5), ctl)
