@@ -1,4 +1,4 @@
 """`python -m mpcbench` entry point."""
-from mpcbench.cli import main
+from mpcbench.cli.main import main
 
 raise SystemExit(main())

@@ -21,9 +21,9 @@ import casadi as ca
 import numpy as np
 import scipy.sparse as sp
 
-from mpcbench.problem import Problem
-from mpcbench.references import shift_yaw_window
-from mpcbench.vehicle import rk4
+from mpcbench.spec.problem import Problem
+from mpcbench.spec.references import shift_yaw_window
+from mpcbench.model.vehicle import rk4
 
 MODELS = ("nominal", "gp", "oracle")
 builds = {"ocp": 0}   # OCP constructions in this process (tests prove nothing is rebuilt)
@@ -83,7 +83,7 @@ class OCP:
         elif self.model == "oracle":
             xdot = veh.f_oracle(x, u)
         else:
-            from mpcbench.gp import casadi_mean
+            from mpcbench.model.gp import casadi_mean
             mean = casadi_mean(self.n_in, self.n_out, self.M)
             L = self.layout
             base = L["Xs"].start

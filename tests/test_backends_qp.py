@@ -15,10 +15,10 @@ from mpcbench.backends import make_backend
 from mpcbench.backends.base import SolverPreset
 from mpcbench.backends.qp_adapters import make_adapter
 from mpcbench.backends.sqp import Sqp
-from mpcbench.catalog import get_preset, get_problem
-from mpcbench.controllers import make_controller
+from mpcbench.spec.catalog import get_preset, get_problem
+from mpcbench.control.controllers import make_controller
 from mpcbench.ocp import OCP, Iterate
-from mpcbench.simulate import simulate, summarize
+from mpcbench.control.simulate import simulate, summarize
 
 NATIVE = ["osqp", "proxqp", "clarabel"]
 

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from mpcbench.catalog import get_problem
-from mpcbench.tuning import pid_objective, tune_pid
+from mpcbench.spec.catalog import get_problem
+from mpcbench.control.tuning import pid_objective, tune_pid
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -19,7 +19,7 @@ def _run(args, cwd=None, timeout=300):
 
 
 def test_shipped_problems_and_solvers_found_outside_checkout(tmp_path):
-    code = ("from mpcbench.catalog import index; import json; "
+    code = ("from mpcbench.spec.catalog import index; import json; "
             "print(json.dumps([sorted(index('problems')), sorted(index('solvers'))]))")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path)
     assert r.returncode == 0, r.stderr
@@ -75,14 +75,14 @@ def test_tune_pid_write_keeps_comments(tmp_path):
     assert r.returncode == 0, r.stderr
     out = f.read_text()
     assert "# [rad/s] pi/5" in out and "[pid]" in out and "kp = [" in out
-    from mpcbench.problem import load_problem
+    from mpcbench.spec.problem import load_problem
     assert load_problem(f).pid is not None
 
 
 def test_missing_optional_backend_is_unavailable_with_reason(tmp_path):
     """With cvxpy not importable, its presets are listed as unavailable (with the pip fix), never a crash."""
     code = ("import sys; sys.modules['cvxpy'] = None\n"
-            "from mpcbench.cli import main\n"
+            "from mpcbench.cli.main import main\n"
             "sys.exit(main(sys.argv[1:]))\n")
     r = subprocess.run([sys.executable, "-c", code, "solvers"], capture_output=True, text=True, cwd=tmp_path)
     assert r.returncode == 0, r.stderr
@@ -95,9 +95,9 @@ def test_missing_optional_backend_is_unavailable_with_reason(tmp_path):
 
 
 def test_runs_table_is_rendered_from_records(tmp_path):
-    from mpcbench.report import render_runs_table
-    from mpcbench.results import write_json
-    from mpcbench.run import run_config
+    from mpcbench.studies.reproduce import render_runs_table
+    from mpcbench.util.io import write_json
+    from mpcbench.control.run import run_config
     res, _, _ = run_config(get_problem("lemniscate").replace(duration=0.5), "nominal-mpc", "rti-osqp")
     write_json(tmp_path / "rti-osqp.json", res)
     text = render_runs_table(tmp_path, "t")

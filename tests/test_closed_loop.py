@@ -9,10 +9,10 @@ import pytest
 
 from conftest import PAPER_SCENARIOS
 from mpcbench.backends.base import SolverPreset
-from mpcbench.catalog import get_preset, get_problem
-from mpcbench.controllers import make_controller
-from mpcbench.run import run_config
-from mpcbench.simulate import simulate, summarize
+from mpcbench.spec.catalog import get_preset, get_problem
+from mpcbench.control.controllers import make_controller
+from mpcbench.control.run import run_config
+from mpcbench.control.simulate import simulate, summarize
 
 
 @pytest.mark.slow

@@ -7,8 +7,8 @@ from functools import lru_cache
 import pytest
 
 from mpcbench.backends import availability
-from mpcbench.catalog import all_presets, get_problem
-from mpcbench.crosscheck import crosscheck
+from mpcbench.spec.catalog import all_presets, get_problem
+from mpcbench.studies.crosscheck import crosscheck
 
 CASES = [("lemniscate", "nominal-mpc"), ("lemniscate", "offline-gp-mpc"), ("circle-2", "nominal-mpc"),
          ("circle-2", "offline-gp-mpc")]

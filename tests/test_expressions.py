@@ -1,4 +1,4 @@
-"""Tests of mpcbench.expressions: values, rejections, safety, and a numpy cross-check."""
+"""Tests of mpcbench.spec.expressions: values, rejections, safety, and a numpy cross-check."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import pytest
 from hypothesis import HealthCheck, assume, given, note, settings
 from hypothesis import strategies as st
 
-from mpcbench.expressions import (
+from mpcbench.spec.expressions import (
     ALLOWED_FUNCTIONS,
     ExpressionError,
     expression_function,

@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 
 from mpcbench.backends.base import map_status
-from mpcbench.catalog import get_preset, get_problem
-from mpcbench.controllers import make_controller
+from mpcbench.spec.catalog import get_preset, get_problem
+from mpcbench.control.controllers import make_controller
 from mpcbench.ocp import builds
-from mpcbench.simulate import simulate, summarize
+from mpcbench.control.simulate import simulate, summarize
 
 
 def _impossible_start(pb):

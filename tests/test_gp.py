@@ -1,4 +1,4 @@
-"""Tests for mpcbench.gp against independent references (scikit-learn, finite
+"""Tests for mpcbench.model.gp against independent references (scikit-learn, finite
 differences, brute-force re-implementations)."""
 
 import warnings
@@ -12,7 +12,7 @@ from sklearn.exceptions import ConvergenceWarning
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
 
-from mpcbench.gp import (
+from mpcbench.model.gp import (
     FitReport,
     GpHyper,
     OnlineWindow,

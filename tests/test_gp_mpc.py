@@ -2,14 +2,14 @@
 import numpy as np
 import pytest
 
-from mpcbench import gp
-from mpcbench.catalog import get_preset, get_problem
-from mpcbench.controllers import make_controller
+from mpcbench.model import gp
+from mpcbench.spec.catalog import get_preset, get_problem
+from mpcbench.control.controllers import make_controller
 from mpcbench.ocp import OCP
-from mpcbench.problem import parse_problem
-from mpcbench.residual import fit_residual_model, residual_targets
-from mpcbench.simulate import simulate, summarize
-from mpcbench.vehicle import AUV_PARAMS, make_vehicle
+from mpcbench.spec.problem import parse_problem
+from mpcbench.model.residual import fit_residual_model, residual_targets
+from mpcbench.control.simulate import simulate, summarize
+from mpcbench.model.vehicle import AUV_PARAMS, make_vehicle
 
 
 def test_residual_targets_zero_when_plant_is_nominal():

@@ -4,8 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from mpcbench.metrics import time_summary_ms, tracking_metrics
-from mpcbench.references import shift_yaw_window, wrap_angle
+from mpcbench.control.metrics import time_summary_ms, tracking_metrics
+from mpcbench.spec.references import shift_yaw_window, wrap_angle
 
 
 def test_position_rmse_and_me():

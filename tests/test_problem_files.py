@@ -6,9 +6,9 @@ import sys
 import numpy as np
 import pytest
 
-from mpcbench.catalog import index
+from mpcbench.spec.catalog import index
 from mpcbench.errors import ProblemError
-from mpcbench.problem import R_PAPER, load_problem
+from mpcbench.spec.problem import R_PAPER, load_problem
 
 SHIPPED = sorted(index("problems"))
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from mpcbench.vehicle import AUV_PARAMS, make_vehicle, rk4
+from mpcbench.model.vehicle import AUV_PARAMS, make_vehicle, rk4
 
 AUV = make_vehicle("auv")
 S, C, D = math.sin(math.pi / 4), math.cos(math.pi / 4), 0.15
@@ -91,7 +91,7 @@ def test_plant_substeps_converge_to_fine_solution():
     x0 = np.array([0, 0, 0, 0, 0.5, 0.2, 0.1, 0.3])
     ref = solve_ivp(lambda t, x: np.asarray(AUV.f_plant(x, F, [40 * math.sin(t), 0, 0], 0)).ravel(), (0, 0.05),
                     x0, rtol=1e-12, atol=1e-12, method="DOP853").y[:, -1]
-    from mpcbench.references import build_disturbance
+    from mpcbench.spec.references import build_disturbance
     import casadi as ca
     t = ca.SX.sym("t")
     dist = build_disturbance("expression", "world", [40 * ca.sin(t), 0 * t, 0 * t], t)

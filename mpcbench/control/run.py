@@ -3,11 +3,11 @@ from __future__ import annotations
 
 import time
 
-from mpcbench.catalog import get_preset
-from mpcbench.controllers import make_controller
-from mpcbench.machine import machine_info, versions
-from mpcbench.problem import Problem
-from mpcbench.simulate import simulate, summarize
+from mpcbench.spec.catalog import get_preset
+from mpcbench.control.controllers import make_controller
+from mpcbench.util.machine import machine_info, versions
+from mpcbench.spec.problem import Problem
+from mpcbench.control.simulate import simulate, summarize
 
 
 def run_config(problem: Problem, controller: str, solver: str | None = "ipopt", support_size: int | None = None,

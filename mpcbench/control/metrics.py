@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mpcbench.references import wrap_angle
+from mpcbench.spec.references import wrap_angle
 
 
 def tracking_errors(X: np.ndarray, Xref: np.ndarray, npos: int, yaw_idx: int) -> tuple[np.ndarray, np.ndarray]:

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from mpcbench.vehicle import Vehicle
+from mpcbench.model.vehicle import Vehicle
 
 OMEGA = math.pi / 5   # [rad/s] the paper's angular rate of every simulated reference
 

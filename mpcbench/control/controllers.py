@@ -13,14 +13,14 @@ import time
 import casadi as ca
 import numpy as np
 
-from mpcbench import gp
+from mpcbench.model import gp
 from mpcbench.backends import make_backend
 from mpcbench.backends.base import SolverPreset, StepSolution
 from mpcbench.ocp import OCP, Iterate
-from mpcbench.pid import PidController
-from mpcbench.problem import Problem
-from mpcbench.residual import fit_residual_model
-from mpcbench.vehicle import rk4
+from mpcbench.control.pid import PidController
+from mpcbench.spec.problem import Problem
+from mpcbench.model.residual import fit_residual_model
+from mpcbench.model.vehicle import rk4
 
 MPC_MODEL = {"nominal-mpc": "nominal", "oracle-mpc": "oracle", "offline-gp-mpc": "gp", "online-gp-mpc": "gp"}
 

@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mpcbench.backends.base import USABLE
-from mpcbench.metrics import axis_metrics, time_summary_ms, tracking_metrics
-from mpcbench.problem import Problem
+from mpcbench.control.metrics import axis_metrics, time_summary_ms, tracking_metrics
+from mpcbench.spec.problem import Problem
 
 
 @dataclass

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from mpcbench.problem import PidGains, Problem, default_pid
-from mpcbench.references import wrap_angle
+from mpcbench.spec.problem import PidGains, Problem, default_pid
+from mpcbench.spec.references import wrap_angle
 
 
 class PidController:

@@ -3,7 +3,7 @@
 Only ``id`` and ``[reference]`` are required; everything else defaults to the spec
 (AUV of Table 1, sections 6-7). Unknown keys, wrong types and bad values raise
 `ProblemError` (``FILE: KEY: expected ..., got ...``). Expressions are parsed by
-`mpcbench.expressions` (a whitelist, never ``eval``).
+`mpcbench.spec.expressions` (a whitelist, never ``eval``).
 """
 from __future__ import annotations
 
@@ -18,10 +18,10 @@ import casadi as ca
 import numpy as np
 
 from mpcbench.errors import ProblemError
-from mpcbench.expressions import ExpressionError, parse_expression
-from mpcbench.references import (FAMILIES, FAMILY_PARAMS, Disturbance, Reference, build_disturbance,
+from mpcbench.spec.expressions import ExpressionError, parse_expression
+from mpcbench.spec.references import (FAMILIES, FAMILY_PARAMS, Disturbance, Reference, build_disturbance,
                                  build_reference)
-from mpcbench.vehicle import Vehicle, VehicleParams, make_vehicle
+from mpcbench.model.vehicle import Vehicle, VehicleParams, make_vehicle
 
 R_SPEC = 1e-6    # [1/N^2] the spec's input weight (section 6)
 R_PAPER = 1e-3   # [1/N^2] the paper's literal value, kept as the named override R = "paper"

@@ -12,9 +12,9 @@ from pathlib import Path
 
 from mpcbench.backends.base import SolverPreset
 from mpcbench.errors import ProblemError, UserError
-from mpcbench.problem import Problem, load_problem
+from mpcbench.spec.problem import Problem, load_problem
 
-_PKG = Path(__file__).resolve().parent
+_PKG = Path(__file__).resolve().parent.parent   # the mpcbench package
 
 
 def _shipped(kind: str) -> Path | None:

@@ -22,12 +22,12 @@ import numpy as np
 
 from mpcbench.backends import availability, make_backend
 from mpcbench.backends.base import USABLE
-from mpcbench.catalog import all_presets, get_preset
-from mpcbench.controllers import MpcController
+from mpcbench.spec.catalog import all_presets, get_preset
+from mpcbench.control.controllers import MpcController
 from mpcbench.errors import UserError
 from mpcbench.ocp import Iterate
-from mpcbench.problem import Problem
-from mpcbench.simulate import simulate, summarize
+from mpcbench.spec.problem import Problem
+from mpcbench.control.simulate import simulate, summarize
 
 
 @dataclass(frozen=True)
@@ -219,8 +219,8 @@ def _fmt(v, spec=".2e"):
 
 
 def crosscheck_command(args) -> int:
-    from mpcbench.catalog import get_problem
-    from mpcbench.results import write_json
+    from mpcbench.spec.catalog import get_problem
+    from mpcbench.util.io import write_json
     pb = get_problem(args.problem, args.problems_dir)
     if args.samples < 1:
         raise UserError(f"--samples: expected an integer >= 1, got {args.samples}")
@@ -276,7 +276,7 @@ def render_summary(directory) -> str:
         return "no crosscheck results\n"
     presets = list(runs[0]["backends"])
     L = ["# Cross-check of every backend against the IPOPT reference", "",
-         "Regenerate with `python -c \"from mpcbench.crosscheck import render_summary; "
+         "Regenerate with `python -c \"from mpcbench.studies.crosscheck import render_summary; "
          "print(render_summary('reports/crosscheck'), end='')\" > reports/crosscheck/README.md`.",
          "Each JSON: `mpcbench crosscheck PROBLEM --controller C --samples 20 --closed-loop --solvers "
          + ",".join(presets) + " --json PROBLEM_C.json` (reference `ipopt`; M = 20 for offline-gp-mpc).", "",

@@ -9,7 +9,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from mpcbench.metrics import tracking_errors  # noqa: E402
+from mpcbench.control.metrics import tracking_errors  # noqa: E402
 
 
 def _save(fig, path):

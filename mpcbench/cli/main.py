@@ -82,7 +82,7 @@ def main(argv=None) -> int:
 
 
 def _dispatch(args) -> int:
-    from mpcbench import commands
+    from mpcbench.cli import commands
     return getattr(commands, "cmd_" + args.command.replace("-", "_"))(args)
 
 

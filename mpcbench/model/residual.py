@@ -13,9 +13,9 @@ from functools import lru_cache
 
 import numpy as np
 
-from mpcbench import gp
-from mpcbench.problem import Problem
-from mpcbench.vehicle import Vehicle
+from mpcbench.model import gp
+from mpcbench.spec.problem import Problem
+from mpcbench.model.vehicle import Vehicle
 
 
 @dataclass(frozen=True)

@@ -9,10 +9,10 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import minimize
 
-from mpcbench.pid import PidController
-from mpcbench.problem import PidGains, Problem, default_pid
-from mpcbench.simulate import simulate
-from mpcbench.metrics import tracking_metrics
+from mpcbench.control.pid import PidController
+from mpcbench.spec.problem import PidGains, Problem, default_pid
+from mpcbench.control.simulate import simulate
+from mpcbench.control.metrics import tracking_metrics
 
 YAW_WEIGHT = 0.5   # [m/rad] weight of yaw RMSE against position RMSE in the tuning objective
 GAIN_MAX = 1e4     # upper bound on every gain (keeps the search away from numerically stiff loops)
@@ -51,7 +51,7 @@ def gains_toml(g: PidGains) -> str:
 
 
 def tune_pid_command(args) -> int:
-    from mpcbench.catalog import get_problem, resolve
+    from mpcbench.spec.catalog import get_problem, resolve
     pb = get_problem(args.problem, args.problems_dir)
     gains, before, after = tune_pid(pb, args.maxiter)
     print(f"# {pb.id}: objective pos_rmse + {YAW_WEIGHT} * yaw_rmse: {before:.4f} -> {after:.4f}")

@@ -1,4 +1,4 @@
-"""Implementations of the CLI subcommands (argument parsing lives in `mpcbench.cli`)."""
+"""Implementations of the CLI subcommands (argument parsing lives in `mpcbench.cli.main.main`)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -16,8 +16,8 @@ def _table(rows: list[list], header: list[str]) -> str:
 
 
 def cmd_problems(args) -> int:
-    from mpcbench.catalog import index
-    from mpcbench.problem import load_problem
+    from mpcbench.spec.catalog import index
+    from mpcbench.spec.problem import load_problem
     rows = []
     for name, path in index("problems", args.problems_dir).items():
         try:
@@ -31,7 +31,7 @@ def cmd_problems(args) -> int:
 
 def cmd_solvers(args) -> int:
     from mpcbench.backends import availability
-    from mpcbench.catalog import all_presets
+    from mpcbench.spec.catalog import all_presets
     rows = []
     for name, preset in all_presets(args.solvers_dir).items():
         ok, why = availability(preset)
@@ -48,11 +48,11 @@ def cmd_solvers(args) -> int:
 
 
 def cmd_run(args) -> int:
-    from mpcbench.catalog import get_problem
-    from mpcbench.plots import run_figure
-    from mpcbench.results import write_json
-    from mpcbench.run import run_config
-    from mpcbench.simulate import write_steps_csv
+    from mpcbench.spec.catalog import get_problem
+    from mpcbench.util.plots import run_figure
+    from mpcbench.util.io import write_json
+    from mpcbench.control.run import run_config
+    from mpcbench.control.simulate import write_steps_csv
 
     pb = get_problem(args.problem, args.problems_dir)
     if args.R is not None:
@@ -94,15 +94,15 @@ def cmd_run(args) -> int:
 
 
 def cmd_crosscheck(args) -> int:
-    from mpcbench.crosscheck import crosscheck_command
+    from mpcbench.studies.crosscheck import crosscheck_command
     return crosscheck_command(args)
 
 
 def cmd_reproduce(args) -> int:
-    from mpcbench.report import reproduce_command
+    from mpcbench.studies.reproduce import reproduce_command
     return reproduce_command(args)
 
 
 def cmd_tune_pid(args) -> int:
-    from mpcbench.tuning import tune_pid_command
+    from mpcbench.control.tuning import tune_pid_command
     return tune_pid_command(args)

@@ -26,10 +26,10 @@ METRICS = ["pos_rmse", "pos_me", "yaw_rmse", "yaw_me"]
 
 
 def _run_all(out: Path, solver: str, problems: list[str], solvers_dir, problems_dir):
-    from mpcbench.catalog import get_problem
-    from mpcbench.results import write_json
-    from mpcbench.run import run_config
-    from mpcbench.simulate import write_steps_csv
+    from mpcbench.spec.catalog import get_problem
+    from mpcbench.util.io import write_json
+    from mpcbench.control.run import run_config
+    from mpcbench.control.simulate import write_steps_csv
     runs = out / "runs"
     runs.mkdir(parents=True, exist_ok=True)
     for name in problems:
@@ -47,9 +47,9 @@ def _run_all(out: Path, solver: str, problems: list[str], solvers_dir, problems_
 
 def _gp_fit_section(problem_name: str, problems_dir) -> tuple[list[str], dict]:
     """Hyperparameters and held-out error per output for M = 20 and all samples."""
-    from mpcbench import gp
-    from mpcbench.catalog import get_problem
-    from mpcbench.residual import fit_residual_model, residual_targets, sampling_box
+    from mpcbench.model import gp
+    from mpcbench.spec.catalog import get_problem
+    from mpcbench.model.residual import fit_residual_model, residual_targets, sampling_box
     pb = get_problem(problem_name, problems_dir)
     rm = fit_residual_model(pb)
     lo, hi = sampling_box(pb)
@@ -95,7 +95,7 @@ def _load_runs(out: Path) -> dict:
 
 
 def _load_log(out: Path, problem, controller: str):
-    from mpcbench.simulate import RunLog
+    from mpcbench.control.simulate import RunLog
     veh = problem.vehicle
     rows = list(csv.DictReader(open(out / "runs" / f"{problem.id}_{controller}.csv", encoding="utf-8")))
     t = np.array([float(r["t"]) for r in rows])
@@ -114,9 +114,9 @@ def _pct(ours: float, base: float) -> str:
 
 def render_report(out: Path, problems_dir=None) -> Path:
     """Regenerate ``report.md`` and ``figures/`` from ``runs/`` alone (plus the problem files)."""
-    from mpcbench.catalog import get_problem
-    from mpcbench.plots import bar_chart, run_figure
-    from mpcbench.results import write_text
+    from mpcbench.spec.catalog import get_problem
+    from mpcbench.util.plots import bar_chart, run_figure
+    from mpcbench.util.io import write_text
     recs = _load_runs(out)
     figs = out / "figures"
     figs.mkdir(parents=True, exist_ok=True)
@@ -200,7 +200,7 @@ def render_report(out: Path, problems_dir=None) -> Path:
               "from rest, so the first second is thrust-saturated and dominates the RMSE of the offset case).", "",
               "| case | controller | pos RMSE t >= 2 s | yaw RMSE t >= 2 s | first-second share of sum e_pos^2 |",
               "|---|---|---|---|---|"]
-        from mpcbench.metrics import tracking_errors
+        from mpcbench.control.metrics import tracking_errors
         for n, _, _ in rows8:
             pb = get_problem(n, problems_dir)
             for c in ("offline-gp-mpc", "online-gp-mpc", "oracle-mpc"):
@@ -304,7 +304,7 @@ def render_runs_table(directory, title: str = "Run results") -> str:
     files = sorted(Path(directory).glob("*.json"))
     runs = [json.loads(f.read_text()) for f in files]
     L = [f"# {title}", "",
-         "Regenerate with `python -c \"from mpcbench.report import render_runs_table; "
+         "Regenerate with `python -c \"from mpcbench.studies.reproduce import render_runs_table; "
          f"print(render_runs_table('{directory}', '{title}'), end='')\" > {directory}/README.md`. "
          "Each JSON was written by `mpcbench run PROBLEM --controller C [--support-size M] --solver PRESET "
          "--no-plot --json PRESET.json`, one run after another on an otherwise idle machine. Step time = controller "

@@ -1,0 +1,1 @@
+"""The vehicle (true plant and nominal model), the GP residual model and its training data."""

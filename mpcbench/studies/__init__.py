@@ -1,0 +1,1 @@
+"""Studies built on runs: the paper reproduction and the backend cross-check."""
