@@ -7,9 +7,7 @@ for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 import pytest  # noqa: E402
 
 from mpcbench.spec.catalog import get_problem  # noqa: E402
-
-PAPER_SCENARIOS = ["circle-1", "circle-2", "l-shape", "lemniscate", "lemniscate-const", "lemniscate-tv",
-                   "lemniscate-tv-offset"]
+from mpcbench.studies.reproduce import PAPER_SCENARIOS  # noqa: E402,F401  (one definition; tests import it from here)
 
 
 @pytest.fixture(scope="session")

@@ -4,15 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from mpcbench.errors import UserError
-
-
-def _table(rows: list[list], header: list[str]) -> str:
-    cells = [header] + [[("-" if c is None else f"{c:.4g}" if isinstance(c, float) else str(c)) for c in r]
-                        for r in rows]
-    w = [max(len(r[i]) for r in cells) for i in range(len(header))]
-    lines = ["  ".join(c.ljust(w[i]) for i, c in enumerate(r)) for r in cells]
-    lines.insert(1, "  ".join("-" * x for x in w))
-    return "\n".join(lines)
+from mpcbench.util.tables import text_table
 
 
 def cmd_problems(args) -> int:
@@ -25,7 +17,7 @@ def cmd_problems(args) -> int:
             rows.append([name, pb.vehicle.kind, f"{pb.duration:g} s", pb.description])
         except UserError as exc:
             rows.append([name, "?", "?", f"INVALID: {exc}"])
-    print(_table(rows, ["id", "vehicle", "duration", "description"]))
+    print(text_table(["id", "vehicle", "duration", "description"], rows))
     return 0
 
 
@@ -39,10 +31,10 @@ def cmd_solvers(args) -> int:
     try:
         import qpsolvers
         extra = ", ".join(f"sqp-qpsolvers-{s}" for s in sorted(qpsolvers.available_solvers))
-        print(_table(rows, ["preset", "backend", "available", "description"]))
+        print(text_table(["preset", "backend", "available", "description"], rows))
         print(f"\nalso (generated, stateless qpsolvers route): {extra}")
     except ImportError:
-        print(_table(rows, ["preset", "backend", "available", "description"]))
+        print(text_table(["preset", "backend", "available", "description"], rows))
         print("\nsqp-qpsolvers-NAME presets need qpsolvers (pip install 'mpcbench[qp]')")
     return 0
 
@@ -81,9 +73,9 @@ def cmd_run(args) -> int:
         run_figure(png, pb, {args.controller: log}, f"{pb.id}: {args.controller}"
                    + ("" if args.controller == "pid" else f" ({args.solver})"))
     m, st = result["metrics"], result["solve_time_ms"]
-    print(_table([[pb.id, args.controller, result["solver"] or "-", result["support_size"] or "-",
-                   m["pos_rmse"], m["pos_me"], m["yaw_rmse"], m["yaw_me"]]],
-                 ["problem", "controller", "solver", "M", "pos_rmse[m]", "pos_me[m]", "yaw_rmse[rad]", "yaw_me[rad]"]))
+    print(text_table(["problem", "controller", "solver", "M", "pos_rmse[m]", "pos_me[m]", "yaw_rmse[rad]", "yaw_me[rad]"],
+                     [[pb.id, args.controller, result["solver"] or "-", result["support_size"] or "-",
+                       m["pos_rmse"], m["pos_me"], m["yaw_rmse"], m["yaw_me"]]]))
     print(f"steps {result['steps']}, failures {result['failures']}, fallbacks {result['fallbacks']}, "
           f"saturated {result['saturated_steps']}, deadline misses {100 * result['deadline_miss_rate']:.1f}%")
     print(f"step time [ms]: first {st['first']:.2f}, median {st['median']:.2f}, p95 {st['p95']:.2f}, "
@@ -94,13 +86,37 @@ def cmd_run(args) -> int:
 
 
 def cmd_crosscheck(args) -> int:
-    from mpcbench.studies.crosscheck import crosscheck_command
-    return crosscheck_command(args)
+    from mpcbench.spec.catalog import get_problem
+    from mpcbench.studies.crosscheck import crosscheck
+    from mpcbench.studies.crosscheck_report import render_text
+    from mpcbench.util.io import write_json
+    if args.samples < 1:
+        raise UserError(f"--samples: expected an integer >= 1, got {args.samples}")
+    if args.support_size is not None and args.support_size < 1:
+        raise UserError(f"--support-size: expected an integer >= 1, got {args.support_size}")
+    pb = get_problem(args.problem, args.problems_dir)
+    presets = args.solvers.split(",") if args.solvers else None
+    record = crosscheck(pb, args.controller, args.support_size, args.samples, args.reference, presets,
+                        solvers_dir=args.solvers_dir, closed_loop=args.closed_loop)
+    print(render_text(record))
+    if args.json:
+        write_json(args.json, record)
+        print(f"wrote {args.json}")
+    return 0 if record["passed"] else 1
 
 
 def cmd_reproduce(args) -> int:
-    from mpcbench.studies.reproduce import reproduce_command
-    return reproduce_command(args)
+    from mpcbench.studies.reproduce import PAPER_SCENARIOS, POOL_SCENARIOS, render_report, run_study
+    out = Path(args.out)
+    if args.render_only:
+        path = render_report(out)
+    else:
+        problems = args.problems.split(",") if args.problems else \
+            PAPER_SCENARIOS + ([] if args.no_pool else POOL_SCENARIOS)
+        run_study(out, args.solver, problems, args.solvers_dir, args.problems_dir, progress=print)
+        path = render_report(out)
+    print(f"wrote {path}")
+    return 0
 
 
 def cmd_tune_pid(args) -> int:

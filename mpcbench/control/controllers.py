@@ -23,6 +23,7 @@ from mpcbench.model.residual import fit_residual_model
 from mpcbench.model.vehicle import rk4
 
 MPC_MODEL = {"nominal-mpc": "nominal", "oracle-mpc": "oracle", "offline-gp-mpc": "gp", "online-gp-mpc": "gp"}
+CONTROLLER_NAMES = ("pid", "nominal-mpc", "offline-gp-mpc", "online-gp-mpc", "oracle-mpc")   # spec section 11, report order
 
 
 class MpcController:

@@ -1,8 +1,8 @@
 """`mpcbench crosscheck`: one problem, every backend, the same answer (or a loud report).
 
-1. The reference preset (``ipopt``, tight tolerance) runs the closed loop; K steps evenly
-   spaced over the run are recorded with their parameter vectors ``p`` and the reference
-   solution.
+1. The reference preset (``ipopt``, tight tolerance; it must be a converged preset, never
+   RTI) runs the closed loop; K steps evenly spaced over the run are recorded with their
+   parameter vectors ``p`` and the reference solution.
 2. Open-loop replay: those K parameter vectors, in order, go to every other backend built
    on the *same* `OCP` object. Each backend warm-starts from its own previous solution
    (shifted, as the controller does), never from the reference's.
@@ -11,8 +11,14 @@
    the reference: max |du0|, max |dU| [N], relative objective difference, statuses.
 4. One recorded QP (the linearisation at the first sample) is solved by every QP solver
    and the solutions compared with each other.
-5. RTI backends (one QP per step, not converged by design) are compared on closed-loop
-   tracking instead; their per-step |du0| distribution is reported without pass/fail.
+5. RTI backends (one QP per step, not converged by design) are judged on closed-loop
+   tracking instead, one-sided: not worse than the reference by more than a band (the
+   stated tolerance or the spread of the converged backends' closed loops, whichever is
+   wider). Their per-step |du0| is reported without a verdict.
+
+`crosscheck` returns a plain record; `judge` (re)computes every verdict and its reason from
+the record's numbers alone, so stored records can be re-judged; `crosscheck_rows` gives one
+row per preset in the store's ``crosscheck.csv`` columns (`mpcbench.harness.schema`).
 """
 from __future__ import annotations
 
@@ -36,8 +42,8 @@ class CrossTolerance:
 
     du0_rel_range: float = 1e-4     # converged backends: |du0| <= this * thrust range (2 * limit) [N]
     qp_du_scaled: float = 1e-6      # QP solvers on one QP: |du| <= this, thrust in units of its limit
-    rti_rmse_rel: float = 0.05      # RTI closed loop: pos RMSE within 5 % ...
-    rti_rmse_abs: float = 1e-3      # ... or 1 mm of the reference [m]
+    rti_rmse_rel: float = 0.05      # RTI closed loop: pos RMSE at most 5 % ...
+    rti_rmse_abs: float = 1e-3      # ... or 1 mm above the reference [m] (or the converged spread, if wider)
     dynamics: float = 1e-6          # max RK4 defect of a returned solution [state units]
     bounds: float = 1e-6            # max bound violation [N, m/s]
 
@@ -46,29 +52,36 @@ def is_rti(preset) -> bool:
     return preset.options.get("mode") == "rti"
 
 
+class RecordingBackend:
+    """A backend that passes every solve through and keeps ``(p, solution)`` at the chosen steps
+    (counted from 0 in call order) whose solution is usable."""
+
+    def __init__(self, backend, steps: set[int]):
+        self.inner, self.steps, self.taken, self.calls = backend, steps, {}, 0
+
+    def solve(self, p, guess):
+        k = self.calls
+        self.calls += 1
+        sol = self.inner.solve(p, guess)
+        if k in self.steps and sol.usable:   # a step the reference could not solve is not a sample
+            self.taken[k] = (p.copy(), sol)
+        return sol
+
+    def __getattr__(self, name):   # settings(), timing split, ...: the wrapped backend's
+        return getattr(self.inner, name)
+
+
 def record_reference(problem: Problem, controller: str, support_size, ref_preset, samples: int):
-    """Closed-loop reference run; returns (controller, result, list of (k, p, Iterate, solution))."""
+    """Closed-loop reference run; returns (controller, result, list of (k, p, solution))."""
     ctl = MpcController(problem, controller, ref_preset, support_size)
-    taken = {}
-    K = problem.steps
-    idx = set(np.linspace(0, K - 1, min(samples, K)).round().astype(int).tolist())
-    orig = ctl.backend.solve
-    state = {"k": 0}
-
-    def spy(p, guess):
-        try:
-            sol = orig(p, guess)
-            if state["k"] in idx and sol.usable:   # a step the reference could not solve is not a sample
-                taken[state["k"]] = (p.copy(), sol)
-            return sol
-        finally:
-            state["k"] += 1
-
-    ctl.backend.solve = spy
+    n_steps = problem.steps
+    steps = set(np.linspace(0, n_steps - 1, min(samples, n_steps)).round().astype(int).tolist())
+    recorder = RecordingBackend(ctl.backend, steps)
+    ctl.backend = recorder
     log = simulate(problem, ctl)
-    ctl.backend.solve = orig
+    ctl.backend = recorder.inner
     res = summarize(problem, ctl, log, ctl.setup_s)
-    return ctl, res, [(k, *taken[k]) for k in sorted(taken)]
+    return ctl, res, [(k, *recorder.taken[k]) for k in sorted(recorder.taken)]
 
 
 def replay(ctl: MpcController, preset, recorded) -> dict:
@@ -167,17 +180,26 @@ def crosscheck(problem: Problem, controller: str = "offline-gp-mpc", support_siz
                samples: int = 20, reference: str = "ipopt", presets: list[str] | None = None,
                tol: CrossTolerance = CrossTolerance(), solvers_dir=None, closed_loop: bool = False) -> dict:
     """Cross-check every preset against ``reference``; ``closed_loop`` also runs each converged
-    backend in closed loop (RTI presets always are) and records its tracking and step times."""
+    backend in closed loop (RTI presets always are) and records its tracking and step times.
+
+    Returns the record: per preset its numbers, ``verdict`` (pass | fail | skipped) and
+    ``reason``; ``passed`` overall. Raises `UserError` for an RTI reference.
+    """
+    ref_preset = get_preset(reference, solvers_dir)
+    if is_rti(ref_preset):
+        raise UserError(f"--reference {reference}: expected a converged preset (RTI takes one QP per step; it is "
+                        f"judged against a reference and cannot be one), got mode = \"rti\"")
     if controller not in ("offline-gp-mpc", "online-gp-mpc"):
         support_size = None
-    ref_preset = get_preset(reference, solvers_dir)
     ctl, ref_res, recorded = record_reference(problem, controller, support_size, ref_preset, samples)
     names = presets or sorted(all_presets(solvers_dir))
     lim = tol.du0_rel_range * 2 * problem.thrust_limit
     out = {"problem": problem.id, "controller": controller, "support_size": ctl.support_size,
+           "gp_seed": problem.gp.seed if ctl.model == "gp" else None,
            "reference": reference, "samples": len(recorded), "sample_steps": [k for k, _, _ in recorded],
            "tolerances": tol.__dict__, "reference_metrics": ref_res["metrics"],
-           "reference_solve_time_ms": ref_res["solve_time_ms"], "backends": {}}
+           "reference_solve_time_ms": ref_res["solve_time_ms"], "reference_failures": ref_res["failures"],
+           "backends": {}}
     for name in names:
         if name == reference:
             continue
@@ -188,141 +210,120 @@ def crosscheck(problem: Problem, controller: str = "offline-gp-mpc", support_siz
             continue
         entry = replay(ctl, preset, recorded)
         entry["du0_limit_N"] = lim
-        failed_status = entry["failed_samples"]
+        entry["mode"] = "rti" if is_rti(preset) else "converged"
         if is_rti(preset) or closed_loop:
             cl = MpcController(problem, controller, preset, support_size, ocp=ctl.ocp)
             res = summarize(problem, cl, simulate(problem, cl), 0.0)
-            r_ref, r = ref_res["metrics"]["pos_rmse"], res["metrics"]["pos_rmse"]
-            entry["closed_loop"] = {"pos_rmse": r, "reference_pos_rmse": r_ref, "yaw_rmse": res["metrics"]["yaw_rmse"],
+            entry["closed_loop"] = {"pos_rmse": res["metrics"]["pos_rmse"],
+                                    "reference_pos_rmse": ref_res["metrics"]["pos_rmse"],
+                                    "yaw_rmse": res["metrics"]["yaw_rmse"],
                                     "reference_yaw_rmse": ref_res["metrics"]["yaw_rmse"], "failures": res["failures"],
                                     "statuses": res["statuses"], "solve_time_ms": res["solve_time_ms"]}
-        if is_rti(preset):
-            entry["mode"] = "rti"
-            entry["passed"] = bool(res["failures"] == 0 and abs(r - r_ref) <= max(tol.rti_rmse_rel * r_ref,
-                                                                                      tol.rti_rmse_abs))
-        else:
-            entry["mode"] = "converged"
-            entry["passed"] = bool(failed_status == 0 and entry["max_abs_du0_N"] is not None
-                                   and entry["max_abs_du0_N"] <= lim
-                                   and entry["max_dynamics_residual"] <= tol.dynamics
-                                   and entry["max_bound_violation"] <= tol.bounds)
         out["backends"][name] = entry
     out["qp_agreement"] = qp_agreement(ctl, recorded, tol)
-    compared = [b for b in out["backends"].values() if b["passed"] is not None]
-    out["passed"] = bool(compared and all(b["passed"] for b in compared)
-                         and out["qp_agreement"].get("passed") is not False)
-    return out
+    return judge(out, tol)
 
 
-def _fmt(v, spec=".2e"):
-    return "-" if v is None else format(v, spec)
+def rti_band(record: dict, tol: CrossTolerance) -> dict:
+    """The one-sided RTI band [m]: the stated tolerance, or the spread of the converged backends'
+    closed-loop pos RMSE (reference included), whichever is wider."""
+    r_ref = record["reference_metrics"]["pos_rmse"]
+    conv = [r_ref] + [b["closed_loop"]["pos_rmse"] for b in record["backends"].values()
+                      if b.get("mode") == "converged" and b.get("closed_loop")]
+    stated = max(tol.rti_rmse_rel * r_ref, tol.rti_rmse_abs)
+    spread = max(conv) - min(conv)
+    return {"band_m": max(stated, spread), "stated_m": stated, "converged_spread_m": spread,
+            "converged_in_spread": len(conv)}
 
 
-def crosscheck_command(args) -> int:
-    from mpcbench.spec.catalog import get_problem
-    from mpcbench.util.io import write_json
-    pb = get_problem(args.problem, args.problems_dir)
-    if args.samples < 1:
-        raise UserError(f"--samples: expected an integer >= 1, got {args.samples}")
-    if args.support_size is not None and args.support_size < 1:
-        raise UserError(f"--support-size: expected an integer >= 1, got {args.support_size}")
-    presets = args.solvers.split(",") if args.solvers else None
-    res = crosscheck(pb, args.controller, args.support_size, args.samples, args.reference, presets,
-                     solvers_dir=args.solvers_dir, closed_loop=args.closed_loop)
-    print(f"crosscheck {pb.id} / {args.controller} (M = {res['support_size'] or '-'}), reference {args.reference}, "
-          f"{res['samples']} samples; reference pos RMSE {res['reference_metrics']['pos_rmse']:.4f} m")
-    hdr = f"{'backend':24s} {'mode':9s} {'passed':7s} {'max|du0| N':>11s} {'max|dU| N':>10s} {'rel obj':>9s} " \
-          f"{'dyn res':>9s} {'bound viol':>10s}  statuses / note"
-    print(hdr)
-    print("-" * len(hdr))
-    for name, b in res["backends"].items():
-        if b["passed"] is None:
-            print(f"{name:24s} {'-':9s} {'skipped':7s} {'':>11s} {'':>10s} {'':>9s} {'':>9s} {'':>10s}  {b['reason']}")
+def _judge_converged(b: dict, tol: CrossTolerance) -> list[str]:
+    fails = []
+    if b["failed_samples"]:
+        fails.append(f"{b['failed_samples']} replayed sample(s) without a usable solution "
+                     f"(statuses {', '.join(f'{k} {v}' for k, v in b['statuses'].items())})")
+    du0 = b["max_abs_du0_N"]
+    if du0 is None:
+        fails.append("no usable solution on any sample")
+    elif du0 > b["du0_limit_N"]:
+        fails.append(f"max |du0| {du0:.2e} N > limit {b['du0_limit_N']:.2e} N")
+    for key, limit, what in (("max_dynamics_residual", tol.dynamics, "RK4 defect"),
+                             ("max_bound_violation", tol.bounds, "bound violation")):
+        if b[key] is not None and b[key] > limit:
+            fails.append(f"{what} {b[key]:.2e} > {limit:.0e}")
+    return fails
+
+
+def _judge_rti(b: dict, band: dict) -> list[str]:
+    cl = b.get("closed_loop")
+    if cl is None:
+        return ["no closed-loop run (RTI is judged on closed-loop tracking)"]
+    fails = []
+    if cl["failures"]:
+        fails.append(f"{cl['failures']} closed-loop step(s) without a usable solution")
+    limit = cl["reference_pos_rmse"] + band["band_m"]
+    if cl["pos_rmse"] > limit:
+        fails.append(f"closed-loop pos RMSE {cl['pos_rmse']:.4f} m > reference {cl['reference_pos_rmse']:.4f} m "
+                     f"+ band {band['band_m']:.4f} m (stated {band['stated_m']:.4f}, converged spread "
+                     f"{band['converged_spread_m']:.4f})")
+    return fails
+
+
+def _notes(b: dict) -> list[str]:
+    """Facts a reader should see that are not part of the verdict."""
+    notes = []
+    if b["statuses"].get("inaccurate"):
+        notes.append(f"{b['statuses']['inaccurate']} of {sum(b['statuses'].values())} replayed samples inaccurate")
+    cl = b.get("closed_loop")
+    if cl and b["mode"] == "converged" and cl["failures"]:
+        notes.append(f"closed loop: {cl['failures']} step(s) without a usable solution "
+                     f"({', '.join(f'{k} {v}' for k, v in cl['statuses'].items() if k not in USABLE)}), "
+                     f"pos RMSE {cl['pos_rmse']:.4f} vs {cl['reference_pos_rmse']:.4f} m (not judged)")
+    return notes
+
+
+def judge(record: dict, tol: CrossTolerance | None = None) -> dict:
+    """Set every backend's ``verdict``, ``reason``, ``notes`` and the record's ``passed`` from the
+    record's numbers (tolerances from the record unless given); returns the record."""
+    tol = tol or CrossTolerance(**record["tolerances"])
+    record["tolerances"] = dict(tol.__dict__)
+    band = rti_band(record, tol)
+    record["rti_band"] = band
+    failed = []
+    for name, b in record["backends"].items():
+        if b.get("mode") is None:          # unavailable: skipped, its reason is the install hint
+            b.update(verdict="skipped", passed=None)
             continue
-        note = ", ".join(f"{k}={v}" for k, v in b["statuses"].items())
-        if b["failed_samples"]:
-            note += f"; {b['failed_samples']} sample(s) without a usable solution"
-        if b.get("closed_loop") and b["mode"] == "converged":
-            cl = b["closed_loop"]
-            note += f"; closed loop: pos RMSE {cl['pos_rmse']:.4f} vs {cl['reference_pos_rmse']:.4f}"
-        elif b.get("closed_loop"):
-            cl = b["closed_loop"]
-            note += (f"; judged on closed-loop pos RMSE {cl['pos_rmse']:.4f} vs {cl['reference_pos_rmse']:.4f} "
-                     "(one QP per step: its du0 is reported, not judged)")
-        print(f"{name:24s} {b['mode']:9s} {str(b['passed']):7s} {_fmt(b['max_abs_du0_N']):>11s} "
-              f"{_fmt(b['max_abs_dU_N']):>10s} {_fmt(b['rel_objective']):>9s} {_fmt(b['max_dynamics_residual']):>9s} "
-              f"{_fmt(b['max_bound_violation']):>10s}  {note}")
-    qa = res["qp_agreement"]
-    if qa.get("passed") is None:
-        print(f"QP agreement: skipped ({qa.get('reason')})")
-    else:
-        print(f"QP agreement on one QP (step {qa['step']}): max |du| {qa['max_abs_du_scaled']:.2e} (scaled), "
-              f"tolerance {qa['tolerance']:.0e}: {'passed' if qa['passed'] else 'FAILED'}; "
-              + ", ".join(f"{k}: {v['status']}" for k, v in qa["solvers"].items()))
-    print(f"overall: {'PASSED' if res['passed'] else 'FAILED'}")
-    if args.json:
-        write_json(args.json, res)
-        print(f"wrote {args.json}")
-    return 0 if res["passed"] else 1
+        fails = _judge_rti(b, band) if b["mode"] == "rti" else _judge_converged(b, tol)
+        b.update(verdict="fail" if fails else "pass", passed=not fails, reason="; ".join(fails),
+                 notes=_notes(b))
+        if fails:
+            failed.append(f"{name}: {b['reason']}")
+    qa = record["qp_agreement"]
+    if qa.get("passed") is False:
+        qa["reason"] = f"max |du| {qa['max_abs_du_scaled']:.2e} (scaled) > tolerance {qa['tolerance']:.0e}"
+        failed.append(f"QP agreement: {qa['reason']}")
+    compared = [b for b in record["backends"].values() if b["passed"] is not None]
+    if not compared:
+        failed.append("no backend was available to compare")
+    record["passed"] = not failed
+    record["reason"] = "; ".join(failed)
+    return record
 
 
-def render_summary(directory) -> str:
-    """Markdown summary of every crosscheck JSON in ``directory`` (regenerates reports/crosscheck/README.md)."""
-    import json
-    from pathlib import Path
-    files = sorted(Path(directory).glob("*.json"))
-    runs = [json.loads(f.read_text()) for f in files]
-    if not runs:
-        return "no crosscheck results\n"
-    presets = list(runs[0]["backends"])
-    L = ["# Cross-check of every backend against the IPOPT reference", "",
-         "Regenerate with `python -c \"from mpcbench.studies.crosscheck import render_summary; "
-         "print(render_summary('reports/crosscheck'), end='')\" > reports/crosscheck/README.md`.",
-         "Each JSON: `mpcbench crosscheck PROBLEM --controller C --samples 20 --closed-loop --solvers "
-         + ",".join(presets) + " --json PROBLEM_C.json` (reference `ipopt`; M = 20 for offline-gp-mpc).", "",
-         "## Open-loop replay: max |du0| [N] against the reference (converged backends; limit 1e-4 x thrust range "
-         "= 0.012 N), and the QP agreement (max |du|, thrust in units of its limit)", "",
-         "| case | passed | QP agreement | " + " | ".join(presets) + " |", "|---" * (len(presets) + 3) + "|"]
-    for d in runs:
-        cells = []
-        for p in presets:
-            b = d["backends"].get(p, {"passed": None})
-            if b["passed"] is None:
-                cells.append("skipped")
-            elif b["mode"] == "rti":
-                cells.append(f"({b['max_abs_du0_N']:.1e})" + ("" if b["passed"] else " FAIL"))
-            else:
-                cells.append(f"{b['max_abs_du0_N']:.1e}" + ("" if b["passed"] else " FAIL"))
-        L.append(f"| {d['problem']} / {d['controller']} | {d['passed']} | "
-                 f"{d['qp_agreement'].get('max_abs_du_scaled', float('nan')):.1e} | " + " | ".join(cells) + " |")
-    L += ["", "RTI cells in brackets: one QP per step by design; its |du0| is reported, not judged (RTI is judged on "
-          "closed-loop tracking below).", "",
-          "## Closed loop: position RMSE [m] of each backend (reference `ipopt` first)", "",
-          "| case | ipopt | " + " | ".join(presets) + " |", "|---" * (len(presets) + 2) + "|"]
-    for d in runs:
-        cells = []
-        for p in presets:
-            cl = d["backends"].get(p, {}).get("closed_loop")
-            cells.append("-" if cl is None else f"{cl['pos_rmse']:.4f}" + (f" ({cl['failures']} fail)" if cl["failures"]
-                                                                             else ""))
-        L.append(f"| {d['problem']} / {d['controller']} | {d['reference_metrics']['pos_rmse']:.4f} | "
-                 + " | ".join(cells) + " |")
-    L += ["", "## Closed loop: median / p99 step time [ms] (one run each, this machine)", "",
-          "| case | ipopt | " + " | ".join(presets) + " |", "|---" * (len(presets) + 2) + "|"]
-    for d in runs:
-        cells = []
-        for p in presets:
-            cl = d["backends"].get(p, {}).get("closed_loop")
-            cells.append("-" if cl is None else f"{cl['solve_time_ms']['median']:.1f} / {cl['solve_time_ms']['p99']:.1f}")
-        rt = d.get("reference_solve_time_ms") or {}
-        ref = f"{rt['median']:.1f} / {rt['p99']:.1f}" if rt else "-"
-        L.append(f"| {d['problem']} / {d['controller']} | {ref} | " + " | ".join(cells) + " |")
-    n_pass = sum(d["passed"] for d in runs)
-    L += ["", f"{n_pass} of {len(runs)} cases passed.", "", "## Statuses over all replayed samples", ""]
-    for p in presets:
-        tot: dict = {}
-        for d in runs:
-            for s, n in d["backends"].get(p, {}).get("statuses", {}).items():
-                tot[s] = tot.get(s, 0) + n
-        L.append(f"- {p}: " + ", ".join(f"{s} {n}" for s, n in sorted(tot.items())))
-    return "\n".join(L) + "\n"
+def crosscheck_rows(record: dict) -> list[dict]:
+    """One row per preset (the reference first) with the `CROSSCHECK_COLUMNS` fields a record
+    knows: problem, controller, support_size, gp_seed, preset, reference, verdict, reason,
+    max_du0_N, max_defect, max_bound_violation, closed_loop_pos_rmse, reference_pos_rmse."""
+    r_ref = record["reference_metrics"]["pos_rmse"]
+    base = {"problem": record["problem"], "controller": record["controller"],
+            "support_size": record["support_size"], "gp_seed": record.get("gp_seed"),
+            "reference": record["reference"], "reference_pos_rmse": r_ref}
+    rows = [{**base, "preset": record["reference"], "verdict": "reference", "reason": "",
+             "max_du0_N": None, "max_defect": None, "max_bound_violation": None, "closed_loop_pos_rmse": r_ref}]
+    for name, b in record["backends"].items():
+        cl = b.get("closed_loop")
+        rows.append({**base, "preset": name, "verdict": b["verdict"], "reason": b.get("reason", ""),
+                     "max_du0_N": b.get("max_abs_du0_N"), "max_defect": b.get("max_dynamics_residual"),
+                     "max_bound_violation": b.get("max_bound_violation"),
+                     "closed_loop_pos_rmse": cl["pos_rmse"] if cl else None})
+    return rows

@@ -1,324 +1,243 @@
 """`mpcbench reproduce`: the paper's tables (2-11) reproduced, ours beside the paper's.
 
-Every run is stored as a plain record (``runs/PROBLEM_CONTROLLER.json``, spec section 12,
-and ``runs/PROBLEM_CONTROLLER.csv``, the per-step table); `render_report` regenerates the
-Markdown report and the figures from those files alone.
+`run_study` runs every (scenario, controller), stores each run as a plain record
+(``runs/PROBLEM_CONTROLLER.json``, spec section 12, and ``runs/PROBLEM_CONTROLLER.csv``, the
+per-step table) and the facts the report needs about each problem and the GP fit
+(``facts.json``). `render_report` regenerates ``report.md`` and ``figures/`` from those
+files alone: no problem file is read and no GP is fitted, so rendering is byte-stable.
 """
 from __future__ import annotations
 
 import csv
 import json
 import time
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
+from mpcbench.control.controllers import CONTROLLER_NAMES
+from mpcbench.errors import UserError
 
 PAPER_SCENARIOS = ["circle-1", "circle-2", "l-shape", "lemniscate", "lemniscate-const", "lemniscate-tv",
                    "lemniscate-tv-offset"]
 POOL_SCENARIOS = ["pool-circle", "pool-figure"]
 UNDISTURBED = ["circle-1", "circle-2", "l-shape", "lemniscate"]
 DISTURBED = ["lemniscate-const", "lemniscate-tv", "lemniscate-tv-offset"]
-CONTROLLERS = ["pid", "nominal-mpc", "offline-gp-mpc", "online-gp-mpc", "oracle-mpc"]
-POOL_CONTROLLERS = ["pid", "nominal-mpc", "offline-gp-mpc", "oracle-mpc"]
-CLAIM_REDUCTION = 0.40   # the paper's headline: GP-MPC >= 40 % lower RMSE than nominal MPC
-METRICS = ["pos_rmse", "pos_me", "yaw_rmse", "yaw_me"]
+CONTROLLERS = list(CONTROLLER_NAMES)
+POOL_CONTROLLERS = [c for c in CONTROLLERS if c != "online-gp-mpc"]
+GP_FIT_PROBLEM = "lemniscate"   # the GP section reports the fit of this scenario (every AUV scenario shares it)
+FACTS_JSON = "facts.json"
+# nominal-model variants: nominal parameter -> the true parameter it is given
+NOMINAL_VARIANTS = {"true yaw inertia (Iz = m44)": {"Iz": "m44"},
+                    "true yaw inertia and surge mass (Iz = m44, m = m11)": {"Iz": "m44", "m": "m11"}}
+RUNS_DIR = "runs"
 
 
-def _run_all(out: Path, solver: str, problems: list[str], solvers_dir, problems_dir):
-    from mpcbench.spec.catalog import get_problem
-    from mpcbench.util.io import write_json
-    from mpcbench.control.run import run_config
-    from mpcbench.control.simulate import write_steps_csv
-    runs = out / "runs"
-    runs.mkdir(parents=True, exist_ok=True)
-    for name in problems:
-        pb = get_problem(name, problems_dir)
-        ctls = POOL_CONTROLLERS if pb.vehicle.kind == "surface" else CONTROLLERS
-        for c in ctls:
-            t0 = time.perf_counter()
-            res, log, _ = run_config(pb, c, None if c == "pid" else solver, None, solvers_dir)
-            write_steps_csv(runs / f"{name}_{c}.csv", pb, log)
-            write_json(runs / f"{name}_{c}.json", res)
-            m = res["metrics"]
-            print(f"{name:22s} {c:15s} pos_rmse {m['pos_rmse']:.4f} m  yaw_rmse {m['yaw_rmse']:.4f} rad  "
-                  f"failures {res['failures']}  ({time.perf_counter() - t0:.1f} s)", flush=True)
+# ---- running and storing -----------------------------------------------------------------------
+def problem_facts(problem) -> dict:
+    """What the report needs to know about a problem, as a plain record."""
+    return {"id": problem.id, "description": problem.description, "vehicle": problem.vehicle.kind,
+            "vehicle_params": asdict(problem.vehicle.params), "thrust_limit": problem.thrust_limit,
+            "paper": problem.paper}
 
 
-def _gp_fit_section(problem_name: str, problems_dir) -> tuple[list[str], dict]:
-    """Hyperparameters and held-out error per output for M = 20 and all samples."""
+def gp_fit_facts(problem) -> dict:
+    """The GP residual model of ``problem``: hyperparameters, parameters at a bound, support
+    selection, and held-out RMSE per output on 1000 fresh LHS points (seed gp.seed + 1000) for
+    M = 20 and all samples. Deterministic (fixed seeds); no timing."""
     from mpcbench.model import gp
-    from mpcbench.spec.catalog import get_problem
     from mpcbench.model.residual import fit_residual_model, residual_targets, sampling_box
-    pb = get_problem(problem_name, problems_dir)
-    rm = fit_residual_model(pb)
-    lo, hi = sampling_box(pb)
-    Xt = gp.lhs_box(lo, hi, 1000, seed=pb.gp.seed + 1000)   # held-out test set, independent seed
-    Yt = residual_targets(pb.vehicle, Xt)
-    names_in = pb.vehicle.gp_input_names
-    names_out = [f"d{n}" for n in pb.vehicle.state_names[pb.vehicle.npos + 1:]]
-    lines = [f"Training: {pb.gp.n_samples} LHS samples of |nu| <= limits, |F| <= {pb.thrust_limit:g} N, seed "
-             f"{pb.gp.seed}; hyperparameters by maximum marginal likelihood (L-BFGS-B, {pb.gp.restarts} restarts) in "
-             f"{rm.fit_seconds:.2f} s. Held-out: 1000 fresh LHS points (seed {pb.gp.seed + 1000}).", "",
-             "| output | " + " | ".join(f"l[{n}]" for n in names_in) + " | sf2 | sn2 | parameters at a bound |",
-             "|---" * (len(names_in) + 4) + "|"]
-    for j, o in enumerate(names_out):
-        ls = " | ".join(f"{v:.3g}" for v in rm.hyper.lengthscales[j])
-        lines.append(f"| {o} | {ls} | {rm.hyper.sf2[j]:.3g} | {rm.hyper.sn2[j]:.2g} | "
-                     f"{', '.join(rm.report.at_bound[j]) or '-'} |")
-    lines += ["", "Held-out RMSE per output [m/s^2, rad/s^2] (std of the target for scale):", "",
-              "| support | " + " | ".join(names_out) + " |", "|---" * (len(names_out) + 1) + "|"]
-    lines.append("| target std | " + " | ".join(f"{s:.3g}" for s in Yt.std(axis=0)) + " |")
-    held = {}
-    sel = []
-    for M in sorted({pb.gp.support_size, pb.gp.online_offline}):
-        _, _, info = rm.support(M, pb.gp.selection)
-        how = "exact" if info["exact"] else f"not reachable exactly: {info['dropped']} point(s) dropped"
-        dmin = "-" if info["d_min"] is None else f"{info['d_min']:.4f}"
-        sel.append(f"M = {M}: rule {info['rule']}, d_min = {dmin}, {how}")
-    for M in (20, pb.gp.n_samples):
-        Xs, Ys, info = rm.support(M, pb.gp.selection)
-        pred = gp.predict_mean(Xt, Xs, gp.fit_alpha(Xs, Ys, rm.hyper), rm.hyper)
-        err = np.sqrt(np.mean((pred - Yt) ** 2, axis=0))
-        held[M] = err.tolist()
-        lines.append(f"| M = {M} | " + " | ".join(f"{e:.3g}" for e in err) + " |")
-    lines += ["", "Support selection (min-max normalised inputs): " + "; ".join(sel) + "."]
-    return lines, held
+    rm = fit_residual_model(problem)
+    g, veh = problem.gp, problem.vehicle
+    lo, hi = sampling_box(problem)
+    x_test = gp.lhs_box(lo, hi, 1000, seed=g.seed + 1000)   # held-out test set, independent seed
+    y_test = residual_targets(veh, x_test)
+    held_out = {}
+    for m in (20, g.n_samples):
+        xs, ys, _ = rm.support(m, g.selection)
+        pred = gp.predict_mean(x_test, xs, gp.fit_alpha(xs, ys, rm.hyper), rm.hyper)
+        held_out[str(m)] = np.sqrt(np.mean((pred - y_test) ** 2, axis=0)).tolist()
+    selection = {str(m): rm.support(m, g.selection)[2] for m in sorted({g.support_size, g.online_offline})}
+    return {"problem": problem.id, "n_samples": g.n_samples, "seed": g.seed, "restarts": g.restarts,
+            "thrust_limit": problem.thrust_limit, "test_points": 1000, "test_seed": g.seed + 1000,
+            "inputs": list(veh.gp_input_names), "outputs": [f"d{n}" for n in veh.state_names[veh.npos + 1:]],
+            "lengthscales": np.asarray(rm.hyper.lengthscales).tolist(), "sf2": np.asarray(rm.hyper.sf2).tolist(),
+            "sn2": np.asarray(rm.hyper.sn2).tolist(), "at_bound": rm.report.at_bound,
+            "target_std": y_test.std(axis=0).tolist(), "held_out_rmse": held_out, "selection": selection}
 
 
-def _load_runs(out: Path) -> dict:
-    recs = {}
-    for f in sorted((out / "runs").glob("*.json")):
-        r = json.loads(f.read_text())
-        recs[(r["problem"], r["controller"])] = r
-    return recs
+def nominal_variants(problem, solver: str, solvers_dir=None) -> dict:
+    """Why our nominal MPC is far from the paper's, measured: nominal MPC rerun with parts of the
+    true model given to its nominal model (the plant is unchanged: it uses m11..m44, not m, Iz)."""
+    from mpcbench.control.run import run_config
+    from mpcbench.model.vehicle import make_vehicle
+    vp = asdict(problem.vehicle.params)
+    out = {}
+    for label, changes in NOMINAL_VARIANTS.items():
+        overrides = {k: vp[v] for k, v in changes.items()}
+        pb = problem.replace(vehicle=make_vehicle(problem.vehicle.kind, {**vp, **overrides}))
+        res, _, _ = run_config(pb, "nominal-mpc", solver, None, solvers_dir)
+        out[label] = {"overrides": overrides, "pos_rmse": res["metrics"]["pos_rmse"],
+                      "yaw_rmse": res["metrics"]["yaw_rmse"], "failures": res["failures"]}
+    return out
 
 
-def _load_log(out: Path, problem, controller: str):
-    from mpcbench.control.simulate import RunLog
-    veh = problem.vehicle
-    rows = list(csv.DictReader(open(out / "runs" / f"{problem.id}_{controller}.csv", encoding="utf-8")))
-    t = np.array([float(r["t"]) for r in rows])
-    X = np.array([[float(r[n]) for n in veh.state_names] for r in rows])
-    Xr = np.array([[float(r[n + "_ref"]) for n in veh.state_names] for r in rows])
-    U = np.array([[float(r[n]) for n in veh.input_names] for r in rows])
-    X = np.vstack([X, X[-1:]])
-    return RunLog(t, X, Xr, U, np.zeros(len(t)), np.full(len(t), np.nan), [])
-
-
-def _pct(ours: float, base: float) -> str:
-    if base == 0:
-        return ""
-    return f" ({100 * (ours - base) / base:+.0f}%)"
-
-
-def render_report(out: Path, problems_dir=None) -> Path:
-    """Regenerate ``report.md`` and ``figures/`` from ``runs/`` alone (plus the problem files)."""
-    from mpcbench.spec.catalog import get_problem
-    from mpcbench.util.plots import bar_chart, run_figure
-    from mpcbench.util.io import write_text
-    recs = _load_runs(out)
-    figs = out / "figures"
-    figs.mkdir(parents=True, exist_ok=True)
-    any_rec = next(iter(recs.values()))
-    L = ["# Reproduction of Wang et al. (Drones 2026), GP-MPC for AUV trajectory tracking", "",
-         "Generated by `mpcbench reproduce` from the records in `runs/` (regenerate the text and figures with "
-         "`mpcbench reproduce --render-only`). Spec: `docs/spec_gp_mpc_auv.md`; R = 1e-6 (spec section 6), "
-         f"solver preset `{any_rec['solver'] if any_rec['solver'] else 'ipopt'}`.", "",
-         f"Machine: {any_rec['machine']['cpu']}, {any_rec['machine']['cores']} cores, affinity "
-         f"{any_rec['machine']['affinity']}, threads "
-         + ", ".join(f"{k}={v if v is not None else 'unset'}" for k, v in any_rec['machine']['threads'].items())
-         + "; versions " + ", ".join(f"{k} {v}" for k, v in any_rec["versions"].items()) + ".", "",
-         "Position in m, yaw in rad; each cell is *ours / paper*; in brackets our change against our nominal MPC. "
-         "`oracle-mpc` (the exact disturbance-free plant as model) bounds what a learned model can reach; the paper "
-         "has no such column.", ""]
-    verdicts = []
-    solver_name = None
-    for name in [p for p in PAPER_SCENARIOS if (p, "nominal-mpc") in recs]:
-        pb = get_problem(name, problems_dir)
-        paper = pb.paper
-        cols = paper.get("columns", [])
-        L += [f"## Table {paper.get('table', '?')}: {name}", "", f"{pb.description}.", "",
-              "| controller | " + " | ".join(METRICS) + " | failures | saturated steps | median / p99 step [ms] |",
-              "|---" * (len(METRICS) + 4) + "|"]
-        nom = recs[(name, "nominal-mpc")]["metrics"]
-        for c in CONTROLLERS:
-            r = recs.get((name, c))
-            if r is None:
-                continue
-            solver_name = solver_name or r["solver"]
-            cells = []
-            for m in METRICS:
-                ours = r["metrics"][m]
-                pv = paper.get("metrics", {}).get(m, [None] * len(cols))
-                pap = pv[cols.index(c)] if c in cols else None
-                rel = "" if c == "nominal-mpc" else _pct(ours, nom[m])
-                cells.append(f"{ours:.3f} / {'-' if pap is None else f'{pap:.3f}'}{rel}")
-            st = r["solve_time_ms"]
-            L.append(f"| {c} | " + " | ".join(cells) + f" | {r['failures']} | {r['saturated_steps']} | {st['median']:.1f} / {st['p99']:.1f} |")
-        L.append("")
-        run_figure(figs / f"{name}.png", pb, {c: _load_log(out, pb, c) for c in CONTROLLERS if (name, c) in recs},
-                   f"{name}: ours, all controllers")
-        L += [f"![{name}](figures/{name}.png)", ""]
-        off, onl = recs.get((name, "offline-gp-mpc")), recs.get((name, "online-gp-mpc"))
-        if name in UNDISTURBED and off:
-            for m in ("pos_rmse", "yaw_rmse"):
-                red = 1 - off["metrics"][m] / nom[m]
-                verdicts.append((f"{name}: offline GP-MPC {m} >= 40% below nominal MPC", red >= CLAIM_REDUCTION,
-                                 f"{100 * red:.0f}% lower ({off['metrics'][m]:.4f} vs {nom[m]:.4f})"))
-        if name in DISTURBED and off and onl:
-            for m in ("pos_rmse", "yaw_rmse"):
-                ok = onl["metrics"][m] < off["metrics"][m]
-                ch = 100 * (1 - onl["metrics"][m] / off["metrics"][m])
-                orc = recs.get((name, "oracle-mpc"))
-                ctx = f"; oracle-mpc {orc['metrics'][m]:.4f}" if orc else ""
-                verdicts.append((f"{name}: online GP-MPC {m} below offline GP-MPC", ok,
-                                 f"{onl['metrics'][m]:.4f} vs {off['metrics'][m]:.4f} "
-                                 f"({abs(ch):.0f}% {'lower' if ch >= 0 else 'higher'}{ctx})"))
-    # Table 8: online over offline under disturbance
-    rows8 = [(n, recs.get((n, "offline-gp-mpc")), recs.get((n, "online-gp-mpc"))) for n in DISTURBED]
-    rows8 = [r for r in rows8 if r[1] and r[2]]
-    if rows8:
-        L += ["## Table 8: online over offline GP-MPC under disturbance", "",
-              "| case | metric | offline (ours / paper) | online (ours / paper) | improvement ours / paper |",
-              "|---|---|---|---|---|"]
-        groups, series = [], {"position RMSE": [], "yaw RMSE": []}
-        for n, off, onl in rows8:
-            pb = get_problem(n, problems_dir)
-            pm, cols = pb.paper.get("metrics", {}), pb.paper.get("columns", [])
-            for m, label in (("pos_rmse", "position RMSE"), ("yaw_rmse", "yaw RMSE")):
-                po, pn = (pm[m][cols.index("offline-gp-mpc")], pm[m][cols.index("online-gp-mpc")]) if m in pm \
-                    else (None, None)
-                ours_imp = 100 * (1 - onl["metrics"][m] / off["metrics"][m])
-                pap_imp = "-" if po is None else f"{100 * (1 - pn / po):.1f}%"
-                L.append(f"| {n} | {label} | {off['metrics'][m]:.3f} / {po} | {onl['metrics'][m]:.3f} / {pn} | "
-                         f"{ours_imp:.1f}% / {pap_imp} |")
-                series[label].append(onl["metrics"][m] / off["metrics"][m])
-            groups.append(n)
-        L += ["", "Diagnostic (not a verdict): the same runs after the start-up transient, t >= 2 s, and the share "
-              "of the squared position error that falls in the first second (every reference starts at full speed "
-              "from rest, so the first second is thrust-saturated and dominates the RMSE of the offset case).", "",
-              "| case | controller | pos RMSE t >= 2 s | yaw RMSE t >= 2 s | first-second share of sum e_pos^2 |",
-              "|---|---|---|---|---|"]
-        from mpcbench.control.metrics import tracking_errors
-        for n, _, _ in rows8:
-            pb = get_problem(n, problems_dir)
-            for c in ("offline-gp-mpc", "online-gp-mpc", "oracle-mpc"):
-                if (n, c) not in recs:
-                    continue
-                lg = _load_log(out, pb, c)
-                ep, ey = tracking_errors(lg.X[:-1], lg.Xref, pb.vehicle.npos, pb.vehicle.yaw_idx)
-                late, early = lg.t >= 2.0, lg.t < 1.0
-                L.append(f"| {n} | {c} | {np.sqrt(np.mean(ep[late] ** 2)):.4f} | {np.sqrt(np.mean(ey[late] ** 2)):.4f} "
-                         f"| {np.sum(ep[early] ** 2) / np.sum(ep ** 2):.2f} |")
-        bar_chart(figs / "online_vs_offline.png", groups, series, "online / offline RMSE",
-                  "Online GP-MPC RMSE normalised by offline GP-MPC (< 1: online better)")
-        L += ["", "![online vs offline](figures/online_vs_offline.png)", ""]
-    # pool tables
-    for name in [p for p in POOL_SCENARIOS if (p, "nominal-mpc") in recs]:
-        pb = get_problem(name, problems_dir)
-        paper = pb.paper
-        cols = paper.get("columns", [])
-        L += [f"## Table {paper.get('table', '?')}: {name} (a physical experiment in the paper: compare loosely)", "",
-              f"{pb.description}. Simulated surface vehicle: Table 1 coefficients scaled by 12.5/7.3 [choice]; "
-              "R = 1e-3 as the paper gives it for the pool.", "",
-              "| controller | X RMSE | X ME | Y RMSE | Y ME | yaw RMSE | yaw ME | failures | saturated steps (of all) |",
-              "|---" * 9 + "|"]
-        for c in POOL_CONTROLLERS:
-            r = recs.get((name, c))
-            if r is None:
-                continue
-            am = r["axis_metrics"]
-            cells = []
-            for ours_k, pap_k in (("x_rmse", "x_rmse"), ("x_me", "x_me"), ("y_rmse", "y_rmse"), ("y_me", "y_me"),
-                                  ("psi_rmse", "yaw_rmse"), ("psi_me", "yaw_me")):
-                pv = paper.get("metrics", {}).get(pap_k)
-                pap = pv[cols.index(c)] if (pv and c in cols) else None
-                cells.append(f"{am[ours_k]:.3f} / {'-' if pap is None else f'{pap:.3f}'}")
-            L.append(f"| {c} | " + " | ".join(cells) + f" | {r['failures']} | {r['saturated_steps']} / {r['steps']} |")
-        orc = recs.get((name, "oracle-mpc"))
-        if orc and orc["saturated_steps"] > orc["steps"] / 2:
-            L += ["", f"Even `oracle-mpc` saturates a thruster on {orc['saturated_steps']} of {orc['steps']} steps: "
-                  "with the scaled Table 1 damping and |F| <= 15 N the simulated vehicle cannot follow this "
-                  "reference's position *and* yaw together, so each controller trades one for the other (the MPCs "
-                  "weight yaw like position, Q = 10; the PID gives up yaw). These numbers measure the thrust limit "
-                  "more than the model. The paper's vehicle must have had less damping or more thrust; its "
-                  "coefficients are not given."]
-        run_figure(figs / f"{name}.png", pb, {c: _load_log(out, pb, c) for c in POOL_CONTROLLERS if (name, c) in recs},
-                   f"{name}: ours")
-        L += ["", f"![{name}](figures/{name}.png)", ""]
-    # verdicts
-    L += ["## Verdicts on the paper's claims (judged on RMSE; ME reported, not judged)", ""]
-    for text, ok, detail in verdicts:
-        L.append(f"- **{'PASS' if ok else 'FAIL'}** {text}: {detail}")
-    n_pass = sum(ok for _, ok, _ in verdicts)
-    L += ["", f"{n_pass} of {len(verdicts)} claims hold in this reproduction.", ""]
-    # PID, as measured
-    L += ["### PID, as measured", "",
-          "Our PID is the cascade of spec section 7a with per-scenario gains tuned by `mpcbench tune-pid` "
-          "(stored in each problem file). The paper's \"GP-MPC beats PID\" claim depends on the PID:", ""]
-    for name in [p for p in PAPER_SCENARIOS if (p, "pid") in recs and (p, "offline-gp-mpc") in recs]:
-        pid, off = recs[(name, "pid")]["metrics"], recs[(name, "offline-gp-mpc")]["metrics"]
-        onl = recs.get((name, "online-gp-mpc"), {}).get("metrics", off)
-        best = {m: min(off[m], onl[m]) for m in ("pos_rmse", "yaw_rmse")}
-        L.append(f"- {name}: PID pos RMSE {pid['pos_rmse']:.4f} vs best GP-MPC {best['pos_rmse']:.4f} "
-                 f"({'GP-MPC better' if best['pos_rmse'] < pid['pos_rmse'] else 'PID better'}); yaw RMSE "
-                 f"{pid['yaw_rmse']:.4f} vs {best['yaw_rmse']:.4f} "
-                 f"({'GP-MPC better' if best['yaw_rmse'] < pid['yaw_rmse'] else 'PID better'})")
-    L.append("")
-    gp_lines, _ = _gp_fit_section("lemniscate", problems_dir)
-    L += ["## GP residual model (AUV)", ""] + gp_lines + [""]
-    # timing
-    L += ["## Solve time per step (IPOPT, this machine; measured in one run, not a benchmark)", "",
-          "| controller | median [ms] over scenarios | worst p99 [ms] | worst max [ms] | GP refit median [ms] |",
-          "|---|---|---|---|---|"]
-    for c in CONTROLLERS:
-        rs = [r for (p, cc), r in recs.items() if cc == c and p in PAPER_SCENARIOS and c != "pid"]
-        if not rs:
-            continue
-        med = np.median([r["solve_time_ms"]["median"] for r in rs])
-        refit = [r["gp_refit_ms"]["median"] for r in rs if r.get("gp_refit_ms")]
-        L.append(f"| {c} | {med:.2f} | {max(r['solve_time_ms']['p99'] for r in rs):.2f} | "
-                 f"{max(r['solve_time_ms']['max'] for r in rs):.2f} | {f'{np.median(refit):.2f}' if refit else '-'} |")
-    L.append("")
-    path = out / "report.md"
-    write_text(path, "\n".join(L))
+def store_facts(out: Path, problems: list, solver: str = "ipopt", solvers_dir=None,
+                written_by: str = "mpcbench reproduce") -> Path:
+    """Merge into ``out/facts.json`` the facts of ``problems``, the GP fit (if GP_FIT_PROBLEM is
+    among them) and the nominal-model variants of the AUV paper scenarios; ``written_by`` is the
+    command, recorded for the report's header."""
+    from mpcbench.util.io import write_json
+    path = Path(out) / FACTS_JSON
+    facts = json.loads(path.read_text()) if path.is_file() else {}
+    facts.setdefault("problems", {})
+    facts.setdefault("nominal_variants", {})
+    for pb in problems:
+        facts["problems"][pb.id] = problem_facts(pb)
+        if pb.id == GP_FIT_PROBLEM:
+            facts["gp_fit"] = gp_fit_facts(pb)
+        if pb.id in PAPER_SCENARIOS:
+            facts["nominal_variants"][pb.id] = nominal_variants(pb, solver, solvers_dir)
+    facts["written_by"] = written_by
+    write_json(path, facts)
     return path
 
 
-def reproduce_command(args) -> int:
-    out = Path(args.out)
-    problems = args.problems.split(",") if args.problems else PAPER_SCENARIOS + ([] if args.no_pool else POOL_SCENARIOS)
-    if not getattr(args, "render_only", False):
-        _run_all(out, args.solver, problems, args.solvers_dir, args.problems_dir)
-    path = render_report(out, args.problems_dir)
-    print(f"wrote {path}")
-    return 0
+def run_study(out: Path, solver: str, problems: list[str], solvers_dir=None, problems_dir=None, progress=None):
+    """Run every controller on every problem in ``problems``; store the records and the facts.
+
+    ``progress(line)`` is called once per finished run (e.g. ``print``)."""
+    from mpcbench.control.run import run_config
+    from mpcbench.control.simulate import write_steps_csv
+    from mpcbench.spec.catalog import get_problem
+    from mpcbench.util.io import write_json
+    runs = Path(out) / RUNS_DIR
+    loaded = [get_problem(name, problems_dir) for name in problems]   # every file validated before anything runs
+    for pb in loaded:
+        for c in (POOL_CONTROLLERS if pb.vehicle.kind == "surface" else CONTROLLERS):
+            t0 = time.perf_counter()
+            res, log, _ = run_config(pb, c, None if c == "pid" else solver, None, solvers_dir)
+            write_steps_csv(runs / f"{pb.id}_{c}.csv", pb, log)
+            write_json(runs / f"{pb.id}_{c}.json", res)
+            if progress:
+                m = res["metrics"]
+                progress(f"{pb.id:22s} {c:15s} pos_rmse {m['pos_rmse']:.4f} m  yaw_rmse {m['yaw_rmse']:.4f} rad  "
+                         f"failures {res['failures']}  ({time.perf_counter() - t0:.1f} s)")
+    store_facts(out, loaded, solver, solvers_dir,
+                f"mpcbench reproduce --out {out} --solver {solver} --problems {','.join(problems)}")
 
 
+# ---- loading stored records -------------------------------------------------------------------
+@dataclass(frozen=True)
+class StoredProblem:
+    """A problem as the report knows it: from ``facts.json``, never from a problem file."""
+
+    id: str
+    description: str
+    vehicle: object          # mpcbench.model.vehicle.Vehicle (layout and names)
+    paper: dict
+    vehicle_params: dict
+    thrust_limit: float
+
+
+@dataclass
+class Study:
+    """Everything `render_report` reads: run records, problem facts, GP-fit facts."""
+
+    out: Path
+    runs: dict               # {(problem, controller): run record}
+    problems: dict           # {id: StoredProblem}
+    gp_fit: dict | None
+    nominal_variants: dict   # {problem: {variant: {overrides, pos_rmse, yaw_rmse, failures}}}
+    facts_written_by: str
+
+    def has(self, problem: str, controller: str) -> bool:
+        return (problem, controller) in self.runs
+
+    def metrics(self, problem: str, controller: str) -> dict | None:
+        rec = self.runs.get((problem, controller))
+        return rec["metrics"] if rec else None
+
+
+def load_study(out) -> Study:
+    """The stored records of a study directory; `UserError` (nothing created) when there are none."""
+    from mpcbench.model.vehicle import make_vehicle
+    out = Path(out)
+    files = sorted((out / RUNS_DIR).glob("*.json")) if (out / RUNS_DIR).is_dir() else []
+    if not files or not (out / FACTS_JSON).is_file():
+        raise UserError(f"{out}: expected the records of `mpcbench reproduce` ({RUNS_DIR}/*.json and {FACTS_JSON}), "
+                        f"got {'no ' + FACTS_JSON if files else 'no run records'}; run `mpcbench reproduce --out {out}` "
+                        "first")
+    runs = {}
+    for f in files:
+        rec = json.loads(f.read_text())
+        runs[(rec["problem"], rec["controller"])] = rec
+    facts = json.loads((out / FACTS_JSON).read_text())
+    problems = {pid: StoredProblem(pid, pf["description"], make_vehicle(pf["vehicle"], pf["vehicle_params"]),
+                                   pf["paper"], pf["vehicle_params"], pf["thrust_limit"])
+                for pid, pf in facts["problems"].items()}
+    missing = sorted({p for p, _ in runs} - set(problems))
+    if missing:
+        raise UserError(f"{out / FACTS_JSON}: problems: expected facts for every stored run, got none for "
+                        + ", ".join(missing))
+    return Study(out, runs, problems, facts.get("gp_fit"), facts.get("nominal_variants", {}),
+                 facts.get("written_by", "?"))
+
+
+def load_log(study: Study, problem: str, controller: str):
+    """The per-step table of one stored run as a `RunLog` (true states, reference, thrusts)."""
+    from mpcbench.control.simulate import RunLog
+    veh = study.problems[problem].vehicle
+    with open(study.out / RUNS_DIR / f"{problem}_{controller}.csv", encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh))
+    t = np.array([float(r["t"]) for r in rows])
+    states = np.array([[float(r[n]) for n in veh.state_names] for r in rows])
+    refs = np.array([[float(r[n + "_ref"]) for n in veh.state_names] for r in rows])
+    thrusts = np.array([[float(r[n]) for n in veh.input_names] for r in rows])
+    states = np.vstack([states, states[-1:]])
+    return RunLog(t, states, refs, thrusts, np.zeros(len(t)), np.full(len(t), np.nan), [])
+
+
+def render_report(out) -> Path:
+    """Regenerate ``report.md`` and ``figures/`` from the stored records of ``out`` alone."""
+    from mpcbench.studies.paper_report import write_report
+    return write_report(load_study(out))
+
+
+def machine_text(machine: dict) -> str:
+    """CPU, cores, affinity and thread settings of a run record's ``machine``, as prose."""
+    threads = ", ".join(f"{k}={'unset' if v is None else v}" for k, v in machine["threads"].items())
+    return f"{machine['cpu']}, {machine['cores']} cores, affinity {machine['affinity']}, threads {threads}"
+
+
+# ---- the backend timing table (reports/backends-*/README.md) -------------------------------------
 def render_runs_table(directory, title: str = "Run results") -> str:
     """Markdown table of every run-result JSON in ``directory`` (spec section 12 records), one row each.
 
     Regenerates e.g. ``reports/backends-lemniscate-m20/README.md`` from its records.
     """
-    files = sorted(Path(directory).glob("*.json"))
-    runs = [json.loads(f.read_text()) for f in files]
-    L = [f"# {title}", "",
-         "Regenerate with `python -c \"from mpcbench.studies.reproduce import render_runs_table; "
-         f"print(render_runs_table('{directory}', '{title}'), end='')\" > {directory}/README.md`. "
-         "Each JSON was written by `mpcbench run PROBLEM --controller C [--support-size M] --solver PRESET "
-         "--no-plot --json PRESET.json`, one run after another on an otherwise idle machine. Step time = controller "
-         "step from x_k in to u_k out, steps k >= 1 (`first` is step 0); split = per-step medians inside the backend "
-         "(linearize, qp_build, qp_solve, nlp_solve, other). Single runs on a shared machine: compare within the table.",
-         "", "| problem | controller | M | preset | median ms | p95 | p99 | max | first | failures | statuses | "
-         "pos RMSE m | yaw RMSE rad | split medians ms |", "|---" * 14 + "|"]
+    from mpcbench.util.tables import counts_text, markdown_table
+    runs = [json.loads(f.read_text()) for f in sorted(Path(directory).glob("*.json"))]
+    rows = []
     for d in runs:
         t, m = d["solve_time_ms"], d["metrics"]
-        sp = ", ".join(f"{k} {v['median']:.2f}" for k, v in d.get("time_split_ms", {}).items())
-        L.append(f"| {d['problem']} | {d['controller']} | {d['support_size'] or '-'} | {d['solver'] or '-'} | "
-                 f"{t['median']:.2f} | {t['p95']:.2f} | {t['p99']:.2f} | {t['max']:.2f} | {t['first']:.1f} | "
-                 f"{d['failures']} | {d['statuses']} | {m['pos_rmse']:.5f} | {m['yaw_rmse']:.5f} | {sp} |")
+        split = ", ".join(f"{k} {v['median']:.2f}" for k, v in d.get("time_split_ms", {}).items())
+        rows.append([d["problem"], d["controller"], d["support_size"] or "-", d["solver"] or "-",
+                     f"{t['median']:.2f}", f"{t['p95']:.2f}", f"{t['p99']:.2f}", f"{t['max']:.2f}",
+                     f"{t['first']:.1f}", d["failures"], counts_text(d["statuses"]), f"{m['pos_rmse']:.5f}",
+                     f"{m['yaw_rmse']:.5f}", split])
+    lines = [f"# {title}", "",
+             "Regenerate with `python -c \"from mpcbench.studies.reproduce import render_runs_table; "
+             f"print(render_runs_table('{directory}', '{title}'), end='')\" > {directory}/README.md`. "
+             "Each JSON was written by `mpcbench run PROBLEM --controller C [--support-size M] --solver PRESET "
+             "--no-plot --json PRESET.json`, one run after another on an otherwise idle machine. Step time = "
+             "controller step from x_k in to u_k out, steps k >= 1 (`first` is step 0); split = per-step medians "
+             "inside the backend (linearize, qp_build, qp_solve, nlp_solve, other). Single runs on a shared machine: "
+             "compare within the table.", "",
+             markdown_table(["problem", "controller", "M", "preset", "median ms", "p95", "p99", "max", "first",
+                             "failures", "statuses", "pos RMSE m", "yaw RMSE rad", "split medians ms"], rows)]
     if runs:
         mc = runs[-1]["machine"]
-        L += ["", f"Machine: {mc['cpu']}, {mc['cores']} cores, affinity {mc['affinity']}, threads {mc['threads']}."]
-    return "\n".join(L) + "\n"
+        lines += ["", f"Machine: {machine_text(mc)}."]
+    return "\n".join(lines) + "\n"

@@ -19,9 +19,19 @@ def _save(fig, path):
     os.replace(tmp, path)
 
 
+def error_series(log, npos: int, yaw_idx: int):
+    """(t [s], position error [m], |yaw error| [rad]) for the log-scale panels, from step k = 1:
+    at k = 0 the error is the initial offset, exactly 0 on most scenarios, which has no place
+    on a log axis. Any later exact 0 is dropped (NaN) rather than drawn as a cliff."""
+    ep, ey = tracking_errors(log.X[:-1], log.Xref, npos, yaw_idx)
+    ep, ey = np.asarray(ep, float)[1:], np.asarray(ey, float)[1:]
+    return log.t[1:], np.where(ep > 0, ep, np.nan), np.where(ey > 0, ey, np.nan)
+
+
 def run_figure(path, problem, logs: dict, title: str | None = None):
     """One figure: 3-D (or 2-D) path of every controller in ``logs`` {name: RunLog} vs reference,
-    and position / yaw error vs time."""
+    and position / yaw error vs time (log scale, from k = 1). ``problem``: anything with ``.id``
+    and ``.vehicle`` (a `Problem`, or the stored facts of one)."""
     veh = problem.vehicle
     first = next(iter(logs.values()))
     fig = plt.figure(figsize=(15, 5.0))
@@ -46,14 +56,11 @@ def run_figure(path, problem, logs: dict, title: str | None = None):
     fig.legend(*ax.get_legend_handles_labels(), loc="lower center", ncol=len(logs) + 1, fontsize=8, frameon=False)
     ax1, ax2 = fig.add_subplot(gs[1]), fig.add_subplot(gs[2])
     for name, log in logs.items():
-        ep, ey = tracking_errors(log.X[:-1], log.Xref, veh.npos, veh.yaw_idx)
-        ax1.plot(log.t, ep, lw=1, label=name)
-        ax2.plot(log.t, ey, lw=1, label=name)
+        t, ep, ey = error_series(log, veh.npos, veh.yaw_idx)
+        ax1.plot(t, ep, lw=1, label=name)
+        ax2.plot(t, ey, lw=1, label=name)
     ax1.set(xlabel="t [s]", ylabel="position error [m]", yscale="log")
     ax2.set(xlabel="t [s]", ylabel="|yaw error| [rad]", yscale="log")
-    for a in (ax1, ax2):   # errors are exactly 0 at t = 0 on most scenarios: keep 5 decades below the peak
-        top = max((ln.get_ydata().max() for ln in a.get_lines()), default=1.0)
-        a.set_ylim(bottom=max(top * 1e-5, 1e-9))
     ax1.grid(alpha=0.3)
     ax2.grid(alpha=0.3)
     fig.suptitle(title or problem.id)
