@@ -60,11 +60,11 @@ class RecordingBackend:
         self.inner, self.steps, self.taken, self.calls = backend, steps, {}, 0
 
     def solve(self, p, guess):
-        k = self.calls
+        step = self.calls
         self.calls += 1
         sol = self.inner.solve(p, guess)
-        if k in self.steps and sol.usable:   # a step the reference could not solve is not a sample
-            self.taken[k] = (p.copy(), sol)
+        if step in self.steps and sol.usable:   # a step the reference could not solve is not a sample
+            self.taken[step] = (p.copy(), sol)
         return sol
 
     def __getattr__(self, name):   # settings(), timing split, ...: the wrapped backend's
@@ -107,11 +107,11 @@ def replay(ctl: MpcController, preset, recorded) -> dict:
         prev = sol.iterate
         du0.append(float(np.max(np.abs(sol.U[0] - ref.U[0]))))
         dU.append(float(np.max(np.abs(sol.U - ref.U))))
-        r = ocp.residuals(sol.iterate.z, p)
-        dyn.append(r["dynamics"])
-        bnd.append(r["bounds"])
-        jr = ocp.residuals(ref.iterate.z, p)["objective"]
-        drel.append(abs(r["objective"] - jr) / max(abs(jr), 1e-12))
+        resid = ocp.residuals(sol.iterate.z, p)
+        dyn.append(resid["dynamics"])
+        bnd.append(resid["bounds"])
+        j_ref = ocp.residuals(ref.iterate.z, p)["objective"]
+        drel.append(abs(resid["objective"] - j_ref) / max(abs(j_ref), 1e-12))
     arr = np.asarray([d for d in du0 if np.isfinite(d)])   # over the samples that returned a usable solution
     return {"max_abs_du0_N": float(np.max(arr)) if len(arr) else None,
             "median_abs_du0_N": float(np.median(arr)) if len(arr) else None,

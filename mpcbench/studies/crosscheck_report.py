@@ -111,16 +111,20 @@ def section_replay(records: list[dict], presets: list[str]) -> str:
         "RTI cells in brackets: one QP per step by design; its |du0| is reported, not judged."])
 
 
+def _closed_loop_cells(record: dict, presets: list[str], fmt) -> list[str]:
+    """One cell per preset: ``fmt(closed_loop)``, or "-" without a closed-loop run."""
+    cells = []
+    for p in presets:
+        cl = record["backends"].get(p, {}).get("closed_loop")
+        cells.append("-" if cl is None else fmt(cl))
+    return cells
+
+
 def section_closed_loop(records: list[dict], presets: list[str]) -> str:
-    rows = []
-    for d in records:
-        cells = []
-        for p in presets:
-            cl = d["backends"].get(p, {}).get("closed_loop")
-            cells.append("-" if cl is None else f"{cl['pos_rmse']:.4f}"
-                         + (f" ({cl['failures']} failed)" if cl["failures"] else ""))
-        band = d["rti_band"]
-        rows.append([_case(d), f"{d['reference_metrics']['pos_rmse']:.4f}", f"{band['band_m']:.4f}"] + cells)
+    def rmse(cl):
+        return f"{cl['pos_rmse']:.4f}" + (f" ({cl['failures']} failed)" if cl["failures"] else "")
+    rows = [[_case(d), f"{d['reference_metrics']['pos_rmse']:.4f}", f"{d['rti_band']['band_m']:.4f}"]
+            + _closed_loop_cells(d, presets, rmse) for d in records]
     return "\n".join([
         "## Closed loop", "",
         markdown_table(["case", "ipopt", "RTI band"] + presets, rows,
@@ -129,15 +133,13 @@ def section_closed_loop(records: list[dict], presets: list[str]) -> str:
         "plan); for converged backends these are recorded, not judged (the verdict is the open-loop replay)."])
 
 
+def _median_p99(times: dict) -> str:
+    return f"{times['median']:.1f} / {times['p99']:.1f}" if times else "-"
+
+
 def section_step_times(records: list[dict], presets: list[str]) -> str:
-    rows = []
-    for d in records:
-        cells = []
-        for p in presets:
-            cl = d["backends"].get(p, {}).get("closed_loop")
-            cells.append("-" if cl is None else f"{cl['solve_time_ms']['median']:.1f} / {cl['solve_time_ms']['p99']:.1f}")
-        rt = d.get("reference_solve_time_ms") or {}
-        rows.append([_case(d), f"{rt['median']:.1f} / {rt['p99']:.1f}" if rt else "-"] + cells)
+    rows = [[_case(d), _median_p99(d.get("reference_solve_time_ms"))]
+            + _closed_loop_cells(d, presets, lambda cl: _median_p99(cl["solve_time_ms"])) for d in records]
     return markdown_table(["case", "ipopt"] + presets, rows,
                           title="Closed-loop median / p99 step time [ms] (stored; one run each, shared machine)")
 

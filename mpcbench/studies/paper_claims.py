@@ -67,8 +67,8 @@ def nominal_gap(study: Study) -> dict:
         pap = {m: paper["metrics"][m][cols.index("nominal-mpc")] for m in ("pos_rmse", "yaw_rmse")
                if m in paper.get("metrics", {})}
         gp_m, orc = study.metrics(name, gp_mpc_of(name)), study.metrics(name, "oracle-mpc")
-        rows.append({"problem": name, "oracle_pos_rmse": orc["pos_rmse"] if orc else None, "ours": {m: ours[m] for m in pap}, "paper": pap,
-                     "ratio": {m: ours[m] / pap[m] for m in pap},
+        rows.append({"problem": name, "oracle_pos_rmse": orc["pos_rmse"] if orc else None,
+                     "ours": {m: ours[m] for m in pap}, "paper": pap, "ratio": {m: ours[m] / pap[m] for m in pap},
                      "gp_mpc_vs_paper_nominal": {m: 1 - gp_m[m] / pap[m] for m in pap} if gp_m else {}})
     auv = [study.problems[r["problem"]].vehicle_params for r in rows]
     mismatch = {}
@@ -139,7 +139,8 @@ def step_time_summary(study: Study, controllers: list[str]) -> list[dict]:
             continue
         refit = [r["gp_refit_ms"]["median"] for r in rs if r.get("gp_refit_ms")]
         rows.append({"controller": c, "median": float(np.median([r["solve_time_ms"]["median"] for r in rs])),
-                     "p99": max(r["solve_time_ms"]["p99"] for r in rs), "max": max(r["solve_time_ms"]["max"] for r in rs),
+                     "p99": max(r["solve_time_ms"]["p99"] for r in rs),
+                     "max": max(r["solve_time_ms"]["max"] for r in rs),
                      "refit_median": float(np.median(refit)) if refit else None})
     return rows
 

@@ -41,8 +41,9 @@ def section_header(study: Study) -> str:
     versions = ", ".join(f"{k} {v}" for k, v in first["versions"].items())
     return "\n".join([
         "# Reproduction of Wang et al. (Drones 2026), GP-MPC for AUV trajectory tracking", "",
-        f"Run records (`runs/`) written by `mpcbench reproduce --out {study.out} --solver {first['solver'] or 'ipopt'}`; "
-        f"`facts.json` (problem facts, GP fit, nominal-model variants) written by `{study.facts_written_by}`; this text "
+        f"Run records (`runs/`) written by `mpcbench reproduce --out {study.out} --solver "
+        f"{first['solver'] or 'ipopt'}`; `facts.json` (problem facts, GP fit, nominal-model variants) written by "
+        f"`{study.facts_written_by}`; this text "
         f"and the figures by `mpcbench reproduce --out {study.out} --render-only`, which reads only those files. "
         "Spec: `docs/spec_gp_mpc_auv.md`; R = 1e-6 (spec section 6).", "",
         f"Machine of the runs: {machine_text(first['machine'])}; versions {versions}.", "",
@@ -178,10 +179,10 @@ def section_nominal_gap(study: Study) -> str:
     variant_names = list(next(iter(gap["variants"].values()), {}))
     vrows = []
     for r in gap["rows"]:
-        v = gap["variants"].get(r["problem"], {})
+        variants = gap["variants"].get(r["problem"], {})
         orc = study.metrics(r["problem"], "oracle-mpc")
         vrows.append([r["problem"], f"{r['ours']['pos_rmse']:.3f}"]
-                     + [f"{v[n]['pos_rmse']:.3f}" if n in v else "-" for n in variant_names]
+                     + [f"{variants[n]['pos_rmse']:.3f}" if n in variants else "-" for n in variant_names]
                      + ["-" if orc is None else f"{orc['pos_rmse']:.3f}"])
     ratios = [r["ratio"]["pos_rmse"] for r in gap["rows"]]
     vs_paper = [r["gp_mpc_vs_paper_nominal"]["pos_rmse"] for r in gap["rows"]]

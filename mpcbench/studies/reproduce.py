@@ -49,18 +49,18 @@ def gp_fit_facts(problem) -> dict:
     from mpcbench.model import gp
     from mpcbench.model.residual import fit_residual_model, residual_targets, sampling_box
     rm = fit_residual_model(problem)
-    g, veh = problem.gp, problem.vehicle
+    gps, veh = problem.gp, problem.vehicle
     lo, hi = sampling_box(problem)
-    x_test = gp.lhs_box(lo, hi, 1000, seed=g.seed + 1000)   # held-out test set, independent seed
+    x_test = gp.lhs_box(lo, hi, 1000, seed=gps.seed + 1000)   # held-out test set, independent seed
     y_test = residual_targets(veh, x_test)
     held_out = {}
-    for m in (20, g.n_samples):
-        xs, ys, _ = rm.support(m, g.selection)
+    for m in (20, gps.n_samples):
+        xs, ys, _ = rm.support(m, gps.selection)
         pred = gp.predict_mean(x_test, xs, gp.fit_alpha(xs, ys, rm.hyper), rm.hyper)
         held_out[str(m)] = np.sqrt(np.mean((pred - y_test) ** 2, axis=0)).tolist()
-    selection = {str(m): rm.support(m, g.selection)[2] for m in sorted({g.support_size, g.online_offline})}
-    return {"problem": problem.id, "n_samples": g.n_samples, "seed": g.seed, "restarts": g.restarts,
-            "thrust_limit": problem.thrust_limit, "test_points": 1000, "test_seed": g.seed + 1000,
+    selection = {str(m): rm.support(m, gps.selection)[2] for m in sorted({gps.support_size, gps.online_offline})}
+    return {"problem": problem.id, "n_samples": gps.n_samples, "seed": gps.seed, "restarts": gps.restarts,
+            "thrust_limit": problem.thrust_limit, "test_points": 1000, "test_seed": gps.seed + 1000,
             "inputs": list(veh.gp_input_names), "outputs": [f"d{n}" for n in veh.state_names[veh.npos + 1:]],
             "lengthscales": np.asarray(rm.hyper.lengthscales).tolist(), "sf2": np.asarray(rm.hyper.sf2).tolist(),
             "sn2": np.asarray(rm.hyper.sn2).tolist(), "at_bound": rm.report.at_bound,
@@ -121,8 +121,8 @@ def run_study(out: Path, solver: str, problems: list[str], solvers_dir=None, pro
             write_steps_csv(runs / f"{pb.id}_{c}.csv", pb, log)
             write_json(runs / f"{pb.id}_{c}.json", res)
             if progress:
-                m = res["metrics"]
-                progress(f"{pb.id:22s} {c:15s} pos_rmse {m['pos_rmse']:.4f} m  yaw_rmse {m['yaw_rmse']:.4f} rad  "
+                met = res["metrics"]
+                progress(f"{pb.id:22s} {c:15s} pos_rmse {met['pos_rmse']:.4f} m  yaw_rmse {met['yaw_rmse']:.4f} rad  "
                          f"failures {res['failures']}  ({time.perf_counter() - t0:.1f} s)")
     store_facts(out, loaded, solver, solvers_dir,
                 f"mpcbench reproduce --out {out} --solver {solver} --problems {','.join(problems)}")
@@ -167,8 +167,8 @@ def load_study(out) -> Study:
     files = sorted((out / RUNS_DIR).glob("*.json")) if (out / RUNS_DIR).is_dir() else []
     if not files or not (out / FACTS_JSON).is_file():
         raise UserError(f"{out}: expected the records of `mpcbench reproduce` ({RUNS_DIR}/*.json and {FACTS_JSON}), "
-                        f"got {'no ' + FACTS_JSON if files else 'no run records'}; run `mpcbench reproduce --out {out}` "
-                        "first")
+                        f"got {'no ' + FACTS_JSON if files else 'no run records'}; run "
+                        f"`mpcbench reproduce --out {out}` first")
     runs = {}
     for f in files:
         rec = json.loads(f.read_text())
@@ -220,13 +220,13 @@ def render_runs_table(directory, title: str = "Run results") -> str:
     from mpcbench.util.tables import counts_text, markdown_table
     runs = [json.loads(f.read_text()) for f in sorted(Path(directory).glob("*.json"))]
     rows = []
-    for d in runs:
-        t, m = d["solve_time_ms"], d["metrics"]
-        split = ", ".join(f"{k} {v['median']:.2f}" for k, v in d.get("time_split_ms", {}).items())
-        rows.append([d["problem"], d["controller"], d["support_size"] or "-", d["solver"] or "-",
-                     f"{t['median']:.2f}", f"{t['p95']:.2f}", f"{t['p99']:.2f}", f"{t['max']:.2f}",
-                     f"{t['first']:.1f}", d["failures"], counts_text(d["statuses"]), f"{m['pos_rmse']:.5f}",
-                     f"{m['yaw_rmse']:.5f}", split])
+    for rec in runs:
+        times, met = rec["solve_time_ms"], rec["metrics"]
+        split = ", ".join(f"{k} {v['median']:.2f}" for k, v in rec.get("time_split_ms", {}).items())
+        rows.append([rec["problem"], rec["controller"], rec["support_size"] or "-", rec["solver"] or "-",
+                     f"{times['median']:.2f}", f"{times['p95']:.2f}", f"{times['p99']:.2f}", f"{times['max']:.2f}",
+                     f"{times['first']:.1f}", rec["failures"], counts_text(rec["statuses"]), f"{met['pos_rmse']:.5f}",
+                     f"{met['yaw_rmse']:.5f}", split])
     lines = [f"# {title}", "",
              "Regenerate with `python -c \"from mpcbench.studies.reproduce import render_runs_table; "
              f"print(render_runs_table('{directory}', '{title}'), end='')\" > {directory}/README.md`. "

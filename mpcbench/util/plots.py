@@ -61,6 +61,9 @@ def run_figure(path, problem, logs: dict, title: str | None = None):
         ax2.plot(t, ey, lw=1, label=name)
     ax1.set(xlabel="t [s]", ylabel="position error [m]", yscale="log")
     ax2.set(xlabel="t [s]", ylabel="|yaw error| [rad]", yscale="log")
+    for a in (ax1, ax2):   # at most 5 decades below the peak: a converging PID's 1e-10 tail does not set the range
+        top = max((np.nanmax(ln.get_ydata()) for ln in a.get_lines()), default=1.0)
+        a.set_ylim(bottom=max(a.get_ylim()[0], top * 1e-5))
     ax1.grid(alpha=0.3)
     ax2.grid(alpha=0.3)
     fig.suptitle(title or problem.id)
@@ -70,12 +73,12 @@ def run_figure(path, problem, logs: dict, title: str | None = None):
 def bar_chart(path, groups: list, series: dict, ylabel: str, title: str):
     """Grouped bars: ``series`` {label: [value per group]}."""
     fig, ax = plt.subplots(figsize=(9, 3.6))
-    n = len(series)
-    w = 0.8 / max(n, 1)
-    x = np.arange(len(groups))
+    n_series = len(series)
+    width = 0.8 / max(n_series, 1)
+    centres = np.arange(len(groups))
     for i, (label, vals) in enumerate(series.items()):
-        ax.bar(x + (i - (n - 1) / 2) * w, vals, w, label=label)
-    ax.set_xticks(x, groups, rotation=20, fontsize=8)
+        ax.bar(centres + (i - (n_series - 1) / 2) * width, vals, width, label=label)
+    ax.set_xticks(centres, groups, rotation=20, fontsize=8)
     ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.legend(fontsize=8)
