@@ -50,6 +50,8 @@ def test_crosscheck_detects_a_disagreeing_backend(tmp_path):
     res = crosscheck(get_problem("circle-2"), "nominal-mpc", None, samples=5, presets=["sqp-osqp-loose"],
                      solvers_dir=[tmp_path])
     assert res["backends"]["sqp-osqp-loose"]["passed"] is False and res["passed"] is False
+    loose = res["backends"]["sqp-osqp-loose"]
+    assert loose["verdict"] == "fail" and "max |du0|" in loose["reason"] and "sqp-osqp-loose" in res["reason"]
 
 
 def test_cli_crosscheck_json_and_exit_code(tmp_path):
@@ -63,3 +65,5 @@ def test_cli_crosscheck_json_and_exit_code(tmp_path):
     for key in ("passed", "max_abs_du0_N", "max_abs_dU_N", "rel_objective", "max_dynamics_residual",
                 "max_bound_violation", "statuses"):
         assert key in data["backends"]["sqp-osqp"]
+    assert data["backends"]["rti-osqp"]["verdict"] == "pass" and data["rti_band"]["band_m"] >= 1e-3
+    assert "overall: PASSED" in r.stdout and "rti-osqp" in r.stdout

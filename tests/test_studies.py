@@ -26,7 +26,7 @@ CROSS = ROOT / "reports" / "crosscheck"
 # ---- tables ------------------------------------------------------------------------------------
 def test_text_table_pads_columns_and_formats_cells():
     out = text_table(["a", "bb"], [[1.23456, None], ["xyz", 7]])
-    assert out.splitlines() == ["a      bb", "-----  --", "1.235  - ", "xyz    7 "]
+    assert out.splitlines() == ["a      bb", "-----  --", "1.235  -", "xyz    7"]
 
 
 def test_markdown_table_has_title_and_escapes_pipes():
@@ -75,6 +75,11 @@ def test_rti_band_widens_to_the_converged_spread():
     assert rec["backends"]["rti-osqp"]["verdict"] == "pass"
     backends["rti-osqp"] = _entry("rti", 0.0170 + 0.0012)
     assert judge(_record(backends))["backends"]["rti-osqp"]["verdict"] == "fail"
+
+
+def test_a_converged_closed_loop_with_failed_steps_does_not_widen_the_band():
+    backends = {"sqp-a": _entry("converged", 0.0165), "sqp-b": _entry("converged", 0.0300, failures=3)}
+    assert judge(_record(backends))["rti_band"]["converged_spread_m"] == pytest.approx(0.0005)
 
 
 def test_every_failed_check_has_a_reason():

@@ -226,10 +226,11 @@ def crosscheck(problem: Problem, controller: str = "offline-gp-mpc", support_siz
 
 def rti_band(record: dict, tol: CrossTolerance) -> dict:
     """The one-sided RTI band [m]: the stated tolerance, or the spread of the converged backends'
-    closed-loop pos RMSE (reference included), whichever is wider."""
+    closed-loop pos RMSE (reference included; closed loops with a failed step left out), whichever
+    is wider."""
     r_ref = record["reference_metrics"]["pos_rmse"]
     conv = [r_ref] + [b["closed_loop"]["pos_rmse"] for b in record["backends"].values()
-                      if b.get("mode") == "converged" and b.get("closed_loop")]
+                      if b.get("mode") == "converged" and b.get("closed_loop") and not b["closed_loop"]["failures"]]
     stated = max(tol.rti_rmse_rel * r_ref, tol.rti_rmse_abs)
     spread = max(conv) - min(conv)
     return {"band_m": max(stated, spread), "stated_m": stated, "converged_spread_m": spread,

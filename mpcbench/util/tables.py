@@ -19,7 +19,7 @@ def text_table(header: list[str], rows: list[list], float_spec: str = ".4g") -> 
     """Columns padded to their widest cell, a dashed rule under the header."""
     cells = [list(header)] + [[cell(c, float_spec) for c in r] for r in rows]
     width = [max(len(r[i]) for r in cells) for i in range(len(header))]
-    lines = ["  ".join(c.ljust(width[i]) for i, c in enumerate(r)) for r in cells]
+    lines = ["  ".join(c.ljust(width[i]) for i, c in enumerate(r)).rstrip() for r in cells]
     lines.insert(1, "  ".join("-" * w for w in width))
     return "\n".join(lines)
 
