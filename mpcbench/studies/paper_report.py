@@ -269,34 +269,45 @@ def section_step_times(study: Study) -> str:
 
 
 def section_conclusion(study: Study, claims: list[dict]) -> str:
-    def failed(group):
+    def failed(group, with_metrics=True):
         names = sorted({c["problem"] for c in claims if c["group"] == group and not c["holds"]},
                        key=PAPER_SCENARIOS.index)
+        if not with_metrics:
+            return names
         return [n + " (" + ", ".join(c["metric"] for c in claims if c["group"] == group and c["problem"] == n
                                      and not c["holds"]) + ")" for n in names]
     n_hold = sum(c["holds"] for c in claims)
     pid_fail, nom_fail, onl_fail = failed("vs pid"), failed("vs nominal-mpc"), failed("online vs offline")
-    lines = ["## Conclusion", "", f"{n_hold} of {len(claims)} judged claims hold.", "",
-             "- Against nominal MPC: " + ("every claim holds" if not nom_fail else
-                                          "fails on " + ", ".join(nom_fail)) +
-             "; the margins are inflated by our weak nominal baseline (section above).",
+    transient = {r["problem"] for r in claims_mod.transient_diagnostic(study)
+                 if r["controller"] == "online-gp-mpc" and r["early_share"] > 0.5}
+    onl_transient = [n for n in failed("online vs offline", False) if n in transient]
+    ratios = [r["ratio"]["pos_rmse"] for r in claims_mod.nominal_gap(study)["rows"]]
+    weaker = f"{sum(x > 1 for x in ratios)} of {len(ratios)}"
+    lines = [f"{n_hold} of {len(claims)} judged claims hold.", "",
+             "- Against nominal MPC: " + ("every claim holds" if not nom_fail else "fails on " + ", ".join(nom_fail))
+             + f"; our nominal MPC tracks worse than the paper's on {weaker} scenarios, which widens the margins "
+             "(section above).",
              "- Against PID: " + ("every claim holds." if not pid_fail else
-                                  "the claim fails on " + ", ".join(pid_fail) + " (at least one metric): a well-tuned "
-                                  "cascade PID tracks these references as well as or better than GP-MPC."),
+                                  "fails on " + ", ".join(pid_fail) + ": against our tuned cascade PID the GP-MPC's "
+                                  "gain there is below 40 % or negative."),
              "- Online over offline under current: " + ("holds everywhere." if not onl_fail else
-                                                          "fails on " + ", ".join(onl_fail) + ", where the start-up "
-                                                          "transient dominates the RMSE (diagnostic above).")]
+                                                          "fails on " + ", ".join(onl_fail) + "."
+                                                          + (f" On {', '.join(onl_transient)} more than half of "
+                                                             "the squared position error falls in the first second "
+                                                             "(start-up transient; diagnostic above)."
+                                                             if onl_transient else ""))]
     if any(study.has(p, "nominal-mpc") for p in POOL_SCENARIOS):
         lines.append("- Pool scenarios: simulated stand-ins for a physical test, thrust-limited; not judged.")
+    n_pid = len({c["problem"] for c in claims if c["group"] == "vs pid"})
     lines += ["", "What a reader should conclude: " + _gp_vs_oracle(study) + " Online learning "
               + ("helps under current wherever judged" if not onl_fail else
-                 f"helps under current except on {', '.join(onl_fail)}")
+                 f"helps under current except on {', '.join(failed('online vs offline', False))}")
               + ". The paper's > 40 % gain over PID "
-              + ("is reproduced" if not pid_fail else f"is not reproduced against our tuned PID on {len(pid_fail)} of "
-                 f"{len({c['problem'] for c in claims if c['group'] == 'vs pid'})} scenarios")
+              + ("is reproduced" if not pid_fail else
+                 f"is not reproduced against our tuned PID on {len(pid_fail)} of {n_pid} scenarios")
               + "; the gain over nominal MPC is measured against the spec's rigid-body nominal model (no damping, no "
-              "added mass), a weaker baseline than the paper's."]
-    return "\n".join(lines)
+              f"added mass), which tracks worse than the paper's nominal MPC on {weaker} scenarios."]
+    return "\n".join(["## Conclusion", ""] + lines)
 
 
 def _gp_vs_oracle(study: Study) -> str:
