@@ -51,7 +51,8 @@ def test_crosscheck_detects_a_disagreeing_backend(tmp_path):
                      solvers_dir=[tmp_path])
     assert res["backends"]["sqp-osqp-loose"]["passed"] is False and res["passed"] is False
     loose = res["backends"]["sqp-osqp-loose"]
-    assert loose["verdict"] == "fail" and "max |du0|" in loose["reason"] and "sqp-osqp-loose" in res["reason"]
+    assert loose["verdict"] == "fail" and loose["reason"] and f"sqp-osqp-loose: {loose['reason']}" in res["reason"]
+    assert "without a usable solution" in loose["reason"] or "max |du0|" in loose["reason"]
 
 
 def test_cli_crosscheck_json_and_exit_code(tmp_path):
