@@ -49,11 +49,12 @@ def cmd_solvers(args) -> int:
 
 def cmd_run(args) -> int:
     from mpcbench.spec.catalog import get_problem
-    from mpcbench.util.plots import run_figure
-    from mpcbench.util.io import write_json
     from mpcbench.control.run import run_config
-    from mpcbench.control.simulate import write_steps_csv
 
+    if args.config is not None:
+        return _run_deployment(args)
+    args.controller = args.controller or "nominal-mpc"
+    args.solver = args.solver or "ipopt"
     pb = get_problem(args.problem, args.problems_dir)
     if args.R is not None:
         if args.R < 0:
@@ -68,6 +69,14 @@ def cmd_run(args) -> int:
         raise UserError(f"--support-size: expected at most gp.n_samples = {pb.gp.n_samples}, got {args.support_size}")
     result, log, ctl = run_config(pb, args.controller, None if args.controller == "pid" else args.solver,
                                   args.support_size, args.solvers_dir)
+    return _run_outputs(args, pb, result, log)
+
+
+def _run_outputs(args, pb, result, log) -> int:
+    """Write the run's JSON / steps CSV / figure and print its summary (shared by `run` and `run --config`)."""
+    from mpcbench.util.plots import run_figure
+    from mpcbench.util.io import write_json
+    from mpcbench.control.simulate import write_steps_csv
     out = Path(args.out)
     stem = f"{pb.id}_{args.controller}" + ("" if args.controller == "pid" else f"_{args.solver}")
     json_path = Path(args.json) if args.json else out / f"{stem}.json"
@@ -106,3 +115,37 @@ def cmd_reproduce(args) -> int:
 def cmd_tune_pid(args) -> int:
     from mpcbench.control.tuning import tune_pid_command
     return tune_pid_command(args)
+
+
+def _run_deployment(args) -> int:
+    """`run PROBLEM --config deployment.toml`: the deployed configuration, nothing else mixed in."""
+    from mpcbench.deploy import load_deployment, run_deployment
+    from mpcbench.spec.catalog import get_problem
+    clash = [f for f, v in (("--controller", args.controller), ("--solver", args.solver),
+                            ("--support-size", args.support_size), ("--R", args.R)) if v is not None]
+    if clash:
+        raise UserError(f"--config: expected alone (the deployment names the configuration), got it with "
+                        f"{', '.join(clash)}")
+    dep = load_deployment(args.config)
+    pb = get_problem(args.problem, args.problems_dir)
+    if dep.problems and pb.id not in dep.problems:
+        print(f"note: {pb.id} is not among the problems this deployment was chosen on "
+              f"({', '.join(dep.problems)})")
+    result, log, ctl, pb = run_deployment(dep, pb)
+    args.controller, args.solver = dep.controller, dep.solver
+    return _run_outputs(args, pb, result, log)
+
+
+def cmd_report(args) -> int:
+    from mpcbench.harness.report import report_command
+    return report_command(args)
+
+
+def cmd_select(args) -> int:
+    from mpcbench.harness.select import select_command
+    return select_command(args)
+
+
+def cmd_compare(args) -> int:
+    from mpcbench.harness.compare import compare_command
+    return compare_command(args)

@@ -30,10 +30,12 @@ def _parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("run", help="closed-loop run of one controller on one problem")
     p.add_argument("problem", help="problem id or path to a .toml file")
-    p.add_argument("--controller", choices=CONTROLLER_NAMES, default="nominal-mpc")
-    p.add_argument("--solver", default="ipopt", help="solver preset (see `mpcbench solvers`)")
+    p.add_argument("--controller", choices=CONTROLLER_NAMES, default=None, help="default nominal-mpc")
+    p.add_argument("--solver", default=None, help="solver preset (see `mpcbench solvers`; default ipopt)")
     p.add_argument("--support-size", type=int, default=None, help="GP support size M (online: offline + window)")
     p.add_argument("--R", type=float, default=None, help="override the input weight R (scalar) [1/N^2]")
+    p.add_argument("--config", default=None, metavar="DEPLOYMENT_TOML",
+                   help="run the configuration `mpcbench select` wrote (not with --controller/--solver/--support-size)")
     p.add_argument("--out", default="out", help="directory for the JSON result and the PNG figure")
     p.add_argument("--json", default=None, help="write the run result here (default OUT/PROBLEM_CONTROLLER.json)")
     p.add_argument("--steps-csv", default=None, help="write the per-step table here")
@@ -65,7 +67,23 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--maxiter", type=int, default=300, help="optimiser iterations (Nelder-Mead)")
     p.add_argument("--write", action="store_true", help="write the gains into the problem file (keeps comments)")
     dirs(p)
+    _harness_parsers(sub)
     return ap
+
+
+def _harness_parsers(sub) -> None:
+    """report, select, compare: read a store written by `mpcbench bench`."""
+    p = sub.add_parser("report", help="regenerate report.md and its figures from a store alone")
+    p.add_argument("store", nargs="?", default="reports/latest", help="store directory (default reports/latest)")
+    p = sub.add_parser("select", help="choose the deployable configuration from a store; writes deployment.toml")
+    p.add_argument("store", nargs="?", default="reports/latest", help="store directory (default reports/latest)")
+    p.add_argument("--deadline-ms", type=float, default=None,
+                   help="p99 cycle-time budget [ms] (default: the suite's [select] deadline_ms, else dt / 2)")
+    p.add_argument("--cores", type=int, default=None, help="only rows measured under this core budget")
+    p.add_argument("--json", action="store_true", help="print the selection as JSON")
+    p = sub.add_parser("compare", help="two stores side by side: cycle-time ratios and RMSE changes per cell")
+    p.add_argument("store_a")
+    p.add_argument("store_b")
 
 
 def main(argv=None) -> int:

@@ -1,0 +1,226 @@
+"""The deployed controller: build the configuration `mpcbench select` wrote (deployment.toml).
+
+Public API (re-exported as ``mpcbench.load_controller``)::
+
+    ctl = load_controller("reports/latest/deployment.toml", "lemniscate")   # or a Problem
+    u = ctl.step(t, x)        # thrusts [N] for the measured state x at time t [s]
+    ctl.observe(x_next)       # the next measurement: feeds the online GP (no-op otherwise)
+
+`run_deployment` is what ``mpcbench run PROBLEM --config deployment.toml`` runs: the same
+controller through the simulator's own loop (`mpcbench.control.simulate.simulate`).
+"""
+from __future__ import annotations
+
+import dataclasses
+import time
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+from mpcbench.errors import ProblemError, UserError
+
+DEPLOY_KEYS = {"schema_version", "controller", "solver", "support_size", "overrides", "preset", "gp", "problems",
+               "evidence"}
+PRESET_KEYS = {"name", "backend", "description", "options", "native"}
+DEPLOYABLE = ("nominal-mpc", "offline-gp-mpc", "online-gp-mpc", "oracle-mpc")
+
+
+@dataclass(frozen=True)
+class Deployment:
+    """A parsed deployment.toml."""
+
+    source: str
+    controller: str
+    solver: str
+    support_size: int | None
+    overrides: dict
+    preset: object                 # SolverPreset
+    gp: dict                       # GpSettings fields (seed included)
+    problems: tuple                # ids it was chosen on
+    evidence: dict
+
+
+def load_deployment(path) -> Deployment:
+    """Read and validate deployment.toml: one-line `ProblemError` naming the key on any mistake."""
+    from mpcbench.backends.base import SolverPreset
+    from mpcbench.spec.problem import GpSettings
+    name = str(path)
+    try:
+        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ProblemError(name, "(file)", "a readable deployment.toml", exc.strerror or str(exc)) from None
+    except UnicodeDecodeError:
+        raise ProblemError(name, "(file)", "UTF-8 text", "undecodable bytes") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ProblemError(name, "(syntax)", "valid TOML", str(exc)) from None
+    extra = sorted(set(data) - DEPLOY_KEYS)
+    if extra:
+        raise ProblemError(name, extra[0], "no such key (unknown)", data[extra[0]])
+    ctl = data.get("controller", "nothing (missing)")
+    if ctl not in DEPLOYABLE:
+        raise ProblemError(name, "controller", "one of " + ", ".join(DEPLOYABLE), ctl)
+    solver = data.get("solver")
+    if not isinstance(solver, str) or not solver:
+        raise ProblemError(name, "solver", "a preset name", data.get("solver", "nothing (missing)"))
+    M = data.get("support_size")
+    if ctl in ("offline-gp-mpc", "online-gp-mpc"):
+        if not isinstance(M, int) or isinstance(M, bool) or M < 1:
+            raise ProblemError(name, "support_size", "an integer >= 1 for a GP controller", M if M is not None
+                               else "nothing (missing)")
+    elif M is not None:
+        raise ProblemError(name, "support_size", f"no support_size for {ctl}", M)
+    ov = data.get("overrides", {})
+    if not isinstance(ov, dict):
+        raise ProblemError(name, "overrides", "a table of problem-field overrides", ov)
+    pt = data.get("preset")
+    if not isinstance(pt, dict):
+        raise ProblemError(name, "preset", "the preset table", pt if pt is not None else "nothing (missing)")
+    bad = sorted(set(pt) - PRESET_KEYS)
+    if bad:
+        raise ProblemError(name, f"preset.{bad[0]}", "no such key (unknown)", pt[bad[0]])
+    for k in ("name", "backend"):
+        if not isinstance(pt.get(k), str):
+            raise ProblemError(name, f"preset.{k}", "a string", pt.get(k, "nothing (missing)"))
+    if pt["name"] != solver:
+        raise ProblemError(name, "preset.name", f"the solver's name {solver!r}", pt["name"])
+    for k in ("options", "native"):
+        if not isinstance(pt.get(k, {}), dict):
+            raise ProblemError(name, f"preset.{k}", "a table", pt[k])
+    preset = SolverPreset(pt["name"], pt["backend"], str(pt.get("description", "")), dict(pt.get("options", {})),
+                          dict(pt.get("native", {})), f"{name} [preset]")
+    gp = data.get("gp", {})
+    if not isinstance(gp, dict):
+        raise ProblemError(name, "gp", "a table of GP settings", gp)
+    known = {f.name for f in dataclasses.fields(GpSettings)}
+    bad = sorted(set(gp) - known)
+    if bad:
+        raise ProblemError(name, f"gp.{bad[0]}", "a GP setting (" + ", ".join(sorted(known)) + ")", gp[bad[0]])
+    probs = data.get("problems", [])
+    if not isinstance(probs, list) or any(not isinstance(p, dict) or not isinstance(p.get("id"), str) for p in probs):
+        raise ProblemError(name, "problems", "an array of tables with an id", probs)
+    ev = data.get("evidence", {})
+    if not isinstance(ev, dict):
+        raise ProblemError(name, "evidence", "a table", ev)
+    return Deployment(name, ctl, solver, M, dict(ov), preset, dict(gp), tuple(p["id"] for p in probs), dict(ev))
+
+
+def apply_overrides(problem, overrides: dict, source: str = "<overrides>"):
+    """The problem with the overrides' fields replaced (a scalar for a per-axis tuple is broadcast)."""
+    if not overrides:
+        return problem
+    fields = {f.name: f for f in dataclasses.fields(problem)}
+    changes = {}
+    for k, v in sorted(overrides.items()):
+        if k not in fields or k in ("id", "source", "vehicle", "reference", "disturbance", "gp", "pid", "paper"):
+            raise ProblemError(source, f"overrides.{k}", "a problem field (e.g. horizon, R, Q, dt, duration)", v)
+        cur = getattr(problem, k)
+        if isinstance(cur, tuple):
+            vals = tuple(float(x) for x in v) if isinstance(v, list) else (float(v),) * len(cur)
+            if len(vals) != len(cur):
+                raise ProblemError(source, f"overrides.{k}", f"a number or a list of {len(cur)} numbers", v)
+            changes[k] = vals
+        elif isinstance(cur, bool) or not isinstance(v, (int, float)) or isinstance(v, bool):
+            raise ProblemError(source, f"overrides.{k}", "a number", v)
+        else:
+            changes[k] = type(cur)(v)
+    return problem.replace(**changes)
+
+
+def deployed_problem(dep: Deployment, problem):
+    """The problem as the deployment runs it: its GP settings and overrides applied."""
+    from mpcbench.spec.problem import GpSettings
+    gp = dict(dep.gp)
+    for k in ("box_velocity",):
+        if isinstance(gp.get(k), list):
+            gp[k] = tuple(gp[k])
+    if gp:
+        try:
+            problem = problem.replace(gp=dataclasses.replace(problem.gp, **gp))
+        except TypeError as exc:
+            raise ProblemError(dep.source, "gp", "GP settings", str(exc)) from None
+    return apply_overrides(problem, dep.overrides, dep.source)
+
+
+def _problem(problem, problems_dir=None):
+    if isinstance(problem, (str, Path)):
+        from mpcbench.spec.catalog import get_problem
+        return get_problem(str(problem), problems_dir)
+    return problem
+
+
+def build_controller(dep: Deployment, problem):
+    """(problem as deployed, controller): the same objects `mpcbench run` builds."""
+    from mpcbench.control.controllers import make_controller
+    pb = deployed_problem(dep, problem)
+    if dep.support_size is not None and dep.support_size > pb.gp.n_samples:
+        raise UserError(f"{dep.source}: support_size: expected at most gp.n_samples = {pb.gp.n_samples}, "
+                        f"got {dep.support_size}")
+    try:
+        ctl = make_controller(pb, dep.controller, dep.preset, dep.support_size)
+    except ValueError as exc:
+        raise UserError(f"{dep.source}: support_size: {exc}") from None
+    return pb, ctl
+
+
+def run_deployment(dep: Deployment, problem, progress=None):
+    """Closed-loop run of the deployment on ``problem``: (result dict of spec section 12, RunLog, controller)."""
+    from mpcbench.control.simulate import simulate, summarize
+    from mpcbench.util.machine import machine_info, versions
+    t0 = time.perf_counter()
+    pb, ctl = build_controller(dep, problem)
+    setup_s = time.perf_counter() - t0
+    log = simulate(pb, ctl, progress=progress)
+    result = summarize(pb, ctl, log, setup_s)
+    result["versions"] = versions(ctl.backend.versions())
+    result["machine"] = machine_info()
+    result["deployment"] = {"file": dep.source, "chosen_on": list(dep.problems)}
+    return result, log, ctl, pb
+
+
+class DeployedController:
+    """The deployed controller for a user's own loop: ``u = step(t, x)``, then ``observe(x_next)``.
+
+    It drives the same `MpcController` as `mpcbench run`, in the same order as the simulator:
+    step k uses the measurement x_k; observe(x_{k+1}) hands (x_k, u_k, x_{k+1}) to the online GP.
+    """
+
+    def __init__(self, deployment: Deployment, problem):
+        self.deployment = deployment
+        self.problem, self.controller = build_controller(deployment, problem)
+        self.k = 0
+        self._x = self._u = None
+        self.last_record: dict | None = None     # status, iterations, fallback of the last step
+        self.last_refit_s: float | None = None
+
+    @property
+    def dt(self) -> float:
+        """Control period [s]."""
+        return self.problem.dt
+
+    def step(self, t: float, x):
+        """Thrusts [N] (numpy array, one per thruster) for the measured state x at time t [s]."""
+        import numpy as np
+        x = np.asarray(x, float)
+        u, rec = self.controller.step(self.k, float(t), x)
+        self._x, self._u, self.last_record = x, u, rec
+        self.k += 1
+        return u
+
+    def observe(self, x_next) -> None:
+        """The measurement after the last step's thrusts were applied (feeds the online GP's window)."""
+        import numpy as np
+        if self._x is None:
+            raise RuntimeError("observe() before step(): call step(t, x) first")
+        self.last_refit_s = self.controller.observe(self._x, self._u, np.asarray(x_next, float))
+
+    def reset(self) -> None:
+        """Back to the state right after set-up (no previous plan, empty online window)."""
+        self.controller.reset()
+        self.k = 0
+        self._x = self._u = self.last_record = None
+
+
+def load_controller(deployment, problem, problems_dir=None) -> DeployedController:
+    """The controller a deployment.toml names, built for ``problem`` (a Problem, an id or a .toml path)."""
+    dep = deployment if isinstance(deployment, Deployment) else load_deployment(deployment)
+    return DeployedController(dep, _problem(problem, problems_dir))

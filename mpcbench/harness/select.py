@@ -1,0 +1,539 @@
+"""The deployable configuration (issue 7 point 6), computed from a store alone.
+
+Candidates are the MPC configurations (controller x preset x M x overrides); `pid` and
+`oracle-mpc` are reference rows and never selected. A candidate is feasible when, on every
+(problem, gp_seed, noise_seed, repeat) cell of the store, ``run_status = done``, zero
+failures, no failed cross-check and ``cycle_ms_p99 <= deadline`` [ms]; a missing cell
+disqualifies. Score = mean over problems of (seed-and-repeat-mean position RMSE / the best
+feasible one on that problem); scores within 1 % of the best tie, broken by the lower mean
+``cycle_ms_median``, then the smaller M.
+
+Non-GP candidates (nominal-mpc) do not depend on the GP seed: their cells are matched on
+(problem, noise_seed, repeat), whatever gp_seed the row carries.
+"""
+from __future__ import annotations
+
+import json
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from mpcbench.errors import UserError
+from mpcbench.harness import schema
+
+REFERENCE_CONTROLLERS = ("pid", "oracle-mpc")   # never selected (the oracle knows the plant)
+GP_CONTROLLERS = ("offline-gp-mpc", "online-gp-mpc")
+TIE = 0.01                                      # scores within 1 % of the best are a tie
+CRITERIA = ("missing cell", "run_status", "failures", "cross-check", "deadline")
+
+
+# ---- the store, read-only ------------------------------------------------------------------------
+@dataclass
+class Store:
+    """A store directory as read by report, select and compare (no problem files, no solvers)."""
+
+    path: Path
+    runs: list[dict]                       # last row per key of runs.csv
+    crosschecks: list[dict]                # last row per key of crosscheck.csv
+    suite: dict | None                     # inputs/suite.toml, parsed
+    machine: dict                          # machine.json ({} when absent)
+    _json: dict = field(default_factory=dict, repr=False)
+
+    def run_json(self, row: dict) -> dict | None:
+        """The cell's spec section 12 run JSON (None when the file is absent)."""
+        rel = row.get("run_file") or f"{schema.RUNS_DIR}/{schema.cell_slug(row)}.json"
+        if rel not in self._json:
+            p = self.path / rel
+            try:
+                self._json[rel] = json.loads(p.read_text(encoding="utf-8")) if p.is_file() else None
+            except (OSError, json.JSONDecodeError):
+                self._json[rel] = None
+        return self._json[rel]
+
+    def steps_csv(self, row: dict) -> Path:
+        rel = row.get("run_file") or f"{schema.RUNS_DIR}/{schema.cell_slug(row)}.json"
+        return (self.path / rel).with_suffix(".csv")
+
+    def preset_snapshot(self, name: str) -> dict | None:
+        return _read_toml(self.path / schema.INPUTS_DIR / "solvers" / f"{name}.toml")
+
+    def problem_snapshot(self, pid: str) -> dict | None:
+        return _read_toml(self.path / schema.INPUTS_DIR / "problems" / f"{pid}.toml")
+
+
+def _read_toml(p: Path) -> dict | None:
+    if not p.is_file():
+        return None
+    try:
+        return tomllib.loads(p.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise UserError(f"{p}: (file): expected a readable TOML snapshot, got {exc}") from None
+
+
+def load_store(path) -> Store:
+    """Read a store directory; a missing runs.csv is a user error (exit 2)."""
+    p = Path(path)
+    if not (p / schema.RUNS_CSV).is_file():
+        raise UserError(f"{p}: {schema.RUNS_CSV}: expected a store written by `mpcbench bench`, got no such file")
+    runs = schema.latest(schema.read_table(p / schema.RUNS_CSV, schema.RUN_COLUMNS))
+    for r in runs:
+        if r.get("overrides") in (None, ""):
+            r["overrides"] = "{}"
+    xc = schema.latest(schema.read_table(p / schema.CROSSCHECK_CSV, schema.CROSSCHECK_COLUMNS),
+                       schema.CROSSCHECK_KEY)
+    for r in xc:
+        if r.get("overrides") in (None, ""):
+            r["overrides"] = "{}"
+    suite = _read_toml(p / schema.INPUTS_DIR / "suite.toml")
+    machine = {}
+    mj = p / schema.MACHINE_JSON
+    if mj.is_file():
+        try:
+            machine = json.loads(mj.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError):
+            machine = {}
+    return Store(p, runs, xc, suite, machine)
+
+
+# ---- candidates ------------------------------------------------------------------------------------
+def config_of(row: dict) -> tuple:
+    """(controller, solver, support_size, overrides): what a deployment names."""
+    return (row["controller"], row.get("solver") or "", row.get("support_size"), row.get("overrides") or "{}")
+
+
+def config_label(cfg: tuple) -> str:
+    c, s, m, ov = cfg
+    text = f"{c} / {s or '-'} / M={m if m is not None else '-'}"
+    return text + ("" if ov == "{}" else f" / {ov}")
+
+
+def _cell(row: dict, gp: bool) -> tuple:
+    return (row["problem"], row.get("gp_seed") if gp else None, row.get("noise_seed"), row.get("repeat"))
+
+
+def _cell_label(cell: tuple) -> str:
+    p, g, n, r = cell
+    return f"{p} (gp_seed {'*' if g is None else g}, noise_seed {n}, repeat {r})"
+
+
+@dataclass
+class Candidate:
+    config: tuple
+    cells: dict                       # cell -> row
+    feasible: bool = False
+    reason: str = ""                  # first failed criterion (with where and by how much)
+    criterion: str = ""
+    score: float | None = None
+    pos_rmse: dict = field(default_factory=dict)    # problem -> seed-and-repeat mean [m]
+    cycle_p99_max: float | None = None              # [ms] max over cells
+    cycle_median_mean: float | None = None          # [ms] mean over cells
+    spread_median: float | None = None              # [ms] max over (problem, seeds) of the range over repeats
+    spread_p99: float | None = None
+    repeats: int = 0
+
+    @property
+    def label(self) -> str:
+        return config_label(self.config)
+
+    @property
+    def M(self):
+        return self.config[2]
+
+    def as_dict(self) -> dict:
+        c, s, m, ov = self.config
+        return {"controller": c, "solver": s, "support_size": m, "overrides": json.loads(ov),
+                "feasible": self.feasible, "criterion": self.criterion or None, "reason": self.reason or None,
+                "score": self.score, "pos_rmse": dict(sorted(self.pos_rmse.items())),
+                "cycle_ms_p99_max": self.cycle_p99_max, "cycle_ms_median_mean": self.cycle_median_mean,
+                "repeat_spread_ms": {"median": self.spread_median, "p99": self.spread_p99},
+                "repeats": self.repeats, "cells": len(self.cells)}
+
+
+@dataclass
+class Selection:
+    deadline_ms: float
+    deadline_source: str
+    cores: int | None
+    candidates: list[Candidate]      # ranked: feasible by rank, then rejected (sorted by label)
+    excluded: list[str]              # rows dropped by --cores, as "label on cell: cores N"
+    grid: list[tuple]
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def feasible(self) -> list[Candidate]:
+        return [c for c in self.candidates if c.feasible]
+
+    @property
+    def rejected(self) -> list[Candidate]:
+        return [c for c in self.candidates if not c.feasible]
+
+    @property
+    def choice(self) -> Candidate | None:
+        f = self.feasible
+        return f[0] if f else None
+
+    @property
+    def runner_up(self) -> Candidate | None:
+        f = self.feasible
+        return f[1] if len(f) > 1 else None
+
+    def margin(self) -> str:
+        return margin_text(self.choice, self.runner_up, self.deadline_ms)
+
+    def as_dict(self) -> dict:
+        ch, ru = self.choice, self.runner_up
+        return {"deadline_ms": self.deadline_ms, "deadline_source": self.deadline_source, "cores": self.cores,
+                "choice": ch.as_dict() if ch else None, "runner_up": ru.as_dict() if ru else None,
+                "margin": self.margin() if ch else None,
+                "feasible": [c.as_dict() for c in self.feasible],
+                "rejected": [{"config": c.label, "criterion": c.criterion, "reason": c.reason} for c in self.rejected],
+                "excluded": self.excluded, "notes": self.notes,
+                "grid": [_cell_label(c) for c in self.grid]}
+
+
+def default_deadline(store: Store) -> tuple[float, str]:
+    """[select] deadline_ms of inputs/suite.toml, else half the smallest dt of the run JSONs [ms]."""
+    sel = (store.suite or {}).get("select", {})
+    if isinstance(sel, dict) and isinstance(sel.get("deadline_ms"), (int, float)) and sel["deadline_ms"] > 0:
+        return float(sel["deadline_ms"]), "the suite's [select] deadline_ms"
+    dts = []
+    for r in store.runs:
+        js = store.run_json(r)
+        dt = (((js or {}).get("settings") or {}).get("problem") or {}).get("dt")
+        if isinstance(dt, (int, float)) and dt > 0:
+            dts.append(float(dt))
+    if not dts:
+        raise UserError(f"{store.path}: deadline: expected [select] deadline_ms in inputs/suite.toml or run JSONs "
+                        "with settings.problem.dt, got neither (pass --deadline-ms)")
+    return 0.5 * min(dts) * 1e3, f"half the control period (dt = {min(dts) * 1e3:g} ms)"
+
+
+def _xc_index(store: Store) -> dict:
+    out: dict = {}
+    for x in store.crosschecks:
+        k = (x.get("problem"), x.get("controller"), x.get("support_size"), x.get("overrides") or "{}",
+             x.get("preset"))
+        out.setdefault(k, []).append(x)
+    return out
+
+
+def select(store: Store, deadline_ms: float | None = None, cores: int | None = None) -> Selection:
+    """Apply the rule to every candidate of the store; see the module docstring."""
+    if deadline_ms is None:
+        deadline_ms, source = default_deadline(store)
+    else:
+        if not (isinstance(deadline_ms, (int, float)) and deadline_ms > 0 and math.isfinite(deadline_ms)):
+            raise UserError(f"--deadline-ms: expected a number > 0, got {deadline_ms}")
+        source = "--deadline-ms"
+    mpc = [r for r in store.runs if r["controller"] not in ("pid",)]
+    excluded, kept = [], []
+    for r in mpc:
+        if cores is not None and r.get("cores") != cores:
+            excluded.append(f"{config_label(config_of(r))} on {_cell_label(_cell(r, True))}: "
+                            f"measured with cores = {r.get('cores')}")
+        else:
+            kept.append(r)
+    notes = []
+    budgets = sorted({r.get("cores") for r in kept}, key=lambda v: (v is None, v))
+    if len(budgets) > 1:
+        notes.append(f"rows measured under different core budgets {budgets} are mixed: pass --cores N to compare "
+                     "like with like")
+    if any(r.get("timed") is False for r in kept):
+        notes.append("some rows were not timed in isolation (timed = false): their cycle times are not deadline "
+                     "evidence")
+    grid = sorted({_cell(r, True) for r in kept}, key=lambda c: tuple((v is None, v) for v in c))
+    grid_ng = sorted({(p, None, n, rep) for p, _, n, rep in grid}, key=lambda c: tuple((v is None, v) for v in c))
+    by_cfg: dict = {}
+    for r in kept:
+        if r["controller"] in REFERENCE_CONTROLLERS:
+            continue
+        gp = r["controller"] in GP_CONTROLLERS
+        by_cfg.setdefault(config_of(r), {})[_cell(r, gp)] = r
+    xci = _xc_index(store)
+    cands = []
+    for cfg, cells in by_cfg.items():
+        c = Candidate(cfg, cells)
+        need = grid if cfg[0] in GP_CONTROLLERS else grid_ng
+        c.criterion, c.reason = _first_failure(cfg, cells, need, xci, deadline_ms)
+        c.feasible = not c.criterion
+        _summarise(c)
+        cands.append(c)
+    feas = [c for c in cands if c.feasible]
+    problems = sorted({k[0] for c in feas for k in c.cells})
+    best = {p: min(c.pos_rmse[p] for c in feas) for p in problems}
+    for c in feas:
+        c.score = sum(_ratio(c.pos_rmse[p], best[p]) for p in problems) / len(problems)
+    ranked = _rank(feas)
+    rejected = sorted((c for c in cands if not c.feasible), key=lambda c: _sort_key(c.config))
+    return Selection(float(deadline_ms), source, cores, ranked + rejected, sorted(excluded), grid, notes)
+
+
+def _ratio(a: float, b: float) -> float:
+    if b <= 0:
+        return 1.0 if a <= 0 else math.inf
+    return a / b
+
+
+def _sort_key(cfg: tuple):
+    c, s, m, ov = cfg
+    return (c, s, -1 if m is None else m, ov)
+
+
+def _rank(feas: list[Candidate]) -> list[Candidate]:
+    """Tied group (score <= best * 1.01) by (cycle_ms_median, M), then the rest by score."""
+    out, rest = [], list(feas)
+    while rest:
+        best = min(c.score for c in rest)
+        tied = [c for c in rest if c.score <= best * (1 + TIE)]
+        tied.sort(key=lambda c: (c.cycle_median_mean if c.cycle_median_mean is not None else math.inf,
+                                 -1 if c.M is None else c.M, c.score, _sort_key(c.config)))
+        out.append(tied[0])
+        rest.remove(tied[0])
+    return out
+
+
+def _first_failure(cfg, cells: dict, need: list, xci: dict, deadline: float) -> tuple[str, str]:
+    """(criterion, reason) of the first failed criterion, '' when feasible. Criteria in the order of the rule."""
+    n = len(need)
+    missing = [c for c in need if c not in cells]
+    if missing:
+        return "missing cell", (f"not measured on {_cell_label(missing[0])}"
+                                + (f" (and {len(missing) - 1} more of {n} cells)" if len(missing) > 1 else ""))
+    rows = [cells[c] for c in need]
+    bad = [r for r in rows if r.get("run_status") != "done"]
+    if bad:
+        r = bad[0]
+        err = f": {r['error']}" if r.get("error") else ""
+        return "run_status", (f"run_status {r.get('run_status')} on {_cell_label(_cell(r, True))}{err}"
+                              + (f" ({len(bad)} of {n} cells)" if len(bad) > 1 else ""))
+    bad = [r for r in rows if (r.get("failures") or 0) > 0 or r.get("failures") is None]
+    if bad:
+        r = bad[0]
+        return "failures", (f"{r.get('failures')} failed solve(s) on {_cell_label(_cell(r, True))}"
+                            + (f" ({len(bad)} of {n} cells have failures)" if len(bad) > 1 else ""))
+    c, s, m, ov = cfg
+    for r in rows:
+        for x in xci.get((r["problem"], c, m, ov, s), []):
+            if x.get("gp_seed") not in (None, r.get("gp_seed")) and c in GP_CONTROLLERS:
+                continue
+            if x.get("verdict") == "fail":
+                return "cross-check", (f"cross-check failed on {r['problem']} against {x.get('reference') or '?'}: "
+                                       f"{x.get('reason') or 'no reason recorded'}")
+    bad = [r for r in rows if r.get("cycle_ms_p99") is None or r["cycle_ms_p99"] > deadline]
+    if bad:
+        r = max(bad, key=lambda r: math.inf if r.get("cycle_ms_p99") is None else r["cycle_ms_p99"])
+        if r.get("cycle_ms_p99") is None:
+            return "deadline", f"no cycle_ms_p99 recorded on {_cell_label(_cell(r, True))}"
+        return "deadline", (f"cycle_ms_p99 {r['cycle_ms_p99']:.3f} ms > deadline {deadline:g} ms on "
+                            f"{_cell_label(_cell(r, True))} ({len(bad)} of {n} cells over)")
+    return "", ""
+
+
+def _summarise(c: Candidate) -> None:
+    rows = list(c.cells.values())
+    per_p: dict = {}
+    for r in rows:
+        if r.get("pos_rmse") is not None:
+            per_p.setdefault(r["problem"], []).append(r["pos_rmse"])
+    c.pos_rmse = {p: sum(v) / len(v) for p, v in per_p.items()}
+    p99 = [r["cycle_ms_p99"] for r in rows if r.get("cycle_ms_p99") is not None]
+    med = [r["cycle_ms_median"] for r in rows if r.get("cycle_ms_median") is not None]
+    c.cycle_p99_max = max(p99) if p99 else None
+    c.cycle_median_mean = sum(med) / len(med) if med else None
+    groups: dict = {}
+    for (p, g, n, rep), r in c.cells.items():
+        groups.setdefault((p, g, n), []).append(r)
+    c.repeats = max((len(v) for v in groups.values()), default=0)
+    sm, sp = [], []
+    for v in groups.values():
+        if len(v) > 1:
+            a = [r["cycle_ms_median"] for r in v if r.get("cycle_ms_median") is not None]
+            b = [r["cycle_ms_p99"] for r in v if r.get("cycle_ms_p99") is not None]
+            if a:
+                sm.append(max(a) - min(a))
+            if b:
+                sp.append(max(b) - min(b))
+    c.spread_median = max(sm) if sm else None
+    c.spread_p99 = max(sp) if sp else None
+
+
+def margin_text(ch: Candidate | None, ru: Candidate | None, deadline: float) -> str:
+    """The choice's margin over the runner-up, and whether a timing margin is inside the repeat spread."""
+    if ch is None:
+        return "nothing feasible"
+    head = deadline - ch.cycle_p99_max
+    sp99 = ch.spread_p99
+    parts = []
+    if ru is None:
+        parts.append("the only feasible candidate")
+    elif ru.score > ch.score * (1 + TIE):
+        parts.append(f"accuracy: the runner-up's score is {100 * (ru.score / ch.score - 1):.1f}% higher "
+                     f"({ru.score:.4f} vs {ch.score:.4f})")
+    else:
+        dm = (ru.cycle_median_mean or 0.0) - (ch.cycle_median_mean or 0.0)
+        if dm > 0:
+            spread = max(v for v in (ch.spread_median, ru.spread_median, 0.0) if v is not None)
+            t = (f"tied on accuracy (scores {ch.score:.4f} and {ru.score:.4f}, within {100 * TIE:g}%); chosen on the "
+                 f"lower median cycle time, {ch.cycle_median_mean:.3f} vs {ru.cycle_median_mean:.3f} ms "
+                 f"(margin {dm:.3f} ms)")
+            if ch.repeats < 2 and ru.repeats < 2:
+                t += "; one repeat only, so the spread between repeats is unknown"
+            elif dm <= spread:
+                t += f", which is within the spread between repeats ({spread:.3f} ms): the order is timing noise"
+            else:
+                t += f", larger than the spread between repeats ({spread:.3f} ms)"
+            parts.append(t)
+        else:
+            parts.append(f"tied on accuracy and median cycle time; chosen on the smaller M "
+                         f"({ch.M if ch.M is not None else '-'} vs {ru.M if ru.M is not None else '-'})")
+    t = f"deadline headroom {head:.3f} ms (p99 {ch.cycle_p99_max:.3f} ms of {deadline:g} ms)"
+    if sp99 is not None:
+        t += (f", within the p99 spread between repeats ({sp99:.3f} ms)" if head <= sp99
+              else f", p99 spread between repeats {sp99:.3f} ms")
+    parts.append(t)
+    return "; ".join(parts)
+
+
+# ---- the deployment file ------------------------------------------------------------------------------
+def deployment_doc(store: Store, sel: Selection) -> dict:
+    """The deployment.toml content (plain data) for the selection's choice."""
+    ch = sel.choice
+    c, s, m, ov = ch.config
+    preset = store.preset_snapshot(s)
+    if preset is None:
+        if s.startswith("sqp-qpsolvers-"):
+            from mpcbench.spec.catalog import get_preset
+            p = get_preset(s)
+            preset = {"name": p.name, "backend": p.backend, "description": p.description,
+                      "options": dict(p.options), "native": dict(p.native)}
+        else:
+            raise UserError(f"{store.path}: {schema.INPUTS_DIR}/solvers/{s}.toml: expected the preset snapshot of "
+                            f"the chosen configuration, got no such file")
+    rows = [ch.cells[k] for k in sorted(ch.cells, key=lambda k: tuple((v is None, v) for v in k))]
+    gp_cfg, gp_seeds = {}, sorted({r.get("gp_seed") for r in rows if r.get("gp_seed") is not None})
+    for r in rows:
+        js = store.run_json(r)
+        g = (((js or {}).get("settings") or {}).get("problem") or {}).get("gp")
+        if g:
+            gp_cfg = {k: v for k, v in g.items() if v is not None}
+            break
+    if gp_seeds and c in GP_CONTROLLERS:
+        gp_cfg["seed"] = gp_seeds[0]
+    problems = []
+    for p in sorted({r["problem"] for r in rows}):
+        hs = sorted({r.get("problem_hash") for r in rows if r["problem"] == p and r.get("problem_hash")})
+        ent = {"id": p, "problem_hash": ",".join(hs) or "unknown", "pos_rmse": ch.pos_rmse.get(p)}
+        snap = store.path / schema.INPUTS_DIR / "problems" / f"{p}.toml"
+        if snap.is_file():
+            import hashlib
+            ent["snapshot_sha256"] = hashlib.sha256(snap.read_bytes()).hexdigest()
+        problems.append(ent)
+    ru = sel.runner_up
+    evidence = {
+        "deadline_ms": sel.deadline_ms, "deadline_source": sel.deadline_source,
+        "cores": sorted({r.get("cores") for r in rows if r.get("cores") is not None}),
+        "score": ch.score, "cycle_ms_p99_max": ch.cycle_p99_max, "cycle_ms_median_mean": ch.cycle_median_mean,
+        "repeats": ch.repeats, "cells": len(rows), "gp_seeds": gp_seeds,
+        "noise_seeds": sorted({r.get("noise_seed") for r in rows if r.get("noise_seed") is not None}),
+        "runner_up": ru.label if ru else "none", "runner_up_score": ru.score if ru else None,
+        "runner_up_cycle_ms_p99_max": ru.cycle_p99_max if ru else None,
+        "margin": sel.margin(), "feasible": len(sel.feasible), "candidates": len(sel.candidates),
+        "run_ids": sorted({r.get("run_id") for r in rows if r.get("run_id")}),
+        "git_commits": sorted({r.get("git_commit") for r in rows if r.get("git_commit")}),
+        "config_hashes": sorted({r.get("config_hash") for r in rows if r.get("config_hash")}),
+        "cpu": str((store.machine or {}).get("cpu", "unknown")),
+    }
+    if ch.spread_p99 is not None:
+        evidence["repeat_spread_p99_ms"] = ch.spread_p99
+    doc = {"schema_version": 1, "controller": c, "solver": s}
+    if m is not None:
+        doc["support_size"] = m
+    doc["overrides"] = json.loads(ov)
+    doc["preset"] = preset
+    doc["gp"] = gp_cfg
+    doc["problems"] = problems
+    doc["evidence"] = {k: v for k, v in evidence.items() if v is not None}
+    return doc
+
+
+def _toml_clean(obj):
+    if isinstance(obj, dict):
+        return {str(k): _toml_clean(v) for k, v in obj.items() if v is not None}
+    if isinstance(obj, (list, tuple)):
+        return [_toml_clean(v) for v in obj if v is not None]
+    return obj
+
+
+def write_deployment(path: Path, doc: dict) -> None:
+    """deployment.toml, atomically."""
+    import os
+
+    import tomlkit
+    text = ("# The deployable configuration chosen by `mpcbench select` from the store beside this file.\n"
+            "# Run it: mpcbench run PROBLEM --config deployment.toml; in Python: mpcbench.load_controller(...)\n"
+            + tomlkit.dumps(_toml_clean(doc)))
+    tmp = path.with_name(path.name + ".part")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
+
+
+# ---- the command ------------------------------------------------------------------------------------------
+def render_text(sel: Selection) -> list[str]:
+    cores = f"cores = {sel.cores}" if sel.cores is not None else "all core budgets"
+    lines = [f"deadline {sel.deadline_ms:g} ms ({sel.deadline_source}); {cores}; "
+             f"{len(sel.candidates)} candidate(s) on {len(sel.grid)} cell(s) each "
+             "(problem x gp_seed x noise_seed x repeat)"]
+    lines += [f"note: {n}" for n in sel.notes]
+    ch, ru = sel.choice, sel.runner_up
+
+    def desc(c: Candidate) -> str:
+        rm = ", ".join(f"{p} {v:.4f} m" for p, v in sorted(c.pos_rmse.items()))
+        return (f"{c.label}: score {c.score:.4f}, cycle p99 {c.cycle_p99_max:.3f} ms (max over cells), median "
+                f"{c.cycle_median_mean:.3f} ms; pos RMSE {rm}")
+    if ch is not None:
+        lines.append("chosen:    " + desc(ch))
+        lines.append("runner-up: " + (desc(ru) if ru else "none"))
+        lines.append("margin:    " + sel.margin())
+        for c in sel.feasible[2:]:
+            lines.append("feasible:  " + desc(c))
+    if sel.rejected:
+        lines.append(f"rejected ({len(sel.rejected)}):")
+        lines += [f"  {c.label}: {c.criterion}: {c.reason}" for c in sel.rejected]
+    if sel.excluded:
+        lines.append(f"excluded by --cores {sel.cores} ({len(sel.excluded)} rows):")
+        lines += [f"  {e}" for e in sel.excluded]
+    return lines
+
+
+def select_command(args) -> int:
+    store = load_store(args.store)
+    if args.cores is not None and args.cores < 1:
+        raise UserError(f"--cores: expected an integer >= 1, got {args.cores}")
+    sel = select(store, args.deadline_ms, args.cores)
+    target = store.path / schema.DEPLOYMENT_TOML
+    out = sel.as_dict()
+    msgs = []
+    if sel.choice is None:
+        removed = target.is_file()
+        if removed:
+            target.unlink()
+        msg = (f"nothing feasible at deadline {sel.deadline_ms:g} ms among {len(sel.candidates)} candidate(s): "
+               "no deployment.toml written" + (f"; removed the stale {target}" if removed else ""))
+        out["deployment"] = None
+        out["message"] = msg
+        if args.json:
+            print(json.dumps(out, indent=2, sort_keys=True))
+        else:
+            print("\n".join(render_text(sel)))
+            print(f"mpcbench: {msg}")
+        return 1
+    doc = deployment_doc(store, sel)
+    write_deployment(target, doc)
+    out["deployment"] = str(target)
+    msgs.append(f"wrote {target}")
+    if args.json:
+        print(json.dumps(out, indent=2, sort_keys=True))
+    else:
+        print("\n".join(render_text(sel) + msgs))
+    return 0
