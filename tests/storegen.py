@@ -106,3 +106,50 @@ def write_store(path, rows: list[dict], crosschecks: list[dict] | None = None, s
                     refit = "" if r["controller"] != "online-gp-mpc" else f"{0.1 * base:.6g}"
                     w.writerow([k, f"{k * dt:.6g}", 0.0, 0.0, 0.0, f"{ms:.6g}", refit, "optimal"])
     return path
+
+
+def short_problem(tmp_path, base="lemniscate", duration=1.0, pid="lemniscate-short") -> Path:
+    """A copy of a shipped problem file with a short duration (written in tmp_path)."""
+    text = (ROOT / "problems" / f"{base}.toml").read_text(encoding="utf-8")
+    lines = [ln for ln in text.splitlines() if not ln.startswith(("id =", "duration ="))]
+    f = Path(tmp_path) / f"{pid}.toml"
+    f.write_text(f'id = "{pid}"\nduration = {duration}\n' + "\n".join(lines) + "\n", encoding="utf-8")
+    return f
+
+
+def real_store(path, problem_file: Path, configs, suite: str | None = None) -> Path:
+    """A store from real closed-loop runs (`run_config`), written in the schema layout by hand.
+
+    ``configs``: [(controller, solver, M)]. Cycle times are step + refit for k >= 1 (numpy linear percentile).
+    """
+    from mpcbench.control.run import run_config
+    from mpcbench.control.simulate import write_steps_csv
+    from mpcbench.spec.problem import load_problem
+    from mpcbench.util.io import write_json
+    path = Path(path)
+    pb = load_problem(problem_file)
+    rows = []
+    for controller, solver, M in configs:
+        res, log, _ = run_config(pb, controller, solver, M)
+        cyc = (log.step_s + np.nan_to_num(log.refit_s))[1:] * 1e3
+        r = row(pb.id, controller, solver, res["support_size"], pos_rmse=res["metrics"]["pos_rmse"],
+                pos_me=res["metrics"]["pos_me"], yaw_rmse=res["metrics"]["yaw_rmse"],
+                yaw_me=res["metrics"]["yaw_me"], steps=res["steps"], failures=res["failures"],
+                fallbacks=res["fallbacks"], saturated_steps=res["saturated_steps"],
+                cycle_ms_median=float(np.median(cyc)), cycle_ms_p99=float(np.percentile(cyc, 99)),
+                cycle_ms_max=float(np.max(cyc)), setup_s=res["setup_s"], statuses=json.dumps(res["statuses"]),
+                problem_hash=schema.short_hash(pb.settings()))
+        r["support_size"] = res["support_size"]
+        r["run_file"] = f"{schema.RUNS_DIR}/{schema.cell_slug(r)}.json"
+        write_json(path / r["run_file"], res)
+        write_steps_csv(path / r["run_file"].replace(".json", ".csv"), pb, log)
+        rows.append(r)
+    write_csv(path / schema.RUNS_CSV, rows, schema.RUN_COLUMNS)
+    for sub in ("solvers", "problems"):
+        (path / schema.INPUTS_DIR / sub).mkdir(parents=True, exist_ok=True)
+    for s in sorted({c[1] for c in configs if c[1]}):
+        shutil.copy(ROOT / "solvers" / f"{s}.toml", path / schema.INPUTS_DIR / "solvers" / f"{s}.toml")
+    shutil.copy(problem_file, path / schema.INPUTS_DIR / "problems" / f"{pb.id}.toml")
+    if suite is not None:
+        (path / schema.INPUTS_DIR / "suite.toml").write_text(suite, encoding="utf-8")
+    return path
