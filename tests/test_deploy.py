@@ -19,8 +19,10 @@ from storegen import real_store, short_problem
 def deployed(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("deploy")
     pf = short_problem(tmp)
-    st = real_store(tmp / "store", pf, [("online-gp-mpc", "sqp-osqp", 20)])
-    assert main(["select", str(st), "--deadline-ms", "1000"]) == 0
+    # a generous deadline: timings on a shared test machine must not decide what this test checks
+    st = real_store(tmp / "store", pf, [("online-gp-mpc", "sqp-osqp", 20)],
+                    suite='id = "deploy-test"\n[select]\ndeadline_ms = 10000.0\n')
+    assert main(["select", str(st)]) == 0
     row = schema.read_table(st / schema.RUNS_CSV, schema.RUN_COLUMNS)[0]
     return pf, st, st / schema.DEPLOYMENT_TOML, row, tmp
 
@@ -95,3 +97,17 @@ def test_malformed_deployment_is_one_line_exit_2(deployed, tmp_path, capsys):
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and str(f) in err and expect[name] in err, err
     assert not (tmp_path / "o").exists()     # nothing written
+
+
+def test_report_and_compare_on_a_real_store(deployed, capsys):
+    pf, st, dep, row, tmp = deployed
+    assert main(["report", str(st)]) == 0
+    md = (st / "report.md").read_text()
+    # the pooled cycle statistics come from the real per-step table (write_steps_csv's step_ms + gp_refit_ms)
+    cyc = np.genfromtxt(st / row["run_file"].replace(".json", ".csv"), delimiter=",", names=True)
+    pooled = (cyc["step_ms"] + np.nan_to_num(cyc["gp_refit_ms"]))[1:]
+    line = next(ln for ln in md.splitlines() if ln.startswith("| online-gp-mpc | sqp-osqp | 20 | 1 |"))
+    assert f"| {np.median(pooled):.3f} |" in line and f"| {np.percentile(pooled, 99):.3f} |" in line
+    assert "deploy **online-gp-mpc / sqp-osqp / M=20**" in md
+    assert main(["compare", str(st), str(st)]) == 0
+    assert "| 1.000 | 1.000 | +0.0000 |" in capsys.readouterr().out
