@@ -77,6 +77,22 @@ def test_report_twice_byte_identical(tmp_path, capsys):
     assert "wrote" in capsys.readouterr().out
 
 
+def test_report_byte_identical_across_processes(tmp_path):
+    """Two fresh interpreters with different hash seeds (set and dict order of strings) give the same bytes."""
+    import os
+    import subprocess
+    from pathlib import Path
+    st = rich_store(tmp_path / "store")
+    root = Path(__file__).resolve().parent.parent
+    digests = []
+    for seed in ("1", "2"):
+        env = dict(os.environ, PYTHONHASHSEED=seed, PYTHONPATH=str(root))
+        subprocess.run([sys.executable, "-m", "mpcbench", "report", str(st)], check=True, env=env, cwd=tmp_path,
+                       capture_output=True)
+        digests.append(digest(st))
+    assert digests[0] == digests[1]
+
+
 def test_report_needs_no_problem_file_and_no_gp_fit(tmp_path, monkeypatch):
     st = rich_store(tmp_path / "store")
 

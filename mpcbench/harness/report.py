@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mpcbench.errors import UserError
 from mpcbench.harness import schema
 from mpcbench.harness.select import (GP_CONTROLLERS, REFERENCE_CONTROLLERS, Store, config_label, config_of,
                                      default_deadline, load_store, select)
@@ -72,7 +73,7 @@ class Ctx:
         self.configs = sorted({config_of(r) for r in self.rows}, key=_cfg_sort)
         try:
             self.deadline, self.deadline_source = default_deadline(store)
-        except Exception:     # no suite deadline and no dt: the report still renders
+        except UserError:     # no suite deadline and no dt: the report still renders
             self.deadline, self.deadline_source = None, "unknown (no suite deadline, no dt in the run JSONs)"
         self.dt_ms = {}
         for r in self.rows:
