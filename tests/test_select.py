@@ -213,3 +213,11 @@ def test_bad_input_exit_2(tmp_path, capsys):
     st = write_store(tmp_path / "s", base_rows(), problems=PROBLEMS)
     assert run_select(st, "--deadline-ms", "-1") == 2
     assert "--deadline-ms: expected a number > 0" in capsys.readouterr().err
+
+
+def test_bad_suite_deadline_is_exit_2(tmp_path, capsys):
+    st = write_store(tmp_path / "s", base_rows(), suite='id = "x"\n[select]\ndeadline_ms = "soon"\n', problems=PROBLEMS)
+    assert run_select(st) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "suite.toml: select.deadline_ms: expected a number > 0" in err
+    assert not (st / "deployment.toml").exists()

@@ -82,10 +82,22 @@ class Ctx:
                 dt = ((js.get("settings") or {}).get("problem") or {}).get("dt")
                 if isinstance(dt, (int, float)):
                     self.dt_ms[r["problem"]] = 1e3 * dt
-        self.clean = select(store, CLEAN_DEADLINE) if any(
+        budgets = sorted({r.get("cores") for r in self.rows if r.get("cores") is not None})
+        suite_cores = ((store.suite or {}).get("machine") or {}).get("cores")
+        # one core budget per comparison: with several in the store, the suite's (else the commonest) decides
+        self.cores = None
+        if len(budgets) > 1:
+            common = Counter(r.get("cores") for r in self.rows if r.get("cores") is not None)
+            self.cores = suite_cores if suite_cores in budgets else sorted(common.items(),
+                                                                           key=lambda kv: (-kv[1], kv[0]))[0][0]
+        self.clean = self.select(CLEAN_DEADLINE) if any(
             r["controller"] not in REFERENCE_CONTROLLERS for r in self.rows) else None
         self._steps: dict = {}
         self.missing_steps = 0
+
+    def select(self, deadline_ms: float):
+        """`mpcbench select`'s rule at this deadline, on the report's core budget."""
+        return select(self.store, deadline_ms, self.cores)
 
     def cycles(self, row: dict):
         """Per-step cycle times [ms] (step_ms + gp_refit_ms) of one cell, k = 0..K-1; None without the CSV."""
@@ -407,7 +419,8 @@ def section_pareto(ctx: Ctx, figures: dict) -> list[str]:
     out += ["Points: every MPC configuration with a finished, failure-free, cross-check-clean cell on every "
             "problem x seed x repeat (others are listed under Reliability and in the selection). Error = mean over "
             "problems of the position RMSE relative to the best such configuration (1 = best); p99 = the worst "
-            "cell's p99 cycle time, the number `select` compares with a deadline.", "",
+            "cell's p99 cycle time, the number `select` compares with a deadline"
+            + (f"; rows of the {ctx.cores}-core budget only." if ctx.cores is not None else "."), "",
             "![Pareto front](figures/pareto.png)", ""]
     out += _table("The Pareto front (no other configuration is both faster at p99 and more accurate):",
                   ["configuration", "p99 cycle [ms]", "median cycle [ms]", "relative RMSE", "mean pos RMSE [m]"],
@@ -427,7 +440,7 @@ def section_ladder(ctx: Ctx) -> list[str]:
             best[p] = min(best.get(p, math.inf), v)
     rows = []
     for d in ladder:
-        sel = select(ctx.store, d)
+        sel = ctx.select(d)
         ch = sel.choice
         tag = f"{d:g}" + (" (default)" if ctx.deadline and d == ctx.deadline else "")
         if ch is None:
@@ -439,7 +452,9 @@ def section_ladder(ctx: Ctx) -> list[str]:
                      len(sel.feasible), sel.runner_up.label if sel.runner_up else "-"])
     out += ["The rule of `mpcbench select` (feasible on every cell: done, zero failures, no failed cross-check, "
             "p99 cycle <= deadline; best mean relative RMSE, ties within 1% to the lower median cycle, then the "
-            "smaller M), applied at each deadline over all core budgets in the store.", ""]
+            "smaller M), applied at each deadline"
+            + (f" to the rows measured under the {ctx.cores}-core budget (`--cores {ctx.cores}`); the store mixes "
+               "core budgets." if ctx.cores is not None else "."), ""]
     out += _table("What each deadline buys (accuracy cost: mean over problems of the RMSE relative to the most "
                   "accurate configuration with no deadline):",
                   ["deadline [ms]", "chosen", "p99 [ms]", "median [ms]", "mean pos RMSE [m]", "accuracy cost [%]",
@@ -538,8 +553,10 @@ def section_timing_json(ctx: Ctx) -> list[str]:
 def section_conclusion(ctx: Ctx) -> list[str]:
     out = ["## What to conclude", ""]
     pts = []
+    if not ctx.done:
+        pts.append("No cell of this store finished (`run_status = done`): there is nothing to conclude from it yet.")
     if ctx.deadline is not None and ctx.clean is not None:
-        sel = select(ctx.store, ctx.deadline)
+        sel = ctx.select(ctx.deadline)
         ch = sel.choice
         if ch is not None:
             pts.append(f"At the default deadline ({ctx.deadline:g} ms, {ctx.deadline_source}) deploy **{ch.label}**: "
@@ -551,7 +568,7 @@ def section_conclusion(ctx: Ctx) -> list[str]:
     if ctx.clean is not None:
         fastest = None
         for d in sorted(LADDER_MS):
-            s = select(ctx.store, d)
+            s = ctx.select(d)
             if s.choice is not None:
                 fastest = (d, s.choice)
                 break

@@ -195,8 +195,12 @@ class Selection:
 def default_deadline(store: Store) -> tuple[float, str]:
     """[select] deadline_ms of inputs/suite.toml, else half the smallest dt of the run JSONs [ms]."""
     sel = (store.suite or {}).get("select", {})
-    if isinstance(sel, dict) and isinstance(sel.get("deadline_ms"), (int, float)) and sel["deadline_ms"] > 0:
-        return float(sel["deadline_ms"]), "the suite's [select] deadline_ms"
+    if isinstance(sel, dict) and "deadline_ms" in sel:
+        v = sel["deadline_ms"]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0 or not math.isfinite(v):
+            raise UserError(f"{store.path / schema.INPUTS_DIR / 'suite.toml'}: select.deadline_ms: expected a number "
+                            f"> 0 [ms], got {v!r}")
+        return float(v), "the suite's [select] deadline_ms"
     dts = []
     for r in store.runs:
         js = store.run_json(r)
