@@ -277,9 +277,19 @@ def _timing_rows(ctx: Ctx):
                      miss_dt=_mean([r.get("deadline_miss_rate") for r in g]))
         for k in ("setup_s", "gp_refit_ms_median", "split_linearize_ms", "split_qp_build_ms", "split_qp_solve_ms",
                   "split_nlp_solve_ms", "split_other_ms"):
-            d[k] = _median([r.get(k) for r in g])
+            d[k] = _median([r.get(k) if r.get(k) is not None else _from_json(ctx, r, k) for r in g])
         out.append(d)
     return out
+
+
+def _from_json(ctx: Ctx, row: dict, col: str):
+    """A per-step median the row lacks, from the cell's run JSON (time_split_ms / gp_refit_ms) [ms]."""
+    js = ctx.store.run_json(row) or {}
+    if col == "gp_refit_ms_median":
+        return (js.get("gp_refit_ms") or {}).get("median")
+    if col.startswith("split_"):
+        return ((js.get("time_split_ms") or {}).get(col[len("split_"):-len("_ms")]) or {}).get("median")
+    return None
 
 
 def section_timing(ctx: Ctx) -> list[str]:
