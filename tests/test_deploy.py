@@ -110,7 +110,8 @@ def test_report_and_compare_on_a_real_store(deployed, capsys):
     assert f"| {np.median(pooled):.3f} |" in line and f"| {np.percentile(pooled, 99):.3f} |" in line
     assert "deploy **online-gp-mpc / sqp-osqp / M=20**" in md
     js = json.loads((st / row["run_file"]).read_text())      # the split from the run JSON when the row lacks it
-    split = next(ln for ln in md.splitlines() if ln.startswith("| online-gp-mpc | sqp-osqp | 20 |") and ln != line)
+    lines = md.splitlines()
+    split = lines[next(i for i, ln in enumerate(lines) if ln.startswith("Where a step's time goes")) + 4]
     assert f"| {js['time_split_ms']['linearize']['median']:.3f} |" in split
     assert split.endswith(f"| {js['gp_refit_ms']['median']:.3f} |")
     assert main(["compare", str(st), str(st)]) == 0
