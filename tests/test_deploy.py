@@ -116,3 +116,14 @@ def test_report_and_compare_on_a_real_store(deployed, capsys):
     assert split.endswith(f"| {js['gp_refit_ms']['median']:.3f} |")
     assert main(["compare", str(st), str(st)]) == 0
     assert "| 1.000 | 1.000 | +0.0000 |" in capsys.readouterr().out
+
+
+def test_import_mpcbench_stays_light():
+    """`load_controller` is exported lazily: importing mpcbench loads no numpy (the CLI pins threads first)."""
+    import subprocess
+    import sys
+    from pathlib import Path
+    root = Path(__file__).resolve().parent.parent
+    code = ("import sys, mpcbench; assert 'numpy' not in sys.modules; "
+            "from mpcbench import load_controller; assert callable(load_controller)")
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=root)
