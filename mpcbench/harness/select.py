@@ -376,7 +376,7 @@ def margin_text(ch: Candidate | None, ru: Candidate | None, deadline: float) -> 
                      f"({ru.score:.4f} vs {ch.score:.4f})")
     else:
         dm = (ru.cycle_median_mean or 0.0) - (ch.cycle_median_mean or 0.0)
-        if dm > 0:
+        if dm > 0 and ch.cycle_median_mean is not None and ru.cycle_median_mean is not None:
             spread = max(v for v in (ch.spread_median, ru.spread_median, 0.0) if v is not None)
             t = (f"tied on accuracy (scores {ch.score:.4f} and {ru.score:.4f}, within {100 * TIE:g}%); chosen on the "
                  f"lower median cycle time, {ch.cycle_median_mean:.3f} vs {ru.cycle_median_mean:.3f} ms "
@@ -493,8 +493,9 @@ def render_text(sel: Selection) -> list[str]:
 
     def desc(c: Candidate) -> str:
         rm = ", ".join(f"{p} {v:.4f} m" for p, v in sorted(c.pos_rmse.items()))
+        med = "-" if c.cycle_median_mean is None else f"{c.cycle_median_mean:.3f}"
         return (f"{c.label}: score {c.score:.4f}, cycle p99 {c.cycle_p99_max:.3f} ms (max over cells), median "
-                f"{c.cycle_median_mean:.3f} ms; pos RMSE {rm}")
+                f"{med} ms; pos RMSE {rm}")
     if ch is not None:
         lines.append("chosen:    " + desc(ch))
         lines.append("runner-up: " + (desc(ru) if ru else "none"))
