@@ -2,24 +2,25 @@
 
 What one round times: ``backend.solve(p, guess)`` for the recorded step k = `TIMED_STEP` of a
 short closed loop (`RECORD_PRESET` on `PROBLEM`, the controller `controller_name(M)`), through
-a backend that is already warm (built, and two untimed solves done). The round's untimed
+a backend that is already warm (built, and the untimed calibration rounds done). The round's untimed
 set-up replays what the controller did just before: the same backend solves the recorded
 step k - 1 from the warm start the recording controller had there, and the controller's own
 warm-start rule (`MpcController.step`: shift the solution, or on failure the previous guess)
-gives the guess for step k. So every round starts from the same guess and from the backend
-state one identical solve leaves behind (persistent QP solvers keep settings such as OSQP's
-rho between calls, cvxpy keeps its previous solution), and the guess is the one this preset's
-controller would use. How far the guesses of the rounds differ is recorded: ``extra_info``
+gives the guess for step k. So every round starts from the guess this preset's controller
+would use, and from the backend state one identical solve leaves behind, up to what persistent
+QP solvers carry over between calls (OSQP's rho, cvxpy's previous solution). How far the guesses of the rounds differ is recorded: ``extra_info``
 ``distinct_guesses`` (bitwise) and ``guess_max_diff`` (largest |entry - first round's| over z and
-the duals, scaled units). Measured at M = 20: 0 for IPOPT and native Clarabel (stateless), up
-to 6e-11 for OSQP, ProxQP and cvxpy (state kept from the previous call): round-off.
+the duals, scaled units). Measured: 0 for IPOPT and native Clarabel (stateless); 1e-16 to 1e-9
+for OSQP, ProxQP and cvxpy (state kept from the previous call), growing with M: round-off.
 
 Rounds: ``benchmark.pedantic`` does not calibrate, so `rounds_for` applies pytest-benchmark's
 options itself: ``max(--benchmark-min-rounds, ceil(--benchmark-max-time / t_step))`` with
-``t_step`` the median of the second and third untimed solves (defaults 5 and 1.0 s). A case takes about twice
-``--benchmark-max-time`` (the set-up solve is as long as the timed one) plus the build.
+``t_step`` the mean solve time of untimed calibration rounds (at least two, and
+`CALIBRATION_SHARE` of the max time; the fresh backend's first solve excluded and recorded
+as ``first_solve_ms``), ``benchmarks/pytest.ini``: 20 rounds, 2.0 s. A case takes about twice ``--benchmark-max-time`` (the set-up solve is as long
+as the timed one) plus the backend build; GC stays enabled (it is part of a Python controller).
 
-The timed callable appends the `StepSolution` to a list (one list append, under 0.1 us) so that
+The timed callable appends the `StepSolution` to a list (one extra Python call and a list append, about 0.1 us) so that
 statuses and iterations of every round go into ``extra_info``.
 """
 from __future__ import annotations
@@ -43,6 +44,7 @@ RECORD_PRESET = "ipopt"         # the closed loop that records the parameter vec
 RECORD_STEPS = 20               # closed-loop steps recorded: k = 0..19, t = 0..0.95 s
 TIMED_STEP = RECORD_STEPS - 1   # the step every round solves; its predecessor is the round's set-up
 SUPPORT_SIZES = (0, 10, 20, 40, 80)   # 0: nominal-mpc (no GP); else offline-gp-mpc with M support points
+CALIBRATION_SHARE = 0.1         # untimed calibration rounds: at least 2 and this share of --benchmark-max-time
 
 
 def controller_name(M: int) -> str:
@@ -170,19 +172,22 @@ def test_step(benchmark, recordings, request, M, preset_name):
     def step(p, guess):
         results.append(backend.solve(p, guess))
 
-    calib = []
-    for _ in range(3):   # untimed: the fresh backend's first solves, and t_step for the round count
+    calib = []   # untimed rounds: the fresh backend's first solve, then t_step for the round count
+    budget = CALIBRATION_SHARE * float(request.config.getoption("benchmark_max_time"))
+    while len(calib) < 3 or (sum(calib[1:]) < budget and len(calib) < 1000):
         args, _ = setup()
         t0 = time.perf_counter()
         step(*args)
         calib.append(time.perf_counter() - t0)
     results.clear()
-    rounds = 1 if benchmark.disabled else rounds_for(request.config, float(np.median(calib[1:])))
+    t_step = float(np.mean(calib[1:]))   # the mean, so the rounds' total stays near max-time on a loaded machine
+    rounds = 1 if benchmark.disabled else rounds_for(request.config, t_step)
 
     benchmark.group = group_name(M)
     benchmark.extra_info.update(rec.info())
     benchmark.extra_info.update({"preset": preset_name, "backend": preset.backend, "build_s": build_s,
-                                 "first_solve_ms": calib[0] * 1e3, "calibration_solve_ms": [c * 1e3 for c in calib[1:]],
+                                 "first_solve_ms": calib[0] * 1e3, "calibration_rounds": len(calib) - 1,
+                                 "calibration_mean_ms": t_step * 1e3,
                                  "rounds_planned": rounds})
     benchmark.pedantic(step, setup=setup, rounds=rounds, warmup_rounds=0, iterations=1)
 
