@@ -7,8 +7,9 @@ Run from the repository root (README, "Timing suite (pytest-benchmark)"):
 Before numpy, CasADi or any solver is imported (this file is loaded before the test modules),
 the thread variables are forced to 1 and the process (every thread) is confined to the CPUs
 of ``MPCBENCH_BENCH_CPUS`` (comma-separated ids; default: the first two CPUs this process may
-use, the suites' ``cores = 2``). Both, the BLAS/OpenMP pools as threadpoolctl sees them, and
-the CPU model go into pytest-benchmark's machine info (``machine_info["mpcbench"]``).
+use, the suites' ``cores = 2``); threadpoolctl then limits every BLAS/OpenMP pool to one
+thread. The settings, the pools as threadpoolctl sees them, the CPU model and the package
+versions go into pytest-benchmark's machine info (``machine_info["mpcbench"]``).
 
 What is timed, and how many rounds: see ``test_step_timing.py``.
 """
@@ -88,7 +89,7 @@ def pytest_benchmark_update_machine_info(config, machine_info):
     machine_info["mpcbench"] = {
         "cpu": cpu_name(), "cores": os.cpu_count(), "affinity": AFFINITY, "affinity_env": os.environ.get(CPUS_ENV),
         "threads": {k: os.environ.get(k) for k in sorted(set(THREAD_VARS) | set(FORCED_THREADS))},
-        "threadpools": sorted(pools, key=lambda d: (str(d["user_api"]), str(d["internal_api"]))),
+        "threadpools": sorted(pools, key=lambda d: tuple(str(d[k]) for k in ("user_api", "internal_api", "version"))),
         "numpy_preloaded": NUMPY_PRELOADED,
         "versions": {**versions(), **_solver_versions()},
         "unavailable_presets": unavailable,
