@@ -2,26 +2,28 @@
 
 What one round times: ``backend.solve(p, guess)`` for the recorded step k = `TIMED_STEP` of a
 short closed loop (`RECORD_PRESET` on `PROBLEM`, the controller `controller_name(M)`), through
-a backend that is already warm (built, and the untimed calibration rounds done). The round's untimed
-set-up replays what the controller did just before: the same backend solves the recorded
-step k - 1 from the warm start the recording controller had there, and the controller's own
-warm-start rule (`MpcController.step`: shift the solution, or on failure the previous guess)
-gives the guess for step k. So every round starts from the guess this preset's controller
-would use, and from the backend state one identical solve leaves behind, up to what persistent
-QP solvers carry over between calls (OSQP's rho, cvxpy's previous solution). How far the guesses of the rounds differ is recorded: ``extra_info``
-``distinct_guesses`` (bitwise) and ``guess_max_diff`` (largest |entry - first round's| over z and
-the duals, scaled units). Measured: 0 for IPOPT and native Clarabel (stateless); 1e-16 to 1e-9
-for OSQP, ProxQP and cvxpy (state kept from the previous call), growing with M: round-off.
+a backend that is already warm (built, and the untimed calibration rounds done). The round's
+untimed set-up replays what the controller did just before: the same backend solves the
+recorded step k - 1 from the warm start the recording controller had there, and the
+controller's own warm-start rule (`MpcController.step`: shift the solution, or on failure the
+previous guess) gives the guess for step k. So every round starts from the guess this preset's
+controller would use, and from the backend state one identical solve leaves behind, up to what
+persistent QP solvers carry over between calls (OSQP's rho, cvxpy's previous solution). How far
+the guesses of the rounds differ is recorded: ``extra_info`` ``distinct_guesses`` (bitwise) and
+``guess_max_diff`` (largest |entry - first round's| over z and the duals, scaled units).
+Measured: 0 for IPOPT and native Clarabel (stateless); 1e-16 to 1e-9 for OSQP, ProxQP and
+cvxpy (state kept from the previous call), growing with M: round-off.
 
 Rounds: ``benchmark.pedantic`` does not calibrate, so `rounds_for` applies pytest-benchmark's
 options itself: ``max(--benchmark-min-rounds, ceil(--benchmark-max-time / t_step))`` with
 ``t_step`` the mean solve time of untimed calibration rounds (at least two, and
 `CALIBRATION_SHARE` of the max time; the fresh backend's first solve excluded and recorded
-as ``first_solve_ms``), ``benchmarks/pytest.ini``: 20 rounds, 2.0 s. A case takes about twice ``--benchmark-max-time`` (the set-up solve is as long
-as the timed one) plus the backend build; GC stays enabled (it is part of a Python controller).
+as ``first_solve_ms``); ``benchmarks/pytest.ini`` sets 20 rounds and 2.0 s. A case takes about
+twice ``--benchmark-max-time`` (the set-up solve is as long as the timed one) plus the backend
+build; GC stays enabled (it is part of a Python controller).
 
-The timed callable appends the `StepSolution` to a list (one extra Python call and a list append, about 0.1 us) so that
-statuses and iterations of every round go into ``extra_info``.
+The timed callable appends the `StepSolution` to a list (one extra Python call and a list
+append, about 0.1 us) so that statuses and iterations of every round go into ``extra_info``.
 """
 from __future__ import annotations
 

@@ -102,7 +102,8 @@ def test_timing_section_hand_computed(tmp_path):
            "1-5 (median 2) | n/a |" in lines
     # no raw data: no percentiles; rows sorted by preset name within a group
     i_ipopt = next(i for i, ln in enumerate(lines) if ln.startswith("| `ipopt` |"))
-    assert lines[i_ipopt + 1] == "| `sqp-osqp` | sqp | 3 | 0.500 | 0.600 | 0.100 | n/a | n/a | 0.700 | optimal 3 | 1 | n/a |"
+    assert lines[i_ipopt + 1] == ("| `sqp-osqp` | sqp | 3 | 0.500 | 0.600 | 0.100 | n/a | n/a | 0.700 | optimal 3 "
+                                  "| 1 | n/a |")
     # ipopt: p95 of [10, 11, 12] at position 1.9 -> 11.9; p99 at 1.98 -> 11.98
     assert lines[i_ipopt].split(" | ")[6:8] == ["11.900", "11.980"]
     machine = next(ln for ln in lines if ln.startswith("Machine: "))

@@ -126,7 +126,8 @@ def timing_section(store_dir) -> list[str]:
               "numpy linear percentiles of the raw round times (`n/a` when the file has none). "
               "Statuses and iterations are counted over the timed rounds.", "",
               _machine_line(mi, ci, doc.get("datetime")), ""]
-    unavailable = (mi.get("mpcbench") or {}).get("unavailable_presets") if isinstance(mi.get("mpcbench"), dict) else None
+    own = mi.get("mpcbench") if isinstance(mi.get("mpcbench"), dict) else {}
+    unavailable = own.get("unavailable_presets")
     if unavailable:
         lines += ["Not timed (unavailable here): " + "; ".join(f"`{k}` ({unavailable[k]})" for k in sorted(unavailable))
                   + ".", ""]
