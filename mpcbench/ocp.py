@@ -66,12 +66,12 @@ class OCP:
             Mi = self.M
             sizes += [("Xs", Mi * self.n_in), ("alpha", Mi * self.n_out), ("inv_l2", self.n_out * self.n_in),
                       ("sf2", self.n_out)]
-        self.layout, off = {}, 0
+        self.layout, off = {}, 0   # name -> slice of p; n_p = len(p), the parameter count
         for name, n in sizes:
             self.layout[name] = slice(off, off + n)
             off += n
-        self.np = off
-        p = ca.SX.sym("p", self.np)
+        self.n_p = off
+        p = ca.SX.sym("p", self.n_p)
         pm = p[self.layout["Xs"].start:] if self.model == "gp" else ca.SX.zeros(0)
         self.n_model_params = pm.numel()
 
@@ -85,9 +85,9 @@ class OCP:
         else:
             from mpcbench.model.gp import casadi_mean
             mean = casadi_mean(self.n_in, self.n_out, self.M)
-            L = self.layout
-            base = L["Xs"].start
-            parts = [pms[L[k].start - base:L[k].stop - base] for k in ("Xs", "alpha", "inv_l2", "sf2")]
+            layout = self.layout
+            base = layout["Xs"].start
+            parts = [pms[layout[k].start - base:layout[k].stop - base] for k in ("Xs", "alpha", "inv_l2", "sf2")]
             nu_ = x[veh.vel_idx]
             mu = mean(ca.vertcat(nu_, u), *parts)
             xdot = veh.f_nominal(x, u) + ca.vertcat(ca.SX.zeros(veh.npos + 1), mu)
@@ -123,7 +123,7 @@ class OCP:
         grad = ca.gradient(J, z)
         Jg = ca.jacobian(g, z)
         self.linearization = ca.Function("lin", [z, p], [grad, g, Jg], ["z", "p"], ["grad", "g", "Jg"])
-        Hs = ca.Function("H", [z, p], [ca.hessian(J, z)[0]])(np.zeros(self.nz), np.zeros(self.np))
+        Hs = ca.Function("H", [z, p], [ca.hessian(J, z)[0]])(np.zeros(self.nz), np.zeros(self.n_p))
         self.H = sp.csc_matrix(Hs.sparse())    # constant (quadratic cost), scaled variables
         self.Jg_sparsity = Jg.sparsity()       # structural, fixed
         rows, cols = self.Jg_sparsity.get_triplet()
@@ -141,7 +141,7 @@ class OCP:
     # ---- packing ---------------------------------------------------------------------------
     def pack(self, x0, x_ref, gp_params=None) -> np.ndarray:
         """Parameter vector from x0 (nx), x_ref (N+1, nx) and, for GP models, casadi_params(...) values."""
-        p = np.empty(self.np)
+        p = np.empty(self.n_p)
         p[self.layout["x0"]] = x0
         p[self.layout["x_ref"]] = np.asarray(x_ref, float).reshape(-1)   # stage-major: x_ref_0, x_ref_1, ...
         if self.model == "gp":

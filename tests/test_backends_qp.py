@@ -1,4 +1,4 @@
-"""SQP / RTI / cvxpy backends and their QP adapters (mpcbench.backends.{sqp,qp_adapters,cvxpy_qp}).
+"""SQP / RTI / cvxpy backends and their QP adapters (mpcbench.backends.{sqp,qp,cvxpy_qp}).
 
 Independent evaluations: Jacobians by central finite differences of ``ocp.constraints``,
 gradients by FD of ``ocp.cost``, ``H`` by FD of the gradient; reference QP solutions from
@@ -13,7 +13,7 @@ import pytest
 
 from mpcbench.backends import make_backend
 from mpcbench.backends.base import SolverPreset
-from mpcbench.backends.qp_adapters import make_adapter
+from mpcbench.backends.qp import make_adapter
 from mpcbench.backends.sqp import Sqp
 from mpcbench.spec.catalog import get_preset, get_problem
 from mpcbench.control.controllers import make_controller

@@ -17,7 +17,7 @@ PRESETS = sorted(n for n in all_presets() if n != "ipopt")
 
 @lru_cache(maxsize=None)
 def _result(problem, controller):
-    return crosscheck(get_problem(problem), controller, 20, samples=20)
+    return crosscheck(get_problem(problem), controller, 20, samples=20, presets=PRESETS)
 
 
 @pytest.mark.parametrize("preset", PRESETS)

@@ -1,6 +1,8 @@
 """Backend registry: explicit, greppable; a missing optional dependency keeps its reason.
 
-Each backend is one module; ``BACKENDS`` maps a preset's ``backend`` key to its class.
+Each backend is one module; ``BACKENDS`` maps a preset's ``backend`` key to its class. The QP
+solvers of the SQP backends have a registry of their own (`mpcbench.backends.qp`); preset
+files are loaded and validated by `mpcbench.backends.presets`.
 """
 from __future__ import annotations
 
@@ -31,11 +33,11 @@ def availability(preset) -> tuple[bool, str | None]:
     cls = BACKENDS.get(preset.backend)
     if cls is None:
         return False, UNAVAILABLE.get(preset.backend, f"unknown backend {preset.backend!r}")
-    check = getattr(cls, "available", None)
-    return check(preset) if check else (True, None)
+    return cls.available(preset)
 
 
 def make_backend(ocp, preset):
+    """The backend for ``preset`` on ``ocp`` (set-up, untimed); BackendUnavailable if it cannot run here."""
     ok, why = availability(preset)
     if not ok:
         raise BackendUnavailable(f"solver preset '{preset.name}' is unavailable: {why}")

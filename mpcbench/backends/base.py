@@ -2,7 +2,9 @@
 
 A backend receives the shared `OCP` (never re-deriving dynamics, cost or bounds), a
 `SolverPreset`, the parameter vector ``p`` of the step and a warm-start `Iterate`. It
-returns a `StepSolution` whose ``status`` is one of `STATUSES`.
+returns a `StepSolution` whose ``status`` is one of `STATUSES`. Every backend says whether it
+can run here (`Backend.available`) and what its preset may hold (`Backend.OPTIONS` and
+`Backend.native_schema`, checked by `Backend.preset_problems` when a preset is loaded).
 """
 from __future__ import annotations
 
@@ -12,10 +14,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from mpcbench.backends.options import Option, problems
 from mpcbench.ocp import OCP, Iterate
 
 STATUSES = ("optimal", "inaccurate", "max_iter", "time_limit", "infeasible", "numerical_error", "exception")
 USABLE = frozenset({"optimal", "inaccurate"})   # statuses whose solution the controller applies
+# "inaccurate" is usable: the solver stopped because its accuracy no longer improves (a QP or
+# NLP accuracy floor above the requested tolerance but below the acceptable one), not because
+# it ran out of iterations; running out of iterations above the acceptable tolerance is max_iter.
+INACCURATE_RULE = ("inaccurate = stopped where accuracy no longer improves, below the acceptable tolerance "
+                   "(usable); out of iterations above it = max_iter (not usable)")
 
 
 def map_status(table: dict, native, backend: str) -> str:
@@ -63,9 +71,26 @@ class Backend(abc.ABC):
 
     name: str = ""
     stateless: bool = False        # True: a new solver object every call (qpsolvers route)
+    OPTIONS: dict[str, Option] = {}   # what the preset's [options] may hold
 
     def __init__(self, ocp: OCP, preset: SolverPreset):
         self.ocp, self.preset = ocp, preset
+
+    @classmethod
+    @abc.abstractmethod
+    def available(cls, preset: SolverPreset) -> tuple[bool, str | None]:
+        """Whether ``preset`` can run here; if not, why, naming the pip install that fixes it."""
+
+    @classmethod
+    def native_schema(cls, preset: SolverPreset) -> dict[str, Option] | None:
+        """What the preset's ``[native]`` may hold, read from the solver; None when not checkable here."""
+        return None
+
+    @classmethod
+    def preset_problems(cls, preset: SolverPreset) -> list[tuple[str, str, object]]:
+        """Every ``(key, expected, got)`` mismatch of the preset's options and native settings."""
+        found = problems("options", preset.options, cls.OPTIONS)
+        return found or problems("native", preset.native, cls.native_schema(preset))
 
     @abc.abstractmethod
     def solve(self, p: np.ndarray, guess: Iterate) -> StepSolution:
@@ -77,4 +102,15 @@ class Backend(abc.ABC):
 
     @staticmethod
     def versions() -> dict:
+        """Versions of the packages this backend runs on."""
         return {}
+
+
+def import_check(module: str, pip: str) -> tuple[bool, str | None]:
+    """``(True, None)`` if ``module`` imports, else ``(False, reason with the pip install)``."""
+    import importlib
+    try:
+        importlib.import_module(module)
+    except ImportError:
+        return False, f"{module} is not installed (pip install {pip})"
+    return True, None

@@ -11,6 +11,8 @@ explicitly as a solve keyword (cvxpy otherwise sets OSQP's eps to 1e-5).
 
 Options: ``qp_solver`` ("OSQP" | "CLARABEL"), ``mode`` ("sqp" | "rti"), and the SQP
 options of `sqp.Sqp` (same loop, same line search). ``route`` is fixed to "cvxpy".
+``[native]`` is passed as solve keywords to the QP solver and checked against that solver's
+own settings (`mpcbench.backends.qp.osqp.native_schema`, `...clarabel.native_schema`).
 """
 from __future__ import annotations
 
@@ -19,9 +21,12 @@ import warnings
 
 import numpy as np
 
-from mpcbench.backends.base import SolverPreset, map_status
-from mpcbench.backends.qp_adapters import QpAdapter, QpResult
+from mpcbench.backends.base import USABLE, SolverPreset, import_check, map_status
+from mpcbench.backends.options import Option
+from mpcbench.backends.qp import NATIVE as QP_MODULES
+from mpcbench.backends.qp.base import QpAdapter, QpResult, finite_status
 from mpcbench.backends.sqp import DEFAULT_OPTIONS as SQP_OPTIONS
+from mpcbench.backends.sqp import OPTIONS as SQP_SCHEMA
 from mpcbench.backends.sqp import Sqp
 
 import cvxpy as cp  # noqa: E402  (ImportError -> registry marks the backend unavailable)
@@ -103,13 +108,12 @@ class CvxpyAdapter(QpAdapter):
         status = map_status(CVXPY_STATUS, native, self.name)
         x = None if self.dz.value is None else np.array(self.dz.value, float)
         y = None
-        if status in ("optimal", "inaccurate"):
+        if status in USABLE:
             # cvxpy's equality dual has OSQP's sign (checked against OSQP on a saturated QP)
             y_eq = np.asarray(self.cons[0].dual_value, float)
             y_b = np.asarray(self.cons[2].dual_value, float) - np.asarray(self.cons[1].dual_value, float)
             y = np.concatenate([y_eq, y_b])
-            if x is None or not np.all(np.isfinite(x)):
-                status = "numerical_error"
+            status = finite_status(status, x)
         st = self.prob.solver_stats
         return QpResult(x, y, status, int(st.num_iters or 0), native, t2 - t1, t1 - t0,
                         {"compilation_s": self.prob.compilation_time, "solver_s": st.solve_time})
@@ -120,14 +124,36 @@ class CvxpyQp(Sqp):
 
     name = "cvxpy"
 
+    OPTIONS = {**SQP_SCHEMA, "qp_solver": Option("str", choices=tuple(NATIVE_DEFAULTS)),
+               "route": Option("str", choices=("cvxpy",))}
+
     @classmethod
-    def available(cls, preset: SolverPreset):
-        qp = {**SQP_OPTIONS, "qp_solver": "OSQP", **preset.options}["qp_solver"]
+    def _qp_solver(cls, preset: SolverPreset) -> str:
+        return {**SQP_OPTIONS, "qp_solver": "OSQP", **preset.options}["qp_solver"]
+
+    @classmethod
+    def available(cls, preset: SolverPreset) -> tuple[bool, str | None]:
+        ok, why = import_check("cvxpy", "'mpcbench[cvxpy]'")
+        if not ok:
+            return ok, why
+        import cvxpy
+        qp = cls._qp_solver(preset)
         if qp not in NATIVE_DEFAULTS:
             return False, f"cvxpy qp_solver must be one of {sorted(NATIVE_DEFAULTS)}, got {qp!r}"
-        if qp not in cp.installed_solvers():
-            return False, f"cvxpy does not find {qp} (installed: {cp.installed_solvers()}); pip install {qp.lower()}"
+        if qp not in cvxpy.installed_solvers():
+            return False, f"cvxpy does not find {qp} (installed: {cvxpy.installed_solvers()}); pip install {qp.lower()}"
         return True, None
+
+    @classmethod
+    def preset_problems(cls, preset: SolverPreset) -> list[tuple[str, str, object]]:
+        return super(Sqp, cls).preset_problems(preset)   # the Backend rule: no native/qpsolvers routes here
+
+    @classmethod
+    def native_schema(cls, preset: SolverPreset):
+        module = QP_MODULES.get(cls._qp_solver(preset).lower())
+        if module is None or not cls.available(preset)[0]:
+            return None
+        return module.native_schema()
 
     def __init__(self, ocp, preset: SolverPreset):
         opts = {"qp_solver": "OSQP", **preset.options}

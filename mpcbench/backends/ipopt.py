@@ -2,16 +2,24 @@
 
 Warm start: primal and duals of the shifted previous solution
 (``warm_start_init_point = yes``). Every IPOPT option is set explicitly from the preset.
-Native ``return_status`` -> common status in `NATIVE_STATUS`.
+Native ``return_status`` -> common status in `NATIVE_STATUS`. A preset's ``[native]`` is
+checked against the options the installed IPOPT documents itself (`native_schema`: names,
+kinds, ranges and string values, from IPOPT's ``print_options_documentation``).
 """
 from __future__ import annotations
 
+import html
+import os
+import re
+import tempfile
 import time
+from functools import lru_cache
 
 import casadi as ca
 import numpy as np
 
-from mpcbench.backends.base import Backend, SolverPreset, StepSolution, map_status
+from mpcbench.backends.base import Backend, SolverPreset, StepSolution, import_check, map_status
+from mpcbench.backends.options import Option
 from mpcbench.ocp import OCP, Iterate
 
 NATIVE_STATUS = {
@@ -46,10 +54,83 @@ DEFAULT_NATIVE = {  # written out so a CasADi/IPOPT default change cannot alter 
 }
 
 
+WARM_STARTS = ("primal-dual", "primal", "none")
+# registered by IPOPT without documentation (suppresses the banner), so absent from its option list
+UNDOCUMENTED = {"sb": Option("str", choices=("yes", "no"))}
+
+
+def _number(text: str) -> float:
+    text = html.unescape(text).replace("<sup>", "e").replace("</sup>", "").replace("\u00b7", "*").strip()
+    text = re.sub(r"^(\S+) \* 10e", r"\1e", text)          # "4 * 10e+06" -> "4e+06"
+    text = re.sub(r"^10e", "1e", text)                        # "10e-08" -> "1e-08"
+    return float(text.replace("+inf", "inf"))
+
+
+def parse_option_documentation(doc: str) -> dict[str, Option]:
+    """Options from IPOPT's documentation in doxygen form (``print_options_mode = doxygen``)."""
+    schema = {}
+    for block in doc.split("\\anchor OPT_")[1:]:
+        name = re.search(r"<strong>(\w+)</strong>", block)
+        kind = re.search(r"this (real|integer|string) option", block)
+        if not name or not kind:
+            continue
+        name, kind = name.group(1), {"real": "real", "integer": "int", "string": "str"}[kind.group(1)]
+        if kind == "str":
+            values = re.findall(r"^ - ([^:\s]+):", block, flags=re.M)
+            schema[name] = Option("str", choices=() if "*" in values else tuple(values))
+            continue
+        rng = re.search(r"valid range for this \w+ option is (.+?) and its default", block)
+        low = high = None
+        low_open = high_open = False
+        if rng and rng.group(1) != "unrestricted":
+            parts = re.split(r"\s*(<|&le;)\s*", rng.group(1))   # [low, op,] name [, op, high]
+            at = parts.index(name)
+            if at == 2:
+                low, low_open = _number(parts[0]), parts[1] == "<"
+            if len(parts) > at + 1:
+                high, high_open = _number(parts[at + 2]), parts[at + 1] == "<"
+        schema[name] = Option(kind, low=low, high=high, low_open=low_open, high_open=high_open)
+    return schema
+
+
+@lru_cache(maxsize=None)
+def native_schema() -> dict[str, Option]:
+    """Every option the installed IPOPT documents (advanced ones included), by asking IPOPT itself.
+
+    IPOPT writes its option documentation when it initialises with
+    ``print_options_documentation = yes``; it goes to an output file here (nothing on stdout).
+    """
+    x = ca.SX.sym("x")
+    with tempfile.TemporaryDirectory() as tmp:
+        doc_file = os.path.join(tmp, "ipopt_options.txt")
+        solver = ca.nlpsol("ipopt_options", "ipopt", {"x": x, "f": x ** 2}, {
+            "print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.print_options_documentation": "yes",
+            "ipopt.print_options_mode": "doxygen", "ipopt.print_advanced_options": "yes",
+            "ipopt.output_file": doc_file, "ipopt.file_print_level": 5})
+        solver(x0=1.0)
+        with open(doc_file, encoding="utf-8", errors="replace") as fh:
+            schema = parse_option_documentation(fh.read())
+    if len(schema) < 100:   # the documentation format changed: better to say so than to reject every option
+        raise RuntimeError(f"read only {len(schema)} options from IPOPT's documentation")
+    return {**schema, **UNDOCUMENTED}
+
+
 class Ipopt(Backend):
     """Full NLP by IPOPT; ``options.warm_start`` ("primal-dual" | "primal" | "none")."""
 
     name = "ipopt"
+    OPTIONS = {"warm_start": Option("str", choices=WARM_STARTS)}
+
+    @classmethod
+    def available(cls, preset: SolverPreset) -> tuple[bool, str | None]:
+        ok, why = import_check("casadi", "casadi")
+        if ok and not ca.has_nlpsol("ipopt"):
+            return False, "this casadi has no IPOPT plugin (pip install casadi, whose wheels include IPOPT)"
+        return ok, why
+
+    @classmethod
+    def native_schema(cls, preset: SolverPreset) -> dict[str, Option]:
+        return native_schema()
 
     def __init__(self, ocp: OCP, preset: SolverPreset):
         super().__init__(ocp, preset)
@@ -63,6 +144,7 @@ class Ipopt(Backend):
         self.lbg = np.zeros(ocp.ng)
 
     def solve(self, p: np.ndarray, guess: Iterate) -> StepSolution:
+        """One IPOPT solve from ``guess`` (warm-started as ``options.warm_start`` says)."""
         ocp = self.ocp
         z0 = ocp.initial_guess(p[ocp.layout["x0"]]) if self.warm == "none" else guess.z   # "none": a true cold start
         args = {"x0": z0, "p": p, "lbx": ocp.lbz, "ubx": ocp.ubz, "lbg": self.lbg, "ubg": self.lbg}

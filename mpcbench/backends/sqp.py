@@ -5,8 +5,8 @@ and solves, in the OCP's scaled variables,
 
     min 1/2 dz' H dz + grad' dz   s.t.   Jg dz = -g,   lbz - z <= dz <= ubz - z (bounded entries)
 
-through a persistent QP adapter (`qp_adapters`: OSQP / ProxQP / Clarabel natively, or any
-solver through the stateless ``qpsolvers`` route). ``H`` is the constant cost Hessian (the
+through a persistent QP adapter (`mpcbench.backends.qp`: OSQP / ProxQP / Clarabel natively, or
+any solver through the stateless ``qpsolvers`` route). ``H`` is the constant cost Hessian (the
 Gauss-Newton choice: no constraint curvature).
 
 Preset options (``[options]``):
@@ -18,10 +18,11 @@ Preset options (``[options]``):
 - ``max_iter`` (30): SQP iterations. ``tol`` (1e-8): convergence when the KKT/step measure
   ``max(||dz||_inf, ||g(z)||_inf)`` (scaled units: thrust / limit, velocity / limit, m, rad)
   of an iteration's QP is at most ``tol``; that final step is taken in full.
-  ``acceptable_tol`` (1e-6): the QP-accuracy floor. Once the measure is below it but no
-  longer contracts (> 0.5 x the previous one), or the line search finds only round-off, the
-  step is taken and the solve stops as ``inaccurate`` (usable); running out of iterations
-  is ``inaccurate`` below it and ``max_iter`` above. (QPs solved to 1e-6 cannot always
+  ``acceptable_tol`` (1e-6): the QP-accuracy floor. ``inaccurate`` (usable) means the
+  accuracy no longer improves: once the measure is below ``acceptable_tol`` but no longer
+  contracts (> 0.5 x the previous one), or the line search finds only round-off, the step
+  is taken and the solve stops (this can happen after a few iterations, long before
+  ``max_iter``); running out of iterations is ``inaccurate`` below it and ``max_iter`` above. (QPs solved to 1e-6 cannot always
   give steps below 1e-8: ProxQP floored at ~2e-8 on circle-2.)
 - Line search (SQP only): backtracking (Armijo) on the L1 merit ``phi = J + mu ||g||_1``
   with ``mu = max(mu, merit_mu_factor * ||y_eq||_inf)`` (``y_eq`` the QP's equality
@@ -40,8 +41,9 @@ import time
 
 import numpy as np
 
-from mpcbench.backends.base import Backend, SolverPreset, StepSolution
-from mpcbench.backends.qp_adapters import NATIVE_ADAPTERS, make_adapter
+from mpcbench.backends import qp
+from mpcbench.backends.base import USABLE, Backend, SolverPreset, StepSolution
+from mpcbench.backends.options import Option, problems
 from mpcbench.ocp import OCP, Iterate
 
 DEFAULT_OPTIONS = {
@@ -49,7 +51,22 @@ DEFAULT_OPTIONS = {
     "line_search": True, "armijo": 1e-4, "backtrack": 0.5, "min_step": 1e-4, "merit_mu_factor": 1.1,
     "full_step_tol": 1e-4,
 }
-_USABLE = ("optimal", "inaccurate")
+OPTIONS = {
+    "mode": Option("str", choices=("sqp", "rti")), "qp_solver": Option("str"),
+    "route": Option("str", choices=qp.ROUTES), "max_iter": Option("int", low=1),
+    "tol": Option("real", low=0.0, low_open=True), "acceptable_tol": Option("real", low=0.0, low_open=True),
+    "line_search": Option("bool"), "armijo": Option("real", low=0.0, high=1.0, low_open=True, high_open=True),
+    "backtrack": Option("real", low=0.0, high=1.0, low_open=True, high_open=True),
+    "min_step": Option("real", low=0.0, high=1.0, low_open=True), "merit_mu_factor": Option("real", low=0.0, low_open=True),
+    "full_step_tol": Option("real", low=0.0),
+}
+assert set(OPTIONS) == set(DEFAULT_OPTIONS)
+
+
+def option_error(preset: SolverPreset, found: list) -> ValueError:
+    """The first schema mismatch of a preset built in code (loaded presets raise ProblemError instead)."""
+    key, expected, got = found[0]
+    return ValueError(f"preset {preset.name!r}: {key}: expected {expected}, got {got!r}")
 
 
 class Sqp(Backend):
@@ -57,41 +74,39 @@ class Sqp(Backend):
 
     name = "sqp"
 
+    OPTIONS = OPTIONS
+
     @classmethod
-    def available(cls, preset: SolverPreset):
+    def _route(cls, preset: SolverPreset) -> tuple[str, str]:
         opts = {**DEFAULT_OPTIONS, **preset.options}
-        qp, route = opts["qp_solver"], opts["route"]
-        if route == "qpsolvers":
-            try:
-                import qpsolvers
-            except ImportError:
-                return False, "qpsolvers is not installed (pip install qpsolvers)"
-            if qp not in qpsolvers.available_solvers:
-                return False, (f"QP solver {qp!r} not found by qpsolvers (available: "
-                               f"{', '.join(qpsolvers.available_solvers)}); pip install 'qpsolvers[{qp}]'")
-            return True, None
-        if route != "native":
-            return False, f"route must be 'native' or 'qpsolvers', got {route!r}"
-        if qp not in NATIVE_ADAPTERS:
-            return False, f"no native adapter for {qp!r} (native: {sorted(NATIVE_ADAPTERS)}); use route = \"qpsolvers\""
-        module = {"osqp": "osqp", "proxqp": "proxsuite", "clarabel": "clarabel"}[qp]
-        try:
-            __import__(module)
-        except ImportError:
-            return False, f"{module} is not installed (pip install {module})"
-        return True, None
+        return opts["qp_solver"], opts["route"]
+
+    @classmethod
+    def available(cls, preset: SolverPreset) -> tuple[bool, str | None]:
+        return qp.available(*cls._route(preset))
+
+    @classmethod
+    def native_schema(cls, preset: SolverPreset):
+        return qp.native_schema(*cls._route(preset))
+
+    @classmethod
+    def preset_problems(cls, preset: SolverPreset) -> list[tuple[str, str, object]]:
+        found = problems("options", preset.options, cls.OPTIONS)
+        qp_solver, route = cls._route(preset)
+        if not found and route == "native" and qp_solver not in qp.NATIVE:
+            found = [("options.qp_solver", f"one of {', '.join(qp.NATIVE)} with route = 'native' "
+                      "(any qpsolvers name with route = 'qpsolvers')", qp_solver)]
+        return found or super().preset_problems(preset)
 
     def __init__(self, ocp: OCP, preset: SolverPreset):
         super().__init__(ocp, preset)
-        unknown = sorted(set(preset.options) - set(DEFAULT_OPTIONS))
-        if unknown:
-            raise ValueError(f"preset {preset.name!r}: unknown sqp option(s) {unknown}; known: {sorted(DEFAULT_OPTIONS)}")
+        found = problems("options", preset.options, self.OPTIONS)
+        if found:
+            raise option_error(preset, found)
         self.opts = {**DEFAULT_OPTIONS, **preset.options}
-        if self.opts["mode"] not in ("sqp", "rti"):
-            raise ValueError(f"preset {preset.name!r}: mode must be 'sqp' or 'rti', got {self.opts['mode']!r}")
         self.adapter = self._make_adapter()
         self.stateless = not self.adapter.persistent
-        self.b = ocp.bounded
+        self.bounded = ocp.bounded
         self.nnz_J = len(ocp.Jg_rows)
         # merit pieces in one call, from the shared expressions (compiled once, nothing re-derived)
         import casadi as ca
@@ -100,8 +115,8 @@ class Sqp(Backend):
 
     def _make_adapter(self):
         ocp = self.ocp
-        return make_adapter(self.opts["qp_solver"], self.opts["route"], ocp.H, ocp.Jg_rows, ocp.Jg_cols,
-                            ocp.ng, ocp.bounded, dict(self.preset.native))
+        return qp.make_adapter(self.opts["qp_solver"], self.opts["route"], ocp.H, ocp.Jg_rows, ocp.Jg_cols,
+                               ocp.ng, ocp.bounded, dict(self.preset.native))
 
     # ---- one linearisation, as plain arrays ----------------------------------------------------
     def _linearize(self, z, p):
@@ -116,86 +131,88 @@ class Sqp(Backend):
         return float(J) + mu * float(g1)
 
     def solve(self, p: np.ndarray, guess: Iterate) -> StepSolution:
+        """One SQP (or RTI) solve from ``guess``; see the module docstring for the stopping rules."""
         t_start = time.perf_counter()
-        ocp, o, b = self.ocp, self.opts, self.b
+        ocp, opts, bounded = self.ocp, self.opts, self.bounded
         times = {"linearize": 0.0, "qp_build": 0.0, "qp_solve": 0.0, "other": 0.0}
         z = np.clip(np.asarray(guess.z, float), ocp.lbz, ocp.ubz)
         lam_g = np.zeros(ocp.ng) if guess.lam_g is None else np.asarray(guess.lam_g, float).copy()
-        lam_b = np.zeros(len(b)) if guess.lam_z is None else np.asarray(guess.lam_z, float)[b].copy()
-        rti = o["mode"] == "rti"
-        max_iter = 1 if rti else int(o["max_iter"])
-        mu, qp_iters, ls_fail, status, native, kkt, it = 0.0, 0, 0, "max_iter", "", np.inf, 0
+        lam_b = np.zeros(len(bounded)) if guess.lam_z is None else np.asarray(guess.lam_z, float)[bounded].copy()
+        rti = opts["mode"] == "rti"
+        max_iter = 1 if rti else int(opts["max_iter"])
+        mu, qp_iters, ls_fail, status, native, kkt, iteration = 0.0, 0, 0, "max_iter", "", np.inf, 0
         kkt_prev = np.inf
         zeros = np.zeros(ocp.nz)
-        for it in range(1, max_iter + 1):
+        for iteration in range(1, max_iter + 1):
             t0 = time.perf_counter()
             grad, g, Jv = self._linearize(z, p)
             times["linearize"] += time.perf_counter() - t0
-            lb, ub = ocp.lbz[b] - z[b], ocp.ubz[b] - z[b]
-            r = self.adapter.solve(grad, Jv, -g, lb, ub, warm=(zeros, np.concatenate([lam_g, lam_b])))
-            times["qp_build"] += r.build_s
-            times["qp_solve"] += r.solve_s
-            qp_iters += r.iterations
-            native = r.native_status
-            if r.status not in _USABLE or r.x is None:
-                status = r.status
+            lb, ub = ocp.lbz[bounded] - z[bounded], ocp.ubz[bounded] - z[bounded]
+            res = self.adapter.solve(grad, Jv, -g, lb, ub, warm=(zeros, np.concatenate([lam_g, lam_b])))
+            times["qp_build"] += res.build_s
+            times["qp_solve"] += res.solve_s
+            qp_iters += res.iterations
+            native = res.native_status
+            if res.status not in USABLE or res.x is None:
+                status = res.status
                 break
-            dz = r.x
-            y_eq, y_b = (r.y[: ocp.ng], r.y[ocp.ng:]) if r.y is not None else (lam_g, lam_b)
+            dz = res.x
+            y_eq, y_b = (res.y[: ocp.ng], res.y[ocp.ng:]) if res.y is not None else (lam_g, lam_b)
             kkt = max(float(np.max(np.abs(dz))), float(np.max(np.abs(g))))
             if rti:
-                z, lam_g, lam_b, status = z + dz, y_eq, y_b, r.status
+                z, lam_g, lam_b, status = z + dz, y_eq, y_b, res.status
                 break
             alpha, floor = 1.0, False
-            if kkt <= o["acceptable_tol"] and kkt > 0.5 * kkt_prev:
+            if kkt <= opts["acceptable_tol"] and kkt > 0.5 * kkt_prev:
                 floor = True   # no longer contracting: at the QP's accuracy floor, take the step and stop
-            elif o["line_search"] and kkt > o["tol"]:
-                tl = time.perf_counter()
-                mu = max(mu, o["merit_mu_factor"] * float(np.max(np.abs(y_eq), initial=0.0)))
+            elif opts["line_search"] and kkt > opts["tol"]:
+                t_ls = time.perf_counter()
+                mu = max(mu, opts["merit_mu_factor"] * float(np.max(np.abs(y_eq), initial=0.0)))
                 g1 = float(np.sum(np.abs(g)))
                 phi0 = float(self._merit_fn(z, p)[0]) + mu * g1
-                D = float(grad @ dz) - mu * g1
+                slope = float(grad @ dz) - mu * g1   # directional derivative of the merit
                 while True:
-                    if self._merit(z + alpha * dz, p, mu) <= phi0 + o["armijo"] * alpha * D:
+                    if self._merit(z + alpha * dz, p, mu) <= phi0 + opts["armijo"] * alpha * slope:
                         break
-                    if alpha * o["backtrack"] < o["min_step"]:
+                    if alpha * opts["backtrack"] < opts["min_step"]:
                         ls_fail += 1
-                        if kkt <= o["acceptable_tol"]:   # merit differences are round-off here
+                        if kkt <= opts["acceptable_tol"]:   # merit differences are round-off here
                             alpha, floor = 1.0, True
-                        elif kkt <= o["full_step_tol"]:
+                        elif kkt <= opts["full_step_tol"]:
                             # local region: the L1 merit rejects the full Gauss-Newton step (Maratos-like,
                             # measured on lemniscate-const / circle-2 / l-shape: stalls at |dz| ~ 1e-6 with an
                             # exact QP solver too); take the full step and keep iterating to tol
                             alpha = 1.0
                         break
-                    alpha *= o["backtrack"]
-                times["other"] += time.perf_counter() - tl
+                    alpha *= opts["backtrack"]
+                times["other"] += time.perf_counter() - t_ls
             z = z + alpha * dz
             lam_g = lam_g + alpha * (y_eq - lam_g)
             lam_b = lam_b + alpha * (y_b - lam_b)
             kkt_prev = kkt
-            if kkt <= o["tol"]:
-                status = r.status
+            if kkt <= opts["tol"]:
+                status = res.status
                 break
             if floor:
                 status = "inaccurate"
                 break
         else:
-            status = "inaccurate" if kkt <= o["acceptable_tol"] else "max_iter"
+            status = "inaccurate" if kkt <= opts["acceptable_tol"] else "max_iter"
         info = {"qp_iterations": qp_iters, "kkt": kkt, "ls_failures": ls_fail, "mu": mu}
         t_end = time.perf_counter()
-        if status not in _USABLE or not np.all(np.isfinite(z)):
-            status = status if status not in _USABLE else "numerical_error"
+        if status not in USABLE or not np.all(np.isfinite(z)):
+            status = status if status not in USABLE else "numerical_error"
             times["other"] += (t_end - t_start) - sum(times.values())
-            return StepSolution(status, None, None, None, iterations=it, times=times, native_status=native, info=info)
+            return StepSolution(status, None, None, None, iterations=iteration, times=times, native_status=native,
+                                info=info)
         z = np.clip(z, ocp.lbz, ocp.ubz)   # removes the QP's own bound tolerance only (<= eps)
         lam_z = np.zeros(ocp.nz)
-        lam_z[b] = lam_b
+        lam_z[bounded] = lam_b
         X, U = ocp.split(z)
         obj = float(ocp.cost(z, p))
         times["other"] += (time.perf_counter() - t_start) - sum(times.values())
-        return StepSolution(status, Iterate(z, lam_g, lam_z), X, U, iterations=it, objective=obj, times=times,
-                            native_status=native, info=info)
+        return StepSolution(status, Iterate(z, lam_g, lam_z), X, U, iterations=iteration, objective=obj,
+                            times=times, native_status=native, info=info)
 
     def settings(self) -> dict:
         return {"backend": self.name, **self.opts, "qp": self.adapter.describe()}
@@ -204,7 +221,7 @@ class Sqp(Backend):
     def versions() -> dict:
         import importlib.metadata as md
         out = {}
-        for pkg in ("casadi", "osqp", "proxsuite", "clarabel", "qpsolvers"):
+        for pkg in ("casadi", *(m.PIP for m in qp.NATIVE.values()), qp.qpsolvers.PIP):
             try:
                 out[pkg] = md.version(pkg)
             except md.PackageNotFoundError:

@@ -7,11 +7,9 @@ earlier one for the same name. A path to a ``.toml`` file always works.
 """
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 
-from mpcbench.backends.base import SolverPreset
-from mpcbench.errors import ProblemError, UserError
+from mpcbench.errors import UserError
 from mpcbench.spec.problem import Problem, load_problem
 
 _PKG = Path(__file__).resolve().parent.parent   # the mpcbench package
@@ -63,40 +61,7 @@ def get_problem(name: str, extra=None) -> Problem:
     return load_problem(resolve("problems", name, extra))
 
 
-# ---- solver presets -------------------------------------------------------------------------------
-PRESET_KEYS = {"name", "backend", "description", "options", "native"}
-
-
-def load_preset(path: Path) -> SolverPreset:
-    name = str(path)
-    try:
-        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ProblemError(name, "(file)", "a readable TOML file", exc.strerror or str(exc)) from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ProblemError(name, "(syntax)", "valid TOML", str(exc)) from None
-    extra = sorted(set(data) - PRESET_KEYS)
-    if extra:
-        raise ProblemError(name, extra[0], "no such key (unknown)", data[extra[0]])
-    for k in ("name", "backend"):
-        if not isinstance(data.get(k), str):
-            raise ProblemError(name, k, "a string", data.get(k, "nothing (missing)"))
-    if data["name"] != Path(path).stem:
-        raise ProblemError(name, "name", f"the file's stem {Path(path).stem!r}", data["name"])
-    for k in ("options", "native"):
-        if not isinstance(data.get(k, {}), dict):
-            raise ProblemError(name, k, "a table", data[k])
-    return SolverPreset(data["name"], data["backend"], data.get("description", ""), dict(data.get("options", {})),
-                        dict(data.get("native", {})), name)
-
-
-def get_preset(name: str, extra=None) -> SolverPreset:
-    if name.startswith("sqp-qpsolvers-") and not name.endswith(".toml") and name not in index("solvers", extra):
-        qp = name[len("sqp-qpsolvers-"):]   # any solver qpsolvers finds, without a file of its own
-        return SolverPreset(name, "sqp", f"SQP with QPs through qpsolvers.solve_problem({qp!r}), stateless",
-                            {"mode": "sqp", "qp_solver": qp, "route": "qpsolvers"}, {}, "<generated>")
-    return load_preset(resolve("solvers", name, extra))
-
-
-def all_presets(extra=None) -> dict[str, SolverPreset]:
-    return {n: load_preset(p) for n, p in index("solvers", extra).items()}
+# ---- solver presets: loaded and validated in mpcbench.backends.presets (re-exported here) ----------
+from mpcbench.backends.presets import (  # noqa: E402,F401
+    all_preset_names, all_presets, get_preset, load_preset,
+)

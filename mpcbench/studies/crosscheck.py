@@ -22,7 +22,7 @@ import numpy as np
 
 from mpcbench.backends import availability, make_backend
 from mpcbench.backends.base import USABLE
-from mpcbench.spec.catalog import all_presets, get_preset
+from mpcbench.spec.catalog import all_preset_names, get_preset
 from mpcbench.control.controllers import MpcController
 from mpcbench.errors import UserError
 from mpcbench.ocp import Iterate
@@ -108,20 +108,11 @@ def replay(ctl: MpcController, preset, recorded) -> dict:
             "statuses": statuses, "du0_limit_N": None, "thrust_range_N": rng_thrust}
 
 
-# tight native settings for the one-QP comparison: the solvers are compared, not their default tolerances
-QP_TIGHT = {
-    "osqp": {"eps_abs": 1e-10, "eps_rel": 0.0, "polishing": True, "max_iter": 100000},
-    "proxqp": {"eps_abs": 1e-10, "eps_rel": 0.0, "eps_duality_gap_abs": 1e-10, "check_duality_gap": True},
-    "clarabel": {"tol_feas": 1e-10, "tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_ktratio": 1e-8},
-    "daqp": {},
-}
-
-
 def qp_agreement(ctl: MpcController, recorded, tol: CrossTolerance) -> dict:
     """Solve the QP linearised at the first recorded sample's reference solution with every QP solver."""
     try:
-        from mpcbench.backends.qp_adapters import NATIVE_ADAPTERS, make_adapter
-        import qpsolvers
+        from mpcbench.backends.qp import agreement_solvers, make_adapter
+        import qpsolvers  # noqa: F401
     except ImportError as exc:
         return {"passed": None, "reason": f"{exc} (pip install 'mpcbench[qp]')"}
     ocp = ctl.ocp
@@ -133,12 +124,10 @@ def qp_agreement(ctl: MpcController, recorded, tol: CrossTolerance) -> dict:
     b = ocp.bounded
     lb, ub = ocp.lbz[b] - z[b], ocp.ubz[b] - z[b]
     sols, info = {}, {}
-    routes = [(s, "native") for s in NATIVE_ADAPTERS] + [
-        (s, "qpsolvers") for s in sorted(qpsolvers.available_solvers) if s in ("osqp", "proxqp", "clarabel", "daqp")]
-    for solver, route in routes:
-        name = f"{solver}" if route == "native" else f"qpsolvers-{solver}"
+    routes, dropped = agreement_solvers()   # (label, solver, route, tight settings); left out: label -> why
+    for name, solver, route, tight in routes:
         try:
-            ad = make_adapter(solver, route, ocp.H, ocp.Jg_rows, ocp.Jg_cols, ocp.ng, b, QP_TIGHT.get(solver, {}))
+            ad = make_adapter(solver, route, ocp.H, ocp.Jg_rows, ocp.Jg_cols, ocp.ng, b, tight)
             r = ad.solve(q, Jv, beq, lb, ub)
         except Exception as exc:
             info[name] = {"status": "exception", "reason": str(exc)[:200]}
@@ -155,7 +144,8 @@ def qp_agreement(ctl: MpcController, recorded, tol: CrossTolerance) -> dict:
             d = float(np.max(np.abs(sols[a][nU:] - sols[bname][nU:])))
             pairs[f"{a} vs {bname}"] = d
             worst = max(worst, d)
-    out = {"step": k, "linearised_at": "cold start (x0 held, zero thrust)", "settings": QP_TIGHT, "solvers": info,
+    out = {"step": k, "linearised_at": "cold start (x0 held, zero thrust)",
+           "settings": {name: tight for name, _, _, tight in routes}, "solvers": info, "dropped": dropped,
            "max_abs_du_scaled": worst, "pairs": pairs, "tolerance": tol.qp_du_scaled,
            "passed": bool(worst <= tol.qp_du_scaled) if len(names) >= 2 else None}
     if len(names) < 2:
@@ -172,7 +162,7 @@ def crosscheck(problem: Problem, controller: str = "offline-gp-mpc", support_siz
         support_size = None
     ref_preset = get_preset(reference, solvers_dir)
     ctl, ref_res, recorded = record_reference(problem, controller, support_size, ref_preset, samples)
-    names = presets or sorted(all_presets(solvers_dir))
+    names = presets or all_preset_names(solvers_dir)
     lim = tol.du0_rel_range * 2 * problem.thrust_limit
     out = {"problem": problem.id, "controller": controller, "support_size": ctl.support_size,
            "reference": reference, "samples": len(recorded), "sample_steps": [k for k, _, _ in recorded],
@@ -258,7 +248,8 @@ def crosscheck_command(args) -> int:
     else:
         print(f"QP agreement on one QP (step {qa['step']}): max |du| {qa['max_abs_du_scaled']:.2e} (scaled), "
               f"tolerance {qa['tolerance']:.0e}: {'passed' if qa['passed'] else 'FAILED'}; "
-              + ", ".join(f"{k}: {v['status']}" for k, v in qa["solvers"].items()))
+              + ", ".join(f"{k}: {v['status']}" for k, v in qa["solvers"].items())
+              + "".join(f"; left out {k}: {why}" for k, why in qa.get("dropped", {}).items()))
     print(f"overall: {'PASSED' if res['passed'] else 'FAILED'}")
     if args.json:
         write_json(args.json, res)

@@ -1,0 +1,78 @@
+"""QP solvers for the SQP backends: one module each, this registry built from them.
+
+Each solver module (`osqp`, `proxqp`, `clarabel`, and `qpsolvers`, the stateless route to any
+solver qpsolvers finds) owns its ``Adapter``, ``DEFAULTS``, ``STATUS`` map, ``TIGHT`` settings
+(the one-QP agreement of ``crosscheck``), ``IMPORT`` name and ``PIP`` install, and
+``native_schema()`` read from the installed solver. Adding a native QP solver is one module
+and one line in ``NATIVE``.
+"""
+from __future__ import annotations
+
+from mpcbench.backends.base import import_check
+from mpcbench.backends.options import Option
+from mpcbench.backends.qp import clarabel, osqp, proxqp, qpsolvers
+from mpcbench.backends.qp.base import QpAdapter, QpResult
+
+NATIVE = {m.NAME: m for m in (osqp, proxqp, clarabel)}   # route "native": persistent adapters
+ROUTES = ("native", "qpsolvers")
+
+__all__ = ["NATIVE", "ROUTES", "QpAdapter", "QpResult", "available", "make_adapter", "native_schema",
+           "agreement_solvers"]
+
+
+def available(qp_solver: str, route: str) -> tuple[bool, str | None]:
+    """Whether ``qp_solver`` can run through ``route`` here; else why, naming the pip install."""
+    if route == "qpsolvers":
+        return qpsolvers.available(qp_solver)
+    if route != "native":
+        return False, f"route must be one of {', '.join(ROUTES)}, got {route!r}"
+    module = NATIVE.get(qp_solver)
+    if module is None:
+        return False, f"no native adapter for {qp_solver!r} (native: {sorted(NATIVE)}); use route = \"qpsolvers\""
+    return import_check(module.IMPORT, module.PIP)
+
+
+def native_schema(qp_solver: str, route: str) -> dict[str, Option] | None:
+    """What a preset's ``[native]`` may hold for this solver and route (None: not checkable here)."""
+    if not available(qp_solver, route)[0]:
+        return None
+    if route == "native":
+        return NATIVE[qp_solver].native_schema()
+    return qpsolvers.native_schema(qp_solver)
+
+
+def make_adapter(qp_solver: str, route: str, H, rows, cols, n_eq, bounded, settings=None) -> QpAdapter:
+    """Adapter for ``qp_solver`` through ``route`` ("native" | "qpsolvers")."""
+    if route == "native":
+        if qp_solver not in NATIVE:
+            raise ValueError(f"no native adapter for {qp_solver!r} (native: {sorted(NATIVE)}; "
+                             f"use route = \"qpsolvers\" for others)")
+        return NATIVE[qp_solver].Adapter(H, rows, cols, n_eq, bounded, settings)
+    if route == "qpsolvers":
+        return qpsolvers.Adapter(H, rows, cols, n_eq, bounded, settings, solver=qp_solver)
+    raise ValueError(f"route must be 'native' or 'qpsolvers', got {route!r}")
+
+
+def agreement_solvers() -> tuple[list[tuple[str, str, str, dict]], dict[str, str]]:
+    """The solvers of the one-QP agreement at tight settings, and those left out with the reason.
+
+    Returns:
+        ``[(label, qp_solver, route, tight_settings)]`` (native first, then qpsolvers), and
+        ``{label: reason}`` for every solver left out.
+    """
+    routes, dropped = [], {}
+    for name, module in NATIVE.items():
+        ok, why = available(name, "native")
+        if ok:
+            routes.append((name, name, "native", module.TIGHT))
+        else:
+            dropped[name] = why
+    if not qpsolvers.found_solvers():
+        dropped["qpsolvers-*"] = qpsolvers.available("osqp")[1]
+    for name in qpsolvers.found_solvers():
+        label = f"qpsolvers-{name}"
+        if name in qpsolvers.TIGHT:
+            routes.append((label, name, "qpsolvers", qpsolvers.TIGHT[name]))
+        else:
+            dropped[label] = "no tight settings known for it (its default tolerances would be compared, not the solver)"
+    return routes, dropped
