@@ -13,6 +13,7 @@ import pytest
 
 from mpcbench.backends import make_backend
 from mpcbench.backends.base import SolverPreset
+from mpcbench.backends.qp import NATIVE as QP_NATIVE
 from mpcbench.backends.qp import make_adapter
 from mpcbench.backends.sqp import Sqp
 from mpcbench.spec.catalog import get_preset, get_problem
@@ -20,7 +21,7 @@ from mpcbench.control.controllers import make_controller
 from mpcbench.ocp import OCP, Iterate
 from mpcbench.control.simulate import simulate, summarize
 
-NATIVE = ["osqp", "proxqp", "clarabel"]
+NATIVE = list(QP_NATIVE)   # the registry's native QP solvers
 
 
 @pytest.fixture(scope="module")

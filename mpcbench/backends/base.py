@@ -19,11 +19,12 @@ from mpcbench.ocp import OCP, Iterate
 
 STATUSES = ("optimal", "inaccurate", "max_iter", "time_limit", "infeasible", "numerical_error", "exception")
 USABLE = frozenset({"optimal", "inaccurate"})   # statuses whose solution the controller applies
-# "inaccurate" is usable: the solver stopped because its accuracy no longer improves (a QP or
-# NLP accuracy floor above the requested tolerance but below the acceptable one), not because
-# it ran out of iterations; running out of iterations above the acceptable tolerance is max_iter.
-INACCURATE_RULE = ("inaccurate = stopped where accuracy no longer improves, below the acceptable tolerance "
-                   "(usable); out of iterations above it = max_iter (not usable)")
+# The rule users read (preset comments, `mpcbench solvers`, README): "inaccurate" is not "out of iterations".
+INACCURATE_RULE = (
+    'status "inaccurate" (usable, applied): the solve stopped because its accuracy no longer improves while '
+    "already below acceptable_tol (SQP: the step measure stops contracting, often after a few iterations, long "
+    "before max_iter; IPOPT: Solved_To_Acceptable_Level; RTI: the QP solver's own inaccurate status). "
+    'Out of iterations above acceptable_tol is "max_iter" (not usable: the controller falls back).')
 
 
 def map_status(table: dict, native, backend: str) -> str:
@@ -78,8 +79,13 @@ class Backend(abc.ABC):
 
     @classmethod
     @abc.abstractmethod
+    def requires(cls, preset: SolverPreset) -> tuple[tuple[str, str], ...]:
+        """The ``(import name, pip install)`` pairs ``preset`` needs."""
+
+    @classmethod
+    @abc.abstractmethod
     def available(cls, preset: SolverPreset) -> tuple[bool, str | None]:
-        """Whether ``preset`` can run here; if not, why, naming the pip install that fixes it."""
+        """Whether ``preset`` can run here: ``(True, None)``, or ``(False, why)`` naming the pip install."""
 
     @classmethod
     def native_schema(cls, preset: SolverPreset) -> dict[str, Option] | None:
@@ -113,4 +119,13 @@ def import_check(module: str, pip: str) -> tuple[bool, str | None]:
         importlib.import_module(module)
     except ImportError:
         return False, f"{module} is not installed (pip install {pip})"
+    return True, None
+
+
+def imports_available(required) -> tuple[bool, str | None]:
+    """`import_check` over ``(import name, pip install)`` pairs: the first missing one's reason."""
+    for module, pip in required:
+        ok, why = import_check(module, pip)
+        if not ok:
+            return ok, why
     return True, None

@@ -21,7 +21,7 @@ import warnings
 
 import numpy as np
 
-from mpcbench.backends.base import USABLE, SolverPreset, import_check, map_status
+from mpcbench.backends.base import USABLE, SolverPreset, imports_available, map_status
 from mpcbench.backends.options import Option
 from mpcbench.backends.qp import NATIVE as QP_MODULES
 from mpcbench.backends.qp.base import QpAdapter, QpResult, finite_status
@@ -29,7 +29,6 @@ from mpcbench.backends.sqp import DEFAULT_OPTIONS as SQP_OPTIONS
 from mpcbench.backends.sqp import OPTIONS as SQP_SCHEMA
 from mpcbench.backends.sqp import Sqp
 
-import cvxpy as cp  # noqa: E402  (ImportError -> registry marks the backend unavailable)
 
 CVXPY_STATUS = {
     "optimal": "optimal", "optimal_inaccurate": "inaccurate", "infeasible": "infeasible",
@@ -51,6 +50,7 @@ class CvxpyAdapter(QpAdapter):
     persistent = True
 
     def __init__(self, H, rows, cols, n_eq, bounded, settings=None, solver="OSQP"):
+        import cvxpy as cp   # imported here: cvxpy takes seconds to import, and only this backend needs it
         import scipy.sparse as sp
         if solver not in NATIVE_DEFAULTS:
             raise ValueError(f"cvxpy qp_solver must be one of {sorted(NATIVE_DEFAULTS)}, got {solver!r}")
@@ -60,7 +60,7 @@ class CvxpyAdapter(QpAdapter):
         if np.count_nonzero(Hd - np.diag(np.diag(Hd))) or np.any(np.diag(Hd) < 0):
             raise ValueError("cvxpy backend expects a diagonal PSD cost Hessian in scaled variables")
         self.rows, self.cols = np.asarray(rows, int), np.asarray(cols, int)
-        self._sp = sp
+        self._sp, self._cp = sp, cp
         n, nb = self.n, self.nb
         self.dz = cp.Variable(n, name="dz")
         self.q = cp.Parameter(n, name="grad")
@@ -97,7 +97,7 @@ class CvxpyAdapter(QpAdapter):
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 self.prob.solve(solver=self.solver, warm_start=True, **self.settings)
-        except cp.error.SolverError as exc:
+        except self._cp.error.SolverError as exc:
             return QpResult(None, None, "numerical_error", 0, f"SolverError: {exc}"[:200],
                             time.perf_counter() - t1, t1 - t0)
         except Exception as exc:
@@ -132,8 +132,12 @@ class CvxpyQp(Sqp):
         return {**SQP_OPTIONS, "qp_solver": "OSQP", **preset.options}["qp_solver"]
 
     @classmethod
+    def requires(cls, preset: SolverPreset) -> tuple[tuple[str, str], ...]:
+        return (("cvxpy", "'mpcbench[cvxpy]'"),)
+
+    @classmethod
     def available(cls, preset: SolverPreset) -> tuple[bool, str | None]:
-        ok, why = import_check("cvxpy", "'mpcbench[cvxpy]'")
+        ok, why = imports_available(cls.requires(preset))
         if not ok:
             return ok, why
         import cvxpy
@@ -170,4 +174,5 @@ class CvxpyQp(Sqp):
 
     @staticmethod
     def versions() -> dict:
-        return {**Sqp.versions(), "cvxpy": cp.__version__}
+        import cvxpy
+        return {**Sqp.versions(), "cvxpy": cvxpy.__version__}

@@ -18,7 +18,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from mpcbench.backends.base import Backend, SolverPreset, StepSolution, import_check, map_status
+from mpcbench.backends.base import Backend, SolverPreset, StepSolution, imports_available, map_status
 from mpcbench.backends.options import Option
 from mpcbench.ocp import OCP, Iterate
 
@@ -122,8 +122,12 @@ class Ipopt(Backend):
     OPTIONS = {"warm_start": Option("str", choices=WARM_STARTS)}
 
     @classmethod
+    def requires(cls, preset: SolverPreset) -> tuple[tuple[str, str], ...]:
+        return (("casadi", "casadi"),)
+
+    @classmethod
     def available(cls, preset: SolverPreset) -> tuple[bool, str | None]:
-        ok, why = import_check("casadi", "casadi")
+        ok, why = imports_available(cls.requires(preset))
         if ok and not ca.has_nlpsol("ipopt"):
             return False, "this casadi has no IPOPT plugin (pip install casadi, whose wheels include IPOPT)"
         return ok, why

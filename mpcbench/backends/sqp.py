@@ -82,6 +82,10 @@ class Sqp(Backend):
         return opts["qp_solver"], opts["route"]
 
     @classmethod
+    def requires(cls, preset: SolverPreset) -> tuple[tuple[str, str], ...]:
+        return qp.requires(*cls._route(preset))
+
+    @classmethod
     def available(cls, preset: SolverPreset) -> tuple[bool, str | None]:
         return qp.available(*cls._route(preset))
 

@@ -31,19 +31,24 @@ def cmd_problems(args) -> int:
 
 def cmd_solvers(args) -> int:
     from mpcbench.backends import availability
-    from mpcbench.spec.catalog import all_presets
+    from mpcbench.backends.base import INACCURATE_RULE
+    from mpcbench.backends.presets import all_preset_names, generated_names, get_preset
     rows = []
-    for name, preset in all_presets(args.solvers_dir).items():
+    for name in all_preset_names(args.solvers_dir, include_generated=False):
+        try:
+            preset = get_preset(name, args.solvers_dir)
+        except UserError as exc:
+            rows.append([name, "?", "no: INVALID", str(exc)])
+            continue
         ok, why = availability(preset)
         rows.append([name, preset.backend, "yes" if ok else f"no: {why}", preset.description])
-    try:
-        import qpsolvers
-        extra = ", ".join(f"sqp-qpsolvers-{s}" for s in sorted(qpsolvers.available_solvers))
-        print(_table(rows, ["preset", "backend", "available", "description"]))
-        print(f"\nalso (generated, stateless qpsolvers route): {extra}")
-    except ImportError:
-        print(_table(rows, ["preset", "backend", "available", "description"]))
+    print(_table(rows, ["preset", "backend", "available", "description"]))
+    generated = generated_names()
+    if generated:
+        print(f"\nalso (generated, stateless qpsolvers route): {', '.join(generated)}")
+    else:
         print("\nsqp-qpsolvers-NAME presets need qpsolvers (pip install 'mpcbench[qp]')")
+    print(f"\nnote: {INACCURATE_RULE}")
     return 0
 
 

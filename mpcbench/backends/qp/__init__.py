@@ -8,7 +8,7 @@ and one line in ``NATIVE``.
 """
 from __future__ import annotations
 
-from mpcbench.backends.base import import_check
+from mpcbench.backends.base import imports_available
 from mpcbench.backends.options import Option
 from mpcbench.backends.qp import clarabel, osqp, proxqp, qpsolvers
 from mpcbench.backends.qp.base import QpAdapter, QpResult
@@ -16,8 +16,16 @@ from mpcbench.backends.qp.base import QpAdapter, QpResult
 NATIVE = {m.NAME: m for m in (osqp, proxqp, clarabel)}   # route "native": persistent adapters
 ROUTES = ("native", "qpsolvers")
 
-__all__ = ["NATIVE", "ROUTES", "QpAdapter", "QpResult", "available", "make_adapter", "native_schema",
+__all__ = ["NATIVE", "ROUTES", "QpAdapter", "QpResult", "available", "requires", "make_adapter", "native_schema",
            "agreement_solvers"]
+
+
+def requires(qp_solver: str, route: str) -> tuple[tuple[str, str], ...]:
+    """The ``(import name, pip install)`` pairs this solver and route need (none if unknown)."""
+    if route == "qpsolvers":
+        return ((qpsolvers.IMPORT, qpsolvers.PIP),)
+    module = NATIVE.get(qp_solver) if route == "native" else None
+    return ((module.IMPORT, module.PIP),) if module else ()
 
 
 def available(qp_solver: str, route: str) -> tuple[bool, str | None]:
@@ -29,7 +37,7 @@ def available(qp_solver: str, route: str) -> tuple[bool, str | None]:
     module = NATIVE.get(qp_solver)
     if module is None:
         return False, f"no native adapter for {qp_solver!r} (native: {sorted(NATIVE)}); use route = \"qpsolvers\""
-    return import_check(module.IMPORT, module.PIP)
+    return imports_available(requires(qp_solver, route))
 
 
 def native_schema(qp_solver: str, route: str) -> dict[str, Option] | None:

@@ -1,0 +1,85 @@
+"""One contract for every preset `mpcbench solvers` lists and every generated ``sqp-qpsolvers-*``.
+
+Each preset: its settings are JSON, its status is one of the seven, a solve on a recorded
+step (a real parameter vector and warm start from a short IPOPT closed loop) passes the
+independent residual check of ``crosscheck`` (`OCP.residuals`: RK4 defects and bounds
+recomputed from the returned trajectory), and with its packages blocked it is unavailable
+with a reason that names the pip install.
+"""
+from __future__ import annotations
+
+import json
+import sys
+
+import numpy as np
+import pytest
+
+from mpcbench.backends import BACKENDS, availability, make_backend
+from mpcbench.backends.base import STATUSES
+from mpcbench.backends.presets import all_preset_names, get_preset
+from mpcbench.spec.catalog import get_problem
+from mpcbench.studies.crosscheck import CrossTolerance, is_rti, record_reference
+
+PRESETS = all_preset_names(include_generated=True)
+TOL = CrossTolerance()
+
+
+@pytest.fixture(scope="module")
+def recorded():
+    """Last two steps of a 0.6 s IPOPT closed loop on lemniscate: (ocp, p, warm start)."""
+    pb = get_problem("lemniscate").replace(duration=0.6)
+    ctl, _, steps = record_reference(pb, "nominal-mpc", None, get_preset("ipopt"), samples=pb.steps)
+    (_, _, previous), (k, p, _) = steps[-2], steps[-1]
+    assert k == pb.steps - 1
+    ocp = ctl.ocp
+    return ocp, p, ocp.shift(previous.iterate, p[ocp.layout["x0"]])
+
+
+def test_every_listed_preset_and_every_generated_one_is_covered():
+    assert {"ipopt", "sqp-osqp", "rti-proxqp", "cvxpy-clarabel"} <= set(PRESETS)
+    try:
+        import qpsolvers
+    except ImportError:
+        return
+    assert {f"sqp-qpsolvers-{s}" for s in qpsolvers.available_solvers} <= set(PRESETS)
+
+
+@pytest.mark.parametrize("name", PRESETS)
+def test_preset_contract(name, recorded):
+    ocp, p, guess = recorded
+    preset = get_preset(name)
+    ok, why = availability(preset)
+    if not ok:
+        pytest.skip(why)
+    backend = make_backend(ocp, preset)
+    json.dumps(backend.settings())   # raises on anything that is not plain data
+    sol = backend.solve(p, guess)
+    assert sol.status in STATUSES
+    assert sol.usable, (name, sol.status, sol.native_status, sol.info)
+    res = ocp.residuals(sol.iterate.z, p)
+    assert res["bounds"] <= TOL.bounds, (name, res)
+    if not is_rti(preset):
+        assert res["dynamics"] <= TOL.dynamics, (name, res)
+        return
+    # RTI takes one Gauss-Newton step by design: its RK4 defect shrinks but does not vanish; the
+    # step must satisfy the *linearised* defects g(z0) + Jg(z0) dz = 0, Jg dz by a central
+    # difference of the shared constraints along dz (independent of the QP solver and of CasADi's Jg)
+    before = ocp.residuals(guess.z, p)["dynamics"]
+    assert res["dynamics"] < 0.1 * before, (name, res, before)
+    dz, h = sol.iterate.z - guess.z, 1e-4
+    jg_dz = (np.asarray(ocp.constraints(guess.z + h * dz, p)).ravel()
+             - np.asarray(ocp.constraints(guess.z - h * dz, p)).ravel()) / (2 * h)
+    linearised = np.asarray(ocp.constraints(guess.z, p)).ravel() + jg_dz
+    assert np.max(np.abs(linearised)) <= TOL.dynamics, (name, np.max(np.abs(linearised)))
+
+
+@pytest.mark.parametrize("name", PRESETS)
+def test_preset_unavailable_without_its_packages_names_the_install(name, monkeypatch):
+    preset = get_preset(name)
+    required = BACKENDS[preset.backend].requires(preset)
+    assert required, name
+    for module, _ in required:
+        monkeypatch.setitem(sys.modules, module, None)   # import blocked, as if not installed
+    ok, why = availability(preset)
+    assert not ok and "pip install" in why, (name, why)
+    assert any(pip in why for _, pip in required), (name, why)
