@@ -153,3 +153,10 @@ def test_inaccurate_rule_is_written_where_users_read_it():
     assert "no longer improves" in readme
     r = subprocess.run([sys.executable, "-m", "mpcbench", "solvers"], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0 and "no longer improves" in r.stdout and "not usable" in r.stdout, r.stdout
+
+
+def test_sqp_schema_covers_exactly_its_defaults():
+    from mpcbench.backends import sqp
+    assert set(sqp.OPTIONS) == set(sqp.DEFAULT_OPTIONS)
+    for name, value in sqp.DEFAULT_OPTIONS.items():
+        assert sqp.OPTIONS[name].accepts(value), name

@@ -52,6 +52,7 @@ class StepSolution:
 
     @property
     def usable(self) -> bool:
+        """Whether the controller applies this solution (a `USABLE` status and finite thrusts)."""
         return self.status in USABLE and self.U is not None and bool(np.all(np.isfinite(self.U)))
 
 
@@ -97,6 +98,14 @@ class Backend(abc.ABC):
         """Every ``(key, expected, got)`` mismatch of the preset's options and native settings."""
         found = problems("options", preset.options, cls.OPTIONS)
         return found or problems("native", preset.native, cls.native_schema(preset))
+
+    @classmethod
+    def check_options(cls, preset: SolverPreset) -> None:
+        """ValueError on the first ``[options]`` mismatch (a preset built in code; files are checked at load)."""
+        found = problems("options", preset.options, cls.OPTIONS)
+        if found:
+            key, expected, got = found[0]
+            raise ValueError(f"preset {preset.name!r}: {key}: expected {expected}, got {got!r}")
 
     @abc.abstractmethod
     def solve(self, p: np.ndarray, guess: Iterate) -> StepSolution:

@@ -24,7 +24,7 @@ import numpy as np
 from mpcbench.backends.base import USABLE, SolverPreset, imports_available, map_status
 from mpcbench.backends.options import Option
 from mpcbench.backends.qp import NATIVE as QP_MODULES
-from mpcbench.backends.qp.base import QpAdapter, QpResult, finite_status
+from mpcbench.backends.qp.base import QpAdapter, QpResult, exception_result, finite_status, infeasible_bounds
 from mpcbench.backends.sqp import DEFAULT_OPTIONS as SQP_OPTIONS
 from mpcbench.backends.sqp import OPTIONS as SQP_SCHEMA
 from mpcbench.backends.sqp import Sqp
@@ -69,8 +69,8 @@ class CvxpyAdapter(QpAdapter):
         self.Jg = cp.Parameter((n_eq, n), name="Jg", sparsity=(self.rows, self.cols))
         sqrt_h = np.sqrt(np.diag(Hd))
         obj = 0.5 * cp.sum_squares(cp.multiply(sqrt_h, self.dz)) + self.q @ self.dz
-        b = np.asarray(bounded, int)
-        self.cons = [self.Jg @ self.dz == self.beq, self.dz[b] >= self.lb, self.dz[b] <= self.ub]
+        idx = np.asarray(bounded, int)
+        self.cons = [self.Jg @ self.dz == self.beq, self.dz[idx] >= self.lb, self.dz[idx] <= self.ub]
         self.prob = cp.Problem(cp.Minimize(obj), self.cons)
         if not self.prob.is_dpp():
             raise RuntimeError("cvxpy QP is not DPP: it would recompile every solve")
@@ -83,8 +83,7 @@ class CvxpyAdapter(QpAdapter):
     def solve(self, q, Aeq_values, beq, lb, ub, warm=None):
         t0 = time.perf_counter()
         if np.any(lb > ub):
-            return QpResult(None, None, "infeasible", 0, "lb > ub, not passed to the solver", 0.0,
-                            time.perf_counter() - t0)
+            return infeasible_bounds(lb, ub, t0, self.name)
         self.q.value = np.asarray(q, float)
         self.beq.value = np.asarray(beq, float)
         self.lb.value, self.ub.value = np.asarray(lb, float), np.asarray(ub, float)
@@ -101,8 +100,7 @@ class CvxpyAdapter(QpAdapter):
             return QpResult(None, None, "numerical_error", 0, f"SolverError: {exc}"[:200],
                             time.perf_counter() - t1, t1 - t0)
         except Exception as exc:
-            return QpResult(None, None, "exception", 0, f"{type(exc).__name__}: {exc}"[:200],
-                            time.perf_counter() - t1, t1 - t0)
+            return exception_result(exc, t1, t0)
         t2 = time.perf_counter()
         native = str(self.prob.status)
         status = map_status(CVXPY_STATUS, native, self.name)
@@ -114,9 +112,9 @@ class CvxpyAdapter(QpAdapter):
             y_b = np.asarray(self.cons[2].dual_value, float) - np.asarray(self.cons[1].dual_value, float)
             y = np.concatenate([y_eq, y_b])
             status = finite_status(status, x)
-        st = self.prob.solver_stats
-        return QpResult(x, y, status, int(st.num_iters or 0), native, t2 - t1, t1 - t0,
-                        {"compilation_s": self.prob.compilation_time, "solver_s": st.solve_time})
+        stats = self.prob.solver_stats
+        return QpResult(x, y, status, int(stats.num_iters or 0), native, t2 - t1, t1 - t0,
+                        {"compilation_s": self.prob.compilation_time, "solver_s": stats.solve_time})
 
 
 class CvxpyQp(Sqp):

@@ -138,6 +138,7 @@ class Ipopt(Backend):
 
     def __init__(self, ocp: OCP, preset: SolverPreset):
         super().__init__(ocp, preset)
+        self.check_options(preset)
         self.native = {**DEFAULT_NATIVE, **preset.native}
         self.warm = preset.options.get("warm_start", "primal-dual")
         if self.warm in ("none", "primal"):   # no duals to start from: IPOPT's own initialisation of them
@@ -161,18 +162,18 @@ class Ipopt(Backend):
             return StepSolution("exception", None, None, None, native_status=str(exc)[:200],
                                 times={"other": time.perf_counter() - t0})
         elapsed = time.perf_counter() - t0
-        st = self.solver.stats()
-        native = st.get("return_status", "unknown")
-        nlp = float(st.get("t_wall_total", elapsed))   # IPOPT's own wall time (record_time=True)
+        stats = self.solver.stats()
+        native = stats.get("return_status", "unknown")
+        nlp_s = float(stats.get("t_wall_total", elapsed))   # IPOPT's own wall time (record_time=True)
         status = map_status(NATIVE_STATUS, native, "ipopt")
         z = np.asarray(sol["x"]).ravel()
-        it = Iterate(z, np.asarray(sol["lam_g"]).ravel(), np.asarray(sol["lam_x"]).ravel())
+        iterate = Iterate(z, np.asarray(sol["lam_g"]).ravel(), np.asarray(sol["lam_x"]).ravel())
         X, U = ocp.split(z)
         if not np.all(np.isfinite(z)):
             status = "numerical_error"
-        return StepSolution(status, it, X, U, iterations=int(st.get("iter_count", 0)),
+        return StepSolution(status, iterate, X, U, iterations=int(stats.get("iter_count", 0)),
                             objective=float(sol["f"]), native_status=native,
-                            times={"nlp_solve": nlp, "other": max(elapsed - nlp, 0.0)})
+                            times={"nlp_solve": nlp_s, "other": max(elapsed - nlp_s, 0.0)})
 
     def settings(self) -> dict:
         return {"backend": self.name, "warm_start": self.warm, "native": dict(self.native)}

@@ -60,13 +60,6 @@ OPTIONS = {
     "min_step": Option("real", low=0.0, high=1.0, low_open=True), "merit_mu_factor": Option("real", low=0.0, low_open=True),
     "full_step_tol": Option("real", low=0.0),
 }
-assert set(OPTIONS) == set(DEFAULT_OPTIONS)
-
-
-def option_error(preset: SolverPreset, found: list) -> ValueError:
-    """The first schema mismatch of a preset built in code (loaded presets raise ProblemError instead)."""
-    key, expected, got = found[0]
-    return ValueError(f"preset {preset.name!r}: {key}: expected {expected}, got {got!r}")
 
 
 class Sqp(Backend):
@@ -104,9 +97,7 @@ class Sqp(Backend):
 
     def __init__(self, ocp: OCP, preset: SolverPreset):
         super().__init__(ocp, preset)
-        found = problems("options", preset.options, self.OPTIONS)
-        if found:
-            raise option_error(preset, found)
+        self.check_options(preset)
         self.opts = {**DEFAULT_OPTIONS, **preset.options}
         self.adapter = self._make_adapter()
         self.stateless = not self.adapter.persistent

@@ -46,7 +46,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--support-size", type=int, default=20)
     p.add_argument("--samples", type=int, default=20)
     p.add_argument("--reference", default="ipopt")
-    p.add_argument("--solvers", default=None, help="comma-separated presets (default: all)")
+    p.add_argument("--solvers", default=None,
+                   help="comma-separated presets (default: all, the generated sqp-qpsolvers-* included)")
     p.add_argument("--json", default=None)
     p.add_argument("--closed-loop", action="store_true",
                    help="also run every converged backend in closed loop and record its tracking and step times")

@@ -77,13 +77,16 @@ class Pattern:
         self.E = sp.csc_matrix((np.ones(self.nb), (np.arange(self.nb), bounded)), shape=(self.nb, n))
 
     def data(self, Aeq_values):
+        """CSC values of ``[Aeq; E]`` from ``Aeq``'s values in CasADi's order."""
         self.full[: self.nnz_eq] = Aeq_values
         return self.full[self.perm]
 
     def matrix(self, data):
+        """``[Aeq; E]`` as a CSC matrix from its CSC values."""
         return sp.csc_matrix((data, self.indices, self.indptr), shape=self.shape)
 
     def eq_matrix(self, Aeq_values):
+        """``Aeq`` alone as a CSC matrix from its values in CasADi's order."""
         return sp.csc_matrix((np.asarray(Aeq_values, float)[self.perm_eq], self.eq_indices, self.eq_indptr),
                              shape=(self.n_eq, self.n))
 
@@ -133,9 +136,11 @@ class QpAdapter:
         return self.pat.matrix(data)
 
     def solve(self, q, Aeq_values, beq, lb, ub, warm=None) -> QpResult:   # pragma: no cover - abstract
+        """Solve with new values; ``warm = (x, [y_eq, y_b])`` or None. Never raises: failures are statuses."""
         raise NotImplementedError
 
     def describe(self) -> dict:
+        """The adapter's name, route and every native setting it handed the solver (for the run result)."""
         return {"qp_solver": self.name, "persistent": self.persistent, "native": dict(self.settings)}
 
     def _stacked_eq(self, data):
