@@ -142,8 +142,11 @@ def test_qp_agreement_names_the_solvers_it_leaves_out():
         assert "tight settings" in qa["dropped"]["qpsolvers-highs"]
 
 
-def test_inaccurate_rule_is_written_where_users_read_it():
-    """Not "out of iterations": the rule is "accuracy no longer improves" (issue 10, point 8)."""
+def test_inaccurate_rule_is_written_where_users_read_it(tmp_path):
+    """Not "out of iterations": the rule is "accuracy no longer improves" (issue 10, point 8).
+
+    The same ``solvers`` call lists a broken user preset as INVALID with its one-line reason.
+    """
     for path in sorted((ROOT / "solvers").glob("*.toml")):
         text = path.read_text()
         assert "out of iterations below this" not in text, path
@@ -151,8 +154,12 @@ def test_inaccurate_rule_is_written_where_users_read_it():
             assert "no longer improves" in text, path
     readme = (ROOT / "README.md").read_text()
     assert "no longer improves" in readme
-    r = subprocess.run([sys.executable, "-m", "mpcbench", "solvers"], capture_output=True, text=True, timeout=300)
+    _write(tmp_path, "my-broken", SQP + 'max_iter = "many"\n')
+    r = subprocess.run([sys.executable, "-m", "mpcbench", "solvers", "--solvers-dir", str(tmp_path)],
+                       capture_output=True, text=True, timeout=300)
     assert r.returncode == 0 and "no longer improves" in r.stdout and "not usable" in r.stdout, r.stdout
+    row = next(ln for ln in r.stdout.splitlines() if ln.startswith("my-broken"))
+    assert "INVALID" in row and "options.max_iter: expected an integer >= 1" in row, row
 
 
 def test_sqp_schema_covers_exactly_its_defaults():
