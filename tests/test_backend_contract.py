@@ -44,6 +44,14 @@ def test_every_listed_preset_and_every_generated_one_is_covered():
     assert {f"sqp-qpsolvers-{s}" for s in qpsolvers.available_solvers} <= set(PRESETS)
 
 
+def test_every_status_table_maps_into_the_seven():
+    from mpcbench.backends import cvxpy_qp, ipopt, qp
+    tables = {"ipopt": ipopt.NATIVE_STATUS, "cvxpy": cvxpy_qp.CVXPY_STATUS, "qpsolvers": qp.qpsolvers.STATUS}
+    tables.update({name: module.STATUS for name, module in qp.NATIVE.items()})
+    for name, table in tables.items():
+        assert table and set(table.values()) <= set(STATUSES), name
+
+
 @pytest.mark.parametrize("name", PRESETS)
 def test_preset_contract(name, recorded):
     ocp, p, guess = recorded

@@ -87,6 +87,13 @@ def test_native_options_are_checked_against_the_solver(tmp_path, text, qp, key, 
     assert msg.startswith(f"{path}: {key}: expected ") and fragment in msg and "\n" not in msg, msg
 
 
+def test_preset_that_is_not_utf8_is_one_line(tmp_path):
+    path = tmp_path / "latin.toml"
+    path.write_bytes(b'name = "latin"\nbackend = "sqp"\ndescription = "caf\xe9"\n')
+    with pytest.raises(ProblemError, match=r"latin.toml: \(file\): expected UTF-8 text, got 'byte 0xe9 at 49'"):
+        load_preset(path)
+
+
 def test_shipped_presets_pass_their_own_schema():
     for name in all_preset_names(include_generated=False):
         load_preset(ROOT / "solvers" / f"{name}.toml")

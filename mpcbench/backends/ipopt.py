@@ -133,8 +133,8 @@ class Ipopt(Backend):
         return ok, why
 
     @classmethod
-    def native_schema(cls, preset: SolverPreset) -> dict[str, Option]:
-        return native_schema()
+    def native_schema(cls, preset: SolverPreset) -> dict[str, Option] | None:
+        return native_schema() if cls.available(preset)[0] else None
 
     def __init__(self, ocp: OCP, preset: SolverPreset):
         super().__init__(ocp, preset)
