@@ -174,3 +174,21 @@ def test_sqp_schema_covers_exactly_its_defaults():
     assert set(sqp.OPTIONS) == set(sqp.DEFAULT_OPTIONS)
     for name, value in sqp.DEFAULT_OPTIONS.items():
         assert sqp.OPTIONS[name].accepts(value), name
+
+
+def test_crosscheck_output_names_the_qp_solvers_left_out(tmp_path):
+    """The printed QP-agreement line says which solvers it left out and why (issue 10, point 12)."""
+    import qpsolvers
+
+    from mpcbench.backends.qp import agreement_solvers
+    dropped = agreement_solvers()[1]
+    if not dropped:
+        pytest.skip(f"every QP solver here is compared ({qpsolvers.available_solvers})")
+    text = (ROOT / "problems" / "lemniscate.toml").read_text().replace('id = "lemniscate"', 'id = "lem-short"')
+    (tmp_path / "lem-short.toml").write_text(text.replace("[reference]", "duration = 0.5\n\n[reference]", 1))
+    r = subprocess.run([sys.executable, "-m", "mpcbench", "crosscheck", str(tmp_path / "lem-short.toml"),
+                        "--controller", "nominal-mpc", "--samples", "2", "--solvers", "sqp-osqp"],
+                       capture_output=True, text=True, timeout=300)
+    line = next(ln for ln in r.stdout.splitlines() if ln.startswith("QP agreement"))
+    for label, why in dropped.items():
+        assert f"left out {label}: {why}" in line, line
