@@ -3,9 +3,9 @@
 A preset is validated when it is loaded, before anything runs: its keys, its backend, every
 ``[options]`` entry against the backend's `Backend.OPTIONS`, and every ``[native]`` entry
 against what the solver itself accepts (`Backend.native_schema`). The first mismatch is one
-`ProblemError` line ``FILE: KEY: expected ..., got ...`` (exit 2). A preset whose backend
-cannot be imported here is loaded with its top-level keys checked only; it runs nowhere
-here, and `mpcbench.backends.availability` says why.
+`ProblemError` line ``FILE: KEY: expected ..., got ...`` (exit 2). Where the solver is not
+installed, ``[native]`` cannot be checked against it and is left unchecked (the preset cannot
+run here anyway, and `mpcbench.backends.availability` says why, with the pip install).
 """
 from __future__ import annotations
 
