@@ -1,4 +1,4 @@
-"""SQP / RTI / cvxpy backends and their QP adapters (mpcbench.backends.{sqp,qp_adapters,cvxpy_qp}).
+"""SQP / RTI / cvxpy backends and their QP adapters (mpcbench.backends.{sqp,qp,cvxpy_qp}).
 
 Independent evaluations: Jacobians by central finite differences of ``ocp.constraints``,
 gradients by FD of ``ocp.cost``, ``H`` by FD of the gradient; reference QP solutions from
@@ -13,14 +13,15 @@ import pytest
 
 from mpcbench.backends import make_backend
 from mpcbench.backends.base import SolverPreset
-from mpcbench.backends.qp_adapters import make_adapter
+from mpcbench.backends.qp import NATIVE as QP_NATIVE
+from mpcbench.backends.qp import make_adapter
 from mpcbench.backends.sqp import Sqp
 from mpcbench.spec.catalog import get_preset, get_problem
 from mpcbench.control.controllers import make_controller
 from mpcbench.ocp import OCP, Iterate
 from mpcbench.control.simulate import simulate, summarize
 
-NATIVE = ["osqp", "proxqp", "clarabel"]
+NATIVE = list(QP_NATIVE)   # the registry's native QP solvers
 
 
 @pytest.fixture(scope="module")

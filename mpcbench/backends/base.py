@@ -2,7 +2,9 @@
 
 A backend receives the shared `OCP` (never re-deriving dynamics, cost or bounds), a
 `SolverPreset`, the parameter vector ``p`` of the step and a warm-start `Iterate`. It
-returns a `StepSolution` whose ``status`` is one of `STATUSES`.
+returns a `StepSolution` whose ``status`` is one of `STATUSES`. Every backend says whether it
+can run here (`Backend.available`) and what its preset may hold (`Backend.OPTIONS` and
+`Backend.native_schema`, checked by `Backend.preset_problems` when a preset is loaded).
 """
 from __future__ import annotations
 
@@ -12,10 +14,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from mpcbench.backends.options import Option, problems
 from mpcbench.ocp import OCP, Iterate
 
 STATUSES = ("optimal", "inaccurate", "max_iter", "time_limit", "infeasible", "numerical_error", "exception")
 USABLE = frozenset({"optimal", "inaccurate"})   # statuses whose solution the controller applies
+# The rule users read (preset comments, `mpcbench solvers`, README): "inaccurate" is not "out of iterations".
+INACCURATE_RULE = (
+    'status "inaccurate" (usable, applied): the solve stopped because its accuracy no longer improves while '
+    "already below acceptable_tol (SQP: the step measure stops contracting, often after a few iterations, long "
+    "before max_iter; IPOPT: Solved_To_Acceptable_Level; RTI: the QP solver's own inaccurate status). "
+    'Out of iterations above acceptable_tol is "max_iter" (not usable: the controller falls back).')
 
 
 def map_status(table: dict, native, backend: str) -> str:
@@ -43,6 +52,7 @@ class StepSolution:
 
     @property
     def usable(self) -> bool:
+        """Whether the controller applies this solution (a `USABLE` status and finite thrusts)."""
         return self.status in USABLE and self.U is not None and bool(np.all(np.isfinite(self.U)))
 
 
@@ -63,9 +73,39 @@ class Backend(abc.ABC):
 
     name: str = ""
     stateless: bool = False        # True: a new solver object every call (qpsolvers route)
+    OPTIONS: dict[str, Option] = {}   # what the preset's [options] may hold
 
     def __init__(self, ocp: OCP, preset: SolverPreset):
         self.ocp, self.preset = ocp, preset
+
+    @classmethod
+    @abc.abstractmethod
+    def requires(cls, preset: SolverPreset) -> tuple[tuple[str, str], ...]:
+        """The ``(import name, pip install)`` pairs ``preset`` needs."""
+
+    @classmethod
+    @abc.abstractmethod
+    def available(cls, preset: SolverPreset) -> tuple[bool, str | None]:
+        """Whether ``preset`` can run here: ``(True, None)``, or ``(False, why)`` naming the pip install."""
+
+    @classmethod
+    def native_schema(cls, preset: SolverPreset) -> dict[str, Option] | None:
+        """What the preset's ``[native]`` may hold, read from the solver; None when not checkable here."""
+        return None
+
+    @classmethod
+    def preset_problems(cls, preset: SolverPreset) -> list[tuple[str, str, object]]:
+        """Every ``(key, expected, got)`` mismatch of the preset's options and native settings."""
+        found = problems("options", preset.options, cls.OPTIONS)
+        return found or problems("native", preset.native, cls.native_schema(preset))
+
+    @classmethod
+    def check_options(cls, preset: SolverPreset) -> None:
+        """ValueError on the first ``[options]`` mismatch (a preset built in code; files are checked at load)."""
+        found = problems("options", preset.options, cls.OPTIONS)
+        if found:
+            key, expected, got = found[0]
+            raise ValueError(f"preset {preset.name!r}: {key}: expected {expected}, got {got!r}")
 
     @abc.abstractmethod
     def solve(self, p: np.ndarray, guess: Iterate) -> StepSolution:
@@ -77,4 +117,24 @@ class Backend(abc.ABC):
 
     @staticmethod
     def versions() -> dict:
+        """Versions of the packages this backend runs on."""
         return {}
+
+
+def import_check(module: str, pip: str) -> tuple[bool, str | None]:
+    """``(True, None)`` if ``module`` imports, else ``(False, reason with the pip install)``."""
+    import importlib
+    try:
+        importlib.import_module(module)
+    except ImportError:
+        return False, f"{module} is not installed (pip install {pip})"
+    return True, None
+
+
+def imports_available(required) -> tuple[bool, str | None]:
+    """`import_check` over ``(import name, pip install)`` pairs: the first missing one's reason."""
+    for module, pip in required:
+        ok, why = import_check(module, pip)
+        if not ok:
+            return ok, why
+    return True, None

@@ -11,6 +11,8 @@ explicitly as a solve keyword (cvxpy otherwise sets OSQP's eps to 1e-5).
 
 Options: ``qp_solver`` ("OSQP" | "CLARABEL"), ``mode`` ("sqp" | "rti"), and the SQP
 options of `sqp.Sqp` (same loop, same line search). ``route`` is fixed to "cvxpy".
+``[native]`` is passed as solve keywords to the QP solver and checked against that solver's
+own settings (`mpcbench.backends.qp.osqp.native_schema`, `...clarabel.native_schema`).
 """
 from __future__ import annotations
 
@@ -19,12 +21,14 @@ import warnings
 
 import numpy as np
 
-from mpcbench.backends.base import SolverPreset, map_status
-from mpcbench.backends.qp_adapters import QpAdapter, QpResult
+from mpcbench.backends.base import USABLE, SolverPreset, imports_available, map_status
+from mpcbench.backends.options import Option
+from mpcbench.backends.qp import NATIVE as QP_MODULES
+from mpcbench.backends.qp.base import QpAdapter, QpResult, exception_result, finite_status, infeasible_bounds
 from mpcbench.backends.sqp import DEFAULT_OPTIONS as SQP_OPTIONS
+from mpcbench.backends.sqp import OPTIONS as SQP_SCHEMA
 from mpcbench.backends.sqp import Sqp
 
-import cvxpy as cp  # noqa: E402  (ImportError -> registry marks the backend unavailable)
 
 CVXPY_STATUS = {
     "optimal": "optimal", "optimal_inaccurate": "inaccurate", "infeasible": "infeasible",
@@ -46,6 +50,7 @@ class CvxpyAdapter(QpAdapter):
     persistent = True
 
     def __init__(self, H, rows, cols, n_eq, bounded, settings=None, solver="OSQP"):
+        import cvxpy as cp   # imported here: cvxpy takes seconds to import, and only this backend needs it
         import scipy.sparse as sp
         if solver not in NATIVE_DEFAULTS:
             raise ValueError(f"cvxpy qp_solver must be one of {sorted(NATIVE_DEFAULTS)}, got {solver!r}")
@@ -55,7 +60,7 @@ class CvxpyAdapter(QpAdapter):
         if np.count_nonzero(Hd - np.diag(np.diag(Hd))) or np.any(np.diag(Hd) < 0):
             raise ValueError("cvxpy backend expects a diagonal PSD cost Hessian in scaled variables")
         self.rows, self.cols = np.asarray(rows, int), np.asarray(cols, int)
-        self._sp = sp
+        self._sp, self._cp = sp, cp
         n, nb = self.n, self.nb
         self.dz = cp.Variable(n, name="dz")
         self.q = cp.Parameter(n, name="grad")
@@ -64,8 +69,8 @@ class CvxpyAdapter(QpAdapter):
         self.Jg = cp.Parameter((n_eq, n), name="Jg", sparsity=(self.rows, self.cols))
         sqrt_h = np.sqrt(np.diag(Hd))
         obj = 0.5 * cp.sum_squares(cp.multiply(sqrt_h, self.dz)) + self.q @ self.dz
-        b = np.asarray(bounded, int)
-        self.cons = [self.Jg @ self.dz == self.beq, self.dz[b] >= self.lb, self.dz[b] <= self.ub]
+        idx = np.asarray(bounded, int)
+        self.cons = [self.Jg @ self.dz == self.beq, self.dz[idx] >= self.lb, self.dz[idx] <= self.ub]
         self.prob = cp.Problem(cp.Minimize(obj), self.cons)
         if not self.prob.is_dpp():
             raise RuntimeError("cvxpy QP is not DPP: it would recompile every solve")
@@ -78,8 +83,7 @@ class CvxpyAdapter(QpAdapter):
     def solve(self, q, Aeq_values, beq, lb, ub, warm=None):
         t0 = time.perf_counter()
         if np.any(lb > ub):
-            return QpResult(None, None, "infeasible", 0, "lb > ub, not passed to the solver", 0.0,
-                            time.perf_counter() - t0)
+            return infeasible_bounds(lb, ub, t0, self.name)
         self.q.value = np.asarray(q, float)
         self.beq.value = np.asarray(beq, float)
         self.lb.value, self.ub.value = np.asarray(lb, float), np.asarray(ub, float)
@@ -92,27 +96,25 @@ class CvxpyAdapter(QpAdapter):
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 self.prob.solve(solver=self.solver, warm_start=True, **self.settings)
-        except cp.error.SolverError as exc:
+        except self._cp.error.SolverError as exc:
             return QpResult(None, None, "numerical_error", 0, f"SolverError: {exc}"[:200],
                             time.perf_counter() - t1, t1 - t0)
         except Exception as exc:
-            return QpResult(None, None, "exception", 0, f"{type(exc).__name__}: {exc}"[:200],
-                            time.perf_counter() - t1, t1 - t0)
+            return exception_result(exc, t1, t0)
         t2 = time.perf_counter()
         native = str(self.prob.status)
         status = map_status(CVXPY_STATUS, native, self.name)
         x = None if self.dz.value is None else np.array(self.dz.value, float)
         y = None
-        if status in ("optimal", "inaccurate"):
+        if status in USABLE:
             # cvxpy's equality dual has OSQP's sign (checked against OSQP on a saturated QP)
             y_eq = np.asarray(self.cons[0].dual_value, float)
             y_b = np.asarray(self.cons[2].dual_value, float) - np.asarray(self.cons[1].dual_value, float)
             y = np.concatenate([y_eq, y_b])
-            if x is None or not np.all(np.isfinite(x)):
-                status = "numerical_error"
-        st = self.prob.solver_stats
-        return QpResult(x, y, status, int(st.num_iters or 0), native, t2 - t1, t1 - t0,
-                        {"compilation_s": self.prob.compilation_time, "solver_s": st.solve_time})
+            status = finite_status(status, x)
+        stats = self.prob.solver_stats
+        return QpResult(x, y, status, int(stats.num_iters or 0), native, t2 - t1, t1 - t0,
+                        {"compilation_s": self.prob.compilation_time, "solver_s": stats.solve_time})
 
 
 class CvxpyQp(Sqp):
@@ -120,14 +122,40 @@ class CvxpyQp(Sqp):
 
     name = "cvxpy"
 
+    OPTIONS = {**SQP_SCHEMA, "qp_solver": Option("str", choices=tuple(NATIVE_DEFAULTS)),
+               "route": Option("str", choices=("cvxpy",))}
+
     @classmethod
-    def available(cls, preset: SolverPreset):
-        qp = {**SQP_OPTIONS, "qp_solver": "OSQP", **preset.options}["qp_solver"]
+    def _qp_solver(cls, preset: SolverPreset) -> str:
+        return {**SQP_OPTIONS, "qp_solver": "OSQP", **preset.options}["qp_solver"]
+
+    @classmethod
+    def requires(cls, preset: SolverPreset) -> tuple[tuple[str, str], ...]:
+        return (("cvxpy", "'mpcbench[cvxpy]'"),)
+
+    @classmethod
+    def available(cls, preset: SolverPreset) -> tuple[bool, str | None]:
+        ok, why = imports_available(cls.requires(preset))
+        if not ok:
+            return ok, why
+        import cvxpy
+        qp = cls._qp_solver(preset)
         if qp not in NATIVE_DEFAULTS:
             return False, f"cvxpy qp_solver must be one of {sorted(NATIVE_DEFAULTS)}, got {qp!r}"
-        if qp not in cp.installed_solvers():
-            return False, f"cvxpy does not find {qp} (installed: {cp.installed_solvers()}); pip install {qp.lower()}"
+        if qp not in cvxpy.installed_solvers():
+            return False, f"cvxpy does not find {qp} (installed: {cvxpy.installed_solvers()}); pip install {qp.lower()}"
         return True, None
+
+    @classmethod
+    def preset_problems(cls, preset: SolverPreset) -> list[tuple[str, str, object]]:
+        return super(Sqp, cls).preset_problems(preset)   # the Backend rule: no native/qpsolvers routes here
+
+    @classmethod
+    def native_schema(cls, preset: SolverPreset):
+        module = QP_MODULES.get(cls._qp_solver(preset).lower())
+        if module is None or not cls.available(preset)[0]:
+            return None
+        return module.native_schema()
 
     def __init__(self, ocp, preset: SolverPreset):
         opts = {"qp_solver": "OSQP", **preset.options}
@@ -144,4 +172,5 @@ class CvxpyQp(Sqp):
 
     @staticmethod
     def versions() -> dict:
-        return {**Sqp.versions(), "cvxpy": cp.__version__}
+        import cvxpy
+        return {**Sqp.versions(), "cvxpy": cvxpy.__version__}

@@ -51,7 +51,8 @@ def qp_agreement_line(qa: dict) -> str:
         return f"QP agreement: skipped ({qa.get('reason')})"
     return (f"QP agreement on one QP (step {qa['step']}): max |du| {qa['max_abs_du_scaled']:.2e} (scaled), "
             f"tolerance {qa['tolerance']:.0e}: {'passed' if qa['passed'] else 'FAILED'}; "
-            + ", ".join(f"{k}: {v['status']}" for k, v in qa["solvers"].items()))
+            + ", ".join(f"{k}: {v['status']}" for k, v in qa["solvers"].items())
+            + "".join(f"; left out {k}: {why}" for k, why in qa.get("dropped", {}).items()))
 
 
 # ---- a directory of records, as Markdown --------------------------------------------------------
