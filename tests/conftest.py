@@ -1,8 +1,7 @@
 """Shared fixtures. Thread counts are pinned before numpy loads, as in the CLI."""
-import os
+from mpcbench.util.machine import limit_threads
 
-for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_v, "1")
+limit_threads()
 
 import pytest  # noqa: E402
 

@@ -67,7 +67,7 @@ def test_tune_pid_improves_the_objective():
 
 def test_tune_pid_write_keeps_comments(tmp_path):
     src = ROOT / "problems" / "lemniscate.toml"
-    f = tmp_path / "lemniscate.toml"
+    f = tmp_path / "lemniscate-copy.toml"   # a problem's id is its file's stem
     shutil.copy(src, f)
     text = f.read_text().replace('id = "lemniscate"', 'id = "lemniscate-copy"')
     f.write_text(text.replace("[reference]", "duration = 1.0\n\n[reference]", 1))

@@ -27,7 +27,7 @@ def test_all_nine_scenarios_shipped():
 
 
 def test_minimal_file_gets_spec_defaults(tmp_path):
-    f = tmp_path / "m.toml"
+    f = tmp_path / "mini.toml"
     f.write_text('id = "mini"\n[reference]\nkind = "lemniscate"\n')
     pb = load_problem(f)
     assert (pb.duration, pb.dt, pb.horizon, pb.thrust_limit) == (10.0, 0.05, 5, 60.0)
@@ -37,7 +37,7 @@ def test_minimal_file_gets_spec_defaults(tmp_path):
 
 
 def test_named_paper_R_and_qend_factor(tmp_path):
-    f = tmp_path / "m.toml"
+    f = tmp_path / "mini.toml"
     f.write_text('id = "mini"\n[reference]\nkind = "circle"\n[weights]\nR = "paper"\nQend = "3Q"\n')
     pb = load_problem(f)
     assert pb.R == (R_PAPER,) * 6 and pb.Qend == tuple(3 * q for q in pb.Q)

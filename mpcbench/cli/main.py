@@ -6,18 +6,31 @@ errors exit 1. Thread counts default to 1 per process (set before numpy loads).
 from __future__ import annotations
 
 import argparse
-import os
+import functools
 import sys
 
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+from mpcbench.util.machine import limit_threads
 
-CONTROLLER_NAMES = ("pid", "nominal-mpc", "offline-gp-mpc", "online-gp-mpc", "oracle-mpc")
+limit_threads()
+
+from mpcbench.control.controllers import CONTROLLER_NAMES  # noqa: E402  (after the thread limits)
+
+
+class _Formatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows ``(default: X)`` for options with a real default; options without one say it in their help."""
+
+    def _get_help_string(self, action):
+        if action.default is None or action.default is False or action.default == []:
+            return action.help
+        return super()._get_help_string(action)
 
 
 def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="mpcbench", description="GP-MPC for AUV tracking: run, cross-check, reproduce.")
-    sub = ap.add_subparsers(dest="command", required=True)
+    ap = argparse.ArgumentParser(prog="mpcbench", description="GP-MPC for AUV tracking: run, cross-check, reproduce.",
+                                 formatter_class=_Formatter)
+    # every command's --help shows the defaults
+    sub = ap.add_subparsers(dest="command", required=True,
+                            parser_class=functools.partial(argparse.ArgumentParser, formatter_class=_Formatter))
 
     def dirs(p):
         p.add_argument("--problems-dir", action="append", default=[], help="extra directory of problem files")
@@ -30,40 +43,52 @@ def _parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("run", help="closed-loop run of one controller on one problem")
     p.add_argument("problem", help="problem id or path to a .toml file")
-    p.add_argument("--controller", choices=CONTROLLER_NAMES, default="nominal-mpc")
-    p.add_argument("--solver", default="ipopt", help="solver preset (see `mpcbench solvers`)")
-    p.add_argument("--support-size", type=int, default=None, help="GP support size M (online: offline + window)")
-    p.add_argument("--R", type=float, default=None, help="override the input weight R (scalar) [1/N^2]")
+    p.add_argument("--controller", choices=CONTROLLER_NAMES, default="nominal-mpc", help="controller")
+    p.add_argument("--solver", default=None,
+                   help="solver preset of the MPC controllers (see `mpcbench solvers`; default ipopt); "
+                        "refused with pid")
+    p.add_argument("--support-size", type=int, default=None,
+                   help="GP support size M, GP controllers only (online: offline points + window, > window); "
+                        "default: the problem's gp.support_size (offline) or online_offline + online_window")
+    p.add_argument("--R", type=float, default=None,
+                   help="override the input weight R (scalar) [1/N^2]; default: the problem's weights.R")
     p.add_argument("--out", default="out", help="directory for the JSON result and the PNG figure")
-    p.add_argument("--json", default=None, help="write the run result here (default OUT/PROBLEM_CONTROLLER.json)")
-    p.add_argument("--steps-csv", default=None, help="write the per-step table here")
-    p.add_argument("--no-plot", action="store_true")
+    p.add_argument("--json", default=None,
+                   help="write the run result here (default OUT/PROBLEM_CONTROLLER_SOLVER.json, "
+                        "OUT/PROBLEM_pid.json for pid)")
+    p.add_argument("--steps-csv", default=None, help="write the per-step table (CSV) here (default: not written)")
+    p.add_argument("--no-plot", action="store_true", help="do not write the PNG figure")
     dirs(p)
 
     p = sub.add_parser("crosscheck", help="replay recorded steps to every backend and compare with the reference")
-    p.add_argument("problem")
-    p.add_argument("--controller", choices=CONTROLLER_NAMES[1:], default="offline-gp-mpc")
-    p.add_argument("--support-size", type=int, default=20)
-    p.add_argument("--samples", type=int, default=20)
-    p.add_argument("--reference", default="ipopt")
+    p.add_argument("problem", help="problem id or path to a .toml file")
+    p.add_argument("--controller", choices=CONTROLLER_NAMES[1:], default="offline-gp-mpc", help="MPC controller")
+    p.add_argument("--support-size", type=int, default=20, help="GP support size M (GP controllers)")
+    p.add_argument("--samples", type=int, default=20, help="recorded steps replayed to every backend")
+    p.add_argument("--reference", default="ipopt", help="the preset every backend is compared with")
     p.add_argument("--solvers", default=None, help="comma-separated presets (default: all)")
-    p.add_argument("--json", default=None)
+    p.add_argument("--json", default=None, help="write the cross-check record here (default: not written)")
     p.add_argument("--closed-loop", action="store_true",
                    help="also run every converged backend in closed loop and record its tracking and step times")
     dirs(p)
 
     p = sub.add_parser("reproduce", help="reproduce the paper's tables into a Markdown report")
-    p.add_argument("--out", default="reports/paper")
-    p.add_argument("--solver", default="ipopt")
+    p.add_argument("--out", default="reports/paper", help="report directory (runs in OUT/runs)")
+    p.add_argument("--solver", default="ipopt", help="solver preset of every MPC run")
     p.add_argument("--problems", default=None, help="comma-separated subset of problem ids")
     p.add_argument("--no-pool", action="store_true", help="skip the pool scenarios")
     p.add_argument("--render-only", action="store_true", help="regenerate report and figures from OUT/runs only")
     dirs(p)
 
     p = sub.add_parser("tune-pid", help="tune the cascade PID gains on a problem; prints a TOML snippet")
-    p.add_argument("problem")
+    p.add_argument("problem", help="problem id or path to a .toml file")
     p.add_argument("--maxiter", type=int, default=300, help="optimiser iterations (Nelder-Mead)")
-    p.add_argument("--write", action="store_true", help="write the gains into the problem file (keeps comments)")
+    p.add_argument("--write", nargs="?", const="", default=None, metavar="PATH",
+                   help="write the problem with the tuned [pid] table (comments kept) to PATH; without PATH: "
+                        "back into your own problem file, or for a shipped problem a copy in ./problems/ID.toml "
+                        "(never into the installed package)")
+    p.add_argument("--force", action="store_true",
+                   help="with --write: write even when the gains do not improve the objective")
     dirs(p)
     return ap
 

@@ -16,13 +16,16 @@ import numpy as np
 from mpcbench.model import gp
 from mpcbench.backends import make_backend
 from mpcbench.backends.base import SolverPreset, StepSolution
+from mpcbench.errors import UserError
 from mpcbench.ocp import OCP, Iterate
 from mpcbench.control.pid import PidController
 from mpcbench.spec.problem import Problem
 from mpcbench.model.residual import fit_residual_model
 from mpcbench.model.vehicle import rk4
 
+CONTROLLER_NAMES = ("pid", "nominal-mpc", "offline-gp-mpc", "online-gp-mpc", "oracle-mpc")
 MPC_MODEL = {"nominal-mpc": "nominal", "oracle-mpc": "oracle", "offline-gp-mpc": "gp", "online-gp-mpc": "gp"}
+assert set(MPC_MODEL) == set(CONTROLLER_NAMES[1:])   # one list of names: every MPC controller has its model
 
 
 class MpcController:
@@ -41,16 +44,16 @@ class MpcController:
             self.residual = rm
             g = problem.gp
             if name == "offline-gp-mpc":
+                if support_size is not None:
+                    check_support_size(problem, name, support_size)
                 M = support_size or g.support_size
                 Xs, Ys, info = rm.support(M, g.selection)
                 self.gp_params = gp.casadi_params(Xs, gp.fit_alpha(Xs, Ys, rm.hyper), rm.hyper)
             else:
                 n_off = g.online_offline
                 if support_size is not None:
+                    check_support_size(problem, name, support_size)
                     n_off = support_size - g.online_window
-                    if n_off < 1:
-                        raise ValueError(f"online support size {support_size} must exceed the window "
-                                         f"({g.online_window})")
                 M = n_off + g.online_window
                 self.Xoff, self.Yoff, info = rm.support(n_off, g.selection)
                 self.window = gp.OnlineWindow(g.online_window, rm.X.shape[1], rm.Y.shape[1])
@@ -64,9 +67,17 @@ class MpcController:
         x, u = ca.SX.sym("x", veh.nx), ca.SX.sym("u", veh.nu)   # the estimator's one-step nominal RK4 (eq. 32)
         self._nominal_step = ca.Function("nominal_step", [x, u], [rk4(veh.f_nominal, x, u, problem.dt)])
         self.setup_s = time.perf_counter() - t0
-        self.reset()
+        self._clear()
 
     def reset(self):
+        """Back to the state right after construction, so a second run repeats the first bit for bit:
+        a new backend from the same OCP (persistent QP solvers keep adapted internal state, e.g.
+        OSQP's rho, ProxQP's preconditioner; the OCP itself is not rebuilt), no warm start (previous
+        solution and plan), the online GP window emptied and alpha refitted on the offline points."""
+        self.backend = make_backend(self.ocp, self.preset)
+        self._clear()
+
+    def _clear(self):
         self.prev: Iterate | None = None
         self.prev_U: np.ndarray | None = None
         if self.window is not None:
@@ -121,10 +132,25 @@ class MpcController:
         return np.asarray(u, float), rec
 
 
+def check_support_size(problem: Problem, controller: str, support_size: int) -> None:
+    """UserError unless ``support_size`` (M) fits ``controller`` on ``problem``: a GP controller only,
+    1 <= M <= gp.n_samples, and for online GP-MPC M > gp.online_window (offline points + window)."""
+    g = problem.gp
+    if controller not in ("offline-gp-mpc", "online-gp-mpc"):
+        raise UserError(f"--support-size: expected only with a GP controller, got it with {controller}")
+    if isinstance(support_size, bool) or not isinstance(support_size, int) or support_size < 1:
+        raise UserError(f"--support-size: expected an integer >= 1, got {support_size}")
+    if support_size > g.n_samples:
+        raise UserError(f"--support-size: expected at most gp.n_samples = {g.n_samples}, got {support_size}")
+    if controller == "online-gp-mpc" and support_size <= g.online_window:
+        raise UserError(f"--support-size: expected more than gp.online_window = {g.online_window} for "
+                        f"online-gp-mpc (M = offline points + window), got {support_size}")
+
+
 def make_controller(problem: Problem, name: str, preset: SolverPreset | None = None,
                     support_size: int | None = None):
     if name == "pid":
         return PidController(problem)
     if name not in MPC_MODEL:
-        raise ValueError(f"unknown controller {name!r}")
+        raise UserError(f"controller: expected one of {', '.join(CONTROLLER_NAMES)}, got {name!r}")
     return MpcController(problem, name, preset, support_size)

@@ -28,6 +28,7 @@ class PidController:
         self.reset()
 
     def reset(self):
+        """Back to the state right after construction: velocity-loop integrators at zero."""
         self.integral = np.zeros(self.problem.vehicle.nv)
 
     def settings(self) -> dict:

@@ -6,7 +6,6 @@ time: the step time is measured (``step_s``) and compared with ``dt`` afterwards
 """
 from __future__ import annotations
 
-import csv
 import time
 from dataclasses import dataclass, field
 
@@ -15,6 +14,7 @@ import numpy as np
 from mpcbench.backends.base import USABLE
 from mpcbench.control.metrics import axis_metrics, time_summary_ms, tracking_metrics
 from mpcbench.spec.problem import Problem
+from mpcbench.util.io import write_csv
 
 
 @dataclass
@@ -110,18 +110,17 @@ def summarize(problem: Problem, controller, log: RunLog, setup_s: float) -> dict
 
 
 def write_steps_csv(path, problem: Problem, log: RunLog):
+    """Per-step table (states, reference, thrusts, step and refit times [ms], controller record)."""
     veh = problem.vehicle
     extra = sorted({k for r in log.records for k in r})
-    tmp = f"{path}.part"
-    with open(tmp, "w", newline="", encoding="utf-8") as fh:
-        w = csv.writer(fh)
-        w.writerow(["k", "t"] + list(veh.state_names) + [f"{n}_ref" for n in veh.state_names]
-                   + list(veh.input_names) + ["step_ms", "gp_refit_ms"] + extra)
+    header = (["k", "t"] + list(veh.state_names) + [f"{n}_ref" for n in veh.state_names]
+              + list(veh.input_names) + ["step_ms", "gp_refit_ms"] + extra)
+
+    def rows():
         for k in range(len(log.t)):
             r = log.records[k]
-            w.writerow([k, f"{log.t[k]:.6g}"] + [f"{v:.9g}" for v in log.X[k]] + [f"{v:.9g}" for v in log.Xref[k]]
-                       + [f"{v:.9g}" for v in log.U[k]] + [f"{log.step_s[k] * 1e3:.6g}",
-                                                          "" if np.isnan(log.refit_s[k]) else f"{log.refit_s[k]*1e3:.6g}"]
-                       + [r.get(e, "") for e in extra])
-    import os
-    os.replace(tmp, path)
+            refit = "" if np.isnan(log.refit_s[k]) else f"{log.refit_s[k] * 1e3:.6g}"
+            yield ([k, f"{log.t[k]:.6g}"] + [f"{v:.9g}" for v in log.X[k]] + [f"{v:.9g}" for v in log.Xref[k]]
+                   + [f"{v:.9g}" for v in log.U[k]] + [f"{log.step_s[k] * 1e3:.6g}", refit]
+                   + [r.get(e, "") for e in extra])
+    write_csv(path, header, rows())

@@ -5,6 +5,7 @@ the log-gains by Nelder-Mead (scipy) from the problem's gains (or the defaults).
 """
 from __future__ import annotations
 
+from pathlib import Path
 
 import numpy as np
 from scipy.optimize import minimize
@@ -13,6 +14,8 @@ from mpcbench.control.pid import PidController
 from mpcbench.spec.problem import PidGains, Problem, default_pid
 from mpcbench.control.simulate import simulate
 from mpcbench.control.metrics import tracking_metrics
+from mpcbench.errors import UserError
+from mpcbench.util.io import write_text
 
 YAW_WEIGHT = 0.5   # [m/rad] weight of yaw RMSE against position RMSE in the tuning objective
 GAIN_MAX = 1e4     # upper bound on every gain (keeps the search away from numerically stiff loops)
@@ -50,22 +53,33 @@ def gains_toml(g: PidGains) -> str:
     return f"[pid]  # cascade PID gains tuned by `mpcbench tune-pid`\nkp = {f(g.kp)}\nkv = {f(g.kv)}\nki = {f(g.ki)}\n"
 
 
-def tune_pid_command(args) -> int:
-    from mpcbench.spec.catalog import get_problem, resolve
-    pb = get_problem(args.problem, args.problems_dir)
-    gains, before, after = tune_pid(pb, args.maxiter)
-    print(f"# {pb.id}: objective pos_rmse + {YAW_WEIGHT} * yaw_rmse: {before:.4f} -> {after:.4f}")
-    print(gains_toml(gains))
-    if args.write:
-        import tomlkit
-        path = resolve("problems", args.problem, args.problems_dir)
-        doc = tomlkit.parse(path.read_text(encoding="utf-8"))
-        tab = tomlkit.table()
-        for k in ("kp", "kv", "ki"):
-            tab[k] = [float(f"{x:.6g}") for x in getattr(gains, k)]
-        doc["pid"] = tab
-        tmp = path.with_name(path.name + ".part")
-        tmp.write_text(tomlkit.dumps(doc), encoding="utf-8")
-        tmp.replace(path)
-        print(f"# wrote [pid] into {path}")
-    return 0
+def pid_target(source: Path, write: str) -> Path:
+    """Where ``tune-pid --write [PATH]`` writes: PATH when given; otherwise the source itself when it is
+    the user's own file, and ``./problems/NAME.toml`` for a shipped problem. Never into the installed
+    package, never over a shipped file unless PATH names it; UserError otherwise."""
+    from mpcbench.spec.catalog import in_package, is_shipped
+    if write:
+        target = Path(write)
+        if target.suffix != ".toml":
+            raise UserError(f"--write: expected a path ending in .toml, got {write}")
+    elif is_shipped("problems", source):
+        target = Path("problems") / source.name
+        if is_shipped("problems", target):
+            raise UserError(f"--write: expected a place for a copy, got ./problems = the shipped directory "
+                            f"({target.resolve().parent}); give --write PATH")
+    else:
+        target = source
+    if in_package(target):
+        raise UserError(f"--write: expected a path outside the installed package, got {target}")
+    return target
+
+
+def write_pid(source: Path, target: Path, gains: PidGains) -> None:
+    """Write ``source``'s text with its [pid] table set to ``gains`` (comments kept) to ``target``, atomically."""
+    import tomlkit
+    doc = tomlkit.parse(Path(source).read_text(encoding="utf-8"))
+    tab = tomlkit.table()
+    for k in ("kp", "kv", "ki"):
+        tab[k] = [float(f"{x:.6g}") for x in getattr(gains, k)]
+    doc["pid"] = tab
+    write_text(target, tomlkit.dumps(doc))

@@ -3,11 +3,16 @@
 Search order: the shipped files (package data after ``pip install .``, or the source
 checkout's ``problems/`` and ``solvers/``), then ``./problems`` and ``./solvers`` of the
 working directory, then ``--problems-dir``/``--solvers-dir``; a later directory overrides an
-earlier one for the same name. A path to a ``.toml`` file always works.
+earlier one for the same name (a shipped entry replaced so is announced once on stderr). A path
+to a ``.toml`` file always works. Listings are in natural order (``circle-2`` before ``circle-10``,
+``lemniscate`` before ``lemniscate-tv``).
 """
 from __future__ import annotations
 
+import re
+import sys
 import tomllib
+from dataclasses import dataclass
 from pathlib import Path
 
 from mpcbench.backends.base import SolverPreset
@@ -24,26 +29,83 @@ def _shipped(kind: str) -> Path | None:
     return None
 
 
-def search_dirs(kind: str, extra: list | None = None) -> list[Path]:
-    dirs = [d for d in (_shipped(kind), Path.cwd() / kind) if d is not None and d.is_dir()]
+def is_shipped(kind: str, path) -> bool:
+    """True when ``path`` is (or would be) a file of the shipped ``kind`` directory."""
+    d = _shipped(kind)
+    return d is not None and Path(path).resolve().parent == d.resolve()
+
+
+def in_package(path) -> bool:
+    """True when ``path`` lies inside the installed mpcbench package (never written to)."""
+    return Path(path).resolve().is_relative_to(_PKG)
+
+
+def natural_key(name: str) -> tuple:
+    """Sort key: digit runs compare as numbers, so "circle-2" < "circle-10" and "ipopt" < "ipopt-plain"."""
+    return tuple((0, int(part), "") if part.isdigit() else (1, 0, part) for part in re.split(r"(\d+)", name) if part)
+
+
+def _origins(kind: str, extra: list | None = None) -> list[tuple[Path, str]]:
+    """(directory, origin label) in search order, duplicates (same resolved directory) dropped."""
+    shipped = _shipped(kind)
+    dirs = [(d, label) for d, label in ((shipped, "shipped"), (Path.cwd() / kind, f"./{kind}"))
+            if d is not None and d.is_dir()]
     for e in extra or []:
         e = Path(e)
         if not e.is_dir():
             raise UserError(f"{e}: --{kind}-dir: expected a directory, got nothing there")
-        dirs.append(e)
-    out = []
-    for d in dirs:
-        if d.resolve() not in [o.resolve() for o in out]:
-            out.append(d)
+        dirs.append((e, f"--{kind}-dir {e}"))
+    out: list[tuple[Path, str]] = []
+    for d, label in dirs:
+        if d.resolve() not in [o.resolve() for o, _ in out]:
+            out.append((d, label))
     return out
 
 
+def search_dirs(kind: str, extra: list | None = None) -> list[Path]:
+    return [d for d, _ in _origins(kind, extra)]
+
+
+@dataclass(frozen=True)
+class Entry:
+    """One problem or preset file found by name: where it is, where it comes from, what it replaces."""
+
+    name: str
+    path: Path
+    origin: str                 # "shipped" | "./problems" ("./solvers") | "--problems-dir DIR" ("--solvers-dir DIR")
+    shadows: tuple = ()         # ((origin, path), ...) of the entries of the same name it replaces
+
+
+_ANNOUNCED: set = set()
+
+
+def entries(kind: str, extra=None) -> dict[str, Entry]:
+    """Every ``*.toml`` of the search directories by stem, in natural order; the last directory wins."""
+    found: dict[str, Entry] = {}
+    for d, origin in _origins(kind, extra):
+        for f in d.glob("*.toml"):
+            old = found.get(f.stem)
+            shadows = (old.shadows + ((old.origin, old.path),)) if old else ()
+            found[f.stem] = Entry(f.stem, f, origin, shadows)
+    return {n: found[n] for n in sorted(found, key=natural_key)}
+
+
+def announce_shadowing(kind: str, found: dict[str, Entry]) -> None:
+    """One line on stderr, once per process, for every shipped entry replaced by a user's file."""
+    for e in found.values():
+        for origin, path in e.shadows:
+            key = (kind, e.name, str(e.path))
+            if origin == "shipped" and key not in _ANNOUNCED:
+                _ANNOUNCED.add(key)
+                print(f"mpcbench: note: {e.path} ({e.origin}) replaces the shipped {kind[:-1]} {e.name!r} "
+                      f"({path})", file=sys.stderr)
+
+
 def index(kind: str, extra=None) -> dict[str, Path]:
-    found = {}
-    for d in search_dirs(kind, extra):
-        for f in sorted(d.glob("*.toml")):
-            found[f.stem] = f
-    return found
+    """Name -> file of every problem (``kind = "problems"``) or preset (``"solvers"``) found."""
+    found = entries(kind, extra)
+    announce_shadowing(kind, found)
+    return {n: e.path for n, e in found.items()}
 
 
 def resolve(kind: str, name: str, extra=None) -> Path:
@@ -54,7 +116,7 @@ def resolve(kind: str, name: str, extra=None) -> Path:
         return p
     found = index(kind, extra)
     if name not in found:
-        raise UserError(f"{name}: expected a {kind[:-1]} name ({', '.join(sorted(found)) or 'none found'}) "
+        raise UserError(f"{name}: expected a {kind[:-1]} name ({', '.join(found) or 'none found'}) "
                         f"or a path to a .toml file, got an unknown name")
     return found[name]
 

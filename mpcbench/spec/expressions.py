@@ -331,6 +331,19 @@ def _constant_value(x) -> float | None:
         return None
 
 
+def _incomplete(body: str) -> bool:
+    """True when ``body`` is a valid expression cut short: appending one operand makes it parse."""
+    if not body.rstrip() or body.rstrip()[-1] not in "+-*/<>=,(":
+        return False
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            ast.parse(body.rstrip() + " 1" + ")" * max(body.count("(") - body.count(")"), 0), mode="eval")
+    except SyntaxError:
+        return False
+    return True
+
+
 def _check_bracket_depth(src: str) -> None:
     depth = 0
     for i, ch in enumerate(src):
@@ -396,6 +409,11 @@ def parse_expression(src: str | int | float, t) -> "ca.SX":
             warnings.simplefilter("ignore")
             tree = ast.parse(body, mode="eval")
     except SyntaxError as err:
+        if _incomplete(body):   # e.g. '2*t +': Python points at column 1; the mistake is at the end
+            last = len(body.rstrip())
+            token = body[last - 1]
+            raise ExpressionError(f"syntax error: the expression ends after {_shown(token)}, an operand is "
+                                  f"missing", last + offset, token) from None
         column, token = None, None
         if err.lineno is not None and err.offset is not None and err.lineno <= len(conv.line_starts):
             idx = conv.index(err.lineno, max(err.offset - 1, 0))

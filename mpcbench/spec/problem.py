@@ -8,6 +8,8 @@ Only ``id`` and ``[reference]`` are required; everything else defaults to the sp
 from __future__ import annotations
 
 import dataclasses
+import difflib
+import hashlib
 import math
 import re
 import tomllib
@@ -25,8 +27,16 @@ from mpcbench.model.vehicle import Vehicle, VehicleParams, make_vehicle
 
 R_SPEC = 1e-6    # [1/N^2] the spec's input weight (section 6)
 R_PAPER = 1e-3   # [1/N^2] the paper's literal value, kept as the named override R = "paper"
-CONTROLLERS = ("pid", "nominal-mpc", "offline-gp-mpc", "online-gp-mpc", "oracle-mpc")
 _ID = re.compile(r"^[a-z0-9]+(-[a-z0-9]+)*$")
+
+# Sane upper limits, checked at load (a file beyond them is refused, never run out of memory)
+MAX_FILE_BYTES = 1_000_000   # problem file size
+MAX_HORIZON = 200            # N
+MAX_STEPS = 1_000_000        # duration / dt
+MAX_SUBSTEPS = 1000          # sim.plant_substeps
+MAX_GP_SAMPLES = 5000        # gp.n_samples (the GP fit is O(n^3))
+MAX_SUPPORT = 500            # gp.support_size, gp.online_window (M enters every stage of the OCP)
+MAX_RESTARTS = 100           # gp.restarts
 
 
 @dataclass(frozen=True)
@@ -71,7 +81,7 @@ class Problem:
 
     id: str
     description: str
-    source: str                         # file it came from
+    source: str                         # absolute path of the file it came from ("<...>" if none)
     vehicle: Vehicle
     reference: Reference
     disturbance: Disturbance
@@ -90,6 +100,7 @@ class Problem:
     pid: PidGains | None = None
     gp: GpSettings = field(default_factory=GpSettings)
     paper: dict = field(default_factory=dict)
+    sha256: str = ""                    # of the file's bytes ("" if not read from a file)
 
     @property
     def steps(self) -> int:
@@ -97,20 +108,9 @@ class Problem:
         return int(round(self.duration / self.dt))
 
     def settings(self) -> dict:
-        """Every resolved setting as plain data (for the run result)."""
-        return {
-            "problem": self.id, "source": self.source, "vehicle": self.vehicle.kind,
-            "vehicle_params": {f.name: getattr(self.vehicle.params, f.name) for f in fields(VehicleParams)},
-            "duration": self.duration, "dt": self.dt, "horizon": self.horizon,
-            "initial_state": list(self.initial_state), "reference": self.reference.kind,
-            "disturbance": {"kind": self.disturbance.kind, "frame": self.disturbance.frame},
-            "Q": list(self.Q), "R": list(self.R), "Qend": list(self.Qend), "thrust_limit": self.thrust_limit,
-            "velocity_limits": list(self.velocity_limits), "noise_std": list(self.noise_std),
-            "noise_seed": self.noise_seed, "plant_substeps": self.plant_substeps,
-            "pid": None if self.pid is None else {"kp": list(self.pid.kp), "kv": list(self.pid.kv),
-                                                  "ki": list(self.pid.ki)},
-            "gp": {f.name: getattr(self.gp, f.name) for f in fields(GpSettings)},
-        }
+        """The run result's ``settings.problem``: the file (absolute path, sha256 of its bytes) and
+        the full parsed problem as `problem_record` (re-run it with `problem_from_record`)."""
+        return {"source": self.source, "sha256": self.sha256, "record": problem_record(self)}
 
     def replace(self, **changes) -> "Problem":
         return dataclasses.replace(self, **changes)
@@ -136,7 +136,8 @@ class _Table:
     def err(self, k: str, expected: str, got) -> ProblemError:
         return ProblemError(self.file, self.key(k), expected, got)
 
-    def number(self, k, default=None, *, positive=False, nonneg=False, integer=False, minimum=None):
+    def number(self, k, default=None, *, positive=False, nonneg=False, integer=False, minimum=None,
+               maximum=None):
         v = self.raw(k, default)
         if v is None:
             raise self.err(k, "a number" if not integer else "an integer", "nothing (missing)")
@@ -151,6 +152,8 @@ class _Table:
             raise self.err(k, f"{kind} >= 0", v)
         if minimum is not None and v < minimum:
             raise self.err(k, f"{kind} >= {minimum}", v)
+        if maximum is not None and v > maximum:
+            raise self.err(k, f"{kind} <= {maximum} (the documented upper limit)", v)
         return v
 
     def string(self, k, default=None, *, choices=None):
@@ -197,23 +200,38 @@ class _Table:
     def finish(self):
         extra = sorted(set(self.data) - self.used)
         if extra:
-            raise self.err(extra[0], "no such key (unknown)", self.data[extra[0]])
+            near = difflib.get_close_matches(extra[0], sorted(self.used), n=1, cutoff=0.6)
+            hint = f"; did you mean {self.key(near[0])}?" if near else ""
+            raise self.err(extra[0], f"no such key (unknown{hint})", self.data[extra[0]])
 
 
 # ---- loading --------------------------------------------------------------------------------------
 def load_problem(path: str | Path) -> Problem:
-    """Read and validate one problem file. Raises ProblemError on any mistake."""
+    """Read and validate one problem file (UTF-8 TOML, ``id`` = the file's stem). Raises ProblemError
+    on any mistake; the Problem records the absolute path and the sha256 of the bytes read."""
     path = Path(path)
     name = str(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        size = path.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise ProblemError(name, "(file)", f"a problem file of at most {MAX_FILE_BYTES} bytes", f"{size} bytes")
+        raw = path.read_bytes()
     except OSError as exc:
         raise ProblemError(name, "(file)", "a readable TOML file", exc.strerror or str(exc)) from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ProblemError(name, "(encoding)", "UTF-8 text",
+                           f"byte 0x{raw[exc.start]:02x} at offset {exc.start}, which is not UTF-8") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ProblemError(name, "(syntax)", "valid TOML", str(exc)) from None
-    return parse_problem(data, name)
+    pb = parse_problem(data, name)
+    if pb.id != path.stem:
+        raise ProblemError(name, "id", f"the file's stem {path.stem!r} (problems are found and run by file name)",
+                           pb.id)
+    return pb.replace(source=str(path.resolve()), sha256=hashlib.sha256(raw).hexdigest())
 
 
 def parse_problem(data: dict, name: str = "<problem>") -> Problem:
@@ -237,9 +255,11 @@ def parse_problem(data: dict, name: str = "<problem>") -> Problem:
     dt = float(top.number("dt", 0.05, positive=True))
     if dt > duration:
         raise top.err("dt", f"a control period <= duration ({duration} s)", dt)
+    if not duration / dt <= MAX_STEPS:
+        raise top.err("dt", f"at most {MAX_STEPS} control steps (duration / dt, duration = {duration:g} s)", dt)
     if abs(duration / dt - round(duration / dt)) > 1e-9 * max(1.0, duration / dt):
         raise top.err("dt", f"a control period that divides duration ({duration} s) into whole steps", dt)
-    horizon = top.number("horizon", 5, integer=True, minimum=1)
+    horizon = top.number("horizon", 5, integer=True, minimum=1, maximum=MAX_HORIZON)
     x_init = top.numbers("initial_state", nx, [0.0] * nx)
 
     t = ca.SX.sym("t")
@@ -271,7 +291,7 @@ def parse_problem(data: dict, name: str = "<problem>") -> Problem:
     sen.finish()
 
     sim = top.table("sim")
-    substeps = sim.number("plant_substeps", 10, integer=True, minimum=1)
+    substeps = sim.number("plant_substeps", 10, integer=True, minimum=1, maximum=MAX_SUBSTEPS)
     sim.finish()
 
     pid = None
@@ -295,11 +315,13 @@ def parse_problem(data: dict, name: str = "<problem>") -> Problem:
 
 def _parse_reference(tab: _Table, vehicle: Vehicle, t, t_end: float, dt: float) -> Reference:
     kind = tab.string("kind", choices=("circle", "l-shape", "lemniscate", "expression"))
+    spec: dict = {"kind": kind}
     if kind == "expression":
         names = ["x", "y", "z"][: vehicle.npos] + ["psi"]
         exprs = {n: tab.expr(n, t) for n in names}
         for n in vehicle.state_names[vehicle.npos + 1:]:
             exprs[n] = tab.expr(n, t, required=False)
+        spec.update({n: _canonical(tab.data[n]) for n in vehicle.state_names if n in tab.data})
     else:
         if not vehicle.heave:
             raise tab.err("kind", 'kind = "expression" for a surface vehicle (families are 3-D)', kind)
@@ -314,8 +336,9 @@ def _parse_reference(tab: _Table, vehicle: Vehicle, t, t_end: float, dt: float) 
             else:
                 kwargs[k] = tab.string(k, choices=("sine", "ramp"))
         exprs = FAMILIES[kind](t, **kwargs)
+        spec.update({k: _canonical(kwargs.get(k, default)) for k, (_, default) in FAMILY_PARAMS[kind].items()})
     tab.finish()
-    ref = build_reference(vehicle, kind, exprs, t)
+    ref = build_reference(vehicle, kind, exprs, t, spec)
     ts = np.arange(0.0, t_end + 0.5 * dt, dt)   # every time the controller's reference window can reach
     vals = ref.at(ts)
     bad = ~np.isfinite(vals)
@@ -335,10 +358,13 @@ def _parse_disturbance(tab: _Table, vehicle: Vehicle, t) -> Disturbance:
     frame = tab.string("frame", "world", choices=("world", "body"))
     n = vehicle.ndist
     axes = ["x", "y", "z"][:n]
+    spec: dict = {"kind": kind, "frame": frame}
     if kind == "none":
         comps = [0 * t] * n
     elif kind == "constant":
-        comps = [v + 0 * t for v in tab.numbers("value", n)]
+        value = tab.numbers("value", n)
+        comps = [v + 0 * t for v in value]
+        spec["value"] = list(value)
     elif kind == "sinusoidal":
         amp = tab.numbers("amplitude", n)
         waves = tab.raw("wave", ["sin"] * n)
@@ -347,11 +373,13 @@ def _parse_disturbance(tab: _Table, vehicle: Vehicle, t) -> Disturbance:
         omega = float(tab.number("omega", 1.0, positive=True))
         phase = tab.numbers("phase", n, [0.0] * n)
         comps = [a * (ca.sin if wv == "sin" else ca.cos)(omega * t + ph) for a, wv, ph in zip(amp, waves, phase)]
+        spec.update(amplitude=list(amp), wave=list(waves), omega=omega, phase=list(phase))
     else:
         comps = [tab.expr(a, t, required=False) for a in axes]
         comps = [0 * t if c is None else c for c in comps]
+        spec.update({a: _canonical(tab.data[a]) for a in axes if a in tab.data})
     tab.finish()
-    return build_disturbance(kind, frame, comps, t)
+    return build_disturbance(kind, frame, comps, t, spec)
 
 
 def _parse_R(w: _Table, nu: int) -> tuple:
@@ -379,13 +407,14 @@ def _parse_qend(w: _Table, Q: tuple) -> tuple:
 def _parse_gp(tab: _Table, nv: int) -> GpSettings:
     d = GpSettings()
     g = GpSettings(
-        n_samples=tab.number("n_samples", d.n_samples, integer=True, minimum=2),
+        n_samples=tab.number("n_samples", d.n_samples, integer=True, minimum=2, maximum=MAX_GP_SAMPLES),
         seed=tab.number("seed", d.seed, integer=True, nonneg=True),
-        support_size=tab.number("support_size", d.support_size, integer=True, minimum=1),
+        support_size=tab.number("support_size", d.support_size, integer=True, minimum=1, maximum=MAX_SUPPORT),
         selection=tab.string("selection", d.selection, choices=("greedy_dmin", "farthest")),
-        online_offline=tab.number("online_offline", d.online_offline, integer=True, minimum=1),
-        online_window=tab.number("online_window", d.online_window, integer=True, minimum=1),
-        restarts=tab.number("restarts", d.restarts, integer=True, nonneg=True),
+        online_offline=tab.number("online_offline", d.online_offline, integer=True, minimum=1,
+                                  maximum=MAX_SUPPORT),
+        online_window=tab.number("online_window", d.online_window, integer=True, minimum=1, maximum=MAX_SUPPORT),
+        restarts=tab.number("restarts", d.restarts, integer=True, nonneg=True, maximum=MAX_RESTARTS),
         box_velocity=tab.numbers("box_velocity", nv, positive=True) if tab.has("box_velocity") else None,
         box_thrust=float(tab.number("box_thrust", positive=True)) if tab.has("box_thrust") else None,
     )
@@ -403,9 +432,10 @@ def _parse_paper(tab: _Table) -> dict:
     if not tab.data:
         return out
     out["table"] = tab.number("table", integer=True, minimum=1)
+    from mpcbench.control.controllers import CONTROLLER_NAMES   # here: control imports spec at module load
     cols = tab.raw("columns")
-    if not isinstance(cols, list) or not cols or any(c not in CONTROLLERS for c in cols):
-        raise tab.err("columns", "a list of controller names (" + ", ".join(CONTROLLERS) + ")", cols)
+    if not isinstance(cols, list) or not cols or any(c not in CONTROLLER_NAMES for c in cols):
+        raise tab.err("columns", "a list of controller names (" + ", ".join(CONTROLLER_NAMES) + ")", cols)
     out["columns"] = cols
     rows = {}
     for k in list(tab.data):
@@ -414,3 +444,53 @@ def _parse_paper(tab: _Table) -> dict:
         rows[k] = list(tab.numbers(k, len(cols), nonneg=True))
     out["metrics"] = rows
     return out
+
+
+# ---- the run record -------------------------------------------------------------------------------
+def _canonical(v):
+    """Plain JSON value: numbers as float (bool and str kept), tuples as lists."""
+    if isinstance(v, (list, tuple)):
+        return [_canonical(a) for a in v]
+    if isinstance(v, bool) or isinstance(v, str):
+        return v
+    if isinstance(v, (int, float)):
+        return float(v)
+    return v
+
+
+def problem_record(problem: Problem) -> dict:
+    """The full parsed problem as plain, canonical JSON data in the problem-file schema: every
+    default filled in, numbers as floats (integer settings as ints), lists for vectors. Two files
+    that parse to the same problem give the same record (comments, key order and omitted
+    defaults do not matter). ``problem_from_record(problem_record(p))`` rebuilds ``p``.
+    Not included: the file's path and sha256 (`Problem.settings` carries them)."""
+    pb = problem
+    rec = {
+        "id": pb.id, "description": pb.description, "vehicle": pb.vehicle.kind,
+        "vehicle_params": {f.name: float(getattr(pb.vehicle.params, f.name)) for f in fields(VehicleParams)},
+        "duration": float(pb.duration), "dt": float(pb.dt), "horizon": int(pb.horizon),
+        "initial_state": _canonical(pb.initial_state),
+        "reference": dict(pb.reference.spec) or {"kind": pb.reference.kind},
+        "disturbance": dict(pb.disturbance.spec) or {"kind": pb.disturbance.kind, "frame": pb.disturbance.frame},
+        "weights": {"Q": _canonical(pb.Q), "R": _canonical(pb.R), "Qend": _canonical(pb.Qend)},
+        "limits": {"thrust": float(pb.thrust_limit), "velocity": _canonical(pb.velocity_limits)},
+        "sensor": {"noise_std": _canonical(pb.noise_std), "seed": int(pb.noise_seed)},
+        "sim": {"plant_substeps": int(pb.plant_substeps)},
+    }
+    if pb.pid is not None:
+        rec["pid"] = {k: _canonical(getattr(pb.pid, k)) for k in ("kp", "kv", "ki")}
+    gp_rec = {}
+    for f in fields(GpSettings):
+        v = getattr(pb.gp, f.name)
+        if v is not None:
+            gp_rec[f.name] = v if isinstance(v, (int, str)) else _canonical(v)
+    rec["gp"] = gp_rec
+    if pb.paper:
+        rec["paper"] = {"table": pb.paper["table"], "columns": list(pb.paper["columns"]),
+                        **{k: _canonical(v) for k, v in pb.paper["metrics"].items()}}
+    return rec
+
+
+def problem_from_record(record: dict, source: str = "<record>") -> Problem:
+    """Rebuild the Problem from `problem_record` output (validated like a file named ``source``)."""
+    return parse_problem(record, source)

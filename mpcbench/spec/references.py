@@ -9,7 +9,7 @@ this module; users give their own with ``kind = "expression"``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
@@ -36,6 +36,7 @@ class Reference:
     kind: str
     fun: ca.Function
     exprs: dict            # name -> SX expression of the symbol ``t`` (for tests and reports)
+    spec: dict = field(default_factory=dict, compare=False)   # the [reference] table, defaults filled in
 
     def window(self, t0: float, N: int, dt: float) -> np.ndarray:
         """(N+1, nx) reference at t0, t0 + dt, ..., t0 + N dt."""
@@ -53,8 +54,9 @@ class Reference:
         return cache[n]
 
 
-def build_reference(vehicle: Vehicle, kind: str, exprs_of_t, t: ca.SX) -> Reference:
-    """Assemble a Reference from position/yaw expressions; missing velocities are derived."""
+def build_reference(vehicle: Vehicle, kind: str, exprs_of_t, t: ca.SX, spec: dict | None = None) -> Reference:
+    """Assemble a Reference from position/yaw expressions; missing velocities are derived.
+    ``spec`` is the resolved [reference] table it came from (kept for the run record)."""
     e = dict(exprs_of_t)
     pos_names = ["x", "y", "z"][: vehicle.npos]
     derived = derive_velocities(vehicle, t, [e[n] for n in pos_names], e["psi"])
@@ -62,7 +64,7 @@ def build_reference(vehicle: Vehicle, kind: str, exprs_of_t, t: ca.SX) -> Refere
         if e.get(name) is None:
             e[name] = derived[name]
     x = ca.vertcat(*[e[n] for n in vehicle.state_names])
-    return Reference(kind, ca.Function("x_ref", [t], [x], ["t"], ["x_ref"]), e)
+    return Reference(kind, ca.Function("x_ref", [t], [x], ["t"], ["x_ref"]), e, dict(spec or {"kind": kind}))
 
 
 # ---- families ---------------------------------------------------------------------------------
@@ -117,6 +119,7 @@ class Disturbance:
     kind: str
     frame: str
     fun: ca.Function       # t -> D (ndist,)
+    spec: dict = field(default_factory=dict, compare=False)   # the [disturbance] table, defaults filled in
 
     @property
     def body(self) -> float:
@@ -132,8 +135,10 @@ class Disturbance:
         return np.asarray(cache[len(ts)](ts.reshape(1, -1)))
 
 
-def build_disturbance(kind: str, frame: str, components: list, t: ca.SX) -> Disturbance:
-    return Disturbance(kind, frame, ca.Function("D", [t], [ca.vertcat(*components)], ["t"], ["D"]))
+def build_disturbance(kind: str, frame: str, components: list, t: ca.SX, spec: dict | None = None) -> Disturbance:
+    """D(t) from one expression per axis; ``spec`` is the resolved [disturbance] table (for the record)."""
+    return Disturbance(kind, frame, ca.Function("D", [t], [ca.vertcat(*components)], ["t"], ["D"]),
+                       dict(spec or {"kind": kind, "frame": frame}))
 
 
 def wrap_angle(a):

@@ -17,6 +17,27 @@ def cpu_name() -> str:
 
 
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OMP_DYNAMIC")
+LIMITED_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def limit_threads(n: int = 1, force: bool = False) -> dict:
+    """Set OMP/OPENBLAS/MKL thread counts to ``n`` (a value the user set is kept unless ``force``).
+
+    Call before numpy/BLAS load (the CLI and the tests call it first thing); with ``force`` the
+    thread pools of libraries already loaded are limited too (threadpoolctl, when installed). Returns the values.
+    """
+    for var in LIMITED_VARS:
+        if force:
+            os.environ[var] = str(n)
+        else:
+            os.environ.setdefault(var, str(n))
+    if force and "numpy" in sys.modules:
+        try:
+            from threadpoolctl import threadpool_limits
+            threadpool_limits(limits=n)
+        except ImportError:   # threadpoolctl is optional: the variables still hold for new processes
+            pass
+    return {var: os.environ[var] for var in LIMITED_VARS}
 
 
 def machine_info() -> dict:

@@ -1,8 +1,6 @@
 """Figures (PNG, matplotlib Agg): trajectory vs reference and errors vs time; bar charts."""
 from __future__ import annotations
 
-import os
-
 import matplotlib
 
 matplotlib.use("Agg")
@@ -10,13 +8,13 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from mpcbench.control.metrics import tracking_errors  # noqa: E402
+from mpcbench.util.io import atomic_path  # noqa: E402
 
 
 def _save(fig, path):
-    tmp = f"{path}.part.png"
-    fig.savefig(tmp, dpi=110, bbox_inches="tight")
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, bbox_inches="tight")
     plt.close(fig)
-    os.replace(tmp, path)
 
 
 def run_figure(path, problem, logs: dict, title: str | None = None):
