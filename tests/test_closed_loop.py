@@ -90,3 +90,43 @@ def test_noise_is_seeded():
     c = simulate(pb.replace(noise_seed=4), make_controller(pb, "pid")).X
     np.testing.assert_array_equal(a, b)
     assert np.max(np.abs(a - c)) > 0
+
+
+@pytest.mark.parametrize("controller,solver", [("pid", None), ("nominal-mpc", "ipopt"), ("nominal-mpc", "rti-osqp"),
+                                               ("nominal-mpc", "sqp-proxqp"), ("online-gp-mpc", "rti-osqp")])
+def test_reset_repeats_the_run_bit_for_bit(controller, solver):
+    """run -> reset() -> run gives the identical trajectory (what the harness relies on after its warm-up).
+    Persistent QP solvers (OSQP's adapted rho, ProxQP) differed by ~1e-16 before reset rebuilt the backend."""
+    pb = get_problem("lemniscate-tv").replace(duration=0.75)
+    preset = get_preset(solver) if solver else None
+    ctl = make_controller(pb, controller, preset)
+    first = simulate(pb, ctl)
+    ctl.reset()
+    second = simulate(pb, ctl)
+    fresh = simulate(pb, make_controller(pb, controller, preset))
+    np.testing.assert_array_equal(second.X, first.X)
+    np.testing.assert_array_equal(second.U, first.U)
+    np.testing.assert_array_equal(fresh.X, first.X)
+    if controller == "online-gp-mpc":
+        assert ctl.window.count == ctl.window.size   # the window refilled from empty during the second run
+
+
+def test_run_json_records_the_problem_and_reruns_from_it(tmp_path):
+    """Issue 10 point 4: the run JSON alone re-runs the same closed loop."""
+    import hashlib
+
+    from mpcbench.spec.problem import problem_from_record
+    from mpcbench.util.io import write_json
+    pb = get_problem("lemniscate-tv").replace(duration=0.5)
+    result, log, _ = run_config(pb, "nominal-mpc", "rti-osqp")
+    write_json(tmp_path / "r.json", result)
+    data = json.loads((tmp_path / "r.json").read_text())
+    sp = data["settings"]["problem"]
+    src = get_problem("lemniscate-tv").source
+    assert sp["source"] == src and sp["sha256"] == hashlib.sha256(open(src, "rb").read()).hexdigest()
+    rec = sp["record"]
+    assert rec["duration"] == 0.5 and rec["disturbance"]["amplitude"] == [75.0, 75.0, 50.0]
+    assert rec["reference"]["depth"] == "ramp" and rec["vehicle_params"]["Nr"] == 4.64
+    again, log2, _ = run_config(problem_from_record(rec), "nominal-mpc", data["solver"])
+    np.testing.assert_array_equal(log2.X, log.X)
+    assert again["metrics"] == result["metrics"]

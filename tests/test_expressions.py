@@ -158,6 +158,10 @@ REJECTED = [
     ("sin(t", "(", 4),
     ("  x", "x", 3),
     ("t.__class__.__mro__", ".__class__", 2),
+    # cut short: reported where the expression ends, not at column 1 (issue 10 point 15)
+    ("2*t +", "+", 5),
+    ("sin(2*t, ", ",", 8),
+    ("  t <", "<", 5),
 ]
 
 
