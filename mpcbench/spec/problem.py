@@ -8,7 +8,6 @@ Only ``id`` and ``[reference]`` are required; everything else defaults to the sp
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import hashlib
 import math
 import re
@@ -20,7 +19,7 @@ import casadi as ca
 import numpy as np
 
 from mpcbench.errors import ProblemError
-from mpcbench.spec.expressions import ExpressionError, parse_expression
+from mpcbench.spec.strict import Table as _Table
 from mpcbench.spec.references import (FAMILIES, FAMILY_PARAMS, Disturbance, Reference, build_disturbance,
                                  build_reference)
 from mpcbench.model.vehicle import Vehicle, VehicleParams, make_vehicle
@@ -114,95 +113,6 @@ class Problem:
 
     def replace(self, **changes) -> "Problem":
         return dataclasses.replace(self, **changes)
-
-
-# ---- strict reading helpers ---------------------------------------------------------------------
-class _Table:
-    """A TOML table being read: every key must be consumed, so unknown keys are errors."""
-
-    def __init__(self, file: str, data: dict, prefix: str = ""):
-        self.file, self.data, self.prefix, self.used = file, data, prefix, set()
-
-    def key(self, k: str) -> str:
-        return f"{self.prefix}{k}"
-
-    def has(self, k: str) -> bool:
-        return k in self.data
-
-    def raw(self, k, default=None):
-        self.used.add(k)
-        return self.data.get(k, default)
-
-    def err(self, k: str, expected: str, got) -> ProblemError:
-        return ProblemError(self.file, self.key(k), expected, got)
-
-    def number(self, k, default=None, *, positive=False, nonneg=False, integer=False, minimum=None,
-               maximum=None):
-        v = self.raw(k, default)
-        if v is None:
-            raise self.err(k, "a number" if not integer else "an integer", "nothing (missing)")
-        kind = "an integer" if integer else "a number"
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or (integer and not isinstance(v, int)):
-            raise self.err(k, kind, v)
-        if not math.isfinite(v):
-            raise self.err(k, f"a finite {kind[2:] if integer else 'number'}", v)
-        if positive and v <= 0:
-            raise self.err(k, f"{kind} > 0", v)
-        if nonneg and v < 0:
-            raise self.err(k, f"{kind} >= 0", v)
-        if minimum is not None and v < minimum:
-            raise self.err(k, f"{kind} >= {minimum}", v)
-        if maximum is not None and v > maximum:
-            raise self.err(k, f"{kind} <= {maximum} (the documented upper limit)", v)
-        return v
-
-    def string(self, k, default=None, *, choices=None):
-        v = self.raw(k, default)
-        if v is None:
-            raise self.err(k, "a string", "nothing (missing)")
-        if not isinstance(v, str):
-            raise self.err(k, "a string", v)
-        if choices is not None and v not in choices:
-            raise self.err(k, "one of " + ", ".join(f'"{c}"' for c in choices), v)
-        return v
-
-    def numbers(self, k, n, default=None, *, nonneg=False, positive=False, allow_scalar=False):
-        v = self.raw(k, default)
-        if allow_scalar and isinstance(v, (int, float)) and not isinstance(v, bool):
-            v = [v] * n
-        what = f"a list of {n} numbers" + (" (or one number)" if allow_scalar else "")
-        if not isinstance(v, (list, tuple)) or len(v) != n or any(
-                isinstance(a, bool) or not isinstance(a, (int, float)) or not math.isfinite(a) for a in v):
-            raise self.err(k, what, v)
-        if nonneg and any(a < 0 for a in v):
-            raise self.err(k, what.replace("numbers", "numbers >= 0"), v)
-        if positive and any(a <= 0 for a in v):
-            raise self.err(k, what.replace("numbers", "numbers > 0"), v)
-        return tuple(float(a) for a in v)
-
-    def table(self, k) -> "_Table":
-        v = self.raw(k, {})
-        if not isinstance(v, dict):
-            raise self.err(k, "a table", v)
-        return _Table(self.file, v, f"{self.prefix}{k}.")
-
-    def expr(self, k, t, *, required=True):
-        if k not in self.data:
-            if required:
-                raise self.err(k, "an expression of t (string) or a number", "nothing (missing)")
-            return None
-        v = self.raw(k)
-        try:
-            return parse_expression(v, t)
-        except ExpressionError as exc:
-            raise self.err(k, "a valid expression of t", f"{v!r} ({exc})") from None
-
-    def finish(self):
-        extra = sorted(set(self.data) - self.used)
-        if extra:
-            near = difflib.get_close_matches(extra[0], sorted(self.used), n=1, cutoff=0.6)
-            hint = f"; did you mean {self.key(near[0])}?" if near else ""
-            raise self.err(extra[0], f"no such key (unknown{hint})", self.data[extra[0]])
 
 
 # ---- loading --------------------------------------------------------------------------------------
