@@ -176,6 +176,8 @@ def test_shadowing_is_shown_and_announced_once(tmp_path):
     r = _run(["solvers", "--solvers-dir", str(sol)], cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert r.stderr.count("replaces the shipped solver 'ipopt'") == 1
+    rows = {ln.split()[0]: ln for ln in r.stdout.splitlines()[2:] if ln.strip()}
+    assert f"--solvers-dir {sol} (replaces shipped)" in rows["ipopt"] and " shipped " in rows["ipopt-plain"]
 
 
 def test_listings_sort_naturally():

@@ -34,18 +34,21 @@ def cmd_problems(args) -> int:
 
 def cmd_solvers(args) -> int:
     from mpcbench.backends import availability
-    from mpcbench.spec.catalog import all_presets
+    from mpcbench.spec.catalog import all_presets, entries
     rows = []
+    found = entries("solvers", args.solvers_dir)   # where each preset comes from (issue 10 point 2)
     for name, preset in all_presets(args.solvers_dir).items():
         ok, why = availability(preset)
-        rows.append([name, preset.backend, "yes" if ok else f"no: {why}", preset.description])
+        e = found[name]
+        origin = e.origin + (" (replaces shipped)" if any(o == "shipped" for o, _ in e.shadows) else "")
+        rows.append([name, preset.backend, "yes" if ok else f"no: {why}", origin, preset.description])
     try:
         import qpsolvers
         extra = ", ".join(f"sqp-qpsolvers-{s}" for s in sorted(qpsolvers.available_solvers))
-        print(_table(rows, ["preset", "backend", "available", "description"]))
+        print(_table(rows, ["preset", "backend", "available", "from", "description"]))
         print(f"\nalso (generated, stateless qpsolvers route): {extra}")
     except ImportError:
-        print(_table(rows, ["preset", "backend", "available", "description"]))
+        print(_table(rows, ["preset", "backend", "available", "from", "description"]))
         print("\nsqp-qpsolvers-NAME presets need qpsolvers (pip install 'mpcbench[qp]')")
     return 0
 
