@@ -133,7 +133,15 @@ def test_tune_pid_writes_a_copy_never_the_shipped_file(tmp_path):
 
 
 def test_tune_pid_refuses_the_shipped_directory_and_the_package(tmp_path):
-    r = _run(["tune-pid", "lemniscate", "--maxiter", "1", "--write"], cwd=ROOT)   # ./problems is the shipped dir
+    from mpcbench.spec.catalog import is_shipped
+    if not is_shipped("problems", SHIPPED_LEMNISCATE):
+        pytest.skip("mpcbench is imported from an installed copy: the checkout's problems/ is not the shipped one")
+    before = SHIPPED_LEMNISCATE.read_bytes()
+    try:   # from the checkout root, ./problems is the shipped directory
+        r = _run(["tune-pid", "lemniscate", "--maxiter", "1", "--write"], cwd=ROOT)
+        assert SHIPPED_LEMNISCATE.read_bytes() == before
+    finally:
+        SHIPPED_LEMNISCATE.write_bytes(before)
     assert r.returncode == 2 and "give --write PATH" in r.stderr and r.stderr.count("\n") == 1
     import mpcbench
     inside = Path(mpcbench.__file__).parent / "data" / "x.toml"
