@@ -65,6 +65,14 @@ def test_bad_arguments_exit_2_one_line(tmp_path, args, fragment):
     assert r.stderr.count("\n") == 1 and not list(tmp_path.iterdir())
 
 
+def test_support_size_capped_like_the_file(tmp_path):
+    f = tmp_path / "big.toml"
+    f.write_text('id = "big"\nduration = 0.1\n[reference]\nkind = "circle"\n[gp]\nn_samples = 5000\n')
+    r = _run(["run", str(f), "--controller", "offline-gp-mpc", "--support-size", "501", "--out", str(tmp_path / "o")])
+    assert r.returncode == 2 and "expected at most 500 (the documented limit), got 501" in r.stderr, r.stderr
+    assert not (tmp_path / "o").exists()
+
+
 def test_tune_pid_improves_the_objective():
     pb = get_problem("lemniscate").replace(duration=2.0, pid=None)
     gains, before, after = tune_pid(pb, maxiter=40)

@@ -19,7 +19,7 @@ from mpcbench.backends.base import SolverPreset, StepSolution
 from mpcbench.errors import UserError
 from mpcbench.ocp import OCP, Iterate
 from mpcbench.control.pid import PidController
-from mpcbench.spec.problem import Problem
+from mpcbench.spec.problem import MAX_SUPPORT, Problem
 from mpcbench.model.residual import fit_residual_model
 from mpcbench.model.vehicle import rk4
 
@@ -140,8 +140,9 @@ def check_support_size(problem: Problem, controller: str, support_size: int) -> 
         raise UserError(f"--support-size: expected only with a GP controller, got it with {controller}")
     if isinstance(support_size, bool) or not isinstance(support_size, int) or support_size < 1:
         raise UserError(f"--support-size: expected an integer >= 1, got {support_size}")
-    if support_size > g.n_samples:
-        raise UserError(f"--support-size: expected at most gp.n_samples = {g.n_samples}, got {support_size}")
+    if support_size > min(g.n_samples, MAX_SUPPORT):
+        limit = f"gp.n_samples = {g.n_samples}" if g.n_samples <= MAX_SUPPORT else f"{MAX_SUPPORT} (the documented limit)"
+        raise UserError(f"--support-size: expected at most {limit}, got {support_size}")
     if controller == "online-gp-mpc" and support_size <= g.online_window:
         raise UserError(f"--support-size: expected more than gp.online_window = {g.online_window} for "
                         f"online-gp-mpc (M = offline points + window), got {support_size}")
