@@ -40,19 +40,18 @@ class MpcController:
         self.window = None
         M = 0
         if self.model == "gp":
+            if support_size is not None:   # before the (seconds-long) GP fit
+                check_support_size(problem, name, support_size)
             rm = fit_residual_model(problem)
             self.residual = rm
             g = problem.gp
             if name == "offline-gp-mpc":
-                if support_size is not None:
-                    check_support_size(problem, name, support_size)
                 M = support_size or g.support_size
                 Xs, Ys, info = rm.support(M, g.selection)
                 self.gp_params = gp.casadi_params(Xs, gp.fit_alpha(Xs, Ys, rm.hyper), rm.hyper)
             else:
                 n_off = g.online_offline
                 if support_size is not None:
-                    check_support_size(problem, name, support_size)
                     n_off = support_size - g.online_window
                 M = n_off + g.online_window
                 self.Xoff, self.Yoff, info = rm.support(n_off, g.selection)
