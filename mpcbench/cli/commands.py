@@ -8,16 +8,19 @@ from mpcbench.util.tables import text_table
 
 
 def cmd_problems(args) -> int:
-    from mpcbench.spec.catalog import index
+    from mpcbench.spec.catalog import announce_shadowing, entries
     from mpcbench.spec.problem import load_problem
+    found = entries("problems", args.problems_dir)
+    announce_shadowing("problems", found)
     rows = []
-    for name, path in index("problems", args.problems_dir).items():
+    for name, e in found.items():
+        origin = e.origin + (" (replaces shipped)" if any(o == "shipped" for o, _ in e.shadows) else "")
         try:
-            pb = load_problem(path)
-            rows.append([name, pb.vehicle.kind, f"{pb.duration:g} s", pb.description])
+            pb = load_problem(e.path)
+            rows.append([name, pb.vehicle.kind, f"{pb.duration:g} s", origin, pb.description])
         except UserError as exc:
-            rows.append([name, "?", "?", f"INVALID: {exc}"])
-    print(text_table(["id", "vehicle", "duration", "description"], rows))
+            rows.append([name, "?", "?", origin, f"INVALID: {exc}"])
+    print(text_table(["id", "vehicle", "duration", "from", "description"], rows))
     return 0
 
 
@@ -25,16 +28,20 @@ def cmd_solvers(args) -> int:
     from mpcbench.backends import availability
     from mpcbench.backends.base import INACCURATE_RULE
     from mpcbench.backends.presets import all_preset_names, generated_names, get_preset
+    from mpcbench.spec.catalog import entries
+    found = entries("solvers", args.solvers_dir)   # where each preset comes from (issue 10 point 2)
     rows = []
     for name in all_preset_names(args.solvers_dir, include_generated=False):
+        e = found[name]
+        origin = e.origin + (" (replaces shipped)" if any(o == "shipped" for o, _ in e.shadows) else "")
         try:
             preset = get_preset(name, args.solvers_dir)
         except UserError as exc:
-            rows.append([name, "?", "no: INVALID", str(exc)])
+            rows.append([name, "?", "no: INVALID", origin, str(exc)])
             continue
         ok, why = availability(preset)
-        rows.append([name, preset.backend, "yes" if ok else f"no: {why}", preset.description])
-    print(text_table(["preset", "backend", "available", "description"], rows))
+        rows.append([name, preset.backend, "yes" if ok else f"no: {why}", origin, preset.description])
+    print(text_table(["preset", "backend", "available", "from", "description"], rows))
     generated = generated_names()
     if generated:
         print(f"\nalso (generated, stateless qpsolvers route): {', '.join(generated)}")
@@ -45,38 +52,51 @@ def cmd_solvers(args) -> int:
 
 
 def cmd_run(args) -> int:
-    from mpcbench.spec.catalog import get_problem
+    from mpcbench.control.controllers import check_support_size
     from mpcbench.control.run import run_config
+    from mpcbench.spec.catalog import get_preset, get_problem
 
     if args.config is not None:
         return _run_deployment(args)
     args.controller = args.controller or "nominal-mpc"
-    args.solver = args.solver or "ipopt"
+    # every input is checked before anything runs or is written
     pb = get_problem(args.problem, args.problems_dir)
+    if args.controller == "pid" and args.solver is not None:
+        raise UserError(f"--solver: expected only with an MPC controller (pid uses no solver), got {args.solver}")
+    solver = None if args.controller == "pid" else (args.solver or "ipopt")
     if args.R is not None:
-        if args.R < 0:
-            raise UserError(f"--R: expected a number >= 0, got {args.R}")
+        if not args.R >= 0 or args.R == float("inf"):
+            raise UserError(f"--R: expected a finite number >= 0, got {args.R}")
         pb = pb.replace(R=(float(args.R),) * pb.vehicle.nu)
-    if args.support_size is not None and args.support_size < 1:
-        raise UserError(f"--support-size: expected an integer >= 1, got {args.support_size}")
-    if args.controller != "pid" and args.controller not in ("offline-gp-mpc", "online-gp-mpc") \
-            and args.support_size is not None:
-        raise UserError(f"--support-size: expected only with a GP controller, got it with {args.controller}")
-    if args.support_size is not None and args.support_size > pb.gp.n_samples:
-        raise UserError(f"--support-size: expected at most gp.n_samples = {pb.gp.n_samples}, got {args.support_size}")
-    result, log, ctl = run_config(pb, args.controller, None if args.controller == "pid" else args.solver,
-                                  args.support_size, args.solvers_dir)
-    return _run_outputs(args, pb, result, log)
+    if args.support_size is not None:
+        check_support_size(pb, args.controller, args.support_size)
+    if solver is not None:
+        get_preset(solver, args.solvers_dir)
+    paths = _output_paths(args, pb, args.controller, solver)
+    result, log, ctl = run_config(pb, args.controller, solver, args.support_size, args.solvers_dir)
+    return _run_outputs(args, pb, result, log, args.controller, solver, paths)
 
 
-def _run_outputs(args, pb, result, log) -> int:
-    """Write the run's JSON / steps CSV / figure and print its summary (shared by `run` and `run --config`)."""
-    from mpcbench.util.plots import run_figure
-    from mpcbench.util.io import write_json
-    from mpcbench.control.simulate import write_steps_csv
+def _output_paths(args, pb, controller: str, solver: str | None):
+    """(out dir, json path, stem), checked writable before anything runs."""
+    from mpcbench.util.io import check_writable
     out = Path(args.out)
-    stem = f"{pb.id}_{args.controller}" + ("" if args.controller == "pid" else f"_{args.solver}")
+    stem = f"{pb.id}_{controller}" + ("" if solver is None else f"_{solver}")
     json_path = Path(args.json) if args.json else out / f"{stem}.json"
+    if not args.json or not args.no_plot:
+        check_writable(out, "--out", directory=True)
+    check_writable(json_path, "--json" if args.json else "--out")
+    if args.steps_csv:
+        check_writable(args.steps_csv, "--steps-csv")
+    return out, json_path, stem
+
+
+def _run_outputs(args, pb, result, log, controller: str, solver: str | None, paths) -> int:
+    """Write the run's JSON / steps CSV / figure and print its summary (shared by `run` and `run --config`)."""
+    from mpcbench.control.simulate import write_steps_csv
+    from mpcbench.util.io import write_json
+    from mpcbench.util.plots import run_figure
+    out, json_path, stem = paths
     write_json(json_path, result)
     if args.steps_csv:
         write_steps_csv(args.steps_csv, pb, log)
@@ -84,11 +104,10 @@ def _run_outputs(args, pb, result, log) -> int:
     if not args.no_plot:
         out.mkdir(parents=True, exist_ok=True)
         png = out / f"{stem}.png"
-        run_figure(png, pb, {args.controller: log}, f"{pb.id}: {args.controller}"
-                   + ("" if args.controller == "pid" else f" ({args.solver})"))
+        run_figure(png, pb, {controller: log}, f"{pb.id}: {controller}" + ("" if solver is None else f" ({solver})"))
     m, st = result["metrics"], result["solve_time_ms"]
     print(text_table(["problem", "controller", "solver", "M", "pos_rmse[m]", "pos_me[m]", "yaw_rmse[rad]", "yaw_me[rad]"],
-                     [[pb.id, args.controller, result["solver"] or "-", result["support_size"] or "-",
+                     [[pb.id, controller, result["solver"] or "-", result["support_size"] or "-",
                        m["pos_rmse"], m["pos_me"], m["yaw_rmse"], m["yaw_me"]]]))
     print(f"steps {result['steps']}, failures {result['failures']}, fallbacks {result['fallbacks']}, "
           f"saturated {result['saturated_steps']}, deadline misses {100 * result['deadline_miss_rate']:.1f}%")
@@ -134,8 +153,35 @@ def cmd_reproduce(args) -> int:
 
 
 def cmd_tune_pid(args) -> int:
-    from mpcbench.control.tuning import tune_pid_command
-    return tune_pid_command(args)
+    import sys
+
+    from mpcbench.control.tuning import YAW_WEIGHT, gains_toml, pid_target, tune_pid, write_pid
+    from mpcbench.spec.catalog import is_shipped, resolve
+    from mpcbench.spec.problem import load_problem
+    from mpcbench.util.io import check_writable
+
+    if args.maxiter < 1:
+        raise UserError(f"--maxiter: expected an integer >= 1, got {args.maxiter}")
+    source = resolve("problems", args.problem, args.problems_dir)
+    pb = load_problem(source)
+    target = None
+    if args.write is not None:   # where, checked before the (long) tuning
+        target = pid_target(source, args.write)
+        check_writable(target, "--write")
+    gains, before, after = tune_pid(pb, args.maxiter)
+    print(f"# {pb.id}: objective pos_rmse + {YAW_WEIGHT} * yaw_rmse: {before:.6g} -> {after:.6g}")
+    print(gains_toml(gains))
+    if target is None:
+        return 0
+    if not after < before and not args.force:
+        print(f"mpcbench: not written: the objective did not improve ({before:.6g} -> {after:.6g}); "
+              f"--force writes anyway", file=sys.stderr)
+        return 1
+    shadowing = is_shipped("problems", source) and Path(target).resolve().parent == (Path.cwd() / "problems").resolve()
+    write_pid(source, target, gains)
+    print(f"# wrote {target}: {source} with the tuned [pid] table"
+          + (f" (it replaces the shipped {pb.id!r} for runs from this directory)" if shadowing else ""))
+    return 0
 
 
 def _run_deployment(args) -> int:
@@ -152,9 +198,9 @@ def _run_deployment(args) -> int:
     if dep.problems and pb.id not in dep.problems:
         print(f"note: {pb.id} is not among the problems this deployment was chosen on "
               f"({', '.join(dep.problems)})")
+    paths = _output_paths(args, pb, dep.controller, dep.solver)
     result, log, ctl, pb = run_deployment(dep, pb)
-    args.controller, args.solver = dep.controller, dep.solver
-    return _run_outputs(args, pb, result, log)
+    return _run_outputs(args, pb, result, log, dep.controller, dep.solver, paths)
 
 
 def cmd_report(args) -> int:
