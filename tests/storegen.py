@@ -87,11 +87,11 @@ def write_store(path, rows: list[dict], crosschecks: list[dict] | None = None, s
               "support_size": r["support_size"], "steps": r["steps"], "failures": r["failures"],
               "metrics": {"pos_rmse": r["pos_rmse"], "pos_me": r["pos_me"], "yaw_rmse": r["yaw_rmse"],
                           "yaw_me": r["yaw_me"]},
-              "settings": {"problem": {"problem": r["problem"], "dt": dt, "horizon": 5,
-                                       "gp": {"n_samples": 100, "seed": r["gp_seed"], "support_size": 20,
-                                              "selection": "greedy_dmin", "online_offline": 15,
-                                              "online_window": 5, "restarts": 3, "box_velocity": None,
-                                              "box_thrust": None}},
+              "settings": {"problem": {"source": f"/nowhere/{r['problem']}.toml", "sha256": "0" * 64,
+                                       "record": {"id": r["problem"], "dt": dt, "horizon": 5,
+                                                  "gp": {"n_samples": 100, "seed": r["gp_seed"], "support_size": 20,
+                                                         "selection": "greedy_dmin", "online_offline": 15,
+                                                         "online_window": 5, "restarts": 3}}},
                            "controller": {"solver": r["solver"]}}}
         f = path / r["run_file"]
         f.parent.mkdir(parents=True, exist_ok=True)

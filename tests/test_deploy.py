@@ -37,7 +37,7 @@ def test_run_config_reproduces_the_deployments_metrics(deployed, capsys):
     assert res["steps"] == row["steps"] == 20 and res["failures"] == row["failures"] == 0
     for k in ("pos_rmse", "pos_me", "yaw_rmse", "yaw_me"):
         assert res["metrics"][k] == pytest.approx(row[k], rel=1e-9, abs=1e-12)
-    assert res["settings"]["problem"]["gp"]["seed"] == 0
+    assert res["settings"]["problem"]["record"]["gp"]["seed"] == 0
     assert "note:" not in capsys.readouterr().out    # it was chosen on this problem
 
 

@@ -43,7 +43,7 @@ def _parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("run", help="closed-loop run of one controller on one problem")
     p.add_argument("problem", help="problem id or path to a .toml file")
-    p.add_argument("--controller", choices=CONTROLLER_NAMES, default=None, help="controller (default nominal-mpc)")
+    p.add_argument("--controller", choices=CONTROLLER_NAMES, default=None, help="controller (default: nominal-mpc)")
     p.add_argument("--solver", default=None,
                    help="solver preset of the MPC controllers (see `mpcbench solvers`; default ipopt); "
                         "refused with pid")

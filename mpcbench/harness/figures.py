@@ -5,7 +5,7 @@ Same inputs, same bytes: no timestamps or software tag in the PNG, a fixed figur
 """
 from __future__ import annotations
 
-import os
+from mpcbench.util.io import atomic_path  # noqa: E402
 
 import matplotlib
 
@@ -24,10 +24,9 @@ def _colours(names: list[str]) -> dict:
 
 def save(fig, path) -> None:
     """PNG without metadata that changes between runs, written atomically."""
-    tmp = f"{path}.part"
-    fig.savefig(tmp, format="png", dpi=DPI, metadata={"Software": None})
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=DPI, metadata={"Software": None})
     plt.close(fig)
-    os.replace(tmp, path)
 
 
 def sweep_figure(path, series: dict) -> None:

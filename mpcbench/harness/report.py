@@ -17,7 +17,7 @@ import numpy as np
 
 from mpcbench.errors import UserError
 from mpcbench.harness import schema
-from mpcbench.harness.select import (GP_CONTROLLERS, REFERENCE_CONTROLLERS, Store, config_label, config_of,
+from mpcbench.harness.select import (problem_settings, GP_CONTROLLERS, REFERENCE_CONTROLLERS, Store, config_label, config_of,
                                      default_deadline, load_store, select)
 
 LADDER_MS = (50.0, 25.0, 10.0, 5.0, 2.0, 1.0)
@@ -79,7 +79,7 @@ class Ctx:
         for r in self.rows:
             if r["problem"] not in self.dt_ms:
                 js = store.run_json(r) or {}
-                dt = ((js.get("settings") or {}).get("problem") or {}).get("dt")
+                dt = problem_settings(js).get("dt")
                 if isinstance(dt, (int, float)):
                     self.dt_ms[r["problem"]] = 1e3 * dt
         budgets = sorted({r.get("cores") for r in self.rows if r.get("cores") is not None})
@@ -167,7 +167,7 @@ def section_settings(ctx: Ctx) -> list[str]:
     prow = []
     for p in ctx.problems:
         r = next((r for r in ctx.rows if r["problem"] == p and st.run_json(r)), None)
-        s = (((st.run_json(r) or {}).get("settings") or {}).get("problem") or {}) if r else {}
+        s = problem_settings(st.run_json(r)) if r else {}
         dist = s.get("disturbance") or {}
         noise = s.get("noise_std") or []
         R = s.get("R") or []

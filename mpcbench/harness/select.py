@@ -71,6 +71,19 @@ def _read_toml(p: Path) -> dict | None:
         raise UserError(f"{p}: (file): expected a readable TOML snapshot, got {exc}") from None
 
 
+def problem_settings(run_json: dict | None) -> dict:
+    """The problem as run, flat (dt, duration, horizon, vehicle, disturbance, R, noise_std, gp), from a run
+    JSON's ``settings.problem`` (``{source, sha256, record}``: the full parsed problem file)."""
+    s = ((run_json or {}).get("settings") or {}).get("problem") or {}
+    rec = s.get("record")
+    if not isinstance(rec, dict):
+        return s
+    return {"problem": rec.get("id"), "vehicle": rec.get("vehicle"), "duration": rec.get("duration"),
+            "dt": rec.get("dt"), "horizon": rec.get("horizon"), "disturbance": rec.get("disturbance"),
+            "R": (rec.get("weights") or {}).get("R"), "noise_std": (rec.get("sensor") or {}).get("noise_std"),
+            "gp": rec.get("gp"), "sha256": s.get("sha256")}
+
+
 def load_store(path) -> Store:
     """Read a store directory; a missing runs.csv is a user error (exit 2)."""
     p = Path(path)
@@ -204,7 +217,7 @@ def default_deadline(store: Store) -> tuple[float, str]:
     dts = []
     for r in store.runs:
         js = store.run_json(r)
-        dt = (((js or {}).get("settings") or {}).get("problem") or {}).get("dt")
+        dt = problem_settings(js).get("dt")
         if isinstance(dt, (int, float)) and dt > 0:
             dts.append(float(dt))
     if not dts:
@@ -418,7 +431,7 @@ def deployment_doc(store: Store, sel: Selection) -> dict:
     gp_cfg, gp_seeds = {}, sorted({r.get("gp_seed") for r in rows if r.get("gp_seed") is not None})
     for r in rows:
         js = store.run_json(r)
-        g = (((js or {}).get("settings") or {}).get("problem") or {}).get("gp")
+        g = problem_settings(js).get("gp")
         if g:
             gp_cfg = {k: v for k, v in g.items() if v is not None}
             break
@@ -471,15 +484,13 @@ def _toml_clean(obj):
 
 def write_deployment(path: Path, doc: dict) -> None:
     """deployment.toml, atomically."""
-    import os
-
     import tomlkit
+
+    from mpcbench.util.io import write_text
     text = ("# The deployable configuration chosen by `mpcbench select` from the store beside this file.\n"
             "# Run it: mpcbench run PROBLEM --config deployment.toml; in Python: mpcbench.load_controller(...)\n"
             + tomlkit.dumps(_toml_clean(doc)))
-    tmp = path.with_name(path.name + ".part")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
+    write_text(path, text)
 
 
 # ---- the command ------------------------------------------------------------------------------------------
