@@ -12,6 +12,7 @@ UNAVAILABLE: dict[str, str] = {}   # backend key -> reason and the pip install t
 from mpcbench.backends.ipopt import Ipopt  # noqa: E402  (casadi is a core dependency)
 
 BACKENDS["ipopt"] = Ipopt
+from mpcbench.backends.acados import Acados; BACKENDS["acados"] = Acados  # noqa: E402,E702 (peer: its own venv)
 
 try:
     from mpcbench.backends.sqp import Sqp  # noqa: E402

@@ -106,3 +106,33 @@ def cmd_reproduce(args) -> int:
 def cmd_tune_pid(args) -> int:
     from mpcbench.control.tuning import tune_pid_command
     return tune_pid_command(args)
+
+
+def cmd_peers(args) -> int:
+    """`mpcbench peers install NAME` | `mpcbench peers list`."""
+    import sys
+    from mpcbench import peers
+    if args.peers_command == "list":
+        rows = []
+        for name in peers.PEERS:
+            ok, why, rec = peers.status(name)
+            v = rec.get("versions", {})
+            rows.append([name, "yes" if ok else "no", why if ok else f"{why}",
+                         ", ".join(f"{k} {val}" for k, val in v.items()) or "-"])
+        print(_table(rows, ["peer", "installed", "where", "versions"]))
+        print(f"peers directory: {peers.peers_dir()} (override with MPCBENCH_PEERS_DIR)")
+        return 0
+    if args.peer not in peers.PEERS:
+        raise UserError(f"peers install: expected one of {', '.join(peers.PEERS)}, got {args.peer!r}")
+    try:
+        res = peers.install(args.peer, force=args.force, python=args.python)
+    except RuntimeError as exc:
+        print(f"mpcbench: error: {exc}", file=sys.stderr)
+        return 1
+    v = ", ".join(f"{k} {val}" for k, val in res["versions"].items())
+    if res["skipped"]:
+        print(f"{args.peer}: already installed in {res['where']} ({v}); nothing written (--force rebuilds)")
+    else:
+        print(f"{args.peer}: installed in {res['seconds']:.0f} s ({v})")
+        print("wrote " + ", ".join(res["written"]))
+    return 0

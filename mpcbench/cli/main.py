@@ -65,6 +65,14 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--maxiter", type=int, default=300, help="optimiser iterations (Nelder-Mead)")
     p.add_argument("--write", action="store_true", help="write the gains into the problem file (keeps comments)")
     dirs(p)
+
+    p = sub.add_parser("peers", help="optional peer solvers in their own venv (acados): install, list")
+    psub = p.add_subparsers(dest="peers_command", required=True)
+    q = psub.add_parser("install", help="build the peer's venv under the user's cache directory (idempotent)")
+    q.add_argument("peer", help="peer name (acados)")
+    q.add_argument("--force", action="store_true", help="rebuild the venv even if installed")
+    q.add_argument("--python", default=None, help="interpreter to build the venv from (default: this one)")
+    psub.add_parser("list", help="list peers, where they are installed and their versions")
     return ap
 
 

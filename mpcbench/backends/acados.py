@@ -1,0 +1,211 @@
+"""acados as a peer backend: the same OCP solved by acados in a worker process over a pipe.
+
+acados' wheel vendors casadi 3.6, so it runs in its own venv (``mpcbench peers install
+acados``) and `mpcbench/peers/acados_worker.py` solves there; this module starts that worker
+once per backend (once per OCP), sends it a plain description of the OCP and, each step,
+``x0``, the reference window, the GP parameters (only when they changed since the last step:
+the offline GP's are set once, as an acados user would; the online GP's whenever they move)
+and the warm start (the shifted previous solution in mpcbench's scaled ``z``).
+
+Same problem: the model is built in the worker from mpcbench's own model source (see the
+worker's docstring), in the same scaled variables; RK4 with the OCP's substeps (acados ERK,
+4 stages); the same weights (acados' dt factor on stage costs divided out, so acados' cost
+equals mpcbench's ``J``); the same bounds; primal warm start from the same shifted iterate.
+
+Preset options (``[options]``): ``mode`` ("rti" | "sqp", must agree with
+``native.nlp_solver_type``), ``acceptable_tol`` (1e-6: an SQP out of iterations, or stopped by
+acados' minimum step, whose largest KKT residual is at most this is ``inaccurate``, above it
+``max_iter`` / ``numerical_error``). ``[native]`` goes verbatim to ``AcadosOcp.solver_options``.
+
+Tolerance: acados stops SQP on its KKT residuals (``nlp_solver_tol_stat/eq/ineq/comp``, inf
+norms in the scaled variables). mpcbench's own SQP stops on ``max(|dz|_inf, |g|_inf)`` and
+IPOPT on its own scaled KKT error; acados offers no step-norm test in this version, so the
+measures differ (``eq`` is the same scaled defect as mpcbench's ``g``).
+
+Status map (acados ``utils/types.h``: 0 SUCCESS, 1 NAN_DETECTED, 2 MAXITER, 3 MINSTEP,
+4 QP_FAILURE, 5 READY): 0 -> optimal; 1 -> numerical_error; 2 -> max_iter (inaccurate when
+the residuals are below ``acceptable_tol``); 3 -> numerical_error (inaccurate likewise);
+4 -> numerical_error (HPIPM gives no infeasibility certificate); 5 -> exception.
+
+Times per step (``StepSolution.times``, seconds): ``acados_time_tot`` (acados' own
+``time_tot``), ``peer_python`` (the rest of the step a Python user of acados pays: setting
+x0, references, parameters and the initial guess through the ctypes interface, getting the
+trajectory), ``pipe`` (round trip minus the worker's step and minus the statistics it gathers after the
+step: pickling and the pipe, which a user of acados would not pay). ``acados_time_tot + peer_python`` is the peer's whole step
+(``info["peer_step_s"]``).
+"""
+from __future__ import annotations
+
+import atexit
+import dataclasses
+import pickle
+import struct
+import subprocess
+import tempfile
+import time
+import weakref
+from pathlib import Path
+
+import numpy as np
+
+from mpcbench import peers
+from mpcbench.backends.base import Backend, SolverPreset, StepSolution, map_status
+from mpcbench.ocp import OCP, Iterate
+
+WORKER = Path(__file__).resolve().parent.parent / "peers" / "acados_worker.py"
+DEFAULT_OPTIONS = {"mode": "sqp", "acceptable_tol": 1e-6}
+NATIVE_STATUS = {0: "optimal", 1: "numerical_error", 2: "max_iter", 3: "numerical_error", 4: "numerical_error",
+                 5: "exception"}
+ACADOS_NAMES = {0: "ACADOS_SUCCESS", 1: "ACADOS_NAN_DETECTED", 2: "ACADOS_MAXITER", 3: "ACADOS_MINSTEP",
+                4: "ACADOS_QP_FAILURE", 5: "ACADOS_READY"}
+
+
+class PeerError(RuntimeError):
+    """The worker failed or died; the message carries its error and the tail of its stderr."""
+
+
+class _Worker:
+    """The peer process and its length-prefixed pickle pipe (see acados_worker.py)."""
+
+    def __init__(self, python: Path):
+        self.log = tempfile.TemporaryFile(prefix="mpcbench-acados-")
+        self.proc = subprocess.Popen([str(python), "-u", str(WORKER)], stdin=subprocess.PIPE,
+                                     stdout=subprocess.PIPE, stderr=self.log)
+
+    def call(self, msg: dict) -> dict:
+        data = pickle.dumps(msg, protocol=4)
+        try:
+            self.proc.stdin.write(struct.pack(">Q", len(data)) + data)
+            self.proc.stdin.flush()
+            head = self.proc.stdout.read(8)
+            if len(head) < 8:
+                raise EOFError("worker closed its pipe")
+            (n,) = struct.unpack(">Q", head)
+            reply = pickle.loads(self.proc.stdout.read(n))
+        except (BrokenPipeError, EOFError, OSError) as exc:
+            raise PeerError(f"acados worker died ({exc}); its stderr ends: {self.tail()}") from None
+        if not reply.get("ok"):
+            raise PeerError(f"acados worker: {reply.get('error')}; its stderr ends: {self.tail()}")
+        return reply
+
+    def tail(self, n: int = 800) -> str:
+        try:
+            self.log.seek(0, 2)
+            size = self.log.tell()
+            self.log.seek(max(0, size - n))
+            return self.log.read().decode(errors="replace").strip().replace("\n", " | ")
+        except (OSError, ValueError):
+            return "(no log)"
+
+    def close(self):
+        if self.proc.poll() is None:
+            try:
+                data = pickle.dumps({"cmd": "quit"}, protocol=4)
+                self.proc.stdin.write(struct.pack(">Q", len(data)) + data)
+                self.proc.stdin.close()
+                self.proc.wait(timeout=10)
+            except (OSError, subprocess.TimeoutExpired, ValueError):
+                self.proc.kill()
+                self.proc.wait()
+        self.log.close()
+
+
+def describe(ocp: OCP, native: dict) -> dict:
+    """The plain (picklable, casadi-free) description of the OCP the worker builds from."""
+    import mpcbench
+    pb, veh = ocp.problem, ocp.vehicle
+    return {
+        "mpcbench_src": str(Path(mpcbench.__file__).resolve().parent),
+        "vehicle_kind": veh.kind, "vehicle_params": dataclasses.asdict(veh.params),
+        "model": ocp.model, "M": ocp.M, "n_in": ocp.n_in, "n_out": ocp.n_out, "n_model_params": ocp.n_model_params,
+        "N": ocp.N, "dt": ocp.dt, "substeps": int(getattr(ocp, "substeps", 1)),
+        "Q": [float(v) for v in pb.Q], "R": [float(v) for v in pb.R], "Qend": [float(v) for v in pb.Qend],
+        "scale_x": ocp.scale_x.tolist(), "scale_u": ocp.scale_u.tolist(), "vel_idx": list(veh.vel_idx),
+        "acados_options": {k: (ocp.N if v == "N" else v) for k, v in native.items()},   # "N": the OCP's horizon
+    }
+
+
+class Acados(Backend):
+    """acados SQP / SQP-RTI with HPIPM in the peer venv (``mpcbench peers install acados``)."""
+
+    name = "acados"
+
+    @classmethod
+    def available(cls, preset: SolverPreset | None = None):
+        ok, why, _ = peers.status("acados")
+        return (True, None) if ok else (False, why)
+
+    def __init__(self, ocp: OCP, preset: SolverPreset):
+        super().__init__(ocp, preset)
+        unknown = sorted(set(preset.options) - set(DEFAULT_OPTIONS))
+        if unknown:
+            raise ValueError(f"preset {preset.name!r}: unknown acados option(s) {unknown}; known: "
+                             f"{sorted(DEFAULT_OPTIONS)}")
+        self.opts = {**DEFAULT_OPTIONS, **preset.options}
+        mode, nlp = self.opts["mode"], preset.native.get("nlp_solver_type")
+        if (mode, nlp) not in (("rti", "SQP_RTI"), ("sqp", "SQP")):
+            raise ValueError(f"preset {preset.name!r}: mode {mode!r} needs native.nlp_solver_type "
+                             f"{'SQP_RTI' if mode == 'rti' else 'SQP'}, got {nlp!r}")
+        ok, why = self.available(preset)
+        if not ok:
+            raise RuntimeError(why)
+        t0 = time.perf_counter()
+        self.worker = _Worker(peers.venv_python("acados"))
+        self._finalizer = weakref.finalize(self, self.worker.close)
+        atexit.register(self._finalizer)
+        build = peers.build_dir("acados")
+        build.mkdir(parents=True, exist_ok=True)
+        self.build_info = self.worker.call({"cmd": "build", "desc": describe(ocp, preset.native),
+                                            "cache_dir": str(build)})
+        self.setup_s = time.perf_counter() - t0
+        self._pm_sent = None
+        self._gp = ocp.model == "gp"
+
+    def close(self):
+        self._finalizer()
+
+    def solve(self, p: np.ndarray, guess: Iterate) -> StepSolution:
+        ocp = self.ocp
+        x0, x_ref = p[ocp.layout["x0"]], p[ocp.layout["x_ref"]]
+        pm = None
+        if self._gp:
+            cur = p[ocp.layout["Xs"].start:]
+            if self._pm_sent is None or not np.array_equal(cur, self._pm_sent):
+                pm = self._pm_sent = cur.copy()
+        t0 = time.perf_counter()
+        r = self.worker.call({"cmd": "solve", "x0": x0, "x_ref": x_ref, "pm": pm,
+                              "z": None if guess is None else guess.z})
+        trip = time.perf_counter() - t0
+        t = r["t"]
+        native = int(r["status"])
+        status = map_status(NATIVE_STATUS, native, "acados")
+        res = r["residuals"]
+        kkt = max(res.values()) if all(np.isfinite(v) for v in res.values()) else np.inf
+        if self.opts["mode"] == "sqp" and native in (2, 3) and kkt <= self.opts["acceptable_tol"]:
+            status = "inaccurate"
+        z = np.asarray(r["z"], float)
+        if not np.all(np.isfinite(z)):
+            status = "numerical_error"
+        X, U = ocp.split(z)
+        times = {"acados_time_tot": t["time_tot"], "peer_python": max(t["user"] - t["time_tot"], 0.0),
+                 "pipe": max(trip - t["user"] - t["stats"], 0.0)}
+        info = {"peer_step_s": t["user"], "peer_set_s": t["set"], "peer_solve_s": t["solve"], "peer_get_s": t["get"],
+                "time_lin": t["time_lin"], "time_qp": t["time_qp"], "time_sim": t["time_sim"],
+                "qp_iterations": r["qp_iter"], "peer_stats_s": t["stats"], "kkt_residuals": res, "gp_params_sent": pm is not None,
+                "round_trip_s": trip}
+        return StepSolution(status, Iterate(z), X, U, iterations=int(r["sqp_iter"]), objective=float(r["cost"]),
+                            times=times, native_status=ACADOS_NAMES.get(native, str(native)), info=info)
+
+    def predict(self, X, U, pm) -> dict:
+        """One RK4 step per row by the worker's casadi model and by acados' ERK integrator (tests)."""
+        return self.worker.call({"cmd": "predict", "X": np.asarray(X, float), "U": np.asarray(U, float),
+                                 "pm": np.asarray(pm, float)})
+
+    def settings(self) -> dict:
+        return {"backend": self.name, **self.opts, "native": dict(self.preset.native),
+                "acados_options_applied": self.build_info.get("options"), "build_hash": self.build_info.get("hash"),
+                "build_reused": self.build_info.get("reused"), "build_s": self.build_info.get("build_s")}
+
+    def versions(self) -> dict:   # noqa: D102 - instance method: the versions live in the peer
+        ok, _, rec = peers.status("acados")
+        return rec.get("versions", {}) if ok else {}
