@@ -206,6 +206,8 @@ class Acados(Backend):
                 "acados_options_applied": self.build_info.get("options"), "build_hash": self.build_info.get("hash"),
                 "build_reused": self.build_info.get("reused"), "build_s": self.build_info.get("build_s")}
 
-    def versions(self) -> dict:   # noqa: D102 - instance method: the versions live in the peer
+    def versions(self) -> dict:
+        """The peer's versions, prefixed (its casadi and numpy are not mpcbench's)."""
         ok, _, rec = peers.status("acados")
-        return rec.get("versions", {}) if ok else {}
+        v = rec.get("versions", {}) if ok else {}
+        return {(k if k == "comma-deps-acados" else f"acados_peer_{k}"): val for k, val in v.items()}

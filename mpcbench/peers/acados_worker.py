@@ -38,7 +38,7 @@ numpy float64. Requests ``{"cmd": ...}``:
 - ``predict``: ``{"X" (n, nx), "U" (n, nu), "pm"}`` -> one RK4 step by the worker's casadi
   model (``casadi``) and by acados' own ERK integrator (``acados``, an AcadosSimSolver of the
   same model) for each row.
-- ``stats``: versions, hash, options handed to acados.
+- ``stats``: versions, hash, options handed to acados. ``ping``: ``{"ok": True}`` (the bare round trip).
 - ``quit``.
 
 An error reply is ``{"ok": False, "error": "..."}``. acados' C code prints to file
@@ -382,6 +382,8 @@ def main() -> int:
                 reply = peer.predict(msg)
             elif cmd == "stats":
                 reply = peer.stats()
+            elif cmd == "ping":         # the bare round trip (benchmarks time the pipe with it)
+                reply = {"ok": True}
             else:
                 reply = {"ok": False, "error": f"unknown command {cmd!r}"}
         except Exception as exc:   # noqa: BLE001 - every failure goes back over the pipe
