@@ -30,8 +30,10 @@ the residuals are below ``acceptable_tol``); 3 -> numerical_error (inaccurate li
 Times per step (``StepSolution.times``, seconds): ``acados_time_tot`` (acados' own
 ``time_tot``), ``peer_python`` (the rest of the step a Python user of acados pays: setting
 x0, references, parameters and the initial guess through the ctypes interface, getting the
-trajectory), ``pipe`` (round trip minus the worker's step and minus the statistics it gathers after the
-step: pickling and the pipe, which a user of acados would not pay). ``acados_time_tot + peer_python`` is the peer's whole step
+trajectory), ``pipe`` (round trip minus the worker's whole handling of the message: the bytes on the pipe
+and the operating system's wake-ups, which a user of acados would not pay; on a loaded machine
+it is mostly scheduling latency). The worker's statistics and residuals after the step and its
+(un)pickling (``info["peer_handler_s"] - info["peer_step_s"]``) are in none of the three. ``acados_time_tot + peer_python`` is the peer's whole step
 (``info["peer_step_s"]``).
 """
 from __future__ import annotations
@@ -188,10 +190,11 @@ class Acados(Backend):
             status = "numerical_error"
         X, U = ocp.split(z)
         times = {"acados_time_tot": t["time_tot"], "peer_python": max(t["user"] - t["time_tot"], 0.0),
-                 "pipe": max(trip - t["user"] - t["stats"], 0.0)}
+                 "pipe": max(trip - t["handler"], 0.0)}
         info = {"peer_step_s": t["user"], "peer_set_s": t["set"], "peer_solve_s": t["solve"], "peer_get_s": t["get"],
                 "time_lin": t["time_lin"], "time_qp": t["time_qp"], "time_sim": t["time_sim"],
-                "qp_iterations": r["qp_iter"], "peer_stats_s": t["stats"], "kkt_residuals": res, "gp_params_sent": pm is not None,
+                "qp_iterations": r["qp_iter"], "peer_stats_s": t["stats"],
+                "peer_handler_s": t["handler"], "kkt_residuals": res, "gp_params_sent": pm is not None,
                 "round_trip_s": trip}
         return StepSolution(status, Iterate(z), X, U, iterations=int(r["sqp_iter"]), objective=float(r["cost"]),
                             times=times, native_status=ACADOS_NAMES.get(native, str(native)), info=info)

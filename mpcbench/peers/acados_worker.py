@@ -34,7 +34,8 @@ numpy float64. Requests ``{"cmd": ...}``:
   ``t.user`` is the whole step as a Python user of acados pays it (set x0, references,
   parameters when changed, the initial guess; ``solve()``; get the trajectory), ``t.set``,
   ``t.solve`` (around ``solve()``), ``t.get``, and acados' own ``time_tot``, ``time_lin``,
-  ``time_qp``, ``time_sim`` [s].
+  ``time_qp``, ``time_sim`` [s]; ``t.stats`` (statistics and residuals gathered after the step)
+  and ``t.handler`` (the whole handling, message bytes in to reply ready) are outside it.
 - ``predict``: ``{"X" (n, nx), "U" (n, nu), "pm"}`` -> one RK4 step by the worker's casadi
   model (``casadi``) and by acados' own ERK integrator (``acados``, an AcadosSimSolver of the
   same model) for each row.
@@ -64,11 +65,13 @@ PROTOCOL_VERSION = 1
 
 # ---- pipe ---------------------------------------------------------------------------------------
 def read_msg(f):
+    """The next message and the perf_counter time its bytes had arrived (None at end of input)."""
     head = f.read(8)
     if len(head) < 8:
-        return None
+        return None, 0.0
     (n,) = struct.unpack(">Q", head)
-    return pickle.loads(f.read(n))
+    data = f.read(n)
+    return pickle.loads(data), time.perf_counter()
 
 
 def write_msg(f, obj):
@@ -367,7 +370,7 @@ def main() -> int:
     proto_in = sys.stdin.buffer
     peer = Peer()
     while True:
-        msg = read_msg(proto_in)
+        msg, t_in = read_msg(proto_in)
         if msg is None or msg.get("cmd") == "quit":
             if msg is not None:
                 write_msg(proto_out, {"ok": True})
@@ -389,6 +392,8 @@ def main() -> int:
         except Exception as exc:   # noqa: BLE001 - every failure goes back over the pipe
             traceback.print_exc(file=sys.stderr)
             reply = {"ok": False, "error": f"{type(exc).__name__}: {exc}"[:2000]}
+        if "t" in reply:   # the worker's whole handling of the message, bytes in to reply ready
+            reply["t"]["handler"] = time.perf_counter() - t_in
         write_msg(proto_out, reply)
 
 
