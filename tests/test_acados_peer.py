@@ -170,9 +170,26 @@ def test_acados_rti_tracks_like_ipopt(gp_controller):
     from mpcbench.control.simulate import simulate, summarize
     from mpcbench.studies.crosscheck import CrossTolerance
     pb, tol = gp_controller.problem, CrossTolerance()
+    gp_controller.reset()
     ref = summarize(pb, gp_controller, simulate(pb, gp_controller), 0.0)
     rti = MpcController(pb, "offline-gp-mpc", get_preset("acados-rti"), 20, ocp=gp_controller.ocp)
     res = summarize(pb, rti, simulate(pb, rti), 0.0)
     r, r_ref = res["metrics"]["pos_rmse"], ref["metrics"]["pos_rmse"]
     assert res["failures"] == 0, res["statuses"]
     assert abs(r - r_ref) <= max(tol.rti_rmse_rel * r_ref, tol.rti_rmse_abs), (r, r_ref)
+
+
+@needs_peer
+def test_acados_sqp_closed_loop_u0_agrees_with_ipopt(gp_controller):
+    """Both closed loops on the short lemniscate: every step's u0 within crosscheck's tolerance."""
+    from mpcbench.control.controllers import MpcController
+    from mpcbench.control.simulate import simulate
+    from mpcbench.studies.crosscheck import CrossTolerance
+    pb = gp_controller.problem
+    gp_controller.reset()
+    la = simulate(pb, gp_controller)
+    peer = MpcController(pb, "offline-gp-mpc", get_preset("acados-sqp"), 20, ocp=gp_controller.ocp)
+    lb = simulate(pb, peer)
+    assert all(r["status"] == "optimal" for r in lb.records), {r["status"] for r in lb.records}
+    assert len(lb.U) == pb.steps == 40
+    assert np.max(np.abs(la.U - lb.U)) <= CrossTolerance().du0_rel_range * 2 * pb.thrust_limit
