@@ -76,7 +76,7 @@ def main():
                 ctl.backend.close()
             print(json.dumps(row), flush=True)
     hdr = f"{'M':>3} {'preset':<12} {'step med':>9} {'step p99':>9} {'user med':>9} {'user p99':>9} " \
-          f"{'tot med':>8} {'tot p99':>8} {'pipe med':>9} {'iters':>5}  statuses"
+          f"{'tot med':>8} {'tot p99':>8} {'pipe med':>9} {'ping med':>9} {'iters':>5}  statuses"
     print(hdr)
     for r in out:
         f = lambda k, s: f"{r[k][s]:9.3f}" if k in r else f"{'-':>9}"  # noqa: E731
