@@ -106,3 +106,56 @@ def cmd_reproduce(args) -> int:
 def cmd_tune_pid(args) -> int:
     from mpcbench.control.tuning import tune_pid_command
     return tune_pid_command(args)
+
+
+def _bench_axes(args) -> dict:
+    """--problems/--controllers/--solvers/--support-sizes/--repeats as suite axes (validated with the suite)."""
+    axes = {}
+    for name in ("problems", "controllers", "solvers"):
+        v = getattr(args, name)
+        if v is not None:
+            items = [a.strip() for a in v.split(",") if a.strip()]
+            axes[name] = "all" if items == ["all"] else items
+    for name in ("support_sizes", "repeats"):
+        v = getattr(args, name)
+        if v is None:
+            continue
+        flag = "--" + name.replace("_", "-")
+        try:
+            vals = [int(a) for a in v.split(",") if a.strip()]
+        except ValueError:
+            raise UserError(f"{flag}: expected comma-separated integers, got {v!r}") from None
+        if name == "repeats":
+            if len(vals) != 1:
+                raise UserError(f"{flag}: expected one integer >= 1, got {v!r}")
+            axes[name] = vals[0]
+        else:
+            axes[name] = vals
+    return axes
+
+
+def cmd_bench(args) -> int:
+    import sys
+    from mpcbench.harness.executors import make_executor
+    from mpcbench.harness.runner import dry_run, run_bench
+    from mpcbench.harness.suites import load_suite
+
+    suite = load_suite(args.suite, args.suites_dir, args.problems_dir, args.solvers_dir, _bench_axes(args))
+    if args.dry_run:
+        dry_run(suite, args.out)
+        return 0
+    t0 = __import__("time").perf_counter()
+    try:
+        with make_executor(getattr(args, "executor", None) or "serial") as ex:
+            res = run_bench(suite, args.out, ex, rerun=args.rerun, command=sys.argv[1:])
+    except KeyboardInterrupt:
+        print(f"mpcbench: interrupted; every finished cell is in {args.out}/runs.csv (at most the cell in flight was "
+              f"lost); run the same command again to resume", file=sys.stderr)
+        return 130
+    counts = ", ".join(f"{k} {v}" for k, v in sorted(res["counts"].items())) or "nothing run"
+    print(f"wrote {args.out}/runs.csv (+{res['ran']} rows), runs/ (their JSON and per-step CSV), inputs/, "
+          f"machine.json" + (f", crosscheck.csv ({res['crosschecks']} crosscheck(s))" if res["crosschecks"] else ""))
+    print(f"cells: {res['cells']} in the suite, {res['skipped']} already recorded; this run: {counts}"
+          + (f"; crosscheck verdicts: " + ", ".join(f"{k} {v}" for k, v in sorted(res["crosscheck_counts"].items()))
+             if res["crosscheck_counts"] else "") + f" ({__import__('time').perf_counter() - t0:.0f} s)")
+    return 0

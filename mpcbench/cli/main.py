@@ -1,4 +1,4 @@
-"""Command line: ``mpcbench problems | solvers | run | crosscheck | reproduce | tune-pid``.
+"""Command line: ``mpcbench problems | solvers | run | crosscheck | reproduce | tune-pid | bench``.
 
 User mistakes print one line (``FILE: KEY: expected ..., got ...``) and exit 2; internal
 errors exit 1. Thread counts default to 1 per process (set before numpy loads).
@@ -64,6 +64,19 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("problem")
     p.add_argument("--maxiter", type=int, default=300, help="optimiser iterations (Nelder-Mead)")
     p.add_argument("--write", action="store_true", help="write the gains into the problem file (keeps comments)")
+    dirs(p)
+
+    p = sub.add_parser("bench", help="run a benchmark suite into a resumable store (runs.csv + records)")
+    p.add_argument("--suite", default="quick", help="suite name (see suites/) or path to a .toml file")
+    p.add_argument("--out", default="reports/latest", help="store directory (resumed if it exists)")
+    p.add_argument("--problems", default=None, help="comma-separated problems (replaces the suite's)")
+    p.add_argument("--controllers", default=None, help="comma-separated controllers (replaces the suite's)")
+    p.add_argument("--solvers", default=None, help='comma-separated presets or "all" (replaces the suite\'s)')
+    p.add_argument("--support-sizes", default=None, help="comma-separated GP support sizes M (replaces the suite's)")
+    p.add_argument("--repeats", default=None, help="timing repeats per cell (replaces the suite's)")
+    p.add_argument("--dry-run", action="store_true", help="list the cells with an estimated duration; write nothing")
+    p.add_argument("--rerun", action="store_true", help="run every cell again, ignoring recorded ones")
+    p.add_argument("--suites-dir", action="append", default=[], help="extra directory of suite files")
     dirs(p)
     return ap
 

@@ -1,0 +1,580 @@
+"""Cells: one closed-loop run (problem x controller x preset x M x seeds x overrides x repeat).
+
+A cell spec is a plain dict (picklable, JSON-able) carrying the problem and preset *content*,
+so a cell runs anywhere without the files. `run_cell(spec)` is module-level and never raises
+for a user or solver error; it returns ``{"row", "result", "steps_csv"}``. Timed cells run in a
+fresh child started with multiprocessing's ``spawn`` context (never fork after CasADi or BLAS
+is loaded), confined to the first ``cores`` CPUs of the caller's affinity before numpy loads,
+with OMP/OpenBLAS/MKL at one thread (checked with threadpoolctl).
+
+This module imports nothing heavy at top level: a spawned child imports it first, and must be
+able to set its affinity and thread variables before numpy is loaded.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import sys
+import time
+import traceback
+from datetime import datetime, timezone
+
+from mpcbench.harness import schema
+
+THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+SPLITS = ("linearize", "qp_build", "qp_solve", "nlp_solve", "other")
+CRASH_ENV = "MPCBENCH_TEST_CRASH"   # test hook: a timed child whose controller (or problem/controller) matches kills itself
+VERSION_PACKAGES = ("mpcbench", "casadi", "numpy", "scipy", "osqp", "proxsuite", "clarabel", "qpsolvers", "daqp", "cvxpy")
+
+
+# ---- swappable equivalents of helpers landing elsewhere ------------------------------------------
+def _problem_record(problem) -> dict:
+    """The parsed problem as a canonical dict (stand-in for `problem_record(problem)` in spec/).
+
+    `Problem.settings()` plus fingerprints of the reference and disturbance sampled on the
+    control grid (they are CasADi functions), so formatting and comments of the file do not
+    change the record but every parsed value does.
+    """
+    import numpy as np
+    rec = problem.settings()
+    rec.pop("source", None)
+    rec["description"] = problem.description
+    t = problem.dt * np.arange(problem.steps + problem.horizon + 1)
+    rec["reference_samples"] = schema.short_hash(np.round(problem.reference.at(t), 12).tolist(), 16)
+    D = [problem.disturbance.plant_samples(tk, problem.dt, problem.plant_substeps) for tk in t[: problem.steps]]
+    rec["disturbance_samples"] = schema.short_hash(np.round(np.asarray(D, float), 12).tolist(), 16)
+    rec["disturbance"]["body"] = float(problem.disturbance.body)
+    return rec
+
+
+def _reset(controller) -> None:
+    """Back to the state right after construction (stand-in for controllers' own ``reset()``).
+
+    Controller state (previous iterate, online window) via its ``reset``; the backend's hidden
+    solver state (OSQP's adapted rho, ProxQP's first-solve preconditioner, CVXPY's warm start)
+    by a new backend on the same OCP, unless the backend has a ``reset`` of its own.
+    """
+    controller.reset()
+    backend = getattr(controller, "backend", None)
+    if backend is None:
+        return
+    if hasattr(backend, "reset"):
+        backend.reset()
+    else:
+        from mpcbench.backends import make_backend
+        controller.backend = make_backend(controller.ocp, controller.preset)
+
+
+# ---- building the pieces of a cell from its spec -------------------------------------------------
+def cell_problem(spec: dict):
+    """The problem of a cell: its file text, overrides and seeds applied, strictly parsed."""
+    import tomllib
+    from mpcbench.harness.suites import problem_table
+    from mpcbench.spec.problem import parse_problem
+    data = problem_table(tomllib.loads(spec["problem_text"]), spec["overrides"], spec["gp_seed"], spec["noise_seed"])
+    return parse_problem(data, spec.get("problem_file") or spec["problem"])
+
+
+def preset_from_spec(spec: dict):
+    """The cell's SolverPreset, from the preset file text (validated when the suite was loaded)."""
+    import tomllib
+    from mpcbench.backends.base import SolverPreset
+    if spec.get("preset_dict") is not None:
+        d = spec["preset_dict"]
+    elif spec.get("preset_text") is not None:
+        d = tomllib.loads(spec["preset_text"])
+    else:
+        return None
+    return SolverPreset(d["name"], d["backend"], d.get("description", ""), dict(d.get("options", {})),
+                        dict(d.get("native", {})), d.get("source", spec.get("preset_file", "<suite>")))
+
+
+def preset_record(preset) -> dict | None:
+    if preset is None:
+        return None
+    return {"name": preset.name, "backend": preset.backend, "options": preset.options, "native": preset.native}
+
+
+def package_versions() -> dict:
+    """Versions of mpcbench, casadi and the solver packages (installed metadata; no imports)."""
+    from importlib import metadata
+    out = {}
+    for p in VERSION_PACKAGES:
+        try:
+            out[p] = metadata.version(p)
+        except metadata.PackageNotFoundError:
+            out[p] = None
+    from mpcbench import __version__
+    out["mpcbench"] = __version__
+    return out
+
+
+def config_hash(problem_rec: dict, preset_rec: dict | None, spec: dict, versions: dict) -> str:
+    return schema.short_hash({"problem": problem_rec, "preset": preset_rec, "controller": spec["controller"],
+                              "support_size": spec["support_size"], "gp_seed": spec["gp_seed"],
+                              "noise_seed": spec["noise_seed"], "overrides": spec["overrides"], "versions": versions})
+
+
+def spec_key(spec: dict) -> tuple:
+    """The store key of a cell, typed as `schema.read_table` returns it (empty -> None)."""
+    return (spec["suite"], spec["problem"], spec["controller"], spec["preset"] or None, spec["support_size"],
+            spec["gp_seed"], spec["noise_seed"], spec["overrides_json"], spec["repeat"])
+
+
+# ---- the cell function ---------------------------------------------------------------------------
+def _now() -> str:
+    return datetime.now(timezone.utc).isoformat(timespec="milliseconds")
+
+
+def base_row(spec: dict) -> dict:
+    """A row with the key, the provenance and every other column empty."""
+    row = {c: None for c in schema.RUN_COLUMNS}
+    row.update(schema_version=schema.SCHEMA_VERSION, suite=spec["suite"], problem=spec["problem"],
+               controller=spec["controller"], solver=spec["preset"] or None, support_size=spec["support_size"],
+               gp_seed=spec["gp_seed"], noise_seed=spec["noise_seed"], overrides=spec["overrides_json"],
+               repeat=spec["repeat"], timed=bool(spec["timed"]), cores=spec["cores"], deadline_ms=spec["deadline_ms"],
+               config_hash=spec["config_hash"], problem_hash=spec.get("problem_hash"),
+               preset_hash=spec.get("preset_hash"), host=socket.gethostname(),
+               worker=os.environ.get("MPCBENCH_WORKER", "local"))
+    return row
+
+
+def failed(spec: dict, status: str, message: str, started: str | None = None, wall_s: float | None = None) -> dict:
+    """The result of a cell that did not finish: a row with its status and message, no records."""
+    row = base_row(spec)
+    row.update(run_status=status, error=message[:500], started_at=started or _now(), finished_at=_now(),
+               wall_s=wall_s)
+    return {"row": row, "result": {"cell": _cell_info(spec), "run_status": status, "error": message},
+            "steps_csv": None}
+
+
+def _cell_info(spec: dict) -> dict:
+    return {k: spec[k] for k in ("suite", "problem", "controller", "preset", "support_size", "gp_seed", "noise_seed",
+                                 "overrides", "repeat", "timed", "cores", "deadline_ms", "config_hash")}
+
+
+def run_cell(spec: dict) -> dict:
+    """Run one cell; returns {"row", "result", "steps_csv"}. Timed cells run in a fresh spawned child."""
+    if spec["timed"]:
+        return _run_in_child(spec)
+    return _execute(spec, in_child=False)
+
+
+def _cpus(cores: int) -> list[int] | None:
+    aff = sorted(os.sched_getaffinity(0))
+    return aff[:cores] if len(aff) >= cores else None
+
+
+def _run_in_child(spec: dict) -> dict:
+    import multiprocessing as mp
+    started, t0 = _now(), time.perf_counter()
+    cpus = _cpus(spec["cores"])
+    if cpus is None:
+        return failed(spec, "error", f"the cell needs {spec['cores']} CPUs, this process may use "
+                      f"{len(os.sched_getaffinity(0))} ({sorted(os.sched_getaffinity(0))})", started)
+    ctx = mp.get_context("spawn")
+    parent, child = ctx.Pipe(duplex=False)
+    proc = ctx.Process(target=_child_main, args=(spec, cpus, child), name=f"mpcbench-cell-{spec['problem']}",
+                       daemon=False)
+    proc.start()
+    child.close()
+    out = None
+    try:
+        while True:
+            if parent.poll(0.1):
+                try:
+                    out = parent.recv()
+                except EOFError:
+                    out = None
+                break
+            if not proc.is_alive():
+                if parent.poll(0.05):
+                    try:
+                        out = parent.recv()
+                    except EOFError:
+                        out = None
+                break
+        proc.join()
+    except BaseException:   # Ctrl-C or the caller going away: never leave the child running
+        if proc.is_alive():
+            proc.kill()
+        proc.join()
+        raise
+    finally:
+        parent.close()
+    wall = time.perf_counter() - t0
+    code = proc.exitcode
+    if out is not None:
+        return out
+    if code is not None and code < 0:
+        try:
+            name = signal.Signals(-code).name
+        except ValueError:
+            name = f"signal {-code}"
+        return failed(spec, "crashed", f"killed by {name}", started, wall)
+    return failed(spec, "crashed", f"the cell's process exited with code {code} without a result", started, wall)
+
+
+def _child_main(spec: dict, cpus: list[int], conn) -> None:
+    """Entry of the spawned child: confine, pin threads, then import numpy and run."""
+    try:   # die with the parent (a SIGKILLed bench must not leave cells running)
+        import ctypes
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)   # PR_SET_PDEATHSIG
+    except Exception:
+        pass
+    numpy_before = "numpy" in sys.modules
+    os.sched_setaffinity(0, cpus)
+    for v in THREAD_VARS:
+        os.environ[v] = "1"
+    hook = os.environ.get(CRASH_ENV)
+    if hook and hook in (spec["controller"], f"{spec['problem']}/{spec['controller']}"):
+        os.kill(os.getpid(), signal.SIGSEGV)
+    out = _execute(spec, in_child=True, numpy_before=numpy_before)
+    conn.send(out)
+    conn.close()
+
+
+def _threads(numpy_before: bool | None) -> tuple[dict, str | None]:
+    """Thread settings (variables and the BLAS/OpenMP pools threadpoolctl sees) and a problem, if any."""
+    info = {"env": {v: os.environ.get(v) for v in THREAD_VARS}}
+    problem = None
+    try:
+        from threadpoolctl import threadpool_info
+        pools = {}
+        for p in threadpool_info():
+            pools[f"{p.get('internal_api')}:{os.path.basename(p.get('filepath') or '')}"] = p.get("num_threads")
+        info["pools"] = pools
+        bad = {k: n for k, n in pools.items() if n != 1}
+        if bad:
+            problem = f"thread pools not at 1 thread: {bad}"
+    except ImportError:
+        info["pools"] = None
+    if numpy_before is not None:
+        info["numpy_loaded_before_pinning"] = numpy_before
+    return info, problem
+
+
+def _task_affinities() -> list[int] | None:
+    """The union of the affinities of all of this process's threads."""
+    try:
+        cpus = set()
+        for tid in os.listdir("/proc/self/task"):
+            cpus |= os.sched_getaffinity(int(tid))
+        return sorted(cpus)
+    except OSError:
+        return sorted(os.sched_getaffinity(0))
+
+
+def _execute(spec: dict, in_child: bool, numpy_before: bool | None = None) -> dict:
+    started, t_wall = _now(), time.perf_counter()
+    try:
+        return _execute_inner(spec, in_child, numpy_before, started, t_wall)
+    except Exception as exc:   # a cell error is a recorded fact, never the end of the sweep
+        tb = traceback.format_exc(limit=3).strip().splitlines()[-1]
+        return failed(spec, "error", f"{type(exc).__name__}: {exc}" + ("" if str(exc) in tb else f" ({tb})"),
+                      started, time.perf_counter() - t_wall)
+
+
+def _execute_inner(spec, in_child, numpy_before, started, t_wall) -> dict:
+    import numpy as np
+
+    from mpcbench.backends import availability
+    from mpcbench.control.controllers import make_controller
+    from mpcbench.control.simulate import simulate, summarize
+    from mpcbench.util.machine import machine_info, versions
+
+    problem = cell_problem(spec)
+    preset = preset_from_spec(spec) if spec["controller"] != "pid" else None
+    if preset is not None:
+        ok, why = availability(preset)
+        if not ok:
+            return failed(spec, "unavailable", f"solver preset '{preset.name}' is unavailable: {why}", started,
+                          time.perf_counter() - t_wall)
+    threads, thread_problem = _threads(numpy_before if in_child else None)
+
+    t0 = time.perf_counter()
+    ctl = make_controller(problem, spec["controller"], preset, spec["support_size"] if
+                          spec["controller"] in ("offline-gp-mpc", "online-gp-mpc") else None)
+    setup_s = time.perf_counter() - t0
+    # one untimed warm-up solve (first-call costs: JIT, allocations, solver set-up), then back to the
+    # state right after construction, so the closed loop below is `mpcbench run`'s trajectory
+    t1 = time.perf_counter()
+    ctl.step(0, 0.0, np.asarray(problem.initial_state, float))
+    warmup_s = time.perf_counter() - t1
+    t2 = time.perf_counter()
+    _reset(ctl)
+    reset_s = time.perf_counter() - t2
+
+    log = simulate(problem, ctl)
+    result = summarize(problem, ctl, log, setup_s)
+    extra = ctl.backend.versions() if preset is not None else {}
+    result["versions"] = versions(extra)
+    result["machine"] = machine_info()
+    affinity = _task_affinities()
+    threads_after, thread_problem_after = _threads(numpy_before if in_child else None)
+    result["harness"] = {"cell": _cell_info(spec), "warmup_s": warmup_s, "reset_s": reset_s,
+                         "timed": bool(spec["timed"]), "in_child": in_child, "affinity": affinity,
+                         "threads": threads_after, "thread_problem": thread_problem or thread_problem_after,
+                         "timing_region": "controller.step only (x_k in -> u_k out); plant, noise and "
+                                          "records outside; GP refit timed separately"}
+
+    K = len(log.t)
+    step_ms = log.step_s * 1e3
+    refit_ms = log.refit_s * 1e3
+    cycle = step_ms[1:] + np.nan_to_num(refit_ms[1:]) if K > 1 else step_ms + np.nan_to_num(refit_ms)
+    deadline = spec["deadline_ms"]
+    st = result["solve_time_ms"]
+    m = result["metrics"]
+    row = base_row(spec)
+    row.update(run_status="done", error=thread_problem or thread_problem_after,
+               steps=result["steps"], failures=result["failures"], fallbacks=result["fallbacks"],
+               saturated_steps=result["saturated_steps"], pos_rmse=m["pos_rmse"], pos_me=m["pos_me"],
+               yaw_rmse=m["yaw_rmse"], yaw_me=m["yaw_me"],
+               solve_time_ms_first=st["first"], solve_time_ms_median=st["median"], solve_time_ms_p95=st["p95"],
+               solve_time_ms_p99=st["p99"], solve_time_ms_max=st["max"],
+               gp_refit_ms_median=(result["gp_refit_ms"] or {}).get("median"),
+               gp_refit_ms_max=(result["gp_refit_ms"] or {}).get("max"),
+               cycle_ms_median=float(np.percentile(cycle, 50)), cycle_ms_p99=float(np.percentile(cycle, 99)),
+               cycle_ms_max=float(np.max(cycle)), deadline_miss_rate=result["deadline_miss_rate"],
+               miss_rate_at_deadline=float(np.mean(cycle > deadline)),
+               statuses=schema.canonical_json(result["statuses"]),
+               iterations_median=result["iterations"]["median"], setup_s=setup_s,
+               affinity=schema.canonical_json(affinity), threads=schema.canonical_json(threads_after),
+               started_at=started, finished_at=_now(), wall_s=time.perf_counter() - t_wall)
+    for s in SPLITS:
+        v = result.get("time_split_ms", {}).get(s)
+        row[f"split_{s}_ms"] = None if v is None else v["median"]
+    return {"row": row, "result": result, "steps_csv": steps_csv_text(problem, log)}
+
+
+def steps_csv_text(problem, log) -> str:
+    """The per-step table of `control.simulate.write_steps_csv`, as text."""
+    import tempfile
+    from pathlib import Path
+
+    from mpcbench.control.simulate import write_steps_csv
+    with tempfile.TemporaryDirectory(prefix="mpcbench-steps-") as d:
+        p = Path(d) / "steps.csv"
+        write_steps_csv(p, problem, log)
+        return p.read_text(encoding="utf-8")
+
+
+# ---- suite -> cell specs ---------------------------------------------------------------------------
+def default_support_size(problem, controller: str) -> int:
+    g = problem.gp
+    return g.support_size if controller == "offline-gp-mpc" else g.online_offline + g.online_window
+
+
+def _excluded(suite, cell: dict) -> bool:
+    for e in suite.exclude:
+        if all((cell["problem"] == v or cell["problem_name"] == v) if k == "problem"
+               else (cell["preset"] == v) if k == "solver" else cell.get(k) == v for k, v in e.items()):
+            return True
+    return False
+
+
+def expand(suite, versions: dict | None = None) -> tuple[list[dict], list[str], list[dict]]:
+    """(run cells in run order, notes on combinations left out and why, crosscheck specs).
+
+    pid once per problem x seeds x overrides x repeat; nominal and oracle once per preset;
+    GP controllers per preset x M (online only for M > its window). Run order interleaves
+    configurations across repeats: repeat 0 of every configuration, then repeat 1, ...
+    """
+    from mpcbench.harness.suites import GP_CONTROLLERS, MPC_CONTROLLERS, override_combinations, problem_table
+    from mpcbench.spec.problem import parse_problem
+
+    versions = versions or package_versions()
+    presets = {}
+    for name, p in suite.presets.items():
+        src = p.source
+        if src and src != "<generated>" and os.path.isfile(src):
+            with open(src, encoding="utf-8") as fh:
+                presets[name] = {"preset_text": fh.read(), "preset_dict": None, "preset_file": src}
+        else:
+            presets[name] = {"preset_text": None, "preset_file": src,
+                             "preset_dict": {"name": p.name, "backend": p.backend, "description": p.description,
+                                             "options": p.options, "native": p.native, "source": src}}
+        presets[name]["record"] = preset_record(p)
+        presets[name]["hash"] = schema.short_hash(presets[name]["record"])
+    configs, notes, checks = [], [], []
+    for pname in suite.problems:
+        pdata, ptext, pfile = suite.problem_data[pname], suite.problem_texts[pname], str(suite.problem_files[pname])
+        for combo in override_combinations(suite.overrides):
+            ov_json = schema.canonical_json(combo)
+            base = parse_problem(problem_table(pdata, combo), pfile)
+            gp_seeds = suite.gp_seeds if suite.gp_seeds is not None else [base.gp.seed]
+            noise_seeds = suite.noise_seeds if suite.noise_seeds is not None else [base.noise_seed]
+            for gs in gp_seeds:
+                crosscheck_cfg = {}
+                for ns in noise_seeds:
+                    pb = parse_problem(problem_table(pdata, combo, gs, ns), pfile)
+                    prec = _problem_record(pb)
+                    deadline = suite.deadline_ms if suite.deadline_ms is not None else 1e3 * pb.dt / 2
+                    for ctl in suite.controllers:
+                        if ctl == "pid":
+                            entries = [(None, None)]
+                        elif ctl not in GP_CONTROLLERS:
+                            entries = [(s, None) for s in suite.solvers]
+                        else:
+                            entries = []
+                            for M in (suite.support_sizes or [default_support_size(pb, ctl)]):
+                                w, n = pb.gp.online_window, pb.gp.n_samples
+                                if ctl == "online-gp-mpc" and M <= w:
+                                    notes.append(f"{pb.id}: online-gp-mpc M = {M} left out: M must exceed the "
+                                                 f"online window ({w})")
+                                    continue
+                                if (M if ctl == "offline-gp-mpc" else M - w) > n:
+                                    notes.append(f"{pb.id}: {ctl} M = {M} left out: more support points than "
+                                                 f"gp.n_samples ({n})")
+                                    continue
+                                entries += [(s, M) for s in suite.solvers]
+                        for preset, M in entries:
+                            pr = presets[preset] if preset else None
+                            cell = {"suite": suite.id, "problem": pb.id, "problem_name": pname, "problem_file": pfile,
+                                    "problem_text": ptext, "controller": ctl, "preset": preset or "",
+                                    "preset_text": pr["preset_text"] if pr else None,
+                                    "preset_dict": pr["preset_dict"] if pr else None,
+                                    "preset_file": pr["preset_file"] if pr else None,
+                                    "support_size": M, "gp_seed": gs, "noise_seed": ns, "overrides": combo,
+                                    "overrides_json": ov_json, "timed": suite.timing, "cores": suite.cores,
+                                    "deadline_ms": float(deadline), "problem_hash": schema.short_hash(prec),
+                                    "preset_hash": pr["hash"] if pr else None, "steps": pb.steps}
+                            if _excluded(suite, cell):
+                                continue
+                            cell["config_hash"] = config_hash(prec, pr["record"] if pr else None, cell, versions)
+                            configs.append(cell)
+                            if suite.crosscheck and ctl in MPC_CONTROLLERS:
+                                crosscheck_cfg.setdefault((ctl, M), {"problem": pb, "prec": prec, "cell": cell,
+                                                                      "presets": []})
+                                if preset not in crosscheck_cfg[(ctl, M)]["presets"]:
+                                    crosscheck_cfg[(ctl, M)]["presets"].append(preset)
+                for (ctl, M), cc in crosscheck_cfg.items():
+                    checks.append(_crosscheck_spec(suite, cc, ctl, M, presets, versions))
+    cells = []
+    for r in range(suite.repeats):
+        for c in configs:
+            cell = dict(c, repeat=r)
+            cell["key"] = list(spec_key(cell))
+            cells.append(cell)
+    return cells, sorted(set(notes)), checks
+
+
+def _crosscheck_spec(suite, cc, ctl, M, presets, versions) -> dict:
+    from mpcbench.spec.catalog import get_preset
+    cell = cc["cell"]
+    names = list(cc["presets"])
+    texts = {}
+    for n in sorted(set(names) | {"ipopt"}):
+        if n in presets:
+            texts[n] = {"preset_text": presets[n]["preset_text"], "preset_dict": presets[n]["preset_dict"]}
+        else:   # the reference preset, when the suite does not list it
+            p = get_preset(n)
+            with open(p.source, encoding="utf-8") as fh:
+                texts[n] = {"preset_text": fh.read(), "preset_dict": None}
+    recs = {n: presets[n]["record"] if n in presets else None for n in sorted(texts)}
+    spec = {"suite": suite.id, "problem": cell["problem"], "problem_file": cell["problem_file"],
+            "problem_text": cell["problem_text"], "controller": ctl, "support_size": M, "gp_seed": cell["gp_seed"],
+            "noise_seed": cell["noise_seed"], "overrides": cell["overrides"], "overrides_json": cell["overrides_json"],
+            "presets": names, "preset_texts": texts, "reference": "ipopt", "samples": suite.crosscheck_samples,
+            "timed": False}
+    spec["config_hash"] = schema.short_hash({"problem": cc["prec"], "controller": ctl, "support_size": M,
+                                             "gp_seed": cell["gp_seed"], "noise_seed": cell["noise_seed"],
+                                             "overrides": cell["overrides"], "presets": recs, "reference": "ipopt",
+                                             "samples": suite.crosscheck_samples, "versions": versions})
+    spec["key"] = [suite.id, cell["problem"], ctl, M, cell["gp_seed"], cell["overrides_json"]]
+    return spec
+
+
+# ---- crosscheck cells ------------------------------------------------------------------------------
+def _crosscheck_rows(record: dict, spec: dict) -> list[dict]:
+    """crosscheck.csv rows (schema.CROSSCHECK_COLUMNS), one per preset, from `crosscheck()`'s record.
+
+    Local adapter until `mpcbench.studies.crosscheck.crosscheck_rows(record)` lands.
+    """
+    base = {c: None for c in schema.CROSSCHECK_COLUMNS}
+    base.update(schema_version=schema.SCHEMA_VERSION, suite=spec["suite"], problem=spec["problem"],
+                controller=spec["controller"], support_size=spec["support_size"], gp_seed=spec["gp_seed"],
+                overrides=spec["overrides_json"], reference=spec["reference"], config_hash=spec["config_hash"])
+    ref_rmse = record["reference_metrics"]["pos_rmse"]
+    rows = [dict(base, preset=spec["reference"], verdict="reference", reference_pos_rmse=ref_rmse,
+                 closed_loop_pos_rmse=ref_rmse)]
+    for name in spec["presets"]:
+        if name == spec["reference"]:
+            continue
+        b = record["backends"].get(name)
+        row = dict(base, preset=name, reference_pos_rmse=ref_rmse)
+        if b is None or b.get("passed") is None:
+            row.update(verdict="skipped", reason=(b or {}).get("reason", "not cross-checked"))
+            rows.append(row)
+            continue
+        cl = b.get("closed_loop") or {}
+        row.update(max_du0_N=b.get("max_abs_du0_N"), max_defect=b.get("max_dynamics_residual"),
+                   max_bound_violation=b.get("max_bound_violation"), closed_loop_pos_rmse=cl.get("pos_rmse"))
+        tol = record["tolerances"]
+        if b["passed"]:
+            row["verdict"] = "pass"
+        else:
+            row["verdict"] = "fail"
+            if b.get("mode") == "rti":
+                row["reason"] = (f"closed loop: {cl.get('failures')} failure(s)" if cl.get("failures") else
+                                 f"closed-loop pos RMSE {cl.get('pos_rmse'):.4g} m vs reference {ref_rmse:.4g} m "
+                                 f"(tolerance max({tol['rti_rmse_rel']:g} x, {tol['rti_rmse_abs']:g} m))")
+            elif b.get("failed_samples"):
+                row["reason"] = f"{b['failed_samples']} replayed sample(s) without a usable solution ({b['statuses']})"
+            elif b.get("max_abs_du0_N") is not None and b["max_abs_du0_N"] > b["du0_limit_N"]:
+                row["reason"] = f"max |du0| {b['max_abs_du0_N']:.3g} N > {b['du0_limit_N']:.3g} N"
+            elif (b.get("max_dynamics_residual") or 0) > tol["dynamics"]:
+                row["reason"] = f"RK4 defect {b['max_dynamics_residual']:.3g} > {tol['dynamics']:g}"
+            else:
+                row["reason"] = f"bound violation {b.get('max_bound_violation'):.3g} > {tol['bounds']:g}"
+        rows.append(row)
+    return rows
+
+
+def crosscheck_slug(spec: dict) -> str:
+    ov = spec["overrides_json"]
+    return "__".join([spec["problem"], spec["controller"],
+                      f"M{spec['support_size']}" if spec["support_size"] is not None else "M-", f"g{spec['gp_seed']}",
+                      "o" + (schema.short_hash(spec["overrides"], 8) if ov != "{}" else "-")])
+
+
+def run_crosscheck(spec: dict) -> dict:
+    """One crosscheck (untimed): {"rows": crosscheck.csv rows, "record": the full record}; never raises."""
+    import tempfile
+    from pathlib import Path
+    try:
+        from mpcbench.studies import crosscheck as cc
+        problem = cell_problem(dict(spec, support_size=None))
+        with tempfile.TemporaryDirectory(prefix="mpcbench-presets-") as d:
+            for n, t in spec["preset_texts"].items():   # the presets by content, found by name
+                if t["preset_text"] is not None:
+                    Path(d, f"{n}.toml").write_text(t["preset_text"], encoding="utf-8")
+            record = cc.crosscheck(problem, spec["controller"], spec["support_size"], spec["samples"],
+                                   spec["reference"], [p for p in spec["presets"] if p != spec["reference"]],
+                                   solvers_dir=[d])
+        rows_fn = getattr(cc, "crosscheck_rows", None)
+        rows = _crosscheck_rows(record, spec) if rows_fn is None else _adopt(rows_fn(record), spec)
+        return {"rows": rows, "record": record}
+    except Exception as exc:
+        base = {c: None for c in schema.CROSSCHECK_COLUMNS}
+        msg = f"{type(exc).__name__}: {exc}"[:500]
+        rows = [dict(base, schema_version=schema.SCHEMA_VERSION, suite=spec["suite"], problem=spec["problem"],
+                     controller=spec["controller"], support_size=spec["support_size"], gp_seed=spec["gp_seed"],
+                     overrides=spec["overrides_json"], preset=p, reference=spec["reference"], verdict="error",
+                     reason=msg, config_hash=spec["config_hash"]) for p in spec["presets"]]
+        return {"rows": rows, "record": {"error": msg, "cell": {k: spec[k] for k in ("problem", "controller",
+                                                                                      "support_size", "gp_seed")}}}
+
+
+def _adopt(rows: list[dict], spec: dict) -> list[dict]:
+    """Rows from the studies helper's `crosscheck_rows`, completed with this cell's key and hash."""
+    out = []
+    for r in rows:
+        row = {c: None for c in schema.CROSSCHECK_COLUMNS}
+        row.update(r)
+        row.update(schema_version=schema.SCHEMA_VERSION, suite=spec["suite"], problem=spec["problem"],
+                   controller=spec["controller"], support_size=spec["support_size"], gp_seed=spec["gp_seed"],
+                   overrides=spec["overrides_json"], config_hash=spec["config_hash"])
+        out.append(row)
+    return out

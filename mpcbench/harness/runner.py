@@ -1,0 +1,331 @@
+"""The runner: suite -> cells -> executor -> store, resumable.
+
+`run_bench` expands a suite into cells, skips those already recorded with the same config
+hash (status done or unavailable), submits the rest through an executor
+(``executor.submit(run_cell, spec)``), and stores each result as it arrives (only this,
+the client process, writes the store). A future that raises (its worker died) is resubmitted
+up to ``max_retries`` times, then stored as ``crashed`` with the reason. Timed cells are
+never in flight together unless the executor declares ``isolates_timing = True``.
+"""
+from __future__ import annotations
+
+import os
+import socket
+import sys
+import time
+from collections import Counter, deque
+from concurrent.futures import FIRST_COMPLETED, wait
+from datetime import datetime, timezone
+
+from mpcbench.harness import cells as cellmod
+from mpcbench.harness import schema
+from mpcbench.harness.store import Store, git_state
+
+# ---- dry-run estimates -------------------------------------------------------------------------------
+# Rough per-step controller cost [ms] on this project's 2-core Xeon (from reports/paper and
+# reports/backends-lemniscate-m20, single runs): nominal/oracle model, and the GP model's cost
+# growing linearly with M (value at M = 20). An estimate for planning, not a measurement.
+STEP_MS_NOMINAL = {"pid": 0.05, "ipopt": 2.5, "sqp": 2.0, "rti": 0.6, "cvxpy": 10.0}
+STEP_MS_GP20 = {"ipopt": 8.0, "sqp": 6.0, "rti": 1.5, "cvxpy": 16.0}
+REFIT_MS = 0.5            # online GP refit per step
+PLANT_MS = 0.5            # plant integration, noise and records per step (outside the timed region)
+CHILD_S = 2.0             # spawning a fresh child and importing numpy, CasADi and the solver packages
+GP_FIT_S = 0.9            # hyperparameter fit of the residual model (every GP cell's set-up)
+BUILD_S = {"pid": 0.0, "ipopt": 0.3, "sqp": 0.3, "rti": 0.3, "cvxpy": 1.5}
+
+
+def family(preset) -> str:
+    """pid | ipopt | sqp | rti | cvxpy (the estimate table's rows)."""
+    if preset is None:
+        return "pid"
+    d = preset if isinstance(preset, dict) else {"backend": preset.backend, "options": preset.options}
+    if d["backend"] == "sqp":
+        return "rti" if d.get("options", {}).get("mode") == "rti" else "sqp"
+    return d["backend"] if d["backend"] in STEP_MS_NOMINAL else "ipopt"
+
+
+def _spec_family(spec) -> str:
+    if not spec.get("preset"):
+        return "pid"
+    if spec.get("preset_dict") is not None:
+        return family(spec["preset_dict"])
+    import tomllib
+    return family(tomllib.loads(spec["preset_text"]))
+
+
+def step_ms(controller: str, fam: str, M) -> float:
+    if controller == "pid":
+        return STEP_MS_NOMINAL["pid"]
+    if controller in ("offline-gp-mpc", "online-gp-mpc"):
+        nom, g20 = STEP_MS_NOMINAL[fam], STEP_MS_GP20[fam]
+        return nom + (g20 - nom) * (M or 20) / 20 + (REFIT_MS if controller == "online-gp-mpc" else 0.0)
+    return STEP_MS_NOMINAL[fam]
+
+
+def estimate_s(spec: dict) -> float:
+    """Estimated wall time of one cell [s] (see the table above)."""
+    fam = _spec_family(spec)
+    s = spec["steps"] * (step_ms(spec["controller"], fam, spec["support_size"]) + PLANT_MS) / 1e3
+    s += step_ms(spec["controller"], fam, spec["support_size"]) / 1e3   # warm-up solve
+    s += BUILD_S[fam] + (GP_FIT_S if spec["controller"] in ("offline-gp-mpc", "online-gp-mpc") else 0.0)
+    return s + (CHILD_S if spec["timed"] else 0.0)
+
+
+def estimate_crosscheck_s(spec: dict, cells: list[dict]) -> float:
+    """Reference closed loop + replays + closed loops of the RTI presets (from the cells' estimates)."""
+    same = [c for c in cells if c["problem"] == spec["problem"] and c["controller"] == spec["controller"]
+            and c["support_size"] == spec["support_size"] and c["gp_seed"] == spec["gp_seed"] and c["repeat"] == 0
+            and c["overrides_json"] == spec["overrides_json"]]
+    steps = same[0]["steps"] if same else 200
+    gp = spec["controller"] in ("offline-gp-mpc", "online-gp-mpc")
+    s = steps * (step_ms(spec["controller"], "ipopt", spec["support_size"]) + PLANT_MS) / 1e3 + (GP_FIT_S if gp else 0)
+    for c in same:
+        fam = _spec_family(c)
+        per = step_ms(spec["controller"], fam, spec["support_size"]) / 1e3
+        s += BUILD_S[fam] + spec["samples"] * per + (steps * (per + PLANT_MS / 1e3) if fam == "rti" else 0.0)
+    return s + 1.0   # the one-QP agreement check
+
+
+def _fmt_s(s: float) -> str:
+    return f"{s:.0f} s" if s < 120 else f"{s / 60:.1f} min" if s < 7200 else f"{s / 3600:.1f} h"
+
+
+def describe(spec: dict) -> str:
+    parts = [spec["problem"], spec["controller"]]
+    if spec.get("preset"):
+        parts.append(spec["preset"])
+    if spec.get("support_size") is not None:
+        parts.append(f"M={spec['support_size']}")
+    parts.append(f"g{spec['gp_seed']} n{spec['noise_seed']}")
+    if spec.get("overrides_json", "{}") != "{}":
+        parts.append(spec["overrides_json"])
+    if "repeat" in spec:
+        parts.append(f"r{spec['repeat']}")
+    return " ".join(parts)
+
+
+# ---- resume ------------------------------------------------------------------------------------------
+def recorded_runs(store: Store) -> dict:
+    return {tuple(r.get(k) for k in schema.KEY): r for r in schema.latest(store.rows())}
+
+
+def is_recorded(row: dict | None, spec: dict) -> bool:
+    """Skip a cell whose latest row has the same config hash and status done or unavailable."""
+    return row is not None and row.get("config_hash") == spec["config_hash"] and \
+        row.get("run_status") in ("done", "unavailable")
+
+
+def recorded_crosschecks(store: Store) -> set:
+    out = set()
+    group = schema.CROSSCHECK_KEY[:-1]
+    for r in store.crosscheck_rows():
+        if r.get("verdict") != "error":
+            out.add((tuple(r.get(k) for k in group), r.get("config_hash")))
+    return out
+
+
+# ---- dry run -----------------------------------------------------------------------------------------
+def dry_run(suite, out, echo=print) -> dict:
+    """List every cell with its estimated duration; writes nothing."""
+    cells, notes, checks = cellmod.expand(suite)
+    store = Store(out)
+    have = recorded_runs(store) if (store.dir / schema.RUNS_CSV).is_file() else {}
+    total, skip = 0.0, 0
+    echo(f"suite {suite.id}: {len(cells)} cells ({suite.repeats} repeat(s)), "
+         f"{'timed' if suite.timing else 'untimed'}, {suite.cores} core(s) per timed cell")
+    for i, c in enumerate(cells, 1):
+        rec = is_recorded(have.get(tuple(c["key"])), c)
+        est = estimate_s(c)
+        if rec:
+            skip += 1
+        else:
+            total += est
+        echo(f"  [{i}/{len(cells)}] {describe(c)}  ~{est:.1f} s" + ("  (recorded: would skip)" if rec else ""))
+    cc_total = sum(estimate_crosscheck_s(s, cells) for s in checks)
+    for s in checks:
+        echo(f"  crosscheck {describe(s)} presets {','.join(s['presets'])}  ~{estimate_crosscheck_s(s, cells):.0f} s")
+    for n in notes:
+        echo(f"  note: {n}")
+    echo(f"estimated {_fmt_s(total + cc_total)} for {len(cells) - skip} cell(s) to run"
+         + (f" and {len(checks)} crosscheck(s)" if checks else "") + (f"; {skip} already recorded" if skip else "")
+         + " (estimate from a table of measured per-step costs, see the README; nothing written)")
+    return {"cells": len(cells), "to_run": len(cells) - skip, "estimate_s": total + cc_total, "notes": notes}
+
+
+# ---- the sweep ---------------------------------------------------------------------------------------
+class _Progress:
+    """tqdm bar with ETA on a terminal, one plain line per cell otherwise."""
+
+    def __init__(self, total: int, mode: str | None = None, echo=print):
+        self.total, self.n, self.echo = total, 0, echo
+        mode = mode or ("bar" if sys.stderr.isatty() else "lines")
+        self.bar = None
+        if mode == "bar":
+            try:
+                from tqdm import tqdm
+                self.bar = tqdm(total=total, unit="cell", dynamic_ncols=True, file=sys.stderr)
+            except ImportError:
+                self.bar = None
+
+    def start(self, spec):
+        if self.bar is not None:
+            self.bar.set_postfix_str(describe(spec)[:60])
+
+    def done(self, spec, row, wall):
+        self.n += 1
+        st = row.get("run_status")
+        if st == "done" and row.get("pos_rmse") is not None:
+            what = f"pos RMSE {row['pos_rmse']:.4f} m, p99 cycle {row['cycle_ms_p99']:.2f} ms"
+        elif st == "done":
+            what = f"{row.get('verdict', 'done')}"
+        else:
+            what = f"{st}: {row.get('error') or row.get('reason') or ''}"
+        if self.bar is not None:
+            self.bar.update(1)
+            if st not in ("done", "pass", "reference"):
+                self.bar.write(f"{describe(spec)}: {what}")
+        else:
+            self.echo(f"[{self.n}/{self.total}] {describe(spec)}: {what} ({wall:.1f} s)", flush=True)
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _window(executor, timed: bool) -> int:
+    if timed and not getattr(executor, "isolates_timing", False):
+        return 1
+    return max(1, int(getattr(executor, "max_in_flight", 1) or 1))
+
+
+def _drain(executor, fn, specs: list[dict], window: int, max_retries: int, on_result, progress):
+    """Submit ``fn(spec)`` for every spec keeping at most ``window`` in flight; ``on_result(spec, out)``
+    as each arrives; a future that raises is resubmitted, then given to ``on_result`` as None + reason."""
+    pending = deque((s, 0) for s in specs)
+    inflight: dict = {}
+    try:
+        while pending or inflight:
+            while pending and len(inflight) < window:
+                spec, att = pending.popleft()
+                progress.start(spec)
+                inflight[executor.submit(fn, spec)] = (spec, att, time.perf_counter())
+            done, _ = wait(list(inflight), return_when=FIRST_COMPLETED)
+            for fut in done:
+                spec, att, t0 = inflight.pop(fut)
+                exc = fut.exception()
+                if exc is None:
+                    on_result(spec, fut.result(), None, time.perf_counter() - t0)
+                elif att < max_retries:
+                    pending.appendleft((spec, att + 1))
+                else:
+                    on_result(spec, None, f"the worker failed {att + 1} time(s): {type(exc).__name__}: {exc}",
+                              time.perf_counter() - t0)
+    except BaseException:
+        for f in inflight:
+            f.cancel()
+        raise
+
+
+def run_bench(suite, out, executor, *, rerun: bool = False, max_retries: int = 2, progress: str | None = None,
+              echo=print, command: list | None = None) -> dict:
+    """Run a suite into the store ``out``; returns counts by status and what was written."""
+    store = Store(out)
+    store.lock()
+    try:
+        return _run_locked(suite, store, executor, rerun, max_retries, progress, echo, command)
+    finally:
+        store.unlock()
+
+
+def machine_record(suite, versions: dict, git: tuple) -> dict:
+    from mpcbench.util.machine import cpu_name
+    aff = sorted(os.sched_getaffinity(0))
+    return {"cpu": cpu_name(), "cores": os.cpu_count(), "affinity": aff, "host": socket.gethostname(),
+            "timed_cell_cpus": aff[: suite.cores], "suite_cores": suite.cores,
+            "threads": {v: os.environ.get(v) for v in cellmod.THREAD_VARS + ("OMP_DYNAMIC",)},
+            "thread_policy": "timed cells: spawned child, sched_setaffinity before numpy loads, "
+                             "OMP/OPENBLAS/MKL_NUM_THREADS = 1, checked with threadpoolctl (row column threads)",
+            "python": sys.version.split()[0], "platform": __import__("platform").platform(),
+            "versions": versions, "git_commit": git[0], "git_dirty": git[1]}
+
+
+def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, command):
+    import json
+    store.check_header()
+    aff = sorted(os.sched_getaffinity(0))
+    if suite.timing and suite.cores > len(aff):
+        from mpcbench.errors import UserError
+        raise UserError(f"{suite.source}: machine.cores: expected at most the {len(aff)} CPU(s) this process may use "
+                        f"({aff}), got {suite.cores}")
+    versions = cellmod.package_versions()
+    cells, notes, checks = cellmod.expand(suite, versions)
+    git = git_state()
+    run_id = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ") + f"-{os.getpid()}"
+    have = {} if rerun else recorded_runs(store)
+    todo = [c for c in cells if not is_recorded(have.get(tuple(c["key"])), c)]
+    have_cc = set() if rerun else recorded_crosschecks(store)
+    cc_todo = [s for s in checks if (tuple(s["key"]), s["config_hash"]) not in have_cc]
+
+    # inputs and machine first: a row never refers to an input that is not in the store
+    store.snapshot("suite.toml", suite.text)
+    for name, text in suite.problem_texts.items():
+        store.snapshot(f"problems/{os.path.basename(str(suite.problem_files[name]))}", text)
+    for name, p in suite.presets.items():
+        src = p.source
+        if src and os.path.isfile(src):
+            with open(src, encoding="utf-8") as fh:
+                store.snapshot(f"solvers/{name}.toml", fh.read())
+        else:
+            store.snapshot(f"solvers/{name}.json", json.dumps({"name": p.name, "backend": p.backend,
+                                                               "options": p.options, "native": p.native,
+                                                               "description": p.description}, indent=1) + "\n")
+    store.snapshot("bench.json", json.dumps({"suite": suite.id, "source": suite.source, "command": command,
+                                             "problems": suite.problems, "controllers": suite.controllers,
+                                             "solvers": suite.solvers, "support_sizes": suite.support_sizes,
+                                             "repeats": suite.repeats}, indent=1) + "\n")
+    store.write_machine(machine_record(suite, versions, git))
+
+    for n in notes:
+        echo(f"note: {n}")
+    skipped = len(cells) - len(todo)
+    echo(f"suite {suite.id}: {len(cells)} cells, {len(todo)} to run" + (f", {skipped} already recorded" if skipped
+                                                                         else "")
+         + (f"; {len(cc_todo)} crosscheck(s)" if cc_todo else "") + f"; store {store.dir} (run {run_id})", flush=True)
+    counts: Counter = Counter()
+    cc_counts: Counter = Counter()
+    prog = _Progress(len(todo) + len(cc_todo), progress, echo)
+
+    def on_run(spec, out, reason, wall):
+        if out is None:
+            out = cellmod.failed(spec, "crashed", reason)
+        out["row"].update(run_id=run_id, git_commit=git[0], git_dirty=git[1])
+        row = store.record_run(out)
+        counts[row["run_status"]] += 1
+        prog.done(spec, row, wall)
+
+    def on_check(spec, out, reason, wall):
+        if out is None:
+            out = {"rows": [], "record": {"error": reason}}
+            base = {c: None for c in schema.CROSSCHECK_COLUMNS}
+            out["rows"] = [dict(base, schema_version=schema.SCHEMA_VERSION, suite=spec["suite"],
+                                problem=spec["problem"], controller=spec["controller"],
+                                support_size=spec["support_size"], gp_seed=spec["gp_seed"],
+                                overrides=spec["overrides_json"], preset=p, reference=spec["reference"],
+                                verdict="error", reason=reason, config_hash=spec["config_hash"])
+                           for p in spec["presets"]]
+        rows = store.record_crosscheck(cellmod.crosscheck_slug(spec), out, run_id)
+        for r in rows:
+            cc_counts[r["verdict"]] += 1
+        worst = next((r for r in rows if r["verdict"] in ("fail", "error")), rows[0] if rows else {})
+        prog.done(spec, {"run_status": "done" if worst.get("verdict") not in ("fail", "error") else worst["verdict"],
+                         "verdict": "crosscheck " + ", ".join(f"{r['preset']} {r['verdict']}" for r in rows),
+                         "error": worst.get("reason")}, wall)
+
+    try:
+        _drain(executor, cellmod.run_cell, todo, _window(executor, suite.timing), max_retries, on_run, prog)
+        _drain(executor, cellmod.run_crosscheck, cc_todo, _window(executor, suite.timing), max_retries, on_check, prog)
+    finally:
+        prog.close()
+    return {"run_id": run_id, "cells": len(cells), "ran": sum(counts.values()), "skipped": skipped,
+            "counts": dict(counts), "crosscheck_counts": dict(cc_counts), "crosschecks": len(cc_todo),
+            "notes": notes, "store": str(store.dir)}

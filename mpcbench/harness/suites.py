@@ -1,0 +1,355 @@
+"""Suite files (strict TOML): the axes and settings of one benchmark sweep.
+
+Found like problem files: the shipped ``suites/`` (package data after ``pip install .``,
+or the source checkout's ``suites/``), then ``./suites`` of the working directory, then
+``--suites-dir``; a path to a ``.toml`` file always works. Every key is validated when the
+file is loaded, before anything runs: one `ProblemError` line ``FILE: KEY: expected ..., got ...``.
+Overrides are applied to each problem's parsed TOML table and the result re-validated here,
+so a bad override value is reported against the suite, not half-way through a sweep.
+"""
+from __future__ import annotations
+
+import difflib
+import itertools
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from mpcbench.errors import ProblemError, UserError
+
+CONTROLLERS = ("pid", "nominal-mpc", "oracle-mpc", "offline-gp-mpc", "online-gp-mpc")
+GP_CONTROLLERS = ("offline-gp-mpc", "online-gp-mpc")
+MPC_CONTROLLERS = CONTROLLERS[1:]
+TOP_KEYS = ("id", "description", "problems", "controllers", "solvers", "support_sizes", "gp_seeds", "noise_seeds",
+            "repeats", "timing", "crosscheck", "crosscheck_samples", "exclude", "overrides", "machine", "select")
+EXCLUDE_KEYS = ("problem", "controller", "solver", "support_size", "gp_seed", "noise_seed")
+MACHINE_KEYS = ("cores",)
+SELECT_KEYS = ("deadline_ms",)
+# bare override names -> their place in a problem file
+OVERRIDE_ALIASES = {"Q": "weights.Q", "R": "weights.R", "Qend": "weights.Qend", "thrust": "limits.thrust",
+                    "velocity": "limits.velocity", "noise_std": "sensor.noise_std",
+                    "plant_substeps": "sim.plant_substeps", "n_samples": "gp.n_samples",
+                    "selection": "gp.selection", "online_window": "gp.online_window",
+                    "online_offline": "gp.online_offline", "restarts": "gp.restarts"}
+_ID = re.compile(r"^[a-z0-9]+(-[a-z0-9]+)*$")
+_PKG = Path(__file__).resolve().parent.parent   # the mpcbench package
+
+
+@dataclass
+class Suite:
+    """A validated suite: axes (lists, never empty) and settings."""
+
+    id: str
+    description: str
+    source: str
+    text: str                          # the file as read (snapshotted into the store)
+    problems: list
+    controllers: list
+    solvers: list                      # preset names ("all" already expanded)
+    support_sizes: list | None         # None: each problem's own default M
+    gp_seeds: list | None              # None: each problem's own [gp] seed
+    noise_seeds: list | None           # None: each problem's own [sensor] seed
+    repeats: int = 1
+    timing: bool = True
+    crosscheck: bool = False
+    crosscheck_samples: int = 20
+    exclude: list = field(default_factory=list)
+    overrides: dict = field(default_factory=dict)    # dotted problem-file path -> list of values
+    cores: int = 1
+    deadline_ms: float | None = None   # None: half of each problem's control period
+    problem_files: dict = field(default_factory=dict)   # id -> Path
+    problem_texts: dict = field(default_factory=dict)   # id -> file text
+    problem_data: dict = field(default_factory=dict)    # id -> parsed TOML table
+    presets: dict = field(default_factory=dict)         # name -> SolverPreset
+
+
+# ---- where suites are found -----------------------------------------------------------------------
+def _shipped() -> Path | None:
+    for cand in (_PKG / "data" / "suites", _PKG.parent / "suites"):
+        if cand.is_dir() and any(cand.glob("*.toml")):
+            return cand
+    return None
+
+
+def search_dirs(extra=None) -> list[Path]:
+    dirs = [d for d in (_shipped(), Path.cwd() / "suites") if d is not None and d.is_dir()]
+    for e in extra or []:
+        e = Path(e)
+        if not e.is_dir():
+            raise UserError(f"{e}: --suites-dir: expected a directory, got nothing there")
+        dirs.append(e)
+    out = []
+    for d in dirs:
+        if d.resolve() not in [o.resolve() for o in out]:
+            out.append(d)
+    return out
+
+
+def index(extra=None) -> dict[str, Path]:
+    found = {}
+    for d in search_dirs(extra):
+        for f in sorted(d.glob("*.toml")):
+            found[f.stem] = f
+    return found
+
+
+def resolve(name: str, extra=None) -> Path:
+    p = Path(name)
+    if p.suffix == ".toml":
+        if not p.is_file():
+            raise UserError(f"{name}: --suite: expected an existing .toml file, got no such file")
+        return p
+    found = index(extra)
+    if name not in found:
+        raise UserError(f"--suite: expected a suite name ({', '.join(sorted(found)) or 'none found'}) or a path to "
+                        f"a .toml file, got {name!r}")
+    return found[name]
+
+
+# ---- validation helpers -----------------------------------------------------------------------------
+def _unknown(file, prefix, data, allowed):
+    for k in data:
+        if k not in allowed:
+            near = difflib.get_close_matches(k, allowed, n=1)
+            hint = f"no such key (did you mean {near[0]!r}?)" if near else \
+                "no such key (known: " + ", ".join(allowed) + ")"
+            raise ProblemError(file, prefix + k, hint, data[k])
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _list(file, key, v, kind: str, check=None, what=None):
+    """A non-empty list of `kind` ("str" | "int"), each passing `check`."""
+    what = what or f"a non-empty list of {'strings' if kind == 'str' else 'integers'}"
+    ok_type = (lambda a: isinstance(a, str)) if kind == "str" else _is_int
+    if not isinstance(v, list) or not v or not all(ok_type(a) for a in v):
+        raise ProblemError(file, key, what, v)
+    if len(set(v)) != len(v):
+        raise ProblemError(file, key, what + " without repeats", v)
+    if check:
+        for a in v:
+            check(a)
+    return list(v)
+
+
+def _names(file, key, v, known, kind):
+    def check(a):
+        if a not in known:
+            near = difflib.get_close_matches(a, list(known), n=1)
+            raise ProblemError(file, key, f"{kind} names (known: {', '.join(sorted(known))})"
+                               + (f"; did you mean {near[0]!r}?" if near else ""), a)
+    return _list(file, key, v, "str", check)
+
+
+def _nonneg_ints(file, key, v):
+    def check(a):
+        if a < 0:
+            raise ProblemError(file, key, "integers >= 0", a)
+    return _list(file, key, v, "int", check)
+
+
+def _apply_path(data: dict, path: str, value) -> dict:
+    """A copy of a problem's TOML table with ``path`` (dotted) set to ``value``."""
+    out = dict(data)
+    parts = path.split(".")
+    cur = out
+    for p in parts[:-1]:
+        sub = cur.get(p, {})
+        if not isinstance(sub, dict):
+            raise ValueError(f"{p} is not a table")
+        cur[p] = dict(sub)
+        cur = cur[p]
+    cur[parts[-1]] = value
+    return out
+
+
+def problem_table(data: dict, overrides: dict, gp_seed=None, noise_seed=None) -> dict:
+    """A problem's TOML table with overrides and seeds applied (what a cell parses)."""
+    d = data
+    for k in sorted(overrides):
+        d = _apply_path(d, OVERRIDE_ALIASES.get(k, k), overrides[k])
+    if gp_seed is not None:
+        d = _apply_path(d, "gp.seed", gp_seed)
+    if noise_seed is not None:
+        d = _apply_path(d, "sensor.seed", noise_seed)
+    return d
+
+
+def override_combinations(overrides: dict) -> list[dict]:
+    """Every combination of the override axes ([{}] when there are none), in file order."""
+    keys = list(overrides)
+    return [dict(zip(keys, vals)) for vals in itertools.product(*(overrides[k] for k in keys))] or [{}]
+
+
+# ---- loading -------------------------------------------------------------------------------------------
+def load_suite(name: str, suites_dir=None, problems_dir=None, solvers_dir=None, axes: dict | None = None) -> Suite:
+    """Read and validate a suite; ``axes`` (from the command line) replace its axes, validated the same way."""
+    path = resolve(name, suites_dir)
+    file = str(path)
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ProblemError(file, "(file)", "a UTF-8 text file", f"byte {exc.start}: not UTF-8") from None
+    except OSError as exc:
+        raise ProblemError(file, "(file)", "a readable TOML file", exc.strerror or str(exc)) from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ProblemError(file, "(syntax)", "valid TOML", str(exc)) from None
+    return parse_suite(data, file, text, problems_dir, solvers_dir, axes or {})
+
+
+def parse_suite(data: dict, file: str, text: str = "", problems_dir=None, solvers_dir=None,
+                axes: dict | None = None) -> Suite:
+    from mpcbench.spec import catalog
+    from mpcbench.spec.problem import parse_problem
+
+    axes = {k: v for k, v in (axes or {}).items() if v is not None}
+    _unknown(file, "", data, TOP_KEYS)
+    sid = data.get("id")
+    if not isinstance(sid, str) or not _ID.match(sid):
+        raise ProblemError(file, "id", "a kebab-case id (lowercase letters, digits, '-')", sid if sid is not None
+                           else "nothing (missing)")
+    if Path(file).suffix == ".toml" and sid != Path(file).stem:
+        raise ProblemError(file, "id", f"the file's stem {Path(file).stem!r}", sid)
+    desc = data.get("description", "")
+    if not isinstance(desc, str):
+        raise ProblemError(file, "description", "a string", desc)
+
+    def src(key):   # a command-line axis replaces the file's, and errors name the flag
+        if key in axes:
+            return "--" + key.replace("_", "-"), axes[key]
+        return key, data.get(key)
+
+    # problems
+    known_problems = catalog.index("problems", problems_dir)
+    key, v = src("problems")
+    if v is None:
+        raise ProblemError(file, key, "a non-empty list of problem names", "nothing (missing)")
+    for a in (v if isinstance(v, list) else []):
+        if isinstance(a, str) and a.endswith(".toml"):
+            known_problems[a] = Path(a)
+    problems = _names(file, key, v, known_problems, "problem")
+    key, v = src("controllers")
+    controllers = _names(file, key, v if v is not None else list(CONTROLLERS), CONTROLLERS, "controller")
+
+    # solvers
+    key, v = src("solvers")
+    known_presets = catalog.index("solvers", solvers_dir)
+    if v == "all" or v == ["all"]:
+        solvers = sorted(known_presets)
+    else:
+        if v is None:
+            v = ["ipopt"]
+        if not isinstance(v, list) or not v or not all(isinstance(a, str) for a in v):
+            raise ProblemError(file, key, 'a non-empty list of solver preset names, or "all"', v)
+
+        def check(a):
+            if a not in known_presets and not a.endswith(".toml") and not a.startswith("sqp-qpsolvers-"):
+                near = difflib.get_close_matches(a, list(known_presets), n=1)
+                raise ProblemError(file, key, f"solver preset names (known: {', '.join(sorted(known_presets))})"
+                                   + (f"; did you mean {near[0]!r}?" if near else ""), a)
+        solvers = _list(file, key, v, "str", check, 'a non-empty list of solver preset names, or "all"')
+    presets = {}
+    if any(c in MPC_CONTROLLERS for c in controllers):
+        for s in solvers:
+            presets[s] = catalog.get_preset(s, solvers_dir)   # a bad preset file: its own one-line error
+
+    key, v = src("support_sizes")
+    support = None
+    if v is not None:
+        def pos(a):
+            if a < 1:
+                raise ProblemError(file, key, "integers >= 1", a)
+        support = _list(file, key, v, "int", pos)
+    key, v = src("gp_seeds")
+    gp_seeds = None if v is None else _nonneg_ints(file, key, v)
+    key, v = src("noise_seeds")
+    noise_seeds = None if v is None else _nonneg_ints(file, key, v)
+    key, v = src("repeats")
+    repeats = 1 if v is None else v
+    if not _is_int(repeats) or repeats < 1:
+        raise ProblemError(file, key, "an integer >= 1", repeats)
+    flags = {}
+    for k, default in (("timing", True), ("crosscheck", False)):
+        flags[k] = data.get(k, default)
+        if not isinstance(flags[k], bool):
+            raise ProblemError(file, k, "true or false", flags[k])
+    samples = data.get("crosscheck_samples", 20)
+    if not _is_int(samples) or samples < 1:
+        raise ProblemError(file, "crosscheck_samples", "an integer >= 1", samples)
+
+    # exclude
+    exclude = data.get("exclude", [])
+    if not isinstance(exclude, list) or not all(isinstance(e, dict) and e for e in exclude):
+        raise ProblemError(file, "exclude", "a list of non-empty tables like { problem = \"...\", controller = \"...\" }",
+                           exclude)
+    for i, e in enumerate(exclude):
+        _unknown(file, f"exclude[{i}].", e, EXCLUDE_KEYS)
+        for k, val in e.items():
+            ok = isinstance(val, str) if k in ("problem", "controller", "solver") else _is_int(val)
+            if not ok:
+                raise ProblemError(file, f"exclude[{i}].{k}", "a string" if k in ("problem", "controller", "solver")
+                                   else "an integer", val)
+        if "controller" in e and e["controller"] not in CONTROLLERS:
+            raise ProblemError(file, f"exclude[{i}].controller", "a controller name (" + ", ".join(CONTROLLERS) + ")",
+                               e["controller"])
+
+    # machine, select
+    mach = data.get("machine", {})
+    if not isinstance(mach, dict):
+        raise ProblemError(file, "machine", "a table", mach)
+    _unknown(file, "machine.", mach, MACHINE_KEYS)
+    cores = mach.get("cores", 1)
+    if not _is_int(cores) or cores < 1:
+        raise ProblemError(file, "machine.cores", "an integer >= 1", cores)
+    sel = data.get("select", {})
+    if not isinstance(sel, dict):
+        raise ProblemError(file, "select", "a table", sel)
+    _unknown(file, "select.", sel, SELECT_KEYS)
+    deadline = sel.get("deadline_ms")
+    if deadline is not None and (isinstance(deadline, bool) or not isinstance(deadline, (int, float))
+                                 or not math.isfinite(deadline) or deadline <= 0):
+        raise ProblemError(file, "select.deadline_ms", "a number > 0 [ms]", deadline)
+
+    # overrides: each axis a non-empty list; every combination must give a valid problem
+    ov = data.get("overrides", {})
+    if not isinstance(ov, dict):
+        raise ProblemError(file, "overrides", "a table of problem fields -> lists of values", ov)
+    overrides = {}
+    for k, vals in ov.items():
+        if k in ("id", "gp.seed", "sensor.seed"):
+            raise ProblemError(file, f"overrides.{k}", "a problem field other than id and the seeds "
+                               "(use gp_seeds / noise_seeds)", vals)
+        if not isinstance(vals, list) or not vals:
+            raise ProblemError(file, f"overrides.{k}", "a non-empty list of values (one per axis point)", vals)
+        overrides[k] = vals
+
+    suite = Suite(id=sid, description=desc, source=file, text=text, problems=problems, controllers=controllers,
+                  solvers=solvers, support_sizes=support, gp_seeds=gp_seeds, noise_seeds=noise_seeds,
+                  repeats=repeats, timing=flags["timing"], crosscheck=flags["crosscheck"],
+                  crosscheck_samples=samples, exclude=exclude, overrides=overrides, cores=cores,
+                  deadline_ms=None if deadline is None else float(deadline), presets=presets)
+    for p in problems:
+        ppath = catalog.resolve("problems", p, problems_dir)
+        catalog.get_problem(str(ppath))      # the problem file itself: its own one-line error
+        ptext = ppath.read_text(encoding="utf-8")
+        pdata = tomllib.loads(ptext)
+        suite.problem_files[p], suite.problem_texts[p], suite.problem_data[p] = ppath, ptext, pdata
+        for combo in override_combinations(overrides):
+            for k, val in combo.items():
+                try:
+                    d = problem_table(pdata, {k: val})
+                except ValueError as exc:
+                    raise ProblemError(file, f"overrides.{k}", "a field path into a problem file", f"{k} ({exc})") \
+                        from None
+                try:
+                    parse_problem(d, f"{ppath} with {k} = {val!r}")
+                except ProblemError as exc:
+                    raise ProblemError(file, f"overrides.{k}", f"{exc.expected} (problem {p}, field {exc.key})",
+                                       exc.got) from None
+    return suite
