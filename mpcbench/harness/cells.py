@@ -276,8 +276,16 @@ def _execute(spec: dict, in_child: bool, numpy_before: bool | None = None) -> di
                       started, time.perf_counter() - t_wall)
 
 
+def _cpu_s() -> float:
+    """CPU time (user + sys) of this whole process so far [s] (a timed child: imports included)."""
+    import resource
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    return ru.ru_utime + ru.ru_stime
+
+
 def _execute_inner(spec, in_child, numpy_before, started, t_wall) -> dict:
     import numpy as np
+    cpu0 = time.process_time()
 
     from mpcbench.backends import availability
     from mpcbench.control.controllers import make_controller
@@ -341,7 +349,8 @@ def _execute_inner(spec, in_child, numpy_before, started, t_wall) -> dict:
                statuses=schema.canonical_json(result["statuses"]),
                iterations_median=result["iterations"]["median"], setup_s=setup_s,
                affinity=schema.canonical_json(affinity), threads=schema.canonical_json(threads_after),
-               started_at=started, finished_at=_now(), wall_s=time.perf_counter() - t_wall)
+               started_at=started, finished_at=_now(), wall_s=time.perf_counter() - t_wall,
+               cpu_s=_cpu_s() if in_child else time.process_time() - cpu0)
     for s in SPLITS:
         v = result.get("time_split_ms", {}).get(s)
         row[f"split_{s}_ms"] = None if v is None else v["median"]

@@ -59,6 +59,7 @@ RUN_COLUMNS: dict[str, str] = {
     "git_commit": "str", "git_dirty": "bool",
     "host": "str", "worker": "str",
     "started_at": "str", "finished_at": "str", "wall_s": "float",
+    "cpu_s": "float",                # CPU time (user + sys) of the cell's process; wall_s >> cpu_s: contended
     "run_file": "str",               # runs/<slug>.json, relative to the store
 }
 

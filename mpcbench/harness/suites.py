@@ -341,15 +341,23 @@ def parse_suite(data: dict, file: str, text: str = "", problems_dir=None, solver
         pdata = tomllib.loads(ptext)
         suite.problem_files[p], suite.problem_texts[p], suite.problem_data[p] = ppath, ptext, pdata
         for combo in override_combinations(overrides):
-            for k, val in combo.items():
-                try:
-                    d = problem_table(pdata, {k: val})
-                except ValueError as exc:
-                    raise ProblemError(file, f"overrides.{k}", "a field path into a problem file", f"{k} ({exc})") \
-                        from None
-                try:
-                    parse_problem(d, f"{ppath} with {k} = {val!r}")
-                except ProblemError as exc:
-                    raise ProblemError(file, f"overrides.{k}", f"{exc.expected} (problem {p}, field {exc.key})",
-                                       exc.got) from None
+            try:
+                d = problem_table(pdata, combo)
+            except ValueError as exc:
+                raise ProblemError(file, "overrides", "field paths into a problem file", str(exc)) from None
+            desc_combo = ", ".join(f"{k} = {val!r}" for k, val in combo.items())
+            try:
+                parse_problem(d, f"{ppath} with {desc_combo}")
+            except ProblemError as exc:
+                k = next((k for k in combo if OVERRIDE_ALIASES.get(k, k) == exc.key), None)
+                if k is not None and exc.expected.startswith("no such key"):
+                    known = sorted(set(OVERRIDE_ALIASES) | {"duration", "dt", "horizon", "initial_state",
+                                                             "description", "vehicle"})
+                    near = difflib.get_close_matches(k, known, n=1)
+                    raise ProblemError(file, f"overrides.{k}", "a problem field (a top-level key, a dotted path like "
+                                       "weights.R, or one of " + ", ".join(sorted(OVERRIDE_ALIASES)) + ")"
+                                       + (f"; did you mean {near[0]!r}?" if near else ""), k) from None
+                k = k or next(iter(combo), "?")
+                raise ProblemError(file, f"overrides.{k}", f"{exc.expected} (problem {p}, {exc.key}, with "
+                                   f"{desc_combo})", exc.got) from None
     return suite
