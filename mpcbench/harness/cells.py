@@ -223,6 +223,7 @@ def _child_main(spec: dict, cpus: list[int], conn) -> None:
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)   # PR_SET_PDEATHSIG
     except Exception:
         pass
+    signal.signal(signal.SIGINT, signal.SIG_IGN)   # Ctrl-C is the parent's to handle: it kills this child
     numpy_before = "numpy" in sys.modules
     os.sched_setaffinity(0, cpus)
     for v in THREAD_VARS:
