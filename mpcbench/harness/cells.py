@@ -553,6 +553,7 @@ def run_crosscheck(spec: dict) -> dict:
     """One crosscheck (untimed): {"rows": crosscheck.csv rows, "record": the full record}; never raises."""
     import tempfile
     from pathlib import Path
+    t0, c0 = time.perf_counter(), time.process_time()
     try:
         from mpcbench.studies import crosscheck as cc
         problem = cell_problem(dict(spec, support_size=None))
@@ -565,6 +566,9 @@ def run_crosscheck(spec: dict) -> dict:
                                    solvers_dir=[d])
         rows_fn = getattr(cc, "crosscheck_rows", None)
         rows = _crosscheck_rows(record, spec) if rows_fn is None else _adopt(rows_fn(record), spec)
+        record["harness"] = {"key": spec["key"], "config_hash": spec["config_hash"], "host": socket.gethostname(),
+                             "worker": os.environ.get("MPCBENCH_WORKER", "local"),
+                             "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}
         return {"rows": rows, "record": record}
     except Exception as exc:
         base = {c: None for c in schema.CROSSCHECK_COLUMNS}
