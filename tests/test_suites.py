@@ -115,6 +115,8 @@ BAD = [
     ("unknown machine key", 'problems = ["lemniscate"]\n[machine]\ncpus = 1\n', "machine.cpus: expected no such key"),
     ("bad deadline", 'problems = ["lemniscate"]\n[select]\ndeadline_ms = -1\n', "select.deadline_ms: expected a number > 0"),
     ("bad exclude", 'problems = ["lemniscate"]\nexclude = [{ problme = "lemniscate" }]\n', "exclude[0].problme"),
+    ("exclude unknown problem", 'problems = ["lemniscate"]\nexclude = [{ problem = "lemniscat" }]\n',
+     "exclude[0].problem: expected a problem name"),
     ("bad bool", 'problems = ["lemniscate"]\ntiming = "yes"\n', "timing: expected true or false"),
     ("syntax", 'problems = ["lemniscate"\n', "(syntax): expected valid TOML"),
 ]

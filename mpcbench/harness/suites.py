@@ -295,6 +295,12 @@ def parse_suite(data: dict, file: str, text: str = "", problems_dir=None, solver
             if not ok:
                 raise ProblemError(file, f"exclude[{i}].{k}", "a string" if k in ("problem", "controller", "solver")
                                    else "an integer", val)
+        if "problem" in e and e["problem"] not in known_problems:
+            raise ProblemError(file, f"exclude[{i}].problem", f"a problem name (known: {', '.join(sorted(known_problems))})",
+                               e["problem"])
+        if "solver" in e and e["solver"] not in known_presets and not e["solver"].startswith("sqp-qpsolvers-"):
+            raise ProblemError(file, f"exclude[{i}].solver", f"a solver preset name (known: "
+                               f"{', '.join(sorted(known_presets))})", e["solver"])
         if "controller" in e and e["controller"] not in CONTROLLERS:
             raise ProblemError(file, f"exclude[{i}].controller", "a controller name (" + ", ".join(CONTROLLERS) + ")",
                                e["controller"])
