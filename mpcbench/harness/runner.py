@@ -30,7 +30,7 @@ STEP_MS_GP20 = {"ipopt": 8.0, "sqp": 6.0, "rti": 1.5, "cvxpy": 16.0}
 REFIT_MS = 0.5            # online GP refit per step
 PLANT_MS = 0.5            # plant integration, noise and records per step (outside the timed region)
 CHILD_S = 1.3             # spawning a fresh child and importing numpy, CasADi and the solver packages
-GP_FIT_S = 0.9            # hyperparameter fit of the residual model (every GP cell's set-up)
+GP_FIT_S = 2.0            # GP hyperparameter fit and the GP terms of the OCP (every GP cell's set-up)
 BUILD_S = {"pid": 0.0, "ipopt": 0.3, "sqp": 0.3, "rti": 0.3, "cvxpy": 1.5}
 
 
