@@ -7,6 +7,12 @@ fresh child started with multiprocessing's ``spawn`` context (never fork after C
 is loaded), confined to the first ``cores`` CPUs of the caller's affinity before numpy loads,
 with OMP/OpenBLAS/MKL at one thread (checked with threadpoolctl).
 
+Spec fields (from `expand`): suite, problem (id), problem_name, problem_file, problem_text,
+controller, preset ("" for pid), preset_text (file text) or preset_dict (a generated preset),
+preset_file, support_size (None unless GP), gp_seed, noise_seed, overrides (dict),
+overrides_json (canonical), repeat, timed, cores, deadline_ms [ms], steps, key (list, the
+runs.csv key in `schema.KEY` order), config_hash, problem_hash, preset_hash.
+
 This module imports nothing heavy at top level: a spawned child imports it first, and must be
 able to set its affinity and thread variables before numpy is loaded.
 """
