@@ -172,3 +172,13 @@ def test_shipped_suites_found_outside_checkout(tmp_path):
     code = "from mpcbench.harness.suites import index; print(sorted(index()))"
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path)
     assert r.returncode == 0 and all(n in r.stdout for n in ("quick", "paper", "paper-tables")), r.stderr
+
+
+def test_more_cores_than_available_is_refused_before_anything_is_written(tmp_path, capsys):
+    import os
+    f = tmp_path / "big.toml"
+    n = len(os.sched_getaffinity(0))
+    f.write_text(f'id = "big"\nproblems = ["lemniscate"]\ncontrollers = ["pid"]\n[machine]\ncores = {n + 1}\n')
+    r = _bench_in_process(capsys, ["--suite", str(f), "--out", str(tmp_path / "s")])
+    assert r.returncode == 2 and f"machine.cores: expected at most the {n} CPU(s)" in r.stderr
+    assert not (tmp_path / "s").exists()

@@ -229,6 +229,11 @@ def _drain(executor, fn, specs: list[dict], window: int, max_retries: int, on_re
 def run_bench(suite, out, executor, *, rerun: bool = False, max_retries: int = 2, progress: str | None = None,
               echo=print, command: list | None = None) -> dict:
     """Run a suite into the store ``out``; returns counts by status and what was written."""
+    aff = sorted(os.sched_getaffinity(0))
+    if suite.timing and suite.cores > len(aff) and not getattr(executor, "isolates_timing", False):
+        from mpcbench.errors import UserError
+        raise UserError(f"{suite.source}: machine.cores: expected at most the {len(aff)} CPU(s) this process may use "
+                        f"({aff}), got {suite.cores}")
     store = Store(out)
     store.lock()
     try:
@@ -252,11 +257,6 @@ def machine_record(suite, versions: dict, git: tuple) -> dict:
 def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, command):
     import json
     store.check_header()
-    aff = sorted(os.sched_getaffinity(0))
-    if suite.timing and suite.cores > len(aff):
-        from mpcbench.errors import UserError
-        raise UserError(f"{suite.source}: machine.cores: expected at most the {len(aff)} CPU(s) this process may use "
-                        f"({aff}), got {suite.cores}")
     versions = cellmod.package_versions()
     cells, notes, checks = cellmod.expand(suite, versions)
     git = git_state()
