@@ -82,9 +82,14 @@ def test_preset_contract(name, recorded):
 
 
 @pytest.mark.parametrize("name", PRESETS)
-def test_preset_unavailable_without_its_packages_names_the_install(name, monkeypatch):
+def test_preset_unavailable_without_its_packages_names_the_install(name, monkeypatch, tmp_path):
     preset = get_preset(name)
     required = BACKENDS[preset.backend].requires(preset)
+    if preset.backend == "acados":          # a peer in its own venv: missing = no peer venv there
+        monkeypatch.setenv("MPCBENCH_PEERS_DIR", str(tmp_path))
+        ok, why = availability(preset)
+        assert not ok and "mpcbench peers install acados" in why, (name, why)
+        return
     assert required, name
     for module, _ in required:
         monkeypatch.setitem(sys.modules, module, None)   # import blocked, as if not installed

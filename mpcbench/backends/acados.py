@@ -51,6 +51,7 @@ from pathlib import Path
 import numpy as np
 
 from mpcbench import peers
+from mpcbench.backends.options import Option
 from mpcbench.backends.base import Backend, SolverPreset, StepSolution, map_status
 from mpcbench.ocp import OCP, Iterate
 
@@ -131,6 +132,18 @@ class Acados(Backend):
     """acados SQP / SQP-RTI with HPIPM in the peer venv (``mpcbench peers install acados``)."""
 
     name = "acados"
+    OPTIONS = {"mode": Option("str", choices=("sqp", "rti")),
+               "acceptable_tol": Option("real", low=0.0, low_open=True)}
+
+    @classmethod
+    def requires(cls, preset: SolverPreset) -> tuple[tuple[str, str], ...]:
+        """Nothing in this environment: acados lives in the peer venv (`mpcbench peers install acados`)."""
+        return ()
+
+    @classmethod
+    def native_schema(cls, preset: SolverPreset):
+        """None: acados' options live in the peer venv; the worker rejects unknown ones when it builds."""
+        return None
 
     @classmethod
     def available(cls, preset: SolverPreset | None = None):

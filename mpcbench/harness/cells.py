@@ -34,42 +34,22 @@ CRASH_ENV = "MPCBENCH_TEST_CRASH"   # test hook: a timed child whose controller 
 VERSION_PACKAGES = ("mpcbench", "casadi", "numpy", "scipy", "osqp", "proxsuite", "clarabel", "qpsolvers", "daqp", "cvxpy")
 
 
-# ---- swappable equivalents of helpers landing elsewhere ------------------------------------------
+# ---- the record a cell's hash covers, and the reset after the warm-up ------------------------------
 def _problem_record(problem) -> dict:
-    """The parsed problem as a canonical dict (stand-in for `problem_record(problem)` in spec/).
-
-    `Problem.settings()` plus fingerprints of the reference and disturbance sampled on the
-    control grid (they are CasADi functions), so formatting and comments of the file do not
-    change the record but every parsed value does.
-    """
-    import numpy as np
-    rec = problem.settings()
-    rec.pop("source", None)
-    rec["description"] = problem.description
-    t = problem.dt * np.arange(problem.steps + problem.horizon + 1)
-    rec["reference_samples"] = schema.short_hash(np.round(problem.reference.at(t), 12).tolist(), 16)
-    D = [problem.disturbance.plant_samples(tk, problem.dt, problem.plant_substeps) for tk in t[: problem.steps]]
-    rec["disturbance_samples"] = schema.short_hash(np.round(np.asarray(D, float), 12).tolist(), 16)
-    rec["disturbance"]["body"] = float(problem.disturbance.body)
+    """The parsed problem as run (`spec.problem.problem_record`: every parsed value, defaults filled
+    in), without the words and the paper's numbers, which do not change the simulation."""
+    from mpcbench.spec.problem import problem_record
+    rec = problem_record(problem)
+    rec.pop("description", None)
+    rec.pop("paper", None)
     return rec
 
 
 def _reset(controller) -> None:
-    """Back to the state right after construction (stand-in for controllers' own ``reset()``).
-
-    Controller state (previous iterate, online window) via its ``reset``; the backend's hidden
-    solver state (OSQP's adapted rho, ProxQP's first-solve preconditioner, CVXPY's warm start)
-    by a new backend on the same OCP, unless the backend has a ``reset`` of its own.
-    """
+    """Back to the state right after construction: the controller's own ``reset()`` (previous
+    iterate, online window, and a new backend on the same OCP, so hidden solver state such as
+    OSQP's adapted rho or CVXPY's warm start is gone too)."""
     controller.reset()
-    backend = getattr(controller, "backend", None)
-    if backend is None:
-        return
-    if hasattr(backend, "reset"):
-        backend.reset()
-    else:
-        from mpcbench.backends import make_backend
-        controller.backend = make_backend(controller.ocp, controller.preset)
 
 
 # ---- building the pieces of a cell from its spec -------------------------------------------------
@@ -503,51 +483,6 @@ def _crosscheck_spec(suite, cc, ctl, M, presets, versions) -> dict:
 
 
 # ---- crosscheck cells ------------------------------------------------------------------------------
-def _crosscheck_rows(record: dict, spec: dict) -> list[dict]:
-    """crosscheck.csv rows (schema.CROSSCHECK_COLUMNS), one per preset, from `crosscheck()`'s record.
-
-    Local adapter until `mpcbench.studies.crosscheck.crosscheck_rows(record)` lands.
-    """
-    base = {c: None for c in schema.CROSSCHECK_COLUMNS}
-    base.update(schema_version=schema.SCHEMA_VERSION, suite=spec["suite"], problem=spec["problem"],
-                controller=spec["controller"], support_size=spec["support_size"], gp_seed=spec["gp_seed"],
-                overrides=spec["overrides_json"], reference=spec["reference"], config_hash=spec["config_hash"])
-    ref_rmse = record["reference_metrics"]["pos_rmse"]
-    rows = [dict(base, preset=spec["reference"], verdict="reference", reference_pos_rmse=ref_rmse,
-                 closed_loop_pos_rmse=ref_rmse)]
-    for name in spec["presets"]:
-        if name == spec["reference"]:
-            continue
-        b = record["backends"].get(name)
-        row = dict(base, preset=name, reference_pos_rmse=ref_rmse)
-        if b is None or b.get("passed") is None:
-            row.update(verdict="skipped", reason=(b or {}).get("reason", "not cross-checked"))
-            rows.append(row)
-            continue
-        cl = b.get("closed_loop") or {}
-        row.update(max_du0_N=b.get("max_abs_du0_N"), max_defect=b.get("max_dynamics_residual"),
-                   max_bound_violation=b.get("max_bound_violation"), closed_loop_pos_rmse=cl.get("pos_rmse"))
-        tol = record["tolerances"]
-        if b["passed"]:
-            row["verdict"] = "pass"
-        else:
-            row["verdict"] = "fail"
-            if b.get("mode") == "rti":
-                row["reason"] = (f"closed loop: {cl.get('failures')} failure(s)" if cl.get("failures") else
-                                 f"closed-loop pos RMSE {cl.get('pos_rmse'):.4g} m vs reference {ref_rmse:.4g} m "
-                                 f"(tolerance max({tol['rti_rmse_rel']:g} x, {tol['rti_rmse_abs']:g} m))")
-            elif b.get("failed_samples"):
-                row["reason"] = f"{b['failed_samples']} replayed sample(s) without a usable solution ({b['statuses']})"
-            elif b.get("max_abs_du0_N") is not None and b["max_abs_du0_N"] > b["du0_limit_N"]:
-                row["reason"] = f"max |du0| {b['max_abs_du0_N']:.3g} N > {b['du0_limit_N']:.3g} N"
-            elif (b.get("max_dynamics_residual") or 0) > tol["dynamics"]:
-                row["reason"] = f"RK4 defect {b['max_dynamics_residual']:.3g} > {tol['dynamics']:g}"
-            else:
-                row["reason"] = f"bound violation {b.get('max_bound_violation'):.3g} > {tol['bounds']:g}"
-        rows.append(row)
-    return rows
-
-
 def crosscheck_slug(spec: dict) -> str:
     ov = spec["overrides_json"]
     return "__".join([spec["problem"], spec["controller"],
@@ -570,8 +505,7 @@ def run_crosscheck(spec: dict) -> dict:
             record = cc.crosscheck(problem, spec["controller"], spec["support_size"], spec["samples"],
                                    spec["reference"], [p for p in spec["presets"] if p != spec["reference"]],
                                    solvers_dir=[d])
-        rows_fn = getattr(cc, "crosscheck_rows", None)
-        rows = _crosscheck_rows(record, spec) if rows_fn is None else _adopt(rows_fn(record), spec)
+        rows = _adopt(cc.crosscheck_rows(record), spec)
         record["harness"] = {"key": spec["key"], "config_hash": spec["config_hash"], "host": socket.gethostname(),
                              "worker": os.environ.get("MPCBENCH_WORKER", "local"),
                              "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}
@@ -588,7 +522,7 @@ def run_crosscheck(spec: dict) -> dict:
 
 
 def _adopt(rows: list[dict], spec: dict) -> list[dict]:
-    """Rows from the studies helper's `crosscheck_rows`, completed with this cell's key and hash."""
+    """Rows of `studies.crosscheck.crosscheck_rows`, completed with this cell's key and hash."""
     out = []
     for r in rows:
         row = {c: None for c in schema.CROSSCHECK_COLUMNS}
