@@ -403,7 +403,11 @@ class DaskExecutor(cf.Executor):
                 slots = cpu_slots(n, cores)
                 self._cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
                                              dashboard_address=dashboard, resources={TIMING_RESOURCE: 1},
-                                             silence_logs=logging.ERROR)
+                                             silence_logs=logging.ERROR,
+                                             # no dashboard: the scheduler's plain HTTP routes (health,
+                                             # metrics) on a free loopback port, not 8787
+                                             scheduler_kwargs=None if dashboard else
+                                             {"dashboard": False, "dashboard_address": "127.0.0.1:0"})
                 self.client = Client(self._cluster)
             self.client.register_plugin(dask_worker.MpcbenchWorkerSetup(slots), name="mpcbench-worker-setup")
             self.worker_facts = self._collect_facts()
@@ -426,6 +430,7 @@ class DaskExecutor(cf.Executor):
         return self.client.scheduler_info()["workers"]
 
     def _collect_facts(self) -> list[dict]:
+        from mpcbench.harness import dask_worker
         info = self._workers_info()
         facts = self.client.run(dask_worker.worker_facts) if info else {}
         out = []

@@ -1,0 +1,259 @@
+"""Executors: every cell's result arrives, a killed or segfaulting worker fails only its own cell,
+timed cells never overlap on a worker, Dask workers can start the timed cell's child. Stand-in
+cells (tests/executor_cells.py) replace the real cell function here."""
+import concurrent.futures as cf
+import os
+import signal
+import sys
+import threading
+import time
+
+import pytest
+
+from executor_cells import cell
+from mpcbench.cli.executor_args import add_executor_args, executor_from_args
+from mpcbench.errors import UserError
+from mpcbench.harness.distributed import (ProcessExecutor, WorkerDied, cluster_isolates_timing, cpu_slots,
+                                          describe_exit)
+from mpcbench.harness.executors import make_executor
+
+try:
+    import distributed  # noqa: F401
+    HAVE_DASK = True
+except ImportError:
+    HAVE_DASK = False
+needs_dask = pytest.mark.skipif(not HAVE_DASK, reason="distributed not installed (pip install 'mpcbench[dask]')")
+CPUS = sorted(os.sched_getaffinity(0))
+needs_2cpus = pytest.mark.skipif(len(CPUS) < 2, reason="needs 2 CPUs to pin two workers apart")
+
+
+def _rows(futures, timeout=60):
+    out = {}
+    for f in cf.as_completed(futures, timeout=timeout):
+        r = f.result()["row"]
+        out[r["i"]] = r
+    return out
+
+
+def _kill_when_written(pidfile, sig=signal.SIGKILL, timeout=30):
+    """Background: wait for the cell to write its pid, then kill that process mid-cell."""
+    killed = {}
+
+    def run():
+        t_end = time.time() + timeout
+        while time.time() < t_end:
+            if os.path.exists(pidfile):
+                pid = int(open(pidfile).read())
+                time.sleep(0.2)
+                os.kill(pid, sig)
+                killed["pid"] = pid
+                return
+            time.sleep(0.02)
+    th = threading.Thread(target=run, daemon=True)
+    th.start()
+    return th, killed
+
+
+def _assert_no_overlap(rows):
+    by_worker = {}
+    for r in rows:
+        by_worker.setdefault(r["worker"], []).append((r["t0"], r["t1"]))
+    for w, spans in by_worker.items():
+        spans.sort()
+        for (a0, a1), (b0, b1) in zip(spans, spans[1:]):
+            assert b0 >= a1, f"timed cells overlap on {w}: {a0:.3f}-{a1:.3f} and {b0:.3f}-{b1:.3f}"
+
+
+# ---- pure helpers ----------------------------------------------------------------------------
+
+def test_cpu_slots_and_exit_description():
+    assert cpu_slots(2, 1, [0, 1]) == [[0], [1]]
+    assert cpu_slots(2, 2, [0, 1]) is None            # two 2-core workers do not fit on 2 CPUs
+    assert cpu_slots(1, 2, [0, 1]) == [[0, 1]]
+    assert cpu_slots(2, None, [0, 1]) is None
+    assert describe_exit(-11) == "signal 11 (SIGSEGV)"
+    assert describe_exit(3) == "exit status 3"
+
+
+def test_cluster_isolation_rules():
+    w = lambda name, host, aff, nthreads=1, timing=1: {"name": name, "host": host, "affinity": aff,  # noqa: E731
+                                                       "nthreads": nthreads, "resources": {"timing": timing} if timing else {}}
+    assert cluster_isolates_timing([w("a", "h", [0]), w("b", "h", [1])], cores=1)[0]
+    assert not cluster_isolates_timing([w("a", "h", [0, 1]), w("b", "h", [0, 1])], cores=2)[0]
+    assert cluster_isolates_timing([w("a", "h1", [0, 1]), w("b", "h2", [0, 1])], cores=2)[0]   # other machines
+    assert not cluster_isolates_timing([w("a", "h", [0])], cores=2)[0]                        # too few CPUs
+    assert not cluster_isolates_timing([w("a", "h", [0], nthreads=2)], cores=1)[0]            # shares with a thread
+    assert not cluster_isolates_timing([w("a", "h", [0], timing=0)], cores=1)[0]              # nobody offers timing
+    ok, reason = cluster_isolates_timing([w("a", "h", [0]), w("u", "h", [0], timing=0)], cores=1)
+    assert not ok and "share CPUs [0]" in reason                                              # untimed worker on its CPU
+
+
+# ---- process pool ----------------------------------------------------------------------------
+
+def test_process_executor_returns_every_cell():
+    with make_executor("process", workers=2) as ex:
+        rows = _rows([ex.submit(cell, {"i": i}) for i in range(6)])
+    assert sorted(rows) == list(range(6))
+    assert {r["worker"] for r in rows.values()} <= {"process-0", "process-1"}
+    assert all(r["pid"] != os.getpid() for r in rows.values())
+
+
+def test_process_worker_sigkilled_mid_cell_fails_only_that_cell(tmp_path):
+    pidfile = str(tmp_path / "pid")
+    with ProcessExecutor(workers=2) as ex:
+        th, killed = _kill_when_written(pidfile)
+        victim = ex.submit(cell, {"i": 0, "sleep": 3.0, "pidfile": pidfile})
+        others = [ex.submit(cell, {"i": i, "sleep": 0.1}) for i in range(1, 6)]
+        with pytest.raises(WorkerDied, match="SIGKILL"):
+            victim.result(timeout=30)
+        assert sorted(_rows(others)) == [1, 2, 3, 4, 5]
+        th.join()
+        retry = ex.submit(cell, {"i": 0, "sleep": 0.05, "pidfile": pidfile})   # what the runner does
+        assert retry.result(timeout=30)["row"]["pid"] != killed["pid"]
+
+
+def test_process_segfault_is_an_exception_not_a_hang():
+    with ProcessExecutor(workers=2) as ex:
+        bad = ex.submit(cell, {"i": 0, "die": "SIGSEGV"})
+        good = [ex.submit(cell, {"i": i}) for i in range(1, 4)]
+        with pytest.raises(WorkerDied, match=r"signal 11 \(SIGSEGV\)"):
+            bad.result(timeout=30)
+        assert sorted(_rows(good)) == [1, 2, 3]
+
+
+@needs_2cpus
+def test_process_timed_cells_pinned_apart_never_overlap():
+    with ProcessExecutor(workers=2, cores=1) as ex:
+        assert ex.isolates_timing
+        rows = _rows([ex.submit(cell, {"i": i, "sleep": 0.2, "timed": True}) for i in range(6)])
+    assert len(rows) == 6
+    aff = {r["worker"]: tuple(r["affinity"]) for r in rows.values()}
+    assert len(aff) == 2 and not set(aff["process-0"]) & set(aff["process-1"])
+    _assert_no_overlap(rows.values())
+    with ProcessExecutor(workers=len(CPUS), cores=2) as ex:       # cannot own 2 CPUs each here
+        assert not ex.isolates_timing
+
+
+# ---- Dask ------------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def dask_local():
+    """`--executor dask --workers 2` with cores=1: two LocalCluster workers, pinned apart."""
+    if not HAVE_DASK:
+        pytest.skip("distributed not installed (pip install 'mpcbench[dask]')")
+    with make_executor("dask", workers=2, cores=1 if len(CPUS) >= 2 else None) as ex:
+        yield ex
+
+
+@needs_dask
+def test_dask_local_returns_every_cell_on_loopback(dask_local):
+    rows = _rows([dask_local.submit(cell, {"i": i}) for i in range(6)])
+    assert sorted(rows) == list(range(6))
+    assert {r["worker"] for r in rows.values()} <= {"dask-0", "dask-1"}
+    assert dask_local.address.startswith("tcp://127.0.0.1:")
+    assert all(w["address"].startswith("tcp://127.0.0.1:") for w in dask_local.worker_facts)
+    assert all(not w["daemon"] and w["resources"] == {"timing": 1} for w in dask_local.worker_facts)
+
+
+@needs_dask
+def test_dask_worker_can_spawn_the_timed_child(dask_local):
+    out = dask_local.submit(cell, {"i": 0, "timed": True, "spawn_child": True}).result(timeout=60)
+    child, row = out["child"], out["row"]
+    assert child["ppid"] == row["pid"] != child["pid"]
+    assert child["affinity"] == row["affinity"]          # the child inherits the worker's CPUs
+
+
+@needs_dask
+@needs_2cpus
+def test_dask_timed_cells_pinned_apart_never_overlap(dask_local):
+    assert dask_local.isolates_timing, dask_local.isolation_reason
+    rows = _rows([dask_local.submit(cell, {"i": i, "sleep": 0.2, "timed": True}) for i in range(6)])
+    assert len(rows) == 6
+    assert sorted(tuple(r["affinity"]) for r in {r["worker"]: r for r in rows.values()}.values()) == [(0,), (1,)]
+    _assert_no_overlap(rows.values())
+
+
+@needs_dask
+def test_dask_worker_sigkilled_mid_cell_is_retried_and_all_arrive(dask_local, tmp_path):
+    pidfile = str(tmp_path / "pid")
+    th, killed = _kill_when_written(pidfile)
+    futs = [dask_local.submit(cell, {"i": 0, "sleep": 3.0, "pidfile": pidfile})]
+    futs += [dask_local.submit(cell, {"i": i, "sleep": 0.3}) for i in range(1, 6)]
+    rows = _rows(futs, timeout=90)
+    th.join()
+    assert sorted(rows) == list(range(6))
+    assert killed and rows[0]["pid"] != killed["pid"]      # Dask re-ran cell 0 on a fresh worker
+
+
+@needs_dask
+def test_dask_segfault_surfaces_as_an_exception(dask_local):
+    from distributed.scheduler import KilledWorker
+    bad = dask_local.submit(cell, {"i": 0, "die": "SIGSEGV"})
+    good = [dask_local.submit(cell, {"i": i}) for i in range(1, 4)]
+    with pytest.raises(KilledWorker):
+        bad.result(timeout=90)
+    assert sorted(_rows(good, timeout=90)) == [1, 2, 3]
+
+
+@needs_dask
+def test_dask_join_existing_cluster_resources_serialise_timed_cells():
+    """A hand-started cluster (one worker, two threads, timing=1): joined by address, the timed
+    cells run one at a time while untimed ones use both threads; a daemonic timing worker is refused."""
+    import dask
+    from distributed import LocalCluster
+    with dask.config.set({"distributed.worker.daemon": True}), \
+            LocalCluster(n_workers=1, threads_per_worker=2, processes=True, host="127.0.0.1",
+                         dashboard_address=None, resources={"timing": 1}) as daemonic:
+        with pytest.raises(UserError, match="DASK_DISTRIBUTED__WORKER__DAEMON=False"):
+            with make_executor("dask", scheduler=daemonic.scheduler_address):
+                pass
+    with dask.config.set({"distributed.worker.daemon": False}), \
+            LocalCluster(n_workers=1, threads_per_worker=2, processes=True, host="127.0.0.1",
+                         dashboard_address=None, resources={"timing": 1}) as cluster:
+        with make_executor("dask", scheduler=cluster.scheduler_address, cores=1) as ex:
+            assert not ex.isolates_timing and "2 threads" in ex.isolation_reason
+            timed = [ex.submit(cell, {"i": i, "sleep": 0.4, "timed": True}) for i in range(4)]
+            untimed = [ex.submit(cell, {"i": 10 + i, "sleep": 0.4}) for i in range(4)]
+            t_rows, u_rows = _rows(timed), _rows(untimed)
+        _assert_no_overlap(t_rows.values())
+        spans = sorted((r["t0"], r["t1"]) for r in u_rows.values())
+        assert any(b0 < a1 for (a0, a1), (b0, b1) in zip(spans, spans[1:])), "untimed cells never ran side by side"
+
+
+# ---- flags -----------------------------------------------------------------------------------
+
+def _args(argv):
+    import argparse
+    p = argparse.ArgumentParser()
+    add_executor_args(p)
+    return p.parse_args(argv)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--scheduler", "tcp://127.0.0.1:8786"], "--scheduler: only with --executor dask"),
+    (["--executor", "process", "--scheduler-file", "s.json"], "--scheduler-file: only with --executor dask"),
+    (["--workers", "2"], "--workers: only with --executor process or dask"),
+    (["--executor", "process", "--workers", "0"], "--workers: expected an integer >= 1, got 0"),
+])
+def test_executor_flag_combinations_are_refused(argv, message):
+    with pytest.raises(UserError) as exc:
+        executor_from_args(_args(argv))
+    assert str(exc.value).startswith(message) and "\n" not in str(exc.value)
+
+
+@needs_dask
+@pytest.mark.parametrize("argv, message", [
+    (["--executor", "dask", "--scheduler", "tcp://a:1", "--scheduler-file", "s.json"], "give one of them"),
+    (["--executor", "dask", "--scheduler", "tcp://a:1", "--workers", "2"], "--workers: the size of an existing"),
+    (["--executor", "dask", "--scheduler", "localhost"], "--scheduler: expected an address like tcp://HOST:PORT"),
+    (["--executor", "dask", "--scheduler-file", "/nonexistent/s.json"], "/nonexistent/s.json: --scheduler-file"),
+])
+def test_dask_flag_combinations_are_refused(argv, message):
+    with pytest.raises(UserError, match=message):
+        executor_from_args(_args(argv))
+
+
+def test_dask_missing_names_the_extra(monkeypatch):
+    monkeypatch.setitem(sys.modules, "distributed", None)     # import distributed -> ImportError
+    with pytest.raises(UserError, match=r"pip install 'mpcbench\[dask\]'"):
+        executor_from_args(_args(["--executor", "dask"]))
