@@ -1,7 +1,7 @@
 """Stand-in cell functions for the executor tests (module-level, so spawned workers import them).
 
 `cell(spec)` sleeps ``spec["sleep"]`` s and returns where and when it ran; with ``pidfile`` it
-writes its pid there first (the test kills that process mid-cell); with ``die`` it kills its own
+writes its pid there first (the test kills that process mid-cell; a rerun finds the file and is quick); with ``die`` it kills its own
 process with that signal; with ``spawn_child`` it starts a spawned child and reports the child's
 pid, parent pid and affinity.
 """
@@ -18,7 +18,10 @@ def _child(conn):
 
 
 def cell(spec: dict) -> dict:
-    if spec.get("pidfile") and not os.path.exists(spec["pidfile"]):
+    sleep = spec.get("sleep", 0.05)
+    if spec.get("pidfile") and os.path.exists(spec["pidfile"]):
+        sleep = 0.05                     # the retry after the kill: be quick
+    elif spec.get("pidfile"):
         tmp = spec["pidfile"] + ".tmp"
         with open(tmp, "w") as fh:
             fh.write(str(os.getpid()))
@@ -27,7 +30,7 @@ def cell(spec: dict) -> dict:
         os.kill(os.getpid(), getattr(signal, spec["die"]))
         time.sleep(10)
     t0 = time.time()
-    time.sleep(spec.get("sleep", 0.05))
+    time.sleep(sleep)
     child = None
     if spec.get("spawn_child"):
         ctx = mp.get_context("spawn")

@@ -197,16 +197,10 @@ def test_dask_segfault_surfaces_as_an_exception(dask_local):
 
 @needs_dask
 def test_dask_join_existing_cluster_resources_serialise_timed_cells():
-    """A hand-started cluster (one worker, two threads, timing=1): joined by address, the timed
-    cells run one at a time while untimed ones use both threads; a daemonic timing worker is refused."""
+    """A cluster started elsewhere (one worker, two threads, timing=1), joined by address: the
+    timed cells run one at a time while untimed ones use both threads."""
     import dask
     from distributed import LocalCluster
-    with dask.config.set({"distributed.worker.daemon": True}), \
-            LocalCluster(n_workers=1, threads_per_worker=2, processes=True, host="127.0.0.1",
-                         dashboard_address=None, resources={"timing": 1}) as daemonic:
-        with pytest.raises(UserError, match="DASK_DISTRIBUTED__WORKER__DAEMON=False"):
-            with make_executor("dask", scheduler=daemonic.scheduler_address):
-                pass
     with dask.config.set({"distributed.worker.daemon": False}), \
             LocalCluster(n_workers=1, threads_per_worker=2, processes=True, host="127.0.0.1",
                          dashboard_address=None, resources={"timing": 1}) as cluster:
@@ -218,6 +212,66 @@ def test_dask_join_existing_cluster_resources_serialise_timed_cells():
         _assert_no_overlap(t_rows.values())
         spans = sorted((r["t0"], r["t1"]) for r in u_rows.values())
         assert any(b0 < a1 for (a0, a1), (b0, b1) in zip(spans, spans[1:])), "untimed cells never ran side by side"
+
+
+@needs_dask
+def test_dask_by_hand_cluster_joined_with_a_scheduler_file(tmp_path):
+    """The README's recipe: `dask scheduler --scheduler-file`, two `dask worker --nthreads 1
+    --resources timing=1` pinned with taskset to one CPU each, non-daemonic; joined with
+    --scheduler-file, timed cells run pinned apart, each able to spawn its child. A third,
+    daemonic timing worker is refused with the setting to change."""
+    import shutil
+    import subprocess
+    sfile = tmp_path / "s.json"
+    env = dict(os.environ, DASK_DISTRIBUTED__WORKER__DAEMON="False",
+               DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES="1",
+               PYTHONPATH=os.pathsep.join(p for p in (os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                                                       os.path.dirname(os.path.abspath(__file__)),
+                                                       os.environ.get("PYTHONPATH")) if p))
+    dask_cli = [sys.executable, "-m", "dask"]
+    procs = [subprocess.Popen(dask_cli + ["scheduler", "--scheduler-file", str(sfile), "--host", "127.0.0.1",
+                                          "--port", "0", "--no-dashboard"], env=env,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    pin = len(CPUS) >= 2 and shutil.which("taskset")
+    try:
+        for i in range(3):               # w2: left daemonic (Dask's default) -> refused below
+            prefix = ["taskset", "-c", str(CPUS[i])] if pin and i < 2 else []
+            procs.append(subprocess.Popen(prefix + dask_cli + [
+                "worker", "--scheduler-file", str(sfile), "--host", "127.0.0.1", "--nthreads", "1",
+                "--resources", "timing=1", "--name", f"w{i}"],
+                env=env if i < 2 else dict(env, DASK_DISTRIBUTED__WORKER__DAEMON="True"),
+                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        t_end = time.time() + 30
+        while not sfile.exists() and time.time() < t_end:
+            time.sleep(0.1)
+        from distributed import Client
+        with Client(scheduler_file=str(sfile), timeout=30) as c:
+            c.wait_for_workers(3, timeout=30)
+            with pytest.raises(UserError, match="dask worker w2: offers timing=1 but is daemonic"):
+                with executor_from_args(_args(["--executor", "dask", "--scheduler-file", str(sfile)]), cores=1):
+                    pass
+            c.retire_workers(names=["w2"], close_workers=True)
+        with executor_from_args(_args(["--executor", "dask", "--scheduler-file", str(sfile)]), cores=1) as ex:
+            assert ex.isolates_timing == bool(pin), ex.isolation_reason
+            outs = [f.result() for f in [ex.submit(cell, {"i": i, "sleep": 0.2, "timed": True, "spawn_child": True})
+                                         for i in range(4)]]
+        rows = [o["row"] for o in outs]
+        assert {r["worker"] for r in rows} <= {"dask-w0", "dask-w1"}
+        assert all(o["child"]["ppid"] == o["row"]["pid"] for o in outs)
+        _assert_no_overlap(rows)
+        if pin:
+            assert {tuple(r["affinity"]) for r in rows} <= {(CPUS[0],), (CPUS[1],)}
+    finally:
+        for p in procs:                  # nannies tell their workers to close; a worker whose
+            if p.poll() is None:         # nanny is gone exits by itself
+                p.terminate()
+        t_end = time.time() + 4
+        for p in procs:
+            try:
+                p.wait(timeout=max(0.1, t_end - time.time()))
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
 
 
 # ---- flags -----------------------------------------------------------------------------------

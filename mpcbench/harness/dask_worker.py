@@ -7,10 +7,26 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import socket
+from importlib import metadata
 
 from distributed.diagnostics.plugin import WorkerPlugin
 
 from mpcbench.harness.distributed import THREAD_VARS, affinity, pin_all_threads
+
+
+# packages whose versions must agree between client and workers (they enter the config hash)
+VERSIONED = ("mpcbench", "casadi", "numpy", "scipy", "osqp", "proxsuite", "clarabel", "qpsolvers", "daqp", "cvxpy")
+
+
+def package_versions() -> dict:
+    """{package: version or None if absent} for `VERSIONED` (metadata only, nothing imported)."""
+    out = {}
+    for name in VERSIONED:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = None
+    return out
 
 
 class MpcbenchWorkerSetup(WorkerPlugin):
@@ -35,6 +51,6 @@ class MpcbenchWorkerSetup(WorkerPlugin):
 
 
 def worker_facts() -> dict:
-    """Run on a Dask worker: host, CPU affinity, whether the process is daemonic."""
+    """Run on a Dask worker: host, CPU affinity, whether the process is daemonic, versions."""
     return {"host": socket.gethostname(), "affinity": affinity(),
-            "daemon": bool(mp.current_process().daemon), "pid": os.getpid()}
+            "daemon": bool(mp.current_process().daemon), "pid": os.getpid(), "versions": package_versions()}

@@ -82,10 +82,23 @@ def _is_timed(args) -> bool:
 # Process pool: N spawned workers, one pipe each, one task at a time per worker.
 # ---------------------------------------------------------------------------------------------
 
-def _process_worker_main(conn, name: str, cpus) -> None:
+def _die_with_parent(parent_pid: int) -> None:
+    """Linux: SIGTERM this worker when the client dies (even by SIGKILL), so no orphan keeps
+    running a cell beside a resumed sweep."""
+    try:
+        import ctypes
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM))   # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # pragma: no cover - not Linux
+        return
+    if os.getppid() != parent_pid:     # the client died before prctl took effect
+        os._exit(1)
+
+
+def _process_worker_main(conn, name: str, cpus, parent_pid: int) -> None:
     """Worker loop: receive (fn, args, kwargs), send (ok, value) back; None or EOF ends it."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)       # Ctrl-C is the client's to handle
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # run atexit: daemonic children end too
+    _die_with_parent(parent_pid)
     os.environ["MPCBENCH_WORKER"] = name
     for var in THREAD_VARS:
         os.environ.setdefault(var, "1")
@@ -108,6 +121,8 @@ def _process_worker_main(conn, name: str, cpus) -> None:
             out = (False, exc)
         try:
             conn.send(out)
+        except OSError:            # the client is gone
+            return
         except Exception as exc:   # result or exception not picklable
             conn.send((False, RuntimeError(f"result could not be sent back: {exc!r}")))
 
@@ -203,7 +218,7 @@ class ProcessExecutor(cf.Executor):
     # -- internals -------------------------------------------------------------------------------
     def _start(self, slot: _Slot) -> None:
         parent, child = self._ctx.Pipe(duplex=True)
-        proc = self._ctx.Process(target=_process_worker_main, args=(child, slot.name, slot.cpus),
+        proc = self._ctx.Process(target=_process_worker_main, args=(child, slot.name, slot.cpus, os.getpid()),
                                  name=f"mpcbench-{slot.name}", daemon=False)
         proc.start()
         child.close()
@@ -409,8 +424,19 @@ class DaskExecutor(cf.Executor):
                                              scheduler_kwargs=None if dashboard else
                                              {"dashboard": False, "dashboard_address": "127.0.0.1:0"})
                 self.client = Client(self._cluster)
-            self.client.register_plugin(dask_worker.MpcbenchWorkerSetup(slots), name="mpcbench-worker-setup")
+            try:
+                self.client.register_plugin(dask_worker.MpcbenchWorkerSetup(slots), name="mpcbench-worker-setup")
+            except Exception as exc:
+                raise UserError(f"dask workers cannot set up mpcbench ({type(exc).__name__}: "
+                                f"{str(exc).splitlines()[0] if str(exc) else ''}); the scheduler and every worker "
+                                f"need the same mpcbench installed") from None
             self.worker_facts = self._collect_facts()
+            here = dask_worker.package_versions()
+            for w in self.worker_facts:
+                for pkg, version in (w.get("versions") or {}).items():
+                    if version != here.get(pkg):
+                        raise UserError(f"dask worker {w['name']}: {pkg} {version} there, {here.get(pkg)} here; "
+                                        f"install the same packages on every worker (rows would mix versions)")
             self.isolates_timing, self.isolation_reason = cluster_isolates_timing(self.worker_facts, cores)
             daemonic = [w["name"] for w in self.worker_facts
                         if w["daemon"] and float(w["resources"].get(TIMING_RESOURCE, 0)) >= 1]
@@ -438,7 +464,8 @@ class DaskExecutor(cf.Executor):
             f = facts.get(addr, {})
             out.append({"address": addr, "name": str(w.get("name", addr)), "nthreads": int(w.get("nthreads", 1)),
                         "resources": dict(w.get("resources") or {}), "host": f.get("host", w.get("host")),
-                        "affinity": f.get("affinity", []), "daemon": f.get("daemon", True), "pid": f.get("pid")})
+                        "affinity": f.get("affinity", []), "daemon": f.get("daemon", True), "pid": f.get("pid"),
+                        "versions": f.get("versions", {})})
         return out
 
     @property
