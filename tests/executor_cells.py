@@ -12,6 +12,11 @@ import socket
 import time
 
 
+def exit_at_once(*args):
+    """A worker target that dies before doing anything (exit status 3)."""
+    os._exit(3)
+
+
 def _child(conn):
     conn.send({"pid": os.getpid(), "ppid": os.getppid(), "affinity": sorted(os.sched_getaffinity(0))})
     conn.close()

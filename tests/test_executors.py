@@ -125,6 +125,7 @@ def test_process_segfault_is_an_exception_not_a_hang():
 def test_process_timed_cells_pinned_apart_never_overlap():
     with ProcessExecutor(workers=2, cores=1) as ex:
         assert ex.isolates_timing
+        assert ex.describe()["worker_cpus"] == {"process-0": CPUS[:1], "process-1": CPUS[1:2]}
         rows = _rows([ex.submit(cell, {"i": i, "sleep": 0.2, "timed": True}) for i in range(6)])
     assert len(rows) == 6
     aff = {r["worker"]: tuple(r["affinity"]) for r in rows.values()}
@@ -153,6 +154,8 @@ def test_dask_local_returns_every_cell_on_loopback(dask_local):
     assert dask_local.address.startswith("tcp://127.0.0.1:")
     assert all(w["address"].startswith("tcp://127.0.0.1:") for w in dask_local.worker_facts)
     assert all(not w["daemon"] and w["resources"] == {"timing": 1} for w in dask_local.worker_facts)
+    d = dask_local.describe()
+    assert d["executor"] == "dask" and d["local_cluster"] and len(d["workers"]) == 2
 
 
 @needs_dask
@@ -311,3 +314,18 @@ def test_dask_missing_names_the_extra(monkeypatch):
     monkeypatch.setitem(sys.modules, "distributed", None)     # import distributed -> ImportError
     with pytest.raises(UserError, match=r"pip install 'mpcbench\[dask\]'"):
         executor_from_args(_args(["--executor", "dask"]))
+
+
+def test_process_pool_whose_workers_cannot_start_fails_futures_not_hangs(monkeypatch):
+    """Workers that die at start (here: a worker target that exits) fail the cells, no hang."""
+    import executor_cells
+    import mpcbench.harness.distributed as d
+    monkeypatch.setattr(d, "_process_worker_main", executor_cells.exit_at_once)   # pickled by reference
+    ex = ProcessExecutor(workers=1)
+    try:
+        futs = [ex.submit(cell, {"i": i}) for i in range(3)]
+        for fut in futs:
+            with pytest.raises(WorkerDied, match=r"exit status 3"):
+                fut.result(timeout=60)
+    finally:
+        ex.shutdown(wait=False)

@@ -171,6 +171,14 @@ class ProcessExecutor(cf.Executor):
         self._thread.start()
 
     # -- public API ------------------------------------------------------------------------------
+    def describe(self) -> dict:
+        """Plain facts for machine.json: kind, workers, their CPU sets, timing isolation."""
+        return {"executor": "process", "workers": self.workers, "cores": self.cores,
+                "worker_cpus": {s.name: s.cpus for s in self._slots} if self.pinned else None,
+                "isolates_timing": self.isolates_timing,
+                "isolation_reason": ("each worker pinned to its own CPUs" if self.pinned else
+                                     "one worker" if self.workers == 1 else "workers not pinned: timed cells one at a time")}
+
     def submit(self, fn, /, *args, **kwargs):
         with self._lock:
             if self._shutdown:
@@ -248,6 +256,17 @@ class ProcessExecutor(cf.Executor):
                 slot.task = fut
 
     def _loop(self) -> None:
+        try:
+            self._dispatch()
+        except BaseException as exc:     # never leave futures hanging on a dead dispatcher
+            with self._lock:
+                self._fail_all(f"process pool dispatcher failed: {exc!r}")
+            for slot in self._slots:
+                if slot.proc is not None and slot.proc.is_alive():
+                    slot.proc.terminate()
+            raise
+
+    def _dispatch(self) -> None:
         while True:
             with self._lock:
                 self._assign()
@@ -307,16 +326,25 @@ class ProcessExecutor(cf.Executor):
         with self._lock:
             if self._terminating:
                 return
-            if slot.idle_deaths >= self.MAX_IDLE_DEATHS:
-                self._broken = f"worker {slot.name} died {slot.idle_deaths} times before running a cell ({how})"
-                if all(s.proc is None or s.idle_deaths >= self.MAX_IDLE_DEATHS for s in self._slots):
-                    while self._pending:
-                        f = self._pending.popleft()[0]
-                        if f.set_running_or_notify_cancel():
-                            f.set_exception(WorkerDied(self._broken))
+            if slot.idle_deaths >= self.MAX_IDLE_DEATHS:      # not restarted again
+                if all(s.proc is None for s in self._slots):
+                    self._fail_all(f"every worker died {self.MAX_IDLE_DEATHS} times before running a cell "
+                                   f"(last: {slot.name}, {how})")
                 return
             if not (self._shutdown and not self._pending):
                 self._start(slot)
+
+    def _fail_all(self, reason: str) -> None:
+        """The pool cannot run cells any more: every pending and running future raises (lock held)."""
+        self._broken = reason
+        while self._pending:
+            f = self._pending.popleft()[0]
+            if f.set_running_or_notify_cancel():
+                f.set_exception(WorkerDied(reason))
+        for s in self._slots:
+            if s.task is not None:
+                s.task.set_exception(WorkerDied(reason))
+                s.task = None
 
 
 # ---------------------------------------------------------------------------------------------
@@ -471,6 +499,13 @@ class DaskExecutor(cf.Executor):
     @property
     def address(self) -> str:
         return self.client.scheduler.address
+
+    def describe(self) -> dict:
+        """Plain facts for machine.json: kind, scheduler, the workers seen at connection, isolation."""
+        return {"executor": "dask", "local_cluster": self._cluster is not None, "scheduler": self.address,
+                "cores": self.cores, "isolates_timing": self.isolates_timing, "isolation_reason": self.isolation_reason,
+                "workers": [{k: w[k] for k in ("name", "host", "nthreads", "resources", "affinity")}
+                            for w in self.worker_facts]}
 
     def submit(self, fn, /, *args, **kwargs):
         if _is_timed(args):

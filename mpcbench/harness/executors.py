@@ -19,6 +19,10 @@ class SerialExecutor(cf.Executor):
 
     isolates_timing = True   # one cell at a time
 
+    def describe(self) -> dict:
+        """Plain facts for machine.json."""
+        return {"executor": "serial", "workers": 1, "isolates_timing": True}
+
     def submit(self, fn, /, *args, **kwargs):
         fut = cf.Future()
         fut.set_running_or_notify_cancel()
