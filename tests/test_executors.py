@@ -304,8 +304,14 @@ def test_executor_flag_combinations_are_refused(argv, message):
     (["--executor", "dask", "--scheduler", "tcp://a:1", "--workers", "2"], "--workers: the size of an existing"),
     (["--executor", "dask", "--scheduler", "localhost"], "--scheduler: expected an address like tcp://HOST:PORT"),
     (["--executor", "dask", "--scheduler-file", "/nonexistent/s.json"], "/nonexistent/s.json: --scheduler-file"),
+    (["--executor", "dask", "--scheduler-file", "GARBAGE"], "--scheduler-file: expected a Dask scheduler file.*unreadable JSON"),
+    (["--executor", "dask", "--scheduler-file", "NOADDR"], r"address: expected a Dask scheduler file.*got NoneType"),
 ])
-def test_dask_flag_combinations_are_refused(argv, message):
+def test_dask_flag_combinations_are_refused(argv, message, tmp_path):
+    (tmp_path / "garbage.json").write_text("not json")
+    (tmp_path / "noaddr.json").write_text('{"type": "Scheduler"}')
+    argv = [str(tmp_path / "garbage.json") if a == "GARBAGE" else str(tmp_path / "noaddr.json") if a == "NOADDR" else a
+            for a in argv]
     with pytest.raises(UserError, match=message):
         executor_from_args(_args(argv))
 

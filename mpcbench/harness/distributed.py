@@ -440,6 +440,11 @@ class DaskExecutor(cf.Executor):
                     what = "--scheduler" if scheduler else "--scheduler-file"
                     raise UserError(f"{what} {target}: cannot connect to a Dask scheduler "
                                     f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
+                try:
+                    self.client.wait_for_workers(1, timeout=timeout)
+                except (TimeoutError, OSError):
+                    raise UserError(f"{'--scheduler' if scheduler else '--scheduler-file'} {target}: no Dask worker "
+                                    f"connected within {timeout:g} s; start the workers first") from None
                 slots = None
             else:
                 n = int(workers) if workers else len(affinity())
@@ -544,11 +549,26 @@ class DaskExecutor(cf.Executor):
 # Factory used by executors.make_executor
 # ---------------------------------------------------------------------------------------------
 
-def _check_scheduler_address(addr: str) -> None:
+def _check_scheduler_address(addr: str, flag: str = "--scheduler") -> None:
     proto, sep, rest = addr.partition("://")
     host, colon, port = rest.rpartition(":")
     if not sep or not proto or not colon or not host or not port.isdigit():
-        raise UserError(f"--scheduler: expected an address like tcp://HOST:PORT, got {addr!r}")
+        raise UserError(f"{flag}: expected an address like tcp://HOST:PORT, got {addr!r}")
+
+
+def _check_scheduler_file(path: str) -> None:
+    import json
+    what = "expected a Dask scheduler file (JSON with an \"address\", as `dask scheduler --scheduler-file` writes)"
+    if not os.path.isfile(path):
+        raise UserError(f"{path}: --scheduler-file: {what}, got no such file")
+    try:
+        with open(path, encoding="utf-8") as fh:
+            data = json.load(fh)
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise UserError(f"{path}: --scheduler-file: {what}, got unreadable JSON ({type(exc).__name__})") from None
+    if not isinstance(data, dict) or not isinstance(data.get("address"), str):
+        raise UserError(f"{path}: address: {what}, got {type(data.get('address') if isinstance(data, dict) else data).__name__}")
+    _check_scheduler_address(data["address"], flag=f"{path}: address")
 
 
 def make_distributed_executor(kind: str, *, workers: int | None = None, cores: int | None = None,
@@ -578,8 +598,8 @@ def make_distributed_executor(kind: str, *, workers: int | None = None, cores: i
         raise UserError("--dashboard: only for the local cluster (the scheduler you join serves its own)")
     if scheduler:
         _check_scheduler_address(scheduler)
-    if scheduler_file and not os.path.isfile(scheduler_file):
-        raise UserError(f"{scheduler_file}: --scheduler-file: expected an existing scheduler file, got no such file")
+    if scheduler_file:
+        _check_scheduler_file(scheduler_file)
     return _managed(lambda: DaskExecutor(workers=workers, cores=cores, scheduler=scheduler,
                                          scheduler_file=scheduler_file, dashboard=dashboard))
 
