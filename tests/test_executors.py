@@ -335,3 +335,20 @@ def test_process_pool_whose_workers_cannot_start_fails_futures_not_hangs(monkeyp
                 fut.result(timeout=60)
     finally:
         ex.shutdown(wait=False)
+
+
+def test_process_executor_left_by_ctrl_c_stops_its_workers_at_once():
+    """An exception (Ctrl-C) inside the block cancels queued cells and ends running ones: no
+    waiting for a 30 s cell, no worker left behind."""
+    t0 = time.time()
+    with pytest.raises(KeyboardInterrupt):
+        with make_executor("process", workers=1) as ex:
+            running = ex.submit(cell, {"i": 0, "sleep": 30})
+            queued = ex.submit(cell, {"i": 1, "sleep": 30})
+            time.sleep(1.0)
+            raise KeyboardInterrupt
+    assert time.time() - t0 < 20
+    assert queued.cancelled()
+    with pytest.raises((WorkerDied, cf.CancelledError)):
+        running.result(timeout=5)
+    assert all(s.proc is None or not s.proc.is_alive() for s in ex._slots)
