@@ -275,7 +275,7 @@ def _bench_axes(args) -> dict:
 
 def cmd_bench(args) -> int:
     import sys
-    from mpcbench.harness.executors import make_executor
+    from mpcbench.cli.executor_args import executor_from_args
     from mpcbench.harness.runner import dry_run, run_bench
     from mpcbench.harness.suites import load_suite
 
@@ -285,7 +285,7 @@ def cmd_bench(args) -> int:
         return 0
     t0 = __import__("time").perf_counter()
     try:
-        with make_executor(getattr(args, "executor", None) or "serial") as ex:
+        with executor_from_args(args, cores=suite.cores) as ex:
             res = run_bench(suite, args.out, ex, rerun=args.rerun, command=sys.argv[1:])
     except KeyboardInterrupt:
         print(f"mpcbench: interrupted; every finished cell is in {args.out}/runs.csv (at most the cell in flight was "

@@ -13,6 +13,7 @@ from mpcbench.util.machine import limit_threads
 
 limit_threads()
 
+from mpcbench.cli.executor_args import add_executor_args  # noqa: E402
 from mpcbench.control.controllers import CONTROLLER_NAMES  # noqa: E402  (after the thread limits)
 
 
@@ -114,6 +115,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--rerun", action="store_true", help="run every cell again, ignoring recorded ones")
     p.add_argument("--suites-dir", action="append", default=[], help="extra directory of suite files")
     dirs(p)
+    add_executor_args(p)
     return ap
 
 

@@ -1,46 +1,61 @@
-"""Executors behind the harness's seam: anything shaped like `concurrent.futures.Executor`.
+"""Executors behind the harness's seam: ``make_executor(kind, **opts)`` -> context manager.
 
-The runner calls ``executor.submit(run_cell, spec)`` and collects the futures. Optional
-attributes an executor may declare:
-
-- ``isolates_timing = True``: it gives each timed cell cores of its own, so the runner may
-  have several timed cells in flight (default False: one timed cell at a time);
-- ``max_in_flight``: how many cells the runner keeps submitted at once (default 1).
-
-`make_executor(kind, **opts)` returns a context manager yielding one.
+kind "serial" (default, no dependency): one cell at a time in this process. "process" and "dask"
+live in `mpcbench.harness.distributed` (opts: workers, cores, scheduler, scheduler_file, dashboard).
+The runner reads two optional attributes: ``isolates_timing = True`` (it gives each timed cell
+cores of its own, so several timed cells may be in flight; default False: one at a time) and
+``max_in_flight`` (how many cells the runner keeps submitted at once; default 1).
 """
 from __future__ import annotations
 
-import contextlib
-from concurrent.futures import Executor, Future
+import concurrent.futures as cf
+from contextlib import contextmanager
 
-EXECUTORS = ("serial",)
+from mpcbench.errors import UserError
+
+KINDS = ("serial", "process", "dask")
 
 
-class SerialExecutor(Executor):
-    """Runs each submitted call at once, in the caller, one at a time."""
+class SerialExecutor(cf.Executor):
+    """Runs each cell when it is submitted, in this process; the future is already done."""
 
-    isolates_timing = False
+    isolates_timing = True   # one cell at a time
     max_in_flight = 1
 
-    def submit(self, fn, /, *args, **kwargs) -> Future:
-        fut: Future = Future()
+    def describe(self) -> dict:
+        """Plain facts for machine.json."""
+        return {"executor": "serial", "workers": 1, "isolates_timing": True}
+
+    def submit(self, fn, /, *args, **kwargs):
+        fut = cf.Future()
         fut.set_running_or_notify_cancel()
         try:
             fut.set_result(fn(*args, **kwargs))
         except KeyboardInterrupt:
             raise
-        except BaseException as exc:   # what a dead worker looks like to the runner
+        except Exception as exc:   # what a dead worker looks like to the runner
             fut.set_exception(exc)
         return fut
 
 
-@contextlib.contextmanager
 def make_executor(kind: str = "serial", **opts):
-    """The executor named ``kind``, as a context manager (shut down on exit)."""
+    """Validate `kind` and `opts` now (UserError, one line) and return a context manager yielding the
+    executor; see `mpcbench.harness.distributed.make_distributed_executor` for process and dask."""
+    if kind in ("process", "dask"):
+        from mpcbench.harness.distributed import make_distributed_executor
+        return make_distributed_executor(kind, **opts)
     if kind != "serial":
-        from mpcbench.errors import UserError
-        raise UserError(f"--executor: expected one of {', '.join(EXECUTORS)}, got {kind!r}")
+        raise UserError(f"--executor: expected one of {', '.join(KINDS)}, got {kind!r}")
+    for key in ("scheduler", "scheduler_file", "dashboard"):
+        if opts.get(key):
+            raise UserError(f"--{key.replace('_', '-')}: only with --executor dask")
+    if opts.get("workers") not in (None, 1):
+        raise UserError("--workers: only with --executor process or dask (serial runs one cell at a time)")
+    return _serial()
+
+
+@contextmanager
+def _serial():
     ex = SerialExecutor()
     try:
         yield ex

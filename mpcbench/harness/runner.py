@@ -283,7 +283,10 @@ def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, comm
                                              "problems": suite.problems, "controllers": suite.controllers,
                                              "solvers": suite.solvers, "support_sizes": suite.support_sizes,
                                              "repeats": suite.repeats}, indent=1) + "\n")
-    store.write_machine(machine_record(suite, versions, git))
+    machine = machine_record(suite, versions, git)
+    describe_executor = getattr(executor, "describe", None)
+    machine["executor"] = describe_executor() if callable(describe_executor) else {"executor": type(executor).__name__}
+    store.write_machine(machine)
 
     for n in notes:
         echo(f"note: {n}")
