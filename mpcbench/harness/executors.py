@@ -19,12 +19,12 @@ KINDS = ("serial", "process", "dask")
 class SerialExecutor(cf.Executor):
     """Runs each cell when it is submitted, in this process; the future is already done."""
 
-    isolates_timing = True   # one cell at a time
+    isolates_timing = False  # one cell at a time anyway; False keeps the runner's cores-vs-CPUs check
     max_in_flight = 1
 
     def describe(self) -> dict:
         """Plain facts for machine.json."""
-        return {"executor": "serial", "workers": 1, "isolates_timing": True}
+        return {"executor": "serial", "workers": 1, "isolates_timing": False}
 
     def submit(self, fn, /, *args, **kwargs):
         fut = cf.Future()

@@ -17,18 +17,12 @@ from pathlib import Path
 
 from mpcbench.errors import UserError
 from mpcbench.harness import schema
+from mpcbench.util.io import write_text
 
 
 def atomic_write(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` all or nothing (temporary file, fsync, rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".part")
-    with open(tmp, "w", encoding="utf-8", newline="") as fh:
-        fh.write(text)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    write_text(path, text, durable=True)
 
 
 def git_state() -> tuple[str | None, bool | None]:

@@ -43,9 +43,14 @@ def atomic_path(path):
             tmp.unlink()
 
 
-def write_text(path, text: str) -> None:
+def write_text(path, text: str, *, durable: bool = False) -> None:
+    """``text`` to ``path`` all or nothing; ``durable``: fsync before the rename (store records)."""
     with atomic_path(path) as tmp:
-        tmp.write_text(text, encoding="utf-8")
+        with open(tmp, "w", encoding="utf-8", newline="") as fh:
+            fh.write(text)
+            if durable:
+                fh.flush()
+                os.fsync(fh.fileno())
 
 
 def write_json(path, data) -> None:
