@@ -7,26 +7,14 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import socket
-from importlib import metadata
 
 from distributed.diagnostics.plugin import WorkerPlugin
 
 from mpcbench.harness.distributed import THREAD_VARS, affinity, pin_all_threads
 
 
-# packages whose versions must agree between client and workers (they enter the config hash)
-VERSIONED = ("mpcbench", "casadi", "numpy", "scipy", "osqp", "proxsuite", "clarabel", "qpsolvers", "daqp", "cvxpy")
-
-
-def package_versions() -> dict:
-    """{package: version or None if absent} for `VERSIONED` (metadata only, nothing imported)."""
-    out = {}
-    for name in VERSIONED:
-        try:
-            out[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            out[name] = None
-    return out
+# the versions that must agree between client and workers (they enter the config hash)
+from mpcbench.harness.cells import package_versions  # noqa: E402,F401
 
 
 class MpcbenchWorkerSetup(WorkerPlugin):
