@@ -109,17 +109,6 @@ def test_missing_optional_backend_is_unavailable_with_reason(tmp_path):
     assert r.returncode == 2 and "unavailable" in r.stderr and "Traceback" not in r.stderr
 
 
-def test_runs_table_is_rendered_from_records(tmp_path):
-    from mpcbench.studies.reproduce import render_runs_table
-    from mpcbench.util.io import write_json
-    from mpcbench.control.run import run_config
-    res, _, _ = run_config(get_problem("lemniscate").replace(duration=0.5), "nominal-mpc", "rti-osqp")
-    write_json(tmp_path / "rti-osqp.json", res)
-    text = render_runs_table(tmp_path, "t")
-    row = next(ln for ln in text.splitlines() if ln.startswith("| lemniscate"))
-    assert "rti-osqp" in row and f"{res['metrics']['pos_rmse']:.5f}" in row and "linearize" in row
-
-
 # ---- issue 10 points 1, 2, 10, 13, 16; issue 11 point 4 ----------------------------------------------
 SHIPPED_LEMNISCATE = ROOT / "problems" / "lemniscate.toml"
 

@@ -130,14 +130,29 @@ def test_crosscheck_readme_reports_failed_steps_inaccurate_counts_and_a_conclusi
 SUBSET = ["lemniscate", "lemniscate-const", "pool-figure"]
 
 
-def _store(tmp_path, problems=SUBSET):
+def _store(tmp_path, problems=SUBSET, facts_edit=None):
+    """A copy of the committed reports/paper store holding only ``problems``: their runs.csv rows,
+    the run files those rows name, machine.json and inputs/, and facts.json (edited by ``facts_edit``)."""
+    import csv
+    from mpcbench.harness.schema import RUNS_CSV
     out = tmp_path / "paper"
     (out / "runs").mkdir(parents=True)
-    for f in (PAPER / "runs").iterdir():
-        if f.name.split("_")[0] in problems:
+    with open(PAPER / RUNS_CSV, newline="", encoding="utf-8") as fh:
+        header, *rows = list(csv.reader(fh))
+    rows = [r for r in rows if r[header.index("problem")] in problems]   # the committed lines, unchanged
+    assert rows, "the committed store has no rows for " + ", ".join(problems)
+    for r in rows:
+        for ext in (".json", ".csv"):
+            f = (PAPER / r[header.index("run_file")]).with_suffix(ext)
             shutil.copy(f, out / "runs" / f.name)
+    with open(out / RUNS_CSV, "w", newline="", encoding="utf-8") as fh:
+        csv.writer(fh, lineterminator="\n").writerows([header] + rows)
+    shutil.copy(PAPER / "machine.json", out / "machine.json")
+    shutil.copytree(PAPER / "inputs", out / "inputs")
     facts = json.loads((PAPER / "facts.json").read_text())
     facts["problems"] = {k: v for k, v in facts["problems"].items() if k in problems}
+    if facts_edit:
+        facts_edit(facts)
     (out / "facts.json").write_text(json.dumps(facts))
     return out
 
@@ -178,12 +193,10 @@ def test_every_headline_claim_is_judged_and_the_nominal_gap_is_computed(tmp_path
     assert "without the current" in text and "lemniscate-const (0.011 vs 0.036 m)" in text
     assert text.rstrip().splitlines()[-1].startswith("What a reader should conclude:")
     # the gap is computed from the stored parameters, not written in: change Iz, the text follows
-    out = tmp_path / "paper"
-    shutil.copytree(PAPER / "runs", out / "runs")
-    facts = json.loads((PAPER / "facts.json").read_text())
-    for pf in facts["problems"].values():
-        pf["vehicle_params"]["Iz"] = 0.215
-    (out / "facts.json").write_text(json.dumps(facts))
+    def bigger_iz(facts):
+        for pf in facts["problems"].values():
+            pf["vehicle_params"]["Iz"] = 0.215
+    out = _store(tmp_path, PAPER_SCENARIOS + ["pool-circle", "pool-figure"], bigger_iz)
     assert "m44 = 0.43 (2.00x" in render_markdown(load_study(out))
 
 
@@ -197,6 +210,73 @@ def test_render_only_without_records_is_one_line_exit_2_and_creates_nothing(tmp_
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and str(out) in err[0] and "Traceback" not in err[0]
     assert (list(out.iterdir()) == []) if make else not out.exists()
+
+
+def test_reproduce_axes_map_onto_the_paper_tables_suite():
+    """--problems / --solver / --no-pool replace the suite's axes; the suite's excludes still hold."""
+    from mpcbench.harness.cells import expand
+    from mpcbench.studies.reproduce import PAPER_SCENARIOS, study_suite
+    suite = study_suite(["lemniscate", "pool-circle"], "sqp-osqp", no_pool=True)
+    assert suite.id == "paper-tables" and suite.problems == ["lemniscate"] and suite.solvers == ["sqp-osqp"]
+    cells, _, _ = expand(suite)
+    assert [(c["controller"], c["preset"]) for c in cells] == [
+        ("pid", ""), ("nominal-mpc", "sqp-osqp"), ("offline-gp-mpc", "sqp-osqp"), ("online-gp-mpc", "sqp-osqp"),
+        ("oracle-mpc", "sqp-osqp")]
+    full, _, _ = expand(study_suite())
+    assert len(full) == 7 * 5 + 2 * 4 and {c["preset"] for c in full} == {"", "ipopt"}   # pool: no online GP
+    assert not any(c["problem"].startswith("pool") and c["controller"] == "online-gp-mpc" for c in full)
+    assert study_suite(no_pool=True).problems == PAPER_SCENARIOS
+
+
+def test_reproduce_bad_solver_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys):
+    from mpcbench.cli.main import main
+    out = tmp_path / "paper"
+    assert main(["reproduce", "--out", str(out), "--solver", "ipoptt", "--problems", "lemniscate"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and ": --solver: expected" in err[0] and "did you mean 'ipopt'" in err[0]
+    assert not out.exists()
+
+
+@pytest.mark.slow
+def test_reproduce_writes_a_bench_store_resumes_it_and_renders_from_it(tmp_path, capsys):
+    """A 1-s lemniscate (shadowing the shipped one) through `reproduce`: the store has the bench layout,
+    --resume runs nothing, --render-only gives the same bytes, and the report's numbers are the rows'."""
+    from mpcbench.cli.main import main
+    from mpcbench.harness.schema import RUN_COLUMNS, cell_slug, latest, read_table
+    src = (ROOT / "problems" / "lemniscate.toml").read_text()
+    (tmp_path / "problems").mkdir()
+    (tmp_path / "problems" / "lemniscate.toml").write_text(src.replace("\n[reference]", "duration = 1.0\n\n[reference]", 1))
+    out = tmp_path / "paper"
+    args = ["reproduce", "--out", str(out), "--problems", "lemniscate", "--problems-dir", str(tmp_path / "problems")]
+    assert main(args) == 0
+    rows = read_table(out / "runs.csv", RUN_COLUMNS)
+    assert [(r["suite"], r["problem"], r["controller"], r["solver"], r["run_status"], r["steps"]) for r in rows] == [
+        ("paper-tables", "lemniscate", c, None if c == "pid" else "ipopt", "done", 20)
+        for c in ("pid", "nominal-mpc", "offline-gp-mpc", "online-gp-mpc", "oracle-mpc")]
+    for r in rows:
+        assert r["run_file"] == f"runs/{cell_slug(r)}.json"
+        rec = json.loads((out / r["run_file"]).read_text())
+        assert rec["metrics"]["pos_rmse"] == r["pos_rmse"] and (out / r["run_file"]).with_suffix(".csv").is_file()
+    assert (out / "machine.json").is_file() and (out / "inputs" / "problems" / "lemniscate.toml").read_text() \
+        == (tmp_path / "problems" / "lemniscate.toml").read_text()
+    facts = json.loads((out / "facts.json").read_text())
+    assert set(facts["problems"]) == {"lemniscate"} and facts["gp_fit"]["problem"] == "lemniscate"
+    assert set(facts["nominal_variants"]["lemniscate"])
+    assert sorted(f.name for f in (out / "runs").iterdir()) == sorted(   # only the bench layout, no PROBLEM_CONTROLLER.json
+        f"{cell_slug(r)}{ext}" for r in rows for ext in (".json", ".csv"))
+    report = (out / "report.md").read_bytes()
+    off = next(r for r in rows if r["controller"] == "offline-gp-mpc")
+    assert f"| offline-gp-mpc | {off['pos_rmse']:.3f} / 0.007".encode() in report
+    capsys.readouterr()
+    assert main(args + ["--resume"]) == 0                                   # resumed: nothing rerun
+    assert "0 to run" in capsys.readouterr().out
+    assert read_table(out / "runs.csv", RUN_COLUMNS) == rows
+    assert main(["reproduce", "--out", str(out), "--render-only"]) == 0
+    assert (out / "report.md").read_bytes() == report
+    assert main(args) == 0                                                  # no --resume: every run again
+    again = read_table(out / "runs.csv", RUN_COLUMNS)
+    assert len(again) == 10 and len(latest(again)) == 5
+    assert [r["pos_rmse"] for r in again[5:]] == [r["pos_rmse"] for r in rows]   # deterministic runs
 
 
 # ---- figures -------------------------------------------------------------------------------------

@@ -139,16 +139,33 @@ def cmd_crosscheck(args) -> int:
 
 
 def cmd_reproduce(args) -> int:
-    from mpcbench.studies.reproduce import PAPER_SCENARIOS, POOL_SCENARIOS, render_report, run_study
+    """The `paper-tables` suite into the bench store ``--out`` (resumed with ``--resume``), facts.json,
+    then report.md and figures/ from the store; ``--render-only`` reads the store only."""
+    import sys
+    from mpcbench.studies.reproduce import render_report, run_study, study_suite
     out = Path(args.out)
     if args.render_only:
         path = render_report(out)
-    else:
-        problems = args.problems.split(",") if args.problems else \
-            PAPER_SCENARIOS + ([] if args.no_pool else POOL_SCENARIOS)
-        run_study(out, args.solver, problems, args.solvers_dir, args.problems_dir, progress=print)
-        path = render_report(out)
-    print(f"wrote {path}")
+        print(f"wrote {path} and {out / 'figures'}/ (from {out}/runs.csv, runs/ and facts.json only)")
+        return 0
+    problems = [a.strip() for a in args.problems.split(",") if a.strip()] if args.problems else None
+    suite = study_suite(problems, args.solver, args.no_pool, args.problems_dir, args.solvers_dir)
+    try:
+        res = run_study(out, suite, resume=args.resume, solvers_dir=args.solvers_dir, command=sys.argv[1:])
+    except KeyboardInterrupt:
+        print(f"mpcbench: interrupted; every finished run is in {out}/runs.csv; run the same command with "
+              f"--resume to continue", file=sys.stderr)
+        return 130
+    path = render_report(out)
+    counts = ", ".join(f"{k} {v}" for k, v in sorted(res["counts"].items())) or "nothing run"
+    print(f"wrote {out}/runs.csv (+{res['ran']} rows), runs/, inputs/, machine.json, facts.json, {path}, "
+          f"{out / 'figures'}/")
+    print(f"runs: {res['cells']} in the suite, {res['skipped']} already recorded; this run: {counts}")
+    bad = {k: v for k, v in res["counts"].items() if k != "done"}
+    if bad:
+        print(f"mpcbench: {sum(bad.values())} run(s) did not finish ({', '.join(f'{k} {v}' for k, v in bad.items())}); "
+              f"the report leaves them out (see run_status and error in {out}/runs.csv)", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -76,11 +76,19 @@ def _parser() -> argparse.ArgumentParser:
     dirs(p)
 
     p = sub.add_parser("reproduce", help="reproduce the paper's tables into a Markdown report")
-    p.add_argument("--out", default="reports/paper", help="report directory (runs in OUT/runs)")
-    p.add_argument("--solver", default="ipopt", help="solver preset of every MPC run")
-    p.add_argument("--problems", default=None, help="comma-separated subset of problem ids")
+    p.add_argument("--out", default="reports/paper",
+                   help="store directory (runs.csv, runs/, inputs/, machine.json as `bench` writes them, facts.json) "
+                        "and report")
+    p.add_argument("--solver", default=None,
+                   help="solver preset of every MPC run (default: the paper-tables suite's, ipopt)")
+    p.add_argument("--problems", default=None,
+                   help="comma-separated problem ids (default: the paper-tables suite's nine scenarios)")
     p.add_argument("--no-pool", action="store_true", help="skip the pool scenarios")
-    p.add_argument("--render-only", action="store_true", help="regenerate report and figures from OUT/runs only")
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--resume", action="store_true",
+                      help="skip runs already recorded in OUT with the same config hash (default: rerun every run)")
+    mode.add_argument("--render-only", action="store_true",
+                      help="regenerate report and figures from OUT's runs.csv, runs/ and facts.json only")
     dirs(p)
 
     p = sub.add_parser("tune-pid", help="tune the cascade PID gains on a problem; prints a TOML snippet")

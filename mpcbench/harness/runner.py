@@ -22,8 +22,8 @@ from mpcbench.harness import schema
 from mpcbench.harness.store import Store, git_state
 
 # ---- dry-run estimates -------------------------------------------------------------------------------
-# Rough per-step controller cost [ms] on this project's 2-core Xeon (from reports/paper and
-# reports/backends-lemniscate-m20, single runs): nominal/oracle model, and the GP model's cost
+# Rough per-step controller cost [ms] on this project's 2-core Xeon (from reports/paper and a
+# since-removed hand-assembled table of every backend on lemniscate, M = 20; single runs): nominal/oracle model, and the GP model's cost
 # growing linearly with M (value at M = 20). An estimate for planning, not a measurement.
 STEP_MS_NOMINAL = {"pid": 0.05, "ipopt": 2.5, "sqp": 2.0, "rti": 0.6, "cvxpy": 10.0}
 STEP_MS_GP20 = {"ipopt": 8.0, "sqp": 6.0, "rti": 1.5, "cvxpy": 16.0}

@@ -39,13 +39,21 @@ def _scenarios(study: Study, names: list[str]) -> list[str]:
 def section_header(study: Study) -> str:
     first = next(iter(study.runs.values()))
     versions = ", ".join(f"{k} {v}" for k, v in first["versions"].items())
+    rows = list((study.rows or {}).values())
+    suites = sorted({r.get("suite") or "?" for r in rows}) or ["paper-tables"]
+    presets = sorted({r.get("solver") for r in rows if r.get("solver")}) or [first["solver"] or "ipopt"]
+    mixed = "" if len(presets) == 1 else (" The MPC runs use more than one preset: " + "; ".join(
+        f"{s} on " + ", ".join(sorted({f"{r['problem']} / {r['controller']}" for r in rows if r.get("solver") == s}))
+        for s in presets) + ".")
     return "\n".join([
         "# Reproduction of Wang et al. (Drones 2026), GP-MPC for AUV trajectory tracking", "",
-        f"Run records (`runs/`) written by `mpcbench reproduce --out {study.out} --solver "
-        f"{first['solver'] or 'ipopt'}`; `facts.json` (problem facts, GP fit, nominal-model variants) written by "
-        f"`{study.facts_written_by}`; this text "
-        f"and the figures by `mpcbench reproduce --out {study.out} --render-only`, which reads only those files. "
-        "Spec: `docs/spec_gp_mpc_auv.md`; R = 1e-6 (spec section 6).", "",
+        f"Runs: the `{'`, `'.join(suites)}` suite, run by `mpcbench reproduce --out {study.out} --solver "
+        f"{presets[0]}` through the benchmark harness (the runner and store of `mpcbench bench`: `runs.csv`, one "
+        "row per run; `runs/`, each run's JSON result and per-step CSV; `inputs/`, the problem and preset files "
+        "as run; `machine.json`)." + mixed + " `facts.json` (problem facts, GP fit, nominal-model variants) "
+        f"written by `{study.facts_written_by}`; this text and the figures by `mpcbench reproduce --out {study.out} "
+        "--render-only`, which reads only those files. Spec: `docs/spec_gp_mpc_auv.md`; R = 1e-6 (spec section 6).",
+        "",
         f"Machine of the runs: {machine_text(first['machine'])}; versions {versions}.", "",
         "Position in m, yaw in rad; each cell is *ours / paper*; in brackets our change against our nominal MPC. "
         "`oracle-mpc` (no column in the paper) uses the exact plant *without the current* as its model: it bounds "

@@ -1,23 +1,24 @@
 """`mpcbench reproduce`: the paper's tables (2-11) reproduced, ours beside the paper's.
 
-`run_study` runs every (scenario, controller), stores each run as a plain record
-(``runs/PROBLEM_CONTROLLER.json``, spec section 12, and ``runs/PROBLEM_CONTROLLER.csv``, the
-per-step table) and the facts the report needs about each problem and the GP fit
-(``facts.json``). `render_report` regenerates ``report.md`` and ``figures/`` from those
-files alone: no problem file is read and no GP is fitted, so rendering is byte-stable.
+`run_study` runs the `paper-tables` suite (suites/paper-tables.toml) through the benchmark
+harness's runner and serial executor, so ``--out`` is a bench store like any other:
+``runs.csv`` (one row per run), ``runs/<slug>.json`` (spec section 12) and ``runs/<slug>.csv``
+(the per-step table), ``inputs/`` and ``machine.json``; beside them ``facts.json`` holds what
+the report needs about each problem, the GP fit and the nominal-model variants. `render_report`
+regenerates ``report.md`` and ``figures/`` from those files alone: no problem file is read and
+no GP is fitted, so rendering is byte-stable.
 """
 from __future__ import annotations
 
 import csv
 import json
-import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
 from mpcbench.control.controllers import CONTROLLER_NAMES
-from mpcbench.errors import UserError
+from mpcbench.errors import ProblemError, UserError
 
 PAPER_SCENARIOS = ["circle-1", "circle-2", "l-shape", "lemniscate", "lemniscate-const", "lemniscate-tv",
                    "lemniscate-tv-offset"]
@@ -31,7 +32,6 @@ FACTS_JSON = "facts.json"
 # nominal-model variants: nominal parameter -> the true parameter it is given
 NOMINAL_VARIANTS = {"true yaw inertia (Iz = m44)": {"Iz": "m44"},
                     "true yaw inertia and surge mass (Iz = m44, m = m11)": {"Iz": "m44", "m": "m11"}}
-RUNS_DIR = "runs"
 
 
 # ---- running and storing -----------------------------------------------------------------------
@@ -104,28 +104,57 @@ def store_facts(out: Path, problems: list, solver: str = "ipopt", solvers_dir=No
     return path
 
 
-def run_study(out: Path, solver: str, problems: list[str], solvers_dir=None, problems_dir=None, progress=None):
-    """Run every controller on every problem in ``problems``; store the records and the facts.
+SUITE = "paper-tables"   # suites/paper-tables.toml: what `reproduce` runs
 
-    ``progress(line)`` is called once per finished run (e.g. ``print``)."""
-    from mpcbench.control.run import run_config
-    from mpcbench.control.simulate import write_steps_csv
-    from mpcbench.spec.catalog import get_problem
-    from mpcbench.util.io import write_json
-    runs = Path(out) / RUNS_DIR
-    loaded = [get_problem(name, problems_dir) for name in problems]   # every file validated before anything runs
-    for pb in loaded:
-        for c in (POOL_CONTROLLERS if pb.vehicle.kind == "surface" else CONTROLLERS):
-            t0 = time.perf_counter()
-            res, log, _ = run_config(pb, c, None if c == "pid" else solver, None, solvers_dir)
-            write_steps_csv(runs / f"{pb.id}_{c}.csv", pb, log)
-            write_json(runs / f"{pb.id}_{c}.json", res)
-            if progress:
-                met = res["metrics"]
-                progress(f"{pb.id:22s} {c:15s} pos_rmse {met['pos_rmse']:.4f} m  yaw_rmse {met['yaw_rmse']:.4f} rad  "
-                         f"failures {res['failures']}  ({time.perf_counter() - t0:.1f} s)")
-    store_facts(out, loaded, solver, solvers_dir,
-                f"mpcbench reproduce --out {out} --solver {solver} --problems {','.join(problems)}")
+
+def study_suite(problems: list[str] | None = None, solver: str | None = None, no_pool: bool = False,
+                problems_dir=None, solvers_dir=None, suites_dir=None):
+    """The `paper-tables` suite with ``--problems`` / ``--solver`` / ``--no-pool`` as axis overrides
+    (validated like a suite file: one-line `ProblemError`/`UserError`)."""
+    from mpcbench.harness.suites import load_suite
+    axes = {}
+    if problems is not None:
+        axes["problems"] = list(problems)
+    if solver is not None:
+        axes["solvers"] = [solver]
+    try:
+        suite = load_suite(SUITE, suites_dir, problems_dir, solvers_dir, axes)
+    except ProblemError as exc:   # name reproduce's own flags, not bench's
+        if exc.key == "--solvers":
+            raise ProblemError(exc.file, "--solver", exc.expected.replace("solver preset names", "a solver preset name"), exc.got) from None
+        raise
+    if no_pool:
+        kept = [p for p in suite.problems if p not in POOL_SCENARIOS]
+        if not kept:
+            raise UserError(f"--no-pool: expected at least one problem that is not a pool scenario, got only "
+                            f"{', '.join(suite.problems)}")
+        if kept != suite.problems:
+            suite = load_suite(SUITE, suites_dir, problems_dir, solvers_dir, dict(axes, problems=kept))
+    return suite
+
+
+def run_study(out: Path, suite, resume: bool = False, solvers_dir=None, progress: str | None = None, echo=print,
+              command: list | None = None) -> dict:
+    """Run ``suite`` (see `study_suite`) into the bench store ``out`` through the harness's runner
+    and serial executor (runs.csv, runs/<slug>.json + .csv, inputs/, machine.json), then merge the
+    problem facts, GP fit and nominal-model variants into ``out/facts.json``.
+
+    Every cell is run again unless ``resume`` (then a cell recorded with the same config hash is
+    skipped, as `mpcbench bench` does). Returns the runner's counts."""
+    from mpcbench.harness.executors import make_executor
+    from mpcbench.harness.runner import run_bench
+    from mpcbench.harness.store import Store
+    from mpcbench.spec.problem import parse_problem
+    out = Path(out)
+    with make_executor("serial") as ex:
+        res = run_bench(suite, out, ex, rerun=not resume, progress=progress, echo=echo, command=command)
+    # the facts of the problems as the cells ran them (the suite's parsed tables, not a re-read file)
+    loaded = [parse_problem(suite.problem_data[name], str(suite.problem_files[name])) for name in suite.problems]
+    solver = next((s for s in suite.solvers), "ipopt")
+    with Store(out):
+        store_facts(out, loaded, solver, solvers_dir,
+                    f"mpcbench reproduce --out {out} --solver {solver} --problems {','.join(suite.problems)}")
+    return res
 
 
 # ---- loading stored records -------------------------------------------------------------------
@@ -146,11 +175,13 @@ class Study:
     """Everything `render_report` reads: run records, problem facts, GP-fit facts."""
 
     out: Path
-    runs: dict               # {(problem, controller): run record}
+    runs: dict               # {(problem, controller): run record (spec section 12 JSON)}
     problems: dict           # {id: StoredProblem}
     gp_fit: dict | None
     nominal_variants: dict   # {problem: {variant: {overrides, pos_rmse, yaw_rmse, failures}}}
     facts_written_by: str
+    rows: dict = None        # {(problem, controller): its runs.csv row (run_file, solver, suite, ...)}
+    store: object = None     # mpcbench.harness.select.Store (resolves run_file)
 
     def has(self, problem: str, controller: str) -> bool:
         return (problem, controller) in self.runs
@@ -160,19 +191,38 @@ class Study:
         return rec["metrics"] if rec else None
 
 
+def study_rows(store) -> dict:
+    """{(problem, controller): row}: the finished rows of a store (last row per key, `schema.latest`),
+    and where several keys share a (problem, controller) (another preset or M) the last finished one."""
+    out = {}
+    for r in sorted((r for r in store.runs if r.get("run_status") == "done"), key=lambda r: r.get("finished_at") or ""):
+        out[(r["problem"], r["controller"])] = r
+    return out
+
+
 def load_study(out) -> Study:
-    """The stored records of a study directory; `UserError` (nothing created) when there are none."""
+    """The stored records of a study directory (a bench store plus ``facts.json``); `UserError`
+    (nothing created) when there are none."""
+    from mpcbench.harness import schema
+    from mpcbench.harness.select import load_store
     from mpcbench.model.vehicle import make_vehicle
     out = Path(out)
-    files = sorted((out / RUNS_DIR).glob("*.json")) if (out / RUNS_DIR).is_dir() else []
-    if not files or not (out / FACTS_JSON).is_file():
-        raise UserError(f"{out}: expected the records of `mpcbench reproduce` ({RUNS_DIR}/*.json and {FACTS_JSON}), "
-                        f"got {'no ' + FACTS_JSON if files else 'no run records'}; run "
+    has_runs, has_facts = (out / schema.RUNS_CSV).is_file(), (out / FACTS_JSON).is_file()
+    if not (has_runs and has_facts):
+        raise UserError(f"{out}: expected the store of `mpcbench reproduce` ({schema.RUNS_CSV}, {schema.RUNS_DIR}/ and "
+                        f"{FACTS_JSON}), got {'no ' + FACTS_JSON if has_runs else 'no ' + schema.RUNS_CSV}; run "
                         f"`mpcbench reproduce --out {out}` first")
-    runs = {}
-    for f in files:
-        rec = json.loads(f.read_text())
-        runs[(rec["problem"], rec["controller"])] = rec
+    store = load_store(out)
+    rows, runs = {}, {}
+    for k, r in study_rows(store).items():
+        rec = store.run_json(r)
+        if rec is None:
+            raise UserError(f"{out / (r.get('run_file') or schema.RUNS_DIR)}: expected the run JSON of the "
+                            f"{r['problem']} / {r['controller']} row of {schema.RUNS_CSV}, got no readable file")
+        rows[k], runs[k] = r, rec
+    if not runs:
+        raise UserError(f"{out / schema.RUNS_CSV}: expected finished runs (run_status done), got none; run "
+                        f"`mpcbench reproduce --out {out}` first")
     facts = json.loads((out / FACTS_JSON).read_text())
     problems = {pid: StoredProblem(pid, pf["description"], make_vehicle(pf["vehicle"], pf["vehicle_params"]),
                                    pf["paper"], pf["vehicle_params"], pf["thrust_limit"])
@@ -182,14 +232,14 @@ def load_study(out) -> Study:
         raise UserError(f"{out / FACTS_JSON}: problems: expected facts for every stored run, got none for "
                         + ", ".join(missing))
     return Study(out, runs, problems, facts.get("gp_fit"), facts.get("nominal_variants", {}),
-                 facts.get("written_by", "?"))
+                 facts.get("written_by", "?"), rows, store)
 
 
 def load_log(study: Study, problem: str, controller: str):
     """The per-step table of one stored run as a `RunLog` (true states, reference, thrusts)."""
     from mpcbench.control.simulate import RunLog
     veh = study.problems[problem].vehicle
-    with open(study.out / RUNS_DIR / f"{problem}_{controller}.csv", encoding="utf-8") as fh:
+    with open(study.store.steps_csv(study.rows[(problem, controller)]), encoding="utf-8") as fh:
         rows = list(csv.DictReader(fh))
     t = np.array([float(r["t"]) for r in rows])
     states = np.array([[float(r[n]) for n in veh.state_names] for r in rows])
@@ -209,35 +259,3 @@ def machine_text(machine: dict) -> str:
     """CPU, cores, affinity and thread settings of a run record's ``machine``, as prose."""
     threads = ", ".join(f"{k}={'unset' if v is None else v}" for k, v in machine["threads"].items())
     return f"{machine['cpu']}, {machine['cores']} cores, affinity {machine['affinity']}, threads {threads}"
-
-
-# ---- the backend timing table (reports/backends-*/README.md) -------------------------------------
-def render_runs_table(directory, title: str = "Run results") -> str:
-    """Markdown table of every run-result JSON in ``directory`` (spec section 12 records), one row each.
-
-    Regenerates e.g. ``reports/backends-lemniscate-m20/README.md`` from its records.
-    """
-    from mpcbench.util.tables import counts_text, markdown_table
-    runs = [json.loads(f.read_text()) for f in sorted(Path(directory).glob("*.json"))]
-    rows = []
-    for rec in runs:
-        times, met = rec["solve_time_ms"], rec["metrics"]
-        split = ", ".join(f"{k} {v['median']:.2f}" for k, v in rec.get("time_split_ms", {}).items())
-        rows.append([rec["problem"], rec["controller"], rec["support_size"] or "-", rec["solver"] or "-",
-                     f"{times['median']:.2f}", f"{times['p95']:.2f}", f"{times['p99']:.2f}", f"{times['max']:.2f}",
-                     f"{times['first']:.1f}", rec["failures"], counts_text(rec["statuses"]), f"{met['pos_rmse']:.5f}",
-                     f"{met['yaw_rmse']:.5f}", split])
-    lines = [f"# {title}", "",
-             "Regenerate with `python -c \"from mpcbench.studies.reproduce import render_runs_table; "
-             f"print(render_runs_table('{directory}', '{title}'), end='')\" > {directory}/README.md`. "
-             "Each JSON was written by `mpcbench run PROBLEM --controller C [--support-size M] --solver PRESET "
-             "--no-plot --json PRESET.json`, one run after another on an otherwise idle machine. Step time = "
-             "controller step from x_k in to u_k out, steps k >= 1 (`first` is step 0); split = per-step medians "
-             "inside the backend (linearize, qp_build, qp_solve, nlp_solve, other). Single runs on a shared machine: "
-             "compare within the table.", "",
-             markdown_table(["problem", "controller", "M", "preset", "median ms", "p95", "p99", "max", "first",
-                             "failures", "statuses", "pos RMSE m", "yaw RMSE rad", "split medians ms"], rows)]
-    if runs:
-        mc = runs[-1]["machine"]
-        lines += ["", f"Machine: {machine_text(mc)}."]
-    return "\n".join(lines) + "\n"
