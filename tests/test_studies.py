@@ -212,6 +212,31 @@ def test_render_only_without_records_is_one_line_exit_2_and_creates_nothing(tmp_
     assert (list(out.iterdir()) == []) if make else not out.exists()
 
 
+def test_a_row_without_its_run_json_is_one_line_exit_2(tmp_path, capsys):
+    from mpcbench.cli.main import main
+    out = _store(tmp_path)
+    victim = next((out / "runs").glob("lemniscate__pid__*.json"))
+    victim.unlink()
+    assert main(["reproduce", "--render-only", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and victim.name in err[0] and "lemniscate / pid row of runs.csv" in err[0]
+    assert not (out / "report.md").exists()
+
+
+def test_study_rows_take_the_last_finished_row_per_scenario_and_controller():
+    """Two presets for one (problem, controller): the later finished one is reported; failed rows never."""
+    from types import SimpleNamespace
+    from mpcbench.studies.reproduce import study_rows
+    rows = [{"problem": "p", "controller": "nominal-mpc", "solver": "sqp-osqp", "run_status": "done",
+             "finished_at": "2026-12-16T10:00:02"},
+            {"problem": "p", "controller": "nominal-mpc", "solver": "ipopt", "run_status": "done",
+             "finished_at": "2026-12-16T10:00:01"},
+            {"problem": "p", "controller": "pid", "solver": None, "run_status": "done", "finished_at": "2026-12-16T09"},
+            {"problem": "p", "controller": "oracle-mpc", "solver": "ipopt", "run_status": "error", "finished_at": "x"}]
+    got = study_rows(SimpleNamespace(runs=rows))
+    assert {k: r["solver"] for k, r in got.items()} == {("p", "nominal-mpc"): "sqp-osqp", ("p", "pid"): None}
+
+
 def test_reproduce_axes_map_onto_the_paper_tables_suite():
     """--problems / --solver / --no-pool replace the suite's axes; the suite's excludes still hold."""
     from mpcbench.harness.cells import expand

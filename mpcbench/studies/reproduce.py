@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import csv
 import json
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -121,7 +121,8 @@ def study_suite(problems: list[str] | None = None, solver: str | None = None, no
         suite = load_suite(SUITE, suites_dir, problems_dir, solvers_dir, axes)
     except ProblemError as exc:   # name reproduce's own flags, not bench's
         if exc.key == "--solvers":
-            raise ProblemError(exc.file, "--solver", exc.expected.replace("solver preset names", "a solver preset name"), exc.got) from None
+            raise ProblemError(exc.file, "--solver", exc.expected.replace("solver preset names", "a solver preset name"),
+                               exc.got) from None
         raise
     if no_pool:
         kept = [p for p in suite.problems if p not in POOL_SCENARIOS]
@@ -180,7 +181,7 @@ class Study:
     gp_fit: dict | None
     nominal_variants: dict   # {problem: {variant: {overrides, pos_rmse, yaw_rmse, failures}}}
     facts_written_by: str
-    rows: dict = None        # {(problem, controller): its runs.csv row (run_file, solver, suite, ...)}
+    rows: dict = field(default_factory=dict)   # {(problem, controller): its runs.csv row (run_file, solver, ...)}
     store: object = None     # mpcbench.harness.select.Store (resolves run_file)
 
     def has(self, problem: str, controller: str) -> bool:
