@@ -499,8 +499,11 @@ def run_crosscheck(spec: dict) -> dict:
         from mpcbench.studies import crosscheck as cc
         problem = cell_problem(dict(spec, support_size=None))
         with tempfile.TemporaryDirectory(prefix="mpcbench-presets-") as d:
+            from mpcbench.spec.catalog import index
+            found = index("solvers")
             for n, t in spec["preset_texts"].items():   # the presets by content, found by name
-                if t["preset_text"] is not None:
+                same = n in found and found[n].read_text(encoding="utf-8") == t["preset_text"]
+                if t["preset_text"] is not None and not same:   # (an identical file is found by name already)
                     Path(d, f"{n}.toml").write_text(t["preset_text"], encoding="utf-8")
             record = cc.crosscheck(problem, spec["controller"], spec["support_size"], spec["samples"],
                                    spec["reference"], [p for p in spec["presets"] if p != spec["reference"]],
