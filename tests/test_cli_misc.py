@@ -140,8 +140,10 @@ def test_tune_pid_refuses_the_shipped_directory_and_the_package(tmp_path):
     finally:
         SHIPPED_LEMNISCATE.write_bytes(before)
     assert r.returncode == 2 and "give --write PATH" in r.stderr and r.stderr.count("\n") == 1
-    import mpcbench
-    inside = Path(mpcbench.__file__).parent / "data" / "x.toml"
+    # the package the command itself imports from tmp_path (an installed copy in CI, the checkout here)
+    pkg = subprocess.run([sys.executable, "-c", "import mpcbench, os; print(os.path.dirname(mpcbench.__file__))"],
+                         cwd=tmp_path, capture_output=True, text=True, check=True).stdout.strip()
+    inside = Path(pkg) / "data" / "x.toml"
     r = _run(["tune-pid", "lemniscate", "--maxiter", "1", "--write", str(inside)], cwd=tmp_path)
     assert r.returncode == 2 and "outside the installed package" in r.stderr and not inside.exists()
 
