@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from mpcbench.harness import cells, schema, suites
+from mpcbench.harness import cells, expand, schema, suites
 from mpcbench.harness.executors import SerialExecutor, make_executor
 from mpcbench.harness.runner import run_bench
 from mpcbench.harness.store import Store
@@ -204,7 +204,7 @@ def test_warmup_and_reset_give_run_configs_trajectory():
             'solvers = ["rti-osqp", "sqp-proxqp"]\nsupport_sizes = [8]\ntiming = false\n'
             '[overrides]\nduration = [1.0]\n')
     s = suites.parse_suite(__import__("tomllib").loads(body), "<wr>", body)
-    specs, _, _ = cells.expand(s)
+    specs, _, _ = expand.expand(s)
     assert len(specs) == 4
     for spec in specs:
         out = cells._execute(spec, in_child=False)

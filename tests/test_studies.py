@@ -239,7 +239,7 @@ def test_study_rows_take_the_last_finished_row_per_scenario_and_controller():
 
 def test_reproduce_axes_map_onto_the_paper_tables_suite():
     """--problems / --solver / --no-pool replace the suite's axes; the suite's excludes still hold."""
-    from mpcbench.harness.cells import expand
+    from mpcbench.harness.expand import expand
     from mpcbench.studies.reproduce import PAPER_SCENARIOS, study_suite
     suite = study_suite(["lemniscate", "pool-circle"], "sqp-osqp", no_pool=True)
     assert suite.id == "paper-tables" and suite.problems == ["lemniscate"] and suite.solvers == ["sqp-osqp"]

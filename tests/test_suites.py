@@ -5,7 +5,7 @@ import sys
 import pytest
 
 from mpcbench.errors import UserError
-from mpcbench.harness import cells, suites
+from mpcbench.harness import expand, suites
 
 GOOD = """id = "{id}"
 problems = ["lemniscate"]
@@ -39,14 +39,14 @@ def _bench_in_process(capsys, args):
 @pytest.mark.parametrize("name", ["quick", "paper", "paper-tables"])
 def test_shipped_suites_load_and_expand(name):
     s = suites.load_suite(name)
-    cs, notes, checks = cells.expand(s)
+    cs, notes, checks = expand.expand(s)
     assert cs and len({tuple(c["key"]) for c in cs}) == len(cs)   # keys unique
     assert all(c["config_hash"] for c in cs)
 
 
 def test_quick_covers_what_the_issue_asks():
     s = suites.load_suite("quick")
-    cs, _, _ = cells.expand(s)
+    cs, _, _ = expand.expand(s)
     from mpcbench.harness.runner import _spec_family
     fams = {_spec_family(c) for c in cs}
     assert {"ipopt", "sqp", "rti", "cvxpy"} <= fams
@@ -59,7 +59,7 @@ def test_quick_covers_what_the_issue_asks():
 
 def test_paper_suite_axes():
     s = suites.load_suite("paper")
-    cs, notes, _ = cells.expand(s)
+    cs, notes, _ = expand.expand(s)
     assert len(s.problems) == 7 and len(s.controllers) == 5 and s.repeats == 3
     from mpcbench.spec.catalog import index
     assert set(s.solvers) == set(index("solvers"))
@@ -70,7 +70,7 @@ def test_expansion_counts_and_interleaving(tmp_path):
     f = tmp_path / "t1.toml"
     f.write_text(GOOD.format(id="t1").replace("timing = false", "timing = false\nrepeats = 2"))
     s = suites.load_suite(str(f))
-    cs, notes, _ = cells.expand(s)
+    cs, notes, _ = expand.expand(s)
     # pid once, offline for M = 5 and 10, online only for M = 10 (window 5): 4 configurations x 2 repeats
     assert len(cs) == 8
     assert [c["repeat"] for c in cs] == [0] * 4 + [1] * 4
@@ -81,7 +81,7 @@ def test_expansion_counts_and_interleaving(tmp_path):
     # the hash covers the overrides: another duration, another hash; the repeat does not change it
     f2 = tmp_path / "t2.toml"
     f2.write_text(GOOD.format(id="t2").replace("[0.5]", "[0.5, 1.0]"))
-    cs2, _, _ = cells.expand(suites.load_suite(str(f2)))
+    cs2, _, _ = expand.expand(suites.load_suite(str(f2)))
     h = {(c["controller"], c["support_size"], c["overrides_json"]): c["config_hash"] for c in cs2}
     assert h[("pid", None, '{"duration":0.5}')] != h[("pid", None, '{"duration":1.0}')]
     assert cs[0]["config_hash"] == cs[4]["config_hash"]
@@ -90,9 +90,9 @@ def test_expansion_counts_and_interleaving(tmp_path):
 def test_exclude_and_axes_from_the_command_line(tmp_path):
     f = tmp_path / "t3.toml"
     f.write_text(GOOD.format(id="t3") .replace("[overrides]", 'exclude = [{ controller = "online-gp-mpc" }]\n[overrides]'))
-    cs, _, _ = cells.expand(suites.load_suite(str(f)))
+    cs, _, _ = expand.expand(suites.load_suite(str(f)))
     assert "online-gp-mpc" not in {c["controller"] for c in cs}
-    cs, _, _ = cells.expand(suites.load_suite(str(f), axes={"support_sizes": [7], "controllers": ["offline-gp-mpc"]}))
+    cs, _, _ = expand.expand(suites.load_suite(str(f), axes={"support_sizes": [7], "controllers": ["offline-gp-mpc"]}))
     assert [(c["controller"], c["support_size"]) for c in cs] == [("offline-gp-mpc", 7)]
     with pytest.raises(UserError, match="--controllers"):
         suites.load_suite(str(f), axes={"controllers": ["nominal"]})

@@ -7,7 +7,7 @@ fresh child started with multiprocessing's ``spawn`` context (never fork after C
 is loaded), confined to the first ``cores`` CPUs of the caller's affinity before numpy loads,
 with OMP/OpenBLAS/MKL at one thread (checked with threadpoolctl).
 
-Spec fields (from `expand`): suite, problem (id), problem_name, problem_file, problem_text,
+Spec fields (from `harness.expand.expand`): suite, problem (id), problem_name, problem_file, problem_text,
 controller, preset ("" for pid), preset_text (file text) or preset_dict (a generated preset),
 preset_file, support_size (None unless GP), gp_seed, noise_seed, overrides (dict),
 overrides_json (canonical), repeat, timed, cores, deadline_ms [ms], steps, key (list, the
@@ -35,16 +35,6 @@ VERSION_PACKAGES = ("mpcbench", "casadi", "numpy", "scipy", "osqp", "proxsuite",
 
 
 # ---- the record a cell's hash covers, and the reset after the warm-up ------------------------------
-def _problem_record(problem) -> dict:
-    """The parsed problem as run (`spec.problem.problem_record`: every parsed value, defaults filled
-    in), without the words and the paper's numbers, which do not change the simulation."""
-    from mpcbench.spec.problem import problem_record
-    rec = problem_record(problem)
-    rec.pop("description", None)
-    rec.pop("paper", None)
-    return rec
-
-
 def _reset(controller) -> None:
     """Back to the state right after construction: the controller's own ``reset()`` (previous
     iterate, online window, and a new backend on the same OCP, so hidden solver state such as
@@ -76,12 +66,6 @@ def preset_from_spec(spec: dict):
                         dict(d.get("native", {})), d.get("source", spec.get("preset_file", "<suite>")))
 
 
-def preset_record(preset) -> dict | None:
-    if preset is None:
-        return None
-    return {"name": preset.name, "backend": preset.backend, "options": preset.options, "native": preset.native}
-
-
 def package_versions() -> dict:
     """Versions of mpcbench, casadi and the solver packages (installed metadata; no imports)."""
     from importlib import metadata
@@ -94,18 +78,6 @@ def package_versions() -> dict:
     from mpcbench import __version__
     out["mpcbench"] = __version__
     return out
-
-
-def config_hash(problem_rec: dict, preset_rec: dict | None, spec: dict, versions: dict) -> str:
-    return schema.short_hash({"problem": problem_rec, "preset": preset_rec, "controller": spec["controller"],
-                              "support_size": spec["support_size"], "gp_seed": spec["gp_seed"],
-                              "noise_seed": spec["noise_seed"], "overrides": spec["overrides"], "versions": versions})
-
-
-def spec_key(spec: dict) -> tuple:
-    """The store key of a cell, typed as `schema.read_table` returns it (empty -> None)."""
-    return (spec["suite"], spec["problem"], spec["controller"], spec["preset"] or None, spec["support_size"],
-            spec["gp_seed"], spec["noise_seed"], spec["overrides_json"], spec["repeat"])
 
 
 # ---- the cell function ---------------------------------------------------------------------------
@@ -354,184 +326,3 @@ def steps_csv_text(problem, log) -> str:
         p = Path(d) / "steps.csv"
         write_steps_csv(p, problem, log)
         return p.read_text(encoding="utf-8")
-
-
-# ---- suite -> cell specs ---------------------------------------------------------------------------
-def default_support_size(problem, controller: str) -> int:
-    g = problem.gp
-    return g.support_size if controller == "offline-gp-mpc" else g.online_offline + g.online_window
-
-
-def _excluded(suite, cell: dict) -> bool:
-    for e in suite.exclude:
-        if all((cell["problem"] == v or cell["problem_name"] == v) if k == "problem"
-               else (cell["preset"] == v) if k == "solver" else cell.get(k) == v for k, v in e.items()):
-            return True
-    return False
-
-
-def expand(suite, versions: dict | None = None) -> tuple[list[dict], list[str], list[dict]]:
-    """(run cells in run order, notes on combinations left out and why, crosscheck specs).
-
-    pid once per problem x seeds x overrides x repeat; nominal and oracle once per preset;
-    GP controllers per preset x M (online only for M > its window). Run order interleaves
-    configurations across repeats: repeat 0 of every configuration, then repeat 1, ...
-    """
-    from mpcbench.harness.suites import GP_CONTROLLERS, MPC_CONTROLLERS, override_combinations, problem_table
-    from mpcbench.spec.problem import parse_problem
-
-    versions = versions or package_versions()
-    presets = {}
-    for name, p in suite.presets.items():
-        src = p.source
-        if src and src != "<generated>" and os.path.isfile(src):
-            with open(src, encoding="utf-8") as fh:
-                presets[name] = {"preset_text": fh.read(), "preset_dict": None, "preset_file": src}
-        else:
-            presets[name] = {"preset_text": None, "preset_file": src,
-                             "preset_dict": {"name": p.name, "backend": p.backend, "description": p.description,
-                                             "options": p.options, "native": p.native, "source": src}}
-        presets[name]["record"] = preset_record(p)
-        presets[name]["hash"] = schema.short_hash(presets[name]["record"])
-    configs, notes, checks = [], [], []
-    for pname in suite.problems:
-        pdata, ptext, pfile = suite.problem_data[pname], suite.problem_texts[pname], str(suite.problem_files[pname])
-        for combo in override_combinations(suite.overrides):
-            ov_json = schema.canonical_json(combo)
-            base = parse_problem(problem_table(pdata, combo), pfile)
-            gp_seeds = suite.gp_seeds if suite.gp_seeds is not None else [base.gp.seed]
-            noise_seeds = suite.noise_seeds if suite.noise_seeds is not None else [base.noise_seed]
-            for gs in gp_seeds:
-                crosscheck_cfg = {}
-                for ns in noise_seeds:
-                    pb = parse_problem(problem_table(pdata, combo, gs, ns), pfile)
-                    prec = _problem_record(pb)
-                    deadline = suite.deadline_ms if suite.deadline_ms is not None else 1e3 * pb.dt / 2
-                    for ctl in suite.controllers:
-                        if ctl == "pid":
-                            entries = [(None, None)]
-                        elif ctl not in GP_CONTROLLERS:
-                            entries = [(s, None) for s in suite.solvers]
-                        else:
-                            entries = []
-                            for M in (suite.support_sizes or [default_support_size(pb, ctl)]):
-                                w, n = pb.gp.online_window, pb.gp.n_samples
-                                if ctl == "online-gp-mpc" and M <= w:
-                                    notes.append(f"{pb.id}: online-gp-mpc M = {M} left out: M must exceed the "
-                                                 f"online window ({w})")
-                                    continue
-                                if (M if ctl == "offline-gp-mpc" else M - w) > n:
-                                    notes.append(f"{pb.id}: {ctl} M = {M} left out: more support points than "
-                                                 f"gp.n_samples ({n})")
-                                    continue
-                                entries += [(s, M) for s in suite.solvers]
-                        for preset, M in entries:
-                            pr = presets[preset] if preset else None
-                            cell = {"suite": suite.id, "problem": pb.id, "problem_name": pname, "problem_file": pfile,
-                                    "problem_text": ptext, "controller": ctl, "preset": preset or "",
-                                    "preset_text": pr["preset_text"] if pr else None,
-                                    "preset_dict": pr["preset_dict"] if pr else None,
-                                    "preset_file": pr["preset_file"] if pr else None,
-                                    "support_size": M, "gp_seed": gs, "noise_seed": ns, "overrides": combo,
-                                    "overrides_json": ov_json, "timed": suite.timing, "cores": suite.cores,
-                                    "deadline_ms": float(deadline), "problem_hash": schema.short_hash(prec),
-                                    "preset_hash": pr["hash"] if pr else None, "steps": pb.steps}
-                            if _excluded(suite, cell):
-                                continue
-                            cell["config_hash"] = config_hash(prec, pr["record"] if pr else None, cell, versions)
-                            configs.append(cell)
-                            if suite.crosscheck and ctl in MPC_CONTROLLERS:
-                                crosscheck_cfg.setdefault((ctl, M), {"problem": pb, "prec": prec, "cell": cell,
-                                                                      "presets": []})
-                                if preset not in crosscheck_cfg[(ctl, M)]["presets"]:
-                                    crosscheck_cfg[(ctl, M)]["presets"].append(preset)
-                for (ctl, M), cc in crosscheck_cfg.items():
-                    checks.append(_crosscheck_spec(suite, cc, ctl, M, presets, versions))
-    cells = []
-    for r in range(suite.repeats):
-        for c in configs:
-            cell = dict(c, repeat=r)
-            cell["key"] = list(spec_key(cell))
-            cells.append(cell)
-    return cells, sorted(set(notes)), checks
-
-
-def _crosscheck_spec(suite, cc, ctl, M, presets, versions) -> dict:
-    from mpcbench.spec.catalog import get_preset
-    cell = cc["cell"]
-    names = list(cc["presets"])
-    texts = {}
-    for n in sorted(set(names) | {"ipopt"}):
-        if n in presets:
-            texts[n] = {"preset_text": presets[n]["preset_text"], "preset_dict": presets[n]["preset_dict"]}
-        else:   # the reference preset, when the suite does not list it
-            p = get_preset(n)
-            with open(p.source, encoding="utf-8") as fh:
-                texts[n] = {"preset_text": fh.read(), "preset_dict": None}
-    recs = {n: presets[n]["record"] if n in presets else None for n in sorted(texts)}
-    spec = {"suite": suite.id, "problem": cell["problem"], "problem_file": cell["problem_file"],
-            "problem_text": cell["problem_text"], "controller": ctl, "support_size": M, "gp_seed": cell["gp_seed"],
-            "noise_seed": cell["noise_seed"], "overrides": cell["overrides"], "overrides_json": cell["overrides_json"],
-            "presets": names, "preset_texts": texts, "reference": "ipopt", "samples": suite.crosscheck_samples,
-            "timed": False}
-    spec["config_hash"] = schema.short_hash({"problem": cc["prec"], "controller": ctl, "support_size": M,
-                                             "gp_seed": cell["gp_seed"], "noise_seed": cell["noise_seed"],
-                                             "overrides": cell["overrides"], "presets": recs, "reference": "ipopt",
-                                             "samples": suite.crosscheck_samples, "versions": versions})
-    spec["key"] = [suite.id, cell["problem"], ctl, M, cell["gp_seed"], cell["overrides_json"]]
-    return spec
-
-
-# ---- crosscheck cells ------------------------------------------------------------------------------
-def crosscheck_slug(spec: dict) -> str:
-    ov = spec["overrides_json"]
-    return "__".join([spec["problem"], spec["controller"],
-                      f"M{spec['support_size']}" if spec["support_size"] is not None else "M-", f"g{spec['gp_seed']}",
-                      "o" + (schema.short_hash(spec["overrides"], 8) if ov != "{}" else "-")])
-
-
-def run_crosscheck(spec: dict) -> dict:
-    """One crosscheck (untimed): {"rows": crosscheck.csv rows, "record": the full record}; never raises."""
-    import tempfile
-    from pathlib import Path
-    t0, c0 = time.perf_counter(), time.process_time()
-    try:
-        from mpcbench.studies import crosscheck as cc
-        problem = cell_problem(dict(spec, support_size=None))
-        with tempfile.TemporaryDirectory(prefix="mpcbench-presets-") as d:
-            from mpcbench.spec.catalog import index
-            found = index("solvers")
-            for n, t in spec["preset_texts"].items():   # the presets by content, found by name
-                same = n in found and found[n].read_text(encoding="utf-8") == t["preset_text"]
-                if t["preset_text"] is not None and not same:   # (an identical file is found by name already)
-                    Path(d, f"{n}.toml").write_text(t["preset_text"], encoding="utf-8")
-            record = cc.crosscheck(problem, spec["controller"], spec["support_size"], spec["samples"],
-                                   spec["reference"], [p for p in spec["presets"] if p != spec["reference"]],
-                                   solvers_dir=[d])
-        rows = _adopt(cc.crosscheck_rows(record), spec)
-        record["harness"] = {"key": spec["key"], "config_hash": spec["config_hash"], "host": socket.gethostname(),
-                             "worker": os.environ.get("MPCBENCH_WORKER", "local"),
-                             "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}
-        return {"rows": rows, "record": record}
-    except Exception as exc:
-        base = {c: None for c in schema.CROSSCHECK_COLUMNS}
-        msg = f"{type(exc).__name__}: {exc}"[:500]
-        rows = [dict(base, schema_version=schema.SCHEMA_VERSION, suite=spec["suite"], problem=spec["problem"],
-                     controller=spec["controller"], support_size=spec["support_size"], gp_seed=spec["gp_seed"],
-                     overrides=spec["overrides_json"], preset=p, reference=spec["reference"], verdict="error",
-                     reason=msg, config_hash=spec["config_hash"]) for p in spec["presets"]]
-        return {"rows": rows, "record": {"error": msg, "cell": {k: spec[k] for k in ("problem", "controller",
-                                                                                      "support_size", "gp_seed")}}}
-
-
-def _adopt(rows: list[dict], spec: dict) -> list[dict]:
-    """Rows of `studies.crosscheck.crosscheck_rows`, completed with this cell's key and hash."""
-    out = []
-    for r in rows:
-        row = {c: None for c in schema.CROSSCHECK_COLUMNS}
-        row.update(r)
-        row.update(schema_version=schema.SCHEMA_VERSION, suite=spec["suite"], problem=spec["problem"],
-                   controller=spec["controller"], support_size=spec["support_size"], gp_seed=spec["gp_seed"],
-                   overrides=spec["overrides_json"], config_hash=spec["config_hash"])
-        out.append(row)
-    return out

@@ -18,6 +18,7 @@ from concurrent.futures import FIRST_COMPLETED, wait
 from datetime import datetime, timezone
 
 from mpcbench.harness import cells as cellmod
+from mpcbench.harness import crosscheck_cell, expand
 from mpcbench.harness import schema
 from mpcbench.harness.store import Store, git_state
 
@@ -127,7 +128,7 @@ def recorded_crosschecks(store: Store) -> set:
 # ---- dry run -----------------------------------------------------------------------------------------
 def dry_run(suite, out, echo=print) -> dict:
     """List every cell with its estimated duration; writes nothing."""
-    cells, notes, checks = cellmod.expand(suite)
+    cells, notes, checks = expand.expand(suite)
     store = Store(out)
     have = recorded_runs(store) if (store.dir / schema.RUNS_CSV).is_file() else {}
     total, skip = 0.0, 0
@@ -258,7 +259,7 @@ def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, comm
     import json
     store.check_header()
     versions = cellmod.package_versions()
-    cells, notes, checks = cellmod.expand(suite, versions)
+    cells, notes, checks = expand.expand(suite, versions)
     git = git_state()
     run_id = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ") + f"-{os.getpid()}"
     have = {} if rerun else recorded_runs(store)
@@ -316,7 +317,7 @@ def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, comm
                                 overrides=spec["overrides_json"], preset=p, reference=spec["reference"],
                                 verdict="error", reason=reason, config_hash=spec["config_hash"])
                            for p in spec["presets"]]
-        rows = store.record_crosscheck(cellmod.crosscheck_slug(spec), out, run_id)
+        rows = store.record_crosscheck(crosscheck_cell.crosscheck_slug(spec), out, run_id)
         for r in rows:
             cc_counts[r["verdict"]] += 1
         worst = next((r for r in rows if r["verdict"] in ("fail", "error")), rows[0] if rows else {})
@@ -326,7 +327,7 @@ def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, comm
 
     try:
         _drain(executor, cellmod.run_cell, todo, _window(executor, suite.timing), max_retries, on_run, prog)
-        _drain(executor, cellmod.run_crosscheck, cc_todo, _window(executor, suite.timing), max_retries, on_check, prog)
+        _drain(executor, crosscheck_cell.run_crosscheck, cc_todo, _window(executor, suite.timing), max_retries, on_check, prog)
     finally:
         prog.close()
     return {"run_id": run_id, "cells": len(cells), "ran": sum(counts.values()), "skipped": skipped,
