@@ -143,8 +143,9 @@ def test_report_content(tmp_path):
 
 
 def test_pareto_front_is_non_dominated(tmp_path):
-    from mpcbench.harness.report import Ctx, _pareto_points
-    from mpcbench.harness.select import load_store
+    from mpcbench.harness.report_context import Ctx
+    from mpcbench.harness.report_decision import _pareto_points
+    from mpcbench.harness.store_reader import load_store
     pts, front = _pareto_points(Ctx(load_store(rich_store(tmp_path / "store"))))
     assert front and len(pts) > len(front)
     for i, p in enumerate(pts):     # on the front <=> no other point is at least as good on both and better on one

@@ -6,7 +6,8 @@ import pytest
 
 from mpcbench.cli.main import main
 from mpcbench.deploy import load_deployment
-from mpcbench.harness.select import load_store, select
+from mpcbench.harness.select import select
+from mpcbench.harness.store_reader import load_store
 from storegen import row, write_store, xc_row
 
 PROBLEMS = ("lemniscate", "lemniscate-const")

@@ -221,18 +221,33 @@ def _run_deployment(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from mpcbench.harness.report import report_command
-    return report_command(args)
+    from mpcbench.harness.report import write_report
+    paths = write_report(args.store)
+    print("wrote " + ", ".join(str(p) for p in paths))
+    return 0
 
 
 def cmd_select(args) -> int:
-    from mpcbench.harness.select import select_command
-    return select_command(args)
+    """Exit 0 with deployment.toml written, 1 when nothing is feasible (no file)."""
+    import json
+
+    from mpcbench.harness.deployment_toml import select_deployment
+    from mpcbench.harness.select import render_text
+    sel, out = select_deployment(args.store, args.deadline_ms, args.cores)
+    if args.json:
+        print(json.dumps(out, indent=2, sort_keys=True))
+    elif out["deployment"] is None:
+        print("\n".join(render_text(sel)))
+        print(f"mpcbench: {out['message']}")
+    else:
+        print("\n".join(render_text(sel) + [f"wrote {out['deployment']}"]))
+    return 0 if out["deployment"] is not None else 1
 
 
 def cmd_compare(args) -> int:
-    from mpcbench.harness.compare import compare_command
-    return compare_command(args)
+    from mpcbench.harness.compare import compare, render
+    print("\n".join(render(compare(args.store_a, args.store_b), args.store_a, args.store_b)))
+    return 0
 
 
 def cmd_peers(args) -> int:

@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from mpcbench.harness.select import load_store
+from mpcbench.harness.store_reader import load_store
 
 CELL = ("problem", "controller", "solver", "support_size", "gp_seed", "noise_seed", "overrides")
 
@@ -88,9 +88,3 @@ def render(res: dict, name_a: str, name_b: str) -> list[str]:
             out += [f"- {p} | {c} | {s or '-'} | M={'-' if m is None else m} | gp_seed {g} | noise_seed {n}"
                     + ("" if ov in ("{}", None) else f" | {ov}") for p, c, s, m, g, n, ov in cells]
     return out
-
-
-def compare_command(args) -> int:
-    res = compare(args.store_a, args.store_b)
-    print("\n".join(render(res, args.store_a, args.store_b)))
-    return 0

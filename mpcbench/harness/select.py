@@ -15,98 +15,16 @@ from __future__ import annotations
 
 import json
 import math
-import tomllib
 from dataclasses import dataclass, field
-from pathlib import Path
 
 from mpcbench.errors import UserError
 from mpcbench.harness import schema
+from mpcbench.harness.store_reader import Store, problem_settings
 
 REFERENCE_CONTROLLERS = ("pid", "oracle-mpc")   # never selected (the oracle knows the plant)
 GP_CONTROLLERS = ("offline-gp-mpc", "online-gp-mpc")
 TIE = 0.01                                      # scores within 1 % of the best are a tie
 CRITERIA = ("missing cell", "run_status", "failures", "cross-check", "deadline")
-
-
-# ---- the store, read-only ------------------------------------------------------------------------
-@dataclass
-class Store:
-    """A store directory as read by report, select and compare (no problem files, no solvers)."""
-
-    path: Path
-    runs: list[dict]                       # last row per key of runs.csv
-    crosschecks: list[dict]                # last row per key of crosscheck.csv
-    suite: dict | None                     # inputs/suite.toml, parsed
-    machine: dict                          # machine.json ({} when absent)
-    _json: dict = field(default_factory=dict, repr=False)
-
-    def run_json(self, row: dict) -> dict | None:
-        """The cell's spec section 12 run JSON (None when the file is absent)."""
-        rel = row.get("run_file") or f"{schema.RUNS_DIR}/{schema.cell_slug(row)}.json"
-        if rel not in self._json:
-            p = self.path / rel
-            try:
-                self._json[rel] = json.loads(p.read_text(encoding="utf-8")) if p.is_file() else None
-            except (OSError, json.JSONDecodeError):
-                self._json[rel] = None
-        return self._json[rel]
-
-    def steps_csv(self, row: dict) -> Path:
-        rel = row.get("run_file") or f"{schema.RUNS_DIR}/{schema.cell_slug(row)}.json"
-        return (self.path / rel).with_suffix(".csv")
-
-    def preset_snapshot(self, name: str) -> dict | None:
-        return _read_toml(self.path / schema.INPUTS_DIR / "solvers" / f"{name}.toml")
-
-    def problem_snapshot(self, pid: str) -> dict | None:
-        return _read_toml(self.path / schema.INPUTS_DIR / "problems" / f"{pid}.toml")
-
-
-def _read_toml(p: Path) -> dict | None:
-    if not p.is_file():
-        return None
-    try:
-        return tomllib.loads(p.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise UserError(f"{p}: (file): expected a readable TOML snapshot, got {exc}") from None
-
-
-def problem_settings(run_json: dict | None) -> dict:
-    """The problem as run, flat (dt, duration, horizon, vehicle, disturbance, R, noise_std, gp), from a run
-    JSON's ``settings.problem`` (``{source, sha256, record}``: the full parsed problem file)."""
-    s = ((run_json or {}).get("settings") or {}).get("problem") or {}
-    rec = s.get("record")
-    if not isinstance(rec, dict):
-        return s
-    return {"problem": rec.get("id"), "vehicle": rec.get("vehicle"), "duration": rec.get("duration"),
-            "dt": rec.get("dt"), "horizon": rec.get("horizon"), "disturbance": rec.get("disturbance"),
-            "R": (rec.get("weights") or {}).get("R"), "noise_std": (rec.get("sensor") or {}).get("noise_std"),
-            "gp": rec.get("gp"), "sha256": s.get("sha256")}
-
-
-def load_store(path) -> Store:
-    """Read a store directory; a missing runs.csv is a user error (exit 2)."""
-    p = Path(path)
-    if not (p / schema.RUNS_CSV).is_file():
-        raise UserError(f"{p}: {schema.RUNS_CSV}: expected a store written by `mpcbench bench`, got no such file")
-    runs = schema.latest(schema.read_table(p / schema.RUNS_CSV, schema.RUN_COLUMNS))
-    for r in runs:
-        if r.get("overrides") in (None, ""):
-            r["overrides"] = "{}"
-    xc = schema.latest(schema.read_table(p / schema.CROSSCHECK_CSV, schema.CROSSCHECK_COLUMNS),
-                       schema.CROSSCHECK_KEY)
-    for r in xc:
-        if r.get("overrides") in (None, ""):
-            r["overrides"] = "{}"
-    suite = _read_toml(p / schema.INPUTS_DIR / "suite.toml")
-    machine = {}
-    mj = p / schema.MACHINE_JSON
-    if mj.is_file():
-        try:
-            machine = json.loads(mj.read_text(encoding="utf-8"))
-        except (OSError, json.JSONDecodeError):
-            machine = {}
-    return Store(p, runs, xc, suite, machine)
 
 
 # ---- candidates ------------------------------------------------------------------------------------
@@ -282,7 +200,7 @@ def select(store: Store, deadline_ms: float | None = None, cores: int | None = N
     for c in feas:
         c.score = sum(_ratio(c.pos_rmse[p], best[p]) for p in problems) / len(problems)
     ranked = _rank(feas)
-    rejected = sorted((c for c in cands if not c.feasible), key=lambda c: _sort_key(c.config))
+    rejected = sorted((c for c in cands if not c.feasible), key=lambda c: config_sort_key(c.config))
     return Selection(float(deadline_ms), source, cores, ranked + rejected, sorted(excluded), grid, notes)
 
 
@@ -292,7 +210,8 @@ def _ratio(a: float, b: float) -> float:
     return a / b
 
 
-def _sort_key(cfg: tuple):
+def config_sort_key(cfg: tuple):
+    """Sort key of a configuration (controller, solver, M with None first, overrides)."""
     c, s, m, ov = cfg
     return (c, s, -1 if m is None else m, ov)
 
@@ -304,7 +223,7 @@ def _rank(feas: list[Candidate]) -> list[Candidate]:
         best = min(c.score for c in rest)
         tied = [c for c in rest if c.score <= best * (1 + TIE)]
         tied.sort(key=lambda c: (c.cycle_median_mean if c.cycle_median_mean is not None else math.inf,
-                                 -1 if c.M is None else c.M, c.score, _sort_key(c.config)))
+                                 -1 if c.M is None else c.M, c.score, config_sort_key(c.config)))
         out.append(tied[0])
         rest.remove(tied[0])
     return out
@@ -412,88 +331,6 @@ def margin_text(ch: Candidate | None, ru: Candidate | None, deadline: float) -> 
     return "; ".join(parts)
 
 
-# ---- the deployment file ------------------------------------------------------------------------------
-def deployment_doc(store: Store, sel: Selection) -> dict:
-    """The deployment.toml content (plain data) for the selection's choice."""
-    ch = sel.choice
-    c, s, m, ov = ch.config
-    preset = store.preset_snapshot(s)
-    if preset is None:
-        if s.startswith("sqp-qpsolvers-"):
-            from mpcbench.spec.catalog import get_preset
-            p = get_preset(s)
-            preset = {"name": p.name, "backend": p.backend, "description": p.description,
-                      "options": dict(p.options), "native": dict(p.native)}
-        else:
-            raise UserError(f"{store.path}: {schema.INPUTS_DIR}/solvers/{s}.toml: expected the preset snapshot of "
-                            f"the chosen configuration, got no such file")
-    rows = [ch.cells[k] for k in sorted(ch.cells, key=lambda k: tuple((v is None, v) for v in k))]
-    gp_cfg, gp_seeds = {}, sorted({r.get("gp_seed") for r in rows if r.get("gp_seed") is not None})
-    for r in rows:
-        js = store.run_json(r)
-        g = problem_settings(js).get("gp")
-        if g:
-            gp_cfg = {k: v for k, v in g.items() if v is not None}
-            break
-    if gp_seeds and c in GP_CONTROLLERS:
-        gp_cfg["seed"] = gp_seeds[0]
-    problems = []
-    for p in sorted({r["problem"] for r in rows}):
-        hs = sorted({r.get("problem_hash") for r in rows if r["problem"] == p and r.get("problem_hash")})
-        ent = {"id": p, "problem_hash": ",".join(hs) or "unknown", "pos_rmse": ch.pos_rmse.get(p)}
-        snap = store.path / schema.INPUTS_DIR / "problems" / f"{p}.toml"
-        if snap.is_file():
-            import hashlib
-            ent["snapshot_sha256"] = hashlib.sha256(snap.read_bytes()).hexdigest()
-        problems.append(ent)
-    ru = sel.runner_up
-    evidence = {
-        "deadline_ms": sel.deadline_ms, "deadline_source": sel.deadline_source,
-        "cores": sorted({r.get("cores") for r in rows if r.get("cores") is not None}),
-        "score": ch.score, "cycle_ms_p99_max": ch.cycle_p99_max, "cycle_ms_median_mean": ch.cycle_median_mean,
-        "repeats": ch.repeats, "cells": len(rows), "gp_seeds": gp_seeds,
-        "noise_seeds": sorted({r.get("noise_seed") for r in rows if r.get("noise_seed") is not None}),
-        "runner_up": ru.label if ru else "none", "runner_up_score": ru.score if ru else None,
-        "runner_up_cycle_ms_p99_max": ru.cycle_p99_max if ru else None,
-        "margin": sel.margin(), "feasible": len(sel.feasible), "candidates": len(sel.candidates),
-        "run_ids": sorted({r.get("run_id") for r in rows if r.get("run_id")}),
-        "git_commits": sorted({r.get("git_commit") for r in rows if r.get("git_commit")}),
-        "config_hashes": sorted({r.get("config_hash") for r in rows if r.get("config_hash")}),
-        "cpu": str((store.machine or {}).get("cpu", "unknown")),
-    }
-    if ch.spread_p99 is not None:
-        evidence["repeat_spread_p99_ms"] = ch.spread_p99
-    doc = {"schema_version": 1, "controller": c, "solver": s}
-    if m is not None:
-        doc["support_size"] = m
-    doc["overrides"] = json.loads(ov)
-    doc["preset"] = preset
-    doc["gp"] = gp_cfg
-    doc["problems"] = problems
-    doc["evidence"] = {k: v for k, v in evidence.items() if v is not None}
-    return doc
-
-
-def _toml_clean(obj):
-    if isinstance(obj, dict):
-        return {str(k): _toml_clean(v) for k, v in obj.items() if v is not None}
-    if isinstance(obj, (list, tuple)):
-        return [_toml_clean(v) for v in obj if v is not None]
-    return obj
-
-
-def write_deployment(path: Path, doc: dict) -> None:
-    """deployment.toml, atomically."""
-    import tomlkit
-
-    from mpcbench.util.io import write_text
-    text = ("# The deployable configuration chosen by `mpcbench select` from the store beside this file.\n"
-            "# Run it: mpcbench run PROBLEM --config deployment.toml; in Python: mpcbench.load_controller(...)\n"
-            + tomlkit.dumps(_toml_clean(doc)))
-    write_text(path, text)
-
-
-# ---- the command ------------------------------------------------------------------------------------------
 def render_text(sel: Selection) -> list[str]:
     cores = f"cores = {sel.cores}" if sel.cores is not None else "all core budgets"
     lines = [f"deadline {sel.deadline_ms:g} ms ({sel.deadline_source}); {cores}; "
@@ -520,36 +357,3 @@ def render_text(sel: Selection) -> list[str]:
         lines.append(f"excluded by --cores {sel.cores} ({len(sel.excluded)} rows):")
         lines += [f"  {e}" for e in sel.excluded]
     return lines
-
-
-def select_command(args) -> int:
-    store = load_store(args.store)
-    if args.cores is not None and args.cores < 1:
-        raise UserError(f"--cores: expected an integer >= 1, got {args.cores}")
-    sel = select(store, args.deadline_ms, args.cores)
-    target = store.path / schema.DEPLOYMENT_TOML
-    out = sel.as_dict()
-    msgs = []
-    if sel.choice is None:
-        removed = target.is_file()
-        if removed:
-            target.unlink()
-        msg = (f"nothing feasible at deadline {sel.deadline_ms:g} ms among {len(sel.candidates)} candidate(s): "
-               "no deployment.toml written" + (f"; removed the stale {target}" if removed else ""))
-        out["deployment"] = None
-        out["message"] = msg
-        if args.json:
-            print(json.dumps(out, indent=2, sort_keys=True))
-        else:
-            print("\n".join(render_text(sel)))
-            print(f"mpcbench: {msg}")
-        return 1
-    doc = deployment_doc(store, sel)
-    write_deployment(target, doc)
-    out["deployment"] = str(target)
-    msgs.append(f"wrote {target}")
-    if args.json:
-        print(json.dumps(out, indent=2, sort_keys=True))
-    else:
-        print("\n".join(render_text(sel) + msgs))
-    return 0

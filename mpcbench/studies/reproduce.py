@@ -182,7 +182,7 @@ class Study:
     nominal_variants: dict   # {problem: {variant: {overrides, pos_rmse, yaw_rmse, failures}}}
     facts_written_by: str
     rows: dict = field(default_factory=dict)   # {(problem, controller): its runs.csv row (run_file, solver, ...)}
-    store: object = None     # mpcbench.harness.select.Store (resolves run_file)
+    store: object = None     # mpcbench.harness.store_reader.Store (resolves run_file)
 
     def has(self, problem: str, controller: str) -> bool:
         return (problem, controller) in self.runs
@@ -205,7 +205,7 @@ def load_study(out) -> Study:
     """The stored records of a study directory (a bench store plus ``facts.json``); `UserError`
     (nothing created) when there are none."""
     from mpcbench.harness import schema
-    from mpcbench.harness.select import load_store
+    from mpcbench.harness.store_reader import load_store
     from mpcbench.model.vehicle import make_vehicle
     out = Path(out)
     has_runs, has_facts = (out / schema.RUNS_CSV).is_file(), (out / FACTS_JSON).is_file()
