@@ -10,11 +10,9 @@ import socket
 
 from distributed.diagnostics.plugin import WorkerPlugin
 
-from mpcbench.harness.distributed import THREAD_VARS, affinity, pin_all_threads
-
-
-# the versions that must agree between client and workers (they enter the config hash)
-from mpcbench.harness.cells import package_versions  # noqa: E402,F401
+# package_versions: the versions that must agree between client and workers (they enter the config hash)
+from mpcbench.harness.cells import THREAD_VARS, package_versions  # noqa: F401
+from mpcbench.harness.pinning import affinity, pin_all_threads
 
 
 class MpcbenchWorkerSetup(WorkerPlugin):
