@@ -15,21 +15,17 @@ from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
 from mpcbench.model.gp import (
     FitReport,
     GpHyper,
-    OnlineWindow,
     casadi_mean,
     casadi_params,
     cholesky_jitter,
     fit_alpha,
     fit_hyperparameters,
-    lhs_box,
     log_marginal_likelihood,
-    online_support,
     predict_mean,
     predict_var,
     se_ard_kernel,
-    select_greedy_dmin,
-    select_support,
 )
+from mpcbench.model.gp_support import OnlineWindow, lhs_box, online_support, select_greedy_dmin, select_support
 
 
 def smooth_target(X):

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from mpcbench.model import gp
+from mpcbench.model import gp, gp_support
 from mpcbench.spec.catalog import get_preset, get_problem
 from mpcbench.control.controllers import make_controller
 from mpcbench.ocp import OCP
@@ -52,7 +52,7 @@ def test_gp_model_in_ocp_equals_nominal_plus_numpy_mean():
 def test_gp_learns_the_residual_on_held_out_points():
     pb = get_problem("lemniscate")
     rm = fit_residual_model(pb)
-    Xt = gp.lhs_box(-np.r_[pb.velocity_limits, [60] * 6], np.r_[pb.velocity_limits, [60] * 6], 300, seed=99)
+    Xt = gp_support.lhs_box(-np.r_[pb.velocity_limits, [60] * 6], np.r_[pb.velocity_limits, [60] * 6], 300, seed=99)
     Yt = residual_targets(pb.vehicle, Xt)
     pred = gp.predict_mean(Xt, rm.X, gp.fit_alpha(rm.X, rm.Y, rm.hyper), rm.hyper)
     # explained variance per output, on points the GP never saw

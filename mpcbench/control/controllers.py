@@ -13,7 +13,7 @@ import time
 import casadi as ca
 import numpy as np
 
-from mpcbench.model import gp
+from mpcbench.model import gp, gp_support
 from mpcbench.backends import make_backend
 from mpcbench.backends.base import SolverPreset, StepSolution
 from mpcbench.errors import UserError
@@ -55,7 +55,7 @@ class MpcController:
                     n_off = support_size - g.online_window
                 M = n_off + g.online_window
                 self.Xoff, self.Yoff, info = rm.support(n_off, g.selection)
-                self.window = gp.OnlineWindow(g.online_window, rm.X.shape[1], rm.Y.shape[1])
+                self.window = gp_support.OnlineWindow(g.online_window, rm.X.shape[1], rm.Y.shape[1])
                 self._refit()
             self.gp_info = {"support_size": M, "selection": info, "hyper_fit_s": rm.fit_seconds,
                             "at_bound": rm.report.at_bound, "n_samples": g.n_samples}
@@ -80,7 +80,7 @@ class MpcController:
         self.prev: Iterate | None = None
         self.prev_U: np.ndarray | None = None
         if self.window is not None:
-            self.window = gp.OnlineWindow(self.window.size, self.window.n_in, self.window.n_out)
+            self.window = gp_support.OnlineWindow(self.window.size, self.window.n_in, self.window.n_out)
             self._refit()
 
     def settings(self) -> dict:
@@ -88,7 +88,7 @@ class MpcController:
 
     # ---- online GP estimator --------------------------------------------------------------
     def _refit(self):
-        Xs, alpha = gp.online_support(self.Xoff, self.Yoff, self.window, self.residual.hyper)
+        Xs, alpha = gp_support.online_support(self.Xoff, self.Yoff, self.window, self.residual.hyper)
         self.gp_params = gp.casadi_params(Xs, alpha, self.residual.hyper)
 
     def observe(self, x_k: np.ndarray, u_k: np.ndarray, x_next: np.ndarray) -> float | None:

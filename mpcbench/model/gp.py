@@ -14,10 +14,10 @@ Contents
 * kernel, jittered Cholesky, log marginal likelihood with analytic gradient;
 * hyperparameter fitting by L-BFGS-B in log space with explicit bounds and restarts;
 * posterior weights ``alpha``, mean and latent variance;
-* Latin-hypercube sampling of a box and support-set selection (greedy min-distance
-  rule of the paper with an exact-size search, and farthest-point selection);
-* the online FIFO window and a fixed-size support set for the OCP;
 * a CasADi symbolic posterior mean whose data all enter as Function inputs.
+
+Where the support set comes from (Latin-hypercube sampling, support-set selection, the
+online window) is `mpcbench.model.gp_support`.
 
 Default hyperparameter bounds (log space, per output j, per input i), used by
 :func:`fit_hyperparameters` when ``bounds`` does not override them::
@@ -32,14 +32,12 @@ the population variance of output column j (replaced by 1.0 when it is 0).
 
 from __future__ import annotations
 
-from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.linalg import cho_solve, solve_triangular
 from scipy.optimize import minimize
 from scipy.spatial.distance import cdist
-from scipy.stats import qmc
 
 __all__ = [
     "GpHyper",
@@ -51,11 +49,6 @@ __all__ = [
     "fit_alpha",
     "predict_mean",
     "predict_var",
-    "lhs_box",
-    "select_greedy_dmin",
-    "select_support",
-    "OnlineWindow",
-    "online_support",
     "casadi_mean",
     "casadi_params",
 ]
@@ -104,7 +97,7 @@ def _hyper_arrays(hyper: GpHyper):
     return ls, sf2, sn2
 
 
-def _as_2d(X, name="X") -> np.ndarray:
+def as_2d(X, name="X") -> np.ndarray:
     X = np.asarray(X, dtype=float)
     if X.ndim == 1:
         X = X[None, :]
@@ -116,8 +109,8 @@ def _as_2d(X, name="X") -> np.ndarray:
 # --------------------------------------------------------------------- linear algebra
 def se_ard_kernel(A, B, lengthscales, sf2) -> np.ndarray:
     """SE-ARD kernel matrix for one output: A (n, d), B (m, d), lengthscales (d,) -> (n, m)."""
-    A = _as_2d(A, "A")
-    B = _as_2d(B, "B")
+    A = as_2d(A, "A")
+    B = as_2d(B, "B")
     ls = np.asarray(lengthscales, dtype=float).reshape(-1)
     if A.shape[1] != ls.size or B.shape[1] != ls.size:
         raise ValueError(f"dimension mismatch: A {A.shape}, B {B.shape}, lengthscales {ls.shape}")
@@ -187,7 +180,7 @@ def log_marginal_likelihood(X, y, lengthscales, sf2, sn2, grad=False):
     With ``grad=True`` returns ``(lml, g)`` where g is the analytic gradient w.r.t.
     ``theta = [log l (d), log sf2, log sn2]``.
     """
-    X = _as_2d(X)
+    X = as_2d(X)
     y = np.asarray(y, dtype=float).reshape(-1)
     if y.size != X.shape[0]:
         raise ValueError(f"y has {y.size} entries, X has {X.shape[0]} rows")
@@ -230,7 +223,7 @@ def fit_hyperparameters(X, Y, *, bounds=None, restarts=3, seed=0) -> tuple[GpHyp
     Returns ``(GpHyper, FitReport)``; the report lists parameters that ended within
     1e-3 (log space) of a bound.
     """
-    X = _as_2d(X)
+    X = as_2d(X)
     Y = np.asarray(Y, dtype=float)
     if Y.ndim == 1:
         Y = Y[:, None]
@@ -316,7 +309,7 @@ def _chol_output(Xs, ls_j, sf2_j, sn2_j):
 
 def fit_alpha(Xs, Ys, hyper: GpHyper) -> np.ndarray:
     """Posterior weights: column j = (K_j(Xs, Xs) + sn2_j I)^-1 Ys[:, j]; returns (M, n_out)."""
-    Xs = _as_2d(Xs, "Xs")
+    Xs = as_2d(Xs, "Xs")
     Ys = np.asarray(Ys, dtype=float)
     if Ys.ndim == 1:
         Ys = Ys[:, None]
@@ -332,8 +325,8 @@ def fit_alpha(Xs, Ys, hyper: GpHyper) -> np.ndarray:
 
 def predict_mean(Xq, Xs, alpha, hyper) -> np.ndarray:
     """Posterior mean at Xq (q, n_in): mu_j = k_j(Xq, Xs) alpha[:, j]; returns (q, n_out)."""
-    Xq = _as_2d(Xq, "Xq")
-    Xs = _as_2d(Xs, "Xs")
+    Xq = as_2d(Xq, "Xq")
+    Xs = as_2d(Xs, "Xs")
     alpha = np.asarray(alpha, dtype=float).reshape(Xs.shape[0], -1)
     ls, sf2, _ = _hyper_arrays(hyper)
     mu = np.empty((Xq.shape[0], ls.shape[0]))
@@ -344,8 +337,8 @@ def predict_mean(Xq, Xs, alpha, hyper) -> np.ndarray:
 
 def predict_var(Xq, Xs, hyper) -> np.ndarray:
     """Latent posterior variance (noise excluded) at Xq; returns (q, n_out), clipped at 0."""
-    Xq = _as_2d(Xq, "Xq")
-    Xs = _as_2d(Xs, "Xs")
+    Xq = as_2d(Xq, "Xq")
+    Xs = as_2d(Xs, "Xs")
     ls, sf2, sn2 = _hyper_arrays(hyper)
     var = np.empty((Xq.shape[0], ls.shape[0]))
     for j in range(ls.shape[0]):
@@ -353,204 +346,6 @@ def predict_var(Xq, Xs, hyper) -> np.ndarray:
         V = solve_triangular(L, se_ard_kernel(Xs, Xq, ls[j], sf2[j]), lower=True)
         var[:, j] = np.maximum(sf2[j] - np.sum(V**2, axis=0), 0.0)
     return var
-
-
-# ------------------------------------------------------------- sampling & selection
-def lhs_box(lower, upper, n, seed=0) -> np.ndarray:
-    """n Latin-hypercube samples of the box [lower, upper] (d-dimensional), shape (n, d)."""
-    lower = np.asarray(lower, dtype=float).reshape(-1)
-    upper = np.asarray(upper, dtype=float).reshape(-1)
-    if lower.shape != upper.shape:
-        raise ValueError("lower and upper must have the same length")
-    if np.any(upper <= lower):
-        raise ValueError("need lower < upper in every dimension")
-    sampler = qmc.LatinHypercube(d=lower.size, seed=seed)
-    return qmc.scale(sampler.random(int(n)), lower, upper)
-
-
-def _normalise(X) -> np.ndarray:
-    X = _as_2d(X)
-    lo = X.min(axis=0)
-    span = X.max(axis=0) - lo
-    span = np.where(span > 0, span, 1.0)  # constant column -> all zeros
-    return (X - lo) / span
-
-
-def _greedy_from_dist(D, d_min) -> np.ndarray:
-    n = D.shape[0]
-    blocked = np.zeros(n, dtype=bool)
-    kept = []
-    for i in range(n):
-        if not blocked[i]:
-            kept.append(i)
-            blocked |= D[i] <= d_min
-    return np.asarray(kept, dtype=int)
-
-
-def select_greedy_dmin(X, d_min) -> np.ndarray:
-    """The paper's rule: min-max normalise the columns to [0, 1], walk the rows in order,
-    keep a row iff its Euclidean distance to every kept row exceeds ``d_min``."""
-    Z = _normalise(X)
-    return _greedy_from_dist(cdist(Z, Z), float(d_min))
-
-
-_MAX_FINE_SCAN = 5000  # cap on the d_min candidates tried in the fine scan
-
-
-def select_support(X, M, rule="greedy_dmin") -> tuple[np.ndarray, dict]:
-    """Choose exactly M distinct rows of X (1 <= M <= n).
-
-    ``rule="greedy_dmin"``: the greedy set only changes when ``d_min`` crosses a pairwise
-    (normalised) distance, so the candidates are one representative ``d_min`` per
-    interval between consecutive distinct distances (midpoints; below the smallest
-    distance and above the largest).  Bisection over these candidates, then (because the
-    count is not monotone in ``d_min``) a fine scan outward from the bisection point
-    (at most 5000 candidates).  If no candidate yields exactly M points, the smallest
-    greedy set with more than M points is taken and points are dropped one at a time:
-    the point whose nearest kept neighbour is nearest (ties: higher index).
-
-    ``rule="farthest"``: farthest-point selection on the normalised data starting from
-    the point nearest the centre of the normalised box (0.5, ..., 0.5); hits any M by
-    construction (``exact=True``, ``d_min=None``).
-
-    Returns ``(indices sorted ascending, info)`` with info keys ``"rule"``, ``"d_min"``
-    (the d_min of the greedy set used, or None), ``"exact"``, ``"dropped"``.
-    """
-    Z = _normalise(X)
-    n = Z.shape[0]
-    if isinstance(M, bool) or int(M) != M or not 1 <= int(M) <= n:
-        raise ValueError(f"M must be an integer in 1..{n}, got {M!r}")
-    M = int(M)
-    D = cdist(Z, Z)
-
-    if rule == "farthest":
-        start = int(np.argmin(np.sum((Z - 0.5) ** 2, axis=1)))
-        chosen = [start]
-        mind = D[start].copy()
-        mind[start] = -np.inf
-        for _ in range(M - 1):
-            k = int(np.argmax(mind))
-            chosen.append(k)
-            mind = np.minimum(mind, D[k])
-            mind[chosen] = -np.inf
-        idx = np.sort(np.asarray(chosen, dtype=int))
-        return idx, {"rule": "farthest", "d_min": None, "exact": True, "dropped": 0}
-
-    if rule != "greedy_dmin":
-        raise ValueError(f"unknown rule {rule!r}; use 'greedy_dmin' or 'farthest'")
-
-    u = np.unique(D[np.triu_indices(n, k=1)]) if n > 1 else np.array([0.0])
-    below = u[0] / 2.0 if u[0] > 0 else -1.0  # keeps every point
-    reps = np.concatenate([[below], 0.5 * (u[:-1] + u[1:]), [u[-1] + 1.0]])
-    cache: dict[int, np.ndarray] = {}
-
-    def sel(k):
-        if k not in cache:
-            cache[k] = _greedy_from_dist(D, reps[k])
-        return cache[k]
-
-    def done(k):
-        return np.sort(sel(k)), {"rule": "greedy_dmin", "d_min": float(reps[k]),
-                                 "exact": True, "dropped": 0}
-
-    lo, hi = 0, len(reps) - 1  # count(lo) = n >= M, count(hi) = 1 <= M
-    for k in (lo, hi):
-        if len(sel(k)) == M:
-            return done(k)
-    while hi - lo > 1:
-        mid = (lo + hi) // 2
-        c = len(sel(mid))
-        if c == M:
-            return done(mid)
-        if c > M:
-            lo = mid
-        else:
-            hi = mid
-    # fine scan outward from the bisection bracket
-    order = sorted(range(len(reps)), key=lambda k: (min(abs(k - lo), abs(k - hi)), k))
-    for k in order[:_MAX_FINE_SCAN]:
-        if len(sel(k)) == M:
-            return done(k)
-
-    # no exact hit: smallest evaluated greedy set with > M points, then drop
-    over = [k for k in cache if len(cache[k]) > M]
-    k_best = min(over, key=lambda k: (len(cache[k]), k))
-    kept = list(sel(k_best))
-    n_drop = len(kept) - M
-    for _ in range(n_drop):
-        sub = D[np.ix_(kept, kept)].copy()
-        np.fill_diagonal(sub, np.inf)
-        nn = sub.min(axis=1)
-        m = nn.min()
-        cand = [kept[i] for i in range(len(kept)) if nn[i] == m]
-        kept.remove(max(cand))
-    idx = np.sort(np.asarray(kept, dtype=int))
-    return idx, {"rule": "greedy_dmin", "d_min": float(reps[k_best]),
-                 "exact": False, "dropped": int(n_drop)}
-
-
-# ------------------------------------------------------------------------ online GP
-class OnlineWindow:
-    """FIFO of the `size` newest closed-loop samples (GP input, residual)."""
-
-    def __init__(self, size: int, n_in: int, n_out: int):
-        if int(size) < 0:
-            raise ValueError("size must be >= 0")
-        self.size = int(size)
-        self.n_in = int(n_in)
-        self.n_out = int(n_out)
-        self._buf: deque = deque(maxlen=self.size)
-
-    def push(self, x_in, y) -> None:
-        """Append a sample (newest last); the oldest leaves when the window is full."""
-        x_in = np.asarray(x_in, dtype=float).reshape(-1)
-        y = np.asarray(y, dtype=float).reshape(-1)
-        if x_in.size != self.n_in or y.size != self.n_out:
-            raise ValueError(
-                f"sample sizes ({x_in.size}, {y.size}), expected ({self.n_in}, {self.n_out})"
-            )
-        if self.size == 0:
-            return
-        self._buf.append((x_in.copy(), y.copy()))
-
-    @property
-    def count(self) -> int:
-        return len(self._buf)
-
-    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        """(count, n_in) inputs and (count, n_out) residuals, oldest first."""
-        if not self._buf:
-            return np.empty((0, self.n_in)), np.empty((0, self.n_out))
-        return (np.array([s[0] for s in self._buf]), np.array([s[1] for s in self._buf]))
-
-
-def online_support(Xoff, Yoff, window: OnlineWindow, hyper) -> tuple[np.ndarray, np.ndarray]:
-    """Fixed-size support set for the OCP: rows = n_off + window.size.
-
-    Xs = [Xoff; window inputs (oldest first); padding rows equal to Xoff[0]].  alpha is
-    fitted with the fixed ``hyper`` on the real rows only (offline + window samples);
-    padding rows get alpha = 0 and are therefore inert.
-    """
-    Xoff = _as_2d(Xoff, "Xoff")
-    Yoff = np.asarray(Yoff, dtype=float)
-    if Yoff.ndim == 1:
-        Yoff = Yoff[:, None]
-    n_off = Xoff.shape[0]
-    if n_off < 1:
-        raise ValueError("need at least one offline support point")
-    if Xoff.shape[1] != window.n_in or Yoff.shape != (n_off, window.n_out):
-        raise ValueError("offline data do not match the window dimensions")
-    Xw, Yw = window.arrays()
-    Xr = np.vstack([Xoff, Xw])
-    Yr = np.vstack([Yoff, Yw])
-    n_real = Xr.shape[0]
-    n_tot = n_off + window.size
-    Xs = np.empty((n_tot, window.n_in))
-    Xs[:n_real] = Xr
-    Xs[n_real:] = Xoff[0]
-    alpha = np.zeros((n_tot, window.n_out))
-    alpha[:n_real] = fit_alpha(Xr, Yr, hyper)
-    return Xs, alpha
 
 
 # -------------------------------------------------------------------------- CasADi
@@ -589,7 +384,7 @@ def casadi_mean(n_in: int, n_out: int, M: int):
 
 def casadi_params(Xs, alpha, hyper) -> list[np.ndarray]:
     """Numeric [Xs, alpha, inv_l2, sf2] flattened (row-major) as :func:`casadi_mean` expects."""
-    Xs = _as_2d(Xs, "Xs")
+    Xs = as_2d(Xs, "Xs")
     ls, sf2, _ = _hyper_arrays(hyper)
     alpha = np.asarray(alpha, dtype=float).reshape(Xs.shape[0], ls.shape[0])
     return [

@@ -13,7 +13,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from mpcbench.model import gp
+from mpcbench.model import gp, gp_support
 from mpcbench.spec.problem import Problem
 from mpcbench.model.vehicle import Vehicle
 
@@ -30,7 +30,7 @@ class ResidualModel:
 
     def support(self, M: int, rule: str) -> tuple[np.ndarray, np.ndarray, dict]:
         """Support inputs, targets and selection info for size M."""
-        idx, info = gp.select_support(self.X, M, rule)
+        idx, info = gp_support.select_support(self.X, M, rule)
         return self.X[idx], self.Y[idx], info
 
 
@@ -59,7 +59,7 @@ def fit_residual_model(problem: Problem) -> ResidualModel:
 
 @lru_cache(maxsize=16)
 def _fit_cached(vehicle: Vehicle, lo: tuple, hi: tuple, n: int, seed: int, restarts: int) -> ResidualModel:
-    X = gp.lhs_box(np.array(lo), np.array(hi), n, seed=seed)
+    X = gp_support.lhs_box(np.array(lo), np.array(hi), n, seed=seed)
     Y = residual_targets(vehicle, X)
     t0 = time.perf_counter()
     hyper, report = gp.fit_hyperparameters(X, Y, restarts=restarts, seed=seed)

@@ -46,12 +46,12 @@ def gp_fit_facts(problem) -> dict:
     """The GP residual model of ``problem``: hyperparameters, parameters at a bound, support
     selection, and held-out RMSE per output on 1000 fresh LHS points (seed gp.seed + 1000) for
     M = 20 and all samples. Deterministic (fixed seeds); no timing."""
-    from mpcbench.model import gp
+    from mpcbench.model import gp, gp_support
     from mpcbench.model.residual import fit_residual_model, residual_targets, sampling_box
     rm = fit_residual_model(problem)
     gps, veh = problem.gp, problem.vehicle
     lo, hi = sampling_box(problem)
-    x_test = gp.lhs_box(lo, hi, 1000, seed=gps.seed + 1000)   # held-out test set, independent seed
+    x_test = gp_support.lhs_box(lo, hi, 1000, seed=gps.seed + 1000)   # held-out test set, independent seed
     y_test = residual_targets(veh, x_test)
     held_out = {}
     for m in (20, gps.n_samples):
