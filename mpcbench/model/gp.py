@@ -98,6 +98,7 @@ def _hyper_arrays(hyper: GpHyper):
 
 
 def as_2d(X, name="X") -> np.ndarray:
+    """X as a float (n, d) array (a 1-D X is one row); ValueError naming `name` otherwise."""
     X = np.asarray(X, dtype=float)
     if X.ndim == 1:
         X = X[None, :]
