@@ -43,6 +43,14 @@ def ov_text(ov: str) -> str:
     return "" if ov in ("{}", "", None) else ov
 
 
+def by_config(rows) -> list[tuple[tuple, list[dict]]]:
+    """[(configuration, its rows)] in configuration order (`config_sort_key`), rows in their order."""
+    groups: dict = {}
+    for r in rows:
+        groups.setdefault(config_of(r), []).append(r)
+    return [(cfg, groups[cfg]) for cfg in sorted(groups, key=config_sort_key)]
+
+
 def mean_of(v):
     """Mean of the non-None values (None when there are none)."""
     v = [x for x in v if x is not None]

@@ -8,8 +8,8 @@ from collections import Counter
 import numpy as np
 
 from mpcbench.harness import schema
-from mpcbench.harness.report_context import METRICS, Ctx, dash, fmt_num, mean_of, median_of, ov_text, titled_table
-from mpcbench.harness.select import config_label, config_of, config_sort_key
+from mpcbench.harness.report_context import METRICS, Ctx, by_config, dash, fmt_num, mean_of, median_of, ov_text, titled_table
+from mpcbench.harness.select import config_label, config_of
 from mpcbench.harness.store_reader import problem_settings
 
 
@@ -100,13 +100,8 @@ def section_tracking(ctx: Ctx) -> list[str]:
            "(`run_status = done`). The paper's numbers come from the scenario snapshot's [paper] table.", ""]
     for p in ctx.problems:
         paper = _paper(ctx, p)
-        groups: dict = {}
-        for r in ctx.done:
-            if r["problem"] == p:
-                groups.setdefault(config_of(r), []).append(r)
         rows = []
-        for cfg in sorted(groups, key=config_sort_key):
-            g = groups[cfg]
+        for cfg, g in by_config(r for r in ctx.done if r["problem"] == p):
             pap = paper.get(cfg[0], {})
             rows.append([cfg[0], cfg[1] or "-", dash(cfg[2]), ov_text(cfg[3]) or "-", len(g)]
                         + [fmt_num(mean_of([r.get(m) for r in g])) for m in METRICS]
@@ -120,12 +115,8 @@ def section_tracking(ctx: Ctx) -> list[str]:
 
 def _timing_rows(ctx: Ctx):
     """Per configuration: pooled cycle statistics [ms] and the per-repeat spread."""
-    groups: dict = {}
-    for r in ctx.done:
-        groups.setdefault(config_of(r), []).append(r)
     out = []
-    for cfg in sorted(groups, key=config_sort_key):
-        g = groups[cfg]
+    for cfg, g in by_config(ctx.done):
         pooled, firsts, per_rep, fallback = [], [], {}, 0
         miss_dl = miss_dt = total = 0
         for r in g:
@@ -214,12 +205,8 @@ def section_timing(ctx: Ctx) -> list[str]:
 
 
 def section_reliability(ctx: Ctx) -> list[str]:
-    groups: dict = {}
-    for r in ctx.rows:
-        groups.setdefault(config_of(r), []).append(r)
     rows = []
-    for cfg in sorted(groups, key=config_sort_key):
-        g = groups[cfg]
+    for cfg, g in by_config(ctx.rows):
         st = Counter(r.get("run_status") for r in g)
         statuses: Counter = Counter()
         for r in g:
