@@ -41,12 +41,9 @@ def run_crosscheck(spec: dict) -> dict:
                              "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}
         return {"rows": rows, "record": record}
     except Exception as exc:
-        base = {c: None for c in schema.CROSSCHECK_COLUMNS}
         msg = f"{type(exc).__name__}: {exc}"[:500]
-        rows = [dict(base, schema_version=schema.SCHEMA_VERSION, suite=spec["suite"], problem=spec["problem"],
-                     controller=spec["controller"], support_size=spec["support_size"], gp_seed=spec["gp_seed"],
-                     overrides=spec["overrides_json"], preset=p, reference=spec["reference"], verdict="error",
-                     reason=msg, config_hash=spec["config_hash"]) for p in spec["presets"]]
+        rows = _adopt([{"preset": p, "reference": spec["reference"], "verdict": "error", "reason": msg}
+                       for p in spec["presets"]], spec)
         return {"rows": rows, "record": {"error": msg, "cell": {k: spec[k] for k in ("problem", "controller",
                                                                                       "support_size", "gp_seed")}}}
 
