@@ -7,7 +7,7 @@ fresh child started with multiprocessing's ``spawn`` context (never fork after C
 is loaded), confined to the first ``cores`` CPUs of the caller's affinity before numpy loads,
 with OMP/OpenBLAS/MKL at one thread (checked with threadpoolctl).
 
-Spec fields (from `harness.expand.expand`): suite, problem (id), problem_name, problem_file, problem_text,
+Spec fields (from `expand`): suite, problem (id), problem_name, problem_file, problem_text,
 controller, preset ("" for pid), preset_text (file text) or preset_dict (a generated preset),
 preset_file, support_size (None unless GP), gp_seed, noise_seed, overrides (dict),
 overrides_json (canonical), repeat, timed, cores, deadline_ms [ms], steps, key (list, the
