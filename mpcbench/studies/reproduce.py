@@ -46,12 +46,12 @@ def gp_fit_facts(problem) -> dict:
     """The GP residual model of ``problem``: hyperparameters, parameters at a bound, support
     selection, and held-out RMSE per output on 1000 fresh LHS points (seed gp.seed + 1000) for
     M = 20 and all samples. Deterministic (fixed seeds); no timing."""
-    from mpcbench.model import gp
+    from mpcbench.model import gp, gp_support
     from mpcbench.model.residual import fit_residual_model, residual_targets, sampling_box
     rm = fit_residual_model(problem)
     gps, veh = problem.gp, problem.vehicle
     lo, hi = sampling_box(problem)
-    x_test = gp.lhs_box(lo, hi, 1000, seed=gps.seed + 1000)   # held-out test set, independent seed
+    x_test = gp_support.lhs_box(lo, hi, 1000, seed=gps.seed + 1000)   # held-out test set, independent seed
     y_test = residual_targets(veh, x_test)
     held_out = {}
     for m in (20, gps.n_samples):
@@ -182,7 +182,7 @@ class Study:
     nominal_variants: dict   # {problem: {variant: {overrides, pos_rmse, yaw_rmse, failures}}}
     facts_written_by: str
     rows: dict = field(default_factory=dict)   # {(problem, controller): its runs.csv row (run_file, solver, ...)}
-    store: object = None     # mpcbench.harness.select.Store (resolves run_file)
+    store: object = None     # mpcbench.harness.store_reader.Store (resolves run_file)
 
     def has(self, problem: str, controller: str) -> bool:
         return (problem, controller) in self.runs
@@ -205,7 +205,7 @@ def load_study(out) -> Study:
     """The stored records of a study directory (a bench store plus ``facts.json``); `UserError`
     (nothing created) when there are none."""
     from mpcbench.harness import schema
-    from mpcbench.harness.select import load_store
+    from mpcbench.harness.store_reader import load_store
     from mpcbench.model.vehicle import make_vehicle
     out = Path(out)
     has_runs, has_facts = (out / schema.RUNS_CSV).is_file(), (out / FACTS_JSON).is_file()
