@@ -31,6 +31,9 @@ from mpcbench.harness import schema
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 SPLITS = ("linearize", "qp_build", "qp_solve", "nlp_solve", "other")
 CRASH_ENV = "MPCBENCH_TEST_CRASH"   # test hook: a timed child whose controller (or problem/controller) matches kills itself
+# test hook: "problem/controller/noise_seed@MARKER": the first attempt of that cell inside an executor
+# worker (MPCBENCH_WORKER set) writes "pid worker" to MARKER, then SIGKILLs its own worker process
+KILL_WORKER_ENV = "MPCBENCH_TEST_KILL_WORKER"
 VERSION_PACKAGES = ("mpcbench", "casadi", "numpy", "scipy", "osqp", "proxsuite", "clarabel", "qpsolvers", "daqp", "cvxpy")
 
 
@@ -140,8 +143,24 @@ def _cell_info(spec: dict) -> dict:
                                  "overrides", "repeat", "timed", "cores", "deadline_ms", "config_hash")}
 
 
+def _test_kill_worker(spec: dict) -> None:
+    """The `KILL_WORKER_ENV` test hook (a worker dying mid-cell, as from the OOM killer)."""
+    hook = os.environ.get(KILL_WORKER_ENV)
+    worker = os.environ.get("MPCBENCH_WORKER")
+    if not hook or not worker or "@" not in hook:
+        return
+    which, marker = hook.split("@", 1)
+    if which != f"{spec['problem']}/{spec['controller']}/{spec['noise_seed']}" or os.path.exists(marker):
+        return
+    with open(marker + ".tmp", "w") as fh:
+        fh.write(f"{os.getpid()} {worker}\n")
+    os.replace(marker + ".tmp", marker)
+    os.kill(os.getpid(), signal.SIGKILL)
+
+
 def run_cell(spec: dict) -> dict:
     """Run one cell; returns {"row", "result", "steps_csv"}. Timed cells run in a fresh spawned child."""
+    _test_kill_worker(spec)
     if spec["timed"]:
         return _run_in_child(spec)
     return _execute(spec, in_child=False)

@@ -4,7 +4,8 @@
 hash (status done or unavailable), submits the rest through an executor
 (``executor.submit(run_cell, spec)``), and stores each result as it arrives (only this,
 the client process, writes the store). A future that raises (its worker died) is resubmitted
-up to ``max_retries`` times, then stored as ``crashed`` with the reason. Timed cells are
+up to ``max_retries`` times (the reasons go into the run's JSON, ``harness.retries``), then
+stored as ``crashed`` with the reason. Timed cells are
 never in flight together unless the executor declares ``isolates_timing = True``.
 """
 from __future__ import annotations
@@ -187,6 +188,13 @@ class _Progress:
         else:
             self.echo(f"[{self.n}/{self.total}] {describe(spec)}: {what} ({wall:.1f} s)", flush=True)
 
+    def retry(self, spec, what):
+        msg = f"{describe(spec)}: {what}"
+        if self.bar is not None:
+            self.bar.write(msg)
+        else:
+            self.echo(msg, flush=True)
+
     def close(self):
         if self.bar is not None:
             self.bar.close()
@@ -199,27 +207,31 @@ def _window(executor, timed: bool) -> int:
 
 
 def _drain(executor, fn, specs: list[dict], window: int, max_retries: int, on_result, progress):
-    """Submit ``fn(spec)`` for every spec keeping at most ``window`` in flight; ``on_result(spec, out)``
-    as each arrives; a future that raises is resubmitted, then given to ``on_result`` as None + reason."""
-    pending = deque((s, 0) for s in specs)
+    """Submit ``fn(spec)`` for every spec keeping at most ``window`` in flight; ``on_result(spec, out,
+    reason, wall, retries)`` as each arrives; a future that raises is resubmitted, then given to
+    ``on_result`` as None + reason. ``retries``: why each earlier attempt of that cell failed."""
+    pending = deque((s, []) for s in specs)
     inflight: dict = {}
     try:
         while pending or inflight:
             while pending and len(inflight) < window:
-                spec, att = pending.popleft()
+                spec, errs = pending.popleft()
                 progress.start(spec)
-                inflight[executor.submit(fn, spec)] = (spec, att, time.perf_counter())
+                inflight[executor.submit(fn, spec)] = (spec, errs, time.perf_counter())
             done, _ = wait(list(inflight), return_when=FIRST_COMPLETED)
             for fut in done:
-                spec, att, t0 = inflight.pop(fut)
+                spec, errs, t0 = inflight.pop(fut)
                 exc = fut.exception()
                 if exc is None:
-                    on_result(spec, fut.result(), None, time.perf_counter() - t0)
-                elif att < max_retries:
-                    pending.appendleft((spec, att + 1))
+                    on_result(spec, fut.result(), None, time.perf_counter() - t0, errs)
+                    continue
+                why = f"{type(exc).__name__}: {exc}"
+                if len(errs) < max_retries:
+                    progress.retry(spec, f"{why}; retrying ({len(errs) + 1}/{max_retries})")
+                    pending.appendleft((spec, errs + [why]))
                 else:
-                    on_result(spec, None, f"the worker failed {att + 1} time(s): {type(exc).__name__}: {exc}",
-                              time.perf_counter() - t0)
+                    on_result(spec, None, f"the worker failed {len(errs) + 1} time(s): {why}",
+                              time.perf_counter() - t0, errs + [why])
     except BaseException:
         for f in inflight:
             f.cancel()
@@ -298,15 +310,17 @@ def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, comm
     cc_counts: Counter = Counter()
     prog = _Progress(len(todo) + len(cc_todo), progress, echo)
 
-    def on_run(spec, out, reason, wall):
+    def on_run(spec, out, reason, wall, retries=()):
         if out is None:
             out = cellmod.failed(spec, "crashed", reason)
+        if retries and isinstance(out.get("result"), dict):   # the run JSON says the cell was retried, and why
+            out["result"].setdefault("harness", {})["retries"] = list(retries)
         out["row"].update(run_id=run_id, git_commit=git[0], git_dirty=git[1])
         row = store.record_run(out)
         counts[row["run_status"]] += 1
         prog.done(spec, row, wall)
 
-    def on_check(spec, out, reason, wall):
+    def on_check(spec, out, reason, wall, retries=()):
         if out is None:
             out = {"rows": [], "record": {"error": reason}}
             base = {c: None for c in schema.CROSSCHECK_COLUMNS}
