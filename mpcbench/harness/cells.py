@@ -152,9 +152,8 @@ def _test_kill_worker(spec: dict) -> None:
     which, marker = hook.split("@", 1)
     if which != f"{spec['problem']}/{spec['controller']}/{spec['noise_seed']}" or os.path.exists(marker):
         return
-    with open(marker + ".tmp", "w") as fh:
-        fh.write(f"{os.getpid()} {worker}\n")
-    os.replace(marker + ".tmp", marker)
+    from mpcbench.util.io import write_text
+    write_text(marker, f"{os.getpid()} {worker}\n", durable=True)
     os.kill(os.getpid(), signal.SIGKILL)
 
 
