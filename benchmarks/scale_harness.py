@@ -75,14 +75,14 @@ def _du(path: Path) -> int:
 # ---- one measurement (child mode) ----------------------------------------------------------------------
 def measure_one(kind: str, n: int, workers: int, workdir: Path, keep: bool) -> dict:
     """Run the N-cell suite through `kind` into a fresh store; return the measurements."""
-    from mpcbench.harness import cells as cellmod
+    from mpcbench.harness import expand as expandmod
     from mpcbench.harness import runner, schema
     from mpcbench.harness.executors import make_executor
     from mpcbench.harness.store import Store
     from mpcbench.harness.suites import load_suite
 
     acc = {"store_wall": 0.0, "store_cpu": 0.0, "wait_wall": 0.0, "expand_wall": 0.0}
-    record_run, wait, expand = Store.record_run, runner.wait, cellmod.expand
+    record_run, wait, expand = Store.record_run, runner.wait, expandmod.expand
 
     def timed_record_run(self, out):
         t, c = time.perf_counter(), time.thread_time()
@@ -106,7 +106,7 @@ def measure_one(kind: str, n: int, workers: int, workdir: Path, keep: bool) -> d
         finally:
             acc["expand_wall"] += time.perf_counter() - t
 
-    Store.record_run, runner.wait, cellmod.expand = timed_record_run, timed_wait, timed_expand
+    Store.record_run, runner.wait, expandmod.expand = timed_record_run, timed_wait, timed_expand
 
     sd = workdir / "suites"
     sd.mkdir(parents=True, exist_ok=True)
