@@ -272,7 +272,7 @@ def test_controller_names_defined_once():
     offenders = []
     for f in (ROOT / "mpcbench").rglob("*.py"):
         text = f.read_text()
-        if f.name != "controllers.py" and '"offline-gp-mpc", "online-gp-mpc"' in text:
+        if f.name != "names.py" and '"offline-gp-mpc", "online-gp-mpc"' in text:
             offenders.append(f.relative_to(ROOT))
     assert not [o for o in offenders if o.parts[1] in ("cli", "spec", "control")], offenders
 

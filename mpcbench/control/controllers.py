@@ -18,12 +18,12 @@ from mpcbench.backends import make_backend
 from mpcbench.backends.base import SolverPreset, StepSolution
 from mpcbench.errors import UserError
 from mpcbench.ocp import OCP, Iterate
+from mpcbench.control.names import CONTROLLER_NAMES  # noqa: F401  (re-exported; defined once)
 from mpcbench.control.pid import PidController
 from mpcbench.spec.problem import MAX_SUPPORT, Problem
 from mpcbench.model.residual import fit_residual_model
 from mpcbench.model.vehicle import rk4
 
-CONTROLLER_NAMES = ("pid", "nominal-mpc", "offline-gp-mpc", "online-gp-mpc", "oracle-mpc")
 MPC_MODEL = {"nominal-mpc": "nominal", "oracle-mpc": "oracle", "offline-gp-mpc": "gp", "online-gp-mpc": "gp"}
 assert set(MPC_MODEL) == set(CONTROLLER_NAMES[1:])   # one list of names: every MPC controller has its model
 

@@ -342,7 +342,7 @@ def _parse_paper(tab: _Table) -> dict:
     if not tab.data:
         return out
     out["table"] = tab.number("table", integer=True, minimum=1)
-    from mpcbench.control.controllers import CONTROLLER_NAMES   # here: control imports spec at module load
+    from mpcbench.control.names import CONTROLLER_NAMES
     cols = tab.raw("columns")
     if not isinstance(cols, list) or not cols or any(c not in CONTROLLER_NAMES for c in cols):
         raise tab.err("columns", "a list of controller names (" + ", ".join(CONTROLLER_NAMES) + ")", cols)
