@@ -18,7 +18,7 @@ from mpcbench.backends import make_backend
 from mpcbench.backends.base import SolverPreset, StepSolution
 from mpcbench.errors import UserError
 from mpcbench.ocp import OCP, Iterate
-from mpcbench.control.names import CONTROLLER_NAMES  # noqa: F401  (re-exported; defined once)
+from mpcbench.control.names import CONTROLLER_NAMES, GP_CONTROLLERS  # noqa: F401  (CONTROLLER_NAMES re-exported)
 from mpcbench.control.pid import PidController
 from mpcbench.spec.problem import MAX_SUPPORT, Problem
 from mpcbench.model.residual import fit_residual_model
@@ -135,7 +135,7 @@ def check_support_size(problem: Problem, controller: str, support_size: int) -> 
     """UserError unless ``support_size`` (M) fits ``controller`` on ``problem``: a GP controller only,
     1 <= M <= gp.n_samples, and for online GP-MPC M > gp.online_window (offline points + window)."""
     g = problem.gp
-    if controller not in ("offline-gp-mpc", "online-gp-mpc"):
+    if controller not in GP_CONTROLLERS:
         raise UserError(f"--support-size: expected only with a GP controller, got it with {controller}")
     if isinstance(support_size, bool) or not isinstance(support_size, int) or support_size < 1:
         raise UserError(f"--support-size: expected an integer >= 1, got {support_size}")
