@@ -137,6 +137,13 @@ class OCP:
         lb[(N + 1) * nx:], ub[(N + 1) * nx:] = -1.0, 1.0
         self.lbz, self.ubz = lb, ub
         self.bounded = np.flatnonzero(np.isfinite(lb) | np.isfinite(ub))
+        self._ref_eval = None   # reference_window's bound buffers (built on first use)
+        nX = (N + 1) * nx       # shift: index map of the shifted z (stage 0 dropped, last repeated)
+        sx_idx = np.concatenate([np.arange(nx, nX), np.arange(N * nx, nX)])
+        su_idx = np.concatenate([np.arange(nu, N * nu), np.arange((N - 1) * nu, N * nu)]) + nX
+        self._shift_idx = np.concatenate([sx_idx, su_idx])
+        lg_idx = np.concatenate([np.arange(2 * nx, nX), np.arange(N * nx, nX)])
+        self._shift_lam_g = lg_idx
 
     # ---- packing ---------------------------------------------------------------------------
     def pack(self, x0, x_ref, gp_params=None) -> np.ndarray:
@@ -152,9 +159,21 @@ class OCP:
         return p
 
     def reference_window(self, t: float, psi_measured: float) -> np.ndarray:
-        """(N+1, nx) reference from t, yaw shifted by 2 pi k toward the measured yaw."""
-        xr = self.problem.reference.window(t, self.N, self.dt)
-        return shift_yaw_window(xr, psi_measured, self.vehicle.yaw_idx)
+        """(N+1, nx) reference from t, yaw shifted by 2 pi k toward the measured yaw.
+
+        Same values as ``problem.reference.window``; evaluated through ``Function.buffer``
+        into arrays bound once (no argument conversion per call)."""
+        if self._ref_eval is None:
+            fun = self.problem.reference._mapped(self.N + 1)
+            ts, out = np.zeros(self.N + 1), np.zeros((self.N + 1) * self.nx)
+            buf, trigger = fun.buffer()
+            buf.set_arg(0, memoryview(ts))
+            buf.set_res(0, memoryview(out))
+            self._ref_eval = (buf, trigger, ts, out, self.dt * np.arange(self.N + 1))
+        buf, trigger, ts, out, offsets = self._ref_eval
+        np.add(t, offsets, out=ts)
+        trigger()
+        return shift_yaw_window(out.reshape(self.N + 1, self.nx).copy(), psi_measured, self.vehicle.yaw_idx)
 
     def split(self, z) -> tuple[np.ndarray, np.ndarray]:
         """Physical (X (N+1, nx), U (N, nu)) from scaled z."""
@@ -173,23 +192,21 @@ class OCP:
 
     def shift(self, it: Iterate, x0) -> Iterate:
         """Warm start for the next step: drop stage 0, repeat the last stage; x_0 <- measurement."""
-        X, U = self.split(it.z)
-        X = np.vstack([X[1:], X[-1:]])
-        X[0] = x0
-        U = np.vstack([U[1:], U[-1:]])
-        z = np.clip(self.join(X, U), self.lbz, self.ubz)
+        nx = self.nx
+        z = (np.asarray(it.z, float) * self.scale_z)[self._shift_idx]   # physical, shifted (as split/join did)
+        z[:nx] = x0
+        z /= self.scale_z
+        np.clip(z, self.lbz, self.ubz, out=z)
         lam_g = lam_z = None
         if it.lam_g is not None:
-            lg = it.lam_g.reshape(self.N + 1, self.nx)
             # block 0 (x_0 - x0) enters the Lagrangian with +x_0, the dynamics blocks with -x_{k+1}:
             # the multiplier of the new initial-state block is minus the old block 1
-            lam_g = np.vstack([-lg[1:2], lg[2:], lg[-1:]]).ravel()
+            lam_g = np.empty(self.ng)
+            lam_g[:nx] = -it.lam_g[nx:2 * nx]
+            lam_g[nx:] = it.lam_g[self._shift_lam_g]
         if it.lam_z is not None:
-            n = (self.N + 1) * self.nx
-            lx, lu = it.lam_z[:n].reshape(self.N + 1, self.nx), it.lam_z[n:].reshape(self.N, self.nu)
-            lx = np.vstack([lx[1:], lx[-1:]])
-            lx[0] = 0.0   # x_0 has no bounds
-            lam_z = np.concatenate([lx.ravel(), np.vstack([lu[1:], lu[-1:]]).ravel()])
+            lam_z = np.asarray(it.lam_z, float)[self._shift_idx]
+            lam_z[:nx] = 0.0   # x_0 has no bounds
         return Iterate(z, lam_g, lam_z)
 
     # ---- independent checks of a returned solution ----------------------------------------------

@@ -1,5 +1,14 @@
-"""Shared fixtures. Thread counts are pinned before numpy loads, as in the CLI."""
-from mpcbench.util.machine import limit_threads
+"""Shared fixtures. Thread counts are pinned before numpy loads, as in the CLI.
+
+The suite runs the interpreted CasADi path (``MPCBENCH_COMPILE=never``, inherited by every
+child process), so it stays within its budget with an empty compile cache; the compiled path
+is tested in ``test_compiled.py`` with a private cache (and recorded as interpreted elsewhere).
+"""
+import os
+
+os.environ["MPCBENCH_COMPILE"] = "never"
+
+from mpcbench.util.machine import limit_threads  # noqa: E402
 
 limit_threads()
 

@@ -1,5 +1,10 @@
 """IPOPT on the full multiple-shooting NLP, through CasADi ``nlpsol`` (exact Hessian).
 
+``options.compiled`` (false): IPOPT's callbacks (objective, constraints, their derivatives and
+the Hessian of the Lagrangian) are generated C built from the stage functions
+(`mpcbench.stages.NlpFunctions`), cached on disk; the NLP is the same. Where nothing compiles
+the interpreted SX functions run and the run records why (``compile_info()``).
+
 Warm start: primal and duals of the shifted previous solution
 (``warm_start_init_point = yes``). Every IPOPT option is set explicitly from the preset.
 Native ``return_status`` -> common status in `NATIVE_STATUS`. A preset's ``[native]`` is
@@ -20,6 +25,7 @@ import numpy as np
 
 from mpcbench.backends.base import Backend, SolverPreset, StepSolution, imports_available, map_status
 from mpcbench.backends.options import Option
+from mpcbench.codegen import CompileInfo
 from mpcbench.ocp import OCP, Iterate
 
 NATIVE_STATUS = {
@@ -119,7 +125,7 @@ class Ipopt(Backend):
     """Full NLP by IPOPT; ``options.warm_start`` ("primal-dual" | "primal" | "none")."""
 
     name = "ipopt"
-    OPTIONS = {"warm_start": Option("str", choices=WARM_STARTS)}
+    OPTIONS = {"warm_start": Option("str", choices=WARM_STARTS), "compiled": Option("bool")}
 
     @classmethod
     def requires(cls, preset: SolverPreset) -> tuple[tuple[str, str], ...]:
@@ -145,6 +151,14 @@ class Ipopt(Backend):
             self.native["warm_start_init_point"] = "no"
         opts = {"ipopt": self.native, "print_time": False, "record_time": True, "error_on_fail": False}
         nlp = {"x": ocp.z_sym, "p": ocp.p_sym, "f": ocp.J_expr, "g": ocp.g_expr}
+        self._compile = CompileInfo(False, reason="interpreted (preset option compiled = false)")
+        if preset.options.get("compiled", False):
+            from mpcbench.stages import NlpFunctions
+            fns = NlpFunctions(ocp)
+            self._compile = fns.info
+            if fns.available:   # same NLP; IPOPT's callbacks are generated C (see NlpFunctions)
+                nlp = fns.oracle
+                opts = {**opts, **fns.options, "calc_lam_p": False}
         self.solver = ca.nlpsol(f"mpc_{ocp.model}", "ipopt", nlp, opts)
         self.lbg = np.zeros(ocp.ng)
 
@@ -175,8 +189,12 @@ class Ipopt(Backend):
                             objective=float(sol["f"]), native_status=native,
                             times={"nlp_solve": nlp_s, "other": max(elapsed - nlp_s, 0.0)})
 
+    def compile_info(self) -> dict:
+        return self._compile.as_dict()
+
     def settings(self) -> dict:
-        return {"backend": self.name, "warm_start": self.warm, "native": dict(self.native)}
+        return {"backend": self.name, "warm_start": self.warm, "native": dict(self.native),
+                "compile": self.compile_info()}
 
     @staticmethod
     def versions() -> dict:

@@ -66,7 +66,7 @@ def generated_preset(name: str) -> SolverPreset:
     """The stateless SQP preset ``sqp-qpsolvers-QP`` (any QP name: availability says if it runs)."""
     qp = name[len(GENERATED_PREFIX):]
     return SolverPreset(name, "sqp", f"SQP with QPs through qpsolvers.solve_problem({qp!r}), stateless",
-                        {"mode": "sqp", "qp_solver": qp, "route": "qpsolvers"}, {}, "<generated>")
+                        {"mode": "sqp", "qp_solver": qp, "route": "qpsolvers", "compiled": True}, {}, "<generated>")
 
 
 def all_preset_names(extra=None, include_generated: bool = True) -> list[str]:

@@ -33,6 +33,15 @@ Preset options (``[options]``):
   step is taken and the iteration goes on (near the solution the merit test rejects good
   Gauss-Newton steps: stalls at ~1e-6 were measured with DAQP, an exact QP solver, too).
 
+- RTI reports its split (``times["prepare"]``, ``times["feedback"]``, s): the feedback phase
+  is the QP (its data complete: ``x_k`` enters only the initial-state row ``g_0``), the
+  solution's extraction and the objective; the preparation is everything before it (the
+  linearisation at the shifted guess), which a split deployment runs before ``x_k`` arrives.
+- ``compiled`` (false): evaluate the linearisation, the merit and the cost through generated
+  C (`mpcbench.stages.HorizonLinearization`, cached on disk by a hash of the code); where
+  nothing can be compiled the interpreted functions run and the run records why
+  (``compile_info()``).
+
 ``[native]`` is passed to the QP solver over the adapter's explicit defaults.
 """
 from __future__ import annotations
@@ -44,12 +53,13 @@ import numpy as np
 from mpcbench.backends import qp
 from mpcbench.backends.base import USABLE, Backend, SolverPreset, StepSolution
 from mpcbench.backends.options import Option, problems
+from mpcbench.codegen import CompileInfo
 from mpcbench.ocp import OCP, Iterate
 
 DEFAULT_OPTIONS = {
     "mode": "sqp", "qp_solver": "osqp", "route": "native", "max_iter": 30, "tol": 1e-8, "acceptable_tol": 1e-6,
     "line_search": True, "armijo": 1e-4, "backtrack": 0.5, "min_step": 1e-4, "merit_mu_factor": 1.1,
-    "full_step_tol": 1e-4,
+    "full_step_tol": 1e-4, "compiled": False,
 }
 OPTIONS = {
     "mode": Option("str", choices=("sqp", "rti")), "qp_solver": Option("str"),
@@ -58,7 +68,7 @@ OPTIONS = {
     "line_search": Option("bool"), "armijo": Option("real", low=0.0, high=1.0, low_open=True, high_open=True),
     "backtrack": Option("real", low=0.0, high=1.0, low_open=True, high_open=True),
     "min_step": Option("real", low=0.0, high=1.0, low_open=True), "merit_mu_factor": Option("real", low=0.0, low_open=True),
-    "full_step_tol": Option("real", low=0.0),
+    "full_step_tol": Option("real", low=0.0), "compiled": Option("bool"),
 }
 
 
@@ -103,10 +113,19 @@ class Sqp(Backend):
         self.stateless = not self.adapter.persistent
         self.bounded = ocp.bounded
         self.nnz_J = len(ocp.Jg_rows)
-        # merit pieces in one call, from the shared expressions (compiled once, nothing re-derived)
-        import casadi as ca
-        self._merit_fn = ca.Function("sqp_merit", [ocp.z_sym, ocp.p_sym],
-                                     [ocp.J_expr, ca.sum1(ca.fabs(ocp.g_expr))])
+        self.horizon = None
+        self._compile = CompileInfo(False, reason="interpreted (preset option compiled = false)")
+        if self.opts["compiled"]:
+            from mpcbench.stages import HorizonLinearization
+            horizon = HorizonLinearization(ocp)
+            self._compile = horizon.info
+            if horizon.available:
+                self.horizon = horizon
+        if self.horizon is None:
+            # merit pieces in one call, from the shared expressions (interpreted CasADi VM)
+            import casadi as ca
+            self._merit_fn = ca.Function("sqp_merit", [ocp.z_sym, ocp.p_sym],
+                                         [ocp.J_expr, ca.sum1(ca.fabs(ocp.g_expr))])
 
     def _make_adapter(self):
         ocp = self.ocp
@@ -114,16 +133,33 @@ class Sqp(Backend):
                                ocp.ng, ocp.bounded, dict(self.preset.native))
 
     # ---- one linearisation, as plain arrays ----------------------------------------------------
+    def compile_info(self) -> dict:
+        return self._compile.as_dict()
+
     def _linearize(self, z, p):
+        if self.horizon is not None:   # compiled stage functions (arrays owned by self.horizon)
+            return self.horizon.linearize(z, p)
         grad, g, Jg = self.ocp.linearization(z, p)
         Jv = np.asarray(Jg.nonzeros(), float)
         if Jv.size != self.nnz_J:   # cheap guard: the output must keep the structural pattern
             raise RuntimeError(f"linearization returned {Jv.size} Jacobian nonzeros, pattern has {self.nnz_J}")
         return np.asarray(grad, float).ravel(), np.asarray(g, float).ravel(), Jv
 
-    def _merit(self, z, p, mu):
+    def _merit_parts(self, z, p) -> tuple[float, float]:
+        """Objective and ``||g||_1`` at ``z``."""
+        if self.horizon is not None:
+            return self.horizon.cost_and_defect_l1(z, p)
         J, g1 = self._merit_fn(z, p)
-        return float(J) + mu * float(g1)
+        return float(J), float(g1)
+
+    def _cost(self, z, p) -> float:
+        if self.horizon is not None:
+            return self.horizon.cost(z, p)
+        return float(self._merit_fn(z, p)[0])
+
+    def _merit(self, z, p, mu):
+        J, g1 = self._merit_parts(z, p)
+        return J + mu * g1
 
     def solve(self, p: np.ndarray, guess: Iterate) -> StepSolution:
         """One SQP (or RTI) solve from ``guess``; see the module docstring for the stopping rules."""
@@ -141,7 +177,8 @@ class Sqp(Backend):
         for iteration in range(1, max_iter + 1):
             t0 = time.perf_counter()
             grad, g, Jv = self._linearize(z, p)
-            times["linearize"] += time.perf_counter() - t0
+            t_feedback = time.perf_counter()
+            times["linearize"] += t_feedback - t0
             lb, ub = ocp.lbz[bounded] - z[bounded], ocp.ubz[bounded] - z[bounded]
             res = self.adapter.solve(grad, Jv, -g, lb, ub, warm=(zeros, np.concatenate([lam_g, lam_b])))
             times["qp_build"] += res.build_s
@@ -164,7 +201,7 @@ class Sqp(Backend):
                 t_ls = time.perf_counter()
                 mu = max(mu, opts["merit_mu_factor"] * float(np.max(np.abs(y_eq), initial=0.0)))
                 g1 = float(np.sum(np.abs(g)))
-                phi0 = float(self._merit_fn(z, p)[0]) + mu * g1
+                phi0 = self._cost(z, p) + mu * g1   # g is this iteration's: no constraint evaluation
                 slope = float(grad @ dz) - mu * g1   # directional derivative of the merit
                 while True:
                     if self._merit(z + alpha * dz, p, mu) <= phi0 + opts["armijo"] * alpha * slope:
@@ -204,13 +241,17 @@ class Sqp(Backend):
         lam_z = np.zeros(ocp.nz)
         lam_z[bounded] = lam_b
         X, U = ocp.split(z)
-        obj = float(ocp.cost(z, p))
-        times["other"] += (time.perf_counter() - t_start) - sum(times.values())
+        obj = self._cost(z, p)
+        t_done = time.perf_counter()
+        times["other"] += (t_done - t_start) - sum(times.values())
+        if rti:   # the split a deployment runs: preparation before x_k arrives, feedback once it is known
+            times["feedback"] = t_done - t_feedback
+            times["prepare"] = t_feedback - t_start
         return StepSolution(status, Iterate(z, lam_g, lam_z), X, U, iterations=iteration, objective=obj,
                             times=times, native_status=native, info=info)
 
     def settings(self) -> dict:
-        return {"backend": self.name, **self.opts, "qp": self.adapter.describe()}
+        return {"backend": self.name, **self.opts, "qp": self.adapter.describe(), "compile": self.compile_info()}
 
     @staticmethod
     def versions() -> dict:

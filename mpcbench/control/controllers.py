@@ -77,6 +77,7 @@ class MpcController:
         self._clear()
 
     def _clear(self):
+        self._p, self._p_gp = None, None   # the parameter vector, rewritten in place each step
         self.prev: Iterate | None = None
         self.prev_U: np.ndarray | None = None
         if self.window is not None:
@@ -109,7 +110,14 @@ class MpcController:
         """Thrusts [N] for the measured state x at time t [s], and the step's record."""
         ocp = self.ocp
         x_ref = ocp.reference_window(t, x[ocp.vehicle.yaw_idx])
-        p = ocp.pack(x, x_ref, self.gp_params if self.model == "gp" else None)
+        gp_params = getattr(self, "gp_params", None)
+        if self._p is None or self._p_gp is not gp_params:   # GP values changed (a new object): repack all
+            self._p = ocp.pack(x, x_ref, gp_params if self.model == "gp" else None)
+            self._p_gp = gp_params
+        else:   # only the values of this step: x0 and the reference window
+            self._p[ocp.layout["x0"]] = x
+            self._p[ocp.layout["x_ref"]] = x_ref.reshape(-1)
+        p = self._p
         guess = ocp.shift(self.prev, x) if self.prev is not None else Iterate(ocp.initial_guess(x))
         try:
             sol = self.backend.solve(p, guess)

@@ -1,6 +1,6 @@
 """Result records: plain JSON, text and CSV, written atomically (no half-written files).
 
-Every writer goes through `atomic_path`: the content is written to ``NAME.part.SUFFIX`` beside
+Every writer goes through `atomic_path`: the content is written to ``NAME.partPID.SUFFIX`` beside
 the target and moved into place with `os.replace`, so a reader sees the old file or the new
 one, never a partial one.
 """
@@ -34,7 +34,7 @@ def atomic_path(path):
     on success it replaces ``path``, on error it is removed. Parent directories are created."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".part" + path.suffix)
+    tmp = path.with_name(f"{path.name}.part{os.getpid()}{path.suffix}")   # per process: concurrent writers never share it
     try:
         yield tmp
         os.replace(tmp, path)

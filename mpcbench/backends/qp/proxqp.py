@@ -82,6 +82,7 @@ class Adapter(QpAdapter):
         self._ig = getattr(proxsuite.proxqp.InitialGuess, INITIAL_GUESS[guess])
         self.qp.settings.initial_guess = self._ig
         A0 = self.pat.eq_matrix(np.ones(self.pat.nnz_eq))
+        self.A = A0.copy()
         self.C = self.pat.E.tocsc()
         t0 = time.perf_counter()
         self.qp.init(self.H, np.zeros(self.n), A0, np.zeros(n_eq), self.C, -np.ones(self.nb), np.ones(self.nb))
@@ -94,7 +95,8 @@ class Adapter(QpAdapter):
         t0 = time.perf_counter()
         if np.any(lb > ub):
             return infeasible_bounds(lb, ub, t0, NAME)
-        A = self.pat.eq_matrix(Aeq_values)
+        A = self.A   # the set-up pattern, values written in place (no scipy.sparse construction per solve)
+        np.take(Aeq_values, self.pat.perm_eq, out=A.data)
         q = np.asarray(q, float)
         beq, lb, ub = (np.ascontiguousarray(v, dtype=float) for v in (beq, lb, ub))
         upd = self._first if self.update_preconditioner == "first" else self.update_preconditioner
