@@ -13,7 +13,7 @@ import time
 import casadi as ca
 import numpy as np
 
-from mpcbench.model import gp, gp_support
+from mpcbench.model import gp, gp_online, gp_support
 from mpcbench.backends import make_backend
 from mpcbench.backends.base import SolverPreset, StepSolution
 from mpcbench.errors import UserError
@@ -24,6 +24,10 @@ from mpcbench.spec.problem import MAX_SUPPORT, Problem
 from mpcbench.model.residual import fit_residual_model
 from mpcbench.model.vehicle import rk4
 
+ONLINE_REFITS = ("cholesky-update", "full")   # how online GP-MPC gets alpha after each sample
+ONLINE_REFIT = "cholesky-update"   # default: Cholesky extension/deletion (model/gp_online.py); "full": refit
+ONLINE_REFACTOR_EVERY = None       # cholesky-update: also refactorise every this many samples (None: never)
+
 MPC_MODEL = {"nominal-mpc": "nominal", "oracle-mpc": "oracle", "offline-gp-mpc": "gp", "online-gp-mpc": "gp"}
 assert set(MPC_MODEL) == set(CONTROLLER_NAMES[1:])   # one list of names: every MPC controller has its model
 
@@ -32,12 +36,15 @@ class MpcController:
     """Receding-horizon controller over one backend."""
 
     def __init__(self, problem: Problem, name: str, preset: SolverPreset, support_size: int | None = None,
-                 ocp: OCP | None = None):
+                 ocp: OCP | None = None, online_refit: str | None = None):
+        """``online_refit`` (online GP-MPC): one of `ONLINE_REFITS`; None takes `ONLINE_REFIT`."""
         self.problem, self.name, self.preset = problem, name, preset
         self.model = MPC_MODEL[name]
         t0 = time.perf_counter()
         self.gp_info: dict = {}
         self.window = None
+        self.posterior: gp_online.IncrementalPosterior | None = None
+        self.online_refit = None
         M = 0
         if self.model == "gp":
             if support_size is not None:   # before the (seconds-long) GP fit
@@ -55,10 +62,21 @@ class MpcController:
                     n_off = support_size - g.online_window
                 M = n_off + g.online_window
                 self.Xoff, self.Yoff, info = rm.support(n_off, g.selection)
-                self.window = gp_support.OnlineWindow(g.online_window, rm.X.shape[1], rm.Y.shape[1])
+                self.online_refit = online_refit or ONLINE_REFIT
+                if self.online_refit not in ONLINE_REFITS:
+                    raise ValueError(f"online_refit: expected one of {', '.join(ONLINE_REFITS)}, "
+                                     f"got {self.online_refit!r}")
+                if self.online_refit == "cholesky-update":
+                    self.posterior = gp_online.IncrementalPosterior(self.Xoff, self.Yoff, g.online_window, rm.hyper,
+                                                                    refactor_every=ONLINE_REFACTOR_EVERY)
+                    self.window = self.posterior.window
+                else:
+                    self.window = gp_support.OnlineWindow(g.online_window, rm.X.shape[1], rm.Y.shape[1])
                 self._refit()
             self.gp_info = {"support_size": M, "selection": info, "hyper_fit_s": rm.fit_seconds,
                             "at_bound": rm.report.at_bound, "n_samples": g.n_samples}
+            if self.online_refit:
+                self.gp_info["online_refit"] = self.online_refit
         self.ocp = ocp or OCP(problem, self.model, M)
         self.backend = make_backend(self.ocp, preset)
         self.support_size = M if self.model == "gp" else None
@@ -72,27 +90,42 @@ class MpcController:
         """Back to the state right after construction, so a second run repeats the first bit for bit:
         a new backend from the same OCP (persistent QP solvers keep adapted internal state, e.g.
         OSQP's rho, ProxQP's preconditioner; the OCP itself is not rebuilt), no warm start (previous
-        solution and plan), the online GP window emptied and alpha refitted on the offline points."""
+        solution and plan), the online GP window emptied and alpha refitted on the offline points (the
+        incremental posterior's factor rebuilt from scratch, its counters at 0)."""
         self.backend = make_backend(self.ocp, self.preset)
         self._clear()
 
     def _clear(self):
         self.prev: Iterate | None = None
         self.prev_U: np.ndarray | None = None
-        if self.window is not None:
+        if self.posterior is not None:
+            self.posterior.reset()
+            self.window = self.posterior.window
+            self._refit()
+        elif self.window is not None:
             self.window = gp_support.OnlineWindow(self.window.size, self.window.n_in, self.window.n_out)
             self._refit()
 
     def settings(self) -> dict:
-        return {"model": self.model, "solver": self.preset.name, **self.backend.settings(), "gp": self.gp_info}
+        """Resolved settings; online GP-MPC with ``cholesky-update`` adds the posterior's counts since the
+        last reset (samples pushed, refactorisations and why: `gp_online.IncrementalPosterior.info`)."""
+        g = dict(self.gp_info)
+        if self.posterior is not None:
+            g.update(self.posterior.info())
+        return {"model": self.model, "solver": self.preset.name, **self.backend.settings(), "gp": g}
 
     # ---- online GP estimator --------------------------------------------------------------
     def _refit(self):
-        Xs, alpha = gp_support.online_support(self.Xoff, self.Yoff, self.window, self.residual.hyper)
+        """gp_params from the current window: the incremental posterior's, or a full refit."""
+        if self.posterior is not None:
+            Xs, alpha = self.posterior.Xs, self.posterior.alpha   # casadi_params copies them
+        else:
+            Xs, alpha = gp_support.online_support(self.Xoff, self.Yoff, self.window, self.residual.hyper)
         self.gp_params = gp.casadi_params(Xs, alpha, self.residual.hyper)
 
     def observe(self, x_k: np.ndarray, u_k: np.ndarray, x_next: np.ndarray) -> float | None:
-        """Online GP: add the newest sample (eq. 32) and refit alpha; returns the refit time [s]."""
+        """Online GP: add the newest sample (eq. 32) and update alpha (Cholesky update, or a full refit
+        with ``online_refit="full"``); returns the time this took [s]."""
         if self.window is None:
             return None
         t0 = time.perf_counter()
@@ -100,7 +133,11 @@ class MpcController:
         vi = veh.vel_idx
         nu_hat = np.asarray(self._nominal_step(x_k, u_k)).ravel()[vi]
         a_e = (x_next[vi] - nu_hat) / self.problem.dt
-        self.window.push(np.concatenate([x_k[vi], u_k]), a_e)
+        z = np.concatenate([x_k[vi], u_k])
+        if self.posterior is not None:
+            self.posterior.push(z, a_e)   # pushes into self.window (the posterior's) too
+        else:
+            self.window.push(z, a_e)
         self._refit()
         return time.perf_counter() - t0
 
@@ -148,9 +185,9 @@ def check_support_size(problem: Problem, controller: str, support_size: int) -> 
 
 
 def make_controller(problem: Problem, name: str, preset: SolverPreset | None = None,
-                    support_size: int | None = None):
+                    support_size: int | None = None, online_refit: str | None = None):
     if name == "pid":
         return PidController(problem)
     if name not in MPC_MODEL:
         raise UserError(f"controller: expected one of {', '.join(CONTROLLER_NAMES)}, got {name!r}")
-    return MpcController(problem, name, preset, support_size)
+    return MpcController(problem, name, preset, support_size, online_refit=online_refit)

@@ -44,6 +44,7 @@ __all__ = [
     "FitReport",
     "se_ard_kernel",
     "cholesky_jitter",
+    "kernel_cholesky",
     "log_marginal_likelihood",
     "fit_hyperparameters",
     "fit_alpha",
@@ -302,10 +303,15 @@ def fit_hyperparameters(X, Y, *, bounds=None, restarts=3, seed=0) -> tuple[GpHyp
 
 
 # ------------------------------------------------------------------------ prediction
-def _chol_output(Xs, ls_j, sf2_j, sn2_j):
+def kernel_cholesky(Xs, ls_j, sf2_j, sn2_j) -> tuple[np.ndarray, float]:
+    """Lower Cholesky factor of one output's ``K = k(Xs, Xs) + sn2 I`` and the jitter it needed
+    (`cholesky_jitter`): the factorisation `fit_alpha` and `predict_var` use."""
     K = se_ard_kernel(Xs, Xs, ls_j, sf2_j) + sn2_j * np.eye(Xs.shape[0])
-    L, _ = cholesky_jitter(K)
-    return L
+    return cholesky_jitter(K)
+
+
+def _chol_output(Xs, ls_j, sf2_j, sn2_j):
+    return kernel_cholesky(Xs, ls_j, sf2_j, sn2_j)[0]
 
 
 def fit_alpha(Xs, Ys, hyper: GpHyper) -> np.ndarray:
