@@ -60,6 +60,18 @@ def test_smallest_benchmark_timed_renders(tmp_path):
     assert row.split(" | ")[2] == "2"   # rounds
 
 
+def test_gp_refit_benchmark_runs_disabled():
+    """benchmarks/gp_refit.py (run by path, outside the default suite) keeps running."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(Path(mpcbench.__file__).resolve().parent.parent),
+                                         env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    r = subprocess.run([sys.executable, "-m", "pytest", "benchmarks/gp_refit.py", "-k", "M20-w5", "-q",
+                        "-p", "no:cacheprovider", "--benchmark-disable"],
+                       cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert _passed(r.stdout) == 2, r.stdout   # full and cholesky-update
+
+
 def _bench(group, M, preset, data, *, iqr, with_data=True, statuses=None, iterations=None):
     s = sorted(data)
     stats = {"min": s[0], "max": s[-1], "mean": sum(s) / len(s), "stddev": 0.0, "rounds": len(s),

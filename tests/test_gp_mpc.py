@@ -120,3 +120,24 @@ def test_offline_gp_mpc_beats_nominal_on_lemniscate():
         res[c] = summarize(pb, ctl, simulate(pb, ctl), 0)
     assert res["offline-gp-mpc"]["failures"] == 0
     assert res["offline-gp-mpc"]["metrics"]["pos_rmse"] < 0.6 * res["nominal-mpc"]["metrics"]["pos_rmse"]
+
+
+def test_online_gp_mpc_uses_the_cholesky_update_and_records_it():
+    """Default online GP-MPC: alpha by Cholesky update (recorded in the settings with its refactorisation
+    count); online_refit="full" keeps the refit reachable and the closed loops agree."""
+    pb = get_problem("lemniscate").replace(duration=0.5)
+    inc = make_controller(pb, "online-gp-mpc", get_preset("ipopt"))
+    full = make_controller(pb, "online-gp-mpc", get_preset("ipopt"), online_refit="full")
+    assert inc.posterior is not None and full.posterior is None
+    log_i, log_f = simulate(pb, inc), simulate(pb, full)
+    gi, gf = summarize(pb, inc, log_i, 0)["settings"]["controller"]["gp"], full.settings()["gp"]
+    assert gi["online_refit"] == "cholesky-update" and gf["online_refit"] == "full"
+    assert gi["pushes"] == pb.steps and gi["refactorizations"] == 0, gi
+    assert "refactorizations" not in gf
+    # the same samples give the same support set; alpha within the conditioning of K (cond up to ~1e9 here)
+    Xs_f, al_f = gp_support.online_support(inc.Xoff, inc.Yoff, inc.window, inc.residual.hyper)
+    np.testing.assert_array_equal(inc.posterior.Xs, Xs_f)
+    np.testing.assert_allclose(inc.posterior.alpha, al_f, rtol=0, atol=1e-6 * np.max(np.abs(al_f)))
+    np.testing.assert_allclose(log_i.X, log_f.X, rtol=0, atol=1e-6)
+    with pytest.raises(ValueError, match="online_refit"):
+        make_controller(pb, "online-gp-mpc", get_preset("ipopt"), online_refit="qr")

@@ -105,13 +105,16 @@ class IncrementalPosterior:
         self.Xs = np.empty((self.n_tot, self.n_in))
         self.Xs[:self.n_off] = self.Xoff
         self.Xs[self.n_off:] = self.Xoff[0]              # padding rows
-        self._Y = np.zeros((self.n_tot, self.n_out))     # padding rows 0: they give alpha 0
-        self._Y[:self.n_off] = self.Yoff
-        # R_j in Fortran order (what LAPACK takes without a copy); unused slots hold the identity
-        self._R = [np.asfortranarray(np.eye(self.n_tot)) for _ in range(self.n_out)]
+        self._Yt = np.zeros((self.n_out, self.n_tot))    # residuals per output; padding 0 gives alpha 0
+        self._Yt[:, :self.n_off] = self.Yoff.T
+        # R_j = self._R[j], upper, a Fortran-ordered view (LAPACK takes it without a copy) of one
+        # C-ordered buffer, so shifts act on every output at once; unused slots hold the identity
+        self._L = np.zeros((self.n_out, self.n_tot, self.n_tot))
+        self._R = self._L.transpose(0, 2, 1)
         self._exact = np.ones(self.n_out, dtype=bool)   # factor is of K itself (no jitter)
         self.alpha = np.zeros((self.n_tot, self.n_out))
         self._rhs = np.zeros(self.n_tot)
+        self._eye_w = np.eye(self.size)
         self.pushes = 0
         self.refactorizations = 0
         self.reasons = dict.fromkeys(REFACTOR_REASONS, 0)
@@ -132,7 +135,7 @@ class IncrementalPosterior:
         """Per output ``||R^T R - K||_F / ||K||_F`` over the real rows (the factor's backward error)."""
         n, out = self.n, np.empty(self.n_out)
         for j in range(self.n_out):
-            R = self._R[j][:n, :n]
+            R = self._R[j, :n, :n]
             K = gp.se_ard_kernel(self.Xs[:n], self.Xs[:n], self._ls[j], self._sf2[j]) + self._sn2[j] * np.eye(n)
             out[j] = np.linalg.norm(R.T @ R - K) / np.linalg.norm(K)
         return out
@@ -148,48 +151,48 @@ class IncrementalPosterior:
             return
         self.pushes += 1
         full = self.n == self.n_tot
-        if full:                                         # the oldest window sample, row n_off
-            k, n = self.n_off, self.n
-            self.Xs[k:n - 1] = self.Xs[k + 1:n]
-            self._Y[k:n - 1] = self._Y[k + 1:n]
         n = self.n - 1 if full else self.n               # real rows before the new one
-        self.Xs[n] = x_in
-        self._Y[n] = y
-        self.n = n + 1
         periodic = self.refactor_every is not None and self.pushes % self.refactor_every == 0
-        kvec, fresh = None, {}
-        for j in range(self.n_out):
-            reason = ("periodic" if periodic else "conditioning" if not self._guaranteed[j, self.n]
-                      else "jitter" if not self._exact[j] else None)
-            if reason is None:
-                if full:
-                    self._delete(j)
-                if kvec is None:                         # k_j(X, x_new) for every output at once
-                    d2 = (self.Xs[:n] - x_in) ** 2 @ self._inv_l2.T
-                    kvec = self._sf2 * np.exp(-0.5 * d2)  # (n, n_out)
-                if self._extend(j, kvec[:, j], n):
-                    continue
-                reason = "pivot"
-            fresh[j] = self._refactor(j)
-            self.refactorizations += 1
-            self.reasons[reason] += 1
+        reasons = ["periodic" if periodic else "conditioning" if not self._guaranteed[j, n + 1]
+                   else "jitter" if not self._exact[j] else None for j in range(self.n_out)]
+        inc = [j for j in range(self.n_out) if reasons[j] is None]
+        if full:                                         # the oldest window sample, row n_off, leaves
+            k = self.n_off
+            self.Xs[k:n] = self.Xs[k + 1:n + 1]
+            self._Yt[:, k:n] = self._Yt[:, k + 1:n + 1]
+            if inc:
+                self._delete(inc)
+        self.Xs[n] = x_in
+        self._Yt[:, n] = y
+        self.n = n + 1
+        if inc:                                          # k_j(X, x_new) for every output at once
+            kvec = self._sf2[:, None] * np.exp(-0.5 * (self._inv_l2 @ ((self.Xs[:n] - x_in) ** 2).T))
+            for j in inc:
+                if not self._extend(j, kvec[j], n):
+                    reasons[j] = "pivot"
+        fresh = {}
+        for j, reason in enumerate(reasons):
+            if reason is not None:
+                fresh[j] = self._refactor(j)
+                self.refactorizations += 1
+                self.reasons[reason] += 1
         self._solve(fresh)
 
-    def _delete(self, j: int) -> None:
-        """Remove row/column n_off of R_j (n real rows -> n - 1; the freed last slot -> identity)."""
-        R, k, n = self._R[j], self.n_off, self.n_tot
-        m = n - k
-        T = R[k:n, k:n]
-        R[:k, k:n - 1] = R[:k, k + 1:n]
+    def _delete(self, outputs: list) -> None:
+        """Remove row/column n_off of R_j for j in ``outputs`` (n_tot real rows -> n_tot - 1; the freed
+        last slot -> identity)."""
+        R, k, n = self._R, self.n_off, self.n_tot
+        m = n - k                                        # the window block, the deleted column first
+        R[:, :k, k:n - 1] = R[:, :k, k + 1:n]            # offline rows: the column goes, nothing else
         if m > 1:
-            _, T1 = qr_delete(np.eye(m), T, 0, 1, "col", check_finite=False)   # (m, m-1), last row 0
-            T1 = T1[:m - 1]
-            neg = np.diag(T1) < 0.0                      # qr_delete leaves signs free: diag > 0 again
-            T1[neg] *= -1.0
-            R[k:n - 1, k:n - 1] = T1
-        R[n - 1, :] = 0.0
-        R[:, n - 1] = 0.0
-        R[n - 1, n - 1] = 1.0
+            for j in outputs:                            # Givens on the (upper Hessenberg) window block
+                _, T1 = qr_delete(self._eye_w, R[j, k:n, k:n], 0, 1, "col", check_finite=False)
+                T1 = T1[:m - 1]                          # (m-1, m-1); its last row was 0
+                T1 *= np.sign(np.diagonal(T1))[:, None]  # qr_delete leaves signs free: diag > 0 again
+                R[j, k:n - 1, k:n - 1] = T1
+        R[:, n - 1, :] = 0.0
+        R[:, :, n - 1] = 0.0
+        R[:, n - 1, n - 1] = 1.0
 
     def _extend(self, j: int, kv: np.ndarray, n: int) -> bool:
         """Append the new row (index n) to R_j from k_j(X[:n], x_new); False if the pivot fails."""
@@ -212,10 +215,10 @@ class IncrementalPosterior:
         returns the lower factor L = R_j^T of the real rows."""
         n = self.n
         L, jit = gp.kernel_cholesky(self.Xs[:n], self._ls[j], self._sf2[j], self._sn2[j])
-        R = self._R[j]
-        R[:] = 0.0
-        R[:n, :n] = L.T
-        R[np.arange(n, self.n_tot), np.arange(n, self.n_tot)] = 1.0
+        Lb = self._L[j]
+        Lb[:] = 0.0
+        Lb[:n, :n] = L
+        Lb[np.arange(n, self.n_tot), np.arange(n, self.n_tot)] = 1.0
         self._exact[j] = jit == 0.0
         if jit != 0.0:
             self.jitter_steps += 1
@@ -228,10 +231,10 @@ class IncrementalPosterior:
         n = self.n
         for j in range(self.n_out):
             if j in fresh:
-                self.alpha[:n, j] = cho_solve((fresh[j], True), self._Y[:n, j])
+                self.alpha[:n, j] = cho_solve((fresh[j], True), self._Yt[j, :n])
                 self.alpha[n:, j] = 0.0
                 continue
-            a, info = lapack.dpotrs(self._R[j], self._Y[:, j], lower=0)
+            a, info = lapack.dpotrs(self._R[j], self._Yt[j], lower=0)
             if info != 0:   # pragma: no cover - dpotrs only fails on bad arguments
                 raise RuntimeError(f"dpotrs failed with info {info}")
             self.alpha[:, j] = a
