@@ -130,7 +130,7 @@ class Sqp(Backend):
     def _make_adapter(self):
         ocp = self.ocp
         return qp.make_adapter(self.opts["qp_solver"], self.opts["route"], ocp.H, ocp.Jg_rows, ocp.Jg_cols,
-                               ocp.ng, ocp.bounded, dict(self.preset.native))
+                               ocp.ng, ocp.bounded, dict(self.preset.native), structure=(ocp.N, ocp.nx, ocp.nu))
 
     # ---- one linearisation, as plain arrays ----------------------------------------------------
     def compile_info(self) -> dict:

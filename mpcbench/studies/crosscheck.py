@@ -140,7 +140,8 @@ def qp_agreement(ctl: MpcController, recorded, tol: CrossTolerance) -> dict:
     routes, dropped = agreement_solvers()   # (label, solver, route, tight settings); left out: label -> why
     for name, solver, route, tight in routes:
         try:
-            ad = make_adapter(solver, route, ocp.H, ocp.Jg_rows, ocp.Jg_cols, ocp.ng, b, tight)
+            ad = make_adapter(solver, route, ocp.H, ocp.Jg_rows, ocp.Jg_cols, ocp.ng, b, tight,
+                              structure=(ocp.N, ocp.nx, ocp.nu))
             r = ad.solve(q, Jv, beq, lb, ub)
         except Exception as exc:
             info[name] = {"status": "exception", "reason": str(exc)[:200]}

@@ -10,10 +10,11 @@ from __future__ import annotations
 
 from mpcbench.backends.base import imports_available
 from mpcbench.backends.options import Option
-from mpcbench.backends.qp import clarabel, osqp, proxqp, qpsolvers
+from mpcbench.backends.qp import clarabel, daqp, osqp, proxqp, qpsolvers
 from mpcbench.backends.qp.base import QpAdapter, QpResult
 
-NATIVE = {m.NAME: m for m in (osqp, proxqp, clarabel)}   # route "native": persistent adapters
+NATIVE = {m.NAME: m for m in (osqp, proxqp, clarabel, daqp)}   # route "native": persistent / structured adapters
+STRUCTURED = {daqp.NAME}   # adapters that need the OCP's stage structure (N, nx, nu)
 ROUTES = ("native", "qpsolvers")
 
 __all__ = ["NATIVE", "ROUTES", "QpAdapter", "QpResult", "available", "requires", "make_adapter", "native_schema",
@@ -49,12 +50,15 @@ def native_schema(qp_solver: str, route: str) -> dict[str, Option] | None:
     return qpsolvers.native_schema(qp_solver)
 
 
-def make_adapter(qp_solver: str, route: str, H, rows, cols, n_eq, bounded, settings=None) -> QpAdapter:
-    """Adapter for ``qp_solver`` through ``route`` ("native" | "qpsolvers")."""
+def make_adapter(qp_solver: str, route: str, H, rows, cols, n_eq, bounded, settings=None,
+                 structure=None) -> QpAdapter:
+    """Adapter for ``qp_solver`` through ``route`` ("native" | "qpsolvers"); ``structure`` = (N, nx, nu)."""
     if route == "native":
         if qp_solver not in NATIVE:
             raise ValueError(f"no native adapter for {qp_solver!r} (native: {sorted(NATIVE)}; "
                              f"use route = \"qpsolvers\" for others)")
+        if qp_solver in STRUCTURED:
+            return NATIVE[qp_solver].Adapter(H, rows, cols, n_eq, bounded, settings, structure=structure)
         return NATIVE[qp_solver].Adapter(H, rows, cols, n_eq, bounded, settings)
     if route == "qpsolvers":
         return qpsolvers.Adapter(H, rows, cols, n_eq, bounded, settings, solver=qp_solver)
