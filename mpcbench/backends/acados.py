@@ -222,6 +222,16 @@ class Acados(Backend):
                 "acados_options_applied": self.build_info.get("options"), "build_hash": self.build_info.get("hash"),
                 "build_reused": self.build_info.get("reused"), "build_s": self.build_info.get("build_s")}
 
+    def compile_info(self) -> dict:
+        """acados always runs generated C (its own build cache, ``peers.build_dir``: hit when the
+        build was reused; ``compile_s`` = the worker's build time on a miss: code generation, C compiler and loading)."""
+        b = self.build_info or {}
+        reused = b.get("reused")
+        cache = None if reused is None else ("hit" if reused else "miss")
+        return {"compiled": True, "cache": cache,
+                "compile_s": 0.0 if reused or b.get("build_s") is None else float(b["build_s"]),
+                "reason": None, "library": b.get("dir")}
+
     def versions(self) -> dict:
         """The peer's versions, prefixed (its casadi and numpy are not mpcbench's)."""
         ok, _, rec = peers.status("acados")

@@ -18,7 +18,13 @@ from mpcbench.backends.options import Option, problems
 from mpcbench.ocp import OCP, Iterate
 
 STATUSES = ("optimal", "inaccurate", "max_iter", "time_limit", "infeasible", "numerical_error", "exception")
-USABLE = frozenset({"optimal", "inaccurate"})   # statuses whose solution the controller applies
+USABLE = frozenset({"optimal", "inaccurate"})
+# Compiled hot path (`Backend.compile_info`): the cache directory and the switch a user sets.
+COMPILE_CACHE_ENV = "MPCBENCH_COMPILE_CACHE"   # default ~/.cache/mpcbench/compiled (`compile_cache_dir`)
+COMPILE_ENV = "MPCBENCH_COMPILE"               # "never": interpreted CasADi Functions, recorded as the reason
+COMPILE_INFO_KEYS = ("compiled", "cache", "compile_s", "reason", "library")
+INTERPRETED = {"compiled": False, "cache": None, "compile_s": 0.0, "reason": "interpreted (backend has no compiled path)",
+               "library": None}   # statuses whose solution the controller applies
 # The rule users read (preset comments, `mpcbench solvers`, README): "inaccurate" is not "out of iterations".
 INACCURATE_RULE = (
     'status "inaccurate" (usable, applied): the solve stopped because its accuracy no longer improves while '
@@ -119,6 +125,39 @@ class Backend(abc.ABC):
     def versions() -> dict:
         """Versions of the packages this backend runs on."""
         return {}
+
+    def compile_info(self) -> dict:
+        """Whether the hot path runs generated C (`COMPILE_INFO_KEYS`); this default: interpreted.
+
+        ``compiled`` (bool), ``cache`` ("hit" | "miss" | None when not compiled), ``compile_s``
+        (code generation + C compiler time of this set-up [s], 0.0 on a cache hit), ``reason``
+        (why not compiled, or None), ``library`` (path of the shared library, or None)."""
+        return dict(INTERPRETED)
+
+
+def compile_cache_dir() -> str:
+    """The compile cache directory: ``$MPCBENCH_COMPILE_CACHE``, else ``~/.cache/mpcbench/compiled``
+    (``$XDG_CACHE_HOME/mpcbench/compiled`` when that is set)."""
+    import os
+    env = os.environ.get(COMPILE_CACHE_ENV)
+    if env:
+        return env
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    base = xdg if xdg else os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "mpcbench", "compiled")
+
+
+def compile_info_of(backend) -> dict:
+    """``backend.compile_info()`` with every key of `COMPILE_INFO_KEYS` (the interpreted default for an
+    object without the method); an exception in it is recorded as the reason, never raised."""
+    fn = getattr(backend, "compile_info", None)
+    if fn is None:
+        return dict(INTERPRETED)
+    try:
+        info = dict(fn())
+    except Exception as exc:   # the record of a run never fails on its bookkeeping
+        return dict(INTERPRETED, reason=f"compile_info() failed: {type(exc).__name__}: {exc}"[:300])
+    return {**{k: INTERPRETED[k] if k != "reason" else None for k in COMPILE_INFO_KEYS}, **info}
 
 
 def import_check(module: str, pip: str) -> tuple[bool, str | None]:

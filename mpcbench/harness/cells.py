@@ -11,7 +11,11 @@ Spec fields (from `expand`): suite, problem (id), problem_name, problem_file, pr
 controller, preset ("" for pid), preset_text (file text) or preset_dict (a generated preset),
 preset_file, support_size (None unless GP), gp_seed, noise_seed, overrides (dict),
 overrides_json (canonical), repeat, timed, cores, deadline_ms [ms], steps, key (list, the
-runs.csv key in `schema.KEY` order), config_hash, problem_hash, preset_hash.
+runs.csv key in `schema.KEY` order), config_hash, problem_hash, preset_hash; optional:
+compile_cache ("shared" | "private"), compile_cache_dir (the directory the cell's backends
+compile into: set as ``MPCBENCH_COMPILE_CACHE`` while the cell runs, in whatever process runs
+it; None: the environment's own), setup_warm (bool: after the run, build the controller a
+second time, cache warm, and record ``setup_warm_s``).
 
 This module imports nothing heavy at top level: a spawned child imports it first, and must be
 able to set its affinity and thread variables before numpy is loaded.
@@ -29,7 +33,7 @@ from datetime import datetime, timezone
 from mpcbench.harness import schema
 
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-SPLITS = ("linearize", "qp_build", "qp_solve", "nlp_solve", "other")
+SPLITS = ("linearize", "qp_build", "qp_solve", "nlp_solve", "other", "prepare", "feedback")
 CRASH_ENV = "MPCBENCH_TEST_CRASH"   # test hook: a timed child whose controller (or problem/controller) matches kills itself
 # test hook: "problem/controller/noise_seed@MARKER": the first attempt of that cell inside an executor
 # worker (MPCBENCH_WORKER set) writes "pid worker" to MARKER, then SIGKILLs its own worker process
@@ -81,6 +85,60 @@ def package_versions() -> dict:
     from mpcbench import __version__
     out["mpcbench"] = __version__
     return out
+
+
+# ---- the compile cache a cell uses ---------------------------------------------------------------------
+class compile_env:
+    """Context: ``MPCBENCH_COMPILE_CACHE`` = the spec's ``compile_cache_dir`` while a cell runs (restored
+    after, so an untimed cell in the bench process leaves the environment as it found it)."""
+
+    VAR = "MPCBENCH_COMPILE_CACHE"   # = mpcbench.backends.base.COMPILE_CACHE_ENV (not imported: no numpy here)
+
+    def __init__(self, spec: dict):
+        self.dir = spec.get("compile_cache_dir")
+
+    def __enter__(self):
+        self.before = os.environ.get(self.VAR)
+        if self.dir:
+            os.environ[self.VAR] = str(self.dir)
+        return self
+
+    def __exit__(self, *exc):
+        if self.dir:
+            if self.before is None:
+                os.environ.pop(self.VAR, None)
+            else:
+                os.environ[self.VAR] = self.before
+
+
+def _compile_record(ctl) -> dict:
+    """`Backend.compile_info` of a controller's backend (the interpreted default without one)."""
+    from mpcbench.backends.base import compile_info_of
+    backend = getattr(ctl, "backend", None)
+    return compile_info_of(backend) if backend is not None else {}
+
+
+def _close_backend(ctl) -> None:
+    close = getattr(getattr(ctl, "backend", None), "close", None)
+    if callable(close):
+        try:
+            close()
+        except Exception:
+            pass
+
+
+def _peer_times(records: list) -> dict:
+    """Per-step times of a peer backend (acados) from the controller records, k >= 1 [ms]: acados' own
+    ``time_tot`` and the worker-side whole step (``time_tot`` + the Python around it; the pipe not counted)."""
+    import numpy as np
+    recs = records[1:] if len(records) > 1 else records
+    tot = [r["t_acados_time_tot"] for r in recs if r.get("t_acados_time_tot") is not None]
+    if not tot:
+        return {}
+    step = [r["t_acados_time_tot"] + r.get("t_peer_python", 0.0) for r in recs if r.get("t_acados_time_tot") is not None]
+    tot, step = np.asarray(tot) * 1e3, np.asarray(step) * 1e3
+    return {"solve_ms_median": float(np.median(tot)), "step_ms_median": float(np.median(step)),
+            "step_ms_p99": float(np.percentile(step, 99)), "steps": len(step)}
 
 
 # ---- the cell function ---------------------------------------------------------------------------
@@ -246,7 +304,8 @@ def _task_affinities() -> list[int] | None:
 def _execute(spec: dict, in_child: bool, numpy_before: bool | None = None) -> dict:
     started, t_wall = _now(), time.perf_counter()
     try:
-        return _execute_inner(spec, in_child, numpy_before, started, t_wall)
+        with compile_env(spec):
+            return _execute_inner(spec, in_child, numpy_before, started, t_wall)
     except Exception as exc:   # a cell error is a recorded fact, never the end of the sweep
         tb = traceback.format_exc(limit=3).strip().splitlines()[-1]
         return failed(spec, "error", f"{type(exc).__name__}: {exc}" + ("" if str(exc) in tb else f" ({tb})"),
@@ -282,6 +341,7 @@ def _execute_inner(spec, in_child, numpy_before, started, t_wall) -> dict:
     ctl = make_controller(problem, spec["controller"], preset, spec["support_size"] if
                           spec["controller"] in ("offline-gp-mpc", "online-gp-mpc") else None)
     setup_s = time.perf_counter() - t0
+    compile_rec = _compile_record(ctl)   # now: reset() below builds a new backend, which would find the cache warm
     # one untimed warm-up solve (first-call costs: JIT, allocations, solver set-up), then back to the
     # state right after construction, so the closed loop below is `mpcbench run`'s trajectory
     t1 = time.perf_counter()
@@ -293,6 +353,26 @@ def _execute_inner(spec, in_child, numpy_before, started, t_wall) -> dict:
 
     log = simulate(problem, ctl)
     result = summarize(problem, ctl, log, setup_s)
+    setup_warm_s, compile_warm = None, None
+    if spec.get("setup_warm") and preset is not None:
+        # the same controller built again in this process, cache warm (the GP fit of the same problem is
+        # reused from this process's cache, as are compiled libraries from the compile cache)
+        t3 = time.perf_counter()
+        ctl2 = make_controller(problem, spec["controller"], preset, spec["support_size"] if
+                               spec["controller"] in ("offline-gp-mpc", "online-gp-mpc") else None)
+        setup_warm_s = time.perf_counter() - t3
+        compile_warm = _compile_record(ctl2)
+        _close_backend(ctl2)
+        del ctl2
+    from mpcbench.backends.base import compile_cache_dir
+    cache_dir = compile_cache_dir() if preset is not None else None
+    if preset is not None:
+        result.setdefault("settings", {})["compile_info"] = {
+            **compile_rec, "cache_dir": cache_dir, "cache_kind": spec.get("compile_cache", "shared"),
+            "MPCBENCH_COMPILE": os.environ.get("MPCBENCH_COMPILE"), "setup_warm_s": setup_warm_s, "warm": compile_warm}
+    peer = _peer_times(log.records)
+    if peer:
+        result["peer_times_ms"] = peer
     extra = ctl.backend.versions() if preset is not None else {}
     result["versions"] = versions(extra)
     result["machine"] = machine_info()
@@ -331,6 +411,14 @@ def _execute_inner(spec, in_child, numpy_before, started, t_wall) -> dict:
     for s in SPLITS:
         v = result.get("time_split_ms", {}).get(s)
         row[f"split_{s}_ms"] = None if v is None else v["median"]
+    fb = result.get("time_split_ms", {}).get("feedback")
+    row.update(feedback_ms_p99=None if fb is None else fb["p99"], setup_warm_s=setup_warm_s,
+               peer_solve_ms_median=peer.get("solve_ms_median"), peer_step_ms_median=peer.get("step_ms_median"),
+               peer_step_ms_p99=peer.get("step_ms_p99"))
+    if preset is not None:
+        row.update(compiled=bool(compile_rec.get("compiled")), compile_cache=compile_rec.get("cache"),
+                   compile_s=compile_rec.get("compile_s"), compile_reason=compile_rec.get("reason"),
+                   compile_cache_dir=cache_dir)
     return {"row": row, "result": result, "steps_csv": steps_csv_text(problem, log)}
 
 

@@ -7,7 +7,7 @@ import socket
 import time
 
 from mpcbench.harness import schema
-from mpcbench.harness.cells import cell_problem
+from mpcbench.harness.cells import cell_problem, compile_env
 
 
 def crosscheck_slug(spec: dict) -> str:
@@ -18,7 +18,13 @@ def crosscheck_slug(spec: dict) -> str:
 
 
 def run_crosscheck(spec: dict) -> dict:
-    """One crosscheck (untimed): {"rows": crosscheck.csv rows, "record": the full record}; never raises."""
+    """One crosscheck (untimed): {"rows": crosscheck.csv rows, "record": the full record}; never raises.
+    Its backends compile into the spec's ``compile_cache_dir`` when it has one (as the run cells do)."""
+    with compile_env(spec):
+        return _run_crosscheck(spec)
+
+
+def _run_crosscheck(spec: dict) -> dict:
     import tempfile
     from pathlib import Path
     t0, c0 = time.perf_counter(), time.process_time()

@@ -120,7 +120,9 @@ def expand(suite, versions: dict | None = None) -> tuple[list[dict], list[str], 
                                     "support_size": M, "gp_seed": gs, "noise_seed": ns, "overrides": combo,
                                     "overrides_json": ov_json, "timed": suite.timing, "cores": suite.cores,
                                     "deadline_ms": float(deadline), "problem_hash": schema.short_hash(prec),
-                                    "preset_hash": pr["hash"] if pr else None, "steps": pb.steps}
+                                    "preset_hash": pr["hash"] if pr else None, "steps": pb.steps,
+                                    "compile_cache": suite.compile_cache,
+                                    "setup_warm": bool(suite.setup_warm) and ctl != "pid"}
                             if _excluded(suite, cell):
                                 continue
                             cell["config_hash"] = config_hash(prec, pr["record"] if pr else None, cell, versions)
@@ -158,7 +160,7 @@ def _crosscheck_spec(suite, cc, ctl, M, presets, versions) -> dict:
             "problem_text": cell["problem_text"], "controller": ctl, "support_size": M, "gp_seed": cell["gp_seed"],
             "noise_seed": cell["noise_seed"], "overrides": cell["overrides"], "overrides_json": cell["overrides_json"],
             "presets": names, "preset_texts": texts, "reference": "ipopt", "samples": suite.crosscheck_samples,
-            "timed": False}
+            "timed": False, "compile_cache": suite.compile_cache}
     spec["config_hash"] = schema.short_hash({"problem": cc["prec"], "controller": ctl, "support_size": M,
                                              "gp_seed": cell["gp_seed"], "noise_seed": cell["noise_seed"],
                                              "overrides": cell["overrides"], "presets": recs, "reference": "ipopt",

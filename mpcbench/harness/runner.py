@@ -17,6 +17,7 @@ import time
 from collections import Counter, deque
 from concurrent.futures import FIRST_COMPLETED, wait
 from datetime import datetime, timezone
+from pathlib import Path
 
 from mpcbench.harness import cells as cellmod
 from mpcbench.harness import crosscheck_cell, expand
@@ -70,6 +71,8 @@ def estimate_s(spec: dict) -> float:
     s = spec["steps"] * (step_ms(spec["controller"], fam, spec["support_size"]) + PLANT_MS) / 1e3
     s += step_ms(spec["controller"], fam, spec["support_size"]) / 1e3   # warm-up solve
     s += BUILD_S[fam] + (GP_FIT_S if spec["controller"] in ("offline-gp-mpc", "online-gp-mpc") else 0.0)
+    if spec.get("setup_warm"):
+        s += BUILD_S[fam]     # the second set-up after the run (GP fit reused in the process)
     return s + (CHILD_S if spec["timed"] else 0.0)
 
 
@@ -134,7 +137,8 @@ def dry_run(suite, out, echo=print) -> dict:
     have = recorded_runs(store) if (store.dir / schema.RUNS_CSV).is_file() else {}
     total, skip = 0.0, 0
     echo(f"suite {suite.id}: {len(cells)} cells ({suite.repeats} repeat(s)), "
-         f"{'timed' if suite.timing else 'untimed'}, {suite.cores} core(s) per timed cell")
+         f"{'timed' if suite.timing else 'untimed'}, {suite.cores} core(s) per timed cell"
+         + (f", private compile cache {private_cache_dir(suite, out)}" if private_cache_dir(suite, out) else ""))
     for i, c in enumerate(cells, 1):
         rec = is_recorded(have.get(tuple(c["key"])), c)
         est = estimate_s(c)
@@ -267,11 +271,24 @@ def machine_record(suite, versions: dict, git: tuple) -> dict:
             "versions": versions, "git_commit": git[0], "git_dirty": git[1]}
 
 
+def private_cache_dir(suite, out) -> str | None:
+    """STORE/compile-cache (absolute) for a suite with ``compile_cache = "private"``, else None (shared)."""
+    from mpcbench.harness.suites import PRIVATE_CACHE_DIR
+    if getattr(suite, "compile_cache", "shared") != "private":
+        return None
+    return str((Path(out) / PRIVATE_CACHE_DIR).resolve())
+
+
 def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, command):
     import json
-    store.check_header()
+    for line in store.check_header():
+        echo(line)
     versions = cellmod.package_versions()
     cells, notes, checks = expand.expand(suite, versions)
+    cache_dir = private_cache_dir(suite, store.dir)
+    if cache_dir is not None:   # every cell and crosscheck of this bench compiles into the store's own cache
+        for spec in cells + checks:
+            spec["compile_cache_dir"] = cache_dir
     git = git_state()
     run_id = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ") + f"-{os.getpid()}"
     have = {} if rerun else recorded_runs(store)
@@ -295,7 +312,10 @@ def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, comm
     store.snapshot("bench.json", json.dumps({"suite": suite.id, "source": suite.source, "command": command,
                                              "problems": suite.problems, "controllers": suite.controllers,
                                              "solvers": suite.solvers, "support_sizes": suite.support_sizes,
-                                             "repeats": suite.repeats}, indent=1) + "\n")
+                                             "repeats": suite.repeats,
+                                             "compile_cache": getattr(suite, "compile_cache", "shared"),
+                                             "compile_cache_dir": cache_dir,
+                                             "setup_warm": getattr(suite, "setup_warm", False)}, indent=1) + "\n")
     machine = machine_record(suite, versions, git)
     describe_executor = getattr(executor, "describe", None)
     machine["executor"] = describe_executor() if callable(describe_executor) else {"executor": type(executor).__name__}
@@ -306,7 +326,8 @@ def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, comm
     skipped = len(cells) - len(todo)
     echo(f"suite {suite.id}: {len(cells)} cells, {len(todo)} to run" + (f", {skipped} already recorded" if skipped
                                                                          else "")
-         + (f"; {len(cc_todo)} crosscheck(s)" if cc_todo else "") + f"; store {store.dir} (run {run_id})", flush=True)
+         + (f"; {len(cc_todo)} crosscheck(s)" if cc_todo else "") + f"; store {store.dir} (run {run_id})"
+         + (f"; compile cache {cache_dir} (private)" if cache_dir else ""), flush=True)
     counts: Counter = Counter()
     cc_counts: Counter = Counter()
     prog = _Progress(len(todo) + len(cc_todo), progress, echo)

@@ -61,7 +61,23 @@ RUN_COLUMNS: dict[str, str] = {
     "started_at": "str", "finished_at": "str", "wall_s": "float",
     "cpu_s": "float",                # CPU time (user + sys) of the cell's process; wall_s >> cpu_s: contended
     "run_file": "str",               # runs/<slug>.json, relative to the store
+    # ---- appended (still schema v1; a store written before these has none of them: readers get None) ----
+    "compiled": "bool",              # hot path = generated C from a shared library (Backend.compile_info); empty for pid
+    "compile_cache": "str",          # hit | miss | empty (not compiled)
+    "compile_s": "float",            # code generation + C compiler time inside setup_s [s] (0 on a hit)
+    "compile_reason": "str",         # why not compiled (MPCBENCH_COMPILE=never, no C compiler, no compiled path)
+    "compile_cache_dir": "str",      # the compile cache the cell used (the suite's private one or the shared one)
+    "setup_warm_s": "float",         # a second set-up of the same controller after the run, cache warm [s]
+    "split_prepare_ms": "float", "split_feedback_ms": "float",   # RTI: preparation / feedback (x_k known -> u_k)
+    "feedback_ms_p99": "float",      # p99 over k >= 1 of the feedback phase
+    "peer_solve_ms_median": "float",  # acados peer: median of acados' own time_tot
+    "peer_step_ms_median": "float",   # acados peer: median of the worker-side whole step (time_tot + Python), pipe not counted
+    "peer_step_ms_p99": "float",
 }
+# the columns appended to RUN_COLUMNS after stores were first written (`store.Store.check_header` adds them)
+APPENDED_RUN_COLUMNS = ("compiled", "compile_cache", "compile_s", "compile_reason", "compile_cache_dir", "setup_warm_s",
+                        "split_prepare_ms", "split_feedback_ms", "feedback_ms_p99", "peer_solve_ms_median",
+                        "peer_step_ms_median", "peer_step_ms_p99")
 
 CROSSCHECK_COLUMNS: dict[str, str] = {
     "schema_version": "int", "suite": "str", "problem": "str", "controller": "str", "support_size": "int",

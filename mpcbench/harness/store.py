@@ -124,16 +124,38 @@ class Store:
         finally:
             os.close(fd)
 
-    def check_header(self) -> None:
-        """Refuse a store whose runs.csv has other columns (before anything runs)."""
+    def check_header(self) -> list[str]:
+        """Refuse a store whose runs.csv has other columns (before anything runs). A runs.csv written
+        before the appended columns (its header a prefix of today's) gets them, empty, in one atomic
+        rewrite; returns what was done (one line per upgraded file)."""
+        done = []
         for name, cols in ((schema.RUNS_CSV, schema.RUN_COLUMNS), (schema.CROSSCHECK_CSV, schema.CROSSCHECK_COLUMNS)):
             path = self.dir / name
             if path.is_file() and path.stat().st_size:
                 with open(path, newline="", encoding="utf-8") as fh:
                     have = next(csv.reader([fh.readline()]), [])
+                first = len(schema.RUN_COLUMNS) - len(schema.APPENDED_RUN_COLUMNS)   # the columns of the first v1 stores
+                if name == schema.RUNS_CSV and first <= len(have) < len(cols) and have == list(cols)[:len(have)]:
+                    self._add_columns(path, list(cols))
+                    done.append(f"{path}: added the column(s) {', '.join(list(cols)[len(have):])} (empty in the rows "
+                                f"already there; still schema version {schema.SCHEMA_VERSION})")
+                    continue
                 if have != list(cols):
                     raise UserError(f"{path}: expected the columns of schema version {schema.SCHEMA_VERSION}, got a "
                                     f"different header (a store from another mpcbench version): use another --out")
+        return done
+
+    @staticmethod
+    def _add_columns(path: Path, header: list[str]) -> None:
+        """Rewrite a CSV under ``header`` (a superset of its own, same order), new cells empty; atomic."""
+        with open(path, newline="", encoding="utf-8") as fh:
+            rows = list(csv.reader(fh))
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(header)
+        for r in rows[1:]:
+            w.writerow(r + [""] * (len(header) - len(r)))
+        atomic_write(path, buf.getvalue())
 
     # ---- records --------------------------------------------------------------------------------
     def record_run(self, out: dict) -> dict:

@@ -23,7 +23,10 @@ CONTROLLERS = ("pid", "nominal-mpc", "oracle-mpc", "offline-gp-mpc", "online-gp-
 GP_CONTROLLERS = ("offline-gp-mpc", "online-gp-mpc")
 MPC_CONTROLLERS = CONTROLLERS[1:]
 TOP_KEYS = ("id", "description", "problems", "controllers", "solvers", "support_sizes", "gp_seeds", "noise_seeds",
-            "repeats", "timing", "crosscheck", "crosscheck_samples", "exclude", "overrides", "machine", "select")
+            "repeats", "timing", "crosscheck", "crosscheck_samples", "exclude", "overrides", "machine", "select",
+            "compile_cache", "setup_warm")
+COMPILE_CACHES = ("shared", "private")   # shared: $MPCBENCH_COMPILE_CACHE or ~/.cache/mpcbench/compiled; private: STORE/compile-cache
+PRIVATE_CACHE_DIR = "compile-cache"      # inside the store (--out)
 EXCLUDE_KEYS = ("problem", "controller", "solver", "support_size", "gp_seed", "noise_seed")
 MACHINE_KEYS = ("cores",)
 SELECT_KEYS = ("deadline_ms",)
@@ -59,6 +62,8 @@ class Suite:
     overrides: dict = field(default_factory=dict)    # dotted problem-file path -> list of values
     cores: int = 1
     deadline_ms: float | None = None   # None: half of each problem's control period
+    compile_cache: str = "shared"      # "shared" | "private" (STORE/compile-cache: set-up measured cold, then warm)
+    setup_warm: bool = False           # build each MPC controller a second time after its run (setup_warm_s)
     problem_files: dict = field(default_factory=dict)   # id -> Path
     problem_texts: dict = field(default_factory=dict)   # id -> file text
     problem_data: dict = field(default_factory=dict)    # id -> parsed TOML table
@@ -279,6 +284,14 @@ def parse_suite(data: dict, file: str, text: str = "", problems_dir=None, solver
         flags[k] = data.get(k, default)
         if not isinstance(flags[k], bool):
             raise ProblemError(file, k, "true or false", flags[k])
+    cache = data.get("compile_cache", "shared")
+    if cache not in COMPILE_CACHES:
+        near = difflib.get_close_matches(str(cache), COMPILE_CACHES, n=1) if isinstance(cache, str) else []
+        raise ProblemError(file, "compile_cache", '"shared" (the user\'s compile cache) or "private" (a fresh one '
+                           'inside the store)' + (f"; did you mean {near[0]!r}?" if near else ""), cache)
+    setup_warm = data.get("setup_warm", cache == "private")
+    if not isinstance(setup_warm, bool):
+        raise ProblemError(file, "setup_warm", "true or false", setup_warm)
     samples = data.get("crosscheck_samples", 20)
     if not _is_int(samples) or samples < 1:
         raise ProblemError(file, "crosscheck_samples", "an integer >= 1", samples)
@@ -339,7 +352,8 @@ def parse_suite(data: dict, file: str, text: str = "", problems_dir=None, solver
                   solvers=solvers, support_sizes=support, gp_seeds=gp_seeds, noise_seeds=noise_seeds,
                   repeats=repeats, timing=flags["timing"], crosscheck=flags["crosscheck"],
                   crosscheck_samples=samples, exclude=exclude, overrides=overrides, cores=cores,
-                  deadline_ms=None if deadline is None else float(deadline), presets=presets)
+                  deadline_ms=None if deadline is None else float(deadline), presets=presets,
+                  compile_cache=cache, setup_warm=setup_warm)
     for p in problems:
         ppath = catalog.resolve("problems", p, problems_dir)
         catalog.get_problem(str(ppath))      # the problem file itself: its own one-line error
