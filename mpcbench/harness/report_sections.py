@@ -154,10 +154,21 @@ def _timing_rows(ctx: Ctx):
                      miss_deadline=mean_of([r.get("miss_rate_at_deadline") for r in g]),
                      miss_dt=mean_of([r.get("deadline_miss_rate") for r in g]))
         for k in ("setup_s", "gp_refit_ms_median", "split_linearize_ms", "split_qp_build_ms", "split_qp_solve_ms",
-                  "split_nlp_solve_ms", "split_other_ms"):
+                  "split_nlp_solve_ms", "split_other_ms", "split_prepare_ms", "split_feedback_ms"):
             d[k] = median_of([r.get(k) if r.get(k) is not None else _from_json(ctx, r, k) for r in g])
+        d["feedback_ms_p99"] = median_of([r.get("feedback_ms_p99") for r in g])
+        d["compiled"] = compiled_text(g)
         out.append(d)
     return out
+
+
+def compiled_text(rows) -> str:
+    """The `compiled` column of a configuration's rows: yes | no | "k of n" | "-" (pid, or a store from before it)."""
+    vals = [r.get("compiled") for r in rows if r.get("compiled") is not None]
+    if not vals:
+        return "-"
+    n = sum(1 for v in vals if v)
+    return "yes" if n == len(vals) else "no" if n == 0 else f"{n} of {len(vals)}"
 
 
 def _from_json(ctx: Ctx, row: dict, col: str):
@@ -180,7 +191,8 @@ def section_timing(ctx: Ctx) -> list[str]:
                      fmt_num(d.get("p99"), ".3f"), fmt_num(d.get("max"), ".3f"), fmt_num(d.get("spread_median"), ".3f"),
                      fmt_num(d.get("spread_p99"), ".3f"),
                      fmt_num(None if d.get("miss_deadline") is None else 100 * d["miss_deadline"], ".1f"),
-                     fmt_num(None if d.get("miss_dt") is None else 100 * d["miss_dt"], ".1f"), fmt_num(d.get("setup_s"), ".2f")])
+                     fmt_num(None if d.get("miss_dt") is None else 100 * d["miss_dt"], ".1f"), fmt_num(d.get("setup_s"), ".2f"),
+                     d["compiled"]])
     out = ["## Timing", "",
            "Cycle = controller step + online GP refit, the compute one control period must hold, over steps k >= 1 "
            "pooled across the repeats (and problems and seeds) of each configuration; the first step (k = 0) is "
@@ -189,18 +201,23 @@ def section_timing(ctx: Ctx) -> list[str]:
     out += titled_table(f"Cycle time per preset and M [ms] (misses: share of pooled steps over the {dl} ms deadline "
                   "and over dt; `N*`: some cells lack per-step tables, pooled over the others, or the rows' own summaries when none has one):",
                   ["controller", "preset", "M", "cells", "first", "median", "p95", "p99", "max", "spread median",
-                   "spread p99", "miss > deadline [%]", "miss > dt [%]", "set-up [s]"], rows)
+                   "spread p99", "miss > deadline [%]", "miss > dt [%]", "set-up [s]", "compiled"], rows)
     srows = []
+    phases = any(d.get("split_feedback_ms") is not None for d in trs)   # RTI's preparation / feedback split
     for d in trs:
         c, s, m, ov = d["cfg"]
         if c == "pid":
             continue
         srows.append([c, s or "-", dash(m)] + [fmt_num(d.get(k), ".3f") for k in (
             "split_linearize_ms", "split_qp_build_ms", "split_qp_solve_ms", "split_nlp_solve_ms", "split_other_ms",
-            "gp_refit_ms_median")])
+            "gp_refit_ms_median") + (("split_prepare_ms", "split_feedback_ms", "feedback_ms_p99") if phases else ())]
+            + [d["compiled"]])
     out += titled_table("Where a step's time goes [ms] (median over cells of each cell's per-step median; '-' where the "
-                  "backend has no such phase):", ["controller", "preset", "M", "linearise", "QP build", "QP solve",
-                                                   "NLP solve", "other", "GP refit"], srows)
+                  "backend has no such phase" + ("; prepare / feedback: RTI's preparation before x_k and the feedback "
+                                                 "from x_k to u_k, what the vehicle waits for" if phases else "")
+                  + "; compiled: hot path from generated C):",
+                  ["controller", "preset", "M", "linearise", "QP build", "QP solve", "NLP solve", "other", "GP refit"]
+                  + (["prepare", "feedback", "feedback p99"] if phases else []) + ["compiled"], srows)
     return out
 
 
@@ -304,3 +321,66 @@ def section_timing_json(ctx: Ctx) -> list[str]:
         return []
     lines = timing_section(ctx.store.path)
     return list(lines) + ([""] if lines and lines[-1] != "" else [])
+
+
+def section_speed_targets(ctx: Ctx) -> list[str]:
+    """Issue 8's targets (`speed_targets.speed_targets`) from runs.csv (every row, superseded ones too) and
+    the latest cross-checks; nothing when the store has no offline-gp-mpc row on lemniscate."""
+    from mpcbench.harness import speed_targets as sp
+    from mpcbench.harness.suites import PRIVATE_CACHE_DIR
+    rows = schema.read_table(ctx.store.path / schema.RUNS_CSV, schema.RUN_COLUMNS)
+    for r in rows:
+        if r.get("overrides") in (None, ""):
+            r["overrides"] = "{}"
+    res = sp.speed_targets(rows, ctx.store.crosschecks)
+    if res is None:
+        return []
+    out = ["## Speed targets", "",
+           f"Issue 8's targets on `{sp.CONTROLLER}` / `{sp.PROBLEM}` (M = {sp.M_AT} unless the target says otherwise): "
+           "median per step over k >= 1 of the whole controller step (x_k in, u_k out: `solve_time_ms_median`); "
+           "acados by its worker-side times (`peer_solve_ms_median` = acados' own time_tot, `peer_step_ms_median` = "
+           "its whole step from Python; the pipe is not counted). Each ratio comes from one run (column run: the "
+           "latest run whose rows give it); a target without its rows says why it is not measured. RTI = mpcbench "
+           "presets named rti-*, SQP = sqp-*; fastest = lowest median among those that finished with no failed step "
+           "(SQP: and a passing cross-check). Cross-check verdicts: the store's latest, at M = "
+           f"{sp.M_AT}. Set-up (`setup_s`) includes the GP hyperparameter fit; `setup_warm_s` is a second set-up in "
+           "the same process after the run (GP fit reused, compile cache warm).", ""]
+    out.append("Runs with rows of this configuration (latest first): " + ", ".join(res["runs"]) + ".")
+    if res["fastest_rti"]:
+        out.append(f"Fastest RTI preset at M = {sp.M_AT}: " + "; ".join(f"run {k}: {v}" for k, v in
+                                                                   sorted(res["fastest_rti"].items(), reverse=True)) + ".")
+    if res["overrides"]:
+        out.append("Rows with overrides " + ", ".join(res["overrides"]) + " (a shorter run of the same problem) are "
+                   "used where a run has no row without overrides.")
+    out.append("")
+    trs = []
+    for t in res["targets"]:
+        trs.append([t.name, t.measured, t.ratio_text, t.target, t.verdict, t.run_id or "-"])
+    out += titled_table("Targets (met / missed / not measured):", ["target", "measured", "ratio", "target", "verdict",
+                                                                    "run"], trs)
+    notes = [f"- {t.name}: {t.note}" for t in res["targets"] if t.note]
+    if notes:
+        out += notes + [""]
+    groups: dict = {}
+    for r in ctx.done:
+        if r["problem"] == sp.PROBLEM and r["controller"] == sp.CONTROLLER and r.get("solver"):
+            groups.setdefault((r["solver"], r.get("support_size") or 0, r.get("overrides") or "{}"), []).append(r)
+    crow = []
+    for (solver, M, ov), g in sorted(groups.items()):
+        caches = sorted({r.get("compile_cache") for r in g if r.get("compile_cache")})
+        crow.append([solver, dash(M), ov_text(ov) or "-", len(g), compiled_text(g), ", ".join(caches) or "-",
+                     fmt_num(max((r["compile_s"] for r in g if r.get("compile_s") is not None), default=None), ".2f"),
+                     fmt_num(max((r["setup_s"] for r in g if r.get("setup_s") is not None), default=None), ".2f"),
+                     fmt_num(max((r["setup_warm_s"] for r in g if r.get("setup_warm_s") is not None), default=None),
+                             ".2f"),
+                     "; ".join(sorted({r["compile_reason"] for r in g if r.get("compile_reason")}))[:120] or "-"])
+    if any(r.get("compiled") is not None for g in groups.values() for r in g):
+        out += titled_table(f"Compiled hot path of `{sp.CONTROLLER}` on `{sp.PROBLEM}` (last row per key; cache: hit | "
+                            "miss in the compile cache; compile, set-up and warm set-up: max over the cells, in s):",
+                            ["preset", "M", "overrides", "cells", "compiled", "cache", "compile [s]", "set-up [s]",
+                             "warm set-up [s]", "why not compiled"], crow)
+    dirs = sorted({r.get("compile_cache_dir") for r in ctx.done if r.get("compile_cache_dir")})
+    if dirs:
+        out += ["Compile cache directory of these rows (a suite with compile_cache = \"private\" uses STORE/"
+                f"{PRIVATE_CACHE_DIR}, as it was when the bench ran): " + "; ".join(f"`{d}`" for d in dirs) + ".", ""]
+    return out
