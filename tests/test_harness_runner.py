@@ -20,7 +20,10 @@ VOLATILE = {"run_id", "solve_time_ms_first", "solve_time_ms_median", "solve_time
             "solve_time_ms_max", "gp_refit_ms_median", "gp_refit_ms_max", "cycle_ms_median", "cycle_ms_p99",
             "cycle_ms_max", "deadline_miss_rate", "miss_rate_at_deadline", "split_linearize_ms", "split_qp_build_ms",
             "split_qp_solve_ms", "split_nlp_solve_ms", "split_other_ms", "setup_s", "started_at", "finished_at",
-            "wall_s", "cpu_s", "threads", "affinity"}
+            "wall_s", "cpu_s", "threads", "affinity",
+            # appended columns: timings, and the compile cache's state (a second run finds it warm)
+            "compile_cache", "compile_s", "setup_warm_s", "split_prepare_ms", "split_feedback_ms", "feedback_ms_p99",
+            "peer_solve_ms_median", "peer_step_ms_median", "peer_step_ms_p99"}
 
 SWEEP = """id = "{id}"
 problems = ["lemniscate", "lemniscate-tv"]

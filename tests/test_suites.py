@@ -36,7 +36,7 @@ def _bench_in_process(capsys, args):
     return _Result(code, cap.out, cap.err)
 
 
-@pytest.mark.parametrize("name", ["quick", "paper", "paper-tables"])
+@pytest.mark.parametrize("name", ["quick", "paper", "paper-tables", "speed"])
 def test_shipped_suites_load_and_expand(name):
     s = suites.load_suite(name)
     cs, notes, checks = expand.expand(s)
