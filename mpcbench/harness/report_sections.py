@@ -345,7 +345,8 @@ def section_speed_targets(ctx: Ctx) -> list[str]:
            "(SQP: and a passing cross-check). Cross-check verdicts: the store's latest, at M = "
            f"{sp.M_AT}. Set-up (`setup_s`) includes the GP hyperparameter fit; `setup_warm_s` is a second set-up in "
            "the same process after the run (GP fit reused, compile cache warm).", ""]
-    out.append("Runs with rows of this configuration (latest first): " + ", ".join(res["runs"]) + ".")
+    out.append("Runs with rows of this configuration (latest first): " + ", ".join(
+        f"{rid} ({res['run_facts'][rid]})" for rid in res["runs"]) + ".")
     if res["fastest_rti"]:
         out.append(f"Fastest RTI preset at M = {sp.M_AT}: " + "; ".join(f"run {k}: {v}" for k, v in
                                                                    sorted(res["fastest_rti"].items(), reverse=True)) + ".")
@@ -369,7 +370,8 @@ def section_speed_targets(ctx: Ctx) -> list[str]:
     for (solver, M, ov), g in sorted(groups.items()):
         caches = sorted({r.get("compile_cache") for r in g if r.get("compile_cache")})
         crow.append([solver, dash(M), ov_text(ov) or "-", len(g), compiled_text(g), ", ".join(caches) or "-",
-                     fmt_num(max((r["compile_s"] for r in g if r.get("compile_s") is not None), default=None), ".2f"),
+                     fmt_num(max((r["compile_s"] for r in g if r.get("compiled") and r.get("compile_s") is not None),
+                                 default=None), ".2f"),
                      fmt_num(max((r["setup_s"] for r in g if r.get("setup_s") is not None), default=None), ".2f"),
                      fmt_num(max((r["setup_warm_s"] for r in g if r.get("setup_warm_s") is not None), default=None),
                              ".2f"),

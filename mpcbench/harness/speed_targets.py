@@ -309,7 +309,8 @@ def t_setup_warm(v: RunView, xc: dict) -> Target:
     if not rows:
         have = [r for r in _mpcbench_rows(v) if r.get("setup_warm_s") is not None]
         raise NotMeasured(f"no compiled row with setup_warm_s in run {v.run_id}" + (
-            f" ({len(have)} interpreted row(s) have one)" if have else " (suite setup_warm = false?)"))
+            f" ({len(have)} interpreted row(s) have one)" if have else
+            " (no row has one: the suite's setup_warm was false, or the rows are from before the column)"))
     worst = max(rows, key=lambda r: (r["setup_warm_s"], r.get("solver") or ""))
     t.measured = f"{worst['setup_warm_s']:.2f} s ({worst.get('solver')} M = {worst.get('support_size')}; {len(rows)} row(s))"
     warm = [r.get("solver") for r in rows if r.get("compile_cache") == "hit"]
@@ -362,7 +363,14 @@ def speed_targets(rows: list[dict], crosschecks: list[dict]) -> dict | None:
             fastest[v.run_id] = v.fastest("rti-")[0]
         except NotMeasured:
             pass
-    return {"runs": runs, "targets": out, "fastest_rti": fastest,
+    facts = {}
+    for v in views:   # how the run's rows were timed: the targets need timed cells on 2 cores
+        rs = [r for g in v.cfg.values() for r in g]
+        timed = sum(1 for r in rs if r.get("timed"))
+        cores = sorted({r.get("cores") for r in rs if r.get("cores") is not None})
+        facts[v.run_id] = (f"{'timed' if timed == len(rs) else f'{timed} of {len(rs)} rows timed'}, "
+                           f"{'/'.join(map(str, cores)) or '?'} core(s)")
+    return {"runs": runs, "run_facts": facts, "targets": out, "fastest_rti": fastest,
             "overrides": sorted({o for v in views for o in v.overrides})}
 
 
