@@ -122,7 +122,8 @@ def test_report_section_renders_from_the_store(tmp_path):
     assert "| 13.13 us/point | <= 10 us per support point | missed |" in sec
     assert f"Fastest RTI preset at M = 20: run {RUN1}: rti-proxqp." in sec
     # the compiled column and RTI's feedback latency in the timing tables
-    assert "| set-up [s] | compiled |" in md and "| prepare | feedback | feedback p99 | compiled |" in md
+    assert "| set-up [s] | compiled |" in md and "| other | prepare | feedback | feedback p99 | GP refit |" in md
+    assert "| offline-gp-mpc | rti-proxqp | 20 | - | - | - | - | - | 0.700 | 0.400 | 0.600 | - |" in md
     first = md
     (st / "report.md").unlink()
     assert main(["report", str(st)]) == 0 and (st / "report.md").read_text() == first   # byte-stable

@@ -209,15 +209,13 @@ def section_timing(ctx: Ctx) -> list[str]:
         if c == "pid":
             continue
         srows.append([c, s or "-", dash(m)] + [fmt_num(d.get(k), ".3f") for k in (
-            "split_linearize_ms", "split_qp_build_ms", "split_qp_solve_ms", "split_nlp_solve_ms", "split_other_ms",
-            "gp_refit_ms_median") + (("split_prepare_ms", "split_feedback_ms", "feedback_ms_p99") if phases else ())]
-            + [d["compiled"]])
+            "split_linearize_ms", "split_qp_build_ms", "split_qp_solve_ms", "split_nlp_solve_ms", "split_other_ms")
+            + (("split_prepare_ms", "split_feedback_ms", "feedback_ms_p99") if phases else ()) + ("gp_refit_ms_median",)])
     out += titled_table("Where a step's time goes [ms] (median over cells of each cell's per-step median; '-' where the "
                   "backend has no such phase" + ("; prepare / feedback: RTI's preparation before x_k and the feedback "
-                                                 "from x_k to u_k, what the vehicle waits for" if phases else "")
-                  + "; compiled: hot path from generated C):",
-                  ["controller", "preset", "M", "linearise", "QP build", "QP solve", "NLP solve", "other", "GP refit"]
-                  + (["prepare", "feedback", "feedback p99"] if phases else []) + ["compiled"], srows)
+                                                 "from x_k to u_k, what the vehicle waits for" if phases else "") + "):",
+                  ["controller", "preset", "M", "linearise", "QP build", "QP solve", "NLP solve", "other"]
+                  + (["prepare", "feedback", "feedback p99"] if phases else []) + ["GP refit"], srows)
     return out
 
 
@@ -381,6 +379,17 @@ def section_speed_targets(ctx: Ctx) -> list[str]:
                             "miss in the compile cache; compile, set-up and warm set-up: max over the cells, in s):",
                             ["preset", "M", "overrides", "cells", "compiled", "cache", "compile [s]", "set-up [s]",
                              "warm set-up [s]", "why not compiled"], crow)
+    fits = []
+    for g in groups.values():
+        for r in g:
+            v = ((((ctx.store.run_json(r) or {}).get("settings") or {}).get("controller") or {}).get("gp") or {}) \
+                .get("hyper_fit_s")
+            if isinstance(v, (int, float)):
+                fits.append(float(v))
+    if fits:
+        out += [f"GP hyperparameter fit inside `setup_s` (run JSONs, settings.controller.gp.hyper_fit_s): median "
+                f"{float(np.median(fits)):.2f} s, max {max(fits):.2f} s over {len(fits)} cell(s); `setup_warm_s` "
+                "reuses the fit of its process, so it measures the OCP, the backend and loading the compiled code.", ""]
     dirs = sorted({r.get("compile_cache_dir") for r in ctx.done if r.get("compile_cache_dir")})
     if dirs:
         out += ["Compile cache directory of these rows (a suite with compile_cache = \"private\" uses STORE/"
