@@ -73,7 +73,7 @@ NATIVE_CASES = [
     (CVXPY + "[native]\neps_abss = 1e-6\n", "OSQP", "native.eps_abss", "did you mean 'eps_abs'?"),
     (CVXPY, "GUROBI", "options.qp_solver", "one of 'OSQP', 'CLARABEL'"),
     (SQP.replace('"sqp"\n[', '"turbo"\n['), "osqp", "backend", "one of acados, cvxpy, ipopt, sqp"),
-    (SQP + 'route = "native"\n', "daqp", "options.qp_solver", "route = 'qpsolvers'"),
+    (SQP + 'route = "native"\n', "highs", "options.qp_solver", "route = 'qpsolvers'"),
 ]
 
 

@@ -278,4 +278,5 @@ def test_a_cell_records_compile_info_and_the_warm_setup(tmp_path, monkeypatch):
     info = out["result"]["settings"]["compile_info"]
     assert info["cache"] == "miss" and info["warm"]["cache"] == "hit" and info["library"] == "/lib/x.so"
     assert seen_env == [str(tmp_path / "cc")] * 2 and "MPCBENCH_COMPILE_CACHE" not in os.environ
-    assert r["split_prepare_ms"] is None and r["peer_solve_ms_median"] is None   # not reported by this backend
+    assert r["split_prepare_ms"] > 0 and r["split_feedback_ms"] > 0   # RTI reports its split
+    assert r["peer_solve_ms_median"] is None   # not an acados row

@@ -136,15 +136,10 @@ class Backend(abc.ABC):
 
 
 def compile_cache_dir() -> str:
-    """The compile cache directory: ``$MPCBENCH_COMPILE_CACHE``, else ``~/.cache/mpcbench/compiled``
-    (``$XDG_CACHE_HOME/mpcbench/compiled`` when that is set)."""
-    import os
-    env = os.environ.get(COMPILE_CACHE_ENV)
-    if env:
-        return env
-    xdg = os.environ.get("XDG_CACHE_HOME")
-    base = xdg if xdg else os.path.join(os.path.expanduser("~"), ".cache")
-    return os.path.join(base, "mpcbench", "compiled")
+    """The compile cache directory (`mpcbench.codegen.cache_dir`: ``$MPCBENCH_COMPILE_CACHE``, else
+    ``~/.cache/mpcbench/compiled``, or ``$XDG_CACHE_HOME/mpcbench/compiled`` when that is set)."""
+    from mpcbench.codegen import cache_dir
+    return str(cache_dir())
 
 
 def compile_info_of(backend) -> dict:
