@@ -24,6 +24,11 @@ from mpcbench.control.simulate import simulate, summarize
 NATIVE = list(QP_NATIVE)   # the registry's native QP solvers
 
 
+def _st(ocp):
+    """The stage structure the condensing adapter (daqp) needs; the others ignore it."""
+    return (ocp.N, ocp.nx, ocp.nu)
+
+
 @pytest.fixture(scope="module")
 def lem():
     pb = get_problem("lemniscate")
@@ -95,7 +100,7 @@ def _check_assembled(ad, ocp, z, p, name):
 def test_adapter_matrices_match_finite_differences_and_update(name, lem):
     pb, ocp = lem
     rng = np.random.default_rng(1)
-    ad = make_adapter(name, "native", ocp.H, ocp.Jg_rows, ocp.Jg_cols, ocp.ng, ocp.bounded)
+    ad = make_adapter(name, "native", ocp.H, ocp.Jg_rows, ocp.Jg_cols, ocp.ng, ocp.bounded, structure=_st(ocp))
     sols = []
     for _ in range(2):   # second point: catches a stale or mis-ordered value update
         z, p = _random_point(ocp, pb, rng)
@@ -117,8 +122,9 @@ def test_adapter_duals_follow_the_documented_convention(name, circ):
     z, p, qp = _hard_qp(pb, ocp)   # saturated: several active bounds
     q, Av, beq, lb, ub = qp
     args = (ocp.H, ocp.Jg_rows, ocp.Jg_cols, ocp.ng, ocp.bounded)
-    preset = {"osqp": {}, "proxqp": dict(get_preset("sqp-proxqp").native), "clarabel": {}}[name]
-    ad = make_adapter(name, "native", *args, preset)
+    preset = {"osqp": {}, "proxqp": dict(get_preset("sqp-proxqp").native), "clarabel": {},
+              "daqp": dict(get_preset("sqp-daqp").native)}[name]
+    ad = make_adapter(name, "native", *args, preset, structure=_st(ocp))
     r = ad.solve(*qp)
     ref = make_adapter("daqp", "qpsolvers", *args).solve(*qp)
     assert r.status == "optimal" and ref.status == "optimal", (name, r.native_status)
@@ -170,7 +176,7 @@ def test_cold_start_jacobian_has_numeric_zeros_that_later_fill(lem):
     # and each adapter still reproduces a later, fully nonzero Jacobian after starting there
     z2, p2 = _random_point(ocp, pb, np.random.default_rng(5))
     for name in NATIVE:
-        ad = make_adapter(name, "native", ocp.H, ocp.Jg_rows, ocp.Jg_cols, ocp.ng, ocp.bounded)
+        ad = make_adapter(name, "native", ocp.H, ocp.Jg_rows, ocp.Jg_cols, ocp.ng, ocp.bounded, structure=_st(ocp))
         ad.solve(*_qp_at(ocp, ocp.initial_guess(x0), p))
         r = ad.solve(*_qp_at(ocp, z2, p2))
         Jg, g = _check_assembled(ad, ocp, z2, p2, name)
@@ -195,7 +201,7 @@ def test_all_qp_solvers_agree_on_a_saturated_qp(circ):
     u_ref = ref.x[nxs:]
     assert np.sum(np.isclose(np.abs(z[nxs:nxs + ocp.nu] + u_ref[:ocp.nu]), 1.0, atol=1e-6)) >= 3   # saturated
     from mpcbench.backends.cvxpy_qp import CvxpyAdapter
-    adapters = {n: make_adapter(n, "native", *args) for n in NATIVE}
+    adapters = {n: make_adapter(n, "native", *args, structure=_st(ocp)) for n in NATIVE}
     adapters.update({f"qpsolvers:{n}": make_adapter(n, "qpsolvers", *args) for n in ("osqp", "proxqp")})
     adapters["cvxpy:OSQP"] = CvxpyAdapter(*args, solver="OSQP")
     for name, ad in adapters.items():
@@ -217,7 +223,7 @@ def test_infeasible_qp_gives_a_status_not_an_exception(name, lem):
     elif name.startswith("qpsolvers"):
         mk = lambda: make_adapter("osqp", "qpsolvers", *args)   # noqa: E731
     else:
-        mk = lambda: make_adapter(name, "native", *args)   # noqa: E731
+        mk = lambda: make_adapter(name, "native", *args, structure=_st(ocp))   # noqa: E731
     z, p, (q, Av, beq, lb, ub) = _hard_qp(pb, ocp)
     # (a) crossed bounds
     lb2 = lb.copy()
