@@ -117,7 +117,7 @@ def test_adapter_duals_follow_the_documented_convention(name, circ):
     z, p, qp = _hard_qp(pb, ocp)   # saturated: several active bounds
     q, Av, beq, lb, ub = qp
     args = (ocp.H, ocp.Jg_rows, ocp.Jg_cols, ocp.ng, ocp.bounded)
-    preset = {"osqp": {}, "proxqp": dict(get_preset("sqp-proxqp").native), "clarabel": {}}[name]
+    preset = {"osqp": {}, "proxqp": dict(get_preset("sqp-proxqp").native), "clarabel": {}, "hpipm": {}}[name]
     ad = make_adapter(name, "native", *args, preset)
     r = ad.solve(*qp)
     ref = make_adapter("daqp", "qpsolvers", *args).solve(*qp)
@@ -230,6 +230,8 @@ def test_infeasible_qp_gives_a_status_not_an_exception(name, lem):
     ad.solve(q, Av, beq, lb, ub)   # a feasible solve first, so the infeasible one is an update
     r = ad.solve(q, Av, beq2, lb, ub)
     expected = {"infeasible"} if name in NATIVE else {"infeasible", "numerical_error"}   # qpsolvers: found=False
+    if name == "hpipm":   # no infeasibility certificate: it ends at its minimum step (MIN_STEP) or iter_max
+        expected = {"numerical_error", "max_iter"}
     assert r.status in expected, (name, r.status, r.native_status)
 
 

@@ -1,6 +1,6 @@
 """QP solvers for the SQP backends: one module each, this registry built from them.
 
-Each solver module (`osqp`, `proxqp`, `clarabel`, and `qpsolvers`, the stateless route to any
+Each solver module (`osqp`, `proxqp`, `clarabel`, `hpipm` (CasADi's conic plugin), and `qpsolvers`, the stateless route to any
 solver qpsolvers finds) owns its ``Adapter``, ``DEFAULTS``, ``STATUS`` map, ``TIGHT`` settings
 (the one-QP agreement of ``crosscheck``), ``IMPORT`` name and ``PIP`` install, and
 ``native_schema()`` read from the installed solver. Adding a native QP solver is one module
@@ -10,10 +10,10 @@ from __future__ import annotations
 
 from mpcbench.backends.base import imports_available
 from mpcbench.backends.options import Option
-from mpcbench.backends.qp import clarabel, osqp, proxqp, qpsolvers
+from mpcbench.backends.qp import clarabel, hpipm, osqp, proxqp, qpsolvers
 from mpcbench.backends.qp.base import QpAdapter, QpResult
 
-NATIVE = {m.NAME: m for m in (osqp, proxqp, clarabel)}   # route "native": persistent adapters
+NATIVE = {m.NAME: m for m in (osqp, proxqp, clarabel, hpipm)}   # route "native": persistent adapters
 ROUTES = ("native", "qpsolvers")
 
 __all__ = ["NATIVE", "ROUTES", "QpAdapter", "QpResult", "available", "requires", "make_adapter", "native_schema",

@@ -1,0 +1,300 @@
+"""HPIPM (through CasADi's ``conic('hpipm')``), native and persistent: the OCP's stage structure.
+
+HPIPM solves the QP by a Riccati recursion over the stages, so it needs the variables
+interleaved stage by stage, ``w = [x_0, u_0, x_1, u_1, ..., x_N]``, and the equality rows as
+``[gap_0, lincon_0, gap_1, ..., gap_{N-1}]`` (``gap_k``: ``A_k dx_k + B_k du_k - I dx_{k+1}``;
+``lincon_0``: the initial-state rows). The adapter receives, like every adapter, the QP in
+the shared OCP's order (``z = [x_0..x_N, u_0..u_{N-1}]``, rows ``[initial state, gap_0 ..
+gap_{N-1}]``). It reads ``N``, ``nx`` and ``nu`` from that pattern (`Structure`: the
+initial-state rows are the leading rows with one entry on the diagonal) and checks that
+every structural nonzero of ``Aeq`` and ``H`` lies in a block HPIPM can take, else a
+ValueError at set-up names the first entry that does not. The permutations into and out of
+HPIPM's order are computed once.
+
+The CasADi Function is called through `casadi.Function.buffer` (speed notes, section 1):
+its inputs and outputs are bound once to preallocated arrays; each solve writes the new
+values into them (``H`` is written once) and calls the trigger.
+
+Bounds: CasADi's HPIPM interface boxes every variable; unbounded entries get ``+-inf``
+(the ``inf`` setting below, CasADi's ``inf`` option). Warm start: HPIPM's ``warm_start``
+(0: none, 1: primal ``x0``; CasADi's interface passes no dual guess). Duals come back in
+the adapters' convention (`mpcbench.backends.qp.base`): CasADi's ``lam_a``/``lam_x`` are
+``H x + q + A' lam_a + lam_x = 0`` with ``lam_x > 0`` at an active upper bound, OSQP's.
+HPIPM has no infeasibility certificate: an infeasible QP ends ``MIN_STEP`` or ``MAX_ITER``
+(``numerical_error`` / ``max_iter``), never ``infeasible``, except for crossed bounds
+(caught before the call).
+"""
+from __future__ import annotations
+
+import time
+from functools import lru_cache
+
+import numpy as np
+import scipy.sparse as sp
+
+from mpcbench.backends.base import map_status
+from mpcbench.backends.options import Option
+from mpcbench.backends.qp.base import QpAdapter, QpResult, exception_result, finite_status, infeasible_bounds
+
+NAME = "hpipm"
+IMPORT = "casadi"
+PIP = "casadi"
+
+# every HPIPM setting explicit: HPIPM's "robust" mode values (hpipm x_ocp_qp_ipm.c), tolerances 1e-8
+# (robust's res_g_max is 1e-6). CasADi's interface sets the mode's values, then these over them.
+DEFAULTS = {
+    "mode": "robust",         # speed_abs | speed | balance | robust: HPIPM's preset of the settings below
+    "iter_max": 100,          # IPM iterations
+    "res_g_max": 1e-8,        # stationarity residual, inf norm (scaled QP units)
+    "res_b_max": 1e-8,        # equality residual
+    "res_d_max": 1e-8,        # inequality residual
+    "res_m_max": 1e-8,        # complementarity
+    "mu0": 1e2,               # initial barrier parameter
+    "alpha_min": 1e-12,       # smallest step length before MIN_STEP
+    "reg_prim": 1e-15,        # primal regularisation of the Hessian
+    "lam_min": 1e-16,         # smallest multiplier / slack kept
+    "t_min": 1e-16,
+    "warm_start": 0,          # 0: cold (IPM); 1: primal guess x0 (CasADi passes no duals)
+    "pred_corr": 1,           # Mehrotra predictor-corrector
+    "cond_pred_corr": 1,      # conditional predictor-corrector
+    "itref_pred_max": 0,      # iterative refinement steps (predictor)
+    "itref_corr_max": 4,      # iterative refinement steps (corrector)
+    "lq_fact": 2,             # factorisation (robust: 2, LQ)
+    "abs_form": 0,            # relative IPM formulation
+    "comp_dual_sol_eq": 1,    # dual solution of the equalities
+    "comp_res_exit": 1,       # residuals computed on exit
+    # CasADi's option: +-inf bounds become +-(this) (its interface boxes every variable). 1e3 scaled units
+    # (m, rad; thrust and velocity bounds are finite anyway) is far outside any step of the scaled QP, and a
+    # solution that comes within half of it is reported numerical_error, not returned as a solution.
+    # At 1e8 (CasADi's default) HPIPM's complementarity of those boxes stalled: tolerance 1e-10 ran to
+    # iter_max, 1e-8 left |dx| 1e-5 from ProxQP's tight solution (5.8e-7 at 1e3).
+    "inf": 1e3,
+}
+# one-QP agreement (crosscheck)
+TIGHT = {"res_g_max": 1e-10, "res_b_max": 1e-10, "res_d_max": 1e-10, "res_m_max": 1e-10, "iter_max": 200}
+
+STATUS = {0: "optimal", 1: "max_iter", 2: "numerical_error", 3: "numerical_error", 4: "infeasible"}
+STATUS_NAMES = {0: "SUCCESS", 1: "MAX_ITER", 2: "MIN_STEP", 3: "NAN_SOL", 4: "INCONS_EQ"}   # hpipm_common.h
+
+MODES = ("speed_abs", "speed", "balance", "robust")
+# HPIPM's d_ocp_qp_ipm_arg fields (hpipm_d_ocp_qp_ipm.h) and their kinds; `native_schema` keeps those the
+# installed CasADi interface accepts (it rejects any other with "Unknown option")
+CANDIDATES = {
+    "mode": Option("str", choices=MODES),
+    **{k: Option("real", low=0.0) for k in ("mu0", "alpha_min", "res_g_max", "res_b_max", "res_d_max", "res_m_max",
+                                             "dual_gap_max", "reg_prim", "lam_min", "t_min", "tau_min", "lam0_min",
+                                             "t0_min")},
+    **{k: Option("int", low=0) for k in ("iter_max", "stat_max", "pred_corr", "cond_pred_corr", "itref_pred_max",
+                                          "itref_corr_max", "square_root_alg", "lq_fact", "abs_form",
+                                          "comp_dual_sol_eq", "comp_res_exit", "comp_res_pred", "split_step",
+                                          "var_init_scheme", "t_lam_min", "t0_init", "update_fact_exit")},
+    "warm_start": Option("int", choices=(0, 1, 2, 3)),
+}
+ADAPTER_KEYS = {"inf": Option("real", low=0.0, low_open=True)}   # CasADi's conic option, not HPIPM's
+
+
+def _probe(name: str, opt: Option) -> bool:
+    """Whether the installed CasADi HPIPM interface accepts option ``name`` (a 1-stage QP)."""
+    import casadi as ca
+    value = opt.choices[0] if opt.choices else (1 if opt.kind == "int" else 1.0)
+    try:
+        ca.conic("hpipm_probe", "hpipm", {"h": ca.Sparsity.diag(3), "a": ca.DM([[1.0, 1.0, -1.0]]).sparsity()},
+                 {"N": 1, "nx": [1, 1], "nu": [1, 0], "ng": [0, 0], "hpipm": {name: value}})
+    except RuntimeError:
+        return False
+    return True
+
+
+@lru_cache(maxsize=None)
+def native_schema() -> dict[str, Option]:
+    """HPIPM settings the installed CasADi interface accepts (probed), and the adapter's ``inf``."""
+    schema = {name: opt for name, opt in CANDIDATES.items() if _probe(name, opt)}
+    if "iter_max" not in schema:   # the interface changed: better to say so than to reject every option
+        raise RuntimeError("CasADi's hpipm interface accepted none of HPIPM's settings")
+    return {**schema, **ADAPTER_KEYS}
+
+
+class Structure:
+    """The OCP's stage structure read from the QP's pattern, with the permutations to HPIPM's order.
+
+    Attributes:
+        N, nx, nu: horizon, states and controls per stage.
+        perm: ``w = z[perm]`` (HPIPM's interleaved order from the OCP's); ``inv`` its inverse.
+        gperm: HPIPM's equality rows from the OCP's (``rows_hpipm = rows_ocp[gperm]``); ``ginv``.
+    """
+
+    def __init__(self, n, rows, cols, n_eq, H):
+        rows, cols = np.asarray(rows, int), np.asarray(cols, int)
+        count = np.bincount(rows, minlength=n_eq)
+        diag = np.zeros(n_eq, bool)
+        diag[rows[rows == cols]] = True
+        nx = 0
+        while nx < n_eq and count[nx] == 1 and diag[nx]:
+            nx += 1
+        if nx == 0 or n_eq % nx or n_eq // nx < 2 or (n - n_eq) % (n_eq // nx - 1):
+            raise ValueError(self._why(f"found {nx} leading initial-state rows for {n_eq} equality rows "
+                                       f"and {n} variables"))
+        N = n_eq // nx - 1
+        nu = (n - n_eq) // N
+        self.N, self.nx, self.nu = N, nx, nu
+        # stage of each OCP variable: x_k -> k, u_k -> k (x at [0, (N+1) nx), u after)
+        nxs = (N + 1) * nx
+        stage = np.concatenate([np.repeat(np.arange(N + 1), nx), np.repeat(np.arange(N), nu)])
+        # every Aeq entry: initial-state row i -> column i only; gap row of stage k -> x_k, u_k or
+        # the diagonal entry of x_{k+1}
+        k_row = rows // nx - 1
+        init = k_row < 0
+        ok = np.where(init, cols == rows,
+                      (stage[cols] == k_row) | (cols == rows))   # gap row r of stage k: x_{k+1} index r
+        if not np.all(ok):
+            i = int(np.flatnonzero(~ok)[0])
+            raise ValueError(self._why(f"Aeq entry ({rows[i]}, {cols[i]}) is outside the stage blocks "
+                                       f"(N {N}, nx {nx}, nu {nu})"))
+        if not np.all(diag):
+            raise ValueError(self._why(f"equality row {int(np.flatnonzero(~diag)[0])} has no diagonal "
+                                       "(x_{k+1}) entry"))
+        Hc = sp.coo_matrix(H)
+        bad = stage[Hc.row] != stage[Hc.col]
+        if np.any(bad):
+            i = int(np.flatnonzero(bad)[0])
+            raise ValueError(self._why(f"H entry ({Hc.row[i]}, {Hc.col[i]}) couples two stages"))
+        perm = []
+        for k in range(N):
+            perm += list(range(k * nx, (k + 1) * nx)) + list(range(nxs + k * nu, nxs + (k + 1) * nu))
+        perm += list(range(N * nx, nxs))
+        self.perm = np.asarray(perm)
+        self.inv = np.argsort(self.perm)
+        self.gperm = np.concatenate([np.arange(nx, 2 * nx), np.arange(nx), np.arange(2 * nx, n_eq)])
+        self.ginv = np.argsort(self.gperm)
+
+    @staticmethod
+    def _why(detail: str) -> str:
+        return ("hpipm needs the OCP's multiple-shooting structure (z = [x_0..x_N, u_0..u_{N-1}], equality rows "
+                f"[initial state, RK4 defects of stage 0..N-1]): {detail}")
+
+    def options(self) -> dict:
+        """CasADi's structure options for conic('hpipm'): the initial state is stage 0's lincon."""
+        N, nx, nu = self.N, self.nx, self.nu
+        return {"N": N, "nx": [nx] * (N + 1), "nu": [nu] * N + [0], "ng": [nx] + [0] * N}
+
+
+def _csc_labels(rows, cols, shape):
+    """CSC pattern of ``(rows, cols)`` and, per CSC nonzero, the index of its ``(row, col)`` entry."""
+    labels = np.arange(1, len(rows) + 1, dtype=float)
+    M = sp.csc_matrix((labels, (rows, cols)), shape=shape)
+    M.sort_indices()
+    if M.nnz != len(rows):
+        raise ValueError("duplicate entries in the pattern")
+    return M, M.data.astype(int) - 1
+
+
+class Adapter(QpAdapter):
+    """HPIPM via CasADi: structure and permutations once, a bound `Function.buffer` per solve."""
+
+    name = NAME
+
+    def __init__(self, H, rows, cols, n_eq, bounded, settings=None):
+        import casadi as ca
+        super().__init__(H, rows, cols, n_eq, bounded, {**DEFAULTS, **(settings or {})})
+        rows, cols = np.asarray(rows, int), np.asarray(cols, int)
+        st = self.structure = Structure(self.n, rows, cols, n_eq, self.H)
+        hp = dict(self.settings)
+        inf = float(hp.pop("inf"))
+        if hp.get("mode") not in MODES:
+            raise ValueError(f"hpipm mode must be one of {', '.join(MODES)}, got {hp.get('mode')!r}")
+        # A in HPIPM's order: row ginv[r], column inv[c]; a_perm[j] = index into Aeq_values of CSC nonzero j
+        A, self.a_perm = _csc_labels(st.ginv[rows], st.inv[cols], (n_eq, self.n))
+        Hp = sp.csc_matrix(self.H)[st.perm][:, st.perm].tocsc()
+        Hp.sort_indices()
+        sparsity = lambda M: ca.Sparsity(M.shape[0], M.shape[1], M.indptr.tolist(), M.indices.tolist())  # noqa: E731
+        opts = {**st.options(), "hpipm": hp, "inf": inf, "error_on_fail": False, "print_problem": False}
+        t0 = time.perf_counter()
+        self.solver = ca.conic("mpc_hpipm", "hpipm", {"h": sparsity(Hp), "a": sparsity(A)}, opts)
+        # bound input/output arrays (HPIPM's order); H written once
+        n, m = self.n, n_eq
+        self.args = {"h": np.array(Hp.data, float), "g": np.zeros(n), "a": np.zeros(A.nnz), "lba": np.zeros(m),
+                     "uba": np.zeros(m), "lbx": np.full(n, -np.inf), "ubx": np.full(n, np.inf), "x0": np.zeros(n),
+                     "lam_x0": np.zeros(n), "lam_a0": np.zeros(m)}
+        self.outs = {"x": np.zeros(n), "cost": np.zeros(1), "lam_a": np.zeros(m), "lam_x": np.zeros(n)}
+        self.in_views, self.out_views = [], []
+        for i, key in enumerate(self.solver.name_in()):
+            arr = self.args.get(key)
+            if arr is None:   # an input this adapter does not use (e.g. p, q of a conic): zeros of its size
+                arr = self.args[key] = np.zeros(self.solver.nnz_in(i))
+            if arr.size != self.solver.nnz_in(i):
+                raise RuntimeError(f"hpipm input {key}: {arr.size} values bound, the Function takes "
+                                   f"{self.solver.nnz_in(i)}")
+            self.in_views.append(memoryview(arr))
+        for i, key in enumerate(self.solver.name_out()):
+            self.out_views.append(memoryview(self.outs.setdefault(key, np.zeros(self.solver.nnz_out(i)))))
+        self.setup_s = time.perf_counter() - t0
+        self._A_pattern, self._Hp = (A.indices.copy(), A.indptr.copy(), A.shape), Hp
+        self.bpos = st.inv[self.pat.bounded]    # bounded OCP variable -> its position in HPIPM's order
+        self.use_x0 = int(hp.get("warm_start", 0)) >= 1
+        self.free = np.setdiff1d(np.arange(self.n), self.pat.bounded)   # boxed at +-inf by CasADi only
+        self.inf = inf
+
+    def solve(self, q, Aeq_values, beq, lb, ub, warm=None):
+        t0 = time.perf_counter()
+        if np.any(lb > ub):
+            return infeasible_bounds(lb, ub, t0, NAME)
+        st, a = self.structure, self.args
+        np.take(np.asarray(Aeq_values, float), self.a_perm, out=a["a"])
+        np.take(np.asarray(q, float), st.perm, out=a["g"])
+        np.take(np.asarray(beq, float), st.gperm, out=a["lba"])
+        a["uba"][:] = a["lba"]
+        a["lbx"][self.bpos] = lb
+        a["ubx"][self.bpos] = ub
+        if self.use_x0:
+            if warm is None:
+                a["x0"][:] = 0.0
+            else:
+                np.take(np.asarray(warm[0], float), st.perm, out=a["x0"])
+        self.last = {k: a[k].copy() for k in ("g", "a", "lba", "uba", "lbx", "ubx")}
+        for arr in self.outs.values():   # CasADi's HPIPM runtime adds into x and lam_a (a normal call
+            arr[:] = 0.0                 # zeroes them; a buffer call does not)
+        t1 = time.perf_counter()
+        try:
+            buf, trigger = self._bind()
+            trigger()
+            stats = buf.stats()
+        except Exception as exc:   # never let a solver exception escape
+            return exception_result(exc, t1, t0)
+        t2 = time.perf_counter()
+        code = stats.get("return_status")
+        native = STATUS_NAMES.get(code, str(code))
+        o = self.outs
+        x = o["x"][st.inv]
+        y = np.concatenate([o["lam_a"][st.ginv], o["lam_x"][self.bpos]])
+        status = finite_status(map_status(STATUS, code, NAME), x, y)
+        if status in ("optimal", "inaccurate") and np.max(np.abs(x[self.free]), initial=0.0) > 0.5 * self.inf:
+            status, native = "numerical_error", f"{native}; a free variable reached the +-inf = {self.inf:g} box"
+        return QpResult(x, y, status, int(stats.get("iter_count", 0)), native, t2 - t1, t1 - t0,
+                        {"N": st.N, "nx": st.nx, "nu": st.nu})
+
+    def _bind(self):
+        """A new `Function.buffer` bound to the preallocated arrays (25 us here).
+
+        One buffer reused across calls gives wrong solutions from the second call on (measured: the
+        same QP twice, max |dx| 1.0 on the second), as if CasADi's HPIPM runtime left state in the
+        buffer's work vector that a fresh (zeroed) one does not have; a normal call is right every time.
+        """
+        buf, trigger = self.solver.buffer()
+        for i, view in enumerate(self.in_views):
+            buf.set_arg(i, view)
+        for i, view in enumerate(self.out_views):
+            buf.set_res(i, view)
+        return buf, trigger
+
+    def assembled(self) -> dict:
+        """The last QP handed to HPIPM, permuted back from HPIPM's order to the OCP's (test use):
+        ``P``, ``q``, ``A = [Aeq; E]``, ``l``, ``u`` as the other adapters give them."""
+        if not self.last:
+            return {}
+        st, h = self.structure, self.last
+        indices, indptr, shape = self._A_pattern
+        Aeq = sp.csc_matrix((h["a"], indices, indptr), shape=shape)[st.ginv][:, st.inv]
+        return {"P": self._Hp[st.inv][:, st.inv].tocsc(), "q": h["g"][st.inv],
+                "A": sp.vstack([Aeq, self.pat.E], format="csc"),
+                "l": np.concatenate([h["lba"][st.ginv], h["lbx"][self.bpos]]),
+                "u": np.concatenate([h["uba"][st.ginv], h["ubx"][self.bpos]])}
