@@ -14,6 +14,9 @@ UNAVAILABLE: dict[str, str] = {}   # backend key -> reason and the pip install t
 from mpcbench.backends.ipopt import Ipopt  # noqa: E402  (casadi is a core dependency)
 
 BACKENDS["ipopt"] = Ipopt
+from mpcbench.backends.fatrop import Fatrop  # noqa: E402  (casadi's FATROP plugin; availability says if it is there)
+
+BACKENDS["fatrop"] = Fatrop
 from mpcbench.backends.acados import Acados; BACKENDS["acados"] = Acados  # noqa: E402,E702 (peer: its own venv)
 
 try:
