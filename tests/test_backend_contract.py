@@ -45,8 +45,10 @@ def test_every_listed_preset_and_every_generated_one_is_covered():
 
 
 def test_every_status_table_maps_into_the_seven():
-    from mpcbench.backends import cvxpy_qp, ipopt, qp
-    tables = {"ipopt": ipopt.NATIVE_STATUS, "cvxpy": cvxpy_qp.CVXPY_STATUS, "qpsolvers": qp.qpsolvers.STATUS}
+    from mpcbench.backends import cvxpy_qp, fatrop, ipopt, qp
+    tables = {"ipopt": ipopt.NATIVE_STATUS, "cvxpy": cvxpy_qp.CVXPY_STATUS, "qpsolvers": qp.qpsolvers.STATUS,
+              "fatrop": fatrop.NATIVE_STATUS}
+    assert set(fatrop.FLAGS) < set(fatrop.NATIVE_STATUS)   # every FATROP return flag has a status
     tables.update({name: module.STATUS for name, module in qp.NATIVE.items()})
     for name, table in tables.items():
         assert table and set(table.values()) <= set(STATUSES), name

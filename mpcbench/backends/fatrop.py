@@ -15,8 +15,9 @@ The solution and multipliers are mapped back to the OCP's order and signs, so th
 primal only (CasADi's FATROP interface takes no dual guess; FATROP 1.x has no
 warm-start-init-point option); ``"none"`` starts cold from `OCP.initial_guess`.
 
-FATROP's return flag -> common status in `NATIVE_STATUS` (its ``IpSolverReturnFlag`` order,
-fatrop/ip_algorithm/ip_algorithm.hpp; -1 is CasADi's exception). A preset's ``[native]`` is
+FATROP's return flag (``stats()["fatrop"]["return_flag"]``, its ``IpSolverReturnFlag`` in order,
+fatrop/ip_algorithm/ip_algorithm.hpp) -> common status in `NATIVE_STATUS`; CasADi's own
+``return_status`` -1 is an exception. A preset's ``[native]`` is
 checked against the options FATROP itself says it has (`native_schema`: each candidate name
 asked of ``fatrop_ocp_c_option_type`` in the installed library).
 """
@@ -159,9 +160,15 @@ class Fatrop(Backend):
                                 times={"other": time.perf_counter() - t0})
         elapsed = time.perf_counter() - t0
         stats = self.solver.stats()
-        flag = stats.get("return_status")
-        native = "Exception" if flag == -1 else (FLAGS[flag] if isinstance(flag, int) and 0 <= flag < len(FLAGS)
-                                                 else str(flag))
+        # FATROP's own flag (stats.fatrop.return_flag); CasADi's return_status is 0 / 1 (success or not) / -1
+        # (exception): a stop at an acceptable point came back as return_status 1 with return_flag 2
+        flag = stats.get("fatrop", {}).get("return_flag")
+        if stats.get("return_status") == -1:
+            native = "Exception"
+        elif isinstance(flag, int) and 0 <= flag < len(FLAGS):
+            native = FLAGS[flag]
+        else:
+            native = str(flag)
         status = map_status(NATIVE_STATUS, native, "fatrop")
         nlp_s = float(stats.get("t_wall_total", elapsed))
         z = np.asarray(sol["x"]).ravel()[self.inv]
