@@ -37,7 +37,10 @@ def available(qp_solver: str, route: str) -> tuple[bool, str | None]:
     module = NATIVE.get(qp_solver)
     if module is None:
         return False, f"no native adapter for {qp_solver!r} (native: {sorted(NATIVE)}); use route = \"qpsolvers\""
-    return imports_available(requires(qp_solver, route))
+    ok, why = imports_available(requires(qp_solver, route))
+    if ok and hasattr(module, "plugin_available"):   # e.g. hpipm: a plugin of the installed casadi
+        return module.plugin_available()
+    return ok, why
 
 
 def native_schema(qp_solver: str, route: str) -> dict[str, Option] | None:

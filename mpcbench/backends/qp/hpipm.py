@@ -94,6 +94,14 @@ CANDIDATES = {
 ADAPTER_KEYS = {"inf": Option("real", low=0.0, low_open=True)}   # CasADi's conic option, not HPIPM's
 
 
+def plugin_available() -> tuple[bool, str | None]:
+    """Whether the installed casadi has its HPIPM conic plugin."""
+    import casadi as ca
+    if not ca.has_conic("hpipm"):
+        return False, "this casadi has no HPIPM plugin (pip install 'casadi>=3.6', whose wheels include it)"
+    return True, None
+
+
 def _probe(name: str, opt: Option) -> bool:
     """Whether the installed CasADi HPIPM interface accepts option ``name`` (a 1-stage QP)."""
     import casadi as ca
