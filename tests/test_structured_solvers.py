@@ -13,6 +13,7 @@ from mpcbench.backends import make_backend
 from mpcbench.backends.base import SolverPreset, StepSolution
 from mpcbench.backends.presets import get_preset
 from mpcbench.backends.qp import NATIVE, make_adapter
+from mpcbench.backends.fatrop import DEFAULT_NATIVE as FATROP_NATIVE
 from mpcbench.backends.qp.hpipm import Structure
 from mpcbench.control.controllers import MpcController
 from mpcbench.errors import ProblemError
@@ -38,6 +39,11 @@ def step(request):
     return ocp, p, guess, ipopt.solve(p, guess)
 
 
+# not a shipped preset (FATROP stalls on circle-2, see the README): the backend's explicit defaults
+FATROP = SolverPreset("fatrop", "fatrop", "FATROP on the shared NLP in stage order", {"warm_start": "primal"},
+                      dict(FATROP_NATIVE))
+
+
 def ctl_pack(ctl, x, t):
     ocp = ctl.ocp
     xr = ocp.reference_window(t, x[ocp.vehicle.yaw_idx])
@@ -47,7 +53,7 @@ def ctl_pack(ctl, x, t):
 def test_fatrop_equals_ipopt_on_one_step(step):
     ocp, p, guess, ref = step
     assert ref.status == "optimal"
-    sol: StepSolution = make_backend(ocp, get_preset("fatrop")).solve(p, guess)
+    sol: StepSolution = make_backend(ocp, FATROP).solve(p, guess)
     # nominal: FATROP's dual infeasibility stalls near 1e-6 after iteration 9 and it stops at an acceptable
     # point (iteration 37, StopAtAcceptablePoint -> "inaccurate", usable); M = 10: Success in 10
     assert sol.status in ("optimal", "inaccurate") and sol.usable, (sol.native_status, sol.iterations)
@@ -69,8 +75,7 @@ def test_fatrop_equals_ipopt_on_one_step(step):
 def test_fatrop_flags_map_to_statuses(step):
     """FATROP's own return flag is read (CasADi's return_status only says success or not)."""
     ocp, p, guess, _ = step
-    pr = get_preset("fatrop")
-    short = SolverPreset("fatrop-2", "fatrop", "", pr.options, {**pr.native, "max_iter": 2})
+    short = SolverPreset("fatrop-2", "fatrop", "", FATROP.options, {**FATROP.native, "max_iter": 2})
     sol = make_backend(ocp, short).solve(p, Iterate(ocp.initial_guess(p[ocp.layout["x0"]])))
     assert (sol.status, sol.native_status) == ("max_iter", "MaxIterExceeded")
     assert not sol.usable
