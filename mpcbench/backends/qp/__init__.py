@@ -1,6 +1,6 @@
 """QP solvers for the SQP backends: one module each, this registry built from them.
 
-Each solver module (`osqp`, `proxqp`, `clarabel`, and `qpsolvers`, the stateless route to any
+Each solver module (`osqp`, `proxqp`, `clarabel`, `hpipm` (CasADi's conic plugin), and `qpsolvers`, the stateless route to any
 solver qpsolvers finds) owns its ``Adapter``, ``DEFAULTS``, ``STATUS`` map, ``TIGHT`` settings
 (the one-QP agreement of ``crosscheck``), ``IMPORT`` name and ``PIP`` install, and
 ``native_schema()`` read from the installed solver. Adding a native QP solver is one module
@@ -10,10 +10,10 @@ from __future__ import annotations
 
 from mpcbench.backends.base import imports_available
 from mpcbench.backends.options import Option
-from mpcbench.backends.qp import clarabel, daqp, osqp, proxqp, qpsolvers
+from mpcbench.backends.qp import clarabel, daqp, hpipm, osqp, proxqp, qpsolvers
 from mpcbench.backends.qp.base import QpAdapter, QpResult
 
-NATIVE = {m.NAME: m for m in (osqp, proxqp, clarabel, daqp)}   # route "native": persistent / structured adapters
+NATIVE = {m.NAME: m for m in (osqp, proxqp, clarabel, hpipm, daqp)}   # route "native": persistent / structured adapters
 STRUCTURED = {daqp.NAME}   # adapters that need the OCP's stage structure (N, nx, nu)
 ROUTES = ("native", "qpsolvers")
 
@@ -38,7 +38,10 @@ def available(qp_solver: str, route: str) -> tuple[bool, str | None]:
     module = NATIVE.get(qp_solver)
     if module is None:
         return False, f"no native adapter for {qp_solver!r} (native: {sorted(NATIVE)}); use route = \"qpsolvers\""
-    return imports_available(requires(qp_solver, route))
+    ok, why = imports_available(requires(qp_solver, route))
+    if ok and hasattr(module, "plugin_available"):   # e.g. hpipm: a plugin of the installed casadi
+        return module.plugin_available()
+    return ok, why
 
 
 def native_schema(qp_solver: str, route: str) -> dict[str, Option] | None:
