@@ -112,6 +112,7 @@ class Sqp(Backend):
         self.adapter = self._make_adapter()
         self.stateless = not self.adapter.persistent
         self.bounded = ocp.bounded
+        self._lbz_b, self._ubz_b = ocp.lbz[ocp.bounded], ocp.ubz[ocp.bounded]
         self.nnz_J = len(ocp.Jg_rows)
         self.horizon = None
         self._compile = CompileInfo(False, reason="interpreted (preset option compiled = false)")
@@ -179,8 +180,9 @@ class Sqp(Backend):
             grad, g, Jv = self._linearize(z, p)
             t_feedback = time.perf_counter()
             times["linearize"] += t_feedback - t0
-            lb, ub = ocp.lbz[bounded] - z[bounded], ocp.ubz[bounded] - z[bounded]
-            res = self.adapter.solve(grad, Jv, -g, lb, ub, warm=(zeros, np.concatenate([lam_g, lam_b])))
+            zb = z[bounded]
+            warm = (zeros, np.concatenate([lam_g, lam_b])) if self.adapter.warm_starts else None
+            res = self.adapter.solve(grad, Jv, -g, self._lbz_b - zb, self._ubz_b - zb, warm=warm)
             times["qp_build"] += res.build_s
             times["qp_solve"] += res.solve_s
             qp_iters += res.iterations

@@ -116,6 +116,7 @@ class QpAdapter:
 
     name = ""
     persistent = True
+    warm_starts = True   # uses solve(warm=...); False: the caller need not build it
 
     def __init__(self, H, rows, cols, n_eq, bounded, settings: dict | None = None):
         self.H = sp.csc_matrix(H)

@@ -64,6 +64,7 @@ class Adapter(QpAdapter):
     """Condensed dense QP by DAQP; see the module docstring."""
 
     name = NAME
+    warm_starts = False   # cold active set every solve
 
     def __init__(self, H, rows, cols, n_eq, bounded, settings=None, structure=None):
         super().__init__(H, rows, cols, n_eq, bounded, {**DEFAULTS, **(settings or {})})
