@@ -253,6 +253,7 @@ class HorizonLinearization:
         self.ref = np.zeros(ocp.nz)
         self.Z = np.zeros(ocp.nz)
         self.g, self.g_F = np.zeros(ocp.ng), np.zeros(ocp.ng)
+        self._z_have, self._have = np.zeros(ocp.nz), False   # the z of the kept linearisation
         self.grad = np.zeros(ocp.nz)
         self._xr, self._x0 = ocp.layout["x_ref"], ocp.layout["x0"]
         self._pm = slice(ocp.layout["Xs"].start, ocp.n_p) if ocp.model == "gp" else slice(0, 0)
@@ -273,8 +274,17 @@ class HorizonLinearization:
         np.multiply((Xn - Z[nx:self.nX]).reshape(-1, nx), self.isx, out=g[nx:].reshape(-1, nx))
         return g
 
+    def forget(self):
+        """Drop the kept linearisation (call when ``p`` may have changed)."""
+        self._have = False
+
     def linearize(self, z, p):
-        """``(grad, g, Jg nonzeros)`` at scaled ``z`` (arrays owned by this object: copy to keep)."""
+        """``(grad, g, Jg nonzeros)`` at scaled ``z`` (arrays owned by this object: copy to keep).
+
+        The last result is kept: the same ``z`` again (and ``p`` unchanged: see `forget`) returns
+        it without evaluating the model."""
+        if self._have and np.array_equal(z, self._z_have):
+            return self.grad, self.g, self.Jv
         self._load(z, p)
         self._lin()
         np.multiply(self.W2s, self.Z - self.ref, out=self.grad)
@@ -284,6 +294,8 @@ class HorizonLinearization:
         np.multiply(self.Fu, self.sFu, out=src[3 + self.Fx.size:])
         np.take(src, self.gather, out=self.Jv)
         self.Jv[self._diag_pos] = self._diag_val
+        np.copyto(self._z_have, z)
+        self._have = True
         return self.grad, g, self.Jv
 
     def cost_and_defect_l1(self, z, p) -> tuple[float, float]:

@@ -167,6 +167,8 @@ class Sqp(Backend):
         t_start = time.perf_counter()
         ocp, opts, bounded = self.ocp, self.opts, self.bounded
         times = {"linearize": 0.0, "qp_build": 0.0, "qp_solve": 0.0, "other": 0.0}
+        if self.horizon is not None:
+            self.horizon.forget()   # p may have changed in place since the last solve
         z = np.clip(np.asarray(guess.z, float), ocp.lbz, ocp.ubz)
         lam_g = np.zeros(ocp.ng) if guess.lam_g is None else np.asarray(guess.lam_g, float).copy()
         lam_b = np.zeros(len(bounded)) if guess.lam_z is None else np.asarray(guess.lam_z, float)[bounded].copy()
@@ -205,8 +207,19 @@ class Sqp(Backend):
                 g1 = float(np.sum(np.abs(g)))
                 phi0 = self._cost(z, p) + mu * g1   # g is this iteration's: no constraint evaluation
                 slope = float(grad @ dz) - mu * g1   # directional derivative of the merit
+                t_lin_ls = 0.0
                 while True:
-                    if self._merit(z + alpha * dz, p, mu) <= phi0 + opts["armijo"] * alpha * slope:
+                    z_try = z + alpha * dz
+                    if alpha == 1.0 and self.horizon is not None:
+                        # the full step's merit from its linearisation: kept, so an accepted step (the usual
+                        # case) starts the next iteration without evaluating the model again
+                        t_a = time.perf_counter()
+                        _, g_try, _ = self.horizon.linearize(z_try, p)
+                        phi = self.horizon.cost(z_try, p) + mu * float(np.abs(g_try).sum())
+                        t_lin_ls += time.perf_counter() - t_a
+                    else:
+                        phi = self._merit(z_try, p, mu)
+                    if phi <= phi0 + opts["armijo"] * alpha * slope:
                         break
                     if alpha * opts["backtrack"] < opts["min_step"]:
                         ls_fail += 1
@@ -219,7 +232,8 @@ class Sqp(Backend):
                             alpha = 1.0
                         break
                     alpha *= opts["backtrack"]
-                times["other"] += time.perf_counter() - t_ls
+                times["linearize"] += t_lin_ls
+                times["other"] += time.perf_counter() - t_ls - t_lin_ls
             z = z + alpha * dz
             lam_g = lam_g + alpha * (y_eq - lam_g)
             lam_b = lam_b + alpha * (y_b - lam_b)
