@@ -33,7 +33,8 @@ from mpcbench.util.io import atomic_path
 
 log = logging.getLogger("mpcbench.codegen")
 
-CFLAGS = ("-O2", "-fPIC", "-shared")
+CFLAGS = ("-fPIC", "-shared")
+OPTIMIZE = "-O2"   # the default optimisation level (a caller may ask for less: large straight-line code)
 ENV_CACHE, ENV_COMPILE, ENV_CC = "MPCBENCH_COMPILE_CACHE", "MPCBENCH_COMPILE", "MPCBENCH_CC"
 
 
@@ -92,7 +93,7 @@ def unavailable(name: str) -> CompileInfo | None:
     return CompileInfo(False, reason=why)
 
 
-def compile_functions(name: str, functions) -> tuple[dict | None, CompileInfo]:
+def compile_functions(name: str, functions, optimize: str = OPTIMIZE) -> tuple[dict | None, CompileInfo]:
     """Compile ``functions`` (CasADi Functions) into one shared library; load each back.
 
     Returns ``({function name: external Function}, info)``, or ``(None, info)`` with
@@ -113,7 +114,7 @@ def compile_functions(name: str, functions) -> tuple[dict | None, CompileInfo]:
             gen.add(f)
         src_path = Path(gen.generate(tmp + os.sep))
         source = src_path.read_bytes()
-        key = hashlib.sha256(b"\0".join([source, " ".join(CFLAGS).encode(), _compiler_id(cc).encode(),
+        key = hashlib.sha256(b"\0".join([source, " ".join((optimize, *CFLAGS)).encode(), _compiler_id(cc).encode(),
                                          ca.__version__.encode()])).hexdigest()[:20]
         root = cache_dir()
         lib = root / f"{name}-{key}.so"
@@ -122,7 +123,7 @@ def compile_functions(name: str, functions) -> tuple[dict | None, CompileInfo]:
             cache = "miss"
             root.mkdir(parents=True, exist_ok=True)
             tmp_lib = Path(tmp) / lib.name
-            cmd = [cc, *CFLAGS, "-o", str(tmp_lib), str(src_path), "-lm"]
+            cmd = [cc, optimize, *CFLAGS, "-o", str(tmp_lib), str(src_path), "-lm"]
             proc = subprocess.run(cmd, capture_output=True, text=True)
             if proc.returncode != 0:
                 why = f"C compiler failed ({' '.join(cmd[:3])} ...): {proc.stderr.strip()[:300]}"

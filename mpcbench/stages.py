@@ -177,14 +177,56 @@ class StageModel:
         return ca.Function("stage_hess", [x, u, pm, lam], [ca.densify(H)])
 
 
+class HorizonExpressions:
+    """The OCP's NLP pieces in MX over the whole horizon, from the stage functions (shared by the
+    SQP/RTI linearisation and IPOPT's callbacks): symbols ``z`` (scaled), ``p``; the cost ``f``, its
+    gradient ``grad``; the constraints ``g`` (RK4 steps alone) and ``g_lin`` with ``Jg`` (from the
+    steps with their sensitivities; ``Jg`` in the OCP's structural pattern)."""
+
+    def __init__(self, ocp: OCP, sm: StageModel):
+        N, nx, nu, nz = ocp.N, ocp.nx, ocp.nu, ocp.nz
+        nX = (N + 1) * nx
+        self.z, self.p = z, p = ca.MX.sym("z", nz), ca.MX.sym("p", ocp.n_p)
+        Z = z * ca.DM(ocp.scale_z)
+        X, U = ca.reshape(Z[:nX], nx, N + 1), ca.reshape(Z[nX:], nu, N)
+        pm = p[ocp.layout["Xs"].start:] if ocp.model == "gp" else ca.MX(0, 1)
+        x0 = p[ocp.layout["x0"]]
+        sx, su = ocp.scale_x, ocp.scale_u
+        isx = 1.0 / sx
+        Q, R, Qe = (np.asarray(v, float) for v in (ocp.problem.Q, ocp.problem.R, ocp.problem.Qend))
+        self.W = W = np.concatenate([np.tile(Q, N), Qe, np.tile(R, N)])
+        d = Z - ca.vertcat(p[ocp.layout["x_ref"]], ca.DM.zeros(N * nu))
+        self.f = ca.dot(ca.DM(W) * d, d)
+        self.grad = ca.DM(2.0 * W * ocp.scale_z) * d
+
+        def defects(Xn):
+            return ca.vertcat((X[:, 0] - x0) * ca.DM(isx),
+                              ca.reshape((Xn - X[:, 1:]) * ca.repmat(ca.DM(isx), 1, N), -1, 1))
+
+        self.g = defects(sm.horizon_F(X[:, :N], U, pm))
+        Xn, Fx, Fu = sm.horizon_lin(X[:, :N], U, pm)
+        self.g_lin = defects(Xn)
+        eye = ca.DM(np.diag(sx * isx))   # the identity blocks as the SX derivative has them (sx * 1/sx)
+        rows = [ca.horzcat(eye, ca.MX(nx, nz - nx))]
+        for k in range(N):
+            Fxs = ca.mtimes(ca.mtimes(ca.diag(ca.DM(isx)), Fx[:, k * nx:(k + 1) * nx]), ca.diag(ca.DM(sx)))
+            Fus = ca.mtimes(ca.mtimes(ca.diag(ca.DM(isx)), Fu[:, k * nu:(k + 1) * nu]), ca.diag(ca.DM(su)))
+            rows.append(ca.horzcat(ca.MX(nx, k * nx), Fxs, -eye, ca.MX(nx, nX - (k + 2) * nx),
+                                   ca.MX(nx, k * nu), Fus, ca.MX(nx, (N - k - 1) * nu)))
+        # dense blocks are a superset of the structural pattern; the entries outside it are exact zeros
+        self.Jg = ca.project(ca.vertcat(*rows), ocp.Jg_sparsity)
+
+
 class HorizonLinearization:
-    """``(grad, g, Jg nonzeros)``, ``g`` and the cost of `OCP` from compiled stage functions.
+    """``(grad, g, Jg nonzeros)``, the merit's pieces and the cost of `OCP`, in generated C.
 
     Same values as ``OCP.linearization`` / ``OCP.constraints`` / ``OCP.cost`` (to round-off),
     in the OCP's scaled variables; ``Jg``'s nonzeros in CasADi's structural order
-    (``OCP.Jg_rows``/``Jg_cols``). ``info`` says whether the functions are compiled; when
-    they cannot be (`mpcbench.codegen`), ``available`` is False and the caller keeps the
-    interpreted `OCP` functions.
+    (``OCP.Jg_rows``/``Jg_cols``). Two compiled functions, ``ocp_lin(z, p) -> (grad, g, Jg)``
+    and ``ocp_merit(z, p) -> (J, ||g||_1)``, called through ``Function.buffer`` into arrays
+    bound once. ``info`` says whether they are compiled; when they cannot be
+    (`mpcbench.codegen`), ``available`` is False and the caller keeps the interpreted `OCP`
+    functions.
     """
 
     def __init__(self, ocp: OCP):
@@ -192,87 +234,35 @@ class HorizonLinearization:
         key = f"{ocp.problem.id}-{ocp.model}-M{ocp.M}"
         funcs, self.info = None, unavailable(f"stages-{key}")
         if self.info is None:
-            self.stages = StageModel(ocp)
-            funcs, self.info = compile_functions(f"stages-{key}", [self.stages.horizon_lin, self.stages.horizon_F])
+            ex = HorizonExpressions(ocp, StageModel(ocp))
+            lin = ca.Function("ocp_lin", [ex.z, ex.p], [ex.grad, ex.g_lin, ex.Jg], ["z", "p"], ["grad", "g", "Jg"])
+            merit = ca.Function("ocp_merit", [ex.z, ex.p], [ex.f, ca.sum1(ca.fabs(ex.g))], ["z", "p"], ["J", "g1"])
+            funcs, self.info = compile_functions(f"stages-{key}", [lin, merit])
         self.available = funcs is not None
         if not self.available:
             return
-        nx, nu, N = ocp.nx, ocp.nu, ocp.N
-        self.nX = (N + 1) * nx
-        sx, su = ocp.scale_x, ocp.scale_u
-        self.isx = 1.0 / sx
         # ---- buffers bound once (Function.buffer: no conversion per call) ------------------------
-        self.X_in, self.U_in = np.zeros(N * nx), np.zeros(N * nu)
-        self.pm = np.zeros(ocp.n_model_params)
-        self.Xn, self.Fx, self.Fu = np.zeros(N * nx), np.zeros(N * nx * nx), np.zeros(N * nx * nu)
-        self.Xn_F = np.zeros(N * nx)
-        self._lin_fn, self._F_fn = funcs["horizon_lin"], funcs["horizon_F"]
-        self._lin_buf, self._lin = self._lin_fn.buffer()
-        for i, a in enumerate((self.X_in, self.U_in, self.pm)):
-            self._lin_buf.set_arg(i, memoryview(a))
-        for i, a in enumerate((self.Xn, self.Fx, self.Fu)):
+        self.z_in, self.p_in = np.zeros(ocp.nz), np.zeros(ocp.n_p)
+        self.z_merit = np.zeros(ocp.nz)
+        self.grad, self.g, self.Jv = np.zeros(ocp.nz), np.zeros(ocp.ng), np.zeros(len(ocp.Jg_rows))
+        self.J_g1 = np.zeros(2)
+        self._lin_buf, self._lin = funcs["ocp_lin"].buffer()
+        self._lin_buf.set_arg(0, memoryview(self.z_in))
+        self._lin_buf.set_arg(1, memoryview(self.p_in))
+        for i, a in enumerate((self.grad, self.g, self.Jv)):
             self._lin_buf.set_res(i, memoryview(a))
-        self._F_buf, self._F = self._F_fn.buffer()
-        for i, a in enumerate((self.X_in, self.U_in, self.pm)):
-            self._F_buf.set_arg(i, memoryview(a))
-        self._F_buf.set_res(0, memoryview(self.Xn_F))
-        # ---- Jg nonzeros: one gather from [1, -1, scaled Fx blocks, scaled Fu blocks] ---------------
-        # Fx output is (nx, nx*N) column-major: entry (i, j) of stage k at k*nx*nx + j*nx + i
-        self.sFx = np.tile((self.isx[:, None] * sx[None, :]).T.ravel(), N)   # isx_i * sx_j, column-major
-        self.sFu = np.tile((self.isx[:, None] * su[None, :]).T.ravel(), N)
-        n_const = 3
-        self.src = np.zeros(n_const + self.Fx.size + self.Fu.size)
-        self.src[:3] = (1.0, -1.0, 0.0)
-        gather = np.empty(len(ocp.Jg_rows), dtype=np.intp)
-        diag_pos, diag_val = [], []
-        for n, (r, c) in enumerate(zip(ocp.Jg_rows, ocp.Jg_cols)):
-            blk, ri = divmod(int(r), nx)        # g block 0: x_0 - x0; block k+1: F(x_k, u_k) - x_{k+1}
-            if c < self.nX:
-                ck, ci = divmod(int(c), nx)
-                if ck == blk and ci == ri:      # +I (block 0) / -I (blocks 1..N), times sx * isx as SX has it
-                    src = 0 if blk == 0 else 1
-                    diag_pos.append(n)
-                    diag_val.append((1.0 if blk == 0 else -1.0) * sx[ri] * self.isx[ri])
-                elif ck == blk - 1:
-                    src = n_const + ck * nx * nx + ci * nx + ri
-                else:
-                    raise RuntimeError(f"Jg pattern entry ({r}, {c}) outside the multiple-shooting blocks")
-            else:
-                ck, ci = divmod(int(c) - self.nX, nu)
-                if ck != blk - 1:
-                    raise RuntimeError(f"Jg pattern entry ({r}, {c}) outside the multiple-shooting blocks")
-                src = n_const + self.Fx.size + ck * nx * nu + ci * nx + ri
-            gather[n] = src
-        self._diag_pos, self._diag_val = np.array(diag_pos, dtype=np.intp), np.array(diag_val)
-        self.gather = gather
-        self.Jv = np.zeros(len(gather))
-        # ---- cost: J = sum W (Z - ref)^2 in physical Z = scale * z ----------------------------
+        self._merit_buf, self._merit = funcs["ocp_merit"].buffer()
+        self._merit_buf.set_arg(0, memoryview(self.z_merit))
+        self._merit_buf.set_arg(1, memoryview(self.p_in))
+        self._merit_buf.set_res(0, memoryview(self.J_g1[:1]))
+        self._merit_buf.set_res(1, memoryview(self.J_g1[1:]))
+        self._have = False   # whether (grad, g, Jv) belong to z_in and the current p
+        # ---- cost in numpy: J = sum W (Z - ref)^2 in physical Z = scale * z -----------------------
+        N, nu = ocp.N, ocp.nu
         Q, R, Qe = (np.asarray(v, float) for v in (ocp.problem.Q, ocp.problem.R, ocp.problem.Qend))
         self.W = np.concatenate([np.tile(Q, N), Qe, np.tile(R, N)])
-        self.W2s = 2.0 * self.W * ocp.scale_z
-        self.ref = np.zeros(ocp.nz)
-        self.Z = np.zeros(ocp.nz)
-        self.g, self.g_F = np.zeros(ocp.ng), np.zeros(ocp.ng)
-        self._z_have, self._have = np.zeros(ocp.nz), False   # the z of the kept linearisation
-        self.grad = np.zeros(ocp.nz)
-        self._xr, self._x0 = ocp.layout["x_ref"], ocp.layout["x0"]
-        self._pm = slice(ocp.layout["Xs"].start, ocp.n_p) if ocp.model == "gp" else slice(0, 0)
-
-    def _load(self, z, p):
-        ocp, N, nx = self.ocp, self.ocp.N, self.ocp.nx
-        np.multiply(z, ocp.scale_z, out=self.Z)
-        self.X_in[:] = self.Z[:N * nx]
-        self.U_in[:] = self.Z[self.nX:]
-        if ocp.model == "gp":
-            self.pm[:] = p[self._pm]
-        self.ref[:self.nX] = p[self._xr]
-
-    def _defects(self, Xn, p, g):
-        nx = self.ocp.nx
-        Z = self.Z
-        np.multiply(Z[:nx] - p[self._x0], self.isx, out=g[:nx])
-        np.multiply((Xn - Z[nx:self.nX]).reshape(-1, nx), self.isx, out=g[nx:].reshape(-1, nx))
-        return g
+        self.nX = (N + 1) * ocp.nx
+        self._xr = ocp.layout["x_ref"]
 
     def forget(self):
         """Drop the kept linearisation (call when ``p`` may have changed)."""
@@ -283,38 +273,26 @@ class HorizonLinearization:
 
         The last result is kept: the same ``z`` again (and ``p`` unchanged: see `forget`) returns
         it without evaluating the model."""
-        if self._have and np.array_equal(z, self._z_have):
+        if self._have and np.array_equal(z, self.z_in):
             return self.grad, self.g, self.Jv
-        self._load(z, p)
+        np.copyto(self.z_in, z)
+        np.copyto(self.p_in, p)
         self._lin()
-        np.multiply(self.W2s, self.Z - self.ref, out=self.grad)
-        g = self._defects(self.Xn, p, self.g)
-        src = self.src
-        np.multiply(self.Fx, self.sFx, out=src[3:3 + self.Fx.size])
-        np.multiply(self.Fu, self.sFu, out=src[3 + self.Fx.size:])
-        np.take(src, self.gather, out=self.Jv)
-        self.Jv[self._diag_pos] = self._diag_val
-        np.copyto(self._z_have, z)
         self._have = True
-        return self.grad, g, self.Jv
+        return self.grad, self.g, self.Jv
 
     def cost_and_defect_l1(self, z, p) -> tuple[float, float]:
         """Objective ``J(z)`` and ``||g(z, p)||_1`` (the merit's pieces)."""
-        self._load(z, p)
-        self._F()
-        g = self._defects(self.Xn_F, p, self.g_F)
-        d = self.Z - self.ref
-        return float(self.W @ (d * d)), float(np.abs(g).sum())
+        np.copyto(self.z_merit, z)
+        np.copyto(self.p_in, p)
+        self._merit()
+        return float(self.J_g1[0]), float(self.J_g1[1])
 
     def cost(self, z, p) -> float:
         """Objective ``J(z)`` (the OCP's quadratic cost)."""
-        d = np.asarray(z) * self.ocp.scale_z - self._ref_of(p)
+        d = np.asarray(z) * self.ocp.scale_z
+        d[:self.nX] -= p[self._xr]
         return float(self.W @ (d * d))
-
-    def _ref_of(self, p):
-        ref = np.zeros(self.ocp.nz)
-        ref[:self.nX] = p[self._xr]
-        return ref
 
 
 class NlpFunctions:
@@ -337,36 +315,16 @@ class NlpFunctions:
         if not self.available:
             return
         sm = StageModel(ocp)
+        ex = HorizonExpressions(ocp, sm)
         N, nx, nu, nz = ocp.N, ocp.nx, ocp.nu, ocp.nz
         nX = (N + 1) * nx
-        z, p = ca.MX.sym("x", nz), ca.MX.sym("p", ocp.n_p)
+        z, p, f, grad, g, g_lin, Jg, W = ex.z, ex.p, ex.f, ex.grad, ex.g, ex.g_lin, ex.Jg, ex.W
         lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", ocp.ng)
         Z = z * ca.DM(ocp.scale_z)
         X, U = ca.reshape(Z[:nX], nx, N + 1), ca.reshape(Z[nX:], nu, N)
         pm = p[ocp.layout["Xs"].start:] if ocp.model == "gp" else ca.MX(0, 1)
-        x0 = p[ocp.layout["x0"]]
         isx = ca.DM(1.0 / ocp.scale_x)
-        Q, R, Qe = (np.asarray(v, float) for v in (ocp.problem.Q, ocp.problem.R, ocp.problem.Qend))
-        W = np.concatenate([np.tile(Q, N), Qe, np.tile(R, N)])
-        d = Z - ca.vertcat(p[ocp.layout["x_ref"]], ca.DM.zeros(N * nu))
-        f = ca.dot(ca.DM(W) * d, d)
-        grad = ca.DM(2.0 * W * ocp.scale_z) * d
-
-        def defects(Xn):
-            return ca.vertcat((X[:, 0] - x0) * isx, ca.reshape((Xn - X[:, 1:]) * ca.repmat(isx, 1, N), -1, 1))
-
-        g = defects(sm.horizon_F(X[:, :N], U, pm))
-        Xn, Fx, Fu = sm.horizon_lin(X[:, :N], U, pm)
-        g_lin = defects(Xn)
         sx, su = ocp.scale_x, ocp.scale_u
-        # Jg by blocks: row block 0 = I (x_0), row block k+1 = [.. Fx_k .. -I .. Fu_k ..], scaled
-        rows = [ca.horzcat(ca.DM(np.diag(sx / sx)), ca.MX(nx, nz - nx))]
-        for k in range(N):
-            Fxs = ca.mtimes(ca.mtimes(ca.diag(isx), Fx[:, k * nx:(k + 1) * nx]), ca.diag(ca.DM(sx)))
-            Fus = ca.mtimes(ca.mtimes(ca.diag(isx), Fu[:, k * nu:(k + 1) * nu]), ca.diag(ca.DM(su)))
-            rows.append(ca.horzcat(ca.MX(nx, k * nx), Fxs, ca.DM(-np.diag(sx / sx)), ca.MX(nx, nX - (k + 2) * nx),
-                                   ca.MX(nx, k * nu), Fus, ca.MX(nx, (N - k - 1) * nu)))
-        Jg = ca.vertcat(*rows)
         # Hessian of the Lagrangian: constant cost part + one (nx+nu) block per interval
         LAM = ca.reshape(lam_g[nx:], nx, N) * ca.repmat(isx, 1, N)   # weights on F(x_k, u_k)
         Hst = sm.horizon_hess(X[:, :N], U, pm, LAM)

@@ -135,7 +135,18 @@ class Sqp(Backend):
 
     # ---- one linearisation, as plain arrays ----------------------------------------------------
     def compile_info(self) -> dict:
-        return self._compile.as_dict()
+        """The model's compiled functions, and the QP adapter's own (daqp's condensing) when it has any:
+        compiled only if both are, compile time summed, a miss if either missed."""
+        info = self._compile.as_dict()
+        own = getattr(self.adapter, "compile", None)
+        if own is not None:
+            info["compile_s"] += own.compile_s
+            info["compiled"] = info["compiled"] and own.compiled
+            if own.cache == "miss" and info["cache"] is not None:
+                info["cache"] = "miss"
+            info["reason"] = info["reason"] or (None if own.compiled else f"QP condensing: {own.reason}")
+            info["qp_library"] = own.library
+        return info
 
     def _linearize(self, z, p):
         if self.horizon is not None:   # compiled stage functions (arrays owned by self.horizon)

@@ -86,7 +86,9 @@ class Adapter(QpAdapter):
         self.nbx = len(self.bx)
         self.opts = dict(self.settings)
         condense, recover = self._condensing_functions(rows, cols)
-        funcs, self.compile = compile_functions(f"daqp-condense-N{N}-nx{nx}-nu{nu}-{len(rows)}", [condense, recover])
+        # straight-line SX code (about 1 MB of C with the GP's pattern): -O1 builds it in ~7 s, -O2 took 35 s
+        funcs, self.compile = compile_functions(f"daqp-condense-N{N}-nx{nx}-nu{nu}-{len(rows)}", [condense, recover],
+                                                optimize="-O1")
         if funcs is not None:
             condense, recover = funcs["daqp_condense"], funcs["daqp_recover"]
         nbu, nb = N * nu, self.nbx + len(self.bu)
@@ -113,22 +115,23 @@ class Adapter(QpAdapter):
 
     def _condensing_functions(self, rows, cols):
         """CasADi ``condense(Jv, q, beq, lb, ub) -> (Hc, fc, A, bupper, blower, G, c)`` and
-        ``recover(Jv, q, G, c, du, lam) -> (dz, y)``, on the fixed pattern (MX, dense blocks)."""
+        ``recover(Jv, q, G, c, du, lam) -> (dz, y)``, on the fixed pattern (dense blocks)."""
         import casadi as ca
+        Sym = ca.SX   # straight-line code: 11 us per condensing here, against 37 us for the MX matrix code
         N, nx, nu, nX, n = self.N, self.nx, self.nu, self.nX, self.n
         pattern = ca.Sparsity.triplet(self.n_eq, n, [int(r) for r in rows], [int(c) for c in cols])
         # CasADi's nonzero order of the triplet pattern is column-major, as the values arrive
         assert np.array_equal(np.asarray(pattern.get_triplet()[0]), np.asarray(rows))
-        Jv = ca.MX.sym("Jv", pattern.nnz())
-        J = ca.MX(pattern, Jv)
-        q, beq = ca.MX.sym("q", n), ca.MX.sym("beq", self.n_eq)
+        Jv = Sym.sym("Jv", pattern.nnz())
+        J = Sym(pattern, Jv)
+        q, beq = Sym.sym("q", n), Sym.sym("beq", self.n_eq)
         nb = self.nbx + len(self.bu)
-        lb, ub = ca.MX.sym("lb", nb), ca.MX.sym("ub", nb)
+        lb, ub = Sym.sym("lb", nb), Sym.sym("ub", nb)
         blk = lambda r, c0, c1: ca.densify(J[r * nx:(r + 1) * nx, c0:c1])   # noqa: E731
         D = [ca.diag(blk(k, k * nx, (k + 1) * nx)) for k in range(N + 1)]
         Fx = [blk(k + 1, k * nx, (k + 1) * nx) for k in range(N)]
         Fu = [blk(k + 1, nX + k * nu, nX + (k + 1) * nu) for k in range(N)]
-        G_rows, c_rows = [ca.MX.zeros(nx, N * nu)], [beq[:nx] / D[0]]
+        G_rows, c_rows = [Sym.zeros(nx, N * nu)], [beq[:nx] / D[0]]
         for k in range(N):
             Gk = -ca.mtimes(Fx[k], G_rows[k])
             Gk = ca.horzcat(Gk[:, :k * nu], Gk[:, k * nu:(k + 1) * nu] - Fu[k], Gk[:, (k + 1) * nu:])
@@ -141,7 +144,7 @@ class Adapter(QpAdapter):
         bx, bu = [int(i) for i in self.bx], [int(i) for i in self.bu]
         A = G[bx, :]
         nbu = N * nu
-        up_list, lo_list = [ca.MX(1e30)] * nbu, [ca.MX(-1e30)] * nbu   # unbounded thrusts (none in the OCP)
+        up_list, lo_list = [Sym(1e30)] * nbu, [Sym(-1e30)] * nbu   # unbounded thrusts (none in the OCP)
         for j, i in enumerate(bu):
             up_list[i], lo_list[i] = ub[self.nbx + j], lb[self.nbx + j]
         bupper = ca.vertcat(*up_list, ub[:self.nbx] - c[bx])
@@ -150,12 +153,12 @@ class Adapter(QpAdapter):
                                [ca.densify(Hc), ca.densify(fc), ca.densify(A), bupper, blower, ca.densify(G),
                                 ca.densify(c)])
         # recovery: dz, then y_eq by the backward recursion of stationarity in the states
-        Gs, cs = ca.MX.sym("G", nX, nbu), ca.MX.sym("c", nX)
-        du, lam = ca.MX.sym("du", nbu), ca.MX.sym("lam", nbu + self.nbx)
+        Gs, cs = Sym.sym("G", nX, nbu), Sym.sym("c", nX)
+        du, lam = Sym.sym("du", nbu), Sym.sym("lam", nbu + self.nbx)
         dx = ca.mtimes(Gs, du) + cs
         lam_x = lam[nbu:]
         rx = hx * dx + q[:nX]
-        yb_x = ca.MX.zeros(nX)
+        yb_x = Sym.zeros(nX)
         for j, i in enumerate(bx):
             yb_x[i] = lam_x[j]
         rx = rx + yb_x
