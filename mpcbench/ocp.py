@@ -38,6 +38,21 @@ class Iterate:
     lam_z: np.ndarray | None = None
 
 
+def stage_permutations(N: int, nx: int, nu: int) -> tuple[np.ndarray, np.ndarray]:
+    """The interleaved stage order structure-exploiting solvers want (FATROP, HPIPM).
+
+    Returns ``(perm, gperm)``: ``z[perm]`` orders the variables ``x_0, u_0, x_1, u_1, ..., x_N``;
+    ``g[gperm]`` orders the rows ``gap_0`` (OCP block 1), the initial state (block 0), then
+    ``gap_1 .. gap_{N-1}`` (blocks 2..N)."""
+    nxs = (N + 1) * nx
+    perm = []
+    for k in range(N):
+        perm += list(range(k * nx, (k + 1) * nx)) + list(range(nxs + k * nu, nxs + (k + 1) * nu))
+    perm += list(range(N * nx, nxs))
+    gperm = np.concatenate([np.arange(nx, 2 * nx), np.arange(nx), np.arange(2 * nx, nxs)])
+    return np.asarray(perm), gperm
+
+
 class OCP:
     """GP-MPC problem for one problem file, model kind and support size ``M``."""
 

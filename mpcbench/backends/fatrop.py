@@ -34,8 +34,9 @@ import casadi as ca
 import numpy as np
 
 from mpcbench.backends.base import Backend, SolverPreset, StepSolution, imports_available, map_status
+from mpcbench.backends.ipopt import NlpsolBackend
 from mpcbench.backends.options import Option
-from mpcbench.ocp import OCP, Iterate
+from mpcbench.ocp import OCP, Iterate, stage_permutations
 
 FLAGS = ("Success", "MaxIterExceeded", "StopAtAcceptablePoint", "LocalInfeasibility", "LineSearchFailed",
          "ErrorInStepComputation", "Unknown")   # fatrop::IpSolverReturnFlag, in order (0 ..)
@@ -97,26 +98,14 @@ def native_schema() -> dict[str, Option] | None:
     return schema
 
 
-class Fatrop(Backend):
+class Fatrop(NlpsolBackend):
     """Full NLP by FATROP in the OCP's stage order; ``options.warm_start`` ("primal" | "none")."""
 
     name = "fatrop"
     OPTIONS = {"warm_start": Option("str", choices=WARM_STARTS)}
-
-    @classmethod
-    def requires(cls, preset: SolverPreset) -> tuple[tuple[str, str], ...]:
-        return (("casadi", "casadi"),)
-
-    @classmethod
-    def available(cls, preset: SolverPreset) -> tuple[bool, str | None]:
-        ok, why = imports_available(cls.requires(preset))
-        if ok and not ca.has_nlpsol("fatrop"):
-            return False, "this casadi has no FATROP plugin (pip install 'casadi>=3.6.6', whose wheels include it)"
-        return ok, why
-
-    @classmethod
-    def native_schema(cls, preset: SolverPreset) -> dict[str, Option] | None:
-        return native_schema() if cls.available(preset)[0] else None
+    PLUGIN = "fatrop"
+    PLUGIN_MISSING = "this casadi has no FATROP plugin (pip install 'casadi>=3.6.6', whose wheels include it)"
+    schema = staticmethod(native_schema)
 
     def __init__(self, ocp: OCP, preset: SolverPreset):
         super().__init__(ocp, preset)
@@ -124,15 +113,9 @@ class Fatrop(Backend):
         self.native = {**DEFAULT_NATIVE, **preset.native}
         self.warm = preset.options.get("warm_start", "primal")
         nx, nu, N = ocp.nx, ocp.nu, ocp.N
-        nxs = (N + 1) * nx
-        perm = []
-        for k in range(N):
-            perm += list(range(k * nx, (k + 1) * nx)) + list(range(nxs + k * nu, nxs + (k + 1) * nu))
-        perm += list(range(N * nx, nxs))
-        self.perm = np.asarray(perm)
+        # variables x_0, u_0, ..., x_N; rows gap_0 (OCP block 1), initial state (block 0), gap_1 ..
+        self.perm, self.gperm = stage_permutations(N, nx, nu)
         self.inv = np.argsort(self.perm)
-        # rows: gap_0 (OCP block 1), initial state (block 0), gap_1 .. gap_{N-1} (blocks 2..N)
-        self.gperm = np.concatenate([np.arange(nx, 2 * nx), np.arange(nx), np.arange(2 * nx, ocp.ng)])
         self.ginv = np.argsort(self.gperm)
         self.gsign = -np.ones(ocp.ng)       # gaps as x_{k+1} - F(x_k, u_k)
         self.gsign[nx:2 * nx] = 1.0         # the initial-state rows keep their sign

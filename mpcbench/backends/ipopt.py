@@ -121,11 +121,15 @@ def native_schema() -> dict[str, Option]:
     return {**schema, **UNDOCUMENTED}
 
 
-class Ipopt(Backend):
-    """Full NLP by IPOPT; ``options.warm_start`` ("primal-dual" | "primal" | "none")."""
+class NlpsolBackend(Backend):
+    """A backend on one of CasADi's ``nlpsol`` plugins (``PLUGIN``), its options read by ``schema``."""
 
-    name = "ipopt"
-    OPTIONS = {"warm_start": Option("str", choices=WARM_STARTS), "compiled": Option("bool")}
+    PLUGIN = ""
+    PLUGIN_MISSING = ""   # what to say (and install) when this casadi lacks the plugin
+
+    @staticmethod
+    def schema() -> dict[str, Option]:   # pragma: no cover - overridden
+        raise NotImplementedError
 
     @classmethod
     def requires(cls, preset: SolverPreset) -> tuple[tuple[str, str], ...]:
@@ -134,13 +138,23 @@ class Ipopt(Backend):
     @classmethod
     def available(cls, preset: SolverPreset) -> tuple[bool, str | None]:
         ok, why = imports_available(cls.requires(preset))
-        if ok and not ca.has_nlpsol("ipopt"):
-            return False, "this casadi has no IPOPT plugin (pip install casadi, whose wheels include IPOPT)"
+        if ok and not ca.has_nlpsol(cls.PLUGIN):
+            return False, cls.PLUGIN_MISSING
         return ok, why
 
     @classmethod
     def native_schema(cls, preset: SolverPreset) -> dict[str, Option] | None:
-        return native_schema() if cls.available(preset)[0] else None
+        return cls.schema() if cls.available(preset)[0] else None
+
+
+class Ipopt(NlpsolBackend):
+    """Full NLP by IPOPT; ``options.warm_start`` ("primal-dual" | "primal" | "none")."""
+
+    name = "ipopt"
+    OPTIONS = {"warm_start": Option("str", choices=WARM_STARTS), "compiled": Option("bool")}
+    PLUGIN = "ipopt"
+    PLUGIN_MISSING = "this casadi has no IPOPT plugin (pip install casadi, whose wheels include IPOPT)"
+    schema = staticmethod(native_schema)
 
     def __init__(self, ocp: OCP, preset: SolverPreset):
         super().__init__(ocp, preset)

@@ -34,6 +34,7 @@ import scipy.sparse as sp
 
 from mpcbench.backends.base import map_status
 from mpcbench.backends.options import Option
+from mpcbench.ocp import stage_permutations
 from mpcbench.backends.qp.base import QpAdapter, QpResult, exception_result, finite_status, infeasible_bounds
 
 NAME = "hpipm"
@@ -147,7 +148,6 @@ class Structure:
         nu = (n - n_eq) // N
         self.N, self.nx, self.nu = N, nx, nu
         # stage of each OCP variable: x_k -> k, u_k -> k (x at [0, (N+1) nx), u after)
-        nxs = (N + 1) * nx
         stage = np.concatenate([np.repeat(np.arange(N + 1), nx), np.repeat(np.arange(N), nu)])
         # every Aeq entry: initial-state row i -> column i only; gap row of stage k -> x_k, u_k or
         # the diagonal entry of x_{k+1}
@@ -167,13 +167,8 @@ class Structure:
         if np.any(bad):
             i = int(np.flatnonzero(bad)[0])
             raise ValueError(self._why(f"H entry ({Hc.row[i]}, {Hc.col[i]}) couples two stages"))
-        perm = []
-        for k in range(N):
-            perm += list(range(k * nx, (k + 1) * nx)) + list(range(nxs + k * nu, nxs + (k + 1) * nu))
-        perm += list(range(N * nx, nxs))
-        self.perm = np.asarray(perm)
+        self.perm, self.gperm = stage_permutations(N, nx, nu)
         self.inv = np.argsort(self.perm)
-        self.gperm = np.concatenate([np.arange(nx, 2 * nx), np.arange(nx), np.arange(2 * nx, n_eq)])
         self.ginv = np.argsort(self.gperm)
 
     @staticmethod
