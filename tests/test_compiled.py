@@ -133,3 +133,42 @@ def test_compile_functions_reports_a_failing_compiler(compile_cache, tmp_path, m
     x = ca.SX.sym("x")
     funcs, info = codegen.compile_functions("probe", [ca.Function("probe_f", [x], [2 * x])])
     assert funcs is None and not info.compiled and "broken compiler" in info.reason
+
+
+def test_stage_hessian_matches_casadi_ad(compile_cache, lemniscate):
+    """The hand-chained RK4 Hessian (with the closed-form GP curvature) against CasADi's SX AD of
+    lam' F(x, u) through the OCP's own (unrolled) RK4 step."""
+    import casadi as ca
+    from mpcbench.stages import StageModel
+    ocp, gp_params = _gp_ocp(lemniscate, 5)
+    sm = StageModel(ocp)
+    x, u = ca.SX.sym("x", ocp.nx), ca.SX.sym("u", ocp.nu)
+    pm, lam = ca.SX.sym("pm", ocp.n_model_params), ca.SX.sym("lam", ocp.nx)
+    ref = ca.Function("ref", [x, u, pm, lam], [ca.hessian(ca.dot(lam, ocp.F(x, u, pm)), ca.vertcat(x, u))[0]])
+    pmv = np.concatenate([np.asarray(a, float).ravel() for a in gp_params])
+    rng = np.random.default_rng(4)
+    for _ in range(3):
+        args = (0.3 * rng.standard_normal(ocp.nx), 5.0 * rng.standard_normal(ocp.nu), pmv, rng.standard_normal(ocp.nx))
+        H, H_ref = np.asarray(sm.stage_hess(*args)), np.asarray(ref(*args))
+        np.testing.assert_allclose(H, H_ref, atol=1e-10 * (1 + np.max(np.abs(H_ref))))
+
+
+def test_compiled_ipopt_solves_the_same_nlp(compile_cache, lemniscate):
+    """IPOPT with the compiled callbacks (gradient, Jacobian, Hessian of the Lagrangian) reaches the
+    interpreted SX IPOPT's solution and multipliers on one GP-MPC step, from the same cold start."""
+    base = get_preset("ipopt")
+    ocp, gp_params = _gp_ocp(lemniscate, 5)
+    x0 = np.asarray(lemniscate.initial_state, float)
+    p = ocp.pack(x0, ocp.reference_window(0.0, x0[ocp.vehicle.yaw_idx]), gp_params)
+    from mpcbench.ocp import Iterate
+    sols = {}
+    for compiled in (False, True):
+        pr = dataclasses.replace(base, options={**base.options, "compiled": compiled})
+        backend = make_backend(ocp, pr)
+        assert backend.compile_info()["compiled"] is compiled
+        sols[compiled] = backend.solve(p, Iterate(ocp.initial_guess(x0)))
+    a, b = sols[True], sols[False]
+    assert a.status == b.status == "optimal"
+    np.testing.assert_allclose(a.iterate.z, b.iterate.z, atol=1e-8)
+    np.testing.assert_allclose(a.iterate.lam_g, b.iterate.lam_g, atol=1e-6 * (1 + np.max(np.abs(b.iterate.lam_g))))
+    assert a.objective == pytest.approx(b.objective, rel=1e-9)
