@@ -34,7 +34,7 @@ import pytest
 from threadpoolctl import threadpool_limits
 
 from mpcbench.backends import availability, make_backend
-from mpcbench.backends.base import STATUSES
+from mpcbench.backends.base import STATUSES, compile_info_of
 from mpcbench.control.controllers import MpcController
 from mpcbench.ocp import Iterate
 from mpcbench.spec.catalog import all_presets, get_problem
@@ -188,6 +188,7 @@ def test_step(benchmark, recordings, request, M, preset_name):
     benchmark.group = group_name(M)
     benchmark.extra_info.update(rec.info())
     benchmark.extra_info.update({"preset": preset_name, "backend": preset.backend, "build_s": build_s,
+                                 "compile_info": compile_info_of(backend),
                                  "first_solve_ms": calib[0] * 1e3, "calibration_rounds": len(calib) - 1,
                                  "calibration_mean_ms": t_step * 1e3,
                                  "rounds_planned": rounds})

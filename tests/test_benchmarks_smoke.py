@@ -57,7 +57,7 @@ def test_smallest_benchmark_timed_renders(tmp_path):
     lines = timing_section(tmp_path)
     assert "### M=0 nominal-mpc" in lines
     row = next(ln for ln in lines if ln.startswith("| `ipopt` |"))
-    assert row.split(" | ")[2] == "2"   # rounds
+    assert row.split(" | ")[2] == "no" and row.split(" | ")[3] == "2"   # compiled (the tests run MPCBENCH_COMPILE=never), rounds
 
 
 def test_gp_refit_benchmark_runs_disabled():
@@ -110,14 +110,14 @@ def test_timing_section_hand_computed(tmp_path):
     assert lines == timing_section(tmp_path)   # deterministic
     heads = [ln for ln in lines if ln.startswith("### ")]
     assert heads == ["### M=5 offline-gp-mpc", "### M=40 offline-gp-mpc"]   # by M, not by text
-    assert "| `rti-osqp` | sqp | 5 | 1.000 | 3.000 | 2.000 | 8.800 | 9.760 | 10.000 | max_iter 2, optimal 3 | " \
+    assert "| `rti-osqp` | sqp | n/a | 5 | 1.000 | 3.000 | 2.000 | 8.800 | 9.760 | 10.000 | max_iter 2, optimal 3 | " \
            "1-5 (median 2) | n/a |" in lines
     # no raw data: no percentiles; rows sorted by preset name within a group
     i_ipopt = next(i for i, ln in enumerate(lines) if ln.startswith("| `ipopt` |"))
-    assert lines[i_ipopt + 1] == ("| `sqp-osqp` | sqp | 3 | 0.500 | 0.600 | 0.100 | n/a | n/a | 0.700 | optimal 3 "
+    assert lines[i_ipopt + 1] == ("| `sqp-osqp` | sqp | n/a | 3 | 0.500 | 0.600 | 0.100 | n/a | n/a | 0.700 | optimal 3 "
                                   "| 1 | n/a |")
     # ipopt: p95 of [10, 11, 12] at position 1.9 -> 11.9; p99 at 1.98 -> 11.98
-    assert lines[i_ipopt].split(" | ")[6:8] == ["11.900", "11.980"]
+    assert lines[i_ipopt].split(" | ")[7:9] == ["11.900", "11.980"]
     machine = next(ln for ln in lines if ln.startswith("Machine: "))
     assert "Test CPU 3000; 2 cores; affinity {0,1}; threads OMP_NUM_THREADS=1" in machine
     assert "commit 0123456789ab (dirty)" in machine

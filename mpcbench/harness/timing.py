@@ -20,7 +20,7 @@ import numpy as np
 from mpcbench.errors import ProblemError
 from mpcbench.harness.schema import TIMING_JSON
 
-COLUMNS = ("preset", "backend", "rounds", "min", "median", "IQR", "p95", "p99", "max", "statuses",
+COLUMNS = ("preset", "backend", "compiled", "rounds", "min", "median", "IQR", "p95", "p99", "max", "statuses",
            "iterations", "QP iterations")
 
 
@@ -135,13 +135,15 @@ def timing_section(store_dir) -> list[str]:
         benches = groups[group]
         lines += [f"### {group}", "",
                   "| " + " | ".join(COLUMNS) + " |",
-                  "|" + "|".join(("---", "---") + ("---:",) * 7 + ("---", "---:", "---:")) + "|"]
+                  "|" + "|".join(("---", "---", "---") + ("---:",) * 7 + ("---", "---:", "---:")) + "|"]
         rows = []
         for b in benches:
             e = b.get("extra_info") if isinstance(b.get("extra_info"), dict) else {}
             data = b["stats"].get("data")
             label = str(e.get("preset") or b.get("param") or b.get("name"))
+            compiled = (e.get("compile_info") or {}).get("compiled")
             cells = [f"`{label}`", str(e.get("backend", "n/a")),
+                     "n/a" if compiled is None else ("yes" if compiled else "no"),
                      str(int(_number(path, b, "rounds"))), _ms(_number(path, b, "min")),
                      _ms(_number(path, b, "median")), _ms(_number(path, b, "iqr")),
                      _ms(_percentile(data, 95)), _ms(_percentile(data, 99)), _ms(_number(path, b, "max")),
