@@ -121,7 +121,7 @@ def test_crosscheck_readme_reports_failed_steps_inaccurate_counts_and_a_conclusi
     text = regenerate(tmp_path).read_text()
     assert "{'" not in text and "{\"" not in text                  # no raw Python dicts or JSON
     assert "cvxpy-osqp 3 in lemniscate-tv-offset / nominal-mpc" in text        # closed-loop failed steps, stored
-    assert "sqp-proxqp 120 of 280" in text                                     # inaccurate count
+    assert "sqp-proxqp 126 of 280" in text                                     # inaccurate count (the stored records)
     assert text.rstrip().splitlines()[-1].startswith("What to conclude:")
     assert "## Conclusion" in text
 
