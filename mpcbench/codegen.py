@@ -84,13 +84,16 @@ def _compiler_id(cc: str) -> str:
     return out.splitlines()[0] if out else cc
 
 
+def _interpreted(name: str, why: str, functions=()) -> CompileInfo:
+    """The logged record of a set-up that runs the interpreted functions, and why."""
+    log.warning("%s: interpreted CasADi functions (%s)", name, why)
+    return CompileInfo(False, reason=why, functions=list(functions))
+
+
 def unavailable(name: str) -> CompileInfo | None:
     """``None`` when a compiler is there; else the (logged) `CompileInfo` saying why not."""
     cc, why = compiler()
-    if cc is not None:
-        return None
-    log.warning("%s: interpreted CasADi functions (%s)", name, why)
-    return CompileInfo(False, reason=why)
+    return None if cc is not None else _interpreted(name, why)
 
 
 def compile_functions(name: str, functions, optimize: str = OPTIMIZE) -> tuple[dict | None, CompileInfo]:
@@ -104,8 +107,7 @@ def compile_functions(name: str, functions, optimize: str = OPTIMIZE) -> tuple[d
     names = [f.name() for f in functions]
     cc, why = compiler()
     if cc is None:
-        log.warning("%s: interpreted CasADi functions (%s)", name, why)
-        return None, CompileInfo(False, reason=why, functions=names)
+        return None, _interpreted(name, why, names)
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="mpcbench-cg-") as tmp:
         cname = re.sub(r"[^A-Za-z0-9_]", "_", name)   # CasADi wants a C identifier
@@ -127,8 +129,7 @@ def compile_functions(name: str, functions, optimize: str = OPTIMIZE) -> tuple[d
             proc = subprocess.run(cmd, capture_output=True, text=True)
             if proc.returncode != 0:
                 why = f"C compiler failed ({' '.join(cmd[:3])} ...): {proc.stderr.strip()[:300]}"
-                log.warning("%s: interpreted CasADi functions (%s)", name, why)
-                return None, CompileInfo(False, reason=why, functions=names)
+                return None, _interpreted(name, why, names)
             with atomic_path(lib) as staged:   # a concurrent set-up never loads a half-written library
                 shutil.copyfile(tmp_lib, staged)
     loaded = {n: ca.external(n, str(lib)) for n in names}

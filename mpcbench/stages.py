@@ -188,8 +188,8 @@ class HorizonExpressions:
         nX = (N + 1) * nx
         self.z, self.p = z, p = ca.MX.sym("z", nz), ca.MX.sym("p", ocp.n_p)
         Z = z * ca.DM(ocp.scale_z)
-        X, U = ca.reshape(Z[:nX], nx, N + 1), ca.reshape(Z[nX:], nu, N)
-        pm = p[ocp.layout["Xs"].start:] if ocp.model == "gp" else ca.MX(0, 1)
+        self.X, self.U = X, U = ca.reshape(Z[:nX], nx, N + 1), ca.reshape(Z[nX:], nu, N)   # physical
+        self.pm = pm = p[ocp.layout["Xs"].start:] if ocp.model == "gp" else ca.MX(0, 1)
         x0 = p[ocp.layout["x0"]]
         sx, su = ocp.scale_x, ocp.scale_u
         isx = 1.0 / sx
@@ -235,6 +235,7 @@ class HorizonLinearization:
         funcs, self.info = None, unavailable(f"stages-{key}")
         if self.info is None:
             ex = HorizonExpressions(ocp, StageModel(ocp))
+            self.W = ex.W   # the cost's weights per entry of z (physical), for `cost` in numpy
             lin = ca.Function("ocp_lin", [ex.z, ex.p], [ex.grad, ex.g_lin, ex.Jg], ["z", "p"], ["grad", "g", "Jg"])
             merit = ca.Function("ocp_merit", [ex.z, ex.p], [ex.f, ca.sum1(ca.fabs(ex.g))], ["z", "p"], ["J", "g1"])
             funcs, self.info = compile_functions(f"stages-{key}", [lin, merit])
@@ -258,10 +259,7 @@ class HorizonLinearization:
         self._merit_buf.set_res(1, memoryview(self.J_g1[1:]))
         self._have = False   # whether (grad, g, Jv) belong to z_in and the current p
         # ---- cost in numpy: J = sum W (Z - ref)^2 in physical Z = scale * z -----------------------
-        N, nu = ocp.N, ocp.nu
-        Q, R, Qe = (np.asarray(v, float) for v in (ocp.problem.Q, ocp.problem.R, ocp.problem.Qend))
-        self.W = np.concatenate([np.tile(Q, N), Qe, np.tile(R, N)])
-        self.nX = (N + 1) * ocp.nx
+        self.nX = (ocp.N + 1) * ocp.nx
         self._xr = ocp.layout["x_ref"]
 
     def forget(self):
@@ -319,10 +317,8 @@ class NlpFunctions:
         N, nx, nu, nz = ocp.N, ocp.nx, ocp.nu, ocp.nz
         nX = (N + 1) * nx
         z, p, f, grad, g, g_lin, Jg, W = ex.z, ex.p, ex.f, ex.grad, ex.g, ex.g_lin, ex.Jg, ex.W
+        X, U, pm = ex.X, ex.U, ex.pm
         lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", ocp.ng)
-        Z = z * ca.DM(ocp.scale_z)
-        X, U = ca.reshape(Z[:nX], nx, N + 1), ca.reshape(Z[nX:], nu, N)
-        pm = p[ocp.layout["Xs"].start:] if ocp.model == "gp" else ca.MX(0, 1)
         isx = ca.DM(1.0 / ocp.scale_x)
         sx, su = ocp.scale_x, ocp.scale_u
         # Hessian of the Lagrangian: constant cost part + one (nx+nu) block per interval

@@ -18,13 +18,12 @@ from mpcbench.backends.options import Option, problems
 from mpcbench.ocp import OCP, Iterate
 
 STATUSES = ("optimal", "inaccurate", "max_iter", "time_limit", "infeasible", "numerical_error", "exception")
-USABLE = frozenset({"optimal", "inaccurate"})
-# Compiled hot path (`Backend.compile_info`): the cache directory and the switch a user sets.
-COMPILE_CACHE_ENV = "MPCBENCH_COMPILE_CACHE"   # default ~/.cache/mpcbench/compiled (`compile_cache_dir`)
-COMPILE_ENV = "MPCBENCH_COMPILE"               # "never": interpreted CasADi Functions, recorded as the reason
+USABLE = frozenset({"optimal", "inaccurate"})   # statuses whose solution the controller applies
+# Compiled hot path (`Backend.compile_info`): the cache directory and the switch a user sets are
+# `mpcbench.codegen.ENV_CACHE` (MPCBENCH_COMPILE_CACHE) and `ENV_COMPILE` (MPCBENCH_COMPILE).
 COMPILE_INFO_KEYS = ("compiled", "cache", "compile_s", "reason", "library")
 INTERPRETED = {"compiled": False, "cache": None, "compile_s": 0.0, "reason": "interpreted (backend has no compiled path)",
-               "library": None}   # statuses whose solution the controller applies
+               "library": None}
 # The rule users read (preset comments, `mpcbench solvers`, README): "inaccurate" is not "out of iterations".
 INACCURATE_RULE = (
     'status "inaccurate" (usable, applied): the solve stopped because its accuracy no longer improves while '

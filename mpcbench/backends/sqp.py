@@ -133,7 +133,6 @@ class Sqp(Backend):
         return qp.make_adapter(self.opts["qp_solver"], self.opts["route"], ocp.H, ocp.Jg_rows, ocp.Jg_cols,
                                ocp.ng, ocp.bounded, dict(self.preset.native), structure=(ocp.N, ocp.nx, ocp.nu))
 
-    # ---- one linearisation, as plain arrays ----------------------------------------------------
     def compile_info(self) -> dict:
         """The model's compiled functions, and the QP adapter's own (daqp's condensing) when it has any:
         compiled only if both are, compile time summed, a miss if either missed."""
@@ -148,6 +147,7 @@ class Sqp(Backend):
             info["qp_library"] = own.library
         return info
 
+    # ---- one linearisation, as plain arrays ----------------------------------------------------
     def _linearize(self, z, p):
         if self.horizon is not None:   # compiled stage functions (arrays owned by self.horizon)
             return self.horizon.linearize(z, p)
@@ -157,21 +157,16 @@ class Sqp(Backend):
             raise RuntimeError(f"linearization returned {Jv.size} Jacobian nonzeros, pattern has {self.nnz_J}")
         return np.asarray(grad, float).ravel(), np.asarray(g, float).ravel(), Jv
 
-    def _merit_parts(self, z, p) -> tuple[float, float]:
-        """Objective and ``||g||_1`` at ``z``."""
-        if self.horizon is not None:
-            return self.horizon.cost_and_defect_l1(z, p)
-        J, g1 = self._merit_fn(z, p)
-        return float(J), float(g1)
-
     def _cost(self, z, p) -> float:
+        """Objective ``J(z)`` (no constraint evaluation)."""
         if self.horizon is not None:
             return self.horizon.cost(z, p)
-        return float(self._merit_fn(z, p)[0])
+        return float(self.ocp.cost(z, p))
 
     def _merit(self, z, p, mu):
-        J, g1 = self._merit_parts(z, p)
-        return J + mu * g1
+        """L1 merit ``J(z) + mu ||g(z, p)||_1``."""
+        J, g1 = self.horizon.cost_and_defect_l1(z, p) if self.horizon is not None else self._merit_fn(z, p)
+        return float(J) + mu * float(g1)
 
     def solve(self, p: np.ndarray, guess: Iterate) -> StepSolution:
         """One SQP (or RTI) solve from ``guess``; see the module docstring for the stopping rules."""

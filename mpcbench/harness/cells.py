@@ -30,6 +30,7 @@ import time
 import traceback
 from datetime import datetime, timezone
 
+from mpcbench.codegen import ENV_CACHE, ENV_COMPILE
 from mpcbench.harness import schema
 
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
@@ -92,7 +93,7 @@ class compile_env:
     """Context: ``MPCBENCH_COMPILE_CACHE`` = the spec's ``compile_cache_dir`` while a cell runs (restored
     after, so an untimed cell in the bench process leaves the environment as it found it)."""
 
-    VAR = "MPCBENCH_COMPILE_CACHE"   # = mpcbench.backends.base.COMPILE_CACHE_ENV (not imported: no numpy here)
+    VAR = ENV_CACHE   # MPCBENCH_COMPILE_CACHE
 
     def __init__(self, spec: dict):
         self.dir = spec.get("compile_cache_dir")
@@ -369,7 +370,7 @@ def _execute_inner(spec, in_child, numpy_before, started, t_wall) -> dict:
     if preset is not None:
         result.setdefault("settings", {})["compile_info"] = {
             **compile_rec, "cache_dir": cache_dir, "cache_kind": spec.get("compile_cache", "shared"),
-            "MPCBENCH_COMPILE": os.environ.get("MPCBENCH_COMPILE"), "setup_warm_s": setup_warm_s, "warm": compile_warm}
+            ENV_COMPILE: os.environ.get(ENV_COMPILE), "setup_warm_s": setup_warm_s, "warm": compile_warm}
     peer = _peer_times(log.records)
     if peer:
         result["peer_times_ms"] = peer

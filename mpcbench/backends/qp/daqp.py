@@ -24,6 +24,7 @@ import time
 from functools import lru_cache
 
 import numpy as np
+import scipy.sparse as sp
 
 from mpcbench.backends.base import map_status
 from mpcbench.backends.options import Option
@@ -77,7 +78,7 @@ class Adapter(QpAdapter):
         if self.n != self.nX + N * nu or n_eq != self.nX:
             raise ValueError("daqp (condensed): the QP is not the OCP's multiple-shooting QP")
         Hd = self.H.diagonal()
-        if abs(self.H - __import__("scipy.sparse", fromlist=["diags"]).diags(Hd)).max() > 0:
+        if abs(self.H - sp.diags(Hd)).max() > 0:
             raise ValueError("daqp (condensed) needs a diagonal cost Hessian")
         self.hx, self.hu = Hd[:self.nX], Hd[self.nX:]
         b = self.pat.bounded
@@ -184,8 +185,6 @@ class Adapter(QpAdapter):
         np.copyto(b["lb"], lb)
         np.copyto(b["ub"], ub)
         self._condense()
-        self.last = {"P": self.H, "q": b["q"].copy(), "Jv": b["Jv"].copy(), "l": np.concatenate([beq, lb]),
-                     "u": np.concatenate([beq, ub])}
         t1 = time.perf_counter()
         try:
             du, _, flag, info = self._solve(b["Hc"], b["fc"], b["A"], b["bupper"], b["blower"], **self.opts)
@@ -202,9 +201,10 @@ class Adapter(QpAdapter):
                         t1 - t0, {"condensed_n": self.N * self.nu, "condensed_m": self.nbx})
 
     def assembled(self) -> dict:
-        out = dict(self.last)
-        out["A"] = self._stacked_eq(out.pop("Jv")[self.pat.perm_eq])
-        return out
+        """The last QP, from the bound input buffers (they hold it until the next solve: no copies per step)."""
+        b = self._bind
+        return {"P": self.H, "q": b["q"].copy(), "A": self._stacked_eq(b["Jv"][self.pat.perm_eq]),
+                "l": np.concatenate([b["beq"], b["lb"]]), "u": np.concatenate([b["beq"], b["ub"]])}
 
     def describe(self) -> dict:
         return {**super().describe(), "condensing": self.compile.as_dict()}
