@@ -26,7 +26,6 @@ from mpcbench.spec.references import shift_yaw_window
 from mpcbench.model.vehicle import rk4
 
 MODELS = ("nominal", "gp", "oracle")
-builds = {"ocp": 0}   # OCP constructions in this process (tests prove nothing is rebuilt)
 
 
 @dataclass
@@ -61,7 +60,6 @@ class OCP:
             raise ValueError(f"model must be one of {MODELS}, got {model!r}")
         if model == "gp" and M < 1:
             raise ValueError("a GP model needs a support size M >= 1")
-        builds["ocp"] += 1
         self.problem, self.model, self.M = problem, model, (M if model == "gp" else 0)
         veh = problem.vehicle
         self.vehicle = veh

@@ -98,3 +98,65 @@ def test_preset_unavailable_without_its_packages_names_the_install(name, monkeyp
     ok, why = availability(preset)
     assert not ok and "pip install" in why, (name, why)
     assert any(pip in why for _, pip in required), (name, why)
+
+
+def test_every_registered_qp_adapter_complies_with_the_contract():
+    """The registry lists adapter classes; each carries the whole contract (`check_contract`)."""
+    from mpcbench.backends import qp
+    from mpcbench.backends.qp.base import QpAdapter, check_contract
+    assert list(qp.NATIVE) == [cls.NAME for cls in qp.REGISTRY] and len(set(qp.NATIVE)) == len(qp.REGISTRY)
+    for cls in qp.REGISTRY:
+        assert check_contract(cls) == [], cls
+    with pytest.raises(TypeError):   # abstract: solve is required
+        QpAdapter(np.eye(1), [0], [0], 1, [])
+
+    class Incomplete(QpAdapter):
+        NAME = "incomplete"
+        STATUS = {"ok": "fine"}
+    found = check_contract(Incomplete)
+    assert any("abstract methods" in f for f in found) and any("IMPORT" in f for f in found)
+    assert any("maps to ['fine']" in f for f in found)
+
+
+def test_a_new_qp_solver_is_one_class_and_one_registry_line(monkeypatch, recorded):
+    """A QP solver added as one class and one registry entry: listed, available, checked, run by a preset.
+
+    The added adapter delegates to OSQP's adapter under another name; nothing else is edited."""
+    from mpcbench.backends import qp
+    from mpcbench.backends.qp import osqp
+    from mpcbench.backends.qp.base import QpAdapter, check_contract
+
+    class Dummy(QpAdapter):
+        NAME, IMPORT, PIP = "dummy", "osqp", "osqp"
+        DEFAULTS, TIGHT, STATUS = osqp.Adapter.DEFAULTS, osqp.Adapter.TIGHT, osqp.Adapter.STATUS
+        closed = 0
+
+        def __init__(self, H, rows, cols, n_eq, bounded, settings=None, structure=None):
+            super().__init__(H, rows, cols, n_eq, bounded, settings, structure)
+            self.inner = osqp.Adapter(H, rows, cols, n_eq, bounded, settings)
+
+        def solve(self, q, Aeq_values, beq, lb, ub, warm=None):
+            return self.inner.solve(q, Aeq_values, beq, lb, ub, warm)
+
+        def last_qp(self):
+            return self.inner.last_qp()
+
+        def close(self):
+            Dummy.closed += 1
+
+    assert check_contract(Dummy) == []
+    monkeypatch.setattr(qp, "REGISTRY", (*qp.REGISTRY, Dummy))
+    monkeypatch.setitem(qp.NATIVE, Dummy.NAME, Dummy)
+    assert qp.available("dummy", "native") == (True, None)
+    assert qp.requires("dummy", "native") == (("osqp", "osqp"),)
+    assert "dummy" in [label for label, *_ in qp.agreement_solvers()[0]]
+    from mpcbench.backends.base import SolverPreset
+    preset = SolverPreset("sqp-dummy", "sqp", options={"qp_solver": "dummy", "route": "native"})
+    assert BACKENDS["sqp"].preset_problems(preset) == []
+    ocp, p, guess = recorded
+    backend = make_backend(ocp, preset)
+    sol = backend.solve(p, guess)
+    assert sol.usable and backend.settings()["qp"]["qp_solver"] == "dummy"
+    assert set(backend.adapter.last_qp()) == {"P", "q", "A", "l", "u"}
+    backend.close()
+    assert Dummy.closed == 1

@@ -74,7 +74,7 @@ def _fd(ocp, z, p, h=1e-6):
 
 def _check_assembled(ad, ocp, z, p, name):
     Jg, grad, H, g = _fd(ocp, z, p)
-    a = ad.assembled()
+    a = ad.last_qp()
     ng, nb, b = ocp.ng, len(ocp.bounded), ocp.bounded
     E = np.zeros((nb, ocp.nz))
     E[np.arange(nb), b] = 1.0

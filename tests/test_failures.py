@@ -7,7 +7,7 @@ import pytest
 from mpcbench.backends.base import map_status
 from mpcbench.spec.catalog import get_preset, get_problem
 from mpcbench.control.controllers import make_controller
-from mpcbench.ocp import builds
+from mpcbench.ocp import OCP
 from mpcbench.control.simulate import simulate, summarize
 
 
@@ -62,12 +62,19 @@ def test_unknown_native_status_maps_to_numerical_error_with_warning():
 
 
 @pytest.mark.parametrize("preset", ["sqp-osqp", "rti-proxqp", "cvxpy-clarabel"])
-def test_ocp_built_once_across_online_support_changes(preset):
+def test_ocp_built_once_across_online_support_changes(preset, monkeypatch):
     pb = get_problem("lemniscate").replace(duration=0.5)
-    before = builds["ocp"]
+    builds = []
+    original = OCP.__init__
+
+    def counting_init(self, *args, **kwargs):   # every OCP construction, wherever OCP was imported
+        builds.append(args)
+        original(self, *args, **kwargs)
+
+    monkeypatch.setattr(OCP, "__init__", counting_init)
     ctl = make_controller(pb, "online-gp-mpc", get_preset(preset))
     log = simulate(pb, ctl)
-    assert builds["ocp"] == before + 1
+    assert len(builds) == 1
     assert ctl.window.count == 5 and summarize(pb, ctl, log, 0)["failures"] == 0
 
 

@@ -125,6 +125,11 @@ class Backend(abc.ABC):
         """Versions of the packages this backend runs on."""
         return {}
 
+    def close(self) -> None:
+        """Release what the backend holds outside Python's memory (a worker process, a solver's
+        native memory); this default: nothing to release. Safe to call more than once."""
+        return None
+
     def compile_info(self) -> dict:
         """Whether the hot path runs generated C (`COMPILE_INFO_KEYS`); this default: interpreted.
 

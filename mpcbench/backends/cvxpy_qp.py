@@ -23,7 +23,7 @@ import numpy as np
 
 from mpcbench.backends.base import USABLE, SolverPreset, imports_available, map_status
 from mpcbench.backends.options import Option
-from mpcbench.backends.qp import NATIVE as QP_MODULES
+from mpcbench.backends.qp import NATIVE as QP_ADAPTERS
 from mpcbench.backends.qp.base import QpAdapter, QpResult, exception_result, finite_status, infeasible_bounds
 from mpcbench.backends.sqp import DEFAULT_OPTIONS as SQP_OPTIONS
 from mpcbench.backends.sqp import OPTIONS as SQP_SCHEMA
@@ -47,14 +47,15 @@ NATIVE_DEFAULTS = {
 class CvxpyAdapter(QpAdapter):
     """The linearised QP as one DPP ``cp.Problem``; values in, ``prob.solve(warm_start=True)``."""
 
+    NAME, IMPORT, PIP, STATUS = "cvxpy", "cvxpy", "cvxpy", CVXPY_STATUS
     persistent = True
 
-    def __init__(self, H, rows, cols, n_eq, bounded, settings=None, solver="OSQP"):
+    def __init__(self, H, rows, cols, n_eq, bounded, settings=None, solver="OSQP", structure=None):
         import cvxpy as cp   # imported here: cvxpy takes seconds to import, and only this backend needs it
         import scipy.sparse as sp
         if solver not in NATIVE_DEFAULTS:
             raise ValueError(f"cvxpy qp_solver must be one of {sorted(NATIVE_DEFAULTS)}, got {solver!r}")
-        super().__init__(H, rows, cols, n_eq, bounded, {**NATIVE_DEFAULTS[solver], **(settings or {})})
+        super().__init__(H, rows, cols, n_eq, bounded, {**NATIVE_DEFAULTS[solver], **(settings or {})}, structure)
         self.name, self.solver = f"cvxpy:{solver}", solver
         Hd = self.H.toarray()
         if np.count_nonzero(Hd - np.diag(np.diag(Hd))) or np.any(np.diag(Hd) < 0):
@@ -89,8 +90,7 @@ class CvxpyAdapter(QpAdapter):
         self.lb.value, self.ub.value = np.asarray(lb, float), np.asarray(ub, float)
         Av = np.asarray(Aeq_values, float)
         self.Jg.value_sparse = self._sp.coo_array((Av, (self.rows, self.cols)), shape=(self.n_eq, self.n))
-        self.last = {"P": self.H, "q": self.q.value.copy(), "Ax": Av.copy(), "l": np.concatenate([beq, lb]),
-                     "u": np.concatenate([beq, ub])}
+        self._last = {"P": self.H, "q": self.q.value, "Ax": Av, "beq": beq, "lb": lb, "ub": ub}   # references
         t1 = time.perf_counter()
         try:
             with warnings.catch_warnings():
@@ -152,10 +152,10 @@ class CvxpyQp(Sqp):
 
     @classmethod
     def native_schema(cls, preset: SolverPreset):
-        module = QP_MODULES.get(cls._qp_solver(preset).lower())
-        if module is None or not cls.available(preset)[0]:
+        adapter = QP_ADAPTERS.get(cls._qp_solver(preset).lower())
+        if adapter is None or not cls.available(preset)[0]:
             return None
-        return module.native_schema()
+        return adapter.native_schema()
 
     def __init__(self, ocp, preset: SolverPreset):
         opts = {"qp_solver": "OSQP", **preset.options}

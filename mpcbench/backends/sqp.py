@@ -275,6 +275,9 @@ class Sqp(Backend):
     def settings(self) -> dict:
         return {"backend": self.name, **self.opts, "qp": self.adapter.describe(), "compile": self.compile_info()}
 
+    def close(self) -> None:
+        self.adapter.close()
+
     @staticmethod
     def versions() -> dict:
         import importlib.metadata as md

@@ -1,32 +1,40 @@
-"""QP solvers for the SQP backends: one module each, this registry built from them.
+"""QP solvers for the SQP backends: one module each, this registry built from their adapter classes.
 
-Each solver module (`osqp`, `proxqp`, `clarabel`, `hpipm` (CasADi's conic plugin), and `qpsolvers`, the stateless route to any
-solver qpsolvers finds) owns its ``Adapter``, ``DEFAULTS``, ``STATUS`` map, ``TIGHT`` settings
-(the one-QP agreement of ``crosscheck``), ``IMPORT`` name and ``PIP`` install, and
-``native_schema()`` read from the installed solver. Adding a native QP solver is one module
-and one line in ``NATIVE``.
+Every native solver module (``osqp``, ``proxqp``, ``clarabel``, ``hpipm`` (CasADi's conic plugin on the
+stage structure), ``daqp`` (the QP condensed, then DAQP)) defines one `QpAdapter` subclass, ``Adapter``,
+that carries the whole contract (`mpcbench.backends.qp.base.QpAdapter`: name, import and pip names,
+defaults, tight settings, status map, and the optional hooks). ``qpsolvers`` is the stateless route to
+any solver qpsolvers finds. Adding a native QP solver is one module, one line in `REGISTRY` and a
+preset file; ``tests/test_backend_contract.py`` checks every registered class.
 """
 from __future__ import annotations
 
 from mpcbench.backends.base import imports_available
 from mpcbench.backends.options import Option
 from mpcbench.backends.qp import clarabel, daqp, hpipm, osqp, proxqp, qpsolvers
-from mpcbench.backends.qp.base import QpAdapter, QpResult
+from mpcbench.backends.qp.base import QpAdapter, QpResult, check_contract
 
-NATIVE = {m.NAME: m for m in (osqp, proxqp, clarabel, hpipm, daqp)}   # route "native": persistent / structured adapters
-STRUCTURED = {daqp.NAME}   # adapters that need the OCP's stage structure (N, nx, nu)
+# route "native": persistent / structured adapters, one line per solver
+REGISTRY: tuple[type[QpAdapter], ...] = (
+    osqp.Adapter,
+    proxqp.Adapter,
+    clarabel.Adapter,
+    hpipm.Adapter,
+    daqp.Adapter,
+)
+NATIVE: dict[str, type[QpAdapter]] = {cls.NAME: cls for cls in REGISTRY}
 ROUTES = ("native", "qpsolvers")
 
-__all__ = ["NATIVE", "ROUTES", "QpAdapter", "QpResult", "available", "requires", "make_adapter", "native_schema",
-           "agreement_solvers"]
+__all__ = ["NATIVE", "REGISTRY", "ROUTES", "QpAdapter", "QpResult", "available", "requires", "make_adapter",
+           "native_schema", "agreement_solvers", "check_contract"]
 
 
 def requires(qp_solver: str, route: str) -> tuple[tuple[str, str], ...]:
     """The ``(import name, pip install)`` pairs this solver and route need (none if unknown)."""
     if route == "qpsolvers":
         return ((qpsolvers.IMPORT, qpsolvers.PIP),)
-    module = NATIVE.get(qp_solver) if route == "native" else None
-    return ((module.IMPORT, module.PIP),) if module else ()
+    adapter = NATIVE.get(qp_solver) if route == "native" else None
+    return ((adapter.IMPORT, adapter.PIP),) if adapter else ()
 
 
 def available(qp_solver: str, route: str) -> tuple[bool, str | None]:
@@ -35,12 +43,12 @@ def available(qp_solver: str, route: str) -> tuple[bool, str | None]:
         return qpsolvers.available(qp_solver)
     if route != "native":
         return False, f"route must be one of {', '.join(ROUTES)}, got {route!r}"
-    module = NATIVE.get(qp_solver)
-    if module is None:
+    adapter = NATIVE.get(qp_solver)
+    if adapter is None:
         return False, f"no native adapter for {qp_solver!r} (native: {sorted(NATIVE)}); use route = \"qpsolvers\""
     ok, why = imports_available(requires(qp_solver, route))
-    if ok and hasattr(module, "plugin_available"):   # e.g. hpipm: a plugin of the installed casadi
-        return module.plugin_available()
+    if ok:   # e.g. hpipm: a plugin of the installed casadi
+        return adapter.plugin_available()
     return ok, why
 
 
@@ -60,9 +68,10 @@ def make_adapter(qp_solver: str, route: str, H, rows, cols, n_eq, bounded, setti
         if qp_solver not in NATIVE:
             raise ValueError(f"no native adapter for {qp_solver!r} (native: {sorted(NATIVE)}; "
                              f"use route = \"qpsolvers\" for others)")
-        if qp_solver in STRUCTURED:
-            return NATIVE[qp_solver].Adapter(H, rows, cols, n_eq, bounded, settings, structure=structure)
-        return NATIVE[qp_solver].Adapter(H, rows, cols, n_eq, bounded, settings)
+        cls = NATIVE[qp_solver]
+        if cls.needs_structure and structure is None:
+            raise ValueError(f"{qp_solver} needs the OCP's stage structure (N, nx, nu)")
+        return cls(H, rows, cols, n_eq, bounded, settings, structure=structure)
     if route == "qpsolvers":
         return qpsolvers.Adapter(H, rows, cols, n_eq, bounded, settings, solver=qp_solver)
     raise ValueError(f"route must be 'native' or 'qpsolvers', got {route!r}")
@@ -76,10 +85,10 @@ def agreement_solvers() -> tuple[list[tuple[str, str, str, dict]], dict[str, str
         ``{label: reason}`` for every solver left out.
     """
     routes, dropped = [], {}
-    for name, module in NATIVE.items():
+    for name, adapter in NATIVE.items():
         ok, why = available(name, "native")
         if ok:
-            routes.append((name, name, "native", module.TIGHT))
+            routes.append((name, name, "native", adapter.TIGHT))
         else:
             dropped[name] = why
     if not qpsolvers.found_solvers():

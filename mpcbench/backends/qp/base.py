@@ -18,19 +18,25 @@ Dual convention for every adapter (OSQP's): ``H x + q + Aeq' y_eq + E' y_b = 0``
 through each solver module's ``STATUS`` table; an unknown one is ``numerical_error`` with a
 warning.
 
-For tests, every adapter keeps copies of the arrays it last handed its solver;
-``assembled()`` turns them into matrices (``P``, ``q``, ``A``, ``l``, ``u`` or Clarabel's
-``b``), built lazily so the hot path pays only for the copies.
+The contract is `QpAdapter` (abstract): the class attributes the registry reads, the
+required `QpAdapter.solve` and `QpAdapter.last_qp`, and optional hooks with defaults
+(`QpAdapter.native_schema`, `QpAdapter.plugin_available`, `QpAdapter.describe`,
+`QpAdapter.close`). `QpAdapter.last_qp` builds the last QP handed to the solver on demand
+from references the adapter keeps to the arrays of that call (no copies on the timed path),
+as acados' ``get_last_qp`` does.
 """
 from __future__ import annotations
 
+import abc
 import time
 from dataclasses import dataclass, field
+from typing import Any, ClassVar
 
 import numpy as np
 import scipy.sparse as sp
 
-from mpcbench.backends.base import USABLE
+from mpcbench.backends.base import STATUSES, USABLE
+from mpcbench.backends.options import Option
 
 
 @dataclass
@@ -111,40 +117,109 @@ def finite_status(status: str, *arrays) -> str:
     return status
 
 
-class QpAdapter:
-    """Interface: set up once in ``__init__``, then `solve` with new values each call."""
+class QpAdapter(abc.ABC):
+    """The QP adapter contract: set up once in ``__init__``, then `solve` with new values each call.
 
-    name = ""
-    persistent = True
-    warm_starts = True   # uses solve(warm=...); False: the caller need not build it
+    Class attributes every registered adapter sets (checked by `check_contract` and the contract test):
 
-    def __init__(self, H, rows, cols, n_eq, bounded, settings: dict | None = None):
+    - ``NAME``: the ``qp_solver`` name a preset uses (``route = "native"``).
+    - ``IMPORT``, ``PIP``: the import name the adapter needs and the pip install that provides it.
+    - ``DEFAULTS``: every native setting written out (a preset's ``[native]`` goes over them).
+    - ``TIGHT``: settings for the one-QP agreement of ``crosscheck`` (the solvers are compared,
+      not their default tolerances).
+    - ``STATUS``: native status -> one of `mpcbench.backends.base.STATUSES`.
+
+    Optional, with defaults: ``needs_structure`` (False; True: ``structure = (N, nx, nu)`` is
+    required), ``persistent`` (True: one solver object across calls), ``warm_starts`` (True: uses
+    ``solve(warm=...)``), and the hooks `native_schema`, `plugin_available`, `describe`, `close`.
+    """
+
+    NAME: ClassVar[str] = ""
+    IMPORT: ClassVar[str] = ""
+    PIP: ClassVar[str] = ""
+    DEFAULTS: ClassVar[dict] = {}
+    TIGHT: ClassVar[dict] = {}
+    STATUS: ClassVar[dict] = {}
+    needs_structure: ClassVar[bool] = False
+    persistent: ClassVar[bool] = True
+    warm_starts: ClassVar[bool] = True
+
+    def __init__(self, H, rows, cols, n_eq: int, bounded, settings: dict | None = None,
+                 structure: tuple[int, int, int] | None = None):
         self.H = sp.csc_matrix(H)
-        self.n = self.H.shape[0]
+        self.n: int = self.H.shape[0]
         self.pat = Pattern(self.n, rows, cols, n_eq, bounded)
         self.n_eq, self.nb = n_eq, self.pat.nb
         self.settings = dict(settings or {})
-        self.last: dict = {}
+        self.name: str = self.NAME
+        self.stage_dims = structure    # (N, nx, nu) when the caller knows them; None otherwise
+        self._last: dict[str, Any] = {}   # references to the last call's arrays (see `last_qp`)
 
-    def assembled(self) -> dict:
-        """The last QP handed to the solver, as matrices (test/diagnostic use)."""
-        out = dict(self.last)
+    # ---- required -----------------------------------------------------------------------------
+    @abc.abstractmethod
+    def solve(self, q, Aeq_values, beq, lb, ub, warm=None) -> QpResult:
+        """Solve with new values; ``warm = (x, [y_eq, y_b])`` or None. Never raises: failures are statuses."""
+
+    def last_qp(self) -> dict:
+        """The last QP handed to the solver, as matrices: ``P``, ``q``, ``A = [Aeq; E]``, ``l``, ``u``
+        (Clarabel: ``A = [Aeq; E; -E]`` and ``b``); ``{}`` before the first solve.
+
+        Built on demand from references to that call's arrays, so it is valid until the next `solve`
+        or until the caller changes the arrays it passed (the SQP loop's linearisation buffers)."""
+        if not self._last:
+            return {}
+        out = {k: (np.array(v, copy=True) if isinstance(v, np.ndarray) else v) for k, v in self._last.items()}
         if "Ax" in out:
             out["A"] = self._assemble_A(out.pop("Ax"))
+        if "beq" in out:   # equality values and bounds kept apart: l, u of A = [Aeq; E]
+            beq, lb, ub = out.pop("beq"), out.pop("lb"), out.pop("ub")
+            out["l"], out["u"] = np.concatenate([beq, lb]), np.concatenate([beq, ub])
         return out
 
     def _assemble_A(self, data):
         return self.pat.matrix(data)
 
-    def solve(self, q, Aeq_values, beq, lb, ub, warm=None) -> QpResult:   # pragma: no cover - abstract
-        """Solve with new values; ``warm = (x, [y_eq, y_b])`` or None. Never raises: failures are statuses."""
-        raise NotImplementedError
+    # ---- optional hooks (defaults) ------------------------------------------------------------
+    @classmethod
+    def native_schema(cls) -> dict[str, Option] | None:
+        """What a preset's ``[native]`` may hold, read from the installed solver; None: not checkable."""
+        return None
+
+    @classmethod
+    def plugin_available(cls) -> tuple[bool, str | None]:
+        """Whether the solver runs here once ``IMPORT`` imports (e.g. a plugin of another package)."""
+        return True, None
 
     def describe(self) -> dict:
         """The adapter's name, route and every native setting it handed the solver (for the run result)."""
         return {"qp_solver": self.name, "persistent": self.persistent, "native": dict(self.settings)}
 
+    def close(self) -> None:
+        """Release what the solver holds outside Python's memory (default: nothing to release)."""
+        return None
+
     def _stacked_eq(self, data):
         """``[Aeq; E]`` from equality values in ``Aeq``'s own CSC order (ProxQP, qpsolvers)."""
         Ae = sp.csc_matrix((data, self.pat.eq_indices, self.pat.eq_indptr), shape=(self.n_eq, self.n))
         return sp.vstack([Ae, self.pat.E], format="csc")
+
+
+def check_contract(cls: type[QpAdapter]) -> list[str]:
+    """What a registered adapter class lacks of the contract (empty: it complies)."""
+    found = []
+    if not (isinstance(cls, type) and issubclass(cls, QpAdapter)):
+        return [f"{cls!r} is not a QpAdapter subclass"]
+    if getattr(cls, "__abstractmethods__", None):
+        found.append(f"{cls.__name__}: abstract methods not implemented: {sorted(cls.__abstractmethods__)}")
+    for attr in ("NAME", "IMPORT", "PIP"):
+        if not isinstance(getattr(cls, attr), str) or not getattr(cls, attr):
+            found.append(f"{cls.__name__}.{attr}: expected a non-empty string")
+    for attr in ("DEFAULTS", "TIGHT", "STATUS"):
+        if not isinstance(getattr(cls, attr), dict):
+            found.append(f"{cls.__name__}.{attr}: expected a dict")
+    if not cls.STATUS:
+        found.append(f"{cls.__name__}.STATUS: expected at least one native status")
+    bad = sorted(set(map(str, cls.STATUS.values())) - set(STATUSES))
+    if bad:
+        found.append(f"{cls.__name__}.STATUS: maps to {bad}, expected only {STATUSES}")
+    return found

@@ -18,8 +18,6 @@ from mpcbench.backends.options import Option, from_settings
 from mpcbench.backends.qp.base import QpAdapter, QpResult, exception_result, finite_status, infeasible_bounds
 
 NAME = "clarabel"
-IMPORT = "clarabel"
-PIP = "clarabel"
 
 # 1e-7, not 1e-6: an interior point's gap of 1e-6 left u 1.1e-5 (scaled) from the exact QP
 # solution on a saturated circle-2 first step; 1e-7 gives 1.1e-7 for one more iteration.
@@ -40,7 +38,7 @@ STATUS = {
 
 
 @lru_cache(maxsize=None)
-def native_schema() -> dict[str, Option]:
+def _native_schema() -> dict[str, Option]:
     """Clarabel's ``DefaultSettings`` attributes."""
     import clarabel
     return from_settings(clarabel.DefaultSettings())
@@ -50,11 +48,16 @@ class Adapter(QpAdapter):
     """Clarabel 0.11: built once with presolve and zero-dropping off, then ``update(q, A, b)``;
     if the installed version refuses data updates it rebuilds and says so in ``describe()``."""
 
-    name = NAME
+    NAME, IMPORT, PIP = NAME, "clarabel", "clarabel"
+    DEFAULTS, TIGHT, STATUS = DEFAULTS, TIGHT, STATUS
 
-    def __init__(self, H, rows, cols, n_eq, bounded, settings=None):
+    @classmethod
+    def native_schema(cls) -> dict[str, Option]:
+        return _native_schema()
+
+    def __init__(self, H, rows, cols, n_eq, bounded, settings=None, structure=None):
         import clarabel
-        super().__init__(H, rows, cols, n_eq, bounded, {**DEFAULTS, **(settings or {})})
+        super().__init__(H, rows, cols, n_eq, bounded, {**DEFAULTS, **(settings or {})}, structure)
         self._cl = clarabel
         nb, n = self.nb, self.n
         bounded = self.pat.bounded
@@ -109,7 +112,7 @@ class Adapter(QpAdapter):
             self.solver.update(q=q, A=Ax, b=self.b)
         else:
             self.solver = self._cl.DefaultSolver(self.P, q, self._A(Ax), self.b, self.cones, self.cl_settings)
-        self.last = {"P": self.P, "q": q.copy(), "Ax": Ax.copy(), "b": self.b.copy(), "cones": (n_eq, nb, nb)}
+        self._last = {"P": self.P, "q": q, "Ax": Ax, "b": self.b, "cones": (n_eq, nb, nb)}   # references (`last_qp`)
         t1 = time.perf_counter()
         try:
             sol = self.solver.solve()

@@ -32,8 +32,6 @@ from mpcbench.backends.qp.base import QpAdapter, QpResult, exception_result, fin
 from mpcbench.codegen import compile_functions
 
 NAME = "daqp"
-IMPORT = "daqp"
-PIP = "daqp"
 
 DEFAULTS = {   # every setting explicit (DAQP 0.11's own defaults, except eps_prox: the condensed H is PD)
     "primal_tol": 1e-6, "dual_tol": 1e-12, "zero_tol": 1e-11, "pivot_tol": 1e-8, "progress_tol": 1e-14,
@@ -50,7 +48,7 @@ _NOT_SETTINGS = {"H", "f", "A", "bupper", "blower", "sense", "break_points", "is
 
 
 @lru_cache(maxsize=None)
-def native_schema() -> dict[str, Option]:
+def _native_schema() -> dict[str, Option]:
     """DAQP's numeric settings, read from the installed ``daqp.solve`` signature."""
     import daqp
     schema = {}
@@ -64,11 +62,17 @@ def native_schema() -> dict[str, Option]:
 class Adapter(QpAdapter):
     """Condensed dense QP by DAQP; see the module docstring."""
 
-    name = NAME
+    NAME, IMPORT, PIP = NAME, "daqp", "daqp"
+    DEFAULTS, TIGHT, STATUS = DEFAULTS, TIGHT, STATUS
+    needs_structure = True
     warm_starts = False   # cold active set every solve
 
+    @classmethod
+    def native_schema(cls) -> dict[str, Option]:
+        return _native_schema()
+
     def __init__(self, H, rows, cols, n_eq, bounded, settings=None, structure=None):
-        super().__init__(H, rows, cols, n_eq, bounded, {**DEFAULTS, **(settings or {})})
+        super().__init__(H, rows, cols, n_eq, bounded, {**DEFAULTS, **(settings or {})}, structure)
         import daqp
         self._solve = daqp.solve
         if structure is None:
@@ -113,6 +117,7 @@ class Adapter(QpAdapter):
         rbuf.set_res(0, memoryview(b["x"]))
         rbuf.set_res(1, memoryview(b["y"]))
         self._rbuf = rbuf
+        self._solved = False
 
     def _condensing_functions(self, rows, cols):
         """CasADi ``condense(Jv, q, beq, lb, ub) -> (Hc, fc, A, bupper, blower, G, c)`` and
@@ -184,6 +189,7 @@ class Adapter(QpAdapter):
         np.copyto(b["beq"], beq)
         np.copyto(b["lb"], lb)
         np.copyto(b["ub"], ub)
+        self._solved = True
         self._condense()
         t1 = time.perf_counter()
         try:
@@ -200,8 +206,10 @@ class Adapter(QpAdapter):
         return QpResult(x, y, status, int(info.get("iterations", 0)), NAMES.get(flag, str(flag)), t2 - t1,
                         t1 - t0, {"condensed_n": self.N * self.nu, "condensed_m": self.nbx})
 
-    def assembled(self) -> dict:
+    def last_qp(self) -> dict:
         """The last QP, from the bound input buffers (they hold it until the next solve: no copies per step)."""
+        if not self._solved:
+            return {}
         b = self._bind
         return {"P": self.H, "q": b["q"].copy(), "A": self._stacked_eq(b["Jv"][self.pat.perm_eq]),
                 "l": np.concatenate([b["beq"], b["lb"]]), "u": np.concatenate([b["beq"], b["ub"]])}

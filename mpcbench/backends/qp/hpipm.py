@@ -38,8 +38,6 @@ from mpcbench.ocp import stage_permutations
 from mpcbench.backends.qp.base import QpAdapter, QpResult, exception_result, finite_status, infeasible_bounds
 
 NAME = "hpipm"
-IMPORT = "casadi"
-PIP = "casadi"
 
 # every HPIPM setting explicit: HPIPM's "robust" mode values (hpipm x_ocp_qp_ipm.c), tolerances 1e-8
 # (robust's res_g_max is 1e-6). CasADi's interface sets the mode's values, then these over them.
@@ -95,7 +93,7 @@ CANDIDATES = {
 ADAPTER_KEYS = {"inf": Option("real", low=0.0, low_open=True)}   # CasADi's conic option, not HPIPM's
 
 
-def plugin_available() -> tuple[bool, str | None]:
+def _plugin_available() -> tuple[bool, str | None]:
     """Whether the installed casadi has its HPIPM conic plugin."""
     import casadi as ca
     if not ca.has_conic("hpipm"):
@@ -116,7 +114,7 @@ def _probe(name: str, opt: Option) -> bool:
 
 
 @lru_cache(maxsize=None)
-def native_schema() -> dict[str, Option]:
+def _native_schema() -> dict[str, Option]:
     """HPIPM settings the installed CasADi interface accepts (probed), and the adapter's ``inf``."""
     schema = {name: opt for name, opt in CANDIDATES.items() if _probe(name, opt)}
     if "iter_max" not in schema:   # the interface changed: better to say so than to reject every option
@@ -195,11 +193,20 @@ def _csc_labels(rows, cols, shape):
 class Adapter(QpAdapter):
     """HPIPM via CasADi: structure and permutations once, a bound `Function.buffer` per solve."""
 
-    name = NAME
+    NAME, IMPORT, PIP = NAME, "casadi", "casadi"   # a plugin of the installed casadi (`plugin_available`)
+    DEFAULTS, TIGHT, STATUS = DEFAULTS, TIGHT, STATUS
 
-    def __init__(self, H, rows, cols, n_eq, bounded, settings=None):
+    @classmethod
+    def native_schema(cls) -> dict[str, Option]:
+        return _native_schema()
+
+    @classmethod
+    def plugin_available(cls) -> tuple[bool, str | None]:
+        return _plugin_available()
+
+    def __init__(self, H, rows, cols, n_eq, bounded, settings=None, structure=None):
         import casadi as ca
-        super().__init__(H, rows, cols, n_eq, bounded, {**DEFAULTS, **(settings or {})})
+        super().__init__(H, rows, cols, n_eq, bounded, {**DEFAULTS, **(settings or {})}, structure)
         rows, cols = np.asarray(rows, int), np.asarray(cols, int)
         st = self.structure = Structure(self.n, rows, cols, n_eq, self.H)
         hp = dict(self.settings)
@@ -254,7 +261,7 @@ class Adapter(QpAdapter):
                 a["x0"][:] = 0.0
             else:
                 np.take(np.asarray(warm[0], float), st.perm, out=a["x0"])
-        self.last = {k: a[k].copy() for k in ("g", "a", "lba", "uba", "lbx", "ubx")}
+        self._last = a   # the bound input arrays hold this QP until the next solve (`last_qp`)
         for arr in self.outs.values():   # CasADi's HPIPM runtime adds into x and lam_a (a normal call
             arr[:] = 0.0                 # zeroes them; a buffer call does not)
         t1 = time.perf_counter()
@@ -290,12 +297,12 @@ class Adapter(QpAdapter):
             buf.set_res(i, view)
         return buf, trigger
 
-    def assembled(self) -> dict:
-        """The last QP handed to HPIPM, permuted back from HPIPM's order to the OCP's (test use):
+    def last_qp(self) -> dict:
+        """The last QP handed to HPIPM, permuted back from HPIPM's order to the OCP's:
         ``P``, ``q``, ``A = [Aeq; E]``, ``l``, ``u`` as the other adapters give them."""
-        if not self.last:
+        if not self._last:
             return {}
-        st, h = self.structure, self.last
+        st, h = self.structure, self._last
         indices, indptr, shape = self._A_pattern
         Aeq = sp.csc_matrix((h["a"], indices, indptr), shape=shape)[st.ginv][:, st.inv]
         return {"P": self._Hp[st.inv][:, st.inv].tocsc(), "q": h["g"][st.inv],

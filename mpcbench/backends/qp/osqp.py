@@ -16,8 +16,6 @@ from mpcbench.backends.options import Option, from_settings
 from mpcbench.backends.qp.base import QpAdapter, QpResult, exception_result, finite_status, infeasible_bounds
 
 NAME = "osqp"
-IMPORT = "osqp"          # import name
-PIP = "osqp"             # pip install that provides it
 
 DEFAULTS = {   # every tolerance explicit, scaled units
     "eps_abs": 1e-6, "eps_rel": 0.0, "eps_prim_inf": 1e-7, "eps_dual_inf": 1e-7, "max_iter": 10000,
@@ -38,7 +36,7 @@ STATUS = {
 
 
 @lru_cache(maxsize=None)
-def native_schema() -> dict[str, Option]:
+def _native_schema() -> dict[str, Option]:
     """OSQP's settings fields (its switches are 0/1 integers, so true/false are accepted too)."""
     import osqp
     solver = osqp.OSQP()
@@ -50,11 +48,16 @@ def native_schema() -> dict[str, Option]:
 class Adapter(QpAdapter):
     """OSQP 1.x: ``setup`` once with the structural pattern, ``update(q, l, u, Ax)`` each solve."""
 
-    name = NAME
+    NAME, IMPORT, PIP = NAME, "osqp", "osqp"   # registry name, import name, the pip install that provides it
+    DEFAULTS, TIGHT, STATUS = DEFAULTS, TIGHT, STATUS
 
-    def __init__(self, H, rows, cols, n_eq, bounded, settings=None):
+    @classmethod
+    def native_schema(cls) -> dict[str, Option]:
+        return _native_schema()
+
+    def __init__(self, H, rows, cols, n_eq, bounded, settings=None, structure=None):
         import osqp
-        super().__init__(H, rows, cols, n_eq, bounded, {**DEFAULTS, **(settings or {})})
+        super().__init__(H, rows, cols, n_eq, bounded, {**DEFAULTS, **(settings or {})}, structure)
         if self.settings.get("time_limit", 0.0) in (0, 0.0, None):
             self.settings["time_limit"] = 1e10          # OSQP's "no limit"
         self.P = sp.triu(self.H, format="csc")
@@ -82,7 +85,7 @@ class Adapter(QpAdapter):
             self.solver.warm_start(x=warm[0], y=warm[1])
         else:
             self.solver.warm_start(x=np.zeros(self.n), y=np.zeros(n_eq + self.nb))
-        self.last = {"P": self.P, "q": q.copy(), "Ax": Ax.copy(), "l": self.l.copy(), "u": self.u.copy()}
+        self._last = {"P": self.P, "q": q, "Ax": Ax, "l": self.l, "u": self.u}   # references (`last_qp`)
         t1 = time.perf_counter()
         try:
             res = self.solver.solve(raise_error=False)

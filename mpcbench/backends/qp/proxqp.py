@@ -16,8 +16,6 @@ from mpcbench.backends.options import Option, from_settings
 from mpcbench.backends.qp.base import QpAdapter, QpResult, exception_result, finite_status, infeasible_bounds
 
 NAME = "proxqp"
-IMPORT = "proxsuite"
-PIP = "proxsuite"
 
 # ProxQP stops at absolute residuals <= eps_abs, so its step leaves |Aeq x - beq| ~ eps_abs: fine for
 # RTI, but a converged SQP needs it below |g| near the solution (sqp-proxqp.toml: 1e-10, see there).
@@ -49,7 +47,7 @@ STATUS = {
 
 
 @lru_cache(maxsize=None)
-def native_schema() -> dict[str, Option]:
+def _native_schema() -> dict[str, Option]:
     """ProxQP's ``Settings`` attributes, with the adapter's ``initial_guess``/``update_preconditioner``."""
     import proxsuite
     schema = from_settings(proxsuite.proxqp.sparse.QP(1, 0, 0).settings)
@@ -62,11 +60,16 @@ class Adapter(QpAdapter):
     """ProxQP 0.8 sparse: ``init`` once with an all-nonzero placeholder of the structural pattern,
     then ``update(g, A, b, l, u)`` with matrices in exactly that pattern each solve."""
 
-    name = NAME
+    NAME, IMPORT, PIP = NAME, "proxsuite", "proxsuite"
+    DEFAULTS, TIGHT, STATUS = DEFAULTS, TIGHT, STATUS
 
-    def __init__(self, H, rows, cols, n_eq, bounded, settings=None):
+    @classmethod
+    def native_schema(cls) -> dict[str, Option]:
+        return _native_schema()
+
+    def __init__(self, H, rows, cols, n_eq, bounded, settings=None, structure=None):
         import proxsuite
-        super().__init__(H, rows, cols, n_eq, bounded, {**DEFAULTS, **(settings or {})})
+        super().__init__(H, rows, cols, n_eq, bounded, {**DEFAULTS, **(settings or {})}, structure)
         settings = dict(self.settings)
         up = settings.pop("update_preconditioner")
         if up not in UPDATE_PRECONDITIONER:
@@ -90,7 +93,6 @@ class Adapter(QpAdapter):
 
     def _assemble_A(self, data):
         return self._stacked_eq(data)
-
     def solve(self, q, Aeq_values, beq, lb, ub, warm=None):
         t0 = time.perf_counter()
         if np.any(lb > ub):
@@ -102,8 +104,7 @@ class Adapter(QpAdapter):
         upd = self._first if self.update_preconditioner == "first" else self.update_preconditioner
         self._first = False
         self.qp.update(g=q, A=A, b=beq, l=lb, u=ub, update_preconditioner=bool(upd))
-        self.last = {"P": self.H, "q": q.copy(), "Ax": A.data.copy(), "l": np.concatenate([beq, lb]),
-                     "u": np.concatenate([beq, ub])}
+        self._last = {"P": self.H, "q": q, "Ax": A.data, "beq": beq, "lb": lb, "ub": ub}   # references (`last_qp`)
         use_warm = self.initial_guess == "warm_start"
         if use_warm:
             if warm is None:

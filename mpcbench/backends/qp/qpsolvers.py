@@ -19,8 +19,8 @@ from mpcbench.backends.qp import clarabel, osqp, proxqp
 from mpcbench.backends.qp.base import QpAdapter, QpResult, exception_result, finite_status, infeasible_bounds
 
 NAME = "qpsolvers"
-IMPORT = "qpsolvers"
-PIP = "qpsolvers"
+IMPORT = "qpsolvers"   # import name
+PIP = "qpsolvers"      # the pip install that provides it
 
 DEFAULTS = {   # per qpsolvers solver name; anything else passes only what the preset gives
     "osqp": {"eps_abs": 1e-6, "eps_rel": 0.0, "max_iter": 10000, "polishing": True, "verbose": False},
@@ -34,7 +34,7 @@ DEFAULTS = {   # per qpsolvers solver name; anything else passes only what the p
 }
 # one-QP agreement (crosscheck): only solvers with tight settings known are compared; DAQP is an
 # exact active-set method and needs none
-TIGHT = {"osqp": osqp.TIGHT, "proxqp": proxqp.TIGHT, "clarabel": clarabel.TIGHT, "daqp": {}}
+TIGHT = {"osqp": osqp.Adapter.TIGHT, "proxqp": proxqp.Adapter.TIGHT, "clarabel": clarabel.Adapter.TIGHT, "daqp": {}}
 
 STATUS = {True: "optimal", False: "numerical_error"}
 
@@ -50,9 +50,10 @@ def found_solvers() -> list[str]:
 def native_schema(solver: str) -> dict[str, Option] | None:
     """What ``[native]`` may hold for ``solver`` on this route; None when not checkable here."""
     if solver == "proxqp":   # the adapter's own initial_guess / update_preconditioner are native-route only
-        return {k: v for k, v in proxqp.native_schema().items() if k not in ("initial_guess", "update_preconditioner")}
-    module = {"osqp": osqp, "clarabel": clarabel}.get(solver)
-    return module.native_schema() if module else None
+        return {k: v for k, v in proxqp.Adapter.native_schema().items()
+                if k not in ("initial_guess", "update_preconditioner")}
+    adapter = {"osqp": osqp.Adapter, "clarabel": clarabel.Adapter}.get(solver)
+    return adapter.native_schema() if adapter else None
 
 
 def available(solver: str) -> tuple[bool, str | None]:
@@ -70,12 +71,14 @@ def available(solver: str) -> tuple[bool, str | None]:
 class Adapter(QpAdapter):
     """``qpsolvers.solve_problem`` with a new solver every call; warm start = primal ``initvals``."""
 
+    NAME, IMPORT, PIP, STATUS = NAME, IMPORT, PIP, STATUS
+    DEFAULTS = {}   # per solver: the module's DEFAULTS
     persistent = False
 
-    def __init__(self, H, rows, cols, n_eq, bounded, settings=None, solver="osqp"):
+    def __init__(self, H, rows, cols, n_eq, bounded, settings=None, solver="osqp", structure=None):
         import qpsolvers
         base = DEFAULTS.get(solver, {})
-        super().__init__(H, rows, cols, n_eq, bounded, {**base, **(settings or {})})
+        super().__init__(H, rows, cols, n_eq, bounded, {**base, **(settings or {})}, structure)
         self.name = f"qpsolvers:{solver}"
         self.solver_name = solver
         self._qps = qpsolvers
@@ -92,8 +95,7 @@ class Adapter(QpAdapter):
         self.lbf[self.pat.bounded], self.ubf[self.pat.bounded] = lb, ub
         q = np.asarray(q, float)
         prob = self._qps.Problem(self.H, q, None, None, A, np.asarray(beq, float), self.lbf.copy(), self.ubf.copy())
-        self.last = {"P": self.H, "q": q.copy(), "Ax": A.data.copy(), "l": np.concatenate([beq, lb]),
-                     "u": np.concatenate([beq, ub])}
+        self._last = {"P": self.H, "q": q, "Ax": A.data, "beq": beq, "lb": lb, "ub": ub}   # references (`last_qp`)
         t1 = time.perf_counter()
         try:
             with warnings.catch_warnings():
