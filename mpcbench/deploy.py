@@ -128,7 +128,6 @@ def apply_overrides(problem, overrides: dict, source: str = "<overrides>"):
 
 def deployed_problem(dep: Deployment, problem):
     """The problem as the deployment runs it: its GP settings and overrides applied."""
-    from mpcbench.spec.problem import GpSettings
     gp = dict(dep.gp)
     for k in ("box_velocity",):
         if isinstance(gp.get(k), list):

@@ -16,7 +16,7 @@ import pytest
 
 from mpcbench.harness import schema
 
-from test_harness_runner import VOLATILE, _raw_lines, _stable
+from test_harness_runner import VOLATILE, _raw_lines
 
 VOLATILE_HERE = VOLATILE | {"host", "worker"}
 

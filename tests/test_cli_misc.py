@@ -123,7 +123,7 @@ def test_tune_pid_writes_a_copy_never_the_shipped_file(tmp_path):
     assert r.returncode == 0, r.stderr
     assert after == before
     copy = tmp_path / "problems" / "lemniscate.toml"
-    assert f"# wrote problems/lemniscate.toml" in r.stdout and "replaces the shipped 'lemniscate'" in r.stdout
+    assert "# wrote problems/lemniscate.toml" in r.stdout and "replaces the shipped 'lemniscate'" in r.stdout
     from mpcbench.spec.problem import load_problem
     text = copy.read_text()
     assert "# [rad/s] pi/5" in text and load_problem(copy).pid is not None

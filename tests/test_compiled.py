@@ -15,7 +15,6 @@ from mpcbench.backends.presets import get_preset
 from mpcbench.control.controllers import make_controller
 from mpcbench.control.simulate import simulate
 from mpcbench.ocp import OCP
-from mpcbench.spec.catalog import get_problem
 from mpcbench.stages import HorizonLinearization
 
 

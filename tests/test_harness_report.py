@@ -4,7 +4,6 @@ import shutil
 import sys
 import types
 
-import pytest
 
 from mpcbench.cli.main import main
 from storegen import row, write_store, xc_row

@@ -33,7 +33,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from mpcbench.backends.base import Backend, SolverPreset, StepSolution, imports_available, map_status
+from mpcbench.backends.base import SolverPreset, StepSolution, map_status
 from mpcbench.backends.ipopt import NlpsolBackend
 from mpcbench.backends.options import Option
 from mpcbench.ocp import OCP, Iterate, stage_permutations

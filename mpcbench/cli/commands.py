@@ -327,6 +327,6 @@ def cmd_bench(args) -> int:
     print(f"wrote {args.out}/runs.csv (+{res['ran']} rows), runs/ (their JSON and per-step CSV), inputs/, "
           f"machine.json" + (f", crosscheck.csv ({res['crosschecks']} crosscheck(s))" if res["crosschecks"] else ""))
     print(f"cells: {res['cells']} in the suite, {res['skipped']} already recorded; this run: {counts}"
-          + (f"; crosscheck verdicts: " + ", ".join(f"{k} {v}" for k, v in sorted(res["crosscheck_counts"].items()))
+          + ("; crosscheck verdicts: " + ", ".join(f"{k} {v}" for k, v in sorted(res["crosscheck_counts"].items()))
              if res["crosscheck_counts"] else "") + f" ({__import__('time').perf_counter() - t0:.0f} s)")
     return 0

@@ -199,8 +199,10 @@ class Peer:
         Q, R, Qe = (np.asarray(desc[k], float) for k in ("Q", "R", "Qend"))
         ny = nx + nu
         ocp.cost.cost_type, ocp.cost.cost_type_e = "LINEAR_LS", "LINEAR_LS"
-        Vx = np.zeros((ny, nx)); Vx[:nx, :] = np.eye(nx)
-        Vu = np.zeros((ny, nu)); Vu[nx:, :] = np.eye(nu)
+        Vx = np.zeros((ny, nx))
+        Vx[:nx, :] = np.eye(nx)
+        Vu = np.zeros((ny, nu))
+        Vu[nx:, :] = np.eye(nu)
         ocp.cost.Vx, ocp.cost.Vu, ocp.cost.Vx_e = Vx, Vu, np.eye(nx)
         # acados multiplies the stage cost by the time step dt: divide it out here
         ocp.cost.W = np.diag(np.concatenate([2.0 * Q * sx ** 2, 2.0 * R * su ** 2])) / dt

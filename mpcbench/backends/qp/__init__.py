@@ -84,15 +84,16 @@ def agreement_solvers() -> tuple[list[tuple[str, str, str, dict]], dict[str, str
         ``[(label, qp_solver, route, tight_settings)]`` (native first, then qpsolvers), and
         ``{label: reason}`` for every solver left out.
     """
-    routes, dropped = [], {}
+    routes: list[tuple[str, str, str, dict]] = []
+    dropped: dict[str, str] = {}
     for name, adapter in NATIVE.items():
         ok, why = available(name, "native")
         if ok:
             routes.append((name, name, "native", adapter.TIGHT))
         else:
-            dropped[name] = why
+            dropped[name] = why or "not available"
     if not qpsolvers.found_solvers():
-        dropped["qpsolvers-*"] = qpsolvers.available("osqp")[1]
+        dropped["qpsolvers-*"] = qpsolvers.available("osqp")[1] or "qpsolvers finds no solver"
     for name in qpsolvers.found_solvers():
         label = f"qpsolvers-{name}"
         if name in qpsolvers.TIGHT:
