@@ -217,22 +217,20 @@ def test_run_checks_output_paths_before_running(tmp_path, extra, fragment):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["r.json"] and (tmp_path / "r.json").read_text() == "{}"
 
 
-def _readme_section(title: str) -> str:
-    text = (ROOT / "README.md").read_text()
-    start = text.index(f"## {title}")
-    end = text.find("\n## ", start + 1)
-    return text[start:end if end > 0 else None]
+def _docs_page(name: str) -> str:
+    """A reference page under docs/ (the README links to each)."""
+    return (ROOT / "docs" / name).read_text()
 
 
 def test_readme_lists_every_flag_and_help_shows_defaults():
     import argparse
 
     from mpcbench.cli.main import _parser
-    section = _readme_section("The command line")
+    section = _docs_page("cli.md")
     sub = next(a for a in _parser()._actions if isinstance(a, argparse._SubParsersAction))
     missing = [f"{cmd} {opt}" for cmd, p in sub.choices.items() for a in p._actions for opt in a.option_strings
                if opt.startswith("--") and opt != "--help" and opt not in section]
-    assert not missing, f"README 'The command line' does not mention: {missing}"
+    assert not missing, f"docs/cli.md does not mention: {missing}"
     missing_cmds = [c for c in sub.choices if f"mpcbench {c}" not in section]
     assert not missing_cmds
     r = _run(["run", "--help"])
@@ -248,13 +246,13 @@ def test_readme_documents_sinusoidal_me_and_null_refit(tmp_path):
     import re
 
     from mpcbench.spec.problem import load_problem
-    text = (ROOT / "README.md").read_text()
+    text = _docs_page("problems.md")
     block = re.search(r"```toml\n(# sinusoidal current.*?)```", text, re.S).group(1)
     f = tmp_path / "wavy.toml"
     f.write_text('id = "wavy"\n[reference]\nkind = "circle"\n' + block)
     pb = load_problem(f)
     assert pb.disturbance.kind == "sinusoidal" and pb.disturbance.spec["wave"] == ["sin", "cos", "sin"]
-    result = " ".join(_readme_section("The command line").split())
+    result = " ".join(_docs_page("cli.md").split())
     assert "ME (maximum error)" in result and "`null` without an online GP" in result
     from mpcbench.control.run import run_config
     res, _, _ = run_config(get_problem("lemniscate").replace(duration=0.2), "pid", None)

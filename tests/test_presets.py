@@ -107,10 +107,10 @@ def test_native_schemas_come_from_the_solvers():
     from mpcbench.backends.ipopt import native_schema as ipopt_schema
     from mpcbench.backends.qp import clarabel as cl_module
     from mpcbench.backends.qp import proxqp as px_module
-    assert set(cl_module.native_schema()) >= {k for k, v in vars(type(clarabel.DefaultSettings())).items()
+    assert set(cl_module.Adapter.native_schema()) >= {k for k, v in vars(type(clarabel.DefaultSettings())).items()
                                               if not k.startswith("_") and isinstance(
                                                   getattr(clarabel.DefaultSettings(), k), (bool, int, float, str))}
-    assert "eps_abs" in px_module.native_schema() and hasattr(proxsuite.proxqp.Settings(), "eps_abs")
+    assert "eps_abs" in px_module.Adapter.native_schema() and hasattr(proxsuite.proxqp.Settings(), "eps_abs")
     ipopt = ipopt_schema()
     assert len(ipopt) > 200 and {"tol", "mu_strategy", "warm_start_init_point", "linear_solver"} <= set(ipopt)
 
@@ -159,7 +159,7 @@ def test_inaccurate_rule_is_written_where_users_read_it(tmp_path):
         assert "out of iterations below this" not in text, path
         if "acceptable_tol" in text:
             assert "no longer improves" in text, path
-    readme = (ROOT / "README.md").read_text()
+    readme = (ROOT / "docs" / "presets.md").read_text()   # the presets page (README points to it)
     assert "no longer improves" in readme
     _write(tmp_path, "my-broken", SQP + 'max_iter = "many"\n')
     r = subprocess.run([sys.executable, "-m", "mpcbench", "solvers", "--solvers-dir", str(tmp_path)],

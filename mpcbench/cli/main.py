@@ -18,10 +18,13 @@ from mpcbench.control.names import CONTROLLER_NAMES  # noqa: E402  (no casadi: -
 
 
 class _Formatter(argparse.ArgumentDefaultsHelpFormatter):
-    """Shows ``(default: X)`` for options with a real default; options without one say it in their help."""
+    """Shows ``(default: X)`` for options with a real default; options without one, or whose help already
+    states its default, say it in their help (never twice)."""
 
     def _get_help_string(self, action):
         if action.default is None or action.default is False or action.default == []:
+            return action.help
+        if "(default" in (action.help or ""):
             return action.help
         return super()._get_help_string(action)
 
