@@ -1,4 +1,4 @@
-"""Per-step times of the acados peer next to mpcbench's presets, one run (issue 8 part A).
+"""Per-step times of the acados peer next to mpcbench's presets, in one run.
 
     PYTHONPATH=. python benchmarks/acados_peer.py [--problem lemniscate] [--M 0,20] [--json out.json]
 

@@ -1,6 +1,6 @@
 """pytest-benchmark suite set-up: timing hygiene first, then the recorded steps it times.
 
-Run from the repository root (README, "Timing suite (pytest-benchmark)"):
+Run from the repository root (docs/timing-method.md, "Timing suite (pytest-benchmark)"):
 
     python -m pytest benchmarks --benchmark-json reports/latest/timing.json
 

@@ -15,7 +15,7 @@ that process) is its own. Measured per run:
 - client: CPU of the bench process (all threads: runner, store, pool dispatcher, and for Dask the
   in-process scheduler and nannies of the LocalCluster), time blocked in store I/O (record_run
   wall minus its CPU), peak RSS;
-- projection for a 100-worker cluster (model in the README): throughput <= min(100 / t_worker,
+- projection for a 100-worker cluster (model in reports/scale/README.md): throughput <= min(100 / t_worker,
   1 / t_client), t_worker = wall_s x workers / N, t_client = client CPU + store I/O wait per cell
   (for serial minus the cells' own CPU).
 

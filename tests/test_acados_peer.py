@@ -1,4 +1,4 @@
-"""acados as a peer backend (issue 8 part A).
+"""acados as a peer backend: the same OCP solved by acados in its own venv.
 
 Without the peer (``mpcbench peers install acados``): the presets are listed as unavailable
 with the command that installs them, and the peer-dependent tests are skipped with that

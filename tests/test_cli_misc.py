@@ -50,9 +50,9 @@ def test_solvers_lists_availability():
     (["run", "lemniscate", "--controller", "offline-gp-mpc", "--support-size", "0"], "integer >= 1"),
     (["run", "missing.toml"], "expected an existing .toml file"),
     (["run", "lemniscate", "--solver", "sqp-qpsolvers-nosuchqp"], "unavailable"),
-    # issue 10 point 11: a solver with pid is refused like --support-size with nominal-mpc
+    # a solver with pid is refused like --support-size with nominal-mpc
     (["run", "lemniscate", "--controller", "pid", "--solver", "rti-osqp"], "--solver: expected only with an MPC"),
-    # issue 7 point 9: online M must exceed the online window (was a ValueError traceback)
+    # online M must exceed the online window: one line, not a traceback
     (["run", "lemniscate", "--controller", "online-gp-mpc", "--support-size", "5"],
      "--support-size: expected more than gp.online_window = 5"),
     (["run", "lemniscate", "--controller", "offline-gp-mpc", "--support-size", "101"], "at most gp.n_samples"),
@@ -109,7 +109,7 @@ def test_missing_optional_backend_is_unavailable_with_reason(tmp_path):
     assert r.returncode == 2 and "unavailable" in r.stderr and "Traceback" not in r.stderr
 
 
-# ---- issue 10 points 1, 2, 10, 13, 16; issue 11 point 4 ----------------------------------------------
+# ---- listings, output paths, help texts, documented examples ----------------------------------------------
 SHIPPED_LEMNISCATE = ROOT / "problems" / "lemniscate.toml"
 
 
@@ -207,7 +207,7 @@ def test_listings_sort_naturally():
     (["--json", "{tmp}"], "--json: expected a file path, got the existing directory"),
 ])
 def test_run_checks_output_paths_before_running(tmp_path, extra, fragment):
-    """Issue 10 point 10: one line, exit 2, nothing written (was a FileExistsError traceback after the run)."""
+    """A bad output path: one line, exit 2, nothing written, checked before the run (not a traceback after it)."""
     (tmp_path / "r.json").write_text("{}")
     args = [a.replace("{tmp}", str(tmp_path)) for a in extra]
     if "--out" not in args:
@@ -242,7 +242,7 @@ def test_readme_lists_every_flag_and_help_shows_defaults():
 
 
 def test_readme_documents_sinusoidal_me_and_null_refit(tmp_path):
-    """Issue 10 point 14: the README's sinusoidal example loads as written; ME is defined; gp_refit_ms null."""
+    """The docs' sinusoidal example loads as written; ME is defined; gp_refit_ms is null without an online GP."""
     import re
 
     from mpcbench.spec.problem import load_problem
@@ -256,7 +256,7 @@ def test_readme_documents_sinusoidal_me_and_null_refit(tmp_path):
     assert "ME (maximum error)" in result and "`null` without an online GP" in result
     from mpcbench.control.run import run_config
     res, _, _ = run_config(get_problem("lemniscate").replace(duration=0.2), "pid", None)
-    assert res["gp_refit_ms"] is None   # what the README says
+    assert res["gp_refit_ms"] is None   # what docs/cli.md says
 
 
 def test_controller_names_defined_once():

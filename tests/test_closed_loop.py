@@ -112,7 +112,7 @@ def test_reset_repeats_the_run_bit_for_bit(controller, solver):
 
 
 def test_run_json_records_the_problem_and_reruns_from_it(tmp_path):
-    """Issue 10 point 4: the run JSON alone re-runs the same closed loop."""
+    """The run JSON alone re-runs the same closed loop."""
     import hashlib
 
     from mpcbench.spec.problem import problem_from_record

@@ -231,7 +231,7 @@ def test_dask_join_existing_cluster_resources_serialise_timed_cells():
 
 @needs_dask
 def test_dask_by_hand_cluster_joined_with_a_scheduler_file(tmp_path):
-    """The README's recipe: `dask scheduler --scheduler-file`, two `dask worker --nthreads 1
+    """The recipe of docs/distributed.md: `dask scheduler --scheduler-file`, two `dask worker --nthreads 1
     --resources timing=1` pinned with taskset to one CPU each, non-daemonic; joined with
     --scheduler-file, timed cells run pinned apart, each able to spawn its child. A third,
     daemonic timing worker is refused with the setting to change."""

@@ -158,7 +158,7 @@ REJECTED = [
     ("sin(t", "(", 4),
     ("  x", "x", 3),
     ("t.__class__.__mro__", ".__class__", 2),
-    # cut short: reported where the expression ends, not at column 1 (issue 10 point 15)
+    # cut short: reported where the expression ends, not at column 1
     ("2*t +", "+", 5),
     ("sin(2*t, ", ",", 8),
     ("  t <", "<", 5),

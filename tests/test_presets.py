@@ -150,7 +150,7 @@ def test_qp_agreement_names_the_solvers_it_leaves_out():
 
 
 def test_inaccurate_rule_is_written_where_users_read_it(tmp_path):
-    """Not "out of iterations": the rule is "accuracy no longer improves" (issue 10, point 8).
+    """Not "out of iterations": the rule is "accuracy no longer improves".
 
     The same ``solvers`` call lists a broken user preset as INVALID with its one-line reason.
     """
@@ -177,7 +177,7 @@ def test_sqp_schema_covers_exactly_its_defaults():
 
 
 def test_crosscheck_output_names_the_qp_solvers_left_out(tmp_path):
-    """The printed QP-agreement line says which solvers it left out and why (issue 10, point 12)."""
+    """The printed QP-agreement line says which solvers it left out and why."""
     import qpsolvers
 
     from mpcbench.backends.qp import agreement_solvers

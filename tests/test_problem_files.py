@@ -77,10 +77,10 @@ BROKEN = [
      "finite over 0 <= t"),
     ('id = "a"\n[reference]\nkind = "expression"\nx = "sqrt(5 - t)"\ny = "0"\nz = "0"\npsi = "0"\n', "reference",
      "finite over 0 <= t"),
-    # an unknown key names the nearest known one (issue 10 point 15)
+    # an unknown key names the nearest known one
     ('id = "a"\nduraton = 10.0\n[reference]\nkind = "circle"\n', "duraton", "did you mean duration?"),
     ('id = "a"\n[reference]\nkind = "circle"\n[gp]\nn_sample = 10\n', "gp.n_sample", "did you mean gp.n_samples?"),
-    # absurd sizes are refused at load, before anything is allocated (issue 7 point 9)
+    # absurd sizes are refused at load, before anything is allocated
     ('id = "a"\nhorizon = 1000000000\n[reference]\nkind = "circle"\n', "horizon", "an integer <= 200"),
     ('id = "a"\nduration = 1e7\ndt = 0.001\n[reference]\nkind = "circle"\n', "dt", "at most 1000000 control steps"),
     ('id = "a"\nduration = 1e300\ndt = 1e-300\n[reference]\nkind = "circle"\n', "dt", "at most 1000000 control"),
@@ -149,7 +149,7 @@ def test_derived_velocities_equal_papers(tmp_path, name):
     np.testing.assert_allclose(expr.reference.at(ts), fam.reference.at(ts), atol=1e-12)
 
 
-# ---- issue 7 point 9 / issue 10 points 3 and 4 --------------------------------------------------------
+# ---- upper limits, ids equal to file names, problem records --------------------------------------------------------
 def _cli(args, cwd=None):
     return subprocess.run([sys.executable, "-m", "mpcbench", *args], capture_output=True, text=True, cwd=cwd,
                           timeout=300)
@@ -175,7 +175,7 @@ def test_absurd_horizon_refused_by_cli_without_running(tmp_path):
 
 
 def test_id_must_equal_file_stem(tmp_path):
-    """Listed under the file name but run under the id: refused, as presets are (issue 10 point 3)."""
+    """Listed under the file name but run under the id: refused, as presets are."""
     f = tmp_path / "helix.toml"
     f.write_text('id = "my-helix"\n[reference]\nkind = "circle"\n')
     with pytest.raises(ProblemError) as ei:
@@ -190,7 +190,7 @@ def test_id_must_equal_file_stem(tmp_path):
 
 @pytest.mark.parametrize("name", SHIPPED)
 def test_record_round_trips_through_json(name):
-    """problem_record is plain JSON and rebuilds the same problem (issue 10 point 4)."""
+    """problem_record is plain JSON and rebuilds the same problem."""
     import json
 
     from mpcbench.spec.problem import problem_from_record, problem_record

@@ -1,4 +1,4 @@
-"""`mpcbench select` on synthetic stores: the rule of issue 7 point 6, criterion by criterion."""
+"""`mpcbench select` on synthetic stores: the selection rule (docs/deployment.md), criterion by criterion."""
 import json
 import tomllib
 

@@ -1,4 +1,4 @@
-"""Issue 8's speed targets and the harness columns behind them: synthetic stores with hand-computed
+"""The speed targets and the harness columns behind them: synthetic stores with hand-computed
 ratios, the appended runs.csv columns (round trip, old stores), the suite keys, one real cell."""
 import csv
 import json

@@ -39,7 +39,7 @@ def step(request):
     return ocp, p, guess, ipopt.solve(p, guess)
 
 
-# not a shipped preset (FATROP stalls on circle-2, see the README): the backend's explicit defaults
+# not a shipped preset (FATROP stalls on circle-2, see docs/presets.md): the backend's explicit defaults
 FATROP = SolverPreset("fatrop", "fatrop", "FATROP on the shared NLP in stage order", {"warm_start": "primal"},
                       dict(FATROP_NATIVE))
 

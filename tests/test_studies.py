@@ -1,6 +1,6 @@
 """Studies: the table renderer, crosscheck verdicts and rows, the paper report from stored records.
 
-Each test here pins a defect of issue 10 / 11: RTI judged one-sided with a reason for every
+Each test here pins one behaviour: RTI judged one-sided with a reason for every
 failed check, an RTI reference refused, rows in the store's crosscheck columns, the
 crosscheck README's facts and conclusion, the paper report's claims judged in full, a
 byte-stable `--render-only` that reads records only, an empty `--out` refused cleanly, and
@@ -53,7 +53,7 @@ def _record(backends):
 
 
 def test_rti_tracking_better_than_the_reference_passes():
-    """Issue 10.5: rti-osqp 0.0160 vs reference 0.0170 failed a symmetric 5 % band; one-sided it passes."""
+    """rti-osqp 0.0160 against a reference 0.0170 fails a symmetric 5 % band; the one-sided band passes it."""
     rec = judge(_record({"rti-osqp": _entry("rti", 0.0160)}))
     assert rec["backends"]["rti-osqp"]["verdict"] == "pass" and rec["passed"] is True
 
@@ -66,7 +66,7 @@ def test_rti_worse_than_reference_plus_band_fails_with_a_stored_reason():
 
 
 def test_rti_band_widens_to_the_converged_spread():
-    """Converged backends spreading 0.0165-0.0176 (as in issue 10.5) widen the band to 0.0011 m."""
+    """Converged backends spreading 0.0165-0.0176 widen the band to 0.0011 m."""
     backends = {"sqp-a": _entry("converged", 0.0165), "sqp-b": _entry("converged", 0.0176),
                 "rti-osqp": _entry("rti", 0.0170 + 0.00105)}
     rec = judge(_record(backends))
@@ -306,7 +306,7 @@ def test_reproduce_writes_a_bench_store_resumes_it_and_renders_from_it(tmp_path,
 
 # ---- figures -------------------------------------------------------------------------------------
 def test_log_error_panels_do_not_start_at_an_exact_zero(monkeypatch, tmp_path, lemniscate):
-    """Issue 10.16: the error is exactly 0 at t = 0; on a log axis that drop set the range."""
+    """The error is exactly 0 at t = 0; on a log axis that zero must not set the range."""
     from mpcbench.control.simulate import RunLog
     from mpcbench.util import plots
     figs = []

@@ -44,7 +44,7 @@ def test_shipped_suites_load_and_expand(name):
     assert all(c["config_hash"] for c in cs)
 
 
-def test_quick_covers_what_the_issue_asks():
+def test_quick_covers_every_controller_and_backend_family():
     s = suites.load_suite("quick")
     cs, _, _ = expand.expand(s)
     from mpcbench.harness.runner import _spec_family

@@ -24,7 +24,7 @@ USABLE = frozenset({"optimal", "inaccurate"})   # statuses whose solution the co
 COMPILE_INFO_KEYS = ("compiled", "cache", "compile_s", "reason", "library")
 INTERPRETED = {"compiled": False, "cache": None, "compile_s": 0.0, "reason": "interpreted (backend has no compiled path)",
                "library": None}
-# The rule users read (preset comments, `mpcbench solvers`, README): "inaccurate" is not "out of iterations".
+# The rule users read (preset comments, `mpcbench solvers`, docs/presets.md): "inaccurate" is not "out of iterations".
 INACCURATE_RULE = (
     'status "inaccurate" (usable, applied): the solve stopped because its accuracy no longer improves while '
     "already below acceptable_tol (SQP: the step measure stops contracting, often after a few iterations, long "

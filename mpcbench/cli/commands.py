@@ -29,7 +29,7 @@ def cmd_solvers(args) -> int:
     from mpcbench.backends.base import INACCURATE_RULE
     from mpcbench.backends.presets import all_preset_names, generated_names, get_preset
     from mpcbench.spec.catalog import entries
-    found = entries("solvers", args.solvers_dir)   # where each preset comes from (issue 10 point 2)
+    found = entries("solvers", args.solvers_dir)   # where each preset comes from (shipped, ./solvers, --solvers-dir)
     rows = []
     for name in all_preset_names(args.solvers_dir, include_generated=False):
         e = found[name]

@@ -9,7 +9,7 @@ import argparse
 
 def add_executor_args(parser: argparse.ArgumentParser) -> None:
     """Add the executor flags to `parser` (a group titled "executor")."""
-    g = parser.add_argument_group("executor", "where cells run (see README: Running sweeps on many cores or a cluster)")
+    g = parser.add_argument_group("executor", "where cells run (see docs/distributed.md)")
     g.add_argument("--executor", choices=("serial", "process", "dask"), default="serial",
                    help="serial: one cell at a time (default); process: a pool of spawned processes; "
                         "dask: a Dask cluster (local, or joined with --scheduler/--scheduler-file; needs mpcbench[dask])")

@@ -38,7 +38,7 @@ from mpcbench.control.simulate import simulate, summarize
 
 @dataclass(frozen=True)
 class CrossTolerance:
-    """Agreement tolerances (named settings; defaults documented in the README)."""
+    """Agreement tolerances (named settings; defaults documented in docs/crosscheck.md)."""
 
     du0_rel_range: float = 1e-4     # converged backends: |du0| <= this * thrust range (2 * limit) [N]
     qp_du_scaled: float = 1e-6      # QP solvers on one QP: |du| <= this, thrust in units of its limit

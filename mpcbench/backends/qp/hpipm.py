@@ -11,7 +11,7 @@ every structural nonzero of ``Aeq`` and ``H`` lies in a block HPIPM can take, el
 ValueError at set-up names the first entry that does not. The permutations into and out of
 HPIPM's order are computed once.
 
-The CasADi Function is called through `casadi.Function.buffer` (speed notes, section 1):
+The CasADi Function is called through `casadi.Function.buffer` (no argument conversion per call):
 its inputs and outputs are bound once to preallocated arrays; each solve writes the new
 values into them (``H`` is written once) and calls the trigger.
 
