@@ -122,8 +122,8 @@ def test_adapter_duals_follow_the_documented_convention(name, circ):
     z, p, qp = _hard_qp(pb, ocp)   # saturated: several active bounds
     q, Av, beq, lb, ub = qp
     args = (ocp.H, ocp.Jg_rows, ocp.Jg_cols, ocp.ng, ocp.bounded)
-    preset = {"osqp": {}, "proxqp": dict(get_preset("sqp-proxqp").native), "clarabel": {}, "hpipm": {},
-              "daqp": dict(get_preset("sqp-daqp").native)}[name]
+    # the shipped presets' native settings where they tighten the adapter's defaults; any other: its defaults
+    preset = {"proxqp": dict(get_preset("sqp-proxqp").native), "daqp": dict(get_preset("sqp-daqp").native)}.get(name, {})
     ad = make_adapter(name, "native", *args, preset, structure=_st(ocp))
     r = ad.solve(*qp)
     ref = make_adapter("daqp", "qpsolvers", *args).solve(*qp)
