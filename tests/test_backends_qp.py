@@ -74,7 +74,7 @@ def _fd(ocp, z, p, h=1e-6):
 
 def _check_assembled(ad, ocp, z, p, name):
     Jg, grad, H, g = _fd(ocp, z, p)
-    a = ad.assembled()
+    a = ad.last_qp()
     ng, nb, b = ocp.ng, len(ocp.bounded), ocp.bounded
     E = np.zeros((nb, ocp.nz))
     E[np.arange(nb), b] = 1.0
@@ -122,8 +122,8 @@ def test_adapter_duals_follow_the_documented_convention(name, circ):
     z, p, qp = _hard_qp(pb, ocp)   # saturated: several active bounds
     q, Av, beq, lb, ub = qp
     args = (ocp.H, ocp.Jg_rows, ocp.Jg_cols, ocp.ng, ocp.bounded)
-    preset = {"osqp": {}, "proxqp": dict(get_preset("sqp-proxqp").native), "clarabel": {}, "hpipm": {},
-              "daqp": dict(get_preset("sqp-daqp").native)}[name]
+    # the shipped presets' native settings where they tighten the adapter's defaults; any other: its defaults
+    preset = {"proxqp": dict(get_preset("sqp-proxqp").native), "daqp": dict(get_preset("sqp-daqp").native)}.get(name, {})
     ad = make_adapter(name, "native", *args, preset, structure=_st(ocp))
     r = ad.solve(*qp)
     ref = make_adapter("daqp", "qpsolvers", *args).solve(*qp)

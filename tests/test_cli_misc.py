@@ -50,9 +50,9 @@ def test_solvers_lists_availability():
     (["run", "lemniscate", "--controller", "offline-gp-mpc", "--support-size", "0"], "integer >= 1"),
     (["run", "missing.toml"], "expected an existing .toml file"),
     (["run", "lemniscate", "--solver", "sqp-qpsolvers-nosuchqp"], "unavailable"),
-    # issue 10 point 11: a solver with pid is refused like --support-size with nominal-mpc
+    # a solver with pid is refused like --support-size with nominal-mpc
     (["run", "lemniscate", "--controller", "pid", "--solver", "rti-osqp"], "--solver: expected only with an MPC"),
-    # issue 7 point 9: online M must exceed the online window (was a ValueError traceback)
+    # online M must exceed the online window: one line, not a traceback
     (["run", "lemniscate", "--controller", "online-gp-mpc", "--support-size", "5"],
      "--support-size: expected more than gp.online_window = 5"),
     (["run", "lemniscate", "--controller", "offline-gp-mpc", "--support-size", "101"], "at most gp.n_samples"),
@@ -109,7 +109,7 @@ def test_missing_optional_backend_is_unavailable_with_reason(tmp_path):
     assert r.returncode == 2 and "unavailable" in r.stderr and "Traceback" not in r.stderr
 
 
-# ---- issue 10 points 1, 2, 10, 13, 16; issue 11 point 4 ----------------------------------------------
+# ---- listings, output paths, help texts, documented examples ----------------------------------------------
 SHIPPED_LEMNISCATE = ROOT / "problems" / "lemniscate.toml"
 
 
@@ -123,7 +123,7 @@ def test_tune_pid_writes_a_copy_never_the_shipped_file(tmp_path):
     assert r.returncode == 0, r.stderr
     assert after == before
     copy = tmp_path / "problems" / "lemniscate.toml"
-    assert f"# wrote problems/lemniscate.toml" in r.stdout and "replaces the shipped 'lemniscate'" in r.stdout
+    assert "# wrote problems/lemniscate.toml" in r.stdout and "replaces the shipped 'lemniscate'" in r.stdout
     from mpcbench.spec.problem import load_problem
     text = copy.read_text()
     assert "# [rad/s] pi/5" in text and load_problem(copy).pid is not None
@@ -207,7 +207,7 @@ def test_listings_sort_naturally():
     (["--json", "{tmp}"], "--json: expected a file path, got the existing directory"),
 ])
 def test_run_checks_output_paths_before_running(tmp_path, extra, fragment):
-    """Issue 10 point 10: one line, exit 2, nothing written (was a FileExistsError traceback after the run)."""
+    """A bad output path: one line, exit 2, nothing written, checked before the run (not a traceback after it)."""
     (tmp_path / "r.json").write_text("{}")
     args = [a.replace("{tmp}", str(tmp_path)) for a in extra]
     if "--out" not in args:
@@ -217,22 +217,20 @@ def test_run_checks_output_paths_before_running(tmp_path, extra, fragment):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["r.json"] and (tmp_path / "r.json").read_text() == "{}"
 
 
-def _readme_section(title: str) -> str:
-    text = (ROOT / "README.md").read_text()
-    start = text.index(f"## {title}")
-    end = text.find("\n## ", start + 1)
-    return text[start:end if end > 0 else None]
+def _docs_page(name: str) -> str:
+    """A reference page under docs/ (the README links to each)."""
+    return (ROOT / "docs" / name).read_text()
 
 
 def test_readme_lists_every_flag_and_help_shows_defaults():
     import argparse
 
     from mpcbench.cli.main import _parser
-    section = _readme_section("The command line")
+    section = _docs_page("cli.md")
     sub = next(a for a in _parser()._actions if isinstance(a, argparse._SubParsersAction))
     missing = [f"{cmd} {opt}" for cmd, p in sub.choices.items() for a in p._actions for opt in a.option_strings
                if opt.startswith("--") and opt != "--help" and opt not in section]
-    assert not missing, f"README 'The command line' does not mention: {missing}"
+    assert not missing, f"docs/cli.md does not mention: {missing}"
     missing_cmds = [c for c in sub.choices if f"mpcbench {c}" not in section]
     assert not missing_cmds
     r = _run(["run", "--help"])
@@ -244,21 +242,21 @@ def test_readme_lists_every_flag_and_help_shows_defaults():
 
 
 def test_readme_documents_sinusoidal_me_and_null_refit(tmp_path):
-    """Issue 10 point 14: the README's sinusoidal example loads as written; ME is defined; gp_refit_ms null."""
+    """The docs' sinusoidal example loads as written; ME is defined; gp_refit_ms is null without an online GP."""
     import re
 
     from mpcbench.spec.problem import load_problem
-    text = (ROOT / "README.md").read_text()
+    text = _docs_page("problems.md")
     block = re.search(r"```toml\n(# sinusoidal current.*?)```", text, re.S).group(1)
     f = tmp_path / "wavy.toml"
     f.write_text('id = "wavy"\n[reference]\nkind = "circle"\n' + block)
     pb = load_problem(f)
     assert pb.disturbance.kind == "sinusoidal" and pb.disturbance.spec["wave"] == ["sin", "cos", "sin"]
-    result = " ".join(_readme_section("The command line").split())
+    result = " ".join(_docs_page("cli.md").split())
     assert "ME (maximum error)" in result and "`null` without an online GP" in result
     from mpcbench.control.run import run_config
     res, _, _ = run_config(get_problem("lemniscate").replace(duration=0.2), "pid", None)
-    assert res["gp_refit_ms"] is None   # what the README says
+    assert res["gp_refit_ms"] is None   # what docs/cli.md says
 
 
 def test_controller_names_defined_once():

@@ -29,7 +29,7 @@ def cmd_solvers(args) -> int:
     from mpcbench.backends.base import INACCURATE_RULE
     from mpcbench.backends.presets import all_preset_names, generated_names, get_preset
     from mpcbench.spec.catalog import entries
-    found = entries("solvers", args.solvers_dir)   # where each preset comes from (issue 10 point 2)
+    found = entries("solvers", args.solvers_dir)   # where each preset comes from (shipped, ./solvers, --solvers-dir)
     rows = []
     for name in all_preset_names(args.solvers_dir, include_generated=False):
         e = found[name]
@@ -327,6 +327,6 @@ def cmd_bench(args) -> int:
     print(f"wrote {args.out}/runs.csv (+{res['ran']} rows), runs/ (their JSON and per-step CSV), inputs/, "
           f"machine.json" + (f", crosscheck.csv ({res['crosschecks']} crosscheck(s))" if res["crosschecks"] else ""))
     print(f"cells: {res['cells']} in the suite, {res['skipped']} already recorded; this run: {counts}"
-          + (f"; crosscheck verdicts: " + ", ".join(f"{k} {v}" for k, v in sorted(res["crosscheck_counts"].items()))
+          + ("; crosscheck verdicts: " + ", ".join(f"{k} {v}" for k, v in sorted(res["crosscheck_counts"].items()))
              if res["crosscheck_counts"] else "") + f" ({__import__('time').perf_counter() - t0:.0f} s)")
     return 0
