@@ -129,7 +129,7 @@ def test_report_section_renders_from_the_store(tmp_path):
     assert main(["report", str(st)]) == 0 and (st / "report.md").read_text() == first   # byte-stable
 
 
-OLD_COLUMNS = [c for c in schema.RUN_COLUMNS if c not in schema.APPENDED_RUN_COLUMNS]
+OLD_COLUMNS = list(schema.RUN_COLUMNS_BY_VERSION[1])     # the header of the first stores
 
 
 def _write_old_store(path, rows):
@@ -161,7 +161,8 @@ def test_old_header_is_upgraded_in_place_and_values_kept(tmp_path):
     with open(st / schema.RUNS_CSV, newline="") as fh:
         assert next(csv.reader(fh)) == list(schema.RUN_COLUMNS)
     after = schema.read_table(st / schema.RUNS_CSV, schema.RUN_COLUMNS)
-    assert [{k: r[k] for k in OLD_COLUMNS} for r in after] == before
+    assert [{k: r[k] for k in OLD_COLUMNS} for r in after] == [{k: r[k] for k in OLD_COLUMNS} for r in before]
+    assert after == before              # the reader migrates in memory what the rewrite wrote
     assert after[0]["compiled"] is None and after[0]["setup_warm_s"] is None
     assert Store(st).check_header() == []                       # idempotent
     (st / schema.RUNS_CSV).write_text("schema_version,suite\n1,x\n")   # not a prefix of v1's columns: refused

@@ -80,8 +80,11 @@ def cmd_run(args) -> int:
 def _output_paths(args, pb, controller: str, solver: str | None):
     """(out dir, json path, stem), checked writable before anything runs."""
     from mpcbench.util.io import check_writable
+    from mpcbench.util.io import inside, plain_name
     out = Path(args.out)
-    stem = f"{pb.id}_{controller}" + ("" if solver is None else f"_{solver}")
+    # every part of the file name is a plain name: a solver named "x/../../y" never leaves --out
+    stem = f"{plain_name(pb.id)}_{plain_name(controller)}" + ("" if solver is None else f"_{plain_name(solver)}")
+    inside(out / f"{stem}.json", out, "--out")
     json_path = Path(args.json) if args.json else out / f"{stem}.json"
     if not args.json or not args.no_plot:
         check_writable(out, "--out", directory=True)
@@ -222,8 +225,11 @@ def _run_deployment(args) -> int:
 
 def cmd_report(args) -> int:
     from mpcbench.harness.report import write_report
-    paths = write_report(args.store)
+    removed: list = []
+    paths = write_report(args.store, accept_damaged=args.accept_damaged, removed=removed)
     print("wrote " + ", ".join(str(p) for p in paths))
+    if removed:
+        print("removed the earlier report's figures it no longer draws: " + ", ".join(str(p) for p in removed))
     return 0
 
 
@@ -233,7 +239,7 @@ def cmd_select(args) -> int:
 
     from mpcbench.harness.deployment_toml import select_deployment
     from mpcbench.harness.select import render_text
-    sel, out = select_deployment(args.store, args.deadline_ms, args.cores)
+    sel, out = select_deployment(args.store, args.deadline_ms, args.cores, accept_damaged=args.accept_damaged)
     if args.json:
         print(json.dumps(out, indent=2, sort_keys=True))
     elif out["deployment"] is None:
@@ -246,7 +252,8 @@ def cmd_select(args) -> int:
 
 def cmd_compare(args) -> int:
     from mpcbench.harness.compare import compare, render
-    print("\n".join(render(compare(args.store_a, args.store_b), args.store_a, args.store_b)))
+    print("\n".join(render(compare(args.store_a, args.store_b, accept_damaged=args.accept_damaged), args.store_a,
+                            args.store_b)))
     return 0
 
 

@@ -129,10 +129,15 @@ def _parser() -> argparse.ArgumentParser:
 
 def _harness_parsers(sub) -> None:
     """report, select, compare: read a store written by `mpcbench bench`."""
+    def damaged(p):
+        p.add_argument("--accept-damaged", action="store_true",
+                       help="read a store with damaged rows (default: refuse, exit 2); the output says so")
     p = sub.add_parser("report", help="regenerate report.md and its figures from a store alone")
     p.add_argument("store", nargs="?", default="reports/latest", help="store directory (default reports/latest)")
+    damaged(p)
     p = sub.add_parser("select", help="choose the deployable configuration from a store; writes deployment.toml")
     p.add_argument("store", nargs="?", default="reports/latest", help="store directory (default reports/latest)")
+    damaged(p)
     p.add_argument("--deadline-ms", type=float, default=None,
                    help="p99 cycle-time budget [ms] (default: the suite's [select] deadline_ms, else dt / 2)")
     p.add_argument("--cores", type=int, default=None, help="only rows measured under this core budget")
@@ -140,6 +145,7 @@ def _harness_parsers(sub) -> None:
     p = sub.add_parser("compare", help="two stores side by side: cycle-time ratios and RMSE changes per cell")
     p.add_argument("store_a")
     p.add_argument("store_b")
+    damaged(p)
 
 
 def main(argv=None) -> int:

@@ -41,8 +41,8 @@ def _sk(k):
     return tuple((v is None, v) for v in k)
 
 
-def compare(path_a, path_b) -> dict:
-    A, B = load_store(path_a), load_store(path_b)
+def compare(path_a, path_b, accept_damaged: bool = False) -> dict:
+    A, B = load_store(path_a, accept_damaged=accept_damaged), load_store(path_b, accept_damaged=accept_damaged)
     a, b = _agg(A), _agg(B)
     both = sorted(set(a) & set(b), key=_sk)
     rows = []

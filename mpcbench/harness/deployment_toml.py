@@ -33,6 +33,10 @@ def deployment_doc(store: Store, sel: Selection) -> dict:
         if g:
             gp_cfg = {k: v for k, v in g.items() if v is not None}
             break
+    if c in GP_CONTROLLERS and not gp_cfg:
+        raise UserError(f"{store.path}: {schema.RUNS_DIR}/: expected the run JSON (settings.problem.gp) of the chosen "
+                        f"{c} configuration, got none readable: no GP deployment can be written without its GP "
+                        "settings")
     if gp_seeds and c in GP_CONTROLLERS:
         gp_cfg["seed"] = gp_seeds[0]
     problems = []
@@ -91,16 +95,19 @@ def write_deployment(path: Path, doc: dict) -> None:
     write_text(path, text)
 
 
-def select_deployment(store_dir, deadline_ms: float | None = None, cores: int | None = None) -> tuple[Selection, dict]:
+def select_deployment(store_dir, deadline_ms: float | None = None, cores: int | None = None,
+                      accept_damaged: bool = False) -> tuple[Selection, dict]:
     """Select from the store at store_dir and write its deployment.toml, or, when nothing is feasible,
     remove a stale one. Returns the selection and its record: `Selection.as_dict()` plus "deployment"
     (the file written, or None) and, when nothing is feasible, "message" (what happened to the file)."""
-    store = load_store(store_dir)
+    store = load_store(store_dir, accept_damaged=accept_damaged)
     if cores is not None and cores < 1:
         raise UserError(f"--cores: expected an integer >= 1, got {cores}")
     sel = select(store, deadline_ms, cores)
     target = store.path / schema.DEPLOYMENT_TOML
     out = sel.as_dict()
+    if store.damage:
+        out["damage"] = store.damage_warning()
     if sel.choice is None:
         removed = target.is_file()
         if removed:
@@ -109,6 +116,8 @@ def select_deployment(store_dir, deadline_ms: float | None = None, cores: int | 
         out["message"] = (f"nothing feasible at deadline {sel.deadline_ms:g} ms among {len(sel.candidates)} "
                           "candidate(s): no deployment.toml written" + (f"; removed the stale {target}" if removed else ""))
         return sel, out
+    from mpcbench.util.io import inside
+    inside(target, store.path, f"{store.path}: {schema.DEPLOYMENT_TOML}")
     write_deployment(target, deployment_doc(store, sel))
     out["deployment"] = str(target)
     return sel, out

@@ -6,6 +6,12 @@ sorted, floats have fixed formats, the report carries no wall-clock date of its 
 the figures are written without PNG metadata. Each section is one function returning
 Markdown lines (`report_sections`: what the store holds; `report_decision`: what to deploy;
 `report_context`: the data they share); every table has a one-line title before it.
+
+A damaged store is refused (exit 2) unless read with ``accept_damaged``; the report then opens with
+the damage warning. A store without a single row is refused too: report.md and figures/ already in
+the store are left as they are and the refusal says they describe an earlier runs.csv. Figures of an
+earlier report that this one does not draw are removed, so figures/ only holds current ones; every
+file written resolves inside the store.
 """
 from __future__ import annotations
 
@@ -28,27 +34,46 @@ def build(store: Store) -> tuple[str, dict]:
              section_speed_targets(ctx), section_reliability(ctx), section_sweep(ctx, figures), section_pareto(ctx, figures),
              section_ladder(ctx), section_flags(ctx), section_machine(ctx), section_timing_json(ctx),
              section_limitations(ctx), section_conclusion(ctx)]
+    warning = store.damage_warning()
+    if warning:
+        parts.insert(1, ["> " + line.replace("WARNING: ", "**WARNING**: ", 1) + "  " for line in warning] + [""])
     text = "\n".join(line for part in parts for line in part).rstrip("\n") + "\n"
     return text, figures
 
 
-def write_report(store_dir) -> list[Path]:
-    """Write report.md and figures/*.png into the store; returns the files written."""
+def write_report(store_dir, accept_damaged: bool = False, removed: list | None = None) -> list[Path]:
+    """Write report.md and figures/*.png into the store; returns the files written (``removed``, when
+    given, receives the stale figures deleted)."""
+    from mpcbench.errors import UserError
     from mpcbench.harness import figures as F
-    from mpcbench.util.io import write_text
-    store = load_store(store_dir)
+    from mpcbench.util.io import inside, plain_name, write_text
+    store = load_store(store_dir, accept_damaged=accept_damaged)
+    if not store.all_runs:
+        old = [p for p in (store.path / schema.REPORT_MD, store.path / schema.FIGURES_DIR) if p.exists()]
+        raise UserError(f"{store.path / schema.RUNS_CSV}: expected at least one row, got none: no report written"
+                        + (f"; {' and '.join(str(p) for p in old)} already there describe an earlier runs.csv, "
+                           "not this one" if old else ""))
     text, figs = build(store)
+    inside(schema.FIGURES_DIR, store.path, f"{store.path}: {schema.FIGURES_DIR}")
     figdir = store.path / schema.FIGURES_DIR
     written = []
     if figs:
         figdir.mkdir(exist_ok=True)
     for name, spec in sorted(figs.items()):
-        path = figdir / name
+        path = figdir / plain_name(name)
+        inside(path, figdir, f"{store.path}: {schema.FIGURES_DIR}/{name}")
         if spec[0] == "sweep":
             F.sweep_figure(path, spec[1])
         else:
             F.pareto_figure(path, spec[1], spec[2], deadlines=LADDER_MS)
         written.append(path)
+    if figdir.is_dir():     # figures of an earlier report that this one does not draw
+        for old in sorted(figdir.glob("*.png")):
+            if old not in written and old.is_file() and not old.is_symlink():
+                old.unlink()
+                if removed is not None:
+                    removed.append(old)
     md = store.path / schema.REPORT_MD
+    inside(md, store.path, f"{store.path}: {schema.REPORT_MD}")
     write_text(md, text)
     return [md] + written

@@ -326,10 +326,7 @@ def section_speed_targets(ctx: Ctx) -> list[str]:
     the latest cross-checks; nothing when the store has no offline-gp-mpc row on lemniscate."""
     from mpcbench.harness import speed_targets as sp
     from mpcbench.harness.suites import PRIVATE_CACHE_DIR
-    rows = schema.read_table(ctx.store.path / schema.RUNS_CSV, schema.RUN_COLUMNS)
-    for r in rows:
-        if r.get("overrides") in (None, ""):
-            r["overrides"] = "{}"
+    rows = [dict(r) for r in (ctx.store.all_runs or ctx.store.runs)]
     res = sp.speed_targets(rows, ctx.store.crosschecks)
     if res is None:
         return []

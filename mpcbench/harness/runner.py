@@ -281,8 +281,8 @@ def private_cache_dir(suite, out) -> str | None:
 
 def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, command):
     import json
-    for line in store.check_header():
-        echo(line)
+    for line in store.check_header():      # an older schema version: migrated explicitly, said on stderr
+        print(f"mpcbench: {line}", file=sys.stderr, flush=True)
     versions = cellmod.package_versions()
     cells, notes, checks = expand.expand(suite, versions)
     cache_dir = private_cache_dir(suite, store.dir)
@@ -296,17 +296,19 @@ def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, comm
     have_cc = set() if rerun else recorded_crosschecks(store)
     cc_todo = [s for s in checks if (tuple(s["key"]), s["config_hash"]) not in have_cc]
 
-    # inputs and machine first: a row never refers to an input that is not in the store
+    # inputs and machine first: a row never refers to an input that is not in the store; every name
+    # that becomes a file name is a plain name (`plain_name`), so no snapshot leaves inputs/
+    from mpcbench.util.io import plain_name
     store.snapshot("suite.toml", suite.text)
     for name, text in suite.problem_texts.items():
-        store.snapshot(f"problems/{os.path.basename(str(suite.problem_files[name]))}", text)
+        store.snapshot(f"problems/{plain_name(os.path.basename(str(suite.problem_files[name])))}", text)
     for name, p in suite.presets.items():
         src = p.source
         if src and os.path.isfile(src):
             with open(src, encoding="utf-8") as fh:
-                store.snapshot(f"solvers/{name}.toml", fh.read())
+                store.snapshot(f"solvers/{plain_name(name)}.toml", fh.read())
         else:
-            store.snapshot(f"solvers/{name}.json", json.dumps({"name": p.name, "backend": p.backend,
+            store.snapshot(f"solvers/{plain_name(name)}.json", json.dumps({"name": p.name, "backend": p.backend,
                                                                "options": p.options, "native": p.native,
                                                                "description": p.description}, indent=1) + "\n")
     store.snapshot("bench.json", json.dumps({"suite": suite.id, "source": suite.source, "command": command,

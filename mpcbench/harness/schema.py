@@ -1,8 +1,13 @@
 """The store's contract: file layout, the columns of ``runs.csv`` and ``crosscheck.csv``.
 
 Every report, selection and comparison is computed from these files alone. Readers use
-`read_table` (typed values) and `latest` (the last row per key wins). Times in ms, RMSE in
-m (position) and rad (yaw), set-up in s.
+`read_table` (typed, validated and migrated rows: `mpcbench.harness.store_check`) and `latest` (the
+last row per key wins). Times in ms, RMSE in m (position) and rad (yaw), set-up in s.
+
+Schema versions: the header of a CSV says which version wrote it (`RUN_COLUMNS_BY_VERSION`,
+`CROSSCHECK_COLUMNS_BY_VERSION`); a store of an older version is migrated one step at a time
+(`MIGRATIONS`), a newer one is refused. Every float column holds a finite value >= 0 (times, RMSE,
+rates, counts) unless it is listed in `SIGNED_FLOAT_COLUMNS`.
 """
 from __future__ import annotations
 
@@ -11,7 +16,7 @@ import hashlib
 import json
 from pathlib import Path
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 3      # the version this code writes (rows carry it in schema_version)
 
 # ---- file layout inside a store directory (``--out``) -------------------------------------------
 RUNS_CSV = "runs.csv"                 # one row per finished cell (append-only; last row per key wins)
@@ -61,7 +66,7 @@ RUN_COLUMNS: dict[str, str] = {
     "started_at": "str", "finished_at": "str", "wall_s": "float",
     "cpu_s": "float",                # CPU time (user + sys) of the cell's process; wall_s >> cpu_s: contended
     "run_file": "str",               # runs/<slug>.json, relative to the store
-    # ---- appended (still schema v1; a store written before these has none of them: readers get None) ----
+    # ---- v2: compile, split and peer columns (a v1 row reads them as None) ----
     "compiled": "bool",              # hot path = generated C from a shared library (Backend.compile_info); empty for pid
     "compile_cache": "str",          # hit | miss | empty (not compiled)
     "compile_s": "float",            # code generation + C compiler time inside setup_s [s] (0 on a hit)
@@ -73,11 +78,9 @@ RUN_COLUMNS: dict[str, str] = {
     "peer_solve_ms_median": "float",  # acados peer: median of acados' own time_tot
     "peer_step_ms_median": "float",   # acados peer: median of the worker-side whole step (time_tot + Python), pipe not counted
     "peer_step_ms_p99": "float",
+    # ---- v3 columns follow here, each group under `# ---- v3: <topic> ----`, with its old-row default in
+    # V3_RUN_DEFAULTS (a v3 column not listed there reads as None in a row written before v3) ----
 }
-# the columns appended to RUN_COLUMNS after stores were first written (`store.Store.check_header` adds them)
-APPENDED_RUN_COLUMNS = ("compiled", "compile_cache", "compile_s", "compile_reason", "compile_cache_dir", "setup_warm_s",
-                        "split_prepare_ms", "split_feedback_ms", "feedback_ms_p99", "peer_solve_ms_median",
-                        "peer_step_ms_median", "peer_step_ms_p99")
 
 CROSSCHECK_COLUMNS: dict[str, str] = {
     "schema_version": "int", "suite": "str", "problem": "str", "controller": "str", "support_size": "int",
@@ -88,6 +91,84 @@ CROSSCHECK_COLUMNS: dict[str, str] = {
     "closed_loop_pos_rmse": "float", "reference_pos_rmse": "float",
     "config_hash": "str", "run_id": "str", "record_file": "str",
 }
+
+# ---- schema versions: each version's columns, stated once (a version's list is a prefix of the next one's) ----
+def _upto(columns, last: str) -> tuple:
+    names = list(columns)
+    return tuple(names[: names.index(last) + 1])
+
+
+RUN_COLUMNS_BY_VERSION: dict[int, tuple] = {
+    1: _upto(RUN_COLUMNS, "run_file"),            # the harness's first header
+    2: _upto(RUN_COLUMNS, "peer_step_ms_p99"),    # + compile, split and peer columns
+    3: tuple(RUN_COLUMNS),                        # + this round's columns (condition, real-time, fingerprint, ...)
+}
+CROSSCHECK_COLUMNS_BY_VERSION: dict[int, tuple] = {
+    1: _upto(CROSSCHECK_COLUMNS, "record_file"),
+    2: _upto(CROSSCHECK_COLUMNS, "record_file"),
+    3: tuple(CROSSCHECK_COLUMNS),
+}
+# the columns added to runs.csv by version 2 (a v1 store reads them as None)
+APPENDED_RUN_COLUMNS = RUN_COLUMNS_BY_VERSION[2][len(RUN_COLUMNS_BY_VERSION[1]):]
+
+# v3 column -> the value a row written before version 3 reads as (one line per column; unlisted: None)
+V3_RUN_DEFAULTS: dict[str, object] = {
+    "condition": "ideal",             # every row before v3 ran under ideal conditions
+    "code_fingerprint": None,         # not recorded before v3
+}
+V3_CROSSCHECK_DEFAULTS: dict[str, object] = {
+    "condition": "ideal",
+}
+SIGNED_FLOAT_COLUMNS: frozenset = frozenset()     # float columns that may be negative (none yet)
+RATE_COLUMNS = ("deadline_miss_rate", "miss_rate_at_deadline")   # fractions in [0, 1]
+
+
+def _add_columns(row: dict, columns, defaults: dict) -> dict:
+    for c in columns:
+        if c not in row:
+            row[c] = defaults.get(c)
+    return row
+
+
+def _v1_to_v2(row: dict, table: str) -> dict:
+    """v1 -> v2: runs.csv gains the compile, split and peer columns (None: not measured then)."""
+    if table == "runs":
+        return _add_columns(row, RUN_COLUMNS_BY_VERSION[2][len(RUN_COLUMNS_BY_VERSION[1]):], {})
+    return _add_columns(row, CROSSCHECK_COLUMNS_BY_VERSION[2], {})
+
+
+def _v2_to_v3(row: dict, table: str) -> dict:
+    """v2 -> v3: this round's columns, at their documented old-row defaults (`V3_RUN_DEFAULTS`)."""
+    if table == "runs":
+        return _add_columns(row, RUN_COLUMNS_BY_VERSION[3][len(RUN_COLUMNS_BY_VERSION[2]):], V3_RUN_DEFAULTS)
+    return _add_columns(row, CROSSCHECK_COLUMNS_BY_VERSION[3][len(CROSSCHECK_COLUMNS_BY_VERSION[2]):],
+                        V3_CROSSCHECK_DEFAULTS)
+
+
+# version v -> the function that takes a row (typed dict) of version v to version v + 1
+MIGRATIONS = {1: _v1_to_v2, 2: _v2_to_v3}
+
+
+def migrate_row(row: dict, version: int, table: str = "runs") -> dict:
+    """A typed row of ``version`` brought to `SCHEMA_VERSION` one step at a time (``table``: runs | crosscheck)."""
+    for v in range(version, SCHEMA_VERSION):
+        row = MIGRATIONS[v](row, table)
+    return row
+
+
+def migration_text(version: int, table: str = "runs") -> str:
+    """What migrating a ``table`` of ``version`` to `SCHEMA_VERSION` adds, one clause per step."""
+    by = RUN_COLUMNS_BY_VERSION if table == "runs" else CROSSCHECK_COLUMNS_BY_VERSION
+    defaults = V3_RUN_DEFAULTS if table == "runs" else V3_CROSSCHECK_DEFAULTS
+    steps = []
+    for v in range(version, SCHEMA_VERSION):
+        added = by[v + 1][len(by[v]):]
+        what = ", ".join(f"{c} = {defaults[c]!r}" if v + 1 == 3 and defaults.get(c) is not None else c
+                         for c in added) or "no column"
+        steps.append(f"v{v} -> v{v + 1} adds {what}" + (" (empty unless a default is shown)" if added else ""))
+    return "; ".join(steps)
+
+
 CROSSCHECK_KEY = ("suite", "problem", "controller", "support_size", "gp_seed", "overrides", "preset")
 
 
@@ -101,25 +182,15 @@ def short_hash(obj, n: int = 12) -> str:
 
 
 def cell_slug(row: dict) -> str:
-    """File stem of a cell's records, from its key: readable and unique."""
+    """File stem of a cell's records, from its key: readable and unique; every part a plain name
+    (`util.io.plain_name`), so the stem never leaves runs/."""
+    from mpcbench.util.io import plain_name
     ov = row.get("overrides") or "{}"
-    parts = [row["problem"], row["controller"], row.get("solver") or "none",
+    parts = [plain_name(row["problem"]), plain_name(row["controller"]), plain_name(row.get("solver") or "none"),
              f"M{row['support_size']}" if row.get("support_size") not in (None, "") else "M-",
              f"g{row.get('gp_seed', 0)}", f"n{row.get('noise_seed', 0)}",
              "o" + (short_hash(json.loads(ov), 8) if ov != "{}" else "-"), f"r{row.get('repeat', 0)}"]
     return "__".join(str(p) for p in parts)
-
-
-def _convert(value: str, kind: str):
-    if value == "" or value is None:
-        return None
-    if kind == "int":
-        return int(float(value))
-    if kind == "float":
-        return float(value)
-    if kind == "bool":
-        return value.strip().lower() in ("1", "true", "yes")
-    return value
 
 
 def format_value(value) -> str:
@@ -133,22 +204,16 @@ def format_value(value) -> str:
     return str(value)
 
 
-def read_table(path, columns: dict[str, str]) -> list[dict]:
-    """Rows of a store CSV with typed values; unknown columns kept as strings; a torn last line is skipped."""
-    path = Path(path)
-    if not path.is_file():
-        return []
-    with open(path, newline="", encoding="utf-8") as fh:
-        text = fh.read()
-    if text and not text.endswith("\n"):      # a torn final line (killed mid-write): ignore it
-        text = text[: text.rfind("\n") + 1]
-    rows = []
-    reader = csv.DictReader(text.splitlines())
-    for raw in reader:
-        if None in raw or any(v is None for v in raw.values()):
-            continue
-        rows.append({k: _convert(v, columns.get(k, "str")) for k, v in raw.items()})
-    return rows
+def read_table(path, columns: dict[str, str], *, accept_damaged: bool = False) -> list[dict]:
+    """Every row of a store CSV (runs.csv with `RUN_COLUMNS`, crosscheck.csv with `CROSSCHECK_COLUMNS`),
+    typed, validated and migrated to `SCHEMA_VERSION` (`store_check.read_checked`); [] without the file.
+    A damaged file raises `store_check.DamagedStore` (exit 2) unless ``accept_damaged``: then the
+    readable rows, a damaged row whose key is readable as ``run_status`` / ``verdict`` = "damaged"."""
+    from mpcbench.harness import store_check
+    table = store_check.read_checked(path, "crosscheck" if "verdict" in columns else "runs")
+    if table.damage and not accept_damaged:
+        raise store_check.DamagedStore([table])
+    return table.rows
 
 
 def latest(rows: list[dict], key=KEY) -> list[dict]:

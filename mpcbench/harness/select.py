@@ -169,7 +169,7 @@ def select(store: Store, deadline_ms: float | None = None, cores: int | None = N
                             f"measured with cores = {r.get('cores')}")
         else:
             kept.append(r)
-    notes = []
+    notes = list(store.damage_warning())     # a selection from a damaged store repeats the warning
     budgets = sorted({r.get("cores") for r in kept}, key=lambda v: (v is None, v))
     if len(budgets) > 1:
         notes.append(f"rows measured under different core budgets {budgets} are mixed: pass --cores N to compare "
@@ -190,7 +190,7 @@ def select(store: Store, deadline_ms: float | None = None, cores: int | None = N
     for cfg, cells in by_cfg.items():
         c = Candidate(cfg, cells)
         need = grid if cfg[0] in GP_CONTROLLERS else grid_ng
-        c.criterion, c.reason = _first_failure(cfg, cells, need, xci, deadline_ms)
+        c.criterion, c.reason = _first_failure(cfg, cells, need, xci, deadline_ms, store.unkeyed_damage)
         c.feasible = not c.criterion
         _summarise(c)
         cands.append(c)
@@ -229,13 +229,20 @@ def _rank(feas: list[Candidate]) -> list[Candidate]:
     return out
 
 
-def _first_failure(cfg, cells: dict, need: list, xci: dict, deadline: float) -> tuple[str, str]:
+def _evidence(v) -> bool:
+    """A timing value that can stand as deadline evidence: a finite number >= 0 [ms]."""
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= 0
+
+
+def _first_failure(cfg, cells: dict, need: list, xci: dict, deadline: float, unreadable: int = 0) -> tuple[str, str]:
     """(criterion, reason) of the first failed criterion, '' when feasible. Criteria in the order of the rule."""
     n = len(need)
     missing = [c for c in need if c not in cells]
     if missing:
         return "missing cell", (f"not measured on {_cell_label(missing[0])}"
-                                + (f" (and {len(missing) - 1} more of {n} cells)" if len(missing) > 1 else ""))
+                                + (f" (and {len(missing) - 1} more of {n} cells)" if len(missing) > 1 else "")
+                                + (f", or in one of the {unreadable} damaged row(s) whose key is unreadable"
+                                   if unreadable else ""))
     rows = [cells[c] for c in need]
     bad = [r for r in rows if r.get("run_status") != "done"]
     if bad:
@@ -253,14 +260,17 @@ def _first_failure(cfg, cells: dict, need: list, xci: dict, deadline: float) -> 
         for x in xci.get((r["problem"], c, m, ov, s), []):
             if x.get("gp_seed") not in (None, r.get("gp_seed")) and c in GP_CONTROLLERS:
                 continue
-            if x.get("verdict") == "fail":
+            if x.get("verdict") in ("fail", "damaged"):
                 return "cross-check", (f"cross-check failed on {r['problem']} against {x.get('reference') or '?'}: "
                                        f"{x.get('reason') or 'no reason recorded'}")
-    bad = [r for r in rows if r.get("cycle_ms_p99") is None or r["cycle_ms_p99"] > deadline]
+    bad = [r for r in rows if not _evidence(r.get("cycle_ms_p99")) or r["cycle_ms_p99"] > deadline]
     if bad:
-        r = max(bad, key=lambda r: math.inf if r.get("cycle_ms_p99") is None else r["cycle_ms_p99"])
+        r = max(bad, key=lambda r: math.inf if not _evidence(r.get("cycle_ms_p99")) else r["cycle_ms_p99"])
         if r.get("cycle_ms_p99") is None:
             return "deadline", f"no cycle_ms_p99 recorded on {_cell_label(_cell(r, True))}"
+        if not _evidence(r.get("cycle_ms_p99")):
+            return "deadline", (f"cycle_ms_p99 {r['cycle_ms_p99']!r} on {_cell_label(_cell(r, True))} is not a finite "
+                                "time >= 0: no deadline evidence")
         return "deadline", (f"cycle_ms_p99 {r['cycle_ms_p99']:.3f} ms > deadline {deadline:g} ms on "
                             f"{_cell_label(_cell(r, True))} ({len(bad)} of {n} cells over)")
     return "", ""
