@@ -89,8 +89,12 @@ class Store:
         fh.write(f"pid {os.getpid()}\n")
         fh.flush()
         self._lock_fh = fh
-        self._repair_tail(self.dir / schema.RUNS_CSV)
-        self._repair_tail(self.dir / schema.CROSSCHECK_CSV)
+        try:
+            self._repair_tail(self.path(schema.RUNS_CSV))
+            self._repair_tail(self.path(schema.CROSSCHECK_CSV))
+        except BaseException:
+            self.unlock()
+            raise
 
     def unlock(self) -> None:
         if self._lock_fh is not None:

@@ -364,6 +364,11 @@ def _damaged_key_row(fields, header, cols, table) -> dict | None:
             return None
     if "overrides" in key and row.get("overrides") in (None, ""):
         row["overrides"] = "{}"
+    probe = {k: v for k, v in row.items() if k in key}
+    if table == "runs":
+        probe["run_status"] = "damaged"
+    if _check_key(probe, [h for h in header if h in key or h == "run_status"], table):
+        return None                              # an incomplete key is no key: the row counts as unreadable
     if "schema_version" in header:
         i = header.index("schema_version")
         v, why = _typed(fields[i], "int", "schema_version") if i < len(fields) else (None, "")
