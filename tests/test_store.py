@@ -9,13 +9,13 @@ import sys
 from pathlib import Path
 
 import pytest
+from storegen import ROOT, row, short_problem, write_store, xc_row
 
 from mpcbench.cli.main import main
 from mpcbench.errors import UserError
 from mpcbench.harness import schema
 from mpcbench.harness.store import Store
 from mpcbench.harness.store_reader import load_store
-from storegen import ROOT, row, short_problem, write_store, xc_row
 
 FIXTURES = Path(__file__).resolve().parent / "fixtures"
 PROBLEMS = ("lemniscate", "lemniscate-const")
@@ -146,6 +146,7 @@ def test_bad_value_is_damage_named_by_line_and_column(store, capsys, column, val
     import json
     doc = json.loads(out)
     assert doc["choice"]["solver"] == "sqp-osqp"
+    assert "damaged row(s)" in (store / schema.DEPLOYMENT_TOML).read_text()     # the deployment says so too
     assert any(r["config"].startswith("offline-gp-mpc / ipopt") and "damaged" in r["reason"] for r in doc["rejected"])
 
 

@@ -65,6 +65,8 @@ def deployment_doc(store: Store, sel: Selection) -> dict:
     }
     if ch.spread_p99 is not None:
         evidence["repeat_spread_p99_ms"] = ch.spread_p99
+    if store.damage:      # chosen from a store read with --accept-damaged: the file says so
+        evidence["store_damage"] = store.damage[0]
     doc = {"schema_version": 1, "controller": c, "solver": s}
     if m is not None:
         doc["support_size"] = m

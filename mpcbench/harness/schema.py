@@ -11,10 +11,8 @@ rates, counts) unless it is listed in `SIGNED_FLOAT_COLUMNS`.
 """
 from __future__ import annotations
 
-import csv
 import hashlib
 import json
-from pathlib import Path
 
 SCHEMA_VERSION = 3      # the version this code writes (rows carry it in schema_version)
 

@@ -81,10 +81,12 @@ class DamagedStore(UserError):
 
     def __init__(self, tables: list[Table]):
         self.tables = tables
-        lines = damage_summary(tables)
-        super().__init__("\n".join(lines + ["refusing to read a damaged store: repair or remove the rows above, or "
-                                            "pass --accept-damaged to proceed without them (the output then says "
-                                            "so)"]))
+        dmg = [d for t in tables for d in t.damage]
+        advice = "repair or remove it, or pass --accept-damaged to read the store anyway (the output then says so)"
+        if len(dmg) == 1:
+            super().__init__(f"{dmg[0]}; a damaged store: {advice}")
+        else:
+            super().__init__("\n".join(damage_summary(tables) + [f"a damaged store: {advice.replace('it,', 'them,')}"]))
 
 
 def damage_summary(tables: list[Table]) -> list[str]:
@@ -201,8 +203,13 @@ def read_checked(path, table: str = "runs", store_dir=None) -> Table:
             continue
         d = problems[0]
         extra = f" (+{len(problems) - 1} more in this row)" if len(problems) > 1 else ""
-        out.damage.append(Damage(path, first, last, d[0], d[1] + extra))
         key = _damaged_key_row(fields, header, cols, table)
+        if key is not None:
+            what = [key.get("problem"), key.get("controller"), key.get("solver") or key.get("preset")]
+            if key.get("support_size") is not None:
+                what.append(f"M={key['support_size']}")
+            extra += f" (the {' / '.join(str(w) for w in what if w)} row of {path.name})"
+        out.damage.append(Damage(path, first, last, d[0], d[1] + extra))
         if key is not None:
             key = schema.migrate_row(key, version, table)
             note = str(out.damage[-1])

@@ -76,8 +76,9 @@ def inside(path, root, what: str) -> Path:
 def open_nofollow(path, flags: int, mode: int = 0o644, what: str | None = None) -> int:
     """``os.open`` that never follows a symbolic link in the last component and only opens a regular
     file; a `UserError` (naming ``what`` or the path) for a symlink, a directory or another kind of file."""
-    from mpcbench.errors import UserError
     import stat
+
+    from mpcbench.errors import UserError
     label = what or str(path)
     try:
         fd = os.open(path, flags | os.O_NOFOLLOW | getattr(os, "O_CLOEXEC", 0), mode)
