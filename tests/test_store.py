@@ -186,14 +186,17 @@ def test_binary_bytes_missing_column_and_empty_file(store, capsys):
     assert (store / schema.REPORT_MD).read_text() == "old report\n"      # nothing written
 
 
-def test_report_removes_figures_it_no_longer_draws(store, capsys):
-    assert main(["report", str(store)]) == 0
-    stale = store / schema.FIGURES_DIR / "sweep_from_an_earlier_store.png"
-    stale.write_bytes(b"old")
-    kept = store / schema.FIGURES_DIR / "notes.txt"                 # not a figure: left alone
-    kept.write_text("mine")
-    assert main(["report", str(store)]) == 0
-    assert not stale.exists() and kept.read_text() == "mine"
+def test_report_removes_its_own_figures_it_no_longer_draws(tmp_path, capsys):
+    """A store without GP rows draws no sweep: an earlier report's sweep.png goes, other files stay."""
+    st = write_store(tmp_path / "s", grid("pid", "", None, 0.5) + grid("nominal-mpc", "ipopt", None, 0.1),
+                     suite=SUITE, problems=PROBLEMS)
+    figs = st / schema.FIGURES_DIR
+    figs.mkdir()
+    (figs / "sweep.png").write_bytes(b"old")
+    (figs / "circle-1.png").write_bytes(b"a study's figure")              # written by `reproduce`: kept
+    assert main(["report", str(st)]) == 0
+    assert not (figs / "sweep.png").exists() and (figs / "pareto.png").is_file()
+    assert (figs / "circle-1.png").read_bytes() == b"a study's figure"
     assert "removed the earlier report's figures" in capsys.readouterr().out
 
 

@@ -10,8 +10,8 @@ Markdown lines (`report_sections`: what the store holds; `report_decision`: what
 A damaged store is refused (exit 2) unless read with ``accept_damaged``; the report then opens with
 the damage warning. A store without a single row is refused too: report.md and figures/ already in
 the store are left as they are and the refusal says they describe an earlier runs.csv. Figures of an
-earlier report that this one does not draw are removed, so figures/ only holds current ones; every
-file written resolves inside the store.
+earlier report that this one does not draw (`REPORT_FIGURES`) are removed, so no figure of the report
+is stale; every file written resolves inside the store.
 """
 from __future__ import annotations
 
@@ -24,6 +24,11 @@ from mpcbench.harness.report_sections import (section_header, section_limitation
                                               section_settings, section_speed_targets, section_timing,
                                               section_timing_json, section_tracking)
 from mpcbench.harness.store_reader import Store, load_store
+
+
+# the figures `build` can draw (report_decision): the only files of figures/ a report removes when it no
+# longer draws them (other writers, such as `reproduce`, keep their own figures there)
+REPORT_FIGURES = ("sweep.png", "pareto.png")
 
 
 def build(store: Store) -> tuple[str, dict]:
@@ -68,7 +73,7 @@ def write_report(store_dir, accept_damaged: bool = False, removed: list | None =
             F.pareto_figure(path, spec[1], spec[2], deadlines=LADDER_MS)
         written.append(path)
     if figdir.is_dir():     # figures of an earlier report that this one does not draw
-        for old in sorted(figdir.glob("*.png")):
+        for old in (figdir / n for n in REPORT_FIGURES):
             if old not in written and old.is_file() and not old.is_symlink():
                 old.unlink()
                 if removed is not None:
