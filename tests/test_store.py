@@ -303,6 +303,19 @@ def test_committed_fixture_stores_migrate_in_memory_and_are_not_rewritten(tmp_pa
     assert (st / schema.RUNS_CSV).read_bytes() == before          # a reader never rewrites the file
 
 
+def test_a_damaged_row_of_an_old_store_keeps_its_key_and_migrates(tmp_path):
+    st = tmp_path / "st"
+    shutil.copytree(FIXTURES / "store_v1", st)
+    set_field(st, 4, "pos_rmse", "oops")                          # offline-gp-mpc / rti-proxqp / M=10
+    s = load_store(st, accept_damaged=True, warn=lambda line: None)
+    bad = [r for r in s.runs if r["run_status"] == "damaged"]
+    assert len(bad) == 1 and bad[0]["solver"] == "rti-proxqp" and bad[0]["support_size"] == 10
+    assert "column pos_rmse" in bad[0]["error"] and "rti-proxqp / M=10 row of runs.csv" in bad[0]["error"]
+    for c in schema.RUN_COLUMNS_BY_VERSION[3][len(schema.RUN_COLUMNS_BY_VERSION[2]):]:
+        assert bad[0][c] == schema.V3_RUN_DEFAULTS.get(c)
+    assert s.unkeyed_damage == 0
+
+
 def test_bench_migrates_an_older_store_explicitly_and_keeps_the_original(tmp_path):
     st = tmp_path / "st"
     shutil.copytree(FIXTURES / "store_v1", st)

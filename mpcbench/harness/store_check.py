@@ -170,8 +170,8 @@ def read_checked(path, table: str = "runs", store_dir=None) -> Table:
     out.version = version
     if version is None:                          # damaged header: rows read by name, missing columns empty
         out.damage.append(Damage(path, 1, prev, None, why))
-        if not all(k in header for k in (schema.KEY if table == "runs" else schema.CROSSCHECK_KEY)
-                   if k in cols and k not in schema.V3_RUN_DEFAULTS and k not in schema.V3_CROSSCHECK_DEFAULTS):
+        v1 = schema.RUN_COLUMNS_BY_VERSION[1] if table == "runs" else schema.CROSSCHECK_COLUMNS_BY_VERSION[1]
+        if not all(k in header for k in (schema.KEY if table == "runs" else schema.CROSSCHECK_KEY) if k in v1):
             return out                           # no key: no row can be read
         version = 1                              # every migration step fills what the header lacks
     elif version < schema.SCHEMA_VERSION:
@@ -355,8 +355,9 @@ def _damaged_key_row(fields, header, cols, table) -> dict | None:
     row: dict = {c: None for c in cols}
     for name in key:
         if name not in header:
-            if name in schema.V3_RUN_DEFAULTS or name in schema.V3_CROSSCHECK_DEFAULTS:
-                row.pop(name, None)               # filled in by the migration
+            v1 = schema.RUN_COLUMNS_BY_VERSION[1] if table == "runs" else schema.CROSSCHECK_COLUMNS_BY_VERSION[1]
+            if name not in v1:
+                row.pop(name, None)               # a key field of a later version: filled in by the migration
                 continue
             return None
         i = header.index(name)
