@@ -220,6 +220,16 @@ def test_deleted_run_jsons_are_damage_and_no_gp_deployment_is_written(store, cap
     assert not (store / schema.DEPLOYMENT_TOML).exists()
 
 
+def test_no_gp_deployment_without_the_gp_settings_of_its_run_jsons(store, capsys):
+    import json
+    for f in (store / schema.RUNS_DIR).glob("*offline-gp-mpc*.json"):
+        js = json.loads(f.read_text())
+        del js["settings"]["problem"]["record"]["gp"]
+        f.write_text(json.dumps(js))
+    err = refused(capsys, "select", str(store))
+    assert "no GP deployment can be written" in err and not (store / schema.DEPLOYMENT_TOML).exists()
+
+
 def test_damage_list_is_capped(tmp_path, capsys):
     from mpcbench.harness import store_check
     rows = [row("lemniscate", "offline-gp-mpc", "ipopt", 20, repeat=r) for r in range(30)]

@@ -198,7 +198,7 @@ def read_checked(path, table: str = "runs", store_dir=None) -> Table:
             raise UserError(f"{path}:{first}: schema_version: expected {schema.SCHEMA_VERSION} or older, got "
                             f"{row['schema_version']} (a row written by a newer mpcbench); read this store with "
                             "that version")
-        if not problems:
+        if not problems and row is not None:
             out.rows.append(schema.migrate_row(row, version, table))
             continue
         d = problems[0]
@@ -236,10 +236,10 @@ def _typed(value: str, kind: str, name: str):
     if kind == "int":
         if not _INT.fullmatch(value.strip()):
             return None, f"expected an integer, got {value!r}"
-        v = int(value)
-        if v < 0:
+        n = int(value)
+        if n < 0:
             return None, f"expected an integer >= 0, got {value!r}"
-        return v, ""
+        return n, ""
     if kind == "float":
         try:
             v = float(value)
