@@ -134,7 +134,7 @@ def _harness_parsers(sub) -> None:
     """report, select, compare: read a store written by `mpcbench bench`."""
     def damaged(p):
         p.add_argument("--accept-damaged", action="store_true",
-                       help="read a store with damaged rows (default: refuse, exit 2); the output says so")
+                       help="read a store with damaged rows, which is otherwise refused (exit 2); the output says so")
     p = sub.add_parser("report", help="regenerate report.md and its figures from a store alone")
     p.add_argument("store", nargs="?", default="reports/latest", help="store directory (default reports/latest)")
     damaged(p)
