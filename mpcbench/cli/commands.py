@@ -220,8 +220,20 @@ def _run_deployment(args) -> int:
     return _run_outputs(args, pb, result, log, dep.controller, dep.solver, paths)
 
 
+def _warn_mixed_fingerprints(store_dir) -> None:
+    """One `warning:` line on stderr when the store's rows come from more than one code fingerprint."""
+    import sys
+
+    from mpcbench.harness.fingerprint import mixed_fingerprint_note
+    from mpcbench.harness.store_reader import load_store
+    note = mixed_fingerprint_note(load_store(store_dir).runs)
+    if note:
+        print(f"mpcbench: warning: {store_dir}: {note}", file=sys.stderr)
+
+
 def cmd_report(args) -> int:
     from mpcbench.harness.report import write_report
+    _warn_mixed_fingerprints(args.store)
     paths = write_report(args.store)
     print("wrote " + ", ".join(str(p) for p in paths))
     return 0
@@ -233,6 +245,7 @@ def cmd_select(args) -> int:
 
     from mpcbench.harness.deployment_toml import select_deployment
     from mpcbench.harness.select import render_text
+    _warn_mixed_fingerprints(args.store)
     sel, out = select_deployment(args.store, args.deadline_ms, args.cores)
     if args.json:
         print(json.dumps(out, indent=2, sort_keys=True))
@@ -313,12 +326,12 @@ def cmd_bench(args) -> int:
 
     suite = load_suite(args.suite, args.suites_dir, args.problems_dir, args.solvers_dir, _bench_axes(args))
     if args.dry_run:
-        dry_run(suite, args.out)
+        dry_run(suite, args.out, keep_stale=args.keep_stale)
         return 0
     t0 = __import__("time").perf_counter()
     try:
         with executor_from_args(args, cores=suite.cores) as ex:
-            res = run_bench(suite, args.out, ex, rerun=args.rerun, command=sys.argv[1:])
+            res = run_bench(suite, args.out, ex, rerun=args.rerun, command=sys.argv[1:], keep_stale=args.keep_stale)
     except KeyboardInterrupt:
         print(f"mpcbench: interrupted; every finished cell is in {args.out}/runs.csv (at most the cell in flight was "
               f"lost); run the same command again to resume", file=sys.stderr)
@@ -326,7 +339,10 @@ def cmd_bench(args) -> int:
     counts = ", ".join(f"{k} {v}" for k, v in sorted(res["counts"].items())) or "nothing run"
     print(f"wrote {args.out}/runs.csv (+{res['ran']} rows), runs/ (their JSON and per-step CSV), inputs/, "
           f"machine.json" + (f", crosscheck.csv ({res['crosschecks']} crosscheck(s))" if res["crosschecks"] else ""))
-    print(f"cells: {res['cells']} in the suite, {res['skipped']} already recorded; this run: {counts}"
+    print(f"cells: {res['cells']} in the suite, {res['skipped']} already recorded"
+          + (f" ({res['stale_kept']} of them by other code, kept: --keep-stale)" if res.get("stale_kept") else "")
+          + (f", {res['stale']} rerun (recorded by other code)" if res.get("stale") and not res.get("stale_kept")
+             else "") + f"; this run: {counts}"
           + (f"; crosscheck verdicts: " + ", ".join(f"{k} {v}" for k, v in sorted(res["crosscheck_counts"].items()))
              if res["crosscheck_counts"] else "") + f" ({__import__('time').perf_counter() - t0:.0f} s)")
     return 0

@@ -121,6 +121,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--repeats", default=None, help="timing repeats per cell (replaces the suite's)")
     p.add_argument("--dry-run", action="store_true", help="list the cells with an estimated duration; write nothing")
     p.add_argument("--rerun", action="store_true", help="run every cell again, ignoring recorded ones")
+    p.add_argument("--keep-stale", action="store_true",
+                   help="keep recorded rows measured by other code (another code fingerprint); default: rerun them")
     p.add_argument("--suites-dir", action="append", default=[], help="extra directory of suite files")
     dirs(p)
     add_executor_args(p)

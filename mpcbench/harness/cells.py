@@ -32,6 +32,7 @@ from datetime import datetime, timezone
 
 from mpcbench.codegen import ENV_CACHE, ENV_COMPILE
 from mpcbench.harness import schema
+from mpcbench.harness.fingerprint import code_fingerprint, code_record
 
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 SPLITS = ("linearize", "qp_build", "qp_solve", "nlp_solve", "other", "prepare", "feedback")
@@ -156,7 +157,7 @@ def base_row(spec: dict) -> dict:
                repeat=spec["repeat"], timed=bool(spec["timed"]), cores=spec["cores"], deadline_ms=spec["deadline_ms"],
                config_hash=spec["config_hash"], problem_hash=spec.get("problem_hash"),
                preset_hash=spec.get("preset_hash"), host=socket.gethostname(),
-               worker=os.environ.get("MPCBENCH_WORKER", "local"))
+               worker=os.environ.get("MPCBENCH_WORKER", "local"), code_fingerprint=code_fingerprint())
     return row
 
 
@@ -165,7 +166,8 @@ def failed(spec: dict, status: str, message: str, started: str | None = None, wa
     row = base_row(spec)
     row.update(run_status=status, error=message[:500], started_at=started or _now(), finished_at=_now(),
                wall_s=wall_s)
-    return {"row": row, "result": {"cell": _cell_info(spec), "run_status": status, "error": message},
+    return {"row": row, "result": {"cell": _cell_info(spec), "run_status": status, "error": message,
+                                   "code": code_record()},
             "steps_csv": None}
 
 
@@ -377,6 +379,7 @@ def _execute_inner(spec, in_child, numpy_before, started, t_wall) -> dict:
     extra = ctl.backend.versions() if preset is not None else {}
     result["versions"] = versions(extra)
     result["machine"] = machine_info()
+    result["code"] = code_record()   # the runner adds the git commit and dirty flag
     affinity = _task_affinities()
     threads_after, thread_problem_after = _threads(numpy_before if in_child else None)
     result["harness"] = {"cell": _cell_info(spec), "warmup_s": warmup_s, "reset_s": reset_s,

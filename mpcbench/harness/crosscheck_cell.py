@@ -8,6 +8,7 @@ import time
 
 from mpcbench.harness import schema
 from mpcbench.harness.cells import cell_problem, compile_env
+from mpcbench.harness.fingerprint import code_fingerprint
 
 
 def crosscheck_slug(spec: dict) -> str:
@@ -44,7 +45,8 @@ def _run_crosscheck(spec: dict) -> dict:
         rows = _adopt(cc.crosscheck_rows(record), spec)
         record["harness"] = {"key": spec["key"], "config_hash": spec["config_hash"], "host": socket.gethostname(),
                              "worker": os.environ.get("MPCBENCH_WORKER", "local"),
-                             "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}
+                             "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0,
+                             "code_fingerprint": code_fingerprint()}
         return {"rows": rows, "record": record}
     except Exception as exc:
         msg = f"{type(exc).__name__}: {exc}"[:500]
@@ -62,6 +64,7 @@ def _adopt(rows: list[dict], spec: dict) -> list[dict]:
         row.update(r)
         row.update(schema_version=schema.SCHEMA_VERSION, suite=spec["suite"], problem=spec["problem"],
                    controller=spec["controller"], support_size=spec["support_size"], gp_seed=spec["gp_seed"],
-                   overrides=spec["overrides_json"], config_hash=spec["config_hash"])
+                   overrides=spec["overrides_json"], config_hash=spec["config_hash"],
+                   code_fingerprint=code_fingerprint())
         out.append(row)
     return out

@@ -134,6 +134,10 @@ def section_flags(ctx: Ctx) -> list[str]:
         if why:
             flagged.append([r["problem"], config_label(config_of(r)), dash(r.get("gp_seed")), dash(r.get("noise_seed")),
                             dash(r.get("repeat")), "; ".join(why)])
+    from mpcbench.harness.fingerprint import mixed_fingerprint_note
+    mixed = mixed_fingerprint_note(ctx.store.runs)
+    if mixed:
+        out += [f"**Warning:** {mixed}.", ""]
     if not flagged:
         return out + [f"None: every row is from commit {ref_commit or '-'} under a {ref_cores or '-'}-core budget, "
                       "timed in isolation, from a clean tree.", ""]

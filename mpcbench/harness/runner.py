@@ -22,6 +22,7 @@ from pathlib import Path
 from mpcbench.harness import cells as cellmod
 from mpcbench.harness import crosscheck_cell, expand
 from mpcbench.harness import schema
+from mpcbench.harness.fingerprint import code_fingerprint, code_record
 from mpcbench.harness.store import Store, git_state
 
 # ---- dry-run estimates -------------------------------------------------------------------------------
@@ -120,33 +121,75 @@ def is_recorded(row: dict | None, spec: dict) -> bool:
         row.get("run_status") in ("done", "unavailable")
 
 
-def recorded_crosschecks(store: Store) -> set:
-    out = set()
+def is_stale(row: dict, fingerprint: str) -> bool:
+    """A recorded row measured by other code: its code fingerprint differs from ``fingerprint`` (the
+    running code's); a row without one (written before stores recorded it) counts as different."""
+    return row.get("code_fingerprint") != fingerprint
+
+
+def recorded_crosschecks(store: Store) -> dict:
+    """{(crosscheck group key, config hash): code fingerprint of its last non-error row}."""
+    out: dict = {}
     group = schema.CROSSCHECK_KEY[:-1]
     for r in store.crosscheck_rows():
         if r.get("verdict") != "error":
-            out.add((tuple(r.get(k) for k in group), r.get("config_hash")))
+            out[(tuple(r.get(k) for k in group), r.get("config_hash"))] = r.get("code_fingerprint")
     return out
 
 
+def plan(cells: list[dict], have: dict, fingerprint: str, keep_stale: bool) -> tuple[list[dict], list[dict]]:
+    """(cells to run, recorded cells measured by other code). A cell runs when it is not recorded
+    (`is_recorded`) or, unless ``keep_stale``, when its recorded row is stale (`is_stale`)."""
+    todo, stale = [], []
+    for c in cells:
+        row = have.get(tuple(c["key"]))
+        if not is_recorded(row, c):
+            todo.append(c)
+        elif is_stale(row, fingerprint):
+            stale.append(c)
+            if not keep_stale:
+                todo.append(c)
+    return todo, stale
+
+
+def stale_line(stale_rows: list[dict], fingerprint: str, keep_stale: bool, what: str = "recorded row(s)") -> str:
+    """One line saying how many recorded rows other code measured and what happens to them."""
+    from collections import Counter
+    fps = Counter(r.get("code_fingerprint") or "unknown" for r in stale_rows)
+    fp_text = ", ".join(f"{k} ({v})" for k, v in sorted(fps.items()))
+    head = f"{len(stale_rows)} {what} measured by other code (fingerprint {fp_text}; running code {fingerprint})"
+    if keep_stale:
+        return head + ": kept (--keep-stale); the store mixes code fingerprints"
+    return head + ": rerunning them (--keep-stale keeps them)"
+
+
 # ---- dry run -----------------------------------------------------------------------------------------
-def dry_run(suite, out, echo=print) -> dict:
+def dry_run(suite, out, echo=print, keep_stale: bool = False) -> dict:
     """List every cell with its estimated duration; writes nothing."""
     cells, notes, checks = expand.expand(suite)
     store = Store(out)
     have = recorded_runs(store) if (store.dir / schema.RUNS_CSV).is_file() else {}
+    fp = code_fingerprint()
+    todo, stale = plan(cells, have, fp, keep_stale)
+    run_ids = {id(c) for c in todo}
+    stale_ids = {id(c) for c in stale}
     total, skip = 0.0, 0
     echo(f"suite {suite.id}: {len(cells)} cells ({suite.repeats} repeat(s)), "
          f"{'timed' if suite.timing else 'untimed'}, {suite.cores} core(s) per timed cell"
          + (f", private compile cache {private_cache_dir(suite, out)}" if private_cache_dir(suite, out) else ""))
     for i, c in enumerate(cells, 1):
-        rec = is_recorded(have.get(tuple(c["key"])), c)
+        rec = id(c) not in run_ids
         est = estimate_s(c)
         if rec:
             skip += 1
         else:
             total += est
-        echo(f"  [{i}/{len(cells)}] {describe(c)}  ~{est:.1f} s" + ("  (recorded: would skip)" if rec else ""))
+        echo(f"  [{i}/{len(cells)}] {describe(c)}  ~{est:.1f} s" + ("  (recorded: would skip)" if rec else "")
+             + ("  (recorded by other code: would rerun)" if not rec and id(c) in stale_ids else "")
+             + ("  (recorded by other code: kept, --keep-stale)" if rec and id(c) in stale_ids else ""))
+    if stale:
+        echo("  " + stale_line([have[tuple(c["key"])] for c in stale], fp, keep_stale).replace("rerunning them",
+                                                                                               "would rerun them"))
     cc_total = sum(estimate_crosscheck_s(s, cells) for s in checks)
     for s in checks:
         echo(f"  crosscheck {describe(s)} presets {','.join(s['presets'])}  ~{estimate_crosscheck_s(s, cells):.0f} s")
@@ -155,7 +198,8 @@ def dry_run(suite, out, echo=print) -> dict:
     echo(f"estimated {_fmt_s(total + cc_total)} for {len(cells) - skip} cell(s) to run"
          + (f" and {len(checks)} crosscheck(s)" if checks else "") + (f"; {skip} already recorded" if skip else "")
          + " (estimate from a table of measured per-step costs, see the README; nothing written)")
-    return {"cells": len(cells), "to_run": len(cells) - skip, "estimate_s": total + cc_total, "notes": notes}
+    return {"cells": len(cells), "to_run": len(cells) - skip, "estimate_s": total + cc_total, "notes": notes,
+            "stale": len(stale)}
 
 
 # ---- the sweep ---------------------------------------------------------------------------------------
@@ -244,7 +288,7 @@ def _drain(executor, fn, specs: list[dict], window: int, max_retries: int, on_re
 
 
 def run_bench(suite, out, executor, *, rerun: bool = False, max_retries: int = 2, progress: str | None = None,
-              echo=print, command: list | None = None) -> dict:
+              echo=print, command: list | None = None, keep_stale: bool = False) -> dict:
     """Run a suite into the store ``out``; returns counts by status and what was written."""
     aff = sorted(os.sched_getaffinity(0))
     if suite.timing and suite.cores > len(aff) and not getattr(executor, "isolates_timing", False):
@@ -254,7 +298,7 @@ def run_bench(suite, out, executor, *, rerun: bool = False, max_retries: int = 2
     store = Store(out)
     store.lock()
     try:
-        return _run_locked(suite, store, executor, rerun, max_retries, progress, echo, command)
+        return _run_locked(suite, store, executor, rerun, max_retries, progress, echo, command, keep_stale)
     finally:
         store.unlock()
 
@@ -268,7 +312,7 @@ def machine_record(suite, versions: dict, git: tuple) -> dict:
             "thread_policy": "timed cells: spawned child, sched_setaffinity before numpy loads, "
                              "OMP/OPENBLAS/MKL_NUM_THREADS = 1, checked with threadpoolctl (row column threads)",
             "python": sys.version.split()[0], "platform": __import__("platform").platform(),
-            "versions": versions, "git_commit": git[0], "git_dirty": git[1]}
+            "versions": versions, "git_commit": git[0], "git_dirty": git[1], "code": code_record(git)}
 
 
 def private_cache_dir(suite, out) -> str | None:
@@ -279,7 +323,7 @@ def private_cache_dir(suite, out) -> str | None:
     return str((Path(out) / PRIVATE_CACHE_DIR).resolve())
 
 
-def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, command):
+def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, command, keep_stale=False):
     import json
     for line in store.check_header():
         echo(line)
@@ -291,10 +335,19 @@ def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, comm
             spec["compile_cache_dir"] = cache_dir
     git = git_state()
     run_id = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ") + f"-{os.getpid()}"
+    fp = code_fingerprint()
     have = {} if rerun else recorded_runs(store)
-    todo = [c for c in cells if not is_recorded(have.get(tuple(c["key"])), c)]
-    have_cc = set() if rerun else recorded_crosschecks(store)
-    cc_todo = [s for s in checks if (tuple(s["key"]), s["config_hash"]) not in have_cc]
+    todo, stale = plan(cells, have, fp, keep_stale)
+    have_cc = {} if rerun else recorded_crosschecks(store)
+    cc_todo, cc_stale = [], []
+    for s in checks:
+        k = (tuple(s["key"]), s["config_hash"])
+        if k not in have_cc:
+            cc_todo.append(s)
+        elif have_cc[k] != fp:
+            cc_stale.append(have_cc[k])
+            if not keep_stale:
+                cc_todo.append(s)
 
     # inputs and machine first: a row never refers to an input that is not in the store
     store.snapshot("suite.toml", suite.text)
@@ -323,6 +376,10 @@ def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, comm
 
     for n in notes:
         echo(f"note: {n}")
+    if stale:
+        echo(stale_line([have[tuple(c["key"])] for c in stale], fp, keep_stale))
+    if cc_stale:
+        echo(stale_line([{"code_fingerprint": f} for f in cc_stale], fp, keep_stale, "recorded crosscheck(s)"))
     skipped = len(cells) - len(todo)
     echo(f"suite {suite.id}: {len(cells)} cells, {len(todo)} to run" + (f", {skipped} already recorded" if skipped
                                                                          else "")
@@ -338,6 +395,8 @@ def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, comm
         if retries and isinstance(out.get("result"), dict):   # the run JSON says the cell was retried, and why
             out["result"].setdefault("harness", {})["retries"] = list(retries)
         out["row"].update(run_id=run_id, git_commit=git[0], git_dirty=git[1])
+        if isinstance(out.get("result"), dict) and isinstance(out["result"].get("code"), dict):
+            out["result"]["code"].update(git_commit=git[0], git_dirty=git[1])   # information beside the fingerprint
         row = store.record_run(out)
         counts[row["run_status"]] += 1
         prog.done(spec, row, wall)
@@ -366,5 +425,6 @@ def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, comm
     finally:
         prog.close()
     return {"run_id": run_id, "cells": len(cells), "ran": sum(counts.values()), "skipped": skipped,
+            "stale": len(stale), "stale_kept": len(stale) if keep_stale else 0, "crosschecks_stale": len(cc_stale),
             "counts": dict(counts), "crosscheck_counts": dict(cc_counts), "crosschecks": len(cc_todo),
             "notes": notes, "store": str(store.dir)}

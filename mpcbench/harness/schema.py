@@ -73,11 +73,13 @@ RUN_COLUMNS: dict[str, str] = {
     "peer_solve_ms_median": "float",  # acados peer: median of acados' own time_tot
     "peer_step_ms_median": "float",   # acados peer: median of the worker-side whole step (time_tot + Python), pipe not counted
     "peer_step_ms_p99": "float",
+    # ---- v3: code fingerprint ----
+    "code_fingerprint": "str",       # hash of mpcbench/**/*.py that measured the row (`fingerprint`); empty: unknown
 }
 # the columns appended to RUN_COLUMNS after stores were first written (`store.Store.check_header` adds them)
 APPENDED_RUN_COLUMNS = ("compiled", "compile_cache", "compile_s", "compile_reason", "compile_cache_dir", "setup_warm_s",
                         "split_prepare_ms", "split_feedback_ms", "feedback_ms_p99", "peer_solve_ms_median",
-                        "peer_step_ms_median", "peer_step_ms_p99")
+                        "peer_step_ms_median", "peer_step_ms_p99", "code_fingerprint")
 
 CROSSCHECK_COLUMNS: dict[str, str] = {
     "schema_version": "int", "suite": "str", "problem": "str", "controller": "str", "support_size": "int",
@@ -87,7 +89,11 @@ CROSSCHECK_COLUMNS: dict[str, str] = {
     "max_du0_N": "float", "max_defect": "float", "max_bound_violation": "float",
     "closed_loop_pos_rmse": "float", "reference_pos_rmse": "float",
     "config_hash": "str", "run_id": "str", "record_file": "str",
+    # ---- v3: code fingerprint ----
+    "code_fingerprint": "str",       # hash of mpcbench/**/*.py that computed the verdict; empty: unknown
 }
+# the columns appended to CROSSCHECK_COLUMNS after stores were first written (added empty, as above)
+APPENDED_CROSSCHECK_COLUMNS = ("code_fingerprint",)
 CROSSCHECK_KEY = ("suite", "problem", "controller", "support_size", "gp_seed", "overrides", "preset")
 
 

@@ -174,6 +174,10 @@ def select(store: Store, deadline_ms: float | None = None, cores: int | None = N
     if len(budgets) > 1:
         notes.append(f"rows measured under different core budgets {budgets} are mixed: pass --cores N to compare "
                      "like with like")
+    from mpcbench.harness.fingerprint import mixed_fingerprint_note
+    mixed = mixed_fingerprint_note(store.runs)
+    if mixed:
+        notes.append(mixed)
     if any(r.get("timed") is False for r in kept):
         notes.append("some rows were not timed in isolation (timed = false): their cycle times are not deadline "
                      "evidence")

@@ -134,8 +134,9 @@ class Store:
             if path.is_file() and path.stat().st_size:
                 with open(path, newline="", encoding="utf-8") as fh:
                     have = next(csv.reader([fh.readline()]), [])
-                first = len(schema.RUN_COLUMNS) - len(schema.APPENDED_RUN_COLUMNS)   # the columns of the first v1 stores
-                if name == schema.RUNS_CSV and first <= len(have) < len(cols) and have == list(cols)[:len(have)]:
+                appended = schema.APPENDED_RUN_COLUMNS if name == schema.RUNS_CSV else schema.APPENDED_CROSSCHECK_COLUMNS
+                first = len(cols) - len(appended)   # the columns of the first v1 stores
+                if first <= len(have) < len(cols) and have == list(cols)[:len(have)]:
                     self._add_columns(path, list(cols))
                     done.append(f"{path}: added the column(s) {', '.join(list(cols)[len(have):])} (empty in the rows "
                                 f"already there; still schema version {schema.SCHEMA_VERSION})")
