@@ -258,9 +258,39 @@ def cmd_select(args) -> int:
 
 
 def cmd_compare(args) -> int:
-    from mpcbench.harness.compare import compare, render
-    print("\n".join(render(compare(args.store_a, args.store_b), args.store_a, args.store_b)))
-    return 0
+    """Exit 1 when a regression in the --fail-on categories is found, 0 when not (2: bad input, raised as
+    `UserError`). An internal error also exits 1, with a one-line message and no traceback."""
+    import json
+    import sys
+
+    from mpcbench.harness import compare as C
+    from mpcbench.harness.verdicts import Thresholds
+    th = Thresholds(max_slowdown=args.max_slowdown, alpha=args.alpha, min_repeats=args.min_repeats,
+                    busy_cpu_fraction=args.busy_cpu_fraction, max_rmse_increase=args.max_rmse_increase,
+                    max_yaw_rmse_increase=args.max_yaw_rmse_increase, rmse_rel=args.rmse_rel,
+                    timing_metrics=tuple(m.strip() for m in args.timing_metrics.split(",") if m.strip()))
+    fail_on = C.parse_fail_on(args.fail_on)
+    if args.json == "-" and args.markdown == "-":
+        raise UserError("--json, --markdown: expected at most one of them on stdout, got both without a FILE")
+    try:
+        res = C.compare(args.store_a, args.store_b, th, fail_on=fail_on, require_same_cells=args.require_same_cells,
+                        allow_machine_change=args.allow_machine_change)
+        written = C.write_outputs(res, args.store_a, args.store_b, args.json, args.markdown, args.figure)
+    except UserError:
+        raise
+    except Exception as exc:   # an internal error: exit 1 like a regression, but say it is not one
+        print(f"mpcbench: internal error in compare (not a regression verdict): {type(exc).__name__}: {exc}",
+              file=sys.stderr)
+        return 1
+    if args.json == "-":
+        print(json.dumps(C.as_json(res, args.store_a, args.store_b), indent=1, sort_keys=True, default=str))
+    elif args.markdown == "-":
+        print(C.render_markdown(res, args.store_a, args.store_b), end="")
+    else:
+        print("\n".join(C.render(res, args.store_a, args.store_b)))
+    if written:
+        print("wrote " + ", ".join(written), file=sys.stderr if args.json == "-" or args.markdown == "-" else sys.stdout)
+    return 1 if res["failed"] else 0
 
 
 def cmd_peers(args) -> int:

@@ -139,9 +139,37 @@ def _harness_parsers(sub) -> None:
                    help="p99 cycle-time budget [ms] (default: the suite's [select] deadline_ms, else dt / 2)")
     p.add_argument("--cores", type=int, default=None, help="only rows measured under this core budget")
     p.add_argument("--json", action="store_true", help="print the selection as JSON")
-    p = sub.add_parser("compare", help="two stores side by side: cycle-time ratios and RMSE changes per cell")
-    p.add_argument("store_a")
-    p.add_argument("store_b")
+    p = sub.add_parser("compare", help="two stores side by side as a regression gate: exit 1 when B (after) has a "
+                                       "regression against A (before), 0 when not, 2 for bad input; see docs/compare.md")
+    p.add_argument("store_a", help="the baseline store (before)")
+    p.add_argument("store_b", help="the store to check (after)")
+    p.add_argument("--fail-on", default=None, metavar="CATS",
+                   help="comma-separated regression categories that fail the gate: slower, less-accurate, "
+                        "new-failures, fallbacks, crosscheck, missing-cells; none: never fail "
+                        "(default: slower,less-accurate,new-failures,fallbacks,crosscheck)")
+    p.add_argument("--max-slowdown", type=float, default=1.10,
+                   help="a significant timing ratio B/A above this is 'slower' (below its inverse: 'faster')")
+    p.add_argument("--alpha", type=float, default=0.05, help="significance level of the timing test")
+    p.add_argument("--min-repeats", type=int, default=2, help="finished repeats per side for a timing verdict (>= 2)")
+    p.add_argument("--timing-metrics", default="median,p99",
+                   help="timing columns judged: median (cycle_ms_median), p99 (cycle_ms_p99)")
+    p.add_argument("--max-rmse-increase", type=float, default=0.0005,
+                   help="absolute tolerance of the position RMSE increase [m] (plus --rmse-rel x A)")
+    p.add_argument("--max-yaw-rmse-increase", type=float, default=0.002,
+                   help="absolute tolerance of the yaw RMSE increase [rad] (plus --rmse-rel x A)")
+    p.add_argument("--rmse-rel", type=float, default=0.05, help="relative tolerance of both RMSEs (fraction of A)")
+    p.add_argument("--busy-cpu-fraction", type=float, default=0.5,
+                   help="rows with cpu_s < this x wall_s count as measured on a busy machine and are left out of "
+                        "timing verdicts (0: never)")
+    p.add_argument("--require-same-cells", action="store_true", help="a cell in only one store is a regression")
+    p.add_argument("--allow-machine-change", action="store_true",
+                   help="give timing verdicts across different machines (CPU model, core budget, thread settings), "
+                        "marked; default: skipped with one line")
+    p.add_argument("--json", nargs="?", const="-", default=None, metavar="FILE",
+                   help="the comparison as JSON into FILE (no FILE: on stdout instead of the text)")
+    p.add_argument("--markdown", nargs="?", const="-", default=None, metavar="FILE",
+                   help="a Markdown summary for a pull-request comment into FILE (no FILE: on stdout)")
+    p.add_argument("--figure", default=None, metavar="PNG", help="per-cell median ratios with intervals into PNG")
 
 
 def main(argv=None) -> int:

@@ -1,0 +1,316 @@
+"""Verdicts of `mpcbench compare`: per cell and metric, is B (after) different from A (before), and is
+the difference a regression?
+
+A cell is the store key without suite and repeat (`CELL`); its repeats are the samples.
+
+Timing (``cycle_ms_median`` and ``cycle_ms_p99`` of each repeat, [ms]): the per-step samples of one
+run are autocorrelated (warm starts, caches, the machine's state), so they are not independent
+evidence; the unit of evidence is the repeat. The test is Welch's two-sample t-test on the
+logarithms of the per-repeat values (two-sided, level ``alpha``), which gives the ratio of geometric
+means B / A with a Welch-Satterthwaite t confidence interval at 1 - alpha. Verdicts:
+
+- ``slower``: significant (p < alpha) and the ratio > ``max_slowdown``;
+- ``faster``: significant and the ratio < 1 / ``max_slowdown``;
+- ``same``: the interval lies inside [1 / max_slowdown, max_slowdown], or the difference is
+  significant but its ratio is inside that band (a real change smaller than the threshold);
+- ``noise``: not significant and the interval reaches beyond the band (the repeats disagree too
+  much to tell);
+- ``not decidable``: fewer than ``min_repeats`` (2) finished repeats on a side, rows not timed in
+  isolation, rows measured on a busy machine (the cell's process got less than ``busy_cpu_fraction``
+  of a CPU: ``cpu_s < busy_cpu_fraction * wall_s``), or the stores come from different machines
+  (skipped unless allowed; then the verdict is marked).
+
+Accuracy (``pos_rmse`` [m], ``yaw_rmse`` [rad], mean over finished repeats): closed-loop runs are
+deterministic given the seeds (repeats vary only timing), so there is no significance test; a
+tolerance test as in ``numpy.isclose``: ``less-accurate`` when B - A > abs_tol + rel_tol * |A|,
+``more-accurate`` when A - B exceeds the same, else ``same``.
+
+Status: ``run_status`` done -> anything else on some repeat, more solver failures per repeat (steps
+without a usable solution), more fallbacks per repeat, and a cross-check pass -> fail/error (or a
+new fail) are regressions of their own.
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+CELL = ("problem", "controller", "solver", "support_size", "gp_seed", "noise_seed", "overrides")
+XC_CELL = ("problem", "controller", "support_size", "gp_seed", "overrides", "preset")
+TIMING_METRICS = {"median": "cycle_ms_median", "p99": "cycle_ms_p99"}
+ACCURACY_METRICS = {"pos_rmse": "m", "yaw_rmse": "rad"}
+CATEGORIES = ("slower", "less-accurate", "new-failures", "fallbacks", "crosscheck", "missing-cells")
+DEFAULT_FAIL_ON = ("slower", "less-accurate", "new-failures", "fallbacks", "crosscheck")
+TEST_NAME = ("Welch's t-test on log per-repeat values (two-sided); interval: Welch-Satterthwaite t interval "
+             "of the ratio of geometric means")
+
+
+@dataclass
+class Thresholds:
+    max_slowdown: float = 1.10         # B / A beyond which a significant slowdown is a regression
+    alpha: float = 0.05                # significance level of the timing test
+    min_repeats: int = 2               # finished repeats per side needed for a timing verdict
+    busy_cpu_fraction: float = 0.5     # cpu_s / wall_s below this: measured on a busy machine (0: never)
+    max_rmse_increase: float = 0.0005  # absolute tolerance of pos_rmse [m]
+    max_yaw_rmse_increase: float = 0.002   # absolute tolerance of yaw_rmse [rad]
+    rmse_rel: float = 0.05             # relative tolerance of both RMSEs (fraction of A)
+    timing_metrics: tuple = ("median", "p99")
+
+    def abs_tol(self, metric: str) -> float:
+        return self.max_rmse_increase if metric == "pos_rmse" else self.max_yaw_rmse_increase
+
+
+@dataclass
+class Verdict:
+    metric: str
+    verdict: str                       # faster | slower | same | noise | not decidable | less-accurate | ...
+    a: float | None = None
+    b: float | None = None
+    ratio: float | None = None         # timing: B / A (geometric means); accuracy: None
+    lo: float | None = None            # timing: interval of the ratio
+    hi: float | None = None
+    p: float | None = None
+    change: float | None = None        # accuracy: B - A
+    n: tuple = (0, 0)
+    why: str = ""                      # not decidable / marks
+    regression: str | None = None      # the category when this is a regression
+
+
+@dataclass
+class CellResult:
+    cell: tuple
+    verdicts: list[Verdict] = field(default_factory=list)
+    status: list[Verdict] = field(default_factory=list)
+    fingerprints: tuple = ((), ())
+
+    def get(self, metric: str) -> Verdict | None:
+        return next((v for v in self.verdicts if v.metric == metric), None)
+
+    @property
+    def regressions(self) -> list[Verdict]:
+        return [v for v in self.verdicts + self.status if v.regression]
+
+
+def sort_key(k: tuple) -> tuple:
+    return tuple((v is None, v) for v in k)
+
+
+def cell_of(row: dict, key=CELL) -> tuple:
+    return tuple((row.get(k) or "{}") if k == "overrides" else row.get(k) for k in key)
+
+
+def group_cells(rows: list[dict]) -> dict:
+    out: dict = {}
+    for r in rows:
+        out.setdefault(cell_of(r), []).append(r)
+    return out
+
+
+def is_busy(row: dict, fraction: float) -> bool:
+    """The row's process got less than ``fraction`` of a CPU over its wall time (others were running)."""
+    cpu, wall = row.get("cpu_s"), row.get("wall_s")
+    return bool(fraction > 0 and cpu is not None and wall and cpu < fraction * wall)
+
+
+def welch_log(a: list[float], b: list[float], alpha: float) -> tuple[float, float, float, float]:
+    """(ratio of geometric means B / A, interval low, high, two-sided p) of Welch's t-test on logs."""
+    from scipy import stats
+    la, lb = np.log(np.asarray(a, float)), np.log(np.asarray(b, float))
+    d = float(lb.mean() - la.mean())
+    va, vb = float(la.var(ddof=1)) / len(la), float(lb.var(ddof=1)) / len(lb)
+    se = math.sqrt(va + vb)
+    if se == 0.0:   # identical repeats on both sides: the difference is exact
+        return math.exp(d), math.exp(d), math.exp(d), (1.0 if d == 0.0 else 0.0)
+    df = (va + vb) ** 2 / ((va ** 2 / (len(la) - 1) if va else 0.0) + (vb ** 2 / (len(lb) - 1) if vb else 0.0))
+    t = d / se
+    p = float(2 * stats.t.sf(abs(t), df))
+    q = float(stats.t.ppf(1 - alpha / 2, df))
+    return math.exp(d), math.exp(d - q * se), math.exp(d + q * se), p
+
+
+def timing_verdict(metric: str, ra: list[dict], rb: list[dict], th: Thresholds, machine_skip: str | None,
+                   machine_mark: str | None) -> Verdict:
+    col = TIMING_METRICS[metric]
+    a = [r[col] for r in ra if r.get(col) is not None and r[col] > 0]
+    b = [r[col] for r in rb if r.get(col) is not None and r[col] > 0]
+    v = Verdict(metric, "not decidable", a=_gmean(a), b=_gmean(b), n=(len(a), len(b)))
+    if a and b:
+        v.ratio = v.b / v.a
+    if machine_skip:
+        v.why = machine_skip
+        return v
+    if min(len(a), len(b)) < th.min_repeats:
+        v.why = f"{min(len(a), len(b))} finished repeat(s) on a side (at least {th.min_repeats} needed)"
+        return v
+    if any(r.get("timed") is False for r in ra + rb):
+        v.why = "not timed in isolation (timed = false)"
+        return v
+    busy = [s for s, rows in (("A", ra), ("B", rb)) if any(is_busy(r, th.busy_cpu_fraction) for r in rows)]
+    if busy:
+        v.why = f"measured on a busy machine in {' and '.join(busy)} (cpu_s < {th.busy_cpu_fraction:g} x wall_s)"
+        return v
+    v.ratio, v.lo, v.hi, v.p = welch_log(a, b, th.alpha)
+    thr = th.max_slowdown
+    sig = v.p < th.alpha
+    if sig and v.ratio > thr:
+        v.verdict, v.regression = "slower", "slower"
+    elif sig and v.ratio < 1 / thr:
+        v.verdict = "faster"
+    elif 1 / thr <= v.lo and v.hi <= thr:
+        v.verdict = "same"
+    elif sig:
+        v.verdict, v.why = "same", f"significant but within the {thr:g}x threshold"
+    else:
+        v.verdict = "noise"
+    if machine_mark:
+        v.why = (v.why + "; " if v.why else "") + machine_mark
+    return v
+
+
+def accuracy_verdict(metric: str, ra: list[dict], rb: list[dict], th: Thresholds) -> Verdict:
+    a = [r[metric] for r in ra if r.get(metric) is not None]
+    b = [r[metric] for r in rb if r.get(metric) is not None]
+    v = Verdict(metric, "not decidable", n=(len(a), len(b)))
+    if not a or not b:
+        v.why = "no finished repeat on a side"
+        return v
+    v.a, v.b = float(np.mean(a)), float(np.mean(b))
+    v.change = v.b - v.a
+    tol = th.abs_tol(metric) + th.rmse_rel * abs(v.a)
+    if v.change > tol:
+        v.verdict, v.regression = "less-accurate", "less-accurate"
+    elif -v.change > tol:
+        v.verdict = "more-accurate"
+    else:
+        v.verdict = "same"
+    v.why = f"tolerance {tol:.3g} {ACCURACY_METRICS[metric]}"
+    return v
+
+
+def _gmean(v: list[float]) -> float | None:
+    return float(np.exp(np.mean(np.log(v)))) if v else None
+
+
+def _per_repeat(rows: list[dict], col: str) -> float | None:
+    v = [r[col] for r in rows if r.get("run_status") == "done" and r.get(col) is not None]
+    return float(np.mean(v)) if v else None
+
+
+def status_verdicts(ra: list[dict], rb: list[dict]) -> list[Verdict]:
+    """run_status, failures and fallbacks of the cell (A -> B); regressions carry their category."""
+    out = []
+    sa = sorted({r.get("run_status") or "?" for r in ra})
+    bad_b = [r for r in rb if r.get("run_status") != "done"]
+    if all(r.get("run_status") == "done" for r in ra) and bad_b:
+        what = sorted({r.get("run_status") or "?" for r in bad_b})
+        err = next((r.get("error") for r in bad_b if r.get("error")), "")
+        out.append(Verdict("run_status", "done -> " + "/".join(what), n=(len(ra), len(rb)),
+                           why=f"{len(bad_b)} of {len(rb)} repeat(s)" + (f": {err[:120]}" if err else ""),
+                           regression="new-failures"))
+    elif any(r.get("run_status") != "done" for r in ra) and not bad_b and rb:
+        out.append(Verdict("run_status", "/".join(sa) + " -> done", n=(len(ra), len(rb))))
+    for col, cat in (("failures", "new-failures"), ("fallbacks", "fallbacks")):
+        a, b = _per_repeat(ra, col), _per_repeat(rb, col)
+        if a is None or b is None or a == b:
+            continue
+        out.append(Verdict(col, "more" if b > a else "fewer", a=a, b=b, change=b - a, n=(len(ra), len(rb)),
+                           why="per finished repeat", regression=cat if b > a else None))
+    return out
+
+
+def crosscheck_verdicts(xa: list[dict], xb: list[dict]) -> list[dict]:
+    """Cross-check verdict changes per (problem, controller, M, gp_seed, overrides, preset)."""
+    ia = {cell_of(r, XC_CELL): r for r in xa}
+    ib = {cell_of(r, XC_CELL): r for r in xb}
+    out = []
+    bad = {"fail", "error"}
+    for k in sorted(set(ia) | set(ib), key=sort_key):
+        va, vb = (ia.get(k) or {}).get("verdict"), (ib.get(k) or {}).get("verdict")
+        if va == vb or vb is None or (va is None and vb not in bad):   # only in A, or a new non-failing one
+            continue
+        reg = vb in bad and va not in bad
+        out.append({"cell": k, "a": va, "b": vb, "reason": (ib.get(k) or {}).get("reason") or "",
+                    "regression": "crosscheck" if reg else None})
+    return out
+
+
+def crosscheck_one_side(xa: list[dict], xb: list[dict]) -> tuple[int, int]:
+    """How many cross-check rows only A has, and only B has (new ones that pass are not changes)."""
+    ia = {cell_of(r, XC_CELL) for r in xa}
+    ib = {cell_of(r, XC_CELL) for r in xb}
+    return len(ia - ib), len(ib - ia)
+
+
+# ---- machines ----------------------------------------------------------------------------------------
+def machine_signature(store) -> dict:
+    """What timing depends on beyond the code: CPU model, the core budget of timed cells, thread settings."""
+    m = store.machine or {}
+    cores = m.get("suite_cores")
+    if cores is None:
+        cs = sorted({r.get("cores") for r in store.runs if r.get("cores") is not None})
+        cores = cs[0] if len(cs) == 1 else (cs or None)
+    threads = m.get("threads")
+    if isinstance(threads, dict):
+        threads = {k: v for k, v in sorted(threads.items()) if v is not None}
+    return {"cpu": m.get("cpu"), "core budget": cores, "threads": threads}
+
+
+def machine_differences(sa: dict, sb: dict) -> list[str]:
+    return [f"{k}: {json.dumps(sa[k]) if not isinstance(sa[k], str) else sa[k]} vs "
+            f"{json.dumps(sb[k]) if not isinstance(sb[k], str) else sb[k]}" for k in sa if sa[k] != sb.get(k)]
+
+
+# ---- everything ------------------------------------------------------------------------------------------
+def compare_cells(A, B, th: Thresholds, allow_machine_change: bool = False) -> dict:
+    """Verdicts for every cell in both stores, cross-check changes, cells in one store only."""
+    ga = group_cells(A.runs)
+    gb = group_cells(B.runs)
+    diffs = machine_differences(machine_signature(A), machine_signature(B))
+    skip = mark = None
+    if diffs and not allow_machine_change:
+        skip = "different machines (--allow-machine-change compares them)"
+    elif diffs:
+        mark = "across machines (--allow-machine-change)"
+    cells = []
+    for k in sorted(set(ga) & set(gb), key=sort_key):
+        ra, rb = ga[k], gb[k]
+        da = [r for r in ra if r.get("run_status") == "done"]
+        db = [r for r in rb if r.get("run_status") == "done"]
+        c = CellResult(k, fingerprints=(tuple(sorted({r.get("code_fingerprint") or "unknown" for r in ra})),
+                                        tuple(sorted({r.get("code_fingerprint") or "unknown" for r in rb}))))
+        c.verdicts = [timing_verdict(m, da, db, th, skip, mark) for m in th.timing_metrics]
+        c.verdicts += [accuracy_verdict(m, da, db, th) for m in ACCURACY_METRICS]
+        c.status = status_verdicts(ra, rb)
+        cells.append(c)
+    return {"cells": cells, "crosscheck": crosscheck_verdicts(A.crosschecks, B.crosschecks),
+            "crosscheck_one_side": crosscheck_one_side(A.crosschecks, B.crosschecks),
+            "only_a": sorted(set(ga) - set(gb), key=sort_key), "only_b": sorted(set(gb) - set(ga), key=sort_key),
+            "machine_differences": diffs, "machine_skipped": bool(skip), "machine_marked": bool(mark)}
+
+
+def regressions(res: dict, fail_on: tuple, require_same_cells: bool) -> list[dict]:
+    """Every regression found, with its category; only those in ``fail_on`` (plus missing cells with
+    ``require_same_cells``) fail the gate (``counts`` says which)."""
+    out = []
+    for c in res["cells"]:
+        for v in c.regressions:
+            out.append({"category": v.regression, "cell": c.cell, "metric": v.metric, "verdict": v.verdict,
+                        "gates": v.regression in fail_on})
+    for x in res["crosscheck"]:
+        if x["regression"]:
+            out.append({"category": "crosscheck", "cell": x["cell"], "metric": "crosscheck",
+                        "verdict": f"{x['a'] or 'absent'} -> {x['b']}", "gates": "crosscheck" in fail_on})
+    if require_same_cells:
+        for side, cells in (("A", res["only_a"]), ("B", res["only_b"])):
+            for k in cells:
+                out.append({"category": "missing-cells", "cell": k, "metric": "cell", "verdict": f"only in {side}",
+                            "gates": True})
+    return out
+
+
+def verdict_dict(v: Verdict) -> dict:
+    d = asdict(v)
+    d["n"] = list(v.n)
+    return d
