@@ -276,18 +276,19 @@ def cmd_compare(args) -> int:
         res = C.compare(args.store_a, args.store_b, th, fail_on=fail_on, require_same_cells=args.require_same_cells,
                         allow_machine_change=args.allow_machine_change)
         written = C.write_outputs(res, args.store_a, args.store_b, args.json, args.markdown, args.figure)
+        if args.json == "-":
+            text = json.dumps(C.as_json(res, args.store_a, args.store_b), indent=1, sort_keys=True, default=str) + "\n"
+        elif args.markdown == "-":
+            text = C.render_markdown(res, args.store_a, args.store_b)
+        else:
+            text = "\n".join(C.render(res, args.store_a, args.store_b)) + "\n"
     except UserError:
         raise
     except Exception as exc:   # an internal error: exit 1 like a regression, but say it is not one
         print(f"mpcbench: internal error in compare (not a regression verdict): {type(exc).__name__}: {exc}",
               file=sys.stderr)
         return 1
-    if args.json == "-":
-        print(json.dumps(C.as_json(res, args.store_a, args.store_b), indent=1, sort_keys=True, default=str))
-    elif args.markdown == "-":
-        print(C.render_markdown(res, args.store_a, args.store_b), end="")
-    else:
-        print("\n".join(C.render(res, args.store_a, args.store_b)))
+    print(text, end="")
     if written:
         print("wrote " + ", ".join(written), file=sys.stderr if args.json == "-" or args.markdown == "-" else sys.stdout)
     return 1 if res["failed"] else 0

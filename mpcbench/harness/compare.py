@@ -104,6 +104,10 @@ def cell_label(k: tuple) -> str:
             f"noise_seed {'-' if n is None else n}" + ("" if ov in ("{}", None) else f" | {ov}"))
 
 
+def regression_label(r: dict) -> str:
+    return xc_label(r["cell"]) if r["category"] == "crosscheck" else cell_label(r["cell"])
+
+
 def xc_label(k: tuple) -> str:
     p, c, m, g, ov, preset = k
     return (f"{p} | {c} | {preset} | M={'-' if m is None else m} | gp_seed {'-' if g is None else g}"
@@ -209,7 +213,7 @@ def render(res: dict, name_a: str, name_b: str) -> list[str]:
             out += [f"- {cell_label(k)}" for k in cells]
     if res["regressions"]:
         out += ["", "regressions:"]
-        out += [f"  {r['category']}{'' if r['gates'] else ' (not gated)'}: {cell_label(r['cell'])}: {r['metric']} "
+        out += [f"  {r['category']}{'' if r['gates'] else ' (not gated)'}: {regression_label(r)}: {r['metric']} "
                 f"{r['verdict']}" for r in res["regressions"]]
     return out
 
@@ -285,7 +289,7 @@ def render_markdown(res: dict, name_a: str, name_b: str) -> str:
     out += [f"- {ln}" for ln in _machine_lines(res) + _code_lines(res)] + [""]
     if res["regressions"]:
         out += ["| regression | cell | metric | verdict | gates |", "|---|---|---|---|---|"]
-        out += [f"| {r['category']} | {cell_label(r['cell'])} | {r['metric']} | {r['verdict']} | "
+        out += [f"| {r['category']} | {regression_label(r)} | {r['metric']} | {r['verdict']} | "
                 f"{'yes' if r['gates'] else 'no'} |" for r in res["regressions"]]
         out.append("")
     out += ["<details><summary>every cell</summary>", "",

@@ -1,0 +1,273 @@
+"""`mpcbench compare` as a regression gate: verdicts, exit codes, machine changes, outputs.
+
+Synthetic stores (`storegen`, numbers chosen here) check each rule; one pair of real stores (a tiny
+timed suite benched twice by the same code on the same machine) checks that the default thresholds
+give no regression between them.
+"""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from mpcbench.cli.main import main
+from mpcbench.harness import verdicts as V
+from mpcbench.harness.compare import compare
+from storegen import row, write_store, xc_row
+
+CONFIGS = [("offline-gp-mpc", "ipopt", 20), ("offline-gp-mpc", "sqp-osqp", 20), ("nominal-mpc", "rti-osqp", None)]
+
+
+def _steps(rng, base: float, n: int = 400) -> np.ndarray:
+    """Per-step cycle times [ms] of one repeat: gamma noise around ``base``, a slow run-level factor
+    (the repeat's machine state) on top."""
+    return base * float(rng.lognormal(0.0, 0.03)) * rng.gamma(30.0, 1 / 30.0, n)
+
+
+def _rows(seed: int, repeats: int = 3, slow: dict | None = None, **per_cell) -> list[dict]:
+    """Rows with cycle_ms_median / p99 computed from synthetic per-step samples; ``slow``: {config: factor}
+    applied to every step of that configuration's repeats; ``per_cell``: {solver: {column: value}}."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for rep in range(repeats):
+        for c, s, M in CONFIGS:
+            base = {"ipopt": 8.0, "sqp-osqp": 5.0, "rti-osqp": 1.0}[s]
+            steps = _steps(rng, base) * (slow or {}).get(s, 1.0)
+            r = row(controller=c, solver=s, M=M, repeat=rep, cycle_ms_median=float(np.median(steps)),
+                    cycle_ms_p99=float(np.percentile(steps, 99)), cycle_ms_max=float(steps.max()),
+                    pos_rmse={"ipopt": 0.0100, "sqp-osqp": 0.0101, "rti-osqp": 0.0300}[s], cpu_s=9.8, wall_s=10.0)
+            r.update(per_cell.get(s, {}))
+            out.append(r)
+    return out
+
+
+def _store(path, rows, crosschecks=None, machine=None):
+    return write_store(path, rows, crosschecks=crosschecks, presets=("ipopt", "sqp-osqp", "rti-osqp"),
+                       machine=machine)
+
+
+def _run(capsys, *argv):
+    code = main(["compare", *map(str, argv)])
+    cap = capsys.readouterr()
+    return code, cap.out, cap.err
+
+
+def _verdict(res, solver, metric):
+    c = next(c for c in res["cells"] if c.cell[2] == solver)
+    return c.get(metric)
+
+
+def test_welch_log_matches_an_independent_computation():
+    """The ratio, interval and p of `welch_log` against scipy's own Welch test on the logs."""
+    from scipy import stats
+    a, b = [2.0, 2.1, 1.95, 2.05], [2.4, 2.6, 2.5]
+    ratio, lo, hi, p = V.welch_log(a, b, 0.05)
+    t = stats.ttest_ind(np.log(b), np.log(a), equal_var=False)
+    assert p == pytest.approx(t.pvalue, rel=1e-9)
+    assert ratio == pytest.approx(np.exp(np.mean(np.log(b)) - np.mean(np.log(a))))
+    assert lo < ratio < hi
+    ci = t.confidence_interval(0.95)
+    assert (lo, hi) == pytest.approx((np.exp(ci.low), np.exp(ci.high)), rel=1e-9)
+
+
+def test_two_synthetic_stores_of_the_same_distribution_pass(tmp_path, capsys):
+    a = _store(tmp_path / "a", _rows(1))
+    b = _store(tmp_path / "b", _rows(2))
+    code, out, _ = _run(capsys, a, b)
+    assert code == 0, out
+    assert out.splitlines()[1].startswith("gate: pass")
+
+
+def test_a_1_3x_slowdown_of_every_step_of_one_cell_is_caught(tmp_path, capsys):
+    a = _store(tmp_path / "a", _rows(1))
+    b = _store(tmp_path / "b", _rows(2, slow={"sqp-osqp": 1.3}))
+    res = compare(a, b)
+    v = _verdict(res, "sqp-osqp", "median")
+    assert v.verdict == "slower" and v.p < 0.05 and 1.2 < v.ratio < 1.4 and v.lo > 1.0
+    assert [r["cell"][2] for r in res["regressions"]] == ["sqp-osqp"] * len(res["regressions"])
+    assert _verdict(res, "ipopt", "median").verdict in ("same", "noise")
+    code, out, _ = _run(capsys, a, b)
+    assert code == 1 and "gate: FAIL" in out and "slower" in out
+    # the same slowdown below a higher threshold, or not gated, passes
+    assert _run(capsys, a, b, "--max-slowdown", "1.5")[0] == 0
+    assert _run(capsys, a, b, "--fail-on", "less-accurate,new-failures")[0] == 0
+
+
+def test_one_repeat_is_not_decidable(tmp_path, capsys):
+    a = _store(tmp_path / "a", _rows(1, repeats=1))
+    b = _store(tmp_path / "b", _rows(2, repeats=1, slow={"sqp-osqp": 2.0}))
+    res = compare(a, b)
+    v = _verdict(res, "sqp-osqp", "median")
+    assert v.verdict == "not decidable" and "at least 2" in v.why and v.ratio > 1.8
+    code, out, _ = _run(capsys, a, b)
+    assert code == 0 and "not decidable" in out
+
+
+def test_busy_rows_are_left_out_of_timing(tmp_path):
+    a = _store(tmp_path / "a", _rows(1))
+    b = _store(tmp_path / "b", _rows(2, slow={"sqp-osqp": 1.5}, **{"sqp-osqp": {"cpu_s": 3.0, "wall_s": 10.0}}))
+    v = _verdict(compare(a, b), "sqp-osqp", "median")
+    assert v.verdict == "not decidable" and "busy machine" in v.why
+    v = _verdict(compare(a, b, V.Thresholds(busy_cpu_fraction=0.0)), "sqp-osqp", "median")
+    assert v.verdict == "slower"
+
+
+def test_an_accuracy_loss_is_caught_within_tolerance_is_not(tmp_path, capsys):
+    a = _store(tmp_path / "a", _rows(1))
+    b = _store(tmp_path / "b", _rows(2, ipopt={"pos_rmse": 0.0120}))       # +0.002 m: > 0.0005 + 5 % of 0.01
+    res = compare(a, b)
+    v = _verdict(res, "ipopt", "pos_rmse")
+    assert v.verdict == "less-accurate" and v.change == pytest.approx(0.002)
+    code, out, _ = _run(capsys, a, b)
+    assert code == 1 and "less-accurate" in out
+    c = _store(tmp_path / "c", _rows(2, ipopt={"pos_rmse": 0.0109}))       # +0.0009 m: within 0.0005 + 0.0005
+    assert _verdict(compare(a, c), "ipopt", "pos_rmse").verdict == "same"
+    assert _run(capsys, a, c)[0] == 0
+    assert _run(capsys, a, c, "--max-rmse-increase", "0.0001", "--rmse-rel", "0")[0] == 1
+
+
+def test_new_failures_errors_and_fallbacks_are_caught(tmp_path, capsys):
+    a = _store(tmp_path / "a", _rows(1))
+    b = _store(tmp_path / "b", _rows(2, ipopt={"failures": 3}))
+    code, out, _ = _run(capsys, a, b)
+    assert code == 1 and "new-failures" in out and "failures 0 -> 3" in out
+    rows = _rows(2)
+    rows[0].update(run_status="error", error="RuntimeError: boom", pos_rmse=None)
+    b = _store(tmp_path / "e", rows)
+    res = compare(a, b)
+    st = next(c for c in res["cells"] if c.cell[2] == rows[0]["solver"]).status
+    assert st[0].verdict == "done -> error" and st[0].regression == "new-failures" and "boom" in st[0].why
+    assert _run(capsys, a, b)[0] == 1
+    f = _store(tmp_path / "f", _rows(2, **{"rti-osqp": {"fallbacks": 2}}))
+    code, out, _ = _run(capsys, a, f)
+    assert code == 1 and "fallbacks" in out
+    assert _run(capsys, a, f, "--fail-on", "slower,new-failures")[0] == 0
+
+
+def test_a_crosscheck_pass_to_fail_is_caught(tmp_path, capsys):
+    xa = [xc_row(preset="ipopt", verdict="reference"), xc_row(preset="sqp-osqp")]
+    xb = [xc_row(preset="ipopt", verdict="reference"), xc_row(preset="sqp-osqp", verdict="fail",
+                                                              reason="max |du0| 0.3 N > 0.01 N")]
+    a = _store(tmp_path / "a", _rows(1), crosschecks=xa)
+    b = _store(tmp_path / "b", _rows(2), crosschecks=xb)
+    code, out, _ = _run(capsys, a, b)
+    assert code == 1 and "pass -> fail REGRESSION" in out and "crosscheck" in out
+    same = _store(tmp_path / "c", _rows(2), crosschecks=xa)
+    assert _run(capsys, a, same)[0] == 0
+
+
+def test_a_machine_change_skips_timing_unless_allowed(tmp_path, capsys):
+    a = _store(tmp_path / "a", _rows(1))
+    other = {"cpu": "Another CPU", "cores": 8, "threads": {"OMP_NUM_THREADS": "1"}, "git_commit": "abc123"}
+    b = _store(tmp_path / "b", _rows(2, slow={"sqp-osqp": 1.3}, ipopt={"failures": 1}), machine=other)
+    res = compare(a, b)
+    assert res["machine_skipped"] and _verdict(res, "sqp-osqp", "median").verdict == "not decidable"
+    code, out, _ = _run(capsys, a, b, "--fail-on", "slower")
+    lines = [ln for ln in out.splitlines() if ln.startswith("machine:")]
+    assert code == 0 and len(lines) == 1 and "timing verdicts skipped" in lines[0] and "Another CPU" in lines[0]
+    assert _run(capsys, a, b)[0] == 1            # accuracy and status verdicts still apply (new failure)
+    code, out, _ = _run(capsys, a, b, "--fail-on", "slower", "--allow-machine-change")
+    assert code == 1 and "across machines" in json.dumps(
+        [V.verdict_dict(v) for c in compare(a, b, allow_machine_change=True)["cells"] for v in c.verdicts])
+
+
+def test_cells_in_one_store_and_require_same_cells(tmp_path, capsys):
+    a = _store(tmp_path / "a", _rows(1))
+    b = _store(tmp_path / "b", [r for r in _rows(2) if r["solver"] != "rti-osqp"])
+    code, out, _ = _run(capsys, a, b)
+    assert code == 0 and "only in A (1 cells)" in out
+    code, out, _ = _run(capsys, a, b, "--require-same-cells")
+    assert code == 1 and "missing-cells" in out
+
+
+def test_bad_input_exits_2(tmp_path, capsys):
+    a = _store(tmp_path / "a", _rows(1))
+    code, _, err = _run(capsys, a, tmp_path / "nope")
+    assert code == 2 and "runs.csv: expected a store" in err
+    code, _, err = _run(capsys, a, a, "--fail-on", "slower,bogus")
+    assert code == 2 and "--fail-on: expected" in err
+    code, _, err = _run(capsys, a, a, "--max-slowdown", "0.9")
+    assert code == 2 and "--max-slowdown" in err
+    code, _, err = _run(capsys, a, a, "--timing-metrics", "mean")
+    assert code == 2 and "--timing-metrics" in err
+
+
+def test_json_markdown_and_figure(tmp_path, capsys):
+    a = _store(tmp_path / "a", _rows(1))
+    b = _store(tmp_path / "b", _rows(2, slow={"sqp-osqp": 1.3}))
+    js, md, fig = tmp_path / "o" / "c.json", tmp_path / "o" / "c.md", tmp_path / "o" / "c.png"
+    (tmp_path / "o").mkdir()
+    code, out, _ = _run(capsys, a, b, "--json", js, "--markdown", md, "--figure", fig)
+    assert code == 1 and f"wrote {js}, {md}, {fig}" in out
+    d = json.loads(js.read_text())
+    assert d["failed"] is True and d["exit_code"] == 1 and d["regressions"][0]["category"] == "slower"
+    assert d["regressions"][0]["cell"]["solver"] == "sqp-osqp" and "Welch" in d["test"]
+    text = md.read_text()
+    assert text.startswith("### mpcbench compare: **FAIL**") and "| slower |" in text
+    assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    code, out, _ = _run(capsys, a, b, "--json")
+    assert code == 1 and json.loads(out)["failed"] is True
+
+
+def test_the_selection_change_is_shown(tmp_path, capsys):
+    a = _store(tmp_path / "a", _rows(1))
+    # A: sqp-osqp (RMSE tie within 1 % of ipopt, lower median cycle); B: sqp-osqp slower than the 25 ms deadline
+    b = _store(tmp_path / "b", _rows(2, slow={"sqp-osqp": 6.0}))
+    code, out, _ = _run(capsys, a, b)
+    sel = out[out.index("selection ("):]
+    assert "at its deadline: A 25 ms -> offline-gp-mpc / sqp-osqp / M=20; B 25 ms -> offline-gp-mpc / ipopt / M=20" \
+        in sel
+    assert "the selection changes: offline-gp-mpc / sqp-osqp / M=20 -> offline-gp-mpc / ipopt / M=20" in sel
+    same = _store(tmp_path / "c", _rows(2))
+    assert "the selection changes" not in _run(capsys, a, same)[1]
+
+
+def test_compare_reports_per_fingerprint(tmp_path, capsys):
+    rows_b = _rows(2)
+    for r in rows_b:
+        r["code_fingerprint"] = "f1" if r["solver"] == "ipopt" else "f2"
+    a = _store(tmp_path / "a", _rows(1))
+    b = _store(tmp_path / "b", rows_b)
+    code, out, _ = _run(capsys, a, b)
+    assert "code A: fingerprint unknown (9 rows)" in out
+    assert "code B: fingerprint f1 (3 rows), f2 (6 rows)" in out
+    assert "warning: store B mixes rows measured by 2 code fingerprints" in out
+    assert "  code unknown -> f1: " in out and "  code unknown -> f2: " in out
+
+
+# ---- real stores: the same code and machine, twice ----------------------------------------------------
+TINY = """id = "tiny"
+problems = ["lemniscate"]
+controllers = ["nominal-mpc"]
+solvers = ["rti-osqp", "ipopt"]
+repeats = 3
+timing = true
+[machine]
+cores = 1
+[overrides]
+duration = [2.0]
+"""
+
+
+@pytest.mark.slow
+def test_two_real_stores_from_the_same_code_pass(tmp_path, capsys):
+    """A tiny timed suite (2 configurations x 3 repeats, 40 steps each) benched twice: no regression at
+    the default thresholds (the closing note of the change reports the rate over more pairs)."""
+    d = tmp_path / "suites"
+    d.mkdir()
+    (d / "tiny.toml").write_text(TINY)
+    stores = []
+    for name in ("a", "b"):
+        cmd = [sys.executable, "-m", "mpcbench", "bench", "--suite", "tiny", "--suites-dir", str(d),
+               "--out", str(tmp_path / name)]
+        p = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+        assert p.returncode == 0, p.stderr
+        stores.append(tmp_path / name)
+    res = compare(*stores)
+    assert len(res["cells"]) == 2 and not res["machine_differences"]
+    assert all(v.n == (3, 3) for c in res["cells"] for v in c.verdicts if v.metric in ("median", "p99"))
+    assert all(c.get("pos_rmse").verdict == "same" for c in res["cells"])   # deterministic closed loop
+    code, out, _ = _run(capsys, *stores)
+    assert code == 0, out
+    assert "code: the same fingerprint on both sides" in out
