@@ -115,7 +115,8 @@ def test_report_and_compare_on_a_real_store(deployed, capsys):
     assert f"| {js['time_split_ms']['linearize']['median']:.3f} |" in split
     assert split.endswith(f"| {js['gp_refit_ms']['median']:.3f} |")
     assert main(["compare", str(st), str(st)]) == 0
-    assert "| 1.000 | 1.000 | +0.0000 |" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "1.000 not decidable" in out and "+0.0000 same" in out and "gate: pass" in out   # one repeat per side
 
 
 def test_import_mpcbench_stays_light():

@@ -184,10 +184,10 @@ def test_compare(tmp_path, capsys):
             r["pos_rmse"] += 0.001
     rows = [r for r in rows if not (r["controller"] == "oracle-mpc" and r["solver"] == "ipopt")]
     b = write_store(tmp_path / "b", rows, presets=PRESETS, problems=PROBLEMS)
-    assert main(["compare", str(a), str(b)]) == 0
+    assert main(["compare", str(a), str(b)]) == 0     # faster and a change within the RMSE tolerance: no regression
     out = capsys.readouterr().out
-    line = next(ln for ln in out.splitlines() if ln.startswith("| lemniscate | offline-gp-mpc | sqp-osqp | 20 |"))
-    assert "| 0.500 | 0.250 |" in line
-    line = next(ln for ln in out.splitlines() if ln.startswith("| lemniscate | pid |"))
-    assert "+0.0010" in line
+    line = next(ln for ln in out.splitlines() if ln.startswith("lemniscate | offline-gp-mpc | sqp-osqp | M=20 |"))
+    assert "0.500 [0.50, 0.50] faster" in line and "0.250 [0.25, 0.25] faster" in line   # 2 identical repeats
+    line = next(ln for ln in out.splitlines() if ln.startswith("lemniscate | pid |"))
+    assert "+0.0010 same" in line                      # tolerance 0.0005 m + 5 % of 0.03 m
     assert "only in A" in out and "oracle-mpc | ipopt" in out
