@@ -59,7 +59,7 @@ def _selections(store) -> dict:
     """The selection at the store's own deadline and at each deadline of the report's ladder."""
     from mpcbench.harness.report_context import LADDER_MS
     from mpcbench.harness.select import default_deadline, select
-    out = {"own": None, "ladder": {}}
+    out: dict = {"own": None, "ladder": {}}
     try:
         d, src = default_deadline(store)
         sel = select(store, d)
@@ -266,8 +266,11 @@ def _selection_lines(res: dict) -> list[str]:
     out = ["", "selection (`mpcbench select`'s rule on each store):"]
     oa, ob = sa["own"], sb["own"]
     same_deadline = oa["deadline_ms"] == ob["deadline_ms"]
-    out.append(f"  at its deadline: A {_g(oa['deadline_ms'], 'g')} ms -> {oa['choice'] or 'nothing feasible'}; "
-               f"B {_g(ob['deadline_ms'], 'g')} ms -> {ob['choice'] or 'nothing feasible'}"
+    def own(o):
+        if o["deadline_ms"] is None:
+            return f"no deadline of its own ({o['source']})"
+        return f"{o['deadline_ms']:g} ms -> {o['choice'] or 'nothing feasible'}"
+    out.append(f"  at its deadline: A {own(oa)}; B {own(ob)}"
                + ("" if same_deadline else " (the stores' deadlines differ)"))
     if oa["choice"] != ob["choice"]:
         out.append(f"  the selection changes: {oa['choice'] or 'nothing'} -> {ob['choice'] or 'nothing'}")

@@ -145,7 +145,7 @@ def plan(cells: list[dict], have: dict, fingerprint: str, keep_stale: bool) -> t
         row = have.get(tuple(c["key"]))
         if not is_recorded(row, c):
             todo.append(c)
-        elif is_stale(row, fingerprint):
+        elif row is not None and is_stale(row, fingerprint):
             stale.append(c)
             if not keep_stale:
                 todo.append(c)

@@ -136,7 +136,7 @@ def timing_verdict(metric: str, ra: list[dict], rb: list[dict], th: Thresholds, 
     a = [r[col] for r in ra if r.get(col) is not None and r[col] > 0]
     b = [r[col] for r in rb if r.get(col) is not None and r[col] > 0]
     v = Verdict(metric, "not decidable", a=_gmean(a), b=_gmean(b), n=(len(a), len(b)))
-    if a and b:
+    if v.a is not None and v.b is not None:
         v.ratio = v.b / v.a
     if machine_skip:
         v.why = machine_skip
