@@ -122,3 +122,16 @@ def test_select_and_report_warn_on_mixed_fingerprints(tmp_path, capsys):
     one = write_store(tmp_path / "one", [row(solver="ipopt", code_fingerprint="aaaa")])
     assert main(["select", str(one)]) == 0
     assert "fingerprints" not in capsys.readouterr().err
+
+
+def test_bench_says_when_a_cell_ran_other_code(tmp_path, capsys, monkeypatch):
+    """A cell reporting another fingerprint than the bench's (a worker with other code, or the source
+    edited mid-bench) is recorded as it is, and the bench says so."""
+    from mpcbench.harness import cells
+    monkeypatch.setattr(cells, "code_fingerprint", lambda: "feedfacefeedface")
+    code, out = _bench(tmp_path, capsys)
+    assert code == 0
+    assert (f"note: 2 row(s) of this run were measured by other code than this bench's ({F.code_fingerprint()}): "
+            "feedfacefeedface (2)") in out
+    rows = schema.read_table(tmp_path / "s" / schema.RUNS_CSV, schema.RUN_COLUMNS)
+    assert {r["code_fingerprint"] for r in rows} == {"feedfacefeedface"}

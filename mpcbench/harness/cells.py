@@ -193,6 +193,7 @@ def _test_kill_worker(spec: dict) -> None:
 def run_cell(spec: dict) -> dict:
     """Run one cell; returns {"row", "result", "steps_csv"}. Timed cells run in a fresh spawned child."""
     _test_kill_worker(spec)
+    code_fingerprint()   # hashed now, before the cell imports the rest of the package (cached per process)
     if spec["timed"]:
         return _run_in_child(spec)
     return _execute(spec, in_child=False)
@@ -255,6 +256,7 @@ def _run_in_child(spec: dict) -> dict:
 
 def _child_main(spec: dict, cpus: list[int], conn) -> None:
     """Entry of the spawned child: confine, pin threads, then import numpy and run."""
+    code_fingerprint()   # the source this child is about to import, hashed before it does
     try:   # die with the parent (a SIGKILLed bench must not leave cells running)
         import ctypes
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)   # PR_SET_PDEATHSIG

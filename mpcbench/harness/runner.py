@@ -387,6 +387,7 @@ def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, comm
          + (f"; compile cache {cache_dir} (private)" if cache_dir else ""), flush=True)
     counts: Counter = Counter()
     cc_counts: Counter = Counter()
+    foreign: Counter = Counter()   # rows whose cell reported another code fingerprint
     prog = _Progress(len(todo) + len(cc_todo), progress, echo)
 
     def on_run(spec, out, reason, wall, retries=()):
@@ -399,6 +400,8 @@ def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, comm
             out["result"]["code"].update(git_commit=git[0], git_dirty=git[1])   # information beside the fingerprint
         row = store.record_run(out)
         counts[row["run_status"]] += 1
+        if row.get("code_fingerprint") != fp:
+            foreign[row.get("code_fingerprint") or "unknown"] += 1
         prog.done(spec, row, wall)
 
     def on_check(spec, out, reason, wall, retries=()):
@@ -424,6 +427,10 @@ def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, comm
         _drain(executor, crosscheck_cell.run_crosscheck, cc_todo, _window(executor, suite.timing), max_retries, on_check, prog)
     finally:
         prog.close()
+    if foreign:
+        echo(f"note: {sum(foreign.values())} row(s) of this run were measured by other code than this bench's "
+             f"({fp}): " + ", ".join(f"{k} ({v})" for k, v in sorted(foreign.items()))
+             + "; the source changed while the bench ran, or a worker runs other code", flush=True)
     return {"run_id": run_id, "cells": len(cells), "ran": sum(counts.values()), "skipped": skipped,
             "stale": len(stale), "stale_kept": len(stale) if keep_stale else 0, "crosschecks_stale": len(cc_stale),
             "counts": dict(counts), "crosscheck_counts": dict(cc_counts), "crosschecks": len(cc_todo),
