@@ -205,6 +205,9 @@ def test_json_markdown_and_figure(tmp_path, capsys):
     assert d["regressions"][0]["cell"]["solver"] == "sqp-osqp" and "Welch" in d["test"]
     text = md.read_text()
     assert text.startswith("### mpcbench compare: **FAIL**") and "| slower |" in text
+    tables = [[ln for ln in block.splitlines() if ln.startswith("|")] for block in text.split("\n\n")]
+    for t in (t for t in tables if t):
+        assert len({ln.count("|") for ln in t}) == 1, t    # every row has the header's columns
     assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     code, out, _ = _run(capsys, a, b, "--json")
     assert code == 1 and json.loads(out)["failed"] is True

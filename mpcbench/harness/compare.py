@@ -282,6 +282,11 @@ def _selection_lines(res: dict) -> list[str]:
 
 
 # ---- Markdown ------------------------------------------------------------------------------------------
+def _md(label: str) -> str:
+    """A cell label inside a Markdown table cell (no column separators)."""
+    return label.replace(" | ", " / ")
+
+
 def render_markdown(res: dict, name_a: str, name_b: str) -> str:
     """A pull-request comment: the verdict first, then the cells that matter, then everything."""
     th = res["thresholds"]
@@ -292,7 +297,7 @@ def render_markdown(res: dict, name_a: str, name_b: str) -> str:
     out += [f"- {ln}" for ln in _machine_lines(res) + _code_lines(res)] + [""]
     if res["regressions"]:
         out += ["| regression | cell | metric | verdict | gates |", "|---|---|---|---|---|"]
-        out += [f"| {r['category']} | {regression_label(r)} | {r['metric']} | {r['verdict']} | "
+        out += [f"| {r['category']} | {_md(regression_label(r))} | {r['metric']} | {r['verdict']} | "
                 f"{'yes' if r['gates'] else 'no'} |" for r in res["regressions"]]
         out.append("")
     out += ["<details><summary>every cell</summary>", "",
@@ -301,13 +306,14 @@ def render_markdown(res: dict, name_a: str, name_b: str) -> str:
             "|" + "---|" * (len(th.timing_metrics) + 4)]
     for c in res["cells"]:
         t = c.get(th.timing_metrics[0]) if th.timing_metrics else None
-        out.append(f"| {cell_label(c.cell)} | " + " | ".join(_timing_text(c.get(m)) for m in th.timing_metrics)
+        out.append(f"| {_md(cell_label(c.cell))} | " + " | ".join(_timing_text(c.get(m)) for m in th.timing_metrics)
                    + f" | {_acc_text(c.get('pos_rmse'))} | {f'{t.n[0]}/{t.n[1]}' if t else '-'} | {_status_text(c)} |")
     out += ["", "</details>", ""]
-    out += [ln[2:] if ln.startswith("  ") else ln for ln in _selection_lines(res)[1:]]
+    sel = _selection_lines(res)
+    out += [sel[1], ""] + ["- " + ln.strip() for ln in sel[2:]]
     for tag, cells in (("only in A", res["only_a"]), ("only in B", res["only_b"])):
         if cells:
-            out += ["", f"{tag}: " + "; ".join(cell_label(k) for k in cells)]
+            out += ["", f"{tag}: " + "; ".join(_md(cell_label(k)) for k in cells)]
     return "\n".join(out) + "\n"
 
 
