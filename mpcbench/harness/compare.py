@@ -346,15 +346,25 @@ COLOURS = {"slower": "tab:red", "faster": "tab:green", "same": "tab:blue", "nois
            "not decidable": "tab:gray"}
 
 
+def short_label(k: tuple) -> str:
+    """A compact cell label for figures: problem / controller / preset / M / g<gp_seed> n<noise_seed> / overrides."""
+    p, c, s, m, g, n, ov = k
+    return " / ".join([p, c, s or "-", f"M={'-' if m is None else m}", f"g{'-' if g is None else g} "
+                       f"n{'-' if n is None else n}"] + ([] if ov in ("{}", None) else [ov]))
+
+
 def figure(res: dict, path, metric: str = "median") -> None:
     """Per-cell ratio B / A of ``metric`` with its interval (log axis), the threshold band shaded."""
+    from matplotlib.ticker import FormatStrFormatter, LogLocator, NullFormatter
+
     from mpcbench.harness.figures import plt, save
     th = res["thresholds"]
-    items = [(cell_label(c.cell), c.get(metric)) for c in res["cells"]]
+    items = [(short_label(c.cell), c.get(metric)) for c in res["cells"]]
     items = [(lab, v) for lab, v in items if v is not None and v.ratio]
     h = 1.6 + 0.3 * max(1, len(items))
+    width = max((len(lab) for lab, _ in items), default=10)
     fig, ax = plt.subplots(figsize=(10, h))
-    fig.subplots_adjust(left=0.45, right=0.97, bottom=0.85 / h, top=1 - 0.35 / h)
+    fig.subplots_adjust(left=min(0.6, 0.03 + 0.0055 * width), right=0.86, bottom=0.85 / h, top=1 - 0.35 / h)
     ax.axvspan(1 / th.max_slowdown, th.max_slowdown, color="0.92", zorder=0)
     ax.axvline(1.0, color="0.5", lw=0.8)
     for i, (lab, v) in enumerate(items):
@@ -368,14 +378,14 @@ def figure(res: dict, path, metric: str = "median") -> None:
     ax.set_ylim(-0.7, len(items) - 0.3)
     ax.invert_yaxis()
     ax.set_xscale("log")
-    from matplotlib.ticker import FormatStrFormatter
+    ax.xaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
     ax.xaxis.set_major_formatter(FormatStrFormatter("%g"))
-    ax.xaxis.set_minor_formatter(FormatStrFormatter("%g"))
-    ax.tick_params(axis="x", which="both", labelsize=6)
+    ax.xaxis.set_minor_formatter(NullFormatter())
+    ax.tick_params(axis="x", which="both", labelsize=7)
     ax.set_xlabel(f"cycle_ms_{metric}: B / A, ratio of geometric means over repeats, {1 - th.alpha:.0%} interval\n"
                   f"grey band: 1/{th.max_slowdown:g} to {th.max_slowdown:g}; x: not decidable", fontsize=7)
     handles = [plt.Line2D([], [], marker="o", ls="", color=c, label=k) for k, c in COLOURS.items()]
-    fig.legend(handles=handles, fontsize=6, loc="upper left", frameon=False)
+    ax.legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
     ax.set_title(f"compare: {'FAIL' if res['failed'] else 'pass'}", fontsize=9)
     save(fig, path)
 
