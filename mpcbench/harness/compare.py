@@ -166,14 +166,14 @@ def _headline(res: dict) -> list[str]:
 
 def _rules(res: dict) -> list[str]:
     th = res["thresholds"]
-    return [f"timing ({', '.join('cycle_ms_' + m for m in th.timing_metrics)}, per repeat): {V.TEST_NAME}, "
+    return [(f"timing ({', '.join('cycle_ms_' + m for m in th.timing_metrics)}, per repeat): {V.TEST_NAME}, "
             f"alpha = {th.alpha:g}, at least {th.min_repeats} finished repeats per side; slower/faster needs "
             f"p < alpha and B/A beyond {th.max_slowdown:g}x; rows with cpu_s < {th.busy_cpu_fraction:g} x wall_s "
-            "(busy machine) or timed = false are left out",
-            f"accuracy (mean over repeats): less-accurate when B - A > abs + {th.rmse_rel:g} x A "
-            f"(abs: pos_rmse {th.max_rmse_increase:g} m, yaw_rmse {th.max_yaw_rmse_increase:g} rad)",
-            "status: done -> error/crashed/unavailable, more failures or fallbacks per repeat, cross-check "
-            "pass -> fail/error are regressions"]
+            "(busy machine) or timed = false are left out"),
+            (f"accuracy (mean over repeats): less-accurate when B - A > abs + {th.rmse_rel:g} x A "
+            f"(abs: pos_rmse {th.max_rmse_increase:g} m, yaw_rmse {th.max_yaw_rmse_increase:g} rad)"),
+            ("status: done -> error/crashed/unavailable, more failures or fallbacks per repeat, cross-check "
+            "pass -> fail/error are regressions")]
 
 
 def render(res: dict, name_a: str, name_b: str) -> list[str]:
@@ -203,8 +203,8 @@ def render(res: dict, name_a: str, name_b: str) -> list[str]:
                 + (" REGRESSION" if x_["regression"] else "") + (f" ({x_['reason'][:100]})" if x_["reason"] else "")
                 for x_ in res["crosscheck"]]
     if res.get("crosscheck_one_side"):
-        out += ["", f"cross-checks in one store only (not compared): A {res['crosscheck_one_side'][0]}, "
-                    f"B {res['crosscheck_one_side'][1]}"]
+        out += ["", (f"cross-checks in one store only (not compared): A {res['crosscheck_one_side'][0]}, "
+                    f"B {res['crosscheck_one_side'][1]}")]
     out += _selection_lines(res)
     for tag, cells in (("only in A", res["only_a"]), ("only in B", res["only_b"])):
         if cells:
@@ -223,10 +223,10 @@ def _machine_lines(res: dict) -> list[str]:
     if not d:
         return ["machine: same CPU model, core budget and thread settings in both stores"]
     if res["machine_skipped"]:
-        return [f"machine: different ({'; '.join(d)}): timing verdicts skipped (--allow-machine-change compares "
-                "them); accuracy and status verdicts still apply"]
-    return [f"machine: different ({'; '.join(d)}): timing verdicts compared anyway and marked "
-            "(--allow-machine-change)"]
+        return [(f"machine: different ({'; '.join(d)}): timing verdicts skipped (--allow-machine-change compares "
+                "them); accuracy and status verdicts still apply")]
+    return [(f"machine: different ({'; '.join(d)}): timing verdicts compared anyway and marked "
+            "(--allow-machine-change)")]
 
 
 def _code_lines(res: dict) -> list[str]:
@@ -349,8 +349,8 @@ COLOURS = {"slower": "tab:red", "faster": "tab:green", "same": "tab:blue", "nois
 def short_label(k: tuple) -> str:
     """A compact cell label for figures: problem / controller / preset / M / g<gp_seed> n<noise_seed> / overrides."""
     p, c, s, m, g, n, ov = k
-    return " / ".join([p, c, s or "-", f"M={'-' if m is None else m}", f"g{'-' if g is None else g} "
-                       f"n{'-' if n is None else n}"] + ([] if ov in ("{}", None) else [ov]))
+    return " / ".join([p, c, s or "-", f"M={'-' if m is None else m}", (f"g{'-' if g is None else g} "
+                       f"n{'-' if n is None else n}")] + ([] if ov in ("{}", None) else [ov]))
 
 
 def figure(res: dict, path, metric: str = "median") -> None:
