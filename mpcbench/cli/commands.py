@@ -223,8 +223,20 @@ def _run_deployment(args) -> int:
     return _run_outputs(args, pb, result, log, dep.controller, dep.solver, paths)
 
 
+def _warn_mixed_fingerprints(store_dir, accept_damaged: bool = False) -> None:
+    """One `warning:` line on stderr when the store's rows come from more than one code fingerprint."""
+    import sys
+
+    from mpcbench.harness.fingerprint import mixed_fingerprint_note
+    from mpcbench.harness.store_reader import load_store
+    note = mixed_fingerprint_note(load_store(store_dir, accept_damaged=accept_damaged, warn=lambda line: None).runs)
+    if note:
+        print(f"mpcbench: warning: {store_dir}: {note}", file=sys.stderr)
+
+
 def cmd_report(args) -> int:
     from mpcbench.harness.report import write_report
+    _warn_mixed_fingerprints(args.store, args.accept_damaged)
     removed: list = []
     paths = write_report(args.store, accept_damaged=args.accept_damaged, removed=removed)
     print("wrote " + ", ".join(str(p) for p in paths))
@@ -239,6 +251,7 @@ def cmd_select(args) -> int:
 
     from mpcbench.harness.deployment_toml import select_deployment
     from mpcbench.harness.select import render_text
+    _warn_mixed_fingerprints(args.store, args.accept_damaged)
     sel, out = select_deployment(args.store, args.deadline_ms, args.cores, accept_damaged=args.accept_damaged)
     if args.json:
         print(json.dumps(out, indent=2, sort_keys=True))
@@ -251,10 +264,41 @@ def cmd_select(args) -> int:
 
 
 def cmd_compare(args) -> int:
-    from mpcbench.harness.compare import compare, render
-    print("\n".join(render(compare(args.store_a, args.store_b, accept_damaged=args.accept_damaged), args.store_a,
-                            args.store_b)))
-    return 0
+    """Exit 1 when a regression in the --fail-on categories is found, 0 when not (2: bad input, raised as
+    `UserError`). An internal error also exits 1, with a one-line message and no traceback."""
+    import json
+    import sys
+
+    from mpcbench.harness import compare as C
+    from mpcbench.harness.verdicts import Thresholds
+    th = Thresholds(max_slowdown=args.max_slowdown, alpha=args.alpha, min_repeats=args.min_repeats,
+                    busy_cpu_fraction=args.busy_cpu_fraction, max_rmse_increase=args.max_rmse_increase,
+                    max_yaw_rmse_increase=args.max_yaw_rmse_increase, rmse_rel=args.rmse_rel,
+                    timing_metrics=tuple(m.strip() for m in args.timing_metrics.split(",") if m.strip()))
+    fail_on = C.parse_fail_on(args.fail_on)
+    if args.json == "-" and args.markdown == "-":
+        raise UserError("--json, --markdown: expected at most one of them on stdout, got both without a FILE")
+    try:
+        res = C.compare(args.store_a, args.store_b, th, fail_on=fail_on, require_same_cells=args.require_same_cells,
+                        allow_machine_change=args.allow_machine_change,
+                        accept_damaged=args.accept_damaged)
+        written = C.write_outputs(res, args.store_a, args.store_b, args.json, args.markdown, args.figure)
+        if args.json == "-":
+            text = json.dumps(C.as_json(res, args.store_a, args.store_b), indent=1, sort_keys=True, default=str) + "\n"
+        elif args.markdown == "-":
+            text = C.render_markdown(res, args.store_a, args.store_b)
+        else:
+            text = "\n".join(C.render(res, args.store_a, args.store_b)) + "\n"
+    except UserError:
+        raise
+    except Exception as exc:   # an internal error: exit 1 like a regression, but say it is not one
+        print(f"mpcbench: internal error in compare (not a regression verdict): {type(exc).__name__}: {exc}",
+              file=sys.stderr)
+        return 1
+    print(text, end="")
+    if written:
+        print("wrote " + ", ".join(written), file=sys.stderr if args.json == "-" or args.markdown == "-" else sys.stdout)
+    return 1 if res["failed"] else 0
 
 
 def cmd_peers(args) -> int:
@@ -320,12 +364,12 @@ def cmd_bench(args) -> int:
 
     suite = load_suite(args.suite, args.suites_dir, args.problems_dir, args.solvers_dir, _bench_axes(args))
     if args.dry_run:
-        dry_run(suite, args.out)
+        dry_run(suite, args.out, keep_stale=args.keep_stale)
         return 0
     t0 = __import__("time").perf_counter()
     try:
         with executor_from_args(args, cores=suite.cores) as ex:
-            res = run_bench(suite, args.out, ex, rerun=args.rerun, command=sys.argv[1:])
+            res = run_bench(suite, args.out, ex, rerun=args.rerun, command=sys.argv[1:], keep_stale=args.keep_stale)
     except KeyboardInterrupt:
         print(f"mpcbench: interrupted; every finished cell is in {args.out}/runs.csv (at most the cell in flight was "
               f"lost); run the same command again to resume", file=sys.stderr)
@@ -333,7 +377,10 @@ def cmd_bench(args) -> int:
     counts = ", ".join(f"{k} {v}" for k, v in sorted(res["counts"].items())) or "nothing run"
     print(f"wrote {args.out}/runs.csv (+{res['ran']} rows), runs/ (their JSON and per-step CSV), inputs/, "
           f"machine.json" + (f", crosscheck.csv ({res['crosschecks']} crosscheck(s))" if res["crosschecks"] else ""))
-    print(f"cells: {res['cells']} in the suite, {res['skipped']} already recorded; this run: {counts}"
+    print(f"cells: {res['cells']} in the suite, {res['skipped']} already recorded"
+          + (f" ({res['stale_kept']} of them by other code, kept: --keep-stale)" if res.get("stale_kept") else "")
+          + (f", {res['stale']} rerun (recorded by other code)" if res.get("stale") and not res.get("stale_kept")
+             else "") + f"; this run: {counts}"
           + ("; crosscheck verdicts: " + ", ".join(f"{k} {v}" for k, v in sorted(res["crosscheck_counts"].items()))
              if res["crosscheck_counts"] else "") + f" ({__import__('time').perf_counter() - t0:.0f} s)")
     return 0

@@ -76,8 +76,8 @@ RUN_COLUMNS: dict[str, str] = {
     "peer_solve_ms_median": "float",  # acados peer: median of acados' own time_tot
     "peer_step_ms_median": "float",   # acados peer: median of the worker-side whole step (time_tot + Python), pipe not counted
     "peer_step_ms_p99": "float",
-    # ---- v3 columns follow here, each group under `# ---- v3: <topic> ----`, with its old-row default in
-    # V3_RUN_DEFAULTS (a v3 column not listed there reads as None in a row written before v3) ----
+    # ---- v3: code fingerprint ----
+    "code_fingerprint": "str",       # hash of mpcbench/**/*.py that measured the row (`fingerprint`); empty: unknown
 }
 
 CROSSCHECK_COLUMNS: dict[str, str] = {
@@ -88,6 +88,8 @@ CROSSCHECK_COLUMNS: dict[str, str] = {
     "max_du0_N": "float", "max_defect": "float", "max_bound_violation": "float",
     "closed_loop_pos_rmse": "float", "reference_pos_rmse": "float",
     "config_hash": "str", "run_id": "str", "record_file": "str",
+    # ---- v3: code fingerprint ----
+    "code_fingerprint": "str",       # hash of mpcbench/**/*.py that computed the verdict; empty: unknown
 }
 
 # ---- schema versions: each version's columns, stated once (a version's list is a prefix of the next one's) ----
