@@ -57,6 +57,9 @@ def cmd_run(args) -> int:
     from mpcbench.spec.catalog import get_preset, get_problem
 
     if args.config is not None:
+        if args.realtime is not None:
+            raise UserError("--realtime: expected without --config (emulate the deployed configuration with "
+                            "--controller/--solver/--support-size)")
         return _run_deployment(args)
     args.controller = args.controller or "nominal-mpc"
     # every input is checked before anything runs or is written
@@ -72,9 +75,47 @@ def cmd_run(args) -> int:
         check_support_size(pb, args.controller, args.support_size)
     if solver is not None:
         get_preset(solver, args.solvers_dir)
+    rt = _realtime_args(args, pb, solver)
     paths = _output_paths(args, pb, args.controller, solver)
-    result, log, ctl = run_config(pb, args.controller, solver, args.support_size, args.solvers_dir)
+    result, log, ctl = run_config(pb, args.controller, solver, args.support_size, args.solvers_dir, realtime=rt)
     return _run_outputs(args, pb, result, log, args.controller, solver, paths)
+
+
+def _realtime_args(args, pb, solver):
+    """The `RealtimeSpec` of ``run --realtime`` (None without it), every flag checked before anything runs."""
+    import math
+    from mpcbench.control import realtime as rtm
+    if args.realtime is None:
+        extra = [f for f, v in (("--target-slowdown", args.target_slowdown), ("--latency", args.latency),
+                                ("--deadline-ms", args.deadline_ms)) if v is not None]
+        if extra:
+            raise UserError(f"{extra[0]}: expected only with --realtime POLICY, got it without")
+        return None
+    policy = rtm.check_policy(args.realtime, "--realtime")
+    F = rtm.check_slowdown(1.0 if args.target_slowdown is None else args.target_slowdown, "--target-slowdown")
+    D = pb.dt / 2 * 1e3 if args.deadline_ms is None else args.deadline_ms
+    if not (math.isfinite(D) and D > 0):
+        raise UserError(f"--deadline-ms: expected a number > 0 [ms], got {args.deadline_ms}")
+    if policy == "cut" and args.controller != "pid":
+        from mpcbench.spec.catalog import get_preset
+        preset = get_preset(solver, args.solvers_dir)
+        if rtm.cut_native(preset) is None:
+            raise UserError(f"--realtime: cut: expected a preset with a time limit (ipopt, or sqp/rti with the native "
+                            f"osqp or daqp QP solver), got {preset.name} ({preset.backend})")
+    latency, trace = args.latency or "measured", None
+    if latency != "measured":
+        if not latency.startswith("replay:") or len(latency) <= 7:
+            raise UserError(f'--latency: expected "measured" or "replay:RUN_JSON", got {latency!r}')
+        rep = rtm.load_replay(latency[7:], "--latency")
+        M = args.support_size
+        if M is None and args.controller in ("offline-gp-mpc", "online-gp-mpc"):
+            from mpcbench.harness.expand import default_support_size
+            M = default_support_size(pb, args.controller)
+        trace = rtm.match_replay(rep, {"problem": pb.id, "controller": args.controller, "preset": solver or "",
+                                       "support_size": M, "gp_seed": pb.gp.seed, "noise_seed": pb.noise_seed,
+                                       "overrides": {} if args.R is None else {"R": args.R}, "steps": pb.steps},
+                                 "--latency")
+    return rtm.RealtimeSpec(policy, F, D / 1e3, latency, trace)
 
 
 def _output_paths(args, pb, controller: str, solver: str | None):
@@ -111,6 +152,12 @@ def _run_outputs(args, pb, result, log, controller: str, solver: str | None, pat
                        m["pos_rmse"], m["pos_me"], m["yaw_rmse"], m["yaw_me"]]]))
     print(f"steps {result['steps']}, failures {result['failures']}, fallbacks {result['fallbacks']}, "
           f"saturated {result['saturated_steps']}, deadline misses {100 * result['deadline_miss_rate']:.1f}%")
+    if result.get("realtime"):
+        rt, sk = result["realtime"], result["streaks"]
+        print(f"real-time emulation (an emulated target, not a measurement of one): policy {rt['policy']}, target "
+              f"slowdown x{rt['target_slowdown']:g}, deadline {rt['deadline_ms']:g} ms, latency {rt['latency']}; "
+              f"misses {sk['misses']}, longest miss streak {sk['miss_streak_max']}, longest failure streak "
+              f"{sk['failure_streak_max']}, recovery {sk['recovery_steps_max'] if sk['recovery_steps_max'] is not None else 'never'} step(s)")
     print(f"step time [ms]: first {st['first']:.2f}, median {st['median']:.2f}, p95 {st['p95']:.2f}, "
           f"p99 {st['p99']:.2f}, max {st['max']:.2f}" + (
               f"; GP refit median {result['gp_refit_ms']['median']:.2f} ms" if result["gp_refit_ms"] else ""))
@@ -227,13 +274,54 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_calibrate(args) -> int:
+    """Time the calibration workload, print its number [ms], store it (a store's machine.json or the user file)."""
+    import json
+
+    from mpcbench.util import calibrate
+    from mpcbench.util.io import check_writable, write_text
+    if args.repeats < 1:
+        raise UserError(f"--repeats: expected an integer >= 1, got {args.repeats}")
+    target = None
+    if not args.no_write:
+        if args.store is not None:
+            from mpcbench.harness import schema
+            if not (Path(args.store) / schema.RUNS_CSV).is_file() and not (Path(args.store) / schema.MACHINE_JSON).is_file():
+                raise UserError(f"{args.store}: --store: expected a store directory (runs.csv or machine.json), "
+                                f"got neither there")
+            target = Path(args.store) / schema.MACHINE_JSON
+        else:
+            target = calibrate.user_file()
+        check_writable(target, "--store" if args.store else "calibration file")
+    rec = calibrate.measure(args.repeats)
+    print(f"{rec['value_ms']:.3f}")
+    print(f"calibration workload [{rec['workload']}]: min {rec['value_ms']:.3f} ms, median {rec['median_ms']:.3f} ms "
+          f"over {rec['repeats']} timings on {rec['cpu']}; the ratio of two machines' numbers is the slowdown factor "
+          f"(an approximation from one workload)")
+    if target is None:
+        return 0
+    if args.store is not None:
+        try:
+            data = json.loads(target.read_text(encoding="utf-8")) if target.is_file() else {}
+        except ValueError:
+            raise UserError(f"{target}: expected a JSON object (a store's machine.json), got invalid JSON") from None
+        data["calibration"] = dict(rec, source="mpcbench calibrate --store")
+    else:
+        data = rec
+    write_text(target, json.dumps(data, indent=1, sort_keys=True) + "\n", durable=True)
+    print(f"wrote {target}")
+    return 0
+
+
 def cmd_select(args) -> int:
-    """Exit 0 with deployment.toml written, 1 when nothing is feasible (no file)."""
+    """Exit 0 with deployment.toml written, 1 when nothing is feasible (no file) or, with --require-quiet,
+    when the choice or the runner-up rests on busy cells."""
     import json
 
     from mpcbench.harness.deployment_toml import select_deployment
     from mpcbench.harness.select import render_text
-    sel, out = select_deployment(args.store, args.deadline_ms, args.cores)
+    sel, out = select_deployment(args.store, args.deadline_ms, args.cores, target_slowdown=args.target_slowdown,
+                                 require_quiet=args.require_quiet)
     if args.json:
         print(json.dumps(out, indent=2, sort_keys=True))
     elif out["deployment"] is None:
@@ -318,7 +406,8 @@ def cmd_bench(args) -> int:
     t0 = __import__("time").perf_counter()
     try:
         with executor_from_args(args, cores=suite.cores) as ex:
-            res = run_bench(suite, args.out, ex, rerun=args.rerun, command=sys.argv[1:])
+            res = run_bench(suite, args.out, ex, rerun=args.rerun, command=sys.argv[1:],
+                            remeasure_busy=args.remeasure_busy)
     except KeyboardInterrupt:
         print(f"mpcbench: interrupted; every finished cell is in {args.out}/runs.csv (at most the cell in flight was "
               f"lost); run the same command again to resume", file=sys.stderr)

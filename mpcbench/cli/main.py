@@ -61,7 +61,24 @@ def _parser() -> argparse.ArgumentParser:
                         "OUT/PROBLEM_pid.json for pid)")
     p.add_argument("--steps-csv", default=None, help="write the per-step table (CSV) here (default: not written)")
     p.add_argument("--no-plot", action="store_true", help="do not write the PNG figure")
+    p.add_argument("--realtime", default=None, metavar="POLICY",
+                   help="real-time emulation: the latency acts on the plant, a miss handled by POLICY "
+                        "(hold | shift | late | cut; docs/realtime.md); default: the ideal run (u_k at t_k)")
+    p.add_argument("--target-slowdown", type=float, default=None, metavar="F",
+                   help="with --realtime: emulate a computer F times slower (latency x F; default 1)")
+    p.add_argument("--deadline-ms", type=float, default=None,
+                   help="with --realtime: the deadline [ms] (default: half the control period)")
+    p.add_argument("--latency", default=None, metavar="SOURCE",
+                   help='with --realtime: "measured" (default) or "replay:RUN_JSON" (the latencies of a recorded '
+                        'real-time run of the same configuration)')
     dirs(p)
+
+    p = sub.add_parser("calibrate", help="time the fixed calibration workload; print and store its one number [ms]")
+    p.add_argument("--store", default=None,
+                   help="store directory: write the value into its machine.json (the busy-cell reference); default: "
+                        "the user file ($MPCBENCH_CALIBRATION or ~/.config/mpcbench/calibration.json)")
+    p.add_argument("--repeats", type=int, default=21, help="timings of the workload; the minimum is the number")
+    p.add_argument("--no-write", action="store_true", help="print only; write nothing")
 
     p = sub.add_parser("crosscheck", help="replay recorded steps to every backend and compare with the reference")
     p.add_argument("problem", help="problem id or path to a .toml file")
@@ -121,6 +138,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--repeats", default=None, help="timing repeats per cell (replaces the suite's)")
     p.add_argument("--dry-run", action="store_true", help="list the cells with an estimated duration; write nothing")
     p.add_argument("--rerun", action="store_true", help="run every cell again, ignoring recorded ones")
+    p.add_argument("--remeasure-busy", action="store_true",
+                   help="also run again the recorded cells flagged busy (timed on a loaded machine)")
     p.add_argument("--suites-dir", action="append", default=[], help="extra directory of suite files")
     dirs(p)
     add_executor_args(p)
@@ -136,6 +155,10 @@ def _harness_parsers(sub) -> None:
     p.add_argument("--deadline-ms", type=float, default=None,
                    help="p99 cycle-time budget [ms] (default: the suite's [select] deadline_ms, else dt / 2)")
     p.add_argument("--cores", type=int, default=None, help="only rows measured under this core budget")
+    p.add_argument("--target-slowdown", type=float, default=None, metavar="F",
+                   help="choose among the real-time rows emulating a computer F times slower (default: the ideal rows)")
+    p.add_argument("--require-quiet", action="store_true",
+                   help="refuse (exit 1) when the choice or the runner-up rests on cells flagged busy")
     p.add_argument("--json", action="store_true", help="print the selection as JSON")
     p = sub.add_parser("compare", help="two stores side by side: cycle-time ratios and RMSE changes per cell")
     p.add_argument("store_a")

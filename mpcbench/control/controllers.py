@@ -142,6 +142,23 @@ class MpcController:
         self._refit()
         return time.perf_counter() - t0
 
+    # ---- real-time emulation: drop a late result, the shifted plan --------------------------
+    def snapshot(self):
+        """The warm start and plan before a step (a late result dropped goes back to them; the backend's
+        own internal state, e.g. a QP solver's warm start, is not rolled back)."""
+        return (self.prev, self.prev_U)
+
+    def restore(self, snap) -> None:
+        self.prev, self.prev_U = snap
+
+    def rt_shift(self, x: np.ndarray):
+        """The previous plan's next input (the plan shifted by one, as the fallback does), None without a plan."""
+        if self.prev_U is None:
+            return None
+        self.prev_U = np.vstack([self.prev_U[1:], self.prev_U[-1:]])
+        self.prev = self.ocp.shift(self.prev, x)
+        return np.asarray(self.prev_U[0], float)
+
     # ---- one step --------------------------------------------------------------------------
     def step(self, k: int, t: float, x: np.ndarray):
         """Thrusts [N] for the measured state x at time t [s], and the step's record."""

@@ -31,6 +31,13 @@ class PidController:
         """Back to the state right after construction: velocity-loop integrators at zero."""
         self.integral = np.zeros(self.problem.vehicle.nv)
 
+    def snapshot(self):
+        """The integrators before a step (real-time emulation: a late result dropped goes back to them)."""
+        return self.integral.copy()
+
+    def restore(self, snap) -> None:
+        self.integral = snap.copy()
+
     def settings(self) -> dict:
         return {"kp": self.kp.tolist(), "kv": self.kv.tolist(), "ki": self.ki.tolist()}
 

@@ -1,8 +1,10 @@
 """Closed-loop simulation (spec section 7): true plant, ZOH, RK4 substeps, optional sensor noise.
 
 The plant is integrated with ``problem.plant_substeps`` RK4 substeps per control step and
-the disturbance evaluated at every RK4 stage time. Solving is never cut short by wall-clock
-time: the step time is measured (``step_s``) and compared with ``dt`` afterwards.
+the disturbance evaluated at every RK4 stage time. In the ideal loop (``realtime=None``)
+solving is never cut short by wall-clock time and u_k acts at t_k: the step time is measured
+(``step_s``) and compared with the deadline afterwards. With a `RealtimeSpec` the latency acts
+on the plant (`mpcbench.control.realtime`).
 """
 from __future__ import annotations
 
@@ -30,8 +32,12 @@ class RunLog:
     records: list = field(default_factory=list)   # per-step controller records (status, fallback, ...)
 
 
-def simulate(problem: Problem, controller, progress=None) -> RunLog:
-    """Run ``controller`` on ``problem`` for problem.steps control steps."""
+def simulate(problem: Problem, controller, progress=None, realtime=None) -> RunLog:
+    """Run ``controller`` on ``problem`` for problem.steps control steps; ``realtime`` (a
+    `mpcbench.control.realtime.RealtimeSpec`): the emulated loop, its trace in ``log.realtime``."""
+    if realtime is not None:
+        from mpcbench.control.realtime import simulate_realtime
+        return simulate_realtime(problem, controller, realtime, progress=progress)[0]
     veh = problem.vehicle
     K, dt = problem.steps, problem.dt
     step_fn = veh.plant_step(problem.plant_substeps, dt)
@@ -66,11 +72,17 @@ def simulate(problem: Problem, controller, progress=None) -> RunLog:
     return RunLog(t, X, Xref, U, step_s, refit_s, records)
 
 
-def summarize(problem: Problem, controller, log: RunLog, setup_s: float) -> dict:
-    """The run result of spec section 12 (without versions/machine, added by the caller)."""
+def summarize(problem: Problem, controller, log: RunLog, setup_s: float, deadline_s: float | None = None) -> dict:
+    """The run result of spec section 12 (without versions/machine, added by the caller), with the
+    streaks of `mpcbench.control.realtime.streaks` (deadline default dt / 2 [s]) and, for an emulated
+    run, its ``realtime`` trace."""
+    from mpcbench.control import realtime as rtm
+    from mpcbench.control.metrics import tracking_errors
     veh = problem.vehicle
     K = len(log.t)
-    recs = log.records
+    solved = getattr(log, "solved", None)
+    solved = np.ones(K, bool) if solved is None else np.asarray(solved, bool)
+    recs = [r for r, s in zip(log.records, solved) if s]   # steps without a solve (late) carry no solver record
     failures = sum(1 for r in recs if r.get("status", "ok") != "ok" and r["status"] not in USABLE)
     fallbacks = sum(1 for r in recs if r.get("fallback"))
     sat = int(np.sum(np.any(np.abs(log.U) >= problem.thrust_limit * (1 - 1e-6), axis=1)))
@@ -79,7 +91,14 @@ def summarize(problem: Problem, controller, log: RunLog, setup_s: float) -> dict
     for r in recs:
         statuses[r.get("status", "ok")] = statuses.get(r.get("status", "ok"), 0) + 1
     refit = log.refit_s[np.isfinite(log.refit_s)]
-    total = log.step_s + np.nan_to_num(log.refit_s)
+    step_solved = log.step_s[solved]
+    total = step_solved + np.nan_to_num(log.refit_s[solved])
+    deadline_s = problem.dt / 2 if deadline_s is None else deadline_s
+    trace = getattr(log, "realtime", None)
+    fail_mask = np.array([bool(s) and (r.get("status", "ok") != "ok" and r["status"] not in USABLE
+                                       or bool(r.get("fallback"))) for r, s in zip(log.records, solved)])
+    miss_mask = trace.miss if trace is not None else rtm.ideal_latency_s(log.step_s, log.refit_s) > deadline_s
+    e_pos, _ = tracking_errors(log.X[:K], log.Xref, veh.npos, veh.yaw_idx)
     out = {
         "problem": problem.id,
         "controller": controller.name,
@@ -92,7 +111,7 @@ def summarize(problem: Problem, controller, log: RunLog, setup_s: float) -> dict
         "deadline_miss_rate": float(np.mean(total > problem.dt)),
         "metrics": metrics,
         "axis_metrics": axis_metrics(log.X[:K], log.Xref, veh.state_names[: veh.npos + 1], veh.yaw_idx),
-        "solve_time_ms": time_summary_ms(log.step_s),
+        "solve_time_ms": time_summary_ms(step_solved),
         "gp_refit_ms": ({"median": float(np.median(refit) * 1e3), "max": float(np.max(refit) * 1e3)}
                         if len(refit) else None),
         "setup_s": setup_s,
@@ -100,6 +119,8 @@ def summarize(problem: Problem, controller, log: RunLog, setup_s: float) -> dict
         "iterations": {"median": float(np.median([r.get("iterations", 0) for r in recs])),
                        "max": int(max(r.get("iterations", 0) for r in recs))},
         "settings": {"problem": problem.settings(), "controller": controller.settings()},
+        "streaks": {**rtm.streaks(miss_mask, fail_mask, e_pos), "deadline_ms": deadline_s * 1e3,
+                    "latency": "emulated" if trace is not None else "measured, not enforced"},
     }
     splits = {}
     for key in sorted({k for r in recs for k in r if k.startswith("t_")}):
@@ -121,6 +142,6 @@ def write_steps_csv(path, problem: Problem, log: RunLog):
             r = log.records[k]
             refit = "" if np.isnan(log.refit_s[k]) else f"{log.refit_s[k] * 1e3:.6g}"
             yield ([k, f"{log.t[k]:.6g}"] + [f"{v:.9g}" for v in log.X[k]] + [f"{v:.9g}" for v in log.Xref[k]]
-                   + [f"{v:.9g}" for v in log.U[k]] + [f"{log.step_s[k] * 1e3:.6g}", refit]
+                   + [f"{v:.9g}" for v in log.U[k]] + ["" if np.isnan(log.step_s[k]) else f"{log.step_s[k] * 1e3:.6g}", refit]
                    + [r.get(e, "") for e in extra])
     write_csv(path, header, rows())

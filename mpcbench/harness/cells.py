@@ -15,7 +15,9 @@ runs.csv key in `schema.KEY` order), config_hash, problem_hash, preset_hash; opt
 compile_cache ("shared" | "private"), compile_cache_dir (the directory the cell's backends
 compile into: set as ``MPCBENCH_COMPILE_CACHE`` while the cell runs, in whatever process runs
 it; None: the environment's own), setup_warm (bool: after the run, build the controller a
-second time, cache warm, and record ``setup_warm_s``).
+second time, cache warm, and record ``setup_warm_s``); rt_policy, target_slowdown, rt_latency,
+rt_trace (real-time emulation, `mpcbench.control.realtime`; rt_policy None: the ideal run);
+calib_ref_ms (the store's calibration reference [ms], for the load columns of timed cells).
 
 This module imports nothing heavy at top level: a spawned child imports it first, and must be
 able to set its affinity and thread variables before numpy is loaded.
@@ -153,7 +155,9 @@ def base_row(spec: dict) -> dict:
     row.update(schema_version=schema.SCHEMA_VERSION, suite=spec["suite"], problem=spec["problem"],
                controller=spec["controller"], solver=spec["preset"] or None, support_size=spec["support_size"],
                gp_seed=spec["gp_seed"], noise_seed=spec["noise_seed"], overrides=spec["overrides_json"],
-               repeat=spec["repeat"], timed=bool(spec["timed"]), cores=spec["cores"], deadline_ms=spec["deadline_ms"],
+               repeat=spec["repeat"], rt_policy=spec.get("rt_policy") or None,
+               target_slowdown=spec.get("target_slowdown"), rt_latency=spec.get("rt_latency"),
+               timing_dependent=bool(spec.get("rt_policy")), timed=bool(spec["timed"]), cores=spec["cores"], deadline_ms=spec["deadline_ms"],
                config_hash=spec["config_hash"], problem_hash=spec.get("problem_hash"),
                preset_hash=spec.get("preset_hash"), host=socket.gethostname(),
                worker=os.environ.get("MPCBENCH_WORKER", "local"))
@@ -170,8 +174,10 @@ def failed(spec: dict, status: str, message: str, started: str | None = None, wa
 
 
 def _cell_info(spec: dict) -> dict:
-    return {k: spec[k] for k in ("suite", "problem", "controller", "preset", "support_size", "gp_seed", "noise_seed",
-                                 "overrides", "repeat", "timed", "cores", "deadline_ms", "config_hash")}
+    out = {k: spec[k] for k in ("suite", "problem", "controller", "preset", "support_size", "gp_seed", "noise_seed",
+                                "overrides", "repeat", "timed", "cores", "deadline_ms", "config_hash")}
+    out.update({k: spec.get(k) for k in ("rt_policy", "target_slowdown", "rt_latency", "steps")})
+    return out
 
 
 def _test_kill_worker(spec: dict) -> None:
@@ -331,6 +337,13 @@ def _execute_inner(spec, in_child, numpy_before, started, t_wall) -> dict:
 
     problem = cell_problem(spec)
     preset = preset_from_spec(spec) if spec["controller"] != "pid" else None
+    rt = None
+    if spec.get("rt_policy"):
+        from mpcbench.control.realtime import RealtimeSpec, cut_preset
+        rt = RealtimeSpec(spec["rt_policy"], float(spec["target_slowdown"]), spec["deadline_ms"] / 1e3,
+                          spec.get("rt_latency") or "measured", spec.get("rt_trace"))
+        if rt.policy == "cut" and preset is not None:   # each solve stopped at the target's deadline
+            preset = cut_preset(preset, rt.deadline_s / rt.target_slowdown)
     if preset is not None:
         ok, why = availability(preset)
         if not ok:
@@ -345,6 +358,8 @@ def _execute_inner(spec, in_child, numpy_before, started, t_wall) -> dict:
     compile_rec = _compile_record(ctl)   # now: reset() below builds a new backend, which would find the cache warm
     # one untimed warm-up solve (first-call costs: JIT, allocations, solver set-up), then back to the
     # state right after construction, so the closed loop below is `mpcbench run`'s trajectory
+    from mpcbench.util.machine import busy_verdict, load_reading
+    load0 = load_reading() if spec["timed"] else None
     t1 = time.perf_counter()
     ctl.step(0, 0.0, np.asarray(problem.initial_state, float))
     warmup_s = time.perf_counter() - t1
@@ -352,8 +367,14 @@ def _execute_inner(spec, in_child, numpy_before, started, t_wall) -> dict:
     _reset(ctl)
     reset_s = time.perf_counter() - t2
 
-    log = simulate(problem, ctl)
-    result = summarize(problem, ctl, log, setup_s)
+    log = simulate(problem, ctl, realtime=rt)
+    load = busy_verdict(load0, load_reading(), spec.get("calib_ref_ms")) if load0 is not None else {}
+    result = summarize(problem, ctl, log, setup_s, deadline_s=spec["deadline_ms"] / 1e3)
+    if rt is not None:
+        from mpcbench.control.realtime import trace_record
+        result["realtime"] = trace_record(rt, log.realtime, log.records, _cell_info(spec))
+    if load:
+        result["load"] = load
     setup_warm_s, compile_warm = None, None
     if spec.get("setup_warm") and preset is not None:
         # the same controller built again in this process, cache warm (the GP fit of the same problem is
@@ -385,9 +406,11 @@ def _execute_inner(spec, in_child, numpy_before, started, t_wall) -> dict:
                          "timing_region": "controller.step only (x_k in -> u_k out); plant, noise and "
                                           "records outside; GP refit timed separately"}
 
-    K = len(log.t)
-    step_ms = log.step_s * 1e3
-    refit_ms = log.refit_s * 1e3
+    solved = getattr(log, "solved", None)
+    keep = np.ones(len(log.t), bool) if solved is None else np.asarray(solved, bool)   # late: steps without a solve
+    step_ms = log.step_s[keep] * 1e3
+    refit_ms = log.refit_s[keep] * 1e3
+    K = len(step_ms)
     cycle = step_ms[1:] + np.nan_to_num(refit_ms[1:]) if K > 1 else step_ms + np.nan_to_num(refit_ms)
     deadline = spec["deadline_ms"]
     st = result["solve_time_ms"]
@@ -412,6 +435,11 @@ def _execute_inner(spec, in_child, numpy_before, started, t_wall) -> dict:
     for s in SPLITS:
         v = result.get("time_split_ms", {}).get(s)
         row[f"split_{s}_ms"] = None if v is None else v["median"]
+    row.update({k: result["streaks"][k] for k in ("misses", "miss_streak_max", "failure_streak_max",
+                                                   "recovery_steps_max")}, **load)
+    if rt is not None:
+        lat = log.realtime.latency_s[np.isfinite(log.realtime.latency_s)] * 1e3
+        row.update(latency_ms_p99=float(np.percentile(lat, 99)), cut_steps=result["realtime"].get("cut_steps"))
     fb = result.get("time_split_ms", {}).get("feedback")
     row.update(feedback_ms_p99=None if fb is None else fb["p99"], setup_warm_s=setup_warm_s,
                peer_solve_ms_median=peer.get("solve_ms_median"), peer_step_ms_median=peer.get("step_ms_median"),

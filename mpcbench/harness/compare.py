@@ -3,6 +3,9 @@
 Per cell (the key without suite and repeat), from the finished rows of runs.csv: the ratio
 B / A of the median over repeats of ``cycle_ms_median`` and of ``cycle_ms_p99``, and the change
 B - A of the repeat-mean position RMSE [m]. Cells present in only one store are listed.
+Real-time rows (``rt_policy`` set) are their own cells; their accuracy depends on the latencies
+measured, so an RMSE change within `RT_RMSE_TOL` (relative to A) is marked "~" (within the
+tolerance of a timing-dependent row) rather than read as a change.
 """
 from __future__ import annotations
 
@@ -12,7 +15,9 @@ import numpy as np
 
 from mpcbench.harness.store_reader import load_store
 
-CELL = ("problem", "controller", "solver", "support_size", "gp_seed", "noise_seed", "overrides")
+CELL = ("problem", "controller", "solver", "support_size", "gp_seed", "noise_seed", "overrides", "rt_policy",
+        "target_slowdown")
+RT_RMSE_TOL = 0.10   # relative pos RMSE change of a real-time row read as timing noise
 
 
 def _agg(store) -> dict:
@@ -50,7 +55,9 @@ def compare(path_a, path_b) -> dict:
         rows.append({"cell": k, "median_ratio": _ratio(b[k]["median"], a[k]["median"]),
                      "p99_ratio": _ratio(b[k]["p99"], a[k]["p99"]),
                      "rmse_change": None if a[k]["rmse"] is None or b[k]["rmse"] is None else b[k]["rmse"] - a[k]["rmse"],
-                     "repeats": (a[k]["n"], b[k]["n"])})
+                     "repeats": (a[k]["n"], b[k]["n"]),
+                     "within_tolerance": bool(k[7]) and a[k]["rmse"] is not None and b[k]["rmse"] is not None
+                     and abs(b[k]["rmse"] - a[k]["rmse"]) <= RT_RMSE_TOL * abs(a[k]["rmse"])})
     return {"a": A, "b": B, "rows": rows, "only_a": sorted(set(a) - set(b), key=_sk),
             "only_b": sorted(set(b) - set(a), key=_sk)}
 
@@ -73,10 +80,18 @@ def render(res: dict, name_a: str, name_b: str) -> list[str]:
             "| problem | controller | preset | M | gp seed | noise seed | overrides | median B/A | p99 B/A | "
             "pos RMSE B-A | repeats A/B |", "|" + "---|" * 11]
     for r in res["rows"]:
-        p, c, s, m, g, n, ov = r["cell"]
+        p, c, s, m, g, n, ov, pol, F = r["cell"]
+        rmse = _g(r["rmse_change"], "+.4f")
+        if pol:   # timing-dependent: within the tolerance it is not a change
+            ov = (ov if ov not in ("{}", None) else "") + f" rt {pol} x{F:g}"
+            if r.get("within_tolerance"):
+                rmse = f"~{rmse}"
         out.append(f"| {p} | {c} | {s or '-'} | {'-' if m is None else m} | {'-' if g is None else g} | "
                    f"{'-' if n is None else n} | {'' if ov in ('{}', None) else ov} | {_g(r['median_ratio'], '.3f')} | "
-                   f"{_g(r['p99_ratio'], '.3f')} | {_g(r['rmse_change'], '+.4f')} | {r['repeats'][0]}/{r['repeats'][1]} |")
+                   f"{_g(r['p99_ratio'], '.3f')} | {rmse} | {r['repeats'][0]}/{r['repeats'][1]} |")
+    if any(r["cell"][7] for r in res["rows"]):
+        out.append(f"(rt: real-time emulation rows; ~: RMSE change within {100 * RT_RMSE_TOL:g}% of A, the tolerance "
+                   "of a row whose trajectory depends on the measured latencies)")
     med = [r["median_ratio"] for r in res["rows"] if r["median_ratio"]]
     p99 = [r["p99_ratio"] for r in res["rows"] if r["p99_ratio"]]
     if med:
@@ -86,5 +101,6 @@ def render(res: dict, name_a: str, name_b: str) -> list[str]:
         if cells:
             out += ["", f"{tag} ({len(cells)} cells):"]
             out += [f"- {p} | {c} | {s or '-'} | M={'-' if m is None else m} | gp_seed {g} | noise_seed {n}"
-                    + ("" if ov in ("{}", None) else f" | {ov}") for p, c, s, m, g, n, ov in cells]
+                    + ("" if ov in ("{}", None) else f" | {ov}") + (f" | rt {pol} x{F:g}" if pol else "")
+                    for p, c, s, m, g, n, ov, pol, F in cells]
     return out

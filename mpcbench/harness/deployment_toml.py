@@ -14,7 +14,7 @@ from mpcbench.harness.store_reader import Store, load_store, problem_settings
 def deployment_doc(store: Store, sel: Selection) -> dict:
     """The deployment.toml content (plain data) for the selection's choice."""
     ch = sel.choice
-    c, s, m, ov = ch.config
+    c, s, m, ov = ch.config[:4]
     preset = store.preset_snapshot(s)
     if preset is None:
         if s.startswith("sqp-qpsolvers-"):
@@ -61,6 +61,13 @@ def deployment_doc(store: Store, sel: Selection) -> dict:
     }
     if ch.spread_p99 is not None:
         evidence["repeat_spread_p99_ms"] = ch.spread_p99
+    evidence["busy_cells"] = ch.busy_cells
+    evidence["runner_up_busy_cells"] = ru.busy_cells if ru else 0
+    if sel.busy_warning:
+        evidence["busy_warning"] = sel.busy_warning
+    if sel.target_slowdown is not None:   # chosen on real-time rows: an emulated target, never a measurement
+        evidence["realtime"] = {"policy": ch.config[4], "target_slowdown": sel.target_slowdown, "emulated": True,
+                                "miss_streak_max": ch.miss_streak_max, "failure_streak_max": ch.failure_streak_max}
     doc = {"schema_version": 1, "controller": c, "solver": s}
     if m is not None:
         doc["support_size"] = m
@@ -91,16 +98,24 @@ def write_deployment(path: Path, doc: dict) -> None:
     write_text(path, text)
 
 
-def select_deployment(store_dir, deadline_ms: float | None = None, cores: int | None = None) -> tuple[Selection, dict]:
+def select_deployment(store_dir, deadline_ms: float | None = None, cores: int | None = None,
+                      target_slowdown: float | None = None, require_quiet: bool = False) -> tuple[Selection, dict]:
     """Select from the store at store_dir and write its deployment.toml, or, when nothing is feasible,
     remove a stale one. Returns the selection and its record: `Selection.as_dict()` plus "deployment"
-    (the file written, or None) and, when nothing is feasible, "message" (what happened to the file)."""
+    (the file written, or None) and, when nothing is feasible, "message" (what happened to the file).
+    ``require_quiet``: when the choice or the runner-up rests on busy cells, nothing is written (an
+    existing deployment.toml is left as it is) and "message" says why."""
     store = load_store(store_dir)
     if cores is not None and cores < 1:
         raise UserError(f"--cores: expected an integer >= 1, got {cores}")
-    sel = select(store, deadline_ms, cores)
+    sel = select(store, deadline_ms, cores, target_slowdown=target_slowdown)
     target = store.path / schema.DEPLOYMENT_TOML
     out = sel.as_dict()
+    if require_quiet and sel.choice is not None and sel.busy_warning:
+        out["deployment"] = None
+        out["message"] = (f"--require-quiet: refused, {sel.busy_warning[len('WARNING: '):]}; no deployment.toml "
+                          "written")
+        return sel, out
     if sel.choice is None:
         removed = target.is_file()
         if removed:

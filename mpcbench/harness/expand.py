@@ -30,15 +30,29 @@ def preset_record(preset) -> dict | None:
 
 
 def config_hash(problem_rec: dict, preset_rec: dict | None, spec: dict, versions: dict) -> str:
-    return schema.short_hash({"problem": problem_rec, "preset": preset_rec, "controller": spec["controller"],
-                              "support_size": spec["support_size"], "gp_seed": spec["gp_seed"],
-                              "noise_seed": spec["noise_seed"], "overrides": spec["overrides"], "versions": versions})
+    rec = {"problem": problem_rec, "preset": preset_rec, "controller": spec["controller"],
+           "support_size": spec["support_size"], "gp_seed": spec["gp_seed"],
+           "noise_seed": spec["noise_seed"], "overrides": spec["overrides"], "versions": versions}
+    if spec.get("rt_policy"):   # real-time cells only: an ideal cell's hash is unchanged
+        rec["realtime"] = {"policy": spec["rt_policy"], "target_slowdown": spec["target_slowdown"],
+                           "latency": spec["rt_latency"], "trace": spec.get("rt_trace"),
+                           "deadline_ms": spec["deadline_ms"]}
+    return schema.short_hash(rec)
 
 
 def spec_key(spec: dict) -> tuple:
     """The store key of a cell, typed as `schema.read_table` returns it (empty -> None)."""
     return (spec["suite"], spec["problem"], spec["controller"], spec["preset"] or None, spec["support_size"],
-            spec["gp_seed"], spec["noise_seed"], spec["overrides_json"], spec["repeat"])
+            spec["gp_seed"], spec["noise_seed"], spec["overrides_json"], spec.get("rt_policy") or None,
+            spec.get("target_slowdown"), spec["repeat"])
+
+
+def realtime_variants(suite) -> list[tuple]:
+    """(rt_policy, target_slowdown) of every cell of one configuration: (None, None) is the ideal run."""
+    rt = getattr(suite, "realtime", None)
+    if not rt:
+        return [(None, None)]
+    return ([(None, None)] if rt["ideal"] else []) + [(p, f) for p in rt["policy"] for f in rt["target_slowdown"]]
 
 
 # ---- suite -> cell specs ---------------------------------------------------------------------------
@@ -125,8 +139,16 @@ def expand(suite, versions: dict | None = None) -> tuple[list[dict], list[str], 
                                     "setup_warm": bool(suite.setup_warm) and ctl != "pid"}
                             if _excluded(suite, cell):
                                 continue
-                            cell["config_hash"] = config_hash(prec, pr["record"] if pr else None, cell, versions)
-                            configs.append(cell)
+                            for pol, slow in realtime_variants(suite):
+                                variant = dict(cell, rt_policy=pol, target_slowdown=slow,
+                                               rt_latency=suite.realtime["latency"] if pol else None, rt_trace=None)
+                                if pol and suite.realtime.get("replay") is not None:
+                                    from mpcbench.control.realtime import match_replay
+                                    variant["rt_trace"] = match_replay(suite.realtime["replay"], variant,
+                                                                       f"{suite.source}: realtime.latency")
+                                variant["config_hash"] = config_hash(prec, pr["record"] if pr else None, variant,
+                                                                     versions)
+                                configs.append(variant)
                             if suite.crosscheck and ctl in MPC_CONTROLLERS:
                                 crosscheck_cfg.setdefault((ctl, M), {"problem": pb, "prec": prec, "cell": cell,
                                                                       "presets": []})

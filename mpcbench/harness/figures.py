@@ -88,3 +88,25 @@ def pareto_figure(path, points: list[dict], front: list[int], deadlines=()) -> N
           if any(p["controller"] == c for p in points)]
     fig.legend(handles=h, loc="center right", fontsize=8, frameon=False)
     save(fig, path)
+
+
+def slowdown_figure(path, series: dict) -> None:
+    """Position RMSE against emulated target slowdown: ``series`` {label: [(F, mean pos RMSE [m])]}; the
+    ideal run of each label (F = 1, no emulation) as a dotted horizontal line when given as (0, rmse)."""
+    fig, ax = plt.subplots(figsize=(8, 4.2))
+    fig.subplots_adjust(left=0.1, right=0.62, bottom=0.13, top=0.9)
+    col = _colours(sorted(series))
+    for name in sorted(series):
+        pts = sorted(p for p in series[name] if p[0] > 0)
+        ideal = [r for f, r in series[name] if f == 0]
+        if pts:
+            ax.plot([f for f, _ in pts], [r for _, r in pts], "-", marker="o", color=col[name], label=name)
+        if ideal:
+            ax.axhline(ideal[0], color=col[name], linestyle=":", linewidth=1)
+    ax.set_xscale("log", base=2)
+    ax.set_yscale("log")
+    ax.set_xlabel("emulated target slowdown F (latency x F; not a measurement of a target)")
+    ax.set_ylabel("position RMSE [m] (mean over cells)")
+    ax.set_title("Accuracy under real-time emulation (dotted: ideal run)")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
+    save(fig, path)

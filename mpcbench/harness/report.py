@@ -14,9 +14,10 @@ from pathlib import Path
 from mpcbench.harness import schema
 from mpcbench.harness.report_context import LADDER_MS, Ctx
 from mpcbench.harness.report_decision import section_conclusion, section_flags, section_ladder, section_pareto, section_sweep
-from mpcbench.harness.report_sections import (section_header, section_limitations, section_machine, section_reliability,
-                                              section_settings, section_speed_targets, section_timing,
-                                              section_timing_json, section_tracking)
+from mpcbench.harness.report_sections import (section_busy, section_header, section_limitations, section_machine,
+                                              section_realtime, section_reliability, section_settings,
+                                              section_speed_targets, section_timing, section_timing_json,
+                                              section_tracking)
 from mpcbench.harness.store_reader import Store, load_store
 
 
@@ -26,7 +27,8 @@ def build(store: Store) -> tuple[str, dict]:
     figures: dict = {}
     parts = [section_header(ctx), section_settings(ctx), section_tracking(ctx), section_timing(ctx),
              section_speed_targets(ctx), section_reliability(ctx), section_sweep(ctx, figures), section_pareto(ctx, figures),
-             section_ladder(ctx), section_flags(ctx), section_machine(ctx), section_timing_json(ctx),
+             section_ladder(ctx), section_realtime(ctx, figures), section_flags(ctx), section_busy(ctx),
+             section_machine(ctx), section_timing_json(ctx),
              section_limitations(ctx), section_conclusion(ctx)]
     text = "\n".join(line for part in parts for line in part).rstrip("\n") + "\n"
     return text, figures
@@ -46,6 +48,8 @@ def write_report(store_dir) -> list[Path]:
         path = figdir / name
         if spec[0] == "sweep":
             F.sweep_figure(path, spec[1])
+        elif spec[0] == "slowdown":
+            F.slowdown_figure(path, spec[1])
         else:
             F.pareto_figure(path, spec[1], spec[2], deadlines=LADDER_MS)
         written.append(path)

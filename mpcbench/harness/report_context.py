@@ -69,7 +69,10 @@ class Ctx:
 
     def __init__(self, store: Store):
         self.store = store
-        self.rows = sorted(store.runs, key=lambda r: tuple((v is None, v) for v in (r.get(k) for k in schema.KEY)))
+        ordered = sorted(store.runs, key=lambda r: tuple((v is None, v) for v in (r.get(k) for k in schema.KEY)))
+        self.rows = [r for r in ordered if not r.get("rt_policy")]      # ideal runs: every section but real-time
+        self.rt_rows = [r for r in ordered if r.get("rt_policy")]       # real-time emulation rows
+        self.all_rows = ordered
         self.done = [r for r in self.rows if r.get("run_status") == "done"]
         self.problems = sorted({r["problem"] for r in self.rows})
         self.configs = sorted({config_of(r) for r in self.rows}, key=config_sort_key)

@@ -80,7 +80,7 @@ def estimate_crosscheck_s(spec: dict, cells: list[dict]) -> float:
     """Reference closed loop + replays + closed loops of the RTI presets (from the cells' estimates)."""
     same = [c for c in cells if c["problem"] == spec["problem"] and c["controller"] == spec["controller"]
             and c["support_size"] == spec["support_size"] and c["gp_seed"] == spec["gp_seed"] and c["repeat"] == 0
-            and c["overrides_json"] == spec["overrides_json"]]
+            and c["overrides_json"] == spec["overrides_json"] and not c.get("rt_policy")]
     steps = same[0]["steps"] if same else 200
     gp = spec["controller"] in ("offline-gp-mpc", "online-gp-mpc")
     s = steps * (step_ms(spec["controller"], "ipopt", spec["support_size"]) + PLANT_MS) / 1e3 + (GP_FIT_S if gp else 0)
@@ -104,6 +104,8 @@ def describe(spec: dict) -> str:
     parts.append(f"g{spec['gp_seed']} n{spec['noise_seed']}")
     if spec.get("overrides_json", "{}") != "{}":
         parts.append(spec["overrides_json"])
+    if spec.get("rt_policy"):
+        parts.append(f"rt {spec['rt_policy']} x{spec['target_slowdown']:g}")
     if "repeat" in spec:
         parts.append(f"r{spec['repeat']}")
     return " ".join(parts)
@@ -244,8 +246,9 @@ def _drain(executor, fn, specs: list[dict], window: int, max_retries: int, on_re
 
 
 def run_bench(suite, out, executor, *, rerun: bool = False, max_retries: int = 2, progress: str | None = None,
-              echo=print, command: list | None = None) -> dict:
-    """Run a suite into the store ``out``; returns counts by status and what was written."""
+              echo=print, command: list | None = None, remeasure_busy: bool = False) -> dict:
+    """Run a suite into the store ``out``; returns counts by status and what was written.
+    ``remeasure_busy``: also run again every recorded cell whose latest row is flagged ``busy``."""
     aff = sorted(os.sched_getaffinity(0))
     if suite.timing and suite.cores > len(aff) and not getattr(executor, "isolates_timing", False):
         from mpcbench.errors import UserError
@@ -254,7 +257,7 @@ def run_bench(suite, out, executor, *, rerun: bool = False, max_retries: int = 2
     store = Store(out)
     store.lock()
     try:
-        return _run_locked(suite, store, executor, rerun, max_retries, progress, echo, command)
+        return _run_locked(suite, store, executor, rerun, max_retries, progress, echo, command, remeasure_busy)
     finally:
         store.unlock()
 
@@ -279,7 +282,29 @@ def private_cache_dir(suite, out) -> str | None:
     return str((Path(out) / PRIVATE_CACHE_DIR).resolve())
 
 
-def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, command):
+def calibration_reference(store: Store, echo=print) -> dict:
+    """The store's calibration reference: its machine.json's (kept across runs), else the user's file
+    (`mpcbench calibrate`), else measured now (the minimum of 11 timings; on a busy machine it is
+    itself inflated, which the ``source`` says)."""
+    import json
+    from mpcbench.util import calibrate
+    path = store.dir / schema.MACHINE_JSON
+    try:
+        have = json.loads(path.read_text(encoding="utf-8")).get("calibration")
+    except (OSError, ValueError, AttributeError):
+        have = None
+    if isinstance(have, dict) and isinstance(have.get("value_ms"), (int, float)) and have["value_ms"] > 0:
+        return have
+    user = calibrate.read_user_file()
+    if user is not None:
+        return dict(user, source=f"user file {calibrate.user_file()}")
+    rec = calibrate.measure(11)
+    echo(f"calibration reference {rec['value_ms']:.2f} ms measured now (no machine.json or user file value; "
+         f"`mpcbench calibrate` on a quiet machine stores a better one)")
+    return dict(rec, source="measured at the start of this bench")
+
+
+def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, command, remeasure_busy=False):
     import json
     for line in store.check_header():
         echo(line)
@@ -292,7 +317,8 @@ def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, comm
     git = git_state()
     run_id = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ") + f"-{os.getpid()}"
     have = {} if rerun else recorded_runs(store)
-    todo = [c for c in cells if not is_recorded(have.get(tuple(c["key"])), c)]
+    todo = [c for c in cells if not is_recorded(have.get(tuple(c["key"])), c)
+            or (remeasure_busy and (have.get(tuple(c["key"])) or {}).get("busy") is True)]
     have_cc = set() if rerun else recorded_crosschecks(store)
     cc_todo = [s for s in checks if (tuple(s["key"]), s["config_hash"]) not in have_cc]
 
@@ -317,6 +343,10 @@ def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, comm
                                              "compile_cache_dir": cache_dir,
                                              "setup_warm": getattr(suite, "setup_warm", False)}, indent=1) + "\n")
     machine = machine_record(suite, versions, git)
+    if suite.timing:
+        machine["calibration"] = calibration_reference(store, echo)
+        for spec in cells:
+            spec["calib_ref_ms"] = machine["calibration"]["value_ms"]
     describe_executor = getattr(executor, "describe", None)
     machine["executor"] = describe_executor() if callable(describe_executor) else {"executor": type(executor).__name__}
     store.write_machine(machine)

@@ -26,7 +26,8 @@ FIGURES_DIR = "figures"
 DEPLOYMENT_TOML = "deployment.toml"
 TIMING_JSON = "timing.json"           # pytest-benchmark --benchmark-json output, rendered when present
 
-KEY = ("suite", "problem", "controller", "solver", "support_size", "gp_seed", "noise_seed", "overrides", "repeat")
+KEY = ("suite", "problem", "controller", "solver", "support_size", "gp_seed", "noise_seed", "overrides", "rt_policy",
+       "target_slowdown", "repeat")
 
 # column -> type ("str", "int", "float", "bool"); empty cell = None
 RUN_COLUMNS: dict[str, str] = {
@@ -73,6 +74,25 @@ RUN_COLUMNS: dict[str, str] = {
     "peer_solve_ms_median": "float",  # acados peer: median of acados' own time_tot
     "peer_step_ms_median": "float",   # acados peer: median of the worker-side whole step (time_tot + Python), pipe not counted
     "peer_step_ms_p99": "float",
+    # ---- v3: realtime (a row written before these reads them as None: an ideal, unflagged run) ----
+    "rt_policy": "str",              # key: hold | shift | late | cut (real-time emulation); empty: ideal run (u_k at t_k)
+    "target_slowdown": "float",      # key: emulated target computer F (latency x F); empty for ideal runs
+    "rt_latency": "str",             # measured | replay:<run file>; empty for ideal runs
+    "timing_dependent": "bool",      # the trajectory depends on this machine's timing (real-time rows)
+    "latency_ms_p99": "float",       # real-time rows: p99 of the emulated latency (GP update + step, x F) [ms]
+    "cut_steps": "int",              # policy cut: solves stopped by the time limit
+    "misses": "int",                 # control periods whose input was not ready by deadline_ms (ideal rows: measured)
+    "miss_streak_max": "int",        # longest run of consecutive misses [steps]
+    "failure_streak_max": "int",     # longest run of consecutive failed or fallback steps [steps]
+    "recovery_steps_max": "int",     # steps from a streak's start until pos error < pre-streak mean + 1 cm; empty: never
+    # ---- v3: load (timed cells; empty for untimed cells and old rows) ----
+    "load_avg": "float",             # 1-minute load average at the cell's start
+    "cpu_steal": "float",            # share of CPU time stolen by the hypervisor during the cell (/proc/stat)
+    "calib_before_ms": "float",      # calibration probe (`mpcbench calibrate`'s workload, min of 3) before the cell [ms]
+    "calib_after_ms": "float",       # the same after the cell [ms]
+    "calib_ref_ms": "float",         # the store's reference value (machine.json calibration) [ms]
+    "busy": "bool",                  # outside the quiet band (util.machine BUSY_*): timing not trusted
+    "busy_reason": "str",            # which band was exceeded, by how much
 }
 # the columns appended to RUN_COLUMNS after stores were first written (`store.Store.check_header` adds them)
 APPENDED_RUN_COLUMNS = ("compiled", "compile_cache", "compile_s", "compile_reason", "compile_cache_dir", "setup_warm_s",
@@ -106,7 +126,10 @@ def cell_slug(row: dict) -> str:
     parts = [row["problem"], row["controller"], row.get("solver") or "none",
              f"M{row['support_size']}" if row.get("support_size") not in (None, "") else "M-",
              f"g{row.get('gp_seed', 0)}", f"n{row.get('noise_seed', 0)}",
-             "o" + (short_hash(json.loads(ov), 8) if ov != "{}" else "-"), f"r{row.get('repeat', 0)}"]
+             "o" + (short_hash(json.loads(ov), 8) if ov != "{}" else "-")]
+    if row.get("rt_policy"):   # real-time rows only: an ideal row's slug is unchanged
+        parts.append(f"rt{row['rt_policy']}-x{float(row.get('target_slowdown') or 1):g}")
+    parts.append(f"r{row.get('repeat', 0)}")
     return "__".join(str(p) for p in parts)
 
 

@@ -10,6 +10,15 @@ feasible one on that problem); scores within 1 % of the best tie, broken by the 
 
 Non-GP candidates (nominal-mpc) do not depend on the GP seed: their cells are matched on
 (problem, noise_seed, repeat), whatever gp_seed the row carries.
+
+By default only ideal rows (no real-time emulation) are candidates. With ``target_slowdown``
+F the candidates are the real-time rows emulating a computer F times slower, the overrun
+policy part of the configuration; their latency already acts in the closed loop, so the
+``deadline`` criterion (p99 of this machine's cycle) does not apply to them and their
+accuracy carries the misses' cost. ``[select] max_miss_streak`` / ``max_failure_streak``
+(steps) reject a candidate with a longer streak on any cell ("streak"). Cells flagged
+``busy`` (timed on a loaded machine) are counted per candidate; the output says so
+prominently when the choice or the runner-up rests on any.
 """
 from __future__ import annotations
 
@@ -24,19 +33,21 @@ from mpcbench.harness.store_reader import Store, problem_settings
 REFERENCE_CONTROLLERS = ("pid", "oracle-mpc")   # never selected (the oracle knows the plant)
 GP_CONTROLLERS = ("offline-gp-mpc", "online-gp-mpc")
 TIE = 0.01                                      # scores within 1 % of the best are a tie
-CRITERIA = ("missing cell", "run_status", "failures", "cross-check", "deadline")
+CRITERIA = ("missing cell", "run_status", "failures", "cross-check", "deadline", "streak")
 
 
 # ---- candidates ------------------------------------------------------------------------------------
 def config_of(row: dict) -> tuple:
-    """(controller, solver, support_size, overrides): what a deployment names."""
-    return (row["controller"], row.get("solver") or "", row.get("support_size"), row.get("overrides") or "{}")
+    """(controller, solver, support_size, overrides): what a deployment names; a real-time row adds
+    its overrun policy (a fifth element)."""
+    cfg = (row["controller"], row.get("solver") or "", row.get("support_size"), row.get("overrides") or "{}")
+    return cfg + (row["rt_policy"],) if row.get("rt_policy") else cfg
 
 
 def config_label(cfg: tuple) -> str:
-    c, s, m, ov = cfg
+    c, s, m, ov = cfg[:4]
     text = f"{c} / {s or '-'} / M={m if m is not None else '-'}"
-    return text + ("" if ov == "{}" else f" / {ov}")
+    return text + ("" if ov == "{}" else f" / {ov}") + (f" / policy {cfg[4]}" if len(cfg) > 4 else "")
 
 
 def _cell(row: dict, gp: bool) -> tuple:
@@ -62,6 +73,9 @@ class Candidate:
     spread_median: float | None = None              # [ms] max over (problem, seeds) of the range over repeats
     spread_p99: float | None = None
     repeats: int = 0
+    busy_cells: int = 0                             # cells flagged busy (timed on a loaded machine)
+    miss_streak_max: int | None = None              # max over cells [steps]
+    failure_streak_max: int | None = None
 
     @property
     def label(self) -> str:
@@ -72,8 +86,11 @@ class Candidate:
         return self.config[2]
 
     def as_dict(self) -> dict:
-        c, s, m, ov = self.config
-        return {"controller": c, "solver": s, "support_size": m, "overrides": json.loads(ov),
+        c, s, m, ov = self.config[:4]
+        extra = {"rt_policy": self.config[4]} if len(self.config) > 4 else {}
+        return {"controller": c, "solver": s, "support_size": m, "overrides": json.loads(ov), **extra,
+                "busy_cells": self.busy_cells, "miss_streak_max": self.miss_streak_max,
+                "failure_streak_max": self.failure_streak_max,
                 "feasible": self.feasible, "criterion": self.criterion or None, "reason": self.reason or None,
                 "score": self.score, "pos_rmse": dict(sorted(self.pos_rmse.items())),
                 "cycle_ms_p99_max": self.cycle_p99_max, "cycle_ms_median_mean": self.cycle_median_mean,
@@ -90,6 +107,19 @@ class Selection:
     excluded: list[str]              # rows dropped by --cores, as "label on cell: cores N"
     grid: list[tuple]
     notes: list[str] = field(default_factory=list)
+    target_slowdown: float | None = None   # None: ideal rows; F: real-time rows emulating a computer F x slower
+    streak_limits: dict = field(default_factory=dict)
+
+    @property
+    def busy_warning(self) -> str | None:
+        """The prominent line when the choice or the runner-up rests on cells flagged busy."""
+        parts = [f"{what} {c.label} rests on {c.busy_cells} of {len(c.cells)} cell(s) flagged busy"
+                 for what, c in (("the choice", self.choice), ("the runner-up", self.runner_up))
+                 if c is not None and c.busy_cells]
+        if not parts:
+            return None
+        return ("WARNING: " + "; ".join(parts) + " (timed on a loaded machine: see busy_reason in runs.csv; "
+                "`mpcbench bench --remeasure-busy` measures them again)")
 
     @property
     def feasible(self) -> list[Candidate]:
@@ -115,6 +145,8 @@ class Selection:
     def as_dict(self) -> dict:
         ch, ru = self.choice, self.runner_up
         return {"deadline_ms": self.deadline_ms, "deadline_source": self.deadline_source, "cores": self.cores,
+                "target_slowdown": self.target_slowdown, "emulated": self.target_slowdown is not None,
+                "streak_limits": self.streak_limits, "busy_warning": self.busy_warning,
                 "choice": ch.as_dict() if ch else None, "runner_up": ru.as_dict() if ru else None,
                 "margin": self.margin() if ch else None,
                 "feasible": [c.as_dict() for c in self.feasible],
@@ -153,7 +185,23 @@ def _xc_index(store: Store) -> dict:
     return out
 
 
-def select(store: Store, deadline_ms: float | None = None, cores: int | None = None) -> Selection:
+def streak_limits(store: Store) -> dict:
+    """[select] max_miss_streak / max_failure_streak of inputs/suite.toml (absent: no limit) [steps]."""
+    sel = (store.suite or {}).get("select", {})
+    out = {}
+    for k in ("max_miss_streak", "max_failure_streak"):
+        v = sel.get(k) if isinstance(sel, dict) else None
+        if v is None:
+            continue
+        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+            raise UserError(f"{store.path / schema.INPUTS_DIR / 'suite.toml'}: select.{k}: expected an integer >= 0 "
+                            f"[steps], got {v!r}")
+        out[k] = v
+    return out
+
+
+def select(store: Store, deadline_ms: float | None = None, cores: int | None = None,
+           target_slowdown: float | None = None) -> Selection:
     """Apply the rule to every candidate of the store; see the module docstring."""
     if deadline_ms is None:
         deadline_ms, source = default_deadline(store)
@@ -161,7 +209,19 @@ def select(store: Store, deadline_ms: float | None = None, cores: int | None = N
         if not (isinstance(deadline_ms, (int, float)) and deadline_ms > 0 and math.isfinite(deadline_ms)):
             raise UserError(f"--deadline-ms: expected a number > 0, got {deadline_ms}")
         source = "--deadline-ms"
-    mpc = [r for r in store.runs if r["controller"] not in ("pid",)]
+    if target_slowdown is not None:
+        from mpcbench.control.realtime import check_slowdown
+        target_slowdown = check_slowdown(target_slowdown, "--target-slowdown")
+        have = sorted({r["target_slowdown"] for r in store.runs if r.get("rt_policy") and r.get("target_slowdown")})
+        if target_slowdown not in have:
+            raise UserError(f"--target-slowdown: expected one of the store's emulated slowdowns "
+                            f"({', '.join(f'{v:g}' for v in have) or 'none: the store has no real-time rows'}), "
+                            f"got {target_slowdown:g}")
+        pool = [r for r in store.runs if r.get("rt_policy") and r.get("target_slowdown") == target_slowdown]
+    else:
+        pool = [r for r in store.runs if not r.get("rt_policy")]
+    limits = streak_limits(store)
+    mpc = [r for r in pool if r["controller"] not in ("pid",)]
     excluded, kept = [], []
     for r in mpc:
         if cores is not None and r.get("cores") != cores:
@@ -190,7 +250,7 @@ def select(store: Store, deadline_ms: float | None = None, cores: int | None = N
     for cfg, cells in by_cfg.items():
         c = Candidate(cfg, cells)
         need = grid if cfg[0] in GP_CONTROLLERS else grid_ng
-        c.criterion, c.reason = _first_failure(cfg, cells, need, xci, deadline_ms)
+        c.criterion, c.reason = _first_failure(cfg, cells, need, xci, deadline_ms, limits)
         c.feasible = not c.criterion
         _summarise(c)
         cands.append(c)
@@ -201,7 +261,12 @@ def select(store: Store, deadline_ms: float | None = None, cores: int | None = N
         c.score = sum(_ratio(c.pos_rmse[p], best[p]) for p in problems) / len(problems)
     ranked = _rank(feas)
     rejected = sorted((c for c in cands if not c.feasible), key=lambda c: config_sort_key(c.config))
-    return Selection(float(deadline_ms), source, cores, ranked + rejected, sorted(excluded), grid, notes)
+    if target_slowdown is not None:
+        notes.append(f"real-time rows emulating a computer {target_slowdown:g}x slower than this one (an emulated "
+                     "target, not a measurement of one): the deadline acts in the closed loop, so candidates are "
+                     "judged on accuracy under their overrun policy, not on this machine's p99")
+    return Selection(float(deadline_ms), source, cores, ranked + rejected, sorted(excluded), grid, notes,
+                     target_slowdown, limits)
 
 
 def _ratio(a: float, b: float) -> float:
@@ -212,8 +277,8 @@ def _ratio(a: float, b: float) -> float:
 
 def config_sort_key(cfg: tuple):
     """Sort key of a configuration (controller, solver, M with None first, overrides)."""
-    c, s, m, ov = cfg
-    return (c, s, -1 if m is None else m, ov)
+    c, s, m, ov = cfg[:4]
+    return (c, s, -1 if m is None else m, ov) + tuple(cfg[4:])
 
 
 def _rank(feas: list[Candidate]) -> list[Candidate]:
@@ -229,7 +294,8 @@ def _rank(feas: list[Candidate]) -> list[Candidate]:
     return out
 
 
-def _first_failure(cfg, cells: dict, need: list, xci: dict, deadline: float) -> tuple[str, str]:
+def _first_failure(cfg, cells: dict, need: list, xci: dict, deadline: float, limits: dict | None = None
+                   ) -> tuple[str, str]:
     """(criterion, reason) of the first failed criterion, '' when feasible. Criteria in the order of the rule."""
     n = len(need)
     missing = [c for c in need if c not in cells]
@@ -248,7 +314,7 @@ def _first_failure(cfg, cells: dict, need: list, xci: dict, deadline: float) -> 
         r = bad[0]
         return "failures", (f"{r.get('failures')} failed solve(s) on {_cell_label(_cell(r, True))}"
                             + (f" ({len(bad)} of {n} cells have failures)" if len(bad) > 1 else ""))
-    c, s, m, ov = cfg
+    c, s, m, ov = cfg[:4]
     for r in rows:
         for x in xci.get((r["problem"], c, m, ov, s), []):
             if x.get("gp_seed") not in (None, r.get("gp_seed")) and c in GP_CONTROLLERS:
@@ -256,13 +322,24 @@ def _first_failure(cfg, cells: dict, need: list, xci: dict, deadline: float) -> 
             if x.get("verdict") == "fail":
                 return "cross-check", (f"cross-check failed on {r['problem']} against {x.get('reference') or '?'}: "
                                        f"{x.get('reason') or 'no reason recorded'}")
-    bad = [r for r in rows if r.get("cycle_ms_p99") is None or r["cycle_ms_p99"] > deadline]
+    realtime = len(cfg) > 4   # the latency acts in the closed loop: this machine's p99 is not the criterion
+    bad = [] if realtime else [r for r in rows if r.get("cycle_ms_p99") is None or r["cycle_ms_p99"] > deadline]
     if bad:
         r = max(bad, key=lambda r: math.inf if r.get("cycle_ms_p99") is None else r["cycle_ms_p99"])
         if r.get("cycle_ms_p99") is None:
             return "deadline", f"no cycle_ms_p99 recorded on {_cell_label(_cell(r, True))}"
         return "deadline", (f"cycle_ms_p99 {r['cycle_ms_p99']:.3f} ms > deadline {deadline:g} ms on "
                             f"{_cell_label(_cell(r, True))} ({len(bad)} of {n} cells over)")
+    for key, col, what in (("max_miss_streak", "miss_streak_max", "miss"), ("max_failure_streak",
+                                                                           "failure_streak_max", "failure")):
+        lim = (limits or {}).get(key)
+        if lim is None:
+            continue
+        over = [r for r in rows if r.get(col) is None or r[col] > lim]
+        if over:
+            r = max(over, key=lambda r: math.inf if r.get(col) is None else r[col])
+            return "streak", (f"{what} streak {r.get(col) if r.get(col) is not None else 'not recorded'} > "
+                              f"[select] {key} = {lim} on {_cell_label(_cell(r, True))} ({len(over)} of {n} cells)")
     return "", ""
 
 
@@ -276,6 +353,11 @@ def _summarise(c: Candidate) -> None:
     p99 = [r["cycle_ms_p99"] for r in rows if r.get("cycle_ms_p99") is not None]
     med = [r["cycle_ms_median"] for r in rows if r.get("cycle_ms_median") is not None]
     c.cycle_p99_max = max(p99) if p99 else None
+    c.busy_cells = sum(1 for r in rows if r.get("busy") is True)
+    ms = [r["miss_streak_max"] for r in rows if r.get("miss_streak_max") is not None]
+    fs = [r["failure_streak_max"] for r in rows if r.get("failure_streak_max") is not None]
+    c.miss_streak_max = max(ms) if ms else None
+    c.failure_streak_max = max(fs) if fs else None
     c.cycle_median_mean = sum(med) / len(med) if med else None
     groups: dict = {}
     for (p, g, n, rep), r in c.cells.items():
@@ -335,7 +417,10 @@ def render_text(sel: Selection) -> list[str]:
     cores = f"cores = {sel.cores}" if sel.cores is not None else "all core budgets"
     lines = [f"deadline {sel.deadline_ms:g} ms ({sel.deadline_source}); {cores}; "
              f"{len(sel.candidates)} candidate(s) on {len(sel.grid)} cell(s) each "
-             "(problem x gp_seed x noise_seed x repeat)"]
+             "(problem x gp_seed x noise_seed x repeat)"
+             + (f"; EMULATED target {sel.target_slowdown:g}x slower" if sel.target_slowdown is not None else "")]
+    if sel.busy_warning:
+        lines.append(sel.busy_warning)
     lines += [f"note: {n}" for n in sel.notes]
     ch, ru = sel.choice, sel.runner_up
 

@@ -24,12 +24,13 @@ GP_CONTROLLERS = ("offline-gp-mpc", "online-gp-mpc")
 MPC_CONTROLLERS = CONTROLLERS[1:]
 TOP_KEYS = ("id", "description", "problems", "controllers", "solvers", "support_sizes", "gp_seeds", "noise_seeds",
             "repeats", "timing", "crosscheck", "crosscheck_samples", "exclude", "overrides", "machine", "select",
-            "compile_cache", "setup_warm")
+            "compile_cache", "setup_warm", "realtime")
 COMPILE_CACHES = ("shared", "private")   # shared: $MPCBENCH_COMPILE_CACHE or ~/.cache/mpcbench/compiled; private: STORE/compile-cache
 PRIVATE_CACHE_DIR = "compile-cache"      # inside the store (--out)
 EXCLUDE_KEYS = ("problem", "controller", "solver", "support_size", "gp_seed", "noise_seed")
 MACHINE_KEYS = ("cores",)
-SELECT_KEYS = ("deadline_ms",)
+SELECT_KEYS = ("deadline_ms", "max_miss_streak", "max_failure_streak")
+REALTIME_KEYS = ("policy", "target_slowdown", "latency", "ideal")
 # bare override names -> their place in a problem file
 OVERRIDE_ALIASES = {"Q": "weights.Q", "R": "weights.R", "Qend": "weights.Qend", "thrust": "limits.thrust",
                     "velocity": "limits.velocity", "noise_std": "sensor.noise_std",
@@ -64,6 +65,9 @@ class Suite:
     deadline_ms: float | None = None   # None: half of each problem's control period
     compile_cache: str = "shared"      # "shared" | "private" (STORE/compile-cache: set-up measured cold, then warm)
     setup_warm: bool = False           # build each MPC controller a second time after its run (setup_warm_s)
+    realtime: dict | None = None       # [realtime]: {policy: [...], target_slowdown: [...], latency, ideal, replay}
+    max_miss_streak: int | None = None       # [select]: longest miss streak a candidate may have [steps]
+    max_failure_streak: int | None = None    # [select]: longest failure streak a candidate may have [steps]
     problem_files: dict = field(default_factory=dict)   # id -> Path
     problem_texts: dict = field(default_factory=dict)   # id -> file text
     problem_data: dict = field(default_factory=dict)    # id -> parsed TOML table
@@ -334,6 +338,13 @@ def parse_suite(data: dict, file: str, text: str = "", problems_dir=None, solver
     if deadline is not None and (isinstance(deadline, bool) or not isinstance(deadline, (int, float))
                                  or not math.isfinite(deadline) or deadline <= 0):
         raise ProblemError(file, "select.deadline_ms", "a number > 0 [ms]", deadline)
+    streak_limits = {}
+    for k in ("max_miss_streak", "max_failure_streak"):
+        v = sel.get(k)
+        if v is not None and (not _is_int(v) or v < 0):
+            raise ProblemError(file, f"select.{k}", "an integer >= 0 [steps]", v)
+        streak_limits[k] = v
+    realtime = _parse_realtime(file, data.get("realtime"), flags["timing"])
 
     # overrides: each axis a non-empty list; every combination must give a valid problem
     ov = data.get("overrides", {})
@@ -353,7 +364,13 @@ def parse_suite(data: dict, file: str, text: str = "", problems_dir=None, solver
                   repeats=repeats, timing=flags["timing"], crosscheck=flags["crosscheck"],
                   crosscheck_samples=samples, exclude=exclude, overrides=overrides, cores=cores,
                   deadline_ms=None if deadline is None else float(deadline), presets=presets,
-                  compile_cache=cache, setup_warm=setup_warm)
+                  compile_cache=cache, setup_warm=setup_warm, realtime=realtime, **streak_limits)
+    if realtime is not None and realtime["policy"].count("cut"):
+        from mpcbench.control.realtime import cut_native
+        for name, pr in presets.items():
+            if cut_native(pr) is None:
+                raise ProblemError(file, "realtime.policy", "cut only with presets that have a time limit (ipopt, or "
+                                   "sqp/rti with the native osqp or daqp QP solver)", f"cut with {name} ({pr.backend})")
     for p in problems:
         ppath = catalog.resolve("problems", p, problems_dir)
         catalog.get_problem(str(ppath))      # the problem file itself: its own one-line error
@@ -380,4 +397,49 @@ def parse_suite(data: dict, file: str, text: str = "", problems_dir=None, solver
                 k = k or next(iter(combo), "?")
                 raise ProblemError(file, f"overrides.{k}", f"{exc.expected} (problem {p}, {exc.key}, with "
                                    f"{desc_combo})", exc.got) from None
+    if realtime is not None and realtime.get("replay") is not None:   # every cell must match the replayed run
+        from mpcbench.harness.expand import expand
+        expand(suite)
     return suite
+
+
+def _parse_realtime(file: str, rt, timing: bool) -> dict | None:
+    """The validated ``[realtime]`` table (None when absent): policies, slowdowns, latency source, ideal."""
+    from mpcbench.control.realtime import POLICIES, load_replay
+    if rt is None:
+        return None
+    if not isinstance(rt, dict):
+        raise ProblemError(file, "realtime", "a table with policy = [...] and target_slowdown = [...]", rt)
+    _unknown(file, "realtime.", rt, REALTIME_KEYS)
+    if not timing:
+        raise ProblemError(file, "realtime", "only in a timed suite (timing = true): the emulation acts on measured "
+                           "latencies", "a [realtime] table with timing = false")
+    pol = rt.get("policy")
+
+    def known(a):
+        if a not in POLICIES:
+            near = difflib.get_close_matches(a, POLICIES, n=1)
+            raise ProblemError(file, "realtime.policy", f"overrun policies (known: {', '.join(POLICIES)})"
+                               + (f"; did you mean {near[0]!r}?" if near else ""), a)
+    if pol is None:
+        raise ProblemError(file, "realtime.policy", "a non-empty list of overrun policies", "nothing (missing)")
+    policies = _list(file, "realtime.policy", pol, "str", known)
+    sl = rt.get("target_slowdown", [1.0])
+    if not isinstance(sl, list) or not sl or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0 for v in sl):
+        raise ProblemError(file, "realtime.target_slowdown", "a non-empty list of numbers > 0 (the target "
+                           "computer's slowdown factors)", sl)
+    slowdowns = [float(v) for v in sl]
+    if len(set(slowdowns)) != len(slowdowns):
+        raise ProblemError(file, "realtime.target_slowdown", "a list without repeats", sl)
+    lat = rt.get("latency", "measured")
+    replay = None
+    if not isinstance(lat, str) or not (lat == "measured" or (lat.startswith("replay:") and len(lat) > 7)):
+        raise ProblemError(file, "realtime.latency", '"measured" or "replay:<run file>"', lat)
+    if lat.startswith("replay:"):
+        replay = load_replay(lat[7:], f"{file}: realtime.latency")
+    ideal = rt.get("ideal", True)
+    if not isinstance(ideal, bool):
+        raise ProblemError(file, "realtime.ideal", "true or false (also run each configuration without emulation)",
+                           ideal)
+    return {"policy": policies, "target_slowdown": slowdowns, "latency": lat, "ideal": ideal, "replay": replay}

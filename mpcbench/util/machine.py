@@ -59,3 +59,75 @@ def versions(extra: dict | None = None) -> dict:
            "numpy": numpy.__version__, "scipy": scipy.__version__}
     out.update(extra or {})
     return out
+
+
+# ---- the load a timed cell runs under ----------------------------------------------------------------
+BUSY_CALIB_RATIO = 1.5     # the calibration probe over 1.5x the stored reference: busy
+BUSY_STEAL = 0.05          # over 5 % of CPU time stolen by the hypervisor during the cell: busy
+BUSY_LOAD_PER_CPU = 1.0    # 1-minute load average over the number of CPUs at the cell's start: busy
+TEST_LOAD_ENV = "MPCBENCH_TEST_LOAD"   # test hook: JSON replacing the readings ({"loadavg", "steal", "probe_ms"})
+
+
+def cpu_jiffies() -> tuple[int, int] | None:
+    """(steal, total) jiffies of the aggregate ``cpu`` line of /proc/stat; None where unavailable."""
+    try:
+        with open("/proc/stat", encoding="utf-8") as fh:
+            parts = fh.readline().split()
+    except OSError:
+        return None
+    if not parts or parts[0] != "cpu" or len(parts) < 9:
+        return None
+    vals = [int(v) for v in parts[1:]]
+    return vals[7], sum(vals[:8])   # user nice system idle iowait irq softirq steal (guest counted in user)
+
+
+def load_reading(probe: bool = True) -> dict:
+    """{loadavg (1 min), jiffies (steal, total), probe_ms (the calibration workload, min of 3) or None}."""
+    hook = os.environ.get(TEST_LOAD_ENV)
+    if hook:
+        import json
+        d = json.loads(hook)
+        return {"loadavg": d.get("loadavg"), "jiffies": None, "steal": d.get("steal"), "probe_ms": d.get("probe_ms")}
+    try:
+        la = os.getloadavg()[0]
+    except OSError:
+        la = None
+    out = {"loadavg": la, "jiffies": cpu_jiffies(), "probe_ms": None}
+    if probe:
+        from mpcbench.util.calibrate import probe_ms
+        out["probe_ms"] = probe_ms()
+    return out
+
+
+def steal_share(before: dict, after: dict) -> float | None:
+    """Share of CPU time stolen between two readings (the hook's own ``steal`` when given)."""
+    if after.get("steal") is not None:
+        return float(after["steal"])
+    a, b = before.get("jiffies"), after.get("jiffies")
+    if not a or not b or b[1] <= a[1]:
+        return None
+    return (b[0] - a[0]) / (b[1] - a[1])
+
+
+def busy_verdict(before: dict, after: dict, reference_ms: float | None, ncpu: int | None = None) -> dict:
+    """The load columns of a timed cell and whether it ran on a busy machine (the bands above).
+
+    Returns {load_avg, cpu_steal, calib_before_ms, calib_after_ms, calib_ref_ms, busy, busy_reason};
+    ``busy`` is None when nothing could be measured, reasons joined by '; '."""
+    ncpu = ncpu or os.cpu_count() or 1
+    steal = steal_share(before, after)
+    la = before.get("loadavg")
+    pb, pa = before.get("probe_ms"), after.get("probe_ms")
+    reasons = []
+    if reference_ms and pb is not None and pa is not None:
+        worst = max(pb, pa)
+        if worst > BUSY_CALIB_RATIO * reference_ms:
+            reasons.append(f"calibration probe {worst:.1f} ms > {BUSY_CALIB_RATIO:g} x reference {reference_ms:.1f} ms")
+    if steal is not None and steal > BUSY_STEAL:
+        reasons.append(f"CPU steal {100 * steal:.1f}% > {100 * BUSY_STEAL:g}%")
+    if la is not None and la > BUSY_LOAD_PER_CPU * ncpu:
+        reasons.append(f"load average {la:.2f} > {BUSY_LOAD_PER_CPU * ncpu:g} ({ncpu} CPUs)")
+    measured = any(v is not None for v in (steal, la, pb, pa))
+    return {"load_avg": la, "cpu_steal": steal, "calib_before_ms": pb, "calib_after_ms": pa,
+            "calib_ref_ms": reference_ms, "busy": (bool(reasons) if measured else None),
+            "busy_reason": "; ".join(reasons) or None}
