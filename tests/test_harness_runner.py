@@ -23,7 +23,10 @@ VOLATILE = {"run_id", "solve_time_ms_first", "solve_time_ms_median", "solve_time
             "wall_s", "cpu_s", "threads", "affinity",
             # appended columns: timings, and the compile cache's state (a second run finds it warm)
             "compile_cache", "compile_s", "setup_warm_s", "split_prepare_ms", "split_feedback_ms", "feedback_ms_p99",
-            "peer_solve_ms_median", "peer_step_ms_median", "peer_step_ms_p99"}
+            "peer_solve_ms_median", "peer_step_ms_median", "peer_step_ms_p99",
+            # v3: counts of measured deadline misses (ideal rows: timing), and the load a timed cell ran under
+            "misses", "miss_streak_max", "recovery_steps_max", "latency_ms_p99", "load_avg", "cpu_steal",
+            "calib_before_ms", "calib_after_ms", "calib_ref_ms", "busy", "busy_reason"}
 
 SWEEP = """id = "{id}"
 problems = ["lemniscate", "lemniscate-tv"]

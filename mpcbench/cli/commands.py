@@ -108,7 +108,8 @@ def _realtime_args(args, pb, solver):
             raise UserError(f'--latency: expected "measured" or "replay:RUN_JSON", got {latency!r}')
         rep = rtm.load_replay(latency[7:], "--latency")
         M = args.support_size
-        if M is None and args.controller in ("offline-gp-mpc", "online-gp-mpc"):
+        from mpcbench.control.names import GP_CONTROLLERS
+        if M is None and args.controller in GP_CONTROLLERS:
             from mpcbench.harness.expand import default_support_size
             M = default_support_size(pb, args.controller)
         trace = rtm.match_replay(rep, {"problem": pb.id, "controller": args.controller, "preset": solver or "",
