@@ -134,7 +134,7 @@ def test_replay_reproduces_a_recorded_run(tmp_path):
     from mpcbench.control.run import run_config
     from mpcbench.util.io import write_json
     pb = get_problem("lemniscate").replace(duration=1.0)
-    rt = RealtimeSpec("shift", 8.0, pb.dt / 2)    # ipopt x 8: a mix of misses and on-time steps
+    rt = RealtimeSpec("late", 1.0, pb.dt / 2)    # every result applied, each at its own measured latency
     res, log, _ = run_config(pb, "nominal-mpc", "ipopt", realtime=rt)
     f = tmp_path / "run.json"
     write_json(f, res)
@@ -142,11 +142,15 @@ def test_replay_reproduces_a_recorded_run(tmp_path):
     trace = rtm.match_replay(rep, {"problem": pb.id, "controller": "nominal-mpc", "preset": "ipopt",
                                    "support_size": None, "gp_seed": pb.gp.seed, "noise_seed": pb.noise_seed,
                                    "overrides": {}, "steps": pb.steps}, "test")
-    res2, log2, _ = run_config(pb, "nominal-mpc", "ipopt", realtime=RealtimeSpec("shift", 8.0, pb.dt / 2,
+    res2, log2, _ = run_config(pb, "nominal-mpc", "ipopt", realtime=RealtimeSpec("late", 1.0, pb.dt / 2,
                                                                                    "replay:" + str(f), trace))
     assert np.max(np.abs(log2.X - log.X)) <= 1e-12
     assert np.array_equal(log2.realtime.miss, log.realtime.miss)
     assert res2["streaks"] == res["streaks"]
+    # the trajectory does depend on the latencies: another trace (1 ms each step) moves it
+    _, log3, _ = run_config(pb, "nominal-mpc", "ipopt", realtime=RealtimeSpec("late", 1.0, pb.dt / 2, "replay:x",
+                                                                              [0.001] * pb.steps))
+    assert np.max(np.abs(log3.X - log.X)) > 1e-6
     with pytest.raises(Exception, match="controller"):
         rtm.match_replay(rep, {"problem": pb.id, "controller": "pid", "preset": "", "support_size": None,
                                "gp_seed": pb.gp.seed, "noise_seed": pb.noise_seed, "overrides": {},

@@ -35,6 +35,8 @@ PLANT_MS = 0.5            # plant integration, noise and records per step (outsi
 CHILD_S = 1.3             # spawning a fresh child and importing numpy, CasADi and the solver packages
 GP_FIT_S = 2.0            # GP hyperparameter fit and the GP terms of the OCP (every GP cell's set-up)
 BUILD_S = {"pid": 0.0, "ipopt": 0.3, "sqp": 0.3, "rti": 0.3, "cvxpy": 1.5}
+PROBE_S = 0.15            # a timed cell's load probe: the calibration workload 4 times before and after
+RT_PLANT_MS = 0.5         # real-time cells: the plant integrated in two segments when an input changes mid-period
 
 
 def family(preset) -> str:
@@ -73,7 +75,9 @@ def estimate_s(spec: dict) -> float:
     s += BUILD_S[fam] + (GP_FIT_S if spec["controller"] in ("offline-gp-mpc", "online-gp-mpc") else 0.0)
     if spec.get("setup_warm"):
         s += BUILD_S[fam]     # the second set-up after the run (GP fit reused in the process)
-    return s + (CHILD_S if spec["timed"] else 0.0)
+    if spec.get("rt_policy"):
+        s += spec["steps"] * RT_PLANT_MS / 1e3
+    return s + (CHILD_S + PROBE_S if spec["timed"] else 0.0)
 
 
 def estimate_crosscheck_s(spec: dict, cells: list[dict]) -> float:

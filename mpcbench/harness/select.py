@@ -405,6 +405,10 @@ def margin_text(ch: Candidate | None, ru: Candidate | None, deadline: float) -> 
         else:
             parts.append(f"tied on accuracy and median cycle time; chosen on the smaller M "
                          f"({ch.M if ch.M is not None else '-'} vs {ru.M if ru.M is not None else '-'})")
+    if len(ch.config) > 4:   # a real-time row: the deadline acted in the closed loop
+        parts.append(f"longest miss streak {ch.miss_streak_max} step(s) under policy {ch.config[4]} (misses act in "
+                     f"the closed loop; this machine's cycle p99 {ch.cycle_p99_max:.3f} ms is not the criterion)")
+        return "; ".join(parts)
     t = f"deadline headroom {head:.3f} ms (p99 {ch.cycle_p99_max:.3f} ms of {deadline:g} ms)"
     if sp99 is not None:
         t += (f", within the p99 spread between repeats ({sp99:.3f} ms)" if head <= sp99
