@@ -331,3 +331,24 @@ def test_select_target_slowdown_and_streak_limits(tmp_path, capsys):
     assert rej["offline-gp-mpc / ipopt / M=20 / policy shift"].criterion == "streak"
     assert main(["select", str(st), "--target-slowdown", "3"]) == 2
     assert "expected one of the store's emulated slowdowns (16)" in capsys.readouterr().err
+
+
+def test_calibrate_prints_one_number_and_stores_it(tmp_path, capsys, monkeypatch):
+    user = tmp_path / "cfg" / "calibration.json"
+    monkeypatch.setenv("MPCBENCH_CALIBRATION", str(user))
+    assert main(["calibrate", "--repeats", "3"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    value = float(out[0])
+    rec = json.loads(user.read_text())
+    assert value > 0 and rec["value_ms"] == pytest.approx(value, abs=1e-3) and rec["repeats"] == 3
+    assert rec["median_ms"] >= rec["value_ms"]
+    # into a store's machine.json, its other keys kept
+    from storegen import row, write_store
+    st = write_store(tmp_path / "s", [row()], [])
+    assert main(["calibrate", "--repeats", "2", "--store", str(st)]) == 0
+    m = json.loads((st / schema.MACHINE_JSON).read_text())
+    assert m["cpu"] == "Synthetic CPU" and m["calibration"]["value_ms"] > 0
+    capsys.readouterr()
+    assert main(["calibrate", "--store", str(tmp_path / "nothing")]) == 2
+    assert "--store: expected a store directory" in capsys.readouterr().err
+    assert not (tmp_path / "nothing").exists()

@@ -263,10 +263,9 @@ def simulate_realtime(problem, controller, rt: RealtimeSpec, clock=time.perf_cou
         snap = snapshot() if snapshot is not None else None
         t0 = clock()
         if observe is not None and k > 0:   # the sample x_k completes: (x_{k-1}, applied input, x_k)
-            r0 = clock()
             r = observe(Y[k - 1], ubar[k - 1], y)
             if r is not None:
-                refit_s[k] = clock() - r0
+                refit_s[k] = r
         s0 = clock()
         u, rec = controller.step(k, t[k], y)
         t1 = clock()
@@ -284,14 +283,12 @@ def simulate_realtime(problem, controller, rt: RealtimeSpec, clock=time.perf_cou
         L = measured[k] * F
         lat[k] = L
         u = np.asarray(u, float)
-        u_shift = None
         segs, m, is_miss, is_drop = plan_period(rt.policy, L, D, dt, u_prev, u, None)
         if is_drop:
             if restore is not None and snap is not None:
                 restore(snap)
             if rt.policy == "shift" and shift is not None:
-                u_shift = shift(y)
-                segs, m, is_miss, is_drop = plan_period(rt.policy, L, D, dt, u_prev, u, u_shift)
+                segs, m, is_miss, is_drop = plan_period(rt.policy, L, D, dt, u_prev, u, shift(y))
             rec["rt_dropped"] = True
         rec["rt_latency_ms"] = L * 1e3
         miss[k], dropped[k] = is_miss, is_drop
@@ -309,11 +306,8 @@ def simulate_realtime(problem, controller, rt: RealtimeSpec, clock=time.perf_cou
                 records[k + i] = {"status": "skipped", "rt_skipped": True, "fallback": False, "iterations": 0}
             advance(k + i, sg)
         k += m
-    log = RunLog(t, X, Xref, U, step_s, refit_s, records)
-    log.solved = solved
     trace = RealtimeTrace(measured, lat, solved, miss, dropped, segments)
-    log.realtime = trace
-    return log, trace
+    return RunLog(t, X, Xref, U, step_s, refit_s, records, solved=solved, realtime=trace), trace
 
 
 def trace_record(rt: RealtimeSpec, trace: RealtimeTrace, records: list, cell: dict) -> dict:

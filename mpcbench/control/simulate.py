@@ -30,6 +30,8 @@ class RunLog:
     step_s: np.ndarray       # (K,) [s] controller step time, x_k in -> u_k out
     refit_s: np.ndarray      # (K,) [s] online GP refit time (nan if none)
     records: list = field(default_factory=list)   # per-step controller records (status, fallback, ...)
+    solved: np.ndarray | None = None   # (K,) bool: a solve started at t_k (real-time `late` skips some); None: all
+    realtime: object = None            # `mpcbench.control.realtime.RealtimeTrace` of an emulated run
 
 
 def simulate(problem: Problem, controller, progress=None, realtime=None) -> RunLog:
