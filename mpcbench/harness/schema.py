@@ -97,7 +97,11 @@ RUN_COLUMNS: dict[str, str] = {
 # the columns appended to RUN_COLUMNS after stores were first written (`store.Store.check_header` adds them)
 APPENDED_RUN_COLUMNS = ("compiled", "compile_cache", "compile_s", "compile_reason", "compile_cache_dir", "setup_warm_s",
                         "split_prepare_ms", "split_feedback_ms", "feedback_ms_p99", "peer_solve_ms_median",
-                        "peer_step_ms_median", "peer_step_ms_p99")
+                        "peer_step_ms_median", "peer_step_ms_p99",
+                        # v3: realtime and load (old rows: empty = an ideal run, load not measured)
+                        "rt_policy", "target_slowdown", "rt_latency", "timing_dependent", "latency_ms_p99", "cut_steps",
+                        "misses", "miss_streak_max", "failure_streak_max", "recovery_steps_max", "load_avg",
+                        "cpu_steal", "calib_before_ms", "calib_after_ms", "calib_ref_ms", "busy", "busy_reason")
 
 CROSSCHECK_COLUMNS: dict[str, str] = {
     "schema_version": "int", "suite": "str", "problem": "str", "controller": "str", "support_size": "int",
