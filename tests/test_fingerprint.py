@@ -99,7 +99,7 @@ def test_rows_without_a_fingerprint_are_unknown_and_rerun(tmp_path, capsys):
         rows = list(csv.reader(fh))
     i = rows[0].index("code_fingerprint")
     with open(runs, "w", newline="") as fh:
-        csv.writer(fh).writerows([r[:i] + r[i + 1:] for r in rows])
+        csv.writer(fh).writerows([r[:i] for r in rows])   # a v2 store: every column from the fingerprint on is absent
     assert all(r.get("code_fingerprint") is None for r in schema.read_table(runs, schema.RUN_COLUMNS))
     code, out = _bench(tmp_path, capsys, "--dry-run")
     assert code == 0 and "(recorded by other code: would rerun)" in out and "fingerprint unknown (2)" in out

@@ -106,7 +106,10 @@ def test_cut_row_extra_field_and_cut_last_line_are_damage(store, capsys):
     ls = lines(p)
     n = line_of(store, "sqp-osqp")
     f = next(csv.reader([ls[n - 1]]))
-    ls[n - 1] = ",".join(f[:30]) + "\n"                              # cut short in the middle of the file
+    header = next(csv.reader([ls[0]]))
+    cut = max(header.index(k) for k in schema.KEY) + 2                # every key field kept, the rest lost
+    assert cut < len(f)
+    ls[n - 1] = ",".join(f[:cut]) + "\n"                             # cut short in the middle of the file
     m = line_of(store, "rti-osqp")
     ls[m - 1] = ls[m - 1].replace(",offline-gp-mpc,", ",offline-gp-mpc,extra,", 1)   # an extra field
     p.write_text("".join(ls)[:-25])                                 # and the last line cut

@@ -100,9 +100,12 @@ def _g(v, fmt):
 
 
 def cell_label(k: tuple) -> str:
-    p, c, s, m, g, n, ov = k
+    d = dict(zip(CELL, k))
+    p, c, s, m, g, n, ov = (d[f] for f in CELL[:7])
+    pol, F = d.get("rt_policy"), d.get("target_slowdown")
     return (f"{p} | {c} | {s or '-'} | M={'-' if m is None else m} | gp_seed {'-' if g is None else g} | "
-            f"noise_seed {'-' if n is None else n}" + ("" if ov in ("{}", None) else f" | {ov}"))
+            f"noise_seed {'-' if n is None else n}" + ("" if ov in ("{}", None) else f" | {ov}")
+            + (f" | rt {pol} x{F:g}" if pol else ""))
 
 
 def regression_label(r: dict) -> str:
@@ -349,9 +352,12 @@ COLOURS = {"slower": "tab:red", "faster": "tab:green", "same": "tab:blue", "nois
 
 def short_label(k: tuple) -> str:
     """A compact cell label for figures: problem / controller / preset / M / g<gp_seed> n<noise_seed> / overrides."""
-    p, c, s, m, g, n, ov = k
+    d = dict(zip(CELL, k))
+    p, c, s, m, g, n, ov = (d[f] for f in CELL[:7])
+    pol, F = d.get("rt_policy"), d.get("target_slowdown")
     return " / ".join([p, c, s or "-", f"M={'-' if m is None else m}", (f"g{'-' if g is None else g} "
-                       f"n{'-' if n is None else n}")] + ([] if ov in ("{}", None) else [ov]))
+                       f"n{'-' if n is None else n}")] + ([] if ov in ("{}", None) else [ov])
+                      + ([f"rt {pol} x{F:g}"] if pol else []))
 
 
 def figure(res: dict, path, metric: str = "median") -> None:

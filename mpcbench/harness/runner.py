@@ -36,6 +36,8 @@ PLANT_MS = 0.5            # plant integration, noise and records per step (outsi
 CHILD_S = 1.3             # spawning a fresh child and importing numpy, CasADi and the solver packages
 GP_FIT_S = 2.0            # GP hyperparameter fit and the GP terms of the OCP (every GP cell's set-up)
 BUILD_S = {"pid": 0.0, "ipopt": 0.3, "sqp": 0.3, "rti": 0.3, "cvxpy": 1.5}
+PROBE_S = 0.15            # a timed cell's load probe: the calibration workload 4 times before and after
+RT_PLANT_MS = 0.5         # real-time cells: the plant integrated in two segments when an input changes mid-period
 
 
 def family(preset) -> str:
@@ -74,14 +76,16 @@ def estimate_s(spec: dict) -> float:
     s += BUILD_S[fam] + (GP_FIT_S if spec["controller"] in ("offline-gp-mpc", "online-gp-mpc") else 0.0)
     if spec.get("setup_warm"):
         s += BUILD_S[fam]     # the second set-up after the run (GP fit reused in the process)
-    return s + (CHILD_S if spec["timed"] else 0.0)
+    if spec.get("rt_policy"):
+        s += spec["steps"] * RT_PLANT_MS / 1e3
+    return s + (CHILD_S + PROBE_S if spec["timed"] else 0.0)
 
 
 def estimate_crosscheck_s(spec: dict, cells: list[dict]) -> float:
     """Reference closed loop + replays + closed loops of the RTI presets (from the cells' estimates)."""
     same = [c for c in cells if c["problem"] == spec["problem"] and c["controller"] == spec["controller"]
             and c["support_size"] == spec["support_size"] and c["gp_seed"] == spec["gp_seed"] and c["repeat"] == 0
-            and c["overrides_json"] == spec["overrides_json"]]
+            and c["overrides_json"] == spec["overrides_json"] and not c.get("rt_policy")]
     steps = same[0]["steps"] if same else 200
     gp = spec["controller"] in ("offline-gp-mpc", "online-gp-mpc")
     s = steps * (step_ms(spec["controller"], "ipopt", spec["support_size"]) + PLANT_MS) / 1e3 + (GP_FIT_S if gp else 0)
@@ -105,6 +109,8 @@ def describe(spec: dict) -> str:
     parts.append(f"g{spec['gp_seed']} n{spec['noise_seed']}")
     if spec.get("overrides_json", "{}") != "{}":
         parts.append(spec["overrides_json"])
+    if spec.get("rt_policy"):
+        parts.append(f"rt {spec['rt_policy']} x{spec['target_slowdown']:g}")
     if "repeat" in spec:
         parts.append(f"r{spec['repeat']}")
     return " ".join(parts)
@@ -288,8 +294,10 @@ def _drain(executor, fn, specs: list[dict], window: int, max_retries: int, on_re
 
 
 def run_bench(suite, out, executor, *, rerun: bool = False, max_retries: int = 2, progress: str | None = None,
-              echo=print, command: list | None = None, keep_stale: bool = False) -> dict:
-    """Run a suite into the store ``out``; returns counts by status and what was written."""
+              echo=print, command: list | None = None, keep_stale: bool = False,
+              remeasure_busy: bool = False) -> dict:
+    """Run a suite into the store ``out``; returns counts by status and what was written.
+    ``remeasure_busy``: also run again every recorded cell whose latest row is flagged ``busy``."""
     aff = sorted(os.sched_getaffinity(0))
     if suite.timing and suite.cores > len(aff) and not getattr(executor, "isolates_timing", False):
         from mpcbench.errors import UserError
@@ -298,7 +306,8 @@ def run_bench(suite, out, executor, *, rerun: bool = False, max_retries: int = 2
     store = Store(out)
     store.lock()
     try:
-        return _run_locked(suite, store, executor, rerun, max_retries, progress, echo, command, keep_stale)
+        return _run_locked(suite, store, executor, rerun, max_retries, progress, echo, command, keep_stale,
+                           remeasure_busy)
     finally:
         store.unlock()
 
@@ -323,7 +332,30 @@ def private_cache_dir(suite, out) -> str | None:
     return str((Path(out) / PRIVATE_CACHE_DIR).resolve())
 
 
-def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, command, keep_stale=False):
+def calibration_reference(store: Store, echo=print) -> dict:
+    """The store's calibration reference: its machine.json's (kept across runs), else the user's file
+    (`mpcbench calibrate`), else measured now (the minimum of 11 timings; on a busy machine it is
+    itself inflated, which the ``source`` says)."""
+    import json
+    from mpcbench.util import calibrate
+    path = store.dir / schema.MACHINE_JSON
+    try:
+        have = json.loads(path.read_text(encoding="utf-8")).get("calibration")
+    except (OSError, ValueError, AttributeError):
+        have = None
+    if isinstance(have, dict) and isinstance(have.get("value_ms"), (int, float)) and have["value_ms"] > 0:
+        return have
+    user = calibrate.read_user_file()
+    if user is not None:
+        return dict(user, source=f"user file {calibrate.user_file()}")
+    rec = calibrate.measure(11)
+    echo(f"calibration reference {rec['value_ms']:.2f} ms measured now (no machine.json or user file value; "
+         f"`mpcbench calibrate` on a quiet machine stores a better one)")
+    return dict(rec, source="measured at the start of this bench")
+
+
+def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, command, keep_stale=False,
+                remeasure_busy=False):
     import json
     for line in store.check_header():      # an older schema version: migrated explicitly, said on stderr
         print(f"mpcbench: {line}", file=sys.stderr, flush=True)
@@ -338,6 +370,9 @@ def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, comm
     fp = code_fingerprint()
     have = {} if rerun else recorded_runs(store)
     todo, stale = plan(cells, have, fp, keep_stale)
+    if remeasure_busy:   # recorded cells flagged busy run again
+        queued = {id(c) for c in todo}
+        todo += [c for c in cells if id(c) not in queued and (have.get(tuple(c["key"])) or {}).get("busy") is True]
     have_cc = {} if rerun else recorded_crosschecks(store)
     cc_todo, cc_stale = [], []
     for s in checks:
@@ -372,6 +407,10 @@ def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, comm
                                              "compile_cache_dir": cache_dir,
                                              "setup_warm": getattr(suite, "setup_warm", False)}, indent=1) + "\n")
     machine = machine_record(suite, versions, git)
+    if suite.timing:
+        machine["calibration"] = calibration_reference(store, echo)
+        for spec in cells:
+            spec["calib_ref_ms"] = machine["calibration"]["value_ms"]
     describe_executor = getattr(executor, "describe", None)
     machine["executor"] = describe_executor() if callable(describe_executor) else {"executor": type(executor).__name__}
     store.write_machine(machine)

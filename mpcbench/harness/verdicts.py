@@ -37,7 +37,8 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-CELL = ("problem", "controller", "solver", "support_size", "gp_seed", "noise_seed", "overrides")
+CELL = ("problem", "controller", "solver", "support_size", "gp_seed", "noise_seed", "overrides", "rt_policy",
+        "target_slowdown")
 XC_CELL = ("problem", "controller", "support_size", "gp_seed", "overrides", "preset")
 TIMING_METRICS = {"median": "cycle_ms_median", "p99": "cycle_ms_p99"}
 ACCURACY_METRICS = {"pos_rmse": "m", "yaw_rmse": "rad"}
