@@ -330,3 +330,103 @@ def cmd_bench(args) -> int:
           + (f"; crosscheck verdicts: " + ", ".join(f"{k} {v}" for k, v in sorted(res["crosscheck_counts"].items()))
              if res["crosscheck_counts"] else "") + f" ({__import__('time').perf_counter() - t0:.0f} s)")
     return 0
+
+
+# ---- logs: record, fit-gp (docs/logs.md) -------------------------------------------------------------
+def cmd_record(args) -> int:
+    import math
+
+    from mpcbench.model import logs
+    from mpcbench.spec.catalog import get_preset, get_problem, in_package
+    from mpcbench.util.io import check_writable, write_text
+    pb = get_problem(args.problem, args.problems_dir)
+    if args.controller == "pid" and args.solver is not None:
+        raise UserError(f"--solver: expected only with an MPC controller (pid uses no solver), got {args.solver}")
+    if args.controller != "pid":
+        get_preset(args.solver or "ipopt", args.solvers_dir)
+    if not (math.isfinite(args.excite_std) and args.excite_std >= 0):
+        raise UserError(f"--excite-std: expected a finite number >= 0 [N], got {args.excite_std}")
+    if args.excite_seed < 0:
+        raise UserError(f"--excite-seed: expected an integer >= 0, got {args.excite_seed}")
+    if args.noise_std is not None:
+        nx = pb.vehicle.nx
+        try:
+            vals = [float(v) for v in args.noise_std.split(",")]
+        except ValueError:
+            vals = []
+        if len(vals) == 1:
+            vals = vals * nx
+        if len(vals) != nx or any(not (math.isfinite(v) and v >= 0) for v in vals):
+            raise UserError(f"--noise-std: expected {nx} comma-separated numbers >= 0 (state order "
+                            f"{', '.join(pb.vehicle.state_names)}) or one number, got {args.noise_std}")
+        pb = pb.replace(noise_std=tuple(vals))
+    if args.noise_seed is not None:
+        if args.noise_seed < 0:
+            raise UserError(f"--noise-seed: expected an integer >= 0, got {args.noise_seed}")
+        pb = pb.replace(noise_seed=args.noise_seed)
+    if not str(args.log).endswith(".csv"):
+        raise UserError(f"--log: expected a path ending in .csv, got {args.log}")
+    if in_package(args.log):
+        raise UserError(f"--log: expected a path outside the installed mpcbench package, got {args.log}")
+    check_writable(args.log, "--log")
+    text, run, summary = logs.record(pb, args.controller, args.solver, args.excite_std, args.excite_seed,
+                                     args.solvers_dir)
+    write_text(args.log, text)
+    m = summary["metrics"]
+    print(f"{pb.id}: {args.controller}" + ("" if args.controller == "pid" else f" ({args.solver or 'ipopt'})")
+          + f", {len(run.t)} rows, excitation std {args.excite_std:g} N (seed {args.excite_seed}), sensor noise std "
+          + "[" + ", ".join(f"{v:g}" for v in pb.noise_std) + f"] (seed {pb.noise_seed}); true-state pos_rmse "
+          f"{m['pos_rmse']:.4g} m, failures {summary['failures']}")
+    print(f"wrote {args.log}")
+    return 0
+
+
+def cmd_fit_gp(args) -> int:
+    import json
+
+    from mpcbench.model import logs
+    from mpcbench.spec.catalog import get_problem
+    from mpcbench.util.io import check_writable, write_json
+    pb = get_problem(args.problem, args.problems_dir)
+    if not 0 < args.holdout < 1:
+        raise UserError(f"--holdout: expected a fraction strictly between 0 and 1, got {args.holdout}")
+    if args.data is not None:
+        data = tuple(logs.read_log_file(p) for p in args.data)
+        for lg in data:
+            logs.log_arrays(pb, lg)   # validated before anything runs
+    else:
+        data = pb.gp.data
+        if not data:
+            raise UserError(f"{pb.source}: gp.data: expected logs in the problem's [gp] data or --data LOG ..., "
+                            "got neither")
+    out = Path(args.out)
+    check_writable(out, "--out", directory=True)
+    rep, arrays = logs.fit_report(pb, data, args.holdout)
+    js, png = out / f"{pb.id}_fit-gp.json", out / f"{pb.id}_fit-gp.png"
+    logs.fit_figure(png, rep, arrays)
+    write_json(js, rep)
+    for lg in rep["logs"]:
+        print(f"log {lg['file']}: {lg['rows']} rows, sha256 {lg['sha256'][:16]}..."
+              + (f"; ignored columns: {', '.join(lg['ignored_columns'])}" if lg["ignored_columns"] else ""))
+    sel = rep["train_selection"]
+    print(f"pool {rep['pool_samples']} samples: {rep['train_pool']} training, {rep['holdout']} hold-out (last "
+          f"{100 * rep['holdout_fraction']:g} % of each log); {rep['n_train']} training points selected (min-max "
+          f"normalised greedy d_min" + (f" = {sel['d_min']:.4g}" if sel.get("d_min") is not None else ": all")
+          + f"), support set M = {rep['support_size']} ({rep['support_selection']['rule']}); fit {rep['fit_s']:.2f} s")
+    for n in rep["notes"]:
+        print(f"note: {n}")
+    print(text_table(["output", "RMSE none", "RMSE GP (M)", "RMSE GP (all)", "beats", "sf2", "sn2", "at bound"],
+                     [[o["output"], o["rmse_no_correction"], o["rmse_gp_support"], o["rmse_gp_all"],
+                       "yes" if o["beats_no_correction"] else "NO", o["sf2"], o["sn2"], ",".join(o["at_bound"]) or "-"]
+                      for o in rep["outputs"]]))
+    print("length-scales per output (" + ", ".join(rep["input_names"]) + "):")
+    for o in rep["outputs"]:
+        print(f"  {o['output']}: " + json.dumps([float(f"{v:.3g}") for v in o["lengthscales"]]))
+    print("coverage of the operating box (share of 20 bins seen): " + ", ".join(
+        f"{n} {100 * c:.0f}%" for n, c in zip(rep["input_names"], rep["coverage"])))
+    print(f"wrote {js}, {png}")
+    if not rep["passed"]:
+        bad = [o["output"] for o in rep["outputs"] if not o["beats_no_correction"]]
+        print(f"mpcbench: the GP does not beat no correction on the hold-out data for {', '.join(bad)}")
+        return 1
+    return 0

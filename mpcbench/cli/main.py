@@ -102,6 +102,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="with --write: write even when the gains do not improve the objective")
     dirs(p)
     _harness_parsers(sub)
+    _log_parsers(sub, dirs)
 
     p = sub.add_parser("peers", help="optional peer solvers in their own venv (acados): install, list")
     psub = p.add_subparsers(dest="peers_command", required=True)
@@ -140,6 +141,32 @@ def _harness_parsers(sub) -> None:
     p = sub.add_parser("compare", help="two stores side by side: cycle-time ratios and RMSE changes per cell")
     p.add_argument("store_a")
     p.add_argument("store_b")
+
+
+def _log_parsers(sub, dirs) -> None:
+    """record, fit-gp: the GP learned from logged vehicle data (docs/logs.md)."""
+    p = sub.add_parser("record", help="closed-loop run written as a vehicle log (measured states, applied thrusts)")
+    p.add_argument("problem", help="problem id or path to a .toml file")
+    p.add_argument("--controller", choices=CONTROLLER_NAMES, default="pid", help="controller driving the vehicle")
+    p.add_argument("--solver", default=None, help="solver preset of an MPC controller (default ipopt); refused with pid")
+    p.add_argument("--excite-std", type=float, default=0.0,
+                   help="std [N] of the seeded random perturbation added to every thrust (spreads the data)")
+    p.add_argument("--excite-seed", type=int, default=0, help="seed of the excitation")
+    p.add_argument("--noise-std", default=None,
+                   help="sensor noise std per state on what is logged, comma-separated in the state order "
+                        "(or one number for all); default: the problem's [sensor] noise_std")
+    p.add_argument("--noise-seed", type=int, default=None, help="seed of the sensor noise (default: the problem's)")
+    p.add_argument("--log", required=True, metavar="FILE.csv", help="the log to write")
+    dirs(p)
+
+    p = sub.add_parser("fit-gp", help="fit the GP from logs and check it on hold-out data (exit 1 if it does not "
+                                      "beat no correction)")
+    p.add_argument("problem", help="problem id or path to a .toml file")
+    p.add_argument("--data", nargs="+", default=None, metavar="LOG",
+                   help="log files (default: the problem's [gp] data)")
+    p.add_argument("--holdout", type=float, default=0.2, help="fraction of each log's samples (the last ones) held out")
+    p.add_argument("--out", default="out", help="directory for PROBLEM_fit-gp.json and PROBLEM_fit-gp.png")
+    dirs(p)
 
 
 def main(argv=None) -> int:

@@ -28,6 +28,7 @@ class RunLog:
     step_s: np.ndarray       # (K,) [s] controller step time, x_k in -> u_k out
     refit_s: np.ndarray      # (K,) [s] online GP refit time (nan if none)
     records: list = field(default_factory=list)   # per-step controller records (status, fallback, ...)
+    Y: np.ndarray | None = None   # (K+1, nx) measured states (true + sensor noise): what the controller saw
 
 
 def simulate(problem: Problem, controller, progress=None) -> RunLog:
@@ -46,7 +47,8 @@ def simulate(problem: Problem, controller, progress=None) -> RunLog:
     records = []
     observe = getattr(controller, "observe", None)
     measure = lambda x: x + (noise * rng.standard_normal(veh.nx) if noise.any() else 0.0)  # noqa: E731
-    y = measure(X[0])
+    Y = np.zeros((K + 1, veh.nx))
+    y = Y[0] = measure(X[0])
     for k in range(K):   # y: the measurement of X[k], seen by the controller and (as x_k) by the estimator
         t0 = time.perf_counter()
         u, rec = controller.step(k, t[k], y)
@@ -54,7 +56,7 @@ def simulate(problem: Problem, controller, progress=None) -> RunLog:
         U[k] = u
         D = problem.disturbance.plant_samples(t[k], dt, problem.plant_substeps)
         X[k + 1] = np.asarray(step_fn(X[k], u, D, problem.disturbance.body)).ravel()
-        y_next = measure(X[k + 1])   # one measurement per state, shared by estimator and controller
+        y_next = Y[k + 1] = measure(X[k + 1])   # one measurement per state, shared by estimator and controller
         if observe is not None:
             r = observe(y, u, y_next)
             if r is not None:
@@ -63,7 +65,7 @@ def simulate(problem: Problem, controller, progress=None) -> RunLog:
         records.append(rec)
         if progress:
             progress(k, K)
-    return RunLog(t, X, Xref, U, step_s, refit_s, records)
+    return RunLog(t, X, Xref, U, step_s, refit_s, records, Y)
 
 
 def summarize(problem: Problem, controller, log: RunLog, setup_s: float) -> dict:
@@ -110,11 +112,14 @@ def summarize(problem: Problem, controller, log: RunLog, setup_s: float) -> dict
 
 
 def write_steps_csv(path, problem: Problem, log: RunLog):
-    """Per-step table (states, reference, thrusts, step and refit times [ms], controller record)."""
+    """Per-step table (true states, reference, thrusts, step and refit times [ms], controller record).
+    The last column, ``mpcbench_true_state`` = 1, marks it as simulator truth: the log loader
+    (`mpcbench.model.logs`) refuses it as training data (a log holds measurements)."""
+    from mpcbench.model.logs import TRUE_STATE_MARKER
     veh = problem.vehicle
     extra = sorted({k for r in log.records for k in r})
     header = (["k", "t"] + list(veh.state_names) + [f"{n}_ref" for n in veh.state_names]
-              + list(veh.input_names) + ["step_ms", "gp_refit_ms"] + extra)
+              + list(veh.input_names) + ["step_ms", "gp_refit_ms"] + extra + [TRUE_STATE_MARKER])
 
     def rows():
         for k in range(len(log.t)):
@@ -122,5 +127,5 @@ def write_steps_csv(path, problem: Problem, log: RunLog):
             refit = "" if np.isnan(log.refit_s[k]) else f"{log.refit_s[k] * 1e3:.6g}"
             yield ([k, f"{log.t[k]:.6g}"] + [f"{v:.9g}" for v in log.X[k]] + [f"{v:.9g}" for v in log.Xref[k]]
                    + [f"{v:.9g}" for v in log.U[k]] + [f"{log.step_s[k] * 1e3:.6g}", refit]
-                   + [r.get(e, "") for e in extra])
+                   + [r.get(e, "") for e in extra] + [1])
     write_csv(path, header, rows())

@@ -51,7 +51,11 @@ def sampling_box(problem: Problem) -> tuple[np.ndarray, np.ndarray]:
 
 
 def fit_residual_model(problem: Problem) -> ResidualModel:
-    """LHS data and LML-fitted hyperparameters for the problem's vehicle and GP settings (cached)."""
+    """LHS data (or, with ``[gp] data``, samples selected from the logs: `mpcbench.model.logs`) and
+    LML-fitted hyperparameters for the problem's vehicle and GP settings (cached)."""
+    if problem.gp.data:
+        from mpcbench.model.logs import fit_log_model
+        return fit_log_model(problem)
     lo, hi = sampling_box(problem)
     g = problem.gp
     return _fit_cached(problem.vehicle, tuple(lo), tuple(hi), g.n_samples, g.seed, g.restarts)

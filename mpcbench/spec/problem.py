@@ -72,6 +72,7 @@ class GpSettings:
     restarts: int = 3                 # hyperparameter-fit restarts beyond the first start
     box_velocity: tuple | None = None  # [m/s, rad/s] sampling box |nu| <=; default: the velocity limits
     box_thrust: float | None = None   # [N] sampling box |F| <=; default: the thrust limit
+    data: tuple = ()                  # [gp] data: logs (`model.logs.LogFile`) replacing the LHS samples; () = none
 
 
 @dataclass(frozen=True)
@@ -118,7 +119,8 @@ class Problem:
 # ---- loading --------------------------------------------------------------------------------------
 def load_problem(path: str | Path) -> Problem:
     """Read and validate one problem file (UTF-8 TOML, ``id`` = the file's stem). Raises ProblemError
-    on any mistake; the Problem records the absolute path and the sha256 of the bytes read."""
+    on any mistake; the Problem records the absolute path and the sha256 of the bytes read. The logs
+    of ``[gp] data`` are read relative to the file's directory."""
     path = Path(path)
     name = str(path)
     try:
@@ -137,14 +139,17 @@ def load_problem(path: str | Path) -> Problem:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ProblemError(name, "(syntax)", "valid TOML", str(exc)) from None
-    pb = parse_problem(data, name)
+    pb = parse_problem(data, name, base_dir=path.parent)
     if pb.id != path.stem:
         raise ProblemError(name, "id", f"the file's stem {path.stem!r} (problems are found and run by file name)",
                            pb.id)
     return pb.replace(source=str(path.resolve()), sha256=hashlib.sha256(raw).hexdigest())
 
 
-def parse_problem(data: dict, name: str = "<problem>") -> Problem:
+def parse_problem(data: dict, name: str = "<problem>", *, base_dir=None, logs: dict | None = None) -> Problem:
+    """Validate a parsed problem table. ``[gp] data`` logs: their content from ``logs`` ({name as
+    written: text}, as a bench cell carries it) when given there, else read from ``base_dir`` (default:
+    the directory of ``name`` when it is a file path)."""
     top = _Table(name, data)
     pid_ = top.string("id")
     if not _ID.match(pid_):
@@ -214,7 +219,9 @@ def parse_problem(data: dict, name: str = "<problem>") -> Problem:
     else:
         top.raw("pid")
 
-    gp = _parse_gp(top.table("gp"), nv)
+    if base_dir is None and not name.startswith("<"):
+        base_dir = Path(name).parent
+    gp = _parse_gp(top.table("gp"), nv, lambda tab: _parse_gp_data(tab, base_dir, logs, vehicle, dt, thrust))
     paper = _parse_paper(top.table("paper"))
     top.finish()
     return Problem(id=pid_, description=description, source=name, vehicle=vehicle, reference=reference,
@@ -314,8 +321,52 @@ def _parse_qend(w: _Table, Q: tuple) -> tuple:
     return w.numbers("Qend", len(Q), nonneg=True)
 
 
-def _parse_gp(tab: _Table, nv: int) -> GpSettings:
+def _parse_gp_data(tab: _Table, base_dir, logs: dict | None, vehicle: Vehicle, dt: float, thrust: float) -> tuple:
+    """``[gp] data``: a list of log paths relative to the problem file (or, in a record, tables
+    ``{file, sha256}``); each log is read and validated (`mpcbench.model.logs`) now."""
+    if not tab.has("data"):
+        return ()
+    from mpcbench.model import logs as logmod
+    v = tab.raw("data")
+    what = 'a non-empty list of log paths relative to the problem file (e.g. ["logs/run1.csv"])'
+    if not isinstance(v, list) or not v:
+        raise tab.err("data", what, v)
+    out = []
+    for i, ent in enumerate(v):
+        want = None
+        if isinstance(ent, dict) and set(ent) == {"file", "sha256"} and all(isinstance(a, str) for a in ent.values()):
+            ent, want = ent["file"], ent["sha256"]
+        if not isinstance(ent, str) or not ent:
+            raise tab.err(f"data[{i}]", what, ent)
+        if logs is not None and ent in logs:
+            lg = logmod.log_from_text(ent, logs[ent])
+        elif base_dir is not None:
+            lg = logmod.read_log_file(Path(base_dir) / ent, ent)
+        else:
+            raise tab.err(f"data[{i}]", "the log's content (no directory to read it from)", ent)
+        if want is not None and lg.sha256 != want:
+            raise tab.err(f"data[{i}]", f"the log {ent} with sha256 {want[:16]}... as recorded",
+                          f"content with sha256 {lg.sha256[:16]}...")
+        if lg in [o for o, _ in out]:
+            raise tab.err(f"data[{i}]", "each log once", ent)
+        arr = logmod.log_arrays(_LogCtx(vehicle, dt, thrust), lg)   # validated now, before anything runs
+        out.append((lg, len(arr.t)))
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class _LogCtx:
+    """What a log is validated against (the parts of a Problem `model.logs` reads)."""
+
+    vehicle: Vehicle
+    dt: float
+    thrust_limit: float
+
+
+def _parse_gp(tab: _Table, nv: int, data_reader=None) -> GpSettings:
     d = GpSettings()
+    data = data_reader(tab) if data_reader is not None else ()   # ((LogFile, rows), ...)
+    data_rows = [n for _, n in data]
     g = GpSettings(
         n_samples=tab.number("n_samples", d.n_samples, integer=True, minimum=2, maximum=MAX_GP_SAMPLES),
         seed=tab.number("seed", d.seed, integer=True, nonneg=True),
@@ -327,7 +378,17 @@ def _parse_gp(tab: _Table, nv: int) -> GpSettings:
         restarts=tab.number("restarts", d.restarts, integer=True, nonneg=True, maximum=MAX_RESTARTS),
         box_velocity=tab.numbers("box_velocity", nv, positive=True) if tab.has("box_velocity") else None,
         box_thrust=float(tab.number("box_thrust", positive=True)) if tab.has("box_thrust") else None,
+        data=tuple(lg for lg, _ in data),
     )
+    if g.data:
+        from mpcbench.model.logs import MAX_POOL
+        samples = sum(n - 1 for n in data_rows)
+        if samples > MAX_POOL:
+            raise tab.err("data", f"logs with at most {MAX_POOL} residual samples in total (the selection "
+                          "stores all pairwise distances)", f"{samples} samples")
+        if g.n_samples > samples:
+            raise tab.err("n_samples", f"an integer <= the {samples} residual samples of gp.data "
+                          "(the training points are selected from the logs)", g.n_samples)
     if g.support_size > g.n_samples:
         raise tab.err("support_size", f"an integer <= gp.n_samples ({g.n_samples})", g.support_size)
     if g.online_offline > g.n_samples:
@@ -392,6 +453,10 @@ def problem_record(problem: Problem) -> dict:
     gp_rec = {}
     for f in fields(GpSettings):
         v = getattr(pb.gp, f.name)
+        if f.name == "data":   # names and hashes of the logs (their bytes travel beside the record)
+            if v:
+                gp_rec["data"] = [{"file": lg.name, "sha256": lg.sha256} for lg in v]
+            continue
         if v is not None:
             gp_rec[f.name] = v if isinstance(v, (int, str)) else _canonical(v)
     rec["gp"] = gp_rec
