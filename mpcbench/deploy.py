@@ -128,8 +128,10 @@ def apply_overrides(problem, overrides: dict, source: str = "<overrides>"):
 
 def deployed_problem(dep: Deployment, problem):
     """The problem as the deployment runs it: its GP settings and overrides applied."""
-    from mpcbench.spec.problem import GpSettings
     gp = dict(dep.gp)
+    data = gp.pop("data", None)
+    if data is not None:
+        problem = problem.replace(gp=dataclasses.replace(problem.gp, data=_deployed_logs(dep, problem, data)))
     for k in ("box_velocity",):
         if isinstance(gp.get(k), list):
             gp[k] = tuple(gp[k])
@@ -139,6 +141,33 @@ def deployed_problem(dep: Deployment, problem):
         except TypeError as exc:
             raise ProblemError(dep.source, "gp", "GP settings", str(exc)) from None
     return apply_overrides(problem, dep.overrides, dep.source)
+
+
+def _deployed_logs(dep: Deployment, problem, data) -> tuple:
+    """The logs a deployment's ``[gp] data`` names ({file, sha256} each): the problem's own log with that
+    hash, else the store's snapshot ``inputs/logs/SHA256.csv`` beside deployment.toml; validated
+    against the problem (`mpcbench.model.logs`)."""
+    from mpcbench.model import logs
+    what = "an array of tables {file, sha256} (the logs the configuration was chosen with)"
+    if not isinstance(data, list) or not data:
+        raise ProblemError(dep.source, "gp.data", what, data)
+    have = {lg.sha256: lg for lg in problem.gp.data}
+    out = []
+    for i, ent in enumerate(data):
+        if not (isinstance(ent, dict) and set(ent) == {"file", "sha256"} and all(isinstance(v, str) for v in ent.values())):
+            raise ProblemError(dep.source, f"gp.data[{i}]", what, ent)
+        lg = have.get(ent["sha256"])
+        if lg is None:
+            snap = Path(dep.source).parent / "inputs" / "logs" / f"{ent['sha256']}.csv"
+            if snap.is_file():
+                lg = logs.read_log_file(snap, ent["file"])
+            if lg is None or lg.sha256 != ent["sha256"]:
+                raise ProblemError(dep.source, f"gp.data[{i}]", f"the log {ent['file']} with sha256 "
+                                   f"{ent['sha256'][:16]}... (in the problem's [gp] data or the store's {snap})",
+                                   "no log with that content")
+        logs.log_arrays(problem, lg)
+        out.append(lg)
+    return tuple(out)
 
 
 def _problem(problem, problems_dir=None):

@@ -9,7 +9,8 @@ with OMP/OpenBLAS/MKL at one thread (checked with threadpoolctl).
 
 Spec fields (from `expand`): suite, problem (id), problem_name, problem_file, problem_text,
 controller, preset ("" for pid), preset_text (file text) or preset_dict (a generated preset),
-preset_file, support_size (None unless GP), gp_seed, noise_seed, overrides (dict),
+preset_file, gp_logs ({name: text} of the problem's ``[gp] data`` logs; only when it has
+some), support_size (None unless GP), gp_seed, noise_seed, overrides (dict),
 overrides_json (canonical), repeat, timed, cores, deadline_ms [ms], steps, key (list, the
 runs.csv key in `schema.KEY` order), config_hash, problem_hash, preset_hash; optional:
 compile_cache ("shared" | "private"), compile_cache_dir (the directory the cell's backends
@@ -57,7 +58,7 @@ def cell_problem(spec: dict):
     from mpcbench.harness.suites import problem_table
     from mpcbench.spec.problem import parse_problem
     data = problem_table(tomllib.loads(spec["problem_text"]), spec["overrides"], spec["gp_seed"], spec["noise_seed"])
-    return parse_problem(data, spec.get("problem_file") or spec["problem"])
+    return parse_problem(data, spec.get("problem_file") or spec["problem"], logs=spec.get("gp_logs"))
 
 
 def preset_from_spec(spec: dict):

@@ -123,6 +123,8 @@ def expand(suite, versions: dict | None = None) -> tuple[list[dict], list[str], 
                                     "preset_hash": pr["hash"] if pr else None, "steps": pb.steps,
                                     "compile_cache": suite.compile_cache,
                                     "setup_warm": bool(suite.setup_warm) and ctl != "pid"}
+                            if pb.gp.data:   # the logs' content travels with the cell (workers get no paths)
+                                cell["gp_logs"] = {lg.name: lg.text for lg in pb.gp.data}
                             if _excluded(suite, cell):
                                 continue
                             cell["config_hash"] = config_hash(prec, pr["record"] if pr else None, cell, versions)
@@ -161,6 +163,8 @@ def _crosscheck_spec(suite, cc, ctl, M, presets, versions) -> dict:
             "noise_seed": cell["noise_seed"], "overrides": cell["overrides"], "overrides_json": cell["overrides_json"],
             "presets": names, "preset_texts": texts, "reference": "ipopt", "samples": suite.crosscheck_samples,
             "timed": False, "compile_cache": suite.compile_cache}
+    if cell.get("gp_logs"):
+        spec["gp_logs"] = cell["gp_logs"]
     spec["config_hash"] = schema.short_hash({"problem": cc["prec"], "controller": ctl, "support_size": M,
                                              "gp_seed": cell["gp_seed"], "noise_seed": cell["noise_seed"],
                                              "overrides": cell["overrides"], "presets": recs, "reference": "ipopt",

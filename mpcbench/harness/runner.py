@@ -280,6 +280,7 @@ def private_cache_dir(suite, out) -> str | None:
 
 
 def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, command):
+    import hashlib
     import json
     for line in store.check_header():
         echo(line)
@@ -300,6 +301,13 @@ def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, comm
     store.snapshot("suite.toml", suite.text)
     for name, text in suite.problem_texts.items():
         store.snapshot(f"problems/{os.path.basename(str(suite.problem_files[name]))}", text)
+    logs_seen = set()
+    for c in cells:   # the logs of [gp] data, by content hash: report and select never need the originals
+        for text in (c.get("gp_logs") or {}).values():
+            sha = hashlib.sha256(text.encode("utf-8")).hexdigest()
+            if sha not in logs_seen:
+                logs_seen.add(sha)
+                store.snapshot(f"logs/{sha}.csv", text)
     for name, p in suite.presets.items():
         src = p.source
         if src and os.path.isfile(src):

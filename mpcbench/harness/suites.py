@@ -367,7 +367,7 @@ def parse_suite(data: dict, file: str, text: str = "", problems_dir=None, solver
                 raise ProblemError(file, "overrides", "field paths into a problem file", str(exc)) from None
             desc_combo = ", ".join(f"{k} = {val!r}" for k, val in combo.items())
             try:
-                parse_problem(d, f"{ppath} with {desc_combo}")
+                parse_problem(d, f"{ppath} with {desc_combo}", base_dir=ppath.parent)
             except ProblemError as exc:
                 k = next((k for k in combo if OVERRIDE_ALIASES.get(k, k) == exc.key), None)
                 if k is not None and exc.expected.startswith("no such key"):
