@@ -4,6 +4,7 @@ every malformed-log class refused with one line (exit 2) before anything is writ
 import csv
 import hashlib
 import io
+import itertools
 import json
 from pathlib import Path
 
@@ -59,7 +60,7 @@ def test_noise_free_log_residuals_equal_the_exact_residual_to_first_order_in_dt(
         exact = residual_targets(pb.vehicle, Z)
         errs.append(np.sqrt(np.mean((A - exact) ** 2, axis=0)))
         scale = np.sqrt(np.mean(exact ** 2, axis=0))
-    ratios = [e0 / e1 for e0, e1 in zip(errs, errs[1:])]
+    ratios = [e0 / e1 for e0, e1 in itertools.pairwise(errs)]
     assert all(np.all(r > 1.6) for r in ratios), ratios            # at least first order at every halving
     assert np.all(np.abs(ratios[-1] - 2) < 0.4), ratios             # and first order once asymptotic (the
     #                                                                  stiff yaw rate is not yet at 50 ms)
@@ -73,7 +74,7 @@ def test_noisy_log_residual_error_matches_the_propagated_noise():
     veh = pb.vehicle
     vi = veh.vel_idx
     sigma = np.array([0.005] * 4 + [0.02] * 4)
-    Z0, A0 = logs.residuals(veh, arr)
+    _, A0 = logs.residuals(veh, arr)
     x, u = ca.SX.sym("x", 8), ca.SX.sym("u", 6)
     jac = ca.Function("J", [x, u], [ca.jacobian(rk4(veh.f_nominal, x, u, pb.dt)[vi], x)])
     h = np.diff(arr.t)
@@ -192,7 +193,7 @@ def test_log_problem_records_names_and_hashes_and_hash_follows_the_bytes(logged,
 
 
 def test_log_gp_mpc_runs_in_run_bench_and_load_controller(logged, tmp_path, capsys):
-    d, prob = logged
+    _, prob = logged
     js = tmp_path / "r.json"
     assert main(["run", str(prob), "--controller", "offline-gp-mpc", "--out", str(tmp_path), "--json", str(js),
                  "--no-plot"]) == 0

@@ -196,7 +196,8 @@ def test_record_round_trips_through_json(name):
     from mpcbench.spec.problem import problem_from_record, problem_record
     pb = load_problem(index("problems")[name])
     rec = problem_record(pb)
-    back = problem_from_record(json.loads(json.dumps(rec)))
+    logs = {lg.name: lg.text for lg in pb.gp.data} or None   # a record names its logs by hash only
+    back = problem_from_record(json.loads(json.dumps(rec)), logs=logs)
     assert problem_record(back) == rec
     ts = np.linspace(0, pb.duration, 41)
     np.testing.assert_array_equal(back.reference.at(ts), pb.reference.at(ts))

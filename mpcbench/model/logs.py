@@ -105,7 +105,7 @@ def parse_log(text: str, file: str, kind: str, state_names: tuple, input_names: 
     def err(where, expected, got):
         return ProblemError(file, where, expected, got)
 
-    text = text[1:] if text.startswith("\ufeff") else text   # a UTF-8 byte-order mark is not a column
+    text = text.removeprefix("\ufeff")   # a UTF-8 byte-order mark is not a column
     rows = [(i + 1, r) for i, r in enumerate(csv.reader(io.StringIO(text), skipinitialspace=True))]
     rows = [(ln, [c.strip() for c in r]) for ln, r in rows if r and any(c.strip() for c in r)]
     if not rows:
@@ -323,7 +323,7 @@ def holdout_split(origin: list, frac: float) -> tuple[np.ndarray, np.ndarray]:
     contiguous block, so neighbouring, correlated samples do not straddle the split)."""
     tr, ho = [], []
     for _, i0, n in origin:
-        k = int(round(n * frac))
+        k = round(n * frac)
         tr.extend(range(i0, i0 + n - k))
         ho.extend(range(i0 + n - k, i0 + n))
     return np.asarray(tr, int), np.asarray(ho, int)
@@ -360,7 +360,8 @@ def fit_report(problem, logs, holdout: float) -> dict:
     var_s = gp.predict_var(Zh, Xs, hyper) + hyper.sn2
     mu_a = gp.predict_mean(Zh, X, gp.fit_alpha(X, Y, hyper), hyper)
     names = [problem.vehicle.state_names[i] for i in problem.vehicle.vel_idx]
-    rmse = lambda e: np.sqrt(np.mean(e ** 2, axis=0))  # noqa: E731
+    def rmse(e):
+        return np.sqrt(np.mean(e ** 2, axis=0))
     r0, rs, ra = rmse(Ah), rmse(Ah - mu_s), rmse(Ah - mu_a)
     lo, hi = sampling_box(problem)
     cov_pool = coverage(Z, lo, hi)
@@ -373,7 +374,7 @@ def fit_report(problem, logs, holdout: float) -> dict:
         "problem": problem.id, "logs": [{"file": lg.name, "sha256": lg.sha256,
                                          "rows": len(log_arrays(problem, lg).t),
                                          "ignored_columns": list(log_arrays(problem, lg).ignored)} for lg in logs],
-        "pool_samples": int(len(Z)), "train_pool": int(len(tr)), "holdout": int(len(ho)), "holdout_fraction": holdout,
+        "pool_samples": len(Z), "train_pool": len(tr), "holdout": len(ho), "holdout_fraction": holdout,
         "n_train": int(n), "train_selection": {k: v for k, v in sel.items()}, "support_size": int(M),
         "support_selection": sinfo, "fit_s": fit_s, "input_names": list(problem.vehicle.gp_input_names),
         "box_lower": lo.tolist(), "box_upper": hi.tolist(), "coverage": cov_pool,

@@ -433,7 +433,8 @@ def problem_record(problem: Problem) -> dict:
     """The full parsed problem as plain, canonical JSON data in the problem-file schema: every
     default filled in, numbers as floats (integer settings as ints), lists for vectors. Two files
     that parse to the same problem give the same record (comments, key order and omitted
-    defaults do not matter). ``problem_from_record(problem_record(p))`` rebuilds ``p``.
+    defaults do not matter). ``problem_from_record(problem_record(p))`` rebuilds ``p`` (given the
+    content of its ``[gp] data`` logs, which the record names by file and sha256).
     Not included: the file's path and sha256 (`Problem.settings` carries them)."""
     pb = problem
     rec = {
@@ -466,6 +467,9 @@ def problem_record(problem: Problem) -> dict:
     return rec
 
 
-def problem_from_record(record: dict, source: str = "<record>") -> Problem:
-    """Rebuild the Problem from `problem_record` output (validated like a file named ``source``)."""
-    return parse_problem(record, source)
+def problem_from_record(record: dict, source: str = "<record>", *, logs: dict | None = None,
+                        base_dir=None) -> Problem:
+    """Rebuild the Problem from `problem_record` output (validated like a file named ``source``). A
+    record with ``gp.data`` names its logs by file and sha256 only: their content comes from ``logs``
+    ({file: text}) or ``base_dir``, and must have the recorded hashes."""
+    return parse_problem(record, source, logs=logs, base_dir=base_dir)

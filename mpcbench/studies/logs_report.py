@@ -42,7 +42,7 @@ def run(out: Path, solver: str = "ipopt", echo=print) -> dict:
         sim = pb.replace(gp=dataclasses.replace(pb.gp, data=()))
         rows = {}
         for label, ctl, which in COLUMNS:
-            r, _, c = run_config(pb if which == "log" else sim, ctl, None if ctl == "pid" else solver)
+            r, _, _ = run_config(pb if which == "log" else sim, ctl, None if ctl == "pid" else solver)
             rows[label] = {**r["metrics"], "failures": r["failures"], "fallbacks": r["fallbacks"],
                            "saturated_steps": r["saturated_steps"]}
             echo(f"{pid_}: {label}: pos_rmse {r['metrics']['pos_rmse']:.4f} m")
