@@ -356,6 +356,7 @@ def calibration_reference(store: Store, echo=print) -> dict:
 
 def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, command, keep_stale=False,
                 remeasure_busy=False):
+    import hashlib
     import json
     for line in store.check_header():      # an older schema version: migrated explicitly, said on stderr
         print(f"mpcbench: {line}", file=sys.stderr, flush=True)
@@ -390,6 +391,13 @@ def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, comm
     store.snapshot("suite.toml", suite.text)
     for name, text in suite.problem_texts.items():
         store.snapshot(f"problems/{plain_name(os.path.basename(str(suite.problem_files[name])))}", text)
+    logs_seen = set()
+    for c in cells:   # the logs of [gp] data, by content hash: report and select never need the originals
+        for text in (c.get("gp_logs") or {}).values():
+            sha = hashlib.sha256(text.encode("utf-8")).hexdigest()
+            if sha not in logs_seen:
+                logs_seen.add(sha)
+                store.snapshot(f"logs/{sha}.csv", text)
     for name, p in suite.presets.items():
         src = p.source
         if src and os.path.isfile(src):
