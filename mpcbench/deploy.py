@@ -22,7 +22,7 @@ from mpcbench.errors import ProblemError, UserError
 DEPLOY_KEYS = {"schema_version", "controller", "solver", "support_size", "overrides", "preset", "gp", "problems",
                "evidence"}
 PRESET_KEYS = {"name", "backend", "description", "options", "native"}
-DEPLOYABLE = ("nominal-mpc", "offline-gp-mpc", "online-gp-mpc", "oracle-mpc")
+DEPLOYABLE = ("pid", "nominal-mpc", "offline-gp-mpc", "online-gp-mpc", "oracle-mpc")
 
 
 @dataclass(frozen=True)
@@ -31,13 +31,14 @@ class Deployment:
 
     source: str
     controller: str
-    solver: str
+    solver: str | None             # None for pid
     support_size: int | None
     overrides: dict
     preset: object                 # SolverPreset
     gp: dict                       # GpSettings fields (seed included)
     problems: tuple                # ids it was chosen on
     evidence: dict
+    pid_gains: dict = dataclasses.field(default_factory=dict)   # pid: problem id -> PidGains
 
 
 def load_deployment(path) -> Deployment:
@@ -59,6 +60,8 @@ def load_deployment(path) -> Deployment:
     ctl = data.get("controller", "nothing (missing)")
     if ctl not in DEPLOYABLE:
         raise ProblemError(name, "controller", "one of " + ", ".join(DEPLOYABLE), ctl)
+    if ctl == "pid":
+        return _load_pid_deployment(name, data)
     solver = data.get("solver")
     if not isinstance(solver, str) or not solver:
         raise ProblemError(name, "solver", "a preset name", data.get("solver", "nothing (missing)"))
@@ -102,6 +105,35 @@ def load_deployment(path) -> Deployment:
     if not isinstance(ev, dict):
         raise ProblemError(name, "evidence", "a table", ev)
     return Deployment(name, ctl, solver, M, dict(ov), preset, dict(gp), tuple(p["id"] for p in probs), dict(ev))
+
+
+def _load_pid_deployment(name: str, data: dict) -> Deployment:
+    """A PID deployment: no solver, preset, support size or GP; [[problems]] with each problem's gains."""
+    from mpcbench.spec.problem import PidGains
+    for k in ("solver", "support_size", "preset", "gp"):
+        if k in data:
+            raise ProblemError(name, k, "no such key for controller pid (it uses no solver and no GP)", data[k])
+    ov = data.get("overrides", {})
+    if not isinstance(ov, dict):
+        raise ProblemError(name, "overrides", "a table of problem-field overrides", ov)
+    probs = data.get("problems")
+    if not isinstance(probs, list) or not probs:
+        raise ProblemError(name, "problems", "an array of tables with an id and pid gains",
+                           probs if probs is not None else "nothing (missing)")
+    gains = {}
+    for i, p in enumerate(probs):
+        if not isinstance(p, dict) or not isinstance(p.get("id"), str):
+            raise ProblemError(name, f"problems[{i}].id", "a problem id (string)", p)
+        g = p.get("pid")
+        if not isinstance(g, dict) or set(g) != {"kp", "kv", "ki"} or not all(
+                isinstance(v, list) and v and all(isinstance(a, (int, float)) and not isinstance(a, bool) and a >= 0
+                                                  for a in v) for v in g.values()):
+            raise ProblemError(name, f"problems[{i}].pid", "a table of kp, kv, ki (lists of numbers >= 0)", g)
+        gains[p["id"]] = PidGains(**{k: tuple(float(a) for a in g[k]) for k in ("kp", "kv", "ki")})
+    ev = data.get("evidence", {})
+    if not isinstance(ev, dict):
+        raise ProblemError(name, "evidence", "a table", ev)
+    return Deployment(name, "pid", None, None, dict(ov), None, {}, tuple(gains), dict(ev), gains)
 
 
 def apply_overrides(problem, overrides: dict, source: str = "<overrides>"):
@@ -152,6 +184,17 @@ def build_controller(dep: Deployment, problem):
     """(problem as deployed, controller): the same objects `mpcbench run` builds."""
     from mpcbench.control.controllers import make_controller
     pb = deployed_problem(dep, problem)
+    if dep.controller == "pid":
+        from mpcbench.control.pid import PidController
+        g = dep.pid_gains.get(pb.id)
+        if g is None:
+            raise UserError(f"{dep.source}: problems: expected pid gains for {pb.id} (PID is tuned per problem; "
+                            f"this deployment has gains for {', '.join(dep.pid_gains)}), got none")
+        n, nv = pb.vehicle.npos + 1, pb.vehicle.nv
+        if (len(g.kp), len(g.kv), len(g.ki)) != (n, nv, nv):
+            raise UserError(f"{dep.source}: problems.{pb.id}.pid: expected kp of {n} and kv, ki of {nv} numbers for "
+                            f"the {pb.vehicle.kind} vehicle, got {len(g.kp)}, {len(g.kv)}, {len(g.ki)}")
+        return pb, PidController(pb, g)
     if dep.support_size is not None and dep.support_size > pb.gp.n_samples:
         raise UserError(f"{dep.source}: support_size: expected at most gp.n_samples = {pb.gp.n_samples}, "
                         f"got {dep.support_size}")
@@ -171,7 +214,7 @@ def run_deployment(dep: Deployment, problem, progress=None):
     setup_s = time.perf_counter() - t0
     log = simulate(pb, ctl, progress=progress)
     result = summarize(pb, ctl, log, setup_s)
-    result["versions"] = versions(ctl.backend.versions())
+    result["versions"] = versions(ctl.backend.versions() if hasattr(ctl, "backend") else {})
     result["machine"] = machine_info()
     result["deployment"] = {"file": dep.source, "chosen_on": list(dep.problems)}
     return result, log, ctl, pb
@@ -211,7 +254,8 @@ class DeployedController:
         import numpy as np
         if self._x is None:
             raise RuntimeError("observe() before step(): call step(t, x) first")
-        self.last_refit_s = self.controller.observe(self._x, self._u, np.asarray(x_next, float))
+        obs = getattr(self.controller, "observe", None)   # pid: nothing to learn
+        self.last_refit_s = obs(self._x, self._u, np.asarray(x_next, float)) if obs else None
 
     def reset(self) -> None:
         """Back to the state right after set-up (no previous plan, empty online window)."""

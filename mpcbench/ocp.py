@@ -96,7 +96,7 @@ class OCP:
         if self.model == "nominal":
             xdot = veh.f_nominal(x, u)
         elif self.model == "oracle":
-            xdot = veh.f_oracle(x, u)
+            xdot = problem.plant_vehicle.f_oracle(x, u)   # the oracle knows the plant, [plant] included
         else:
             from mpcbench.model.gp import casadi_mean
             mean = casadi_mean(self.n_in, self.n_out, self.M)

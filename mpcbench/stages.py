@@ -69,7 +69,7 @@ class StageModel:
         veh, nx, nu = ocp.vehicle, ocp.nx, ocp.nu
         self.ocp = ocp
         x, u = ca.SX.sym("x", nx), ca.SX.sym("u", nu)
-        f0 = veh.f_oracle(x, u) if ocp.model == "oracle" else veh.f_nominal(x, u)
+        f0 = ocp.problem.plant_vehicle.f_oracle(x, u) if ocp.model == "oracle" else veh.f_nominal(x, u)
         self.f_base = ca.Function("f_base", [x, u], [f0, ca.jacobian(f0, x), ca.jacobian(f0, u)])
         xm, um = ca.MX.sym("x", nx), ca.MX.sym("u", nu)
         pm = ca.MX.sym("pm", ocp.n_model_params)

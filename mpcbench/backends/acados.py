@@ -119,7 +119,8 @@ def describe(ocp: OCP, native: dict) -> dict:
     pb, veh = ocp.problem, ocp.vehicle
     return {
         "mpcbench_src": str(Path(mpcbench.__file__).resolve().parent),
-        "vehicle_kind": veh.kind, "vehicle_params": dataclasses.asdict(veh.params),
+        "vehicle_kind": veh.kind,   # the oracle's model is the plant: [plant] multipliers applied
+        "vehicle_params": dataclasses.asdict((pb.plant_vehicle if ocp.model == "oracle" else veh).params),
         "model": ocp.model, "M": ocp.M, "n_in": ocp.n_in, "n_out": ocp.n_out, "n_model_params": ocp.n_model_params,
         "N": ocp.N, "dt": ocp.dt, "substeps": int(getattr(ocp, "substeps", 1)),
         "Q": [float(v) for v in pb.Q], "R": [float(v) for v in pb.R], "Qend": [float(v) for v in pb.Qend],

@@ -24,6 +24,24 @@ def cmd_problems(args) -> int:
     return 0
 
 
+def cmd_conditions(args) -> int:
+    """Every condition file found (shipped, ./conditions, --conditions-dir): what it sets, where from."""
+    from mpcbench.spec.catalog import announce_shadowing, entries
+    from mpcbench.spec.conditions import load_condition
+    found = entries("conditions", args.conditions_dir)
+    announce_shadowing("conditions", found)
+    rows = []
+    for name, e in found.items():
+        origin = e.origin + (" (replaces shipped)" if any(o == "shipped" for o, _ in e.shadows) else "")
+        try:
+            c = load_condition(e.path)
+            rows.append([name, ", ".join(c.sets) or "nothing", origin, c.description])
+        except UserError as exc:
+            rows.append([name, "?", origin, f"INVALID: {exc}"])
+    print(text_table(["id", "sets", "from", "description"], rows))
+    return 0
+
+
 def cmd_solvers(args) -> int:
     from mpcbench.backends import availability
     from mpcbench.backends.base import INACCURATE_RULE
@@ -232,15 +250,16 @@ def cmd_select(args) -> int:
     import json
 
     from mpcbench.harness.deployment_toml import select_deployment
-    from mpcbench.harness.select import render_text
+    from mpcbench.harness.select import render_head_to_head, render_text
     sel, out = select_deployment(args.store, args.deadline_ms, args.cores)
+    h2h = render_head_to_head(getattr(sel, "head_to_head", {}))
     if args.json:
         print(json.dumps(out, indent=2, sort_keys=True))
     elif out["deployment"] is None:
-        print("\n".join(render_text(sel)))
+        print("\n".join(h2h + render_text(sel)))
         print(f"mpcbench: {out['message']}")
     else:
-        print("\n".join(render_text(sel) + [f"wrote {out['deployment']}"]))
+        print("\n".join(h2h + render_text(sel) + [f"wrote {out['deployment']}"]))
     return 0 if out["deployment"] is not None else 1
 
 
@@ -282,8 +301,8 @@ def cmd_peers(args) -> int:
 def _bench_axes(args) -> dict:
     """--problems/--controllers/--solvers/--support-sizes/--repeats as suite axes (validated with the suite)."""
     axes = {}
-    for name in ("problems", "controllers", "solvers"):
-        v = getattr(args, name)
+    for name in ("problems", "controllers", "solvers", "conditions"):
+        v = getattr(args, name, None)
         if v is not None:
             items = [a.strip() for a in v.split(",") if a.strip()]
             axes[name] = "all" if items == ["all"] else items
@@ -311,7 +330,8 @@ def cmd_bench(args) -> int:
     from mpcbench.harness.runner import dry_run, run_bench
     from mpcbench.harness.suites import load_suite
 
-    suite = load_suite(args.suite, args.suites_dir, args.problems_dir, args.solvers_dir, _bench_axes(args))
+    suite = load_suite(args.suite, args.suites_dir, args.problems_dir, args.solvers_dir, _bench_axes(args),
+                       conditions_dir=args.conditions_dir)
     if args.dry_run:
         dry_run(suite, args.out)
         return 0

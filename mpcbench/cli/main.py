@@ -36,10 +36,14 @@ def _parser() -> argparse.ArgumentParser:
     def dirs(p):
         p.add_argument("--problems-dir", action="append", default=[], help="extra directory of problem files")
         p.add_argument("--solvers-dir", action="append", default=[], help="extra directory of solver presets")
+        p.add_argument("--conditions-dir", action="append", default=[],
+                       help="extra directory of operating-condition files (see `mpcbench conditions`)")
 
     p = sub.add_parser("problems", help="list problems with one-line descriptions")
     dirs(p)
     p = sub.add_parser("solvers", help="list solver presets with availability")
+    dirs(p)
+    p = sub.add_parser("conditions", help="list operating conditions (sensor noise, plant mismatch, added current)")
     dirs(p)
 
     p = sub.add_parser("run", help="closed-loop run of one controller on one problem")
@@ -118,6 +122,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--controllers", default=None, help="comma-separated controllers (replaces the suite's)")
     p.add_argument("--solvers", default=None, help='comma-separated presets or "all" (replaces the suite\'s)')
     p.add_argument("--support-sizes", default=None, help="comma-separated GP support sizes M (replaces the suite's)")
+    p.add_argument("--conditions", default=None, help="comma-separated operating conditions (replaces the suite's)")
     p.add_argument("--repeats", default=None, help="timing repeats per cell (replaces the suite's)")
     p.add_argument("--dry-run", action="store_true", help="list the cells with an estimated duration; write nothing")
     p.add_argument("--rerun", action="store_true", help="run every cell again, ignoring recorded ones")

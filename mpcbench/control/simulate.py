@@ -34,7 +34,7 @@ def simulate(problem: Problem, controller, progress=None) -> RunLog:
     """Run ``controller`` on ``problem`` for problem.steps control steps."""
     veh = problem.vehicle
     K, dt = problem.steps, problem.dt
-    step_fn = veh.plant_step(problem.plant_substeps, dt)
+    step_fn = problem.plant_vehicle.plant_step(problem.plant_substeps, dt)   # [plant] multipliers applied
     rng = np.random.default_rng(problem.noise_seed)
     noise = np.asarray(problem.noise_std, float)
     X = np.zeros((K + 1, veh.nx))

@@ -56,8 +56,19 @@ def cell_problem(spec: dict):
     import tomllib
     from mpcbench.harness.suites import problem_table
     from mpcbench.spec.problem import parse_problem
-    data = problem_table(tomllib.loads(spec["problem_text"]), spec["overrides"], spec["gp_seed"], spec["noise_seed"])
+    data = problem_table(tomllib.loads(spec["problem_text"]), spec["overrides"], spec["gp_seed"], spec["noise_seed"],
+                         condition=cell_condition(spec))
     return parse_problem(data, spec.get("problem_file") or spec["problem"])
+
+
+def cell_condition(spec: dict):
+    """The cell's operating condition, rebuilt from the tables the spec carries (None: ideal)."""
+    from mpcbench.spec.conditions import CONDITION_TABLES, Condition
+    rec = spec.get("condition_record") or {}
+    if not rec:
+        return None
+    return Condition(spec.get("condition") or "?", "", "<cell>", **{k: rec.get(k) for k in CONDITION_TABLES},
+                     sets=tuple(k for k in CONDITION_TABLES if rec.get(k) is not None))
 
 
 def preset_from_spec(spec: dict):
@@ -151,7 +162,7 @@ def base_row(spec: dict) -> dict:
     """A row with the key, the provenance and every other column empty."""
     row = {c: None for c in schema.RUN_COLUMNS}
     row.update(schema_version=schema.SCHEMA_VERSION, suite=spec["suite"], problem=spec["problem"],
-               controller=spec["controller"], solver=spec["preset"] or None, support_size=spec["support_size"],
+               condition=spec.get("condition") or "ideal", controller=spec["controller"], solver=spec["preset"] or None, support_size=spec["support_size"],
                gp_seed=spec["gp_seed"], noise_seed=spec["noise_seed"], overrides=spec["overrides_json"],
                repeat=spec["repeat"], timed=bool(spec["timed"]), cores=spec["cores"], deadline_ms=spec["deadline_ms"],
                config_hash=spec["config_hash"], problem_hash=spec.get("problem_hash"),
@@ -170,8 +181,9 @@ def failed(spec: dict, status: str, message: str, started: str | None = None, wa
 
 
 def _cell_info(spec: dict) -> dict:
-    return {k: spec[k] for k in ("suite", "problem", "controller", "preset", "support_size", "gp_seed", "noise_seed",
-                                 "overrides", "repeat", "timed", "cores", "deadline_ms", "config_hash")}
+    return {k: spec.get(k, "ideal" if k == "condition" else None)
+            for k in ("suite", "problem", "condition", "controller", "preset", "support_size", "gp_seed", "noise_seed",
+                      "overrides", "repeat", "timed", "cores", "deadline_ms", "config_hash")}
 
 
 def _test_kill_worker(spec: dict) -> None:
@@ -416,6 +428,7 @@ def _execute_inner(spec, in_child, numpy_before, started, t_wall) -> dict:
     row.update(feedback_ms_p99=None if fb is None else fb["p99"], setup_warm_s=setup_warm_s,
                peer_solve_ms_median=peer.get("solve_ms_median"), peer_step_ms_median=peer.get("step_ms_median"),
                peer_step_ms_p99=peer.get("step_ms_p99"))
+    row["thrust_rms_N"] = float(np.sqrt(np.mean(np.square(log.U)))) if log.U.size else None
     if preset is not None:
         row.update(compiled=bool(compile_rec.get("compiled")), compile_cache=compile_rec.get("cache"),
                    compile_s=compile_rec.get("compile_s"), compile_reason=compile_rec.get("reason"),

@@ -12,7 +12,7 @@ from mpcbench.harness.cells import cell_problem, compile_env
 
 def crosscheck_slug(spec: dict) -> str:
     ov = spec["overrides_json"]
-    return "__".join([spec["problem"], spec["controller"],
+    return "__".join([spec["problem"], spec.get("condition") or "ideal", spec["controller"],
                       f"M{spec['support_size']}" if spec["support_size"] is not None else "M-", f"g{spec['gp_seed']}",
                       "o" + (schema.short_hash(spec["overrides"], 8) if ov != "{}" else "-")])
 
@@ -61,7 +61,7 @@ def _adopt(rows: list[dict], spec: dict) -> list[dict]:
         row = {c: None for c in schema.CROSSCHECK_COLUMNS}
         row.update(r)
         row.update(schema_version=schema.SCHEMA_VERSION, suite=spec["suite"], problem=spec["problem"],
-                   controller=spec["controller"], support_size=spec["support_size"], gp_seed=spec["gp_seed"],
+                   condition=spec.get("condition") or "ideal", controller=spec["controller"], support_size=spec["support_size"], gp_seed=spec["gp_seed"],
                    overrides=spec["overrides_json"], config_hash=spec["config_hash"])
         out.append(row)
     return out

@@ -15,6 +15,8 @@ def deployment_doc(store: Store, sel: Selection) -> dict:
     """The deployment.toml content (plain data) for the selection's choice."""
     ch = sel.choice
     c, s, m, ov = ch.config
+    if c == "pid":
+        return pid_deployment_doc(store, sel)
     preset = store.preset_snapshot(s)
     if preset is None:
         if s.startswith("sqp-qpsolvers-"):
@@ -61,6 +63,7 @@ def deployment_doc(store: Store, sel: Selection) -> dict:
     }
     if ch.spread_p99 is not None:
         evidence["repeat_spread_p99_ms"] = ch.spread_p99
+    evidence.update(selection_evidence(sel))
     doc = {"schema_version": 1, "controller": c, "solver": s}
     if m is not None:
         doc["support_size"] = m
@@ -70,6 +73,78 @@ def deployment_doc(store: Store, sel: Selection) -> dict:
     doc["problems"] = problems
     doc["evidence"] = {k: v for k, v in evidence.items() if v is not None}
     return doc
+
+
+def selection_evidence(sel: Selection) -> dict:
+    """What the rule and its confidence say about the choice: the rule, the bootstrap, the conditions,
+    the pooled cycle-time tail, effort, and the margin over the best baseline (or that a baseline won)."""
+    ch, bb = sel.choice, sel.best_baseline
+    ev = {"rule": sel.rule.as_dict(), "conditions": sorted({k[1] for k in ch.cells}),
+          "score_interval": list(ch.interval) if ch.interval else None, "win_rate": sel.win_rate,
+          "bootstrap_resamples": sel.resamples, "statistically_tied": [c.label for c in sel.tied],
+          "baseline": sel.baseline_text(), "best_baseline": bb.label if bb else None,
+          "best_baseline_score": bb.score if bb else None,
+          "margin_over_best_baseline": (bb.score / ch.score - 1) if bb and ch.score else None,
+          "thrust_rms_N": ch.effort.get("thrust_rms_N"), "saturated_share": ch.effort.get("saturated_share")}
+    if ch.pooled and ch.pooled.get("n"):
+        ev.update(pooled_cycle_ms_p99=ch.pooled["p99"], pooled_cycle_ms_p999=ch.pooled["p999"],
+                  pooled_cycle_samples=ch.pooled["n"])
+    return {k: v for k, v in ev.items() if v is not None}
+
+
+def pid_deployment_doc(store: Store, sel: Selection) -> dict:
+    """deployment.toml for a PID choice: no solver, the gains it ran with per problem id ([pid] is tuned per
+    problem, never per condition), from the run JSONs (settings.controller), else the problem snapshots."""
+    ch = sel.choice
+    c, s, m, ov = ch.config
+    rows = [ch.cells[k] for k in sorted(ch.cells, key=lambda k: tuple((v is None, v) for v in k))]
+    problems = []
+    for p in sorted({r["problem"] for r in rows}):
+        gains = None
+        for r in rows:
+            ctl = ((store.run_json(r) or {}).get("settings") or {}).get("controller") or {}
+            if r["problem"] == p and all(k in ctl for k in ("kp", "kv", "ki")):
+                gains = {k: [float(v) for v in ctl[k]] for k in ("kp", "kv", "ki")}
+                break
+        if gains is None:
+            snap = store.problem_snapshot(p) or {}
+            if isinstance(snap.get("pid"), dict):
+                gains = {k: [float(v) for v in snap["pid"][k]] for k in ("kp", "kv", "ki") if k in snap["pid"]}
+        if not gains or len(gains) != 3:
+            raise UserError(f"{store.path}: the chosen pid's gains on {p}: expected settings.controller kp/kv/ki in "
+                            f"its run JSON or a [pid] table in {schema.INPUTS_DIR}/problems/{p}.toml, got neither")
+        hs = sorted({r.get("problem_hash") for r in rows if r["problem"] == p and r.get("problem_hash")})
+        problems.append({"id": p, "problem_hash": ",".join(hs) or "unknown", "pos_rmse": ch.pos_rmse.get(p),
+                         "pid": gains})
+    ru = sel.runner_up
+    evidence = {
+        "deadline_ms": sel.deadline_ms, "deadline_source": sel.deadline_source,
+        "cores": sorted({r.get("cores") for r in rows if r.get("cores") is not None}),
+        "score": ch.score, "cycle_ms_p99_max": ch.cycle_p99_max, "cycle_ms_median_mean": ch.cycle_median_mean,
+        "repeats": ch.repeats, "cells": len(rows),
+        "noise_seeds": sorted({r.get("noise_seed") for r in rows if r.get("noise_seed") is not None}),
+        "runner_up": ru.label if ru else "none", "runner_up_score": ru.score if ru else None,
+        "margin": sel.margin(), "feasible": len(sel.feasible), "candidates": len(sel.candidates),
+        "run_ids": sorted({r.get("run_id") for r in rows if r.get("run_id")}),
+        "git_commits": sorted({r.get("git_commit") for r in rows if r.get("git_commit")}),
+        "config_hashes": sorted({r.get("config_hash") for r in rows if r.get("config_hash")}),
+        "cpu": str((store.machine or {}).get("cpu", "unknown")),
+    }
+    evidence.update(selection_evidence(sel))
+    return {"schema_version": 1, "controller": "pid", "overrides": json.loads(ov), "problems": problems,
+            "evidence": {k: v for k, v in evidence.items() if v is not None}}
+
+
+def head_to_head_record(store: Store, sel: Selection) -> dict:
+    """condition -> [{controller, best configuration, feasible, score, metrics}] (`select.head_to_head`)."""
+    import dataclasses
+
+    from mpcbench.harness.select import head_to_head
+    h2h = head_to_head(store, sel.deadline_ms, sel.cores, dataclasses.replace(sel.rule, bootstrap=0))
+    sel.head_to_head = h2h
+    return {cond: [{"controller": ctl, "config": c.label, "feasible": c.feasible, "criterion": c.criterion or None,
+                    "score": c.score, **{m: v.get(cond) for m, v in c.metrics.items()},
+                    "cycle_ms_p99_max": c.cycle_p99_max} for ctl, c in entries] for cond, entries in h2h.items()}
 
 
 def _toml_clean(obj):
@@ -101,6 +176,7 @@ def select_deployment(store_dir, deadline_ms: float | None = None, cores: int | 
     sel = select(store, deadline_ms, cores)
     target = store.path / schema.DEPLOYMENT_TOML
     out = sel.as_dict()
+    out["head_to_head"] = head_to_head_record(store, sel)
     if sel.choice is None:
         removed = target.is_file()
         if removed:

@@ -37,7 +37,7 @@ def config_hash(problem_rec: dict, preset_rec: dict | None, spec: dict, versions
 
 def spec_key(spec: dict) -> tuple:
     """The store key of a cell, typed as `schema.read_table` returns it (empty -> None)."""
-    return (spec["suite"], spec["problem"], spec["controller"], spec["preset"] or None, spec["support_size"],
+    return (spec["suite"], spec["problem"], spec.get("condition") or "ideal", spec["controller"], spec["preset"] or None, spec["support_size"],
             spec["gp_seed"], spec["noise_seed"], spec["overrides_json"], spec["repeat"])
 
 
@@ -63,6 +63,7 @@ def expand(suite, versions: dict | None = None) -> tuple[list[dict], list[str], 
     configurations across repeats: repeat 0 of every configuration, then repeat 1, ...
     """
     from mpcbench.harness.suites import GP_CONTROLLERS, MPC_CONTROLLERS, override_combinations, problem_table
+    from mpcbench.spec.conditions import has_noise
     from mpcbench.spec.problem import parse_problem
 
     versions = versions or package_versions()
@@ -81,15 +82,17 @@ def expand(suite, versions: dict | None = None) -> tuple[list[dict], list[str], 
     configs, notes, checks = [], [], []
     for pname in suite.problems:
         pdata, ptext, pfile = suite.problem_data[pname], suite.problem_texts[pname], str(suite.problem_files[pname])
-        for combo in override_combinations(suite.overrides):
+        for cond, combo in _condition_combos(suite):
             ov_json = schema.canonical_json(combo)
-            base = parse_problem(problem_table(pdata, combo), pfile)
+            base = parse_problem(problem_table(pdata, combo, condition=cond), pfile)
             gp_seeds = suite.gp_seeds if suite.gp_seeds is not None else [base.gp.seed]
             noise_seeds = suite.noise_seeds if suite.noise_seeds is not None else [base.noise_seed]
+            if not has_noise(base):   # exact measurements: the noise seed changes nothing, one is run
+                noise_seeds = noise_seeds[:1]
             for gs in gp_seeds:
                 crosscheck_cfg = {}
                 for ns in noise_seeds:
-                    pb = parse_problem(problem_table(pdata, combo, gs, ns), pfile)
+                    pb = parse_problem(problem_table(pdata, combo, gs, ns, condition=cond), pfile)
                     prec = _problem_record(pb)
                     deadline = suite.deadline_ms if suite.deadline_ms is not None else 1e3 * pb.dt / 2
                     for ctl in suite.controllers:
@@ -112,7 +115,8 @@ def expand(suite, versions: dict | None = None) -> tuple[list[dict], list[str], 
                                 entries += [(s, M) for s in suite.solvers]
                         for preset, M in entries:
                             pr = presets[preset] if preset else None
-                            cell = {"suite": suite.id, "problem": pb.id, "problem_name": pname, "problem_file": pfile,
+                            cell = {"suite": suite.id, "problem": pb.id, "condition": cond.id,
+                                    "condition_record": cond.record, "problem_name": pname, "problem_file": pfile,
                                     "problem_text": ptext, "controller": ctl, "preset": preset or "",
                                     "preset_text": pr["preset_text"] if pr else None,
                                     "preset_dict": pr["preset_dict"] if pr else None,
@@ -143,6 +147,16 @@ def expand(suite, versions: dict | None = None) -> tuple[list[dict], list[str], 
     return cells, sorted(set(notes)), checks
 
 
+def _condition_combos(suite) -> list:
+    """(condition, overrides) pairs: every condition of the suite (default: ideal) x every override combination."""
+    import itertools
+
+    from mpcbench.harness.suites import override_combinations
+    from mpcbench.spec.conditions import Condition
+    conds = list(suite.conditions.values()) or [Condition("ideal", "", "<default>")]
+    return list(itertools.product(conds, override_combinations(suite.overrides)))
+
+
 def _crosscheck_spec(suite, cc, ctl, M, presets, versions) -> dict:
     from mpcbench.spec.catalog import get_preset
     cell = cc["cell"]
@@ -156,7 +170,8 @@ def _crosscheck_spec(suite, cc, ctl, M, presets, versions) -> dict:
             with open(p.source, encoding="utf-8") as fh:
                 texts[n] = {"preset_text": fh.read(), "preset_dict": None}
     recs = {n: presets[n]["record"] if n in presets else None for n in sorted(texts)}
-    spec = {"suite": suite.id, "problem": cell["problem"], "problem_file": cell["problem_file"],
+    spec = {"suite": suite.id, "problem": cell["problem"], "condition": cell["condition"],
+            "condition_record": cell["condition_record"], "problem_file": cell["problem_file"],
             "problem_text": cell["problem_text"], "controller": ctl, "support_size": M, "gp_seed": cell["gp_seed"],
             "noise_seed": cell["noise_seed"], "overrides": cell["overrides"], "overrides_json": cell["overrides_json"],
             "presets": names, "preset_texts": texts, "reference": "ipopt", "samples": suite.crosscheck_samples,
@@ -165,5 +180,5 @@ def _crosscheck_spec(suite, cc, ctl, M, presets, versions) -> dict:
                                              "gp_seed": cell["gp_seed"], "noise_seed": cell["noise_seed"],
                                              "overrides": cell["overrides"], "presets": recs, "reference": "ipopt",
                                              "samples": suite.crosscheck_samples, "versions": versions})
-    spec["key"] = [suite.id, cell["problem"], ctl, M, cell["gp_seed"], cell["overrides_json"]]
+    spec["key"] = [suite.id, cell["problem"], cell["condition"], ctl, M, cell["gp_seed"], cell["overrides_json"]]
     return spec

@@ -79,6 +79,7 @@ def estimate_s(spec: dict) -> float:
 def estimate_crosscheck_s(spec: dict, cells: list[dict]) -> float:
     """Reference closed loop + replays + closed loops of the RTI presets (from the cells' estimates)."""
     same = [c for c in cells if c["problem"] == spec["problem"] and c["controller"] == spec["controller"]
+            and c.get("condition") == spec.get("condition")
             and c["support_size"] == spec["support_size"] and c["gp_seed"] == spec["gp_seed"] and c["repeat"] == 0
             and c["overrides_json"] == spec["overrides_json"]]
     steps = same[0]["steps"] if same else 200
@@ -96,7 +97,10 @@ def _fmt_s(s: float) -> str:
 
 
 def describe(spec: dict) -> str:
-    parts = [spec["problem"], spec["controller"]]
+    parts = [spec["problem"]]
+    if (spec.get("condition") or "ideal") != "ideal":
+        parts.append(f"[{spec['condition']}]")
+    parts.append(spec["controller"])
     if spec.get("preset"):
         parts.append(spec["preset"])
     if spec.get("support_size") is not None:
@@ -309,6 +313,9 @@ def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, comm
             store.snapshot(f"solvers/{name}.json", json.dumps({"name": p.name, "backend": p.backend,
                                                                "options": p.options, "native": p.native,
                                                                "description": p.description}, indent=1) + "\n")
+    for cid, cond in suite.conditions.items():   # the condition files as read
+        if cond.text:
+            store.snapshot(f"conditions/{cid}.toml", cond.text)
     store.snapshot("bench.json", json.dumps({"suite": suite.id, "source": suite.source, "command": command,
                                              "problems": suite.problems, "controllers": suite.controllers,
                                              "solvers": suite.solvers, "support_sizes": suite.support_sizes,
@@ -347,7 +354,8 @@ def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, comm
             out = {"rows": [], "record": {"error": reason}}
             base = {c: None for c in schema.CROSSCHECK_COLUMNS}
             out["rows"] = [dict(base, schema_version=schema.SCHEMA_VERSION, suite=spec["suite"],
-                                problem=spec["problem"], controller=spec["controller"],
+                                problem=spec["problem"], condition=spec.get("condition") or "ideal",
+                                controller=spec["controller"],
                                 support_size=spec["support_size"], gp_seed=spec["gp_seed"],
                                 overrides=spec["overrides_json"], preset=p, reference=spec["reference"],
                                 verdict="error", reason=reason, config_hash=spec["config_hash"])

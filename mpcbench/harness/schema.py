@@ -26,7 +26,7 @@ FIGURES_DIR = "figures"
 DEPLOYMENT_TOML = "deployment.toml"
 TIMING_JSON = "timing.json"           # pytest-benchmark --benchmark-json output, rendered when present
 
-KEY = ("suite", "problem", "controller", "solver", "support_size", "gp_seed", "noise_seed", "overrides", "repeat")
+KEY = ("suite", "problem", "condition", "controller", "solver", "support_size", "gp_seed", "noise_seed", "overrides", "repeat")
 
 # column -> type ("str", "int", "float", "bool"); empty cell = None
 RUN_COLUMNS: dict[str, str] = {
@@ -73,11 +73,14 @@ RUN_COLUMNS: dict[str, str] = {
     "peer_solve_ms_median": "float",  # acados peer: median of acados' own time_tot
     "peer_step_ms_median": "float",   # acados peer: median of the worker-side whole step (time_tot + Python), pipe not counted
     "peer_step_ms_p99": "float",
+    # ---- v3: conditions ----
+    "condition": "str",              # operating condition id (conditions/<id>.toml); rows written before it: "ideal"
+    "thrust_rms_N": "float",         # RMS over steps and thrusters of the applied thrust [N] (control effort); old rows: empty
 }
 # the columns appended to RUN_COLUMNS after stores were first written (`store.Store.check_header` adds them)
 APPENDED_RUN_COLUMNS = ("compiled", "compile_cache", "compile_s", "compile_reason", "compile_cache_dir", "setup_warm_s",
                         "split_prepare_ms", "split_feedback_ms", "feedback_ms_p99", "peer_solve_ms_median",
-                        "peer_step_ms_median", "peer_step_ms_p99")
+                        "peer_step_ms_median", "peer_step_ms_p99", "condition", "thrust_rms_N")
 
 CROSSCHECK_COLUMNS: dict[str, str] = {
     "schema_version": "int", "suite": "str", "problem": "str", "controller": "str", "support_size": "int",
@@ -87,8 +90,14 @@ CROSSCHECK_COLUMNS: dict[str, str] = {
     "max_du0_N": "float", "max_defect": "float", "max_bound_violation": "float",
     "closed_loop_pos_rmse": "float", "reference_pos_rmse": "float",
     "config_hash": "str", "run_id": "str", "record_file": "str",
+    # ---- v3: conditions ----
+    "condition": "str",              # operating condition id; rows written before it: "ideal"
 }
-CROSSCHECK_KEY = ("suite", "problem", "controller", "support_size", "gp_seed", "overrides", "preset")
+CROSSCHECK_KEY = ("suite", "problem", "condition", "controller", "support_size", "gp_seed", "overrides", "preset")
+
+
+# key columns added after stores were first written -> the value their old rows read as
+READ_DEFAULTS = {"condition": "ideal"}
 
 
 def canonical_json(obj) -> str:
@@ -103,7 +112,7 @@ def short_hash(obj, n: int = 12) -> str:
 def cell_slug(row: dict) -> str:
     """File stem of a cell's records, from its key: readable and unique."""
     ov = row.get("overrides") or "{}"
-    parts = [row["problem"], row["controller"], row.get("solver") or "none",
+    parts = [row["problem"], row.get("condition") or "ideal", row["controller"], row.get("solver") or "none",
              f"M{row['support_size']}" if row.get("support_size") not in (None, "") else "M-",
              f"g{row.get('gp_seed', 0)}", f"n{row.get('noise_seed', 0)}",
              "o" + (short_hash(json.loads(ov), 8) if ov != "{}" else "-"), f"r{row.get('repeat', 0)}"]
@@ -147,7 +156,11 @@ def read_table(path, columns: dict[str, str]) -> list[dict]:
     for raw in reader:
         if None in raw or any(v is None for v in raw.values()):
             continue
-        rows.append({k: _convert(v, columns.get(k, "str")) for k, v in raw.items()})
+        row = {k: _convert(v, columns.get(k, "str")) for k, v in raw.items()}
+        for k, default in READ_DEFAULTS.items():   # a key column added later: old rows read as its default
+            if k in columns and row.get(k) is None:
+                row[k] = default
+        rows.append(row)
     return rows
 
 

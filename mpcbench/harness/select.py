@@ -1,15 +1,16 @@
-"""The deployable configuration (issue 7 point 6), computed from a store alone.
+"""The deployable configuration, computed from a store alone (the rule: docs/selection.md).
 
-Candidates are the MPC configurations (controller x preset x M x overrides); `pid` and
-`oracle-mpc` are reference rows and never selected. A candidate is feasible when, on every
-(problem, gp_seed, noise_seed, repeat) cell of the store, ``run_status = done``, zero
-failures, no failed cross-check and ``cycle_ms_p99 <= deadline`` [ms]; a missing cell
-disqualifies. Score = mean over problems of (seed-and-repeat-mean position RMSE / the best
-feasible one on that problem); scores within 1 % of the best tie, broken by the lower mean
-``cycle_ms_median``, then the smaller M.
+Candidates are every deployable configuration (controller x preset x M x overrides), `pid`
+included; `oracle-mpc` is a reference row and never selected (it knows the plant). A candidate
+is feasible when, on every (problem, condition, gp_seed, noise_seed, repeat) cell of the store,
+``run_status = done``, zero failures, no failed cross-check and ``cycle_ms_p99 <= deadline``
+[ms]; a missing cell disqualifies. The score (`mpcbench.harness.score`: weighted, normalised
+tracking metrics aggregated over conditions, seeds and repeats) ranks the feasible ones;
+candidates statistically tied with the best (bootstrap intervals overlapping, or within 1 %)
+are ordered by the lower mean ``cycle_ms_median``, then the smaller M.
 
-Non-GP candidates (nominal-mpc) do not depend on the GP seed: their cells are matched on
-(problem, noise_seed, repeat), whatever gp_seed the row carries.
+Non-GP candidates (pid, nominal-mpc) do not depend on the GP seed: their cells are matched on
+(problem, condition, noise_seed, repeat), whatever gp_seed the row carries.
 """
 from __future__ import annotations
 
@@ -19,11 +20,13 @@ from dataclasses import dataclass, field
 
 from mpcbench.errors import UserError
 from mpcbench.harness import schema
+from mpcbench.harness import score as scoring
+from mpcbench.harness.score import TIE, Rule
 from mpcbench.harness.store_reader import Store, problem_settings
 
-REFERENCE_CONTROLLERS = ("pid", "oracle-mpc")   # never selected (the oracle knows the plant)
+REFERENCE_CONTROLLERS = ("oracle-mpc",)         # never selected (the oracle knows the plant)
+BASELINES = ("pid", "nominal-mpc")              # the controllers without a learned model
 GP_CONTROLLERS = ("offline-gp-mpc", "online-gp-mpc")
-TIE = 0.01                                      # scores within 1 % of the best are a tie
 CRITERIA = ("missing cell", "run_status", "failures", "cross-check", "deadline")
 
 
@@ -40,12 +43,13 @@ def config_label(cfg: tuple) -> str:
 
 
 def _cell(row: dict, gp: bool) -> tuple:
-    return (row["problem"], row.get("gp_seed") if gp else None, row.get("noise_seed"), row.get("repeat"))
+    return (row["problem"], row.get("condition") or "ideal", row.get("gp_seed") if gp else None,
+            row.get("noise_seed"), row.get("repeat"))
 
 
 def _cell_label(cell: tuple) -> str:
-    p, g, n, r = cell
-    return f"{p} (gp_seed {'*' if g is None else g}, noise_seed {n}, repeat {r})"
+    p, cond, g, n, r = cell
+    return f"{p} [{cond}] (gp_seed {'*' if g is None else g}, noise_seed {n}, repeat {r})"
 
 
 @dataclass
@@ -57,6 +61,11 @@ class Candidate:
     criterion: str = ""
     score: float | None = None
     pos_rmse: dict = field(default_factory=dict)    # problem -> seed-and-repeat mean [m]
+    metrics: dict = field(default_factory=dict)     # metric -> {condition: mean over problems, seeds, repeats}
+    interval: tuple | None = None                   # bootstrap 95 % interval of the score
+    cycle_interval: tuple | None = None             # bootstrap 95 % interval of the mean median cycle time [ms]
+    effort: dict = field(default_factory=dict)      # thrust_rms_N, saturated_share
+    pooled: dict | None = None                      # pooled cycle-time tail over the per-step files
     cycle_p99_max: float | None = None              # [ms] max over cells
     cycle_median_mean: float | None = None          # [ms] mean over cells
     spread_median: float | None = None              # [ms] max over (problem, seeds) of the range over repeats
@@ -75,7 +84,11 @@ class Candidate:
         c, s, m, ov = self.config
         return {"controller": c, "solver": s, "support_size": m, "overrides": json.loads(ov),
                 "feasible": self.feasible, "criterion": self.criterion or None, "reason": self.reason or None,
-                "score": self.score, "pos_rmse": dict(sorted(self.pos_rmse.items())),
+                "score": self.score, "score_interval": list(self.interval) if self.interval else None,
+                "pos_rmse": dict(sorted(self.pos_rmse.items())),
+                "metrics": {m: dict(sorted(v.items())) for m, v in self.metrics.items()},
+                "cycle_ms_median_interval": list(self.cycle_interval) if self.cycle_interval else None,
+                **{k: v for k, v in self.effort.items()}, "pooled_cycle_ms": self.pooled,
                 "cycle_ms_p99_max": self.cycle_p99_max, "cycle_ms_median_mean": self.cycle_median_mean,
                 "repeat_spread_ms": {"median": self.spread_median, "p99": self.spread_p99},
                 "repeats": self.repeats, "cells": len(self.cells)}
@@ -90,6 +103,30 @@ class Selection:
     excluded: list[str]              # rows dropped by --cores, as "label on cell: cores N"
     grid: list[tuple]
     notes: list[str] = field(default_factory=list)
+    rule: Rule = field(default_factory=Rule)
+    rule_source: str = "the default rule"
+    win_rate: float | None = None                   # share of bootstrap resamples the choice wins
+    resamples: int = 0
+    tied: list = field(default_factory=list)        # candidates statistically tied with the choice
+    head_to_head: dict = field(default_factory=dict)  # filled by deployment_toml.select_deployment
+
+    @property
+    def best_baseline(self) -> Candidate | None:
+        """The best-ranked feasible baseline (pid, nominal-mpc) other than the choice."""
+        return next((c for c in self.feasible if c.config[0] in BASELINES and c is not self.choice), None)
+
+    def baseline_text(self) -> str:
+        """Whether a baseline won, or the choice's margin over the best baseline."""
+        ch, bb = self.choice, self.best_baseline
+        if ch is None:
+            return "nothing feasible"
+        if ch.config[0] in BASELINES:
+            return (f"a baseline wins: {ch.label} (controller without a learned model) is the best feasible "
+                    "configuration under this rule")
+        if bb is None:
+            return "no baseline (pid, nominal-mpc) is feasible to compare with"
+        return (f"margin over the best baseline {bb.label}: score {ch.score:.4f} vs {bb.score:.4f} "
+                f"({100 * (bb.score / ch.score - 1):.1f}% higher)")
 
     @property
     def feasible(self) -> list[Candidate]:
@@ -110,13 +147,18 @@ class Selection:
         return f[1] if len(f) > 1 else None
 
     def margin(self) -> str:
-        return margin_text(self.choice, self.runner_up, self.deadline_ms)
+        return margin_text(self.choice, self.runner_up, self.deadline_ms, self.runner_up in self.tied)
 
     def as_dict(self) -> dict:
         ch, ru = self.choice, self.runner_up
+        bb = self.best_baseline
         return {"deadline_ms": self.deadline_ms, "deadline_source": self.deadline_source, "cores": self.cores,
+                "rule": self.rule.as_dict(), "rule_source": self.rule_source,
                 "choice": ch.as_dict() if ch else None, "runner_up": ru.as_dict() if ru else None,
-                "margin": self.margin() if ch else None,
+                "margin": self.margin() if ch else None, "baseline": self.baseline_text(),
+                "best_baseline": bb.as_dict() if bb else None,
+                "win_rate": self.win_rate, "resamples": self.resamples,
+                "statistically_tied": [c.label for c in self.tied],
                 "feasible": [c.as_dict() for c in self.feasible],
                 "rejected": [{"config": c.label, "criterion": c.criterion, "reason": c.reason} for c in self.rejected],
                 "excluded": self.excluded, "notes": self.notes,
@@ -147,23 +189,37 @@ def default_deadline(store: Store) -> tuple[float, str]:
 def _xc_index(store: Store) -> dict:
     out: dict = {}
     for x in store.crosschecks:
-        k = (x.get("problem"), x.get("controller"), x.get("support_size"), x.get("overrides") or "{}",
-             x.get("preset"))
+        k = (x.get("problem"), x.get("condition") or "ideal", x.get("controller"), x.get("support_size"),
+             x.get("overrides") or "{}", x.get("preset"))
         out.setdefault(k, []).append(x)
     return out
 
 
-def select(store: Store, deadline_ms: float | None = None, cores: int | None = None) -> Selection:
-    """Apply the rule to every candidate of the store; see the module docstring."""
+def default_rule(store: Store) -> tuple[Rule, str]:
+    """The scoring keys of inputs/suite.toml's [select] (validated), else the documented default."""
+    sel = (store.suite or {}).get("select", {})
+    if not isinstance(sel, dict):
+        raise UserError(f"{store.path / schema.INPUTS_DIR / 'suite.toml'}: select: expected a table, got {sel!r}")
+    rule = scoring.parse_select_rule(sel, str(store.path / schema.INPUTS_DIR / "suite.toml"))
+    keys = [k for k in ("metrics", "aggregate", "bootstrap", "bootstrap_seed") if k in sel]
+    return rule, ("the suite's [select] " + ", ".join(keys)) if keys else "the default rule"
+
+
+def select(store: Store, deadline_ms: float | None = None, cores: int | None = None, rule: Rule | None = None,
+           rows: list | None = None) -> Selection:
+    """Apply the rule to every candidate of the store (or of ``rows``, a subset of its rows); see the
+    module docstring. ``rule`` None: the store's suite's [select] keys, else the default."""
     if deadline_ms is None:
         deadline_ms, source = default_deadline(store)
     else:
         if not (isinstance(deadline_ms, (int, float)) and deadline_ms > 0 and math.isfinite(deadline_ms)):
             raise UserError(f"--deadline-ms: expected a number > 0, got {deadline_ms}")
         source = "--deadline-ms"
-    mpc = [r for r in store.runs if r["controller"] not in ("pid",)]
+    rule_source = "given"
+    if rule is None:
+        rule, rule_source = default_rule(store)
     excluded, kept = [], []
-    for r in mpc:
+    for r in (store.runs if rows is None else rows):
         if cores is not None and r.get("cores") != cores:
             excluded.append(f"{config_label(config_of(r))} on {_cell_label(_cell(r, True))}: "
                             f"measured with cores = {r.get('cores')}")
@@ -178,7 +234,8 @@ def select(store: Store, deadline_ms: float | None = None, cores: int | None = N
         notes.append("some rows were not timed in isolation (timed = false): their cycle times are not deadline "
                      "evidence")
     grid = sorted({_cell(r, True) for r in kept}, key=lambda c: tuple((v is None, v) for v in c))
-    grid_ng = sorted({(p, None, n, rep) for p, _, n, rep in grid}, key=lambda c: tuple((v is None, v) for v in c))
+    grid_ng = sorted({(p, cond, None, n, rep) for p, cond, _, n, rep in grid},
+                     key=lambda c: tuple((v is None, v) for v in c))
     by_cfg: dict = {}
     for r in kept:
         if r["controller"] in REFERENCE_CONTROLLERS:
@@ -195,38 +252,53 @@ def select(store: Store, deadline_ms: float | None = None, cores: int | None = N
         _summarise(c)
         cands.append(c)
     feas = [c for c in cands if c.feasible]
-    problems = sorted({k[0] for c in feas for k in c.cells})
-    best = {p: min(c.pos_rmse[p] for c in feas) for p in problems}
+    norm = scoring.normalisers({id(c): c.cells for c in feas}, rule)
+    scored = {}
     for c in feas:
-        c.score = sum(_ratio(c.pos_rmse[p], best[p]) for p in problems) / len(problems)
-    ranked = _rank(feas)
+        c.score = scoring.score(c.cells, norm, rule)
+        scored[id(c)] = scoring.Scored(id(c), c.cells, c.M, config_sort_key(c.config), c.score, c.cycle_median_mean)
+    boot = scoring.bootstrap(list(scored.values()), norm, rule)
+    for c in feas:
+        c.interval, c.cycle_interval = scored[id(c)].interval, scored[id(c)].cycle_interval
+    order = scoring.rank(list(scored.values()))
+    by_id = {id(c): c for c in feas}
+    ranked = [by_id[o.key] for o in order]
     rejected = sorted((c for c in cands if not c.feasible), key=lambda c: config_sort_key(c.config))
-    return Selection(float(deadline_ms), source, cores, ranked + rejected, sorted(excluded), grid, notes)
+    sel = Selection(float(deadline_ms), source, cores, ranked + rejected, sorted(excluded), grid, notes, rule,
+                    rule_source)
+    if ranked:
+        ch = scored[id(ranked[0])]
+        sel.tied = [by_id[o.key] for o in scoring.tied_with(ch, order)]
+        if boot["resamples"]:
+            sel.win_rate, sel.resamples = boot["wins"].get(ch.key, 0.0), boot["resamples"]
+        for c in (sel.choice, sel.runner_up, sel.best_baseline):
+            if c is not None and c.pooled is None:
+                c.pooled = scoring.pooled_cycle(store, list(c.cells.values()))
+    return sel
 
 
-def _ratio(a: float, b: float) -> float:
-    if b <= 0:
-        return 1.0 if a <= 0 else math.inf
-    return a / b
+def head_to_head(store: Store, deadline_ms: float | None = None, cores: int | None = None,
+                 rule: Rule | None = None) -> dict:
+    """condition -> [(controller, its best candidate under that condition alone), ...]: the selection
+    rule applied to each condition's rows; per controller its best-ranked configuration (feasible first;
+    an infeasible one only when the controller has no feasible configuration there)."""
+    out = {}
+    conds = sorted({r.get("condition") or "ideal" for r in store.runs}, key=lambda c: (c != "ideal", c))
+    for cond in conds:
+        rows = [r for r in store.runs if (r.get("condition") or "ideal") == cond]
+        sel = select(store, deadline_ms, cores, rule, rows=rows)
+        best: dict = {}
+        for c in sel.candidates:
+            best.setdefault(c.config[0], c)
+        out[cond] = sorted(best.items(), key=lambda kv: (not kv[1].feasible, kv[1].score if kv[1].score is not None
+                                                          else math.inf, kv[0]))
+    return out
 
 
 def config_sort_key(cfg: tuple):
     """Sort key of a configuration (controller, solver, M with None first, overrides)."""
     c, s, m, ov = cfg
     return (c, s, -1 if m is None else m, ov)
-
-
-def _rank(feas: list[Candidate]) -> list[Candidate]:
-    """Tied group (score <= best * 1.01) by (cycle_ms_median, M), then the rest by score."""
-    out, rest = [], list(feas)
-    while rest:
-        best = min(c.score for c in rest)
-        tied = [c for c in rest if c.score <= best * (1 + TIE)]
-        tied.sort(key=lambda c: (c.cycle_median_mean if c.cycle_median_mean is not None else math.inf,
-                                 -1 if c.M is None else c.M, c.score, config_sort_key(c.config)))
-        out.append(tied[0])
-        rest.remove(tied[0])
-    return out
 
 
 def _first_failure(cfg, cells: dict, need: list, xci: dict, deadline: float) -> tuple[str, str]:
@@ -250,7 +322,7 @@ def _first_failure(cfg, cells: dict, need: list, xci: dict, deadline: float) -> 
                             + (f" ({len(bad)} of {n} cells have failures)" if len(bad) > 1 else ""))
     c, s, m, ov = cfg
     for r in rows:
-        for x in xci.get((r["problem"], c, m, ov, s), []):
+        for x in xci.get((r["problem"], r.get("condition") or "ideal", c, m, ov, s), []):
             if x.get("gp_seed") not in (None, r.get("gp_seed")) and c in GP_CONTROLLERS:
                 continue
             if x.get("verdict") == "fail":
@@ -273,13 +345,20 @@ def _summarise(c: Candidate) -> None:
         if r.get("pos_rmse") is not None:
             per_p.setdefault(r["problem"], []).append(r["pos_rmse"])
     c.pos_rmse = {p: sum(v) / len(v) for p, v in per_p.items()}
+    for m in scoring.METRICS:
+        per_c: dict = {}
+        for r in rows:
+            if r.get(m) is not None:
+                per_c.setdefault(r.get("condition") or "ideal", []).append(r[m])
+        c.metrics[m] = {k: sum(v) / len(v) for k, v in per_c.items()}
+    c.effort = scoring.effort(c.cells)
     p99 = [r["cycle_ms_p99"] for r in rows if r.get("cycle_ms_p99") is not None]
     med = [r["cycle_ms_median"] for r in rows if r.get("cycle_ms_median") is not None]
     c.cycle_p99_max = max(p99) if p99 else None
     c.cycle_median_mean = sum(med) / len(med) if med else None
     groups: dict = {}
-    for (p, g, n, rep), r in c.cells.items():
-        groups.setdefault((p, g, n), []).append(r)
+    for (p, cond, g, n, rep), r in c.cells.items():
+        groups.setdefault((p, cond, g, n), []).append(r)
     c.repeats = max((len(v) for v in groups.values()), default=0)
     sm, sp = [], []
     for v in groups.values():
@@ -294,23 +373,28 @@ def _summarise(c: Candidate) -> None:
     c.spread_p99 = max(sp) if sp else None
 
 
-def margin_text(ch: Candidate | None, ru: Candidate | None, deadline: float) -> str:
-    """The choice's margin over the runner-up, and whether a timing margin is inside the repeat spread."""
+def margin_text(ch: Candidate | None, ru: Candidate | None, deadline: float, tied: bool | None = None) -> str:
+    """The choice's margin over the runner-up, and whether a timing margin is inside the repeat spread.
+    ``tied``: the runner-up is statistically tied with the choice (None: within `TIE` decides)."""
     if ch is None:
         return "nothing feasible"
     head = deadline - ch.cycle_p99_max
     sp99 = ch.spread_p99
     parts = []
+    within = ru is not None and ru.score <= ch.score * (1 + TIE)
     if ru is None:
         parts.append("the only feasible candidate")
-    elif ru.score > ch.score * (1 + TIE):
+    elif not (within or tied):
         parts.append(f"accuracy: the runner-up's score is {100 * (ru.score / ch.score - 1):.1f}% higher "
                      f"({ru.score:.4f} vs {ch.score:.4f})")
     else:
         dm = (ru.cycle_median_mean or 0.0) - (ch.cycle_median_mean or 0.0)
         if dm > 0 and ch.cycle_median_mean is not None and ru.cycle_median_mean is not None:
             spread = max(v for v in (ch.spread_median, ru.spread_median, 0.0) if v is not None)
-            t = (f"tied on accuracy (scores {ch.score:.4f} and {ru.score:.4f}, within {100 * TIE:g}%); chosen on the "
+            why = (f"within {100 * TIE:g}%" if within else
+                   f"bootstrap intervals overlap: [{ch.interval[0]:.4f}, {ch.interval[1]:.4f}] and "
+                   f"[{ru.interval[0]:.4f}, {ru.interval[1]:.4f}]")
+            t = (f"tied on accuracy (scores {ch.score:.4f} and {ru.score:.4f}, {why}); chosen on the "
                  f"lower median cycle time, {ch.cycle_median_mean:.3f} vs {ru.cycle_median_mean:.3f} ms "
                  f"(margin {dm:.3f} ms)")
             if ch.repeats < 2 and ru.repeats < 2:
@@ -333,19 +417,31 @@ def margin_text(ch: Candidate | None, ru: Candidate | None, deadline: float) -> 
 
 def render_text(sel: Selection) -> list[str]:
     cores = f"cores = {sel.cores}" if sel.cores is not None else "all core budgets"
+    conds = sorted({c[1] for c in sel.grid})
     lines = [f"deadline {sel.deadline_ms:g} ms ({sel.deadline_source}); {cores}; "
              f"{len(sel.candidates)} candidate(s) on {len(sel.grid)} cell(s) each "
-             "(problem x gp_seed x noise_seed x repeat)"]
+             f"(problem x condition x gp_seed x noise_seed x repeat; conditions: {', '.join(conds) or '-'})",
+             "rule:      " + rule_text(sel.rule) + f" ({sel.rule_source}; docs/selection.md)"]
     lines += [f"note: {n}" for n in sel.notes]
     ch, ru = sel.choice, sel.runner_up
 
     def desc(c: Candidate) -> str:
         rm = ", ".join(f"{p} {v:.4f} m" for p, v in sorted(c.pos_rmse.items()))
         med = "-" if c.cycle_median_mean is None else f"{c.cycle_median_mean:.3f}"
-        return (f"{c.label}: score {c.score:.4f}, cycle p99 {c.cycle_p99_max:.3f} ms (max over cells), median "
-                f"{med} ms; pos RMSE {rm}")
+        iv = "" if c.interval is None else f" [95% {c.interval[0]:.4f}, {c.interval[1]:.4f}]"
+        return (f"{c.label}: score {c.score:.4f}{iv}, cycle p99 {c.cycle_p99_max:.3f} ms (max over cells), median "
+                f"{med} ms; pos RMSE {rm}; " + effort_text(c))
     if ch is not None:
         lines.append("chosen:    " + desc(ch))
+        if sel.win_rate is not None:
+            lines.append(f"confidence: wins {100 * sel.win_rate:.0f} % of {sel.resamples} bootstrap resamples"
+                         + (f"; statistically tied with {len(sel.tied)}: " + ", ".join(c.label for c in sel.tied)
+                            if sel.tied else "; no candidate statistically tied"))
+        if ch.pooled and ch.pooled.get("n"):
+            pc = ch.pooled
+            lines.append(f"tail:      pooled cycle time over {pc['n']} steps of {len(ch.cells)} cells: p99 "
+                         f"{pc['p99']:.3f} ms, p99.9 {pc['p999']:.3f} ms (feasibility uses each cell's own p99)")
+        lines.append("baseline:  " + sel.baseline_text())
         lines.append("runner-up: " + (desc(ru) if ru else "none"))
         lines.append("margin:    " + sel.margin())
         for c in sel.feasible[2:]:
@@ -357,3 +453,41 @@ def render_text(sel: Selection) -> list[str]:
         lines.append(f"excluded by --cores {sel.cores} ({len(sel.excluded)} rows):")
         lines += [f"  {e}" for e in sel.excluded]
     return lines
+
+
+def rule_text(rule: Rule) -> str:
+    w = " + ".join(f"{v:g} {m}" for m, v in rule.weights)
+    return (f"score = mean over problems of the {rule.aggregate} over conditions, seeds and repeats of ({w}) / "
+            f"{sum(v for _, v in rule.weights):g}, each metric over the best feasible candidate's on that problem and "
+            f"condition; bootstrap {rule.bootstrap} resamples (seed {rule.bootstrap_seed})")
+
+
+def effort_text(c: Candidate) -> str:
+    th, sat = c.effort.get("thrust_rms_N"), c.effort.get("saturated_share")
+    return (f"thrust RMS {'-' if th is None else f'{th:.2f} N'}, saturated "
+            f"{'-' if sat is None else f'{100 * sat:.1f} %'} of steps")
+
+
+def head_to_head_rows(h2h: dict) -> list[list]:
+    """Table rows (condition, controller, best configuration, feasible, score, pos/yaw RMSE and ME, p99)."""
+    out = []
+    for cond, entries in h2h.items():
+        for ctl, c in entries:
+            m = {k: (v.get(cond) if v else None) for k, v in c.metrics.items()}
+            f = lambda v, d=4: "-" if v is None else f"{v:.{d}f}"  # noqa: E731
+            out.append([cond, ctl, c.label, "yes" if c.feasible else f"no ({c.criterion})",
+                        f(c.score), f(m.get("pos_rmse")), f(m.get("yaw_rmse")), f(m.get("pos_me")), f(m.get("yaw_me")),
+                        f(c.cycle_p99_max, 3)])
+    return out
+
+
+HEAD_TO_HEAD_HEADER = ["condition", "controller", "best configuration", "feasible", "score", "pos RMSE [m]",
+                       "yaw RMSE [rad]", "pos ME [m]", "yaw ME [rad]", "cycle p99 max [ms]"]
+
+
+def render_head_to_head(h2h: dict) -> list[str]:
+    from mpcbench.util.tables import text_table
+    if not h2h:
+        return []
+    return ["head to head (each controller's best configuration under each condition alone; score within the "
+            "condition):", text_table(HEAD_TO_HEAD_HEADER, head_to_head_rows(h2h)), ""]

@@ -140,6 +140,10 @@ class Store:
                     done.append(f"{path}: added the column(s) {', '.join(list(cols)[len(have):])} (empty in the rows "
                                 f"already there; still schema version {schema.SCHEMA_VERSION})")
                     continue
+                if name == schema.CROSSCHECK_CSV and have == list(cols)[:-1] and cols and list(cols)[-1] == "condition":
+                    self._add_columns(path, list(cols))   # a crosscheck.csv written before the condition column
+                    done.append(f"{path}: added the column condition (old rows read as \"ideal\")")
+                    continue
                 if have != list(cols):
                     raise UserError(f"{path}: expected the columns of schema version {schema.SCHEMA_VERSION}, got a "
                                     f"different header (a store from another mpcbench version): use another --out")

@@ -24,12 +24,12 @@ GP_CONTROLLERS = ("offline-gp-mpc", "online-gp-mpc")
 MPC_CONTROLLERS = CONTROLLERS[1:]
 TOP_KEYS = ("id", "description", "problems", "controllers", "solvers", "support_sizes", "gp_seeds", "noise_seeds",
             "repeats", "timing", "crosscheck", "crosscheck_samples", "exclude", "overrides", "machine", "select",
-            "compile_cache", "setup_warm")
+            "compile_cache", "setup_warm", "conditions")
 COMPILE_CACHES = ("shared", "private")   # shared: $MPCBENCH_COMPILE_CACHE or ~/.cache/mpcbench/compiled; private: STORE/compile-cache
 PRIVATE_CACHE_DIR = "compile-cache"      # inside the store (--out)
-EXCLUDE_KEYS = ("problem", "controller", "solver", "support_size", "gp_seed", "noise_seed")
+EXCLUDE_KEYS = ("problem", "condition", "controller", "solver", "support_size", "gp_seed", "noise_seed")
 MACHINE_KEYS = ("cores",)
-SELECT_KEYS = ("deadline_ms",)
+SELECT_KEYS = ("deadline_ms", "metrics", "aggregate", "bootstrap", "bootstrap_seed")   # see harness/score.py
 # bare override names -> their place in a problem file
 OVERRIDE_ALIASES = {"Q": "weights.Q", "R": "weights.R", "Qend": "weights.Qend", "thrust": "limits.thrust",
                     "velocity": "limits.velocity", "noise_std": "sensor.noise_std",
@@ -68,6 +68,7 @@ class Suite:
     problem_texts: dict = field(default_factory=dict)   # id -> file text
     problem_data: dict = field(default_factory=dict)    # id -> parsed TOML table
     presets: dict = field(default_factory=dict)         # name -> SolverPreset
+    conditions: dict = field(default_factory=dict)      # id -> spec.conditions.Condition, in suite order
 
 
 # ---- where suites are found -----------------------------------------------------------------------
@@ -172,9 +173,11 @@ def _apply_path(data: dict, path: str, value) -> dict:
     return out
 
 
-def problem_table(data: dict, overrides: dict, gp_seed=None, noise_seed=None) -> dict:
-    """A problem's TOML table with overrides and seeds applied (what a cell parses)."""
-    d = data
+def problem_table(data: dict, overrides: dict, gp_seed=None, noise_seed=None, condition=None) -> dict:
+    """A problem's TOML table with the condition (a `spec.conditions.Condition` or None), overrides and
+    seeds applied (what a cell parses). Overrides never touch a table the condition sets (checked at load)."""
+    from mpcbench.spec.conditions import apply_condition
+    d = apply_condition(data, condition)
     for k in sorted(overrides):
         d = _apply_path(d, OVERRIDE_ALIASES.get(k, k), overrides[k])
     if gp_seed is not None:
@@ -191,7 +194,8 @@ def override_combinations(overrides: dict) -> list[dict]:
 
 
 # ---- loading -------------------------------------------------------------------------------------------
-def load_suite(name: str, suites_dir=None, problems_dir=None, solvers_dir=None, axes: dict | None = None) -> Suite:
+def load_suite(name: str, suites_dir=None, problems_dir=None, solvers_dir=None, axes: dict | None = None,
+               conditions_dir=None) -> Suite:
     """Read and validate a suite; ``axes`` (from the command line) replace its axes, validated the same way."""
     path = resolve(name, suites_dir)
     file = str(path)
@@ -205,11 +209,11 @@ def load_suite(name: str, suites_dir=None, problems_dir=None, solvers_dir=None, 
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ProblemError(file, "(syntax)", "valid TOML", str(exc)) from None
-    return parse_suite(data, file, text, problems_dir, solvers_dir, axes or {})
+    return parse_suite(data, file, text, problems_dir, solvers_dir, axes or {}, conditions_dir)
 
 
 def parse_suite(data: dict, file: str, text: str = "", problems_dir=None, solvers_dir=None,
-                axes: dict | None = None) -> Suite:
+                axes: dict | None = None, conditions_dir=None) -> Suite:
     from mpcbench.spec import catalog
     from mpcbench.spec.problem import parse_problem
 
@@ -304,10 +308,10 @@ def parse_suite(data: dict, file: str, text: str = "", problems_dir=None, solver
     for i, e in enumerate(exclude):
         _unknown(file, f"exclude[{i}].", e, EXCLUDE_KEYS)
         for k, val in e.items():
-            ok = isinstance(val, str) if k in ("problem", "controller", "solver") else _is_int(val)
+            strs = ("problem", "condition", "controller", "solver")
+            ok = isinstance(val, str) if k in strs else _is_int(val)
             if not ok:
-                raise ProblemError(file, f"exclude[{i}].{k}", "a string" if k in ("problem", "controller", "solver")
-                                   else "an integer", val)
+                raise ProblemError(file, f"exclude[{i}].{k}", "a string" if k in strs else "an integer", val)
         if "problem" in e and e["problem"] not in known_problems:
             raise ProblemError(file, f"exclude[{i}].problem", f"a problem name (known: {', '.join(sorted(known_problems))})",
                                e["problem"])
@@ -330,6 +334,8 @@ def parse_suite(data: dict, file: str, text: str = "", problems_dir=None, solver
     if not isinstance(sel, dict):
         raise ProblemError(file, "select", "a table", sel)
     _unknown(file, "select.", sel, SELECT_KEYS)
+    from mpcbench.harness.score import parse_select_rule
+    parse_select_rule(sel, f"{file}: select")
     deadline = sel.get("deadline_ms")
     if deadline is not None and (isinstance(deadline, bool) or not isinstance(deadline, (int, float))
                                  or not math.isfinite(deadline) or deadline <= 0):
@@ -347,25 +353,32 @@ def parse_suite(data: dict, file: str, text: str = "", problems_dir=None, solver
         if not isinstance(vals, list) or not vals:
             raise ProblemError(file, f"overrides.{k}", "a non-empty list of values (one per axis point)", vals)
         overrides[k] = vals
+    conditions = _parse_conditions(file, src("conditions"), overrides, conditions_dir)
 
     suite = Suite(id=sid, description=desc, source=file, text=text, problems=problems, controllers=controllers,
                   solvers=solvers, support_sizes=support, gp_seeds=gp_seeds, noise_seeds=noise_seeds,
                   repeats=repeats, timing=flags["timing"], crosscheck=flags["crosscheck"],
                   crosscheck_samples=samples, exclude=exclude, overrides=overrides, cores=cores,
                   deadline_ms=None if deadline is None else float(deadline), presets=presets,
-                  compile_cache=cache, setup_warm=setup_warm)
+                  compile_cache=cache, setup_warm=setup_warm, conditions=conditions)
     for p in problems:
         ppath = catalog.resolve("problems", p, problems_dir)
         catalog.get_problem(str(ppath))      # the problem file itself: its own one-line error
         ptext = ppath.read_text(encoding="utf-8")
         pdata = tomllib.loads(ptext)
         suite.problem_files[p], suite.problem_texts[p], suite.problem_data[p] = ppath, ptext, pdata
-        for combo in override_combinations(overrides):
+        for cond, combo in itertools.product(conditions.values(), override_combinations(overrides)):
             try:
-                d = problem_table(pdata, combo)
+                d = problem_table(pdata, combo, condition=cond)
             except ValueError as exc:
                 raise ProblemError(file, "overrides", "field paths into a problem file", str(exc)) from None
             desc_combo = ", ".join(f"{k} = {val!r}" for k, val in combo.items())
+            try:   # the condition alone first, so its mistakes are reported against its own file
+                parse_problem(apply_condition_only(pdata, cond), f"{ppath} under condition {cond.id}")
+            except ProblemError as exc:
+                raise ProblemError(cond.source, exc.key, f"{exc.expected} (applied to problem {p})", exc.got) from None
+            if not combo:
+                continue
             try:
                 parse_problem(d, f"{ppath} with {desc_combo}")
             except ProblemError as exc:
@@ -381,3 +394,35 @@ def parse_suite(data: dict, file: str, text: str = "", problems_dir=None, solver
                 raise ProblemError(file, f"overrides.{k}", f"{exc.expected} (problem {p}, {exc.key}, with "
                                    f"{desc_combo})", exc.got) from None
     return suite
+
+
+# ---- operating conditions ------------------------------------------------------------------------
+def apply_condition_only(pdata: dict, cond) -> dict:
+    from mpcbench.spec.conditions import apply_condition
+    return apply_condition(pdata, cond)
+
+
+def _parse_conditions(file: str, key_value: tuple, overrides: dict, conditions_dir=None) -> dict:
+    """``conditions = [...]`` (default ["ideal"]): id -> Condition, each loaded strictly; an override of a
+    table a condition sets is refused (the condition is the environment, an override the configuration)."""
+    from mpcbench.spec.conditions import CONDITION_TABLES, DEFAULT, get_condition
+    key, v = key_value
+    if v is None:
+        v = [DEFAULT]
+    names = _list(file, key, v, "str", what="a non-empty list of condition names (see `mpcbench conditions`)")
+    out = {}
+    for n in names:
+        c = get_condition(n, conditions_dir)
+        if c.id in out:
+            raise ProblemError(file, key, "condition names without repeats", c.id)
+        out[c.id] = c
+    for k in overrides:
+        table = OVERRIDE_ALIASES.get(k, k).split(".")[0]
+        if table not in CONDITION_TABLES:
+            continue
+        for c in out.values():
+            if table in c.sets:
+                raise ProblemError(file, f"overrides.{k}", f"a field outside the [{table}] table, which condition "
+                                   f"{c.id!r} sets (an operating condition is the environment: put it in a condition "
+                                   "file, not in [overrides])", overrides[k])
+    return out

@@ -8,6 +8,7 @@ Only ``id`` and ``[reference]`` are required; everything else defaults to the sp
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import hashlib
 import math
 import re
@@ -96,6 +97,7 @@ class Problem:
     noise_std: tuple = ()               # measurement noise std per state
     noise_seed: int = 0
     plant_substeps: int = 10            # [choice] RK4 substeps of the plant per control step
+    plant_scale: tuple = ()             # ((coefficient, multiplier), ...) of the [plant] table, sorted by name
     pid: PidGains | None = None
     gp: GpSettings = field(default_factory=GpSettings)
     paper: dict = field(default_factory=dict)
@@ -113,6 +115,17 @@ class Problem:
 
     def replace(self, **changes) -> "Problem":
         return dataclasses.replace(self, **changes)
+
+    @property
+    def plant_vehicle(self) -> Vehicle:
+        """The vehicle the simulator integrates: ``vehicle`` with the [plant] multipliers applied to its
+        Table 1 coefficients. The nominal model, the offline GP's training data and PID see ``vehicle``;
+        the plant and `oracle-mpc` (which knows the plant) see this one."""
+        if not self.plant_scale:
+            return self.vehicle
+        p = self.vehicle.params
+        scaled = dataclasses.replace(p, **{k: getattr(p, k) * f for k, f in self.plant_scale})
+        return Vehicle(self.vehicle.kind, scaled)
 
 
 # ---- loading --------------------------------------------------------------------------------------
@@ -203,6 +216,7 @@ def parse_problem(data: dict, name: str = "<problem>") -> Problem:
     sim = top.table("sim")
     substeps = sim.number("plant_substeps", 10, integer=True, minimum=1, maximum=MAX_SUBSTEPS)
     sim.finish()
+    plant_scale = _parse_plant(top.table("plant"))
 
     pid = None
     if top.has("pid"):
@@ -220,7 +234,7 @@ def parse_problem(data: dict, name: str = "<problem>") -> Problem:
     return Problem(id=pid_, description=description, source=name, vehicle=vehicle, reference=reference,
                    disturbance=disturbance, duration=duration, dt=dt, horizon=horizon, initial_state=x_init,
                    Q=Q, R=R, Qend=Qend, thrust_limit=thrust, velocity_limits=vel, noise_std=noise,
-                   noise_seed=seed, plant_substeps=substeps, pid=pid, gp=gp, paper=paper)
+                   noise_seed=seed, plant_substeps=substeps, plant_scale=plant_scale, pid=pid, gp=gp, paper=paper)
 
 
 def _parse_reference(tab: _Table, vehicle: Vehicle, t, t_end: float, dt: float) -> Reference:
@@ -264,6 +278,36 @@ def _parse_reference(tab: _Table, vehicle: Vehicle, t, t_end: float, dt: float) 
 
 
 def _parse_disturbance(tab: _Table, vehicle: Vehicle, t) -> Disturbance:
+    """[disturbance]: the problem's own current, plus every ``[[disturbance.add]]`` component (same keys,
+    optional ``mode = "add"``), summed. Components are in one frame (an added one takes the frame of a
+    ``kind = "none"`` base)."""
+    extra = tab.raw("add", [])
+    kind, frame, comps, spec = _disturbance_parts(tab, vehicle, t)
+    tab.finish()
+    if not isinstance(extra, list) or any(not isinstance(e, dict) for e in extra):
+        raise tab.err("add", "an array of disturbance tables ([[disturbance.add]])", extra)
+    added = []
+    for i, e in enumerate(extra):
+        sub = _Table(tab.file, e, f"{tab.prefix}add[{i}].")
+        sub.string("mode", "add", choices=("add",))
+        k2, f2, c2, s2 = _disturbance_parts(sub, vehicle, t)
+        sub.finish()
+        if k2 == "none":
+            continue
+        if kind == "none" and not added:
+            frame = f2
+        elif f2 != frame:
+            raise sub.err("frame", f'the frame of the disturbance it is added to ("{frame}")', f2)
+        comps = [a + b for a, b in zip(comps, c2)]
+        added.append(s2)
+    if added:
+        spec = dict(spec, add=added)
+        kind = kind if kind != "none" else added[0]["kind"]
+    return build_disturbance(kind, frame, comps, t, spec)
+
+
+def _disturbance_parts(tab: _Table, vehicle: Vehicle, t) -> tuple:
+    """(kind, frame, components (one expression of t per world axis), resolved table) of one disturbance table."""
     kind = tab.string("kind", "none", choices=("none", "constant", "sinusoidal", "expression"))
     frame = tab.string("frame", "world", choices=("world", "body"))
     n = vehicle.ndist
@@ -288,8 +332,33 @@ def _parse_disturbance(tab: _Table, vehicle: Vehicle, t) -> Disturbance:
         comps = [tab.expr(a, t, required=False) for a in axes]
         comps = [0 * t if c is None else c for c in comps]
         spec.update({a: _canonical(tab.data[a]) for a in axes if a in tab.data})
+    return kind, frame, comps, spec
+
+
+# Table 1 coefficients of the plant a [plant] table may scale (the rigid-body m and Iz enter only the nominal model)
+PLANT_COEFFICIENTS = ("m11", "m22", "m33", "m44", "Xu", "Yv", "Zw", "Nr", "Xuu", "Yvv", "Zww", "Nrr")
+MAX_PLANT_FACTOR = 10.0
+
+
+def _parse_plant(tab: _Table) -> tuple:
+    """[plant]: multipliers (> 0, <= 10) of the plant's Table 1 coefficients; ((name, factor), ...) sorted."""
+    out = []
+    for k in sorted(tab.data):
+        if k in ("m", "Iz"):
+            raise tab.err(k, "a plant coefficient (" + ", ".join(PLANT_COEFFICIENTS) + "): the rigid-body "
+                          f"{k} enters only the nominal model; scale the plant's masses m11..m44 instead", tab.data[k])
+        if k not in PLANT_COEFFICIENTS:
+            continue
+        f = float(tab.number(k, positive=True, maximum=MAX_PLANT_FACTOR))
+        if f != 1.0:
+            out.append((k, f))
+    if tab.data and not set(tab.data) <= set(PLANT_COEFFICIENTS):
+        bad = sorted(set(tab.data) - set(PLANT_COEFFICIENTS))[0]
+        near = difflib.get_close_matches(bad, PLANT_COEFFICIENTS, n=1)
+        raise tab.err(bad, "a multiplier of a plant coefficient (" + ", ".join(PLANT_COEFFICIENTS) + ")"
+                      + (f"; did you mean {tab.key(near[0])}?" if near else ""), tab.data[bad])
     tab.finish()
-    return build_disturbance(kind, frame, comps, t, spec)
+    return tuple(out)
 
 
 def _parse_R(w: _Table, nu: int) -> tuple:
@@ -387,6 +456,8 @@ def problem_record(problem: Problem) -> dict:
         "sensor": {"noise_std": _canonical(pb.noise_std), "seed": int(pb.noise_seed)},
         "sim": {"plant_substeps": int(pb.plant_substeps)},
     }
+    if pb.plant_scale:   # only when set, so the records (and hashes) of problems without one do not change
+        rec["plant"] = {k: float(f) for k, f in pb.plant_scale}
     if pb.pid is not None:
         rec["pid"] = {k: _canonical(getattr(pb.pid, k)) for k in ("kp", "kv", "ki")}
     gp_rec = {}
