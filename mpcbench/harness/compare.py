@@ -12,7 +12,7 @@ import numpy as np
 
 from mpcbench.harness.store_reader import load_store
 
-CELL = ("problem", "controller", "solver", "support_size", "gp_seed", "noise_seed", "overrides")
+CELL = ("problem", "condition", "controller", "solver", "support_size", "gp_seed", "noise_seed", "overrides")
 
 
 def _agg(store) -> dict:
@@ -70,11 +70,11 @@ def render(res: dict, name_a: str, name_b: str) -> list[str]:
     gb = sorted({r.get("git_commit") for r in B.runs if r.get("git_commit")})
     out.append(f"commits: A {', '.join(ga) or '-'}; B {', '.join(gb) or '-'}")
     out += ["", "Per cell, finished rows only (ratio < 1: B faster; RMSE change in m, B - A):", "",
-            "| problem | controller | preset | M | gp seed | noise seed | overrides | median B/A | p99 B/A | "
-            "pos RMSE B-A | repeats A/B |", "|" + "---|" * 11]
+            "| problem | condition | controller | preset | M | gp seed | noise seed | overrides | median B/A | p99 B/A | "
+            "pos RMSE B-A | repeats A/B |", "|" + "---|" * 12]
     for r in res["rows"]:
-        p, c, s, m, g, n, ov = r["cell"]
-        out.append(f"| {p} | {c} | {s or '-'} | {'-' if m is None else m} | {'-' if g is None else g} | "
+        p, cond, c, s, m, g, n, ov = r["cell"]
+        out.append(f"| {p} | {cond} | {c} | {s or '-'} | {'-' if m is None else m} | {'-' if g is None else g} | "
                    f"{'-' if n is None else n} | {'' if ov in ('{}', None) else ov} | {_g(r['median_ratio'], '.3f')} | "
                    f"{_g(r['p99_ratio'], '.3f')} | {_g(r['rmse_change'], '+.4f')} | {r['repeats'][0]}/{r['repeats'][1]} |")
     med = [r["median_ratio"] for r in res["rows"] if r["median_ratio"]]
@@ -85,6 +85,6 @@ def render(res: dict, name_a: str, name_b: str) -> list[str]:
     for tag, cells in (("only in A", res["only_a"]), ("only in B", res["only_b"])):
         if cells:
             out += ["", f"{tag} ({len(cells)} cells):"]
-            out += [f"- {p} | {c} | {s or '-'} | M={'-' if m is None else m} | gp_seed {g} | noise_seed {n}"
-                    + ("" if ov in ("{}", None) else f" | {ov}") for p, c, s, m, g, n, ov in cells]
+            out += [f"- {p} [{cond}] | {c} | {s or '-'} | M={'-' if m is None else m} | gp_seed {g} | noise_seed {n}"
+                    + ("" if ov in ("{}", None) else f" | {ov}") for p, cond, c, s, m, g, n, ov in cells]
     return out

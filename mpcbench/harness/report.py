@@ -13,7 +13,8 @@ from pathlib import Path
 
 from mpcbench.harness import schema
 from mpcbench.harness.report_context import LADDER_MS, Ctx
-from mpcbench.harness.report_decision import section_conclusion, section_flags, section_ladder, section_pareto, section_sweep
+from mpcbench.harness.report_decision import (section_conclusion, section_flags, section_head_to_head, section_ladder,
+                                              section_pareto, section_sweep)
 from mpcbench.harness.report_sections import (section_header, section_limitations, section_machine, section_reliability,
                                               section_settings, section_speed_targets, section_timing,
                                               section_timing_json, section_tracking)
@@ -24,7 +25,7 @@ def build(store: Store) -> tuple[str, dict]:
     """(report.md text, {figure file: spec}); pure function of the store's files."""
     ctx = Ctx(store)
     figures: dict = {}
-    parts = [section_header(ctx), section_settings(ctx), section_tracking(ctx), section_timing(ctx),
+    parts = [section_header(ctx), section_head_to_head(ctx), section_settings(ctx), section_tracking(ctx), section_timing(ctx),
              section_speed_targets(ctx), section_reliability(ctx), section_sweep(ctx, figures), section_pareto(ctx, figures),
              section_ladder(ctx), section_flags(ctx), section_machine(ctx), section_timing_json(ctx),
              section_limitations(ctx), section_conclusion(ctx)]

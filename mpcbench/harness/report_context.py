@@ -98,8 +98,11 @@ class Ctx:
         self.missing_steps = 0
 
     def select(self, deadline_ms: float):
-        """`mpcbench select`'s rule at this deadline, on the report's core budget."""
-        return select(self.store, deadline_ms, self.cores)
+        """`mpcbench select`'s rule at this deadline, on the report's core budget (computed once per deadline)."""
+        memo = self.__dict__.setdefault("_selections", {})
+        if deadline_ms not in memo:
+            memo[deadline_ms] = select(self.store, deadline_ms, self.cores)
+        return memo[deadline_ms]
 
     def cycles(self, row: dict):
         """Per-step cycle times [ms] (step_ms + gp_refit_ms) of one cell, k = 0..K-1; None without the CSV."""

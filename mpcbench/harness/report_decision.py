@@ -143,6 +143,30 @@ def section_flags(ctx: Ctx) -> list[str]:
 
 
 
+def section_head_to_head(ctx: Ctx) -> list[str]:
+    """The conclusion first: each controller's best configuration under each condition, side by side."""
+    import dataclasses
+
+    from mpcbench.harness.select import HEAD_TO_HEAD_HEADER, head_to_head, head_to_head_rows
+    out = ["## Head to head", ""]
+    if ctx.deadline is None or not ctx.done:
+        return out + ["Nothing to compare: no finished cell or no deadline.", ""]
+    sel = ctx.select(ctx.deadline)
+    h2h = head_to_head(ctx.store, ctx.deadline, ctx.cores, dataclasses.replace(sel.rule, bootstrap=0))
+    out += [f"Each controller's best configuration under each condition alone, by the selection rule of "
+            f"`mpcbench select` at the default deadline ({ctx.deadline:g} ms; score 1 = the best feasible "
+            "candidate on every metric of that condition; docs/selection.md). oracle-mpc knows the plant and is "
+            "not a candidate.", ""]
+    out += titled_table("Head to head per condition:", HEAD_TO_HEAD_HEADER, head_to_head_rows(h2h))
+    ch = sel.choice
+    if ch is not None:
+        conf = (f", winning {100 * sel.win_rate:.0f} % of {sel.resamples} bootstrap resamples"
+                if sel.win_rate is not None else "")
+        out += [f"Across every condition the rule picks **{ch.label}** (score {ch.score:.4f}{conf}); "
+                f"{sel.baseline_text()}.", ""]
+    return out
+
+
 def section_conclusion(ctx: Ctx) -> list[str]:
     out = ["## What to conclude", ""]
     pts = []

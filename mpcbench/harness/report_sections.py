@@ -98,16 +98,21 @@ def section_tracking(ctx: Ctx) -> list[str]:
     out = ["## Tracking per scenario", "",
            "Position in m, yaw in rad; mean over gp seeds, noise seeds and repeats of the cells that finished "
            "(`run_status = done`). The paper's numbers come from the scenario snapshot's [paper] table.", ""]
-    for p in ctx.problems:
-        paper = _paper(ctx, p)
+    conds = sorted({r.get("condition") or "ideal" for r in ctx.rows}, key=lambda c: (c != "ideal", c))
+    for p, cond in ((p, c) for p in ctx.problems for c in conds):
+        paper = _paper(ctx, p) if cond == "ideal" else {}
         rows = []
-        for cfg, g in by_config(r for r in ctx.done if r["problem"] == p):
+        for cfg, g in by_config(r for r in ctx.done if r["problem"] == p and (r.get("condition") or "ideal") == cond):
             pap = paper.get(cfg[0], {})
             rows.append([cfg[0], cfg[1] or "-", dash(cfg[2]), ov_text(cfg[3]) or "-", len(g)]
                         + [fmt_num(mean_of([r.get(m) for r in g])) for m in METRICS]
                         + [fmt_num(pap.get("pos_rmse"), ".3f"), fmt_num(pap.get("yaw_rmse"), ".3f")])
-        tab = f"paper Table {paper['table']}" if paper.get("table") else "no paper numbers for this scenario"
-        out += titled_table(f"Tracking on `{p}` ({tab}):", ["controller", "preset", "M", "overrides", "cells",
+        if not rows:
+            continue
+        tab = f"paper Table {paper['table']}" if paper.get("table") else (
+            "no paper numbers for this scenario" if cond == "ideal" else "the paper has no numbers for this condition")
+        where = f"`{p}`" if len(conds) == 1 else f"`{p}` under `{cond}`"
+        out += titled_table(f"Tracking on {where} ({tab}):", ["controller", "preset", "M", "overrides", "cells",
                                                       "pos RMSE", "pos ME", "yaw RMSE", "yaw ME", "paper pos RMSE",
                                                       "paper yaw RMSE"], rows)
     return out
