@@ -1,10 +1,6 @@
 """Operating conditions and the selection over them: condition files, the condition in the store's key,
 every deployable controller a candidate (pid included), metric weights and aggregation, the bootstrap."""
-import csv
-import json
-import math
 import tomllib
-from pathlib import Path
 
 import pytest
 
@@ -15,7 +11,7 @@ from mpcbench.harness.executors import SerialExecutor
 from mpcbench.harness.runner import run_bench
 from mpcbench.harness.select import select
 from mpcbench.harness.store_reader import load_store
-from mpcbench.spec.conditions import apply_condition, get_condition, parse_condition
+from mpcbench.spec.conditions import apply_condition, get_condition
 from mpcbench.spec.problem import parse_problem
 from storegen import ROOT, row, write_store
 
@@ -174,7 +170,7 @@ def test_condition_by_harness_equals_tables_by_hand(tmp_path):
         st1 = load_store(tmp_path / "s1").steps_csv(r1[c]).read_text().splitlines()
         st2 = load_store(tmp_path / "s2").steps_csv(r2[c]).read_text().splitlines()
         col = st1[0].split(",").index("step_ms")
-        strip = lambda lines: [ln.split(",")[:col] for ln in lines]  # noqa: E731  (k, t, states, reference, thrusts)
+        strip = lambda lines: [ln.split(",")[:col] for ln in lines]  # k, t, states, reference, thrusts
         assert strip(st1) == strip(st2)                                   # every state and thrust, step by step
     assert "__rough__" in r1["pid"]["run_file"]
 

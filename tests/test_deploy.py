@@ -84,7 +84,7 @@ def test_malformed_deployment_is_one_line_exit_2(deployed, tmp_path, capsys):
              "M.toml": text.replace("support_size = 20", 'support_size = "big"'),
              "name.toml": text.replace('name = "sqp-osqp"', 'name = "ipopt"'),
              "bin.toml": None}
-    expect = {"unknown.toml": "surprise: expected no such key", "ctl.toml": "controller: expected one of",
+    expect = {"unknown.toml": "surprise: expected no such key", "ctl.toml": "solver: expected no such key for controller pid",
               "M.toml": "support_size: expected an integer", "name.toml": "preset.name: expected",
               "bin.toml": "(file): expected UTF-8"}
     for name, body in cases.items():

@@ -136,10 +136,11 @@ def test_report_content(tmp_path):
     assert len(ladder) == 3
     # hand-derived from the made-up numbers: at 25 ms online sqp-osqp M=20 ties ipopt M=20 on accuracy and is
     # faster; at 5 ms only M=10 of sqp-osqp fits (p99 2*2*1.25 = 5.0) and beats rti-osqp (RMSE x1.3);
-    # at 1 ms only nominal rti-osqp fits (p99 1.0), +242 % against the best accuracy
+    # at 1 ms pid (p99 0.1, RMSE 3 base) and nominal rti-osqp (p99 1.0, RMSE 2.5 x 1.3 base) fit: pid, a candidate
+    # like every deployable controller, is the more accurate (+216 % against the best accuracy)
     assert "| online-gp-mpc / sqp-osqp / M=20 | 6.000 |" in ladder["25 (default)"]
     assert "| online-gp-mpc / sqp-osqp / M=10 | 5.000 |" in ladder["5"]
-    assert "| nominal-mpc / rti-osqp / M=- | 1.000 |" in ladder["1"] and "| 1 | - |" in ladder["1"]
+    assert "| pid / - / M=- | 0.100 |" in ladder["1"] and "| 2 | nominal-mpc / rti-osqp / M=- |" in ladder["1"]
 
 
 def test_pareto_front_is_non_dominated(tmp_path):
@@ -153,7 +154,8 @@ def test_pareto_front_is_non_dominated(tmp_path):
                         and (q["p99"] < p["p99"] or q["score"] < p["score"]) for q in pts)
         assert (i in front) == (not dominated), p
     labels = {p["label"] for p in pts}
-    assert not any(lab.startswith(("oracle-mpc", "pid")) for lab in labels)          # references never points
+    assert not any(lab.startswith("oracle-mpc") for lab in labels)                 # the reference never a point
+    assert any(lab.startswith("pid") for lab in labels)                            # pid: a candidate like any
     assert "online-gp-mpc / rti-osqp / M=10" not in labels                         # failures: not a point
 
 
@@ -186,8 +188,8 @@ def test_compare(tmp_path, capsys):
     b = write_store(tmp_path / "b", rows, presets=PRESETS, problems=PROBLEMS)
     assert main(["compare", str(a), str(b)]) == 0
     out = capsys.readouterr().out
-    line = next(ln for ln in out.splitlines() if ln.startswith("| lemniscate | offline-gp-mpc | sqp-osqp | 20 |"))
+    line = next(ln for ln in out.splitlines() if ln.startswith("| lemniscate | ideal | offline-gp-mpc | sqp-osqp | 20 |"))
     assert "| 0.500 | 0.250 |" in line
-    line = next(ln for ln in out.splitlines() if ln.startswith("| lemniscate | pid |"))
+    line = next(ln for ln in out.splitlines() if ln.startswith("| lemniscate | ideal | pid |"))
     assert "+0.0010" in line
     assert "only in A" in out and "oracle-mpc | ipopt" in out

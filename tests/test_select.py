@@ -13,6 +13,17 @@ from storegen import row, write_store, xc_row
 PROBLEMS = ("lemniscate", "lemniscate-const")
 
 
+@pytest.fixture(autouse=True)
+def _position_rmse_rule(monkeypatch):
+    """These tests check the feasibility criteria and the tie rule on position RMSE alone (the rule
+    `[select] metrics = { pos_rmse = 1.0 }`, no bootstrap); the other metrics and aggregation are tested in
+    test_conditions.py."""
+    from mpcbench.harness import score
+    from mpcbench.harness import select as selmod
+    monkeypatch.setattr(selmod, "default_rule", lambda store: (score.Rule(weights=(("pos_rmse", 1.0),), bootstrap=0),
+                                                              "pos_rmse only"))
+
+
 def grid(controller, solver, M, rmse, p99=4.0, median=2.0, repeats=2, problems=PROBLEMS, **kw):
     """Rows of one configuration on every problem x repeat; ``rmse`` is {problem: value} or a number."""
     out = []
@@ -30,7 +41,7 @@ def base_rows():
             + grid("nominal-mpc", "rti-osqp", None, {"lemniscate": 0.030, "lemniscate-const": 0.050}, p99=1.0,
                    median=0.5)
             + grid("oracle-mpc", "rti-osqp", None, 0.001, p99=0.5)        # best, but a reference row
-            + grid("pid", "", None, 0.0005, p99=0.01))
+            + grid("pid", "", None, 0.2, p99=0.3))                      # a candidate, the least accurate
 
 
 def run_select(store, *extra):
@@ -41,7 +52,7 @@ def test_score_is_mean_relative_rmse_and_references_never_chosen(tmp_path):
     st = write_store(tmp_path / "s", base_rows(), problems=PROBLEMS)
     sel = select(load_store(st), deadline_ms=50.0)
     labels = [c.config[:3] for c in sel.feasible]
-    assert ("oracle-mpc", "rti-osqp", None) not in labels and all(c[0] != "pid" for c in labels)
+    assert ("oracle-mpc", "rti-osqp", None) not in labels and labels[-1][0] == "pid"   # pid: a candidate
     assert sel.choice.config[:3] == ("offline-gp-mpc", "ipopt", 20)
     # hand-computed: best feasible per problem is ipopt's (0.010, 0.020)
     by = {c.config[:2]: c for c in sel.feasible}
@@ -103,7 +114,7 @@ def test_missing_cell_disqualifies(tmp_path):
     st = write_store(tmp_path / "s", rows, problems=PROBLEMS)
     sel = select(load_store(st), deadline_ms=50.0)
     rej = {c.config[:2]: c for c in sel.rejected}[("offline-gp-mpc", "ipopt")]
-    assert rej.criterion == "missing cell" and "lemniscate (gp_seed 0, noise_seed 0, repeat 1)" in rej.reason
+    assert rej.criterion == "missing cell" and "lemniscate [ideal] (gp_seed 0, noise_seed 0, repeat 1)" in rej.reason
     assert sel.choice.config[:2] == ("offline-gp-mpc", "sqp-osqp")
 
 
@@ -176,7 +187,7 @@ def test_nothing_feasible_exit_1_no_file_stale_removed(tmp_path, capsys):
     assert not (st / "deployment.toml").exists()
     assert run_select(st, "--deadline-ms", "0.1", "--json") == 1
     js = json.loads(capsys.readouterr().out)
-    assert js["choice"] is None and js["deployment"] is None and len(js["rejected"]) == 3
+    assert js["choice"] is None and js["deployment"] is None and len(js["rejected"]) == 4   # pid included
     assert not (st / "deployment.toml").exists()
 
 

@@ -62,7 +62,7 @@ def expand(suite, versions: dict | None = None) -> tuple[list[dict], list[str], 
     GP controllers per preset x M (online only for M > its window). Run order interleaves
     configurations across repeats: repeat 0 of every configuration, then repeat 1, ...
     """
-    from mpcbench.harness.suites import GP_CONTROLLERS, MPC_CONTROLLERS, override_combinations, problem_table
+    from mpcbench.harness.suites import GP_CONTROLLERS, MPC_CONTROLLERS, problem_table
     from mpcbench.spec.conditions import has_noise
     from mpcbench.spec.problem import parse_problem
 

@@ -64,9 +64,10 @@ def section_pareto(ctx: Ctx, figures: dict) -> list[str]:
     if not pts:
         return out + ["No MPC configuration passed every criterion other than the deadline; nothing to plot.", ""]
     figures["pareto.png"] = ("pareto", pts, front)
-    out += ["Points: every MPC configuration with a finished, failure-free, cross-check-clean cell on every "
-            "problem x seed x repeat (others are listed under Reliability and in the selection). Error = mean over "
-            "problems of the position RMSE relative to the best such configuration (1 = best); p99 = the worst "
+    out += ["Points: every candidate configuration (pid included, oracle-mpc never) with a finished, failure-free, "
+            "cross-check-clean cell on every problem x condition x seed x repeat (others are listed under Reliability "
+            "and in the selection). Error = the selection score (docs/selection.md; 1 = the best such configuration "
+            "on every metric); p99 = the worst "
             "cell's p99 cycle time, the number `select` compares with a deadline"
             + (f"; rows of the {ctx.cores}-core budget only." if ctx.cores is not None else "."), "",
             "![Pareto front](figures/pareto.png)", ""]
@@ -80,7 +81,7 @@ def section_pareto(ctx: Ctx, figures: dict) -> list[str]:
 def section_ladder(ctx: Ctx) -> list[str]:
     out = ["## Selection for a ladder of deadlines", ""]
     if ctx.clean is None:
-        return out + ["No MPC candidates in this store.", ""]
+        return out + ["No candidates in this store.", ""]
     ladder = sorted(set(LADDER_MS) | ({ctx.deadline} if ctx.deadline else set()), reverse=True)
     best = {}
     for c in ctx.clean.feasible:
@@ -99,8 +100,8 @@ def section_ladder(ctx: Ctx) -> list[str]:
                      fmt_num(mean_of(list(ch.pos_rmse.values()))), fmt_num(None if cost is None else 100 * (cost - 1), "+.1f"),
                      len(sel.feasible), sel.runner_up.label if sel.runner_up else "-"])
     out += ["The rule of `mpcbench select` (feasible on every cell: done, zero failures, no failed cross-check, "
-            "p99 cycle <= deadline; best mean relative RMSE, ties within 1% to the lower median cycle, then the "
-            "smaller M), applied at each deadline"
+            "p99 cycle <= deadline; best score (docs/selection.md), statistical ties to the lower median cycle, then "
+            "the smaller M), applied at each deadline"
             + (f" to the rows measured under the {ctx.cores}-core budget (`--cores {ctx.cores}`); the store mixes "
                "core budgets." if ctx.cores is not None else "."), ""]
     out += titled_table("What each deadline buys (accuracy cost: mean over problems of the RMSE relative to the most "
@@ -197,7 +198,7 @@ def section_conclusion(ctx: Ctx) -> list[str]:
         bad = [c for c in ctx.clean.rejected]
         if bad:
             crit = Counter(c.criterion for c in bad)
-            pts.append(f"{len(bad)} MPC configuration(s) are unusable whatever the deadline ("
+            pts.append(f"{len(bad)} configuration(s) are unusable whatever the deadline ("
                        + ", ".join(f"{k}: {v}" for k, v in sorted(crit.items())) + ").")
     gains = []
     for p in ctx.problems:

@@ -130,21 +130,15 @@ def sample_score(row: dict, norm: dict, rule: Rule) -> float | None:
     return acc / tot
 
 
-def score(cells: dict, norm: dict, rule: Rule, draw: dict | None = None) -> float:
-    """The candidate's score over its cells {(p, cond, g, n, rep): row}. ``draw`` (bootstrap):
-    (p, cond) -> (gp seeds, noise seeds) lists drawn with replacement; a non-GP candidate's cells carry
-    gp_seed None and ignore the GP draw."""
+def score(cells: dict, norm: dict, rule: Rule) -> float:
+    """The candidate's score over its cells {(p, cond, g, n, rep): row} (a non-GP candidate's carry gp_seed None)."""
     by: dict = {}
     for (p, cond, g, n, rep), r in cells.items():
         by.setdefault((p, cond), {}).setdefault((g, n), []).append(r)
     per_problem: dict = {}
     for (p, cond), seeds in sorted(by.items(), key=lambda kv: str(kv[0])):
         nm = norm.get((p, cond), {})
-        if draw is not None and (p, cond) in draw:   # the product of the drawn GP seeds and noise seeds
-            gs, ns = draw[(p, cond)]
-            keys = [(g, n) if (g, n) in seeds else (None, n) for g in gs for n in ns]
-        else:
-            keys = list(seeds)
+        keys = list(seeds)
         vals = []
         for k in keys:
             rows = seeds.get(k)
@@ -217,8 +211,8 @@ def tied_with(chosen: Scored, cands: list[Scored]) -> list[Scored]:
                                                      or overlaps(c.interval, chosen.interval))]
 
 
-def _draws(cands: list[Scored], rng) -> tuple[dict, dict]:
-    """One bootstrap draw: (p, cond) -> (gp seeds, noise seeds) and (p, cond, g, n) -> repeat indices."""
+def _groups(cands: list[Scored]) -> tuple[dict, dict]:
+    """(p, cond) -> (sorted GP seeds (or [None]), sorted noise seeds); (p, cond, g, n) -> sorted repeats."""
     gps: dict = {}
     noises: dict = {}
     reps: dict = {}
@@ -228,42 +222,84 @@ def _draws(cands: list[Scored], rng) -> tuple[dict, dict]:
                 gps.setdefault((p, cond), set()).add(g)
             noises.setdefault((p, cond), set()).add(n)
             reps.setdefault((p, cond, g, n), set()).add(rep)
-    draw = {}
-    for k in sorted(noises, key=str):
-        gl = sorted(gps.get(k, {None}), key=lambda v: (v is None, v))
-        nl = sorted(noises[k], key=lambda v: (v is None, v))
-        draw[k] = ([gl[i] for i in rng.integers(0, len(gl), len(gl))], [nl[i] for i in rng.integers(0, len(nl), len(nl))])
-    rep_draw = {k: list(rng.integers(0, len(v), len(v))) for k, v in sorted(reps.items(), key=lambda kv: str(kv[0]))}
-    return draw, rep_draw
+    key = lambda v: (v is None, v)  # noqa: E731
+    groups = {k: (sorted(gps.get(k, {None}), key=key), sorted(noises[k], key=key)) for k in sorted(noises, key=str)}
+    return groups, {k: sorted(v, key=key) for k, v in reps.items()}
+
+
+def _matrix(c: Scored, k: tuple, gl: list, nl: list, norm: dict, rule: Rule) -> np.ndarray:
+    """(G, N): the candidate's repeat-aggregated n_c per (GP seed, noise seed) of group k (nan where absent)."""
+    p, cond = k
+    out = np.full((len(gl), len(nl)), np.nan)
+    by: dict = {}
+    for (pp, cc, g, n, rep), r in c.cells.items():
+        if (pp, cc) == k:
+            by.setdefault((g, n), []).append(r)
+    for i, g in enumerate(gl):
+        for j, n in enumerate(nl):
+            rows = by.get((g, n)) or by.get((None, n))
+            if rows:
+                v = _agg([sample_score(r, norm.get(k, {}), rule) for r in rows], rule.aggregate)
+                out[i, j] = v
+    return out
 
 
 def bootstrap(cands: list[Scored], norm: dict, rule: Rule) -> dict:
     """Fill each candidate's ``boot``, ``interval`` and ``cycle_interval``; returns {"resamples", "wins":
-    key -> share of resamples it is picked}. Deterministic for a given rule (seeded)."""
+    key -> share of resamples it is picked}. Deterministic for a given rule (seeded); every candidate is
+    resampled with the same draw (GP seeds and noise seeds per (problem, condition), repeats per cell)."""
     B = rule.bootstrap
     if B <= 0 or not cands:
         return {"resamples": 0, "wins": {}}
     rng = np.random.default_rng(rule.bootstrap_seed)
-    cyc: dict = {id(c): [] for c in cands}
+    groups, reps = _groups(cands)
+    draws = {k: (rng.integers(0, len(gl), (B, len(gl))), rng.integers(0, len(nl), (B, len(nl))))
+             for k, (gl, nl) in groups.items()}
+    rdraws = {k: rng.integers(0, len(v), (B, len(v))) for k, v in sorted(reps.items(), key=lambda kv: str(kv[0]))}
+    worst = rule.aggregate == "worst"
+    S = np.zeros((len(cands), B))
+    C = np.zeros((len(cands), B))
+    for ci, c in enumerate(cands):
+        per_problem: dict = {}
+        for k, (gl, nl) in groups.items():
+            if not any((pp, cc) == k for (pp, cc, *_rest) in c.cells):
+                continue
+            V = _matrix(c, k, gl, nl, norm, rule)
+            gi, ni = draws[k]
+            W = V[gi[:, :, None], ni[:, None, :]]                     # (B, G, N) drawn samples
+            v = W.max(axis=(1, 2)) if worst else W.mean(axis=(1, 2))
+            per_problem.setdefault(k[0], []).append(v)
+        if not per_problem:
+            S[ci] = np.nan
+        else:
+            S[ci] = np.mean([np.max(v, axis=0) if worst else np.mean(v, axis=0) for v in per_problem.values()], axis=0)
+        tot, cnt = np.zeros(B), 0
+        cyc: dict = {}
+        for (p, cond, g, n, rep), r in c.cells.items():
+            cyc.setdefault((p, cond, g, n), {})[rep] = r.get("cycle_ms_median")
+        for k, by_rep in cyc.items():
+            order = reps[k]
+            vals = np.array([by_rep.get(rp) if by_rep.get(rp) is not None else np.nan for rp in order], float)
+            if np.isnan(vals).all():
+                continue
+            tot = tot + vals[rdraws[k]].sum(axis=1)
+            cnt += len(order)
+        C[ci] = tot / cnt if cnt else np.nan
     wins: dict = {}
-    for c in cands:
-        c.boot = []
-    for _ in range(B):
-        draw, rep_draw = _draws(cands, rng)
-        trial = []
-        for c in cands:
-            s = score(c.cells, norm, rule, draw)
-            cy = cycle_mean(c.cells, rep_draw)
-            c.boot.append(s)
-            cyc[id(c)].append(cy if cy is not None else math.nan)
-            trial.append(Scored(c.key, c.cells, c.M, c.sort_key, s, cy))
-        w = rank(trial)[0].key
-        wins[w] = wins.get(w, 0) + 1
-    for c in cands:
-        a = np.asarray(c.boot, float)
-        c.interval = tuple(float(v) for v in np.percentile(a, INTERVAL)) if np.isfinite(a).all() else None
-        b = np.asarray(cyc[id(c)], float)
-        c.cycle_interval = tuple(float(v) for v in np.percentile(b, INTERVAL)) if np.isfinite(b).all() else None
+    for b in range(B):   # the rule's winner in each resample: best score, ties within TIE by the tie order
+        sc = S[:, b]
+        best = np.nanmin(sc) if np.isfinite(sc).any() else np.nan
+        tied = [i for i in range(len(cands)) if sc[i] <= best * (1 + TIE)]
+        if not tied:
+            continue
+        w = min(tied, key=lambda i: (C[i, b] if np.isfinite(C[i, b]) else math.inf,
+                                     -1 if cands[i].M is None else cands[i].M, sc[i], cands[i].sort_key))
+        wins[cands[w].key] = wins.get(cands[w].key, 0) + 1
+    for ci, c in enumerate(cands):
+        c.boot = [float(v) for v in S[ci]]
+        c.interval = tuple(float(v) for v in np.percentile(S[ci], INTERVAL)) if np.isfinite(S[ci]).all() else None
+        c.cycle_interval = (tuple(float(v) for v in np.percentile(C[ci], INTERVAL)) if np.isfinite(C[ci]).all()
+                            else None)
     return {"resamples": B, "wins": {k: v / B for k, v in wins.items()}}
 
 

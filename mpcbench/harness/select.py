@@ -258,6 +258,11 @@ def select(store: Store, deadline_ms: float | None = None, cores: int | None = N
         c.score = scoring.score(c.cells, norm, rule)
         scored[id(c)] = scoring.Scored(id(c), c.cells, c.M, config_sort_key(c.config), c.score, c.cycle_median_mean)
     boot = scoring.bootstrap(list(scored.values()), norm, rule)
+    if boot["resamples"] and scored:
+        groups, reps = scoring._groups(list(scored.values()))
+        if all(len(g) == 1 and len(n) == 1 for g, n in groups.values()):
+            notes.append("one GP seed and one noise seed per problem and condition: the bootstrap cannot vary the "
+                         "accuracy, so its win rate reflects the timing repeats only (add gp_seeds / noise_seeds)")
     for c in feas:
         c.interval, c.cycle_interval = scored[id(c)].interval, scored[id(c)].cycle_interval
     order = scoring.rank(list(scored.values()))
