@@ -367,7 +367,8 @@ def section_speed_targets(ctx: Ctx) -> list[str]:
         out += notes + [""]
     groups: dict = {}
     for r in ctx.done:
-        if r["problem"] == sp.PROBLEM and r["controller"] == sp.CONTROLLER and r.get("solver"):
+        if r["problem"] == sp.PROBLEM and r["controller"] == sp.CONTROLLER and r.get("solver") \
+                and (r.get("condition") or "ideal") == "ideal":
             groups.setdefault((r["solver"], r.get("support_size") or 0, r.get("overrides") or "{}"), []).append(r)
     crow = []
     for (solver, M, ov), g in sorted(groups.items()):

@@ -156,7 +156,7 @@ def _verdicts(crosschecks: list[dict], M: int = M_AT) -> dict:
     out: dict = {}
     for x in crosschecks:
         if x.get("problem") != PROBLEM or x.get("controller") != CONTROLLER or x.get("support_size") != M \
-                or not _allowed(x.get("overrides")):
+                or not _allowed(x.get("overrides")) or (x.get("condition") or "ideal") != "ideal":
             continue
         prev = out.get(x.get("preset"))
         if prev is None or (prev.get("overrides") or "{}") != "{}" or (x.get("overrides") or "{}") == "{}":
@@ -322,7 +322,7 @@ def t_setup_warm(v: RunView, xc: dict) -> Target:
 def relevant(rows: list[dict]) -> list[dict]:
     """The rows of the targets' configuration (offline GP-MPC on lemniscate, no override but duration)."""
     return [r for r in rows if r.get("problem") == PROBLEM and r.get("controller") == CONTROLLER
-            and r.get("run_id") and _allowed(r.get("overrides"))]
+            and (r.get("condition") or "ideal") == "ideal" and r.get("run_id") and _allowed(r.get("overrides"))]
 
 
 def speed_targets(rows: list[dict], crosschecks: list[dict]) -> dict | None:
