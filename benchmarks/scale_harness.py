@@ -46,6 +46,7 @@ description = "scale benchmark: {n} tiny cells (pid, 1 s of lemniscate, one per 
 problems = ["lemniscate"]
 controllers = ["pid"]
 noise_seeds = [{seeds}]
+conditions = ["sensor-noise"]   # noise seeds expand only under a condition with noise
 timing = false
 [overrides]
 duration = [1.0]

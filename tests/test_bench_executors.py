@@ -21,6 +21,7 @@ problems = ["lemniscate"]
 controllers = ["pid", "nominal-mpc"]
 solvers = ["ipopt", "rti-osqp"]
 noise_seeds = [0, 1]
+conditions = ["sensor-noise"]   # noise seeds expand only under a condition with noise
 timing = {timing}
 [machine]
 cores = 1

@@ -26,6 +26,7 @@ problems = ["lemniscate"]
 controllers = ["pid", "nominal-mpc"]
 solvers = ["rti-osqp"]
 noise_seeds = [0, 1, 2, 3, 4, 5]
+conditions = ["sensor-noise"]   # noise seeds expand only under a condition with noise
 timing = false
 [overrides]
 duration = [0.5]

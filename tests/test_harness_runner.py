@@ -30,6 +30,7 @@ problems = ["lemniscate", "lemniscate-tv"]
 controllers = ["pid", "nominal-mpc"]
 solvers = ["ipopt", "rti-osqp"]
 noise_seeds = [0, 1]
+conditions = ["sensor-noise"]   # noise seeds expand only under a condition with noise
 timing = false
 [overrides]
 duration = [0.5]
