@@ -186,7 +186,12 @@ def test_old_store_reads_as_ideal_and_reports(tmp_path):
     s = load_store(st)
     assert {r["condition"] for r in s.runs} == {"ideal"} and len(s.runs) == 2
     assert main(["report", str(st)]) == 0
-    assert "| ideal | pid |" in (st / "report.md").read_text()
+    old = (st / "report.md").read_text()
+    assert "| ideal | pid |" in old
+    new = write_store(tmp_path / "s", rows)                       # the same rows written with the column
+    assert "condition" in (new / schema.RUNS_CSV).read_text().splitlines()[0]
+    assert main(["report", str(new)]) == 0
+    assert (new / "report.md").read_text() == old                 # the report does not change
 
 
 # ---- selection ------------------------------------------------------------------------------------------

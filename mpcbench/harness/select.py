@@ -433,6 +433,8 @@ def render_text(sel: Selection) -> list[str]:
     def desc(c: Candidate) -> str:
         rm = ", ".join(f"{p} {v:.4f} m" for p, v in sorted(c.pos_rmse.items()))
         med = "-" if c.cycle_median_mean is None else f"{c.cycle_median_mean:.3f}"
+        if c.cycle_interval is not None:
+            med += f" [95% {c.cycle_interval[0]:.3f}, {c.cycle_interval[1]:.3f}]"
         iv = "" if c.interval is None else f" [95% {c.interval[0]:.4f}, {c.interval[1]:.4f}]"
         return (f"{c.label}: score {c.score:.4f}{iv}, cycle p99 {c.cycle_p99_max:.3f} ms (max over cells), median "
                 f"{med} ms; pos RMSE {rm}; " + effort_text(c))
