@@ -20,7 +20,8 @@ def row(problem="lemniscate", controller="offline-gp-mpc", solver="ipopt", M=20,
         noise_seed=0, overrides="{}", **kw) -> dict:
     """One runs.csv row with plausible defaults (done, no failures, 2 cores)."""
     r = {c: None for c in schema.RUN_COLUMNS}
-    r.update(schema_version=schema.SCHEMA_VERSION, suite="synthetic", problem=problem, controller=controller,
+    r.update(schema_version=schema.SCHEMA_VERSION, suite="synthetic", problem=problem, condition="ideal",
+             controller=controller,
              solver=solver if controller != "pid" else "", support_size=M if "gp" in controller else None,
              gp_seed=gp_seed, noise_seed=noise_seed, overrides=overrides, repeat=repeat, run_id="run-1",
              run_status="done", error="", steps=200, failures=0, fallbacks=0, saturated_steps=0,
@@ -47,7 +48,8 @@ def write_csv(path: Path, rows: list[dict], columns: dict) -> None:
 def xc_row(problem="lemniscate", controller="offline-gp-mpc", M=20, preset="sqp-osqp", verdict="pass",
            reason="", **kw) -> dict:
     r = {c: None for c in schema.CROSSCHECK_COLUMNS}
-    r.update(schema_version=schema.SCHEMA_VERSION, suite="synthetic", problem=problem, controller=controller,
+    r.update(schema_version=schema.SCHEMA_VERSION, suite="synthetic", problem=problem, condition="ideal",
+             controller=controller,
              support_size=M, gp_seed=0, overrides="{}", preset=preset, reference="ipopt", verdict=verdict,
              reason=reason, max_du0_N=1e-5, max_defect=1e-9, max_bound_violation=0.0, run_id="run-1")
     r.update(kw)

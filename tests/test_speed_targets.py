@@ -161,8 +161,9 @@ def test_old_header_is_upgraded_in_place_and_values_kept(tmp_path):
     with open(st / schema.RUNS_CSV, newline="") as fh:
         assert next(csv.reader(fh)) == list(schema.RUN_COLUMNS)
     after = schema.read_table(st / schema.RUNS_CSV, schema.RUN_COLUMNS)
-    assert [{k: r[k] for k in OLD_COLUMNS} for r in after] == before
+    assert [{k: r[k] for k in OLD_COLUMNS} for r in after] == [{k: r[k] for k in OLD_COLUMNS} for r in before]
     assert after[0]["compiled"] is None and after[0]["setup_warm_s"] is None
+    assert before[0]["condition"] == after[0]["condition"] == "ideal"   # old rows read as the ideal condition
     assert Store(st).check_header() == []                       # idempotent
     (st / schema.RUNS_CSV).write_text("schema_version,suite\n1,x\n")   # not a prefix of v1's columns: refused
     from mpcbench.errors import UserError

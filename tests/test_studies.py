@@ -215,7 +215,7 @@ def test_render_only_without_records_is_one_line_exit_2_and_creates_nothing(tmp_
 def test_a_row_without_its_run_json_is_one_line_exit_2(tmp_path, capsys):
     from mpcbench.cli.main import main
     out = _store(tmp_path)
-    victim = next((out / "runs").glob("lemniscate__ideal__pid__*.json"))
+    victim = next((out / "runs").glob("lemniscate__*pid__*.json"))   # slugs with or without the condition
     victim.unlink()
     assert main(["reproduce", "--render-only", "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
