@@ -13,6 +13,7 @@ import pytest
 
 from mpcbench.cli.main import main
 from mpcbench.harness import verdicts as V
+from mpcbench.harness.verdicts import CELL
 from mpcbench.harness.compare import compare
 from storegen import row, write_store, xc_row
 
@@ -54,7 +55,7 @@ def _run(capsys, *argv):
 
 
 def _verdict(res, solver, metric):
-    c = next(c for c in res["cells"] if c.cell[2] == solver)
+    c = next(c for c in res["cells"] if c.cell[CELL.index("solver")] == solver)
     return c.get(metric)
 
 
@@ -85,7 +86,7 @@ def test_a_1_3x_slowdown_of_every_step_of_one_cell_is_caught(tmp_path, capsys):
     res = compare(a, b)
     v = _verdict(res, "sqp-osqp", "median")
     assert v.verdict == "slower" and v.p < 0.05 and 1.2 < v.ratio < 1.4 and v.lo > 1.0
-    assert [r["cell"][2] for r in res["regressions"]] == ["sqp-osqp"] * len(res["regressions"])
+    assert [r["cell"][CELL.index("solver")] for r in res["regressions"]] == ["sqp-osqp"] * len(res["regressions"])
     assert _verdict(res, "ipopt", "median").verdict in ("same", "noise")
     code, out, _ = _run(capsys, a, b)
     assert code == 1 and "gate: FAIL" in out and "slower" in out
@@ -136,7 +137,7 @@ def test_new_failures_errors_and_fallbacks_are_caught(tmp_path, capsys):
     rows[0].update(run_status="error", error="RuntimeError: boom", pos_rmse=None)
     b = _store(tmp_path / "e", rows)
     res = compare(a, b)
-    st = next(c for c in res["cells"] if c.cell[2] == rows[0]["solver"]).status
+    st = next(c for c in res["cells"] if c.cell[CELL.index("solver")] == rows[0]["solver"]).status
     assert st[0].verdict == "done -> error" and st[0].regression == "new-failures" and "boom" in st[0].why
     assert _run(capsys, a, b)[0] == 1
     f = _store(tmp_path / "f", _rows(2, **{"rti-osqp": {"fallbacks": 2}}))

@@ -31,7 +31,9 @@ def test_generated_numbers_in_the_docs_are_current():
     from mpcbench.harness.suites import load_suite
     quick = load_suite(str(ROOT / "suites" / "quick.toml"))
     n_p, n_s, n_m = len(quick.problems), len(quick.solvers), len(quick.support_sizes)
-    runs = n_p * (1 + n_s + n_s * n_m + (n_s - 1) * n_m)
+    runs = n_p * (1 + n_s + n_s * n_m + (n_s - 1) * n_m)            # ideal: every M
+    assert list(quick.conditions) == ["ideal", "sensor-noise"]
+    runs += n_p * (1 + n_s + n_s * 1 + (n_s - 1) * 1)                 # sensor-noise: M = 20 only (the suite's exclude)
     assert f"| {runs} | " in next(line for line in suites.splitlines() if line.startswith("| `quick` |"))
     readme = (ROOT / "README.md").read_text()
     assert f"The `quick` suite is {runs} runs" in readme

@@ -164,6 +164,7 @@ def test_old_header_is_upgraded_in_place_and_values_kept(tmp_path):
     assert [{k: r[k] for k in OLD_COLUMNS} for r in after] == [{k: r[k] for k in OLD_COLUMNS} for r in before]
     assert after == before              # the reader migrates in memory what the rewrite wrote
     assert after[0]["compiled"] is None and after[0]["setup_warm_s"] is None
+    assert before[0]["condition"] == after[0]["condition"] == "ideal"   # old rows read as the ideal condition
     assert Store(st).check_header() == []                       # idempotent
     (st / schema.RUNS_CSV).write_text("schema_version,suite\n1,x\n")   # not a prefix of v1's columns: refused
     from mpcbench.errors import UserError

@@ -2,6 +2,7 @@
 unless --accept-damaged), schema versions with explicit migrations, and paths and locks that never
 let a write leave the directory the user named."""
 import csv
+import io
 import os
 import shutil
 import subprocess
@@ -107,9 +108,11 @@ def test_cut_row_extra_field_and_cut_last_line_are_damage(store, capsys):
     n = line_of(store, "sqp-osqp")
     f = next(csv.reader([ls[n - 1]]))
     header = next(csv.reader([ls[0]]))
-    cut = max(header.index(k) for k in schema.KEY) + 2                # every key field kept, the rest lost
+    cut = max(header.index(k) for k in schema.KEY) + 1                # every key field kept, the rest lost
     assert cut < len(f)
-    ls[n - 1] = ",".join(f[:cut]) + "\n"                             # cut short in the middle of the file
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerow(f[:cut])          # quoted as the writer quotes (JSON cells)
+    ls[n - 1] = buf.getvalue()                                       # cut short in the middle of the file
     m = line_of(store, "rti-osqp")
     ls[m - 1] = ls[m - 1].replace(",offline-gp-mpc,", ",offline-gp-mpc,extra,", 1)   # an extra field
     p.write_text("".join(ls)[:-25])                                 # and the last line cut

@@ -86,7 +86,7 @@ def timing_cases() -> str:
 def dir_flags() -> str:
     from mpcbench.cli.main import _parser
     sub = next(a for a in _parser()._actions if isinstance(a, argparse._SubParsersAction))
-    flags = ("--problems-dir", "--solvers-dir", "--suites-dir")
+    flags = ("--problems-dir", "--solvers-dir", "--suites-dir", "--conditions-dir")
     lines = ["| command | " + " | ".join(f"`{f}`" for f in flags) + " |", "|---|" + "---|" * len(flags)]
     for cmd, p in sub.choices.items():
         opts = {o for a in p._actions for o in a.option_strings}

@@ -101,8 +101,10 @@ def _g(v, fmt):
 
 def cell_label(k: tuple) -> str:
     d = dict(zip(CELL, k))
-    p, c, s, m, g, n, ov = (d[f] for f in CELL[:7])
-    pol, F = d.get("rt_policy"), d.get("target_slowdown")
+    p, c, s, m, g, n, ov = (d[f] for f in ("problem", "controller", "solver", "support_size", "gp_seed", "noise_seed",
+                                          "overrides"))
+    pol, F, cond = d.get("rt_policy"), d.get("target_slowdown"), d.get("condition")
+    p = p if cond in (None, "ideal") else f"{p} [{cond}]"
     return (f"{p} | {c} | {s or '-'} | M={'-' if m is None else m} | gp_seed {'-' if g is None else g} | "
             f"noise_seed {'-' if n is None else n}" + ("" if ov in ("{}", None) else f" | {ov}")
             + (f" | rt {pol} x{F:g}" if pol else ""))
@@ -113,7 +115,8 @@ def regression_label(r: dict) -> str:
 
 
 def xc_label(k: tuple) -> str:
-    p, c, m, g, ov, preset = k
+    p, cond, c, m, g, ov, preset = k
+    p = p if cond in (None, "ideal") else f"{p} [{cond}]"
     return (f"{p} | {c} | {preset} | M={'-' if m is None else m} | gp_seed {'-' if g is None else g}"
             + ("" if ov in ("{}", None) else f" | {ov}"))
 
@@ -353,8 +356,10 @@ COLOURS = {"slower": "tab:red", "faster": "tab:green", "same": "tab:blue", "nois
 def short_label(k: tuple) -> str:
     """A compact cell label for figures: problem / controller / preset / M / g<gp_seed> n<noise_seed> / overrides."""
     d = dict(zip(CELL, k))
-    p, c, s, m, g, n, ov = (d[f] for f in CELL[:7])
-    pol, F = d.get("rt_policy"), d.get("target_slowdown")
+    p, c, s, m, g, n, ov = (d[f] for f in ("problem", "controller", "solver", "support_size", "gp_seed", "noise_seed",
+                                          "overrides"))
+    pol, F, cond = d.get("rt_policy"), d.get("target_slowdown"), d.get("condition")
+    p = p if cond in (None, "ideal") else f"{p} [{cond}]"
     return " / ".join([p, c, s or "-", f"M={'-' if m is None else m}", (f"g{'-' if g is None else g} "
                        f"n{'-' if n is None else n}")] + ([] if ov in ("{}", None) else [ov])
                       + ([f"rt {pol} x{F:g}"] if pol else []))

@@ -29,8 +29,8 @@ FIGURES_DIR = "figures"
 DEPLOYMENT_TOML = "deployment.toml"
 TIMING_JSON = "timing.json"           # pytest-benchmark --benchmark-json output, rendered when present
 
-KEY = ("suite", "problem", "controller", "solver", "support_size", "gp_seed", "noise_seed", "overrides", "rt_policy",
-       "target_slowdown", "repeat")
+KEY = ("suite", "problem", "condition", "controller", "solver", "support_size", "gp_seed", "noise_seed", "overrides",
+       "rt_policy", "target_slowdown", "repeat")
 
 # column -> type ("str", "int", "float", "bool"); empty cell = None
 RUN_COLUMNS: dict[str, str] = {
@@ -98,6 +98,9 @@ RUN_COLUMNS: dict[str, str] = {
     "calib_ref_ms": "float",         # the store's reference value (machine.json calibration) [ms]
     "busy": "bool",                  # outside the quiet band (util.machine BUSY_*): timing not trusted
     "busy_reason": "str",            # which band was exceeded, by how much
+    # ---- v3: conditions ----
+    "condition": "str",              # operating condition id (conditions/<id>.toml); rows written before it: "ideal"
+    "thrust_rms_N": "float",         # RMS over steps and thrusters of the applied thrust [N] (control effort); old rows: empty
 }
 
 CROSSCHECK_COLUMNS: dict[str, str] = {
@@ -110,6 +113,8 @@ CROSSCHECK_COLUMNS: dict[str, str] = {
     "config_hash": "str", "run_id": "str", "record_file": "str",
     # ---- v3: code fingerprint ----
     "code_fingerprint": "str",       # hash of mpcbench/**/*.py that computed the verdict; empty: unknown
+    # ---- v3: conditions ----
+    "condition": "str",              # operating condition id; rows written before it: "ideal"
 }
 
 # ---- schema versions: each version's columns, stated once (a version's list is a prefix of the next one's) ----
@@ -189,7 +194,7 @@ def migration_text(version: int, table: str = "runs") -> str:
     return "; ".join(steps)
 
 
-CROSSCHECK_KEY = ("suite", "problem", "controller", "support_size", "gp_seed", "overrides", "preset")
+CROSSCHECK_KEY = ("suite", "problem", "condition", "controller", "support_size", "gp_seed", "overrides", "preset")
 
 
 def canonical_json(obj) -> str:
@@ -206,7 +211,7 @@ def cell_slug(row: dict) -> str:
     (`util.io.plain_name`), so the stem never leaves runs/."""
     from mpcbench.util.io import plain_name
     ov = row.get("overrides") or "{}"
-    parts = [plain_name(row["problem"]), plain_name(row["controller"]), plain_name(row.get("solver") or "none"),
+    parts = [plain_name(row["problem"]), plain_name(row.get("condition") or "ideal"), plain_name(row["controller"]), plain_name(row.get("solver") or "none"),
              f"M{row['support_size']}" if row.get("support_size") not in (None, "") else "M-",
              f"g{row.get('gp_seed', 0)}", f"n{row.get('noise_seed', 0)}",
              "o" + (short_hash(json.loads(ov), 8) if ov != "{}" else "-")]
