@@ -13,7 +13,7 @@ import time
 import casadi as ca
 import numpy as np
 
-from mpcbench.model import gp, gp_online, gp_support
+from mpcbench.model import gp, gp_online, gp_record, gp_support
 from mpcbench.backends import make_backend
 from mpcbench.backends.base import SolverPreset, StepSolution
 from mpcbench.errors import UserError
@@ -21,7 +21,7 @@ from mpcbench.ocp import OCP, Iterate
 from mpcbench.control.names import CONTROLLER_NAMES, GP_CONTROLLERS  # noqa: F401  (CONTROLLER_NAMES re-exported)
 from mpcbench.control.pid import PidController
 from mpcbench.spec.problem import MAX_SUPPORT, Problem
-from mpcbench.model.residual import fit_residual_model
+from mpcbench.model.residual import ResidualModel, fit_residual_model
 from mpcbench.model.vehicle import rk4
 
 ONLINE_REFITS = ("cholesky-update", "full")   # how online GP-MPC gets alpha after each sample
@@ -36,8 +36,10 @@ class MpcController:
     """Receding-horizon controller over one backend."""
 
     def __init__(self, problem: Problem, name: str, preset: SolverPreset, support_size: int | None = None,
-                 ocp: OCP | None = None, online_refit: str | None = None):
-        """``online_refit`` (online GP-MPC): one of `ONLINE_REFITS`; None takes `ONLINE_REFIT`."""
+                 ocp: OCP | None = None, online_refit: str | None = None, gp_model=None):
+        """``online_refit`` (online GP-MPC): one of `ONLINE_REFITS`; None takes `ONLINE_REFIT`.
+        ``gp_model`` (a `gp_record.PinnedModel`): use its hyperparameters, support set and alpha
+        instead of fitting (a deployment's pinned model)."""
         self.problem, self.name, self.preset = problem, name, preset
         self.model = MPC_MODEL[name]
         t0 = time.perf_counter()
@@ -46,22 +48,34 @@ class MpcController:
         self.posterior: gp_online.IncrementalPosterior | None = None
         self.online_refit = None
         M = 0
+        self.gp_model: dict | None = None   # the model record (`gp_record.model_record`) the run keeps
         if self.model == "gp":
             if support_size is not None:   # before the (seconds-long) GP fit
                 check_support_size(problem, name, support_size)
-            rm = fit_residual_model(problem)
-            self.residual = rm
             g = problem.gp
+            rm = residual_from_pinned(gp_model) if gp_model is not None else fit_residual_model(problem)
+            self.residual = rm
             if name == "offline-gp-mpc":
                 M = support_size or g.support_size
-                Xs, Ys, info = rm.support(M, g.selection)
-                self.gp_params = gp.casadi_params(Xs, gp.fit_alpha(Xs, Ys, rm.hyper), rm.hyper)
+                if gp_model is not None:
+                    _check_pinned_size(gp_model, M, name)
+                    Xs, Ys, alpha = gp_model.Xs, gp_model.Ys, gp_model.alpha   # the file's bytes, not a refit
+                    info = gp_model.record["support"].get("selection", {})
+                else:
+                    Xs, Ys, info = rm.support(M, g.selection)
+                    alpha = gp.fit_alpha(Xs, Ys, rm.hyper)
+                self.gp_params = gp.casadi_params(Xs, alpha, rm.hyper)
             else:
                 n_off = g.online_offline
                 if support_size is not None:
                     n_off = support_size - g.online_window
                 M = n_off + g.online_window
-                self.Xoff, self.Yoff, info = rm.support(n_off, g.selection)
+                if gp_model is not None:   # the online GP starts from the pinned model's offline points
+                    _check_pinned_size(gp_model, n_off, name)
+                    self.Xoff, self.Yoff = gp_model.Xs, gp_model.Ys
+                    info = gp_model.record["support"].get("selection", {})
+                else:
+                    self.Xoff, self.Yoff, info = rm.support(n_off, g.selection)
                 self.online_refit = online_refit or ONLINE_REFIT
                 if self.online_refit not in ONLINE_REFITS:
                     raise ValueError(f"online_refit: expected one of {', '.join(ONLINE_REFITS)}, "
@@ -72,9 +86,16 @@ class MpcController:
                     self.window = self.posterior.window
                 else:
                     self.window = gp_support.OnlineWindow(g.online_window, rm.X.shape[1], rm.Y.shape[1])
+                Xs, Ys = self.Xoff, self.Yoff
+                alpha = gp_model.alpha if gp_model is not None else gp.fit_alpha(Xs, Ys, rm.hyper)
                 self._refit()
+            self.gp_model = gp_model.record if gp_model is not None else gp_record.model_record(
+                rm, Xs, Ys, alpha, input_names=problem.vehicle.gp_input_names,
+                output_names=gp_output_names(problem.vehicle), selection=info, seed=g.seed)
             self.gp_info = {"support_size": M, "selection": info, "hyper_fit_s": rm.fit_seconds,
-                            "at_bound": rm.report.at_bound, "n_samples": g.n_samples}
+                            "at_bound": rm.report.at_bound, "n_samples": g.n_samples,
+                            "model_sha256": self.gp_model["sha256"], "model_source": rm.cache,
+                            "fit_warnings": list(rm.report.warnings)}
             if self.online_refit:
                 self.gp_info["online_refit"] = self.online_refit
         self.ocp = ocp or OCP(problem, self.model, M)
@@ -193,9 +214,35 @@ def check_support_size(problem: Problem, controller: str, support_size: int) -> 
 
 
 def make_controller(problem: Problem, name: str, preset: SolverPreset | None = None,
-                    support_size: int | None = None, online_refit: str | None = None):
+                    support_size: int | None = None, online_refit: str | None = None, gp_model=None):
     if name == "pid":
         return PidController(problem)
     if name not in MPC_MODEL:
         raise UserError(f"controller: expected one of {', '.join(CONTROLLER_NAMES)}, got {name!r}")
-    return MpcController(problem, name, preset, support_size, online_refit=online_refit)
+    return MpcController(problem, name, preset, support_size, online_refit=online_refit, gp_model=gp_model)
+
+
+def gp_output_names(vehicle) -> tuple:
+    """The GP outputs' names: the residual acceleration of each velocity, e.g. "du/dt"."""
+    return tuple(f"d{vehicle.state_names[i]}/dt" for i in vehicle.vel_idx)
+
+
+def residual_from_pinned(pm) -> ResidualModel:
+    """A `ResidualModel` holding a pinned model's training samples and hyperparameters (no fit)."""
+    from mpcbench.model.residual import data_sha256
+    rec = pm.record
+    outs = rec["outputs"]
+    rl = [o.get("restart_lml") or [] for o in outs]
+    width = max((len(r) for r in rl), default=0)
+    restart_lml = np.array([[(-np.inf if v is None else v) for v in r] + [np.nan] * (width - len(r)) for r in rl])
+    report = gp.FitReport(lml=np.array([o.get("lml", np.nan) for o in outs], dtype=float),
+                          at_bound=[list(o.get("at_bound", [])) for o in outs],
+                          restarts=int(rec.get("fit", {}).get("restarts", 0)), bounds={}, restart_lml=restart_lml,
+                          chosen=[o.get("chosen_start") for o in outs], warnings=list(rec.get("warnings", [])))
+    return ResidualModel(pm.X, pm.Y, pm.hyper, report, 0.0, "pinned", data_sha256(pm.X, pm.Y))
+
+
+def _check_pinned_size(pm, M: int, name: str) -> None:
+    if pm.Xs.shape[0] != M:
+        what = "support points" if name == "offline-gp-mpc" else "offline support points (support_size - window)"
+        raise UserError(f"{pm.path}: support.X: expected {M} {what} for {name}, got {pm.Xs.shape[0]}")

@@ -106,6 +106,9 @@ def summarize(problem: Problem, controller, log: RunLog, setup_s: float) -> dict
         vals = [r[key] for r in recs if key in r]
         splits[key[2:]] = time_summary_ms(vals)
     out["time_split_ms"] = splits
+    model = getattr(controller, "gp_model", None)
+    if model is not None:   # the fitted GP the run used (`gp_record.model_record`)
+        out["gp_model"] = model
     return out
 
 

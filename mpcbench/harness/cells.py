@@ -420,7 +420,15 @@ def _execute_inner(spec, in_child, numpy_before, started, t_wall) -> dict:
         row.update(compiled=bool(compile_rec.get("compiled")), compile_cache=compile_rec.get("cache"),
                    compile_s=compile_rec.get("compile_s"), compile_reason=compile_rec.get("reason"),
                    compile_cache_dir=cache_dir)
+    row.update(_gp_model_columns(result))
     return {"row": row, "result": result, "steps_csv": steps_csv_text(problem, log)}
+
+
+def _gp_model_columns(result: dict) -> dict:
+    """The store's ``gp_*`` columns from the run's model record (empty for a controller without a GP)."""
+    from mpcbench.model import gp_record
+    rec = result.get("gp_model")
+    return gp_record.summary(rec) if rec else {}
 
 
 def steps_csv_text(problem, log) -> str:

@@ -73,11 +73,20 @@ RUN_COLUMNS: dict[str, str] = {
     "peer_solve_ms_median": "float",  # acados peer: median of acados' own time_tot
     "peer_step_ms_median": "float",   # acados peer: median of the worker-side whole step (time_tot + Python), pipe not counted
     "peer_step_ms_p99": "float",
+    # ---- v3: gp model (the fitted GP a cell used, `model.gp_record.summary`; empty for non-GP controllers
+    # and in rows written before these columns) ----
+    "gp_model_sha256": "str",        # model checksum: SHA-256 of hyperparameters, support set and alpha
+    "gp_data_sha256": "str",         # SHA-256 of the training samples (same data -> the fit must be the same)
+    "gp_hyper": "str",               # canonical JSON {lengthscales, sf2, sn2} per output (output units)
+    "gp_lml": "float",               # log marginal likelihood summed over the outputs [nats]
+    "gp_fit_warnings": "str",        # the fit's warnings joined by "; " (empty: none)
+    "gp_fit_cache": "str",           # hit | miss | off | pinned: where the fit came from
 }
 # the columns appended to RUN_COLUMNS after stores were first written (`store.Store.check_header` adds them)
 APPENDED_RUN_COLUMNS = ("compiled", "compile_cache", "compile_s", "compile_reason", "compile_cache_dir", "setup_warm_s",
                         "split_prepare_ms", "split_feedback_ms", "feedback_ms_p99", "peer_solve_ms_median",
-                        "peer_step_ms_median", "peer_step_ms_p99")
+                        "peer_step_ms_median", "peer_step_ms_p99", "gp_model_sha256", "gp_data_sha256", "gp_hyper",
+                        "gp_lml", "gp_fit_warnings", "gp_fit_cache")
 
 CROSSCHECK_COLUMNS: dict[str, str] = {
     "schema_version": "int", "suite": "str", "problem": "str", "controller": "str", "support_size": "int",

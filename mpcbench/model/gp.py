@@ -5,29 +5,40 @@ ARD kernel
 
     k(a, b) = sf2 * exp(-0.5 * sum_i (a_i - b_i)^2 / l_i^2)
 
-and noise variance ``sn2`` on the training diagonal.  Everything is in the physical
-units of the data (no hidden normalisation), and nothing is tied to a particular
+and noise variance ``sn2`` on the training diagonal.  Hyperparameters, predictions and the
+CasADi function are in the physical units of the data; only the fit works internally in
+standardised units (see below) and maps its result back.  Nothing is tied to a particular
 input/output dimension.
 
 Contents
 --------
 * kernel, jittered Cholesky, log marginal likelihood with analytic gradient;
-* hyperparameter fitting by L-BFGS-B in log space with explicit bounds and restarts;
+* hyperparameter fitting by L-BFGS-B in log space: standardised data, an explicit box,
+  a fixed multi-start and a tie rule, so the fit is deterministic and well posed;
 * posterior weights ``alpha``, mean and latent variance;
 * a CasADi symbolic posterior mean whose data all enter as Function inputs.
 
 Where the support set comes from (Latin-hypercube sampling, support-set selection, the
 online window) is `mpcbench.model.gp_support`.
 
-Default hyperparameter bounds (log space, per output j, per input i), used by
-:func:`fit_hyperparameters` when ``bounds`` does not override them::
+The fit (:func:`fit_hyperparameters`)
+-------------------------------------
+Samples are put in `canonical_order`.  Input i is centred and divided by its population
+standard deviation ``s_i``; output j is divided by its root mean square ``r_j``.  Default box
+(per output j, per input i)::
 
-    log l_i  in [log(1e-2 * range_i), log(1e3 * range_i)]
-    log sf2  in [log(1e-6 * var_j),   log(1e3 * var_j)]
-    log sn2  in [log(1e-10 * var_j + 1e-12), log(var_j + 1e-12)]
+    l_i   in [0.1 s_i, 100 s_i]          (LENGTHSCALE_BOUNDS)
+    sf2   in [1e-3 r_j^2, 1e2 r_j^2]      (SF2_BOUNDS)
+    sn2   in [1e-6 r_j^2, r_j^2]          (SN2_BOUNDS: the noise floor keeps cond(K) <= ~1e8 n)
 
-``range_i`` is max - min of input column i (replaced by 1.0 when it is 0), ``var_j``
-the population variance of output column j (replaced by 1.0 when it is 0).
+Starts: the default (l_i = the standardised range of input i, sf2 = r_j^2, sn2 = 1e-2 r_j^2)
+and ``restarts`` (default `DEFAULT_STARTS` = 8) fixed points of the unscrambled Halton sequence
+in the log box.  Tie rule: the starts whose LML is within `TIE_LML` (1e-3 nats) of the best
+tie; among them the largest noise variance wins, then the smoothest model (largest sum of log
+length-scales), then the largest LML.  The report flags parameters at a bound and warns when
+sf2 or sn2 sits at a bound, a length-scale at its lower bound, or tied starts reach different
+hyperparameters; a length-scale at its upper bound is expected (an input the output does not
+depend on) and only flagged.
 """
 
 from __future__ import annotations
@@ -47,6 +58,7 @@ __all__ = [
     "kernel_cholesky",
     "log_marginal_likelihood",
     "fit_hyperparameters",
+    "canonical_order",
     "fit_alpha",
     "predict_mean",
     "predict_var",
@@ -82,8 +94,11 @@ class FitReport:
 
     lml: np.ndarray  # (n_out,) final log marginal likelihood per output
     at_bound: list = field(default_factory=list)  # per output: ["l[3]=upper", "sn2=lower", ...]
-    restarts: int = 0  # number of random starts in addition to the default start
-    bounds: dict = field(default_factory=dict)  # log-space bounds used
+    restarts: int = 0  # number of low-discrepancy starts in addition to the default start
+    bounds: dict = field(default_factory=dict)  # log-space bounds used (physical units)
+    restart_lml: np.ndarray | None = None  # (n_out, restarts + 1) final LML of every start (-inf: failed)
+    chosen: list = field(default_factory=list)  # per output: the start the tie rule chose
+    warnings: list = field(default_factory=list)  # sf2/sn2 at a bound, non-unique optimum ("output j: ...")
 
 
 def _hyper_arrays(hyper: GpHyper):
@@ -109,6 +124,20 @@ def as_2d(X, name="X") -> np.ndarray:
 
 
 # --------------------------------------------------------------------- linear algebra
+CHOLESKY = "numpy"   # the Cholesky routine: "numpy" (numpy.linalg.cholesky) | "scipy" (scipy.linalg.cholesky)
+
+
+def _cholesky(K) -> np.ndarray:
+    """Lower Cholesky factor by the routine `CHOLESKY` names (a second floating-point path for the
+    invariance checks); raises np.linalg.LinAlgError when K is not positive definite."""
+    if CHOLESKY == "scipy":
+        import scipy.linalg
+        return scipy.linalg.cholesky(K, lower=True, check_finite=False)
+    if CHOLESKY != "numpy":
+        raise ValueError(f"CHOLESKY: expected 'numpy' or 'scipy', got {CHOLESKY!r}")
+    return np.linalg.cholesky(K)
+
+
 def se_ard_kernel(A, B, lengthscales, sf2) -> np.ndarray:
     """SE-ARD kernel matrix for one output: A (n, d), B (m, d), lengthscales (d,) -> (n, m)."""
     A = as_2d(A, "A")
@@ -129,7 +158,7 @@ def cholesky_jitter(K, jitter0=1e-10, max_tries=10) -> tuple[np.ndarray, float]:
     """
     K = np.asarray(K, dtype=float)
     try:
-        return np.linalg.cholesky(K), 0.0
+        return _cholesky(K), 0.0
     except np.linalg.LinAlgError:
         pass
     scale = float(np.mean(np.diag(K)))
@@ -139,7 +168,7 @@ def cholesky_jitter(K, jitter0=1e-10, max_tries=10) -> tuple[np.ndarray, float]:
     for i in range(max_tries):
         jit = jitter0 * scale * 10.0**i
         try:
-            return np.linalg.cholesky(K + jit * eye), jit
+            return _cholesky(K + jit * eye), jit
         except np.linalg.LinAlgError:
             continue
     raise np.linalg.LinAlgError(
@@ -192,38 +221,117 @@ def log_marginal_likelihood(X, y, lengthscales, sf2, sn2, grad=False):
 
 
 # ------------------------------------------------------------------------------- fit
-def _default_bounds(X, Y):
-    n_in = X.shape[1]
-    n_out = Y.shape[1]
-    rng_i = X.max(axis=0) - X.min(axis=0)
-    rng_i = np.where(rng_i > 0, rng_i, 1.0)
-    var_y = Y.var(axis=0)
-    var_y = np.where(var_y > 0, var_y, 1.0)
+# The fit works in standardised coordinates: input column i is centred and divided by its
+# population standard deviation s_i (the kernel is translation invariant, so centring changes
+# nothing but rounding); target column j is divided by its root mean square r_j (the GP is zero
+# mean, so the targets are scaled, not centred).  The box below is in those units, so it keeps
+# the likelihood well posed whatever the data's units:
+LENGTHSCALE_BOUNDS = (0.1, 100.0)  # l_i / s_i
+SF2_BOUNDS = (1e-3, 1e2)           # sf2_j / r_j^2
+SN2_BOUNDS = (1e-6, 1.0)           # sn2_j / r_j^2: the noise floor is 1e-6 of the target's mean square
+DEFAULT_STARTS = 8                 # low-discrepancy starts in addition to the default start
+TIE_LML = 1e-3                     # [nats] starts ending within this of the best LML tie
+DISTINCT_LOG = 0.05                # max |log a - log b| above which two optima are different models
+_LBFGS_OPTIONS = {"maxiter": 3000, "ftol": 1e-14, "gtol": 1e-9}
+
+
+def canonical_order(X, Y=None) -> np.ndarray:
+    """Row order that sorts the samples lexicographically by (X columns, then Y columns).
+
+    Every consumer of training samples (the fit, the support-set selection, which walks the rows
+    in order) applies this first, so a permutation of the samples gives the same model bit for bit.
+    """
+    X = as_2d(X)
+    keys = [X[:, i] for i in range(X.shape[1])]
+    if Y is not None:
+        Y = np.asarray(Y, dtype=float).reshape(X.shape[0], -1)
+        keys += [Y[:, j] for j in range(Y.shape[1])]
+    return np.lexsort(keys[::-1])   # np.lexsort sorts by the last key first
+
+
+def _standardisation(X, Y):
+    s_x = X.std(axis=0)
+    s_x = np.where(s_x > 0, s_x, 1.0)
+    r_y = np.sqrt(np.mean(Y**2, axis=0))
+    r_y = np.where(r_y > 0, r_y, 1.0)
+    return X.mean(axis=0), s_x, r_y
+
+
+def _default_bounds(n_in, n_out):
+    """The log-space box in standardised units (`LENGTHSCALE_BOUNDS`, `SF2_BOUNDS`, `SN2_BOUNDS`)."""
     log_l = np.empty((n_out, n_in, 2))
-    log_l[:, :, 0] = np.log(1e-2 * rng_i)
-    log_l[:, :, 1] = np.log(1e3 * rng_i)
-    log_sf2 = np.stack([np.log(1e-6 * var_y), np.log(1e3 * var_y)], axis=1)
-    log_sn2 = np.stack([np.log(1e-10 * var_y + 1e-12), np.log(var_y + 1e-12)], axis=1)
-    return {"log_l": log_l, "log_sf2": log_sf2, "log_sn2": log_sn2}, rng_i, var_y
+    log_l[..., 0], log_l[..., 1] = np.log(LENGTHSCALE_BOUNDS)
+    log_sf2 = np.tile(np.log(SF2_BOUNDS), (n_out, 1))
+    log_sn2 = np.tile(np.log(SN2_BOUNDS), (n_out, 1))
+    return {"log_l": log_l, "log_sf2": log_sf2, "log_sn2": log_sn2}
 
 
-def fit_hyperparameters(X, Y, *, bounds=None, restarts=3, seed=0) -> tuple[GpHyper, FitReport]:
+def _to_physical(bd, s_x, r_y):
+    lr = np.log(r_y)[:, None] * 2.0
+    return {"log_l": bd["log_l"] + np.log(s_x)[None, :, None],
+            "log_sf2": bd["log_sf2"] + lr, "log_sn2": bd["log_sn2"] + lr}
+
+
+def _to_standard(bd, s_x, r_y):
+    lr = np.log(r_y)[:, None] * 2.0
+    return {"log_l": bd["log_l"] - np.log(s_x)[None, :, None],
+            "log_sf2": bd["log_sf2"] - lr, "log_sn2": bd["log_sn2"] - lr}
+
+
+def fit_starts(lo, hi, theta0, restarts) -> list[np.ndarray]:
+    """The default start (clipped into the box) and ``restarts`` points of the unscrambled Halton
+    sequence (its first point, the box's lower corner, skipped) mapped into the log box: fixed, so
+    the fit does not depend on a random seed."""
+    starts = [np.clip(theta0, lo, hi)]
+    if restarts > 0:
+        from scipy.stats import qmc
+        u = qmc.Halton(d=lo.size, scramble=False).random(int(restarts) + 1)[1:]
+        starts += [lo + row * (hi - lo) for row in u]
+    return starts
+
+
+def _choose(thetas, lmls, lo, hi):
+    """The tie rule: among the starts within `TIE_LML` of the best LML, keep the largest noise
+    variance (within `DISTINCT_LOG` in log space), then the smoothest model (largest sum of log
+    length-scales, within `DISTINCT_LOG`), then the largest LML (then the first start).
+    Returns (index, whether the tied starts reached different hyperparameters, their max spread)."""
+    best = max(lmls)
+    cand = [k for k, v in enumerate(lmls) if v >= best - TIE_LML]
+    m = max(thetas[k][-1] for k in cand)
+    c = [k for k in cand if thetas[k][-1] >= m - DISTINCT_LOG]
+    m = max(float(np.sum(thetas[k][:-2])) for k in c)
+    c = [k for k in c if float(np.sum(thetas[k][:-2])) >= m - DISTINCT_LOG]
+    chosen = max(c, key=lambda k: (lmls[k], -k))
+    spread = 0.0
+    for k in cand:
+        # a parameter at the same bound in both is no difference (an irrelevant input's length-scale)
+        d = np.abs(thetas[k] - thetas[chosen])
+        both = (((thetas[k] - lo) <= _BOUND_TOL) & ((thetas[chosen] - lo) <= _BOUND_TOL)) | (
+            ((hi - thetas[k]) <= _BOUND_TOL) & ((hi - thetas[chosen]) <= _BOUND_TOL))
+        spread = max(spread, float(np.max(np.where(both, 0.0, d))))
+    return chosen, spread > DISTINCT_LOG, spread, len(cand)
+
+
+def fit_hyperparameters(X, Y, *, bounds=None, restarts=DEFAULT_STARTS) -> tuple[GpHyper, FitReport]:
     """Maximise the LML of each output's GP (L-BFGS-B on log-parameters, analytic gradient).
+
+    The samples are put in `canonical_order` and standardised (module section "fit"); the
+    optimiser runs from the default start (l = the input's range, sf2 = the target's mean
+    square, sn2 = 1e-2 of it) and from ``restarts`` fixed Halton points of the box
+    (`fit_starts`); `_choose` picks among them (the tie rule).  The result is deterministic:
+    no random numbers, and the same for any order of the samples.
 
     Parameters
     ----------
     X : (n, n_in) inputs;  Y : (n, n_out) outputs (a 1-D Y is treated as one output).
-    bounds : optional dict overriding the log-space box, keys (all optional)
+    bounds : optional dict overriding the box, in physical log units, keys (all optional)
         ``"log_l"`` broadcastable to (n_out, n_in, 2), ``"log_sf2"`` and ``"log_sn2"``
-        broadcastable to (n_out, 2); last axis = (lower, upper).  Defaults: see the
-        module docstring.
-    restarts : number of random starts *in addition to* the default start
-        (l = range_i, sf2 = var_y, sn2 = 1e-2 var_y, clipped into the box).  Random
-        starts are uniform in the log box, drawn from ``np.random.default_rng(seed)``
-        (outputs in order, so the result is deterministic under ``seed``).
+        broadcastable to (n_out, 2); last axis = (lower, upper).
+    restarts : number of low-discrepancy starts in addition to the default start.
 
-    Returns ``(GpHyper, FitReport)``; the report lists parameters that ended within
-    1e-3 (log space) of a bound.
+    Returns ``(GpHyper, FitReport)`` in physical units.  The report's ``at_bound`` lists the
+    parameters within 1e-3 (log space) of a bound; ``warnings`` says when sf2, sn2 or a
+    length-scale's lower bound is active or when tied starts reached different hyperparameters.
     """
     X = as_2d(X)
     Y = np.asarray(Y, dtype=float)
@@ -232,73 +340,92 @@ def fit_hyperparameters(X, Y, *, bounds=None, restarts=3, seed=0) -> tuple[GpHyp
     n, n_in = X.shape
     if Y.shape[0] != n:
         raise ValueError(f"X has {n} rows, Y has {Y.shape[0]}")
-    if restarts < 0:
-        raise ValueError("restarts must be >= 0")
+    if isinstance(restarts, bool) or int(restarts) != restarts or restarts < 0:
+        raise ValueError("restarts must be an integer >= 0")
+    if not (np.all(np.isfinite(X)) and np.all(np.isfinite(Y))):
+        raise ValueError("X and Y must be finite")
     n_out = Y.shape[1]
-    bd, rng_i, var_y = _default_bounds(X, Y)
+    order = canonical_order(X, Y)
+    X, Y = X[order], Y[order]
+    x_mean, s_x, r_y = _standardisation(X, Y)
+    Z = (X - x_mean) / s_x
+    Ys = Y / r_y
+    bd = _default_bounds(n_in, n_out)
     if bounds:
         shapes = {"log_l": (n_out, n_in, 2), "log_sf2": (n_out, 2), "log_sn2": (n_out, 2)}
+        phys = _to_physical(bd, s_x, r_y)
         for key, val in bounds.items():
             if key not in shapes:
                 raise ValueError(f"unknown bounds key {key!r}; use {sorted(shapes)}")
-            bd[key] = np.broadcast_to(np.asarray(val, dtype=float), shapes[key]).copy()
+            phys[key] = np.broadcast_to(np.asarray(val, dtype=float), shapes[key]).copy()
+        bd = _to_standard(phys, s_x, r_y)
     for key in bd:
         if np.any(bd[key][..., 0] > bd[key][..., 1]):
             raise ValueError(f"bounds {key}: lower > upper")
 
-    Xc = X - X.mean(axis=0)
-    rng = np.random.default_rng(seed)
+    span = Z.max(axis=0) - Z.min(axis=0)
+    span = np.where(span > 0, span, 1.0)
     ls_out = np.empty((n_out, n_in))
     sf2_out = np.empty(n_out)
     sn2_out = np.empty(n_out)
     lml_out = np.empty(n_out)
+    restart_lml = np.empty((n_out, int(restarts) + 1))
+    chosen_out = []
     at_bound: list[list[str]] = []
+    warnings: list[str] = []
 
     for j in range(n_out):
-        y = Y[:, j]
+        y = Ys[:, j]
         lo = np.concatenate([bd["log_l"][j, :, 0], [bd["log_sf2"][j, 0], bd["log_sn2"][j, 0]]])
         hi = np.concatenate([bd["log_l"][j, :, 1], [bd["log_sf2"][j, 1], bd["log_sn2"][j, 1]]])
 
-        def obj(theta, y=y):
+        def obj(theta, y=y, lo=lo, hi=hi):
             th = np.clip(theta, lo, hi)
             try:
-                lml, g = _lml_core(
-                    Xc, y, np.exp(th[:n_in]), np.exp(th[n_in]), np.exp(th[n_in + 1]), True
-                )
+                lml, g = _lml_core(Z, y, np.exp(th[:n_in]), np.exp(th[n_in]), np.exp(th[n_in + 1]), True)
             except np.linalg.LinAlgError:
                 return 1e25, np.zeros_like(theta)
             if not np.isfinite(lml):
                 return 1e25, np.zeros_like(theta)
             return -lml, -g
 
-        theta0 = np.concatenate([np.log(rng_i), [np.log(var_y[j]), np.log(1e-2 * var_y[j])]])
-        starts = [np.clip(theta0, lo, hi)]
-        for _ in range(restarts):
-            starts.append(rng.uniform(lo, hi))
-
-        best_f, best_th = np.inf, starts[0]
-        for th0 in starts:
-            res = minimize(
-                obj, th0, jac=True, method="L-BFGS-B", bounds=list(zip(lo, hi)),
-                options={"maxiter": 1000},
-            )
-            if res.fun < best_f:
-                best_f, best_th = float(res.fun), np.clip(res.x, lo, hi)
-        ls_out[j] = np.exp(best_th[:n_in])
-        sf2_out[j] = np.exp(best_th[n_in])
-        sn2_out[j] = np.exp(best_th[n_in + 1])
-        lml_out[j] = -best_f
+        theta0 = np.concatenate([np.log(span), [0.0, np.log(1e-2)]])
+        thetas, lmls = [], []
+        for th0 in fit_starts(lo, hi, theta0, int(restarts)):
+            res = minimize(obj, th0, jac=True, method="L-BFGS-B", bounds=list(zip(lo, hi)),
+                           options=_LBFGS_OPTIONS)
+            thetas.append(np.clip(res.x, lo, hi))
+            lmls.append(-float(res.fun) if res.fun < 1e25 else -np.inf)
+        if not np.isfinite(max(lmls)):
+            raise np.linalg.LinAlgError(f"output {j}: no start of the fit reached a finite likelihood")
+        k, distinct, spread, n_tied = _choose(thetas, lmls, lo, hi)
+        best_th = thetas[k]
+        shift = n * np.log(r_y[j])          # LML of the physical targets = LML of the scaled ones - n log r
+        restart_lml[j] = np.asarray(lmls) - shift
+        chosen_out.append(int(k))
+        ls_out[j] = np.exp(best_th[:n_in]) * s_x
+        sf2_out[j] = np.exp(best_th[n_in]) * r_y[j] ** 2
+        sn2_out[j] = np.exp(best_th[n_in + 1]) * r_y[j] ** 2
+        lml_out[j] = lmls[k] - shift
         names = [f"l[{i}]" for i in range(n_in)] + ["sf2", "sn2"]
         flags = []
-        for k, name in enumerate(names):
-            if best_th[k] - lo[k] <= _BOUND_TOL:
+        for i, name in enumerate(names):
+            if best_th[i] - lo[i] <= _BOUND_TOL:
                 flags.append(f"{name}=lower")
-            elif hi[k] - best_th[k] <= _BOUND_TOL:
+            elif hi[i] - best_th[i] <= _BOUND_TOL:
                 flags.append(f"{name}=upper")
         at_bound.append(flags)
+        for f in flags:
+            if f.startswith(("sf2", "sn2")) or f.endswith("=lower"):
+                warnings.append(f"output {j}: {f.replace('=', ' at its ')} bound")
+        if distinct:
+            warnings.append(f"output {j}: {n_tied} starts within {TIE_LML:g} nats of the best LML reach "
+                            f"different hyperparameters (max |d log| {spread:.3g}); the tie rule chose start {k}")
 
     hyper = GpHyper(lengthscales=ls_out, sf2=sf2_out, sn2=sn2_out)
-    report = FitReport(lml=lml_out, at_bound=at_bound, restarts=int(restarts), bounds=bd)
+    report = FitReport(lml=lml_out, at_bound=at_bound, restarts=int(restarts),
+                       bounds=_to_physical(bd, s_x, r_y), restart_lml=restart_lml, chosen=chosen_out,
+                       warnings=warnings)
     return hyper, report
 
 

@@ -2,8 +2,12 @@
 
 Training data: Latin hypercube samples of the box ``|nu| <= box_velocity``,
 ``|F| <= box_thrust`` (defaults: the velocity and thrust limits); target = true plant
-acceleration minus nominal acceleration, without disturbance. Hyperparameters are
-fitted on all samples; the OCP uses a support subset of size ``M``.
+acceleration minus nominal acceleration, without disturbance. The samples are put in
+`gp.canonical_order` (so the support-set selection, which walks them in order, and the fit do
+not depend on the order they came in); hyperparameters are fitted on all of them (disk-cached,
+`gp_cache`); the OCP uses a support subset of size ``M``.
+
+`model_from_samples` takes plain arrays, so any source of training samples plugs in.
 """
 from __future__ import annotations
 
@@ -13,7 +17,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from mpcbench.model import gp, gp_support
+from mpcbench.model import gp, gp_cache, gp_support
 from mpcbench.spec.problem import Problem
 from mpcbench.model.vehicle import Vehicle
 
@@ -22,11 +26,13 @@ from mpcbench.model.vehicle import Vehicle
 class ResidualModel:
     """Offline GP data and hyperparameters for one vehicle and box."""
 
-    X: np.ndarray          # (n, n_in) GP inputs [nu, F]
+    X: np.ndarray          # (n, n_in) GP inputs [nu, F], in gp.canonical_order
     Y: np.ndarray          # (n, n_out) residual accelerations [m/s^2, rad/s^2]
     hyper: gp.GpHyper
     report: gp.FitReport
-    fit_seconds: float
+    fit_seconds: float     # time to obtain the fit (a cache hit: the read) [s]
+    cache: str = "off"     # where the fit came from: hit | miss | off | pinned | miss (not written: ...)
+    data_sha256: str = ""  # gp_cache.array_sha256 of X and Y (the training samples' identity)
 
     def support(self, M: int, rule: str) -> tuple[np.ndarray, np.ndarray, dict]:
         """Support inputs, targets and selection info for size M."""
@@ -50,6 +56,24 @@ def sampling_box(problem: Problem) -> tuple[np.ndarray, np.ndarray]:
     return -hi, hi
 
 
+def data_sha256(X, Y) -> str:
+    """The identity of a set of training samples (canonical order expected)."""
+    import hashlib
+    return hashlib.sha256((gp_cache.array_sha256(X) + gp_cache.array_sha256(Y)).encode()).hexdigest()
+
+
+def model_from_samples(X, Y, restarts: int) -> ResidualModel:
+    """The residual model of training samples X (n, n_in), Y (n, n_out) in any order: canonically
+    ordered, hyperparameters fitted (or read from the disk cache)."""
+    X = gp.as_2d(X)
+    Y = np.asarray(Y, dtype=float).reshape(X.shape[0], -1)
+    order = gp.canonical_order(X, Y)
+    X, Y = np.ascontiguousarray(X[order]), np.ascontiguousarray(Y[order])
+    t0 = time.perf_counter()
+    hyper, report, cache = gp_cache.cached_fit(X, Y, restarts)
+    return ResidualModel(X, Y, hyper, report, time.perf_counter() - t0, cache, data_sha256(X, Y))
+
+
 def fit_residual_model(problem: Problem) -> ResidualModel:
     """LHS data and LML-fitted hyperparameters for the problem's vehicle and GP settings (cached)."""
     lo, hi = sampling_box(problem)
@@ -60,7 +84,4 @@ def fit_residual_model(problem: Problem) -> ResidualModel:
 @lru_cache(maxsize=16)
 def _fit_cached(vehicle: Vehicle, lo: tuple, hi: tuple, n: int, seed: int, restarts: int) -> ResidualModel:
     X = gp_support.lhs_box(np.array(lo), np.array(hi), n, seed=seed)
-    Y = residual_targets(vehicle, X)
-    t0 = time.perf_counter()
-    hyper, report = gp.fit_hyperparameters(X, Y, restarts=restarts, seed=seed)
-    return ResidualModel(X, Y, hyper, report, time.perf_counter() - t0)
+    return model_from_samples(X, residual_targets(vehicle, X), restarts)

@@ -64,12 +64,12 @@ class GpSettings:
     """GP residual model settings (spec section 5)."""
 
     n_samples: int = 100              # offline LHS samples
-    seed: int = 0                     # LHS and hyperparameter restarts
+    seed: int = 0                     # LHS samples (the fit itself uses no random numbers)
     support_size: int = 20            # M for offline GP-MPC
     selection: str = "greedy_dmin"    # "greedy_dmin" (paper) | "farthest"
     online_offline: int = 15          # offline points kept by online GP-MPC
     online_window: int = 5            # FIFO window of closed-loop samples
-    restarts: int = 3                 # hyperparameter-fit restarts beyond the first start
+    restarts: int = 8                 # hyperparameter-fit low-discrepancy starts beyond the default start
     box_velocity: tuple | None = None  # [m/s, rad/s] sampling box |nu| <=; default: the velocity limits
     box_thrust: float | None = None   # [N] sampling box |F| <=; default: the thrust limit
 
