@@ -3,10 +3,19 @@
 The suite runs the interpreted CasADi path (``MPCBENCH_COMPILE=never``, inherited by every
 child process), so it stays within its budget with an empty compile cache; the compiled path
 is tested in ``test_compiled.py`` with a private cache (and recorded as interpreted elsewhere).
+GP fits go to a GP cache of the session's own (``MPCBENCH_GP_CACHE``), removed at exit.
 """
+import atexit
 import os
+import shutil
+import tempfile
 
 os.environ["MPCBENCH_COMPILE"] = "never"
+# GP fits are cached in a directory of this session (inherited by child processes), never the user's
+if "MPCBENCH_GP_CACHE" not in os.environ:
+    _gp_cache = tempfile.mkdtemp(prefix="mpcbench-test-gp-fits-")
+    os.environ["MPCBENCH_GP_CACHE"] = _gp_cache
+    atexit.register(shutil.rmtree, _gp_cache, True)
 
 from mpcbench.util.machine import limit_threads  # noqa: E402
 

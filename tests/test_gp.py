@@ -98,11 +98,16 @@ def test_lml_gradient_matches_finite_difference(data10):
 
 
 def test_optimiser_not_worse_than_sklearn():
+    """scikit-learn's own fit (its L-BFGS-B, its random restarts) on the same data and the same box is
+    the independent reference: our fit's LML is at least as good. Where they differ is printed
+    (pytest -s): sklearn has no noise floor of its own here (the same box is given), so the two differ
+    only where the likelihood is flat."""
     rng = np.random.default_rng(3)
     X = rng.uniform(-1.0, 1.0, size=(30, 3))
     y = np.sin(2.0 * X[:, 0]) + 0.5 * X[:, 1] + 0.05 * rng.standard_normal(30)
-    hyper, rep = fit_hyperparameters(X, y[:, None], restarts=3, seed=0)
+    hyper, rep = fit_hyperparameters(X, y[:, None], restarts=3)
     assert isinstance(rep, FitReport) and rep.restarts == 3
+    assert rep.restart_lml.shape == (1, 4) and rep.lml[0] == pytest.approx(np.max(rep.restart_lml[0]), abs=1e-3)
     # the reported LML is the LML at the returned hyperparameters
     assert rep.lml[0] == pytest.approx(
         log_marginal_likelihood(X, y, hyper.lengthscales[0], hyper.sf2[0], hyper.sn2[0]),
@@ -118,6 +123,11 @@ def test_optimiser_not_worse_than_sklearn():
         warnings.simplefilter("ignore", ConvergenceWarning)
         gpr.fit(X, y)
     assert rep.lml[0] >= gpr.log_marginal_likelihood_value_ - 1e-3
+    k = gpr.kernel_
+    sk = np.concatenate([k.k1.k2.length_scale, [k.k1.k1.constant_value, k.k2.noise_level]])
+    ours = np.concatenate([hyper.lengthscales[0], [hyper.sf2[0], hyper.sn2[0]]])
+    print(f"LML ours {rep.lml[0]:.6f} sklearn {gpr.log_marginal_likelihood_value_:.6f}; "
+          f"relative difference of [l, sf2, sn2]: {np.abs(ours - sk) / np.abs(sk)}")
 
 
 def test_fit_reports_bounds_and_irrelevant_inputs():
@@ -125,54 +135,62 @@ def test_fit_reports_bounds_and_irrelevant_inputs():
     X = rng.uniform(0.0, 10.0, size=(40, 4))
     X[:, 3] *= 100.0  # different units
     Y = np.stack([np.sin(X[:, 0] / 3.0), np.cos(X[:, 1] / 2.0) * 5.0], axis=1)  # inputs 2,3 irrelevant
-    hyper, rep = fit_hyperparameters(X, Y, restarts=1, seed=0)
+    hyper, rep = fit_hyperparameters(X, Y, restarts=1)
     assert hyper.lengthscales.shape == (2, 4) and hyper.sf2.shape == (2,) and hyper.sn2.shape == (2,)
     assert rep.lml.shape == (2,) and len(rep.at_bound) == 2
     assert rep.bounds["log_l"].shape == (2, 4, 2)
-    rng_i = X.max(0) - X.min(0)
-    np.testing.assert_allclose(rep.bounds["log_l"][0, :, 1], np.log(1e3 * rng_i))
-    np.testing.assert_allclose(rep.bounds["log_sn2"][1, 0], np.log(1e-10 * Y[:, 1].var() + 1e-12))
+    # the box is relative to the data: length-scales in units of each input's standard deviation,
+    # sf2 and sn2 in units of each target's mean square (the sn2 floor is 1e-6 of it)
+    np.testing.assert_allclose(rep.bounds["log_l"][0, :, 1], np.log(100.0 * X.std(0)))
+    np.testing.assert_allclose(rep.bounds["log_l"][1, :, 0], np.log(0.1 * X.std(0)))
+    np.testing.assert_allclose(rep.bounds["log_sn2"][1, 0], np.log(1e-6 * np.mean(Y[:, 1] ** 2)))
+    np.testing.assert_allclose(rep.bounds["log_sf2"][0], np.log(np.array([1e-3, 1e2]) * np.mean(Y[:, 0] ** 2)))
     for j in range(2):
         lo, hi = rep.bounds["log_l"][j, :, 0], rep.bounds["log_l"][j, :, 1]
         th = np.log(hyper.lengthscales[j])
-        assert np.all(th >= lo - 1e-12) and np.all(th <= hi + 1e-12)
+        assert np.all(th >= lo - 1e-9) and np.all(th <= hi + 1e-9)
         for i in range(4):
-            assert (f"l[{i}]=upper" in rep.at_bound[j]) == (hi[i] - th[i] <= 1e-3)
-            assert (f"l[{i}]=lower" in rep.at_bound[j]) == (th[i] - lo[i] <= 1e-3)
+            assert (f"l[{i}]=upper" in rep.at_bound[j]) == (hi[i] - th[i] <= 1e-3 + 1e-9)
+            assert (f"l[{i}]=lower" in rep.at_bound[j]) == (th[i] - lo[i] <= 1e-3 + 1e-9)
         for name, val in [("sf2", hyper.sf2[j]), ("sn2", hyper.sn2[j])]:
             blo, bhi = rep.bounds["log_" + name][j]
-            assert (f"{name}=lower" in rep.at_bound[j]) == (np.log(val) - blo <= 1e-3)
-            assert (f"{name}=upper" in rep.at_bound[j]) == (bhi - np.log(val) <= 1e-3)
-    # noise-free smooth data: the noise variance runs to its lower bound
+            assert (f"{name}=lower" in rep.at_bound[j]) == (np.log(val) - blo <= 1e-3 + 1e-9)
+            assert (f"{name}=upper" in rep.at_bound[j]) == (bhi - np.log(val) <= 1e-3 + 1e-9)
+    # noise-free smooth data: the noise variance runs to its floor, and the fit says so
     assert "sn2=lower" in rep.at_bound[0]
-    # an irrelevant input's length-scale runs to the upper bound
+    assert "output 0: sn2 at its lower bound" in rep.warnings
+    # an irrelevant input's length-scale runs to the upper bound: flagged, not a warning
     assert "l[3]=upper" in rep.at_bound[0]
-    # custom bounds are honoured
+    assert not any("l[3]" in w for w in rep.warnings)
+    # custom bounds (physical units) are honoured
     hyper2, rep2 = fit_hyperparameters(X, Y, bounds={"log_sn2": [np.log(0.1), np.log(0.2)]},
                                        restarts=0)
     assert np.all(hyper2.sn2 >= 0.1 * (1 - 1e-9)) and np.all(hyper2.sn2 <= 0.2 * (1 + 1e-9))
+    np.testing.assert_allclose(rep2.bounds["log_sn2"], np.log([[0.1, 0.2]] * 2))
 
 
 def test_restarts_escape_poor_default_start():
     # high-frequency target: the default start (l = data range) ends in a poor optimum
     rng = np.random.default_rng(0)
-    X = rng.uniform(0.0, 1.0, size=(30, 2))
-    y = np.sin(30.0 * X[:, 0]) + 0.01 * rng.standard_normal(30)
+    X = rng.uniform(0.0, 1.0, size=(60, 2))
+    y = np.sin(30.0 * X[:, 0]) + 0.01 * rng.standard_normal(60)
     _, r0 = fit_hyperparameters(X, y, restarts=0)
-    h3, r3 = fit_hyperparameters(X, y, restarts=3, seed=0)
+    h3, r3 = fit_hyperparameters(X, y, restarts=8)
     assert r3.lml[0] > r0.lml[0] + 1.0
     assert h3.lengthscales[0, 0] < h3.lengthscales[0, 1]  # x0 is the relevant input
 
 
-def test_fit_deterministic_under_seed():
+def test_fit_deterministic_and_order_free():
+    """No random numbers: the same data give the same fit bit for bit, in any row order."""
     rng = np.random.default_rng(5)
     X = rng.uniform(-1.0, 1.0, size=(25, 3))
     Y = np.stack([np.sin(3 * X[:, 0]), X[:, 1] * X[:, 2]], axis=1)
-    h1, r1 = fit_hyperparameters(X, Y, restarts=2, seed=9)
-    h2, r2 = fit_hyperparameters(X, Y, restarts=2, seed=9)
+    h1, r1 = fit_hyperparameters(X, Y, restarts=4)
+    perm = rng.permutation(25)
+    h2, r2 = fit_hyperparameters(X[perm], Y[perm], restarts=4)
     assert np.array_equal(h1.lengthscales, h2.lengthscales)
     assert np.array_equal(h1.sf2, h2.sf2) and np.array_equal(h1.sn2, h2.sn2)
-    assert np.array_equal(r1.lml, r2.lml)
+    assert np.array_equal(r1.lml, r2.lml) and np.array_equal(r1.restart_lml, r2.restart_lml)
 
 
 # ------------------------------------------------------------------------- jitter
