@@ -20,7 +20,9 @@ from pathlib import Path
 from mpcbench.errors import ProblemError, UserError
 
 DEPLOY_KEYS = {"schema_version", "controller", "solver", "support_size", "overrides", "preset", "gp", "problems",
-               "evidence"}
+               "evidence", "gp_model"}
+SCHEMA_VERSIONS = (1, 2)       # 1: no [gp_model] (read, migrated: the GP is refitted, saying so); 2: the current one
+GP_MODEL_KEYS = {"file", "sha256", "seed", "model_sha256", "refit", "note"}
 PRESET_KEYS = {"name", "backend", "description", "options", "native"}
 DEPLOYABLE = ("nominal-mpc", "offline-gp-mpc", "online-gp-mpc", "oracle-mpc")
 
@@ -38,6 +40,8 @@ class Deployment:
     gp: dict                       # GpSettings fields (seed included)
     problems: tuple                # ids it was chosen on
     evidence: dict
+    schema_version: int = 2
+    gp_model: dict | None = None   # the [gp_model] table (`_parse_gp_model`), None: no pinned model
 
 
 def load_deployment(path) -> Deployment:
@@ -101,7 +105,80 @@ def load_deployment(path) -> Deployment:
     ev = data.get("evidence", {})
     if not isinstance(ev, dict):
         raise ProblemError(name, "evidence", "a table", ev)
-    return Deployment(name, ctl, solver, M, dict(ov), preset, dict(gp), tuple(p["id"] for p in probs), dict(ev))
+    sv = _schema_version(name, data)
+    return Deployment(name, ctl, solver, M, dict(ov), preset, dict(gp), tuple(p["id"] for p in probs), dict(ev),
+                      sv, _parse_gp_model(name, data, ctl, sv))
+
+
+def _schema_version(name: str, data: dict) -> int:
+    """The file's schema_version (a file without one is version 1)."""
+    sv = data.get("schema_version", 1)
+    if isinstance(sv, bool) or sv not in SCHEMA_VERSIONS:
+        raise ProblemError(name, "schema_version", "one of " + ", ".join(map(str, SCHEMA_VERSIONS)), sv)
+    return int(sv)
+
+
+def _parse_gp_model(name: str, data: dict, ctl: str, sv: int) -> dict | None:
+    """The [gp_model] table: ``file`` (the sidecar model file's name, beside deployment.toml), ``sha256``
+    (the file's SHA-256), ``seed`` (the GP seed whose model it is), optional ``model_sha256`` (the model's
+    checksum, `gp_record.model_checksum`), ``refit`` (true: fit the GP from [gp] instead), ``note``."""
+    if "gp_model" not in data:
+        return None
+    t = data["gp_model"]
+    if sv < 2:
+        raise ProblemError(name, "schema_version", "2 for a file with a [gp_model] table", sv)
+    if ctl not in ("offline-gp-mpc", "online-gp-mpc"):
+        raise ProblemError(name, "gp_model", f"no [gp_model] for {ctl} (it has no GP)", "a table")
+    if not isinstance(t, dict):
+        raise ProblemError(name, "gp_model", "a table", t)
+    bad = sorted(set(t) - GP_MODEL_KEYS)
+    if bad:
+        raise ProblemError(name, f"gp_model.{bad[0]}", "no such key (unknown)", t[bad[0]])
+    refit = t.get("refit", False)
+    if not isinstance(refit, bool):
+        raise ProblemError(name, "gp_model.refit", "true or false", refit)
+    if not refit or "file" in t:
+        f = t.get("file")
+        if not isinstance(f, str) or not f or Path(f).name != f or f in (".", ".."):
+            raise ProblemError(name, "gp_model.file", "the model file's name (beside deployment.toml)",
+                               f if f is not None else "nothing (missing)")
+        for k in ("sha256", "model_sha256"):
+            v = t.get(k)
+            if (k == "sha256" or v is not None) and (not isinstance(v, str) or len(v) != 64
+                                                     or any(c not in "0123456789abcdef" for c in v.lower())):
+                raise ProblemError(name, f"gp_model.{k}", "a SHA-256 (64 hex digits)",
+                                   v if v is not None else "nothing (missing)")
+    seed = t.get("seed")
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
+        raise ProblemError(name, "gp_model.seed", "an integer (the GP seed of the pinned model)", seed)
+    if not isinstance(t.get("note", ""), str):
+        raise ProblemError(name, "gp_model.note", "a string", t["note"])
+    return dict(t)
+
+
+def pinned_gp_model(dep: Deployment, problem):
+    """(the pinned model or None, what the controller's GP comes from: one line). A model file is read and
+    its bytes checked against ``gp_model.sha256`` before anything is built (`gp_record.load_pinned`)."""
+    if dep.controller not in ("offline-gp-mpc", "online-gp-mpc"):
+        return None, None
+    t = dep.gp_model
+    if t is None:
+        return None, (f"{dep.source} (schema_version {dep.schema_version}) pins no GP model: the GP is fitted "
+                      "from its [gp] settings on this computer, and may differ from the benchmarked one")
+    if t.get("refit"):
+        return None, (f"{dep.source}: gp_model.refit = true: the GP is fitted from its [gp] settings on this "
+                      "computer" + (f", not read from {t['file']}" if t.get("file") else ""))
+    from mpcbench.control.controllers import gp_output_names
+    from mpcbench.model import gp_record
+    veh = problem.vehicle
+    path = Path(dep.source).parent / t["file"]
+    pm = gp_record.load_pinned(path, t["sha256"], n_in=len(veh.gp_input_names), n_out=len(gp_output_names(veh)))
+    if t.get("model_sha256") and t["model_sha256"] != pm.checksum:
+        raise UserError(f"{dep.source}: gp_model.model_sha256: expected the checksum of {path} "
+                        f"({pm.checksum}), got {t['model_sha256']}")
+    seed = t.get("seed")
+    return pm, f"pinned GP model {path} (model sha256 {pm.checksum[:12]}" + (
+        f", gp seed {seed})" if seed is not None else ")")
 
 
 def apply_overrides(problem, overrides: dict, source: str = "<overrides>"):
@@ -155,10 +232,13 @@ def build_controller(dep: Deployment, problem):
     if dep.support_size is not None and dep.support_size > pb.gp.n_samples:
         raise UserError(f"{dep.source}: support_size: expected at most gp.n_samples = {pb.gp.n_samples}, "
                         f"got {dep.support_size}")
+    pinned, note = pinned_gp_model(dep, pb)
     try:
-        ctl = make_controller(pb, dep.controller, dep.preset, dep.support_size)
+        ctl = make_controller(pb, dep.controller, dep.preset, dep.support_size, gp_model=pinned)
     except ValueError as exc:
         raise UserError(f"{dep.source}: support_size: {exc}") from None
+    ctl.gp_model_note = note            # where the GP came from (None: no GP)
+    ctl.gp_model_refitted = note is not None and pinned is None
     return pb, ctl
 
 
@@ -173,7 +253,8 @@ def run_deployment(dep: Deployment, problem, progress=None):
     result = summarize(pb, ctl, log, setup_s)
     result["versions"] = versions(ctl.backend.versions())
     result["machine"] = machine_info()
-    result["deployment"] = {"file": dep.source, "chosen_on": list(dep.problems)}
+    result["deployment"] = {"file": dep.source, "chosen_on": list(dep.problems), "schema_version": dep.schema_version,
+                            "gp_model": ctl.gp_model_note, "gp_refitted": ctl.gp_model_refitted}
     return result, log, ctl, pb
 
 
@@ -187,6 +268,10 @@ class DeployedController:
     def __init__(self, deployment: Deployment, problem):
         self.deployment = deployment
         self.problem, self.controller = build_controller(deployment, problem)
+        self.gp_model_note = self.controller.gp_model_note   # where the GP came from (pinned file or a refit)
+        if self.controller.gp_model_refitted:
+            import warnings
+            warnings.warn(self.gp_model_note, stacklevel=3)
         self.k = 0
         self._x = self._u = None
         self.last_record: dict | None = None     # status, iterations, fallback of the last step

@@ -217,6 +217,8 @@ def _run_deployment(args) -> int:
               f"({', '.join(dep.problems)})")
     paths = _output_paths(args, pb, dep.controller, dep.solver)
     result, log, ctl, pb = run_deployment(dep, pb)
+    if ctl.gp_model_refitted:
+        print(f"note: {ctl.gp_model_note}")
     return _run_outputs(args, pb, result, log, dep.controller, dep.solver, paths)
 
 

@@ -89,7 +89,7 @@ class MpcController:
                 Xs, Ys = self.Xoff, self.Yoff
                 alpha = gp_model.alpha if gp_model is not None else gp.fit_alpha(Xs, Ys, rm.hyper)
                 self._refit()
-            self.gp_model = gp_model.record if gp_model is not None else gp_record.model_record(
+            self.gp_model = gp_record.pinned_record(gp_model) if gp_model is not None else gp_record.model_record(
                 rm, Xs, Ys, alpha, input_names=problem.vehicle.gp_input_names,
                 output_names=gp_output_names(problem.vehicle), selection=info, seed=g.seed)
             self.gp_info = {"support_size": M, "selection": info, "hyper_fit_s": rm.fit_seconds,

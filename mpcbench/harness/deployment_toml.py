@@ -35,6 +35,7 @@ def deployment_doc(store: Store, sel: Selection) -> dict:
             break
     if gp_seeds and c in GP_CONTROLLERS:
         gp_cfg["seed"] = gp_seeds[0]
+    pin = gp_model_pin(store, rows, gp_cfg.get("seed"), len(gp_seeds)) if c in GP_CONTROLLERS else None
     problems = []
     for p in sorted({r["problem"] for r in rows}):
         hs = sorted({r.get("problem_hash") for r in rows if r["problem"] == p and r.get("problem_hash")})
@@ -61,7 +62,7 @@ def deployment_doc(store: Store, sel: Selection) -> dict:
     }
     if ch.spread_p99 is not None:
         evidence["repeat_spread_p99_ms"] = ch.spread_p99
-    doc = {"schema_version": 1, "controller": c, "solver": s}
+    doc = {"schema_version": 2, "controller": c, "solver": s}
     if m is not None:
         doc["support_size"] = m
     doc["overrides"] = json.loads(ov)
@@ -69,7 +70,52 @@ def deployment_doc(store: Store, sel: Selection) -> dict:
     doc["gp"] = gp_cfg
     doc["problems"] = problems
     doc["evidence"] = {k: v for k, v in evidence.items() if v is not None}
+    if pin is not None:
+        doc["gp_model"], doc[_PIN_RECORD] = pin
     return doc
+
+
+GP_MODEL_FILE = "gp_model.json"   # the pinned GP model, beside deployment.toml (`gp_record` format)
+_PIN_RECORD = "_gp_model_record"  # the doc's in-memory model record, written as GP_MODEL_FILE
+
+
+def gp_model_pin(store: Store, rows: list, seed, n_seeds: int):
+    """([gp_model] table, model record) for the chosen configuration's cells at GP seed ``seed``: the model
+    the first of them recorded (its run JSON's ``gp_model``). A store whose runs recorded no model (written
+    before models were recorded) gives ``refit = true``, saying why."""
+    at_seed = [r for r in rows if seed is None or r.get("gp_seed") == seed]
+    rec, src = None, None
+    for r in at_seed:
+        g = (store.run_json(r) or {}).get("gp_model")
+        if g and "training" in g:
+            rec, src = g, r.get("run_file")
+            break
+    if rec is None:
+        return {"refit": True, "note": "the store's runs record no fitted GP model: the GP is fitted from [gp] "
+                                       "when the deployment is loaded"}, None
+    table = {"file": GP_MODEL_FILE, "sha256": "", "seed": seed, "model_sha256": rec["sha256"], "refit": False}
+    shas = sorted({r.get("gp_model_sha256") for r in at_seed if r.get("gp_model_sha256")})
+    notes = []
+    if n_seeds > 1:
+        notes.append(f"the store has {n_seeds} GP seeds; this is the model of seed {seed}")
+    if len(shas) > 1:
+        notes.append(f"the cells at seed {seed} used {len(shas)} different models; this is the one of {src}")
+    if notes:
+        table["note"] = "; ".join(notes)
+    return table, rec
+
+
+def _write_gp_model(path: Path, doc: dict) -> None:
+    """The doc's pinned model as GP_MODEL_FILE beside ``path``, its SHA-256 into ``doc["gp_model"]``; a
+    deployment without one removes a stale GP_MODEL_FILE there."""
+    from mpcbench.model import gp_record
+    rec = doc.pop(_PIN_RECORD, None)
+    side = Path(path).parent / GP_MODEL_FILE
+    if rec is None:
+        if side.is_file():
+            side.unlink()
+        return
+    doc["gp_model"]["sha256"] = gp_record.write_model_file(side, rec)
 
 
 def _toml_clean(obj):
@@ -85,6 +131,7 @@ def write_deployment(path: Path, doc: dict) -> None:
     import tomlkit
 
     from mpcbench.util.io import write_text
+    _write_gp_model(path, doc)
     text = ("# The deployable configuration chosen by `mpcbench select` from the store beside this file.\n"
             "# Run it: mpcbench run PROBLEM --config deployment.toml; in Python: mpcbench.load_controller(...)\n"
             + tomlkit.dumps(_toml_clean(doc)))
@@ -105,6 +152,7 @@ def select_deployment(store_dir, deadline_ms: float | None = None, cores: int | 
         removed = target.is_file()
         if removed:
             target.unlink()
+        _write_gp_model(target, {})   # and a stale pinned model beside it
         out["deployment"] = None
         out["message"] = (f"nothing feasible at deadline {sel.deadline_ms:g} ms among {len(sel.candidates)} "
                           "candidate(s): no deployment.toml written" + (f"; removed the stale {target}" if removed else ""))

@@ -82,7 +82,7 @@ def model_record(rm, Xs, Ys, alpha, *, input_names, output_names, selection=None
 
 def summary(rec: dict) -> dict:
     """What a store row keeps of a model record (the ``gp_*`` run columns)."""
-    hyper = {"lengthscales": [list(o["lengthscales"].values()) for o in rec["outputs"]],
+    hyper = {"lengthscales": [[o["lengthscales"][n] for n in rec["input_names"]] for o in rec["outputs"]],
              "sf2": [o["sf2"] for o in rec["outputs"]], "sn2": [o["sn2"] for o in rec["outputs"]]}
     return {"gp_model_sha256": rec["sha256"], "gp_data_sha256": rec["fit"].get("data_sha256"),
             "gp_hyper": json.dumps(hyper, sort_keys=True, separators=(",", ":")),
@@ -109,6 +109,12 @@ class PinnedModel:
     @property
     def checksum(self) -> str:
         return self.record["sha256"]
+
+
+def pinned_record(pm: PinnedModel) -> dict:
+    """What a run on a pinned model records: the file's record, its ``fit`` saying where it came from."""
+    return {**pm.record, "fit": {**pm.record.get("fit", {}), "cache": "pinned", "pinned_file": pm.path,
+                                 "pinned_file_sha256": pm.file_sha256}}
 
 
 def file_sha256(data: bytes) -> str:
@@ -155,6 +161,8 @@ def load_pinned(path, sha256: str, *, n_in: int | None = None, n_out: int | None
         if key not in rec:
             raise UserError(f"{src}: {key}: expected a value, got nothing (missing)")
     ins, outs = rec["input_names"], rec["output_names"]
+    if not isinstance(ins, list) or not all(isinstance(n, str) for n in ins) or len(set(ins)) != len(ins):
+        raise UserError(f"{src}: input_names: expected a list of distinct names, got {ins!r:.60}")
     if not isinstance(outs, list) or not isinstance(rec["outputs"], list) or len(rec["outputs"]) != len(outs):
         raise UserError(f"{src}: outputs: expected one table per output name ({len(outs)}), got {rec['outputs']!r:.60}")
     if n_in is not None and len(ins) != n_in:
@@ -164,7 +172,7 @@ def load_pinned(path, sha256: str, *, n_in: int | None = None, n_out: int | None
     ls, sf2, sn2 = [], [], []
     for j, o in enumerate(rec["outputs"]):
         lsj = o.get("lengthscales") if isinstance(o, dict) else None
-        if not isinstance(lsj, dict) or list(lsj) != list(ins):
+        if not isinstance(lsj, dict) or sorted(lsj) != sorted(ins):
             raise UserError(f"{src}: outputs[{j}].lengthscales: expected a table with the keys {', '.join(ins)}, "
                             f"got {lsj!r:.60}")
         vals = [lsj[n] for n in ins] + [o.get("sf2"), o.get("sn2")]
