@@ -13,6 +13,7 @@ from pathlib import Path
 
 from mpcbench.harness import schema
 from mpcbench.harness.report_context import LADDER_MS, Ctx
+from mpcbench.harness.report_gp import section_gp_model
 from mpcbench.harness.report_decision import section_conclusion, section_flags, section_ladder, section_pareto, section_sweep
 from mpcbench.harness.report_sections import (section_header, section_limitations, section_machine, section_reliability,
                                               section_settings, section_speed_targets, section_timing,
@@ -25,7 +26,8 @@ def build(store: Store) -> tuple[str, dict]:
     ctx = Ctx(store)
     figures: dict = {}
     parts = [section_header(ctx), section_settings(ctx), section_tracking(ctx), section_timing(ctx),
-             section_speed_targets(ctx), section_reliability(ctx), section_sweep(ctx, figures), section_pareto(ctx, figures),
+             section_speed_targets(ctx), section_reliability(ctx),
+             section_gp_model(ctx), section_sweep(ctx, figures), section_pareto(ctx, figures),
              section_ladder(ctx), section_flags(ctx), section_machine(ctx), section_timing_json(ctx),
              section_limitations(ctx), section_conclusion(ctx)]
     text = "\n".join(line for part in parts for line in part).rstrip("\n") + "\n"
