@@ -256,7 +256,8 @@ def section_gp_fit(study: Study) -> str:
     return "\n".join([
         "## GP residual model (AUV)", "",
         f"Training: {fit['n_samples']} LHS samples of |nu| <= limits, |F| <= {fit['thrust_limit']:g} N, seed "
-        f"{fit['seed']}; hyperparameters by maximum marginal likelihood (L-BFGS-B, {fit['restarts']} restarts)"
+        f"{fit['seed']}; hyperparameters by maximum marginal likelihood (L-BFGS-B on standardised data, the default start "
+        f"+ {fit['restarts']} fixed Halton starts)"
         + (f", {fit_s:.2f} s in the stored {fit['problem']} offline-gp-mpc run" if fit_s is not None else "")
         + f". Held-out: {fit['test_points']} fresh LHS points (seed {fit['test_seed']}).", "",
         markdown_table(["output"] + [f"l[{n}]" for n in names_in] + ["sf2", "sn2", "parameters at a bound"], hyper,
