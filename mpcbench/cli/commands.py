@@ -242,7 +242,8 @@ def cmd_select(args) -> int:
         print("\n".join(render_text(sel)))
         print(f"mpcbench: {out['message']}")
     else:
-        print("\n".join(render_text(sel) + [f"wrote {out['deployment']}"]))
+        print("\n".join(render_text(sel) + [f"wrote {out['deployment']}"
+                                             + (f" and {out['gp_model_file']}" if out.get("gp_model_file") else "")]))
     return 0 if out["deployment"] is not None else 1
 
 

@@ -159,4 +159,6 @@ def select_deployment(store_dir, deadline_ms: float | None = None, cores: int | 
         return sel, out
     write_deployment(target, deployment_doc(store, sel))
     out["deployment"] = str(target)
+    side = target.parent / GP_MODEL_FILE
+    out["gp_model_file"] = str(side) if side.is_file() else None   # the pinned GP model written beside it
     return sel, out
