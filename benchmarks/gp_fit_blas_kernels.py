@@ -137,7 +137,7 @@ def main(argv: list[str]) -> int:
     ref = results["default"]
     print(f"GP fit of {problem_id} under each OpenBLAS kernel this CPU supports "
           f"(not supported here: {', '.join(skipped) or 'none'}):")
-    head = (f"{'OPENBLAS_CORETYPE':18s} {'reported':12s} {'max rel d(hyper)':>16s} {'max |d LML|':>12s} "
+    head = (f"{'OPENBLAS_CORETYPE':18s} {'reported (numpy, scipy)':24s} {'max rel d(hyper)':>16s} {'max |d LML|':>12s} "
             f"{'alpha M=20':>11s} {'fit [s]':>8s}" + (f" {'pos RMSE [m]':>13s} {'rel d(RMSE)':>12s}" if closed else ""))
     print(head)
     spread_h, spread_r = 0.0, 0.0
@@ -149,7 +149,7 @@ def main(argv: list[str]) -> int:
         dh = float(np.max(np.abs(np.array(res["hyper"]) - ref["hyper"]) / np.abs(ref["hyper"])))
         dl = float(np.max(np.abs(np.array(res["lml"]) - ref["lml"])))
         spread_h = max(spread_h, dh)
-        line = (f"{name:18s} {','.join(map(str, res['architecture'])):12s} {dh:16.2e} {dl:12.2e} "
+        line = (f"{name:18s} {','.join(map(str, res['architecture'])):24s} {dh:16.2e} {dl:12.2e} "
                 f"{'same' if res['alpha_sha256'] == ref['alpha_sha256'] else 'differs':>11s} {res['fit_s']:8.2f}")
         if closed:
             dr = res["pos_rmse"] / ref["pos_rmse"] - 1.0
