@@ -117,10 +117,9 @@ def cached_fit(X, Y, restarts: int):
     hyper, report = gp.fit_hyperparameters(X, Y, restarts=restarts)
     status = "miss"
     try:
+        from mpcbench.util.io import write_text
         d.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{key}.{os.getpid()}.tmp")
-        tmp.write_text(json.dumps({"key": key, "fit": encode(hyper, report)}, sort_keys=True), encoding="utf-8")
-        os.replace(tmp, path)
+        write_text(path, json.dumps({"key": key, "fit": encode(hyper, report)}, sort_keys=True))   # atomic
     except OSError as exc:
         status = f"miss (not written: {exc.strerror or exc})"
     return hyper, report, status
