@@ -178,7 +178,7 @@ def test_condition_by_harness_equals_tables_by_hand(tmp_path):
 
 # ---- the store: old rows read as ideal ------------------------------------------------------------------
 def test_old_store_reads_as_ideal_and_reports(tmp_path):
-    old_cols = {k: v for k, v in schema.RUN_COLUMNS.items() if k not in ("condition", "thrust_rms_N")}
+    old_cols = {k: schema.RUN_COLUMNS[k] for k in schema.RUN_COLUMNS_BY_VERSION[2]}   # a store written before v3
     rows = rows_of("pid", "", None, {"ideal": {}}) + rows_of("nominal-mpc", "rti-osqp", None, {"ideal": {}})
     st = write_store(tmp_path / "s", rows)
     from storegen import write_csv

@@ -286,6 +286,8 @@ def _run_deployment(args) -> int:
               f"({', '.join(dep.problems)})")
     paths = _output_paths(args, pb, dep.controller, dep.solver)
     result, log, ctl, pb = run_deployment(dep, pb)
+    if ctl.gp_model_refitted:
+        print(f"note: {ctl.gp_model_note}")
     return _run_outputs(args, pb, result, log, dep.controller, dep.solver, paths)
 
 
@@ -367,7 +369,8 @@ def cmd_select(args) -> int:
         print("\n".join(h2h + render_text(sel)))
         print(f"mpcbench: {out['message']}")
     else:
-        print("\n".join(h2h + render_text(sel) + [f"wrote {out['deployment']}"]))
+        print("\n".join(h2h + render_text(sel) + [f"wrote {out['deployment']}"
+                                             + (f" and {out['gp_model_file']}" if out.get("gp_model_file") else "")]))
     return 0 if out["deployment"] is not None else 1
 
 

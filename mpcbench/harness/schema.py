@@ -101,6 +101,14 @@ RUN_COLUMNS: dict[str, str] = {
     # ---- v3: conditions ----
     "condition": "str",              # operating condition id (conditions/<id>.toml); rows written before it: "ideal"
     "thrust_rms_N": "float",         # RMS over steps and thrusters of the applied thrust [N] (control effort); old rows: empty
+    # ---- v3: gp model (the fitted GP a cell used, `model.gp_record.summary`; empty for non-GP controllers
+    # and in rows written before these columns) ----
+    "gp_model_sha256": "str",        # model checksum: SHA-256 of hyperparameters, support set and alpha
+    "gp_data_sha256": "str",         # SHA-256 of the training samples (same data -> the fit must be the same)
+    "gp_hyper": "str",               # canonical JSON {lengthscales, sf2, sn2} per output (output units)
+    "gp_lml": "float",               # log marginal likelihood summed over the outputs [nats]
+    "gp_fit_warnings": "str",        # the fit's warnings joined by "; " (empty: none)
+    "gp_fit_cache": "str",           # hit | miss | off | pinned: where the fit came from
 }
 
 CROSSCHECK_COLUMNS: dict[str, str] = {
@@ -144,7 +152,7 @@ V3_RUN_DEFAULTS: dict[str, object] = {
 V3_CROSSCHECK_DEFAULTS: dict[str, object] = {
     "condition": "ideal",
 }
-SIGNED_FLOAT_COLUMNS: frozenset = frozenset()     # float columns that may be negative (none yet)
+SIGNED_FLOAT_COLUMNS: frozenset = frozenset({"gp_lml"})   # float columns that may be negative (a log-likelihood)
 RATE_COLUMNS = ("deadline_miss_rate", "miss_rate_at_deadline")   # fractions in [0, 1]
 
 

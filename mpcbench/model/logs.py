@@ -28,7 +28,6 @@ import hashlib
 import io
 import math
 import re
-import time
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -246,15 +245,11 @@ def fit_log_model(problem):
 
 @lru_cache(maxsize=8)
 def _fit_logs(vehicle, data: tuple, dt: float, thrust: float, n: int, seed: int, restarts: int):
-    from mpcbench.model import gp
-    from mpcbench.model.residual import ResidualModel
+    from mpcbench.model.residual import model_from_samples
 
     Z, A, _ = _pool(vehicle, dt, thrust, data)
     idx, _info = select_training(Z, n)
-    X, Y = Z[idx], A[idx]
-    t0 = time.perf_counter()
-    hyper, report = gp.fit_hyperparameters(X, Y, restarts=restarts, seed=seed)
-    return ResidualModel(X, Y, hyper, report, time.perf_counter() - t0)
+    return model_from_samples(Z[idx], A[idx], restarts)   # canonical order, deterministic fit, disk cache
 
 
 def pool_size(problem) -> int:
@@ -348,10 +343,9 @@ def fit_report(problem, logs, holdout: float) -> dict:
         notes.append(f"the training part has {len(tr)} samples < gp.n_samples = {n}: all of them are used")
         n = len(tr)
     idx, sel = select_training(Z[tr], n)
-    X, Y = Z[tr][idx], A[tr][idx]
-    t0 = time.perf_counter()
-    hyper, rep = gp.fit_hyperparameters(X, Y, restarts=g.restarts, seed=g.seed)
-    fit_s = time.perf_counter() - t0
+    from mpcbench.model.residual import model_from_samples
+    fitted = model_from_samples(Z[tr][idx], A[tr][idx], g.restarts)
+    X, Y, hyper, rep, fit_s = fitted.X, fitted.Y, fitted.hyper, fitted.report, fitted.fit_seconds
     M = min(g.support_size, n)
     sidx, sinfo = select_support(X, M, g.selection)
     Xs, Ys = X[sidx], Y[sidx]
