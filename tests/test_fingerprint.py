@@ -13,6 +13,7 @@ SUITE = """id = "fp"
 problems = ["lemniscate"]
 controllers = ["pid"]
 noise_seeds = [0, 1]
+conditions = ["sensor-noise"]   # noise seeds expand only under a condition with sensor noise
 timing = false
 [overrides]
 duration = [0.5]
@@ -43,10 +44,15 @@ def test_fingerprint_covers_source_not_docs_or_data(tmp_path):
     assert F.fingerprint_of(pkg) != fp2
 
 
-def _bench(tmp_path, capsys, *extra):
+# a v2 store has no condition column (its rows read as "ideal"): two ideal cells, by duration
+SUITE_IDEAL = SUITE.replace('conditions = ["sensor-noise"]', "").replace("noise_seeds = [0, 1]", "noise_seeds = [0]") \
+    .replace("duration = [0.5]", "duration = [0.5, 0.6]")
+
+
+def _bench(tmp_path, capsys, *extra, suite=SUITE):
     d = tmp_path / "suites"
     d.mkdir(exist_ok=True)
-    (d / "fp.toml").write_text(SUITE)
+    (d / "fp.toml").write_text(suite)
     code = main(["bench", "--suite", "fp", "--suites-dir", str(d), "--out", str(tmp_path / "s"), *extra])
     return code, capsys.readouterr().out
 
@@ -92,7 +98,7 @@ def test_bench_reruns_rows_from_other_code_and_keeps_them_with_keep_stale(tmp_pa
 
 
 def test_rows_without_a_fingerprint_are_unknown_and_rerun(tmp_path, capsys):
-    code, _ = _bench(tmp_path, capsys)
+    code, _ = _bench(tmp_path, capsys, suite=SUITE_IDEAL)
     runs = tmp_path / "s" / schema.RUNS_CSV
     # a store written before the column existed: drop it from the header and every row
     with open(runs, newline="") as fh:
@@ -101,9 +107,9 @@ def test_rows_without_a_fingerprint_are_unknown_and_rerun(tmp_path, capsys):
     with open(runs, "w", newline="") as fh:
         csv.writer(fh).writerows([r[:i] for r in rows])   # a v2 store: every column from the fingerprint on is absent
     assert all(r.get("code_fingerprint") is None for r in schema.read_table(runs, schema.RUN_COLUMNS))
-    code, out = _bench(tmp_path, capsys, "--dry-run")
+    code, out = _bench(tmp_path, capsys, "--dry-run", suite=SUITE_IDEAL)
     assert code == 0 and "(recorded by other code: would rerun)" in out and "fingerprint unknown (2)" in out
-    code, out = _bench(tmp_path, capsys)
+    code, out = _bench(tmp_path, capsys, suite=SUITE_IDEAL)
     assert code == 0 and "2 rerun (recorded by other code)" in out
     assert "code_fingerprint" in runs.read_text().splitlines()[0].split(",")   # migrated to v3 (said on stderr)
 
