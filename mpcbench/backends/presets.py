@@ -23,8 +23,9 @@ def load_preset(path: Path) -> SolverPreset:
     """Read and validate one preset file; `ProblemError` on the first mismatch."""
     from mpcbench.backends import BACKENDS, UNAVAILABLE
     name = str(path)
+    from mpcbench.spec.strict import parse_toml
     try:
-        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+        data = parse_toml(Path(path).read_text(encoding="utf-8"), name)
     except OSError as exc:
         raise ProblemError(name, "(file)", "a readable TOML file", exc.strerror or str(exc)) from None
     except UnicodeDecodeError as exc:

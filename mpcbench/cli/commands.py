@@ -220,8 +220,54 @@ def _run_deployment(args) -> int:
     return _run_outputs(args, pb, result, log, dep.controller, dep.solver, paths)
 
 
+# ---- where report / select / compare look by default, and whose store bench may append to ---------
+DEFAULT_OUT = "out"   # bench writes out/SUITE by default (never the committed reports/)
+
+
+def default_store(given) -> str:
+    """``given``, else the one store (a directory with runs.csv) under ./out/; UserError otherwise."""
+    if given is not None:
+        return given
+    root = Path(DEFAULT_OUT)
+    found = sorted(str(d) for d in root.iterdir() if (d / "runs.csv").is_file()) if root.is_dir() else []
+    if len(found) == 1:
+        return found[0]
+    if not found:
+        raise UserError(f"store: expected a store directory, got none given and no store under ./{DEFAULT_OUT}/ "
+                        "(run `mpcbench bench` first, or name the store, e.g. reports/latest)")
+    raise UserError(f"store: expected one store, got none given and {len(found)} under ./{DEFAULT_OUT}/ "
+                    f"({', '.join(found)}): name one")
+
+
+def foreign_store(out) -> str | None:
+    """Why the store at ``out`` was measured elsewhere (another host/CPU, another code version), or None."""
+    import json
+
+    from mpcbench.harness.store import git_state
+    from mpcbench.util.machine import cpu_name
+    mj = Path(out) / "machine.json"
+    if not mj.is_file():
+        return None
+    try:
+        m = json.loads(mj.read_text(encoding="utf-8"))
+    except (OSError, ValueError, UnicodeDecodeError):
+        return f"its {mj} is unreadable"
+    if not isinstance(m, dict):
+        return f"its {mj} is not a JSON object"
+    import socket
+    why = []
+    for k, here in (("host", socket.gethostname()), ("cpu", cpu_name())):
+        if m.get(k) not in (None, here):
+            why.append(f"{k} {m.get(k)!r} (here: {here!r})")
+    commit = git_state()[0]
+    if m.get("git_commit") and commit and m["git_commit"] != commit:
+        why.append(f"code commit {str(m['git_commit'])[:12]} (here: {commit[:12]})")
+    return "; ".join(why) or None
+
+
 def cmd_report(args) -> int:
     from mpcbench.harness.report import write_report
+    args.store = default_store(args.store)
     paths = write_report(args.store)
     print("wrote " + ", ".join(str(p) for p in paths))
     return 0
@@ -233,7 +279,7 @@ def cmd_select(args) -> int:
 
     from mpcbench.harness.deployment_toml import select_deployment
     from mpcbench.harness.select import render_text
-    sel, out = select_deployment(args.store, args.deadline_ms, args.cores)
+    sel, out = select_deployment(default_store(args.store), args.deadline_ms, args.cores, replace=args.replace)
     if args.json:
         print(json.dumps(out, indent=2, sort_keys=True))
     elif out["deployment"] is None:
@@ -246,7 +292,8 @@ def cmd_select(args) -> int:
 
 def cmd_compare(args) -> int:
     from mpcbench.harness.compare import compare, render
-    print("\n".join(render(compare(args.store_a, args.store_b), args.store_a, args.store_b)))
+    b = default_store(args.store_b)
+    print("\n".join(render(compare(args.store_a, b), args.store_a, b)))
     return 0
 
 
@@ -311,7 +358,18 @@ def cmd_bench(args) -> int:
     from mpcbench.harness.runner import dry_run, run_bench
     from mpcbench.harness.suites import load_suite
 
-    suite = load_suite(args.suite, args.suites_dir, args.problems_dir, args.solvers_dir, _bench_axes(args))
+    from mpcbench.harness.suite_checks import check_suite
+    axes = _bench_axes(args)
+    suite = load_suite(args.suite, args.suites_dir, args.problems_dir, args.solvers_dir, axes)
+    check_suite(suite, axes, args.executor, remote=args.executor == "dask" and bool(args.scheduler or
+                                                                                   args.scheduler_file))
+    if args.out is None:
+        args.out = str(Path(DEFAULT_OUT) / suite.id)
+    if not args.dry_run and not args.append_foreign:
+        why = foreign_store(args.out)
+        if why:
+            raise UserError(f"{args.out}: expected a store measured here with this code, got one measured with "
+                            f"{why}: pass --append-foreign to add this machine's rows to it, or use another --out")
     if args.dry_run:
         dry_run(suite, args.out)
         return 0

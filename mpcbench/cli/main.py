@@ -113,7 +113,11 @@ def _parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("bench", help="run a benchmark suite into a resumable store (runs.csv + records)")
     p.add_argument("--suite", default="quick", help="suite name (see suites/) or path to a .toml file")
-    p.add_argument("--out", default="reports/latest", help="store directory (resumed if it exists)")
+    p.add_argument("--out", default=None,
+                   help="store directory, resumed if it exists (default: out/SUITE, outside the committed reports/)")
+    p.add_argument("--append-foreign", action="store_true",
+                   help="allow adding rows to a store measured on another machine or another code version "
+                        "(refused otherwise: its timings would be mixed with this machine's)")
     p.add_argument("--problems", default=None, help="comma-separated problems (replaces the suite's)")
     p.add_argument("--controllers", default=None, help="comma-separated controllers (replaces the suite's)")
     p.add_argument("--solvers", default=None, help='comma-separated presets or "all" (replaces the suite\'s)')
@@ -129,17 +133,21 @@ def _parser() -> argparse.ArgumentParser:
 
 def _harness_parsers(sub) -> None:
     """report, select, compare: read a store written by `mpcbench bench`."""
+    default_store = "store directory (default: the one store under ./out/ that `mpcbench bench` wrote)"
     p = sub.add_parser("report", help="regenerate report.md and its figures from a store alone")
-    p.add_argument("store", nargs="?", default="reports/latest", help="store directory (default reports/latest)")
+    p.add_argument("store", nargs="?", default=None, help=default_store)
     p = sub.add_parser("select", help="choose the deployable configuration from a store; writes deployment.toml")
-    p.add_argument("store", nargs="?", default="reports/latest", help="store directory (default reports/latest)")
+    p.add_argument("store", nargs="?", default=None, help=default_store)
+    p.add_argument("--replace", action="store_true",
+                   help="when nothing is feasible, remove the existing deployment.toml (default: keep the last good "
+                        "one and write the failed attempt's reasons to selection-failed.txt beside it)")
     p.add_argument("--deadline-ms", type=float, default=None,
                    help="p99 cycle-time budget [ms] (default: the suite's [select] deadline_ms, else dt / 2)")
     p.add_argument("--cores", type=int, default=None, help="only rows measured under this core budget")
     p.add_argument("--json", action="store_true", help="print the selection as JSON")
     p = sub.add_parser("compare", help="two stores side by side: cycle-time ratios and RMSE changes per cell")
     p.add_argument("store_a")
-    p.add_argument("store_b")
+    p.add_argument("store_b", nargs="?", default=None, help=default_store)
 
 
 def main(argv=None) -> int:

@@ -91,24 +91,52 @@ def write_deployment(path: Path, doc: dict) -> None:
     write_text(path, text)
 
 
-def select_deployment(store_dir, deadline_ms: float | None = None, cores: int | None = None) -> tuple[Selection, dict]:
-    """Select from the store at store_dir and write its deployment.toml, or, when nothing is feasible,
-    remove a stale one. Returns the selection and its record: `Selection.as_dict()` plus "deployment"
-    (the file written, or None) and, when nothing is feasible, "message" (what happened to the file)."""
+FAILED_SELECTION = "selection-failed.txt"   # beside deployment.toml: why the last attempt chose nothing
+
+
+def nothing_feasible_cause(sel: Selection) -> str:
+    """Why nothing was chosen, in one clause: the --cores filter when it removed every candidate."""
+    if not sel.candidates and sel.excluded:
+        budgets = sorted({e.rsplit("cores = ", 1)[-1] for e in sel.excluded})
+        return (f"--cores {sel.cores} excluded every MPC row ({len(sel.excluded)} row(s), measured with cores = "
+                f"{', '.join(budgets)}): no candidate is left")
+    if not sel.candidates:
+        return "the store holds no MPC candidate (pid and oracle-mpc are never selected)"
+    return f"nothing feasible at deadline {sel.deadline_ms:g} ms among {len(sel.candidates)} candidate(s)"
+
+
+def select_deployment(store_dir, deadline_ms: float | None = None, cores: int | None = None,
+                      replace: bool = False) -> tuple[Selection, dict]:
+    """Select from the store at store_dir and write its deployment.toml. When nothing is feasible the
+    last good deployment.toml is kept (removed only with ``replace``) and the failed attempt's reasons
+    go to selection-failed.txt beside it; a successful selection removes that file. Returns the
+    selection and its record: `Selection.as_dict()` plus "deployment" (the file written, or None) and,
+    when nothing is feasible, "message" (what happened to the files)."""
+    from mpcbench.harness.select import render_text
+    from mpcbench.util.io import write_text
     store = load_store(store_dir)
     if cores is not None and cores < 1:
         raise UserError(f"--cores: expected an integer >= 1, got {cores}")
     sel = select(store, deadline_ms, cores)
     target = store.path / schema.DEPLOYMENT_TOML
+    failed = store.path / FAILED_SELECTION
     out = sel.as_dict()
     if sel.choice is None:
-        removed = target.is_file()
+        cause = nothing_feasible_cause(sel)
+        write_text(failed, f"# the last `mpcbench select` on this store chose nothing: {cause}\n"
+                   + "\n".join(render_text(sel)) + "\n")
+        kept = target.is_file() and not replace
+        removed = target.is_file() and replace
         if removed:
             target.unlink()
         out["deployment"] = None
-        out["message"] = (f"nothing feasible at deadline {sel.deadline_ms:g} ms among {len(sel.candidates)} "
-                          "candidate(s): no deployment.toml written" + (f"; removed the stale {target}" if removed else ""))
+        out["failed_attempt"] = str(failed)
+        out["message"] = (f"{cause}: no deployment.toml written; reasons in {failed}"
+                          + (f"; kept the last good {target} (--replace removes it)" if kept else "")
+                          + (f"; removed {target} (--replace)" if removed else ""))
         return sel, out
     write_deployment(target, deployment_doc(store, sel))
+    if failed.is_file():
+        failed.unlink()
     out["deployment"] = str(target)
     return sel, out

@@ -29,10 +29,35 @@ def preset_record(preset) -> dict | None:
     return {"name": preset.name, "backend": preset.backend, "options": preset.options, "native": preset.native}
 
 
+# How a cell is measured changes what its row means (timing in isolation or not, the core budget,
+# a cold private compile cache, a second set-up, timed cells run concurrently on disjoint CPUs):
+# a value other than the default enters the config hash, so changing it reruns the cell. Defaults
+# stay out, so hashes of rows measured with the defaults are unchanged.
+MEASUREMENT_DEFAULTS = {"timed": True, "cores": 1, "compile_cache": "shared", "setup_warm": False,
+                        "isolation": "one-at-a-time"}
+
+
+def measurement_fields(spec: dict) -> dict:
+    """The measurement settings of ``spec`` that differ from `MEASUREMENT_DEFAULTS`."""
+    return {k: spec[k] for k, d in MEASUREMENT_DEFAULTS.items() if k in spec and spec[k] != d}
+
+
 def config_hash(problem_rec: dict, preset_rec: dict | None, spec: dict, versions: dict) -> str:
-    return schema.short_hash({"problem": problem_rec, "preset": preset_rec, "controller": spec["controller"],
-                              "support_size": spec["support_size"], "gp_seed": spec["gp_seed"],
-                              "noise_seed": spec["noise_seed"], "overrides": spec["overrides"], "versions": versions})
+    rec = {"problem": problem_rec, "preset": preset_rec, "controller": spec["controller"],
+           "support_size": spec["support_size"], "gp_seed": spec["gp_seed"],
+           "noise_seed": spec["noise_seed"], "overrides": spec["overrides"], "versions": versions}
+    rec.update(measurement_fields(spec))
+    return schema.short_hash(rec)
+
+
+def with_isolation(cells: list[dict], concurrent: bool) -> None:
+    """Mark timed cells that an executor runs concurrently (on disjoint CPUs) in their config hash."""
+    if not concurrent:
+        return
+    for c in cells:
+        if c.get("timed") and c.get("isolation") != "concurrent":
+            c["isolation"] = "concurrent"
+            c["config_hash"] = schema.short_hash({"config": c["config_hash"], "isolation": "concurrent"})
 
 
 def spec_key(spec: dict) -> tuple:

@@ -29,10 +29,32 @@ def save(fig, path) -> None:
     plt.close(fig)
 
 
-def sweep_figure(path, series: dict) -> None:
-    """Support-set sweep: ``series`` {(controller, preset): [(M, mean pos RMSE [m], p99 cycle [ms])]}."""
+def _log_axis(ax, axis: str, values, min_factor: float = 4.0) -> None:
+    """A log axis readable whatever the data: limits spanning at least ``min_factor`` (so at least two
+    labelled ticks at 1, 2, 3, 5 x 10^k), plain-number labels."""
+    from matplotlib.ticker import FormatStrFormatter, LogLocator, NullFormatter, NullLocator
+    import math
+    v = [float(a) for a in values if a is not None and math.isfinite(a) and a > 0]
+    getattr(ax, f"set_{axis}scale")("log")
+    if v:
+        lo, hi = min(v) / 1.25, max(v) * 1.25
+        if hi / lo < min_factor:
+            c, half = math.sqrt(lo * hi), math.sqrt(min_factor)
+            lo, hi = c / half, c * half
+        getattr(ax, f"set_{axis}lim")(lo, hi)
+    a = getattr(ax, f"{axis}axis")
+    a.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 3.0, 5.0)))
+    a.set_major_formatter(FormatStrFormatter("%g"))
+    a.set_minor_locator(NullLocator())
+    a.set_minor_formatter(NullFormatter())
+
+
+def sweep_fig(series: dict):
+    """The support-set sweep figure (not saved): ``series`` {(controller, preset): [(M, mean pos RMSE
+    [m], p99 cycle [ms])]}. Both y axes are logarithmic (a failed configuration's large RMSE does not
+    flatten the others), x ticks are the measured M values."""
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.2))
-    fig.subplots_adjust(left=0.07, right=0.8, bottom=0.13, top=0.9, wspace=0.28)
+    fig.subplots_adjust(left=0.09, right=0.78, bottom=0.13, top=0.9, wspace=0.3)
     col = _colours(sorted({p for _, p in series}))
     for (c, p) in sorted(series):
         pts = sorted(series[(c, p)])
@@ -42,30 +64,50 @@ def sweep_figure(path, series: dict) -> None:
         a2.plot(Ms, [t for _, _, t in pts], CONTROLLER_LINES.get(c, "-"), marker=CONTROLLER_MARKERS.get(c, "o"),
                 color=col[p], ms=4, lw=1)
     a1.set(xlabel="support size M", ylabel="position RMSE [m] (mean over problems)", title="accuracy vs M")
-    a2.set(xlabel="support size M", ylabel="p99 cycle time [ms] (max over cells)", title="p99 cycle vs M",
-           yscale="log")
-    from matplotlib.ticker import NullFormatter, ScalarFormatter
-    a2.yaxis.set_major_formatter(ScalarFormatter())
-    a2.yaxis.set_minor_formatter(NullFormatter())
+    a2.set(xlabel="support size M", ylabel="p99 cycle time [ms] (max over cells)", title="p99 cycle vs M")
+    _log_axis(a1, "y", [r for pts in series.values() for _, r, _ in pts])
+    _log_axis(a2, "y", [t for pts in series.values() for _, _, t in pts])
+    Ms = sorted({m for pts in series.values() for m, _, _ in pts})
+    span = (Ms[-1] - Ms[0]) if len(Ms) > 1 else Ms[0]
     for a in (a1, a2):
+        a.set_xticks(Ms, [str(m) for m in Ms])
+        a.set_xlim(Ms[0] - 0.08 * span - 0.5, Ms[-1] + 0.08 * span + 0.5)
         a.grid(alpha=0.3)
     fig.legend(*a1.get_legend_handles_labels(), loc="center right", fontsize=7, frameon=False)
-    save(fig, path)
+    return fig
 
 
-def pareto_figure(path, points: list[dict], front: list[int], deadlines=()) -> None:
-    """Tracking error vs p99 cycle time; colour = preset (backend), marker = controller, size = M.
+def sweep_figure(path, series: dict) -> None:
+    """`sweep_fig` saved to ``path``."""
+    save(sweep_fig(series), path)
 
-    ``points``: dicts with label, controller, preset, M, p99, score; ``front``: indices on the front.
+
+def marker_size(M) -> float:
+    """Scatter marker area [pt^2] for support size M (no M: the smallest)."""
+    return 18 + 2.0 * (M or 0)
+
+
+def pareto_fig(points: list[dict], front: list[int], deadlines=(), *, deadline: float | None = None,
+               deadline_source: str = "", chosen: str | None = None, failed: list[dict] = ()):
+    """Tracking error vs p99 cycle time (not saved); colour = preset, marker = controller, size = M.
+
+    ``points``: feasible configurations (dicts with label, controller, preset, M, p99, score);
+    ``front``: indices on the Pareto front; ``deadlines``: the ladder [ms], each line labelled;
+    ``deadline``: the store's own deadline [ms], drawn red; ``chosen``: the label `select` picks at it,
+    ringed in red; ``failed``: configurations unusable whatever the deadline (dicts with label, p99,
+    score (or None) and why), drawn grey with their failed criterion.
     """
-    fig, ax = plt.subplots(figsize=(10, 5.2))
-    fig.subplots_adjust(left=0.08, right=0.8, bottom=0.11, top=0.92)
-    col = _colours(sorted({p["preset"] for p in points}))
+    import math
+
+    from matplotlib.lines import Line2D
+    fig, ax = plt.subplots(figsize=(10.5, 5.6))
+    fig.subplots_adjust(left=0.08, right=0.74, bottom=0.11, top=0.9)
+    col = _colours(sorted({p["preset"] for p in points} | {p["preset"] for p in failed if p.get("preset")}))
     for p in points:
-        size = 18 + 2.0 * (p["M"] or 0)
-        ax.scatter([p["p99"]], [p["score"]], s=size, color=col[p["preset"]],
+        ax.scatter([p["p99"]], [p["score"]], s=marker_size(p["M"]), color=col[p["preset"]],
                    marker=CONTROLLER_MARKERS.get(p["controller"], "o"), alpha=0.8, zorder=3)
     fr = sorted((points[i] for i in front), key=lambda p: p["p99"])
+    h = []
     if fr:
         xs, ys = [fr[0]["p99"]], [fr[0]["score"]]
         for p in fr[1:]:
@@ -74,17 +116,72 @@ def pareto_figure(path, points: list[dict], front: list[int], deadlines=()) -> N
         ax.plot(xs, ys, "k-", lw=1, zorder=2, label="Pareto front")
         ax.scatter([p["p99"] for p in fr], [p["score"] for p in fr], s=90, facecolors="none", edgecolors="k",
                    lw=1.2, zorder=4)
-    for d in deadlines:
-        ax.axvline(d, color="0.6", lw=0.6, ls=":", zorder=1)
+    # failed configurations: grey, at their (p99, relative RMSE) when both are known, else listed in a note
+    ys_ok = [p["score"] for p in points] or [1.0]
+    top = max(ys_ok)
+    unplotted = []
+    for p in failed:
+        x, y = p.get("p99"), p.get("score")
+        if x is None or y is None or not (math.isfinite(x) and math.isfinite(y)) or x <= 0:
+            unplotted.append(p)
+            continue
+        ax.scatter([x], [y], s=marker_size(p.get("M")), color="0.65", marker="x", lw=1, zorder=2, gid="failed")
+        ax.annotate(p["why"], (x, y), xytext=(4, -8), textcoords="offset points", fontsize=6, color="0.45",
+                    gid="failed-why")
+        top = max(top, y)
+    if failed:
+        crit = {}
+        for p in failed:
+            crit[p["why"]] = crit.get(p["why"], 0) + 1
+        h.append(Line2D([], [], color="0.65", marker="x", ls="", label="failed (grey): " + ", ".join(
+            f"{k} {v}" for k, v in sorted(crit.items()))))
+    if unplotted:
+        ax.text(0.01, 0.99, f"{len(unplotted)} failed configuration(s) without a p99 or RMSE to plot: "
+                + "; ".join(f"{p['label']} ({p['why']})" for p in unplotted[:3])
+                + (" ..." if len(unplotted) > 3 else ""), transform=ax.transAxes, fontsize=6, color="0.4",
+                va="top", wrap=True, gid="failed-unplotted")
+    # the deadline ladder (grey, each labelled), the store's deadline (red, in the legend)
     ax.set_xscale("log")
-    ax.set(xlabel="p99 cycle time [ms] (step + GP refit, max over cells; dotted: deadline ladder)",
-           ylabel="relative position RMSE (mean over problems; 1 = best)",
-           title="tracking error vs p99 cycle time (marker: controller, size: M)")
-    ax.grid(alpha=0.3, which="both")
-    from matplotlib.lines import Line2D
-    h, _ = ax.get_legend_handles_labels()
-    h = [Line2D([], [], color=col[n], marker="s", ls="", label=n) for n in sorted(col)] + h
-    h += [Line2D([], [], color="k", marker=m, ls="", label=c) for c, m in sorted(CONTROLLER_MARKERS.items())
-          if any(p["controller"] == c for p in points)]
-    fig.legend(handles=h, loc="center right", fontsize=8, frameon=False)
-    save(fig, path)
+    for d in deadlines:
+        if deadline is not None and abs(d - deadline) < 1e-9:
+            continue
+        ax.axvline(d, color="0.55", lw=0.7, ls=(0, (2, 3)), zorder=1, gid=f"ladder-{d:g}")
+        ax.text(d, 1.005, f"{d:g} ms", transform=ax.get_xaxis_transform(), ha="center", va="bottom", fontsize=7,
+                color="0.4", gid="ladder-label")
+    if deadline is not None:
+        ax.axvline(deadline, color="tab:red", lw=1.6, ls="--", zorder=1, gid="deadline",
+                   label=f"deadline {deadline:g} ms" + (f" ({deadline_source})" if deadline_source else ""))
+        ax.text(deadline, 1.005, f"{deadline:g} ms", transform=ax.get_xaxis_transform(), ha="center", va="bottom",
+                fontsize=7, color="tab:red", fontweight="bold", gid="deadline-label")
+    if chosen is not None:
+        ch = next((p for p in points if p["label"] == chosen), None)
+        if ch is not None:
+            ax.scatter([ch["p99"]], [ch["score"]], s=260, marker="o", facecolors="none", edgecolors="tab:red",
+                       lw=2.0, zorder=5, gid="chosen",
+                       label=f"chosen at {deadline:g} ms: {chosen}" if deadline is not None else f"chosen: {chosen}")
+    xs_all = [p["p99"] for p in points] + [p["p99"] for p in failed if p not in unplotted] + list(deadlines) + (
+        [deadline] if deadline is not None else [])
+    xs_all = [x for x in xs_all if x is not None and x > 0]
+    if xs_all:
+        ax.set_xlim(min(xs_all) / 1.5, max(xs_all) * 1.5)
+    ax.set_ylim(min(ys_ok + [1.0]) - 0.02 * max(top - 1.0, 0.05), top + 0.08 * max(top - 1.0, 0.05))
+    ax.set(xlabel="p99 cycle time [ms] (step + GP refit, max over cells; dashed: deadline ladder)",
+           ylabel="relative position RMSE (mean over problems; 1 = best)")
+    ax.set_title("tracking error vs p99 cycle time (colour: preset, marker: controller, size: M)", pad=16)
+    ax.grid(alpha=0.3, which="major")
+    hh, _ = ax.get_legend_handles_labels()
+    leg = [Line2D([], [], color=col[n], marker="s", ls="", label=n) for n in sorted(col)]
+    leg += [Line2D([], [], color="k", marker=m, ls="", label=c) for c, m in sorted(CONTROLLER_MARKERS.items())
+            if any(p["controller"] == c for p in list(points) + list(failed))]
+    Ms = sorted({p["M"] for p in list(points) + list(failed) if p.get("M") is not None})
+    if Ms:
+        show = Ms if len(Ms) <= 4 else [Ms[0], Ms[len(Ms) // 3], Ms[2 * len(Ms) // 3], Ms[-1]]
+        leg += [Line2D([], [], color="0.5", marker="o", ls="", markersize=math.sqrt(marker_size(m)),
+                       label=f"M = {m}") for m in sorted(set(show))]
+    fig.legend(handles=leg + hh + h, loc="center right", fontsize=7.5, frameon=False)
+    return fig
+
+
+def pareto_figure(path, points: list[dict], front: list[int], deadlines=(), **kw) -> None:
+    """`pareto_fig` saved to ``path``."""
+    save(pareto_fig(points, front, deadlines, **kw), path)

@@ -47,7 +47,7 @@ def write_report(store_dir) -> list[Path]:
         if spec[0] == "sweep":
             F.sweep_figure(path, spec[1])
         else:
-            F.pareto_figure(path, spec[1], spec[2], deadlines=LADDER_MS)
+            F.pareto_figure(path, spec[1], spec[2], deadlines=LADDER_MS, **(spec[3] if len(spec) > 3 else {}))
         written.append(path)
     md = store.path / schema.REPORT_MD
     write_text(md, text)

@@ -58,12 +58,40 @@ def _pareto_points(ctx: Ctx):
     return pts, front
 
 
+def _failed_points(ctx: Ctx, pts: list[dict]) -> list[dict]:
+    """The configurations unusable whatever the deadline, for the figure: p99, relative RMSE against the
+    best feasible one per problem (None when not comparable), and the failed criterion."""
+    if ctx.clean is None:
+        return []
+    best: dict = {}
+    for c in ctx.clean.feasible:
+        for p, v in c.pos_rmse.items():
+            best[p] = min(best.get(p, math.inf), v)
+    out = []
+    for c in ctx.clean.rejected:
+        ctl, preset, m, ov = c.config
+        rel = [v / best[p] for p, v in c.pos_rmse.items() if best.get(p) and math.isfinite(v)]
+        out.append({"label": c.label, "controller": ctl, "preset": preset, "M": m, "p99": c.cycle_p99_max,
+                    "score": mean_of(rel) if rel and len(rel) == len(best) else None, "why": c.criterion})
+    return out
+
+
+def _chosen_label(ctx: Ctx) -> str | None:
+    if ctx.deadline is None or ctx.clean is None:
+        return None
+    ch = ctx.select(ctx.deadline).choice
+    return ch.label if ch is not None else None
+
+
 def section_pareto(ctx: Ctx, figures: dict) -> list[str]:
     pts, front = _pareto_points(ctx)
     out = ["## Accuracy against p99 cycle time", ""]
     if not pts:
         return out + ["No MPC configuration passed every criterion other than the deadline; nothing to plot.", ""]
-    figures["pareto.png"] = ("pareto", pts, front)
+    chosen = _chosen_label(ctx)
+    figures["pareto.png"] = ("pareto", pts, front, {"deadline": ctx.deadline, "chosen": chosen,
+                                                    "deadline_source": "this store's default" if ctx.deadline else "",
+                                                    "failed": _failed_points(ctx, pts)})
     out += ["Points: every MPC configuration with a finished, failure-free, cross-check-clean cell on every "
             "problem x seed x repeat (others are listed under Reliability and in the selection). Error = mean over "
             "problems of the position RMSE relative to the best such configuration (1 = best); p99 = the worst "
@@ -184,9 +212,13 @@ def section_conclusion(ctx: Ctx) -> list[str]:
         if nom and gp:
             gains.append(1 - min(gp) / min(nom))
     if gains:
+        paper = [p for p in ctx.problems if (ctx.store.problem_snapshot(p) or {}).get("paper")]
+        claim = ("; the paper claims more than 40% on its scenarios" if paper and len(paper) == len(ctx.problems)
+                 else f"; the paper's more-than-40% claim concerns its own scenarios ({', '.join(paper)} here)"
+                 if paper else "")
         pts.append(f"GP correction: the best GP-MPC cell's position RMSE is {100 * np.mean(gains):.0f}% below the "
                    f"best nominal-MPC cell's on average over {len(gains)} problem(s) (range "
-                   f"{100 * min(gains):.0f}% to {100 * max(gains):.0f}%; the paper claims more than 40%).")
+                   f"{100 * min(gains):.0f}% to {100 * max(gains):.0f}%{claim}).")
     reps = len({r.get("repeat") for r in ctx.rows})
     pts.append("Timing differences smaller than the spread between repeats are noise"
                + (" (one repeat here: the spread is unknown, so treat close timings as ties)." if reps < 2 else "."))

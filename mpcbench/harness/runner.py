@@ -130,23 +130,42 @@ def recorded_crosschecks(store: Store) -> set:
 
 
 # ---- dry run -----------------------------------------------------------------------------------------
+def unavailable_presets(suite) -> dict:
+    """{preset name: why} for the suite's presets that cannot run here (their cells are recorded
+    ``unavailable`` by the client itself, without spawning a process)."""
+    from mpcbench.backends import availability
+    out = {}
+    for name, p in suite.presets.items():
+        ok, why = availability(p)
+        if not ok:
+            out[name] = why or "unavailable"
+    return out
+
+
 def dry_run(suite, out, echo=print) -> dict:
     """List every cell with its estimated duration; writes nothing."""
     cells, notes, checks = expand.expand(suite)
     store = Store(out)
     have = recorded_runs(store) if (store.dir / schema.RUNS_CSV).is_file() else {}
+    unavailable = unavailable_presets(suite)
+    for name, why in sorted(unavailable.items()):
+        n = sum(1 for c in cells if c.get("preset") == name)
+        echo(f"  note: {name} is unavailable here ({why}): its {n} cell(s) would be recorded `unavailable` "
+             "without running")
     total, skip = 0.0, 0
     echo(f"suite {suite.id}: {len(cells)} cells ({suite.repeats} repeat(s)), "
          f"{'timed' if suite.timing else 'untimed'}, {suite.cores} core(s) per timed cell"
          + (f", private compile cache {private_cache_dir(suite, out)}" if private_cache_dir(suite, out) else ""))
     for i, c in enumerate(cells, 1):
         rec = is_recorded(have.get(tuple(c["key"])), c)
-        est = estimate_s(c)
+        na = c.get("preset") in unavailable
+        est = 0.0 if na else estimate_s(c)
         if rec:
             skip += 1
         else:
             total += est
-        echo(f"  [{i}/{len(cells)}] {describe(c)}  ~{est:.1f} s" + ("  (recorded: would skip)" if rec else ""))
+        echo(f"  [{i}/{len(cells)}] {describe(c)}  ~{est:.1f} s" + ("  (recorded: would skip)" if rec else "")
+             + ("  (unavailable: recorded without running)" if na and not rec else ""))
     cc_total = sum(estimate_crosscheck_s(s, cells) for s in checks)
     for s in checks:
         echo(f"  crosscheck {describe(s)} presets {','.join(s['presets'])}  ~{estimate_crosscheck_s(s, cells):.0f} s")
@@ -285,6 +304,7 @@ def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, comm
         echo(line)
     versions = cellmod.package_versions()
     cells, notes, checks = expand.expand(suite, versions)
+    expand.with_isolation(cells, _window(executor, suite.timing) > 1 and suite.timing)
     cache_dir = private_cache_dir(suite, store.dir)
     if cache_dir is not None:   # every cell and crosscheck of this bench compiles into the store's own cache
         for spec in cells + checks:
@@ -360,8 +380,20 @@ def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, comm
                          "verdict": "crosscheck " + ", ".join(f"{r['preset']} {r['verdict']}" for r in rows),
                          "error": worst.get("reason")}, wall)
 
+    unavailable = unavailable_presets(suite)
+    window = _window(executor, suite.timing)
+    slots = max(1, int(getattr(executor, "max_in_flight", 1) or 1))
+    if window < slots:
+        echo(f"note: timed cells run one at a time although the executor has {slots} slots: each timed cell is "
+             f"confined to {suite.cores} CPU(s) and the executor cannot give concurrent cells disjoint CPUs here "
+             f"({len(os.sched_getaffinity(0))} CPU(s) available), so concurrent cells would distort each other's "
+             "timing (timing = false in the suite runs cells concurrently)", flush=True)
     try:
-        _drain(executor, cellmod.run_cell, todo, _window(executor, suite.timing), max_retries, on_run, prog)
+        for spec in [c for c in todo if c.get("preset") in unavailable]:   # recorded here: no process spawned
+            on_run(spec, cellmod.failed(spec, "unavailable", f"solver preset '{spec['preset']}' is unavailable: "
+                                        f"{unavailable[spec['preset']]}", wall_s=0.0), None, 0.0)
+        todo = [c for c in todo if c.get("preset") not in unavailable]
+        _drain(executor, cellmod.run_cell, todo, window, max_retries, on_run, prog)
         _drain(executor, crosscheck_cell.run_crosscheck, cc_todo, _window(executor, suite.timing), max_retries, on_check, prog)
     finally:
         prog.close()

@@ -190,6 +190,63 @@ def override_combinations(overrides: dict) -> list[dict]:
     return [dict(zip(keys, vals)) for vals in itertools.product(*(overrides[k] for k in keys))] or [{}]
 
 
+# ---- checks of single axes (kept together so other changes to parse_suite merge cleanly) ------------
+def _normalised(v):
+    """An override value as compared for repeats: numbers as floats, tuples as lists."""
+    if isinstance(v, bool) or isinstance(v, str):
+        return v
+    if isinstance(v, (int, float)):
+        return float(v)
+    if isinstance(v, (list, tuple)):
+        return [_normalised(a) for a in v]
+    if isinstance(v, dict):
+        return {str(k): _normalised(a) for k, a in sorted(v.items())}
+    return v
+
+
+def _check_override_axis(file, k: str, vals: list, fields_seen: dict) -> None:
+    """One override axis: no value twice after normalising (1 and 1.0 are the same run), and no two
+    axes naming the same problem field (``R`` and ``weights.R``)."""
+    import json
+    seen = []
+    for v in vals:
+        n = json.dumps(_normalised(v), sort_keys=True)
+        if n in seen:
+            raise ProblemError(file, f"overrides.{k}", "distinct values (each value is one cell; a repeated value "
+                               "would run the same cell twice under one key)", vals)
+        seen.append(n)
+    target = OVERRIDE_ALIASES.get(k, k)
+    if target in fields_seen:
+        raise ProblemError(file, f"overrides.{k}", f"one axis per problem field (overrides.{fields_seen[target]} "
+                           f"already sets {target})", vals)
+    fields_seen[target] = k
+
+
+def _checked_preset(file, key: str, name: str, solvers_dir, named: bool):
+    """A preset of the suite, loaded and validated (its file's own one-line error). A generated
+    ``sqp-qpsolvers-QP`` must name a QP solver qpsolvers finds here. ``named``: the user named it on the
+    command line, so an unavailable one is refused here, with its install hint, instead of recorded."""
+    from mpcbench.backends import availability
+    from mpcbench.backends.presets import GENERATED_PREFIX, generated_names
+    from mpcbench.spec import catalog
+    if name.startswith(GENERATED_PREFIX) and not name.endswith(".toml") \
+            and name not in catalog.index("solvers", solvers_dir):
+        try:
+            found = generated_names()
+        except ImportError:
+            found = []
+        if name not in found:
+            raise ProblemError(file, key, "a generated preset for a QP solver qpsolvers finds here ("
+                               + (", ".join(found) or "none: qpsolvers is not installed, pip install 'mpcbench[qp]'")
+                               + ")", name)
+    preset = catalog.get_preset(name, solvers_dir)
+    if named:
+        ok, why = availability(preset)
+        if not ok:
+            raise ProblemError(file, key, "solver presets that can run here", f"{name} is unavailable: {why}")
+    return preset
+
+
 # ---- loading -------------------------------------------------------------------------------------------
 def load_suite(name: str, suites_dir=None, problems_dir=None, solvers_dir=None, axes: dict | None = None) -> Suite:
     """Read and validate a suite; ``axes`` (from the command line) replace its axes, validated the same way."""
@@ -201,11 +258,14 @@ def load_suite(name: str, suites_dir=None, problems_dir=None, solvers_dir=None, 
         raise ProblemError(file, "(file)", "a UTF-8 text file", f"byte {exc.start}: not UTF-8") from None
     except OSError as exc:
         raise ProblemError(file, "(file)", "a readable TOML file", exc.strerror or str(exc)) from None
+    from mpcbench.spec.strict import parse_toml
+    data = parse_toml(text, file)
     try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ProblemError(file, "(syntax)", "valid TOML", str(exc)) from None
-    return parse_suite(data, file, text, problems_dir, solvers_dir, axes or {})
+        return parse_suite(data, file, text, problems_dir, solvers_dir, axes or {})
+    except ProblemError as exc:
+        if exc.file == file and exc.key.startswith("--"):   # a command-line value: name the flag, not the file
+            raise UserError(str(exc)[len(file) + 2:]) from None
+        raise
 
 
 def parse_suite(data: dict, file: str, text: str = "", problems_dir=None, solvers_dir=None,
@@ -260,9 +320,10 @@ def parse_suite(data: dict, file: str, text: str = "", problems_dir=None, solver
                                    + (f"; did you mean {near[0]!r}?" if near else ""), a)
         solvers = _list(file, key, v, "str", check, 'a non-empty list of solver preset names, or "all"')
     presets = {}
-    if any(c in MPC_CONTROLLERS for c in controllers):
-        for s in solvers:
-            presets[s] = catalog.get_preset(s, solvers_dir)   # a bad preset file: its own one-line error
+    for s in solvers:   # every named preset is checked, a pid-only suite's too
+        p = _checked_preset(file, key, s, solvers_dir, named=key.startswith("--") and v != "all" and v != ["all"])
+        if any(c in MPC_CONTROLLERS for c in controllers):
+            presets[s] = p
 
     key, v = src("support_sizes")
     support = None
@@ -340,12 +401,14 @@ def parse_suite(data: dict, file: str, text: str = "", problems_dir=None, solver
     if not isinstance(ov, dict):
         raise ProblemError(file, "overrides", "a table of problem fields -> lists of values", ov)
     overrides = {}
+    fields_seen: dict = {}
     for k, vals in ov.items():
         if k in ("id", "gp.seed", "sensor.seed"):
             raise ProblemError(file, f"overrides.{k}", "a problem field other than id and the seeds "
                                "(use gp_seeds / noise_seeds)", vals)
         if not isinstance(vals, list) or not vals:
             raise ProblemError(file, f"overrides.{k}", "a non-empty list of values (one per axis point)", vals)
+        _check_override_axis(file, k, vals, fields_seen)
         overrides[k] = vals
 
     suite = Suite(id=sid, description=desc, source=file, text=text, problems=problems, controllers=controllers,
@@ -354,9 +417,16 @@ def parse_suite(data: dict, file: str, text: str = "", problems_dir=None, solver
                   crosscheck_samples=samples, exclude=exclude, overrides=overrides, cores=cores,
                   deadline_ms=None if deadline is None else float(deadline), presets=presets,
                   compile_cache=cache, setup_warm=setup_warm)
+    from mpcbench.harness.suite_checks import check_size
+    check_size(suite, axes)   # before every override combination is parsed below
+    ids: dict = {}
     for p in problems:
         ppath = catalog.resolve("problems", p, problems_dir)
-        catalog.get_problem(str(ppath))      # the problem file itself: its own one-line error
+        pid_ = catalog.get_problem(str(ppath)).id      # the problem file itself: its own one-line error
+        if pid_ in ids:   # one id, one key and one run JSON: two files with the same id would overwrite each other
+            raise ProblemError(file, src("problems")[0], f"problems with distinct ids ({ids[pid_]!r} and {p!r} "
+                               f"both have id {pid_!r})", p)
+        ids[pid_] = p
         ptext = ppath.read_text(encoding="utf-8")
         pdata = tomllib.loads(ptext)
         suite.problem_files[p], suite.problem_texts[p], suite.problem_data[p] = ppath, ptext, pdata

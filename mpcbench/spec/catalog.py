@@ -84,9 +84,19 @@ def entries(kind: str, extra=None) -> dict[str, Entry]:
     for d, origin in _origins(kind, extra):
         for f in d.glob("*.toml"):
             old = found.get(f.stem)
+            if old is not None and _same_bytes(old.path, f):
+                continue   # an identical copy (a checkout's problems/ beside the installed ones) replaces nothing
             shadows = (old.shadows + ((old.origin, old.path),)) if old else ()
             found[f.stem] = Entry(f.stem, f, origin, shadows)
     return {n: found[n] for n in sorted(found, key=natural_key)}
+
+
+def _same_bytes(a: Path, b: Path) -> bool:
+    """True when two files hold the same bytes (unreadable: False, so the replacement is announced)."""
+    try:
+        return a.stat().st_size == b.stat().st_size and a.read_bytes() == b.read_bytes()
+    except OSError:
+        return False
 
 
 def announce_shadowing(kind: str, found: dict[str, Entry]) -> None:

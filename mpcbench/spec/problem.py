@@ -11,7 +11,6 @@ import dataclasses
 import hashlib
 import math
 import re
-import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
@@ -133,10 +132,8 @@ def load_problem(path: str | Path) -> Problem:
     except UnicodeDecodeError as exc:
         raise ProblemError(name, "(encoding)", "UTF-8 text",
                            f"byte 0x{raw[exc.start]:02x} at offset {exc.start}, which is not UTF-8") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ProblemError(name, "(syntax)", "valid TOML", str(exc)) from None
+    from mpcbench.spec.strict import parse_toml
+    data = parse_toml(text, name)
     pb = parse_problem(data, name)
     if pb.id != path.stem:
         raise ProblemError(name, "id", f"the file's stem {path.stem!r} (problems are found and run by file name)",

@@ -99,3 +99,38 @@ class Table:
             near = difflib.get_close_matches(extra[0], sorted(self.used), n=1, cutoff=0.6)
             hint = f"; did you mean {self.key(near[0])}?" if near else ""
             raise self.err(extra[0], f"no such key (unknown{hint})", self.data[extra[0]])
+
+
+# ---- reading a TOML file's text: size, depth and integer limits ------------------------------------
+MAX_TOML_DEPTH = 32            # nested tables / arrays (a problem file needs 4)
+MAX_TOML_INT = 2 ** 63 - 1     # integers outside +-(2^63 - 1) are refused (TOML's own range)
+
+
+def parse_toml(text: str, file: str) -> dict:
+    """``tomllib.loads(text)`` with one-line `ProblemError`s instead of tracebacks: a syntax error,
+    nesting deeper than `MAX_TOML_DEPTH` (inline tables, arrays or dotted keys) and integers outside
+    the 64-bit range TOML defines (which would overflow on conversion to float)."""
+    import tomllib
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ProblemError(file, "(syntax)", "valid TOML", str(exc)) from None
+    except RecursionError:
+        raise ProblemError(file, "(syntax)", f"TOML nested at most {MAX_TOML_DEPTH} levels deep",
+                           "deeper nesting than the parser can follow") from None
+    stack = [(data, "", 1)]
+    while stack:     # iterative: a deep document must not overflow this check either
+        node, path, depth = stack.pop()
+        if depth > MAX_TOML_DEPTH:
+            raise ProblemError(file, path or "(document)", f"TOML nested at most {MAX_TOML_DEPTH} levels deep",
+                               f"more than {MAX_TOML_DEPTH} levels")
+        items = node.items() if isinstance(node, dict) else enumerate(node)
+        for k, v in items:
+            sub = f"{path}.{k}" if isinstance(node, dict) and path else (str(k) if isinstance(node, dict)
+                                                                          else f"{path}[{k}]")
+            if isinstance(v, (dict, list)):
+                stack.append((v, sub, depth + 1))
+            elif isinstance(v, int) and not isinstance(v, bool) and abs(v) > MAX_TOML_INT:
+                raise ProblemError(file, sub, "an integer within +-(2^63 - 1) (TOML's range)",
+                                   f"an integer of {len(str(abs(v)))} digits")
+    return data

@@ -30,6 +30,22 @@ def run_figure(path, problem, logs: dict, title: str | None = None):
     """One figure: 3-D (or 2-D) path of every controller in ``logs`` {name: RunLog} vs reference,
     and position / yaw error vs time (log scale, from k = 1). ``problem``: anything with ``.id``
     and ``.vehicle`` (a `Problem`, or the stored facts of one)."""
+    _save(run_fig(problem, logs, title), path)
+
+
+def _sparse_3d_ticks(ax, box) -> None:
+    """At most ~2 ticks per 0.3 of the longest box side on each 3-D axis, so the labels of a short
+    (flattened) axis do not run into each other."""
+    from matplotlib.ticker import MaxNLocator
+    box = np.asarray(box, float)
+    if not box.max() > 0:
+        return
+    for axis, side in zip((ax.xaxis, ax.yaxis, ax.zaxis), box / box.max()):
+        axis.set_major_locator(MaxNLocator(nbins=max(2, int(round(6 * side))), min_n_ticks=2))
+
+
+def run_fig(problem, logs: dict, title: str | None = None):
+    """`run_figure`'s figure, not saved."""
     veh = problem.vehicle
     first = next(iter(logs.values()))
     fig = plt.figure(figsize=(15, 5.0))
@@ -42,7 +58,9 @@ def run_figure(path, problem, logs: dict, title: str | None = None):
         ax.set_title("path: x, y, z [m] (vertical axis z)", fontsize=9)
         ax.tick_params(labelsize=7)
         span = np.ptp(first.Xref[:, :3], axis=0)
-        ax.set_box_aspect(np.maximum(span, 0.15 * span.max()))   # true proportions, flat axes kept visible
+        box = np.maximum(span, 0.15 * span.max())
+        ax.set_box_aspect(box)   # true proportions, flat axes kept visible
+        _sparse_3d_ticks(ax, box)
     else:
         ax = fig.add_subplot(gs[0])
         ax.plot(*first.Xref[:, :2].T, "k--", lw=1.2, label="reference")
@@ -65,7 +83,7 @@ def run_figure(path, problem, logs: dict, title: str | None = None):
     ax1.grid(alpha=0.3)
     ax2.grid(alpha=0.3)
     fig.suptitle(title or problem.id)
-    _save(fig, path)
+    return fig
 
 
 def bar_chart(path, groups: list, series: dict, ylabel: str, title: str):
