@@ -166,6 +166,8 @@ def test_tune_pid_without_improvement_writes_only_with_force(tmp_path, monkeypat
 def test_shadowing_is_shown_and_announced_once(tmp_path):
     (tmp_path / "problems").mkdir()
     shutil.copy(SHIPPED_LEMNISCATE, tmp_path / "problems" / "lemniscate.toml")
+    with open(tmp_path / "problems" / "lemniscate.toml", "a") as fh:   # an identical copy replaces nothing
+        fh.write("# my copy\n")
     extra = tmp_path / "more"
     extra.mkdir()
     (extra / "circle-1.toml").write_text('id = "circle-1"\n[reference]\nkind = "circle"\n')
@@ -180,6 +182,8 @@ def test_shadowing_is_shown_and_announced_once(tmp_path):
     sol = tmp_path / "mysolvers"
     sol.mkdir()
     shutil.copy(ROOT / "solvers" / "ipopt.toml", sol / "ipopt.toml")
+    with open(sol / "ipopt.toml", "a") as fh:   # an identical copy replaces nothing
+        fh.write("# my copy\n")
     r = _run(["solvers", "--solvers-dir", str(sol)], cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert r.stderr.count("replaces the shipped solver 'ipopt'") == 1

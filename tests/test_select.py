@@ -172,8 +172,10 @@ def test_nothing_feasible_exit_1_no_file_stale_removed(tmp_path, capsys):
     capsys.readouterr()
     assert run_select(st, "--deadline-ms", "0.1") == 1          # every candidate's p99 is above 0.1 ms
     out = capsys.readouterr().out
-    assert "nothing feasible at deadline 0.1 ms" in out and "removed the stale" in out
-    assert not (st / "deployment.toml").exists()
+    assert "nothing feasible at deadline 0.1 ms" in out and "kept the last good" in out
+    assert (st / "deployment.toml").is_file()                   # kept unless --replace
+    assert run_select(st, "--deadline-ms", "0.1", "--replace") == 1
+    assert "removed" in capsys.readouterr().out and not (st / "deployment.toml").exists()
     assert run_select(st, "--deadline-ms", "0.1", "--json") == 1
     js = json.loads(capsys.readouterr().out)
     assert js["choice"] is None and js["deployment"] is None and len(js["rejected"]) == 3

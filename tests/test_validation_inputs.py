@@ -78,7 +78,9 @@ class _NoSpawn:
     """An executor that must not be asked to run anything (fails the test if it is)."""
     isolates_timing = False
     max_in_flight = 1
-    submitted: list = []
+
+    def __init__(self):
+        self.submitted: list = []
 
     def submit(self, fn, spec):
         self.submitted.append(spec)
@@ -100,7 +102,6 @@ def test_listed_unavailable_preset_is_recorded_without_a_process(tmp_path, capsy
     assert any("acados-rti is unavailable here" in ln and "without running" in ln for ln in lines), lines
     assert any("(unavailable: recorded without running)" in ln for ln in lines)
     ex = _NoSpawn()
-    ex.submitted = []
     res = run_bench(s, tmp_path / "st", ex, progress="lines", echo=lambda *a, **k: None)
     assert ex.submitted == [] and res["counts"] == {"unavailable": 1}
     rows = load_store(tmp_path / "st").runs
@@ -113,7 +114,7 @@ def test_listed_unavailable_preset_is_recorded_without_a_process(tmp_path, capsy
     (["--problems", "nope"], "--problems"),
     (["--solvers", "sqp-qpsolvers-bogus"], "--solvers"),
     (["--repeats", "10000000"], "at most 20000 cells"),
-])
+], ids=["controllers", "problems", "solvers", "repeats-1e7"])
 def test_cli_axis_errors_name_the_flag(capsys, args, fragment):
     code, _, err = _bench(capsys, "--suite", "quick", *args, "--dry-run")
     _one_line_exit_2(code, err, fragment)
@@ -142,7 +143,8 @@ def test_cli_axis_errors_name_the_flag(capsys, args, fragment):
     ('problems = ["lemniscate"]\ncontrollers = ["pid"]\nx = ' + "{a = " * 5000 + "1" + "}" * 5000 + "\n",
      ["nested"]),
     ('problems = ["lemniscate"]\ncontrollers = ["pid"]\n' + ".".join(["a"] * 3000) + " = 1\n", ["nested"]),
-])
+], ids=["pid-missing-solver", "passwd", "bogus-generated", "exclude-all", "cores-1000", "repeats-1e7", "seeds-1e7",
+        "repeat-values", "two-axes-one-field", "huge-int", "deep-array", "deep-table", "deep-dotted"])
 @pytest.mark.parametrize("dry", [True, False])
 def test_suite_refused_at_load_the_same_in_dry_run_and_bench(tmp_path, capsys, body, fragments, dry):
     f = _suite(tmp_path, body)
