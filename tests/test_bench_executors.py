@@ -14,7 +14,7 @@ from mpcbench.harness import schema
 
 from test_harness_runner import VOLATILE, _stable
 
-VOLATILE_HERE = VOLATILE | {"host", "worker"}
+VOLATILE_HERE = VOLATILE | {"host", "worker", "config_hash"}   # concurrent timed cells are marked in the hash
 
 SUITE = """id = "ex"
 problems = ["lemniscate"]

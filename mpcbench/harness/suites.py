@@ -190,6 +190,14 @@ def override_combinations(overrides: dict) -> list[dict]:
     return [dict(zip(keys, vals)) for vals in itertools.product(*(overrides[k] for k in keys))] or [{}]
 
 
+class FlagError(ProblemError):
+    """A command-line axis value is wrong: the message names the flag (``--solvers: expected ...``), not
+    the suite file; ``file``, ``key``, ``expected`` and ``got`` are kept as in `ProblemError`."""
+
+    def __str__(self) -> str:
+        return super().__str__()[len(self.file) + 2:]
+
+
 # ---- checks of single axes (kept together so other changes to parse_suite merge cleanly) ------------
 def _normalised(v):
     """An override value as compared for repeats: numbers as floats, tuples as lists."""
@@ -264,7 +272,7 @@ def load_suite(name: str, suites_dir=None, problems_dir=None, solvers_dir=None, 
         return parse_suite(data, file, text, problems_dir, solvers_dir, axes or {})
     except ProblemError as exc:
         if exc.file == file and exc.key.startswith("--"):   # a command-line value: name the flag, not the file
-            raise UserError(str(exc)[len(file) + 2:]) from None
+            raise FlagError(exc.file, exc.key, exc.expected, exc.got) from None
         raise
 
 
