@@ -302,8 +302,51 @@ def _warn_mixed_fingerprints(store_dir, accept_damaged: bool = False) -> None:
         print(f"mpcbench: warning: {store_dir}: {note}", file=sys.stderr)
 
 
+# ---- where report / select / compare look by default, and whose store bench may append to ---------
+DEFAULT_OUT = "out"   # bench writes out/SUITE by default (never the committed reports/)
+
+
+def default_store(given) -> str:
+    """``given``, else the one store (a directory with runs.csv) under ./out/; UserError otherwise."""
+    if given is not None:
+        return given
+    root = Path(DEFAULT_OUT)
+    found = sorted(str(d) for d in root.iterdir() if (d / "runs.csv").is_file()) if root.is_dir() else []
+    if len(found) == 1:
+        return found[0]
+    if not found:
+        raise UserError(f"store: expected a store directory, got none given and no store under ./{DEFAULT_OUT}/ "
+                        "(run `mpcbench bench` first, or name the store, e.g. reports/latest)")
+    raise UserError(f"store: expected one store, got none given and {len(found)} under ./{DEFAULT_OUT}/ "
+                    f"({', '.join(found)}): name one")
+
+
+def foreign_store(out) -> str | None:
+    """Why the store at ``out`` was measured elsewhere (another host or CPU), or None. Rows of other code
+    are the code fingerprint's business: `bench` reruns them (or keeps them with --keep-stale)."""
+    import json
+
+    from mpcbench.util.machine import cpu_name
+    mj = Path(out) / "machine.json"
+    if not mj.is_file():
+        return None
+    try:
+        m = json.loads(mj.read_text(encoding="utf-8"))
+    except (OSError, ValueError, UnicodeDecodeError):
+        return f"its {mj} is unreadable"
+    if not isinstance(m, dict):
+        return f"its {mj} is not a JSON object"
+    import socket
+    why = []
+    for k, here in (("host", socket.gethostname()), ("cpu", cpu_name())):
+        if m.get(k) not in (None, here):
+            why.append(f"{k} {m.get(k)!r} (here: {here!r})")
+    return "; ".join(why) or None
+
+
 def cmd_report(args) -> int:
     from mpcbench.harness.report import write_report
+    args.store = default_store(args.store)
     _warn_mixed_fingerprints(args.store, args.accept_damaged)
     removed: list = []
     paths = write_report(args.store, accept_damaged=args.accept_damaged, removed=removed)
@@ -359,9 +402,11 @@ def cmd_select(args) -> int:
 
     from mpcbench.harness.deployment_toml import select_deployment
     from mpcbench.harness.select import render_head_to_head, render_text
+    args.store = default_store(args.store)
     _warn_mixed_fingerprints(args.store, args.accept_damaged)
     sel, out = select_deployment(args.store, args.deadline_ms, args.cores, accept_damaged=args.accept_damaged,
-                                 target_slowdown=args.target_slowdown, require_quiet=args.require_quiet)
+                                 target_slowdown=args.target_slowdown, require_quiet=args.require_quiet,
+                                 replace=args.replace)
     h2h = render_head_to_head(getattr(sel, "head_to_head", {}))
     if args.json:
         print(json.dumps(out, indent=2, sort_keys=True))
@@ -389,6 +434,7 @@ def cmd_compare(args) -> int:
     fail_on = C.parse_fail_on(args.fail_on)
     if args.json == "-" and args.markdown == "-":
         raise UserError("--json, --markdown: expected at most one of them on stdout, got both without a FILE")
+    args.store_b = default_store(args.store_b)
     try:
         res = C.compare(args.store_a, args.store_b, th, fail_on=fail_on, require_same_cells=args.require_same_cells,
                         allow_machine_change=args.allow_machine_change,
@@ -473,8 +519,19 @@ def cmd_bench(args) -> int:
     from mpcbench.harness.runner import dry_run, run_bench
     from mpcbench.harness.suites import load_suite
 
-    suite = load_suite(args.suite, args.suites_dir, args.problems_dir, args.solvers_dir, _bench_axes(args),
+    from mpcbench.harness.suite_checks import check_suite
+    axes = _bench_axes(args)
+    suite = load_suite(args.suite, args.suites_dir, args.problems_dir, args.solvers_dir, axes,
                        conditions_dir=args.conditions_dir)
+    check_suite(suite, axes, args.executor, remote=args.executor == "dask" and bool(args.scheduler or
+                                                                                   args.scheduler_file))
+    if args.out is None:
+        args.out = str(Path(DEFAULT_OUT) / suite.id)
+    if not args.dry_run and not args.append_foreign:
+        why = foreign_store(args.out)
+        if why:
+            raise UserError(f"{args.out}: expected a store measured here with this code, got one measured with "
+                            f"{why}: pass --append-foreign to add this machine's rows to it, or use another --out")
     if args.dry_run:
         dry_run(suite, args.out, keep_stale=args.keep_stale)
         return 0

@@ -76,7 +76,7 @@ def write_report(store_dir, accept_damaged: bool = False, removed: list | None =
         elif spec[0] == "slowdown":
             F.slowdown_figure(path, spec[1])
         else:
-            F.pareto_figure(path, spec[1], spec[2], deadlines=LADDER_MS)
+            F.pareto_figure(path, spec[1], spec[2], deadlines=LADDER_MS, **(spec[3] if len(spec) > 3 else {}))
         written.append(path)
     if figdir.is_dir():     # figures of an earlier report that this one does not draw
         for old in (figdir / n for n in REPORT_FIGURES):
