@@ -5,7 +5,7 @@
 ``import mpcbench`` stays light (the CLI sets thread variables before numpy loads).
 """
 
-__version__ = "0.1.0"   # the one source of the version (pyproject reads it); bump with each user-visible release
+__version__ = "0.2.0"   # the one source of the version (pyproject reads it); bump with each user-visible release
 __all__ = ["__version__", "load_controller", "load_deployment"]
 
 
