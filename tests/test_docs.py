@@ -9,8 +9,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 # pages other branches of this round add (linked from the README's "Where to read on" already);
 # remove a name here once its page is in the tree
-PENDING = {"docs/store.md", "docs/validation.md", "docs/compare.md", "docs/conditions.md", "docs/selection.md",
-           "docs/realtime.md", "docs/logs.md", "docs/gp.md"}
+PENDING: set = set()   # docs pages linked before they are written (none)
 
 
 def _tables():
