@@ -325,6 +325,30 @@ def test_record_writes_measurements_not_truth(tmp_path, capsys):
     assert main(["record", "lemniscate", "--noise-std", "1,2", "--log", str(log)]) == 2
 
 
+def test_record_under_a_condition_logs_its_sensor_noise(tmp_path):
+    """--condition sensor-noise: the logged states carry that condition's noise (the same tables the harness
+    applies), checked against the condition file's own numbers; an unknown condition is one line, exit 2."""
+    from mpcbench.spec.conditions import apply_condition, get_condition, sensor_noise
+    from mpcbench.spec.problem import parse_problem
+    from mpcbench.spec.strict import parse_toml
+    log = tmp_path / "rec.csv"
+    assert main(["record", "lemniscate", "--controller", "pid", "--condition", "sensor-noise",
+                 "--log", str(log)]) == 0
+    pb = get_problem("lemniscate")
+    arr = logs.parse_log(log.read_text(), str(log), "auv", pb.vehicle.state_names, pb.vehicle.input_names, pb.dt,
+                         pb.thrust_limit)
+    cond = get_condition("sensor-noise")
+    by_hand = parse_problem(apply_condition(parse_toml(Path(pb.source).read_text(), pb.source), cond), pb.source)
+    _, run, _ = logs.record(by_hand, "pid", None, 0.0, 0)
+    np.testing.assert_allclose(arr.X, run.Y[:-1], atol=1e-7)              # what the controller measured
+    want = np.asarray(sensor_noise(cond.sensor, "auv"))
+    got = np.std(arr.X - run.X[:-1], axis=0)
+    np.testing.assert_allclose(got, want, rtol=0.2)                        # per state, the condition's std
+    bad = tmp_path / "bad.csv"
+    assert main(["record", "lemniscate", "--condition", "no-such-condition", "--log", str(bad)]) == 2
+    assert not bad.exists()
+
+
 def test_shipped_logs_are_package_data():
     import tomllib
     root = Path(__file__).resolve().parent.parent

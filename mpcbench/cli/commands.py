@@ -557,6 +557,20 @@ def cmd_bench(args) -> int:
 
 
 # ---- logs: record, fit-gp (docs/logs.md) -------------------------------------------------------------
+def _with_condition(pb, condition: str, conditions_dir=None):
+    """The problem with an operating condition's tables applied, parsed again from its file's table (as the
+    harness applies a suite's condition, `harness.suites.problem_table`)."""
+    from pathlib import Path
+
+    from mpcbench.spec.conditions import apply_condition, get_condition
+    from mpcbench.spec.problem import parse_problem
+    from mpcbench.spec.strict import parse_toml
+    cond = get_condition(condition, conditions_dir)
+    path = Path(pb.source)
+    data = apply_condition(parse_toml(path.read_text(encoding="utf-8"), str(path)), cond)
+    return parse_problem(data, str(path), base_dir=path.parent)
+
+
 def cmd_record(args) -> int:
     import math
 
@@ -564,6 +578,8 @@ def cmd_record(args) -> int:
     from mpcbench.spec.catalog import get_preset, get_problem, in_package
     from mpcbench.util.io import check_writable, write_text
     pb = get_problem(args.problem, args.problems_dir)
+    if args.condition is not None:
+        pb = _with_condition(pb, args.condition, getattr(args, "conditions_dir", None))
     if args.controller == "pid" and args.solver is not None:
         raise UserError(f"--solver: expected only with an MPC controller (pid uses no solver), got {args.solver}")
     if args.controller != "pid":

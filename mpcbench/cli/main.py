@@ -225,6 +225,9 @@ def _log_parsers(sub, dirs) -> None:
     p.add_argument("problem", help="problem id or path to a .toml file")
     p.add_argument("--controller", choices=CONTROLLER_NAMES, default="pid", help="controller driving the vehicle")
     p.add_argument("--solver", default=None, help="solver preset of an MPC controller (default ipopt); refused with pid")
+    p.add_argument("--condition", default=None, metavar="ID",
+                   help="operating condition applied to the problem (`mpcbench conditions`): its sensor noise is on "
+                        "what is logged, its plant and current act on the vehicle (default: none, the problem as is)")
     p.add_argument("--excite-std", type=float, default=0.0,
                    help="std [N] of the seeded random perturbation added to every thrust (spreads the data)")
     p.add_argument("--excite-seed", type=int, default=0, help="seed of the excitation")

@@ -99,15 +99,24 @@ def _g(v, fmt):
     return "-" if v is None else format(v, fmt)
 
 
-def cell_label(k: tuple) -> str:
+def _cell_parts(k: tuple) -> tuple:
+    """(problem [condition], controller, preset, M, gp_seed, noise_seed, overrides or None, real-time text or None)
+    of a `CELL` key, '-' for an empty field; an ideal condition is not named."""
     d = dict(zip(CELL, k))
-    p, c, s, m, g, n, ov = (d[f] for f in ("problem", "controller", "solver", "support_size", "gp_seed", "noise_seed",
-                                          "overrides"))
-    pol, F, cond = d.get("rt_policy"), d.get("target_slowdown"), d.get("condition")
-    p = p if cond in (None, "ideal") else f"{p} [{cond}]"
-    return (f"{p} | {c} | {s or '-'} | M={'-' if m is None else m} | gp_seed {'-' if g is None else g} | "
-            f"noise_seed {'-' if n is None else n}" + ("" if ov in ("{}", None) else f" | {ov}")
-            + (f" | rt {pol} x{F:g}" if pol else ""))
+    cond, pol = d.get("condition"), d.get("rt_policy")
+
+    def dash(v):
+        return "-" if v is None else v
+    return (d["problem"] if cond in (None, "ideal") else f"{d['problem']} [{cond}]", d["controller"],
+            d["solver"] or "-", dash(d["support_size"]), dash(d["gp_seed"]), dash(d["noise_seed"]),
+            None if d["overrides"] in ("{}", None) else d["overrides"],
+            f"rt {pol} x{d['target_slowdown']:g}" if pol else None)
+
+
+def cell_label(k: tuple) -> str:
+    p, c, s, m, g, n, ov, rt = _cell_parts(k)
+    return (f"{p} | {c} | {s} | M={m} | gp_seed {g} | noise_seed {n}" + (f" | {ov}" if ov else "")
+            + (f" | {rt}" if rt else ""))
 
 
 def regression_label(r: dict) -> str:
@@ -355,14 +364,8 @@ COLOURS = {"slower": "tab:red", "faster": "tab:green", "same": "tab:blue", "nois
 
 def short_label(k: tuple) -> str:
     """A compact cell label for figures: problem / controller / preset / M / g<gp_seed> n<noise_seed> / overrides."""
-    d = dict(zip(CELL, k))
-    p, c, s, m, g, n, ov = (d[f] for f in ("problem", "controller", "solver", "support_size", "gp_seed", "noise_seed",
-                                          "overrides"))
-    pol, F, cond = d.get("rt_policy"), d.get("target_slowdown"), d.get("condition")
-    p = p if cond in (None, "ideal") else f"{p} [{cond}]"
-    return " / ".join([p, c, s or "-", f"M={'-' if m is None else m}", (f"g{'-' if g is None else g} "
-                       f"n{'-' if n is None else n}")] + ([] if ov in ("{}", None) else [ov])
-                      + ([f"rt {pol} x{F:g}"] if pol else []))
+    p, c, s, m, g, n, ov, rt = _cell_parts(k)
+    return " / ".join([p, c, s, f"M={m}", f"g{g} n{n}"] + ([ov] if ov else []) + ([rt] if rt else []))
 
 
 def figure(res: dict, path, metric: str = "median") -> None:
