@@ -300,8 +300,9 @@ def apply_overrides(problem, overrides: dict, source: str = "<overrides>", gp: d
             paths[p] = f"overrides.{k}"
     except ValueError as exc:
         raise ProblemError(source, "overrides", "field paths into a problem file", str(exc)) from None
+    logs = {lg.name: lg.text for lg in problem.gp.data} if problem.gp.data else None   # [gp] data: content, not paths
     try:
-        pb = parse_problem(table, source)
+        pb = parse_problem(table, source, logs=logs)
     except ProblemError as exc:
         key = paths.get(exc.key) or next((w for p, w in paths.items() if exc.key.startswith(p + ".")
                                           or exc.key.startswith(p + "[")), None)

@@ -185,12 +185,12 @@ def test_every_headline_claim_is_judged_and_the_nominal_gap_is_computed(tmp_path
     text = render_markdown(load_study(PAPER))
     pid_table = text[text.index("**GP-MPC >= 40 % below PID**"):].split("\n\n")[1].splitlines()[2:]
     assert len(pid_table) == 4 * len(PAPER_SCENARIOS)
-    # circle-1: offline GP-MPC 0.0116 m against PID 0.0076 m (stored records): the PID half fails there
-    assert any(r.startswith("| circle-1 | pos_rmse | offline-gp-mpc | 0.0116 | 0.0076 |") and r.endswith("FAIL |")
+    # circle-1: offline GP-MPC 0.0130 m against PID 0.0076 m (stored records): the PID half fails there
+    assert any(r.startswith("| circle-1 | pos_rmse | offline-gp-mpc | 0.0130 | 0.0076 |") and r.endswith("FAIL |")
                for r in pid_table)
     assert "of 62 claims hold" in text
     assert "m44 = 0.43 (2.87x" in text                       # 0.43 / 0.15, from the stored vehicle parameters
-    assert "without the current" in text and "lemniscate-const (0.011 vs 0.036 m)" in text
+    assert "without the current" in text and "lemniscate-const (0.010 vs 0.036 m)" in text
     assert text.rstrip().splitlines()[-1].startswith("What a reader should conclude:")
     # the gap is computed from the stored parameters, not written in: change Iz, the text follows
     def bigger_iz(facts):
