@@ -171,6 +171,29 @@ def test_slowdown_one_with_tiny_latencies_gives_the_ideal_rmse():
     assert not log.realtime.miss.any()
 
 
+def test_realtime_loop_runs_the_plant_of_the_condition():
+    """Zero latency: the emulated loop takes the ideal loop's plant step, so on a model-mismatch plant
+    (the condition's [plant] multipliers) it reproduces the ideal run exactly, and differs from the run
+    on the undisturbed plant (the multipliers act on the emulated vehicle too)."""
+    from pathlib import Path
+
+    from mpcbench.control.controllers import make_controller
+    from mpcbench.control.simulate import simulate
+    from mpcbench.spec.conditions import apply_condition, get_condition
+    from mpcbench.spec.problem import parse_problem
+    from mpcbench.spec.strict import parse_toml
+    base = get_problem("lemniscate")
+    data = apply_condition(parse_toml(Path(base.source).read_text(), base.source), get_condition("model-mismatch"))
+    pb = parse_problem(data, base.source)
+    spec = RealtimeSpec("hold", 1.0, pb.dt / 2, "replay:x", [0.0] * pb.steps)
+    ideal = simulate(pb, make_controller(pb, "pid"))
+    emu = simulate(pb, make_controller(pb, "pid"), realtime=spec)
+    np.testing.assert_allclose(emu.X, ideal.X, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(emu.Y, ideal.Y, rtol=0, atol=1e-12)      # the same measurements, recorded
+    nominal_plant = simulate(base, make_controller(base, "pid"), realtime=spec)
+    assert np.max(np.abs(nominal_plant.X - emu.X)) > 1e-3
+
+
 # ---- malformed keys: exit 2, one line, nothing written ------------------------------------------------
 BASE = """id = "{id}"
 problems = ["lemniscate"]

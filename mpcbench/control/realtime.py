@@ -209,19 +209,12 @@ def simulate_realtime(problem, controller, rt: RealtimeSpec, clock=time.perf_cou
     ``rt_shift(x)`` (the previous plan's next input, or None) are used when present. ``clock``
     returns seconds (a test passes a scripted one). Returns (RunLog, RealtimeTrace).
     """
-    from mpcbench.control.simulate import RunLog
+    from mpcbench.control.simulate import RunLog, loop_setup
     veh = problem.vehicle
     K, dt, D, F = problem.steps, problem.dt, rt.deadline_s, rt.target_slowdown
     subst = problem.plant_substeps
-    step_fn = veh.plant_step(subst, dt)
-    seg_fn = _segment_fn(veh, subst)
-    rng = np.random.default_rng(problem.noise_seed)
-    noise = np.asarray(problem.noise_std, float)
-    X = np.zeros((K + 1, veh.nx))
-    U = np.zeros((K, veh.nu))
-    X[0] = problem.initial_state
-    t = dt * np.arange(K)
-    Xref = problem.reference.at(t)
+    step_fn, measure, X, U, t, Xref = loop_setup(problem)   # the plant vehicle: [plant] multipliers act here too
+    seg_fn = _segment_fn(problem.plant_vehicle, subst)
     step_s, refit_s = np.full(K, np.nan), np.full(K, np.nan)
     measured, lat = np.full(K, np.nan), np.full(K, np.nan)
     solved, miss, dropped = np.zeros(K, bool), np.zeros(K, bool), np.zeros(K, bool)
@@ -231,7 +224,6 @@ def simulate_realtime(problem, controller, rt: RealtimeSpec, clock=time.perf_cou
     snapshot = getattr(controller, "snapshot", None)
     restore = getattr(controller, "restore", None)
     shift = getattr(controller, "rt_shift", None)
-    measure = lambda x: x + (noise * rng.standard_normal(veh.nx) if noise.any() else 0.0)  # noqa: E731
     Y = [None] * (K + 1)
     Y[0] = measure(X[0])
     ubar = [None] * K
@@ -307,7 +299,8 @@ def simulate_realtime(problem, controller, rt: RealtimeSpec, clock=time.perf_cou
             advance(k + i, sg)
         k += m
     trace = RealtimeTrace(measured, lat, solved, miss, dropped, segments)
-    return RunLog(t, X, Xref, U, step_s, refit_s, records, solved=solved, realtime=trace), trace
+    return (RunLog(t, X, Xref, U, step_s, refit_s, records, Y=np.array(Y), solved=solved, realtime=trace),
+            trace)
 
 
 def trace_record(rt: RealtimeSpec, trace: RealtimeTrace, records: list, cell: dict) -> dict:

@@ -35,6 +35,24 @@ class RunLog:
     Y: np.ndarray | None = None   # (K+1, nx) measured states (true + sensor noise): what the controller saw
 
 
+def loop_setup(problem: Problem) -> tuple:
+    """What every closed loop starts from: (plant step of the plant vehicle, the [plant] multipliers
+    applied; measure(x) = x + the seeded sensor noise; X (K+1, nx) with x0; U (K, nu); t (K,) [s];
+    the reference on t)."""
+    veh = problem.vehicle
+    K, dt = problem.steps, problem.dt
+    step_fn = problem.plant_vehicle.plant_step(problem.plant_substeps, dt)
+    rng = np.random.default_rng(problem.noise_seed)
+    noise = np.asarray(problem.noise_std, float)
+
+    def measure(x):
+        return x + (noise * rng.standard_normal(veh.nx) if noise.any() else 0.0)
+    X = np.zeros((K + 1, veh.nx))
+    X[0] = problem.initial_state
+    t = dt * np.arange(K)
+    return step_fn, measure, X, np.zeros((K, veh.nu)), t, problem.reference.at(t)
+
+
 def simulate(problem: Problem, controller, progress=None, realtime=None) -> RunLog:
     """Run ``controller`` on ``problem`` for problem.steps control steps; ``realtime`` (a
     `mpcbench.control.realtime.RealtimeSpec`): the emulated loop, its trace in ``log.realtime``."""
@@ -43,18 +61,10 @@ def simulate(problem: Problem, controller, progress=None, realtime=None) -> RunL
         return simulate_realtime(problem, controller, realtime, progress=progress)[0]
     veh = problem.vehicle
     K, dt = problem.steps, problem.dt
-    step_fn = problem.plant_vehicle.plant_step(problem.plant_substeps, dt)   # [plant] multipliers applied
-    rng = np.random.default_rng(problem.noise_seed)
-    noise = np.asarray(problem.noise_std, float)
-    X = np.zeros((K + 1, veh.nx))
-    U = np.zeros((K, veh.nu))
-    X[0] = problem.initial_state
-    t = dt * np.arange(K)
-    Xref = problem.reference.at(t)
+    step_fn, measure, X, U, t, Xref = loop_setup(problem)
     step_s, refit_s = np.zeros(K), np.full(K, np.nan)
     records = []
     observe = getattr(controller, "observe", None)
-    measure = lambda x: x + (noise * rng.standard_normal(veh.nx) if noise.any() else 0.0)  # noqa: E731
     Y = np.zeros((K + 1, veh.nx))
     y = Y[0] = measure(X[0])
     for k in range(K):   # y: the measurement of X[k], seen by the controller and (as x_k) by the estimator
