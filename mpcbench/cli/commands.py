@@ -7,39 +7,35 @@ from mpcbench.errors import UserError
 from mpcbench.util.tables import text_table
 
 
-def cmd_problems(args) -> int:
+def _listing(kind: str, extra, load, middle, header: list) -> int:
+    """The ``kind`` files found (shipped, ./KIND, --KIND-dir) as a table: id, ``middle(obj)``, where it comes
+    from, its description; a file that does not load is listed as INVALID with its one-line error."""
     from mpcbench.spec.catalog import announce_shadowing, entries
-    from mpcbench.spec.problem import load_problem
-    found = entries("problems", args.problems_dir)
-    announce_shadowing("problems", found)
+    found = entries(kind, extra)
+    announce_shadowing(kind, found)
     rows = []
     for name, e in found.items():
         origin = e.origin + (" (replaces shipped)" if any(o == "shipped" for o, _ in e.shadows) else "")
         try:
-            pb = load_problem(e.path)
-            rows.append([name, pb.vehicle.kind, f"{pb.duration:g} s", origin, pb.description])
+            obj = load(e.path)
+            rows.append([name, *middle(obj), origin, obj.description])
         except UserError as exc:
-            rows.append([name, "?", "?", origin, f"INVALID: {exc}"])
-    print(text_table(["id", "vehicle", "duration", "from", "description"], rows))
+            rows.append([name, *["?"] * (len(header) - 3), origin, f"INVALID: {exc}"])
+    print(text_table(header, rows))
     return 0
+
+
+def cmd_problems(args) -> int:
+    from mpcbench.spec.problem import load_problem
+    return _listing("problems", args.problems_dir, load_problem, lambda pb: [pb.vehicle.kind, f"{pb.duration:g} s"],
+                    ["id", "vehicle", "duration", "from", "description"])
 
 
 def cmd_conditions(args) -> int:
     """Every condition file found (shipped, ./conditions, --conditions-dir): what it sets, where from."""
-    from mpcbench.spec.catalog import announce_shadowing, entries
     from mpcbench.spec.conditions import load_condition
-    found = entries("conditions", args.conditions_dir)
-    announce_shadowing("conditions", found)
-    rows = []
-    for name, e in found.items():
-        origin = e.origin + (" (replaces shipped)" if any(o == "shipped" for o, _ in e.shadows) else "")
-        try:
-            c = load_condition(e.path)
-            rows.append([name, ", ".join(c.sets) or "nothing", origin, c.description])
-        except UserError as exc:
-            rows.append([name, "?", origin, f"INVALID: {exc}"])
-    print(text_table(["id", "sets", "from", "description"], rows))
-    return 0
+    return _listing("conditions", args.conditions_dir, load_condition, lambda c: [", ".join(c.sets) or "nothing"],
+                    ["id", "sets", "from", "description"])
 
 
 def cmd_solvers(args) -> int:
