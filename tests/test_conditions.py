@@ -358,3 +358,14 @@ def test_select_prints_win_rate_and_pooled_tail(tmp_path, capsys):
     ev = doc["evidence"]
     assert ev["win_rate"] == 1.0 and ev["pooled_cycle_samples"] == 147 and ev["conditions"] == ["sensor-noise"]
     assert ev["best_baseline"].startswith("nominal-mpc") and ev["margin_over_best_baseline"] > 0
+
+
+def test_a_deeply_nested_condition_file_is_one_error_not_a_recursion(tmp_path):
+    """Condition files go through the same TOML reader as problems and suites (nesting and integer limits)."""
+    from mpcbench.errors import ProblemError
+    from mpcbench.spec.conditions import load_condition
+    f = tmp_path / "deep.toml"
+    f.write_text('id = "deep"\nx = ' + "[" * 5000 + "]" * 5000 + "\n")
+    with pytest.raises(ProblemError) as exc:
+        load_condition(f)
+    assert str(f) in str(exc.value) and "\n" not in str(exc.value)

@@ -72,20 +72,9 @@ def log_from_text(name: str, text: str, path: str = "") -> LogFile:
 
 def read_log_file(path, name: str | None = None) -> LogFile:
     """Read one log's bytes (UTF-8); ProblemError naming the file on a read or encoding error."""
+    from mpcbench.spec.strict import read_text_file
     p = Path(path)
-    shown = str(p)
-    try:
-        size = p.stat().st_size
-        if size > MAX_LOG_BYTES:
-            raise ProblemError(shown, "(file)", f"a log of at most {MAX_LOG_BYTES} bytes", f"{size} bytes")
-        raw = p.read_bytes()
-    except OSError as exc:
-        raise ProblemError(shown, "(file)", "a readable CSV log", exc.strerror or str(exc)) from None
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise ProblemError(shown, "(encoding)", "UTF-8 text",
-                           f"byte 0x{raw[exc.start]:02x} at offset {exc.start}, which is not UTF-8") from None
+    raw, text = read_text_file(p, MAX_LOG_BYTES, "a CSV log")
     return LogFile(name if name is not None else str(path), hashlib.sha256(raw).hexdigest(), text, str(p.resolve()))
 
 

@@ -22,7 +22,6 @@ Found like problems: the shipped ``conditions/``, then ``./conditions``, then ``
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -134,22 +133,9 @@ def _check_disturbance(file: str, dist: dict) -> None:
 def load_condition(path) -> Condition:
     path = Path(path)
     name = str(path)
-    try:
-        if path.stat().st_size > MAX_FILE_BYTES:
-            raise ProblemError(name, "(file)", f"a condition file of at most {MAX_FILE_BYTES} bytes",
-                               f"{path.stat().st_size} bytes")
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise ProblemError(name, "(file)", "a readable TOML file", exc.strerror or str(exc)) from None
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise ProblemError(name, "(encoding)", "UTF-8 text", f"byte {exc.start}: not UTF-8") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ProblemError(name, "(syntax)", "valid TOML", str(exc)) from None
-    return parse_condition(data, name, text)
+    from mpcbench.spec.strict import parse_toml, read_text_file
+    _, text = read_text_file(path, MAX_FILE_BYTES, "a condition file")
+    return parse_condition(parse_toml(text, name), name, text)   # the one TOML reader (depth, integer limits)
 
 
 def get_condition(name: str, extra=None) -> Condition:

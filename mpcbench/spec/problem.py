@@ -135,18 +135,8 @@ def load_problem(path: str | Path) -> Problem:
     of ``[gp] data`` are read relative to the file's directory."""
     path = Path(path)
     name = str(path)
-    try:
-        size = path.stat().st_size
-        if size > MAX_FILE_BYTES:
-            raise ProblemError(name, "(file)", f"a problem file of at most {MAX_FILE_BYTES} bytes", f"{size} bytes")
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise ProblemError(name, "(file)", "a readable TOML file", exc.strerror or str(exc)) from None
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise ProblemError(name, "(encoding)", "UTF-8 text",
-                           f"byte 0x{raw[exc.start]:02x} at offset {exc.start}, which is not UTF-8") from None
+    from mpcbench.spec.strict import read_text_file
+    raw, text = read_text_file(path, MAX_FILE_BYTES, "a problem file")
     from mpcbench.spec.strict import parse_toml
     data = parse_toml(text, name)
     pb = parse_problem(data, name, base_dir=path.parent)

@@ -134,3 +134,24 @@ def parse_toml(text: str, file: str) -> dict:
                 raise ProblemError(file, sub, "an integer within +-(2^63 - 1) (TOML's range)",
                                    f"an integer of {len(str(abs(v)))} digits")
     return data
+
+
+def read_text_file(path, max_bytes: int, what: str) -> tuple[bytes, str]:
+    """(bytes, UTF-8 text) of a user's file of at most ``max_bytes``; ``what`` names it in errors ("a problem
+    file", "a CSV log"). A read, size or encoding problem is one `ProblemError` naming the file."""
+    from pathlib import Path
+
+    p = Path(path)
+    name = str(p)
+    try:
+        size = p.stat().st_size
+        if size > max_bytes:
+            raise ProblemError(name, "(file)", f"{what} of at most {max_bytes} bytes", f"{size} bytes")
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise ProblemError(name, "(file)", f"a readable {what.split(' ', 1)[1]}", exc.strerror or str(exc)) from None
+    try:
+        return raw, raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ProblemError(name, "(encoding)", "UTF-8 text",
+                           f"byte 0x{raw[exc.start]:02x} at offset {exc.start}, which is not UTF-8") from None
