@@ -45,8 +45,8 @@ def main(argv=None) -> int:
                        stdout=subprocess.DEVNULL)
         stores.append(s)
         print(f"benched {s}", flush=True)
-    from mpcbench.harness import verdicts as V
-    from mpcbench.harness.compare import compare, parse_fail_on
+    from mpcbench.harness.report import verdicts as V
+    from mpcbench.harness.report.compare import compare, parse_fail_on
     for busy in (V.Thresholds().busy_cpu_fraction, 0.0):   # the default busy-machine filter, and none
         th = V.Thresholds(busy_cpu_fraction=busy)
         failed, verdicts, judged = 0, Counter(), 0

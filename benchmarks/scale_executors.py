@@ -35,7 +35,7 @@ def rss_mb() -> float:
 
 
 def run(kind: str, sizes: list[int], workers: int) -> list[dict]:
-    from mpcbench.harness.executors import make_executor
+    from mpcbench.harness.run.executors import make_executor
     opts = {} if kind == "serial" else {"workers": workers}
     out = []
     t0 = time.perf_counter()

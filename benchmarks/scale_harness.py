@@ -76,11 +76,12 @@ def _du(path: Path) -> int:
 # ---- one measurement (child mode) ----------------------------------------------------------------------
 def measure_one(kind: str, n: int, workers: int, workdir: Path, keep: bool) -> dict:
     """Run the N-cell suite through `kind` into a fresh store; return the measurements."""
-    from mpcbench.harness import expand as expandmod
-    from mpcbench.harness import runner, schema
-    from mpcbench.harness.executors import make_executor
-    from mpcbench.harness.store import Store
-    from mpcbench.harness.suites import load_suite
+    from mpcbench.harness.plan import expand as expandmod
+    from mpcbench.harness.run import runner
+    from mpcbench.harness.store import schema
+    from mpcbench.harness.run.executors import make_executor
+    from mpcbench.harness.store.writer import Store
+    from mpcbench.harness.plan.suites import load_suite
 
     acc = {"store_wall": 0.0, "store_cpu": 0.0, "wait_wall": 0.0, "expand_wall": 0.0}
     record_run, wait, expand = Store.record_run, runner.wait, expandmod.expand

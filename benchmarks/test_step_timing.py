@@ -36,7 +36,7 @@ from threadpoolctl import threadpool_limits
 from mpcbench.backends import availability, make_backend
 from mpcbench.backends.base import STATUSES, compile_info_of
 from mpcbench.control.controllers import MpcController
-from mpcbench.ocp import Iterate
+from mpcbench.ocp.nlp import Iterate
 from mpcbench.spec.catalog import all_presets, get_problem
 
 _LIMITS = threadpool_limits(limits=1)   # again, now that every solver library (and its BLAS) is loaded

@@ -1,4 +1,4 @@
-"""Synthetic stores in the layout of `mpcbench.harness.schema`, for report / select / compare tests.
+"""Synthetic stores in the layout of `mpcbench.harness.store.schema`, for report / select / compare tests.
 
 Every number is made up (chosen by the test); nothing here runs a controller.
 """
@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mpcbench.harness import schema
+from mpcbench.harness.store import schema
 
 ROOT = Path(__file__).resolve().parent.parent
 

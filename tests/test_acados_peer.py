@@ -37,7 +37,7 @@ def test_unavailable_names_the_install_command(tmp_path, monkeypatch):
     ok, why = Acados.available()
     assert not ok and "mpcbench peers install acados" in why and str(tmp_path) in why
     assert availability(get_preset("acados-rti")) == (False, why)
-    from mpcbench.ocp import OCP
+    from mpcbench.ocp.nlp import OCP
     with pytest.raises(BackendUnavailable, match="peers install acados"):
         make_backend(OCP(get_problem("lemniscate")), get_preset("acados-sqp"))
 
@@ -56,7 +56,7 @@ def test_cli_lists_peer_and_presets_as_unavailable(tmp_path):
 
 
 def test_preset_mode_must_match_nlp_solver_type(lemniscate):
-    from mpcbench.ocp import OCP
+    from mpcbench.ocp.nlp import OCP
     bad = SolverPreset("x", "acados", options={"mode": "rti"}, native={"nlp_solver_type": "SQP"})
     with pytest.raises(ValueError, match="SQP_RTI"):
         Acados(OCP(lemniscate), bad)
@@ -67,7 +67,7 @@ def test_preset_mode_must_match_nlp_solver_type(lemniscate):
 
 def test_description_is_plain_data(lemniscate):
     """What crosses the casadi boundary is numbers and names only (no CasADi objects)."""
-    from mpcbench.ocp import OCP
+    from mpcbench.ocp.nlp import OCP
     ocp = OCP(lemniscate, "gp", 3)
     d = describe(ocp, get_preset("acados-rti").native)
     pickle.loads(pickle.dumps(d))
@@ -123,7 +123,7 @@ def test_peer_solution_cost_and_parameter_updates(gp_controller):
         assert be.build_info["reused"] in (True, False)
         x = np.zeros(ocp.nx)
         p = ocp.pack(x, ocp.reference_window(0.0, 0.0), gp_controller.gp_params)
-        from mpcbench.ocp import Iterate
+        from mpcbench.ocp.nlp import Iterate
         s1 = be.solve(p, Iterate(ocp.initial_guess(x)))
         s2 = be.solve(p, ocp.shift(s1.iterate, x))
         assert s1.status == "optimal" and s1.native_status == "ACADOS_SUCCESS"
@@ -153,7 +153,7 @@ def test_peer_build_error_is_reported(gp_controller):
 @needs_peer
 def test_acados_sqp_agrees_with_ipopt_on_recorded_steps(gp_controller):
     """Open-loop replay of ipopt's recorded steps (crosscheck's route), crosscheck's tolerances."""
-    from mpcbench.studies.crosscheck import CrossTolerance, record_reference, replay
+    from mpcbench.control.crosscheck import CrossTolerance, record_reference, replay
     pb = gp_controller.problem
     ctl, res, recorded = record_reference(pb, "offline-gp-mpc", 20, get_preset("ipopt"), 20)
     out = replay(ctl, get_preset("acados-sqp"), recorded)
@@ -168,7 +168,7 @@ def test_acados_sqp_agrees_with_ipopt_on_recorded_steps(gp_controller):
 def test_acados_rti_tracks_like_ipopt(gp_controller):
     from mpcbench.control.controllers import MpcController
     from mpcbench.control.simulate import simulate, summarize
-    from mpcbench.studies.crosscheck import CrossTolerance
+    from mpcbench.control.crosscheck import CrossTolerance
     pb, tol = gp_controller.problem, CrossTolerance()
     gp_controller.reset()
     ref = summarize(pb, gp_controller, simulate(pb, gp_controller), 0.0)
@@ -184,7 +184,7 @@ def test_acados_sqp_closed_loop_u0_agrees_with_ipopt(gp_controller):
     """Both closed loops on the short lemniscate: every step's u0 within crosscheck's tolerance."""
     from mpcbench.control.controllers import MpcController
     from mpcbench.control.simulate import simulate
-    from mpcbench.studies.crosscheck import CrossTolerance
+    from mpcbench.control.crosscheck import CrossTolerance
     pb = gp_controller.problem
     gp_controller.reset()
     la = simulate(pb, gp_controller)

@@ -18,7 +18,7 @@ from mpcbench.backends import BACKENDS, availability, make_backend
 from mpcbench.backends.base import STATUSES
 from mpcbench.backends.presets import all_preset_names, get_preset
 from mpcbench.spec.catalog import get_problem
-from mpcbench.studies.crosscheck import CrossTolerance, is_rti, record_reference
+from mpcbench.control.crosscheck import CrossTolerance, is_rti, record_reference
 
 PRESETS = all_preset_names(include_generated=True)
 TOL = CrossTolerance()

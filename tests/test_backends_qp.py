@@ -18,7 +18,7 @@ from mpcbench.backends.qp import make_adapter
 from mpcbench.backends.sqp import Sqp
 from mpcbench.spec.catalog import get_preset, get_problem
 from mpcbench.control.controllers import make_controller
-from mpcbench.ocp import OCP, Iterate
+from mpcbench.ocp.nlp import OCP, Iterate
 from mpcbench.control.simulate import simulate, summarize
 
 NATIVE = list(QP_NATIVE)   # the registry's native QP solvers

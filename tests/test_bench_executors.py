@@ -10,7 +10,7 @@ import sys
 
 import pytest
 
-from mpcbench.harness import schema
+from mpcbench.harness.store import schema
 
 from test_harness_runner import VOLATILE, _stable
 

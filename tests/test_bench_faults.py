@@ -14,7 +14,7 @@ import time
 
 import pytest
 
-from mpcbench.harness import schema
+from mpcbench.harness.store import schema
 
 from test_harness_runner import VOLATILE, _raw_lines
 

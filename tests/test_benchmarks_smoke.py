@@ -14,7 +14,7 @@ import pytest
 
 import mpcbench
 from mpcbench.errors import ProblemError
-from mpcbench.harness.timing import timing_section
+from mpcbench.harness.run.timing import timing_section
 
 ROOT = Path(__file__).resolve().parent.parent
 SMALLEST = "ipopt-M0"   # test_step[ipopt-M0]: nominal-mpc, IPOPT (a core dependency), the cheapest OCP

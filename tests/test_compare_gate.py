@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from mpcbench.cli.main import main
-from mpcbench.harness import verdicts as V
-from mpcbench.harness.verdicts import CELL
-from mpcbench.harness.compare import compare
+from mpcbench.harness.report import verdicts as V
+from mpcbench.harness.report.verdicts import CELL
+from mpcbench.harness.report.compare import compare
 from storegen import row, write_store, xc_row
 
 CONFIGS = [("offline-gp-mpc", "ipopt", 20), ("offline-gp-mpc", "sqp-osqp", 20), ("nominal-mpc", "rti-osqp", None)]

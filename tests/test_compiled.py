@@ -1,4 +1,4 @@
-"""The compiled hot path (generated C, mpcbench.codegen / mpcbench.stages) against the interpreted OCP.
+"""The compiled hot path (generated C, mpcbench.ocp.codegen / mpcbench.ocp.stages) against the interpreted OCP.
 
 Independent reference: the OCP's own whole-horizon SX functions (``linearization``,
 ``constraints``, ``cost``), which share no code with the stage functions but the vehicle
@@ -9,13 +9,13 @@ import dataclasses
 import numpy as np
 import pytest
 
-from mpcbench import codegen
+from mpcbench.ocp import codegen
 from mpcbench.backends import make_backend
 from mpcbench.backends.presets import get_preset
 from mpcbench.control.controllers import make_controller
 from mpcbench.control.simulate import simulate
-from mpcbench.ocp import OCP
-from mpcbench.stages import HorizonLinearization
+from mpcbench.ocp.nlp import OCP
+from mpcbench.ocp.stages import HorizonLinearization
 
 
 @pytest.fixture
@@ -138,7 +138,7 @@ def test_stage_hessian_matches_casadi_ad(compile_cache, lemniscate):
     """The hand-chained RK4 Hessian (with the closed-form GP curvature) against CasADi's SX AD of
     lam' F(x, u) through the OCP's own (unrolled) RK4 step."""
     import casadi as ca
-    from mpcbench.stages import StageModel
+    from mpcbench.ocp.stages import StageModel
     ocp, gp_params = _gp_ocp(lemniscate, 5)
     sm = StageModel(ocp)
     x, u = ca.SX.sym("x", ocp.nx), ca.SX.sym("u", ocp.nu)
@@ -159,7 +159,7 @@ def test_compiled_ipopt_solves_the_same_nlp(compile_cache, lemniscate):
     ocp, gp_params = _gp_ocp(lemniscate, 5)
     x0 = np.asarray(lemniscate.initial_state, float)
     p = ocp.pack(x0, ocp.reference_window(0.0, x0[ocp.vehicle.yaw_idx]), gp_params)
-    from mpcbench.ocp import Iterate
+    from mpcbench.ocp.nlp import Iterate
     sols = {}
     for compiled in (False, True):
         pr = dataclasses.replace(base, options={**base.options, "compiled": compiled})

@@ -5,12 +5,14 @@ import tomllib
 import pytest
 
 from mpcbench.cli.main import main
-from mpcbench.deploy import load_controller, load_deployment
-from mpcbench.harness import schema, score, suites
-from mpcbench.harness.executors import SerialExecutor
-from mpcbench.harness.runner import run_bench
-from mpcbench.harness.select import select
-from mpcbench.harness.store_reader import load_store
+from mpcbench.harness.select.deploy import load_controller, load_deployment
+from mpcbench.harness.store import schema
+from mpcbench.harness.select import score
+from mpcbench.harness.plan import suites
+from mpcbench.harness.run.executors import SerialExecutor
+from mpcbench.harness.run.runner import run_bench
+from mpcbench.harness.select.selection import select
+from mpcbench.harness.store.reader import load_store
 from mpcbench.spec.conditions import apply_condition, get_condition
 from mpcbench.spec.problem import parse_problem
 from storegen import ROOT, row, write_store
@@ -128,7 +130,7 @@ def test_malformed_select_table_in_store_exit_2_no_deployment(tmp_path, capsys):
 def test_noise_seeds_expand_only_under_noise():
     s = suites.parse_suite({"id": "x", "problems": ["lemniscate"], "controllers": ["pid"], "noise_seeds": [3, 4, 5],
                             "timing": False, "conditions": ["ideal", "sensor-noise", "model-mismatch"]}, "<x>")
-    from mpcbench.harness.expand import expand
+    from mpcbench.harness.plan.expand import expand
     cells, _, _ = expand(s)
     seeds = {}
     for c in cells:

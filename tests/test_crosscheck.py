@@ -8,7 +8,7 @@ import pytest
 
 from mpcbench.backends import availability
 from mpcbench.spec.catalog import all_presets, get_problem
-from mpcbench.studies.crosscheck import crosscheck
+from mpcbench.control.crosscheck import crosscheck
 
 CASES = [("lemniscate", "nominal-mpc"), ("lemniscate", "offline-gp-mpc"), ("circle-2", "nominal-mpc"),
          ("circle-2", "offline-gp-mpc")]

@@ -10,7 +10,7 @@ import pytest
 
 from mpcbench import load_controller
 from mpcbench.cli.main import main
-from mpcbench.harness import schema
+from mpcbench.harness.store import schema
 from mpcbench.spec.problem import load_problem
 from storegen import real_store, short_problem
 

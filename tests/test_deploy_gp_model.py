@@ -9,8 +9,8 @@ import pytest
 
 from mpcbench import load_controller
 from mpcbench.cli.main import main
-from mpcbench.harness import schema
-from mpcbench.harness.deployment_toml import GP_MODEL_FILE
+from mpcbench.harness.store import schema
+from mpcbench.harness.select.deployment_file import GP_MODEL_FILE
 from mpcbench.model import gp_record
 from storegen import real_store, short_problem
 

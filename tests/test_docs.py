@@ -27,7 +27,7 @@ def test_generated_numbers_in_the_docs_are_current():
     assert "| `quick` |" in suites and "| `paper` |" in suites   # the table is filled, not an empty block
     # an independent count for one row: quick = per problem, pid once + per preset (nominal once, offline
     # per M, online per M minus the excluded cvxpy-clarabel)
-    from mpcbench.harness.suites import load_suite
+    from mpcbench.harness.plan.suites import load_suite
     quick = load_suite(str(ROOT / "suites" / "quick.toml"))
     n_p, n_s, n_m = len(quick.problems), len(quick.solvers), len(quick.support_sizes)
     runs = n_p * (1 + n_s + n_s * n_m + (n_s - 1) * n_m)            # ideal: every M

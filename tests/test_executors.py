@@ -13,10 +13,10 @@ import pytest
 from executor_cells import cell
 from mpcbench.cli.executor_args import add_executor_args, executor_from_args
 from mpcbench.errors import UserError
-from mpcbench.harness.dask_executor import cluster_isolates_timing
-from mpcbench.harness.pinning import cpu_slots
-from mpcbench.harness.process_pool import ProcessExecutor, WorkerDied, describe_exit
-from mpcbench.harness.executors import make_executor
+from mpcbench.harness.run.dask_executor import cluster_isolates_timing
+from mpcbench.harness.run.pinning import cpu_slots
+from mpcbench.harness.run.process_pool import ProcessExecutor, WorkerDied, describe_exit
+from mpcbench.harness.run.executors import make_executor
 
 try:
     import distributed  # noqa: F401
@@ -337,7 +337,7 @@ def test_dask_missing_names_the_extra(monkeypatch):
 def test_process_pool_whose_workers_cannot_start_fails_futures_not_hangs(monkeypatch):
     """Workers that die at start (here: a worker target that exits) fail the cells, no hang."""
     import executor_cells
-    import mpcbench.harness.process_pool as d
+    import mpcbench.harness.run.process_pool as d
     monkeypatch.setattr(d, "_process_worker_main", executor_cells.exit_at_once)   # pickled by reference
     ex = ProcessExecutor(workers=1)
     try:

@@ -7,7 +7,7 @@ import pytest
 from mpcbench.backends.base import map_status
 from mpcbench.spec.catalog import get_preset, get_problem
 from mpcbench.control.controllers import make_controller
-from mpcbench.ocp import OCP
+from mpcbench.ocp.nlp import OCP
 from mpcbench.control.simulate import simulate, summarize
 
 
@@ -95,7 +95,7 @@ def test_shifted_duals_point_the_right_way():
 
 def test_ipopt_cold_start_ignores_the_guess():
     from mpcbench.backends import make_backend
-    from mpcbench.ocp import OCP, Iterate
+    from mpcbench.ocp.nlp import OCP, Iterate
     pb = get_problem("lemniscate")
     ocp = OCP(pb, "nominal")
     be = make_backend(ocp, get_preset("ipopt-plain"))

@@ -11,10 +11,10 @@ import matplotlib
 import numpy as np
 import pytest
 
-from mpcbench.harness import figures as F
-from mpcbench.harness.report import build
-from mpcbench.harness.report_context import LADDER_MS, Ctx
-from mpcbench.harness.store_reader import load_store
+from mpcbench.harness.report import figures as F
+from mpcbench.harness.report.render import build
+from mpcbench.harness.report.context import LADDER_MS, Ctx
+from mpcbench.harness.store.reader import load_store
 from tests.storegen import ROOT, row, write_store
 
 matplotlib.use("Agg")

@@ -5,8 +5,8 @@ import json
 import shutil
 
 from mpcbench.cli.main import main
-from mpcbench.harness import fingerprint as F
-from mpcbench.harness import schema
+from mpcbench.harness.store import fingerprint as F
+from mpcbench.harness.store import schema
 from storegen import row, write_store
 
 SUITE = """id = "fp"
@@ -134,7 +134,7 @@ def test_select_and_report_warn_on_mixed_fingerprints(tmp_path, capsys):
 def test_bench_says_when_a_cell_ran_other_code(tmp_path, capsys, monkeypatch):
     """A cell reporting another fingerprint than the bench's (a worker with other code, or the source
     edited mid-bench) is recorded as it is, and the bench says so."""
-    from mpcbench.harness import cells
+    from mpcbench.harness.run import cells
     monkeypatch.setattr(cells, "code_fingerprint", lambda: "feedfacefeedface")
     code, out = _bench(tmp_path, capsys)
     assert code == 0

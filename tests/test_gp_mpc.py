@@ -5,7 +5,7 @@ import pytest
 from mpcbench.model import gp, gp_support
 from mpcbench.spec.catalog import get_preset, get_problem
 from mpcbench.control.controllers import make_controller
-from mpcbench.ocp import OCP
+from mpcbench.ocp.nlp import OCP
 from mpcbench.spec.problem import parse_problem
 from mpcbench.model.residual import fit_residual_model, residual_targets
 from mpcbench.control.simulate import simulate, summarize

@@ -143,9 +143,9 @@ def test_report_content(tmp_path):
 
 
 def test_pareto_front_is_non_dominated(tmp_path):
-    from mpcbench.harness.report_context import Ctx
-    from mpcbench.harness.report_decision import _pareto_points
-    from mpcbench.harness.store_reader import load_store
+    from mpcbench.harness.report.context import Ctx
+    from mpcbench.harness.report.decision import _pareto_points
+    from mpcbench.harness.store.reader import load_store
     pts, front = _pareto_points(Ctx(load_store(rich_store(tmp_path / "store"))))
     assert front and len(pts) > len(front)
     for i, p in enumerate(pts):     # on the front <=> no other point is at least as good on both and better on one
@@ -160,11 +160,11 @@ def test_pareto_front_is_non_dominated(tmp_path):
 
 def test_timing_section_seam(tmp_path, monkeypatch):
     st = rich_store(tmp_path / "store")
-    fake = types.ModuleType("mpcbench.harness.timing")
+    fake = types.ModuleType("mpcbench.harness.run.timing")
     seen = []
     fake.timing_section = lambda store_dir: seen.append(store_dir) or ["## pytest-benchmark timing", "",
                                                                         "stub line from the timing module"]
-    monkeypatch.setitem(sys.modules, "mpcbench.harness.timing", fake)
+    monkeypatch.setitem(sys.modules, "mpcbench.harness.run.timing", fake)
     assert main(["report", str(st)]) == 0
     assert "stub line from the timing module" in (st / "report.md").read_text() and seen == [st]
 

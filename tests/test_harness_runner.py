@@ -10,10 +10,13 @@ from pathlib import Path
 
 import pytest
 
-from mpcbench.harness import cells, expand, schema, suites
-from mpcbench.harness.executors import SerialExecutor, make_executor
-from mpcbench.harness.runner import run_bench
-from mpcbench.harness.store import Store
+from mpcbench.harness.run import cells
+from mpcbench.harness.plan import expand
+from mpcbench.harness.store import schema
+from mpcbench.harness.plan import suites
+from mpcbench.harness.run.executors import SerialExecutor, make_executor
+from mpcbench.harness.run.runner import run_bench
+from mpcbench.harness.store.writer import Store
 
 # columns that are timings or provenance (differ between two runs of the same cell)
 VOLATILE = {"run_id", "solve_time_ms_first", "solve_time_ms_median", "solve_time_ms_p95", "solve_time_ms_p99",

@@ -173,7 +173,8 @@ def test_log_problem_records_names_and_hashes_and_hash_follows_the_bytes(logged,
     sha = hashlib.sha256((d / "logs" / "a.csv").read_bytes()).hexdigest()
     assert problem_record(pb)["gp"]["data"] == [{"file": "logs/a.csv", "sha256": sha}]
     assert "data" not in problem_record(get_problem("lemniscate"))["gp"]   # without data nothing changes
-    from mpcbench.harness import expand, suites
+    from mpcbench.harness.plan import expand
+    from mpcbench.harness.plan import suites
     (tmp_path / "logs").mkdir()
     text = (d / "logs" / "a.csv").read_text()
     (tmp_path / "logs" / "a.csv").write_text(text)
@@ -188,7 +189,7 @@ def test_log_problem_records_names_and_hashes_and_hash_follows_the_bytes(logged,
     assert {c["config_hash"] for c in cells2}.isdisjoint(h1)
     # the cell carries the content: it parses with the file gone (a Dask worker has no paths)
     (tmp_path / "logs" / "a.csv").unlink()
-    from mpcbench.harness.cells import cell_problem
+    from mpcbench.harness.run.cells import cell_problem
     assert cell_problem(cells2[0]).gp.data[0].text == "\n".join(lines) + "\n"
 
 
@@ -200,15 +201,15 @@ def test_log_gp_mpc_runs_in_run_bench_and_load_controller(logged, tmp_path, caps
     rec = json.loads(js.read_text())["settings"]["problem"]["record"]["gp"]["data"]
     assert rec[0]["file"] == "logs/a.csv" and len(rec[0]["sha256"]) == 64
 
-    from mpcbench.harness import suites
-    from mpcbench.harness.executors import SerialExecutor
-    from mpcbench.harness.runner import run_bench
+    from mpcbench.harness.plan import suites
+    from mpcbench.harness.run.executors import SerialExecutor
+    from mpcbench.harness.run.runner import run_bench
     sf = tmp_path / "tiny.toml"
     sf.write_text(f'id = "tiny"\nproblems = ["{prob}"]\ncontrollers = ["offline-gp-mpc", "online-gp-mpc"]\n'
                   'timing = false\n')
     store = tmp_path / "store"
     run_bench(suites.load_suite(str(sf)), store, SerialExecutor(), echo=lambda *a, **k: None)
-    from mpcbench.harness import schema
+    from mpcbench.harness.store import schema
     rows = schema.read_table(store / schema.RUNS_CSV, schema.RUN_COLUMNS)
     assert {r["run_status"] for r in rows} == {"done"} and len(rows) == 2
     sha = rec[0]["sha256"]

@@ -123,7 +123,7 @@ def test_generated_presets_are_in_the_unknown_name_list(tmp_path):
 
 
 def test_crosscheck_default_is_every_preset_including_generated(monkeypatch):
-    import mpcbench.studies.crosscheck as cc
+    import mpcbench.control.crosscheck as cc
     from mpcbench.spec.catalog import get_problem
     monkeypatch.setattr(cc, "availability", lambda preset: (False, "not run in this test"))
     res = cc.crosscheck(get_problem("lemniscate").replace(duration=0.3), "nominal-mpc", None, samples=2)
@@ -135,7 +135,7 @@ def test_qp_agreement_names_the_solvers_it_leaves_out():
     import qpsolvers
 
     from mpcbench.spec.catalog import get_preset, get_problem
-    from mpcbench.studies.crosscheck import CrossTolerance, qp_agreement, record_reference
+    from mpcbench.control.crosscheck import CrossTolerance, qp_agreement, record_reference
     pb = get_problem("lemniscate").replace(duration=0.3)
     ctl, _, recorded = record_reference(pb, "nominal-mpc", None, get_preset("ipopt"), samples=2)
     qa = qp_agreement(ctl, recorded, CrossTolerance())

@@ -15,7 +15,7 @@ import pytest
 from mpcbench.cli.main import main
 from mpcbench.control import realtime as rtm
 from mpcbench.control.realtime import RealtimeSpec, simulate_realtime, streaks
-from mpcbench.harness import schema
+from mpcbench.harness.store import schema
 from mpcbench.spec.catalog import get_problem
 from mpcbench.util.machine import busy_verdict
 
@@ -340,8 +340,8 @@ def test_select_target_slowdown_and_streak_limits(tmp_path, capsys):
                         miss_streak_max=12, cycle_ms_p99=4.0))
     suite = 'id = "s"\nproblems = ["lemniscate"]\n[select]\ndeadline_ms = 25.0\n'
     st = write_store(tmp_path / "s", rows, [], problems=("lemniscate", "lemniscate-const"), suite=suite)
-    from mpcbench.harness.select import select
-    from mpcbench.harness.store_reader import load_store
+    from mpcbench.harness.select.selection import select
+    from mpcbench.harness.store.reader import load_store
     ideal = select(load_store(st))
     assert ideal.choice.label == "offline-gp-mpc / ipopt / M=20"
     emu = select(load_store(st), target_slowdown=16.0)

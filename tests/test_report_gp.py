@@ -2,8 +2,8 @@
 and GP seed used different fits (from the store's gp_* columns alone)."""
 import json
 
-from mpcbench.harness.report import build
-from mpcbench.harness.store_reader import load_store
+from mpcbench.harness.report.render import build
+from mpcbench.harness.store.reader import load_store
 from storegen import row, write_store
 
 

@@ -5,9 +5,9 @@ import tomllib
 import pytest
 
 from mpcbench.cli.main import main
-from mpcbench.deploy import load_deployment
-from mpcbench.harness.select import select
-from mpcbench.harness.store_reader import load_store
+from mpcbench.harness.select.deploy import load_deployment
+from mpcbench.harness.select.selection import select
+from mpcbench.harness.store.reader import load_store
 from storegen import row, write_store, xc_row
 
 PROBLEMS = ("lemniscate", "lemniscate-const")
@@ -18,8 +18,8 @@ def _position_rmse_rule(monkeypatch):
     """These tests check the feasibility criteria and the tie rule on position RMSE alone (the rule
     `[select] metrics = { pos_rmse = 1.0 }`, no bootstrap); the other metrics and aggregation are tested in
     test_conditions.py."""
-    from mpcbench.harness import score
-    from mpcbench.harness import select as selmod
+    from mpcbench.harness.select import score
+    from mpcbench.harness.select import selection as selmod
     monkeypatch.setattr(selmod, "default_rule", lambda store: (score.Rule(weights=(("pos_rmse", 1.0),), bootstrap=0),
                                                               "pos_rmse only"))
 

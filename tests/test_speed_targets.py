@@ -7,9 +7,12 @@ import os
 import pytest
 
 from mpcbench.cli.main import main
-from mpcbench.harness import cells, expand, schema, suites
-from mpcbench.harness import speed_targets as sp
-from mpcbench.harness.store import Store
+from mpcbench.harness.run import cells
+from mpcbench.harness.plan import expand
+from mpcbench.harness.store import schema
+from mpcbench.harness.plan import suites
+from mpcbench.studies import speed_targets as sp
+from mpcbench.harness.store.writer import Store
 from storegen import row, write_store, xc_row
 
 RUN1, RUN2 = "20260101T000000Z-1", "20260102T000000Z-2"
@@ -226,7 +229,7 @@ def test_speed_suite_measures_every_target():
 def test_private_cache_reaches_every_cell_and_crosscheck(tmp_path):
     from concurrent.futures import Future
 
-    from mpcbench.harness.runner import run_bench
+    from mpcbench.harness.run.runner import run_bench
     seen = []
 
     class Capture:

@@ -14,9 +14,9 @@ from storegen import ROOT, row, short_problem, write_store, xc_row
 
 from mpcbench.cli.main import main
 from mpcbench.errors import UserError
-from mpcbench.harness import schema
-from mpcbench.harness.store import Store
-from mpcbench.harness.store_reader import load_store
+from mpcbench.harness.store import schema
+from mpcbench.harness.store.writer import Store
+from mpcbench.harness.store.reader import load_store
 
 FIXTURES = Path(__file__).resolve().parent / "fixtures"
 PROBLEMS = ("lemniscate", "lemniscate-const")
@@ -102,7 +102,7 @@ def test_unclosed_quote_is_refused_with_file_and_line_then_accept_damaged_says_s
 
 
 def test_cut_row_extra_field_and_cut_last_line_are_damage(store, capsys):
-    from mpcbench.harness import store_check
+    from mpcbench.harness.store import check as store_check
     p = store / schema.RUNS_CSV
     ls = lines(p)
     n = line_of(store, "sqp-osqp")
@@ -237,7 +237,7 @@ def test_no_gp_deployment_without_the_gp_settings_of_its_run_jsons(store, capsys
 
 
 def test_damage_list_is_capped(tmp_path, capsys):
-    from mpcbench.harness import store_check
+    from mpcbench.harness.store import check as store_check
     rows = [row("lemniscate", "offline-gp-mpc", "ipopt", 20, repeat=r) for r in range(30)]
     st = write_store(tmp_path / "s", rows, suite=SUITE)
     text = (st / schema.RUNS_CSV).read_text().replace(",0.01,", ",oops,")
@@ -263,7 +263,7 @@ def test_newer_schema_version_is_refused_with_one_line(store, capsys):
 
 
 def test_bench_refuses_a_damaged_store_before_running(store):
-    from mpcbench.harness import store_check
+    from mpcbench.harness.store import check as store_check
     set_field(store, 2, "pos_rmse", "abc")
     with pytest.raises(store_check.DamagedStore, match="runs.csv:2"):
         Store(store).check_header()

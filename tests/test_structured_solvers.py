@@ -17,7 +17,7 @@ from mpcbench.backends.fatrop import DEFAULT_NATIVE as FATROP_NATIVE
 from mpcbench.backends.qp.hpipm import Structure
 from mpcbench.control.controllers import MpcController
 from mpcbench.errors import ProblemError
-from mpcbench.ocp import Iterate
+from mpcbench.ocp.nlp import Iterate
 from mpcbench.spec.catalog import get_problem, load_preset
 
 

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mpcbench.harness.schema import CROSSCHECK_COLUMNS
-from mpcbench.studies.crosscheck import CrossTolerance, crosscheck_rows, judge
+from mpcbench.harness.store.schema import CROSSCHECK_COLUMNS
+from mpcbench.control.crosscheck import CrossTolerance, crosscheck_rows, judge
 from mpcbench.util.tables import markdown_table, text_table
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -134,7 +134,7 @@ def _store(tmp_path, problems=SUBSET, facts_edit=None):
     """A copy of the committed reports/paper store holding only ``problems``: their runs.csv rows,
     the run files those rows name, machine.json and inputs/, and facts.json (edited by ``facts_edit``)."""
     import csv
-    from mpcbench.harness.schema import RUNS_CSV
+    from mpcbench.harness.store.schema import RUNS_CSV
     out = tmp_path / "paper"
     (out / "runs").mkdir(parents=True)
     with open(PAPER / RUNS_CSV, newline="", encoding="utf-8") as fh:
@@ -239,7 +239,7 @@ def test_study_rows_take_the_last_finished_row_per_scenario_and_controller():
 
 def test_reproduce_axes_map_onto_the_paper_tables_suite():
     """--problems / --solver / --no-pool replace the suite's axes; the suite's excludes still hold."""
-    from mpcbench.harness.expand import expand
+    from mpcbench.harness.plan.expand import expand
     from mpcbench.studies.reproduce import PAPER_SCENARIOS, study_suite
     suite = study_suite(["lemniscate", "pool-circle"], "sqp-osqp", no_pool=True)
     assert suite.id == "paper-tables" and suite.problems == ["lemniscate"] and suite.solvers == ["sqp-osqp"]
@@ -267,7 +267,7 @@ def test_reproduce_writes_a_bench_store_resumes_it_and_renders_from_it(tmp_path,
     """A 1-s lemniscate (shadowing the shipped one) through `reproduce`: the store has the bench layout,
     --resume runs nothing, --render-only gives the same bytes, and the report's numbers are the rows'."""
     from mpcbench.cli.main import main
-    from mpcbench.harness.schema import RUN_COLUMNS, cell_slug, latest, read_table
+    from mpcbench.harness.store.schema import RUN_COLUMNS, cell_slug, latest, read_table
     src = (ROOT / "problems" / "lemniscate.toml").read_text()
     (tmp_path / "problems").mkdir()
     (tmp_path / "problems" / "lemniscate.toml").write_text(src.replace("\n[reference]", "duration = 1.0\n\n[reference]", 1))

@@ -5,7 +5,8 @@ import sys
 import pytest
 
 from mpcbench.errors import UserError
-from mpcbench.harness import expand, suites
+from mpcbench.harness.plan import expand
+from mpcbench.harness.plan import suites
 
 GOOD = """id = "{id}"
 problems = ["lemniscate"]
@@ -47,7 +48,7 @@ def test_shipped_suites_load_and_expand(name):
 def test_quick_covers_every_controller_and_backend_family():
     s = suites.load_suite("quick")
     cs, _, _ = expand.expand(s)
-    from mpcbench.harness.runner import _spec_family
+    from mpcbench.harness.run.runner import _spec_family
     fams = {_spec_family(c) for c in cs}
     assert {"ipopt", "sqp", "rti", "cvxpy"} <= fams
     assert {"offline-gp-mpc", "online-gp-mpc"} <= {c["controller"] for c in cs}
@@ -169,7 +170,7 @@ def test_suites_dir_and_dry_run_write_nothing(tmp_path):
 
 
 def test_shipped_suites_found_outside_checkout(tmp_path):
-    code = "from mpcbench.harness.suites import index; print(sorted(index()))"
+    code = "from mpcbench.harness.plan.suites import index; print(sorted(index()))"
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path)
     assert r.returncode == 0 and all(n in r.stdout for n in ("quick", "paper", "paper-tables")), r.stderr
 

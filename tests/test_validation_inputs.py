@@ -15,7 +15,8 @@ import pytest
 
 from mpcbench.cli.main import main
 from mpcbench.errors import ProblemError, UserError
-from mpcbench.harness import expand, suites
+from mpcbench.harness.plan import expand
+from mpcbench.harness.plan import suites
 from tests.storegen import ROOT, row, write_store
 
 PID_SUITE = 'id = "{id}"\nproblems = ["{problem}"]\ncontrollers = ["pid"]\ntiming = false\n'
@@ -85,15 +86,15 @@ class _NoSpawn:
     def submit(self, fn, spec):
         self.submitted.append(spec)
         f = Future()
-        from mpcbench.harness import cells
+        from mpcbench.harness.run import cells
         f.set_result(cells.failed(spec, "error", "not expected to run"))
         return f
 
 
 @pytest.mark.skipif(not _acados_unavailable(), reason="acados is installed here")
 def test_listed_unavailable_preset_is_recorded_without_a_process(tmp_path, capsys):
-    from mpcbench.harness.runner import dry_run, run_bench
-    from mpcbench.harness.store_reader import load_store
+    from mpcbench.harness.run.runner import dry_run, run_bench
+    from mpcbench.harness.store.reader import load_store
     f = _suite(tmp_path, 'problems = ["lemniscate"]\ncontrollers = ["nominal-mpc"]\nsolvers = ["acados-rti"]\n'
                "timing = false\n")
     s = suites.load_suite(str(f))
@@ -188,7 +189,7 @@ def test_default_measurement_keeps_the_hash_of_older_rows():
     """Defaults (timed, 1 core, shared cache, one at a time) add nothing: stores measured so keep resuming."""
     spec = {"controller": "pid", "support_size": None, "gp_seed": 0, "noise_seed": 0, "overrides": {},
             "timed": True, "cores": 1, "compile_cache": "shared", "setup_warm": False}
-    old = __import__("mpcbench.harness.schema", fromlist=["x"]).short_hash(
+    old = __import__("mpcbench.harness.store.schema", fromlist=["x"]).short_hash(
         {"problem": {}, "preset": None, "controller": "pid", "support_size": None, "gp_seed": 0, "noise_seed": 0,
          "overrides": {}, "versions": {}})
     assert expand.config_hash({}, None, spec, {}) == old
@@ -197,7 +198,7 @@ def test_default_measurement_keeps_the_hash_of_older_rows():
 
 # ---- issue 18 point 10: why timed cells run one at a time ---------------------------------------------------
 def test_runner_says_why_timed_cells_run_one_at_a_time(tmp_path):
-    from mpcbench.harness.runner import run_bench
+    from mpcbench.harness.run.runner import run_bench
     f = _suite(tmp_path, 'problems = ["lemniscate"]\ncontrollers = ["pid"]\ntiming = true\n')
     s = suites.load_suite(str(f))
 
@@ -307,8 +308,8 @@ OVERRIDE_KINDS = [   # (override as a suite writes it, problem attribute, expect
 @pytest.mark.parametrize("key,value,attr,want", OVERRIDE_KINDS, ids=[k[0] for k in OVERRIDE_KINDS])
 def test_what_select_writes_runs(tmp_path, key, value, attr, want):
     """Every override kind a suite accepts, through select -> deployment.toml -> the deployed problem."""
-    from mpcbench.deploy import deployed_problem, load_deployment
-    from mpcbench.harness.deployment_toml import select_deployment
+    from mpcbench.harness.select.deploy import deployed_problem, load_deployment
+    from mpcbench.harness.select.deployment_file import select_deployment
     from mpcbench.spec.catalog import get_problem
     pb = get_problem("lemniscate")
     # the suite accepts the override (same validation as bench)
@@ -372,7 +373,7 @@ def test_deployment_values_are_validated_before_anything_is_built(tmp_path, monk
 
 
 def test_a_valid_deployment_file_passes_the_checks(tmp_path):
-    from mpcbench.deploy import deployed_problem, load_deployment
+    from mpcbench.harness.select.deploy import deployed_problem, load_deployment
     from mpcbench.spec.catalog import get_problem
     dep = load_deployment(_deployment(tmp_path, overrides__R=1e-4))
     assert deployed_problem(dep, get_problem("lemniscate")).R == (1e-4,) * 6
@@ -408,7 +409,7 @@ def api_ctl(tmp_path_factory):
     ("now", np.zeros(8), "t: expected a time in seconds"),
 ])
 def test_step_checks_shapes_finiteness(api_ctl, t, x, fragment):
-    from mpcbench.deploy import DeploymentInputError
+    from mpcbench.harness.select.deploy import DeploymentInputError
     api_ctl.reset()
     with pytest.raises(DeploymentInputError) as ei:
         api_ctl.step(t, x)
@@ -416,7 +417,7 @@ def test_step_checks_shapes_finiteness(api_ctl, t, x, fragment):
 
 
 def test_step_checks_time_order_and_observe_shape(api_ctl):
-    from mpcbench.deploy import DeploymentInputError
+    from mpcbench.harness.select.deploy import DeploymentInputError
     api_ctl.reset()
     x0 = np.asarray(api_ctl.problem.initial_state, float)
     u = api_ctl.step(0.0, x0)

@@ -6,7 +6,7 @@ Each generated block sits in a Markdown file between ``<!-- generated:NAME -->``
     python tools/docs_tables.py            # rewrite the blocks in README.md and docs/*.md
     python tools/docs_tables.py --check    # exit 1 and name the stale blocks (tests/test_docs.py runs this)
 
-Sources: the shipped suite files expanded by `mpcbench.harness.expand.expand` (run cells and
+Sources: the shipped suite files expanded by `mpcbench.harness.plan.expand.expand` (run cells and
 cross-checks; ``solvers = "all"`` is every preset file, whatever is installed here), the shipped
 preset files and ``SUPPORT_SIZES`` of ``benchmarks/test_step_timing.py`` (timing-suite cases), and
 the argparse parser of `mpcbench.cli.main` (which command takes which directory flag).
@@ -28,8 +28,8 @@ FILES = {"README.md": ("quick-count",), "docs/suites.md": ("suites",), "docs/tim
 
 
 def _suites() -> dict:
-    from mpcbench.harness import expand
-    from mpcbench.harness.suites import load_suite
+    from mpcbench.harness.plan import expand
+    from mpcbench.harness.plan.suites import load_suite
     out = {}
     for name in SHIPPED_SUITES:
         suite = load_suite(str(ROOT / "suites" / f"{name}.toml"))

@@ -53,7 +53,7 @@ import numpy as np
 from mpcbench import peers
 from mpcbench.backends.options import Option
 from mpcbench.backends.base import Backend, SolverPreset, StepSolution, map_status
-from mpcbench.ocp import OCP, Iterate
+from mpcbench.ocp.nlp import OCP, Iterate
 
 WORKER = Path(__file__).resolve().parent.parent / "peers" / "acados_worker.py"
 DEFAULT_OPTIONS = {"mode": "sqp", "acceptable_tol": 1e-6}

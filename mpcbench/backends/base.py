@@ -15,12 +15,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mpcbench.backends.options import Option, problems
-from mpcbench.ocp import OCP, Iterate
+from mpcbench.ocp.nlp import OCP, Iterate
 
 STATUSES = ("optimal", "inaccurate", "max_iter", "time_limit", "infeasible", "numerical_error", "exception")
 USABLE = frozenset({"optimal", "inaccurate"})   # statuses whose solution the controller applies
 # Compiled hot path (`Backend.compile_info`): the cache directory and the switch a user sets are
-# `mpcbench.codegen.ENV_CACHE` (MPCBENCH_COMPILE_CACHE) and `ENV_COMPILE` (MPCBENCH_COMPILE).
+# `mpcbench.ocp.codegen.ENV_CACHE` (MPCBENCH_COMPILE_CACHE) and `ENV_COMPILE` (MPCBENCH_COMPILE).
 COMPILE_INFO_KEYS = ("compiled", "cache", "compile_s", "reason", "library")
 INTERPRETED = {"compiled": False, "cache": None, "compile_s": 0.0, "reason": "interpreted (backend has no compiled path)",
                "library": None}
@@ -140,9 +140,9 @@ class Backend(abc.ABC):
 
 
 def compile_cache_dir() -> str:
-    """The compile cache directory (`mpcbench.codegen.cache_dir`: ``$MPCBENCH_COMPILE_CACHE``, else
+    """The compile cache directory (`mpcbench.ocp.codegen.cache_dir`: ``$MPCBENCH_COMPILE_CACHE``, else
     ``~/.cache/mpcbench/compiled``, or ``$XDG_CACHE_HOME/mpcbench/compiled`` when that is set)."""
-    from mpcbench.codegen import cache_dir
+    from mpcbench.ocp.codegen import cache_dir
     return str(cache_dir())
 
 

@@ -1,6 +1,6 @@
 """Prototype: the same Gauss-Newton SQP / RTI as `sqp.Sqp`, its QP written once in cvxpy.
 
-The QP (scaled variables, see `mpcbench.ocp`) is one DPP-parametrised ``cp.Problem``
+The QP (scaled variables, see `mpcbench.ocp.nlp`) is one DPP-parametrised ``cp.Problem``
 built at set-up (``enforce_dpp=True``): parameters are the gradient, ``g``, the bounds and
 ``Jg`` as a *sparse* parameter in CasADi's structural pattern (``Parameter(sparsity=...)``,
 cvxpy >= 1.6), so only values change and cvxpy reuses its cached parameter-to-data map (no

@@ -36,7 +36,7 @@ import numpy as np
 from mpcbench.backends.base import SolverPreset, StepSolution, map_status
 from mpcbench.backends.ipopt import NlpsolBackend
 from mpcbench.backends.options import Option
-from mpcbench.ocp import OCP, Iterate, stage_permutations
+from mpcbench.ocp.nlp import OCP, Iterate, stage_permutations
 
 FLAGS = ("Success", "MaxIterExceeded", "StopAtAcceptablePoint", "LocalInfeasibility", "LineSearchFailed",
          "ErrorInStepComputation", "Unknown")   # fatrop::IpSolverReturnFlag, in order (0 ..)

@@ -2,7 +2,7 @@
 
 ``options.compiled`` (false): IPOPT's callbacks (objective, constraints, their derivatives and
 the Hessian of the Lagrangian) are generated C built from the stage functions
-(`mpcbench.stages.NlpFunctions`), cached on disk; the NLP is the same. Where nothing compiles
+(`mpcbench.ocp.stages.NlpFunctions`), cached on disk; the NLP is the same. Where nothing compiles
 the interpreted SX functions run and the run records why (``compile_info()``).
 
 Warm start: primal and duals of the shifted previous solution
@@ -25,8 +25,8 @@ import numpy as np
 
 from mpcbench.backends.base import Backend, SolverPreset, StepSolution, imports_available, map_status
 from mpcbench.backends.options import Option
-from mpcbench.codegen import CompileInfo
-from mpcbench.ocp import OCP, Iterate
+from mpcbench.ocp.codegen import CompileInfo
+from mpcbench.ocp.nlp import OCP, Iterate
 
 NATIVE_STATUS = {
     "Solve_Succeeded": "optimal",
@@ -167,7 +167,7 @@ class Ipopt(NlpsolBackend):
         nlp = {"x": ocp.z_sym, "p": ocp.p_sym, "f": ocp.J_expr, "g": ocp.g_expr}
         self._compile = CompileInfo(False, reason="interpreted (preset option compiled = false)")
         if preset.options.get("compiled", False):
-            from mpcbench.stages import NlpFunctions
+            from mpcbench.ocp.stages import NlpFunctions
             fns = NlpFunctions(ocp)
             self._compile = fns.info
             if fns.available:   # same NLP; IPOPT's callbacks are generated C (see NlpFunctions)

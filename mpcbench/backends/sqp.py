@@ -38,7 +38,7 @@ Preset options (``[options]``):
   solution's extraction and the objective; the preparation is everything before it (the
   linearisation at the shifted guess), which a split deployment runs before ``x_k`` arrives.
 - ``compiled`` (false): evaluate the linearisation, the merit and the cost through generated
-  C (`mpcbench.stages.HorizonLinearization`, cached on disk by a hash of the code); where
+  C (`mpcbench.ocp.stages.HorizonLinearization`, cached on disk by a hash of the code); where
   nothing can be compiled the interpreted functions run and the run records why
   (``compile_info()``).
 
@@ -53,8 +53,8 @@ import numpy as np
 from mpcbench.backends import qp
 from mpcbench.backends.base import USABLE, Backend, SolverPreset, StepSolution
 from mpcbench.backends.options import Option, problems
-from mpcbench.codegen import CompileInfo
-from mpcbench.ocp import OCP, Iterate
+from mpcbench.ocp.codegen import CompileInfo
+from mpcbench.ocp.nlp import OCP, Iterate
 
 DEFAULT_OPTIONS = {
     "mode": "sqp", "qp_solver": "osqp", "route": "native", "max_iter": 30, "tol": 1e-8, "acceptable_tol": 1e-6,
@@ -117,7 +117,7 @@ class Sqp(Backend):
         self.horizon = None
         self._compile = CompileInfo(False, reason="interpreted (preset option compiled = false)")
         if self.opts["compiled"]:
-            from mpcbench.stages import HorizonLinearization
+            from mpcbench.ocp.stages import HorizonLinearization
             horizon = HorizonLinearization(ocp)
             self._compile = horizon.info
             if horizon.available:

@@ -124,7 +124,7 @@ def _realtime_args(args, pb, solver):
         M = args.support_size
         from mpcbench.control.names import GP_CONTROLLERS
         if M is None and args.controller in GP_CONTROLLERS:
-            from mpcbench.harness.expand import default_support_size
+            from mpcbench.harness.plan.expand import default_support_size
             M = default_support_size(pb, args.controller)
         trace = rtm.match_replay(rep, {"problem": pb.id, "controller": args.controller, "preset": solver or "",
                                        "support_size": M, "gp_seed": pb.gp.seed, "noise_seed": pb.noise_seed,
@@ -185,7 +185,7 @@ def _run_outputs(args, pb, result, log, controller: str, solver: str | None, pat
 
 def cmd_crosscheck(args) -> int:
     from mpcbench.spec.catalog import get_problem
-    from mpcbench.studies.crosscheck import crosscheck
+    from mpcbench.control.crosscheck import crosscheck
     from mpcbench.studies.crosscheck_report import render_text
     from mpcbench.util.io import write_json
     if args.samples < 1:
@@ -268,7 +268,7 @@ def cmd_tune_pid(args) -> int:
 
 def _run_deployment(args) -> int:
     """`run PROBLEM --config deployment.toml`: the deployed configuration, nothing else mixed in."""
-    from mpcbench.deploy import load_deployment, run_deployment
+    from mpcbench.harness.select.deploy import load_deployment, run_deployment
     from mpcbench.spec.catalog import get_problem
     clash = [f for f, v in (("--controller", args.controller), ("--solver", args.solver),
                             ("--support-size", args.support_size), ("--R", args.R)) if v is not None]
@@ -291,8 +291,8 @@ def _warn_mixed_fingerprints(store_dir, accept_damaged: bool = False) -> None:
     """One `warning:` line on stderr when the store's rows come from more than one code fingerprint."""
     import sys
 
-    from mpcbench.harness.fingerprint import mixed_fingerprint_note
-    from mpcbench.harness.store_reader import load_store
+    from mpcbench.harness.store.fingerprint import mixed_fingerprint_note
+    from mpcbench.harness.store.reader import load_store
     note = mixed_fingerprint_note(load_store(store_dir, accept_damaged=accept_damaged, warn=lambda line: None).runs)
     if note:
         print(f"mpcbench: warning: {store_dir}: {note}", file=sys.stderr)
@@ -341,7 +341,8 @@ def foreign_store(out) -> str | None:
 
 
 def cmd_report(args) -> int:
-    from mpcbench.harness.report import write_report
+    import mpcbench.studies  # noqa: F401  (registers the studies' report sections)
+    from mpcbench.harness.report.render import write_report
     args.store = default_store(args.store)
     _warn_mixed_fingerprints(args.store, args.accept_damaged)
     removed: list = []
@@ -363,7 +364,7 @@ def cmd_calibrate(args) -> int:
     target = None
     if not args.no_write:
         if args.store is not None:
-            from mpcbench.harness import schema
+            from mpcbench.harness.store import schema
             if not (Path(args.store) / schema.RUNS_CSV).is_file() and not (Path(args.store) / schema.MACHINE_JSON).is_file():
                 raise UserError(f"{args.store}: --store: expected a store directory (runs.csv or machine.json), "
                                 f"got neither there")
@@ -396,8 +397,8 @@ def cmd_select(args) -> int:
     when the choice or the runner-up rests on busy cells."""
     import json
 
-    from mpcbench.harness.deployment_toml import select_deployment
-    from mpcbench.harness.select import render_head_to_head, render_text
+    from mpcbench.harness.select.deployment_file import select_deployment
+    from mpcbench.harness.select.selection import render_head_to_head, render_text
     args.store = default_store(args.store)
     _warn_mixed_fingerprints(args.store, args.accept_damaged)
     sel, out = select_deployment(args.store, args.deadline_ms, args.cores, accept_damaged=args.accept_damaged,
@@ -421,8 +422,8 @@ def cmd_compare(args) -> int:
     import json
     import sys
 
-    from mpcbench.harness import compare as C
-    from mpcbench.harness.verdicts import Thresholds
+    from mpcbench.harness.report import compare as C
+    from mpcbench.harness.report.verdicts import Thresholds
     th = Thresholds(max_slowdown=args.max_slowdown, alpha=args.alpha, min_repeats=args.min_repeats,
                     busy_cpu_fraction=args.busy_cpu_fraction, max_rmse_increase=args.max_rmse_increase,
                     max_yaw_rmse_increase=args.max_yaw_rmse_increase, rmse_rel=args.rmse_rel,
@@ -512,10 +513,10 @@ def _bench_axes(args) -> dict:
 def cmd_bench(args) -> int:
     import sys
     from mpcbench.cli.executor_args import executor_from_args
-    from mpcbench.harness.runner import dry_run, run_bench
-    from mpcbench.harness.suites import load_suite
+    from mpcbench.harness.run.runner import dry_run, run_bench
+    from mpcbench.harness.plan.suites import load_suite
 
-    from mpcbench.harness.suite_checks import check_suite
+    from mpcbench.harness.plan.checks import check_suite
     axes = _bench_axes(args)
     suite = load_suite(args.suite, args.suites_dir, args.problems_dir, args.solvers_dir, axes,
                        conditions_dir=args.conditions_dir)

@@ -27,7 +27,7 @@ def executor_from_args(args: argparse.Namespace, cores: int | None = None):
     """Validate the flags now (UserError: one line, exit 2) and return the executor's context
     manager (not yet entered). `cores`: the CPUs each timed cell is confined to (the suite's
     ``[machine] cores``), used to pin workers to disjoint CPUs where they fit."""
-    from mpcbench.harness.executors import make_executor
+    from mpcbench.harness.run.executors import make_executor
     opts = {"workers": args.workers, "scheduler": args.scheduler, "scheduler_file": args.scheduler_file,
             "dashboard": args.dashboard}
     if args.executor != "serial":

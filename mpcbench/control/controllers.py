@@ -17,7 +17,7 @@ from mpcbench.model import gp, gp_online, gp_record, gp_support
 from mpcbench.backends import make_backend
 from mpcbench.backends.base import SolverPreset, StepSolution
 from mpcbench.errors import UserError
-from mpcbench.ocp import OCP, Iterate
+from mpcbench.ocp.nlp import OCP, Iterate
 from mpcbench.control.names import CONTROLLER_NAMES, GP_CONTROLLERS  # noqa: F401  (CONTROLLER_NAMES re-exported)
 from mpcbench.control.pid import PidController
 from mpcbench.spec.problem import MAX_SUPPORT, Problem

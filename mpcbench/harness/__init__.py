@@ -1,9 +1,10 @@
-"""The benchmark harness: suite -> cells -> store -> report and selection.
+"""The benchmark harness, one sub-package per stage of the data flow.
 
-`suites` (suite files), `expand` (suite -> cell specs), `cells` (the cell spec and the
-module-level cell function), `crosscheck_cell`, `runner` (submits cells through an executor,
-writes the store), `executors` / `process_pool` / `dask_executor` / `dask_worker` / `pinning`
-(where cells run), `store` (runs.csv, per-run records, lock, resume), `store_reader` (the
-store read back), `report` with `report_context` / `report_sections` / `report_decision` /
-`figures` / `timing`, `select` and `deployment_toml`, `compare`; `schema` is the store's contract.
+``plan`` (suite files -> cell specs) -> ``run`` (cells executed, timed, cross-checked) ->
+``store`` (runs.csv, per-run records, schema and migrations, provenance) -> ``select`` (the rule,
+the pick, ``deployment.toml`` written and read back) -> ``report`` (report.md, figures, the
+comparison of two stores). ``store`` is the contract every stage speaks, so it sits lowest: a
+module imports only from its own stage and the stages listed before it (store, plan, run, select,
+report); ``tools/import_graph.py`` checks this. Studies (``mpcbench.studies``) use the harness,
+never the reverse; their report sections come in through ``report.registry``.
 """

@@ -14,7 +14,7 @@ worker therefore runs mpcbench's *own model source* under the peer's casadi: it 
 and takes ``casadi_mean`` out of ``model/gp.py`` by its syntax tree (that function imports only
 casadi; gp.py's scipy imports are not executed). The build message carries the plain data
 (vehicle kind and parameters, GP sizes, weights, bounds, scales); the composition
-``xdot = f_nominal + [0; gp_mean]`` mirrors ``mpcbench/ocp.py`` and is checked against it at
+``xdot = f_nominal + [0; gp_mean]`` mirrors ``mpcbench/ocp/nlp.py`` and is checked against it at
 random points by tests/test_acados_peer.py.
 
 The acados OCP is posed in mpcbench's *scaled* variables (thrust / limit, body velocity /
@@ -125,7 +125,7 @@ def load_model_code(src: str):
 
 
 def model_expr(desc: dict, vmod, casadi_mean):
-    """(x, u, pm, xdot) in physical units, exactly as mpcbench/ocp.py composes it."""
+    """(x, u, pm, xdot) in physical units, exactly as mpcbench/ocp/nlp.py composes it."""
     import casadi as ca
     veh = vmod.Vehicle(desc["vehicle_kind"], vmod.VehicleParams(**desc["vehicle_params"]))
     nx, nu = veh.nx, veh.nu

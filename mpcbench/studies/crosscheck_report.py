@@ -218,7 +218,7 @@ def render_summary(directory) -> str:
 def regenerate(directory) -> Path:
     """Re-judge every stored record in ``directory`` with the current rules (numbers unchanged),
     rewrite it, and write ``README.md`` from the records."""
-    from mpcbench.studies.crosscheck import judge
+    from mpcbench.control.crosscheck import judge
     from mpcbench.util.io import write_json, write_text
     directory = Path(directory)
     for f in sorted(directory.glob("*.json")):

@@ -111,7 +111,7 @@ def study_suite(problems: list[str] | None = None, solver: str | None = None, no
                 problems_dir=None, solvers_dir=None, suites_dir=None):
     """The `paper-tables` suite with ``--problems`` / ``--solver`` / ``--no-pool`` as axis overrides
     (validated like a suite file: one-line `ProblemError`/`UserError`)."""
-    from mpcbench.harness.suites import load_suite
+    from mpcbench.harness.plan.suites import load_suite
     axes = {}
     if problems is not None:
         axes["problems"] = list(problems)
@@ -142,9 +142,9 @@ def run_study(out: Path, suite, resume: bool = False, solvers_dir=None, progress
 
     Every cell is run again unless ``resume`` (then a cell recorded with the same config hash is
     skipped, as `mpcbench bench` does). Returns the runner's counts."""
-    from mpcbench.harness.executors import make_executor
-    from mpcbench.harness.runner import run_bench
-    from mpcbench.harness.store import Store
+    from mpcbench.harness.run.executors import make_executor
+    from mpcbench.harness.run.runner import run_bench
+    from mpcbench.harness.store.writer import Store
     from mpcbench.spec.problem import parse_problem
     out = Path(out)
     with make_executor("serial") as ex:
@@ -182,7 +182,7 @@ class Study:
     nominal_variants: dict   # {problem: {variant: {overrides, pos_rmse, yaw_rmse, failures}}}
     facts_written_by: str
     rows: dict = field(default_factory=dict)   # {(problem, controller): its runs.csv row (run_file, solver, ...)}
-    store: object = None     # mpcbench.harness.store_reader.Store (resolves run_file)
+    store: object = None     # mpcbench.harness.store.reader.Store (resolves run_file)
 
     def has(self, problem: str, controller: str) -> bool:
         return (problem, controller) in self.runs
@@ -204,8 +204,8 @@ def study_rows(store) -> dict:
 def load_study(out) -> Study:
     """The stored records of a study directory (a bench store plus ``facts.json``); `UserError`
     (nothing created) when there are none."""
-    from mpcbench.harness import schema
-    from mpcbench.harness.store_reader import load_store
+    from mpcbench.harness.store import schema
+    from mpcbench.harness.store.reader import load_store
     from mpcbench.model.vehicle import make_vehicle
     out = Path(out)
     has_runs, has_facts = (out / schema.RUNS_CSV).is_file(), (out / FACTS_JSON).is_file()

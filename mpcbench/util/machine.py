@@ -16,7 +16,8 @@ def cpu_name() -> str:
     return platform.processor() or platform.machine()
 
 
-THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OMP_DYNAMIC")
+THREAD_COUNT_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")   # pinned to 1 in a timed cell
+THREAD_VARS = THREAD_COUNT_VARS + ("OMP_DYNAMIC",)   # the thread settings a record shows
 LIMITED_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 

@@ -13,7 +13,7 @@ tolerance). The full ``dz`` and every multiplier are recovered: bound multiplier
 (same constraints, OSQP's sign convention: > 0 at an upper bound), the equality multipliers
 ``y_eq`` by the backward recursion of the full QP's stationarity in the states. The
 condensing and the recovery are two CasADi Functions on the fixed pattern (dense blocks),
-generated to C and cached like the model's (`mpcbench.codegen`; interpreted, and recorded in
+generated to C and cached like the model's (`mpcbench.ocp.codegen`; interpreted, and recorded in
 ``describe()``, where nothing compiles), called through bound buffers.
 The adapter needs the stage structure ``(N, nx, nu)`` (``structure=``) and a diagonal ``H``.
 """
@@ -29,7 +29,7 @@ import scipy.sparse as sp
 from mpcbench.backends.base import map_status
 from mpcbench.backends.options import Option
 from mpcbench.backends.qp.base import QpAdapter, QpResult, exception_result, finite_status, infeasible_bounds
-from mpcbench.codegen import compile_functions
+from mpcbench.ocp.codegen import compile_functions
 
 NAME = "daqp"
 

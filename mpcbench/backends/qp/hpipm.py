@@ -34,7 +34,7 @@ import scipy.sparse as sp
 
 from mpcbench.backends.base import map_status
 from mpcbench.backends.options import Option
-from mpcbench.ocp import stage_permutations
+from mpcbench.ocp.nlp import stage_permutations
 from mpcbench.backends.qp.base import QpAdapter, QpResult, exception_result, finite_status, infeasible_bounds
 
 NAME = "hpipm"

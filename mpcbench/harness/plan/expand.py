@@ -1,0 +1,234 @@
+"""Suite -> cell specs: every run cell (problem x controller x preset x M x seeds x overrides x repeat)
+and every crosscheck spec, with the records and hashes that identify them in the store.
+
+The cell spec fields are listed in `mpcbench.harness.run.cells`; `expand` is what `mpcbench bench`
+runs before anything is executed (nothing here runs a controller).
+"""
+from __future__ import annotations
+
+import os
+
+from mpcbench.harness.store import schema
+from mpcbench.harness.store.provenance import package_versions
+
+
+# ---- the record a cell's hash covers ---------------------------------------------------------------
+def _problem_record(problem) -> dict:
+    """The parsed problem as run (`spec.problem.problem_record`: every parsed value, defaults filled
+    in), without the words and the paper's numbers, which do not change the simulation."""
+    from mpcbench.spec.problem import problem_record
+    rec = problem_record(problem)
+    rec.pop("description", None)
+    rec.pop("paper", None)
+    return rec
+
+
+def preset_record(preset) -> dict | None:
+    if preset is None:
+        return None
+    return {"name": preset.name, "backend": preset.backend, "options": preset.options, "native": preset.native}
+
+
+# How a cell is measured changes what its row means (timing in isolation or not, the core budget,
+# a cold private compile cache, a second set-up, timed cells run concurrently on disjoint CPUs):
+# a value other than the default enters the config hash, so changing it reruns the cell. Defaults
+# stay out, so hashes of rows measured with the defaults are unchanged.
+MEASUREMENT_DEFAULTS = {"timed": True, "cores": 1, "compile_cache": "shared", "setup_warm": False,
+                        "isolation": "one-at-a-time"}
+
+
+def measurement_fields(spec: dict) -> dict:
+    """The measurement settings of ``spec`` that differ from `MEASUREMENT_DEFAULTS`."""
+    return {k: spec[k] for k, d in MEASUREMENT_DEFAULTS.items() if k in spec and spec[k] != d}
+
+
+def config_hash(problem_rec: dict, preset_rec: dict | None, spec: dict, versions: dict) -> str:
+    rec = {"problem": problem_rec, "preset": preset_rec, "controller": spec["controller"],
+           "support_size": spec["support_size"], "gp_seed": spec["gp_seed"],
+           "noise_seed": spec["noise_seed"], "overrides": spec["overrides"], "versions": versions}
+    if spec.get("rt_policy"):   # real-time cells only: an ideal cell's hash is unchanged
+        rec["realtime"] = {"policy": spec["rt_policy"], "target_slowdown": spec["target_slowdown"],
+                           "latency": spec["rt_latency"], "trace": spec.get("rt_trace"),
+                           "deadline_ms": spec["deadline_ms"]}
+    rec.update(measurement_fields(spec))
+    return schema.short_hash(rec)
+
+
+def with_isolation(cells: list[dict], concurrent: bool) -> None:
+    """Mark timed cells that an executor runs concurrently (on disjoint CPUs) in their config hash."""
+    if not concurrent:
+        return
+    for c in cells:
+        if c.get("timed") and c.get("isolation") != "concurrent":
+            c["isolation"] = "concurrent"
+            c["config_hash"] = schema.short_hash({"config": c["config_hash"], "isolation": "concurrent"})
+
+
+def spec_key(spec: dict) -> tuple:
+    """The store key of a cell, typed as `schema.read_table` returns it (empty -> None)."""
+    return (spec["suite"], spec["problem"], spec.get("condition") or "ideal", spec["controller"], spec["preset"] or None, spec["support_size"],
+            spec["gp_seed"], spec["noise_seed"], spec["overrides_json"], spec.get("rt_policy") or None,
+            spec.get("target_slowdown"), spec["repeat"])
+
+
+def realtime_variants(suite) -> list[tuple]:
+    """(rt_policy, target_slowdown) of every cell of one configuration: (None, None) is the ideal run."""
+    rt = getattr(suite, "realtime", None)
+    if not rt:
+        return [(None, None)]
+    return ([(None, None)] if rt["ideal"] else []) + [(p, f) for p in rt["policy"] for f in rt["target_slowdown"]]
+
+
+# ---- suite -> cell specs ---------------------------------------------------------------------------
+def default_support_size(problem, controller: str) -> int:
+    g = problem.gp
+    return g.support_size if controller == "offline-gp-mpc" else g.online_offline + g.online_window
+
+
+def _excluded(suite, cell: dict) -> bool:
+    for e in suite.exclude:
+        if all((cell["problem"] == v or cell["problem_name"] == v) if k == "problem"
+               else (cell["preset"] == v) if k == "solver" else cell.get(k) == v for k, v in e.items()):
+            return True
+    return False
+
+
+def expand(suite, versions: dict | None = None) -> tuple[list[dict], list[str], list[dict]]:
+    """(run cells in run order, notes on combinations left out and why, crosscheck specs).
+
+    pid once per problem x seeds x overrides x repeat; nominal and oracle once per preset;
+    GP controllers per preset x M (online only for M > its window). Run order interleaves
+    configurations across repeats: repeat 0 of every configuration, then repeat 1, ...
+    """
+    from mpcbench.harness.plan.suites import GP_CONTROLLERS, MPC_CONTROLLERS, problem_table
+    from mpcbench.spec.conditions import has_noise
+    from mpcbench.spec.problem import parse_problem
+
+    versions = versions or package_versions()
+    presets = {}
+    for name, p in suite.presets.items():
+        src = p.source
+        if src and src != "<generated>" and os.path.isfile(src):
+            with open(src, encoding="utf-8") as fh:
+                presets[name] = {"preset_text": fh.read(), "preset_dict": None, "preset_file": src}
+        else:
+            presets[name] = {"preset_text": None, "preset_file": src,
+                             "preset_dict": {"name": p.name, "backend": p.backend, "description": p.description,
+                                             "options": p.options, "native": p.native, "source": src}}
+        presets[name]["record"] = preset_record(p)
+        presets[name]["hash"] = schema.short_hash(presets[name]["record"])
+    configs, notes, checks = [], [], []
+    for pname in suite.problems:
+        pdata, ptext, pfile = suite.problem_data[pname], suite.problem_texts[pname], str(suite.problem_files[pname])
+        for cond, combo in _condition_combos(suite):
+            ov_json = schema.canonical_json(combo)
+            base = parse_problem(problem_table(pdata, combo, condition=cond), pfile)
+            gp_seeds = suite.gp_seeds if suite.gp_seeds is not None else [base.gp.seed]
+            noise_seeds = suite.noise_seeds if suite.noise_seeds is not None else [base.noise_seed]
+            if not has_noise(base):   # exact measurements: the noise seed changes nothing, one is run
+                noise_seeds = noise_seeds[:1]
+            for gs in gp_seeds:
+                crosscheck_cfg = {}
+                for ns in noise_seeds:
+                    pb = parse_problem(problem_table(pdata, combo, gs, ns, condition=cond), pfile)
+                    prec = _problem_record(pb)
+                    deadline = suite.deadline_ms if suite.deadline_ms is not None else 1e3 * pb.dt / 2
+                    for ctl in suite.controllers:
+                        if ctl == "pid":
+                            entries = [(None, None)]
+                        elif ctl not in GP_CONTROLLERS:
+                            entries = [(s, None) for s in suite.solvers]
+                        else:
+                            entries = []
+                            for M in (suite.support_sizes or [default_support_size(pb, ctl)]):
+                                w, n = pb.gp.online_window, pb.gp.n_samples
+                                if ctl == "online-gp-mpc" and M <= w:
+                                    notes.append(f"{pb.id}: online-gp-mpc M = {M} left out: M must exceed the "
+                                                 f"online window ({w})")
+                                    continue
+                                if (M if ctl == "offline-gp-mpc" else M - w) > n:
+                                    notes.append(f"{pb.id}: {ctl} M = {M} left out: more support points than "
+                                                 f"gp.n_samples ({n})")
+                                    continue
+                                entries += [(s, M) for s in suite.solvers]
+                        for preset, M in entries:
+                            pr = presets[preset] if preset else None
+                            cell = {"suite": suite.id, "problem": pb.id, "condition": cond.id,
+                                    "condition_record": cond.record, "problem_name": pname, "problem_file": pfile,
+                                    "problem_text": ptext, "controller": ctl, "preset": preset or "",
+                                    "preset_text": pr["preset_text"] if pr else None,
+                                    "preset_dict": pr["preset_dict"] if pr else None,
+                                    "preset_file": pr["preset_file"] if pr else None,
+                                    "support_size": M, "gp_seed": gs, "noise_seed": ns, "overrides": combo,
+                                    "overrides_json": ov_json, "timed": suite.timing, "cores": suite.cores,
+                                    "deadline_ms": float(deadline), "problem_hash": schema.short_hash(prec),
+                                    "preset_hash": pr["hash"] if pr else None, "steps": pb.steps,
+                                    "compile_cache": suite.compile_cache,
+                                    "setup_warm": bool(suite.setup_warm) and ctl != "pid"}
+                            if pb.gp.data:   # the logs' content travels with the cell (workers get no paths)
+                                cell["gp_logs"] = {lg.name: lg.text for lg in pb.gp.data}
+                            if _excluded(suite, cell):
+                                continue
+                            for pol, slow in realtime_variants(suite):
+                                variant = dict(cell, rt_policy=pol, target_slowdown=slow,
+                                               rt_latency=suite.realtime["latency"] if pol else None, rt_trace=None)
+                                if pol and suite.realtime.get("replay") is not None:
+                                    from mpcbench.control.realtime import match_replay
+                                    variant["rt_trace"] = match_replay(suite.realtime["replay"], variant,
+                                                                       f"{suite.source}: realtime.latency")
+                                variant["config_hash"] = config_hash(prec, pr["record"] if pr else None, variant,
+                                                                     versions)
+                                configs.append(variant)
+                            if suite.crosscheck and ctl in MPC_CONTROLLERS:
+                                crosscheck_cfg.setdefault((ctl, M), {"problem": pb, "prec": prec, "cell": cell,
+                                                                      "presets": []})
+                                if preset not in crosscheck_cfg[(ctl, M)]["presets"]:
+                                    crosscheck_cfg[(ctl, M)]["presets"].append(preset)
+                for (ctl, M), cc in crosscheck_cfg.items():
+                    checks.append(_crosscheck_spec(suite, cc, ctl, M, presets, versions))
+    cells = []
+    for r in range(suite.repeats):
+        for c in configs:
+            cell = dict(c, repeat=r)
+            cell["key"] = list(spec_key(cell))
+            cells.append(cell)
+    return cells, sorted(set(notes)), checks
+
+
+def _condition_combos(suite) -> list:
+    """(condition, overrides) pairs: every condition of the suite (default: ideal) x every override combination."""
+    import itertools
+
+    from mpcbench.harness.plan.suites import override_combinations
+    from mpcbench.spec.conditions import Condition
+    conds = list(suite.conditions.values()) or [Condition("ideal", "", "<default>")]
+    return list(itertools.product(conds, override_combinations(suite.overrides)))
+
+
+def _crosscheck_spec(suite, cc, ctl, M, presets, versions) -> dict:
+    from mpcbench.spec.catalog import get_preset
+    cell = cc["cell"]
+    names = list(cc["presets"])
+    texts = {}
+    for n in sorted(set(names) | {"ipopt"}):
+        if n in presets:
+            texts[n] = {"preset_text": presets[n]["preset_text"], "preset_dict": presets[n]["preset_dict"]}
+        else:   # the reference preset, when the suite does not list it
+            p = get_preset(n)
+            with open(p.source, encoding="utf-8") as fh:
+                texts[n] = {"preset_text": fh.read(), "preset_dict": None}
+    recs = {n: presets[n]["record"] if n in presets else None for n in sorted(texts)}
+    spec = {"suite": suite.id, "problem": cell["problem"], "condition": cell["condition"],
+            "condition_record": cell["condition_record"], "problem_file": cell["problem_file"],
+            "problem_text": cell["problem_text"], "controller": ctl, "support_size": M, "gp_seed": cell["gp_seed"],
+            "noise_seed": cell["noise_seed"], "overrides": cell["overrides"], "overrides_json": cell["overrides_json"],
+            "presets": names, "preset_texts": texts, "reference": "ipopt", "samples": suite.crosscheck_samples,
+            "timed": False, "compile_cache": suite.compile_cache}
+    if cell.get("gp_logs"):
+        spec["gp_logs"] = cell["gp_logs"]
+    spec["config_hash"] = schema.short_hash({"problem": cc["prec"], "controller": ctl, "support_size": M,
+                                             "gp_seed": cell["gp_seed"], "noise_seed": cell["noise_seed"],
+                                             "overrides": cell["overrides"], "presets": recs, "reference": "ipopt",
+                                             "samples": suite.crosscheck_samples, "versions": versions})
+    spec["key"] = [suite.id, cell["problem"], cell["condition"], ctl, M, cell["gp_seed"], cell["overrides_json"]]
+    return spec

@@ -1,0 +1,475 @@
+"""Cells: one closed-loop run (problem x controller x preset x M x seeds x overrides x repeat).
+
+A cell spec is a plain dict (picklable, JSON-able) carrying the problem and preset *content*,
+so a cell runs anywhere without the files. `run_cell(spec)` is module-level and never raises
+for a user or solver error; it returns ``{"row", "result", "steps_csv"}``. Timed cells run in a
+fresh child started with multiprocessing's ``spawn`` context (never fork after CasADi or BLAS
+is loaded), confined to the first ``cores`` CPUs of the caller's affinity before numpy loads,
+with OMP/OpenBLAS/MKL at one thread (checked with threadpoolctl).
+
+Spec fields (from `expand`): suite, problem (id), problem_name, problem_file, problem_text,
+controller, preset ("" for pid), preset_text (file text) or preset_dict (a generated preset),
+preset_file, gp_logs ({name: text} of the problem's ``[gp] data`` logs; only when it has
+some), support_size (None unless GP), gp_seed, noise_seed, overrides (dict),
+overrides_json (canonical), repeat, timed, cores, deadline_ms [ms], steps, key (list, the
+runs.csv key in `schema.KEY` order), config_hash, problem_hash, preset_hash; optional:
+compile_cache ("shared" | "private"), compile_cache_dir (the directory the cell's backends
+compile into: set as ``MPCBENCH_COMPILE_CACHE`` while the cell runs, in whatever process runs
+it; None: the environment's own), setup_warm (bool: after the run, build the controller a
+second time, cache warm, and record ``setup_warm_s``); rt_policy, target_slowdown, rt_latency,
+rt_trace (real-time emulation, `mpcbench.control.realtime`; rt_policy None: the ideal run);
+calib_ref_ms (the store's calibration reference [ms], for the load columns of timed cells).
+
+This module imports nothing heavy at top level: a spawned child imports it first, and must be
+able to set its affinity and thread variables before numpy is loaded.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import sys
+import time
+import traceback
+from datetime import datetime, timezone
+
+from mpcbench.ocp.codegen import ENV_CACHE, ENV_COMPILE
+from mpcbench.harness.store import schema
+from mpcbench.harness.store.fingerprint import code_fingerprint, code_record
+from mpcbench.util.machine import THREAD_COUNT_VARS
+
+SPLITS = ("linearize", "qp_build", "qp_solve", "nlp_solve", "other", "prepare", "feedback")
+CRASH_ENV = "MPCBENCH_TEST_CRASH"   # test hook: a timed child whose controller (or problem/controller) matches kills itself
+# test hook: "problem/controller/noise_seed@MARKER": the first attempt of that cell inside an executor
+# worker (MPCBENCH_WORKER set) writes "pid worker" to MARKER, then SIGKILLs its own worker process
+KILL_WORKER_ENV = "MPCBENCH_TEST_KILL_WORKER"
+
+
+# ---- the record a cell's hash covers, and the reset after the warm-up ------------------------------
+def _reset(controller) -> None:
+    """Back to the state right after construction: the controller's own ``reset()`` (previous
+    iterate, online window, and a new backend on the same OCP, so hidden solver state such as
+    OSQP's adapted rho or CVXPY's warm start is gone too)."""
+    controller.reset()
+
+
+# ---- building the pieces of a cell from its spec -------------------------------------------------
+def cell_problem(spec: dict):
+    """The problem of a cell: its file text, overrides and seeds applied, strictly parsed."""
+    import tomllib
+    from mpcbench.harness.plan.suites import problem_table
+    from mpcbench.spec.problem import parse_problem
+    data = problem_table(tomllib.loads(spec["problem_text"]), spec["overrides"], spec["gp_seed"], spec["noise_seed"],
+                         condition=cell_condition(spec))
+    return parse_problem(data, spec.get("problem_file") or spec["problem"], logs=spec.get("gp_logs"))
+
+
+def cell_condition(spec: dict):
+    """The cell's operating condition, rebuilt from the tables the spec carries (None: ideal)."""
+    from mpcbench.spec.conditions import CONDITION_TABLES, Condition
+    rec = spec.get("condition_record") or {}
+    if not rec:
+        return None
+    return Condition(spec.get("condition") or "?", "", "<cell>", **{k: rec.get(k) for k in CONDITION_TABLES},
+                     sets=tuple(k for k in CONDITION_TABLES if rec.get(k) is not None))
+
+
+def preset_from_spec(spec: dict):
+    """The cell's SolverPreset, from the preset file text (validated when the suite was loaded)."""
+    import tomllib
+    from mpcbench.backends.base import SolverPreset
+    if spec.get("preset_dict") is not None:
+        d = spec["preset_dict"]
+    elif spec.get("preset_text") is not None:
+        d = tomllib.loads(spec["preset_text"])
+    else:
+        return None
+    return SolverPreset(d["name"], d["backend"], d.get("description", ""), dict(d.get("options", {})),
+                        dict(d.get("native", {})), d.get("source", spec.get("preset_file", "<suite>")))
+
+
+# ---- the compile cache a cell uses ---------------------------------------------------------------------
+class compile_env:
+    """Context: ``MPCBENCH_COMPILE_CACHE`` = the spec's ``compile_cache_dir`` while a cell runs (restored
+    after, so an untimed cell in the bench process leaves the environment as it found it)."""
+
+    VAR = ENV_CACHE   # MPCBENCH_COMPILE_CACHE
+
+    def __init__(self, spec: dict):
+        self.dir = spec.get("compile_cache_dir")
+
+    def __enter__(self):
+        self.before = os.environ.get(self.VAR)
+        if self.dir:
+            os.environ[self.VAR] = str(self.dir)
+        return self
+
+    def __exit__(self, *exc):
+        if self.dir:
+            if self.before is None:
+                os.environ.pop(self.VAR, None)
+            else:
+                os.environ[self.VAR] = self.before
+
+
+def _compile_record(ctl) -> dict:
+    """`Backend.compile_info` of a controller's backend (the interpreted default without one)."""
+    from mpcbench.backends.base import compile_info_of
+    backend = getattr(ctl, "backend", None)
+    return compile_info_of(backend) if backend is not None else {}
+
+
+def _close_backend(ctl) -> None:
+    close = getattr(getattr(ctl, "backend", None), "close", None)
+    if callable(close):
+        try:
+            close()
+        except Exception:
+            pass
+
+
+def _peer_times(records: list) -> dict:
+    """Per-step times of a peer backend (acados) from the controller records, k >= 1 [ms]: acados' own
+    ``time_tot`` and the worker-side whole step (``time_tot`` + the Python around it; the pipe not counted)."""
+    import numpy as np
+    recs = records[1:] if len(records) > 1 else records
+    tot = [r["t_acados_time_tot"] for r in recs if r.get("t_acados_time_tot") is not None]
+    if not tot:
+        return {}
+    step = [r["t_acados_time_tot"] + r.get("t_peer_python", 0.0) for r in recs if r.get("t_acados_time_tot") is not None]
+    tot, step = np.asarray(tot) * 1e3, np.asarray(step) * 1e3
+    return {"solve_ms_median": float(np.median(tot)), "step_ms_median": float(np.median(step)),
+            "step_ms_p99": float(np.percentile(step, 99)), "steps": len(step)}
+
+
+# ---- the cell function ---------------------------------------------------------------------------
+def _now() -> str:
+    return datetime.now(timezone.utc).isoformat(timespec="milliseconds")
+
+
+def base_row(spec: dict) -> dict:
+    """A row with the key, the provenance and every other column empty."""
+    row = {c: None for c in schema.RUN_COLUMNS}
+    row.update(schema_version=schema.SCHEMA_VERSION, suite=spec["suite"], problem=spec["problem"],
+               condition=spec.get("condition") or "ideal", controller=spec["controller"], solver=spec["preset"] or None, support_size=spec["support_size"],
+               gp_seed=spec["gp_seed"], noise_seed=spec["noise_seed"], overrides=spec["overrides_json"],
+               repeat=spec["repeat"], rt_policy=spec.get("rt_policy") or None,
+               target_slowdown=spec.get("target_slowdown"), rt_latency=spec.get("rt_latency"),
+               timing_dependent=bool(spec.get("rt_policy")), timed=bool(spec["timed"]), cores=spec["cores"], deadline_ms=spec["deadline_ms"],
+               config_hash=spec["config_hash"], problem_hash=spec.get("problem_hash"),
+               preset_hash=spec.get("preset_hash"), host=socket.gethostname(),
+               worker=os.environ.get("MPCBENCH_WORKER", "local"), code_fingerprint=code_fingerprint())
+    return row
+
+
+def failed(spec: dict, status: str, message: str, started: str | None = None, wall_s: float | None = None) -> dict:
+    """The result of a cell that did not finish: a row with its status and message, no records."""
+    row = base_row(spec)
+    row.update(run_status=status, error=message[:500], started_at=started or _now(), finished_at=_now(),
+               wall_s=wall_s)
+    return {"row": row, "result": {"cell": _cell_info(spec), "run_status": status, "error": message,
+                                   "code": code_record()},
+            "steps_csv": None}
+
+
+def _cell_info(spec: dict) -> dict:
+    out = {k: spec.get(k, "ideal" if k == "condition" else None)
+           for k in ("suite", "problem", "condition", "controller", "preset", "support_size", "gp_seed",
+                     "noise_seed", "overrides", "repeat", "timed", "cores", "deadline_ms", "config_hash")}
+    out.update({k: spec.get(k) for k in ("rt_policy", "target_slowdown", "rt_latency", "steps")})
+    return out
+
+
+def _test_kill_worker(spec: dict) -> None:
+    """The `KILL_WORKER_ENV` test hook (a worker dying mid-cell, as from the OOM killer)."""
+    hook = os.environ.get(KILL_WORKER_ENV)
+    worker = os.environ.get("MPCBENCH_WORKER")
+    if not hook or not worker or "@" not in hook:
+        return
+    which, marker = hook.split("@", 1)
+    if which != f"{spec['problem']}/{spec['controller']}/{spec['noise_seed']}" or os.path.exists(marker):
+        return
+    from mpcbench.util.io import write_text
+    write_text(marker, f"{os.getpid()} {worker}\n", durable=True)
+    os.kill(os.getpid(), signal.SIGKILL)
+
+
+def run_cell(spec: dict) -> dict:
+    """Run one cell; returns {"row", "result", "steps_csv"}. Timed cells run in a fresh spawned child."""
+    _test_kill_worker(spec)
+    code_fingerprint()   # hashed now, before the cell imports the rest of the package (cached per process)
+    if spec["timed"]:
+        return _run_in_child(spec)
+    return _execute(spec, in_child=False)
+
+
+def _cpus(cores: int) -> list[int] | None:
+    aff = sorted(os.sched_getaffinity(0))
+    return aff[:cores] if len(aff) >= cores else None
+
+
+def _run_in_child(spec: dict) -> dict:
+    import multiprocessing as mp
+    started, t0 = _now(), time.perf_counter()
+    cpus = _cpus(spec["cores"])
+    if cpus is None:
+        return failed(spec, "error", f"the cell needs {spec['cores']} CPUs, this process may use "
+                      f"{len(os.sched_getaffinity(0))} ({sorted(os.sched_getaffinity(0))})", started)
+    ctx = mp.get_context("spawn")
+    parent, child = ctx.Pipe(duplex=False)
+    proc = ctx.Process(target=_child_main, args=(spec, cpus, child), name=f"mpcbench-cell-{spec['problem']}",
+                       daemon=False)
+    proc.start()
+    child.close()
+    out = None
+    try:
+        while True:
+            if parent.poll(0.1):
+                try:
+                    out = parent.recv()
+                except EOFError:
+                    out = None
+                break
+            if not proc.is_alive():
+                if parent.poll(0.05):
+                    try:
+                        out = parent.recv()
+                    except EOFError:
+                        out = None
+                break
+        proc.join()
+    except BaseException:   # Ctrl-C or the caller going away: never leave the child running
+        if proc.is_alive():
+            proc.kill()
+        proc.join()
+        raise
+    finally:
+        parent.close()
+    wall = time.perf_counter() - t0
+    code = proc.exitcode
+    if out is not None:
+        return out
+    if code is not None and code < 0:
+        try:
+            name = signal.Signals(-code).name
+        except ValueError:
+            name = f"signal {-code}"
+        return failed(spec, "crashed", f"killed by {name}", started, wall)
+    return failed(spec, "crashed", f"the cell's process exited with code {code} without a result", started, wall)
+
+
+def _child_main(spec: dict, cpus: list[int], conn) -> None:
+    """Entry of the spawned child: confine, pin threads, then import numpy and run."""
+    code_fingerprint()   # the source this child is about to import, hashed before it does
+    try:   # die with the parent (a SIGKILLed bench must not leave cells running)
+        import ctypes
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)   # PR_SET_PDEATHSIG
+    except Exception:
+        pass
+    signal.signal(signal.SIGINT, signal.SIG_IGN)   # Ctrl-C is the parent's to handle: it kills this child
+    numpy_before = "numpy" in sys.modules
+    os.sched_setaffinity(0, cpus)
+    for v in THREAD_COUNT_VARS:
+        os.environ[v] = "1"
+    hook = os.environ.get(CRASH_ENV)
+    if hook and hook in (spec["controller"], f"{spec['problem']}/{spec['controller']}"):
+        os.kill(os.getpid(), signal.SIGSEGV)
+    out = _execute(spec, in_child=True, numpy_before=numpy_before)
+    conn.send(out)
+    conn.close()
+
+
+def _threads(numpy_before: bool | None) -> tuple[dict, str | None]:
+    """Thread settings (variables and the BLAS/OpenMP pools threadpoolctl sees) and a problem, if any."""
+    info = {"env": {v: os.environ.get(v) for v in THREAD_COUNT_VARS}}
+    problem = None
+    try:
+        from threadpoolctl import threadpool_info
+        pools = {}
+        for p in threadpool_info():
+            pools[f"{p.get('internal_api')}:{os.path.basename(p.get('filepath') or '')}"] = p.get("num_threads")
+        info["pools"] = pools
+        bad = {k: n for k, n in pools.items() if n != 1}
+        if bad:
+            problem = f"thread pools not at 1 thread: {bad}"
+    except ImportError:
+        info["pools"] = None
+    if numpy_before is not None:
+        info["numpy_loaded_before_pinning"] = numpy_before
+    return info, problem
+
+
+def _task_affinities() -> list[int] | None:
+    """The union of the affinities of all of this process's threads."""
+    try:
+        cpus = set()
+        for tid in os.listdir("/proc/self/task"):
+            cpus |= os.sched_getaffinity(int(tid))
+        return sorted(cpus)
+    except OSError:
+        return sorted(os.sched_getaffinity(0))
+
+
+def _execute(spec: dict, in_child: bool, numpy_before: bool | None = None) -> dict:
+    started, t_wall = _now(), time.perf_counter()
+    try:
+        with compile_env(spec):
+            return _execute_inner(spec, in_child, numpy_before, started, t_wall)
+    except Exception as exc:   # a cell error is a recorded fact, never the end of the sweep
+        tb = traceback.format_exc(limit=3).strip().splitlines()[-1]
+        return failed(spec, "error", f"{type(exc).__name__}: {exc}" + ("" if str(exc) in tb else f" ({tb})"),
+                      started, time.perf_counter() - t_wall)
+
+
+def _cpu_s() -> float:
+    """CPU time (user + sys) of this whole process so far [s] (a timed child: imports included)."""
+    import resource
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    return ru.ru_utime + ru.ru_stime
+
+
+def _execute_inner(spec, in_child, numpy_before, started, t_wall) -> dict:
+    import numpy as np
+    cpu0 = time.process_time()
+
+    from mpcbench.backends import availability
+    from mpcbench.control.controllers import make_controller
+    from mpcbench.control.simulate import simulate, summarize
+    from mpcbench.util.machine import machine_info, versions
+
+    problem = cell_problem(spec)
+    preset = preset_from_spec(spec) if spec["controller"] != "pid" else None
+    rt = None
+    if spec.get("rt_policy"):
+        from mpcbench.control.realtime import RealtimeSpec, cut_preset
+        rt = RealtimeSpec(spec["rt_policy"], float(spec["target_slowdown"]), spec["deadline_ms"] / 1e3,
+                          spec.get("rt_latency") or "measured", spec.get("rt_trace"))
+        if rt.policy == "cut" and preset is not None:   # each solve stopped at the target's deadline
+            preset = cut_preset(preset, rt.deadline_s / rt.target_slowdown)
+    if preset is not None:
+        ok, why = availability(preset)
+        if not ok:
+            return failed(spec, "unavailable", f"solver preset '{preset.name}' is unavailable: {why}", started,
+                          time.perf_counter() - t_wall)
+    threads, thread_problem = _threads(numpy_before if in_child else None)
+
+    t0 = time.perf_counter()
+    ctl = make_controller(problem, spec["controller"], preset, spec["support_size"] if
+                          spec["controller"] in ("offline-gp-mpc", "online-gp-mpc") else None)
+    setup_s = time.perf_counter() - t0
+    compile_rec = _compile_record(ctl)   # now: reset() below builds a new backend, which would find the cache warm
+    # one untimed warm-up solve (first-call costs: JIT, allocations, solver set-up), then back to the
+    # state right after construction, so the closed loop below is `mpcbench run`'s trajectory
+    from mpcbench.util.machine import busy_verdict, load_reading
+    load0 = load_reading() if spec["timed"] else None
+    t1 = time.perf_counter()
+    ctl.step(0, 0.0, np.asarray(problem.initial_state, float))
+    warmup_s = time.perf_counter() - t1
+    t2 = time.perf_counter()
+    _reset(ctl)
+    reset_s = time.perf_counter() - t2
+
+    log = simulate(problem, ctl, realtime=rt)
+    load = busy_verdict(load0, load_reading(), spec.get("calib_ref_ms")) if load0 is not None else {}
+    result = summarize(problem, ctl, log, setup_s, deadline_s=spec["deadline_ms"] / 1e3)
+    if rt is not None:
+        from mpcbench.control.realtime import trace_record
+        result["realtime"] = trace_record(rt, log.realtime, log.records, _cell_info(spec))
+    if load:
+        result["load"] = load
+    setup_warm_s, compile_warm = None, None
+    if spec.get("setup_warm") and preset is not None:
+        # the same controller built again in this process, cache warm (the GP fit of the same problem is
+        # reused from this process's cache, as are compiled libraries from the compile cache)
+        t3 = time.perf_counter()
+        ctl2 = make_controller(problem, spec["controller"], preset, spec["support_size"] if
+                               spec["controller"] in ("offline-gp-mpc", "online-gp-mpc") else None)
+        setup_warm_s = time.perf_counter() - t3
+        compile_warm = _compile_record(ctl2)
+        _close_backend(ctl2)
+        del ctl2
+    from mpcbench.backends.base import compile_cache_dir
+    cache_dir = compile_cache_dir() if preset is not None else None
+    if preset is not None:
+        result.setdefault("settings", {})["compile_info"] = {
+            **compile_rec, "cache_dir": cache_dir, "cache_kind": spec.get("compile_cache", "shared"),
+            ENV_COMPILE: os.environ.get(ENV_COMPILE), "setup_warm_s": setup_warm_s, "warm": compile_warm}
+    peer = _peer_times(log.records)
+    if peer:
+        result["peer_times_ms"] = peer
+    extra = ctl.backend.versions() if preset is not None else {}
+    result["versions"] = versions(extra)
+    result["machine"] = machine_info()
+    result["code"] = code_record()   # the runner adds the git commit and dirty flag
+    affinity = _task_affinities()
+    threads_after, thread_problem_after = _threads(numpy_before if in_child else None)
+    result["harness"] = {"cell": _cell_info(spec), "warmup_s": warmup_s, "reset_s": reset_s,
+                         "timed": bool(spec["timed"]), "in_child": in_child, "affinity": affinity,
+                         "threads": threads_after, "thread_problem": thread_problem or thread_problem_after,
+                         "timing_region": "controller.step only (x_k in -> u_k out); plant, noise and "
+                                          "records outside; GP refit timed separately"}
+
+    solved = getattr(log, "solved", None)
+    keep = np.ones(len(log.t), bool) if solved is None else np.asarray(solved, bool)   # late: steps without a solve
+    step_ms = log.step_s[keep] * 1e3
+    refit_ms = log.refit_s[keep] * 1e3
+    K = len(step_ms)
+    cycle = step_ms[1:] + np.nan_to_num(refit_ms[1:]) if K > 1 else step_ms + np.nan_to_num(refit_ms)
+    deadline = spec["deadline_ms"]
+    st = result["solve_time_ms"]
+    m = result["metrics"]
+    row = base_row(spec)
+    row.update(run_status="done", error=thread_problem or thread_problem_after,
+               steps=result["steps"], failures=result["failures"], fallbacks=result["fallbacks"],
+               saturated_steps=result["saturated_steps"], pos_rmse=m["pos_rmse"], pos_me=m["pos_me"],
+               yaw_rmse=m["yaw_rmse"], yaw_me=m["yaw_me"],
+               solve_time_ms_first=st["first"], solve_time_ms_median=st["median"], solve_time_ms_p95=st["p95"],
+               solve_time_ms_p99=st["p99"], solve_time_ms_max=st["max"],
+               gp_refit_ms_median=(result["gp_refit_ms"] or {}).get("median"),
+               gp_refit_ms_max=(result["gp_refit_ms"] or {}).get("max"),
+               cycle_ms_median=float(np.percentile(cycle, 50)), cycle_ms_p99=float(np.percentile(cycle, 99)),
+               cycle_ms_max=float(np.max(cycle)), deadline_miss_rate=result["deadline_miss_rate"],
+               miss_rate_at_deadline=float(np.mean(cycle > deadline)),
+               statuses=schema.canonical_json(result["statuses"]),
+               iterations_median=result["iterations"]["median"], setup_s=setup_s,
+               affinity=schema.canonical_json(affinity), threads=schema.canonical_json(threads_after),
+               started_at=started, finished_at=_now(), wall_s=time.perf_counter() - t_wall,
+               cpu_s=_cpu_s() if in_child else time.process_time() - cpu0)
+    for s in SPLITS:
+        v = result.get("time_split_ms", {}).get(s)
+        row[f"split_{s}_ms"] = None if v is None else v["median"]
+    row.update({k: result["streaks"][k] for k in ("misses", "miss_streak_max", "failure_streak_max",
+                                                   "recovery_steps_max")}, **load)
+    if rt is not None:
+        lat = log.realtime.latency_s[np.isfinite(log.realtime.latency_s)] * 1e3
+        row.update(latency_ms_p99=float(np.percentile(lat, 99)), cut_steps=result["realtime"].get("cut_steps"))
+    fb = result.get("time_split_ms", {}).get("feedback")
+    row.update(feedback_ms_p99=None if fb is None else fb["p99"], setup_warm_s=setup_warm_s,
+               peer_solve_ms_median=peer.get("solve_ms_median"), peer_step_ms_median=peer.get("step_ms_median"),
+               peer_step_ms_p99=peer.get("step_ms_p99"))
+    row["thrust_rms_N"] = float(np.sqrt(np.mean(np.square(log.U)))) if log.U.size else None
+    if preset is not None:
+        row.update(compiled=bool(compile_rec.get("compiled")), compile_cache=compile_rec.get("cache"),
+                   compile_s=compile_rec.get("compile_s"), compile_reason=compile_rec.get("reason"),
+                   compile_cache_dir=cache_dir)
+    row.update(_gp_model_columns(result))
+    return {"row": row, "result": result, "steps_csv": steps_csv_text(problem, log)}
+
+
+def _gp_model_columns(result: dict) -> dict:
+    """The store's ``gp_*`` columns from the run's model record (empty for a controller without a GP)."""
+    from mpcbench.model import gp_record
+    rec = result.get("gp_model")
+    return gp_record.summary(rec) if rec else {}
+
+
+def steps_csv_text(problem, log) -> str:
+    """The per-step table of `control.simulate.write_steps_csv`, as text."""
+    import tempfile
+    from pathlib import Path
+
+    from mpcbench.control.simulate import write_steps_csv
+    with tempfile.TemporaryDirectory(prefix="mpcbench-steps-") as d:
+        p = Path(d) / "steps.csv"
+        write_steps_csv(p, problem, log)
+        return p.read_text(encoding="utf-8")
