@@ -16,6 +16,7 @@ import pytest
 
 from mpcbench.harness.store import schema
 
+from faults import bench_cmd
 from test_harness_runner import VOLATILE, _raw_lines
 
 VOLATILE_HERE = VOLATILE | {"host", "worker"}
@@ -104,11 +105,12 @@ def serial_rows(tmp_path_factory):
 
 
 def _bench_killing_a_worker(tmp_path, *executor):
-    """bench FAULTS with the hook that SIGKILLs the worker running lemniscate/nominal-mpc/2 (once)."""
+    """bench FAULTS with the fault plan that SIGKILLs the worker running lemniscate/nominal-mpc/2 (once)."""
     marker = tmp_path / "killed-worker"
-    env = dict(os.environ, MPCBENCH_TEST_KILL_WORKER=f"lemniscate/nominal-mpc/2@{marker}")
+    env = dict(os.environ, FAULTS_KILL_WHICH="lemniscate/nominal-mpc/2", FAULTS_KILL_MARKER=str(marker))
     out = tmp_path / "store"
-    r = subprocess.run(_cmd(_suites(tmp_path), out, *executor), capture_output=True, text=True, timeout=300, env=env)
+    cmd = bench_cmd("kill-worker-once", *_cmd(_suites(tmp_path), out, *executor)[3:])
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env)
     assert r.returncode == 0, r.stderr
     pid, worker = marker.read_text().split()          # the hook did kill a worker mid-cell
     rows = _rows(out)

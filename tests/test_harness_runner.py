@@ -156,8 +156,8 @@ duration = [0.5]
 def test_crashed_child_is_recorded_with_its_signal_and_timed_cells_are_confined(tmp_path):
     sd = _suite_file(tmp_path, TIMED, "sweep")
     out = tmp_path / "store"
-    env = dict(os.environ, MPCBENCH_TEST_CRASH="nominal-mpc")
-    r = subprocess.run(_cmd(sd, out), capture_output=True, text=True, timeout=600, env=env)
+    from faults import bench_cmd   # the nominal-mpc cells die of SIGSEGV inside their timed child
+    r = subprocess.run(bench_cmd("segv-nominal", *_cmd(sd, out)[3:]), capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     rows = {x["controller"]: x for x in schema.read_table(out / schema.RUNS_CSV, schema.RUN_COLUMNS)}
     assert rows["nominal-mpc"]["run_status"] == "crashed" and rows["nominal-mpc"]["error"] == "killed by SIGSEGV"
@@ -217,7 +217,7 @@ def test_warmup_and_reset_give_run_configs_trajectory():
     specs, _, _ = expand.expand(s)
     assert len(specs) == 4
     for spec in specs:
-        out = cells._execute(spec, in_child=False)
+        out = cells.execute(spec, in_child=False)
         assert out["row"]["run_status"] == "done", out["row"]["error"]
         res, log, _ = run_config(cells.cell_problem(spec), spec["controller"], spec["preset"], spec["support_size"])
         assert abs(out["row"]["pos_rmse"] - res["metrics"]["pos_rmse"]) <= 1e-12

@@ -277,10 +277,10 @@ def test_bench_flags_busy_cells_select_refuses_and_remeasure_reruns(tmp_path):
     out = tmp_path / "store"
     cal = tmp_path / "cal.json"
     cal.write_text(json.dumps({"value_ms": 10.0}))
+    from faults import bench_cmd   # every cell reads a machine with 20 % CPU steal
     cmd = [sys.executable, "-m", "mpcbench", "bench", "--suite", "rt", "--suites-dir", str(d), "--out", str(out)]
-    env = dict(os.environ, MPCBENCH_CALIBRATION=str(cal),
-               MPCBENCH_TEST_LOAD=json.dumps({"loadavg": 0.1, "steal": 0.2, "probe_ms": 11.0}))
-    r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env)
+    env = dict(os.environ, MPCBENCH_CALIBRATION=str(cal))
+    r = subprocess.run(bench_cmd("busy-machine", *cmd[3:]), capture_output=True, text=True, timeout=600, env=env)
     assert r.returncode == 0, r.stderr
     rows = schema.read_table(out / schema.RUNS_CSV, schema.RUN_COLUMNS)
     assert len(rows) == 3                                   # the ideal run and policy hold at F = 1 and 4
@@ -299,7 +299,6 @@ def test_bench_flags_busy_cells_select_refuses_and_remeasure_reruns(tmp_path):
     assert "## Cells timed on a busy machine" in md and "3 of 3 timed cell(s)" in md
     assert "## Real-time emulation" in md
     # resumed without --remeasure-busy: nothing runs; with it, the flagged cells run again
-    env.pop("MPCBENCH_TEST_LOAD")
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env)
     assert "3 already recorded" in r.stdout, r.stdout
     r = subprocess.run(cmd + ["--remeasure-busy"], capture_output=True, text=True, timeout=600, env=env)

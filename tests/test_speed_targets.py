@@ -274,7 +274,7 @@ def test_a_cell_records_compile_info_and_the_warm_setup(tmp_path, monkeypatch):
     real = cells._compile_record
     monkeypatch.setattr(cells, "_compile_record", lambda ctl: seen_env.append(os.environ.get(
         "MPCBENCH_COMPILE_CACHE")) or real(ctl))
-    out = cells._execute(spec, in_child=False)
+    out = cells.execute(spec, in_child=False)
     r = out["row"]
     assert r["run_status"] == "done", r["error"]
     assert (r["compiled"], r["compile_cache"], r["compile_s"], r["compile_cache_dir"]) == (

@@ -536,7 +536,7 @@ def cmd_bench(args) -> int:
     try:
         with executor_from_args(args, cores=suite.cores) as ex:
             res = run_bench(suite, args.out, ex, rerun=args.rerun, command=sys.argv[1:], keep_stale=args.keep_stale,
-                            remeasure_busy=args.remeasure_busy)
+                            remeasure_busy=args.remeasure_busy, cell_fn=args.cell_fn)
     except KeyboardInterrupt:
         print(f"mpcbench: interrupted; every finished cell is in {args.out}/runs.csv (at most the cell in flight was "
               f"lost); run the same command again to resume", file=sys.stderr)

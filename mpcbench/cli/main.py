@@ -248,8 +248,11 @@ def _log_parsers(sub, dirs) -> None:
     dirs(p)
 
 
-def main(argv=None) -> int:
+def main(argv=None, *, cell_fn=None) -> int:
+    """The command line; ``cell_fn``: what `bench` runs per cell (default `cells.run_cell`; a
+    module-level function, as the executors ship it to their workers by reference)."""
     args = _parser().parse_args(argv)
+    args.cell_fn = cell_fn
     from mpcbench.errors import UserError
     try:
         return _dispatch(args)

@@ -66,7 +66,6 @@ def versions(extra: dict | None = None) -> dict:
 BUSY_CALIB_RATIO = 1.5     # the calibration probe over 1.5x the stored reference: busy
 BUSY_STEAL = 0.05          # over 5 % of CPU time stolen by the hypervisor during the cell: busy
 BUSY_LOAD_PER_CPU = 1.0    # 1-minute load average over the number of CPUs at the cell's start: busy
-TEST_LOAD_ENV = "MPCBENCH_TEST_LOAD"   # test hook: JSON replacing the readings ({"loadavg", "steal", "probe_ms"})
 
 
 def cpu_jiffies() -> tuple[int, int] | None:
@@ -84,11 +83,6 @@ def cpu_jiffies() -> tuple[int, int] | None:
 
 def load_reading(probe: bool = True) -> dict:
     """{loadavg (1 min), jiffies (steal, total), probe_ms (the calibration workload, min of 3) or None}."""
-    hook = os.environ.get(TEST_LOAD_ENV)
-    if hook:
-        import json
-        d = json.loads(hook)
-        return {"loadavg": d.get("loadavg"), "jiffies": None, "steal": d.get("steal"), "probe_ms": d.get("probe_ms")}
     try:
         la = os.getloadavg()[0]
     except OSError:
@@ -101,9 +95,7 @@ def load_reading(probe: bool = True) -> dict:
 
 
 def steal_share(before: dict, after: dict) -> float | None:
-    """Share of CPU time stolen between two readings (the hook's own ``steal`` when given)."""
-    if after.get("steal") is not None:
-        return float(after["steal"])
+    """Share of CPU time stolen between two readings (from their /proc/stat jiffies)."""
     a, b = before.get("jiffies"), after.get("jiffies")
     if not a or not b or b[1] <= a[1]:
         return None

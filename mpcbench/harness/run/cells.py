@@ -39,10 +39,6 @@ from mpcbench.harness.store.fingerprint import code_fingerprint, code_record
 from mpcbench.util.machine import THREAD_COUNT_VARS
 
 SPLITS = ("linearize", "qp_build", "qp_solve", "nlp_solve", "other", "prepare", "feedback")
-CRASH_ENV = "MPCBENCH_TEST_CRASH"   # test hook: a timed child whose controller (or problem/controller) matches kills itself
-# test hook: "problem/controller/noise_seed@MARKER": the first attempt of that cell inside an executor
-# worker (MPCBENCH_WORKER set) writes "pid worker" to MARKER, then SIGKILLs its own worker process
-KILL_WORKER_ENV = "MPCBENCH_TEST_KILL_WORKER"
 
 
 # ---- the record a cell's hash covers, and the reset after the warm-up ------------------------------
@@ -180,27 +176,17 @@ def _cell_info(spec: dict) -> dict:
     return out
 
 
-def _test_kill_worker(spec: dict) -> None:
-    """The `KILL_WORKER_ENV` test hook (a worker dying mid-cell, as from the OOM killer)."""
-    hook = os.environ.get(KILL_WORKER_ENV)
-    worker = os.environ.get("MPCBENCH_WORKER")
-    if not hook or not worker or "@" not in hook:
-        return
-    which, marker = hook.split("@", 1)
-    if which != f"{spec['problem']}/{spec['controller']}/{spec['noise_seed']}" or os.path.exists(marker):
-        return
-    from mpcbench.util.io import write_text
-    write_text(marker, f"{os.getpid()} {worker}\n", durable=True)
-    os.kill(os.getpid(), signal.SIGKILL)
+def run_cell(spec: dict, body=None) -> dict:
+    """Run one cell; returns {"row", "result", "steps_csv"}. Timed cells run in a fresh spawned child.
 
-
-def run_cell(spec: dict) -> dict:
-    """Run one cell; returns {"row", "result", "steps_csv"}. Timed cells run in a fresh spawned child."""
-    _test_kill_worker(spec)
+    ``body(spec, in_child, numpy_before)`` is what runs the cell inside that process (default
+    `execute`); it must be a module-level function (a spawned child receives it by reference).
+    Tests pass bodies that crash or misreport the machine's load (``tests/faults.py``)."""
+    body = body or execute
     code_fingerprint()   # hashed now, before the cell imports the rest of the package (cached per process)
     if spec["timed"]:
-        return _run_in_child(spec)
-    return _execute(spec, in_child=False)
+        return _run_in_child(spec, body)
+    return body(spec, in_child=False)
 
 
 def _cpus(cores: int) -> list[int] | None:
@@ -208,7 +194,7 @@ def _cpus(cores: int) -> list[int] | None:
     return aff[:cores] if len(aff) >= cores else None
 
 
-def _run_in_child(spec: dict) -> dict:
+def _run_in_child(spec: dict, body) -> dict:
     import multiprocessing as mp
     started, t0 = _now(), time.perf_counter()
     cpus = _cpus(spec["cores"])
@@ -217,7 +203,7 @@ def _run_in_child(spec: dict) -> dict:
                       f"{len(os.sched_getaffinity(0))} ({sorted(os.sched_getaffinity(0))})", started)
     ctx = mp.get_context("spawn")
     parent, child = ctx.Pipe(duplex=False)
-    proc = ctx.Process(target=_child_main, args=(spec, cpus, child), name=f"mpcbench-cell-{spec['problem']}",
+    proc = ctx.Process(target=_child_main, args=(spec, cpus, child, body), name=f"mpcbench-cell-{spec['problem']}",
                        daemon=False)
     proc.start()
     child.close()
@@ -258,7 +244,7 @@ def _run_in_child(spec: dict) -> dict:
     return failed(spec, "crashed", f"the cell's process exited with code {code} without a result", started, wall)
 
 
-def _child_main(spec: dict, cpus: list[int], conn) -> None:
+def _child_main(spec: dict, cpus: list[int], conn, body) -> None:
     """Entry of the spawned child: confine, pin threads, then import numpy and run."""
     code_fingerprint()   # the source this child is about to import, hashed before it does
     try:   # die with the parent (a SIGKILLed bench must not leave cells running)
@@ -271,10 +257,7 @@ def _child_main(spec: dict, cpus: list[int], conn) -> None:
     os.sched_setaffinity(0, cpus)
     for v in THREAD_COUNT_VARS:
         os.environ[v] = "1"
-    hook = os.environ.get(CRASH_ENV)
-    if hook and hook in (spec["controller"], f"{spec['problem']}/{spec['controller']}"):
-        os.kill(os.getpid(), signal.SIGSEGV)
-    out = _execute(spec, in_child=True, numpy_before=numpy_before)
+    out = body(spec, in_child=True, numpy_before=numpy_before)
     conn.send(out)
     conn.close()
 
@@ -310,7 +293,7 @@ def _task_affinities() -> list[int] | None:
         return sorted(os.sched_getaffinity(0))
 
 
-def _execute(spec: dict, in_child: bool, numpy_before: bool | None = None) -> dict:
+def execute(spec: dict, in_child: bool, numpy_before: bool | None = None) -> dict:
     started, t_wall = _now(), time.perf_counter()
     try:
         with compile_env(spec):

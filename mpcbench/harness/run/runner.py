@@ -319,9 +319,11 @@ def _drain(executor, fn, specs: list[dict], window: int, max_retries: int, on_re
 
 def run_bench(suite, out, executor, *, rerun: bool = False, max_retries: int = 2, progress: str | None = None,
               echo=print, command: list | None = None, keep_stale: bool = False,
-              remeasure_busy: bool = False) -> dict:
+              remeasure_busy: bool = False, cell_fn=None) -> dict:
     """Run a suite into the store ``out``; returns counts by status and what was written.
-    ``remeasure_busy``: also run again every recorded cell whose latest row is flagged ``busy``."""
+    ``remeasure_busy``: also run again every recorded cell whose latest row is flagged ``busy``.
+    ``cell_fn(spec)``: what each executor worker runs per cell (default `cells.run_cell`; a
+    module-level function, shipped to workers by reference)."""
     aff = sorted(os.sched_getaffinity(0))
     if suite.timing and suite.cores > len(aff) and not getattr(executor, "isolates_timing", False):
         from mpcbench.errors import UserError
@@ -331,7 +333,7 @@ def run_bench(suite, out, executor, *, rerun: bool = False, max_retries: int = 2
     store.lock()
     try:
         return _run_locked(suite, store, executor, rerun, max_retries, progress, echo, command, keep_stale,
-                           remeasure_busy)
+                           remeasure_busy, cell_fn or cellmod.run_cell)
     finally:
         store.unlock()
 
@@ -367,7 +369,7 @@ def calibration_reference(store: Store, echo=print) -> dict:
 
 
 def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, command, keep_stale=False,
-                remeasure_busy=False):
+                remeasure_busy=False, cell_fn=None):
     import hashlib
     import json
     for line in store.check_header():      # an older schema version: migrated explicitly, said on stderr
@@ -501,7 +503,7 @@ def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, comm
             on_run(spec, cellmod.failed(spec, "unavailable", f"solver preset '{spec['preset']}' is unavailable: "
                                         f"{unavailable[spec['preset']]}", wall_s=0.0), None, 0.0)
         todo = [c for c in todo if c.get("preset") not in unavailable]
-        _drain(executor, cellmod.run_cell, todo, window, max_retries, on_run, prog)
+        _drain(executor, cell_fn or cellmod.run_cell, todo, window, max_retries, on_run, prog)
         _drain(executor, crosscheck_cell.run_crosscheck, cc_todo, _window(executor, suite.timing), max_retries, on_check, prog)
     finally:
         prog.close()
