@@ -23,7 +23,7 @@ CRASH_CONTROLLER = "nominal-mpc"
 
 def _segv_body(spec, in_child, numpy_before=None):
     """Inside the timed child: the nominal-mpc cell dies of SIGSEGV before it runs."""
-    if spec["controller"] == CRASH_CONTROLLER:
+    if spec.controller == CRASH_CONTROLLER:
         os.kill(os.getpid(), signal.SIGSEGV)
     return cells.execute(spec, in_child=in_child, numpy_before=numpy_before)
 
@@ -39,7 +39,7 @@ def kill_worker_once(spec):
     which, marker = os.environ.get(KILL_WHICH), os.environ.get(KILL_MARKER)
     worker = os.environ.get("MPCBENCH_WORKER")
     if which and marker and worker and not os.path.exists(marker) \
-            and which == f"{spec['problem']}/{spec['controller']}/{spec['noise_seed']}":
+            and which == f"{spec.problem}/{spec.controller}/{spec.noise_seed}":
         Path(marker).write_text(f"{os.getpid()} {worker}\n")
         os.kill(os.getpid(), signal.SIGKILL)
     return cells.run_cell(spec)

@@ -134,10 +134,10 @@ def test_noise_seeds_expand_only_under_noise():
     cells, _, _ = expand(s)
     seeds = {}
     for c in cells:
-        seeds.setdefault(c["condition"], []).append(c["noise_seed"])
+        seeds.setdefault(c.condition, []).append(c.noise_seed)
     assert seeds == {"ideal": [3], "sensor-noise": [3, 4, 5], "model-mismatch": [3]}
-    assert len({tuple(c["key"]) for c in cells}) == len(cells)
-    assert all(c["key"][2] == c["condition"] for c in cells)              # KEY: (suite, problem, condition, ...)
+    assert len({tuple(c.key) for c in cells}) == len(cells)
+    assert all(c.key[2] == c.condition for c in cells)              # KEY: (suite, problem, condition, ...)
 
 
 # ---- the harness applies a condition exactly as the same tables written by hand -----------------------

@@ -218,14 +218,14 @@ def test_warmup_and_reset_give_run_configs_trajectory():
     assert len(specs) == 4
     for spec in specs:
         out = cells.execute(spec, in_child=False)
-        assert out["row"]["run_status"] == "done", out["row"]["error"]
-        res, log, _ = run_config(cells.cell_problem(spec), spec["controller"], spec["preset"], spec["support_size"])
-        assert abs(out["row"]["pos_rmse"] - res["metrics"]["pos_rmse"]) <= 1e-12
-        assert abs(out["row"]["yaw_rmse"] - res["metrics"]["yaw_rmse"]) <= 1e-12
-        assert out["result"]["statuses"] == res["statuses"]
-        assert out["result"]["harness"]["warmup_s"] > 0
+        assert out.row["run_status"] == "done", out.row["error"]
+        res, log, _ = run_config(cells.cell_problem(spec), spec.controller, spec.preset, spec.support_size)
+        assert abs(out.row["pos_rmse"] - res["metrics"]["pos_rmse"]) <= 1e-12
+        assert abs(out.row["yaw_rmse"] - res["metrics"]["yaw_rmse"]) <= 1e-12
+        assert out.result["statuses"] == res["statuses"]
+        assert out.result["harness"]["warmup_s"] > 0
         # the row names the fitted model the run JSON records, the same one `mpcbench run` used
-        rec, row = out["result"]["gp_model"], out["row"]
+        rec, row = out.result["gp_model"], out.row
         assert row["gp_model_sha256"] == rec["sha256"] == res["gp_model"]["sha256"]
         assert row["gp_data_sha256"] == rec["fit"]["data_sha256"] and row["gp_fit_cache"] in ("hit", "miss")
         assert __import__("json").loads(row["gp_hyper"])["sf2"] == [o["sf2"] for o in rec["outputs"]]

@@ -181,12 +181,12 @@ def test_log_problem_records_names_and_hashes_and_hash_follows_the_bytes(logged,
     p2 = _problem_dir(tmp_path, "tlog")
     sf = tmp_path / "s.toml"
     sf.write_text(f'id = "s"\nproblems = ["{p2}"]\ncontrollers = ["offline-gp-mpc"]\ntiming = false\n')
-    h1 = {c["config_hash"] for c in expand.expand(suites.load_suite(str(sf)))[0]}
+    h1 = {c.config_hash for c in expand.expand(suites.load_suite(str(sf)))[0]}
     lines = text.splitlines()
     lines[5] = lines[5].replace(lines[5].split(",")[1], f"{float(lines[5].split(',')[1]) + 1e-6:.9g}", 1)
     (tmp_path / "logs" / "a.csv").write_text("\n".join(lines) + "\n")
     cells2 = expand.expand(suites.load_suite(str(sf)))[0]
-    assert {c["config_hash"] for c in cells2}.isdisjoint(h1)
+    assert {c.config_hash for c in cells2}.isdisjoint(h1)
     # the cell carries the content: it parses with the file gone (a Dask worker has no paths)
     (tmp_path / "logs" / "a.csv").unlink()
     from mpcbench.harness.run.cells import cell_problem

@@ -221,8 +221,8 @@ def test_speed_suite_measures_every_target():
     assert {"ipopt", "ipopt-plain", sp.ACADOS_RTI, sp.ACADOS_SQP} <= set(s.solvers)
     assert any(n.startswith("rti-") for n in s.solvers) and any(n.startswith("sqp-") for n in s.solvers)
     cs, _, checks = expand.expand(s)
-    assert all(c["compile_cache"] == "private" and c["setup_warm"] for c in cs)
-    assert {c["support_size"] for c in checks} == set(sp.SIZES)
+    assert all(c.compile_cache == "private" and c.setup_warm for c in cs)
+    assert {c.support_size for c in checks} == set(sp.SIZES)
     assert suites.load_suite("quick").compile_cache == "shared" and not suites.load_suite("quick").setup_warm
 
 
@@ -269,18 +269,18 @@ def test_a_cell_records_compile_info_and_the_warm_setup(tmp_path, monkeypatch):
             'timing = false\nsetup_warm = true\n[overrides]\nduration = [0.5]\n')
     s = suites.parse_suite(__import__("tomllib").loads(body), "<one>", body)
     (spec,), _, _ = expand.expand(s)
-    spec = dict(spec, compile_cache_dir=str(tmp_path / "cc"), repeat=0)
+    spec = spec.replace(compile_cache_dir=str(tmp_path / "cc"), repeat=0)
     seen_env = []
     real = cells._compile_record
     monkeypatch.setattr(cells, "_compile_record", lambda ctl: seen_env.append(os.environ.get(
         "MPCBENCH_COMPILE_CACHE")) or real(ctl))
     out = cells.execute(spec, in_child=False)
-    r = out["row"]
+    r = out.row
     assert r["run_status"] == "done", r["error"]
     assert (r["compiled"], r["compile_cache"], r["compile_s"], r["compile_cache_dir"]) == (
         True, "miss", 3.5, str(tmp_path / "cc"))
     assert r["setup_warm_s"] is not None and r["setup_warm_s"] > 0
-    info = out["result"]["settings"]["compile_info"]
+    info = out.result["settings"]["compile_info"]
     assert info["cache"] == "miss" and info["warm"]["cache"] == "hit" and info["library"] == "/lib/x.so"
     assert seen_env == [str(tmp_path / "cc")] * 2 and "MPCBENCH_COMPILE_CACHE" not in os.environ
     assert r["split_prepare_ms"] > 0 and r["split_feedback_ms"] > 0   # RTI reports its split

@@ -244,12 +244,12 @@ def test_reproduce_axes_map_onto_the_paper_tables_suite():
     suite = study_suite(["lemniscate", "pool-circle"], "sqp-osqp", no_pool=True)
     assert suite.id == "paper-tables" and suite.problems == ["lemniscate"] and suite.solvers == ["sqp-osqp"]
     cells, _, _ = expand(suite)
-    assert [(c["controller"], c["preset"]) for c in cells] == [
+    assert [(c.controller, c.preset) for c in cells] == [
         ("pid", ""), ("nominal-mpc", "sqp-osqp"), ("offline-gp-mpc", "sqp-osqp"), ("online-gp-mpc", "sqp-osqp"),
         ("oracle-mpc", "sqp-osqp")]
     full, _, _ = expand(study_suite())
-    assert len(full) == 7 * 5 + 2 * 4 and {c["preset"] for c in full} == {"", "ipopt"}   # pool: no online GP
-    assert not any(c["problem"].startswith("pool") and c["controller"] == "online-gp-mpc" for c in full)
+    assert len(full) == 7 * 5 + 2 * 4 and {c.preset for c in full} == {"", "ipopt"}   # pool: no online GP
+    assert not any(c.problem.startswith("pool") and c.controller == "online-gp-mpc" for c in full)
     assert study_suite(no_pool=True).problems == PAPER_SCENARIOS
 
 

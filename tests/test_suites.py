@@ -41,19 +41,19 @@ def _bench_in_process(capsys, args):
 def test_shipped_suites_load_and_expand(name):
     s = suites.load_suite(name)
     cs, notes, checks = expand.expand(s)
-    assert cs and len({tuple(c["key"]) for c in cs}) == len(cs)   # keys unique
-    assert all(c["config_hash"] for c in cs)
+    assert cs and len({tuple(c.key) for c in cs}) == len(cs)   # keys unique
+    assert all(c.config_hash for c in cs)
 
 
 def test_quick_covers_every_controller_and_backend_family():
     s = suites.load_suite("quick")
     cs, _, _ = expand.expand(s)
-    from mpcbench.harness.run.runner import _spec_family
+    from mpcbench.harness.plan.estimates import _spec_family
     fams = {_spec_family(c) for c in cs}
     assert {"ipopt", "sqp", "rti", "cvxpy"} <= fams
-    assert {"offline-gp-mpc", "online-gp-mpc"} <= {c["controller"] for c in cs}
-    assert len({c["support_size"] for c in cs if c["controller"] == "offline-gp-mpc"}) == 3
-    dist = {c["problem"]: suites.load_suite("quick").problem_data[c["problem"]].get("disturbance", {}).get("kind", "none")
+    assert {"offline-gp-mpc", "online-gp-mpc"} <= {c.controller for c in cs}
+    assert len({c.support_size for c in cs if c.controller == "offline-gp-mpc"}) == 3
+    dist = {c.problem: suites.load_suite("quick").problem_data[c.problem].get("disturbance", {}).get("kind", "none")
             for c in cs}
     assert "none" in dist.values() and any(v != "none" for v in dist.values())
 
@@ -64,7 +64,7 @@ def test_paper_suite_axes():
     assert len(s.problems) == 7 and len(s.controllers) == 5 and s.repeats == 3
     from mpcbench.spec.catalog import index
     assert set(s.solvers) == set(index("solvers"))
-    assert {c["support_size"] for c in cs if c["controller"] == "offline-gp-mpc"} == {10, 20, 40, 80}
+    assert {c.support_size for c in cs if c.controller == "offline-gp-mpc"} == {10, 20, 40, 80}
 
 
 def test_expansion_counts_and_interleaving(tmp_path):
@@ -74,27 +74,27 @@ def test_expansion_counts_and_interleaving(tmp_path):
     cs, notes, _ = expand.expand(s)
     # pid once, offline for M = 5 and 10, online only for M = 10 (window 5): 4 configurations x 2 repeats
     assert len(cs) == 8
-    assert [c["repeat"] for c in cs] == [0] * 4 + [1] * 4
-    assert [c["key"][2:5] for c in cs[:4]] == [c["key"][2:5] for c in cs[4:]]
+    assert [c.repeat for c in cs] == [0] * 4 + [1] * 4
+    assert [c.key[2:5] for c in cs[:4]] == [c.key[2:5] for c in cs[4:]]
     assert any("online-gp-mpc M = 5" in n and "window" in n for n in notes)
-    pid = [c for c in cs if c["controller"] == "pid"]
-    assert all(c["preset"] == "" and c["support_size"] is None for c in pid)
+    pid = [c for c in cs if c.controller == "pid"]
+    assert all(c.preset == "" and c.support_size is None for c in pid)
     # the hash covers the overrides: another duration, another hash; the repeat does not change it
     f2 = tmp_path / "t2.toml"
     f2.write_text(GOOD.format(id="t2").replace("[0.5]", "[0.5, 1.0]"))
     cs2, _, _ = expand.expand(suites.load_suite(str(f2)))
-    h = {(c["controller"], c["support_size"], c["overrides_json"]): c["config_hash"] for c in cs2}
+    h = {(c.controller, c.support_size, c.overrides_json): c.config_hash for c in cs2}
     assert h[("pid", None, '{"duration":0.5}')] != h[("pid", None, '{"duration":1.0}')]
-    assert cs[0]["config_hash"] == cs[4]["config_hash"]
+    assert cs[0].config_hash == cs[4].config_hash
 
 
 def test_exclude_and_axes_from_the_command_line(tmp_path):
     f = tmp_path / "t3.toml"
     f.write_text(GOOD.format(id="t3") .replace("[overrides]", 'exclude = [{ controller = "online-gp-mpc" }]\n[overrides]'))
     cs, _, _ = expand.expand(suites.load_suite(str(f)))
-    assert "online-gp-mpc" not in {c["controller"] for c in cs}
+    assert "online-gp-mpc" not in {c.controller for c in cs}
     cs, _, _ = expand.expand(suites.load_suite(str(f), axes={"support_sizes": [7], "controllers": ["offline-gp-mpc"]}))
-    assert [(c["controller"], c["support_size"]) for c in cs] == [("offline-gp-mpc", 7)]
+    assert [(c.controller, c.support_size) for c in cs] == [("offline-gp-mpc", 7)]
     with pytest.raises(UserError, match="--controllers"):
         suites.load_suite(str(f), axes={"controllers": ["nominal"]})
 

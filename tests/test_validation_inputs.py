@@ -172,7 +172,7 @@ def test_measurement_settings_change_the_config_hash(tmp_path):
 
     def hashes(extra):
         f = _suite(tmp_path, base + extra)
-        return [c["config_hash"] for c in expand.expand(suites.load_suite(str(f)))[0]]
+        return [c.config_hash for c in expand.expand(suites.load_suite(str(f)))[0]]
     h_timed = hashes("timing = true\n[machine]\ncores = 1\n")
     h_untimed = hashes("timing = false\n[machine]\ncores = 1\n")
     h_two = hashes("timing = true\n[machine]\ncores = 2\n")
@@ -180,9 +180,9 @@ def test_measurement_settings_change_the_config_hash(tmp_path):
     assert len({tuple(h) for h in (h_timed, h_untimed, h_two, h_private)}) == 4
     assert all(len(set(col)) == 4 for col in zip(h_timed, h_untimed, h_two, h_private))
     cells = expand.expand(suites.load_suite(str(_suite(tmp_path, base + "timing = true\n"))))[0]
-    before = [c["config_hash"] for c in cells]
-    expand.with_isolation(cells, True)
-    assert all(a != c["config_hash"] for a, c in zip(before, cells))
+    before = [c.config_hash for c in cells]
+    cells = expand.with_isolation(cells, True)
+    assert all(a != c.config_hash for a, c in zip(before, cells))
 
 
 def test_default_measurement_keeps_the_hash_of_older_rows():

@@ -25,6 +25,7 @@ LAYERS = [
     ("ocp", ("mpcbench.ocp",)),
     ("backends", ("mpcbench.backends", "mpcbench.peers")),
     ("control", ("mpcbench.control",)),
+    ("harness.records", ("mpcbench.harness.records",)),
     ("harness.store", ("mpcbench.harness.store",)),
     ("harness.plan", ("mpcbench.harness.plan",)),
     ("harness.run", ("mpcbench.harness.run",)),

@@ -25,7 +25,7 @@ PROBLEMS = {   # problem -> where its logs were recorded
     "circle-1-logged": "lemniscate (not this scenario)",
     "l-shape-logged": "lemniscate and circle-1 (neither this scenario nor its speed)",
 }
-TARGET = 0.40   # the and the paper's: GP-MPC >= 40 % lower position RMSE than nominal MPC
+TARGET = 0.40   # the paper's claim: GP-MPC >= 40 % lower position RMSE than nominal MPC
 COLUMNS = [("pid", "pid", "log"), ("nominal-mpc", "nominal-mpc", "log"),
            ("offline-gp-mpc (simulator-trained)", "offline-gp-mpc", "sim"),
            ("offline-gp-mpc (log-trained)", "offline-gp-mpc", "log"),

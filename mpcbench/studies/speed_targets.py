@@ -1,4 +1,4 @@
-"""Issue 8's speed targets, computed from a store's rows alone (the report's "Speed targets" section).
+"""The speed targets, computed from a store's rows alone (the report's "Speed targets" section).
 
 Configuration: offline GP-MPC on ``lemniscate`` as shipped (overrides none, or ``duration`` only),
 median per step over k >= 1 (``solve_time_ms_median``: the whole controller step, x_k in -> u_k
@@ -330,10 +330,10 @@ def relevant(rows: list[dict]) -> list[dict]:
 
 
 def speed_targets(rows: list[dict], crosschecks: list[dict]) -> dict | None:
-    """Every target of issue 8 from ``rows`` (all of runs.csv, in file order: a run's superseded rows too)
+    """Every speed target from ``rows`` (all of runs.csv, in file order: a run's superseded rows too)
     and ``crosschecks`` (crosscheck.csv, the last row per key). None when no row is of the configuration.
 
-    Returns {"runs": run ids, latest first, "targets": [Target] in the issue's order, "fastest_rti":
+    Returns {"runs": run ids, latest first, "targets": [Target] in the order of `TITLES`, "fastest_rti":
     {run_id: preset}, "overrides": overrides of the rows used}."""
     rel = relevant(rows)
     if not rel:
@@ -388,14 +388,14 @@ TARGETS = (("rti_solve", t_rti_solve, True), ("rti_step", t_rti_step, True), ("r
 
 # ---- the report section (registered with the harness report, which never imports studies) ----------
 def section_speed_targets(ctx) -> list[str]:
-    """Issue 8's targets (`speed_targets.speed_targets`) from runs.csv (every row, superseded ones too) and
+    """The speed targets (`speed_targets`) from runs.csv (every row, superseded ones too) and
     the latest cross-checks; nothing when the store has no offline-gp-mpc row on lemniscate."""
     rows = [dict(r) for r in (ctx.store.all_runs or ctx.store.runs)]
     res = speed_targets(rows, ctx.store.crosschecks)
     if res is None:
         return []
     out = ["## Speed targets", "",
-           f"Issue 8's targets on `{CONTROLLER}` / `{PROBLEM}` (M = {M_AT} unless the target says otherwise): "
+           f"The speed targets on `{CONTROLLER}` / `{PROBLEM}` (M = {M_AT} unless the target says otherwise): "
            "median per step over k >= 1 of the whole controller step (x_k in, u_k out: `solve_time_ms_median`); "
            "acados by its worker-side times (`peer_solve_ms_median` = acados' own time_tot, `peer_step_ms_median` = "
            "its whole step from Python; the pipe is not counted). Each ratio comes from one run (column run: the "

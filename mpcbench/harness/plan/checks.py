@@ -56,10 +56,10 @@ def check_size(suite, axes: dict | None = None) -> int:
     return n
 
 
-def check_cells(suite, cells: list[dict], notes: list[str], axes: dict | None = None) -> None:
+def check_cells(suite, cells: list, notes: list[str], axes: dict | None = None) -> None:
     """UserError when the expansion leaves nothing, or nothing of a listed controller (with why)."""
     axes = axes or {}
-    have = {c["controller"] for c in cells}
+    have = {c.controller for c in cells}
     for ctl in suite.controllers:
         if ctl in have:
             continue

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 
+from mpcbench.harness.records import CellSpec, CrosscheckSpec
 from mpcbench.harness.store import schema
 from mpcbench.harness.store.provenance import package_versions
 
@@ -54,14 +55,14 @@ def config_hash(problem_rec: dict, preset_rec: dict | None, spec: dict, versions
     return schema.short_hash(rec)
 
 
-def with_isolation(cells: list[dict], concurrent: bool) -> None:
-    """Mark timed cells that an executor runs concurrently (on disjoint CPUs) in their config hash."""
+def with_isolation(cells: list[CellSpec], concurrent: bool) -> list[CellSpec]:
+    """The cells, with timed cells that an executor runs concurrently (on disjoint CPUs) marked in their
+    config hash."""
     if not concurrent:
-        return
-    for c in cells:
-        if c.get("timed") and c.get("isolation") != "concurrent":
-            c["isolation"] = "concurrent"
-            c["config_hash"] = schema.short_hash({"config": c["config_hash"], "isolation": "concurrent"})
+        return list(cells)
+    return [c.replace(isolation="concurrent",
+                      config_hash=schema.short_hash({"config": c.config_hash, "isolation": "concurrent"}))
+            if c.timed and c.isolation != "concurrent" else c for c in cells]
 
 
 def spec_key(spec: dict) -> tuple:
@@ -93,7 +94,7 @@ def _excluded(suite, cell: dict) -> bool:
     return False
 
 
-def expand(suite, versions: dict | None = None) -> tuple[list[dict], list[str], list[dict]]:
+def expand(suite, versions: dict | None = None) -> tuple[list[CellSpec], list[str], list[CrosscheckSpec]]:
     """(run cells in run order, notes on combinations left out and why, crosscheck specs).
 
     pid once per problem x seeds x overrides x repeat; nominal and oracle once per preset;
@@ -190,8 +191,8 @@ def expand(suite, versions: dict | None = None) -> tuple[list[dict], list[str], 
     for r in range(suite.repeats):
         for c in configs:
             cell = dict(c, repeat=r)
-            cell["key"] = list(spec_key(cell))
-            cells.append(cell)
+            cell["key"] = spec_key(cell)
+            cells.append(CellSpec.from_dict(cell))
     return cells, sorted(set(notes)), checks
 
 
@@ -205,7 +206,7 @@ def _condition_combos(suite) -> list:
     return list(itertools.product(conds, override_combinations(suite.overrides)))
 
 
-def _crosscheck_spec(suite, cc, ctl, M, presets, versions) -> dict:
+def _crosscheck_spec(suite, cc, ctl, M, presets, versions) -> CrosscheckSpec:
     from mpcbench.spec.catalog import get_preset
     cell = cc["cell"]
     names = list(cc["presets"])
@@ -230,5 +231,5 @@ def _crosscheck_spec(suite, cc, ctl, M, presets, versions) -> dict:
                                              "gp_seed": cell["gp_seed"], "noise_seed": cell["noise_seed"],
                                              "overrides": cell["overrides"], "presets": recs, "reference": "ipopt",
                                              "samples": suite.crosscheck_samples, "versions": versions})
-    spec["key"] = [suite.id, cell["problem"], cell["condition"], ctl, M, cell["gp_seed"], cell["overrides_json"]]
-    return spec
+    spec["key"] = (suite.id, cell["problem"], cell["condition"], ctl, M, cell["gp_seed"], cell["overrides_json"])
+    return CrosscheckSpec.from_dict(spec)

@@ -39,7 +39,7 @@ OVERRIDE_ALIASES = {"Q": "weights.Q", "R": "weights.R", "Qend": "weights.Qend", 
                     "selection": "gp.selection", "online_window": "gp.online_window",
                     "online_offline": "gp.online_offline", "restarts": "gp.restarts"}
 _ID = re.compile(r"^[a-z0-9]+(-[a-z0-9]+)*$")
-_PKG = Path(__file__).resolve().parent.parent   # the mpcbench package
+_PKG = Path(__file__).resolve().parents[2]   # the mpcbench package
 
 
 @dataclass

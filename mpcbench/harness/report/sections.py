@@ -338,7 +338,7 @@ def _family(ctx: Ctx, solver: str | None) -> str:
     snap = ctx.store.preset_snapshot(solver) or {}
     if snap.get("backend") == "acados":
         return "acados"
-    from mpcbench.harness.run.runner import family
+    from mpcbench.harness.plan.estimates import family
     try:
         return family({"backend": snap.get("backend", "ipopt"), "options": snap.get("options", {})})
     except (KeyError, TypeError):

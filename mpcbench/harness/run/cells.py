@@ -1,24 +1,14 @@
 """Cells: one closed-loop run (problem x controller x preset x M x seeds x overrides x repeat).
 
-A cell spec is a plain dict (picklable, JSON-able) carrying the problem and preset *content*,
-so a cell runs anywhere without the files. `run_cell(spec)` is module-level and never raises
-for a user or solver error; it returns ``{"row", "result", "steps_csv"}``. Timed cells run in a
+A cell spec is a `records.CellSpec` (it carries the problem and preset *content*, so a cell
+runs anywhere without the files); across an executor it travels as ``CellSpec.to_dict()``.
+`run_cell(spec)` is module-level and never raises for a user or solver error; it returns a
+`records.CellOutcome` as plain values (``to_dict()``: ``{"row", "result", "steps_csv"}``). Timed cells run in a
 fresh child started with multiprocessing's ``spawn`` context (never fork after CasADi or BLAS
 is loaded), confined to the first ``cores`` CPUs of the caller's affinity before numpy loads,
 with OMP/OpenBLAS/MKL at one thread (checked with threadpoolctl).
 
-Spec fields (from `expand`): suite, problem (id), problem_name, problem_file, problem_text,
-controller, preset ("" for pid), preset_text (file text) or preset_dict (a generated preset),
-preset_file, gp_logs ({name: text} of the problem's ``[gp] data`` logs; only when it has
-some), support_size (None unless GP), gp_seed, noise_seed, overrides (dict),
-overrides_json (canonical), repeat, timed, cores, deadline_ms [ms], steps, key (list, the
-runs.csv key in `schema.KEY` order), config_hash, problem_hash, preset_hash; optional:
-compile_cache ("shared" | "private"), compile_cache_dir (the directory the cell's backends
-compile into: set as ``MPCBENCH_COMPILE_CACHE`` while the cell runs, in whatever process runs
-it; None: the environment's own), setup_warm (bool: after the run, build the controller a
-second time, cache warm, and record ``setup_warm_s``); rt_policy, target_slowdown, rt_latency,
-rt_trace (real-time emulation, `mpcbench.control.realtime`; rt_policy None: the ideal run);
-calib_ref_ms (the store's calibration reference [ms], for the load columns of timed cells).
+The spec's fields, with their units, are documented in `mpcbench.harness.records.CellSpec`.
 
 This module imports nothing heavy at top level: a spawned child imports it first, and must be
 able to set its affinity and thread variables before numpy is loaded.
@@ -34,6 +24,7 @@ import traceback
 from datetime import datetime, timezone
 
 from mpcbench.ocp.codegen import ENV_CACHE, ENV_COMPILE
+from mpcbench.harness.records import CellOutcome, CellSpec
 from mpcbench.harness.store import schema
 from mpcbench.harness.store.fingerprint import code_fingerprint, code_record
 from mpcbench.util.machine import THREAD_COUNT_VARS
@@ -50,38 +41,38 @@ def _reset(controller) -> None:
 
 
 # ---- building the pieces of a cell from its spec -------------------------------------------------
-def cell_problem(spec: dict):
+def cell_problem(spec):
     """The problem of a cell: its file text, overrides and seeds applied, strictly parsed."""
     import tomllib
     from mpcbench.harness.plan.suites import problem_table
     from mpcbench.spec.problem import parse_problem
-    data = problem_table(tomllib.loads(spec["problem_text"]), spec["overrides"], spec["gp_seed"], spec["noise_seed"],
+    data = problem_table(tomllib.loads(spec.problem_text), spec.overrides, spec.gp_seed, spec.noise_seed,
                          condition=cell_condition(spec))
-    return parse_problem(data, spec.get("problem_file") or spec["problem"], logs=spec.get("gp_logs"))
+    return parse_problem(data, spec.problem_file or spec.problem, logs=spec.gp_logs)
 
 
-def cell_condition(spec: dict):
+def cell_condition(spec):
     """The cell's operating condition, rebuilt from the tables the spec carries (None: ideal)."""
     from mpcbench.spec.conditions import CONDITION_TABLES, Condition
-    rec = spec.get("condition_record") or {}
+    rec = spec.condition_record or {}
     if not rec:
         return None
-    return Condition(spec.get("condition") or "?", "", "<cell>", **{k: rec.get(k) for k in CONDITION_TABLES},
+    return Condition(spec.condition or "?", "", "<cell>", **{k: rec.get(k) for k in CONDITION_TABLES},
                      sets=tuple(k for k in CONDITION_TABLES if rec.get(k) is not None))
 
 
-def preset_from_spec(spec: dict):
+def preset_from_spec(spec):
     """The cell's SolverPreset, from the preset file text (validated when the suite was loaded)."""
     import tomllib
     from mpcbench.backends.base import SolverPreset
-    if spec.get("preset_dict") is not None:
-        d = spec["preset_dict"]
-    elif spec.get("preset_text") is not None:
-        d = tomllib.loads(spec["preset_text"])
+    if spec.preset_dict is not None:
+        d = spec.preset_dict
+    elif spec.preset_text is not None:
+        d = tomllib.loads(spec.preset_text)
     else:
         return None
     return SolverPreset(d["name"], d["backend"], d.get("description", ""), dict(d.get("options", {})),
-                        dict(d.get("native", {})), d.get("source", spec.get("preset_file", "<suite>")))
+                        dict(d.get("native", {})), d.get("source", spec.preset_file or "<suite>"))
 
 
 # ---- the compile cache a cell uses ---------------------------------------------------------------------
@@ -92,7 +83,7 @@ class compile_env:
     VAR = ENV_CACHE   # MPCBENCH_COMPILE_CACHE
 
     def __init__(self, spec: dict):
-        self.dir = spec.get("compile_cache_dir")
+        self.dir = spec.compile_cache_dir
 
     def __enter__(self):
         self.before = os.environ.get(self.VAR)
@@ -143,50 +134,53 @@ def _now() -> str:
     return datetime.now(timezone.utc).isoformat(timespec="milliseconds")
 
 
-def base_row(spec: dict) -> dict:
+def base_row(spec: CellSpec) -> dict:
     """A row with the key, the provenance and every other column empty."""
     row = {c: None for c in schema.RUN_COLUMNS}
-    row.update(schema_version=schema.SCHEMA_VERSION, suite=spec["suite"], problem=spec["problem"],
-               condition=spec.get("condition") or "ideal", controller=spec["controller"], solver=spec["preset"] or None, support_size=spec["support_size"],
-               gp_seed=spec["gp_seed"], noise_seed=spec["noise_seed"], overrides=spec["overrides_json"],
-               repeat=spec["repeat"], rt_policy=spec.get("rt_policy") or None,
-               target_slowdown=spec.get("target_slowdown"), rt_latency=spec.get("rt_latency"),
-               timing_dependent=bool(spec.get("rt_policy")), timed=bool(spec["timed"]), cores=spec["cores"], deadline_ms=spec["deadline_ms"],
-               config_hash=spec["config_hash"], problem_hash=spec.get("problem_hash"),
-               preset_hash=spec.get("preset_hash"), host=socket.gethostname(),
+    row.update(schema_version=schema.SCHEMA_VERSION, suite=spec.suite, problem=spec.problem,
+               condition=spec.condition or "ideal", controller=spec.controller, solver=spec.preset or None, support_size=spec.support_size,
+               gp_seed=spec.gp_seed, noise_seed=spec.noise_seed, overrides=spec.overrides_json,
+               repeat=spec.repeat, rt_policy=spec.rt_policy or None,
+               target_slowdown=spec.target_slowdown, rt_latency=spec.rt_latency,
+               timing_dependent=bool(spec.rt_policy), timed=bool(spec.timed), cores=spec.cores, deadline_ms=spec.deadline_ms,
+               config_hash=spec.config_hash, problem_hash=spec.problem_hash,
+               preset_hash=spec.preset_hash, host=socket.gethostname(),
                worker=os.environ.get("MPCBENCH_WORKER", "local"), code_fingerprint=code_fingerprint())
     return row
 
 
-def failed(spec: dict, status: str, message: str, started: str | None = None, wall_s: float | None = None) -> dict:
-    """The result of a cell that did not finish: a row with its status and message, no records."""
+def failed(spec: CellSpec | dict, status: str, message: str, started: str | None = None,
+           wall_s: float | None = None) -> CellOutcome:
+    """The outcome of a cell that did not finish: a row with its status and message, no records."""
+    spec = CellSpec.from_dict(spec)
     row = base_row(spec)
     row.update(run_status=status, error=message[:500], started_at=started or _now(), finished_at=_now(),
                wall_s=wall_s)
-    return {"row": row, "result": {"cell": _cell_info(spec), "run_status": status, "error": message,
-                                   "code": code_record()},
-            "steps_csv": None}
+    return CellOutcome(row=row, result={"cell": _cell_info(spec), "run_status": status, "error": message,
+                                        "code": code_record()})
 
 
-def _cell_info(spec: dict) -> dict:
-    out = {k: spec.get(k, "ideal" if k == "condition" else None)
+def _cell_info(spec: CellSpec) -> dict:
+    out = {k: getattr(spec, k)
            for k in ("suite", "problem", "condition", "controller", "preset", "support_size", "gp_seed",
                      "noise_seed", "overrides", "repeat", "timed", "cores", "deadline_ms", "config_hash")}
-    out.update({k: spec.get(k) for k in ("rt_policy", "target_slowdown", "rt_latency", "steps")})
+    out.update({k: getattr(spec, k) for k in ("rt_policy", "target_slowdown", "rt_latency", "steps")})
     return out
 
 
 def run_cell(spec: dict, body=None) -> dict:
-    """Run one cell; returns {"row", "result", "steps_csv"}. Timed cells run in a fresh spawned child.
+    """Run one cell (``spec``: a `CellSpec` as plain values); returns its `CellOutcome` as plain values.
+    Timed cells run in a fresh spawned child.
 
     ``body(spec, in_child, numpy_before)`` is what runs the cell inside that process (default
     `execute`); it must be a module-level function (a spawned child receives it by reference).
     Tests pass bodies that crash or misreport the machine's load (``tests/faults.py``)."""
     body = body or execute
+    cell = CellSpec.from_dict(spec)
     code_fingerprint()   # hashed now, before the cell imports the rest of the package (cached per process)
-    if spec["timed"]:
-        return _run_in_child(spec, body)
-    return body(spec, in_child=False)
+    if cell.timed:
+        return _run_in_child(cell, body).to_dict()
+    return CellOutcome.from_dict(body(cell, in_child=False)).to_dict()
 
 
 def _cpus(cores: int) -> list[int] | None:
@@ -194,16 +188,16 @@ def _cpus(cores: int) -> list[int] | None:
     return aff[:cores] if len(aff) >= cores else None
 
 
-def _run_in_child(spec: dict, body) -> dict:
+def _run_in_child(spec: CellSpec, body) -> CellOutcome:
     import multiprocessing as mp
     started, t0 = _now(), time.perf_counter()
-    cpus = _cpus(spec["cores"])
+    cpus = _cpus(spec.cores)
     if cpus is None:
-        return failed(spec, "error", f"the cell needs {spec['cores']} CPUs, this process may use "
+        return failed(spec, "error", f"the cell needs {spec.cores} CPUs, this process may use "
                       f"{len(os.sched_getaffinity(0))} ({sorted(os.sched_getaffinity(0))})", started)
     ctx = mp.get_context("spawn")
     parent, child = ctx.Pipe(duplex=False)
-    proc = ctx.Process(target=_child_main, args=(spec, cpus, child, body), name=f"mpcbench-cell-{spec['problem']}",
+    proc = ctx.Process(target=_child_main, args=(spec, cpus, child, body), name=f"mpcbench-cell-{spec.problem}",
                        daemon=False)
     proc.start()
     child.close()
@@ -234,7 +228,7 @@ def _run_in_child(spec: dict, body) -> dict:
     wall = time.perf_counter() - t0
     code = proc.exitcode
     if out is not None:
-        return out
+        return CellOutcome.from_dict(out)
     if code is not None and code < 0:
         try:
             name = signal.Signals(-code).name
@@ -244,7 +238,7 @@ def _run_in_child(spec: dict, body) -> dict:
     return failed(spec, "crashed", f"the cell's process exited with code {code} without a result", started, wall)
 
 
-def _child_main(spec: dict, cpus: list[int], conn, body) -> None:
+def _child_main(spec: CellSpec, cpus: list[int], conn, body) -> None:
     """Entry of the spawned child: confine, pin threads, then import numpy and run."""
     code_fingerprint()   # the source this child is about to import, hashed before it does
     try:   # die with the parent (a SIGKILLed bench must not leave cells running)
@@ -258,7 +252,7 @@ def _child_main(spec: dict, cpus: list[int], conn, body) -> None:
     for v in THREAD_COUNT_VARS:
         os.environ[v] = "1"
     out = body(spec, in_child=True, numpy_before=numpy_before)
-    conn.send(out)
+    conn.send(CellOutcome.from_dict(out).to_dict())
     conn.close()
 
 
@@ -293,7 +287,9 @@ def _task_affinities() -> list[int] | None:
         return sorted(os.sched_getaffinity(0))
 
 
-def execute(spec: dict, in_child: bool, numpy_before: bool | None = None) -> dict:
+def execute(spec: CellSpec | dict, in_child: bool, numpy_before: bool | None = None) -> CellOutcome:
+    """Run the cell in this process: set up, warm up, the closed loop, the row and the run JSON."""
+    spec = CellSpec.from_dict(spec)
     started, t_wall = _now(), time.perf_counter()
     try:
         with compile_env(spec):
@@ -311,7 +307,7 @@ def _cpu_s() -> float:
     return ru.ru_utime + ru.ru_stime
 
 
-def _execute_inner(spec, in_child, numpy_before, started, t_wall) -> dict:
+def _execute_inner(spec: CellSpec, in_child, numpy_before, started, t_wall) -> CellOutcome:
     import numpy as np
     cpu0 = time.process_time()
 
@@ -321,12 +317,12 @@ def _execute_inner(spec, in_child, numpy_before, started, t_wall) -> dict:
     from mpcbench.util.machine import machine_info, versions
 
     problem = cell_problem(spec)
-    preset = preset_from_spec(spec) if spec["controller"] != "pid" else None
+    preset = preset_from_spec(spec) if spec.controller != "pid" else None
     rt = None
-    if spec.get("rt_policy"):
+    if spec.rt_policy:
         from mpcbench.control.realtime import RealtimeSpec, cut_preset
-        rt = RealtimeSpec(spec["rt_policy"], float(spec["target_slowdown"]), spec["deadline_ms"] / 1e3,
-                          spec.get("rt_latency") or "measured", spec.get("rt_trace"))
+        rt = RealtimeSpec(spec.rt_policy, float(spec.target_slowdown), spec.deadline_ms / 1e3,
+                          spec.rt_latency or "measured", spec.rt_trace)
         if rt.policy == "cut" and preset is not None:   # each solve stopped at the target's deadline
             preset = cut_preset(preset, rt.deadline_s / rt.target_slowdown)
     if preset is not None:
@@ -337,14 +333,14 @@ def _execute_inner(spec, in_child, numpy_before, started, t_wall) -> dict:
     threads, thread_problem = _threads(numpy_before if in_child else None)
 
     t0 = time.perf_counter()
-    ctl = make_controller(problem, spec["controller"], preset, spec["support_size"] if
-                          spec["controller"] in ("offline-gp-mpc", "online-gp-mpc") else None)
+    ctl = make_controller(problem, spec.controller, preset, spec.support_size if
+                          spec.controller in ("offline-gp-mpc", "online-gp-mpc") else None)
     setup_s = time.perf_counter() - t0
     compile_rec = _compile_record(ctl)   # now: reset() below builds a new backend, which would find the cache warm
     # one untimed warm-up solve (first-call costs: JIT, allocations, solver set-up), then back to the
     # state right after construction, so the closed loop below is `mpcbench run`'s trajectory
     from mpcbench.util.machine import busy_verdict, load_reading
-    load0 = load_reading() if spec["timed"] else None
+    load0 = load_reading() if spec.timed else None
     t1 = time.perf_counter()
     ctl.step(0, 0.0, np.asarray(problem.initial_state, float))
     warmup_s = time.perf_counter() - t1
@@ -353,20 +349,20 @@ def _execute_inner(spec, in_child, numpy_before, started, t_wall) -> dict:
     reset_s = time.perf_counter() - t2
 
     log = simulate(problem, ctl, realtime=rt)
-    load = busy_verdict(load0, load_reading(), spec.get("calib_ref_ms")) if load0 is not None else {}
-    result = summarize(problem, ctl, log, setup_s, deadline_s=spec["deadline_ms"] / 1e3)
+    load = busy_verdict(load0, load_reading(), spec.calib_ref_ms) if load0 is not None else {}
+    result = summarize(problem, ctl, log, setup_s, deadline_s=spec.deadline_ms / 1e3)
     if rt is not None:
         from mpcbench.control.realtime import trace_record
         result["realtime"] = trace_record(rt, log.realtime, log.records, _cell_info(spec))
     if load:
         result["load"] = load
     setup_warm_s, compile_warm = None, None
-    if spec.get("setup_warm") and preset is not None:
+    if spec.setup_warm and preset is not None:
         # the same controller built again in this process, cache warm (the GP fit of the same problem is
         # reused from this process's cache, as are compiled libraries from the compile cache)
         t3 = time.perf_counter()
-        ctl2 = make_controller(problem, spec["controller"], preset, spec["support_size"] if
-                               spec["controller"] in ("offline-gp-mpc", "online-gp-mpc") else None)
+        ctl2 = make_controller(problem, spec.controller, preset, spec.support_size if
+                               spec.controller in ("offline-gp-mpc", "online-gp-mpc") else None)
         setup_warm_s = time.perf_counter() - t3
         compile_warm = _compile_record(ctl2)
         _close_backend(ctl2)
@@ -375,7 +371,7 @@ def _execute_inner(spec, in_child, numpy_before, started, t_wall) -> dict:
     cache_dir = compile_cache_dir() if preset is not None else None
     if preset is not None:
         result.setdefault("settings", {})["compile_info"] = {
-            **compile_rec, "cache_dir": cache_dir, "cache_kind": spec.get("compile_cache", "shared"),
+            **compile_rec, "cache_dir": cache_dir, "cache_kind": spec.compile_cache,
             ENV_COMPILE: os.environ.get(ENV_COMPILE), "setup_warm_s": setup_warm_s, "warm": compile_warm}
     peer = _peer_times(log.records)
     if peer:
@@ -387,7 +383,7 @@ def _execute_inner(spec, in_child, numpy_before, started, t_wall) -> dict:
     affinity = _task_affinities()
     threads_after, thread_problem_after = _threads(numpy_before if in_child else None)
     result["harness"] = {"cell": _cell_info(spec), "warmup_s": warmup_s, "reset_s": reset_s,
-                         "timed": bool(spec["timed"]), "in_child": in_child, "affinity": affinity,
+                         "timed": bool(spec.timed), "in_child": in_child, "affinity": affinity,
                          "threads": threads_after, "thread_problem": thread_problem or thread_problem_after,
                          "timing_region": "controller.step only (x_k in -> u_k out); plant, noise and "
                                           "records outside; GP refit timed separately"}
@@ -398,7 +394,7 @@ def _execute_inner(spec, in_child, numpy_before, started, t_wall) -> dict:
     refit_ms = log.refit_s[keep] * 1e3
     K = len(step_ms)
     cycle = step_ms[1:] + np.nan_to_num(refit_ms[1:]) if K > 1 else step_ms + np.nan_to_num(refit_ms)
-    deadline = spec["deadline_ms"]
+    deadline = spec.deadline_ms
     st = result["solve_time_ms"]
     m = result["metrics"]
     row = base_row(spec)
@@ -436,7 +432,7 @@ def _execute_inner(spec, in_child, numpy_before, started, t_wall) -> dict:
                    compile_s=compile_rec.get("compile_s"), compile_reason=compile_rec.get("reason"),
                    compile_cache_dir=cache_dir)
     row.update(_gp_model_columns(result))
-    return {"row": row, "result": result, "steps_csv": steps_csv_text(problem, log)}
+    return CellOutcome(row=row, result=result, steps_csv=steps_csv_text(problem, log))
 
 
 def _gp_model_columns(result: dict) -> dict:

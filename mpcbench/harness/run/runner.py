@@ -21,103 +21,35 @@ from pathlib import Path
 from mpcbench.harness.run import cells as cellmod
 from mpcbench.harness.run import crosscheck_cell
 from mpcbench.harness.plan import expand
+from mpcbench.harness.plan.estimates import estimate_crosscheck_s, estimate_s
+from mpcbench.harness.records import CellOutcome, CellSpec, CrosscheckSpec
 from mpcbench.harness.store import schema
 from mpcbench.harness.store.fingerprint import code_fingerprint
 from mpcbench.harness.store.provenance import git_state, machine_record, package_versions
 from mpcbench.harness.store.writer import Store
 
-# ---- dry-run estimates -------------------------------------------------------------------------------
-# Rough per-step controller cost [ms] on this project's 2-core Xeon (from reports/paper and a
-# since-removed hand-assembled table of every backend on lemniscate, M = 20; single runs): nominal/oracle model, and the GP model's cost
-# growing linearly with M (value at M = 20). An estimate for planning, not a measurement.
-STEP_MS_NOMINAL = {"pid": 0.05, "ipopt": 2.5, "sqp": 2.0, "rti": 0.6, "cvxpy": 10.0}
-STEP_MS_GP20 = {"ipopt": 8.0, "sqp": 6.0, "rti": 1.5, "cvxpy": 16.0}
-REFIT_MS = 0.5            # online GP refit per step
-PLANT_MS = 0.5            # plant integration, noise and records per step (outside the timed region)
-CHILD_S = 1.3             # spawning a fresh child and importing numpy, CasADi and the solver packages
-GP_FIT_S = 2.0            # GP hyperparameter fit and the GP terms of the OCP (every GP cell's set-up)
-BUILD_S = {"pid": 0.0, "ipopt": 0.3, "sqp": 0.3, "rti": 0.3, "cvxpy": 1.5}
-PROBE_S = 0.15            # a timed cell's load probe: the calibration workload 4 times before and after
-RT_PLANT_MS = 0.5         # real-time cells: the plant integrated in two segments when an input changes mid-period
-
-
-def family(preset) -> str:
-    """pid | ipopt | sqp | rti | cvxpy (the estimate table's rows)."""
-    if preset is None:
-        return "pid"
-    d = preset if isinstance(preset, dict) else {"backend": preset.backend, "options": preset.options}
-    if d["backend"] == "sqp":
-        return "rti" if d.get("options", {}).get("mode") == "rti" else "sqp"
-    return d["backend"] if d["backend"] in STEP_MS_NOMINAL else "ipopt"
-
-
-def _spec_family(spec) -> str:
-    if not spec.get("preset"):
-        return "pid"
-    if spec.get("preset_dict") is not None:
-        return family(spec["preset_dict"])
-    import tomllib
-    return family(tomllib.loads(spec["preset_text"]))
-
-
-def step_ms(controller: str, fam: str, M) -> float:
-    if controller == "pid":
-        return STEP_MS_NOMINAL["pid"]
-    if controller in ("offline-gp-mpc", "online-gp-mpc"):
-        nom, g20 = STEP_MS_NOMINAL[fam], STEP_MS_GP20[fam]
-        return nom + (g20 - nom) * (M or 20) / 20 + (REFIT_MS if controller == "online-gp-mpc" else 0.0)
-    return STEP_MS_NOMINAL[fam]
-
-
-def estimate_s(spec: dict) -> float:
-    """Estimated wall time of one cell [s] (see the table above)."""
-    fam = _spec_family(spec)
-    s = spec["steps"] * (step_ms(spec["controller"], fam, spec["support_size"]) + PLANT_MS) / 1e3
-    s += step_ms(spec["controller"], fam, spec["support_size"]) / 1e3   # warm-up solve
-    s += BUILD_S[fam] + (GP_FIT_S if spec["controller"] in ("offline-gp-mpc", "online-gp-mpc") else 0.0)
-    if spec.get("setup_warm"):
-        s += BUILD_S[fam]     # the second set-up after the run (GP fit reused in the process)
-    if spec.get("rt_policy"):
-        s += spec["steps"] * RT_PLANT_MS / 1e3
-    return s + (CHILD_S + PROBE_S if spec["timed"] else 0.0)
-
-
-def estimate_crosscheck_s(spec: dict, cells: list[dict]) -> float:
-    """Reference closed loop + replays + closed loops of the RTI presets (from the cells' estimates)."""
-    same = [c for c in cells if c["problem"] == spec["problem"] and c["controller"] == spec["controller"]
-            and c.get("condition") == spec.get("condition")
-            and c["support_size"] == spec["support_size"] and c["gp_seed"] == spec["gp_seed"] and c["repeat"] == 0
-            and c["overrides_json"] == spec["overrides_json"] and not c.get("rt_policy")]
-    steps = same[0]["steps"] if same else 200
-    gp = spec["controller"] in ("offline-gp-mpc", "online-gp-mpc")
-    s = steps * (step_ms(spec["controller"], "ipopt", spec["support_size"]) + PLANT_MS) / 1e3 + (GP_FIT_S if gp else 0)
-    for c in same:
-        fam = _spec_family(c)
-        per = step_ms(spec["controller"], fam, spec["support_size"]) / 1e3
-        s += BUILD_S[fam] + spec["samples"] * per + (steps * (per + PLANT_MS / 1e3) if fam == "rti" else 0.0)
-    return s + 1.0   # the one-QP agreement check
-
-
 def _fmt_s(s: float) -> str:
     return f"{s:.0f} s" if s < 120 else f"{s / 60:.1f} min" if s < 7200 else f"{s / 3600:.1f} h"
 
 
-def describe(spec: dict) -> str:
-    parts = [spec["problem"]]
-    if (spec.get("condition") or "ideal") != "ideal":
-        parts.append(f"[{spec['condition']}]")
-    parts.append(spec["controller"])
-    if spec.get("preset"):
-        parts.append(spec["preset"])
-    if spec.get("support_size") is not None:
-        parts.append(f"M={spec['support_size']}")
-    parts.append(f"g{spec['gp_seed']} n{spec['noise_seed']}")
-    if spec.get("overrides_json", "{}") != "{}":
-        parts.append(spec["overrides_json"])
-    if spec.get("rt_policy"):
-        parts.append(f"rt {spec['rt_policy']} x{spec['target_slowdown']:g}")
-    if "repeat" in spec:
-        parts.append(f"r{spec['repeat']}")
+def describe(spec: CellSpec | CrosscheckSpec) -> str:
+    """One line naming a cell or a cross-check (progress lines, the dry run)."""
+    cell = spec if isinstance(spec, CellSpec) else None
+    parts = [spec.problem]
+    if (spec.condition or "ideal") != "ideal":
+        parts.append(f"[{spec.condition}]")
+    parts.append(spec.controller)
+    if cell is not None and cell.preset:
+        parts.append(cell.preset)
+    if spec.support_size is not None:
+        parts.append(f"M={spec.support_size}")
+    parts.append(f"g{spec.gp_seed} n{spec.noise_seed}")
+    if spec.overrides_json != "{}":
+        parts.append(spec.overrides_json)
+    if cell is not None and cell.rt_policy:
+        parts.append(f"rt {cell.rt_policy} x{cell.target_slowdown:g}")
+    if cell is not None:
+        parts.append(f"r{cell.repeat}")
     return " ".join(parts)
 
 
@@ -126,9 +58,9 @@ def recorded_runs(store: Store) -> dict:
     return {tuple(r.get(k) for k in schema.KEY): r for r in schema.latest(store.rows())}
 
 
-def is_recorded(row: dict | None, spec: dict) -> bool:
+def is_recorded(row: dict | None, spec: CellSpec) -> bool:
     """Skip a cell whose latest row has the same config hash and status done or unavailable."""
-    return row is not None and row.get("config_hash") == spec["config_hash"] and \
+    return row is not None and row.get("config_hash") == spec.config_hash and \
         row.get("run_status") in ("done", "unavailable")
 
 
@@ -148,12 +80,12 @@ def recorded_crosschecks(store: Store) -> dict:
     return out
 
 
-def plan(cells: list[dict], have: dict, fingerprint: str, keep_stale: bool) -> tuple[list[dict], list[dict]]:
+def plan(cells: list[CellSpec], have: dict, fingerprint: str, keep_stale: bool) -> tuple[list[CellSpec], list[CellSpec]]:
     """(cells to run, recorded cells measured by other code). A cell runs when it is not recorded
     (`is_recorded`) or, unless ``keep_stale``, when its recorded row is stale (`is_stale`)."""
     todo, stale = [], []
     for c in cells:
-        row = have.get(tuple(c["key"]))
+        row = have.get(c.key)
         if not is_recorded(row, c):
             todo.append(c)
         elif row is not None and is_stale(row, fingerprint):
@@ -198,7 +130,7 @@ def dry_run(suite, out, echo=print, keep_stale: bool = False) -> dict:
     stale_ids = {id(c) for c in stale}
     unavailable = unavailable_presets(suite)
     for name, why in sorted(unavailable.items()):
-        n = sum(1 for c in cells if c.get("preset") == name)
+        n = sum(1 for c in cells if c.preset == name)
         echo(f"  note: {name} is unavailable here ({why}): its {n} cell(s) would be recorded `unavailable` "
              "without running")
     total, skip = 0.0, 0
@@ -207,7 +139,7 @@ def dry_run(suite, out, echo=print, keep_stale: bool = False) -> dict:
          + (f", private compile cache {private_cache_dir(suite, out)}" if private_cache_dir(suite, out) else ""))
     for i, c in enumerate(cells, 1):
         rec = id(c) not in run_ids
-        na = c.get("preset") in unavailable
+        na = c.preset in unavailable
         est = 0.0 if na else estimate_s(c)
         if rec:
             skip += 1
@@ -218,16 +150,16 @@ def dry_run(suite, out, echo=print, keep_stale: bool = False) -> dict:
              + ("  (recorded by other code: kept, --keep-stale)" if rec and id(c) in stale_ids else "")
              + ("  (unavailable: recorded without running)" if na and not rec else ""))
     if stale:
-        echo("  " + stale_line([have[tuple(c["key"])] for c in stale], fp, keep_stale).replace("rerunning them",
+        echo("  " + stale_line([have[c.key] for c in stale], fp, keep_stale).replace("rerunning them",
                                                                                                "would rerun them"))
     cc_total = sum(estimate_crosscheck_s(s, cells) for s in checks)
     for s in checks:
-        echo(f"  crosscheck {describe(s)} presets {','.join(s['presets'])}  ~{estimate_crosscheck_s(s, cells):.0f} s")
+        echo(f"  crosscheck {describe(s)} presets {','.join(s.presets)}  ~{estimate_crosscheck_s(s, cells):.0f} s")
     for n in notes:
         echo(f"  note: {n}")
     echo(f"estimated {_fmt_s(total + cc_total)} for {len(cells) - skip} cell(s) to run"
          + (f" and {len(checks)} crosscheck(s)" if checks else "") + (f"; {skip} already recorded" if skip else "")
-         + " (estimate from a table of measured per-step costs, see the README; nothing written)")
+         + " (estimate from a table of per-step costs, mpcbench.harness.plan.estimates; nothing written)")
     return {"cells": len(cells), "to_run": len(cells) - skip, "estimate_s": total + cc_total, "notes": notes,
             "stale": len(stale)}
 
@@ -285,8 +217,8 @@ def _window(executor, timed: bool) -> int:
     return max(1, int(getattr(executor, "max_in_flight", 1) or 1))
 
 
-def _drain(executor, fn, specs: list[dict], window: int, max_retries: int, on_result, progress):
-    """Submit ``fn(spec)`` for every spec keeping at most ``window`` in flight; ``on_result(spec, out,
+def _drain(executor, fn, specs: list, window: int, max_retries: int, on_result, progress):
+    """Submit ``fn(spec.to_dict())`` (plain values cross the executor) for every spec keeping at most ``window`` in flight; ``on_result(spec, out,
     reason, wall, retries)`` as each arrives; a future that raises is resubmitted, then given to
     ``on_result`` as None + reason. ``retries``: why each earlier attempt of that cell failed."""
     pending = deque((s, []) for s in specs)
@@ -296,7 +228,7 @@ def _drain(executor, fn, specs: list[dict], window: int, max_retries: int, on_re
             while pending and len(inflight) < window:
                 spec, errs = pending.popleft()
                 progress.start(spec)
-                inflight[executor.submit(fn, spec)] = (spec, errs, time.perf_counter())
+                inflight[executor.submit(fn, spec.to_dict())] = (spec, errs, time.perf_counter())
             done, _ = wait(list(inflight), return_when=FIRST_COMPLETED)
             for fut in done:
                 spec, errs, t0 = inflight.pop(fut)
@@ -376,11 +308,11 @@ def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, comm
         print(f"mpcbench: {line}", file=sys.stderr, flush=True)
     versions = package_versions()
     cells, notes, checks = expand.expand(suite, versions)
-    expand.with_isolation(cells, _window(executor, suite.timing) > 1 and suite.timing)
+    cells = expand.with_isolation(cells, _window(executor, suite.timing) > 1 and suite.timing)
     cache_dir = private_cache_dir(suite, store.dir)
     if cache_dir is not None:   # every cell and crosscheck of this bench compiles into the store's own cache
-        for spec in cells + checks:
-            spec["compile_cache_dir"] = cache_dir
+        cells = [c.replace(compile_cache_dir=cache_dir) for c in cells]
+        checks = [s.replace(compile_cache_dir=cache_dir) for s in checks]
     git = git_state()
     run_id = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ") + f"-{os.getpid()}"
     fp = code_fingerprint()
@@ -388,11 +320,11 @@ def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, comm
     todo, stale = plan(cells, have, fp, keep_stale)
     if remeasure_busy:   # recorded cells flagged busy run again
         queued = {id(c) for c in todo}
-        todo += [c for c in cells if id(c) not in queued and (have.get(tuple(c["key"])) or {}).get("busy") is True]
+        todo += [c for c in cells if id(c) not in queued and (have.get(c.key) or {}).get("busy") is True]
     have_cc = {} if rerun else recorded_crosschecks(store)
     cc_todo, cc_stale = [], []
     for s in checks:
-        k = (tuple(s["key"]), s["config_hash"])
+        k = (s.key, s.config_hash)
         if k not in have_cc:
             cc_todo.append(s)
         elif have_cc[k] != fp:
@@ -408,7 +340,7 @@ def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, comm
         store.snapshot(f"problems/{plain_name(os.path.basename(str(suite.problem_files[name])))}", text)
     logs_seen = set()
     for c in cells:   # the logs of [gp] data, by content hash: report and select never need the originals
-        for text in (c.get("gp_logs") or {}).values():
+        for text in (c.gp_logs or {}).values():
             sha = hashlib.sha256(text.encode("utf-8")).hexdigest()
             if sha not in logs_seen:
                 logs_seen.add(sha)
@@ -435,8 +367,10 @@ def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, comm
     machine = machine_record(suite, versions, git)
     if suite.timing:
         machine["calibration"] = calibration_reference(store, echo)
-        for spec in cells:
-            spec["calib_ref_ms"] = machine["calibration"]["value_ms"]
+        calib = machine["calibration"]["value_ms"]
+        by_id = {id(c): c.replace(calib_ref_ms=calib) for c in cells}
+        todo = [by_id[id(c)] for c in todo]
+        cells = list(by_id.values())
     describe_executor = getattr(executor, "describe", None)
     machine["executor"] = describe_executor() if callable(describe_executor) else {"executor": type(executor).__name__}
     store.write_machine(machine)
@@ -444,7 +378,7 @@ def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, comm
     for n in notes:
         echo(f"note: {n}")
     if stale:
-        echo(stale_line([have[tuple(c["key"])] for c in stale], fp, keep_stale))
+        echo(stale_line([have[c.key] for c in stale], fp, keep_stale))
     if cc_stale:
         echo(stale_line([{"code_fingerprint": f} for f in cc_stale], fp, keep_stale, "recorded crosscheck(s)"))
     skipped = len(cells) - len(todo)
@@ -458,14 +392,14 @@ def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, comm
     prog = _Progress(len(todo) + len(cc_todo), progress, echo)
 
     def on_run(spec, out, reason, wall, retries=()):
-        if out is None:
-            out = cellmod.failed(spec, "crashed", reason)
-        if retries and isinstance(out.get("result"), dict):   # the run JSON says the cell was retried, and why
-            out["result"].setdefault("harness", {})["retries"] = list(retries)
-        out["row"].update(run_id=run_id, git_commit=git[0], git_dirty=git[1])
-        if isinstance(out.get("result"), dict) and isinstance(out["result"].get("code"), dict):
-            out["result"]["code"].update(git_commit=git[0], git_dirty=git[1])   # information beside the fingerprint
-        row = store.record_run(out)
+        out = cellmod.failed(spec, "crashed", reason) if out is None else CellOutcome.from_dict(out)
+        result = dict(out.result) if isinstance(out.result, dict) else out.result
+        if retries and result is not None:   # the run JSON says the cell was retried, and why
+            result["harness"] = dict(result.get("harness") or {}, retries=list(retries))
+        if isinstance(result, dict) and isinstance(result.get("code"), dict):   # information beside the fingerprint
+            result["code"] = dict(result["code"], git_commit=git[0], git_dirty=git[1])
+        row = store.record_run(out.replace(row=dict(out.row, run_id=run_id, git_commit=git[0], git_dirty=git[1]),
+                                           result=result))
         counts[row["run_status"]] += 1
         if row.get("code_fingerprint") != fp:
             foreign[row.get("code_fingerprint") or "unknown"] += 1
@@ -475,13 +409,13 @@ def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, comm
         if out is None:
             out = {"rows": [], "record": {"error": reason}}
             base = {c: None for c in schema.CROSSCHECK_COLUMNS}
-            out["rows"] = [dict(base, schema_version=schema.SCHEMA_VERSION, suite=spec["suite"],
-                                problem=spec["problem"], condition=spec.get("condition") or "ideal",
-                                controller=spec["controller"],
-                                support_size=spec["support_size"], gp_seed=spec["gp_seed"],
-                                overrides=spec["overrides_json"], preset=p, reference=spec["reference"],
-                                verdict="error", reason=reason, config_hash=spec["config_hash"])
-                           for p in spec["presets"]]
+            out["rows"] = [dict(base, schema_version=schema.SCHEMA_VERSION, suite=spec.suite,
+                                problem=spec.problem, condition=spec.condition or "ideal",
+                                controller=spec.controller,
+                                support_size=spec.support_size, gp_seed=spec.gp_seed,
+                                overrides=spec.overrides_json, preset=p, reference=spec.reference,
+                                verdict="error", reason=reason, config_hash=spec.config_hash)
+                           for p in spec.presets]
         rows = store.record_crosscheck(crosscheck_cell.crosscheck_slug(spec), out, run_id)
         for r in rows:
             cc_counts[r["verdict"]] += 1
@@ -499,10 +433,10 @@ def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, comm
              f"({len(os.sched_getaffinity(0))} CPU(s) available), so concurrent cells would distort each other's "
              "timing (timing = false in the suite runs cells concurrently)", flush=True)
     try:
-        for spec in [c for c in todo if c.get("preset") in unavailable]:   # recorded here: no process spawned
-            on_run(spec, cellmod.failed(spec, "unavailable", f"solver preset '{spec['preset']}' is unavailable: "
-                                        f"{unavailable[spec['preset']]}", wall_s=0.0), None, 0.0)
-        todo = [c for c in todo if c.get("preset") not in unavailable]
+        for spec in [c for c in todo if c.preset in unavailable]:   # recorded here: no process spawned
+            on_run(spec, cellmod.failed(spec, "unavailable", f"solver preset '{spec.preset}' is unavailable: "
+                                        f"{unavailable[spec.preset]}", wall_s=0.0), None, 0.0)
+        todo = [c for c in todo if c.preset not in unavailable]
         _drain(executor, cell_fn or cellmod.run_cell, todo, window, max_retries, on_run, prog)
         _drain(executor, crosscheck_cell.run_crosscheck, cc_todo, _window(executor, suite.timing), max_retries, on_check, prog)
     finally:

@@ -16,7 +16,7 @@ from collections import Counter
 from functools import lru_cache
 from pathlib import Path
 
-PACKAGE_DIR = Path(__file__).resolve().parent.parent       # .../mpcbench
+PACKAGE_DIR = Path(__file__).resolve().parents[2]       # .../mpcbench
 COVERS = "mpcbench/**/*.py (mpcbench/data/ left out)"
 LENGTH = 16                                                # hex digits kept
 

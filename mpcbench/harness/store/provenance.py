@@ -22,7 +22,7 @@ VERSION_PACKAGES = ("mpcbench", "casadi", "numpy", "scipy", "osqp", "proxsuite",
 def package_versions() -> dict:
     """Versions of mpcbench, casadi and the solver packages (installed metadata; no imports)."""
     from importlib import metadata
-    out = {}
+    out: dict[str, str | None] = {}
     for p in VERSION_PACKAGES:
         try:
             out[p] = metadata.version(p)

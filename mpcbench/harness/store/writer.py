@@ -20,6 +20,7 @@ import os
 from pathlib import Path
 
 from mpcbench.errors import UserError
+from mpcbench.harness.records import CellOutcome
 from mpcbench.harness.store import schema
 from mpcbench.harness.store import check as store_check
 from mpcbench.util.io import inside, open_nofollow, plain_name, write_text
@@ -195,14 +196,15 @@ class Store:
                 f"the original is kept as {keep}")
 
     # ---- records --------------------------------------------------------------------------------
-    def record_run(self, out: dict) -> dict:
-        """Store one cell's result: files first (atomically), then its row. Returns the row."""
-        row = dict(out["row"])
+    def record_run(self, out: CellOutcome | dict) -> dict:
+        """Store one cell's outcome: files first (atomically), then its row. Returns the row."""
+        rec = CellOutcome.from_dict(out)
+        row = dict(rec.row)
         slug = schema.cell_slug({k: ("" if v is None else v) for k, v in row.items()})
         rel = f"{schema.RUNS_DIR}/{slug}.json"
-        atomic_write(self.path(rel), json.dumps(_clean(out.get("result")), indent=1) + "\n")
-        if out.get("steps_csv"):
-            atomic_write(self.path(f"{schema.RUNS_DIR}/{slug}.csv"), out["steps_csv"])
+        atomic_write(self.path(rel), json.dumps(_clean(rec.result), indent=1) + "\n")
+        if rec.steps_csv:
+            atomic_write(self.path(f"{schema.RUNS_DIR}/{slug}.csv"), rec.steps_csv)
         row["run_file"] = rel
         self._append(schema.RUNS_CSV, schema.RUN_COLUMNS, [row])
         return row

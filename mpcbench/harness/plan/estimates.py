@@ -1,0 +1,78 @@
+"""How long a plan takes: the dry run's estimate of a cell's and a cross-check's wall time [s].
+
+A table of rough per-step costs by backend family, plus the fixed costs of a cell (a fresh
+child, the GP fit, the backend's set-up, the load probe). An estimate for planning, never a
+measurement: `mpcbench bench --dry-run` prints it, nothing is stored from it.
+"""
+from __future__ import annotations
+
+from mpcbench.harness.records import CellSpec, CrosscheckSpec
+
+# Rough per-step controller cost [ms] on a 2-core machine (single runs of every backend on lemniscate):
+# nominal/oracle model, and the GP model's cost growing linearly with M (value at M = 20).
+STEP_MS_NOMINAL = {"pid": 0.05, "ipopt": 2.5, "sqp": 2.0, "rti": 0.6, "cvxpy": 10.0}
+STEP_MS_GP20 = {"ipopt": 8.0, "sqp": 6.0, "rti": 1.5, "cvxpy": 16.0}
+REFIT_MS = 0.5            # online GP refit per step
+PLANT_MS = 0.5            # plant integration, noise and records per step (outside the timed region)
+CHILD_S = 1.3             # spawning a fresh child and importing numpy, CasADi and the solver packages
+GP_FIT_S = 2.0            # GP hyperparameter fit and the GP terms of the OCP (every GP cell's set-up)
+BUILD_S = {"pid": 0.0, "ipopt": 0.3, "sqp": 0.3, "rti": 0.3, "cvxpy": 1.5}
+PROBE_S = 0.15            # a timed cell's load probe: the calibration workload 4 times before and after
+RT_PLANT_MS = 0.5         # real-time cells: the plant integrated in two segments when an input changes mid-period
+
+
+def family(preset) -> str:
+    """pid | ipopt | sqp | rti | cvxpy (the estimate table's rows)."""
+    if preset is None:
+        return "pid"
+    d = preset if isinstance(preset, dict) else {"backend": preset.backend, "options": preset.options}
+    if d["backend"] == "sqp":
+        return "rti" if d.get("options", {}).get("mode") == "rti" else "sqp"
+    return d["backend"] if d["backend"] in STEP_MS_NOMINAL else "ipopt"
+
+
+def _spec_family(spec: CellSpec) -> str:
+    if not spec.preset:
+        return "pid"
+    if spec.preset_dict is not None:
+        return family(spec.preset_dict)
+    import tomllib
+    return family(tomllib.loads(spec.preset_text or ""))
+
+
+def step_ms(controller: str, fam: str, M) -> float:
+    if controller == "pid":
+        return STEP_MS_NOMINAL["pid"]
+    if controller in ("offline-gp-mpc", "online-gp-mpc"):
+        nom, g20 = STEP_MS_NOMINAL[fam], STEP_MS_GP20[fam]
+        return nom + (g20 - nom) * (M or 20) / 20 + (REFIT_MS if controller == "online-gp-mpc" else 0.0)
+    return STEP_MS_NOMINAL[fam]
+
+
+def estimate_s(spec: CellSpec) -> float:
+    """Estimated wall time of one cell [s] (see the table above)."""
+    fam = _spec_family(spec)
+    s = spec.steps * (step_ms(spec.controller, fam, spec.support_size) + PLANT_MS) / 1e3
+    s += step_ms(spec.controller, fam, spec.support_size) / 1e3   # warm-up solve
+    s += BUILD_S[fam] + (GP_FIT_S if spec.controller in ("offline-gp-mpc", "online-gp-mpc") else 0.0)
+    if spec.setup_warm:
+        s += BUILD_S[fam]     # the second set-up after the run (GP fit reused in the process)
+    if spec.rt_policy:
+        s += spec.steps * RT_PLANT_MS / 1e3
+    return s + (CHILD_S + PROBE_S if spec.timed else 0.0)
+
+
+def estimate_crosscheck_s(spec: CrosscheckSpec, cells: list[CellSpec]) -> float:
+    """Reference closed loop + replays + closed loops of the RTI presets (from the cells' estimates)."""
+    same = [c for c in cells if c.problem == spec.problem and c.controller == spec.controller
+            and c.condition == spec.condition
+            and c.support_size == spec.support_size and c.gp_seed == spec.gp_seed and c.repeat == 0
+            and c.overrides_json == spec.overrides_json and not c.rt_policy]
+    steps = same[0].steps if same else 200
+    gp = spec.controller in ("offline-gp-mpc", "online-gp-mpc")
+    s = steps * (step_ms(spec.controller, "ipopt", spec.support_size) + PLANT_MS) / 1e3 + (GP_FIT_S if gp else 0)
+    for c in same:
+        fam = _spec_family(c)
+        per = step_ms(spec.controller, fam, spec.support_size) / 1e3
+        s += BUILD_S[fam] + spec.samples * per + (steps * (per + PLANT_MS / 1e3) if fam == "rti" else 0.0)
+    return s + 1.0   # the one-QP agreement check

@@ -1,0 +1,57 @@
+"""The tree's layering and hygiene: no module imports from a later layer (tools/import_graph.py),
+no test hook in the package, no tracker reference in its comments."""
+from __future__ import annotations
+
+import importlib.util
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _graph_tool():
+    spec = importlib.util.spec_from_file_location("import_graph", ROOT / "tools" / "import_graph.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_no_module_imports_from_a_later_stage():
+    tool = _graph_tool()
+    g = tool.graph()
+    assert len(g) > 90                                         # every module of the package was read
+    assert tool.violations(g) == []
+    # the check can fail: an import from the report stage into the store would be one
+    g["mpcbench.harness.store.schema"] = g["mpcbench.harness.store.schema"] | {"mpcbench.harness.report.render"}
+    assert tool.violations(g) == [("mpcbench.harness.store.schema", "mpcbench.harness.report.render")]
+
+
+def test_import_graph_script_exits_zero_and_lists_the_stages():
+    r = subprocess.run([sys.executable, str(ROOT / "tools" / "import_graph.py")], capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "harness.report  -> harness.select" in r.stdout and " 0 violation(s)" in r.stdout
+
+
+def test_lazy_imports_count_as_dependencies(tmp_path):
+    tool = _graph_tool()
+    src = tmp_path / "m.py"
+    src.write_text("def f():\n    from mpcbench.harness.report import render\n    import mpcbench.studies.speed_targets\n")
+    deps = tool.imports_of(src, "mpcbench.harness.store.m", {"mpcbench.harness.report.render"})
+    assert deps == {"mpcbench.harness.report.render", "mpcbench.studies.speed_targets"}
+
+
+def test_no_test_hook_or_tracker_reference_in_the_package():
+    hooks, refs = [], []
+    for path in sorted((ROOT / "mpcbench").rglob("*.py")):
+        text = path.read_text()
+        rel = path.relative_to(ROOT)
+        if "MPCBENCH_TEST" in text:
+            hooks.append(str(rel))
+        for n, line in enumerate(text.splitlines(), 1):
+            if re.search(r"\b[Ii]ssue \d+|\bissue's\b", line):
+                refs.append(f"{rel}:{n}: {line.strip()}")
+    assert hooks == [], hooks
+    assert refs == [], refs
