@@ -22,6 +22,8 @@ row per preset in the store's ``crosscheck.csv`` columns (`mpcbench.harness.stor
 """
 from __future__ import annotations
 
+from mpcbench.control.names import GP_CONTROLLERS
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -180,7 +182,7 @@ def crosscheck(problem: Problem, controller: str = "offline-gp-mpc", support_siz
     if is_rti(ref_preset):
         raise UserError(f"--reference {reference}: expected a converged preset (RTI takes one QP per step; it is "
                         f"judged against a reference and cannot be one), got mode = \"rti\"")
-    if controller not in ("offline-gp-mpc", "online-gp-mpc"):
+    if controller not in GP_CONTROLLERS:
         support_size = None
     ctl, ref_res, recorded = record_reference(problem, controller, support_size, ref_preset, samples)
     names = presets or all_preset_names(solvers_dir)

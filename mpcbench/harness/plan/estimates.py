@@ -6,6 +6,8 @@ measurement: `mpcbench bench --dry-run` prints it, nothing is stored from it.
 """
 from __future__ import annotations
 
+from mpcbench.control.names import GP_CONTROLLERS
+
 from mpcbench.harness.records import CellSpec, CrosscheckSpec
 
 # Rough per-step controller cost [ms] on a 2-core machine (single runs of every backend on lemniscate):
@@ -43,7 +45,7 @@ def _spec_family(spec: CellSpec) -> str:
 def step_ms(controller: str, fam: str, M) -> float:
     if controller == "pid":
         return STEP_MS_NOMINAL["pid"]
-    if controller in ("offline-gp-mpc", "online-gp-mpc"):
+    if controller in GP_CONTROLLERS:
         nom, g20 = STEP_MS_NOMINAL[fam], STEP_MS_GP20[fam]
         return nom + (g20 - nom) * (M or 20) / 20 + (REFIT_MS if controller == "online-gp-mpc" else 0.0)
     return STEP_MS_NOMINAL[fam]
@@ -54,7 +56,7 @@ def estimate_s(spec: CellSpec) -> float:
     fam = _spec_family(spec)
     s = spec.steps * (step_ms(spec.controller, fam, spec.support_size) + PLANT_MS) / 1e3
     s += step_ms(spec.controller, fam, spec.support_size) / 1e3   # warm-up solve
-    s += BUILD_S[fam] + (GP_FIT_S if spec.controller in ("offline-gp-mpc", "online-gp-mpc") else 0.0)
+    s += BUILD_S[fam] + (GP_FIT_S if spec.controller in GP_CONTROLLERS else 0.0)
     if spec.setup_warm:
         s += BUILD_S[fam]     # the second set-up after the run (GP fit reused in the process)
     if spec.rt_policy:
@@ -69,7 +71,7 @@ def estimate_crosscheck_s(spec: CrosscheckSpec, cells: list[CellSpec]) -> float:
             and c.support_size == spec.support_size and c.gp_seed == spec.gp_seed and c.repeat == 0
             and c.overrides_json == spec.overrides_json and not c.rt_policy]
     steps = same[0].steps if same else 200
-    gp = spec.controller in ("offline-gp-mpc", "online-gp-mpc")
+    gp = spec.controller in GP_CONTROLLERS
     s = steps * (step_ms(spec.controller, "ipopt", spec.support_size) + PLANT_MS) / 1e3 + (GP_FIT_S if gp else 0)
     for c in same:
         fam = _spec_family(c)

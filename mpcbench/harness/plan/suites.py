@@ -19,9 +19,8 @@ from pathlib import Path
 
 from mpcbench.errors import ProblemError, UserError
 
-CONTROLLERS = ("pid", "nominal-mpc", "oracle-mpc", "offline-gp-mpc", "online-gp-mpc")
-GP_CONTROLLERS = ("offline-gp-mpc", "online-gp-mpc")
-MPC_CONTROLLERS = CONTROLLERS[1:]
+from mpcbench.control.names import GP_CONTROLLERS, MPC_CONTROLLERS  # noqa: F401  (the suite's vocabulary)
+from mpcbench.control.names import SUITE_ORDER as CONTROLLERS
 TOP_KEYS = ("id", "description", "problems", "controllers", "solvers", "support_sizes", "gp_seeds", "noise_seeds",
             "repeats", "timing", "crosscheck", "crosscheck_samples", "exclude", "overrides", "machine", "select",
             "compile_cache", "setup_warm", "realtime", "conditions")

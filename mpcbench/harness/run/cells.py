@@ -15,6 +15,8 @@ able to set its affinity and thread variables before numpy is loaded.
 """
 from __future__ import annotations
 
+from mpcbench.control.names import GP_CONTROLLERS
+
 import os
 import signal
 import socket
@@ -334,7 +336,7 @@ def _execute_inner(spec: CellSpec, in_child, numpy_before, started, t_wall) -> C
 
     t0 = time.perf_counter()
     ctl = make_controller(problem, spec.controller, preset, spec.support_size if
-                          spec.controller in ("offline-gp-mpc", "online-gp-mpc") else None)
+                          spec.controller in GP_CONTROLLERS else None)
     setup_s = time.perf_counter() - t0
     compile_rec = _compile_record(ctl)   # now: reset() below builds a new backend, which would find the cache warm
     # one untimed warm-up solve (first-call costs: JIT, allocations, solver set-up), then back to the
@@ -362,7 +364,7 @@ def _execute_inner(spec: CellSpec, in_child, numpy_before, started, t_wall) -> C
         # reused from this process's cache, as are compiled libraries from the compile cache)
         t3 = time.perf_counter()
         ctl2 = make_controller(problem, spec.controller, preset, spec.support_size if
-                               spec.controller in ("offline-gp-mpc", "online-gp-mpc") else None)
+                               spec.controller in GP_CONTROLLERS else None)
         setup_warm_s = time.perf_counter() - t3
         compile_warm = _compile_record(ctl2)
         _close_backend(ctl2)

@@ -11,6 +11,8 @@ controller through the simulator's own loop (`mpcbench.control.simulate.simulate
 """
 from __future__ import annotations
 
+from mpcbench.control.names import GP_CONTROLLERS
+
 import dataclasses
 import time
 import tomllib
@@ -72,7 +74,7 @@ def load_deployment(path) -> Deployment:
     if not isinstance(solver, str) or not solver:
         raise ProblemError(name, "solver", "a preset name", data.get("solver", "nothing (missing)"))
     M = data.get("support_size")
-    if ctl in ("offline-gp-mpc", "online-gp-mpc"):
+    if ctl in GP_CONTROLLERS:
         if not isinstance(M, int) or isinstance(M, bool) or M < 1:
             raise ProblemError(name, "support_size", "an integer >= 1 for a GP controller", M if M is not None
                                else "nothing (missing)")
@@ -135,7 +137,7 @@ def _parse_gp_model(name: str, data: dict, ctl: str, sv: int) -> dict | None:
     t = data["gp_model"]
     if sv < 2:
         raise ProblemError(name, "schema_version", "2 for a file with a [gp_model] table", sv)
-    if ctl not in ("offline-gp-mpc", "online-gp-mpc"):
+    if ctl not in GP_CONTROLLERS:
         raise ProblemError(name, "gp_model", f"no [gp_model] for {ctl} (it has no GP)", "a table")
     if not isinstance(t, dict):
         raise ProblemError(name, "gp_model", "a table", t)
@@ -167,7 +169,7 @@ def _parse_gp_model(name: str, data: dict, ctl: str, sv: int) -> dict | None:
 def pinned_gp_model(dep: Deployment, problem):
     """(the pinned model or None, what the controller's GP comes from: one line). A model file is read and
     its bytes checked against ``gp_model.sha256`` before anything is built (`gp_record.load_pinned`)."""
-    if dep.controller not in ("offline-gp-mpc", "online-gp-mpc"):
+    if dep.controller not in GP_CONTROLLERS:
         return None, None
     t = dep.gp_model
     if t is None:

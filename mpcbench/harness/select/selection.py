@@ -32,10 +32,8 @@ from mpcbench.harness.store import schema
 from mpcbench.harness.select import score as scoring
 from mpcbench.harness.select.score import TIE, Rule
 from mpcbench.harness.store.reader import Store, problem_settings
+from mpcbench.control.names import BASELINES, GP_CONTROLLERS, REFERENCE_CONTROLLERS  # noqa: F401  (re-used by report)
 
-REFERENCE_CONTROLLERS = ("oracle-mpc",)         # never selected (the oracle knows the plant)
-BASELINES = ("pid", "nominal-mpc")              # the controllers without a learned model
-GP_CONTROLLERS = ("offline-gp-mpc", "online-gp-mpc")
 CRITERIA = ("missing cell", "run_status", "failures", "cross-check", "deadline", "streak")
 
 

@@ -28,6 +28,7 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from mpcbench.control.names import GP_CONTROLLERS
 from mpcbench.errors import UserError
 from mpcbench.harness.store import schema
 
@@ -42,7 +43,6 @@ DONE_REQUIRES = ("steps", "failures", "pos_rmse", "pos_me", "yaw_rmse", "yaw_me"
 # a name listed here that is not a column of the table is skipped
 RUN_KEY_REQUIRED = ("suite", "problem", "controller", "condition", "gp_seed", "noise_seed", "repeat")
 CROSSCHECK_KEY_REQUIRED = ("suite", "problem", "controller", "condition", "preset", "gp_seed", "verdict")
-GP_CONTROLLERS = ("offline-gp-mpc", "online-gp-mpc")
 
 
 @dataclass(frozen=True)
