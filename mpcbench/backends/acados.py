@@ -15,7 +15,16 @@ equals mpcbench's ``J``); the same bounds; primal warm start from the same shift
 Preset options (``[options]``): ``mode`` ("rti" | "sqp", must agree with
 ``native.nlp_solver_type``), ``acceptable_tol`` (1e-6: an SQP out of iterations, or stopped by
 acados' minimum step, whose largest KKT residual is at most this is ``inaccurate``, above it
-``max_iter`` / ``numerical_error``). ``[native]`` goes verbatim to ``AcadosOcp.solver_options``.
+``max_iter`` / ``numerical_error``), ``interface`` ("ctypes", acados_template's `AcadosOcpSolver`;
+"cython", its `AcadosOcpSolverCython`, built in the worker: the same calls, made from compiled code),
+``dynamics`` ("erk": acados' ERK integrator of the continuous model; "discrete": the same RK4 step
+as acados' discrete dynamics, so the OCP is the same and acados evaluates one generated function
+and its Jacobian per stage). ``[native]`` goes verbatim to ``AcadosOcp.solver_options``;
+``nlp_solver_type``, ``qp_solver``, ``hpipm_mode``, ``qp_solver_warm_start`` and
+``qp_solver_cond_N`` (an integer, "N" or "N/k" = ceil(N / k)) are checked when the preset is loaded,
+the rest by acados_template in the worker. ``warm_start_first_qp`` (false): acados warm-starts
+a QP (``qp_solver_warm_start`` > 0) only from the second QP of a solve() on unless this is set,
+so an RTI preset needs it for its one QP to be warm-started.
 
 Tolerance: acados stops SQP on its KKT residuals (``nlp_solver_tol_stat/eq/ineq/comp``, inf
 norms in the scaled variables). mpcbench's own SQP stops on ``max(|dz|_inf, |g|_inf)`` and
@@ -29,10 +38,13 @@ the residuals are below ``acceptable_tol``); 3 -> numerical_error (inaccurate li
 
 Times per step (``StepSolution.times``, seconds): ``acados_time_tot`` (acados' own
 ``time_tot``), ``peer_python`` (the rest of the step a Python user of acados pays: setting
-x0, references, parameters and the initial guess through the ctypes interface, getting the
+x0, references, parameters and the initial guess through the preset's interface, getting the
 trajectory), ``pipe`` (round trip minus the worker's whole handling of the message: the bytes on the pipe
 and the operating system's wake-ups, which a user of acados would not pay; on a loaded machine
-it is mostly scheduling latency). The worker's statistics and residuals after the step and its
+it is mostly scheduling latency), and acados' own parts of ``acados_time_tot``:
+``acados_time_lin`` (linearisation, including the integrator), ``acados_time_sim`` (the
+integrator; ~0 with discrete dynamics, whose evaluation is in ``time_lin``), ``acados_time_qp``
+(condensing and QP solve), which are not added to the three. The worker's statistics and residuals after the step and its
 (un)pickling (``info["peer_handler_s"] - info["peer_step_s"]``) are in none of the three. ``acados_time_tot + peer_python`` is the peer's whole step
 (``info["peer_step_s"]``).
 """
@@ -56,7 +68,34 @@ from mpcbench.backends.base import Backend, SolverPreset, StepSolution, map_stat
 from mpcbench.ocp import OCP, Iterate
 
 WORKER = Path(__file__).resolve().parent.parent / "peers" / "acados_worker.py"
-DEFAULT_OPTIONS = {"mode": "sqp", "acceptable_tol": 1e-6}
+DEFAULT_OPTIONS = {"mode": "sqp", "acceptable_tol": 1e-6, "interface": "ctypes", "dynamics": "erk",
+                   "warm_start_first_qp": False}
+# [native] keys mpcbench checks when a preset is loaded (the rest go to acados verbatim and are checked
+# by acados_template in the worker, which has the only full list): the values acados_template 0.2.2 accepts
+NATIVE_CHOICES = {
+    "nlp_solver_type": ("SQP", "SQP_RTI"),
+    "qp_solver": ("PARTIAL_CONDENSING_HPIPM", "FULL_CONDENSING_HPIPM", "FULL_CONDENSING_QPOASES"),
+    "hpipm_mode": ("BALANCE", "SPEED_ABS", "SPEED", "ROBUST"),
+    "qp_solver_warm_start": (0, 1, 2),
+}
+# set by the backend from [options] (dynamics) or from the OCP: a [native] value would be overwritten
+NATIVE_RESERVED = {"integrator_type": "options.dynamics", "sim_method_num_stages": "the OCP's RK4 (4 stages)",
+                   "sim_method_num_steps": "the OCP's substeps", "tf": "the OCP's horizon N * dt"}
+COND_N_EXPECTED = 'a positive integer, "N" (the OCP\'s horizon: no condensing) or "N/k" (ceil(N / k), k >= 1)'
+
+
+def cond_n(value, N: int) -> int | None:
+    """``qp_solver_cond_N`` for a horizon of N stages: an integer as given, "N", or "N/k" = ceil(N / k)
+    (at least 1); None when the value is none of these."""
+    if isinstance(value, bool):
+        return None
+    if isinstance(value, int):
+        return value if value >= 1 else None
+    if value == "N":
+        return N
+    if isinstance(value, str) and value.startswith("N/") and value[2:].isdigit() and int(value[2:]) >= 1:
+        return max(1, -(-N // int(value[2:])))
+    return None
 NATIVE_STATUS = {0: "optimal", 1: "numerical_error", 2: "max_iter", 3: "numerical_error", 4: "numerical_error",
                  5: "exception"}
 ACADOS_NAMES = {0: "ACADOS_SUCCESS", 1: "ACADOS_NAN_DETECTED", 2: "ACADOS_MAXITER", 3: "ACADOS_MINSTEP",
@@ -113,8 +152,12 @@ class _Worker:
         self.log.close()
 
 
-def describe(ocp: OCP, native: dict) -> dict:
-    """The plain (picklable, casadi-free) description of the OCP the worker builds from."""
+def describe(ocp: OCP, native: dict, dynamics: str = "erk", interface: str = "ctypes",
+             warm_start_first_qp: bool = False) -> dict:
+    """The plain (picklable, casadi-free) description of the OCP the worker builds from.
+
+    ``dynamics``: "erk" (acados' ERK integrator, 4 stages, of the continuous model) or "discrete"
+    (the same RK4 step written as acados' discrete dynamics); ``interface``: "ctypes" | "cython"."""
     import mpcbench
     pb, veh = ocp.problem, ocp.vehicle
     return {
@@ -125,7 +168,9 @@ def describe(ocp: OCP, native: dict) -> dict:
         "N": ocp.N, "dt": ocp.dt, "substeps": int(getattr(ocp, "substeps", 1)),
         "Q": [float(v) for v in pb.Q], "R": [float(v) for v in pb.R], "Qend": [float(v) for v in pb.Qend],
         "scale_x": ocp.scale_x.tolist(), "scale_u": ocp.scale_u.tolist(), "vel_idx": list(veh.vel_idx),
-        "acados_options": {k: (ocp.N if v == "N" else v) for k, v in native.items()},   # "N": the OCP's horizon
+        "acados_options": {k: (cond_n(v, ocp.N) if k == "qp_solver_cond_N" else v) for k, v in native.items()},
+        "dynamics": dynamics, "interface": interface,   # interface: not in the worker's build hash
+        "warm_start_first_qp": bool(warm_start_first_qp),   # run-time option, not in the build hash either
     }
 
 
@@ -134,7 +179,36 @@ class Acados(Backend):
 
     name = "acados"
     OPTIONS = {"mode": Option("str", choices=("sqp", "rti")),
-               "acceptable_tol": Option("real", low=0.0, low_open=True)}
+               "acceptable_tol": Option("real", low=0.0, low_open=True),
+               "interface": Option("str", choices=("ctypes", "cython")),
+               "dynamics": Option("str", choices=("erk", "discrete")),
+               "warm_start_first_qp": Option("bool")}
+
+    @classmethod
+    def preset_problems(cls, preset: SolverPreset) -> list[tuple[str, str, object]]:
+        """The options' mismatches, then the [native] keys mpcbench knows (`NATIVE_CHOICES`,
+        ``qp_solver_cond_N``, the reserved keys), then mode against ``nlp_solver_type``; other
+        [native] keys are checked by acados_template when the worker builds."""
+        found = super().preset_problems(preset)
+        if found:
+            return found
+        nat = preset.native
+        for key in NATIVE_RESERVED:
+            if key in nat:
+                found.append((f"native.{key}", f"no such key here (set by {NATIVE_RESERVED[key]})", nat[key]))
+        for key, choices in NATIVE_CHOICES.items():
+            if key in nat and not Option("any", choices=choices).accepts(nat[key]):
+                found.append((f"native.{key}", Option("any", choices=choices).expected(), nat[key]))
+        if "qp_solver_cond_N" in nat and cond_n(nat["qp_solver_cond_N"], 1) is None:
+            found.append(("native.qp_solver_cond_N", COND_N_EXPECTED, nat["qp_solver_cond_N"]))
+        if found:
+            return found
+        mode = preset.options.get("mode", DEFAULT_OPTIONS["mode"])
+        want = "SQP_RTI" if mode == "rti" else "SQP"
+        if nat.get("nlp_solver_type") != want:
+            found.append(("native.nlp_solver_type", f"{want!r} (options.mode = {mode!r})",
+                          nat.get("nlp_solver_type", "nothing (missing)")))
+        return found
 
     @classmethod
     def requires(cls, preset: SolverPreset) -> tuple[tuple[str, str], ...]:
@@ -149,6 +223,11 @@ class Acados(Backend):
     @classmethod
     def available(cls, preset: SolverPreset | None = None):
         ok, why, _ = peers.status("acados")
+        if ok and preset is not None and preset.options.get("interface") == "cython":
+            cython = peers.venv_python("acados").parent / "cython"
+            if not cython.is_file():
+                return False, (f"interface 'cython' needs Cython in the acados peer venv ({cython} is missing; "
+                               f"run `{peers.INSTALL_COMMAND} --force`)")
         return (True, None) if ok else (False, why)
 
     def __init__(self, ocp: OCP, preset: SolverPreset):
@@ -162,6 +241,10 @@ class Acados(Backend):
         if (mode, nlp) not in (("rti", "SQP_RTI"), ("sqp", "SQP")):
             raise ValueError(f"preset {preset.name!r}: mode {mode!r} needs native.nlp_solver_type "
                              f"{'SQP_RTI' if mode == 'rti' else 'SQP'}, got {nlp!r}")
+        found = self.preset_problems(preset)
+        if found:
+            key, expected, got = found[0]
+            raise ValueError(f"preset {preset.name!r}: {key}: expected {expected}, got {got!r}")
         ok, why = self.available(preset)
         if not ok:
             raise RuntimeError(why)
@@ -171,7 +254,13 @@ class Acados(Backend):
         atexit.register(self._finalizer)
         build = peers.build_dir("acados")
         build.mkdir(parents=True, exist_ok=True)
-        self.build_info = self.worker.call({"cmd": "build", "desc": describe(ocp, preset.native),
+        cn = preset.native.get("qp_solver_cond_N")
+        if isinstance(cn, int) and not isinstance(cn, bool) and cn > ocp.N:
+            raise ValueError(f"preset {preset.name!r}: native.qp_solver_cond_N = {cn} exceeds the horizon "
+                             f"N = {ocp.N} (use \"N\" or \"N/k\" to follow the horizon)")
+        self.build_info = self.worker.call({"cmd": "build", "desc": describe(ocp, preset.native, self.opts["dynamics"],
+                                                                             self.opts["interface"],
+                                                                             self.opts["warm_start_first_qp"]),
                                             "cache_dir": str(build)})
         self.setup_s = time.perf_counter() - t0
         self._pm_sent = None
@@ -204,7 +293,9 @@ class Acados(Backend):
             status = "numerical_error"
         X, U = ocp.split(z)
         times = {"acados_time_tot": t["time_tot"], "peer_python": max(t["user"] - t["time_tot"], 0.0),
-                 "pipe": max(trip - t["handler"], 0.0)}
+                 "pipe": max(trip - t["handler"], 0.0),
+                 # parts of acados_time_tot (not added to the three above)
+                 "acados_time_lin": t["time_lin"], "acados_time_sim": t["time_sim"], "acados_time_qp": t["time_qp"]}
         info = {"peer_step_s": t["user"], "peer_set_s": t["set"], "peer_solve_s": t["solve"], "peer_get_s": t["get"],
                 "time_lin": t["time_lin"], "time_qp": t["time_qp"], "time_sim": t["time_sim"],
                 "qp_iterations": r["qp_iter"], "peer_stats_s": t["stats"],
@@ -221,6 +312,7 @@ class Acados(Backend):
     def settings(self) -> dict:
         return {"backend": self.name, **self.opts, "native": dict(self.preset.native),
                 "acados_options_applied": self.build_info.get("options"), "build_hash": self.build_info.get("hash"),
+                "interface_class": self.build_info.get("solver_class"),
                 "build_reused": self.build_info.get("reused"), "build_s": self.build_info.get("build_s")}
 
     def compile_info(self) -> dict:

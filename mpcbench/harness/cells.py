@@ -153,8 +153,26 @@ def _peer_times(records: list) -> dict:
         return {}
     step = [r["t_acados_time_tot"] + r.get("t_peer_python", 0.0) for r in recs if r.get("t_acados_time_tot") is not None]
     tot, step = np.asarray(tot) * 1e3, np.asarray(step) * 1e3
-    return {"solve_ms_median": float(np.median(tot)), "step_ms_median": float(np.median(step)),
-            "step_ms_p99": float(np.percentile(step, 99)), "steps": len(step)}
+    out = {"solve_ms_median": float(np.median(tot)), "step_ms_median": float(np.median(step)),
+           "step_ms_p99": float(np.percentile(step, 99)), "steps": len(step)}
+    for part in ("lin", "sim", "qp"):   # acados' own parts of time_tot
+        vals = [r[f"t_acados_time_{part}"] for r in recs if r.get(f"t_acados_time_{part}") is not None]
+        if vals:
+            out[f"time_{part}_ms_median"] = float(np.median(vals) * 1e3)
+    out["meaning"] = PEER_TIMES_MEANING
+    return out
+
+
+PEER_TIMES_MEANING = {
+    "solve_ms_median": "acados' own time_tot (C, inside solve())",
+    "time_lin_ms_median": "acados' time_lin: linearisation incl. the integrator (part of time_tot)",
+    "time_sim_ms_median": "acados' time_sim: the integrator (part of time_lin; ~0 with discrete dynamics)",
+    "time_qp_ms_median": "acados' time_qp: condensing and QP solve (part of time_tot)",
+    "step_ms_median": "worker-side whole step from Python: time_tot + setting x0, references, parameters, "
+                      "guess and getting the trajectory through the preset's interface (ctypes or Cython)",
+    "pipe_incl_step_ms_median": "the run's solve_time_ms median: for a peer preset the round trip over the pipe to the worker "
+                     "(pipe, pickling and the worker's statistics included), not comparable to a whole step",
+}
 
 
 # ---- the cell function ---------------------------------------------------------------------------
@@ -411,6 +429,8 @@ def _execute_inner(spec, in_child, numpy_before, started, t_wall) -> dict:
             ENV_COMPILE: os.environ.get(ENV_COMPILE), "setup_warm_s": setup_warm_s, "warm": compile_warm}
     peer = _peer_times(log.records)
     if peer:
+        peer["interface"] = (getattr(ctl.backend, "opts", None) or {}).get("interface")
+        peer["pipe_incl_step_ms_median"] = (result.get("solve_time_ms") or {}).get("median")
         result["peer_times_ms"] = peer
     extra = ctl.backend.versions() if preset is not None else {}
     result["versions"] = versions(extra)

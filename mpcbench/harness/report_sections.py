@@ -163,6 +163,8 @@ def _timing_rows(ctx: Ctx):
                   "split_nlp_solve_ms", "split_other_ms", "split_prepare_ms", "split_feedback_ms"):
             d[k] = median_of([r.get(k) if r.get(k) is not None else _from_json(ctx, r, k) for r in g])
         d["feedback_ms_p99"] = median_of([r.get("feedback_ms_p99") for r in g])
+        d["peer_solve_ms"] = median_of([r.get("peer_solve_ms_median") for r in g])   # acados: its own time_tot
+        d["peer_step_ms"] = median_of([r.get("peer_step_ms_median") for r in g])     # acados: worker-side step
         d["compiled"] = compiled_text(g)
         out.append(d)
     return out
@@ -190,9 +192,13 @@ def _from_json(ctx: Ctx, row: dict, col: str):
 def section_timing(ctx: Ctx) -> list[str]:
     trs = _timing_rows(ctx)
     dl = fmt_num(ctx.deadline, "g")
-    rows = []
+    rows, peer_notes = [], []
     for d in trs:
         c, s, m, ov = d["cfg"]
+        if d.get("peer_solve_ms") is not None:   # a peer (acados): its step includes the pipe to its worker
+            peer_notes.append(f"`{s}` at M = {dash(m)}: acados time_tot {fmt_num(d['peer_solve_ms'], '.3f')} ms, "
+                              f"worker-side whole step {fmt_num(d.get('peer_step_ms'), '.3f')} ms")
+            s = f"{s} (pipe incl.)"
         rows.append([c, s or "-", dash(m), f"{d['cells']}" + ("*" if d["from_rows"] else ""), fmt_num(d.get("first"), ".2f"), fmt_num(d.get("median"), ".3f"), fmt_num(d.get("p95"), ".3f"),
                      fmt_num(d.get("p99"), ".3f"), fmt_num(d.get("max"), ".3f"), fmt_num(d.get("spread_median"), ".3f"),
                      fmt_num(d.get("spread_p99"), ".3f"),
@@ -208,6 +214,10 @@ def section_timing(ctx: Ctx) -> list[str]:
                   "and over dt; `N*`: some cells lack per-step tables, pooled over the others, or the rows' own summaries when none has one):",
                   ["controller", "preset", "M", "cells", "first", "median", "p95", "p99", "max", "spread median",
                    "spread p99", "miss > deadline [%]", "miss > dt [%]", "set-up [s]", "compiled"], rows)
+    if peer_notes:
+        out += ["Presets marked `(pipe incl.)` run in a peer process: their cycle is the round trip over the pipe "
+                "(pickling, the worker's bookkeeping, the operating system's wake-ups), not a step a user of that "
+                "solver pays; their own medians over cells: " + "; ".join(peer_notes) + ".", ""]
     srows = []
     phases = any(d.get("split_feedback_ms") is not None for d in trs)   # RTI's preparation / feedback split
     for d in trs:

@@ -169,7 +169,13 @@ class Peer:
         install = acados_env()
         from acados_template import AcadosModel, AcadosOcp, AcadosOcpSolver
         vmod, casadi_mean, code_hash = load_model_code(desc["mpcbench_src"])
-        key = json.dumps({k: v for k, v in desc.items() if k != "mpcbench_src"}, sort_keys=True)
+        # not in the hash: the interface (both load the same generated solver; Cython adds a module) and
+        # warm_start_first_qp (a run-time option, set below)
+        key = json.dumps({k: v for k, v in desc.items() if k not in ("mpcbench_src", "interface", "warm_start_first_qp")},
+                         sort_keys=True)
+        self.interface = desc.get("interface", "ctypes")
+        if self.interface not in ("ctypes", "cython"):
+            raise ValueError(f"interface: expected 'ctypes' or 'cython', got {self.interface!r}")
         versions = self.versions()
         digest = hashlib.sha256((key + code_hash + json.dumps(versions, sort_keys=True)
                                  + str(PROTOCOL_VERSION)).encode()).hexdigest()[:20]
@@ -191,6 +197,14 @@ class Peer:
         model.p = pm if desc["n_model_params"] else []
         model.f_expl_expr = f_scaled
         model.f_impl_expr = xs_dot - f_scaled
+        dynamics = desc.get("dynamics", "erk")
+        if dynamics == "discrete":
+            # the same RK4 step (the OCP's substeps) of the same scaled model, as acados' discrete dynamics:
+            # acados then evaluates this one generated function and its Jacobian per stage (no integrator)
+            fs = ca.Function("f_scaled", [xs, us, pm], [f_scaled])
+            model.disc_dyn_expr = vmod.rk4(lambda xx, uu: fs(xx, uu, pm), xs, us, dt, desc["substeps"])
+        elif dynamics != "erk":
+            raise ValueError(f"dynamics: expected 'erk' or 'discrete', got {dynamics!r}")
 
         ocp = AcadosOcp()
         ocp.model = model
@@ -208,14 +222,7 @@ class Peer:
         ocp.cost.W = np.diag(np.concatenate([2.0 * Q * sx ** 2, 2.0 * R * su ** 2])) / dt
         ocp.cost.W_e = np.diag(2.0 * Qe * sx ** 2)
         ocp.cost.yref, ocp.cost.yref_e = np.zeros(ny), np.zeros(nx)
-        vel = np.asarray(desc["vel_idx"], int)
-        ocp.constraints.x0 = np.zeros(nx)
-        ocp.constraints.idxbx = vel
-        ocp.constraints.lbx, ocp.constraints.ubx = -np.ones(len(vel)), np.ones(len(vel))
-        ocp.constraints.idxbx_e = vel
-        ocp.constraints.lbx_e, ocp.constraints.ubx_e = -np.ones(len(vel)), np.ones(len(vel))
-        ocp.constraints.idxbu = np.arange(nu)
-        ocp.constraints.lbu, ocp.constraints.ubu = -np.ones(nu), np.ones(nu)
+        self._constraints(ocp, desc, nx, nu)
         ocp.parameter_values = np.zeros(desc["n_model_params"])
         so = ocp.solver_options
         so.tf = N * dt
@@ -223,7 +230,7 @@ class Peer:
             setattr(so, k, v)
         so.sim_method_num_stages = 4                 # classic RK4, as mpcbench's OCP
         so.sim_method_num_steps = desc["substeps"]
-        so.integrator_type = "ERK"
+        so.integrator_type = "DISCRETE" if dynamics == "discrete" else "ERK"
         self.options = {k: getattr(so, k) for k in sorted(set(opts) | {
             "sim_method_num_stages", "sim_method_num_steps", "integrator_type", "tf"})}
 
@@ -239,16 +246,93 @@ class Peer:
             cwd = os.getcwd()
             os.chdir(out_dir)                   # acados writes a few files relative to the cwd
             try:
-                self.solver = AcadosOcpSolver(ocp, json_file=json_file, build=not reused, generate=not reused,
-                                              verbose=False)
+                if self.interface == "cython":
+                    if not reused:
+                        AcadosOcpSolver.generate(ocp, json_file=json_file)
+                        AcadosOcpSolver.build(ocp.code_export_directory, with_cython=False, verbose=False)
+                    self.solver = self._cython_solver(ocp, json_file, install)
+                else:
+                    self.solver = AcadosOcpSolver(ocp, json_file=json_file, build=not reused, generate=not reused,
+                                                  verbose=False)
             finally:
                 os.chdir(cwd)
             if not reused:
                 with open(marker, "w") as fh:
                     json.dump({"desc": desc, "versions": versions, "install": install}, fh, indent=1, default=str)
+        if desc.get("warm_start_first_qp"):
+            # acados warm-starts a QP (qp_solver_warm_start) only from an SQP call's second QP on unless
+            # this is set; an RTI call solves one QP, so without it qp_solver_warm_start has no effect
+            self.solver.options_set("warm_start_first_qp", 1)
+        self.options["warm_start_first_qp"] = bool(desc.get("warm_start_first_qp"))
         self.pm_set = None
         return {"ok": True, "hash": digest, "dir": out_dir, "reused": reused,
-                "build_s": time.perf_counter() - t0, "options": self.options}
+                "build_s": time.perf_counter() - t0, "options": self.options, "interface": self.interface,
+                "solver_class": type(self.solver).__name__}
+
+    @staticmethod
+    def _constraints(ocp, desc: dict, nx: int, nu: int) -> None:
+        """Bounds in the scaled variables: x0 fixed (set each step), body velocities and thrusts in [-1, 1]
+        at every stage (velocities also at the terminal stage)."""
+        import numpy as np
+        vel = np.asarray(desc["vel_idx"], int)
+        ocp.constraints.x0 = np.zeros(nx)
+        ocp.constraints.idxbx = vel
+        ocp.constraints.lbx, ocp.constraints.ubx = -np.ones(len(vel)), np.ones(len(vel))
+        ocp.constraints.idxbx_e = vel
+        ocp.constraints.lbx_e, ocp.constraints.ubx_e = -np.ones(len(vel)), np.ones(len(vel))
+        ocp.constraints.idxbu = np.arange(nu)
+        ocp.constraints.lbu, ocp.constraints.ubu = -np.ones(nu), np.ones(nu)
+
+    def _cython_solver(self, ocp, json_file: str, acados_dir: str):
+        """acados' Cython interface (`AcadosOcpSolverCython`) of the generated solver.
+
+        acados' own ``make ocp_cython`` looks for the ``.pyx`` under ``ACADOS_SOURCE_DIR/interfaces``,
+        which the wheel does not have (it ships acados_template as a package), so the two steps of that
+        target run here with the wheel's paths: ``cython`` (installed into the peer venv by
+        ``mpcbench peers install acados``) translates acados_template's ``acados_ocp_solver_pyx.pyx``
+        against the generated ``acados_solver.pxd``, and the C compiler links it to the generated
+        solver library. The module is built once per build directory (marker ``cython_complete``)."""
+        import importlib.machinery
+        import subprocess
+        import sysconfig
+        import numpy as np
+        code = os.path.abspath(ocp.code_export_directory)
+        name = ocp.model.name
+        template = os.environ["ACADOS_PYTHON_INTERFACE_PATH"]
+        so = os.path.join(code, "acados_ocp_solver_pyx.so")
+        marker = os.path.join(self.out_dir, "cython_complete")
+        if not os.path.exists(marker):
+            bindir = os.path.dirname(sys.executable)
+            cython = os.path.join(bindir, "cython")
+            if not os.path.exists(cython):
+                raise RuntimeError(f"interface 'cython' needs Cython in the peer venv ({cython} is missing); "
+                                   "run `mpcbench peers install acados --force`")
+            inc = os.path.join(acados_dir, "include")
+            lib = os.path.join(acados_dir, "lib")
+            csrc = os.path.join(code, "acados_ocp_solver_pyx.c")
+            steps = [[cython, "-3", "-o", csrc, "-I", template, "-I", code,
+                      os.path.join(template, "acados_ocp_solver_pyx.pyx")],
+                     [os.environ.get("CC", "gcc"), "-O2", "-fPIC", "-shared", "-o", so, csrc,
+                      "-I", inc, "-I", os.path.join(inc, "acados"), "-I", os.path.join(inc, "blasfeo", "include"),
+                      "-I", os.path.join(inc, "hpipm", "include"), "-I", code, "-I", np.get_include(),
+                      "-I", sysconfig.get_paths()["include"],
+                      os.path.join(code, f"libacados_ocp_solver_{name}.so"), f"-Wl,-rpath,{code}",
+                      "-L", lib, f"-Wl,-rpath,{lib}", "-lacados", "-lhpipm", "-lblasfeo", "-lm"]]
+            for cmd in steps:
+                r = subprocess.run(cmd, capture_output=True, text=True)
+                if r.returncode != 0:
+                    raise RuntimeError(f"building the Cython interface: `{os.path.basename(cmd[0])}` failed "
+                                       f"(exit {r.returncode}): {(r.stderr or r.stdout)[-1500:]}")
+            with open(marker, "w") as fh:
+                fh.write("ok\n")
+        loader = importlib.machinery.ExtensionFileLoader("acados_ocp_solver_pyx", so)
+        spec = importlib.util.spec_from_file_location("acados_ocp_solver_pyx", so, loader=loader)
+        mod = importlib.util.module_from_spec(spec)
+        loader.exec_module(mod)
+        with open(json_file) as fh:
+            js = json.load(fh)
+        return mod.AcadosOcpSolverCython(js["model"]["name"], js["solver_options"]["nlp_solver_type"],
+                                         js["dims"]["N"])
 
     # solve --------------------------------------------------------------------------------------
     def solve(self, msg: dict) -> dict:
