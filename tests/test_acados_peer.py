@@ -132,7 +132,9 @@ def test_peer_solution_cost_and_parameter_updates(gp_controller):
         assert abs(s1.objective - J) <= 1e-9 * abs(J)
         r = ocp.residuals(s1.iterate.z, p)
         assert r["dynamics"] <= 1e-6 and r["bounds"] <= 1e-9
-        assert set(s1.times) == {"acados_time_tot", "peer_python", "pipe"}
+        assert set(s1.times) == {"acados_time_tot", "peer_python", "pipe", "acados_time_lin", "acados_time_sim",
+                                 "acados_time_qp"}
+        assert s1.times["acados_time_qp"] + s1.times["acados_time_lin"] <= s1.times["acados_time_tot"] * 1.01
         assert s1.info["peer_step_s"] >= s1.times["acados_time_tot"] > 0
         be2 = make_backend(ocp, get_preset("acados-sqp"))   # same OCP description: the compiled solver is reused
         assert be2.build_info["reused"] and be2.build_info["hash"] == be.build_info["hash"]
@@ -145,8 +147,8 @@ def test_peer_solution_cost_and_parameter_updates(gp_controller):
 def test_peer_build_error_is_reported(gp_controller):
     from mpcbench.backends.acados import PeerError
     bad = get_preset("acados-rti")
-    bad = SolverPreset(bad.name, bad.backend, options=bad.options, native={**bad.native, "hpipm_mode": "NOSUCH"})
-    with pytest.raises(PeerError, match="hpipm_mode"):
+    bad = SolverPreset(bad.name, bad.backend, options=bad.options, native={**bad.native, "ext_fun_compile_flags": 5})
+    with pytest.raises(PeerError, match="ext_fun_compile_flags"):   # checked by acados_template, not mpcbench
         Acados(gp_controller.ocp, bad)
 
 

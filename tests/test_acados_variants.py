@@ -7,8 +7,8 @@ with an independent reference step by step:
 
 - RTI variants against ``rti-daqp`` (mpcbench's own Gauss-Newton RTI with an exact active-set QP;
   the same algorithm). Limit 1e-3 N on every u0 (range +-60 N): the HPIPM variants solve their
-  QPs to 1e-10 and measured up to 2.5e-4 N over these 40 steps, qpOASES 3e-11 N; the cross-check's
-  converged limit is 0.012 N.
+  QPs to 1e-10 and measured up to 3.4e-4 N over these 40 steps, qpOASES 3e-11 N; the cross-check's
+  converged limit is 0.012 N. Variants at acados-rti's QP tolerance (1e-6) measured 0.029 N: 0.05 N.
 - SQP variants against ``acados-sqp`` (the same NLP, KKT residuals <= 1e-8 on both sides):
   limit 1e-4 N, a hundredth of the cross-check's.
 - The Cython interface gives the same iterates as ctypes (the same C solver): 1e-12 N.
@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from mpcbench import peers
-from mpcbench.backends.acados import Acados, cond_n
+from mpcbench.backends.acados import cond_n
 from mpcbench.backends.presets import load_preset
 from mpcbench.errors import ProblemError
 from mpcbench.spec.catalog import get_preset, get_problem
@@ -56,7 +56,7 @@ def test_cond_n_tokens():
         assert cond_n(bad, 5) is None, bad
 
 
-BASE = (Acados.__module__ and None) or open(get_preset("acados-rti").source, encoding="utf-8").read()
+BASE = open(get_preset("acados-rti").source, encoding="utf-8").read()
 
 
 @pytest.mark.parametrize(("old", "new", "key", "expected"), [
@@ -121,9 +121,11 @@ def test_rti_variant_agrees_with_rti_daqp(loops, name):
     log, settings = loops(name)
     assert len(log.U) == 40
     assert all(r["status"] == "optimal" for r in log.records), {r["status"] for r in log.records}
-    assert _max_du(ref, log) <= 1e-3, _max_du(ref, log)
-    opts = settings["acados_options_applied"]
     p = get_preset(name)
+    exact = p.native["qp_solver"] == "FULL_CONDENSING_QPOASES" or p.native["qp_solver_tol_stat"] <= 1e-9
+    # HPIPM at acados-rti's QP tolerance 1e-6 moves u0 by up to 0.029 N (measured): 0.05 N for those
+    assert _max_du(ref, log) <= (1e-3 if exact else 0.05), _max_du(ref, log)
+    opts = settings["acados_options_applied"]
     assert opts["integrator_type"] == ("DISCRETE" if p.options.get("dynamics") == "discrete" else "ERK")
     assert settings["interface_class"] == ("AcadosOcpSolverCython" if p.options.get("interface") == "cython"
                                            else "AcadosOcpSolver")
