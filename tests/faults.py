@@ -12,6 +12,7 @@ import signal
 import sys
 from pathlib import Path
 
+from mpcbench.harness.records import CellSpec
 from mpcbench.harness.run import cells
 
 # which cell `kill_worker_once` kills ("problem/controller/noise_seed") and where it leaves its
@@ -38,8 +39,9 @@ def kill_worker_once(spec):
     marker, then SIGKILLs its own worker process (a worker dying mid-cell, as from the OOM killer)."""
     which, marker = os.environ.get(KILL_WHICH), os.environ.get(KILL_MARKER)
     worker = os.environ.get("MPCBENCH_WORKER")
+    cell = CellSpec.from_dict(spec)   # executors ship plain values
     if which and marker and worker and not os.path.exists(marker) \
-            and which == f"{spec.problem}/{spec.controller}/{spec.noise_seed}":
+            and which == f"{cell.problem}/{cell.controller}/{cell.noise_seed}":
         Path(marker).write_text(f"{os.getpid()} {worker}\n")
         os.kill(os.getpid(), signal.SIGKILL)
     return cells.run_cell(spec)
