@@ -13,120 +13,188 @@ from mpcbench.harness.store import Store
 from storegen import row, write_store, xc_row
 
 RUN1, RUN2 = "20260101T000000Z-1", "20260102T000000Z-2"
-PRESETS = ("ipopt", "ipopt-plain", "rti-proxqp", "rti-osqp", "rti-clarabel", "sqp-proxqp", "sqp-osqp",
-           "acados-rti", "acados-sqp")
-# made-up medians [ms] of the whole step at M = 20
-RTI_LINE = {10: 1.0, 20: 1.1, 40: 1.5, 80: 1.9}       # rti-proxqp over M (not on a line: LS fit by hand below)
+REPS = 10
 
 
-def speed_rows(acados=True):
+def _t(k: int) -> str:
+    return f"2026-01-01T00:{k // 60:02d}:{k % 60:02d}Z"
+
+
+def speed_rows(acados=True, run_id=RUN1):
+    """Made-up per-step medians [ms] at M = 20, 10 repeats; the hand-computed ratios are in the test."""
     rows = []
+    clock = [0]
 
-    def add(solver, M, med, **kw):
-        kw.setdefault("compiled", not solver.startswith("ipopt-plain"))
-        rows.append(row("lemniscate", "offline-gp-mpc", solver, M, run_id=RUN1, solve_time_ms_median=med,
-                        cycle_ms_median=med, **kw))
-    for M, med in RTI_LINE.items():
-        add("rti-proxqp", M, med, solve_time_ms_p99=2.0 if M == 20 else 2 * med, compile_cache="miss",
-            setup_s=12.0, setup_warm_s=0.5, compile_s=8.0, split_prepare_ms=0.7 if M == 20 else None,
-            split_feedback_ms=0.4 if M == 20 else None, feedback_ms_p99=0.6 if M == 20 else None)
-    add("rti-osqp", 20, 1.3, compile_cache="hit", setup_s=3.0, setup_warm_s=1.5)
-    add("rti-clarabel", 20, 0.9, failures=3, compile_cache="hit")            # faster, but failed steps: not "fastest"
-    add("sqp-proxqp", 20, 3.0, compile_cache="miss", setup_s=31.0, setup_warm_s=1.0)   # faster, cross-check fails
-    add("sqp-osqp", 20, 4.0, compile_cache="hit")
-    add("ipopt", 20, 5.0, compile_cache="hit")
-    add("ipopt-plain", 20, 20.0, compile_reason="interpreted (backend has no compiled path)", setup_warm_s=9.0)
-    if acados:
-        add("acados-rti", 20, 2.0, peer_solve_ms_median=0.5, peer_step_ms_median=1.25, compile_cache="hit")
-        add("acados-sqp", 20, 3.5, peer_solve_ms_median=2.0, peer_step_ms_median=2.6, compile_cache="hit",
-            statuses=json.dumps({"optimal": 190, "max_iter": 10}))
-    else:
-        rows.append(row("lemniscate", "offline-gp-mpc", "acados-rti", 20, run_id=RUN1, run_status="unavailable",
-                        error="solver preset 'acados-rti' is unavailable: run mpcbench peers install acados",
-                        solve_time_ms_median=None))
+    def add(solver, N, med, r, **kw):
+        ov = "{}" if N == 5 else json.dumps({"N": N})
+        clock[0] += 3
+        kw.setdefault("compiled", not solver.startswith("ipopt-plain") and solver != "ipopt-interp")
+        rows.append(row("lemniscate", "offline-gp-mpc", solver, 20, repeat=r, overrides=ov, run_id=run_id,
+                        solve_time_ms_median=med, cycle_ms_median=med, started_at=_t(clock[0]), **kw))
+    for r in range(REPS):
+        add("rti-daqp", 5, 0.30 + 0.01 * r, r, split_linearize_ms=0.1, split_qp_build_ms=0.05, split_qp_solve_ms=0.05)
+        add("rti-proxqp", 5, 0.5, r)
+        add("rti-clarabel", 5, 0.1, r, failures=3)              # faster, but failed steps: never "fastest"
+        add("sqp-daqp", 5, 0.9, r)
+        add("sqp-proxqp", 5, 0.5, r)                            # faster, but its cross-check fails
+        for name, med in (("ipopt-plain-cold", 20.0), ("ipopt-plain", 10.0 + r), ("ipopt-plain-adaptive-mu", 6.0),
+                          ("ipopt-interp", 5.0), ("ipopt", 2.5)):
+            add(name, 5, med, r)
+        add("rti-hpipm", 20, 0.5 + 0.01 * r, r)
+        add("rti-hpipm", 40, 1.0 + 0.1 * r, r, compile_cache="miss" if r == 0 else "hit", setup_s=12.0 if r == 0 else 2.0)
+        if acados:
+            add("acados-rti", 5, 1.4, r, peer_solve_ms_median=0.30, peer_step_ms_median=0.6)
+            add("acados-rti-speed", 5, 1.3, r, peer_solve_ms_median=0.25, peer_step_ms_median=0.5)
+            add("acados-rti-qpoases", 5, 1.2, r, peer_solve_ms_median=0.20, peer_step_ms_median=0.4)  # fails its check
+            add("acados-rti", 20, 1.9, r, peer_solve_ms_median=0.5, peer_step_ms_median=0.9)
+            add("acados-rti", 40, 2.5, r, peer_solve_ms_median=0.8, peer_step_ms_median=1.3)
+            add("acados-sqp", 5, 2.0, r, peer_solve_ms_median=0.8, peer_step_ms_median=1.1,
+                statuses=json.dumps({"optimal": 190, "max_iter": 10}))
+        else:
+            add("acados-rti", 5, None, r, run_status="unavailable",
+                error="solver preset 'acados-rti' is unavailable: run mpcbench peers install acados")
     return rows
 
 
-def speed_xc():
-    return [xc_row(preset="ipopt", verdict="reference", run_id=RUN1),
-            xc_row(preset="sqp-proxqp", verdict="fail", reason="max |du0| 0.5 N > 0.012 N", run_id=RUN1),
-            xc_row(preset="sqp-osqp", verdict="pass", run_id=RUN1),
-            xc_row(preset="ipopt-plain", verdict="pass", run_id=RUN1),
-            xc_row(preset="rti-proxqp", verdict="reported", run_id=RUN1)]
+def speed_xc(run_id=RUN1):
+    out = [xc_row(preset="ipopt", verdict="reference", run_id=run_id),
+           xc_row(preset="sqp-proxqp", verdict="fail", reason="max |du0| 0.5 N > 0.012 N", run_id=run_id),
+           xc_row(preset="sqp-daqp", verdict="pass", run_id=run_id),
+           xc_row(preset="ipopt-plain", verdict="pass", run_id=run_id),
+           xc_row(preset="acados-rti", verdict="reported", run_id=run_id),
+           xc_row(preset="acados-rti-speed", verdict="reported", run_id=run_id),
+           xc_row(preset="acados-rti-qpoases", verdict="fail", reason="u0 differs", run_id=run_id),
+           xc_row(preset="acados-sqp", verdict="pass", run_id=run_id)]
+    for N in (20, 40):
+        out.append(xc_row(preset="acados-rti", verdict="reported", run_id=run_id, overrides=json.dumps({"N": N})))
+    return out
 
 
 def by_name(res):
-    return {tid: t for (tid, _, _), t in zip(sp.TARGETS, res["targets"])}
+    return {tid: t for (tid, _), t in zip(sp.TARGETS, res["targets"])}
+
+
+def test_median_interval_from_order_statistics():
+    # n = 10: k = 2 is the largest with 1 - 2 (C(10,0) + C(10,1)) / 2^10 >= 0.95
+    ci, cov = sp.median_interval(list(range(10, 0, -1)))
+    assert ci == (2.0, 9.0) and cov == pytest.approx(1 - 2 * 11 / 1024)
+    ci, cov = sp.median_interval([3, 1, 2, 6, 5, 4])     # n = 6: only the range, 1 - 2 / 64
+    assert ci == (1.0, 6.0) and cov == pytest.approx(1 - 2 / 64)
+    ci, cov = sp.median_interval([1, 2, 3, 4, 5])        # n = 5: the range covers 93.75 % < 95 %: none
+    assert ci is None and cov == pytest.approx(1 - 2 / 32)
+    st = sp.summarize([1.0, 1.1, 1.2, 1.3, 1.4, 1.6], list(range(6)))
+    assert sp.decide(st, 1.5) == "not shown" and sp.decide(st, 1.6) == "shown" and sp.decide(st, 0.9) == "missed"
+    assert sp.decide(st, 1.7, ">=") == "missed" and sp.decide(st, 0.95, ">=") == "shown"
+    assert sp.decide(sp.summarize([0.5] * 5, list(range(5))), 1.0) == "not shown"   # too few repeats for any verdict
+    # decided after 6: from 6 repeats on the interval stays below the limit
+    assert sp.decided_after([0.5] * 9, 1.0) == 6 and sp.decided_after([1.0, 2.0] * 5, 1.5) is None
+
+
+def test_pairs_rows_by_repeat_never_across_runs():
+    a = [row(solver="rti-daqp", repeat=k, run_id=RUN1, solve_time_ms_median=v) for k, v in enumerate((1.0, 2.0, 3.0))]
+    b = [row(solver="acados-rti", repeat=k, run_id=RUN1, peer_solve_ms_median=v) for k, v in ((1, 4.0), (2, 1.0), (3, 9.0))]
+    # repeats 1 and 2 are paired: 2/4 and 3/1 -> median 1.75; the ratio of medians (2.0 / 4.0) would be 0.5
+    st = sp.paired_ratio(a, b, "solve_time_ms_median", "peer_solve_ms_median")
+    assert st.repeats == [1, 2] and st.ratios == [0.5, 3.0] and st.median == pytest.approx(1.75)
+    b2 = [dict(r, run_id=RUN2) for r in b]
+    with pytest.raises(sp.NotPaired, match="only rows of one run"):
+        sp.pair_rows(a, b2)
+    with pytest.raises(sp.NotPaired, match="repeat 1 twice"):
+        sp.pair_rows(a, b + [b[0]])
 
 
 def test_targets_hand_computed():
-    t = by_name(sp.speed_targets(speed_rows(), speed_xc()))
-    # fastest RTI: rti-proxqp 1.1 ms (rti-clarabel 0.9 ms had failed steps, rti-osqp 1.3 ms is slower)
-    assert t["rti_solve"].ratio == pytest.approx(1.1 / 0.5) and t["rti_solve"].verdict == "missed"
-    assert "rti-proxqp 1.100 ms / acados-rti 0.500 ms" == t["rti_solve"].measured
-    assert t["rti_step"].ratio == pytest.approx(1.1 / 1.25) and t["rti_step"].verdict == "met"
-    assert t["rti_tail"].ratio == pytest.approx(2.0 / 1.1) and t["rti_tail"].verdict == "met"
-    assert "feedback phase (x_k known -> u_k): median 0.400 ms, p99 0.600 ms" in t["rti_tail"].note
-    # fastest converged SQP: sqp-osqp (sqp-proxqp is faster but fails its cross-check): 4.0 / 2.0
-    assert t["sqp"].ratio == pytest.approx(2.0) and t["sqp"].verdict == "missed"
-    assert t["sqp"].measured.startswith("sqp-osqp") and "max_iter 10" in t["sqp"].note
-    assert t["sqp_check"].verdict == "met" and "sqp-proxqp fail" in t["sqp_check"].measured
-    assert t["ipopt"].ratio == pytest.approx(4.0) and t["ipopt"].verdict == "met"
-    assert t["ipopt_check"].verdict == "met"
-    # slope by hand: x - 37.5 = (-27.5, -17.5, 2.5, 42.5), y - 1.375 = (-.375, -.275, .125, .525):
-    # Sxy = 37.75, Sxx = 2875 -> 13.1304 us/point, intercept 1.375 - 0.0131304 * 37.5 = 0.88261 ms
-    assert t["slope"].ratio == pytest.approx(1e3 * 37.75 / 2875) and t["slope"].verdict == "missed"
-    assert "0.883 ms + 13.13 us x M" in t["slope"].measured
-    # set-up: the rows that missed the cache: rti-proxqp 12 s (x4), sqp-proxqp 31 s -> 31 > 30
-    assert t["setup_cold"].ratio == 31.0 and t["setup_cold"].verdict == "missed"
-    assert "sqp-proxqp M = 20" in t["setup_cold"].measured
-    # warm: compiled rows only (ipopt-plain's 9 s is interpreted): max 1.5 s
-    assert t["setup_warm"].ratio == 1.5 and t["setup_warm"].verdict == "met"
+    res = sp.speed_targets(speed_rows(), speed_xc())
+    t = by_name(res)
+    # N = 5: rti-daqp (rti-clarabel has failed steps) / acados-rti-speed 0.25 ms (acados-rti-qpoases is faster but
+    # fails its cross-check): per repeat (0.30 + 0.01 r) / 0.25 = 1.20 .. 1.56; interval x(2), x(9) = 1.24, 1.52
+    r5 = t["rti_N5"]
+    assert r5.measured.startswith("rti-daqp 0.345 ms / acados-rti-speed time_tot 0.250 ms")
+    assert r5.stats.ci == pytest.approx((1.24, 1.52)) and r5.stats.median == pytest.approx(1.38)
+    assert r5.verdict == "missed" and r5.decided_after == 6 and r5.run_id == RUN1
+    # N = 20: (0.5 + 0.01 r) / 0.5 = 1.00 .. 1.18, interval 1.02 .. 1.16 <= 1.5
+    assert t["rti_N20"].verdict == "shown" and t["rti_N20"].stats.ci == pytest.approx((1.02, 1.16))
+    # N = 40: (1.0 + 0.1 r) / 0.8 = 1.25 .. 2.375, interval 1.375 .. 2.25 straddles 1.5
+    assert t["rti_N40"].verdict == "not shown" and t["rti_N40"].stats.ci == pytest.approx((1.375, 2.25))
+    assert t["rti_N40"].decided_after is None
+    # SQP: sqp-daqp (sqp-proxqp fails its cross-check) 0.9 / acados-sqp 0.8 = 1.125 every repeat
+    assert t["sqp"].verdict == "shown" and t["sqp"].stats.median == pytest.approx(1.125)
+    assert t["sqp"].measured.startswith("sqp-daqp 0.900 ms / acados-sqp") and "max_iter 100" in t["sqp"].note
+    # whole step / C core (0.1 + 0.05 + 0.05): 1.5 .. 1.95, interval 1.55 .. 1.9 > 1.5
+    assert t["core"].verdict == "missed" and t["core"].stats.ci == pytest.approx((1.55, 1.9))
+    assert t["setup_N40"].value == 12.0 and t["setup_N40"].verdict == "shown" and "rti-hpipm" in t["setup_N40"].measured
+    # ipopt-plain (10 + r) / 2.5 = 4.0 .. 7.6: interval 4.4 .. 7.2 >= 3
+    assert t["ipopt"].verdict == "shown" and t["ipopt"].stats.ci == pytest.approx((4.4, 7.2))
     assert all(x.run_id == RUN1 for x in t.values())
+    lad = res["ladder"]
+    assert [g.preset for g in lad.rungs] == [n for n, _, _ in sp.IPOPT_LADDER]
+    ratios = {g.preset: g.stats.median for g in lad.rungs if g.stats}
+    # per repeat 20 / (10 + r): the median of the ratios (20/14 + 20/15) / 2, not 20 / 14.5 (a ratio of medians)
+    assert ratios == pytest.approx({"ipopt-plain": (20 / 14 + 20 / 15) / 2, "ipopt-plain-adaptive-mu": 14.5 / 6,
+                                    "ipopt-interp": 6 / 5, "ipopt": 2.0})
+    assert lad.total.median == pytest.approx(14.5 / 2.5)
 
 
-def test_fit_line_recovers_known_points():
-    a, b = sp.fit_line([10, 20, 40, 80], [0.5 + 0.004 * m for m in (10, 20, 40, 80)])
-    assert a == pytest.approx(0.5) and b == pytest.approx(0.004)
-
-
-def test_missing_acados_is_not_measured_never_a_pass():
+def test_missing_acados_is_not_measured_never_shown():
     t = by_name(sp.speed_targets(speed_rows(acados=False), speed_xc()))
-    for tid in ("rti_solve", "rti_step"):
-        assert t[tid].verdict.startswith("not measured: acados-rti at M = 20 is unavailable"), t[tid].verdict
-        assert "mpcbench peers install acados" in t[tid].verdict and t[tid].ratio is None
-    assert t["sqp"].verdict == f"not measured: no acados-sqp row at M = 20 in run {RUN1}"
-    assert t["ipopt"].verdict == "met"       # what does not need the peer is still measured
+    v = t["rti_N5"].verdict
+    assert v.startswith("not measured: no acados-rti* preset usable at N = 5") and "peers install acados" in v, v
+    assert t["rti_N5"].stats is None
+    assert t["rti_N20"].verdict == f"not measured: no acados-rti* row at N = 20 in run {RUN1}"
+    assert t["sqp"].verdict.startswith("not measured: no acados-sqp* row at N = 5")
+    assert t["ipopt"].verdict == "shown" and t["core"].verdict == "missed"   # what does not need the peer still is
 
 
 def test_each_target_from_the_latest_run_that_gives_it():
     rows = speed_rows()
-    # a later run re-measured rti-proxqp at M = 20 only: the tail target comes from it, the acados ratio cannot
-    rows.append(row("lemniscate", "offline-gp-mpc", "rti-proxqp", 20, run_id=RUN2, solve_time_ms_median=1.0,
-                    solve_time_ms_p99=3.0))
+    # a later run measured only ipopt and ipopt-plain (paired): the ipopt target comes from it, the others cannot
+    for k in range(REPS):
+        rows.append(row(solver="ipopt", repeat=k, run_id=RUN2, solve_time_ms_median=2.0))
+        rows.append(row(solver="ipopt-plain", repeat=k, run_id=RUN2, solve_time_ms_median=5.0))
     res = sp.speed_targets(rows, speed_xc())
     t = by_name(res)
     assert res["runs"] == [RUN2, RUN1]
-    assert t["rti_tail"].run_id == RUN2 and t["rti_tail"].ratio == pytest.approx(3.0) and t["rti_tail"].verdict == "missed"
-    assert t["rti_solve"].run_id == RUN1 and t["rti_solve"].ratio == pytest.approx(1.1 / 0.5)
+    assert t["ipopt"].run_id == RUN2 and t["ipopt"].stats.median == pytest.approx(2.5) and t["ipopt"].verdict == "missed"
+    assert t["rti_N5"].run_id == RUN1
     assert sp.speed_targets([row("lemniscate", "nominal-mpc", "ipopt", None)], []) is None   # not the configuration
 
 
+def test_unpaired_rows_across_runs_are_never_a_ratio():
+    rows = [r for r in speed_rows() if r["solver"] != "acados-rti-speed" and r["solver"] != "acados-rti-qpoases"]
+    rows = [dict(r, run_id=RUN2) if r["solver"] == "acados-rti" else r for r in rows]   # the peer in another run
+    t = by_name(sp.speed_targets(rows, speed_xc()))
+    assert t["rti_N5"].verdict.startswith("not measured:") and t["rti_N5"].stats is None
+
+
 def test_report_section_renders_from_the_store(tmp_path):
-    st = write_store(tmp_path / "s", speed_rows(), crosschecks=speed_xc(), presets=("ipopt", "rti-proxqp"))
+    st = write_store(tmp_path / "s", speed_rows(), crosschecks=speed_xc(), presets=("ipopt", "rti-daqp"))
     assert main(["report", str(st)]) == 0
     md = (st / "report.md").read_text()
     sec = md[md.index("## Speed targets"):md.index("## Reliability")]
-    assert f"| rti-proxqp 1.100 ms / acados-rti 0.500 ms | 2.20x | <= 1.5 | missed | {RUN1} |" in sec
-    assert "| ipopt-plain 20.000 ms / ipopt 5.000 ms | 4.00x | >= 3 | met |" in sec
-    assert "| 13.13 us/point | <= 10 us per support point | missed |" in sec
-    assert f"Fastest RTI preset at M = 20: run {RUN1}: rti-proxqp." in sec
-    # the compiled column and RTI's feedback latency in the timing tables
-    assert "| set-up [s] | compiled |" in md and "| other | prepare | feedback | feedback p99 | GP refit |" in md
-    assert "| offline-gp-mpc | rti-proxqp | 20 | - | - | - | - | - | 0.700 | 0.400 | 0.600 | - |" in md
+    assert ("| fastest RTI whole step / best acados RTI time_tot, N = 20 | rti-hpipm 0.545 ms / acados-rti time_tot "
+            "0.500 ms (medians over repeats) | 1.09x | 1.00-1.18x | 1.02-1.16x | 10 | after 6 of 10 |") in sec
+    assert f"| <= 1.5x | shown | {RUN1} |" in sec and "| <= 1.5x | not shown |" in sec and "| <= 1x | missed |" in sec
+    assert "| ipopt-plain-adaptive-mu | mu strategy: monotone -> adaptive | 6.000 ms | 2.42x |" in sec
+    assert "| acados time_tot | acados worker step | acados pipe-inclusive |" in sec
+    assert "| acados-rti-speed | 5 | 10/10 | - | 0.250 ms | 0.500 ms | 1.300 ms | - | reported |" in sec
     first = md
     (st / "report.md").unlink()
     assert main(["report", str(st)]) == 0 and (st / "report.md").read_text() == first   # byte-stable
+
+
+def test_expansion_pairs_and_rotates_the_presets(tmp_path):
+    body = ('id = "rot"\nproblems = ["lemniscate"]\ncontrollers = ["offline-gp-mpc"]\n'
+            'solvers = ["rti-daqp", "rti-osqp", "ipopt"]\nsupport_sizes = [10, 20]\nrepeats = 4\ntiming = false\n'
+            '[overrides]\nduration = [0.5]\n')
+    f = tmp_path / "rot.toml"
+    f.write_text(body)
+    cs, _, _ = expand.expand(suites.load_suite(str(f)))
+    assert [c["run_order"] for c in cs] == list(range(24))
+    got = [(c["repeat"], c["support_size"], c["preset"]) for c in cs]
+    a, b, i = "rti-daqp", "rti-osqp", "ipopt"
+    rot = {0: [a, b, i], 1: [b, i, a], 2: [i, a, b], 3: [a, b, i]}
+    assert got == [(r, M, p) for r in range(4) for M in (10, 20) for p in rot[r]]
+    assert [c["key"][-1] for c in cs] == [c["repeat"] for c in cs]
 
 
 OLD_COLUMNS = list(schema.RUN_COLUMNS_BY_VERSION[1])     # the header of the first stores
@@ -148,7 +216,8 @@ def test_old_store_without_the_new_columns_still_reports(tmp_path):
     st = _write_old_store(tmp_path / "old", rows)
     assert main(["report", str(st)]) == 0
     md = (st / "report.md").read_text()
-    assert "no compiled row in run" in md and "rows from before them" in md
+    assert "not measured: no rti-* row at N = 40 in run" in md      # the set-up target, without the horizon rows
+    assert "has no split_linearize/qp_build/qp_solve medians" in md   # the core target, rows without the splits
     assert "Compiled hot path" not in md          # no table of dashes for a store without the columns
 
 
@@ -213,13 +282,15 @@ def test_bad_compile_cache_key_is_one_line_naming_file_and_key(tmp_path, capsys,
 def test_speed_suite_measures_every_target():
     s = suites.load_suite("speed")
     assert s.compile_cache == "private" and s.setup_warm and s.timing and s.crosscheck and s.cores == 2
-    assert s.problems == ["lemniscate"] and s.controllers == ["offline-gp-mpc"] and s.overrides == {}
-    assert set(s.support_sizes) == set(sp.SIZES) and sp.M_AT in s.support_sizes
+    assert s.problems == ["lemniscate"] and s.controllers == ["offline-gp-mpc"] and s.support_sizes == [sp.M_AT]
+    assert set(s.overrides) <= sp.ALLOWED_OVERRIDES
     assert {"ipopt", "ipopt-plain", sp.ACADOS_RTI, sp.ACADOS_SQP} <= set(s.solvers)
+    assert {n for n, _, _ in sp.IPOPT_LADDER} <= set(s.solvers)      # the whole ladder, measured
     assert any(n.startswith("rti-") for n in s.solvers) and any(n.startswith("sqp-") for n in s.solvers)
+    assert sp.MIN_REPEATS <= s.repeats <= 10
     cs, _, checks = expand.expand(s)
     assert all(c["compile_cache"] == "private" and c["setup_warm"] for c in cs)
-    assert {c["support_size"] for c in checks} == set(sp.SIZES)
+    assert checks and all(c["support_size"] == sp.M_AT for c in checks)
     assert suites.load_suite("quick").compile_cache == "shared" and not suites.load_suite("quick").setup_warm
 
 
@@ -282,3 +353,4 @@ def test_a_cell_records_compile_info_and_the_warm_setup(tmp_path, monkeypatch):
     assert seen_env == [str(tmp_path / "cc")] * 2 and "MPCBENCH_COMPILE_CACHE" not in os.environ
     assert r["split_prepare_ms"] > 0 and r["split_feedback_ms"] > 0   # RTI reports its split
     assert r["peer_solve_ms_median"] is None   # not an acados row
+    assert out["result"]["harness"]["cell"]["run_order"] == 0 and out["result"]["harness"]["cell"]["repeat"] == 0

@@ -11,7 +11,8 @@ Spec fields (from `expand`): suite, problem (id), problem_name, problem_file, pr
 controller, preset ("" for pid), preset_text (file text) or preset_dict (a generated preset),
 preset_file, gp_logs ({name: text} of the problem's ``[gp] data`` logs; only when it has
 some), support_size (None unless GP), gp_seed, noise_seed, overrides (dict),
-overrides_json (canonical), repeat, timed, cores, deadline_ms [ms], steps, key (list, the
+overrides_json (canonical), repeat, run_order (0-based position in the bench's run order,
+`expand.run_order`; copied into the run JSON's harness.cell), timed, cores, deadline_ms [ms], steps, key (list, the
 runs.csv key in `schema.KEY` order), config_hash, problem_hash, preset_hash; optional:
 compile_cache ("shared" | "private"), compile_cache_dir (the directory the cell's backends
 compile into: set as ``MPCBENCH_COMPILE_CACHE`` while the cell runs, in whatever process runs
@@ -191,7 +192,7 @@ def _cell_info(spec: dict) -> dict:
     out = {k: spec.get(k, "ideal" if k == "condition" else None)
            for k in ("suite", "problem", "condition", "controller", "preset", "support_size", "gp_seed",
                      "noise_seed", "overrides", "repeat", "timed", "cores", "deadline_ms", "config_hash")}
-    out.update({k: spec.get(k) for k in ("rt_policy", "target_slowdown", "rt_latency", "steps")})
+    out.update({k: spec.get(k) for k in ("rt_policy", "target_slowdown", "rt_latency", "steps", "run_order")})
     return out
 
 

@@ -97,8 +97,8 @@ def expand(suite, versions: dict | None = None) -> tuple[list[dict], list[str], 
     """(run cells in run order, notes on combinations left out and why, crosscheck specs).
 
     pid once per problem x seeds x overrides x repeat; nominal and oracle once per preset;
-    GP controllers per preset x M (online only for M > its window). Run order interleaves
-    configurations across repeats: repeat 0 of every configuration, then repeat 1, ...
+    GP controllers per preset x M (online only for M > its window). Run order: `run_order`
+    (repeat-major, the presets of one compared configuration adjacent and rotated each repeat).
     """
     from mpcbench.harness.suites import GP_CONTROLLERS, MPC_CONTROLLERS, problem_table
     from mpcbench.spec.conditions import has_noise
@@ -186,13 +186,34 @@ def expand(suite, versions: dict | None = None) -> tuple[list[dict], list[str], 
                                     crosscheck_cfg[(ctl, M)]["presets"].append(preset)
                 for (ctl, M), cc in crosscheck_cfg.items():
                     checks.append(_crosscheck_spec(suite, cc, ctl, M, presets, versions))
+    return run_order(configs, suite.repeats), sorted(set(notes)), checks
+
+
+def pairing_key(spec: dict) -> tuple:
+    """The store key of a cell without its preset and repeat: cells sharing it are the ones a report
+    compares (the same problem, condition, controller, M, seeds, overrides and real-time variant)."""
+    k = spec_key(dict(spec, repeat=None))
+    return k[:4] + k[5:-1]
+
+
+def run_order(configs: list[dict], repeats: int) -> list[dict]:
+    """Cells in run order, paired: repeat-major (every configuration's repeat r before any repeat r + 1);
+    inside a repeat the configurations sharing a `pairing_key` run back to back, their presets
+    rotated by r places (repeat r starts with the group's r-th preset, modulo its size), so the cells a
+    ratio compares run minutes-close and no preset always runs first. Each cell gets ``repeat``, its
+    ``key`` and ``run_order`` (its 0-based position in this list)."""
+    groups: dict = {}
+    for c in configs:
+        groups.setdefault(pairing_key(c), []).append(c)
     cells = []
-    for r in range(suite.repeats):
-        for c in configs:
-            cell = dict(c, repeat=r)
-            cell["key"] = list(spec_key(cell))
-            cells.append(cell)
-    return cells, sorted(set(notes)), checks
+    for r in range(repeats):
+        for g in groups.values():
+            k = r % len(g)
+            for c in g[k:] + g[:k]:
+                cell = dict(c, repeat=r, run_order=len(cells))
+                cell["key"] = list(spec_key(cell))
+                cells.append(cell)
+    return cells
 
 
 def _condition_combos(suite) -> list:

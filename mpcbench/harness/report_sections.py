@@ -330,9 +330,22 @@ def section_timing_json(ctx: Ctx) -> list[str]:
     return list(lines) + ([""] if lines and lines[-1] != "" else [])
 
 
+def _ms_text(v) -> str:
+    return "-" if v is None else f"{v:.3f} ms"
+
+
+def _paired_cells(st) -> list[str]:
+    """median, range, 95 % interval, repeats of a `speed_targets.Paired` (dashes for None)."""
+    if st is None:
+        return ["-", "-", "-", "-"]
+    ci = f"{st.ci[0]:.2f}-{st.ci[1]:.2f}x" if st.ci else f"none (range covers {100 * st.coverage:.0f} %)"
+    return [f"{st.median:.2f}x", f"{st.lo:.2f}-{st.hi:.2f}x", ci, str(len(st.ratios))]
+
+
 def section_speed_targets(ctx: Ctx) -> list[str]:
-    """Issue 8's targets (`speed_targets.speed_targets`) from runs.csv (every row, superseded ones too) and
-    the latest cross-checks; nothing when the store has no offline-gp-mpc row on lemniscate."""
+    """The speed targets (`speed_targets.speed_targets`, paired per repeat) from runs.csv (every row,
+    superseded ones too) and the latest cross-checks, the ipopt-plain -> ipopt ladder and the times
+    behind them; nothing when the store has no offline-gp-mpc row on lemniscate at M = 20."""
     from mpcbench.harness import speed_targets as sp
     from mpcbench.harness.suites import PRIVATE_CACHE_DIR
     rows = [dict(r) for r in (ctx.store.all_runs or ctx.store.runs)]
@@ -340,32 +353,75 @@ def section_speed_targets(ctx: Ctx) -> list[str]:
     if res is None:
         return []
     out = ["## Speed targets", "",
-           f"Issue 8's targets on `{sp.CONTROLLER}` / `{sp.PROBLEM}` (M = {sp.M_AT} unless the target says otherwise): "
-           "median per step over k >= 1 of the whole controller step (x_k in, u_k out: `solve_time_ms_median`); "
-           "acados by its worker-side times (`peer_solve_ms_median` = acados' own time_tot, `peer_step_ms_median` = "
-           "its whole step from Python; the pipe is not counted). Each ratio comes from one run (column run: the "
-           "latest run whose rows give it); a target without its rows says why it is not measured. RTI = mpcbench "
-           "presets named rti-*, SQP = sqp-*; fastest = lowest median among those that finished with no failed step "
-           "(SQP: and a passing cross-check). Cross-check verdicts: the store's latest, at M = "
-           f"{sp.M_AT}. Set-up (`setup_s`) includes the GP hyperparameter fit; `setup_warm_s` is a second set-up in "
-           "the same process after the run (GP fit reused, compile cache warm).", ""]
+           f"`{sp.CONTROLLER}` on `{sp.PROBLEM}`, M = {sp.M_AT}, N = {sp.N_DEFAULT} unless the target says otherwise. "
+           "Every ratio is paired: per repeat, the per-step median (k >= 1) of one cell over that of the cell it is "
+           "compared with, both of the same run and repeat (the bench runs them back to back, the preset order "
+           "rotated each repeat); the table gives the median of these per-repeat ratios, their range and a "
+           f"distribution-free {100 * sp.CONFIDENCE:.0f} % interval for that median (order statistics; at least "
+           f"{sp.MIN_REPEATS} repeats). **shown**: the interval lies within the limit; **missed**: it lies beyond "
+           "it; **not shown**: it straddles the limit, or too few repeats. mpcbench times are the whole "
+           "controller step (x_k in, u_k out: `solve_time_ms_median`); **acados times are its own `time_tot`** "
+           "(`peer_solve_ms_median`) unless a column says otherwise. Fastest RTI = the fastest `rti-*` preset "
+           "with no failed step; fastest converged SQP = the fastest `sqp-*` preset whose cross-check passes; best "
+           f"acados variant = the fastest `{sp.ACADOS_RTI}*` / `{sp.ACADOS_SQP}*` preset with no failed step and a "
+           "cross-check pass (RTI: or reported); fastest and best by the median over the run's repeats, named "
+           "in the table. Each target comes from one run (the latest whose rows give it).", ""]
     out.append("Runs with rows of this configuration (latest first): " + ", ".join(
         f"{rid} ({res['run_facts'][rid]})" for rid in res["runs"]) + ".")
-    if res["fastest_rti"]:
-        out.append(f"Fastest RTI preset at M = {sp.M_AT}: " + "; ".join(f"run {k}: {v}" for k, v in
-                                                                   sorted(res["fastest_rti"].items(), reverse=True)) + ".")
-    if res["overrides"]:
-        out.append("Rows with overrides " + ", ".join(res["overrides"]) + " (a shorter run of the same problem) are "
-                   "used where a run has no row without overrides.")
     out.append("")
     trs = []
     for t in res["targets"]:
-        trs.append([t.name, t.measured, t.ratio_text, t.target, t.verdict, t.run_id or "-"])
-    out += titled_table("Targets (met / missed / not measured):", ["target", "measured", "ratio", "target", "verdict",
-                                                                    "run"], trs)
+        if t.stats is not None:
+            cells = _paired_cells(t.stats)
+            dec = (f"after {t.decided_after}" if t.decided_after else "not decided") + f" of {len(t.stats.ratios)}"
+        else:
+            cells = [f"{t.value:.2f} s" if t.value is not None else "-", "-", "-", "1" if t.value is not None else "-"]
+            dec = "-"
+        gap = f"{t.stats.gap_s:.0f}" if t.stats is not None and t.stats.gap_s is not None else "-"
+        trs.append([t.name, t.measured] + cells + [dec, gap, t.limit, t.verdict, t.run_id or "-"])
+    out += titled_table("Targets (per-repeat paired ratios; decided = the repeats after which the verdict no "
+                        "longer changed; gap = the largest time between the start of paired cells, in s):",
+                        ["target", "measured", "median ratio", "range", "95 % interval", "repeats", "decided",
+                         "gap [s]", "limit", "verdict", "run"], trs)
     notes = [f"- {t.name}: {t.note}" for t in res["targets"] if t.note]
     if notes:
         out += notes + [""]
+    lad = res["ladder"]
+    if lad is not None:
+        lr = []
+        for g in lad.rungs:
+            lr.append([g.preset, g.what, _ms_text(g.median_ms)] + _paired_cells(g.stats) + [g.why or "-"])
+        out += titled_table(f"From ipopt-plain to ipopt, one factor per rung (N = {sp.N_DEFAULT}, run {lad.run_id}; "
+                            "ratio = the rung above / this rung, paired per repeat; whole step medians over the "
+                            "repeats):", ["preset", "changes", "whole step", "ratio (median)", "range",
+                                          "95 % interval", "repeats", "not measured"], lr)
+        if lad.total is not None:
+            c = _paired_cells(lad.total)
+            out += [f"ipopt-plain / ipopt (the product of the rungs from ipopt-plain down): median {c[0]}, range "
+                    f"{c[1]}, interval {c[2]}, {c[3]} repeats.", ""]
+    # the times behind the targets, each acados time labelled
+    tr = []
+    for v in res["views"][:1]:
+        for (solver, N), g in sorted(v.cfg.items(), key=lambda kv: (kv[0][1] or 0, kv[0][0])):
+            d = [r for r in g if r.get("run_status") == "done"]
+            peer = solver.startswith("acados-")
+            def med(col, d=d):
+                vals = [r[col] for r in d if r.get(col) is not None]
+                return _ms_text(float(np.median(vals)) if vals else None)
+            xc = (res["verdicts"].get((solver, N)) or {}).get("verdict") or "-"
+            tr.append([solver, N, f"{len(d)}/{len(g)}", "-" if peer else med("solve_time_ms_median"),
+                       med("peer_solve_ms_median") if peer else "-", med("peer_step_ms_median") if peer else "-",
+                       med("solve_time_ms_median") if peer else "-",
+                       "-" if peer else _ms_text(float(np.median([c for c in map(sp.core_ms, d) if c is not None]))
+                                                 if any(sp.core_ms(r) is not None for r in d) else None), xc])
+        if tr:
+            out += titled_table(f"Times behind the targets (run {v.run_id}; medians over the repeats of the per-step "
+                                "medians): whole step = mpcbench's controller step; acados time_tot = acados' own "
+                                "solve time; acados worker step = time_tot plus setting and getting through its "
+                                "Python interface in the worker; acados pipe-inclusive = the controller step in the "
+                                "cell, pipe, pickling and residuals included (never compared with a whole step):",
+                                ["preset", "N", "done", "whole step", "acados time_tot", "acados worker step",
+                                 "acados pipe-inclusive", "C core", "cross-check"], tr)
     groups: dict = {}
     for r in ctx.done:
         if r["problem"] == sp.PROBLEM and r["controller"] == sp.CONTROLLER and r.get("solver") \

@@ -31,11 +31,16 @@ from mpcbench.harness.store import Store, git_state
 # growing linearly with M (value at M = 20). An estimate for planning, not a measurement.
 STEP_MS_NOMINAL = {"pid": 0.05, "ipopt": 2.5, "sqp": 2.0, "rti": 0.6, "cvxpy": 10.0}
 STEP_MS_GP20 = {"ipopt": 8.0, "sqp": 6.0, "rti": 1.5, "cvxpy": 16.0}
+# Refinements of the ipopt row (reports/speed, release 0.1.0, M = 20): IPOPT with interpreted derivatives
+# (compiled = false, 16-18 ms cold-started) and the acados peer (about 1.4 ms per step through its pipe,
+# plus starting its worker).
+STEP_MS_NOMINAL.update({"ipopt-interp": 6.0, "acados": 1.0})
+STEP_MS_GP20.update({"ipopt-interp": 17.0, "acados": 1.5})
 REFIT_MS = 0.5            # online GP refit per step
 PLANT_MS = 0.5            # plant integration, noise and records per step (outside the timed region)
 CHILD_S = 1.3             # spawning a fresh child and importing numpy, CasADi and the solver packages
 GP_FIT_S = 2.0            # GP hyperparameter fit and the GP terms of the OCP (every GP cell's set-up)
-BUILD_S = {"pid": 0.0, "ipopt": 0.3, "sqp": 0.3, "rti": 0.3, "cvxpy": 1.5}
+BUILD_S = {"pid": 0.0, "ipopt": 0.3, "sqp": 0.3, "rti": 0.3, "cvxpy": 1.5, "ipopt-interp": 0.3, "acados": 1.0}
 PROBE_S = 0.15            # a timed cell's load probe: the calibration workload 4 times before and after
 RT_PLANT_MS = 0.5         # real-time cells: the plant integrated in two segments when an input changes mid-period
 
@@ -51,12 +56,27 @@ def family(preset) -> str:
 
 
 def _spec_family(spec) -> str:
+    """The estimate table's row of a cell: `family`, refined to ipopt-interp (IPOPT, compiled = false)
+    and acados (the peer)."""
     if not spec.get("preset"):
         return "pid"
     if spec.get("preset_dict") is not None:
-        return family(spec["preset_dict"])
-    import tomllib
-    return family(tomllib.loads(spec["preset_text"]))
+        d = spec["preset_dict"]
+    else:
+        import tomllib
+        d = tomllib.loads(spec["preset_text"])
+    if d.get("backend") == "acados":
+        return "acados"
+    if d.get("backend") == "ipopt" and not d.get("options", {}).get("compiled", False):
+        return "ipopt-interp"
+    return family(d)
+
+
+def _horizon_factor(spec) -> float:
+    """Per-step cost relative to N = 5 under a horizon override (``N`` or ``horizon``): linear in N."""
+    ov = spec.get("overrides") or {}
+    n = ov.get("N", ov.get("horizon"))
+    return float(n) / 5.0 if isinstance(n, (int, float)) and not isinstance(n, bool) and n > 0 else 1.0
 
 
 def step_ms(controller: str, fam: str, M) -> float:
@@ -71,8 +91,9 @@ def step_ms(controller: str, fam: str, M) -> float:
 def estimate_s(spec: dict) -> float:
     """Estimated wall time of one cell [s] (see the table above)."""
     fam = _spec_family(spec)
-    s = spec["steps"] * (step_ms(spec["controller"], fam, spec["support_size"]) + PLANT_MS) / 1e3
-    s += step_ms(spec["controller"], fam, spec["support_size"]) / 1e3   # warm-up solve
+    per = step_ms(spec["controller"], fam, spec["support_size"]) * _horizon_factor(spec)
+    s = spec["steps"] * (per + PLANT_MS) / 1e3
+    s += per / 1e3   # warm-up solve
     s += BUILD_S[fam] + (GP_FIT_S if spec["controller"] in ("offline-gp-mpc", "online-gp-mpc") else 0.0)
     if spec.get("setup_warm"):
         s += BUILD_S[fam]     # the second set-up after the run (GP fit reused in the process)

@@ -1,30 +1,38 @@
-"""Issue 8's speed targets, computed from a store's rows alone (the report's "Speed targets" section).
+"""The speed targets, computed from a store's rows alone (the report's "Speed targets" section), paired.
 
-Configuration: offline GP-MPC on ``lemniscate`` as shipped (overrides none, or ``duration`` only),
-median per step over k >= 1 (``solve_time_ms_median``: the whole controller step, x_k in -> u_k
-out). Every ratio comes from one ``run_id``: for each target the latest run whose rows give it
-(run ids start with the UTC time of the bench, so they sort in time order); a target no run
-gives says ``not measured: <why>`` from the latest run that has rows of the configuration.
-Cross-check verdicts are the store's latest (``crosscheck.csv``), at M = 20.
+Configuration: offline GP-MPC on ``lemniscate`` (M = 20), overrides none, ``duration`` (a shorter run
+of the same problem) and the horizon (``N`` or ``horizon``; no override = the problem's own, N = 5).
+Every ratio is **paired**: per repeat, the per-step median (k >= 1) of one cell divided by the
+per-step median of the cell it is compared with, both rows of the same ``run_id`` and the same
+``repeat`` (`pair_rows`, which refuses anything else); the bench runs such cells back to back
+(`expand.run_order`). A target states the median of its per-repeat ratios, their range and a
+distribution-free 95 % interval for that median (`median_interval`: order statistics of the
+binomial, exact; at least 6 repeats). Verdict: "shown" when the interval lies on the target's side
+of the limit, "missed" when it lies on the other side, "not shown" when it straddles the limit
+(or too few repeats give no interval), "not measured: <why>" when rows are missing.
 
-Presets by family (names as `solvers/`): RTI = mpcbench presets named ``rti-*``, converged SQP =
-``sqp-*``; the acados peer is ``acados-rti`` / ``acados-sqp``, compared on its own per-step
-medians (``peer_solve_ms_median`` = acados' ``time_tot``, ``peer_step_ms_median`` = the worker's
-whole step from Python; the pipe never counted). "Fastest" = lowest ``solve_time_ms_median``
-at M = 20 among the presets of that family whose row finished with no failed step (and, for
-SQP, whose cross-check passes).
+Presets by family (names as `solvers/`): RTI = mpcbench presets ``rti-*``, converged SQP = ``sqp-*``
+with a passing cross-check; acados variants = presets named ``acados-rti*`` / ``acados-sqp*`` (the
+peer), RTI variants admitted with a cross-check verdict pass or reported, SQP with pass. "Fastest" /
+"best" = the lowest median over the run's repeats (mpcbench: ``solve_time_ms_median``, the whole
+controller step, x_k in -> u_k out; acados: ``peer_solve_ms_median``, acados' own ``time_tot``)
+among the presets of the family whose rows finished with no failed step; the chosen presets are
+named in the report, and the ratios are then paired per repeat.
 
-Targets (`LIMITS`): fastest RTI / acados-rti ``time_tot`` <= 1.5; fastest RTI / acados-rti whole
-step < 1; fastest RTI p99 / median <= 2; fastest converged SQP / acados-sqp ``time_tot`` <= 1.5 and
-its cross-check passes; ipopt-plain / ipopt >= 3 with ipopt-plain agreeing with ipopt in the
-cross-check; least-squares slope of the fastest RTI preset's median over M in {10, 20, 40, 80}
-<= 10 us per support point; set-up (``setup_s``, GP fit included) <= 30 s on every row whose
-compile cache missed, ``setup_warm_s`` <= 2 s on every compiled row.
+Targets (`TITLES`, `LIMITS`), in one run: fastest RTI whole step / best acados RTI ``time_tot`` <= 1.0
+at N = 5 and <= 1.5 at N = 20 and 40; fastest converged SQP / best acados SQP ``time_tot`` <= 1.2;
+whole step / C core <= 1.5 (core = ``split_linearize_ms + split_qp_build_ms + split_qp_solve_ms``,
+the fastest RTI preset's own row); the fast path's set-up with its compile cache cold at N = 40
+(``setup_s`` of the fastest RTI preset at N = 40, the row that missed the cache: one measurement,
+no interval) <= 30 s; ipopt-plain (warm-started) / ipopt >= 3. `IPOPT_LADDER` breaks the ipopt-plain
+/ ipopt gap into one-factor rungs, each a paired ratio (`ipopt_ladder`).
 """
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from datetime import datetime
+from math import comb
 
 import numpy as np
 
@@ -33,304 +41,466 @@ from mpcbench.harness import schema
 PROBLEM = "lemniscate"
 CONTROLLER = "offline-gp-mpc"
 M_AT = 20
-SIZES = (10, 20, 40, 80)
-ALLOWED_OVERRIDES = frozenset({"duration"})   # a shorter run of the same problem is still the problem
-ACADOS_RTI, ACADOS_SQP = "acados-rti", "acados-sqp"
-LIMITS = {"rti_solve": 1.5, "rti_step": 1.0, "rti_tail": 2.0, "sqp": 1.5, "ipopt": 3.0, "slope_us": 10.0,
-          "setup_cold_s": 30.0, "setup_warm_s": 2.0}
-TITLES = {   # target id -> (what is measured, the target)
-    "rti_solve": ("fastest RTI whole step / acados-rti `solve()` (acados' time_tot)", f"<= {LIMITS['rti_solve']:g}"),
-    "rti_step": ("fastest RTI whole step / acados-rti whole step from Python (worker side, pipe not counted)", "< 1"),
-    "rti_tail": ("fastest RTI p99 / its own median", f"<= {LIMITS['rti_tail']:g}"),
-    "sqp": ("fastest converged SQP (cross-check pass) / acados-sqp (acados' time_tot)", f"<= {LIMITS['sqp']:g}"),
-    "sqp_check": ("fastest converged SQP agrees with ipopt (cross-check)", "pass"),
-    "ipopt": ("ipopt-plain / ipopt", f">= {LIMITS['ipopt']:g}"),
-    "ipopt_check": ("ipopt-plain agrees with ipopt, the cross-check's reference", "pass"),
-    "slope": ("fastest RTI median step vs M: least-squares slope", f"<= {LIMITS['slope_us']:g} us per support point"),
-    "setup_cold": ("set-up with compilation (compile cache miss), max over rows", f"<= {LIMITS['setup_cold_s']:g} s"),
-    "setup_warm": ("second set-up, compile cache warm (setup_warm_s), max over compiled rows",
-                   f"<= {LIMITS['setup_warm_s']:g} s"),
+N_DEFAULT = 5                       # lemniscate's horizon (no horizon key in the problem file: the default)
+HORIZON_KEYS = ("N", "horizon")     # the override names of the horizon
+ALLOWED_OVERRIDES = frozenset({"duration", *HORIZON_KEYS})   # a shorter run, another horizon: still the problem
+ACADOS_RTI, ACADOS_SQP = "acados-rti", "acados-sqp"           # prefixes of the peer's variants
+CONFIDENCE = 0.95                   # coverage of the interval for the median per-repeat ratio
+MIN_REPEATS = 6                     # the fewest repeats whose range covers the median with >= 95 %
+LIMITS = {"rti_N5": 1.0, "rti_N20": 1.5, "rti_N40": 1.5, "sqp": 1.2, "core": 1.5, "setup_N40": 30.0, "ipopt": 3.0}
+SENSE = {"ipopt": ">="}             # every other target is "<="
+TITLES = {   # target id -> what is measured
+    "rti_N5": "fastest RTI whole step / best acados RTI time_tot, N = 5",
+    "rti_N20": "fastest RTI whole step / best acados RTI time_tot, N = 20",
+    "rti_N40": "fastest RTI whole step / best acados RTI time_tot, N = 40",
+    "sqp": "fastest converged SQP whole step (cross-check pass) / best acados SQP time_tot, N = 5",
+    "core": "fastest RTI whole step / its C core (linearize + qp_build + qp_solve), N = 5",
+    "setup_N40": "fast-path set-up, compile cache cold (setup_s, GP fit included), N = 40",
+    "ipopt": "ipopt-plain (warm-started) / ipopt, N = 5",
 }
-
-
-@dataclass
-class Target:
-    """One row of the section: what is measured, the ratio, the target, met / missed / not measured."""
-
-    name: str
-    target: str
-    verdict: str = ""            # "met" | "missed" | "not measured: <why>"
-    measured: str = "-"
-    ratio: float | None = None
-    ratio_text: str = "-"
-    run_id: str | None = None
-    note: str = ""
+# The ipopt-plain -> ipopt ladder: (preset, what this rung changes from the one above, the preset keys
+# it changes: options.* / native.* as the backend runs them). tests/test_ipopt_ladder.py checks the keys.
+IPOPT_LADDER = (
+    ("ipopt-plain-cold", "start: cold (x0 held, zero thrust) every step", ()),
+    ("ipopt-plain", "warm start: the shifted previous solution (primal)", ("options.warm_start",)),
+    ("ipopt-plain-adaptive-mu", "mu strategy: monotone -> adaptive", ("native.mu_strategy",)),
+    ("ipopt-interp", "warm start: duals too (warm_start_init_point = yes); max_iter 3000 -> 200, a cap",
+     ("options.warm_start", "native.warm_start_init_point", "native.max_iter")),
+    ("ipopt", "compiled derivatives (generated C callbacks)", ("options.compiled",)),
+)
 
 
 class NotMeasured(Exception):
     """A target's inputs are missing in a run (the message says which and why)."""
 
 
+class NotPaired(ValueError):
+    """Two sets of rows that cannot be paired (different runs, a repeat twice)."""
+
+
+@dataclass
+class Paired:
+    """Per-repeat ratios a / b and their summary."""
+
+    ratios: list                       # in repeat order
+    repeats: list
+    median: float
+    lo: float                          # range
+    hi: float
+    ci: tuple | None                   # 95 % interval for the median; None: too few repeats
+    coverage: float                    # of ci, or of the range when ci is None
+    gap_s: float | None = None         # largest |started_at(a) - started_at(b)| over the pairs [s]
+
+
+@dataclass
+class Target:
+    """One row of the section."""
+
+    tid: str
+    name: str
+    limit: str
+    verdict: str = ""                  # shown | missed | not shown | not measured: <why>
+    measured: str = "-"
+    stats: Paired | None = None
+    value: float | None = None         # set-up target: the one measurement
+    decided_after: int | None = None   # the repeats after which the verdict no longer changed
+    run_id: str | None = None
+    note: str = ""
+
+
+# ---- statistics ---------------------------------------------------------------------------------------
+def median_interval(x, confidence: float = CONFIDENCE) -> tuple[tuple | None, float]:
+    """((lo, hi) or None, coverage): the distribution-free interval for the median of ``x`` from its order
+    statistics, x_(k) .. x_(n+1-k) with the largest k whose coverage 1 - 2 P(Binomial(n, 1/2) <= k - 1)
+    is at least ``confidence``; None (with the range's coverage) when even the range covers less."""
+    xs = sorted(float(v) for v in x)
+    n = len(xs)
+    if n == 0:
+        return None, 0.0
+    best = None
+    for k in range(1, n // 2 + 1):
+        cov = 1.0 - 2.0 * sum(comb(n, i) for i in range(k)) / 2.0 ** n
+        if cov >= confidence:
+            best = (k, cov)
+    if best is None:
+        return None, (1.0 - 2.0 / 2.0 ** n) if n > 1 else 0.0
+    k, cov = best
+    return (xs[k - 1], xs[n - k]), cov
+
+
+def summarize(ratios: list, repeats: list, gap_s=None) -> Paired:
+    ci, cov = median_interval(ratios)
+    return Paired(list(ratios), list(repeats), float(np.median(ratios)), float(min(ratios)), float(max(ratios)),
+                  ci, cov, gap_s)
+
+
+def decide(stats: Paired, limit: float, sense: str = "<=") -> str:
+    """shown | missed | not shown, from the interval against the limit."""
+    if stats.ci is None:
+        return "not shown"
+    lo, hi = stats.ci
+    if sense == "<=":
+        return "shown" if hi <= limit else "missed" if lo > limit else "not shown"
+    return "shown" if lo >= limit else "missed" if hi < limit else "not shown"
+
+
+def decided_after(ratios: list, limit: float, sense: str = "<=") -> int | None:
+    """The fewest leading repeats from which on the verdict is the final one (shown or missed); None when
+    the final verdict is "not shown"."""
+    n = len(ratios)
+    final = decide(summarize(ratios, list(range(n))), limit, sense)
+    if final == "not shown":
+        return None
+    k = n
+    while k - 1 >= 1 and decide(summarize(ratios[:k - 1], list(range(k - 1))), limit, sense) == final:
+        k -= 1
+    return k
+
+
+def _time(s):
+    try:
+        return datetime.fromisoformat(str(s).replace("Z", "+00:00"))
+    except (TypeError, ValueError):
+        return None
+
+
+def pair_rows(rows_a: list[dict], rows_b: list[dict]) -> list[tuple]:
+    """[(repeat, row a, row b)] for the repeats both sides have, in repeat order. NotPaired when the rows
+    are not all of one run_id or a side has a repeat twice: a ratio is never formed across runs."""
+    runs = {r.get("run_id") for r in rows_a + rows_b}
+    if len(runs) != 1 or None in runs:
+        raise NotPaired(f"rows of {len(runs)} run id(s) ({', '.join(sorted(map(str, runs)))}): only rows of "
+                        "one run are paired")
+    sides = []
+    for rows in (rows_a, rows_b):
+        d = {}
+        for r in rows:
+            if r.get("repeat") in d:
+                raise NotPaired(f"repeat {r.get('repeat')} twice among the rows of {r.get('solver')}")
+            d[r.get("repeat")] = r
+        sides.append(d)
+    return [(k, sides[0][k], sides[1][k]) for k in sorted(set(sides[0]) & set(sides[1]), key=lambda v: (v is None, v))]
+
+
+def paired_ratio(rows_a, rows_b, col_a: str, col_b: str | None = None, fn_b=None) -> Paired:
+    """Per-repeat ``col_a`` of a / ``col_b`` of b (or ``fn_b(row b)``), paired by `pair_rows`."""
+    ratios, reps, gaps = [], [], []
+    for k, a, b in pair_rows(rows_a, rows_b):
+        va = a.get(col_a)
+        vb = fn_b(b) if fn_b else b.get(col_b)
+        if va is None or vb is None or not vb > 0:
+            continue
+        ratios.append(float(va) / float(vb))
+        reps.append(k)
+        ta, tb = _time(a.get("started_at")), _time(b.get("started_at"))
+        if ta and tb and a is not b:
+            gaps.append(abs((ta - tb).total_seconds()))
+    if not ratios:
+        raise NotMeasured(f"no repeat with both {col_a} and {col_b or 'the compared value'}")
+    return summarize(ratios, reps, max(gaps) if gaps else None)
+
+
+# ---- the rows of one run -------------------------------------------------------------------------------
+def _overrides(ov) -> dict | None:
+    try:
+        d = json.loads(ov or "{}")
+    except (TypeError, json.JSONDecodeError):
+        return None
+    return d if isinstance(d, dict) and set(d) <= ALLOWED_OVERRIDES else None
+
+
+def horizon_of(ov) -> int | None:
+    """N of a row's overrides (the problem's own N_DEFAULT when there is no horizon override)."""
+    d = _overrides(ov)
+    if d is None:
+        return None
+    for k in HORIZON_KEYS:
+        if k in d:
+            return int(d[k])
+    return N_DEFAULT
+
+
 def _is_peer(solver: str) -> bool:
     return solver.startswith("acados-")
 
 
-def _allowed(ov) -> bool:
-    try:
-        d = json.loads(ov or "{}")
-    except (TypeError, json.JSONDecodeError):
-        return False
-    return isinstance(d, dict) and set(d) <= ALLOWED_OVERRIDES
-
-
 class RunView:
-    """The rows of one run_id for the configuration: (solver, M) -> rows (the last row per key, overrides
-    "{}" preferred over a duration-only override)."""
+    """The rows of one run_id for the configuration: (solver, N) -> rows (the last row per key of the run;
+    one duration per run: no duration override preferred, else the shortest)."""
 
     def __init__(self, run_id: str, rows: list[dict]):
         self.run_id = run_id
-        groups: dict = {}
-        for r in schema.latest(rows):
-            groups.setdefault((r.get("solver") or "", r.get("support_size")), []).append(r)
-        self.cfg = {}
-        for k, g in groups.items():
-            plain = [r for r in g if (r.get("overrides") or "{}") == "{}"]
-            self.cfg[k] = plain or g
-        self.overrides = sorted({r.get("overrides") or "{}" for g in self.cfg.values() for r in g} - {"{}"})
+        rows = schema.latest(rows)
+        durs = {(_overrides(r.get("overrides")) or {}).get("duration") for r in rows}
+        self.duration = None if None in durs else min(durs)
+        self.cfg: dict = {}
+        for r in rows:
+            if (_overrides(r.get("overrides")) or {}).get("duration") != self.duration:
+                continue
+            self.cfg.setdefault((r.get("solver") or "", horizon_of(r.get("overrides"))), []).append(r)
 
-    def rows(self, solver: str, M: int) -> list[dict]:
-        return self.cfg.get((solver, M), [])
+    def rows(self, solver: str, N: int) -> list[dict]:
+        return self.cfg.get((solver, N), [])
 
-    def done(self, solver: str, M: int) -> list[dict]:
-        """The finished rows of (solver, M); NotMeasured saying why there are none."""
-        g = self.rows(solver, M)
+    def done(self, solver: str, N: int) -> list[dict]:
+        """The finished rows of (solver, N); NotMeasured saying why there are none."""
+        g = self.rows(solver, N)
         if not g:
-            raise NotMeasured(f"no {solver} row at M = {M} in run {self.run_id}")
+            raise NotMeasured(f"no {solver} row at N = {N} in run {self.run_id}")
         d = [r for r in g if r.get("run_status") == "done"]
         if not d:
             r = g[-1]
-            raise NotMeasured(f"{solver} at M = {M} is {r.get('run_status')} in run {self.run_id}"
+            raise NotMeasured(f"{solver} at N = {N} is {r.get('run_status')} in run {self.run_id}"
                               + (f" ({(r.get('error') or '')[:160]})" if r.get("error") else ""))
         return d
 
-    def value(self, solver: str, M: int, col: str) -> float:
-        """Median over the finished rows of (solver, M) of ``col``; NotMeasured when absent."""
-        vals = [r.get(col) for r in self.done(solver, M) if r.get(col) is not None]
+    def median(self, solver: str, N: int, col: str) -> float:
+        vals = [r.get(col) for r in self.done(solver, N) if r.get(col) is not None]
         if not vals:
-            raise NotMeasured(f"{solver} at M = {M} in run {self.run_id} has no {col}")
+            raise NotMeasured(f"{solver} at N = {N} in run {self.run_id} has no {col}")
         return float(np.median(vals))
 
-    def solvers(self) -> list[str]:
-        return sorted({s for s, _ in self.cfg if s})
+    def solvers(self, N: int | None = None) -> list[str]:
+        return sorted({s for s, n in self.cfg if s and (N is None or n == N)})
 
-    def clean(self, solver: str, M: int) -> bool:
-        """Finished with a median and not one failed step."""
+    def clean(self, solver: str, N: int, col: str) -> bool:
+        """Finished rows only, with ``col`` and not one failed step."""
         try:
-            d = self.done(solver, M)
+            d = self.done(solver, N)
         except NotMeasured:
             return False
-        return all((r.get("failures") or 0) == 0 and r.get("solve_time_ms_median") is not None for r in d)
+        return len(d) == len(self.rows(solver, N)) and all(
+            (r.get("failures") or 0) == 0 and r.get(col) is not None for r in d)
 
-    def fastest(self, prefix: str, M: int = M_AT, admit=None) -> tuple[str, float]:
-        """(preset, median [ms]) of the fastest clean mpcbench preset named ``prefix*`` at M (ties: name)."""
-        fam = [s for s in self.solvers() if s.startswith(prefix) and not _is_peer(s)]
+    def fastest(self, prefix: str, N: int, col: str, peer: bool = False, admit=None) -> tuple[str, float]:
+        """(preset, median over repeats of ``col`` [ms]) of the fastest clean preset named ``prefix*`` at N
+        (mpcbench presets, or the peer's with ``peer``); ``admit(preset)`` -> None or why it is left out."""
+        fam = [s for s in self.solvers(N) if s.startswith(prefix) and _is_peer(s) == peer]
         if not fam:
-            raise NotMeasured(f"no {prefix}* preset in run {self.run_id}")
-        ok = [s for s in fam if self.clean(s, M) and (admit is None or admit(s))]
-        if not ok:
-            why = []
-            for s in fam:
+            raise NotMeasured(f"no {prefix}* row at N = {N} in run {self.run_id}")
+        ok, why = [], []
+        for s in fam:
+            if not self.clean(s, N, col):
                 try:
-                    d = self.done(s, M)
+                    d = self.done(s, N)
                     f = sum(r.get("failures") or 0 for r in d)
-                    why.append(f"{s}: {f} failed step(s)" if f else f"{s}: not admitted" if admit else f"{s}: no median")
+                    why.append(f"{s}: {f} failed step(s)" if f else f"{s}: a row not done or without {col}")
                 except NotMeasured as exc:
                     why.append(str(exc))
-            raise NotMeasured(f"no {prefix}* preset at M = {M} usable in run {self.run_id} ({'; '.join(why)})")
-        best = min(ok, key=lambda s: (self.value(s, M, "solve_time_ms_median"), s))
-        return best, self.value(best, M, "solve_time_ms_median")
+                continue
+            w = admit(s) if admit else None
+            if w:
+                why.append(f"{s}: {w}")
+            else:
+                ok.append(s)
+        if not ok:
+            raise NotMeasured(f"no {prefix}* preset usable at N = {N} in run {self.run_id} ({'; '.join(why)})")
+        best = min(ok, key=lambda s: (self.median(s, N, col), s))
+        return best, self.median(best, N, col)
 
 
-def _verdicts(crosschecks: list[dict], M: int = M_AT) -> dict:
-    """preset -> its latest cross-check row on the configuration at M (overrides "{}" preferred)."""
+def _verdicts(crosschecks: list[dict]) -> dict:
+    """(preset, N) -> its latest cross-check row at M = 20 (no duration override preferred)."""
     out: dict = {}
     for x in crosschecks:
-        if x.get("problem") != PROBLEM or x.get("controller") != CONTROLLER or x.get("support_size") != M \
-                or not _allowed(x.get("overrides")) or (x.get("condition") or "ideal") != "ideal":
+        if x.get("problem") != PROBLEM or x.get("controller") != CONTROLLER or x.get("support_size") != M_AT \
+                or (x.get("condition") or "ideal") != "ideal":
             continue
-        prev = out.get(x.get("preset"))
-        if prev is None or (prev.get("overrides") or "{}") != "{}" or (x.get("overrides") or "{}") == "{}":
-            out[x.get("preset")] = x
-    return out
+        N = horizon_of(x.get("overrides"))
+        if N is None:
+            continue
+        k = (x.get("preset"), N)
+        dur = "duration" in (_overrides(x.get("overrides")) or {})
+        prev = out.get(k)
+        if prev is None or prev[0] or not dur:
+            out[k] = (dur, x)
+    return {k: x for k, (_, x) in out.items()}
+
+
+def _admit(xc: dict, N: int, ok: tuple):
+    def f(s):
+        v = (xc.get((s, N)) or {}).get("verdict")
+        return None if v in ok else f"cross-check {v or 'not run'} (needs {' or '.join(ok)})"
+    return f
 
 
 def _ms(v, fmt=".3f") -> str:
     return "-" if v is None else f"{v:{fmt}} ms"
 
 
-def _judge(t: Target, ratio: float, ok: bool, fmt: str = ".2f", unit: str = "x") -> Target:
-    t.ratio, t.ratio_text = ratio, f"{ratio:{fmt}}{unit}"
-    t.verdict = "met" if ok else "missed"
+def _judge(t: Target, stats: Paired) -> Target:
+    lim, sense = LIMITS[t.tid], SENSE.get(t.tid, "<=")
+    t.stats = stats
+    t.verdict = decide(stats, lim, sense)
+    t.decided_after = decided_after(stats.ratios, lim, sense)
+    if stats.ci is None:
+        t.note = (f"{len(stats.ratios)} paired repeat(s): too few for a {100 * CONFIDENCE:.0f} % interval "
+                  f"(at least {MIN_REPEATS})")
     return t
 
 
+def _new(tid: str) -> Target:
+    sense = SENSE.get(tid, "<=")
+    unit = " s" if tid == "setup_N40" else "x"
+    return Target(tid, TITLES[tid], f"{sense} {LIMITS[tid]:g}{unit}")
+
+
 # ---- the targets: each a function of one run (NotMeasured when its inputs are missing) -------------------
-def t_rti_solve(v: RunView, xc: dict) -> Target:
-    t = Target(*TITLES["rti_solve"])
-    s, med = v.fastest("rti-")
-    peer = v.value(ACADOS_RTI, M_AT, "peer_solve_ms_median")
-    t.measured = f"{s} {_ms(med)} / acados-rti {_ms(peer)}"
-    return _judge(t, med / peer, med / peer <= LIMITS["rti_solve"])
+def _rti(v: RunView, xc: dict, tid: str, N: int) -> Target:
+    t = _new(tid)
+    s, med = v.fastest("rti-", N, "solve_time_ms_median")
+    a, amed = v.fastest(ACADOS_RTI, N, "peer_solve_ms_median", peer=True, admit=_admit(xc, N, ("pass", "reported")))
+    t.measured = f"{s} {_ms(med)} / {a} time_tot {_ms(amed)} (medians over repeats)"
+    return _judge(t, paired_ratio(v.done(s, N), v.done(a, N), "solve_time_ms_median", "peer_solve_ms_median"))
 
 
-def t_rti_step(v: RunView, xc: dict) -> Target:
-    t = Target(*TITLES["rti_step"])
-    s, med = v.fastest("rti-")
-    peer = v.value(ACADOS_RTI, M_AT, "peer_step_ms_median")
-    t.measured = f"{s} {_ms(med)} / acados-rti {_ms(peer)}"
-    return _judge(t, med / peer, med / peer < LIMITS["rti_step"])
+def t_rti_N5(v, xc):
+    return _rti(v, xc, "rti_N5", 5)
 
 
-def t_rti_tail(v: RunView, xc: dict) -> Target:
-    t = Target(*TITLES["rti_tail"])
-    s, med = v.fastest("rti-")
-    p99 = v.value(s, M_AT, "solve_time_ms_p99")
-    t.measured = f"{s} p99 {_ms(p99)} / median {_ms(med)}"
-    fb = [r.get("split_feedback_ms") for r in v.done(s, M_AT) if r.get("split_feedback_ms") is not None]
-    if fb:
-        fbp = [r.get("feedback_ms_p99") for r in v.done(s, M_AT) if r.get("feedback_ms_p99") is not None]
-        t.note = f"{s} feedback phase (x_k known -> u_k): median {_ms(float(np.median(fb)))}" + (
-            f", p99 {_ms(float(np.median(fbp)))}" if fbp else "")
-    return _judge(t, p99 / med, p99 / med <= LIMITS["rti_tail"])
+def t_rti_N20(v, xc):
+    return _rti(v, xc, "rti_N20", 20)
 
 
-def _sqp_passing(xc: dict):
-    return lambda s: (xc.get(s) or {}).get("verdict") == "pass"
+def t_rti_N40(v, xc):
+    return _rti(v, xc, "rti_N40", 40)
 
 
 def t_sqp(v: RunView, xc: dict) -> Target:
-    t = Target(*TITLES["sqp"])
-    if not any(p.startswith("sqp-") for p in xc):
-        raise NotMeasured(f"no cross-check of an sqp-* preset at M = {M_AT} in this store")
-    s, med = v.fastest("sqp-", admit=_sqp_passing(xc))
-    peer = v.value(ACADOS_SQP, M_AT, "peer_solve_ms_median")
-    t.measured = f"{s} {_ms(med)} / acados-sqp {_ms(peer)}"
+    t = _new("sqp")
+    N = N_DEFAULT
+    s, med = v.fastest("sqp-", N, "solve_time_ms_median", admit=_admit(xc, N, ("pass",)))
+    a, amed = v.fastest(ACADOS_SQP, N, "peer_solve_ms_median", peer=True, admit=_admit(xc, N, ("pass",)))
+    its = [f"{p} {np.median([r['iterations_median'] for r in v.done(p, N) if r.get('iterations_median') is not None]):.1f}"
+           for p in (s, a) if any(r.get("iterations_median") is not None for r in v.done(p, N))]
+    t.measured = f"{s} {_ms(med)} / {a} time_tot {_ms(amed)}" + (f"; iterations (median) {', '.join(its)}" if its else "")
     st: dict = {}
-    for r in v.done(ACADOS_SQP, M_AT):   # the peer's iteration limits are facts the reader sees
+    for r in v.done(a, N):   # the peer's iteration limits are facts the reader sees
         try:
             for k, n in json.loads(r.get("statuses") or "{}").items():
                 st[k] = st.get(k, 0) + n
         except (TypeError, json.JSONDecodeError, AttributeError):
             pass
+    _judge(t, paired_ratio(v.done(s, N), v.done(a, N), "solve_time_ms_median", "peer_solve_ms_median"))
     if st and set(st) != {"optimal"}:
-        t.note = "acados-sqp step statuses: " + ", ".join(f"{k} {n}" for k, n in sorted(st.items()))
-    return _judge(t, med / peer, med / peer <= LIMITS["sqp"])
+        t.note = (t.note + "; " if t.note else "") + f"{a} step statuses: " + ", ".join(
+            f"{k} {n}" for k, n in sorted(st.items()))
+    return t
 
 
-def t_sqp_check(xc: dict) -> Target:
-    t = Target(*TITLES["sqp_check"])
-    rows = {p: x for p, x in xc.items() if p.startswith("sqp-")}
-    if not rows:
-        raise NotMeasured(f"no cross-check of an sqp-* preset at M = {M_AT} in this store")
-    passing = sorted(p for p, x in rows.items() if x.get("verdict") == "pass")
-    t.measured = ", ".join(f"{p} {x.get('verdict')}" for p, x in sorted(rows.items()))
-    t.run_id = ", ".join(sorted({rows[p].get("run_id") or "-" for p in rows}))
-    t.verdict = "met" if passing else "missed"
-    if not passing:
-        t.note = "; ".join(f"{p}: {(x.get('reason') or '')[:120]}" for p, x in sorted(rows.items()))
-    t.ratio_text = "-"
+def core_ms(r: dict) -> float | None:
+    """The C core of a step [ms]: split_linearize_ms + split_qp_build_ms + split_qp_solve_ms (None if one is
+    missing)."""
+    parts = [r.get(c) for c in ("split_linearize_ms", "split_qp_build_ms", "split_qp_solve_ms")]
+    return None if any(p is None for p in parts) else float(sum(parts))
+
+
+def t_core(v: RunView, xc: dict) -> Target:
+    t = _new("core")
+    N = N_DEFAULT
+    s, med = v.fastest("rti-", N, "solve_time_ms_median")
+    rows = v.done(s, N)
+    cores = [c for c in (core_ms(r) for r in rows) if c is not None]
+    if not cores:
+        raise NotMeasured(f"{s} at N = {N} in run {v.run_id} has no split_linearize/qp_build/qp_solve medians")
+    t.measured = f"{s} {_ms(med)} / core {_ms(float(np.median(cores)))} (the same cells)"
+    return _judge(t, paired_ratio(rows, rows, "solve_time_ms_median", fn_b=core_ms))
+
+
+def t_setup_N40(v: RunView, xc: dict) -> Target:
+    t = _new("setup_N40")
+    N = 40
+    s, _ = v.fastest("rti-", N, "solve_time_ms_median")
+    miss = [r for r in v.done(s, N) if r.get("compile_cache") == "miss" and r.get("setup_s") is not None]
+    if not miss:
+        have = sorted({str(r.get("compile_cache") or r.get("compile_reason") or "-") for r in v.done(s, N)})
+        raise NotMeasured(f"no {s} row at N = {N} in run {v.run_id} missed the compile cache ({', '.join(have)}; "
+                          "bench into a fresh --out with compile_cache = \"private\")")
+    r = max(miss, key=lambda r: r["setup_s"])
+    t.value = float(r["setup_s"])
+    t.measured = f"{s}: {t.value:.2f} s (compile {r.get('compile_s') or 0.0:.2f} s; one cold set-up per store)"
+    t.verdict = "shown" if t.value <= LIMITS["setup_N40"] else "missed"
+    t.note = "a single measurement (the compile cache is cold once per store): no interval"
     return t
 
 
 def t_ipopt(v: RunView, xc: dict) -> Target:
-    t = Target(*TITLES["ipopt"])
-    plain = v.value("ipopt-plain", M_AT, "solve_time_ms_median")
-    fast = v.value("ipopt", M_AT, "solve_time_ms_median")
+    t = _new("ipopt")
+    N = N_DEFAULT
+    plain, fast = v.median("ipopt-plain", N, "solve_time_ms_median"), v.median("ipopt", N, "solve_time_ms_median")
     t.measured = f"ipopt-plain {_ms(plain)} / ipopt {_ms(fast)}"
-    return _judge(t, plain / fast, plain / fast >= LIMITS["ipopt"])
-
-
-def t_ipopt_check(xc: dict) -> Target:
-    t = Target(*TITLES["ipopt_check"])
-    x = xc.get("ipopt-plain")
-    if x is None:
-        raise NotMeasured(f"no cross-check of ipopt-plain at M = {M_AT} in this store")
-    if (x.get("reference") or "") != "ipopt":
-        raise NotMeasured(f"ipopt-plain was cross-checked against {x.get('reference')!r}, not ipopt")
-    t.measured, t.run_id = f"ipopt-plain {x.get('verdict')}", x.get("run_id")
-    t.verdict = "met" if x.get("verdict") == "pass" else "missed"
-    if x.get("reason"):
-        t.note = f"ipopt-plain: {x['reason'][:160]}"
+    _judge(t, paired_ratio(v.done("ipopt-plain", N), v.done("ipopt", N), "solve_time_ms_median", "solve_time_ms_median"))
+    x = xc.get(("ipopt-plain", N))
+    if x is not None and x.get("verdict") != "pass":
+        t.note = (t.note + "; " if t.note else "") + f"ipopt-plain cross-check against ipopt: {x.get('verdict')}"
     return t
 
 
-def fit_line(M, ms) -> tuple[float, float]:
-    """Least-squares (intercept [ms], slope [ms per support point]) of ``ms`` against ``M``."""
-    A = np.column_stack([np.ones(len(M)), np.asarray(M, float)])
-    (a, b), *_ = np.linalg.lstsq(A, np.asarray(ms, float), rcond=None)
-    return float(a), float(b)
+TARGETS = (("rti_N5", t_rti_N5), ("rti_N20", t_rti_N20), ("rti_N40", t_rti_N40), ("sqp", t_sqp),
+           ("core", t_core), ("setup_N40", t_setup_N40), ("ipopt", t_ipopt))
 
 
-def t_slope(v: RunView, xc: dict) -> Target:
-    t = Target(*TITLES["slope"])
-    s, _ = v.fastest("rti-")
-    ms = [v.value(s, M, "solve_time_ms_median") for M in SIZES]
-    a, b = fit_line(SIZES, ms)
-    t.measured = (f"{s}: {a:.3f} ms + {1e3 * b:.2f} us x M (M = {', '.join(map(str, SIZES))}: "
-                  f"{', '.join(f'{x:.3f}' for x in ms)} ms)")
-    return _judge(t, 1e3 * b, 1e3 * b <= LIMITS["slope_us"], ".2f", " us/point")
+@dataclass
+class Rung:
+    preset: str
+    what: str
+    median_ms: float | None = None
+    stats: Paired | None = None        # the rung above / this one, paired
+    why: str = ""
 
 
-def _mpcbench_rows(v: RunView) -> list[dict]:
-    return [r for (s, _), g in sorted(v.cfg.items(), key=lambda kv: (kv[0][0], kv[0][1] or 0)) if s and not _is_peer(s)
-            for r in g if r.get("run_status") == "done"]
+@dataclass
+class Ladder:
+    run_id: str | None
+    rungs: list = field(default_factory=list)
+    total: Paired | None = None        # ipopt-plain / ipopt
 
 
-def t_setup_cold(v: RunView, xc: dict) -> Target:
-    t = Target(*TITLES["setup_cold"])
-    rows = _mpcbench_rows(v)
-    miss = [r for r in rows if r.get("compile_cache") == "miss" and r.get("setup_s") is not None]
-    if not miss:
-        comp = [r for r in rows if r.get("compiled")]
-        if comp:
-            raise NotMeasured(f"no row of run {v.run_id} missed the compile cache ({len(comp)} compiled row(s), all "
-                              "hits: the cache was warm; bench into a fresh --out with compile_cache = \"private\")")
-        reasons = sorted({r.get("compile_reason") or "no compile columns: rows from before them" for r in rows})
-        raise NotMeasured(f"no compiled row in run {v.run_id} ({'; '.join(reasons)[:200]})")
-    worst = max(miss, key=lambda r: (r["setup_s"], r.get("solver") or ""))
-    t.measured = (f"{worst['setup_s']:.2f} s ({worst.get('solver')} M = {worst.get('support_size')}, compile "
-                  f"{worst.get('compile_s') or 0.0:.2f} s; {len(miss)} row(s) missed)")
-    return _judge(t, worst["setup_s"], worst["setup_s"] <= LIMITS["setup_cold_s"], ".2f", " s")
-
-
-def t_setup_warm(v: RunView, xc: dict) -> Target:
-    t = Target(*TITLES["setup_warm"])
-    rows = [r for r in _mpcbench_rows(v) if r.get("compiled") and r.get("setup_warm_s") is not None]
-    if not rows:
-        have = [r for r in _mpcbench_rows(v) if r.get("setup_warm_s") is not None]
-        raise NotMeasured(f"no compiled row with setup_warm_s in run {v.run_id}" + (
-            f" ({len(have)} interpreted row(s) have one)" if have else
-            " (no row has one: the suite's setup_warm was false, or the rows are from before the column)"))
-    worst = max(rows, key=lambda r: (r["setup_warm_s"], r.get("solver") or ""))
-    t.measured = f"{worst['setup_warm_s']:.2f} s ({worst.get('solver')} M = {worst.get('support_size')}; {len(rows)} row(s))"
-    warm = [r.get("solver") for r in rows if r.get("compile_cache") == "hit"]
-    if warm:
-        t.note = f"{len(warm)} of these rows found the cache warm at their first set-up too"
-    return _judge(t, worst["setup_warm_s"], worst["setup_warm_s"] <= LIMITS["setup_warm_s"], ".2f", " s")
+def ipopt_ladder(views: list[RunView]) -> Ladder | None:
+    """The `IPOPT_LADDER` at N = 5 from the latest run that has ipopt-plain and ipopt rows; None without."""
+    N = N_DEFAULT
+    for v in views:
+        try:
+            v.done("ipopt-plain", N), v.done("ipopt", N)
+        except NotMeasured:
+            continue
+        lad = Ladder(v.run_id)
+        prev = None
+        for name, what, _ in IPOPT_LADDER:
+            rg = Rung(name, what)
+            try:
+                rg.median_ms = v.median(name, N, "solve_time_ms_median")
+                if prev is not None:
+                    rg.stats = paired_ratio(v.done(prev, N), v.done(name, N), "solve_time_ms_median",
+                                            "solve_time_ms_median")
+            except NotMeasured as exc:
+                rg.why = str(exc)
+            lad.rungs.append(rg)
+            prev = name
+        try:
+            lad.total = paired_ratio(v.done("ipopt-plain", N), v.done("ipopt", N), "solve_time_ms_median",
+                                     "solve_time_ms_median")
+        except NotMeasured:
+            pass
+        return lad
+    return None
 
 
 def relevant(rows: list[dict]) -> list[dict]:
-    """The rows of the targets' configuration (offline GP-MPC on lemniscate, no override but duration)."""
+    """The rows of the targets' configuration (offline GP-MPC on lemniscate at M = 20; overrides: duration,
+    horizon)."""
     return [r for r in rows if r.get("problem") == PROBLEM and r.get("controller") == CONTROLLER
-            and (r.get("condition") or "ideal") == "ideal" and r.get("run_id") and _allowed(r.get("overrides"))]
+            and r.get("support_size") == M_AT and (r.get("condition") or "ideal") == "ideal" and r.get("run_id")
+            and not r.get("rt_policy") and _overrides(r.get("overrides")) is not None]
 
 
 def speed_targets(rows: list[dict], crosschecks: list[dict]) -> dict | None:
-    """Every target of issue 8 from ``rows`` (all of runs.csv, in file order: a run's superseded rows too)
-    and ``crosschecks`` (crosscheck.csv, the last row per key). None when no row is of the configuration.
+    """Every target from ``rows`` (all of runs.csv, in file order: a run's superseded rows too) and
+    ``crosschecks`` (crosscheck.csv). None when no row is of the configuration.
 
-    Returns {"runs": run ids, latest first, "targets": [Target] in the issue's order, "fastest_rti":
-    {run_id: preset}, "overrides": overrides of the rows used}."""
+    Returns {"runs": run ids, latest first, "run_facts": {run_id: text}, "targets": [Target] in `TARGETS`
+    order (each from the latest run that gives it), "ladder": `Ladder` | None, "views": [RunView],
+    "verdicts": {(preset, N): cross-check row}}."""
     rel = relevant(rows)
     if not rel:
         return None
@@ -341,42 +511,25 @@ def speed_targets(rows: list[dict], crosschecks: list[dict]) -> dict | None:
     views = [RunView(rid, by_run[rid]) for rid in runs]
     xc = _verdicts(crosschecks)
     out = []
-    for tid, fn, per_run in TARGETS:
-        if not per_run:
-            try:
-                out.append(fn(xc))
-            except NotMeasured as exc:
-                out.append(Target(*TITLES[tid], verdict=f"not measured: {exc}"))
-            continue
+    for tid, fn in TARGETS:
         first_why, got = None, None
         for v in views:      # latest run first: the first run that gives the target
             try:
                 got = fn(v, xc)
                 got.run_id = v.run_id
                 break
-            except NotMeasured as exc:
+            except (NotMeasured, NotPaired) as exc:
                 first_why = first_why or str(exc)
-        out.append(got if got is not None else Target(*TITLES[tid], verdict=f"not measured: {first_why}"))
-    fastest = {}
-    for v in views:
-        try:
-            fastest[v.run_id] = v.fastest("rti-")[0]
-        except NotMeasured:
-            pass
+        out.append(got if got is not None else Target(tid, TITLES[tid], _new(tid).limit,
+                                                      verdict=f"not measured: {first_why}"))
     facts = {}
-    for v in views:   # how the run's rows were timed: the targets need timed cells on 2 cores
+    for v in views:   # how the run's rows were timed: the targets need timed cells, several repeats
         rs = [r for g in v.cfg.values() for r in g]
         timed = sum(1 for r in rs if r.get("timed"))
         cores = sorted({r.get("cores") for r in rs if r.get("cores") is not None})
+        reps = sorted({r.get("repeat") for r in rs if r.get("repeat") is not None})
         facts[v.run_id] = (f"{'timed' if timed == len(rs) else f'{timed} of {len(rs)} rows timed'}, "
-                           f"{'/'.join(map(str, cores)) or '?'} core(s)")
-    return {"runs": runs, "run_facts": facts, "targets": out, "fastest_rti": fastest,
-            "overrides": sorted({o for v in views for o in v.overrides})}
-
-
-
-# (id, function, per run): per-run targets take (RunView, verdicts); the cross-check ones take the verdicts
-TARGETS = (("rti_solve", t_rti_solve, True), ("rti_step", t_rti_step, True), ("rti_tail", t_rti_tail, True),
-           ("sqp", t_sqp, True), ("sqp_check", t_sqp_check, False), ("ipopt", t_ipopt, True),
-           ("ipopt_check", t_ipopt_check, False), ("slope", t_slope, True), ("setup_cold", t_setup_cold, True),
-           ("setup_warm", t_setup_warm, True))
+                           f"{'/'.join(map(str, cores)) or '?'} core(s), {len(reps)} repeat(s)"
+                           + (f", duration {v.duration:g} s" if v.duration is not None else ""))
+    return {"runs": runs, "run_facts": facts, "targets": out, "ladder": ipopt_ladder(views), "views": views,
+            "verdicts": xc}

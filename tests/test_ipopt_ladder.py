@@ -1,0 +1,47 @@
+"""The ipopt-plain -> ipopt ladder: each rung changes one declared factor, and the warm-started
+ipopt-plain solves the same NLP to the same closed loop as the cold-started one."""
+import numpy as np
+import pytest
+
+from mpcbench.control.run import run_config
+from mpcbench.harness import speed_targets as sp
+from mpcbench.spec.catalog import get_preset, get_problem
+from mpcbench.studies.crosscheck import CrossTolerance
+
+
+def _record(name):
+    p = get_preset(name)
+    from mpcbench.backends.ipopt import DEFAULT_NATIVE
+    native = {**DEFAULT_NATIVE, **p.native}
+    if p.options.get("warm_start") in ("none", "primal"):   # as the backend sets it (no duals to start from)
+        native["warm_start_init_point"] = "no"
+    return p.backend, {**{f"options.{k}": v for k, v in p.options.items()},
+                       **{f"native.{k}": v for k, v in native.items()}}
+
+
+def test_each_rung_changes_only_its_declared_factor():
+    names = [n for n, _, _ in sp.IPOPT_LADDER]
+    assert names[0] == "ipopt-plain-cold" and names[-1] == "ipopt" and "ipopt-plain" in names
+    for (a, _, _), (b, what, keys) in zip(sp.IPOPT_LADDER, sp.IPOPT_LADDER[1:]):
+        (ba, ra), (bb, rb) = _record(a), _record(b)
+        assert ba == bb == "ipopt"
+        diff = {k for k in set(ra) | set(rb) if ra.get(k) != rb.get(k)}
+        assert diff == set(keys), (a, b, what, diff)
+
+
+def test_warm_started_ipopt_plain_reaches_the_cold_solution():
+    pb = get_problem("lemniscate").replace(duration=0.5)       # 10 steps
+    warm, wlog, _ = run_config(pb, "offline-gp-mpc", "ipopt-plain", support_size=10)
+    cold, clog, _ = run_config(pb, "offline-gp-mpc", "ipopt-plain-cold", support_size=10)
+    assert warm["failures"] == cold["failures"] == 0
+    # the same NLP solved to tol 1e-8 from two starting points: the same inputs to the cross-check's tolerance
+    # for converged backends (|du| <= 1e-4 of the thrust range; with R = 1e-6 the inputs are loosely
+    # determined by the cost, the states tightly), hence the same states
+    tol_u = CrossTolerance().du0_rel_range * 2 * pb.thrust_limit
+    assert np.max(np.abs(wlog.U - clog.U)) <= tol_u
+    assert np.max(np.abs(wlog.X - clog.X)) < 1e-4   # [m, rad, m/s, rad/s] after 10 steps
+    # and the start is really used: from the shifted solution IPOPT needs fewer iterations after step 0
+    it_w = [r["iterations"] for r in wlog.records[1:]]
+    it_c = [r["iterations"] for r in clog.records[1:]]
+    assert sum(it_w) < sum(it_c), (it_w, it_c)
+    assert warm["metrics"]["pos_rmse"] == pytest.approx(cold["metrics"]["pos_rmse"], abs=1e-6)
