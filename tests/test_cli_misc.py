@@ -195,7 +195,7 @@ def test_listings_sort_naturally():
     from mpcbench.spec.catalog import index, natural_key
     problems, solvers = list(index("problems")), list(index("solvers"))
     assert problems.index("lemniscate") < problems.index("lemniscate-tv-offset") < problems.index("pool-circle")
-    assert solvers.index("ipopt") == solvers.index("ipopt-plain") - 1
+    assert solvers.index("ipopt") < solvers.index("ipopt-interp") < solvers.index("ipopt-plain") < solvers.index("ipopt-plain-adaptive-mu")
     assert sorted(["circle-10", "circle-2", "lemniscate-tv", "lemniscate"], key=natural_key) == \
         ["circle-2", "circle-10", "lemniscate", "lemniscate-tv"]
     r = _run(["problems"])

@@ -98,7 +98,7 @@ def test_ipopt_cold_start_ignores_the_guess():
     from mpcbench.ocp import OCP, Iterate
     pb = get_problem("lemniscate")
     ocp = OCP(pb, "nominal")
-    be = make_backend(ocp, get_preset("ipopt-plain"))
+    be = make_backend(ocp, get_preset("ipopt-plain-cold"))
     x0 = np.asarray(pb.initial_state)
     p = ocp.pack(x0, ocp.reference_window(1.0, 0.0))
     a = be.solve(p, Iterate(ocp.initial_guess(x0)))
