@@ -61,6 +61,7 @@ class CellSpec(_Record):
     steps: int                            # control steps of the run
     config_hash: str                      # what the cell measures (problem, preset, seeds, versions, ...)
     repeat: int = 0
+    run_order: int = 0                    # 0-based position in the bench's run order (`plan.expand.run_order`)
     key: tuple = ()                       # the runs.csv key, in `schema.KEY` order
     condition: str = "ideal"
     condition_record: dict = field(default_factory=dict)   # the condition's tables (plant, sensor, ...)

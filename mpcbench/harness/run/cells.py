@@ -184,7 +184,7 @@ def _cell_info(spec: CellSpec) -> dict:
     out = {k: getattr(spec, k)
            for k in ("suite", "problem", "condition", "controller", "preset", "support_size", "gp_seed",
                      "noise_seed", "overrides", "repeat", "timed", "cores", "deadline_ms", "config_hash")}
-    out.update({k: getattr(spec, k) for k in ("rt_policy", "target_slowdown", "rt_latency", "steps")})
+    out.update({k: getattr(spec, k) for k in ("rt_policy", "target_slowdown", "rt_latency", "steps", "run_order")})
     return out
 
 
