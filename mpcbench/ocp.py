@@ -12,6 +12,17 @@ bounds are simple bounds on ``z``. The cost is quadratic with a constant Hessian
 the Gauss-Newton QP at ``zbar`` is ``min 1/2 dz' H dz + grad' dz`` subject to
 ``g + Jg dz = 0`` and ``lbz - zbar <= dz <= ubz - zbar``; ``Jg``'s sparsity is CasADi's
 structural one, fixed at set-up.
+
+Soft velocity bounds (``[limits] velocity_slack = w > 0``): every bounded velocity entry of
+``x_1..x_N`` gets the slack ``s = s+ + s-`` of an exact L1 penalty, written with simple bounds
+only: ``z`` gains ``a = [v, s+, s-]`` (``N nv`` each, scaled like the velocities, appended after
+``u``), ``g`` gains the rows ``x_vel - v - s+ + s- = 0``, ``-1 <= v <= 1`` and
+``0 <= s+-  <= SLACK_CAP`` replace the velocity bounds, and the cost gains
+``w sum(s+ + s-) + rho sum(s+^2 + s-^2)`` with ``rho = w / 100`` (keeps the Hessian positive
+definite on the slacks; it does not move a solution with zero slack). This is
+``lb - s <= x_vel <= ub + s, s >= 0`` (at a solution ``min(s+, s-) = 0``). A solution with
+zero slack is the hard-bounded problem's whenever ``w`` exceeds the largest velocity-bound
+multiplier (the exact-penalty rule); ``w = 0`` (the default) is the hard-bounded problem.
 """
 from __future__ import annotations
 
@@ -26,6 +37,8 @@ from mpcbench.spec.references import shift_yaw_window
 from mpcbench.model.vehicle import rk4
 
 MODELS = ("nominal", "gp", "oracle")
+SLACK_CAP = 1e3          # upper bound of each soft slack (scaled: units of the velocity limit); never reached
+SLACK_RHO = 1e-2         # quadratic slack weight relative to the L1 weight
 
 
 @dataclass
@@ -109,7 +122,15 @@ class OCP:
         self.F = ca.Function("F", [x, u, pms], [rk4(fx, x, u, self.dt)], ["x", "u", "pm"], ["x_next"])
 
         # ---- transcription in scaled variables --------------------------------------------
-        self.nz = (N + 1) * nx + N * nu
+        self.slack_weight = float(problem.velocity_slack)
+        self.soft = self.slack_weight > 0
+        nv = len(veh.vel_idx)
+        self.n_soft = N * nv if self.soft else 0       # soft entries: the velocities of x_1..x_N
+        self.nz_core = (N + 1) * nx + N * nu           # [x_0..x_N, u_0..u_{N-1}]
+        self.nz = self.nz_core + 3 * self.n_soft       # then [v, s+, s-] when soft
+        self.scale_z = np.concatenate([self.scale_z, np.ones(3 * self.n_soft)])
+        # velocity entries of x_1..x_N in z, stage-major (the soft rows' order)
+        self.soft_x = np.asarray([k * nx + i for k in range(1, N + 1) for i in veh.vel_idx], int)
         z = ca.SX.sym("z", self.nz)
         Z = z * ca.DM(self.scale_z)
         X = [Z[k * nx:(k + 1) * nx] for k in range(N + 1)]
@@ -120,6 +141,16 @@ class OCP:
         g = [(X[0] - x0) * isx]
         for k in range(N):
             g.append((self.F(X[k], U[k], pm) - X[k + 1]) * isx)
+        ns, o = self.n_soft, self.nz_core
+        # constant soft-bound pieces (scaled z): rows S z = x_vel - v - s+ + s-, linear cost c_lin' z,
+        # quadratic weights on z (physical = scaled for the slacks)
+        self.soft_lin = np.zeros(self.nz)
+        self.soft_quad = np.zeros(self.nz)
+        if self.soft:
+            self.soft_lin[o + ns:] = self.slack_weight
+            self.soft_quad[o + ns:] = SLACK_RHO * self.slack_weight
+            zs = z[o:]
+            g.append(z[self.soft_x.tolist()] - zs[:ns] - zs[ns:2 * ns] + zs[2 * ns:])
         g = ca.vertcat(*g)
         Q, R, Qe = (ca.DM(np.asarray(v, float)) for v in (problem.Q, problem.R, problem.Qend))
         J = 0
@@ -128,6 +159,8 @@ class OCP:
             J += ca.sum1(Q * e ** 2) + ca.sum1(R * U[k] ** 2)
         eN = X[N] - xr[:, N]
         J += ca.sum1(Qe * eN ** 2)
+        if self.soft:
+            J += ca.dot(ca.DM(self.soft_lin[o:]), z[o:]) + ca.dot(ca.DM(self.soft_quad[o:]), z[o:] ** 2)
         self.ng = g.numel()
         self.z_sym, self.p_sym, self.J_expr, self.g_expr = z, p, J, g
 
@@ -144,19 +177,32 @@ class OCP:
 
         # ---- bounds (scaled) ----------------------------------------------------------------
         lb, ub = np.full(self.nz, -np.inf), np.full(self.nz, np.inf)
-        for k in range(1, N + 1):   # velocity bounds on x_1..x_N (x_0 is the measurement)
-            idx = k * nx + np.asarray(veh.vel_idx)
-            lb[idx], ub[idx] = -1.0, 1.0
-        lb[(N + 1) * nx:], ub[(N + 1) * nx:] = -1.0, 1.0
+        if self.soft:   # v in the velocity box, slacks >= 0; the velocities themselves unbounded
+            lb[o:o + ns], ub[o:o + ns] = -1.0, 1.0
+            lb[o + ns:], ub[o + ns:] = 0.0, SLACK_CAP
+        else:           # velocity bounds on x_1..x_N (x_0 is the measurement)
+            lb[self.soft_x], ub[self.soft_x] = -1.0, 1.0
+        lb[(N + 1) * nx:o], ub[(N + 1) * nx:o] = -1.0, 1.0
         self.lbz, self.ubz = lb, ub
         self.bounded = np.flatnonzero(np.isfinite(lb) | np.isfinite(ub))
         self._ref_eval = None   # reference_window's bound buffers (built on first use)
         nX = (N + 1) * nx       # shift: index map of the shifted z (stage 0 dropped, last repeated)
         sx_idx = np.concatenate([np.arange(nx, nX), np.arange(N * nx, nX)])
         su_idx = np.concatenate([np.arange(nu, N * nu), np.arange((N - 1) * nu, N * nu)]) + nX
-        self._shift_idx = np.concatenate([sx_idx, su_idx])
+        parts = [sx_idx, su_idx]
         lg_idx = np.concatenate([np.arange(2 * nx, nX), np.arange(N * nx, nX)])
+        if self.soft:   # per stage 1..N: drop stage 1, repeat stage N (v, s+, s- blocks; their rows)
+            sa = np.concatenate([np.arange(nv, ns), np.arange(ns - nv, ns)])
+            parts += [o + sa, o + ns + sa, o + 2 * ns + sa]
+            lg_idx = np.concatenate([lg_idx, nX + sa])
+        self._shift_idx = np.concatenate(parts)
         self._shift_lam_g = lg_idx
+
+    @property
+    def qp_structure(self) -> tuple:
+        """``(N, nx, nu, soft)`` for the QP adapters: ``soft`` the velocity indices of a state whose bounds
+        are soft (``()`` when hard); the slack block ``[v, s+, s-]`` follows ``u`` (module docstring)."""
+        return (self.N, self.nx, self.nu, tuple(int(i) for i in self.vehicle.vel_idx) if self.soft else ())
 
     # ---- packing ---------------------------------------------------------------------------
     def pack(self, x0, x_ref, gp_params=None) -> np.ndarray:
@@ -192,11 +238,25 @@ class OCP:
         """Physical (X (N+1, nx), U (N, nu)) from scaled z."""
         Z = np.asarray(z, float).ravel() * self.scale_z
         n = (self.N + 1) * self.nx
-        return Z[:n].reshape(self.N + 1, self.nx), Z[n:].reshape(self.N, self.nu)
+        return Z[:n].reshape(self.N + 1, self.nx), Z[n:self.nz_core].reshape(self.N, self.nu)
 
     def join(self, X, U) -> np.ndarray:
-        """Scaled z from physical X, U."""
-        return np.concatenate([np.asarray(X, float).ravel(), np.asarray(U, float).ravel()]) / self.scale_z
+        """Scaled z from physical X, U (soft: ``v`` the velocities clipped to the box, the slacks their excess)."""
+        core = np.concatenate([np.asarray(X, float).ravel(), np.asarray(U, float).ravel()]) / self.scale_z[:self.nz_core]
+        if not self.soft:
+            return core
+        xv = core[self.soft_x]
+        v = np.clip(xv, -1.0, 1.0)
+        return np.concatenate([core, v, np.maximum(xv - v, 0.0), np.maximum(v - xv, 0.0)])
+
+    def slacks(self, z) -> np.ndarray:
+        """Physical slack per soft entry, ``(N, nv)`` [m/s, rad/s] (stage 1..N); ``(N, 0)`` when hard."""
+        if not self.soft:
+            return np.zeros((self.N, 0))
+        ns, o = self.n_soft, self.nz_core
+        zz = np.asarray(z, float).ravel()
+        s = (zz[o + ns:o + 2 * ns] + zz[o + 2 * ns:]).reshape(self.N, -1)
+        return s * np.asarray(self.problem.velocity_limits, float)
 
     def initial_guess(self, x0) -> np.ndarray:
         """Cold start: hold x0 over the horizon (velocities clipped into bounds), zero thrust."""
@@ -233,5 +293,12 @@ class OCP:
             defect.append(np.max(np.abs(np.asarray(self.F(X[k], U[k], pm)).ravel() - X[k + 1])))
         Z = np.asarray(z).ravel()
         viol = np.maximum(0, np.maximum(self.lbz - Z, Z - self.ubz)) * self.scale_z
-        return {"dynamics": float(max(defect)), "bounds": float(np.max(viol, initial=0.0)),
-                "objective": float(self.cost(z, p))}
+        out = {"dynamics": float(max(defect)), "bounds": float(np.max(viol, initial=0.0)),
+               "objective": float(self.cost(z, p))}
+        if self.soft:   # the soft rows' defect (physical) and the largest slack
+            o, ns = self.nz_core, self.n_soft
+            rows = Z[self.soft_x] - Z[o:o + ns] - Z[o + ns:o + 2 * ns] + Z[o + 2 * ns:]
+            vlim = np.tile(np.asarray(self.problem.velocity_limits, float), self.N)
+            out["dynamics"] = max(out["dynamics"], float(np.max(np.abs(rows * vlim))))
+            out["max_slack"] = float(np.max(self.slacks(z), initial=0.0))
+        return out

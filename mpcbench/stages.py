@@ -188,20 +188,29 @@ class HorizonExpressions:
         nX = (N + 1) * nx
         self.z, self.p = z, p = ca.MX.sym("z", nz), ca.MX.sym("p", ocp.n_p)
         Z = z * ca.DM(ocp.scale_z)
-        self.X, self.U = X, U = ca.reshape(Z[:nX], nx, N + 1), ca.reshape(Z[nX:], nu, N)   # physical
+        no = ocp.nz_core   # soft velocity bounds: z[no:] = [v, s+, s-] (constant rows and cost terms)
+        self.X, self.U = X, U = ca.reshape(Z[:nX], nx, N + 1), ca.reshape(Z[nX:no], nu, N)   # physical
         self.pm = pm = p[ocp.layout["Xs"].start:] if ocp.model == "gp" else ca.MX(0, 1)
         x0 = p[ocp.layout["x0"]]
         sx, su = ocp.scale_x, ocp.scale_u
         isx = 1.0 / sx
         Q, R, Qe = (np.asarray(v, float) for v in (ocp.problem.Q, ocp.problem.R, ocp.problem.Qend))
-        self.W = W = np.concatenate([np.tile(Q, N), Qe, np.tile(R, N)])
-        d = Z - ca.vertcat(p[ocp.layout["x_ref"]], ca.DM.zeros(N * nu))
+        self.W = W = np.concatenate([np.tile(Q, N), Qe, np.tile(R, N), ocp.soft_quad[no:]])
+        d = Z - ca.vertcat(p[ocp.layout["x_ref"]], ca.DM.zeros(nz - nX))
         self.f = ca.dot(ca.DM(W) * d, d)
         self.grad = ca.DM(2.0 * W * ocp.scale_z) * d
+        ns = ocp.n_soft
+        if ns:
+            self.f = self.f + ca.dot(ca.DM(ocp.soft_lin), z)
+            self.grad = self.grad + ca.DM(ocp.soft_lin)
+            S = np.zeros((ns, nz))   # the soft rows x_vel - v - s+ + s- (scaled z, constant)
+            S[np.arange(ns), ocp.soft_x] = 1.0
+            S[:, no:no + ns], S[:, no + ns:no + 2 * ns], S[:, no + 2 * ns:] = -np.eye(ns), -np.eye(ns), np.eye(ns)
+            S = ca.DM(S)
 
         def defects(Xn):
-            return ca.vertcat((X[:, 0] - x0) * ca.DM(isx),
-                              ca.reshape((Xn - X[:, 1:]) * ca.repmat(ca.DM(isx), 1, N), -1, 1))
+            rows = [(X[:, 0] - x0) * ca.DM(isx), ca.reshape((Xn - X[:, 1:]) * ca.repmat(ca.DM(isx), 1, N), -1, 1)]
+            return ca.vertcat(*rows, ca.mtimes(S, z)) if ns else ca.vertcat(*rows)
 
         self.g = defects(sm.horizon_F(X[:, :N], U, pm))
         Xn, Fx, Fu = sm.horizon_lin(X[:, :N], U, pm)
@@ -212,7 +221,9 @@ class HorizonExpressions:
             Fxs = ca.mtimes(ca.mtimes(ca.diag(ca.DM(isx)), Fx[:, k * nx:(k + 1) * nx]), ca.diag(ca.DM(sx)))
             Fus = ca.mtimes(ca.mtimes(ca.diag(ca.DM(isx)), Fu[:, k * nu:(k + 1) * nu]), ca.diag(ca.DM(su)))
             rows.append(ca.horzcat(ca.MX(nx, k * nx), Fxs, -eye, ca.MX(nx, nX - (k + 2) * nx),
-                                   ca.MX(nx, k * nu), Fus, ca.MX(nx, (N - k - 1) * nu)))
+                                   ca.MX(nx, k * nu), Fus, ca.MX(nx, (N - k - 1) * nu), ca.MX(nx, nz - no)))
+        if ns:
+            rows.append(S)
         # dense blocks are a superset of the structural pattern; the entries outside it are exact zeros
         self.Jg = ca.project(ca.vertcat(*rows), ocp.Jg_sparsity)
 
@@ -290,7 +301,7 @@ class HorizonLinearization:
         """Objective ``J(z)`` (the OCP's quadratic cost)."""
         d = np.asarray(z) * self.ocp.scale_z
         d[:self.nX] -= p[self._xr]
-        return float(self.W @ (d * d))
+        return float(self.W @ (d * d)) + (float(self.ocp.soft_lin @ z) if self.ocp.n_soft else 0.0)
 
 
 class NlpFunctions:
@@ -322,7 +333,7 @@ class NlpFunctions:
         isx = ca.DM(1.0 / ocp.scale_x)
         sx, su = ocp.scale_x, ocp.scale_u
         # Hessian of the Lagrangian: constant cost part + one (nx+nu) block per interval
-        LAM = ca.reshape(lam_g[nx:], nx, N) * ca.repmat(isx, 1, N)   # weights on F(x_k, u_k)
+        LAM = ca.reshape(lam_g[nx:nX], nx, N) * ca.repmat(isx, 1, N)   # weights on F(x_k, u_k) (soft rows: linear)
         Hst = sm.horizon_hess(X[:, :N], U, pm, LAM)
         sw = ca.DM(np.concatenate([sx, su]))
         H = lam_f * ca.diag(ca.DM(2.0 * W * ocp.scale_z ** 2))

@@ -113,6 +113,9 @@ class Fatrop(NlpsolBackend):
         self.native = {**DEFAULT_NATIVE, **preset.native}
         self.warm = preset.options.get("warm_start", "primal")
         nx, nu, N = ocp.nx, ocp.nu, ocp.N
+        if ocp.soft:   # the slacks of x_N would be controls of the last stage, which CasADi's interface lacks
+            raise ValueError("fatrop: soft velocity bounds (limits.velocity_slack > 0) are not supported "
+                             "(CasADi's FATROP interface takes no controls at the terminal stage)")
         # variables x_0, u_0, ..., x_N; rows gap_0 (OCP block 1), initial state (block 0), gap_1 ..
         self.perm, self.gperm = stage_permutations(N, nx, nu)
         self.inv = np.argsort(self.perm)

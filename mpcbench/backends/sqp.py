@@ -131,7 +131,7 @@ class Sqp(Backend):
     def _make_adapter(self):
         ocp = self.ocp
         return qp.make_adapter(self.opts["qp_solver"], self.opts["route"], ocp.H, ocp.Jg_rows, ocp.Jg_cols,
-                               ocp.ng, ocp.bounded, dict(self.preset.native), structure=(ocp.N, ocp.nx, ocp.nu))
+                               ocp.ng, ocp.bounded, dict(self.preset.native), structure=ocp.qp_structure)
 
     def compile_info(self) -> dict:
         """The model's compiled functions, and the QP adapter's own (daqp's condensing) when it has any:

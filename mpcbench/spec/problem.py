@@ -94,6 +94,7 @@ class Problem:
     Qend: tuple = ()                    # terminal weights (nx) [choice: Q]
     thrust_limit: float = 60.0          # [N] |F_i| <= [choice]
     velocity_limits: tuple = ()         # [m/s, rad/s] |nu_i| <=
+    velocity_slack: float = 0.0         # L1 weight of the velocity-bound slacks (cost per unit of limit); 0: hard
     noise_std: tuple = ()               # measurement noise std per state
     noise_seed: int = 0
     plant_substeps: int = 10            # [choice] RK4 substeps of the plant per control step
@@ -194,6 +195,7 @@ def parse_problem(data: dict, name: str = "<problem>", *, base_dir=None, logs: d
     thrust = float(lim.number("thrust", 60.0, positive=True))
     default_v = [2.5, 1.5, 1.0, math.pi / 2] if vehicle.heave else [1.0, 0.5, math.pi]
     vel = lim.numbers("velocity", nv, default_v, positive=True)
+    slack_w = float(lim.number("velocity_slack", 0.0, nonneg=True))
     lim.finish()
     for i, vi in enumerate(vehicle.vel_idx):
         if abs(x_init[vi]) > vel[i]:
@@ -227,7 +229,7 @@ def parse_problem(data: dict, name: str = "<problem>", *, base_dir=None, logs: d
     top.finish()
     return Problem(id=pid_, description=description, source=name, vehicle=vehicle, reference=reference,
                    disturbance=disturbance, duration=duration, dt=dt, horizon=horizon, initial_state=x_init,
-                   Q=Q, R=R, Qend=Qend, thrust_limit=thrust, velocity_limits=vel, noise_std=noise,
+                   Q=Q, R=R, Qend=Qend, thrust_limit=thrust, velocity_limits=vel, velocity_slack=slack_w, noise_std=noise,
                    noise_seed=seed, plant_substeps=substeps, plant_scale=plant_scale, pid=pid, gp=gp, paper=paper)
 
 
@@ -505,6 +507,8 @@ def problem_record(problem: Problem) -> dict:
         "sensor": {"noise_std": _canonical(pb.noise_std), "seed": int(pb.noise_seed)},
         "sim": {"plant_substeps": int(pb.plant_substeps)},
     }
+    if pb.velocity_slack:   # only when set, so the records (and hashes) of hard-bounded problems do not change
+        rec["limits"]["velocity_slack"] = float(pb.velocity_slack)
     if pb.plant_scale:   # only when set, so the records (and hashes) of problems without one do not change
         rec["plant"] = {k: float(f) for k, f in pb.plant_scale}
     if pb.pid is not None:

@@ -141,7 +141,7 @@ def qp_agreement(ctl: MpcController, recorded, tol: CrossTolerance) -> dict:
     for name, solver, route, tight in routes:
         try:
             ad = make_adapter(solver, route, ocp.H, ocp.Jg_rows, ocp.Jg_cols, ocp.ng, b, tight,
-                              structure=(ocp.N, ocp.nx, ocp.nu))
+                              structure=ocp.qp_structure)
             r = ad.solve(q, Jv, beq, lb, ub)
         except Exception as exc:
             info[name] = {"status": "exception", "reason": str(exc)[:200]}

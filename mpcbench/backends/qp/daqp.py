@@ -77,17 +77,29 @@ class Adapter(QpAdapter):
         self._solve = daqp.solve
         if structure is None:
             raise ValueError("daqp (condensed) needs the OCP's stage structure (N, nx, nu)")
-        N, nx, nu = (int(v) for v in structure)
+        N, nx, nu = (int(v) for v in structure[:3])
+        soft = tuple(int(i) for i in structure[3]) if len(structure) > 3 else ()
         self.N, self.nx, self.nu, self.nX = N, nx, nu, (N + 1) * nx
-        if self.n != self.nX + N * nu or n_eq != self.nX:
+        self.ns = ns = N * len(soft)   # soft velocity bounds: [v, s+, s-] after u, rows x_vel - v - s+ + s-
+        no = self.nX + N * nu
+        if self.n != no + 3 * ns or n_eq != self.nX + ns:
             raise ValueError("daqp (condensed): the QP is not the OCP's multiple-shooting QP")
         Hd = self.H.diagonal()
         if abs(self.H - sp.diags(Hd)).max() > 0:
             raise ValueError("daqp (condensed) needs a diagonal cost Hessian")
-        self.hx, self.hu = Hd[:self.nX], Hd[self.nX:]
+        self.hx, self.hu, self.hs = Hd[:self.nX], Hd[self.nX:no], Hd[no + ns:]
         b = self.pat.bounded
-        self.bx = b[b < self.nX]
-        self.bu = b[b >= self.nX] - self.nX
+        if ns:
+            # v is eliminated (v = x_vel - s+ + s- - rhs): its cost must be zero, its box becomes the rows
+            if np.any(Hd[no:no + ns] != 0):
+                raise ValueError("daqp (condensed): the soft bounds' v block must carry no cost")
+            self.bx = np.asarray([k * nx + i for k in range(1, N + 1) for i in soft], int)
+            self.bu = b[(b >= self.nX) & (b < no)] - self.nX
+            if not np.array_equal(b, np.concatenate([self.bu + self.nX, np.arange(no, no + 3 * ns)])):
+                raise ValueError("daqp (condensed): with soft bounds only thrusts, v and the slacks may be bounded")
+        else:
+            self.bx = b[b < self.nX]
+            self.bu = b[b >= self.nX] - self.nX
         self.nbx = len(self.bx)
         self.opts = dict(self.settings)
         condense, recover = self._condensing_functions(rows, cols)
@@ -96,12 +108,12 @@ class Adapter(QpAdapter):
                                                 optimize="-O1")
         if funcs is not None:
             condense, recover = funcs["daqp_condense"], funcs["daqp_recover"]
-        nbu, nb = N * nu, self.nbx + len(self.bu)
+        nbu, nb = N * nu + 2 * ns, self.nbx + len(self.bu) + 2 * ns   # nbu: condensed variables
         # row-major numpy views of CasADi's column-major dense outputs: store transposes where needed
         self._bind = b = {"Jv": np.zeros(len(rows)), "q": np.zeros(self.n), "beq": np.zeros(n_eq), "lb": np.zeros(nb),
                           "ub": np.zeros(nb), "Hc": np.zeros((nbu, nbu)), "fc": np.zeros(nbu),
                           "A_cm": np.zeros(self.nbx * nbu), "bupper": np.zeros(nbu + self.nbx),
-                          "blower": np.zeros(nbu + self.nbx), "G_cm": np.zeros(self.nX * nbu), "c": np.zeros(self.nX),
+                          "blower": np.zeros(nbu + self.nbx), "G_cm": np.zeros(self.nX * N * nu), "c": np.zeros(self.nX),
                           "du": np.zeros(nbu), "lam": np.zeros(nbu + self.nbx), "x": np.zeros(self.n),
                           "y": np.zeros(n_eq + nb)}
         b["A"] = b["A_cm"].reshape(nbu, self.nbx).T       # a view: C-ordered (nbx, nbu) of column-major data
@@ -112,7 +124,7 @@ class Adapter(QpAdapter):
             buf.set_res(i, memoryview(b[k].reshape(-1)))   # Hc symmetric: layout irrelevant
         self._cbuf = buf
         rbuf, self._recover = recover.buffer()
-        for i, k in enumerate(("Jv", "q", "G_cm", "c", "du", "lam")):
+        for i, k in enumerate(("Jv", "q", "G_cm", "c", "du", "lam", "beq")):
             rbuf.set_arg(i, memoryview(b[k]))
         rbuf.set_res(0, memoryview(b["x"]))
         rbuf.set_res(1, memoryview(b["y"]))
@@ -124,19 +136,21 @@ class Adapter(QpAdapter):
         ``recover(Jv, q, G, c, du, lam) -> (dz, y)``, on the fixed pattern (dense blocks)."""
         import casadi as ca
         Sym = ca.SX   # straight-line code: 11 us per condensing here, against 37 us for the MX matrix code
-        N, nx, nu, nX, n = self.N, self.nx, self.nu, self.nX, self.n
+        N, nx, nu, nX, n, ns = self.N, self.nx, self.nu, self.nX, self.n, self.ns
+        no = nX + N * nu
         pattern = ca.Sparsity.triplet(self.n_eq, n, [int(r) for r in rows], [int(c) for c in cols])
         # CasADi's nonzero order of the triplet pattern is column-major, as the values arrive
         assert np.array_equal(np.asarray(pattern.get_triplet()[0]), np.asarray(rows))
         Jv = Sym.sym("Jv", pattern.nnz())
         J = Sym(pattern, Jv)
         q, beq = Sym.sym("q", n), Sym.sym("beq", self.n_eq)
-        nb = self.nbx + len(self.bu)
+        nb = len(self.pat.bounded)
         lb, ub = Sym.sym("lb", nb), Sym.sym("ub", nb)
         blk = lambda r, c0, c1: ca.densify(J[r * nx:(r + 1) * nx, c0:c1])   # noqa: E731
         D = [ca.diag(blk(k, k * nx, (k + 1) * nx)) for k in range(N + 1)]
         Fx = [blk(k + 1, k * nx, (k + 1) * nx) for k in range(N)]
         Fu = [blk(k + 1, nX + k * nu, nX + (k + 1) * nu) for k in range(N)]
+        nb_u = len(self.bu)   # bounded thrusts; with soft bounds lb/ub are [thrusts, v, s+, s-]
         G_rows, c_rows = [Sym.zeros(nx, N * nu)], [beq[:nx] / D[0]]
         for k in range(N):
             Gk = -ca.mtimes(Fx[k], G_rows[k])
@@ -146,23 +160,35 @@ class Adapter(QpAdapter):
         G, c = ca.vertcat(*G_rows), ca.vertcat(*c_rows)
         hx, hu = ca.DM(self.hx), ca.DM(self.hu)
         Hc = ca.mtimes(G.T, ca.repmat(hx, 1, N * nu) * G) + ca.diag(hu)
-        fc = ca.mtimes(G.T, hx * c + q[:nX]) + q[nX:]
+        fc = ca.mtimes(G.T, hx * c + q[:nX]) + q[nX:no]
         bx, bu = [int(i) for i in self.bx], [int(i) for i in self.bu]
         A = G[bx, :]
-        nbu = N * nu
-        up_list, lo_list = [Sym(1e30)] * nbu, [Sym(-1e30)] * nbu   # unbounded thrusts (none in the OCP)
-        for j, i in enumerate(bu):
-            up_list[i], lo_list[i] = ub[self.nbx + j], lb[self.nbx + j]
-        bupper = ca.vertcat(*up_list, ub[:self.nbx] - c[bx])
-        blower = ca.vertcat(*lo_list, lb[:self.nbx] - c[bx])
+        nu_all = N * nu
+        up_list, lo_list = [Sym(1e30)] * nu_all, [Sym(-1e30)] * nu_all   # unbounded thrusts (none in the OCP)
+        if ns:   # condensed variables [du, ds+, ds-]; rows dv + rhs = G du + c - ds+ + ds- over v's box
+            for j, i in enumerate(bu):
+                up_list[i], lo_list[i] = ub[j], lb[j]
+            Hc = ca.diagcat(Hc, ca.diag(ca.DM(self.hs)))
+            fc = ca.vertcat(fc, q[no + ns:])
+            A = ca.horzcat(A, -ca.DM.eye(ns), ca.DM.eye(ns))
+            shift = beq[nX:] - c[bx]
+            vb = nb_u
+            bupper = ca.vertcat(*up_list, ub[vb + ns:], ub[vb:vb + ns] + shift)
+            blower = ca.vertcat(*lo_list, lb[vb + ns:], lb[vb:vb + ns] + shift)
+        else:
+            for j, i in enumerate(bu):
+                up_list[i], lo_list[i] = ub[self.nbx + j], lb[self.nbx + j]
+            bupper = ca.vertcat(*up_list, ub[:self.nbx] - c[bx])
+            blower = ca.vertcat(*lo_list, lb[:self.nbx] - c[bx])
+        nbu = nu_all + 2 * ns
         condense = ca.Function("daqp_condense", [Jv, q, beq, lb, ub],
                                [ca.densify(Hc), ca.densify(fc), ca.densify(A), bupper, blower, ca.densify(G),
                                 ca.densify(c)])
         # recovery: dz, then y_eq by the backward recursion of stationarity in the states
-        Gs, cs = Sym.sym("G", nX, nbu), Sym.sym("c", nX)
+        Gs, cs = Sym.sym("G", nX, nu_all), Sym.sym("c", nX)
         du, lam = Sym.sym("du", nbu), Sym.sym("lam", nbu + self.nbx)
-        dx = ca.mtimes(Gs, du) + cs
-        lam_x = lam[nbu:]
+        dx = ca.mtimes(Gs, du[:nu_all]) + cs
+        lam_x = lam[nbu:]   # the rows' multipliers: state bounds (hard) or v's box = the soft rows' (soft)
         rx = hx * dx + q[:nX]
         yb_x = Sym.zeros(nX)
         for j, i in enumerate(bx):
@@ -174,9 +200,13 @@ class Adapter(QpAdapter):
             if k < N:
                 rhs = rhs + ca.mtimes(Fx[k].T, ys[k + 1])
             ys[k] = -rhs / D[k]
-        y_b = ca.vertcat(lam_x, *[lam[i] for i in bu])
-        recover = ca.Function("daqp_recover", [Jv, q, Gs, cs, du, lam],
-                              [ca.vertcat(dx, du), ca.vertcat(*ys, y_b)])
+        if ns:   # v from its row; y of the soft rows = v's box multiplier (stationarity in v, zero cost)
+            dv = dx[bx] - du[nu_all:nu_all + ns] + du[nu_all + ns:] - beq[nX:]
+            y_b = ca.vertcat(*[lam[i] for i in bu], lam_x, lam[nu_all:nbu])
+            dz, y = ca.vertcat(dx, du[:nu_all], dv, du[nu_all:]), ca.vertcat(*ys, lam_x, y_b)
+        else:
+            dz, y = ca.vertcat(dx, du), ca.vertcat(*ys, ca.vertcat(lam_x, *[lam[i] for i in bu]))
+        recover = ca.Function("daqp_recover", [Jv, q, Gs, cs, du, lam, beq], [dz, y])
         return condense, recover
 
     def solve(self, q, Aeq_values, beq, lb, ub, warm=None):
@@ -204,7 +234,7 @@ class Adapter(QpAdapter):
         x, y = b["x"].copy(), b["y"].copy()
         status = finite_status(map_status(STATUS, flag, NAME), x, y)
         return QpResult(x, y, status, int(info.get("iterations", 0)), NAMES.get(flag, str(flag)), t2 - t1,
-                        t1 - t0, {"condensed_n": self.N * self.nu, "condensed_m": self.nbx})
+                        t1 - t0, {"condensed_n": self.N * self.nu + 2 * self.ns, "condensed_m": self.nbx})
 
     def last_qp(self) -> dict:
         """The last QP, from the bound input buffers (they hold it until the next solve: no copies per step)."""

@@ -208,6 +208,10 @@ class Adapter(QpAdapter):
         import casadi as ca
         super().__init__(H, rows, cols, n_eq, bounded, {**DEFAULTS, **(settings or {})}, structure)
         rows, cols = np.asarray(rows, int), np.asarray(cols, int)
+        if structure is not None and len(structure) > 3 and structure[3]:
+            raise ValueError("hpipm: soft velocity bounds (limits.velocity_slack > 0) are not supported "
+                             "(their slacks of x_N would be controls of the terminal stage, which CasADi's "
+                             "HPIPM interface rejects); use daqp, osqp, proxqp or clarabel")
         st = self.structure = Structure(self.n, rows, cols, n_eq, self.H)
         hp = dict(self.settings)
         inf = float(hp.pop("inf"))
