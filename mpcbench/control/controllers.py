@@ -200,6 +200,9 @@ class MpcController:
             sol = StepSolution("exception", None, None, None, native_status=f"{type(exc).__name__}: {exc}"[:200])
         rec = {"status": sol.status, "native_status": sol.native_status, "iterations": sol.iterations,
                "objective": sol.objective, "fallback": False, **{f"t_{a}": b for a, b in sol.times.items()}}
+        if ocp.soft:   # [m/s, rad/s] largest velocity-bound slack of the plan (0: no bound softened)
+            rec["max_slack"] = (float(np.max(ocp.slacks(sol.iterate.z), initial=0.0))
+                                if sol.usable and sol.iterate is not None else float("nan"))
         if sol.usable:
             self.prev, self.prev_U = sol.iterate, sol.U
             u = sol.U[0]

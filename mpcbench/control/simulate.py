@@ -141,6 +141,10 @@ def summarize(problem: Problem, controller, log: RunLog, setup_s: float, deadlin
         vals = [r[key] for r in recs if key in r]
         splits[key[2:]] = time_summary_ms(vals)
     out["time_split_ms"] = splits
+    slack = [r["max_slack"] for r in recs if "max_slack" in r and np.isfinite(r["max_slack"])]
+    if slack:   # soft velocity bounds: how often and how far the plan softened a bound [m/s, rad/s]
+        out["slack"] = {"max": float(max(slack)), "steps_softened": int(sum(v > 1e-6 for v in slack)),
+                        "threshold": 1e-6}
     model = getattr(controller, "gp_model", None)
     if model is not None:   # the fitted GP the run used (`gp_record.model_record`)
         out["gp_model"] = model
