@@ -178,3 +178,32 @@ def test_compiled_paths_match_the_soft_ocp(compile_cache, lemniscate):
         plans.append(u)
     np.testing.assert_allclose(plans[0], plans[1], atol=1e-4)
     np.testing.assert_allclose(plans[2], plans[0], atol=1e-3)
+
+
+@pytest.mark.parametrize("case", ["unreachable", "cheap-slack"])
+def test_acados_soft_bounds_agree_with_ipopt(lemniscate, case):
+    """The acados peer's soft bounds (idxsbx with the OCP's zl/zu, Zl/Zu) solve a step as IPOPT solves
+    the OCP: same first thrust, same slack. "unreachable": the measured surge is twice its limit;
+    "cheap-slack": limits at 0.1x and w = 0.01, below the multipliers, so the plan buys tracking with
+    slack (0.5 m/s) and a wrong weight (e.g. acados' dt scaling of stage costs) would move it."""
+    from mpcbench.backends.acados import Acados
+    ok, why = Acados.available()
+    if not ok:
+        pytest.skip(why)
+    if case == "unreachable":
+        pb, x0 = _soft(lemniscate), _fast_x0(lemniscate)
+    else:
+        pb = _soft(lemniscate, 0.01, velocity_limits=tuple(0.1 * v for v in lemniscate.velocity_limits))
+        x0 = np.asarray(pb.initial_state, float)
+    plans = {}
+    for name in ("ipopt", "acados-sqp"):
+        ctl = make_controller(pb, "nominal-mpc", get_preset(name))
+        try:
+            u, rec = ctl.step(0, 0.0, x0)
+        finally:
+            ctl.backend.close()
+        assert not rec["fallback"], (name, rec["status"], rec["native_status"])
+        plans[name] = (u, rec["max_slack"])
+    np.testing.assert_allclose(plans["acados-sqp"][0], plans["ipopt"][0], atol=1e-3)
+    assert plans["acados-sqp"][1] == pytest.approx(plans["ipopt"][1], abs=1e-4)
+    assert plans["ipopt"][1] > 0.1

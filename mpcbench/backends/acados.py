@@ -53,7 +53,7 @@ import numpy as np
 from mpcbench import peers
 from mpcbench.backends.options import Option
 from mpcbench.backends.base import Backend, SolverPreset, StepSolution, map_status
-from mpcbench.ocp import OCP, Iterate
+from mpcbench.ocp import OCP, SLACK_RHO, Iterate
 
 WORKER = Path(__file__).resolve().parent.parent / "peers" / "acados_worker.py"
 DEFAULT_OPTIONS = {"mode": "sqp", "acceptable_tol": 1e-6}
@@ -126,6 +126,9 @@ def describe(ocp: OCP, native: dict) -> dict:
         "Q": [float(v) for v in pb.Q], "R": [float(v) for v in pb.R], "Qend": [float(v) for v in pb.Qend],
         "scale_x": ocp.scale_x.tolist(), "scale_u": ocp.scale_u.tolist(), "vel_idx": list(veh.vel_idx),
         "acados_options": {k: (ocp.N if v == "N" else v) for k, v in native.items()},   # "N": the OCP's horizon
+        # soft velocity bounds (only when set, so hard-bounded builds keep their hash): the OCP's L1 weight
+        # and quadratic weight per scaled slack
+        **({"slack_weight": ocp.slack_weight, "slack_quad": SLACK_RHO * ocp.slack_weight} if ocp.soft else {}),
     }
 
 
@@ -202,6 +205,9 @@ class Acados(Backend):
         z = np.asarray(r["z"], float)
         if not np.all(np.isfinite(z)):
             status = "numerical_error"
+        if ocp.soft and len(z) == ocp.nz_core:   # the worker returns [x, u]; the slack block from the plan
+            Zp, nX = z * ocp.scale_z[:ocp.nz_core], (ocp.N + 1) * ocp.nx
+            z = ocp.join(Zp[:nX].reshape(ocp.N + 1, ocp.nx), Zp[nX:].reshape(ocp.N, ocp.nu))
         X, U = ocp.split(z)
         times = {"acados_time_tot": t["time_tot"], "peer_python": max(t["user"] - t["time_tot"], 0.0),
                  "pipe": max(trip - t["handler"], 0.0)}

@@ -214,6 +214,14 @@ class Peer:
         ocp.constraints.lbx, ocp.constraints.ubx = -np.ones(len(vel)), np.ones(len(vel))
         ocp.constraints.idxbx_e = vel
         ocp.constraints.lbx_e, ocp.constraints.ubx_e = -np.ones(len(vel)), np.ones(len(vel))
+        if desc.get("slack_weight"):   # soft velocity bounds: the OCP's exact L1 penalty (+ its small quadratic)
+            nsb, lin, quad = len(vel), float(desc["slack_weight"]), float(desc["slack_quad"])
+            ocp.constraints.idxsbx, ocp.constraints.idxsbx_e = np.arange(nsb), np.arange(nsb)
+            # 0.5 Z s^2 + z s per slack; stage costs are scaled by dt like W (divided out), terminal by 1
+            ocp.cost.zl = ocp.cost.zu = np.full(nsb, lin / dt)
+            ocp.cost.Zl = ocp.cost.Zu = np.full(nsb, 2.0 * quad / dt)
+            ocp.cost.zl_e = ocp.cost.zu_e = np.full(nsb, lin)
+            ocp.cost.Zl_e = ocp.cost.Zu_e = np.full(nsb, 2.0 * quad)
         ocp.constraints.idxbu = np.arange(nu)
         ocp.constraints.lbu, ocp.constraints.ubu = -np.ones(nu), np.ones(nu)
         ocp.parameter_values = np.zeros(desc["n_model_params"])
