@@ -39,6 +39,9 @@ DEFAULTS = {   # every setting explicit (DAQP 0.11's own defaults, except eps_pr
     "refactor_tol": 1e-9, "time_limit": 0,
 }
 TIGHT = {"primal_tol": 1e-12}
+# the straight-line SX condensing (compiled) up to this horizon; above it the numpy stage loop: the SX
+# code grows about as N^3 (N = 10: 223 s and 1.9 GB of RAM to build; N = 20 did not build)
+SX_MAX_N = 8
 STATUS = {1: "optimal", 2: "inaccurate", -1: "infeasible", -2: "numerical_error", -3: "numerical_error",
           -4: "max_iter", -5: "numerical_error", -6: "numerical_error", -7: "time_limit"}
 NAMES = {1: "EXIT_OPTIMAL", 2: "EXIT_SOFT_OPTIMAL", -1: "EXIT_INFEASIBLE", -2: "EXIT_CYCLE", -3: "EXIT_UNBOUNDED",
@@ -102,13 +105,17 @@ class Adapter(QpAdapter):
             self.bu = b[b >= self.nX] - self.nX
         self.nbx = len(self.bx)
         self.opts = dict(self.settings)
+        nbu, nb = N * nu + 2 * ns, self.nbx + len(self.bu) + 2 * ns   # nbu: condensed variables
+        self.condensing = "sx" if N <= SX_MAX_N else "stage-loop"
+        if self.condensing == "stage-loop":
+            self._setup_loop(rows, cols, nbu, nb)
+            return
         condense, recover = self._condensing_functions(rows, cols)
         # straight-line SX code (about 1 MB of C with the GP's pattern): -O1 builds it in ~7 s, -O2 took 35 s
         funcs, self.compile = compile_functions(f"daqp-condense-N{N}-nx{nx}-nu{nu}-{len(rows)}", [condense, recover],
                                                 optimize="-O1")
         if funcs is not None:
             condense, recover = funcs["daqp_condense"], funcs["daqp_recover"]
-        nbu, nb = N * nu + 2 * ns, self.nbx + len(self.bu) + 2 * ns   # nbu: condensed variables
         # row-major numpy views of CasADi's column-major dense outputs: store transposes where needed
         self._bind = b = {"Jv": np.zeros(len(rows)), "q": np.zeros(self.n), "beq": np.zeros(n_eq), "lb": np.zeros(nb),
                           "ub": np.zeros(nb), "Hc": np.zeros((nbu, nbu)), "fc": np.zeros(nbu),
@@ -130,6 +137,113 @@ class Adapter(QpAdapter):
         rbuf.set_res(1, memoryview(b["y"]))
         self._rbuf = rbuf
         self._solved = False
+
+    def _setup_loop(self, rows, cols, nbu, nb):
+        """The stage-loop condensing: the same condensed QP and recovery as `_condensing_functions`, in numpy
+        over the stage matrices (``D_k``, ``Fx_k``, ``Fu_k`` scattered from the Jacobian's nonzeros), so
+        nothing is generated or compiled and set-up does not grow with ``N``."""
+        N, nx, nu, nX, ns = self.N, self.nx, self.nu, self.nX, self.ns
+        rows, cols = np.asarray(rows, int), np.asarray(cols, int)
+        no = nX + N * nu
+        dyn = rows < nX   # the soft rows (after nX) are constant: x_vel - v - s+ + s-
+        r, c = rows[dyn], cols[dyn]
+        k_row = r // nx              # block 0: initial state; block k+1: defect of stage k
+        is_x = c < nX
+        self._D_sel = np.flatnonzero(dyn)[is_x & (c == r)]
+        self._D_idx = r[is_x & (c == r)]
+        fx = is_x & (c != r)
+        if np.any(c[fx] // nx != k_row[fx] - 1):
+            raise ValueError("daqp (condensed): a state entry of Aeq outside the stage blocks")
+        self._Fx_sel = np.flatnonzero(dyn)[fx]
+        self._Fx_idx = np.ravel_multi_index((k_row[fx] - 1, r[fx] % nx, c[fx] % nx), (N, nx, nx))
+        fu = ~is_x & (c < no)
+        if np.any((c[fu] - nX) // nu != k_row[fu] - 1):
+            raise ValueError("daqp (condensed): a thrust entry of Aeq outside the stage blocks")
+        self._Fu_sel = np.flatnonzero(dyn)[fu]
+        self._Fu_idx = np.ravel_multi_index((k_row[fu] - 1, r[fu] % nx, (c[fu] - nX) % nu), (N, nx, nu))
+        self.compile = None   # nothing generated
+        b = self._bind = {"Jv": np.zeros(len(rows)), "q": np.zeros(self.n), "beq": np.zeros(self.n_eq),
+                          "lb": np.zeros(nb), "ub": np.zeros(nb), "Hc": np.zeros((nbu, nbu)), "fc": np.zeros(nbu),
+                          "A": np.zeros((self.nbx, nbu)), "bupper": np.full(nbu + self.nbx, 1e30),
+                          "blower": np.full(nbu + self.nbx, -1e30), "G": np.zeros((nX, N * nu)), "c": np.zeros(nX),
+                          "x": np.zeros(self.n), "y": np.zeros(self.n_eq + nb), "D": np.zeros(nX),
+                          "Fx": np.zeros((N, nx, nx)), "Fu": np.zeros((N, nx, nu)),
+                          "du": np.zeros(nbu), "lam": np.zeros(nbu + self.nbx)}
+        if ns:
+            b["A"][:, N * nu:N * nu + ns] = -np.eye(ns)
+            b["A"][:, N * nu + ns:] = np.eye(ns)
+            b["Hc"][N * nu:, N * nu:] = np.diag(self.hs)
+        self._hd = np.diag(self.hu)
+        self._condense, self._recover = self._loop_condense, self._loop_recover
+        self._solved = False
+
+    def _loop_condense(self):
+        b, N, nx, nu, nX, ns = self._bind, self.N, self.nx, self.nu, self.nX, self.ns
+        Jv, beq, G, c, D, Fx, Fu = b["Jv"], b["beq"], b["G"], b["c"], b["D"], b["Fx"], b["Fu"]
+        D[self._D_idx] = Jv[self._D_sel]
+        Fx.reshape(-1)[self._Fx_idx] = Jv[self._Fx_sel]
+        Fu.reshape(-1)[self._Fu_idx] = Jv[self._Fu_sel]
+        nU = N * nu
+        c[:nx] = beq[:nx] / D[:nx]
+        G[:nx] = 0.0
+        for k in range(N):   # dx_{k+1} = -(Fx_k dx_k + Fu_k du_k - beq_{k+1}) / D_{k+1}
+            lo, hi, d = (k + 1) * nx, (k + 2) * nx, D[(k + 1) * nx:(k + 2) * nx, None]
+            np.matmul(Fx[k], G[k * nx:lo, :k * nu], out=G[lo:hi, :k * nu])
+            G[lo:hi, :k * nu] /= -d
+            G[lo:hi, k * nu:(k + 1) * nu] = -Fu[k] / d
+            G[lo:hi, (k + 1) * nu:] = 0.0
+            c[lo:hi] = (beq[lo:hi] - Fx[k] @ c[k * nx:lo]) / d[:, 0]
+        q, hx = b["q"], self.hx
+        hG = hx[:, None] * G
+        b["Hc"][:nU, :nU] = G.T @ hG + self._hd
+        b["fc"][:nU] = G.T @ (hx * c + q[:nX]) + q[nX:nX + nU]
+        lb, ub, bx = b["lb"], b["ub"], self.bx
+        b["A"][:, :nU] = G[bx]
+        nbu = nU + 2 * ns
+        bu = self.bu
+        if ns:
+            vb = len(bu)
+            b["fc"][nU:] = q[nX + nU + ns:]
+            b["bupper"][bu], b["blower"][bu] = ub[:vb], lb[:vb]
+            b["bupper"][nU:nbu], b["blower"][nU:nbu] = ub[vb + ns:], lb[vb + ns:]
+            shift = beq[nX:] - c[bx]
+            b["bupper"][nbu:], b["blower"][nbu:] = ub[vb:vb + ns] + shift, lb[vb:vb + ns] + shift
+        else:
+            nbx = self.nbx
+            b["bupper"][bu], b["blower"][bu] = ub[nbx:], lb[nbx:]
+            b["bupper"][nbu:], b["blower"][nbu:] = ub[:nbx] - c[bx], lb[:nbx] - c[bx]
+
+    def _loop_recover(self):
+        b, N, nx, nu, nX, ns = self._bind, self.N, self.nx, self.nu, self.nX, self.ns
+        nU = N * nu
+        nbu = nU + 2 * ns
+        du, lam, bx, bu = b["du"], b["lam"], self.bx, self.bu
+        x, y = b["x"], b["y"]
+        dx = x[:nX]
+        np.matmul(b["G"], du[:nU], out=dx)
+        dx += b["c"]
+        x[nX:nX + nU] = du[:nU]
+        lam_x = lam[nbu:]
+        rx = self.hx * dx + b["q"][:nX]
+        rx[bx] += lam_x
+        D, Fx = b["D"], b["Fx"]
+        yk = -rx[N * nx:] / D[N * nx:]
+        y[N * nx:nX] = yk
+        for k in range(N - 1, -1, -1):   # y_k = -(r_k + Fx_k' y_{k+1}) / D_k
+            yk = -(rx[k * nx:(k + 1) * nx] + Fx[k].T @ yk) / D[k * nx:(k + 1) * nx]
+            y[k * nx:(k + 1) * nx] = yk
+        if ns:
+            x[nX + nU:nX + nU + ns] = dx[bx] - du[nU:nU + ns] + du[nU + ns:] - b["beq"][nX:]
+            x[nX + nU + ns:] = du[nU:]
+            nb_u = len(bu)
+            y[nX:nX + ns] = lam_x
+            o = nX + ns
+            y[o:o + nb_u] = lam[bu]
+            y[o + nb_u:o + nb_u + ns] = lam_x
+            y[o + nb_u + ns:] = lam[nU:nbu]
+        else:
+            y[nX:nX + self.nbx] = lam_x
+            y[nX + self.nbx:] = lam[bu]
 
     def _condensing_functions(self, rows, cols):
         """CasADi ``condense(Jv, q, beq, lb, ub) -> (Hc, fc, A, bupper, blower, G, c)`` and
@@ -245,4 +359,7 @@ class Adapter(QpAdapter):
                 "l": np.concatenate([b["beq"], b["lb"]]), "u": np.concatenate([b["beq"], b["ub"]])}
 
     def describe(self) -> dict:
-        return {**super().describe(), "condensing": self.compile.as_dict()}
+        if self.compile is None:
+            return {**super().describe(), "condensing": {"kind": "stage-loop", "compiled": False,
+                                                         "reason": f"numpy over the stages (N > {SX_MAX_N})"}}
+        return {**super().describe(), "condensing": {"kind": "sx", **self.compile.as_dict()}}
