@@ -98,6 +98,19 @@ def test_exclude_and_axes_from_the_command_line(tmp_path):
         suites.load_suite(str(f), axes={"controllers": ["nominal"]})
 
 
+def test_exclude_matches_override_values_and_lists(tmp_path):
+    """A horizon sweep at one M only: exclude entries name an [overrides] axis, values may be lists (any of)."""
+    f = tmp_path / "t4.toml"
+    f.write_text('id = "t4"\nproblems = ["lemniscate"]\ncontrollers = ["offline-gp-mpc"]\nsolvers = ["ipopt", "rti-daqp"]\n'
+                 'support_sizes = [10, 20]\ntiming = false\n'
+                 'exclude = [{ horizon = [10, 20], support_size = 10 }, { horizon = 20, solver = "ipopt" }]\n'
+                 '[overrides]\nhorizon = [5, 10, 20]\nduration = [0.5]\n')
+    cs, _, _ = expand.expand(suites.load_suite(str(f)))
+    got = sorted((c["overrides"]["horizon"], c["support_size"], c["preset"]) for c in cs)
+    assert got == [(5, 10, "ipopt"), (5, 10, "rti-daqp"), (5, 20, "ipopt"), (5, 20, "rti-daqp"),
+                   (10, 20, "ipopt"), (10, 20, "rti-daqp"), (20, 20, "rti-daqp")]
+
+
 BAD = [
     ("unknown key", 'problem = ["lemniscate"]\n', "problem: expected no such key (did you mean 'problems'?)"),
     ("wrong type", 'problems = ["lemniscate"]\nrepeats = "3"\n', "repeats: expected an integer >= 1, got '3'"),
@@ -117,6 +130,14 @@ BAD = [
     ("bad exclude", 'problems = ["lemniscate"]\nexclude = [{ problme = "lemniscate" }]\n', "exclude[0].problme"),
     ("exclude unknown problem", 'problems = ["lemniscate"]\nexclude = [{ problem = "lemniscat" }]\n',
      "exclude[0].problem: expected a problem name"),
+    ("exclude override value not on the axis", 'problems = ["lemniscate"]\nexclude = [{ horizon = 7 }]\n'
+     '[overrides]\nhorizon = [5, 10]\n', "exclude[0].horizon: expected a value of overrides.horizon"),
+    ("exclude key neither axis nor override", 'problems = ["lemniscate"]\nexclude = [{ horizon = 5 }]\n',
+     "exclude[0].horizon: expected no such key"),
+    ("exclude empty list", 'problems = ["lemniscate"]\nexclude = [{ solver = [] }]\n',
+     "exclude[0].solver: expected a value or a non-empty list"),
+    ("exclude list with a bad name", 'problems = ["lemniscate"]\nexclude = [{ solver = ["ipopt", "ipot"] }]\n',
+     "exclude[0].solver: expected a solver preset name"),
     ("bad bool", 'problems = ["lemniscate"]\ntiming = "yes"\n', "timing: expected true or false"),
     ("syntax", 'problems = ["lemniscate"\n', "(syntax): expected valid TOML"),
 ]

@@ -86,11 +86,22 @@ def default_support_size(problem, controller: str) -> int:
 
 
 def _excluded(suite, cell: dict) -> bool:
-    for e in suite.exclude:
-        if all((cell["problem"] == v or cell["problem_name"] == v) if k == "problem"
-               else (cell["preset"] == v) if k == "solver" else cell.get(k) == v for k, v in e.items()):
-            return True
-    return False
+    """Whether an ``exclude`` entry matches the cell: every key, each a value or a list of values (any of
+    them); a key naming an ``[overrides]`` axis matches that axis' value of the cell."""
+    from mpcbench.harness.suites import EXCLUDE_KEYS
+
+    def one(k, v):
+        if k == "problem":
+            return cell["problem"] == v or cell["problem_name"] == v
+        if k == "solver":
+            return cell["preset"] == v
+        if k not in EXCLUDE_KEYS:
+            return k in cell["overrides"] and cell["overrides"][k] == v
+        return cell.get(k) == v
+
+    # a list is one value of a list-valued override axis, or a list of values
+    return any(all(any(one(k, x) for x in ([v] + v if isinstance(v, list) else [v])) for k, v in e.items())
+               for e in suite.exclude)
 
 
 def expand(suite, versions: dict | None = None) -> tuple[list[dict], list[str], list[dict]]:

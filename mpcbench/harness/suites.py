@@ -379,22 +379,35 @@ def parse_suite(data: dict, file: str, text: str = "", problems_dir=None, solver
     if not isinstance(exclude, list) or not all(isinstance(e, dict) and e for e in exclude):
         raise ProblemError(file, "exclude", "a list of non-empty tables like { problem = \"...\", controller = \"...\" }",
                            exclude)
+    # an exclude key is a cell axis or an [overrides] axis; a value, or a list of values (any of them)
+    raw_ov = data.get("overrides", {}) if isinstance(data.get("overrides", {}), dict) else {}
     for i, e in enumerate(exclude):
-        _unknown(file, f"exclude[{i}].", e, EXCLUDE_KEYS)
+        _unknown(file, f"exclude[{i}].", e, EXCLUDE_KEYS + tuple(k for k in raw_ov if k not in EXCLUDE_KEYS))
         for k, val in e.items():
+            key = f"exclude[{i}].{k}"
+            vals = val if isinstance(val, list) else [val]
+            if not vals:
+                raise ProblemError(file, key, "a value or a non-empty list of values", val)
+            if k in raw_ov and k not in EXCLUDE_KEYS:   # an override axis: only values the axis has can match
+                axis = [_normalised(v) for v in raw_ov[k]] if isinstance(raw_ov[k], list) else []
+                if _normalised(val) in axis:   # one value of a list-valued axis
+                    vals = [val]
+                for v in vals:
+                    if _normalised(v) not in axis:
+                        raise ProblemError(file, key, f"a value of overrides.{k} ({raw_ov[k]})", v)
+                continue
             strs = ("problem", "condition", "controller", "solver")
-            ok = isinstance(val, str) if k in strs else _is_int(val)
-            if not ok:
-                raise ProblemError(file, f"exclude[{i}].{k}", "a string" if k in strs else "an integer", val)
-        if "problem" in e and e["problem"] not in known_problems:
-            raise ProblemError(file, f"exclude[{i}].problem", f"a problem name (known: {', '.join(sorted(known_problems))})",
-                               e["problem"])
-        if "solver" in e and e["solver"] not in known_presets and not e["solver"].startswith("sqp-qpsolvers-"):
-            raise ProblemError(file, f"exclude[{i}].solver", f"a solver preset name (known: "
-                               f"{', '.join(sorted(known_presets))})", e["solver"])
-        if "controller" in e and e["controller"] not in CONTROLLERS:
-            raise ProblemError(file, f"exclude[{i}].controller", "a controller name (" + ", ".join(CONTROLLERS) + ")",
-                               e["controller"])
+            for v in vals:
+                if not (isinstance(v, str) if k in strs else _is_int(v)):
+                    raise ProblemError(file, key, ("a string" if k in strs else "an integer")
+                                       + (" or a list of them" if isinstance(val, list) else ""), v)
+                if k == "problem" and v not in known_problems:
+                    raise ProblemError(file, key, f"a problem name (known: {', '.join(sorted(known_problems))})", v)
+                if k == "solver" and v not in known_presets and not v.startswith("sqp-qpsolvers-"):
+                    raise ProblemError(file, key, f"a solver preset name (known: {', '.join(sorted(known_presets))})",
+                                       v)
+                if k == "controller" and v not in CONTROLLERS:
+                    raise ProblemError(file, key, "a controller name (" + ", ".join(CONTROLLERS) + ")", v)
 
     # machine, select
     mach = data.get("machine", {})
