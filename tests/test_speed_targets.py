@@ -213,13 +213,15 @@ def test_bad_compile_cache_key_is_one_line_naming_file_and_key(tmp_path, capsys,
 def test_speed_suite_measures_every_target():
     s = suites.load_suite("speed")
     assert s.compile_cache == "private" and s.setup_warm and s.timing and s.crosscheck and s.cores == 2
-    assert s.problems == ["lemniscate"] and s.controllers == ["offline-gp-mpc"] and s.overrides == {}
+    assert s.problems == ["lemniscate"] and s.controllers == ["offline-gp-mpc"]
+    assert s.overrides == {"horizon": [5, 10, 20, 40]}   # the horizon sweep; N > 5 at M = 20 only (exclude)
     assert set(s.support_sizes) == set(sp.SIZES) and sp.M_AT in s.support_sizes
     assert {"ipopt", "ipopt-plain", sp.ACADOS_RTI, sp.ACADOS_SQP} <= set(s.solvers)
     assert any(n.startswith("rti-") for n in s.solvers) and any(n.startswith("sqp-") for n in s.solvers)
     cs, _, checks = expand.expand(s)
     assert all(c["compile_cache"] == "private" and c["setup_warm"] for c in cs)
     assert {c["support_size"] for c in checks} == set(sp.SIZES)
+    assert {c["support_size"] for c in cs if c["overrides"]["horizon"] != 5} == {20}
     assert suites.load_suite("quick").compile_cache == "shared" and not suites.load_suite("quick").setup_warm
 
 
