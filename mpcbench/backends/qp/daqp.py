@@ -39,9 +39,11 @@ DEFAULTS = {   # every setting explicit (DAQP 0.11's own defaults, except eps_pr
     "refactor_tol": 1e-9, "time_limit": 0,
 }
 TIGHT = {"primal_tol": 1e-12}
-# the straight-line SX condensing (compiled) up to this horizon; above it the numpy stage loop: the SX
-# code grows about as N^3 (N = 10: 223 s and 1.9 GB of RAM to build; N = 20 did not build)
-SX_MAX_N = 8
+# the straight-line SX condensing (compiled) up to this horizon; above it the numpy stage loop. The SX code
+# grows about as N^3: at N = 5 1.0 MB of C, 24 s cold set-up and 0.32 ms per RTI step against the loop's
+# 2.3 s and 0.48 ms (offline GP-MPC, M = 20, a busy 2-core machine); N = 10 took 223 s and 1.9 GB to build,
+# N = 20 did not build. docs/presets.md, "Long horizons".
+SX_MAX_N = 5
 STATUS = {1: "optimal", 2: "inaccurate", -1: "infeasible", -2: "numerical_error", -3: "numerical_error",
           -4: "max_iter", -5: "numerical_error", -6: "numerical_error", -7: "time_limit"}
 NAMES = {1: "EXIT_OPTIMAL", 2: "EXIT_SOFT_OPTIMAL", -1: "EXIT_INFEASIBLE", -2: "EXIT_CYCLE", -3: "EXIT_UNBOUNDED",
