@@ -287,6 +287,7 @@ def test_speed_suite_measures_every_target():
     assert s.compile_cache == "private" and s.setup_warm and s.timing and s.crosscheck and s.cores == 2
     assert s.problems == ["lemniscate"] and s.controllers == ["offline-gp-mpc"] and s.support_sizes == [sp.M_AT]
     assert set(s.overrides) <= sp.ALLOWED_OVERRIDES
+    assert s.overrides == {"horizon": [5, 10, 20, 40]}   # the horizon sweep
     assert {"ipopt", "ipopt-plain", sp.ACADOS_RTI, sp.ACADOS_SQP} <= set(s.solvers)
     assert {n for n, _, _ in sp.IPOPT_LADDER} <= set(s.solvers)      # the whole ladder, measured
     assert any(n.startswith("rti-") for n in s.solvers) and any(n.startswith("sqp-") for n in s.solvers)
@@ -294,6 +295,8 @@ def test_speed_suite_measures_every_target():
     cs, _, checks = expand.expand(s)
     assert all(c.compile_cache == "private" and c.setup_warm for c in cs)
     assert checks and all(c.support_size == sp.M_AT for c in checks)
+    assert {c.preset for c in cs if c.overrides["horizon"] != 5} <= {"rti-daqp", "rti-hpipm", "acados-rti",
+                                                                     "acados-rti-speed-abs", "acados-rti-fcond-qpoases"}
     assert suites.load_suite("quick").compile_cache == "shared" and not suites.load_suite("quick").setup_warm
 
 

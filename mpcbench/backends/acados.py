@@ -65,7 +65,7 @@ import numpy as np
 from mpcbench import peers
 from mpcbench.backends.options import Option
 from mpcbench.backends.base import Backend, SolverPreset, StepSolution, map_status
-from mpcbench.ocp.nlp import OCP, Iterate
+from mpcbench.ocp.nlp import OCP, SLACK_RHO, Iterate
 
 WORKER = Path(__file__).resolve().parent.parent / "peers" / "acados_worker.py"
 DEFAULT_OPTIONS = {"mode": "sqp", "acceptable_tol": 1e-6, "interface": "ctypes", "dynamics": "erk",
@@ -171,6 +171,9 @@ def describe(ocp: OCP, native: dict, dynamics: str = "erk", interface: str = "ct
         "acados_options": {k: (cond_n(v, ocp.N) if k == "qp_solver_cond_N" else v) for k, v in native.items()},
         "dynamics": dynamics, "interface": interface,   # interface: not in the worker's build hash
         "warm_start_first_qp": bool(warm_start_first_qp),   # run-time option, not in the build hash either
+        # soft velocity bounds (only when set, so hard-bounded builds keep their hash): the OCP's L1 weight
+        # and quadratic weight per scaled slack
+        **({"slack_weight": ocp.slack_weight, "slack_quad": SLACK_RHO * ocp.slack_weight} if ocp.soft else {}),
     }
 
 
@@ -291,6 +294,9 @@ class Acados(Backend):
         z = np.asarray(r["z"], float)
         if not np.all(np.isfinite(z)):
             status = "numerical_error"
+        if ocp.soft and len(z) == ocp.nz_core:   # the worker returns [x, u]; the slack block from the plan
+            Zp, nX = z * ocp.scale_z[:ocp.nz_core], (ocp.N + 1) * ocp.nx
+            z = ocp.join(Zp[:nX].reshape(ocp.N + 1, ocp.nx), Zp[nX:].reshape(ocp.N, ocp.nu))
         X, U = ocp.split(z)
         times = {"acados_time_tot": t["time_tot"], "peer_python": max(t["user"] - t["time_tot"], 0.0),
                  "pipe": max(trip - t["handler"], 0.0),

@@ -272,7 +272,8 @@ class Peer:
     @staticmethod
     def _constraints(ocp, desc: dict, nx: int, nu: int) -> None:
         """Bounds in the scaled variables: x0 fixed (set each step), body velocities and thrusts in [-1, 1]
-        at every stage (velocities also at the terminal stage)."""
+        at every stage (velocities also at the terminal stage); the velocity bounds soft (exact L1 slacks)
+        when the OCP has them."""
         import numpy as np
         vel = np.asarray(desc["vel_idx"], int)
         ocp.constraints.x0 = np.zeros(nx)
@@ -280,6 +281,14 @@ class Peer:
         ocp.constraints.lbx, ocp.constraints.ubx = -np.ones(len(vel)), np.ones(len(vel))
         ocp.constraints.idxbx_e = vel
         ocp.constraints.lbx_e, ocp.constraints.ubx_e = -np.ones(len(vel)), np.ones(len(vel))
+        if desc.get("slack_weight"):   # soft velocity bounds: the OCP's exact L1 penalty (+ its small quadratic)
+            nsb, lin, quad, dt = len(vel), float(desc["slack_weight"]), float(desc["slack_quad"]), desc["dt"]
+            ocp.constraints.idxsbx, ocp.constraints.idxsbx_e = np.arange(nsb), np.arange(nsb)
+            # 0.5 Z s^2 + z s per slack; stage costs are scaled by dt like W (divided out), terminal by 1
+            ocp.cost.zl = ocp.cost.zu = np.full(nsb, lin / dt)
+            ocp.cost.Zl = ocp.cost.Zu = np.full(nsb, 2.0 * quad / dt)
+            ocp.cost.zl_e = ocp.cost.zu_e = np.full(nsb, lin)
+            ocp.cost.Zl_e = ocp.cost.Zu_e = np.full(nsb, 2.0 * quad)
         ocp.constraints.idxbu = np.arange(nu)
         ocp.constraints.lbu, ocp.constraints.ubu = -np.ones(nu), np.ones(nu)
 
