@@ -58,7 +58,7 @@ class StepSolution:
     @property
     def usable(self) -> bool:
         """Whether the controller applies this solution (a `USABLE` status and finite thrusts)."""
-        return self.status in USABLE and self.U is not None and bool(np.all(np.isfinite(self.U)))
+        return self.status in USABLE and self.U is not None and bool(np.isfinite(self.U).all())
 
 
 @dataclass(frozen=True)

@@ -46,9 +46,11 @@ Preset options (``[options]``):
 """
 from __future__ import annotations
 
-import time
+import math
+from time import perf_counter
 
 import numpy as np
+from numpy._core.umath import clip as _clip   # the clip ufunc itself: np.clip's wrapper costs ~2 us a call
 
 from mpcbench.backends import qp
 from mpcbench.backends.base import USABLE, Backend, SolverPreset, StepSolution
@@ -60,6 +62,7 @@ DEFAULT_OPTIONS = {
     "mode": "sqp", "qp_solver": "osqp", "route": "native", "max_iter": 30, "tol": 1e-8, "acceptable_tol": 1e-6,
     "line_search": True, "armijo": 1e-4, "backtrack": 0.5, "min_step": 1e-4, "merit_mu_factor": 1.1,
     "full_step_tol": 1e-4, "compiled": False,
+    "stop": "step", "tol_stat": 1e-8, "tol_eq": 1e-8, "tol_ineq": 1e-8, "tol_comp": 1e-8,
 }
 OPTIONS = {
     "mode": Option("str", choices=("sqp", "rti")), "qp_solver": Option("str"),
@@ -69,6 +72,9 @@ OPTIONS = {
     "backtrack": Option("real", low=0.0, high=1.0, low_open=True, high_open=True),
     "min_step": Option("real", low=0.0, high=1.0, low_open=True), "merit_mu_factor": Option("real", low=0.0, low_open=True),
     "full_step_tol": Option("real", low=0.0), "compiled": Option("bool"),
+    "stop": Option("str", choices=("step", "kkt")), "tol_stat": Option("real", low=0.0, low_open=True),
+    "tol_eq": Option("real", low=0.0, low_open=True), "tol_ineq": Option("real", low=0.0, low_open=True),
+    "tol_comp": Option("real", low=0.0, low_open=True),
 }
 
 
@@ -114,6 +120,22 @@ class Sqp(Backend):
         self.bounded = ocp.bounded
         self._lbz_b, self._ubz_b = ocp.lbz[ocp.bounded], ocp.ubz[ocp.bounded]
         self.nnz_J = len(ocp.Jg_rows)
+        # ---- buffers bound once (no per-step allocation on the hot path) ----------------------------
+        nz, nb, nx = ocp.nz, len(self.bounded), ocp.nx
+        self._nx, self._x0s, self._sx, self._isx = nx, ocp.layout["x0"], ocp.scale_x, 1.0 / ocp.scale_x
+        self._lbz, self._ubz = ocp.lbz, ocp.ubz
+        self._zl, self._pp, self._beq, self._zeros = np.zeros(nz), np.zeros(ocp.n_p), np.zeros(ocp.ng), np.zeros(nz)
+        self._zb, self._lb, self._ub = np.zeros(nb), np.zeros(nb), np.zeros(nb)
+        own = getattr(self.adapter, "inputs", None)   # an adapter's own input arrays: written in place, not copied
+        if own is not None:
+            self._beq, self._lb, self._ub = own["beq"], own["lb"], own["ub"]
+        self._x1 = np.zeros(nx)   # RTI: the last solution's x_1 (scaled), the prediction of the next x_0
+        self._x2 = None           # RTI: the bytes of the next guess's x_1 if it continues that solution; None: none
+        self._x2_buf = np.zeros(nx)
+        self._nX, self._xr = (ocp.N + 1) * nx, ocp.layout["x_ref"]
+        self._d, self._ref = np.zeros(nz), np.zeros(nz)   # the cost's residual, the reference (0 for thrusts)
+        self._r, self._Jw = np.zeros(nz), np.zeros(self.nnz_J)
+        self._Jg_rows, self._Jg_cols = np.asarray(ocp.Jg_rows, np.intp), np.asarray(ocp.Jg_cols, np.intp)
         self.horizon = None
         self._compile = CompileInfo(False, reason="interpreted (preset option compiled = false)")
         if self.opts["compiled"]:
@@ -122,6 +144,7 @@ class Sqp(Backend):
             self._compile = horizon.info
             if horizon.available:
                 self.horizon = horizon
+                self._W = horizon.W   # the cost's weights per entry of z (physical)
         if self.horizon is None:
             # merit pieces in one call, from the shared expressions (interpreted CasADi VM)
             import casadi as ca
@@ -170,47 +193,186 @@ class Sqp(Backend):
 
     def solve(self, p: np.ndarray, guess: Iterate) -> StepSolution:
         """One SQP (or RTI) solve from ``guess``; see the module docstring for the stopping rules."""
-        t_start = time.perf_counter()
-        ocp, opts, bounded = self.ocp, self.opts, self.bounded
-        times = {"linearize": 0.0, "qp_build": 0.0, "qp_solve": 0.0, "other": 0.0}
+        if self.opts["mode"] == "rti":
+            return self._solve_rti(p, guess)
+        return self._solve_sqp(p, guess)
+
+    # ---- KKT residuals (acados' definitions) ---------------------------------------------------
+    def residuals(self, z, grad, g, Jv, lam_g, lam_b) -> tuple[float, float, float, float]:
+        """``(stat, eq, ineq, comp)`` at ``z`` with multipliers ``lam_g``, ``lam_b`` (inf norms, scaled units).
+
+        As acados' ``ocp_nlp_res_compute``: ``stat = ||grad J + Jg' lam_g + E' lam_b||`` (the gradient of
+        the Lagrangian ``J + lam_g' g + lam_b' z_b``, OSQP's sign convention), ``eq = ||g||`` (the dynamics
+        defects and the initial-state row, which acados holds as a bound on x_0), ``ineq`` the largest
+        bound violation (acados' ``ineq_fun + t`` with the smallest slacks ``t >= 0``), ``comp`` the
+        largest multiplier x margin (``lam_b > 0`` at the upper bound times ``ub - z``, ``< 0`` times
+        ``z - lb``). ``grad``, ``g``, ``Jv`` are the linearisation at ``z``."""
+        r = self._r
+        np.multiply(Jv, lam_g[self._Jg_rows], out=self._Jw)
+        np.add(grad, np.bincount(self._Jg_cols, self._Jw, minlength=self.ocp.nz), out=r)
+        r[self.bounded] += lam_b
+        stat = float(np.abs(r).max())
+        eq = float(np.abs(g).max())
+        zb = z[self.bounded]
+        up, lo = self._ubz_b - zb, zb - self._lbz_b   # margins (>= 0 when feasible)
+        ineq = max(0.0, -float(up.min(initial=0.0)), -float(lo.min(initial=0.0)))
+        comp = max(float(np.abs(np.maximum(lam_b, 0.0) * up).max(initial=0.0)),
+                   float(np.abs(np.minimum(lam_b, 0.0) * lo).max(initial=0.0)))
+        return stat, eq, ineq, comp
+
+    def _kkt_met(self, res) -> bool:
+        o = self.opts
+        return res[0] <= o["tol_stat"] and res[1] <= o["tol_eq"] and res[2] <= o["tol_ineq"] and res[3] <= o["tol_comp"]
+
+    # ---- RTI: preparation at the prediction, feedback with the measurement ----------------------
+    def _solve_rti(self, p, guess):
+        """One full QP step. Preparation: the linearisation at the guess whose initial state is the
+        prediction (the previous solution's x_1 when the guess continues that solution, else the guess's
+        own x_0), with that prediction in place of the measurement in ``p``. Feedback: the measured x_0
+        enters the initial-state row only, ``g_0 = (x_0 - x0)/s_x``, which is linear in x0, so
+        ``beq_0 = -g_0 + (x0 - x0_pred)/s_x`` is exact; then the QP (for daqp its condensing too), the step
+        and the solution's extraction."""
+        t_start = perf_counter()
+        nx, x0s, bounded = self._nx, self._x0s, self.bounded
         if self.horizon is not None:
             self.horizon.forget()   # p may have changed in place since the last solve
-        z = np.clip(np.asarray(guess.z, float), ocp.lbz, ocp.ubz)
-        lam_g = np.zeros(ocp.ng) if guess.lam_g is None else np.asarray(guess.lam_g, float).copy()
-        lam_b = np.zeros(len(bounded)) if guess.lam_z is None else np.asarray(guess.lam_z, float)[bounded].copy()
-        rti = opts["mode"] == "rti"
-        max_iter = 1 if rti else int(opts["max_iter"])
-        mu, qp_iters, ls_fail, status, native, kkt, iteration = 0.0, 0, 0, "max_iter", "", np.inf, 0
-        kkt_prev = np.inf
-        zeros = np.zeros(ocp.nz)
-        for iteration in range(1, max_iter + 1):
-            t0 = time.perf_counter()
+        z, pp = self._zl, self._pp
+        _clip(guess.z, self._lbz, self._ubz, out=z)
+        np.copyto(pp, p)
+        # the guess continues the last solution when its x_1 is that solution's x_2 as `OCP.shift` moves it
+        # (bit for bit: the same scaling round trip); then the prediction of x_0 is that solution's x_1
+        pred = self._x2 is not None and z[nx:2 * nx].tobytes() == self._x2
+        if pred:
+            z[:nx] = self._x1
+        np.multiply(z[:nx], self._sx, out=pp[x0s])   # the prepared x0 (physical) in place of the measurement
+        t0 = perf_counter()
+        grad, g, Jv = self._linearize(z, pp)
+        t_feedback = perf_counter()
+        beq, lb, ub = self._beq, self._lb, self._ub
+        np.negative(g, out=beq)
+        beq[:nx] += (p[x0s] - pp[x0s]) * self._isx   # the measured x0 in the initial-state row (exact)
+        zb = np.take(z, bounded, out=self._zb)
+        np.subtract(self._lbz_b, zb, out=lb)
+        np.subtract(self._ubz_b, zb, out=ub)
+        warm = None
+        if self.adapter.warm_starts:
+            ng = self.ocp.ng
+            y = np.zeros(ng + len(bounded))
+            if guess.lam_g is not None:
+                y[:ng] = guess.lam_g
+            if guess.lam_z is not None:
+                y[ng:] = np.asarray(guess.lam_z)[bounded]
+            warm = (self._zeros, y)
+        res = self.adapter.solve(grad, Jv, beq, lb, ub, warm=warm)
+        core = (t_feedback - t0, res.build_s, res.solve_s)
+        info = {"qp_iterations": res.iterations, "prepared_at": "prediction" if pred else "guess"}
+        status = res.status
+        zn = None
+        if status in USABLE:
+            if res.x is not None:
+                zn = z + res.x
+            if zn is None or not math.isfinite(zn.sum()):   # finite only if every entry is
+                status = "numerical_error"
+        if zn is None or status not in USABLE:
+            self._x2 = None
+            times = {"linearize": core[0], "qp_build": core[1], "qp_solve": core[2],
+                     "other": (perf_counter() - t_start) - sum(core)}
+            return StepSolution(status, None, None, None, iterations=1, times=times, native_status=res.native_status,
+                                info=info)
+        ng = self.ocp.ng
+        lam_z = np.zeros(self.ocp.nz)
+        lam_z[bounded] = res.y[ng:]
+        X, U, obj = self._finish(zn, p)
+        np.copyto(self._x1, zn[nx:2 * nx])
+        x2 = self._x2_buf   # the next guess's x_1 as `OCP.shift` computes it from this solution
+        np.multiply(zn[2 * nx:3 * nx], self._sx, out=x2)
+        np.divide(x2, self._sx, out=x2)
+        _clip(x2, self._lbz[nx:2 * nx], self._ubz[nx:2 * nx], out=x2)
+        self._x2 = x2.tobytes()
+        t_done = perf_counter()
+        times = {"linearize": core[0], "qp_build": core[1], "qp_solve": core[2],
+                 "other": (t_done - t_start) - sum(core),
+                 "feedback": t_done - t_feedback,   # what the vehicle waits for once x_k is measured
+                 "prepare": t_feedback - t_start}   # before x_k arrives
+        return StepSolution(status, Iterate(zn, res.y[:ng].copy(), lam_z), X, U, iterations=1, objective=obj,
+                            times=times, native_status=res.native_status, info=info)
+
+    def _finish(self, z, p):
+        """Clip ``z`` in place (removes the QP's own bound tolerance only, <= eps) and return the physical
+        ``X`` (N+1, nx), ``U`` (N, nu) and the objective ``J(z)`` (numpy on the compiled path)."""
+        _clip(z, self._lbz, self._ubz, out=z)
+        ocp = self.ocp
+        Z = z * ocp.scale_z
+        X, U = Z[:self._nX].reshape(ocp.N + 1, ocp.nx), Z[self._nX:].reshape(ocp.N, ocp.nu)
+        if self.horizon is None:
+            return X, U, float(ocp.cost(z, p))
+        d = self._d
+        np.subtract(Z, self._ref, out=d)
+        d[:self._nX] -= p[self._xr]
+        np.multiply(d, d, out=d)
+        return X, U, float(self._W @ d)
+
+    # ---- SQP to convergence ----------------------------------------------------------------------
+    def _solve_sqp(self, p, guess):
+        t_start = perf_counter()
+        ocp, opts, bounded = self.ocp, self.opts, self.bounded
+        t_lin = t_build = t_qp = 0.0
+        if self.horizon is not None:
+            self.horizon.forget()   # p may have changed in place since the last solve
+        z = _clip(guess.z, self._lbz, self._ubz)
+        lam_g = np.zeros(ocp.ng) if guess.lam_g is None else np.array(guess.lam_g, float)
+        lam_b = np.zeros(len(bounded)) if guess.lam_z is None else np.asarray(guess.lam_z, float)[bounded]
+        kkt_stop = opts["stop"] == "kkt"
+        max_iter = int(opts["max_iter"])
+        mu, qp_iters, ls_fail, status, native, kkt, n_qp = 0.0, 0, 0, "max_iter", "", np.inf, 0
+        kkt_prev = res_prev = np.inf
+        resid = None
+        tol, acc = opts["tol"], opts["acceptable_tol"]
+        r_max = np.inf
+        for iteration in range(1, max_iter + 2):
+            if iteration > max_iter and not kkt_stop:
+                status = "inaccurate" if kkt <= acc else "max_iter"
+                break
+            t0 = perf_counter()
             grad, g, Jv = self._linearize(z, p)
-            t_feedback = time.perf_counter()
-            times["linearize"] += t_feedback - t0
-            zb = z[bounded]
-            warm = (zeros, np.concatenate([lam_g, lam_b])) if self.adapter.warm_starts else None
-            res = self.adapter.solve(grad, Jv, -g, self._lbz_b - zb, self._ubz_b - zb, warm=warm)
-            times["qp_build"] += res.build_s
-            times["qp_solve"] += res.solve_s
+            t_lin += perf_counter() - t0
+            if kkt_stop:   # acados' test: the residuals at this iterate, before its QP
+                resid = self.residuals(z, grad, g, Jv, lam_g, lam_b)
+                r_max = max(resid)
+                if self._kkt_met(resid):
+                    status = "optimal"
+                    break
+                if r_max <= acc and r_max > 0.5 * res_prev:
+                    status = "inaccurate"   # no longer contracting: at the QP's accuracy floor
+                    break
+                res_prev = r_max
+            if iteration > max_iter:   # kkt: out of iterations, judged by the residuals at the last iterate
+                status = "inaccurate" if r_max <= acc else "max_iter"
+                break
+            zb = np.take(z, bounded, out=self._zb)
+            np.subtract(self._lbz_b, zb, out=self._lb)
+            np.subtract(self._ubz_b, zb, out=self._ub)
+            np.negative(g, out=self._beq)
+            warm = (self._zeros, np.concatenate([lam_g, lam_b])) if self.adapter.warm_starts else None
+            res = self.adapter.solve(grad, Jv, self._beq, self._lb, self._ub, warm=warm)
+            n_qp += 1
+            t_build += res.build_s
+            t_qp += res.solve_s
             qp_iters += res.iterations
             native = res.native_status
             if res.status not in USABLE or res.x is None:
                 status = res.status
                 break
             dz = res.x
-            y_eq, y_b = (res.y[: ocp.ng], res.y[ocp.ng:]) if res.y is not None else (lam_g, lam_b)
-            kkt = max(float(np.max(np.abs(dz))), float(np.max(np.abs(g))))
-            if rti:
-                z, lam_g, lam_b, status = z + dz, y_eq, y_b, res.status
-                break
+            ng = ocp.ng
+            y_eq, y_b = (res.y[:ng], res.y[ng:]) if res.y is not None else (lam_g, lam_b)
+            kkt = max(float(np.abs(dz).max()), float(np.abs(g).max()))
             alpha, floor = 1.0, False
-            if kkt <= opts["acceptable_tol"] and kkt > 0.5 * kkt_prev:
+            if not kkt_stop and kkt <= acc and kkt > 0.5 * kkt_prev:
                 floor = True   # no longer contracting: at the QP's accuracy floor, take the step and stop
-            elif opts["line_search"] and kkt > opts["tol"]:
-                t_ls = time.perf_counter()
-                mu = max(mu, opts["merit_mu_factor"] * float(np.max(np.abs(y_eq), initial=0.0)))
-                g1 = float(np.sum(np.abs(g)))
+            elif opts["line_search"] and kkt > tol:
+                mu = max(mu, opts["merit_mu_factor"] * float(np.abs(y_eq).max(initial=0.0)))
+                g1 = float(np.abs(g).sum())
                 phi0 = self._cost(z, p) + mu * g1   # g is this iteration's: no constraint evaluation
                 slope = float(grad @ dz) - mu * g1   # directional derivative of the merit
                 t_lin_ls = 0.0
@@ -219,18 +381,18 @@ class Sqp(Backend):
                     if alpha == 1.0 and self.horizon is not None:
                         # the full step's merit from its linearisation: kept, so an accepted step (the usual
                         # case) starts the next iteration without evaluating the model again
-                        t_a = time.perf_counter()
+                        t_b = perf_counter()
                         _, g_try, _ = self.horizon.linearize(z_try, p)
+                        t_lin_ls += perf_counter() - t_b
                         phi = self.horizon.cost(z_try, p) + mu * float(np.abs(g_try).sum())
-                        t_lin_ls += time.perf_counter() - t_a
                     else:
                         phi = self._merit(z_try, p, mu)
                     if phi <= phi0 + opts["armijo"] * alpha * slope:
                         break
                     if alpha * opts["backtrack"] < opts["min_step"]:
                         ls_fail += 1
-                        if kkt <= opts["acceptable_tol"]:   # merit differences are round-off here
-                            alpha, floor = 1.0, True
+                        if kkt <= acc:   # merit differences are round-off here
+                            alpha, floor = 1.0, not kkt_stop
                         elif kkt <= opts["full_step_tol"]:
                             # local region: the L1 merit rejects the full Gauss-Newton step (Maratos-like,
                             # measured on lemniscate-const / circle-2 / l-shape: stalls at |dz| ~ 1e-6 with an
@@ -238,39 +400,37 @@ class Sqp(Backend):
                             alpha = 1.0
                         break
                     alpha *= opts["backtrack"]
-                times["linearize"] += t_lin_ls
-                times["other"] += time.perf_counter() - t_ls - t_lin_ls
-            z = z + alpha * dz
-            lam_g = lam_g + alpha * (y_eq - lam_g)
-            lam_b = lam_b + alpha * (y_b - lam_b)
+                t_lin += t_lin_ls
+            if alpha == 1.0:
+                z = z + dz
+                lam_g, lam_b = y_eq, y_b
+            else:
+                z = z + alpha * dz
+                lam_g = lam_g + alpha * (y_eq - lam_g)
+                lam_b = lam_b + alpha * (y_b - lam_b)
             kkt_prev = kkt
-            if kkt <= opts["tol"]:
-                status = res.status
-                break
-            if floor:
-                status = "inaccurate"
-                break
-        else:
-            status = "inaccurate" if kkt <= opts["acceptable_tol"] else "max_iter"
+            if not kkt_stop:
+                if kkt <= tol:
+                    status = res.status
+                    break
+                if floor:
+                    status = "inaccurate"
+                    break
         info = {"qp_iterations": qp_iters, "kkt": kkt, "ls_failures": ls_fail, "mu": mu}
-        t_end = time.perf_counter()
-        if status not in USABLE or not np.all(np.isfinite(z)):
+        if resid is not None:
+            info["residuals"] = dict(zip(("stat", "eq", "ineq", "comp"), resid))
+        times = {"linearize": t_lin, "qp_build": t_build, "qp_solve": t_qp, "other": 0.0}
+        if status not in USABLE or not np.isfinite(z).all():
             status = status if status not in USABLE else "numerical_error"
-            times["other"] += (t_end - t_start) - sum(times.values())
-            return StepSolution(status, None, None, None, iterations=iteration, times=times, native_status=native,
+            times["other"] = (perf_counter() - t_start) - t_lin - t_build - t_qp
+            return StepSolution(status, None, None, None, iterations=n_qp, times=times, native_status=native,
                                 info=info)
-        z = np.clip(z, ocp.lbz, ocp.ubz)   # removes the QP's own bound tolerance only (<= eps)
         lam_z = np.zeros(ocp.nz)
         lam_z[bounded] = lam_b
-        X, U = ocp.split(z)
-        obj = self._cost(z, p)
-        t_done = time.perf_counter()
-        times["other"] += (t_done - t_start) - sum(times.values())
-        if rti:   # the split a deployment runs: preparation before x_k arrives, feedback once it is known
-            times["feedback"] = t_done - t_feedback
-            times["prepare"] = t_feedback - t_start
-        return StepSolution(status, Iterate(z, lam_g, lam_z), X, U, iterations=iteration, objective=obj,
-                            times=times, native_status=native, info=info)
+        X, U, obj = self._finish(z, p)
+        times["other"] = (perf_counter() - t_start) - t_lin - t_build - t_qp
+        return StepSolution(status, Iterate(z, np.array(lam_g, copy=True), lam_z), X, U, iterations=n_qp,
+                            objective=obj, times=times, native_status=native, info=info)
 
     def settings(self) -> dict:
         return {"backend": self.name, **self.opts, "qp": self.adapter.describe(), "compile": self.compile_info()}

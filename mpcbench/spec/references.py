@@ -149,7 +149,7 @@ def wrap_angle(a):
 def shift_yaw_window(x_ref: np.ndarray, psi_measured: float, yaw_idx: int) -> np.ndarray:
     """[choice] shift the whole yaw reference by the multiple of 2 pi that brings its first value
     nearest the measured yaw (spec section 6), so the quadratic cost stays smooth."""
-    k = np.round((psi_measured - x_ref[0, yaw_idx]) / (2 * np.pi))
+    k = round((float(psi_measured) - float(x_ref[0, yaw_idx])) / (2 * np.pi))   # half to even, as np.round
     if k == 0:
         return x_ref
     out = x_ref.copy()

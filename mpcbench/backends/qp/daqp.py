@@ -20,13 +20,14 @@ The adapter needs the stage structure ``(N, nx, nu)`` (``structure=``) and a dia
 from __future__ import annotations
 
 import inspect
-import time
+import math
+from time import perf_counter
 from functools import lru_cache
 
 import numpy as np
 import scipy.sparse as sp
 
-from mpcbench.backends.base import map_status
+from mpcbench.backends.base import USABLE, map_status
 from mpcbench.backends.options import Option
 from mpcbench.backends.qp.base import QpAdapter, QpResult, exception_result, finite_status, infeasible_bounds
 from mpcbench.codegen import compile_functions
@@ -118,6 +119,9 @@ class Adapter(QpAdapter):
         rbuf.set_res(1, memoryview(b["y"]))
         self._rbuf = rbuf
         self._solved = False
+        self._info = {"condensed_n": N * nu, "condensed_m": self.nbx}   # the same every solve (read only)
+        # the arrays `solve` reads its values from: a caller may write into them and pass them back (no copies)
+        self.inputs = {k: b[k] for k in ("Jv", "q", "beq", "lb", "ub")}
 
     def _condensing_functions(self, rows, cols):
         """CasADi ``condense(Jv, q, beq, lb, ub) -> (Hc, fc, A, bupper, blower, G, c)`` and
@@ -180,31 +184,36 @@ class Adapter(QpAdapter):
         return condense, recover
 
     def solve(self, q, Aeq_values, beq, lb, ub, warm=None):
-        t0 = time.perf_counter()
-        if np.any(lb > ub):
-            return infeasible_bounds(lb, ub, t0, NAME)
+        """``build_s`` is the condensing call, ``solve_s`` DAQP's call and the recovery (the compiled calls
+        and the solver, as timed around them); the copies into the bound buffers are neither."""
+        if (lb > ub).any():
+            return infeasible_bounds(lb, ub, perf_counter(), NAME)
         b = self._bind
-        np.copyto(b["Jv"], Aeq_values)
-        np.copyto(b["q"], q)
-        np.copyto(b["beq"], beq)
-        np.copyto(b["lb"], lb)
-        np.copyto(b["ub"], ub)
+        for key, val in (("Jv", Aeq_values), ("q", q), ("beq", beq), ("lb", lb), ("ub", ub)):
+            if val is not b[key]:   # a caller writing into `inputs` itself needs no copy
+                np.copyto(b[key], val)
         self._solved = True
+        t0 = perf_counter()
         self._condense()
-        t1 = time.perf_counter()
+        t1 = perf_counter()
         try:
             du, _, flag, info = self._solve(b["Hc"], b["fc"], b["A"], b["bupper"], b["blower"], **self.opts)
         except Exception as exc:
             return exception_result(exc, t1, t0)
-        t2 = time.perf_counter()
-        flag = int(flag)
+        t2 = perf_counter()
         np.copyto(b["du"], du)
         np.copyto(b["lam"], info["lam"])
+        t2b = perf_counter()
         self._recover()
+        t3 = perf_counter()
         x, y = b["x"].copy(), b["y"].copy()
-        status = finite_status(map_status(STATUS, flag, NAME), x, y)
-        return QpResult(x, y, status, int(info.get("iterations", 0)), NAMES.get(flag, str(flag)), t2 - t1,
-                        t1 - t0, {"condensed_n": self.N * self.nu, "condensed_m": self.nbx})
+        status = STATUS.get(flag)
+        if status is None:
+            status = map_status(STATUS, int(flag), NAME)
+        if status in USABLE and not math.isfinite(x.sum() + y.sum()):   # finite only if every entry is
+            status = "numerical_error"
+        return QpResult(x, y, status, int(info["iterations"]), NAMES.get(flag) or str(flag), (t2 - t1) + (t3 - t2b),
+                        t1 - t0, self._info)
 
     def last_qp(self) -> dict:
         """The last QP, from the bound input buffers (they hold it until the next solve: no copies per step)."""
