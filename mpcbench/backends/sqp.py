@@ -106,6 +106,10 @@ class Sqp(Backend):
     def preset_problems(cls, preset: SolverPreset) -> list[tuple[str, str, object]]:
         found = problems("options", preset.options, cls.OPTIONS)
         qp_solver, route = cls._route(preset)
+        opts = {**DEFAULT_OPTIONS, **preset.options}
+        if not found and opts["mode"] == "rti" and opts["stop"] == "kkt":
+            found = [("options.stop", "'step' with mode = 'rti' (one QP step per control step: no stopping test)",
+                      "kkt")]
         if not found and route == "native" and qp_solver not in qp.NATIVE:
             found = [("options.qp_solver", f"one of {', '.join(qp.NATIVE)} with route = 'native' "
                       "(any qpsolvers name with route = 'qpsolvers')", qp_solver)]
@@ -207,11 +211,7 @@ class Sqp(Backend):
         bound violation (acados' ``ineq_fun + t`` with the smallest slacks ``t >= 0``), ``comp`` the
         largest multiplier x margin (``lam_b > 0`` at the upper bound times ``ub - z``, ``< 0`` times
         ``z - lb``). ``grad``, ``g``, ``Jv`` are the linearisation at ``z``."""
-        r = self._r
-        np.multiply(Jv, lam_g[self._Jg_rows], out=self._Jw)
-        np.add(grad, np.bincount(self._Jg_cols, self._Jw, minlength=self.ocp.nz), out=r)
-        r[self.bounded] += lam_b
-        stat = float(np.abs(r).max())
+        stat = float(np.abs(self.lagrangian_gradient(grad, Jv, lam_g, lam_b)).max())
         eq = float(np.abs(g).max())
         zb = z[self.bounded]
         up, lo = self._ubz_b - zb, zb - self._lbz_b   # margins (>= 0 when feasible)
@@ -219,6 +219,15 @@ class Sqp(Backend):
         comp = max(float(np.abs(np.maximum(lam_b, 0.0) * up).max(initial=0.0)),
                    float(np.abs(np.minimum(lam_b, 0.0) * lo).max(initial=0.0)))
         return stat, eq, ineq, comp
+
+    def lagrangian_gradient(self, grad, Jv, lam_g, lam_b) -> np.ndarray:
+        """``grad J + Jg' lam_g + E' lam_b`` (scaled ``z``; ``Jv`` the nonzeros of ``Jg`` in the OCP's pattern).
+        The array is this backend's: copy to keep."""
+        r = self._r
+        np.multiply(Jv, lam_g[self._Jg_rows], out=self._Jw)
+        np.add(grad, np.bincount(self._Jg_cols, self._Jw, minlength=self.ocp.nz), out=r)
+        r[self.bounded] += lam_b
+        return r
 
     def _kkt_met(self, res) -> bool:
         o = self.opts
@@ -418,7 +427,7 @@ class Sqp(Backend):
                     break
         info = {"qp_iterations": qp_iters, "kkt": kkt, "ls_failures": ls_fail, "mu": mu}
         if resid is not None:
-            info["residuals"] = dict(zip(("stat", "eq", "ineq", "comp"), resid))
+            info["kkt_residuals"] = dict(zip(("stat", "eq", "ineq", "comp"), resid))   # at the returned iterate
         times = {"linearize": t_lin, "qp_build": t_build, "qp_solve": t_qp, "other": 0.0}
         if status not in USABLE or not np.isfinite(z).all():
             status = status if status not in USABLE else "numerical_error"

@@ -200,6 +200,10 @@ class MpcController:
             sol = StepSolution("exception", None, None, None, native_status=f"{type(exc).__name__}: {exc}"[:200])
         rec = {"status": sol.status, "native_status": sol.native_status, "iterations": sol.iterations,
                "objective": sol.objective, "fallback": False, **{f"t_{a}": b for a, b in sol.times.items()}}
+        res = sol.info.get("kkt_residuals")   # the final KKT residuals, where the backend has them (acados, kkt stop)
+        if res:
+            for key, val in res.items():
+                rec[f"kkt_{key}"] = val
         if sol.usable:
             self.prev, self.prev_U = sol.iterate, sol.U
             u = sol.U[0]

@@ -141,6 +141,13 @@ def summarize(problem: Problem, controller, log: RunLog, setup_s: float, deadlin
         vals = [r[key] for r in recs if key in r]
         splits[key[2:]] = time_summary_ms(vals)
     out["time_split_ms"] = splits
+    kkt = {}   # final KKT residuals per step (acados' four, inf norms, scaled units) where the backend reports them
+    for key in ("kkt_stat", "kkt_eq", "kkt_ineq", "kkt_comp"):
+        vals = np.array([r[key] for r in recs if r.get(key) is not None], float)
+        if len(vals):
+            kkt[key[4:]] = {"median": float(np.median(vals)), "max": float(np.max(vals)), "steps": int(len(vals))}
+    if kkt:
+        out["kkt_residuals"] = kkt
     model = getattr(controller, "gp_model", None)
     if model is not None:   # the fitted GP the run used (`gp_record.model_record`)
         out["gp_model"] = model
