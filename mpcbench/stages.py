@@ -266,6 +266,17 @@ class HorizonLinearization:
         """Drop the kept linearisation (call when ``p`` may have changed)."""
         self._have = False
 
+    def bind_outputs(self, grad: np.ndarray, Jv: np.ndarray) -> None:
+        """Write ``grad`` and the ``Jg`` nonzeros into these arrays from now on (e.g. a QP adapter's own
+        input buffers, so nothing is copied between the two); same sizes, float64, contiguous."""
+        for i, (name, arr) in enumerate((("grad", grad), ("Jv", Jv))):
+            old = getattr(self, name)
+            if arr.shape != old.shape or arr.dtype != old.dtype or not arr.flags.c_contiguous:
+                raise ValueError(f"bind_outputs: {name} must be a contiguous float64 array of shape {old.shape}")
+            setattr(self, name, arr)
+            self._lin_buf.set_res(0 if name == "grad" else 2, memoryview(arr))
+        self._have = False
+
     def linearize(self, z, p):
         """``(grad, g, Jg nonzeros)`` at scaled ``z`` (arrays owned by this object: copy to keep).
 

@@ -194,3 +194,27 @@ def test_kkt_preset_is_shipped_and_differs_from_sqp_daqp_only_in_its_stop():
     diff = {k for k in set(a.options) | set(b.options) if a.options.get(k) != b.options.get(k)}
     assert diff == {"stop", "tol_stat", "tol_eq", "tol_ineq", "tol_comp"}
     assert dict(a.native) == dict(b.native) and dataclasses.replace(b, name=a.name).backend == a.backend
+
+
+def test_compiled_residuals_equal_the_numpy_form(tmp_path, monkeypatch, nominal):
+    """With the compiled path on, the residuals come from one generated C function: same values as numpy."""
+    monkeypatch.delenv("MPCBENCH_COMPILE", raising=False)
+    monkeypatch.setenv("MPCBENCH_COMPILE_CACHE", str(tmp_path / "cache"))
+    pb, ocp = nominal
+    p, guess = _step_data(pb, ocp)
+    preset = get_preset("sqp-daqp-kkt")
+    be = make_backend(ocp, dataclasses.replace(preset, options={**preset.options, "compiled": True}))
+    if be._kkt_buf is None:
+        pytest.skip(f"nothing compiles here: {be.compile_info()['reason']}")
+    ref = make_backend(ocp, dataclasses.replace(preset, options={**preset.options, "compiled": False}))
+    rng = np.random.default_rng(5)
+    b = ocp.bounded
+    for _ in range(3):
+        z = guess.z + 0.8 * rng.standard_normal(ocp.nz)   # bounds violated too: ineq > 0
+        lam_g, lam_b = rng.standard_normal(ocp.ng), rng.standard_normal(len(b))
+        grad, g, Jv = be._linearize(z, p)
+        got = be._residuals_from_bounds(grad, g, Jv, lam_g, lam_b, ocp.lbz[b] - z[b], ocp.ubz[b] - z[b])
+        grad0, g0, Jv0 = ref._linearize(z, p)
+        want = ref.residuals(z, grad0, g0, Jv0, lam_g, lam_b)
+        assert want[2] > 0 and want[3] > 0
+        np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)

@@ -50,6 +50,7 @@ import math
 from time import perf_counter
 
 import numpy as np
+import scipy.sparse as sp
 from numpy._core.umath import clip as _clip   # the clip ufunc itself: np.clip's wrapper costs ~2 us a call
 
 from mpcbench.backends import qp
@@ -149,11 +150,51 @@ class Sqp(Backend):
             if horizon.available:
                 self.horizon = horizon
                 self._W = horizon.W   # the cost's weights per entry of z (physical)
+        if own is not None and self.horizon is not None and self.opts["mode"] == "rti":
+            # RTI evaluates the model once per solve, before its QP: the linearisation writes straight into
+            # the QP's inputs (SQP's line search linearises after its QP, so there they are copied)
+            self.horizon.bind_outputs(own["q"], own["Jv"])
+        self._hdiag = np.asarray(ocp.H.diagonal(), float)   # the cost's constant Hessian (diagonal, scaled z)
+        if abs(ocp.H - sp.diags(self._hdiag)).max() > 0:
+            self._hdiag = None   # not diagonal: dz' H dz as a product
+        self._kkt_buf = self._kkt_compile = None
+        if self.horizon is not None and self.opts["stop"] == "kkt":
+            self._compile_residuals()
         if self.horizon is None:
             # merit pieces in one call, from the shared expressions (interpreted CasADi VM)
             import casadi as ca
             self._merit_fn = ca.Function("sqp_merit", [ocp.z_sym, ocp.p_sym],
                                          [ocp.J_expr, ca.sum1(ca.fabs(ocp.g_expr))])
+
+    def _compile_residuals(self):
+        """`residuals` as one generated C function ``(grad, g, Jv, lam_g, lam_b, lb, ub) -> [stat, eq, ineq,
+        comp]`` called through bound buffers (the numpy form costs a dozen array calls per iteration); kept
+        as the numpy form where nothing compiles."""
+        import casadi as ca
+
+        from mpcbench.codegen import compile_functions
+        ocp, nb = self.ocp, len(self.bounded)
+        SX = ca.SX
+        grad, g, Jv = SX.sym("grad", ocp.nz), SX.sym("g", ocp.ng), SX.sym("Jv", self.nnz_J)
+        lam_g, lam_b, lb, ub = SX.sym("lam_g", ocp.ng), SX.sym("lam_b", nb), SX.sym("lb", nb), SX.sym("ub", nb)
+        E = ca.DM(ca.Sparsity.triplet(nb, ocp.nz, list(range(nb)), [int(i) for i in self.bounded]), 1.0)
+        r = grad + ca.mtimes(SX(ocp.Jg_sparsity, Jv).T, lam_g) + ca.mtimes(E.T, lam_b)
+        out = ca.vertcat(ca.mmax(ca.fabs(r)), ca.mmax(ca.fabs(g)),
+                         ca.fmax(ca.fmax(0.0, ca.mmax(lb)), -ca.mmin(ub)),
+                         ca.mmax(ca.fabs(lam_b * ca.if_else(lam_b > 0, ub, lb))))
+        fn = ca.Function("sqp_kkt_res", [grad, g, Jv, lam_g, lam_b, lb, ub], [out])
+        key = f"sqp-kkt-{ocp.problem.id}-N{ocp.N}-nz{ocp.nz}-nnz{self.nnz_J}-nb{nb}"
+        funcs, self._kkt_compile = compile_functions(key, [fn])
+        if funcs is None:
+            return
+        h = self.horizon
+        self._kkt_in = [h.grad, h.g, h.Jv, np.zeros(ocp.ng), np.zeros(nb), self._lb, self._ub]
+        self._kkt_out = np.zeros(4)
+        buf, self._kkt_call = funcs["sqp_kkt_res"].buffer()
+        for i, a in enumerate(self._kkt_in):
+            buf.set_arg(i, memoryview(a))
+        buf.set_res(0, memoryview(self._kkt_out))
+        self._kkt_buf = buf
 
     def _make_adapter(self):
         ocp = self.ocp
@@ -172,6 +213,10 @@ class Sqp(Backend):
                 info["cache"] = "miss"
             info["reason"] = info["reason"] or (None if own.compiled else f"QP condensing: {own.reason}")
             info["qp_library"] = own.library
+        if self._kkt_compile is not None:   # the KKT residuals' own small library
+            info["compile_s"] += self._kkt_compile.compile_s
+            if self._kkt_compile.cache == "miss" and info["cache"] is not None:
+                info["cache"] = "miss"
         return info
 
     # ---- one linearisation, as plain arrays ----------------------------------------------------
@@ -211,13 +256,24 @@ class Sqp(Backend):
         bound violation (acados' ``ineq_fun + t`` with the smallest slacks ``t >= 0``), ``comp`` the
         largest multiplier x margin (``lam_b > 0`` at the upper bound times ``ub - z``, ``< 0`` times
         ``z - lb``). ``grad``, ``g``, ``Jv`` are the linearisation at ``z``."""
+        zb = z[self.bounded]
+        return self._residuals_from_bounds(grad, g, Jv, lam_g, lam_b, self._lbz_b - zb, self._ubz_b - zb)
+
+    def _residuals_from_bounds(self, grad, g, Jv, lam_g, lam_b, lb, ub):
+        """`residuals` with the bounds as the QP has them: ``lb = lbz - z``, ``ub = ubz - z`` (bounded entries)."""
+        if self._kkt_buf is not None:
+            ins = self._kkt_in
+            for i, a in enumerate((grad, g, Jv, lam_g, lam_b, lb, ub)):
+                if a is not ins[i]:
+                    np.copyto(ins[i], a)
+            self._kkt_call()
+            o = self._kkt_out
+            return float(o[0]), float(o[1]), float(o[2]), float(o[3])
         stat = float(np.abs(self.lagrangian_gradient(grad, Jv, lam_g, lam_b)).max())
         eq = float(np.abs(g).max())
-        zb = z[self.bounded]
-        up, lo = self._ubz_b - zb, zb - self._lbz_b   # margins (>= 0 when feasible)
-        ineq = max(0.0, -float(up.min(initial=0.0)), -float(lo.min(initial=0.0)))
-        comp = max(float(np.abs(np.maximum(lam_b, 0.0) * up).max(initial=0.0)),
-                   float(np.abs(np.minimum(lam_b, 0.0) * lo).max(initial=0.0)))
+        ineq = max(0.0, float(lb.max(initial=0.0)), -float(ub.min(initial=0.0)))
+        # lam_b > 0: upper bound, margin ub; < 0: lower bound, margin -lb (so lam_b * lb >= 0 there)
+        comp = float(np.abs(lam_b * np.where(lam_b > 0.0, ub, lb)).max(initial=0.0))
         return stat, eq, ineq, comp
 
     def lagrangian_gradient(self, grad, Jv, lam_g, lam_b) -> np.ndarray:
@@ -293,9 +349,8 @@ class Sqp(Backend):
         lam_z[bounded] = res.y[ng:]
         X, U, obj = self._finish(zn, p)
         np.copyto(self._x1, zn[nx:2 * nx])
-        x2 = self._x2_buf   # the next guess's x_1 as `OCP.shift` computes it from this solution
-        np.multiply(zn[2 * nx:3 * nx], self._sx, out=x2)
-        np.divide(x2, self._sx, out=x2)
+        x2 = self._x2_buf   # the next guess's x_1 as `OCP.shift` computes it from this solution: (z s)[...] / s
+        np.divide(X[2], self._sx, out=x2)
         _clip(x2, self._lbz[nx:2 * nx], self._ubz[nx:2 * nx], out=x2)
         self._x2 = x2.tobytes()
         t_done = perf_counter()
@@ -324,20 +379,21 @@ class Sqp(Backend):
     # ---- SQP to convergence ----------------------------------------------------------------------
     def _solve_sqp(self, p, guess):
         t_start = perf_counter()
-        ocp, opts, bounded = self.ocp, self.opts, self.bounded
+        ocp, opts, bounded, horizon = self.ocp, self.opts, self.bounded, self.horizon
         t_lin = t_build = t_qp = 0.0
-        if self.horizon is not None:
-            self.horizon.forget()   # p may have changed in place since the last solve
+        if horizon is not None:
+            horizon.forget()   # p may have changed in place since the last solve
         z = _clip(guess.z, self._lbz, self._ubz)
         lam_g = np.zeros(ocp.ng) if guess.lam_g is None else np.array(guess.lam_g, float)
         lam_b = np.zeros(len(bounded)) if guess.lam_z is None else np.asarray(guess.lam_z, float)[bounded]
         kkt_stop = opts["stop"] == "kkt"
         max_iter = int(opts["max_iter"])
         mu, qp_iters, ls_fail, status, native, kkt, n_qp = 0.0, 0, 0, "max_iter", "", np.inf, 0
-        kkt_prev = res_prev = np.inf
+        kkt_prev = res_prev = r_max = np.inf
         resid = None
         tol, acc = opts["tol"], opts["acceptable_tol"]
-        r_max = np.inf
+        lb, ub, beq, zb = self._lb, self._ub, self._beq, self._zb
+        J_z = g1_z = None   # J(z), ||g(z)||_1 when already known (from the accepted full step's evaluation)
         for iteration in range(1, max_iter + 2):
             if iteration > max_iter and not kkt_stop:
                 status = "inaccurate" if kkt <= acc else "max_iter"
@@ -345,8 +401,11 @@ class Sqp(Backend):
             t0 = perf_counter()
             grad, g, Jv = self._linearize(z, p)
             t_lin += perf_counter() - t0
+            np.take(z, bounded, out=zb)
+            np.subtract(self._lbz_b, zb, out=lb)   # -(margin to the lower bound)
+            np.subtract(self._ubz_b, zb, out=ub)   # margin to the upper bound
             if kkt_stop:   # acados' test: the residuals at this iterate, before its QP
-                resid = self.residuals(z, grad, g, Jv, lam_g, lam_b)
+                resid = self._residuals_from_bounds(grad, g, Jv, lam_g, lam_b, lb, ub)
                 r_max = max(resid)
                 if self._kkt_met(resid):
                     status = "optimal"
@@ -355,15 +414,12 @@ class Sqp(Backend):
                     status = "inaccurate"   # no longer contracting: at the QP's accuracy floor
                     break
                 res_prev = r_max
-            if iteration > max_iter:   # kkt: out of iterations, judged by the residuals at the last iterate
-                status = "inaccurate" if r_max <= acc else "max_iter"
-                break
-            zb = np.take(z, bounded, out=self._zb)
-            np.subtract(self._lbz_b, zb, out=self._lb)
-            np.subtract(self._ubz_b, zb, out=self._ub)
-            np.negative(g, out=self._beq)
+                if iteration > max_iter:   # out of iterations, judged by the residuals at the last iterate
+                    status = "inaccurate" if r_max <= acc else "max_iter"
+                    break
+            np.negative(g, out=beq)
             warm = (self._zeros, np.concatenate([lam_g, lam_b])) if self.adapter.warm_starts else None
-            res = self.adapter.solve(grad, Jv, self._beq, self._lb, self._ub, warm=warm)
+            res = self.adapter.solve(grad, Jv, beq, lb, ub, warm=warm)
             n_qp += 1
             t_build += res.build_s
             t_qp += res.solve_s
@@ -375,28 +431,37 @@ class Sqp(Backend):
             dz = res.x
             ng = ocp.ng
             y_eq, y_b = (res.y[:ng], res.y[ng:]) if res.y is not None else (lam_g, lam_b)
-            kkt = max(float(np.abs(dz).max()), float(np.abs(g).max()))
-            alpha, floor = 1.0, False
+            g_max = resid[1] if kkt_stop else float(np.abs(g).max())
+            kkt = max(float(np.abs(dz).max()), g_max)
+            alpha, floor, z_next = 1.0, False, None
+            J_next = g1_next = None
             if not kkt_stop and kkt <= acc and kkt > 0.5 * kkt_prev:
                 floor = True   # no longer contracting: at the QP's accuracy floor, take the step and stop
             elif opts["line_search"] and kkt > tol:
                 mu = max(mu, opts["merit_mu_factor"] * float(np.abs(y_eq).max(initial=0.0)))
-                g1 = float(np.abs(g).sum())
-                phi0 = self._cost(z, p) + mu * g1   # g is this iteration's: no constraint evaluation
-                slope = float(grad @ dz) - mu * g1   # directional derivative of the merit
-                t_lin_ls = 0.0
+                g1 = g1_z if g1_z is not None else float(np.abs(g).sum())
+                J0 = J_z if J_z is not None else self._cost(z, p)
+                phi0 = J0 + mu * g1   # g is this iteration's: no constraint evaluation
+                gd = float(grad @ dz)
+                slope = gd - mu * g1   # directional derivative of the merit
+                # J is quadratic: J(z + a dz) = J + a gd + a^2 dHd / 2 (exact, H constant)
+                dHd = float(self._hdiag @ (dz * dz)) if self._hdiag is not None else float(dz @ (ocp.H @ dz))
                 while True:
-                    z_try = z + alpha * dz
-                    if alpha == 1.0 and self.horizon is not None:
+                    z_try = z + dz if alpha == 1.0 else z + alpha * dz
+                    J_try = J0 + alpha * gd + 0.5 * alpha * alpha * dHd
+                    if alpha == 1.0 and horizon is not None:
                         # the full step's merit from its linearisation: kept, so an accepted step (the usual
                         # case) starts the next iteration without evaluating the model again
                         t_b = perf_counter()
-                        _, g_try, _ = self.horizon.linearize(z_try, p)
-                        t_lin_ls += perf_counter() - t_b
-                        phi = self.horizon.cost(z_try, p) + mu * float(np.abs(g_try).sum())
+                        _, g_try, _ = horizon.linearize(z_try, p)
+                        t_lin += perf_counter() - t_b
+                        g1_try = float(np.abs(g_try).sum())
+                        phi = J_try + mu * g1_try
                     else:
+                        g1_try = None
                         phi = self._merit(z_try, p, mu)
                     if phi <= phi0 + opts["armijo"] * alpha * slope:
+                        z_next, J_next, g1_next = z_try, J_try, g1_try
                         break
                     if alpha * opts["backtrack"] < opts["min_step"]:
                         ls_fail += 1
@@ -409,14 +474,14 @@ class Sqp(Backend):
                             alpha = 1.0
                         break
                     alpha *= opts["backtrack"]
-                t_lin += t_lin_ls
             if alpha == 1.0:
-                z = z + dz
+                z = z_next if z_next is not None else z + dz
                 lam_g, lam_b = y_eq, y_b
             else:
-                z = z + alpha * dz
+                z = z_next if z_next is not None else z + alpha * dz
                 lam_g = lam_g + alpha * (y_eq - lam_g)
                 lam_b = lam_b + alpha * (y_b - lam_b)
+            J_z, g1_z = J_next, g1_next
             kkt_prev = kkt
             if not kkt_stop:
                 if kkt <= tol:
@@ -429,7 +494,7 @@ class Sqp(Backend):
         if resid is not None:
             info["kkt_residuals"] = dict(zip(("stat", "eq", "ineq", "comp"), resid))   # at the returned iterate
         times = {"linearize": t_lin, "qp_build": t_build, "qp_solve": t_qp, "other": 0.0}
-        if status not in USABLE or not np.isfinite(z).all():
+        if status not in USABLE or not math.isfinite(z.sum()):   # finite only if every entry is
             status = status if status not in USABLE else "numerical_error"
             times["other"] = (perf_counter() - t_start) - t_lin - t_build - t_qp
             return StepSolution(status, None, None, None, iterations=n_qp, times=times, native_status=native,
