@@ -24,6 +24,18 @@ Preset options (``[options]``):
   is taken and the solve stops (this can happen after a few iterations, long before
   ``max_iter``); running out of iterations is ``inaccurate`` below it and ``max_iter`` above. (QPs solved to 1e-6 cannot always
   give steps below 1e-8: ProxQP floored at ~2e-8 on circle-2.)
+- ``stop`` (``"step"``): ``"step"`` is the step-measure rule above; ``"kkt"`` stops as acados
+  does, on the KKT residuals at an iterate, evaluated after its linearisation and before its QP
+  (`Sqp.residuals`, acados' ``ocp_nlp_res_compute`` definitions, inf norms in scaled units):
+  stationarity ``||grad J + Jg' lam_g + E' lam_b||``, equality ``||g||``, inequality (largest
+  bound violation), complementarity (largest ``|multiplier x bound margin|``) each at most
+  ``tol_stat``, ``tol_eq``, ``tol_ineq``, ``tol_comp`` (1e-8 each, as the ``acados-sqp`` preset)
+  -> ``optimal``; the largest residual below ``acceptable_tol`` but no longer contracting
+  (> 0.5 x the previous one) -> ``inaccurate``; out of iterations: ``inaccurate`` below
+  ``acceptable_tol``, ``max_iter`` above. ``iterations`` counts the QPs solved; the residuals
+  at the returned iterate are ``info["kkt_residuals"]`` (the controller records them per step as
+  ``kkt_stat``, ``kkt_eq``, ``kkt_ineq``, ``kkt_comp``). ``tol`` then only skips the line search
+  once the step measure is below it. Not with ``mode = "rti"`` (refused at load).
 - Line search (SQP only): backtracking (Armijo) on the L1 merit ``phi = J + mu ||g||_1``
   with ``mu = max(mu, merit_mu_factor * ||y_eq||_inf)`` (``y_eq`` the QP's equality
   multipliers; ``mu`` is reset each control step), sufficient decrease ``armijo`` (1e-4),
@@ -32,11 +44,20 @@ Preset options (``[options]``):
   ``full_step_tol`` (1e-4): when the line search fails with the measure below it, the full
   step is taken and the iteration goes on (near the solution the merit test rejects good
   Gauss-Newton steps: stalls at ~1e-6 were measured with DAQP, an exact QP solver, too).
+  ``J`` along the step is its exact quadratic expansion ``J + a grad'dz + a^2 dz'H dz / 2``
+  (``H`` constant), so the full step's merit costs only the linearisation the next iteration
+  reuses.
 
-- RTI reports its split (``times["prepare"]``, ``times["feedback"]``, s): the feedback phase
-  is the QP (its data complete: ``x_k`` enters only the initial-state row ``g_0``), the
-  solution's extraction and the objective; the preparation is everything before it (the
-  linearisation at the shifted guess), which a split deployment runs before ``x_k`` arrives.
+- RTI splits the step as a real-time loop does (``times["prepare"]``, ``times["feedback"]``, s).
+  Preparation: the linearisation at the guess whose initial state is the *prediction*, the
+  previous solution's ``x_1`` (when the guess continues that solution, i.e. its ``x_1`` is that
+  solution's ``x_2`` as `OCP.shift` moves it; otherwise the guess's own ``x_0``: the first step,
+  after a fallback; ``info["prepared_at"]`` says which), with that state in place of the
+  measurement in ``p``: nothing in it depends on ``x_k``. Feedback: the measured ``x_k``
+  enters the initial-state row only, ``g_0 = (x_0 - x_k) / s_x``, linear in ``x_k``, so the
+  QP's ``beq_0 = -g_0 + (x_k - x_pred) / s_x`` is exact; then the QP (for ``daqp`` its
+  condensing too), the step and the solution's extraction and objective. The result's ``x_0``
+  is the measurement.
 - ``compiled`` (false): evaluate the linearisation, the merit and the cost through generated
   C (`mpcbench.stages.HorizonLinearization`, cached on disk by a hash of the code); where
   nothing can be compiled the interpreted functions run and the run records why
