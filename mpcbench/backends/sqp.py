@@ -151,13 +151,15 @@ class Sqp(Backend):
         self._nx, self._x0s, self._sx, self._isx = nx, ocp.layout["x0"], ocp.scale_x, 1.0 / ocp.scale_x
         self._lbz, self._ubz = ocp.lbz, ocp.ubz
         self._zl, self._pp, self._beq, self._zeros = np.zeros(nz), np.zeros(ocp.n_p), np.zeros(ocp.ng), np.zeros(nz)
-        self._zb, self._lb, self._ub = np.zeros(nb), np.zeros(nb), np.zeros(nb)
+        self._lb, self._ub = np.zeros(nb), np.zeros(nb)
         own = getattr(self.adapter, "inputs", None)   # an adapter's own input arrays: written in place, not copied
         if own is not None:
             self._beq, self._lb, self._ub = own["beq"], own["lb"], own["ub"]
+        self._beq0 = self._beq[:nx]   # the initial-state rows
         self._x1 = np.zeros(nx)   # RTI: the last solution's x_1 (scaled), the prediction of the next x_0
         self._x2 = None           # RTI: the bytes of the next guess's x_1 if it continues that solution; None: none
         self._x2_buf = np.zeros(nx)
+        self._pp_x0, self._d0, self._ones = self._pp[self._x0s], np.zeros(nx), np.ones(nz)   # views / work arrays
         self._nX, self._xr = (ocp.N + 1) * nx, ocp.layout["x_ref"]
         self._d, self._ref = np.zeros(nz), np.zeros(nz)   # the cost's residual, the reference (0 for thrusts)
         self._r, self._Jw = np.zeros(nz), np.zeros(self.nnz_J)
@@ -336,8 +338,10 @@ class Sqp(Backend):
         t_feedback = perf_counter()
         beq, lb, ub = self._beq, self._lb, self._ub
         np.negative(g, out=beq)
-        beq[:nx] += (p[x0s] - pp[x0s]) * self._isx   # the measured x0 in the initial-state row (exact)
-        zb = np.take(z, bounded, out=self._zb)
+        d0 = np.subtract(p[x0s], self._pp_x0, out=self._d0)   # the measured x0 in the initial-state row (exact)
+        np.multiply(d0, self._isx, out=d0)
+        np.add(self._beq0, d0, out=self._beq0)
+        zb = z[bounded]
         np.subtract(self._lbz_b, zb, out=lb)
         np.subtract(self._ubz_b, zb, out=ub)
         warm = None
@@ -357,7 +361,7 @@ class Sqp(Backend):
         if status in USABLE:
             if res.x is not None:
                 zn = z + res.x
-            if zn is None or not math.isfinite(zn.sum()):   # finite only if every entry is
+            if zn is None or not math.isfinite(zn.dot(self._ones)):   # a sum: finite only if every entry is
                 status = "numerical_error"
         if zn is None or status not in USABLE:
             self._x2 = None
@@ -413,7 +417,7 @@ class Sqp(Backend):
         kkt_prev = res_prev = r_max = np.inf
         resid = None
         tol, acc = opts["tol"], opts["acceptable_tol"]
-        lb, ub, beq, zb = self._lb, self._ub, self._beq, self._zb
+        lb, ub, beq = self._lb, self._ub, self._beq
         J_z = g1_z = None   # J(z), ||g(z)||_1 when already known (from the accepted full step's evaluation)
         for iteration in range(1, max_iter + 2):
             if iteration > max_iter and not kkt_stop:
@@ -422,7 +426,7 @@ class Sqp(Backend):
             t0 = perf_counter()
             grad, g, Jv = self._linearize(z, p)
             t_lin += perf_counter() - t0
-            np.take(z, bounded, out=zb)
+            zb = z[bounded]
             np.subtract(self._lbz_b, zb, out=lb)   # -(margin to the lower bound)
             np.subtract(self._ubz_b, zb, out=ub)   # margin to the upper bound
             if kkt_stop:   # acados' test: the residuals at this iterate, before its QP
@@ -515,7 +519,7 @@ class Sqp(Backend):
         if resid is not None:
             info["kkt_residuals"] = dict(zip(("stat", "eq", "ineq", "comp"), resid))   # at the returned iterate
         times = {"linearize": t_lin, "qp_build": t_build, "qp_solve": t_qp, "other": 0.0}
-        if status not in USABLE or not math.isfinite(z.sum()):   # finite only if every entry is
+        if status not in USABLE or not math.isfinite(z.dot(self._ones)):   # a sum: finite only if every entry is
             status = status if status not in USABLE else "numerical_error"
             times["other"] = (perf_counter() - t_start) - t_lin - t_build - t_qp
             return StepSolution(status, None, None, None, iterations=n_qp, times=times, native_status=native,

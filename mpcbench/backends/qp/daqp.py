@@ -122,6 +122,7 @@ class Adapter(QpAdapter):
         self._info = {"condensed_n": N * nu, "condensed_m": self.nbx}   # the same every solve (read only)
         # the arrays `solve` reads its values from: a caller may write into them and pass them back (no copies)
         self.inputs = {k: b[k] for k in ("Jv", "q", "beq", "lb", "ub")}
+        self._ones_x, self._ones_y = np.ones(self.n), np.ones(n_eq + nb)
 
     def _condensing_functions(self, rows, cols):
         """CasADi ``condense(Jv, q, beq, lb, ub) -> (Hc, fc, A, bupper, blower, G, c)`` and
@@ -210,7 +211,8 @@ class Adapter(QpAdapter):
         status = STATUS.get(flag)
         if status is None:
             status = map_status(STATUS, int(flag), NAME)
-        if status in USABLE and not math.isfinite(x.sum() + y.sum()):   # finite only if every entry is
+        # sums (as dot products with ones): finite only if every entry is
+        if status in USABLE and not math.isfinite(x.dot(self._ones_x) + y.dot(self._ones_y)):
             status = "numerical_error"
         return QpResult(x, y, status, int(info["iterations"]), NAMES.get(flag) or str(flag), (t2 - t1) + (t3 - t2b),
                         t1 - t0, self._info)
