@@ -29,7 +29,7 @@ import scipy.sparse as sp
 
 from mpcbench.backends.base import USABLE, map_status
 from mpcbench.backends.options import Option
-from mpcbench.backends.qp.base import QpAdapter, QpResult, exception_result, finite_status, infeasible_bounds
+from mpcbench.backends.qp.base import QpAdapter, QpResult, exception_result, infeasible_bounds
 from mpcbench.codegen import compile_functions
 
 NAME = "daqp"
