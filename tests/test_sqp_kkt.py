@@ -218,3 +218,22 @@ def test_compiled_residuals_equal_the_numpy_form(tmp_path, monkeypatch, nominal)
         want = ref.residuals(z, grad0, g0, Jv0, lam_g, lam_b)
         assert want[2] > 0 and want[3] > 0
         np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)
+
+
+def test_compiled_rti_daqp_writing_into_the_qp_inputs_equals_interpreted(tmp_path, monkeypatch):
+    """Compiled RTI with daqp: the linearisation writes straight into the adapter's inputs (no copies) and
+    the x0 embedding runs on those buffers; the closed loop equals the interpreted one."""
+    monkeypatch.delenv("MPCBENCH_COMPILE", raising=False)
+    monkeypatch.setenv("MPCBENCH_COMPILE_CACHE", str(tmp_path / "cache"))
+    pb = get_problem("lemniscate").replace(duration=1.0)
+    base = get_preset("rti-daqp")
+    logs = {}
+    for compiled in (False, True):
+        ctl = make_controller(pb, "nominal-mpc", dataclasses.replace(base, options={**base.options, "compiled": compiled}))
+        if compiled and not ctl.backend.compile_info()["compiled"]:
+            pytest.skip(f"nothing compiles here: {ctl.backend.compile_info()['reason']}")
+        if compiled:
+            assert ctl.backend.horizon.Jv is ctl.backend.adapter.inputs["Jv"]
+        logs[compiled] = simulate(pb, ctl)
+    np.testing.assert_allclose(logs[True].U, logs[False].U, atol=1e-8)
+    np.testing.assert_allclose(logs[True].X, logs[False].X, atol=1e-10)
