@@ -203,6 +203,10 @@ class MpcController:
         if ocp.soft:   # [m/s, rad/s] largest velocity-bound slack of the plan (0: no bound softened)
             rec["max_slack"] = (float(np.max(ocp.slacks(sol.iterate.z), initial=0.0))
                                 if sol.usable and sol.iterate is not None else float("nan"))
+        res = sol.info.get("kkt_residuals")   # the final KKT residuals, where the backend has them (acados, kkt stop)
+        if res:
+            for key, val in res.items():
+                rec[f"kkt_{key}"] = val
         if sol.usable:
             self.prev, self.prev_U = sol.iterate, sol.U
             u = sol.U[0]

@@ -20,15 +20,16 @@ The adapter needs the stage structure ``(N, nx, nu)`` (``structure=``) and a dia
 from __future__ import annotations
 
 import inspect
-import time
+import math
+from time import perf_counter
 from functools import lru_cache
 
 import numpy as np
 import scipy.sparse as sp
 
-from mpcbench.backends.base import map_status
+from mpcbench.backends.base import USABLE, map_status
 from mpcbench.backends.options import Option
-from mpcbench.backends.qp.base import QpAdapter, QpResult, exception_result, finite_status, infeasible_bounds
+from mpcbench.backends.qp.base import QpAdapter, QpResult, exception_result, infeasible_bounds
 from mpcbench.ocp.codegen import compile_functions
 
 NAME = "daqp"
@@ -111,7 +112,19 @@ class Adapter(QpAdapter):
         self.condensing = "sx" if N <= SX_MAX_N else "stage-loop"
         if self.condensing == "stage-loop":
             self._setup_loop(rows, cols, nbu, nb)
-            return
+        else:
+            self._setup_sx(rows, cols, nbu, nb)
+        b = self._bind
+        b.setdefault("A_c", np.zeros((self.nbx, nbu)))   # row-major: DAQP's wrapper converts otherwise
+        self._solved = False
+        self._info = {"condensed_n": nbu, "condensed_m": self.nbx}   # the same every solve (read only)
+        # the arrays `solve` reads its values from: a caller may write into them and pass them back (no copies)
+        self.inputs = {k: b[k] for k in ("Jv", "q", "beq", "lb", "ub")}
+        self._ones_x, self._ones_y = np.ones(self.n), np.ones(n_eq + nb)
+
+    def _setup_sx(self, rows, cols, nbu, nb):
+        """The compiled SX condensing and recovery (N <= `SX_MAX_N`), bound to preallocated buffers."""
+        N, nx, nu, n_eq = self.N, self.nx, self.nu, self.n_eq
         condense, recover = self._condensing_functions(rows, cols)
         # straight-line SX code (about 1 MB of C with the GP's pattern): -O1 builds it in ~7 s, -O2 took 35 s
         funcs, self.compile = compile_functions(f"daqp-condense-N{N}-nx{nx}-nu{nu}-{len(rows)}", [condense, recover],
@@ -125,7 +138,7 @@ class Adapter(QpAdapter):
                           "blower": np.zeros(nbu + self.nbx), "G_cm": np.zeros(self.nX * N * nu), "c": np.zeros(self.nX),
                           "du": np.zeros(nbu), "lam": np.zeros(nbu + self.nbx), "x": np.zeros(self.n),
                           "y": np.zeros(n_eq + nb)}
-        b["A"] = b["A_cm"].reshape(nbu, self.nbx).T       # a view: C-ordered (nbx, nbu) of column-major data
+        b["A"] = b["A_cm"].reshape(nbu, self.nbx).T       # a view: (nbx, nbu) of CasADi's column-major data
         buf, self._condense = condense.buffer()
         for i, k in enumerate(("Jv", "q", "beq", "lb", "ub")):
             buf.set_arg(i, memoryview(b[k]))
@@ -138,7 +151,6 @@ class Adapter(QpAdapter):
         rbuf.set_res(0, memoryview(b["x"]))
         rbuf.set_res(1, memoryview(b["y"]))
         self._rbuf = rbuf
-        self._solved = False
 
     def _setup_loop(self, rows, cols, nbu, nb):
         """The stage-loop condensing: the same condensed QP and recovery as `_condensing_functions`, in numpy
@@ -326,31 +338,39 @@ class Adapter(QpAdapter):
         return condense, recover
 
     def solve(self, q, Aeq_values, beq, lb, ub, warm=None):
-        t0 = time.perf_counter()
-        if np.any(lb > ub):
-            return infeasible_bounds(lb, ub, t0, NAME)
+        """``build_s`` is the condensing call, ``solve_s`` DAQP's call and the recovery (the compiled calls
+        and the solver, as timed around them); the copies into the bound buffers are neither."""
+        if (lb > ub).any():
+            return infeasible_bounds(lb, ub, perf_counter(), NAME)
         b = self._bind
-        np.copyto(b["Jv"], Aeq_values)
-        np.copyto(b["q"], q)
-        np.copyto(b["beq"], beq)
-        np.copyto(b["lb"], lb)
-        np.copyto(b["ub"], ub)
+        for key, val in (("Jv", Aeq_values), ("q", q), ("beq", beq), ("lb", lb), ("ub", ub)):
+            if val is not b[key]:   # a caller writing into `inputs` itself needs no copy
+                np.copyto(b[key], val)
         self._solved = True
+        t0 = perf_counter()
         self._condense()
-        t1 = time.perf_counter()
+        t1 = perf_counter()
+        np.copyto(b["A_c"], b["A"])   # one copy here is cheaper than the conversion inside daqp.solve (measured)
+        t1b = perf_counter()
         try:
-            du, _, flag, info = self._solve(b["Hc"], b["fc"], b["A"], b["bupper"], b["blower"], **self.opts)
+            du, _, flag, info = self._solve(b["Hc"], b["fc"], b["A_c"], b["bupper"], b["blower"], **self.opts)
         except Exception as exc:
-            return exception_result(exc, t1, t0)
-        t2 = time.perf_counter()
-        flag = int(flag)
+            return exception_result(exc, t1b, t0)
+        t2 = perf_counter()
         np.copyto(b["du"], du)
         np.copyto(b["lam"], info["lam"])
+        t2b = perf_counter()
         self._recover()
+        t3 = perf_counter()
         x, y = b["x"].copy(), b["y"].copy()
-        status = finite_status(map_status(STATUS, flag, NAME), x, y)
-        return QpResult(x, y, status, int(info.get("iterations", 0)), NAMES.get(flag, str(flag)), t2 - t1,
-                        t1 - t0, {"condensed_n": self.N * self.nu + 2 * self.ns, "condensed_m": self.nbx})
+        status = STATUS.get(flag)
+        if status is None:
+            status = map_status(STATUS, int(flag), NAME)
+        # sums (as dot products with ones): finite only if every entry is
+        if status in USABLE and not math.isfinite(x.dot(self._ones_x) + y.dot(self._ones_y)):
+            status = "numerical_error"
+        return QpResult(x, y, status, int(info["iterations"]), NAMES.get(flag) or str(flag), (t2 - t1b) + (t3 - t2b),
+                        t1 - t0, self._info)
 
     def last_qp(self) -> dict:
         """The last QP, from the bound input buffers (they hold it until the next solve: no copies per step)."""
