@@ -35,7 +35,7 @@ def test_fingerprint_covers_source_not_docs_or_data(tmp_path):
     (pkg / "data" / "problems" / "x.toml").write_text('id = "x"\n')
     (pkg / "data" / "problems" / "__init__.py").write_text("")     # an installed package's data directory
     assert F.fingerprint_of(pkg) == fp
-    f = pkg / "harness" / "verdicts.py"
+    f = pkg / "harness" / "report" / "verdicts.py"
     f.write_text(f.read_text() + "\n# one more line\n")
     assert F.fingerprint_of(pkg) != fp
     f.rename(pkg / "harness" / "verdicts2.py")                      # same bytes, another path

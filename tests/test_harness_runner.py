@@ -238,9 +238,12 @@ def test_warmup_without_reset_would_differ():
     from mpcbench.control.simulate import simulate
     from mpcbench.spec.catalog import get_preset
     from mpcbench.control.run import run_config
-    pb = cells.cell_problem({"problem_text": Path(__file__).resolve().parent.parent.joinpath(
-        "problems", "lemniscate.toml").read_text(), "overrides": {"duration": 1.0}, "gp_seed": 0, "noise_seed": 0,
-        "problem": "lemniscate"})
+    from mpcbench.harness.records import CellSpec
+    pb = cells.cell_problem(CellSpec(
+        suite="t", problem="lemniscate", controller="nominal-mpc", preset="sqp-osqp", support_size=None, gp_seed=0,
+        noise_seed=0, overrides={"duration": 1.0}, overrides_json='{"duration":1.0}', timed=False, cores=1,
+        deadline_ms=25.0, steps=20, config_hash="-",
+        problem_text=Path(__file__).resolve().parent.parent.joinpath("problems", "lemniscate.toml").read_text()))
     ctl = make_controller(pb, "nominal-mpc", get_preset("sqp-osqp"))
     ctl.step(0, 0.0, np.asarray(pb.initial_state, float))   # warm-up, no reset: prev iterate kept
     log = simulate(pb, ctl)

@@ -392,8 +392,9 @@ class Sqp(Backend):
         _clip(z, self._lbz, self._ubz, out=z)
         ocp = self.ocp
         Z = z * ocp.scale_z
-        X, U = Z[:self._nX].reshape(ocp.N + 1, ocp.nx), Z[self._nX:].reshape(ocp.N, ocp.nu)
-        if self.horizon is None:
+        nU = self._nX + ocp.N * ocp.nu   # soft velocity bounds: their [v, s+, s-] block follows the thrusts
+        X, U = Z[:self._nX].reshape(ocp.N + 1, ocp.nx), Z[self._nX:nU].reshape(ocp.N, ocp.nu)
+        if self.horizon is None or ocp.soft:   # the slacks' L1 term is not a weighted square: the OCP's cost
             return X, U, float(ocp.cost(z, p))
         d = self._d
         np.subtract(Z, self._ref, out=d)
