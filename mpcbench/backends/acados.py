@@ -64,7 +64,7 @@ import numpy as np
 
 from mpcbench import peers
 from mpcbench.backends.options import Option
-from mpcbench.backends.base import Backend, SolverPreset, StepSolution, map_status
+from mpcbench.backends.base import USABLE, Backend, SolverPreset, StepSolution, map_status
 from mpcbench.ocp.nlp import OCP, SLACK_RHO, Iterate
 
 WORKER = Path(__file__).resolve().parent.parent / "peers" / "acados_worker.py"
@@ -268,6 +268,7 @@ class Acados(Backend):
         self.setup_s = time.perf_counter() - t0
         self._pm_sent = None
         self._gp = ocp.model == "gp"
+        self._last_z = None   # RTI: the last solution (scaled z), whose x_1 predicts the next x_0
 
     def close(self):
         self._finalizer()
@@ -280,9 +281,18 @@ class Acados(Backend):
             cur = p[ocp.layout["Xs"].start:]
             if self._pm_sent is None or not np.array_equal(cur, self._pm_sent):
                 pm = self._pm_sent = cur.copy()
+        zg = None if guess is None else np.array(guess.z, float)
+        prepared_at = "guess"
+        if self.opts["mode"] == "rti" and zg is not None and self._last_z is not None:
+            # as the mpcbench RTI presets do: when the guess continues the last solution (its x_1 is that
+            # solution's x_2, shifted), the preparation linearises at the prediction of x_0 (the last x_1),
+            # and the measured x0 enters only through acados' initial-state bound
+            nx, last = ocp.nx, self._last_z
+            if np.allclose(zg[nx:2 * nx], last[2 * nx:3 * nx], rtol=0.0, atol=1e-12):
+                zg[:nx] = last[nx:2 * nx]
+                prepared_at = "prediction"
         t0 = time.perf_counter()
-        r = self.worker.call({"cmd": "solve", "x0": x0, "x_ref": x_ref, "pm": pm,
-                              "z": None if guess is None else guess.z})
+        r = self.worker.call({"cmd": "solve", "x0": x0, "x_ref": x_ref, "pm": pm, "z": zg})
         trip = time.perf_counter() - t0
         t = r["t"]
         native = int(r["status"])
@@ -298,6 +308,7 @@ class Acados(Backend):
             Zp, nX = z * ocp.scale_z[:ocp.nz_core], (ocp.N + 1) * ocp.nx
             z = ocp.join(Zp[:nX].reshape(ocp.N + 1, ocp.nx), Zp[nX:].reshape(ocp.N, ocp.nu))
         X, U = ocp.split(z)
+        self._last_z = z if status in USABLE else None
         times = {"acados_time_tot": t["time_tot"], "peer_python": max(t["user"] - t["time_tot"], 0.0),
                  "pipe": max(trip - t["handler"], 0.0),
                  # parts of acados_time_tot (not added to the three above)
@@ -306,7 +317,7 @@ class Acados(Backend):
                 "time_lin": t["time_lin"], "time_qp": t["time_qp"], "time_sim": t["time_sim"],
                 "qp_iterations": r["qp_iter"], "peer_stats_s": t["stats"],
                 "peer_handler_s": t["handler"], "kkt_residuals": res, "gp_params_sent": pm is not None,
-                "round_trip_s": trip}
+                "round_trip_s": trip, "prepared_at": prepared_at}
         return StepSolution(status, Iterate(z), X, U, iterations=int(r["sqp_iter"]), objective=float(r["cost"]),
                             times=times, native_status=ACADOS_NAMES.get(native, str(native)), info=info)
 
