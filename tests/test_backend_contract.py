@@ -21,6 +21,11 @@ from mpcbench.spec.catalog import get_problem
 from mpcbench.control.crosscheck import CrossTolerance, is_rti, record_reference
 
 PRESETS = all_preset_names(include_generated=True)
+# the acados variants run the same backend code as acados-rti / acados-sqp, each with its own build
+# (~17 s of code generation and C compilation, cold): they are run by tests/test_acados_variants.py
+# (a closed loop each, against rti-daqp / acados-sqp) and cross-checked by the speed suite
+ACADOS_BASE = ("acados-rti", "acados-sqp")
+RUN_PRESETS = [n for n in PRESETS if not n.startswith("acados-") or n in ACADOS_BASE]
 TOL = CrossTolerance()
 
 
@@ -54,7 +59,7 @@ def test_every_status_table_maps_into_the_seven():
         assert table and set(table.values()) <= set(STATUSES), name
 
 
-@pytest.mark.parametrize("name", PRESETS)
+@pytest.mark.parametrize("name", RUN_PRESETS)
 def test_preset_contract(name, recorded):
     ocp, p, guess = recorded
     preset = get_preset(name)

@@ -12,7 +12,10 @@ from mpcbench.control.crosscheck import crosscheck
 
 CASES = [("lemniscate", "nominal-mpc"), ("lemniscate", "offline-gp-mpc"), ("circle-2", "nominal-mpc"),
          ("circle-2", "offline-gp-mpc")]
-PRESETS = sorted(n for n in all_presets() if n != "ipopt")
+# the acados variants beside acados-rti / acados-sqp: the same backend, one build each (~17 s cold), so
+# they are checked by tests/test_acados_variants.py and the speed suite's cross-check, not on every case here
+PRESETS = sorted(n for n in all_presets() if n != "ipopt" and (not n.startswith("acados-")
+                                                            or n in ("acados-rti", "acados-sqp")))
 
 
 @lru_cache(maxsize=None)
