@@ -3,7 +3,8 @@ repos:
   - repo: https://github.com/astral-sh/ruff-pre-commit
     rev: v0.17.7
     hooks:
-      - id: ruff            # lint with the rule set in pyproject.toml [tool.ruff.lint]; no ruff-format yet (deferred)
+      - id: ruff            # lint with the rule set in pyproject.toml [tool.ruff.lint]
+      - id: ruff-format     # the formatter (pyproject.toml [tool.ruff], line length 120)
   - repo: local
     hooks:
       - id: mypy

@@ -13,17 +13,26 @@ versions go into pytest-benchmark's machine info (``machine_info["mpcbench"]``).
 
 What is timed, and how many rounds: see ``test_step_timing.py``.
 """
+
 from __future__ import annotations
 
 import os
 import sys
 
-from mpcbench.util.machine import THREAD_VARS   # os/platform only: imports no numpy
+from mpcbench.util.machine import THREAD_VARS  # os/platform only: imports no numpy
 
 # ---- hygiene: before numpy / casadi / solvers load -------------------------------------------------
-NUMPY_PRELOADED = "numpy" in sys.modules        # True would mean a plugin imported numpy first
-FORCED_THREADS = {v: "1" for v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
-                                   "VECLIB_MAXIMUM_THREADS", "NUMEXPR_NUM_THREADS")}
+NUMPY_PRELOADED = "numpy" in sys.modules  # True would mean a plugin imported numpy first
+FORCED_THREADS = {
+    v: "1"
+    for v in (
+        "OMP_NUM_THREADS",
+        "OPENBLAS_NUM_THREADS",
+        "MKL_NUM_THREADS",
+        "VECLIB_MAXIMUM_THREADS",
+        "NUMEXPR_NUM_THREADS",
+    )
+}
 FORCED_THREADS["OMP_DYNAMIC"] = "FALSE"
 os.environ.update(FORCED_THREADS)
 CPUS_ENV = "MPCBENCH_BENCH_CPUS"
@@ -31,7 +40,7 @@ CPUS_ENV = "MPCBENCH_BENCH_CPUS"
 
 def _confine() -> list[int] | None:
     """Pin every thread of this process to the chosen CPUs; returns the affinity set (None: no API)."""
-    if not hasattr(os, "sched_setaffinity"):   # pragma: no cover - not Linux
+    if not hasattr(os, "sched_setaffinity"):  # pragma: no cover - not Linux
         return None
     allowed = sorted(os.sched_getaffinity(0))
     raw = os.environ.get(CPUS_ENV, "").strip()
@@ -55,7 +64,7 @@ AFFINITY = _confine()
 import numpy  # noqa: E402,F401  (after the thread variables and the affinity)
 from threadpoolctl import threadpool_info, threadpool_limits  # noqa: E402
 
-_LIMITS = threadpool_limits(limits=1)   # kept alive for the session: BLAS/OpenMP pools at one thread
+_LIMITS = threadpool_limits(limits=1)  # kept alive for the session: BLAS/OpenMP pools at one thread
 
 from mpcbench.backends import availability  # noqa: E402
 from mpcbench.backends.base import USABLE  # noqa: E402
@@ -65,10 +74,20 @@ from mpcbench.util.machine import cpu_name, versions  # noqa: E402
 
 # ---- machine info -------------------------------------------------------------------------------------
 def _solver_versions() -> dict:
-    import importlib.metadata as md   # noqa: PLC0415
+    import importlib.metadata as md  # noqa: PLC0415
+
     out = {}
-    for pkg in ("casadi", "osqp", "proxsuite", "clarabel", "qpsolvers", "daqp", "cvxpy", "threadpoolctl",
-                "pytest-benchmark"):
+    for pkg in (
+        "casadi",
+        "osqp",
+        "proxsuite",
+        "clarabel",
+        "qpsolvers",
+        "daqp",
+        "cvxpy",
+        "threadpoolctl",
+        "pytest-benchmark",
+    ):
         try:
             out[pkg] = md.version(pkg)
         except md.PackageNotFoundError:
@@ -78,8 +97,7 @@ def _solver_versions() -> dict:
 
 def pytest_benchmark_update_machine_info(config, machine_info):
     """CPU model, core count, affinity, thread settings and pools, versions, unavailable presets."""
-    pools = [{k: d.get(k) for k in ("user_api", "internal_api", "num_threads", "version")}
-             for d in threadpool_info()]
+    pools = [{k: d.get(k) for k in ("user_api", "internal_api", "num_threads", "version")} for d in threadpool_info()]
     presets = all_presets()
     unavailable = {}
     for name in sorted(presets):
@@ -87,7 +105,10 @@ def pytest_benchmark_update_machine_info(config, machine_info):
         if not ok:
             unavailable[name] = why
     machine_info["mpcbench"] = {
-        "cpu": cpu_name(), "cores": os.cpu_count(), "affinity": AFFINITY, "affinity_env": os.environ.get(CPUS_ENV),
+        "cpu": cpu_name(),
+        "cores": os.cpu_count(),
+        "affinity": AFFINITY,
+        "affinity_env": os.environ.get(CPUS_ENV),
         "threads": {k: os.environ.get(k) for k in sorted(set(THREAD_VARS) | set(FORCED_THREADS))},
         "threadpools": sorted(pools, key=lambda d: tuple(str(d[k]) for k in ("user_api", "internal_api", "version"))),
         "numpy_preloaded": NUMPY_PRELOADED,

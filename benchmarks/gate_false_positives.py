@@ -9,6 +9,7 @@ Every store is written under --out (a new directory); nothing else is written. T
 on how busy the machine is: the counts are given with the default busy-machine filter
 (``--busy-cpu-fraction 0.5``) and without it.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -41,13 +42,17 @@ def main(argv=None) -> int:
     stores = []
     for i in range(a.stores):
         s = out / f"s{i + 1}"
-        subprocess.run([sys.executable, "-m", "mpcbench", "bench", "--suite", a.suite, "--out", str(s)], check=True,
-                       stdout=subprocess.DEVNULL)
+        subprocess.run(
+            [sys.executable, "-m", "mpcbench", "bench", "--suite", a.suite, "--out", str(s)],
+            check=True,
+            stdout=subprocess.DEVNULL,
+        )
         stores.append(s)
         print(f"benched {s}", flush=True)
     from mpcbench.harness.report import verdicts as V
     from mpcbench.harness.report.compare import compare, parse_fail_on
-    for busy in (V.Thresholds().busy_cpu_fraction, 0.0):   # the default busy-machine filter, and none
+
+    for busy in (V.Thresholds().busy_cpu_fraction, 0.0):  # the default busy-machine filter, and none
         th = V.Thresholds(busy_cpu_fraction=busy)
         failed, verdicts, judged = 0, Counter(), 0
         print(f"\n--busy-cpu-fraction {busy:g}:")
@@ -58,8 +63,11 @@ def main(argv=None) -> int:
                 for v in c.verdicts:
                     verdicts[(v.metric, v.verdict)] += 1
                     judged += v.metric in th.timing_metrics and v.verdict != "not decidable"
-            print(f"  {x.name} vs {y.name}: {'FAIL' if res['failed'] else 'pass'} "
-                  + ", ".join(_describe(res, r) for r in res["regressions"]), flush=True)
+            print(
+                f"  {x.name} vs {y.name}: {'FAIL' if res['failed'] else 'pass'} "
+                + ", ".join(_describe(res, r) for r in res["regressions"]),
+                flush=True,
+            )
         print(f"  pairs failing the gate: {failed} of {len(stores) - 1}; timing verdicts decided: {judged}")
         for (m, v), n in sorted(verdicts.items()):
             print(f"    {m}: {v} {n}")

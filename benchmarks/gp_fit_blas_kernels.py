@@ -14,6 +14,7 @@ subprocess and prints the position RMSE and its relative difference from the def
 ``--sklearn`` fits the same samples with scikit-learn's GaussianProcessRegressor (same box, its own
 optimiser, 8 random restarts) and prints where it differs from this project's fit.
 """
+
 from __future__ import annotations
 
 import json
@@ -26,10 +27,17 @@ from pathlib import Path
 import numpy as np
 
 # (OPENBLAS_CORETYPE, CPU flags it needs)
-KERNELS = (("Prescott", {"pni"}), ("Core2", {"ssse3"}), ("Penryn", {"sse4_1"}), ("Nehalem", {"sse4_2"}),
-           ("Sandybridge", {"avx"}), ("Haswell", {"avx2", "fma"}), ("Zen", {"avx2", "fma"}),
-           ("SkylakeX", {"avx512f", "avx512bw", "avx512vl", "avx512dq", "avx512cd"}),
-           ("Cooperlake", {"avx512f", "avx512bw", "avx512vl", "avx512bf16"}))
+KERNELS = (
+    ("Prescott", {"pni"}),
+    ("Core2", {"ssse3"}),
+    ("Penryn", {"sse4_1"}),
+    ("Nehalem", {"sse4_2"}),
+    ("Sandybridge", {"avx"}),
+    ("Haswell", {"avx2", "fma"}),
+    ("Zen", {"avx2", "fma"}),
+    ("SkylakeX", {"avx512f", "avx512bw", "avx512vl", "avx512dq", "avx512cd"}),
+    ("Cooperlake", {"avx512f", "avx512bw", "avx512vl", "avx512bf16"}),
+)
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -49,6 +57,7 @@ def child(problem_id: str, closed_loop: bool) -> dict:
 
     from mpcbench.model import gp, gp_support, residual
     from mpcbench.spec.catalog import get_problem
+
     pb = get_problem(problem_id)
     lo, hi = residual.sampling_box(pb)
     X = gp_support.lhs_box(lo, hi, pb.gp.n_samples, seed=pb.gp.seed)
@@ -58,14 +67,22 @@ def child(problem_id: str, closed_loop: bool) -> dict:
     Xs, Ys, _ = rm.support(20, pb.gp.selection)
     alpha = gp.fit_alpha(Xs, Ys, rm.hyper)
     from mpcbench.model.gp_record import model_checksum
-    out = {"architecture": [i.get("architecture") for i in threadpool_info() if i.get("internal_api") == "openblas"],
-           "hyper": np.concatenate([np.ravel(rm.hyper.lengthscales), rm.hyper.sf2, rm.hyper.sn2]).tolist(),
-           "sf2": rm.hyper.sf2.tolist(), "sn2": rm.hyper.sn2.tolist(), "lml": rm.report.lml.tolist(),
-           "restart_lml": np.where(np.isfinite(rm.report.restart_lml), rm.report.restart_lml, -1e300).tolist(),
-           "chosen": rm.report.chosen, "warnings": rm.report.warnings, "fit_s": fit_s,
-           "alpha_sha256": model_checksum(rm.hyper, Xs, Ys, alpha)}
+
+    out = {
+        "architecture": [i.get("architecture") for i in threadpool_info() if i.get("internal_api") == "openblas"],
+        "hyper": np.concatenate([np.ravel(rm.hyper.lengthscales), rm.hyper.sf2, rm.hyper.sn2]).tolist(),
+        "sf2": rm.hyper.sf2.tolist(),
+        "sn2": rm.hyper.sn2.tolist(),
+        "lml": rm.report.lml.tolist(),
+        "restart_lml": np.where(np.isfinite(rm.report.restart_lml), rm.report.restart_lml, -1e300).tolist(),
+        "chosen": rm.report.chosen,
+        "warnings": rm.report.warnings,
+        "fit_s": fit_s,
+        "alpha_sha256": model_checksum(rm.hyper, Xs, Ys, alpha),
+    }
     if closed_loop:
         from mpcbench.control.run import run_config
+
         res, _, _ = run_config(pb, "offline-gp-mpc", "rti-daqp", 20)
         out["pos_rmse"] = res["metrics"]["pos_rmse"]
         out["failures"] = res["failures"]
@@ -81,6 +98,7 @@ def sklearn_compare(problem_id: str) -> None:
 
     from mpcbench.model import gp, gp_support, residual
     from mpcbench.spec.catalog import get_problem
+
     pb = get_problem(problem_id)
     lo, hi = residual.sampling_box(pb)
     X = gp_support.lhs_box(lo, hi, pb.gp.n_samples, seed=pb.gp.seed)
@@ -90,8 +108,8 @@ def sklearn_compare(problem_id: str) -> None:
         b = {k: np.exp(v[j]) for k, v in rm.report.bounds.items()}
         y = rm.Y[:, j]
         kern = ConstantKernel(float(np.mean(y**2)), constant_value_bounds=tuple(b["log_sf2"])) * RBF(
-            rm.X.max(0) - rm.X.min(0), length_scale_bounds=b["log_l"]) + WhiteKernel(
-            1e-2 * float(np.mean(y**2)), noise_level_bounds=tuple(b["log_sn2"]))
+            rm.X.max(0) - rm.X.min(0), length_scale_bounds=b["log_l"]
+        ) + WhiteKernel(1e-2 * float(np.mean(y**2)), noise_level_bounds=tuple(b["log_sn2"]))
         sk = GaussianProcessRegressor(kernel=kern, alpha=0.0, n_restarts_optimizer=8, random_state=0)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ConvergenceWarning)
@@ -103,8 +121,10 @@ def sklearn_compare(problem_id: str) -> None:
         names = [f"l[{i}]" for i in range(rm.X.shape[1])] + ["sf2", "sn2"]
         worst = [f"{names[i]} {rel[i]:.2e}" for i in np.argsort(-rel)[:3]]
         lml_sk = gp.log_marginal_likelihood(rm.X, y, theirs[:-2], theirs[-2], theirs[-1])
-        print(f"  output {j}: LML ours {rm.report.lml[j]:.6f}, sklearn {lml_sk:.6f} (ours - sklearn "
-              f"{rm.report.lml[j] - lml_sk:+.2e}); largest relative differences: {', '.join(worst)}")
+        print(
+            f"  output {j}: LML ours {rm.report.lml[j]:.6f}, sklearn {lml_sk:.6f} (ours - sklearn "
+            f"{rm.report.lml[j] - lml_sk:+.2e}); largest relative differences: {', '.join(worst)}"
+        )
 
 
 def main(argv: list[str]) -> int:
@@ -120,8 +140,11 @@ def main(argv: list[str]) -> int:
     flags = cpu_flags()
     kernels = [("default", set())] + [(k, need) for k, need in KERNELS if need <= flags]
     skipped = [k for k, need in KERNELS if not need <= flags]
-    env0 = {**os.environ, "MPCBENCH_GP_CACHE": "off", "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get(
-        "PYTHONPATH", "")}
+    env0 = {
+        **os.environ,
+        "MPCBENCH_GP_CACHE": "off",
+        "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""),
+    }
     env0.pop("OPENBLAS_CORETYPE", None)
     results = {}
     for name, _ in kernels:
@@ -135,10 +158,14 @@ def main(argv: list[str]) -> int:
         else:
             results[name] = json.loads(r.stdout.strip().splitlines()[-1])
     ref = results["default"]
-    print(f"GP fit of {problem_id} under each OpenBLAS kernel this CPU supports "
-          f"(not supported here: {', '.join(skipped) or 'none'}):")
-    head = (f"{'OPENBLAS_CORETYPE':18s} {'reported (numpy, scipy)':24s} {'max rel d(hyper)':>16s} {'max |d LML|':>12s} "
-            f"{'alpha M=20':>11s} {'fit [s]':>8s}" + (f" {'pos RMSE [m]':>13s} {'rel d(RMSE)':>12s}" if closed else ""))
+    print(
+        f"GP fit of {problem_id} under each OpenBLAS kernel this CPU supports "
+        f"(not supported here: {', '.join(skipped) or 'none'}):"
+    )
+    head = (
+        f"{'OPENBLAS_CORETYPE':18s} {'reported (numpy, scipy)':24s} {'max rel d(hyper)':>16s} {'max |d LML|':>12s} "
+        f"{'alpha M=20':>11s} {'fit [s]':>8s}" + (f" {'pos RMSE [m]':>13s} {'rel d(RMSE)':>12s}" if closed else "")
+    )
     print(head)
     spread_h, spread_r = 0.0, 0.0
     for name, _ in kernels:
@@ -149,19 +176,25 @@ def main(argv: list[str]) -> int:
         dh = float(np.max(np.abs(np.array(res["hyper"]) - ref["hyper"]) / np.abs(ref["hyper"])))
         dl = float(np.max(np.abs(np.array(res["lml"]) - ref["lml"])))
         spread_h = max(spread_h, dh)
-        line = (f"{name:18s} {','.join(map(str, res['architecture'])):24s} {dh:16.2e} {dl:12.2e} "
-                f"{'same' if res['alpha_sha256'] == ref['alpha_sha256'] else 'differs':>11s} {res['fit_s']:8.2f}")
+        line = (
+            f"{name:18s} {','.join(map(str, res['architecture'])):24s} {dh:16.2e} {dl:12.2e} "
+            f"{'same' if res['alpha_sha256'] == ref['alpha_sha256'] else 'differs':>11s} {res['fit_s']:8.2f}"
+        )
         if closed:
             dr = res["pos_rmse"] / ref["pos_rmse"] - 1.0
             spread_r = max(spread_r, abs(dr))
             line += f" {res['pos_rmse']:13.6f} {dr:+12.2e}"
         print(line)
-    print(f"spread over the kernels: hyperparameters {spread_h:.2e} relative"
-          + (f", closed-loop position RMSE {spread_r:.2e} relative" if closed else ""))
+    print(
+        f"spread over the kernels: hyperparameters {spread_h:.2e} relative"
+        + (f", closed-loop position RMSE {spread_r:.2e} relative" if closed else "")
+    )
     if "error" not in ref:
-        print(f"default kernel: sf2 {np.array2string(np.array(ref['sf2']), precision=4)}, "
-              f"sn2 {np.array2string(np.array(ref['sn2']), precision=4)}, LML {np.round(ref['lml'], 3).tolist()}, "
-              f"chosen starts {ref['chosen']}, warnings: {'; '.join(ref['warnings']) or 'none'}")
+        print(
+            f"default kernel: sf2 {np.array2string(np.array(ref['sf2']), precision=4)}, "
+            f"sn2 {np.array2string(np.array(ref['sn2']), precision=4)}, LML {np.round(ref['lml'], 3).tolist()}, "
+            f"chosen starts {ref['chosen']}, warnings: {'; '.join(ref['warnings']) or 'none'}"
+        )
     return 0
 
 

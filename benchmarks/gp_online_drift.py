@@ -9,6 +9,7 @@ largest normwise difference from the full refit (``max_i |alpha_i - alpha_full_i
 |alpha_full_i|`` per output, the median over the first and the last 1000 pushes to show whether it
 grows) and, every 500 pushes, the factor's backward error ``||R^T R - K||_F / ||K||_F``.
 """
+
 from __future__ import annotations
 
 import sys
@@ -25,8 +26,11 @@ def main(N: int = 10000) -> None:
     rm = fit_residual_model(get_problem("lemniscate"))
     n_in, n_out = rm.X.shape[1], rm.Y.shape[1]
     rng0 = np.random.default_rng(1)
-    synth = gp.GpHyper(lengthscales=rng0.uniform(0.5, 2, (n_out, n_in)) * (rm.X.max(0) - rm.X.min(0)),
-                       sf2=np.ones(n_out), sn2=np.full(n_out, 1e-2))
+    synth = gp.GpHyper(
+        lengthscales=rng0.uniform(0.5, 2, (n_out, n_in)) * (rm.X.max(0) - rm.X.min(0)),
+        sf2=np.ones(n_out),
+        sn2=np.full(n_out, 1e-2),
+    )
     for name, h in (("lemniscate hyperparameters", rm.hyper), ("synthetic sn2/sf2 = 1e-2", synth)):
         for n_off, w in ((15, 5), (20, 20), (60, 20)):
             rng = np.random.default_rng(0)
@@ -49,11 +53,13 @@ def main(N: int = 10000) -> None:
                 if k % 500 == 0 or k == N - 1:
                     g_max = max(g_max, float(post.gram_residual().max()))
             hist = np.asarray(hist)
-            print(f"{name}, {n_off} + {w}: alpha vs full refit, max per output "
-                  f"{np.array2string(e_max, precision=2)}; median first/last 1000 pushes "
-                  f"{np.median(hist[:1000]):.2e} / {np.median(hist[-1000:]):.2e}; "
-                  f"max ||R^T R - K||/||K|| {g_max:.2e}; {post.info()['refactorizations']} refactorisations",
-                  flush=True)
+            print(
+                f"{name}, {n_off} + {w}: alpha vs full refit, max per output "
+                f"{np.array2string(e_max, precision=2)}; median first/last 1000 pushes "
+                f"{np.median(hist[:1000]):.2e} / {np.median(hist[-1000:]):.2e}; "
+                f"max ||R^T R - K||/||K|| {g_max:.2e}; {post.info()['refactorizations']} refactorisations",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":

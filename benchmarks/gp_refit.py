@@ -20,6 +20,7 @@ GP's input box (closed-loop samples are close to each other). ``extra_info`` rec
 M, the window, and for ``cholesky-update`` the posterior's refactorisation count over the rounds
 (0 means every timed round took the incremental path).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -35,7 +36,7 @@ _LIMITS = threadpool_limits(limits=1)
 
 PROBLEM = "lemniscate"
 SUPPORT_SIZES = (10, 20, 40, 80)
-STREAM = 4096          # samples in the stream, cycled through by the rounds
+STREAM = 4096  # samples in the stream, cycled through by the rounds
 
 
 def shipped_windows() -> list[int]:
@@ -93,11 +94,13 @@ def test_gp_refit(benchmark, residual, M, window, method):
             k[0] += 1
             post.push(X[i], Y[i])
             return gp.casadi_params(post.Xs, post.alpha, hyper)
-    for _ in range(window):   # fill the window: every timed round deletes and appends
+
+    for _ in range(window):  # fill the window: every timed round deletes and appends
         update()
     benchmark.group = f"GP refit M={M} window={window}"
-    benchmark.extra_info.update({"problem": PROBLEM, "method": method, "M": M, "window": window,
-                                 "n_offline": M - window})
+    benchmark.extra_info.update(
+        {"problem": PROBLEM, "method": method, "M": M, "window": window, "n_offline": M - window}
+    )
     params = benchmark(update)
     assert len(params) == 4 and params[1].size == M * Y.shape[1]
     if method == "cholesky-update":

@@ -8,6 +8,7 @@ each batch. The runner's store writes are not included (see the harness scale be
 
     PYTHONPATH=$PWD python benchmarks/scale_executors.py --sizes 1000,2000,5000 --workers 2 [--json out.json]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -17,9 +18,9 @@ import os
 import sys
 import time
 
-PROBLEM_TEXT = "# synthetic problem file\n" + "x = 1.0\n" * 512        # ~4 KB
-PRESET_TEXT = "# synthetic preset\n" + "tol = 1e-8\n" * 40           # ~0.5 KB
-STEPS_CSV = "k,t,x,y,psi,u0,u1,u2,solve_ms\n" + "1,0.05,0.1,0.2,0.3,1.0,2.0,3.0,1.5\n" * 110   # ~4 KB
+PROBLEM_TEXT = "# synthetic problem file\n" + "x = 1.0\n" * 512  # ~4 KB
+PRESET_TEXT = "# synthetic preset\n" + "tol = 1e-8\n" * 40  # ~0.5 KB
+STEPS_CSV = "k,t,x,y,psi,u0,u1,u2,solve_ms\n" + "1,0.05,0.1,0.2,0.3,1.0,2.0,3.0,1.5\n" * 110  # ~4 KB
 
 
 def empty_cell(spec: dict) -> dict:
@@ -36,14 +37,24 @@ def rss_mb() -> float:
 
 def run(kind: str, sizes: list[int], workers: int) -> list[dict]:
     from mpcbench.harness.run.executors import make_executor
+
     opts = {} if kind == "serial" else {"workers": workers}
     out = []
     t0 = time.perf_counter()
     with make_executor(kind, **opts) as ex:
         start_s = time.perf_counter() - t0
         for n in sizes:
-            specs = [{"key": f"{kind}-{n}-{i}", "problem_text": PROBLEM_TEXT, "preset_text": PRESET_TEXT,
-                      "timed": False, "suite": "scale", "controller": "pid"} for i in range(n)]
+            specs = [
+                {
+                    "key": f"{kind}-{n}-{i}",
+                    "problem_text": PROBLEM_TEXT,
+                    "preset_text": PRESET_TEXT,
+                    "timed": False,
+                    "suite": "scale",
+                    "controller": "pid",
+                }
+                for i in range(n)
+            ]
             t = time.perf_counter()
             futs = [ex.submit(empty_cell, s) for s in specs]
             got = 0
@@ -53,9 +64,18 @@ def run(kind: str, sizes: list[int], workers: int) -> list[dict]:
             wall = time.perf_counter() - t
             assert got == n
             w = 1 if kind == "serial" else workers
-            out.append({"executor": kind, "workers": w, "cells": n, "wall_s": round(wall, 3),
-                        "cells_per_s": round(n / wall, 1), "overhead_ms_per_cell": round(1e3 * wall * w / n, 3),
-                        "client_rss_mb": round(rss_mb(), 1), "startup_s": round(start_s, 2)})
+            out.append(
+                {
+                    "executor": kind,
+                    "workers": w,
+                    "cells": n,
+                    "wall_s": round(wall, 3),
+                    "cells_per_s": round(n / wall, 1),
+                    "overhead_ms_per_cell": round(1e3 * wall * w / n, 3),
+                    "client_rss_mb": round(rss_mb(), 1),
+                    "startup_s": round(start_s, 2),
+                }
+            )
             print(json.dumps(out[-1]), flush=True)
             del futs, specs
     return out

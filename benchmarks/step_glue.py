@@ -15,6 +15,7 @@ least-disturbed core, robust to a busy machine); the medians of whole, core and 
 ``--profile`` adds a cProfile of a second loop (top functions by own time). Timing on a
 shared machine is contended: compare ratios measured in one run, not across runs.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -34,26 +35,34 @@ def measure(problem, controller: str, preset: str, M: int | None, repeats: int =
     from mpcbench.backends.presets import get_preset
     from mpcbench.control.controllers import make_controller
     from mpcbench.control.simulate import simulate
+
     ctl = make_controller(problem, controller, get_preset(preset), support_size=M)
-    simulate(problem, ctl)          # warm-up: compile cache, allocations, branch history
+    simulate(problem, ctl)  # warm-up: compile cache, allocations, branch history
     wholes, cores = [], []
-    for _ in range(repeats):        # the loop repeats bit for bit after a reset (tests check it)
+    for _ in range(repeats):  # the loop repeats bit for bit after a reset (tests check it)
         ctl.reset()
         log = simulate(problem, ctl)
         wholes.append(np.asarray(log.step_s[1:]) * 1e3)
         cores.append(np.array([_core_ms(r) for r in log.records[1:]]))
     whole, core = np.array(wholes), np.array(cores)
-    ratio = whole / core                                # per step and repeat, measured in the same step
-    ratio_min = whole.min(axis=0) / core.min(axis=0)    # per step: the least-disturbed repeat of each
-    out = {"preset": preset, "steps": whole.shape[1], "repeats": repeats,
-           "compiled": ctl.backend.compile_info().get("compiled"),
-           "ratio_median": float(np.median(ratio)), "ratio_p95": float(np.percentile(ratio, 95)),
-           "ratio_min_median": float(np.median(ratio_min)), "ratio_min_p95": float(np.percentile(ratio_min, 95)),
-           "whole_ms_median": float(np.median(whole)), "core_ms_median": float(np.median(core)),
-           "glue_ms_median": float(np.median(whole - core)),
-           "whole_min_ms_median": float(np.median(whole.min(axis=0))),
-           "core_min_ms_median": float(np.median(core.min(axis=0))),
-           "statuses": {s: sum(r["status"] == s for r in log.records) for s in {r["status"] for r in log.records}}}
+    ratio = whole / core  # per step and repeat, measured in the same step
+    ratio_min = whole.min(axis=0) / core.min(axis=0)  # per step: the least-disturbed repeat of each
+    out = {
+        "preset": preset,
+        "steps": whole.shape[1],
+        "repeats": repeats,
+        "compiled": ctl.backend.compile_info().get("compiled"),
+        "ratio_median": float(np.median(ratio)),
+        "ratio_p95": float(np.percentile(ratio, 95)),
+        "ratio_min_median": float(np.median(ratio_min)),
+        "ratio_min_p95": float(np.percentile(ratio_min, 95)),
+        "whole_ms_median": float(np.median(whole)),
+        "core_ms_median": float(np.median(core)),
+        "glue_ms_median": float(np.median(whole - core)),
+        "whole_min_ms_median": float(np.median(whole.min(axis=0))),
+        "core_min_ms_median": float(np.median(core.min(axis=0))),
+        "statuses": {s: sum(r["status"] == s for r in log.records) for s in {r["status"] for r in log.records}},
+    }
     recs = log.records[1:]
     for key in ("t_prepare", "t_feedback"):
         vals = [r[key] for r in recs if key in r]
@@ -80,6 +89,7 @@ def main(argv=None) -> int:
     ap.add_argument("--profile", action="store_true")
     args = ap.parse_args(argv)
     from mpcbench.spec.catalog import get_problem
+
     problem = get_problem(args.problem)
     if args.steps:
         problem = problem.replace(duration=args.steps * problem.dt)

@@ -25,6 +25,7 @@ build; GC stays enabled (it is part of a Python controller).
 The timed callable appends the `StepSolution` to a list (one extra Python call and a list
 append, about 0.1 us) so that statuses and iterations of every round go into ``extra_info``.
 """
+
 from __future__ import annotations
 
 import time
@@ -39,14 +40,14 @@ from mpcbench.control.controllers import MpcController
 from mpcbench.ocp.nlp import Iterate
 from mpcbench.spec.catalog import all_presets, get_problem
 
-_LIMITS = threadpool_limits(limits=1)   # again, now that every solver library (and its BLAS) is loaded
+_LIMITS = threadpool_limits(limits=1)  # again, now that every solver library (and its BLAS) is loaded
 
 PROBLEM = "lemniscate"
-RECORD_PRESET = "ipopt"         # the closed loop that records the parameter vectors (the cross-check reference)
-RECORD_STEPS = 20               # closed-loop steps recorded: k = 0..19, t = 0..0.95 s
-TIMED_STEP = RECORD_STEPS - 1   # the step every round solves; its predecessor is the round's set-up
-SUPPORT_SIZES = (0, 10, 20, 40, 80)   # 0: nominal-mpc (no GP); else offline-gp-mpc with M support points
-CALIBRATION_SHARE = 0.1         # untimed calibration rounds: at least 2 and this share of --benchmark-max-time
+RECORD_PRESET = "ipopt"  # the closed loop that records the parameter vectors (the cross-check reference)
+RECORD_STEPS = 20  # closed-loop steps recorded: k = 0..19, t = 0..0.95 s
+TIMED_STEP = RECORD_STEPS - 1  # the step every round solves; its predecessor is the round's set-up
+SUPPORT_SIZES = (0, 10, 20, 40, 80)  # 0: nominal-mpc (no GP); else offline-gp-mpc with M support points
+CALIBRATION_SHARE = 0.1  # untimed calibration rounds: at least 2 and this share of --benchmark-max-time
 
 
 def controller_name(M: int) -> str:
@@ -66,8 +67,9 @@ def rounds_for(config, t_step_s: float) -> int:
 
 
 def _copy(it: Iterate) -> Iterate:
-    return Iterate(it.z.copy(), None if it.lam_g is None else it.lam_g.copy(),
-                   None if it.lam_z is None else it.lam_z.copy())
+    return Iterate(
+        it.z.copy(), None if it.lam_g is None else it.lam_g.copy(), None if it.lam_z is None else it.lam_z.copy()
+    )
 
 
 def _flat(it: Iterate) -> np.ndarray:
@@ -92,10 +94,11 @@ class Recording:
         x = np.asarray(problem.initial_state, float)
         self.p, self.x, self.guess, self.statuses = [], [], [], {}
         for k in range(RECORD_STEPS):
-            t = k * dt   # the inputs MpcController.step builds, kept before it solves them
+            t = k * dt  # the inputs MpcController.step builds, kept before it solves them
             self.guess.append(ocp.shift(ctl.prev, x) if ctl.prev is not None else Iterate(ocp.initial_guess(x)))
-            self.p.append(ocp.pack(x, ocp.reference_window(t, x[veh.yaw_idx]),
-                                   ctl.gp_params if ctl.model == "gp" else None))
+            self.p.append(
+                ocp.pack(x, ocp.reference_window(t, x[veh.yaw_idx]), ctl.gp_params if ctl.model == "gp" else None)
+            )
             self.x.append(x.copy())
             u, rec = ctl.step(k, t, x)
             self.statuses[rec["status"]] = self.statuses.get(rec["status"], 0) + 1
@@ -103,9 +106,16 @@ class Recording:
             x = np.asarray(plant(x, u, D, problem.disturbance.body)).ravel()
 
     def info(self) -> dict:
-        return {"problem": PROBLEM, "controller": controller_name(self.M), "M": self.M, "step": TIMED_STEP,
-                "t_s": round(TIMED_STEP * self.problem.dt, 12), "recorded_with": RECORD_PRESET,
-                "recorded_steps": RECORD_STEPS, "recording_statuses": dict(sorted(self.statuses.items()))}
+        return {
+            "problem": PROBLEM,
+            "controller": controller_name(self.M),
+            "M": self.M,
+            "step": TIMED_STEP,
+            "t_s": round(TIMED_STEP * self.problem.dt, 12),
+            "recorded_with": RECORD_PRESET,
+            "recorded_steps": RECORD_STEPS,
+            "recording_statuses": dict(sorted(self.statuses.items())),
+        }
 
 
 @pytest.fixture(scope="session")
@@ -117,6 +127,7 @@ def recordings():
         if M not in cache:
             cache[M] = Recording(M)
         return cache[M]
+
     return get
 
 
@@ -174,7 +185,7 @@ def test_step(benchmark, recordings, request, M, preset_name):
     def step(p, guess):
         results.append(backend.solve(p, guess))
 
-    calib = []   # untimed rounds: the fresh backend's first solve, then t_step for the round count
+    calib = []  # untimed rounds: the fresh backend's first solve, then t_step for the round count
     budget = CALIBRATION_SHARE * float(request.config.getoption("benchmark_max_time"))
     while len(calib) < 3 or (sum(calib[1:]) < budget and len(calib) < 1000):
         args, _ = setup()
@@ -182,16 +193,23 @@ def test_step(benchmark, recordings, request, M, preset_name):
         step(*args)
         calib.append(time.perf_counter() - t0)
     results.clear()
-    t_step = float(np.mean(calib[1:]))   # the mean, so the rounds' total stays near max-time on a loaded machine
+    t_step = float(np.mean(calib[1:]))  # the mean, so the rounds' total stays near max-time on a loaded machine
     rounds = 1 if benchmark.disabled else rounds_for(request.config, t_step)
 
     benchmark.group = group_name(M)
     benchmark.extra_info.update(rec.info())
-    benchmark.extra_info.update({"preset": preset_name, "backend": preset.backend, "build_s": build_s,
-                                 "compile_info": compile_info_of(backend),
-                                 "first_solve_ms": calib[0] * 1e3, "calibration_rounds": len(calib) - 1,
-                                 "calibration_mean_ms": t_step * 1e3,
-                                 "rounds_planned": rounds})
+    benchmark.extra_info.update(
+        {
+            "preset": preset_name,
+            "backend": preset.backend,
+            "build_s": build_s,
+            "compile_info": compile_info_of(backend),
+            "first_solve_ms": calib[0] * 1e3,
+            "calibration_rounds": len(calib) - 1,
+            "calibration_mean_ms": t_step * 1e3,
+            "rounds_planned": rounds,
+        }
+    )
     benchmark.pedantic(step, setup=setup, rounds=rounds, warmup_rounds=0, iterations=1)
 
     assert results, "no timed solve ran"
@@ -200,13 +218,15 @@ def test_step(benchmark, recordings, request, M, preset_name):
     split = {}
     for key in sorted({a for r in results for a in r.times}):
         split[key] = float(np.median([r.times.get(key, 0.0) for r in results]) * 1e3)
-    benchmark.extra_info.update({
-        "statuses": _counts(r.status for r in results),
-        "iterations": _spread([r.iterations for r in results]),
-        "qp_iterations": _spread(qp_iters) if qp_iters else None,
-        "objective": _spread([r.objective for r in results]),
-        "split_ms_median": split,
-        "previous_step_statuses": _counts(prev_statuses),
-        "distinct_guesses": len(guesses["distinct"]),
-        "guess_max_diff": guesses["max_diff"],
-    })
+    benchmark.extra_info.update(
+        {
+            "statuses": _counts(r.status for r in results),
+            "iterations": _spread([r.iterations for r in results]),
+            "qp_iterations": _spread(qp_iters) if qp_iters else None,
+            "objective": _spread([r.objective for r in results]),
+            "split_ms_median": split,
+            "previous_step_statuses": _counts(prev_statuses),
+            "distinct_guesses": len(guesses["distinct"]),
+            "guess_max_diff": guesses["max_diff"],
+        }
+    )

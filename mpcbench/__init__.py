@@ -5,12 +5,13 @@
 ``import mpcbench`` stays light (the CLI sets thread variables before numpy loads).
 """
 
-__version__ = "0.2.0"   # the one source of the version (pyproject reads it); bump with each user-visible release
+__version__ = "0.2.0"  # the one source of the version (pyproject reads it); bump with each user-visible release
 __all__ = ["__version__", "load_controller", "load_deployment"]
 
 
 def __getattr__(name):
     if name in ("load_controller", "load_deployment"):
         from mpcbench.harness.select import deploy
+
         return getattr(deploy, name)
     raise AttributeError(f"module 'mpcbench' has no attribute {name!r}")

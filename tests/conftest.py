@@ -5,6 +5,7 @@ child process), so it stays within its budget with an empty compile cache; the c
 is tested in ``test_compiled.py`` with a private cache (and recorded as interpreted elsewhere).
 GP fits go to a GP cache of the session's own (``MPCBENCH_GP_CACHE``), removed at exit.
 """
+
 import atexit
 import os
 import shutil

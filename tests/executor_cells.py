@@ -5,6 +5,7 @@ writes its pid there first (the test kills that process mid-cell; a rerun finds 
 process with that signal; with ``spawn_child`` it starts a spawned child and reports the child's
 pid, parent pid and affinity.
 """
+
 import multiprocessing as mp
 import os
 import signal
@@ -25,7 +26,7 @@ def _child(conn):
 def cell(spec: dict) -> dict:
     sleep = spec.get("sleep", 0.05)
     if spec.get("pidfile") and os.path.exists(spec["pidfile"]):
-        sleep = 0.05                     # the retry after the kill: be quick
+        sleep = 0.05  # the retry after the kill: be quick
     elif spec.get("pidfile"):
         tmp = spec["pidfile"] + ".tmp"
         with open(tmp, "w") as fh:
@@ -44,7 +45,16 @@ def cell(spec: dict) -> dict:
         p.start()
         child = parent.recv()
         p.join()
-    return {"row": {"i": spec.get("i"), "worker": os.environ.get("MPCBENCH_WORKER", "local"), "pid": os.getpid(),
-                    "host": socket.gethostname(), "affinity": sorted(os.sched_getaffinity(0)),
-                    "t0": t0, "t1": time.time(), "timed": bool(spec.get("timed"))},
-            "child": child}
+    return {
+        "row": {
+            "i": spec.get("i"),
+            "worker": os.environ.get("MPCBENCH_WORKER", "local"),
+            "pid": os.getpid(),
+            "host": socket.gethostname(),
+            "affinity": sorted(os.sched_getaffinity(0)),
+            "t0": t0,
+            "t1": time.time(),
+            "timed": bool(spec.get("timed")),
+        },
+        "child": child,
+    }

@@ -5,6 +5,7 @@ or misreport the machine's load. `bench_with` runs ``mpcbench bench`` with one o
 Each is a module-level function: executors ship the cell function to their workers by reference,
 and a timed cell's body reaches its spawned child the same way (the child imports this module).
 """
+
 from __future__ import annotations
 
 import os
@@ -39,9 +40,14 @@ def kill_worker_once(spec):
     marker, then SIGKILLs its own worker process (a worker dying mid-cell, as from the OOM killer)."""
     which, marker = os.environ.get(KILL_WHICH), os.environ.get(KILL_MARKER)
     worker = os.environ.get("MPCBENCH_WORKER")
-    cell = CellSpec.from_dict(spec)   # executors ship plain values
-    if which and marker and worker and not os.path.exists(marker) \
-            and which == f"{cell.problem}/{cell.controller}/{cell.noise_seed}":
+    cell = CellSpec.from_dict(spec)  # executors ship plain values
+    if (
+        which
+        and marker
+        and worker
+        and not os.path.exists(marker)
+        and which == f"{cell.problem}/{cell.controller}/{cell.noise_seed}"
+    ):
         Path(marker).write_text(f"{os.getpid()} {worker}\n")
         os.kill(os.getpid(), signal.SIGKILL)
     return cells.run_cell(spec)
@@ -61,6 +67,7 @@ class _Steal:
 
 def _busy_body(spec, in_child, numpy_before=None):
     from mpcbench.util import machine
+
     machine.load_reading = _Steal()
     return cells.execute(spec, in_child=in_child, numpy_before=numpy_before)
 
@@ -80,6 +87,7 @@ def bench_cmd(plan: str, *args) -> list[str]:
 
 if __name__ == "__main__":
     sys.path.insert(0, str(Path(__file__).resolve().parent))
-    import faults   # this module under its importable name, so workers unpickle `faults.<plan>`
+    import faults  # this module under its importable name, so workers unpickle `faults.<plan>`
     from mpcbench.cli.main import main
+
     raise SystemExit(main(sys.argv[2:], cell_fn=faults.PLANS[sys.argv[1]]))

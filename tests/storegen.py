@@ -2,6 +2,7 @@
 
 Every number is made up (chosen by the test); nothing here runs a controller.
 """
+
 from __future__ import annotations
 
 import csv
@@ -16,22 +17,71 @@ from mpcbench.harness.store import schema
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def row(problem="lemniscate", controller="offline-gp-mpc", solver="ipopt", M=20, repeat=0, gp_seed=0,
-        noise_seed=0, overrides="{}", **kw) -> dict:
+def row(
+    problem="lemniscate",
+    controller="offline-gp-mpc",
+    solver="ipopt",
+    M=20,
+    repeat=0,
+    gp_seed=0,
+    noise_seed=0,
+    overrides="{}",
+    **kw,
+) -> dict:
     """One runs.csv row with plausible defaults (done, no failures, 2 cores)."""
     r = {c: None for c in schema.RUN_COLUMNS}
-    r.update(schema_version=schema.SCHEMA_VERSION, suite="synthetic", problem=problem, condition="ideal",
-             controller=controller,
-             solver=solver if controller != "pid" else "", support_size=M if "gp" in controller else None,
-             gp_seed=gp_seed, noise_seed=noise_seed, overrides=overrides, repeat=repeat, run_id="run-1",
-             run_status="done", error="", steps=200, failures=0, fallbacks=0, saturated_steps=0,
-             pos_rmse=0.01, pos_me=0.03, yaw_rmse=0.05, yaw_me=0.1, cycle_ms_median=2.0, cycle_ms_p99=4.0,
-             cycle_ms_max=5.0, solve_time_ms_first=20.0, solve_time_ms_median=2.0, solve_time_ms_p95=3.0,
-             solve_time_ms_p99=4.0, solve_time_ms_max=5.0, deadline_miss_rate=0.0, deadline_ms=25.0,
-             miss_rate_at_deadline=0.0, setup_s=1.5, timed=True, cores=2, affinity="[0,1]", threads="1",
-             config_hash="h", problem_hash=f"ph-{problem}", preset_hash="sh", git_commit="abc123", git_dirty=False,
-             host="testhost", worker="local", started_at="2026-01-01T00:00:00Z", finished_at="2026-01-01T00:00:10Z",
-             wall_s=10.0, statuses=json.dumps({"optimal": 200}), iterations_median=5.0)
+    r.update(
+        schema_version=schema.SCHEMA_VERSION,
+        suite="synthetic",
+        problem=problem,
+        condition="ideal",
+        controller=controller,
+        solver=solver if controller != "pid" else "",
+        support_size=M if "gp" in controller else None,
+        gp_seed=gp_seed,
+        noise_seed=noise_seed,
+        overrides=overrides,
+        repeat=repeat,
+        run_id="run-1",
+        run_status="done",
+        error="",
+        steps=200,
+        failures=0,
+        fallbacks=0,
+        saturated_steps=0,
+        pos_rmse=0.01,
+        pos_me=0.03,
+        yaw_rmse=0.05,
+        yaw_me=0.1,
+        cycle_ms_median=2.0,
+        cycle_ms_p99=4.0,
+        cycle_ms_max=5.0,
+        solve_time_ms_first=20.0,
+        solve_time_ms_median=2.0,
+        solve_time_ms_p95=3.0,
+        solve_time_ms_p99=4.0,
+        solve_time_ms_max=5.0,
+        deadline_miss_rate=0.0,
+        deadline_ms=25.0,
+        miss_rate_at_deadline=0.0,
+        setup_s=1.5,
+        timed=True,
+        cores=2,
+        affinity="[0,1]",
+        threads="1",
+        config_hash="h",
+        problem_hash=f"ph-{problem}",
+        preset_hash="sh",
+        git_commit="abc123",
+        git_dirty=False,
+        host="testhost",
+        worker="local",
+        started_at="2026-01-01T00:00:00Z",
+        finished_at="2026-01-01T00:00:10Z",
+        wall_s=10.0,
+        statuses=json.dumps({"optimal": 200}),
+        iterations_median=5.0,
+    )
     r.update(kw)
     return r
 
@@ -45,20 +95,43 @@ def write_csv(path: Path, rows: list[dict], columns: dict) -> None:
             w.writerow([schema.format_value(r.get(c)) for c in columns])
 
 
-def xc_row(problem="lemniscate", controller="offline-gp-mpc", M=20, preset="sqp-osqp", verdict="pass",
-           reason="", **kw) -> dict:
+def xc_row(
+    problem="lemniscate", controller="offline-gp-mpc", M=20, preset="sqp-osqp", verdict="pass", reason="", **kw
+) -> dict:
     r = {c: None for c in schema.CROSSCHECK_COLUMNS}
-    r.update(schema_version=schema.SCHEMA_VERSION, suite="synthetic", problem=problem, condition="ideal",
-             controller=controller,
-             support_size=M, gp_seed=0, overrides="{}", preset=preset, reference="ipopt", verdict=verdict,
-             reason=reason, max_du0_N=1e-5, max_defect=1e-9, max_bound_violation=0.0, run_id="run-1")
+    r.update(
+        schema_version=schema.SCHEMA_VERSION,
+        suite="synthetic",
+        problem=problem,
+        condition="ideal",
+        controller=controller,
+        support_size=M,
+        gp_seed=0,
+        overrides="{}",
+        preset=preset,
+        reference="ipopt",
+        verdict=verdict,
+        reason=reason,
+        max_du0_N=1e-5,
+        max_defect=1e-9,
+        max_bound_violation=0.0,
+        run_id="run-1",
+    )
     r.update(kw)
     return r
 
 
-def write_store(path, rows: list[dict], crosschecks: list[dict] | None = None, suite: str | None = None,
-                presets=("ipopt", "sqp-osqp", "rti-osqp"), problems=("lemniscate",), dt: float = 0.05,
-                steps: int | None = None, machine: dict | None = None) -> Path:
+def write_store(
+    path,
+    rows: list[dict],
+    crosschecks: list[dict] | None = None,
+    suite: str | None = None,
+    presets=("ipopt", "sqp-osqp", "rti-osqp"),
+    problems=("lemniscate",),
+    dt: float = 0.05,
+    steps: int | None = None,
+    machine: dict | None = None,
+) -> Path:
     """Write runs.csv (+ crosscheck.csv, inputs/, run JSONs; per-step CSVs when ``steps`` is given)."""
     path = Path(path)
     path.mkdir(parents=True, exist_ok=True)
@@ -79,22 +152,59 @@ def write_store(path, rows: list[dict], crosschecks: list[dict] | None = None, s
             shutil.copy(src, path / schema.INPUTS_DIR / "problems" / f"{p}.toml")
     if suite is not None:
         (path / schema.INPUTS_DIR / "suite.toml").write_text(suite, encoding="utf-8")
-    (path / schema.MACHINE_JSON).write_text(json.dumps(machine or {
-        "cpu": "Synthetic CPU", "cores": 2, "affinity": [0, 1], "threads": {"OMP_NUM_THREADS": "1"},
-        "versions": {"mpcbench": "0.1.0", "casadi": "3.8.2"}, "git_commit": "abc123", "git_dirty": False},
-        indent=1), encoding="utf-8")
+    (path / schema.MACHINE_JSON).write_text(
+        json.dumps(
+            machine
+            or {
+                "cpu": "Synthetic CPU",
+                "cores": 2,
+                "affinity": [0, 1],
+                "threads": {"OMP_NUM_THREADS": "1"},
+                "versions": {"mpcbench": "0.1.0", "casadi": "3.8.2"},
+                "git_commit": "abc123",
+                "git_dirty": False,
+            },
+            indent=1,
+        ),
+        encoding="utf-8",
+    )
     rng = np.random.default_rng(0)
     for r in rows:
-        js = {"problem": r["problem"], "controller": r["controller"], "solver": r["solver"] or None,
-              "support_size": r["support_size"], "steps": r["steps"], "failures": r["failures"],
-              "metrics": {"pos_rmse": r["pos_rmse"], "pos_me": r["pos_me"], "yaw_rmse": r["yaw_rmse"],
-                          "yaw_me": r["yaw_me"]},
-              "settings": {"problem": {"source": f"/nowhere/{r['problem']}.toml", "sha256": "0" * 64,
-                                       "record": {"id": r["problem"], "dt": dt, "horizon": 5,
-                                                  "gp": {"n_samples": 100, "seed": r["gp_seed"], "support_size": 20,
-                                                         "selection": "greedy_dmin", "online_offline": 15,
-                                                         "online_window": 5, "restarts": 3}}},
-                           "controller": {"solver": r["solver"]}}}
+        js = {
+            "problem": r["problem"],
+            "controller": r["controller"],
+            "solver": r["solver"] or None,
+            "support_size": r["support_size"],
+            "steps": r["steps"],
+            "failures": r["failures"],
+            "metrics": {
+                "pos_rmse": r["pos_rmse"],
+                "pos_me": r["pos_me"],
+                "yaw_rmse": r["yaw_rmse"],
+                "yaw_me": r["yaw_me"],
+            },
+            "settings": {
+                "problem": {
+                    "source": f"/nowhere/{r['problem']}.toml",
+                    "sha256": "0" * 64,
+                    "record": {
+                        "id": r["problem"],
+                        "dt": dt,
+                        "horizon": 5,
+                        "gp": {
+                            "n_samples": 100,
+                            "seed": r["gp_seed"],
+                            "support_size": 20,
+                            "selection": "greedy_dmin",
+                            "online_offline": 15,
+                            "online_window": 5,
+                            "restarts": 3,
+                        },
+                    },
+                },
+                "controller": {"solver": r["solver"]},
+            },
+        }
         f = path / r["run_file"]
         f.parent.mkdir(parents=True, exist_ok=True)
         f.write_text(json.dumps(js, indent=1), encoding="utf-8")
@@ -128,19 +238,33 @@ def real_store(path, problem_file: Path, configs, suite: str | None = None) -> P
     from mpcbench.control.simulate import write_steps_csv
     from mpcbench.spec.problem import load_problem
     from mpcbench.util.io import write_json
+
     path = Path(path)
     pb = load_problem(problem_file)
     rows = []
     for controller, solver, M in configs:
         res, log, _ = run_config(pb, controller, solver, M)
         cyc = (log.step_s + np.nan_to_num(log.refit_s))[1:] * 1e3
-        r = row(pb.id, controller, solver, res["support_size"], pos_rmse=res["metrics"]["pos_rmse"],
-                pos_me=res["metrics"]["pos_me"], yaw_rmse=res["metrics"]["yaw_rmse"],
-                yaw_me=res["metrics"]["yaw_me"], steps=res["steps"], failures=res["failures"],
-                fallbacks=res["fallbacks"], saturated_steps=res["saturated_steps"],
-                cycle_ms_median=float(np.median(cyc)), cycle_ms_p99=float(np.percentile(cyc, 99)),
-                cycle_ms_max=float(np.max(cyc)), setup_s=res["setup_s"], statuses=json.dumps(res["statuses"]),
-                problem_hash=schema.short_hash(pb.settings()))
+        r = row(
+            pb.id,
+            controller,
+            solver,
+            res["support_size"],
+            pos_rmse=res["metrics"]["pos_rmse"],
+            pos_me=res["metrics"]["pos_me"],
+            yaw_rmse=res["metrics"]["yaw_rmse"],
+            yaw_me=res["metrics"]["yaw_me"],
+            steps=res["steps"],
+            failures=res["failures"],
+            fallbacks=res["fallbacks"],
+            saturated_steps=res["saturated_steps"],
+            cycle_ms_median=float(np.median(cyc)),
+            cycle_ms_p99=float(np.percentile(cyc, 99)),
+            cycle_ms_max=float(np.max(cyc)),
+            setup_s=res["setup_s"],
+            statuses=json.dumps(res["statuses"]),
+            problem_hash=schema.short_hash(pb.settings()),
+        )
         r["support_size"] = res["support_size"]
         r["run_file"] = f"{schema.RUNS_DIR}/{schema.cell_slug(r)}.json"
         write_json(path / r["run_file"], res)

@@ -13,6 +13,7 @@ with an independent reference step by step:
   limit 1e-4 N, a hundredth of the cross-check's.
 - The Cython interface gives the same iterates as ctypes (the same C solver): 1e-12 N.
 """
+
 import re
 
 import numpy as np
@@ -42,8 +43,11 @@ def test_variants_load_and_follow_the_name_rule():
         assert name.startswith("acados-rti" if mode == "rti" else "acados-sqp"), (name, mode)
         assert p.native["nlp_solver_type"] == ("SQP_RTI" if mode == "rti" else "SQP")
     kinds = {(get_preset(n).native["qp_solver"], get_preset(n).native["hpipm_mode"]) for n in VARIANTS}
-    assert {("PARTIAL_CONDENSING_HPIPM", "BALANCE"), ("PARTIAL_CONDENSING_HPIPM", "SPEED_ABS"),
-            ("FULL_CONDENSING_HPIPM", "SPEED_ABS")} <= kinds
+    assert {
+        ("PARTIAL_CONDENSING_HPIPM", "BALANCE"),
+        ("PARTIAL_CONDENSING_HPIPM", "SPEED_ABS"),
+        ("FULL_CONDENSING_HPIPM", "SPEED_ABS"),
+    } <= kinds
     assert any(get_preset(n).native["qp_solver"] == "FULL_CONDENSING_QPOASES" for n in RTI + SQP)
     assert any(get_preset(n).options.get("dynamics") == "discrete" for n in RTI)
     assert any(get_preset(n).options.get("interface") == "cython" for n in RTI)
@@ -59,20 +63,31 @@ def test_cond_n_tokens():
 BASE = open(get_preset("acados-rti").source, encoding="utf-8").read()
 
 
-@pytest.mark.parametrize(("old", "new", "key", "expected"), [
-    ('mode = "rti"', 'mode = "rti"\ninterface = "cffi"', "options.interface", "one of 'ctypes', 'cython'"),
-    ('mode = "rti"', 'mode = "rti"\ndynamics = "irk"', "options.dynamics", "one of 'erk', 'discrete'"),
-    ('mode = "rti"', 'mode = "rti"\nwarm_start_first_qp = 1', "options.warm_start_first_qp", "true or false"),
-    ('hpipm_mode = "BALANCE"', 'hpipm_mode = "FAST"', "native.hpipm_mode", "'SPEED_ABS'"),
-    ('qp_solver = "PARTIAL_CONDENSING_HPIPM"', 'qp_solver = "FULL_CONDENSING_DAQP"', "native.qp_solver",
-     "'FULL_CONDENSING_QPOASES'"),
-    ('qp_solver_cond_N = "N"', 'qp_solver_cond_N = 0', "native.qp_solver_cond_N", '"N/k"'),
-    ('qp_solver_cond_N = "N"', 'qp_solver_cond_N = "half"', "native.qp_solver_cond_N", "a positive integer"),
-    ('qp_solver_warm_start = 0', 'qp_solver_warm_start = 3', "native.qp_solver_warm_start", "one of 0, 1, 2"),
-    ('print_level = 0', 'print_level = 0\nintegrator_type = "DISCRETE"', "native.integrator_type",
-     "options.dynamics"),
-    ('nlp_solver_type = "SQP_RTI"', 'nlp_solver_type = "SQP"', "native.nlp_solver_type", "'SQP_RTI'"),
-])
+@pytest.mark.parametrize(
+    ("old", "new", "key", "expected"),
+    [
+        ('mode = "rti"', 'mode = "rti"\ninterface = "cffi"', "options.interface", "one of 'ctypes', 'cython'"),
+        ('mode = "rti"', 'mode = "rti"\ndynamics = "irk"', "options.dynamics", "one of 'erk', 'discrete'"),
+        ('mode = "rti"', 'mode = "rti"\nwarm_start_first_qp = 1', "options.warm_start_first_qp", "true or false"),
+        ('hpipm_mode = "BALANCE"', 'hpipm_mode = "FAST"', "native.hpipm_mode", "'SPEED_ABS'"),
+        (
+            'qp_solver = "PARTIAL_CONDENSING_HPIPM"',
+            'qp_solver = "FULL_CONDENSING_DAQP"',
+            "native.qp_solver",
+            "'FULL_CONDENSING_QPOASES'",
+        ),
+        ('qp_solver_cond_N = "N"', "qp_solver_cond_N = 0", "native.qp_solver_cond_N", '"N/k"'),
+        ('qp_solver_cond_N = "N"', 'qp_solver_cond_N = "half"', "native.qp_solver_cond_N", "a positive integer"),
+        ("qp_solver_warm_start = 0", "qp_solver_warm_start = 3", "native.qp_solver_warm_start", "one of 0, 1, 2"),
+        (
+            "print_level = 0",
+            'print_level = 0\nintegrator_type = "DISCRETE"',
+            "native.integrator_type",
+            "options.dynamics",
+        ),
+        ('nlp_solver_type = "SQP_RTI"', 'nlp_solver_type = "SQP"', "native.nlp_solver_type", "'SQP_RTI'"),
+    ],
+)
 def test_bad_variant_option_names_file_key_and_expectation(tmp_path, old, new, key, expected):
     text = re.sub(r"^" + re.escape(old) + r".*$", new, BASE, count=1, flags=re.M)
     assert text != BASE
@@ -93,6 +108,7 @@ def loops():
         pytest.skip(WHY)
     from mpcbench.control.controllers import MpcController
     from mpcbench.control.simulate import simulate
+
     pb = get_problem("lemniscate").replace(duration=2.0)
     base = MpcController(pb, "offline-gp-mpc", get_preset("ipopt"), 20)
     cache = {}
@@ -107,6 +123,7 @@ def loops():
                 if close:
                     close()
         return cache[name]
+
     return run
 
 
@@ -127,8 +144,9 @@ def test_rti_variant_agrees_with_rti_daqp(loops, name):
     assert _max_du(ref, log) <= (1e-3 if exact else 0.05), _max_du(ref, log)
     opts = settings["acados_options_applied"]
     assert opts["integrator_type"] == ("DISCRETE" if p.options.get("dynamics") == "discrete" else "ERK")
-    assert settings["interface_class"] == ("AcadosOcpSolverCython" if p.options.get("interface") == "cython"
-                                           else "AcadosOcpSolver")
+    assert settings["interface_class"] == (
+        "AcadosOcpSolverCython" if p.options.get("interface") == "cython" else "AcadosOcpSolver"
+    )
     assert opts["warm_start_first_qp"] == bool(p.options.get("warm_start_first_qp"))
     rec = log.records[5]
     assert {"acados_time_tot", "acados_time_qp", "acados_time_lin", "acados_time_sim"} <= {k[2:] for k in rec}

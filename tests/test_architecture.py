@@ -1,5 +1,6 @@
 """The tree's layering and hygiene: no module imports from a later layer (tools/import_graph.py),
 no test hook in the package, no tracker reference in its comments."""
+
 from __future__ import annotations
 
 import importlib.util
@@ -21,7 +22,7 @@ def _graph_tool():
 def test_no_module_imports_from_a_later_stage():
     tool = _graph_tool()
     g = tool.graph()
-    assert len(g) > 90                                         # every module of the package was read
+    assert len(g) > 90  # every module of the package was read
     assert tool.violations(g) == []
     # the check can fail: an import from the report stage into the store would be one
     g["mpcbench.harness.store.schema"] = g["mpcbench.harness.store.schema"] | {"mpcbench.harness.report.render"}
@@ -29,8 +30,9 @@ def test_no_module_imports_from_a_later_stage():
 
 
 def test_import_graph_script_exits_zero_and_lists_the_stages():
-    r = subprocess.run([sys.executable, str(ROOT / "tools" / "import_graph.py")], capture_output=True, text=True,
-                       timeout=60)
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "tools" / "import_graph.py")], capture_output=True, text=True, timeout=60
+    )
     assert r.returncode == 0, r.stdout + r.stderr
     assert "harness.report  -> harness.select" in r.stdout and " 0 violation(s)" in r.stdout
 
@@ -38,7 +40,9 @@ def test_import_graph_script_exits_zero_and_lists_the_stages():
 def test_lazy_imports_count_as_dependencies(tmp_path):
     tool = _graph_tool()
     src = tmp_path / "m.py"
-    src.write_text("def f():\n    from mpcbench.harness.report import render\n    import mpcbench.studies.speed_targets\n")
+    src.write_text(
+        "def f():\n    from mpcbench.harness.report import render\n    import mpcbench.studies.speed_targets\n"
+    )
     deps = tool.imports_of(src, "mpcbench.harness.store.m", {"mpcbench.harness.report.render"})
     assert deps == {"mpcbench.harness.report.render", "mpcbench.studies.speed_targets"}
 

@@ -6,6 +6,7 @@ independent residual check of ``crosscheck`` (`OCP.residuals`: RK4 defects and b
 recomputed from the returned trajectory), and with its packages blocked it is unavailable
 with a reason that names the pip install.
 """
+
 from __future__ import annotations
 
 import json
@@ -51,9 +52,14 @@ def test_every_listed_preset_and_every_generated_one_is_covered():
 
 def test_every_status_table_maps_into_the_seven():
     from mpcbench.backends import cvxpy_qp, fatrop, ipopt, qp
-    tables = {"ipopt": ipopt.NATIVE_STATUS, "cvxpy": cvxpy_qp.CVXPY_STATUS, "qpsolvers": qp.qpsolvers.STATUS,
-              "fatrop": fatrop.NATIVE_STATUS}
-    assert set(fatrop.FLAGS) < set(fatrop.NATIVE_STATUS)   # every FATROP return flag has a status
+
+    tables = {
+        "ipopt": ipopt.NATIVE_STATUS,
+        "cvxpy": cvxpy_qp.CVXPY_STATUS,
+        "qpsolvers": qp.qpsolvers.STATUS,
+        "fatrop": fatrop.NATIVE_STATUS,
+    }
+    assert set(fatrop.FLAGS) < set(fatrop.NATIVE_STATUS)  # every FATROP return flag has a status
     tables.update({name: module.STATUS for name, module in qp.NATIVE.items()})
     for name, table in tables.items():
         assert table and set(table.values()) <= set(STATUSES), name
@@ -67,7 +73,7 @@ def test_preset_contract(name, recorded):
     if not ok:
         pytest.skip(why)
     backend = make_backend(ocp, preset)
-    json.dumps(backend.settings())   # raises on anything that is not plain data
+    json.dumps(backend.settings())  # raises on anything that is not plain data
     sol = backend.solve(p, guess)
     assert sol.status in STATUSES
     assert sol.usable, (name, sol.status, sol.native_status, sol.info)
@@ -82,8 +88,10 @@ def test_preset_contract(name, recorded):
     before = ocp.residuals(guess.z, p)["dynamics"]
     assert res["dynamics"] < 0.1 * before, (name, res, before)
     dz, h = sol.iterate.z - guess.z, 1e-4
-    jg_dz = (np.asarray(ocp.constraints(guess.z + h * dz, p)).ravel()
-             - np.asarray(ocp.constraints(guess.z - h * dz, p)).ravel()) / (2 * h)
+    jg_dz = (
+        np.asarray(ocp.constraints(guess.z + h * dz, p)).ravel()
+        - np.asarray(ocp.constraints(guess.z - h * dz, p)).ravel()
+    ) / (2 * h)
     linearised = np.asarray(ocp.constraints(guess.z, p)).ravel() + jg_dz
     assert np.max(np.abs(linearised)) <= TOL.dynamics, (name, np.max(np.abs(linearised)))
 
@@ -92,14 +100,14 @@ def test_preset_contract(name, recorded):
 def test_preset_unavailable_without_its_packages_names_the_install(name, monkeypatch, tmp_path):
     preset = get_preset(name)
     required = BACKENDS[preset.backend].requires(preset)
-    if preset.backend == "acados":          # a peer in its own venv: missing = no peer venv there
+    if preset.backend == "acados":  # a peer in its own venv: missing = no peer venv there
         monkeypatch.setenv("MPCBENCH_PEERS_DIR", str(tmp_path))
         ok, why = availability(preset)
         assert not ok and "mpcbench peers install acados" in why, (name, why)
         return
     assert required, name
     for module, _ in required:
-        monkeypatch.setitem(sys.modules, module, None)   # import blocked, as if not installed
+        monkeypatch.setitem(sys.modules, module, None)  # import blocked, as if not installed
     ok, why = availability(preset)
     assert not ok and "pip install" in why, (name, why)
     assert any(pip in why for _, pip in required), (name, why)
@@ -109,15 +117,17 @@ def test_every_registered_qp_adapter_complies_with_the_contract():
     """The registry lists adapter classes; each carries the whole contract (`check_contract`)."""
     from mpcbench.backends import qp
     from mpcbench.backends.qp.base import QpAdapter, check_contract
+
     assert list(qp.NATIVE) == [cls.NAME for cls in qp.REGISTRY] and len(set(qp.NATIVE)) == len(qp.REGISTRY)
     for cls in qp.REGISTRY:
         assert check_contract(cls) == [], cls
-    with pytest.raises(TypeError):   # abstract: solve is required
+    with pytest.raises(TypeError):  # abstract: solve is required
         QpAdapter(np.eye(1), [0], [0], 1, [])
 
     class Incomplete(QpAdapter):
         NAME = "incomplete"
         STATUS = {"ok": "fine"}
+
     found = check_contract(Incomplete)
     assert any("abstract methods" in f for f in found) and any("IMPORT" in f for f in found)
     assert any("maps to ['fine']" in f for f in found)
@@ -156,6 +166,7 @@ def test_a_new_qp_solver_is_one_class_and_one_registry_line(monkeypatch, recorde
     assert qp.requires("dummy", "native") == (("osqp", "osqp"),)
     assert "dummy" in [label for label, *_ in qp.agreement_solvers()[0]]
     from mpcbench.backends.base import SolverPreset
+
     preset = SolverPreset("sqp-dummy", "sqp", options={"qp_solver": "dummy", "route": "native"})
     assert BACKENDS["sqp"].preset_problems(preset) == []
     ocp, p, guess = recorded

@@ -4,6 +4,7 @@ Independent evaluations: Jacobians by central finite differences of ``ocp.constr
 gradients by FD of ``ocp.cost``, ``H`` by FD of the gradient; reference QP solutions from
 DAQP (exact active set) through qpsolvers; reference NLP solutions from IPOPT.
 """
+
 from __future__ import annotations
 
 from unittest import mock
@@ -21,7 +22,7 @@ from mpcbench.control.controllers import make_controller
 from mpcbench.ocp.nlp import OCP, Iterate
 from mpcbench.control.simulate import simulate, summarize
 
-NATIVE = list(QP_NATIVE)   # the registry's native QP solvers
+NATIVE = list(QP_NATIVE)  # the registry's native QP solvers
 
 
 def _st(ocp):
@@ -55,7 +56,7 @@ def _qp_at(ocp, z, p):
 def _random_point(ocp, pb, rng):
     x0 = pb.initial_state + rng.normal(0, 0.1, ocp.nx)
     p = ocp.pack(x0, ocp.reference_window(float(rng.uniform(0, 5)), x0[3]))
-    z = rng.uniform(-0.8, 0.8, ocp.nz)   # inside the scaled bounds, every entry nonzero
+    z = rng.uniform(-0.8, 0.8, ocp.nz)  # inside the scaled bounds, every entry nonzero
     return z, p
 
 
@@ -66,7 +67,9 @@ def _fd(ocp, z, p, h=1e-6):
     for i in range(n):
         e = np.zeros(n)
         e[i] = h
-        Jg[:, i] = (np.asarray(ocp.constraints(z + e, p)).ravel() - np.asarray(ocp.constraints(z - e, p)).ravel()) / (2 * h)
+        Jg[:, i] = (np.asarray(ocp.constraints(z + e, p)).ravel() - np.asarray(ocp.constraints(z - e, p)).ravel()) / (
+            2 * h
+        )
         grad[i] = (float(ocp.cost(z + e, p)) - float(ocp.cost(z - e, p))) / (2 * h)
         H[:, i] = (_lin(ocp, z + e, p)[0] - _lin(ocp, z - e, p)[0]) / (2 * h)
     return Jg, grad, H, np.asarray(ocp.constraints(z, p)).ravel()
@@ -81,14 +84,14 @@ def _check_assembled(ad, ocp, z, p, name):
     A = a["A"].toarray()
     scale = max(1.0, np.max(np.abs(Jg)))
     np.testing.assert_allclose(A[:ng], Jg, atol=1e-6 * scale, err_msg=f"{name}: Jg")
-    np.testing.assert_allclose(A[ng:ng + nb], E, atol=0, err_msg=f"{name}: bound rows")
+    np.testing.assert_allclose(A[ng : ng + nb], E, atol=0, err_msg=f"{name}: bound rows")
     np.testing.assert_allclose(a["q"], grad, atol=1e-6 * max(1.0, np.max(np.abs(grad))), err_msg=f"{name}: q")
     P = a["P"].toarray()
-    Hfull = P + np.triu(P, 1).T if np.allclose(np.tril(P, -1), 0) else P   # OSQP/Clarabel hold triu(H)
+    Hfull = P + np.triu(P, 1).T if np.allclose(np.tril(P, -1), 0) else P  # OSQP/Clarabel hold triu(H)
     np.testing.assert_allclose(Hfull, H, atol=1e-6 * max(1.0, np.max(np.abs(H))), err_msg=f"{name}: H")
     lb, ub = ocp.lbz[b] - z[b], ocp.ubz[b] - z[b]
-    if "b" in a:   # Clarabel: [Aeq; E; -E] x + s = [beq; ub; -lb]
-        np.testing.assert_allclose(A[ng + nb:], -E, atol=0)
+    if "b" in a:  # Clarabel: [Aeq; E; -E] x + s = [beq; ub; -lb]
+        np.testing.assert_allclose(A[ng + nb :], -E, atol=0)
         np.testing.assert_allclose(a["b"], np.concatenate([-g, ub, -lb]), atol=1e-9)
     else:
         np.testing.assert_allclose(a["l"], np.concatenate([-g, lb]), atol=1e-9)
@@ -102,7 +105,7 @@ def test_adapter_matrices_match_finite_differences_and_update(name, lem):
     rng = np.random.default_rng(1)
     ad = make_adapter(name, "native", ocp.H, ocp.Jg_rows, ocp.Jg_cols, ocp.ng, ocp.bounded, structure=_st(ocp))
     sols = []
-    for _ in range(2):   # second point: catches a stale or mis-ordered value update
+    for _ in range(2):  # second point: catches a stale or mis-ordered value update
         z, p = _random_point(ocp, pb, rng)
         r = ad.solve(*_qp_at(ocp, z, p))
         assert r.status == "optimal", (name, r.native_status)
@@ -119,11 +122,13 @@ def test_adapter_duals_follow_the_documented_convention(name, circ):
     the FD-free CasADi data), y_b >= 0 at an active upper bound, <= 0 at an active lower one, and
     y agrees with DAQP's (exact active set). The SQP's merit penalty and warm starts use these."""
     pb, ocp = circ
-    z, p, qp = _hard_qp(pb, ocp)   # saturated: several active bounds
+    z, p, qp = _hard_qp(pb, ocp)  # saturated: several active bounds
     q, Av, beq, lb, ub = qp
     args = (ocp.H, ocp.Jg_rows, ocp.Jg_cols, ocp.ng, ocp.bounded)
     # the shipped presets' native settings where they tighten the adapter's defaults; any other: its defaults
-    preset = {"proxqp": dict(get_preset("sqp-proxqp").native), "daqp": dict(get_preset("sqp-daqp").native)}.get(name, {})
+    preset = {"proxqp": dict(get_preset("sqp-proxqp").native), "daqp": dict(get_preset("sqp-daqp").native)}.get(
+        name, {}
+    )
     ad = make_adapter(name, "native", *args, preset, structure=_st(ocp))
     r = ad.solve(*qp)
     ref = make_adapter("daqp", "qpsolvers", *args).solve(*qp)
@@ -137,13 +142,13 @@ def test_adapter_duals_follow_the_documented_convention(name, circ):
     stat = H @ r.x + q + Aeq.T @ y_eq + E.T @ y_b
     scale = max(1.0, np.max(np.abs(q)), np.max(np.abs(Aeq.T @ y_eq)))
     assert np.max(np.abs(stat)) <= 1e-6 * scale, (name, np.max(np.abs(stat)))
-    flipped = H @ r.x + q - Aeq.T @ y_eq - E.T @ y_b   # the wrong sign is far off: the check has teeth
+    flipped = H @ r.x + q - Aeq.T @ y_eq - E.T @ y_b  # the wrong sign is far off: the check has teeth
     assert np.max(np.abs(flipped)) > 1e-2 * scale
     xb = r.x[b]
     at_up, at_lo = np.abs(xb - ub) <= 1e-6, np.abs(xb - lb) <= 1e-6
-    assert (at_up | at_lo).sum() >= 3, name   # the sign test below is not vacuous
+    assert (at_up | at_lo).sum() >= 3, name  # the sign test below is not vacuous
     assert np.all(y_b[at_up] >= -1e-6) and np.all(y_b[at_lo] <= 1e-6), name
-    assert np.all(np.abs(y_b[~(at_up | at_lo)]) <= 1e-5), name   # complementarity
+    assert np.all(np.abs(y_b[~(at_up | at_lo)]) <= 1e-5), name  # complementarity
     np.testing.assert_allclose(r.y, ref.y, atol=1e-4 * max(1.0, np.max(np.abs(ref.y))), err_msg=name)
 
 
@@ -162,8 +167,9 @@ def test_proxqp_sqp_does_not_stall_at_its_own_tolerance(lem):
     assert s.iterations <= 10 and s.info["ls_failures"] <= 1, s.info
     assert np.max(np.abs(s.U[0] - ref.U[0])) <= 1e-4 * 2 * pb.thrust_limit
     with pytest.raises(ValueError):
-        make_adapter("proxqp", "native", ocp.H, ocp.Jg_rows, ocp.Jg_cols, ocp.ng, ocp.bounded,
-                     {"initial_guess": "warm"})
+        make_adapter(
+            "proxqp", "native", ocp.H, ocp.Jg_rows, ocp.Jg_cols, ocp.ng, ocp.bounded, {"initial_guess": "warm"}
+        )
 
 
 def test_cold_start_jacobian_has_numeric_zeros_that_later_fill(lem):
@@ -199,8 +205,9 @@ def test_all_qp_solvers_agree_on_a_saturated_qp(circ):
     assert ref.status == "optimal"
     nxs = (ocp.N + 1) * ocp.nx
     u_ref = ref.x[nxs:]
-    assert np.sum(np.isclose(np.abs(z[nxs:nxs + ocp.nu] + u_ref[:ocp.nu]), 1.0, atol=1e-6)) >= 3   # saturated
+    assert np.sum(np.isclose(np.abs(z[nxs : nxs + ocp.nu] + u_ref[: ocp.nu]), 1.0, atol=1e-6)) >= 3  # saturated
     from mpcbench.backends.cvxpy_qp import CvxpyAdapter
+
     adapters = {n: make_adapter(n, "native", *args, structure=_st(ocp)) for n in NATIVE}
     adapters.update({f"qpsolvers:{n}": make_adapter(n, "qpsolvers", *args) for n in ("osqp", "proxqp")})
     adapters["cvxpy:OSQP"] = CvxpyAdapter(*args, solver="OSQP")
@@ -219,11 +226,12 @@ def test_infeasible_qp_gives_a_status_not_an_exception(name, lem):
     args = (ocp.H, ocp.Jg_rows, ocp.Jg_cols, ocp.ng, ocp.bounded)
     if name.startswith("cvxpy"):
         from mpcbench.backends.cvxpy_qp import CvxpyAdapter
-        mk = lambda: CvxpyAdapter(*args, solver="OSQP")   # noqa: E731
+
+        mk = lambda: CvxpyAdapter(*args, solver="OSQP")  # noqa: E731
     elif name.startswith("qpsolvers"):
-        mk = lambda: make_adapter("osqp", "qpsolvers", *args)   # noqa: E731
+        mk = lambda: make_adapter("osqp", "qpsolvers", *args)  # noqa: E731
     else:
-        mk = lambda: make_adapter(name, "native", *args, structure=_st(ocp))   # noqa: E731
+        mk = lambda: make_adapter(name, "native", *args, structure=_st(ocp))  # noqa: E731
     z, p, (q, Av, beq, lb, ub) = _hard_qp(pb, ocp)
     # (a) crossed bounds
     lb2 = lb.copy()
@@ -233,10 +241,10 @@ def test_infeasible_qp_gives_a_status_not_an_exception(name, lem):
     beq2 = beq.copy()
     beq2[ocp.vehicle.vel_idx[0]] = 100.0
     ad = mk()
-    ad.solve(q, Av, beq, lb, ub)   # a feasible solve first, so the infeasible one is an update
+    ad.solve(q, Av, beq, lb, ub)  # a feasible solve first, so the infeasible one is an update
     r = ad.solve(q, Av, beq2, lb, ub)
-    expected = {"infeasible"} if name in NATIVE else {"infeasible", "numerical_error"}   # qpsolvers: found=False
-    if name == "hpipm":   # no infeasibility certificate: it ends at its minimum step (MIN_STEP) or iter_max
+    expected = {"infeasible"} if name in NATIVE else {"infeasible", "numerical_error"}  # qpsolvers: found=False
+    if name == "hpipm":  # no infeasibility certificate: it ends at its minimum step (MIN_STEP) or iter_max
         expected = {"numerical_error", "max_iter"}
     assert r.status in expected, (name, r.status, r.native_status)
 
@@ -312,6 +320,7 @@ def test_qpsolvers_route_and_availability(lem):
 def test_cvxpy_does_not_recompile_and_matches_native_sqp(lem):
     import cvxpy as cp
     from cvxpy.reductions.solvers.solving_chain import SolvingChain
+
     pb, ocp = lem
     be = make_backend(ocp, get_preset("cvxpy-osqp"))
     prob = be.adapter.prob
@@ -333,6 +342,6 @@ def test_cvxpy_does_not_recompile_and_matches_native_sqp(lem):
             ref = native.solve(p, guess)
             assert s.status == "optimal", s.native_status
             assert np.max(np.abs(s.U[0] - ref.U[0])) <= 1e-4 * 2 * pb.thrust_limit
-    assert calls["apply"] == 1, calls   # compiled once, then the cached parameter map is reused
+    assert calls["apply"] == 1, calls  # compiled once, then the cached parameter map is reused
     assert prob._cache.param_prog is not None
     assert isinstance(cp.__version__, str)

@@ -4,6 +4,7 @@ a worker SIGKILLed mid-cell (retried once, succeeds), and `--executor dask` with
 Real cells and the real store (subprocesses of `python -m mpcbench bench`), compared on the key
 and every non-timing column with an uninterrupted run (the helpers of test_harness_runner).
 """
+
 import importlib.util
 import json
 import os
@@ -42,8 +43,19 @@ def _suites(tmp_path):
 
 
 def _cmd(sd, out, *extra):
-    return [sys.executable, "-m", "mpcbench", "bench", "--suite", "faults", "--suites-dir", str(sd),
-            "--out", str(out), *extra]
+    return [
+        sys.executable,
+        "-m",
+        "mpcbench",
+        "bench",
+        "--suite",
+        "faults",
+        "--suites-dir",
+        str(sd),
+        "--out",
+        str(out),
+        *extra,
+    ]
 
 
 def _rows(out):
@@ -72,14 +84,14 @@ def test_client_sigkilled_under_the_process_pool_then_rerun_equals_an_uninterrup
     p = subprocess.Popen(_cmd(sd, killed, *pool), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     t0 = time.time()
     while time.time() - t0 < 120 and p.poll() is None:
-        if runs.is_file() and len(runs.read_bytes().splitlines()) >= 1 + 3:   # header + 3 rows
+        if runs.is_file() and len(runs.read_bytes().splitlines()) >= 1 + 3:  # header + 3 rows
             break
         time.sleep(0.01)
     p.send_signal(signal.SIGKILL)
     p.wait()
     partial = _rows(killed)
-    assert 3 <= len(partial) < 12, len(partial)      # killed mid-sweep
-    for row in partial:                               # a row implies its files
+    assert 3 <= len(partial) < 12, len(partial)  # killed mid-sweep
+    for row in partial:  # a row implies its files
         assert (killed / row["run_file"]).is_file()
 
     r = subprocess.run(_cmd(sd, killed, *pool), capture_output=True, text=True, timeout=300)
@@ -87,9 +99,9 @@ def test_client_sigkilled_under_the_process_pool_then_rerun_equals_an_uninterrup
     assert f"{len(partial)} already recorded" in r.stdout
     rows = _rows(killed)
     lines = _raw_lines(runs)
-    assert len(lines) == len(rows) + 1 == 13                        # no torn row, nothing extra
-    assert len(set(_keys(rows))) == 12                              # no duplicate
-    assert _keys(rows)[:len(partial)] == _keys(partial)             # the first rows kept as they were
+    assert len(lines) == len(rows) + 1 == 13  # no torn row, nothing extra
+    assert len(set(_keys(rows))) == 12  # no duplicate
+    assert _keys(rows)[: len(partial)] == _keys(partial)  # the first rows kept as they were
     assert _strip(rows) == _strip(ref)
     assert {x["worker"] for x in rows} <= {"process-0", "process-1"}
 
@@ -112,9 +124,9 @@ def _bench_killing_a_worker(tmp_path, *executor):
     cmd = bench_cmd("kill-worker-once", *_cmd(_suites(tmp_path), out, *executor)[3:])
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env)
     assert r.returncode == 0, r.stderr
-    pid, worker = marker.read_text().split()          # the hook did kill a worker mid-cell
+    pid, worker = marker.read_text().split()  # the hook did kill a worker mid-cell
     rows = _rows(out)
-    assert len(rows) == 12 and len(set(_keys(rows))) == 12          # every row, once
+    assert len(rows) == 12 and len(set(_keys(rows))) == 12  # every row, once
     assert {x["run_status"] for x in rows} == {"done"}
     killed = [x for x in rows if x["controller"] == "nominal-mpc" and x["noise_seed"] == 2]
     assert len(killed) == 1
@@ -125,15 +137,16 @@ def test_a_worker_sigkilled_mid_cell_is_retried_once_and_every_row_arrives(tmp_p
     r, out, rows, killed, worker = _bench_killing_a_worker(tmp_path, "--executor", "process", "--workers", "2")
     assert worker in ("process-0", "process-1")
     assert "died from signal 9 (SIGKILL)" in r.stdout and "retrying (1/2)" in r.stdout
-    assert _strip(rows) == _strip(serial_rows)       # the retried cell gives the serial row
+    assert _strip(rows) == _strip(serial_rows)  # the retried cell gives the serial row
     retries = json.loads((out / killed["run_file"]).read_text())["harness"]["retries"]
     assert len(retries) == 1 and "WorkerDied" in retries[0] and f"worker {worker} died from signal 9" in retries[0]
     others = [json.loads((out / x["run_file"]).read_text())["harness"] for x in rows if x is not killed]
     assert all("retries" not in h for h in others)
 
 
-@pytest.mark.skipif(importlib.util.find_spec("distributed") is None,
-                    reason="distributed not installed (pip install 'mpcbench[dask]')")
+@pytest.mark.skipif(
+    importlib.util.find_spec("distributed") is None, reason="distributed not installed (pip install 'mpcbench[dask]')"
+)
 def test_a_dask_worker_sigkilled_mid_cell_is_rescheduled_and_every_row_arrives(tmp_path, serial_rows):
     """Dask reschedules the cell of a dead worker itself (allowed-failures = 1): the runner sees one
     success, so the run JSON records no runner retry; the nanny restarts the worker."""
@@ -145,12 +158,18 @@ def test_a_dask_worker_sigkilled_mid_cell_is_rescheduled_and_every_row_arrives(t
 def test_dask_executor_without_distributed_names_the_extra(tmp_path):
     sd = _suites(tmp_path)
     out = tmp_path / "store"
-    code = ("import runpy, sys; sys.modules['distributed'] = None; "   # `import distributed` raises ImportError
-            "sys.argv = ['mpcbench'] + sys.argv[1:]; runpy.run_module('mpcbench', run_name='__main__')")
-    r = subprocess.run([sys.executable, "-c", code] + _cmd(sd, out, "--executor", "dask")[3:],
-                       capture_output=True, text=True, timeout=120)
+    code = (
+        "import runpy, sys; sys.modules['distributed'] = None; "  # `import distributed` raises ImportError
+        "sys.argv = ['mpcbench'] + sys.argv[1:]; runpy.run_module('mpcbench', run_name='__main__')"
+    )
+    r = subprocess.run(
+        [sys.executable, "-c", code] + _cmd(sd, out, "--executor", "dask")[3:],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 2, (r.stdout, r.stderr)
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "pip install 'mpcbench[dask]'" in lines[0], r.stderr
     assert "Traceback" not in r.stderr and r.stdout == ""
-    assert not out.exists()                            # nothing written
+    assert not out.exists()  # nothing written

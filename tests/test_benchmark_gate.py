@@ -3,11 +3,12 @@
 than 10 % slower. A tiny synthetic benchmark (a sleep of known length, so CPU contention barely
 moves its median) is run in subprocesses: once saved, once unchanged, once with a seeded 1.5x
 slowdown of its case."""
+
 import os
 import subprocess
 import sys
 
-BENCH = '''import os
+BENCH = """import os
 import time
 
 SLOWDOWN = float(os.environ.get("GATE_SLOWDOWN", "1.0"))
@@ -15,14 +16,29 @@ SLOWDOWN = float(os.environ.get("GATE_SLOWDOWN", "1.0"))
 
 def test_case(benchmark):
     benchmark(time.sleep, 0.02 * SLOWDOWN)
-'''
+"""
 
 
 def _pytest(tmp_path, *args, slowdown=1.0):
     env = dict(os.environ, GATE_SLOWDOWN=str(slowdown))
-    cmd = [sys.executable, "-m", "pytest", "bench_case.py", "-q", "-p", "no:cacheprovider", "-c", "bench.ini",
-           "--rootdir", str(tmp_path), f"--benchmark-storage=file://{tmp_path / 'storage'}",
-           "--benchmark-min-rounds=10", "--benchmark-max-time=0.01", "--benchmark-warmup=off", *args]
+    cmd = [
+        sys.executable,
+        "-m",
+        "pytest",
+        "bench_case.py",
+        "-q",
+        "-p",
+        "no:cacheprovider",
+        "-c",
+        "bench.ini",
+        "--rootdir",
+        str(tmp_path),
+        f"--benchmark-storage=file://{tmp_path / 'storage'}",
+        "--benchmark-min-rounds=10",
+        "--benchmark-max-time=0.01",
+        "--benchmark-warmup=off",
+        *args,
+    ]
     return subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
 
 

@@ -1,4 +1,5 @@
 """CLI odds and ends: shipped data found from anywhere, tune-pid, listing commands, bad arguments."""
+
 import json
 import shutil
 import subprocess
@@ -14,13 +15,16 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _run(args, cwd=None, timeout=300):
-    return subprocess.run([sys.executable, "-m", "mpcbench", *args], capture_output=True, text=True, cwd=cwd,
-                          timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "mpcbench", *args], capture_output=True, text=True, cwd=cwd, timeout=timeout
+    )
 
 
 def test_shipped_problems_and_solvers_found_outside_checkout(tmp_path):
-    code = ("from mpcbench.spec.catalog import index; import json; "
-            "print(json.dumps([sorted(index('problems')), sorted(index('solvers'))]))")
+    code = (
+        "from mpcbench.spec.catalog import index; import json; "
+        "print(json.dumps([sorted(index('problems')), sorted(index('solvers'))]))"
+    )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     problems, solvers = json.loads(r.stdout)
@@ -32,7 +36,8 @@ def test_working_directory_problems_are_added(tmp_path):
     (tmp_path / "problems").mkdir()
     (tmp_path / "problems" / "my-helix.toml").write_text(
         'id = "my-helix"\ndescription = "user scenario"\n[reference]\nkind = "expression"\n'
-        'x = "2*sin(0.3*t)"\ny = "2 - 2*cos(0.3*t)"\nz = "0.1*t"\npsi = "0.3*t"\n')
+        'x = "2*sin(0.3*t)"\ny = "2 - 2*cos(0.3*t)"\nz = "0.1*t"\npsi = "0.3*t"\n'
+    )
     r = _run(["problems"], cwd=tmp_path)
     assert r.returncode == 0 and "my-helix" in r.stdout and "lemniscate" in r.stdout
 
@@ -43,20 +48,25 @@ def test_solvers_lists_availability():
     assert "sqp-osqp" in r.stdout and "ipopt" in r.stdout and "sqp-qpsolvers-" in r.stdout
 
 
-@pytest.mark.parametrize("args,fragment", [
-    (["run", "nosuch"], "expected a problem name"),
-    (["run", "lemniscate", "--solver", "nosuch"], "expected a solver name"),
-    (["run", "lemniscate", "--controller", "nominal-mpc", "--support-size", "20"], "only with a GP controller"),
-    (["run", "lemniscate", "--controller", "offline-gp-mpc", "--support-size", "0"], "integer >= 1"),
-    (["run", "missing.toml"], "expected an existing .toml file"),
-    (["run", "lemniscate", "--solver", "sqp-qpsolvers-nosuchqp"], "unavailable"),
-    # a solver with pid is refused like --support-size with nominal-mpc
-    (["run", "lemniscate", "--controller", "pid", "--solver", "rti-osqp"], "--solver: expected only with an MPC"),
-    # online M must exceed the online window: one line, not a traceback
-    (["run", "lemniscate", "--controller", "online-gp-mpc", "--support-size", "5"],
-     "--support-size: expected more than gp.online_window = 5"),
-    (["run", "lemniscate", "--controller", "offline-gp-mpc", "--support-size", "101"], "at most gp.n_samples"),
-])
+@pytest.mark.parametrize(
+    "args,fragment",
+    [
+        (["run", "nosuch"], "expected a problem name"),
+        (["run", "lemniscate", "--solver", "nosuch"], "expected a solver name"),
+        (["run", "lemniscate", "--controller", "nominal-mpc", "--support-size", "20"], "only with a GP controller"),
+        (["run", "lemniscate", "--controller", "offline-gp-mpc", "--support-size", "0"], "integer >= 1"),
+        (["run", "missing.toml"], "expected an existing .toml file"),
+        (["run", "lemniscate", "--solver", "sqp-qpsolvers-nosuchqp"], "unavailable"),
+        # a solver with pid is refused like --support-size with nominal-mpc
+        (["run", "lemniscate", "--controller", "pid", "--solver", "rti-osqp"], "--solver: expected only with an MPC"),
+        # online M must exceed the online window: one line, not a traceback
+        (
+            ["run", "lemniscate", "--controller", "online-gp-mpc", "--support-size", "5"],
+            "--support-size: expected more than gp.online_window = 5",
+        ),
+        (["run", "lemniscate", "--controller", "offline-gp-mpc", "--support-size", "101"], "at most gp.n_samples"),
+    ],
+)
 def test_bad_arguments_exit_2_one_line(tmp_path, args, fragment):
     r = _run(args + ["--out", str(tmp_path)])
     assert r.returncode == 2, r.stderr
@@ -77,12 +87,12 @@ def test_tune_pid_improves_the_objective():
     pb = get_problem("lemniscate").replace(duration=2.0, pid=None)
     gains, before, after = tune_pid(pb, maxiter=40)
     assert after < before
-    assert pid_objective(pb, gains) == pytest.approx(after, rel=1e-9)   # the reported value is reproducible
+    assert pid_objective(pb, gains) == pytest.approx(after, rel=1e-9)  # the reported value is reproducible
 
 
 def test_tune_pid_write_keeps_comments(tmp_path):
     src = ROOT / "problems" / "lemniscate.toml"
-    f = tmp_path / "lemniscate-copy.toml"   # a problem's id is its file's stem
+    f = tmp_path / "lemniscate-copy.toml"  # a problem's id is its file's stem
     shutil.copy(src, f)
     text = f.read_text().replace('id = "lemniscate"', 'id = "lemniscate-copy"')
     f.write_text(text.replace("[reference]", "duration = 1.0\n\n[reference]", 1))
@@ -91,21 +101,24 @@ def test_tune_pid_write_keeps_comments(tmp_path):
     out = f.read_text()
     assert "# [rad/s] pi/5" in out and "[pid]" in out and "kp = [" in out
     from mpcbench.spec.problem import load_problem
+
     assert load_problem(f).pid is not None
 
 
 def test_missing_optional_backend_is_unavailable_with_reason(tmp_path):
     """With cvxpy not importable, its presets are listed as unavailable (with the pip fix), never a crash."""
-    code = ("import sys; sys.modules['cvxpy'] = None\n"
-            "from mpcbench.cli.main import main\n"
-            "sys.exit(main(sys.argv[1:]))\n")
+    code = "import sys; sys.modules['cvxpy'] = None\nfrom mpcbench.cli.main import main\nsys.exit(main(sys.argv[1:]))\n"
     r = subprocess.run([sys.executable, "-c", code, "solvers"], capture_output=True, text=True, cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     line = next(ln for ln in r.stdout.splitlines() if ln.startswith("cvxpy-osqp"))
     assert "no:" in line and "pip install 'mpcbench[cvxpy]'" in line
     assert any(ln.startswith("sqp-osqp") and " yes " in ln for ln in r.stdout.splitlines())
-    r = subprocess.run([sys.executable, "-c", code, "run", "lemniscate", "--solver", "cvxpy-osqp", "--out",
-                        str(tmp_path)], capture_output=True, text=True, cwd=tmp_path)
+    r = subprocess.run(
+        [sys.executable, "-c", code, "run", "lemniscate", "--solver", "cvxpy-osqp", "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+    )
     assert r.returncode == 2 and "unavailable" in r.stderr and "Traceback" not in r.stderr
 
 
@@ -119,30 +132,37 @@ def test_tune_pid_writes_a_copy_never_the_shipped_file(tmp_path):
         r = _run(["tune-pid", "lemniscate", "--maxiter", "2", "--write", "--force"], cwd=tmp_path)
         after = SHIPPED_LEMNISCATE.read_bytes()
     finally:
-        SHIPPED_LEMNISCATE.write_bytes(before)   # (old code wrote here: keep the checkout intact)
+        SHIPPED_LEMNISCATE.write_bytes(before)  # (old code wrote here: keep the checkout intact)
     assert r.returncode == 0, r.stderr
     assert after == before
     copy = tmp_path / "problems" / "lemniscate.toml"
     assert "# wrote problems/lemniscate.toml" in r.stdout and "replaces the shipped 'lemniscate'" in r.stdout
     from mpcbench.spec.problem import load_problem
+
     text = copy.read_text()
     assert "# [rad/s] pi/5" in text and load_problem(copy).pid is not None
 
 
 def test_tune_pid_refuses_the_shipped_directory_and_the_package(tmp_path):
     from mpcbench.spec.catalog import is_shipped
+
     if not is_shipped("problems", SHIPPED_LEMNISCATE):
         pytest.skip("mpcbench is imported from an installed copy: the checkout's problems/ is not the shipped one")
     before = SHIPPED_LEMNISCATE.read_bytes()
-    try:   # from the checkout root, ./problems is the shipped directory
+    try:  # from the checkout root, ./problems is the shipped directory
         r = _run(["tune-pid", "lemniscate", "--maxiter", "1", "--write"], cwd=ROOT)
         assert SHIPPED_LEMNISCATE.read_bytes() == before
     finally:
         SHIPPED_LEMNISCATE.write_bytes(before)
     assert r.returncode == 2 and "give --write PATH" in r.stderr and r.stderr.count("\n") == 1
     # the package the command itself imports from tmp_path (an installed copy in CI, the checkout here)
-    pkg = subprocess.run([sys.executable, "-c", "import mpcbench, os; print(os.path.dirname(mpcbench.__file__))"],
-                         cwd=tmp_path, capture_output=True, text=True, check=True).stdout.strip()
+    pkg = subprocess.run(
+        [sys.executable, "-c", "import mpcbench, os; print(os.path.dirname(mpcbench.__file__))"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.strip()
     inside = Path(pkg) / "data" / "x.toml"
     r = _run(["tune-pid", "lemniscate", "--maxiter", "1", "--write", str(inside)], cwd=tmp_path)
     assert r.returncode == 2 and "outside the installed package" in r.stderr and not inside.exists()
@@ -151,6 +171,7 @@ def test_tune_pid_refuses_the_shipped_directory_and_the_package(tmp_path):
 def test_tune_pid_without_improvement_writes_only_with_force(tmp_path, monkeypatch, capsys):
     import mpcbench.control.tuning as tuning
     from mpcbench.cli.main import main
+
     f = tmp_path / "mine.toml"
     f.write_text('id = "mine"\nduration = 0.5\n[reference]\nkind = "circle"\n')
     original = f.read_text()
@@ -166,7 +187,7 @@ def test_tune_pid_without_improvement_writes_only_with_force(tmp_path, monkeypat
 def test_shadowing_is_shown_and_announced_once(tmp_path):
     (tmp_path / "problems").mkdir()
     shutil.copy(SHIPPED_LEMNISCATE, tmp_path / "problems" / "lemniscate.toml")
-    with open(tmp_path / "problems" / "lemniscate.toml", "a") as fh:   # an identical copy replaces nothing
+    with open(tmp_path / "problems" / "lemniscate.toml", "a") as fh:  # an identical copy replaces nothing
         fh.write("# my copy\n")
     extra = tmp_path / "more"
     extra.mkdir()
@@ -182,7 +203,7 @@ def test_shadowing_is_shown_and_announced_once(tmp_path):
     sol = tmp_path / "mysolvers"
     sol.mkdir()
     shutil.copy(ROOT / "solvers" / "ipopt.toml", sol / "ipopt.toml")
-    with open(sol / "ipopt.toml", "a") as fh:   # an identical copy replaces nothing
+    with open(sol / "ipopt.toml", "a") as fh:  # an identical copy replaces nothing
         fh.write("# my copy\n")
     r = _run(["solvers", "--solvers-dir", str(sol)], cwd=tmp_path)
     assert r.returncode == 0, r.stderr
@@ -193,23 +214,36 @@ def test_shadowing_is_shown_and_announced_once(tmp_path):
 
 def test_listings_sort_naturally():
     from mpcbench.spec.catalog import index, natural_key
+
     problems, solvers = list(index("problems")), list(index("solvers"))
     assert problems.index("lemniscate") < problems.index("lemniscate-tv-offset") < problems.index("pool-circle")
-    assert solvers.index("ipopt") < solvers.index("ipopt-interp") < solvers.index("ipopt-plain") < solvers.index("ipopt-plain-adaptive-mu")
-    assert sorted(["circle-10", "circle-2", "lemniscate-tv", "lemniscate"], key=natural_key) == \
-        ["circle-2", "circle-10", "lemniscate", "lemniscate-tv"]
+    assert (
+        solvers.index("ipopt")
+        < solvers.index("ipopt-interp")
+        < solvers.index("ipopt-plain")
+        < solvers.index("ipopt-plain-adaptive-mu")
+    )
+    assert sorted(["circle-10", "circle-2", "lemniscate-tv", "lemniscate"], key=natural_key) == [
+        "circle-2",
+        "circle-10",
+        "lemniscate",
+        "lemniscate-tv",
+    ]
     r = _run(["problems"])
     ids = [ln.split()[0] for ln in r.stdout.splitlines()[2:]]
     assert ids == problems
 
 
-@pytest.mark.parametrize("extra,fragment", [
-    (["--out", "{tmp}/r.json"], "--out: expected a directory, got the existing file"),
-    (["--json", "/proc/x.json"], "--json: expected a writable location"),
-    (["--json", "{tmp}/r.json/x.json"], "under the file"),
-    (["--steps-csv", "/proc/x.csv"], "--steps-csv: expected a writable location"),
-    (["--json", "{tmp}"], "--json: expected a file path, got the existing directory"),
-])
+@pytest.mark.parametrize(
+    "extra,fragment",
+    [
+        (["--out", "{tmp}/r.json"], "--out: expected a directory, got the existing file"),
+        (["--json", "/proc/x.json"], "--json: expected a writable location"),
+        (["--json", "{tmp}/r.json/x.json"], "under the file"),
+        (["--steps-csv", "/proc/x.csv"], "--steps-csv: expected a writable location"),
+        (["--json", "{tmp}"], "--json: expected a file path, got the existing directory"),
+    ],
+)
 def test_run_checks_output_paths_before_running(tmp_path, extra, fragment):
     """A bad output path: one line, exit 2, nothing written, checked before the run (not a traceback after it)."""
     (tmp_path / "r.json").write_text("{}")
@@ -230,10 +264,16 @@ def test_readme_lists_every_flag_and_help_shows_defaults():
     import argparse
 
     from mpcbench.cli.main import _parser
+
     section = _docs_page("cli.md")
     sub = next(a for a in _parser()._actions if isinstance(a, argparse._SubParsersAction))
-    missing = [f"{cmd} {opt}" for cmd, p in sub.choices.items() for a in p._actions for opt in a.option_strings
-               if opt.startswith("--") and opt != "--help" and opt not in section]
+    missing = [
+        f"{cmd} {opt}"
+        for cmd, p in sub.choices.items()
+        for a in p._actions
+        for opt in a.option_strings
+        if opt.startswith("--") and opt != "--help" and opt not in section
+    ]
     assert not missing, f"docs/cli.md does not mention: {missing}"
     missing_cmds = [c for c in sub.choices if f"mpcbench {c}" not in section]
     assert not missing_cmds
@@ -250,6 +290,7 @@ def test_readme_documents_sinusoidal_me_and_null_refit(tmp_path):
     import re
 
     from mpcbench.spec.problem import load_problem
+
     text = _docs_page("problems.md")
     block = re.search(r"```toml\n(# sinusoidal current.*?)```", text, re.S).group(1)
     f = tmp_path / "wavy.toml"
@@ -259,15 +300,17 @@ def test_readme_documents_sinusoidal_me_and_null_refit(tmp_path):
     result = " ".join(_docs_page("cli.md").split())
     assert "ME (maximum error)" in result and "`null` without an online GP" in result
     from mpcbench.control.run import run_config
+
     res, _, _ = run_config(get_problem("lemniscate").replace(duration=0.2), "pid", None)
-    assert res["gp_refit_ms"] is None   # what docs/cli.md says
+    assert res["gp_refit_ms"] is None  # what docs/cli.md says
 
 
 def test_controller_names_defined_once():
     import importlib
 
     from mpcbench.control import controllers
-    cli_main = importlib.import_module("mpcbench.cli.main")   # (mpcbench.cli.main the attribute is the function)
+
+    cli_main = importlib.import_module("mpcbench.cli.main")  # (mpcbench.cli.main the attribute is the function)
     assert controllers.CONTROLLER_NAMES == ("pid", "nominal-mpc", "offline-gp-mpc", "online-gp-mpc", "oracle-mpc")
     assert cli_main.CONTROLLER_NAMES is controllers.CONTROLLER_NAMES
     assert set(controllers.MPC_MODEL) == set(controllers.CONTROLLER_NAMES[1:])
@@ -280,21 +323,32 @@ def test_controller_names_defined_once():
 
 
 def test_atomic_write_defined_once():
-    offenders = [f.relative_to(ROOT) for f in (ROOT / "mpcbench").rglob("*.py")
-                 if "os.replace(" in f.read_text() and f.relative_to(ROOT).as_posix() != "mpcbench/util/io.py"]
+    offenders = [
+        f.relative_to(ROOT)
+        for f in (ROOT / "mpcbench").rglob("*.py")
+        if "os.replace(" in f.read_text() and f.relative_to(ROOT).as_posix() != "mpcbench/util/io.py"
+    ]
     assert not offenders, f"atomic writes outside mpcbench/util/io.py: {offenders}"
 
 
 def test_limit_threads_sets_and_keeps(tmp_path):
-    env = {k: v for k, v in __import__("os").environ.items()
-           if k not in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
-    code = ("import os, sys; import mpcbench.cli.main; "
-            "print(os.environ['OMP_NUM_THREADS'], os.environ['OPENBLAS_NUM_THREADS'], os.environ['MKL_NUM_THREADS'])")
+    env = {
+        k: v
+        for k, v in __import__("os").environ.items()
+        if k not in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+    }
+    code = (
+        "import os, sys; import mpcbench.cli.main; "
+        "print(os.environ['OMP_NUM_THREADS'], os.environ['OPENBLAS_NUM_THREADS'], os.environ['MKL_NUM_THREADS'])"
+    )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert r.stdout.split() == ["1", "1", "1"]
-    code = ("import os; from mpcbench.util.machine import limit_threads; "
-            "a = limit_threads(); b = limit_threads(force=True); print(a['OMP_NUM_THREADS'], b['OMP_NUM_THREADS'])")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                       env={**env, "OMP_NUM_THREADS": "4"}, cwd=tmp_path)
+    code = (
+        "import os; from mpcbench.util.machine import limit_threads; "
+        "a = limit_threads(); b = limit_threads(force=True); print(a['OMP_NUM_THREADS'], b['OMP_NUM_THREADS'])"
+    )
+    r = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env={**env, "OMP_NUM_THREADS": "4"}, cwd=tmp_path
+    )
     assert r.stdout.split() == ["4", "1"], r.stderr

@@ -1,4 +1,5 @@
 """Closed-loop runs: MPC completes the paper's scenarios; failures fall back; nothing is rebuilt."""
+
 import json
 import subprocess
 import sys
@@ -37,22 +38,21 @@ def test_nlp_built_once_for_whole_online_run(monkeypatch):
     monkeypatch.setattr(ca, "nlpsol", lambda *a, **k: calls.append(a[0]) or real(*a, **k))
     ctl = make_controller(pb, "online-gp-mpc", get_preset("ipopt"))
     log = simulate(pb, ctl)
-    assert len(calls) == 1                       # one NLP for the whole run ...
-    assert ctl.window.count == ctl.window.size   # ... while the support set changed every step
+    assert len(calls) == 1  # one NLP for the whole run ...
+    assert ctl.window.count == ctl.window.size  # ... while the support set changed every step
     assert summarize(pb, ctl, log, 0)["failures"] == 0
 
 
 def test_max_iter_failure_is_recorded_and_falls_back():
     pb = get_problem("circle-2").replace(duration=0.5)
-    preset = SolverPreset("ipopt-starved", "ipopt", options={"warm_start": "primal-dual"},
-                          native={"max_iter": 1})
+    preset = SolverPreset("ipopt-starved", "ipopt", options={"warm_start": "primal-dual"}, native={"max_iter": 1})
     ctl = make_controller(pb, "nominal-mpc", preset)
     log = simulate(pb, ctl)
     res = summarize(pb, ctl, log, 0)
     assert res["statuses"].get("max_iter", 0) > 0
     assert res["failures"] == res["statuses"]["max_iter"] and res["fallbacks"] == res["failures"]
     assert res["steps"] == 10 and np.all(np.isfinite(log.X))
-    np.testing.assert_array_equal(log.U[0], 0.0)   # first-step fallback: zero thrust
+    np.testing.assert_array_equal(log.U[0], 0.0)  # first-step fallback: zero thrust
 
 
 def test_pid_runs_and_gains_come_from_file():
@@ -65,14 +65,46 @@ def test_pid_runs_and_gains_come_from_file():
 
 def test_cli_run_writes_json_png_and_steps(tmp_path):
     js, csv = tmp_path / "r.json", tmp_path / "steps.csv"
-    r = subprocess.run([sys.executable, "-m", "mpcbench", "run", "lemniscate", "--controller", "nominal-mpc",
-                        "--out", str(tmp_path), "--json", str(js), "--steps-csv", str(csv)],
-                       capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "mpcbench",
+            "run",
+            "lemniscate",
+            "--controller",
+            "nominal-mpc",
+            "--out",
+            str(tmp_path),
+            "--json",
+            str(js),
+            "--steps-csv",
+            str(csv),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 0, r.stderr
     data = json.loads(js.read_text())
-    for key in ("problem", "controller", "solver", "support_size", "steps", "failures", "fallbacks",
-                "saturated_steps", "deadline_miss_rate", "metrics", "solve_time_ms", "gp_refit_ms", "setup_s",
-                "settings", "versions", "machine"):
+    for key in (
+        "problem",
+        "controller",
+        "solver",
+        "support_size",
+        "steps",
+        "failures",
+        "fallbacks",
+        "saturated_steps",
+        "deadline_miss_rate",
+        "metrics",
+        "solve_time_ms",
+        "gp_refit_ms",
+        "setup_s",
+        "settings",
+        "versions",
+        "machine",
+    ):
         assert key in data, key
     assert set(data["metrics"]) == {"pos_rmse", "pos_me", "yaw_rmse", "yaw_me"}
     assert set(data["solve_time_ms"]) == {"first", "median", "p95", "p99", "max"}
@@ -92,8 +124,16 @@ def test_noise_is_seeded():
     assert np.max(np.abs(a - c)) > 0
 
 
-@pytest.mark.parametrize("controller,solver", [("pid", None), ("nominal-mpc", "ipopt"), ("nominal-mpc", "rti-osqp"),
-                                               ("nominal-mpc", "sqp-proxqp"), ("online-gp-mpc", "rti-osqp")])
+@pytest.mark.parametrize(
+    "controller,solver",
+    [
+        ("pid", None),
+        ("nominal-mpc", "ipopt"),
+        ("nominal-mpc", "rti-osqp"),
+        ("nominal-mpc", "sqp-proxqp"),
+        ("online-gp-mpc", "rti-osqp"),
+    ],
+)
 def test_reset_repeats_the_run_bit_for_bit(controller, solver):
     """run -> reset() -> run gives the identical trajectory (what the harness relies on after its warm-up).
     Persistent QP solvers (OSQP's adapted rho, ProxQP) differed by ~1e-16 before reset rebuilt the backend."""
@@ -108,7 +148,7 @@ def test_reset_repeats_the_run_bit_for_bit(controller, solver):
     np.testing.assert_array_equal(second.U, first.U)
     np.testing.assert_array_equal(fresh.X, first.X)
     if controller == "online-gp-mpc":
-        assert ctl.window.count == ctl.window.size   # the window refilled from empty during the second run
+        assert ctl.window.count == ctl.window.size  # the window refilled from empty during the second run
 
 
 def test_run_json_records_the_problem_and_reruns_from_it(tmp_path):
@@ -117,6 +157,7 @@ def test_run_json_records_the_problem_and_reruns_from_it(tmp_path):
 
     from mpcbench.spec.problem import problem_from_record
     from mpcbench.util.io import write_json
+
     pb = get_problem("lemniscate-tv").replace(duration=0.5)
     result, log, _ = run_config(pb, "nominal-mpc", "rti-osqp")
     write_json(tmp_path / "r.json", result)

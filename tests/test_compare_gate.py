@@ -4,6 +4,7 @@ Synthetic stores (`storegen`, numbers chosen here) check each rule; one pair of 
 timed suite benched twice by the same code on the same machine) checks that the default thresholds
 give no regression between them.
 """
+
 import json
 import subprocess
 import sys
@@ -35,17 +36,25 @@ def _rows(seed: int, repeats: int = 3, slow: dict | None = None, **per_cell) -> 
         for c, s, M in CONFIGS:
             base = {"ipopt": 8.0, "sqp-osqp": 5.0, "rti-osqp": 1.0}[s]
             steps = _steps(rng, base) * (slow or {}).get(s, 1.0)
-            r = row(controller=c, solver=s, M=M, repeat=rep, cycle_ms_median=float(np.median(steps)),
-                    cycle_ms_p99=float(np.percentile(steps, 99)), cycle_ms_max=float(steps.max()),
-                    pos_rmse={"ipopt": 0.0100, "sqp-osqp": 0.0101, "rti-osqp": 0.0300}[s], cpu_s=9.8, wall_s=10.0)
+            r = row(
+                controller=c,
+                solver=s,
+                M=M,
+                repeat=rep,
+                cycle_ms_median=float(np.median(steps)),
+                cycle_ms_p99=float(np.percentile(steps, 99)),
+                cycle_ms_max=float(steps.max()),
+                pos_rmse={"ipopt": 0.0100, "sqp-osqp": 0.0101, "rti-osqp": 0.0300}[s],
+                cpu_s=9.8,
+                wall_s=10.0,
+            )
             r.update(per_cell.get(s, {}))
             out.append(r)
     return out
 
 
 def _store(path, rows, crosschecks=None, machine=None):
-    return write_store(path, rows, crosschecks=crosschecks, presets=("ipopt", "sqp-osqp", "rti-osqp"),
-                       machine=machine)
+    return write_store(path, rows, crosschecks=crosschecks, presets=("ipopt", "sqp-osqp", "rti-osqp"), machine=machine)
 
 
 def _run(capsys, *argv):
@@ -62,6 +71,7 @@ def _verdict(res, solver, metric):
 def test_welch_log_matches_an_independent_computation():
     """The ratio, interval and p of `welch_log` against scipy's own Welch test on the logs."""
     from scipy import stats
+
     a, b = [2.0, 2.1, 1.95, 2.05], [2.4, 2.6, 2.5]
     ratio, lo, hi, p = V.welch_log(a, b, 0.05)
     t = stats.ttest_ind(np.log(b), np.log(a), equal_var=False)
@@ -116,13 +126,13 @@ def test_busy_rows_are_left_out_of_timing(tmp_path):
 
 def test_an_accuracy_loss_is_caught_within_tolerance_is_not(tmp_path, capsys):
     a = _store(tmp_path / "a", _rows(1))
-    b = _store(tmp_path / "b", _rows(2, ipopt={"pos_rmse": 0.0120}))       # +0.002 m: > 0.0005 + 5 % of 0.01
+    b = _store(tmp_path / "b", _rows(2, ipopt={"pos_rmse": 0.0120}))  # +0.002 m: > 0.0005 + 5 % of 0.01
     res = compare(a, b)
     v = _verdict(res, "ipopt", "pos_rmse")
     assert v.verdict == "less-accurate" and v.change == pytest.approx(0.002)
     code, out, _ = _run(capsys, a, b)
     assert code == 1 and "less-accurate" in out
-    c = _store(tmp_path / "c", _rows(2, ipopt={"pos_rmse": 0.0109}))       # +0.0009 m: within 0.0005 + 0.0005
+    c = _store(tmp_path / "c", _rows(2, ipopt={"pos_rmse": 0.0109}))  # +0.0009 m: within 0.0005 + 0.0005
     assert _verdict(compare(a, c), "ipopt", "pos_rmse").verdict == "same"
     assert _run(capsys, a, c)[0] == 0
     assert _run(capsys, a, c, "--max-rmse-increase", "0.0001", "--rmse-rel", "0")[0] == 1
@@ -148,8 +158,10 @@ def test_new_failures_errors_and_fallbacks_are_caught(tmp_path, capsys):
 
 def test_a_crosscheck_pass_to_fail_is_caught(tmp_path, capsys):
     xa = [xc_row(preset="ipopt", verdict="reference"), xc_row(preset="sqp-osqp")]
-    xb = [xc_row(preset="ipopt", verdict="reference"), xc_row(preset="sqp-osqp", verdict="fail",
-                                                              reason="max |du0| 0.3 N > 0.01 N")]
+    xb = [
+        xc_row(preset="ipopt", verdict="reference"),
+        xc_row(preset="sqp-osqp", verdict="fail", reason="max |du0| 0.3 N > 0.01 N"),
+    ]
     a = _store(tmp_path / "a", _rows(1), crosschecks=xa)
     b = _store(tmp_path / "b", _rows(2), crosschecks=xb)
     code, out, _ = _run(capsys, a, b)
@@ -167,10 +179,11 @@ def test_a_machine_change_skips_timing_unless_allowed(tmp_path, capsys):
     code, out, _ = _run(capsys, a, b, "--fail-on", "slower")
     lines = [ln for ln in out.splitlines() if ln.startswith("machine:")]
     assert code == 0 and len(lines) == 1 and "timing verdicts skipped" in lines[0] and "Another CPU" in lines[0]
-    assert _run(capsys, a, b)[0] == 1            # accuracy and status verdicts still apply (new failure)
+    assert _run(capsys, a, b)[0] == 1  # accuracy and status verdicts still apply (new failure)
     code, out, _ = _run(capsys, a, b, "--fail-on", "slower", "--allow-machine-change")
     assert code == 1 and "across machines" in json.dumps(
-        [V.verdict_dict(v) for c in compare(a, b, allow_machine_change=True)["cells"] for v in c.verdicts])
+        [V.verdict_dict(v) for c in compare(a, b, allow_machine_change=True)["cells"] for v in c.verdicts]
+    )
 
 
 def test_cells_in_one_store_and_require_same_cells(tmp_path, capsys):
@@ -208,7 +221,7 @@ def test_json_markdown_and_figure(tmp_path, capsys):
     assert text.startswith("### mpcbench compare: **FAIL**") and "| slower |" in text
     tables = [[ln for ln in block.splitlines() if ln.startswith("|")] for block in text.split("\n\n")]
     for t in (t for t in tables if t):
-        assert len({ln.count("|") for ln in t}) == 1, t    # every row has the header's columns
+        assert len({ln.count("|") for ln in t}) == 1, t  # every row has the header's columns
     assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     code, out, _ = _run(capsys, a, b, "--json")
     assert code == 1 and json.loads(out)["failed"] is True
@@ -219,9 +232,10 @@ def test_the_selection_change_is_shown(tmp_path, capsys):
     # A: sqp-osqp (RMSE tie within 1 % of ipopt, lower median cycle); B: sqp-osqp slower than the 25 ms deadline
     b = _store(tmp_path / "b", _rows(2, slow={"sqp-osqp": 6.0}))
     code, out, _ = _run(capsys, a, b)
-    sel = out[out.index("selection ("):]
-    assert "at its deadline: A 25 ms -> offline-gp-mpc / sqp-osqp / M=20; B 25 ms -> offline-gp-mpc / ipopt / M=20" \
-        in sel
+    sel = out[out.index("selection (") :]
+    assert (
+        "at its deadline: A 25 ms -> offline-gp-mpc / sqp-osqp / M=20; B 25 ms -> offline-gp-mpc / ipopt / M=20" in sel
+    )
     assert "the selection changes: offline-gp-mpc / sqp-osqp / M=20 -> offline-gp-mpc / ipopt / M=20" in sel
     same = _store(tmp_path / "c", _rows(2))
     assert "the selection changes" not in _run(capsys, a, same)[1]
@@ -263,15 +277,25 @@ def test_two_real_stores_from_the_same_code_pass(tmp_path, capsys):
     (d / "tiny.toml").write_text(TINY)
     stores = []
     for name in ("a", "b"):
-        cmd = [sys.executable, "-m", "mpcbench", "bench", "--suite", "tiny", "--suites-dir", str(d),
-               "--out", str(tmp_path / name)]
+        cmd = [
+            sys.executable,
+            "-m",
+            "mpcbench",
+            "bench",
+            "--suite",
+            "tiny",
+            "--suites-dir",
+            str(d),
+            "--out",
+            str(tmp_path / name),
+        ]
         p = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
         assert p.returncode == 0, p.stderr
         stores.append(tmp_path / name)
     res = compare(*stores)
     assert len(res["cells"]) == 2 and not res["machine_differences"]
     assert all(v.n == (3, 3) for c in res["cells"] for v in c.verdicts if v.metric in ("median", "p99"))
-    assert all(c.get("pos_rmse").verdict == "same" for c in res["cells"])   # deterministic closed loop
+    assert all(c.get("pos_rmse").verdict == "same" for c in res["cells"])  # deterministic closed loop
     code, out, _ = _run(capsys, *stores)
     assert code == 0, out
     assert "code: the same fingerprint on both sides" in out

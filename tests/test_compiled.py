@@ -4,6 +4,7 @@ Independent reference: the OCP's own whole-horizon SX functions (``linearization
 ``constraints``, ``cost``), which share no code with the stage functions but the vehicle
 model and the GP's formula. Small support sizes keep each compilation under a second.
 """
+
 import dataclasses
 
 import numpy as np
@@ -48,8 +49,9 @@ def test_stage_functions_match_the_whole_horizon_sx(compile_cache, lemniscate, m
     hl = HorizonLinearization(ocp)
     assert hl.available and hl.info.compiled and hl.info.cache == "miss"
     for z in _points(ocp, p):
-        grad, g, Jg = (np.asarray(a.nonzeros() if i == 2 else a, float).ravel()
-                       for i, a in enumerate(ocp.linearization(z, p)))
+        grad, g, Jg = (
+            np.asarray(a.nonzeros() if i == 2 else a, float).ravel() for i, a in enumerate(ocp.linearization(z, p))
+        )
         grad_c, g_c, Jv_c = hl.linearize(z, p)
         scale = 1.0 + np.max(np.abs(Jg))
         np.testing.assert_allclose(grad_c, grad, rtol=0, atol=1e-12)
@@ -86,7 +88,7 @@ def test_cache_hit_and_key(compile_cache, lemniscate):
     assert (first.cache, second.cache) == ("miss", "hit")
     assert second.compile_s == 0.0 and second.library == first.library
     other = HorizonLinearization(OCP(lemniscate.replace(dt=0.04), "nominal", 0)).info
-    assert other.library != first.library   # the key is the generated code: a new dt is a new library
+    assert other.library != first.library  # the key is the generated code: a new dt is a new library
     assert sorted(p.name for p in compile_cache.iterdir() if ".part" in p.name) == []
 
 
@@ -125,6 +127,7 @@ def test_compiled_closed_loop_equals_interpreted(compile_cache, lemniscate, pres
 
 def test_compile_functions_reports_a_failing_compiler(compile_cache, tmp_path, monkeypatch):
     import casadi as ca
+
     fake = tmp_path / "cc"
     fake.write_text("#!/bin/sh\necho 'broken compiler' >&2\nexit 3\n")
     fake.chmod(0o755)
@@ -139,6 +142,7 @@ def test_stage_hessian_matches_casadi_ad(compile_cache, lemniscate):
     lam' F(x, u) through the OCP's own (unrolled) RK4 step."""
     import casadi as ca
     from mpcbench.ocp.stages import StageModel
+
     ocp, gp_params = _gp_ocp(lemniscate, 5)
     sm = StageModel(ocp)
     x, u = ca.SX.sym("x", ocp.nx), ca.SX.sym("u", ocp.nu)
@@ -160,6 +164,7 @@ def test_compiled_ipopt_solves_the_same_nlp(compile_cache, lemniscate):
     x0 = np.asarray(lemniscate.initial_state, float)
     p = ocp.pack(x0, ocp.reference_window(0.0, x0[ocp.vehicle.yaw_idx]), gp_params)
     from mpcbench.ocp.nlp import Iterate
+
     sols = {}
     for compiled in (False, True):
         pr = dataclasses.replace(base, options={**base.options, "compiled": compiled})

@@ -1,4 +1,5 @@
 """Every available backend agrees with the IPOPT reference (spec: one problem, the same answer)."""
+
 import json
 import subprocess
 import sys
@@ -10,12 +11,17 @@ from mpcbench.backends import availability
 from mpcbench.spec.catalog import all_presets, get_problem
 from mpcbench.control.crosscheck import crosscheck
 
-CASES = [("lemniscate", "nominal-mpc"), ("lemniscate", "offline-gp-mpc"), ("circle-2", "nominal-mpc"),
-         ("circle-2", "offline-gp-mpc")]
+CASES = [
+    ("lemniscate", "nominal-mpc"),
+    ("lemniscate", "offline-gp-mpc"),
+    ("circle-2", "nominal-mpc"),
+    ("circle-2", "offline-gp-mpc"),
+]
 # the acados variants beside acados-rti / acados-sqp: the same backend, one build each (~17 s cold), so
 # they are checked by tests/test_acados_variants.py and the speed suite's cross-check, not on every case here
-PRESETS = sorted(n for n in all_presets() if n != "ipopt" and (not n.startswith("acados-")
-                                                            or n in ("acados-rti", "acados-sqp")))
+PRESETS = sorted(
+    n for n in all_presets() if n != "ipopt" and (not n.startswith("acados-") or n in ("acados-rti", "acados-sqp"))
+)
 
 
 @lru_cache(maxsize=None)
@@ -33,7 +39,7 @@ def test_backend_agrees_with_reference(problem, controller, preset):
     b = res["backends"][preset]
     assert res["samples"] == 20
     assert b["passed"], json.dumps(b, indent=1)[:1500]
-    if b["mode"] == "converged":   # RTI takes one QP step by design: judged on closed-loop tracking
+    if b["mode"] == "converged":  # RTI takes one QP step by design: judged on closed-loop tracking
         assert b["max_dynamics_residual"] <= res["tolerances"]["dynamics"]
         assert b["max_abs_du0_N"] <= 1e-4 * 2 * get_problem(problem).thrust_limit
 
@@ -49,9 +55,11 @@ def test_crosscheck_detects_a_disagreeing_backend(tmp_path):
     """A deliberately loose preset must be reported as failing: the check can fail."""
     (tmp_path / "sqp-osqp-loose.toml").write_text(
         'name = "sqp-osqp-loose"\nbackend = "sqp"\n[options]\nmode = "sqp"\nqp_solver = "osqp"\nmax_iter = 30\n'
-        '[native]\neps_abs = 1e-1\neps_rel = 1e-1\npolishing = false\n')
-    res = crosscheck(get_problem("circle-2"), "nominal-mpc", None, samples=5, presets=["sqp-osqp-loose"],
-                     solvers_dir=[tmp_path])
+        "[native]\neps_abs = 1e-1\neps_rel = 1e-1\npolishing = false\n"
+    )
+    res = crosscheck(
+        get_problem("circle-2"), "nominal-mpc", None, samples=5, presets=["sqp-osqp-loose"], solvers_dir=[tmp_path]
+    )
     assert res["backends"]["sqp-osqp-loose"]["passed"] is False and res["passed"] is False
     loose = res["backends"]["sqp-osqp-loose"]
     assert loose["verdict"] == "fail" and loose["reason"] and f"sqp-osqp-loose: {loose['reason']}" in res["reason"]
@@ -60,14 +68,38 @@ def test_crosscheck_detects_a_disagreeing_backend(tmp_path):
 
 def test_cli_crosscheck_json_and_exit_code(tmp_path):
     js = tmp_path / "cc.json"
-    r = subprocess.run([sys.executable, "-m", "mpcbench", "crosscheck", "lemniscate", "--controller", "nominal-mpc",
-                        "--samples", "5", "--solvers", "sqp-osqp,rti-osqp", "--json", str(js)],
-                       capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "mpcbench",
+            "crosscheck",
+            "lemniscate",
+            "--controller",
+            "nominal-mpc",
+            "--samples",
+            "5",
+            "--solvers",
+            "sqp-osqp,rti-osqp",
+            "--json",
+            str(js),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     data = json.loads(js.read_text())
     assert r.returncode == (0 if data["passed"] else 1), r.stdout + r.stderr
     assert data["passed"] is True and data["reference"] == "ipopt" and data["samples"] == 5
-    for key in ("passed", "max_abs_du0_N", "max_abs_dU_N", "rel_objective", "max_dynamics_residual",
-                "max_bound_violation", "statuses"):
+    for key in (
+        "passed",
+        "max_abs_du0_N",
+        "max_abs_dU_N",
+        "rel_objective",
+        "max_dynamics_residual",
+        "max_bound_violation",
+        "statuses",
+    ):
         assert key in data["backends"]["sqp-osqp"]
     assert data["backends"]["rti-osqp"]["verdict"] == "pass" and data["rti_band"]["band_m"] >= 1e-3
     assert "overall: PASSED" in r.stdout and "rti-osqp" in r.stdout

@@ -1,6 +1,7 @@
 """deployment.toml schema_version 2 pins the benchmarked GP model: `select` writes it as gp_model.json
 with its SHA-256, `run --config` and `load_controller` use it without refitting, refuse a changed file
 (one line, exit 2), refit only with ``gp_model.refit = true`` (saying so), and read a version 1 file."""
+
 import json
 import tomllib
 
@@ -19,8 +20,12 @@ from storegen import real_store, short_problem
 def pinned(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("pin")
     pf = short_problem(tmp)
-    st = real_store(tmp / "store", pf, [("offline-gp-mpc", "sqp-osqp", 20)],
-                    suite='id = "pin-test"\n[select]\ndeadline_ms = 10000.0\n')
+    st = real_store(
+        tmp / "store",
+        pf,
+        [("offline-gp-mpc", "sqp-osqp", 20)],
+        suite='id = "pin-test"\n[select]\ndeadline_ms = 10000.0\n',
+    )
     assert main(["select", str(st)]) == 0
     row = schema.read_table(st / schema.RUNS_CSV, schema.RUN_COLUMNS)[0]
     return pf, st, st / schema.DEPLOYMENT_TOML, row, tmp
@@ -32,6 +37,7 @@ def _no_fit(monkeypatch):
 
     def boom(*a, **k):
         raise AssertionError("the deployment refitted the GP")
+
     monkeypatch.setattr(controllers, "fit_residual_model", boom)
     monkeypatch.setattr(gp, "fit_hyperparameters", boom)
 
@@ -64,7 +70,7 @@ def test_run_config_uses_the_pinned_model_without_refitting(pinned, monkeypatch,
     assert res["deployment"]["gp_refitted"] is False and stored["sha256"][:12] in res["deployment"]["gp_model"]
     for k in ("pos_rmse", "yaw_rmse"):
         assert res["metrics"][k] == pytest.approx(row[k], rel=1e-9, abs=1e-12)
-    ctl = load_controller(dep, pf)                    # the API: the same model
+    ctl = load_controller(dep, pf)  # the API: the same model
     assert ctl.controller.gp_info["model_sha256"] == stored["sha256"]
 
 
@@ -75,20 +81,22 @@ def test_changed_model_file_is_refused(pinned, tmp_path, capsys):
     (d / "deployment.toml").write_text(dep.read_text())
     text = (st / GP_MODEL_FILE).read_text()
     rec = json.loads(text)
-    rec["alpha"][0][0] = float(np.nextafter(rec["alpha"][0][0], np.inf))   # one ulp of alpha
+    rec["alpha"][0][0] = float(np.nextafter(rec["alpha"][0][0], np.inf))  # one ulp of alpha
     (d / GP_MODEL_FILE).write_text(json.dumps(rec, sort_keys=True, indent=1) + "\n")
     assert main(["run", str(pf), "--config", str(d / "deployment.toml"), "--no-plot", "--out", str(d / "o")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and str(d / GP_MODEL_FILE) in err and "sha256: expected" in err, err
     assert not (d / "o").exists()
-    (d / GP_MODEL_FILE).unlink()                     # missing file: one line too
+    (d / GP_MODEL_FILE).unlink()  # missing file: one line too
     assert main(["run", str(pf), "--config", str(d / "deployment.toml"), "--no-plot"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "expected the pinned GP model file" in err
     # a bad [gp_model] table
-    for body, msg in ((dep.read_text().replace('file = "gp_model.json"', 'file = "../x.json"'), "gp_model.file"),
-                      (dep.read_text().replace("refit = false", 'refit = "no"'), "gp_model.refit"),
-                      (dep.read_text().replace("schema_version = 2", "schema_version = 7"), "schema_version")):
+    for body, msg in (
+        (dep.read_text().replace('file = "gp_model.json"', 'file = "../x.json"'), "gp_model.file"),
+        (dep.read_text().replace("refit = false", 'refit = "no"'), "gp_model.refit"),
+        (dep.read_text().replace("schema_version = 2", "schema_version = 7"), "schema_version"),
+    ):
         (d / "bad.toml").write_text(body)
         assert main(["run", str(pf), "--config", str(d / "bad.toml"), "--no-plot"]) == 2
         err = capsys.readouterr().err
@@ -101,8 +109,10 @@ def test_refit_only_when_asked_and_version_1_files_migrate(pinned, tmp_path, cap
     refit = tmp_path / "refit.toml"
     refit.write_text(text.replace("refit = false", "refit = true"))
     assert main(["run", str(pf), "--config", str(refit), "--no-plot", "--json", str(tmp_path / "r.json")]) == 0
-    assert "note: " in capsys.readouterr().out and "gp_model.refit = true" in \
-        json.loads((tmp_path / "r.json").read_text())["deployment"]["gp_model"]
+    assert (
+        "note: " in capsys.readouterr().out
+        and "gp_model.refit = true" in json.loads((tmp_path / "r.json").read_text())["deployment"]["gp_model"]
+    )
     res = json.loads((tmp_path / "r.json").read_text())
     assert res["deployment"]["gp_refitted"] is True and res["gp_model"]["fit"]["cache"] in ("hit", "miss", "off")
     # schema_version 1 (no [gp_model]): read, the GP refitted, and said
@@ -110,6 +120,7 @@ def test_refit_only_when_asked_and_version_1_files_migrate(pinned, tmp_path, cap
     del doc["gp_model"]
     doc["schema_version"] = 1
     import tomlkit
+
     v1 = tmp_path / "v1.toml"
     v1.write_text(tomlkit.dumps(doc))
     with pytest.warns(UserWarning, match="schema_version 1"):

@@ -1,4 +1,5 @@
 """The docs state what the code does: generated numbers are current, links resolve, --help says a default once."""
+
 from __future__ import annotations
 
 import argparse
@@ -9,7 +10,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 # pages other branches of this round add (linked from the README's "Where to read on" already);
 # remove a name here once its page is in the tree
-PENDING: set = set()   # docs pages linked before they are written (none)
+PENDING: set = set()  # docs pages linked before they are written (none)
 
 
 def _tables():
@@ -24,15 +25,16 @@ def test_generated_numbers_in_the_docs_are_current():
     tables = _tables()
     assert tables.stale() == {}, "run: python tools/docs_tables.py"
     suites = (ROOT / "docs" / "suites.md").read_text()
-    assert "| `quick` |" in suites and "| `paper` |" in suites   # the table is filled, not an empty block
+    assert "| `quick` |" in suites and "| `paper` |" in suites  # the table is filled, not an empty block
     # an independent count for one row: quick = per problem, pid once + per preset (nominal once, offline
     # per M, online per M minus the excluded cvxpy-clarabel)
     from mpcbench.harness.plan.suites import load_suite
+
     quick = load_suite(str(ROOT / "suites" / "quick.toml"))
     n_p, n_s, n_m = len(quick.problems), len(quick.solvers), len(quick.support_sizes)
-    runs = n_p * (1 + n_s + n_s * n_m + (n_s - 1) * n_m)            # ideal: every M
+    runs = n_p * (1 + n_s + n_s * n_m + (n_s - 1) * n_m)  # ideal: every M
     assert list(quick.conditions) == ["ideal", "sensor-noise"]
-    runs += n_p * (1 + n_s + n_s * 1 + (n_s - 1) * 1)                 # sensor-noise: M = 20 only (the suite's exclude)
+    runs += n_p * (1 + n_s + n_s * 1 + (n_s - 1) * 1)  # sensor-noise: M = 20 only (the suite's exclude)
     assert f"| {runs} | " in next(line for line in suites.splitlines() if line.startswith("| `quick` |"))
     readme = (ROOT / "README.md").read_text()
     assert f"The `quick` suite is {runs} runs" in readme
@@ -65,15 +67,25 @@ def test_every_relative_link_resolves():
 def test_readme_is_the_first_time_users_page():
     text = (ROOT / "README.md").read_text()
     assert 150 <= len(text.splitlines()) <= 250
-    assert "pip install '.[all]' && python -m pytest -q" in text   # .ci/run greps for it
-    for page in ("cli", "problems", "presets", "suites", "timing-method", "deployment", "acados", "distributed",
-                 "architecture"):
+    assert "pip install '.[all]' && python -m pytest -q" in text  # .ci/run greps for it
+    for page in (
+        "cli",
+        "problems",
+        "presets",
+        "suites",
+        "timing-method",
+        "deployment",
+        "acados",
+        "distributed",
+        "architecture",
+    ):
         assert f"](docs/{page}.md)" in text, page
 
 
 def test_help_states_each_default_once():
     """Every option's help names its default at most once (argparse's or the help text's own)."""
     from mpcbench.cli.main import _parser
+
     sub = next(a for a in _parser()._actions if isinstance(a, argparse._SubParsersAction))
     doubled = []
     for cmd, parser in sub.choices.items():

@@ -94,8 +94,17 @@ def test_result_is_sx_of_t_and_function_named():
 def test_allowed_functions_table():
     arity = {name: n for name, (n, _) in ALLOWED_FUNCTIONS.items()}
     assert arity == {
-        "sin": 1, "cos": 1, "tan": 1, "exp": 1, "log": 1, "sqrt": 1, "abs": 1,
-        "atan2": 2, "min": 2, "max": 2, "if_else": 3,
+        "sin": 1,
+        "cos": 1,
+        "tan": 1,
+        "exp": 1,
+        "log": 1,
+        "sqrt": 1,
+        "abs": 1,
+        "atan2": 2,
+        "min": 2,
+        "max": 2,
+        "if_else": 3,
     }
     assert ALLOWED_FUNCTIONS["abs"][1] is ca.fabs
     assert ALLOWED_FUNCTIONS["min"][1] is ca.fmin and ALLOWED_FUNCTIONS["max"][1] is ca.fmax
@@ -250,11 +259,22 @@ def test_attack_has_no_side_effect(tmp_path, monkeypatch, payload):
 
 # ---- property: CasADi result == independent numpy evaluation of the same AST ---------------------
 NP_FUNCS = {
-    "sin": np.sin, "cos": np.cos, "tan": np.tan, "exp": np.exp, "log": np.log, "sqrt": np.sqrt,
-    "abs": np.abs, "atan2": np.arctan2, "min": np.fmin, "max": np.fmax,
+    "sin": np.sin,
+    "cos": np.cos,
+    "tan": np.tan,
+    "exp": np.exp,
+    "log": np.log,
+    "sqrt": np.sqrt,
+    "abs": np.abs,
+    "atan2": np.arctan2,
+    "min": np.fmin,
+    "max": np.fmax,
 }
 NP_BINOPS = {
-    ast.Add: np.add, ast.Sub: np.subtract, ast.Mult: np.multiply, ast.Div: np.divide,
+    ast.Add: np.add,
+    ast.Sub: np.subtract,
+    ast.Mult: np.multiply,
+    ast.Div: np.divide,
     ast.Pow: np.power,
 }
 NP_CMP = {ast.Lt: np.less, ast.LtE: np.less_equal, ast.Gt: np.greater, ast.GtE: np.greater_equal}

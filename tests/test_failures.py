@@ -1,4 +1,5 @@
 """Failure accounting: statuses are data, the fallback is applied, the run always finishes."""
+
 import warnings
 
 import numpy as np
@@ -26,10 +27,10 @@ def test_infeasible_step_is_recorded_and_falls_back(preset):
     res = summarize(pb, ctl, log, 0)
     assert res["steps"] == 6 and np.all(np.isfinite(log.X))
     bad = {s: n for s, n in res["statuses"].items() if s not in ("optimal", "inaccurate")}
-    assert bad, res["statuses"]                                   # the first step cannot be solved
+    assert bad, res["statuses"]  # the first step cannot be solved
     assert set(bad) <= {"infeasible", "numerical_error", "max_iter"}
     assert res["failures"] == sum(bad.values()) == res["fallbacks"]
-    assert log.records[0]["fallback"] and np.all(log.U[0] == 0)   # first step: zero thrust
+    assert log.records[0]["fallback"] and np.all(log.U[0] == 0)  # first step: zero thrust
 
 
 def test_solver_exception_never_ends_a_run(monkeypatch):
@@ -67,7 +68,7 @@ def test_ocp_built_once_across_online_support_changes(preset, monkeypatch):
     builds = []
     original = OCP.__init__
 
-    def counting_init(self, *args, **kwargs):   # every OCP construction, wherever OCP was imported
+    def counting_init(self, *args, **kwargs):  # every OCP construction, wherever OCP was imported
         builds.append(args)
         original(self, *args, **kwargs)
 
@@ -89,13 +90,14 @@ def test_shifted_duals_point_the_right_way():
     p = ocp.pack(x, ocp.reference_window(t, x[ocp.vehicle.yaw_idx]))
     guess = ocp.shift(prev, x)
     sol = ctl.backend.solve(p, guess)
-    new0, guess0 = sol.iterate.lam_g[:ocp.nx], guess.lam_g[:ocp.nx]
+    new0, guess0 = sol.iterate.lam_g[: ocp.nx], guess.lam_g[: ocp.nx]
     assert np.linalg.norm(new0 - guess0) < np.linalg.norm(new0 + guess0)
 
 
 def test_ipopt_cold_start_ignores_the_guess():
     from mpcbench.backends import make_backend
     from mpcbench.ocp.nlp import OCP, Iterate
+
     pb = get_problem("lemniscate")
     ocp = OCP(pb, "nominal")
     be = make_backend(ocp, get_preset("ipopt-plain-cold"))
@@ -115,9 +117,9 @@ def test_noisy_state_is_measured_once_for_controller_and_estimator():
     log = simulate(pb, ctl)
     Xw, Yw = ctl.window.arrays()
     seen = np.array(seen)
-    np.testing.assert_array_equal(Xw[:, :4], seen[5:10, 4:])   # estimator's x_k = controller's measurement
+    np.testing.assert_array_equal(Xw[:, :4], seen[5:10, 4:])  # estimator's x_k = controller's measurement
     # eq. 32 with the controller's own next measurement as x_{k+1} (only the last sample has no next step)
     for j, k in enumerate(range(5, 9)):
         nu_hat = np.asarray(ctl._nominal_step(seen[k], log.U[k])).ravel()[4:]
         np.testing.assert_allclose(Yw[j], (seen[k + 1, 4:] - nu_hat) / pb.dt, rtol=1e-12, atol=1e-12)
-    assert np.max(np.abs(seen - log.X[:-1])) > 0                  # and it is noisy
+    assert np.max(np.abs(seen - log.X[:-1])) > 0  # and it is noisy

@@ -1,5 +1,6 @@
 """The report's figures read as a reader needs them: checked on the matplotlib artists (axis scales and
 limits, tick labels, legends, marked points) for the shipped stores and a one-M, one-problem user store."""
+
 from __future__ import annotations
 
 import itertools
@@ -49,7 +50,7 @@ def _inside_figure(fig) -> None:
     W, H = fig.bbox.width, fig.bbox.height
     for ax in fig.axes:
         texts = [ax.xaxis.label, ax.yaxis.label, ax.title]
-        for name in ("x", "y"):   # the tick labels drawn: those of ticks inside the view limits
+        for name in ("x", "y"):  # the tick labels drawn: those of ticks inside the view limits
             a, (lo, hi) = getattr(ax, f"{name}axis"), sorted(getattr(ax, f"get_{name}lim")())
             texts += [t for t, v in zip(a.get_ticklabels(), a.get_ticklocs()) if lo <= v <= hi]
         for t in texts:
@@ -63,12 +64,14 @@ def _check_sweep(series):
     fig = F.sweep_fig(series)
     a1, a2 = fig.axes[:2]
     Ms = sorted({m for pts in series.values() for m, _, _ in pts})
-    for ax, vals in ((a1, [r for p in series.values() for _, r, _ in p]), (a2, [t for p in series.values()
-                                                                                for _, _, t in p])):
+    for ax, vals in (
+        (a1, [r for p in series.values() for _, r, _ in p]),
+        (a2, [t for p in series.values() for _, _, t in p]),
+    ):
         assert ax.get_yscale() == "log"
         lo, hi = ax.get_ylim()
         assert lo <= min(vals) and max(vals) <= hi
-        assert len(_visible_ticklabels(ax)) >= 2, _visible_ticklabels(ax)      # a readable scale, not one tick
+        assert len(_visible_ticklabels(ax)) >= 2, _visible_ticklabels(ax)  # a readable scale, not one tick
         assert list(ax.get_xticks()) == Ms and [t.get_text() for t in ax.get_xticklabels()] == [str(m) for m in Ms]
         xlo, xhi = ax.get_xlim()
         assert xlo < Ms[0] and Ms[-1] < xhi
@@ -94,7 +97,7 @@ def _check_pareto(ctx, spec):
         ch = [c for c in ax.collections if c.get_gid() == "chosen"]
         assert len(ch) == 1
         x, y = ch[0].get_offsets()[0]
-        pt = next(p for p in spec[1] if p["label"] == sel.choice.label)   # its place on the figure's axes
+        pt = next(p for p in spec[1] if p["label"] == sel.choice.label)  # its place on the figure's axes
         assert x == pytest.approx(sel.choice.cycle_p99_max) and y == pytest.approx(pt["score"])
         assert any(sel.choice.label in t and t.startswith("chosen") for t in texts), texts
     # marker size: a legend entry per M shown
@@ -129,14 +132,36 @@ description = "a user's own problem (no [paper] table)"
 
 
 def _user_store(tmp_path) -> Path:
-    rows = [row(problem="my-pond", controller="offline-gp-mpc", solver="ipopt", M=20, pos_rmse=0.021,
-                cycle_ms_p99=6.0, cycle_ms_median=3.0),
-            row(problem="my-pond", controller="offline-gp-mpc", solver="rti-osqp", M=20, pos_rmse=0.0215,
-                cycle_ms_p99=1.2, cycle_ms_median=0.8),
-            row(problem="my-pond", controller="offline-gp-mpc", solver="sqp-osqp", M=20, pos_rmse=0.30,
-                failures=3, cycle_ms_p99=3.0),
-            row(problem="my-pond", controller="nominal-mpc", solver="ipopt", M=None, pos_rmse=0.05,
-                cycle_ms_p99=2.0)]
+    rows = [
+        row(
+            problem="my-pond",
+            controller="offline-gp-mpc",
+            solver="ipopt",
+            M=20,
+            pos_rmse=0.021,
+            cycle_ms_p99=6.0,
+            cycle_ms_median=3.0,
+        ),
+        row(
+            problem="my-pond",
+            controller="offline-gp-mpc",
+            solver="rti-osqp",
+            M=20,
+            pos_rmse=0.0215,
+            cycle_ms_p99=1.2,
+            cycle_ms_median=0.8,
+        ),
+        row(
+            problem="my-pond",
+            controller="offline-gp-mpc",
+            solver="sqp-osqp",
+            M=20,
+            pos_rmse=0.30,
+            failures=3,
+            cycle_ms_p99=3.0,
+        ),
+        row(problem="my-pond", controller="nominal-mpc", solver="ipopt", M=None, pos_rmse=0.05, cycle_ms_p99=2.0),
+    ]
     st = write_store(tmp_path / "user", rows, problems=(), suite='id = "mine"\n[select]\ndeadline_ms = 25.0\n')
     (st / "inputs" / "problems" / "my-pond.toml").write_text(USER_PROBLEM, encoding="utf-8")
     return st
@@ -149,7 +174,7 @@ def test_one_m_one_problem_user_store(tmp_path):
     _check_sweep(figs["sweep.png"][1])
     _check_pareto(ctx, figs["pareto.png"])
     fig = F.sweep_fig(figs["sweep.png"][1])
-    assert [t.get_text() for t in fig.axes[0].get_xticklabels()] == ["20"]      # not 19.0 ... 21.0
+    assert [t.get_text() for t in fig.axes[0].get_xticklabels()] == ["20"]  # not 19.0 ... 21.0
     plt.close(fig)
     concl = text.split("## What to conclude", 1)[1]
     assert "GP correction" in concl and "40%" not in concl and "paper" not in concl
@@ -166,8 +191,10 @@ def test_paper_store_conclusion_keeps_the_claim():
 def test_sweep_log_axis_keeps_small_differences_visible():
     """A failed configuration's 0.30 m does not flatten the 0.007-0.035 m ones: on the log axis their
     spread takes a visible share of the height."""
-    series = {("offline-gp-mpc", "ipopt"): [(10, 0.035, 5.0), (20, 0.02, 6.0), (40, 0.007, 8.0)],
-              ("offline-gp-mpc", "sqp-osqp"): [(10, 0.30, 3.0), (20, 0.30, 3.5), (40, 0.29, 4.0)]}
+    series = {
+        ("offline-gp-mpc", "ipopt"): [(10, 0.035, 5.0), (20, 0.02, 6.0), (40, 0.007, 8.0)],
+        ("offline-gp-mpc", "sqp-osqp"): [(10, 0.30, 3.0), (20, 0.30, 3.5), (40, 0.29, 4.0)],
+    }
     fig = F.sweep_fig(series)
     ax = fig.axes[0]
     lo, hi = ax.get_ylim()
@@ -179,6 +206,7 @@ def test_sweep_log_axis_keeps_small_differences_visible():
 def test_3d_path_tick_labels_do_not_overlap():
     from mpcbench.spec.catalog import get_problem
     from mpcbench.util.plots import run_fig
+
     pb = get_problem("lemniscate")
     assert pb.vehicle.heave
     t = np.arange(0, pb.duration + 1e-9, pb.dt)

@@ -42,9 +42,9 @@ def data10():
 
 
 def sk_fixed(ls, sf2, sn2):
-    kern = ConstantKernel(sf2, constant_value_bounds="fixed") * RBF(
-        ls, length_scale_bounds="fixed"
-    ) + WhiteKernel(sn2, noise_level_bounds="fixed")
+    kern = ConstantKernel(sf2, constant_value_bounds="fixed") * RBF(ls, length_scale_bounds="fixed") + WhiteKernel(
+        sn2, noise_level_bounds="fixed"
+    )
     return GaussianProcessRegressor(kernel=kern, optimizer=None, alpha=0.0)
 
 
@@ -85,9 +85,7 @@ def test_lml_gradient_matches_finite_difference(data10):
     def f(th):
         return log_marginal_likelihood(X, y, np.exp(th[:10]), np.exp(th[10]), np.exp(th[11]))
 
-    lml, g = log_marginal_likelihood(
-        X, y, np.exp(theta[:10]), np.exp(theta[10]), np.exp(theta[11]), grad=True
-    )
+    lml, g = log_marginal_likelihood(X, y, np.exp(theta[:10]), np.exp(theta[10]), np.exp(theta[11]), grad=True)
     assert lml == pytest.approx(f(theta), rel=1e-14)
     h = 1e-5
     g_fd = np.array([(f(theta + h * e) - f(theta - h * e)) / (2 * h) for e in np.eye(12)])
@@ -126,8 +124,10 @@ def test_optimiser_not_worse_than_sklearn():
     k = gpr.kernel_
     sk = np.concatenate([k.k1.k2.length_scale, [k.k1.k1.constant_value, k.k2.noise_level]])
     ours = np.concatenate([hyper.lengthscales[0], [hyper.sf2[0], hyper.sn2[0]]])
-    print(f"LML ours {rep.lml[0]:.6f} sklearn {gpr.log_marginal_likelihood_value_:.6f}; "
-          f"relative difference of [l, sf2, sn2]: {np.abs(ours - sk) / np.abs(sk)}")
+    print(
+        f"LML ours {rep.lml[0]:.6f} sklearn {gpr.log_marginal_likelihood_value_:.6f}; "
+        f"relative difference of [l, sf2, sn2]: {np.abs(ours - sk) / np.abs(sk)}"
+    )
 
 
 def test_fit_reports_bounds_and_irrelevant_inputs():
@@ -163,8 +163,7 @@ def test_fit_reports_bounds_and_irrelevant_inputs():
     assert "l[3]=upper" in rep.at_bound[0]
     assert not any("l[3]" in w for w in rep.warnings)
     # custom bounds (physical units) are honoured
-    hyper2, rep2 = fit_hyperparameters(X, Y, bounds={"log_sn2": [np.log(0.1), np.log(0.2)]},
-                                       restarts=0)
+    hyper2, rep2 = fit_hyperparameters(X, Y, bounds={"log_sn2": [np.log(0.1), np.log(0.2)]}, restarts=0)
     assert np.all(hyper2.sn2 >= 0.1 * (1 - 1e-9)) and np.all(hyper2.sn2 <= 0.2 * (1 + 1e-9))
     np.testing.assert_allclose(rep2.bounds["log_sn2"], np.log([[0.1, 0.2]] * 2))
 
@@ -253,11 +252,12 @@ def test_casadi_mean_value_and_jacobian(support):
     h = 1e-6
     for z in Zq[:3]:
         Jc = np.asarray(J(z))
-        Jfd = np.column_stack([
-            (predict_mean(z + h * e, Xs, alpha, hyper)[0] - predict_mean(z - h * e, Xs, alpha, hyper)[0])
-            / (2 * h)
-            for e in np.eye(n_in)
-        ])
+        Jfd = np.column_stack(
+            [
+                (predict_mean(z + h * e, Xs, alpha, hyper)[0] - predict_mean(z - h * e, Xs, alpha, hyper)[0]) / (2 * h)
+                for e in np.eye(n_in)
+            ]
+        )
         assert Jc.shape == (n_out, n_in)
         assert rel_err(Jc, Jfd) < 1e-5
 
@@ -332,8 +332,7 @@ def test_select_farthest_matches_reference():
     Z = (X - X.min(0)) / (X.max(0) - X.min(0))
     chosen = [int(np.argmin(np.linalg.norm(Z - 0.5, axis=1)))]
     while len(chosen) < 8:
-        dmin = [min(np.linalg.norm(Z[i] - Z[k]) for k in chosen) if i not in chosen else -1
-                for i in range(len(Z))]
+        dmin = [min(np.linalg.norm(Z[i] - Z[k]) for k in chosen) if i not in chosen else -1 for i in range(len(Z))]
         chosen.append(int(np.argmax(dmin)))
     idx, _ = select_support(X, 8, rule="farthest")
     assert list(idx) == sorted(chosen)
@@ -451,7 +450,9 @@ def test_surface_dimensions():
     z = X[0] * 0.5
     np.testing.assert_allclose(
         np.asarray(f(z, *casadi_params(X[idx], alpha, hyper))).ravel(),
-        predict_mean(z, X[idx], alpha, hyper)[0], rtol=1e-10, atol=1e-12,
+        predict_mean(z, X[idx], alpha, hyper)[0],
+        rtol=1e-10,
+        atol=1e-12,
     )
     # the fit explains the training data well
     mu = predict_mean(X, X, fit_alpha(X, Y, hyper), hyper)

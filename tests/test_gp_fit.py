@@ -1,6 +1,7 @@
 """The GP fit is one model on every machine: invariant to the order of the samples, to a 1e-12
 relative perturbation of the targets and to the Cholesky routine (numpy vs scipy); its tie rule,
 its warnings, the disk cache, and the model record a run keeps."""
+
 import json
 
 import numpy as np
@@ -9,7 +10,7 @@ import pytest
 from mpcbench.model import gp, gp_cache, gp_record, residual
 from mpcbench.model.gp_support import lhs_box
 
-REL = 1e-3      # hyperparameters: relative agreement
+REL = 1e-3  # hyperparameters: relative agreement
 RMSE_REL = 0.01  # closed-loop position RMSE: relative agreement
 
 
@@ -36,8 +37,10 @@ def other_models(samples, lemniscate):
     try:
         perm = np.random.default_rng(1).permutation(len(X))
         eps = 1e-12 * np.random.default_rng(2).choice([-1.0, 1.0], size=Y.shape)
-        out = {"permuted": residual.model_from_samples(X[perm], Y[perm], n),
-               "perturbed": residual.model_from_samples(X, Y * (1.0 + eps), n)}
+        out = {
+            "permuted": residual.model_from_samples(X[perm], Y[perm], n),
+            "perturbed": residual.model_from_samples(X, Y * (1.0 + eps), n),
+        }
         mp.setattr(gp, "CHOLESKY", "scipy")
         out["scipy-cholesky"] = residual.model_from_samples(X, Y, n)
     finally:
@@ -61,14 +64,14 @@ def test_permutation_gives_the_same_model_bit_for_bit(base_model, other_models):
     assert rm.cache == "off" and base_model.cache in ("miss", "hit")
     assert np.array_equal(rm.X, base_model.X) and np.array_equal(rm.Y, base_model.Y)
     assert np.array_equal(_hyper_vec(rm.hyper), _hyper_vec(base_model.hyper))
-    for M in (15, 20):   # the support-set selection walks the (canonically ordered) rows
+    for M in (15, 20):  # the support-set selection walks the (canonically ordered) rows
         a, b = rm.support(M, "greedy_dmin"), base_model.support(M, "greedy_dmin")
         assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
 
 
 def test_target_perturbation_1e12_does_not_move_the_fit(base_model, other_models):
     rm = other_models["perturbed"]
-    assert rm.data_sha256 != base_model.data_sha256      # really other data
+    assert rm.data_sha256 != base_model.data_sha256  # really other data
     _assert_hyper_close(rm.hyper, base_model.hyper)
 
 
@@ -86,6 +89,7 @@ def test_closed_loop_rmse_is_invariant(base_model, other_models, lemniscate, mon
     from mpcbench.control import controllers
     from mpcbench.control.simulate import simulate, summarize
     from mpcbench.spec.catalog import get_preset
+
     pb = lemniscate.replace(duration=3.0)
     preset = get_preset("rti-daqp")
 
@@ -100,7 +104,7 @@ def test_closed_loop_rmse_is_invariant(base_model, other_models, lemniscate, mon
     got = {k: rmse(v) for k, v in other_models.items() if k != "scipy-cholesky"}
     monkeypatch.setattr(gp, "CHOLESKY", "scipy")
     got["scipy-cholesky"] = rmse(other_models["scipy-cholesky"])
-    assert got["permuted"] == ref   # the same model bit for bit
+    assert got["permuted"] == ref  # the same model bit for bit
     for k, v in got.items():
         assert abs(v / ref - 1.0) < RMSE_REL, f"{k}: RMSE {v:.6g} vs {ref:.6g}"
 
@@ -108,11 +112,15 @@ def test_closed_loop_rmse_is_invariant(base_model, other_models, lemniscate, mon
 def test_tie_rule_prefers_larger_noise_then_smoother():
     lo, hi = np.full(4, -10.0), np.full(4, 10.0)
     # theta = [log l0, log l1, log sf2, log sn2]
-    th = [np.array([0.0, 0.0, 0.0, -5.0]), np.array([1.0, 1.0, 0.0, -4.0]), np.array([2.0, 2.0, 0.0, -4.0]),
-          np.array([3.0, 3.0, 0.0, -1.0])]
-    lml = [10.0, 10.0 - 5e-4, 10.0 - 2e-4, 5.0]       # start 3 is far worse: not tied
+    th = [
+        np.array([0.0, 0.0, 0.0, -5.0]),
+        np.array([1.0, 1.0, 0.0, -4.0]),
+        np.array([2.0, 2.0, 0.0, -4.0]),
+        np.array([3.0, 3.0, 0.0, -1.0]),
+    ]
+    lml = [10.0, 10.0 - 5e-4, 10.0 - 2e-4, 5.0]  # start 3 is far worse: not tied
     k, distinct, spread, n_tied = gp._choose(th, lml, lo, hi)
-    assert (k, distinct, n_tied) == (2, True, 3)      # largest sn2 (1 and 2), then smoother (2)
+    assert (k, distinct, n_tied) == (2, True, 3)  # largest sn2 (1 and 2), then smoother (2)
     assert spread == pytest.approx(2.0)
     # the same optimum reached twice: no warning, the better LML
     k, distinct, _, _ = gp._choose([th[0], th[0] + 1e-6], [10.0, 10.0 + 1e-9], lo, hi)
@@ -126,7 +134,7 @@ def test_tie_rule_prefers_larger_noise_then_smoother():
 def test_warnings_for_sf2_and_non_unique_optimum():
     rng = np.random.default_rng(0)
     X = rng.uniform(-1.0, 1.0, size=(30, 2))
-    y = 3.0 * X[:, 0] ** 2 + X[:, 1]                   # a polynomial: sf2 runs to its upper bound
+    y = 3.0 * X[:, 0] ** 2 + X[:, 1]  # a polynomial: sf2 runs to its upper bound
     hyper, rep = gp.fit_hyperparameters(X, y, restarts=8)
     assert "sf2=upper" in rep.at_bound[0]
     assert "output 0: sf2 at its upper bound" in rep.warnings
@@ -170,10 +178,19 @@ def test_disk_cache_hit_is_the_fit(samples, tmp_path, monkeypatch):
 
 def test_model_record_names_and_checksum(base_model, lemniscate):
     from mpcbench.control.controllers import gp_output_names
+
     Xs, Ys, info = base_model.support(20, "greedy_dmin")
     alpha = gp.fit_alpha(Xs, Ys, base_model.hyper)
-    rec = gp_record.model_record(base_model, Xs, Ys, alpha, input_names=lemniscate.vehicle.gp_input_names,
-                                 output_names=gp_output_names(lemniscate.vehicle), selection=info, seed=0)
+    rec = gp_record.model_record(
+        base_model,
+        Xs,
+        Ys,
+        alpha,
+        input_names=lemniscate.vehicle.gp_input_names,
+        output_names=gp_output_names(lemniscate.vehicle),
+        selection=info,
+        seed=0,
+    )
     assert rec["output_names"] == ["du/dt", "dv/dt", "dw/dt", "dr/dt"]
     o = rec["outputs"][3]
     assert list(o["lengthscales"]) == list(lemniscate.vehicle.gp_input_names)
@@ -182,7 +199,7 @@ def test_model_record_names_and_checksum(base_model, lemniscate):
     assert np.array_equal(np.array(rec["alpha"]), alpha) and np.array_equal(np.array(rec["support"]["X"]), Xs)
     assert rec["sha256"] == gp_record.model_checksum(base_model.hyper, Xs, Ys, alpha)
     a2 = alpha.copy()
-    a2[0, 0] = np.nextafter(a2[0, 0], np.inf)          # one ulp of alpha is another model
+    a2[0, 0] = np.nextafter(a2[0, 0], np.inf)  # one ulp of alpha is another model
     assert gp_record.model_checksum(base_model.hyper, Xs, Ys, a2) != rec["sha256"]
     s = gp_record.summary(rec)
     assert s["gp_model_sha256"] == rec["sha256"] and json.loads(s["gp_hyper"])["sf2"] == list(base_model.hyper.sf2)

@@ -1,4 +1,5 @@
 """GP inside the MPC: residual data, the CasADi model, offline/online controllers, the estimator."""
+
 import numpy as np
 import pytest
 
@@ -96,6 +97,7 @@ kind = "lemniscate"
 
 def _estimator_samples(extra=""):
     import tomllib
+
     pb = parse_problem(tomllib.loads(NOMINAL_PLANT + extra), "<test>")
     ctl = make_controller(pb, "online-gp-mpc", get_preset("ipopt"))
     simulate(pb, ctl)

@@ -1,5 +1,6 @@
 """The online GP's incremental posterior (model/gp_online.py) against the full refit
 (`gp_support.online_support`), a dense numpy solve and scikit-learn's GaussianProcessRegressor."""
+
 import numpy as np
 import pytest
 
@@ -13,14 +14,18 @@ N_IN, N_OUT = 3, 2
 def _case(seed, n_off=15, sn2=None):
     """Well-conditioned hyperparameters (sn2/sf2 in 1e-3..1e-1), offline points and a sample stream."""
     rng = np.random.default_rng(seed)
-    hyper = gp.GpHyper(lengthscales=rng.uniform(0.5, 2.0, (N_OUT, N_IN)), sf2=rng.uniform(0.5, 2.0, N_OUT),
-                       sn2=rng.uniform(1e-3, 1e-1, N_OUT) if sn2 is None else np.asarray(sn2, float))
+    hyper = gp.GpHyper(
+        lengthscales=rng.uniform(0.5, 2.0, (N_OUT, N_IN)),
+        sf2=rng.uniform(0.5, 2.0, N_OUT),
+        sn2=rng.uniform(1e-3, 1e-1, N_OUT) if sn2 is None else np.asarray(sn2, float),
+    )
     Xoff = rng.uniform(-2, 2, (n_off, N_IN))
     Yoff = rng.normal(size=(n_off, N_OUT))
 
     def stream(n):
         for _ in range(n):
             yield rng.uniform(-2, 2, N_IN), rng.normal(size=N_OUT)
+
     return hyper, Xoff, Yoff, stream
 
 
@@ -47,7 +52,7 @@ def test_matches_the_full_refit_over_300_pushes(seed, window):
         n_real = len(Xoff) + ref_window.count
         assert post.n == n_real and np.all(alpha[n_real:] == 0.0)
         _assert_alpha_close(alpha, ar)
-    assert post.pushes == 300 and post.refactorizations == 0, post.info()   # the incremental path did the work
+    assert post.pushes == 300 and post.refactorizations == 0, post.info()  # the incremental path did the work
     assert np.all(post.gram_residual() < 1e-14)
 
 
@@ -78,7 +83,7 @@ def test_matches_sklearn_and_a_dense_solve(seed):
             K = gp.se_ard_kernel(Xr, Xr, hyper.lengthscales[j], hyper.sf2[j]) + hyper.sn2[j] * np.eye(n)
             dense = np.linalg.solve(K, Yr[:, j])
             for ref in (np.ravel(sk.alpha_), dense):
-                _assert_alpha_close(post.alpha[:n, j:j + 1], ref[:, None])
+                _assert_alpha_close(post.alpha[:n, j : j + 1], ref[:, None])
     assert post.refactorizations == 0
 
 
@@ -113,12 +118,12 @@ def test_ill_conditioned_output_is_refactorised_like_the_refit_and_counted():
     path must not differ silently: that output is refactorised every step (counted, reason
     'conditioning') and gives the refit's alpha bit for bit; output 0 stays incremental."""
     hyper, Xoff, Yoff, stream = _case(7, sn2=[1e-2, 0.0])
-    Xoff[3] = Xoff[0]                        # a duplicate: K singular for sn2 = 0
+    Xoff[3] = Xoff[0]  # a duplicate: K singular for sn2 = 0
     post = IncrementalPosterior(Xoff, Yoff, 5, hyper)
     w = OnlineWindow(5, N_IN, N_OUT)
     for k, (x, y) in enumerate(stream(40)):
         if k % 4 == 0:
-            x = Xoff[1].copy()               # duplicates in the window too
+            x = Xoff[1].copy()  # duplicates in the window too
         post.push(x, y)
         w.push(x, y)
         _, ar = online_support(Xoff, Yoff, w, hyper)
@@ -126,7 +131,7 @@ def test_ill_conditioned_output_is_refactorised_like_the_refit_and_counted():
         _assert_alpha_close(post.alpha[:, :1], ar[:, :1])
     info = post.info()
     assert info["refactorizations"] == 40 and info["refactorization_reasons"]["conditioning"] == 40, info
-    assert info["refactorizations_with_jitter"] > 0      # the refit did need jitter, and so did this path
+    assert info["refactorizations_with_jitter"] > 0  # the refit did need jitter, and so did this path
 
 
 def test_jitter_branch_refactorises_while_the_last_factor_was_jittered(monkeypatch):
@@ -136,7 +141,7 @@ def test_jitter_branch_refactorises_while_the_last_factor_was_jittered(monkeypat
     Xoff[2] = Xoff[0]
     monkeypatch.setattr(gp_online, "cholesky_guaranteed", lambda *a, **k: True)
     post = IncrementalPosterior(Xoff, Yoff, 4, hyper)
-    assert not post._exact.any()             # the initial factors were jittered
+    assert not post._exact.any()  # the initial factors were jittered
     w = OnlineWindow(4, N_IN, N_OUT)
     for x, y in stream(6):
         post.push(x, y)
@@ -151,7 +156,7 @@ def test_pivot_check_replaces_a_factor_that_lost_accuracy():
     hyper, Xoff, Yoff, stream = _case(9)
     post = IncrementalPosterior(Xoff, Yoff, 5, hyper)
     w = OnlineWindow(5, N_IN, N_OUT)
-    post._R[0][:post.n, :post.n] *= 0.1
+    post._R[0][: post.n, : post.n] *= 0.1
     x, y = next(stream(1))
     post.push(x, y)
     w.push(x, y)
@@ -170,7 +175,7 @@ def test_periodic_refactorisation_and_reset_repeat_bit_for_bit():
         w.push(x, y)
         first.append(post.alpha.copy())
         _assert_alpha_close(post.alpha, online_support(Xoff, Yoff, w, hyper)[1])
-    assert post.reasons["periodic"] == 4 * N_OUT and post.refactorizations == 4 * N_OUT   # pushes 7, 14, 21, 28
+    assert post.reasons["periodic"] == 4 * N_OUT and post.refactorizations == 4 * N_OUT  # pushes 7, 14, 21, 28
     post.reset()
     assert post.window.count == 0 and post.pushes == 0 and post.refactorizations == 0
     for (x, y), a in zip(samples, first):

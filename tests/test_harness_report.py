@@ -1,4 +1,5 @@
 """`mpcbench report` and `mpcbench compare` on a synthetic store: deterministic, store-only."""
+
 import hashlib
 import shutil
 import sys
@@ -10,8 +11,8 @@ from storegen import row, write_store, xc_row
 
 PROBLEMS = ("lemniscate", "lemniscate-const")
 PRESETS = ("ipopt", "sqp-osqp", "rti-osqp")
-SPEED = {"ipopt": 6.0, "sqp-osqp": 2.0, "rti-osqp": 0.5}     # made-up median cycle [ms] per preset
-ACC = {"ipopt": 1.0, "sqp-osqp": 1.0, "rti-osqp": 1.3}        # made-up RMSE factor per preset
+SPEED = {"ipopt": 6.0, "sqp-osqp": 2.0, "rti-osqp": 0.5}  # made-up median cycle [ms] per preset
+ACC = {"ipopt": 1.0, "sqp-osqp": 1.0, "rti-osqp": 1.3}  # made-up RMSE factor per preset
 
 
 def rich_rows():
@@ -19,24 +20,57 @@ def rich_rows():
     for p_i, p in enumerate(PROBLEMS):
         base = 0.01 * (1 + p_i)
         for rep in range(2):
-            rows.append(row(p, "pid", "", None, repeat=rep, pos_rmse=3 * base, cycle_ms_median=0.05,
-                            cycle_ms_p99=0.1))
+            rows.append(row(p, "pid", "", None, repeat=rep, pos_rmse=3 * base, cycle_ms_median=0.05, cycle_ms_p99=0.1))
             for s in PRESETS:
                 med = SPEED[s]
-                rows.append(row(p, "nominal-mpc", s, None, repeat=rep, pos_rmse=2.5 * base * ACC[s],
-                                cycle_ms_median=med, cycle_ms_p99=2 * med))
-                rows.append(row(p, "oracle-mpc", s, None, repeat=rep, pos_rmse=0.5 * base, cycle_ms_median=med,
-                                cycle_ms_p99=2 * med))
+                rows.append(
+                    row(
+                        p,
+                        "nominal-mpc",
+                        s,
+                        None,
+                        repeat=rep,
+                        pos_rmse=2.5 * base * ACC[s],
+                        cycle_ms_median=med,
+                        cycle_ms_p99=2 * med,
+                    )
+                )
+                rows.append(
+                    row(
+                        p,
+                        "oracle-mpc",
+                        s,
+                        None,
+                        repeat=rep,
+                        pos_rmse=0.5 * base,
+                        cycle_ms_median=med,
+                        cycle_ms_p99=2 * med,
+                    )
+                )
                 for M in (10, 20, 40):
                     for c in ("offline-gp-mpc", "online-gp-mpc"):
                         f = (1.2 if M == 10 else 1.0) * (0.95 if c == "online-gp-mpc" else 1.0)
-                        rows.append(row(p, c, s, M, repeat=rep, pos_rmse=base * ACC[s] * f,
-                                        cycle_ms_median=med * (1 + M / 40), cycle_ms_p99=2 * med * (1 + M / 40),
-                                        gp_refit_ms_median=0.3 if c == "online-gp-mpc" else None,
-                                        split_linearize_ms=0.4 if s != "ipopt" else None))
-    bad = next(r for r in rows if r["controller"] == "online-gp-mpc" and r["solver"] == "rti-osqp" and r["support_size"] == 10)
+                        rows.append(
+                            row(
+                                p,
+                                c,
+                                s,
+                                M,
+                                repeat=rep,
+                                pos_rmse=base * ACC[s] * f,
+                                cycle_ms_median=med * (1 + M / 40),
+                                cycle_ms_p99=2 * med * (1 + M / 40),
+                                gp_refit_ms_median=0.3 if c == "online-gp-mpc" else None,
+                                split_linearize_ms=0.4 if s != "ipopt" else None,
+                            )
+                        )
+    bad = next(
+        r for r in rows if r["controller"] == "online-gp-mpc" and r["solver"] == "rti-osqp" and r["support_size"] == 10
+    )
     bad.update(failures=2, fallbacks=2, statuses='{"optimal":198,"max_iter":2}')
-    err = next(r for r in rows if r["controller"] == "offline-gp-mpc" and r["solver"] == "ipopt" and r["support_size"] == 40)
+    err = next(
+        r for r in rows if r["controller"] == "offline-gp-mpc" and r["solver"] == "ipopt" and r["support_size"] == 40
+    )
     err.update(run_status="error", error="ValueError: synthetic", pos_rmse=None)
     rows[-1]["git_commit"] = "def456"
     rows[-2]["cores"] = 1
@@ -44,14 +78,14 @@ def rich_rows():
 
 
 def rich_store(path):
-    xcs = [xc_row("lemniscate", "offline-gp-mpc", 20, s, "reference" if s == "ipopt" else "pass")
-           for s in PRESETS[:2]]
+    xcs = [xc_row("lemniscate", "offline-gp-mpc", 20, s, "reference" if s == "ipopt" else "pass") for s in PRESETS[:2]]
     xcs.append(xc_row("lemniscate", "offline-gp-mpc", 20, "rti-osqp", "reported", "RTI: per-step |du0| only"))
     xcs.append(xc_row("lemniscate-const", "online-gp-mpc", 40, "sqp-osqp", "fail", "max |du0| 2.5 N > 0.01 N"))
-    suite = 'id = "synthetic"\ndescription = "made-up numbers for the report tests"\n[machine]\ncores = 2\n' \
-            '[select]\ndeadline_ms = 25.0\n'
-    return write_store(path, rich_rows(), crosschecks=xcs, suite=suite, presets=PRESETS, problems=PROBLEMS,
-                       steps=40)
+    suite = (
+        'id = "synthetic"\ndescription = "made-up numbers for the report tests"\n[machine]\ncores = 2\n'
+        "[select]\ndeadline_ms = 25.0\n"
+    )
+    return write_store(path, rich_rows(), crosschecks=xcs, suite=suite, presets=PRESETS, problems=PROBLEMS, steps=40)
 
 
 def digest(store):
@@ -68,7 +102,7 @@ def test_report_twice_byte_identical(tmp_path, capsys):
         f.unlink()
     assert main(["report", str(st)]) == 0
     assert digest(st) == first
-    other = tmp_path / "elsewhere" / "store"             # same store, another place: same bytes
+    other = tmp_path / "elsewhere" / "store"  # same store, another place: same bytes
     shutil.copytree(st, other)
     (other / "report.md").unlink()
     assert main(["report", str(other)]) == 0
@@ -81,13 +115,19 @@ def test_report_byte_identical_across_processes(tmp_path):
     import os
     import subprocess
     from pathlib import Path
+
     st = rich_store(tmp_path / "store")
     root = Path(__file__).resolve().parent.parent
     digests = []
     for seed in ("1", "2"):
         env = dict(os.environ, PYTHONHASHSEED=seed, PYTHONPATH=str(root))
-        subprocess.run([sys.executable, "-m", "mpcbench", "report", str(st)], check=True, env=env, cwd=tmp_path,
-                       capture_output=True)
+        subprocess.run(
+            [sys.executable, "-m", "mpcbench", "report", str(st)],
+            check=True,
+            env=env,
+            cwd=tmp_path,
+            capture_output=True,
+        )
         digests.append(digest(st))
     assert digests[0] == digests[1]
 
@@ -97,35 +137,52 @@ def test_report_needs_no_problem_file_and_no_gp_fit(tmp_path, monkeypatch):
 
     def boom(*a, **k):
         raise AssertionError("the report must not read problem files or fit a GP")
+
     import mpcbench.model.gp as gp
     import mpcbench.model.residual as residual
     import mpcbench.spec.catalog as catalog
     import mpcbench.spec.problem as problem
-    for mod, name in ((problem, "load_problem"), (problem, "parse_problem"), (catalog, "get_problem"),
-                      (catalog, "load_preset"), (residual, "fit_residual_model"), (gp, "fit_hyperparameters"),
-                      (gp, "fit_alpha")):
+
+    for mod, name in (
+        (problem, "load_problem"),
+        (problem, "parse_problem"),
+        (catalog, "get_problem"),
+        (catalog, "load_preset"),
+        (residual, "fit_residual_model"),
+        (gp, "fit_hyperparameters"),
+        (gp, "fit_alpha"),
+    ):
         monkeypatch.setattr(mod, name, boom)
     empty = tmp_path / "empty"
     empty.mkdir()
     monkeypatch.chdir(empty)
     assert main(["report", str(st)]) == 0
-    assert list(empty.iterdir()) == []                     # wrote nothing outside the store
+    assert list(empty.iterdir()) == []  # wrote nothing outside the store
 
 
 def test_report_content(tmp_path):
     st = rich_store(tmp_path / "store")
     assert main(["report", str(st)]) == 0
     md = (st / "report.md").read_text()
-    for title in ("## Settings", "## Tracking per scenario", "## Timing", "## Reliability", "## Support-set sweep",
-                  "## Accuracy against p99 cycle time", "## Selection for a ladder of deadlines",
-                  "## Rows from other commits or core budgets", "## Machine", "## Known limitations",
-                  "## What to conclude"):
+    for title in (
+        "## Settings",
+        "## Tracking per scenario",
+        "## Timing",
+        "## Reliability",
+        "## Support-set sweep",
+        "## Accuracy against p99 cycle time",
+        "## Selection for a ladder of deadlines",
+        "## Rows from other commits or core budgets",
+        "## Machine",
+        "## Known limitations",
+        "## What to conclude",
+    ):
         assert title in md
     lines = md.splitlines()
-    for i, ln in enumerate(lines):                         # every table has a one-line title before it
+    for i, ln in enumerate(lines):  # every table has a one-line title before it
         if ln.startswith("| ") and not lines[i - 1].startswith("|"):
-            assert lines[i - 1] == "" and lines[i - 2].strip(), lines[i - 2:i + 1]
-    assert "| native | eps_abs | 1e-06 |" in md             # explicit solver options from the snapshot
+            assert lines[i - 1] == "" and lines[i - 2].strip(), lines[i - 2 : i + 1]
+    assert "| native | eps_abs | 1e-06 |" in md  # explicit solver options from the snapshot
     assert "Tracking on `lemniscate` (paper Table 4)" in md  # paper numbers beside ours
     assert "| offline-gp-mpc | sqp-osqp | 20 | - | 2 | 0.0100 |" in md and "| 0.007 | 0.069 |" in md
     assert "max \\|du0\\| 2.5 N" in md and "ValueError: synthetic" in md
@@ -146,24 +203,28 @@ def test_pareto_front_is_non_dominated(tmp_path):
     from mpcbench.harness.report.context import Ctx
     from mpcbench.harness.report.decision import _pareto_points
     from mpcbench.harness.store.reader import load_store
+
     pts, front = _pareto_points(Ctx(load_store(rich_store(tmp_path / "store"))))
     assert front and len(pts) > len(front)
-    for i, p in enumerate(pts):     # on the front <=> no other point is at least as good on both and better on one
-        dominated = any((q["p99"] <= p["p99"] and q["score"] <= p["score"])
-                        and (q["p99"] < p["p99"] or q["score"] < p["score"]) for q in pts)
+    for i, p in enumerate(pts):  # on the front <=> no other point is at least as good on both and better on one
+        dominated = any(
+            (q["p99"] <= p["p99"] and q["score"] <= p["score"]) and (q["p99"] < p["p99"] or q["score"] < p["score"])
+            for q in pts
+        )
         assert (i in front) == (not dominated), p
     labels = {p["label"] for p in pts}
-    assert not any(lab.startswith("oracle-mpc") for lab in labels)                 # the reference never a point
-    assert any(lab.startswith("pid") for lab in labels)                            # pid: a candidate like any
-    assert "online-gp-mpc / rti-osqp / M=10" not in labels                         # failures: not a point
+    assert not any(lab.startswith("oracle-mpc") for lab in labels)  # the reference never a point
+    assert any(lab.startswith("pid") for lab in labels)  # pid: a candidate like any
+    assert "online-gp-mpc / rti-osqp / M=10" not in labels  # failures: not a point
 
 
 def test_timing_section_seam(tmp_path, monkeypatch):
     st = rich_store(tmp_path / "store")
     fake = types.ModuleType("mpcbench.harness.run.timing")
     seen = []
-    fake.timing_section = lambda store_dir: seen.append(store_dir) or ["## pytest-benchmark timing", "",
-                                                                        "stub line from the timing module"]
+    fake.timing_section = lambda store_dir: (
+        seen.append(store_dir) or ["## pytest-benchmark timing", "", "stub line from the timing module"]
+    )
     monkeypatch.setitem(sys.modules, "mpcbench.harness.run.timing", fake)
     assert main(["report", str(st)]) == 0
     assert "stub line from the timing module" in (st / "report.md").read_text() and seen == [st]
@@ -185,10 +246,10 @@ def test_compare(tmp_path, capsys):
             r["pos_rmse"] += 0.001
     rows = [r for r in rows if not (r["controller"] == "oracle-mpc" and r["solver"] == "ipopt")]
     b = write_store(tmp_path / "b", rows, presets=PRESETS, problems=PROBLEMS)
-    assert main(["compare", str(a), str(b)]) == 0     # faster and a change within the RMSE tolerance: no regression
+    assert main(["compare", str(a), str(b)]) == 0  # faster and a change within the RMSE tolerance: no regression
     out = capsys.readouterr().out
     line = next(ln for ln in out.splitlines() if ln.startswith("lemniscate | offline-gp-mpc | sqp-osqp | M=20 |"))
-    assert "0.500 [0.50, 0.50] faster" in line and "0.250 [0.25, 0.25] faster" in line   # 2 identical repeats
+    assert "0.500 [0.50, 0.50] faster" in line and "0.250 [0.25, 0.25] faster" in line  # 2 identical repeats
     line = next(ln for ln in out.splitlines() if ln.startswith("lemniscate | pid |"))
-    assert "+0.0010 same" in line                      # tolerance 0.0005 m + 5 % of 0.03 m
+    assert "+0.0010 same" in line  # tolerance 0.0005 m + 5 % of 0.03 m
     assert "only in A" in out and "oracle-mpc | ipopt" in out

@@ -1,4 +1,5 @@
 """The one atomic writer (util/io.py): whole file or the old file, never a partial one, no leftovers."""
+
 import csv
 import json
 
@@ -31,7 +32,7 @@ def test_failed_write_keeps_the_old_file_and_leaves_nothing(tmp_path):
         write_csv(f, ["a", "b"], rows())
     assert f.read_text() == "old\n" and [p.name for p in tmp_path.iterdir()] == ["r.csv"]
     with pytest.raises(RuntimeError), atomic_path(tmp_path / "fig.png") as tmp:
-        assert tmp.suffix == ".png"   # writers that pick the format by extension still work
+        assert tmp.suffix == ".png"  # writers that pick the format by extension still work
         tmp.write_bytes(b"half")
         raise RuntimeError("savefig failed")
     assert not (tmp_path / "fig.png").exists() and [p.name for p in tmp_path.iterdir()] == ["r.csv"]

@@ -1,5 +1,6 @@
 """The ipopt-plain -> ipopt ladder: each rung changes one declared factor, and the warm-started
 ipopt-plain solves the same NLP to the same closed loop as the cold-started one."""
+
 import numpy as np
 import pytest
 
@@ -12,11 +13,14 @@ from mpcbench.control.crosscheck import CrossTolerance
 def _record(name):
     p = get_preset(name)
     from mpcbench.backends.ipopt import DEFAULT_NATIVE
+
     native = {**DEFAULT_NATIVE, **p.native}
-    if p.options.get("warm_start") in ("none", "primal"):   # as the backend sets it (no duals to start from)
+    if p.options.get("warm_start") in ("none", "primal"):  # as the backend sets it (no duals to start from)
         native["warm_start_init_point"] = "no"
-    return p.backend, {**{f"options.{k}": v for k, v in p.options.items()},
-                       **{f"native.{k}": v for k, v in native.items()}}
+    return p.backend, {
+        **{f"options.{k}": v for k, v in p.options.items()},
+        **{f"native.{k}": v for k, v in native.items()},
+    }
 
 
 def test_each_rung_changes_only_its_declared_factor():
@@ -30,7 +34,7 @@ def test_each_rung_changes_only_its_declared_factor():
 
 
 def test_warm_started_ipopt_plain_reaches_the_cold_solution():
-    pb = get_problem("lemniscate").replace(duration=0.5)       # 10 steps
+    pb = get_problem("lemniscate").replace(duration=0.5)  # 10 steps
     warm, wlog, _ = run_config(pb, "offline-gp-mpc", "ipopt-plain", support_size=10)
     cold, clog, _ = run_config(pb, "offline-gp-mpc", "ipopt-plain-cold", support_size=10)
     assert warm["failures"] == cold["failures"] == 0
@@ -39,7 +43,7 @@ def test_warm_started_ipopt_plain_reaches_the_cold_solution():
     # determined by the cost, the states tightly), hence the same states
     tol_u = CrossTolerance().du0_rel_range * 2 * pb.thrust_limit
     assert np.max(np.abs(wlog.U - clog.U)) <= tol_u
-    assert np.max(np.abs(wlog.X - clog.X)) < 1e-4   # [m, rad, m/s, rad/s] after 10 steps
+    assert np.max(np.abs(wlog.X - clog.X)) < 1e-4  # [m, rad, m/s, rad/s] after 10 steps
     # and the start is really used: from the shifted solution IPOPT needs fewer iterations after step 0
     it_w = [r["iterations"] for r in wlog.records[1:]]
     it_c = [r["iterations"] for r in clog.records[1:]]

@@ -1,6 +1,7 @@
 """Vehicle logs as GP training data (docs/logs.md): eq. 32 from logs against the exact residual, the
 noise it carries, fit-gp's hold-out check, [gp] data through run / bench / load_controller, and
 every malformed-log class refused with one line (exit 2) before anything is written."""
+
 import csv
 import hashlib
 import io
@@ -55,14 +56,16 @@ def test_noise_free_log_residuals_equal_the_exact_residual_to_first_order_in_dt(
     errs, scale = [], None
     for dt in (0.05, 0.025, 0.0125):
         pb, arr, run = _clean_log(dt=dt, excite=0.0)
-        np.testing.assert_allclose(arr.X, run.X[:-1], rtol=1e-8, atol=1e-8)   # noise-free: the log is the truth (9 digits)
+        np.testing.assert_allclose(
+            arr.X, run.X[:-1], rtol=1e-8, atol=1e-8
+        )  # noise-free: the log is the truth (9 digits)
         Z, A = logs.residuals(pb.vehicle, arr)
         exact = residual_targets(pb.vehicle, Z)
         errs.append(np.sqrt(np.mean((A - exact) ** 2, axis=0)))
-        scale = np.sqrt(np.mean(exact ** 2, axis=0))
+        scale = np.sqrt(np.mean(exact**2, axis=0))
     ratios = [e0 / e1 for e0, e1 in itertools.pairwise(errs)]
-    assert all(np.all(r > 1.6) for r in ratios), ratios            # at least first order at every halving
-    assert np.all(np.abs(ratios[-1] - 2) < 0.4), ratios             # and first order once asymptotic (the
+    assert all(np.all(r > 1.6) for r in ratios), ratios  # at least first order at every halving
+    assert np.all(np.abs(ratios[-1] - 2) < 0.4), ratios  # and first order once asymptotic (the
     #                                                                  stiff yaw rate is not yet at 50 ms)
     assert np.all(errs[-1] < 0.06 * scale), (errs[-1], scale)
 
@@ -81,7 +84,7 @@ def test_noisy_log_residual_error_matches_the_propagated_noise():
     pred = np.zeros((len(h), len(vi)))
     for k in range(len(h)):
         J = np.asarray(jac(arr.X[k], arr.F[k]))
-        pred[k] = (sigma[vi] ** 2 + (J ** 2) @ sigma ** 2) / h[k] ** 2
+        pred[k] = (sigma[vi] ** 2 + (J**2) @ sigma**2) / h[k] ** 2
     rng = np.random.default_rng(20)
     errs = []
     for _ in range(10):
@@ -96,8 +99,9 @@ def test_noisy_log_residual_error_matches_the_propagated_noise():
 def _known(nu, F):
     """The added residual [m/s^2, rad/s^2]: smooth in (nu, F), of the size of the real one."""
     u, v, w, r = nu
-    return np.array([-6.0 * u * abs(u) - 2.0 * u + 0.05 * F[0], -5.0 * v, -4.0 * w * abs(w) - 2.0 * w,
-                     -4.0 * r + 2.0 * u * v])
+    return np.array(
+        [-6.0 * u * abs(u) - 2.0 * u + 0.05 * F[0], -5.0 * v, -4.0 * w * abs(w) - 2.0 * w, -4.0 * r + 2.0 * u * v]
+    )
 
 
 def _synthetic_log(path, n=300, dt=0.05, flip_after=None, seed=0):
@@ -110,7 +114,7 @@ def _synthetic_log(path, n=300, dt=0.05, flip_after=None, seed=0):
     f_nom = veh.f_nominal
     Fk = np.zeros(6)
     for k in range(n):
-        Fk = np.clip(0.8 * Fk + 4.0 * rng.standard_normal(6), -20, 20)   # correlated excitation [N]
+        Fk = np.clip(0.8 * Fk + 4.0 * rng.standard_normal(6), -20, 20)  # correlated excitation [N]
         X.append(x.copy())
         F.append(Fk.copy())
         sgn = 0.0 if flip_after is not None and k >= flip_after else 1.0
@@ -119,6 +123,7 @@ def _synthetic_log(path, n=300, dt=0.05, flip_after=None, seed=0):
             xd = np.asarray(f_nom(xx, uu)).ravel()
             xd[4:] += sgn * _known(xx[4:], uu)
             return xd
+
         x = rk4(f, x, Fk, dt, 10)
     Y = np.array(X) + np.array([0.002] * 4 + [0.005] * 4) * rng.standard_normal((n, 8))
     path.write_text(logs.log_text(veh, dt * np.arange(n), Y, np.array(F)))
@@ -127,8 +132,9 @@ def _synthetic_log(path, n=300, dt=0.05, flip_after=None, seed=0):
 def _problem_dir(tmp_path, name="known", data=("logs/a.csv",), duration=1.0, extra="", n=30, M=8):
     (tmp_path / "logs").mkdir(exist_ok=True)
     p = tmp_path / f"{name}.toml"
-    p.write_text(LEM.format(id=name, duration=duration) + extra
-                 + GP.format(data=", ".join(f'"{d}"' for d in data), n=n, M=M))
+    p.write_text(
+        LEM.format(id=name, duration=duration) + extra + GP.format(data=", ".join(f'"{d}"' for d in data), n=n, M=M)
+    )
     return p
 
 
@@ -140,7 +146,7 @@ def test_fit_gp_recovers_a_known_added_residual_on_hold_out(tmp_path, capsys):
     rep = json.loads((out / "known_fit-gp.json").read_text())
     assert (out / "known_fit-gp.png").stat().st_size > 10_000
     assert rep["n_train"] == 60 and rep["support_size"] == 20 and rep["holdout"] == 60 and rep["passed"]
-    for o in rep["outputs"]:   # stated margin: the support-set GP at least 40 % below no correction
+    for o in rep["outputs"]:  # stated margin: the support-set GP at least 40 % below no correction
         assert o["rmse_gp_support"] < 0.6 * o["rmse_no_correction"], o
     assert len(rep["coverage"]) == 10 and all(0 < c <= 1 for c in rep["coverage"])
     printed = capsys.readouterr().out
@@ -172,9 +178,10 @@ def test_log_problem_records_names_and_hashes_and_hash_follows_the_bytes(logged,
     pb = load_problem(prob)
     sha = hashlib.sha256((d / "logs" / "a.csv").read_bytes()).hexdigest()
     assert problem_record(pb)["gp"]["data"] == [{"file": "logs/a.csv", "sha256": sha}]
-    assert "data" not in problem_record(get_problem("lemniscate"))["gp"]   # without data nothing changes
+    assert "data" not in problem_record(get_problem("lemniscate"))["gp"]  # without data nothing changes
     from mpcbench.harness.plan import expand
     from mpcbench.harness.plan import suites
+
     (tmp_path / "logs").mkdir()
     text = (d / "logs" / "a.csv").read_text()
     (tmp_path / "logs" / "a.csv").write_text(text)
@@ -190,26 +197,34 @@ def test_log_problem_records_names_and_hashes_and_hash_follows_the_bytes(logged,
     # the cell carries the content: it parses with the file gone (a Dask worker has no paths)
     (tmp_path / "logs" / "a.csv").unlink()
     from mpcbench.harness.run.cells import cell_problem
+
     assert cell_problem(cells2[0]).gp.data[0].text == "\n".join(lines) + "\n"
 
 
 def test_log_gp_mpc_runs_in_run_bench_and_load_controller(logged, tmp_path, capsys):
     _, prob = logged
     js = tmp_path / "r.json"
-    assert main(["run", str(prob), "--controller", "offline-gp-mpc", "--out", str(tmp_path), "--json", str(js),
-                 "--no-plot"]) == 0
+    assert (
+        main(
+            ["run", str(prob), "--controller", "offline-gp-mpc", "--out", str(tmp_path), "--json", str(js), "--no-plot"]
+        )
+        == 0
+    )
     rec = json.loads(js.read_text())["settings"]["problem"]["record"]["gp"]["data"]
     assert rec[0]["file"] == "logs/a.csv" and len(rec[0]["sha256"]) == 64
 
     from mpcbench.harness.plan import suites
     from mpcbench.harness.run.executors import SerialExecutor
     from mpcbench.harness.run.runner import run_bench
+
     sf = tmp_path / "tiny.toml"
-    sf.write_text(f'id = "tiny"\nproblems = ["{prob}"]\ncontrollers = ["offline-gp-mpc", "online-gp-mpc"]\n'
-                  'timing = false\n')
+    sf.write_text(
+        f'id = "tiny"\nproblems = ["{prob}"]\ncontrollers = ["offline-gp-mpc", "online-gp-mpc"]\ntiming = false\n'
+    )
     store = tmp_path / "store"
     run_bench(suites.load_suite(str(sf)), store, SerialExecutor(), echo=lambda *a, **k: None)
     from mpcbench.harness.store import schema
+
     rows = schema.read_table(store / schema.RUNS_CSV, schema.RUN_COLUMNS)
     assert {r["run_status"] for r in rows} == {"done"} and len(rows) == 2
     sha = rec[0]["sha256"]
@@ -218,15 +233,18 @@ def test_log_gp_mpc_runs_in_run_bench_and_load_controller(logged, tmp_path, caps
 
     # a deployment naming the log by hash; the content comes from the problem, or from the store's snapshot
     from mpcbench import load_controller
+
     dep = store / "deployment.toml"
-    dep.write_text('schema_version = 1\ncontroller = "offline-gp-mpc"\nsolver = "ipopt"\nsupport_size = 8\n'
-                   '[preset]\nname = "ipopt"\nbackend = "ipopt"\n[gp]\nn_samples = 30\n'
-                   f'data = [{{file = "logs/a.csv", sha256 = "{sha}"}}]\n')
+    dep.write_text(
+        'schema_version = 1\ncontroller = "offline-gp-mpc"\nsolver = "ipopt"\nsupport_size = 8\n'
+        '[preset]\nname = "ipopt"\nbackend = "ipopt"\n[gp]\nn_samples = 30\n'
+        f'data = [{{file = "logs/a.csv", sha256 = "{sha}"}}]\n'
+    )
     pb = load_problem(prob)
     ctl = load_controller(dep, pb)
     u = ctl.step(0.0, np.zeros(8))
     assert u.shape == (6,) and np.all(np.isfinite(u))
-    plain = get_problem("lemniscate").replace(duration=1.0)      # no [gp] data: the snapshot is used
+    plain = get_problem("lemniscate").replace(duration=1.0)  # no [gp] data: the snapshot is used
     assert load_controller(dep, plain).problem.gp.data[0].sha256 == sha
     dep.write_text(dep.read_text().replace(sha, "0" * 64))
     with pytest.raises(ProblemError, match="gp.data"):
@@ -250,23 +268,31 @@ def _bad_cases():
             rows = [list(r) for r in rows]
             fn(rows)
             return rows
+
         return make
 
     def setcell(i, col, val):
         return edit(lambda rows: rows[i].__setitem__(rows[0].index(col), val))
+
     return {
-        "missing column (did you mean)": (edit(lambda r: r[0].__setitem__(r[0].index("psi"), "yaw_psi")),
-                                          "did you mean 'yaw_psi'"),
+        "missing column (did you mean)": (
+            edit(lambda r: r[0].__setitem__(r[0].index("psi"), "yaw_psi")),
+            "did you mean 'yaw_psi'",
+        ),
         "non-numeric": (setcell(4, "u", "abc"), "line 5, column u"),
         "non-finite": (setcell(6, "F3", "nan"), "line 7, column F3"),
         "non-increasing t": (setcell(3, "t", "0.05"), "line 4, column t"),
         "irregular t": (setcell(3, "t", "0.13"), "line 4, column t"),
-        "dt differs": (edit(lambda r: [row.__setitem__(0, f"{0.1 * i:g}") for i, row in enumerate(r[1:])]),
-                       "the problem's dt = 0.05"),
+        "dt differs": (
+            edit(lambda r: [row.__setitem__(0, f"{0.1 * i:g}") for i, row in enumerate(r[1:])]),
+            "the problem's dt = 0.05",
+        ),
         "thrust beyond limits": (setcell(2, "F1", "75"), "line 3, column F1"),
         "too few rows": (edit(lambda r: r.__delitem__(slice(2, None))), "at least 2 data rows"),
-        "duplicate column": (edit(lambda r: [row.append(row[1]) for row in r] and r[0].__setitem__(-1, "x")),
-                             "duplicate"),
+        "duplicate column": (
+            edit(lambda r: [row.append(row[1]) for row in r] and r[0].__setitem__(-1, "x")),
+            "duplicate",
+        ),
         "extra thruster": (edit(lambda r: [row.append("0") for row in r] and r[0].__setitem__(-1, "F7")), "F7"),
         "ragged row": (edit(lambda r: r[5].pop()), "line 6"),
     }
@@ -295,10 +321,24 @@ def test_every_malformed_log_is_one_line_exit_2_and_nothing_written(case, tmp_pa
 def test_steps_csvs_and_encoding_and_empty_files_are_refused(tmp_path, capsys):
     out = tmp_path / "out"
     steps = tmp_path / "steps.csv"
-    assert main(["run", "lemniscate", "--controller", "pid", "--out", str(tmp_path / "run"), "--no-plot",
-                 "--steps-csv", str(steps)]) == 0
+    assert (
+        main(
+            [
+                "run",
+                "lemniscate",
+                "--controller",
+                "pid",
+                "--out",
+                str(tmp_path / "run"),
+                "--no-plot",
+                "--steps-csv",
+                str(steps),
+            ]
+        )
+        == 0
+    )
     assert logs.TRUE_STATE_MARKER in steps.read_text().splitlines()[0]
-    old = tmp_path / "old-steps.csv"   # a per-step CSV written before the marker column existed
+    old = tmp_path / "old-steps.csv"  # a per-step CSV written before the marker column existed
     old.write_text("\n".join(",".join(r[:-1]) for r in csv.reader(io.StringIO(steps.read_text()))) + "\n")
     empty, latin = tmp_path / "empty.csv", tmp_path / "latin.csv"
     empty.write_text("")
@@ -313,15 +353,33 @@ def test_steps_csvs_and_encoding_and_empty_files_are_refused(tmp_path, capsys):
 
 def test_record_writes_measurements_not_truth(tmp_path, capsys):
     log = tmp_path / "rec.csv"
-    assert main(["record", "lemniscate", "--controller", "pid", "--excite-std", "3", "--noise-std", "0.01",
-                 "--noise-seed", "5", "--log", str(log)]) == 0
+    assert (
+        main(
+            [
+                "record",
+                "lemniscate",
+                "--controller",
+                "pid",
+                "--excite-std",
+                "3",
+                "--noise-std",
+                "0.01",
+                "--noise-seed",
+                "5",
+                "--log",
+                str(log),
+            ]
+        )
+        == 0
+    )
     pb = get_problem("lemniscate")
-    arr = logs.parse_log(log.read_text(), str(log), "auv", pb.vehicle.state_names, pb.vehicle.input_names, pb.dt,
-                         pb.thrust_limit)
+    arr = logs.parse_log(
+        log.read_text(), str(log), "auv", pb.vehicle.state_names, pb.vehicle.input_names, pb.dt, pb.thrust_limit
+    )
     noisy = pb.replace(noise_std=(0.01,) * 8, noise_seed=5)
     _, run, _ = logs.record(noisy, "pid", None, 3.0, 0)
-    np.testing.assert_allclose(arr.X, run.Y[:-1], atol=1e-7)             # the measured states, as logged
-    assert np.std(arr.X - run.X[:-1]) == pytest.approx(0.01, rel=0.1)     # not the true ones
+    np.testing.assert_allclose(arr.X, run.Y[:-1], atol=1e-7)  # the measured states, as logged
+    assert np.std(arr.X - run.X[:-1]) == pytest.approx(0.01, rel=0.1)  # not the true ones
     assert main(["record", "lemniscate", "--controller", "pid", "--solver", "ipopt", "--log", str(log)]) == 2
     assert main(["record", "lemniscate", "--noise-std", "1,2", "--log", str(log)]) == 2
 
@@ -332,19 +390,20 @@ def test_record_under_a_condition_logs_its_sensor_noise(tmp_path):
     from mpcbench.spec.conditions import apply_condition, get_condition, sensor_noise
     from mpcbench.spec.problem import parse_problem
     from mpcbench.spec.strict import parse_toml
+
     log = tmp_path / "rec.csv"
-    assert main(["record", "lemniscate", "--controller", "pid", "--condition", "sensor-noise",
-                 "--log", str(log)]) == 0
+    assert main(["record", "lemniscate", "--controller", "pid", "--condition", "sensor-noise", "--log", str(log)]) == 0
     pb = get_problem("lemniscate")
-    arr = logs.parse_log(log.read_text(), str(log), "auv", pb.vehicle.state_names, pb.vehicle.input_names, pb.dt,
-                         pb.thrust_limit)
+    arr = logs.parse_log(
+        log.read_text(), str(log), "auv", pb.vehicle.state_names, pb.vehicle.input_names, pb.dt, pb.thrust_limit
+    )
     cond = get_condition("sensor-noise")
     by_hand = parse_problem(apply_condition(parse_toml(Path(pb.source).read_text(), pb.source), cond), pb.source)
     _, run, _ = logs.record(by_hand, "pid", None, 0.0, 0)
-    np.testing.assert_allclose(arr.X, run.Y[:-1], atol=1e-7)              # what the controller measured
+    np.testing.assert_allclose(arr.X, run.Y[:-1], atol=1e-7)  # what the controller measured
     want = np.asarray(sensor_noise(cond.sensor, "auv"))
     got = np.std(arr.X - run.X[:-1], axis=0)
-    np.testing.assert_allclose(got, want, rtol=0.2)                        # per state, the condition's std
+    np.testing.assert_allclose(got, want, rtol=0.2)  # per state, the condition's std
     bad = tmp_path / "bad.csv"
     assert main(["record", "lemniscate", "--condition", "no-such-condition", "--log", str(bad)]) == 2
     assert not bad.exists()
@@ -352,6 +411,7 @@ def test_record_under_a_condition_logs_its_sensor_noise(tmp_path):
 
 def test_shipped_logs_are_package_data():
     import tomllib
+
     root = Path(__file__).resolve().parent.parent
     cfg = tomllib.loads((root / "pyproject.toml").read_text())
     assert "logs/*.csv" in cfg["tool"]["setuptools"]["package-data"]["mpcbench.data.problems"]

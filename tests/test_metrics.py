@@ -1,4 +1,5 @@
 """Metrics on constructed series with known answers."""
+
 import math
 
 import numpy as np
@@ -12,7 +13,7 @@ def test_position_rmse_and_me():
     X = np.zeros((4, 8))
     Xr = np.zeros((4, 8))
     Xr[:, 0] = [3, 0, 0, 0]
-    Xr[:, 1] = [4, 0, 1, 0]        # errors 5, 0, 1, 0
+    Xr[:, 1] = [4, 0, 1, 0]  # errors 5, 0, 1, 0
     m = tracking_metrics(X, Xr, 3, 3)
     assert m["pos_rmse"] == pytest.approx(math.sqrt((25 + 1) / 4))
     assert m["pos_me"] == pytest.approx(5.0)
@@ -22,7 +23,7 @@ def test_yaw_error_wraps_across_pi():
     X = np.zeros((2, 8))
     Xr = np.zeros((2, 8))
     X[:, 3] = [math.pi - 0.1, -math.pi + 0.05]
-    Xr[:, 3] = [-math.pi + 0.1, math.pi - 0.05]   # true differences 0.2 and 0.1
+    Xr[:, 3] = [-math.pi + 0.1, math.pi - 0.05]  # true differences 0.2 and 0.1
     m = tracking_metrics(X, Xr, 3, 3)
     assert m["yaw_me"] == pytest.approx(0.2)
     assert m["yaw_rmse"] == pytest.approx(math.sqrt((0.04 + 0.01) / 2))

@@ -4,6 +4,7 @@ Bad presets end in one line ``FILE: KEY: expected ..., got ...`` and exit 2, bef
 runs or is written; the generated ``sqp-qpsolvers-*`` presets are part of every listing; the
 ``inaccurate`` rule is written where users read it.
 """
+
 from __future__ import annotations
 
 import subprocess
@@ -25,8 +26,11 @@ CLI_CASES = {
     "unknown-option": (SQP + "max_iters = 3\n", "options.max_iters", "did you mean 'max_iter'?"),
     "bad-mode": (SQP.replace('"sqp"\nqp', '"fast"\nqp'), "options.mode", "one of 'sqp', 'rti'"),
     "wrong-type": (SQP + 'max_iter = "many"\n', "options.max_iter", "an integer >= 1"),
-    "ipopt-warm-start": (IPOPT.replace('"primal-dual"', '"warm"'), "options.warm_start",
-                         "one of 'primal-dual', 'primal', 'none'"),
+    "ipopt-warm-start": (
+        IPOPT.replace('"primal-dual"', '"warm"'),
+        "options.warm_start",
+        "one of 'primal-dual', 'primal', 'none'",
+    ),
     "native-unknown": (SQP + "[native]\neps_abss = 1e-6\n", "native.eps_abss", "did you mean 'eps_abs'?"),
     "negative-tolerance": (SQP + "[native]\neps_abs = -1e-6\n", "native.eps_abs", "a number >= 0"),
 }
@@ -44,9 +48,29 @@ def test_bad_presets_exit_2_with_one_line_before_anything_runs(tmp_path):
     for case, (text, _, _) in CLI_CASES.items():
         path = _write(tmp_path, case, text)
         out = tmp_path / f"out-{case}"
-        procs[case] = (path, path.read_text(), out, subprocess.Popen(
-            [sys.executable, "-m", "mpcbench", "run", "lemniscate", "--solver", str(path), "--out", str(out),
-             "--json", str(out / "r.json")], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+        procs[case] = (
+            path,
+            path.read_text(),
+            out,
+            subprocess.Popen(
+                [
+                    sys.executable,
+                    "-m",
+                    "mpcbench",
+                    "run",
+                    "lemniscate",
+                    "--solver",
+                    str(path),
+                    "--out",
+                    str(out),
+                    "--json",
+                    str(out / "r.json"),
+                ],
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+            ),
+        )
     for case, (path, text, out, proc) in procs.items():
         stdout, stderr = proc.communicate(timeout=300)
         _, key, fragment = CLI_CASES[case]
@@ -55,7 +79,7 @@ def test_bad_presets_exit_2_with_one_line_before_anything_runs(tmp_path):
         assert len(lines) == 1 and "Traceback" not in stderr, (case, stderr)
         assert lines[0].startswith(f"mpcbench: error: {path}: {key}: expected "), (case, lines[0])
         assert fragment in lines[0] and ", got " in lines[0], (case, lines[0])
-        assert not out.exists() and path.read_text() == text, case   # nothing written, the file untouched
+        assert not out.exists() and path.read_text() == text, case  # nothing written, the file untouched
 
 
 NATIVE_CASES = [
@@ -77,8 +101,9 @@ NATIVE_CASES = [
 ]
 
 
-@pytest.mark.parametrize("text,qp,key,fragment", NATIVE_CASES,
-                         ids=[f"{qp or 'ipopt'}-{key}" for _, qp, key, _ in NATIVE_CASES])
+@pytest.mark.parametrize(
+    "text,qp,key,fragment", NATIVE_CASES, ids=[f"{qp or 'ipopt'}-{key}" for _, qp, key, _ in NATIVE_CASES]
+)
 def test_native_options_are_checked_against_the_solver(tmp_path, text, qp, key, fragment):
     path = _write(tmp_path, "bad", text, qp)
     with pytest.raises(ProblemError) as err:
@@ -107,17 +132,24 @@ def test_native_schemas_come_from_the_solvers():
     from mpcbench.backends.ipopt import native_schema as ipopt_schema
     from mpcbench.backends.qp import clarabel as cl_module
     from mpcbench.backends.qp import proxqp as px_module
-    assert set(cl_module.Adapter.native_schema()) >= {k for k, v in vars(type(clarabel.DefaultSettings())).items()
-                                              if not k.startswith("_") and isinstance(
-                                                  getattr(clarabel.DefaultSettings(), k), (bool, int, float, str))}
+
+    assert set(cl_module.Adapter.native_schema()) >= {
+        k
+        for k, v in vars(type(clarabel.DefaultSettings())).items()
+        if not k.startswith("_") and isinstance(getattr(clarabel.DefaultSettings(), k), (bool, int, float, str))
+    }
     assert "eps_abs" in px_module.Adapter.native_schema() and hasattr(proxsuite.proxqp.Settings(), "eps_abs")
     ipopt = ipopt_schema()
     assert len(ipopt) > 200 and {"tol", "mu_strategy", "warm_start_init_point", "linear_solver"} <= set(ipopt)
 
 
 def test_generated_presets_are_in_the_unknown_name_list(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "mpcbench", "run", "lemniscate", "--solver", "nosuch", "--out",
-                        str(tmp_path)], capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        [sys.executable, "-m", "mpcbench", "run", "lemniscate", "--solver", "nosuch", "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert "expected a solver name (" in r.stderr and "sqp-qpsolvers-daqp" in r.stderr, r.stderr
 
@@ -125,6 +157,7 @@ def test_generated_presets_are_in_the_unknown_name_list(tmp_path):
 def test_crosscheck_default_is_every_preset_including_generated(monkeypatch):
     import mpcbench.control.crosscheck as cc
     from mpcbench.spec.catalog import get_problem
+
     monkeypatch.setattr(cc, "availability", lambda preset: (False, "not run in this test"))
     res = cc.crosscheck(get_problem("lemniscate").replace(duration=0.3), "nominal-mpc", None, samples=2)
     assert set(res["backends"]) == set(all_preset_names()) - {"ipopt"}
@@ -136,13 +169,14 @@ def test_qp_agreement_names_the_solvers_it_leaves_out():
 
     from mpcbench.spec.catalog import get_preset, get_problem
     from mpcbench.control.crosscheck import CrossTolerance, qp_agreement, record_reference
+
     pb = get_problem("lemniscate").replace(duration=0.3)
     ctl, _, recorded = record_reference(pb, "nominal-mpc", None, get_preset("ipopt"), samples=2)
     qa = qp_agreement(ctl, recorded, CrossTolerance())
     compared = set(qa["solvers"])
     for name in qpsolvers.available_solvers:
         label = f"qpsolvers-{name}"
-        assert (label in compared) != (label in qa["dropped"]), label   # compared or left out with a reason
+        assert (label in compared) != (label in qa["dropped"]), label  # compared or left out with a reason
     for label, why in qa["dropped"].items():
         assert why and label not in compared
     if "highs" in qpsolvers.available_solvers:
@@ -159,11 +193,15 @@ def test_inaccurate_rule_is_written_where_users_read_it(tmp_path):
         assert "out of iterations below this" not in text, path
         if "acceptable_tol" in text:
             assert "no longer improves" in text, path
-    readme = (ROOT / "docs" / "presets.md").read_text()   # the presets page (README points to it)
+    readme = (ROOT / "docs" / "presets.md").read_text()  # the presets page (README points to it)
     assert "no longer improves" in readme
     _write(tmp_path, "my-broken", SQP + 'max_iter = "many"\n')
-    r = subprocess.run([sys.executable, "-m", "mpcbench", "solvers", "--solvers-dir", str(tmp_path)],
-                       capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        [sys.executable, "-m", "mpcbench", "solvers", "--solvers-dir", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 0 and "no longer improves" in r.stdout and "not usable" in r.stdout, r.stdout
     row = next(ln for ln in r.stdout.splitlines() if ln.startswith("my-broken"))
     assert "INVALID" in row and "options.max_iter: expected an integer >= 1" in row, row
@@ -171,6 +209,7 @@ def test_inaccurate_rule_is_written_where_users_read_it(tmp_path):
 
 def test_sqp_schema_covers_exactly_its_defaults():
     from mpcbench.backends import sqp
+
     assert set(sqp.OPTIONS) == set(sqp.DEFAULT_OPTIONS)
     for name, value in sqp.DEFAULT_OPTIONS.items():
         assert sqp.OPTIONS[name].accepts(value), name
@@ -181,14 +220,30 @@ def test_crosscheck_output_names_the_qp_solvers_left_out(tmp_path):
     import qpsolvers
 
     from mpcbench.backends.qp import agreement_solvers
+
     dropped = agreement_solvers()[1]
     if not dropped:
         pytest.skip(f"every QP solver here is compared ({qpsolvers.available_solvers})")
     text = (ROOT / "problems" / "lemniscate.toml").read_text().replace('id = "lemniscate"', 'id = "lem-short"')
     (tmp_path / "lem-short.toml").write_text(text.replace("[reference]", "duration = 0.5\n\n[reference]", 1))
-    r = subprocess.run([sys.executable, "-m", "mpcbench", "crosscheck", str(tmp_path / "lem-short.toml"),
-                        "--controller", "nominal-mpc", "--samples", "2", "--solvers", "sqp-osqp"],
-                       capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "mpcbench",
+            "crosscheck",
+            str(tmp_path / "lem-short.toml"),
+            "--controller",
+            "nominal-mpc",
+            "--samples",
+            "2",
+            "--solvers",
+            "sqp-osqp",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     line = next(ln for ln in r.stdout.splitlines() if ln.startswith("QP agreement"))
     for label, why in dropped.items():
         assert f"left out {label}: {why}" in line, line

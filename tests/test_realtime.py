@@ -4,6 +4,7 @@ The policy example is computed by hand (also in docs/realtime.md): dt = 50 ms, d
 scripted latencies [10, 30, 5, 70, 20, 10] ms, a stub controller whose u_k = k + 1 and whose
 plan after step k holds 10 (k + 1) + j for j = 1, 2, 3 steps ahead.
 """
+
 import json
 import os
 import subprocess
@@ -19,7 +20,7 @@ from mpcbench.harness.store import schema
 from mpcbench.spec.catalog import get_problem
 from mpcbench.util.machine import busy_verdict
 
-LAT = [0.010, 0.030, 0.005, 0.070, 0.020, 0.010]   # [s]
+LAT = [0.010, 0.030, 0.005, 0.070, 0.020, 0.010]  # [s]
 
 
 class Stub:
@@ -61,12 +62,14 @@ def _run(pb, policy):
 
 def test_hold_applies_the_previous_input_for_a_missed_period(short):
     ctl, log, tr, segs = _run(short, "hold")
-    assert segs == [[(0, 10, 0.0), (10, 50, 1.0)],
-                    [(0, 50, 1.0)],                      # 30 ms > 25 ms: dropped, u_0 held
-                    [(0, 5, 1.0), (5, 50, 3.0)],
-                    [(0, 50, 3.0)],                      # 70 ms: dropped
-                    [(0, 20, 3.0), (20, 50, 5.0)],
-                    [(0, 10, 5.0), (10, 50, 6.0)]]
+    assert segs == [
+        [(0, 10, 0.0), (10, 50, 1.0)],
+        [(0, 50, 1.0)],  # 30 ms > 25 ms: dropped, u_0 held
+        [(0, 5, 1.0), (5, 50, 3.0)],
+        [(0, 50, 3.0)],  # 70 ms: dropped
+        [(0, 20, 3.0), (20, 50, 5.0)],
+        [(0, 10, 5.0), (10, 50, 6.0)],
+    ]
     assert ctl.steps == [0, 1, 2, 3, 4, 5]
     assert tr.miss.tolist() == [False, True, False, True, False, False]
     assert log.U[:, 0].tolist() == [1.0, 1.0, 3.0, 3.0, 5.0, 6.0]
@@ -74,27 +77,32 @@ def test_hold_applies_the_previous_input_for_a_missed_period(short):
 
 def test_shift_applies_the_previous_plans_next_input_from_the_deadline(short):
     ctl, log, tr, segs = _run(short, "shift")
-    assert segs == [[(0, 10, 0.0), (10, 50, 1.0)],
-                    [(0, 25, 1.0), (25, 50, 11.0)],      # plan of step 0, one step ahead
-                    [(0, 5, 11.0), (5, 50, 3.0)],
-                    [(0, 25, 3.0), (25, 50, 31.0)],      # plan of step 2 (the late step 3 result dropped)
-                    [(0, 20, 31.0), (20, 50, 5.0)],
-                    [(0, 10, 5.0), (10, 50, 6.0)]]
+    assert segs == [
+        [(0, 10, 0.0), (10, 50, 1.0)],
+        [(0, 25, 1.0), (25, 50, 11.0)],  # plan of step 0, one step ahead
+        [(0, 5, 11.0), (5, 50, 3.0)],
+        [(0, 25, 3.0), (25, 50, 31.0)],  # plan of step 2 (the late step 3 result dropped)
+        [(0, 20, 31.0), (20, 50, 5.0)],
+        [(0, 10, 5.0), (10, 50, 6.0)],
+    ]
     assert tr.dropped.tolist() == [False, True, False, True, False, False]
 
 
 def test_late_applies_the_late_input_on_arrival_across_two_periods(short):
     ctl, log, tr, segs = _run(short, "late")
-    assert segs == [[(0, 10, 0.0), (10, 50, 1.0)],
-                    [(0, 30, 1.0), (30, 50, 2.0)],       # 30 ms: late but inside the period
-                    [(0, 5, 2.0), (5, 50, 3.0)],
-                    [(0, 50, 3.0)],                      # 70 ms: spans periods 3 and 4
-                    [(0, 20, 3.0), (20, 50, 4.0)],       # u_3 arrives at t_3 + 70 ms = t_4 + 20 ms
-                    [(0, 10, 4.0), (10, 50, 6.0)]]       # next solve at t_5
-    assert ctl.steps == [0, 1, 2, 3, 5]                  # no solve started at t_4
+    assert segs == [
+        [(0, 10, 0.0), (10, 50, 1.0)],
+        [(0, 30, 1.0), (30, 50, 2.0)],  # 30 ms: late but inside the period
+        [(0, 5, 2.0), (5, 50, 3.0)],
+        [(0, 50, 3.0)],  # 70 ms: spans periods 3 and 4
+        [(0, 20, 3.0), (20, 50, 4.0)],  # u_3 arrives at t_3 + 70 ms = t_4 + 20 ms
+        [(0, 10, 4.0), (10, 50, 6.0)],
+    ]  # next solve at t_5
+    assert ctl.steps == [0, 1, 2, 3, 5]  # no solve started at t_4
     assert tr.miss.tolist() == [False, True, False, True, True, False]
     assert log.records[4]["status"] == "skipped"
     from mpcbench.control.simulate import summarize
+
     res = summarize(short, type("C", (), {"name": "pid", "settings": lambda self: {}})(), log, 0.0, 0.025)
     assert res["failures"] == 0 and res["streaks"]["misses"] == 3 and res["streaks"]["miss_streak_max"] == 2
 
@@ -121,10 +129,10 @@ def test_streaks_and_recovery_counted_by_hand():
     miss[[22, 23]] = True
     fail[24] = True
     e[22:28] = 0.05
-    e[28] = 0.015            # < 0.01 (mean of the 20 steps before) + 0.01
+    e[28] = 0.015  # < 0.01 (mean of the 20 steps before) + 0.01
     s = streaks(miss, fail, e)
     assert s == {"misses": 2, "miss_streak_max": 2, "failure_streak_max": 1, "recovery_steps_max": 6}
-    miss[29] = True          # a streak at the last step: it never recovers
+    miss[29] = True  # a streak at the last step: it never recovers
     e[29] = 0.05
     assert streaks(miss, fail, e)["recovery_steps_max"] is None
     assert streaks(np.zeros(K, bool), np.zeros(K, bool), e)["recovery_steps_max"] == 0
@@ -133,34 +141,60 @@ def test_streaks_and_recovery_counted_by_hand():
 def test_replay_reproduces_a_recorded_run(tmp_path):
     from mpcbench.control.run import run_config
     from mpcbench.util.io import write_json
+
     pb = get_problem("lemniscate").replace(duration=1.0)
-    rt = RealtimeSpec("late", 1.0, pb.dt / 2)    # every result applied, each at its own measured latency
+    rt = RealtimeSpec("late", 1.0, pb.dt / 2)  # every result applied, each at its own measured latency
     res, log, _ = run_config(pb, "nominal-mpc", "ipopt", realtime=rt)
     f = tmp_path / "run.json"
     write_json(f, res)
     rep = rtm.load_replay(str(f), "test")
-    trace = rtm.match_replay(rep, {"problem": pb.id, "controller": "nominal-mpc", "preset": "ipopt",
-                                   "support_size": None, "gp_seed": pb.gp.seed, "noise_seed": pb.noise_seed,
-                                   "overrides": {}, "steps": pb.steps}, "test")
-    res2, log2, _ = run_config(pb, "nominal-mpc", "ipopt", realtime=RealtimeSpec("late", 1.0, pb.dt / 2,
-                                                                                   "replay:" + str(f), trace))
+    trace = rtm.match_replay(
+        rep,
+        {
+            "problem": pb.id,
+            "controller": "nominal-mpc",
+            "preset": "ipopt",
+            "support_size": None,
+            "gp_seed": pb.gp.seed,
+            "noise_seed": pb.noise_seed,
+            "overrides": {},
+            "steps": pb.steps,
+        },
+        "test",
+    )
+    res2, log2, _ = run_config(
+        pb, "nominal-mpc", "ipopt", realtime=RealtimeSpec("late", 1.0, pb.dt / 2, "replay:" + str(f), trace)
+    )
     assert np.max(np.abs(log2.X - log.X)) <= 1e-12
     assert np.array_equal(log2.realtime.miss, log.realtime.miss)
     assert res2["streaks"] == res["streaks"]
     # the trajectory does depend on the latencies: another trace (1 ms each step) moves it
-    _, log3, _ = run_config(pb, "nominal-mpc", "ipopt", realtime=RealtimeSpec("late", 1.0, pb.dt / 2, "replay:x",
-                                                                              [0.001] * pb.steps))
+    _, log3, _ = run_config(
+        pb, "nominal-mpc", "ipopt", realtime=RealtimeSpec("late", 1.0, pb.dt / 2, "replay:x", [0.001] * pb.steps)
+    )
     assert np.max(np.abs(log3.X - log.X)) > 1e-6
     with pytest.raises(Exception, match="controller"):
-        rtm.match_replay(rep, {"problem": pb.id, "controller": "pid", "preset": "", "support_size": None,
-                               "gp_seed": pb.gp.seed, "noise_seed": pb.noise_seed, "overrides": {},
-                               "steps": pb.steps}, "test")
+        rtm.match_replay(
+            rep,
+            {
+                "problem": pb.id,
+                "controller": "pid",
+                "preset": "",
+                "support_size": None,
+                "gp_seed": pb.gp.seed,
+                "noise_seed": pb.noise_seed,
+                "overrides": {},
+                "steps": pb.steps,
+            },
+            "test",
+        )
 
 
 def test_slowdown_one_with_tiny_latencies_gives_the_ideal_rmse():
     """Latency 0.4 ms (0.8 % of the 50 ms period): position RMSE within 2 % of the ideal run's."""
     from mpcbench.control.controllers import make_controller
     from mpcbench.control.simulate import simulate, summarize
+
     pb = get_problem("lemniscate")
     ctl = make_controller(pb, "pid")
     ideal = summarize(pb, ctl, simulate(pb, ctl), 0.0)["metrics"]["pos_rmse"]
@@ -182,6 +216,7 @@ def test_realtime_loop_runs_the_plant_of_the_condition():
     from mpcbench.spec.conditions import apply_condition, get_condition
     from mpcbench.spec.problem import parse_problem
     from mpcbench.spec.strict import parse_toml
+
     base = get_problem("lemniscate")
     data = apply_condition(parse_toml(Path(base.source).read_text(), base.source), get_condition("model-mismatch"))
     pb = parse_problem(data, base.source)
@@ -189,7 +224,7 @@ def test_realtime_loop_runs_the_plant_of_the_condition():
     ideal = simulate(pb, make_controller(pb, "pid"))
     emu = simulate(pb, make_controller(pb, "pid"), realtime=spec)
     np.testing.assert_allclose(emu.X, ideal.X, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(emu.Y, ideal.Y, rtol=0, atol=1e-12)      # the same measurements, recorded
+    np.testing.assert_allclose(emu.Y, ideal.Y, rtol=0, atol=1e-12)  # the same measurements, recorded
     nominal_plant = simulate(base, make_controller(base, "pid"), realtime=spec)
     assert np.max(np.abs(nominal_plant.X - emu.X)) > 1e-3
 
@@ -204,20 +239,44 @@ timing = {timing}
 """
 
 
-@pytest.mark.parametrize("timing,rt,what", [
-    ("false", 'policy = ["hold"]', "realtime: expected only in a timed suite"),
-    ("true", 'policy = ["drop"]', "realtime.policy: expected overrun policies"),
-    ("true", 'policy = ["hold"]\ntarget_slowdown = [0]', "realtime.target_slowdown: expected a non-empty list of numbers > 0"),
-    ("true", 'policy = ["hold"]\ntarget_slowdown = [-2.0]', "realtime.target_slowdown"),
-    ("true", 'policy = ["hold"]\nlatency = "guess"', "realtime.latency"),
-    ("true", 'policy = ["hold"]\nspeed = 2', "realtime.speed: expected no such key"),
-    ("true", 'policy = ["hold"]\nlatency = "replay:{replay}"', "replay: expected a run of this cell (problem"),
-])
+@pytest.mark.parametrize(
+    "timing,rt,what",
+    [
+        ("false", 'policy = ["hold"]', "realtime: expected only in a timed suite"),
+        ("true", 'policy = ["drop"]', "realtime.policy: expected overrun policies"),
+        (
+            "true",
+            'policy = ["hold"]\ntarget_slowdown = [0]',
+            "realtime.target_slowdown: expected a non-empty list of numbers > 0",
+        ),
+        ("true", 'policy = ["hold"]\ntarget_slowdown = [-2.0]', "realtime.target_slowdown"),
+        ("true", 'policy = ["hold"]\nlatency = "guess"', "realtime.latency"),
+        ("true", 'policy = ["hold"]\nspeed = 2', "realtime.speed: expected no such key"),
+        ("true", 'policy = ["hold"]\nlatency = "replay:{replay}"', "replay: expected a run of this cell (problem"),
+    ],
+)
 def test_malformed_realtime_keys_exit_2_and_write_nothing(tmp_path, capsys, timing, rt, what):
     rep = tmp_path / "other.json"
-    rep.write_text(json.dumps({"realtime": {"policy": "hold", "measured_ms": [1.0] * 200, "cell": {
-        "problem": "lemniscate-tv", "controller": "pid", "preset": "", "support_size": None, "gp_seed": 0,
-        "noise_seed": 0, "overrides": {}, "steps": 200}}}))
+    rep.write_text(
+        json.dumps(
+            {
+                "realtime": {
+                    "policy": "hold",
+                    "measured_ms": [1.0] * 200,
+                    "cell": {
+                        "problem": "lemniscate-tv",
+                        "controller": "pid",
+                        "preset": "",
+                        "support_size": None,
+                        "gp_seed": 0,
+                        "noise_seed": 0,
+                        "overrides": {},
+                        "steps": 200,
+                    },
+                }
+            }
+        )
+    )
     d = tmp_path / "suites"
     d.mkdir()
     (d / "rt.toml").write_text(BASE.format(id="rt", timing=timing, rt=rt.format(replay=rep)))
@@ -230,11 +289,15 @@ def test_malformed_realtime_keys_exit_2_and_write_nothing(tmp_path, capsys, timi
 
 def test_run_flags_checked_before_anything_runs(tmp_path, capsys):
     out = tmp_path / "o"
-    for argv, what in ((["--realtime", "drop"], "--realtime: expected one of hold, shift, late, cut"),
-                       (["--realtime", "hold", "--target-slowdown", "0"], "--target-slowdown: expected a number > 0"),
-                       (["--target-slowdown", "2"], "--target-slowdown: expected only with --realtime"),
-                       (["--realtime", "cut", "--controller", "nominal-mpc", "--solver", "cvxpy-osqp"],
-                        "cut: expected a preset with a time limit")):
+    for argv, what in (
+        (["--realtime", "drop"], "--realtime: expected one of hold, shift, late, cut"),
+        (["--realtime", "hold", "--target-slowdown", "0"], "--target-slowdown: expected a number > 0"),
+        (["--target-slowdown", "2"], "--target-slowdown: expected only with --realtime"),
+        (
+            ["--realtime", "cut", "--controller", "nominal-mpc", "--solver", "cvxpy-osqp"],
+            "cut: expected a preset with a time limit",
+        ),
+    ):
         assert main(["run", "lemniscate", "--out", str(out), *argv]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and what in err[0], err
@@ -243,13 +306,21 @@ def test_run_flags_checked_before_anything_runs(tmp_path, capsys):
 
 # ---- busy cells --------------------------------------------------------------------------------------------
 def test_busy_verdict_on_synthetic_readings():
-    quiet = busy_verdict({"loadavg": 0.5, "probe_ms": 16.0, "jiffies": (0, 1000)},
-                         {"probe_ms": 17.0, "jiffies": (10, 2000)}, 16.0, ncpu=2)
+    quiet = busy_verdict(
+        {"loadavg": 0.5, "probe_ms": 16.0, "jiffies": (0, 1000)},
+        {"probe_ms": 17.0, "jiffies": (10, 2000)},
+        16.0,
+        ncpu=2,
+    )
     assert quiet["busy"] is False and quiet["cpu_steal"] == pytest.approx(0.01) and quiet["busy_reason"] is None
     slow = busy_verdict({"loadavg": 0.5, "probe_ms": 16.0, "jiffies": None}, {"probe_ms": 25.0}, 16.0, ncpu=2)
     assert slow["busy"] is True and "calibration probe 25.0 ms > 1.5 x reference 16.0 ms" in slow["busy_reason"]
-    steal = busy_verdict({"loadavg": 0.5, "probe_ms": 16.0, "jiffies": (0, 1000)},
-                         {"probe_ms": 16.0, "jiffies": (100, 2000)}, 16.0, ncpu=2)
+    steal = busy_verdict(
+        {"loadavg": 0.5, "probe_ms": 16.0, "jiffies": (0, 1000)},
+        {"probe_ms": 16.0, "jiffies": (100, 2000)},
+        16.0,
+        ncpu=2,
+    )
     assert steal["busy"] is True and "CPU steal 10.0%" in steal["busy_reason"]
     load = busy_verdict({"loadavg": 2.5, "probe_ms": 16.0}, {"probe_ms": 16.0}, 16.0, ncpu=2)
     assert load["busy"] is True and "load average 2.50 > 2" in load["busy_reason"]
@@ -277,16 +348,16 @@ def test_bench_flags_busy_cells_select_refuses_and_remeasure_reruns(tmp_path):
     out = tmp_path / "store"
     cal = tmp_path / "cal.json"
     cal.write_text(json.dumps({"value_ms": 10.0}))
-    from faults import bench_cmd   # every cell reads a machine with 20 % CPU steal
+    from faults import bench_cmd  # every cell reads a machine with 20 % CPU steal
+
     cmd = [sys.executable, "-m", "mpcbench", "bench", "--suite", "rt", "--suites-dir", str(d), "--out", str(out)]
     env = dict(os.environ, MPCBENCH_CALIBRATION=str(cal))
     r = subprocess.run(bench_cmd("busy-machine", *cmd[3:]), capture_output=True, text=True, timeout=600, env=env)
     assert r.returncode == 0, r.stderr
     rows = schema.read_table(out / schema.RUNS_CSV, schema.RUN_COLUMNS)
-    assert len(rows) == 3                                   # the ideal run and policy hold at F = 1 and 4
+    assert len(rows) == 3  # the ideal run and policy hold at F = 1 and 4
     assert {(x["rt_policy"], x["target_slowdown"]) for x in rows} == {(None, None), ("hold", 1.0), ("hold", 4.0)}
-    assert all(x["busy"] is True and "CPU steal 20.0%" in x["busy_reason"] and x["calib_ref_ms"] == 10.0
-               for x in rows)
+    assert all(x["busy"] is True and "CPU steal 20.0%" in x["busy_reason"] and x["calib_ref_ms"] == 10.0 for x in rows)
     rt = [x for x in rows if x["rt_policy"]]
     assert all(x["timing_dependent"] is True and x["misses"] is not None and x["latency_ms_p99"] > 0 for x in rt)
     js = json.loads((out / rt[0]["run_file"]).read_text())
@@ -307,15 +378,20 @@ def test_bench_flags_busy_cells_select_refuses_and_remeasure_reruns(tmp_path):
 
 def test_select_warns_on_busy_cells_and_require_quiet_refuses(tmp_path, capsys):
     from storegen import row, write_store
-    rows = [row(p, "offline-gp-mpc", "ipopt", 20, pos_rmse=0.01, busy=(p == "lemniscate"), busy_reason="CPU steal")
-            for p in ("lemniscate", "lemniscate-const")]
-    rows += [row(p, "offline-gp-mpc", "sqp-osqp", 20, pos_rmse=0.02, busy=False)
-             for p in ("lemniscate", "lemniscate-const")]
+
+    rows = [
+        row(p, "offline-gp-mpc", "ipopt", 20, pos_rmse=0.01, busy=(p == "lemniscate"), busy_reason="CPU steal")
+        for p in ("lemniscate", "lemniscate-const")
+    ]
+    rows += [
+        row(p, "offline-gp-mpc", "sqp-osqp", 20, pos_rmse=0.02, busy=False) for p in ("lemniscate", "lemniscate-const")
+    ]
     st = write_store(tmp_path / "s", rows, [], problems=("lemniscate", "lemniscate-const"))
     assert main(["select", str(st), "--deadline-ms", "25"]) == 0
     text = capsys.readouterr().out
     assert "WARNING: the choice offline-gp-mpc / ipopt / M=20 rests on 1 of 2 cell(s) flagged busy" in text
     import tomllib
+
     dep = tomllib.loads((st / schema.DEPLOYMENT_TOML).read_text())
     assert dep["evidence"]["busy_cells"] == 1 and "busy_warning" in dep["evidence"]
     (st / schema.DEPLOYMENT_TOML).unlink()
@@ -326,21 +402,56 @@ def test_select_warns_on_busy_cells_and_require_quiet_refuses(tmp_path, capsys):
 
 def test_select_target_slowdown_and_streak_limits(tmp_path, capsys):
     from storegen import row, write_store
+
     rows = []
     for p in ("lemniscate", "lemniscate-const"):
         rows.append(row(p, "offline-gp-mpc", "ipopt", 20, pos_rmse=0.010, cycle_ms_p99=4.0))
         rows.append(row(p, "offline-gp-mpc", "rti-osqp", 20, pos_rmse=0.012, cycle_ms_p99=1.0))
         # emulated x16: ipopt's latency now misses (p99 on this machine is irrelevant), rti holds
-        rows.append(row(p, "offline-gp-mpc", "ipopt", 20, rt_policy="hold", target_slowdown=16.0, pos_rmse=0.05,
-                        miss_streak_max=12, cycle_ms_p99=4.0))
-        rows.append(row(p, "offline-gp-mpc", "rti-osqp", 20, rt_policy="hold", target_slowdown=16.0,
-                        pos_rmse=0.013, miss_streak_max=0, cycle_ms_p99=1.0))
-        rows.append(row(p, "offline-gp-mpc", "ipopt", 20, rt_policy="shift", target_slowdown=16.0, pos_rmse=0.011,
-                        miss_streak_max=12, cycle_ms_p99=4.0))
+        rows.append(
+            row(
+                p,
+                "offline-gp-mpc",
+                "ipopt",
+                20,
+                rt_policy="hold",
+                target_slowdown=16.0,
+                pos_rmse=0.05,
+                miss_streak_max=12,
+                cycle_ms_p99=4.0,
+            )
+        )
+        rows.append(
+            row(
+                p,
+                "offline-gp-mpc",
+                "rti-osqp",
+                20,
+                rt_policy="hold",
+                target_slowdown=16.0,
+                pos_rmse=0.013,
+                miss_streak_max=0,
+                cycle_ms_p99=1.0,
+            )
+        )
+        rows.append(
+            row(
+                p,
+                "offline-gp-mpc",
+                "ipopt",
+                20,
+                rt_policy="shift",
+                target_slowdown=16.0,
+                pos_rmse=0.011,
+                miss_streak_max=12,
+                cycle_ms_p99=4.0,
+            )
+        )
     suite = 'id = "s"\nproblems = ["lemniscate"]\n[select]\ndeadline_ms = 25.0\n'
     st = write_store(tmp_path / "s", rows, [], problems=("lemniscate", "lemniscate-const"), suite=suite)
     from mpcbench.harness.select.selection import select
     from mpcbench.harness.store.reader import load_store
+
     ideal = select(load_store(st))
     assert ideal.choice.label == "offline-gp-mpc / ipopt / M=20"
     emu = select(load_store(st), target_slowdown=16.0)
@@ -366,6 +477,7 @@ def test_calibrate_prints_one_number_and_stores_it(tmp_path, capsys, monkeypatch
     assert rec["median_ms"] >= rec["value_ms"]
     # into a store's machine.json, its other keys kept
     from storegen import row, write_store
+
     st = write_store(tmp_path / "s", [row()], [])
     assert main(["calibrate", "--repeats", "2", "--store", str(st)]) == 0
     m = json.loads((st / schema.MACHINE_JSON).read_text())

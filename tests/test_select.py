@@ -1,4 +1,5 @@
 """`mpcbench select` on synthetic stores: the selection rule (docs/deployment.md), criterion by criterion."""
+
 import json
 import tomllib
 
@@ -20,8 +21,10 @@ def _position_rmse_rule(monkeypatch):
     test_conditions.py."""
     from mpcbench.harness.select import score
     from mpcbench.harness.select import selection as selmod
-    monkeypatch.setattr(selmod, "default_rule", lambda store: (score.Rule(weights=(("pos_rmse", 1.0),), bootstrap=0),
-                                                              "pos_rmse only"))
+
+    monkeypatch.setattr(
+        selmod, "default_rule", lambda store: (score.Rule(weights=(("pos_rmse", 1.0),), bootstrap=0), "pos_rmse only")
+    )
 
 
 def grid(controller, solver, M, rmse, p99=4.0, median=2.0, repeats=2, problems=PROBLEMS, **kw):
@@ -30,18 +33,20 @@ def grid(controller, solver, M, rmse, p99=4.0, median=2.0, repeats=2, problems=P
     for p in problems:
         for rep in range(repeats):
             v = rmse[p] if isinstance(rmse, dict) else rmse
-            out.append(row(p, controller, solver, M, repeat=rep, pos_rmse=v, cycle_ms_p99=p99,
-                           cycle_ms_median=median, **kw))
+            out.append(
+                row(p, controller, solver, M, repeat=rep, pos_rmse=v, cycle_ms_p99=p99, cycle_ms_median=median, **kw)
+            )
     return out
 
 
 def base_rows():
-    return (grid("offline-gp-mpc", "ipopt", 20, {"lemniscate": 0.010, "lemniscate-const": 0.020}, p99=30.0)
-            + grid("offline-gp-mpc", "sqp-osqp", 20, {"lemniscate": 0.011, "lemniscate-const": 0.021}, p99=8.0)
-            + grid("nominal-mpc", "rti-osqp", None, {"lemniscate": 0.030, "lemniscate-const": 0.050}, p99=1.0,
-                   median=0.5)
-            + grid("oracle-mpc", "rti-osqp", None, 0.001, p99=0.5)        # best, but a reference row
-            + grid("pid", "", None, 0.2, p99=0.3))                      # a candidate, the least accurate
+    return (
+        grid("offline-gp-mpc", "ipopt", 20, {"lemniscate": 0.010, "lemniscate-const": 0.020}, p99=30.0)
+        + grid("offline-gp-mpc", "sqp-osqp", 20, {"lemniscate": 0.011, "lemniscate-const": 0.021}, p99=8.0)
+        + grid("nominal-mpc", "rti-osqp", None, {"lemniscate": 0.030, "lemniscate-const": 0.050}, p99=1.0, median=0.5)
+        + grid("oracle-mpc", "rti-osqp", None, 0.001, p99=0.5)  # best, but a reference row
+        + grid("pid", "", None, 0.2, p99=0.3)
+    )  # a candidate, the least accurate
 
 
 def run_select(store, *extra):
@@ -52,7 +57,7 @@ def test_score_is_mean_relative_rmse_and_references_never_chosen(tmp_path):
     st = write_store(tmp_path / "s", base_rows(), problems=PROBLEMS)
     sel = select(load_store(st), deadline_ms=50.0)
     labels = [c.config[:3] for c in sel.feasible]
-    assert ("oracle-mpc", "rti-osqp", None) not in labels and labels[-1][0] == "pid"   # pid: a candidate
+    assert ("oracle-mpc", "rti-osqp", None) not in labels and labels[-1][0] == "pid"  # pid: a candidate
     assert sel.choice.config[:3] == ("offline-gp-mpc", "ipopt", 20)
     # hand-computed: best feasible per problem is ipopt's (0.010, 0.020)
     by = {c.config[:2]: c for c in sel.feasible}
@@ -66,9 +71,9 @@ def test_score_is_mean_relative_rmse_and_references_never_chosen(tmp_path):
 def test_deadline_boundary(tmp_path):
     st = write_store(tmp_path / "s", base_rows(), problems=PROBLEMS)
     s = load_store(st)
-    at = select(s, deadline_ms=30.0)               # p99 == deadline: feasible (<=)
+    at = select(s, deadline_ms=30.0)  # p99 == deadline: feasible (<=)
     assert at.choice.config[:2] == ("offline-gp-mpc", "ipopt")
-    below = select(s, deadline_ms=29.999999)       # just below: ipopt rejected on the deadline
+    below = select(s, deadline_ms=29.999999)  # just below: ipopt rejected on the deadline
     assert below.choice.config[:2] == ("offline-gp-mpc", "sqp-osqp")
     rej = {c.config[:2]: c for c in below.rejected}
     assert rej[("offline-gp-mpc", "ipopt")].criterion == "deadline"
@@ -77,8 +82,9 @@ def test_deadline_boundary(tmp_path):
 
 def test_one_failure_disqualifies(tmp_path):
     rows = base_rows()
-    next(r for r in rows if r["solver"] == "ipopt" and r["repeat"] == 1 and r["problem"] == "lemniscate-const"
-         )["failures"] = 1
+    next(r for r in rows if r["solver"] == "ipopt" and r["repeat"] == 1 and r["problem"] == "lemniscate-const")[
+        "failures"
+    ] = 1
     st = write_store(tmp_path / "s", rows, problems=PROBLEMS)
     sel = select(load_store(st), deadline_ms=50.0)
     assert sel.choice.config[:2] == ("offline-gp-mpc", "sqp-osqp")
@@ -96,21 +102,24 @@ def test_error_status_disqualifies_before_failures(tmp_path):
 
 
 def test_crosscheck_failure_disqualifies_and_other_verdicts_do_not(tmp_path):
-    xcs = [xc_row("lemniscate-const", "offline-gp-mpc", 20, "sqp-osqp", "fail", "max |du0| 3.1 N > 0.01 N"),
-           xc_row("lemniscate", "offline-gp-mpc", 20, "ipopt", "reference"),
-           xc_row("lemniscate", "nominal-mpc", None, "rti-osqp", "reported"),
-           xc_row("lemniscate-const", "nominal-mpc", None, "rti-osqp", "skipped", "not installed")]
+    xcs = [
+        xc_row("lemniscate-const", "offline-gp-mpc", 20, "sqp-osqp", "fail", "max |du0| 3.1 N > 0.01 N"),
+        xc_row("lemniscate", "offline-gp-mpc", 20, "ipopt", "reference"),
+        xc_row("lemniscate", "nominal-mpc", None, "rti-osqp", "reported"),
+        xc_row("lemniscate-const", "nominal-mpc", None, "rti-osqp", "skipped", "not installed"),
+    ]
     st = write_store(tmp_path / "s", base_rows(), crosschecks=xcs, problems=PROBLEMS)
-    sel = select(load_store(st), deadline_ms=20.0)   # ipopt out on time, sqp-osqp out on the cross-check
+    sel = select(load_store(st), deadline_ms=20.0)  # ipopt out on time, sqp-osqp out on the cross-check
     rej = {c.config[:2]: c for c in sel.rejected}
     assert rej[("offline-gp-mpc", "sqp-osqp")].criterion == "cross-check"
     assert "3.1 N" in rej[("offline-gp-mpc", "sqp-osqp")].reason
-    assert sel.choice.config[:2] == ("nominal-mpc", "rti-osqp")   # reported / skipped are not failures
+    assert sel.choice.config[:2] == ("nominal-mpc", "rti-osqp")  # reported / skipped are not failures
 
 
 def test_missing_cell_disqualifies(tmp_path):
-    rows = [r for r in base_rows() if not (r["solver"] == "ipopt" and r["repeat"] == 1
-                                           and r["problem"] == "lemniscate")]
+    rows = [
+        r for r in base_rows() if not (r["solver"] == "ipopt" and r["repeat"] == 1 and r["problem"] == "lemniscate")
+    ]
     st = write_store(tmp_path / "s", rows, problems=PROBLEMS)
     sel = select(load_store(st), deadline_ms=50.0)
     rej = {c.config[:2]: c for c in sel.rejected}[("offline-gp-mpc", "ipopt")]
@@ -123,38 +132,43 @@ def test_gp_seed_axis_required_for_gp_controllers_only(tmp_path):
     st = write_store(tmp_path / "s", rows, problems=PROBLEMS)
     sel = select(load_store(st), deadline_ms=50.0)
     rej = {c.config[:2]: c for c in sel.rejected}
-    assert rej[("offline-gp-mpc", "ipopt")].criterion == "missing cell"      # no gp_seed 1
+    assert rej[("offline-gp-mpc", "ipopt")].criterion == "missing cell"  # no gp_seed 1
     assert "gp_seed 1" in rej[("offline-gp-mpc", "ipopt")].reason
-    assert ("nominal-mpc", "rti-osqp") not in rej                            # gp seed does not apply to it
+    assert ("nominal-mpc", "rti-osqp") not in rej  # gp seed does not apply to it
     assert sel.choice.config[:2] == ("offline-gp-mpc", "sqp-osqp")
 
 
 def test_ties_broken_by_median_then_M(tmp_path):
-    rows = (grid("offline-gp-mpc", "sqp-osqp", 20, 0.0100, median=3.0)
-            + grid("offline-gp-mpc", "rti-osqp", 20, 0.01009, median=1.0)       # 0.9 % worse: a tie, faster
-            + grid("offline-gp-mpc", "ipopt", 40, 0.0098, median=9.0))          # best score, slow
+    rows = (
+        grid("offline-gp-mpc", "sqp-osqp", 20, 0.0100, median=3.0)
+        + grid("offline-gp-mpc", "rti-osqp", 20, 0.01009, median=1.0)  # 0.9 % worse: a tie, faster
+        + grid("offline-gp-mpc", "ipopt", 40, 0.0098, median=9.0)
+    )  # best score, slow
     st = write_store(tmp_path / "s", rows, problems=PROBLEMS)
     sel = select(load_store(st), deadline_ms=50.0)
     # 0.01009 / 0.0098 = 1.0296: outside 1 % of the best (ipopt M40) -> ipopt wins on accuracy
     assert sel.choice.config[:3] == ("offline-gp-mpc", "ipopt", 40)
-    rows = (grid("offline-gp-mpc", "sqp-osqp", 20, 0.0100, median=3.0)
-            + grid("offline-gp-mpc", "rti-osqp", 20, 0.01009, median=1.0))
+    rows = grid("offline-gp-mpc", "sqp-osqp", 20, 0.0100, median=3.0) + grid(
+        "offline-gp-mpc", "rti-osqp", 20, 0.01009, median=1.0
+    )
     sel = select(load_store(write_store(tmp_path / "t", rows, problems=PROBLEMS)), deadline_ms=50.0)
-    assert sel.choice.config[:2] == ("offline-gp-mpc", "rti-osqp")             # tie -> lower median
+    assert sel.choice.config[:2] == ("offline-gp-mpc", "rti-osqp")  # tie -> lower median
     assert "tied on accuracy" in sel.margin()
-    rows = (grid("offline-gp-mpc", "sqp-osqp", 40, 0.0100, median=2.0)
-            + grid("offline-gp-mpc", "sqp-osqp", 10, 0.01005, median=2.0))
+    rows = grid("offline-gp-mpc", "sqp-osqp", 40, 0.0100, median=2.0) + grid(
+        "offline-gp-mpc", "sqp-osqp", 10, 0.01005, median=2.0
+    )
     sel = select(load_store(write_store(tmp_path / "u", rows, problems=PROBLEMS)), deadline_ms=50.0)
-    assert sel.choice.config[:3] == ("offline-gp-mpc", "sqp-osqp", 10)         # same median -> smaller M
+    assert sel.choice.config[:3] == ("offline-gp-mpc", "sqp-osqp", 10)  # same median -> smaller M
     assert "smaller M" in sel.margin()
 
 
 def test_timing_margin_within_repeat_spread_is_said(tmp_path):
-    rows = grid("offline-gp-mpc", "sqp-osqp", 20, 0.0100, median=2.0) + grid("offline-gp-mpc", "rti-osqp", 20,
-                                                                            0.0100, median=2.1)
+    rows = grid("offline-gp-mpc", "sqp-osqp", 20, 0.0100, median=2.0) + grid(
+        "offline-gp-mpc", "rti-osqp", 20, 0.0100, median=2.1
+    )
     for r in rows:
         if r["repeat"] == 1:
-            r["cycle_ms_median"] += 0.5       # repeats differ by 0.5 ms > the 0.1 ms margin
+            r["cycle_ms_median"] += 0.5  # repeats differ by 0.5 ms > the 0.1 ms margin
     sel = select(load_store(write_store(tmp_path / "s", rows, problems=PROBLEMS)), deadline_ms=50.0)
     assert sel.choice.config[:2] == ("offline-gp-mpc", "sqp-osqp")
     assert "within the spread between repeats (0.500 ms)" in sel.margin()
@@ -170,9 +184,9 @@ def test_cores_filter_lists_excluded(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "chosen:    offline-gp-mpc / sqp-osqp / M=20" in out
     assert "excluded by --cores 2 (4 rows)" in out and "measured with cores = 1" in out
-    assert run_select(st, "--deadline-ms", "50", "--cores", "1") == 0      # only ipopt rows are left
+    assert run_select(st, "--deadline-ms", "50", "--cores", "1") == 0  # only ipopt rows are left
     assert "chosen:    offline-gp-mpc / ipopt / M=20" in capsys.readouterr().out
-    sel = select(load_store(st), deadline_ms=50.0)                          # no filter: mixed budgets noted
+    sel = select(load_store(st), deadline_ms=50.0)  # no filter: mixed budgets noted
     assert any("different core budgets" in n for n in sel.notes)
 
 
@@ -181,15 +195,15 @@ def test_nothing_feasible_exit_1_no_file_stale_removed(tmp_path, capsys):
     assert run_select(st, "--deadline-ms", "50") == 0
     assert (st / "deployment.toml").is_file()
     capsys.readouterr()
-    assert run_select(st, "--deadline-ms", "0.1") == 1          # every candidate's p99 is above 0.1 ms
+    assert run_select(st, "--deadline-ms", "0.1") == 1  # every candidate's p99 is above 0.1 ms
     out = capsys.readouterr().out
     assert "nothing feasible at deadline 0.1 ms" in out and "kept the last good" in out
-    assert (st / "deployment.toml").is_file()                   # kept unless --replace
+    assert (st / "deployment.toml").is_file()  # kept unless --replace
     assert run_select(st, "--deadline-ms", "0.1", "--replace") == 1
     assert "removed" in capsys.readouterr().out and not (st / "deployment.toml").exists()
     assert run_select(st, "--deadline-ms", "0.1", "--json") == 1
     js = json.loads(capsys.readouterr().out)
-    assert js["choice"] is None and js["deployment"] is None and len(js["rejected"]) == 4   # pid included
+    assert js["choice"] is None and js["deployment"] is None and len(js["rejected"]) == 4  # pid included
     assert not (st / "deployment.toml").exists()
 
 
@@ -204,14 +218,14 @@ def test_deployment_file_and_json(tmp_path, capsys):
     dep = tomllib.loads((st / "deployment.toml").read_text())
     assert (dep["controller"], dep["solver"], dep["support_size"]) == ("offline-gp-mpc", "sqp-osqp", 20)
     snap = tomllib.loads((st / "inputs/solvers/sqp-osqp.toml").read_text())
-    assert dep["preset"] == snap                                     # the preset table itself
+    assert dep["preset"] == snap  # the preset table itself
     assert dep["gp"]["seed"] == 0 and dep["gp"]["n_samples"] == 100
     assert [p["id"] for p in dep["problems"]] == sorted(PROBLEMS)
     assert dep["problems"][0]["problem_hash"] == "ph-lemniscate"
     ev = dep["evidence"]
     assert ev["deadline_ms"] == 20.0 and ev["cycle_ms_p99_max"] == 8.0 and ev["cells"] == 4
     assert ev["score"] == pytest.approx(1.0) and ev["runner_up"].startswith("nominal-mpc / rti-osqp")
-    d = load_deployment(st / "deployment.toml")                      # and it loads strictly
+    d = load_deployment(st / "deployment.toml")  # and it loads strictly
     assert d.preset.native["eps_abs"] == 1e-6 and d.problems == tuple(sorted(PROBLEMS))
 
 

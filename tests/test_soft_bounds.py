@@ -4,6 +4,7 @@ Independent references: the hard-bounded OCP (the old formulation, ``velocity_sl
 problem whose velocity bounds are active, IPOPT on the same NLP, and the QP solvers against each
 other on one QP whose velocity bound cannot be met.
 """
+
 import dataclasses
 
 import numpy as np
@@ -18,7 +19,7 @@ from mpcbench.ocp.nlp import OCP
 from mpcbench.spec.catalog import get_problem
 from mpcbench.spec.problem import parse_problem, problem_from_record, problem_record
 
-W = 1e3   # the documented weight: 40x the largest velocity-bound multiplier seen on the shipped problems
+W = 1e3  # the documented weight: 40x the largest velocity-bound multiplier seen on the shipped problems
 
 
 def _soft(problem, w=W, **kw):
@@ -36,7 +37,7 @@ def _fast_x0(problem, factor=2.0):
 
 def test_problem_key_is_validated_and_recorded(lemniscate):
     rec = problem_record(lemniscate)
-    assert "velocity_slack" not in rec["limits"]   # unset: hard-bounded problems keep their record and hash
+    assert "velocity_slack" not in rec["limits"]  # unset: hard-bounded problems keep their record and hash
     rec["limits"]["velocity_slack"] = 500.0
     pb = problem_from_record(rec)
     assert pb.velocity_slack == 500.0 and problem_record(pb)["limits"]["velocity_slack"] == 500.0
@@ -53,11 +54,11 @@ def test_soft_ocp_equals_hard_where_no_bound_is_violated(lemniscate):
     zh = hard.initial_guess(x0)
     zs = soft.initial_guess(x0)
     assert soft.nz == hard.nz + 3 * soft.N * len(soft.vehicle.vel_idx)
-    np.testing.assert_array_equal(zs[:hard.nz], zh)
+    np.testing.assert_array_equal(zs[: hard.nz], zh)
     assert float(soft.cost(zs, p)) == pytest.approx(float(hard.cost(zh, p)), rel=1e-14)
     gs, gh = np.asarray(soft.constraints(zs, p)).ravel(), np.asarray(hard.constraints(zh, p)).ravel()
-    np.testing.assert_allclose(gs[:hard.ng], gh, atol=1e-15)
-    np.testing.assert_allclose(gs[hard.ng:], 0.0, atol=1e-15)
+    np.testing.assert_allclose(gs[: hard.ng], gh, atol=1e-15)
+    np.testing.assert_allclose(gs[hard.ng :], 0.0, atol=1e-15)
     assert np.max(soft.slacks(zs)) == 0.0
 
 
@@ -71,11 +72,25 @@ def test_unreachable_velocity_bound_qp_solvers_agree_with_positive_slack(lemnisc
         p = ocp.pack(x0, ocp.reference_window(0.0, x0[ocp.vehicle.yaw_idx]))
         z = ocp.initial_guess(x0)
         grad, g, Jg = ocp.linearization(z, p)
-        args = (np.asarray(grad).ravel(), np.asarray(Jg.nonzeros(), float), -np.asarray(g).ravel(),
-                ocp.lbz[ocp.bounded] - z[ocp.bounded], ocp.ubz[ocp.bounded] - z[ocp.bounded])
+        args = (
+            np.asarray(grad).ravel(),
+            np.asarray(Jg.nonzeros(), float),
+            -np.asarray(g).ravel(),
+            ocp.lbz[ocp.bounded] - z[ocp.bounded],
+            ocp.ubz[ocp.bounded] - z[ocp.bounded],
+        )
         for name in ("osqp", "proxqp", "clarabel", "daqp"):
-            ad = make_adapter(name, "native", ocp.H, ocp.Jg_rows, ocp.Jg_cols, ocp.ng, ocp.bounded,
-                              NATIVE[name].TIGHT, structure=ocp.qp_structure)
+            ad = make_adapter(
+                name,
+                "native",
+                ocp.H,
+                ocp.Jg_rows,
+                ocp.Jg_cols,
+                ocp.ng,
+                ocp.bounded,
+                NATIVE[name].TIGHT,
+                structure=ocp.qp_structure,
+            )
             r = ad.solve(*args)
             if w == 0.0:
                 if name == "daqp":
@@ -84,7 +99,7 @@ def test_unreachable_velocity_bound_qp_solvers_agree_with_positive_slack(lemnisc
             assert r.status == "optimal", name
             sols[name] = (r.x, r.y, float(np.max(ocp.slacks(z + r.x))))
     ref_x, ref_y, ref_s = sols["daqp"]
-    assert ref_s > 0.1   # m/s: the bound is softened, by much more than round-off
+    assert ref_s > 0.1  # m/s: the bound is softened, by much more than round-off
     for name, (x, y, s) in sols.items():
         np.testing.assert_allclose(x, ref_x, atol=1e-6, err_msg=name)
         np.testing.assert_allclose(y, ref_y, atol=1e-6, err_msg=name)
@@ -103,12 +118,12 @@ def test_unreachable_velocity_bound_gives_a_finite_plan(lemniscate, preset):
         assert not rec["fallback"] and rec["status"] in ("optimal", "inaccurate"), (name, rec["status"])
         assert rec["max_slack"] > 0.1
         plans[name] = (u, rec["max_slack"])
-    if preset != "rti-daqp":   # one Gauss-Newton step is not the converged plan
+    if preset != "rti-daqp":  # one Gauss-Newton step is not the converged plan
         np.testing.assert_allclose(plans[preset][0], plans["ipopt"][0], atol=1e-3)
         assert plans[preset][1] == pytest.approx(plans["ipopt"][1], abs=1e-4)
     hard = make_controller(lemniscate, "nominal-mpc", get_preset("sqp-daqp"))
     _, rec = hard.step(0, 0.0, x0)
-    assert rec["fallback"] and "max_slack" not in rec   # the old formulation: infeasible, falls back
+    assert rec["fallback"] and "max_slack" not in rec  # the old formulation: infeasible, falls back
 
 
 def test_active_bounds_soft_closed_loop_equals_hard():
@@ -126,7 +141,7 @@ def test_active_bounds_soft_closed_loop_equals_hard():
             res = summarize(p, ctl, log, 0.0)
             assert res["slack"]["steps_softened"] == 0 and res["slack"]["max"] < 1e-6
     vel = np.abs(logs[(0.0, "sqp-daqp")].X[:, pb.vehicle.vel_idx]) / np.asarray(pb.velocity_limits)
-    assert vel.max() > 1.0   # the bounds matter on this run (not a vacuous comparison)
+    assert vel.max() > 1.0  # the bounds matter on this run (not a vacuous comparison)
     np.testing.assert_allclose(logs[(W, "sqp-daqp")].U, logs[(0.0, "sqp-daqp")].U, atol=1e-7)
     np.testing.assert_allclose(logs[(W, "ipopt")].U, logs[(0.0, "ipopt")].U, atol=2e-2)
     np.testing.assert_allclose(logs[(W, "ipopt")].U, logs[(W, "sqp-daqp")].U, atol=2e-2)
@@ -135,8 +150,9 @@ def test_active_bounds_soft_closed_loop_equals_hard():
 def test_structured_solvers_without_terminal_controls_refuse_soft_bounds(lemniscate):
     ocp = OCP(_soft(lemniscate), "nominal")
     with pytest.raises(ValueError, match="soft velocity bounds"):
-        make_adapter("hpipm", "native", ocp.H, ocp.Jg_rows, ocp.Jg_cols, ocp.ng, ocp.bounded,
-                     structure=ocp.qp_structure)
+        make_adapter(
+            "hpipm", "native", ocp.H, ocp.Jg_rows, ocp.Jg_cols, ocp.ng, ocp.bounded, structure=ocp.qp_structure
+        )
 
 
 @pytest.fixture
@@ -152,6 +168,7 @@ def test_compiled_paths_match_the_soft_ocp(compile_cache, lemniscate):
     functions, and compiled IPOPT (hand-assembled callbacks) solves the unreachable step like the
     interpreted one."""
     from mpcbench.ocp.stages import HorizonLinearization
+
     ocp = OCP(_soft(lemniscate), "nominal")
     x0 = _fast_x0(lemniscate)
     p = ocp.pack(x0, ocp.reference_window(0.4, x0[ocp.vehicle.yaw_idx]))
@@ -160,8 +177,9 @@ def test_compiled_paths_match_the_soft_ocp(compile_cache, lemniscate):
     rng = np.random.default_rng(1)
     for _ in range(3):
         z = np.clip(ocp.initial_guess(x0) + 0.4 * rng.standard_normal(ocp.nz), ocp.lbz, ocp.ubz)
-        grad, g, Jg = (np.asarray(a.nonzeros() if i == 2 else a, float).ravel()
-                       for i, a in enumerate(ocp.linearization(z, p)))
+        grad, g, Jg = (
+            np.asarray(a.nonzeros() if i == 2 else a, float).ravel() for i, a in enumerate(ocp.linearization(z, p))
+        )
         grad_c, g_c, Jv_c = hl.linearize(z, p)
         np.testing.assert_allclose(grad_c, grad, atol=1e-12)
         np.testing.assert_allclose(g_c, g, atol=1e-9)
@@ -171,7 +189,7 @@ def test_compiled_paths_match_the_soft_ocp(compile_cache, lemniscate):
         assert hl.cost(z, p) == pytest.approx(J, rel=1e-12)
         assert l1 == pytest.approx(float(np.sum(np.abs(np.asarray(ocp.constraints(z, p))))), rel=1e-9)
     plans = []
-    for preset in ("ipopt", "ipopt-plain", "sqp-daqp"):   # compiled callbacks / interpreted SX / compiled condensing
+    for preset in ("ipopt", "ipopt-plain", "sqp-daqp"):  # compiled callbacks / interpreted SX / compiled condensing
         ctl = make_controller(_soft(lemniscate), "nominal-mpc", get_preset(preset))
         u, rec = ctl.step(0, 0.0, x0)
         assert rec["status"] in ("optimal", "inaccurate") and rec["max_slack"] > 0.1
@@ -187,6 +205,7 @@ def test_acados_soft_bounds_agree_with_ipopt(lemniscate, case):
     "cheap-slack": limits at 0.1x and w = 0.01, below the multipliers, so the plan buys tracking with
     slack (0.5 m/s) and a wrong weight (e.g. acados' dt scaling of stage costs) would move it."""
     from mpcbench.backends.acados import Acados
+
     ok, why = Acados.available()
     if not ok:
         pytest.skip(why)

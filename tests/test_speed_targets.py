@@ -1,5 +1,6 @@
 """The speed targets and the harness columns behind them: synthetic stores with hand-computed
 ratios, the appended runs.csv columns (round trip, old stores), the suite keys, one real cell."""
+
 import csv
 import json
 import os
@@ -32,42 +33,83 @@ def speed_rows(acados=True, run_id=RUN1):
         ov = "{}" if N == 5 else json.dumps({"N": N})
         clock[0] += 3
         kw.setdefault("compiled", not solver.startswith("ipopt-plain") and solver != "ipopt-interp")
-        rows.append(row("lemniscate", "offline-gp-mpc", solver, 20, repeat=r, overrides=ov, run_id=run_id,
-                        solve_time_ms_median=med, cycle_ms_median=med, started_at=_t(clock[0]), **kw))
+        rows.append(
+            row(
+                "lemniscate",
+                "offline-gp-mpc",
+                solver,
+                20,
+                repeat=r,
+                overrides=ov,
+                run_id=run_id,
+                solve_time_ms_median=med,
+                cycle_ms_median=med,
+                started_at=_t(clock[0]),
+                **kw,
+            )
+        )
+
     for r in range(REPS):
         add("rti-daqp", 5, 0.30 + 0.01 * r, r, split_linearize_ms=0.1, split_qp_build_ms=0.05, split_qp_solve_ms=0.05)
         add("rti-proxqp", 5, 0.5, r)
-        add("rti-clarabel", 5, 0.1, r, failures=3)              # faster, but failed steps: never "fastest"
+        add("rti-clarabel", 5, 0.1, r, failures=3)  # faster, but failed steps: never "fastest"
         add("sqp-daqp", 5, 0.9, r)
-        add("sqp-proxqp", 5, 0.5, r)                            # faster, but its cross-check fails
-        for name, med in (("ipopt-plain-cold", 20.0), ("ipopt-plain", 10.0 + r), ("ipopt-plain-adaptive-mu", 6.0),
-                          ("ipopt-interp", 5.0), ("ipopt", 2.5)):
+        add("sqp-proxqp", 5, 0.5, r)  # faster, but its cross-check fails
+        for name, med in (
+            ("ipopt-plain-cold", 20.0),
+            ("ipopt-plain", 10.0 + r),
+            ("ipopt-plain-adaptive-mu", 6.0),
+            ("ipopt-interp", 5.0),
+            ("ipopt", 2.5),
+        ):
             add(name, 5, med, r)
         add("rti-hpipm", 20, 0.5 + 0.01 * r, r)
-        add("rti-hpipm", 40, 1.0 + 0.1 * r, r, compile_cache="miss" if r == 0 else "hit", setup_s=12.0 if r == 0 else 2.0)
+        add(
+            "rti-hpipm",
+            40,
+            1.0 + 0.1 * r,
+            r,
+            compile_cache="miss" if r == 0 else "hit",
+            setup_s=12.0 if r == 0 else 2.0,
+        )
         if acados:
             add("acados-rti", 5, 1.4, r, peer_solve_ms_median=0.30, peer_step_ms_median=0.6)
             add("acados-rti-speed", 5, 1.3, r, peer_solve_ms_median=0.25, peer_step_ms_median=0.5)
             add("acados-rti-qpoases", 5, 1.2, r, peer_solve_ms_median=0.20, peer_step_ms_median=0.4)  # fails its check
             add("acados-rti", 20, 1.9, r, peer_solve_ms_median=0.5, peer_step_ms_median=0.9)
             add("acados-rti", 40, 2.5, r, peer_solve_ms_median=0.8, peer_step_ms_median=1.3)
-            add("acados-sqp", 5, 2.0, r, peer_solve_ms_median=0.8, peer_step_ms_median=1.1,
-                statuses=json.dumps({"optimal": 190, "max_iter": 10}))
+            add(
+                "acados-sqp",
+                5,
+                2.0,
+                r,
+                peer_solve_ms_median=0.8,
+                peer_step_ms_median=1.1,
+                statuses=json.dumps({"optimal": 190, "max_iter": 10}),
+            )
         else:
-            add("acados-rti", 5, None, r, run_status="unavailable",
-                error="solver preset 'acados-rti' is unavailable: run mpcbench peers install acados")
+            add(
+                "acados-rti",
+                5,
+                None,
+                r,
+                run_status="unavailable",
+                error="solver preset 'acados-rti' is unavailable: run mpcbench peers install acados",
+            )
     return rows
 
 
 def speed_xc(run_id=RUN1):
-    out = [xc_row(preset="ipopt", verdict="reference", run_id=run_id),
-           xc_row(preset="sqp-proxqp", verdict="fail", reason="max |du0| 0.5 N > 0.012 N", run_id=run_id),
-           xc_row(preset="sqp-daqp", verdict="pass", run_id=run_id),
-           xc_row(preset="ipopt-plain", verdict="pass", run_id=run_id),
-           xc_row(preset="acados-rti", verdict="reported", run_id=run_id),
-           xc_row(preset="acados-rti-speed", verdict="reported", run_id=run_id),
-           xc_row(preset="acados-rti-qpoases", verdict="fail", reason="u0 differs", run_id=run_id),
-           xc_row(preset="acados-sqp", verdict="pass", run_id=run_id)]
+    out = [
+        xc_row(preset="ipopt", verdict="reference", run_id=run_id),
+        xc_row(preset="sqp-proxqp", verdict="fail", reason="max |du0| 0.5 N > 0.012 N", run_id=run_id),
+        xc_row(preset="sqp-daqp", verdict="pass", run_id=run_id),
+        xc_row(preset="ipopt-plain", verdict="pass", run_id=run_id),
+        xc_row(preset="acados-rti", verdict="reported", run_id=run_id),
+        xc_row(preset="acados-rti-speed", verdict="reported", run_id=run_id),
+        xc_row(preset="acados-rti-qpoases", verdict="fail", reason="u0 differs", run_id=run_id),
+        xc_row(preset="acados-sqp", verdict="pass", run_id=run_id),
+    ]
     for N in (20, 40):
         out.append(xc_row(preset="acados-rti", verdict="reported", run_id=run_id, overrides=json.dumps({"N": N})))
     return out
@@ -81,21 +123,24 @@ def test_median_interval_from_order_statistics():
     # n = 10: k = 2 is the largest with 1 - 2 (C(10,0) + C(10,1)) / 2^10 >= 0.95
     ci, cov = sp.median_interval(list(range(10, 0, -1)))
     assert ci == (2.0, 9.0) and cov == pytest.approx(1 - 2 * 11 / 1024)
-    ci, cov = sp.median_interval([3, 1, 2, 6, 5, 4])     # n = 6: only the range, 1 - 2 / 64
+    ci, cov = sp.median_interval([3, 1, 2, 6, 5, 4])  # n = 6: only the range, 1 - 2 / 64
     assert ci == (1.0, 6.0) and cov == pytest.approx(1 - 2 / 64)
-    ci, cov = sp.median_interval([1, 2, 3, 4, 5])        # n = 5: the range covers 93.75 % < 95 %: none
+    ci, cov = sp.median_interval([1, 2, 3, 4, 5])  # n = 5: the range covers 93.75 % < 95 %: none
     assert ci is None and cov == pytest.approx(1 - 2 / 32)
     st = sp.summarize([1.0, 1.1, 1.2, 1.3, 1.4, 1.6], list(range(6)))
     assert sp.decide(st, 1.5) == "not shown" and sp.decide(st, 1.6) == "shown" and sp.decide(st, 0.9) == "missed"
     assert sp.decide(st, 1.7, ">=") == "missed" and sp.decide(st, 0.95, ">=") == "shown"
-    assert sp.decide(sp.summarize([0.5] * 5, list(range(5))), 1.0) == "not shown"   # too few repeats for any verdict
+    assert sp.decide(sp.summarize([0.5] * 5, list(range(5))), 1.0) == "not shown"  # too few repeats for any verdict
     # decided after 6: from 6 repeats on the interval stays below the limit
     assert sp.decided_after([0.5] * 9, 1.0) == 6 and sp.decided_after([1.0, 2.0] * 5, 1.5) is None
 
 
 def test_pairs_rows_by_repeat_never_across_runs():
     a = [row(solver="rti-daqp", repeat=k, run_id=RUN1, solve_time_ms_median=v) for k, v in enumerate((1.0, 2.0, 3.0))]
-    b = [row(solver="acados-rti", repeat=k, run_id=RUN1, peer_solve_ms_median=v) for k, v in ((1, 4.0), (2, 1.0), (3, 9.0))]
+    b = [
+        row(solver="acados-rti", repeat=k, run_id=RUN1, peer_solve_ms_median=v)
+        for k, v in ((1, 4.0), (2, 1.0), (3, 9.0))
+    ]
     # repeats 1 and 2 are paired: 2/4 and 3/1 -> median 1.75; the ratio of medians (2.0 / 4.0) would be 0.5
     st = sp.paired_ratio(a, b, "solve_time_ms_median", "peer_solve_ms_median")
     assert st.repeats == [1, 2] and st.ratios == [0.5, 3.0] and st.median == pytest.approx(1.75)
@@ -133,8 +178,14 @@ def test_targets_hand_computed():
     assert [g.preset for g in lad.rungs] == [n for n, _, _ in sp.IPOPT_LADDER]
     ratios = {g.preset: g.stats.median for g in lad.rungs if g.stats}
     # per repeat 20 / (10 + r): the median of the ratios (20/14 + 20/15) / 2, not 20 / 14.5 (a ratio of medians)
-    assert ratios == pytest.approx({"ipopt-plain": (20 / 14 + 20 / 15) / 2, "ipopt-plain-adaptive-mu": 14.5 / 6,
-                                    "ipopt-interp": 6 / 5, "ipopt": 2.0})
+    assert ratios == pytest.approx(
+        {
+            "ipopt-plain": (20 / 14 + 20 / 15) / 2,
+            "ipopt-plain-adaptive-mu": 14.5 / 6,
+            "ipopt-interp": 6 / 5,
+            "ipopt": 2.0,
+        }
+    )
     assert lad.total.median == pytest.approx(14.5 / 2.5)
 
 
@@ -145,7 +196,7 @@ def test_missing_acados_is_not_measured_never_shown():
     assert t["rti_N5"].stats is None
     assert t["rti_N20"].verdict == f"not measured: no acados-rti* row at N = 20 in run {RUN1}"
     assert t["sqp"].verdict.startswith("not measured: no acados-sqp* row at N = 5")
-    assert t["ipopt"].verdict == "shown" and t["core"].verdict == "missed"   # what does not need the peer still is
+    assert t["ipopt"].verdict == "shown" and t["core"].verdict == "missed"  # what does not need the peer still is
 
 
 def test_each_target_from_the_latest_run_that_gives_it():
@@ -157,14 +208,16 @@ def test_each_target_from_the_latest_run_that_gives_it():
     res = sp.speed_targets(rows, speed_xc())
     t = by_name(res)
     assert res["runs"] == [RUN2, RUN1]
-    assert t["ipopt"].run_id == RUN2 and t["ipopt"].stats.median == pytest.approx(2.5) and t["ipopt"].verdict == "missed"
+    assert (
+        t["ipopt"].run_id == RUN2 and t["ipopt"].stats.median == pytest.approx(2.5) and t["ipopt"].verdict == "missed"
+    )
     assert t["rti_N5"].run_id == RUN1
-    assert sp.speed_targets([row("lemniscate", "nominal-mpc", "ipopt", None)], []) is None   # not the configuration
+    assert sp.speed_targets([row("lemniscate", "nominal-mpc", "ipopt", None)], []) is None  # not the configuration
 
 
 def test_unpaired_rows_across_runs_are_never_a_ratio():
     rows = [r for r in speed_rows() if r["solver"] != "acados-rti-speed" and r["solver"] != "acados-rti-qpoases"]
-    rows = [dict(r, run_id=RUN2) if r["solver"] == "acados-rti" else r for r in rows]   # the peer in another run
+    rows = [dict(r, run_id=RUN2) if r["solver"] == "acados-rti" else r for r in rows]  # the peer in another run
     t = by_name(sp.speed_targets(rows, speed_xc()))
     assert t["rti_N5"].verdict.startswith("not measured:") and t["rti_N5"].stats is None
 
@@ -173,22 +226,26 @@ def test_report_section_renders_from_the_store(tmp_path):
     st = write_store(tmp_path / "s", speed_rows(), crosschecks=speed_xc(), presets=("ipopt", "rti-daqp"))
     assert main(["report", str(st)]) == 0
     md = (st / "report.md").read_text()
-    sec = md[md.index("## Speed targets"):md.index("## Reliability")]
-    assert ("| fastest RTI whole step / best acados RTI time_tot, N = 20 | rti-hpipm 0.545 ms / acados-rti time_tot "
-            "0.500 ms (medians over repeats) | 1.09x | 1.00-1.18x | 1.02-1.16x | 10 | after 6 of 10 |") in sec
+    sec = md[md.index("## Speed targets") : md.index("## Reliability")]
+    assert (
+        "| fastest RTI whole step / best acados RTI time_tot, N = 20 | rti-hpipm 0.545 ms / acados-rti time_tot "
+        "0.500 ms (medians over repeats) | 1.09x | 1.00-1.18x | 1.02-1.16x | 10 | after 6 of 10 |"
+    ) in sec
     assert f"| <= 1.5x | shown | {RUN1} |" in sec and "| <= 1.5x | not shown |" in sec and "| <= 1x | missed |" in sec
     assert "| ipopt-plain-adaptive-mu | mu strategy: monotone -> adaptive | 6.000 ms | 2.42x |" in sec
     assert "| acados time_tot | acados worker step | acados pipe-inclusive |" in sec
     assert "| acados-rti-speed | 5 | 10/10 | - | 0.250 ms | 0.500 ms | 1.300 ms | - | reported |" in sec
     first = md
     (st / "report.md").unlink()
-    assert main(["report", str(st)]) == 0 and (st / "report.md").read_text() == first   # byte-stable
+    assert main(["report", str(st)]) == 0 and (st / "report.md").read_text() == first  # byte-stable
 
 
 def test_expansion_pairs_and_rotates_the_presets(tmp_path):
-    body = ('id = "rot"\nproblems = ["lemniscate"]\ncontrollers = ["offline-gp-mpc"]\n'
-            'solvers = ["rti-daqp", "rti-osqp", "ipopt"]\nsupport_sizes = [10, 20]\nrepeats = 4\ntiming = false\n'
-            '[overrides]\nduration = [0.5]\n')
+    body = (
+        'id = "rot"\nproblems = ["lemniscate"]\ncontrollers = ["offline-gp-mpc"]\n'
+        'solvers = ["rti-daqp", "rti-osqp", "ipopt"]\nsupport_sizes = [10, 20]\nrepeats = 4\ntiming = false\n'
+        "[overrides]\nduration = [0.5]\n"
+    )
     f = tmp_path / "rot.toml"
     f.write_text(body)
     cs, _, _ = expand.expand(suites.load_suite(str(f)))
@@ -200,7 +257,7 @@ def test_expansion_pairs_and_rotates_the_presets(tmp_path):
     assert [c.key[-1] for c in cs] == [c.repeat for c in cs]
 
 
-OLD_COLUMNS = list(schema.RUN_COLUMNS_BY_VERSION[1])     # the header of the first stores
+OLD_COLUMNS = list(schema.RUN_COLUMNS_BY_VERSION[1])  # the header of the first stores
 
 
 def _write_old_store(path, rows):
@@ -219,9 +276,9 @@ def test_old_store_without_the_new_columns_still_reports(tmp_path):
     st = _write_old_store(tmp_path / "old", rows)
     assert main(["report", str(st)]) == 0
     md = (st / "report.md").read_text()
-    assert "not measured: no rti-* row at N = 40 in run" in md      # the set-up target, without the horizon rows
-    assert "has no split_linearize/qp_build/qp_solve medians" in md   # the core target, rows without the splits
-    assert "Compiled hot path" not in md          # no table of dashes for a store without the columns
+    assert "not measured: no rti-* row at N = 40 in run" in md  # the set-up target, without the horizon rows
+    assert "has no split_linearize/qp_build/qp_solve medians" in md  # the core target, rows without the splits
+    assert "Compiled hot path" not in md  # no table of dashes for a store without the columns
 
 
 def test_old_header_is_upgraded_in_place_and_values_kept(tmp_path):
@@ -234,20 +291,33 @@ def test_old_header_is_upgraded_in_place_and_values_kept(tmp_path):
         assert next(csv.reader(fh)) == list(schema.RUN_COLUMNS)
     after = schema.read_table(st / schema.RUNS_CSV, schema.RUN_COLUMNS)
     assert [{k: r[k] for k in OLD_COLUMNS} for r in after] == [{k: r[k] for k in OLD_COLUMNS} for r in before]
-    assert after == before              # the reader migrates in memory what the rewrite wrote
+    assert after == before  # the reader migrates in memory what the rewrite wrote
     assert after[0]["compiled"] is None and after[0]["setup_warm_s"] is None
-    assert before[0]["condition"] == after[0]["condition"] == "ideal"   # old rows read as the ideal condition
-    assert Store(st).check_header() == []                       # idempotent
-    (st / schema.RUNS_CSV).write_text("schema_version,suite\n1,x\n")   # not a prefix of v1's columns: refused
+    assert before[0]["condition"] == after[0]["condition"] == "ideal"  # old rows read as the ideal condition
+    assert Store(st).check_header() == []  # idempotent
+    (st / schema.RUNS_CSV).write_text("schema_version,suite\n1,x\n")  # not a prefix of v1's columns: refused
     from mpcbench.errors import UserError
+
     with pytest.raises(UserError, match="different header"):
         Store(st).check_header()
 
 
 def test_new_columns_round_trip(tmp_path):
-    r = row(run_id=RUN1, compiled=True, compile_cache="miss", compile_s=7.25, compile_reason=None,
-            compile_cache_dir="/x/compile-cache", setup_warm_s=0.75, split_prepare_ms=0.5, split_feedback_ms=0.25,
-            feedback_ms_p99=0.375, peer_solve_ms_median=0.125, peer_step_ms_median=0.3, peer_step_ms_p99=0.5)
+    r = row(
+        run_id=RUN1,
+        compiled=True,
+        compile_cache="miss",
+        compile_s=7.25,
+        compile_reason=None,
+        compile_cache_dir="/x/compile-cache",
+        setup_warm_s=0.75,
+        split_prepare_ms=0.5,
+        split_feedback_ms=0.25,
+        feedback_ms_p99=0.375,
+        peer_solve_ms_median=0.125,
+        peer_step_ms_median=0.3,
+        peer_step_ms_p99=0.5,
+    )
     st = Store(tmp_path / "s")
     st.record_run({"row": r, "result": {}, "steps_csv": None})
     back = st.rows()[0]
@@ -258,20 +328,24 @@ def test_new_columns_round_trip(tmp_path):
 
 def test_peer_times_from_controller_records():
     recs = [{"t_acados_time_tot": 9.0, "t_peer_python": 9.0}] + [
-        {"t_acados_time_tot": a * 1e-3, "t_peer_python": b * 1e-3} for a, b in ((0.1, 0.3), (0.2, 0.2), (0.3, 0.5))]
-    got = cells._peer_times(recs)                 # k = 0 left out, as every other median
+        {"t_acados_time_tot": a * 1e-3, "t_peer_python": b * 1e-3} for a, b in ((0.1, 0.3), (0.2, 0.2), (0.3, 0.5))
+    ]
+    got = cells._peer_times(recs)  # k = 0 left out, as every other median
     assert got["solve_ms_median"] == pytest.approx(0.2) and got["step_ms_median"] == pytest.approx(0.4)
     assert got["steps"] == 3 and cells._peer_times([{"t_linearize": 1.0}] * 3) == {}
 
 
 # ---- suite keys --------------------------------------------------------------------------------------
-@pytest.mark.parametrize("body,fragment", [
-    ('compile_cache = "privat"\n', "compile_cache: expected \"shared\""),
-    ('compile_cache = "privat"\n', "did you mean 'private'?"),
-    ("compile_cache = true\n", "compile_cache: expected"),
-    ('setup_warm = "yes"\n', "setup_warm: expected true or false"),
-    ('compile_cahe = "private"\n', "compile_cahe: expected no such key (did you mean 'compile_cache'?)"),
-])
+@pytest.mark.parametrize(
+    "body,fragment",
+    [
+        ('compile_cache = "privat"\n', 'compile_cache: expected "shared"'),
+        ('compile_cache = "privat"\n', "did you mean 'private'?"),
+        ("compile_cache = true\n", "compile_cache: expected"),
+        ('setup_warm = "yes"\n', "setup_warm: expected true or false"),
+        ('compile_cahe = "private"\n', "compile_cahe: expected no such key (did you mean 'compile_cache'?)"),
+    ],
+)
 def test_bad_compile_cache_key_is_one_line_naming_file_and_key(tmp_path, capsys, body, fragment):
     f = tmp_path / "bad.toml"
     f.write_text('id = "bad"\nproblems = ["lemniscate"]\ncontrollers = ["pid"]\n' + body)
@@ -287,16 +361,21 @@ def test_speed_suite_measures_every_target():
     assert s.compile_cache == "private" and s.setup_warm and s.timing and s.crosscheck and s.cores == 2
     assert s.problems == ["lemniscate"] and s.controllers == ["offline-gp-mpc"] and s.support_sizes == [sp.M_AT]
     assert set(s.overrides) <= sp.ALLOWED_OVERRIDES
-    assert s.overrides == {"horizon": [5, 10, 20, 40]}   # the horizon sweep
+    assert s.overrides == {"horizon": [5, 10, 20, 40]}  # the horizon sweep
     assert {"ipopt", "ipopt-plain", sp.ACADOS_RTI, sp.ACADOS_SQP} <= set(s.solvers)
-    assert {n for n, _, _ in sp.IPOPT_LADDER} <= set(s.solvers)      # the whole ladder, measured
+    assert {n for n, _, _ in sp.IPOPT_LADDER} <= set(s.solvers)  # the whole ladder, measured
     assert any(n.startswith("rti-") for n in s.solvers) and any(n.startswith("sqp-") for n in s.solvers)
     assert sp.MIN_REPEATS <= s.repeats <= 10
     cs, _, checks = expand.expand(s)
     assert all(c.compile_cache == "private" and c.setup_warm for c in cs)
     assert checks and all(c.support_size == sp.M_AT for c in checks)
-    assert {c.preset for c in cs if c.overrides["horizon"] != 5} <= {"rti-daqp", "rti-hpipm", "acados-rti",
-                                                                     "acados-rti-speed-abs", "acados-rti-fcond-qpoases"}
+    assert {c.preset for c in cs if c.overrides["horizon"] != 5} <= {
+        "rti-daqp",
+        "rti-hpipm",
+        "acados-rti",
+        "acados-rti-speed-abs",
+        "acados-rti-fcond-qpoases",
+    }
     assert suites.load_suite("quick").compile_cache == "shared" and not suites.load_suite("quick").setup_warm
 
 
@@ -304,6 +383,7 @@ def test_private_cache_reaches_every_cell_and_crosscheck(tmp_path):
     from concurrent.futures import Future
 
     from mpcbench.harness.run.runner import run_bench
+
     seen = []
 
     class Capture:
@@ -312,11 +392,15 @@ def test_private_cache_reaches_every_cell_and_crosscheck(tmp_path):
         def submit(self, fn, spec):
             seen.append(spec)
             f = Future()
-            f.set_result(cells.failed(spec, "error", "captured") if fn is cells.run_cell else
-                         {"rows": [], "record": {}})
+            f.set_result(
+                cells.failed(spec, "error", "captured") if fn is cells.run_cell else {"rows": [], "record": {}}
+            )
             return f
-    body = ('id = "priv"\nproblems = ["lemniscate"]\ncontrollers = ["nominal-mpc"]\nsolvers = ["rti-osqp"]\n'
-            'timing = false\ncrosscheck = true\ncompile_cache = "private"\n[overrides]\nduration = [0.5]\n')
+
+    body = (
+        'id = "priv"\nproblems = ["lemniscate"]\ncontrollers = ["nominal-mpc"]\nsolvers = ["rti-osqp"]\n'
+        'timing = false\ncrosscheck = true\ncompile_cache = "private"\n[overrides]\nduration = [0.5]\n'
+    )
     f = tmp_path / "priv.toml"
     f.write_text(body)
     out = tmp_path / "store"
@@ -330,33 +414,47 @@ def test_a_cell_records_compile_info_and_the_warm_setup(tmp_path, monkeypatch):
     """A real (short, untimed) cell: the row's compile columns are the backend's compile_info at the
     first set-up, the second set-up's in the JSON, the cache directory set only while the cell runs."""
     from mpcbench.backends import BACKENDS
+
     calls = []
 
     def fake(self):
         calls.append(self)
         first = len(calls) == 1
-        return {"compiled": True, "cache": "miss" if first else "hit", "compile_s": 3.5 if first else 0.0,
-                "reason": None, "library": "/lib/x.so"}
+        return {
+            "compiled": True,
+            "cache": "miss" if first else "hit",
+            "compile_s": 3.5 if first else 0.0,
+            "reason": None,
+            "library": "/lib/x.so",
+        }
+
     monkeypatch.setattr(BACKENDS["sqp"], "compile_info", fake)
     monkeypatch.delenv("MPCBENCH_COMPILE_CACHE", raising=False)
-    body = ('id = "one"\nproblems = ["lemniscate"]\ncontrollers = ["nominal-mpc"]\nsolvers = ["rti-osqp"]\n'
-            'timing = false\nsetup_warm = true\n[overrides]\nduration = [0.5]\n')
+    body = (
+        'id = "one"\nproblems = ["lemniscate"]\ncontrollers = ["nominal-mpc"]\nsolvers = ["rti-osqp"]\n'
+        "timing = false\nsetup_warm = true\n[overrides]\nduration = [0.5]\n"
+    )
     s = suites.parse_suite(__import__("tomllib").loads(body), "<one>", body)
     (spec,), _, _ = expand.expand(s)
     spec = spec.replace(compile_cache_dir=str(tmp_path / "cc"), repeat=0)
     seen_env = []
     real = cells._compile_record
-    monkeypatch.setattr(cells, "_compile_record", lambda ctl: seen_env.append(os.environ.get(
-        "MPCBENCH_COMPILE_CACHE")) or real(ctl))
+    monkeypatch.setattr(
+        cells, "_compile_record", lambda ctl: seen_env.append(os.environ.get("MPCBENCH_COMPILE_CACHE")) or real(ctl)
+    )
     out = cells.execute(spec, in_child=False)
     r = out.row
     assert r["run_status"] == "done", r["error"]
     assert (r["compiled"], r["compile_cache"], r["compile_s"], r["compile_cache_dir"]) == (
-        True, "miss", 3.5, str(tmp_path / "cc"))
+        True,
+        "miss",
+        3.5,
+        str(tmp_path / "cc"),
+    )
     assert r["setup_warm_s"] is not None and r["setup_warm_s"] > 0
     info = out.result["settings"]["compile_info"]
     assert info["cache"] == "miss" and info["warm"]["cache"] == "hit" and info["library"] == "/lib/x.so"
     assert seen_env == [str(tmp_path / "cc")] * 2 and "MPCBENCH_COMPILE_CACHE" not in os.environ
-    assert r["split_prepare_ms"] > 0 and r["split_feedback_ms"] > 0   # RTI reports its split
-    assert r["peer_solve_ms_median"] is None   # not an acados row
+    assert r["split_prepare_ms"] > 0 and r["split_feedback_ms"] > 0  # RTI reports its split
+    assert r["peer_solve_ms_median"] is None  # not an acados row
     assert out.result["harness"]["cell"]["run_order"] == 0 and out.result["harness"]["cell"]["repeat"] == 0

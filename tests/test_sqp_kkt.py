@@ -5,6 +5,7 @@ finite difference of the Lagrangian built from the OCP's own SX cost and constra
 linearisation the residuals use), hand-made bound cases, and for the RTI split a QP built
 directly from `OCP.linearization` at the prepared point with the measured x0 in ``p``.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -61,8 +62,11 @@ def test_stationarity_residual_matches_a_finite_difference_of_the_lagrangian(nom
     r = be.lagrangian_gradient(grad, Jv, lam_g, lam_b).copy()
 
     def lagrangian(zz):
-        return (float(ocp.cost(zz, p)) + float(lam_g @ np.asarray(ocp.constraints(zz, p)).ravel())
-                + float(lam_b @ zz[ocp.bounded]))
+        return (
+            float(ocp.cost(zz, p))
+            + float(lam_g @ np.asarray(ocp.constraints(zz, p)).ravel())
+            + float(lam_b @ zz[ocp.bounded])
+        )
 
     h = 1e-6
     fd = np.array([(lagrangian(z + h * e) - lagrangian(z - h * e)) / (2 * h) for e in np.eye(ocp.nz)])
@@ -78,14 +82,14 @@ def test_inequality_and_complementarity_residuals_by_hand(nominal):
     b = ocp.bounded
     z = np.clip(guess.z, ocp.lbz, ocp.ubz)
     z[b] = 0.0
-    i_up, i_lo, i_out = 0, 1, 2          # positions within the bounded entries (bounds -1 <= z <= 1 scaled)
+    i_up, i_lo, i_out = 0, 1, 2  # positions within the bounded entries (bounds -1 <= z <= 1 scaled)
     z[b[i_up]], z[b[i_lo]], z[b[i_out]] = 0.7, -0.4, 1.1
     lam_b = np.zeros(len(b))
-    lam_b[i_up], lam_b[i_lo] = 2.0, -0.5   # > 0: upper bound (margin 0.3), < 0: lower bound (margin 0.6)
+    lam_b[i_up], lam_b[i_lo] = 2.0, -0.5  # > 0: upper bound (margin 0.3), < 0: lower bound (margin 0.6)
     grad, g, Jv = be._linearize(z, p)
     _, _, ineq, comp = be.residuals(z, grad, g, Jv, np.zeros(ocp.ng), lam_b)
     assert ineq == pytest.approx(0.1) and comp == pytest.approx(0.6)
-    lam_b[i_lo] = -2.0   # lower bound, margin 0.6: 1.2 now the largest
+    lam_b[i_lo] = -2.0  # lower bound, margin 0.6: 1.2 now the largest
     assert be.residuals(z, grad, g, Jv, np.zeros(ocp.ng), lam_b)[3] == pytest.approx(1.2)
 
 
@@ -136,6 +140,7 @@ def test_stop_option_is_validated_at_load(tmp_path):
 
 # ---- RTI: preparation at the prediction, the measurement embedded in the feedback -----------------
 
+
 @pytest.mark.parametrize("preset", ["rti-osqp", "rti-daqp"])
 def test_rti_feedback_embeds_the_measured_x0_exactly(nominal, preset):
     """Step k's solution predicts x_1; the next guess continues it but the measured state differs. The RTI
@@ -147,26 +152,37 @@ def test_rti_feedback_embeds_the_measured_x0_exactly(nominal, preset):
     first = be.solve(p, guess)
     assert first.usable and first.info["prepared_at"] == "guess"
     x_pred = first.X[1]
-    x_meas = x_pred + np.array([0.05, -0.03, 0.0, 0.02] + [0.01] * (ocp.nx - 4)) * np.r_[np.ones(4), np.ones(ocp.nx - 4)]
+    x_meas = (
+        x_pred + np.array([0.05, -0.03, 0.0, 0.02] + [0.01] * (ocp.nx - 4)) * np.r_[np.ones(4), np.ones(ocp.nx - 4)]
+    )
     p2 = ocp.pack(x_meas, ocp.reference_window(pb.dt, x_meas[ocp.vehicle.yaw_idx]))
     guess2 = ocp.shift(first.iterate, x_meas)
     sol = be.solve(p2, guess2)
     assert sol.usable and sol.info["prepared_at"] == "prediction"
     # the reference: linearise at the prepared point, measured x0 in p, one QP by a fresh adapter
     z = np.clip(guess2.z, ocp.lbz, ocp.ubz)
-    z[:ocp.nx] = first.iterate.z[ocp.nx:2 * ocp.nx]
+    z[: ocp.nx] = first.iterate.z[ocp.nx : 2 * ocp.nx]
     grad, g, Jg = ocp.linearization(z, p2)
     grad, g, Jv = np.asarray(grad).ravel(), np.asarray(g).ravel(), np.asarray(Jg.nonzeros(), float)
-    assert np.abs(g[:ocp.nx]).max() > 1e-3   # the measurement is not the prediction: the row matters
+    assert np.abs(g[: ocp.nx]).max() > 1e-3  # the measurement is not the prediction: the row matters
     qp_name = preset.split("-")[1]
-    ad = make_adapter(qp_name, "native", ocp.H, ocp.Jg_rows, ocp.Jg_cols, ocp.ng, ocp.bounded,
-                      dict(get_preset(preset).native), structure=(ocp.N, ocp.nx, ocp.nu))
+    ad = make_adapter(
+        qp_name,
+        "native",
+        ocp.H,
+        ocp.Jg_rows,
+        ocp.Jg_cols,
+        ocp.ng,
+        ocp.bounded,
+        dict(get_preset(preset).native),
+        structure=(ocp.N, ocp.nx, ocp.nu),
+    )
     zb = z[ocp.bounded]
     res = ad.solve(grad, Jv, -g, ocp.lbz[ocp.bounded] - zb, ocp.ubz[ocp.bounded] - zb)
     z_ref = np.clip(z + res.x, ocp.lbz, ocp.ubz)
-    tol = 1e-10 if qp_name == "daqp" else 1e-5   # daqp solves exactly; OSQP to its own tolerance
+    tol = 1e-10 if qp_name == "daqp" else 1e-5  # daqp solves exactly; OSQP to its own tolerance
     np.testing.assert_allclose(sol.iterate.z, z_ref, atol=tol)
-    np.testing.assert_allclose(sol.X[0], x_meas, atol=1e-12)   # x_0 of the result is the measurement
+    np.testing.assert_allclose(sol.X[0], x_meas, atol=1e-12)  # x_0 of the result is the measurement
     assert sol.times["prepare"] > 0 and sol.times["feedback"] > 0
 
 
@@ -210,7 +226,7 @@ def test_compiled_residuals_equal_the_numpy_form(tmp_path, monkeypatch, nominal)
     rng = np.random.default_rng(5)
     b = ocp.bounded
     for _ in range(3):
-        z = guess.z + 0.8 * rng.standard_normal(ocp.nz)   # bounds violated too: ineq > 0
+        z = guess.z + 0.8 * rng.standard_normal(ocp.nz)  # bounds violated too: ineq > 0
         lam_g, lam_b = rng.standard_normal(ocp.ng), rng.standard_normal(len(b))
         grad, g, Jv = be._linearize(z, p)
         got = be._residuals_from_bounds(grad, g, Jv, lam_g, lam_b, ocp.lbz[b] - z[b], ocp.ubz[b] - z[b])
@@ -229,7 +245,9 @@ def test_compiled_rti_daqp_writing_into_the_qp_inputs_equals_interpreted(tmp_pat
     base = get_preset("rti-daqp")
     logs = {}
     for compiled in (False, True):
-        ctl = make_controller(pb, "nominal-mpc", dataclasses.replace(base, options={**base.options, "compiled": compiled}))
+        ctl = make_controller(
+            pb, "nominal-mpc", dataclasses.replace(base, options={**base.options, "compiled": compiled})
+        )
         if compiled and not ctl.backend.compile_info()["compiled"]:
             pytest.skip(f"nothing compiles here: {ctl.backend.compile_info()['reason']}")
         if compiled:

@@ -1,6 +1,7 @@
 """The store's promises: one validating reader (damage reported with file, line and column; refused
 unless --accept-damaged), schema versions with explicit migrations, and paths and locks that never
 let a write leave the directory the user named."""
+
 import csv
 import io
 import os
@@ -23,14 +24,21 @@ PROBLEMS = ("lemniscate", "lemniscate-const")
 
 
 def grid(controller, solver, M, rmse, p99=4.0, problems=PROBLEMS, repeats=1, **kw):
-    return [row(p, controller, solver, M, repeat=r, pos_rmse=rmse, cycle_ms_p99=p99, **kw)
-            for p in problems for r in range(repeats)]
+    return [
+        row(p, controller, solver, M, repeat=r, pos_rmse=rmse, cycle_ms_p99=p99, **kw)
+        for p in problems
+        for r in range(repeats)
+    ]
 
 
 def rows3():
     """Three candidates: ipopt (best accuracy), sqp-osqp, rti-osqp (worst); every one feasible at 50 ms."""
-    return (grid("offline-gp-mpc", "ipopt", 20, 0.010) + grid("offline-gp-mpc", "sqp-osqp", 20, 0.011)
-            + grid("offline-gp-mpc", "rti-osqp", 20, 0.020) + grid("pid", "", None, 0.5))
+    return (
+        grid("offline-gp-mpc", "ipopt", 20, 0.010)
+        + grid("offline-gp-mpc", "sqp-osqp", 20, 0.011)
+        + grid("offline-gp-mpc", "rti-osqp", 20, 0.020)
+        + grid("pid", "", None, 0.5)
+    )
 
 
 SUITE = 'id = "synthetic"\n[select]\ndeadline_ms = 50.0\n'
@@ -48,6 +56,7 @@ def set_field(store, line_no: int, column: str, value: str):
     f = next(csv.reader([ls[line_no - 1]]))
     f[hdr.index(column)] = value
     import io
+
     buf = io.StringIO()
     csv.writer(buf, lineterminator="\n").writerow(f)
     ls[line_no - 1] = buf.getvalue()
@@ -63,8 +72,7 @@ def line_of(store, solver, problem="lemniscate") -> int:
 
 @pytest.fixture
 def store(tmp_path):
-    return write_store(tmp_path / "s", rows3(), crosschecks=[xc_row(preset="sqp-osqp")], suite=SUITE,
-                       problems=PROBLEMS)
+    return write_store(tmp_path / "s", rows3(), crosschecks=[xc_row(preset="sqp-osqp")], suite=SUITE, problems=PROBLEMS)
 
 
 def refused(capsys, *argv) -> str:
@@ -103,19 +111,20 @@ def test_unclosed_quote_is_refused_with_file_and_line_then_accept_damaged_says_s
 
 def test_cut_row_extra_field_and_cut_last_line_are_damage(store, capsys):
     from mpcbench.harness.store import check as store_check
+
     p = store / schema.RUNS_CSV
     ls = lines(p)
     n = line_of(store, "sqp-osqp")
     f = next(csv.reader([ls[n - 1]]))
     header = next(csv.reader([ls[0]]))
-    cut = max(header.index(k) for k in schema.KEY) + 1                # every key field kept, the rest lost
+    cut = max(header.index(k) for k in schema.KEY) + 1  # every key field kept, the rest lost
     assert cut < len(f)
     buf = io.StringIO()
-    csv.writer(buf, lineterminator="\n").writerow(f[:cut])          # quoted as the writer quotes (JSON cells)
-    ls[n - 1] = buf.getvalue()                                       # cut short in the middle of the file
+    csv.writer(buf, lineterminator="\n").writerow(f[:cut])  # quoted as the writer quotes (JSON cells)
+    ls[n - 1] = buf.getvalue()  # cut short in the middle of the file
     m = line_of(store, "rti-osqp")
-    ls[m - 1] = ls[m - 1].replace(",offline-gp-mpc,", ",offline-gp-mpc,extra,", 1)   # an extra field
-    p.write_text("".join(ls)[:-25])                                 # and the last line cut
+    ls[m - 1] = ls[m - 1].replace(",offline-gp-mpc,", ",offline-gp-mpc,extra,", 1)  # an extra field
+    p.write_text("".join(ls)[:-25])  # and the last line cut
     t = store_check.read_checked(p)
     where = {d.line: d for d in t.damage}
     assert set(where) == {n, m, len(ls)}
@@ -128,17 +137,20 @@ def test_cut_row_extra_field_and_cut_last_line_are_damage(store, capsys):
     assert {r["solver"] for r in bad} >= {"sqp-osqp"}
 
 
-@pytest.mark.parametrize("column,value,expect", [
-    ("pos_rmse", "abc", "expected a number, got 'abc'"),
-    ("cycle_ms_p99", "nan", "expected a finite number"),
-    ("cycle_ms_p99", "-5", "expected a number >= 0"),
-    ("failures", "nan", "expected an integer"),
-    ("pos_rmse", "", "expected a value on a done row"),
-    ("timed", "maybe", "expected true or false"),
-    ("support_size", "", "expected M on a offline-gp-mpc row"),
-    ("overrides", "[1]", "expected a JSON object"),
-    ("deadline_miss_rate", "1.5", "expected a fraction in [0, 1]"),
-])
+@pytest.mark.parametrize(
+    "column,value,expect",
+    [
+        ("pos_rmse", "abc", "expected a number, got 'abc'"),
+        ("cycle_ms_p99", "nan", "expected a finite number"),
+        ("cycle_ms_p99", "-5", "expected a number >= 0"),
+        ("failures", "nan", "expected an integer"),
+        ("pos_rmse", "", "expected a value on a done row"),
+        ("timed", "maybe", "expected true or false"),
+        ("support_size", "", "expected M on a offline-gp-mpc row"),
+        ("overrides", "[1]", "expected a JSON object"),
+        ("deadline_miss_rate", "1.5", "expected a fraction in [0, 1]"),
+    ],
+)
 def test_bad_value_is_damage_named_by_line_and_column(store, capsys, column, value, expect):
     n = line_of(store, "ipopt")
     set_field(store, n, column, value)
@@ -150,9 +162,10 @@ def test_bad_value_is_damage_named_by_line_and_column(store, capsys, column, val
     out = capsys.readouterr().out
     assert sel == 0 and '"damage"' in out
     import json
+
     doc = json.loads(out)
     assert doc["choice"]["solver"] == "sqp-osqp"
-    assert "damaged row(s)" in (store / schema.DEPLOYMENT_TOML).read_text()     # the deployment says so too
+    assert "damaged row(s)" in (store / schema.DEPLOYMENT_TOML).read_text()  # the deployment says so too
     assert any(r["config"].startswith("offline-gp-mpc / ipopt") and "damaged" in r["reason"] for r in doc["rejected"])
 
 
@@ -164,8 +177,10 @@ def test_binary_bytes_missing_column_and_empty_file(store, capsys):
     ls[n - 1] = ls[n - 1].replace(b"run-1", b"run\x00\xff1", 1)
     p.write_bytes(b"\n".join(ls))
     err = refused(capsys, "report", str(store))
-    assert f"runs.csv:{n}: column run_id (field {list(schema.RUN_COLUMNS).index('run_id') + 1}): expected text, got " \
-           "binary bytes" in err
+    assert (
+        f"runs.csv:{n}: column run_id (field {list(schema.RUN_COLUMNS).index('run_id') + 1}): expected text, got "
+        "binary bytes" in err
+    )
     # a missing column: the header is damage (line 1), and every done row lacking pos_rmse too
     with open(p, "w", newline="") as fh:
         w = csv.writer(fh, lineterminator="\n")
@@ -178,7 +193,7 @@ def test_binary_bytes_missing_column_and_empty_file(store, capsys):
     assert "runs.csv:1: expected the header of schema version 1, 2, 3" in err and "missing column(s) pos_rmse" in err
     assert "column pos_rmse: expected a value on a done row, got no such column" in err
     # an empty runs.csv: report refuses and says the figures already there are stale
-    assert main(["report", str(store), "--accept-damaged"]) == 0          # accepted: every row damaged, said so
+    assert main(["report", str(store), "--accept-damaged"]) == 0  # accepted: every row damaged, said so
     assert "**WARNING**: this store is damaged" in (store / schema.REPORT_MD).read_text()
     capsys.readouterr()
     p.write_text("")
@@ -189,17 +204,21 @@ def test_binary_bytes_missing_column_and_empty_file(store, capsys):
     assert "empty (0-byte)" in err
     err = refused(capsys, "report", str(store), "--accept-damaged")
     assert "expected at least one row" in err and "describe an earlier runs.csv" in err
-    assert (store / schema.REPORT_MD).read_text() == "old report\n"      # nothing written
+    assert (store / schema.REPORT_MD).read_text() == "old report\n"  # nothing written
 
 
 def test_report_removes_its_own_figures_it_no_longer_draws(tmp_path, capsys):
     """A store without GP rows draws no sweep: an earlier report's sweep.png goes, other files stay."""
-    st = write_store(tmp_path / "s", grid("pid", "", None, 0.5) + grid("nominal-mpc", "ipopt", None, 0.1),
-                     suite=SUITE, problems=PROBLEMS)
+    st = write_store(
+        tmp_path / "s",
+        grid("pid", "", None, 0.5) + grid("nominal-mpc", "ipopt", None, 0.1),
+        suite=SUITE,
+        problems=PROBLEMS,
+    )
     figs = st / schema.FIGURES_DIR
     figs.mkdir()
     (figs / "sweep.png").write_bytes(b"old")
-    (figs / "circle-1.png").write_bytes(b"a study's figure")              # written by `reproduce`: kept
+    (figs / "circle-1.png").write_bytes(b"a study's figure")  # written by `reproduce`: kept
     assert main(["report", str(st)]) == 0
     assert not (figs / "sweep.png").exists() and (figs / "pareto.png").is_file()
     assert (figs / "circle-1.png").read_bytes() == b"a study's figure"
@@ -209,7 +228,7 @@ def test_report_removes_its_own_figures_it_no_longer_draws(tmp_path, capsys):
 def test_damaged_crosscheck_csv_is_refused(store, capsys):
     p = store / schema.CROSSCHECK_CSV
     ls = lines(p)
-    ls[1] = ls[1].replace("pass", "pa\"ss", 1)
+    ls[1] = ls[1].replace("pass", 'pa"ss', 1)
     p.write_text("".join(ls))
     err = refused(capsys, "select", str(store))
     assert f"{p}:2" in err
@@ -222,12 +241,13 @@ def test_deleted_run_jsons_are_damage_and_no_gp_deployment_is_written(store, cap
         f.unlink()
     err = refused(capsys, "select", str(store))
     assert "a row implies its files" in err and not (store / schema.DEPLOYMENT_TOML).exists()
-    assert main(["select", str(store), "--accept-damaged"]) == 1           # every candidate damaged: nothing
+    assert main(["select", str(store), "--accept-damaged"]) == 1  # every candidate damaged: nothing
     assert not (store / schema.DEPLOYMENT_TOML).exists()
 
 
 def test_no_gp_deployment_without_the_gp_settings_of_its_run_jsons(store, capsys):
     import json
+
     for f in (store / schema.RUNS_DIR).glob("*offline-gp-mpc*.json"):
         js = json.loads(f.read_text())
         del js["settings"]["problem"]["record"]["gp"]
@@ -238,6 +258,7 @@ def test_no_gp_deployment_without_the_gp_settings_of_its_run_jsons(store, capsys
 
 def test_damage_list_is_capped(tmp_path, capsys):
     from mpcbench.harness.store import check as store_check
+
     rows = [row("lemniscate", "offline-gp-mpc", "ipopt", 20, repeat=r) for r in range(30)]
     st = write_store(tmp_path / "s", rows, suite=SUITE)
     text = (st / schema.RUNS_CSV).read_text().replace(",0.01,", ",oops,")
@@ -259,11 +280,12 @@ def test_newer_schema_version_is_refused_with_one_line(store, capsys):
     err = refused(capsys, "report", str(store))
     assert len(err.strip().splitlines()) == 1 and "future_col" in err and "newer mpcbench" in err
     with pytest.raises(UserError, match="newer mpcbench"):
-        Store(store).check_header()                                   # bench refuses it too
+        Store(store).check_header()  # bench refuses it too
 
 
 def test_bench_refuses_a_damaged_store_before_running(store):
     from mpcbench.harness.store import check as store_check
+
     set_field(store, 2, "pos_rmse", "abc")
     with pytest.raises(store_check.DamagedStore, match="runs.csv:2"):
         Store(store).check_header()
@@ -276,7 +298,7 @@ def test_version_column_lists_are_nested_prefixes():
     for v in range(1, schema.SCHEMA_VERSION):
         assert list(by[v + 1])[: len(by[v])] == list(by[v])
         assert v in schema.MIGRATIONS
-    assert by[1][-1] == "run_file" and by[2][len(by[1]):] == schema.APPENDED_RUN_COLUMNS
+    assert by[1][-1] == "run_file" and by[2][len(by[1]) :] == schema.APPENDED_RUN_COLUMNS
     assert by[schema.SCHEMA_VERSION] == tuple(schema.RUN_COLUMNS)
     assert schema.V3_RUN_DEFAULTS["condition"] == "ideal" and schema.V3_RUN_DEFAULTS["code_fingerprint"] is None
 
@@ -290,7 +312,7 @@ def test_v2_to_v3_fills_each_v3_column_with_its_default(monkeypatch):
     new = schema.migrate_row(dict(old), 2)
     assert new["zz_condition_like"] == "ideal" and new["zz_none"] is None
     assert {k: new[k] for k in old} == old
-    for c in schema.RUN_COLUMNS_BY_VERSION[3][len(schema.RUN_COLUMNS_BY_VERSION[2]):]:
+    for c in schema.RUN_COLUMNS_BY_VERSION[3][len(schema.RUN_COLUMNS_BY_VERSION[2]) :]:
         assert new[c] == schema.V3_RUN_DEFAULTS.get(c)
 
 
@@ -309,25 +331,25 @@ def test_committed_fixture_stores_migrate_in_memory_and_are_not_rewritten(tmp_pa
         assert notes and f"schema version {version} read as version {schema.SCHEMA_VERSION}" in notes[0]
     for r in s.runs:
         assert set(r) == set(schema.RUN_COLUMNS)
-        for c in schema.RUN_COLUMNS_BY_VERSION[3][len(schema.RUN_COLUMNS_BY_VERSION[2]):]:
+        for c in schema.RUN_COLUMNS_BY_VERSION[3][len(schema.RUN_COLUMNS_BY_VERSION[2]) :]:
             assert r[c] == schema.V3_RUN_DEFAULTS.get(c)
         if version == 1:
             assert all(r[c] is None for c in schema.APPENDED_RUN_COLUMNS)
     assert main(["report", str(st)]) == 0 and main(["select", str(st), "--deadline-ms", "1000"]) == 0
     if version == 1:
         assert "schema version 1 read as version 3" in capsys.readouterr().err
-    assert (st / schema.RUNS_CSV).read_bytes() == before          # a reader never rewrites the file
+    assert (st / schema.RUNS_CSV).read_bytes() == before  # a reader never rewrites the file
 
 
 def test_a_damaged_row_of_an_old_store_keeps_its_key_and_migrates(tmp_path):
     st = tmp_path / "st"
     shutil.copytree(FIXTURES / "store_v1", st)
-    set_field(st, 4, "pos_rmse", "oops")                          # offline-gp-mpc / rti-proxqp / M=10
+    set_field(st, 4, "pos_rmse", "oops")  # offline-gp-mpc / rti-proxqp / M=10
     s = load_store(st, accept_damaged=True, warn=lambda line: None)
     bad = [r for r in s.runs if r["run_status"] == "damaged"]
     assert len(bad) == 1 and bad[0]["solver"] == "rti-proxqp" and bad[0]["support_size"] == 10
     assert "column pos_rmse" in bad[0]["error"] and "rti-proxqp / M=10 row of runs.csv" in bad[0]["error"]
-    for c in schema.RUN_COLUMNS_BY_VERSION[3][len(schema.RUN_COLUMNS_BY_VERSION[2]):]:
+    for c in schema.RUN_COLUMNS_BY_VERSION[3][len(schema.RUN_COLUMNS_BY_VERSION[2]) :]:
         assert bad[0][c] == schema.V3_RUN_DEFAULTS.get(c)
     assert s.unkeyed_damage == 0
 
@@ -342,22 +364,31 @@ def test_bench_migrates_an_older_store_explicitly_and_keeps_the_original(tmp_pat
     raw = list(csv.reader(open(st / schema.RUNS_CSV, newline="")))
     old = list(csv.reader(original.splitlines()))
     assert raw[0] == list(schema.RUN_COLUMNS)
-    for new, was in zip(raw[1:], old[1:]):                          # every old value kept byte for byte
+    for new, was in zip(raw[1:], old[1:]):  # every old value kept byte for byte
         assert new[: len(was)] == was
-    assert Store(st).check_header() == []                           # idempotent
+    assert Store(st).check_header() == []  # idempotent
     assert len(Store(st).rows()) == 4
 
 
 # ---- (c) paths and locks -------------------------------------------------------------------------------
 def test_plain_name_reduces_every_path_like_name():
     from mpcbench.util.io import plain_name
+
     assert plain_name("rti-proxqp") == "rti-proxqp" and plain_name("lemniscate.toml") == "lemniscate.toml"
     for bad in ("x/../../somewhere/ESCAPED", "..", ".", "../../../sp/rti-proxqp.toml", "/etc/passwd", "a\\b", ""):
         p = plain_name(bad)
         assert "/" not in p and "\\" not in p and not p.startswith(".") and p
     assert plain_name("a/b") != plain_name("a_b")
-    row = {"problem": "../p", "controller": "nominal-mpc", "solver": "x/../../y", "support_size": "", "gp_seed": 0,
-           "noise_seed": 0, "overrides": "{}", "repeat": 0}
+    row = {
+        "problem": "../p",
+        "controller": "nominal-mpc",
+        "solver": "x/../../y",
+        "support_size": "",
+        "gp_seed": 0,
+        "noise_seed": 0,
+        "overrides": "{}",
+        "repeat": 0,
+    }
     assert "/" not in schema.cell_slug(row)
 
 
@@ -370,14 +401,37 @@ timing = false
 
 
 def _bench(cwd: Path, out: str, env_root: Path, *extra):
-    env = dict(os.environ, HOME=str(env_root / "home"), TMPDIR=str(env_root / "tmp"),
-               MPCBENCH_COMPILE_CACHE=str(env_root / "cache"), MPLCONFIGDIR=str(env_root / "home" / "mpl"),
-               MPCBENCH_COMPILE="never", PYTHONPATH=str(ROOT))
+    env = dict(
+        os.environ,
+        HOME=str(env_root / "home"),
+        TMPDIR=str(env_root / "tmp"),
+        MPCBENCH_COMPILE_CACHE=str(env_root / "cache"),
+        MPLCONFIGDIR=str(env_root / "home" / "mpl"),
+        MPCBENCH_COMPILE="never",
+        PYTHONPATH=str(ROOT),
+    )
     for d in ("home", "tmp"):
         (env_root / d).mkdir(exist_ok=True)
-    return subprocess.run([sys.executable, "-m", "mpcbench", "bench", "--suite", "tiny.toml", "--out", out,
-                           "--problems-dir", str(cwd), *extra], cwd=cwd, env=env, capture_output=True, text=True,
-                          timeout=600)
+    return subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "mpcbench",
+            "bench",
+            "--suite",
+            "tiny.toml",
+            "--out",
+            out,
+            "--problems-dir",
+            str(cwd),
+            *extra,
+        ],
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
 
 
 def _files(root: Path) -> set:
@@ -387,7 +441,7 @@ def _files(root: Path) -> set:
 def test_bench_writes_nothing_outside_the_named_directories(tmp_path):
     """A tiny suite (pid + nominal-mpc, 1 s) with a solver path that points up and out: every file the
     bench creates is inside --out, the compile cache or the temporary and home directories it was given."""
-    work = tmp_path / "w" / "x" / "y"           # ../../../sp from here is tmp_path/sp
+    work = tmp_path / "w" / "x" / "y"  # ../../../sp from here is tmp_path/sp
     work.mkdir(parents=True)
     (tmp_path / "sp").mkdir()
     shutil.copy(ROOT / "solvers" / "ipopt.toml", tmp_path / "sp" / "ipopt.toml")
@@ -401,26 +455,32 @@ def test_bench_writes_nothing_outside_the_named_directories(tmp_path):
     outside = sorted(f for f in created if not f.startswith((st, "cache/", "tmp/", "home/")))
     assert not outside, outside
     assert any(f.startswith(st + "inputs/solvers/") for f in created)
-    assert all(f.startswith(st + "runs/") for f in created
-               if f.startswith(st) and f.endswith((".json", ".csv")) and "/inputs/" not in f
-               and f not in (st + "runs.csv", st + "machine.json"))
+    assert all(
+        f.startswith(st + "runs/")
+        for f in created
+        if f.startswith(st)
+        and f.endswith((".json", ".csv"))
+        and "/inputs/" not in f
+        and f not in (st + "runs.csv", st + "machine.json")
+    )
     rows = schema.read_table(work / "store" / schema.RUNS_CSV, schema.RUN_COLUMNS)
     assert {x["run_status"] for x in rows} == {"done"} and len(rows) == 2
 
 
 def test_out_on_a_file_an_unwritable_path_and_a_lock_directory_are_one_line(tmp_path, capsys):
     (tmp_path / "afile").write_text("x")
-    for out, want in ((tmp_path / "afile", "got the existing file"),
-                      (tmp_path / "afile" / "sub", "expected a directory that can be created"),
-                      (Path("/proc/mpcbench-store-test"), "expected a directory that can be created")):
+    for out, want in (
+        (tmp_path / "afile", "got the existing file"),
+        (tmp_path / "afile" / "sub", "expected a directory that can be created"),
+        (Path("/proc/mpcbench-store-test"), "expected a directory that can be created"),
+    ):
         with pytest.raises(UserError, match=want):
             Store(out).lock()
     (tmp_path / "s" / ".lock").mkdir(parents=True)
     with pytest.raises(UserError, match="got the directory"):
         Store(tmp_path / "s").lock()
     # through the command line: exit 2, one line, no traceback
-    (tmp_path / "t.toml").write_text('id = "t"\nproblems = ["lemniscate"]\ncontrollers = ["pid"]\n'
-                                     'timing = false\n')
+    (tmp_path / "t.toml").write_text('id = "t"\nproblems = ["lemniscate"]\ncontrollers = ["pid"]\ntiming = false\n')
     for out in (tmp_path / "afile", tmp_path / "s"):
         err = refused(capsys, "bench", "--suite", str(tmp_path / "t.toml"), "--out", str(out))
         assert len(err.strip().splitlines()) == 1 and "--out" in err
@@ -440,7 +500,7 @@ def test_symlinked_lock_and_tables_are_not_followed(tmp_path, capsys):
     shutil.move(st / schema.RUNS_CSV, real)
     (st / schema.RUNS_CSV).symlink_to(real)
     before = real.read_bytes()
-    with pytest.raises(UserError, match="expected a path inside"):       # points out of the store
+    with pytest.raises(UserError, match="expected a path inside"):  # points out of the store
         Store(st).lock()
     with pytest.raises(UserError, match="expected a path inside"):
         Store(st)._append(schema.RUNS_CSV, schema.RUN_COLUMNS, [row()])
@@ -472,7 +532,7 @@ def test_symlinked_store_directories_that_leave_the_store_are_refused(tmp_path, 
         else:
             st.snapshot("problems/lemniscate.toml", "id = 'x'\n")
     assert list(outside.iterdir()) == []
-    assert not (st.dir / schema.RUNS_CSV).exists()                  # no row without its files
+    assert not (st.dir / schema.RUNS_CSV).exists()  # no row without its files
 
 
 def test_snapshot_and_record_names_never_leave_the_store(tmp_path):
@@ -483,27 +543,32 @@ def test_snapshot_and_record_names_never_leave_the_store(tmp_path):
     rec = st.record_run({"row": r, "result": {"x": 1}, "steps_csv": "k\n0\n"})
     made = _files(tmp_path)
     assert all(f.startswith("a/s/") for f in made), made
-    assert rec["run_file"].startswith("runs/") and "/" not in rec["run_file"][len("runs/"):]
+    assert rec["run_file"].startswith("runs/") and "/" not in rec["run_file"][len("runs/") :]
 
 
 def test_run_config_with_an_escaping_solver_name_writes_only_inside_out(tmp_path, monkeypatch, capsys):
     pf = short_problem(tmp_path, duration=0.5, pid="lem-half")
     name = "x/../../somewhere/ESCAPED"
     import tomllib
+
     preset = tomllib.loads((ROOT / "solvers" / "ipopt.toml").read_text())
     import tomlkit
+
     preset["name"] = name
     dep = tmp_path / "dep" / "deployment.toml"
     dep.parent.mkdir()
-    dep.write_text(tomlkit.dumps({"schema_version": 1, "controller": "nominal-mpc", "solver": name,
-                                  "overrides": {}, "preset": preset}))
+    dep.write_text(
+        tomlkit.dumps(
+            {"schema_version": 1, "controller": "nominal-mpc", "solver": name, "overrides": {}, "preset": preset}
+        )
+    )
     work = tmp_path / "a" / "b"
     work.mkdir(parents=True)
     monkeypatch.chdir(work)
     before = _files(tmp_path)
     rc = main(["run", str(pf), "--config", str(dep), "--out", "out"])
     created = _files(tmp_path) - before
-    if rc == 2:      # the deployment's values may be refused outright; then nothing is written at all
+    if rc == 2:  # the deployment's values may be refused outright; then nothing is written at all
         assert not created, created
         return
     assert rc == 0, capsys.readouterr().err

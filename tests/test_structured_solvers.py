@@ -4,6 +4,7 @@ Independent references: IPOPT on the same NLP (FATROP's primal and multipliers, 
 permutation and the sign flip of the gaps are undone), ProxQP and OSQP at tight settings on the
 same QP (HPIPM's step and duals), and the stationarity of the QP's KKT system in dense algebra.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -40,8 +41,9 @@ def step(request):
 
 
 # not a shipped preset (FATROP stalls on circle-2, see docs/presets.md): the backend's explicit defaults
-FATROP = SolverPreset("fatrop", "fatrop", "FATROP on the shared NLP in stage order", {"warm_start": "primal"},
-                      dict(FATROP_NATIVE))
+FATROP = SolverPreset(
+    "fatrop", "fatrop", "FATROP on the shared NLP in stage order", {"warm_start": "primal"}, dict(FATROP_NATIVE)
+)
 
 
 def ctl_pack(ctl, x, t):
@@ -63,12 +65,12 @@ def test_fatrop_equals_ipopt_on_one_step(step):
     assert np.max(np.abs(sol.U - ref.U)) <= 1e-5 * 2 * limit, np.max(np.abs(sol.U - ref.U))
     assert abs(sol.objective - ref.objective) <= 1e-6 * max(1.0, abs(ref.objective))
     res = ocp.residuals(sol.iterate.z, p)
-    assert res["dynamics"] <= 1e-8 and res["bounds"] <= 1e-6, res   # crosscheck's bound tolerance [N, m/s]
+    assert res["dynamics"] <= 1e-8 and res["bounds"] <= 1e-6, res  # crosscheck's bound tolerance [N, m/s]
     # multipliers back in the OCP's order and signs (the warm start of an IPOPT that takes over)
     lam_ref, lam = ref.iterate.lam_g, sol.iterate.lam_g
     scale = max(1.0, float(np.max(np.abs(lam_ref))))
     assert np.max(np.abs(lam - lam_ref)) <= 1e-4 * scale, np.max(np.abs(lam - lam_ref))
-    assert np.max(np.abs(-lam - lam_ref)) > 1e-2 * scale   # a wrong sign would be caught
+    assert np.max(np.abs(-lam - lam_ref)) > 1e-2 * scale  # a wrong sign would be caught
     assert np.max(np.abs(sol.iterate.lam_z - ref.iterate.lam_z)) <= 1e-4 * scale
 
 
@@ -84,7 +86,7 @@ def test_fatrop_flags_map_to_statuses(step):
 def test_fatrop_preset_is_validated_against_fatrop_itself(tmp_path):
     bad = tmp_path / "fatrop-bad.toml"
     bad.write_text('name = "fatrop-bad"\nbackend = "fatrop"\n[native]\ntolerence = 1e-8\n')
-    with pytest.raises(ProblemError, match="tolerance"):   # the did-you-mean names FATROP's own option
+    with pytest.raises(ProblemError, match="tolerance"):  # the did-you-mean names FATROP's own option
         load_preset(bad)
     bad.write_text('name = "fatrop-bad"\nbackend = "fatrop"\n[options]\nwarm_start = "primal-dual"\n')
     with pytest.raises(ProblemError, match="warm_start"):
@@ -94,8 +96,13 @@ def test_fatrop_preset_is_validated_against_fatrop_itself(tmp_path):
 def _qp(ocp, z, p):
     grad, g, Jg = ocp.linearization(z, p)
     b = ocp.bounded
-    return (np.asarray(grad).ravel(), np.asarray(Jg.nonzeros()).ravel(), -np.asarray(g).ravel(),
-            ocp.lbz[b] - z[b], ocp.ubz[b] - z[b])
+    return (
+        np.asarray(grad).ravel(),
+        np.asarray(Jg.nonzeros()).ravel(),
+        -np.asarray(g).ravel(),
+        ocp.lbz[b] - z[b],
+        ocp.ubz[b] - z[b],
+    )
 
 
 def test_hpipm_qp_equals_proxqp_and_osqp_tight(step):
@@ -119,7 +126,7 @@ def test_hpipm_qp_equals_proxqp_and_osqp_tight(step):
 def test_hpipm_rejects_a_pattern_without_the_stage_structure(step):
     ocp = step[0]
     rows, cols = list(ocp.Jg_rows), list(ocp.Jg_cols)
-    Structure(ocp.nz, rows, cols, ocp.ng, ocp.H)   # the OCP's own pattern is accepted
+    Structure(ocp.nz, rows, cols, ocp.ng, ocp.H)  # the OCP's own pattern is accepted
     # one extra entry: a stage-1 gap depending on x_3 (two stages ahead)
     r, c = 2 * ocp.nx, 3 * ocp.nx
     with pytest.raises(ValueError, match=rf"Aeq entry \({r}, {c}\) is outside the stage blocks"):
@@ -132,7 +139,7 @@ def test_hpipm_flags_a_step_that_reaches_its_artificial_box(step):
     args = (ocp.H, ocp.Jg_rows, ocp.Jg_cols, ocp.ng, ocp.bounded)
     q, Av, beq, lb, ub = _qp(ocp, guess.z, p)
     beq = beq.copy()
-    beq[0] = 50.0    # x_0 north 50 m from the measurement: a free position step of 50 (scaled: m)
+    beq[0] = 50.0  # x_0 north 50 m from the measurement: a free position step of 50 (scaled: m)
     assert make_adapter("hpipm", "native", *args).solve(q, Av, beq, lb, ub).status == "optimal"
     r = make_adapter("hpipm", "native", *args, {"inf": 60.0}).solve(q, Av, beq, lb, ub)
     assert r.status == "numerical_error" and "box" in r.native_status, (r.status, r.native_status)

@@ -1,4 +1,5 @@
 """Suite files: shipped suites load; every malformed class is one line, exit 2, nothing written."""
+
 import subprocess
 import sys
 
@@ -20,8 +21,9 @@ duration = [0.5]
 
 
 def _bench(args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "mpcbench", "bench", *args], capture_output=True, text=True,
-                          cwd=cwd, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "mpcbench", "bench", *args], capture_output=True, text=True, cwd=cwd, timeout=300
+    )
 
 
 class _Result:
@@ -32,6 +34,7 @@ class _Result:
 def _bench_in_process(capsys, args):
     """`mpcbench bench ARGS` through the CLI's own main (exit code and streams as a user sees them)."""
     from mpcbench.cli.main import main
+
     code = main(["bench", *args])
     cap = capsys.readouterr()
     return _Result(code, cap.out, cap.err)
@@ -41,7 +44,7 @@ def _bench_in_process(capsys, args):
 def test_shipped_suites_load_and_expand(name):
     s = suites.load_suite(name)
     cs, notes, checks = expand.expand(s)
-    assert cs and len({tuple(c.key) for c in cs}) == len(cs)   # keys unique
+    assert cs and len({tuple(c.key) for c in cs}) == len(cs)  # keys unique
     assert all(c.config_hash for c in cs)
 
 
@@ -49,12 +52,15 @@ def test_quick_covers_every_controller_and_backend_family():
     s = suites.load_suite("quick")
     cs, _, _ = expand.expand(s)
     from mpcbench.harness.plan.estimates import _spec_family
+
     fams = {_spec_family(c) for c in cs}
     assert {"ipopt", "sqp", "rti", "cvxpy"} <= fams
     assert {"offline-gp-mpc", "online-gp-mpc"} <= {c.controller for c in cs}
     assert len({c.support_size for c in cs if c.controller == "offline-gp-mpc"}) == 3
-    dist = {c.problem: suites.load_suite("quick").problem_data[c.problem].get("disturbance", {}).get("kind", "none")
-            for c in cs}
+    dist = {
+        c.problem: suites.load_suite("quick").problem_data[c.problem].get("disturbance", {}).get("kind", "none")
+        for c in cs
+    }
     assert "none" in dist.values() and any(v != "none" for v in dist.values())
 
 
@@ -63,6 +69,7 @@ def test_paper_suite_axes():
     cs, notes, _ = expand.expand(s)
     assert len(s.problems) == 7 and len(s.controllers) == 5 and s.repeats == 3
     from mpcbench.spec.catalog import index
+
     assert set(s.solvers) == set(index("solvers"))
     assert {c.support_size for c in cs if c.controller == "offline-gp-mpc"} == {10, 20, 40, 80}
 
@@ -90,7 +97,9 @@ def test_expansion_counts_and_interleaving(tmp_path):
 
 def test_exclude_and_axes_from_the_command_line(tmp_path):
     f = tmp_path / "t3.toml"
-    f.write_text(GOOD.format(id="t3") .replace("[overrides]", 'exclude = [{ controller = "online-gp-mpc" }]\n[overrides]'))
+    f.write_text(
+        GOOD.format(id="t3").replace("[overrides]", 'exclude = [{ controller = "online-gp-mpc" }]\n[overrides]')
+    )
     cs, _, _ = expand.expand(suites.load_suite(str(f)))
     assert "online-gp-mpc" not in {c.controller for c in cs}
     cs, _, _ = expand.expand(suites.load_suite(str(f), axes={"support_sizes": [7], "controllers": ["offline-gp-mpc"]}))
@@ -102,14 +111,23 @@ def test_exclude_and_axes_from_the_command_line(tmp_path):
 def test_exclude_matches_override_values_and_lists(tmp_path):
     """A horizon sweep at one M only: exclude entries name an [overrides] axis, values may be lists (any of)."""
     f = tmp_path / "t4.toml"
-    f.write_text('id = "t4"\nproblems = ["lemniscate"]\ncontrollers = ["offline-gp-mpc"]\nsolvers = ["ipopt", "rti-daqp"]\n'
-                 'support_sizes = [10, 20]\ntiming = false\n'
-                 'exclude = [{ horizon = [10, 20], support_size = 10 }, { horizon = 20, solver = "ipopt" }]\n'
-                 '[overrides]\nhorizon = [5, 10, 20]\nduration = [0.5]\n')
+    f.write_text(
+        'id = "t4"\nproblems = ["lemniscate"]\ncontrollers = ["offline-gp-mpc"]\nsolvers = ["ipopt", "rti-daqp"]\n'
+        "support_sizes = [10, 20]\ntiming = false\n"
+        'exclude = [{ horizon = [10, 20], support_size = 10 }, { horizon = 20, solver = "ipopt" }]\n'
+        "[overrides]\nhorizon = [5, 10, 20]\nduration = [0.5]\n"
+    )
     cs, _, _ = expand.expand(suites.load_suite(str(f)))
     got = sorted((c.overrides["horizon"], c.support_size, c.preset) for c in cs)
-    assert got == [(5, 10, "ipopt"), (5, 10, "rti-daqp"), (5, 20, "ipopt"), (5, 20, "rti-daqp"),
-                   (10, 20, "ipopt"), (10, 20, "rti-daqp"), (20, 20, "rti-daqp")]
+    assert got == [
+        (5, 10, "ipopt"),
+        (5, 10, "rti-daqp"),
+        (5, 20, "ipopt"),
+        (5, 20, "rti-daqp"),
+        (10, 20, "ipopt"),
+        (10, 20, "rti-daqp"),
+        (20, 20, "rti-daqp"),
+    ]
 
 
 BAD = [
@@ -118,27 +136,53 @@ BAD = [
     ("empty axis", "problems = []\n", "problems: expected a non-empty list"),
     ("unknown problem", 'problems = ["lemniscat"]\n', "did you mean 'lemniscate'"),
     ("unknown controller", 'problems = ["lemniscate"]\ncontrollers = ["gp-mpc"]\n', "controllers: expected controller"),
-    ("unknown preset", 'problems = ["lemniscate"]\ncontrollers = ["nominal-mpc"]\nsolvers = ["ipopt2"]\n',
-     "solvers: expected solver preset names"),
+    (
+        "unknown preset",
+        'problems = ["lemniscate"]\ncontrollers = ["nominal-mpc"]\nsolvers = ["ipopt2"]\n',
+        "solvers: expected solver preset names",
+    ),
     ("bad M", 'problems = ["lemniscate"]\nsupport_sizes = [0]\n', "support_sizes: expected integers >= 1, got 0"),
     ("repeated value", 'problems = ["lemniscate", "lemniscate"]\n', "without repeats"),
     ("bad override value", 'problems = ["lemniscate"]\n[overrides]\nhorizon = [0]\n', "overrides.horizon: expected"),
     ("unknown override", 'problems = ["lemniscate"]\n[overrides]\nhorizn = [5]\n', "did you mean 'horizon'"),
-    ("override not a list", 'problems = ["lemniscate"]\n[overrides]\nhorizon = 5\n', "overrides.horizon: expected a non-empty list"),
+    (
+        "override not a list",
+        'problems = ["lemniscate"]\n[overrides]\nhorizon = 5\n',
+        "overrides.horizon: expected a non-empty list",
+    ),
     ("bad cores", 'problems = ["lemniscate"]\n[machine]\ncores = 0\n', "machine.cores: expected an integer >= 1"),
     ("unknown machine key", 'problems = ["lemniscate"]\n[machine]\ncpus = 1\n', "machine.cpus: expected no such key"),
-    ("bad deadline", 'problems = ["lemniscate"]\n[select]\ndeadline_ms = -1\n', "select.deadline_ms: expected a number > 0"),
+    (
+        "bad deadline",
+        'problems = ["lemniscate"]\n[select]\ndeadline_ms = -1\n',
+        "select.deadline_ms: expected a number > 0",
+    ),
     ("bad exclude", 'problems = ["lemniscate"]\nexclude = [{ problme = "lemniscate" }]\n', "exclude[0].problme"),
-    ("exclude unknown problem", 'problems = ["lemniscate"]\nexclude = [{ problem = "lemniscat" }]\n',
-     "exclude[0].problem: expected a problem name"),
-    ("exclude override value not on the axis", 'problems = ["lemniscate"]\nexclude = [{ horizon = 7 }]\n'
-     '[overrides]\nhorizon = [5, 10]\n', "exclude[0].horizon: expected a value of overrides.horizon"),
-    ("exclude key neither axis nor override", 'problems = ["lemniscate"]\nexclude = [{ horizon = 5 }]\n',
-     "exclude[0].horizon: expected no such key"),
-    ("exclude empty list", 'problems = ["lemniscate"]\nexclude = [{ solver = [] }]\n',
-     "exclude[0].solver: expected a value or a non-empty list"),
-    ("exclude list with a bad name", 'problems = ["lemniscate"]\nexclude = [{ solver = ["ipopt", "ipot"] }]\n',
-     "exclude[0].solver: expected a solver preset name"),
+    (
+        "exclude unknown problem",
+        'problems = ["lemniscate"]\nexclude = [{ problem = "lemniscat" }]\n',
+        "exclude[0].problem: expected a problem name",
+    ),
+    (
+        "exclude override value not on the axis",
+        'problems = ["lemniscate"]\nexclude = [{ horizon = 7 }]\n[overrides]\nhorizon = [5, 10]\n',
+        "exclude[0].horizon: expected a value of overrides.horizon",
+    ),
+    (
+        "exclude key neither axis nor override",
+        'problems = ["lemniscate"]\nexclude = [{ horizon = 5 }]\n',
+        "exclude[0].horizon: expected no such key",
+    ),
+    (
+        "exclude empty list",
+        'problems = ["lemniscate"]\nexclude = [{ solver = [] }]\n',
+        "exclude[0].solver: expected a value or a non-empty list",
+    ),
+    (
+        "exclude list with a bad name",
+        'problems = ["lemniscate"]\nexclude = [{ solver = ["ipopt", "ipot"] }]\n',
+        "exclude[0].solver: expected a solver preset name",
+    ),
     ("bad bool", 'problems = ["lemniscate"]\ntiming = "yes"\n', "timing: expected true or false"),
     ("syntax", 'problems = ["lemniscate"\n', "(syntax): expected valid TOML"),
 ]
@@ -168,10 +212,12 @@ def test_non_utf8_suite_and_id_mismatch_and_bad_flags(tmp_path, capsys):
     assert r.returncode == 2 and "id: expected the file's stem 'named'" in r.stderr
     good = tmp_path / "ok.toml"
     good.write_text(GOOD.format(id="ok"))
-    for flags, frag in ((["--support-sizes", "ten"], "--support-sizes: expected comma-separated integers"),
-                        (["--repeats", "0"], "--repeats: expected an integer >= 1"),
-                        (["--problems", "nowhere"], "--problems: expected problem names"),
-                        (["--suite", "nosuch"], "--suite: expected a suite name")):
+    for flags, frag in (
+        (["--support-sizes", "ten"], "--support-sizes: expected comma-separated integers"),
+        (["--repeats", "0"], "--repeats: expected an integer >= 1"),
+        (["--problems", "nowhere"], "--problems: expected problem names"),
+        (["--suite", "nosuch"], "--suite: expected a suite name"),
+    ):
         args = ["--suite", str(good), "--out", str(tmp_path / "s")] + flags
         r = _bench_in_process(capsys, args)
         assert r.returncode == 2 and frag in r.stderr and len(r.stderr.strip().splitlines()) == 1, (flags, r.stderr)
@@ -185,7 +231,7 @@ def test_suites_dir_and_dry_run_write_nothing(tmp_path):
     out = tmp_path / "store"
     r = _bench(["--suite", "mysuite", "--suites-dir", str(d), "--out", str(out), "--dry-run"])
     assert r.returncode == 0, r.stderr
-    assert "[4/4]" in r.stdout and "[5/" not in r.stdout      # pid, offline M = 5 and 10, online M = 10
+    assert "[4/4]" in r.stdout and "[5/" not in r.stdout  # pid, offline M = 5 and 10, online M = 10
     assert "online-gp-mpc M = 5 left out" in r.stdout and "estimated" in r.stdout
     assert not out.exists()
 
@@ -198,6 +244,7 @@ def test_shipped_suites_found_outside_checkout(tmp_path):
 
 def test_more_cores_than_available_is_refused_before_anything_is_written(tmp_path, capsys):
     import os
+
     f = tmp_path / "big.toml"
     n = len(os.sched_getaffinity(0))
     f.write_text(f'id = "big"\nproblems = ["lemniscate"]\ncontrollers = ["pid"]\n[machine]\ncores = {n + 1}\n')

@@ -1,6 +1,7 @@
 """What a user hands the harness is refused at load, in one line (exit 2), the same in ``bench --dry-run``
 and ``bench``; what `select` writes runs; the deployed controller's Python API checks its arguments.
 See docs/validation.md."""
+
 from __future__ import annotations
 
 import json
@@ -45,16 +46,18 @@ def _one_line_exit_2(code, err, *fragments):
 @pytest.mark.parametrize("flag", ["--dry-run", None])
 def test_support_size_that_removes_every_gp_cell_is_exit_2(tmp_path, capsys, flag):
     out = tmp_path / "store"
-    code, _, err = _bench(capsys, "--suite", "quick", "--support-sizes", "501", "--out", str(out),
-                          *([flag] if flag else []))
+    code, _, err = _bench(
+        capsys, "--suite", "quick", "--support-sizes", "501", "--out", str(out), *([flag] if flag else [])
+    )
     _one_line_exit_2(code, err, "--support-sizes", "offline-gp-mpc", "gp.n_samples")
-    assert "quick.toml" not in err[0]           # the flag is named, not the suite file
+    assert "quick.toml" not in err[0]  # the flag is named, not the suite file
     assert not out.exists()
 
 
 def test_support_size_that_removes_online_only_is_exit_2(tmp_path, capsys):
-    code, _, err = _bench(capsys, "--suite", "quick", "--support-sizes", "5", "--controllers", "online-gp-mpc",
-                          "--dry-run")
+    code, _, err = _bench(
+        capsys, "--suite", "quick", "--support-sizes", "5", "--controllers", "online-gp-mpc", "--dry-run"
+    )
     _one_line_exit_2(code, err, "--support-sizes", "online-gp-mpc", "online window")
 
 
@@ -62,6 +65,7 @@ def test_support_size_that_removes_online_only_is_exit_2(tmp_path, capsys):
 def _acados_unavailable() -> bool:
     from mpcbench.backends import availability
     from mpcbench.spec.catalog import get_preset
+
     return not availability(get_preset("acados-rti"))[0]
 
 
@@ -69,14 +73,16 @@ def _acados_unavailable() -> bool:
 @pytest.mark.parametrize("flag", ["--dry-run", None])
 def test_named_unavailable_preset_is_exit_2_with_the_install_hint(tmp_path, capsys, flag):
     out = tmp_path / "store"
-    code, _, err = _bench(capsys, "--suite", "quick", "--solvers", "acados-rti,ipopt", "--out", str(out),
-                          *([flag] if flag else []))
+    code, _, err = _bench(
+        capsys, "--suite", "quick", "--solvers", "acados-rti,ipopt", "--out", str(out), *([flag] if flag else [])
+    )
     _one_line_exit_2(code, err, "--solvers", "acados-rti", "peers install acados")
     assert not out.exists()
 
 
 class _NoSpawn:
     """An executor that must not be asked to run anything (fails the test if it is)."""
+
     isolates_timing = False
     max_in_flight = 1
 
@@ -87,6 +93,7 @@ class _NoSpawn:
         self.submitted.append(spec)
         f = Future()
         from mpcbench.harness.run import cells
+
         f.set_result(cells.failed(spec, "error", "not expected to run"))
         return f
 
@@ -95,8 +102,10 @@ class _NoSpawn:
 def test_listed_unavailable_preset_is_recorded_without_a_process(tmp_path, capsys):
     from mpcbench.harness.run.runner import dry_run, run_bench
     from mpcbench.harness.store.reader import load_store
-    f = _suite(tmp_path, 'problems = ["lemniscate"]\ncontrollers = ["nominal-mpc"]\nsolvers = ["acados-rti"]\n'
-               "timing = false\n")
+
+    f = _suite(
+        tmp_path, 'problems = ["lemniscate"]\ncontrollers = ["nominal-mpc"]\nsolvers = ["acados-rti"]\ntiming = false\n'
+    )
     s = suites.load_suite(str(f))
     lines: list = []
     dry_run(s, tmp_path / "none", echo=lambda *a, **k: lines.append(a[0]))
@@ -110,12 +119,16 @@ def test_listed_unavailable_preset_is_recorded_without_a_process(tmp_path, capsy
 
 
 # ---- issue 18 point 9, issue 19 point 15: refused at load, the flag named ----------------------------------
-@pytest.mark.parametrize("args,fragment", [
-    (["--controllers", "pidd"], "--controllers"),
-    (["--problems", "nope"], "--problems"),
-    (["--solvers", "sqp-qpsolvers-bogus"], "--solvers"),
-    (["--repeats", "10000000"], "at most 20000 cells"),
-], ids=["controllers", "problems", "solvers", "repeats-1e7"])
+@pytest.mark.parametrize(
+    "args,fragment",
+    [
+        (["--controllers", "pidd"], "--controllers"),
+        (["--problems", "nope"], "--problems"),
+        (["--solvers", "sqp-qpsolvers-bogus"], "--solvers"),
+        (["--repeats", "10000000"], "at most 20000 cells"),
+    ],
+    ids=["controllers", "problems", "solvers", "repeats-1e7"],
+)
 def test_cli_axis_errors_name_the_flag(capsys, args, fragment):
     code, _, err = _bench(capsys, "--suite", "quick", *args, "--dry-run")
     _one_line_exit_2(code, err, fragment)
@@ -123,29 +136,64 @@ def test_cli_axis_errors_name_the_flag(capsys, args, fragment):
         assert err[0].startswith(f"mpcbench: error: {fragment}:"), err
 
 
-@pytest.mark.parametrize("body,fragments", [
-    ('problems = ["lemniscate"]\ncontrollers = ["pid"]\nsolvers = ["nope.toml"]\n', ["nope.toml"]),
-    ('problems = ["lemniscate"]\ncontrollers = ["pid"]\nsolvers = ["/etc/passwd.toml"]\n', ["/etc/passwd.toml"]),
-    ('problems = ["lemniscate"]\ncontrollers = ["nominal-mpc"]\nsolvers = ["sqp-qpsolvers-bogus"]\n',
-     ["solvers", "qpsolvers finds here"]),
-    ('problems = ["lemniscate"]\ncontrollers = ["pid"]\nexclude = [{ problem = "lemniscate" }]\n',
-     ["exclude", "pid"]),
-    ('problems = ["lemniscate"]\ncontrollers = ["pid"]\n[machine]\ncores = 1000\n', ["machine.cores", "1000"]),
-    ('problems = ["lemniscate"]\ncontrollers = ["pid"]\nrepeats = 10000000\n', ["at most 20000 cells"]),
-    ('problems = ["lemniscate"]\ncontrollers = ["pid"]\ngp_seeds = [' + ", ".join(map(str, range(1000)))
-     + ']\nnoise_seeds = [' + ", ".join(map(str, range(10000))) + "]\n", ["at most 20000 cells"]),
-    ('problems = ["lemniscate"]\ncontrollers = ["pid"]\n[overrides]\nduration = [1.0, 1]\n',
-     ["overrides.duration", "distinct values"]),
-    ('problems = ["lemniscate"]\ncontrollers = ["pid"]\n[overrides]\nR = [1e-6]\n"weights.R" = [1e-3]\n',
-     ["overrides.weights.R", "one axis per problem field"]),
-    ('problems = ["lemniscate"]\ncontrollers = ["pid"]\n[select]\ndeadline_ms = 1' + "0" * 400 + "\n",
-     ["select.deadline_ms", "2^63"]),
-    ('problems = ["lemniscate"]\ncontrollers = ["pid"]\nx = ' + "[" * 5000 + "]" * 5000 + "\n", ["nested"]),
-    ('problems = ["lemniscate"]\ncontrollers = ["pid"]\nx = ' + "{a = " * 5000 + "1" + "}" * 5000 + "\n",
-     ["nested"]),
-    ('problems = ["lemniscate"]\ncontrollers = ["pid"]\n' + ".".join(["a"] * 3000) + " = 1\n", ["nested"]),
-], ids=["pid-missing-solver", "passwd", "bogus-generated", "exclude-all", "cores-1000", "repeats-1e7", "seeds-1e7",
-        "repeat-values", "two-axes-one-field", "huge-int", "deep-array", "deep-table", "deep-dotted"])
+@pytest.mark.parametrize(
+    "body,fragments",
+    [
+        ('problems = ["lemniscate"]\ncontrollers = ["pid"]\nsolvers = ["nope.toml"]\n', ["nope.toml"]),
+        ('problems = ["lemniscate"]\ncontrollers = ["pid"]\nsolvers = ["/etc/passwd.toml"]\n', ["/etc/passwd.toml"]),
+        (
+            'problems = ["lemniscate"]\ncontrollers = ["nominal-mpc"]\nsolvers = ["sqp-qpsolvers-bogus"]\n',
+            ["solvers", "qpsolvers finds here"],
+        ),
+        (
+            'problems = ["lemniscate"]\ncontrollers = ["pid"]\nexclude = [{ problem = "lemniscate" }]\n',
+            ["exclude", "pid"],
+        ),
+        ('problems = ["lemniscate"]\ncontrollers = ["pid"]\n[machine]\ncores = 1000\n', ["machine.cores", "1000"]),
+        ('problems = ["lemniscate"]\ncontrollers = ["pid"]\nrepeats = 10000000\n', ["at most 20000 cells"]),
+        (
+            'problems = ["lemniscate"]\ncontrollers = ["pid"]\ngp_seeds = ['
+            + ", ".join(map(str, range(1000)))
+            + "]\nnoise_seeds = ["
+            + ", ".join(map(str, range(10000)))
+            + "]\n",
+            ["at most 20000 cells"],
+        ),
+        (
+            'problems = ["lemniscate"]\ncontrollers = ["pid"]\n[overrides]\nduration = [1.0, 1]\n',
+            ["overrides.duration", "distinct values"],
+        ),
+        (
+            'problems = ["lemniscate"]\ncontrollers = ["pid"]\n[overrides]\nR = [1e-6]\n"weights.R" = [1e-3]\n',
+            ["overrides.weights.R", "one axis per problem field"],
+        ),
+        (
+            'problems = ["lemniscate"]\ncontrollers = ["pid"]\n[select]\ndeadline_ms = 1' + "0" * 400 + "\n",
+            ["select.deadline_ms", "2^63"],
+        ),
+        ('problems = ["lemniscate"]\ncontrollers = ["pid"]\nx = ' + "[" * 5000 + "]" * 5000 + "\n", ["nested"]),
+        (
+            'problems = ["lemniscate"]\ncontrollers = ["pid"]\nx = ' + "{a = " * 5000 + "1" + "}" * 5000 + "\n",
+            ["nested"],
+        ),
+        ('problems = ["lemniscate"]\ncontrollers = ["pid"]\n' + ".".join(["a"] * 3000) + " = 1\n", ["nested"]),
+    ],
+    ids=[
+        "pid-missing-solver",
+        "passwd",
+        "bogus-generated",
+        "exclude-all",
+        "cores-1000",
+        "repeats-1e7",
+        "seeds-1e7",
+        "repeat-values",
+        "two-axes-one-field",
+        "huge-int",
+        "deep-array",
+        "deep-table",
+        "deep-dotted",
+    ],
+)
 @pytest.mark.parametrize("dry", [True, False])
 def test_suite_refused_at_load_the_same_in_dry_run_and_bench(tmp_path, capsys, body, fragments, dry):
     f = _suite(tmp_path, body)
@@ -173,6 +221,7 @@ def test_measurement_settings_change_the_config_hash(tmp_path):
     def hashes(extra):
         f = _suite(tmp_path, base + extra)
         return [c.config_hash for c in expand.expand(suites.load_suite(str(f)))[0]]
+
     h_timed = hashes("timing = true\n[machine]\ncores = 1\n")
     h_untimed = hashes("timing = false\n[machine]\ncores = 1\n")
     h_two = hashes("timing = true\n[machine]\ncores = 2\n")
@@ -187,11 +236,29 @@ def test_measurement_settings_change_the_config_hash(tmp_path):
 
 def test_default_measurement_keeps_the_hash_of_older_rows():
     """Defaults (timed, 1 core, shared cache, one at a time) add nothing: stores measured so keep resuming."""
-    spec = {"controller": "pid", "support_size": None, "gp_seed": 0, "noise_seed": 0, "overrides": {},
-            "timed": True, "cores": 1, "compile_cache": "shared", "setup_warm": False}
+    spec = {
+        "controller": "pid",
+        "support_size": None,
+        "gp_seed": 0,
+        "noise_seed": 0,
+        "overrides": {},
+        "timed": True,
+        "cores": 1,
+        "compile_cache": "shared",
+        "setup_warm": False,
+    }
     old = __import__("mpcbench.harness.store.schema", fromlist=["x"]).short_hash(
-        {"problem": {}, "preset": None, "controller": "pid", "support_size": None, "gp_seed": 0, "noise_seed": 0,
-         "overrides": {}, "versions": {}})
+        {
+            "problem": {},
+            "preset": None,
+            "controller": "pid",
+            "support_size": None,
+            "gp_seed": 0,
+            "noise_seed": 0,
+            "overrides": {},
+            "versions": {},
+        }
+    )
     assert expand.config_hash({}, None, spec, {}) == old
     assert expand.config_hash({}, None, dict(spec, cores=2), {}) != old
 
@@ -199,11 +266,13 @@ def test_default_measurement_keeps_the_hash_of_older_rows():
 # ---- issue 18 point 10: why timed cells run one at a time ---------------------------------------------------
 def test_runner_says_why_timed_cells_run_one_at_a_time(tmp_path):
     from mpcbench.harness.run.runner import run_bench
+
     f = _suite(tmp_path, 'problems = ["lemniscate"]\ncontrollers = ["pid"]\ntiming = true\n')
     s = suites.load_suite(str(f))
 
     class Pool(_NoSpawn):
         max_in_flight = 4
+
     lines: list = []
     run_bench(s, tmp_path / "st", Pool(), progress="lines", echo=lambda *a, **k: lines.append(a[0]))
     note = [ln for ln in lines if "one at a time" in ln]
@@ -238,6 +307,7 @@ def test_bench_defaults_to_out_suite_and_refuses_a_foreign_store(tmp_path, capsy
 
 def test_default_store_is_refused_when_ambiguous_or_absent(tmp_path, monkeypatch):
     from mpcbench.cli.commands import default_store
+
     monkeypatch.chdir(tmp_path)
     with pytest.raises(UserError, match="no store under"):
         default_store(None)
@@ -251,8 +321,10 @@ def test_default_store_is_refused_when_ambiguous_or_absent(tmp_path, monkeypatch
 
 # ---- issue 18 point 7: select keeps the last good deployment ------------------------------------------------
 def _good_store(path):
-    rows = [row(controller="offline-gp-mpc", solver="ipopt", M=20, cycle_ms_p99=4.0),
-            row(controller="nominal-mpc", solver="ipopt", M=None, cycle_ms_p99=3.0, pos_rmse=0.02)]
+    rows = [
+        row(controller="offline-gp-mpc", solver="ipopt", M=20, cycle_ms_p99=4.0),
+        row(controller="nominal-mpc", solver="ipopt", M=None, cycle_ms_p99=3.0, pos_rmse=0.02),
+    ]
     return write_store(path, rows, presets=("ipopt",))
 
 
@@ -266,7 +338,7 @@ def test_select_with_nothing_feasible_keeps_the_last_deployment(tmp_path, capsys
     assert code == 1 and dep.read_text() == good
     failed = st / "selection-failed.txt"
     assert failed.is_file() and "deadline" in failed.read_text() and "kept the last good" in out
-    assert main(["select", str(st)]) == 0 and not failed.exists()        # a good selection clears it
+    assert main(["select", str(st)]) == 0 and not failed.exists()  # a good selection clears it
     assert main(["select", str(st), "--deadline-ms", "0.001", "--replace"]) == 1 and not dep.exists()
 
 
@@ -280,6 +352,7 @@ def test_select_names_the_core_filter(tmp_path, capsys):
 # ---- issue 18 point 8: identical copies are not replacements -----------------------------------------------
 def test_identical_shadowing_files_are_not_announced(tmp_path, capsys, monkeypatch):
     from mpcbench.spec import catalog
+
     monkeypatch.chdir(tmp_path)
     monkeypatch.setattr(catalog, "_ANNOUNCED", set())
     (tmp_path / "problems").mkdir()
@@ -294,14 +367,21 @@ def test_identical_shadowing_files_are_not_announced(tmp_path, capsys, monkeypat
 
 
 # ---- issue 19 points 7, 9, 11: deployment files -------------------------------------------------------------
-OVERRIDE_KINDS = [   # (override as a suite writes it, problem attribute, expected value)
-    ("R", 1e-4, "R", (1e-4,) * 6), ("weights.R", 1e-4, "R", (1e-4,) * 6),
+OVERRIDE_KINDS = [  # (override as a suite writes it, problem attribute, expected value)
+    ("R", 1e-4, "R", (1e-4,) * 6),
+    ("weights.R", 1e-4, "R", (1e-4,) * 6),
     ("Q", [2.0, 2.0, 2.0, 2.0, 0.1, 0.1, 0.1, 0.1], "Q", (2.0, 2.0, 2.0, 2.0, 0.1, 0.1, 0.1, 0.1)),
-    ("thrust", 30.0, "thrust_limit", 30.0), ("limits.thrust", 30.0, "thrust_limit", 30.0),
-    ("noise_std", [0.0] * 8, "noise_std", (0.0,) * 8), ("plant_substeps", 4, "plant_substeps", 4),
-    ("duration", 5.0, "duration", 5.0), ("dt", 0.1, "dt", 0.1), ("horizon", 8, "horizon", 8),
-    ("n_samples", 80, "gp.n_samples", 80), ("gp.n_samples", 80, "gp.n_samples", 80),
-    ("restarts", 2, "gp.restarts", 2), ("online_window", 4, "gp.online_window", 4),
+    ("thrust", 30.0, "thrust_limit", 30.0),
+    ("limits.thrust", 30.0, "thrust_limit", 30.0),
+    ("noise_std", [0.0] * 8, "noise_std", (0.0,) * 8),
+    ("plant_substeps", 4, "plant_substeps", 4),
+    ("duration", 5.0, "duration", 5.0),
+    ("dt", 0.1, "dt", 0.1),
+    ("horizon", 8, "horizon", 8),
+    ("n_samples", 80, "gp.n_samples", 80),
+    ("gp.n_samples", 80, "gp.n_samples", 80),
+    ("restarts", 2, "gp.restarts", 2),
+    ("online_window", 4, "gp.online_window", 4),
 ]
 
 
@@ -311,15 +391,19 @@ def test_what_select_writes_runs(tmp_path, key, value, attr, want):
     from mpcbench.harness.select.deploy import deployed_problem, load_deployment
     from mpcbench.harness.select.deployment_file import select_deployment
     from mpcbench.spec.catalog import get_problem
+
     pb = get_problem("lemniscate")
     # the suite accepts the override (same validation as bench)
-    f = _suite(tmp_path, f'problems = ["lemniscate"]\ncontrollers = ["nominal-mpc"]\n[overrides]\n"{key}" = '
-               f"[{json.dumps(value)}]\n")
+    f = _suite(
+        tmp_path,
+        f'problems = ["lemniscate"]\ncontrollers = ["nominal-mpc"]\n[overrides]\n"{key}" = [{json.dumps(value)}]\n',
+    )
     s = suites.load_suite(str(f))
     ov = json.dumps({key: value}, separators=(",", ":"), sort_keys=True)
     assert s.overrides == {key: [value]}
-    st = write_store(tmp_path / "st", [row(controller="nominal-mpc", solver="ipopt", M=None, overrides=ov)],
-                     presets=("ipopt",))
+    st = write_store(
+        tmp_path / "st", [row(controller="nominal-mpc", solver="ipopt", M=None, overrides=ov)], presets=("ipopt",)
+    )
     _, out = select_deployment(st)
     dep = load_deployment(out["deployment"])
     got = deployed_problem(dep, pb)
@@ -332,9 +416,19 @@ def test_what_select_writes_runs(tmp_path, key, value, attr, want):
 def _deployment(tmp_path, **edit) -> Path:
     """A valid deployment.toml (nominal-mpc / rti-proxqp) with ``edit`` applied (dotted keys)."""
     import tomlkit
+
     preset = tomllib.loads((ROOT / "solvers" / "rti-proxqp.toml").read_text())
-    doc = {"schema_version": 1, "controller": "offline-gp-mpc", "solver": "rti-proxqp", "support_size": 10,
-           "overrides": {}, "preset": preset, "gp": {"seed": 0}, "problems": [{"id": "lemniscate"}], "evidence": {}}
+    doc = {
+        "schema_version": 1,
+        "controller": "offline-gp-mpc",
+        "solver": "rti-proxqp",
+        "support_size": 10,
+        "overrides": {},
+        "preset": preset,
+        "gp": {"seed": 0},
+        "problems": [{"id": "lemniscate"}],
+        "evidence": {},
+    }
     for k, v in edit.items():
         cur = doc
         parts = k.split("__")
@@ -346,25 +440,36 @@ def _deployment(tmp_path, **edit) -> Path:
     return f
 
 
-@pytest.mark.parametrize("edit,key", [
-    ({"schema_version": 99}, "schema_version"), ({"schema_version": "one"}, "schema_version"),
-    ({"overrides__duration": -1.0}, "overrides.duration"), ({"overrides__duration": math.nan}, "overrides.duration"),
-    ({"overrides__duration": 1e12}, "overrides.duration"), ({"overrides__dt": 0.0}, "overrides.dt"),
-    ({"overrides__horizon": 0}, "overrides.horizon"), ({"overrides__R": "x"}, "overrides.R"),
-    ({"overrides__R": math.nan}, "overrides.R"), ({"overrides__nonsense": 1.0}, "overrides.nonsense"),
-    ({"gp__n_samples": "many"}, "gp.n_samples"), ({"gp__n_samples": 100_000_000}, "gp.n_samples"),
-    ({"preset__native__eps_abs": "x"}, "preset.native.eps_abs"),
-    ({"preset__native__no_such_setting": 1}, "preset.native.no_such_setting"),
-    ({"preset__options__no_such_option": 1}, "preset.options.no_such_option"),
-    ({"support_size": 10_000}, "support_size"),
-])
+@pytest.mark.parametrize(
+    "edit,key",
+    [
+        ({"schema_version": 99}, "schema_version"),
+        ({"schema_version": "one"}, "schema_version"),
+        ({"overrides__duration": -1.0}, "overrides.duration"),
+        ({"overrides__duration": math.nan}, "overrides.duration"),
+        ({"overrides__duration": 1e12}, "overrides.duration"),
+        ({"overrides__dt": 0.0}, "overrides.dt"),
+        ({"overrides__horizon": 0}, "overrides.horizon"),
+        ({"overrides__R": "x"}, "overrides.R"),
+        ({"overrides__R": math.nan}, "overrides.R"),
+        ({"overrides__nonsense": 1.0}, "overrides.nonsense"),
+        ({"gp__n_samples": "many"}, "gp.n_samples"),
+        ({"gp__n_samples": 100_000_000}, "gp.n_samples"),
+        ({"preset__native__eps_abs": "x"}, "preset.native.eps_abs"),
+        ({"preset__native__no_such_setting": 1}, "preset.native.no_such_setting"),
+        ({"preset__options__no_such_option": 1}, "preset.options.no_such_option"),
+        ({"support_size": 10_000}, "support_size"),
+    ],
+)
 def test_deployment_values_are_validated_before_anything_is_built(tmp_path, monkeypatch, edit, key):
     import mpcbench
     from mpcbench.control import controllers
+
     f = _deployment(tmp_path, **edit)
 
     def never(*a, **k):
         raise AssertionError("a controller was built from an invalid deployment")
+
     monkeypatch.setattr(controllers, "make_controller", never)
     with pytest.raises(UserError) as ei:
         mpcbench.load_controller(f, "lemniscate")
@@ -375,6 +480,7 @@ def test_deployment_values_are_validated_before_anything_is_built(tmp_path, monk
 def test_a_valid_deployment_file_passes_the_checks(tmp_path):
     from mpcbench.harness.select.deploy import deployed_problem, load_deployment
     from mpcbench.spec.catalog import get_problem
+
     dep = load_deployment(_deployment(tmp_path, overrides__R=1e-4))
     assert deployed_problem(dep, get_problem("lemniscate")).R == (1e-4,) * 6
 
@@ -391,25 +497,40 @@ def test_deep_deployment_toml_is_one_line(tmp_path, capsys):
 @pytest.fixture(scope="module")
 def api_ctl(tmp_path_factory):
     import mpcbench
+
     d = tmp_path_factory.mktemp("api")
     preset = tomllib.loads((ROOT / "solvers" / "rti-proxqp.toml").read_text())
     import tomlkit
+
     f = d / "deployment.toml"
-    f.write_text(tomlkit.dumps({"schema_version": 1, "controller": "nominal-mpc", "solver": "rti-proxqp",
-                                "overrides": {}, "preset": preset}))
+    f.write_text(
+        tomlkit.dumps(
+            {
+                "schema_version": 1,
+                "controller": "nominal-mpc",
+                "solver": "rti-proxqp",
+                "overrides": {},
+                "preset": preset,
+            }
+        )
+    )
     return mpcbench.load_controller(f, "lemniscate")
 
 
-@pytest.mark.parametrize("t,x,fragment", [
-    (0.0, np.zeros(6), "x: expected a finite state vector of shape (8,)"),
-    (0.0, np.zeros((8, 1)), "shape (8, 1)"),
-    (0.0, [0, 0, 0, 0, 0, 0, 0, math.nan], "non-finite entries at index [7]"),
-    (0.0, "state", "x: expected"),
-    (math.inf, np.zeros(8), "t: expected a finite time"),
-    ("now", np.zeros(8), "t: expected a time in seconds"),
-])
+@pytest.mark.parametrize(
+    "t,x,fragment",
+    [
+        (0.0, np.zeros(6), "x: expected a finite state vector of shape (8,)"),
+        (0.0, np.zeros((8, 1)), "shape (8, 1)"),
+        (0.0, [0, 0, 0, 0, 0, 0, 0, math.nan], "non-finite entries at index [7]"),
+        (0.0, "state", "x: expected"),
+        (math.inf, np.zeros(8), "t: expected a finite time"),
+        ("now", np.zeros(8), "t: expected a time in seconds"),
+    ],
+)
 def test_step_checks_shapes_finiteness(api_ctl, t, x, fragment):
     from mpcbench.harness.select.deploy import DeploymentInputError
+
     api_ctl.reset()
     with pytest.raises(DeploymentInputError) as ei:
         api_ctl.step(t, x)
@@ -418,6 +539,7 @@ def test_step_checks_shapes_finiteness(api_ctl, t, x, fragment):
 
 def test_step_checks_time_order_and_observe_shape(api_ctl):
     from mpcbench.harness.select.deploy import DeploymentInputError
+
     api_ctl.reset()
     x0 = np.asarray(api_ctl.problem.initial_state, float)
     u = api_ctl.step(0.0, x0)
@@ -428,4 +550,4 @@ def test_step_checks_time_order_and_observe_shape(api_ctl):
         api_ctl.step(0.0, x0)
     api_ctl.step(api_ctl.dt, x0)
     api_ctl.reset()
-    api_ctl.step(0.0, x0)   # reset starts the clock again
+    api_ctl.step(0.0, x0)  # reset starts the clock again

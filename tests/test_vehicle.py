@@ -1,4 +1,5 @@
 """Vehicle dynamics against hand-derived values (spec sections 2-4)."""
+
 import math
 
 import numpy as np
@@ -60,10 +61,10 @@ def test_steady_surge_speed_is_drag_balance_root():
     Tu = 4 * S * a
     p = AUV_PARAMS
     # Xu u + Xuu u^2 = Tu  (u > 0)
-    u_star = (-p.Xu + math.sqrt(p.Xu ** 2 + 4 * p.Xuu * Tu)) / (2 * p.Xuu)
+    u_star = (-p.Xu + math.sqrt(p.Xu**2 + 4 * p.Xuu * Tu)) / (2 * p.Xuu)
     step = AUV.plant_step(10, 0.05)
     x = np.zeros(8)
-    for _ in range(600):   # 30 s, far past the time constant
+    for _ in range(600):  # 30 s, far past the time constant
         x = np.asarray(step(x, F, np.zeros((3, 30)), 0)).ravel()
     assert x[4] == pytest.approx(u_star, rel=1e-6)
     assert abs(x[5]) < 1e-12 and abs(x[7]) < 1e-12
@@ -73,8 +74,9 @@ def test_rk4_error_ratio_16():
     F = np.array([2.0, 1.0, -1.0, 0.5, 1.0, 0.3])
     x0 = np.array([0, 0, 0, 0.1, 0.5, 0.1, 0.0, 0.2])
     T = 2.0
-    ref = solve_ivp(lambda t, x: np.asarray(AUV.f_nominal(x, F)).ravel(), (0, T), x0, rtol=1e-12, atol=1e-12,
-                    method="DOP853").y[:, -1]
+    ref = solve_ivp(
+        lambda t, x: np.asarray(AUV.f_nominal(x, F)).ravel(), (0, T), x0, rtol=1e-12, atol=1e-12, method="DOP853"
+    ).y[:, -1]
 
     def integrate(h):
         x = x0.copy()
@@ -89,10 +91,17 @@ def test_rk4_error_ratio_16():
 def test_plant_substeps_converge_to_fine_solution():
     F = np.array([20.0, 10.0, -5.0, 5.0, 10.0, 10.0])
     x0 = np.array([0, 0, 0, 0, 0.5, 0.2, 0.1, 0.3])
-    ref = solve_ivp(lambda t, x: np.asarray(AUV.f_plant(x, F, [40 * math.sin(t), 0, 0], 0)).ravel(), (0, 0.05),
-                    x0, rtol=1e-12, atol=1e-12, method="DOP853").y[:, -1]
+    ref = solve_ivp(
+        lambda t, x: np.asarray(AUV.f_plant(x, F, [40 * math.sin(t), 0, 0], 0)).ravel(),
+        (0, 0.05),
+        x0,
+        rtol=1e-12,
+        atol=1e-12,
+        method="DOP853",
+    ).y[:, -1]
     from mpcbench.spec.references import build_disturbance
     import casadi as ca
+
     t = ca.SX.sym("t")
     dist = build_disturbance("expression", "world", [40 * ca.sin(t), 0 * t, 0 * t], t)
     x = np.asarray(AUV.plant_step(10, 0.05)(x0, F, dist.plant_samples(0.0, 0.05, 10), 0)).ravel()

@@ -5,6 +5,7 @@ Builds ``pip wheel . --no-deps`` from a copy of the tracked files (so the checko
 from there in one child process (a few seconds). Also checks that the installed version is the
 one source, ``mpcbench.__version__``.
 """
+
 from __future__ import annotations
 
 import shutil
@@ -33,14 +34,19 @@ def wheel(tmp_path_factory) -> Path:
     src = tmp / "src"
     for rel in _tracked_files():
         if rel.startswith(("reports/", "tests/", "benchmarks/", "docs/")):
-            continue   # not part of the package; keeps the copy small
+            continue  # not part of the package; keeps the copy small
         (src / rel).parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(ROOT / rel, src / rel)
     out = tmp / "dist"
-    r = subprocess.run([sys.executable, "-m", "pip", "wheel", str(src), "--no-deps", "-q", "-w", str(out)],
-                       capture_output=True, text=True, timeout=300)
-    if r.returncode != 0 and ("No matching distribution" in r.stderr or "Could not fetch" in r.stderr
-                              or "NewConnectionError" in r.stderr):
+    r = subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", str(src), "--no-deps", "-q", "-w", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    if r.returncode != 0 and (
+        "No matching distribution" in r.stderr or "Could not fetch" in r.stderr or "NewConnectionError" in r.stderr
+    ):
         pytest.skip(f"the build backend could not be fetched (offline?): {r.stderr.strip().splitlines()[-1]}")
     assert r.returncode == 0, r.stderr
     (whl,) = out.glob("mpcbench-*.whl")
@@ -57,8 +63,11 @@ def _source_modules() -> list[str]:
 
 def test_wheel_holds_every_package_module_and_data_file(wheel):
     names = set(zipfile.ZipFile(wheel).namelist())
-    missing = [m for m in _source_modules()
-               if f"{m.replace('.', '/')}.py" not in names and f"{m.replace('.', '/')}/__init__.py" not in names]
+    missing = [
+        m
+        for m in _source_modules()
+        if f"{m.replace('.', '/')}.py" not in names and f"{m.replace('.', '/')}/__init__.py" not in names
+    ]
     assert not missing, f"modules not in the wheel: {missing}"
     for folder, package in (("problems", "problems"), ("solvers", "solvers"), ("suites", "suites")):
         data = sorted(p.name for p in (ROOT / folder).glob("*.toml"))
@@ -67,19 +76,30 @@ def test_wheel_holds_every_package_module_and_data_file(wheel):
 
 def test_every_module_imports_from_the_installed_wheel(wheel, tmp_path):
     site = tmp_path / "site"
-    r = subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(site), str(wheel)],
-                       capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        [sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(site), str(wheel)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 0, r.stderr
     modules = [m for m in _source_modules() if m not in NOT_IMPORTABLE_HERE]
-    code = ("import importlib, importlib.metadata as md, sys\n"
-            f"for m in {modules!r}:\n"
-            "    mod = importlib.import_module(m)\n"
-            f"    assert mod.__file__.startswith({str(site)!r}), (m, mod.__file__)\n"
-            "import mpcbench\n"
-            "assert md.version('mpcbench') == mpcbench.__version__, (md.version('mpcbench'), mpcbench.__version__)\n"
-            "print(len(sys.modules))\n")
+    code = (
+        "import importlib, importlib.metadata as md, sys\n"
+        f"for m in {modules!r}:\n"
+        "    mod = importlib.import_module(m)\n"
+        f"    assert mod.__file__.startswith({str(site)!r}), (m, mod.__file__)\n"
+        "import mpcbench\n"
+        "assert md.version('mpcbench') == mpcbench.__version__, (md.version('mpcbench'), mpcbench.__version__)\n"
+        "print(len(sys.modules))\n"
+    )
     env_path = [str(site)] + [p for p in sys.path if p and Path(p).resolve() != ROOT]
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=tmp_path,
-                       env={"PYTHONPATH": ":".join(env_path), "PATH": "/usr/bin:/bin", "HOME": str(tmp_path),
-                            "MPLBACKEND": "Agg"})
+    r = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=tmp_path,
+        env={"PYTHONPATH": ":".join(env_path), "PATH": "/usr/bin:/bin", "HOME": str(tmp_path), "MPLBACKEND": "Agg"},
+    )
     assert r.returncode == 0, r.stderr[-3000:]

@@ -11,6 +11,7 @@ cross-checks; ``solvers = "all"`` is every preset file, whatever is installed he
 preset files and ``SUPPORT_SIZES`` of ``benchmarks/test_step_timing.py`` (timing-suite cases), and
 the argparse parser of `mpcbench.cli.main` (which command takes which directory flag).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -23,13 +24,18 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED_SUITES = ("quick", "speed", "paper", "paper-tables")
 # file -> the blocks it holds
-FILES = {"README.md": ("quick-count",), "docs/suites.md": ("suites",), "docs/timing-method.md": ("timing-cases",),
-         "docs/cli.md": ("dir-flags",)}
+FILES = {
+    "README.md": ("quick-count",),
+    "docs/suites.md": ("suites",),
+    "docs/timing-method.md": ("timing-cases",),
+    "docs/cli.md": ("dir-flags",),
+}
 
 
 def _suites() -> dict:
     from mpcbench.harness.plan import expand
     from mpcbench.harness.plan.suites import load_suite
+
     out = {}
     for name in SHIPPED_SUITES:
         suite = load_suite(str(ROOT / "suites" / f"{name}.toml"))
@@ -44,24 +50,35 @@ def _m(suite) -> str:
 
 def suites_table() -> str:
     """One row per shipped suite: its axes and how many run cells and cross-checks it expands to."""
-    lines = ["| suite | problems | controllers | presets | M | repeats | timed | runs | cross-checks |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| suite | problems | controllers | presets | M | repeats | timed | runs | cross-checks |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for name, (suite, cells, checks) in _suites().items():
         all_presets = tomllib.loads(suite.text).get("solvers") in ("all", ["all"])
-        presets = (f"all {len(suite.solvers)} preset files" if all_presets
-                   else f"{len(suite.solvers)}: " + ", ".join(f"`{s}`" for s in suite.solvers))
-        lines.append(f"| `{name}` | {len(suite.problems)}: " + ", ".join(f"`{p}`" for p in suite.problems)
-                     + f" | {len(suite.controllers)}: " + ", ".join(f"`{c}`" for c in suite.controllers)
-                     + f" | {presets} | {_m(suite)} | {suite.repeats} | {'yes' if suite.timing else 'no'}"
-                     + f" | {len(cells)} | {len(checks)} |")
+        presets = (
+            f"all {len(suite.solvers)} preset files"
+            if all_presets
+            else f"{len(suite.solvers)}: " + ", ".join(f"`{s}`" for s in suite.solvers)
+        )
+        lines.append(
+            f"| `{name}` | {len(suite.problems)}: "
+            + ", ".join(f"`{p}`" for p in suite.problems)
+            + f" | {len(suite.controllers)}: "
+            + ", ".join(f"`{c}`" for c in suite.controllers)
+            + f" | {presets} | {_m(suite)} | {suite.repeats} | {'yes' if suite.timing else 'no'}"
+            + f" | {len(cells)} | {len(checks)} |"
+        )
     return "\n".join(lines)
 
 
 def quick_count() -> str:
     suite, cells, checks = _suites()["quick"]
-    return (f"The `quick` suite is {len(cells)} runs and {len(checks)} cross-checks "
-            f"({len(suite.problems)} problems, {len(suite.controllers)} controllers, {len(suite.solvers)} presets, "
-            f"M = {_m(suite)}; [docs/suites.md](docs/suites.md) lists every suite).")
+    return (
+        f"The `quick` suite is {len(cells)} runs and {len(checks)} cross-checks "
+        f"({len(suite.problems)} problems, {len(suite.controllers)} controllers, {len(suite.solvers)} presets, "
+        f"M = {_m(suite)}; [docs/suites.md](docs/suites.md) lists every suite)."
+    )
 
 
 def _support_sizes() -> tuple:
@@ -74,17 +91,21 @@ def _support_sizes() -> tuple:
 
 def timing_cases() -> str:
     from mpcbench.spec.catalog import load_preset
+
     presets = [load_preset(p) for p in sorted((ROOT / "solvers").glob("*.toml"))]
     peer = [p.name for p in presets if p.backend == "acados"]
     sizes = _support_sizes()
     n, k = len(presets), len(presets) - len(peer)
-    return (f"{n} shipped presets x {len(sizes)} sizes (M in {{{', '.join(map(str, sizes))}}}) = {n * len(sizes)} "
-            f"cases; without the acados peer ({', '.join(f'`{p}`' for p in peer)} skipped) "
-            f"{k * len(sizes)} run.")
+    return (
+        f"{n} shipped presets x {len(sizes)} sizes (M in {{{', '.join(map(str, sizes))}}}) = {n * len(sizes)} "
+        f"cases; without the acados peer ({', '.join(f'`{p}`' for p in peer)} skipped) "
+        f"{k * len(sizes)} run."
+    )
 
 
 def dir_flags() -> str:
     from mpcbench.cli.main import _parser
+
     sub = next(a for a in _parser()._actions if isinstance(a, argparse._SubParsersAction))
     flags = ("--problems-dir", "--solvers-dir", "--suites-dir", "--conditions-dir")
     lines = ["| command | " + " | ".join(f"`{f}`" for f in flags) + " |", "|---|" + "---|" * len(flags)]
@@ -102,8 +123,9 @@ def render(text: str, names, rendered: dict) -> str:
     for name in names:
         pattern = re.compile(rf"(<!-- generated:{name} -->\n)(.*?)(<!-- /generated:{name} -->)", re.S)
         if not pattern.search(text):
-            raise RuntimeError(f"block {name!r} not found (expected <!-- generated:{name} --> ... "
-                               f"<!-- /generated:{name} -->)")
+            raise RuntimeError(
+                f"block {name!r} not found (expected <!-- generated:{name} --> ... <!-- /generated:{name} -->)"
+            )
         text = pattern.sub(lambda m: m.group(1) + rendered[name] + "\n" + m.group(3), text)
     return text
 

@@ -6,6 +6,7 @@ count too (a lazy import is still a dependency). ``python tools/import_graph.py`
 layer-to-layer edges and every violation (exit 1 when there is one); ``--dot FILE`` writes the
 module graph for Graphviz.
 """
+
 from __future__ import annotations
 
 import ast
@@ -40,16 +41,19 @@ ALLOWED = {("mpcbench", "mpcbench.harness.select.deploy")}
 # cross-imports between the packages below the harness that predate this check (each a lazy import
 # inside a function); listed so that a new one fails, to be untangled rather than added to
 ALLOWED |= {
-    ("mpcbench.model.gp_cache", "mpcbench.ocp.codegen"),          # the GP fit cache lives beside the compile cache
-    ("mpcbench.model.logs", "mpcbench.control.controllers"),      # `record` runs a closed loop to write a log
+    ("mpcbench.model.gp_cache", "mpcbench.ocp.codegen"),  # the GP fit cache lives beside the compile cache
+    ("mpcbench.model.logs", "mpcbench.control.controllers"),  # `record` runs a closed loop to write a log
     ("mpcbench.model.logs", "mpcbench.control.simulate"),
-    ("mpcbench.spec.catalog", "mpcbench.backends.presets"),       # presets are parsed in backends, re-exported by the catalog
-    ("mpcbench.spec.conditions", "mpcbench.model.vehicle"),       # a condition builds its plant vehicle
-    ("mpcbench.spec.problem", "mpcbench.control.names"),          # controller names validated in problem files
-    ("mpcbench.spec.problem", "mpcbench.model.logs"),             # [gp] data logs read and validated at load
+    (
+        "mpcbench.spec.catalog",
+        "mpcbench.backends.presets",
+    ),  # presets are parsed in backends, re-exported by the catalog
+    ("mpcbench.spec.conditions", "mpcbench.model.vehicle"),  # a condition builds its plant vehicle
+    ("mpcbench.spec.problem", "mpcbench.control.names"),  # controller names validated in problem files
+    ("mpcbench.spec.problem", "mpcbench.model.logs"),  # [gp] data logs read and validated at load
     ("mpcbench.spec.problem", "mpcbench.model.vehicle"),
     ("mpcbench.spec.references", "mpcbench.model.vehicle"),
-    ("mpcbench.util.calibrate", "mpcbench.model.vehicle"),        # the calibration workload integrates the vehicle model
+    ("mpcbench.util.calibrate", "mpcbench.model.vehicle"),  # the calibration workload integrates the vehicle model
     ("mpcbench.util.plots", "mpcbench.control.metrics"),
 }
 
@@ -79,7 +83,7 @@ def imports_of(path: Path, name: str, known: set[str]) -> set[str]:
         elif isinstance(node, ast.ImportFrom):
             if node.level:
                 base = name.split(".") if is_pkg else name.split(".")[:-1]
-                base = base[:len(base) - node.level + 1]
+                base = base[: len(base) - node.level + 1]
                 mod = ".".join(base + ([node.module] if node.module else []))
             else:
                 mod = node.module or ""
@@ -110,8 +114,7 @@ def graph() -> dict[str, set[str]]:
 
 
 def violations(g: dict[str, set[str]]) -> list[tuple[str, str]]:
-    return sorted((m, d) for m, deps in g.items() for d in deps
-                  if layer_of(d) > layer_of(m) and (m, d) not in ALLOWED)
+    return sorted((m, d) for m, deps in g.items() for d in deps if layer_of(d) > layer_of(m) and (m, d) not in ALLOWED)
 
 
 def main(argv: list[str]) -> int:

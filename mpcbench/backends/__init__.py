@@ -4,12 +4,13 @@ Each backend is one module; ``BACKENDS`` maps a preset's ``backend`` key to its 
 solvers of the SQP backends have a registry of their own (`mpcbench.backends.qp`); preset
 files are loaded and validated by `mpcbench.backends.presets`.
 """
+
 from __future__ import annotations
 
 from mpcbench.errors import BackendUnavailable
 
 BACKENDS: dict = {}
-UNAVAILABLE: dict[str, str] = {}   # backend key -> reason and the pip install that fixes it
+UNAVAILABLE: dict[str, str] = {}  # backend key -> reason and the pip install that fixes it
 
 from mpcbench.backends.ipopt import Ipopt  # noqa: E402  (casadi is a core dependency)
 
@@ -17,18 +18,22 @@ BACKENDS["ipopt"] = Ipopt
 from mpcbench.backends.fatrop import Fatrop  # noqa: E402  (casadi's FATROP plugin; availability says if it is there)
 
 BACKENDS["fatrop"] = Fatrop
-from mpcbench.backends.acados import Acados; BACKENDS["acados"] = Acados  # noqa: E402,E702 (peer: its own venv)
+from mpcbench.backends.acados import Acados  # noqa: E402  (the peer: its own venv, driven over a pipe)
+
+BACKENDS["acados"] = Acados
 
 try:
     from mpcbench.backends.sqp import Sqp  # noqa: E402
+
     BACKENDS["sqp"] = Sqp
-except ImportError as exc:   # pragma: no cover - depends on the environment
+except ImportError as exc:  # pragma: no cover - depends on the environment
     UNAVAILABLE["sqp"] = f"{exc} (pip install 'mpcbench[qp]')"
 
 try:
     from mpcbench.backends.cvxpy_qp import CvxpyQp  # noqa: E402
+
     BACKENDS["cvxpy"] = CvxpyQp
-except ImportError as exc:   # pragma: no cover
+except ImportError as exc:  # pragma: no cover
     UNAVAILABLE["cvxpy"] = f"{exc} (pip install 'mpcbench[cvxpy]')"
 
 

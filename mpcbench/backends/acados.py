@@ -48,6 +48,7 @@ integrator; ~0 with discrete dynamics, whose evaluation is in ``time_lin``), ``a
 (un)pickling (``info["peer_handler_s"] - info["peer_step_s"]``) are in none of the three. ``acados_time_tot + peer_python`` is the peer's whole step
 (``info["peer_step_s"]``).
 """
+
 from __future__ import annotations
 
 import atexit
@@ -68,8 +69,13 @@ from mpcbench.backends.base import USABLE, Backend, SolverPreset, StepSolution, 
 from mpcbench.ocp.nlp import OCP, SLACK_RHO, Iterate
 
 WORKER = Path(__file__).resolve().parent.parent / "peers" / "acados_worker.py"
-DEFAULT_OPTIONS = {"mode": "sqp", "acceptable_tol": 1e-6, "interface": "ctypes", "dynamics": "erk",
-                   "warm_start_first_qp": False}
+DEFAULT_OPTIONS = {
+    "mode": "sqp",
+    "acceptable_tol": 1e-6,
+    "interface": "ctypes",
+    "dynamics": "erk",
+    "warm_start_first_qp": False,
+}
 # [native] keys mpcbench checks when a preset is loaded (the rest go to acados verbatim and are checked
 # by acados_template in the worker, which has the only full list): the values acados_template 0.2.2 accepts
 NATIVE_CHOICES = {
@@ -79,8 +85,12 @@ NATIVE_CHOICES = {
     "qp_solver_warm_start": (0, 1, 2),
 }
 # set by the backend from [options] (dynamics) or from the OCP: a [native] value would be overwritten
-NATIVE_RESERVED = {"integrator_type": "options.dynamics", "sim_method_num_stages": "the OCP's RK4 (4 stages)",
-                   "sim_method_num_steps": "the OCP's substeps", "tf": "the OCP's horizon N * dt"}
+NATIVE_RESERVED = {
+    "integrator_type": "options.dynamics",
+    "sim_method_num_stages": "the OCP's RK4 (4 stages)",
+    "sim_method_num_steps": "the OCP's substeps",
+    "tf": "the OCP's horizon N * dt",
+}
 COND_N_EXPECTED = 'a positive integer, "N" (the OCP\'s horizon: no condensing) or "N/k" (ceil(N / k), k >= 1)'
 
 
@@ -96,10 +106,24 @@ def cond_n(value, N: int) -> int | None:
     if isinstance(value, str) and value.startswith("N/") and value[2:].isdigit() and int(value[2:]) >= 1:
         return max(1, -(-N // int(value[2:])))
     return None
-NATIVE_STATUS = {0: "optimal", 1: "numerical_error", 2: "max_iter", 3: "numerical_error", 4: "numerical_error",
-                 5: "exception"}
-ACADOS_NAMES = {0: "ACADOS_SUCCESS", 1: "ACADOS_NAN_DETECTED", 2: "ACADOS_MAXITER", 3: "ACADOS_MINSTEP",
-                4: "ACADOS_QP_FAILURE", 5: "ACADOS_READY"}
+
+
+NATIVE_STATUS = {
+    0: "optimal",
+    1: "numerical_error",
+    2: "max_iter",
+    3: "numerical_error",
+    4: "numerical_error",
+    5: "exception",
+}
+ACADOS_NAMES = {
+    0: "ACADOS_SUCCESS",
+    1: "ACADOS_NAN_DETECTED",
+    2: "ACADOS_MAXITER",
+    3: "ACADOS_MINSTEP",
+    4: "ACADOS_QP_FAILURE",
+    5: "ACADOS_READY",
+}
 
 
 class PeerError(RuntimeError):
@@ -111,8 +135,9 @@ class _Worker:
 
     def __init__(self, python: Path):
         self.log = tempfile.TemporaryFile(prefix="mpcbench-acados-")
-        self.proc = subprocess.Popen([str(python), "-u", str(WORKER)], stdin=subprocess.PIPE,
-                                     stdout=subprocess.PIPE, stderr=self.log)
+        self.proc = subprocess.Popen(
+            [str(python), "-u", str(WORKER)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self.log
+        )
 
     def call(self, msg: dict) -> dict:
         data = pickle.dumps(msg, protocol=4)
@@ -152,25 +177,38 @@ class _Worker:
         self.log.close()
 
 
-def describe(ocp: OCP, native: dict, dynamics: str = "erk", interface: str = "ctypes",
-             warm_start_first_qp: bool = False) -> dict:
+def describe(
+    ocp: OCP, native: dict, dynamics: str = "erk", interface: str = "ctypes", warm_start_first_qp: bool = False
+) -> dict:
     """The plain (picklable, casadi-free) description of the OCP the worker builds from.
 
     ``dynamics``: "erk" (acados' ERK integrator, 4 stages, of the continuous model) or "discrete"
     (the same RK4 step written as acados' discrete dynamics); ``interface``: "ctypes" | "cython"."""
     import mpcbench
+
     pb, veh = ocp.problem, ocp.vehicle
     return {
         "mpcbench_src": str(Path(mpcbench.__file__).resolve().parent),
-        "vehicle_kind": veh.kind,   # the oracle's model is the plant: [plant] multipliers applied
+        "vehicle_kind": veh.kind,  # the oracle's model is the plant: [plant] multipliers applied
         "vehicle_params": dataclasses.asdict((pb.plant_vehicle if ocp.model == "oracle" else veh).params),
-        "model": ocp.model, "M": ocp.M, "n_in": ocp.n_in, "n_out": ocp.n_out, "n_model_params": ocp.n_model_params,
-        "N": ocp.N, "dt": ocp.dt, "substeps": int(getattr(ocp, "substeps", 1)),
-        "Q": [float(v) for v in pb.Q], "R": [float(v) for v in pb.R], "Qend": [float(v) for v in pb.Qend],
-        "scale_x": ocp.scale_x.tolist(), "scale_u": ocp.scale_u.tolist(), "vel_idx": list(veh.vel_idx),
+        "model": ocp.model,
+        "M": ocp.M,
+        "n_in": ocp.n_in,
+        "n_out": ocp.n_out,
+        "n_model_params": ocp.n_model_params,
+        "N": ocp.N,
+        "dt": ocp.dt,
+        "substeps": int(getattr(ocp, "substeps", 1)),
+        "Q": [float(v) for v in pb.Q],
+        "R": [float(v) for v in pb.R],
+        "Qend": [float(v) for v in pb.Qend],
+        "scale_x": ocp.scale_x.tolist(),
+        "scale_u": ocp.scale_u.tolist(),
+        "vel_idx": list(veh.vel_idx),
         "acados_options": {k: (cond_n(v, ocp.N) if k == "qp_solver_cond_N" else v) for k, v in native.items()},
-        "dynamics": dynamics, "interface": interface,   # interface: not in the worker's build hash
-        "warm_start_first_qp": bool(warm_start_first_qp),   # run-time option, not in the build hash either
+        "dynamics": dynamics,
+        "interface": interface,  # interface: not in the worker's build hash
+        "warm_start_first_qp": bool(warm_start_first_qp),  # run-time option, not in the build hash either
         # soft velocity bounds (only when set, so hard-bounded builds keep their hash): the OCP's L1 weight
         # and quadratic weight per scaled slack
         **({"slack_weight": ocp.slack_weight, "slack_quad": SLACK_RHO * ocp.slack_weight} if ocp.soft else {}),
@@ -181,11 +219,13 @@ class Acados(Backend):
     """acados SQP / SQP-RTI with HPIPM in the peer venv (``mpcbench peers install acados``)."""
 
     name = "acados"
-    OPTIONS = {"mode": Option("str", choices=("sqp", "rti")),
-               "acceptable_tol": Option("real", low=0.0, low_open=True),
-               "interface": Option("str", choices=("ctypes", "cython")),
-               "dynamics": Option("str", choices=("erk", "discrete")),
-               "warm_start_first_qp": Option("bool")}
+    OPTIONS = {
+        "mode": Option("str", choices=("sqp", "rti")),
+        "acceptable_tol": Option("real", low=0.0, low_open=True),
+        "interface": Option("str", choices=("ctypes", "cython")),
+        "dynamics": Option("str", choices=("erk", "discrete")),
+        "warm_start_first_qp": Option("bool"),
+    }
 
     @classmethod
     def preset_problems(cls, preset: SolverPreset) -> list[tuple[str, str, object]]:
@@ -209,8 +249,13 @@ class Acados(Backend):
         mode = preset.options.get("mode", DEFAULT_OPTIONS["mode"])
         want = "SQP_RTI" if mode == "rti" else "SQP"
         if nat.get("nlp_solver_type") != want:
-            found.append(("native.nlp_solver_type", f"{want!r} (options.mode = {mode!r})",
-                          nat.get("nlp_solver_type", "nothing (missing)")))
+            found.append(
+                (
+                    "native.nlp_solver_type",
+                    f"{want!r} (options.mode = {mode!r})",
+                    nat.get("nlp_solver_type", "nothing (missing)"),
+                )
+            )
         return found
 
     @classmethod
@@ -229,21 +274,26 @@ class Acados(Backend):
         if ok and preset is not None and preset.options.get("interface") == "cython":
             cython = peers.venv_python("acados").parent / "cython"
             if not cython.is_file():
-                return False, (f"interface 'cython' needs Cython in the acados peer venv ({cython} is missing; "
-                               f"run `{peers.INSTALL_COMMAND} --force`)")
+                return False, (
+                    f"interface 'cython' needs Cython in the acados peer venv ({cython} is missing; "
+                    f"run `{peers.INSTALL_COMMAND} --force`)"
+                )
         return (True, None) if ok else (False, why)
 
     def __init__(self, ocp: OCP, preset: SolverPreset):
         super().__init__(ocp, preset)
         unknown = sorted(set(preset.options) - set(DEFAULT_OPTIONS))
         if unknown:
-            raise ValueError(f"preset {preset.name!r}: unknown acados option(s) {unknown}; known: "
-                             f"{sorted(DEFAULT_OPTIONS)}")
+            raise ValueError(
+                f"preset {preset.name!r}: unknown acados option(s) {unknown}; known: {sorted(DEFAULT_OPTIONS)}"
+            )
         self.opts = {**DEFAULT_OPTIONS, **preset.options}
         mode, nlp = self.opts["mode"], preset.native.get("nlp_solver_type")
         if (mode, nlp) not in (("rti", "SQP_RTI"), ("sqp", "SQP")):
-            raise ValueError(f"preset {preset.name!r}: mode {mode!r} needs native.nlp_solver_type "
-                             f"{'SQP_RTI' if mode == 'rti' else 'SQP'}, got {nlp!r}")
+            raise ValueError(
+                f"preset {preset.name!r}: mode {mode!r} needs native.nlp_solver_type "
+                f"{'SQP_RTI' if mode == 'rti' else 'SQP'}, got {nlp!r}"
+            )
         found = self.preset_problems(preset)
         if found:
             key, expected, got = found[0]
@@ -259,16 +309,23 @@ class Acados(Backend):
         build.mkdir(parents=True, exist_ok=True)
         cn = preset.native.get("qp_solver_cond_N")
         if isinstance(cn, int) and not isinstance(cn, bool) and cn > ocp.N:
-            raise ValueError(f"preset {preset.name!r}: native.qp_solver_cond_N = {cn} exceeds the horizon "
-                             f"N = {ocp.N} (use \"N\" or \"N/k\" to follow the horizon)")
-        self.build_info = self.worker.call({"cmd": "build", "desc": describe(ocp, preset.native, self.opts["dynamics"],
-                                                                             self.opts["interface"],
-                                                                             self.opts["warm_start_first_qp"]),
-                                            "cache_dir": str(build)})
+            raise ValueError(
+                f"preset {preset.name!r}: native.qp_solver_cond_N = {cn} exceeds the horizon "
+                f'N = {ocp.N} (use "N" or "N/k" to follow the horizon)'
+            )
+        self.build_info = self.worker.call(
+            {
+                "cmd": "build",
+                "desc": describe(
+                    ocp, preset.native, self.opts["dynamics"], self.opts["interface"], self.opts["warm_start_first_qp"]
+                ),
+                "cache_dir": str(build),
+            }
+        )
         self.setup_s = time.perf_counter() - t0
         self._pm_sent = None
         self._gp = ocp.model == "gp"
-        self._last_z = None   # RTI: the last solution (scaled z), whose x_1 predicts the next x_0
+        self._last_z = None  # RTI: the last solution (scaled z), whose x_1 predicts the next x_0
 
     def close(self):
         self._finalizer()
@@ -278,7 +335,7 @@ class Acados(Backend):
         x0, x_ref = p[ocp.layout["x0"]], p[ocp.layout["x_ref"]]
         pm = None
         if self._gp:
-            cur = p[ocp.layout["Xs"].start:]
+            cur = p[ocp.layout["Xs"].start :]
             if self._pm_sent is None or not np.array_equal(cur, self._pm_sent):
                 pm = self._pm_sent = cur.copy()
         zg = None if guess is None else np.array(guess.z, float)
@@ -288,8 +345,8 @@ class Acados(Backend):
             # solution's x_2, shifted), the preparation linearises at the prediction of x_0 (the last x_1),
             # and the measured x0 enters only through acados' initial-state bound
             nx, last = ocp.nx, self._last_z
-            if np.allclose(zg[nx:2 * nx], last[2 * nx:3 * nx], rtol=0.0, atol=1e-12):
-                zg[:nx] = last[nx:2 * nx]
+            if np.allclose(zg[nx : 2 * nx], last[2 * nx : 3 * nx], rtol=0.0, atol=1e-12):
+                zg[:nx] = last[nx : 2 * nx]
                 prepared_at = "prediction"
         t0 = time.perf_counter()
         r = self.worker.call({"cmd": "solve", "x0": x0, "x_ref": x_ref, "pm": pm, "z": zg})
@@ -304,33 +361,65 @@ class Acados(Backend):
         z = np.asarray(r["z"], float)
         if not np.all(np.isfinite(z)):
             status = "numerical_error"
-        if ocp.soft and len(z) == ocp.nz_core:   # the worker returns [x, u]; the slack block from the plan
-            Zp, nX = z * ocp.scale_z[:ocp.nz_core], (ocp.N + 1) * ocp.nx
+        if ocp.soft and len(z) == ocp.nz_core:  # the worker returns [x, u]; the slack block from the plan
+            Zp, nX = z * ocp.scale_z[: ocp.nz_core], (ocp.N + 1) * ocp.nx
             z = ocp.join(Zp[:nX].reshape(ocp.N + 1, ocp.nx), Zp[nX:].reshape(ocp.N, ocp.nu))
         X, U = ocp.split(z)
         self._last_z = z if status in USABLE else None
-        times = {"acados_time_tot": t["time_tot"], "peer_python": max(t["user"] - t["time_tot"], 0.0),
-                 "pipe": max(trip - t["handler"], 0.0),
-                 # parts of acados_time_tot (not added to the three above)
-                 "acados_time_lin": t["time_lin"], "acados_time_sim": t["time_sim"], "acados_time_qp": t["time_qp"]}
-        info = {"peer_step_s": t["user"], "peer_set_s": t["set"], "peer_solve_s": t["solve"], "peer_get_s": t["get"],
-                "time_lin": t["time_lin"], "time_qp": t["time_qp"], "time_sim": t["time_sim"],
-                "qp_iterations": r["qp_iter"], "peer_stats_s": t["stats"],
-                "peer_handler_s": t["handler"], "kkt_residuals": res, "gp_params_sent": pm is not None,
-                "round_trip_s": trip, "prepared_at": prepared_at}
-        return StepSolution(status, Iterate(z), X, U, iterations=int(r["sqp_iter"]), objective=float(r["cost"]),
-                            times=times, native_status=ACADOS_NAMES.get(native, str(native)), info=info)
+        times = {
+            "acados_time_tot": t["time_tot"],
+            "peer_python": max(t["user"] - t["time_tot"], 0.0),
+            "pipe": max(trip - t["handler"], 0.0),
+            # parts of acados_time_tot (not added to the three above)
+            "acados_time_lin": t["time_lin"],
+            "acados_time_sim": t["time_sim"],
+            "acados_time_qp": t["time_qp"],
+        }
+        info = {
+            "peer_step_s": t["user"],
+            "peer_set_s": t["set"],
+            "peer_solve_s": t["solve"],
+            "peer_get_s": t["get"],
+            "time_lin": t["time_lin"],
+            "time_qp": t["time_qp"],
+            "time_sim": t["time_sim"],
+            "qp_iterations": r["qp_iter"],
+            "peer_stats_s": t["stats"],
+            "peer_handler_s": t["handler"],
+            "kkt_residuals": res,
+            "gp_params_sent": pm is not None,
+            "round_trip_s": trip,
+            "prepared_at": prepared_at,
+        }
+        return StepSolution(
+            status,
+            Iterate(z),
+            X,
+            U,
+            iterations=int(r["sqp_iter"]),
+            objective=float(r["cost"]),
+            times=times,
+            native_status=ACADOS_NAMES.get(native, str(native)),
+            info=info,
+        )
 
     def predict(self, X, U, pm) -> dict:
         """One RK4 step per row by the worker's casadi model and by acados' ERK integrator (tests)."""
-        return self.worker.call({"cmd": "predict", "X": np.asarray(X, float), "U": np.asarray(U, float),
-                                 "pm": np.asarray(pm, float)})
+        return self.worker.call(
+            {"cmd": "predict", "X": np.asarray(X, float), "U": np.asarray(U, float), "pm": np.asarray(pm, float)}
+        )
 
     def settings(self) -> dict:
-        return {"backend": self.name, **self.opts, "native": dict(self.preset.native),
-                "acados_options_applied": self.build_info.get("options"), "build_hash": self.build_info.get("hash"),
-                "interface_class": self.build_info.get("solver_class"),
-                "build_reused": self.build_info.get("reused"), "build_s": self.build_info.get("build_s")}
+        return {
+            "backend": self.name,
+            **self.opts,
+            "native": dict(self.preset.native),
+            "acados_options_applied": self.build_info.get("options"),
+            "build_hash": self.build_info.get("hash"),
+            "interface_class": self.build_info.get("solver_class"),
+            "build_reused": self.build_info.get("reused"),
+            "build_s": self.build_info.get("build_s"),
+        }
 
     def compile_info(self) -> dict:
         """acados always runs generated C (its own build cache, ``peers.build_dir``: hit when the
@@ -338,9 +427,13 @@ class Acados(Backend):
         b = self.build_info or {}
         reused = b.get("reused")
         cache = None if reused is None else ("hit" if reused else "miss")
-        return {"compiled": True, "cache": cache,
-                "compile_s": 0.0 if reused or b.get("build_s") is None else float(b["build_s"]),
-                "reason": None, "library": b.get("dir")}
+        return {
+            "compiled": True,
+            "cache": cache,
+            "compile_s": 0.0 if reused or b.get("build_s") is None else float(b["build_s"]),
+            "reason": None,
+            "library": b.get("dir"),
+        }
 
     def versions(self) -> dict:
         """The peer's versions, prefixed (its casadi and numpy are not mpcbench's)."""

@@ -6,6 +6,7 @@ returns a `StepSolution` whose ``status`` is one of `STATUSES`. Every backend sa
 can run here (`Backend.available`) and what its preset may hold (`Backend.OPTIONS` and
 `Backend.native_schema`, checked by `Backend.preset_problems` when a preset is loaded).
 """
+
 from __future__ import annotations
 
 import abc
@@ -18,18 +19,24 @@ from mpcbench.backends.options import Option, problems
 from mpcbench.ocp.nlp import OCP, Iterate
 
 STATUSES = ("optimal", "inaccurate", "max_iter", "time_limit", "infeasible", "numerical_error", "exception")
-USABLE = frozenset({"optimal", "inaccurate"})   # statuses whose solution the controller applies
+USABLE = frozenset({"optimal", "inaccurate"})  # statuses whose solution the controller applies
 # Compiled hot path (`Backend.compile_info`): the cache directory and the switch a user sets are
 # `mpcbench.ocp.codegen.ENV_CACHE` (MPCBENCH_COMPILE_CACHE) and `ENV_COMPILE` (MPCBENCH_COMPILE).
 COMPILE_INFO_KEYS = ("compiled", "cache", "compile_s", "reason", "library")
-INTERPRETED = {"compiled": False, "cache": None, "compile_s": 0.0, "reason": "interpreted (backend has no compiled path)",
-               "library": None}
+INTERPRETED = {
+    "compiled": False,
+    "cache": None,
+    "compile_s": 0.0,
+    "reason": "interpreted (backend has no compiled path)",
+    "library": None,
+}
 # The rule users read (preset comments, `mpcbench solvers`, docs/presets.md): "inaccurate" is not "out of iterations".
 INACCURATE_RULE = (
     'status "inaccurate" (usable, applied): the solve stopped because its accuracy no longer improves while '
     "already below acceptable_tol (SQP: the step measure stops contracting, often after a few iterations, long "
     "before max_iter; IPOPT: Solved_To_Acceptable_Level; RTI: the QP solver's own inaccurate status). "
-    'Out of iterations above acceptable_tol is "max_iter" (not usable: the controller falls back).')
+    'Out of iterations above acceptable_tol is "max_iter" (not usable: the controller falls back).'
+)
 
 
 def map_status(table: dict, native, backend: str) -> str:
@@ -46,12 +53,12 @@ class StepSolution:
     """Result of one control-step solve (physical units)."""
 
     status: str
-    iterate: Iterate | None        # scaled primal (and duals) for warm starts
-    X: np.ndarray | None           # (N+1, nx) predicted states
-    U: np.ndarray | None           # (N, nu) [N] planned thrusts
-    iterations: int = 0            # NLP / SQP iterations (QP iterations summed in info)
+    iterate: Iterate | None  # scaled primal (and duals) for warm starts
+    X: np.ndarray | None  # (N+1, nx) predicted states
+    U: np.ndarray | None  # (N, nu) [N] planned thrusts
+    iterations: int = 0  # NLP / SQP iterations (QP iterations summed in info)
     objective: float = float("nan")
-    times: dict = field(default_factory=dict)   # [s] linearize, qp_build, qp_solve, other
+    times: dict = field(default_factory=dict)  # [s] linearize, qp_build, qp_solve, other
     native_status: str = ""
     info: dict = field(default_factory=dict)
 
@@ -66,10 +73,10 @@ class SolverPreset:
     """A solver preset file (``solvers/NAME.toml``): backend and every option, explicitly."""
 
     name: str
-    backend: str                  # "ipopt" | "sqp" | "cvxpy" | ...
+    backend: str  # "ipopt" | "sqp" | "cvxpy" | ...
     description: str = ""
-    options: dict = field(default_factory=dict)   # backend options (mode, qp_solver, tolerances, max_iter, ...)
-    native: dict = field(default_factory=dict)    # passed verbatim to the solver
+    options: dict = field(default_factory=dict)  # backend options (mode, qp_solver, tolerances, max_iter, ...)
+    native: dict = field(default_factory=dict)  # passed verbatim to the solver
     source: str = ""
 
 
@@ -77,8 +84,8 @@ class Backend(abc.ABC):
     """Solve the common OCP for one control step."""
 
     name: str = ""
-    stateless: bool = False        # True: a new solver object every call (qpsolvers route)
-    OPTIONS: dict[str, Option] = {}   # what the preset's [options] may hold
+    stateless: bool = False  # True: a new solver object every call (qpsolvers route)
+    OPTIONS: dict[str, Option] = {}  # what the preset's [options] may hold
 
     def __init__(self, ocp: OCP, preset: SolverPreset):
         self.ocp, self.preset = ocp, preset
@@ -143,6 +150,7 @@ def compile_cache_dir() -> str:
     """The compile cache directory (`mpcbench.ocp.codegen.cache_dir`: ``$MPCBENCH_COMPILE_CACHE``, else
     ``~/.cache/mpcbench/compiled``, or ``$XDG_CACHE_HOME/mpcbench/compiled`` when that is set)."""
     from mpcbench.ocp.codegen import cache_dir
+
     return str(cache_dir())
 
 
@@ -154,7 +162,7 @@ def compile_info_of(backend) -> dict:
         return dict(INTERPRETED)
     try:
         info = dict(fn())
-    except Exception as exc:   # the record of a run never fails on its bookkeeping
+    except Exception as exc:  # the record of a run never fails on its bookkeeping
         return dict(INTERPRETED, reason=f"compile_info() failed: {type(exc).__name__}: {exc}"[:300])
     return {**{k: INTERPRETED[k] if k != "reason" else None for k in COMPILE_INFO_KEYS}, **info}
 
@@ -162,6 +170,7 @@ def compile_info_of(backend) -> dict:
 def import_check(module: str, pip: str) -> tuple[bool, str | None]:
     """``(True, None)`` if ``module`` imports, else ``(False, reason with the pip install)``."""
     import importlib
+
     try:
         importlib.import_module(module)
     except ImportError:

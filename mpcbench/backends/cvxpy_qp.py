@@ -14,6 +14,7 @@ options of `sqp.Sqp` (same loop, same line search). ``route`` is fixed to "cvxpy
 ``[native]`` is passed as solve keywords to the QP solver and checked against that solver's
 own settings (`mpcbench.backends.qp.osqp.native_schema`, `...clarabel.native_schema`).
 """
+
 from __future__ import annotations
 
 import time
@@ -31,16 +32,43 @@ from mpcbench.backends.sqp import Sqp
 
 
 CVXPY_STATUS = {
-    "optimal": "optimal", "optimal_inaccurate": "inaccurate", "infeasible": "infeasible",
-    "infeasible_inaccurate": "infeasible", "unbounded": "numerical_error", "unbounded_inaccurate": "numerical_error",
-    "user_limit": "max_iter", "infeasible_or_unbounded": "infeasible", "solver_error": "numerical_error",
+    "optimal": "optimal",
+    "optimal_inaccurate": "inaccurate",
+    "infeasible": "infeasible",
+    "infeasible_inaccurate": "infeasible",
+    "unbounded": "numerical_error",
+    "unbounded_inaccurate": "numerical_error",
+    "user_limit": "max_iter",
+    "infeasible_or_unbounded": "infeasible",
+    "solver_error": "numerical_error",
 }
 NATIVE_DEFAULTS = {
-    "OSQP": {"eps_abs": 1e-6, "eps_rel": 0.0, "eps_prim_inf": 1e-7, "eps_dual_inf": 1e-7, "max_iter": 10000,
-             "polishing": True, "polish_refine_iter": 3, "check_dualgap": True, "scaling": 10,
-             "adaptive_rho": True, "rho": 0.1, "sigma": 1e-6, "alpha": 1.6, "verbose": False},
-    "CLARABEL": {"tol_feas": 1e-7, "tol_gap_abs": 1e-7, "tol_gap_rel": 0.0, "tol_ktratio": 1e-7,
-                 "tol_infeas_abs": 1e-8, "tol_infeas_rel": 1e-8, "max_iter": 200, "verbose": False},
+    "OSQP": {
+        "eps_abs": 1e-6,
+        "eps_rel": 0.0,
+        "eps_prim_inf": 1e-7,
+        "eps_dual_inf": 1e-7,
+        "max_iter": 10000,
+        "polishing": True,
+        "polish_refine_iter": 3,
+        "check_dualgap": True,
+        "scaling": 10,
+        "adaptive_rho": True,
+        "rho": 0.1,
+        "sigma": 1e-6,
+        "alpha": 1.6,
+        "verbose": False,
+    },
+    "CLARABEL": {
+        "tol_feas": 1e-7,
+        "tol_gap_abs": 1e-7,
+        "tol_gap_rel": 0.0,
+        "tol_ktratio": 1e-7,
+        "tol_infeas_abs": 1e-8,
+        "tol_infeas_rel": 1e-8,
+        "max_iter": 200,
+        "verbose": False,
+    },
 }
 
 
@@ -51,8 +79,9 @@ class CvxpyAdapter(QpAdapter):
     persistent = True
 
     def __init__(self, H, rows, cols, n_eq, bounded, settings=None, solver="OSQP", structure=None):
-        import cvxpy as cp   # imported here: cvxpy takes seconds to import, and only this backend needs it
+        import cvxpy as cp  # imported here: cvxpy takes seconds to import, and only this backend needs it
         import scipy.sparse as sp
+
         if solver not in NATIVE_DEFAULTS:
             raise ValueError(f"cvxpy qp_solver must be one of {sorted(NATIVE_DEFAULTS)}, got {solver!r}")
         super().__init__(H, rows, cols, n_eq, bounded, {**NATIVE_DEFAULTS[solver], **(settings or {})}, structure)
@@ -90,15 +119,16 @@ class CvxpyAdapter(QpAdapter):
         self.lb.value, self.ub.value = np.asarray(lb, float), np.asarray(ub, float)
         Av = np.asarray(Aeq_values, float)
         self.Jg.value_sparse = self._sp.coo_array((Av, (self.rows, self.cols)), shape=(self.n_eq, self.n))
-        self._last = {"P": self.H, "q": self.q.value, "Ax": Av, "beq": beq, "lb": lb, "ub": ub}   # references
+        self._last = {"P": self.H, "q": self.q.value, "Ax": Av, "beq": beq, "lb": lb, "ub": ub}  # references
         t1 = time.perf_counter()
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 self.prob.solve(solver=self.solver, warm_start=True, **self.settings)
         except self._cp.error.SolverError as exc:
-            return QpResult(None, None, "numerical_error", 0, f"SolverError: {exc}"[:200],
-                            time.perf_counter() - t1, t1 - t0)
+            return QpResult(
+                None, None, "numerical_error", 0, f"SolverError: {exc}"[:200], time.perf_counter() - t1, t1 - t0
+            )
         except Exception as exc:
             return exception_result(exc, t1, t0)
         t2 = time.perf_counter()
@@ -113,8 +143,16 @@ class CvxpyAdapter(QpAdapter):
             y = np.concatenate([y_eq, y_b])
             status = finite_status(status, x)
         stats = self.prob.solver_stats
-        return QpResult(x, y, status, int(stats.num_iters or 0), native, t2 - t1, t1 - t0,
-                        {"compilation_s": self.prob.compilation_time, "solver_s": stats.solve_time})
+        return QpResult(
+            x,
+            y,
+            status,
+            int(stats.num_iters or 0),
+            native,
+            t2 - t1,
+            t1 - t0,
+            {"compilation_s": self.prob.compilation_time, "solver_s": stats.solve_time},
+        )
 
 
 class CvxpyQp(Sqp):
@@ -122,8 +160,11 @@ class CvxpyQp(Sqp):
 
     name = "cvxpy"
 
-    OPTIONS = {**SQP_SCHEMA, "qp_solver": Option("str", choices=tuple(NATIVE_DEFAULTS)),
-               "route": Option("str", choices=("cvxpy",))}
+    OPTIONS = {
+        **SQP_SCHEMA,
+        "qp_solver": Option("str", choices=tuple(NATIVE_DEFAULTS)),
+        "route": Option("str", choices=("cvxpy",)),
+    }
 
     @classmethod
     def _qp_solver(cls, preset: SolverPreset) -> str:
@@ -139,6 +180,7 @@ class CvxpyQp(Sqp):
         if not ok:
             return ok, why
         import cvxpy
+
         qp = cls._qp_solver(preset)
         if qp not in NATIVE_DEFAULTS:
             return False, f"cvxpy qp_solver must be one of {sorted(NATIVE_DEFAULTS)}, got {qp!r}"
@@ -148,7 +190,7 @@ class CvxpyQp(Sqp):
 
     @classmethod
     def preset_problems(cls, preset: SolverPreset) -> list[tuple[str, str, object]]:
-        return super(Sqp, cls).preset_problems(preset)   # the Backend rule: no native/qpsolvers routes here
+        return super(Sqp, cls).preset_problems(preset)  # the Backend rule: no native/qpsolvers routes here
 
     @classmethod
     def native_schema(cls, preset: SolverPreset):
@@ -167,10 +209,18 @@ class CvxpyQp(Sqp):
 
     def _make_adapter(self):
         ocp = self.ocp
-        return CvxpyAdapter(ocp.H, ocp.Jg_rows, ocp.Jg_cols, ocp.ng, ocp.bounded, dict(self.preset.native),
-                            solver=self.opts["qp_solver"])
+        return CvxpyAdapter(
+            ocp.H,
+            ocp.Jg_rows,
+            ocp.Jg_cols,
+            ocp.ng,
+            ocp.bounded,
+            dict(self.preset.native),
+            solver=self.opts["qp_solver"],
+        )
 
     @staticmethod
     def versions() -> dict:
         import cvxpy
+
         return {**Sqp.versions(), "cvxpy": cvxpy.__version__}

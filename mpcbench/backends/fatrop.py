@@ -21,6 +21,7 @@ fatrop/ip_algorithm/ip_algorithm.hpp) -> common status in `NATIVE_STATUS`; CasAD
 checked against the options FATROP itself says it has (`native_schema`: each candidate name
 asked of ``fatrop_ocp_c_option_type`` in the installed library).
 """
+
 from __future__ import annotations
 
 import ctypes
@@ -38,8 +39,15 @@ from mpcbench.backends.ipopt import NlpsolBackend
 from mpcbench.backends.options import Option
 from mpcbench.ocp.nlp import OCP, Iterate, stage_permutations
 
-FLAGS = ("Success", "MaxIterExceeded", "StopAtAcceptablePoint", "LocalInfeasibility", "LineSearchFailed",
-         "ErrorInStepComputation", "Unknown")   # fatrop::IpSolverReturnFlag, in order (0 ..)
+FLAGS = (
+    "Success",
+    "MaxIterExceeded",
+    "StopAtAcceptablePoint",
+    "LocalInfeasibility",
+    "LineSearchFailed",
+    "ErrorInStepComputation",
+    "Unknown",
+)  # fatrop::IpSolverReturnFlag, in order (0 ..)
 NATIVE_STATUS = {
     "Success": "optimal",
     "MaxIterExceeded": "max_iter",
@@ -52,14 +60,14 @@ NATIVE_STATUS = {
 }
 
 DEFAULT_NATIVE = {  # written out (FATROP 1.1's defaults unless said), so a default change cannot alter results
-    "tolerance": 1e-8,          # overall NLP error (as IPOPT's tol)
-    "tol_acceptable": 1e-6,     # "inaccurate" (usable): acceptable_iter iterations in a row below this
+    "tolerance": 1e-8,  # overall NLP error (as IPOPT's tol)
+    "tol_acceptable": 1e-6,  # "inaccurate" (usable): acceptable_iter iterations in a row below this
     "acceptable_iter": 15,
-    "max_iter": 200,            # FATROP: 1000; IPOPT's preset: 200
-    "constr_viol_tol": 1e-8,    # FATROP: 1e-4; the IPOPT preset's 1e-8
-    "compl_inf_tol": 1e-8,      # FATROP: 1e-4; the IPOPT preset's 1e-8
-    "mu_init": 0.1,             # initial barrier parameter (1e-4 and 1e-6 measured: no fewer iterations)
-    "bound_push": 1e-2,         # how far the (warm) start is pushed inside the bounds
+    "max_iter": 200,  # FATROP: 1000; IPOPT's preset: 200
+    "constr_viol_tol": 1e-8,  # FATROP: 1e-4; the IPOPT preset's 1e-8
+    "compl_inf_tol": 1e-8,  # FATROP: 1e-4; the IPOPT preset's 1e-8
+    "mu_init": 0.1,  # initial barrier parameter (1e-4 and 1e-6 measured: no fewer iterations)
+    "bound_push": 1e-2,  # how far the (warm) start is pushed inside the bounds
     "bound_frac": 1e-2,
     "print_level": 0,
 }
@@ -68,9 +76,11 @@ WARM_STARTS = ("primal", "none")
 
 def _library() -> str | None:
     """Path of the libfatrop shared library CasADi ships, or None."""
-    found = sorted(glob.glob(os.path.join(os.path.dirname(ca.__file__), "libfatrop.so*"))
-                   + glob.glob(os.path.join(os.path.dirname(ca.__file__), "libfatrop*.dylib"))
-                   + glob.glob(os.path.join(os.path.dirname(ca.__file__), "fatrop*.dll")))
+    found = sorted(
+        glob.glob(os.path.join(os.path.dirname(ca.__file__), "libfatrop.so*"))
+        + glob.glob(os.path.join(os.path.dirname(ca.__file__), "libfatrop*.dylib"))
+        + glob.glob(os.path.join(os.path.dirname(ca.__file__), "fatrop*.dll"))
+    )
     return found[0] if found else None
 
 
@@ -93,7 +103,7 @@ def native_schema() -> dict[str, Option] | None:
         k = kind_of(raw)
         if k in kinds:
             schema[raw.decode()] = kinds[k]
-    if "tolerance" not in schema or "max_iter" not in schema:   # the library changed: say so
+    if "tolerance" not in schema or "max_iter" not in schema:  # the library changed: say so
         raise RuntimeError(f"read only {len(schema)} options from {path}")
     return schema
 
@@ -113,22 +123,33 @@ class Fatrop(NlpsolBackend):
         self.native = {**DEFAULT_NATIVE, **preset.native}
         self.warm = preset.options.get("warm_start", "primal")
         nx, nu, N = ocp.nx, ocp.nu, ocp.N
-        if ocp.soft:   # the slacks of x_N would be controls of the last stage, which CasADi's interface lacks
-            raise ValueError("fatrop: soft velocity bounds (limits.velocity_slack > 0) are not supported "
-                             "(CasADi's FATROP interface takes no controls at the terminal stage)")
+        if ocp.soft:  # the slacks of x_N would be controls of the last stage, which CasADi's interface lacks
+            raise ValueError(
+                "fatrop: soft velocity bounds (limits.velocity_slack > 0) are not supported "
+                "(CasADi's FATROP interface takes no controls at the terminal stage)"
+            )
         # variables x_0, u_0, ..., x_N; rows gap_0 (OCP block 1), initial state (block 0), gap_1 ..
         self.perm, self.gperm = stage_permutations(N, nx, nu)
         self.inv = np.argsort(self.perm)
         self.ginv = np.argsort(self.gperm)
-        self.gsign = -np.ones(ocp.ng)       # gaps as x_{k+1} - F(x_k, u_k)
-        self.gsign[nx:2 * nx] = 1.0         # the initial-state rows keep their sign
+        self.gsign = -np.ones(ocp.ng)  # gaps as x_{k+1} - F(x_k, u_k)
+        self.gsign[nx : 2 * nx] = 1.0  # the initial-state rows keep their sign
         w = ocp.z_sym[[int(i) for i in self.perm]]
         g = ocp.g_expr[[int(i) for i in self.gperm]] * ca.DM(self.gsign)
-        opts = {"structure_detection": "manual", "N": N, "nx": [nx] * (N + 1), "nu": [nu] * N + [0],
-                "ng": [nx] + [0] * N, "fatrop": dict(self.native), "print_time": False, "record_time": True,
-                "error_on_fail": False}
-        self.solver = ca.nlpsol(f"mpc_fatrop_{ocp.model}", "fatrop", {"x": w, "p": ocp.p_sym, "f": ocp.J_expr, "g": g},
-                                opts)
+        opts = {
+            "structure_detection": "manual",
+            "N": N,
+            "nx": [nx] * (N + 1),
+            "nu": [nu] * N + [0],
+            "ng": [nx] + [0] * N,
+            "fatrop": dict(self.native),
+            "print_time": False,
+            "record_time": True,
+            "error_on_fail": False,
+        }
+        self.solver = ca.nlpsol(
+            f"mpc_fatrop_{ocp.model}", "fatrop", {"x": w, "p": ocp.p_sym, "f": ocp.J_expr, "g": g}, opts
+        )
         self.lbw, self.ubw = ocp.lbz[self.perm], ocp.ubz[self.perm]
         self.lbg = np.zeros(ocp.ng)
 
@@ -136,14 +157,21 @@ class Fatrop(NlpsolBackend):
         """One FATROP solve from ``guess`` (its primal; see the module docstring)."""
         ocp = self.ocp
         z0 = ocp.initial_guess(p[ocp.layout["x0"]]) if self.warm == "none" else guess.z
-        args = {"x0": np.asarray(z0, float)[self.perm], "p": p, "lbx": self.lbw, "ubx": self.ubw, "lbg": self.lbg,
-                "ubg": self.lbg}
+        args = {
+            "x0": np.asarray(z0, float)[self.perm],
+            "p": p,
+            "lbx": self.lbw,
+            "ubx": self.ubw,
+            "lbg": self.lbg,
+            "ubg": self.lbg,
+        }
         t0 = time.perf_counter()
         try:
             sol = self.solver(**args)
-        except RuntimeError as exc:   # error_on_fail is off; this is a real exception
-            return StepSolution("exception", None, None, None, native_status=str(exc)[:200],
-                                times={"other": time.perf_counter() - t0})
+        except RuntimeError as exc:  # error_on_fail is off; this is a real exception
+            return StepSolution(
+                "exception", None, None, None, native_status=str(exc)[:200], times={"other": time.perf_counter() - t0}
+            )
         elapsed = time.perf_counter() - t0
         stats = self.solver.stats()
         # FATROP's own flag (stats.fatrop.return_flag); CasADi's return_status is 0 / 1 (success or not) / -1
@@ -163,13 +191,24 @@ class Fatrop(NlpsolBackend):
         if not np.all(np.isfinite(z)):
             status = "numerical_error"
         X, U = ocp.split(z)
-        return StepSolution(status, Iterate(z, lam_g, lam_z), X, U, iterations=int(stats.get("iter_count", 0)),
-                            objective=float(sol["f"]), native_status=native,
-                            times={"nlp_solve": nlp_s, "other": max(elapsed - nlp_s, 0.0)})
+        return StepSolution(
+            status,
+            Iterate(z, lam_g, lam_z),
+            X,
+            U,
+            iterations=int(stats.get("iter_count", 0)),
+            objective=float(sol["f"]),
+            native_status=native,
+            times={"nlp_solve": nlp_s, "other": max(elapsed - nlp_s, 0.0)},
+        )
 
     def settings(self) -> dict:
-        return {"backend": self.name, "warm_start": self.warm, "native": dict(self.native),
-                "structure": {"N": self.ocp.N, "nx": self.ocp.nx, "nu": self.ocp.nu, "ng0": self.ocp.nx}}
+        return {
+            "backend": self.name,
+            "warm_start": self.warm,
+            "native": dict(self.native),
+            "structure": {"N": self.ocp.N, "nx": self.ocp.nx, "nu": self.ocp.nu, "ng0": self.ocp.nx},
+        }
 
     @staticmethod
     def versions() -> dict:

@@ -11,6 +11,7 @@ Native ``return_status`` -> common status in `NATIVE_STATUS`. A preset's ``[nati
 checked against the options the installed IPOPT documents itself (`native_schema`: names,
 kinds, ranges and string values, from IPOPT's ``print_options_documentation``).
 """
+
 from __future__ import annotations
 
 import html
@@ -51,12 +52,26 @@ NATIVE_STATUS = {
 }
 
 DEFAULT_NATIVE = {  # written out so a CasADi/IPOPT default change cannot alter results silently
-    "tol": 1e-8, "acceptable_tol": 1e-6, "acceptable_iter": 15, "max_iter": 200,
-    "dual_inf_tol": 1.0, "constr_viol_tol": 1e-8, "compl_inf_tol": 1e-8,
-    "mu_strategy": "adaptive", "hessian_approximation": "exact", "linear_solver": "mumps",
-    "warm_start_init_point": "yes", "warm_start_bound_push": 1e-9, "warm_start_bound_frac": 1e-9,
-    "warm_start_slack_bound_push": 1e-9, "warm_start_slack_bound_frac": 1e-9, "warm_start_mult_bound_push": 1e-9,
-    "print_level": 0, "sb": "yes", "max_cpu_time": 1e6, "max_wall_time": 1e6,
+    "tol": 1e-8,
+    "acceptable_tol": 1e-6,
+    "acceptable_iter": 15,
+    "max_iter": 200,
+    "dual_inf_tol": 1.0,
+    "constr_viol_tol": 1e-8,
+    "compl_inf_tol": 1e-8,
+    "mu_strategy": "adaptive",
+    "hessian_approximation": "exact",
+    "linear_solver": "mumps",
+    "warm_start_init_point": "yes",
+    "warm_start_bound_push": 1e-9,
+    "warm_start_bound_frac": 1e-9,
+    "warm_start_slack_bound_push": 1e-9,
+    "warm_start_slack_bound_frac": 1e-9,
+    "warm_start_mult_bound_push": 1e-9,
+    "print_level": 0,
+    "sb": "yes",
+    "max_cpu_time": 1e6,
+    "max_wall_time": 1e6,
 }
 
 
@@ -67,8 +82,8 @@ UNDOCUMENTED = {"sb": Option("str", choices=("yes", "no"))}
 
 def _number(text: str) -> float:
     text = html.unescape(text).replace("<sup>", "e").replace("</sup>", "").replace("\u00b7", "*").strip()
-    text = re.sub(r"^(\S+) \* 10e", r"\1e", text)          # "4 * 10e+06" -> "4e+06"
-    text = re.sub(r"^10e", "1e", text)                        # "10e-08" -> "1e-08"
+    text = re.sub(r"^(\S+) \* 10e", r"\1e", text)  # "4 * 10e+06" -> "4e+06"
+    text = re.sub(r"^10e", "1e", text)  # "10e-08" -> "1e-08"
     return float(text.replace("+inf", "inf"))
 
 
@@ -89,7 +104,7 @@ def parse_option_documentation(doc: str) -> dict[str, Option]:
         low = high = None
         low_open = high_open = False
         if rng and rng.group(1) != "unrestricted":
-            parts = re.split(r"\s*(<|&le;)\s*", rng.group(1))   # [low, op,] name [, op, high]
+            parts = re.split(r"\s*(<|&le;)\s*", rng.group(1))  # [low, op,] name [, op, high]
             at = parts.index(name)
             if at == 2:
                 low, low_open = _number(parts[0]), parts[1] == "<"
@@ -109,14 +124,25 @@ def native_schema() -> dict[str, Option]:
     x = ca.SX.sym("x")
     with tempfile.TemporaryDirectory() as tmp:
         doc_file = os.path.join(tmp, "ipopt_options.txt")
-        solver = ca.nlpsol("ipopt_options", "ipopt", {"x": x, "f": x ** 2}, {
-            "print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.print_options_documentation": "yes",
-            "ipopt.print_options_mode": "doxygen", "ipopt.print_advanced_options": "yes",
-            "ipopt.output_file": doc_file, "ipopt.file_print_level": 5})
+        solver = ca.nlpsol(
+            "ipopt_options",
+            "ipopt",
+            {"x": x, "f": x**2},
+            {
+                "print_time": False,
+                "ipopt.print_level": 0,
+                "ipopt.sb": "yes",
+                "ipopt.print_options_documentation": "yes",
+                "ipopt.print_options_mode": "doxygen",
+                "ipopt.print_advanced_options": "yes",
+                "ipopt.output_file": doc_file,
+                "ipopt.file_print_level": 5,
+            },
+        )
         solver(x0=1.0)
         with open(doc_file, encoding="utf-8", errors="replace") as fh:
             schema = parse_option_documentation(fh.read())
-    if len(schema) < 100:   # the documentation format changed: better to say so than to reject every option
+    if len(schema) < 100:  # the documentation format changed: better to say so than to reject every option
         raise RuntimeError(f"read only {len(schema)} options from IPOPT's documentation")
     return {**schema, **UNDOCUMENTED}
 
@@ -125,10 +151,10 @@ class NlpsolBackend(Backend):
     """A backend on one of CasADi's ``nlpsol`` plugins (``PLUGIN``), its options read by ``schema``."""
 
     PLUGIN = ""
-    PLUGIN_MISSING = ""   # what to say (and install) when this casadi lacks the plugin
+    PLUGIN_MISSING = ""  # what to say (and install) when this casadi lacks the plugin
 
     @staticmethod
-    def schema() -> dict[str, Option]:   # pragma: no cover - overridden
+    def schema() -> dict[str, Option]:  # pragma: no cover - overridden
         raise NotImplementedError
 
     @classmethod
@@ -161,16 +187,17 @@ class Ipopt(NlpsolBackend):
         self.check_options(preset)
         self.native = {**DEFAULT_NATIVE, **preset.native}
         self.warm = preset.options.get("warm_start", "primal-dual")
-        if self.warm in ("none", "primal"):   # no duals to start from: IPOPT's own initialisation of them
+        if self.warm in ("none", "primal"):  # no duals to start from: IPOPT's own initialisation of them
             self.native["warm_start_init_point"] = "no"
         opts = {"ipopt": self.native, "print_time": False, "record_time": True, "error_on_fail": False}
         nlp = {"x": ocp.z_sym, "p": ocp.p_sym, "f": ocp.J_expr, "g": ocp.g_expr}
         self._compile = CompileInfo(False, reason="interpreted (preset option compiled = false)")
         if preset.options.get("compiled", False):
             from mpcbench.ocp.stages import NlpFunctions
+
             fns = NlpFunctions(ocp)
             self._compile = fns.info
-            if fns.available:   # same NLP; IPOPT's callbacks are generated C (see NlpFunctions)
+            if fns.available:  # same NLP; IPOPT's callbacks are generated C (see NlpFunctions)
                 nlp = fns.oracle
                 opts = {**opts, **fns.options, "calc_lam_p": False}
         self.solver = ca.nlpsol(f"mpc_{ocp.model}", "ipopt", nlp, opts)
@@ -179,36 +206,48 @@ class Ipopt(NlpsolBackend):
     def solve(self, p: np.ndarray, guess: Iterate) -> StepSolution:
         """One IPOPT solve from ``guess`` (warm-started as ``options.warm_start`` says)."""
         ocp = self.ocp
-        z0 = ocp.initial_guess(p[ocp.layout["x0"]]) if self.warm == "none" else guess.z   # "none": a true cold start
+        z0 = ocp.initial_guess(p[ocp.layout["x0"]]) if self.warm == "none" else guess.z  # "none": a true cold start
         args = {"x0": z0, "p": p, "lbx": ocp.lbz, "ubx": ocp.ubz, "lbg": self.lbg, "ubg": self.lbg}
         if self.warm == "primal-dual" and guess.lam_g is not None:
             args["lam_g0"], args["lam_x0"] = guess.lam_g, guess.lam_z
         t0 = time.perf_counter()
         try:
             sol = self.solver(**args)
-        except RuntimeError as exc:   # error_on_fail is off; this is a real exception
-            return StepSolution("exception", None, None, None, native_status=str(exc)[:200],
-                                times={"other": time.perf_counter() - t0})
+        except RuntimeError as exc:  # error_on_fail is off; this is a real exception
+            return StepSolution(
+                "exception", None, None, None, native_status=str(exc)[:200], times={"other": time.perf_counter() - t0}
+            )
         elapsed = time.perf_counter() - t0
         stats = self.solver.stats()
         native = stats.get("return_status", "unknown")
-        nlp_s = float(stats.get("t_wall_total", elapsed))   # IPOPT's own wall time (record_time=True)
+        nlp_s = float(stats.get("t_wall_total", elapsed))  # IPOPT's own wall time (record_time=True)
         status = map_status(NATIVE_STATUS, native, "ipopt")
         z = np.asarray(sol["x"]).ravel()
         iterate = Iterate(z, np.asarray(sol["lam_g"]).ravel(), np.asarray(sol["lam_x"]).ravel())
         X, U = ocp.split(z)
         if not np.all(np.isfinite(z)):
             status = "numerical_error"
-        return StepSolution(status, iterate, X, U, iterations=int(stats.get("iter_count", 0)),
-                            objective=float(sol["f"]), native_status=native,
-                            times={"nlp_solve": nlp_s, "other": max(elapsed - nlp_s, 0.0)})
+        return StepSolution(
+            status,
+            iterate,
+            X,
+            U,
+            iterations=int(stats.get("iter_count", 0)),
+            objective=float(sol["f"]),
+            native_status=native,
+            times={"nlp_solve": nlp_s, "other": max(elapsed - nlp_s, 0.0)},
+        )
 
     def compile_info(self) -> dict:
         return self._compile.as_dict()
 
     def settings(self) -> dict:
-        return {"backend": self.name, "warm_start": self.warm, "native": dict(self.native),
-                "compile": self.compile_info()}
+        return {
+            "backend": self.name,
+            "warm_start": self.warm,
+            "native": dict(self.native),
+            "compile": self.compile_info(),
+        }
 
     @staticmethod
     def versions() -> dict:

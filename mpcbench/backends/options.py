@@ -6,6 +6,7 @@ each backend), so it cannot drift from the installed version. `problems` lists e
 mismatch as ``(key, expected, got)``; the preset loader turns the first one into the
 one-line ``FILE: KEY: expected ..., got ...`` error.
 """
+
 from __future__ import annotations
 
 import difflib
@@ -38,8 +39,9 @@ class Option:
         """The expectation in words, e.g. ``a number > 0`` or ``one of 'sqp', 'rti'``."""
         if self.choices:
             return "one of " + ", ".join(_word(c) for c in self.choices)
-        noun = {"real": "a number", "int": "an integer", "bool": "true or false", "str": "a string",
-                "any": "a value"}[self.kind]
+        noun = {"real": "a number", "int": "an integer", "bool": "true or false", "str": "a string", "any": "a value"}[
+            self.kind
+        ]
         if self.int_flags:
             noun += " (or true/false)"
         parts = []

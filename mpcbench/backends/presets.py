@@ -7,6 +7,7 @@ against what the solver itself accepts (`Backend.native_schema`). The first mism
 installed, ``[native]`` cannot be checked against it and is left unchecked (the preset cannot
 run here anyway, and `mpcbench.backends.availability` says why, with the pip install).
 """
+
 from __future__ import annotations
 
 import tomllib
@@ -22,8 +23,10 @@ GENERATED_PREFIX = "sqp-qpsolvers-"
 def load_preset(path: Path) -> SolverPreset:
     """Read and validate one preset file; `ProblemError` on the first mismatch."""
     from mpcbench.backends import BACKENDS, UNAVAILABLE
+
     name = str(path)
     from mpcbench.spec.strict import parse_toml
+
     try:
         data = parse_toml(Path(path).read_text(encoding="utf-8"), name)
     except OSError as exc:
@@ -48,8 +51,14 @@ def load_preset(path: Path) -> SolverPreset:
     known = sorted({*BACKENDS, *UNAVAILABLE})
     if data["backend"] not in known:
         raise ProblemError(name, "backend", f"one of {', '.join(known)}", data["backend"])
-    preset = SolverPreset(data["name"], data["backend"], data.get("description", ""), dict(data.get("options", {})),
-                          dict(data.get("native", {})), name)
+    preset = SolverPreset(
+        data["name"],
+        data["backend"],
+        data.get("description", ""),
+        dict(data.get("options", {})),
+        dict(data.get("native", {})),
+        name,
+    )
     cls = BACKENDS.get(preset.backend)
     found = cls.preset_problems(preset) if cls is not None else []
     if found:
@@ -60,19 +69,27 @@ def load_preset(path: Path) -> SolverPreset:
 def generated_names() -> list[str]:
     """``sqp-qpsolvers-NAME`` for every QP solver qpsolvers finds here (none without qpsolvers)."""
     from mpcbench.backends.qp.qpsolvers import found_solvers
+
     return [GENERATED_PREFIX + s for s in found_solvers()]
 
 
 def generated_preset(name: str) -> SolverPreset:
     """The stateless SQP preset ``sqp-qpsolvers-QP`` (any QP name: availability says if it runs)."""
-    qp = name[len(GENERATED_PREFIX):]
-    return SolverPreset(name, "sqp", f"SQP with QPs through qpsolvers.solve_problem({qp!r}), stateless",
-                        {"mode": "sqp", "qp_solver": qp, "route": "qpsolvers", "compiled": True}, {}, "<generated>")
+    qp = name[len(GENERATED_PREFIX) :]
+    return SolverPreset(
+        name,
+        "sqp",
+        f"SQP with QPs through qpsolvers.solve_problem({qp!r}), stateless",
+        {"mode": "sqp", "qp_solver": qp, "route": "qpsolvers", "compiled": True},
+        {},
+        "<generated>",
+    )
 
 
 def all_preset_names(extra=None, include_generated: bool = True) -> list[str]:
     """Every preset name here: preset files (shipped, ./solvers, ``extra`` dirs) and the generated ones."""
     from mpcbench.spec.catalog import index
+
     names = set(index("solvers", extra))
     if include_generated:
         names.update(generated_names())
@@ -82,6 +99,7 @@ def all_preset_names(extra=None, include_generated: bool = True) -> list[str]:
 def get_preset(name: str, extra=None) -> SolverPreset:
     """A preset by name (file or generated) or by path to a ``.toml`` file."""
     from mpcbench.spec.catalog import index, resolve
+
     if name.endswith(".toml"):
         return load_preset(resolve("solvers", name, extra))
     found = index("solvers", extra)
@@ -89,9 +107,11 @@ def get_preset(name: str, extra=None) -> SolverPreset:
         return load_preset(found[name])
     if name.startswith(GENERATED_PREFIX) and len(name) > len(GENERATED_PREFIX):
         return generated_preset(name)
-    raise UserError(f"{name}: expected a solver name ({', '.join(all_preset_names(extra))}, or "
-                    f"{GENERATED_PREFIX}NAME for any QP solver qpsolvers finds) or a path to a .toml file, "
-                    "got an unknown name")
+    raise UserError(
+        f"{name}: expected a solver name ({', '.join(all_preset_names(extra))}, or "
+        f"{GENERATED_PREFIX}NAME for any QP solver qpsolvers finds) or a path to a .toml file, "
+        "got an unknown name"
+    )
 
 
 def all_presets(extra=None, include_generated: bool = False) -> dict[str, SolverPreset]:

@@ -65,6 +65,7 @@ Preset options (``[options]``):
 
 ``[native]`` is passed to the QP solver over the adapter's explicit defaults.
 """
+
 from __future__ import annotations
 
 import math
@@ -72,7 +73,7 @@ from time import perf_counter
 
 import numpy as np
 import scipy.sparse as sp
-from numpy._core.umath import clip as _clip   # the clip ufunc itself: np.clip's wrapper costs ~2 us a call
+from numpy._core.umath import clip as _clip  # the clip ufunc itself: np.clip's wrapper costs ~2 us a call
 
 from mpcbench.backends import qp
 from mpcbench.backends.base import USABLE, Backend, SolverPreset, StepSolution
@@ -81,21 +82,43 @@ from mpcbench.ocp.codegen import CompileInfo
 from mpcbench.ocp.nlp import OCP, Iterate
 
 DEFAULT_OPTIONS = {
-    "mode": "sqp", "qp_solver": "osqp", "route": "native", "max_iter": 30, "tol": 1e-8, "acceptable_tol": 1e-6,
-    "line_search": True, "armijo": 1e-4, "backtrack": 0.5, "min_step": 1e-4, "merit_mu_factor": 1.1,
-    "full_step_tol": 1e-4, "compiled": False,
-    "stop": "step", "tol_stat": 1e-8, "tol_eq": 1e-8, "tol_ineq": 1e-8, "tol_comp": 1e-8,
+    "mode": "sqp",
+    "qp_solver": "osqp",
+    "route": "native",
+    "max_iter": 30,
+    "tol": 1e-8,
+    "acceptable_tol": 1e-6,
+    "line_search": True,
+    "armijo": 1e-4,
+    "backtrack": 0.5,
+    "min_step": 1e-4,
+    "merit_mu_factor": 1.1,
+    "full_step_tol": 1e-4,
+    "compiled": False,
+    "stop": "step",
+    "tol_stat": 1e-8,
+    "tol_eq": 1e-8,
+    "tol_ineq": 1e-8,
+    "tol_comp": 1e-8,
 }
 OPTIONS = {
-    "mode": Option("str", choices=("sqp", "rti")), "qp_solver": Option("str"),
-    "route": Option("str", choices=qp.ROUTES), "max_iter": Option("int", low=1),
-    "tol": Option("real", low=0.0, low_open=True), "acceptable_tol": Option("real", low=0.0, low_open=True),
-    "line_search": Option("bool"), "armijo": Option("real", low=0.0, high=1.0, low_open=True, high_open=True),
+    "mode": Option("str", choices=("sqp", "rti")),
+    "qp_solver": Option("str"),
+    "route": Option("str", choices=qp.ROUTES),
+    "max_iter": Option("int", low=1),
+    "tol": Option("real", low=0.0, low_open=True),
+    "acceptable_tol": Option("real", low=0.0, low_open=True),
+    "line_search": Option("bool"),
+    "armijo": Option("real", low=0.0, high=1.0, low_open=True, high_open=True),
     "backtrack": Option("real", low=0.0, high=1.0, low_open=True, high_open=True),
-    "min_step": Option("real", low=0.0, high=1.0, low_open=True), "merit_mu_factor": Option("real", low=0.0, low_open=True),
-    "full_step_tol": Option("real", low=0.0), "compiled": Option("bool"),
-    "stop": Option("str", choices=("step", "kkt")), "tol_stat": Option("real", low=0.0, low_open=True),
-    "tol_eq": Option("real", low=0.0, low_open=True), "tol_ineq": Option("real", low=0.0, low_open=True),
+    "min_step": Option("real", low=0.0, high=1.0, low_open=True),
+    "merit_mu_factor": Option("real", low=0.0, low_open=True),
+    "full_step_tol": Option("real", low=0.0),
+    "compiled": Option("bool"),
+    "stop": Option("str", choices=("step", "kkt")),
+    "tol_stat": Option("real", low=0.0, low_open=True),
+    "tol_eq": Option("real", low=0.0, low_open=True),
+    "tol_ineq": Option("real", low=0.0, low_open=True),
     "tol_comp": Option("real", low=0.0, low_open=True),
 }
 
@@ -130,11 +153,18 @@ class Sqp(Backend):
         qp_solver, route = cls._route(preset)
         opts = {**DEFAULT_OPTIONS, **preset.options}
         if not found and opts["mode"] == "rti" and opts["stop"] == "kkt":
-            found = [("options.stop", "'step' with mode = 'rti' (one QP step per control step: no stopping test)",
-                      "kkt")]
+            found = [
+                ("options.stop", "'step' with mode = 'rti' (one QP step per control step: no stopping test)", "kkt")
+            ]
         if not found and route == "native" and qp_solver not in qp.NATIVE:
-            found = [("options.qp_solver", f"one of {', '.join(qp.NATIVE)} with route = 'native' "
-                      "(any qpsolvers name with route = 'qpsolvers')", qp_solver)]
+            found = [
+                (
+                    "options.qp_solver",
+                    f"one of {', '.join(qp.NATIVE)} with route = 'native' "
+                    "(any qpsolvers name with route = 'qpsolvers')",
+                    qp_solver,
+                )
+            ]
         return found or super().preset_problems(preset)
 
     def __init__(self, ocp: OCP, preset: SolverPreset):
@@ -152,42 +182,45 @@ class Sqp(Backend):
         self._lbz, self._ubz = ocp.lbz, ocp.ubz
         self._zl, self._pp, self._beq, self._zeros = np.zeros(nz), np.zeros(ocp.n_p), np.zeros(ocp.ng), np.zeros(nz)
         self._lb, self._ub = np.zeros(nb), np.zeros(nb)
-        own = getattr(self.adapter, "inputs", None)   # an adapter's own input arrays: written in place, not copied
+        own = getattr(self.adapter, "inputs", None)  # an adapter's own input arrays: written in place, not copied
         if own is not None:
             self._beq, self._lb, self._ub = own["beq"], own["lb"], own["ub"]
-        self._beq0 = self._beq[:nx]   # the initial-state rows
-        self._x1 = np.zeros(nx)   # RTI: the last solution's x_1 (scaled), the prediction of the next x_0
-        self._x2 = None           # RTI: the bytes of the next guess's x_1 if it continues that solution; None: none
+        self._beq0 = self._beq[:nx]  # the initial-state rows
+        self._x1 = np.zeros(nx)  # RTI: the last solution's x_1 (scaled), the prediction of the next x_0
+        self._x2 = None  # RTI: the bytes of the next guess's x_1 if it continues that solution; None: none
         self._x2_buf = np.zeros(nx)
-        self._pp_x0, self._d0, self._ones = self._pp[self._x0s], np.zeros(nx), np.ones(nz)   # views / work arrays
+        self._pp_x0, self._d0, self._ones = self._pp[self._x0s], np.zeros(nx), np.ones(nz)  # views / work arrays
         self._nX, self._xr = (ocp.N + 1) * nx, ocp.layout["x_ref"]
-        self._d, self._ref = np.zeros(nz), np.zeros(nz)   # the cost's residual, the reference (0 for thrusts)
+        self._d, self._ref = np.zeros(nz), np.zeros(nz)  # the cost's residual, the reference (0 for thrusts)
         self._r, self._Jw = np.zeros(nz), np.zeros(self.nnz_J)
         self._Jg_rows, self._Jg_cols = np.asarray(ocp.Jg_rows, np.intp), np.asarray(ocp.Jg_cols, np.intp)
         self.horizon = None
         self._compile = CompileInfo(False, reason="interpreted (preset option compiled = false)")
         if self.opts["compiled"]:
             from mpcbench.ocp.stages import HorizonLinearization
+
             horizon = HorizonLinearization(ocp)
             self._compile = horizon.info
             if horizon.available:
                 self.horizon = horizon
-                self._W = horizon.W   # the cost's weights per entry of z (physical)
+                self._W = horizon.W  # the cost's weights per entry of z (physical)
         if own is not None and self.horizon is not None and self.opts["mode"] == "rti":
             # RTI evaluates the model once per solve, before its QP: the linearisation writes straight into
             # the QP's inputs (SQP's line search linearises after its QP, so there they are copied)
             self.horizon.bind_outputs(own["q"], own["Jv"])
-        self._hdiag = np.asarray(ocp.H.diagonal(), float)   # the cost's constant Hessian (diagonal, scaled z)
+        self._hdiag = np.asarray(ocp.H.diagonal(), float)  # the cost's constant Hessian (diagonal, scaled z)
         if abs(ocp.H - sp.diags(self._hdiag)).max() > 0:
-            self._hdiag = None   # not diagonal: dz' H dz as a product
+            self._hdiag = None  # not diagonal: dz' H dz as a product
         self._kkt_buf = self._kkt_compile = None
         if self.horizon is not None and self.opts["stop"] == "kkt":
             self._compile_residuals()
         if self.horizon is None:
             # merit pieces in one call, from the shared expressions (interpreted CasADi VM)
             import casadi as ca
-            self._merit_fn = ca.Function("sqp_merit", [ocp.z_sym, ocp.p_sym],
-                                         [ocp.J_expr, ca.sum1(ca.fabs(ocp.g_expr))])
+
+            self._merit_fn = ca.Function(
+                "sqp_merit", [ocp.z_sym, ocp.p_sym], [ocp.J_expr, ca.sum1(ca.fabs(ocp.g_expr))]
+            )
 
     def _compile_residuals(self):
         """`residuals` as one generated C function ``(grad, g, Jv, lam_g, lam_b, lb, ub) -> [stat, eq, ineq,
@@ -196,15 +229,19 @@ class Sqp(Backend):
         import casadi as ca
 
         from mpcbench.ocp.codegen import compile_functions
+
         ocp, nb = self.ocp, len(self.bounded)
         SX = ca.SX
         grad, g, Jv = SX.sym("grad", ocp.nz), SX.sym("g", ocp.ng), SX.sym("Jv", self.nnz_J)
         lam_g, lam_b, lb, ub = SX.sym("lam_g", ocp.ng), SX.sym("lam_b", nb), SX.sym("lb", nb), SX.sym("ub", nb)
         E = ca.DM(ca.Sparsity.triplet(nb, ocp.nz, list(range(nb)), [int(i) for i in self.bounded]), 1.0)
         r = grad + ca.mtimes(SX(ocp.Jg_sparsity, Jv).T, lam_g) + ca.mtimes(E.T, lam_b)
-        out = ca.vertcat(ca.mmax(ca.fabs(r)), ca.mmax(ca.fabs(g)),
-                         ca.fmax(ca.fmax(0.0, ca.mmax(lb)), -ca.mmin(ub)),
-                         ca.mmax(ca.fabs(lam_b * ca.if_else(lam_b > 0, ub, lb))))
+        out = ca.vertcat(
+            ca.mmax(ca.fabs(r)),
+            ca.mmax(ca.fabs(g)),
+            ca.fmax(ca.fmax(0.0, ca.mmax(lb)), -ca.mmin(ub)),
+            ca.mmax(ca.fabs(lam_b * ca.if_else(lam_b > 0, ub, lb))),
+        )
         fn = ca.Function("sqp_kkt_res", [grad, g, Jv, lam_g, lam_b, lb, ub], [out])
         key = f"sqp-kkt-{ocp.problem.id}-N{ocp.N}-nz{ocp.nz}-nnz{self.nnz_J}-nb{nb}"
         funcs, self._kkt_compile = compile_functions(key, [fn])
@@ -221,8 +258,17 @@ class Sqp(Backend):
 
     def _make_adapter(self):
         ocp = self.ocp
-        return qp.make_adapter(self.opts["qp_solver"], self.opts["route"], ocp.H, ocp.Jg_rows, ocp.Jg_cols,
-                               ocp.ng, ocp.bounded, dict(self.preset.native), structure=ocp.qp_structure)
+        return qp.make_adapter(
+            self.opts["qp_solver"],
+            self.opts["route"],
+            ocp.H,
+            ocp.Jg_rows,
+            ocp.Jg_cols,
+            ocp.ng,
+            ocp.bounded,
+            dict(self.preset.native),
+            structure=ocp.qp_structure,
+        )
 
     def compile_info(self) -> dict:
         """The model's compiled functions, and the QP adapter's own (daqp's condensing) when it has any:
@@ -236,7 +282,7 @@ class Sqp(Backend):
                 info["cache"] = "miss"
             info["reason"] = info["reason"] or (None if own.compiled else f"QP condensing: {own.reason}")
             info["qp_library"] = own.library
-        if self._kkt_compile is not None:   # the KKT residuals' own small library
+        if self._kkt_compile is not None:  # the KKT residuals' own small library
             info["compile_s"] += self._kkt_compile.compile_s
             if self._kkt_compile.cache == "miss" and info["cache"] is not None:
                 info["cache"] = "miss"
@@ -244,11 +290,11 @@ class Sqp(Backend):
 
     # ---- one linearisation, as plain arrays ----------------------------------------------------
     def _linearize(self, z, p):
-        if self.horizon is not None:   # compiled stage functions (arrays owned by self.horizon)
+        if self.horizon is not None:  # compiled stage functions (arrays owned by self.horizon)
             return self.horizon.linearize(z, p)
         grad, g, Jg = self.ocp.linearization(z, p)
         Jv = np.asarray(Jg.nonzeros(), float)
-        if Jv.size != self.nnz_J:   # cheap guard: the output must keep the structural pattern
+        if Jv.size != self.nnz_J:  # cheap guard: the output must keep the structural pattern
             raise RuntimeError(f"linearization returned {Jv.size} Jacobian nonzeros, pattern has {self.nnz_J}")
         return np.asarray(grad, float).ravel(), np.asarray(g, float).ravel(), Jv
 
@@ -323,22 +369,22 @@ class Sqp(Backend):
         t_start = perf_counter()
         nx, x0s, bounded = self._nx, self._x0s, self.bounded
         if self.horizon is not None:
-            self.horizon.forget()   # p may have changed in place since the last solve
+            self.horizon.forget()  # p may have changed in place since the last solve
         z, pp = self._zl, self._pp
         _clip(guess.z, self._lbz, self._ubz, out=z)
         np.copyto(pp, p)
         # the guess continues the last solution when its x_1 is that solution's x_2 as `OCP.shift` moves it
         # (bit for bit: the same scaling round trip); then the prediction of x_0 is that solution's x_1
-        pred = self._x2 is not None and z[nx:2 * nx].tobytes() == self._x2
+        pred = self._x2 is not None and z[nx : 2 * nx].tobytes() == self._x2
         if pred:
             z[:nx] = self._x1
-        np.multiply(z[:nx], self._sx, out=pp[x0s])   # the prepared x0 (physical) in place of the measurement
+        np.multiply(z[:nx], self._sx, out=pp[x0s])  # the prepared x0 (physical) in place of the measurement
         t0 = perf_counter()
         grad, g, Jv = self._linearize(z, pp)
         t_feedback = perf_counter()
         beq, lb, ub = self._beq, self._lb, self._ub
         np.negative(g, out=beq)
-        d0 = np.subtract(p[x0s], self._pp_x0, out=self._d0)   # the measured x0 in the initial-state row (exact)
+        d0 = np.subtract(p[x0s], self._pp_x0, out=self._d0)  # the measured x0 in the initial-state row (exact)
         np.multiply(d0, self._isx, out=d0)
         np.add(self._beq0, d0, out=self._beq0)
         zb = z[bounded]
@@ -361,30 +407,48 @@ class Sqp(Backend):
         if status in USABLE:
             if res.x is not None:
                 zn = z + res.x
-            if zn is None or not math.isfinite(zn.dot(self._ones)):   # a sum: finite only if every entry is
+            if zn is None or not math.isfinite(zn.dot(self._ones)):  # a sum: finite only if every entry is
                 status = "numerical_error"
         if zn is None or status not in USABLE:
             self._x2 = None
-            times = {"linearize": core[0], "qp_build": core[1], "qp_solve": core[2],
-                     "other": (perf_counter() - t_start) - sum(core)}
-            return StepSolution(status, None, None, None, iterations=1, times=times, native_status=res.native_status,
-                                info=info)
+            times = {
+                "linearize": core[0],
+                "qp_build": core[1],
+                "qp_solve": core[2],
+                "other": (perf_counter() - t_start) - sum(core),
+            }
+            return StepSolution(
+                status, None, None, None, iterations=1, times=times, native_status=res.native_status, info=info
+            )
         ng = self.ocp.ng
         lam_z = np.zeros(self.ocp.nz)
         lam_z[bounded] = res.y[ng:]
         X, U, obj = self._finish(zn, p)
-        np.copyto(self._x1, zn[nx:2 * nx])
-        x2 = self._x2_buf   # the next guess's x_1 as `OCP.shift` computes it from this solution: (z s)[...] / s
+        np.copyto(self._x1, zn[nx : 2 * nx])
+        x2 = self._x2_buf  # the next guess's x_1 as `OCP.shift` computes it from this solution: (z s)[...] / s
         np.divide(X[2], self._sx, out=x2)
-        _clip(x2, self._lbz[nx:2 * nx], self._ubz[nx:2 * nx], out=x2)
+        _clip(x2, self._lbz[nx : 2 * nx], self._ubz[nx : 2 * nx], out=x2)
         self._x2 = x2.tobytes()
         t_done = perf_counter()
-        times = {"linearize": core[0], "qp_build": core[1], "qp_solve": core[2],
-                 "other": (t_done - t_start) - sum(core),
-                 "feedback": t_done - t_feedback,   # what the vehicle waits for once x_k is measured
-                 "prepare": t_feedback - t_start}   # before x_k arrives
-        return StepSolution(status, Iterate(zn, res.y[:ng].copy(), lam_z), X, U, iterations=1, objective=obj,
-                            times=times, native_status=res.native_status, info=info)
+        times = {
+            "linearize": core[0],
+            "qp_build": core[1],
+            "qp_solve": core[2],
+            "other": (t_done - t_start) - sum(core),
+            "feedback": t_done - t_feedback,  # what the vehicle waits for once x_k is measured
+            "prepare": t_feedback - t_start,
+        }  # before x_k arrives
+        return StepSolution(
+            status,
+            Iterate(zn, res.y[:ng].copy(), lam_z),
+            X,
+            U,
+            iterations=1,
+            objective=obj,
+            times=times,
+            native_status=res.native_status,
+            info=info,
+        )
 
     def _finish(self, z, p):
         """Clip ``z`` in place (removes the QP's own bound tolerance only, <= eps) and return the physical
@@ -392,13 +456,13 @@ class Sqp(Backend):
         _clip(z, self._lbz, self._ubz, out=z)
         ocp = self.ocp
         Z = z * ocp.scale_z
-        nU = self._nX + ocp.N * ocp.nu   # soft velocity bounds: their [v, s+, s-] block follows the thrusts
-        X, U = Z[:self._nX].reshape(ocp.N + 1, ocp.nx), Z[self._nX:nU].reshape(ocp.N, ocp.nu)
-        if self.horizon is None or ocp.soft:   # the slacks' L1 term is not a weighted square: the OCP's cost
+        nU = self._nX + ocp.N * ocp.nu  # soft velocity bounds: their [v, s+, s-] block follows the thrusts
+        X, U = Z[: self._nX].reshape(ocp.N + 1, ocp.nx), Z[self._nX : nU].reshape(ocp.N, ocp.nu)
+        if self.horizon is None or ocp.soft:  # the slacks' L1 term is not a weighted square: the OCP's cost
             return X, U, float(ocp.cost(z, p))
         d = self._d
         np.subtract(Z, self._ref, out=d)
-        d[:self._nX] -= p[self._xr]
+        d[: self._nX] -= p[self._xr]
         np.multiply(d, d, out=d)
         return X, U, float(self._W @ d)
 
@@ -408,7 +472,7 @@ class Sqp(Backend):
         ocp, opts, bounded, horizon = self.ocp, self.opts, self.bounded, self.horizon
         t_lin = t_build = t_qp = 0.0
         if horizon is not None:
-            horizon.forget()   # p may have changed in place since the last solve
+            horizon.forget()  # p may have changed in place since the last solve
         z = _clip(guess.z, self._lbz, self._ubz)
         lam_g = np.zeros(ocp.ng) if guess.lam_g is None else np.array(guess.lam_g, float)
         lam_b = np.zeros(len(bounded)) if guess.lam_z is None else np.asarray(guess.lam_z, float)[bounded]
@@ -419,7 +483,7 @@ class Sqp(Backend):
         resid = None
         tol, acc = opts["tol"], opts["acceptable_tol"]
         lb, ub, beq = self._lb, self._ub, self._beq
-        J_z = g1_z = None   # J(z), ||g(z)||_1 when already known (from the accepted full step's evaluation)
+        J_z = g1_z = None  # J(z), ||g(z)||_1 when already known (from the accepted full step's evaluation)
         for iteration in range(1, max_iter + 2):
             if iteration > max_iter and not kkt_stop:
                 status = "inaccurate" if kkt <= acc else "max_iter"
@@ -428,19 +492,19 @@ class Sqp(Backend):
             grad, g, Jv = self._linearize(z, p)
             t_lin += perf_counter() - t0
             zb = z[bounded]
-            np.subtract(self._lbz_b, zb, out=lb)   # -(margin to the lower bound)
-            np.subtract(self._ubz_b, zb, out=ub)   # margin to the upper bound
-            if kkt_stop:   # acados' test: the residuals at this iterate, before its QP
+            np.subtract(self._lbz_b, zb, out=lb)  # -(margin to the lower bound)
+            np.subtract(self._ubz_b, zb, out=ub)  # margin to the upper bound
+            if kkt_stop:  # acados' test: the residuals at this iterate, before its QP
                 resid = self._residuals_from_bounds(grad, g, Jv, lam_g, lam_b, lb, ub)
                 r_max = max(resid)
                 if self._kkt_met(resid):
                     status = "optimal"
                     break
                 if r_max <= acc and r_max > 0.5 * res_prev:
-                    status = "inaccurate"   # no longer contracting: at the QP's accuracy floor
+                    status = "inaccurate"  # no longer contracting: at the QP's accuracy floor
                     break
                 res_prev = r_max
-                if iteration > max_iter:   # out of iterations, judged by the residuals at the last iterate
+                if iteration > max_iter:  # out of iterations, judged by the residuals at the last iterate
                     status = "inaccurate" if r_max <= acc else "max_iter"
                     break
             np.negative(g, out=beq)
@@ -462,14 +526,14 @@ class Sqp(Backend):
             alpha, floor, z_next = 1.0, False, None
             J_next = g1_next = None
             if not kkt_stop and kkt <= acc and kkt > 0.5 * kkt_prev:
-                floor = True   # no longer contracting: at the QP's accuracy floor, take the step and stop
+                floor = True  # no longer contracting: at the QP's accuracy floor, take the step and stop
             elif opts["line_search"] and kkt > tol:
                 mu = max(mu, opts["merit_mu_factor"] * float(np.abs(y_eq).max(initial=0.0)))
                 g1 = g1_z if g1_z is not None else float(np.abs(g).sum())
                 J0 = J_z if J_z is not None else self._cost(z, p)
-                phi0 = J0 + mu * g1   # g is this iteration's: no constraint evaluation
+                phi0 = J0 + mu * g1  # g is this iteration's: no constraint evaluation
                 gd = float(grad @ dz)
-                slope = gd - mu * g1   # directional derivative of the merit
+                slope = gd - mu * g1  # directional derivative of the merit
                 # J is quadratic: J(z + a dz) = J + a gd + a^2 dHd / 2 (exact, H constant)
                 dHd = float(self._hdiag @ (dz * dz)) if self._hdiag is not None else float(dz @ (ocp.H @ dz))
                 while True:
@@ -491,7 +555,7 @@ class Sqp(Backend):
                         break
                     if alpha * opts["backtrack"] < opts["min_step"]:
                         ls_fail += 1
-                        if kkt <= acc:   # merit differences are round-off here
+                        if kkt <= acc:  # merit differences are round-off here
                             alpha, floor = 1.0, not kkt_stop
                         elif kkt <= opts["full_step_tol"]:
                             # local region: the L1 merit rejects the full Gauss-Newton step (Maratos-like,
@@ -518,19 +582,27 @@ class Sqp(Backend):
                     break
         info = {"qp_iterations": qp_iters, "kkt": kkt, "ls_failures": ls_fail, "mu": mu}
         if resid is not None:
-            info["kkt_residuals"] = dict(zip(("stat", "eq", "ineq", "comp"), resid))   # at the returned iterate
+            info["kkt_residuals"] = dict(zip(("stat", "eq", "ineq", "comp"), resid))  # at the returned iterate
         times = {"linearize": t_lin, "qp_build": t_build, "qp_solve": t_qp, "other": 0.0}
-        if status not in USABLE or not math.isfinite(z.dot(self._ones)):   # a sum: finite only if every entry is
+        if status not in USABLE or not math.isfinite(z.dot(self._ones)):  # a sum: finite only if every entry is
             status = status if status not in USABLE else "numerical_error"
             times["other"] = (perf_counter() - t_start) - t_lin - t_build - t_qp
-            return StepSolution(status, None, None, None, iterations=n_qp, times=times, native_status=native,
-                                info=info)
+            return StepSolution(status, None, None, None, iterations=n_qp, times=times, native_status=native, info=info)
         lam_z = np.zeros(ocp.nz)
         lam_z[bounded] = lam_b
         X, U, obj = self._finish(z, p)
         times["other"] = (perf_counter() - t_start) - t_lin - t_build - t_qp
-        return StepSolution(status, Iterate(z, np.array(lam_g, copy=True), lam_z), X, U, iterations=n_qp,
-                            objective=obj, times=times, native_status=native, info=info)
+        return StepSolution(
+            status,
+            Iterate(z, np.array(lam_g, copy=True), lam_z),
+            X,
+            U,
+            iterations=n_qp,
+            objective=obj,
+            times=times,
+            native_status=native,
+            info=info,
+        )
 
     def settings(self) -> dict:
         return {"backend": self.name, **self.opts, "qp": self.adapter.describe(), "compile": self.compile_info()}
@@ -541,6 +613,7 @@ class Sqp(Backend):
     @staticmethod
     def versions() -> dict:
         import importlib.metadata as md
+
         out = {}
         for pkg in ("casadi", *(m.PIP for m in qp.NATIVE.values()), qp.qpsolvers.PIP):
             try:

@@ -1,4 +1,5 @@
 """Implementations of the CLI subcommands (argument parsing lives in `mpcbench.cli.main.main`)."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -11,6 +12,7 @@ def _listing(kind: str, extra, load, middle, header: list) -> int:
     """The ``kind`` files found (shipped, ./KIND, --KIND-dir) as a table: id, ``middle(obj)``, where it comes
     from, its description; a file that does not load is listed as INVALID with its one-line error."""
     from mpcbench.spec.catalog import announce_shadowing, entries
+
     found = entries(kind, extra)
     announce_shadowing(kind, found)
     rows = []
@@ -27,15 +29,27 @@ def _listing(kind: str, extra, load, middle, header: list) -> int:
 
 def cmd_problems(args) -> int:
     from mpcbench.spec.problem import load_problem
-    return _listing("problems", args.problems_dir, load_problem, lambda pb: [pb.vehicle.kind, f"{pb.duration:g} s"],
-                    ["id", "vehicle", "duration", "from", "description"])
+
+    return _listing(
+        "problems",
+        args.problems_dir,
+        load_problem,
+        lambda pb: [pb.vehicle.kind, f"{pb.duration:g} s"],
+        ["id", "vehicle", "duration", "from", "description"],
+    )
 
 
 def cmd_conditions(args) -> int:
     """Every condition file found (shipped, ./conditions, --conditions-dir): what it sets, where from."""
     from mpcbench.spec.conditions import load_condition
-    return _listing("conditions", args.conditions_dir, load_condition, lambda c: [", ".join(c.sets) or "nothing"],
-                    ["id", "sets", "from", "description"])
+
+    return _listing(
+        "conditions",
+        args.conditions_dir,
+        load_condition,
+        lambda c: [", ".join(c.sets) or "nothing"],
+        ["id", "sets", "from", "description"],
+    )
 
 
 def cmd_solvers(args) -> int:
@@ -43,7 +57,8 @@ def cmd_solvers(args) -> int:
     from mpcbench.backends.base import INACCURATE_RULE
     from mpcbench.backends.presets import all_preset_names, generated_names, get_preset
     from mpcbench.spec.catalog import entries
-    found = entries("solvers", args.solvers_dir)   # where each preset comes from (shipped, ./solvers, --solvers-dir)
+
+    found = entries("solvers", args.solvers_dir)  # where each preset comes from (shipped, ./solvers, --solvers-dir)
     rows = []
     for name in all_preset_names(args.solvers_dir, include_generated=False):
         e = found[name]
@@ -72,8 +87,10 @@ def cmd_run(args) -> int:
 
     if args.config is not None:
         if args.realtime is not None:
-            raise UserError("--realtime: expected without --config (emulate the deployed configuration with "
-                            "--controller/--solver/--support-size)")
+            raise UserError(
+                "--realtime: expected without --config (emulate the deployed configuration with "
+                "--controller/--solver/--support-size)"
+            )
         return _run_deployment(args)
     args.controller = args.controller or "nominal-mpc"
     # every input is checked before anything runs or is written
@@ -99,9 +116,17 @@ def _realtime_args(args, pb, solver):
     """The `RealtimeSpec` of ``run --realtime`` (None without it), every flag checked before anything runs."""
     import math
     from mpcbench.control import realtime as rtm
+
     if args.realtime is None:
-        extra = [f for f, v in (("--target-slowdown", args.target_slowdown), ("--latency", args.latency),
-                                ("--deadline-ms", args.deadline_ms)) if v is not None]
+        extra = [
+            f
+            for f, v in (
+                ("--target-slowdown", args.target_slowdown),
+                ("--latency", args.latency),
+                ("--deadline-ms", args.deadline_ms),
+            )
+            if v is not None
+        ]
         if extra:
             raise UserError(f"{extra[0]}: expected only with --realtime POLICY, got it without")
         return None
@@ -112,10 +137,13 @@ def _realtime_args(args, pb, solver):
         raise UserError(f"--deadline-ms: expected a number > 0 [ms], got {args.deadline_ms}")
     if policy == "cut" and args.controller != "pid":
         from mpcbench.spec.catalog import get_preset
+
         preset = get_preset(solver, args.solvers_dir)
         if rtm.cut_native(preset) is None:
-            raise UserError(f"--realtime: cut: expected a preset with a time limit (ipopt, or sqp/rti with the native "
-                            f"osqp or daqp QP solver), got {preset.name} ({preset.backend})")
+            raise UserError(
+                f"--realtime: cut: expected a preset with a time limit (ipopt, or sqp/rti with the native "
+                f"osqp or daqp QP solver), got {preset.name} ({preset.backend})"
+            )
     latency, trace = args.latency or "measured", None
     if latency != "measured":
         if not latency.startswith("replay:") or len(latency) <= 7:
@@ -123,13 +151,25 @@ def _realtime_args(args, pb, solver):
         rep = rtm.load_replay(latency[7:], "--latency")
         M = args.support_size
         from mpcbench.control.names import GP_CONTROLLERS
+
         if M is None and args.controller in GP_CONTROLLERS:
             from mpcbench.harness.plan.expand import default_support_size
+
             M = default_support_size(pb, args.controller)
-        trace = rtm.match_replay(rep, {"problem": pb.id, "controller": args.controller, "preset": solver or "",
-                                       "support_size": M, "gp_seed": pb.gp.seed, "noise_seed": pb.noise_seed,
-                                       "overrides": {} if args.R is None else {"R": args.R}, "steps": pb.steps},
-                                 "--latency")
+        trace = rtm.match_replay(
+            rep,
+            {
+                "problem": pb.id,
+                "controller": args.controller,
+                "preset": solver or "",
+                "support_size": M,
+                "gp_seed": pb.gp.seed,
+                "noise_seed": pb.noise_seed,
+                "overrides": {} if args.R is None else {"R": args.R},
+                "steps": pb.steps,
+            },
+            "--latency",
+        )
     return rtm.RealtimeSpec(policy, F, D / 1e3, latency, trace)
 
 
@@ -137,6 +177,7 @@ def _output_paths(args, pb, controller: str, solver: str | None):
     """(out dir, json path, stem), checked writable before anything runs."""
     from mpcbench.util.io import check_writable
     from mpcbench.util.io import inside, plain_name
+
     out = Path(args.out)
     # every part of the file name is a plain name: a solver named "x/../../y" never leaves --out
     stem = f"{plain_name(pb.id)}_{plain_name(controller)}" + ("" if solver is None else f"_{plain_name(solver)}")
@@ -155,6 +196,7 @@ def _run_outputs(args, pb, result, log, controller: str, solver: str | None, pat
     from mpcbench.control.simulate import write_steps_csv
     from mpcbench.util.io import write_json
     from mpcbench.util.plots import run_figure
+
     out, json_path, stem = paths
     write_json(json_path, result)
     if args.steps_csv:
@@ -165,20 +207,40 @@ def _run_outputs(args, pb, result, log, controller: str, solver: str | None, pat
         png = out / f"{stem}.png"
         run_figure(png, pb, {controller: log}, f"{pb.id}: {controller}" + ("" if solver is None else f" ({solver})"))
     m, st = result["metrics"], result["solve_time_ms"]
-    print(text_table(["problem", "controller", "solver", "M", "pos_rmse[m]", "pos_me[m]", "yaw_rmse[rad]", "yaw_me[rad]"],
-                     [[pb.id, controller, result["solver"] or "-", result["support_size"] or "-",
-                       m["pos_rmse"], m["pos_me"], m["yaw_rmse"], m["yaw_me"]]]))
-    print(f"steps {result['steps']}, failures {result['failures']}, fallbacks {result['fallbacks']}, "
-          f"saturated {result['saturated_steps']}, deadline misses {100 * result['deadline_miss_rate']:.1f}%")
+    print(
+        text_table(
+            ["problem", "controller", "solver", "M", "pos_rmse[m]", "pos_me[m]", "yaw_rmse[rad]", "yaw_me[rad]"],
+            [
+                [
+                    pb.id,
+                    controller,
+                    result["solver"] or "-",
+                    result["support_size"] or "-",
+                    m["pos_rmse"],
+                    m["pos_me"],
+                    m["yaw_rmse"],
+                    m["yaw_me"],
+                ]
+            ],
+        )
+    )
+    print(
+        f"steps {result['steps']}, failures {result['failures']}, fallbacks {result['fallbacks']}, "
+        f"saturated {result['saturated_steps']}, deadline misses {100 * result['deadline_miss_rate']:.1f}%"
+    )
     if result.get("realtime"):
         rt, sk = result["realtime"], result["streaks"]
-        print(f"real-time emulation (an emulated target, not a measurement of one): policy {rt['policy']}, target "
-              f"slowdown x{rt['target_slowdown']:g}, deadline {rt['deadline_ms']:g} ms, latency {rt['latency']}; "
-              f"misses {sk['misses']}, longest miss streak {sk['miss_streak_max']}, longest failure streak "
-              f"{sk['failure_streak_max']}, recovery {sk['recovery_steps_max'] if sk['recovery_steps_max'] is not None else 'never'} step(s)")
-    print(f"step time [ms]: first {st['first']:.2f}, median {st['median']:.2f}, p95 {st['p95']:.2f}, "
-          f"p99 {st['p99']:.2f}, max {st['max']:.2f}" + (
-              f"; GP refit median {result['gp_refit_ms']['median']:.2f} ms" if result["gp_refit_ms"] else ""))
+        print(
+            f"real-time emulation (an emulated target, not a measurement of one): policy {rt['policy']}, target "
+            f"slowdown x{rt['target_slowdown']:g}, deadline {rt['deadline_ms']:g} ms, latency {rt['latency']}; "
+            f"misses {sk['misses']}, longest miss streak {sk['miss_streak_max']}, longest failure streak "
+            f"{sk['failure_streak_max']}, recovery {sk['recovery_steps_max'] if sk['recovery_steps_max'] is not None else 'never'} step(s)"
+        )
+    print(
+        f"step time [ms]: first {st['first']:.2f}, median {st['median']:.2f}, p95 {st['p95']:.2f}, "
+        f"p99 {st['p99']:.2f}, max {st['max']:.2f}"
+        + (f"; GP refit median {result['gp_refit_ms']['median']:.2f} ms" if result["gp_refit_ms"] else "")
+    )
     print(f"wrote {json_path}" + (f", {png}" if png else "") + (f", {args.steps_csv}" if args.steps_csv else ""))
     return 0
 
@@ -188,14 +250,23 @@ def cmd_crosscheck(args) -> int:
     from mpcbench.control.crosscheck import crosscheck
     from mpcbench.studies.crosscheck_report import render_text
     from mpcbench.util.io import write_json
+
     if args.samples < 1:
         raise UserError(f"--samples: expected an integer >= 1, got {args.samples}")
     if args.support_size is not None and args.support_size < 1:
         raise UserError(f"--support-size: expected an integer >= 1, got {args.support_size}")
     pb = get_problem(args.problem, args.problems_dir)
     presets = args.solvers.split(",") if args.solvers else None
-    record = crosscheck(pb, args.controller, args.support_size, args.samples, args.reference, presets,
-                        solvers_dir=args.solvers_dir, closed_loop=args.closed_loop)
+    record = crosscheck(
+        pb,
+        args.controller,
+        args.support_size,
+        args.samples,
+        args.reference,
+        presets,
+        solvers_dir=args.solvers_dir,
+        closed_loop=args.closed_loop,
+    )
     print(render_text(record))
     if args.json:
         write_json(args.json, record)
@@ -208,6 +279,7 @@ def cmd_reproduce(args) -> int:
     then report.md and figures/ from the store; ``--render-only`` reads the store only."""
     import sys
     from mpcbench.studies.reproduce import render_report, run_study, study_suite
+
     out = Path(args.out)
     if args.render_only:
         path = render_report(out)
@@ -218,18 +290,26 @@ def cmd_reproduce(args) -> int:
     try:
         res = run_study(out, suite, resume=args.resume, solvers_dir=args.solvers_dir, command=sys.argv[1:])
     except KeyboardInterrupt:
-        print(f"mpcbench: interrupted; every finished run is in {out}/runs.csv; run the same command with "
-              f"--resume to continue", file=sys.stderr)
+        print(
+            f"mpcbench: interrupted; every finished run is in {out}/runs.csv; run the same command with "
+            f"--resume to continue",
+            file=sys.stderr,
+        )
         return 130
     path = render_report(out)
     counts = ", ".join(f"{k} {v}" for k, v in sorted(res["counts"].items())) or "nothing run"
-    print(f"wrote {out}/runs.csv (+{res['ran']} rows), runs/, inputs/, machine.json, facts.json, {path}, "
-          f"{out / 'figures'}/")
+    print(
+        f"wrote {out}/runs.csv (+{res['ran']} rows), runs/, inputs/, machine.json, facts.json, {path}, "
+        f"{out / 'figures'}/"
+    )
     print(f"runs: {res['cells']} in the suite, {res['skipped']} already recorded; this run: {counts}")
     bad = {k: v for k, v in res["counts"].items() if k != "done"}
     if bad:
-        print(f"mpcbench: {sum(bad.values())} run(s) did not finish ({', '.join(f'{k} {v}' for k, v in bad.items())}); "
-              f"the report leaves them out (see run_status and error in {out}/runs.csv)", file=sys.stderr)
+        print(
+            f"mpcbench: {sum(bad.values())} run(s) did not finish ({', '.join(f'{k} {v}' for k, v in bad.items())}); "
+            f"the report leaves them out (see run_status and error in {out}/runs.csv)",
+            file=sys.stderr,
+        )
         return 1
     return 0
 
@@ -247,7 +327,7 @@ def cmd_tune_pid(args) -> int:
     source = resolve("problems", args.problem, args.problems_dir)
     pb = load_problem(source)
     target = None
-    if args.write is not None:   # where, checked before the (long) tuning
+    if args.write is not None:  # where, checked before the (long) tuning
         target = pid_target(source, args.write)
         check_writable(target, "--write")
     gains, before, after = tune_pid(pb, args.maxiter)
@@ -256,13 +336,18 @@ def cmd_tune_pid(args) -> int:
     if target is None:
         return 0
     if not after < before and not args.force:
-        print(f"mpcbench: not written: the objective did not improve ({before:.6g} -> {after:.6g}); "
-              f"--force writes anyway", file=sys.stderr)
+        print(
+            f"mpcbench: not written: the objective did not improve ({before:.6g} -> {after:.6g}); "
+            f"--force writes anyway",
+            file=sys.stderr,
+        )
         return 1
     shadowing = is_shipped("problems", source) and Path(target).resolve().parent == (Path.cwd() / "problems").resolve()
     write_pid(source, target, gains)
-    print(f"# wrote {target}: {source} with the tuned [pid] table"
-          + (f" (it replaces the shipped {pb.id!r} for runs from this directory)" if shadowing else ""))
+    print(
+        f"# wrote {target}: {source} with the tuned [pid] table"
+        + (f" (it replaces the shipped {pb.id!r} for runs from this directory)" if shadowing else "")
+    )
     return 0
 
 
@@ -270,16 +355,25 @@ def _run_deployment(args) -> int:
     """`run PROBLEM --config deployment.toml`: the deployed configuration, nothing else mixed in."""
     from mpcbench.harness.select.deploy import load_deployment, run_deployment
     from mpcbench.spec.catalog import get_problem
-    clash = [f for f, v in (("--controller", args.controller), ("--solver", args.solver),
-                            ("--support-size", args.support_size), ("--R", args.R)) if v is not None]
+
+    clash = [
+        f
+        for f, v in (
+            ("--controller", args.controller),
+            ("--solver", args.solver),
+            ("--support-size", args.support_size),
+            ("--R", args.R),
+        )
+        if v is not None
+    ]
     if clash:
-        raise UserError(f"--config: expected alone (the deployment names the configuration), got it with "
-                        f"{', '.join(clash)}")
+        raise UserError(
+            f"--config: expected alone (the deployment names the configuration), got it with {', '.join(clash)}"
+        )
     dep = load_deployment(args.config)
     pb = get_problem(args.problem, args.problems_dir)
     if dep.problems and pb.id not in dep.problems:
-        print(f"note: {pb.id} is not among the problems this deployment was chosen on "
-              f"({', '.join(dep.problems)})")
+        print(f"note: {pb.id} is not among the problems this deployment was chosen on ({', '.join(dep.problems)})")
     paths = _output_paths(args, pb, dep.controller, dep.solver)
     result, log, ctl, pb = run_deployment(dep, pb)
     if ctl.gp_model_refitted:
@@ -293,13 +387,14 @@ def _warn_mixed_fingerprints(store_dir, accept_damaged: bool = False) -> None:
 
     from mpcbench.harness.store.fingerprint import mixed_fingerprint_note
     from mpcbench.harness.store.reader import load_store
+
     note = mixed_fingerprint_note(load_store(store_dir, accept_damaged=accept_damaged, warn=lambda line: None).runs)
     if note:
         print(f"mpcbench: warning: {store_dir}: {note}", file=sys.stderr)
 
 
 # ---- where report / select / compare look by default, and whose store bench may append to ---------
-DEFAULT_OUT = "out"   # bench writes out/SUITE by default (never the committed reports/)
+DEFAULT_OUT = "out"  # bench writes out/SUITE by default (never the committed reports/)
 
 
 def default_store(given) -> str:
@@ -311,10 +406,14 @@ def default_store(given) -> str:
     if len(found) == 1:
         return found[0]
     if not found:
-        raise UserError(f"store: expected a store directory, got none given and no store under ./{DEFAULT_OUT}/ "
-                        "(run `mpcbench bench` first, or name the store, e.g. reports/latest)")
-    raise UserError(f"store: expected one store, got none given and {len(found)} under ./{DEFAULT_OUT}/ "
-                    f"({', '.join(found)}): name one")
+        raise UserError(
+            f"store: expected a store directory, got none given and no store under ./{DEFAULT_OUT}/ "
+            "(run `mpcbench bench` first, or name the store, e.g. reports/latest)"
+        )
+    raise UserError(
+        f"store: expected one store, got none given and {len(found)} under ./{DEFAULT_OUT}/ "
+        f"({', '.join(found)}): name one"
+    )
 
 
 def foreign_store(out) -> str | None:
@@ -323,6 +422,7 @@ def foreign_store(out) -> str | None:
     import json
 
     from mpcbench.util.machine import cpu_name
+
     mj = Path(out) / "machine.json"
     if not mj.is_file():
         return None
@@ -333,6 +433,7 @@ def foreign_store(out) -> str | None:
     if not isinstance(m, dict):
         return f"its {mj} is not a JSON object"
     import socket
+
     why = []
     for k, here in (("host", socket.gethostname()), ("cpu", cpu_name())):
         if m.get(k) not in (None, here):
@@ -343,6 +444,7 @@ def foreign_store(out) -> str | None:
 def cmd_report(args) -> int:
     import mpcbench.studies  # noqa: F401  (registers the studies' report sections)
     from mpcbench.harness.report.render import write_report
+
     args.store = default_store(args.store)
     _warn_mixed_fingerprints(args.store, args.accept_damaged)
     removed: list = []
@@ -359,24 +461,32 @@ def cmd_calibrate(args) -> int:
 
     from mpcbench.util import calibrate
     from mpcbench.util.io import check_writable, write_text
+
     if args.repeats < 1:
         raise UserError(f"--repeats: expected an integer >= 1, got {args.repeats}")
     target = None
     if not args.no_write:
         if args.store is not None:
             from mpcbench.harness.store import schema
-            if not (Path(args.store) / schema.RUNS_CSV).is_file() and not (Path(args.store) / schema.MACHINE_JSON).is_file():
-                raise UserError(f"{args.store}: --store: expected a store directory (runs.csv or machine.json), "
-                                f"got neither there")
+
+            if (
+                not (Path(args.store) / schema.RUNS_CSV).is_file()
+                and not (Path(args.store) / schema.MACHINE_JSON).is_file()
+            ):
+                raise UserError(
+                    f"{args.store}: --store: expected a store directory (runs.csv or machine.json), got neither there"
+                )
             target = Path(args.store) / schema.MACHINE_JSON
         else:
             target = calibrate.user_file()
         check_writable(target, "--store" if args.store else "calibration file")
     rec = calibrate.measure(args.repeats)
     print(f"{rec['value_ms']:.3f}")
-    print(f"calibration workload [{rec['workload']}]: min {rec['value_ms']:.3f} ms, median {rec['median_ms']:.3f} ms "
-          f"over {rec['repeats']} timings on {rec['cpu']}; the ratio of two machines' numbers is the slowdown factor "
-          f"(an approximation from one workload)")
+    print(
+        f"calibration workload [{rec['workload']}]: min {rec['value_ms']:.3f} ms, median {rec['median_ms']:.3f} ms "
+        f"over {rec['repeats']} timings on {rec['cpu']}; the ratio of two machines' numbers is the slowdown factor "
+        f"(an approximation from one workload)"
+    )
     if target is None:
         return 0
     if args.store is not None:
@@ -399,11 +509,18 @@ def cmd_select(args) -> int:
 
     from mpcbench.harness.select.deployment_file import select_deployment
     from mpcbench.harness.select.selection import render_head_to_head, render_text
+
     args.store = default_store(args.store)
     _warn_mixed_fingerprints(args.store, args.accept_damaged)
-    sel, out = select_deployment(args.store, args.deadline_ms, args.cores, accept_damaged=args.accept_damaged,
-                                 target_slowdown=args.target_slowdown, require_quiet=args.require_quiet,
-                                 replace=args.replace)
+    sel, out = select_deployment(
+        args.store,
+        args.deadline_ms,
+        args.cores,
+        accept_damaged=args.accept_damaged,
+        target_slowdown=args.target_slowdown,
+        require_quiet=args.require_quiet,
+        replace=args.replace,
+    )
     h2h = render_head_to_head(getattr(sel, "head_to_head", {}))
     if args.json:
         print(json.dumps(out, indent=2, sort_keys=True))
@@ -411,8 +528,13 @@ def cmd_select(args) -> int:
         print("\n".join(h2h + render_text(sel)))
         print(f"mpcbench: {out['message']}")
     else:
-        print("\n".join(h2h + render_text(sel) + [f"wrote {out['deployment']}"
-                                             + (f" and {out['gp_model_file']}" if out.get("gp_model_file") else "")]))
+        print(
+            "\n".join(
+                h2h
+                + render_text(sel)
+                + [f"wrote {out['deployment']}" + (f" and {out['gp_model_file']}" if out.get("gp_model_file") else "")]
+            )
+        )
     return 0 if out["deployment"] is not None else 1
 
 
@@ -424,18 +546,31 @@ def cmd_compare(args) -> int:
 
     from mpcbench.harness.report import compare as C
     from mpcbench.harness.report.verdicts import Thresholds
-    th = Thresholds(max_slowdown=args.max_slowdown, alpha=args.alpha, min_repeats=args.min_repeats,
-                    busy_cpu_fraction=args.busy_cpu_fraction, max_rmse_increase=args.max_rmse_increase,
-                    max_yaw_rmse_increase=args.max_yaw_rmse_increase, rmse_rel=args.rmse_rel,
-                    timing_metrics=tuple(m.strip() for m in args.timing_metrics.split(",") if m.strip()))
+
+    th = Thresholds(
+        max_slowdown=args.max_slowdown,
+        alpha=args.alpha,
+        min_repeats=args.min_repeats,
+        busy_cpu_fraction=args.busy_cpu_fraction,
+        max_rmse_increase=args.max_rmse_increase,
+        max_yaw_rmse_increase=args.max_yaw_rmse_increase,
+        rmse_rel=args.rmse_rel,
+        timing_metrics=tuple(m.strip() for m in args.timing_metrics.split(",") if m.strip()),
+    )
     fail_on = C.parse_fail_on(args.fail_on)
     if args.json == "-" and args.markdown == "-":
         raise UserError("--json, --markdown: expected at most one of them on stdout, got both without a FILE")
     args.store_b = default_store(args.store_b)
     try:
-        res = C.compare(args.store_a, args.store_b, th, fail_on=fail_on, require_same_cells=args.require_same_cells,
-                        allow_machine_change=args.allow_machine_change,
-                        accept_damaged=args.accept_damaged)
+        res = C.compare(
+            args.store_a,
+            args.store_b,
+            th,
+            fail_on=fail_on,
+            require_same_cells=args.require_same_cells,
+            allow_machine_change=args.allow_machine_change,
+            accept_damaged=args.accept_damaged,
+        )
         written = C.write_outputs(res, args.store_a, args.store_b, args.json, args.markdown, args.figure)
         if args.json == "-":
             text = json.dumps(C.as_json(res, args.store_a, args.store_b), indent=1, sort_keys=True, default=str) + "\n"
@@ -445,13 +580,17 @@ def cmd_compare(args) -> int:
             text = "\n".join(C.render(res, args.store_a, args.store_b)) + "\n"
     except UserError:
         raise
-    except Exception as exc:   # an internal error: exit 1 like a regression, but say it is not one
-        print(f"mpcbench: internal error in compare (not a regression verdict): {type(exc).__name__}: {exc}",
-              file=sys.stderr)
+    except Exception as exc:  # an internal error: exit 1 like a regression, but say it is not one
+        print(
+            f"mpcbench: internal error in compare (not a regression verdict): {type(exc).__name__}: {exc}",
+            file=sys.stderr,
+        )
         return 1
     print(text, end="")
     if written:
-        print("wrote " + ", ".join(written), file=sys.stderr if args.json == "-" or args.markdown == "-" else sys.stdout)
+        print(
+            "wrote " + ", ".join(written), file=sys.stderr if args.json == "-" or args.markdown == "-" else sys.stdout
+        )
     return 1 if res["failed"] else 0
 
 
@@ -459,13 +598,20 @@ def cmd_peers(args) -> int:
     """`mpcbench peers install NAME` | `mpcbench peers list`."""
     import sys
     from mpcbench import peers
+
     if args.peers_command == "list":
         rows = []
         for name in peers.PEERS:
             ok, why, rec = peers.status(name)
             v = rec.get("versions", {})
-            rows.append([name, "yes" if ok else "no", why if ok else f"{why}",
-                         ", ".join(f"{k} {val}" for k, val in v.items()) or "-"])
+            rows.append(
+                [
+                    name,
+                    "yes" if ok else "no",
+                    why if ok else f"{why}",
+                    ", ".join(f"{k} {val}" for k, val in v.items()) or "-",
+                ]
+            )
         print(text_table(["peer", "installed", "where", "versions"], rows))
         print(f"peers directory: {peers.peers_dir()} (override with MPCBENCH_PEERS_DIR)")
         return 0
@@ -517,39 +663,63 @@ def cmd_bench(args) -> int:
     from mpcbench.harness.plan.suites import load_suite
 
     from mpcbench.harness.plan.checks import check_suite
+
     axes = _bench_axes(args)
-    suite = load_suite(args.suite, args.suites_dir, args.problems_dir, args.solvers_dir, axes,
-                       conditions_dir=args.conditions_dir)
-    check_suite(suite, axes, args.executor, remote=args.executor == "dask" and bool(args.scheduler or
-                                                                                   args.scheduler_file))
+    suite = load_suite(
+        args.suite, args.suites_dir, args.problems_dir, args.solvers_dir, axes, conditions_dir=args.conditions_dir
+    )
+    check_suite(
+        suite, axes, args.executor, remote=args.executor == "dask" and bool(args.scheduler or args.scheduler_file)
+    )
     if args.out is None:
         args.out = str(Path(DEFAULT_OUT) / suite.id)
     if not args.dry_run and not args.append_foreign:
         why = foreign_store(args.out)
         if why:
-            raise UserError(f"{args.out}: expected a store measured here with this code, got one measured with "
-                            f"{why}: pass --append-foreign to add this machine's rows to it, or use another --out")
+            raise UserError(
+                f"{args.out}: expected a store measured here with this code, got one measured with "
+                f"{why}: pass --append-foreign to add this machine's rows to it, or use another --out"
+            )
     if args.dry_run:
         dry_run(suite, args.out, keep_stale=args.keep_stale)
         return 0
     t0 = __import__("time").perf_counter()
     try:
         with executor_from_args(args, cores=suite.cores) as ex:
-            res = run_bench(suite, args.out, ex, rerun=args.rerun, command=sys.argv[1:], keep_stale=args.keep_stale,
-                            remeasure_busy=args.remeasure_busy, cell_fn=args.cell_fn)
+            res = run_bench(
+                suite,
+                args.out,
+                ex,
+                rerun=args.rerun,
+                command=sys.argv[1:],
+                keep_stale=args.keep_stale,
+                remeasure_busy=args.remeasure_busy,
+                cell_fn=args.cell_fn,
+            )
     except KeyboardInterrupt:
-        print(f"mpcbench: interrupted; every finished cell is in {args.out}/runs.csv (at most the cell in flight was "
-              f"lost); run the same command again to resume", file=sys.stderr)
+        print(
+            f"mpcbench: interrupted; every finished cell is in {args.out}/runs.csv (at most the cell in flight was "
+            f"lost); run the same command again to resume",
+            file=sys.stderr,
+        )
         return 130
     counts = ", ".join(f"{k} {v}" for k, v in sorted(res["counts"].items())) or "nothing run"
-    print(f"wrote {args.out}/runs.csv (+{res['ran']} rows), runs/ (their JSON and per-step CSV), inputs/, "
-          f"machine.json" + (f", crosscheck.csv ({res['crosschecks']} crosscheck(s))" if res["crosschecks"] else ""))
-    print(f"cells: {res['cells']} in the suite, {res['skipped']} already recorded"
-          + (f" ({res['stale_kept']} of them by other code, kept: --keep-stale)" if res.get("stale_kept") else "")
-          + (f", {res['stale']} rerun (recorded by other code)" if res.get("stale") and not res.get("stale_kept")
-             else "") + f"; this run: {counts}"
-          + ("; crosscheck verdicts: " + ", ".join(f"{k} {v}" for k, v in sorted(res["crosscheck_counts"].items()))
-             if res["crosscheck_counts"] else "") + f" ({__import__('time').perf_counter() - t0:.0f} s)")
+    print(
+        f"wrote {args.out}/runs.csv (+{res['ran']} rows), runs/ (their JSON and per-step CSV), inputs/, "
+        f"machine.json" + (f", crosscheck.csv ({res['crosschecks']} crosscheck(s))" if res["crosschecks"] else "")
+    )
+    print(
+        f"cells: {res['cells']} in the suite, {res['skipped']} already recorded"
+        + (f" ({res['stale_kept']} of them by other code, kept: --keep-stale)" if res.get("stale_kept") else "")
+        + (f", {res['stale']} rerun (recorded by other code)" if res.get("stale") and not res.get("stale_kept") else "")
+        + f"; this run: {counts}"
+        + (
+            "; crosscheck verdicts: " + ", ".join(f"{k} {v}" for k, v in sorted(res["crosscheck_counts"].items()))
+            if res["crosscheck_counts"]
+            else ""
+        )
+        + f" ({__import__('time').perf_counter() - t0:.0f} s)"
+    )
     return 0
 
 
@@ -562,6 +732,7 @@ def _with_condition(pb, condition: str, conditions_dir=None):
     from mpcbench.spec.conditions import apply_condition, get_condition
     from mpcbench.spec.problem import parse_problem
     from mpcbench.spec.strict import parse_toml
+
     cond = get_condition(condition, conditions_dir)
     path = Path(pb.source)
     data = apply_condition(parse_toml(path.read_text(encoding="utf-8"), str(path)), cond)
@@ -574,6 +745,7 @@ def cmd_record(args) -> int:
     from mpcbench.model import logs
     from mpcbench.spec.catalog import get_preset, get_problem, in_package
     from mpcbench.util.io import check_writable, write_text
+
     pb = get_problem(args.problem, args.problems_dir)
     if args.condition is not None:
         pb = _with_condition(pb, args.condition, getattr(args, "conditions_dir", None))
@@ -594,8 +766,10 @@ def cmd_record(args) -> int:
         if len(vals) == 1:
             vals = vals * nx
         if len(vals) != nx or any(not (math.isfinite(v) and v >= 0) for v in vals):
-            raise UserError(f"--noise-std: expected {nx} comma-separated numbers >= 0 (state order "
-                            f"{', '.join(pb.vehicle.state_names)}) or one number, got {args.noise_std}")
+            raise UserError(
+                f"--noise-std: expected {nx} comma-separated numbers >= 0 (state order "
+                f"{', '.join(pb.vehicle.state_names)}) or one number, got {args.noise_std}"
+            )
         pb = pb.replace(noise_std=tuple(vals))
     if args.noise_seed is not None:
         if args.noise_seed < 0:
@@ -606,14 +780,20 @@ def cmd_record(args) -> int:
     if in_package(args.log):
         raise UserError(f"--log: expected a path outside the installed mpcbench package, got {args.log}")
     check_writable(args.log, "--log")
-    text, run, summary = logs.record(pb, args.controller, args.solver, args.excite_std, args.excite_seed,
-                                     args.solvers_dir)
+    text, run, summary = logs.record(
+        pb, args.controller, args.solver, args.excite_std, args.excite_seed, args.solvers_dir
+    )
     write_text(args.log, text)
     m = summary["metrics"]
-    print(f"{pb.id}: {args.controller}" + ("" if args.controller == "pid" else f" ({args.solver or 'ipopt'})")
-          + f", {len(run.t)} rows, excitation std {args.excite_std:g} N (seed {args.excite_seed}), sensor noise std "
-          + "[" + ", ".join(f"{v:g}" for v in pb.noise_std) + f"] (seed {pb.noise_seed}); true-state pos_rmse "
-          f"{m['pos_rmse']:.4g} m, failures {summary['failures']}")
+    print(
+        f"{pb.id}: {args.controller}"
+        + ("" if args.controller == "pid" else f" ({args.solver or 'ipopt'})")
+        + f", {len(run.t)} rows, excitation std {args.excite_std:g} N (seed {args.excite_seed}), sensor noise std "
+        + "["
+        + ", ".join(f"{v:g}" for v in pb.noise_std)
+        + f"] (seed {pb.noise_seed}); true-state pos_rmse "
+        f"{m['pos_rmse']:.4g} m, failures {summary['failures']}"
+    )
     print(f"wrote {args.log}")
     return 0
 
@@ -624,18 +804,20 @@ def cmd_fit_gp(args) -> int:
     from mpcbench.model import logs
     from mpcbench.spec.catalog import get_problem
     from mpcbench.util.io import check_writable, write_json
+
     pb = get_problem(args.problem, args.problems_dir)
     if not 0 < args.holdout < 1:
         raise UserError(f"--holdout: expected a fraction strictly between 0 and 1, got {args.holdout}")
     if args.data is not None:
         data = tuple(logs.read_log_file(p) for p in args.data)
         for lg in data:
-            logs.log_arrays(pb, lg)   # validated before anything runs
+            logs.log_arrays(pb, lg)  # validated before anything runs
     else:
         data = pb.gp.data
         if not data:
-            raise UserError(f"{pb.source}: gp.data: expected logs in the problem's [gp] data or --data LOG ..., "
-                            "got neither")
+            raise UserError(
+                f"{pb.source}: gp.data: expected logs in the problem's [gp] data or --data LOG ..., got neither"
+            )
     out = Path(args.out)
     check_writable(out, "--out", directory=True)
     rep, arrays = logs.fit_report(pb, data, args.holdout)
@@ -643,24 +825,45 @@ def cmd_fit_gp(args) -> int:
     logs.fit_figure(png, rep, arrays)
     write_json(js, rep)
     for lg in rep["logs"]:
-        print(f"log {lg['file']}: {lg['rows']} rows, sha256 {lg['sha256'][:16]}..."
-              + (f"; ignored columns: {', '.join(lg['ignored_columns'])}" if lg["ignored_columns"] else ""))
+        print(
+            f"log {lg['file']}: {lg['rows']} rows, sha256 {lg['sha256'][:16]}..."
+            + (f"; ignored columns: {', '.join(lg['ignored_columns'])}" if lg["ignored_columns"] else "")
+        )
     sel = rep["train_selection"]
-    print(f"pool {rep['pool_samples']} samples: {rep['train_pool']} training, {rep['holdout']} hold-out (last "
-          f"{100 * rep['holdout_fraction']:g} % of each log); {rep['n_train']} training points selected (min-max "
-          f"normalised greedy d_min" + (f" = {sel['d_min']:.4g}" if sel.get("d_min") is not None else ": all")
-          + f"), support set M = {rep['support_size']} ({rep['support_selection']['rule']}); fit {rep['fit_s']:.2f} s")
+    print(
+        f"pool {rep['pool_samples']} samples: {rep['train_pool']} training, {rep['holdout']} hold-out (last "
+        f"{100 * rep['holdout_fraction']:g} % of each log); {rep['n_train']} training points selected (min-max "
+        f"normalised greedy d_min"
+        + (f" = {sel['d_min']:.4g}" if sel.get("d_min") is not None else ": all")
+        + f"), support set M = {rep['support_size']} ({rep['support_selection']['rule']}); fit {rep['fit_s']:.2f} s"
+    )
     for n in rep["notes"]:
         print(f"note: {n}")
-    print(text_table(["output", "RMSE none", "RMSE GP (M)", "RMSE GP (all)", "beats", "sf2", "sn2", "at bound"],
-                     [[o["output"], o["rmse_no_correction"], o["rmse_gp_support"], o["rmse_gp_all"],
-                       "yes" if o["beats_no_correction"] else "NO", o["sf2"], o["sn2"], ",".join(o["at_bound"]) or "-"]
-                      for o in rep["outputs"]]))
+    print(
+        text_table(
+            ["output", "RMSE none", "RMSE GP (M)", "RMSE GP (all)", "beats", "sf2", "sn2", "at bound"],
+            [
+                [
+                    o["output"],
+                    o["rmse_no_correction"],
+                    o["rmse_gp_support"],
+                    o["rmse_gp_all"],
+                    "yes" if o["beats_no_correction"] else "NO",
+                    o["sf2"],
+                    o["sn2"],
+                    ",".join(o["at_bound"]) or "-",
+                ]
+                for o in rep["outputs"]
+            ],
+        )
+    )
     print("length-scales per output (" + ", ".join(rep["input_names"]) + "):")
     for o in rep["outputs"]:
         print(f"  {o['output']}: " + json.dumps([float(f"{v:.3g}") for v in o["lengthscales"]]))
-    print("coverage of the operating box (share of 20 bins seen): " + ", ".join(
-        f"{n} {100 * c:.0f}%" for n, c in zip(rep["input_names"], rep["coverage"])))
+    print(
+        "coverage of the operating box (share of 20 bins seen): "
+        + ", ".join(f"{n} {100 * c:.0f}%" for n, c in zip(rep["input_names"], rep["coverage"]))
+    )
     print(f"wrote {js}, {png}")
     if not rep["passed"]:
         bad = [o["output"] for o in rep["outputs"] if not o["beats_no_correction"]]

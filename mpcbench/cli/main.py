@@ -3,6 +3,7 @@
 User mistakes print one line (``FILE: KEY: expected ..., got ...``) and exit 2; internal
 errors exit 1. Thread counts default to 1 per process (set before numpy loads).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -30,17 +31,25 @@ class _Formatter(argparse.ArgumentDefaultsHelpFormatter):
 
 
 def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="mpcbench", description="GP-MPC for AUV tracking: run, cross-check, reproduce.",
-                                 formatter_class=_Formatter)
+    ap = argparse.ArgumentParser(
+        prog="mpcbench", description="GP-MPC for AUV tracking: run, cross-check, reproduce.", formatter_class=_Formatter
+    )
     # every command's --help shows the defaults
-    sub = ap.add_subparsers(dest="command", required=True,
-                            parser_class=functools.partial(argparse.ArgumentParser, formatter_class=_Formatter))
+    sub = ap.add_subparsers(
+        dest="command",
+        required=True,
+        parser_class=functools.partial(argparse.ArgumentParser, formatter_class=_Formatter),
+    )
 
     def dirs(p):
         p.add_argument("--problems-dir", action="append", default=[], help="extra directory of problem files")
         p.add_argument("--solvers-dir", action="append", default=[], help="extra directory of solver presets")
-        p.add_argument("--conditions-dir", action="append", default=[],
-                       help="extra directory of operating-condition files (see `mpcbench conditions`)")
+        p.add_argument(
+            "--conditions-dir",
+            action="append",
+            default=[],
+            help="extra directory of operating-condition files (see `mpcbench conditions`)",
+        )
 
     p = sub.add_parser("problems", help="list problems with one-line descriptions")
     dirs(p)
@@ -52,38 +61,74 @@ def _parser() -> argparse.ArgumentParser:
     p = sub.add_parser("run", help="closed-loop run of one controller on one problem")
     p.add_argument("problem", help="problem id or path to a .toml file")
     p.add_argument("--controller", choices=CONTROLLER_NAMES, default=None, help="controller (default: nominal-mpc)")
-    p.add_argument("--solver", default=None,
-                   help="solver preset of the MPC controllers (see `mpcbench solvers`; default ipopt); "
-                        "refused with pid")
-    p.add_argument("--support-size", type=int, default=None,
-                   help="GP support size M, GP controllers only (online: offline points + window, > window); "
-                        "default: the problem's gp.support_size (offline) or online_offline + online_window")
-    p.add_argument("--R", type=float, default=None,
-                   help="override the input weight R (scalar) [1/N^2]; default: the problem's weights.R")
-    p.add_argument("--config", default=None, metavar="DEPLOYMENT_TOML",
-                   help="run the configuration `mpcbench select` wrote (not with --controller/--solver/--support-size/--R)")
+    p.add_argument(
+        "--solver",
+        default=None,
+        help="solver preset of the MPC controllers (see `mpcbench solvers`; default ipopt); refused with pid",
+    )
+    p.add_argument(
+        "--support-size",
+        type=int,
+        default=None,
+        help="GP support size M, GP controllers only (online: offline points + window, > window); "
+        "default: the problem's gp.support_size (offline) or online_offline + online_window",
+    )
+    p.add_argument(
+        "--R",
+        type=float,
+        default=None,
+        help="override the input weight R (scalar) [1/N^2]; default: the problem's weights.R",
+    )
+    p.add_argument(
+        "--config",
+        default=None,
+        metavar="DEPLOYMENT_TOML",
+        help="run the configuration `mpcbench select` wrote (not with --controller/--solver/--support-size/--R)",
+    )
     p.add_argument("--out", default="out", help="directory for the JSON result and the PNG figure")
-    p.add_argument("--json", default=None,
-                   help="write the run result here (default OUT/PROBLEM_CONTROLLER_SOLVER.json, "
-                        "OUT/PROBLEM_pid.json for pid)")
+    p.add_argument(
+        "--json",
+        default=None,
+        help="write the run result here (default OUT/PROBLEM_CONTROLLER_SOLVER.json, OUT/PROBLEM_pid.json for pid)",
+    )
     p.add_argument("--steps-csv", default=None, help="write the per-step table (CSV) here (default: not written)")
     p.add_argument("--no-plot", action="store_true", help="do not write the PNG figure")
-    p.add_argument("--realtime", default=None, metavar="POLICY",
-                   help="real-time emulation: the latency acts on the plant, a miss handled by POLICY "
-                        "(hold | shift | late | cut; docs/realtime.md); default: the ideal run (u_k at t_k)")
-    p.add_argument("--target-slowdown", type=float, default=None, metavar="F",
-                   help="with --realtime: emulate a computer F times slower (latency x F; default 1)")
-    p.add_argument("--deadline-ms", type=float, default=None,
-                   help="with --realtime: the deadline [ms] (default: half the control period)")
-    p.add_argument("--latency", default=None, metavar="SOURCE",
-                   help='with --realtime: "measured" (default) or "replay:RUN_JSON" (the latencies of a recorded '
-                        'real-time run of the same configuration)')
+    p.add_argument(
+        "--realtime",
+        default=None,
+        metavar="POLICY",
+        help="real-time emulation: the latency acts on the plant, a miss handled by POLICY "
+        "(hold | shift | late | cut; docs/realtime.md); default: the ideal run (u_k at t_k)",
+    )
+    p.add_argument(
+        "--target-slowdown",
+        type=float,
+        default=None,
+        metavar="F",
+        help="with --realtime: emulate a computer F times slower (latency x F; default 1)",
+    )
+    p.add_argument(
+        "--deadline-ms",
+        type=float,
+        default=None,
+        help="with --realtime: the deadline [ms] (default: half the control period)",
+    )
+    p.add_argument(
+        "--latency",
+        default=None,
+        metavar="SOURCE",
+        help='with --realtime: "measured" (default) or "replay:RUN_JSON" (the latencies of a recorded '
+        "real-time run of the same configuration)",
+    )
     dirs(p)
 
     p = sub.add_parser("calibrate", help="time the fixed calibration workload; print and store its one number [ms]")
-    p.add_argument("--store", default=None,
-                   help="store directory: write the value into its machine.json (the busy-cell reference); default: "
-                        "the user file ($MPCBENCH_CALIBRATION or ~/.config/mpcbench/calibration.json)")
+    p.add_argument(
+        "--store",
+        default=None,
+        help="store directory: write the value into its machine.json (the busy-cell reference); default: "
+        "the user file ($MPCBENCH_CALIBRATION or ~/.config/mpcbench/calibration.json)",
+    )
     p.add_argument("--repeats", type=int, default=21, help="timings of the workload; the minimum is the number")
     p.add_argument("--no-write", action="store_true", help="print only; write nothing")
 
@@ -93,37 +138,61 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--support-size", type=int, default=20, help="GP support size M (GP controllers)")
     p.add_argument("--samples", type=int, default=20, help="recorded steps replayed to every backend")
     p.add_argument("--reference", default="ipopt", help="the preset every backend is compared with")
-    p.add_argument("--solvers", default=None, help="comma-separated presets (default: all, the generated sqp-qpsolvers-* included)")
+    p.add_argument(
+        "--solvers", default=None, help="comma-separated presets (default: all, the generated sqp-qpsolvers-* included)"
+    )
     p.add_argument("--json", default=None, help="write the cross-check record here (default: not written)")
-    p.add_argument("--closed-loop", action="store_true",
-                   help="also run every converged backend in closed loop and record its tracking and step times")
+    p.add_argument(
+        "--closed-loop",
+        action="store_true",
+        help="also run every converged backend in closed loop and record its tracking and step times",
+    )
     dirs(p)
 
     p = sub.add_parser("reproduce", help="reproduce the paper's tables into a Markdown report")
-    p.add_argument("--out", default="reports/paper",
-                   help="store directory (runs.csv, runs/, inputs/, machine.json as `bench` writes them, facts.json) "
-                        "and report")
-    p.add_argument("--solver", default=None,
-                   help="solver preset of every MPC run (default: the paper-tables suite's, ipopt)")
-    p.add_argument("--problems", default=None,
-                   help="comma-separated problem ids (default: the paper-tables suite's nine scenarios)")
+    p.add_argument(
+        "--out",
+        default="reports/paper",
+        help="store directory (runs.csv, runs/, inputs/, machine.json as `bench` writes them, facts.json) and report",
+    )
+    p.add_argument(
+        "--solver", default=None, help="solver preset of every MPC run (default: the paper-tables suite's, ipopt)"
+    )
+    p.add_argument(
+        "--problems",
+        default=None,
+        help="comma-separated problem ids (default: the paper-tables suite's nine scenarios)",
+    )
     p.add_argument("--no-pool", action="store_true", help="skip the pool scenarios")
     mode = p.add_mutually_exclusive_group()
-    mode.add_argument("--resume", action="store_true",
-                      help="skip runs already recorded in OUT with the same config hash (default: rerun every run)")
-    mode.add_argument("--render-only", action="store_true",
-                      help="regenerate report and figures from OUT's runs.csv, runs/ and facts.json only")
+    mode.add_argument(
+        "--resume",
+        action="store_true",
+        help="skip runs already recorded in OUT with the same config hash (default: rerun every run)",
+    )
+    mode.add_argument(
+        "--render-only",
+        action="store_true",
+        help="regenerate report and figures from OUT's runs.csv, runs/ and facts.json only",
+    )
     dirs(p)
 
     p = sub.add_parser("tune-pid", help="tune the cascade PID gains on a problem; prints a TOML snippet")
     p.add_argument("problem", help="problem id or path to a .toml file")
     p.add_argument("--maxiter", type=int, default=300, help="optimiser iterations (Nelder-Mead)")
-    p.add_argument("--write", nargs="?", const="", default=None, metavar="PATH",
-                   help="write the problem with the tuned [pid] table (comments kept) to PATH; without PATH: "
-                        "back into your own problem file, or for a shipped problem a copy in ./problems/ID.toml "
-                        "(never into the installed package)")
-    p.add_argument("--force", action="store_true",
-                   help="with --write: write even when the gains do not improve the objective")
+    p.add_argument(
+        "--write",
+        nargs="?",
+        const="",
+        default=None,
+        metavar="PATH",
+        help="write the problem with the tuned [pid] table (comments kept) to PATH; without PATH: "
+        "back into your own problem file, or for a shipped problem a copy in ./problems/ID.toml "
+        "(never into the installed package)",
+    )
+    p.add_argument(
+        "--force", action="store_true", help="with --write: write even when the gains do not improve the objective"
+    )
     dirs(p)
     _harness_parsers(sub)
     _log_parsers(sub, dirs)
@@ -138,11 +207,17 @@ def _parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("bench", help="run a benchmark suite into a resumable store (runs.csv + records)")
     p.add_argument("--suite", default="quick", help="suite name (see suites/) or path to a .toml file")
-    p.add_argument("--out", default=None,
-                   help="store directory, resumed if it exists (default: out/SUITE, outside the committed reports/)")
-    p.add_argument("--append-foreign", action="store_true",
-                   help="allow adding rows to a store measured on another machine or another code version "
-                        "(refused otherwise: its timings would be mixed with this machine's)")
+    p.add_argument(
+        "--out",
+        default=None,
+        help="store directory, resumed if it exists (default: out/SUITE, outside the committed reports/)",
+    )
+    p.add_argument(
+        "--append-foreign",
+        action="store_true",
+        help="allow adding rows to a store measured on another machine or another code version "
+        "(refused otherwise: its timings would be mixed with this machine's)",
+    )
     p.add_argument("--problems", default=None, help="comma-separated problems (replaces the suite's)")
     p.add_argument("--controllers", default=None, help="comma-separated controllers (replaces the suite's)")
     p.add_argument("--solvers", default=None, help='comma-separated presets or "all" (replaces the suite\'s)')
@@ -151,10 +226,16 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--repeats", default=None, help="timing repeats per cell (replaces the suite's)")
     p.add_argument("--dry-run", action="store_true", help="list the cells with an estimated duration; write nothing")
     p.add_argument("--rerun", action="store_true", help="run every cell again, ignoring recorded ones")
-    p.add_argument("--keep-stale", action="store_true",
-                   help="keep recorded rows measured by other code (another code fingerprint); default: rerun them")
-    p.add_argument("--remeasure-busy", action="store_true",
-                   help="also run again the recorded cells flagged busy (timed on a loaded machine)")
+    p.add_argument(
+        "--keep-stale",
+        action="store_true",
+        help="keep recorded rows measured by other code (another code fingerprint); default: rerun them",
+    )
+    p.add_argument(
+        "--remeasure-busy",
+        action="store_true",
+        help="also run again the recorded cells flagged busy (timed on a loaded machine)",
+    )
     p.add_argument("--suites-dir", action="append", default=[], help="extra directory of suite files")
     dirs(p)
     add_executor_args(p)
@@ -163,9 +244,14 @@ def _parser() -> argparse.ArgumentParser:
 
 def _harness_parsers(sub) -> None:
     """report, select, compare: read a store written by `mpcbench bench`."""
+
     def damaged(p):
-        p.add_argument("--accept-damaged", action="store_true",
-                       help="read a store with damaged rows, which is otherwise refused (exit 2); the output says so")
+        p.add_argument(
+            "--accept-damaged",
+            action="store_true",
+            help="read a store with damaged rows, which is otherwise refused (exit 2); the output says so",
+        )
+
     default_store = "store directory (default: the one store under ./out/ that `mpcbench bench` wrote)"
     p = sub.add_parser("report", help="regenerate report.md and its figures from a store alone")
     p.add_argument("store", nargs="?", default=None, help=default_store)
@@ -173,48 +259,105 @@ def _harness_parsers(sub) -> None:
     p = sub.add_parser("select", help="choose the deployable configuration from a store; writes deployment.toml")
     p.add_argument("store", nargs="?", default=None, help=default_store)
     damaged(p)
-    p.add_argument("--replace", action="store_true",
-                   help="when nothing is feasible, remove the existing deployment.toml (default: keep the last good "
-                        "one and write the failed attempt's reasons to selection-failed.txt beside it)")
-    p.add_argument("--deadline-ms", type=float, default=None,
-                   help="p99 cycle-time budget [ms] (default: the suite's [select] deadline_ms, else dt / 2)")
+    p.add_argument(
+        "--replace",
+        action="store_true",
+        help="when nothing is feasible, remove the existing deployment.toml (default: keep the last good "
+        "one and write the failed attempt's reasons to selection-failed.txt beside it)",
+    )
+    p.add_argument(
+        "--deadline-ms",
+        type=float,
+        default=None,
+        help="p99 cycle-time budget [ms] (default: the suite's [select] deadline_ms, else dt / 2)",
+    )
     p.add_argument("--cores", type=int, default=None, help="only rows measured under this core budget")
-    p.add_argument("--target-slowdown", type=float, default=None, metavar="F",
-                   help="choose among the real-time rows emulating a computer F times slower (default: the ideal rows)")
-    p.add_argument("--require-quiet", action="store_true",
-                   help="refuse (exit 1) when the choice or the runner-up rests on cells flagged busy")
+    p.add_argument(
+        "--target-slowdown",
+        type=float,
+        default=None,
+        metavar="F",
+        help="choose among the real-time rows emulating a computer F times slower (default: the ideal rows)",
+    )
+    p.add_argument(
+        "--require-quiet",
+        action="store_true",
+        help="refuse (exit 1) when the choice or the runner-up rests on cells flagged busy",
+    )
     p.add_argument("--json", action="store_true", help="print the selection as JSON")
-    p = sub.add_parser("compare", help="two stores side by side as a regression gate: exit 1 when B (after) has a "
-                                       "regression against A (before), 0 when not, 2 for bad input; see docs/compare.md")
+    p = sub.add_parser(
+        "compare",
+        help="two stores side by side as a regression gate: exit 1 when B (after) has a "
+        "regression against A (before), 0 when not, 2 for bad input; see docs/compare.md",
+    )
     p.add_argument("store_a", help="the baseline store (before)")
-    p.add_argument("store_b", nargs="?", default=None,
-                   help="the store to check (after; default: the one store under ./out/)")
-    p.add_argument("--fail-on", default=None, metavar="CATS",
-                   help="comma-separated regression categories that fail the gate: slower, less-accurate, "
-                        "new-failures, fallbacks, crosscheck, missing-cells; none: never fail "
-                        "(default: slower,less-accurate,new-failures,fallbacks,crosscheck)")
-    p.add_argument("--max-slowdown", type=float, default=1.10,
-                   help="a significant timing ratio B/A above this is 'slower' (below its inverse: 'faster')")
+    p.add_argument(
+        "store_b", nargs="?", default=None, help="the store to check (after; default: the one store under ./out/)"
+    )
+    p.add_argument(
+        "--fail-on",
+        default=None,
+        metavar="CATS",
+        help="comma-separated regression categories that fail the gate: slower, less-accurate, "
+        "new-failures, fallbacks, crosscheck, missing-cells; none: never fail "
+        "(default: slower,less-accurate,new-failures,fallbacks,crosscheck)",
+    )
+    p.add_argument(
+        "--max-slowdown",
+        type=float,
+        default=1.10,
+        help="a significant timing ratio B/A above this is 'slower' (below its inverse: 'faster')",
+    )
     p.add_argument("--alpha", type=float, default=0.05, help="significance level of the timing test")
     p.add_argument("--min-repeats", type=int, default=2, help="finished repeats per side for a timing verdict (>= 2)")
-    p.add_argument("--timing-metrics", default="median,p99",
-                   help="timing columns judged: median (cycle_ms_median), p99 (cycle_ms_p99)")
-    p.add_argument("--max-rmse-increase", type=float, default=0.0005,
-                   help="absolute tolerance of the position RMSE increase [m] (plus --rmse-rel x A)")
-    p.add_argument("--max-yaw-rmse-increase", type=float, default=0.002,
-                   help="absolute tolerance of the yaw RMSE increase [rad] (plus --rmse-rel x A)")
+    p.add_argument(
+        "--timing-metrics",
+        default="median,p99",
+        help="timing columns judged: median (cycle_ms_median), p99 (cycle_ms_p99)",
+    )
+    p.add_argument(
+        "--max-rmse-increase",
+        type=float,
+        default=0.0005,
+        help="absolute tolerance of the position RMSE increase [m] (plus --rmse-rel x A)",
+    )
+    p.add_argument(
+        "--max-yaw-rmse-increase",
+        type=float,
+        default=0.002,
+        help="absolute tolerance of the yaw RMSE increase [rad] (plus --rmse-rel x A)",
+    )
     p.add_argument("--rmse-rel", type=float, default=0.05, help="relative tolerance of both RMSEs (fraction of A)")
-    p.add_argument("--busy-cpu-fraction", type=float, default=0.5,
-                   help="rows with cpu_s < this x wall_s count as measured on a busy machine and are left out of "
-                        "timing verdicts (0: never)")
+    p.add_argument(
+        "--busy-cpu-fraction",
+        type=float,
+        default=0.5,
+        help="rows with cpu_s < this x wall_s count as measured on a busy machine and are left out of "
+        "timing verdicts (0: never)",
+    )
     p.add_argument("--require-same-cells", action="store_true", help="a cell in only one store is a regression")
-    p.add_argument("--allow-machine-change", action="store_true",
-                   help="give timing verdicts across different machines (CPU model, core budget, thread settings), "
-                        "marked; default: skipped with one line")
-    p.add_argument("--json", nargs="?", const="-", default=None, metavar="FILE",
-                   help="the comparison as JSON into FILE (no FILE: on stdout instead of the text)")
-    p.add_argument("--markdown", nargs="?", const="-", default=None, metavar="FILE",
-                   help="a Markdown summary for a pull-request comment into FILE (no FILE: on stdout)")
+    p.add_argument(
+        "--allow-machine-change",
+        action="store_true",
+        help="give timing verdicts across different machines (CPU model, core budget, thread settings), "
+        "marked; default: skipped with one line",
+    )
+    p.add_argument(
+        "--json",
+        nargs="?",
+        const="-",
+        default=None,
+        metavar="FILE",
+        help="the comparison as JSON into FILE (no FILE: on stdout instead of the text)",
+    )
+    p.add_argument(
+        "--markdown",
+        nargs="?",
+        const="-",
+        default=None,
+        metavar="FILE",
+        help="a Markdown summary for a pull-request comment into FILE (no FILE: on stdout)",
+    )
     p.add_argument("--figure", default=None, metavar="PNG", help="per-cell median ratios with intervals into PNG")
     damaged(p)
 
@@ -224,25 +367,40 @@ def _log_parsers(sub, dirs) -> None:
     p = sub.add_parser("record", help="closed-loop run written as a vehicle log (measured states, applied thrusts)")
     p.add_argument("problem", help="problem id or path to a .toml file")
     p.add_argument("--controller", choices=CONTROLLER_NAMES, default="pid", help="controller driving the vehicle")
-    p.add_argument("--solver", default=None, help="solver preset of an MPC controller (default ipopt); refused with pid")
-    p.add_argument("--condition", default=None, metavar="ID",
-                   help="operating condition applied to the problem (`mpcbench conditions`): its sensor noise is on "
-                        "what is logged, its plant and current act on the vehicle (default: none, the problem as is)")
-    p.add_argument("--excite-std", type=float, default=0.0,
-                   help="std [N] of the seeded random perturbation added to every thrust (spreads the data)")
+    p.add_argument(
+        "--solver", default=None, help="solver preset of an MPC controller (default ipopt); refused with pid"
+    )
+    p.add_argument(
+        "--condition",
+        default=None,
+        metavar="ID",
+        help="operating condition applied to the problem (`mpcbench conditions`): its sensor noise is on "
+        "what is logged, its plant and current act on the vehicle (default: none, the problem as is)",
+    )
+    p.add_argument(
+        "--excite-std",
+        type=float,
+        default=0.0,
+        help="std [N] of the seeded random perturbation added to every thrust (spreads the data)",
+    )
     p.add_argument("--excite-seed", type=int, default=0, help="seed of the excitation")
-    p.add_argument("--noise-std", default=None,
-                   help="sensor noise std per state on what is logged, comma-separated in the state order "
-                        "(or one number for all); default: the problem's [sensor] noise_std")
+    p.add_argument(
+        "--noise-std",
+        default=None,
+        help="sensor noise std per state on what is logged, comma-separated in the state order "
+        "(or one number for all); default: the problem's [sensor] noise_std",
+    )
     p.add_argument("--noise-seed", type=int, default=None, help="seed of the sensor noise (default: the problem's)")
     p.add_argument("--log", required=True, metavar="FILE.csv", help="the log to write")
     dirs(p)
 
-    p = sub.add_parser("fit-gp", help="fit the GP from logs and check it on hold-out data (exit 1 if it does not "
-                                      "beat no correction)")
+    p = sub.add_parser(
+        "fit-gp", help="fit the GP from logs and check it on hold-out data (exit 1 if it does not beat no correction)"
+    )
     p.add_argument("problem", help="problem id or path to a .toml file")
-    p.add_argument("--data", nargs="+", default=None, metavar="LOG",
-                   help="log files (default: the problem's [gp] data)")
+    p.add_argument(
+        "--data", nargs="+", default=None, metavar="LOG", help="log files (default: the problem's [gp] data)"
+    )
     p.add_argument("--holdout", type=float, default=0.2, help="fraction of each log's samples (the last ones) held out")
     p.add_argument("--out", default="out", help="directory for PROBLEM_fit-gp.json and PROBLEM_fit-gp.png")
     dirs(p)
@@ -254,6 +412,7 @@ def main(argv=None, *, cell_fn=None) -> int:
     args = _parser().parse_args(argv)
     args.cell_fn = cell_fn
     from mpcbench.errors import UserError
+
     try:
         return _dispatch(args)
     except UserError as exc:
@@ -266,6 +425,7 @@ def main(argv=None, *, cell_fn=None) -> int:
 
 def _dispatch(args) -> int:
     from mpcbench.cli import commands
+
     return getattr(commands, "cmd_" + args.command.replace("-", "_"))(args)
 
 

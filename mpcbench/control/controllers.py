@@ -6,6 +6,7 @@ own shifted previous solution and solves. A solve without a usable solution is r
 with its status and the controller applies the shifted previous plan (first step: zero
 thrust). The online GP's estimator (`observe`) is timed separately from the solve.
 """
+
 from __future__ import annotations
 
 import time
@@ -24,19 +25,27 @@ from mpcbench.spec.problem import MAX_SUPPORT, Problem
 from mpcbench.model.residual import ResidualModel, fit_residual_model
 from mpcbench.model.vehicle import rk4
 
-ONLINE_REFITS = ("cholesky-update", "full")   # how online GP-MPC gets alpha after each sample
-ONLINE_REFIT = "cholesky-update"   # default: Cholesky extension/deletion (model/gp_online.py); "full": refit
-ONLINE_REFACTOR_EVERY = None       # cholesky-update: also refactorise every this many samples (None: never)
+ONLINE_REFITS = ("cholesky-update", "full")  # how online GP-MPC gets alpha after each sample
+ONLINE_REFIT = "cholesky-update"  # default: Cholesky extension/deletion (model/gp_online.py); "full": refit
+ONLINE_REFACTOR_EVERY = None  # cholesky-update: also refactorise every this many samples (None: never)
 
 MPC_MODEL = {"nominal-mpc": "nominal", "oracle-mpc": "oracle", "offline-gp-mpc": "gp", "online-gp-mpc": "gp"}
-assert set(MPC_MODEL) == set(CONTROLLER_NAMES[1:])   # one list of names: every MPC controller has its model
+assert set(MPC_MODEL) == set(CONTROLLER_NAMES[1:])  # one list of names: every MPC controller has its model
 
 
 class MpcController:
     """Receding-horizon controller over one backend."""
 
-    def __init__(self, problem: Problem, name: str, preset: SolverPreset, support_size: int | None = None,
-                 ocp: OCP | None = None, online_refit: str | None = None, gp_model=None):
+    def __init__(
+        self,
+        problem: Problem,
+        name: str,
+        preset: SolverPreset,
+        support_size: int | None = None,
+        ocp: OCP | None = None,
+        online_refit: str | None = None,
+        gp_model=None,
+    ):
         """``online_refit`` (online GP-MPC): one of `ONLINE_REFITS`; None takes `ONLINE_REFIT`.
         ``gp_model`` (a `gp_record.PinnedModel`): use its hyperparameters, support set and alpha
         instead of fitting (a deployment's pinned model)."""
@@ -48,9 +57,9 @@ class MpcController:
         self.posterior: gp_online.IncrementalPosterior | None = None
         self.online_refit = None
         M = 0
-        self.gp_model: dict | None = None   # the model record (`gp_record.model_record`) the run keeps
+        self.gp_model: dict | None = None  # the model record (`gp_record.model_record`) the run keeps
         if self.model == "gp":
-            if support_size is not None:   # before the (seconds-long) GP fit
+            if support_size is not None:  # before the (seconds-long) GP fit
                 check_support_size(problem, name, support_size)
             g = problem.gp
             rm = residual_from_pinned(gp_model) if gp_model is not None else fit_residual_model(problem)
@@ -59,7 +68,7 @@ class MpcController:
                 M = support_size or g.support_size
                 if gp_model is not None:
                     _check_pinned_size(gp_model, M, name)
-                    Xs, Ys, alpha = gp_model.Xs, gp_model.Ys, gp_model.alpha   # the file's bytes, not a refit
+                    Xs, Ys, alpha = gp_model.Xs, gp_model.Ys, gp_model.alpha  # the file's bytes, not a refit
                     info = gp_model.record["support"].get("selection", {})
                 else:
                     Xs, Ys, info = rm.support(M, g.selection)
@@ -70,7 +79,7 @@ class MpcController:
                 if support_size is not None:
                     n_off = support_size - g.online_window
                 M = n_off + g.online_window
-                if gp_model is not None:   # the online GP starts from the pinned model's offline points
+                if gp_model is not None:  # the online GP starts from the pinned model's offline points
                     _check_pinned_size(gp_model, n_off, name)
                     self.Xoff, self.Yoff = gp_model.Xs, gp_model.Ys
                     info = gp_model.record["support"].get("selection", {})
@@ -78,31 +87,50 @@ class MpcController:
                     self.Xoff, self.Yoff, info = rm.support(n_off, g.selection)
                 self.online_refit = online_refit or ONLINE_REFIT
                 if self.online_refit not in ONLINE_REFITS:
-                    raise ValueError(f"online_refit: expected one of {', '.join(ONLINE_REFITS)}, "
-                                     f"got {self.online_refit!r}")
+                    raise ValueError(
+                        f"online_refit: expected one of {', '.join(ONLINE_REFITS)}, got {self.online_refit!r}"
+                    )
                 if self.online_refit == "cholesky-update":
-                    self.posterior = gp_online.IncrementalPosterior(self.Xoff, self.Yoff, g.online_window, rm.hyper,
-                                                                    refactor_every=ONLINE_REFACTOR_EVERY)
+                    self.posterior = gp_online.IncrementalPosterior(
+                        self.Xoff, self.Yoff, g.online_window, rm.hyper, refactor_every=ONLINE_REFACTOR_EVERY
+                    )
                     self.window = self.posterior.window
                 else:
                     self.window = gp_support.OnlineWindow(g.online_window, rm.X.shape[1], rm.Y.shape[1])
                 Xs, Ys = self.Xoff, self.Yoff
                 alpha = gp_model.alpha if gp_model is not None else gp.fit_alpha(Xs, Ys, rm.hyper)
                 self._refit()
-            self.gp_model = gp_record.pinned_record(gp_model) if gp_model is not None else gp_record.model_record(
-                rm, Xs, Ys, alpha, input_names=problem.vehicle.gp_input_names,
-                output_names=gp_output_names(problem.vehicle), selection=info, seed=g.seed)
-            self.gp_info = {"support_size": M, "selection": info, "hyper_fit_s": rm.fit_seconds,
-                            "at_bound": rm.report.at_bound, "n_samples": g.n_samples,
-                            "model_sha256": self.gp_model["sha256"], "model_source": rm.cache,
-                            "fit_warnings": list(rm.report.warnings)}
+            self.gp_model = (
+                gp_record.pinned_record(gp_model)
+                if gp_model is not None
+                else gp_record.model_record(
+                    rm,
+                    Xs,
+                    Ys,
+                    alpha,
+                    input_names=problem.vehicle.gp_input_names,
+                    output_names=gp_output_names(problem.vehicle),
+                    selection=info,
+                    seed=g.seed,
+                )
+            )
+            self.gp_info = {
+                "support_size": M,
+                "selection": info,
+                "hyper_fit_s": rm.fit_seconds,
+                "at_bound": rm.report.at_bound,
+                "n_samples": g.n_samples,
+                "model_sha256": self.gp_model["sha256"],
+                "model_source": rm.cache,
+                "fit_warnings": list(rm.report.warnings),
+            }
             if self.online_refit:
                 self.gp_info["online_refit"] = self.online_refit
         self.ocp = ocp or OCP(problem, self.model, M)
         self.backend = make_backend(self.ocp, preset)
         self.support_size = M if self.model == "gp" else None
         veh = problem.vehicle
-        x, u = ca.SX.sym("x", veh.nx), ca.SX.sym("u", veh.nu)   # the estimator's one-step nominal RK4 (eq. 32)
+        x, u = ca.SX.sym("x", veh.nx), ca.SX.sym("u", veh.nu)  # the estimator's one-step nominal RK4 (eq. 32)
         self._nominal_step = ca.Function("nominal_step", [x, u], [rk4(veh.f_nominal, x, u, problem.dt)])
         self.setup_s = time.perf_counter() - t0
         self._clear()
@@ -117,7 +145,7 @@ class MpcController:
         self._clear()
 
     def _clear(self):
-        self._p, self._p_gp = None, None   # the parameter vector, rewritten in place each step
+        self._p, self._p_gp = None, None  # the parameter vector, rewritten in place each step
         self.prev: Iterate | None = None
         self.prev_U: np.ndarray | None = None
         if self.posterior is not None:
@@ -140,7 +168,7 @@ class MpcController:
     def _refit(self):
         """gp_params from the current window: the incremental posterior's, or a full refit."""
         if self.posterior is not None:
-            Xs, alpha = self.posterior.Xs, self.posterior.alpha   # casadi_params copies them
+            Xs, alpha = self.posterior.Xs, self.posterior.alpha  # casadi_params copies them
         else:
             Xs, alpha = gp_support.online_support(self.Xoff, self.Yoff, self.window, self.residual.hyper)
         self.gp_params = gp.casadi_params(Xs, alpha, self.residual.hyper)
@@ -157,7 +185,7 @@ class MpcController:
         a_e = (x_next[vi] - nu_hat) / self.problem.dt
         z = np.concatenate([x_k[vi], u_k])
         if self.posterior is not None:
-            self.posterior.push(z, a_e)   # pushes into self.window (the posterior's) too
+            self.posterior.push(z, a_e)  # pushes into self.window (the posterior's) too
         else:
             self.window.push(z, a_e)
         self._refit()
@@ -186,10 +214,10 @@ class MpcController:
         ocp = self.ocp
         x_ref = ocp.reference_window(t, x[ocp.vehicle.yaw_idx])
         gp_params = getattr(self, "gp_params", None)
-        if self._p is None or self._p_gp is not gp_params:   # GP values changed (a new object): repack all
+        if self._p is None or self._p_gp is not gp_params:  # GP values changed (a new object): repack all
             self._p = ocp.pack(x, x_ref, gp_params if self.model == "gp" else None)
             self._p_gp = gp_params
-        else:   # only the values of this step: x0 and the reference window
+        else:  # only the values of this step: x0 and the reference window
             self._p[ocp.layout["x0"]] = x
             self._p[ocp.layout["x_ref"]] = x_ref.reshape(-1)
         p = self._p
@@ -198,12 +226,21 @@ class MpcController:
             sol = self.backend.solve(p, guess)
         except Exception as exc:  # a solver exception never ends a run: it is a recorded failure
             sol = StepSolution("exception", None, None, None, native_status=f"{type(exc).__name__}: {exc}"[:200])
-        rec = {"status": sol.status, "native_status": sol.native_status, "iterations": sol.iterations,
-               "objective": sol.objective, "fallback": False, **{f"t_{a}": b for a, b in sol.times.items()}}
-        if ocp.soft:   # [m/s, rad/s] largest velocity-bound slack of the plan (0: no bound softened)
-            rec["max_slack"] = (float(np.max(ocp.slacks(sol.iterate.z), initial=0.0))
-                                if sol.usable and sol.iterate is not None else float("nan"))
-        res = sol.info.get("kkt_residuals")   # the final KKT residuals, where the backend has them (acados, kkt stop)
+        rec = {
+            "status": sol.status,
+            "native_status": sol.native_status,
+            "iterations": sol.iterations,
+            "objective": sol.objective,
+            "fallback": False,
+            **{f"t_{a}": b for a, b in sol.times.items()},
+        }
+        if ocp.soft:  # [m/s, rad/s] largest velocity-bound slack of the plan (0: no bound softened)
+            rec["max_slack"] = (
+                float(np.max(ocp.slacks(sol.iterate.z), initial=0.0))
+                if sol.usable and sol.iterate is not None
+                else float("nan")
+            )
+        res = sol.info.get("kkt_residuals")  # the final KKT residuals, where the backend has them (acados, kkt stop)
         if res:
             for key, val in res.items():
                 rec[f"kkt_{key}"] = val
@@ -212,7 +249,7 @@ class MpcController:
             u = sol.U[0]
         else:
             rec["fallback"] = True
-            if self.prev_U is not None:   # shifted previous plan
+            if self.prev_U is not None:  # shifted previous plan
                 self.prev_U = np.vstack([self.prev_U[1:], self.prev_U[-1:]])
                 u = self.prev_U[0]
                 self.prev = ocp.shift(self.prev, x)
@@ -230,15 +267,25 @@ def check_support_size(problem: Problem, controller: str, support_size: int) -> 
     if isinstance(support_size, bool) or not isinstance(support_size, int) or support_size < 1:
         raise UserError(f"--support-size: expected an integer >= 1, got {support_size}")
     if support_size > min(g.n_samples, MAX_SUPPORT):
-        limit = f"gp.n_samples = {g.n_samples}" if g.n_samples <= MAX_SUPPORT else f"{MAX_SUPPORT} (the documented limit)"
+        limit = (
+            f"gp.n_samples = {g.n_samples}" if g.n_samples <= MAX_SUPPORT else f"{MAX_SUPPORT} (the documented limit)"
+        )
         raise UserError(f"--support-size: expected at most {limit}, got {support_size}")
     if controller == "online-gp-mpc" and support_size <= g.online_window:
-        raise UserError(f"--support-size: expected more than gp.online_window = {g.online_window} for "
-                        f"online-gp-mpc (M = offline points + window), got {support_size}")
+        raise UserError(
+            f"--support-size: expected more than gp.online_window = {g.online_window} for "
+            f"online-gp-mpc (M = offline points + window), got {support_size}"
+        )
 
 
-def make_controller(problem: Problem, name: str, preset: SolverPreset | None = None,
-                    support_size: int | None = None, online_refit: str | None = None, gp_model=None):
+def make_controller(
+    problem: Problem,
+    name: str,
+    preset: SolverPreset | None = None,
+    support_size: int | None = None,
+    online_refit: str | None = None,
+    gp_model=None,
+):
     if name == "pid":
         return PidController(problem)
     if name not in MPC_MODEL:
@@ -254,15 +301,21 @@ def gp_output_names(vehicle) -> tuple:
 def residual_from_pinned(pm) -> ResidualModel:
     """A `ResidualModel` holding a pinned model's training samples and hyperparameters (no fit)."""
     from mpcbench.model.residual import data_sha256
+
     rec = pm.record
     outs = rec["outputs"]
     rl = [o.get("restart_lml") or [] for o in outs]
     width = max((len(r) for r in rl), default=0)
     restart_lml = np.array([[(-np.inf if v is None else v) for v in r] + [np.nan] * (width - len(r)) for r in rl])
-    report = gp.FitReport(lml=np.array([o.get("lml", np.nan) for o in outs], dtype=float),
-                          at_bound=[list(o.get("at_bound", [])) for o in outs],
-                          restarts=int(rec.get("fit", {}).get("restarts", 0)), bounds={}, restart_lml=restart_lml,
-                          chosen=[o.get("chosen_start") for o in outs], warnings=list(rec.get("warnings", [])))
+    report = gp.FitReport(
+        lml=np.array([o.get("lml", np.nan) for o in outs], dtype=float),
+        at_bound=[list(o.get("at_bound", [])) for o in outs],
+        restarts=int(rec.get("fit", {}).get("restarts", 0)),
+        bounds={},
+        restart_lml=restart_lml,
+        chosen=[o.get("chosen_start") for o in outs],
+        warnings=list(rec.get("warnings", [])),
+    )
     return ResidualModel(pm.X, pm.Y, pm.hyper, report, 0.0, "pinned", data_sha256(pm.X, pm.Y))
 
 

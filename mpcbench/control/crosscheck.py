@@ -20,6 +20,7 @@
 the record's numbers alone, so stored records can be re-judged; `crosscheck_rows` gives one
 row per preset in the store's ``crosscheck.csv`` columns (`mpcbench.harness.store.schema`).
 """
+
 from __future__ import annotations
 
 from mpcbench.control.names import GP_CONTROLLERS
@@ -42,12 +43,12 @@ from mpcbench.control.simulate import simulate, summarize
 class CrossTolerance:
     """Agreement tolerances (named settings; defaults documented in docs/crosscheck.md)."""
 
-    du0_rel_range: float = 1e-4     # converged backends: |du0| <= this * thrust range (2 * limit) [N]
-    qp_du_scaled: float = 1e-6      # QP solvers on one QP: |du| <= this, thrust in units of its limit
-    rti_rmse_rel: float = 0.05      # RTI closed loop: pos RMSE at most 5 % ...
-    rti_rmse_abs: float = 1e-3      # ... or 1 mm above the reference [m] (or the converged spread, if wider)
-    dynamics: float = 1e-6          # max RK4 defect of a returned solution [state units]
-    bounds: float = 1e-6            # max bound violation [N, m/s]
+    du0_rel_range: float = 1e-4  # converged backends: |du0| <= this * thrust range (2 * limit) [N]
+    qp_du_scaled: float = 1e-6  # QP solvers on one QP: |du| <= this, thrust in units of its limit
+    rti_rmse_rel: float = 0.05  # RTI closed loop: pos RMSE at most 5 % ...
+    rti_rmse_abs: float = 1e-3  # ... or 1 mm above the reference [m] (or the converged spread, if wider)
+    dynamics: float = 1e-6  # max RK4 defect of a returned solution [state units]
+    bounds: float = 1e-6  # max bound violation [N, m/s]
 
 
 def is_rti(preset) -> bool:
@@ -65,11 +66,11 @@ class RecordingBackend:
         step = self.calls
         self.calls += 1
         sol = self.inner.solve(p, guess)
-        if step in self.steps and sol.usable:   # a step the reference could not solve is not a sample
+        if step in self.steps and sol.usable:  # a step the reference could not solve is not a sample
             self.taken[step] = (p.copy(), sol)
         return sol
 
-    def __getattr__(self, name):   # settings(), timing split, ...: the wrapped backend's
+    def __getattr__(self, name):  # settings(), timing split, ...: the wrapped backend's
         return getattr(self.inner, name)
 
 
@@ -98,9 +99,9 @@ def replay(ctl: MpcController, preset, recorded) -> dict:
         guess = ocp.shift(prev, x0) if prev is not None else Iterate(ocp.initial_guess(x0))
         try:
             sol = backend.solve(p, guess)
-        except Exception:   # an exception is a recorded status, not a crash
+        except Exception:  # an exception is a recorded status, not a crash
             statuses["exception"] = statuses.get("exception", 0) + 1
-            du0.append(np.inf)   # no solution: counted in failed_samples
+            du0.append(np.inf)  # no solution: counted in failed_samples
             continue
         statuses[sol.status] = statuses.get(sol.status, 0) + 1
         if not sol.usable:
@@ -114,13 +115,19 @@ def replay(ctl: MpcController, preset, recorded) -> dict:
         bnd.append(resid["bounds"])
         j_ref = ocp.residuals(ref.iterate.z, p)["objective"]
         drel.append(abs(resid["objective"] - j_ref) / max(abs(j_ref), 1e-12))
-    arr = np.asarray([d for d in du0 if np.isfinite(d)])   # over the samples that returned a usable solution
-    return {"max_abs_du0_N": float(np.max(arr)) if len(arr) else None,
-            "median_abs_du0_N": float(np.median(arr)) if len(arr) else None,
-            "failed_samples": int(len(du0) - len(arr)),
-            "max_abs_dU_N": max(dU) if dU else None, "rel_objective": max(drel) if drel else None,
-            "max_dynamics_residual": max(dyn) if dyn else None, "max_bound_violation": max(bnd) if bnd else None,
-            "statuses": statuses, "du0_limit_N": None, "thrust_range_N": rng_thrust}
+    arr = np.asarray([d for d in du0 if np.isfinite(d)])  # over the samples that returned a usable solution
+    return {
+        "max_abs_du0_N": float(np.max(arr)) if len(arr) else None,
+        "median_abs_du0_N": float(np.median(arr)) if len(arr) else None,
+        "failed_samples": int(len(du0) - len(arr)),
+        "max_abs_dU_N": max(dU) if dU else None,
+        "rel_objective": max(drel) if drel else None,
+        "max_dynamics_residual": max(dyn) if dyn else None,
+        "max_bound_violation": max(bnd) if bnd else None,
+        "statuses": statuses,
+        "du0_limit_N": None,
+        "thrust_range_N": rng_thrust,
+    }
 
 
 def qp_agreement(ctl: MpcController, recorded, tol: CrossTolerance) -> dict:
@@ -133,17 +140,18 @@ def qp_agreement(ctl: MpcController, recorded, tol: CrossTolerance) -> dict:
     ocp = ctl.ocp
     k, p, ref = recorded[0]
     x0 = p[ocp.layout["x0"]]
-    z = ocp.initial_guess(x0)            # a cold linearisation point: the hardest QP of the run
+    z = ocp.initial_guess(x0)  # a cold linearisation point: the hardest QP of the run
     grad, g, Jg = ocp.linearization(z, p)
     q, beq, Jv = np.asarray(grad).ravel(), -np.asarray(g).ravel(), np.asarray(Jg.nonzeros()).ravel()
     b = ocp.bounded
     lb, ub = ocp.lbz[b] - z[b], ocp.ubz[b] - z[b]
     sols, info = {}, {}
-    routes, dropped = agreement_solvers()   # (label, solver, route, tight settings); left out: label -> why
+    routes, dropped = agreement_solvers()  # (label, solver, route, tight settings); left out: label -> why
     for name, solver, route, tight in routes:
         try:
-            ad = make_adapter(solver, route, ocp.H, ocp.Jg_rows, ocp.Jg_cols, ocp.ng, b, tight,
-                              structure=ocp.qp_structure)
+            ad = make_adapter(
+                solver, route, ocp.H, ocp.Jg_rows, ocp.Jg_cols, ocp.ng, b, tight, structure=ocp.qp_structure
+            )
             r = ad.solve(q, Jv, beq, lb, ub)
         except Exception as exc:
             info[name] = {"status": "exception", "reason": str(exc)[:200]}
@@ -156,22 +164,37 @@ def qp_agreement(ctl: MpcController, recorded, tol: CrossTolerance) -> dict:
     worst = 0.0
     pairs = {}
     for i, a in enumerate(names):
-        for bname in names[i + 1:]:
+        for bname in names[i + 1 :]:
             d = float(np.max(np.abs(sols[a][nU:] - sols[bname][nU:])))
             pairs[f"{a} vs {bname}"] = d
             worst = max(worst, d)
-    out = {"step": k, "linearised_at": "cold start (x0 held, zero thrust)",
-           "settings": {name: tight for name, _, _, tight in routes}, "solvers": info, "dropped": dropped,
-           "max_abs_du_scaled": worst, "pairs": pairs, "tolerance": tol.qp_du_scaled,
-           "passed": bool(worst <= tol.qp_du_scaled) if len(names) >= 2 else None}
+    out = {
+        "step": k,
+        "linearised_at": "cold start (x0 held, zero thrust)",
+        "settings": {name: tight for name, _, _, tight in routes},
+        "solvers": info,
+        "dropped": dropped,
+        "max_abs_du_scaled": worst,
+        "pairs": pairs,
+        "tolerance": tol.qp_du_scaled,
+        "passed": bool(worst <= tol.qp_du_scaled) if len(names) >= 2 else None,
+    }
     if len(names) < 2:
         out["reason"] = f"fewer than two QP solvers returned a solution ({names}); nothing to compare"
     return out
 
 
-def crosscheck(problem: Problem, controller: str = "offline-gp-mpc", support_size: int | None = 20,
-               samples: int = 20, reference: str = "ipopt", presets: list[str] | None = None,
-               tol: CrossTolerance = CrossTolerance(), solvers_dir=None, closed_loop: bool = False) -> dict:
+def crosscheck(
+    problem: Problem,
+    controller: str = "offline-gp-mpc",
+    support_size: int | None = 20,
+    samples: int = 20,
+    reference: str = "ipopt",
+    presets: list[str] | None = None,
+    tol: CrossTolerance = CrossTolerance(),
+    solvers_dir=None,
+    closed_loop: bool = False,
+) -> dict:
     """Cross-check every preset against ``reference``; ``closed_loop`` also runs each converged
     backend in closed loop (RTI presets always are) and records its tracking and step times.
 
@@ -180,19 +203,29 @@ def crosscheck(problem: Problem, controller: str = "offline-gp-mpc", support_siz
     """
     ref_preset = get_preset(reference, solvers_dir)
     if is_rti(ref_preset):
-        raise UserError(f"--reference {reference}: expected a converged preset (RTI takes one QP per step; it is "
-                        f"judged against a reference and cannot be one), got mode = \"rti\"")
+        raise UserError(
+            f"--reference {reference}: expected a converged preset (RTI takes one QP per step; it is "
+            f'judged against a reference and cannot be one), got mode = "rti"'
+        )
     if controller not in GP_CONTROLLERS:
         support_size = None
     ctl, ref_res, recorded = record_reference(problem, controller, support_size, ref_preset, samples)
     names = presets or all_preset_names(solvers_dir)
     lim = tol.du0_rel_range * 2 * problem.thrust_limit
-    out = {"problem": problem.id, "controller": controller, "support_size": ctl.support_size,
-           "gp_seed": problem.gp.seed if ctl.model == "gp" else None,
-           "reference": reference, "samples": len(recorded), "sample_steps": [k for k, _, _ in recorded],
-           "tolerances": tol.__dict__, "reference_metrics": ref_res["metrics"],
-           "reference_solve_time_ms": ref_res["solve_time_ms"], "reference_failures": ref_res["failures"],
-           "backends": {}}
+    out = {
+        "problem": problem.id,
+        "controller": controller,
+        "support_size": ctl.support_size,
+        "gp_seed": problem.gp.seed if ctl.model == "gp" else None,
+        "reference": reference,
+        "samples": len(recorded),
+        "sample_steps": [k for k, _, _ in recorded],
+        "tolerances": tol.__dict__,
+        "reference_metrics": ref_res["metrics"],
+        "reference_solve_time_ms": ref_res["solve_time_ms"],
+        "reference_failures": ref_res["failures"],
+        "backends": {},
+    }
     for name in names:
         if name == reference:
             continue
@@ -207,11 +240,15 @@ def crosscheck(problem: Problem, controller: str = "offline-gp-mpc", support_siz
         if is_rti(preset) or closed_loop:
             cl = MpcController(problem, controller, preset, support_size, ocp=ctl.ocp)
             res = summarize(problem, cl, simulate(problem, cl), 0.0)
-            entry["closed_loop"] = {"pos_rmse": res["metrics"]["pos_rmse"],
-                                    "reference_pos_rmse": ref_res["metrics"]["pos_rmse"],
-                                    "yaw_rmse": res["metrics"]["yaw_rmse"],
-                                    "reference_yaw_rmse": ref_res["metrics"]["yaw_rmse"], "failures": res["failures"],
-                                    "statuses": res["statuses"], "solve_time_ms": res["solve_time_ms"]}
+            entry["closed_loop"] = {
+                "pos_rmse": res["metrics"]["pos_rmse"],
+                "reference_pos_rmse": ref_res["metrics"]["pos_rmse"],
+                "yaw_rmse": res["metrics"]["yaw_rmse"],
+                "reference_yaw_rmse": ref_res["metrics"]["yaw_rmse"],
+                "failures": res["failures"],
+                "statuses": res["statuses"],
+                "solve_time_ms": res["solve_time_ms"],
+            }
         out["backends"][name] = entry
     out["qp_agreement"] = qp_agreement(ctl, recorded, tol)
     return judge(out, tol)
@@ -222,26 +259,37 @@ def rti_band(record: dict, tol: CrossTolerance) -> dict:
     closed-loop pos RMSE (reference included; closed loops with a failed step left out), whichever
     is wider."""
     r_ref = record["reference_metrics"]["pos_rmse"]
-    conv = [r_ref] + [b["closed_loop"]["pos_rmse"] for b in record["backends"].values()
-                      if b.get("mode") == "converged" and b.get("closed_loop") and not b["closed_loop"]["failures"]]
+    conv = [r_ref] + [
+        b["closed_loop"]["pos_rmse"]
+        for b in record["backends"].values()
+        if b.get("mode") == "converged" and b.get("closed_loop") and not b["closed_loop"]["failures"]
+    ]
     stated = max(tol.rti_rmse_rel * r_ref, tol.rti_rmse_abs)
     spread = max(conv) - min(conv)
-    return {"band_m": max(stated, spread), "stated_m": stated, "converged_spread_m": spread,
-            "converged_in_spread": len(conv)}
+    return {
+        "band_m": max(stated, spread),
+        "stated_m": stated,
+        "converged_spread_m": spread,
+        "converged_in_spread": len(conv),
+    }
 
 
 def _judge_converged(b: dict, tol: CrossTolerance) -> list[str]:
     fails = []
     if b["failed_samples"]:
-        fails.append(f"{b['failed_samples']} replayed sample(s) without a usable solution "
-                     f"(statuses {', '.join(f'{k} {v}' for k, v in b['statuses'].items())})")
+        fails.append(
+            f"{b['failed_samples']} replayed sample(s) without a usable solution "
+            f"(statuses {', '.join(f'{k} {v}' for k, v in b['statuses'].items())})"
+        )
     du0 = b["max_abs_du0_N"]
     if du0 is None:
         fails.append("no usable solution on any sample")
     elif du0 > b["du0_limit_N"]:
         fails.append(f"max |du0| {du0:.2e} N > limit {b['du0_limit_N']:.2e} N")
-    for key, limit, what in (("max_dynamics_residual", tol.dynamics, "RK4 defect"),
-                             ("max_bound_violation", tol.bounds, "bound violation")):
+    for key, limit, what in (
+        ("max_dynamics_residual", tol.dynamics, "RK4 defect"),
+        ("max_bound_violation", tol.bounds, "bound violation"),
+    ):
         if b[key] is not None and b[key] > limit:
             fails.append(f"{what} {b[key]:.2e} > {limit:.0e}")
     return fails
@@ -256,9 +304,11 @@ def _judge_rti(b: dict, band: dict) -> list[str]:
         fails.append(f"{cl['failures']} closed-loop step(s) without a usable solution")
     limit = cl["reference_pos_rmse"] + band["band_m"]
     if cl["pos_rmse"] > limit:
-        fails.append(f"closed-loop pos RMSE {cl['pos_rmse']:.4f} m > reference {cl['reference_pos_rmse']:.4f} m "
-                     f"+ band {band['band_m']:.4f} m (stated {band['stated_m']:.4f}, converged spread "
-                     f"{band['converged_spread_m']:.4f})")
+        fails.append(
+            f"closed-loop pos RMSE {cl['pos_rmse']:.4f} m > reference {cl['reference_pos_rmse']:.4f} m "
+            f"+ band {band['band_m']:.4f} m (stated {band['stated_m']:.4f}, converged spread "
+            f"{band['converged_spread_m']:.4f})"
+        )
     return fails
 
 
@@ -269,9 +319,11 @@ def _notes(b: dict) -> list[str]:
         notes.append(f"{b['statuses']['inaccurate']} of {sum(b['statuses'].values())} replayed samples inaccurate")
     cl = b.get("closed_loop")
     if cl and b["mode"] == "converged" and cl["failures"]:
-        notes.append(f"closed loop: {cl['failures']} step(s) without a usable solution "
-                     f"({', '.join(f'{k} {v}' for k, v in cl['statuses'].items() if k not in USABLE)}), "
-                     f"pos RMSE {cl['pos_rmse']:.4f} vs {cl['reference_pos_rmse']:.4f} m (not judged)")
+        notes.append(
+            f"closed loop: {cl['failures']} step(s) without a usable solution "
+            f"({', '.join(f'{k} {v}' for k, v in cl['statuses'].items() if k not in USABLE)}), "
+            f"pos RMSE {cl['pos_rmse']:.4f} vs {cl['reference_pos_rmse']:.4f} m (not judged)"
+        )
     return notes
 
 
@@ -284,12 +336,11 @@ def judge(record: dict, tol: CrossTolerance | None = None) -> dict:
     record["rti_band"] = band
     failed = []
     for name, b in record["backends"].items():
-        if b.get("mode") is None:          # unavailable: skipped, its reason is the install hint
+        if b.get("mode") is None:  # unavailable: skipped, its reason is the install hint
             b.update(verdict="skipped", passed=None)
             continue
         fails = _judge_rti(b, band) if b["mode"] == "rti" else _judge_converged(b, tol)
-        b.update(verdict="fail" if fails else "pass", passed=not fails, reason="; ".join(fails),
-                 notes=_notes(b))
+        b.update(verdict="fail" if fails else "pass", passed=not fails, reason="; ".join(fails), notes=_notes(b))
         if fails:
             failed.append(f"{name}: {b['reason']}")
     qa = record["qp_agreement"]
@@ -309,15 +360,38 @@ def crosscheck_rows(record: dict) -> list[dict]:
     knows: problem, controller, support_size, gp_seed, preset, reference, verdict, reason,
     max_du0_N, max_defect, max_bound_violation, closed_loop_pos_rmse, reference_pos_rmse."""
     r_ref = record["reference_metrics"]["pos_rmse"]
-    base = {"problem": record["problem"], "controller": record["controller"],
-            "support_size": record["support_size"], "gp_seed": record.get("gp_seed"),
-            "reference": record["reference"], "reference_pos_rmse": r_ref}
-    rows = [{**base, "preset": record["reference"], "verdict": "reference", "reason": "",
-             "max_du0_N": None, "max_defect": None, "max_bound_violation": None, "closed_loop_pos_rmse": r_ref}]
+    base = {
+        "problem": record["problem"],
+        "controller": record["controller"],
+        "support_size": record["support_size"],
+        "gp_seed": record.get("gp_seed"),
+        "reference": record["reference"],
+        "reference_pos_rmse": r_ref,
+    }
+    rows = [
+        {
+            **base,
+            "preset": record["reference"],
+            "verdict": "reference",
+            "reason": "",
+            "max_du0_N": None,
+            "max_defect": None,
+            "max_bound_violation": None,
+            "closed_loop_pos_rmse": r_ref,
+        }
+    ]
     for name, b in record["backends"].items():
         cl = b.get("closed_loop")
-        rows.append({**base, "preset": name, "verdict": b["verdict"], "reason": b.get("reason", ""),
-                     "max_du0_N": b.get("max_abs_du0_N"), "max_defect": b.get("max_dynamics_residual"),
-                     "max_bound_violation": b.get("max_bound_violation"),
-                     "closed_loop_pos_rmse": cl["pos_rmse"] if cl else None})
+        rows.append(
+            {
+                **base,
+                "preset": name,
+                "verdict": b["verdict"],
+                "reason": b.get("reason", ""),
+                "max_du0_N": b.get("max_abs_du0_N"),
+                "max_defect": b.get("max_dynamics_residual"),
+                "max_bound_violation": b.get("max_bound_violation"),
+                "closed_loop_pos_rmse": cl["pos_rmse"] if cl else None,
+            }
+        )
     return rows

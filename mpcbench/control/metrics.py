@@ -1,4 +1,5 @@
 """Tracking metrics (spec section 7) and timing summaries. Position in m, yaw in rad, times in ms."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -40,5 +41,10 @@ def time_summary_ms(seconds) -> dict:
     if len(s) == 0:
         return {"first": None, "median": None, "p95": None, "p99": None, "max": None}
     rest = s[1:] if len(s) > 1 else s
-    return {"first": float(s[0]), "median": float(np.median(rest)), "p95": float(np.percentile(rest, 95)),
-            "p99": float(np.percentile(rest, 99)), "max": float(np.max(rest))}
+    return {
+        "first": float(s[0]),
+        "median": float(np.median(rest)),
+        "p95": float(np.percentile(rest, 95)),
+        "p99": float(np.percentile(rest, 99)),
+        "max": float(np.max(rest)),
+    }

@@ -5,6 +5,7 @@ rotated into the body frame; yaw loop (P on the wrapped error, yaw-rate feed-for
 velocity loop (PI, conditional integration against wind-up) -> surge/sway/(heave)/yaw generalised forces; thrusts by the
 pseudo-inverse of the allocation matrix, saturated at the thrust limit.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -63,7 +64,7 @@ class PidController:
         e_vel = cmd - x[veh.vel_idx]
         trial = self.integral + e_vel * pb.dt
         F = self.Binv @ (self.kv * e_vel + self.ki * trial)
-        if np.max(np.abs(F)) <= pb.thrust_limit:   # conditional integration: no wind-up while saturated
+        if np.max(np.abs(F)) <= pb.thrust_limit:  # conditional integration: no wind-up while saturated
             self.integral = trial
         else:
             F = self.Binv @ (self.kv * e_vel + self.ki * self.integral)

@@ -25,6 +25,7 @@ counts three). The latency trace (measured and emulated, per step) goes into the
 clock, so the same run is reproduced exactly (not for ``cut``, whose time limit acts inside
 the solver). Times here are in seconds unless a name ends in ``_ms``.
 """
+
 from __future__ import annotations
 
 import json
@@ -38,9 +39,9 @@ import numpy as np
 from mpcbench.errors import UserError
 
 POLICIES = ("hold", "shift", "late", "cut")
-LATENCY_SOURCES = ("measured",)   # or "replay:<run file>"
-RECOVERY_WINDOW = 20              # steps before a streak whose mean position error is the baseline
-RECOVERY_MARGIN_M = 0.01          # back under baseline + 1 cm [m]
+LATENCY_SOURCES = ("measured",)  # or "replay:<run file>"
+RECOVERY_WINDOW = 20  # steps before a streak whose mean position error is the baseline
+RECOVERY_MARGIN_M = 0.01  # back under baseline + 1 cm [m]
 MATCH_FIELDS = ("problem", "controller", "preset", "support_size", "gp_seed", "noise_seed", "overrides", "steps")
 
 
@@ -52,23 +53,28 @@ class RealtimeSpec:
     target_slowdown: float
     deadline_s: float
     latency: str = "measured"
-    trace_s: list | None = None      # replay: measured latency per step [s] (None where no solve ran)
+    trace_s: list | None = None  # replay: measured latency per step [s] (None where no solve ran)
 
     def record(self) -> dict:
-        return {"policy": self.policy, "target_slowdown": self.target_slowdown, "deadline_ms": self.deadline_s * 1e3,
-                "latency": self.latency, "emulated": True}
+        return {
+            "policy": self.policy,
+            "target_slowdown": self.target_slowdown,
+            "deadline_ms": self.deadline_s * 1e3,
+            "latency": self.latency,
+            "emulated": True,
+        }
 
 
 @dataclass
 class RealtimeTrace:
     """What the emulation did, per step k (NaN / False where no solve ran at k)."""
 
-    measured_s: np.ndarray        # (K,) latency measured on this machine (or replayed) [s]
-    latency_s: np.ndarray         # (K,) emulated latency = measured * F [s]
-    solved: np.ndarray            # (K,) bool: a solve started at t_k
-    miss: np.ndarray              # (K,) bool: period k had no fresh input by the deadline
-    dropped: np.ndarray           # (K,) bool: the solve of k finished late and its result was dropped
-    segments: list = field(default_factory=list)   # per k: [(t0, t1, u)] within the period [s from t_k]
+    measured_s: np.ndarray  # (K,) latency measured on this machine (or replayed) [s]
+    latency_s: np.ndarray  # (K,) emulated latency = measured * F [s]
+    solved: np.ndarray  # (K,) bool: a solve started at t_k
+    miss: np.ndarray  # (K,) bool: period k had no fresh input by the deadline
+    dropped: np.ndarray  # (K,) bool: the solve of k finished late and its result was dropped
+    segments: list = field(default_factory=list)  # per k: [(t0, t1, u)] within the period [s from t_k]
 
 
 def check_policy(policy, where: str) -> str:
@@ -95,11 +101,15 @@ def load_replay(path: str, where: str) -> dict:
         raise UserError(f"{where}: replay: expected a run JSON file, got {path!r} ({type(exc).__name__})") from None
     rt = data.get("realtime") if isinstance(data, dict) else None
     if not isinstance(rt, dict) or not isinstance(rt.get("measured_ms"), list):
-        raise UserError(f"{where}: replay: expected the JSON of a real-time run (a 'realtime' record with "
-                        f"'measured_ms'), got {path!r} without one")
+        raise UserError(
+            f"{where}: replay: expected the JSON of a real-time run (a 'realtime' record with "
+            f"'measured_ms'), got {path!r} without one"
+        )
     if rt.get("policy") == "cut":
-        raise UserError(f"{where}: replay: expected a run with policy hold, shift or late (a cut run's time limit "
-                        f"acts inside the solver and cannot be replayed), got {path!r} with policy cut")
+        raise UserError(
+            f"{where}: replay: expected a run with policy hold, shift or late (a cut run's time limit "
+            f"acts inside the solver and cannot be replayed), got {path!r} with policy cut"
+        )
     ms = rt["measured_ms"]
     if not all(v is None or (isinstance(v, (int, float)) and not isinstance(v, bool) and v >= 0) for v in ms):
         raise UserError(f"{where}: replay: expected measured_ms as numbers >= 0 or null, got other values in {path!r}")
@@ -116,11 +126,13 @@ def match_replay(rep: dict, cell: dict, where: str) -> list:
             a = json.dumps(a or {}, sort_keys=True)
             b = json.dumps(b or {}, sort_keys=True)
         if a != b:
-            raise UserError(f"{where}: replay: expected a run of this cell ({k} = {b!r}), got {rep['file']} "
-                            f"with {k} = {a!r}")
+            raise UserError(
+                f"{where}: replay: expected a run of this cell ({k} = {b!r}), got {rep['file']} with {k} = {a!r}"
+            )
     if len(rep["measured_ms"]) != cell["steps"]:
-        raise UserError(f"{where}: replay: expected {cell['steps']} latencies, got {len(rep['measured_ms'])} in "
-                        f"{rep['file']}")
+        raise UserError(
+            f"{where}: replay: expected {cell['steps']} latencies, got {len(rep['measured_ms'])} in {rep['file']}"
+        )
     return [None if v is None else float(v) / 1e3 for v in rep["measured_ms"]]
 
 
@@ -131,8 +143,11 @@ def cut_native(preset) -> str | None:
         return None
     if preset.backend == "ipopt":
         return "max_wall_time"
-    if preset.backend == "sqp" and preset.options.get("route", "native") == "native" \
-            and preset.options.get("qp_solver", "osqp") in ("osqp", "daqp"):
+    if (
+        preset.backend == "sqp"
+        and preset.options.get("route", "native") == "native"
+        and preset.options.get("qp_solver", "osqp") in ("osqp", "daqp")
+    ):
         return "time_limit"
     return None
 
@@ -140,10 +155,13 @@ def cut_native(preset) -> str | None:
 def cut_preset(preset, limit_s: float):
     """A copy of ``preset`` whose solves stop after ``limit_s`` [s] (`cut_native`); UserError if unsupported."""
     from dataclasses import replace
+
     opt = cut_native(preset)
     if opt is None:
-        raise UserError(f"realtime.policy: cut: expected a preset with a time limit (ipopt, or sqp/rti with the "
-                        f"native osqp or daqp QP solver), got {preset.name} ({preset.backend})")
+        raise UserError(
+            f"realtime.policy: cut: expected a preset with a time limit (ipopt, or sqp/rti with the "
+            f"native osqp or daqp QP solver), got {preset.name} ({preset.backend})"
+        )
     return replace(preset, native={**preset.native, opt: float(limit_s)})
 
 
@@ -151,6 +169,7 @@ def cut_preset(preset, limit_s: float):
 def _segment_fn(veh, substeps: int):
     """x_next = f(x, F, D, body, h): RK4 over a segment of h [s] in ``substeps`` substeps, ZOH on F."""
     import casadi as ca
+
     x, F = ca.SX.sym("x", veh.nx), ca.SX.sym("F", veh.nu)
     Dm, body, h = ca.SX.sym("D", veh.ndist, 3 * substeps), ca.SX.sym("body"), ca.SX.sym("h")
     hs = h / substeps
@@ -178,7 +197,7 @@ def plan_period(policy: str, L: float, D: float, dt: float, u_prev, u_new, u_shi
         return None, m, True, False
     if policy == "shift" and u_shift is not None:
         return [(0.0, D, u_prev), (D, dt, u_shift)], 1, True, True
-    return [(0.0, dt, u_prev)], 1, True, True     # hold, cut (still over), shift without a plan
+    return [(0.0, dt, u_prev)], 1, True, True  # hold, cut (still over), shift without a plan
 
 
 def late_segments(L: float, dt: float, m: int, u_prev, u_new) -> list:
@@ -210,10 +229,11 @@ def simulate_realtime(problem, controller, rt: RealtimeSpec, clock=time.perf_cou
     returns seconds (a test passes a scripted one). Returns (RunLog, RealtimeTrace).
     """
     from mpcbench.control.simulate import RunLog, loop_setup
+
     veh = problem.vehicle
     K, dt, D, F = problem.steps, problem.dt, rt.deadline_s, rt.target_slowdown
     subst = problem.plant_substeps
-    step_fn, measure, X, U, t, Xref = loop_setup(problem)   # the plant vehicle: [plant] multipliers act here too
+    step_fn, measure, X, U, t, Xref = loop_setup(problem)  # the plant vehicle: [plant] multipliers act here too
     seg_fn = _segment_fn(problem.plant_vehicle, subst)
     step_s, refit_s = np.full(K, np.nan), np.full(K, np.nan)
     measured, lat = np.full(K, np.nan), np.full(K, np.nan)
@@ -227,12 +247,12 @@ def simulate_realtime(problem, controller, rt: RealtimeSpec, clock=time.perf_cou
     Y = [None] * (K + 1)
     Y[0] = measure(X[0])
     ubar = [None] * K
-    u_prev = np.zeros(veh.nu)          # the input before the run: zero thrust
+    u_prev = np.zeros(veh.nu)  # the input before the run: zero thrust
 
     def advance(k, segs):
         nonlocal u_prev
         segments[k] = [(float(a), float(b), np.asarray(u, float).copy()) for a, b, u in segs if b > a]
-        if len(segments[k]) == 1:      # one input over the whole period: the ideal loop's plant step
+        if len(segments[k]) == 1:  # one input over the whole period: the ideal loop's plant step
             u = segments[k][0][2]
             Dk = problem.disturbance.plant_samples(t[k], dt, subst)
             X[k + 1] = np.asarray(step_fn(X[k], u, Dk, problem.disturbance.body)).ravel()
@@ -254,7 +274,7 @@ def simulate_realtime(problem, controller, rt: RealtimeSpec, clock=time.perf_cou
         y = Y[k]
         snap = snapshot() if snapshot is not None else None
         t0 = clock()
-        if observe is not None and k > 0:   # the sample x_k completes: (x_{k-1}, applied input, x_k)
+        if observe is not None and k > 0:  # the sample x_k completes: (x_{k-1}, applied input, x_k)
             r = observe(Y[k - 1], ubar[k - 1], y)
             if r is not None:
                 refit_s[k] = r
@@ -267,8 +287,10 @@ def simulate_realtime(problem, controller, rt: RealtimeSpec, clock=time.perf_cou
         if rt.trace_s is not None:
             m = rt.trace_s[k]
             if m is None:
-                raise UserError(f"replay: expected a latency for step {k}, got none in {rt.latency[7:]} "
-                                f"(no solve ran at that step in the recorded run)")
+                raise UserError(
+                    f"replay: expected a latency for step {k}, got none in {rt.latency[7:]} "
+                    f"(no solve ran at that step in the recorded run)"
+                )
             measured[k] = m
         else:
             measured[k] = t1 - t0
@@ -289,7 +311,7 @@ def simulate_realtime(problem, controller, rt: RealtimeSpec, clock=time.perf_cou
             advance(k, segs)
             k += 1
             continue
-        per = late_segments(L, dt, m, u_prev, u)   # late, L > D: periods k .. k+m-1
+        per = late_segments(L, dt, m, u_prev, u)  # late, L > D: periods k .. k+m-1
         for i, sg in enumerate(per):
             if k + i >= K:
                 break
@@ -299,22 +321,29 @@ def simulate_realtime(problem, controller, rt: RealtimeSpec, clock=time.perf_cou
             advance(k + i, sg)
         k += m
     trace = RealtimeTrace(measured, lat, solved, miss, dropped, segments)
-    return (RunLog(t, X, Xref, U, step_s, refit_s, records, Y=np.array(Y), solved=solved, realtime=trace),
-            trace)
+    return (RunLog(t, X, Xref, U, step_s, refit_s, records, Y=np.array(Y), solved=solved, realtime=trace), trace)
 
 
 def trace_record(rt: RealtimeSpec, trace: RealtimeTrace, records: list, cell: dict) -> dict:
     """The run JSON's ``realtime`` record: settings, the per-step trace [ms] and the cell it belongs to."""
+
     def ms(a):
         return [None if not np.isfinite(v) else float(v) * 1e3 for v in a]
+
     out = rt.record()
-    out.update(cell=cell, measured_ms=ms(trace.measured_s), emulated_ms=ms(trace.latency_s),
-               miss=[bool(v) for v in trace.miss], dropped=[bool(v) for v in trace.dropped],
-               solved=[bool(v) for v in trace.solved],
-               switch_ms=[None if s is None or len(s) < 2 else s[1][0] * 1e3 for s in trace.segments])
+    out.update(
+        cell=cell,
+        measured_ms=ms(trace.measured_s),
+        emulated_ms=ms(trace.latency_s),
+        miss=[bool(v) for v in trace.miss],
+        dropped=[bool(v) for v in trace.dropped],
+        solved=[bool(v) for v in trace.solved],
+        switch_ms=[None if s is None or len(s) < 2 else s[1][0] * 1e3 for s in trace.segments],
+    )
     if rt.policy == "cut":
-        out["stopped_at_iteration"] = [None if r is None or r.get("rt_skipped") else r.get("iterations")
-                                       for r in records]
+        out["stopped_at_iteration"] = [
+            None if r is None or r.get("rt_skipped") else r.get("iterations") for r in records
+        ]
         out["cut_steps"] = sum(1 for r in records if r is not None and r.get("status") == "time_limit")
     return out
 
@@ -351,15 +380,18 @@ def streaks(miss, failure, pos_err) -> dict:
     for a, b in _runs(miss | failure):
         if a == 0:
             continue
-        base = float(np.mean(e[max(0, a - RECOVERY_WINDOW):a])) + RECOVERY_MARGIN_M
+        base = float(np.mean(e[max(0, a - RECOVERY_WINDOW) : a])) + RECOVERY_MARGIN_M
         after = np.nonzero(e[b:] < base)[0]
         if len(after) == 0:
             never = True
         else:
             rec.append(int(b + after[0] - a))
-    return {"misses": int(miss.sum()), "miss_streak_max": max(ms, default=0),
-            "failure_streak_max": max(fs, default=0),
-            "recovery_steps_max": None if never else max(rec, default=0)}
+    return {
+        "misses": int(miss.sum()),
+        "miss_streak_max": max(ms, default=0),
+        "failure_streak_max": max(fs, default=0),
+        "recovery_steps_max": None if never else max(rec, default=0),
+    }
 
 
 def ideal_latency_s(step_s, refit_s) -> np.ndarray:

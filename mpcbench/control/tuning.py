@@ -3,6 +3,7 @@
 Objective [m]: ``pos_rmse + YAW_WEIGHT * yaw_rmse`` of a closed-loop run, minimised over
 the log-gains by Nelder-Mead (scipy) from the problem's gains (or the defaults).
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -17,8 +18,8 @@ from mpcbench.control.metrics import tracking_metrics
 from mpcbench.errors import UserError
 from mpcbench.util.io import write_text
 
-YAW_WEIGHT = 0.5   # [m/rad] weight of yaw RMSE against position RMSE in the tuning objective
-GAIN_MAX = 1e4     # upper bound on every gain (keeps the search away from numerically stiff loops)
+YAW_WEIGHT = 0.5  # [m/rad] weight of yaw RMSE against position RMSE in the tuning objective
+GAIN_MAX = 1e4  # upper bound on every gain (keeps the search away from numerically stiff loops)
 
 
 def pid_objective(problem: Problem, gains: PidGains) -> float:
@@ -38,12 +39,13 @@ def tune_pid(problem: Problem, maxiter: int = 300) -> tuple[PidGains, float, flo
 
     def split(theta):
         g = np.minimum(np.exp(theta), GAIN_MAX)
-        return PidGains(tuple(g[:n]), tuple(g[n:2 * n]), tuple(g[2 * n:]))
+        return PidGains(tuple(g[:n]), tuple(g[n : 2 * n]), tuple(g[2 * n :]))
 
     f = lambda th: pid_objective(problem, split(th))  # noqa: E731
     before = f(theta0)
-    res = minimize(f, theta0, method="Nelder-Mead",
-                   options={"maxiter": maxiter, "xatol": 1e-3, "fatol": 1e-6, "adaptive": True})
+    res = minimize(
+        f, theta0, method="Nelder-Mead", options={"maxiter": maxiter, "xatol": 1e-3, "fatol": 1e-6, "adaptive": True}
+    )
     best = res.x if res.fun < before else theta0
     return split(best), before, min(res.fun, before)
 
@@ -58,6 +60,7 @@ def pid_target(source: Path, write: str) -> Path:
     the user's own file, and ``./problems/NAME.toml`` for a shipped problem. Never into the installed
     package, never over a shipped file unless PATH names it; UserError otherwise."""
     from mpcbench.spec.catalog import in_package, is_shipped
+
     if write:
         target = Path(write)
         if target.suffix != ".toml":
@@ -65,8 +68,10 @@ def pid_target(source: Path, write: str) -> Path:
     elif is_shipped("problems", source):
         target = Path("problems") / source.name
         if is_shipped("problems", target):
-            raise UserError(f"--write: expected a place for a copy, got ./problems = the shipped directory "
-                            f"({target.resolve().parent}); give --write PATH")
+            raise UserError(
+                f"--write: expected a place for a copy, got ./problems = the shipped directory "
+                f"({target.resolve().parent}); give --write PATH"
+            )
     else:
         target = source
     if in_package(target):
@@ -77,6 +82,7 @@ def pid_target(source: Path, write: str) -> Path:
 def write_pid(source: Path, target: Path, gains: PidGains) -> None:
     """Write ``source``'s text with its [pid] table set to ``gains`` (comments kept) to ``target``, atomically."""
     import tomlkit
+
     doc = tomlkit.parse(Path(source).read_text(encoding="utf-8"))
     tab = tomlkit.table()
     for k in ("kp", "kv", "ki"):

@@ -107,9 +107,7 @@ def _hyper_arrays(hyper: GpHyper):
     sn2 = np.atleast_1d(np.asarray(hyper.sn2, dtype=float))
     n_out = ls.shape[0]
     if sf2.shape != (n_out,) or sn2.shape != (n_out,):
-        raise ValueError(
-            f"hyper shapes inconsistent: lengthscales {ls.shape}, sf2 {sf2.shape}, sn2 {sn2.shape}"
-        )
+        raise ValueError(f"hyper shapes inconsistent: lengthscales {ls.shape}, sf2 {sf2.shape}, sn2 {sn2.shape}")
     return ls, sf2, sn2
 
 
@@ -124,7 +122,7 @@ def as_2d(X, name="X") -> np.ndarray:
 
 
 # --------------------------------------------------------------------- linear algebra
-CHOLESKY = "numpy"   # the Cholesky routine: "numpy" (numpy.linalg.cholesky) | "scipy" (scipy.linalg.cholesky)
+CHOLESKY = "numpy"  # the Cholesky routine: "numpy" (numpy.linalg.cholesky) | "scipy" (scipy.linalg.cholesky)
 
 
 def _cholesky(K) -> np.ndarray:
@@ -132,6 +130,7 @@ def _cholesky(K) -> np.ndarray:
     invariance checks); raises np.linalg.LinAlgError when K is not positive definite."""
     if CHOLESKY == "scipy":
         import scipy.linalg
+
         return scipy.linalg.cholesky(K, lower=True, check_finite=False)
     if CHOLESKY != "numpy":
         raise ValueError(f"CHOLESKY: expected 'numpy' or 'scipy', got {CHOLESKY!r}")
@@ -227,11 +226,11 @@ def log_marginal_likelihood(X, y, lengthscales, sf2, sn2, grad=False):
 # mean, so the targets are scaled, not centred).  The box below is in those units, so it keeps
 # the likelihood well posed whatever the data's units:
 LENGTHSCALE_BOUNDS = (0.1, 100.0)  # l_i / s_i
-SF2_BOUNDS = (1e-3, 1e2)           # sf2_j / r_j^2
-SN2_BOUNDS = (1e-6, 1.0)           # sn2_j / r_j^2: the noise floor is 1e-6 of the target's mean square
-DEFAULT_STARTS = 8                 # low-discrepancy starts in addition to the default start
-TIE_LML = 1e-3                     # [nats] starts ending within this of the best LML tie
-DISTINCT_LOG = 0.05                # max |log a - log b| above which two optima are different models
+SF2_BOUNDS = (1e-3, 1e2)  # sf2_j / r_j^2
+SN2_BOUNDS = (1e-6, 1.0)  # sn2_j / r_j^2: the noise floor is 1e-6 of the target's mean square
+DEFAULT_STARTS = 8  # low-discrepancy starts in addition to the default start
+TIE_LML = 1e-3  # [nats] starts ending within this of the best LML tie
+DISTINCT_LOG = 0.05  # max |log a - log b| above which two optima are different models
 _LBFGS_OPTIONS = {"maxiter": 3000, "ftol": 1e-14, "gtol": 1e-9}
 
 
@@ -246,7 +245,7 @@ def canonical_order(X, Y=None) -> np.ndarray:
     if Y is not None:
         Y = np.asarray(Y, dtype=float).reshape(X.shape[0], -1)
         keys += [Y[:, j] for j in range(Y.shape[1])]
-    return np.lexsort(keys[::-1])   # np.lexsort sorts by the last key first
+    return np.lexsort(keys[::-1])  # np.lexsort sorts by the last key first
 
 
 def _standardisation(X, Y):
@@ -268,14 +267,20 @@ def _default_bounds(n_in, n_out):
 
 def _to_physical(bd, s_x, r_y):
     lr = np.log(r_y)[:, None] * 2.0
-    return {"log_l": bd["log_l"] + np.log(s_x)[None, :, None],
-            "log_sf2": bd["log_sf2"] + lr, "log_sn2": bd["log_sn2"] + lr}
+    return {
+        "log_l": bd["log_l"] + np.log(s_x)[None, :, None],
+        "log_sf2": bd["log_sf2"] + lr,
+        "log_sn2": bd["log_sn2"] + lr,
+    }
 
 
 def _to_standard(bd, s_x, r_y):
     lr = np.log(r_y)[:, None] * 2.0
-    return {"log_l": bd["log_l"] - np.log(s_x)[None, :, None],
-            "log_sf2": bd["log_sf2"] - lr, "log_sn2": bd["log_sn2"] - lr}
+    return {
+        "log_l": bd["log_l"] - np.log(s_x)[None, :, None],
+        "log_sf2": bd["log_sf2"] - lr,
+        "log_sn2": bd["log_sn2"] - lr,
+    }
 
 
 def fit_starts(lo, hi, theta0, restarts) -> list[np.ndarray]:
@@ -285,6 +290,7 @@ def fit_starts(lo, hi, theta0, restarts) -> list[np.ndarray]:
     starts = [np.clip(theta0, lo, hi)]
     if restarts > 0:
         from scipy.stats import qmc
+
         u = qmc.Halton(d=lo.size, scramble=False).random(int(restarts) + 1)[1:]
         starts += [lo + row * (hi - lo) for row in u]
     return starts
@@ -307,7 +313,8 @@ def _choose(thetas, lmls, lo, hi):
         # a parameter at the same bound in both is no difference (an irrelevant input's length-scale)
         d = np.abs(thetas[k] - thetas[chosen])
         both = (((thetas[k] - lo) <= _BOUND_TOL) & ((thetas[chosen] - lo) <= _BOUND_TOL)) | (
-            ((hi - thetas[k]) <= _BOUND_TOL) & ((hi - thetas[chosen]) <= _BOUND_TOL))
+            ((hi - thetas[k]) <= _BOUND_TOL) & ((hi - thetas[chosen]) <= _BOUND_TOL)
+        )
         spread = max(spread, float(np.max(np.where(both, 0.0, d))))
     return chosen, spread > DISTINCT_LOG, spread, len(cand)
 
@@ -392,15 +399,14 @@ def fit_hyperparameters(X, Y, *, bounds=None, restarts=DEFAULT_STARTS) -> tuple[
         theta0 = np.concatenate([np.log(span), [0.0, np.log(1e-2)]])
         thetas, lmls = [], []
         for th0 in fit_starts(lo, hi, theta0, int(restarts)):
-            res = minimize(obj, th0, jac=True, method="L-BFGS-B", bounds=list(zip(lo, hi)),
-                           options=_LBFGS_OPTIONS)
+            res = minimize(obj, th0, jac=True, method="L-BFGS-B", bounds=list(zip(lo, hi)), options=_LBFGS_OPTIONS)
             thetas.append(np.clip(res.x, lo, hi))
             lmls.append(-float(res.fun) if res.fun < 1e25 else -np.inf)
         if not np.isfinite(max(lmls)):
             raise np.linalg.LinAlgError(f"output {j}: no start of the fit reached a finite likelihood")
         k, distinct, spread, n_tied = _choose(thetas, lmls, lo, hi)
         best_th = thetas[k]
-        shift = n * np.log(r_y[j])          # LML of the physical targets = LML of the scaled ones - n log r
+        shift = n * np.log(r_y[j])  # LML of the physical targets = LML of the scaled ones - n log r
         restart_lml[j] = np.asarray(lmls) - shift
         chosen_out.append(int(k))
         ls_out[j] = np.exp(best_th[:n_in]) * s_x
@@ -419,13 +425,21 @@ def fit_hyperparameters(X, Y, *, bounds=None, restarts=DEFAULT_STARTS) -> tuple[
             if f.startswith(("sf2", "sn2")) or f.endswith("=lower"):
                 warnings.append(f"output {j}: {f.replace('=', ' at its ')} bound")
         if distinct:
-            warnings.append(f"output {j}: {n_tied} starts within {TIE_LML:g} nats of the best LML reach "
-                            f"different hyperparameters (max |d log| {spread:.3g}); the tie rule chose start {k}")
+            warnings.append(
+                f"output {j}: {n_tied} starts within {TIE_LML:g} nats of the best LML reach "
+                f"different hyperparameters (max |d log| {spread:.3g}); the tie rule chose start {k}"
+            )
 
     hyper = GpHyper(lengthscales=ls_out, sf2=sf2_out, sn2=sn2_out)
-    report = FitReport(lml=lml_out, at_bound=at_bound, restarts=int(restarts),
-                       bounds=_to_physical(bd, s_x, r_y), restart_lml=restart_lml, chosen=chosen_out,
-                       warnings=warnings)
+    report = FitReport(
+        lml=lml_out,
+        at_bound=at_bound,
+        restarts=int(restarts),
+        bounds=_to_physical(bd, s_x, r_y),
+        restart_lml=restart_lml,
+        chosen=chosen_out,
+        warnings=warnings,
+    )
     return hyper, report
 
 
@@ -511,8 +525,11 @@ def casadi_mean(n_in: int, n_out: int, M: int):
         mus.append(ca.mtimes(k, Amat[j, :].T))
     mu = ca.vertcat(*mus)
     return ca.Function(
-        "gp_mean", [z, xs, al, il2, sf2], [mu],
-        ["z", "Xs", "alpha", "inv_l2", "sf2"], ["mu"],
+        "gp_mean",
+        [z, xs, al, il2, sf2],
+        [mu],
+        ["z", "Xs", "alpha", "inv_l2", "sf2"],
+        ["mu"],
     )
 
 

@@ -13,6 +13,7 @@ store, where it asked for its caches). An unreadable or malformed entry is refit
 a directory that cannot be written is reported in the fit's record (``cache = "miss (not
 written: ...)"``), never an error.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -34,6 +35,7 @@ def cache_dir() -> Path | None:
     if env:
         return Path(env).expanduser()
     from mpcbench.ocp.codegen import cache_dir as compile_dir
+
     return compile_dir().parent / "gp-fits"
 
 
@@ -59,9 +61,18 @@ def fit_key(X, Y, restarts: int) -> str:
     import scipy
 
     from mpcbench.model import gp
-    doc = {"X": array_sha256(X), "Y": array_sha256(Y), "restarts": int(restarts),
-           "box": [gp.LENGTHSCALE_BOUNDS, gp.SF2_BOUNDS, gp.SN2_BOUNDS], "tie": [gp.TIE_LML, gp.DISTINCT_LOG],
-           "lbfgs": gp._LBFGS_OPTIONS, "code": code_sha256(), "numpy": np.__version__, "scipy": scipy.__version__}
+
+    doc = {
+        "X": array_sha256(X),
+        "Y": array_sha256(Y),
+        "restarts": int(restarts),
+        "box": [gp.LENGTHSCALE_BOUNDS, gp.SF2_BOUNDS, gp.SN2_BOUNDS],
+        "tie": [gp.TIE_LML, gp.DISTINCT_LOG],
+        "lbfgs": gp._LBFGS_OPTIONS,
+        "code": code_sha256(),
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+    }
     return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
 
 
@@ -71,30 +82,46 @@ def _floats(a):
 
 
 def _array(v):
-    return np.array([[-np.inf if x is None else x for x in row] for row in v], dtype=float) if v and isinstance(
-        v[0], list) else np.array([-np.inf if x is None else x for x in v], dtype=float)
+    return (
+        np.array([[-np.inf if x is None else x for x in row] for row in v], dtype=float)
+        if v and isinstance(v[0], list)
+        else np.array([-np.inf if x is None else x for x in v], dtype=float)
+    )
 
 
 def encode(hyper, report) -> dict:
     """A fit as plain JSON data."""
-    return {"lengthscales": _floats(np.asarray(hyper.lengthscales)), "sf2": _floats(np.asarray(hyper.sf2)),
-            "sn2": _floats(np.asarray(hyper.sn2)), "lml": _floats(np.asarray(report.lml)),
-            "restart_lml": _floats(np.asarray(report.restart_lml)), "chosen": list(report.chosen),
-            "at_bound": [list(f) for f in report.at_bound], "warnings": list(report.warnings),
-            "restarts": int(report.restarts), "bounds": {k: _floats(np.asarray(v)) for k, v in report.bounds.items()}}
+    return {
+        "lengthscales": _floats(np.asarray(hyper.lengthscales)),
+        "sf2": _floats(np.asarray(hyper.sf2)),
+        "sn2": _floats(np.asarray(hyper.sn2)),
+        "lml": _floats(np.asarray(report.lml)),
+        "restart_lml": _floats(np.asarray(report.restart_lml)),
+        "chosen": list(report.chosen),
+        "at_bound": [list(f) for f in report.at_bound],
+        "warnings": list(report.warnings),
+        "restarts": int(report.restarts),
+        "bounds": {k: _floats(np.asarray(v)) for k, v in report.bounds.items()},
+    }
 
 
 def decode(doc: dict):
     """(GpHyper, FitReport) from `encode`'s data; KeyError/ValueError/TypeError when malformed."""
     from mpcbench.model import gp
-    hyper = gp.GpHyper(np.array(doc["lengthscales"], dtype=float), np.array(doc["sf2"], dtype=float),
-                       np.array(doc["sn2"], dtype=float))
-    gp._hyper_arrays(hyper)   # shape check
-    report = gp.FitReport(lml=np.array(doc["lml"], dtype=float), at_bound=[list(f) for f in doc["at_bound"]],
-                          restarts=int(doc["restarts"]),
-                          bounds={k: np.array(v, dtype=float) for k, v in doc["bounds"].items()},
-                          restart_lml=_array(doc["restart_lml"]), chosen=[int(c) for c in doc["chosen"]],
-                          warnings=[str(w) for w in doc["warnings"]])
+
+    hyper = gp.GpHyper(
+        np.array(doc["lengthscales"], dtype=float), np.array(doc["sf2"], dtype=float), np.array(doc["sn2"], dtype=float)
+    )
+    gp._hyper_arrays(hyper)  # shape check
+    report = gp.FitReport(
+        lml=np.array(doc["lml"], dtype=float),
+        at_bound=[list(f) for f in doc["at_bound"]],
+        restarts=int(doc["restarts"]),
+        bounds={k: np.array(v, dtype=float) for k, v in doc["bounds"].items()},
+        restart_lml=_array(doc["restart_lml"]),
+        chosen=[int(c) for c in doc["chosen"]],
+        warnings=[str(w) for w in doc["warnings"]],
+    )
     return hyper, report
 
 
@@ -103,6 +130,7 @@ def cached_fit(X, Y, restarts: int):
     entry exists, else fitted (and stored). ``cache`` is "hit", "miss", "off" or "miss (not written: ...)";
     X and Y must already be in `gp.canonical_order`."""
     from mpcbench.model import gp
+
     d = cache_dir()
     if d is None:
         return (*gp.fit_hyperparameters(X, Y, restarts=restarts), "off")
@@ -118,8 +146,9 @@ def cached_fit(X, Y, restarts: int):
     status = "miss"
     try:
         from mpcbench.util.io import write_text
+
         d.mkdir(parents=True, exist_ok=True)
-        write_text(path, json.dumps({"key": key, "fit": encode(hyper, report)}, sort_keys=True))   # atomic
+        write_text(path, json.dumps({"key": key, "fit": encode(hyper, report)}, sort_keys=True))  # atomic
     except OSError as exc:
         status = f"miss (not written: {exc.strerror or exc})"
     return hyper, report, status

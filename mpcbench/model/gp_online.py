@@ -35,6 +35,7 @@ the deletion uses ``qr_delete`` on the trailing block, the extension is written 
   (in exact arithmetic ``d^2 >= sn2``): accuracy lost;
 * ``"periodic"``: every ``refactor_every`` pushes (None: never), to bound drift.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -45,9 +46,9 @@ from mpcbench.model.gp_support import OnlineWindow
 
 __all__ = ["IncrementalPosterior", "CONDITIONING_SAFETY", "REFACTOR_REASONS", "cholesky_guaranteed"]
 
-CONDITIONING_SAFETY = 10.0   # margin on Demmel's bound (kernel round-off, blocked LAPACK orderings)
+CONDITIONING_SAFETY = 10.0  # margin on Demmel's bound (kernel round-off, blocked LAPACK orderings)
 REFACTOR_REASONS = ("conditioning", "jitter", "pivot", "periodic")
-_U = np.finfo(float).eps / 2.0   # unit round-off
+_U = np.finfo(float).eps / 2.0  # unit round-off
 
 
 def cholesky_guaranteed(sn2: float, sf2: float, n: int, safety: float = CONDITIONING_SAFETY) -> bool:
@@ -77,8 +78,9 @@ class IncrementalPosterior:
         if Xoff.shape[0] < 1:
             raise ValueError("need at least one offline support point")
         if Xoff.shape[1] != ls.shape[1] or Yoff.shape != (Xoff.shape[0], ls.shape[0]):
-            raise ValueError(f"Xoff {Xoff.shape} / Yoff {Yoff.shape} do not match hyper "
-                             f"(n_in {ls.shape[1]}, n_out {ls.shape[0]})")
+            raise ValueError(
+                f"Xoff {Xoff.shape} / Yoff {Yoff.shape} do not match hyper (n_in {ls.shape[1]}, n_out {ls.shape[0]})"
+            )
         if int(window) < 0:
             raise ValueError("window must be >= 0")
         if refactor_every is not None and (isinstance(refactor_every, bool) or int(refactor_every) < 1):
@@ -91,41 +93,47 @@ class IncrementalPosterior:
         self.n_tot = self.n_off + self.size
         self.refactor_every = None if refactor_every is None else int(refactor_every)
         self._ls, self._sf2, self._sn2 = ls, sf2, sn2
-        self._inv_l2 = 1.0 / ls**2                     # (n_out, n_in)
+        self._inv_l2 = 1.0 / ls**2  # (n_out, n_in)
         # per output and real-row count n: may the incremental path be used at all?
-        self._guaranteed = np.array([[cholesky_guaranteed(sn2[j], sf2[j], n) for n in range(self.n_tot + 1)]
-                                     for j in range(self.n_out)])
+        self._guaranteed = np.array(
+            [[cholesky_guaranteed(sn2[j], sf2[j], n) for n in range(self.n_tot + 1)] for j in range(self.n_out)]
+        )
         self.reset()
 
     # ---- state ---------------------------------------------------------------------------------
     def reset(self) -> None:
         """Back to the offline points only (empty window), factor from scratch, counters at 0."""
         self.window = OnlineWindow(self.size, self.n_in, self.n_out)
-        self.n = self.n_off                              # real rows (offline + window samples)
+        self.n = self.n_off  # real rows (offline + window samples)
         self.Xs = np.empty((self.n_tot, self.n_in))
-        self.Xs[:self.n_off] = self.Xoff
-        self.Xs[self.n_off:] = self.Xoff[0]              # padding rows
-        self._Yt = np.zeros((self.n_out, self.n_tot))    # residuals per output; padding 0 gives alpha 0
-        self._Yt[:, :self.n_off] = self.Yoff.T
+        self.Xs[: self.n_off] = self.Xoff
+        self.Xs[self.n_off :] = self.Xoff[0]  # padding rows
+        self._Yt = np.zeros((self.n_out, self.n_tot))  # residuals per output; padding 0 gives alpha 0
+        self._Yt[:, : self.n_off] = self.Yoff.T
         # R_j = self._R[j], upper, a Fortran-ordered view (LAPACK takes it without a copy) of one
         # C-ordered buffer, so shifts act on every output at once; unused slots hold the identity
         self._L = np.zeros((self.n_out, self.n_tot, self.n_tot))
         self._R = self._L.transpose(0, 2, 1)
-        self._exact = np.ones(self.n_out, dtype=bool)   # factor is of K itself (no jitter)
+        self._exact = np.ones(self.n_out, dtype=bool)  # factor is of K itself (no jitter)
         self.alpha = np.zeros((self.n_tot, self.n_out))
         self._rhs = np.zeros(self.n_tot)
         self._eye_w = np.eye(self.size)
         self.pushes = 0
         self.refactorizations = 0
         self.reasons = dict.fromkeys(REFACTOR_REASONS, 0)
-        self.jitter_steps = 0                            # refactorisations that needed jitter
+        self.jitter_steps = 0  # refactorisations that needed jitter
         self._solve({j: self._refactor(j) for j in range(self.n_out)})
 
     def info(self) -> dict:
         """What the run records: the method, the refactorisation rule and counts since reset."""
-        return {"online_refit": "cholesky-update", "refactor_every": self.refactor_every,
-                "pushes": self.pushes, "refactorizations": self.refactorizations,
-                "refactorization_reasons": dict(self.reasons), "refactorizations_with_jitter": self.jitter_steps}
+        return {
+            "online_refit": "cholesky-update",
+            "refactor_every": self.refactor_every,
+            "pushes": self.pushes,
+            "refactorizations": self.refactorizations,
+            "refactorization_reasons": dict(self.reasons),
+            "refactorizations_with_jitter": self.jitter_steps,
+        }
 
     def support(self) -> tuple[np.ndarray, np.ndarray]:
         """Copies of the fixed-size support set: Xs (n_off + window, n_in), alpha (n_off + window, n_out)."""
@@ -146,26 +154,34 @@ class IncrementalPosterior:
         sample leaves when the window is full; alpha is updated."""
         x_in = np.asarray(x_in, dtype=float).reshape(-1)
         y = np.asarray(y, dtype=float).reshape(-1)
-        self.window.push(x_in, y)                        # validates the sizes
+        self.window.push(x_in, y)  # validates the sizes
         if self.size == 0:
             return
         self.pushes += 1
         full = self.n == self.n_tot
-        n = self.n - 1 if full else self.n               # real rows before the new one
+        n = self.n - 1 if full else self.n  # real rows before the new one
         periodic = self.refactor_every is not None and self.pushes % self.refactor_every == 0
-        reasons = ["periodic" if periodic else "conditioning" if not self._guaranteed[j, n + 1]
-                   else "jitter" if not self._exact[j] else None for j in range(self.n_out)]
+        reasons = [
+            "periodic"
+            if periodic
+            else "conditioning"
+            if not self._guaranteed[j, n + 1]
+            else "jitter"
+            if not self._exact[j]
+            else None
+            for j in range(self.n_out)
+        ]
         inc = [j for j in range(self.n_out) if reasons[j] is None]
-        if full:                                         # the oldest window sample, row n_off, leaves
+        if full:  # the oldest window sample, row n_off, leaves
             k = self.n_off
-            self.Xs[k:n] = self.Xs[k + 1:n + 1]
-            self._Yt[:, k:n] = self._Yt[:, k + 1:n + 1]
+            self.Xs[k:n] = self.Xs[k + 1 : n + 1]
+            self._Yt[:, k:n] = self._Yt[:, k + 1 : n + 1]
             if inc:
                 self._delete(inc)
         self.Xs[n] = x_in
         self._Yt[:, n] = y
         self.n = n + 1
-        if inc:                                          # k_j(X, x_new) for every output at once
+        if inc:  # k_j(X, x_new) for every output at once
             kvec = self._sf2[:, None] * np.exp(-0.5 * (self._inv_l2 @ ((self.Xs[:n] - x_in) ** 2).T))
             for j in inc:
                 if not self._extend(j, kvec[j], n):
@@ -182,14 +198,14 @@ class IncrementalPosterior:
         """Remove row/column n_off of R_j for j in ``outputs`` (n_tot real rows -> n_tot - 1; the freed
         last slot -> identity)."""
         R, k, n = self._R, self.n_off, self.n_tot
-        m = n - k                                        # the window block, the deleted column first
-        R[:, :k, k:n - 1] = R[:, :k, k + 1:n]            # offline rows: the column goes, nothing else
+        m = n - k  # the window block, the deleted column first
+        R[:, :k, k : n - 1] = R[:, :k, k + 1 : n]  # offline rows: the column goes, nothing else
         if m > 1:
-            for j in outputs:                            # Givens on the (upper Hessenberg) window block
+            for j in outputs:  # Givens on the (upper Hessenberg) window block
                 _, T1 = qr_delete(self._eye_w, R[j, k:n, k:n], 0, 1, "col", check_finite=False)
-                T1 = T1[:m - 1]                          # (m-1, m-1); its last row was 0
+                T1 = T1[: m - 1]  # (m-1, m-1); its last row was 0
                 T1 *= np.sign(np.diagonal(T1))[:, None]  # qr_delete leaves signs free: diag > 0 again
-                R[j, k:n - 1, k:n - 1] = T1
+                R[j, k : n - 1, k : n - 1] = T1
         R[:, n - 1, :] = 0.0
         R[:, :, n - 1] = 0.0
         R[:, n - 1, n - 1] = 1.0
@@ -235,6 +251,6 @@ class IncrementalPosterior:
                 self.alpha[n:, j] = 0.0
                 continue
             a, info = lapack.dpotrs(self._R[j], self._Yt[j], lower=0)
-            if info != 0:   # pragma: no cover - dpotrs only fails on bad arguments
+            if info != 0:  # pragma: no cover - dpotrs only fails on bad arguments
                 raise RuntimeError(f"dpotrs failed with info {info}")
             self.alpha[:, j] = a

@@ -23,6 +23,7 @@ The checksum names the exact bytes of the model used; the same hyperparameters o
 still differ in alpha's last bits (BLAS), which is why a deployment pins the model's file and checks
 the file's own SHA-256 (`load_pinned`) instead of recomputing anything.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -44,8 +45,14 @@ def _list(a) -> list:
 
 def model_checksum(hyper: gp.GpHyper, Xs, Ys, alpha) -> str:
     """SHA-256 of the model's defining numbers (module docstring)."""
-    doc = {"lengthscales": _list(hyper.lengthscales), "sf2": _list(hyper.sf2), "sn2": _list(hyper.sn2),
-           "Xs": _list(Xs), "Ys": _list(Ys), "alpha": _list(alpha)}
+    doc = {
+        "lengthscales": _list(hyper.lengthscales),
+        "sf2": _list(hyper.sf2),
+        "sn2": _list(hyper.sn2),
+        "Xs": _list(Xs),
+        "Ys": _list(Ys),
+        "alpha": _list(alpha),
+    }
     return hashlib.sha256(json.dumps(doc, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
 
@@ -54,27 +61,45 @@ def hyper_doc(hyper: gp.GpHyper) -> dict:
     return {"lengthscales": _list(hyper.lengthscales), "sf2": _list(hyper.sf2), "sn2": _list(hyper.sn2)}
 
 
-def model_record(rm, Xs, Ys, alpha, *, input_names, output_names, selection=None, seed=None,
-                 training: bool = True) -> dict:
+def model_record(
+    rm, Xs, Ys, alpha, *, input_names, output_names, selection=None, seed=None, training: bool = True
+) -> dict:
     """The record of a residual model ``rm`` (`residual.ResidualModel`) with support (Xs, Ys) and alpha."""
     hyper, rep = rm.hyper, rm.report
     ls = np.asarray(hyper.lengthscales, dtype=float)
     rl = rep.restart_lml
     outputs = []
     for j, name in enumerate(output_names):
-        outputs.append({
-            "name": name, "lengthscales": {n: float(ls[j, i]) for i, n in enumerate(input_names)},
-            "sf2": float(hyper.sf2[j]), "sn2": float(hyper.sn2[j]), "lml": float(rep.lml[j]),
-            "restart_lml": [] if rl is None else [float(v) if np.isfinite(v) else None for v in rl[j]],
-            "chosen_start": rep.chosen[j] if j < len(rep.chosen) else None,
-            "at_bound": list(rep.at_bound[j]) if j < len(rep.at_bound) else []})
-    rec = {"format": FORMAT, "input_names": list(input_names), "output_names": list(output_names),
-           "outputs": outputs, "warnings": list(rep.warnings),
-           "support": {"X": _list(Xs), "Y": _list(Ys), "selection": selection or {}},
-           "alpha": _list(alpha),
-           "fit": {"restarts": int(rep.restarts), "cache": rm.cache, "fit_s": float(rm.fit_seconds),
-                   "n_samples": int(rm.X.shape[0]), "data_sha256": rm.data_sha256, "seed": seed},
-           "sha256": model_checksum(hyper, Xs, Ys, alpha)}
+        outputs.append(
+            {
+                "name": name,
+                "lengthscales": {n: float(ls[j, i]) for i, n in enumerate(input_names)},
+                "sf2": float(hyper.sf2[j]),
+                "sn2": float(hyper.sn2[j]),
+                "lml": float(rep.lml[j]),
+                "restart_lml": [] if rl is None else [float(v) if np.isfinite(v) else None for v in rl[j]],
+                "chosen_start": rep.chosen[j] if j < len(rep.chosen) else None,
+                "at_bound": list(rep.at_bound[j]) if j < len(rep.at_bound) else [],
+            }
+        )
+    rec = {
+        "format": FORMAT,
+        "input_names": list(input_names),
+        "output_names": list(output_names),
+        "outputs": outputs,
+        "warnings": list(rep.warnings),
+        "support": {"X": _list(Xs), "Y": _list(Ys), "selection": selection or {}},
+        "alpha": _list(alpha),
+        "fit": {
+            "restarts": int(rep.restarts),
+            "cache": rm.cache,
+            "fit_s": float(rm.fit_seconds),
+            "n_samples": int(rm.X.shape[0]),
+            "data_sha256": rm.data_sha256,
+            "seed": seed,
+        },
+        "sha256": model_checksum(hyper, Xs, Ys, alpha),
+    }
     if training:
         rec["training"] = {"X": _list(rm.X), "Y": _list(rm.Y)}
     return rec
@@ -82,13 +107,19 @@ def model_record(rm, Xs, Ys, alpha, *, input_names, output_names, selection=None
 
 def summary(rec: dict) -> dict:
     """What a store row keeps of a model record (the ``gp_*`` run columns)."""
-    hyper = {"lengthscales": [[o["lengthscales"][n] for n in rec["input_names"]] for o in rec["outputs"]],
-             "sf2": [o["sf2"] for o in rec["outputs"]], "sn2": [o["sn2"] for o in rec["outputs"]]}
-    return {"gp_model_sha256": rec["sha256"], "gp_data_sha256": rec["fit"].get("data_sha256"),
-            "gp_hyper": json.dumps(hyper, sort_keys=True, separators=(",", ":")),
-            "gp_lml": float(sum(o["lml"] for o in rec["outputs"])),
-            "gp_fit_warnings": "; ".join(rec.get("warnings", [])),
-            "gp_fit_cache": rec["fit"].get("cache")}
+    hyper = {
+        "lengthscales": [[o["lengthscales"][n] for n in rec["input_names"]] for o in rec["outputs"]],
+        "sf2": [o["sf2"] for o in rec["outputs"]],
+        "sn2": [o["sn2"] for o in rec["outputs"]],
+    }
+    return {
+        "gp_model_sha256": rec["sha256"],
+        "gp_data_sha256": rec["fit"].get("data_sha256"),
+        "gp_hyper": json.dumps(hyper, sort_keys=True, separators=(",", ":")),
+        "gp_lml": float(sum(o["lml"] for o in rec["outputs"])),
+        "gp_fit_warnings": "; ".join(rec.get("warnings", [])),
+        "gp_fit_cache": rec["fit"].get("cache"),
+    }
 
 
 # ----------------------------------------------------------------------------- pinned model
@@ -103,7 +134,7 @@ class PinnedModel:
     Xs: np.ndarray
     Ys: np.ndarray
     alpha: np.ndarray
-    X: np.ndarray      # training samples
+    X: np.ndarray  # training samples
     Y: np.ndarray
 
     @property
@@ -113,8 +144,15 @@ class PinnedModel:
 
 def pinned_record(pm: PinnedModel) -> dict:
     """What a run on a pinned model records: the file's record, its ``fit`` saying where it came from."""
-    return {**pm.record, "fit": {**pm.record.get("fit", {}), "cache": "pinned", "pinned_file": pm.path,
-                                 "pinned_file_sha256": pm.file_sha256}}
+    return {
+        **pm.record,
+        "fit": {
+            **pm.record.get("fit", {}),
+            "cache": "pinned",
+            "pinned_file": pm.path,
+            "pinned_file_sha256": pm.file_sha256,
+        },
+    }
 
 
 def file_sha256(data: bytes) -> str:
@@ -124,6 +162,7 @@ def file_sha256(data: bytes) -> str:
 def write_model_file(path: Path, rec: dict) -> str:
     """Write a model record as the sidecar file (atomically); returns the file's SHA-256."""
     from mpcbench.util.io import write_text
+
     text = json.dumps(rec, sort_keys=True, indent=1) + "\n"
     write_text(path, text)
     return file_sha256(text.encode("utf-8"))
@@ -149,14 +188,18 @@ def load_pinned(path, sha256: str, *, n_in: int | None = None, n_out: int | None
         raise UserError(f"{src}: (file): expected the pinned GP model file, got {exc.strerror or exc}") from None
     got = file_sha256(data)
     if got != str(sha256).lower():
-        raise UserError(f"{src}: sha256: expected {sha256} (gp_model.sha256 of the deployment), got {got}: "
-                        "the pinned GP model file was changed or replaced")
+        raise UserError(
+            f"{src}: sha256: expected {sha256} (gp_model.sha256 of the deployment), got {got}: "
+            "the pinned GP model file was changed or replaced"
+        )
     try:
         rec = json.loads(data.decode("utf-8"))
     except (UnicodeDecodeError, ValueError) as exc:
         raise UserError(f"{src}: (syntax): expected JSON, got {exc}") from None
     if not isinstance(rec, dict) or rec.get("format") != FORMAT:
-        raise UserError(f"{src}: format: expected {FORMAT!r}, got {rec.get('format') if isinstance(rec, dict) else rec!r}")
+        raise UserError(
+            f"{src}: format: expected {FORMAT!r}, got {rec.get('format') if isinstance(rec, dict) else rec!r}"
+        )
     for key in ("input_names", "output_names", "outputs", "support", "alpha", "training", "sha256"):
         if key not in rec:
             raise UserError(f"{src}: {key}: expected a value, got nothing (missing)")
@@ -173,11 +216,14 @@ def load_pinned(path, sha256: str, *, n_in: int | None = None, n_out: int | None
     for j, o in enumerate(rec["outputs"]):
         lsj = o.get("lengthscales") if isinstance(o, dict) else None
         if not isinstance(lsj, dict) or sorted(lsj) != sorted(ins):
-            raise UserError(f"{src}: outputs[{j}].lengthscales: expected a table with the keys {', '.join(ins)}, "
-                            f"got {lsj!r:.60}")
+            raise UserError(
+                f"{src}: outputs[{j}].lengthscales: expected a table with the keys {', '.join(ins)}, got {lsj!r:.60}"
+            )
         vals = [lsj[n] for n in ins] + [o.get("sf2"), o.get("sn2")]
-        if any(isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0 for v in vals) \
-                or min(vals[:-1]) <= 0:
+        if (
+            any(isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0 for v in vals)
+            or min(vals[:-1]) <= 0
+        ):
             raise UserError(f"{src}: outputs[{j}]: expected positive finite lengthscales and sf2, sn2 >= 0, got {vals}")
         ls.append(vals[:-2])
         sf2.append(vals[-2])
@@ -191,12 +237,18 @@ def load_pinned(path, sha256: str, *, n_in: int | None = None, n_out: int | None
     X = _arr(src, "training.X", tr.get("X"), "an n x n_in array")
     Y = _arr(src, "training.Y", tr.get("Y"), "an n x n_out array")
     M = Xs.shape[0]
-    for key, a, shape in (("support.X", Xs, (M, len(ins))), ("support.Y", Ys, (M, len(outs))),
-                          ("alpha", alpha, (M, len(outs))), ("training.X", X, (X.shape[0], len(ins))),
-                          ("training.Y", Y, (X.shape[0], len(outs)))):
+    for key, a, shape in (
+        ("support.X", Xs, (M, len(ins))),
+        ("support.Y", Ys, (M, len(outs))),
+        ("alpha", alpha, (M, len(outs))),
+        ("training.X", X, (X.shape[0], len(ins))),
+        ("training.Y", Y, (X.shape[0], len(outs))),
+    ):
         if a.shape != shape:
             raise UserError(f"{src}: {key}: expected shape {shape}, got {a.shape}")
     if model_checksum(hyper, Xs, Ys, alpha) != rec["sha256"]:
-        raise UserError(f"{src}: sha256: expected the checksum of the model's numbers, got {rec['sha256']!r} "
-                        "(the record does not match its own numbers)")
+        raise UserError(
+            f"{src}: sha256: expected the checksum of the model's numbers, got {rec['sha256']!r} "
+            "(the record does not match its own numbers)"
+        )
     return PinnedModel(src, got, rec, hyper, Xs, Ys, alpha, X, Y)

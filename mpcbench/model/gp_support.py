@@ -12,7 +12,7 @@ import numpy as np
 from scipy.spatial.distance import cdist
 from scipy.stats import qmc
 
-from mpcbench.model import gp   # by module, so a patched gp.fit_alpha is the one called
+from mpcbench.model import gp  # by module, so a patched gp.fit_alpha is the one called
 
 __all__ = ["lhs_box", "select_greedy_dmin", "select_support", "OnlineWindow", "online_support"]
 
@@ -112,8 +112,7 @@ def select_support(X, M, rule="greedy_dmin") -> tuple[np.ndarray, dict]:
         return cache[k]
 
     def done(k):
-        return np.sort(sel(k)), {"rule": "greedy_dmin", "d_min": float(reps[k]),
-                                 "exact": True, "dropped": 0}
+        return np.sort(sel(k)), {"rule": "greedy_dmin", "d_min": float(reps[k]), "exact": True, "dropped": 0}
 
     lo, hi = 0, len(reps) - 1  # count(lo) = n >= M, count(hi) = 1 <= M
     for k in (lo, hi):
@@ -147,8 +146,7 @@ def select_support(X, M, rule="greedy_dmin") -> tuple[np.ndarray, dict]:
         cand = [kept[i] for i in range(len(kept)) if nn[i] == m]
         kept.remove(max(cand))
     idx = np.sort(np.asarray(kept, dtype=int))
-    return idx, {"rule": "greedy_dmin", "d_min": float(reps[k_best]),
-                 "exact": False, "dropped": int(n_drop)}
+    return idx, {"rule": "greedy_dmin", "d_min": float(reps[k_best]), "exact": False, "dropped": int(n_drop)}
 
 
 # ------------------------------------------------------------------------ online GP
@@ -168,9 +166,7 @@ class OnlineWindow:
         x_in = np.asarray(x_in, dtype=float).reshape(-1)
         y = np.asarray(y, dtype=float).reshape(-1)
         if x_in.size != self.n_in or y.size != self.n_out:
-            raise ValueError(
-                f"sample sizes ({x_in.size}, {y.size}), expected ({self.n_in}, {self.n_out})"
-            )
+            raise ValueError(f"sample sizes ({x_in.size}, {y.size}), expected ({self.n_in}, {self.n_out})")
         if self.size == 0:
             return
         self._buf.append((x_in.copy(), y.copy()))

@@ -20,6 +20,7 @@ points. That is `gp_support.select_support(pool, n_samples, "greedy_dmin")` (the
 support set uses, applied to the pool instead of the LHS samples). The hyperparameter fit and the
 support-set selection (``gp.selection``) then run on these points exactly as on simulator samples.
 """
+
 from __future__ import annotations
 
 import csv
@@ -39,31 +40,31 @@ from mpcbench.errors import ProblemError
 # the column `control.simulate.write_steps_csv` writes (per-step CSVs of `run --steps-csv` and of a
 # bench store hold the simulator's TRUE states): a file with it is refused as a log
 TRUE_STATE_MARKER = "mpcbench_true_state"
-DT_TOLERANCE = 0.1          # relative: every interval t_{k+1} - t_k within (1 +- 0.1) dt
-THRUST_TOLERANCE = 1e-9     # relative slack on |F_i| <= limits.thrust (printing round-off)
-MIN_ROWS = 2                # rows of one log (one residual sample)
+DT_TOLERANCE = 0.1  # relative: every interval t_{k+1} - t_k within (1 +- 0.1) dt
+THRUST_TOLERANCE = 1e-9  # relative slack on |F_i| <= limits.thrust (printing round-off)
+MIN_ROWS = 2  # rows of one log (one residual sample)
 MAX_LOG_BYTES = 20_000_000  # size of one log file
-MAX_POOL = 5000             # residual samples of all logs together (the selection is O(n^2) in memory)
+MAX_POOL = 5000  # residual samples of all logs together (the selection is O(n^2) in memory)
 
 
 @dataclass(frozen=True)
 class LogFile:
     """One log's content as a problem carries it (equal and hashed by name and sha256)."""
 
-    name: str                                   # as given: relative to the problem file, or a CLI path
-    sha256: str                                 # of the file's bytes (= of ``text`` encoded as UTF-8)
+    name: str  # as given: relative to the problem file, or a CLI path
+    sha256: str  # of the file's bytes (= of ``text`` encoded as UTF-8)
     text: str = field(repr=False, compare=False)
-    path: str = field(default="", compare=False)   # where it was read from ("" when content was handed in)
+    path: str = field(default="", compare=False)  # where it was read from ("" when content was handed in)
 
 
 @dataclass(frozen=True)
 class LogArrays:
     """A validated log: times, measured states, applied thrusts, the columns ignored."""
 
-    t: np.ndarray        # (n,) [s]
-    X: np.ndarray        # (n, nx) measured states
-    F: np.ndarray        # (n, nu) [N] applied thrusts
-    ignored: tuple       # extra column names, in file order
+    t: np.ndarray  # (n,) [s]
+    X: np.ndarray  # (n, nx) measured states
+    F: np.ndarray  # (n, nu) [N] applied thrusts
+    ignored: tuple  # extra column names, in file order
 
 
 def log_from_text(name: str, text: str, path: str = "") -> LogFile:
@@ -73,6 +74,7 @@ def log_from_text(name: str, text: str, path: str = "") -> LogFile:
 def read_log_file(path, name: str | None = None) -> LogFile:
     """Read one log's bytes (UTF-8); ProblemError naming the file on a read or encoding error."""
     from mpcbench.spec.strict import read_text_file
+
     p = Path(path)
     raw, text = read_text_file(p, MAX_LOG_BYTES, "a CSV log")
     return LogFile(name if name is not None else str(path), hashlib.sha256(raw).hexdigest(), text, str(p.resolve()))
@@ -86,18 +88,22 @@ def _num(s: str):
 
 
 @lru_cache(maxsize=64)
-def parse_log(text: str, file: str, kind: str, state_names: tuple, input_names: tuple, dt: float,
-              thrust_limit: float) -> LogArrays:
+def parse_log(
+    text: str, file: str, kind: str, state_names: tuple, input_names: tuple, dt: float, thrust_limit: float
+) -> LogArrays:
     """Validate a log against the vehicle's columns, the problem's dt and thrust limit; one-line
     `ProblemError` ``FILE: line L, column C: expected ..., got ...`` on the first mistake."""
+
     def err(where, expected, got):
         return ProblemError(file, where, expected, got)
 
-    text = text.removeprefix("\ufeff")   # a UTF-8 byte-order mark is not a column
+    text = text.removeprefix("\ufeff")  # a UTF-8 byte-order mark is not a column
     rows = [(i + 1, r) for i, r in enumerate(csv.reader(io.StringIO(text), skipinitialspace=True))]
     rows = [(ln, [c.strip() for c in r]) for ln, r in rows if r and any(c.strip() for c in r)]
     if not rows:
-        raise err("(header)", "a header row naming the columns t, " + ", ".join(state_names + input_names), "an empty file")
+        raise err(
+            "(header)", "a header row naming the columns t, " + ", ".join(state_names + input_names), "an empty file"
+        )
     hl, header = rows[0]
     seen = set()
     for c in header:
@@ -107,18 +113,25 @@ def parse_log(text: str, file: str, kind: str, state_names: tuple, input_names: 
             raise err(f"line {hl}, column {c}", "each column once", "a duplicate column")
         seen.add(c)
     if TRUE_STATE_MARKER in seen or ("k" in seen and any(c.endswith("_ref") for c in seen)):
-        raise err(f"line {hl} (header)", "a log of measured states (docs/logs.md)",
-                  "a per-step CSV of `mpcbench run --steps-csv` or of a bench store, which holds the "
-                  "simulator's true states (refused)")
+        raise err(
+            f"line {hl} (header)",
+            "a log of measured states (docs/logs.md)",
+            "a per-step CSV of `mpcbench run --steps-csv` or of a bench store, which holds the "
+            "simulator's true states (refused)",
+        )
     required = ("t",) + tuple(state_names) + tuple(input_names)
     unknown = [c for c in header if c not in required]
     for c in required:
         if c not in seen:
-            near = difflib.get_close_matches(c, unknown, n=1, cutoff=0.5) or \
-                [u for u in unknown if u.lower() == c.lower()]
+            near = difflib.get_close_matches(c, unknown, n=1, cutoff=0.5) or [
+                u for u in unknown if u.lower() == c.lower()
+            ]
             hint = f"; did you mean {near[0]!r}?" if near else ""
-            raise err(f"line {hl} (header)", f"a column {c!r} ({kind}: t, " + ", ".join(state_names + input_names)
-                      + ")" + hint, "no such column")
+            raise err(
+                f"line {hl} (header)",
+                f"a column {c!r} ({kind}: t, " + ", ".join(state_names + input_names) + ")" + hint,
+                "no such column",
+            )
     for c in unknown:
         m = re.fullmatch(r"F(\d+)", c)
         if m and int(m.group(1)) > len(input_names):
@@ -148,23 +161,32 @@ def parse_log(text: str, file: str, kind: str, state_names: tuple, input_names: 
     med = float(np.median(h))
     tol = DT_TOLERANCE * dt
     if abs(med - dt) > tol:
-        raise err(f"line {lines[1]}, column t", f"the problem's dt = {dt:g} s as the median interval "
-                  f"(tolerance +-{100 * DT_TOLERANCE:g} %)", f"a median interval of {med:g} s")
+        raise err(
+            f"line {lines[1]}, column t",
+            f"the problem's dt = {dt:g} s as the median interval (tolerance +-{100 * DT_TOLERANCE:g} %)",
+            f"a median interval of {med:g} s",
+        )
     for i in range(len(h)):
         if abs(h[i] - dt) > tol:
-            raise err(f"line {lines[i + 1]}, column t", f"a regular interval dt = {dt:g} s +-{100 * DT_TOLERANCE:g} % "
-                      f"from the previous row (t = {t[i]:g} s)", f"t = {t[i + 1]:g} s, an interval of {h[i]:g} s")
+            raise err(
+                f"line {lines[i + 1]}, column t",
+                f"a regular interval dt = {dt:g} s +-{100 * DT_TOLERANCE:g} % from the previous row (t = {t[i]:g} s)",
+                f"t = {t[i + 1]:g} s, an interval of {h[i]:g} s",
+            )
     nx = len(state_names)
-    F = vals[:, 1 + nx:]
+    F = vals[:, 1 + nx :]
     lim = thrust_limit * (1 + THRUST_TOLERANCE)
     bad = np.argwhere(np.abs(F) > lim)
     if len(bad):
         i, j = bad[0]
-        raise err(f"line {lines[i]}, column {input_names[j]}", f"|thrust| <= limits.thrust = {thrust_limit:g} N",
-                  f"{F[i, j]:g}")
+        raise err(
+            f"line {lines[i]}, column {input_names[j]}",
+            f"|thrust| <= limits.thrust = {thrust_limit:g} N",
+            f"{F[i, j]:g}",
+        )
     for a in (t, vals):
         a.setflags(write=False)
-    return LogArrays(t, vals[:, 1:1 + nx], F, tuple(unknown))
+    return LogArrays(t, vals[:, 1 : 1 + nx], F, tuple(unknown))
 
 
 def log_arrays(problem, log: LogFile) -> LogArrays:
@@ -182,6 +204,7 @@ def _nominal_step(vehicle):
     import casadi as ca
 
     from mpcbench.model.vehicle import rk4
+
     x, u, h = ca.SX.sym("x", vehicle.nx), ca.SX.sym("u", vehicle.nu), ca.SX.sym("h")
     return ca.Function("nominal_step_h", [x, u, h], [rk4(vehicle.f_nominal, x, u, h)])
 
@@ -220,6 +243,7 @@ def select_training(Z: np.ndarray, n: int) -> tuple[np.ndarray, dict]:
     """The paper's pool selection (module docstring): indices of exactly ``n`` pool samples and the
     selection info of `gp_support.select_support` (``d_min`` in normalised units)."""
     from mpcbench.model import gp_support
+
     if len(Z) == n:
         return np.arange(n), {"rule": "greedy_dmin", "d_min": None, "exact": True, "dropped": 0, "all": True}
     return gp_support.select_support(Z, n, "greedy_dmin")
@@ -228,8 +252,9 @@ def select_training(Z: np.ndarray, n: int) -> tuple[np.ndarray, dict]:
 def fit_log_model(problem):
     """`residual.ResidualModel` trained from the problem's logs (cached per logs and GP settings)."""
     g = problem.gp
-    return _fit_logs(problem.vehicle, tuple(g.data), float(problem.dt), float(problem.thrust_limit), g.n_samples,
-                     g.seed, g.restarts)
+    return _fit_logs(
+        problem.vehicle, tuple(g.data), float(problem.dt), float(problem.thrust_limit), g.n_samples, g.seed, g.restarts
+    )
 
 
 @lru_cache(maxsize=8)
@@ -238,7 +263,7 @@ def _fit_logs(vehicle, data: tuple, dt: float, thrust: float, n: int, seed: int,
 
     Z, A, _ = _pool(vehicle, dt, thrust, data)
     idx, _info = select_training(Z, n)
-    return model_from_samples(Z[idx], A[idx], restarts)   # canonical order, deterministic fit, disk cache
+    return model_from_samples(Z[idx], A[idx], restarts)  # canonical order, deterministic fit, disk cache
 
 
 def pool_size(problem) -> int:
@@ -279,6 +304,7 @@ def record(problem, controller: str, solver: str | None, excite_std: float, exci
     from mpcbench.control.controllers import make_controller
     from mpcbench.control.simulate import simulate, summarize
     from mpcbench.spec.catalog import get_preset
+
     preset = None if controller == "pid" else get_preset(solver or "ipopt", solvers_dir)
     ctl = make_controller(problem, controller, preset)
     run = simulate(problem, ExcitedController(ctl, excite_std, excite_seed, problem.thrust_limit))
@@ -288,7 +314,7 @@ def record(problem, controller: str, solver: str | None, excite_std: float, exci
 
 
 # ---- fit-gp -----------------------------------------------------------------------------------------
-COVERAGE_BINS = 20   # per input dimension: the box split into this many equal bins
+COVERAGE_BINS = 20  # per input dimension: the box split into this many equal bins
 
 
 def coverage(Z: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> list[float]:
@@ -320,12 +346,17 @@ def fit_report(problem, logs, holdout: float) -> dict:
     from mpcbench.model import gp
     from mpcbench.model.gp_support import select_support
     from mpcbench.model.residual import sampling_box
+
     g = problem.gp
     Z, A, origin = pool(problem, logs)
     tr, ho = holdout_split(origin, holdout)
     if len(ho) == 0 or len(tr) < 2:
-        raise ProblemError("--holdout", "(split)", "a hold-out fraction leaving samples on both sides",
-                           f"{len(tr)} training and {len(ho)} hold-out samples")
+        raise ProblemError(
+            "--holdout",
+            "(split)",
+            "a hold-out fraction leaving samples on both sides",
+            f"{len(tr)} training and {len(ho)} hold-out samples",
+        )
     notes = []
     n = g.n_samples
     if len(tr) < n:
@@ -333,6 +364,7 @@ def fit_report(problem, logs, holdout: float) -> dict:
         n = len(tr)
     idx, sel = select_training(Z[tr], n)
     from mpcbench.model.residual import model_from_samples
+
     fitted = model_from_samples(Z[tr][idx], A[tr][idx], g.restarts)
     X, Y, hyper, rep, fit_s = fitted.X, fitted.Y, fitted.hyper, fitted.report, fitted.fit_seconds
     M = min(g.support_size, n)
@@ -343,35 +375,67 @@ def fit_report(problem, logs, holdout: float) -> dict:
     var_s = gp.predict_var(Zh, Xs, hyper) + hyper.sn2
     mu_a = gp.predict_mean(Zh, X, gp.fit_alpha(X, Y, hyper), hyper)
     names = [problem.vehicle.state_names[i] for i in problem.vehicle.vel_idx]
+
     def rmse(e):
-        return np.sqrt(np.mean(e ** 2, axis=0))
+        return np.sqrt(np.mean(e**2, axis=0))
+
     r0, rs, ra = rmse(Ah), rmse(Ah - mu_s), rmse(Ah - mu_a)
     lo, hi = sampling_box(problem)
     cov_pool = coverage(Z, lo, hi)
     arrays = {k: v for k, v in (("Ah", Ah), ("mu", mu_s), ("var", var_s))}
-    outputs = [{"output": f"{nm}dot", "rmse_no_correction": float(r0[j]), "rmse_gp_support": float(rs[j]),
-                "rmse_gp_all": float(ra[j]), "beats_no_correction": bool(rs[j] < r0[j]),
-                "lengthscales": [float(v) for v in hyper.lengthscales[j]], "sf2": float(hyper.sf2[j]),
-                "sn2": float(hyper.sn2[j]), "at_bound": list(rep.at_bound[j])} for j, nm in enumerate(names)]
+    outputs = [
+        {
+            "output": f"{nm}dot",
+            "rmse_no_correction": float(r0[j]),
+            "rmse_gp_support": float(rs[j]),
+            "rmse_gp_all": float(ra[j]),
+            "beats_no_correction": bool(rs[j] < r0[j]),
+            "lengthscales": [float(v) for v in hyper.lengthscales[j]],
+            "sf2": float(hyper.sf2[j]),
+            "sn2": float(hyper.sn2[j]),
+            "at_bound": list(rep.at_bound[j]),
+        }
+        for j, nm in enumerate(names)
+    ]
     return {
-        "problem": problem.id, "logs": [{"file": lg.name, "sha256": lg.sha256,
-                                         "rows": len(log_arrays(problem, lg).t),
-                                         "ignored_columns": list(log_arrays(problem, lg).ignored)} for lg in logs],
-        "pool_samples": len(Z), "train_pool": len(tr), "holdout": len(ho), "holdout_fraction": holdout,
-        "n_train": int(n), "train_selection": {k: v for k, v in sel.items()}, "support_size": int(M),
-        "support_selection": sinfo, "fit_s": fit_s, "input_names": list(problem.vehicle.gp_input_names),
-        "box_lower": lo.tolist(), "box_upper": hi.tolist(), "coverage": cov_pool,
-        "outputs": outputs, "passed": all(o["beats_no_correction"] for o in outputs), "notes": notes,
+        "problem": problem.id,
+        "logs": [
+            {
+                "file": lg.name,
+                "sha256": lg.sha256,
+                "rows": len(log_arrays(problem, lg).t),
+                "ignored_columns": list(log_arrays(problem, lg).ignored),
+            }
+            for lg in logs
+        ],
+        "pool_samples": len(Z),
+        "train_pool": len(tr),
+        "holdout": len(ho),
+        "holdout_fraction": holdout,
+        "n_train": int(n),
+        "train_selection": {k: v for k, v in sel.items()},
+        "support_size": int(M),
+        "support_selection": sinfo,
+        "fit_s": fit_s,
+        "input_names": list(problem.vehicle.gp_input_names),
+        "box_lower": lo.tolist(),
+        "box_upper": hi.tolist(),
+        "coverage": cov_pool,
+        "outputs": outputs,
+        "passed": all(o["beats_no_correction"] for o in outputs),
+        "notes": notes,
     }, arrays
 
 
 def fit_figure(path, report: dict, arrays: dict) -> None:
     """Predicted (support-set GP mean, 2-sigma predictive band) vs measured hold-out residuals."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     from mpcbench.util.io import atomic_path
+
     Ah, mu, var = arrays["Ah"], arrays["mu"], arrays["var"]
     n_out = Ah.shape[1]
     fig, axes = plt.subplots(n_out, 1, figsize=(8, 2.2 * n_out), sharex=True, squeeze=False)
@@ -384,8 +448,10 @@ def fit_figure(path, report: dict, arrays: dict) -> None:
         ax.plot(k, mu[:, j], "-", color="C0", lw=1.2, label="GP mean")
         ax.axhline(0, color="C3", lw=0.8, ls="--", label="no correction")
         ax.set_ylabel(o["output"])
-        ax.set_title(f"{o['output']}: hold-out RMSE GP {o['rmse_gp_support']:.3g} vs none {o['rmse_no_correction']:.3g}",
-                     fontsize=9)
+        ax.set_title(
+            f"{o['output']}: hold-out RMSE GP {o['rmse_gp_support']:.3g} vs none {o['rmse_no_correction']:.3g}",
+            fontsize=9,
+        )
     axes[0, 0].legend(fontsize=7, ncol=4, loc="upper right")
     axes[-1, 0].set_xlabel("hold-out sample (file order)")
     fig.suptitle(f"{report['problem']}: residual on hold-out data, {report['support_size']}-point support set")

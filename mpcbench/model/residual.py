@@ -9,6 +9,7 @@ not depend on the order they came in); hyperparameters are fitted on all of them
 
 `model_from_samples` takes plain arrays, so any source of training samples plugs in.
 """
+
 from __future__ import annotations
 
 import time
@@ -26,12 +27,12 @@ from mpcbench.model.vehicle import Vehicle
 class ResidualModel:
     """Offline GP data and hyperparameters for one vehicle and box."""
 
-    X: np.ndarray          # (n, n_in) GP inputs [nu, F], in gp.canonical_order
-    Y: np.ndarray          # (n, n_out) residual accelerations [m/s^2, rad/s^2]
+    X: np.ndarray  # (n, n_in) GP inputs [nu, F], in gp.canonical_order
+    Y: np.ndarray  # (n, n_out) residual accelerations [m/s^2, rad/s^2]
     hyper: gp.GpHyper
     report: gp.FitReport
-    fit_seconds: float     # time to obtain the fit (a cache hit: the read) [s]
-    cache: str = "off"     # where the fit came from: hit | miss | off | pinned | miss (not written: ...)
+    fit_seconds: float  # time to obtain the fit (a cache hit: the read) [s]
+    cache: str = "off"  # where the fit came from: hit | miss | off | pinned | miss (not written: ...)
     data_sha256: str = ""  # gp_cache.array_sha256 of X and Y (the training samples' identity)
 
     def support(self, M: int, rule: str) -> tuple[np.ndarray, np.ndarray, dict]:
@@ -59,6 +60,7 @@ def sampling_box(problem: Problem) -> tuple[np.ndarray, np.ndarray]:
 def data_sha256(X, Y) -> str:
     """The identity of a set of training samples (canonical order expected)."""
     import hashlib
+
     return hashlib.sha256((gp_cache.array_sha256(X) + gp_cache.array_sha256(Y)).encode()).hexdigest()
 
 
@@ -79,6 +81,7 @@ def fit_residual_model(problem: Problem) -> ResidualModel:
     LML-fitted hyperparameters for the problem's vehicle and GP settings (cached)."""
     if problem.gp.data:
         from mpcbench.model.logs import fit_log_model
+
         return fit_log_model(problem)
     lo, hi = sampling_box(problem)
     g = problem.gp

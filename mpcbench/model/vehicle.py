@@ -10,6 +10,7 @@ Two instances of one abstraction (spec sections 1-4, 8):
 Every simulator and controller uses the ``casadi.Function`` objects exported here; there is
 no second numpy copy of the dynamics.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -28,22 +29,22 @@ class VehicleParams:
     Damping magnitudes are positive; the plant applies them against the motion.
     """
 
-    m: float = 7.3          # [kg] rigid-body mass (nominal model)
-    Iz: float = 0.15        # [kg m^2] rigid-body yaw inertia (nominal model)
-    m11: float = 9.9        # [kg] surge mass incl. added mass
-    m22: float = 25.8       # [kg] sway
-    m33: float = 20.6       # [kg] heave
-    m44: float = 0.43       # [kg m^2] yaw
-    Xu: float = 0.0         # [kg/s] linear damping
-    Yv: float = 0.26        # [kg/s]
-    Zw: float = 0.19        # [kg/s]
-    Nr: float = 4.64        # [kg m^2/s]
-    Xuu: float = 34.96      # [kg/m] quadratic damping
-    Yvv: float = 103.25     # [kg/m]
-    Zww: float = 74.23      # [kg/m]
-    Nrr: float = 0.43       # [kg m^2]
-    theta_T: float = math.pi / 4   # [rad] horizontal thruster angle to the body Y axis
-    d: float = 0.15         # [m] yaw moment arm of the horizontal thrusters
+    m: float = 7.3  # [kg] rigid-body mass (nominal model)
+    Iz: float = 0.15  # [kg m^2] rigid-body yaw inertia (nominal model)
+    m11: float = 9.9  # [kg] surge mass incl. added mass
+    m22: float = 25.8  # [kg] sway
+    m33: float = 20.6  # [kg] heave
+    m44: float = 0.43  # [kg m^2] yaw
+    Xu: float = 0.0  # [kg/s] linear damping
+    Yv: float = 0.26  # [kg/s]
+    Zw: float = 0.19  # [kg/s]
+    Nr: float = 4.64  # [kg m^2/s]
+    Xuu: float = 34.96  # [kg/m] quadratic damping
+    Yvv: float = 103.25  # [kg/m]
+    Zww: float = 74.23  # [kg/m]
+    Nrr: float = 0.43  # [kg m^2]
+    theta_T: float = math.pi / 4  # [rad] horizontal thruster angle to the body Y axis
+    d: float = 0.15  # [m] yaw moment arm of the horizontal thrusters
 
     def scaled(self, ratio: float) -> "VehicleParams":
         """Masses, inertias and damping times ``ratio``; geometry unchanged."""
@@ -77,7 +78,7 @@ def rk4(f, x, u, h: float, substeps: int = 1):
 class Vehicle:
     """A vehicle model: dimensions, names and the CasADi dynamics built from ``params``."""
 
-    kind: str                                 # "auv" | "surface"
+    kind: str  # "auv" | "surface"
     params: VehicleParams = field(default_factory=VehicleParams)
 
     def __post_init__(self):
@@ -151,7 +152,7 @@ class Vehicle:
 
     def _kinematics(self, x):
         psi = x[self.yaw_idx]
-        nu = x[self.npos + 1:]
+        nu = x[self.npos + 1 :]
         u, v = nu[0], nu[1]
         rows = [u * ca.cos(psi) - v * ca.sin(psi), u * ca.sin(psi) + v * ca.cos(psi)]
         if self.heave:
@@ -187,8 +188,10 @@ class Vehicle:
 
     def world_to_body(self, psi, d_world):
         """Rotate a world-frame force (x, y[, z]) into the body frame (yaw only) [choice, spec 3]."""
-        rows = [ca.cos(psi) * d_world[0] + ca.sin(psi) * d_world[1],
-                -ca.sin(psi) * d_world[0] + ca.cos(psi) * d_world[1]]
+        rows = [
+            ca.cos(psi) * d_world[0] + ca.sin(psi) * d_world[1],
+            -ca.sin(psi) * d_world[0] + ca.cos(psi) * d_world[1],
+        ]
         if self.heave:
             rows.append(d_world[2])
         return ca.vertcat(*rows)
@@ -198,9 +201,10 @@ class Vehicle:
     def f_nominal(self) -> ca.Function:
         """xdot = f_nominal(x, F): kinematics + rigid-body dynamics."""
         x, F = ca.SX.sym("x", self.nx), ca.SX.sym("F", self.nu)
-        nu = x[self.npos + 1:]
-        return ca.Function("f_nominal", [x, F], [ca.vertcat(self._kinematics(x), self._nudot_nominal(nu, F))],
-                           ["x", "F"], ["xdot"])
+        nu = x[self.npos + 1 :]
+        return ca.Function(
+            "f_nominal", [x, F], [ca.vertcat(self._kinematics(x), self._nudot_nominal(nu, F))], ["x", "F"], ["xdot"]
+        )
 
     @cached_property
     def f_plant(self) -> ca.Function:
@@ -210,7 +214,7 @@ class Vehicle:
         D, body = ca.SX.sym("D", self.ndist), ca.SX.sym("body")
         psi = x[self.yaw_idx]
         d_body = ca.if_else(body > 0.5, D, self.world_to_body(psi, D))
-        nu = x[self.npos + 1:]
+        nu = x[self.npos + 1 :]
         xdot = ca.vertcat(self._kinematics(x), self._nudot_true(nu, F, d_body))
         return ca.Function("f_plant", [x, F, D, body], [xdot], ["x", "F", "D", "body"], ["xdot"])
 
@@ -229,8 +233,9 @@ class Vehicle:
     def nudot_true(self) -> ca.Function:
         """Plant acceleration without disturbance (GP training targets come from this)."""
         nu, F = ca.SX.sym("nu", self.nv), ca.SX.sym("F", self.nu)
-        return ca.Function("nudot_true", [nu, F], [self._nudot_true(nu, F, ca.DM.zeros(self.ndist))],
-                           ["nu", "F"], ["nudot"])
+        return ca.Function(
+            "nudot_true", [nu, F], [self._nudot_true(nu, F, ca.DM.zeros(self.ndist))], ["nu", "F"], ["nudot"]
+        )
 
     def plant_step(self, substeps: int, dt: float) -> ca.Function:
         """x_next = plant_step(x, F, D, body): RK4 over ``dt`` [s] in ``substeps`` substeps, ZOH on F.
@@ -244,7 +249,7 @@ class Vehicle:
         f = self.f_plant
         xi = x
         for i in range(substeps):
-            d0, dm, d1 = Dm[:, 3 * i], Dm[:, 3 * i + 1], Dm[:, 3 * i + 2]   # t, t + h/2, t + h
+            d0, dm, d1 = Dm[:, 3 * i], Dm[:, 3 * i + 1], Dm[:, 3 * i + 2]  # t, t + h/2, t + h
             k1 = f(xi, F, d0, body)
             k2 = f(xi + hs / 2 * k1, F, dm, body)
             k3 = f(xi + hs / 2 * k2, F, dm, body)

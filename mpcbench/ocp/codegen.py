@@ -16,6 +16,7 @@ The cache directory is ``MPCBENCH_COMPILE_CACHE`` (default ``~/.cache/mpcbench/c
 each library is written to a temporary name and renamed into place, so concurrent set-ups of
 the same problem never load a half-written file.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -34,7 +35,7 @@ from mpcbench.util.io import atomic_path
 log = logging.getLogger("mpcbench.ocp.codegen")
 
 CFLAGS = ("-fPIC", "-shared")
-OPTIMIZE = "-O2"   # the default optimisation level (a caller may ask for less: large straight-line code)
+OPTIMIZE = "-O2"  # the default optimisation level (a caller may ask for less: large straight-line code)
 ENV_CACHE, ENV_COMPILE, ENV_CC = "MPCBENCH_COMPILE_CACHE", "MPCBENCH_COMPILE", "MPCBENCH_CC"
 
 
@@ -43,16 +44,23 @@ class CompileInfo:
     """What a set-up did about compiled functions (recorded in every run)."""
 
     compiled: bool
-    cache: str | None = None          # "hit" | "miss" | None (not compiled)
-    compile_s: float = 0.0            # [s] code generation + compiler, this set-up (0 on a hit)
-    reason: str | None = None         # why not compiled
-    library: str | None = None        # path of the loaded shared library
-    source_bytes: int = 0             # size of the generated C
+    cache: str | None = None  # "hit" | "miss" | None (not compiled)
+    compile_s: float = 0.0  # [s] code generation + compiler, this set-up (0 on a hit)
+    reason: str | None = None  # why not compiled
+    library: str | None = None  # path of the loaded shared library
+    source_bytes: int = 0  # size of the generated C
     functions: list = field(default_factory=list)
 
     def as_dict(self) -> dict:
-        return {"compiled": self.compiled, "cache": self.cache, "compile_s": self.compile_s, "reason": self.reason,
-                "library": self.library, "source_bytes": self.source_bytes, "functions": list(self.functions)}
+        return {
+            "compiled": self.compiled,
+            "cache": self.cache,
+            "compile_s": self.compile_s,
+            "reason": self.reason,
+            "library": self.library,
+            "source_bytes": self.source_bytes,
+            "functions": list(self.functions),
+        }
 
 
 def cache_dir() -> Path:
@@ -69,7 +77,7 @@ def compiler() -> tuple[str | None, str | None]:
     if os.environ.get(ENV_COMPILE, "").strip().lower() in ("never", "0", "no", "off", "false"):
         return None, f"disabled by {ENV_COMPILE}={os.environ[ENV_COMPILE]}"
     wanted = os.environ.get(ENV_CC)
-    for name in ([wanted] if wanted else ["cc", "gcc", "clang"]):
+    for name in [wanted] if wanted else ["cc", "gcc", "clang"]:
         path = shutil.which(name)
         if path:
             return path, None
@@ -110,14 +118,17 @@ def compile_functions(name: str, functions, optimize: str = OPTIMIZE) -> tuple[d
         return None, _interpreted(name, why, names)
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="mpcbench-cg-") as tmp:
-        cname = re.sub(r"[^A-Za-z0-9_]", "_", name)   # CasADi wants a C identifier
+        cname = re.sub(r"[^A-Za-z0-9_]", "_", name)  # CasADi wants a C identifier
         gen = ca.CodeGenerator(f"{cname}.c", {"with_header": False})
         for f in functions:
             gen.add(f)
         src_path = Path(gen.generate(tmp + os.sep))
         source = src_path.read_bytes()
-        key = hashlib.sha256(b"\0".join([source, " ".join((optimize, *CFLAGS)).encode(), _compiler_id(cc).encode(),
-                                         ca.__version__.encode()])).hexdigest()[:20]
+        key = hashlib.sha256(
+            b"\0".join(
+                [source, " ".join((optimize, *CFLAGS)).encode(), _compiler_id(cc).encode(), ca.__version__.encode()]
+            )
+        ).hexdigest()[:20]
         root = cache_dir()
         lib = root / f"{name}-{key}.so"
         cache = "hit"
@@ -130,9 +141,10 @@ def compile_functions(name: str, functions, optimize: str = OPTIMIZE) -> tuple[d
             if proc.returncode != 0:
                 why = f"C compiler failed ({' '.join(cmd[:3])} ...): {proc.stderr.strip()[:300]}"
                 return None, _interpreted(name, why, names)
-            with atomic_path(lib) as staged:   # a concurrent set-up never loads a half-written library
+            with atomic_path(lib) as staged:  # a concurrent set-up never loads a half-written library
                 shutil.copyfile(tmp_lib, staged)
     loaded = {n: ca.external(n, str(lib)) for n in names}
-    info = CompileInfo(True, cache, (time.perf_counter() - t0) if cache == "miss" else 0.0, None, str(lib),
-                       len(source), names)
+    info = CompileInfo(
+        True, cache, (time.perf_counter() - t0) if cache == "miss" else 0.0, None, str(lib), len(source), names
+    )
     return loaded, info

@@ -24,6 +24,7 @@ definite on the slacks; it does not move a solution with zero slack). This is
 zero slack is the hard-bounded problem's whenever ``w`` exceeds the largest velocity-bound
 multiplier (the exact-penalty rule); ``w = 0`` (the default) is the hard-bounded problem.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -37,8 +38,8 @@ from mpcbench.spec.references import shift_yaw_window
 from mpcbench.model.vehicle import rk4
 
 MODELS = ("nominal", "gp", "oracle")
-SLACK_CAP = 1e3          # upper bound of each soft slack (scaled: units of the velocity limit); never reached
-SLACK_RHO = 1e-2         # quadratic slack weight relative to the L1 weight
+SLACK_CAP = 1e3  # upper bound of each soft slack (scaled: units of the velocity limit); never reached
+SLACK_RHO = 1e-2  # quadratic slack weight relative to the L1 weight
 
 
 @dataclass
@@ -90,15 +91,19 @@ class OCP:
         sizes = [("x0", nx), ("x_ref", (N + 1) * nx)]
         if self.model == "gp":
             Mi = self.M
-            sizes += [("Xs", Mi * self.n_in), ("alpha", Mi * self.n_out), ("inv_l2", self.n_out * self.n_in),
-                      ("sf2", self.n_out)]
-        self.layout, off = {}, 0   # name -> slice of p; n_p = len(p), the parameter count
+            sizes += [
+                ("Xs", Mi * self.n_in),
+                ("alpha", Mi * self.n_out),
+                ("inv_l2", self.n_out * self.n_in),
+                ("sf2", self.n_out),
+            ]
+        self.layout, off = {}, 0  # name -> slice of p; n_p = len(p), the parameter count
         for name, n in sizes:
             self.layout[name] = slice(off, off + n)
             off += n
         self.n_p = off
         p = ca.SX.sym("p", self.n_p)
-        pm = p[self.layout["Xs"].start:] if self.model == "gp" else ca.SX.zeros(0)
+        pm = p[self.layout["Xs"].start :] if self.model == "gp" else ca.SX.zeros(0)
         self.n_model_params = pm.numel()
 
         # ---- model and discretisation ------------------------------------------------------
@@ -107,13 +112,14 @@ class OCP:
         if self.model == "nominal":
             xdot = veh.f_nominal(x, u)
         elif self.model == "oracle":
-            xdot = problem.plant_vehicle.f_oracle(x, u)   # the oracle knows the plant, [plant] included
+            xdot = problem.plant_vehicle.f_oracle(x, u)  # the oracle knows the plant, [plant] included
         else:
             from mpcbench.model.gp import casadi_mean
+
             mean = casadi_mean(self.n_in, self.n_out, self.M)
             layout = self.layout
             base = layout["Xs"].start
-            parts = [pms[layout[k].start - base:layout[k].stop - base] for k in ("Xs", "alpha", "inv_l2", "sf2")]
+            parts = [pms[layout[k].start - base : layout[k].stop - base] for k in ("Xs", "alpha", "inv_l2", "sf2")]
             nu_ = x[veh.vel_idx]
             mu = mean(ca.vertcat(nu_, u), *parts)
             xdot = veh.f_nominal(x, u) + ca.vertcat(ca.SX.zeros(veh.npos + 1), mu)
@@ -125,16 +131,16 @@ class OCP:
         self.slack_weight = float(problem.velocity_slack)
         self.soft = self.slack_weight > 0
         nv = len(veh.vel_idx)
-        self.n_soft = N * nv if self.soft else 0       # soft entries: the velocities of x_1..x_N
-        self.nz_core = (N + 1) * nx + N * nu           # [x_0..x_N, u_0..u_{N-1}]
-        self.nz = self.nz_core + 3 * self.n_soft       # then [v, s+, s-] when soft
+        self.n_soft = N * nv if self.soft else 0  # soft entries: the velocities of x_1..x_N
+        self.nz_core = (N + 1) * nx + N * nu  # [x_0..x_N, u_0..u_{N-1}]
+        self.nz = self.nz_core + 3 * self.n_soft  # then [v, s+, s-] when soft
         self.scale_z = np.concatenate([self.scale_z, np.ones(3 * self.n_soft)])
         # velocity entries of x_1..x_N in z, stage-major (the soft rows' order)
         self.soft_x = np.asarray([k * nx + i for k in range(1, N + 1) for i in veh.vel_idx], int)
         z = ca.SX.sym("z", self.nz)
         Z = z * ca.DM(self.scale_z)
-        X = [Z[k * nx:(k + 1) * nx] for k in range(N + 1)]
-        U = [Z[(N + 1) * nx + k * nu:(N + 1) * nx + (k + 1) * nu] for k in range(N)]
+        X = [Z[k * nx : (k + 1) * nx] for k in range(N + 1)]
+        U = [Z[(N + 1) * nx + k * nu : (N + 1) * nx + (k + 1) * nu] for k in range(N)]
         x0 = p[self.layout["x0"]]
         xr = ca.reshape(p[self.layout["x_ref"]], nx, N + 1)
         isx = ca.DM(1.0 / sx)
@@ -147,18 +153,18 @@ class OCP:
         self.soft_lin = np.zeros(self.nz)
         self.soft_quad = np.zeros(self.nz)
         if self.soft:
-            self.soft_lin[o + ns:] = self.slack_weight
-            self.soft_quad[o + ns:] = SLACK_RHO * self.slack_weight
+            self.soft_lin[o + ns :] = self.slack_weight
+            self.soft_quad[o + ns :] = SLACK_RHO * self.slack_weight
             zs = z[o:]
-            g.append(z[self.soft_x.tolist()] - zs[:ns] - zs[ns:2 * ns] + zs[2 * ns:])
+            g.append(z[self.soft_x.tolist()] - zs[:ns] - zs[ns : 2 * ns] + zs[2 * ns :])
         g = ca.vertcat(*g)
         Q, R, Qe = (ca.DM(np.asarray(v, float)) for v in (problem.Q, problem.R, problem.Qend))
         J = 0
         for k in range(N):
             e = X[k] - xr[:, k]
-            J += ca.sum1(Q * e ** 2) + ca.sum1(R * U[k] ** 2)
+            J += ca.sum1(Q * e**2) + ca.sum1(R * U[k] ** 2)
         eN = X[N] - xr[:, N]
-        J += ca.sum1(Qe * eN ** 2)
+        J += ca.sum1(Qe * eN**2)
         if self.soft:
             J += ca.dot(ca.DM(self.soft_lin[o:]), z[o:]) + ca.dot(ca.DM(self.soft_quad[o:]), z[o:] ** 2)
         self.ng = g.numel()
@@ -170,28 +176,28 @@ class OCP:
         Jg = ca.jacobian(g, z)
         self.linearization = ca.Function("lin", [z, p], [grad, g, Jg], ["z", "p"], ["grad", "g", "Jg"])
         Hs = ca.Function("H", [z, p], [ca.hessian(J, z)[0]])(np.zeros(self.nz), np.zeros(self.n_p))
-        self.H = sp.csc_matrix(Hs.sparse())    # constant (quadratic cost), scaled variables
-        self.Jg_sparsity = Jg.sparsity()       # structural, fixed
+        self.H = sp.csc_matrix(Hs.sparse())  # constant (quadratic cost), scaled variables
+        self.Jg_sparsity = Jg.sparsity()  # structural, fixed
         rows, cols = self.Jg_sparsity.get_triplet()
-        self.Jg_rows, self.Jg_cols = np.asarray(rows), np.asarray(cols)   # CasADi's column-major nz order
+        self.Jg_rows, self.Jg_cols = np.asarray(rows), np.asarray(cols)  # CasADi's column-major nz order
 
         # ---- bounds (scaled) ----------------------------------------------------------------
         lb, ub = np.full(self.nz, -np.inf), np.full(self.nz, np.inf)
-        if self.soft:   # v in the velocity box, slacks >= 0; the velocities themselves unbounded
-            lb[o:o + ns], ub[o:o + ns] = -1.0, 1.0
-            lb[o + ns:], ub[o + ns:] = 0.0, SLACK_CAP
-        else:           # velocity bounds on x_1..x_N (x_0 is the measurement)
+        if self.soft:  # v in the velocity box, slacks >= 0; the velocities themselves unbounded
+            lb[o : o + ns], ub[o : o + ns] = -1.0, 1.0
+            lb[o + ns :], ub[o + ns :] = 0.0, SLACK_CAP
+        else:  # velocity bounds on x_1..x_N (x_0 is the measurement)
             lb[self.soft_x], ub[self.soft_x] = -1.0, 1.0
-        lb[(N + 1) * nx:o], ub[(N + 1) * nx:o] = -1.0, 1.0
+        lb[(N + 1) * nx : o], ub[(N + 1) * nx : o] = -1.0, 1.0
         self.lbz, self.ubz = lb, ub
         self.bounded = np.flatnonzero(np.isfinite(lb) | np.isfinite(ub))
-        self._ref_eval = None   # reference_window's bound buffers (built on first use)
-        nX = (N + 1) * nx       # shift: index map of the shifted z (stage 0 dropped, last repeated)
+        self._ref_eval = None  # reference_window's bound buffers (built on first use)
+        nX = (N + 1) * nx  # shift: index map of the shifted z (stage 0 dropped, last repeated)
         sx_idx = np.concatenate([np.arange(nx, nX), np.arange(N * nx, nX)])
         su_idx = np.concatenate([np.arange(nu, N * nu), np.arange((N - 1) * nu, N * nu)]) + nX
         parts = [sx_idx, su_idx]
         lg_idx = np.concatenate([np.arange(2 * nx, nX), np.arange(N * nx, nX)])
-        if self.soft:   # per stage 1..N: drop stage 1, repeat stage N (v, s+, s- blocks; their rows)
+        if self.soft:  # per stage 1..N: drop stage 1, repeat stage N (v, s+, s- blocks; their rows)
             sa = np.concatenate([np.arange(nv, ns), np.arange(ns - nv, ns)])
             parts += [o + sa, o + ns + sa, o + 2 * ns + sa]
             lg_idx = np.concatenate([lg_idx, nX + sa])
@@ -209,7 +215,7 @@ class OCP:
         """Parameter vector from x0 (nx), x_ref (N+1, nx) and, for GP models, casadi_params(...) values."""
         p = np.empty(self.n_p)
         p[self.layout["x0"]] = x0
-        p[self.layout["x_ref"]] = np.asarray(x_ref, float).reshape(-1)   # stage-major: x_ref_0, x_ref_1, ...
+        p[self.layout["x_ref"]] = np.asarray(x_ref, float).reshape(-1)  # stage-major: x_ref_0, x_ref_1, ...
         if self.model == "gp":
             if gp_params is None:
                 raise ValueError("GP model needs gp_params (Xs, alpha, inv_l2, sf2)")
@@ -238,11 +244,13 @@ class OCP:
         """Physical (X (N+1, nx), U (N, nu)) from scaled z."""
         Z = np.asarray(z, float).ravel() * self.scale_z
         n = (self.N + 1) * self.nx
-        return Z[:n].reshape(self.N + 1, self.nx), Z[n:self.nz_core].reshape(self.N, self.nu)
+        return Z[:n].reshape(self.N + 1, self.nx), Z[n : self.nz_core].reshape(self.N, self.nu)
 
     def join(self, X, U) -> np.ndarray:
         """Scaled z from physical X, U (soft: ``v`` the velocities clipped to the box, the slacks their excess)."""
-        core = np.concatenate([np.asarray(X, float).ravel(), np.asarray(U, float).ravel()]) / self.scale_z[:self.nz_core]
+        core = (
+            np.concatenate([np.asarray(X, float).ravel(), np.asarray(U, float).ravel()]) / self.scale_z[: self.nz_core]
+        )
         if not self.soft:
             return core
         xv = core[self.soft_x]
@@ -255,7 +263,7 @@ class OCP:
             return np.zeros((self.N, 0))
         ns, o = self.n_soft, self.nz_core
         zz = np.asarray(z, float).ravel()
-        s = (zz[o + ns:o + 2 * ns] + zz[o + 2 * ns:]).reshape(self.N, -1)
+        s = (zz[o + ns : o + 2 * ns] + zz[o + 2 * ns :]).reshape(self.N, -1)
         return s * np.asarray(self.problem.velocity_limits, float)
 
     def initial_guess(self, x0) -> np.ndarray:
@@ -266,7 +274,7 @@ class OCP:
     def shift(self, it: Iterate, x0) -> Iterate:
         """Warm start for the next step: drop stage 0, repeat the last stage; x_0 <- measurement."""
         nx = self.nx
-        z = (np.asarray(it.z, float) * self.scale_z)[self._shift_idx]   # physical, shifted (as split/join did)
+        z = (np.asarray(it.z, float) * self.scale_z)[self._shift_idx]  # physical, shifted (as split/join did)
         z[:nx] = x0
         z /= self.scale_z
         np.clip(z, self.lbz, self.ubz, out=z)
@@ -275,29 +283,32 @@ class OCP:
             # block 0 (x_0 - x0) enters the Lagrangian with +x_0, the dynamics blocks with -x_{k+1}:
             # the multiplier of the new initial-state block is minus the old block 1
             lam_g = np.empty(self.ng)
-            lam_g[:nx] = -it.lam_g[nx:2 * nx]
+            lam_g[:nx] = -it.lam_g[nx : 2 * nx]
             lam_g[nx:] = it.lam_g[self._shift_lam_g]
         if it.lam_z is not None:
             lam_z = np.asarray(it.lam_z, float)[self._shift_idx]
-            lam_z[:nx] = 0.0   # x_0 has no bounds
+            lam_z[:nx] = 0.0  # x_0 has no bounds
         return Iterate(z, lam_g, lam_z)
 
     # ---- independent checks of a returned solution ----------------------------------------------
     def residuals(self, z, p) -> dict:
         """Dynamics defect (physical units, max abs), bound violation (physical), objective."""
         X, U = self.split(z)
-        pm = p[self.layout["Xs"].start:] if self.model == "gp" else np.zeros(0)
+        pm = p[self.layout["Xs"].start :] if self.model == "gp" else np.zeros(0)
         x0 = p[self.layout["x0"]]
         defect = [np.max(np.abs(X[0] - x0))]
         for k in range(self.N):
             defect.append(np.max(np.abs(np.asarray(self.F(X[k], U[k], pm)).ravel() - X[k + 1])))
         Z = np.asarray(z).ravel()
         viol = np.maximum(0, np.maximum(self.lbz - Z, Z - self.ubz)) * self.scale_z
-        out = {"dynamics": float(max(defect)), "bounds": float(np.max(viol, initial=0.0)),
-               "objective": float(self.cost(z, p))}
-        if self.soft:   # the soft rows' defect (physical) and the largest slack
+        out = {
+            "dynamics": float(max(defect)),
+            "bounds": float(np.max(viol, initial=0.0)),
+            "objective": float(self.cost(z, p)),
+        }
+        if self.soft:  # the soft rows' defect (physical) and the largest slack
             o, ns = self.nz_core, self.n_soft
-            rows = Z[self.soft_x] - Z[o:o + ns] - Z[o + ns:o + 2 * ns] + Z[o + 2 * ns:]
+            rows = Z[self.soft_x] - Z[o : o + ns] - Z[o + ns : o + 2 * ns] + Z[o + 2 * ns :]
             vlim = np.tile(np.asarray(self.problem.velocity_limits, float), self.N)
             out["dynamics"] = max(out["dynamics"], float(np.max(np.abs(rows * vlim))))
             out["max_slack"] = float(np.max(self.slacks(z), initial=0.0))

@@ -22,6 +22,7 @@ linearisation ``(grad, g, Jg values)`` of `OCP.linearization` with preallocated 
 evaluated in numpy from the OCP's weights. Tests compare every output with `OCP`'s own SX
 functions at random points.
 """
+
 from __future__ import annotations
 
 import casadi as ca
@@ -75,7 +76,7 @@ class StageModel:
         pm = ca.MX.sym("pm", ocp.n_model_params)
         f, A, B = self.f_base(xm, um)
         f_only = f
-        wm = ca.MX.sym("w", nx)    # weights of the right-hand side's outputs (the Hessian's adjoint)
+        wm = ca.MX.sym("w", nx)  # weights of the right-hand side's outputs (the Hessian's adjoint)
         w_sx = ca.SX.sym("w", nx)
         xu = ca.vertcat(x, u)
         hess_base = ca.Function("f_base_hess", [x, u, w_sx], [ca.densify(ca.hessian(ca.dot(w_sx, f0), xu)[0])])
@@ -83,34 +84,35 @@ class StageModel:
         if ocp.model == "gp":
             M, n_in, n_out, lay = ocp.M, ocp.n_in, ocp.n_out, ocp.layout
             base = lay["Xs"].start
-            part = {k: pm[lay[k].start - base:lay[k].stop - base] for k in ("Xs", "alpha", "inv_l2", "sf2")}
-            Xs = ca.reshape(part["Xs"], n_in, M)            # column m = support point m (Xs is row-major M x n_in)
+            part = {k: pm[lay[k].start - base : lay[k].stop - base] for k in ("Xs", "alpha", "inv_l2", "sf2")}
+            Xs = ca.reshape(part["Xs"], n_in, M)  # column m = support point m (Xs is row-major M x n_in)
             Al = ca.reshape(part["alpha"], n_out, M)
-            L = ca.reshape(part["inv_l2"], n_in, n_out)     # column j = 1 / l_j^2 (inv_l2 is row-major n_out x n_in)
+            L = ca.reshape(part["inv_l2"], n_in, n_out)  # column j = 1 / l_j^2 (inv_l2 is row-major n_out x n_in)
             shared = [True, False, False, True, True]
             gp_jac = gp_point_function(n_in, n_out, True).map(M, shared, [True, True])
             gp_mu = gp_point_function(n_in, n_out, False).map(M, shared, [True])
             v = ca.vertcat(xm[veh.vel_idx], um)
             mu, dmu = gp_jac(v, Xs, Al, L, part["sf2"])
             E = np.zeros((nx, n_out))
-            E[veh.vel_idx, np.arange(n_out)] = 1.0             # xdot = f_nominal + [0; mu]
+            E[veh.vel_idx, np.arange(n_out)] = 1.0  # xdot = f_nominal + [0; mu]
             Sx = np.zeros((n_in, nx))
             Sx[np.arange(veh.nv), veh.vel_idx] = 1.0
             Su = np.zeros((n_in, nu))
             Su[veh.nv + np.arange(nu), np.arange(nu)] = 1.0
-            E, Sx, Su = (ca.DM(ca.Sparsity.nonzeros(*m.shape, list(np.flatnonzero(m.T.ravel()))), 1.0)
-                         for m in (E, Sx, Su))
+            E, Sx, Su = (
+                ca.DM(ca.Sparsity.nonzeros(*m.shape, list(np.flatnonzero(m.T.ravel()))), 1.0) for m in (E, Sx, Su)
+            )
             f = f + ca.mtimes(E, mu)
             A = A + ca.mtimes(ca.mtimes(E, dmu), Sx)
             B = B + ca.mtimes(ca.mtimes(E, dmu), Su)
             f_only = self.f_base(xm, um)[0] + ca.mtimes(E, gp_mu(v, Xs, Al, L, part["sf2"]))
             gp_hess = gp_point_hessian_function(n_in, n_out).map(M, shared + [True], [True])
-            Sv = ca.horzcat(Sx, Su)                            # v = Sv [x; u]
+            Sv = ca.horzcat(Sx, Su)  # v = Sv [x; u]
             Hgp = gp_hess(v, Xs, Al, L, part["sf2"], wm[veh.vel_idx])
             Hw = Hw + ca.mtimes(ca.mtimes(Sv.T, Hgp), Sv)
         self.rhs_jac = ca.Function("rhs_jac", [xm, um, pm], [f, A, B])
         self.rhs = ca.Function("rhs", [xm, um, pm], [f_only])
-        self.rhs_hess = ca.Function("rhs_hess", [xm, um, pm, wm], [Hw])   # d^2 (w' f) / d[x; u]^2
+        self.rhs_hess = ca.Function("rhs_hess", [xm, um, pm, wm], [Hw])  # d^2 (w' f) / d[x; u]^2
         self.stage_lin = self._rk4_with_sensitivities(xm, um, pm)
         h = ocp.dt
         k1 = self.rhs(xm, um, pm)
@@ -141,7 +143,6 @@ class StageModel:
         Fx = eye + h / 6 * (d1x + 2 * d2x + 2 * d3x + d4x)
         Fu = h / 6 * (d1u + 2 * d2u + 2 * d3u + d4u)
         return ca.Function("stage_lin", [x, u, pm], [xn, ca.densify(Fx), ca.densify(Fu)])
-
 
     def _rk4_hessian(self, x, u, pm, lam):
         """``d^2 (lam' x_next) / d[x; u]^2`` of one RK4 step: the curvature of the right-hand side at
@@ -188,9 +189,9 @@ class HorizonExpressions:
         nX = (N + 1) * nx
         self.z, self.p = z, p = ca.MX.sym("z", nz), ca.MX.sym("p", ocp.n_p)
         Z = z * ca.DM(ocp.scale_z)
-        no = ocp.nz_core   # soft velocity bounds: z[no:] = [v, s+, s-] (constant rows and cost terms)
-        self.X, self.U = X, U = ca.reshape(Z[:nX], nx, N + 1), ca.reshape(Z[nX:no], nu, N)   # physical
-        self.pm = pm = p[ocp.layout["Xs"].start:] if ocp.model == "gp" else ca.MX(0, 1)
+        no = ocp.nz_core  # soft velocity bounds: z[no:] = [v, s+, s-] (constant rows and cost terms)
+        self.X, self.U = X, U = ca.reshape(Z[:nX], nx, N + 1), ca.reshape(Z[nX:no], nu, N)  # physical
+        self.pm = pm = p[ocp.layout["Xs"].start :] if ocp.model == "gp" else ca.MX(0, 1)
         x0 = p[ocp.layout["x0"]]
         sx, su = ocp.scale_x, ocp.scale_u
         isx = 1.0 / sx
@@ -203,9 +204,9 @@ class HorizonExpressions:
         if ns:
             self.f = self.f + ca.dot(ca.DM(ocp.soft_lin), z)
             self.grad = self.grad + ca.DM(ocp.soft_lin)
-            S = np.zeros((ns, nz))   # the soft rows x_vel - v - s+ + s- (scaled z, constant)
+            S = np.zeros((ns, nz))  # the soft rows x_vel - v - s+ + s- (scaled z, constant)
             S[np.arange(ns), ocp.soft_x] = 1.0
-            S[:, no:no + ns], S[:, no + ns:no + 2 * ns], S[:, no + 2 * ns:] = -np.eye(ns), -np.eye(ns), np.eye(ns)
+            S[:, no : no + ns], S[:, no + ns : no + 2 * ns], S[:, no + 2 * ns :] = -np.eye(ns), -np.eye(ns), np.eye(ns)
             S = ca.DM(S)
 
         def defects(Xn):
@@ -215,13 +216,23 @@ class HorizonExpressions:
         self.g = defects(sm.horizon_F(X[:, :N], U, pm))
         Xn, Fx, Fu = sm.horizon_lin(X[:, :N], U, pm)
         self.g_lin = defects(Xn)
-        eye = ca.DM(np.diag(sx * isx))   # the identity blocks as the SX derivative has them (sx * 1/sx)
+        eye = ca.DM(np.diag(sx * isx))  # the identity blocks as the SX derivative has them (sx * 1/sx)
         rows = [ca.horzcat(eye, ca.MX(nx, nz - nx))]
         for k in range(N):
-            Fxs = ca.mtimes(ca.mtimes(ca.diag(ca.DM(isx)), Fx[:, k * nx:(k + 1) * nx]), ca.diag(ca.DM(sx)))
-            Fus = ca.mtimes(ca.mtimes(ca.diag(ca.DM(isx)), Fu[:, k * nu:(k + 1) * nu]), ca.diag(ca.DM(su)))
-            rows.append(ca.horzcat(ca.MX(nx, k * nx), Fxs, -eye, ca.MX(nx, nX - (k + 2) * nx),
-                                   ca.MX(nx, k * nu), Fus, ca.MX(nx, (N - k - 1) * nu), ca.MX(nx, nz - no)))
+            Fxs = ca.mtimes(ca.mtimes(ca.diag(ca.DM(isx)), Fx[:, k * nx : (k + 1) * nx]), ca.diag(ca.DM(sx)))
+            Fus = ca.mtimes(ca.mtimes(ca.diag(ca.DM(isx)), Fu[:, k * nu : (k + 1) * nu]), ca.diag(ca.DM(su)))
+            rows.append(
+                ca.horzcat(
+                    ca.MX(nx, k * nx),
+                    Fxs,
+                    -eye,
+                    ca.MX(nx, nX - (k + 2) * nx),
+                    ca.MX(nx, k * nu),
+                    Fus,
+                    ca.MX(nx, (N - k - 1) * nu),
+                    ca.MX(nx, nz - no),
+                )
+            )
         if ns:
             rows.append(S)
         # dense blocks are a superset of the structural pattern; the entries outside it are exact zeros
@@ -246,7 +257,7 @@ class HorizonLinearization:
         funcs, self.info = None, unavailable(f"stages-{key}")
         if self.info is None:
             ex = HorizonExpressions(ocp, StageModel(ocp))
-            self.W = ex.W   # the cost's weights per entry of z (physical), for `cost` in numpy
+            self.W = ex.W  # the cost's weights per entry of z (physical), for `cost` in numpy
             lin = ca.Function("ocp_lin", [ex.z, ex.p], [ex.grad, ex.g_lin, ex.Jg], ["z", "p"], ["grad", "g", "Jg"])
             merit = ca.Function("ocp_merit", [ex.z, ex.p], [ex.f, ca.sum1(ca.fabs(ex.g))], ["z", "p"], ["J", "g1"])
             funcs, self.info = compile_functions(f"stages-{key}", [lin, merit])
@@ -268,7 +279,7 @@ class HorizonLinearization:
         self._merit_buf.set_arg(1, memoryview(self.p_in))
         self._merit_buf.set_res(0, memoryview(self.J_g1[:1]))
         self._merit_buf.set_res(1, memoryview(self.J_g1[1:]))
-        self._have = False   # whether (grad, g, Jv) belong to z_in and the current p
+        self._have = False  # whether (grad, g, Jv) belong to z_in and the current p
         # ---- cost in numpy: J = sum W (Z - ref)^2 in physical Z = scale * z -----------------------
         self.nX = (ocp.N + 1) * ocp.nx
         self._xr = ocp.layout["x_ref"]
@@ -311,7 +322,7 @@ class HorizonLinearization:
     def cost(self, z, p) -> float:
         """Objective ``J(z)`` (the OCP's quadratic cost)."""
         d = np.asarray(z) * self.ocp.scale_z
-        d[:self.nX] -= p[self._xr]
+        d[: self.nX] -= p[self._xr]
         return float(self.W @ (d * d)) + (float(self.ocp.soft_lin @ z) if self.ocp.n_soft else 0.0)
 
 
@@ -344,23 +355,28 @@ class NlpFunctions:
         isx = ca.DM(1.0 / ocp.scale_x)
         sx, su = ocp.scale_x, ocp.scale_u
         # Hessian of the Lagrangian: constant cost part + one (nx+nu) block per interval
-        LAM = ca.reshape(lam_g[nx:nX], nx, N) * ca.repmat(isx, 1, N)   # weights on F(x_k, u_k) (soft rows: linear)
+        LAM = ca.reshape(lam_g[nx:nX], nx, N) * ca.repmat(isx, 1, N)  # weights on F(x_k, u_k) (soft rows: linear)
         Hst = sm.horizon_hess(X[:, :N], U, pm, LAM)
         sw = ca.DM(np.concatenate([sx, su]))
-        H = lam_f * ca.diag(ca.DM(2.0 * W * ocp.scale_z ** 2))
+        H = lam_f * ca.diag(ca.DM(2.0 * W * ocp.scale_z**2))
         nw = nx + nu
         for k in range(N):
             idx = list(range(k * nx, (k + 1) * nx)) + list(range(nX + k * nu, nX + (k + 1) * nu))
             P = ca.DM(ca.Sparsity.triplet(nw, nz, list(range(nw)), idx), 1.0)
-            Hk = ca.mtimes(ca.mtimes(ca.diag(sw), Hst[:, k * nw:(k + 1) * nw]), ca.diag(sw))
+            Hk = ca.mtimes(ca.mtimes(ca.diag(sw), Hst[:, k * nw : (k + 1) * nw]), ca.diag(sw))
             H = H + ca.mtimes(ca.mtimes(P.T, Hk), P)
         self.functions = [
             ca.Function("nlp_f", [z, p], [f], ["x", "p"], ["f"]),
             ca.Function("nlp_g", [z, p], [g], ["x", "p"], ["g"]),
             ca.Function("nlp_grad_f_c", [z, p], [f, grad], ["x", "p"], ["f", "grad_f_x"]),
             ca.Function("nlp_jac_g_c", [z, p], [g_lin, Jg], ["x", "p"], ["g", "jac_g_x"]),
-            ca.Function("nlp_hess_l_c", [z, p, lam_f, lam_g], [ca.triu(H)], ["x", "p", "lam_f", "lam_g"],
-                        ["triu_hess_gamma_x_x"]),
+            ca.Function(
+                "nlp_hess_l_c",
+                [z, p, lam_f, lam_g],
+                [ca.triu(H)],
+                ["x", "p", "lam_f", "lam_g"],
+                ["triu_hess_gamma_x_x"],
+            ),
         ]
         funcs, self.info = compile_functions(f"nlp-{key}", self.functions)
         self.available = funcs is not None
@@ -369,6 +385,9 @@ class NlpFunctions:
         # the oracle stays symbolic (CasADi derives its nlp_grad from it at set-up); every function
         # IPOPT evaluates is a compiled one: f and g through the function cache, derivatives as options
         self.oracle = {"x": z, "p": p, "f": f, "g": g}
-        self.options = {"grad_f": funcs["nlp_grad_f_c"], "jac_g": funcs["nlp_jac_g_c"],
-                        "hess_lag": funcs["nlp_hess_l_c"],
-                        "cache": {"nlp_f": funcs["nlp_f"], "nlp_g": funcs["nlp_g"]}}
+        self.options = {
+            "grad_f": funcs["nlp_grad_f_c"],
+            "jac_g": funcs["nlp_jac_g_c"],
+            "hess_lag": funcs["nlp_hess_l_c"],
+            "cache": {"nlp_f": funcs["nlp_f"], "nlp_g": funcs["nlp_g"]},
+        }

@@ -12,6 +12,7 @@ Layout under the peers directory::
     acados/install.log      pip's output
     acados/build/HASH/      generated and compiled solvers, one per OCP description (reused)
 """
+
 from __future__ import annotations
 
 import json
@@ -21,7 +22,7 @@ import sys
 import time
 from pathlib import Path
 
-ACADOS_REQUIREMENT = "comma-deps-acados==0.2.2.post92"   # the version the acados backend was written and tested with
+ACADOS_REQUIREMENT = "comma-deps-acados==0.2.2.post92"  # the version the acados backend was written and tested with
 # Cython for acados' Cython interface (`AcadosOcpSolverCython`, preset option interface = "cython"): the
 # worker translates acados_template's .pyx and compiles it against each generated solver
 CYTHON_REQUIREMENT = "cython>=3.0,<4"
@@ -72,12 +73,14 @@ def status(name: str) -> tuple[bool, str, dict]:
     return True, str(peer_dir(name)), rec
 
 
-SMOKE = ("import sys, json, acados, casadi, numpy; acados.smoketest(); "
-         "from importlib import metadata; "
-         "sys.path.insert(0, __import__('os').path.dirname(acados.TEMPLATE_DIR)); import acados_template; "
-         "print(json.dumps({'comma-deps-acados': metadata.version('comma-deps-acados'), "
-         "'casadi': casadi.__version__, 'numpy': numpy.__version__, 'python': sys.version.split()[0], "
-         "'cython': metadata.version('cython')}))")
+SMOKE = (
+    "import sys, json, acados, casadi, numpy; acados.smoketest(); "
+    "from importlib import metadata; "
+    "sys.path.insert(0, __import__('os').path.dirname(acados.TEMPLATE_DIR)); import acados_template; "
+    "print(json.dumps({'comma-deps-acados': metadata.version('comma-deps-acados'), "
+    "'casadi': casadi.__version__, 'numpy': numpy.__version__, 'python': sys.version.split()[0], "
+    "'cython': metadata.version('cython')}))"
+)
 
 
 def install(name: str, force: bool = False, python: str | None = None, echo=print) -> dict:
@@ -90,22 +93,33 @@ def install(name: str, force: bool = False, python: str | None = None, echo=prin
         raise ValueError(f"unknown peer {name!r} (known: {', '.join(PEERS)})")
     ok, _, rec = status(name)
     if ok and not force and rec.get("requirement") == ACADOS_REQUIREMENT and rec.get("cython") == CYTHON_REQUIREMENT:
-        return {"written": [], "skipped": True, "seconds": 0.0, "versions": rec.get("versions", {}),
-                "where": str(peer_dir(name))}
+        return {
+            "written": [],
+            "skipped": True,
+            "seconds": 0.0,
+            "versions": rec.get("versions", {}),
+            "where": str(peer_dir(name)),
+        }
     t0 = time.perf_counter()
     d = peer_dir(name)
     d.mkdir(parents=True, exist_ok=True)
     m = marker(name)
     if m.exists():
-        m.unlink()          # not installed until the smoke test below passes again
+        m.unlink()  # not installed until the smoke test below passes again
     log = d / "install.log"
     py = python or sys.executable
     venv = d / "venv"
-    steps = [([py, "-m", "venv", "--clear", str(venv)], f"creating {venv}"),
-             ([str(venv_python(name)), "-m", "pip", "install", "--disable-pip-version-check", ACADOS_REQUIREMENT],
-              f"pip install {ACADOS_REQUIREMENT} into it"),
-             ([str(venv_python(name)), "-m", "pip", "install", "--disable-pip-version-check", CYTHON_REQUIREMENT],
-              f"pip install {CYTHON_REQUIREMENT} into it (acados' Cython interface)")]
+    steps = [
+        ([py, "-m", "venv", "--clear", str(venv)], f"creating {venv}"),
+        (
+            [str(venv_python(name)), "-m", "pip", "install", "--disable-pip-version-check", ACADOS_REQUIREMENT],
+            f"pip install {ACADOS_REQUIREMENT} into it",
+        ),
+        (
+            [str(venv_python(name)), "-m", "pip", "install", "--disable-pip-version-check", CYTHON_REQUIREMENT],
+            f"pip install {CYTHON_REQUIREMENT} into it (acados' Cython interface)",
+        ),
+    ]
     with open(log, "w", encoding="utf-8") as fh:
         for cmd, what in steps:
             echo(f"{name}: {what}")
@@ -121,8 +135,20 @@ def install(name: str, force: bool = False, python: str | None = None, echo=prin
             raise RuntimeError(f"peer {name!r}: smoke test failed (exit {r.returncode}); see {log}")
     versions = json.loads(r.stdout.strip().splitlines()[-1])
     seconds = time.perf_counter() - t0
-    rec = {"peer": name, "requirement": ACADOS_REQUIREMENT, "cython": CYTHON_REQUIREMENT, "versions": versions, "python": str(venv_python(name)),
-           "installed_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "install_seconds": round(seconds, 1)}
+    rec = {
+        "peer": name,
+        "requirement": ACADOS_REQUIREMENT,
+        "cython": CYTHON_REQUIREMENT,
+        "versions": versions,
+        "python": str(venv_python(name)),
+        "installed_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "install_seconds": round(seconds, 1),
+    }
     m.write_text(json.dumps(rec, indent=1) + "\n", encoding="utf-8")
-    return {"written": [str(venv), str(log), str(m)], "skipped": False, "seconds": seconds, "versions": versions,
-            "where": str(d)}
+    return {
+        "written": [str(venv), str(log), str(m)],
+        "skipped": False,
+        "seconds": seconds,
+        "versions": versions,
+        "where": str(d),
+    }

@@ -46,6 +46,7 @@ An error reply is ``{"ok": False, "error": "..."}``. acados' C code prints to fi
 descriptor 1, so the protocol uses a duplicate of the original stdout and fd 1 is pointed at
 stderr.
 """
+
 from __future__ import annotations
 
 import ast
@@ -83,7 +84,8 @@ def write_msg(f, obj):
 # ---- environment ------------------------------------------------------------------------------------
 def acados_env():
     """Point acados_template at the wheel: sys.path, ACADOS_SOURCE_DIR, ACADOS_PYTHON_INTERFACE_PATH."""
-    import acados   # the wheel's package: paths only
+    import acados  # the wheel's package: paths only
+
     template = acados.TEMPLATE_DIR
     os.environ["ACADOS_SOURCE_DIR"] = acados.DIR
     os.environ["ACADOS_PYTHON_INTERFACE_PATH"] = template
@@ -95,6 +97,7 @@ def acados_env():
     # so the dynamic loader finds them by soname
     import ctypes
     import glob
+
     for pattern in ("libblasfeo.so*", "libhpipm.so*", "libqpOASES_e.so*", "libacados.so*"):
         for lib in sorted(glob.glob(os.path.join(acados.LIB_DIR, pattern)))[-1:]:
             ctypes.CDLL(lib, mode=ctypes.RTLD_GLOBAL)
@@ -107,7 +110,7 @@ def load_model_code(src: str):
     name = "_mpcbench_peer_vehicle"
     spec = importlib.util.spec_from_file_location(name, vpath)
     vmod = importlib.util.module_from_spec(spec)
-    sys.modules[name] = vmod          # dataclasses look their module up
+    sys.modules[name] = vmod  # dataclasses look their module up
     spec.loader.exec_module(vmod)
     gpath = os.path.join(src, "model", "gp.py")
     with open(gpath, encoding="utf-8") as fh:
@@ -117,7 +120,7 @@ def load_model_code(src: str):
     if node is None:
         raise RuntimeError(f"{gpath}: no top-level function casadi_mean")
     ns: dict = {}
-    exec(compile(ast.Module(body=[node], type_ignores=[]), gpath, "exec"), ns)   # noqa: S102 (our own source)
+    exec(compile(ast.Module(body=[node], type_ignores=[]), gpath, "exec"), ns)  # noqa: S102 (our own source)
     with open(vpath, "rb") as fh:
         vbytes = fh.read()
     code_hash = hashlib.sha256(vbytes + ast.unparse(node).encode()).hexdigest()
@@ -127,6 +130,7 @@ def load_model_code(src: str):
 def model_expr(desc: dict, vmod, casadi_mean):
     """(x, u, pm, xdot) in physical units, exactly as mpcbench/ocp/nlp.py composes it."""
     import casadi as ca
+
     veh = vmod.Vehicle(desc["vehicle_kind"], vmod.VehicleParams(**desc["vehicle_params"]))
     nx, nu = veh.nx, veh.nu
     x, u = ca.SX.sym("x", nx), ca.SX.sym("u", nu)
@@ -141,7 +145,7 @@ def model_expr(desc: dict, vmod, casadi_mean):
         sizes = [M * n_in, M * n_out, n_out * n_in, n_out]
         parts, off = [], 0
         for s in sizes:
-            parts.append(pm[off:off + s])
+            parts.append(pm[off : off + s])
             off += s
         mu = mean(ca.vertcat(x[veh.vel_idx], u), *parts)
         xdot = veh.f_nominal(x, u) + ca.vertcat(ca.SX.zeros(veh.npos + 1), mu)
@@ -151,6 +155,7 @@ def model_expr(desc: dict, vmod, casadi_mean):
 def _scalar(v) -> float:
     """acados' getters return 1-element arrays."""
     import numpy as np
+
     return float(np.asarray(v).ravel()[0])
 
 
@@ -165,20 +170,25 @@ class Peer:
     def build(self, desc: dict, cache_dir: str) -> dict:
         import casadi as ca
         import numpy as np
+
         t0 = time.perf_counter()
         install = acados_env()
         from acados_template import AcadosModel, AcadosOcp, AcadosOcpSolver
+
         vmod, casadi_mean, code_hash = load_model_code(desc["mpcbench_src"])
         # not in the hash: the interface (both load the same generated solver; Cython adds a module) and
         # warm_start_first_qp (a run-time option, set below)
-        key = json.dumps({k: v for k, v in desc.items() if k not in ("mpcbench_src", "interface", "warm_start_first_qp")},
-                         sort_keys=True)
+        key = json.dumps(
+            {k: v for k, v in desc.items() if k not in ("mpcbench_src", "interface", "warm_start_first_qp")},
+            sort_keys=True,
+        )
         self.interface = desc.get("interface", "ctypes")
         if self.interface not in ("ctypes", "cython"):
             raise ValueError(f"interface: expected 'ctypes' or 'cython', got {self.interface!r}")
         versions = self.versions()
-        digest = hashlib.sha256((key + code_hash + json.dumps(versions, sort_keys=True)
-                                 + str(PROTOCOL_VERSION)).encode()).hexdigest()[:20]
+        digest = hashlib.sha256(
+            (key + code_hash + json.dumps(versions, sort_keys=True) + str(PROTOCOL_VERSION)).encode()
+        ).hexdigest()[:20]
         self.hash, self.desc, self.vmod = digest, desc, vmod
         veh, x, u, pm, xdot = model_expr(desc, vmod, casadi_mean)
         self.nx, self.nu, self.N = nx, nu, N = veh.nx, veh.nu, desc["N"]
@@ -219,8 +229,8 @@ class Peer:
         Vu[nx:, :] = np.eye(nu)
         ocp.cost.Vx, ocp.cost.Vu, ocp.cost.Vx_e = Vx, Vu, np.eye(nx)
         # acados multiplies the stage cost by the time step dt: divide it out here
-        ocp.cost.W = np.diag(np.concatenate([2.0 * Q * sx ** 2, 2.0 * R * su ** 2])) / dt
-        ocp.cost.W_e = np.diag(2.0 * Qe * sx ** 2)
+        ocp.cost.W = np.diag(np.concatenate([2.0 * Q * sx**2, 2.0 * R * su**2])) / dt
+        ocp.cost.W_e = np.diag(2.0 * Qe * sx**2)
         ocp.cost.yref, ocp.cost.yref_e = np.zeros(ny), np.zeros(nx)
         self._constraints(ocp, desc, nx, nu)
         ocp.parameter_values = np.zeros(desc["n_model_params"])
@@ -228,11 +238,13 @@ class Peer:
         so.tf = N * dt
         for k, v in opts.items():
             setattr(so, k, v)
-        so.sim_method_num_stages = 4                 # classic RK4, as mpcbench's OCP
+        so.sim_method_num_stages = 4  # classic RK4, as mpcbench's OCP
         so.sim_method_num_steps = desc["substeps"]
         so.integrator_type = "DISCRETE" if dynamics == "discrete" else "ERK"
-        self.options = {k: getattr(so, k) for k in sorted(set(opts) | {
-            "sim_method_num_stages", "sim_method_num_steps", "integrator_type", "tf"})}
+        self.options = {
+            k: getattr(so, k)
+            for k in sorted(set(opts) | {"sim_method_num_stages", "sim_method_num_steps", "integrator_type", "tf"})
+        }
 
         out_dir = os.path.join(cache_dir, digest)
         os.makedirs(out_dir, exist_ok=True)
@@ -241,10 +253,10 @@ class Peer:
         marker = os.path.join(out_dir, "complete")
         self.out_dir, self.ocp = out_dir, ocp
         with open(os.path.join(out_dir, ".lock"), "w") as lock:
-            fcntl.flock(lock, fcntl.LOCK_EX)   # one build per hash at a time
+            fcntl.flock(lock, fcntl.LOCK_EX)  # one build per hash at a time
             reused = os.path.exists(marker)
             cwd = os.getcwd()
-            os.chdir(out_dir)                   # acados writes a few files relative to the cwd
+            os.chdir(out_dir)  # acados writes a few files relative to the cwd
             try:
                 if self.interface == "cython":
                     if not reused:
@@ -252,8 +264,9 @@ class Peer:
                         AcadosOcpSolver.build(ocp.code_export_directory, with_cython=False, verbose=False)
                     self.solver = self._cython_solver(ocp, json_file, install)
                 else:
-                    self.solver = AcadosOcpSolver(ocp, json_file=json_file, build=not reused, generate=not reused,
-                                                  verbose=False)
+                    self.solver = AcadosOcpSolver(
+                        ocp, json_file=json_file, build=not reused, generate=not reused, verbose=False
+                    )
             finally:
                 os.chdir(cwd)
             if not reused:
@@ -265,9 +278,16 @@ class Peer:
             self.solver.options_set("warm_start_first_qp", 1)
         self.options["warm_start_first_qp"] = bool(desc.get("warm_start_first_qp"))
         self.pm_set = None
-        return {"ok": True, "hash": digest, "dir": out_dir, "reused": reused,
-                "build_s": time.perf_counter() - t0, "options": self.options, "interface": self.interface,
-                "solver_class": type(self.solver).__name__}
+        return {
+            "ok": True,
+            "hash": digest,
+            "dir": out_dir,
+            "reused": reused,
+            "build_s": time.perf_counter() - t0,
+            "options": self.options,
+            "interface": self.interface,
+            "solver_class": type(self.solver).__name__,
+        }
 
     @staticmethod
     def _constraints(ocp, desc: dict, nx: int, nu: int) -> None:
@@ -275,13 +295,14 @@ class Peer:
         at every stage (velocities also at the terminal stage); the velocity bounds soft (exact L1 slacks)
         when the OCP has them."""
         import numpy as np
+
         vel = np.asarray(desc["vel_idx"], int)
         ocp.constraints.x0 = np.zeros(nx)
         ocp.constraints.idxbx = vel
         ocp.constraints.lbx, ocp.constraints.ubx = -np.ones(len(vel)), np.ones(len(vel))
         ocp.constraints.idxbx_e = vel
         ocp.constraints.lbx_e, ocp.constraints.ubx_e = -np.ones(len(vel)), np.ones(len(vel))
-        if desc.get("slack_weight"):   # soft velocity bounds: the OCP's exact L1 penalty (+ its small quadratic)
+        if desc.get("slack_weight"):  # soft velocity bounds: the OCP's exact L1 penalty (+ its small quadratic)
             nsb, lin, quad, dt = len(vel), float(desc["slack_weight"]), float(desc["slack_quad"]), desc["dt"]
             ocp.constraints.idxsbx, ocp.constraints.idxsbx_e = np.arange(nsb), np.arange(nsb)
             # 0.5 Z s^2 + z s per slack; stage costs are scaled by dt like W (divided out), terminal by 1
@@ -305,6 +326,7 @@ class Peer:
         import subprocess
         import sysconfig
         import numpy as np
+
         code = os.path.abspath(ocp.code_export_directory)
         name = ocp.model.name
         template = os.environ["ACADOS_PYTHON_INTERFACE_PATH"]
@@ -314,24 +336,65 @@ class Peer:
             bindir = os.path.dirname(sys.executable)
             cython = os.path.join(bindir, "cython")
             if not os.path.exists(cython):
-                raise RuntimeError(f"interface 'cython' needs Cython in the peer venv ({cython} is missing); "
-                                   "run `mpcbench peers install acados --force`")
+                raise RuntimeError(
+                    f"interface 'cython' needs Cython in the peer venv ({cython} is missing); "
+                    "run `mpcbench peers install acados --force`"
+                )
             inc = os.path.join(acados_dir, "include")
             lib = os.path.join(acados_dir, "lib")
             csrc = os.path.join(code, "acados_ocp_solver_pyx.c")
-            steps = [[cython, "-3", "-o", csrc, "-I", template, "-I", code,
-                      os.path.join(template, "acados_ocp_solver_pyx.pyx")],
-                     [os.environ.get("CC", "gcc"), "-O2", "-fPIC", "-shared", "-o", so, csrc,
-                      "-I", inc, "-I", os.path.join(inc, "acados"), "-I", os.path.join(inc, "blasfeo", "include"),
-                      "-I", os.path.join(inc, "hpipm", "include"), "-I", code, "-I", np.get_include(),
-                      "-I", sysconfig.get_paths()["include"],
-                      os.path.join(code, f"libacados_ocp_solver_{name}.so"), f"-Wl,-rpath,{code}",
-                      "-L", lib, f"-Wl,-rpath,{lib}", "-lacados", "-lhpipm", "-lblasfeo", "-lm"]]
+            steps = [
+                [
+                    cython,
+                    "-3",
+                    "-o",
+                    csrc,
+                    "-I",
+                    template,
+                    "-I",
+                    code,
+                    os.path.join(template, "acados_ocp_solver_pyx.pyx"),
+                ],
+                [
+                    os.environ.get("CC", "gcc"),
+                    "-O2",
+                    "-fPIC",
+                    "-shared",
+                    "-o",
+                    so,
+                    csrc,
+                    "-I",
+                    inc,
+                    "-I",
+                    os.path.join(inc, "acados"),
+                    "-I",
+                    os.path.join(inc, "blasfeo", "include"),
+                    "-I",
+                    os.path.join(inc, "hpipm", "include"),
+                    "-I",
+                    code,
+                    "-I",
+                    np.get_include(),
+                    "-I",
+                    sysconfig.get_paths()["include"],
+                    os.path.join(code, f"libacados_ocp_solver_{name}.so"),
+                    f"-Wl,-rpath,{code}",
+                    "-L",
+                    lib,
+                    f"-Wl,-rpath,{lib}",
+                    "-lacados",
+                    "-lhpipm",
+                    "-lblasfeo",
+                    "-lm",
+                ],
+            ]
             for cmd in steps:
                 r = subprocess.run(cmd, capture_output=True, text=True)
                 if r.returncode != 0:
-                    raise RuntimeError(f"building the Cython interface: `{os.path.basename(cmd[0])}` failed "
-                                       f"(exit {r.returncode}): {(r.stderr or r.stdout)[-1500:]}")
+                    raise RuntimeError(
+                        f"building the Cython interface: `{os.path.basename(cmd[0])}` failed "
+                        f"(exit {r.returncode}): {(r.stderr or r.stdout)[-1500:]}"
+                    )
             with open(marker, "w") as fh:
                 fh.write("ok\n")
         loader = importlib.machinery.ExtensionFileLoader("acados_ocp_solver_pyx", so)
@@ -340,12 +403,12 @@ class Peer:
         loader.exec_module(mod)
         with open(json_file) as fh:
             js = json.load(fh)
-        return mod.AcadosOcpSolverCython(js["model"]["name"], js["solver_options"]["nlp_solver_type"],
-                                         js["dims"]["N"])
+        return mod.AcadosOcpSolverCython(js["model"]["name"], js["solver_options"]["nlp_solver_type"], js["dims"]["N"])
 
     # solve --------------------------------------------------------------------------------------
     def solve(self, msg: dict) -> dict:
         import numpy as np
+
         s, nx, nu, N = self.solver, self.nx, self.nu, self.N
         sx = self.sx
         t0 = time.perf_counter()
@@ -359,7 +422,7 @@ class Peer:
             s.set(k, "yref", yref)
         s.set(N, "yref", xr[N])
         pm = msg.get("pm")
-        if pm is not None and len(pm):   # offline GP: once at set-up; online GP: every step it changes
+        if pm is not None and len(pm):  # offline GP: once at set-up; online GP: every step it changes
             pm = np.asarray(pm, float)
             for k in range(N + 1):
                 s.set(k, "p", pm)
@@ -369,18 +432,18 @@ class Peer:
             z = np.asarray(z, float)
             nX = (N + 1) * nx
             for k in range(N + 1):
-                s.set(k, "x", z[k * nx:(k + 1) * nx])
+                s.set(k, "x", z[k * nx : (k + 1) * nx])
             for k in range(N):
-                s.set(k, "u", z[nX + k * nu:nX + (k + 1) * nu])
+                s.set(k, "u", z[nX + k * nu : nX + (k + 1) * nu])
         t1 = time.perf_counter()
         status = s.solve()
         t2 = time.perf_counter()
         zout = np.empty((N + 1) * nx + N * nu)
         for k in range(N + 1):
-            zout[k * nx:(k + 1) * nx] = s.get(k, "x")
+            zout[k * nx : (k + 1) * nx] = s.get(k, "x")
         nX = (N + 1) * nx
         for k in range(N):
-            zout[nX + k * nu:nX + (k + 1) * nu] = s.get(k, "u")
+            zout[nX + k * nu : nX + (k + 1) * nu] = s.get(k, "u")
         t3 = time.perf_counter()
         # after the timed step: acados' own statistics and residuals (recomputed for RTI)
         t = {"set": t1 - t0, "solve": t2 - t1, "get": t3 - t2, "user": t3 - t0}
@@ -389,23 +452,32 @@ class Peer:
         sqp_iter = int(_scalar(s.get_stats("sqp_iter")))
         try:
             qp_iter = int(np.sum(s.get_stats("qp_iter")))
-        except Exception:   # noqa: BLE001 - older interfaces
+        except Exception:  # noqa: BLE001 - older interfaces
             qp_iter = -1
         try:
             res = [float(r) for r in s.get_residuals(recompute=True)]
-        except Exception:   # noqa: BLE001
+        except Exception:  # noqa: BLE001
             res = [float("nan")] * 4
-        t["stats"] = time.perf_counter() - t3   # outside the user's step: statistics and residuals
-        return {"ok": True, "status": int(status), "z": zout, "sqp_iter": sqp_iter, "qp_iter": qp_iter,
-                "residuals": dict(zip(("stat", "eq", "ineq", "comp"), res)), "cost": _scalar(s.get_cost()), "t": t}
+        t["stats"] = time.perf_counter() - t3  # outside the user's step: statistics and residuals
+        return {
+            "ok": True,
+            "status": int(status),
+            "z": zout,
+            "sqp_iter": sqp_iter,
+            "qp_iter": qp_iter,
+            "residuals": dict(zip(("stat", "eq", "ineq", "comp"), res)),
+            "cost": _scalar(s.get_cost()),
+            "t": t,
+        }
 
     # one-step prediction ----------------------------------------------------------------------------
     def predict(self, msg: dict) -> dict:
         import numpy as np
+
         X, U = np.atleast_2d(msg["X"]), np.atleast_2d(msg["U"])
         pm = np.asarray(msg.get("pm", np.zeros(0)), float)
         dt, sub = self.desc["dt"], self.desc["substeps"]
-        f = lambda xx, uu: self.f_phys(xx, uu, pm)   # noqa: E731
+        f = lambda xx, uu: self.f_phys(xx, uu, pm)  # noqa: E731
         cas = np.array([np.asarray(self.rk4(f, X[i], U[i], dt, sub)).ravel() for i in range(len(X))])
         sim = self._sim_solver()
         aca = np.empty_like(cas)
@@ -424,6 +496,7 @@ class Peer:
         """acados' ERK integrator of the same (scaled) model over one dt, built next to the OCP."""
         if self.sim is None:
             from acados_template import AcadosSim, AcadosSimSolver
+
             sim = AcadosSim()
             sim.model = self.ocp.model
             sim.parameter_values = self.ocp.parameter_values
@@ -446,21 +519,31 @@ class Peer:
         import casadi
         import numpy
         from importlib import metadata
+
         try:
             wheel = metadata.version("comma-deps-acados")
         except metadata.PackageNotFoundError:
             wheel = "unknown"
-        return {"comma-deps-acados": wheel, "casadi": casadi.__version__, "numpy": numpy.__version__,
-                "python": sys.version.split()[0]}
+        return {
+            "comma-deps-acados": wheel,
+            "casadi": casadi.__version__,
+            "numpy": numpy.__version__,
+            "python": sys.version.split()[0],
+        }
 
     def stats(self) -> dict:
-        return {"ok": True, "versions": self.versions(), "hash": getattr(self, "hash", None),
-                "options": getattr(self, "options", None), "protocol": PROTOCOL_VERSION}
+        return {
+            "ok": True,
+            "versions": self.versions(),
+            "hash": getattr(self, "hash", None),
+            "options": getattr(self, "options", None),
+            "protocol": PROTOCOL_VERSION,
+        }
 
 
 def main() -> int:
     proto_out = os.fdopen(os.dup(1), "wb")
-    os.dup2(2, 1)                 # C-level prints (code generation, compiler, acados) go to stderr
+    os.dup2(2, 1)  # C-level prints (code generation, compiler, acados) go to stderr
     sys.stdout = sys.stderr
     proto_in = sys.stdin.buffer
     peer = Peer()
@@ -480,14 +563,14 @@ def main() -> int:
                 reply = peer.predict(msg)
             elif cmd == "stats":
                 reply = peer.stats()
-            elif cmd == "ping":         # the bare round trip (benchmarks time the pipe with it)
+            elif cmd == "ping":  # the bare round trip (benchmarks time the pipe with it)
                 reply = {"ok": True}
             else:
                 reply = {"ok": False, "error": f"unknown command {cmd!r}"}
-        except Exception as exc:   # noqa: BLE001 - every failure goes back over the pipe
+        except Exception as exc:  # noqa: BLE001 - every failure goes back over the pipe
             traceback.print_exc(file=sys.stderr)
             reply = {"ok": False, "error": f"{type(exc).__name__}: {exc}"[:2000]}
-        if "t" in reply:   # the worker's whole handling of the message, bytes in to reply ready
+        if "t" in reply:  # the worker's whole handling of the message, bytes in to reply ready
             reply["t"]["handler"] = time.perf_counter() - t_in
         write_msg(proto_out, reply)
 

@@ -7,6 +7,7 @@ earlier one for the same name (a shipped entry replaced so is announced once on 
 to a ``.toml`` file always works. Listings are in natural order (``circle-2`` before ``circle-10``,
 ``lemniscate`` before ``lemniscate-tv``).
 """
+
 from __future__ import annotations
 
 import re
@@ -17,7 +18,7 @@ from pathlib import Path
 from mpcbench.errors import UserError
 from mpcbench.spec.problem import Problem, load_problem
 
-_PKG = Path(__file__).resolve().parent.parent   # the mpcbench package
+_PKG = Path(__file__).resolve().parent.parent  # the mpcbench package
 
 
 def _shipped(kind: str) -> Path | None:
@@ -46,8 +47,11 @@ def natural_key(name: str) -> tuple:
 def _origins(kind: str, extra: list | None = None) -> list[tuple[Path, str]]:
     """(directory, origin label) in search order, duplicates (same resolved directory) dropped."""
     shipped = _shipped(kind)
-    dirs = [(d, label) for d, label in ((shipped, "shipped"), (Path.cwd() / kind, f"./{kind}"))
-            if d is not None and d.is_dir()]
+    dirs = [
+        (d, label)
+        for d, label in ((shipped, "shipped"), (Path.cwd() / kind, f"./{kind}"))
+        if d is not None and d.is_dir()
+    ]
     for e in extra or []:
         e = Path(e)
         if not e.is_dir():
@@ -70,8 +74,8 @@ class Entry:
 
     name: str
     path: Path
-    origin: str                 # "shipped" | "./problems" ("./solvers") | "--problems-dir DIR" ("--solvers-dir DIR")
-    shadows: tuple = ()         # ((origin, path), ...) of the entries of the same name it replaces
+    origin: str  # "shipped" | "./problems" ("./solvers") | "--problems-dir DIR" ("--solvers-dir DIR")
+    shadows: tuple = ()  # ((origin, path), ...) of the entries of the same name it replaces
 
 
 _ANNOUNCED: set = set()
@@ -84,7 +88,7 @@ def entries(kind: str, extra=None) -> dict[str, Entry]:
         for f in d.glob("*.toml"):
             old = found.get(f.stem)
             if old is not None and _same_bytes(old.path, f):
-                continue   # an identical copy (a checkout's problems/ beside the installed ones) replaces nothing
+                continue  # an identical copy (a checkout's problems/ beside the installed ones) replaces nothing
             shadows = (old.shadows + ((old.origin, old.path),)) if old else ()
             found[f.stem] = Entry(f.stem, f, origin, shadows)
     return {n: found[n] for n in sorted(found, key=natural_key)}
@@ -105,8 +109,10 @@ def announce_shadowing(kind: str, found: dict[str, Entry]) -> None:
             key = (kind, e.name, str(e.path))
             if origin == "shipped" and key not in _ANNOUNCED:
                 _ANNOUNCED.add(key)
-                print(f"mpcbench: note: {e.path} ({e.origin}) replaces the shipped {kind[:-1]} {e.name!r} "
-                      f"({path})", file=sys.stderr)
+                print(
+                    f"mpcbench: note: {e.path} ({e.origin}) replaces the shipped {kind[:-1]} {e.name!r} ({path})",
+                    file=sys.stderr,
+                )
 
 
 def index(kind: str, extra=None) -> dict[str, Path]:
@@ -124,8 +130,10 @@ def resolve(kind: str, name: str, extra=None) -> Path:
         return p
     found = index(kind, extra)
     if name not in found:
-        raise UserError(f"{name}: expected a {kind[:-1]} name ({', '.join(found) or 'none found'}) "
-                        f"or a path to a .toml file, got an unknown name")
+        raise UserError(
+            f"{name}: expected a {kind[:-1]} name ({', '.join(found) or 'none found'}) "
+            f"or a path to a .toml file, got an unknown name"
+        )
     return found[name]
 
 
@@ -135,5 +143,8 @@ def get_problem(name: str, extra=None) -> Problem:
 
 # ---- solver presets: loaded and validated in mpcbench.backends.presets (re-exported here) ----------
 from mpcbench.backends.presets import (  # noqa: E402,F401
-    all_preset_names, all_presets, get_preset, load_preset,
+    all_preset_names,
+    all_presets,
+    get_preset,
+    load_preset,
 )

@@ -19,6 +19,7 @@ problem of the suite (see docs/conditions.md):
 
 Found like problems: the shipped ``conditions/``, then ``./conditions``, then ``--conditions-dir``.
 """
+
 from __future__ import annotations
 
 import math
@@ -28,7 +29,7 @@ from pathlib import Path
 from mpcbench.errors import ProblemError, UserError
 
 TOP_KEYS = ("id", "description", "sensor", "plant", "disturbance")
-SENSOR_QUANTITIES = ("position", "yaw", "velocity", "yaw_rate")   # [m], [rad], [m/s], [rad/s]
+SENSOR_QUANTITIES = ("position", "yaw", "velocity", "yaw_rate")  # [m], [rad], [m/s], [rad/s]
 CONDITION_TABLES = ("sensor", "plant", "disturbance")
 MAX_FILE_BYTES = 100_000
 DEFAULT = "ideal"
@@ -45,7 +46,7 @@ class Condition:
     sensor: dict | None = None
     plant: dict | None = None
     disturbance: dict | None = None
-    sets: tuple = field(default=())        # the tables it sets, in CONDITION_TABLES order
+    sets: tuple = field(default=())  # the tables it sets, in CONDITION_TABLES order
 
     @property
     def record(self) -> dict:
@@ -60,13 +61,18 @@ def _is_num(v) -> bool:
 def parse_condition(data: dict, file: str, text: str = "") -> Condition:
     """Validate a condition's tables (keys and types; whether they fit a problem is checked when applied)."""
     from mpcbench.spec.problem import PLANT_COEFFICIENTS, _ID
+
     for k in data:
         if k not in TOP_KEYS:
             raise ProblemError(file, k, "no such key (known: " + ", ".join(TOP_KEYS) + ")", data[k])
     cid = data.get("id")
     if not isinstance(cid, str) or not _ID.match(cid):
-        raise ProblemError(file, "id", "a kebab-case id (lowercase letters, digits, '-')",
-                           cid if cid is not None else "nothing (missing)")
+        raise ProblemError(
+            file,
+            "id",
+            "a kebab-case id (lowercase letters, digits, '-')",
+            cid if cid is not None else "nothing (missing)",
+        )
     if Path(file).suffix == ".toml" and cid != Path(file).stem:
         raise ProblemError(file, "id", f"the file's stem {Path(file).stem!r} (conditions are found by file name)", cid)
     desc = data.get("description", "")
@@ -81,11 +87,16 @@ def parse_condition(data: dict, file: str, text: str = "") -> Condition:
         allowed = set(SENSOR_QUANTITIES) | {"noise_std"}
         bad = sorted(keys - allowed)
         if bad:
-            raise ProblemError(file, f"sensor.{bad[0]}", "noise_std (per state) or per-quantity standard deviations ("
-                               + ", ".join(SENSOR_QUANTITIES) + ")", sensor[bad[0]])
+            raise ProblemError(
+                file,
+                f"sensor.{bad[0]}",
+                "noise_std (per state) or per-quantity standard deviations (" + ", ".join(SENSOR_QUANTITIES) + ")",
+                sensor[bad[0]],
+            )
         if "noise_std" in keys and keys != {"noise_std"}:
-            raise ProblemError(file, "sensor.noise_std", "either noise_std or the per-quantity keys, not both",
-                               sorted(keys))
+            raise ProblemError(
+                file, "sensor.noise_std", "either noise_std or the per-quantity keys, not both", sorted(keys)
+            )
         if "noise_std" in keys:
             v = sensor["noise_std"]
             if not isinstance(v, list) or not v or not all(_is_num(a) and a >= 0 for a in v):
@@ -97,22 +108,39 @@ def parse_condition(data: dict, file: str, text: str = "") -> Condition:
     if plant is not None:
         for k, v in plant.items():
             if k not in PLANT_COEFFICIENTS:
-                raise ProblemError(file, f"plant.{k}", "a multiplier of a plant coefficient ("
-                                   + ", ".join(PLANT_COEFFICIENTS) + ")", v)
+                raise ProblemError(
+                    file, f"plant.{k}", "a multiplier of a plant coefficient (" + ", ".join(PLANT_COEFFICIENTS) + ")", v
+                )
             if not (_is_num(v) and 0 < v <= 10):
                 raise ProblemError(file, f"plant.{k}", "a multiplier > 0 and <= 10", v)
     dist = data.get("disturbance")
     if dist is not None:
         if dist.get("mode") != "add":
-            raise ProblemError(file, "disturbance.mode", '"add" (a condition adds to the problem\'s own current, '
-                               "never replaces it)", dist.get("mode", "nothing (missing)"))
+            raise ProblemError(
+                file,
+                "disturbance.mode",
+                '"add" (a condition adds to the problem\'s own current, never replaces it)',
+                dist.get("mode", "nothing (missing)"),
+            )
         if "add" in dist:
-            raise ProblemError(file, "disturbance.add", "no such key in a condition (its [disturbance] is itself "
-                               "the added component)", dist["add"])
+            raise ProblemError(
+                file,
+                "disturbance.add",
+                "no such key in a condition (its [disturbance] is itself the added component)",
+                dist["add"],
+            )
         _check_disturbance(file, dist)
     sets = tuple(k for k in CONDITION_TABLES if data.get(k) is not None)
-    return Condition(cid, desc, file, text, sensor=sensor, plant=plant,
-                     disturbance=dict(dist) if dist is not None else None, sets=sets)
+    return Condition(
+        cid,
+        desc,
+        file,
+        text,
+        sensor=sensor,
+        plant=plant,
+        disturbance=dict(dist) if dist is not None else None,
+        sets=sets,
+    )
 
 
 def _check_disturbance(file: str, dist: dict) -> None:
@@ -122,6 +150,7 @@ def _check_disturbance(file: str, dist: dict) -> None:
     from mpcbench.model.vehicle import make_vehicle
     from mpcbench.spec.problem import _disturbance_parts
     from mpcbench.spec.strict import Table
+
     body = {k: v for k, v in dist.items() if k != "mode"}
     tab = Table(file, body, "disturbance.")
     lst = body.get("value", body.get("amplitude"))
@@ -134,13 +163,15 @@ def load_condition(path) -> Condition:
     path = Path(path)
     name = str(path)
     from mpcbench.spec.strict import parse_toml, read_text_file
+
     _, text = read_text_file(path, MAX_FILE_BYTES, "a condition file")
-    return parse_condition(parse_toml(text, name), name, text)   # the one TOML reader (depth, integer limits)
+    return parse_condition(parse_toml(text, name), name, text)  # the one TOML reader (depth, integer limits)
 
 
 def get_condition(name: str, extra=None) -> Condition:
     """A condition by name (searched like problems) or by path to a .toml file."""
     from mpcbench.spec import catalog
+
     p = Path(name)
     if p.suffix == ".toml":
         if not p.is_file():
@@ -148,8 +179,10 @@ def get_condition(name: str, extra=None) -> Condition:
         return load_condition(p)
     found = catalog.index("conditions", extra)
     if name not in found:
-        raise UserError(f"conditions: expected condition names ({', '.join(found) or 'none found'}) or paths to "
-                        f".toml files, got {name!r}")
+        raise UserError(
+            f"conditions: expected condition names ({', '.join(found) or 'none found'}) or paths to "
+            f".toml files, got {name!r}"
+        )
     return load_condition(found[name])
 
 

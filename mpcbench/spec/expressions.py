@@ -198,7 +198,7 @@ class _Converter:
         if isinstance(node, ast.Subscript):
             self.convert(node.value)
             col = self.between(node.value, _End(node), "[")
-            tok = self.segment(node)[col - self.column(node):]
+            tok = self.segment(node)[col - self.column(node) :]
             raise ExpressionError(f"subscript {_shown(tok)} is not allowed", col, tok)
         if isinstance(node, ast.IfExp):
             col = self.between(node.body, node.test, "if")
@@ -307,9 +307,7 @@ class _Converter:
                 self.fail(f"starred argument {_shown(self.segment(arg))} is not allowed", arg)
         if len(node.args) != arity:
             plural = "argument" if arity == 1 else "arguments"
-            self.fail(
-                f"function {_shown(func.id)} takes {arity} {plural} ({len(node.args)} given)", func, func.id
-            )
+            self.fail(f"function {_shown(func.id)} takes {arity} {plural} ({len(node.args)} given)", func, func.id)
         return fun(*[self.convert(arg) for arg in node.args])
 
 
@@ -409,11 +407,12 @@ def parse_expression(src: str | int | float, t) -> "ca.SX":
             warnings.simplefilter("ignore")
             tree = ast.parse(body, mode="eval")
     except SyntaxError as err:
-        if _incomplete(body):   # e.g. '2*t +': Python points at column 1; the mistake is at the end
+        if _incomplete(body):  # e.g. '2*t +': Python points at column 1; the mistake is at the end
             last = len(body.rstrip())
             token = body[last - 1]
-            raise ExpressionError(f"syntax error: the expression ends after {_shown(token)}, an operand is "
-                                  f"missing", last + offset, token) from None
+            raise ExpressionError(
+                f"syntax error: the expression ends after {_shown(token)}, an operand is missing", last + offset, token
+            ) from None
         column, token = None, None
         if err.lineno is not None and err.offset is not None and err.lineno <= len(conv.line_starts):
             idx = conv.index(err.lineno, max(err.offset - 1, 0))

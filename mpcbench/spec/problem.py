@@ -5,6 +5,7 @@ Only ``id`` and ``[reference]`` are required; everything else defaults to the sp
 `ProblemError` (``FILE: KEY: expected ..., got ...``). Expressions are parsed by
 `mpcbench.spec.expressions` (a whitelist, never ``eval``).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -20,34 +21,33 @@ import numpy as np
 
 from mpcbench.errors import ProblemError
 from mpcbench.spec.strict import Table as _Table
-from mpcbench.spec.references import (FAMILIES, FAMILY_PARAMS, Disturbance, Reference, build_disturbance,
-                                 build_reference)
+from mpcbench.spec.references import FAMILIES, FAMILY_PARAMS, Disturbance, Reference, build_disturbance, build_reference
 from mpcbench.model.vehicle import Vehicle, VehicleParams, make_vehicle
 
-R_SPEC = 1e-6    # [1/N^2] the spec's input weight (section 6)
-R_PAPER = 1e-3   # [1/N^2] the paper's literal value, kept as the named override R = "paper"
+R_SPEC = 1e-6  # [1/N^2] the spec's input weight (section 6)
+R_PAPER = 1e-3  # [1/N^2] the paper's literal value, kept as the named override R = "paper"
 _ID = re.compile(r"^[a-z0-9]+(-[a-z0-9]+)*$")
 
 # Sane upper limits, checked at load (a file beyond them is refused, never run out of memory)
-MAX_FILE_BYTES = 1_000_000   # problem file size
-MAX_HORIZON = 200            # N
-MAX_STEPS = 1_000_000        # duration / dt
-MAX_SUBSTEPS = 1000          # sim.plant_substeps
-MAX_GP_SAMPLES = 5000        # gp.n_samples (the GP fit is O(n^3))
-MAX_SUPPORT = 500            # gp.support_size, gp.online_window (M enters every stage of the OCP)
-MAX_RESTARTS = 100           # gp.restarts
+MAX_FILE_BYTES = 1_000_000  # problem file size
+MAX_HORIZON = 200  # N
+MAX_STEPS = 1_000_000  # duration / dt
+MAX_SUBSTEPS = 1000  # sim.plant_substeps
+MAX_GP_SAMPLES = 5000  # gp.n_samples (the GP fit is O(n^3))
+MAX_SUPPORT = 500  # gp.support_size, gp.online_window (M enters every stage of the OCP)
+MAX_RESTARTS = 100  # gp.restarts
 
 
 @dataclass(frozen=True)
 class PidGains:
     """Cascade PID [choice, spec 7a]: position P (world, velocity feed-forward), velocity PI."""
 
-    kp: tuple            # [1/s] position (x, y[, z]) and yaw gains -> velocity command
-    kv: tuple            # [N s/m, N m s/rad] velocity-loop proportional gains (u, v[, w], r)
-    ki: tuple            # [N/m, N m/rad] velocity-loop integral gains
+    kp: tuple  # [1/s] position (x, y[, z]) and yaw gains -> velocity command
+    kv: tuple  # [N s/m, N m s/rad] velocity-loop proportional gains (u, v[, w], r)
+    ki: tuple  # [N/m, N m/rad] velocity-loop integral gains
 
 
-PID_POSITION_BANDWIDTH = 4.0   # [rad/s] default position-loop gain [choice]
+PID_POSITION_BANDWIDTH = 4.0  # [rad/s] default position-loop gain [choice]
 PID_VELOCITY_BANDWIDTH = 20.0  # [rad/s] default velocity-loop bandwidth [choice]
 
 
@@ -56,23 +56,23 @@ def default_pid(vehicle: Vehicle) -> PidGains:
     n = vehicle.npos + 1
     wp, wv = PID_POSITION_BANDWIDTH, PID_VELOCITY_BANDWIDTH
     mass = [vehicle.params.m] * (n - 1) + [vehicle.params.Iz]
-    return PidGains(kp=(wp,) * n, kv=tuple(m * wv for m in mass), ki=tuple(m * wv ** 2 / 4 for m in mass))
+    return PidGains(kp=(wp,) * n, kv=tuple(m * wv for m in mass), ki=tuple(m * wv**2 / 4 for m in mass))
 
 
 @dataclass(frozen=True)
 class GpSettings:
     """GP residual model settings (spec section 5)."""
 
-    n_samples: int = 100              # offline LHS samples
-    seed: int = 0                     # LHS samples (the fit itself uses no random numbers)
-    support_size: int = 20            # M for offline GP-MPC
-    selection: str = "greedy_dmin"    # "greedy_dmin" (paper) | "farthest"
-    online_offline: int = 15          # offline points kept by online GP-MPC
-    online_window: int = 5            # FIFO window of closed-loop samples
-    restarts: int = 8                 # hyperparameter-fit low-discrepancy starts beyond the default start
+    n_samples: int = 100  # offline LHS samples
+    seed: int = 0  # LHS samples (the fit itself uses no random numbers)
+    support_size: int = 20  # M for offline GP-MPC
+    selection: str = "greedy_dmin"  # "greedy_dmin" (paper) | "farthest"
+    online_offline: int = 15  # offline points kept by online GP-MPC
+    online_window: int = 5  # FIFO window of closed-loop samples
+    restarts: int = 8  # hyperparameter-fit low-discrepancy starts beyond the default start
     box_velocity: tuple | None = None  # [m/s, rad/s] sampling box |nu| <=; default: the velocity limits
-    box_thrust: float | None = None   # [N] sampling box |F| <=; default: the thrust limit
-    data: tuple = ()                  # [gp] data: logs (`model.logs.LogFile`) replacing the LHS samples; () = none
+    box_thrust: float | None = None  # [N] sampling box |F| <=; default: the thrust limit
+    data: tuple = ()  # [gp] data: logs (`model.logs.LogFile`) replacing the LHS samples; () = none
 
 
 @dataclass(frozen=True)
@@ -81,28 +81,28 @@ class Problem:
 
     id: str
     description: str
-    source: str                         # absolute path of the file it came from ("<...>" if none)
+    source: str  # absolute path of the file it came from ("<...>" if none)
     vehicle: Vehicle
     reference: Reference
     disturbance: Disturbance
-    duration: float = 10.0              # [s]
-    dt: float = 0.05                    # [s] control period
-    horizon: int = 5                    # N
-    initial_state: tuple = ()           # vehicle state order
-    Q: tuple = ()                       # stage state weights (nx)
-    R: tuple = ()                       # [1/N^2] input weights (nu)
-    Qend: tuple = ()                    # terminal weights (nx) [choice: Q]
-    thrust_limit: float = 60.0          # [N] |F_i| <= [choice]
-    velocity_limits: tuple = ()         # [m/s, rad/s] |nu_i| <=
-    velocity_slack: float = 0.0         # L1 weight of the velocity-bound slacks (cost per unit of limit); 0: hard
-    noise_std: tuple = ()               # measurement noise std per state
+    duration: float = 10.0  # [s]
+    dt: float = 0.05  # [s] control period
+    horizon: int = 5  # N
+    initial_state: tuple = ()  # vehicle state order
+    Q: tuple = ()  # stage state weights (nx)
+    R: tuple = ()  # [1/N^2] input weights (nu)
+    Qend: tuple = ()  # terminal weights (nx) [choice: Q]
+    thrust_limit: float = 60.0  # [N] |F_i| <= [choice]
+    velocity_limits: tuple = ()  # [m/s, rad/s] |nu_i| <=
+    velocity_slack: float = 0.0  # L1 weight of the velocity-bound slacks (cost per unit of limit); 0: hard
+    noise_std: tuple = ()  # measurement noise std per state
     noise_seed: int = 0
-    plant_substeps: int = 10            # [choice] RK4 substeps of the plant per control step
-    plant_scale: tuple = ()             # ((coefficient, multiplier), ...) of the [plant] table, sorted by name
+    plant_substeps: int = 10  # [choice] RK4 substeps of the plant per control step
+    plant_scale: tuple = ()  # ((coefficient, multiplier), ...) of the [plant] table, sorted by name
     pid: PidGains | None = None
     gp: GpSettings = field(default_factory=GpSettings)
     paper: dict = field(default_factory=dict)
-    sha256: str = ""                    # of the file's bytes ("" if not read from a file)
+    sha256: str = ""  # of the file's bytes ("" if not read from a file)
 
     @property
     def steps(self) -> int:
@@ -137,13 +137,16 @@ def load_problem(path: str | Path) -> Problem:
     path = Path(path)
     name = str(path)
     from mpcbench.spec.strict import read_text_file
+
     raw, text = read_text_file(path, MAX_FILE_BYTES, "a problem file")
     from mpcbench.spec.strict import parse_toml
+
     data = parse_toml(text, name)
     pb = parse_problem(data, name, base_dir=path.parent)
     if pb.id != path.stem:
-        raise ProblemError(name, "id", f"the file's stem {path.stem!r} (problems are found and run by file name)",
-                           pb.id)
+        raise ProblemError(
+            name, "id", f"the file's stem {path.stem!r} (problems are found and run by file name)", pb.id
+        )
     return pb.replace(source=str(path.resolve()), sha256=hashlib.sha256(raw).hexdigest())
 
 
@@ -161,8 +164,7 @@ def parse_problem(data: dict, name: str = "<problem>", *, base_dir=None, logs: d
     overrides = {}
     for f in fields(VehicleParams):
         if vp.has(f.name):
-            overrides[f.name] = float(vp.number(f.name, positive=f.name not in ("Xu", "Yv", "Zw", "Nr"),
-                                                nonneg=True))
+            overrides[f.name] = float(vp.number(f.name, positive=f.name not in ("Xu", "Yv", "Zw", "Nr"), nonneg=True))
     vp.finish()
     vehicle = make_vehicle(kind, overrides)
     nx, nu, nv = vehicle.nx, vehicle.nu, vehicle.nv
@@ -199,8 +201,9 @@ def parse_problem(data: dict, name: str = "<problem>", *, base_dir=None, logs: d
     lim.finish()
     for i, vi in enumerate(vehicle.vel_idx):
         if abs(x_init[vi]) > vel[i]:
-            raise top.err("initial_state", f"|{vehicle.state_names[vi]}| <= limits.velocity[{i}] = {vel[i]}",
-                          x_init[vi])
+            raise top.err(
+                "initial_state", f"|{vehicle.state_names[vi]}| <= limits.velocity[{i}] = {vel[i]}", x_init[vi]
+            )
 
     sen = top.table("sensor")
     noise = sen.numbers("noise_std", nx, [0.0] * nx, nonneg=True)
@@ -216,8 +219,11 @@ def parse_problem(data: dict, name: str = "<problem>", *, base_dir=None, logs: d
     if top.has("pid"):
         pt = top.table("pid")
         n = vehicle.npos + 1
-        pid = PidGains(kp=pt.numbers("kp", n, nonneg=True), kv=pt.numbers("kv", nv, nonneg=True),
-                       ki=pt.numbers("ki", nv, nonneg=True))
+        pid = PidGains(
+            kp=pt.numbers("kp", n, nonneg=True),
+            kv=pt.numbers("kv", nv, nonneg=True),
+            ki=pt.numbers("ki", nv, nonneg=True),
+        )
         pt.finish()
     else:
         top.raw("pid")
@@ -227,10 +233,31 @@ def parse_problem(data: dict, name: str = "<problem>", *, base_dir=None, logs: d
     gp = _parse_gp(top.table("gp"), nv, lambda tab: _parse_gp_data(tab, base_dir, logs, vehicle, dt, thrust))
     paper = _parse_paper(top.table("paper"))
     top.finish()
-    return Problem(id=pid_, description=description, source=name, vehicle=vehicle, reference=reference,
-                   disturbance=disturbance, duration=duration, dt=dt, horizon=horizon, initial_state=x_init,
-                   Q=Q, R=R, Qend=Qend, thrust_limit=thrust, velocity_limits=vel, velocity_slack=slack_w, noise_std=noise,
-                   noise_seed=seed, plant_substeps=substeps, plant_scale=plant_scale, pid=pid, gp=gp, paper=paper)
+    return Problem(
+        id=pid_,
+        description=description,
+        source=name,
+        vehicle=vehicle,
+        reference=reference,
+        disturbance=disturbance,
+        duration=duration,
+        dt=dt,
+        horizon=horizon,
+        initial_state=x_init,
+        Q=Q,
+        R=R,
+        Qend=Qend,
+        thrust_limit=thrust,
+        velocity_limits=vel,
+        velocity_slack=slack_w,
+        noise_std=noise,
+        noise_seed=seed,
+        plant_substeps=substeps,
+        plant_scale=plant_scale,
+        pid=pid,
+        gp=gp,
+        paper=paper,
+    )
 
 
 def _parse_reference(tab: _Table, vehicle: Vehicle, t, t_end: float, dt: float) -> Reference:
@@ -239,7 +266,7 @@ def _parse_reference(tab: _Table, vehicle: Vehicle, t, t_end: float, dt: float) 
     if kind == "expression":
         names = ["x", "y", "z"][: vehicle.npos] + ["psi"]
         exprs = {n: tab.expr(n, t) for n in names}
-        for n in vehicle.state_names[vehicle.npos + 1:]:
+        for n in vehicle.state_names[vehicle.npos + 1 :]:
             exprs[n] = tab.expr(n, t, required=False)
         spec.update({n: _canonical(tab.data[n]) for n in vehicle.state_names if n in tab.data})
     else:
@@ -259,7 +286,7 @@ def _parse_reference(tab: _Table, vehicle: Vehicle, t, t_end: float, dt: float) 
         spec.update({k: _canonical(kwargs.get(k, default)) for k, (_, default) in FAMILY_PARAMS[kind].items()})
     tab.finish()
     ref = build_reference(vehicle, kind, exprs, t, spec)
-    ts = np.arange(0.0, t_end + 0.5 * dt, dt)   # every time the controller's reference window can reach
+    ts = np.arange(0.0, t_end + 0.5 * dt, dt)  # every time the controller's reference window can reach
     vals = ref.at(ts)
     bad = ~np.isfinite(vals)
     if bad.any():
@@ -269,7 +296,12 @@ def _parse_reference(tab: _Table, vehicle: Vehicle, t, t_end: float, dt: float) 
         got = f"{name} = {vals[k, j]} at t = {ts[k]:g} s"
         if kind == "expression" and tab.has(name):
             raise tab.err(name, expected, got)
-        raise ProblemError(tab.file, "reference", expected, got + f" ({'derived from the positions and yaw' if kind == 'expression' else kind})")
+        raise ProblemError(
+            tab.file,
+            "reference",
+            expected,
+            got + f" ({'derived from the positions and yaw' if kind == 'expression' else kind})",
+        )
     return ref
 
 
@@ -341,8 +373,12 @@ def _parse_plant(tab: _Table) -> tuple:
     out = []
     for k in sorted(tab.data):
         if k in ("m", "Iz"):
-            raise tab.err(k, "a plant coefficient (" + ", ".join(PLANT_COEFFICIENTS) + "): the rigid-body "
-                          f"{k} enters only the nominal model; scale the plant's masses m11..m44 instead", tab.data[k])
+            raise tab.err(
+                k,
+                "a plant coefficient (" + ", ".join(PLANT_COEFFICIENTS) + "): the rigid-body "
+                f"{k} enters only the nominal model; scale the plant's masses m11..m44 instead",
+                tab.data[k],
+            )
         if k not in PLANT_COEFFICIENTS:
             continue
         f = float(tab.number(k, positive=True, maximum=MAX_PLANT_FACTOR))
@@ -351,8 +387,14 @@ def _parse_plant(tab: _Table) -> tuple:
     if tab.data and not set(tab.data) <= set(PLANT_COEFFICIENTS):
         bad = sorted(set(tab.data) - set(PLANT_COEFFICIENTS))[0]
         near = difflib.get_close_matches(bad, PLANT_COEFFICIENTS, n=1)
-        raise tab.err(bad, "a multiplier of a plant coefficient (" + ", ".join(PLANT_COEFFICIENTS) + ")"
-                      + (f"; did you mean {tab.key(near[0])}?" if near else ""), tab.data[bad])
+        raise tab.err(
+            bad,
+            "a multiplier of a plant coefficient ("
+            + ", ".join(PLANT_COEFFICIENTS)
+            + ")"
+            + (f"; did you mean {tab.key(near[0])}?" if near else ""),
+            tab.data[bad],
+        )
     tab.finish()
     return tuple(out)
 
@@ -385,6 +427,7 @@ def _parse_gp_data(tab: _Table, base_dir, logs: dict | None, vehicle: Vehicle, d
     if not tab.has("data"):
         return ()
     from mpcbench.model import logs as logmod
+
     v = tab.raw("data")
     what = 'a non-empty list of log paths relative to the problem file (e.g. ["logs/run1.csv"])'
     if not isinstance(v, list) or not v:
@@ -403,11 +446,14 @@ def _parse_gp_data(tab: _Table, base_dir, logs: dict | None, vehicle: Vehicle, d
         else:
             raise tab.err(f"data[{i}]", "the log's content (no directory to read it from)", ent)
         if want is not None and lg.sha256 != want:
-            raise tab.err(f"data[{i}]", f"the log {ent} with sha256 {want[:16]}... as recorded",
-                          f"content with sha256 {lg.sha256[:16]}...")
+            raise tab.err(
+                f"data[{i}]",
+                f"the log {ent} with sha256 {want[:16]}... as recorded",
+                f"content with sha256 {lg.sha256[:16]}...",
+            )
         if lg in [o for o, _ in out]:
             raise tab.err(f"data[{i}]", "each log once", ent)
-        arr = logmod.log_arrays(_LogCtx(vehicle, dt, thrust), lg)   # validated now, before anything runs
+        arr = logmod.log_arrays(_LogCtx(vehicle, dt, thrust), lg)  # validated now, before anything runs
         out.append((lg, len(arr.t)))
     return tuple(out)
 
@@ -423,15 +469,14 @@ class _LogCtx:
 
 def _parse_gp(tab: _Table, nv: int, data_reader=None) -> GpSettings:
     d = GpSettings()
-    data = data_reader(tab) if data_reader is not None else ()   # ((LogFile, rows), ...)
+    data = data_reader(tab) if data_reader is not None else ()  # ((LogFile, rows), ...)
     data_rows = [n for _, n in data]
     g = GpSettings(
         n_samples=tab.number("n_samples", d.n_samples, integer=True, minimum=2, maximum=MAX_GP_SAMPLES),
         seed=tab.number("seed", d.seed, integer=True, nonneg=True),
         support_size=tab.number("support_size", d.support_size, integer=True, minimum=1, maximum=MAX_SUPPORT),
         selection=tab.string("selection", d.selection, choices=("greedy_dmin", "farthest")),
-        online_offline=tab.number("online_offline", d.online_offline, integer=True, minimum=1,
-                                  maximum=MAX_SUPPORT),
+        online_offline=tab.number("online_offline", d.online_offline, integer=True, minimum=1, maximum=MAX_SUPPORT),
         online_window=tab.number("online_window", d.online_window, integer=True, minimum=1, maximum=MAX_SUPPORT),
         restarts=tab.number("restarts", d.restarts, integer=True, nonneg=True, maximum=MAX_RESTARTS),
         box_velocity=tab.numbers("box_velocity", nv, positive=True) if tab.has("box_velocity") else None,
@@ -440,13 +485,21 @@ def _parse_gp(tab: _Table, nv: int, data_reader=None) -> GpSettings:
     )
     if g.data:
         from mpcbench.model.logs import MAX_POOL
+
         samples = sum(n - 1 for n in data_rows)
         if samples > MAX_POOL:
-            raise tab.err("data", f"logs with at most {MAX_POOL} residual samples in total (the selection "
-                          "stores all pairwise distances)", f"{samples} samples")
+            raise tab.err(
+                "data",
+                f"logs with at most {MAX_POOL} residual samples in total (the selection stores all pairwise distances)",
+                f"{samples} samples",
+            )
         if g.n_samples > samples:
-            raise tab.err("n_samples", f"an integer <= the {samples} residual samples of gp.data "
-                          "(the training points are selected from the logs)", g.n_samples)
+            raise tab.err(
+                "n_samples",
+                f"an integer <= the {samples} residual samples of gp.data "
+                "(the training points are selected from the logs)",
+                g.n_samples,
+            )
     if g.support_size > g.n_samples:
         raise tab.err("support_size", f"an integer <= gp.n_samples ({g.n_samples})", g.support_size)
     if g.online_offline > g.n_samples:
@@ -462,6 +515,7 @@ def _parse_paper(tab: _Table) -> dict:
         return out
     out["table"] = tab.number("table", integer=True, minimum=1)
     from mpcbench.control.names import CONTROLLER_NAMES
+
     cols = tab.raw("columns")
     if not isinstance(cols, list) or not cols or any(c not in CONTROLLER_NAMES for c in cols):
         raise tab.err("columns", "a list of controller names (" + ", ".join(CONTROLLER_NAMES) + ")", cols)
@@ -496,9 +550,13 @@ def problem_record(problem: Problem) -> dict:
     Not included: the file's path and sha256 (`Problem.settings` carries them)."""
     pb = problem
     rec = {
-        "id": pb.id, "description": pb.description, "vehicle": pb.vehicle.kind,
+        "id": pb.id,
+        "description": pb.description,
+        "vehicle": pb.vehicle.kind,
         "vehicle_params": {f.name: float(getattr(pb.vehicle.params, f.name)) for f in fields(VehicleParams)},
-        "duration": float(pb.duration), "dt": float(pb.dt), "horizon": int(pb.horizon),
+        "duration": float(pb.duration),
+        "dt": float(pb.dt),
+        "horizon": int(pb.horizon),
         "initial_state": _canonical(pb.initial_state),
         "reference": dict(pb.reference.spec) or {"kind": pb.reference.kind},
         "disturbance": dict(pb.disturbance.spec) or {"kind": pb.disturbance.kind, "frame": pb.disturbance.frame},
@@ -507,16 +565,16 @@ def problem_record(problem: Problem) -> dict:
         "sensor": {"noise_std": _canonical(pb.noise_std), "seed": int(pb.noise_seed)},
         "sim": {"plant_substeps": int(pb.plant_substeps)},
     }
-    if pb.velocity_slack:   # only when set, so the records (and hashes) of hard-bounded problems do not change
+    if pb.velocity_slack:  # only when set, so the records (and hashes) of hard-bounded problems do not change
         rec["limits"]["velocity_slack"] = float(pb.velocity_slack)
-    if pb.plant_scale:   # only when set, so the records (and hashes) of problems without one do not change
+    if pb.plant_scale:  # only when set, so the records (and hashes) of problems without one do not change
         rec["plant"] = {k: float(f) for k, f in pb.plant_scale}
     if pb.pid is not None:
         rec["pid"] = {k: _canonical(getattr(pb.pid, k)) for k in ("kp", "kv", "ki")}
     gp_rec = {}
     for f in fields(GpSettings):
         v = getattr(pb.gp, f.name)
-        if f.name == "data":   # names and hashes of the logs (their bytes travel beside the record)
+        if f.name == "data":  # names and hashes of the logs (their bytes travel beside the record)
             if v:
                 gp_rec["data"] = [{"file": lg.name, "sha256": lg.sha256} for lg in v]
             continue
@@ -524,13 +582,15 @@ def problem_record(problem: Problem) -> dict:
             gp_rec[f.name] = v if isinstance(v, (int, str)) else _canonical(v)
     rec["gp"] = gp_rec
     if pb.paper:
-        rec["paper"] = {"table": pb.paper["table"], "columns": list(pb.paper["columns"]),
-                        **{k: _canonical(v) for k, v in pb.paper["metrics"].items()}}
+        rec["paper"] = {
+            "table": pb.paper["table"],
+            "columns": list(pb.paper["columns"]),
+            **{k: _canonical(v) for k, v in pb.paper["metrics"].items()},
+        }
     return rec
 
 
-def problem_from_record(record: dict, source: str = "<record>", *, logs: dict | None = None,
-                        base_dir=None) -> Problem:
+def problem_from_record(record: dict, source: str = "<record>", *, logs: dict | None = None, base_dir=None) -> Problem:
     """Rebuild the Problem from `problem_record` output (validated like a file named ``source``). A
     record with ``gp.data`` names its logs by file and sha256 only: their content comes from ``logs``
     ({file: text}) or ``base_dir``, and must have the recorded hashes."""

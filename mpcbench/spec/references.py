@@ -6,6 +6,7 @@ derived exactly: CasADi differentiates the world positions and yaw, and the worl
 is rotated into the body frame. Families (circle, l-shape, lemniscate) are formulas of
 this module; users give their own with ``kind = "expression"``.
 """
+
 from __future__ import annotations
 
 import math
@@ -16,14 +17,17 @@ import numpy as np
 
 from mpcbench.model.vehicle import Vehicle
 
-OMEGA = math.pi / 5   # [rad/s] the paper's angular rate of every simulated reference
+OMEGA = math.pi / 5  # [rad/s] the paper's angular rate of every simulated reference
 
 
 def derive_velocities(vehicle: Vehicle, t: ca.SX, pos: list, psi) -> dict:
     """Body velocities from the world path: u, v by rotating (xdot, ydot) by -psi, w = zdot, r = psidot."""
     xd, yd = ca.jacobian(pos[0], t), ca.jacobian(pos[1], t)
-    out = {"u": ca.cos(psi) * xd + ca.sin(psi) * yd, "v": -ca.sin(psi) * xd + ca.cos(psi) * yd,
-           "r": ca.jacobian(psi, t)}
+    out = {
+        "u": ca.cos(psi) * xd + ca.sin(psi) * yd,
+        "v": -ca.sin(psi) * xd + ca.cos(psi) * yd,
+        "r": ca.jacobian(psi, t),
+    }
     if vehicle.heave:
         out["w"] = ca.jacobian(pos[2], t)
     return out
@@ -35,8 +39,8 @@ class Reference:
 
     kind: str
     fun: ca.Function
-    exprs: dict            # name -> SX expression of the symbol ``t`` (for tests and reports)
-    spec: dict = field(default_factory=dict, compare=False)   # the [reference] table, defaults filled in
+    exprs: dict  # name -> SX expression of the symbol ``t`` (for tests and reports)
+    spec: dict = field(default_factory=dict, compare=False)  # the [reference] table, defaults filled in
 
     def window(self, t0: float, N: int, dt: float) -> np.ndarray:
         """(N+1, nx) reference at t0, t0 + dt, ..., t0 + N dt."""
@@ -60,7 +64,7 @@ def build_reference(vehicle: Vehicle, kind: str, exprs_of_t, t: ca.SX, spec: dic
     e = dict(exprs_of_t)
     pos_names = ["x", "y", "z"][: vehicle.npos]
     derived = derive_velocities(vehicle, t, [e[n] for n in pos_names], e["psi"])
-    for name in vehicle.state_names[vehicle.npos + 1:]:
+    for name in vehicle.state_names[vehicle.npos + 1 :]:
         if e.get(name) is None:
             e[name] = derived[name]
     x = ca.vertcat(*[e[n] for n in vehicle.state_names])
@@ -70,8 +74,16 @@ def build_reference(vehicle: Vehicle, kind: str, exprs_of_t, t: ca.SX, spec: dic
 # ---- families ---------------------------------------------------------------------------------
 def circle(t, radius: float = 2.0, omega: float = OMEGA, climb_rate: float = 0.25) -> dict:
     """Helix: x = R sin(wt), y = R - R cos(wt), z = vz t, psi = wt; u = wR, v = 0, w = vz, r = w."""
-    return {"x": radius * ca.sin(omega * t), "y": radius - radius * ca.cos(omega * t), "z": climb_rate * t,
-            "psi": omega * t, "u": omega * radius + 0 * t, "v": 0 * t, "w": climb_rate + 0 * t, "r": omega + 0 * t}
+    return {
+        "x": radius * ca.sin(omega * t),
+        "y": radius - radius * ca.cos(omega * t),
+        "z": climb_rate * t,
+        "psi": omega * t,
+        "u": omega * radius + 0 * t,
+        "v": 0 * t,
+        "w": climb_rate + 0 * t,
+        "r": omega + 0 * t,
+    }
 
 
 def l_shape(t, speed: float = 1.5, turn_time: float = 5.0, climb_rates=(0.25, 0.75)) -> dict:
@@ -79,20 +91,39 @@ def l_shape(t, speed: float = 1.5, turn_time: float = 5.0, climb_rates=(0.25, 0.
     c0, c1 = climb_rates
     before = t < turn_time
     xe = speed * turn_time
-    return {"x": ca.if_else(before, speed * t, xe), "y": ca.if_else(before, 0, speed * (t - turn_time)),
-            "z": ca.if_else(before, c0 * t, c1 * t - (c1 - c0) * turn_time),
-            "psi": ca.if_else(before, 0, math.pi / 2),
-            "u": speed + 0 * t, "v": 0 * t, "w": ca.if_else(before, c0, c1), "r": 0 * t}
+    return {
+        "x": ca.if_else(before, speed * t, xe),
+        "y": ca.if_else(before, 0, speed * (t - turn_time)),
+        "z": ca.if_else(before, c0 * t, c1 * t - (c1 - c0) * turn_time),
+        "psi": ca.if_else(before, 0, math.pi / 2),
+        "u": speed + 0 * t,
+        "v": 0 * t,
+        "w": ca.if_else(before, c0, c1),
+        "r": 0 * t,
+    }
 
 
-def lemniscate(t, omega: float = OMEGA, x_amplitude: float = 1.5, x_offset: float = -1.5,
-               depth: str = "sine", depth_amplitude: float = 0.5, depth_rate: float = 0.5,
-               depth_offset: float = 0.0) -> dict:
+def lemniscate(
+    t,
+    omega: float = OMEGA,
+    x_amplitude: float = 1.5,
+    x_offset: float = -1.5,
+    depth: str = "sine",
+    depth_amplitude: float = 0.5,
+    depth_rate: float = 0.5,
+    depth_offset: float = 0.0,
+) -> dict:
     """Figure-eight: x = A cos(wt) + x_offset, y = cos(wt) sin(wt), psi = 0; z = a sin(wt) ("sine")
     or z = rate t + offset ("ramp"). Velocities as the paper gives them (psi = 0: body = world)."""
     wt = omega * t
-    out = {"x": x_amplitude * ca.cos(wt) + x_offset, "y": ca.cos(wt) * ca.sin(wt), "psi": 0 * t,
-           "u": -x_amplitude * omega * ca.sin(wt), "v": omega * (ca.cos(wt) ** 2 - ca.sin(wt) ** 2), "r": 0 * t}
+    out = {
+        "x": x_amplitude * ca.cos(wt) + x_offset,
+        "y": ca.cos(wt) * ca.sin(wt),
+        "psi": 0 * t,
+        "u": -x_amplitude * omega * ca.sin(wt),
+        "v": omega * (ca.cos(wt) ** 2 - ca.sin(wt) ** 2),
+        "r": 0 * t,
+    }
     if depth == "sine":
         out["z"], out["w"] = depth_amplitude * ca.sin(wt) + depth_offset, depth_amplitude * omega * ca.cos(wt)
     else:
@@ -104,9 +135,15 @@ FAMILIES = {"circle": circle, "l-shape": l_shape, "lemniscate": lemniscate}
 FAMILY_PARAMS = {  # key -> (type, default) accepted in [reference] for each family
     "circle": {"radius": (float, 2.0), "omega": (float, OMEGA), "climb_rate": (float, 0.25)},
     "l-shape": {"speed": (float, 1.5), "turn_time": (float, 5.0), "climb_rates": (list, [0.25, 0.75])},
-    "lemniscate": {"omega": (float, OMEGA), "x_amplitude": (float, 1.5), "x_offset": (float, -1.5),
-                   "depth": (str, "sine"), "depth_amplitude": (float, 0.5), "depth_rate": (float, 0.5),
-                   "depth_offset": (float, 0.0)},
+    "lemniscate": {
+        "omega": (float, OMEGA),
+        "x_amplitude": (float, 1.5),
+        "x_offset": (float, -1.5),
+        "depth": (str, "sine"),
+        "depth_amplitude": (float, 0.5),
+        "depth_rate": (float, 0.5),
+        "depth_offset": (float, 0.0),
+    },
 }
 
 
@@ -118,8 +155,8 @@ class Disturbance:
 
     kind: str
     frame: str
-    fun: ca.Function       # t -> D (ndist,)
-    spec: dict = field(default_factory=dict, compare=False)   # the [disturbance] table, defaults filled in
+    fun: ca.Function  # t -> D (ndist,)
+    spec: dict = field(default_factory=dict, compare=False)  # the [disturbance] table, defaults filled in
 
     @property
     def body(self) -> float:
@@ -137,8 +174,12 @@ class Disturbance:
 
 def build_disturbance(kind: str, frame: str, components: list, t: ca.SX, spec: dict | None = None) -> Disturbance:
     """D(t) from one expression per axis; ``spec`` is the resolved [disturbance] table (for the record)."""
-    return Disturbance(kind, frame, ca.Function("D", [t], [ca.vertcat(*components)], ["t"], ["D"]),
-                       dict(spec or {"kind": kind, "frame": frame}))
+    return Disturbance(
+        kind,
+        frame,
+        ca.Function("D", [t], [ca.vertcat(*components)], ["t"], ["D"]),
+        dict(spec or {"kind": kind, "frame": frame}),
+    )
 
 
 def wrap_angle(a):
@@ -149,7 +190,7 @@ def wrap_angle(a):
 def shift_yaw_window(x_ref: np.ndarray, psi_measured: float, yaw_idx: int) -> np.ndarray:
     """[choice] shift the whole yaw reference by the multiple of 2 pi that brings its first value
     nearest the measured yaw (spec section 6), so the quadratic cost stays smooth."""
-    k = round((float(psi_measured) - float(x_ref[0, yaw_idx])) / (2 * np.pi))   # half to even, as np.round
+    k = round((float(psi_measured) - float(x_ref[0, yaw_idx])) / (2 * np.pi))  # half to even, as np.round
     if k == 0:
         return x_ref
     out = x_ref.copy()

@@ -4,6 +4,7 @@ Each accessor checks the type and range and raises `ProblemError` (``FILE: KEY: 
 got ...``) naming the dotted key; `finish` rejects what was not read, suggesting the nearest
 known key. Used by problem files; any other user file (suites, presets) can read through it.
 """
+
 from __future__ import annotations
 
 import difflib
@@ -32,8 +33,7 @@ class Table:
     def err(self, k: str, expected: str, got) -> ProblemError:
         return ProblemError(self.file, self.key(k), expected, got)
 
-    def number(self, k, default=None, *, positive=False, nonneg=False, integer=False, minimum=None,
-               maximum=None):
+    def number(self, k, default=None, *, positive=False, nonneg=False, integer=False, minimum=None, maximum=None):
         v = self.raw(k, default)
         if v is None:
             raise self.err(k, "a number" if not integer else "an integer", "nothing (missing)")
@@ -67,8 +67,11 @@ class Table:
         if allow_scalar and isinstance(v, (int, float)) and not isinstance(v, bool):
             v = [v] * n
         what = f"a list of {n} numbers" + (" (or one number)" if allow_scalar else "")
-        if not isinstance(v, (list, tuple)) or len(v) != n or any(
-                isinstance(a, bool) or not isinstance(a, (int, float)) or not math.isfinite(a) for a in v):
+        if (
+            not isinstance(v, (list, tuple))
+            or len(v) != n
+            or any(isinstance(a, bool) or not isinstance(a, (int, float)) or not math.isfinite(a) for a in v)
+        ):
             raise self.err(k, what, v)
         if nonneg and any(a < 0 for a in v):
             raise self.err(k, what.replace("numbers", "numbers >= 0"), v)
@@ -102,8 +105,8 @@ class Table:
 
 
 # ---- reading a TOML file's text: size, depth and integer limits ------------------------------------
-MAX_TOML_DEPTH = 32            # nested tables / arrays (a problem file needs 4)
-MAX_TOML_INT = 2 ** 63 - 1     # integers outside +-(2^63 - 1) are refused (TOML's own range)
+MAX_TOML_DEPTH = 32  # nested tables / arrays (a problem file needs 4)
+MAX_TOML_INT = 2**63 - 1  # integers outside +-(2^63 - 1) are refused (TOML's own range)
 
 
 def parse_toml(text: str, file: str) -> dict:
@@ -111,28 +114,44 @@ def parse_toml(text: str, file: str) -> dict:
     nesting deeper than `MAX_TOML_DEPTH` (inline tables, arrays or dotted keys) and integers outside
     the 64-bit range TOML defines (which would overflow on conversion to float)."""
     import tomllib
+
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ProblemError(file, "(syntax)", "valid TOML", str(exc)) from None
     except RecursionError:
-        raise ProblemError(file, "(syntax)", f"TOML nested at most {MAX_TOML_DEPTH} levels deep",
-                           "deeper nesting than the parser can follow") from None
+        raise ProblemError(
+            file,
+            "(syntax)",
+            f"TOML nested at most {MAX_TOML_DEPTH} levels deep",
+            "deeper nesting than the parser can follow",
+        ) from None
     stack = [(data, "", 1)]
-    while stack:     # iterative: a deep document must not overflow this check either
+    while stack:  # iterative: a deep document must not overflow this check either
         node, path, depth = stack.pop()
         if depth > MAX_TOML_DEPTH:
-            raise ProblemError(file, path or "(document)", f"TOML nested at most {MAX_TOML_DEPTH} levels deep",
-                               f"more than {MAX_TOML_DEPTH} levels")
+            raise ProblemError(
+                file,
+                path or "(document)",
+                f"TOML nested at most {MAX_TOML_DEPTH} levels deep",
+                f"more than {MAX_TOML_DEPTH} levels",
+            )
         items = node.items() if isinstance(node, dict) else enumerate(node)
         for k, v in items:
-            sub = f"{path}.{k}" if isinstance(node, dict) and path else (str(k) if isinstance(node, dict)
-                                                                          else f"{path}[{k}]")
+            sub = (
+                f"{path}.{k}"
+                if isinstance(node, dict) and path
+                else (str(k) if isinstance(node, dict) else f"{path}[{k}]")
+            )
             if isinstance(v, (dict, list)):
                 stack.append((v, sub, depth + 1))
             elif isinstance(v, int) and not isinstance(v, bool) and abs(v) > MAX_TOML_INT:
-                raise ProblemError(file, sub, "an integer within +-(2^63 - 1) (TOML's range)",
-                                   f"an integer of {len(str(abs(v)))} digits")
+                raise ProblemError(
+                    file,
+                    sub,
+                    "an integer within +-(2^63 - 1) (TOML's range)",
+                    f"an integer of {len(str(abs(v)))} digits",
+                )
     return data
 
 
@@ -153,5 +172,6 @@ def read_text_file(path, max_bytes: int, what: str) -> tuple[bytes, str]:
     try:
         return raw, raw.decode("utf-8")
     except UnicodeDecodeError as exc:
-        raise ProblemError(name, "(encoding)", "UTF-8 text",
-                           f"byte 0x{raw[exc.start]:02x} at offset {exc.start}, which is not UTF-8") from None
+        raise ProblemError(
+            name, "(encoding)", "UTF-8 text", f"byte 0x{raw[exc.start]:02x} at offset {exc.start}, which is not UTF-8"
+        ) from None

@@ -2,4 +2,5 @@
 
 Importing the package registers the studies' report sections with `mpcbench.harness.report.registry`.
 """
+
 from mpcbench.studies import speed_targets  # noqa: F401  (registers the "Speed targets" section)

@@ -5,13 +5,14 @@ report's wording lives in `paper_report`. The paper's headline (spec section 9):
 cuts RMSE and ME by more than 40 % against PID and against nominal MPC, and online GP-MPC
 beats offline GP-MPC under disturbance.
 """
+
 from __future__ import annotations
 
 import numpy as np
 
 from mpcbench.studies.reproduce import DISTURBED, PAPER_SCENARIOS, Study, load_log
 
-CLAIM_REDUCTION = 0.40   # the paper's headline: GP-MPC >= 40 % lower than PID and than nominal MPC
+CLAIM_REDUCTION = 0.40  # the paper's headline: GP-MPC >= 40 % lower than PID and than nominal MPC
 METRICS = ["pos_rmse", "pos_me", "yaw_rmse", "yaw_me"]
 
 
@@ -21,7 +22,7 @@ def gp_mpc_of(problem: str) -> str:
 
 
 def reduction_claims(study: Study, baseline: str) -> list[dict]:
-    """"GP-MPC >= 40 % below ``baseline``" on every paper scenario and metric (RMSE and ME)."""
+    """ "GP-MPC >= 40 % below ``baseline``" on every paper scenario and metric (RMSE and ME)."""
     out = []
     for name in PAPER_SCENARIOS:
         gp_name = gp_mpc_of(name)
@@ -30,13 +31,23 @@ def reduction_claims(study: Study, baseline: str) -> list[dict]:
             continue
         for m in METRICS:
             red = 1 - ours[m] / base[m] if base[m] > 0 else float("nan")
-            out.append({"group": f"vs {baseline}", "problem": name, "metric": m, "gp_mpc": gp_name,
-                        "ours": ours[m], "base": base[m], "reduction": red, "holds": bool(red >= CLAIM_REDUCTION)})
+            out.append(
+                {
+                    "group": f"vs {baseline}",
+                    "problem": name,
+                    "metric": m,
+                    "gp_mpc": gp_name,
+                    "ours": ours[m],
+                    "base": base[m],
+                    "reduction": red,
+                    "holds": bool(red >= CLAIM_REDUCTION),
+                }
+            )
     return out
 
 
 def online_claims(study: Study) -> list[dict]:
-    """"Online GP-MPC below offline GP-MPC under disturbance" (RMSE, as the paper's Table 8),
+    """ "Online GP-MPC below offline GP-MPC under disturbance" (RMSE, as the paper's Table 8),
     with oracle-mpc's value beside it."""
     out = []
     for name in DISTURBED:
@@ -44,9 +55,19 @@ def online_claims(study: Study) -> list[dict]:
         if off is None or onl is None:
             continue
         for m in ("pos_rmse", "yaw_rmse"):
-            out.append({"group": "online vs offline", "problem": name, "metric": m, "gp_mpc": "online-gp-mpc",
-                        "ours": onl[m], "base": off[m], "reduction": 1 - onl[m] / off[m],
-                        "oracle": orc[m] if orc else None, "holds": bool(onl[m] < off[m])})
+            out.append(
+                {
+                    "group": "online vs offline",
+                    "problem": name,
+                    "metric": m,
+                    "gp_mpc": "online-gp-mpc",
+                    "ours": onl[m],
+                    "base": off[m],
+                    "reduction": 1 - onl[m] / off[m],
+                    "oracle": orc[m] if orc else None,
+                    "holds": bool(onl[m] < off[m]),
+                }
+            )
     return out
 
 
@@ -64,21 +85,33 @@ def nominal_gap(study: Study) -> dict:
         cols = paper.get("columns", [])
         if ours is None or "nominal-mpc" not in cols:
             continue
-        pap = {m: paper["metrics"][m][cols.index("nominal-mpc")] for m in ("pos_rmse", "yaw_rmse")
-               if m in paper.get("metrics", {})}
+        pap = {
+            m: paper["metrics"][m][cols.index("nominal-mpc")]
+            for m in ("pos_rmse", "yaw_rmse")
+            if m in paper.get("metrics", {})
+        }
         gp_m, orc = study.metrics(name, gp_mpc_of(name)), study.metrics(name, "oracle-mpc")
-        rows.append({"problem": name, "oracle_pos_rmse": orc["pos_rmse"] if orc else None,
-                     "ours": {m: ours[m] for m in pap}, "paper": pap, "ratio": {m: ours[m] / pap[m] for m in pap},
-                     "gp_mpc_vs_paper_nominal": {m: 1 - gp_m[m] / pap[m] for m in pap} if gp_m else {}})
+        rows.append(
+            {
+                "problem": name,
+                "oracle_pos_rmse": orc["pos_rmse"] if orc else None,
+                "ours": {m: ours[m] for m in pap},
+                "paper": pap,
+                "ratio": {m: ours[m] / pap[m] for m in pap},
+                "gp_mpc_vs_paper_nominal": {m: 1 - gp_m[m] / pap[m] for m in pap} if gp_m else {},
+            }
+        )
     auv = [study.problems[r["problem"]].vehicle_params for r in rows]
     mismatch = {}
     if auv:
         vp = auv[0]
-        mismatch = {"surge": {"nominal": vp["m"], "true": vp["m11"], "ratio": vp["m11"] / vp["m"], "unit": "kg"},
-                    "sway": {"nominal": vp["m"], "true": vp["m22"], "ratio": vp["m22"] / vp["m"], "unit": "kg"},
-                    "heave": {"nominal": vp["m"], "true": vp["m33"], "ratio": vp["m33"] / vp["m"], "unit": "kg"},
-                    "yaw": {"nominal": vp["Iz"], "true": vp["m44"], "ratio": vp["m44"] / vp["Iz"], "unit": "kg m^2"},
-                    "yaw_damping": {"Nr": vp["Nr"], "Nrr": vp["Nrr"], "time_constant_s": vp["m44"] / vp["Nr"]}}
+        mismatch = {
+            "surge": {"nominal": vp["m"], "true": vp["m11"], "ratio": vp["m11"] / vp["m"], "unit": "kg"},
+            "sway": {"nominal": vp["m"], "true": vp["m22"], "ratio": vp["m22"] / vp["m"], "unit": "kg"},
+            "heave": {"nominal": vp["m"], "true": vp["m33"], "ratio": vp["m33"] / vp["m"], "unit": "kg"},
+            "yaw": {"nominal": vp["Iz"], "true": vp["m44"], "ratio": vp["m44"] / vp["Iz"], "unit": "kg m^2"},
+            "yaw_damping": {"Nr": vp["Nr"], "Nrr": vp["Nrr"], "time_constant_s": vp["m44"] / vp["Nr"]},
+        }
     return {"rows": rows, "mismatch": mismatch, "variants": study.nominal_variants}
 
 
@@ -97,17 +130,29 @@ def table8_rows(study: Study) -> list[dict]:
     """Online over offline under disturbance: ours and the paper's improvement per metric."""
     rows = []
     for name in DISTURBED:
-        off, onl, pb = study.metrics(name, "offline-gp-mpc"), study.metrics(name, "online-gp-mpc"), \
-            study.problems.get(name)
+        off, onl, pb = (
+            study.metrics(name, "offline-gp-mpc"),
+            study.metrics(name, "online-gp-mpc"),
+            study.problems.get(name),
+        )
         if off is None or onl is None:
             continue
         pm, cols = pb.paper.get("metrics", {}), pb.paper.get("columns", [])
         for m in ("pos_rmse", "yaw_rmse"):
             p_off = pm[m][cols.index("offline-gp-mpc")] if m in pm else None
             p_onl = pm[m][cols.index("online-gp-mpc")] if m in pm else None
-            rows.append({"problem": name, "metric": m, "offline": off[m], "online": onl[m],
-                         "paper_offline": p_off, "paper_online": p_onl, "improvement": 1 - onl[m] / off[m],
-                         "paper_improvement": None if p_off is None else 1 - p_onl / p_off})
+            rows.append(
+                {
+                    "problem": name,
+                    "metric": m,
+                    "offline": off[m],
+                    "online": onl[m],
+                    "paper_offline": p_off,
+                    "paper_online": p_onl,
+                    "improvement": 1 - onl[m] / off[m],
+                    "paper_improvement": None if p_off is None else 1 - p_onl / p_off,
+                }
+            )
     return rows
 
 
@@ -115,6 +160,7 @@ def transient_diagnostic(study: Study) -> list[dict]:
     """The disturbed runs after the start-up transient (t >= 2 s), and the share of sum e_pos^2 in
     the first second, from the stored per-step tables."""
     from mpcbench.control.metrics import tracking_errors
+
     rows = []
     for name in DISTURBED:
         veh = study.problems[name].vehicle if name in study.problems else None
@@ -124,9 +170,15 @@ def transient_diagnostic(study: Study) -> list[dict]:
             log = load_log(study, name, c)
             ep, ey = tracking_errors(log.X[:-1], log.Xref, veh.npos, veh.yaw_idx)
             late, early = log.t >= 2.0, log.t < 1.0
-            rows.append({"problem": name, "controller": c, "pos_rmse_late": float(np.sqrt(np.mean(ep[late] ** 2))),
-                         "yaw_rmse_late": float(np.sqrt(np.mean(ey[late] ** 2))),
-                         "early_share": float(np.sum(ep[early] ** 2) / np.sum(ep ** 2))})
+            rows.append(
+                {
+                    "problem": name,
+                    "controller": c,
+                    "pos_rmse_late": float(np.sqrt(np.mean(ep[late] ** 2))),
+                    "yaw_rmse_late": float(np.sqrt(np.mean(ey[late] ** 2))),
+                    "early_share": float(np.sum(ep[early] ** 2) / np.sum(ep**2)),
+                }
+            )
     return rows
 
 
@@ -138,9 +190,13 @@ def step_time_summary(study: Study, controllers: list[str]) -> list[dict]:
         if not rs:
             continue
         refit = [r["gp_refit_ms"]["median"] for r in rs if r.get("gp_refit_ms")]
-        rows.append({"controller": c, "median": float(np.median([r["solve_time_ms"]["median"] for r in rs])),
-                     "p99": max(r["solve_time_ms"]["p99"] for r in rs),
-                     "max": max(r["solve_time_ms"]["max"] for r in rs),
-                     "refit_median": float(np.median(refit)) if refit else None})
+        rows.append(
+            {
+                "controller": c,
+                "median": float(np.median([r["solve_time_ms"]["median"] for r in rs])),
+                "p99": max(r["solve_time_ms"]["p99"] for r in rs),
+                "max": max(r["solve_time_ms"]["max"] for r in rs),
+                "refit_median": float(np.median(refit)) if refit else None,
+            }
+        )
     return rows
-

@@ -27,6 +27,7 @@ the fastest RTI preset's own row); the fast path's set-up with its compile cache
 no interval) <= 30 s; ipopt-plain (warm-started) / ipopt >= 3. `IPOPT_LADDER` breaks the ipopt-plain
 / ipopt gap into one-factor rungs, each a paired ratio (`ipopt_ladder`).
 """
+
 from __future__ import annotations
 
 import json
@@ -45,15 +46,15 @@ from mpcbench.harness.store import schema
 PROBLEM = "lemniscate"
 CONTROLLER = "offline-gp-mpc"
 M_AT = 20
-N_DEFAULT = 5                       # lemniscate's horizon (no horizon key in the problem file: the default)
-HORIZON_KEYS = ("N", "horizon")     # the override names of the horizon
-ALLOWED_OVERRIDES = frozenset({"duration", *HORIZON_KEYS})   # a shorter run, another horizon: still the problem
-ACADOS_RTI, ACADOS_SQP = "acados-rti", "acados-sqp"           # prefixes of the peer's variants
-CONFIDENCE = 0.95                   # coverage of the interval for the median per-repeat ratio
-MIN_REPEATS = 6                     # the fewest repeats whose range covers the median with >= 95 %
+N_DEFAULT = 5  # lemniscate's horizon (no horizon key in the problem file: the default)
+HORIZON_KEYS = ("N", "horizon")  # the override names of the horizon
+ALLOWED_OVERRIDES = frozenset({"duration", *HORIZON_KEYS})  # a shorter run, another horizon: still the problem
+ACADOS_RTI, ACADOS_SQP = "acados-rti", "acados-sqp"  # prefixes of the peer's variants
+CONFIDENCE = 0.95  # coverage of the interval for the median per-repeat ratio
+MIN_REPEATS = 6  # the fewest repeats whose range covers the median with >= 95 %
 LIMITS = {"rti_N5": 1.0, "rti_N20": 1.5, "rti_N40": 1.5, "sqp": 1.2, "core": 1.5, "setup_N40": 30.0, "ipopt": 3.0}
-SENSE = {"ipopt": ">="}             # every other target is "<="
-TITLES = {   # target id -> what is measured
+SENSE = {"ipopt": ">="}  # every other target is "<="
+TITLES = {  # target id -> what is measured
     "rti_N5": "fastest RTI whole step / best acados RTI time_tot, N = 5",
     "rti_N20": "fastest RTI whole step / best acados RTI time_tot, N = 20",
     "rti_N40": "fastest RTI whole step / best acados RTI time_tot, N = 40",
@@ -68,8 +69,11 @@ IPOPT_LADDER = (
     ("ipopt-plain-cold", "start: cold (x0 held, zero thrust) every step", ()),
     ("ipopt-plain", "warm start: the shifted previous solution (primal)", ("options.warm_start",)),
     ("ipopt-plain-adaptive-mu", "mu strategy: monotone -> adaptive", ("native.mu_strategy",)),
-    ("ipopt-interp", "warm start: duals too (warm_start_init_point = yes); max_iter 3000 -> 200, a cap",
-     ("options.warm_start", "native.warm_start_init_point", "native.max_iter")),
+    (
+        "ipopt-interp",
+        "warm start: duals too (warm_start_init_point = yes); max_iter 3000 -> 200, a cap",
+        ("options.warm_start", "native.warm_start_init_point", "native.max_iter"),
+    ),
     ("ipopt", "compiled derivatives (generated C callbacks)", ("options.compiled",)),
 )
 
@@ -86,14 +90,14 @@ class NotPaired(ValueError):
 class Paired:
     """Per-repeat ratios a / b and their summary."""
 
-    ratios: list                       # in repeat order
+    ratios: list  # in repeat order
     repeats: list
     median: float
-    lo: float                          # range
+    lo: float  # range
     hi: float
-    ci: tuple | None                   # 95 % interval for the median; None: too few repeats
-    coverage: float                    # of ci, or of the range when ci is None
-    gap_s: float | None = None         # largest |started_at(a) - started_at(b)| over the pairs [s]
+    ci: tuple | None  # 95 % interval for the median; None: too few repeats
+    coverage: float  # of ci, or of the range when ci is None
+    gap_s: float | None = None  # largest |started_at(a) - started_at(b)| over the pairs [s]
 
 
 @dataclass
@@ -103,11 +107,11 @@ class Target:
     tid: str
     name: str
     limit: str
-    verdict: str = ""                  # shown | missed | not shown | not measured: <why>
+    verdict: str = ""  # shown | missed | not shown | not measured: <why>
     measured: str = "-"
     stats: Paired | None = None
-    value: float | None = None         # set-up target: the one measurement
-    decided_after: int | None = None   # the repeats after which the verdict no longer changed
+    value: float | None = None  # set-up target: the one measurement
+    decided_after: int | None = None  # the repeats after which the verdict no longer changed
     run_id: str | None = None
     note: str = ""
 
@@ -123,19 +127,20 @@ def median_interval(x, confidence: float = CONFIDENCE) -> tuple[tuple | None, fl
         return None, 0.0
     best = None
     for k in range(1, n // 2 + 1):
-        cov = 1.0 - 2.0 * sum(comb(n, i) for i in range(k)) / 2.0 ** n
+        cov = 1.0 - 2.0 * sum(comb(n, i) for i in range(k)) / 2.0**n
         if cov >= confidence:
             best = (k, cov)
     if best is None:
-        return None, (1.0 - 2.0 / 2.0 ** n) if n > 1 else 0.0
+        return None, (1.0 - 2.0 / 2.0**n) if n > 1 else 0.0
     k, cov = best
     return (xs[k - 1], xs[n - k]), cov
 
 
 def summarize(ratios: list, repeats: list, gap_s=None) -> Paired:
     ci, cov = median_interval(ratios)
-    return Paired(list(ratios), list(repeats), float(np.median(ratios)), float(min(ratios)), float(max(ratios)),
-                  ci, cov, gap_s)
+    return Paired(
+        list(ratios), list(repeats), float(np.median(ratios)), float(min(ratios)), float(max(ratios)), ci, cov, gap_s
+    )
 
 
 def decide(stats: Paired, limit: float, sense: str = "<=") -> str:
@@ -156,7 +161,7 @@ def decided_after(ratios: list, limit: float, sense: str = "<=") -> int | None:
     if final == "not shown":
         return None
     k = n
-    while k - 1 >= 1 and decide(summarize(ratios[:k - 1], list(range(k - 1))), limit, sense) == final:
+    while k - 1 >= 1 and decide(summarize(ratios[: k - 1], list(range(k - 1))), limit, sense) == final:
         k -= 1
     return k
 
@@ -173,8 +178,9 @@ def pair_rows(rows_a: list[dict], rows_b: list[dict]) -> list[tuple]:
     are not all of one run_id or a side has a repeat twice: a ratio is never formed across runs."""
     runs = {r.get("run_id") for r in rows_a + rows_b}
     if len(runs) != 1 or None in runs:
-        raise NotPaired(f"rows of {len(runs)} run id(s) ({', '.join(sorted(map(str, runs)))}): only rows of "
-                        "one run are paired")
+        raise NotPaired(
+            f"rows of {len(runs)} run id(s) ({', '.join(sorted(map(str, runs)))}): only rows of one run are paired"
+        )
     sides = []
     for rows in (rows_a, rows_b):
         d = {}
@@ -254,8 +260,10 @@ class RunView:
         d = [r for r in g if r.get("run_status") == "done"]
         if not d:
             r = g[-1]
-            raise NotMeasured(f"{solver} at N = {N} is {r.get('run_status')} in run {self.run_id}"
-                              + (f" ({(r.get('error') or '')[:160]})" if r.get("error") else ""))
+            raise NotMeasured(
+                f"{solver} at N = {N} is {r.get('run_status')} in run {self.run_id}"
+                + (f" ({(r.get('error') or '')[:160]})" if r.get("error") else "")
+            )
         return d
 
     def median(self, solver: str, N: int, col: str) -> float:
@@ -274,7 +282,8 @@ class RunView:
         except NotMeasured:
             return False
         return len(d) == len(self.rows(solver, N)) and all(
-            (r.get("failures") or 0) == 0 and r.get(col) is not None for r in d)
+            (r.get("failures") or 0) == 0 and r.get(col) is not None for r in d
+        )
 
     def fastest(self, prefix: str, N: int, col: str, peer: bool = False, admit=None) -> tuple[str, float]:
         """(preset, median over repeats of ``col`` [ms]) of the fastest clean preset named ``prefix*`` at N
@@ -307,8 +316,12 @@ def _verdicts(crosschecks: list[dict]) -> dict:
     """(preset, N) -> its latest cross-check row at M = 20 (no duration override preferred)."""
     out: dict = {}
     for x in crosschecks:
-        if x.get("problem") != PROBLEM or x.get("controller") != CONTROLLER or x.get("support_size") != M_AT \
-                or (x.get("condition") or "ideal") != "ideal":
+        if (
+            x.get("problem") != PROBLEM
+            or x.get("controller") != CONTROLLER
+            or x.get("support_size") != M_AT
+            or (x.get("condition") or "ideal") != "ideal"
+        ):
             continue
         N = horizon_of(x.get("overrides"))
         if N is None:
@@ -325,6 +338,7 @@ def _admit(xc: dict, N: int, ok: tuple):
     def f(s):
         v = (xc.get((s, N)) or {}).get("verdict")
         return None if v in ok else f"cross-check {v or 'not run'} (needs {' or '.join(ok)})"
+
     return f
 
 
@@ -338,8 +352,10 @@ def _judge(t: Target, stats: Paired) -> Target:
     t.verdict = decide(stats, lim, sense)
     t.decided_after = decided_after(stats.ratios, lim, sense)
     if stats.ci is None:
-        t.note = (f"{len(stats.ratios)} paired repeat(s): too few for a {100 * CONFIDENCE:.0f} % interval "
-                  f"(at least {MIN_REPEATS})")
+        t.note = (
+            f"{len(stats.ratios)} paired repeat(s): too few for a {100 * CONFIDENCE:.0f} % interval "
+            f"(at least {MIN_REPEATS})"
+        )
     return t
 
 
@@ -375,11 +391,16 @@ def t_sqp(v: RunView, xc: dict) -> Target:
     N = N_DEFAULT
     s, med = v.fastest("sqp-", N, "solve_time_ms_median", admit=_admit(xc, N, ("pass",)))
     a, amed = v.fastest(ACADOS_SQP, N, "peer_solve_ms_median", peer=True, admit=_admit(xc, N, ("pass",)))
-    its = [f"{p} {np.median([r['iterations_median'] for r in v.done(p, N) if r.get('iterations_median') is not None]):.1f}"
-           for p in (s, a) if any(r.get("iterations_median") is not None for r in v.done(p, N))]
-    t.measured = f"{s} {_ms(med)} / {a} time_tot {_ms(amed)}" + (f"; iterations (median) {', '.join(its)}" if its else "")
+    its = [
+        f"{p} {np.median([r['iterations_median'] for r in v.done(p, N) if r.get('iterations_median') is not None]):.1f}"
+        for p in (s, a)
+        if any(r.get("iterations_median") is not None for r in v.done(p, N))
+    ]
+    t.measured = f"{s} {_ms(med)} / {a} time_tot {_ms(amed)}" + (
+        f"; iterations (median) {', '.join(its)}" if its else ""
+    )
     st: dict = {}
-    for r in v.done(a, N):   # the peer's iteration limits are facts the reader sees
+    for r in v.done(a, N):  # the peer's iteration limits are facts the reader sees
         try:
             for k, n in json.loads(r.get("statuses") or "{}").items():
                 st[k] = st.get(k, 0) + n
@@ -387,8 +408,11 @@ def t_sqp(v: RunView, xc: dict) -> Target:
             pass
     _judge(t, paired_ratio(v.done(s, N), v.done(a, N), "solve_time_ms_median", "peer_solve_ms_median"))
     if st and set(st) != {"optimal"}:
-        t.note = (t.note + "; " if t.note else "") + f"{a} step statuses: " + ", ".join(
-            f"{k} {n}" for k, n in sorted(st.items()))
+        t.note = (
+            (t.note + "; " if t.note else "")
+            + f"{a} step statuses: "
+            + ", ".join(f"{k} {n}" for k, n in sorted(st.items()))
+        )
     return t
 
 
@@ -418,8 +442,10 @@ def t_setup_N40(v: RunView, xc: dict) -> Target:
     miss = [r for r in v.done(s, N) if r.get("compile_cache") == "miss" and r.get("setup_s") is not None]
     if not miss:
         have = sorted({str(r.get("compile_cache") or r.get("compile_reason") or "-") for r in v.done(s, N)})
-        raise NotMeasured(f"no {s} row at N = {N} in run {v.run_id} missed the compile cache ({', '.join(have)}; "
-                          "bench into a fresh --out with compile_cache = \"private\")")
+        raise NotMeasured(
+            f"no {s} row at N = {N} in run {v.run_id} missed the compile cache ({', '.join(have)}; "
+            'bench into a fresh --out with compile_cache = "private")'
+        )
     r = max(miss, key=lambda r: r["setup_s"])
     t.value = float(r["setup_s"])
     t.measured = f"{s}: {t.value:.2f} s (compile {r.get('compile_s') or 0.0:.2f} s; one cold set-up per store)"
@@ -433,15 +459,24 @@ def t_ipopt(v: RunView, xc: dict) -> Target:
     N = N_DEFAULT
     plain, fast = v.median("ipopt-plain", N, "solve_time_ms_median"), v.median("ipopt", N, "solve_time_ms_median")
     t.measured = f"ipopt-plain {_ms(plain)} / ipopt {_ms(fast)}"
-    _judge(t, paired_ratio(v.done("ipopt-plain", N), v.done("ipopt", N), "solve_time_ms_median", "solve_time_ms_median"))
+    _judge(
+        t, paired_ratio(v.done("ipopt-plain", N), v.done("ipopt", N), "solve_time_ms_median", "solve_time_ms_median")
+    )
     x = xc.get(("ipopt-plain", N))
     if x is not None and x.get("verdict") != "pass":
         t.note = (t.note + "; " if t.note else "") + f"ipopt-plain cross-check against ipopt: {x.get('verdict')}"
     return t
 
 
-TARGETS = (("rti_N5", t_rti_N5), ("rti_N20", t_rti_N20), ("rti_N40", t_rti_N40), ("sqp", t_sqp),
-           ("core", t_core), ("setup_N40", t_setup_N40), ("ipopt", t_ipopt))
+TARGETS = (
+    ("rti_N5", t_rti_N5),
+    ("rti_N20", t_rti_N20),
+    ("rti_N40", t_rti_N40),
+    ("sqp", t_sqp),
+    ("core", t_core),
+    ("setup_N40", t_setup_N40),
+    ("ipopt", t_ipopt),
+)
 
 
 @dataclass
@@ -449,7 +484,7 @@ class Rung:
     preset: str
     what: str
     median_ms: float | None = None
-    stats: Paired | None = None        # the rung above / this one, paired
+    stats: Paired | None = None  # the rung above / this one, paired
     why: str = ""
 
 
@@ -457,7 +492,7 @@ class Rung:
 class Ladder:
     run_id: str | None
     rungs: list = field(default_factory=list)
-    total: Paired | None = None        # ipopt-plain / ipopt
+    total: Paired | None = None  # ipopt-plain / ipopt
 
 
 def ipopt_ladder(views: list[RunView]) -> Ladder | None:
@@ -475,15 +510,17 @@ def ipopt_ladder(views: list[RunView]) -> Ladder | None:
             try:
                 rg.median_ms = v.median(name, N, "solve_time_ms_median")
                 if prev is not None:
-                    rg.stats = paired_ratio(v.done(prev, N), v.done(name, N), "solve_time_ms_median",
-                                            "solve_time_ms_median")
+                    rg.stats = paired_ratio(
+                        v.done(prev, N), v.done(name, N), "solve_time_ms_median", "solve_time_ms_median"
+                    )
             except NotMeasured as exc:
                 rg.why = str(exc)
             lad.rungs.append(rg)
             prev = name
         try:
-            lad.total = paired_ratio(v.done("ipopt-plain", N), v.done("ipopt", N), "solve_time_ms_median",
-                                     "solve_time_ms_median")
+            lad.total = paired_ratio(
+                v.done("ipopt-plain", N), v.done("ipopt", N), "solve_time_ms_median", "solve_time_ms_median"
+            )
         except NotMeasured:
             pass
         return lad
@@ -493,9 +530,17 @@ def ipopt_ladder(views: list[RunView]) -> Ladder | None:
 def relevant(rows: list[dict]) -> list[dict]:
     """The rows of the targets' configuration (offline GP-MPC on lemniscate at M = 20; overrides: duration,
     horizon)."""
-    return [r for r in rows if r.get("problem") == PROBLEM and r.get("controller") == CONTROLLER
-            and r.get("support_size") == M_AT and (r.get("condition") or "ideal") == "ideal" and r.get("run_id")
-            and not r.get("rt_policy") and _overrides(r.get("overrides")) is not None]
+    return [
+        r
+        for r in rows
+        if r.get("problem") == PROBLEM
+        and r.get("controller") == CONTROLLER
+        and r.get("support_size") == M_AT
+        and (r.get("condition") or "ideal") == "ideal"
+        and r.get("run_id")
+        and not r.get("rt_policy")
+        and _overrides(r.get("overrides")) is not None
+    ]
 
 
 def speed_targets(rows: list[dict], crosschecks: list[dict]) -> dict | None:
@@ -517,26 +562,35 @@ def speed_targets(rows: list[dict], crosschecks: list[dict]) -> dict | None:
     out = []
     for tid, fn in TARGETS:
         first_why, got = None, None
-        for v in views:      # latest run first: the first run that gives the target
+        for v in views:  # latest run first: the first run that gives the target
             try:
                 got = fn(v, xc)
                 got.run_id = v.run_id
                 break
             except (NotMeasured, NotPaired) as exc:
                 first_why = first_why or str(exc)
-        out.append(got if got is not None else Target(tid, TITLES[tid], _new(tid).limit,
-                                                      verdict=f"not measured: {first_why}"))
+        out.append(
+            got if got is not None else Target(tid, TITLES[tid], _new(tid).limit, verdict=f"not measured: {first_why}")
+        )
     facts = {}
-    for v in views:   # how the run's rows were timed: the targets need timed cells, several repeats
+    for v in views:  # how the run's rows were timed: the targets need timed cells, several repeats
         rs = [r for g in v.cfg.values() for r in g]
         timed = sum(1 for r in rs if r.get("timed"))
         cores = sorted({r.get("cores") for r in rs if r.get("cores") is not None})
         reps = sorted({r.get("repeat") for r in rs if r.get("repeat") is not None})
-        facts[v.run_id] = (f"{'timed' if timed == len(rs) else f'{timed} of {len(rs)} rows timed'}, "
-                           f"{'/'.join(map(str, cores)) or '?'} core(s), {len(reps)} repeat(s)"
-                           + (f", duration {v.duration:g} s" if v.duration is not None else ""))
-    return {"runs": runs, "run_facts": facts, "targets": out, "ladder": ipopt_ladder(views), "views": views,
-            "verdicts": xc}
+        facts[v.run_id] = (
+            f"{'timed' if timed == len(rs) else f'{timed} of {len(rs)} rows timed'}, "
+            f"{'/'.join(map(str, cores)) or '?'} core(s), {len(reps)} repeat(s)"
+            + (f", duration {v.duration:g} s" if v.duration is not None else "")
+        )
+    return {
+        "runs": runs,
+        "run_facts": facts,
+        "targets": out,
+        "ladder": ipopt_ladder(views),
+        "views": views,
+        "verdicts": xc,
+    }
 
 
 # ---- the report section (registered with the harness report, which never imports studies) ----------
@@ -560,22 +614,29 @@ def section_speed_targets(ctx) -> list[str]:
     res = speed_targets(rows, ctx.store.crosschecks)
     if res is None:
         return []
-    out = ["## Speed targets", "",
-           f"`{CONTROLLER}` on `{PROBLEM}`, M = {M_AT}, N = {N_DEFAULT} unless the target says otherwise. "
-           "Every ratio is paired: per repeat, the per-step median (k >= 1) of one cell over that of the cell it is "
-           "compared with, both of the same run and repeat (the bench runs them back to back, the preset order "
-           "rotated each repeat); the table gives the median of these per-repeat ratios, their range and a "
-           f"distribution-free {100 * CONFIDENCE:.0f} % interval for that median (order statistics; at least "
-           f"{MIN_REPEATS} repeats). **shown**: the interval lies within the limit; **missed**: it lies beyond "
-           "it; **not shown**: it straddles the limit, or too few repeats. mpcbench times are the whole "
-           "controller step (x_k in, u_k out: `solve_time_ms_median`); **acados times are its own `time_tot`** "
-           "(`peer_solve_ms_median`) unless a column says otherwise. Fastest RTI = the fastest `rti-*` preset "
-           "with no failed step; fastest converged SQP = the fastest `sqp-*` preset whose cross-check passes; best "
-           f"acados variant = the fastest `{ACADOS_RTI}*` / `{ACADOS_SQP}*` preset with no failed step and a "
-           "cross-check pass (RTI: or reported); fastest and best by the median over the run's repeats, named "
-           "in the table. Each target comes from one run (the latest whose rows give it).", ""]
-    out.append("Runs with rows of this configuration (latest first): " + ", ".join(
-        f"{rid} ({res['run_facts'][rid]})" for rid in res["runs"]) + ".")
+    out = [
+        "## Speed targets",
+        "",
+        f"`{CONTROLLER}` on `{PROBLEM}`, M = {M_AT}, N = {N_DEFAULT} unless the target says otherwise. "
+        "Every ratio is paired: per repeat, the per-step median (k >= 1) of one cell over that of the cell it is "
+        "compared with, both of the same run and repeat (the bench runs them back to back, the preset order "
+        "rotated each repeat); the table gives the median of these per-repeat ratios, their range and a "
+        f"distribution-free {100 * CONFIDENCE:.0f} % interval for that median (order statistics; at least "
+        f"{MIN_REPEATS} repeats). **shown**: the interval lies within the limit; **missed**: it lies beyond "
+        "it; **not shown**: it straddles the limit, or too few repeats. mpcbench times are the whole "
+        "controller step (x_k in, u_k out: `solve_time_ms_median`); **acados times are its own `time_tot`** "
+        "(`peer_solve_ms_median`) unless a column says otherwise. Fastest RTI = the fastest `rti-*` preset "
+        "with no failed step; fastest converged SQP = the fastest `sqp-*` preset whose cross-check passes; best "
+        f"acados variant = the fastest `{ACADOS_RTI}*` / `{ACADOS_SQP}*` preset with no failed step and a "
+        "cross-check pass (RTI: or reported); fastest and best by the median over the run's repeats, named "
+        "in the table. Each target comes from one run (the latest whose rows give it).",
+        "",
+    ]
+    out.append(
+        "Runs with rows of this configuration (latest first): "
+        + ", ".join(f"{rid} ({res['run_facts'][rid]})" for rid in res["runs"])
+        + "."
+    )
     out.append("")
     trs = []
     for t in res["targets"]:
@@ -587,10 +648,24 @@ def section_speed_targets(ctx) -> list[str]:
             dec = "-"
         gap = f"{t.stats.gap_s:.0f}" if t.stats is not None and t.stats.gap_s is not None else "-"
         trs.append([t.name, t.measured] + cells + [dec, gap, t.limit, t.verdict, t.run_id or "-"])
-    out += titled_table("Targets (per-repeat paired ratios; decided = the repeats after which the verdict no "
-                        "longer changed; gap = the largest time between the start of paired cells, in s):",
-                        ["target", "measured", "median ratio", "range", "95 % interval", "repeats", "decided",
-                         "gap [s]", "limit", "verdict", "run"], trs)
+    out += titled_table(
+        "Targets (per-repeat paired ratios; decided = the repeats after which the verdict no "
+        "longer changed; gap = the largest time between the start of paired cells, in s):",
+        [
+            "target",
+            "measured",
+            "median ratio",
+            "range",
+            "95 % interval",
+            "repeats",
+            "decided",
+            "gap [s]",
+            "limit",
+            "verdict",
+            "run",
+        ],
+        trs,
+    )
     notes = [f"- {t.name}: {t.note}" for t in res["targets"] if t.note]
     if notes:
         out += notes + [""]
@@ -599,72 +674,143 @@ def section_speed_targets(ctx) -> list[str]:
         lr = []
         for g in lad.rungs:
             lr.append([g.preset, g.what, _ms_text(g.median_ms)] + _paired_cells(g.stats) + [g.why or "-"])
-        out += titled_table(f"From ipopt-plain to ipopt, one factor per rung (N = {N_DEFAULT}, run {lad.run_id}; "
-                            "ratio = the rung above / this rung, paired per repeat; whole step medians over the "
-                            "repeats):", ["preset", "changes", "whole step", "ratio (median)", "range",
-                                          "95 % interval", "repeats", "not measured"], lr)
+        out += titled_table(
+            f"From ipopt-plain to ipopt, one factor per rung (N = {N_DEFAULT}, run {lad.run_id}; "
+            "ratio = the rung above / this rung, paired per repeat; whole step medians over the "
+            "repeats):",
+            ["preset", "changes", "whole step", "ratio (median)", "range", "95 % interval", "repeats", "not measured"],
+            lr,
+        )
         if lad.total is not None:
             c = _paired_cells(lad.total)
-            out += [f"ipopt-plain / ipopt (the product of the rungs from ipopt-plain down): median {c[0]}, range "
-                    f"{c[1]}, interval {c[2]}, {c[3]} repeats.", ""]
+            out += [
+                f"ipopt-plain / ipopt (the product of the rungs from ipopt-plain down): median {c[0]}, range "
+                f"{c[1]}, interval {c[2]}, {c[3]} repeats.",
+                "",
+            ]
     # the times behind the targets, each acados time labelled
     tr = []
     for v in res["views"][:1]:
         for (solver, N), g in sorted(v.cfg.items(), key=lambda kv: (kv[0][1] or 0, kv[0][0])):
             d = [r for r in g if r.get("run_status") == "done"]
             peer = solver.startswith("acados-")
+
             def med(col, d=d):
                 vals = [r[col] for r in d if r.get(col) is not None]
                 return _ms_text(float(np.median(vals)) if vals else None)
+
             xc = (res["verdicts"].get((solver, N)) or {}).get("verdict") or "-"
-            tr.append([solver, N, f"{len(d)}/{len(g)}", "-" if peer else med("solve_time_ms_median"),
-                       med("peer_solve_ms_median") if peer else "-", med("peer_step_ms_median") if peer else "-",
-                       med("solve_time_ms_median") if peer else "-",
-                       "-" if peer else _ms_text(float(np.median([c for c in map(core_ms, d) if c is not None]))
-                                                 if any(core_ms(r) is not None for r in d) else None), xc])
+            tr.append(
+                [
+                    solver,
+                    N,
+                    f"{len(d)}/{len(g)}",
+                    "-" if peer else med("solve_time_ms_median"),
+                    med("peer_solve_ms_median") if peer else "-",
+                    med("peer_step_ms_median") if peer else "-",
+                    med("solve_time_ms_median") if peer else "-",
+                    "-"
+                    if peer
+                    else _ms_text(
+                        float(np.median([c for c in map(core_ms, d) if c is not None]))
+                        if any(core_ms(r) is not None for r in d)
+                        else None
+                    ),
+                    xc,
+                ]
+            )
         if tr:
-            out += titled_table(f"Times behind the targets (run {v.run_id}; medians over the repeats of the per-step "
-                                "medians): whole step = mpcbench's controller step; acados time_tot = acados' own "
-                                "solve time; acados worker step = time_tot plus setting and getting through its "
-                                "Python interface in the worker; acados pipe-inclusive = the controller step in the "
-                                "cell, pipe, pickling and residuals included (never compared with a whole step):",
-                                ["preset", "N", "done", "whole step", "acados time_tot", "acados worker step",
-                                 "acados pipe-inclusive", "C core", "cross-check"], tr)
+            out += titled_table(
+                f"Times behind the targets (run {v.run_id}; medians over the repeats of the per-step "
+                "medians): whole step = mpcbench's controller step; acados time_tot = acados' own "
+                "solve time; acados worker step = time_tot plus setting and getting through its "
+                "Python interface in the worker; acados pipe-inclusive = the controller step in the "
+                "cell, pipe, pickling and residuals included (never compared with a whole step):",
+                [
+                    "preset",
+                    "N",
+                    "done",
+                    "whole step",
+                    "acados time_tot",
+                    "acados worker step",
+                    "acados pipe-inclusive",
+                    "C core",
+                    "cross-check",
+                ],
+                tr,
+            )
     groups: dict = {}
     for r in ctx.done:
-        if r["problem"] == PROBLEM and r["controller"] == CONTROLLER and r.get("solver") \
-                and (r.get("condition") or "ideal") == "ideal":
+        if (
+            r["problem"] == PROBLEM
+            and r["controller"] == CONTROLLER
+            and r.get("solver")
+            and (r.get("condition") or "ideal") == "ideal"
+        ):
             groups.setdefault((r["solver"], r.get("support_size") or 0, r.get("overrides") or "{}"), []).append(r)
     crow = []
     for (solver, M, ov), g in sorted(groups.items()):
         caches = sorted({r.get("compile_cache") for r in g if r.get("compile_cache")})
-        crow.append([solver, dash(M), ov_text(ov) or "-", len(g), compiled_text(g), ", ".join(caches) or "-",
-                     fmt_num(max((r["compile_s"] for r in g if r.get("compiled") and r.get("compile_s") is not None),
-                                 default=None), ".2f"),
-                     fmt_num(max((r["setup_s"] for r in g if r.get("setup_s") is not None), default=None), ".2f"),
-                     fmt_num(max((r["setup_warm_s"] for r in g if r.get("setup_warm_s") is not None), default=None),
-                             ".2f"),
-                     "; ".join(sorted({r["compile_reason"] for r in g if r.get("compile_reason")}))[:120] or "-"])
+        crow.append(
+            [
+                solver,
+                dash(M),
+                ov_text(ov) or "-",
+                len(g),
+                compiled_text(g),
+                ", ".join(caches) or "-",
+                fmt_num(
+                    max(
+                        (r["compile_s"] for r in g if r.get("compiled") and r.get("compile_s") is not None),
+                        default=None,
+                    ),
+                    ".2f",
+                ),
+                fmt_num(max((r["setup_s"] for r in g if r.get("setup_s") is not None), default=None), ".2f"),
+                fmt_num(max((r["setup_warm_s"] for r in g if r.get("setup_warm_s") is not None), default=None), ".2f"),
+                "; ".join(sorted({r["compile_reason"] for r in g if r.get("compile_reason")}))[:120] or "-",
+            ]
+        )
     if any(r.get("compiled") is not None for g in groups.values() for r in g):
-        out += titled_table(f"Compiled hot path of `{CONTROLLER}` on `{PROBLEM}` (last row per key; cache: hit | "
-                            "miss in the compile cache; compile, set-up and warm set-up: max over the cells, in s):",
-                            ["preset", "M", "overrides", "cells", "compiled", "cache", "compile [s]", "set-up [s]",
-                             "warm set-up [s]", "why not compiled"], crow)
+        out += titled_table(
+            f"Compiled hot path of `{CONTROLLER}` on `{PROBLEM}` (last row per key; cache: hit | "
+            "miss in the compile cache; compile, set-up and warm set-up: max over the cells, in s):",
+            [
+                "preset",
+                "M",
+                "overrides",
+                "cells",
+                "compiled",
+                "cache",
+                "compile [s]",
+                "set-up [s]",
+                "warm set-up [s]",
+                "why not compiled",
+            ],
+            crow,
+        )
     fits = []
     for g in groups.values():
         for r in g:
-            v = ((((ctx.store.run_json(r) or {}).get("settings") or {}).get("controller") or {}).get("gp") or {}) \
-                .get("hyper_fit_s")
+            v = ((((ctx.store.run_json(r) or {}).get("settings") or {}).get("controller") or {}).get("gp") or {}).get(
+                "hyper_fit_s"
+            )
             if isinstance(v, (int, float)):
                 fits.append(float(v))
     if fits:
-        out += [f"GP hyperparameter fit inside `setup_s` (run JSONs, settings.controller.gp.hyper_fit_s): median "
-                f"{float(np.median(fits)):.2f} s, max {max(fits):.2f} s over {len(fits)} cell(s); `setup_warm_s` "
-                "reuses the fit of its process, so it measures the OCP, the backend and loading the compiled code.", ""]
+        out += [
+            f"GP hyperparameter fit inside `setup_s` (run JSONs, settings.controller.gp.hyper_fit_s): median "
+            f"{float(np.median(fits)):.2f} s, max {max(fits):.2f} s over {len(fits)} cell(s); `setup_warm_s` "
+            "reuses the fit of its process, so it measures the OCP, the backend and loading the compiled code.",
+            "",
+        ]
     dirs = sorted({r.get("compile_cache_dir") for r in ctx.done if r.get("compile_cache_dir")})
     if dirs:
-        out += ["Compile cache directory of these rows (a suite with compile_cache = \"private\" uses STORE/"
-                f"{PRIVATE_CACHE_DIR}, as it was when the bench ran): " + "; ".join(f"`{d}`" for d in dirs) + ".", ""]
+        out += [
+            'Compile cache directory of these rows (a suite with compile_cache = "private" uses STORE/'
+            f"{PRIVATE_CACHE_DIR}, as it was when the bench ran): " + "; ".join(f"`{d}`" for d in dirs) + ".",
+            "",
+        ]
     return out
 
 

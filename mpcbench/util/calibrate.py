@@ -19,6 +19,7 @@ The same workload, three timings, is the busy-machine probe a timed cell runs be
 after itself (`mpcbench.util.machine.load_reading`), compared with the reference value
 stored in the store's ``machine.json`` (``calibration``).
 """
+
 from __future__ import annotations
 
 import json
@@ -28,7 +29,9 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 WORKLOAD = "casadi rk4+jacobian x100, dense KKT 52x52 x60, numpy glue x300 (v1)"
-USER_FILE_ENV = "MPCBENCH_CALIBRATION"   # path of the user's calibration file (default ~/.config/mpcbench/calibration.json)
+USER_FILE_ENV = (
+    "MPCBENCH_CALIBRATION"  # path of the user's calibration file (default ~/.config/mpcbench/calibration.json)
+)
 
 _BUILT: dict = {}
 
@@ -39,6 +42,7 @@ def _build():
     import casadi as ca
     import numpy as np
     from mpcbench.model.vehicle import make_vehicle, rk4
+
     veh = make_vehicle("auv")
     x, u = ca.SX.sym("x", veh.nx), ca.SX.sym("u", veh.nu)
     xn = rk4(veh.f_nominal, x, u, 0.05)
@@ -59,6 +63,7 @@ def _build():
 def workload_ms() -> float:
     """One timing of the workload [ms] (built once per process, outside the timing)."""
     import numpy as np
+
     b = _build()
     f, J, H, Aeq, g, beq, x0, u0 = b["f"], b["J"], b["H"], b["Aeq"], b["g"], b["b"], b["x0"], b["u0"]
     m = Aeq.shape[0]
@@ -85,10 +90,17 @@ def measure(repeats: int = 21) -> dict:
     import statistics
 
     from mpcbench.util.machine import cpu_name
-    workload_ms()   # first call: imports and CasADi's first evaluation, not timed
+
+    workload_ms()  # first call: imports and CasADi's first evaluation, not timed
     ts = [workload_ms() for _ in range(repeats)]
-    return {"value_ms": min(ts), "median_ms": statistics.median(ts), "repeats": repeats, "workload": WORKLOAD,
-            "measured_at": datetime.now(timezone.utc).isoformat(timespec="seconds"), "cpu": cpu_name()}
+    return {
+        "value_ms": min(ts),
+        "median_ms": statistics.median(ts),
+        "repeats": repeats,
+        "workload": WORKLOAD,
+        "measured_at": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "cpu": cpu_name(),
+    }
 
 
 def probe_ms(n: int = 3) -> float:

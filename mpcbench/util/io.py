@@ -4,6 +4,7 @@ Every writer goes through `atomic_path`: the content is written to ``NAME.partPI
 the target and moved into place with `os.replace`, so a reader sees the old file or the new
 one, never a partial one.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -40,7 +41,9 @@ def atomic_path(path):
     on success it replaces ``path``, on error it is removed. Parent directories are created."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f"{path.name}.part{os.getpid()}{path.suffix}")   # per process: concurrent writers never share it
+    tmp = path.with_name(
+        f"{path.name}.part{os.getpid()}{path.suffix}"
+    )  # per process: concurrent writers never share it
     try:
         yield tmp
         os.replace(tmp, path)
@@ -65,6 +68,7 @@ def inside(path, root, what: str) -> Path:
     """``path`` (relative to ``root`` unless absolute) resolved, after checking that it stays inside the
     resolved ``root`` (symbolic links followed); a `UserError` naming ``what`` otherwise."""
     from mpcbench.errors import UserError
+
     base = Path(root).resolve()
     p = Path(path)
     full = (p if p.is_absolute() else Path(root) / p).resolve()
@@ -79,13 +83,15 @@ def open_nofollow(path, flags: int, mode: int = 0o644, what: str | None = None) 
     import stat
 
     from mpcbench.errors import UserError
+
     label = what or str(path)
     try:
         fd = os.open(path, flags | os.O_NOFOLLOW | getattr(os, "O_CLOEXEC", 0), mode)
     except OSError as exc:
         if exc.errno == errno.ELOOP:
-            raise UserError(f"{label}: expected a regular file, got a symbolic link ({path}); it is not followed"
-                            ) from None
+            raise UserError(
+                f"{label}: expected a regular file, got a symbolic link ({path}); it is not followed"
+            ) from None
         if exc.errno == errno.EISDIR:
             raise UserError(f"{label}: expected a regular file, got the directory {path}") from None
         raise UserError(f"{label}: expected a file that can be opened, got {path} ({exc.strerror or exc})") from None
@@ -102,8 +108,9 @@ def write_text(path, text: str, *, durable: bool = False) -> None:
         if tmp.is_symlink():
             tmp.unlink()
         try:
-            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_NOFOLLOW | getattr(os, "O_CLOEXEC", 0),
-                         0o644)
+            fd = os.open(
+                tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_NOFOLLOW | getattr(os, "O_CLOEXEC", 0), 0o644
+            )
         except IsADirectoryError:
             raise OSError(errno.EISDIR, "a directory is in the way", str(tmp)) from None
         with open(fd, "w", encoding="utf-8", newline="") as fh:
@@ -133,6 +140,7 @@ def check_writable(path, what: str, *, directory: bool = False) -> None:
     import tempfile
 
     from mpcbench.errors import UserError
+
     p = Path(path)
     if p.exists():
         if directory and not p.is_dir():

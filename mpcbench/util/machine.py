@@ -1,4 +1,5 @@
 """Machine and version facts recorded with every result."""
+
 from __future__ import annotations
 
 import os
@@ -16,8 +17,8 @@ def cpu_name() -> str:
     return platform.processor() or platform.machine()
 
 
-THREAD_COUNT_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")   # pinned to 1 in a timed cell
-THREAD_VARS = THREAD_COUNT_VARS + ("OMP_DYNAMIC",)   # the thread settings a record shows
+THREAD_COUNT_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")  # pinned to 1 in a timed cell
+THREAD_VARS = THREAD_COUNT_VARS + ("OMP_DYNAMIC",)  # the thread settings a record shows
 LIMITED_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
@@ -35,8 +36,9 @@ def limit_threads(n: int = 1, force: bool = False) -> dict:
     if force and "numpy" in sys.modules:
         try:
             from threadpoolctl import threadpool_limits
+
             threadpool_limits(limits=n)
-        except ImportError:   # threadpoolctl is optional: the variables still hold for new processes
+        except ImportError:  # threadpoolctl is optional: the variables still hold for new processes
             pass
     return {var: os.environ[var] for var in LIMITED_VARS}
 
@@ -44,10 +46,15 @@ def limit_threads(n: int = 1, force: bool = False) -> dict:
 def machine_info() -> dict:
     try:
         aff = sorted(os.sched_getaffinity(0))
-    except AttributeError:   # pragma: no cover
+    except AttributeError:  # pragma: no cover
         aff = None
-    return {"cpu": cpu_name(), "cores": os.cpu_count(), "affinity": aff,
-            "threads": {k: os.environ.get(k) for k in THREAD_VARS}, "platform": platform.platform()}
+    return {
+        "cpu": cpu_name(),
+        "cores": os.cpu_count(),
+        "affinity": aff,
+        "threads": {k: os.environ.get(k) for k in THREAD_VARS},
+        "platform": platform.platform(),
+    }
 
 
 def versions(extra: dict | None = None) -> dict:
@@ -56,16 +63,22 @@ def versions(extra: dict | None = None) -> dict:
     import scipy
 
     from mpcbench import __version__
-    out = {"mpcbench": __version__, "python": sys.version.split()[0], "casadi": casadi.__version__,
-           "numpy": numpy.__version__, "scipy": scipy.__version__}
+
+    out = {
+        "mpcbench": __version__,
+        "python": sys.version.split()[0],
+        "casadi": casadi.__version__,
+        "numpy": numpy.__version__,
+        "scipy": scipy.__version__,
+    }
     out.update(extra or {})
     return out
 
 
 # ---- the load a timed cell runs under ----------------------------------------------------------------
-BUSY_CALIB_RATIO = 1.5     # the calibration probe over 1.5x the stored reference: busy
-BUSY_STEAL = 0.05          # over 5 % of CPU time stolen by the hypervisor during the cell: busy
-BUSY_LOAD_PER_CPU = 1.0    # 1-minute load average over the number of CPUs at the cell's start: busy
+BUSY_CALIB_RATIO = 1.5  # the calibration probe over 1.5x the stored reference: busy
+BUSY_STEAL = 0.05  # over 5 % of CPU time stolen by the hypervisor during the cell: busy
+BUSY_LOAD_PER_CPU = 1.0  # 1-minute load average over the number of CPUs at the cell's start: busy
 
 
 def cpu_jiffies() -> tuple[int, int] | None:
@@ -78,7 +91,7 @@ def cpu_jiffies() -> tuple[int, int] | None:
     if not parts or parts[0] != "cpu" or len(parts) < 9:
         return None
     vals = [int(v) for v in parts[1:]]
-    return vals[7], sum(vals[:8])   # user nice system idle iowait irq softirq steal (guest counted in user)
+    return vals[7], sum(vals[:8])  # user nice system idle iowait irq softirq steal (guest counted in user)
 
 
 def load_reading(probe: bool = True) -> dict:
@@ -90,6 +103,7 @@ def load_reading(probe: bool = True) -> dict:
     out = {"loadavg": la, "jiffies": cpu_jiffies(), "probe_ms": None}
     if probe:
         from mpcbench.util.calibrate import probe_ms
+
         out["probe_ms"] = probe_ms()
     return out
 
@@ -121,6 +135,12 @@ def busy_verdict(before: dict, after: dict, reference_ms: float | None, ncpu: in
     if la is not None and la > BUSY_LOAD_PER_CPU * ncpu:
         reasons.append(f"load average {la:.2f} > {BUSY_LOAD_PER_CPU * ncpu:g} ({ncpu} CPUs)")
     measured = any(v is not None for v in (steal, la, pb, pa))
-    return {"load_avg": la, "cpu_steal": steal, "calib_before_ms": pb, "calib_after_ms": pa,
-            "calib_ref_ms": reference_ms, "busy": (bool(reasons) if measured else None),
-            "busy_reason": "; ".join(reasons) or None}
+    return {
+        "load_avg": la,
+        "cpu_steal": steal,
+        "calib_before_ms": pb,
+        "calib_after_ms": pa,
+        "calib_ref_ms": reference_ms,
+        "busy": (bool(reasons) if measured else None),
+        "busy_reason": "; ".join(reasons) or None,
+    }

@@ -1,4 +1,5 @@
 """Figures (PNG, matplotlib Agg): trajectory vs reference and errors vs time; bar charts."""
+
 from __future__ import annotations
 
 import matplotlib
@@ -37,6 +38,7 @@ def _sparse_3d_ticks(ax, box) -> None:
     """At most ~2 ticks per 0.3 of the longest box side on each 3-D axis, so the labels of a short
     (flattened) axis do not run into each other."""
     from matplotlib.ticker import MaxNLocator
+
     box = np.asarray(box, float)
     if not box.max() > 0:
         return
@@ -59,7 +61,7 @@ def run_fig(problem, logs: dict, title: str | None = None):
         ax.tick_params(labelsize=7)
         span = np.ptp(first.Xref[:, :3], axis=0)
         box = np.maximum(span, 0.15 * span.max())
-        ax.set_box_aspect(box)   # true proportions, flat axes kept visible
+        ax.set_box_aspect(box)  # true proportions, flat axes kept visible
         _sparse_3d_ticks(ax, box)
     else:
         ax = fig.add_subplot(gs[0])
@@ -77,7 +79,7 @@ def run_fig(problem, logs: dict, title: str | None = None):
         ax2.plot(t, ey, lw=1, label=name)
     ax1.set(xlabel="t [s]", ylabel="position error [m]", yscale="log")
     ax2.set(xlabel="t [s]", ylabel="|yaw error| [rad]", yscale="log")
-    for a in (ax1, ax2):   # at most 5 decades below the peak: a converging PID's 1e-10 tail does not set the range
+    for a in (ax1, ax2):  # at most 5 decades below the peak: a converging PID's 1e-10 tail does not set the range
         top = max((np.nanmax(ln.get_ydata()) for ln in a.get_lines()), default=1.0)
         a.set_ylim(bottom=max(a.get_ylim()[0], top * 1e-5))
     ax1.grid(alpha=0.3)

@@ -3,6 +3,7 @@
 Cells: ``None`` -> "-", floats with ``float_spec`` (default 4 significant digits), anything
 else ``str``. A Markdown cell's "|" is escaped so a value can never break the table.
 """
+
 from __future__ import annotations
 
 
@@ -26,8 +27,10 @@ def text_table(header: list[str], rows: list[list], float_spec: str = ".4g") -> 
 
 def markdown_table(header: list[str], rows: list[list], title: str | None = None, float_spec: str = ".4g") -> str:
     """A GitHub Markdown table; ``title`` (one line, bold) above it anchors diffs."""
+
     def line(values):
         return "| " + " | ".join(cell(v, float_spec).replace("|", "\\|") for v in values) + " |"
+
     lines = [f"**{title}**", ""] if title else []
     lines += [line(header), "|---" * len(header) + "|"] + [line(r) for r in rows]
     return "\n".join(lines)

@@ -7,6 +7,7 @@ defaults, tight settings, status map, and the optional hooks). ``qpsolvers`` is 
 any solver qpsolvers finds. Adding a native QP solver is one module, one line in `REGISTRY` and a
 preset file; ``tests/test_backend_contract.py`` checks every registered class.
 """
+
 from __future__ import annotations
 
 from mpcbench.backends.base import imports_available
@@ -25,8 +26,19 @@ REGISTRY: tuple[type[QpAdapter], ...] = (
 NATIVE: dict[str, type[QpAdapter]] = {cls.NAME: cls for cls in REGISTRY}
 ROUTES = ("native", "qpsolvers")
 
-__all__ = ["NATIVE", "REGISTRY", "ROUTES", "QpAdapter", "QpResult", "available", "requires", "make_adapter",
-           "native_schema", "agreement_solvers", "check_contract"]
+__all__ = [
+    "NATIVE",
+    "REGISTRY",
+    "ROUTES",
+    "QpAdapter",
+    "QpResult",
+    "available",
+    "requires",
+    "make_adapter",
+    "native_schema",
+    "agreement_solvers",
+    "check_contract",
+]
 
 
 def requires(qp_solver: str, route: str) -> tuple[tuple[str, str], ...]:
@@ -45,9 +57,9 @@ def available(qp_solver: str, route: str) -> tuple[bool, str | None]:
         return False, f"route must be one of {', '.join(ROUTES)}, got {route!r}"
     adapter = NATIVE.get(qp_solver)
     if adapter is None:
-        return False, f"no native adapter for {qp_solver!r} (native: {sorted(NATIVE)}); use route = \"qpsolvers\""
+        return False, f'no native adapter for {qp_solver!r} (native: {sorted(NATIVE)}); use route = "qpsolvers"'
     ok, why = imports_available(requires(qp_solver, route))
-    if ok:   # e.g. hpipm: a plugin of the installed casadi
+    if ok:  # e.g. hpipm: a plugin of the installed casadi
         return adapter.plugin_available()
     return ok, why
 
@@ -61,13 +73,13 @@ def native_schema(qp_solver: str, route: str) -> dict[str, Option] | None:
     return qpsolvers.native_schema(qp_solver)
 
 
-def make_adapter(qp_solver: str, route: str, H, rows, cols, n_eq, bounded, settings=None,
-                 structure=None) -> QpAdapter:
+def make_adapter(qp_solver: str, route: str, H, rows, cols, n_eq, bounded, settings=None, structure=None) -> QpAdapter:
     """Adapter for ``qp_solver`` through ``route`` ("native" | "qpsolvers"); ``structure`` = (N, nx, nu)."""
     if route == "native":
         if qp_solver not in NATIVE:
-            raise ValueError(f"no native adapter for {qp_solver!r} (native: {sorted(NATIVE)}; "
-                             f"use route = \"qpsolvers\" for others)")
+            raise ValueError(
+                f'no native adapter for {qp_solver!r} (native: {sorted(NATIVE)}; use route = "qpsolvers" for others)'
+            )
         cls = NATIVE[qp_solver]
         if cls.needs_structure and structure is None:
             raise ValueError(f"{qp_solver} needs the OCP's stage structure (N, nx, nu)")

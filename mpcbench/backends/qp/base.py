@@ -25,6 +25,7 @@ required `QpAdapter.solve` and `QpAdapter.last_qp`, and optional hooks with defa
 from references the adapter keeps to the arrays of that call (no copies on the timed path),
 as acados' ``get_last_qp`` does.
 """
+
 from __future__ import annotations
 
 import abc
@@ -48,8 +49,8 @@ class QpResult:
     status: str
     iterations: int = 0
     native_status: str = ""
-    solve_s: float = 0.0        # [s] solver call
-    build_s: float = 0.0        # [s] value copies / permutations into solver arrays
+    solve_s: float = 0.0  # [s] solver call
+    build_s: float = 0.0  # [s] value copies / permutations into solver arrays
     info: dict = field(default_factory=dict)
 
 
@@ -73,7 +74,7 @@ class Pattern:
             raise ValueError("duplicate entries in the equality pattern")
         self.perm = A.data.astype(int) - 1
         self.indices, self.indptr = A.indices.copy(), A.indptr.copy()
-        self.full = np.ones(len(r))          # values buffer, Aeq part overwritten each solve
+        self.full = np.ones(len(r))  # values buffer, Aeq part overwritten each solve
         self.shape = A.shape
         # equality block alone in CSC (ProxQP, qpsolvers)
         Ae = sp.csc_matrix((np.arange(1, len(rows) + 1, dtype=float), (rows, cols)), shape=(n_eq, n))
@@ -93,21 +94,30 @@ class Pattern:
 
     def eq_matrix(self, Aeq_values):
         """``Aeq`` alone as a CSC matrix from its values in CasADi's order."""
-        return sp.csc_matrix((np.asarray(Aeq_values, float)[self.perm_eq], self.eq_indices, self.eq_indptr),
-                             shape=(self.n_eq, self.n))
+        return sp.csc_matrix(
+            (np.asarray(Aeq_values, float)[self.perm_eq], self.eq_indices, self.eq_indptr), shape=(self.n_eq, self.n)
+        )
 
 
 def infeasible_bounds(lb, ub, t0, name) -> QpResult:
     """Crossed bounds (``lb > ub``): status infeasible without calling the solver."""
     bad = np.flatnonzero(np.asarray(lb) > np.asarray(ub))
-    return QpResult(None, None, "infeasible", 0, f"{name}: lb > ub at {len(bad)} bound(s), not passed to the solver",
-                    0.0, time.perf_counter() - t0)
+    return QpResult(
+        None,
+        None,
+        "infeasible",
+        0,
+        f"{name}: lb > ub at {len(bad)} bound(s), not passed to the solver",
+        0.0,
+        time.perf_counter() - t0,
+    )
 
 
 def exception_result(exc: Exception, t_call: float, t_start: float) -> QpResult:
     """A solver exception as a recorded ``exception`` status (never let one escape)."""
-    return QpResult(None, None, "exception", 0, f"{type(exc).__name__}: {exc}"[:200],
-                    time.perf_counter() - t_call, t_call - t_start)
+    return QpResult(
+        None, None, "exception", 0, f"{type(exc).__name__}: {exc}"[:200], time.perf_counter() - t_call, t_call - t_start
+    )
 
 
 def finite_status(status: str, *arrays) -> str:
@@ -144,16 +154,24 @@ class QpAdapter(abc.ABC):
     persistent: ClassVar[bool] = True
     warm_starts: ClassVar[bool] = True
 
-    def __init__(self, H, rows, cols, n_eq: int, bounded, settings: dict | None = None,
-                 structure: tuple[int, int, int] | None = None):
+    def __init__(
+        self,
+        H,
+        rows,
+        cols,
+        n_eq: int,
+        bounded,
+        settings: dict | None = None,
+        structure: tuple[int, int, int] | None = None,
+    ):
         self.H = sp.csc_matrix(H)
         self.n: int = self.H.shape[0]
         self.pat = Pattern(self.n, rows, cols, n_eq, bounded)
         self.n_eq, self.nb = n_eq, self.pat.nb
         self.settings = dict(settings or {})
         self.name: str = self.NAME
-        self.stage_dims = structure    # (N, nx, nu) when the caller knows them; None otherwise
-        self._last: dict[str, Any] = {}   # references to the last call's arrays (see `last_qp`)
+        self.stage_dims = structure  # (N, nx, nu) when the caller knows them; None otherwise
+        self._last: dict[str, Any] = {}  # references to the last call's arrays (see `last_qp`)
 
     # ---- required -----------------------------------------------------------------------------
     @abc.abstractmethod
@@ -171,7 +189,7 @@ class QpAdapter(abc.ABC):
         out = {k: (np.array(v, copy=True) if isinstance(v, np.ndarray) else v) for k, v in self._last.items()}
         if "Ax" in out:
             out["A"] = self._assemble_A(out.pop("Ax"))
-        if "beq" in out:   # equality values and bounds kept apart: l, u of A = [Aeq; E]
+        if "beq" in out:  # equality values and bounds kept apart: l, u of A = [Aeq; E]
             beq, lb, ub = out.pop("beq"), out.pop("lb"), out.pop("ub")
             out["l"], out["u"] = np.concatenate([beq, lb]), np.concatenate([beq, ub])
         return out

@@ -4,6 +4,7 @@ No warm start (an interior point starts from its own central point). ``A = [Aeq;
 cones ``[Zero(n_eq), Nonneg(nb), Nonneg(nb)]`` (no infinities). Native options are the
 attributes of Clarabel's own ``DefaultSettings`` (read from the installed solver, `native_schema`).
 """
+
 from __future__ import annotations
 
 import time
@@ -22,18 +23,34 @@ NAME = "clarabel"
 # 1e-7, not 1e-6: an interior point's gap of 1e-6 left u 1.1e-5 (scaled) from the exact QP
 # solution on a saturated circle-2 first step; 1e-7 gives 1.1e-7 for one more iteration.
 DEFAULTS = {
-    "tol_feas": 1e-7, "tol_gap_abs": 1e-7, "tol_gap_rel": 0.0, "tol_infeas_abs": 1e-8, "tol_infeas_rel": 1e-8,
-    "tol_ktratio": 1e-7, "max_iter": 200, "time_limit": float("inf"), "presolve_enable": False,
-    "input_sparse_dropzeros": False, "equilibrate_enable": True, "verbose": False,
+    "tol_feas": 1e-7,
+    "tol_gap_abs": 1e-7,
+    "tol_gap_rel": 0.0,
+    "tol_infeas_abs": 1e-8,
+    "tol_infeas_rel": 1e-8,
+    "tol_ktratio": 1e-7,
+    "max_iter": 200,
+    "time_limit": float("inf"),
+    "presolve_enable": False,
+    "input_sparse_dropzeros": False,
+    "equilibrate_enable": True,
+    "verbose": False,
 }
 TIGHT = {"tol_feas": 1e-10, "tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_ktratio": 1e-8}
 
 STATUS = {
-    "Solved": "optimal", "AlmostSolved": "inaccurate", "PrimalInfeasible": "infeasible",
-    "AlmostPrimalInfeasible": "infeasible", "DualInfeasible": "numerical_error",
-    "AlmostDualInfeasible": "numerical_error", "MaxIterations": "max_iter", "MaxTime": "time_limit",
-    "NumericalError": "numerical_error", "InsufficientProgress": "inaccurate",
-    "CallbackTerminated": "exception", "Unsolved": "numerical_error",
+    "Solved": "optimal",
+    "AlmostSolved": "inaccurate",
+    "PrimalInfeasible": "infeasible",
+    "AlmostPrimalInfeasible": "infeasible",
+    "DualInfeasible": "numerical_error",
+    "AlmostDualInfeasible": "numerical_error",
+    "MaxIterations": "max_iter",
+    "MaxTime": "time_limit",
+    "NumericalError": "numerical_error",
+    "InsufficientProgress": "inaccurate",
+    "CallbackTerminated": "exception",
+    "Unsolved": "numerical_error",
 }
 
 
@@ -41,6 +58,7 @@ STATUS = {
 def _native_schema() -> dict[str, Option]:
     """Clarabel's ``DefaultSettings`` attributes."""
     import clarabel
+
     return from_settings(clarabel.DefaultSettings())
 
 
@@ -57,6 +75,7 @@ class Adapter(QpAdapter):
 
     def __init__(self, H, rows, cols, n_eq, bounded, settings=None, structure=None):
         import clarabel
+
         super().__init__(H, rows, cols, n_eq, bounded, {**DEFAULTS, **(settings or {})}, structure)
         self._cl = clarabel
         nb, n = self.nb, self.n
@@ -79,14 +98,20 @@ class Adapter(QpAdapter):
         self.cl_settings = cl_settings
         self.b = np.zeros(n_eq + 2 * nb)
         t0 = time.perf_counter()
-        self.solver = clarabel.DefaultSolver(self.P, np.zeros(n), self._A(self.full[self.perm]),
-                                             np.concatenate([np.zeros(n_eq), np.ones(2 * nb)]), self.cones,
-                                             cl_settings)
+        self.solver = clarabel.DefaultSolver(
+            self.P,
+            np.zeros(n),
+            self._A(self.full[self.perm]),
+            np.concatenate([np.zeros(n_eq), np.ones(2 * nb)]),
+            self.cones,
+            cl_settings,
+        )
         self.setup_s = time.perf_counter() - t0
         self.update_path = "update" if self.solver.is_data_update_allowed() else "rebuild"
         if self.update_path == "rebuild":
-            warnings.warn("clarabel: data updates not allowed with these settings; rebuilding every solve",
-                          stacklevel=2)
+            warnings.warn(
+                "clarabel: data updates not allowed with these settings; rebuilding every solve", stacklevel=2
+            )
 
     def _A(self, data):
         return sp.csc_matrix((data, self.indices, self.indptr), shape=self.shape)
@@ -105,14 +130,14 @@ class Adapter(QpAdapter):
         self.full[: self.nnz_eq] = Aeq_values
         Ax = self.full[self.perm]
         self.b[:n_eq] = beq
-        self.b[n_eq:n_eq + nb] = ub
-        self.b[n_eq + nb:] = -np.asarray(lb)
+        self.b[n_eq : n_eq + nb] = ub
+        self.b[n_eq + nb :] = -np.asarray(lb)
         q = np.asarray(q, float)
         if self.update_path == "update":
             self.solver.update(q=q, A=Ax, b=self.b)
         else:
             self.solver = self._cl.DefaultSolver(self.P, q, self._A(Ax), self.b, self.cones, self.cl_settings)
-        self._last = {"P": self.P, "q": q, "Ax": Ax, "b": self.b, "cones": (n_eq, nb, nb)}   # references (`last_qp`)
+        self._last = {"P": self.P, "q": q, "Ax": Ax, "b": self.b, "cones": (n_eq, nb, nb)}  # references (`last_qp`)
         t1 = time.perf_counter()
         try:
             sol = self.solver.solve()
@@ -122,7 +147,8 @@ class Adapter(QpAdapter):
         native = str(sol.status)
         x = np.asarray(sol.x, float)
         z = np.asarray(sol.z, float)
-        y = np.concatenate([z[:n_eq], z[n_eq:n_eq + nb] - z[n_eq + nb:]]) if len(z) else None
+        y = np.concatenate([z[:n_eq], z[n_eq : n_eq + nb] - z[n_eq + nb :]]) if len(z) else None
         status = finite_status(map_status(STATUS, native, NAME), x, y)
-        return QpResult(x, y, status, int(sol.iterations), native, t2 - t1, t1 - t0,
-                        {"solver_s": float(sol.solve_time)})
+        return QpResult(
+            x, y, status, int(sol.iterations), native, t2 - t1, t1 - t0, {"solver_s": float(sol.solve_time)}
+        )

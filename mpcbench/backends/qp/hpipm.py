@@ -24,6 +24,7 @@ HPIPM has no infeasibility certificate: an infeasible QP ends ``MIN_STEP`` or ``
 (``numerical_error`` / ``max_iter``), never ``infeasible``, except for crossed bounds
 (caught before the call).
 """
+
 from __future__ import annotations
 
 import time
@@ -42,26 +43,26 @@ NAME = "hpipm"
 # every HPIPM setting explicit: HPIPM's "robust" mode values (hpipm x_ocp_qp_ipm.c), tolerances 1e-8
 # (robust's res_g_max is 1e-6). CasADi's interface sets the mode's values, then these over them.
 DEFAULTS = {
-    "mode": "robust",         # speed_abs | speed | balance | robust: HPIPM's preset of the settings below
-    "iter_max": 100,          # IPM iterations
-    "res_g_max": 1e-8,        # stationarity residual, inf norm (scaled QP units)
-    "res_b_max": 1e-8,        # equality residual
-    "res_d_max": 1e-8,        # inequality residual
-    "res_m_max": 1e-8,        # complementarity
-    "mu0": 1e2,               # initial barrier parameter
-    "alpha_min": 1e-12,       # smallest step length before MIN_STEP
-    "reg_prim": 1e-15,        # primal regularisation of the Hessian
-    "lam_min": 1e-16,         # smallest multiplier / slack kept
+    "mode": "robust",  # speed_abs | speed | balance | robust: HPIPM's preset of the settings below
+    "iter_max": 100,  # IPM iterations
+    "res_g_max": 1e-8,  # stationarity residual, inf norm (scaled QP units)
+    "res_b_max": 1e-8,  # equality residual
+    "res_d_max": 1e-8,  # inequality residual
+    "res_m_max": 1e-8,  # complementarity
+    "mu0": 1e2,  # initial barrier parameter
+    "alpha_min": 1e-12,  # smallest step length before MIN_STEP
+    "reg_prim": 1e-15,  # primal regularisation of the Hessian
+    "lam_min": 1e-16,  # smallest multiplier / slack kept
     "t_min": 1e-16,
-    "warm_start": 0,          # 0: cold (IPM); 1: primal guess x0 (CasADi passes no duals)
-    "pred_corr": 1,           # Mehrotra predictor-corrector
-    "cond_pred_corr": 1,      # conditional predictor-corrector
-    "itref_pred_max": 0,      # iterative refinement steps (predictor)
-    "itref_corr_max": 4,      # iterative refinement steps (corrector)
-    "lq_fact": 2,             # factorisation (robust: 2, LQ)
-    "abs_form": 0,            # relative IPM formulation
-    "comp_dual_sol_eq": 1,    # dual solution of the equalities
-    "comp_res_exit": 1,       # residuals computed on exit
+    "warm_start": 0,  # 0: cold (IPM); 1: primal guess x0 (CasADi passes no duals)
+    "pred_corr": 1,  # Mehrotra predictor-corrector
+    "cond_pred_corr": 1,  # conditional predictor-corrector
+    "itref_pred_max": 0,  # iterative refinement steps (predictor)
+    "itref_corr_max": 4,  # iterative refinement steps (corrector)
+    "lq_fact": 2,  # factorisation (robust: 2, LQ)
+    "abs_form": 0,  # relative IPM formulation
+    "comp_dual_sol_eq": 1,  # dual solution of the equalities
+    "comp_res_exit": 1,  # residuals computed on exit
     # CasADi's option: +-inf bounds become +-(this) (its interface boxes every variable). 1e3 scaled units
     # (m, rad; thrust and velocity bounds are finite anyway) is far outside any step of the scaled QP, and a
     # solution that comes within half of it is reported numerical_error, not returned as a solution.
@@ -74,28 +75,62 @@ DEFAULTS = {
 TIGHT = {"res_g_max": 1e-12, "res_b_max": 1e-12, "res_d_max": 1e-12, "res_m_max": 1e-12, "iter_max": 200}
 
 STATUS = {0: "optimal", 1: "max_iter", 2: "numerical_error", 3: "numerical_error", 4: "infeasible"}
-STATUS_NAMES = {0: "SUCCESS", 1: "MAX_ITER", 2: "MIN_STEP", 3: "NAN_SOL", 4: "INCONS_EQ"}   # hpipm_common.h
+STATUS_NAMES = {0: "SUCCESS", 1: "MAX_ITER", 2: "MIN_STEP", 3: "NAN_SOL", 4: "INCONS_EQ"}  # hpipm_common.h
 
 MODES = ("speed_abs", "speed", "balance", "robust")
 # HPIPM's d_ocp_qp_ipm_arg fields (hpipm_d_ocp_qp_ipm.h) and their kinds; `native_schema` keeps those the
 # installed CasADi interface accepts (it rejects any other with "Unknown option")
 CANDIDATES = {
     "mode": Option("str", choices=MODES),
-    **{k: Option("real", low=0.0) for k in ("mu0", "alpha_min", "res_g_max", "res_b_max", "res_d_max", "res_m_max",
-                                             "dual_gap_max", "reg_prim", "lam_min", "t_min", "tau_min", "lam0_min",
-                                             "t0_min")},
-    **{k: Option("int", low=0) for k in ("iter_max", "stat_max", "pred_corr", "cond_pred_corr", "itref_pred_max",
-                                          "itref_corr_max", "square_root_alg", "lq_fact", "abs_form",
-                                          "comp_dual_sol_eq", "comp_res_exit", "comp_res_pred", "split_step",
-                                          "var_init_scheme", "t_lam_min", "t0_init", "update_fact_exit")},
+    **{
+        k: Option("real", low=0.0)
+        for k in (
+            "mu0",
+            "alpha_min",
+            "res_g_max",
+            "res_b_max",
+            "res_d_max",
+            "res_m_max",
+            "dual_gap_max",
+            "reg_prim",
+            "lam_min",
+            "t_min",
+            "tau_min",
+            "lam0_min",
+            "t0_min",
+        )
+    },
+    **{
+        k: Option("int", low=0)
+        for k in (
+            "iter_max",
+            "stat_max",
+            "pred_corr",
+            "cond_pred_corr",
+            "itref_pred_max",
+            "itref_corr_max",
+            "square_root_alg",
+            "lq_fact",
+            "abs_form",
+            "comp_dual_sol_eq",
+            "comp_res_exit",
+            "comp_res_pred",
+            "split_step",
+            "var_init_scheme",
+            "t_lam_min",
+            "t0_init",
+            "update_fact_exit",
+        )
+    },
     "warm_start": Option("int", choices=(0, 1, 2, 3)),
 }
-ADAPTER_KEYS = {"inf": Option("real", low=0.0, low_open=True)}   # CasADi's conic option, not HPIPM's
+ADAPTER_KEYS = {"inf": Option("real", low=0.0, low_open=True)}  # CasADi's conic option, not HPIPM's
 
 
 def _plugin_available() -> tuple[bool, str | None]:
     """Whether the installed casadi has its HPIPM conic plugin."""
     import casadi as ca
+
     if not ca.has_conic("hpipm"):
         return False, "this casadi has no HPIPM plugin (pip install 'casadi>=3.6', whose wheels include it)"
     return True, None
@@ -104,10 +139,15 @@ def _plugin_available() -> tuple[bool, str | None]:
 def _probe(name: str, opt: Option) -> bool:
     """Whether the installed CasADi HPIPM interface accepts option ``name`` (a 1-stage QP)."""
     import casadi as ca
+
     value = opt.choices[0] if opt.choices else (1 if opt.kind == "int" else 1.0)
     try:
-        ca.conic("hpipm_probe", "hpipm", {"h": ca.Sparsity.diag(3), "a": ca.DM([[1.0, 1.0, -1.0]]).sparsity()},
-                 {"N": 1, "nx": [1, 1], "nu": [1, 0], "ng": [0, 0], "hpipm": {name: value}})
+        ca.conic(
+            "hpipm_probe",
+            "hpipm",
+            {"h": ca.Sparsity.diag(3), "a": ca.DM([[1.0, 1.0, -1.0]]).sparsity()},
+            {"N": 1, "nx": [1, 1], "nu": [1, 0], "ng": [0, 0], "hpipm": {name: value}},
+        )
     except RuntimeError:
         return False
     return True
@@ -117,7 +157,7 @@ def _probe(name: str, opt: Option) -> bool:
 def _native_schema() -> dict[str, Option]:
     """HPIPM settings the installed CasADi interface accepts (probed), and the adapter's ``inf``."""
     schema = {name: opt for name, opt in CANDIDATES.items() if _probe(name, opt)}
-    if "iter_max" not in schema:   # the interface changed: better to say so than to reject every option
+    if "iter_max" not in schema:  # the interface changed: better to say so than to reject every option
         raise RuntimeError("CasADi's hpipm interface accepted none of HPIPM's settings")
     return {**schema, **ADAPTER_KEYS}
 
@@ -140,8 +180,9 @@ class Structure:
         while nx < n_eq and count[nx] == 1 and diag[nx]:
             nx += 1
         if nx == 0 or n_eq % nx or n_eq // nx < 2 or (n - n_eq) % (n_eq // nx - 1):
-            raise ValueError(self._why(f"found {nx} leading initial-state rows for {n_eq} equality rows "
-                                       f"and {n} variables"))
+            raise ValueError(
+                self._why(f"found {nx} leading initial-state rows for {n_eq} equality rows and {n} variables")
+            )
         N = n_eq // nx - 1
         nu = (n - n_eq) // N
         self.N, self.nx, self.nu = N, nx, nu
@@ -151,15 +192,18 @@ class Structure:
         # the diagonal entry of x_{k+1}
         k_row = rows // nx - 1
         init = k_row < 0
-        ok = np.where(init, cols == rows,
-                      (stage[cols] == k_row) | (cols == rows))   # gap row r of stage k: x_{k+1} index r
+        ok = np.where(
+            init, cols == rows, (stage[cols] == k_row) | (cols == rows)
+        )  # gap row r of stage k: x_{k+1} index r
         if not np.all(ok):
             i = int(np.flatnonzero(~ok)[0])
-            raise ValueError(self._why(f"Aeq entry ({rows[i]}, {cols[i]}) is outside the stage blocks "
-                                       f"(N {N}, nx {nx}, nu {nu})"))
+            raise ValueError(
+                self._why(f"Aeq entry ({rows[i]}, {cols[i]}) is outside the stage blocks (N {N}, nx {nx}, nu {nu})")
+            )
         if not np.all(diag):
-            raise ValueError(self._why(f"equality row {int(np.flatnonzero(~diag)[0])} has no diagonal "
-                                       "(x_{k+1}) entry"))
+            raise ValueError(
+                self._why(f"equality row {int(np.flatnonzero(~diag)[0])} has no diagonal (x_{{k+1}}) entry")
+            )
         Hc = sp.coo_matrix(H)
         bad = stage[Hc.row] != stage[Hc.col]
         if np.any(bad):
@@ -171,8 +215,10 @@ class Structure:
 
     @staticmethod
     def _why(detail: str) -> str:
-        return ("hpipm needs the OCP's multiple-shooting structure (z = [x_0..x_N, u_0..u_{N-1}], equality rows "
-                f"[initial state, RK4 defects of stage 0..N-1]): {detail}")
+        return (
+            "hpipm needs the OCP's multiple-shooting structure (z = [x_0..x_N, u_0..u_{N-1}], equality rows "
+            f"[initial state, RK4 defects of stage 0..N-1]): {detail}"
+        )
 
     def options(self) -> dict:
         """CasADi's structure options for conic('hpipm'): the initial state is stage 0's lincon."""
@@ -193,7 +239,7 @@ def _csc_labels(rows, cols, shape):
 class Adapter(QpAdapter):
     """HPIPM via CasADi: structure and permutations once, a bound `Function.buffer` per solve."""
 
-    NAME, IMPORT, PIP = NAME, "casadi", "casadi"   # a plugin of the installed casadi (`plugin_available`)
+    NAME, IMPORT, PIP = NAME, "casadi", "casadi"  # a plugin of the installed casadi (`plugin_available`)
     DEFAULTS, TIGHT, STATUS = DEFAULTS, TIGHT, STATUS
 
     @classmethod
@@ -206,12 +252,15 @@ class Adapter(QpAdapter):
 
     def __init__(self, H, rows, cols, n_eq, bounded, settings=None, structure=None):
         import casadi as ca
+
         super().__init__(H, rows, cols, n_eq, bounded, {**DEFAULTS, **(settings or {})}, structure)
         rows, cols = np.asarray(rows, int), np.asarray(cols, int)
         if structure is not None and len(structure) > 3 and structure[3]:
-            raise ValueError("hpipm: soft velocity bounds (limits.velocity_slack > 0) are not supported "
-                             "(their slacks of x_N would be controls of the terminal stage, which CasADi's "
-                             "HPIPM interface rejects); use daqp, osqp, proxqp or clarabel")
+            raise ValueError(
+                "hpipm: soft velocity bounds (limits.velocity_slack > 0) are not supported "
+                "(their slacks of x_N would be controls of the terminal stage, which CasADi's "
+                "HPIPM interface rejects); use daqp, osqp, proxqp or clarabel"
+            )
         st = self.structure = Structure(self.n, rows, cols, n_eq, self.H)
         hp = dict(self.settings)
         inf = float(hp.pop("inf"))
@@ -227,26 +276,36 @@ class Adapter(QpAdapter):
         self.solver = ca.conic("mpc_hpipm", "hpipm", {"h": sparsity(Hp), "a": sparsity(A)}, opts)
         # bound input/output arrays (HPIPM's order); H written once
         n, m = self.n, n_eq
-        self.args = {"h": np.array(Hp.data, float), "g": np.zeros(n), "a": np.zeros(A.nnz), "lba": np.zeros(m),
-                     "uba": np.zeros(m), "lbx": np.full(n, -np.inf), "ubx": np.full(n, np.inf), "x0": np.zeros(n),
-                     "lam_x0": np.zeros(n), "lam_a0": np.zeros(m)}
+        self.args = {
+            "h": np.array(Hp.data, float),
+            "g": np.zeros(n),
+            "a": np.zeros(A.nnz),
+            "lba": np.zeros(m),
+            "uba": np.zeros(m),
+            "lbx": np.full(n, -np.inf),
+            "ubx": np.full(n, np.inf),
+            "x0": np.zeros(n),
+            "lam_x0": np.zeros(n),
+            "lam_a0": np.zeros(m),
+        }
         self.outs = {"x": np.zeros(n), "cost": np.zeros(1), "lam_a": np.zeros(m), "lam_x": np.zeros(n)}
         self.in_views, self.out_views = [], []
         for i, key in enumerate(self.solver.name_in()):
             arr = self.args.get(key)
-            if arr is None:   # an input this adapter does not use (e.g. p, q of a conic): zeros of its size
+            if arr is None:  # an input this adapter does not use (e.g. p, q of a conic): zeros of its size
                 arr = self.args[key] = np.zeros(self.solver.nnz_in(i))
             if arr.size != self.solver.nnz_in(i):
-                raise RuntimeError(f"hpipm input {key}: {arr.size} values bound, the Function takes "
-                                   f"{self.solver.nnz_in(i)}")
+                raise RuntimeError(
+                    f"hpipm input {key}: {arr.size} values bound, the Function takes {self.solver.nnz_in(i)}"
+                )
             self.in_views.append(memoryview(arr))
         for i, key in enumerate(self.solver.name_out()):
             self.out_views.append(memoryview(self.outs.setdefault(key, np.zeros(self.solver.nnz_out(i)))))
         self.setup_s = time.perf_counter() - t0
         self._A_pattern, self._Hp = (A.indices.copy(), A.indptr.copy(), A.shape), Hp
-        self.bpos = st.inv[self.pat.bounded]    # bounded OCP variable -> its position in HPIPM's order
+        self.bpos = st.inv[self.pat.bounded]  # bounded OCP variable -> its position in HPIPM's order
         self.use_x0 = int(hp.get("warm_start", 0)) >= 1
-        self.free = np.setdiff1d(np.arange(self.n), self.pat.bounded)   # boxed at +-inf by CasADi only
+        self.free = np.setdiff1d(np.arange(self.n), self.pat.bounded)  # boxed at +-inf by CasADi only
         self.inf = inf
 
     def solve(self, q, Aeq_values, beq, lb, ub, warm=None):
@@ -265,15 +324,15 @@ class Adapter(QpAdapter):
                 a["x0"][:] = 0.0
             else:
                 np.take(np.asarray(warm[0], float), st.perm, out=a["x0"])
-        self._last = a   # the bound input arrays hold this QP until the next solve (`last_qp`)
-        for arr in self.outs.values():   # CasADi's HPIPM runtime adds into x and lam_a (a normal call
-            arr[:] = 0.0                 # zeroes them; a buffer call does not)
+        self._last = a  # the bound input arrays hold this QP until the next solve (`last_qp`)
+        for arr in self.outs.values():  # CasADi's HPIPM runtime adds into x and lam_a (a normal call
+            arr[:] = 0.0  # zeroes them; a buffer call does not)
         t1 = time.perf_counter()
         try:
             buf, trigger = self._bind()
             trigger()
             stats = buf.stats()
-        except Exception as exc:   # never let a solver exception escape
+        except Exception as exc:  # never let a solver exception escape
             return exception_result(exc, t1, t0)
         t2 = time.perf_counter()
         code = stats.get("return_status")
@@ -284,8 +343,16 @@ class Adapter(QpAdapter):
         status = finite_status(map_status(STATUS, code, NAME), x, y)
         if status in ("optimal", "inaccurate") and np.max(np.abs(x[self.free]), initial=0.0) > 0.5 * self.inf:
             status, native = "numerical_error", f"{native}; a free variable reached the +-inf = {self.inf:g} box"
-        return QpResult(x, y, status, int(stats.get("iter_count", 0)), native, t2 - t1, t1 - t0,
-                        {"N": st.N, "nx": st.nx, "nu": st.nu})
+        return QpResult(
+            x,
+            y,
+            status,
+            int(stats.get("iter_count", 0)),
+            native,
+            t2 - t1,
+            t1 - t0,
+            {"N": st.N, "nx": st.nx, "nu": st.nu},
+        )
 
     def _bind(self):
         """A new `Function.buffer` bound to the preallocated arrays (25 us here).
@@ -309,7 +376,10 @@ class Adapter(QpAdapter):
         st, h = self.structure, self._last
         indices, indptr, shape = self._A_pattern
         Aeq = sp.csc_matrix((h["a"], indices, indptr), shape=shape)[st.ginv][:, st.inv]
-        return {"P": self._Hp[st.inv][:, st.inv].tocsc(), "q": h["g"][st.inv],
-                "A": sp.vstack([Aeq, self.pat.E], format="csc"),
-                "l": np.concatenate([h["lba"][st.ginv], h["lbx"][self.bpos]]),
-                "u": np.concatenate([h["uba"][st.ginv], h["ubx"][self.bpos]])}
+        return {
+            "P": self._Hp[st.inv][:, st.inv].tocsc(),
+            "q": h["g"][st.inv],
+            "A": sp.vstack([Aeq, self.pat.E], format="csc"),
+            "l": np.concatenate([h["lba"][st.ginv], h["lbx"][self.bpos]]),
+            "u": np.concatenate([h["uba"][st.ginv], h["ubx"][self.bpos]]),
+        }

@@ -3,6 +3,7 @@
 Warm start: primal and dual (``warm_start(x, y)``). Native options are OSQP's own
 ``OSQPSettings`` fields (read from the installed solver, `native_schema`).
 """
+
 from __future__ import annotations
 
 import time
@@ -17,21 +18,40 @@ from mpcbench.backends.qp.base import QpAdapter, QpResult, exception_result, fin
 
 NAME = "osqp"
 
-DEFAULTS = {   # every tolerance explicit, scaled units
-    "eps_abs": 1e-6, "eps_rel": 0.0, "eps_prim_inf": 1e-7, "eps_dual_inf": 1e-7, "max_iter": 10000,
-    "polishing": True, "polish_refine_iter": 3, "check_termination": 25, "check_dualgap": True,
-    "scaling": 10, "adaptive_rho": True, "rho": 0.1, "sigma": 1e-6, "alpha": 1.6, "warm_starting": True,
-    "time_limit": 0.0, "verbose": False,
+DEFAULTS = {  # every tolerance explicit, scaled units
+    "eps_abs": 1e-6,
+    "eps_rel": 0.0,
+    "eps_prim_inf": 1e-7,
+    "eps_dual_inf": 1e-7,
+    "max_iter": 10000,
+    "polishing": True,
+    "polish_refine_iter": 3,
+    "check_termination": 25,
+    "check_dualgap": True,
+    "scaling": 10,
+    "adaptive_rho": True,
+    "rho": 0.1,
+    "sigma": 1e-6,
+    "alpha": 1.6,
+    "warm_starting": True,
+    "time_limit": 0.0,
+    "verbose": False,
 }
 # one-QP agreement (crosscheck): the solvers are compared, not their default tolerances
 TIGHT = {"eps_abs": 1e-10, "eps_rel": 0.0, "polishing": True, "max_iter": 100000}
 
 STATUS = {
-    "solved": "optimal", "solved inaccurate": "inaccurate", "primal infeasible": "infeasible",
-    "primal infeasible inaccurate": "infeasible", "dual infeasible": "numerical_error",
-    "dual infeasible inaccurate": "numerical_error", "maximum iterations reached": "max_iter",
-    "run time limit reached": "time_limit", "problem non convex": "numerical_error",
-    "interrupted": "exception", "unsolved": "numerical_error",
+    "solved": "optimal",
+    "solved inaccurate": "inaccurate",
+    "primal infeasible": "infeasible",
+    "primal infeasible inaccurate": "infeasible",
+    "dual infeasible": "numerical_error",
+    "dual infeasible inaccurate": "numerical_error",
+    "maximum iterations reached": "max_iter",
+    "run time limit reached": "time_limit",
+    "problem non convex": "numerical_error",
+    "interrupted": "exception",
+    "unsolved": "numerical_error",
 }
 
 
@@ -39,6 +59,7 @@ STATUS = {
 def _native_schema() -> dict[str, Option]:
     """OSQP's settings fields (its switches are 0/1 integers, so true/false are accepted too)."""
     import osqp
+
     solver = osqp.OSQP()
     settings = solver.ext.OSQPSettings()
     solver.ext.osqp_set_default_settings(settings)
@@ -48,7 +69,7 @@ def _native_schema() -> dict[str, Option]:
 class Adapter(QpAdapter):
     """OSQP 1.x: ``setup`` once with the structural pattern, ``update(q, l, u, Ax)`` each solve."""
 
-    NAME, IMPORT, PIP = NAME, "osqp", "osqp"   # registry name, import name, the pip install that provides it
+    NAME, IMPORT, PIP = NAME, "osqp", "osqp"  # registry name, import name, the pip install that provides it
     DEFAULTS, TIGHT, STATUS = DEFAULTS, TIGHT, STATUS
 
     @classmethod
@@ -57,12 +78,13 @@ class Adapter(QpAdapter):
 
     def __init__(self, H, rows, cols, n_eq, bounded, settings=None, structure=None):
         import osqp
+
         super().__init__(H, rows, cols, n_eq, bounded, {**DEFAULTS, **(settings or {})}, structure)
         if self.settings.get("time_limit", 0.0) in (0, 0.0, None):
-            self.settings["time_limit"] = 1e10          # OSQP's "no limit"
+            self.settings["time_limit"] = 1e10  # OSQP's "no limit"
         self.P = sp.triu(self.H, format="csc")
         m = n_eq + self.nb
-        data0 = self.pat.data(np.ones(self.pat.nnz_eq))   # ones: structure only, values come per solve
+        data0 = self.pat.data(np.ones(self.pat.nnz_eq))  # ones: structure only, values come per solve
         A0 = self.pat.matrix(data0)
         self.solver = osqp.OSQP()
         t0 = time.perf_counter()
@@ -85,15 +107,23 @@ class Adapter(QpAdapter):
             self.solver.warm_start(x=warm[0], y=warm[1])
         else:
             self.solver.warm_start(x=np.zeros(self.n), y=np.zeros(n_eq + self.nb))
-        self._last = {"P": self.P, "q": q, "Ax": Ax, "l": self.l, "u": self.u}   # references (`last_qp`)
+        self._last = {"P": self.P, "q": q, "Ax": Ax, "l": self.l, "u": self.u}  # references (`last_qp`)
         t1 = time.perf_counter()
         try:
             res = self.solver.solve(raise_error=False)
-        except Exception as exc:   # never let a solver exception escape
+        except Exception as exc:  # never let a solver exception escape
             return exception_result(exc, t1, t0)
         t2 = time.perf_counter()
         native = res.info.status
         x, y = np.array(res.x, copy=True), np.array(res.y, copy=True)
         status = finite_status(map_status(STATUS, native, NAME), x, y)
-        return QpResult(x, y, status, int(res.info.iter), native, t2 - t1, t1 - t0,
-                        {"polish": int(res.info.status_polish), "solver_s": float(res.info.run_time)})
+        return QpResult(
+            x,
+            y,
+            status,
+            int(res.info.iter),
+            native,
+            t2 - t1,
+            t1 - t0,
+            {"polish": int(res.info.status_polish), "solver_s": float(res.info.run_time)},
+        )

@@ -4,6 +4,7 @@ Warm start: primal and duals (``initial_guess = "warm_start"``). Native options 
 attributes of ProxQP's own ``Settings`` (read from the installed solver, `native_schema`),
 plus two of the adapter's: ``update_preconditioner`` and ``initial_guess`` (below).
 """
+
 from __future__ import annotations
 
 import time
@@ -20,11 +21,19 @@ NAME = "proxqp"
 # ProxQP stops at absolute residuals <= eps_abs, so its step leaves |Aeq x - beq| ~ eps_abs: fine for
 # RTI, but a converged SQP needs it below |g| near the solution (sqp-proxqp.toml: 1e-10, see there).
 DEFAULTS = {
-    "eps_abs": 1e-6, "eps_rel": 0.0, "max_iter": 10000, "max_iter_in": 1500, "check_duality_gap": True,
-    "eps_duality_gap_abs": 1e-6, "eps_duality_gap_rel": 0.0,
+    "eps_abs": 1e-6,
+    "eps_rel": 0.0,
+    "max_iter": 10000,
+    "max_iter_in": 1500,
+    "check_duality_gap": True,
+    "eps_duality_gap_abs": 1e-6,
+    "eps_duality_gap_rel": 0.0,
     # ProxQP's own 1e-4 certificates: at 1e-8 an infeasible QP ran 1.2 s to max_iter instead of
     # being declared infeasible in 9 iterations (0.5 ms)
-    "eps_primal_inf": 1e-4, "eps_dual_inf": 1e-4, "verbose": False, "compute_timings": False,
+    "eps_primal_inf": 1e-4,
+    "eps_dual_inf": 1e-4,
+    "verbose": False,
+    "compute_timings": False,
     # "first": equilibrate on the first real QP's values, then keep (true: every update, 0.3 ms each)
     "update_preconditioner": "first",
     "initial_guess": "warm_start",
@@ -34,14 +43,19 @@ TIGHT = {"eps_abs": 1e-10, "eps_rel": 0.0, "eps_duality_gap_abs": 1e-10, "check_
 # adapter's initial_guess -> proxsuite.proxqp.InitialGuess member. "warm_start": the caller's
 # (x, y, z) from `solve(warm=...)`; the others ignore it.
 INITIAL_GUESS = {
-    "warm_start": "WARM_START", "equality_constrained": "EQUALITY_CONSTRAINED_INITIAL_GUESS",
-    "none": "NO_INITIAL_GUESS", "previous_result": "WARM_START_WITH_PREVIOUS_RESULT",
+    "warm_start": "WARM_START",
+    "equality_constrained": "EQUALITY_CONSTRAINED_INITIAL_GUESS",
+    "none": "NO_INITIAL_GUESS",
+    "previous_result": "WARM_START_WITH_PREVIOUS_RESULT",
 }
 UPDATE_PRECONDITIONER = ("first", True, False)
 
 STATUS = {
-    "PROXQP_SOLVED": "optimal", "PROXQP_MAX_ITER_REACHED": "max_iter", "PROXQP_PRIMAL_INFEASIBLE": "infeasible",
-    "PROXQP_SOLVED_CLOSEST_PRIMAL_FEASIBLE": "infeasible", "PROXQP_DUAL_INFEASIBLE": "numerical_error",
+    "PROXQP_SOLVED": "optimal",
+    "PROXQP_MAX_ITER_REACHED": "max_iter",
+    "PROXQP_PRIMAL_INFEASIBLE": "infeasible",
+    "PROXQP_SOLVED_CLOSEST_PRIMAL_FEASIBLE": "infeasible",
+    "PROXQP_DUAL_INFEASIBLE": "numerical_error",
     "PROXQP_NOT_RUN": "numerical_error",
 }
 
@@ -50,6 +64,7 @@ STATUS = {
 def _native_schema() -> dict[str, Option]:
     """ProxQP's ``Settings`` attributes, with the adapter's ``initial_guess``/``update_preconditioner``."""
     import proxsuite
+
     schema = from_settings(proxsuite.proxqp.sparse.QP(1, 0, 0).settings)
     schema["initial_guess"] = Option("str", choices=tuple(INITIAL_GUESS))
     schema["update_preconditioner"] = Option("any", choices=UPDATE_PRECONDITIONER)
@@ -69,6 +84,7 @@ class Adapter(QpAdapter):
 
     def __init__(self, H, rows, cols, n_eq, bounded, settings=None, structure=None):
         import proxsuite
+
         super().__init__(H, rows, cols, n_eq, bounded, {**DEFAULTS, **(settings or {})}, structure)
         settings = dict(self.settings)
         up = settings.pop("update_preconditioner")
@@ -93,28 +109,29 @@ class Adapter(QpAdapter):
 
     def _assemble_A(self, data):
         return self._stacked_eq(data)
+
     def solve(self, q, Aeq_values, beq, lb, ub, warm=None):
         t0 = time.perf_counter()
         if np.any(lb > ub):
             return infeasible_bounds(lb, ub, t0, NAME)
-        A = self.A   # the set-up pattern, values written in place (no scipy.sparse construction per solve)
+        A = self.A  # the set-up pattern, values written in place (no scipy.sparse construction per solve)
         np.take(Aeq_values, self.pat.perm_eq, out=A.data)
         q = np.asarray(q, float)
         beq, lb, ub = (np.ascontiguousarray(v, dtype=float) for v in (beq, lb, ub))
         upd = self._first if self.update_preconditioner == "first" else self.update_preconditioner
         self._first = False
         self.qp.update(g=q, A=A, b=beq, l=lb, u=ub, update_preconditioner=bool(upd))
-        self._last = {"P": self.H, "q": q, "Ax": A.data, "beq": beq, "lb": lb, "ub": ub}   # references (`last_qp`)
+        self._last = {"P": self.H, "q": q, "Ax": A.data, "beq": beq, "lb": lb, "ub": ub}  # references (`last_qp`)
         use_warm = self.initial_guess == "warm_start"
         if use_warm:
             if warm is None:
                 x0, y0, z0 = np.zeros(self.n), np.zeros(self.n_eq), np.zeros(self.nb)
             else:
-                x0, y0, z0 = warm[0], warm[1][: self.n_eq], warm[1][self.n_eq:]
+                x0, y0, z0 = warm[0], warm[1][: self.n_eq], warm[1][self.n_eq :]
         t1 = time.perf_counter()
         try:
             if use_warm:
-                self.qp.solve(x0, y0, z0)   # (sets settings.initial_guess = WARM_START itself)
+                self.qp.solve(x0, y0, z0)  # (sets settings.initial_guess = WARM_START itself)
             else:
                 self.qp.settings.initial_guess = self._ig
                 self.qp.solve()
@@ -126,5 +143,13 @@ class Adapter(QpAdapter):
         x = np.array(res.x, copy=True)
         y = np.concatenate([np.asarray(res.y), np.asarray(res.z)])
         status = finite_status(map_status(STATUS, native, NAME), x, y)
-        return QpResult(x, y, status, int(res.info.iter), native, t2 - t1, t1 - t0,
-                        {"pri_res": float(res.info.pri_res), "dua_res": float(res.info.dua_res)})
+        return QpResult(
+            x,
+            y,
+            status,
+            int(res.info.iter),
+            native,
+            t2 - t1,
+            t1 - t0,
+            {"pri_res": float(res.info.pri_res), "dua_res": float(res.info.dua_res)},
+        )

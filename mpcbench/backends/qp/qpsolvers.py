@@ -6,6 +6,7 @@ options are passed through to the solver; they are checked against the solver's 
 settings for the solvers mpcbench also drives natively (OSQP, ProxQP, Clarabel) and not
 checked for the others.
 """
+
 from __future__ import annotations
 
 import time
@@ -19,15 +20,28 @@ from mpcbench.backends.qp import clarabel, osqp, proxqp
 from mpcbench.backends.qp.base import QpAdapter, QpResult, exception_result, finite_status, infeasible_bounds
 
 NAME = "qpsolvers"
-IMPORT = "qpsolvers"   # import name
-PIP = "qpsolvers"      # the pip install that provides it
+IMPORT = "qpsolvers"  # import name
+PIP = "qpsolvers"  # the pip install that provides it
 
-DEFAULTS = {   # per qpsolvers solver name; anything else passes only what the preset gives
+DEFAULTS = {  # per qpsolvers solver name; anything else passes only what the preset gives
     "osqp": {"eps_abs": 1e-6, "eps_rel": 0.0, "max_iter": 10000, "polishing": True, "verbose": False},
-    "proxqp": {"eps_abs": 1e-6, "eps_rel": 0.0, "max_iter": 10000, "check_duality_gap": True,
-               "eps_duality_gap_abs": 1e-6, "eps_duality_gap_rel": 0.0, "verbose": False},
-    "clarabel": {"tol_feas": 1e-7, "tol_gap_abs": 1e-7, "tol_gap_rel": 0.0, "tol_ktratio": 1e-7, "max_iter": 200,
-                 "verbose": False},
+    "proxqp": {
+        "eps_abs": 1e-6,
+        "eps_rel": 0.0,
+        "max_iter": 10000,
+        "check_duality_gap": True,
+        "eps_duality_gap_abs": 1e-6,
+        "eps_duality_gap_rel": 0.0,
+        "verbose": False,
+    },
+    "clarabel": {
+        "tol_feas": 1e-7,
+        "tol_gap_abs": 1e-7,
+        "tol_gap_rel": 0.0,
+        "tol_ktratio": 1e-7,
+        "max_iter": 200,
+        "verbose": False,
+    },
     "daqp": {"primal_tol": 1e-6, "dual_tol": 1e-6, "iter_limit": 10000},
     "highs": {"primal_feasibility_tolerance": 1e-6, "dual_feasibility_tolerance": 1e-6},
     "scs": {"eps_abs": 1e-6, "eps_rel": 0.0, "max_iters": 100000, "verbose": False},
@@ -44,14 +58,18 @@ def found_solvers() -> list[str]:
     if not import_check(IMPORT, PIP)[0]:
         return []
     import qpsolvers
+
     return sorted(qpsolvers.available_solvers)
 
 
 def native_schema(solver: str) -> dict[str, Option] | None:
     """What ``[native]`` may hold for ``solver`` on this route; None when not checkable here."""
-    if solver == "proxqp":   # the adapter's own initial_guess / update_preconditioner are native-route only
-        return {k: v for k, v in proxqp.Adapter.native_schema().items()
-                if k not in ("initial_guess", "update_preconditioner")}
+    if solver == "proxqp":  # the adapter's own initial_guess / update_preconditioner are native-route only
+        return {
+            k: v
+            for k, v in proxqp.Adapter.native_schema().items()
+            if k not in ("initial_guess", "update_preconditioner")
+        }
     adapter = {"osqp": osqp.Adapter, "clarabel": clarabel.Adapter}.get(solver)
     return adapter.native_schema() if adapter else None
 
@@ -62,9 +80,12 @@ def available(solver: str) -> tuple[bool, str | None]:
     if not ok:
         return ok, why
     import qpsolvers
+
     if solver not in qpsolvers.available_solvers:
-        return False, (f"QP solver {solver!r} not found by qpsolvers (available: "
-                       f"{', '.join(qpsolvers.available_solvers)}); pip install 'qpsolvers[{solver}]'")
+        return False, (
+            f"QP solver {solver!r} not found by qpsolvers (available: "
+            f"{', '.join(qpsolvers.available_solvers)}); pip install 'qpsolvers[{solver}]'"
+        )
     return True, None
 
 
@@ -72,11 +93,12 @@ class Adapter(QpAdapter):
     """``qpsolvers.solve_problem`` with a new solver every call; warm start = primal ``initvals``."""
 
     NAME, IMPORT, PIP, STATUS = NAME, IMPORT, PIP, STATUS
-    DEFAULTS = {}   # per solver: the module's DEFAULTS
+    DEFAULTS = {}  # per solver: the module's DEFAULTS
     persistent = False
 
     def __init__(self, H, rows, cols, n_eq, bounded, settings=None, solver="osqp", structure=None):
         import qpsolvers
+
         base = DEFAULTS.get(solver, {})
         super().__init__(H, rows, cols, n_eq, bounded, {**base, **(settings or {})}, structure)
         self.name = f"qpsolvers:{solver}"
@@ -95,13 +117,14 @@ class Adapter(QpAdapter):
         self.lbf[self.pat.bounded], self.ubf[self.pat.bounded] = lb, ub
         q = np.asarray(q, float)
         prob = self._qps.Problem(self.H, q, None, None, A, np.asarray(beq, float), self.lbf.copy(), self.ubf.copy())
-        self._last = {"P": self.H, "q": q, "Ax": A.data, "beq": beq, "lb": lb, "ub": ub}   # references (`last_qp`)
+        self._last = {"P": self.H, "q": q, "Ax": A.data, "beq": beq, "lb": lb, "ub": ub}  # references (`last_qp`)
         t1 = time.perf_counter()
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                sol = self._qps.solve_problem(prob, solver=self.solver_name,
-                                              initvals=None if warm is None else warm[0], **self.settings)
+                sol = self._qps.solve_problem(
+                    prob, solver=self.solver_name, initvals=None if warm is None else warm[0], **self.settings
+                )
         except Exception as exc:
             return exception_result(exc, t1, t0)
         t2 = time.perf_counter()

@@ -7,18 +7,20 @@
   command-line flag when it came from one);
 - timed cells fit the CPUs this process may use (unless the executor isolates timing itself).
 """
+
 from __future__ import annotations
 
 import os
 
 from mpcbench.errors import UserError
 
-MAX_CELLS = 20_000      # run cells of one suite (a 1000 x 10000 seed grid would need gigabytes to list)
+MAX_CELLS = 20_000  # run cells of one suite (a 1000 x 10000 seed grid would need gigabytes to list)
 
 
 def count_cells(suite) -> int:
     """An upper bound on the run cells of ``suite`` from its axes alone (nothing expanded)."""
     from mpcbench.harness.plan.suites import GP_CONTROLLERS
+
     combos = 1
     for vals in suite.overrides.values():
         combos *= len(vals)
@@ -45,14 +47,19 @@ def check_size(suite, axes: dict | None = None) -> int:
     """The cell count (upper bound); UserError above `MAX_CELLS`."""
     n = count_cells(suite)
     if n > MAX_CELLS:
-        parts = f"{len(suite.problems)} problem(s) x {len(suite.controllers)} controller(s) x " \
-                f"{len(suite.solvers)} preset(s) x {len(suite.support_sizes or [1])} M x " \
-                f"{len(suite.gp_seeds or [1])} gp seed(s) x {len(suite.noise_seeds or [1])} noise seed(s) x " \
-                f"{suite.repeats} repeat(s)"
+        parts = (
+            f"{len(suite.problems)} problem(s) x {len(suite.controllers)} controller(s) x "
+            f"{len(suite.solvers)} preset(s) x {len(suite.support_sizes or [1])} M x "
+            f"{len(suite.gp_seeds or [1])} gp seed(s) x {len(suite.noise_seeds or [1])} noise seed(s) x "
+            f"{suite.repeats} repeat(s)"
+        )
         cli = [f"--{k.replace('_', '-')}" for k in (axes or {})]
-        raise UserError(f"{suite.source}" + (f" with {', '.join(cli)}" if cli else "")
-                        + f": expected at most {MAX_CELLS} cells per suite, got up to {n} ({parts}); "
-                        "shrink an axis or split the suite")
+        raise UserError(
+            f"{suite.source}"
+            + (f" with {', '.join(cli)}" if cli else "")
+            + f": expected at most {MAX_CELLS} cells per suite, got up to {n} ({parts}); "
+            "shrink an axis or split the suite"
+        )
     return n
 
 
@@ -64,13 +71,18 @@ def check_cells(suite, cells: list, notes: list[str], axes: dict | None = None) 
         if ctl in have:
             continue
         why = [n for n in notes if f" {ctl} " in n]
-        if why:   # every M of this controller was left out
-            raise UserError(f"{_axis(suite, axes, 'support_sizes')}: expected at least one support size that fits "
-                            f"{ctl}, got {suite.support_sizes}: every {ctl} cell is left out ({why[0]}"
-                            + (f"; and {len(why) - 1} more" if len(why) > 1 else "") + ")")
+        if why:  # every M of this controller was left out
+            raise UserError(
+                f"{_axis(suite, axes, 'support_sizes')}: expected at least one support size that fits "
+                f"{ctl}, got {suite.support_sizes}: every {ctl} cell is left out ({why[0]}"
+                + (f"; and {len(why) - 1} more" if len(why) > 1 else "")
+                + ")"
+            )
         if suite.exclude:
-            raise UserError(f"{suite.source}: exclude: expected to leave at least one cell of each listed "
-                            f"controller, got every {ctl} cell excluded (drop {ctl} from controllers instead)")
+            raise UserError(
+                f"{suite.source}: exclude: expected to leave at least one cell of each listed "
+                f"controller, got every {ctl} cell excluded (drop {ctl} from controllers instead)"
+            )
     if not cells:
         raise UserError(f"{suite.source}: expected at least one cell, got none after exclude and the axes")
 
@@ -82,13 +94,16 @@ def check_cores(suite, executor: str = "serial", remote: bool = False) -> None:
         return
     aff = sorted(os.sched_getaffinity(0))
     if suite.cores > len(aff):
-        raise UserError(f"{suite.source}: machine.cores: expected at most the {len(aff)} CPU(s) this process may use "
-                        f"({aff}), got {suite.cores}")
+        raise UserError(
+            f"{suite.source}: machine.cores: expected at most the {len(aff)} CPU(s) this process may use "
+            f"({aff}), got {suite.cores}"
+        )
 
 
 def check_suite(suite, axes: dict | None = None, executor: str = "serial", remote: bool = False):
     """Every check above; returns (cells, notes, crosscheck specs) of the expansion."""
     from mpcbench.harness.plan import expand
+
     check_size(suite, axes)
     check_cores(suite, executor, remote)
     cells, notes, checks = expand.expand(suite)

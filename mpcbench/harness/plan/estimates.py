@@ -4,6 +4,7 @@ A table of rough per-step costs by backend family, plus the fixed costs of a cel
 child, the GP fit, the backend's set-up, the load probe). An estimate for planning, never a
 measurement: `mpcbench bench --dry-run` prints it, nothing is stored from it.
 """
+
 from __future__ import annotations
 
 from mpcbench.control.names import GP_CONTROLLERS
@@ -18,13 +19,13 @@ STEP_MS_GP20 = {"ipopt": 8.0, "sqp": 6.0, "rti": 1.5, "cvxpy": 16.0}
 # cold-started) and the acados peer (about 1.4 ms per step through its pipe, plus starting its worker).
 STEP_MS_NOMINAL.update({"ipopt-interp": 6.0, "acados": 1.0})
 STEP_MS_GP20.update({"ipopt-interp": 17.0, "acados": 1.5})
-REFIT_MS = 0.5            # online GP refit per step
-PLANT_MS = 0.5            # plant integration, noise and records per step (outside the timed region)
-CHILD_S = 1.3             # spawning a fresh child and importing numpy, CasADi and the solver packages
-GP_FIT_S = 2.0            # GP hyperparameter fit and the GP terms of the OCP (every GP cell's set-up)
+REFIT_MS = 0.5  # online GP refit per step
+PLANT_MS = 0.5  # plant integration, noise and records per step (outside the timed region)
+CHILD_S = 1.3  # spawning a fresh child and importing numpy, CasADi and the solver packages
+GP_FIT_S = 2.0  # GP hyperparameter fit and the GP terms of the OCP (every GP cell's set-up)
 BUILD_S = {"pid": 0.0, "ipopt": 0.3, "sqp": 0.3, "rti": 0.3, "cvxpy": 1.5, "ipopt-interp": 0.3, "acados": 1.0}
-PROBE_S = 0.15            # a timed cell's load probe: the calibration workload 4 times before and after
-RT_PLANT_MS = 0.5         # real-time cells: the plant integrated in two segments when an input changes mid-period
+PROBE_S = 0.15  # a timed cell's load probe: the calibration workload 4 times before and after
+RT_PLANT_MS = 0.5  # real-time cells: the plant integrated in two segments when an input changes mid-period
 
 
 def family(preset) -> str:
@@ -46,6 +47,7 @@ def _spec_family(spec: CellSpec) -> str:
         d = spec.preset_dict
     else:
         import tomllib
+
         d = tomllib.loads(spec.preset_text or "")
     if d.get("backend") == "acados":
         return "acados"
@@ -75,10 +77,10 @@ def estimate_s(spec: CellSpec) -> float:
     fam = _spec_family(spec)
     per = step_ms(spec.controller, fam, spec.support_size) * _horizon_factor(spec)
     s = spec.steps * (per + PLANT_MS) / 1e3
-    s += per / 1e3   # warm-up solve
+    s += per / 1e3  # warm-up solve
     s += BUILD_S[fam] + (GP_FIT_S if spec.controller in GP_CONTROLLERS else 0.0)
     if spec.setup_warm:
-        s += BUILD_S[fam]     # the second set-up after the run (GP fit reused in the process)
+        s += BUILD_S[fam]  # the second set-up after the run (GP fit reused in the process)
     if spec.rt_policy:
         s += spec.steps * RT_PLANT_MS / 1e3
     return s + (CHILD_S + PROBE_S if spec.timed else 0.0)
@@ -86,10 +88,18 @@ def estimate_s(spec: CellSpec) -> float:
 
 def estimate_crosscheck_s(spec: CrosscheckSpec, cells: list[CellSpec]) -> float:
     """Reference closed loop + replays + closed loops of the RTI presets (from the cells' estimates)."""
-    same = [c for c in cells if c.problem == spec.problem and c.controller == spec.controller
-            and c.condition == spec.condition
-            and c.support_size == spec.support_size and c.gp_seed == spec.gp_seed and c.repeat == 0
-            and c.overrides_json == spec.overrides_json and not c.rt_policy]
+    same = [
+        c
+        for c in cells
+        if c.problem == spec.problem
+        and c.controller == spec.controller
+        and c.condition == spec.condition
+        and c.support_size == spec.support_size
+        and c.gp_seed == spec.gp_seed
+        and c.repeat == 0
+        and c.overrides_json == spec.overrides_json
+        and not c.rt_policy
+    ]
     steps = same[0].steps if same else 200
     gp = spec.controller in GP_CONTROLLERS
     s = steps * (step_ms(spec.controller, "ipopt", spec.support_size) + PLANT_MS) / 1e3 + (GP_FIT_S if gp else 0)
@@ -97,4 +107,4 @@ def estimate_crosscheck_s(spec: CrosscheckSpec, cells: list[CellSpec]) -> float:
         fam = _spec_family(c)
         per = step_ms(spec.controller, fam, spec.support_size) / 1e3
         s += BUILD_S[fam] + spec.samples * per + (steps * (per + PLANT_MS / 1e3) if fam == "rti" else 0.0)
-    return s + 1.0   # the one-QP agreement check
+    return s + 1.0  # the one-QP agreement check

@@ -4,6 +4,7 @@ and every crosscheck spec, with the records and hashes that identify them in the
 The cell spec fields are listed in `mpcbench.harness.run.cells`; `expand` is what `mpcbench bench`
 runs before anything is executed (nothing here runs a controller).
 """
+
 from __future__ import annotations
 
 import os
@@ -18,6 +19,7 @@ def _problem_record(problem) -> dict:
     """The parsed problem as run (`spec.problem.problem_record`: every parsed value, defaults filled
     in), without the words and the paper's numbers, which do not change the simulation."""
     from mpcbench.spec.problem import problem_record
+
     rec = problem_record(problem)
     rec.pop("description", None)
     rec.pop("paper", None)
@@ -34,8 +36,13 @@ def preset_record(preset) -> dict | None:
 # a cold private compile cache, a second set-up, timed cells run concurrently on disjoint CPUs):
 # a value other than the default enters the config hash, so changing it reruns the cell. Defaults
 # stay out, so hashes of rows measured with the defaults are unchanged.
-MEASUREMENT_DEFAULTS = {"timed": True, "cores": 1, "compile_cache": "shared", "setup_warm": False,
-                        "isolation": "one-at-a-time"}
+MEASUREMENT_DEFAULTS = {
+    "timed": True,
+    "cores": 1,
+    "compile_cache": "shared",
+    "setup_warm": False,
+    "isolation": "one-at-a-time",
+}
 
 
 def measurement_fields(spec: dict) -> dict:
@@ -44,13 +51,24 @@ def measurement_fields(spec: dict) -> dict:
 
 
 def config_hash(problem_rec: dict, preset_rec: dict | None, spec: dict, versions: dict) -> str:
-    rec = {"problem": problem_rec, "preset": preset_rec, "controller": spec["controller"],
-           "support_size": spec["support_size"], "gp_seed": spec["gp_seed"],
-           "noise_seed": spec["noise_seed"], "overrides": spec["overrides"], "versions": versions}
-    if spec.get("rt_policy"):   # real-time cells only: an ideal cell's hash is unchanged
-        rec["realtime"] = {"policy": spec["rt_policy"], "target_slowdown": spec["target_slowdown"],
-                           "latency": spec["rt_latency"], "trace": spec.get("rt_trace"),
-                           "deadline_ms": spec["deadline_ms"]}
+    rec = {
+        "problem": problem_rec,
+        "preset": preset_rec,
+        "controller": spec["controller"],
+        "support_size": spec["support_size"],
+        "gp_seed": spec["gp_seed"],
+        "noise_seed": spec["noise_seed"],
+        "overrides": spec["overrides"],
+        "versions": versions,
+    }
+    if spec.get("rt_policy"):  # real-time cells only: an ideal cell's hash is unchanged
+        rec["realtime"] = {
+            "policy": spec["rt_policy"],
+            "target_slowdown": spec["target_slowdown"],
+            "latency": spec["rt_latency"],
+            "trace": spec.get("rt_trace"),
+            "deadline_ms": spec["deadline_ms"],
+        }
     rec.update(measurement_fields(spec))
     return schema.short_hash(rec)
 
@@ -60,16 +78,32 @@ def with_isolation(cells: list[CellSpec], concurrent: bool) -> list[CellSpec]:
     config hash."""
     if not concurrent:
         return list(cells)
-    return [c.replace(isolation="concurrent",
-                      config_hash=schema.short_hash({"config": c.config_hash, "isolation": "concurrent"}))
-            if c.timed and c.isolation != "concurrent" else c for c in cells]
+    return [
+        c.replace(
+            isolation="concurrent", config_hash=schema.short_hash({"config": c.config_hash, "isolation": "concurrent"})
+        )
+        if c.timed and c.isolation != "concurrent"
+        else c
+        for c in cells
+    ]
 
 
 def spec_key(spec: dict) -> tuple:
     """The store key of a cell, typed as `schema.read_table` returns it (empty -> None)."""
-    return (spec["suite"], spec["problem"], spec.get("condition") or "ideal", spec["controller"], spec["preset"] or None, spec["support_size"],
-            spec["gp_seed"], spec["noise_seed"], spec["overrides_json"], spec.get("rt_policy") or None,
-            spec.get("target_slowdown"), spec["repeat"])
+    return (
+        spec["suite"],
+        spec["problem"],
+        spec.get("condition") or "ideal",
+        spec["controller"],
+        spec["preset"] or None,
+        spec["support_size"],
+        spec["gp_seed"],
+        spec["noise_seed"],
+        spec["overrides_json"],
+        spec.get("rt_policy") or None,
+        spec.get("target_slowdown"),
+        spec["repeat"],
+    )
 
 
 def realtime_variants(suite) -> list[tuple]:
@@ -101,8 +135,10 @@ def _excluded(suite, cell: dict) -> bool:
         return cell.get(k) == v
 
     # a list is one value of a list-valued override axis, or a list of values
-    return any(all(any(one(k, x) for x in ([v] + v if isinstance(v, list) else [v])) for k, v in e.items())
-               for e in suite.exclude)
+    return any(
+        all(any(one(k, x) for x in ([v] + v if isinstance(v, list) else [v])) for k, v in e.items())
+        for e in suite.exclude
+    )
 
 
 def expand(suite, versions: dict | None = None) -> tuple[list[CellSpec], list[str], list[CrosscheckSpec]]:
@@ -124,9 +160,18 @@ def expand(suite, versions: dict | None = None) -> tuple[list[CellSpec], list[st
             with open(src, encoding="utf-8") as fh:
                 presets[name] = {"preset_text": fh.read(), "preset_dict": None, "preset_file": src}
         else:
-            presets[name] = {"preset_text": None, "preset_file": src,
-                             "preset_dict": {"name": p.name, "backend": p.backend, "description": p.description,
-                                             "options": p.options, "native": p.native, "source": src}}
+            presets[name] = {
+                "preset_text": None,
+                "preset_file": src,
+                "preset_dict": {
+                    "name": p.name,
+                    "backend": p.backend,
+                    "description": p.description,
+                    "options": p.options,
+                    "native": p.native,
+                    "source": src,
+                },
+            }
         presets[name]["record"] = preset_record(p)
         presets[name]["hash"] = schema.short_hash(presets[name]["record"])
     configs, notes, checks = [], [], []
@@ -137,7 +182,7 @@ def expand(suite, versions: dict | None = None) -> tuple[list[CellSpec], list[st
             base = parse_problem(problem_table(pdata, combo, condition=cond), pfile)
             gp_seeds = suite.gp_seeds if suite.gp_seeds is not None else [base.gp.seed]
             noise_seeds = suite.noise_seeds if suite.noise_seeds is not None else [base.noise_seed]
-            if not has_noise(base):   # exact measurements: the noise seed changes nothing, one is run
+            if not has_noise(base):  # exact measurements: the noise seed changes nothing, one is run
                 noise_seeds = noise_seeds[:1]
             for gs in gp_seeds:
                 crosscheck_cfg = {}
@@ -152,48 +197,75 @@ def expand(suite, versions: dict | None = None) -> tuple[list[CellSpec], list[st
                             entries = [(s, None) for s in suite.solvers]
                         else:
                             entries = []
-                            for M in (suite.support_sizes or [default_support_size(pb, ctl)]):
+                            for M in suite.support_sizes or [default_support_size(pb, ctl)]:
                                 w, n = pb.gp.online_window, pb.gp.n_samples
                                 if ctl == "online-gp-mpc" and M <= w:
-                                    notes.append(f"{pb.id}: online-gp-mpc M = {M} left out: M must exceed the "
-                                                 f"online window ({w})")
+                                    notes.append(
+                                        f"{pb.id}: online-gp-mpc M = {M} left out: M must exceed the "
+                                        f"online window ({w})"
+                                    )
                                     continue
                                 if (M if ctl == "offline-gp-mpc" else M - w) > n:
-                                    notes.append(f"{pb.id}: {ctl} M = {M} left out: more support points than "
-                                                 f"gp.n_samples ({n})")
+                                    notes.append(
+                                        f"{pb.id}: {ctl} M = {M} left out: more support points than gp.n_samples ({n})"
+                                    )
                                     continue
                                 entries += [(s, M) for s in suite.solvers]
                         for preset, M in entries:
                             pr = presets[preset] if preset else None
-                            cell = {"suite": suite.id, "problem": pb.id, "condition": cond.id,
-                                    "condition_record": cond.record, "problem_name": pname, "problem_file": pfile,
-                                    "problem_text": ptext, "controller": ctl, "preset": preset or "",
-                                    "preset_text": pr["preset_text"] if pr else None,
-                                    "preset_dict": pr["preset_dict"] if pr else None,
-                                    "preset_file": pr["preset_file"] if pr else None,
-                                    "support_size": M, "gp_seed": gs, "noise_seed": ns, "overrides": combo,
-                                    "overrides_json": ov_json, "timed": suite.timing, "cores": suite.cores,
-                                    "deadline_ms": float(deadline), "problem_hash": schema.short_hash(prec),
-                                    "preset_hash": pr["hash"] if pr else None, "steps": pb.steps,
-                                    "compile_cache": suite.compile_cache,
-                                    "setup_warm": bool(suite.setup_warm) and ctl != "pid"}
-                            if pb.gp.data:   # the logs' content travels with the cell (workers get no paths)
+                            cell = {
+                                "suite": suite.id,
+                                "problem": pb.id,
+                                "condition": cond.id,
+                                "condition_record": cond.record,
+                                "problem_name": pname,
+                                "problem_file": pfile,
+                                "problem_text": ptext,
+                                "controller": ctl,
+                                "preset": preset or "",
+                                "preset_text": pr["preset_text"] if pr else None,
+                                "preset_dict": pr["preset_dict"] if pr else None,
+                                "preset_file": pr["preset_file"] if pr else None,
+                                "support_size": M,
+                                "gp_seed": gs,
+                                "noise_seed": ns,
+                                "overrides": combo,
+                                "overrides_json": ov_json,
+                                "timed": suite.timing,
+                                "cores": suite.cores,
+                                "deadline_ms": float(deadline),
+                                "problem_hash": schema.short_hash(prec),
+                                "preset_hash": pr["hash"] if pr else None,
+                                "steps": pb.steps,
+                                "compile_cache": suite.compile_cache,
+                                "setup_warm": bool(suite.setup_warm) and ctl != "pid",
+                            }
+                            if pb.gp.data:  # the logs' content travels with the cell (workers get no paths)
                                 cell["gp_logs"] = {lg.name: lg.text for lg in pb.gp.data}
                             if _excluded(suite, cell):
                                 continue
                             for pol, slow in realtime_variants(suite):
-                                variant = dict(cell, rt_policy=pol, target_slowdown=slow,
-                                               rt_latency=suite.realtime["latency"] if pol else None, rt_trace=None)
+                                variant = dict(
+                                    cell,
+                                    rt_policy=pol,
+                                    target_slowdown=slow,
+                                    rt_latency=suite.realtime["latency"] if pol else None,
+                                    rt_trace=None,
+                                )
                                 if pol and suite.realtime.get("replay") is not None:
                                     from mpcbench.control.realtime import match_replay
-                                    variant["rt_trace"] = match_replay(suite.realtime["replay"], variant,
-                                                                       f"{suite.source}: realtime.latency")
-                                variant["config_hash"] = config_hash(prec, pr["record"] if pr else None, variant,
-                                                                     versions)
+
+                                    variant["rt_trace"] = match_replay(
+                                        suite.realtime["replay"], variant, f"{suite.source}: realtime.latency"
+                                    )
+                                variant["config_hash"] = config_hash(
+                                    prec, pr["record"] if pr else None, variant, versions
+                                )
                                 configs.append(variant)
                             if suite.crosscheck and ctl in MPC_CONTROLLERS:
-                                crosscheck_cfg.setdefault((ctl, M), {"problem": pb, "prec": prec, "cell": cell,
-                                                                      "presets": []})
+                                crosscheck_cfg.setdefault(
+                                    (ctl, M), {"problem": pb, "prec": prec, "cell": cell, "presets": []}
+                                )
                                 if preset not in crosscheck_cfg[(ctl, M)]["presets"]:
                                     crosscheck_cfg[(ctl, M)]["presets"].append(preset)
                 for (ctl, M), cc in crosscheck_cfg.items():
@@ -234,34 +306,60 @@ def _condition_combos(suite) -> list:
 
     from mpcbench.harness.plan.suites import override_combinations
     from mpcbench.spec.conditions import Condition
+
     conds = list(suite.conditions.values()) or [Condition("ideal", "", "<default>")]
     return list(itertools.product(conds, override_combinations(suite.overrides)))
 
 
 def _crosscheck_spec(suite, cc, ctl, M, presets, versions) -> CrosscheckSpec:
     from mpcbench.spec.catalog import get_preset
+
     cell = cc["cell"]
     names = list(cc["presets"])
     texts = {}
     for n in sorted(set(names) | {"ipopt"}):
         if n in presets:
             texts[n] = {"preset_text": presets[n]["preset_text"], "preset_dict": presets[n]["preset_dict"]}
-        else:   # the reference preset, when the suite does not list it
+        else:  # the reference preset, when the suite does not list it
             p = get_preset(n)
             with open(p.source, encoding="utf-8") as fh:
                 texts[n] = {"preset_text": fh.read(), "preset_dict": None}
     recs = {n: presets[n]["record"] if n in presets else None for n in sorted(texts)}
-    spec = {"suite": suite.id, "problem": cell["problem"], "condition": cell["condition"],
-            "condition_record": cell["condition_record"], "problem_file": cell["problem_file"],
-            "problem_text": cell["problem_text"], "controller": ctl, "support_size": M, "gp_seed": cell["gp_seed"],
-            "noise_seed": cell["noise_seed"], "overrides": cell["overrides"], "overrides_json": cell["overrides_json"],
-            "presets": names, "preset_texts": texts, "reference": "ipopt", "samples": suite.crosscheck_samples,
-            "timed": False, "compile_cache": suite.compile_cache}
+    spec = {
+        "suite": suite.id,
+        "problem": cell["problem"],
+        "condition": cell["condition"],
+        "condition_record": cell["condition_record"],
+        "problem_file": cell["problem_file"],
+        "problem_text": cell["problem_text"],
+        "controller": ctl,
+        "support_size": M,
+        "gp_seed": cell["gp_seed"],
+        "noise_seed": cell["noise_seed"],
+        "overrides": cell["overrides"],
+        "overrides_json": cell["overrides_json"],
+        "presets": names,
+        "preset_texts": texts,
+        "reference": "ipopt",
+        "samples": suite.crosscheck_samples,
+        "timed": False,
+        "compile_cache": suite.compile_cache,
+    }
     if cell.get("gp_logs"):
         spec["gp_logs"] = cell["gp_logs"]
-    spec["config_hash"] = schema.short_hash({"problem": cc["prec"], "controller": ctl, "support_size": M,
-                                             "gp_seed": cell["gp_seed"], "noise_seed": cell["noise_seed"],
-                                             "overrides": cell["overrides"], "presets": recs, "reference": "ipopt",
-                                             "samples": suite.crosscheck_samples, "versions": versions})
+    spec["config_hash"] = schema.short_hash(
+        {
+            "problem": cc["prec"],
+            "controller": ctl,
+            "support_size": M,
+            "gp_seed": cell["gp_seed"],
+            "noise_seed": cell["noise_seed"],
+            "overrides": cell["overrides"],
+            "presets": recs,
+            "reference": "ipopt",
+            "samples": suite.crosscheck_samples,
+            "versions": versions,
+        }
+    )
     spec["key"] = (suite.id, cell["problem"], cell["condition"], ctl, M, cell["gp_seed"], cell["overrides_json"])
     return CrosscheckSpec.from_dict(spec)

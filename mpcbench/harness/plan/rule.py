@@ -3,6 +3,7 @@
 `Rule` is what `mpcbench.harness.select.score` scores with; `parse_select_rule` checks the keys
 (one-line `UserError` naming the file and the key). The scoring itself is in `select.score`.
 """
+
 from __future__ import annotations
 
 import math
@@ -13,24 +14,28 @@ from mpcbench.errors import UserError
 
 METRICS = ("pos_rmse", "yaw_rmse", "pos_me", "yaw_me")
 AGGREGATES = ("mean", "worst")
-TIE = 0.01                # scores within 1 % of the best are a tie
+TIE = 0.01  # scores within 1 % of the best are a tie
 DEFAULT_BOOTSTRAP = 1000  # resamples
 MAX_BOOTSTRAP = 100_000
-INTERVAL = (2.5, 97.5)    # [%] percentile interval of the bootstrap
+INTERVAL = (2.5, 97.5)  # [%] percentile interval of the bootstrap
 
 
 @dataclass(frozen=True)
 class Rule:
     """The [select] table's scoring keys (deadline_ms is read by `select`)."""
 
-    weights: tuple = tuple((m, 1.0) for m in METRICS)   # ((metric, weight), ...) with weight > 0
+    weights: tuple = tuple((m, 1.0) for m in METRICS)  # ((metric, weight), ...) with weight > 0
     aggregate: str = "mean"
     bootstrap: int = DEFAULT_BOOTSTRAP
     bootstrap_seed: int = 0
 
     def as_dict(self) -> dict:
-        return {"metrics": dict(self.weights), "aggregate": self.aggregate, "bootstrap": self.bootstrap,
-                "bootstrap_seed": self.bootstrap_seed}
+        return {
+            "metrics": dict(self.weights),
+            "aggregate": self.aggregate,
+            "bootstrap": self.bootstrap,
+            "bootstrap_seed": self.bootstrap_seed,
+        }
 
 
 def _is_int(v) -> bool:
@@ -39,14 +44,21 @@ def _is_int(v) -> bool:
 
 def parse_select_rule(sel: dict, file: str) -> Rule:
     """Validate the scoring keys of a [select] table; one-line `UserError` naming FILE and the key."""
+
     def bad(key, expected, got):
         return UserError(f"{file}: select.{key}: expected {expected}, got {got!r}")
+
     w = sel.get("metrics")
     weights = Rule().weights
     if w is not None:
         if not isinstance(w, dict) or not w:
-            raise bad("metrics", "a table of metric weights like { pos_rmse = 1.0, yaw_rmse = 0.5 } (metrics: "
-                      + ", ".join(METRICS) + ")", w)
+            raise bad(
+                "metrics",
+                "a table of metric weights like { pos_rmse = 1.0, yaw_rmse = 0.5 } (metrics: "
+                + ", ".join(METRICS)
+                + ")",
+                w,
+            )
         out = []
         for k, v in w.items():
             if k not in METRICS:

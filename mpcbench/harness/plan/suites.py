@@ -7,6 +7,7 @@ file is loaded, before anything runs: one `ProblemError` line ``FILE: KEY: expec
 Overrides are applied to each problem's parsed TOML table and the result re-validated here,
 so a bad override value is reported against the suite, not half-way through a sweep.
 """
+
 from __future__ import annotations
 
 import difflib
@@ -21,24 +22,63 @@ from mpcbench.errors import ProblemError, UserError
 
 from mpcbench.control.names import GP_CONTROLLERS, MPC_CONTROLLERS  # noqa: F401  (the suite's vocabulary)
 from mpcbench.control.names import SUITE_ORDER as CONTROLLERS
-TOP_KEYS = ("id", "description", "problems", "controllers", "solvers", "support_sizes", "gp_seeds", "noise_seeds",
-            "repeats", "timing", "crosscheck", "crosscheck_samples", "exclude", "overrides", "machine", "select",
-            "compile_cache", "setup_warm", "realtime", "conditions")
-COMPILE_CACHES = ("shared", "private")   # shared: $MPCBENCH_COMPILE_CACHE or ~/.cache/mpcbench/compiled; private: STORE/compile-cache
-PRIVATE_CACHE_DIR = "compile-cache"      # inside the store (--out)
+
+TOP_KEYS = (
+    "id",
+    "description",
+    "problems",
+    "controllers",
+    "solvers",
+    "support_sizes",
+    "gp_seeds",
+    "noise_seeds",
+    "repeats",
+    "timing",
+    "crosscheck",
+    "crosscheck_samples",
+    "exclude",
+    "overrides",
+    "machine",
+    "select",
+    "compile_cache",
+    "setup_warm",
+    "realtime",
+    "conditions",
+)
+COMPILE_CACHES = (
+    "shared",
+    "private",
+)  # shared: $MPCBENCH_COMPILE_CACHE or ~/.cache/mpcbench/compiled; private: STORE/compile-cache
+PRIVATE_CACHE_DIR = "compile-cache"  # inside the store (--out)
 EXCLUDE_KEYS = ("problem", "condition", "controller", "solver", "support_size", "gp_seed", "noise_seed")
 MACHINE_KEYS = ("cores",)
-SELECT_KEYS = ("deadline_ms", "max_miss_streak", "max_failure_streak", "metrics", "aggregate", "bootstrap",
-               "bootstrap_seed")   # see harness/select/score.py and docs/selection.md
+SELECT_KEYS = (
+    "deadline_ms",
+    "max_miss_streak",
+    "max_failure_streak",
+    "metrics",
+    "aggregate",
+    "bootstrap",
+    "bootstrap_seed",
+)  # see harness/select/score.py and docs/selection.md
 REALTIME_KEYS = ("policy", "target_slowdown", "latency", "ideal")
 # bare override names -> their place in a problem file
-OVERRIDE_ALIASES = {"Q": "weights.Q", "R": "weights.R", "Qend": "weights.Qend", "thrust": "limits.thrust",
-                    "velocity": "limits.velocity", "noise_std": "sensor.noise_std",
-                    "plant_substeps": "sim.plant_substeps", "n_samples": "gp.n_samples",
-                    "selection": "gp.selection", "online_window": "gp.online_window",
-                    "online_offline": "gp.online_offline", "restarts": "gp.restarts"}
+OVERRIDE_ALIASES = {
+    "Q": "weights.Q",
+    "R": "weights.R",
+    "Qend": "weights.Qend",
+    "thrust": "limits.thrust",
+    "velocity": "limits.velocity",
+    "noise_std": "sensor.noise_std",
+    "plant_substeps": "sim.plant_substeps",
+    "n_samples": "gp.n_samples",
+    "selection": "gp.selection",
+    "online_window": "gp.online_window",
+    "online_offline": "gp.online_offline",
+    "restarts": "gp.restarts",
+}
 _ID = re.compile(r"^[a-z0-9]+(-[a-z0-9]+)*$")
-_PKG = Path(__file__).resolve().parents[2]   # the mpcbench package
+_PKG = Path(__file__).resolve().parents[2]  # the mpcbench package
 
 
 @dataclass
@@ -48,31 +88,31 @@ class Suite:
     id: str
     description: str
     source: str
-    text: str                          # the file as read (snapshotted into the store)
+    text: str  # the file as read (snapshotted into the store)
     problems: list
     controllers: list
-    solvers: list                      # preset names ("all" already expanded)
-    support_sizes: list | None         # None: each problem's own default M
-    gp_seeds: list | None              # None: each problem's own [gp] seed
-    noise_seeds: list | None           # None: each problem's own [sensor] seed
+    solvers: list  # preset names ("all" already expanded)
+    support_sizes: list | None  # None: each problem's own default M
+    gp_seeds: list | None  # None: each problem's own [gp] seed
+    noise_seeds: list | None  # None: each problem's own [sensor] seed
     repeats: int = 1
     timing: bool = True
     crosscheck: bool = False
     crosscheck_samples: int = 20
     exclude: list = field(default_factory=list)
-    overrides: dict = field(default_factory=dict)    # dotted problem-file path -> list of values
+    overrides: dict = field(default_factory=dict)  # dotted problem-file path -> list of values
     cores: int = 1
-    deadline_ms: float | None = None   # None: half of each problem's control period
-    compile_cache: str = "shared"      # "shared" | "private" (STORE/compile-cache: set-up measured cold, then warm)
-    setup_warm: bool = False           # build each MPC controller a second time after its run (setup_warm_s)
-    realtime: dict | None = None       # [realtime]: {policy: [...], target_slowdown: [...], latency, ideal, replay}
-    max_miss_streak: int | None = None       # [select]: longest miss streak a candidate may have [steps]
-    max_failure_streak: int | None = None    # [select]: longest failure streak a candidate may have [steps]
-    problem_files: dict = field(default_factory=dict)   # id -> Path
-    problem_texts: dict = field(default_factory=dict)   # id -> file text
-    problem_data: dict = field(default_factory=dict)    # id -> parsed TOML table
-    presets: dict = field(default_factory=dict)         # name -> SolverPreset
-    conditions: dict = field(default_factory=dict)      # id -> spec.conditions.Condition, in suite order
+    deadline_ms: float | None = None  # None: half of each problem's control period
+    compile_cache: str = "shared"  # "shared" | "private" (STORE/compile-cache: set-up measured cold, then warm)
+    setup_warm: bool = False  # build each MPC controller a second time after its run (setup_warm_s)
+    realtime: dict | None = None  # [realtime]: {policy: [...], target_slowdown: [...], latency, ideal, replay}
+    max_miss_streak: int | None = None  # [select]: longest miss streak a candidate may have [steps]
+    max_failure_streak: int | None = None  # [select]: longest failure streak a candidate may have [steps]
+    problem_files: dict = field(default_factory=dict)  # id -> Path
+    problem_texts: dict = field(default_factory=dict)  # id -> file text
+    problem_data: dict = field(default_factory=dict)  # id -> parsed TOML table
+    presets: dict = field(default_factory=dict)  # name -> SolverPreset
+    conditions: dict = field(default_factory=dict)  # id -> spec.conditions.Condition, in suite order
 
 
 # ---- where suites are found -----------------------------------------------------------------------
@@ -113,8 +153,10 @@ def resolve(name: str, extra=None) -> Path:
         return p
     found = index(extra)
     if name not in found:
-        raise UserError(f"--suite: expected a suite name ({', '.join(sorted(found)) or 'none found'}) or a path to "
-                        f"a .toml file, got {name!r}")
+        raise UserError(
+            f"--suite: expected a suite name ({', '.join(sorted(found)) or 'none found'}) or a path to "
+            f"a .toml file, got {name!r}"
+        )
     return found[name]
 
 
@@ -123,8 +165,11 @@ def _unknown(file, prefix, data, allowed):
     for k in data:
         if k not in allowed:
             near = difflib.get_close_matches(k, allowed, n=1)
-            hint = f"no such key (did you mean {near[0]!r}?)" if near else \
-                "no such key (known: " + ", ".join(allowed) + ")"
+            hint = (
+                f"no such key (did you mean {near[0]!r}?)"
+                if near
+                else "no such key (known: " + ", ".join(allowed) + ")"
+            )
             raise ProblemError(file, prefix + k, hint, data[k])
 
 
@@ -150,8 +195,13 @@ def _names(file, key, v, known, kind):
     def check(a):
         if a not in known:
             near = difflib.get_close_matches(a, list(known), n=1)
-            raise ProblemError(file, key, f"{kind} names (known: {', '.join(sorted(known))})"
-                               + (f"; did you mean {near[0]!r}?" if near else ""), a)
+            raise ProblemError(
+                file,
+                key,
+                f"{kind} names (known: {', '.join(sorted(known))})" + (f"; did you mean {near[0]!r}?" if near else ""),
+                a,
+            )
+
     return _list(file, key, v, "str", check)
 
 
@@ -159,6 +209,7 @@ def _nonneg_ints(file, key, v):
     def check(a):
         if a < 0:
             raise ProblemError(file, key, "integers >= 0", a)
+
     return _list(file, key, v, "int", check)
 
 
@@ -181,6 +232,7 @@ def problem_table(data: dict, overrides: dict, gp_seed=None, noise_seed=None, co
     """A problem's TOML table with the condition (a `spec.conditions.Condition` or None), overrides and
     seeds applied (what a cell parses). Overrides never touch a table the condition sets (checked at load)."""
     from mpcbench.spec.conditions import apply_condition
+
     d = apply_condition(data, condition)
     for k in sorted(overrides):
         d = _apply_path(d, OVERRIDE_ALIASES.get(k, k), overrides[k])
@@ -202,7 +254,7 @@ class FlagError(ProblemError):
     the suite file; ``file``, ``key``, ``expected`` and ``got`` are kept as in `ProblemError`."""
 
     def __str__(self) -> str:
-        return super().__str__()[len(self.file) + 2:]
+        return super().__str__()[len(self.file) + 2 :]
 
 
 # ---- checks of single axes (kept together so other changes to parse_suite merge cleanly) ------------
@@ -223,17 +275,27 @@ def _check_override_axis(file, k: str, vals: list, fields_seen: dict) -> None:
     """One override axis: no value twice after normalising (1 and 1.0 are the same run), and no two
     axes naming the same problem field (``R`` and ``weights.R``)."""
     import json
+
     seen = []
     for v in vals:
         n = json.dumps(_normalised(v), sort_keys=True)
         if n in seen:
-            raise ProblemError(file, f"overrides.{k}", "distinct values (each value is one cell; a repeated value "
-                               "would run the same cell twice under one key)", vals)
+            raise ProblemError(
+                file,
+                f"overrides.{k}",
+                "distinct values (each value is one cell; a repeated value "
+                "would run the same cell twice under one key)",
+                vals,
+            )
         seen.append(n)
     target = OVERRIDE_ALIASES.get(k, k)
     if target in fields_seen:
-        raise ProblemError(file, f"overrides.{k}", f"one axis per problem field (overrides.{fields_seen[target]} "
-                           f"already sets {target})", vals)
+        raise ProblemError(
+            file,
+            f"overrides.{k}",
+            f"one axis per problem field (overrides.{fields_seen[target]} already sets {target})",
+            vals,
+        )
     fields_seen[target] = k
 
 
@@ -244,16 +306,25 @@ def _checked_preset(file, key: str, name: str, solvers_dir, named: bool):
     from mpcbench.backends import availability
     from mpcbench.backends.presets import GENERATED_PREFIX, generated_names
     from mpcbench.spec import catalog
-    if name.startswith(GENERATED_PREFIX) and not name.endswith(".toml") \
-            and name not in catalog.index("solvers", solvers_dir):
+
+    if (
+        name.startswith(GENERATED_PREFIX)
+        and not name.endswith(".toml")
+        and name not in catalog.index("solvers", solvers_dir)
+    ):
         try:
             found = generated_names()
         except ImportError:
             found = []
         if name not in found:
-            raise ProblemError(file, key, "a generated preset for a QP solver qpsolvers finds here ("
-                               + (", ".join(found) or "none: qpsolvers is not installed, pip install 'mpcbench[qp]'")
-                               + ")", name)
+            raise ProblemError(
+                file,
+                key,
+                "a generated preset for a QP solver qpsolvers finds here ("
+                + (", ".join(found) or "none: qpsolvers is not installed, pip install 'mpcbench[qp]'")
+                + ")",
+                name,
+            )
     preset = catalog.get_preset(name, solvers_dir)
     if named:
         ok, why = availability(preset)
@@ -263,8 +334,9 @@ def _checked_preset(file, key: str, name: str, solvers_dir, named: bool):
 
 
 # ---- loading -------------------------------------------------------------------------------------------
-def load_suite(name: str, suites_dir=None, problems_dir=None, solvers_dir=None, axes: dict | None = None,
-               conditions_dir=None) -> Suite:
+def load_suite(
+    name: str, suites_dir=None, problems_dir=None, solvers_dir=None, axes: dict | None = None, conditions_dir=None
+) -> Suite:
     """Read and validate a suite; ``axes`` (from the command line) replace its axes, validated the same way."""
     path = resolve(name, suites_dir)
     file = str(path)
@@ -275,17 +347,25 @@ def load_suite(name: str, suites_dir=None, problems_dir=None, solvers_dir=None, 
     except OSError as exc:
         raise ProblemError(file, "(file)", "a readable TOML file", exc.strerror or str(exc)) from None
     from mpcbench.spec.strict import parse_toml
+
     data = parse_toml(text, file)
     try:
         return parse_suite(data, file, text, problems_dir, solvers_dir, axes or {}, conditions_dir)
     except ProblemError as exc:
-        if exc.file == file and exc.key.startswith("--"):   # a command-line value: name the flag, not the file
+        if exc.file == file and exc.key.startswith("--"):  # a command-line value: name the flag, not the file
             raise FlagError(exc.file, exc.key, exc.expected, exc.got) from None
         raise
 
 
-def parse_suite(data: dict, file: str, text: str = "", problems_dir=None, solvers_dir=None,
-                axes: dict | None = None, conditions_dir=None) -> Suite:
+def parse_suite(
+    data: dict,
+    file: str,
+    text: str = "",
+    problems_dir=None,
+    solvers_dir=None,
+    axes: dict | None = None,
+    conditions_dir=None,
+) -> Suite:
     from mpcbench.spec import catalog
     from mpcbench.spec.problem import parse_problem
 
@@ -293,15 +373,19 @@ def parse_suite(data: dict, file: str, text: str = "", problems_dir=None, solver
     _unknown(file, "", data, TOP_KEYS)
     sid = data.get("id")
     if not isinstance(sid, str) or not _ID.match(sid):
-        raise ProblemError(file, "id", "a kebab-case id (lowercase letters, digits, '-')", sid if sid is not None
-                           else "nothing (missing)")
+        raise ProblemError(
+            file,
+            "id",
+            "a kebab-case id (lowercase letters, digits, '-')",
+            sid if sid is not None else "nothing (missing)",
+        )
     if Path(file).suffix == ".toml" and sid != Path(file).stem:
         raise ProblemError(file, "id", f"the file's stem {Path(file).stem!r}", sid)
     desc = data.get("description", "")
     if not isinstance(desc, str):
         raise ProblemError(file, "description", "a string", desc)
 
-    def src(key):   # a command-line axis replaces the file's, and errors name the flag
+    def src(key):  # a command-line axis replaces the file's, and errors name the flag
         if key in axes:
             return "--" + key.replace("_", "-"), axes[key]
         return key, data.get(key)
@@ -311,7 +395,7 @@ def parse_suite(data: dict, file: str, text: str = "", problems_dir=None, solver
     key, v = src("problems")
     if v is None:
         raise ProblemError(file, key, "a non-empty list of problem names", "nothing (missing)")
-    for a in (v if isinstance(v, list) else []):
+    for a in v if isinstance(v, list) else []:
         if isinstance(a, str) and a.endswith(".toml"):
             known_problems[a] = Path(a)
     problems = _names(file, key, v, known_problems, "problem")
@@ -332,11 +416,17 @@ def parse_suite(data: dict, file: str, text: str = "", problems_dir=None, solver
         def check(a):
             if a not in known_presets and not a.endswith(".toml") and not a.startswith("sqp-qpsolvers-"):
                 near = difflib.get_close_matches(a, list(known_presets), n=1)
-                raise ProblemError(file, key, f"solver preset names (known: {', '.join(sorted(known_presets))})"
-                                   + (f"; did you mean {near[0]!r}?" if near else ""), a)
+                raise ProblemError(
+                    file,
+                    key,
+                    f"solver preset names (known: {', '.join(sorted(known_presets))})"
+                    + (f"; did you mean {near[0]!r}?" if near else ""),
+                    a,
+                )
+
         solvers = _list(file, key, v, "str", check, 'a non-empty list of solver preset names, or "all"')
     presets = {}
-    for s in solvers:   # every named preset is checked, a pid-only suite's too
+    for s in solvers:  # every named preset is checked, a pid-only suite's too
         p = _checked_preset(file, key, s, solvers_dir, named=key.startswith("--") and v != "all" and v != ["all"])
         if any(c in MPC_CONTROLLERS for c in controllers):
             presets[s] = p
@@ -344,9 +434,11 @@ def parse_suite(data: dict, file: str, text: str = "", problems_dir=None, solver
     key, v = src("support_sizes")
     support = None
     if v is not None:
+
         def pos(a):
             if a < 1:
                 raise ProblemError(file, key, "integers >= 1", a)
+
         support = _list(file, key, v, "int", pos)
     key, v = src("gp_seeds")
     gp_seeds = None if v is None else _nonneg_ints(file, key, v)
@@ -364,8 +456,13 @@ def parse_suite(data: dict, file: str, text: str = "", problems_dir=None, solver
     cache = data.get("compile_cache", "shared")
     if cache not in COMPILE_CACHES:
         near = difflib.get_close_matches(str(cache), COMPILE_CACHES, n=1) if isinstance(cache, str) else []
-        raise ProblemError(file, "compile_cache", '"shared" (the user\'s compile cache) or "private" (a fresh one '
-                           'inside the store)' + (f"; did you mean {near[0]!r}?" if near else ""), cache)
+        raise ProblemError(
+            file,
+            "compile_cache",
+            '"shared" (the user\'s compile cache) or "private" (a fresh one '
+            "inside the store)" + (f"; did you mean {near[0]!r}?" if near else ""),
+            cache,
+        )
     setup_warm = data.get("setup_warm", cache == "private")
     if not isinstance(setup_warm, bool):
         raise ProblemError(file, "setup_warm", "true or false", setup_warm)
@@ -376,8 +473,9 @@ def parse_suite(data: dict, file: str, text: str = "", problems_dir=None, solver
     # exclude
     exclude = data.get("exclude", [])
     if not isinstance(exclude, list) or not all(isinstance(e, dict) and e for e in exclude):
-        raise ProblemError(file, "exclude", "a list of non-empty tables like { problem = \"...\", controller = \"...\" }",
-                           exclude)
+        raise ProblemError(
+            file, "exclude", 'a list of non-empty tables like { problem = "...", controller = "..." }', exclude
+        )
     # an exclude key is a cell axis or an [overrides] axis; a value, or a list of values (any of them)
     raw_ov = data.get("overrides", {}) if isinstance(data.get("overrides", {}), dict) else {}
     for i, e in enumerate(exclude):
@@ -387,9 +485,9 @@ def parse_suite(data: dict, file: str, text: str = "", problems_dir=None, solver
             vals = val if isinstance(val, list) else [val]
             if not vals:
                 raise ProblemError(file, key, "a value or a non-empty list of values", val)
-            if k in raw_ov and k not in EXCLUDE_KEYS:   # an override axis: only values the axis has can match
+            if k in raw_ov and k not in EXCLUDE_KEYS:  # an override axis: only values the axis has can match
                 axis = [_normalised(v) for v in raw_ov[k]] if isinstance(raw_ov[k], list) else []
-                if _normalised(val) in axis:   # one value of a list-valued axis
+                if _normalised(val) in axis:  # one value of a list-valued axis
                     vals = [val]
                 for v in vals:
                     if _normalised(v) not in axis:
@@ -398,13 +496,19 @@ def parse_suite(data: dict, file: str, text: str = "", problems_dir=None, solver
             strs = ("problem", "condition", "controller", "solver")
             for v in vals:
                 if not (isinstance(v, str) if k in strs else _is_int(v)):
-                    raise ProblemError(file, key, ("a string" if k in strs else "an integer")
-                                       + (" or a list of them" if isinstance(val, list) else ""), v)
+                    raise ProblemError(
+                        file,
+                        key,
+                        ("a string" if k in strs else "an integer")
+                        + (" or a list of them" if isinstance(val, list) else ""),
+                        v,
+                    )
                 if k == "problem" and v not in known_problems:
                     raise ProblemError(file, key, f"a problem name (known: {', '.join(sorted(known_problems))})", v)
                 if k == "solver" and v not in known_presets and not v.startswith("sqp-qpsolvers-"):
-                    raise ProblemError(file, key, f"a solver preset name (known: {', '.join(sorted(known_presets))})",
-                                       v)
+                    raise ProblemError(
+                        file, key, f"a solver preset name (known: {', '.join(sorted(known_presets))})", v
+                    )
                 if k == "controller" and v not in CONTROLLERS:
                     raise ProblemError(file, key, "a controller name (" + ", ".join(CONTROLLERS) + ")", v)
 
@@ -421,10 +525,15 @@ def parse_suite(data: dict, file: str, text: str = "", problems_dir=None, solver
         raise ProblemError(file, "select", "a table", sel)
     _unknown(file, "select.", sel, SELECT_KEYS)
     from mpcbench.harness.plan.rule import parse_select_rule
+
     parse_select_rule(sel, f"{file}: select")
     deadline = sel.get("deadline_ms")
-    if deadline is not None and (isinstance(deadline, bool) or not isinstance(deadline, (int, float))
-                                 or not math.isfinite(deadline) or deadline <= 0):
+    if deadline is not None and (
+        isinstance(deadline, bool)
+        or not isinstance(deadline, (int, float))
+        or not math.isfinite(deadline)
+        or deadline <= 0
+    ):
         raise ProblemError(file, "select.deadline_ms", "a number > 0 [ms]", deadline)
     streak_limits = {}
     for k in ("max_miss_streak", "max_failure_streak"):
@@ -442,36 +551,67 @@ def parse_suite(data: dict, file: str, text: str = "", problems_dir=None, solver
     fields_seen: dict = {}
     for k, vals in ov.items():
         if k in ("id", "gp.seed", "sensor.seed"):
-            raise ProblemError(file, f"overrides.{k}", "a problem field other than id and the seeds "
-                               "(use gp_seeds / noise_seeds)", vals)
+            raise ProblemError(
+                file, f"overrides.{k}", "a problem field other than id and the seeds (use gp_seeds / noise_seeds)", vals
+            )
         if not isinstance(vals, list) or not vals:
             raise ProblemError(file, f"overrides.{k}", "a non-empty list of values (one per axis point)", vals)
         _check_override_axis(file, k, vals, fields_seen)
         overrides[k] = vals
     conditions = _parse_conditions(file, src("conditions"), overrides, conditions_dir)
 
-    suite = Suite(id=sid, description=desc, source=file, text=text, problems=problems, controllers=controllers,
-                  solvers=solvers, support_sizes=support, gp_seeds=gp_seeds, noise_seeds=noise_seeds,
-                  repeats=repeats, timing=flags["timing"], crosscheck=flags["crosscheck"],
-                  crosscheck_samples=samples, exclude=exclude, overrides=overrides, cores=cores,
-                  deadline_ms=None if deadline is None else float(deadline), presets=presets,
-                  compile_cache=cache, setup_warm=setup_warm, realtime=realtime, conditions=conditions,
-                  **streak_limits)
+    suite = Suite(
+        id=sid,
+        description=desc,
+        source=file,
+        text=text,
+        problems=problems,
+        controllers=controllers,
+        solvers=solvers,
+        support_sizes=support,
+        gp_seeds=gp_seeds,
+        noise_seeds=noise_seeds,
+        repeats=repeats,
+        timing=flags["timing"],
+        crosscheck=flags["crosscheck"],
+        crosscheck_samples=samples,
+        exclude=exclude,
+        overrides=overrides,
+        cores=cores,
+        deadline_ms=None if deadline is None else float(deadline),
+        presets=presets,
+        compile_cache=cache,
+        setup_warm=setup_warm,
+        realtime=realtime,
+        conditions=conditions,
+        **streak_limits,
+    )
     if realtime is not None and realtime["policy"].count("cut"):
         from mpcbench.control.realtime import cut_native
+
         for name, pr in presets.items():
             if cut_native(pr) is None:
-                raise ProblemError(file, "realtime.policy", "cut only with presets that have a time limit (ipopt, or "
-                                   "sqp/rti with the native osqp or daqp QP solver)", f"cut with {name} ({pr.backend})")
+                raise ProblemError(
+                    file,
+                    "realtime.policy",
+                    "cut only with presets that have a time limit (ipopt, or "
+                    "sqp/rti with the native osqp or daqp QP solver)",
+                    f"cut with {name} ({pr.backend})",
+                )
     from mpcbench.harness.plan.checks import check_size
-    check_size(suite, axes)   # before every override combination is parsed below
+
+    check_size(suite, axes)  # before every override combination is parsed below
     ids: dict = {}
     for p in problems:
         ppath = catalog.resolve("problems", p, problems_dir)
-        pid_ = catalog.get_problem(str(ppath)).id      # the problem file itself: its own one-line error
-        if pid_ in ids:   # one id, one key and one run JSON: two files with the same id would overwrite each other
-            raise ProblemError(file, src("problems")[0], f"problems with distinct ids ({ids[pid_]!r} and {p!r} "
-                               f"both have id {pid_!r})", p)
+        pid_ = catalog.get_problem(str(ppath)).id  # the problem file itself: its own one-line error
+        if pid_ in ids:  # one id, one key and one run JSON: two files with the same id would overwrite each other
+            raise ProblemError(
+                file,
+                src("problems")[0],
+                f"problems with distinct ids ({ids[pid_]!r} and {p!r} both have id {pid_!r})",
+                p,
+            )
         ids[pid_] = p
         ptext = ppath.read_text(encoding="utf-8")
         pdata = tomllib.loads(ptext)
@@ -482,7 +622,7 @@ def parse_suite(data: dict, file: str, text: str = "", problems_dir=None, solver
             except ValueError as exc:
                 raise ProblemError(file, "overrides", "field paths into a problem file", str(exc)) from None
             desc_combo = ", ".join(f"{k} = {val!r}" for k, val in combo.items())
-            try:   # the condition alone first, so its mistakes are reported against its own file
+            try:  # the condition alone first, so its mistakes are reported against its own file
                 parse_problem(apply_condition_only(pdata, cond), f"{ppath} under condition {cond.id}")
             except ProblemError as exc:
                 raise ProblemError(cond.source, exc.key, f"{exc.expected} (applied to problem {p})", exc.got) from None
@@ -493,17 +633,27 @@ def parse_suite(data: dict, file: str, text: str = "", problems_dir=None, solver
             except ProblemError as exc:
                 k = next((k for k in combo if OVERRIDE_ALIASES.get(k, k) == exc.key), None)
                 if k is not None and exc.expected.startswith("no such key"):
-                    known = sorted(set(OVERRIDE_ALIASES) | {"duration", "dt", "horizon", "initial_state",
-                                                             "description", "vehicle"})
+                    known = sorted(
+                        set(OVERRIDE_ALIASES) | {"duration", "dt", "horizon", "initial_state", "description", "vehicle"}
+                    )
                     near = difflib.get_close_matches(k, known, n=1)
-                    raise ProblemError(file, f"overrides.{k}", "a problem field (a top-level key, a dotted path like "
-                                       "weights.R, or one of " + ", ".join(sorted(OVERRIDE_ALIASES)) + ")"
-                                       + (f"; did you mean {near[0]!r}?" if near else ""), k) from None
+                    raise ProblemError(
+                        file,
+                        f"overrides.{k}",
+                        "a problem field (a top-level key, a dotted path like "
+                        "weights.R, or one of "
+                        + ", ".join(sorted(OVERRIDE_ALIASES))
+                        + ")"
+                        + (f"; did you mean {near[0]!r}?" if near else ""),
+                        k,
+                    ) from None
                 k = k or next(iter(combo), "?")
-                raise ProblemError(file, f"overrides.{k}", f"{exc.expected} (problem {p}, {exc.key}, with "
-                                   f"{desc_combo})", exc.got) from None
-    if realtime is not None and realtime.get("replay") is not None:   # every cell must match the replayed run
+                raise ProblemError(
+                    file, f"overrides.{k}", f"{exc.expected} (problem {p}, {exc.key}, with {desc_combo})", exc.got
+                ) from None
+    if realtime is not None and realtime.get("replay") is not None:  # every cell must match the replayed run
         from mpcbench.harness.plan.expand import expand
+
         expand(suite)
     return suite
 
@@ -511,29 +661,46 @@ def parse_suite(data: dict, file: str, text: str = "", problems_dir=None, solver
 def _parse_realtime(file: str, rt, timing: bool) -> dict | None:
     """The validated ``[realtime]`` table (None when absent): policies, slowdowns, latency source, ideal."""
     from mpcbench.control.realtime import POLICIES, load_replay
+
     if rt is None:
         return None
     if not isinstance(rt, dict):
         raise ProblemError(file, "realtime", "a table with policy = [...] and target_slowdown = [...]", rt)
     _unknown(file, "realtime.", rt, REALTIME_KEYS)
     if not timing:
-        raise ProblemError(file, "realtime", "only in a timed suite (timing = true): the emulation acts on measured "
-                           "latencies", "a [realtime] table with timing = false")
+        raise ProblemError(
+            file,
+            "realtime",
+            "only in a timed suite (timing = true): the emulation acts on measured latencies",
+            "a [realtime] table with timing = false",
+        )
     pol = rt.get("policy")
 
     def known(a):
         if a not in POLICIES:
             near = difflib.get_close_matches(a, POLICIES, n=1)
-            raise ProblemError(file, "realtime.policy", f"overrun policies (known: {', '.join(POLICIES)})"
-                               + (f"; did you mean {near[0]!r}?" if near else ""), a)
+            raise ProblemError(
+                file,
+                "realtime.policy",
+                f"overrun policies (known: {', '.join(POLICIES)})" + (f"; did you mean {near[0]!r}?" if near else ""),
+                a,
+            )
+
     if pol is None:
         raise ProblemError(file, "realtime.policy", "a non-empty list of overrun policies", "nothing (missing)")
     policies = _list(file, "realtime.policy", pol, "str", known)
     sl = rt.get("target_slowdown", [1.0])
-    if not isinstance(sl, list) or not sl or not all(
-            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0 for v in sl):
-        raise ProblemError(file, "realtime.target_slowdown", "a non-empty list of numbers > 0 (the target "
-                           "computer's slowdown factors)", sl)
+    if (
+        not isinstance(sl, list)
+        or not sl
+        or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0 for v in sl)
+    ):
+        raise ProblemError(
+            file,
+            "realtime.target_slowdown",
+            "a non-empty list of numbers > 0 (the target computer's slowdown factors)",
+            sl,
+        )
     slowdowns = [float(v) for v in sl]
     if len(set(slowdowns)) != len(slowdowns):
         raise ProblemError(file, "realtime.target_slowdown", "a list without repeats", sl)
@@ -545,14 +712,16 @@ def _parse_realtime(file: str, rt, timing: bool) -> dict | None:
         replay = load_replay(lat[7:], f"{file}: realtime.latency")
     ideal = rt.get("ideal", True)
     if not isinstance(ideal, bool):
-        raise ProblemError(file, "realtime.ideal", "true or false (also run each configuration without emulation)",
-                           ideal)
+        raise ProblemError(
+            file, "realtime.ideal", "true or false (also run each configuration without emulation)", ideal
+        )
     return {"policy": policies, "target_slowdown": slowdowns, "latency": lat, "ideal": ideal, "replay": replay}
 
 
 # ---- operating conditions ------------------------------------------------------------------------
 def apply_condition_only(pdata: dict, cond) -> dict:
     from mpcbench.spec.conditions import apply_condition
+
     return apply_condition(pdata, cond)
 
 
@@ -560,6 +729,7 @@ def _parse_conditions(file: str, key_value: tuple, overrides: dict, conditions_d
     """``conditions = [...]`` (default ["ideal"]): id -> Condition, each loaded strictly; an override of a
     table a condition sets is refused (the condition is the environment, an override the configuration)."""
     from mpcbench.spec.conditions import CONDITION_TABLES, DEFAULT, get_condition
+
     key, v = key_value
     if v is None:
         v = [DEFAULT]
@@ -576,7 +746,12 @@ def _parse_conditions(file: str, key_value: tuple, overrides: dict, conditions_d
             continue
         for c in out.values():
             if table in c.sets:
-                raise ProblemError(file, f"overrides.{k}", f"a field outside the [{table}] table, which condition "
-                                   f"{c.id!r} sets (an operating condition is the environment: put it in a condition "
-                                   "file, not in [overrides])", overrides[k])
+                raise ProblemError(
+                    file,
+                    f"overrides.{k}",
+                    f"a field outside the [{table}] table, which condition "
+                    f"{c.id!r} sets (an operating condition is the environment: put it in a condition "
+                    "file, not in [overrides])",
+                    overrides[k],
+                )
     return out

@@ -9,6 +9,7 @@ deadline ladder; the code fingerprints each store's rows were measured by. Outpu
 of per-cell ratios with intervals (`figure`). Exit status of the command: 1 when a regression in
 the ``fail_on`` categories is found, 0 otherwise, 2 for bad input.
 """
+
 from __future__ import annotations
 
 import json
@@ -33,22 +34,29 @@ def parse_fail_on(text: str | None) -> tuple:
         return ()
     bad = [t for t in items if t not in V.CATEGORIES]
     if bad or not items:
-        raise UserError(f"--fail-on: expected a comma-separated subset of {', '.join(V.CATEGORIES)} (or none), "
-                        f"got {text!r}")
+        raise UserError(
+            f"--fail-on: expected a comma-separated subset of {', '.join(V.CATEGORIES)} (or none), got {text!r}"
+        )
     return items
 
 
 def check_thresholds(th: V.Thresholds) -> None:
-    for name, v, ok in (("--max-slowdown", th.max_slowdown, th.max_slowdown >= 1.0),
-                        ("--alpha", th.alpha, 0.0 < th.alpha < 1.0),
-                        ("--max-rmse-increase", th.max_rmse_increase, th.max_rmse_increase >= 0.0),
-                        ("--max-yaw-rmse-increase", th.max_yaw_rmse_increase, th.max_yaw_rmse_increase >= 0.0),
-                        ("--rmse-rel", th.rmse_rel, th.rmse_rel >= 0.0),
-                        ("--busy-cpu-fraction", th.busy_cpu_fraction, 0.0 <= th.busy_cpu_fraction <= 1.0),
-                        ("--min-repeats", th.min_repeats, th.min_repeats >= 2)):
+    for name, v, ok in (
+        ("--max-slowdown", th.max_slowdown, th.max_slowdown >= 1.0),
+        ("--alpha", th.alpha, 0.0 < th.alpha < 1.0),
+        ("--max-rmse-increase", th.max_rmse_increase, th.max_rmse_increase >= 0.0),
+        ("--max-yaw-rmse-increase", th.max_yaw_rmse_increase, th.max_yaw_rmse_increase >= 0.0),
+        ("--rmse-rel", th.rmse_rel, th.rmse_rel >= 0.0),
+        ("--busy-cpu-fraction", th.busy_cpu_fraction, 0.0 <= th.busy_cpu_fraction <= 1.0),
+        ("--min-repeats", th.min_repeats, th.min_repeats >= 2),
+    ):
         if not (isinstance(v, (int, float)) and math.isfinite(v) and ok):
-            want = {"--max-slowdown": "a ratio >= 1", "--alpha": "a level in (0, 1)", "--min-repeats": "an integer >= 2",
-                    "--busy-cpu-fraction": "a fraction in [0, 1]"}.get(name, "a number >= 0")
+            want = {
+                "--max-slowdown": "a ratio >= 1",
+                "--alpha": "a level in (0, 1)",
+                "--min-repeats": "an integer >= 2",
+                "--busy-cpu-fraction": "a fraction in [0, 1]",
+            }.get(name, "a number >= 0")
             raise UserError(f"{name}: expected {want}, got {v}")
     bad = [m for m in th.timing_metrics if m not in V.TIMING_METRICS]
     if bad:
@@ -59,6 +67,7 @@ def _selections(store) -> dict:
     """The selection at the store's own deadline and at each deadline of the report's ladder."""
     from mpcbench.harness.report.context import LADDER_MS
     from mpcbench.harness.select.selection import default_deadline, select
+
     out: dict = {"own": None, "ladder": {}}
     try:
         d, src = default_deadline(store)
@@ -79,16 +88,30 @@ def _code(store) -> dict:
     return {"fingerprints": dict(sorted(fps.items())), "commits": commits, "dirty": dirty}
 
 
-def compare(path_a, path_b, thresholds: V.Thresholds | None = None, *, fail_on: tuple = V.DEFAULT_FAIL_ON,
-            require_same_cells: bool = False, allow_machine_change: bool = False,
-            accept_damaged: bool = False) -> dict:
+def compare(
+    path_a,
+    path_b,
+    thresholds: V.Thresholds | None = None,
+    *,
+    fail_on: tuple = V.DEFAULT_FAIL_ON,
+    require_same_cells: bool = False,
+    allow_machine_change: bool = False,
+    accept_damaged: bool = False,
+) -> dict:
     """Everything `compare` says about two stores (see the module docstring)."""
     th = thresholds or V.Thresholds()
     check_thresholds(th)
     A, B = load_store(path_a, accept_damaged=accept_damaged), load_store(path_b, accept_damaged=accept_damaged)
     res = V.compare_cells(A, B, th, allow_machine_change)
-    res.update(a=A, b=B, thresholds=th, fail_on=tuple(fail_on), require_same_cells=require_same_cells,
-               code={"A": _code(A), "B": _code(B)}, selection={"A": _selections(A), "B": _selections(B)})
+    res.update(
+        a=A,
+        b=B,
+        thresholds=th,
+        fail_on=tuple(fail_on),
+        require_same_cells=require_same_cells,
+        code={"A": _code(A), "B": _code(B)},
+        selection={"A": _selections(A), "B": _selections(B)},
+    )
     res["regressions"] = V.regressions(res, tuple(fail_on), require_same_cells)
     res["failed"] = any(r["gates"] for r in res["regressions"])
     return res
@@ -107,16 +130,26 @@ def _cell_parts(k: tuple) -> tuple:
 
     def dash(v):
         return "-" if v is None else v
-    return (d["problem"] if cond in (None, "ideal") else f"{d['problem']} [{cond}]", d["controller"],
-            d["solver"] or "-", dash(d["support_size"]), dash(d["gp_seed"]), dash(d["noise_seed"]),
-            None if d["overrides"] in ("{}", None) else d["overrides"],
-            f"rt {pol} x{d['target_slowdown']:g}" if pol else None)
+
+    return (
+        d["problem"] if cond in (None, "ideal") else f"{d['problem']} [{cond}]",
+        d["controller"],
+        d["solver"] or "-",
+        dash(d["support_size"]),
+        dash(d["gp_seed"]),
+        dash(d["noise_seed"]),
+        None if d["overrides"] in ("{}", None) else d["overrides"],
+        f"rt {pol} x{d['target_slowdown']:g}" if pol else None,
+    )
 
 
 def cell_label(k: tuple) -> str:
     p, c, s, m, g, n, ov, rt = _cell_parts(k)
-    return (f"{p} | {c} | {s} | M={m} | gp_seed {g} | noise_seed {n}" + (f" | {ov}" if ov else "")
-            + (f" | {rt}" if rt else ""))
+    return (
+        f"{p} | {c} | {s} | M={m} | gp_seed {g} | noise_seed {n}"
+        + (f" | {ov}" if ov else "")
+        + (f" | {rt}" if rt else "")
+    )
 
 
 def regression_label(r: dict) -> str:
@@ -126,8 +159,9 @@ def regression_label(r: dict) -> str:
 def xc_label(k: tuple) -> str:
     p, cond, c, m, g, ov, preset = k
     p = p if cond in (None, "ideal") else f"{p} [{cond}]"
-    return (f"{p} | {c} | {preset} | M={'-' if m is None else m} | gp_seed {'-' if g is None else g}"
-            + ("" if ov in ("{}", None) else f" | {ov}"))
+    return f"{p} | {c} | {preset} | M={'-' if m is None else m} | gp_seed {'-' if g is None else g}" + (
+        "" if ov in ("{}", None) else f" | {ov}"
+    )
 
 
 def _timing_text(v: V.Verdict | None) -> str:
@@ -160,36 +194,48 @@ def _headline(res: dict) -> list[str]:
     gating = [r for r in res["regressions"] if r["gates"]]
     if gating:
         cats = Counter(r["category"] for r in gating)
-        head = (f"gate: FAIL: {len(gating)} regression(s) (" + ", ".join(f"{k} {v}" for k, v in sorted(cats.items()))
-                + ")")
+        head = (
+            f"gate: FAIL: {len(gating)} regression(s) (" + ", ".join(f"{k} {v}" for k, v in sorted(cats.items())) + ")"
+        )
     else:
         head = "gate: pass: no regression"
     other = [r for r in res["regressions"] if not r["gates"]]
     if other:
         head += f"; {len(other)} more not gated (not in --fail-on)"
-    nd = sum(1 for c in res["cells"] for v in c.verdicts if v.metric in th.timing_metrics
-             and v.verdict == "not decidable")
+    nd = sum(
+        1 for c in res["cells"] for v in c.verdicts if v.metric in th.timing_metrics and v.verdict == "not decidable"
+    )
     nz = sum(1 for c in res["cells"] for v in c.verdicts if v.verdict == "noise")
     tail = []
     if nd:
         tail.append(f"{nd} timing verdict(s) not decidable")
     if nz:
         tail.append(f"{nz} noise")
-    return [head + (" (" + ", ".join(tail) + ")" if tail else ""),
-            f"fail on: {', '.join(res['fail_on']) or 'nothing (--fail-on none)'}"
-            + (", missing-cells (--require-same-cells)" if res["require_same_cells"] else "")]
+    return [
+        head + (" (" + ", ".join(tail) + ")" if tail else ""),
+        f"fail on: {', '.join(res['fail_on']) or 'nothing (--fail-on none)'}"
+        + (", missing-cells (--require-same-cells)" if res["require_same_cells"] else ""),
+    ]
 
 
 def _rules(res: dict) -> list[str]:
     th = res["thresholds"]
-    return [(f"timing ({', '.join('cycle_ms_' + m for m in th.timing_metrics)}, per repeat): {V.TEST_NAME}, "
+    return [
+        (
+            f"timing ({', '.join('cycle_ms_' + m for m in th.timing_metrics)}, per repeat): {V.TEST_NAME}, "
             f"alpha = {th.alpha:g}, at least {th.min_repeats} finished repeats per side; slower/faster needs "
             f"p < alpha and B/A beyond {th.max_slowdown:g}x; rows with cpu_s < {th.busy_cpu_fraction:g} x wall_s "
-            "(busy machine) or timed = false are left out"),
-            (f"accuracy (mean over repeats): less-accurate when B - A > abs + {th.rmse_rel:g} x A "
-            f"(abs: pos_rmse {th.max_rmse_increase:g} m, yaw_rmse {th.max_yaw_rmse_increase:g} rad)"),
-            ("status: done -> error/crashed/unavailable, more failures or fallbacks per repeat, cross-check "
-            "pass -> fail/error are regressions")]
+            "(busy machine) or timed = false are left out"
+        ),
+        (
+            f"accuracy (mean over repeats): less-accurate when B - A > abs + {th.rmse_rel:g} x A "
+            f"(abs: pos_rmse {th.max_rmse_increase:g} m, yaw_rmse {th.max_yaw_rmse_increase:g} rad)"
+        ),
+        (
+            "status: done -> error/crashed/unavailable, more failures or fallbacks per repeat, cross-check "
+            "pass -> fail/error are regressions"
+        ),
+    ]
 
 
 def render(res: dict, name_a: str, name_b: str) -> list[str]:
@@ -197,40 +243,69 @@ def render(res: dict, name_a: str, name_b: str) -> list[str]:
     out = [f"A = {name_a}, B = {name_b}"] + _headline(res) + [""]
     out += ["rules:"] + [f"  {r}" for r in _rules(res)] + [""]
     out += _machine_lines(res) + _code_lines(res) + [""]
-    hdr = (["cell"] + [f"{m} B/A [interval] verdict" for m in th.timing_metrics]
-           + ["pos RMSE B-A [m]", "yaw RMSE B-A [rad]", "repeats A/B", "status"])
+    hdr = (
+        ["cell"]
+        + [f"{m} B/A [interval] verdict" for m in th.timing_metrics]
+        + ["pos RMSE B-A [m]", "yaw RMSE B-A [rad]", "repeats A/B", "status"]
+    )
     rows = []
     for c in res["cells"]:
         t = c.get(th.timing_metrics[0]) if th.timing_metrics else None
-        rows.append([cell_label(c.cell)] + [_timing_text(c.get(m)) for m in th.timing_metrics]
-                    + [_acc_text(c.get("pos_rmse")), _acc_text(c.get("yaw_rmse")),
-                       f"{t.n[0]}/{t.n[1]}" if t else "-", _status_text(c)])
+        rows.append(
+            [cell_label(c.cell)]
+            + [_timing_text(c.get(m)) for m in th.timing_metrics]
+            + [
+                _acc_text(c.get("pos_rmse")),
+                _acc_text(c.get("yaw_rmse")),
+                f"{t.n[0]}/{t.n[1]}" if t else "-",
+                _status_text(c),
+            ]
+        )
     from mpcbench.util.tables import text_table
+
     out += [f"Per cell ({len(res['cells'])} in both stores; ratio < 1: B faster):", text_table(hdr, rows)]
-    why = [(c.cell, v) for c in res["cells"] for v in c.verdicts if v.verdict == "not decidable" and v.why
-           and not res["machine_skipped"]]
+    why = [
+        (c.cell, v)
+        for c in res["cells"]
+        for v in c.verdicts
+        if v.verdict == "not decidable" and v.why and not res["machine_skipped"]
+    ]
     if why:
         reasons = Counter(v.why for _, v in why)
         out += ["", "not decidable: " + "; ".join(f"{n} x {w}" for w, n in reasons.most_common())]
     out += _geomean_lines(res)
     if res["crosscheck"]:
         out += ["", "cross-check changes (A -> B):"]
-        out += [f"  {xc_label(x_['cell'])}: {x_['a'] or 'absent'} -> {x_['b'] or 'absent'}"
-                + (" REGRESSION" if x_["regression"] else "") + (f" ({x_['reason'][:100]})" if x_["reason"] else "")
-                for x_ in res["crosscheck"]]
+        out += [
+            f"  {xc_label(x_['cell'])}: {x_['a'] or 'absent'} -> {x_['b'] or 'absent'}"
+            + (" REGRESSION" if x_["regression"] else "")
+            + (f" ({x_['reason'][:100]})" if x_["reason"] else "")
+            for x_ in res["crosscheck"]
+        ]
     if res.get("crosscheck_one_side"):
-        out += ["", (f"cross-checks in one store only (not compared): A {res['crosscheck_one_side'][0]}, "
-                    f"B {res['crosscheck_one_side'][1]}")]
+        out += [
+            "",
+            (
+                f"cross-checks in one store only (not compared): A {res['crosscheck_one_side'][0]}, "
+                f"B {res['crosscheck_one_side'][1]}"
+            ),
+        ]
     out += _selection_lines(res)
     for tag, cells in (("only in A", res["only_a"]), ("only in B", res["only_b"])):
         if cells:
-            out += ["", f"{tag} ({len(cells)} cells)" + (": a regression (--require-same-cells)"
-                                                        if res["require_same_cells"] else ":")]
+            out += [
+                "",
+                f"{tag} ({len(cells)} cells)"
+                + (": a regression (--require-same-cells)" if res["require_same_cells"] else ":"),
+            ]
             out += [f"- {cell_label(k)}" for k in cells]
     if res["regressions"]:
         out += ["", "regressions:"]
-        out += [f"  {r['category']}{'' if r['gates'] else ' (not gated)'}: {regression_label(r)}: {r['metric']} "
-                f"{r['verdict']}" for r in res["regressions"]]
+        out += [
+            f"  {r['category']}{'' if r['gates'] else ' (not gated)'}: {regression_label(r)}: {r['metric']} "
+            f"{r['verdict']}"
+            for r in res["regressions"]
+        ]
     return out
 
 
@@ -239,10 +314,15 @@ def _machine_lines(res: dict) -> list[str]:
     if not d:
         return ["machine: same CPU model, core budget and thread settings in both stores"]
     if res["machine_skipped"]:
-        return [(f"machine: different ({'; '.join(d)}): timing verdicts skipped (--allow-machine-change compares "
-                "them); accuracy and status verdicts still apply")]
-    return [(f"machine: different ({'; '.join(d)}): timing verdicts compared anyway and marked "
-            "(--allow-machine-change)")]
+        return [
+            (
+                f"machine: different ({'; '.join(d)}): timing verdicts skipped (--allow-machine-change compares "
+                "them); accuracy and status verdicts still apply"
+            )
+        ]
+    return [
+        (f"machine: different ({'; '.join(d)}): timing verdicts compared anyway and marked (--allow-machine-change)")
+    ]
 
 
 def _code_lines(res: dict) -> list[str]:
@@ -250,8 +330,10 @@ def _code_lines(res: dict) -> list[str]:
     for side in ("A", "B"):
         c = res["code"][side]
         fps = ", ".join(f"{k} ({v} rows)" for k, v in c["fingerprints"].items()) or "-"
-        out.append(f"code {side}: fingerprint {fps}; commits {', '.join(c['commits']) or '-'}"
-                   + ("; uncommitted changes (git_dirty)" if c["dirty"] else ""))
+        out.append(
+            f"code {side}: fingerprint {fps}; commits {', '.join(c['commits']) or '-'}"
+            + ("; uncommitted changes (git_dirty)" if c["dirty"] else "")
+        )
         if len(c["fingerprints"]) > 1:
             out.append(f"warning: store {side} mixes rows measured by {len(c['fingerprints'])} code fingerprints")
     fa, fb = set(res["code"]["A"]["fingerprints"]), set(res["code"]["B"]["fingerprints"])
@@ -272,8 +354,10 @@ def _geomean_lines(res: dict) -> list[str]:
         return []
     out = ["", f"geometric mean of median B/A over {len(allr)} cells: {math.exp(np.mean(np.log(allr))):.3f}"]
     if len(groups) > 1:
-        out += [f"  code {fa} -> {fb}: {math.exp(np.mean(np.log(g))):.3f} over {len(g)} cells"
-                for (fa, fb), g in sorted(groups.items())]
+        out += [
+            f"  code {fa} -> {fb}: {math.exp(np.mean(np.log(g))):.3f} over {len(g)} cells"
+            for (fa, fb), g in sorted(groups.items())
+        ]
     return out
 
 
@@ -282,18 +366,22 @@ def _selection_lines(res: dict) -> list[str]:
     out = ["", "selection (`mpcbench select`'s rule on each store):"]
     oa, ob = sa["own"], sb["own"]
     same_deadline = oa["deadline_ms"] == ob["deadline_ms"]
+
     def own(o):
         if o["deadline_ms"] is None:
             return f"no deadline of its own ({o['source']})"
         return f"{o['deadline_ms']:g} ms -> {o['choice'] or 'nothing feasible'}"
-    out.append(f"  at its deadline: A {own(oa)}; B {own(ob)}"
-               + ("" if same_deadline else " (the stores' deadlines differ)"))
+
+    out.append(
+        f"  at its deadline: A {own(oa)}; B {own(ob)}" + ("" if same_deadline else " (the stores' deadlines differ)")
+    )
     if oa["choice"] != ob["choice"]:
         out.append(f"  the selection changes: {oa['choice'] or 'nothing'} -> {ob['choice'] or 'nothing'}")
     for d in sa["ladder"]:
         a, b = sa["ladder"][d], sb["ladder"][d]
-        out.append(f"  {d:g} ms: {a or 'nothing feasible'}" + ("" if a == b else
-                                                                f" -> {b or 'nothing feasible'}  (changes)"))
+        out.append(
+            f"  {d:g} ms: {a or 'nothing feasible'}" + ("" if a == b else f" -> {b or 'nothing feasible'}  (changes)")
+        )
     return out
 
 
@@ -307,23 +395,40 @@ def render_markdown(res: dict, name_a: str, name_b: str) -> str:
     """A pull-request comment: the verdict first, then the cells that matter, then everything."""
     th = res["thresholds"]
     head = _headline(res)
-    out = [f"### mpcbench compare: {'**FAIL**' if res['failed'] else 'pass'}", "",
-           f"A = `{name_a}`, B = `{name_b}`", "", head[0].replace("gate: ", "") + " ", head[1], ""]
+    out = [
+        f"### mpcbench compare: {'**FAIL**' if res['failed'] else 'pass'}",
+        "",
+        f"A = `{name_a}`, B = `{name_b}`",
+        "",
+        head[0].replace("gate: ", "") + " ",
+        head[1],
+        "",
+    ]
     out += [f"- {r}" for r in _rules(res)] + [""]
     out += [f"- {ln}" for ln in _machine_lines(res) + _code_lines(res)] + [""]
     if res["regressions"]:
         out += ["| regression | cell | metric | verdict | gates |", "|---|---|---|---|---|"]
-        out += [f"| {r['category']} | {_md(regression_label(r))} | {r['metric']} | {r['verdict']} | "
-                f"{'yes' if r['gates'] else 'no'} |" for r in res["regressions"]]
+        out += [
+            f"| {r['category']} | {_md(regression_label(r))} | {r['metric']} | {r['verdict']} | "
+            f"{'yes' if r['gates'] else 'no'} |"
+            for r in res["regressions"]
+        ]
         out.append("")
-    out += ["<details><summary>every cell</summary>", "",
-            "| cell | " + " | ".join(f"{m} B/A [interval] verdict" for m in th.timing_metrics)
-            + " | pos RMSE B-A [m] | repeats A/B | status |",
-            "|" + "---|" * (len(th.timing_metrics) + 4)]
+    out += [
+        "<details><summary>every cell</summary>",
+        "",
+        "| cell | "
+        + " | ".join(f"{m} B/A [interval] verdict" for m in th.timing_metrics)
+        + " | pos RMSE B-A [m] | repeats A/B | status |",
+        "|" + "---|" * (len(th.timing_metrics) + 4),
+    ]
     for c in res["cells"]:
         t = c.get(th.timing_metrics[0]) if th.timing_metrics else None
-        out.append(f"| {_md(cell_label(c.cell))} | " + " | ".join(_timing_text(c.get(m)) for m in th.timing_metrics)
-                   + f" | {_acc_text(c.get('pos_rmse'))} | {f'{t.n[0]}/{t.n[1]}' if t else '-'} | {_status_text(c)} |")
+        out.append(
+            f"| {_md(cell_label(c.cell))} | "
+            + " | ".join(_timing_text(c.get(m)) for m in th.timing_metrics)
+            + f" | {_acc_text(c.get('pos_rmse'))} | {f'{t.n[0]}/{t.n[1]}' if t else '-'} | {_status_text(c)} |"
+        )
     out += ["", "</details>", ""]
     sel = _selection_lines(res)
     out += [sel[1], ""] + ["- " + ln.strip() for ln in sel[2:]]
@@ -338,28 +443,52 @@ def as_json(res: dict, name_a: str, name_b: str) -> dict:
     th = res["thresholds"]
     cells = []
     for c in res["cells"]:
-        cells.append({"cell": dict(zip(CELL, c.cell)), "fingerprints": {"A": list(c.fingerprints[0]),
-                                                                        "B": list(c.fingerprints[1])},
-                      "verdicts": [V.verdict_dict(v) for v in c.verdicts],
-                      "status": [V.verdict_dict(v) for v in c.status]})
-    return {"a": name_a, "b": name_b, "failed": res["failed"], "exit_code": 1 if res["failed"] else 0,
-            "fail_on": list(res["fail_on"]), "require_same_cells": res["require_same_cells"],
-            "thresholds": {k: (list(v) if isinstance(v, tuple) else v) for k, v in vars(th).items()},
-            "test": V.TEST_NAME, "machine_differences": res["machine_differences"],
-            "machine_skipped": res["machine_skipped"], "code": res["code"],
-            "regressions": [dict(r, cell=dict(zip(V.XC_CELL if r["category"] == "crosscheck" else CELL, r["cell"])))
-                            for r in res["regressions"]],
-            "cells": cells,
-            "crosscheck": [dict(x, cell=dict(zip(V.XC_CELL, x["cell"]))) for x in res["crosscheck"]],
-            "only_a": [dict(zip(CELL, k)) for k in res["only_a"]], "only_b": [dict(zip(CELL, k)) for k in res["only_b"]],
-            "selection": {s: {"own": res["selection"][s]["own"],
-                              "ladder": {f"{d:g}": v for d, v in res["selection"][s]["ladder"].items()}}
-                          for s in ("A", "B")}}
+        cells.append(
+            {
+                "cell": dict(zip(CELL, c.cell)),
+                "fingerprints": {"A": list(c.fingerprints[0]), "B": list(c.fingerprints[1])},
+                "verdicts": [V.verdict_dict(v) for v in c.verdicts],
+                "status": [V.verdict_dict(v) for v in c.status],
+            }
+        )
+    return {
+        "a": name_a,
+        "b": name_b,
+        "failed": res["failed"],
+        "exit_code": 1 if res["failed"] else 0,
+        "fail_on": list(res["fail_on"]),
+        "require_same_cells": res["require_same_cells"],
+        "thresholds": {k: (list(v) if isinstance(v, tuple) else v) for k, v in vars(th).items()},
+        "test": V.TEST_NAME,
+        "machine_differences": res["machine_differences"],
+        "machine_skipped": res["machine_skipped"],
+        "code": res["code"],
+        "regressions": [
+            dict(r, cell=dict(zip(V.XC_CELL if r["category"] == "crosscheck" else CELL, r["cell"])))
+            for r in res["regressions"]
+        ],
+        "cells": cells,
+        "crosscheck": [dict(x, cell=dict(zip(V.XC_CELL, x["cell"]))) for x in res["crosscheck"]],
+        "only_a": [dict(zip(CELL, k)) for k in res["only_a"]],
+        "only_b": [dict(zip(CELL, k)) for k in res["only_b"]],
+        "selection": {
+            s: {
+                "own": res["selection"][s]["own"],
+                "ladder": {f"{d:g}": v for d, v in res["selection"][s]["ladder"].items()},
+            }
+            for s in ("A", "B")
+        },
+    }
 
 
 # ---- figure --------------------------------------------------------------------------------------------
-COLOURS = {"slower": "tab:red", "faster": "tab:green", "same": "tab:blue", "noise": "tab:orange",
-           "not decidable": "tab:gray"}
+COLOURS = {
+    "slower": "tab:red",
+    "faster": "tab:green",
+    "same": "tab:blue",
+    "noise": "tab:orange",
+    "not decidable": "tab:gray",
+}
 
 
 def short_label(k: tuple) -> str:
@@ -373,6 +502,7 @@ def figure(res: dict, path, metric: str = "median") -> None:
     from matplotlib.ticker import FormatStrFormatter, LogLocator, NullFormatter
 
     from mpcbench.harness.report.figures import plt, save
+
     th = res["thresholds"]
     items = [(short_label(c.cell), c.get(metric)) for c in res["cells"]]
     items = [(lab, v) for lab, v in items if v is not None and v.ratio]
@@ -397,24 +527,30 @@ def figure(res: dict, path, metric: str = "median") -> None:
     ax.xaxis.set_major_formatter(FormatStrFormatter("%g"))
     ax.xaxis.set_minor_formatter(NullFormatter())
     ax.tick_params(axis="x", which="both", labelsize=7)
-    ax.set_xlabel(f"cycle_ms_{metric}: B / A, ratio of geometric means over repeats, {1 - th.alpha:.0%} interval\n"
-                  f"grey band: 1/{th.max_slowdown:g} to {th.max_slowdown:g}; x: not decidable", fontsize=7)
+    ax.set_xlabel(
+        f"cycle_ms_{metric}: B / A, ratio of geometric means over repeats, {1 - th.alpha:.0%} interval\n"
+        f"grey band: 1/{th.max_slowdown:g} to {th.max_slowdown:g}; x: not decidable",
+        fontsize=7,
+    )
     handles = [plt.Line2D([], [], marker="o", ls="", color=c, label=k) for k, c in COLOURS.items()]
     ax.legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
     ax.set_title(f"compare: {'FAIL' if res['failed'] else 'pass'}", fontsize=9)
     save(fig, path)
 
 
-def write_outputs(res: dict, name_a: str, name_b: str, json_path: str | None, md_path: str | None,
-                  fig_path: str | None) -> list[str]:
+def write_outputs(
+    res: dict, name_a: str, name_b: str, json_path: str | None, md_path: str | None, fig_path: str | None
+) -> list[str]:
     """--json/--markdown/--figure FILE outputs ("-" for stdout is handled by the caller); the files written."""
     from pathlib import Path
 
     from mpcbench.util.io import write_text
+
     written = []
     if json_path and json_path != "-":
-        write_text(Path(json_path), json.dumps(as_json(res, name_a, name_b), indent=1, sort_keys=True, default=str)
-                   + "\n")
+        write_text(
+            Path(json_path), json.dumps(as_json(res, name_a, name_b), indent=1, sort_keys=True, default=str) + "\n"
+        )
         written.append(json_path)
     if md_path and md_path != "-":
         write_text(Path(md_path), render_markdown(res, name_a, name_b))

@@ -1,5 +1,6 @@
 """The data every report section shares: `Ctx` (the store plus what several sections need, computed
 once), the deadline ladder and the Markdown formatting helpers."""
+
 from __future__ import annotations
 
 import math
@@ -9,12 +10,18 @@ import numpy as np
 
 from mpcbench.errors import UserError
 from mpcbench.harness.store import schema
-from mpcbench.harness.select.selection import REFERENCE_CONTROLLERS, config_of, config_sort_key, default_deadline, select
+from mpcbench.harness.select.selection import (
+    REFERENCE_CONTROLLERS,
+    config_of,
+    config_sort_key,
+    default_deadline,
+    select,
+)
 from mpcbench.harness.store.reader import Store, problem_settings
 
 
 LADDER_MS = (50.0, 25.0, 10.0, 5.0, 2.0, 1.0)
-CLEAN_DEADLINE = 1e12     # [ms] "no deadline": feasibility on every other criterion
+CLEAN_DEADLINE = 1e12  # [ms] "no deadline": feasibility on every other criterion
 METRICS = ("pos_rmse", "pos_me", "yaw_rmse", "yaw_me")
 
 
@@ -70,15 +77,15 @@ class Ctx:
     def __init__(self, store: Store):
         self.store = store
         ordered = sorted(store.runs, key=lambda r: tuple((v is None, v) for v in (r.get(k) for k in schema.KEY)))
-        self.rows = [r for r in ordered if not r.get("rt_policy")]      # ideal runs: every section but real-time
-        self.rt_rows = [r for r in ordered if r.get("rt_policy")]       # real-time emulation rows
+        self.rows = [r for r in ordered if not r.get("rt_policy")]  # ideal runs: every section but real-time
+        self.rt_rows = [r for r in ordered if r.get("rt_policy")]  # real-time emulation rows
         self.all_rows = ordered
         self.done = [r for r in self.rows if r.get("run_status") == "done"]
         self.problems = sorted({r["problem"] for r in self.rows})
         self.configs = sorted({config_of(r) for r in self.rows}, key=config_sort_key)
         try:
             self.deadline, self.deadline_source = default_deadline(store)
-        except UserError:     # no suite deadline and no dt: the report still renders
+        except UserError:  # no suite deadline and no dt: the report still renders
             self.deadline, self.deadline_source = None, "unknown (no suite deadline, no dt in the run JSONs)"
         self.dt_ms = {}
         for r in self.rows:
@@ -93,10 +100,14 @@ class Ctx:
         self.cores = None
         if len(budgets) > 1:
             common = Counter(r.get("cores") for r in self.rows if r.get("cores") is not None)
-            self.cores = suite_cores if suite_cores in budgets else sorted(common.items(),
-                                                                           key=lambda kv: (-kv[1], kv[0]))[0][0]
-        self.clean = self.select(CLEAN_DEADLINE) if any(
-            r["controller"] not in REFERENCE_CONTROLLERS for r in self.rows) else None
+            self.cores = (
+                suite_cores if suite_cores in budgets else sorted(common.items(), key=lambda kv: (-kv[1], kv[0]))[0][0]
+            )
+        self.clean = (
+            self.select(CLEAN_DEADLINE)
+            if any(r["controller"] not in REFERENCE_CONTROLLERS for r in self.rows)
+            else None
+        )
         self._steps: dict = {}
         self.missing_steps = 0
 
@@ -115,6 +126,7 @@ class Ctx:
             arr = None
             if p.is_file():
                 import csv
+
                 with open(p, newline="", encoding="utf-8") as fh:
                     rd = csv.DictReader(fh)
                     vals = []

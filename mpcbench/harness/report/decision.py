@@ -1,5 +1,6 @@
 """Report sections that lead to the deployment decision: the M sweep, the Pareto front, the
 deadline ladder, the flags and what to conclude (each returns Markdown lines)."""
+
 from __future__ import annotations
 
 import math
@@ -33,11 +34,18 @@ def section_sweep(ctx: Ctx, figures: dict) -> list[str]:
     out = ["## Support-set sweep", ""]
     if not series:
         return out + ["No GP-controller cells with a support size finished in this store.", ""]
-    rows = [[c, s, m, fmt_num(rm), fmt_num(p99, ".3f")] for (c, s) in sorted(series) for m, rm, p99 in sorted(series[(c, s)])]
+    rows = [
+        [c, s, m, fmt_num(rm), fmt_num(p99, ".3f")]
+        for (c, s) in sorted(series)
+        for m, rm, p99 in sorted(series[(c, s)])
+    ]
     figures["sweep.png"] = ("sweep", series)
     out += ["![support-set sweep](figures/sweep.png)", ""]
-    out += titled_table("Position RMSE (mean over problems of the seed-and-repeat mean) and p99 cycle time (max over "
-                  "cells) against M:", ["controller", "preset", "M", "pos RMSE [m]", "p99 cycle [ms]"], rows)
+    out += titled_table(
+        "Position RMSE (mean over problems of the seed-and-repeat mean) and p99 cycle time (max over cells) against M:",
+        ["controller", "preset", "M", "pos RMSE [m]", "p99 cycle [ms]"],
+        rows,
+    )
     return out
 
 
@@ -47,8 +55,18 @@ def _pareto_points(ctx: Ctx):
     pts = []
     for c in ctx.clean.feasible:
         ctl, preset, m, ov = c.config[:4]
-        pts.append({"label": c.label, "controller": ctl, "preset": preset, "M": m, "p99": c.cycle_p99_max,
-                    "median": c.cycle_median_mean, "score": c.score, "rmse": mean_of(list(c.pos_rmse.values()))})
+        pts.append(
+            {
+                "label": c.label,
+                "controller": ctl,
+                "preset": preset,
+                "M": m,
+                "p99": c.cycle_p99_max,
+                "median": c.cycle_median_mean,
+                "score": c.score,
+                "rmse": mean_of(list(c.pos_rmse.values())),
+            }
+        )
     pts.sort(key=lambda p: (p["p99"], p["score"], p["label"]))
     front, best = [], math.inf
     for i, p in enumerate(pts):
@@ -71,8 +89,17 @@ def _failed_points(ctx: Ctx, pts: list[dict]) -> list[dict]:
     for c in ctx.clean.rejected:
         ctl, preset, m, ov = c.config
         rel = [v / best[p] for p, v in c.pos_rmse.items() if best.get(p) and math.isfinite(v)]
-        out.append({"label": c.label, "controller": ctl, "preset": preset, "M": m, "p99": c.cycle_p99_max,
-                    "score": mean_of(rel) if rel and len(rel) == len(best) else None, "why": c.criterion})
+        out.append(
+            {
+                "label": c.label,
+                "controller": ctl,
+                "preset": preset,
+                "M": m,
+                "p99": c.cycle_p99_max,
+                "score": mean_of(rel) if rel and len(rel) == len(best) else None,
+                "why": c.criterion,
+            }
+        )
     return out
 
 
@@ -89,20 +116,42 @@ def section_pareto(ctx: Ctx, figures: dict) -> list[str]:
     if not pts:
         return out + ["No MPC configuration passed every criterion other than the deadline; nothing to plot.", ""]
     chosen = _chosen_label(ctx)
-    figures["pareto.png"] = ("pareto", pts, front, {"deadline": ctx.deadline, "chosen": chosen,
-                                                    "deadline_source": "this store's default" if ctx.deadline else "",
-                                                    "failed": _failed_points(ctx, pts)})
-    out += ["Points: every candidate configuration (pid included, oracle-mpc never) with a finished, failure-free, "
-            "cross-check-clean cell on every problem x condition x seed x repeat (others are listed under Reliability "
-            "and in the selection). Error = the selection score (docs/selection.md; 1 = the best such configuration "
-            "on every metric); p99 = the worst "
-            "cell's p99 cycle time, the number `select` compares with a deadline"
-            + (f"; rows of the {ctx.cores}-core budget only." if ctx.cores is not None else "."), "",
-            "![Pareto front](figures/pareto.png)", ""]
-    out += titled_table("The Pareto front (no other configuration is both faster at p99 and more accurate):",
-                  ["configuration", "p99 cycle [ms]", "median cycle [ms]", "relative RMSE", "mean pos RMSE [m]"],
-                  [[pts[i]["label"], fmt_num(pts[i]["p99"], ".3f"), fmt_num(pts[i]["median"], ".3f"), fmt_num(pts[i]["score"]),
-                    fmt_num(pts[i]["rmse"])] for i in front])
+    figures["pareto.png"] = (
+        "pareto",
+        pts,
+        front,
+        {
+            "deadline": ctx.deadline,
+            "chosen": chosen,
+            "deadline_source": "this store's default" if ctx.deadline else "",
+            "failed": _failed_points(ctx, pts),
+        },
+    )
+    out += [
+        "Points: every candidate configuration (pid included, oracle-mpc never) with a finished, failure-free, "
+        "cross-check-clean cell on every problem x condition x seed x repeat (others are listed under Reliability "
+        "and in the selection). Error = the selection score (docs/selection.md; 1 = the best such configuration "
+        "on every metric); p99 = the worst "
+        "cell's p99 cycle time, the number `select` compares with a deadline"
+        + (f"; rows of the {ctx.cores}-core budget only." if ctx.cores is not None else "."),
+        "",
+        "![Pareto front](figures/pareto.png)",
+        "",
+    ]
+    out += titled_table(
+        "The Pareto front (no other configuration is both faster at p99 and more accurate):",
+        ["configuration", "p99 cycle [ms]", "median cycle [ms]", "relative RMSE", "mean pos RMSE [m]"],
+        [
+            [
+                pts[i]["label"],
+                fmt_num(pts[i]["p99"], ".3f"),
+                fmt_num(pts[i]["median"], ".3f"),
+                fmt_num(pts[i]["score"]),
+                fmt_num(pts[i]["rmse"]),
+            ]
+            for i in front
+        ],
+    )
     return out
 
 
@@ -124,18 +173,45 @@ def section_ladder(ctx: Ctx) -> list[str]:
             rows.append([tag, "nothing feasible", "-", "-", "-", "-", 0, "-"])
             continue
         cost = mean_of([ch.pos_rmse[p] / best[p] for p in ch.pos_rmse if best.get(p)])
-        rows.append([tag, ch.label, fmt_num(ch.cycle_p99_max, ".3f"), fmt_num(ch.cycle_median_mean, ".3f"),
-                     fmt_num(mean_of(list(ch.pos_rmse.values()))), fmt_num(None if cost is None else 100 * (cost - 1), "+.1f"),
-                     len(sel.feasible), sel.runner_up.label if sel.runner_up else "-"])
-    out += ["The rule of `mpcbench select` (feasible on every cell: done, zero failures, no failed cross-check, "
-            "p99 cycle <= deadline; best score (docs/selection.md), statistical ties to the lower median cycle, then "
-            "the smaller M), applied at each deadline"
-            + (f" to the rows measured under the {ctx.cores}-core budget (`--cores {ctx.cores}`); the store mixes "
-               "core budgets." if ctx.cores is not None else "."), ""]
-    out += titled_table("What each deadline buys (accuracy cost: mean over problems of the RMSE relative to the most "
-                  "accurate configuration with no deadline):",
-                  ["deadline [ms]", "chosen", "p99 [ms]", "median [ms]", "mean pos RMSE [m]", "accuracy cost [%]",
-                   "feasible", "runner-up"], rows)
+        rows.append(
+            [
+                tag,
+                ch.label,
+                fmt_num(ch.cycle_p99_max, ".3f"),
+                fmt_num(ch.cycle_median_mean, ".3f"),
+                fmt_num(mean_of(list(ch.pos_rmse.values()))),
+                fmt_num(None if cost is None else 100 * (cost - 1), "+.1f"),
+                len(sel.feasible),
+                sel.runner_up.label if sel.runner_up else "-",
+            ]
+        )
+    out += [
+        "The rule of `mpcbench select` (feasible on every cell: done, zero failures, no failed cross-check, "
+        "p99 cycle <= deadline; best score (docs/selection.md), statistical ties to the lower median cycle, then "
+        "the smaller M), applied at each deadline"
+        + (
+            f" to the rows measured under the {ctx.cores}-core budget (`--cores {ctx.cores}`); the store mixes "
+            "core budgets."
+            if ctx.cores is not None
+            else "."
+        ),
+        "",
+    ]
+    out += titled_table(
+        "What each deadline buys (accuracy cost: mean over problems of the RMSE relative to the most "
+        "accurate configuration with no deadline):",
+        [
+            "deadline [ms]",
+            "chosen",
+            "p99 [ms]",
+            "median [ms]",
+            "mean pos RMSE [m]",
+            "accuracy cost [%]",
+            "feasible",
+            "runner-up",
+        ],
+        rows,
+    )
     return out
 
 
@@ -143,12 +219,16 @@ def section_flags(ctx: Ctx) -> list[str]:
     out = ["## Rows from other commits or core budgets", ""]
     m = ctx.store.machine or {}
     commits = Counter(r.get("git_commit") for r in ctx.rows if r.get("git_commit"))
-    ref_commit = m.get("git_commit") or (sorted(commits.items(), key=lambda kv: (-kv[1], kv[0]))[0][0]
-                                         if commits else None)
+    ref_commit = m.get("git_commit") or (
+        sorted(commits.items(), key=lambda kv: (-kv[1], kv[0]))[0][0] if commits else None
+    )
     cores = Counter(r.get("cores") for r in ctx.rows if r.get("cores") is not None)
     suite_cores = ((ctx.store.suite or {}).get("machine") or {}).get("cores")
-    ref_cores = suite_cores if isinstance(suite_cores, int) else (
-        sorted(cores.items(), key=lambda kv: (-kv[1], kv[0]))[0][0] if cores else None)
+    ref_cores = (
+        suite_cores
+        if isinstance(suite_cores, int)
+        else (sorted(cores.items(), key=lambda kv: (-kv[1], kv[0]))[0][0] if cores else None)
+    )
     flagged = []
     for r in ctx.rows:
         why = []
@@ -161,19 +241,32 @@ def section_flags(ctx: Ctx) -> list[str]:
         if r.get("timed") is False:
             why.append("not timed in isolation (timed = false)")
         if why:
-            flagged.append([r["problem"], config_label(config_of(r)), dash(r.get("gp_seed")), dash(r.get("noise_seed")),
-                            dash(r.get("repeat")), "; ".join(why)])
+            flagged.append(
+                [
+                    r["problem"],
+                    config_label(config_of(r)),
+                    dash(r.get("gp_seed")),
+                    dash(r.get("noise_seed")),
+                    dash(r.get("repeat")),
+                    "; ".join(why),
+                ]
+            )
     from mpcbench.harness.store.fingerprint import mixed_fingerprint_note
+
     mixed = mixed_fingerprint_note(ctx.store.runs)
     if mixed:
         out += [f"**Warning:** {mixed}.", ""]
     if not flagged:
-        return out + [f"None: every row is from commit {ref_commit or '-'} under a {ref_cores or '-'}-core budget, "
-                      "timed in isolation, from a clean tree.", ""]
-    return out + titled_table(f"Flagged rows ({len(flagged)}); compare their timings with care:",
-                        ["problem", "configuration", "gp seed", "noise seed", "repeat", "flag"], flagged)
-
-
+        return out + [
+            f"None: every row is from commit {ref_commit or '-'} under a {ref_cores or '-'}-core budget, "
+            "timed in isolation, from a clean tree.",
+            "",
+        ]
+    return out + titled_table(
+        f"Flagged rows ({len(flagged)}); compare their timings with care:",
+        ["problem", "configuration", "gp seed", "noise seed", "repeat", "flag"],
+        flagged,
+    )
 
 
 def section_head_to_head(ctx: Ctx) -> list[str]:
@@ -181,22 +274,32 @@ def section_head_to_head(ctx: Ctx) -> list[str]:
     import dataclasses
 
     from mpcbench.harness.select.selection import HEAD_TO_HEAD_HEADER, head_to_head, head_to_head_rows
+
     out = ["## Head to head", ""]
     if ctx.deadline is None or not ctx.done:
         return out + ["Nothing to compare: no finished cell or no deadline.", ""]
     sel = ctx.select(ctx.deadline)
     h2h = head_to_head(ctx.store, ctx.deadline, ctx.cores, dataclasses.replace(sel.rule, bootstrap=0))
-    out += [f"Each controller's best configuration under each condition alone, by the selection rule of "
-            f"`mpcbench select` at the default deadline ({ctx.deadline:g} ms; score 1 = the best feasible "
-            "candidate on every metric of that condition; docs/selection.md). oracle-mpc knows the plant and is "
-            "not a candidate.", ""]
+    out += [
+        f"Each controller's best configuration under each condition alone, by the selection rule of "
+        f"`mpcbench select` at the default deadline ({ctx.deadline:g} ms; score 1 = the best feasible "
+        "candidate on every metric of that condition; docs/selection.md). oracle-mpc knows the plant and is "
+        "not a candidate.",
+        "",
+    ]
     out += titled_table("Head to head per condition:", HEAD_TO_HEAD_HEADER, head_to_head_rows(h2h))
     ch = sel.choice
     if ch is not None:
-        conf = (f", winning {100 * sel.win_rate:.0f} % of {sel.resamples} bootstrap resamples"
-                if sel.win_rate is not None else "")
-        out += [f"Across every condition the rule picks **{ch.label}** (score {ch.score:.4f}{conf}); "
-                f"{sel.baseline_text()}.", ""]
+        conf = (
+            f", winning {100 * sel.win_rate:.0f} % of {sel.resamples} bootstrap resamples"
+            if sel.win_rate is not None
+            else ""
+        )
+        out += [
+            f"Across every condition the rule picks **{ch.label}** (score {ch.score:.4f}{conf}); "
+            f"{sel.baseline_text()}.",
+            "",
+        ]
     return out
 
 
@@ -209,12 +312,16 @@ def section_conclusion(ctx: Ctx) -> list[str]:
         sel = ctx.select(ctx.deadline)
         ch = sel.choice
         if ch is not None:
-            pts.append(f"At the default deadline ({ctx.deadline:g} ms, {ctx.deadline_source}) deploy **{ch.label}**: "
-                       f"p99 cycle {ch.cycle_p99_max:.3f} ms, median {ch.cycle_median_mean:.3f} ms, mean position "
-                       f"RMSE {mean_of(list(ch.pos_rmse.values())):.4f} m; {sel.margin()}.")
+            pts.append(
+                f"At the default deadline ({ctx.deadline:g} ms, {ctx.deadline_source}) deploy **{ch.label}**: "
+                f"p99 cycle {ch.cycle_p99_max:.3f} ms, median {ch.cycle_median_mean:.3f} ms, mean position "
+                f"RMSE {mean_of(list(ch.pos_rmse.values())):.4f} m; {sel.margin()}."
+            )
         else:
-            pts.append(f"At the default deadline ({ctx.deadline:g} ms) no configuration is feasible: see the "
-                       "ladder and the reliability tables for the first failed criterion of each.")
+            pts.append(
+                f"At the default deadline ({ctx.deadline:g} ms) no configuration is feasible: see the "
+                "ladder and the reliability tables for the first failed criterion of each."
+            )
     if ctx.clean is not None:
         fastest = None
         for d in sorted(LADDER_MS):
@@ -223,32 +330,51 @@ def section_conclusion(ctx: Ctx) -> list[str]:
                 fastest = (d, s.choice)
                 break
         if fastest:
-            pts.append(f"The tightest deadline of the ladder that anything meets is {fastest[0]:g} ms "
-                       f"({fastest[1].label}, p99 {fastest[1].cycle_p99_max:.3f} ms).")
+            pts.append(
+                f"The tightest deadline of the ladder that anything meets is {fastest[0]:g} ms "
+                f"({fastest[1].label}, p99 {fastest[1].cycle_p99_max:.3f} ms)."
+            )
         else:
             pts.append("No configuration meets even the loosest deadline of the ladder (50 ms) on every cell.")
         bad = [c for c in ctx.clean.rejected]
         if bad:
             crit = Counter(c.criterion for c in bad)
-            pts.append(f"{len(bad)} configuration(s) are unusable whatever the deadline ("
-                       + ", ".join(f"{k}: {v}" for k, v in sorted(crit.items())) + ").")
+            pts.append(
+                f"{len(bad)} configuration(s) are unusable whatever the deadline ("
+                + ", ".join(f"{k}: {v}" for k, v in sorted(crit.items()))
+                + ")."
+            )
     gains = []
     for p in ctx.problems:
-        nom = [r["pos_rmse"] for r in ctx.done if r["problem"] == p and r["controller"] == "nominal-mpc"
-               and r.get("pos_rmse") is not None]
-        gp = [r["pos_rmse"] for r in ctx.done if r["problem"] == p and r["controller"] in GP_CONTROLLERS
-              and r.get("pos_rmse") is not None]
+        nom = [
+            r["pos_rmse"]
+            for r in ctx.done
+            if r["problem"] == p and r["controller"] == "nominal-mpc" and r.get("pos_rmse") is not None
+        ]
+        gp = [
+            r["pos_rmse"]
+            for r in ctx.done
+            if r["problem"] == p and r["controller"] in GP_CONTROLLERS and r.get("pos_rmse") is not None
+        ]
         if nom and gp:
             gains.append(1 - min(gp) / min(nom))
     if gains:
         paper = [p for p in ctx.problems if (ctx.store.problem_snapshot(p) or {}).get("paper")]
-        claim = ("; the paper claims more than 40% on its scenarios" if paper and len(paper) == len(ctx.problems)
-                 else f"; the paper's more-than-40% claim concerns its own scenarios ({', '.join(paper)} here)"
-                 if paper else "")
-        pts.append(f"GP correction: the best GP-MPC cell's position RMSE is {100 * np.mean(gains):.0f}% below the "
-                   f"best nominal-MPC cell's on average over {len(gains)} problem(s) (range "
-                   f"{100 * min(gains):.0f}% to {100 * max(gains):.0f}%{claim}).")
+        claim = (
+            "; the paper claims more than 40% on its scenarios"
+            if paper and len(paper) == len(ctx.problems)
+            else f"; the paper's more-than-40% claim concerns its own scenarios ({', '.join(paper)} here)"
+            if paper
+            else ""
+        )
+        pts.append(
+            f"GP correction: the best GP-MPC cell's position RMSE is {100 * np.mean(gains):.0f}% below the "
+            f"best nominal-MPC cell's on average over {len(gains)} problem(s) (range "
+            f"{100 * min(gains):.0f}% to {100 * max(gains):.0f}%{claim})."
+        )
     reps = len({r.get("repeat") for r in ctx.rows})
-    pts.append("Timing differences smaller than the spread between repeats are noise"
-               + (" (one repeat here: the spread is unknown, so treat close timings as ties)." if reps < 2 else "."))
+    pts.append(
+        "Timing differences smaller than the spread between repeats are noise"
+        + (" (one repeat here: the spread is unknown, so treat close timings as ties)." if reps < 2 else ".")
+    )
     return out + [f"- {x}" for x in pts] + [""]

@@ -3,6 +3,7 @@
 Same inputs, same bytes: no timestamps or software tag in the PNG, a fixed figure size
 (no tight bounding box search), and every series plotted in sorted order.
 """
+
 from __future__ import annotations
 
 from mpcbench.util.io import atomic_path  # noqa: E402
@@ -34,6 +35,7 @@ def _log_axis(ax, axis: str, values, min_factor: float = 4.0) -> None:
     labelled ticks at 1, 2, 3, 5 x 10^k), plain-number labels."""
     from matplotlib.ticker import FormatStrFormatter, LogLocator, NullFormatter, NullLocator
     import math
+
     v = [float(a) for a in values if a is not None and math.isfinite(a) and a > 0]
     getattr(ax, f"set_{axis}scale")("log")
     if v:
@@ -56,13 +58,28 @@ def sweep_fig(series: dict):
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.2))
     fig.subplots_adjust(left=0.09, right=0.78, bottom=0.13, top=0.9, wspace=0.3)
     col = _colours(sorted({p for _, p in series}))
-    for (c, p) in sorted(series):
+    for c, p in sorted(series):
         pts = sorted(series[(c, p)])
         Ms = [m for m, _, _ in pts]
-        a1.plot(Ms, [r for _, r, _ in pts], CONTROLLER_LINES.get(c, "-"), marker=CONTROLLER_MARKERS.get(c, "o"),
-                color=col[p], label=f"{c} / {p}", ms=4, lw=1)
-        a2.plot(Ms, [t for _, _, t in pts], CONTROLLER_LINES.get(c, "-"), marker=CONTROLLER_MARKERS.get(c, "o"),
-                color=col[p], ms=4, lw=1)
+        a1.plot(
+            Ms,
+            [r for _, r, _ in pts],
+            CONTROLLER_LINES.get(c, "-"),
+            marker=CONTROLLER_MARKERS.get(c, "o"),
+            color=col[p],
+            label=f"{c} / {p}",
+            ms=4,
+            lw=1,
+        )
+        a2.plot(
+            Ms,
+            [t for _, _, t in pts],
+            CONTROLLER_LINES.get(c, "-"),
+            marker=CONTROLLER_MARKERS.get(c, "o"),
+            color=col[p],
+            ms=4,
+            lw=1,
+        )
     a1.set(xlabel="support size M", ylabel="position RMSE [m] (mean over problems)", title="accuracy vs M")
     a2.set(xlabel="support size M", ylabel="p99 cycle time [ms] (max over cells)", title="p99 cycle vs M")
     _log_axis(a1, "y", [r for pts in series.values() for _, r, _ in pts])
@@ -87,8 +104,16 @@ def marker_size(M) -> float:
     return 18 + 2.0 * (M or 0)
 
 
-def pareto_fig(points: list[dict], front: list[int], deadlines=(), *, deadline: float | None = None,
-               deadline_source: str = "", chosen: str | None = None, failed: list[dict] = ()):
+def pareto_fig(
+    points: list[dict],
+    front: list[int],
+    deadlines=(),
+    *,
+    deadline: float | None = None,
+    deadline_source: str = "",
+    chosen: str | None = None,
+    failed: list[dict] = (),
+):
     """Tracking error vs p99 cycle time (not saved); colour = preset, marker = controller, size = M.
 
     ``points``: feasible configurations (dicts with label, controller, preset, M, p99, score);
@@ -100,12 +125,20 @@ def pareto_fig(points: list[dict], front: list[int], deadlines=(), *, deadline: 
     import math
 
     from matplotlib.lines import Line2D
+
     fig, ax = plt.subplots(figsize=(10.5, 5.6))
     fig.subplots_adjust(left=0.08, right=0.74, bottom=0.11, top=0.9)
     col = _colours(sorted({p["preset"] for p in points} | {p["preset"] for p in failed if p.get("preset")}))
     for p in points:
-        ax.scatter([p["p99"]], [p["score"]], s=marker_size(p["M"]), color=col[p["preset"]],
-                   marker=CONTROLLER_MARKERS.get(p["controller"], "o"), alpha=0.8, zorder=3)
+        ax.scatter(
+            [p["p99"]],
+            [p["score"]],
+            s=marker_size(p["M"]),
+            color=col[p["preset"]],
+            marker=CONTROLLER_MARKERS.get(p["controller"], "o"),
+            alpha=0.8,
+            zorder=3,
+        )
     fr = sorted((points[i] for i in front), key=lambda p: p["p99"])
     h = []
     if fr:
@@ -114,8 +147,9 @@ def pareto_fig(points: list[dict], front: list[int], deadlines=(), *, deadline: 
             xs += [p["p99"], p["p99"]]
             ys += [ys[-1], p["score"]]
         ax.plot(xs, ys, "k-", lw=1, zorder=2, label="Pareto front")
-        ax.scatter([p["p99"] for p in fr], [p["score"] for p in fr], s=90, facecolors="none", edgecolors="k",
-                   lw=1.2, zorder=4)
+        ax.scatter(
+            [p["p99"] for p in fr], [p["score"] for p in fr], s=90, facecolors="none", edgecolors="k", lw=1.2, zorder=4
+        )
     # failed configurations: grey, at their (p99, relative RMSE) when both are known, else listed in a note
     ys_ok = [p["score"] for p in points] or [1.0]
     top = max(ys_ok)
@@ -126,58 +160,122 @@ def pareto_fig(points: list[dict], front: list[int], deadlines=(), *, deadline: 
             unplotted.append(p)
             continue
         ax.scatter([x], [y], s=marker_size(p.get("M")), color="0.65", marker="x", lw=1, zorder=2, gid="failed")
-        ax.annotate(p["why"], (x, y), xytext=(4, -8), textcoords="offset points", fontsize=6, color="0.45",
-                    gid="failed-why")
+        ax.annotate(
+            p["why"], (x, y), xytext=(4, -8), textcoords="offset points", fontsize=6, color="0.45", gid="failed-why"
+        )
         top = max(top, y)
     if failed:
         crit = {}
         for p in failed:
             crit[p["why"]] = crit.get(p["why"], 0) + 1
-        h.append(Line2D([], [], color="0.65", marker="x", ls="", label="failed (grey): " + ", ".join(
-            f"{k} {v}" for k, v in sorted(crit.items()))))
+        h.append(
+            Line2D(
+                [],
+                [],
+                color="0.65",
+                marker="x",
+                ls="",
+                label="failed (grey): " + ", ".join(f"{k} {v}" for k, v in sorted(crit.items())),
+            )
+        )
     if unplotted:
-        ax.text(0.01, 0.99, f"{len(unplotted)} failed configuration(s) without a p99 or RMSE to plot: "
-                + "; ".join(f"{p['label']} ({p['why']})" for p in unplotted[:3])
-                + (" ..." if len(unplotted) > 3 else ""), transform=ax.transAxes, fontsize=6, color="0.4",
-                va="top", wrap=True, gid="failed-unplotted")
+        ax.text(
+            0.01,
+            0.99,
+            f"{len(unplotted)} failed configuration(s) without a p99 or RMSE to plot: "
+            + "; ".join(f"{p['label']} ({p['why']})" for p in unplotted[:3])
+            + (" ..." if len(unplotted) > 3 else ""),
+            transform=ax.transAxes,
+            fontsize=6,
+            color="0.4",
+            va="top",
+            wrap=True,
+            gid="failed-unplotted",
+        )
     # the deadline ladder (grey, each labelled), the store's deadline (red, in the legend)
     ax.set_xscale("log")
     for d in deadlines:
         if deadline is not None and abs(d - deadline) < 1e-9:
             continue
         ax.axvline(d, color="0.55", lw=0.7, ls=(0, (2, 3)), zorder=1, gid=f"ladder-{d:g}")
-        ax.text(d, 1.005, f"{d:g} ms", transform=ax.get_xaxis_transform(), ha="center", va="bottom", fontsize=7,
-                color="0.4", gid="ladder-label")
+        ax.text(
+            d,
+            1.005,
+            f"{d:g} ms",
+            transform=ax.get_xaxis_transform(),
+            ha="center",
+            va="bottom",
+            fontsize=7,
+            color="0.4",
+            gid="ladder-label",
+        )
     if deadline is not None:
-        ax.axvline(deadline, color="tab:red", lw=1.6, ls="--", zorder=1, gid="deadline",
-                   label=f"deadline {deadline:g} ms" + (f" ({deadline_source})" if deadline_source else ""))
-        ax.text(deadline, 1.005, f"{deadline:g} ms", transform=ax.get_xaxis_transform(), ha="center", va="bottom",
-                fontsize=7, color="tab:red", fontweight="bold", gid="deadline-label")
+        ax.axvline(
+            deadline,
+            color="tab:red",
+            lw=1.6,
+            ls="--",
+            zorder=1,
+            gid="deadline",
+            label=f"deadline {deadline:g} ms" + (f" ({deadline_source})" if deadline_source else ""),
+        )
+        ax.text(
+            deadline,
+            1.005,
+            f"{deadline:g} ms",
+            transform=ax.get_xaxis_transform(),
+            ha="center",
+            va="bottom",
+            fontsize=7,
+            color="tab:red",
+            fontweight="bold",
+            gid="deadline-label",
+        )
     if chosen is not None:
         ch = next((p for p in points if p["label"] == chosen), None)
         if ch is not None:
-            ax.scatter([ch["p99"]], [ch["score"]], s=260, marker="o", facecolors="none", edgecolors="tab:red",
-                       lw=2.0, zorder=5, gid="chosen",
-                       label=f"chosen at {deadline:g} ms: {chosen}" if deadline is not None else f"chosen: {chosen}")
-    xs_all = [p["p99"] for p in points] + [p["p99"] for p in failed if p not in unplotted] + list(deadlines) + (
-        [deadline] if deadline is not None else [])
+            ax.scatter(
+                [ch["p99"]],
+                [ch["score"]],
+                s=260,
+                marker="o",
+                facecolors="none",
+                edgecolors="tab:red",
+                lw=2.0,
+                zorder=5,
+                gid="chosen",
+                label=f"chosen at {deadline:g} ms: {chosen}" if deadline is not None else f"chosen: {chosen}",
+            )
+    xs_all = (
+        [p["p99"] for p in points]
+        + [p["p99"] for p in failed if p not in unplotted]
+        + list(deadlines)
+        + ([deadline] if deadline is not None else [])
+    )
     xs_all = [x for x in xs_all if x is not None and x > 0]
     if xs_all:
         ax.set_xlim(min(xs_all) / 1.5, max(xs_all) * 1.5)
     ax.set_ylim(min(ys_ok + [1.0]) - 0.02 * max(top - 1.0, 0.05), top + 0.08 * max(top - 1.0, 0.05))
-    ax.set(xlabel="p99 cycle time [ms] (step + GP refit, max over cells; dashed: deadline ladder)",
-           ylabel="relative position RMSE (mean over problems; 1 = best)")
+    ax.set(
+        xlabel="p99 cycle time [ms] (step + GP refit, max over cells; dashed: deadline ladder)",
+        ylabel="relative position RMSE (mean over problems; 1 = best)",
+    )
     ax.set_title("tracking error vs p99 cycle time (colour: preset, marker: controller, size: M)", pad=16)
     ax.grid(alpha=0.3, which="major")
     hh, _ = ax.get_legend_handles_labels()
     leg = [Line2D([], [], color=col[n], marker="s", ls="", label=n) for n in sorted(col)]
-    leg += [Line2D([], [], color="k", marker=m, ls="", label=c) for c, m in sorted(CONTROLLER_MARKERS.items())
-            if any(p["controller"] == c for p in list(points) + list(failed))]
+    leg += [
+        Line2D([], [], color="k", marker=m, ls="", label=c)
+        for c, m in sorted(CONTROLLER_MARKERS.items())
+        if any(p["controller"] == c for p in list(points) + list(failed))
+    ]
     Ms = sorted({p["M"] for p in list(points) + list(failed) if p.get("M") is not None})
     if Ms:
         show = Ms if len(Ms) <= 4 else [Ms[0], Ms[len(Ms) // 3], Ms[2 * len(Ms) // 3], Ms[-1]]
-        leg += [Line2D([], [], color="0.5", marker="o", ls="", markersize=math.sqrt(marker_size(m)),
-                       label=f"M = {m}") for m in sorted(set(show))]
+        leg += [
+            Line2D([], [], color="0.5", marker="o", ls="", markersize=math.sqrt(marker_size(m)), label=f"M = {m}")
+            for m in sorted(set(show))
+        ]
     fig.legend(handles=leg + hh + h, loc="center right", fontsize=7.5, frameon=False)
     return fig
 

@@ -1,5 +1,6 @@
 """The report's section on the learned GP model: the fits the cells used (from the store's ``gp_*``
 columns, `model.gp_record.summary`) and a flag for cells of one configuration whose fits differ."""
+
 from __future__ import annotations
 
 import json
@@ -9,7 +10,7 @@ import numpy as np
 from mpcbench.harness.report.context import Ctx, dash, fmt_num, titled_table
 from mpcbench.harness.select.selection import GP_CONTROLLERS, config_label, config_of
 
-FIT_REL = 1e-3   # hyperparameters agreeing to this (relative) are the same fit for the flag's "max rel. diff."
+FIT_REL = 1e-3  # hyperparameters agreeing to this (relative) are the same fit for the flag's "max rel. diff."
 
 
 def _hyper(row):
@@ -34,8 +35,11 @@ def section_gp_model(ctx: Ctx) -> list[str]:
     out = ["## The learned GP model", ""]
     rec = [r for r in gp_rows if r.get("gp_hyper")]
     if not rec:
-        return out + ["The store's GP cells record no fitted model (written before runs recorded their GP model): "
-                      "nothing to show or compare.", ""]
+        return out + [
+            "The store's GP cells record no fitted model (written before runs recorded their GP model): "
+            "nothing to show or compare.",
+            "",
+        ]
     fits: dict = {}
     for r in rec:
         key = (r["problem"], r.get("gp_seed"), r.get("gp_hyper"))
@@ -45,16 +49,26 @@ def section_gp_model(ctx: Ctx) -> list[str]:
         _, h = _hyper(g[0])
         if h is None:
             continue
-        rows.append([p, dash(seed), (g[0].get("gp_data_sha256") or "-")[:12], len(g),
-                     fmt_num(g[0].get("gp_lml"), ".3f"), ", ".join(format(v, ".4g") for v in h["sf2"]),
-                     ", ".join(format(v, ".3g") for v in h["sn2"]),
-                     ", ".join(sorted({r.get("gp_fit_cache") or "-" for r in g})),
-                     (g[0].get("gp_fit_warnings") or "-")[:200]])
-    out += titled_table("The fits the GP cells used (one row per distinct set of hyperparameters; sf2, sn2 per output "
-                        "in output units^2; LML summed over the outputs; every length-scale, restart LML, the support "
-                        "set and alpha are in each run JSON's gp_model):",
-                        ["problem", "gp seed", "training data", "cells", "LML", "sf2", "sn2", "source", "warnings"],
-                        rows)
+        rows.append(
+            [
+                p,
+                dash(seed),
+                (g[0].get("gp_data_sha256") or "-")[:12],
+                len(g),
+                fmt_num(g[0].get("gp_lml"), ".3f"),
+                ", ".join(format(v, ".4g") for v in h["sf2"]),
+                ", ".join(format(v, ".3g") for v in h["sn2"]),
+                ", ".join(sorted({r.get("gp_fit_cache") or "-" for r in g})),
+                (g[0].get("gp_fit_warnings") or "-")[:200],
+            ]
+        )
+    out += titled_table(
+        "The fits the GP cells used (one row per distinct set of hyperparameters; sf2, sn2 per output "
+        "in output units^2; LML summed over the outputs; every length-scale, restart LML, the support "
+        "set and alpha are in each run JSON's gp_model):",
+        ["problem", "gp seed", "training data", "cells", "LML", "sf2", "sn2", "source", "warnings"],
+        rows,
+    )
     flags = []
     groups: dict = {}
     for r in rec:
@@ -64,15 +78,33 @@ def section_gp_model(ctx: Ctx) -> list[str]:
         if len(hs) > 1:
             vecs = [v for v in (_hyper({"gp_hyper": h})[0] for h in hs) if v is not None]
             same_shape = len({v.shape for v in vecs}) == 1
-            flags.append([p, config_label(cfg), dash(seed), len(g), len(hs),
-                          fmt_num(_max_rel(vecs), ".2e") if same_shape and vecs else "-",
-                          len({r.get("gp_data_sha256") for r in g})])
+            flags.append(
+                [
+                    p,
+                    config_label(cfg),
+                    dash(seed),
+                    len(g),
+                    len(hs),
+                    fmt_num(_max_rel(vecs), ".2e") if same_shape and vecs else "-",
+                    len({r.get("gp_data_sha256") for r in g}),
+                ]
+            )
     if flags:
-        out += titled_table(f"FLAG: cells of one configuration and GP seed whose fitted models differ (same training "
-                            f"data should give the same fit; more than {FIT_REL:g} relative points to another "
-                            "machine's floating-point path, another code version or a store mixing runs):",
-                            ["problem", "configuration", "gp seed", "cells", "distinct fits",
-                             "max rel. diff.", "distinct training data"], flags)
+        out += titled_table(
+            f"FLAG: cells of one configuration and GP seed whose fitted models differ (same training "
+            f"data should give the same fit; more than {FIT_REL:g} relative points to another "
+            "machine's floating-point path, another code version or a store mixing runs):",
+            [
+                "problem",
+                "configuration",
+                "gp seed",
+                "cells",
+                "distinct fits",
+                "max rel. diff.",
+                "distinct training data",
+            ],
+            flags,
+        )
     else:
         out += ["Every configuration's cells at one GP seed used the same fitted model.", ""]
     missing = len(gp_rows) - len(rec)

@@ -5,6 +5,7 @@ sections right after the built-in section named ``after`` (the names listed in `
 registration order. ``mpcbench.studies`` registers its sections when imported; the command line
 imports it before it renders a report.
 """
+
 from __future__ import annotations
 
 from typing import Callable

@@ -13,6 +13,7 @@ the store are left as they are and the refusal says they describe an earlier run
 earlier report that this one does not draw (`REPORT_FIGURES`) are removed, so no figure of the report
 is stale; every file written resolves inside the store.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -20,12 +21,26 @@ from pathlib import Path
 from mpcbench.harness.store import schema
 from mpcbench.harness.report.context import LADDER_MS, Ctx
 from mpcbench.harness.report.gp import section_gp_model
-from mpcbench.harness.report.decision import (section_conclusion, section_flags, section_head_to_head, section_ladder,
-                                              section_pareto, section_sweep)
-from mpcbench.harness.report.sections import (section_busy, section_header, section_limitations, section_machine,
-                                              section_realtime, section_reliability, section_settings,
-                                              section_timing, section_timing_json,
-                                              section_tracking)
+from mpcbench.harness.report.decision import (
+    section_conclusion,
+    section_flags,
+    section_head_to_head,
+    section_ladder,
+    section_pareto,
+    section_sweep,
+)
+from mpcbench.harness.report.sections import (
+    section_busy,
+    section_header,
+    section_limitations,
+    section_machine,
+    section_realtime,
+    section_reliability,
+    section_settings,
+    section_timing,
+    section_timing_json,
+    section_tracking,
+)
 from mpcbench.harness.report import registry
 from mpcbench.harness.store.reader import Store, load_store
 
@@ -39,13 +54,25 @@ def build(store: Store) -> tuple[str, dict]:
     """(report.md text, {figure file: spec}); pure function of the store's files."""
     ctx = Ctx(store)
     figures: dict = {}
-    sections = [("header", section_header), ("head_to_head", section_head_to_head), ("settings", section_settings),
-                ("tracking", section_tracking), ("timing", section_timing), ("reliability", section_reliability),
-                ("gp_model", section_gp_model), ("sweep", lambda c: section_sweep(c, figures)),
-                ("pareto", lambda c: section_pareto(c, figures)), ("ladder", section_ladder),
-                ("realtime", lambda c: section_realtime(c, figures)), ("flags", section_flags), ("busy", section_busy),
-                ("machine", section_machine), ("timing_json", section_timing_json),
-                ("limitations", section_limitations), ("conclusion", section_conclusion)]
+    sections = [
+        ("header", section_header),
+        ("head_to_head", section_head_to_head),
+        ("settings", section_settings),
+        ("tracking", section_tracking),
+        ("timing", section_timing),
+        ("reliability", section_reliability),
+        ("gp_model", section_gp_model),
+        ("sweep", lambda c: section_sweep(c, figures)),
+        ("pareto", lambda c: section_pareto(c, figures)),
+        ("ladder", section_ladder),
+        ("realtime", lambda c: section_realtime(c, figures)),
+        ("flags", section_flags),
+        ("busy", section_busy),
+        ("machine", section_machine),
+        ("timing_json", section_timing_json),
+        ("limitations", section_limitations),
+        ("conclusion", section_conclusion),
+    ]
     parts = []
     for name, section in sections:
         parts.append(section(ctx))
@@ -63,12 +90,18 @@ def write_report(store_dir, accept_damaged: bool = False, removed: list | None =
     from mpcbench.errors import UserError
     from mpcbench.harness.report import figures as F
     from mpcbench.util.io import inside, plain_name, write_text
+
     store = load_store(store_dir, accept_damaged=accept_damaged)
     if not store.all_runs:
         old = [p for p in (store.path / schema.REPORT_MD, store.path / schema.FIGURES_DIR) if p.exists()]
-        raise UserError(f"{store.path / schema.RUNS_CSV}: expected at least one row, got none: no report written"
-                        + (f"; {' and '.join(str(p) for p in old)} already there describe an earlier runs.csv, "
-                           "not this one" if old else ""))
+        raise UserError(
+            f"{store.path / schema.RUNS_CSV}: expected at least one row, got none: no report written"
+            + (
+                f"; {' and '.join(str(p) for p in old)} already there describe an earlier runs.csv, not this one"
+                if old
+                else ""
+            )
+        )
     text, figs = build(store)
     inside(schema.FIGURES_DIR, store.path, f"{store.path}: {schema.FIGURES_DIR}")
     figdir = store.path / schema.FIGURES_DIR
@@ -85,7 +118,7 @@ def write_report(store_dir, accept_damaged: bool = False, removed: list | None =
         else:
             F.pareto_figure(path, spec[1], spec[2], deadlines=LADDER_MS, **(spec[3] if len(spec) > 3 else {}))
         written.append(path)
-    if figdir.is_dir():     # figures of an earlier report that this one does not draw
+    if figdir.is_dir():  # figures of an earlier report that this one does not draw
         for old in (figdir / n for n in REPORT_FIGURES):
             if old not in written and old.is_file() and not old.is_symlink():
                 old.unlink()

@@ -29,6 +29,7 @@ Status: ``run_status`` done -> anything else on some repeat, more solver failure
 without a usable solution), more fallbacks per repeat, and a cross-check pass -> fail/error (or a
 new fail) are regressions of their own.
 """
+
 from __future__ import annotations
 
 import json
@@ -37,26 +38,38 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-CELL = ("problem", "condition", "controller", "solver", "support_size", "gp_seed", "noise_seed", "overrides", "rt_policy",
-        "target_slowdown")
+CELL = (
+    "problem",
+    "condition",
+    "controller",
+    "solver",
+    "support_size",
+    "gp_seed",
+    "noise_seed",
+    "overrides",
+    "rt_policy",
+    "target_slowdown",
+)
 XC_CELL = ("problem", "condition", "controller", "support_size", "gp_seed", "overrides", "preset")
 TIMING_METRICS = {"median": "cycle_ms_median", "p99": "cycle_ms_p99"}
 ACCURACY_METRICS = {"pos_rmse": "m", "yaw_rmse": "rad"}
 CATEGORIES = ("slower", "less-accurate", "new-failures", "fallbacks", "crosscheck", "missing-cells")
 DEFAULT_FAIL_ON = ("slower", "less-accurate", "new-failures", "fallbacks", "crosscheck")
-TEST_NAME = ("Welch's t-test on log per-repeat values (two-sided); interval: Welch-Satterthwaite t interval "
-             "of the ratio of geometric means")
+TEST_NAME = (
+    "Welch's t-test on log per-repeat values (two-sided); interval: Welch-Satterthwaite t interval "
+    "of the ratio of geometric means"
+)
 
 
 @dataclass
 class Thresholds:
-    max_slowdown: float = 1.10         # B / A beyond which a significant slowdown is a regression
-    alpha: float = 0.05                # significance level of the timing test
-    min_repeats: int = 2               # finished repeats per side needed for a timing verdict
-    busy_cpu_fraction: float = 0.5     # cpu_s / wall_s below this: measured on a busy machine (0: never)
+    max_slowdown: float = 1.10  # B / A beyond which a significant slowdown is a regression
+    alpha: float = 0.05  # significance level of the timing test
+    min_repeats: int = 2  # finished repeats per side needed for a timing verdict
+    busy_cpu_fraction: float = 0.5  # cpu_s / wall_s below this: measured on a busy machine (0: never)
     max_rmse_increase: float = 0.0005  # absolute tolerance of pos_rmse [m]
-    max_yaw_rmse_increase: float = 0.002   # absolute tolerance of yaw_rmse [rad]
-    rmse_rel: float = 0.05             # relative tolerance of both RMSEs (fraction of A)
+    max_yaw_rmse_increase: float = 0.002  # absolute tolerance of yaw_rmse [rad]
+    rmse_rel: float = 0.05  # relative tolerance of both RMSEs (fraction of A)
     timing_metrics: tuple = ("median", "p99")
 
     def abs_tol(self, metric: str) -> float:
@@ -66,17 +79,17 @@ class Thresholds:
 @dataclass
 class Verdict:
     metric: str
-    verdict: str                       # faster | slower | same | noise | not decidable | less-accurate | ...
+    verdict: str  # faster | slower | same | noise | not decidable | less-accurate | ...
     a: float | None = None
     b: float | None = None
-    ratio: float | None = None         # timing: B / A (geometric means); accuracy: None
-    lo: float | None = None            # timing: interval of the ratio
+    ratio: float | None = None  # timing: B / A (geometric means); accuracy: None
+    lo: float | None = None  # timing: interval of the ratio
     hi: float | None = None
     p: float | None = None
-    change: float | None = None        # accuracy: B - A
+    change: float | None = None  # accuracy: B - A
     n: tuple = (0, 0)
-    why: str = ""                      # not decidable / marks
-    regression: str | None = None      # the category when this is a regression
+    why: str = ""  # not decidable / marks
+    regression: str | None = None  # the category when this is a regression
 
 
 @dataclass
@@ -118,21 +131,23 @@ def is_busy(row: dict, fraction: float) -> bool:
 def welch_log(a: list[float], b: list[float], alpha: float) -> tuple[float, float, float, float]:
     """(ratio of geometric means B / A, interval low, high, two-sided p) of Welch's t-test on logs."""
     from scipy import stats
+
     la, lb = np.log(np.asarray(a, float)), np.log(np.asarray(b, float))
     d = float(lb.mean() - la.mean())
     va, vb = float(la.var(ddof=1)) / len(la), float(lb.var(ddof=1)) / len(lb)
     se = math.sqrt(va + vb)
-    if se == 0.0:   # identical repeats on both sides: the difference is exact
+    if se == 0.0:  # identical repeats on both sides: the difference is exact
         return math.exp(d), math.exp(d), math.exp(d), (1.0 if d == 0.0 else 0.0)
-    df = (va + vb) ** 2 / ((va ** 2 / (len(la) - 1) if va else 0.0) + (vb ** 2 / (len(lb) - 1) if vb else 0.0))
+    df = (va + vb) ** 2 / ((va**2 / (len(la) - 1) if va else 0.0) + (vb**2 / (len(lb) - 1) if vb else 0.0))
     t = d / se
     p = float(2 * stats.t.sf(abs(t), df))
     q = float(stats.t.ppf(1 - alpha / 2, df))
     return math.exp(d), math.exp(d - q * se), math.exp(d + q * se), p
 
 
-def timing_verdict(metric: str, ra: list[dict], rb: list[dict], th: Thresholds, machine_skip: str | None,
-                   machine_mark: str | None) -> Verdict:
+def timing_verdict(
+    metric: str, ra: list[dict], rb: list[dict], th: Thresholds, machine_skip: str | None, machine_mark: str | None
+) -> Verdict:
     col = TIMING_METRICS[metric]
     a = [r[col] for r in ra if r.get(col) is not None and r[col] > 0]
     b = [r[col] for r in rb if r.get(col) is not None and r[col] > 0]
@@ -207,17 +222,33 @@ def status_verdicts(ra: list[dict], rb: list[dict]) -> list[Verdict]:
     if all(r.get("run_status") == "done" for r in ra) and bad_b:
         what = sorted({r.get("run_status") or "?" for r in bad_b})
         err = next((r.get("error") for r in bad_b if r.get("error")), "")
-        out.append(Verdict("run_status", "done -> " + "/".join(what), n=(len(ra), len(rb)),
-                           why=f"{len(bad_b)} of {len(rb)} repeat(s)" + (f": {err[:120]}" if err else ""),
-                           regression="new-failures"))
+        out.append(
+            Verdict(
+                "run_status",
+                "done -> " + "/".join(what),
+                n=(len(ra), len(rb)),
+                why=f"{len(bad_b)} of {len(rb)} repeat(s)" + (f": {err[:120]}" if err else ""),
+                regression="new-failures",
+            )
+        )
     elif any(r.get("run_status") != "done" for r in ra) and not bad_b and rb:
         out.append(Verdict("run_status", "/".join(sa) + " -> done", n=(len(ra), len(rb))))
     for col, cat in (("failures", "new-failures"), ("fallbacks", "fallbacks")):
         a, b = _per_repeat(ra, col), _per_repeat(rb, col)
         if a is None or b is None or a == b:
             continue
-        out.append(Verdict(col, "more" if b > a else "fewer", a=a, b=b, change=b - a, n=(len(ra), len(rb)),
-                           why="per finished repeat", regression=cat if b > a else None))
+        out.append(
+            Verdict(
+                col,
+                "more" if b > a else "fewer",
+                a=a,
+                b=b,
+                change=b - a,
+                n=(len(ra), len(rb)),
+                why="per finished repeat",
+                regression=cat if b > a else None,
+            )
+        )
     return out
 
 
@@ -229,11 +260,18 @@ def crosscheck_verdicts(xa: list[dict], xb: list[dict]) -> list[dict]:
     bad = {"fail", "error"}
     for k in sorted(set(ia) | set(ib), key=sort_key):
         va, vb = (ia.get(k) or {}).get("verdict"), (ib.get(k) or {}).get("verdict")
-        if va == vb or vb is None or (va is None and vb not in bad):   # only in A, or a new non-failing one
+        if va == vb or vb is None or (va is None and vb not in bad):  # only in A, or a new non-failing one
             continue
         reg = vb in bad and va not in bad
-        out.append({"cell": k, "a": va, "b": vb, "reason": (ib.get(k) or {}).get("reason") or "",
-                    "regression": "crosscheck" if reg else None})
+        out.append(
+            {
+                "cell": k,
+                "a": va,
+                "b": vb,
+                "reason": (ib.get(k) or {}).get("reason") or "",
+                "regression": "crosscheck" if reg else None,
+            }
+        )
     return out
 
 
@@ -259,8 +297,12 @@ def machine_signature(store) -> dict:
 
 
 def machine_differences(sa: dict, sb: dict) -> list[str]:
-    return [f"{k}: {json.dumps(sa[k]) if not isinstance(sa[k], str) else sa[k]} vs "
-            f"{json.dumps(sb[k]) if not isinstance(sb[k], str) else sb[k]}" for k in sa if sa[k] != sb.get(k)]
+    return [
+        f"{k}: {json.dumps(sa[k]) if not isinstance(sa[k], str) else sa[k]} vs "
+        f"{json.dumps(sb[k]) if not isinstance(sb[k], str) else sb[k]}"
+        for k in sa
+        if sa[k] != sb.get(k)
+    ]
 
 
 # ---- everything ------------------------------------------------------------------------------------------
@@ -279,16 +321,27 @@ def compare_cells(A, B, th: Thresholds, allow_machine_change: bool = False) -> d
         ra, rb = ga[k], gb[k]
         da = [r for r in ra if r.get("run_status") == "done"]
         db = [r for r in rb if r.get("run_status") == "done"]
-        c = CellResult(k, fingerprints=(tuple(sorted({r.get("code_fingerprint") or "unknown" for r in ra})),
-                                        tuple(sorted({r.get("code_fingerprint") or "unknown" for r in rb}))))
+        c = CellResult(
+            k,
+            fingerprints=(
+                tuple(sorted({r.get("code_fingerprint") or "unknown" for r in ra})),
+                tuple(sorted({r.get("code_fingerprint") or "unknown" for r in rb})),
+            ),
+        )
         c.verdicts = [timing_verdict(m, da, db, th, skip, mark) for m in th.timing_metrics]
         c.verdicts += [accuracy_verdict(m, da, db, th) for m in ACCURACY_METRICS]
         c.status = status_verdicts(ra, rb)
         cells.append(c)
-    return {"cells": cells, "crosscheck": crosscheck_verdicts(A.crosschecks, B.crosschecks),
-            "crosscheck_one_side": crosscheck_one_side(A.crosschecks, B.crosschecks),
-            "only_a": sorted(set(ga) - set(gb), key=sort_key), "only_b": sorted(set(gb) - set(ga), key=sort_key),
-            "machine_differences": diffs, "machine_skipped": bool(skip), "machine_marked": bool(mark)}
+    return {
+        "cells": cells,
+        "crosscheck": crosscheck_verdicts(A.crosschecks, B.crosschecks),
+        "crosscheck_one_side": crosscheck_one_side(A.crosschecks, B.crosschecks),
+        "only_a": sorted(set(ga) - set(gb), key=sort_key),
+        "only_b": sorted(set(gb) - set(ga), key=sort_key),
+        "machine_differences": diffs,
+        "machine_skipped": bool(skip),
+        "machine_marked": bool(mark),
+    }
 
 
 def regressions(res: dict, fail_on: tuple, require_same_cells: bool) -> list[dict]:
@@ -297,17 +350,38 @@ def regressions(res: dict, fail_on: tuple, require_same_cells: bool) -> list[dic
     out = []
     for c in res["cells"]:
         for v in c.regressions:
-            out.append({"category": v.regression, "cell": c.cell, "metric": v.metric, "verdict": v.verdict,
-                        "gates": v.regression in fail_on})
+            out.append(
+                {
+                    "category": v.regression,
+                    "cell": c.cell,
+                    "metric": v.metric,
+                    "verdict": v.verdict,
+                    "gates": v.regression in fail_on,
+                }
+            )
     for x in res["crosscheck"]:
         if x["regression"]:
-            out.append({"category": "crosscheck", "cell": x["cell"], "metric": "crosscheck",
-                        "verdict": f"{x['a'] or 'absent'} -> {x['b']}", "gates": "crosscheck" in fail_on})
+            out.append(
+                {
+                    "category": "crosscheck",
+                    "cell": x["cell"],
+                    "metric": "crosscheck",
+                    "verdict": f"{x['a'] or 'absent'} -> {x['b']}",
+                    "gates": "crosscheck" in fail_on,
+                }
+            )
     if require_same_cells:
         for side, cells in (("A", res["only_a"]), ("B", res["only_b"])):
             for k in cells:
-                out.append({"category": "missing-cells", "cell": k, "metric": "cell", "verdict": f"only in {side}",
-                            "gates": True})
+                out.append(
+                    {
+                        "category": "missing-cells",
+                        "cell": k,
+                        "metric": "cell",
+                        "verdict": f"only in {side}",
+                        "gates": True,
+                    }
+                )
     return out
 
 

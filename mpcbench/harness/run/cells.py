@@ -13,6 +13,7 @@ The spec's fields, with their units, are documented in `mpcbench.harness.records
 This module imports nothing heavy at top level: a spawned child imports it first, and must be
 able to set its affinity and thread variables before numpy is loaded.
 """
+
 from __future__ import annotations
 
 from mpcbench.control.names import GP_CONTROLLERS
@@ -48,33 +49,48 @@ def cell_problem(spec):
     import tomllib
     from mpcbench.harness.plan.suites import problem_table
     from mpcbench.spec.problem import parse_problem
-    data = problem_table(tomllib.loads(spec.problem_text), spec.overrides, spec.gp_seed, spec.noise_seed,
-                         condition=cell_condition(spec))
+
+    data = problem_table(
+        tomllib.loads(spec.problem_text), spec.overrides, spec.gp_seed, spec.noise_seed, condition=cell_condition(spec)
+    )
     return parse_problem(data, spec.problem_file or spec.problem, logs=spec.gp_logs)
 
 
 def cell_condition(spec):
     """The cell's operating condition, rebuilt from the tables the spec carries (None: ideal)."""
     from mpcbench.spec.conditions import CONDITION_TABLES, Condition
+
     rec = spec.condition_record or {}
     if not rec:
         return None
-    return Condition(spec.condition or "?", "", "<cell>", **{k: rec.get(k) for k in CONDITION_TABLES},
-                     sets=tuple(k for k in CONDITION_TABLES if rec.get(k) is not None))
+    return Condition(
+        spec.condition or "?",
+        "",
+        "<cell>",
+        **{k: rec.get(k) for k in CONDITION_TABLES},
+        sets=tuple(k for k in CONDITION_TABLES if rec.get(k) is not None),
+    )
 
 
 def preset_from_spec(spec):
     """The cell's SolverPreset, from the preset file text (validated when the suite was loaded)."""
     import tomllib
     from mpcbench.backends.base import SolverPreset
+
     if spec.preset_dict is not None:
         d = spec.preset_dict
     elif spec.preset_text is not None:
         d = tomllib.loads(spec.preset_text)
     else:
         return None
-    return SolverPreset(d["name"], d["backend"], d.get("description", ""), dict(d.get("options", {})),
-                        dict(d.get("native", {})), d.get("source", spec.preset_file or "<suite>"))
+    return SolverPreset(
+        d["name"],
+        d["backend"],
+        d.get("description", ""),
+        dict(d.get("options", {})),
+        dict(d.get("native", {})),
+        d.get("source", spec.preset_file or "<suite>"),
+    )
 
 
 # ---- the compile cache a cell uses ---------------------------------------------------------------------
@@ -82,7 +98,7 @@ class compile_env:
     """Context: ``MPCBENCH_COMPILE_CACHE`` = the spec's ``compile_cache_dir`` while a cell runs (restored
     after, so an untimed cell in the bench process leaves the environment as it found it)."""
 
-    VAR = ENV_CACHE   # MPCBENCH_COMPILE_CACHE
+    VAR = ENV_CACHE  # MPCBENCH_COMPILE_CACHE
 
     def __init__(self, spec: dict):
         self.dir = spec.compile_cache_dir
@@ -104,6 +120,7 @@ class compile_env:
 def _compile_record(ctl) -> dict:
     """`Backend.compile_info` of a controller's backend (the interpreted default without one)."""
     from mpcbench.backends.base import compile_info_of
+
     backend = getattr(ctl, "backend", None)
     return compile_info_of(backend) if backend is not None else {}
 
@@ -121,15 +138,22 @@ def _peer_times(records: list) -> dict:
     """Per-step times of a peer backend (acados) from the controller records, k >= 1 [ms]: acados' own
     ``time_tot`` and the worker-side whole step (``time_tot`` + the Python around it; the pipe not counted)."""
     import numpy as np
+
     recs = records[1:] if len(records) > 1 else records
     tot = [r["t_acados_time_tot"] for r in recs if r.get("t_acados_time_tot") is not None]
     if not tot:
         return {}
-    step = [r["t_acados_time_tot"] + r.get("t_peer_python", 0.0) for r in recs if r.get("t_acados_time_tot") is not None]
+    step = [
+        r["t_acados_time_tot"] + r.get("t_peer_python", 0.0) for r in recs if r.get("t_acados_time_tot") is not None
+    ]
     tot, step = np.asarray(tot) * 1e3, np.asarray(step) * 1e3
-    out = {"solve_ms_median": float(np.median(tot)), "step_ms_median": float(np.median(step)),
-           "step_ms_p99": float(np.percentile(step, 99)), "steps": len(step)}
-    for part in ("lin", "sim", "qp"):   # acados' own parts of time_tot
+    out = {
+        "solve_ms_median": float(np.median(tot)),
+        "step_ms_median": float(np.median(step)),
+        "step_ms_p99": float(np.percentile(step, 99)),
+        "steps": len(step),
+    }
+    for part in ("lin", "sim", "qp"):  # acados' own parts of time_tot
         vals = [r[f"t_acados_time_{part}"] for r in recs if r.get(f"t_acados_time_{part}") is not None]
         if vals:
             out[f"time_{part}_ms_median"] = float(np.median(vals) * 1e3)
@@ -143,9 +167,9 @@ PEER_TIMES_MEANING = {
     "time_sim_ms_median": "acados' time_sim: the integrator (part of time_lin; ~0 with discrete dynamics)",
     "time_qp_ms_median": "acados' time_qp: condensing and QP solve (part of time_tot)",
     "step_ms_median": "worker-side whole step from Python: time_tot + setting x0, references, parameters, "
-                      "guess and getting the trajectory through the preset's interface (ctypes or Cython)",
+    "guess and getting the trajectory through the preset's interface (ctypes or Cython)",
     "pipe_incl_step_ms_median": "the run's solve_time_ms median: for a peer preset the round trip over the pipe to the worker "
-                     "(pipe, pickling and the worker's statistics included), not comparable to a whole step",
+    "(pipe, pickling and the worker's statistics included), not comparable to a whole step",
 }
 
 
@@ -157,33 +181,67 @@ def _now() -> str:
 def base_row(spec: CellSpec) -> dict:
     """A row with the key, the provenance and every other column empty."""
     row = {c: None for c in schema.RUN_COLUMNS}
-    row.update(schema_version=schema.SCHEMA_VERSION, suite=spec.suite, problem=spec.problem,
-               condition=spec.condition or "ideal", controller=spec.controller, solver=spec.preset or None, support_size=spec.support_size,
-               gp_seed=spec.gp_seed, noise_seed=spec.noise_seed, overrides=spec.overrides_json,
-               repeat=spec.repeat, rt_policy=spec.rt_policy or None,
-               target_slowdown=spec.target_slowdown, rt_latency=spec.rt_latency,
-               timing_dependent=bool(spec.rt_policy), timed=bool(spec.timed), cores=spec.cores, deadline_ms=spec.deadline_ms,
-               config_hash=spec.config_hash, problem_hash=spec.problem_hash,
-               preset_hash=spec.preset_hash, host=socket.gethostname(),
-               worker=os.environ.get("MPCBENCH_WORKER", "local"), code_fingerprint=code_fingerprint())
+    row.update(
+        schema_version=schema.SCHEMA_VERSION,
+        suite=spec.suite,
+        problem=spec.problem,
+        condition=spec.condition or "ideal",
+        controller=spec.controller,
+        solver=spec.preset or None,
+        support_size=spec.support_size,
+        gp_seed=spec.gp_seed,
+        noise_seed=spec.noise_seed,
+        overrides=spec.overrides_json,
+        repeat=spec.repeat,
+        rt_policy=spec.rt_policy or None,
+        target_slowdown=spec.target_slowdown,
+        rt_latency=spec.rt_latency,
+        timing_dependent=bool(spec.rt_policy),
+        timed=bool(spec.timed),
+        cores=spec.cores,
+        deadline_ms=spec.deadline_ms,
+        config_hash=spec.config_hash,
+        problem_hash=spec.problem_hash,
+        preset_hash=spec.preset_hash,
+        host=socket.gethostname(),
+        worker=os.environ.get("MPCBENCH_WORKER", "local"),
+        code_fingerprint=code_fingerprint(),
+    )
     return row
 
 
-def failed(spec: CellSpec | dict, status: str, message: str, started: str | None = None,
-           wall_s: float | None = None) -> CellOutcome:
+def failed(
+    spec: CellSpec | dict, status: str, message: str, started: str | None = None, wall_s: float | None = None
+) -> CellOutcome:
     """The outcome of a cell that did not finish: a row with its status and message, no records."""
     spec = CellSpec.from_dict(spec)
     row = base_row(spec)
-    row.update(run_status=status, error=message[:500], started_at=started or _now(), finished_at=_now(),
-               wall_s=wall_s)
-    return CellOutcome(row=row, result={"cell": _cell_info(spec), "run_status": status, "error": message,
-                                        "code": code_record()})
+    row.update(run_status=status, error=message[:500], started_at=started or _now(), finished_at=_now(), wall_s=wall_s)
+    return CellOutcome(
+        row=row, result={"cell": _cell_info(spec), "run_status": status, "error": message, "code": code_record()}
+    )
 
 
 def _cell_info(spec: CellSpec) -> dict:
-    out = {k: getattr(spec, k)
-           for k in ("suite", "problem", "condition", "controller", "preset", "support_size", "gp_seed",
-                     "noise_seed", "overrides", "repeat", "timed", "cores", "deadline_ms", "config_hash")}
+    out = {
+        k: getattr(spec, k)
+        for k in (
+            "suite",
+            "problem",
+            "condition",
+            "controller",
+            "preset",
+            "support_size",
+            "gp_seed",
+            "noise_seed",
+            "overrides",
+            "repeat",
+            "timed",
+            "cores",
+            "deadline_ms",
+            "config_hash",
+        )
+    }
     out.update({k: getattr(spec, k) for k in ("rt_policy", "target_slowdown", "rt_latency", "steps", "run_order")})
     return out
 
@@ -197,7 +255,7 @@ def run_cell(spec: dict, body=None) -> dict:
     Tests pass bodies that crash or misreport the machine's load (``tests/faults.py``)."""
     body = body or execute
     cell = CellSpec.from_dict(spec)
-    code_fingerprint()   # hashed now, before the cell imports the rest of the package (cached per process)
+    code_fingerprint()  # hashed now, before the cell imports the rest of the package (cached per process)
     if cell.timed:
         return _run_in_child(cell, body).to_dict()
     return CellOutcome.from_dict(body(cell, in_child=False)).to_dict()
@@ -210,15 +268,22 @@ def _cpus(cores: int) -> list[int] | None:
 
 def _run_in_child(spec: CellSpec, body) -> CellOutcome:
     import multiprocessing as mp
+
     started, t0 = _now(), time.perf_counter()
     cpus = _cpus(spec.cores)
     if cpus is None:
-        return failed(spec, "error", f"the cell needs {spec.cores} CPUs, this process may use "
-                      f"{len(os.sched_getaffinity(0))} ({sorted(os.sched_getaffinity(0))})", started)
+        return failed(
+            spec,
+            "error",
+            f"the cell needs {spec.cores} CPUs, this process may use "
+            f"{len(os.sched_getaffinity(0))} ({sorted(os.sched_getaffinity(0))})",
+            started,
+        )
     ctx = mp.get_context("spawn")
     parent, child = ctx.Pipe(duplex=False)
-    proc = ctx.Process(target=_child_main, args=(spec, cpus, child, body), name=f"mpcbench-cell-{spec.problem}",
-                       daemon=False)
+    proc = ctx.Process(
+        target=_child_main, args=(spec, cpus, child, body), name=f"mpcbench-cell-{spec.problem}", daemon=False
+    )
     proc.start()
     child.close()
     out = None
@@ -238,7 +303,7 @@ def _run_in_child(spec: CellSpec, body) -> CellOutcome:
                         out = None
                 break
         proc.join()
-    except BaseException:   # Ctrl-C or the caller going away: never leave the child running
+    except BaseException:  # Ctrl-C or the caller going away: never leave the child running
         if proc.is_alive():
             proc.kill()
         proc.join()
@@ -260,13 +325,14 @@ def _run_in_child(spec: CellSpec, body) -> CellOutcome:
 
 def _child_main(spec: CellSpec, cpus: list[int], conn, body) -> None:
     """Entry of the spawned child: confine, pin threads, then import numpy and run."""
-    code_fingerprint()   # the source this child is about to import, hashed before it does
-    try:   # die with the parent (a SIGKILLed bench must not leave cells running)
+    code_fingerprint()  # the source this child is about to import, hashed before it does
+    try:  # die with the parent (a SIGKILLed bench must not leave cells running)
         import ctypes
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)   # PR_SET_PDEATHSIG
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
     except Exception:
         pass
-    signal.signal(signal.SIGINT, signal.SIG_IGN)   # Ctrl-C is the parent's to handle: it kills this child
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle: it kills this child
     numpy_before = "numpy" in sys.modules
     os.sched_setaffinity(0, cpus)
     for v in THREAD_COUNT_VARS:
@@ -282,6 +348,7 @@ def _threads(numpy_before: bool | None) -> tuple[dict, str | None]:
     problem = None
     try:
         from threadpoolctl import threadpool_info
+
         pools = {}
         for p in threadpool_info():
             pools[f"{p.get('internal_api')}:{os.path.basename(p.get('filepath') or '')}"] = p.get("num_threads")
@@ -314,21 +381,28 @@ def execute(spec: CellSpec | dict, in_child: bool, numpy_before: bool | None = N
     try:
         with compile_env(spec):
             return _execute_inner(spec, in_child, numpy_before, started, t_wall)
-    except Exception as exc:   # a cell error is a recorded fact, never the end of the sweep
+    except Exception as exc:  # a cell error is a recorded fact, never the end of the sweep
         tb = traceback.format_exc(limit=3).strip().splitlines()[-1]
-        return failed(spec, "error", f"{type(exc).__name__}: {exc}" + ("" if str(exc) in tb else f" ({tb})"),
-                      started, time.perf_counter() - t_wall)
+        return failed(
+            spec,
+            "error",
+            f"{type(exc).__name__}: {exc}" + ("" if str(exc) in tb else f" ({tb})"),
+            started,
+            time.perf_counter() - t_wall,
+        )
 
 
 def _cpu_s() -> float:
     """CPU time (user + sys) of this whole process so far [s] (a timed child: imports included)."""
     import resource
+
     ru = resource.getrusage(resource.RUSAGE_SELF)
     return ru.ru_utime + ru.ru_stime
 
 
 def _execute_inner(spec: CellSpec, in_child, numpy_before, started, t_wall) -> CellOutcome:
     import numpy as np
+
     cpu0 = time.process_time()
 
     from mpcbench.backends import availability
@@ -341,25 +415,38 @@ def _execute_inner(spec: CellSpec, in_child, numpy_before, started, t_wall) -> C
     rt = None
     if spec.rt_policy:
         from mpcbench.control.realtime import RealtimeSpec, cut_preset
-        rt = RealtimeSpec(spec.rt_policy, float(spec.target_slowdown), spec.deadline_ms / 1e3,
-                          spec.rt_latency or "measured", spec.rt_trace)
-        if rt.policy == "cut" and preset is not None:   # each solve stopped at the target's deadline
+
+        rt = RealtimeSpec(
+            spec.rt_policy,
+            float(spec.target_slowdown),
+            spec.deadline_ms / 1e3,
+            spec.rt_latency or "measured",
+            spec.rt_trace,
+        )
+        if rt.policy == "cut" and preset is not None:  # each solve stopped at the target's deadline
             preset = cut_preset(preset, rt.deadline_s / rt.target_slowdown)
     if preset is not None:
         ok, why = availability(preset)
         if not ok:
-            return failed(spec, "unavailable", f"solver preset '{preset.name}' is unavailable: {why}", started,
-                          time.perf_counter() - t_wall)
+            return failed(
+                spec,
+                "unavailable",
+                f"solver preset '{preset.name}' is unavailable: {why}",
+                started,
+                time.perf_counter() - t_wall,
+            )
     threads, thread_problem = _threads(numpy_before if in_child else None)
 
     t0 = time.perf_counter()
-    ctl = make_controller(problem, spec.controller, preset, spec.support_size if
-                          spec.controller in GP_CONTROLLERS else None)
+    ctl = make_controller(
+        problem, spec.controller, preset, spec.support_size if spec.controller in GP_CONTROLLERS else None
+    )
     setup_s = time.perf_counter() - t0
-    compile_rec = _compile_record(ctl)   # now: reset() below builds a new backend, which would find the cache warm
+    compile_rec = _compile_record(ctl)  # now: reset() below builds a new backend, which would find the cache warm
     # one untimed warm-up solve (first-call costs: JIT, allocations, solver set-up), then back to the
     # state right after construction, so the closed loop below is `mpcbench run`'s trajectory
     from mpcbench.util.machine import busy_verdict, load_reading
+
     load0 = load_reading() if spec.timed else None
     t1 = time.perf_counter()
     ctl.step(0, 0.0, np.asarray(problem.initial_state, float))
@@ -373,6 +460,7 @@ def _execute_inner(spec: CellSpec, in_child, numpy_before, started, t_wall) -> C
     result = summarize(problem, ctl, log, setup_s, deadline_s=spec.deadline_ms / 1e3)
     if rt is not None:
         from mpcbench.control.realtime import trace_record
+
         result["realtime"] = trace_record(rt, log.realtime, log.records, _cell_info(spec))
     if load:
         result["load"] = load
@@ -381,18 +469,25 @@ def _execute_inner(spec: CellSpec, in_child, numpy_before, started, t_wall) -> C
         # the same controller built again in this process, cache warm (the GP fit of the same problem is
         # reused from this process's cache, as are compiled libraries from the compile cache)
         t3 = time.perf_counter()
-        ctl2 = make_controller(problem, spec.controller, preset, spec.support_size if
-                               spec.controller in GP_CONTROLLERS else None)
+        ctl2 = make_controller(
+            problem, spec.controller, preset, spec.support_size if spec.controller in GP_CONTROLLERS else None
+        )
         setup_warm_s = time.perf_counter() - t3
         compile_warm = _compile_record(ctl2)
         _close_backend(ctl2)
         del ctl2
     from mpcbench.backends.base import compile_cache_dir
+
     cache_dir = compile_cache_dir() if preset is not None else None
     if preset is not None:
         result.setdefault("settings", {})["compile_info"] = {
-            **compile_rec, "cache_dir": cache_dir, "cache_kind": spec.compile_cache,
-            ENV_COMPILE: os.environ.get(ENV_COMPILE), "setup_warm_s": setup_warm_s, "warm": compile_warm}
+            **compile_rec,
+            "cache_dir": cache_dir,
+            "cache_kind": spec.compile_cache,
+            ENV_COMPILE: os.environ.get(ENV_COMPILE),
+            "setup_warm_s": setup_warm_s,
+            "warm": compile_warm,
+        }
     peer = _peer_times(log.records)
     if peer:
         peer["interface"] = (getattr(ctl.backend, "opts", None) or {}).get("interface")
@@ -401,17 +496,24 @@ def _execute_inner(spec: CellSpec, in_child, numpy_before, started, t_wall) -> C
     extra = ctl.backend.versions() if preset is not None else {}
     result["versions"] = versions(extra)
     result["machine"] = machine_info()
-    result["code"] = code_record()   # the runner adds the git commit and dirty flag
+    result["code"] = code_record()  # the runner adds the git commit and dirty flag
     affinity = _task_affinities()
     threads_after, thread_problem_after = _threads(numpy_before if in_child else None)
-    result["harness"] = {"cell": _cell_info(spec), "warmup_s": warmup_s, "reset_s": reset_s,
-                         "timed": bool(spec.timed), "in_child": in_child, "affinity": affinity,
-                         "threads": threads_after, "thread_problem": thread_problem or thread_problem_after,
-                         "timing_region": "controller.step only (x_k in -> u_k out); plant, noise and "
-                                          "records outside; GP refit timed separately"}
+    result["harness"] = {
+        "cell": _cell_info(spec),
+        "warmup_s": warmup_s,
+        "reset_s": reset_s,
+        "timed": bool(spec.timed),
+        "in_child": in_child,
+        "affinity": affinity,
+        "threads": threads_after,
+        "thread_problem": thread_problem or thread_problem_after,
+        "timing_region": "controller.step only (x_k in -> u_k out); plant, noise and "
+        "records outside; GP refit timed separately",
+    }
 
     solved = getattr(log, "solved", None)
-    keep = np.ones(len(log.t), bool) if solved is None else np.asarray(solved, bool)   # late: steps without a solve
+    keep = np.ones(len(log.t), bool) if solved is None else np.asarray(solved, bool)  # late: steps without a solve
     step_ms = log.step_s[keep] * 1e3
     refit_ms = log.refit_s[keep] * 1e3
     K = len(step_ms)
@@ -420,39 +522,66 @@ def _execute_inner(spec: CellSpec, in_child, numpy_before, started, t_wall) -> C
     st = result["solve_time_ms"]
     m = result["metrics"]
     row = base_row(spec)
-    row.update(run_status="done", error=thread_problem or thread_problem_after,
-               steps=result["steps"], failures=result["failures"], fallbacks=result["fallbacks"],
-               saturated_steps=result["saturated_steps"], pos_rmse=m["pos_rmse"], pos_me=m["pos_me"],
-               yaw_rmse=m["yaw_rmse"], yaw_me=m["yaw_me"],
-               solve_time_ms_first=st["first"], solve_time_ms_median=st["median"], solve_time_ms_p95=st["p95"],
-               solve_time_ms_p99=st["p99"], solve_time_ms_max=st["max"],
-               gp_refit_ms_median=(result["gp_refit_ms"] or {}).get("median"),
-               gp_refit_ms_max=(result["gp_refit_ms"] or {}).get("max"),
-               cycle_ms_median=float(np.percentile(cycle, 50)), cycle_ms_p99=float(np.percentile(cycle, 99)),
-               cycle_ms_max=float(np.max(cycle)), deadline_miss_rate=result["deadline_miss_rate"],
-               miss_rate_at_deadline=float(np.mean(cycle > deadline)),
-               statuses=schema.canonical_json(result["statuses"]),
-               iterations_median=result["iterations"]["median"], setup_s=setup_s,
-               affinity=schema.canonical_json(affinity), threads=schema.canonical_json(threads_after),
-               started_at=started, finished_at=_now(), wall_s=time.perf_counter() - t_wall,
-               cpu_s=_cpu_s() if in_child else time.process_time() - cpu0)
+    row.update(
+        run_status="done",
+        error=thread_problem or thread_problem_after,
+        steps=result["steps"],
+        failures=result["failures"],
+        fallbacks=result["fallbacks"],
+        saturated_steps=result["saturated_steps"],
+        pos_rmse=m["pos_rmse"],
+        pos_me=m["pos_me"],
+        yaw_rmse=m["yaw_rmse"],
+        yaw_me=m["yaw_me"],
+        solve_time_ms_first=st["first"],
+        solve_time_ms_median=st["median"],
+        solve_time_ms_p95=st["p95"],
+        solve_time_ms_p99=st["p99"],
+        solve_time_ms_max=st["max"],
+        gp_refit_ms_median=(result["gp_refit_ms"] or {}).get("median"),
+        gp_refit_ms_max=(result["gp_refit_ms"] or {}).get("max"),
+        cycle_ms_median=float(np.percentile(cycle, 50)),
+        cycle_ms_p99=float(np.percentile(cycle, 99)),
+        cycle_ms_max=float(np.max(cycle)),
+        deadline_miss_rate=result["deadline_miss_rate"],
+        miss_rate_at_deadline=float(np.mean(cycle > deadline)),
+        statuses=schema.canonical_json(result["statuses"]),
+        iterations_median=result["iterations"]["median"],
+        setup_s=setup_s,
+        affinity=schema.canonical_json(affinity),
+        threads=schema.canonical_json(threads_after),
+        started_at=started,
+        finished_at=_now(),
+        wall_s=time.perf_counter() - t_wall,
+        cpu_s=_cpu_s() if in_child else time.process_time() - cpu0,
+    )
     for s in SPLITS:
         v = result.get("time_split_ms", {}).get(s)
         row[f"split_{s}_ms"] = None if v is None else v["median"]
-    row.update({k: result["streaks"][k] for k in ("misses", "miss_streak_max", "failure_streak_max",
-                                                   "recovery_steps_max")}, **load)
+    row.update(
+        {k: result["streaks"][k] for k in ("misses", "miss_streak_max", "failure_streak_max", "recovery_steps_max")},
+        **load,
+    )
     if rt is not None:
         lat = log.realtime.latency_s[np.isfinite(log.realtime.latency_s)] * 1e3
         row.update(latency_ms_p99=float(np.percentile(lat, 99)), cut_steps=result["realtime"].get("cut_steps"))
     fb = result.get("time_split_ms", {}).get("feedback")
-    row.update(feedback_ms_p99=None if fb is None else fb["p99"], setup_warm_s=setup_warm_s,
-               peer_solve_ms_median=peer.get("solve_ms_median"), peer_step_ms_median=peer.get("step_ms_median"),
-               peer_step_ms_p99=peer.get("step_ms_p99"))
+    row.update(
+        feedback_ms_p99=None if fb is None else fb["p99"],
+        setup_warm_s=setup_warm_s,
+        peer_solve_ms_median=peer.get("solve_ms_median"),
+        peer_step_ms_median=peer.get("step_ms_median"),
+        peer_step_ms_p99=peer.get("step_ms_p99"),
+    )
     row["thrust_rms_N"] = float(np.sqrt(np.mean(np.square(log.U)))) if log.U.size else None
     if preset is not None:
-        row.update(compiled=bool(compile_rec.get("compiled")), compile_cache=compile_rec.get("cache"),
-                   compile_s=compile_rec.get("compile_s"), compile_reason=compile_rec.get("reason"),
-                   compile_cache_dir=cache_dir)
+        row.update(
+            compiled=bool(compile_rec.get("compiled")),
+            compile_cache=compile_rec.get("cache"),
+            compile_s=compile_rec.get("compile_s"),
+            compile_reason=compile_rec.get("reason"),
+            compile_cache_dir=cache_dir,
+        )
     row.update(_gp_model_columns(result))
     return CellOutcome(row=row, result=result, steps_csv=steps_csv_text(problem, log))
 
@@ -460,6 +589,7 @@ def _execute_inner(spec: CellSpec, in_child, numpy_before, started, t_wall) -> C
 def _gp_model_columns(result: dict) -> dict:
     """The store's ``gp_*`` columns from the run's model record (empty for a controller without a GP)."""
     from mpcbench.model import gp_record
+
     rec = result.get("gp_model")
     return gp_record.summary(rec) if rec else {}
 
@@ -470,6 +600,7 @@ def steps_csv_text(problem, log) -> str:
     from pathlib import Path
 
     from mpcbench.control.simulate import write_steps_csv
+
     with tempfile.TemporaryDirectory(prefix="mpcbench-steps-") as d:
         p = Path(d) / "steps.csv"
         write_steps_csv(p, problem, log)

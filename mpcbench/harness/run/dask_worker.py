@@ -2,6 +2,7 @@
 
 Imported only when ``distributed`` is installed (process-pool workers never import Dask).
 """
+
 from __future__ import annotations
 
 import multiprocessing as mp
@@ -39,5 +40,10 @@ class MpcbenchWorkerSetup(WorkerPlugin):
 
 def worker_facts() -> dict:
     """Run on a Dask worker: host, CPU affinity, whether the process is daemonic, versions."""
-    return {"host": socket.gethostname(), "affinity": affinity(),
-            "daemon": bool(mp.current_process().daemon), "pid": os.getpid(), "versions": package_versions()}
+    return {
+        "host": socket.gethostname(),
+        "affinity": affinity(),
+        "daemon": bool(mp.current_process().daemon),
+        "pid": os.getpid(),
+        "versions": package_versions(),
+    }

@@ -7,6 +7,7 @@ The runner reads two optional attributes: ``isolates_timing = True`` (it gives e
 cores of its own, so several timed cells may be in flight; default False: one at a time) and
 ``max_in_flight`` (how many cells the runner keeps submitted at once; default 1).
 """
+
 from __future__ import annotations
 
 import concurrent.futures as cf
@@ -34,7 +35,7 @@ class SerialExecutor(cf.Executor):
             fut.set_result(fn(*args, **kwargs))
         except KeyboardInterrupt:
             raise
-        except Exception as exc:   # what a dead worker looks like to the runner
+        except Exception as exc:  # what a dead worker looks like to the runner
             fut.set_exception(exc)
         return fut
 
@@ -54,9 +55,15 @@ def make_executor(kind: str = "serial", **opts):
     return _managed(SerialExecutor)
 
 
-def make_distributed_executor(kind: str, *, workers: int | None = None, cores: int | None = None,
-                              scheduler: str | None = None, scheduler_file: str | None = None,
-                              dashboard: str | None = None):
+def make_distributed_executor(
+    kind: str,
+    *,
+    workers: int | None = None,
+    cores: int | None = None,
+    scheduler: str | None = None,
+    scheduler_file: str | None = None,
+    dashboard: str | None = None,
+):
     """Validate the options now (UserError, one line) and return a context manager yielding a
     `ProcessExecutor` (kind "process") or `DaskExecutor` (kind "dask"). Leaving the block normally
     waits for every submitted cell; leaving it by an exception (Ctrl-C) cancels and stops workers."""
@@ -66,9 +73,14 @@ def make_distributed_executor(kind: str, *, workers: int | None = None, cores: i
         raise UserError(f"--workers: expected an integer >= 1, got {workers}")
     if cores is not None and int(cores) < 1:
         raise UserError(f"cores: expected an integer >= 1, got {cores}")
-    from mpcbench.harness.run.dask_executor import (DaskExecutor, check_scheduler_address, check_scheduler_file,
-                                                require_distributed)
+    from mpcbench.harness.run.dask_executor import (
+        DaskExecutor,
+        check_scheduler_address,
+        check_scheduler_file,
+        require_distributed,
+    )
     from mpcbench.harness.run.process_pool import ProcessExecutor
+
     if kind == "process":
         if scheduler or scheduler_file or dashboard:
             flag = "--scheduler" if scheduler else "--scheduler-file" if scheduler_file else "--dashboard"
@@ -78,16 +90,21 @@ def make_distributed_executor(kind: str, *, workers: int | None = None, cores: i
     if scheduler and scheduler_file:
         raise UserError("--scheduler and --scheduler-file: give one of them, not both")
     if (scheduler or scheduler_file) and workers is not None:
-        raise UserError("--workers: the size of an existing cluster is its own; drop --workers with "
-                        + ("--scheduler" if scheduler else "--scheduler-file"))
+        raise UserError(
+            "--workers: the size of an existing cluster is its own; drop --workers with "
+            + ("--scheduler" if scheduler else "--scheduler-file")
+        )
     if (scheduler or scheduler_file) and dashboard:
         raise UserError("--dashboard: only for the local cluster (the scheduler you join serves its own)")
     if scheduler:
         check_scheduler_address(scheduler)
     if scheduler_file:
         check_scheduler_file(scheduler_file)
-    return _managed(lambda: DaskExecutor(workers=workers, cores=cores, scheduler=scheduler,
-                                         scheduler_file=scheduler_file, dashboard=dashboard))
+    return _managed(
+        lambda: DaskExecutor(
+            workers=workers, cores=cores, scheduler=scheduler, scheduler_file=scheduler_file, dashboard=dashboard
+        )
+    )
 
 
 @contextmanager

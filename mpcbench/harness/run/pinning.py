@@ -1,5 +1,6 @@
 """CPU affinity for workers: the CPUs this process may use, disjoint CPU slots (one per worker) and
 pinning every thread of a process to a slot (Linux ``sched_setaffinity``)."""
+
 from __future__ import annotations
 
 import os
@@ -30,4 +31,4 @@ def cpu_slots(workers: int, cores: int | None, cpus=None) -> list[list[int]] | N
     cpus = sorted(cpus) if cpus is not None else affinity()
     if not cores or workers * cores > len(cpus):
         return None
-    return [cpus[i * cores:(i + 1) * cores] for i in range(workers)]
+    return [cpus[i * cores : (i + 1) * cores] for i in range(workers)]

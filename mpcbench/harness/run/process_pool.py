@@ -8,6 +8,7 @@ store. ``isolates_timing = True`` only when every worker owns disjoint CPUs (pin
 ``sched_setaffinity``, all threads), so timed cells on different workers never share cores.
 Workers are started with the ``spawn`` method (never fork after CasADi or BLAS is loaded).
 """
+
 from __future__ import annotations
 
 import collections
@@ -40,22 +41,22 @@ def describe_exit(exitcode: int | None) -> str:
     return f"exit status {exitcode}"
 
 
-
 def _die_with_parent(parent_pid: int) -> None:
     """Linux: SIGTERM this worker when the client dies (even by SIGKILL), so no orphan keeps
     running a cell beside a resumed sweep."""
     try:
         import ctypes
-        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM))   # PR_SET_PDEATHSIG
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM))  # PR_SET_PDEATHSIG
     except (OSError, AttributeError):  # pragma: no cover - not Linux
         return
-    if os.getppid() != parent_pid:     # the client died before prctl took effect
+    if os.getppid() != parent_pid:  # the client died before prctl took effect
         os._exit(1)
 
 
 def _process_worker_main(conn, name: str, cpus, parent_pid: int) -> None:
     """Worker loop: receive (fn, args, kwargs), send (ok, value) back; None or EOF ends it."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)       # Ctrl-C is the client's to handle
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the client's to handle
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # run atexit: daemonic children end too
     _die_with_parent(parent_pid)
     os.environ["MPCBENCH_WORKER"] = name
@@ -68,7 +69,7 @@ def _process_worker_main(conn, name: str, cpus, parent_pid: int) -> None:
             msg = conn.recv()
         except EOFError:
             return
-        except Exception as exc:   # the task could not be unpickled here (e.g. fn not importable)
+        except Exception as exc:  # the task could not be unpickled here (e.g. fn not importable)
             conn.send((False, exc))
             continue
         if msg is None:
@@ -80,9 +81,9 @@ def _process_worker_main(conn, name: str, cpus, parent_pid: int) -> None:
             out = (False, exc)
         try:
             conn.send(out)
-        except OSError:            # the client is gone
+        except OSError:  # the client is gone
             return
-        except Exception as exc:   # result or exception not picklable
+        except Exception as exc:  # result or exception not picklable
             conn.send((False, RuntimeError(f"result could not be sent back: {exc!r}")))
 
 
@@ -104,7 +105,7 @@ class ProcessExecutor(cf.Executor):
     naming the signal; a fresh worker takes its place.
     """
 
-    MAX_IDLE_DEATHS = 3    # a slot whose worker dies this often with no task is broken
+    MAX_IDLE_DEATHS = 3  # a slot whose worker dies this often with no task is broken
 
     def __init__(self, workers: int | None = None, cores: int | None = None, name_prefix: str = "process"):
         cpus = affinity()
@@ -116,7 +117,7 @@ class ProcessExecutor(cf.Executor):
         self.cores = cores
         self.pinned = slots is not None
         self.isolates_timing = self.pinned or n == 1
-        self.max_in_flight = 2 * n   # the runner keeps every worker busy, with one cell queued behind each
+        self.max_in_flight = 2 * n  # the runner keeps every worker busy, with one cell queued behind each
         self._ctx = mp.get_context("spawn")
         self._lock = threading.Lock()
         self._pending: collections.deque = collections.deque()
@@ -133,11 +134,20 @@ class ProcessExecutor(cf.Executor):
     # -- public API ------------------------------------------------------------------------------
     def describe(self) -> dict:
         """Plain facts for machine.json: kind, workers, their CPU sets, timing isolation."""
-        return {"executor": "process", "workers": self.workers, "cores": self.cores,
-                "worker_cpus": {s.name: s.cpus for s in self._slots} if self.pinned else None,
-                "isolates_timing": self.isolates_timing,
-                "isolation_reason": ("each worker pinned to its own CPUs" if self.pinned else
-                                     "one worker" if self.workers == 1 else "workers not pinned: timed cells one at a time")}
+        return {
+            "executor": "process",
+            "workers": self.workers,
+            "cores": self.cores,
+            "worker_cpus": {s.name: s.cpus for s in self._slots} if self.pinned else None,
+            "isolates_timing": self.isolates_timing,
+            "isolation_reason": (
+                "each worker pinned to its own CPUs"
+                if self.pinned
+                else "one worker"
+                if self.workers == 1
+                else "workers not pinned: timed cells one at a time"
+            ),
+        }
 
     def submit(self, fn, /, *args, **kwargs):
         with self._lock:
@@ -173,7 +183,7 @@ class ProcessExecutor(cf.Executor):
             if slot.proc is None:
                 continue
             slot.proc.join(timeout=5)
-            if slot.proc.is_alive():   # pragma: no cover - a worker ignoring SIGTERM
+            if slot.proc.is_alive():  # pragma: no cover - a worker ignoring SIGTERM
                 slot.proc.kill()
                 slot.proc.join()
             slot.conn.close()
@@ -186,8 +196,12 @@ class ProcessExecutor(cf.Executor):
     # -- internals -------------------------------------------------------------------------------
     def _start(self, slot: _Slot) -> None:
         parent, child = self._ctx.Pipe(duplex=True)
-        proc = self._ctx.Process(target=_process_worker_main, args=(child, slot.name, slot.cpus, os.getpid()),
-                                 name=f"mpcbench-{slot.name}", daemon=False)
+        proc = self._ctx.Process(
+            target=_process_worker_main,
+            args=(child, slot.name, slot.cpus, os.getpid()),
+            name=f"mpcbench-{slot.name}",
+            daemon=False,
+        )
         proc.start()
         child.close()
         slot.proc, slot.conn, slot.task = proc, parent, None
@@ -210,7 +224,7 @@ class ProcessExecutor(cf.Executor):
                 except (BrokenPipeError, ConnectionResetError, EOFError):
                     fut.set_exception(WorkerDied(f"worker {slot.name} died before it received the cell"))
                     break
-                except Exception as exc:   # the cell could not be pickled
+                except Exception as exc:  # the cell could not be pickled
                     fut.set_exception(exc)
                     continue
                 slot.task = fut
@@ -218,7 +232,7 @@ class ProcessExecutor(cf.Executor):
     def _loop(self) -> None:
         try:
             self._dispatch()
-        except BaseException as exc:     # never leave futures hanging on a dead dispatcher
+        except BaseException as exc:  # never leave futures hanging on a dead dispatcher
             with self._lock:
                 self._fail_all(f"process pool dispatcher failed: {exc!r}")
             for slot in self._slots:
@@ -261,8 +275,8 @@ class ProcessExecutor(cf.Executor):
                 return
             ok, value = slot.conn.recv()
         except (EOFError, OSError):
-            return                      # the death is handled via the sentinel
-        except Exception as exc:        # result could not be unpickled here
+            return  # the death is handled via the sentinel
+        except Exception as exc:  # result could not be unpickled here
             ok, value = False, exc
         fut, slot.task = slot.task, None
         slot.idle_deaths = 0
@@ -270,7 +284,7 @@ class ProcessExecutor(cf.Executor):
             fut.set_result(value) if ok else fut.set_exception(value)
 
     def _handle_death(self, slot: _Slot) -> None:
-        self._receive(slot)              # a result sent just before the process ended
+        self._receive(slot)  # a result sent just before the process ended
         slot.proc.join()
         code = slot.proc.exitcode
         fut, slot.task = slot.task, None
@@ -278,18 +292,23 @@ class ProcessExecutor(cf.Executor):
         slot.proc = None
         how = describe_exit(code)
         if fut is not None:
-            reason = ("executor shut down" if self._terminating
-                      else f"worker {slot.name} died from {how} while running the cell")
+            reason = (
+                "executor shut down"
+                if self._terminating
+                else f"worker {slot.name} died from {how} while running the cell"
+            )
             fut.set_exception(WorkerDied(reason))
         else:
             slot.idle_deaths += 1
         with self._lock:
             if self._terminating:
                 return
-            if slot.idle_deaths >= self.MAX_IDLE_DEATHS:      # not restarted again
+            if slot.idle_deaths >= self.MAX_IDLE_DEATHS:  # not restarted again
                 if all(s.proc is None for s in self._slots):
-                    self._fail_all(f"every worker died {self.MAX_IDLE_DEATHS} times before running a cell "
-                                   f"(last: {slot.name}, {how})")
+                    self._fail_all(
+                        f"every worker died {self.MAX_IDLE_DEATHS} times before running a cell "
+                        f"(last: {slot.name}, {how})"
+                    )
                 return
             if not (self._shutdown and not self._pending):
                 self._start(slot)

@@ -8,6 +8,7 @@ up to ``max_retries`` times (the reasons go into the run's JSON, ``harness.retri
 stored as ``crashed`` with the reason. Timed cells are
 never in flight together unless the executor declares ``isolates_timing = True``.
 """
+
 from __future__ import annotations
 
 import os
@@ -27,6 +28,7 @@ from mpcbench.harness.store import schema
 from mpcbench.harness.store.fingerprint import code_fingerprint
 from mpcbench.harness.store.provenance import git_state, machine_record, package_versions
 from mpcbench.harness.store.writer import Store
+
 
 def _fmt_s(s: float) -> str:
     return f"{s:.0f} s" if s < 120 else f"{s / 60:.1f} min" if s < 7200 else f"{s / 3600:.1f} h"
@@ -60,8 +62,11 @@ def recorded_runs(store: Store) -> dict:
 
 def is_recorded(row: dict | None, spec: CellSpec) -> bool:
     """Skip a cell whose latest row has the same config hash and status done or unavailable."""
-    return row is not None and row.get("config_hash") == spec.config_hash and \
-        row.get("run_status") in ("done", "unavailable")
+    return (
+        row is not None
+        and row.get("config_hash") == spec.config_hash
+        and row.get("run_status") in ("done", "unavailable")
+    )
 
 
 def is_stale(row: dict, fingerprint: str) -> bool:
@@ -80,7 +85,9 @@ def recorded_crosschecks(store: Store) -> dict:
     return out
 
 
-def plan(cells: list[CellSpec], have: dict, fingerprint: str, keep_stale: bool) -> tuple[list[CellSpec], list[CellSpec]]:
+def plan(
+    cells: list[CellSpec], have: dict, fingerprint: str, keep_stale: bool
+) -> tuple[list[CellSpec], list[CellSpec]]:
     """(cells to run, recorded cells measured by other code). A cell runs when it is not recorded
     (`is_recorded`) or, unless ``keep_stale``, when its recorded row is stale (`is_stale`)."""
     todo, stale = [], []
@@ -98,6 +105,7 @@ def plan(cells: list[CellSpec], have: dict, fingerprint: str, keep_stale: bool) 
 def stale_line(stale_rows: list[dict], fingerprint: str, keep_stale: bool, what: str = "recorded row(s)") -> str:
     """One line saying how many recorded rows other code measured and what happens to them."""
     from collections import Counter
+
     fps = Counter(r.get("code_fingerprint") or "unknown" for r in stale_rows)
     fp_text = ", ".join(f"{k} ({v})" for k, v in sorted(fps.items()))
     head = f"{len(stale_rows)} {what} measured by other code (fingerprint {fp_text}; running code {fingerprint})"
@@ -111,6 +119,7 @@ def unavailable_presets(suite) -> dict:
     """{preset name: why} for the suite's presets that cannot run here (their cells are recorded
     ``unavailable`` by the client itself, without spawning a process)."""
     from mpcbench.backends import availability
+
     out = {}
     for name, p in suite.presets.items():
         ok, why = availability(p)
@@ -131,12 +140,16 @@ def dry_run(suite, out, echo=print, keep_stale: bool = False) -> dict:
     unavailable = unavailable_presets(suite)
     for name, why in sorted(unavailable.items()):
         n = sum(1 for c in cells if c.preset == name)
-        echo(f"  note: {name} is unavailable here ({why}): its {n} cell(s) would be recorded `unavailable` "
-             "without running")
+        echo(
+            f"  note: {name} is unavailable here ({why}): its {n} cell(s) would be recorded `unavailable` "
+            "without running"
+        )
     total, skip = 0.0, 0
-    echo(f"suite {suite.id}: {len(cells)} cells ({suite.repeats} repeat(s)), "
-         f"{'timed' if suite.timing else 'untimed'}, {suite.cores} core(s) per timed cell"
-         + (f", private compile cache {private_cache_dir(suite, out)}" if private_cache_dir(suite, out) else ""))
+    echo(
+        f"suite {suite.id}: {len(cells)} cells ({suite.repeats} repeat(s)), "
+        f"{'timed' if suite.timing else 'untimed'}, {suite.cores} core(s) per timed cell"
+        + (f", private compile cache {private_cache_dir(suite, out)}" if private_cache_dir(suite, out) else "")
+    )
     for i, c in enumerate(cells, 1):
         rec = id(c) not in run_ids
         na = c.preset in unavailable
@@ -145,23 +158,36 @@ def dry_run(suite, out, echo=print, keep_stale: bool = False) -> dict:
             skip += 1
         else:
             total += est
-        echo(f"  [{i}/{len(cells)}] {describe(c)}  ~{est:.1f} s" + ("  (recorded: would skip)" if rec else "")
-             + ("  (recorded by other code: would rerun)" if not rec and id(c) in stale_ids else "")
-             + ("  (recorded by other code: kept, --keep-stale)" if rec and id(c) in stale_ids else "")
-             + ("  (unavailable: recorded without running)" if na and not rec else ""))
+        echo(
+            f"  [{i}/{len(cells)}] {describe(c)}  ~{est:.1f} s"
+            + ("  (recorded: would skip)" if rec else "")
+            + ("  (recorded by other code: would rerun)" if not rec and id(c) in stale_ids else "")
+            + ("  (recorded by other code: kept, --keep-stale)" if rec and id(c) in stale_ids else "")
+            + ("  (unavailable: recorded without running)" if na and not rec else "")
+        )
     if stale:
-        echo("  " + stale_line([have[c.key] for c in stale], fp, keep_stale).replace("rerunning them",
-                                                                                               "would rerun them"))
+        echo(
+            "  "
+            + stale_line([have[c.key] for c in stale], fp, keep_stale).replace("rerunning them", "would rerun them")
+        )
     cc_total = sum(estimate_crosscheck_s(s, cells) for s in checks)
     for s in checks:
         echo(f"  crosscheck {describe(s)} presets {','.join(s.presets)}  ~{estimate_crosscheck_s(s, cells):.0f} s")
     for n in notes:
         echo(f"  note: {n}")
-    echo(f"estimated {_fmt_s(total + cc_total)} for {len(cells) - skip} cell(s) to run"
-         + (f" and {len(checks)} crosscheck(s)" if checks else "") + (f"; {skip} already recorded" if skip else "")
-         + " (estimate from a table of per-step costs, mpcbench.harness.plan.estimates; nothing written)")
-    return {"cells": len(cells), "to_run": len(cells) - skip, "estimate_s": total + cc_total, "notes": notes,
-            "stale": len(stale)}
+    echo(
+        f"estimated {_fmt_s(total + cc_total)} for {len(cells) - skip} cell(s) to run"
+        + (f" and {len(checks)} crosscheck(s)" if checks else "")
+        + (f"; {skip} already recorded" if skip else "")
+        + " (estimate from a table of per-step costs, mpcbench.harness.plan.estimates; nothing written)"
+    )
+    return {
+        "cells": len(cells),
+        "to_run": len(cells) - skip,
+        "estimate_s": total + cc_total,
+        "notes": notes,
+        "stale": len(stale),
+    }
 
 
 # ---- the sweep ---------------------------------------------------------------------------------------
@@ -175,6 +201,7 @@ class _Progress:
         if mode == "bar":
             try:
                 from tqdm import tqdm
+
                 self.bar = tqdm(total=total, unit="cell", dynamic_ncols=True, file=sys.stderr)
             except ImportError:
                 self.bar = None
@@ -241,17 +268,33 @@ def _drain(executor, fn, specs: list, window: int, max_retries: int, on_result, 
                     progress.retry(spec, f"{why}; retrying ({len(errs) + 1}/{max_retries})")
                     pending.appendleft((spec, errs + [why]))
                 else:
-                    on_result(spec, None, f"the worker failed {len(errs) + 1} time(s): {why}",
-                              time.perf_counter() - t0, errs + [why])
+                    on_result(
+                        spec,
+                        None,
+                        f"the worker failed {len(errs) + 1} time(s): {why}",
+                        time.perf_counter() - t0,
+                        errs + [why],
+                    )
     except BaseException:
         for f in inflight:
             f.cancel()
         raise
 
 
-def run_bench(suite, out, executor, *, rerun: bool = False, max_retries: int = 2, progress: str | None = None,
-              echo=print, command: list | None = None, keep_stale: bool = False,
-              remeasure_busy: bool = False, cell_fn=None) -> dict:
+def run_bench(
+    suite,
+    out,
+    executor,
+    *,
+    rerun: bool = False,
+    max_retries: int = 2,
+    progress: str | None = None,
+    echo=print,
+    command: list | None = None,
+    keep_stale: bool = False,
+    remeasure_busy: bool = False,
+    cell_fn=None,
+) -> dict:
     """Run a suite into the store ``out``; returns counts by status and what was written.
     ``remeasure_busy``: also run again every recorded cell whose latest row is flagged ``busy``.
     ``cell_fn(spec)``: what each executor worker runs per cell (default `cells.run_cell`; a
@@ -259,13 +302,27 @@ def run_bench(suite, out, executor, *, rerun: bool = False, max_retries: int = 2
     aff = sorted(os.sched_getaffinity(0))
     if suite.timing and suite.cores > len(aff) and not getattr(executor, "isolates_timing", False):
         from mpcbench.errors import UserError
-        raise UserError(f"{suite.source}: machine.cores: expected at most the {len(aff)} CPU(s) this process may use "
-                        f"({aff}), got {suite.cores}")
+
+        raise UserError(
+            f"{suite.source}: machine.cores: expected at most the {len(aff)} CPU(s) this process may use "
+            f"({aff}), got {suite.cores}"
+        )
     store = Store(out)
     store.lock()
     try:
-        return _run_locked(suite, store, executor, rerun, max_retries, progress, echo, command, keep_stale,
-                           remeasure_busy, cell_fn or cellmod.run_cell)
+        return _run_locked(
+            suite,
+            store,
+            executor,
+            rerun,
+            max_retries,
+            progress,
+            echo,
+            command,
+            keep_stale,
+            remeasure_busy,
+            cell_fn or cellmod.run_cell,
+        )
     finally:
         store.unlock()
 
@@ -273,6 +330,7 @@ def run_bench(suite, out, executor, *, rerun: bool = False, max_retries: int = 2
 def private_cache_dir(suite, out) -> str | None:
     """STORE/compile-cache (absolute) for a suite with ``compile_cache = "private"``, else None (shared)."""
     from mpcbench.harness.plan.suites import PRIVATE_CACHE_DIR
+
     if getattr(suite, "compile_cache", "shared") != "private":
         return None
     return str((Path(out) / PRIVATE_CACHE_DIR).resolve())
@@ -284,6 +342,7 @@ def calibration_reference(store: Store, echo=print) -> dict:
     itself inflated, which the ``source`` says)."""
     import json
     from mpcbench.util import calibrate
+
     path = store.dir / schema.MACHINE_JSON
     try:
         have = json.loads(path.read_text(encoding="utf-8")).get("calibration")
@@ -295,22 +354,36 @@ def calibration_reference(store: Store, echo=print) -> dict:
     if user is not None:
         return dict(user, source=f"user file {calibrate.user_file()}")
     rec = calibrate.measure(11)
-    echo(f"calibration reference {rec['value_ms']:.2f} ms measured now (no machine.json or user file value; "
-         f"`mpcbench calibrate` on a quiet machine stores a better one)")
+    echo(
+        f"calibration reference {rec['value_ms']:.2f} ms measured now (no machine.json or user file value; "
+        f"`mpcbench calibrate` on a quiet machine stores a better one)"
+    )
     return dict(rec, source="measured at the start of this bench")
 
 
-def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, command, keep_stale=False,
-                remeasure_busy=False, cell_fn=None):
+def _run_locked(
+    suite,
+    store,
+    executor,
+    rerun,
+    max_retries,
+    progress,
+    echo,
+    command,
+    keep_stale=False,
+    remeasure_busy=False,
+    cell_fn=None,
+):
     import hashlib
     import json
-    for line in store.check_header():      # an older schema version: migrated explicitly, said on stderr
+
+    for line in store.check_header():  # an older schema version: migrated explicitly, said on stderr
         print(f"mpcbench: {line}", file=sys.stderr, flush=True)
     versions = package_versions()
     cells, notes, checks = expand.expand(suite, versions)
     cells = expand.with_isolation(cells, _window(executor, suite.timing) > 1 and suite.timing)
     cache_dir = private_cache_dir(suite, store.dir)
-    if cache_dir is not None:   # every cell and crosscheck of this bench compiles into the store's own cache
+    if cache_dir is not None:  # every cell and crosscheck of this bench compiles into the store's own cache
         cells = [c.replace(compile_cache_dir=cache_dir) for c in cells]
         checks = [s.replace(compile_cache_dir=cache_dir) for s in checks]
     git = git_state()
@@ -318,7 +391,7 @@ def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, comm
     fp = code_fingerprint()
     have = {} if rerun else recorded_runs(store)
     todo, stale = plan(cells, have, fp, keep_stale)
-    if remeasure_busy:   # recorded cells flagged busy run again
+    if remeasure_busy:  # recorded cells flagged busy run again
         queued = {id(c) for c in todo}
         todo += [c for c in cells if id(c) not in queued and (have.get(c.key) or {}).get("busy") is True]
     have_cc = {} if rerun else recorded_crosschecks(store)
@@ -335,11 +408,12 @@ def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, comm
     # inputs and machine first: a row never refers to an input that is not in the store; every name
     # that becomes a file name is a plain name (`plain_name`), so no snapshot leaves inputs/
     from mpcbench.util.io import plain_name
+
     store.snapshot("suite.toml", suite.text)
     for name, text in suite.problem_texts.items():
         store.snapshot(f"problems/{plain_name(os.path.basename(str(suite.problem_files[name])))}", text)
     logs_seen = set()
-    for c in cells:   # the logs of [gp] data, by content hash: report and select never need the originals
+    for c in cells:  # the logs of [gp] data, by content hash: report and select never need the originals
         for text in (c.gp_logs or {}).values():
             sha = hashlib.sha256(text.encode("utf-8")).hexdigest()
             if sha not in logs_seen:
@@ -351,19 +425,43 @@ def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, comm
             with open(src, encoding="utf-8") as fh:
                 store.snapshot(f"solvers/{plain_name(name)}.toml", fh.read())
         else:
-            store.snapshot(f"solvers/{plain_name(name)}.json", json.dumps({"name": p.name, "backend": p.backend,
-                                                               "options": p.options, "native": p.native,
-                                                               "description": p.description}, indent=1) + "\n")
-    for cid, cond in suite.conditions.items():   # the condition files as read
+            store.snapshot(
+                f"solvers/{plain_name(name)}.json",
+                json.dumps(
+                    {
+                        "name": p.name,
+                        "backend": p.backend,
+                        "options": p.options,
+                        "native": p.native,
+                        "description": p.description,
+                    },
+                    indent=1,
+                )
+                + "\n",
+            )
+    for cid, cond in suite.conditions.items():  # the condition files as read
         if cond.text:
             store.snapshot(f"conditions/{cid}.toml", cond.text)
-    store.snapshot("bench.json", json.dumps({"suite": suite.id, "source": suite.source, "command": command,
-                                             "problems": suite.problems, "controllers": suite.controllers,
-                                             "solvers": suite.solvers, "support_sizes": suite.support_sizes,
-                                             "repeats": suite.repeats,
-                                             "compile_cache": getattr(suite, "compile_cache", "shared"),
-                                             "compile_cache_dir": cache_dir,
-                                             "setup_warm": getattr(suite, "setup_warm", False)}, indent=1) + "\n")
+    store.snapshot(
+        "bench.json",
+        json.dumps(
+            {
+                "suite": suite.id,
+                "source": suite.source,
+                "command": command,
+                "problems": suite.problems,
+                "controllers": suite.controllers,
+                "solvers": suite.solvers,
+                "support_sizes": suite.support_sizes,
+                "repeats": suite.repeats,
+                "compile_cache": getattr(suite, "compile_cache", "shared"),
+                "compile_cache_dir": cache_dir,
+                "setup_warm": getattr(suite, "setup_warm", False),
+            },
+            indent=1,
+        )
+        + "\n",
+    )
     machine = machine_record(suite, versions, git)
     if suite.timing:
         machine["calibration"] = calibration_reference(store, echo)
@@ -382,24 +480,29 @@ def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, comm
     if cc_stale:
         echo(stale_line([{"code_fingerprint": f} for f in cc_stale], fp, keep_stale, "recorded crosscheck(s)"))
     skipped = len(cells) - len(todo)
-    echo(f"suite {suite.id}: {len(cells)} cells, {len(todo)} to run" + (f", {skipped} already recorded" if skipped
-                                                                         else "")
-         + (f"; {len(cc_todo)} crosscheck(s)" if cc_todo else "") + f"; store {store.dir} (run {run_id})"
-         + (f"; compile cache {cache_dir} (private)" if cache_dir else ""), flush=True)
+    echo(
+        f"suite {suite.id}: {len(cells)} cells, {len(todo)} to run"
+        + (f", {skipped} already recorded" if skipped else "")
+        + (f"; {len(cc_todo)} crosscheck(s)" if cc_todo else "")
+        + f"; store {store.dir} (run {run_id})"
+        + (f"; compile cache {cache_dir} (private)" if cache_dir else ""),
+        flush=True,
+    )
     counts: Counter = Counter()
     cc_counts: Counter = Counter()
-    foreign: Counter = Counter()   # rows whose cell reported another code fingerprint
+    foreign: Counter = Counter()  # rows whose cell reported another code fingerprint
     prog = _Progress(len(todo) + len(cc_todo), progress, echo)
 
     def on_run(spec, out, reason, wall, retries=()):
         out = cellmod.failed(spec, "crashed", reason) if out is None else CellOutcome.from_dict(out)
         result = dict(out.result) if isinstance(out.result, dict) else out.result
-        if retries and result is not None:   # the run JSON says the cell was retried, and why
+        if retries and result is not None:  # the run JSON says the cell was retried, and why
             result["harness"] = dict(result.get("harness") or {}, retries=list(retries))
-        if isinstance(result, dict) and isinstance(result.get("code"), dict):   # information beside the fingerprint
+        if isinstance(result, dict) and isinstance(result.get("code"), dict):  # information beside the fingerprint
             result["code"] = dict(result["code"], git_commit=git[0], git_dirty=git[1])
-        row = store.record_run(out.replace(row=dict(out.row, run_id=run_id, git_commit=git[0], git_dirty=git[1]),
-                                           result=result))
+        row = store.record_run(
+            out.replace(row=dict(out.row, run_id=run_id, git_commit=git[0], git_dirty=git[1]), result=result)
+        )
         counts[row["run_status"]] += 1
         if row.get("code_fingerprint") != fp:
             foreign[row.get("code_fingerprint") or "unknown"] += 1
@@ -409,43 +512,95 @@ def _run_locked(suite, store, executor, rerun, max_retries, progress, echo, comm
         if out is None:
             out = {"rows": [], "record": {"error": reason}}
             base = {c: None for c in schema.CROSSCHECK_COLUMNS}
-            out["rows"] = [dict(base, schema_version=schema.SCHEMA_VERSION, suite=spec.suite,
-                                problem=spec.problem, condition=spec.condition or "ideal",
-                                controller=spec.controller,
-                                support_size=spec.support_size, gp_seed=spec.gp_seed,
-                                overrides=spec.overrides_json, preset=p, reference=spec.reference,
-                                verdict="error", reason=reason, config_hash=spec.config_hash)
-                           for p in spec.presets]
+            out["rows"] = [
+                dict(
+                    base,
+                    schema_version=schema.SCHEMA_VERSION,
+                    suite=spec.suite,
+                    problem=spec.problem,
+                    condition=spec.condition or "ideal",
+                    controller=spec.controller,
+                    support_size=spec.support_size,
+                    gp_seed=spec.gp_seed,
+                    overrides=spec.overrides_json,
+                    preset=p,
+                    reference=spec.reference,
+                    verdict="error",
+                    reason=reason,
+                    config_hash=spec.config_hash,
+                )
+                for p in spec.presets
+            ]
         rows = store.record_crosscheck(crosscheck_cell.crosscheck_slug(spec), out, run_id)
         for r in rows:
             cc_counts[r["verdict"]] += 1
         worst = next((r for r in rows if r["verdict"] in ("fail", "error")), rows[0] if rows else {})
-        prog.done(spec, {"run_status": "done" if worst.get("verdict") not in ("fail", "error") else worst["verdict"],
-                         "verdict": "crosscheck " + ", ".join(f"{r['preset']} {r['verdict']}" for r in rows),
-                         "error": worst.get("reason")}, wall)
+        prog.done(
+            spec,
+            {
+                "run_status": "done" if worst.get("verdict") not in ("fail", "error") else worst["verdict"],
+                "verdict": "crosscheck " + ", ".join(f"{r['preset']} {r['verdict']}" for r in rows),
+                "error": worst.get("reason"),
+            },
+            wall,
+        )
 
     unavailable = unavailable_presets(suite)
     window = _window(executor, suite.timing)
     slots = max(1, int(getattr(executor, "max_in_flight", 1) or 1))
     if window < slots:
-        echo(f"note: timed cells run one at a time although the executor has {slots} slots: each timed cell is "
-             f"confined to {suite.cores} CPU(s) and the executor cannot give concurrent cells disjoint CPUs here "
-             f"({len(os.sched_getaffinity(0))} CPU(s) available), so concurrent cells would distort each other's "
-             "timing (timing = false in the suite runs cells concurrently)", flush=True)
+        echo(
+            f"note: timed cells run one at a time although the executor has {slots} slots: each timed cell is "
+            f"confined to {suite.cores} CPU(s) and the executor cannot give concurrent cells disjoint CPUs here "
+            f"({len(os.sched_getaffinity(0))} CPU(s) available), so concurrent cells would distort each other's "
+            "timing (timing = false in the suite runs cells concurrently)",
+            flush=True,
+        )
     try:
-        for spec in [c for c in todo if c.preset in unavailable]:   # recorded here: no process spawned
-            on_run(spec, cellmod.failed(spec, "unavailable", f"solver preset '{spec.preset}' is unavailable: "
-                                        f"{unavailable[spec.preset]}", wall_s=0.0), None, 0.0)
+        for spec in [c for c in todo if c.preset in unavailable]:  # recorded here: no process spawned
+            on_run(
+                spec,
+                cellmod.failed(
+                    spec,
+                    "unavailable",
+                    f"solver preset '{spec.preset}' is unavailable: {unavailable[spec.preset]}",
+                    wall_s=0.0,
+                ),
+                None,
+                0.0,
+            )
         todo = [c for c in todo if c.preset not in unavailable]
         _drain(executor, cell_fn or cellmod.run_cell, todo, window, max_retries, on_run, prog)
-        _drain(executor, crosscheck_cell.run_crosscheck, cc_todo, _window(executor, suite.timing), max_retries, on_check, prog)
+        _drain(
+            executor,
+            crosscheck_cell.run_crosscheck,
+            cc_todo,
+            _window(executor, suite.timing),
+            max_retries,
+            on_check,
+            prog,
+        )
     finally:
         prog.close()
     if foreign:
-        echo(f"note: {sum(foreign.values())} row(s) of this run were measured by other code than this bench's "
-             f"({fp}): " + ", ".join(f"{k} ({v})" for k, v in sorted(foreign.items()))
-             + "; the source changed while the bench ran, or a worker runs other code", flush=True)
-    return {"run_id": run_id, "cells": len(cells), "ran": sum(counts.values()), "skipped": skipped,
-            "stale": len(stale), "stale_kept": len(stale) if keep_stale else 0, "crosschecks_stale": len(cc_stale),
-            "counts": dict(counts), "crosscheck_counts": dict(cc_counts), "crosschecks": len(cc_todo),
-            "notes": notes, "store": str(store.dir)}
+        echo(
+            f"note: {sum(foreign.values())} row(s) of this run were measured by other code than this bench's "
+            f"({fp}): "
+            + ", ".join(f"{k} ({v})" for k, v in sorted(foreign.items()))
+            + "; the source changed while the bench ran, or a worker runs other code",
+            flush=True,
+        )
+    return {
+        "run_id": run_id,
+        "cells": len(cells),
+        "ran": sum(counts.values()),
+        "skipped": skipped,
+        "stale": len(stale),
+        "stale_kept": len(stale) if keep_stale else 0,
+        "crosschecks_stale": len(cc_stale),
+        "counts": dict(counts),
+        "crosscheck_counts": dict(cc_counts),
+        "crosschecks": len(cc_todo),
+        "notes": notes,
+        "store": str(store.dir),
+    }

@@ -9,6 +9,7 @@ p99 are computed here from ``stats.data`` (numpy's linear percentile) and shown 
 without it. Statuses and iterations come from the suite's ``extra_info``, the machine line from
 ``machine_info`` (its ``mpcbench`` part is written by ``benchmarks/conftest.py``).
 """
+
 from __future__ import annotations
 
 import json
@@ -20,8 +21,21 @@ import numpy as np
 from mpcbench.errors import ProblemError
 from mpcbench.harness.store.schema import TIMING_JSON
 
-COLUMNS = ("preset", "backend", "compiled", "rounds", "min", "median", "IQR", "p95", "p99", "max", "statuses",
-           "iterations", "QP iterations")
+COLUMNS = (
+    "preset",
+    "backend",
+    "compiled",
+    "rounds",
+    "min",
+    "median",
+    "IQR",
+    "p95",
+    "p99",
+    "max",
+    "statuses",
+    "iterations",
+    "QP iterations",
+)
 
 
 def _ms(seconds) -> str:
@@ -71,9 +85,13 @@ def _machine_line(mi: dict, ci: dict, when) -> str:
         parts.append("threads " + " ".join(f"{k}={threads[k]}" for k in sorted(threads)))
     pools = m.get("threadpools") or []
     if pools:
-        parts.append("thread pools " + ", ".join(
-            f"{p.get('internal_api')} {p.get('version') or ''}".rstrip() + f": {p.get('num_threads')}"
-            for p in pools))
+        parts.append(
+            "thread pools "
+            + ", ".join(
+                f"{p.get('internal_api')} {p.get('version') or ''}".rstrip() + f": {p.get('num_threads')}"
+                for p in pools
+            )
+        )
     vers = m.get("versions") or {}
     if vers:
         parts.append(", ".join(f"{k} {vers[k]}" for k in sorted(vers)))
@@ -106,8 +124,12 @@ def timing_section(store_dir) -> list[str]:
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise ProblemError(path, "(file)", "pytest-benchmark JSON", str(exc)) from None
     if not isinstance(doc, dict) or not isinstance(doc.get("benchmarks"), list):
-        raise ProblemError(path, "benchmarks", "a list of pytest-benchmark results",
-                           type(doc.get("benchmarks") if isinstance(doc, dict) else doc).__name__)
+        raise ProblemError(
+            path,
+            "benchmarks",
+            "a list of pytest-benchmark results",
+            type(doc.get("benchmarks") if isinstance(doc, dict) else doc).__name__,
+        )
     groups: dict[str, list] = {}
     for b in doc["benchmarks"]:
         if not isinstance(b, dict) or not isinstance(b.get("stats"), dict):
@@ -119,47 +141,74 @@ def timing_section(store_dir) -> list[str]:
     lines = ["## Per-step solve time: the pytest-benchmark suite", ""]
     ex = next((b.get("extra_info", {}) for b in doc["benchmarks"] if b.get("extra_info")), {})
     if ex.get("problem") is not None:
-        lines += [f"Each round solves one recorded step (k = {ex.get('step')}, t = {ex.get('t_s')} s of "
-                  f"`{ex.get('problem')}`, recorded by a closed loop with `{ex.get('recorded_with')}`) through "
-                  "a warm backend, from the warm start the controller would use, restored before every round.", ""]
-    lines += ["Times in ms over the rounds: IQR = q3 - q1 (pytest-benchmark's quartiles); p95 and p99 are "
-              "numpy linear percentiles of the raw round times (`n/a` when the file has none). "
-              "Statuses and iterations are counted over the timed rounds.", "",
-              _machine_line(mi, ci, doc.get("datetime")), ""]
+        lines += [
+            f"Each round solves one recorded step (k = {ex.get('step')}, t = {ex.get('t_s')} s of "
+            f"`{ex.get('problem')}`, recorded by a closed loop with `{ex.get('recorded_with')}`) through "
+            "a warm backend, from the warm start the controller would use, restored before every round.",
+            "",
+        ]
+    lines += [
+        "Times in ms over the rounds: IQR = q3 - q1 (pytest-benchmark's quartiles); p95 and p99 are "
+        "numpy linear percentiles of the raw round times (`n/a` when the file has none). "
+        "Statuses and iterations are counted over the timed rounds.",
+        "",
+        _machine_line(mi, ci, doc.get("datetime")),
+        "",
+    ]
     own = mi.get("mpcbench") if isinstance(mi.get("mpcbench"), dict) else {}
     unavailable = own.get("unavailable_presets")
     if unavailable:
-        lines += ["Not timed (unavailable here): " + "; ".join(f"`{k}` ({unavailable[k]})" for k in sorted(unavailable))
-                  + ".", ""]
+        lines += [
+            "Not timed (unavailable here): "
+            + "; ".join(f"`{k}` ({unavailable[k]})" for k in sorted(unavailable))
+            + ".",
+            "",
+        ]
     for group in sorted(groups, key=lambda g: _group_key(g, groups[g])):
         benches = groups[group]
-        lines += [f"### {group}", "",
-                  "| " + " | ".join(COLUMNS) + " |",
-                  "|" + "|".join(("---", "---", "---") + ("---:",) * 7 + ("---", "---:", "---:")) + "|"]
+        lines += [
+            f"### {group}",
+            "",
+            "| " + " | ".join(COLUMNS) + " |",
+            "|" + "|".join(("---", "---", "---") + ("---:",) * 7 + ("---", "---:", "---:")) + "|",
+        ]
         rows, peer_notes = [], []
         for b in benches:
             e = b.get("extra_info") if isinstance(b.get("extra_info"), dict) else {}
             data = b["stats"].get("data")
             label = str(e.get("preset") or b.get("param") or b.get("name"))
             split = e.get("split_ms_median") if isinstance(e.get("split_ms_median"), dict) else {}
-            if split.get("acados_time_tot") is not None:   # a peer round: the pipe to its worker is inside
+            if split.get("acados_time_tot") is not None:  # a peer round: the pipe to its worker is inside
                 step = split["acados_time_tot"] + split.get("peer_python", 0.0)
-                peer_notes.append(f"`{label}`: acados time_tot {split['acados_time_tot']:.3f}, worker-side whole "
-                                  f"step {step:.3f}, pipe {split.get('pipe', float('nan')):.3f}")
+                peer_notes.append(
+                    f"`{label}`: acados time_tot {split['acados_time_tot']:.3f}, worker-side whole "
+                    f"step {step:.3f}, pipe {split.get('pipe', float('nan')):.3f}"
+                )
                 label += " (pipe incl.)"
             compiled = (e.get("compile_info") or {}).get("compiled")
-            cells = [f"`{label}`", str(e.get("backend", "n/a")),
-                     "n/a" if compiled is None else ("yes" if compiled else "no"),
-                     str(int(_number(path, b, "rounds"))), _ms(_number(path, b, "min")),
-                     _ms(_number(path, b, "median")), _ms(_number(path, b, "iqr")),
-                     _ms(_percentile(data, 95)), _ms(_percentile(data, 99)), _ms(_number(path, b, "max")),
-                     _count_text(e.get("statuses")), _spread_text(e.get("iterations")),
-                     _spread_text(e.get("qp_iterations"))]
+            cells = [
+                f"`{label}`",
+                str(e.get("backend", "n/a")),
+                "n/a" if compiled is None else ("yes" if compiled else "no"),
+                str(int(_number(path, b, "rounds"))),
+                _ms(_number(path, b, "min")),
+                _ms(_number(path, b, "median")),
+                _ms(_number(path, b, "iqr")),
+                _ms(_percentile(data, 95)),
+                _ms(_percentile(data, 99)),
+                _ms(_number(path, b, "max")),
+                _count_text(e.get("statuses")),
+                _spread_text(e.get("iterations")),
+                _spread_text(e.get("qp_iterations")),
+            ]
             rows.append((label, cells))
         for _, cells in sorted(rows, key=lambda r: r[0]):
             lines.append("| " + " | ".join(cells) + " |")
         lines.append("")
         if peer_notes:
-            lines += ["Rows marked `(pipe incl.)` time the round trip to a peer worker process, not the peer's step; "
-                      "their medians [ms] inside the worker: " + "; ".join(sorted(peer_notes)) + ".", ""]
+            lines += [
+                "Rows marked `(pipe incl.)` time the round trip to a peer worker process, not the peer's step; "
+                "their medians [ms] inside the worker: " + "; ".join(sorted(peer_notes)) + ".",
+                "",
+            ]
     return lines

@@ -9,6 +9,7 @@ Public API (re-exported as ``mpcbench.load_controller``)::
 `run_deployment` is what ``mpcbench run PROBLEM --config deployment.toml`` runs: the same
 controller through the simulator's own loop (`mpcbench.control.simulate.simulate`).
 """
+
 from __future__ import annotations
 
 from mpcbench.control.names import GP_CONTROLLERS
@@ -21,9 +22,19 @@ from pathlib import Path
 
 from mpcbench.errors import ProblemError, UserError
 
-DEPLOY_KEYS = {"schema_version", "controller", "solver", "support_size", "overrides", "preset", "gp", "problems",
-               "evidence", "gp_model"}
-SCHEMA_VERSIONS = (1, 2)       # 1: no [gp_model] (read, migrated: the GP is refitted, saying so); 2: the current one
+DEPLOY_KEYS = {
+    "schema_version",
+    "controller",
+    "solver",
+    "support_size",
+    "overrides",
+    "preset",
+    "gp",
+    "problems",
+    "evidence",
+    "gp_model",
+}
+SCHEMA_VERSIONS = (1, 2)  # 1: no [gp_model] (read, migrated: the GP is refitted, saying so); 2: the current one
 GP_MODEL_KEYS = {"file", "sha256", "seed", "model_sha256", "refit", "note"}
 PRESET_KEYS = {"name", "backend", "description", "options", "native"}
 DEPLOYABLE = ("pid", "nominal-mpc", "offline-gp-mpc", "online-gp-mpc", "oracle-mpc")
@@ -35,24 +46,26 @@ class Deployment:
 
     source: str
     controller: str
-    solver: str | None             # None for pid
+    solver: str | None  # None for pid
     support_size: int | None
     overrides: dict
-    preset: object                 # SolverPreset
-    gp: dict                       # GpSettings fields (seed included)
-    problems: tuple                # ids it was chosen on
+    preset: object  # SolverPreset
+    gp: dict  # GpSettings fields (seed included)
+    problems: tuple  # ids it was chosen on
     evidence: dict
-    pid_gains: dict = dataclasses.field(default_factory=dict)   # pid: problem id -> PidGains
+    pid_gains: dict = dataclasses.field(default_factory=dict)  # pid: problem id -> PidGains
     schema_version: int = 2
-    gp_model: dict | None = None   # the [gp_model] table (`_parse_gp_model`), None: no pinned model
+    gp_model: dict | None = None  # the [gp_model] table (`_parse_gp_model`), None: no pinned model
 
 
 def load_deployment(path) -> Deployment:
     """Read and validate deployment.toml: one-line `ProblemError` naming the key on any mistake."""
     from mpcbench.backends.base import SolverPreset
     from mpcbench.spec.problem import GpSettings
+
     name = str(path)
     from mpcbench.spec.strict import parse_toml
+
     try:
         data = parse_toml(Path(path).read_text(encoding="utf-8"), name)
     except OSError as exc:
@@ -76,8 +89,9 @@ def load_deployment(path) -> Deployment:
     M = data.get("support_size")
     if ctl in GP_CONTROLLERS:
         if not isinstance(M, int) or isinstance(M, bool) or M < 1:
-            raise ProblemError(name, "support_size", "an integer >= 1 for a GP controller", M if M is not None
-                               else "nothing (missing)")
+            raise ProblemError(
+                name, "support_size", "an integer >= 1 for a GP controller", M if M is not None else "nothing (missing)"
+            )
     elif M is not None:
         raise ProblemError(name, "support_size", f"no support_size for {ctl}", M)
     ov = data.get("overrides", {})
@@ -97,8 +111,14 @@ def load_deployment(path) -> Deployment:
     for k in ("options", "native"):
         if not isinstance(pt.get(k, {}), dict):
             raise ProblemError(name, f"preset.{k}", "a table", pt[k])
-    preset = SolverPreset(pt["name"], pt["backend"], str(pt.get("description", "")), dict(pt.get("options", {})),
-                          dict(pt.get("native", {})), f"{name} [preset]")
+    preset = SolverPreset(
+        pt["name"],
+        pt["backend"],
+        str(pt.get("description", "")),
+        dict(pt.get("options", {})),
+        dict(pt.get("native", {})),
+        f"{name} [preset]",
+    )
     _check_preset(name, preset)
     gp = data.get("gp", {})
     if not isinstance(gp, dict):
@@ -116,8 +136,19 @@ def load_deployment(path) -> Deployment:
     if not isinstance(ev, dict):
         raise ProblemError(name, "evidence", "a table", ev)
     sv = _schema_version(name, data)
-    return Deployment(name, ctl, solver, M, dict(ov), preset, dict(gp), tuple(p["id"] for p in probs), dict(ev),
-                      schema_version=sv, gp_model=_parse_gp_model(name, data, ctl, sv))
+    return Deployment(
+        name,
+        ctl,
+        solver,
+        M,
+        dict(ov),
+        preset,
+        dict(gp),
+        tuple(p["id"] for p in probs),
+        dict(ev),
+        schema_version=sv,
+        gp_model=_parse_gp_model(name, data, ctl, sv),
+    )
 
 
 def _schema_version(name: str, data: dict) -> int:
@@ -150,14 +181,20 @@ def _parse_gp_model(name: str, data: dict, ctl: str, sv: int) -> dict | None:
     if not refit or "file" in t:
         f = t.get("file")
         if not isinstance(f, str) or not f or Path(f).name != f or f in (".", ".."):
-            raise ProblemError(name, "gp_model.file", "the model file's name (beside deployment.toml)",
-                               f if f is not None else "nothing (missing)")
+            raise ProblemError(
+                name,
+                "gp_model.file",
+                "the model file's name (beside deployment.toml)",
+                f if f is not None else "nothing (missing)",
+            )
         for k in ("sha256", "model_sha256"):
             v = t.get(k)
-            if (k == "sha256" or v is not None) and (not isinstance(v, str) or len(v) != 64
-                                                     or any(c not in "0123456789abcdef" for c in v.lower())):
-                raise ProblemError(name, f"gp_model.{k}", "a SHA-256 (64 hex digits)",
-                                   v if v is not None else "nothing (missing)")
+            if (k == "sha256" or v is not None) and (
+                not isinstance(v, str) or len(v) != 64 or any(c not in "0123456789abcdef" for c in v.lower())
+            ):
+                raise ProblemError(
+                    name, f"gp_model.{k}", "a SHA-256 (64 hex digits)", v if v is not None else "nothing (missing)"
+                )
     seed = t.get("seed")
     if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
         raise ProblemError(name, "gp_model.seed", "an integer (the GP seed of the pinned model)", seed)
@@ -173,27 +210,36 @@ def pinned_gp_model(dep: Deployment, problem):
         return None, None
     t = dep.gp_model
     if t is None:
-        return None, (f"{dep.source} (schema_version {dep.schema_version}) pins no GP model: the GP is fitted "
-                      "from its [gp] settings on this computer, and may differ from the benchmarked one")
+        return None, (
+            f"{dep.source} (schema_version {dep.schema_version}) pins no GP model: the GP is fitted "
+            "from its [gp] settings on this computer, and may differ from the benchmarked one"
+        )
     if t.get("refit"):
-        return None, (f"{dep.source}: gp_model.refit = true: the GP is fitted from its [gp] settings on this "
-                      "computer" + (f", not read from {t['file']}" if t.get("file") else ""))
+        return None, (
+            f"{dep.source}: gp_model.refit = true: the GP is fitted from its [gp] settings on this "
+            "computer" + (f", not read from {t['file']}" if t.get("file") else "")
+        )
     from mpcbench.control.controllers import gp_output_names
     from mpcbench.model import gp_record
+
     veh = problem.vehicle
     path = Path(dep.source).parent / t["file"]
     pm = gp_record.load_pinned(path, t["sha256"], n_in=len(veh.gp_input_names), n_out=len(gp_output_names(veh)))
     if t.get("model_sha256") and t["model_sha256"] != pm.checksum:
-        raise UserError(f"{dep.source}: gp_model.model_sha256: expected the checksum of {path} "
-                        f"({pm.checksum}), got {t['model_sha256']}")
+        raise UserError(
+            f"{dep.source}: gp_model.model_sha256: expected the checksum of {path} "
+            f"({pm.checksum}), got {t['model_sha256']}"
+        )
     seed = t.get("seed")
     return pm, f"pinned GP model {path} (model sha256 {pm.checksum[:12]}" + (
-        f", gp seed {seed})" if seed is not None else ")")
+        f", gp seed {seed})" if seed is not None else ")"
+    )
 
 
 def _load_pid_deployment(name: str, data: dict) -> Deployment:
     """A PID deployment: no solver, preset, support size or GP; [[problems]] with each problem's gains."""
     from mpcbench.spec.problem import PidGains
+
     for k in ("solver", "support_size", "preset", "gp"):
         if k in data:
             raise ProblemError(name, k, "no such key for controller pid (it uses no solver and no GP)", data[k])
@@ -202,27 +248,49 @@ def _load_pid_deployment(name: str, data: dict) -> Deployment:
         raise ProblemError(name, "overrides", "a table of problem-field overrides", ov)
     probs = data.get("problems")
     if not isinstance(probs, list) or not probs:
-        raise ProblemError(name, "problems", "an array of tables with an id and pid gains",
-                           probs if probs is not None else "nothing (missing)")
+        raise ProblemError(
+            name,
+            "problems",
+            "an array of tables with an id and pid gains",
+            probs if probs is not None else "nothing (missing)",
+        )
     gains = {}
     for i, p in enumerate(probs):
         if not isinstance(p, dict) or not isinstance(p.get("id"), str):
             raise ProblemError(name, f"problems[{i}].id", "a problem id (string)", p)
         g = p.get("pid")
-        if not isinstance(g, dict) or set(g) != {"kp", "kv", "ki"} or not all(
-                isinstance(v, list) and v and all(isinstance(a, (int, float)) and not isinstance(a, bool) and a >= 0
-                                                  for a in v) for v in g.values()):
+        if (
+            not isinstance(g, dict)
+            or set(g) != {"kp", "kv", "ki"}
+            or not all(
+                isinstance(v, list)
+                and v
+                and all(isinstance(a, (int, float)) and not isinstance(a, bool) and a >= 0 for a in v)
+                for v in g.values()
+            )
+        ):
             raise ProblemError(name, f"problems[{i}].pid", "a table of kp, kv, ki (lists of numbers >= 0)", g)
         gains[p["id"]] = PidGains(**{k: tuple(float(a) for a in g[k]) for k in ("kp", "kv", "ki")})
     ev = data.get("evidence", {})
     if not isinstance(ev, dict):
         raise ProblemError(name, "evidence", "a table", ev)
-    return Deployment(name, "pid", None, None, dict(ov), None, {}, tuple(gains), dict(ev), gains,
-                      schema_version=_schema_version(name, data))
+    return Deployment(
+        name,
+        "pid",
+        None,
+        None,
+        dict(ov),
+        None,
+        {},
+        tuple(gains),
+        dict(ev),
+        gains,
+        schema_version=_schema_version(name, data),
+    )
 
 
 # ---- validation of a deployment's values (the code paths and limits of problem and preset files) ---
-DEPLOYMENT_SCHEMA_VERSION = 2      # the newest deployment.toml layout this code reads
+DEPLOYMENT_SCHEMA_VERSION = 2  # the newest deployment.toml layout this code reads
 # Problem dataclass names an older deployment may carry, as problem-file paths
 _DATACLASS_PATHS = {"thrust_limit": "limits.thrust", "velocity_limits": "limits.velocity"}
 
@@ -236,8 +304,13 @@ def _check_schema_version(name: str, data: dict) -> None:
     if isinstance(v, bool) or not isinstance(v, int):
         raise ProblemError(name, "schema_version", "an integer (1 or 2)", v)
     if v > DEPLOYMENT_SCHEMA_VERSION:
-        raise ProblemError(name, "schema_version", f"at most {DEPLOYMENT_SCHEMA_VERSION} (a deployment written by a "
-                           "newer mpcbench: upgrade mpcbench to run it)", v)
+        raise ProblemError(
+            name,
+            "schema_version",
+            f"at most {DEPLOYMENT_SCHEMA_VERSION} (a deployment written by a "
+            "newer mpcbench: upgrade mpcbench to run it)",
+            v,
+        )
     if v < 1:
         raise ProblemError(name, "schema_version", "an integer >= 1", v)
 
@@ -246,6 +319,7 @@ def _check_preset(name: str, preset) -> None:
     """The preset table checked like a preset file: its backend, every [options] entry against the
     backend's `OPTIONS`, every [native] entry against what the solver accepts."""
     from mpcbench.backends import BACKENDS, UNAVAILABLE
+
     known = sorted({*BACKENDS, *UNAVAILABLE})
     if preset.backend not in known:
         raise ProblemError(name, "preset.backend", f"one of {', '.join(known)}", preset.backend)
@@ -265,16 +339,22 @@ def _check_gp_types(name: str, gp: dict) -> None:
 
 def _check_override_keys(name: str, ov: dict) -> None:
     from mpcbench.harness.plan.suites import OVERRIDE_ALIASES
+
     for k, v in ov.items():
-        if k in ("id", "gp.seed", "sensor.seed"):   # as in a suite: the seeds are [gp] seed and the problem's
+        if k in ("id", "gp.seed", "sensor.seed"):  # as in a suite: the seeds are [gp] seed and the problem's
             raise ProblemError(name, f"overrides.{k}", "a problem field other than id and the seeds", v)
         if not k or any(not part for part in k.split(".")):
-            raise ProblemError(name, f"overrides.{k}", "a problem field path like weights.R or one of "
-                               + ", ".join(sorted(OVERRIDE_ALIASES)), v)
+            raise ProblemError(
+                name,
+                f"overrides.{k}",
+                "a problem field path like weights.R or one of " + ", ".join(sorted(OVERRIDE_ALIASES)),
+                v,
+            )
 
 
 def _override_path(k: str) -> str:
     from mpcbench.harness.plan.suites import OVERRIDE_ALIASES
+
     return _DATACLASS_PATHS.get(k, OVERRIDE_ALIASES.get(k, k))
 
 
@@ -287,6 +367,7 @@ def apply_overrides(problem, overrides: dict, source: str = "<overrides>", gp: d
 
     from mpcbench.harness.plan.suites import OVERRIDE_ALIASES, _apply_path
     from mpcbench.spec.problem import parse_problem, problem_record
+
     if not overrides and not gp:
         return problem
     table = problem_record(problem)
@@ -302,21 +383,29 @@ def apply_overrides(problem, overrides: dict, source: str = "<overrides>", gp: d
             paths[p] = f"overrides.{k}"
     except ValueError as exc:
         raise ProblemError(source, "overrides", "field paths into a problem file", str(exc)) from None
-    logs = {lg.name: lg.text for lg in problem.gp.data} if problem.gp.data else None   # [gp] data: content, not paths
+    logs = {lg.name: lg.text for lg in problem.gp.data} if problem.gp.data else None  # [gp] data: content, not paths
     try:
         pb = parse_problem(table, source, logs=logs)
     except ProblemError as exc:
-        key = paths.get(exc.key) or next((w for p, w in paths.items() if exc.key.startswith(p + ".")
-                                          or exc.key.startswith(p + "[")), None)
+        key = paths.get(exc.key) or next(
+            (w for p, w in paths.items() if exc.key.startswith(p + ".") or exc.key.startswith(p + "[")), None
+        )
         if key is not None and exc.expected.startswith("no such key"):
             near = difflib.get_close_matches(key.split(".", 1)[1], sorted(OVERRIDE_ALIASES), n=1)
-            raise ProblemError(source, key, "a problem field (a dotted path like weights.R, or one of "
-                               + ", ".join(sorted(OVERRIDE_ALIASES)) + ")"
-                               + (f"; did you mean {near[0]!r}?" if near else ""), key.split(".", 1)[1]) from None
-        if key is None:   # a check across fields (e.g. dt against duration) that a value broke: name that value
+            raise ProblemError(
+                source,
+                key,
+                "a problem field (a dotted path like weights.R, or one of "
+                + ", ".join(sorted(OVERRIDE_ALIASES))
+                + ")"
+                + (f"; did you mean {near[0]!r}?" if near else ""),
+                key.split(".", 1)[1],
+            ) from None
+        if key is None:  # a check across fields (e.g. dt against duration) that a value broke: name that value
             said = f"{exc.key} {exc.expected}"
-            order = [w for w in paths.values() if w.startswith("overrides.")] + \
-                [w for w in paths.values() if not w.startswith("overrides.")]
+            order = [w for w in paths.values() if w.startswith("overrides.")] + [
+                w for w in paths.values() if not w.startswith("overrides.")
+            ]
             key = next((w for w in order if w.rsplit(".", 1)[-1] in said), order[0])
             raise ProblemError(source, key, f"{exc.expected} ({exc.key} of the problem as deployed)", exc.got) from None
         raise ProblemError(source, key, exc.expected, exc.got) from None
@@ -338,13 +427,16 @@ def _deployed_logs(dep: Deployment, problem, data) -> tuple:
     hash, else the store's snapshot ``inputs/logs/SHA256.csv`` beside deployment.toml; validated
     against the problem (`mpcbench.model.logs`)."""
     from mpcbench.model import logs
+
     what = "an array of tables {file, sha256} (the logs the configuration was chosen with)"
     if not isinstance(data, list) or not data:
         raise ProblemError(dep.source, "gp.data", what, data)
     have = {lg.sha256: lg for lg in problem.gp.data}
     out = []
     for i, ent in enumerate(data):
-        if not (isinstance(ent, dict) and set(ent) == {"file", "sha256"} and all(isinstance(v, str) for v in ent.values())):
+        if not (
+            isinstance(ent, dict) and set(ent) == {"file", "sha256"} and all(isinstance(v, str) for v in ent.values())
+        ):
             raise ProblemError(dep.source, f"gp.data[{i}]", what, ent)
         lg = have.get(ent["sha256"])
         if lg is None:
@@ -352,9 +444,13 @@ def _deployed_logs(dep: Deployment, problem, data) -> tuple:
             if snap.is_file():
                 lg = logs.read_log_file(snap, ent["file"])
             if lg is None or lg.sha256 != ent["sha256"]:
-                raise ProblemError(dep.source, f"gp.data[{i}]", f"the log {ent['file']} with sha256 "
-                                   f"{ent['sha256'][:16]}... (in the problem's [gp] data or the store's {snap})",
-                                   "no log with that content")
+                raise ProblemError(
+                    dep.source,
+                    f"gp.data[{i}]",
+                    f"the log {ent['file']} with sha256 "
+                    f"{ent['sha256'][:16]}... (in the problem's [gp] data or the store's {snap})",
+                    "no log with that content",
+                )
         logs.log_arrays(problem, lg)
         out.append(lg)
     return tuple(out)
@@ -363,6 +459,7 @@ def _deployed_logs(dep: Deployment, problem, data) -> tuple:
 def _problem(problem, problems_dir=None):
     if isinstance(problem, (str, Path)):
         from mpcbench.spec.catalog import get_problem
+
         return get_problem(str(problem), problems_dir)
     return problem
 
@@ -371,19 +468,25 @@ def build_controller(dep: Deployment, problem):
     """(problem as deployed, controller): the same objects `mpcbench run` builds. Every value is checked
     before anything is built; a mistake is a `UserError` naming the deployment file and the key."""
     from mpcbench.control.controllers import check_support_size, make_controller
+
     pb = deployed_problem(dep, problem)
     if dep.controller == "pid":
         from mpcbench.control.pid import PidController
+
         g = dep.pid_gains.get(pb.id)
         if g is None:
-            raise UserError(f"{dep.source}: problems: expected pid gains for {pb.id} (PID is tuned per problem; "
-                            f"this deployment has gains for {', '.join(dep.pid_gains)}), got none")
+            raise UserError(
+                f"{dep.source}: problems: expected pid gains for {pb.id} (PID is tuned per problem; "
+                f"this deployment has gains for {', '.join(dep.pid_gains)}), got none"
+            )
         n, nv = pb.vehicle.npos + 1, pb.vehicle.nv
         if (len(g.kp), len(g.kv), len(g.ki)) != (n, nv, nv):
-            raise UserError(f"{dep.source}: problems.{pb.id}.pid: expected kp of {n} and kv, ki of {nv} numbers for "
-                            f"the {pb.vehicle.kind} vehicle, got {len(g.kp)}, {len(g.kv)}, {len(g.ki)}")
+            raise UserError(
+                f"{dep.source}: problems.{pb.id}.pid: expected kp of {n} and kv, ki of {nv} numbers for "
+                f"the {pb.vehicle.kind} vehicle, got {len(g.kp)}, {len(g.kv)}, {len(g.ki)}"
+            )
         ctl = PidController(pb, g)
-        ctl.gp_model_note, ctl.gp_model_refitted = None, False   # PID has no GP
+        ctl.gp_model_note, ctl.gp_model_refitted = None, False  # PID has no GP
         return pb, ctl
     if dep.support_size is not None:
         try:
@@ -397,7 +500,7 @@ def build_controller(dep: Deployment, problem):
         raise
     except (ValueError, RuntimeError) as exc:
         raise UserError(f"{dep.source}: the controller it names could not be built: {exc}") from None
-    ctl.gp_model_note = note            # where the GP came from (None: no GP)
+    ctl.gp_model_note = note  # where the GP came from (None: no GP)
     ctl.gp_model_refitted = note is not None and pinned is None
     return pb, ctl
 
@@ -406,6 +509,7 @@ def run_deployment(dep: Deployment, problem, progress=None):
     """Closed-loop run of the deployment on ``problem``: (result dict of spec section 12, RunLog, controller)."""
     from mpcbench.control.simulate import simulate, summarize
     from mpcbench.util.machine import machine_info, versions
+
     t0 = time.perf_counter()
     pb, ctl = build_controller(dep, problem)
     setup_s = time.perf_counter() - t0
@@ -413,8 +517,13 @@ def run_deployment(dep: Deployment, problem, progress=None):
     result = summarize(pb, ctl, log, setup_s)
     result["versions"] = versions(ctl.backend.versions() if hasattr(ctl, "backend") else {})
     result["machine"] = machine_info()
-    result["deployment"] = {"file": dep.source, "chosen_on": list(dep.problems), "schema_version": dep.schema_version,
-                            "gp_model": ctl.gp_model_note, "gp_refitted": ctl.gp_model_refitted}
+    result["deployment"] = {
+        "file": dep.source,
+        "chosen_on": list(dep.problems),
+        "schema_version": dep.schema_version,
+        "gp_model": ctl.gp_model_note,
+        "gp_refitted": ctl.gp_model_refitted,
+    }
     return result, log, ctl, pb
 
 
@@ -428,19 +537,21 @@ class DeployedController:
     def __init__(self, deployment: Deployment, problem):
         self.deployment = deployment
         self.problem, self.controller = build_controller(deployment, problem)
-        self.gp_model_note = self.controller.gp_model_note   # where the GP came from (pinned file or a refit)
+        self.gp_model_note = self.controller.gp_model_note  # where the GP came from (pinned file or a refit)
         if self.controller.gp_model_refitted:
             import warnings
+
             warnings.warn(self.gp_model_note, stacklevel=3)
         self.k = 0
         self._x = self._u = None
-        self._t: float | None = None             # time of the last step [s]
-        self.last_record: dict | None = None     # status, iterations, fallback of the last step
+        self._t: float | None = None  # time of the last step [s]
+        self.last_record: dict | None = None  # status, iterations, fallback of the last step
         self.last_refit_s: float | None = None
 
     def _state(self, arg: str, x):
         """``x`` as a finite float vector of the vehicle's state size, or `DeploymentInputError`."""
         import numpy as np
+
         v = self.problem.vehicle
         names = ", ".join(getattr(v, "state_names", ()) or ()) or "positions, yaw, body velocities"
         want = f"a finite state vector of shape ({v.nx},) ({names})"
@@ -467,14 +578,17 @@ class DeployedController:
         ``x``: shape ``(nx,)``, finite. A wrong argument raises `DeploymentInputError` (a `UserError`
         and a `ValueError`) naming it and the expected shape; nothing is solved."""
         import math
+
         if isinstance(t, bool) or not isinstance(t, (int, float)) and not hasattr(t, "__float__"):
             raise DeploymentInputError(f"t: expected a time in seconds (a finite number), got {t!r:.60}")
         t = float(t)
         if not math.isfinite(t):
             raise DeploymentInputError(f"t: expected a finite time in seconds, got {t}")
         if self._t is not None and not t > self._t:
-            raise DeploymentInputError(f"t: expected a time after the previous step's t = {self._t:g} s (time "
-                                       f"only moves forward; reset() starts again), got {t:g}")
+            raise DeploymentInputError(
+                f"t: expected a time after the previous step's t = {self._t:g} s (time "
+                f"only moves forward; reset() starts again), got {t:g}"
+            )
         x = self._state("x", x)
         u, rec = self.controller.step(self.k, t, x)
         self._x, self._u, self._t, self.last_record = x, u, t, rec
@@ -485,7 +599,7 @@ class DeployedController:
         """The measurement after the last step's thrusts were applied (feeds the online GP's window)."""
         if self._x is None:
             raise RuntimeError("observe() before step(): call step(t, x) first")
-        obs = getattr(self.controller, "observe", None)   # pid: nothing to learn
+        obs = getattr(self.controller, "observe", None)  # pid: nothing to learn
         x = self._state("x_next", x_next)
         self.last_refit_s = obs(self._x, self._u, x) if obs else None
 

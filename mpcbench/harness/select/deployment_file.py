@@ -1,5 +1,6 @@
 """deployment.toml: the chosen configuration of a selection written as plain data beside its store
 (`mpcbench select`); `mpcbench.harness.select.deploy` reads it back into a controller."""
+
 from __future__ import annotations
 
 import json
@@ -21,12 +22,20 @@ def deployment_doc(store: Store, sel: Selection) -> dict:
     if preset is None:
         if s.startswith("sqp-qpsolvers-"):
             from mpcbench.spec.catalog import get_preset
+
             p = get_preset(s)
-            preset = {"name": p.name, "backend": p.backend, "description": p.description,
-                      "options": dict(p.options), "native": dict(p.native)}
+            preset = {
+                "name": p.name,
+                "backend": p.backend,
+                "description": p.description,
+                "options": dict(p.options),
+                "native": dict(p.native),
+            }
         else:
-            raise UserError(f"{store.path}: {schema.INPUTS_DIR}/solvers/{s}.toml: expected the preset snapshot of "
-                            f"the chosen configuration, got no such file")
+            raise UserError(
+                f"{store.path}: {schema.INPUTS_DIR}/solvers/{s}.toml: expected the preset snapshot of "
+                f"the chosen configuration, got no such file"
+            )
     rows = [ch.cells[k] for k in sorted(ch.cells, key=lambda k: tuple((v is None, v) for v in k))]
     gp_cfg, gp_seeds = {}, sorted({r.get("gp_seed") for r in rows if r.get("gp_seed") is not None})
     for r in rows:
@@ -36,9 +45,11 @@ def deployment_doc(store: Store, sel: Selection) -> dict:
             gp_cfg = {k: v for k, v in g.items() if v is not None}
             break
     if c in GP_CONTROLLERS and not gp_cfg:
-        raise UserError(f"{store.path}: {schema.RUNS_DIR}/: expected the run JSON (settings.problem.gp) of the chosen "
-                        f"{c} configuration, got none readable: no GP deployment can be written without its GP "
-                        "settings")
+        raise UserError(
+            f"{store.path}: {schema.RUNS_DIR}/: expected the run JSON (settings.problem.gp) of the chosen "
+            f"{c} configuration, got none readable: no GP deployment can be written without its GP "
+            "settings"
+        )
     if gp_seeds and c in GP_CONTROLLERS:
         gp_cfg["seed"] = gp_seeds[0]
     pin = gp_model_pin(store, rows, gp_cfg.get("seed"), len(gp_seeds)) if c in GP_CONTROLLERS else None
@@ -49,18 +60,27 @@ def deployment_doc(store: Store, sel: Selection) -> dict:
         snap = store.path / schema.INPUTS_DIR / "problems" / f"{p}.toml"
         if snap.is_file():
             import hashlib
+
             ent["snapshot_sha256"] = hashlib.sha256(snap.read_bytes()).hexdigest()
         problems.append(ent)
     ru = sel.runner_up
     evidence = {
-        "deadline_ms": sel.deadline_ms, "deadline_source": sel.deadline_source,
+        "deadline_ms": sel.deadline_ms,
+        "deadline_source": sel.deadline_source,
         "cores": sorted({r.get("cores") for r in rows if r.get("cores") is not None}),
-        "score": ch.score, "cycle_ms_p99_max": ch.cycle_p99_max, "cycle_ms_median_mean": ch.cycle_median_mean,
-        "repeats": ch.repeats, "cells": len(rows), "gp_seeds": gp_seeds,
+        "score": ch.score,
+        "cycle_ms_p99_max": ch.cycle_p99_max,
+        "cycle_ms_median_mean": ch.cycle_median_mean,
+        "repeats": ch.repeats,
+        "cells": len(rows),
+        "gp_seeds": gp_seeds,
         "noise_seeds": sorted({r.get("noise_seed") for r in rows if r.get("noise_seed") is not None}),
-        "runner_up": ru.label if ru else "none", "runner_up_score": ru.score if ru else None,
+        "runner_up": ru.label if ru else "none",
+        "runner_up_score": ru.score if ru else None,
         "runner_up_cycle_ms_p99_max": ru.cycle_p99_max if ru else None,
-        "margin": sel.margin(), "feasible": len(sel.feasible), "candidates": len(sel.candidates),
+        "margin": sel.margin(),
+        "feasible": len(sel.feasible),
+        "candidates": len(sel.candidates),
         "run_ids": sorted({r.get("run_id") for r in rows if r.get("run_id")}),
         "git_commits": sorted({r.get("git_commit") for r in rows if r.get("git_commit")}),
         "config_hashes": sorted({r.get("config_hash") for r in rows if r.get("config_hash")}),
@@ -69,15 +89,20 @@ def deployment_doc(store: Store, sel: Selection) -> dict:
     if ch.spread_p99 is not None:
         evidence["repeat_spread_p99_ms"] = ch.spread_p99
     evidence.update(selection_evidence(sel))
-    if store.damage:      # chosen from a store read with --accept-damaged: the file says so
+    if store.damage:  # chosen from a store read with --accept-damaged: the file says so
         evidence["store_damage"] = store.damage[0]
     evidence["busy_cells"] = ch.busy_cells
     evidence["runner_up_busy_cells"] = ru.busy_cells if ru else 0
     if sel.busy_warning:
         evidence["busy_warning"] = sel.busy_warning
-    if sel.target_slowdown is not None:   # chosen on real-time rows: an emulated target, never a measurement
-        evidence["realtime"] = {"policy": ch.config[4], "target_slowdown": sel.target_slowdown, "emulated": True,
-                                "miss_streak_max": ch.miss_streak_max, "failure_streak_max": ch.failure_streak_max}
+    if sel.target_slowdown is not None:  # chosen on real-time rows: an emulated target, never a measurement
+        evidence["realtime"] = {
+            "policy": ch.config[4],
+            "target_slowdown": sel.target_slowdown,
+            "emulated": True,
+            "miss_streak_max": ch.miss_streak_max,
+            "failure_streak_max": ch.failure_streak_max,
+        }
     doc = {"schema_version": 2, "controller": c, "solver": s}
     if m is not None:
         doc["support_size"] = m
@@ -95,16 +120,26 @@ def selection_evidence(sel: Selection) -> dict:
     """What the rule and its confidence say about the choice: the rule, the bootstrap, the conditions,
     the pooled cycle-time tail, effort, and the margin over the best baseline (or that a baseline won)."""
     ch, bb = sel.choice, sel.best_baseline
-    ev = {"rule": sel.rule.as_dict(), "conditions": sorted({k[1] for k in ch.cells}),
-          "score_interval": list(ch.interval) if ch.interval else None, "win_rate": sel.win_rate,
-          "bootstrap_resamples": sel.resamples, "statistically_tied": [c.label for c in sel.tied],
-          "baseline": sel.baseline_text(), "best_baseline": bb.label if bb else None,
-          "best_baseline_score": bb.score if bb else None,
-          "margin_over_best_baseline": (bb.score / ch.score - 1) if bb and ch.score else None,
-          "thrust_rms_N": ch.effort.get("thrust_rms_N"), "saturated_share": ch.effort.get("saturated_share")}
+    ev = {
+        "rule": sel.rule.as_dict(),
+        "conditions": sorted({k[1] for k in ch.cells}),
+        "score_interval": list(ch.interval) if ch.interval else None,
+        "win_rate": sel.win_rate,
+        "bootstrap_resamples": sel.resamples,
+        "statistically_tied": [c.label for c in sel.tied],
+        "baseline": sel.baseline_text(),
+        "best_baseline": bb.label if bb else None,
+        "best_baseline_score": bb.score if bb else None,
+        "margin_over_best_baseline": (bb.score / ch.score - 1) if bb and ch.score else None,
+        "thrust_rms_N": ch.effort.get("thrust_rms_N"),
+        "saturated_share": ch.effort.get("saturated_share"),
+    }
     if ch.pooled and ch.pooled.get("n"):
-        ev.update(pooled_cycle_ms_p99=ch.pooled["p99"], pooled_cycle_ms_p999=ch.pooled["p999"],
-                  pooled_cycle_samples=ch.pooled["n"])
+        ev.update(
+            pooled_cycle_ms_p99=ch.pooled["p99"],
+            pooled_cycle_ms_p999=ch.pooled["p999"],
+            pooled_cycle_samples=ch.pooled["n"],
+        )
     return {k: v for k, v in ev.items() if v is not None}
 
 
@@ -127,28 +162,43 @@ def pid_deployment_doc(store: Store, sel: Selection) -> dict:
             if isinstance(snap.get("pid"), dict):
                 gains = {k: [float(v) for v in snap["pid"][k]] for k in ("kp", "kv", "ki") if k in snap["pid"]}
         if not gains or len(gains) != 3:
-            raise UserError(f"{store.path}: the chosen pid's gains on {p}: expected settings.controller kp/kv/ki in "
-                            f"its run JSON or a [pid] table in {schema.INPUTS_DIR}/problems/{p}.toml, got neither")
+            raise UserError(
+                f"{store.path}: the chosen pid's gains on {p}: expected settings.controller kp/kv/ki in "
+                f"its run JSON or a [pid] table in {schema.INPUTS_DIR}/problems/{p}.toml, got neither"
+            )
         hs = sorted({r.get("problem_hash") for r in rows if r["problem"] == p and r.get("problem_hash")})
-        problems.append({"id": p, "problem_hash": ",".join(hs) or "unknown", "pos_rmse": ch.pos_rmse.get(p),
-                         "pid": gains})
+        problems.append(
+            {"id": p, "problem_hash": ",".join(hs) or "unknown", "pos_rmse": ch.pos_rmse.get(p), "pid": gains}
+        )
     ru = sel.runner_up
     evidence = {
-        "deadline_ms": sel.deadline_ms, "deadline_source": sel.deadline_source,
+        "deadline_ms": sel.deadline_ms,
+        "deadline_source": sel.deadline_source,
         "cores": sorted({r.get("cores") for r in rows if r.get("cores") is not None}),
-        "score": ch.score, "cycle_ms_p99_max": ch.cycle_p99_max, "cycle_ms_median_mean": ch.cycle_median_mean,
-        "repeats": ch.repeats, "cells": len(rows),
+        "score": ch.score,
+        "cycle_ms_p99_max": ch.cycle_p99_max,
+        "cycle_ms_median_mean": ch.cycle_median_mean,
+        "repeats": ch.repeats,
+        "cells": len(rows),
         "noise_seeds": sorted({r.get("noise_seed") for r in rows if r.get("noise_seed") is not None}),
-        "runner_up": ru.label if ru else "none", "runner_up_score": ru.score if ru else None,
-        "margin": sel.margin(), "feasible": len(sel.feasible), "candidates": len(sel.candidates),
+        "runner_up": ru.label if ru else "none",
+        "runner_up_score": ru.score if ru else None,
+        "margin": sel.margin(),
+        "feasible": len(sel.feasible),
+        "candidates": len(sel.candidates),
         "run_ids": sorted({r.get("run_id") for r in rows if r.get("run_id")}),
         "git_commits": sorted({r.get("git_commit") for r in rows if r.get("git_commit")}),
         "config_hashes": sorted({r.get("config_hash") for r in rows if r.get("config_hash")}),
         "cpu": str((store.machine or {}).get("cpu", "unknown")),
     }
     evidence.update(selection_evidence(sel))
-    return {"schema_version": 2, "controller": "pid", "overrides": json.loads(ov), "problems": problems,
-            "evidence": {k: v for k, v in evidence.items() if v is not None}}
+    return {
+        "schema_version": 2,
+        "controller": "pid",
+        "overrides": json.loads(ov),
+        "problems": problems,
+        "evidence": {k: v for k, v in evidence.items() if v is not None},
+    }
 
 
 def head_to_head_record(store: Store, sel: Selection) -> dict:
@@ -156,14 +206,27 @@ def head_to_head_record(store: Store, sel: Selection) -> dict:
     import dataclasses
 
     from mpcbench.harness.select.selection import head_to_head
+
     h2h = head_to_head(store, sel.deadline_ms, sel.cores, dataclasses.replace(sel.rule, bootstrap=0))
     sel.head_to_head = h2h
-    return {cond: [{"controller": ctl, "config": c.label, "feasible": c.feasible, "criterion": c.criterion or None,
-                    "score": c.score, **{m: v.get(cond) for m, v in c.metrics.items()},
-                    "cycle_ms_p99_max": c.cycle_p99_max} for ctl, c in entries] for cond, entries in h2h.items()}
+    return {
+        cond: [
+            {
+                "controller": ctl,
+                "config": c.label,
+                "feasible": c.feasible,
+                "criterion": c.criterion or None,
+                "score": c.score,
+                **{m: v.get(cond) for m, v in c.metrics.items()},
+                "cycle_ms_p99_max": c.cycle_p99_max,
+            }
+            for ctl, c in entries
+        ]
+        for cond, entries in h2h.items()
+    }
 
 
-GP_MODEL_FILE = "gp_model.json"   # the pinned GP model, beside deployment.toml (`gp_record` format)
+GP_MODEL_FILE = "gp_model.json"  # the pinned GP model, beside deployment.toml (`gp_record` format)
 _PIN_RECORD = "_gp_model_record"  # the doc's in-memory model record, written as GP_MODEL_FILE
 
 
@@ -179,8 +242,11 @@ def gp_model_pin(store: Store, rows: list, seed, n_seeds: int):
             rec, src = g, r.get("run_file")
             break
     if rec is None:
-        return {"refit": True, "note": "the store's runs record no fitted GP model: the GP is fitted from [gp] "
-                                       "when the deployment is loaded"}, None
+        return {
+            "refit": True,
+            "note": "the store's runs record no fitted GP model: the GP is fitted from [gp] "
+            "when the deployment is loaded",
+        }, None
     table = {"file": GP_MODEL_FILE, "sha256": "", "seed": seed, "model_sha256": rec["sha256"], "refit": False}
     shas = sorted({r.get("gp_model_sha256") for r in at_seed if r.get("gp_model_sha256")})
     notes = []
@@ -197,6 +263,7 @@ def _write_gp_model(path: Path, doc: dict) -> None:
     """The doc's pinned model as GP_MODEL_FILE beside ``path``, its SHA-256 into ``doc["gp_model"]``; a
     deployment without one removes a stale GP_MODEL_FILE there."""
     from mpcbench.model import gp_record
+
     rec = doc.pop(_PIN_RECORD, None)
     side = Path(path).parent / GP_MODEL_FILE
     if rec is None:
@@ -219,30 +286,41 @@ def write_deployment(path: Path, doc: dict) -> None:
     import tomlkit
 
     from mpcbench.util.io import write_text
+
     _write_gp_model(path, doc)
-    text = ("# The deployable configuration chosen by `mpcbench select` from the store beside this file.\n"
-            "# Run it: mpcbench run PROBLEM --config deployment.toml; in Python: mpcbench.load_controller(...)\n"
-            + tomlkit.dumps(_toml_clean(doc)))
+    text = (
+        "# The deployable configuration chosen by `mpcbench select` from the store beside this file.\n"
+        "# Run it: mpcbench run PROBLEM --config deployment.toml; in Python: mpcbench.load_controller(...)\n"
+        + tomlkit.dumps(_toml_clean(doc))
+    )
     write_text(path, text)
 
 
-FAILED_SELECTION = "selection-failed.txt"   # beside deployment.toml: why the last attempt chose nothing
+FAILED_SELECTION = "selection-failed.txt"  # beside deployment.toml: why the last attempt chose nothing
 
 
 def nothing_feasible_cause(sel: Selection) -> str:
     """Why nothing was chosen, in one clause: the --cores filter when it removed every candidate."""
     if not sel.candidates and sel.excluded:
         budgets = sorted({e.rsplit("cores = ", 1)[-1] for e in sel.excluded})
-        return (f"--cores {sel.cores} excluded every row ({len(sel.excluded)} row(s), measured with cores = "
-                f"{', '.join(budgets)}): no candidate is left")
+        return (
+            f"--cores {sel.cores} excluded every row ({len(sel.excluded)} row(s), measured with cores = "
+            f"{', '.join(budgets)}): no candidate is left"
+        )
     if not sel.candidates:
         return "the store holds no candidate (oracle-mpc is never selected: it knows the plant)"
     return f"nothing feasible at deadline {sel.deadline_ms:g} ms among {len(sel.candidates)} candidate(s)"
 
 
-def select_deployment(store_dir, deadline_ms: float | None = None, cores: int | None = None,
-                      accept_damaged: bool = False, target_slowdown: float | None = None,
-                      require_quiet: bool = False, replace: bool = False) -> tuple[Selection, dict]:
+def select_deployment(
+    store_dir,
+    deadline_ms: float | None = None,
+    cores: int | None = None,
+    accept_damaged: bool = False,
+    target_slowdown: float | None = None,
+    require_quiet: bool = False,
+    replace: bool = False,
+) -> tuple[Selection, dict]:
     """Select from the store at store_dir and write its deployment.toml. When nothing is feasible the
     last good deployment.toml is kept (removed only with ``replace``) and the failed attempt's reasons
     go to selection-failed.txt beside it; a successful selection removes that file. Returns the
@@ -252,6 +330,7 @@ def select_deployment(store_dir, deadline_ms: float | None = None, cores: int | 
     as it is) and "message" says why."""
     from mpcbench.harness.select.selection import render_text
     from mpcbench.util.io import write_text
+
     store = load_store(store_dir, accept_damaged=accept_damaged)
     if cores is not None and cores < 1:
         raise UserError(f"--cores: expected an integer >= 1, got {cores}")
@@ -264,30 +343,34 @@ def select_deployment(store_dir, deadline_ms: float | None = None, cores: int | 
         out["damage"] = store.damage_warning()
     if require_quiet and sel.choice is not None and sel.busy_warning:
         out["deployment"] = None
-        out["message"] = (f"--require-quiet: refused, {sel.busy_warning[len('WARNING: '):]}; no deployment.toml "
-                          "written")
+        out["message"] = f"--require-quiet: refused, {sel.busy_warning[len('WARNING: ') :]}; no deployment.toml written"
         return sel, out
     if sel.choice is None:
         cause = nothing_feasible_cause(sel)
-        write_text(failed, f"# the last `mpcbench select` on this store chose nothing: {cause}\n"
-                   + "\n".join(render_text(sel)) + "\n")
+        write_text(
+            failed,
+            f"# the last `mpcbench select` on this store chose nothing: {cause}\n" + "\n".join(render_text(sel)) + "\n",
+        )
         kept = target.is_file() and not replace
         removed = target.is_file() and replace
         if removed:
             target.unlink()
-            _write_gp_model(target, {})   # and its pinned model beside it (a kept deployment keeps its model)
+            _write_gp_model(target, {})  # and its pinned model beside it (a kept deployment keeps its model)
         out["deployment"] = None
         out["failed_attempt"] = str(failed)
-        out["message"] = (f"{cause}: no deployment.toml written; reasons in {failed}"
-                          + (f"; kept the last good {target} (--replace removes it)" if kept else "")
-                          + (f"; removed {target} (--replace)" if removed else ""))
+        out["message"] = (
+            f"{cause}: no deployment.toml written; reasons in {failed}"
+            + (f"; kept the last good {target} (--replace removes it)" if kept else "")
+            + (f"; removed {target} (--replace)" if removed else "")
+        )
         return sel, out
     from mpcbench.util.io import inside
+
     inside(target, store.path, f"{store.path}: {schema.DEPLOYMENT_TOML}")
     write_deployment(target, deployment_doc(store, sel))
     if failed.is_file():
         failed.unlink()
     out["deployment"] = str(target)
     side = target.parent / GP_MODEL_FILE
-    out["gp_model_file"] = str(side) if side.is_file() else None   # the pinned GP model written beside it
+    out["gp_model_file"] = str(side) if side.is_file() else None  # the pinned GP model written beside it
     return sel, out

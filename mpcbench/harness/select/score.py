@@ -20,6 +20,7 @@ tied, and the tie rule (lower mean median cycle time, then smaller M) picks amon
 rate is the share of resamples in which the same rule, applied to the resampled scores
 (within `TIE`) and cycle times, picks the chosen candidate.
 """
+
 from __future__ import annotations
 
 import math
@@ -28,8 +29,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 
-from mpcbench.harness.plan.rule import (AGGREGATES, DEFAULT_BOOTSTRAP, INTERVAL, MAX_BOOTSTRAP,  # noqa: F401
-                                        METRICS, TIE, Rule, parse_select_rule)
+# the rule's vocabulary, re-exported: `select.selection` reads it as ``score.*``
+from mpcbench.harness.plan.rule import AGGREGATES as AGGREGATES
+from mpcbench.harness.plan.rule import DEFAULT_BOOTSTRAP as DEFAULT_BOOTSTRAP
+from mpcbench.harness.plan.rule import INTERVAL, TIE, Rule
+from mpcbench.harness.plan.rule import MAX_BOOTSTRAP as MAX_BOOTSTRAP
+from mpcbench.harness.plan.rule import METRICS as METRICS
+from mpcbench.harness.plan.rule import parse_select_rule as parse_select_rule
 
 
 def _agg(values, how: str) -> float:
@@ -99,13 +105,13 @@ def score(cells: dict, norm: dict, rule: Rule) -> float:
 class Scored:
     """What the ranking needs of a feasible candidate (`select.Candidate` carries one of these)."""
 
-    key: object                      # anything hashable naming the candidate
-    cells: dict                      # (p, cond, g, n, rep) -> row
+    key: object  # anything hashable naming the candidate
+    cells: dict  # (p, cond, g, n, rep) -> row
     M: int | None
     sort_key: tuple
     score: float = math.nan
-    cycle: float | None = None       # mean of cycle_ms_median over cells [ms]
-    interval: tuple | None = None    # bootstrap percentile interval of the score
+    cycle: float | None = None  # mean of cycle_ms_median over cells [ms]
+    interval: tuple | None = None  # bootstrap percentile interval of the score
     cycle_interval: tuple | None = None
     boot: list = field(default_factory=list)
 
@@ -150,8 +156,11 @@ def rank(cands: list[Scored]) -> list[Scored]:
 
 def tied_with(chosen: Scored, cands: list[Scored]) -> list[Scored]:
     """The candidates statistically tied with the chosen one (the group the tie rule picked it from)."""
-    return [c for c in cands if c is not chosen and (c.score <= chosen.score * (1 + TIE)
-                                                     or overlaps(c.interval, chosen.interval))]
+    return [
+        c
+        for c in cands
+        if c is not chosen and (c.score <= chosen.score * (1 + TIE) or overlaps(c.interval, chosen.interval))
+    ]
 
 
 def _groups(cands: list[Scored]) -> tuple[dict, dict]:
@@ -160,7 +169,7 @@ def _groups(cands: list[Scored]) -> tuple[dict, dict]:
     noises: dict = {}
     reps: dict = {}
     for c in cands:
-        for (p, cond, g, n, rep) in c.cells:
+        for p, cond, g, n, rep in c.cells:
             if g is not None:
                 gps.setdefault((p, cond), set()).add(g)
             noises.setdefault((p, cond), set()).add(n)
@@ -196,8 +205,10 @@ def bootstrap(cands: list[Scored], norm: dict, rule: Rule) -> dict:
         return {"resamples": 0, "wins": {}}
     rng = np.random.default_rng(rule.bootstrap_seed)
     groups, reps = _groups(cands)
-    draws = {k: (rng.integers(0, len(gl), (B, len(gl))), rng.integers(0, len(nl), (B, len(nl))))
-             for k, (gl, nl) in groups.items()}
+    draws = {
+        k: (rng.integers(0, len(gl), (B, len(gl))), rng.integers(0, len(nl), (B, len(nl))))
+        for k, (gl, nl) in groups.items()
+    }
     rdraws = {k: rng.integers(0, len(v), (B, len(v))) for k, v in sorted(reps.items(), key=lambda kv: str(kv[0]))}
     worst = rule.aggregate == "worst"
     S = np.zeros((len(cands), B))
@@ -209,7 +220,7 @@ def bootstrap(cands: list[Scored], norm: dict, rule: Rule) -> dict:
                 continue
             V = _matrix(c, k, gl, nl, norm, rule)
             gi, ni = draws[k]
-            W = V[gi[:, :, None], ni[:, None, :]]                     # (B, G, N) drawn samples
+            W = V[gi[:, :, None], ni[:, None, :]]  # (B, G, N) drawn samples
             v = W.max(axis=(1, 2)) if worst else W.mean(axis=(1, 2))
             per_problem.setdefault(k[0], []).append(v)
         if not per_problem:
@@ -229,20 +240,26 @@ def bootstrap(cands: list[Scored], norm: dict, rule: Rule) -> dict:
             cnt += len(order)
         C[ci] = tot / cnt if cnt else np.nan
     wins: dict = {}
-    for b in range(B):   # the rule's winner in each resample: best score, ties within TIE by the tie order
+    for b in range(B):  # the rule's winner in each resample: best score, ties within TIE by the tie order
         sc = S[:, b]
         best = np.nanmin(sc) if np.isfinite(sc).any() else np.nan
         tied = [i for i in range(len(cands)) if sc[i] <= best * (1 + TIE)]
         if not tied:
             continue
-        w = min(tied, key=lambda i: (C[i, b] if np.isfinite(C[i, b]) else math.inf,
-                                     -1 if cands[i].M is None else cands[i].M, sc[i], cands[i].sort_key))
+        w = min(
+            tied,
+            key=lambda i: (
+                C[i, b] if np.isfinite(C[i, b]) else math.inf,
+                -1 if cands[i].M is None else cands[i].M,
+                sc[i],
+                cands[i].sort_key,
+            ),
+        )
         wins[cands[w].key] = wins.get(cands[w].key, 0) + 1
     for ci, c in enumerate(cands):
         c.boot = [float(v) for v in S[ci]]
         c.interval = tuple(float(v) for v in np.percentile(S[ci], INTERVAL)) if np.isfinite(S[ci]).all() else None
-        c.cycle_interval = (tuple(float(v) for v in np.percentile(C[ci], INTERVAL)) if np.isfinite(C[ci]).all()
-                            else None)
+        c.cycle_interval = tuple(float(v) for v in np.percentile(C[ci], INTERVAL)) if np.isfinite(C[ci]).all() else None
     return {"resamples": B, "wins": {k: v / B for k, v in wins.items()}}
 
 
@@ -260,6 +277,7 @@ def pooled_cycle(store, rows: list[dict]) -> dict:
     """p99 and p99.9 of the cycle time (step + GP refit, steps k >= 1) pooled over every row's per-step
     file, with the sample count; rows without a per-step file are counted as missing."""
     import csv
+
     vals, missing = [], 0
     for r in rows:
         path = store.steps_csv(r)
@@ -275,5 +293,9 @@ def pooled_cycle(store, rows: list[dict]) -> dict:
     if not vals:
         return {"n": 0, "p99": None, "p999": None, "missing_files": missing}
     a = np.asarray(vals)
-    return {"n": int(a.size), "p99": float(np.percentile(a, 99)), "p999": float(np.percentile(a, 99.9)),
-            "missing_files": missing}
+    return {
+        "n": int(a.size),
+        "p99": float(np.percentile(a, 99)),
+        "p999": float(np.percentile(a, 99.9)),
+        "missing_files": missing,
+    }

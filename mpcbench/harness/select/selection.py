@@ -21,6 +21,7 @@ accuracy carries the misses' cost. ``[select] max_miss_streak`` / ``max_failure_
 ``busy`` (timed on a loaded machine) are counted per candidate; the output says so
 prominently when the choice or the runner-up rests on any.
 """
+
 from __future__ import annotations
 
 import json
@@ -52,8 +53,13 @@ def config_label(cfg: tuple) -> str:
 
 
 def _cell(row: dict, gp: bool) -> tuple:
-    return (row["problem"], row.get("condition") or "ideal", row.get("gp_seed") if gp else None,
-            row.get("noise_seed"), row.get("repeat"))
+    return (
+        row["problem"],
+        row.get("condition") or "ideal",
+        row.get("gp_seed") if gp else None,
+        row.get("noise_seed"),
+        row.get("repeat"),
+    )
 
 
 def _cell_label(cell: tuple) -> str:
@@ -64,24 +70,24 @@ def _cell_label(cell: tuple) -> str:
 @dataclass
 class Candidate:
     config: tuple
-    cells: dict                       # cell -> row
+    cells: dict  # cell -> row
     feasible: bool = False
-    reason: str = ""                  # first failed criterion (with where and by how much)
+    reason: str = ""  # first failed criterion (with where and by how much)
     criterion: str = ""
     score: float | None = None
-    pos_rmse: dict = field(default_factory=dict)    # problem -> seed-and-repeat mean [m]
-    metrics: dict = field(default_factory=dict)     # metric -> {condition: mean over problems, seeds, repeats}
-    interval: tuple | None = None                   # bootstrap 95 % interval of the score
-    cycle_interval: tuple | None = None             # bootstrap 95 % interval of the mean median cycle time [ms]
-    effort: dict = field(default_factory=dict)      # thrust_rms_N, saturated_share
-    pooled: dict | None = None                      # pooled cycle-time tail over the per-step files
-    cycle_p99_max: float | None = None              # [ms] max over cells
-    cycle_median_mean: float | None = None          # [ms] mean over cells
-    spread_median: float | None = None              # [ms] max over (problem, seeds) of the range over repeats
+    pos_rmse: dict = field(default_factory=dict)  # problem -> seed-and-repeat mean [m]
+    metrics: dict = field(default_factory=dict)  # metric -> {condition: mean over problems, seeds, repeats}
+    interval: tuple | None = None  # bootstrap 95 % interval of the score
+    cycle_interval: tuple | None = None  # bootstrap 95 % interval of the mean median cycle time [ms]
+    effort: dict = field(default_factory=dict)  # thrust_rms_N, saturated_share
+    pooled: dict | None = None  # pooled cycle-time tail over the per-step files
+    cycle_p99_max: float | None = None  # [ms] max over cells
+    cycle_median_mean: float | None = None  # [ms] mean over cells
+    spread_median: float | None = None  # [ms] max over (problem, seeds) of the range over repeats
     spread_p99: float | None = None
     repeats: int = 0
-    busy_cells: int = 0                             # cells flagged busy (timed on a loaded machine)
-    miss_streak_max: int | None = None              # max over cells [steps]
+    busy_cells: int = 0  # cells flagged busy (timed on a loaded machine)
+    miss_streak_max: int | None = None  # max over cells [steps]
     failure_streak_max: int | None = None
 
     @property
@@ -95,18 +101,31 @@ class Candidate:
     def as_dict(self) -> dict:
         c, s, m, ov = self.config[:4]
         extra = {"rt_policy": self.config[4]} if len(self.config) > 4 else {}
-        return {"controller": c, "solver": s, "support_size": m, "overrides": json.loads(ov), **extra,
-                "busy_cells": self.busy_cells, "miss_streak_max": self.miss_streak_max,
-                "failure_streak_max": self.failure_streak_max,
-                "feasible": self.feasible, "criterion": self.criterion or None, "reason": self.reason or None,
-                "score": self.score, "score_interval": list(self.interval) if self.interval else None,
-                "pos_rmse": dict(sorted(self.pos_rmse.items())),
-                "metrics": {m: dict(sorted(v.items())) for m, v in self.metrics.items()},
-                "cycle_ms_median_interval": list(self.cycle_interval) if self.cycle_interval else None,
-                **{k: v for k, v in self.effort.items()}, "pooled_cycle_ms": self.pooled,
-                "cycle_ms_p99_max": self.cycle_p99_max, "cycle_ms_median_mean": self.cycle_median_mean,
-                "repeat_spread_ms": {"median": self.spread_median, "p99": self.spread_p99},
-                "repeats": self.repeats, "cells": len(self.cells)}
+        return {
+            "controller": c,
+            "solver": s,
+            "support_size": m,
+            "overrides": json.loads(ov),
+            **extra,
+            "busy_cells": self.busy_cells,
+            "miss_streak_max": self.miss_streak_max,
+            "failure_streak_max": self.failure_streak_max,
+            "feasible": self.feasible,
+            "criterion": self.criterion or None,
+            "reason": self.reason or None,
+            "score": self.score,
+            "score_interval": list(self.interval) if self.interval else None,
+            "pos_rmse": dict(sorted(self.pos_rmse.items())),
+            "metrics": {m: dict(sorted(v.items())) for m, v in self.metrics.items()},
+            "cycle_ms_median_interval": list(self.cycle_interval) if self.cycle_interval else None,
+            **{k: v for k, v in self.effort.items()},
+            "pooled_cycle_ms": self.pooled,
+            "cycle_ms_p99_max": self.cycle_p99_max,
+            "cycle_ms_median_mean": self.cycle_median_mean,
+            "repeat_spread_ms": {"median": self.spread_median, "p99": self.spread_p99},
+            "repeats": self.repeats,
+            "cells": len(self.cells),
+        }
 
 
 @dataclass
@@ -114,15 +133,15 @@ class Selection:
     deadline_ms: float
     deadline_source: str
     cores: int | None
-    candidates: list[Candidate]      # ranked: feasible by rank, then rejected (sorted by label)
-    excluded: list[str]              # rows dropped by --cores, as "label on cell: cores N"
+    candidates: list[Candidate]  # ranked: feasible by rank, then rejected (sorted by label)
+    excluded: list[str]  # rows dropped by --cores, as "label on cell: cores N"
     grid: list[tuple]
     notes: list[str] = field(default_factory=list)
     rule: Rule = field(default_factory=Rule)
     rule_source: str = "the default rule"
-    win_rate: float | None = None                   # share of bootstrap resamples the choice wins
+    win_rate: float | None = None  # share of bootstrap resamples the choice wins
     resamples: int = 0
-    tied: list = field(default_factory=list)        # candidates statistically tied with the choice
+    tied: list = field(default_factory=list)  # candidates statistically tied with the choice
     head_to_head: dict = field(default_factory=dict)  # filled by deployment_toml.select_deployment
 
     @property
@@ -136,25 +155,34 @@ class Selection:
         if ch is None:
             return "nothing feasible"
         if ch.config[0] in BASELINES:
-            return (f"a baseline wins: {ch.label} (controller without a learned model) is the best feasible "
-                    "configuration under this rule")
+            return (
+                f"a baseline wins: {ch.label} (controller without a learned model) is the best feasible "
+                "configuration under this rule"
+            )
         if bb is None:
             return "no baseline (pid, nominal-mpc) is feasible to compare with"
-        return (f"margin over the best baseline {bb.label}: score {ch.score:.4f} vs {bb.score:.4f} "
-                f"({100 * (bb.score / ch.score - 1):.1f}% higher)")
-    target_slowdown: float | None = None   # None: ideal rows; F: real-time rows emulating a computer F x slower
+        return (
+            f"margin over the best baseline {bb.label}: score {ch.score:.4f} vs {bb.score:.4f} "
+            f"({100 * (bb.score / ch.score - 1):.1f}% higher)"
+        )
+
+    target_slowdown: float | None = None  # None: ideal rows; F: real-time rows emulating a computer F x slower
     streak_limits: dict = field(default_factory=dict)
 
     @property
     def busy_warning(self) -> str | None:
         """The prominent line when the choice or the runner-up rests on cells flagged busy."""
-        parts = [f"{what} {c.label} rests on {c.busy_cells} of {len(c.cells)} cell(s) flagged busy"
-                 for what, c in (("the choice", self.choice), ("the runner-up", self.runner_up))
-                 if c is not None and c.busy_cells]
+        parts = [
+            f"{what} {c.label} rests on {c.busy_cells} of {len(c.cells)} cell(s) flagged busy"
+            for what, c in (("the choice", self.choice), ("the runner-up", self.runner_up))
+            if c is not None and c.busy_cells
+        ]
         if not parts:
             return None
-        return ("WARNING: " + "; ".join(parts) + " (timed on a loaded machine: see busy_reason in runs.csv; "
-                "`mpcbench bench --remeasure-busy` measures them again)")
+        return (
+            "WARNING: " + "; ".join(parts) + " (timed on a loaded machine: see busy_reason in runs.csv; "
+            "`mpcbench bench --remeasure-busy` measures them again)"
+        )
 
     @property
     def feasible(self) -> list[Candidate]:
@@ -180,19 +208,30 @@ class Selection:
     def as_dict(self) -> dict:
         ch, ru = self.choice, self.runner_up
         bb = self.best_baseline
-        return {"deadline_ms": self.deadline_ms, "deadline_source": self.deadline_source, "cores": self.cores,
-                "target_slowdown": self.target_slowdown, "emulated": self.target_slowdown is not None,
-                "streak_limits": self.streak_limits, "busy_warning": self.busy_warning,
-                "rule": self.rule.as_dict(), "rule_source": self.rule_source,
-                "choice": ch.as_dict() if ch else None, "runner_up": ru.as_dict() if ru else None,
-                "margin": self.margin() if ch else None, "baseline": self.baseline_text(),
-                "best_baseline": bb.as_dict() if bb else None,
-                "win_rate": self.win_rate, "resamples": self.resamples,
-                "statistically_tied": [c.label for c in self.tied],
-                "feasible": [c.as_dict() for c in self.feasible],
-                "rejected": [{"config": c.label, "criterion": c.criterion, "reason": c.reason} for c in self.rejected],
-                "excluded": self.excluded, "notes": self.notes,
-                "grid": [_cell_label(c) for c in self.grid]}
+        return {
+            "deadline_ms": self.deadline_ms,
+            "deadline_source": self.deadline_source,
+            "cores": self.cores,
+            "target_slowdown": self.target_slowdown,
+            "emulated": self.target_slowdown is not None,
+            "streak_limits": self.streak_limits,
+            "busy_warning": self.busy_warning,
+            "rule": self.rule.as_dict(),
+            "rule_source": self.rule_source,
+            "choice": ch.as_dict() if ch else None,
+            "runner_up": ru.as_dict() if ru else None,
+            "margin": self.margin() if ch else None,
+            "baseline": self.baseline_text(),
+            "best_baseline": bb.as_dict() if bb else None,
+            "win_rate": self.win_rate,
+            "resamples": self.resamples,
+            "statistically_tied": [c.label for c in self.tied],
+            "feasible": [c.as_dict() for c in self.feasible],
+            "rejected": [{"config": c.label, "criterion": c.criterion, "reason": c.reason} for c in self.rejected],
+            "excluded": self.excluded,
+            "notes": self.notes,
+            "grid": [_cell_label(c) for c in self.grid],
+        }
 
 
 def default_deadline(store: Store) -> tuple[float, str]:
@@ -201,8 +240,10 @@ def default_deadline(store: Store) -> tuple[float, str]:
     if isinstance(sel, dict) and "deadline_ms" in sel:
         v = sel["deadline_ms"]
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0 or not math.isfinite(v):
-            raise UserError(f"{store.path / schema.INPUTS_DIR / 'suite.toml'}: select.deadline_ms: expected a number "
-                            f"> 0 [ms], got {v!r}")
+            raise UserError(
+                f"{store.path / schema.INPUTS_DIR / 'suite.toml'}: select.deadline_ms: expected a number "
+                f"> 0 [ms], got {v!r}"
+            )
         return float(v), "the suite's [select] deadline_ms"
     dts = []
     for r in store.runs:
@@ -211,16 +252,24 @@ def default_deadline(store: Store) -> tuple[float, str]:
         if isinstance(dt, (int, float)) and dt > 0:
             dts.append(float(dt))
     if not dts:
-        raise UserError(f"{store.path}: deadline: expected [select] deadline_ms in inputs/suite.toml or run JSONs "
-                        "with settings.problem.dt, got neither (pass --deadline-ms)")
+        raise UserError(
+            f"{store.path}: deadline: expected [select] deadline_ms in inputs/suite.toml or run JSONs "
+            "with settings.problem.dt, got neither (pass --deadline-ms)"
+        )
     return 0.5 * min(dts) * 1e3, f"half the control period (dt = {min(dts) * 1e3:g} ms)"
 
 
 def _xc_index(store: Store) -> dict:
     out: dict = {}
     for x in store.crosschecks:
-        k = (x.get("problem"), x.get("condition") or "ideal", x.get("controller"), x.get("support_size"),
-             x.get("overrides") or "{}", x.get("preset"))
+        k = (
+            x.get("problem"),
+            x.get("condition") or "ideal",
+            x.get("controller"),
+            x.get("support_size"),
+            x.get("overrides") or "{}",
+            x.get("preset"),
+        )
         out.setdefault(k, []).append(x)
     return out
 
@@ -234,8 +283,10 @@ def streak_limits(store: Store) -> dict:
         if v is None:
             continue
         if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-            raise UserError(f"{store.path / schema.INPUTS_DIR / 'suite.toml'}: select.{k}: expected an integer >= 0 "
-                            f"[steps], got {v!r}")
+            raise UserError(
+                f"{store.path / schema.INPUTS_DIR / 'suite.toml'}: select.{k}: expected an integer >= 0 "
+                f"[steps], got {v!r}"
+            )
         out[k] = v
     return out
 
@@ -250,8 +301,14 @@ def default_rule(store: Store) -> tuple[Rule, str]:
     return rule, ("the suite's [select] " + ", ".join(keys)) if keys else "the default rule"
 
 
-def select(store: Store, deadline_ms: float | None = None, cores: int | None = None, rule: Rule | None = None,
-           rows: list | None = None, target_slowdown: float | None = None) -> Selection:
+def select(
+    store: Store,
+    deadline_ms: float | None = None,
+    cores: int | None = None,
+    rule: Rule | None = None,
+    rows: list | None = None,
+    target_slowdown: float | None = None,
+) -> Selection:
     """Apply the rule to every candidate of the store (or of ``rows``, a subset of its rows); see the
     module docstring. ``rule`` None: the store's suite's [select] keys, else the default."""
     if deadline_ms is None:
@@ -266,12 +323,15 @@ def select(store: Store, deadline_ms: float | None = None, cores: int | None = N
     src = store.runs if rows is None else rows
     if target_slowdown is not None:
         from mpcbench.control.realtime import check_slowdown
+
         target_slowdown = check_slowdown(target_slowdown, "--target-slowdown")
         have = sorted({r["target_slowdown"] for r in store.runs if r.get("rt_policy") and r.get("target_slowdown")})
         if target_slowdown not in have:
-            raise UserError(f"--target-slowdown: expected one of the store's emulated slowdowns "
-                            f"({', '.join(f'{v:g}' for v in have) or 'none: the store has no real-time rows'}), "
-                            f"got {target_slowdown:g}")
+            raise UserError(
+                f"--target-slowdown: expected one of the store's emulated slowdowns "
+                f"({', '.join(f'{v:g}' for v in have) or 'none: the store has no real-time rows'}), "
+                f"got {target_slowdown:g}"
+            )
         pool = [r for r in src if r.get("rt_policy") and r.get("target_slowdown") == target_slowdown]
     else:
         pool = [r for r in src if not r.get("rt_policy")]
@@ -279,25 +339,30 @@ def select(store: Store, deadline_ms: float | None = None, cores: int | None = N
     excluded, kept = [], []
     for r in pool:
         if cores is not None and r.get("cores") != cores:
-            excluded.append(f"{config_label(config_of(r))} on {_cell_label(_cell(r, True))}: "
-                            f"measured with cores = {r.get('cores')}")
+            excluded.append(
+                f"{config_label(config_of(r))} on {_cell_label(_cell(r, True))}: measured with cores = {r.get('cores')}"
+            )
         else:
             kept.append(r)
-    notes = list(store.damage_warning())     # a selection from a damaged store repeats the warning
+    notes = list(store.damage_warning())  # a selection from a damaged store repeats the warning
     budgets = sorted({r.get("cores") for r in kept}, key=lambda v: (v is None, v))
     if len(budgets) > 1:
-        notes.append(f"rows measured under different core budgets {budgets} are mixed: pass --cores N to compare "
-                     "like with like")
+        notes.append(
+            f"rows measured under different core budgets {budgets} are mixed: pass --cores N to compare like with like"
+        )
     from mpcbench.harness.store.fingerprint import mixed_fingerprint_note
+
     mixed = mixed_fingerprint_note(store.runs)
     if mixed:
         notes.append(mixed)
     if any(r.get("timed") is False for r in kept):
-        notes.append("some rows were not timed in isolation (timed = false): their cycle times are not deadline "
-                     "evidence")
+        notes.append(
+            "some rows were not timed in isolation (timed = false): their cycle times are not deadline evidence"
+        )
     grid = sorted({_cell(r, True) for r in kept}, key=lambda c: tuple((v is None, v) for v in c))
-    grid_ng = sorted({(p, cond, None, n, rep) for p, cond, _, n, rep in grid},
-                     key=lambda c: tuple((v is None, v) for v in c))
+    grid_ng = sorted(
+        {(p, cond, None, n, rep) for p, cond, _, n, rep in grid}, key=lambda c: tuple((v is None, v) for v in c)
+    )
     by_cfg: dict = {}
     for r in kept:
         if r["controller"] in REFERENCE_CONTROLLERS:
@@ -323,8 +388,10 @@ def select(store: Store, deadline_ms: float | None = None, cores: int | None = N
     if boot["resamples"] and scored:
         groups, reps = scoring._groups(list(scored.values()))
         if all(len(g) == 1 and len(n) == 1 for g, n in groups.values()):
-            notes.append("one GP seed and one noise seed per problem and condition: the bootstrap cannot vary the "
-                         "accuracy, so its win rate reflects the timing repeats only (add gp_seeds / noise_seeds)")
+            notes.append(
+                "one GP seed and one noise seed per problem and condition: the bootstrap cannot vary the "
+                "accuracy, so its win rate reflects the timing repeats only (add gp_seeds / noise_seeds)"
+            )
     for c in feas:
         c.interval, c.cycle_interval = scored[id(c)].interval, scored[id(c)].cycle_interval
     order = scoring.rank(list(scored.values()))
@@ -332,11 +399,24 @@ def select(store: Store, deadline_ms: float | None = None, cores: int | None = N
     ranked = [by_id[o.key] for o in order]
     rejected = sorted((c for c in cands if not c.feasible), key=lambda c: config_sort_key(c.config))
     if target_slowdown is not None:
-        notes.append(f"real-time rows emulating a computer {target_slowdown:g}x slower than this one (an emulated "
-                     "target, not a measurement of one): the deadline acts in the closed loop, so candidates are "
-                     "judged on accuracy under their overrun policy, not on this machine's p99")
-    sel = Selection(float(deadline_ms), source, cores, ranked + rejected, sorted(excluded), grid, notes, rule,
-                    rule_source, target_slowdown=target_slowdown, streak_limits=limits)
+        notes.append(
+            f"real-time rows emulating a computer {target_slowdown:g}x slower than this one (an emulated "
+            "target, not a measurement of one): the deadline acts in the closed loop, so candidates are "
+            "judged on accuracy under their overrun policy, not on this machine's p99"
+        )
+    sel = Selection(
+        float(deadline_ms),
+        source,
+        cores,
+        ranked + rejected,
+        sorted(excluded),
+        grid,
+        notes,
+        rule,
+        rule_source,
+        target_slowdown=target_slowdown,
+        streak_limits=limits,
+    )
     if ranked:
         ch = scored[id(ranked[0])]
         sel.tied = [by_id[o.key] for o in scoring.tied_with(ch, order)]
@@ -348,8 +428,9 @@ def select(store: Store, deadline_ms: float | None = None, cores: int | None = N
     return sel
 
 
-def head_to_head(store: Store, deadline_ms: float | None = None, cores: int | None = None,
-                 rule: Rule | None = None) -> dict:
+def head_to_head(
+    store: Store, deadline_ms: float | None = None, cores: int | None = None, rule: Rule | None = None
+) -> dict:
     """condition -> [(controller, its best candidate under that condition alone), ...]: the selection
     rule applied to each condition's rows; per controller its best-ranked configuration (feasible first;
     an infeasible one only when the controller has no feasible configuration there)."""
@@ -361,8 +442,10 @@ def head_to_head(store: Store, deadline_ms: float | None = None, cores: int | No
         best: dict = {}
         for c in sel.candidates:
             best.setdefault(c.config[0], c)
-        out[cond] = sorted(best.items(), key=lambda kv: (not kv[1].feasible, kv[1].score if kv[1].score is not None
-                                                          else math.inf, kv[0]))
+        out[cond] = sorted(
+            best.items(),
+            key=lambda kv: (not kv[1].feasible, kv[1].score if kv[1].score is not None else math.inf, kv[0]),
+        )
     return out
 
 
@@ -377,57 +460,73 @@ def _evidence(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= 0
 
 
-def _first_failure(cfg, cells: dict, need: list, xci: dict, deadline: float, unreadable: int = 0,
-                   limits: dict | None = None) -> tuple[str, str]:
+def _first_failure(
+    cfg, cells: dict, need: list, xci: dict, deadline: float, unreadable: int = 0, limits: dict | None = None
+) -> tuple[str, str]:
     """(criterion, reason) of the first failed criterion, '' when feasible. Criteria in the order of the rule."""
     n = len(need)
     missing = [c for c in need if c not in cells]
     if missing:
-        return "missing cell", (f"not measured on {_cell_label(missing[0])}"
-                                + (f" (and {len(missing) - 1} more of {n} cells)" if len(missing) > 1 else "")
-                                + (f", or in one of the {unreadable} damaged row(s) whose key is unreadable"
-                                   if unreadable else ""))
+        return "missing cell", (
+            f"not measured on {_cell_label(missing[0])}"
+            + (f" (and {len(missing) - 1} more of {n} cells)" if len(missing) > 1 else "")
+            + (f", or in one of the {unreadable} damaged row(s) whose key is unreadable" if unreadable else "")
+        )
     rows = [cells[c] for c in need]
     bad = [r for r in rows if r.get("run_status") != "done"]
     if bad:
         r = bad[0]
         err = f": {r['error']}" if r.get("error") else ""
-        return "run_status", (f"run_status {r.get('run_status')} on {_cell_label(_cell(r, True))}{err}"
-                              + (f" ({len(bad)} of {n} cells)" if len(bad) > 1 else ""))
+        return "run_status", (
+            f"run_status {r.get('run_status')} on {_cell_label(_cell(r, True))}{err}"
+            + (f" ({len(bad)} of {n} cells)" if len(bad) > 1 else "")
+        )
     bad = [r for r in rows if (r.get("failures") or 0) > 0 or r.get("failures") is None]
     if bad:
         r = bad[0]
-        return "failures", (f"{r.get('failures')} failed solve(s) on {_cell_label(_cell(r, True))}"
-                            + (f" ({len(bad)} of {n} cells have failures)" if len(bad) > 1 else ""))
+        return "failures", (
+            f"{r.get('failures')} failed solve(s) on {_cell_label(_cell(r, True))}"
+            + (f" ({len(bad)} of {n} cells have failures)" if len(bad) > 1 else "")
+        )
     c, s, m, ov = cfg[:4]
     for r in rows:
         for x in xci.get((r["problem"], r.get("condition") or "ideal", c, m, ov, s), []):
             if x.get("gp_seed") not in (None, r.get("gp_seed")) and c in GP_CONTROLLERS:
                 continue
             if x.get("verdict") in ("fail", "damaged"):
-                return "cross-check", (f"cross-check failed on {r['problem']} against {x.get('reference') or '?'}: "
-                                       f"{x.get('reason') or 'no reason recorded'}")
-    realtime = len(cfg) > 4   # the latency acts in the closed loop: this machine's p99 is not the criterion
+                return "cross-check", (
+                    f"cross-check failed on {r['problem']} against {x.get('reference') or '?'}: "
+                    f"{x.get('reason') or 'no reason recorded'}"
+                )
+    realtime = len(cfg) > 4  # the latency acts in the closed loop: this machine's p99 is not the criterion
     bad = [] if realtime else [r for r in rows if not _evidence(r.get("cycle_ms_p99")) or r["cycle_ms_p99"] > deadline]
     if bad:
         r = max(bad, key=lambda r: math.inf if not _evidence(r.get("cycle_ms_p99")) else r["cycle_ms_p99"])
         if r.get("cycle_ms_p99") is None:
             return "deadline", f"no cycle_ms_p99 recorded on {_cell_label(_cell(r, True))}"
         if not _evidence(r.get("cycle_ms_p99")):
-            return "deadline", (f"cycle_ms_p99 {r['cycle_ms_p99']!r} on {_cell_label(_cell(r, True))} is not a finite "
-                                "time >= 0: no deadline evidence")
-        return "deadline", (f"cycle_ms_p99 {r['cycle_ms_p99']:.3f} ms > deadline {deadline:g} ms on "
-                            f"{_cell_label(_cell(r, True))} ({len(bad)} of {n} cells over)")
-    for key, col, what in (("max_miss_streak", "miss_streak_max", "miss"), ("max_failure_streak",
-                                                                           "failure_streak_max", "failure")):
+            return "deadline", (
+                f"cycle_ms_p99 {r['cycle_ms_p99']!r} on {_cell_label(_cell(r, True))} is not a finite "
+                "time >= 0: no deadline evidence"
+            )
+        return "deadline", (
+            f"cycle_ms_p99 {r['cycle_ms_p99']:.3f} ms > deadline {deadline:g} ms on "
+            f"{_cell_label(_cell(r, True))} ({len(bad)} of {n} cells over)"
+        )
+    for key, col, what in (
+        ("max_miss_streak", "miss_streak_max", "miss"),
+        ("max_failure_streak", "failure_streak_max", "failure"),
+    ):
         lim = (limits or {}).get(key)
         if lim is None:
             continue
         over = [r for r in rows if r.get(col) is None or r[col] > lim]
         if over:
             r = max(over, key=lambda r: math.inf if r.get(col) is None else r[col])
-            return "streak", (f"{what} streak {r.get(col) if r.get(col) is not None else 'not recorded'} > "
-                              f"[select] {key} = {lim} on {_cell_label(_cell(r, True))} ({len(over)} of {n} cells)")
+            return "streak", (
+                f"{what} streak {r.get(col) if r.get(col) is not None else 'not recorded'} > "
+                f"[select] {key} = {lim} on {_cell_label(_cell(r, True))} ({len(over)} of {n} cells)"
+            )
     return "", ""
 
 
@@ -483,18 +582,25 @@ def margin_text(ch: Candidate | None, ru: Candidate | None, deadline: float, tie
     if ru is None:
         parts.append("the only feasible candidate")
     elif not (within or tied):
-        parts.append(f"accuracy: the runner-up's score is {100 * (ru.score / ch.score - 1):.1f}% higher "
-                     f"({ru.score:.4f} vs {ch.score:.4f})")
+        parts.append(
+            f"accuracy: the runner-up's score is {100 * (ru.score / ch.score - 1):.1f}% higher "
+            f"({ru.score:.4f} vs {ch.score:.4f})"
+        )
     else:
         dm = (ru.cycle_median_mean or 0.0) - (ch.cycle_median_mean or 0.0)
         if dm > 0 and ch.cycle_median_mean is not None and ru.cycle_median_mean is not None:
             spread = max(v for v in (ch.spread_median, ru.spread_median, 0.0) if v is not None)
-            why = (f"within {100 * TIE:g}%" if within else
-                   f"bootstrap intervals overlap: [{ch.interval[0]:.4f}, {ch.interval[1]:.4f}] and "
-                   f"[{ru.interval[0]:.4f}, {ru.interval[1]:.4f}]")
-            t = (f"tied on accuracy (scores {ch.score:.4f} and {ru.score:.4f}, {why}); chosen on the "
-                 f"lower median cycle time, {ch.cycle_median_mean:.3f} vs {ru.cycle_median_mean:.3f} ms "
-                 f"(margin {dm:.3f} ms)")
+            why = (
+                f"within {100 * TIE:g}%"
+                if within
+                else f"bootstrap intervals overlap: [{ch.interval[0]:.4f}, {ch.interval[1]:.4f}] and "
+                f"[{ru.interval[0]:.4f}, {ru.interval[1]:.4f}]"
+            )
+            t = (
+                f"tied on accuracy (scores {ch.score:.4f} and {ru.score:.4f}, {why}); chosen on the "
+                f"lower median cycle time, {ch.cycle_median_mean:.3f} vs {ru.cycle_median_mean:.3f} ms "
+                f"(margin {dm:.3f} ms)"
+            )
             if ch.repeats < 2 and ru.repeats < 2:
                 t += "; one repeat only, so the spread between repeats is unknown"
             elif dm <= spread:
@@ -503,16 +609,23 @@ def margin_text(ch: Candidate | None, ru: Candidate | None, deadline: float, tie
                 t += f", larger than the spread between repeats ({spread:.3f} ms)"
             parts.append(t)
         else:
-            parts.append(f"tied on accuracy and median cycle time; chosen on the smaller M "
-                         f"({ch.M if ch.M is not None else '-'} vs {ru.M if ru.M is not None else '-'})")
-    if len(ch.config) > 4:   # a real-time row: the deadline acted in the closed loop
-        parts.append(f"longest miss streak {ch.miss_streak_max} step(s) under policy {ch.config[4]} (misses act in "
-                     f"the closed loop; this machine's cycle p99 {ch.cycle_p99_max:.3f} ms is not the criterion)")
+            parts.append(
+                f"tied on accuracy and median cycle time; chosen on the smaller M "
+                f"({ch.M if ch.M is not None else '-'} vs {ru.M if ru.M is not None else '-'})"
+            )
+    if len(ch.config) > 4:  # a real-time row: the deadline acted in the closed loop
+        parts.append(
+            f"longest miss streak {ch.miss_streak_max} step(s) under policy {ch.config[4]} (misses act in "
+            f"the closed loop; this machine's cycle p99 {ch.cycle_p99_max:.3f} ms is not the criterion)"
+        )
         return "; ".join(parts)
     t = f"deadline headroom {head:.3f} ms (p99 {ch.cycle_p99_max:.3f} ms of {deadline:g} ms)"
     if sp99 is not None:
-        t += (f", within the p99 spread between repeats ({sp99:.3f} ms)" if head <= sp99
-              else f", p99 spread between repeats {sp99:.3f} ms")
+        t += (
+            f", within the p99 spread between repeats ({sp99:.3f} ms)"
+            if head <= sp99
+            else f", p99 spread between repeats {sp99:.3f} ms"
+        )
     parts.append(t)
     return "; ".join(parts)
 
@@ -520,11 +633,13 @@ def margin_text(ch: Candidate | None, ru: Candidate | None, deadline: float, tie
 def render_text(sel: Selection) -> list[str]:
     cores = f"cores = {sel.cores}" if sel.cores is not None else "all core budgets"
     conds = sorted({c[1] for c in sel.grid})
-    lines = [f"deadline {sel.deadline_ms:g} ms ({sel.deadline_source}); {cores}; "
-             f"{len(sel.candidates)} candidate(s) on {len(sel.grid)} cell(s) each "
-             f"(problem x condition x gp_seed x noise_seed x repeat; conditions: {', '.join(conds) or '-'})"
-             + (f"; EMULATED target {sel.target_slowdown:g}x slower" if sel.target_slowdown is not None else ""),
-             "rule:      " + rule_text(sel.rule) + f" ({sel.rule_source}; docs/selection.md)"]
+    lines = [
+        f"deadline {sel.deadline_ms:g} ms ({sel.deadline_source}); {cores}; "
+        f"{len(sel.candidates)} candidate(s) on {len(sel.grid)} cell(s) each "
+        f"(problem x condition x gp_seed x noise_seed x repeat; conditions: {', '.join(conds) or '-'})"
+        + (f"; EMULATED target {sel.target_slowdown:g}x slower" if sel.target_slowdown is not None else ""),
+        "rule:      " + rule_text(sel.rule) + f" ({sel.rule_source}; docs/selection.md)",
+    ]
     if sel.busy_warning:
         lines.append(sel.busy_warning)
     lines += [f"note: {n}" for n in sel.notes]
@@ -536,18 +651,28 @@ def render_text(sel: Selection) -> list[str]:
         if c.cycle_interval is not None:
             med += f" [95% {c.cycle_interval[0]:.3f}, {c.cycle_interval[1]:.3f}]"
         iv = "" if c.interval is None else f" [95% {c.interval[0]:.4f}, {c.interval[1]:.4f}]"
-        return (f"{c.label}: score {c.score:.4f}{iv}, cycle p99 {c.cycle_p99_max:.3f} ms (max over cells), median "
-                f"{med} ms; pos RMSE {rm}; " + effort_text(c))
+        return (
+            f"{c.label}: score {c.score:.4f}{iv}, cycle p99 {c.cycle_p99_max:.3f} ms (max over cells), median "
+            f"{med} ms; pos RMSE {rm}; " + effort_text(c)
+        )
+
     if ch is not None:
         lines.append("chosen:    " + desc(ch))
         if sel.win_rate is not None:
-            lines.append(f"confidence: wins {100 * sel.win_rate:.0f} % of {sel.resamples} bootstrap resamples"
-                         + (f"; statistically tied with {len(sel.tied)}: " + ", ".join(c.label for c in sel.tied)
-                            if sel.tied else "; no candidate statistically tied"))
+            lines.append(
+                f"confidence: wins {100 * sel.win_rate:.0f} % of {sel.resamples} bootstrap resamples"
+                + (
+                    f"; statistically tied with {len(sel.tied)}: " + ", ".join(c.label for c in sel.tied)
+                    if sel.tied
+                    else "; no candidate statistically tied"
+                )
+            )
         if ch.pooled and ch.pooled.get("n"):
             pc = ch.pooled
-            lines.append(f"tail:      pooled cycle time over {pc['n']} steps of {len(ch.cells)} cells: p99 "
-                         f"{pc['p99']:.3f} ms, p99.9 {pc['p999']:.3f} ms (feasibility uses each cell's own p99)")
+            lines.append(
+                f"tail:      pooled cycle time over {pc['n']} steps of {len(ch.cells)} cells: p99 "
+                f"{pc['p99']:.3f} ms, p99.9 {pc['p999']:.3f} ms (feasibility uses each cell's own p99)"
+            )
         lines.append("baseline:  " + sel.baseline_text())
         lines.append("runner-up: " + (desc(ru) if ru else "none"))
         lines.append("margin:    " + sel.margin())
@@ -564,15 +689,19 @@ def render_text(sel: Selection) -> list[str]:
 
 def rule_text(rule: Rule) -> str:
     w = " + ".join(f"{v:g} {m}" for m, v in rule.weights)
-    return (f"score = mean over problems of the {rule.aggregate} over conditions, seeds and repeats of ({w}) / "
-            f"{sum(v for _, v in rule.weights):g}, each metric over the best feasible candidate's on that problem and "
-            f"condition; bootstrap {rule.bootstrap} resamples (seed {rule.bootstrap_seed})")
+    return (
+        f"score = mean over problems of the {rule.aggregate} over conditions, seeds and repeats of ({w}) / "
+        f"{sum(v for _, v in rule.weights):g}, each metric over the best feasible candidate's on that problem and "
+        f"condition; bootstrap {rule.bootstrap} resamples (seed {rule.bootstrap_seed})"
+    )
 
 
 def effort_text(c: Candidate) -> str:
     th, sat = c.effort.get("thrust_rms_N"), c.effort.get("saturated_share")
-    return (f"thrust RMS {'-' if th is None else f'{th:.2f} N'}, saturated "
-            f"{'-' if sat is None else f'{100 * sat:.1f} %'} of steps")
+    return (
+        f"thrust RMS {'-' if th is None else f'{th:.2f} N'}, saturated "
+        f"{'-' if sat is None else f'{100 * sat:.1f} %'} of steps"
+    )
 
 
 def head_to_head_rows(h2h: dict) -> list[list]:
@@ -582,19 +711,44 @@ def head_to_head_rows(h2h: dict) -> list[list]:
         for ctl, c in entries:
             m = {k: (v.get(cond) if v else None) for k, v in c.metrics.items()}
             f = lambda v, d=4: "-" if v is None else f"{v:.{d}f}"  # noqa: E731
-            out.append([cond, ctl, c.label, "yes" if c.feasible else f"no ({c.criterion})",
-                        f(c.score), f(m.get("pos_rmse")), f(m.get("yaw_rmse")), f(m.get("pos_me")), f(m.get("yaw_me")),
-                        f(c.cycle_p99_max, 3)])
+            out.append(
+                [
+                    cond,
+                    ctl,
+                    c.label,
+                    "yes" if c.feasible else f"no ({c.criterion})",
+                    f(c.score),
+                    f(m.get("pos_rmse")),
+                    f(m.get("yaw_rmse")),
+                    f(m.get("pos_me")),
+                    f(m.get("yaw_me")),
+                    f(c.cycle_p99_max, 3),
+                ]
+            )
     return out
 
 
-HEAD_TO_HEAD_HEADER = ["condition", "controller", "best configuration", "feasible", "score", "pos RMSE [m]",
-                       "yaw RMSE [rad]", "pos ME [m]", "yaw ME [rad]", "cycle p99 max [ms]"]
+HEAD_TO_HEAD_HEADER = [
+    "condition",
+    "controller",
+    "best configuration",
+    "feasible",
+    "score",
+    "pos RMSE [m]",
+    "yaw RMSE [rad]",
+    "pos ME [m]",
+    "yaw ME [rad]",
+    "cycle p99 max [ms]",
+]
 
 
 def render_head_to_head(h2h: dict) -> list[str]:
     from mpcbench.util.tables import text_table
+
     if not h2h:
         return []
-    return ["head to head (each controller's best configuration under each condition alone; score within the "
-            "condition):", text_table(HEAD_TO_HEAD_HEADER, head_to_head_rows(h2h)), ""]
+    return [
+        "head to head (each controller's best configuration under each condition alone; score within the condition):",
+        text_table(HEAD_TO_HEAD_HEADER, head_to_head_rows(h2h)),
+        "",
+    ]

@@ -17,6 +17,7 @@ whose key can still be read is kept as a row with ``run_status`` (runs) or ``ver
 measured"; a row whose key cannot be read is only in the damage list. `DamagedStore` (a
 `UserError`: exit 2) lists the damage, one line per damaged row, capped at `SHOWN`.
 """
+
 from __future__ import annotations
 
 import csv
@@ -32,13 +33,22 @@ from mpcbench.control.names import GP_CONTROLLERS
 from mpcbench.errors import UserError
 from mpcbench.harness.store import schema
 
-SHOWN = 20                  # damaged rows listed in a message; the rest are counted
-_WORD = re.compile(r"[A-Za-z0-9][A-Za-z0-9._+=-]*")   # a status, controller or verdict
+SHOWN = 20  # damaged rows listed in a message; the rest are counted
+_WORD = re.compile(r"[A-Za-z0-9][A-Za-z0-9._+=-]*")  # a status, controller or verdict
 _INT = re.compile(r"[+-]?\d+")
 
 # what a run_status = done row cannot lack (the report's and select's evidence)
-DONE_REQUIRES = ("steps", "failures", "pos_rmse", "pos_me", "yaw_rmse", "yaw_me", "cycle_ms_median", "cycle_ms_p99",
-                 "run_file")
+DONE_REQUIRES = (
+    "steps",
+    "failures",
+    "pos_rmse",
+    "pos_me",
+    "yaw_rmse",
+    "yaw_me",
+    "cycle_ms_median",
+    "cycle_ms_p99",
+    "run_file",
+)
 # key columns that are never empty (solver / support_size depend on the controller; see `_check_key`);
 # a name listed here that is not a column of the table is skipped
 RUN_KEY_REQUIRED = ("suite", "problem", "controller", "condition", "gp_seed", "noise_seed", "repeat")
@@ -50,14 +60,19 @@ class Damage:
     """One unreadable row (or the header, or the whole file) of a store CSV."""
 
     file: Path
-    line: int              # first physical line of the row (1 = the header); 0: the file as a whole
-    last_line: int         # last physical line of the row (a quoted field may span several)
-    column: str | None     # "name (field N)" or None when the row as a whole is wrong
-    message: str           # expected ..., got ...
+    line: int  # first physical line of the row (1 = the header); 0: the file as a whole
+    last_line: int  # last physical line of the row (a quoted field may span several)
+    column: str | None  # "name (field N)" or None when the row as a whole is wrong
+    message: str  # expected ..., got ...
 
     def __str__(self) -> str:
-        where = f"{self.file}" + ("" if self.line == 0 else f":{self.line}" if self.last_line <= self.line
-                                  else f":{self.line}-{self.last_line}")
+        where = f"{self.file}" + (
+            ""
+            if self.line == 0
+            else f":{self.line}"
+            if self.last_line <= self.line
+            else f":{self.line}-{self.last_line}"
+        )
         return f"{where}: " + (f"column {self.column}: " if self.column else "") + self.message
 
 
@@ -66,11 +81,11 @@ class Table:
     """One store CSV read back."""
 
     path: Path
-    table: str                                  # runs | crosscheck
-    version: int | None = None                  # schema version of the header; None: no file
-    rows: list[dict] = field(default_factory=list)     # readable rows (+ keyed damaged ones), file order
+    table: str  # runs | crosscheck
+    version: int | None = None  # schema version of the header; None: no file
+    rows: list[dict] = field(default_factory=list)  # readable rows (+ keyed damaged ones), file order
     damage: list[Damage] = field(default_factory=list)
-    migrated: str = ""                          # what the in-memory migration added ("" when current)
+    migrated: str = ""  # what the in-memory migration added ("" when current)
 
     def damage_lines(self) -> list[str]:
         return [str(d) for d in self.damage]
@@ -106,6 +121,7 @@ def damage_summary(tables: list[Table]) -> list[str]:
 def read_bytes_nofollow(path: Path, what: str | None = None) -> bytes:
     """The bytes of a regular file, never through a symbolic link (`UserError` otherwise)."""
     from mpcbench.util.io import open_nofollow
+
     fd = open_nofollow(path, os.O_RDONLY, what=what)
     with open(fd, "rb") as fh:
         return fh.read()
@@ -119,12 +135,14 @@ def header_version(header: list[str], table: str, path) -> tuple[int | None, str
         if header == list(by[v]):
             return v, ""
     if len(header) > len(current) and header[: len(current)] == current:
-        raise UserError(f"{path}: header: expected the columns of schema version {schema.SCHEMA_VERSION} or older, got "
-                        f"{len(header) - len(current)} column(s) this mpcbench does not know "
-                        f"({', '.join(header[len(current):][:5])}): a store written by a newer mpcbench; read it "
-                        "with that version")
+        raise UserError(
+            f"{path}: header: expected the columns of schema version {schema.SCHEMA_VERSION} or older, got "
+            f"{len(header) - len(current)} column(s) this mpcbench does not know "
+            f"({', '.join(header[len(current) :][:5])}): a store written by a newer mpcbench; read it "
+            "with that version"
+        )
     if len(header) >= len(by[1]) and header == current[: len(header)]:
-        return max(v for v in by if len(by[v]) <= len(header)), ""      # written between two versions
+        return max(v for v in by if len(by[v]) <= len(header)), ""  # written between two versions
     missing = [c for c in by[1] if c not in header]
     unknown = [c for c in header if c not in current]
     why = "expected the header of schema version " + ", ".join(str(v) for v in sorted(by)) + ", got a different header"
@@ -147,10 +165,10 @@ def read_checked(path, table: str = "runs", store_dir=None) -> Table:
     if not data:
         out.damage.append(Damage(path, 0, 0, None, "expected a header line, got an empty (0-byte) file"))
         return out
-    text = data.decode("utf-8", errors="surrogateescape").replace("\x00", "\udc00")   # binary -> marked
+    text = data.decode("utf-8", errors="surrogateescape").replace("\x00", "\udc00")  # binary -> marked
     torn_from = None
     if not text.endswith("\n"):
-        torn_from = text.count("\n") + 1       # the physical line the cut row starts on
+        torn_from = text.count("\n") + 1  # the physical line the cut row starts on
         text = text[: text.rfind("\n") + 1]
     cols = schema.RUN_COLUMNS if table == "runs" else schema.CROSSCHECK_COLUMNS
     reader = csv.reader(io.StringIO(text, newline=""), strict=True)
@@ -168,12 +186,12 @@ def read_checked(path, table: str = "runs", store_dir=None) -> Table:
         return out
     version, why = header_version(header, table, path)
     out.version = version
-    if version is None:                          # damaged header: rows read by name, missing columns empty
+    if version is None:  # damaged header: rows read by name, missing columns empty
         out.damage.append(Damage(path, 1, prev, None, why))
         v1 = schema.RUN_COLUMNS_BY_VERSION[1] if table == "runs" else schema.CROSSCHECK_COLUMNS_BY_VERSION[1]
         if not all(k in header for k in (schema.KEY if table == "runs" else schema.CROSSCHECK_KEY) if k in v1):
-            return out                           # no key: no row can be read
-        version = 1                              # every migration step fills what the header lacks
+            return out  # no key: no row can be read
+        version = 1  # every migration step fills what the header lacks
     elif version < schema.SCHEMA_VERSION:
         out.migrated = schema.migration_text(version, table)
     while True:
@@ -182,9 +200,16 @@ def read_checked(path, table: str = "runs", store_dir=None) -> Table:
         except StopIteration:
             break
         except csv.Error as exc:
-            out.damage.append(Damage(path, prev + 1, max(prev + 1, reader.line_num), None,
-                                     f"expected a CSV row, got unreadable text ({exc}): a quote is not closed or "
-                                     "is followed by text; every line in this range is unread"))
+            out.damage.append(
+                Damage(
+                    path,
+                    prev + 1,
+                    max(prev + 1, reader.line_num),
+                    None,
+                    f"expected a CSV row, got unreadable text ({exc}): a quote is not closed or "
+                    "is followed by text; every line in this range is unread",
+                )
+            )
             if reader.line_num <= prev:
                 break
             prev = reader.line_num
@@ -195,9 +220,11 @@ def read_checked(path, table: str = "runs", store_dir=None) -> Table:
             continue
         row, problems = _check_row(fields, header, cols, table, store)
         if row is not None and row.get("schema_version") is not None and row["schema_version"] > schema.SCHEMA_VERSION:
-            raise UserError(f"{path}:{first}: schema_version: expected {schema.SCHEMA_VERSION} or older, got "
-                            f"{row['schema_version']} (a row written by a newer mpcbench); read this store with "
-                            "that version")
+            raise UserError(
+                f"{path}:{first}: schema_version: expected {schema.SCHEMA_VERSION} or older, got "
+                f"{row['schema_version']} (a row written by a newer mpcbench); read this store with "
+                "that version"
+            )
         if not problems and row is not None:
             out.rows.append(schema.migrate_row(row, version, table))
             continue
@@ -219,14 +246,23 @@ def read_checked(path, table: str = "runs", store_dir=None) -> Table:
                 key.update(verdict="damaged", reason=note)
             out.rows.append(key)
     if torn_from is not None:
-        out.damage.append(Damage(path, torn_from, torn_from, None, "expected a row ending with a newline, got a last "
-                                 "row cut short (a writer stopped mid-row; `mpcbench bench` on this store cuts it)"))
+        out.damage.append(
+            Damage(
+                path,
+                torn_from,
+                torn_from,
+                None,
+                "expected a row ending with a newline, got a last "
+                "row cut short (a writer stopped mid-row; `mpcbench bench` on this store cuts it)",
+            )
+        )
     return out
 
 
 def _binary(v: str) -> bool:
     return any("\udc80" <= ch <= "\udcff" or ch == "\udc00" for ch in v) or any(
-        ord(ch) < 32 and ch not in "\t\n\r" for ch in v)
+        ord(ch) < 32 and ch not in "\t\n\r" for ch in v
+    )
 
 
 def _typed(value: str, kind: str, name: str):
@@ -270,28 +306,38 @@ def _check_row(fields, header, cols, table, store: Path) -> tuple[dict | None, l
     """(typed row, []) or (None or a partial row, [(column, message), ...])."""
     problems: list[tuple] = []
     if len(fields) != len(header):
-        return None, [(None, f"expected {len(header)} fields (the header's), got {len(fields)}: the row is cut short, "
-                             "has an extra or missing field, or a quote is not closed")]
+        return None, [
+            (
+                None,
+                f"expected {len(header)} fields (the header's), got {len(fields)}: the row is cut short, "
+                "has an extra or missing field, or a quote is not closed",
+            )
+        ]
     row: dict = {}
     for name, value in zip(header, fields):
         if _binary(value):
             problems.append((_col(header, name), "expected text, got binary bytes"))
             continue
         if name not in cols:
-            continue                               # a column of a damaged header that today's schema lacks
+            continue  # a column of a damaged header that today's schema lacks
         v, why = _typed(value, cols[name], name)
         if why:
             problems.append((_col(header, name), why))
         row[name] = v
     v1 = schema.RUN_COLUMNS_BY_VERSION[1] if table == "runs" else schema.CROSSCHECK_COLUMNS_BY_VERSION[1]
     for name in v1:
-        row.setdefault(name, None)                # a damaged header's missing column (later ones: migrations)
+        row.setdefault(name, None)  # a damaged header's missing column (later ones: migrations)
     problems += _check_key(row, header, table)
     if table == "runs" and row.get("run_status") == "done":
         for name in DONE_REQUIRES:
             if name in cols and row.get(name) is None and not any(p[0] == _col(header, name) for p in problems):
-                problems.append((_col(header, name), "expected a value on a done row, got "
-                                 + ("no such column" if name not in header else "an empty field")))
+                problems.append(
+                    (
+                        _col(header, name),
+                        "expected a value on a done row, got "
+                        + ("no such column" if name not in header else "an empty field"),
+                    )
+                )
         if row.get("run_file"):
             why = _record_file(store, row["run_file"], schema.RUNS_DIR)
             if why:
@@ -336,7 +382,7 @@ def _check_key(row: dict, header, table: str) -> list[tuple]:
 
 
 def _record_file(store: Path, rel: str, subdir: str) -> str:
-    """"" when ``rel`` is a .json file under STORE/subdir/ that exists, else why not."""
+    """ "" when ``rel`` is a .json file under STORE/subdir/ that exists, else why not."""
     p = Path(rel)
     if p.is_absolute() or ".." in p.parts or not p.parts or p.parts[0] != subdir or p.suffix != ".json":
         return f"expected a path {subdir}/NAME.json inside the store, got {rel!r}"
@@ -357,7 +403,7 @@ def _damaged_key_row(fields, header, cols, table) -> dict | None:
         if name not in header:
             v1 = schema.RUN_COLUMNS_BY_VERSION[1] if table == "runs" else schema.CROSSCHECK_COLUMNS_BY_VERSION[1]
             if name not in v1:
-                row.pop(name, None)               # a key field of a later version: filled in by the migration
+                row.pop(name, None)  # a key field of a later version: filled in by the migration
                 continue
             return None
         i = header.index(name)
@@ -376,7 +422,7 @@ def _damaged_key_row(fields, header, cols, table) -> dict | None:
     if table == "runs":
         probe["run_status"] = "damaged"
     if _check_key(probe, [h for h in header if h in key or h == "run_status"], table):
-        return None                              # an incomplete key is no key: the row counts as unreadable
+        return None  # an incomplete key is no key: the row counts as unreadable
     if "schema_version" in header:
         i = header.index("schema_version")
         v, why = _typed(fields[i], "int", "schema_version") if i < len(fields) else (None, "")

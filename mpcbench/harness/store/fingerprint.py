@@ -9,6 +9,7 @@ under ``inputs/``), so editing a problem's description stales nothing while edit
 reruns the cells that use it. The git commit and dirty flag are recorded beside the fingerprint as
 information only (a commit that touches only docs keeps the fingerprint).
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -16,16 +17,17 @@ from collections import Counter
 from functools import lru_cache
 from pathlib import Path
 
-PACKAGE_DIR = Path(__file__).resolve().parents[2]       # .../mpcbench
+PACKAGE_DIR = Path(__file__).resolve().parents[2]  # .../mpcbench
 COVERS = "mpcbench/**/*.py (mpcbench/data/ left out)"
-LENGTH = 16                                                # hex digits kept
+LENGTH = 16  # hex digits kept
 
 
 def source_files(root: Path = PACKAGE_DIR) -> list[Path]:
     """The files the fingerprint covers, sorted by their path relative to ``root``."""
-    return sorted((p for p in root.rglob("*.py")
-                   if "__pycache__" not in p.parts and p.relative_to(root).parts[0] != "data"),
-                  key=lambda p: p.relative_to(root).as_posix())
+    return sorted(
+        (p for p in root.rglob("*.py") if "__pycache__" not in p.parts and p.relative_to(root).parts[0] != "data"),
+        key=lambda p: p.relative_to(root).as_posix(),
+    )
 
 
 def fingerprint_of(root: Path) -> str:
@@ -63,7 +65,10 @@ def mixed_fingerprint_note(rows) -> str | None:
     c = fingerprint_counts(rows)
     if len(c) <= 1:
         return None
-    parts = ", ".join(f"{fp or 'unknown'} ({n} rows)" for fp, n in sorted(c.items(), key=lambda kv: (-kv[1],
-                                                                                                   str(kv[0]))))
-    return (f"the store mixes rows measured by {len(c)} code fingerprints: {parts}; their numbers come from "
-            "different code (`mpcbench bench` into the store reruns the rows the running code did not measure)")
+    parts = ", ".join(
+        f"{fp or 'unknown'} ({n} rows)" for fp, n in sorted(c.items(), key=lambda kv: (-kv[1], str(kv[0])))
+    )
+    return (
+        f"the store mixes rows measured by {len(c)} code fingerprints: {parts}; their numbers come from "
+        "different code (`mpcbench bench` into the store reruns the rows the running code did not measure)"
+    )

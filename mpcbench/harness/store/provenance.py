@@ -4,6 +4,7 @@
 it is dirty), `machine_record` (the store's ``machine.json``). The code fingerprint itself is
 `fingerprint`. Nothing heavy at import time: a spawned cell imports this before numpy.
 """
+
 from __future__ import annotations
 
 import os
@@ -16,12 +17,24 @@ from pathlib import Path
 from mpcbench.harness.store.fingerprint import code_record
 from mpcbench.util.machine import THREAD_VARS, cpu_name
 
-VERSION_PACKAGES = ("mpcbench", "casadi", "numpy", "scipy", "osqp", "proxsuite", "clarabel", "qpsolvers", "daqp", "cvxpy")
+VERSION_PACKAGES = (
+    "mpcbench",
+    "casadi",
+    "numpy",
+    "scipy",
+    "osqp",
+    "proxsuite",
+    "clarabel",
+    "qpsolvers",
+    "daqp",
+    "cvxpy",
+)
 
 
 def package_versions() -> dict:
     """Versions of mpcbench, casadi and the solver packages (installed metadata; no imports)."""
     from importlib import metadata
+
     out: dict[str, str | None] = {}
     for p in VERSION_PACKAGES:
         try:
@@ -29,6 +42,7 @@ def package_versions() -> dict:
         except metadata.PackageNotFoundError:
             out[p] = None
     from mpcbench import __version__
+
     out["mpcbench"] = __version__
     return out
 
@@ -37,12 +51,17 @@ def git_state() -> tuple[str | None, bool | None]:
     """(commit, dirty) of the source checkout mpcbench runs from; (None, None) outside a git checkout."""
     root = Path(__file__).resolve().parents[3]
     try:
-        commit = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
-                                timeout=10)
+        commit = subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10
+        )
         if commit.returncode != 0:
             return None, None
-        st = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
-                            capture_output=True, text=True, timeout=10)
+        st = subprocess.run(
+            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+        )
         return commit.stdout.strip(), bool(st.stdout.strip())
     except (OSError, subprocess.SubprocessError):
         return None, None
@@ -51,10 +70,20 @@ def git_state() -> tuple[str | None, bool | None]:
 def machine_record(suite, versions: dict, git: tuple) -> dict:
     """The store's machine.json: CPU, cores, affinity, thread settings and policy, versions, git, code."""
     aff = sorted(os.sched_getaffinity(0))
-    return {"cpu": cpu_name(), "cores": os.cpu_count(), "affinity": aff, "host": socket.gethostname(),
-            "timed_cell_cpus": aff[: suite.cores], "suite_cores": suite.cores,
-            "threads": {v: os.environ.get(v) for v in THREAD_VARS},
-            "thread_policy": "timed cells: spawned child, sched_setaffinity before numpy loads, "
-                             "OMP/OPENBLAS/MKL_NUM_THREADS = 1, checked with threadpoolctl (row column threads)",
-            "python": sys.version.split()[0], "platform": platform.platform(),
-            "versions": versions, "git_commit": git[0], "git_dirty": git[1], "code": code_record(git)}
+    return {
+        "cpu": cpu_name(),
+        "cores": os.cpu_count(),
+        "affinity": aff,
+        "host": socket.gethostname(),
+        "timed_cell_cpus": aff[: suite.cores],
+        "suite_cores": suite.cores,
+        "threads": {v: os.environ.get(v) for v in THREAD_VARS},
+        "thread_policy": "timed cells: spawned child, sched_setaffinity before numpy loads, "
+        "OMP/OPENBLAS/MKL_NUM_THREADS = 1, checked with threadpoolctl (row column threads)",
+        "python": sys.version.split()[0],
+        "platform": platform.platform(),
+        "versions": versions,
+        "git_commit": git[0],
+        "git_dirty": git[1],
+        "code": code_record(git),
+    }

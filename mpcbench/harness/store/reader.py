@@ -5,6 +5,7 @@ input snapshots, machine.json and the run JSONs, for report, select, compare and
 Every row is validated and migrated by `store_check`; a damaged store is refused (`DamagedStore`,
 exit 2) unless ``accept_damaged``, and an older schema version is migrated in memory, announced on
 stderr (the files are never rewritten by a reader)."""
+
 from __future__ import annotations
 
 import json
@@ -24,25 +25,30 @@ class Store:
     """A store directory as read by report, select and compare (no problem files, no solvers)."""
 
     path: Path
-    runs: list[dict]                       # last row per key of runs.csv
-    crosschecks: list[dict]                # last row per key of crosscheck.csv
-    suite: dict | None                     # inputs/suite.toml, parsed
-    machine: dict                          # machine.json ({} when absent)
+    runs: list[dict]  # last row per key of runs.csv
+    crosschecks: list[dict]  # last row per key of crosscheck.csv
+    suite: dict | None  # inputs/suite.toml, parsed
+    machine: dict  # machine.json ({} when absent)
     _json: dict = field(default_factory=dict, repr=False)
-    all_runs: list[dict] = field(default_factory=list)   # every row of runs.csv, superseded ones too
-    damage: list[str] = field(default_factory=list)      # `store_check.damage_summary` ([] for a sound store)
-    unkeyed_damage: int = 0                # damaged rows whose key could not be read (cells that may be missing)
+    all_runs: list[dict] = field(default_factory=list)  # every row of runs.csv, superseded ones too
+    damage: list[str] = field(default_factory=list)  # `store_check.damage_summary` ([] for a sound store)
+    unkeyed_damage: int = 0  # damaged rows whose key could not be read (cells that may be missing)
 
     def damage_warning(self) -> list[str]:
         """The loud warning a report / selection from a damaged store repeats ([] for a sound store)."""
         if not self.damage:
             return []
-        return ([f"WARNING: this store is damaged and was read with --accept-damaged: {self.damage[0]}"]
-                + self.damage[1:]
-                + ["WARNING: a damaged row whose key is readable counts as run_status 'damaged'; "
-                   f"{self.unkeyed_damage} damaged row(s) have no readable key, so any cell reported missing may "
-                   "be one of them" if self.unkeyed_damage else
-                   "WARNING: a damaged row whose key is readable counts as run_status 'damaged'"])
+        return (
+            [f"WARNING: this store is damaged and was read with --accept-damaged: {self.damage[0]}"]
+            + self.damage[1:]
+            + [
+                "WARNING: a damaged row whose key is readable counts as run_status 'damaged'; "
+                f"{self.unkeyed_damage} damaged row(s) have no readable key, so any cell reported missing may "
+                "be one of them"
+                if self.unkeyed_damage
+                else "WARNING: a damaged row whose key is readable counts as run_status 'damaged'"
+            ]
+        )
 
     def run_json(self, row: dict) -> dict | None:
         """The cell's spec section 12 run JSON (None when the file is absent)."""
@@ -51,7 +57,7 @@ class Store:
             p = self.path / rel
             base = (self.path / schema.RUNS_DIR).resolve()
             try:
-                ok = base in p.resolve().parents and p.is_file()     # never a file outside STORE/runs/
+                ok = base in p.resolve().parents and p.is_file()  # never a file outside STORE/runs/
                 self._json[rel] = json.loads(p.read_text(encoding="utf-8")) if ok else None
             except (OSError, UnicodeDecodeError, json.JSONDecodeError):
                 self._json[rel] = None
@@ -63,10 +69,12 @@ class Store:
 
     def preset_snapshot(self, name: str) -> dict | None:
         from mpcbench.util.io import plain_name
+
         return _read_toml(self.path / schema.INPUTS_DIR / "solvers" / f"{plain_name(name)}.toml")
 
     def problem_snapshot(self, pid: str) -> dict | None:
         from mpcbench.util.io import plain_name
+
         return _read_toml(self.path / schema.INPUTS_DIR / "problems" / f"{plain_name(pid)}.toml")
 
 
@@ -86,29 +94,43 @@ def problem_settings(run_json: dict | None) -> dict:
     rec = s.get("record")
     if not isinstance(rec, dict):
         return s
-    return {"problem": rec.get("id"), "vehicle": rec.get("vehicle"), "duration": rec.get("duration"),
-            "dt": rec.get("dt"), "horizon": rec.get("horizon"), "disturbance": rec.get("disturbance"),
-            "R": (rec.get("weights") or {}).get("R"), "noise_std": (rec.get("sensor") or {}).get("noise_std"),
-            "gp": rec.get("gp"), "sha256": s.get("sha256")}
+    return {
+        "problem": rec.get("id"),
+        "vehicle": rec.get("vehicle"),
+        "duration": rec.get("duration"),
+        "dt": rec.get("dt"),
+        "horizon": rec.get("horizon"),
+        "disturbance": rec.get("disturbance"),
+        "R": (rec.get("weights") or {}).get("R"),
+        "noise_std": (rec.get("sensor") or {}).get("noise_std"),
+        "gp": rec.get("gp"),
+        "sha256": s.get("sha256"),
+    }
 
 
 def load_store(path, accept_damaged: bool = False, warn=None) -> Store:
     """Read a store directory (see the module docstring); a missing runs.csv is a user error (exit 2).
     ``warn``: where migration notes and the damage warning go (default: a line each on stderr)."""
     if warn is None:
+
         def warn(line):
             print(f"mpcbench: {line}", file=sys.stderr)
+
     p = Path(path)
     if not os.path.lexists(p / schema.RUNS_CSV):
         raise UserError(f"{p}: {schema.RUNS_CSV}: expected a store written by `mpcbench bench`, got no such file")
-    tables = [store_check.read_checked(p / schema.RUNS_CSV, "runs", p),
-              store_check.read_checked(p / schema.CROSSCHECK_CSV, "crosscheck", p)]
+    tables = [
+        store_check.read_checked(p / schema.RUNS_CSV, "runs", p),
+        store_check.read_checked(p / schema.CROSSCHECK_CSV, "crosscheck", p),
+    ]
     if any(t.damage for t in tables) and not accept_damaged:
         raise store_check.DamagedStore(tables)
     for t in tables:
         if t.migrated:
-            warn(f"{t.path}: schema version {t.version} read as version {schema.SCHEMA_VERSION} (in memory; the "
-                 f"file is unchanged): {t.migrated}")
+            warn(
+                f"{t.path}: schema version {t.version} read as version {schema.SCHEMA_VERSION} (in memory; the "
+                f"file is unchanged): {t.migrated}"
+            )
     damage = store_check.damage_summary(tables)
     all_runs = tables[0].rows
     runs = schema.latest(all_runs)
@@ -122,8 +144,16 @@ def load_store(path, accept_damaged: bool = False, warn=None) -> Store:
         except (OSError, UnicodeDecodeError, json.JSONDecodeError):
             machine = {}
     keyed = sum(1 for t in tables for r in t.rows if r.get("run_status") == "damaged" or r.get("verdict") == "damaged")
-    st = Store(p, runs, xc, suite, machine, all_runs=all_runs, damage=damage,
-               unkeyed_damage=sum(len(t.damage) for t in tables) - keyed)
+    st = Store(
+        p,
+        runs,
+        xc,
+        suite,
+        machine,
+        all_runs=all_runs,
+        damage=damage,
+        unkeyed_damage=sum(len(t.damage) for t in tables) - keyed,
+    )
     for line in st.damage_warning():
         warn(line)
     return st

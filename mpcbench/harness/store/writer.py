@@ -10,6 +10,7 @@ store that points out of it is refused), and the lock, runs.csv and crosscheck.c
 without following a symbolic link. A store of an older schema version is migrated explicitly by
 `Store.check_header` (announced, the original kept as ``runs.v<N>.csv``); a damaged one is refused.
 """
+
 from __future__ import annotations
 
 import csv
@@ -50,8 +51,9 @@ class Store:
         try:
             self.dir.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
-            raise UserError(f"--out: expected a directory that can be created, got {self.dir} "
-                            f"({exc.strerror or exc})") from None
+            raise UserError(
+                f"--out: expected a directory that can be created, got {self.dir} ({exc.strerror or exc})"
+            ) from None
         if not os.access(self.dir, os.W_OK | os.X_OK):
             raise UserError(f"--out: expected a writable directory, got {self.dir} (permission denied)")
 
@@ -68,8 +70,10 @@ class Store:
             fh.seek(0)
             holder = fh.read().strip() or "another process"
             fh.close()
-            raise UserError(f"{self.dir}: the store is locked by another `mpcbench bench` ({holder}); "
-                            f"wait for it to finish or choose another --out") from None
+            raise UserError(
+                f"{self.dir}: the store is locked by another `mpcbench bench` ({holder}); "
+                f"wait for it to finish or choose another --out"
+            ) from None
         fh.seek(0)
         fh.truncate()
         fh.write(f"pid {os.getpid()}\n")
@@ -110,8 +114,12 @@ class Store:
                 fh.flush()
                 os.fsync(fh.fileno())
                 import sys
-                print(f"mpcbench: {path}: cut a last row left unfinished by a stopped writer ({len(data) - keep} "
-                      "bytes); its cell runs again", file=sys.stderr)
+
+                print(
+                    f"mpcbench: {path}: cut a last row left unfinished by a stopped writer ({len(data) - keep} "
+                    "bytes); its cell runs again",
+                    file=sys.stderr,
+                )
 
     # ---- tables ---------------------------------------------------------------------------------
     def rows(self) -> list[dict]:
@@ -135,8 +143,10 @@ class Store:
         if not new:
             have = self._header(path)
             if have != header:
-                raise UserError(f"{path}: expected the columns of schema version {schema.SCHEMA_VERSION}, got a "
-                                f"different header (a store from another mpcbench version): use another --out")
+                raise UserError(
+                    f"{path}: expected the columns of schema version {schema.SCHEMA_VERSION}, got a "
+                    f"different header (a store from another mpcbench version): use another --out"
+                )
         else:
             w.writerow(header)
         for r in rows:
@@ -144,7 +154,7 @@ class Store:
         data = buf.getvalue().encode("utf-8")
         fd = open_nofollow(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, what=f"--out: {name}")
         try:
-            os.write(fd, data)   # one write per row (or per crosscheck group)
+            os.write(fd, data)  # one write per row (or per crosscheck group)
             os.fsync(fd)
         finally:
             os.close(fd)
@@ -162,7 +172,7 @@ class Store:
                 continue
             t = store_check.read_checked(path, table, self.dir)
             if len(t.damage) == 1 and t.damage[0].line == 0:
-                continue                      # an empty (0-byte) file: the next row writes its header
+                continue  # an empty (0-byte) file: the next row writes its header
             if t.damage:
                 bad.append(t)
             elif t.version is not None and t.version < schema.SCHEMA_VERSION:
@@ -192,8 +202,10 @@ class Store:
             given = dict(zip(old, fields))
             w.writerow([given[c] if c in given else schema.format_value(typed.get(c)) for c in cols])
         atomic_write(path, buf.getvalue())
-        return (f"{path}: migrated from schema version {t.version} to {schema.SCHEMA_VERSION} ({t.migrated}); "
-                f"the original is kept as {keep}")
+        return (
+            f"{path}: migrated from schema version {t.version} to {schema.SCHEMA_VERSION} ({t.migrated}); "
+            f"the original is kept as {keep}"
+        )
 
     # ---- records --------------------------------------------------------------------------------
     def record_run(self, out: CellOutcome | dict) -> dict:
@@ -230,4 +242,5 @@ class Store:
 
 def _clean(obj):
     from mpcbench.util.io import _clean as clean
+
     return clean(obj)
