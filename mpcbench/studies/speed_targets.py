@@ -436,19 +436,29 @@ def t_core(v: RunView, xc: dict) -> Target:
 
 
 def t_setup_N40(v: RunView, xc: dict) -> Target:
+    """The fast path's cold set-up at N = 40: the RTI presets share the generated model code, so the cold
+    build is whichever ``rti-*`` cell at N = 40 missed the compile cache first (the slowest such row)."""
     t = _new("setup_N40")
     N = 40
     s, _ = v.fastest("rti-", N, "solve_time_ms_median")
-    miss = [r for r in v.done(s, N) if r.get("compile_cache") == "miss" and r.get("setup_s") is not None]
+    rti = [p for p in v.solvers(N) if p.startswith("rti-") and not _is_peer(p)]
+    miss = [
+        (p, r) for p in rti for r in v.rows(p, N) if r.get("compile_cache") == "miss" and r.get("setup_s") is not None
+    ]
     if not miss:
-        have = sorted({str(r.get("compile_cache") or r.get("compile_reason") or "-") for r in v.done(s, N)})
+        have = sorted(
+            {str(r.get("compile_cache") or r.get("compile_reason") or "-") for p in rti for r in v.rows(p, N)}
+        )
         raise NotMeasured(
-            f"no {s} row at N = {N} in run {v.run_id} missed the compile cache ({', '.join(have)}; "
+            f"no rti-* row at N = {N} in run {v.run_id} missed the compile cache ({', '.join(have)}; "
             'bench into a fresh --out with compile_cache = "private")'
         )
-    r = max(miss, key=lambda r: r["setup_s"])
+    p, r = max(miss, key=lambda pr: pr[1]["setup_s"])
     t.value = float(r["setup_s"])
-    t.measured = f"{s}: {t.value:.2f} s (compile {r.get('compile_s') or 0.0:.2f} s; one cold set-up per store)"
+    t.measured = (
+        f"{p}: {t.value:.2f} s (compile {r.get('compile_s') or 0.0:.2f} s; the cold build of the code the "
+        f"rti-* presets share, fastest at N = {N}: {s}; one cold set-up per store)"
+    )
     t.verdict = "shown" if t.value <= LIMITS["setup_N40"] else "missed"
     t.note = "a single measurement (the compile cache is cold once per store): no interval"
     return t
