@@ -38,10 +38,18 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from mpcbench.harness.store import schema
-
-# a compared cell: the store key without the suite (stores of two suites compare) and the repeat (pooled)
-CELL = tuple(k for k in schema.KEY if k not in ("suite", "repeat"))
+CELL = (
+    "problem",
+    "condition",
+    "controller",
+    "solver",
+    "support_size",
+    "gp_seed",
+    "noise_seed",
+    "overrides",
+    "rt_policy",
+    "target_slowdown",
+)
 XC_CELL = ("problem", "condition", "controller", "support_size", "gp_seed", "overrides", "preset")
 TIMING_METRICS = {"median": "cycle_ms_median", "p99": "cycle_ms_p99"}
 ACCURACY_METRICS = {"pos_rmse": "m", "yaw_rmse": "rad"}
