@@ -194,6 +194,24 @@ def test_targets_hand_computed():
     assert lad.total.median == pytest.approx(14.5 / 2.5)
 
 
+def test_a_busy_repeat_is_left_out_not_held_against_the_preset():
+    # repeat 9 of rti-daqp at N = 5 timed busy: rti-daqp stays the fastest RTI, paired over the 9 quiet repeats
+    # (r = 0..8: (0.30 + 0.01 r) / 0.25 = 1.20 .. 1.52, median 1.36); a row not done still disqualifies it
+    rows = [
+        dict(r, busy=True) if (r["solver"], r["overrides"], r["repeat"]) == ("rti-daqp", "{}", 9) else r
+        for r in speed_rows()
+    ]
+    r5 = by_name(sp.speed_targets(rows, speed_xc()))["rti_N5"]
+    assert r5.measured.startswith("rti-daqp") and len(r5.stats.repeats) == 9
+    assert r5.stats.median == pytest.approx(1.36)
+    rows = [
+        dict(r, run_status="error") if (r["solver"], r["overrides"], r["repeat"]) == ("rti-daqp", "{}", 9) else r
+        for r in speed_rows()
+    ]
+    r5 = by_name(sp.speed_targets(rows, speed_xc()))["rti_N5"]
+    assert not r5.measured.startswith("rti-daqp")  # rti-proxqp (0.5 ms) is the fastest clean one
+
+
 def test_missing_acados_is_not_measured_never_shown():
     t = by_name(sp.speed_targets(speed_rows(acados=False), speed_xc()))
     v = t["rti_N5"].verdict

@@ -7,7 +7,7 @@ block mechanism and registers these); every number in it is computed here from t
     python tools/docs_tables.py            # rewrite every generated block (after regenerating a store)
     python tools/docs_tables.py --check    # exit 1 naming the blocks whose sentences disagree with their stores
 
-Sources: ``reports/latest`` (the pick at the default deadline and at 1 ms, the seeds and repeats behind it,
+Sources: ``reports/{latest,speed,realtime,paper}/machine.json`` (where each store was measured), ``reports/paper`` (the claims), ``reports/logs/results.json``, ``reports/scale/scale_harness.json``; ``reports/latest`` (the pick at the default deadline and at 1 ms, the seeds and repeats behind it,
 PID against GP-MPC), ``reports/realtime`` (latency acting on the vehicle, the pick per target slowdown),
 ``reports/gp-kernels/lemniscate.json`` (the GP fit across OpenBLAS kernels), ``reports/speed`` (the
 paired speed targets) and ``reports/crosscheck`` (the cross-check verdicts).
@@ -289,10 +289,9 @@ SPEED = ROOT / "reports" / "speed"
 
 def headline_speed() -> str:
     """The speed targets of reports/speed (`mpcbench.studies.speed_targets`, what its report renders)."""
-    from mpcbench.studies.speed_targets import speed_targets
+    from mpcbench.studies.speed_targets import store_speed_targets
 
-    st = _store(SPEED)
-    res = speed_targets(st.runs, getattr(st, "crosschecks", []) or [])
+    res = store_speed_targets(_store(SPEED))
     t = {x.tid: x for x in (res or {}).get("targets", [])}
 
     def ratio(tid: str) -> str:
@@ -318,6 +317,92 @@ def headline_speed() -> str:
     )
 
 
+PAPER = ROOT / "reports" / "paper"
+LOGS = ROOT / "reports" / "logs" / "results.json"
+SCALE = ROOT / "reports" / "scale" / "scale_harness.json"
+BENCH_STORES = ("latest", "speed", "realtime", "paper")  # stores with machine.json and runs.csv
+
+
+def _run_dates(path: Path) -> str:
+    """The UTC dates of a store's run ids (``YYYYMMDDTHHMMSSZ-pid``), as ``2026-12-18`` or a range."""
+    days = sorted({f"{r['run_id'][:4]}-{r['run_id'][4:6]}-{r['run_id'][6:8]}" for r in _store(path).all_runs or []})
+    return "no run" if not days else days[0] if len(days) == 1 else f"{days[0]} to {days[-1]}"
+
+
+def headline_provenance() -> str:
+    """Where each committed store's numbers come from: machine, mpcbench version, commit, code fingerprint."""
+    parts = []
+    for name in BENCH_STORES:
+        m = json.loads((ROOT / "reports" / name / "machine.json").read_text(encoding="utf-8"))
+        code = m.get("code") or {}
+        parts.append(
+            f"`reports/{name}` on {_run_dates(ROOT / 'reports' / name)} ({m.get('cpu')}, {m.get('cores')} cores; "
+            f"mpcbench {m['versions'].get('mpcbench')}, commit {(m.get('git_commit') or '?')[:7]}"
+            + (" with local changes" if m.get("git_dirty") else "")
+            + f", code fingerprint {code.get('fingerprint', '?')})"
+        )
+    sc = json.loads(SCALE.read_text(encoding="utf-8"))
+    parts.append(
+        f"`reports/scale` on {sc['started'][:10]} ({sc['machine']['cpu']}, {sc['machine']['cores']} cores; mpcbench "
+        f"{sc['machine']['versions'].get('mpcbench')}, commit {sc['machine']['git_commit'][:7]})"
+    )
+    return (
+        "  Measured: "
+        + "; ".join(parts)
+        + ". `reports/crosscheck` and `reports/logs` record no version (their records predate it); "
+        "`mpcbench report STORE` names the code fingerprint a store was measured with."
+    )
+
+
+def headline_paper() -> str:
+    """reports/paper: judged claims, the offline GP against the exact model, the gain over PID."""
+    from mpcbench.studies import paper_analysis, paper_claims
+    from mpcbench.studies.reproduce import load_study
+
+    study = load_study(PAPER)
+    claims = paper_claims.all_claims(study)
+    ratios = paper_analysis.oracle_ratios(study)
+    n_fail, n_pid = paper_analysis.pid_claim_failures(claims)
+    pid = "is reproduced" if not n_fail else f"is not reproduced against a tuned PID on {n_fail} of {n_pid} scenarios"
+    gap = (
+        f"the offline GP brings nominal MPC to {min(ratios):.2f}-{max(ratios):.2f}x the exact model's position RMSE "
+        "on the undisturbed scenarios; "
+        if ratios
+        else ""
+    )
+    return f"  {sum(c['holds'] for c in claims)} of {len(claims)} judged claims hold; {gap}the paper's > 40 % gain over PID {pid}."
+
+
+def headline_logs() -> str:
+    """reports/logs: position RMSE of log-trained (and simulator-trained) offline GP-MPC against nominal MPC."""
+    d = json.loads(LOGS.read_text(encoding="utf-8"))
+    probs = sorted(d["problems"].items(), key=lambda kv: ("the same scenario" not in kv[1]["recorded_on"], kv[0]))
+    log = ", ".join(
+        f"{100 * v['reduction_log_vs_nominal']:.0f} % on `{k}`"
+        + (" (where the logs were recorded)" if "the same scenario" in v["recorded_on"] else "")
+        for k, v in probs
+    )
+    sim = ", ".join(f"{100 * v['reduction_sim_vs_nominal']:.0f} %" for _, v in probs)
+    return (
+        f"  offline GP-MPC trained from noisy closed-loop logs (PID and nominal MPC, motion-capture noise; solver "
+        f"`{d['solver']}`) cuts position RMSE against nominal MPC by {log}; trained on the simulator instead: {sim}."
+    )
+
+
+def headline_scale() -> str:
+    """reports/scale: cells per executor."""
+    sc = json.loads(SCALE.read_text(encoding="utf-8"))
+    ex = sorted({(r["executor"], r["workers"]) for r in sc["results"]})
+    sizes = sorted(sc["sizes"])
+    done = sum(r["statuses"].get("done", 0) for r in sc["results"])
+    total = sum(r["cells"] for r in sc["results"])
+    return (
+        f"  {sizes[0]:,} to {sizes[-1]:,} cells through each executor ("
+        + ", ".join(f"{k} with {w} worker{'s' if w > 1 else ''}" for k, w in ex)
+        + f"); {done:,} of {total:,} cells finished `done`; its README projects the throughput of a larger cluster from these."
+    )
+
+
 def deployment_picks() -> str:
     """docs/deployment.md: the committed reference run's picks."""
     main = _select(LATEST)
@@ -338,6 +423,10 @@ BLOCKS = {
     "headline-crosscheck": headline_crosscheck,
     "headline-speed": headline_speed,
     "deployment-picks": deployment_picks,
+    "headline-provenance": headline_provenance,
+    "headline-paper": headline_paper,
+    "headline-logs": headline_logs,
+    "headline-scale": headline_scale,
 }
 FILES = {
     "README.md": (
@@ -347,6 +436,10 @@ FILES = {
         "headline-gp",
         "headline-speed",
         "headline-crosscheck",
+        "headline-provenance",
+        "headline-paper",
+        "headline-logs",
+        "headline-scale",
     ),
     "docs/deployment.md": ("deployment-picks",),
 }

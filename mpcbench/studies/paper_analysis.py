@@ -252,7 +252,7 @@ def section_conclusion(study: Study, claims: list[dict]) -> str:
     ]
     if any(study.has(p, "nominal-mpc") for p in POOL_SCENARIOS):
         lines.append("- Pool scenarios: simulated stand-ins for a physical test, thrust-limited; not judged.")
-    n_pid = len({c["problem"] for c in claims if c["group"] == "vs pid"})
+    n_pid_fail, n_pid = pid_claim_failures(claims)
     lines += [
         "",
         "What a reader should conclude: "
@@ -267,7 +267,7 @@ def section_conclusion(study: Study, claims: list[dict]) -> str:
         + (
             "is reproduced"
             if not pid_fail
-            else f"is not reproduced against our tuned PID on {len(pid_fail)} of {n_pid} scenarios"
+            else f"is not reproduced against our tuned PID on {n_pid_fail} of {n_pid} scenarios"
         )
         + "; the gain over nominal MPC is measured against the spec's rigid-body nominal model (no damping, no "
         f"added mass), which tracks worse than the paper's nominal MPC on {weaker} scenarios.",
@@ -275,12 +275,23 @@ def section_conclusion(study: Study, claims: list[dict]) -> str:
     return "\n".join(["## Conclusion", ""] + lines)
 
 
-def _gp_vs_oracle(study: Study) -> str:
-    ratios = [
+def oracle_ratios(study: Study) -> list[float]:
+    """offline-gp-mpc's position RMSE over oracle-mpc's, per undisturbed paper scenario that has both."""
+    return [
         study.metrics(n, "offline-gp-mpc")["pos_rmse"] / study.metrics(n, "oracle-mpc")["pos_rmse"]
         for n in PAPER_SCENARIOS
         if n not in DISTURBED and study.has(n, "offline-gp-mpc") and study.has(n, "oracle-mpc")
     ]
+
+
+def pid_claim_failures(claims: list[dict]) -> tuple[int, int]:
+    """(scenarios where a "vs pid" claim fails, scenarios judged against PID)."""
+    judged = {c["problem"] for c in claims if c["group"] == "vs pid"}
+    return len({c["problem"] for c in claims if c["group"] == "vs pid" and not c["holds"]}), len(judged)
+
+
+def _gp_vs_oracle(study: Study) -> str:
+    ratios = oracle_ratios(study)
     if not ratios:
         return ""
     return (

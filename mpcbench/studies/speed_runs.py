@@ -90,14 +90,16 @@ class RunView:
         return sorted({s for s, n in self.cfg if s and (N is None or n == N)})
 
     def clean(self, solver: str, N: int, col: str) -> bool:
-        """Finished rows only, with ``col`` and not one failed step."""
+        """Every row finished without one failed step, and every row not timed busy has ``col`` (busy rows
+        are left out of the timing, `done`, not held against the preset)."""
+        g = self.rows(solver, N)
+        if any(r.get("run_status") != "done" or (r.get("failures") or 0) for r in g):
+            return False
         try:
             d = self.done(solver, N)
         except NotMeasured:
             return False
-        return len(d) == len(self.rows(solver, N)) and all(
-            (r.get("failures") or 0) == 0 and r.get(col) is not None for r in d
-        )
+        return all(r.get(col) is not None for r in d)
 
     def fastest(self, prefix: str, N: int, col: str, peer: bool = False, admit=None) -> tuple[str, float]:
         """(preset, median over repeats of ``col`` [ms]) of the fastest clean preset named ``prefix*`` at N
@@ -109,9 +111,17 @@ class RunView:
         for s in fam:
             if not self.clean(s, N, col):
                 try:
-                    d = self.done(s, N)
-                    f = sum(r.get("failures") or 0 for r in d)
-                    why.append(f"{s}: {f} failed step(s)" if f else f"{s}: a row not done or without {col}")
+                    self.done(s, N)  # raises NotMeasured with its reason
+                    g = self.rows(s, N)
+                    f = sum(r.get("failures") or 0 for r in g if r.get("run_status") == "done")
+                    undone = sum(1 for r in g if r.get("run_status") != "done")
+                    why.append(
+                        f"{s}: {f} failed step(s)"
+                        if f
+                        else f"{s}: {undone} row(s) not done"
+                        if undone
+                        else f"{s}: a row not timed busy without {col}"
+                    )
                 except NotMeasured as exc:
                     why.append(str(exc))
                 continue

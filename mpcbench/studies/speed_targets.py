@@ -338,6 +338,13 @@ def relevant(rows: list[dict]) -> list[dict]:
     ]
 
 
+def store_speed_targets(store) -> dict | None:
+    """`speed_targets` of a loaded store: every row of runs.csv (superseded ones too, as the paired repeats
+    need them) and its cross-checks. The report section and the README's generated sentence both use this."""
+    rows = [dict(r) for r in (store.all_runs or store.runs)]
+    return speed_targets(rows, store.crosschecks)
+
+
 def speed_targets(rows: list[dict], crosschecks: list[dict]) -> dict | None:
     """Every target from ``rows`` (all of runs.csv, in file order: a run's superseded rows too) and
     ``crosschecks`` (crosscheck.csv). None when no row is of the configuration.

@@ -19,7 +19,7 @@ from mpcbench.studies.speed_targets import (
     N_DEFAULT,
     PROBLEM,
     core_ms,
-    speed_targets,
+    store_speed_targets,
 )
 
 
@@ -39,8 +39,7 @@ def section_speed_targets(ctx) -> list[str]:
     """The speed targets (`speed_targets.speed_targets`, paired per repeat) from runs.csv (every row,
     superseded ones too) and the latest cross-checks, the ipopt-plain -> ipopt ladder and the times
     behind them; nothing when the store has no offline-gp-mpc row on lemniscate at M = 20."""
-    rows = [dict(r) for r in (ctx.store.all_runs or ctx.store.runs)]
-    res = speed_targets(rows, ctx.store.crosschecks)
+    res = store_speed_targets(ctx.store)
     if res is None:
         return []
     out = _intro(res)
