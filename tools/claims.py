@@ -254,10 +254,10 @@ def headline_gp() -> str:
             "`--closed-loop --json reports/gp-kernels/lemniscate.json` writes one, and this sentence then states it)."
         )
     d = json.loads(KERNELS.read_text(encoding="utf-8"))
-    ok = [k for k, v in d["kernels"].items() if "error" not in v]
+    ok = [k for k, v in d["kernels"].items() if "error" not in v and k != "default"]
     text = (
         f"  the GP fit's hyperparameters agree to {d['spread_hyper_rel']:.1e} relative across the {len(ok)} "
-        f"OpenBLAS kernels this CPU runs (`{d['problem']}`"
+        f"OpenBLAS kernels this CPU runs and its default (`{d['problem']}`"
     )
     if d.get("spread_pos_rmse_rel") is not None:
         text += f"; offline GP-MPC's closed-loop position RMSE to {d['spread_pos_rmse_rel']:.1e} relative"
