@@ -73,21 +73,18 @@ from mpcbench.util.machine import cpu_name, versions  # noqa: E402
 
 
 # ---- machine info -------------------------------------------------------------------------------------
+TIMING_PACKAGES = ("threadpoolctl", "pytest-benchmark")
+
+
 def _solver_versions() -> dict:
+    """The installed versions of the packages a store records (`provenance.version_packages`, derived
+    from the solver registry) and of the timing tools; packages not installed are left out."""
     import importlib.metadata as md  # noqa: PLC0415
 
+    from mpcbench.harness.store.provenance import version_packages  # noqa: PLC0415
+
     out = {}
-    for pkg in (
-        "casadi",
-        "osqp",
-        "proxsuite",
-        "clarabel",
-        "qpsolvers",
-        "daqp",
-        "cvxpy",
-        "threadpoolctl",
-        "pytest-benchmark",
-    ):
+    for pkg in (*(p for p in version_packages() if p not in ("mpcbench", "numpy", "scipy")), *TIMING_PACKAGES):
         try:
             out[pkg] = md.version(pkg)
         except md.PackageNotFoundError:

@@ -176,3 +176,41 @@ def test_a_new_qp_solver_is_one_class_and_one_registry_line(monkeypatch, recorde
     assert set(backend.adapter.last_qp()) == {"P", "q", "A", "l", "u"}
     backend.close()
     assert Dummy.closed == 1
+
+
+def test_a_registered_qp_solver_is_versioned_in_machine_json_and_the_config_hash(monkeypatch):
+    """The versions a store records derive from the registry's install names: a fake QP solver added to
+    `qp.REGISTRY` (nothing else edited) appears in `package_versions`, ``machine.json`` and the config
+    hash; without it the package set is the ten packages stores recorded before (so hashes are kept)."""
+    from types import SimpleNamespace
+
+    from mpcbench.backends import qp
+    from mpcbench.backends.qp import osqp
+    from mpcbench.harness.plan.expand import config_hash
+    from mpcbench.harness.store.provenance import machine_record, package_versions, version_packages
+
+    before = package_versions()
+    assert set(before) == {
+        "mpcbench",
+        "casadi",
+        "numpy",
+        "scipy",
+        "osqp",
+        "proxsuite",
+        "clarabel",
+        "qpsolvers",
+        "daqp",
+        "cvxpy",
+    }
+
+    class Fake(osqp.Adapter):
+        NAME, IMPORT, PIP = "fakeqp", "fakeqp", "fakeqp-dist-not-installed"
+
+    monkeypatch.setattr(qp, "REGISTRY", (*qp.REGISTRY, Fake))
+    assert version_packages()[-3:] == ("fakeqp-dist-not-installed", "qpsolvers", "cvxpy")
+    after = package_versions()
+    assert after == {**before, "fakeqp-dist-not-installed": None}
+    suite = SimpleNamespace(cores=1)
+    assert machine_record(suite, after, (None, None))["versions"]["fakeqp-dist-not-installed"] is None
+    spec = {"controller": "pid", "support_size": None, "gp_seed": 0, "noise_seed": 0, "overrides": {}}
+    assert config_hash({}, None, spec, after) != config_hash({}, None, spec, before)

@@ -37,6 +37,17 @@ except ImportError as exc:  # pragma: no cover
     UNAVAILABLE["cvxpy"] = f"{exc} (pip install 'mpcbench[cvxpy]')"
 
 
+def install_names() -> tuple[str, ...]:
+    """The pip distributions the solvers come from, each once, in registry order: casadi (IPOPT, FATROP,
+    HPIPM's plugin), every native QP solver of `qp.REGISTRY`, qpsolvers, cvxpy. Their versions enter
+    ``machine.json`` and every config hash (`mpcbench.harness.store.provenance.version_packages`), so a
+    QP solver added to the registry is versioned without a second list. The acados peer records its own."""
+    from mpcbench.backends import qp
+    from mpcbench.backends.cvxpy_qp import CvxpyAdapter
+
+    return tuple(dict.fromkeys(["casadi", *(cls.PIP for cls in qp.REGISTRY), qp.qpsolvers.PIP, CvxpyAdapter.PIP]))
+
+
 def availability(preset) -> tuple[bool, str | None]:
     """Whether a preset can run here, and if not why (with the install that fixes it)."""
     cls = BACKENDS.get(preset.backend)

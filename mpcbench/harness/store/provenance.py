@@ -1,6 +1,6 @@
 """Provenance: what a store records about where its numbers come from (machine, versions, git, code).
 
-`package_versions` (installed metadata, no imports), `git_state` (the checkout's commit and whether
+`package_versions` (installed metadata of `version_packages`), `git_state` (the checkout's commit and whether
 it is dirty), `machine_record` (the store's ``machine.json``). The code fingerprint itself is
 `fingerprint`. Nothing heavy at import time: a spawned cell imports this before numpy.
 """
@@ -17,26 +17,24 @@ from pathlib import Path
 from mpcbench.harness.store.fingerprint import code_record
 from mpcbench.util.machine import THREAD_VARS, cpu_name
 
-VERSION_PACKAGES = (
-    "mpcbench",
-    "casadi",
-    "numpy",
-    "scipy",
-    "osqp",
-    "proxsuite",
-    "clarabel",
-    "qpsolvers",
-    "daqp",
-    "cvxpy",
-)
+CORE_PACKAGES = ("mpcbench", "casadi", "numpy", "scipy")  # besides the solvers' own (`backends.install_names`)
+
+
+def version_packages() -> tuple[str, ...]:
+    """The packages whose versions a store records: `CORE_PACKAGES` and the solver registry's install
+    names (`mpcbench.backends.install_names`), each once."""
+    from mpcbench.backends import install_names
+
+    return tuple(dict.fromkeys((*CORE_PACKAGES, *install_names())))
 
 
 def package_versions() -> dict:
-    """Versions of mpcbench, casadi and the solver packages (installed metadata; no imports)."""
+    """Versions of mpcbench and every package of `version_packages` (installed metadata; None when not
+    installed). Imports the backend registry, not the solvers."""
     from importlib import metadata
 
     out: dict[str, str | None] = {}
-    for p in VERSION_PACKAGES:
+    for p in version_packages():
         try:
             out[p] = metadata.version(p)
         except metadata.PackageNotFoundError:
