@@ -249,3 +249,44 @@ def test_crosscheck_output_names_the_qp_solvers_left_out(tmp_path):
     line = next(ln for ln in r.stdout.splitlines() if ln.startswith("QP agreement"))
     for label, why in dropped.items():
         assert f"left out {label}: {why}" in line, line
+
+
+def test_a_refused_preset_text_is_refused_on_every_path_with_one_message(tmp_path):
+    """`SolverPreset.from_text` is the one parser and validator of a preset's text: the text it refuses is
+    refused when the file is loaded, when a suite names the file (before it expands), by the dry run's
+    estimate and by the cell that carries the text (its recorded error), always with the same line
+    ``FILE: KEY: expected ..., got ...``."""
+    from mpcbench.backends.base import SolverPreset
+    from mpcbench.harness.plan import expand, suites
+    from mpcbench.harness.plan.estimates import _spec_family
+    from mpcbench.harness.run import cells
+
+    path = tmp_path / "bad.toml"
+    bad = (ROOT / "solvers" / "rti-osqp.toml").read_text().replace('name = "rti-osqp"', 'name = "bad"')
+    bad = bad.replace("[options]\n", "[options]\nmax_iters = 3\n", 1)
+    path.write_text(bad)
+    with pytest.raises(ProblemError) as err:
+        load_preset(path)
+    msg = str(err.value)
+    assert msg.startswith(f"{path}: options.max_iters: expected a known option (") and msg.endswith(", got 3")
+    with pytest.raises(ProblemError) as err:
+        SolverPreset.from_text(bad, str(path))
+    assert str(err.value) == msg
+    suite = tmp_path / "s.toml"
+    suite.write_text(
+        f'id = "s"\nproblems = ["lemniscate"]\ncontrollers = ["nominal-mpc"]\nsolvers = ["{path}"]\n'
+        "timing = false\n[overrides]\nduration = [0.2]\n"
+    )
+    with pytest.raises(ProblemError) as err:
+        suites.load_suite(str(suite))
+    assert str(err.value) == msg
+    # a cell planned from the valid file, then carrying the refused text (a changed file, a hand-made spec)
+    path.write_text(bad.replace("max_iters = 3\n", ""))
+    (cell,) = expand.expand(suites.load_suite(str(suite)))[0]
+    assert cell.preset_file == str(path) and cells.preset_from_spec(cell).name == "bad"
+    cell = cell.replace(preset_text=bad)
+    with pytest.raises(ProblemError) as err:
+        _spec_family(cell)
+    assert str(err.value) == msg
+    row = cells.execute(cell, in_child=False).row
+    assert row["run_status"] == "error" and row["error"] == f"ProblemError: {msg}"

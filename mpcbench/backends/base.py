@@ -68,9 +68,16 @@ class StepSolution:
         return self.status in USABLE and self.U is not None and bool(np.isfinite(self.U).all())
 
 
+PRESET_KEYS = ("name", "backend", "description", "options", "native")  # the tables of a preset file
+
+
 @dataclass(frozen=True)
 class SolverPreset:
-    """A solver preset file (``solvers/NAME.toml``): backend and every option, explicitly."""
+    """A solver preset file (``solvers/NAME.toml``): backend and every option, explicitly.
+
+    A preset file, a store's snapshot of one and a cell's copy become a preset only through
+    `from_text` (a deployment's ``[preset]`` table and a generated preset's fields through
+    `from_table`, the same checks): nothing else parses one."""
 
     name: str
     backend: str  # "ipopt" | "sqp" | "cvxpy" | ...
@@ -78,6 +85,73 @@ class SolverPreset:
     options: dict = field(default_factory=dict)  # backend options (mode, qp_solver, tolerances, max_iter, ...)
     native: dict = field(default_factory=dict)  # passed verbatim to the solver
     source: str = ""
+    text: str = field(default="", compare=False, repr=False)  # the file's text it was read from ("": none)
+
+    @classmethod
+    def from_text(cls, text: str, source: str) -> SolverPreset:
+        """The preset a file's text holds, validated: TOML, then `from_table` with ``name`` = the stem of
+        ``source`` (the file's path, which every error names). The first mismatch is one `ProblemError`
+        ``SOURCE: KEY: expected ..., got ...``."""
+        from pathlib import Path
+
+        from mpcbench.spec.strict import parse_toml
+
+        data = parse_toml(text, source)
+        return cls.from_table(data, source, name=Path(source).stem, text=text)
+
+    @classmethod
+    def from_table(
+        cls,
+        data: dict,
+        file: str,
+        *,
+        name: str | None = None,
+        name_means: str = "the file's stem",
+        prefix: str = "",
+        source: str | None = None,
+        text: str = "",
+    ) -> SolverPreset:
+        """The preset of a parsed table, validated: only `PRESET_KEYS`; ``name`` and ``backend`` strings
+        (``name`` equal to the given one, ``name_means`` says what it is); ``description`` a string;
+        ``options`` and ``native`` tables; a known backend; every ``[options]`` entry against the backend's
+        `Backend.OPTIONS` and every ``[native]`` one against `Backend.native_schema` (left unchecked where
+        the solver is not installed). Errors name ``file`` and ``prefix + key``."""
+        from mpcbench.backends import BACKENDS, UNAVAILABLE
+        from mpcbench.errors import ProblemError
+
+        def err(key, expected, got):
+            return ProblemError(file, prefix + key, expected, got)
+
+        extra = sorted(set(data) - set(PRESET_KEYS))
+        if extra:
+            raise err(extra[0], "no such key (unknown)", data[extra[0]])
+        for key in ("name", "backend"):
+            if not isinstance(data.get(key), str):
+                raise err(key, "a string", data.get(key, "nothing (missing)"))
+        if name is not None and data["name"] != name:
+            raise err("name", f"{name_means} {name!r}", data["name"])
+        if not isinstance(data.get("description", ""), str):
+            raise err("description", "a string", data["description"])
+        for key in ("options", "native"):
+            if not isinstance(data.get(key, {}), dict):
+                raise err(key, "a table", data[key])
+        known = sorted({*BACKENDS, *UNAVAILABLE})
+        if data["backend"] not in known:
+            raise err("backend", f"one of {', '.join(known)}", data["backend"])
+        preset = cls(
+            data["name"],
+            data["backend"],
+            data.get("description", ""),
+            dict(data.get("options", {})),
+            dict(data.get("native", {})),
+            file if source is None else source,
+            text,
+        )
+        backend = BACKENDS.get(preset.backend)
+        found = backend.preset_problems(preset) if backend is not None else []
+        if found:
+            raise err(*found[0])
+        return preset
 
 
 class Backend(abc.ABC):

@@ -1,6 +1,7 @@
 """Solver presets: loading ``solvers/NAME.toml`` strictly, the generated ``sqp-qpsolvers-*``, listings.
 
-A preset is validated when it is loaded, before anything runs: its keys, its backend, every
+A preset is validated when it is loaded, before anything runs (`SolverPreset.from_text`, the one
+parser and validator of a preset's text, which a cell uses on the text it carries too): its keys, its backend, every
 ``[options]`` entry against the backend's `Backend.OPTIONS`, and every ``[native]`` entry
 against what the solver itself accepts (`Backend.native_schema`). The first mismatch is one
 `ProblemError` line ``FILE: KEY: expected ..., got ...`` (exit 2). Where the solver is not
@@ -10,60 +11,24 @@ run here anyway, and `mpcbench.backends.availability` says why, with the pip ins
 
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 
 from mpcbench.backends.base import SolverPreset
 from mpcbench.errors import ProblemError, UserError
 
-PRESET_KEYS = {"name", "backend", "description", "options", "native"}
 GENERATED_PREFIX = "sqp-qpsolvers-"
 
 
 def load_preset(path: Path) -> SolverPreset:
-    """Read and validate one preset file; `ProblemError` on the first mismatch."""
-    from mpcbench.backends import BACKENDS, UNAVAILABLE
-
+    """Read one preset file and validate it (`SolverPreset.from_text`); `ProblemError` on the first mismatch."""
     name = str(path)
-    from mpcbench.spec.strict import parse_toml
-
     try:
-        data = parse_toml(Path(path).read_text(encoding="utf-8"), name)
+        text = Path(path).read_text(encoding="utf-8")
     except OSError as exc:
         raise ProblemError(name, "(file)", "a readable TOML file", exc.strerror or str(exc)) from None
     except UnicodeDecodeError as exc:
         raise ProblemError(name, "(file)", "UTF-8 text", f"byte {exc.object[exc.start]:#04x} at {exc.start}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ProblemError(name, "(syntax)", "valid TOML", str(exc)) from None
-    extra = sorted(set(data) - PRESET_KEYS)
-    if extra:
-        raise ProblemError(name, extra[0], "no such key (unknown)", data[extra[0]])
-    for key in ("name", "backend"):
-        if not isinstance(data.get(key), str):
-            raise ProblemError(name, key, "a string", data.get(key, "nothing (missing)"))
-    if data["name"] != Path(path).stem:
-        raise ProblemError(name, "name", f"the file's stem {Path(path).stem!r}", data["name"])
-    if not isinstance(data.get("description", ""), str):
-        raise ProblemError(name, "description", "a string", data["description"])
-    for key in ("options", "native"):
-        if not isinstance(data.get(key, {}), dict):
-            raise ProblemError(name, key, "a table", data[key])
-    known = sorted({*BACKENDS, *UNAVAILABLE})
-    if data["backend"] not in known:
-        raise ProblemError(name, "backend", f"one of {', '.join(known)}", data["backend"])
-    preset = SolverPreset(
-        data["name"],
-        data["backend"],
-        data.get("description", ""),
-        dict(data.get("options", {})),
-        dict(data.get("native", {})),
-        name,
-    )
-    cls = BACKENDS.get(preset.backend)
-    found = cls.preset_problems(preset) if cls is not None else []
-    if found:
-        raise ProblemError(name, *found[0])
-    return preset
+    return SolverPreset.from_text(text, name)
 
 
 def generated_names() -> list[str]:

@@ -7,6 +7,8 @@ measurement: `mpcbench bench --dry-run` prints it, nothing is stored from it.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 from mpcbench.spec.names import GP_CONTROLLERS
 
 from mpcbench.harness.records import CellSpec, CrosscheckSpec
@@ -45,17 +47,25 @@ def _spec_family(spec: CellSpec) -> str:
     and acados (the peer)."""
     if not spec.preset:
         return "pid"
-    if spec.preset_dict is not None:
-        d = spec.preset_dict
-    else:
-        import tomllib
-
-        d = tomllib.loads(spec.preset_text or "")
+    d = (
+        spec.preset_dict
+        if spec.preset_dict is not None
+        else _preset_fields(spec.preset_text or "", spec.preset_file or f"{spec.preset}.toml")
+    )
     if d.get("backend") == "acados":
         return "acados"
     if d.get("backend") == "ipopt" and not d.get("options", {}).get("compiled", False):
         return "ipopt-interp"
     return family(d)
+
+
+@lru_cache(maxsize=64)
+def _preset_fields(text: str, file: str) -> dict:
+    """Backend and options of a cell's preset text, read by `SolverPreset.from_text` (once per text)."""
+    from mpcbench.backends.base import SolverPreset
+
+    p = SolverPreset.from_text(text, file)
+    return {"backend": p.backend, "options": p.options}
 
 
 def _horizon_factor(spec: CellSpec) -> float:

@@ -7,8 +7,6 @@ runs before anything is executed (nothing here runs a controller).
 
 from __future__ import annotations
 
-import os
-
 from mpcbench.harness.records import CellSpec, CrosscheckSpec
 from mpcbench.harness.store import schema
 from mpcbench.harness.store.provenance import package_versions
@@ -232,25 +230,23 @@ def expand(suite, versions: dict | None = None) -> tuple[list[CellSpec], list[st
 
 
 def _preset_infos(suite) -> dict:
-    """Each preset of the suite as a cell carries it: its file's text (or its fields when generated), its
-    record and that record's hash."""
+    """Each preset of the suite as a cell carries it: the text it was read from (`SolverPreset.text`; the
+    fields of a generated one), its record and that record's hash."""
     presets = {}
     for name, p in suite.presets.items():
-        src = p.source
-        if src and src != "<generated>" and os.path.isfile(src):
-            with open(src, encoding="utf-8") as fh:
-                presets[name] = {"preset_text": fh.read(), "preset_dict": None, "preset_file": src}
+        if p.text:
+            presets[name] = {"preset_text": p.text, "preset_dict": None, "preset_file": p.source}
         else:
             presets[name] = {
                 "preset_text": None,
-                "preset_file": src,
+                "preset_file": p.source,
                 "preset_dict": {
                     "name": p.name,
                     "backend": p.backend,
                     "description": p.description,
                     "options": p.options,
                     "native": p.native,
-                    "source": src,
+                    "source": p.source,
                 },
             }
         presets[name]["record"] = preset_record(p)
@@ -371,9 +367,7 @@ def _crosscheck_spec(suite, cc, ctl, M, presets, versions) -> CrosscheckSpec:
         if n in presets:
             texts[n] = {"preset_text": presets[n]["preset_text"], "preset_dict": presets[n]["preset_dict"]}
         else:  # the reference preset, when the suite does not list it
-            p = get_preset(n)
-            with open(p.source, encoding="utf-8") as fh:
-                texts[n] = {"preset_text": fh.read(), "preset_dict": None}
+            texts[n] = {"preset_text": get_preset(n).text, "preset_dict": None}
     recs = {n: presets[n]["record"] if n in presets else None for n in sorted(texts)}
     spec = {
         "suite": suite.id,

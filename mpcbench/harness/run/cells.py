@@ -76,24 +76,17 @@ def cell_condition(spec):
 
 
 def preset_from_spec(spec):
-    """The cell's SolverPreset, from the preset file text (validated when the suite was loaded)."""
-    import tomllib
+    """The cell's SolverPreset: `SolverPreset.from_text` on the preset file's text the cell carries (the
+    same parser and checks as the suite's load, so a text it refuses is refused here with the same
+    message), or `SolverPreset.from_table` on a generated preset's fields; None without a preset."""
     from mpcbench.backends.base import SolverPreset
 
     if spec.preset_dict is not None:
-        d = spec.preset_dict
-    elif spec.preset_text is not None:
-        d = tomllib.loads(spec.preset_text)
-    else:
-        return None
-    return SolverPreset(
-        d["name"],
-        d["backend"],
-        d.get("description", ""),
-        dict(d.get("options", {})),
-        dict(d.get("native", {})),
-        d.get("source", spec.preset_file or "<suite>"),
-    )
+        d = {k: v for k, v in spec.preset_dict.items() if k != "source"}
+        return SolverPreset.from_table(d, spec.preset_file or "<suite>", source=spec.preset_dict.get("source"))
+    if spec.preset_text is not None:
+        return SolverPreset.from_text(spec.preset_text, spec.preset_file or f"{spec.preset}.toml")
+    return None
 
 
 # ---- the compile cache a cell uses ---------------------------------------------------------------------

@@ -259,10 +259,8 @@ def _snapshot_inputs(store, suite, cells: list, command, cache_dir) -> None:
                 logs_seen.add(sha)
                 store.snapshot(f"logs/{sha}.csv", text)
     for name, p in suite.presets.items():
-        src = p.source
-        if src and os.path.isfile(src):
-            with open(src, encoding="utf-8") as fh:
-                store.snapshot(f"solvers/{plain_name(name)}.toml", fh.read())
+        if p.text:  # the text the preset was parsed from, not the file read again
+            store.snapshot(f"solvers/{plain_name(name)}.toml", p.text)
         else:
             store.snapshot(
                 f"solvers/{plain_name(name)}.json",

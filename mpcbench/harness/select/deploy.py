@@ -25,7 +25,6 @@ from mpcbench.harness.select.deploy_load import DEPLOYMENT_SCHEMA_VERSION as DEP
 from mpcbench.harness.select.deploy_load import DEPLOY_KEYS as DEPLOY_KEYS
 from mpcbench.harness.select.deploy_load import GP_MODEL_KEYS as GP_MODEL_KEYS
 from mpcbench.harness.select.deploy_load import JUDGED_ALONE as JUDGED_ALONE
-from mpcbench.harness.select.deploy_load import PRESET_KEYS as PRESET_KEYS
 from mpcbench.harness.select.deploy_load import SCHEMA_VERSIONS as SCHEMA_VERSIONS
 
 

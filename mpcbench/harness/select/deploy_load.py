@@ -34,7 +34,6 @@ DEPLOY_KEYS = {
 SCHEMA_VERSIONS = (1, 2, 3)
 JUDGED_ALONE = {"provenance": dict, "selection": dict, "conditions": dict, "values": list}
 GP_MODEL_KEYS = {"file", "sha256", "seed", "model_sha256", "refit", "note"}
-PRESET_KEYS = {"name", "backend", "description", "options", "native"}
 DEPLOYABLE = ("pid", "nominal-mpc", "offline-gp-mpc", "online-gp-mpc", "oracle-mpc")
 
 
@@ -103,26 +102,9 @@ def load_deployment(path) -> Deployment:
     pt = data.get("preset")
     if not isinstance(pt, dict):
         raise ProblemError(name, "preset", "the preset table", pt if pt is not None else "nothing (missing)")
-    bad = sorted(set(pt) - PRESET_KEYS)
-    if bad:
-        raise ProblemError(name, f"preset.{bad[0]}", "no such key (unknown)", pt[bad[0]])
-    for k in ("name", "backend"):
-        if not isinstance(pt.get(k), str):
-            raise ProblemError(name, f"preset.{k}", "a string", pt.get(k, "nothing (missing)"))
-    if pt["name"] != solver:
-        raise ProblemError(name, "preset.name", f"the solver's name {solver!r}", pt["name"])
-    for k in ("options", "native"):
-        if not isinstance(pt.get(k, {}), dict):
-            raise ProblemError(name, f"preset.{k}", "a table", pt[k])
-    preset = SolverPreset(
-        pt["name"],
-        pt["backend"],
-        str(pt.get("description", "")),
-        dict(pt.get("options", {})),
-        dict(pt.get("native", {})),
-        f"{name} [preset]",
+    preset = SolverPreset.from_table(
+        pt, name, name=solver, name_means="the solver's name", prefix="preset.", source=f"{name} [preset]"
     )
-    _check_preset(name, preset)
     gp = data.get("gp", {})
     if not isinstance(gp, dict):
         raise ProblemError(name, "gp", "a table of GP settings", gp)
@@ -281,21 +263,6 @@ def _check_schema_version(name: str, data: dict) -> None:
         )
     if v < 1:
         raise ProblemError(name, "schema_version", "an integer >= 1", v)
-
-
-def _check_preset(name: str, preset) -> None:
-    """The preset table checked like a preset file: its backend, every [options] entry against the
-    backend's `OPTIONS`, every [native] entry against what the solver accepts."""
-    from mpcbench.backends import BACKENDS, UNAVAILABLE
-
-    known = sorted({*BACKENDS, *UNAVAILABLE})
-    if preset.backend not in known:
-        raise ProblemError(name, "preset.backend", f"one of {', '.join(known)}", preset.backend)
-    cls = BACKENDS.get(preset.backend)
-    found = cls.preset_problems(preset) if cls is not None else []
-    if found:
-        key, expected, got = found[0]
-        raise ProblemError(name, f"preset.{key}", expected, got)
 
 
 def _check_gp_types(name: str, gp: dict) -> None:
