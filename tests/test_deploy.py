@@ -103,6 +103,7 @@ def test_malformed_deployment_is_one_line_exit_2(deployed, tmp_path, capsys):
         "unknown.toml": "surprise = 1\n" + text,
         "ctl.toml": text.replace('controller = "online-gp-mpc"', 'controller = "pid"'),
         "M.toml": text.replace("support_size = 20", 'support_size = "big"'),
+        "window.toml": text.replace("support_size = 20", "support_size = 5"),  # online: M = offline + window 5
         "name.toml": text.replace('name = "sqp-osqp"', 'name = "ipopt"'),
         "bin.toml": None,
     }
@@ -110,6 +111,7 @@ def test_malformed_deployment_is_one_line_exit_2(deployed, tmp_path, capsys):
         "unknown.toml": "surprise: expected no such key",
         "ctl.toml": "solver: expected no such key for controller pid",
         "M.toml": "support_size: expected an integer",
+        "window.toml": "support_size: expected more than gp.online_window = 5 for online-gp-mpc",
         "name.toml": "preset.name: expected",
         "bin.toml": "(file): expected UTF-8",
     }

@@ -88,7 +88,12 @@ BROKEN = [
         '"sin" / "cos"',
     ),
     ('id = "a"\n[reference]\nkind = "circle"\n[disturbance]\nframe = "earth"\n', "disturbance.frame", "one of"),
-    ('id = "a"\n[reference]\nkind = "circle"\n[gp]\nsupport_size = 500\n', "gp.support_size", "<= gp.n_samples"),
+    ('id = "a"\n[reference]\nkind = "circle"\n[gp]\nsupport_size = 500\n', "gp.support_size", "at most gp.n_samples"),
+    (  # the offline points of online GP-MPC come from the training samples (`SupportPlan`)
+        'id = "a"\n[reference]\nkind = "circle"\n[gp]\nn_samples = 30\nonline_offline = 31\n',
+        "gp.online_offline",
+        "the default M = 36 of online-gp-mpc fits (at most gp.n_samples + gp.online_window = 35",
+    ),
     (
         'id = "a"\ninitial_state = [0, 0, 0, 0, 9, 0, 0, 0]\n[reference]\nkind = "circle"\n',
         "initial_state",

@@ -21,7 +21,8 @@ from mpcbench.errors import UserError
 from mpcbench.ocp.nlp import OCP, Iterate
 from mpcbench.spec.names import CONTROLLER_NAMES, GP_CONTROLLERS  # noqa: F401  (CONTROLLER_NAMES re-exported)
 from mpcbench.control.pid import PidController
-from mpcbench.spec.problem import MAX_SUPPORT, Problem
+from mpcbench.spec.problem import Problem
+from mpcbench.spec.support import SupportPlan
 from mpcbench.model.residual import ResidualModel, fit_residual_model
 from mpcbench.model.vehicle import rk4
 
@@ -59,13 +60,13 @@ class MpcController:
         M = 0
         self.gp_model: dict | None = None  # the model record (`gp_record.model_record`) the run keeps
         if self.model == "gp":
-            if support_size is not None:  # before the (seconds-long) GP fit
-                check_support_size(problem, name, support_size)
             g = problem.gp
+            where = "--support-size" if support_size is not None else "gp (the problem's default M)"
+            plan = SupportPlan.of(g, name, support_size, where)  # checked before the (seconds-long) GP fit
             rm = residual_from_pinned(gp_model) if gp_model is not None else fit_residual_model(problem)
             self.residual = rm
+            M = plan.M
             if name == "offline-gp-mpc":
-                M = support_size or g.support_size
                 if gp_model is not None:
                     _check_pinned_size(gp_model, M, name)
                     Xs, Ys, alpha = gp_model.Xs, gp_model.Ys, gp_model.alpha  # the file's bytes, not a refit
@@ -75,10 +76,7 @@ class MpcController:
                     alpha = gp.fit_alpha(Xs, Ys, rm.hyper)
                 self.gp_params = gp.casadi_params(Xs, alpha, rm.hyper)
             else:
-                n_off = g.online_offline
-                if support_size is not None:
-                    n_off = support_size - g.online_window
-                M = n_off + g.online_window
+                n_off = plan.offline
                 if gp_model is not None:  # the online GP starts from the pinned model's offline points
                     _check_pinned_size(gp_model, n_off, name)
                     self.Xoff, self.Yoff = gp_model.Xs, gp_model.Ys
@@ -293,24 +291,11 @@ class MpcController:
         return cs.u.copy(), rec
 
 
-def check_support_size(problem: Problem, controller: str, support_size: int) -> None:
-    """UserError unless ``support_size`` (M) fits ``controller`` on ``problem``: a GP controller only,
-    1 <= M <= gp.n_samples, and for online GP-MPC M > gp.online_window (offline points + window)."""
-    g = problem.gp
-    if controller not in GP_CONTROLLERS:
-        raise UserError(f"--support-size: expected only with a GP controller, got it with {controller}")
-    if isinstance(support_size, bool) or not isinstance(support_size, int) or support_size < 1:
-        raise UserError(f"--support-size: expected an integer >= 1, got {support_size}")
-    if support_size > min(g.n_samples, MAX_SUPPORT):
-        limit = (
-            f"gp.n_samples = {g.n_samples}" if g.n_samples <= MAX_SUPPORT else f"{MAX_SUPPORT} (the documented limit)"
-        )
-        raise UserError(f"--support-size: expected at most {limit}, got {support_size}")
-    if controller == "online-gp-mpc" and support_size <= g.online_window:
-        raise UserError(
-            f"--support-size: expected more than gp.online_window = {g.online_window} for "
-            f"online-gp-mpc (M = offline points + window), got {support_size}"
-        )
+def check_support_size(problem: Problem, controller: str, support_size: int, where: str = "--support-size") -> None:
+    """UserError ``WHERE: expected ..., got ...`` unless ``support_size`` (M) fits ``controller`` on ``problem``
+    (`SupportPlan`: a GP controller only, the offline points at most gp.n_samples, M at most `MAX_SUPPORT`,
+    online GP-MPC M > gp.online_window)."""
+    SupportPlan.of(problem.gp, controller, support_size, where)
 
 
 def make_controller(

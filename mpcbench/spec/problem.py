@@ -19,6 +19,7 @@ import casadi as ca
 
 from mpcbench.errors import ProblemError
 from mpcbench.spec.strict import Table as _Table
+from mpcbench.spec.support import MAX_SUPPORT, OFFLINE, ONLINE, SupportPlan
 from mpcbench.spec.references import Disturbance, Reference
 from mpcbench.model.vehicle import Vehicle, VehicleParams, make_vehicle
 from mpcbench.spec.problem_tables import _canonical, _parse_disturbance, _parse_plant, _parse_reference
@@ -36,7 +37,6 @@ MAX_HORIZON = 200  # N
 MAX_STEPS = 1_000_000  # duration / dt
 MAX_SUBSTEPS = 1000  # sim.plant_substeps
 MAX_GP_SAMPLES = 5000  # gp.n_samples (the GP fit is O(n^3))
-MAX_SUPPORT = 500  # gp.support_size, gp.online_window (M enters every stage of the OCP)
 MAX_RESTARTS = 100  # gp.restarts
 
 
@@ -387,10 +387,11 @@ def _parse_gp(tab: _Table, nv: int, data_reader=None) -> GpSettings:
                 "(the training points are selected from the logs)",
                 g.n_samples,
             )
-    if g.support_size > g.n_samples:
-        raise tab.err("support_size", f"an integer <= gp.n_samples ({g.n_samples})", g.support_size)
-    if g.online_offline > g.n_samples:
-        raise tab.err("online_offline", f"an integer <= gp.n_samples ({g.n_samples})", g.online_offline)
+    for ctl, key in ((OFFLINE, "support_size"), (ONLINE, "online_offline")):  # each GP controller's default M
+        M = SupportPlan.default_M(g, ctl)
+        found = SupportPlan.problem(g, ctl, M)
+        if found is not None:
+            raise tab.err(key, f"a value for which the default M = {M} of {ctl} fits ({found[0]})", getattr(g, key))
     tab.finish()
     return g
 

@@ -114,8 +114,10 @@ def realtime_variants(suite) -> list[tuple]:
 
 # ---- suite -> cell specs ---------------------------------------------------------------------------
 def default_support_size(problem, controller: str) -> int:
-    g = problem.gp
-    return g.support_size if controller == "offline-gp-mpc" else g.online_offline + g.online_window
+    """The problem's own M for a GP controller (`SupportPlan.default_M`)."""
+    from mpcbench.spec.support import SupportPlan
+
+    return SupportPlan.default_M(problem.gp, controller)
 
 
 def _excluded(suite, cell: dict) -> bool:
@@ -264,14 +266,13 @@ def _entries(suite, pb, ctl: str, notes: list) -> list[tuple]:
     elif ctl not in GP_CONTROLLERS:
         entries = [(s, None) for s in suite.solvers]
     else:
+        from mpcbench.spec.support import SupportPlan
+
         entries = []
         for M in suite.support_sizes or [default_support_size(pb, ctl)]:
-            w, n = pb.gp.online_window, pb.gp.n_samples
-            if ctl == "online-gp-mpc" and M <= w:
-                notes.append(f"{pb.id}: online-gp-mpc M = {M} left out: M must exceed the online window ({w})")
-                continue
-            if (M if ctl == "offline-gp-mpc" else M - w) > n:
-                notes.append(f"{pb.id}: {ctl} M = {M} left out: more support points than gp.n_samples ({n})")
+            found = SupportPlan.problem(pb.gp, ctl, M)  # what M means and may be: one definition
+            if found is not None:
+                notes.append(f"{pb.id}: {ctl} M = {M} left out: expected {found[0]}")
                 continue
             entries += [(s, M) for s in suite.solvers]
     return entries

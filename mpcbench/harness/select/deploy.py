@@ -202,10 +202,7 @@ def build_controller(dep: Deployment, problem):
         ctl.gp_model_note, ctl.gp_model_refitted = None, False  # PID has no GP
         return pb, ctl
     if dep.support_size is not None:
-        try:
-            check_support_size(pb, dep.controller, dep.support_size)
-        except UserError as exc:
-            raise UserError(f"{dep.source}: support_size: {str(exc).split(': ', 1)[1]}") from None
+        check_support_size(pb, dep.controller, dep.support_size, f"{dep.source}: support_size")
     pinned, note = pinned_gp_model(dep, pb)
     try:
         ctl = make_controller(pb, dep.controller, dep.preset, dep.support_size, gp_model=pinned)
