@@ -9,8 +9,8 @@ from __future__ import annotations
 
 from mpcbench.errors import BackendUnavailable
 
-BACKENDS: dict = {}
-UNAVAILABLE: dict[str, str] = {}  # backend key -> reason and the pip install that fixes it
+# the registry (defined in `base`, where `SolverPreset.from_table` checks a preset's backend against it)
+from mpcbench.backends.base import BACKENDS, UNAVAILABLE  # noqa: E402
 
 from mpcbench.backends.ipopt import Ipopt  # noqa: E402  (casadi is a core dependency)
 

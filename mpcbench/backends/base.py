@@ -69,6 +69,10 @@ class StepSolution:
 
 
 PRESET_KEYS = ("name", "backend", "description", "options", "native")  # the tables of a preset file
+# The backend registry: filled by `mpcbench.backends` (its ``__init__``, which always runs before this module
+# is used), read here by `SolverPreset.from_table`.
+BACKENDS: dict = {}  # a preset's ``backend`` key -> its Backend class
+UNAVAILABLE: dict[str, str] = {}  # backend key -> reason and the pip install that fixes it
 
 
 @dataclass(frozen=True)
@@ -116,7 +120,6 @@ class SolverPreset:
         ``options`` and ``native`` tables; a known backend; every ``[options]`` entry against the backend's
         `Backend.OPTIONS` and every ``[native]`` one against `Backend.native_schema` (left unchecked where
         the solver is not installed). Errors name ``file`` and ``prefix + key``."""
-        from mpcbench.backends import BACKENDS, UNAVAILABLE
         from mpcbench.errors import ProblemError
 
         def err(key, expected, got):
