@@ -9,8 +9,8 @@ from __future__ import annotations
 
 from mpcbench.errors import BackendUnavailable
 
-BACKENDS: dict = {}
-UNAVAILABLE: dict[str, str] = {}  # backend key -> reason and the pip install that fixes it
+# the registry (defined in `base`, where `SolverPreset.from_table` checks a preset's backend against it)
+from mpcbench.backends.base import BACKENDS, UNAVAILABLE  # noqa: E402
 
 from mpcbench.backends.ipopt import Ipopt  # noqa: E402  (casadi is a core dependency)
 
@@ -35,6 +35,17 @@ try:
     BACKENDS["cvxpy"] = CvxpyQp
 except ImportError as exc:  # pragma: no cover
     UNAVAILABLE["cvxpy"] = f"{exc} (pip install 'mpcbench[cvxpy]')"
+
+
+def install_names() -> tuple[str, ...]:
+    """The pip distributions the solvers come from, each once, in registry order: casadi (IPOPT, FATROP,
+    HPIPM's plugin), every native QP solver of `qp.REGISTRY`, qpsolvers, cvxpy. Their versions enter
+    ``machine.json`` and every config hash (`mpcbench.harness.store.provenance.version_packages`), so a
+    QP solver added to the registry is versioned without a second list. The acados peer records its own."""
+    from mpcbench.backends import qp
+    from mpcbench.backends.cvxpy_qp import CvxpyAdapter
+
+    return tuple(dict.fromkeys(["casadi", *(cls.PIP for cls in qp.REGISTRY), qp.qpsolvers.PIP, CvxpyAdapter.PIP]))
 
 
 def availability(preset) -> tuple[bool, str | None]:
