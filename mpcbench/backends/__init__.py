@@ -21,6 +21,9 @@ BACKENDS["fatrop"] = Fatrop
 from mpcbench.backends.acados import Acados  # noqa: E402  (the peer: its own venv, driven over a pipe)
 
 BACKENDS["acados"] = Acados
+from mpcbench.backends.exported import Exported  # noqa: E402  (a project of `mpcbench export`: a whole controller)
+
+BACKENDS["exported"] = Exported
 
 try:
     from mpcbench.backends.sqp import Sqp  # noqa: E402

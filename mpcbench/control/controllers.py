@@ -321,6 +321,10 @@ def make_controller(
     online_refit: str | None = None,
     gp_model=None,
 ):
+    if preset is not None and preset.backend == "exported":  # a project of `mpcbench export`, run through ctypes
+        from mpcbench.control.exported import ExportedController
+
+        return ExportedController.from_preset(problem, name, preset, support_size)
     if name == "pid":
         return PidController(problem)
     if name not in MPC_MODEL:

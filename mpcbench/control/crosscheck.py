@@ -234,6 +234,9 @@ def crosscheck(
         if not ok:
             out["backends"][name] = {"passed": None, "reason": why}
             continue
+        if preset.backend == "exported":  # a whole controller: its closed loop, beside its Python twin's
+            out["backends"][name] = exported_entry(problem, controller, support_size, preset, ref_res)
+            continue
         entry = replay(ctl, preset, recorded)
         entry["du0_limit_N"] = lim
         entry["mode"] = "rti" if is_rti(preset) else "converged"
@@ -252,6 +255,90 @@ def crosscheck(
         out["backends"][name] = entry
     out["qp_agreement"] = qp_agreement(ctl, recorded, tol)
     return judge(out, tol)
+
+
+def python_twin(problem: Problem, controller: str, preset, support_size=None) -> MpcController:
+    """The Python controller of the deployment an exported project (``preset``: ``backend = "exported"``) was
+    written from: the deployment's preset and its pinned GP model (the file's bytes checked against the
+    SHA-256 the export recorded), both read from the project's export.json, on ``problem``."""
+    from mpcbench.backends.base import SolverPreset
+    from mpcbench.backends.exported import MANIFEST, project_dir, read_manifest
+    from mpcbench.control.controllers import gp_output_names
+    from mpcbench.model import gp_record
+
+    d = project_dir(preset)
+    man, bad = read_manifest(d)
+    if bad:
+        raise UserError(f"{preset.source}: {bad[0]}: expected {bad[1]}, got {bad[2]}")
+    assert man is not None
+    p = man["preset"]
+    twin_preset = SolverPreset(
+        p["name"], p["backend"], p.get("description", ""), p["options"], p["native"], f"{d / MANIFEST}: preset"
+    )
+    pm = None
+    if man.get("gp_model_file"):
+        veh = problem.vehicle
+        f = man["gp_model_file"]
+        pm = gp_record.load_pinned(
+            f["path"], f["sha256"], n_in=len(veh.gp_input_names), n_out=len(gp_output_names(veh))
+        )
+    return MpcController(problem, controller, twin_preset, support_size, gp_model=pm)
+
+
+def exported_entry(problem: Problem, controller: str, support_size, preset, ref_res: dict) -> dict:
+    """The cross-check of an exported controller: its closed loop through ctypes (judged as an RTI preset's,
+    against the reference) and the closed loop of its Python twin (`python_twin`) on the same problem, whose
+    position RMSE it must equal within `exported.TOLERANCE_M` (online GP-MPC: reported, not judged; its loop
+    amplifies the rounding of alpha's refit, docs/export.md)."""
+    from mpcbench.control.exported import TOLERANCE_M, ExportedController
+
+    ctl = ExportedController.from_preset(problem, controller, preset, support_size)
+    try:
+        log = simulate(problem, ctl)
+        res = summarize(problem, ctl, log, 0.0)
+    finally:
+        ctl.close()
+    twin = python_twin(problem, controller, preset, support_size)
+    try:
+        tlog = simulate(problem, twin)
+        tres = summarize(problem, twin, tlog, 0.0)
+    finally:
+        twin.backend.close()
+    diff = abs(res["metrics"]["pos_rmse"] - tres["metrics"]["pos_rmse"])
+    return {
+        "mode": "exported",
+        "statuses": res["statuses"],
+        "failed_samples": 0,
+        "closed_loop": {
+            "pos_rmse": res["metrics"]["pos_rmse"],
+            "reference_pos_rmse": ref_res["metrics"]["pos_rmse"],
+            "yaw_rmse": res["metrics"]["yaw_rmse"],
+            "reference_yaw_rmse": ref_res["metrics"]["yaw_rmse"],
+            "failures": res["failures"],
+            "statuses": res["statuses"],
+            "solve_time_ms": res["solve_time_ms"],
+        },
+        "twin": {
+            "preset": twin.preset.name,
+            "pos_rmse": tres["metrics"]["pos_rmse"],
+            "pos_rmse_diff_m": diff,
+            "max_du_N": float(np.max(np.abs(log.U - tlog.U))),
+            "tolerance_m": None if controller == "online-gp-mpc" else TOLERANCE_M,
+            "solve_time_ms": tres["solve_time_ms"],
+        },
+    }
+
+
+def _judge_exported(b: dict, band: dict) -> list[str]:
+    """An exported controller: the RTI rule on its closed loop, and its twin's position RMSE (where bounded)."""
+    fails = _judge_rti(b, band)
+    tw = b["twin"]
+    if tw["tolerance_m"] is not None and not tw["pos_rmse_diff_m"] <= tw["tolerance_m"]:
+        fails.append(
+            f"closed-loop pos RMSE {b['closed_loop']['pos_rmse']:.9g} m differs from its Python twin's "
+            f"({tw['preset']}, {tw['pos_rmse']:.9g} m) by {tw['pos_rmse_diff_m']:.2e} m > {tw['tolerance_m']:.0e} m"
+        )
+    return fails
 
 
 def rti_band(record: dict, tol: CrossTolerance) -> dict:
@@ -317,6 +404,13 @@ def _notes(b: dict) -> list[str]:
     notes = []
     if b["statuses"].get("inaccurate"):
         notes.append(f"{b['statuses']['inaccurate']} of {sum(b['statuses'].values())} replayed samples inaccurate")
+    tw = b.get("twin")
+    if tw:
+        notes.append(
+            f"Python twin {tw['preset']}: pos RMSE {tw['pos_rmse']:.9g} m, |diff| {tw['pos_rmse_diff_m']:.1e} m, "
+            f"max |du| {tw['max_du_N']:.1e} N"
+            + ("" if tw["tolerance_m"] is not None else " (online GP-MPC: not judged, docs/export.md)")
+        )
     cl = b.get("closed_loop")
     if cl and b["mode"] == "converged" and cl["failures"]:
         notes.append(
@@ -339,7 +433,10 @@ def judge(record: dict, tol: CrossTolerance | None = None) -> dict:
         if b.get("mode") is None:  # unavailable: skipped, its reason is the install hint
             b.update(verdict="skipped", passed=None)
             continue
-        fails = _judge_rti(b, band) if b["mode"] == "rti" else _judge_converged(b, tol)
+        if b["mode"] == "exported":
+            fails = _judge_exported(b, band)
+        else:
+            fails = _judge_rti(b, band) if b["mode"] == "rti" else _judge_converged(b, tol)
         b.update(verdict="fail" if fails else "pass", passed=not fails, reason="; ".join(fails), notes=_notes(b))
         if fails:
             failed.append(f"{name}: {b['reason']}")

@@ -10,7 +10,11 @@ from pathlib import Path
 
 import numpy as np
 
-LIBRARY = "libmpcb.so"  # `make shared` in the exported project
+from mpcbench.backends.base import STATUSES, SolverPreset
+from mpcbench.backends.exported import LIBRARY, Exported, project_dir, read_manifest
+from mpcbench.errors import UserError
+
+TOLERANCE_M = 1e-9  # [m] |pos_rmse(C) - pos_rmse(Python)| of an export and its Python twin (no online model)
 STATUS = {0: "optimal", 1: "fallback", -1: "bad argument", -2: "not finite", -3: "the online GP's refit failed"}
 
 
@@ -18,9 +22,14 @@ class ExportedController:
     """The C controller of an exported project directory (its ``libmpcb.so``, built with ``make shared``)."""
 
     solver = None
+    preset: SolverPreset | None = None  # the bench preset it was built from (`from_preset`); None: from a directory
+    backend: Exported | None = None  # that preset's `Exported` record (versions, compile info), None likewise
+    support_size = None
+    gp_model = None  # the model is compiled in (export.json: gp_model, gp_model_file)
 
     def __init__(self, project, problem, name: str | None = None):
         self.problem = problem
+        self.manifest, _ = read_manifest(Path(project).resolve())
         path = Path(project) / LIBRARY
         self.lib = lib = ctypes.CDLL(str(path.resolve()))
         dp = ctypes.POINTER(ctypes.c_double)
@@ -30,6 +39,7 @@ class ExportedController:
         lib.mpcb_observe_applied.argtypes = [ctypes.c_void_p, dp, dp, dp]
         lib.mpcb_reset.argtypes = [ctypes.c_void_p]
         lib.mpcb_destroy.argtypes = [ctypes.c_void_p]
+        lib.mpcb_solver_status.argtypes = [ctypes.c_void_p]
         lib.mpcb_dt.restype = ctypes.c_double
         lib.mpcb_describe.restype = ctypes.c_char_p
         self.nx, self.nu = lib.mpcb_nx(), lib.mpcb_nu()
@@ -58,7 +68,37 @@ class ExportedController:
         s = self.lib.mpcb_step(self._c, float(t), self._xp, self._up)
         if s < 0:
             raise ValueError(f"mpcb_step: {STATUS.get(s, s)} at t = {t}")
-        return self._u.copy(), {"status": "ok" if s == 0 else "fallback", "fallback": s != 0}
+        if self.name == "pid":
+            return self._u.copy(), {"status": "ok", "fallback": False}
+        q = self.lib.mpcb_solver_status(self._c)  # the C step's status, indexing STATUSES (as the Python C step)
+        return self._u.copy(), {
+            "status": STATUSES[q] if 0 <= q < len(STATUSES) else "numerical_error",
+            "fallback": s != 0,
+        }
+
+    @classmethod
+    def from_preset(cls, problem, name: str, preset, support_size=None):
+        """The controller of a preset ``backend = "exported"`` for ``name`` on ``problem``; `UserError` unless
+        the project was exported for that controller, problem and support size M."""
+        d = project_dir(preset)
+        man, bad = read_manifest(d)
+        if bad:
+            raise UserError(f"{preset.source}: {bad[0]}: expected {bad[1]}, got {bad[2]}")
+        assert man is not None
+        want: dict = {"controller": name, "problem": problem.id}
+        if support_size is not None:
+            want["support_size"] = support_size
+        for k, v in want.items():
+            if man.get(k) != v:
+                raise UserError(
+                    f"{preset.source}: options.project: expected an export of {name} on {problem.id}"
+                    + (f" (M = {support_size})" if support_size is not None else "")
+                    + f", got {k} = {man.get(k)!r} ({d})"
+                )
+        ctl = cls(d, problem, name=name)
+        ctl.preset, ctl.support_size = preset, man.get("support_size")
+        ctl.backend = Exported(None, preset)  # type: ignore[arg-type]  # no OCP: the records only
+        return ctl
 
     def observe(self, x_k, u_k, x_next):
         """The sample (x_k, u_k, x_next) (`mpcb_observe_applied`): the online GP's window update, its time [s]
@@ -75,7 +115,16 @@ class ExportedController:
         self.lib.mpcb_reset(self._c)
 
     def settings(self) -> dict:
-        return {"exported": self.description}
+        m = self.manifest or {}
+        return {
+            "exported": self.description,
+            **(
+                {"solver": self.preset.name, **self.backend.settings()}
+                if self.preset is not None and self.backend is not None
+                else {}
+            ),
+            "export": {k: m.get(k) for k in ("deployment", "deployment_sha256", "solver", "gp_model", "cflags")},
+        }
 
     def close(self):
         if self._c:

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-TOLERANCE_M = 1e-9  # [m] |pos_rmse(C) - pos_rmse(Python)|, controllers without an online model
+from mpcbench.control.exported import TOLERANCE_M as TOLERANCE_M  # [m], controllers without an online model
 
 
 def online_tolerance_m(problem) -> tuple[float, str]:

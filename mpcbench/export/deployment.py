@@ -11,6 +11,7 @@ import tempfile
 from pathlib import Path
 
 from mpcbench.errors import UserError
+from mpcbench.spec.names import GP_CONTROLLERS
 from mpcbench.export.project import (
     DEFAULT_CC,
     DEFAULT_CFLAGS,
@@ -94,13 +95,29 @@ def export_deployment(
     proj.add("CMakeLists.txt", fill(template("CMakeLists.txt"), values))
     proj.add("cmake/aarch64-linux-gnu.cmake", template("cmake/aarch64-linux-gnu.cmake"))
     dep_bytes = Path(dep.source).read_bytes()
+    from mpcbench.backends.exported import FORMAT
+
     manifest = {
-        "format": "mpcbench-export-1",
+        "format": FORMAT,
         "deployment": str(Path(dep.source).resolve()),
         "deployment_sha256": hashlib.sha256(dep_bytes).hexdigest(),
         "controller": dep.controller,
         "solver": dep.solver,
         "support_size": dep.support_size,
+        # what a bench cell of this project checks and its Python twin is built from (docs/export.md)
+        "preset": None
+        if dep.preset is None
+        else {
+            "name": dep.preset.name,
+            "backend": dep.preset.backend,
+            "description": dep.preset.description,
+            "options": dict(dep.preset.options),
+            "native": dict(dep.preset.native),
+        },
+        "gp_seed": (dep.gp or {}).get("seed") if dep.controller in GP_CONTROLLERS else None,
+        "overrides": dict(dep.overrides),
+        "horizon": pb.horizon,
+        "gp_model_file": _model_file(dep),
         "problem": pb.id,
         "problem_source": pb.source,
         "problem_sha256": pb.sha256,
@@ -120,6 +137,14 @@ def export_deployment(
     proj.add(MANIFEST, json.dumps(manifest, indent=2, sort_keys=True) + "\n")
     _write_all(out, proj.files)
     return manifest
+
+
+def _model_file(dep) -> dict | None:
+    """The pinned model file (absolute path, its SHA-256) of a GP deployment, None otherwise."""
+    t = dep.gp_model
+    if dep.controller not in GP_CONTROLLERS or not t or t.get("refit") or not t.get("file"):
+        return None
+    return {"path": str((Path(dep.source).parent / t["file"]).resolve()), "sha256": t["sha256"]}
 
 
 def _write_all(out: Path, files: dict) -> None:

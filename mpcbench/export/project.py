@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 
+from mpcbench.backends.exported import MANIFEST as MANIFEST  # the manifest's name (one definition)
 from mpcbench.errors import UserError
 
 DEFAULT_CC = "cc"
@@ -16,7 +17,6 @@ DEFAULT_CC = "cc"
 # so the C arithmetic rounds as numpy's does and the replay can hold 1e-9 N
 DEFAULT_CFLAGS = "-O2 -ffp-contract=off -Wall"
 VECTORS = "vectors.csv"
-MANIFEST = "export.json"
 TOLERANCE_N = 1e-9  # the replay's bound on max |du| [N]
 # online-gp-mpc: its alpha = K^-1 y is refitted every step, and any two refits of the same posterior differ by
 # rounding amplified by K's conditioning, by a problem-dependent amount (docs/export.md). Its bound is measured

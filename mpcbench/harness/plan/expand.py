@@ -27,9 +27,16 @@ def _problem_record(problem) -> dict:
 
 
 def preset_record(preset) -> dict | None:
+    """The preset as its cells' hash covers it; an exported controller's (``backend = "exported"``) also the
+    SHA-256 of its project's manifest, which holds every file's: exporting again reruns its cells."""
     if preset is None:
         return None
-    return {"name": preset.name, "backend": preset.backend, "options": preset.options, "native": preset.native}
+    rec = {"name": preset.name, "backend": preset.backend, "options": preset.options, "native": preset.native}
+    if preset.backend == "exported":
+        from mpcbench.backends.exported import manifest_sha256
+
+        rec["export_sha256"] = manifest_sha256(preset)
+    return rec
 
 
 # How a cell is measured changes what its row means (timing in isolation or not, the core budget,
@@ -185,6 +192,8 @@ def expand(suite, versions: dict | None = None) -> tuple[list[CellSpec], list[st
                             continue  # the GP seed changes nothing without a GP: measured at the first one
                         entries = _entries(suite, pb, ctl, notes)
                         for preset, M in entries:
+                            if not _exported_fits(suite, preset, pb, ctl, M, gs, combo, notes):
+                                continue
                             pr = presets[preset] if preset else None
                             cell = {
                                 "suite": suite.id,
@@ -237,7 +246,9 @@ def _preset_infos(suite) -> dict:
     presets = {}
     for name, p in suite.presets.items():
         src = p.source
-        if src and src != "<generated>" and os.path.isfile(src):
+        if p.backend == "exported":  # its project's path made absolute: the cell's preset text is read elsewhere
+            presets[name] = {"preset_text": _exported_text(p), "preset_dict": None, "preset_file": src}
+        elif src and src != "<generated>" and os.path.isfile(src):
             with open(src, encoding="utf-8") as fh:
                 presets[name] = {"preset_text": fh.read(), "preset_dict": None, "preset_file": src}
         else:
@@ -256,6 +267,44 @@ def _preset_infos(suite) -> dict:
         presets[name]["record"] = preset_record(p)
         presets[name]["hash"] = schema.short_hash(presets[name]["record"])
     return presets
+
+
+def _exported_text(p) -> str:
+    """An exported controller's preset file, its ``options.project`` absolute (`backends.exported.project_dir`)."""
+    import tomlkit
+
+    from mpcbench.backends.exported import project_dir
+
+    doc = {"name": p.name, "backend": p.backend, "description": p.description}
+    doc["options"] = dict(p.options, project=str(project_dir(p)))
+    return tomlkit.dumps(doc)
+
+
+def _exported_fits(suite, preset: str, pb, ctl: str, M, gp_seed, combo: dict, notes: list) -> bool:
+    """Whether an exported controller's preset runs in this cell: only for the controller, problem, M, GP seed,
+    horizon and overrides it was exported with (they are compiled into the library; a ``duration`` override,
+    the length of the run, is not); a cell left out is said in ``notes``. True for every other preset."""
+    p = suite.presets.get(preset) if preset else None
+    if p is None or p.backend != "exported":
+        return True
+    from mpcbench.backends.exported import project_dir, read_manifest
+
+    man, _ = read_manifest(project_dir(p))  # validated when the preset was loaded
+    man = man or {}
+    cell = {"controller": ctl, "problem": pb.id, "support_size": M, "horizon": pb.horizon}
+    if man.get("gp_seed") is not None:
+        cell["gp_seed"] = gp_seed
+    ov = {k: v for k, v in combo.items() if k not in ("duration", "N", "horizon")}
+    cell["overrides"] = ov
+    want = dict(man, overrides={k: v for k, v in (man.get("overrides") or {}).items() if k != "duration"})
+    for k, v in cell.items():
+        if want.get(k) != v:
+            notes.append(
+                f"{pb.id}: {ctl} / {preset} left out at {k} = {v!r}: its project {project_dir(p)} was exported "
+                f"with {k} = {want.get(k)!r} (the configuration is compiled in)"
+            )
+            return False
+    return True
 
 
 def _entries(suite, pb, ctl: str, notes: list) -> list[tuple]:
