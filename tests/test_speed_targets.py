@@ -461,3 +461,51 @@ def test_a_cell_records_compile_info_and_the_warm_setup(tmp_path, monkeypatch):
     assert r["split_prepare_ms"] > 0 and r["split_feedback_ms"] > 0  # RTI reports its split
     assert r["peer_solve_ms_median"] is None  # not an acados row
     assert out.result["harness"]["cell"]["run_order"] == 0 and out.result["harness"]["cell"]["repeat"] == 0
+
+
+def test_exported_library_beside_the_python_driven_step_and_acados(tmp_path):
+    """An exported controller's rows (preset exported-*) are shown beside rti-daqp's whole step and the admitted
+    acados RTI variant's time_tot, paired per repeat (hand-computed); a compared preset without rows says why;
+    the targets do not change (exported-* is not an rti-* candidate)."""
+    rows = speed_rows()
+    for r in range(REPS):
+        rows.append(
+            row(
+                "lemniscate",
+                "offline-gp-mpc",
+                "exported-offline",
+                20,
+                repeat=r,
+                overrides="{}",
+                run_id=RUN1,
+                solve_time_ms_median=0.15,
+                cycle_ms_median=0.15,
+                started_at=_t(2000 + r),
+            )
+        )
+    xc = speed_xc() + [xc_row(preset="exported-offline", verdict="pass", run_id=RUN1)]
+    res = sp.speed_targets(rows, xc)
+    assert [t.verdict for t in res["targets"]] == [
+        t.verdict for t in sp.speed_targets(speed_rows(), speed_xc())["targets"]
+    ]
+    got = {(b.other, b.what): b for b in res["exported"]}
+    assert set(got) == {
+        ("rti-daqp-c", "whole step"),
+        ("rti-daqp", "whole step"),
+        ("acados-rti-speed", "acados time_tot"),
+    }
+    # per repeat 0.15 / (0.30 + 0.01 r): the median of the ten ratios is (0.15 / 0.34 + 0.15 / 0.35) / 2
+    d = got[("rti-daqp", "whole step")]
+    assert d.step_ms == 0.15 and d.stats.median == pytest.approx((0.15 / 0.34 + 0.15 / 0.35) / 2)
+    assert got[("acados-rti-speed", "acados time_tot")].stats.median == pytest.approx(0.6)  # 0.15 / 0.25
+    assert (
+        got[("rti-daqp-c", "whole step")].stats is None
+        and "no rti-daqp-c row at N = 5" in got[("rti-daqp-c", "whole step")].why
+    )
+    st = write_store(tmp_path / "s", rows, crosschecks=xc, presets=("ipopt", "rti-daqp"))
+    assert main(["report", str(st)]) == 0
+    md = (st / "report.md").read_text()
+    sec = md[md.index("## Speed targets") : md.index("## Reliability")]
+    assert "The exported library (`mpcbench export`" in sec
+    assert "| exported-offline | 5 | 10/10 | 0.150 ms | acados-rti-speed | acados time_tot | 0.250 ms | 0.60x |" in sec
+    assert "| exported-offline | 5 | 10/10 | 0.150 ms | rti-daqp | whole step | 0.345 ms | 0.43x |" in sec

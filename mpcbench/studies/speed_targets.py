@@ -322,6 +322,60 @@ def ipopt_ladder(views: list[RunView]) -> Ladder | None:
     return None
 
 
+# ---- the exported library beside the presets (not a target: the deployed artefact's own time) -------------
+PYTHON_DRIVEN = ("rti-daqp-c", "rti-daqp")  # the Python-driven steps an exported library is shown beside
+
+
+@dataclass
+class Beside:
+    """One exported library's whole step (through ctypes) beside one compared time, paired per repeat."""
+
+    preset: str  # the exported controller's preset (`backends.exported.PREFIX`*)
+    N: int
+    done: str  # "finished/all" rows of the exported preset
+    step_ms: float | None  # median over repeats of its solve_time_ms_median [ms]
+    other: str  # the compared preset
+    what: str  # what the compared time is ("whole step", "acados time_tot")
+    other_ms: float | None = None
+    stats: Paired | None = None  # exported / other, per repeat
+    why: str = ""  # why there is no ratio
+
+
+def exported_beside(v: RunView, xc: dict) -> list[Beside]:
+    """Every exported library's row of run ``v`` (presets named `backends.exported.PREFIX`*) beside the
+    Python-driven C step and DAQP step (`PYTHON_DRIVEN`) and the fastest admitted acados RTI variant's own
+    ``time_tot`` (as the RTI targets admit it) at the same N, each a ratio paired per repeat."""
+    from mpcbench.backends.exported import PREFIX
+
+    out: list[Beside] = []
+    for N in sorted({n for _, n in v.cfg if n is not None}):
+        for s in [x for x in v.solvers(N) if x.startswith(PREFIX)]:
+            g = v.rows(s, N)
+            fin = [r for r in g if r.get("run_status") == "done"]
+            try:
+                med = v.median(s, N, "solve_time_ms_median")
+            except NotMeasured as exc:
+                out.append(Beside(s, N, f"{len(fin)}/{len(g)}", None, "-", "-", why=str(exc)))
+                continue
+            comps = [(b, "whole step", "solve_time_ms_median") for b in PYTHON_DRIVEN]
+            try:
+                a, _ = v.fastest(
+                    ACADOS_RTI, N, "peer_solve_ms_median", peer=True, admit=_admit(xc, N, ("pass", "reported"))
+                )
+                comps.append((a, "acados time_tot", "peer_solve_ms_median"))
+            except NotMeasured as exc:
+                out.append(Beside(s, N, f"{len(fin)}/{len(g)}", med, f"{ACADOS_RTI}*", "acados time_tot", why=str(exc)))
+            for b, what, col in comps:
+                row = Beside(s, N, f"{len(fin)}/{len(g)}", med, b, what)
+                try:
+                    row.other_ms = v.median(b, N, col)
+                    row.stats = paired_ratio(v.done(s, N), v.done(b, N), "solve_time_ms_median", col)
+                except (NotMeasured, NotPaired) as exc:
+                    row.why = str(exc)
+                out.append(row)
+    return out
+
+
 def relevant(rows: list[dict]) -> list[dict]:
     """The rows of the targets' configuration (offline GP-MPC on lemniscate at M = 20; overrides: duration,
     horizon)."""
@@ -344,7 +398,7 @@ def speed_targets(rows: list[dict], crosschecks: list[dict]) -> dict | None:
 
     Returns {"runs": run ids, latest first, "run_facts": {run_id: text}, "targets": [Target] in `TARGETS`
     order (each from the latest run that gives it), "ladder": `Ladder` | None, "views": [RunView],
-    "verdicts": {(preset, N): cross-check row}}."""
+    "verdicts": {(preset, N): cross-check row}, "exported": [Beside] of the latest run (`exported_beside`)}."""
     rel = relevant(rows)
     if not rel:
         return None
@@ -386,6 +440,7 @@ def speed_targets(rows: list[dict], crosschecks: list[dict]) -> dict | None:
         "runs": runs,
         "run_facts": facts,
         "targets": out,
+        "exported": exported_beside(views[0], xc),
         "ladder": ipopt_ladder(views),
         "views": views,
         "verdicts": xc,

@@ -48,6 +48,7 @@ def section_speed_targets(ctx) -> list[str]:
     if res["ladder"] is not None:
         out += _ladder_table(res["ladder"])
     out += _times_table(res)
+    out += _exported_table(res)
     groups = _config_groups(ctx)
     out += _compiled_table(groups)
     out += _fit_note(ctx, groups)
@@ -199,6 +200,29 @@ def _times_table(res) -> list[str]:
                 tr,
             )
     return out
+
+
+def _exported_table(res) -> list[str]:
+    """The exported libraries (`speed_targets.exported_beside`) beside the Python-driven step and acados."""
+    rows = []
+    for b in res.get("exported") or []:
+        xc = (res["verdicts"].get((b.preset, b.N)) or {}).get("verdict") or "-"
+        rows.append(
+            [b.preset, b.N, b.done, _ms_text(b.step_ms), b.other, b.what, _ms_text(b.other_ms)]
+            + (_paired_cells(b.stats) if b.stats is not None else [f"- ({b.why})" if b.why else "-", "-", "-", "-"])
+            + [xc]
+        )
+    if not rows:
+        return []
+    return titled_table(
+        f'The exported library (`mpcbench export`, a preset `backend = "exported"`: the deployed C controller '
+        f"driven through ctypes, x_k in, u_k out) beside the Python-driven steps and acados' own time_tot (run "
+        f"{res['runs'][0]}; ratio = exported / compared, paired per repeat; cross-check = the exported preset's, "
+        "against its Python twin and the reference; not a target):",
+        ["exported preset", "N", "done", "whole step", "compared with", "compared time", "its median", "ratio"]
+        + ["range", "95 % interval", "repeats", "cross-check"],
+        rows,
+    )
 
 
 def _config_groups(ctx) -> dict:
