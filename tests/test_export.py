@@ -116,6 +116,8 @@ def test_refuses_the_online_gp_on_a_preset_without_a_c_step(tmp_path, capsys):
     err = _refused(capsys, tmp_path, online_deployment(tmp_path, solver="rti-proxqp"))
     assert "solver: expected a preset with a generated C step" in err and "got rti-proxqp" in err
     assert "online-gp-mpc on rti-daqp or rti-daqp-c" in err  # what would export
+    err = _refused(capsys, tmp_path, online_deployment(tmp_path, solver="rti-hpipm", name="online-hpipm"))
+    assert "got rti-hpipm for online-gp-mpc" in err and "DAQP only" in err
 
 
 def test_refuses_a_model_whose_checksum_does_not_match(tmp_path, capsys):
@@ -134,8 +136,8 @@ def test_refuses_a_model_whose_checksum_does_not_match(tmp_path, capsys):
     dep.write_text(text[:i] + "0" * 64 + text[i + 64 :])
     err = _refused(capsys, other, dep)
     assert "gp_model.model_sha256: expected the checksum of" in err and "0" * 64 in err
-    err = _refused(capsys, tmp_path, _variant(tmp_path, "hpipm", solver="rti-hpipm", controller="offline-gp-mpc"))
-    assert "got rti-hpipm" in err and "DAQP" in err
+    err = _refused(capsys, tmp_path, _variant(tmp_path, "osqp", solver="rti-osqp", controller="offline-gp-mpc"))
+    assert "got rti-osqp" in err and "DAQP or HPIPM" in err
 
 
 def test_refuses_an_existing_non_empty_out(tmp_path, capsys):

@@ -96,7 +96,7 @@ NATIVE_CASES = [
     (IPOPT + "[native]\nmax_iter = 2.5\n", "", "native.max_iter", "an integer >= 0"),
     (CVXPY + "[native]\neps_abss = 1e-6\n", "OSQP", "native.eps_abss", "did you mean 'eps_abs'?"),
     (CVXPY, "GUROBI", "options.qp_solver", "one of 'OSQP', 'CLARABEL'"),
-    (SQP.replace('"sqp"\n[', '"turbo"\n['), "osqp", "backend", "one of acados, cvxpy, fatrop, ipopt, sqp"),
+    (SQP.replace('"sqp"\n[', '"turbo"\n['), "osqp", "backend", "one of acados, cvxpy, exported, fatrop, ipopt, sqp"),
     (SQP + 'route = "native"\n', "highs", "options.qp_solver", "route = 'qpsolvers'"),
 ]
 

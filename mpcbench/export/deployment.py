@@ -90,6 +90,17 @@ def export_deployment(
             for f, v in proj.per_file.items()
         ),
         "CMAKE_LIBS": proj.cmake_libs,
+        "MAKE_VARS": (
+            f"# HPIPM and BLASFEO (BSD-2-Clause), linked from CasADi's wheel where this project was exported\n"
+            f"HPIPM_DIR = {proj.hpipm_dir}\n"
+            if proj.hpipm_dir
+            else ""
+        ),
+        "CMAKE_VARS": (
+            f'set(HPIPM_DIR "{proj.hpipm_dir}" CACHE PATH "libhpipm.so, libblasfeo.so and include/ (CasADi\'s wheel)")\n'
+            if proj.hpipm_dir
+            else ""
+        ),
     }
     proj.add("Makefile", fill(template("Makefile"), values))
     proj.add("CMakeLists.txt", fill(template("CMakeLists.txt"), values))

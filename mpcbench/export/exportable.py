@@ -22,12 +22,10 @@ def c_step_presets() -> tuple[str, ...]:
 
 def _would_export() -> str:
     names = c_step_presets()
-    mpc = (
-        f"nominal-mpc, offline-gp-mpc or online-gp-mpc on {' or '.join(names)}"
-        if names
-        else "no MPC preset in this version"
-    )
-    return f"pid, or {mpc}"
+    if not names:
+        return "pid, or no MPC preset in this version"
+    daqp = [n for n in names if "hpipm" not in n]
+    return f"pid, nominal-mpc or offline-gp-mpc on {' or '.join(names)}, or online-gp-mpc on {' or '.join(daqp)}"
 
 
 def _why_not_preset(preset) -> str:
@@ -43,8 +41,11 @@ def _why_not_preset(preset) -> str:
     if b == "sqp" and o.get("mode", "sqp") != "rti":
         return f'mode {o.get("mode", "sqp")!r}: only the real-time iteration (mode = "rti") has a generated C step'
     if b == "sqp":
+        if o.get("qp_solver") == "hpipm":
+            return "HPIPM through CasADi's conic('hpipm') (interface = 'casadi'): the exported step calls HPIPM's C API"
         return (
-            f"QP solver {o.get('qp_solver')!r}: the generated C step calls DAQP through its C API (no other QP solver)"
+            f"QP solver {o.get('qp_solver')!r}: the generated C step calls DAQP or HPIPM through their C APIs "
+            "(no other QP solver)"
         )
     return f"backend {b!r} has no generated C step"
 
@@ -62,10 +63,15 @@ def check_exportable(dep) -> None:
         )
     if dep.controller == "pid":
         return
-    from mpcbench.export.mpc import has_c_step
+    from mpcbench.export.mpc import HPIPM_CONTROLLERS, has_c_step, is_hpipm
 
     if not c_step_presets() or not has_c_step(dep.preset):
         raise UserError(
             f"{dep.source}: solver: expected a preset with a generated C step ({_would_export()}), got "
             f"{dep.solver}: {_why_not_preset(dep.preset)}"
+        )
+    if is_hpipm(dep.preset) and dep.controller not in HPIPM_CONTROLLERS:
+        raise UserError(
+            f"{dep.source}: solver: expected a preset with a generated C step ({_would_export()}), got "
+            f"{dep.solver} for {dep.controller}: the online GP's export runs on DAQP only in this version"
         )

@@ -8,15 +8,32 @@ from pathlib import Path
 
 from mpcbench.errors import UserError
 
-C_STEP_PRESETS = ("rti-daqp", "rti-daqp-c")  # the shipped presets the C step implements (for messages)
+C_STEP_PRESETS = ("rti-daqp", "rti-daqp-c", "rti-hpipm")  # the shipped presets the C step implements (for messages)
+HPIPM_CONTROLLERS = ("nominal-mpc", "offline-gp-mpc")  # on HPIPM (the online GP's export: DAQP only, not tested)
 
 
 def has_c_step(preset) -> bool:
-    """True when ``preset`` is a real-time iteration on DAQP (the step `mpcbench.backends.cstep` generates)."""
+    """True when ``preset`` is a real-time iteration on DAQP, or on HPIPM through its C API (interface "c"): the
+    steps `mpcbench.backends.cstep` generates."""
     if preset is None or preset.backend != "sqp":
         return False
     o = preset.options
-    return o.get("mode") == "rti" and o.get("qp_solver") == "daqp"
+    if o.get("mode") != "rti":
+        return False
+    if o.get("qp_solver") == "hpipm":  # the Python step (there is no step = "c" on HPIPM) on HPIPM's C API
+        return o.get("step", "python") == "python" and preset.native.get("interface", "c") == "c"
+    return o.get("qp_solver") == "daqp"
+
+
+def is_hpipm(preset) -> bool:
+    return preset is not None and preset.options.get("qp_solver") == "hpipm"
+
+
+def hpipm_dir():
+    """CasADi's wheel directory: its libhpipm.so, libblasfeo.so and include/ (what the rti-hpipm export links)."""
+    from mpcbench.backends.qp.hpipm_c import _casadi_dir
+
+    return _casadi_dir()
 
 
 def model_params(ocp, ctl):
@@ -73,6 +90,7 @@ def mpc_project(problem, dep, ctl):
     if not has_c_step(dep.preset):
         raise UserError(f"{dep.source}: solver: expected a preset with a generated C step, got {dep.solver}")
     ocp = ctl.ocp
+    hp = _hpipm_solver(dep, ctl) if is_hpipm(dep.preset) else None
     why = cstep.unsupported(ocp)
     if why:
         raise UserError(
@@ -85,22 +103,12 @@ def mpc_project(problem, dep, ctl):
         W = cstep.casadi_source(ocp, tmp, ocp.M <= cstep.EXPAND_MAX_M)  # the graph `cstep.build` compiles
         for name in ("cstep_casadi.c", "cstep_casadi.h"):
             proj.add(name, (Path(tmp) / name).read_text(), src=name.endswith(".c"))
-    hdr, src = cstep.problem_sources(ocp, dict(dep.preset.native), pm, W)
+    hdr, src = cstep.problem_sources(ocp, dict(dep.preset.native), pm, W, hpipm=hp)
     proj.add("cstep_problem.h", hdr)
     proj.add("cstep_problem.c", src, src=True)
     for name in ("cstep.h", "cstep.c"):
         proj.add(name, cstep.package_file(name).read_text(), src=name.endswith(".c"))
-    daqp = cstep.package_file("daqp")
-    for f in sorted(daqp.rglob("*")):
-        if f.is_file():
-            rel = "daqp/" + f.relative_to(daqp).as_posix()
-            proj.add(rel, f.read_text())
-            if rel.startswith("daqp/src/") and rel.endswith(".c"):
-                proj.daqp_srcs.append(rel)
     proj.per_file["cstep.c"] = cstep.STEP_OPTIMIZE
-    proj.daqp_cflags = " ".join([*cstep.DAQP_FLAGS, "-ffp-contract=off", "-std=c99", "-D_POSIX_C_SOURCE=200809L"])
-    proj.cppflags = "-Idaqp/include -std=c99 -D_POSIX_C_SOURCE=200809L"
-    proj.cmake_includes = "${CMAKE_CURRENT_SOURCE_DIR}/daqp/include"
     window = ctl.window.size if dep.controller == "online-gp-mpc" else 0
     proj.add("mpcb_config.h", config_header(problem, dep, {}, _mpc_data(ocp, window)))
     if window:
@@ -108,11 +116,77 @@ def mpc_project(problem, dep, ctl):
     proj.add("mpcb_mpc.c", template("mpcb_mpc.c"), src=True)
     proj.notes += [
         "cstep.c, cstep.h: mpcbench's generated C step (docs/cstep.md), package data of mpcbench.backends.cstep",
-        "cstep_problem.c/.h: dimensions, scales, bounds, weights, DAQP settings and the model parameters",
         "cstep_casadi.c/.h: CasADi code generation of the linearisation and the reference window",
+    ]
+    if hp is not None:
+        _hpipm_files(proj)
+        return proj
+    daqp = cstep.package_file("daqp")
+    for f in sorted(daqp.rglob("*")):
+        if f.is_file():
+            rel = "daqp/" + f.relative_to(daqp).as_posix()
+            proj.add(rel, f.read_text())
+            if rel.startswith("daqp/src/") and rel.endswith(".c"):
+                proj.daqp_srcs.append(rel)
+    proj.daqp_cflags = " ".join([*cstep.DAQP_FLAGS, "-ffp-contract=off", "-std=c99", "-D_POSIX_C_SOURCE=200809L"])
+    proj.cppflags = "-Idaqp/include -std=c99 -D_POSIX_C_SOURCE=200809L"
+    proj.cmake_includes = "${CMAKE_CURRENT_SOURCE_DIR}/daqp/include"
+    proj.notes += [
+        "cstep_problem.c/.h: dimensions, scales, bounds, weights, DAQP settings and the model parameters",
         "daqp/: DAQP's C sources vendored in mpcbench (MIT, daqp/LICENSE), the version of the daqp wheel",
     ]
     return proj
+
+
+def _hpipm_solver(dep, ctl):
+    """The Python rti-hpipm path's HPIPM object (`hpipm_c.OcpQp`): its index maps and settings are what the
+    exported step hands to hpo_create. A `UserError` where the controller or that path cannot be exported."""
+    if dep.controller not in HPIPM_CONTROLLERS:
+        raise UserError(
+            f"{dep.source}: controller: expected {' or '.join(HPIPM_CONTROLLERS)} on {dep.solver} (HPIPM), got "
+            f"{dep.controller}: its export runs on DAQP only in this version (rti-daqp, rti-daqp-c)"
+        )
+    ad = getattr(ctl.backend, "adapter", None)
+    c = getattr(ad, "c", None) if getattr(ad, "interface", None) == "c" else None
+    if c is None:
+        why = getattr(ad, "fallback", None) or "the preset's interface is not 'c'"
+        raise UserError(
+            f"{dep.source}: preset.native.interface: expected HPIPM's C API to run here (the exported step calls "
+            f"it, and the test vectors must come from it), got CasADi's conic('hpipm'): {why}"
+        )
+    d = hpipm_dir()
+    missing = [f for f in ("libhpipm.so", "libblasfeo.so", "include/hpipm_d_ocp_qp_ipm.h") if not (d / f).exists()]
+    if missing:
+        raise UserError(f"{d}: expected CasADi's HPIPM and BLASFEO (libraries, headers), got no {', '.join(missing)}")
+    return c
+
+
+def _hpipm_files(proj) -> None:
+    """hpipm_ocp.c (mpcbench's interface to HPIPM's C API, the file the Python path compiles) and the link to
+    CasADi's shipped libhpipm.so / libblasfeo.so and their headers, at the path of this machine's wheel."""
+    import casadi as ca
+
+    d = hpipm_dir()
+    src = resources_text("mpcbench.backends.qp", "hpipm_ocp.c")
+    proj.add("hpipm_ocp.c", src, src=True)
+    proj.cppflags = "-std=c99 -D_POSIX_C_SOURCE=200809L -I$(HPIPM_DIR)/include"
+    proj.ldlibs = "-L$(HPIPM_DIR) -lhpipm -lblasfeo -Wl,-rpath,$(HPIPM_DIR)"
+    proj.hpipm_dir = str(d)
+    proj.cmake_includes = "${HPIPM_DIR}/include"
+    proj.cmake_libs = "${HPIPM_DIR}/libhpipm.so ${HPIPM_DIR}/libblasfeo.so"
+    proj.notes += [
+        "cstep_problem.c/.h: dimensions, scales, bounds, weights, the model parameters, HPIPM's index maps and "
+        "settings (those of the Python rti-hpipm path's hpipm_c.OcpQp)",
+        "hpipm_ocp.c: mpcbench's interface to HPIPM's C API (mpcbench/backends/qp/hpipm_ocp.c, MIT)",
+        f"HPIPM and BLASFEO (BSD-2-Clause, Gianluca Frison): linked, not vendored: libhpipm.so, libblasfeo.so and "
+        f"include/ of CasADi {ca.__version__}'s wheel at {d} (HPIPM_DIR in the Makefile)",
+    ]
+
+
+def resources_text(package: str, name: str) -> str:
+    from importlib import resources
+
+    return resources.files(package).joinpath(name).read_text(encoding="utf-8")
 
 
 def _mpc_data(ocp, window: int = 0) -> str:

@@ -38,6 +38,7 @@ class Project:
     daqp_cflags: str = ""
     per_file: dict = field(default_factory=dict)  # .c file -> flags appended to CFLAGS
     cmake_libs: str = ""
+    hpipm_dir: str = ""  # rti-hpipm exports: the directory of the linked libhpipm.so / libblasfeo.so (CasADi's)
     notes: list = field(default_factory=list)  # for the manifest: where each piece comes from
 
     def add(self, name: str, text: str, src: bool = False) -> None:

@@ -22,8 +22,21 @@
 #include "cstep.h"
 #include "cstep_problem.h"
 #include "cstep_casadi.h"
+#ifdef CSTEP_HPIPM
+/* CSTEP_HPIPM (the rti-hpipm export): the sparse OCP-QP solved by HPIPM's C API through hpipm_ocp.c (the
+ * interface of mpcbench/backends/qp/hpipm_c.py, its workspace created once in cstep_create with the index maps
+ * the Python path computed: cstep_hpo_* in cstep_problem.c), in place of the condensing and DAQP */
+void *hpo_create(int N, int nx, int nu, int nnz_a, const int *a_kind, const int *a_dst, const int *z_kind,
+                 const int *z_dst, const int *r_kind, const int *r_dst, int nb, const int *b_stage, const int *b_kind,
+                 const int *b_local, const int *nbx, const int *nbu, int nnz_h, const int *h_kind, const int *h_dst,
+                 const double *h_val, int mode, const double *dopt, const int *iopt);
+int hpo_solve(void *w, const double *aval, const double *qv, const double *beq, const double *lb, const double *ub,
+              const double *z0, double *z, double *y, double *info);
+void hpo_free(void *w);
+#else
 #include "api.h"
 #include "utils.h" /* daqp_update_ldp */
+#endif
 
 #define NX CSTEP_NX
 #define NU CSTEP_NU
@@ -64,20 +77,26 @@ struct cstep_ws {
     double beq[NG], lb[NB], ub[NB];
     double D[NXX], Fx[NN * NX * NX], Fu[NN * NX * NU];
     double G[NXX * NUU], c[NXX], hG[NUU], w[NXX];
-    double Hc[NUU * NUU], fc[NUU], A[NBX > 0 ? NBX * NUU : 1], bupper[MQ], blower[MQ];
-    double du[NUU], lam[MQ > 0 ? MQ : 1];
-    int sense[MQ > 0 ? MQ : 1];
     double zn[NZ];
     /* CasADi work */
     const casadi_real **arg; /* CasADi's argument and result pointer arrays (sz_arg, sz_res) */
     casadi_real **res;
     casadi_int *iw;
     casadi_real *wk;
+#ifdef CSTEP_HPIPM
+    void *hpo;                /* HPIPM's QP, solution, settings and workspace (hpipm_ocp.c), created once */
+    double dz[NZ], y[NG + NB]; /* its step and multipliers */
+    double hinfo[5];          /* iterations, residuals */
+#else
+    double Hc[NUU * NUU], fc[NUU], A[NBX > 0 ? NBX * NUU : 1], bupper[MQ], blower[MQ];
+    double du[NUU], lam[MQ > 0 ? MQ : 1];
+    int sense[MQ > 0 ? MQ : 1];
     DAQPSettings settings;
     DAQPProblem qp;      /* the condensed QP: n = NUU, m = MQ, ms = NUU, pointers into this struct */
     DAQPWorkspace daqp;  /* DAQP's workspace, allocated once in cstep_create */
     DAQPWorkspace daqp0; /* its state right after allocation (pointers, counters), restored before each solve */
     int daqp_allocated;
+#endif
     cstep_info info;
 };
 
@@ -103,6 +122,7 @@ void cstep_get_dims(cstep_dims *d) {
     d->dt = CSTEP_DT;
 }
 
+#ifndef CSTEP_HPIPM
 /* DAQP's workspace as setup_daqp_main allocates it inside daqp_quadprog for this QP (no soft or binary
  * constraint: sense is all 0; H and f given: Rinv and v). Returns 0, or -1 when out of memory. */
 static int daqp_allocate(cstep_ws *ws) {
@@ -152,6 +172,7 @@ CSTEP_NOINLINE static void daqp_cold_solve(cstep_ws *ws, DAQPResult *res) {
      * the one part of DAQP that allocates in the solve: freed here as daqp_quadprog frees it */
     free_daqp_eq(w);
 }
+#endif
 
 cstep_ws *cstep_create(void) {
     cstep_ws *ws = (cstep_ws *)calloc(1, sizeof(cstep_ws));
@@ -167,11 +188,22 @@ cstep_ws *cstep_create(void) {
     ws->res = (casadi_real **)calloc((size_t)(sz_res > 3 ? sz_res : 3), sizeof(casadi_real *));
     ws->iw = (casadi_int *)calloc((size_t)(sz_iw > 0 ? sz_iw : 1), sizeof(casadi_int));
     ws->wk = (casadi_real *)calloc((size_t)(sz_w > 0 ? sz_w : 1), sizeof(casadi_real));
+#ifdef CSTEP_HPIPM
+    if (ws->iw && ws->wk && ws->arg && ws->res)
+        ws->hpo = hpo_create(CSTEP_HPO_N, CSTEP_HPO_NX, CSTEP_HPO_NU, CSTEP_HPO_NNZ_A, cstep_hpo_a_kind, cstep_hpo_a_dst,
+                             cstep_hpo_z_kind, cstep_hpo_z_dst, cstep_hpo_r_kind, cstep_hpo_r_dst, CSTEP_HPO_NB,
+                             cstep_hpo_b_stage, cstep_hpo_b_kind, cstep_hpo_b_local, cstep_hpo_nbx, cstep_hpo_nbu,
+                             CSTEP_HPO_NNZ_H, cstep_hpo_h_kind, cstep_hpo_h_dst, cstep_hpo_h_val, CSTEP_HPO_MODE,
+                             cstep_hpo_dopt, cstep_hpo_iopt);
+    if (!ws->iw || !ws->wk || !ws->arg || !ws->res || !ws->hpo) {
+#else
     if (!ws->iw || !ws->wk || !ws->arg || !ws->res || daqp_allocate(ws)) {
+#endif
         cstep_free(ws);
         return NULL;
     }
     memcpy(ws->p + CSTEP_PM_OFF, cstep_pm_default, sizeof(double) * CSTEP_NPM);
+#ifndef CSTEP_HPIPM
     ws->settings.primal_tol = cstep_daqp_real[0];
     ws->settings.dual_tol = cstep_daqp_real[1];
     ws->settings.zero_tol = cstep_daqp_real[2];
@@ -195,13 +227,18 @@ cstep_ws *cstep_create(void) {
         ws->bupper[k] = 1e30;
         ws->blower[k] = -1e30;
     }
+#endif
     cstep_reset(ws);
     return ws;
 }
 
 void cstep_free(cstep_ws *ws) {
     if (!ws) return;
+#ifdef CSTEP_HPIPM
+    hpo_free(ws->hpo);
+#else
     daqp_release(ws);
+#endif
     free(ws->iw);
     free(ws->wk);
     free(ws->arg);
@@ -265,6 +302,7 @@ static void reference_window(cstep_ws *ws, double t, double psi) {
     }
 }
 
+#ifndef CSTEP_HPIPM
 static int map_status(int flag) {
     switch (flag) {
         case 1: return CSTEP_OPTIMAL;
@@ -337,6 +375,7 @@ static void condense(cstep_ws *ws) {
         ws->blower[NUU + i] = lb[i] - c[cstep_bx[i]];
     }
 }
+#endif
 
 int cstep_step(cstep_ws *ws, double t, const double *x, double *u_out) {
     double t_start = now_s();
@@ -383,6 +422,23 @@ int cstep_step(cstep_ws *ws, double t, const double *x, double *u_out) {
     }
     int status = CSTEP_INFEASIBLE, flag = 0, iters = 0;
     double t1 = t_fb, t2 = t_fb;
+#ifdef CSTEP_HPIPM
+    if (!crossed) { /* the sqp backend's RTI step with the hpipm adapter (interface "c", no primal guess) */
+        t1 = now_s();
+        flag = hpo_solve(ws->hpo, ws->Jv, ws->grad, ws->beq, ws->lb, ws->ub, NULL, ws->dz, ws->y, ws->hinfo);
+        iters = (int)ws->hinfo[0];
+        status = flag >= 0 && flag < CSTEP_HPO_NSTATUS ? cstep_hpipm_status[flag] : CSTEP_NUMERICAL_ERROR;
+        double fin = 0.0; /* qp.base.finite_status: every entry of the step and the multipliers finite */
+        int finite = 1;
+        for (int i = 0; i < NZ; i++) finite = finite && isfinite(ws->dz[i]);
+        for (int i = 0; i < NG + NB; i++) finite = finite && isfinite(ws->y[i]);
+        if ((status == CSTEP_OPTIMAL || status == CSTEP_INACCURATE) && !finite) status = CSTEP_NUMERICAL_ERROR;
+        for (int i = 0; i < NZ; i++) ws->zn[i] = z[i] + ws->dz[i];
+        for (int i = 0; i < NZ; i++) fin += ws->zn[i];
+        if ((status == CSTEP_OPTIMAL || status == CSTEP_INACCURATE) && !isfinite(fin)) status = CSTEP_NUMERICAL_ERROR;
+        t2 = now_s();
+    }
+#else
     if (!crossed) {
         condense(ws);
         t1 = now_s();
@@ -407,6 +463,7 @@ int cstep_step(cstep_ws *ws, double t, const double *x, double *u_out) {
         if ((status == CSTEP_OPTIMAL || status == CSTEP_INACCURATE) && !isfinite(fin)) status = CSTEP_NUMERICAL_ERROR;
         t2 = now_s();
     }
+#endif
     int usable = status == CSTEP_OPTIMAL || status == CSTEP_INACCURATE;
     info->status = status;
     info->qp_exitflag = flag;

@@ -66,6 +66,10 @@ INT_FIELDS = (
     "update_fact_exit",
 )
 
+# the index maps and values `OcpQp` hands to hpo_create, in the order of `OcpQp._keep`
+MAP_NAMES = ("a_kind", "a_dst", "z_kind", "z_dst", "r_kind", "r_dst", "b_stage", "b_kind", "b_local", "nbx", "nbu")
+MAP_NAMES += ("h_kind", "h_dst", "h_val", "dopt", "iopt")
+
 _I = ctypes.POINTER(ctypes.c_int)
 _D = ctypes.POINTER(ctypes.c_double)
 
@@ -204,6 +208,10 @@ class OcpQp:
         iopt = np.array([int(settings.get(k, -1)) for k in INT_FIELDS], np.int32)
         self._keep = (a_kind, a_dst, z_kind, z_dst, r_kind, r_dst, b_stage, b_kind, b_local, nbx, nbu)
         self._keep += (h_kind, h_dst, hval, dopt, iopt)
+        # hpo_create's arguments by name (the exported C step calls hpo_create with them: mpcbench.export.mpc)
+        self.maps = dict(zip(MAP_NAMES, self._keep))
+        self.create_args = {"N": N, "nx": nx, "nu": nu, "nnz_a": len(rows), "nb": len(bounded), "nnz_h": Hc.nnz}
+        self.create_args["mode"] = MODE_IDS[mode]
         self.ws = self.lib.hpo_create(
             N, nx, nu, len(rows), _ip(a_kind), _ip(a_dst), _ip(z_kind), _ip(z_dst), _ip(r_kind), _ip(r_dst),
             len(bounded), _ip(b_stage), _ip(b_kind), _ip(b_local), _ip(nbx), _ip(nbu),

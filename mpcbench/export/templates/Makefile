@@ -6,7 +6,7 @@
 #               needs a linker with --wrap, GNU ld or lld)
 # Override on the command line: make CC=aarch64-linux-gnu-gcc AR=aarch64-linux-gnu-ar CFLAGS="-O2 ..."
 CC = @CC@
-AR = ar
+@MAKE_VARS@AR = ar
 CFLAGS = @CFLAGS@
 CPPFLAGS = -I. @CPPFLAGS@
 LDLIBS = @LDLIBS@ -lm
