@@ -206,6 +206,12 @@ def test_cmake_build_of_an_export(tmp_path, capsys):
         assert r.returncode == 0, r.stdout + r.stderr
     r = subprocess.run([str(b / "replay"), "vectors.csv"], cwd=out, capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and "max |du| =" in r.stdout, r.stdout + r.stderr
+    assert not (b / "replay-alloc").exists()  # not in the default build (it needs ld --wrap)
+    if LINUX:  # make check-alloc's twin: a target and a ctest (replay, building replay-alloc, check-alloc)
+        r = subprocess.run(["cmake", "--build", str(b), "--target", "check-alloc"], capture_output=True, text=True)
+        assert r.returncode == 0 and "0 allocation(s) and 0 free(s) in 200 steps" in r.stdout, r.stdout + r.stderr
+        r = subprocess.run(["ctest", "--output-on-failure"], cwd=b, capture_output=True, text=True, timeout=120)
+        assert r.returncode == 0 and "100% tests passed, 0 tests failed out of 3" in r.stdout, r.stdout + r.stderr
     assert build(out).ok  # and the Makefile still builds beside it
 
 

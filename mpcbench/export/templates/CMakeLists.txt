@@ -17,3 +17,21 @@ target_include_directories(mpcb PUBLIC ${CMAKE_CURRENT_SOURCE_DIR} @CMAKE_INCLUD
 target_link_libraries(mpcb PUBLIC @CMAKE_LIBS@ m)
 add_executable(replay replay.c)
 target_link_libraries(replay mpcb)
+
+# Checks (ctest --test-dir BUILD, or each target): `replay` replays vectors.csv; `check-alloc` builds replay-alloc,
+# the replay with every heap call of the library counted (alloc_count.c through the linker's --wrap: GNU ld or
+# lld, so not on Apple), and fails if a step allocates; as `make check-alloc` does (docs/export.md). replay-alloc
+# is not part of the default build: `cmake --build BUILD --target check-alloc` builds and runs it.
+enable_testing()
+add_test(NAME replay COMMAND replay vectors.csv WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR})
+if(NOT APPLE)
+  add_executable(replay-alloc EXCLUDE_FROM_ALL replay.c alloc_count.c)
+  target_compile_definitions(replay-alloc PRIVATE MPCB_COUNT_ALLOCS)
+  target_link_libraries(replay-alloc mpcb "-Wl,--wrap=malloc,--wrap=calloc,--wrap=realloc,--wrap=free")
+  add_custom_target(check-alloc COMMAND replay-alloc vectors.csv DEPENDS replay-alloc
+                    WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR} VERBATIM)
+  add_test(NAME build-replay-alloc COMMAND ${CMAKE_COMMAND} --build ${CMAKE_BINARY_DIR} --target replay-alloc)
+  set_tests_properties(build-replay-alloc PROPERTIES FIXTURES_SETUP replay_alloc)
+  add_test(NAME check-alloc COMMAND replay-alloc vectors.csv WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR})
+  set_tests_properties(check-alloc PROPERTIES FIXTURES_REQUIRED replay_alloc)
+endif()
