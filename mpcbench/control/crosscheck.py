@@ -235,7 +235,10 @@ def crosscheck(
             out["backends"][name] = {"passed": None, "reason": why}
             continue
         if preset.backend == "exported":  # a whole controller: its closed loop, beside its Python twin's
-            out["backends"][name] = exported_entry(problem, controller, support_size, preset, ref_res)
+            try:
+                out["backends"][name] = exported_entry(problem, controller, support_size, preset, ref_res)
+            except UserError as exc:  # exported for another configuration: skipped, saying which
+                out["backends"][name] = {"passed": None, "reason": str(exc)}
             continue
         entry = replay(ctl, preset, recorded)
         entry["du0_limit_N"] = lim

@@ -19,6 +19,9 @@ STEP_MS_GP20 = {"ipopt": 8.0, "sqp": 6.0, "rti": 1.5, "cvxpy": 16.0}
 # cold-started) and the acados peer (about 1.4 ms per step through its pipe, plus starting its worker).
 STEP_MS_NOMINAL.update({"ipopt-interp": 6.0, "acados": 1.0})
 STEP_MS_GP20.update({"ipopt-interp": 17.0, "acados": 1.5})
+# an exported C controller through ctypes (0.14 ms at M = 15 measured, docs/export.md; the cross-check's twin is
+# an RTI preset): the C step's cost
+STEP_MS_NOMINAL["exported"], STEP_MS_GP20["exported"] = 0.1, 0.2
 REFIT_MS = 0.5  # online GP refit per step
 PLANT_MS = 0.5  # plant integration, noise and records per step (outside the timed region)
 CHILD_S = 1.3  # spawning a fresh child and importing numpy, CasADi and the solver packages
@@ -26,12 +29,13 @@ CHILD_S = 1.3  # spawning a fresh child and importing numpy, CasADi and the solv
 # costs about 2 s more, once per (problem data, GP seed) on a machine: not counted (measured: reports/latest)
 GP_FIT_S = 0.3
 BUILD_S = {"pid": 0.0, "ipopt": 0.3, "sqp": 0.3, "rti": 0.3, "cvxpy": 1.5, "ipopt-interp": 0.3, "acados": 1.0}
+BUILD_S["exported"] = 0.0  # the library is built by `mpcbench export`: loading it only
 PROBE_S = 0.15  # a timed cell's load probe: the calibration workload 4 times before and after
 RT_PLANT_MS = 0.5  # real-time cells: the plant integrated in two segments when an input changes mid-period
 
 
 def family(preset) -> str:
-    """pid | ipopt | sqp | rti | cvxpy (the estimate table's rows)."""
+    """pid | ipopt | sqp | rti | cvxpy | exported (the estimate table's rows)."""
     if preset is None:
         return "pid"
     d = preset if isinstance(preset, dict) else {"backend": preset.backend, "options": preset.options}
@@ -109,4 +113,7 @@ def estimate_crosscheck_s(spec: CrosscheckSpec, cells: list[CellSpec]) -> float:
         fam = _spec_family(c)
         per = step_ms(spec.controller, fam, spec.support_size) / 1e3
         s += BUILD_S[fam] + spec.samples * per + (steps * (per + PLANT_MS / 1e3) if fam == "rti" else 0.0)
+        if fam == "exported":  # its closed loop and its Python twin's (an RTI preset)
+            twin = step_ms(spec.controller, "rti", spec.support_size) / 1e3
+            s += steps * (per + twin + 2 * PLANT_MS / 1e3)
     return s + 1.0  # the one-QP agreement check
