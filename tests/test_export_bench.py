@@ -144,7 +144,6 @@ def test_exported_preset_is_validated_on_load(exported, tmp_path):
     (old / "export.json").write_text(json.dumps(m))
     with pytest.raises(ProblemError, match="export it again"):
         load_preset(_preset(d, old))
-    del m["gp_seed"]
     ok, why = availability(load_preset(_preset(d, out)))
     assert ok and why is None
     (old / "export.json").write_text((out / "export.json").read_text())
