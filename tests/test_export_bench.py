@@ -83,6 +83,13 @@ def test_exported_preset_benches_like_a_preset_and_equals_the_python_row(exporte
     assert xc["exported-offline"]["verdict"] == "pass", xc["exported-offline"]["reason"]
     assert xc["rti-daqp"]["verdict"] == "pass"
     assert abs(xc["exported-offline"]["closed_loop_pos_rmse"] - xc["rti-daqp"]["closed_loop_pos_rmse"]) <= 1e-9
+    # never a selection candidate (its preset pins no model): `select` chooses among the presets, saying so
+    from mpcbench.harness.select.selection import select
+    from mpcbench.harness.store.reader import load_store
+
+    sel = select(load_store(tmp_path / "store"))
+    assert [c.label for c in sel.candidates] == ['offline-gp-mpc / rti-daqp / M=15 / {"duration":2.0}']
+    assert any(n.startswith("not candidates: exported-offline (exported libraries") for n in sel.notes)
 
 
 def test_exported_cells_only_where_the_export_fits_the_rest_said(exported, tmp_path):

@@ -258,6 +258,12 @@ def select(
     src = store.runs if rows is None else rows
     target_slowdown, pool = _row_pool(store, src, target_slowdown)
     limits = streak_limits(store)
+    from mpcbench.backends.exported import PREFIX as EXPORTED
+
+    # an exported library's rows (docs/export.md) measure a deployment's own artefact beside its presets: never
+    # a candidate (its preset carries no pinned model; select among the presets, export the pick)
+    exported = sorted({r.get("solver") for r in pool if (r.get("solver") or "").startswith(EXPORTED)})
+    pool = [r for r in pool if not (r.get("solver") or "").startswith(EXPORTED)]
     excluded, kept = [], []
     for r in pool:
         if cores is not None and r.get("cores") != cores:
@@ -267,6 +273,11 @@ def select(
         else:
             kept.append(r)
     notes = _pool_notes(store, kept)
+    if exported:
+        notes.append(
+            f"not candidates: {', '.join(exported)} (exported libraries, benchmarked beside the presets; a "
+            "deployment is chosen among the presets and exported, docs/export.md)"
+        )
     grid = sorted({_cell(r, True) for r in kept}, key=lambda c: tuple((v is None, v) for v in c))
     grid_ng = sorted(
         {(p, cond, None, n, rep) for p, cond, _, n, rep in grid}, key=lambda c: tuple((v is None, v) for v in c)
