@@ -3,6 +3,7 @@ unless --accept-damaged), schema versions with explicit migrations, and paths an
 let a write leave the directory the user named."""
 
 import csv
+import dataclasses
 import io
 import os
 import shutil
@@ -581,3 +582,44 @@ def test_run_config_with_an_escaping_solver_name_writes_only_inside_out(tmp_path
     assert rc == 0, capsys.readouterr().err
     assert created and all(f.startswith("a/b/out/") for f in created), created
     assert not (tmp_path / "somewhere").exists() and not (tmp_path / "a" / "somewhere").exists()
+
+
+def test_typed_rows_match_the_column_tables():
+    """RunRow / CrosscheckRow have exactly the schema's columns, in its order, with its types (None: empty),
+    and RunKey / CrosscheckKey exactly its keys: a column or key field added to one and not the other fails."""
+    import dataclasses
+    import typing
+
+    from mpcbench.harness.store import rows as R
+
+    py = {"str": str, "int": int, "float": float, "bool": bool}
+    for cls, cols in ((R.RunRow, schema.RUN_COLUMNS), (R.CrosscheckRow, schema.CROSSCHECK_COLUMNS)):
+        assert [f.name for f in dataclasses.fields(cls)] == list(cols), cls.__name__
+        hints = typing.get_type_hints(cls)
+        assert {n: hints[n] for n in cols} == {n: typing.Optional[py[t]] for n, t in cols.items()}, cls.__name__
+        assert all(f.default is None for f in dataclasses.fields(cls))
+    assert R.RunKey._fields == schema.KEY
+    assert R.CrosscheckKey._fields == schema.CROSSCHECK_KEY
+    assert set(schema.KEY) <= set(schema.RUN_COLUMNS) and set(schema.CROSSCHECK_KEY) <= set(schema.CROSSCHECK_COLUMNS)
+    with pytest.raises(TypeError):
+        R.RunRow.of({"pos_rmse": 0.1, "no_such_column": 1})  # a column the record lacks is refused
+
+
+def test_reader_returns_typed_records(store):
+    """load_store and read_table hand out records: attributes typed as the column table says, the key a
+    RunKey equal to the tuple `schema.latest` keys by; the mapping view reads the same values."""
+    from mpcbench.harness.store.rows import CrosscheckRow, RunKey, RunRow
+
+    st = load_store(store, warn=lambda line: None)
+    assert st.runs and all(isinstance(r, RunRow) for r in st.runs + st.all_runs)
+    assert all(isinstance(x, CrosscheckRow) for x in st.crosschecks)
+    r = next(r for r in st.runs if r.run_status == "done")
+    assert isinstance(r.pos_rmse, float) and isinstance(r.gp_seed, int) and isinstance(r.timed, bool)
+    assert r.rt_policy is None  # an empty cell reads as None
+    assert r.key == tuple(r.get(k) for k in schema.KEY) and isinstance(r.key, RunKey)
+    assert r["pos_rmse"] == r.pos_rmse and dict(r) == r.as_dict()
+    assert r.replace(pos_rmse=1.0).pos_rmse == 1.0 and r.pos_rmse != 1.0
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        r.pos_rmse = 2.0  # type: ignore[misc]
+    table = store_check.read_table(store / schema.RUNS_CSV, schema.RUN_COLUMNS)
+    assert [x.as_dict() for x in table] == [x.as_dict() for x in st.all_runs]

@@ -36,6 +36,7 @@ from mpcbench.control.metric_registry import TIMING, TRACKING
 from mpcbench.spec.names import GP_CONTROLLERS
 from mpcbench.errors import UserError
 from mpcbench.harness.store import schema
+from mpcbench.harness.store.rows import ROW_TYPES
 
 SHOWN = 20  # damaged rows listed in a message; the rest are counted
 _WORD = re.compile(r"[A-Za-z0-9][A-Za-z0-9._+=-]*")  # a status, controller or verdict
@@ -98,6 +99,12 @@ class Table:
             "stopped mid-row): its cell counts as not measured, and `mpcbench bench` on this store cuts it and "
             "runs the cell again"
         )
+
+    def records(self) -> list:
+        """The rows as typed records (`rows.RunRow` / `rows.CrosscheckRow`): the one place a reader's
+        typed dict becomes a record."""
+        cls = ROW_TYPES[self.table]
+        return [cls.of(r) for r in self.rows]
 
     def damage_lines(self) -> list[str]:
         return [str(d) for d in self.damage]
@@ -450,12 +457,13 @@ def _damaged_key_row(fields, header, cols, table) -> dict | None:
     return row
 
 
-def read_table(path, columns: dict[str, str], *, accept_damaged: bool = False) -> list[dict]:
+def read_table(path, columns: dict[str, str], *, accept_damaged: bool = False) -> list:
     """Every row of a store CSV (runs.csv with `RUN_COLUMNS`, crosscheck.csv with `CROSSCHECK_COLUMNS`),
-    typed, validated and migrated to `SCHEMA_VERSION` (`read_checked`); [] without the file.
+    typed, validated and migrated to `SCHEMA_VERSION` (`read_checked`), as records (`Table.records`:
+    `RunRow` / `CrosscheckRow`); [] without the file.
     A damaged file raises `DamagedStore` (exit 2) unless ``accept_damaged``: then the
     readable rows, a damaged row whose key is readable as ``run_status`` / ``verdict`` = "damaged"."""
     table = read_checked(path, "crosscheck" if "verdict" in columns else "runs")
     if table.damage and not accept_damaged:
         raise DamagedStore([table])
-    return table.rows
+    return table.records()

@@ -18,6 +18,7 @@ from pathlib import Path
 from mpcbench.errors import UserError
 from mpcbench.harness.store import schema
 from mpcbench.harness.store import check as store_check
+from mpcbench.harness.store.rows import CrosscheckRow, RunRow
 
 
 @dataclass
@@ -25,12 +26,12 @@ class Store:
     """A store directory as read by report, select and compare (no problem files, no solvers)."""
 
     path: Path
-    runs: list[dict]  # last row per key of runs.csv
-    crosschecks: list[dict]  # last row per key of crosscheck.csv
+    runs: list[RunRow]  # last row per key of runs.csv
+    crosschecks: list[CrosscheckRow]  # last row per key of crosscheck.csv
     suite: dict | None  # inputs/suite.toml, parsed
     machine: dict  # machine.json ({} when absent)
     _json: dict = field(default_factory=dict, repr=False)
-    all_runs: list[dict] = field(default_factory=list)  # every row of runs.csv, superseded ones too
+    all_runs: list[RunRow] = field(default_factory=list)  # every row of runs.csv, superseded ones too
     damage: list[str] = field(default_factory=list)  # `store_check.damage_summary` ([] for a sound store)
     unkeyed_damage: int = 0  # damaged rows whose key could not be read (cells that may be missing)
 
@@ -134,9 +135,9 @@ def load_store(path, accept_damaged: bool = False, warn=None) -> Store:
                 f"file is unchanged): {t.migrated}"
             )
     damage = store_check.damage_summary(tables)
-    all_runs = tables[0].rows
+    all_runs: list[RunRow] = tables[0].records()
     runs = schema.latest(all_runs)
-    xc = schema.latest(tables[1].rows, schema.CROSSCHECK_KEY)
+    xc: list[CrosscheckRow] = schema.latest(tables[1].records(), schema.CROSSCHECK_KEY)
     suite = _read_toml(p / schema.INPUTS_DIR / "suite.toml")
     machine = {}
     mj = p / schema.MACHINE_JSON

@@ -14,6 +14,10 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Iterable, Mapping
+from typing import TypeVar
+
+_M = TypeVar("_M", bound=Mapping)
 
 SCHEMA_VERSION = 4  # the version this code writes (rows carry it in schema_version)
 
@@ -364,9 +368,9 @@ def format_value(value) -> str:
     return str(value)
 
 
-def latest(rows: list[dict], key=KEY) -> list[dict]:
+def latest(rows: Iterable[_M], key=KEY) -> list[_M]:
     """The last row per key (a re-run supersedes), in first-seen key order."""
-    out: dict[tuple, dict] = {}
+    out: dict[tuple, _M] = {}
     for r in rows:
         out[tuple(r.get(k) for k in key)] = r
     return list(out.values())
