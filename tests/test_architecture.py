@@ -44,7 +44,7 @@ def test_no_import_circle_between_modules():
     assert [c for c in tool.cycles(g) if tuple(c) not in tool.CIRCLES_ALLOWED] == []
     # the check can fail: a lazy import of the schema's validator back into the schema closes a circle
     g["mpcbench.harness.store.schema"] = g["mpcbench.harness.store.schema"] | {"mpcbench.harness.store.check"}
-    assert ["mpcbench.harness.store.check", "mpcbench.harness.store.schema"] in tool.cycles(g)
+    assert any({"mpcbench.harness.store.check", "mpcbench.harness.store.schema"} <= set(c) for c in tool.cycles(g))
     # and a circle through three modules of different layers is found as one
     h = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}
     assert tool.cycles(h) == [["a", "b", "c"]]

@@ -164,3 +164,21 @@ def test_dry_run_counts_roles_and_splits_the_estimate(tmp_path):
     cc = sum(estimate_crosscheck_s(s, cs) for s in expand.expand(suite, versions={})[2])
     assert res["estimate_s"] == pytest.approx(timed + (untimed + cc) / 2)  # two processes share the untimed part
     assert not (tmp_path / "none").exists()
+
+
+def test_a_planned_cells_key_is_the_key_of_the_row_it_writes(tmp_path):
+    """Resume matches a planned cell to its stored row by key: `expand.spec_key` (the planner's) must equal
+    the key of the row the cell writes (`cells.base_row`, read back as a `RunKey`), and the cross-check's
+    key the group of its rows (`schema.CROSSCHECK_GROUP`); keys are derived from `schema.KEY`, not by position."""
+    from mpcbench.harness.store.rows import CrosscheckKey, RunKey
+
+    body = SPLIT + '[realtime]\npolicy = ["hold"]\ntarget_slowdown = [2.0]\n'
+    cs, _, checks = expand.expand(_suite(tmp_path, body), versions={})
+    assert any(c.rt_policy for c in cs) and any(c.controller == "pid" for c in cs) and checks
+    for c in cs:
+        assert isinstance(c.key, RunKey) and c.key == RunKey.of(cells.base_row(c))
+        assert c.key.cell == tuple(getattr(c.key, k) for k in schema.KEY if k not in ("suite", "repeat"))
+    for x in checks:
+        row = dict(x.to_dict(), overrides=x.overrides_json, preset=x.presets[0])
+        assert x.key == CrosscheckKey.of(row).group and len(x.key) == len(schema.CROSSCHECK_KEY) - 1
+

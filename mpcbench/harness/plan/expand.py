@@ -12,6 +12,7 @@ import os
 from mpcbench.harness.records import CellSpec, CrosscheckSpec
 from mpcbench.harness.store import schema
 from mpcbench.harness.store.provenance import package_versions
+from mpcbench.harness.store.rows import CrosscheckKey, RunKey
 
 
 # ---- the record a cell's hash covers ---------------------------------------------------------------
@@ -88,22 +89,10 @@ def with_isolation(cells: list[CellSpec], concurrent: bool) -> list[CellSpec]:
     ]
 
 
-def spec_key(spec: dict) -> tuple:
-    """The store key of a cell, typed as `store_check.read_table` returns it (empty -> None)."""
-    return (
-        spec["suite"],
-        spec["problem"],
-        spec.get("condition") or "ideal",
-        spec["controller"],
-        spec["preset"] or None,
-        spec["support_size"],
-        spec["gp_seed"],
-        spec["noise_seed"],
-        spec["overrides_json"],
-        spec.get("rt_policy") or None,
-        spec.get("target_slowdown"),
-        spec["repeat"],
-    )
+def spec_key(spec: dict) -> RunKey:
+    """The store key of a cell (`schema.KEY`), typed as the reader returns it (empty -> None): a spec names
+    the key's solver ``preset`` and its overrides ``overrides_json``."""
+    return RunKey.of_spec(spec)
 
 
 def realtime_variants(suite) -> list[tuple]:
@@ -320,8 +309,7 @@ def cell_role(cell: dict, repeat: int) -> str:
 def pairing_key(spec: dict) -> tuple:
     """The store key of a cell without its preset and repeat: cells sharing it are the ones a report
     compares (the same problem, condition, controller, M, seeds, overrides and real-time variant)."""
-    k = spec_key(dict(spec, repeat=None))
-    return k[:4] + k[5:-1]
+    return spec_key(dict(spec, repeat=None)).pairing
 
 
 def run_order(configs: list[dict], repeats: int) -> list[CellSpec]:
@@ -411,5 +399,6 @@ def _crosscheck_spec(suite, cc, ctl, M, presets, versions) -> CrosscheckSpec:
             "versions": versions,
         }
     )
-    spec["key"] = (suite.id, cell["problem"], cell["condition"], ctl, M, cell["gp_seed"], cell["overrides_json"])
+    group = CrosscheckKey.group_of_spec(dict(cell, suite=suite.id, controller=ctl, support_size=M))
+    spec["key"] = tuple(group.values())  # `schema.CROSSCHECK_GROUP`: every preset of the cross-check shares it
     return CrosscheckSpec.from_dict(spec)

@@ -82,9 +82,9 @@ def _selections(store) -> dict:
 
 
 def _code(store) -> dict:
-    fps = Counter(r.get("code_fingerprint") or "unknown" for r in store.runs)
-    commits = sorted({r.get("git_commit") for r in store.runs if r.get("git_commit")})
-    dirty = any(r.get("git_dirty") for r in store.runs)
+    fps = Counter(r.code_fingerprint or "unknown" for r in store.runs)
+    commits = sorted({r.git_commit for r in store.runs if r.git_commit})
+    dirty = any(r.git_dirty for r in store.runs)
     return {"fingerprints": dict(sorted(fps.items())), "commits": commits, "dirty": dirty}
 
 

@@ -77,12 +77,12 @@ class Ctx:
 
     def __init__(self, store: Store):
         self.store = store
-        ordered = sorted(store.runs, key=lambda r: tuple((v is None, v) for v in (r.get(k) for k in schema.KEY)))
-        self.rows = [r for r in ordered if not r.get("rt_policy")]  # ideal runs: every section but real-time
-        self.rt_rows = [r for r in ordered if r.get("rt_policy")]  # real-time emulation rows
+        ordered = sorted(store.runs, key=lambda r: tuple((v is None, v) for v in r.key))
+        self.rows = [r for r in ordered if not r.rt_policy]  # ideal runs: every section but real-time
+        self.rt_rows = [r for r in ordered if r.rt_policy]  # real-time emulation rows
         self.all_rows = ordered
-        self.done = [r for r in self.rows if r.get("run_status") == "done"]
-        self.problems = sorted({r["problem"] for r in self.rows})
+        self.done = [r for r in self.rows if r.run_status == "done"]
+        self.problems = sorted({r.problem for r in self.rows})
         self.configs = sorted({config_of(r) for r in self.rows}, key=config_sort_key)
         try:
             self.deadline, self.deadline_source = default_deadline(store)
@@ -90,24 +90,22 @@ class Ctx:
             self.deadline, self.deadline_source = None, "unknown (no suite deadline, no dt in the run JSONs)"
         self.dt_ms = {}
         for r in self.rows:
-            if r["problem"] not in self.dt_ms:
+            if r.problem not in self.dt_ms:
                 js = store.run_json(r) or {}
                 dt = problem_settings(js).get("dt")
                 if isinstance(dt, (int, float)):
-                    self.dt_ms[r["problem"]] = 1e3 * dt
-        budgets = sorted({r.get("cores") for r in self.rows if r.get("cores") is not None})
+                    self.dt_ms[r.problem] = 1e3 * dt
+        budgets = sorted({r.cores for r in self.rows if r.cores is not None})
         suite_cores = ((store.suite or {}).get("machine") or {}).get("cores")
         # one core budget per comparison: with several in the store, the suite's (else the commonest) decides
         self.cores = None
         if len(budgets) > 1:
-            common = Counter(r.get("cores") for r in self.rows if r.get("cores") is not None)
+            common = Counter(r.cores for r in self.rows if r.cores is not None)
             self.cores = (
                 suite_cores if suite_cores in budgets else sorted(common.items(), key=lambda kv: (-kv[1], kv[0]))[0][0]
             )
         self.clean = (
-            self.select(CLEAN_DEADLINE)
-            if any(r["controller"] not in REFERENCE_CONTROLLERS for r in self.rows)
-            else None
+            self.select(CLEAN_DEADLINE) if any(r.controller not in REFERENCE_CONTROLLERS for r in self.rows) else None
         )
         self._steps: dict = {}
         self.missing_steps = 0
@@ -121,7 +119,7 @@ class Ctx:
 
     def cycles(self, row: dict):
         """Per-step cycle times [ms] (step_ms + gp_refit_ms) of one cell, k = 0..K-1; None without the CSV."""
-        key = row.get("run_file") or schema.cell_slug(row)
+        key = row.run_file or schema.cell_slug(row)
         if key not in self._steps:
             p = self.store.steps_csv(row)
             arr = None

@@ -21,9 +21,9 @@ def _sweep_series(ctx: Ctx) -> dict:
         g = [r for r in ctx.done if config_of(r) == cfg]
         per_p: dict = {}
         for r in g:
-            per_p.setdefault(r["problem"], []).append(r.get("pos_rmse"))
+            per_p.setdefault(r.problem, []).append(r.pos_rmse)
         rm = mean_of([mean_of(v) for v in per_p.values()])
-        p99 = max((r["cycle_ms_p99"] for r in g if r.get("cycle_ms_p99") is not None), default=None)
+        p99 = max((r.cycle_ms_p99 for r in g if r.cycle_ms_p99 is not None), default=None)
         if rm is not None and p99 is not None:
             series.setdefault((c, s), []).append((m, rm, p99))
     return series
@@ -217,11 +217,11 @@ def section_ladder(ctx: Ctx) -> list[str]:
 def section_flags(ctx: Ctx) -> list[str]:
     out = ["## Rows from other commits or core budgets", ""]
     m = ctx.store.machine or {}
-    commits = Counter(r.get("git_commit") for r in ctx.rows if r.get("git_commit"))
+    commits = Counter(r.git_commit for r in ctx.rows if r.git_commit)
     ref_commit = m.get("git_commit") or (
         sorted(commits.items(), key=lambda kv: (-kv[1], kv[0]))[0][0] if commits else None
     )
-    cores = Counter(r.get("cores") for r in ctx.rows if r.get("cores") is not None)
+    cores = Counter(r.cores for r in ctx.rows if r.cores is not None)
     suite_cores = ((ctx.store.suite or {}).get("machine") or {}).get("cores")
     ref_cores = (
         suite_cores
@@ -231,22 +231,22 @@ def section_flags(ctx: Ctx) -> list[str]:
     flagged = []
     for r in ctx.rows:
         why = []
-        if ref_commit and r.get("git_commit") and r["git_commit"] != ref_commit:
-            why.append(f"commit {r['git_commit']} (store: {ref_commit})")
-        if r.get("git_dirty"):
+        if ref_commit and r.git_commit and r.git_commit != ref_commit:
+            why.append(f"commit {r.git_commit} (store: {ref_commit})")
+        if r.git_dirty:
             why.append("uncommitted changes (git_dirty)")
-        if ref_cores is not None and r.get("cores") is not None and r["cores"] != ref_cores:
-            why.append(f"cores = {r['cores']} (budget: {ref_cores})")
-        if r.get("timed") is False:
+        if ref_cores is not None and r.cores is not None and r.cores != ref_cores:
+            why.append(f"cores = {r.cores} (budget: {ref_cores})")
+        if r.timed is False:
             why.append("not timed in isolation (timed = false)")
         if why:
             flagged.append(
                 [
-                    r["problem"],
+                    r.problem,
                     config_label(config_of(r)),
-                    dash(r.get("gp_seed")),
-                    dash(r.get("noise_seed")),
-                    dash(r.get("repeat")),
+                    dash(r.gp_seed),
+                    dash(r.noise_seed),
+                    dash(r.repeat),
                     "; ".join(why),
                 ]
             )
@@ -342,14 +342,10 @@ def section_conclusion(ctx: Ctx) -> list[str]:
     gains = []
     for p in ctx.problems:
         nom = [
-            r["pos_rmse"]
-            for r in ctx.done
-            if r["problem"] == p and r["controller"] == "nominal-mpc" and r.get("pos_rmse") is not None
+            r.pos_rmse for r in ctx.done if r.problem == p and r.controller == "nominal-mpc" and r.pos_rmse is not None
         ]
         gp = [
-            r["pos_rmse"]
-            for r in ctx.done
-            if r["problem"] == p and r["controller"] in GP_CONTROLLERS and r.get("pos_rmse") is not None
+            r.pos_rmse for r in ctx.done if r.problem == p and r.controller in GP_CONTROLLERS and r.pos_rmse is not None
         ]
         if nom and gp:
             gains.append(1 - min(gp) / min(nom))
@@ -368,7 +364,7 @@ def section_conclusion(ctx: Ctx) -> list[str]:
             f"{100 * min(gains):.0f}% to {100 * max(gains):.0f}%{claim})."
         )
     pts += _busy_points(ctx)
-    reps = len({r.get("repeat") for r in ctx.rows})
+    reps = len({r.repeat for r in ctx.rows})
     pts.append(
         "Timing differences smaller than the spread between repeats are noise"
         + (" (one repeat here: the spread is unknown, so treat close timings as ties)." if reps < 2 else ".")

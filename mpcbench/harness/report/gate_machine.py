@@ -12,7 +12,7 @@ def machine_signature(store) -> dict:
     m = store.machine or {}
     cores = m.get("suite_cores")
     if cores is None:
-        cs = sorted({r.get("cores") for r in store.runs if r.get("cores") is not None})
+        cs = sorted({r.cores for r in store.runs if r.cores is not None})
         cores = cs[0] if len(cs) == 1 else (cs or None)
     threads = m.get("threads")
     if isinstance(threads, dict):

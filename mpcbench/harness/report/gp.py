@@ -13,9 +13,10 @@ from mpcbench.harness.select.selection import GP_CONTROLLERS, config_label, conf
 FIT_REL = 1e-3  # hyperparameters agreeing to this (relative) are the same fit for the flag's "max rel. diff."
 
 
-def _hyper(row):
+def _hyper(text: str | None):
+    """(vector of every hyperparameter, the parsed record) of a row's ``gp_hyper`` text; (None, None) if unreadable."""
     try:
-        h = json.loads(row.get("gp_hyper") or "")
+        h = json.loads(text or "")
         return np.concatenate([np.ravel(h["lengthscales"]), h["sf2"], h["sn2"]]).astype(float), h
     except (TypeError, ValueError, KeyError):
         return None, None
@@ -29,11 +30,11 @@ def _max_rel(vecs) -> float:
 
 
 def section_gp_model(ctx: Ctx) -> list[str]:
-    gp_rows = [r for r in ctx.done if r["controller"] in GP_CONTROLLERS]
+    gp_rows = [r for r in ctx.done if r.controller in GP_CONTROLLERS]
     if not gp_rows:
         return []
     out = ["## The learned GP model", ""]
-    rec = [r for r in gp_rows if r.get("gp_hyper")]
+    rec = [r for r in gp_rows if r.gp_hyper]
     if not rec:
         return out + [
             "The store's GP cells record no fitted model (written before runs recorded their GP model): "
@@ -42,24 +43,24 @@ def section_gp_model(ctx: Ctx) -> list[str]:
         ]
     fits: dict = {}
     for r in rec:
-        key = (r["problem"], r.get("gp_seed"), r.get("gp_hyper"))
+        key = (r.problem, r.gp_seed, r.gp_hyper)
         fits.setdefault(key, []).append(r)
     rows = []
     for (p, seed, hj), g in sorted(fits.items(), key=lambda kv: (kv[0][0], (kv[0][1] is None, kv[0][1]), kv[0][2])):
-        _, h = _hyper(g[0])
+        _, h = _hyper(g[0].gp_hyper)
         if h is None:
             continue
         rows.append(
             [
                 p,
                 dash(seed),
-                (g[0].get("gp_data_sha256") or "-")[:12],
+                (g[0].gp_data_sha256 or "-")[:12],
                 len(g),
-                fmt_num(g[0].get("gp_lml"), ".3f"),
+                fmt_num(g[0].gp_lml, ".3f"),
                 ", ".join(format(v, ".4g") for v in h["sf2"]),
                 ", ".join(format(v, ".3g") for v in h["sn2"]),
-                ", ".join(sorted({r.get("gp_fit_cache") or "-" for r in g})),
-                (g[0].get("gp_fit_warnings") or "-")[:200],
+                ", ".join(sorted({r.gp_fit_cache or "-" for r in g})),
+                (g[0].gp_fit_warnings or "-")[:200],
             ]
         )
     out += titled_table(
@@ -72,11 +73,11 @@ def section_gp_model(ctx: Ctx) -> list[str]:
     flags = []
     groups: dict = {}
     for r in rec:
-        groups.setdefault((r["problem"], config_of(r), r.get("gp_seed")), []).append(r)
+        groups.setdefault((r.problem, config_of(r), r.gp_seed), []).append(r)
     for (p, cfg, seed), g in sorted(groups.items(), key=lambda kv: (kv[0][0], str(kv[0][1]), str(kv[0][2]))):
-        hs = sorted({r.get("gp_hyper") for r in g})
+        hs = sorted({r.gp_hyper for r in g})
         if len(hs) > 1:
-            vecs = [v for v in (_hyper({"gp_hyper": h})[0] for h in hs) if v is not None]
+            vecs = [v for v in (_hyper(h)[0] for h in hs) if v is not None]
             same_shape = len({v.shape for v in vecs}) == 1
             flags.append(
                 [
@@ -86,7 +87,7 @@ def section_gp_model(ctx: Ctx) -> list[str]:
                     len(g),
                     len(hs),
                     fmt_num(_max_rel(vecs), ".2e") if same_shape and vecs else "-",
-                    len({r.get("gp_data_sha256") for r in g}),
+                    len({r.gp_data_sha256 for r in g}),
                 ]
             )
     if flags:

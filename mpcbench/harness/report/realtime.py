@@ -33,7 +33,7 @@ def _family(ctx: Ctx, solver: str | None) -> str:
 
 def section_realtime(ctx: Ctx, figures: dict) -> list[str]:
     """Accuracy under real-time emulation beside the ideal run, RMSE against slowdown, the slowdown ladder."""
-    rt = [r for r in ctx.rt_rows if r.get("run_status") == "done"]
+    rt = [r for r in ctx.rt_rows if r.run_status == "done"]
     if not ctx.rt_rows:
         return []
     out = [
@@ -48,10 +48,10 @@ def section_realtime(ctx: Ctx, figures: dict) -> list[str]:
     ]
     ideal: dict = {}
     for r in ctx.done:
-        ideal.setdefault(config_of(r), []).append(r.get("pos_rmse"))
+        ideal.setdefault(config_of(r), []).append(r.pos_rmse)
     groups: dict = {}
     for r in rt:
-        groups.setdefault((config_of(r)[:4], r["rt_policy"], r.get("target_slowdown")), []).append(r)
+        groups.setdefault((config_of(r)[:4], r.rt_policy, r.target_slowdown), []).append(r)
     out += _accuracy_table(ideal, groups)
     out += _slowdown_figure(ctx, figures, ideal, groups)
     out += _slowdown_ladder(ctx, rt)
@@ -63,9 +63,9 @@ def _accuracy_table(ideal: dict, groups: dict) -> list[str]:
     rows = []
     for cfg, pol, F in sorted(groups, key=lambda k: (config_label(k[0]), k[1], k[2] or 0)):
         g = groups[(cfg, pol, F)]
-        rm, base = mean_of([r.get("pos_rmse") for r in g]), mean_of(ideal.get(cfg, []))
+        rm, base = mean_of([r.pos_rmse for r in g]), mean_of(ideal.get(cfg, []))
         change = None if rm is None or not base else 100 * (rm / base - 1)
-        rec = [r.get("recovery_steps_max") for r in g]
+        rec = [r.recovery_steps_max for r in g]
         rows.append(
             [
                 config_label(cfg),
@@ -74,13 +74,11 @@ def _accuracy_table(ideal: dict, groups: dict) -> list[str]:
                 fmt_num(base),
                 fmt_num(rm),
                 fmt_num(change, "+.1f"),
-                sum(r.get("misses") or 0 for r in g),
-                max((r.get("miss_streak_max") or 0 for r in g), default=0),
-                max((r.get("failure_streak_max") or 0 for r in g), default=0),
+                sum(r.misses or 0 for r in g),
+                max((r.miss_streak_max or 0 for r in g), default=0),
+                max((r.failure_streak_max or 0 for r in g), default=0),
                 "never" if any(v is None for v in rec) else max(rec, default=0),
-                fmt_num(
-                    max((r["latency_ms_p99"] for r in g if r.get("latency_ms_p99") is not None), default=None), ".2f"
-                ),
+                fmt_num(max((r.latency_ms_p99 for r in g if r.latency_ms_p99 is not None), default=None), ".2f"),
             ]
         )
     return titled_table(
@@ -110,9 +108,7 @@ def _slowdown_figure(ctx: Ctx, figures: dict, ideal: dict, groups: dict) -> list
     out: list[str] = []
     by_fam: dict = {}
     for (cfg, pol, F), g in groups.items():
-        by_fam.setdefault((_family(ctx, cfg[1]), pol), {}).setdefault(cfg, {})[F] = mean_of(
-            [r.get("pos_rmse") for r in g]
-        )
+        by_fam.setdefault((_family(ctx, cfg[1]), pol), {}).setdefault(cfg, {})[F] = mean_of([r.pos_rmse for r in g])
     series = {}
     for (fam, pol), cfgs in sorted(by_fam.items()):
 
@@ -142,7 +138,7 @@ def _slowdown_figure(ctx: Ctx, figures: dict, ideal: dict, groups: dict) -> list
 def _slowdown_ladder(ctx: Ctx, rt: list) -> list[str]:
     """The ladder over slowdowns: `select --target-slowdown F` on the real-time rows of each F."""
     ladder = []
-    for F in sorted({r["target_slowdown"] for r in rt if r.get("target_slowdown")}):
+    for F in sorted({r.target_slowdown for r in rt if r.target_slowdown}):
         from mpcbench.harness.select.selection import select
 
         try:
@@ -197,12 +193,12 @@ def section_busy(ctx: Ctx) -> list[str]:
             ["problem", "configuration", "policy", "F", "repeat", "why"],
             [
                 [
-                    r["problem"],
+                    r.problem,
                     config_label(config_of(r)[:4]),
-                    r.get("rt_policy") or "ideal",
-                    dash(r.get("target_slowdown")),
-                    r.get("repeat"),
-                    r.get("busy_reason") or "-",
+                    r.rt_policy or "ideal",
+                    dash(r.target_slowdown),
+                    r.repeat,
+                    r.busy_reason or "-",
                 ]
                 for r in rows
             ],

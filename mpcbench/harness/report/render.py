@@ -107,7 +107,7 @@ def write_report(store_dir, accept_damaged: bool = False, removed: list | None =
     written = []
     if figs:
         figdir.mkdir(exist_ok=True)
-    colours = F.preset_colours({r.get("solver") or "" for r in store.runs})  # one colour per preset, every figure
+    colours = F.preset_colours({r.solver or "" for r in store.runs})  # one colour per preset, every figure
     for name, spec in sorted(figs.items()):
         path = figdir / plain_name(name)
         inside(path, figdir, f"{store.path}: {schema.FIGURES_DIR}/{name}")

@@ -33,9 +33,9 @@ def section_header(ctx: Ctx) -> list[str]:
     versions = (st.machine or {}).get("versions") or {}
     if not versions and ctx.done:
         versions = (st.run_json(ctx.done[0]) or {}).get("versions") or {}
-    started = sorted(r["started_at"] for r in rows if r.get("started_at"))
-    finished = sorted(r["finished_at"] for r in rows if r.get("finished_at"))
-    status = Counter(r.get("run_status") for r in rows)
+    started = sorted(r.started_at for r in rows if r.started_at)
+    finished = sorted(r.finished_at for r in rows if r.finished_at)
+    status = Counter(r.run_status for r in rows)
     out = [f"# Benchmark report: {suite.get('id', st.path.name)}", ""]
     if suite.get("description"):
         out += [str(suite["description"]), ""]
@@ -52,22 +52,20 @@ def section_header(ctx: Ctx) -> list[str]:
             ["suite", suite.get("id", "-")],
             ["cells (last row per key)", f"{len(rows)} ({', '.join(f'{k} {v}' for k, v in sorted(status.items()))})"],
             ["problems", ", ".join(ctx.problems)],
-            ["controllers", ", ".join(sorted({r["controller"] for r in rows}))],
-            ["presets", ", ".join(sorted({r["solver"] for r in rows if r.get("solver")}))],
+            ["controllers", ", ".join(sorted({r.controller for r in rows}))],
+            ["presets", ", ".join(sorted({r.solver for r in rows if r.solver}))],
             [
                 "support sizes M",
-                ", ".join(
-                    str(m) for m in sorted({r["support_size"] for r in rows if r.get("support_size") is not None})
-                ),
+                ", ".join(str(m) for m in sorted({r.support_size for r in rows if r.support_size is not None})),
             ],
             [
                 "gp seeds / noise seeds",
-                f"{sorted({r.get('gp_seed') for r in rows if r.get('gp_seed') is not None})} / "
-                f"{sorted({r.get('noise_seed') for r in rows if r.get('noise_seed') is not None})}",
+                f"{sorted({r.gp_seed for r in rows if r.gp_seed is not None})} / "
+                f"{sorted({r.noise_seed for r in rows if r.noise_seed is not None})}",
             ],
-            ["repeats", str(len({r.get("repeat") for r in rows}))],
-            ["run ids", ", ".join(sorted({r["run_id"] for r in rows if r.get("run_id")})) or "-"],
-            ["git commits", ", ".join(sorted({r["git_commit"] for r in rows if r.get("git_commit")})) or "-"],
+            ["repeats", str(len({r.repeat for r in rows}))],
+            ["run ids", ", ".join(sorted({r.run_id for r in rows if r.run_id})) or "-"],
+            ["git commits", ", ".join(sorted({r.git_commit for r in rows if r.git_commit})) or "-"],
             ["mpcbench / casadi", f"{versions.get('mpcbench', '-')} / {versions.get('casadi', '-')}"],
             ["CPU", str((st.machine or {}).get("cpu", "-"))],
             ["measured", f"{started[0] if started else '-'} to {finished[-1] if finished else '-'}"],
@@ -82,9 +80,9 @@ def section_settings(ctx: Ctx) -> list[str]:
     out = ["## Settings", ""]
     prow = []
     notes = []
-    conds = sorted({r.get("condition") or "ideal" for r in ctx.rows}, key=lambda c: (c != "ideal", c))
+    conds = sorted({r.condition or "ideal" for r in ctx.rows}, key=lambda c: (c != "ideal", c))
     for p in ctx.problems:
-        r = next((r for r in ctx.rows if r["problem"] == p and st.run_json(r)), None)
+        r = next((r for r in ctx.rows if r.problem == p and st.run_json(r)), None)
         s = problem_settings(st.run_json(r)) if r else {}
         dist = s.get("disturbance") or {}
         R = s.get("R") or []
@@ -93,7 +91,7 @@ def section_settings(ctx: Ctx) -> list[str]:
         noise_by = {}
         for c in conds:
             rc = next(
-                (x for x in ctx.rows if x["problem"] == p and (x.get("condition") or "ideal") == c and st.run_json(x)),
+                (x for x in ctx.rows if x.problem == p and (x.condition or "ideal") == c and st.run_json(x)),
                 None,
             )
             if rc is not None:
@@ -139,7 +137,7 @@ def section_settings(ctx: Ctx) -> list[str]:
     )
     if notes:
         out += [*notes, ""]
-    for name in sorted({r["solver"] for r in ctx.rows if r.get("solver")}):
+    for name in sorted({r.solver for r in ctx.rows if r.solver}):
         snap = st.preset_snapshot(name)
         if snap is None:
             out += [f"Preset `{name}`: no snapshot in inputs/solvers/ (a generated preset or an incomplete store).", ""]
@@ -178,16 +176,16 @@ def section_tracking(ctx: Ctx) -> list[str]:
         "scenario snapshot's [paper] table.",
         "",
     ]
-    conds = sorted({r.get("condition") or "ideal" for r in ctx.rows}, key=lambda c: (c != "ideal", c))
+    conds = sorted({r.condition or "ideal" for r in ctx.rows}, key=lambda c: (c != "ideal", c))
     for p, cond in ((p, c) for p in ctx.problems for c in conds):
         paper = _paper(ctx, p) if cond == "ideal" else {}
         rows = []
         acc = schema.accuracy_rows(ctx.done)
-        for cfg, g in by_config(r for r in acc if r["problem"] == p and (r.get("condition") or "ideal") == cond):
+        for cfg, g in by_config(r for r in acc if r.problem == p and (r.condition or "ideal") == cond):
             pap = paper.get(cfg[0], {})
             rows.append(
                 [cfg[0], cfg[1] or "-", dash(cfg[2]), ov_text(cfg[3]) or "-", len(g)]
-                + [fmt_num(mean_of([r.get(m) for r in g])) for m in METRICS]
+                + [fmt_num(mean_of([getattr(r, m) for r in g])) for m in METRICS]
                 + [fmt_num(pap.get("pos_rmse"), ".3f"), fmt_num(pap.get("yaw_rmse"), ".3f")]
             )
         if not rows:
@@ -225,11 +223,11 @@ def section_tracking(ctx: Ctx) -> list[str]:
 def section_reliability(ctx: Ctx) -> list[str]:
     rows = []
     for cfg, g in by_config(ctx.rows):
-        st = Counter(r.get("run_status") for r in g)
+        st = Counter(r.run_status for r in g)
         statuses: Counter = Counter()
         for r in g:
             try:
-                statuses.update(json.loads(r.get("statuses") or "{}"))
+                statuses.update(json.loads(r.statuses or "{}"))
             except (TypeError, json.JSONDecodeError):
                 pass
         rows.append(
@@ -240,9 +238,9 @@ def section_reliability(ctx: Ctx) -> list[str]:
                 ov_text(cfg[3]) or "-",
                 len(g),
                 ", ".join(f"{k} {v}" for k, v in sorted(st.items())),
-                sum(r.get("failures") or 0 for r in g),
-                sum(r.get("fallbacks") or 0 for r in g),
-                sum(r.get("saturated_steps") or 0 for r in g),
+                sum(r.failures or 0 for r in g),
+                sum(r.fallbacks or 0 for r in g),
+                sum(r.saturated_steps or 0 for r in g),
                 ", ".join(f"{k} {v}" for k, v in sorted(statuses.items())) or "-",
             ]
         )
@@ -264,29 +262,27 @@ def section_reliability(ctx: Ctx) -> list[str]:
         ],
         rows,
     )
-    errs = [r for r in ctx.rows if r.get("run_status") != "done"]
+    errs = [r for r in ctx.rows if r.run_status != "done"]
     if errs:
         out += titled_table(
             "Cells that did not finish:",
             ["problem", "configuration", "gp seed", "noise seed", "repeat", "status", "error"],
             [
                 [
-                    r["problem"],
+                    r.problem,
                     config_label(config_of(r)),
-                    dash(r.get("gp_seed")),
-                    dash(r.get("noise_seed")),
-                    dash(r.get("repeat")),
-                    r.get("run_status"),
-                    (r.get("error") or "-")[:160],
+                    dash(r.gp_seed),
+                    dash(r.noise_seed),
+                    dash(r.repeat),
+                    r.run_status,
+                    (r.error or "-")[:160],
                 ]
                 for r in errs
             ],
         )
-    xc = sorted(
-        ctx.store.crosschecks, key=lambda x: tuple((v is None, v) for v in (x.get(k) for k in schema.CROSSCHECK_KEY))
-    )
+    xc = sorted(ctx.store.crosschecks, key=lambda x: tuple((v is None, v) for v in x.key))
     if xc:
-        verdicts = Counter(x.get("verdict") for x in xc)
+        verdicts = Counter(x.verdict for x in xc)
         out += titled_table(
             "Cross-check verdicts (same recorded steps replayed to every preset, compared with the "
             f"reference; {', '.join(f'{k} {v}' for k, v in sorted(verdicts.items()))}):",
@@ -304,16 +300,16 @@ def section_reliability(ctx: Ctx) -> list[str]:
             ],
             [
                 [
-                    x["problem"],
-                    x["controller"],
-                    dash(x.get("support_size")),
-                    x.get("preset"),
-                    x.get("reference") or "-",
-                    x.get("verdict") or "-",
-                    (x.get("reason") or "-")[:120],
-                    fmt_num(x.get("max_du0_N"), ".2e"),
-                    fmt_num(x.get("max_defect"), ".2e"),
-                    fmt_num(x.get("closed_loop_pos_rmse")),
+                    x.problem,
+                    x.controller,
+                    dash(x.support_size),
+                    x.preset,
+                    x.reference or "-",
+                    x.verdict or "-",
+                    (x.reason or "-")[:120],
+                    fmt_num(x.max_du0_N, ".2e"),
+                    fmt_num(x.max_defect, ".2e"),
+                    fmt_num(x.closed_loop_pos_rmse),
                 ]
                 for x in xc
             ],
@@ -346,21 +342,21 @@ def section_machine(ctx: Ctx) -> list[str]:
 
 def section_limitations(ctx: Ctx) -> list[str]:
     lim = []
-    reps = len({r.get("repeat") for r in ctx.rows})
+    reps = len({r.repeat for r in ctx.rows})
     if reps < 2:
         lim.append("One repeat per cell: the spread between repeats, and so the timing noise, is unknown.")
     if ctx.missing_steps:
         lim.append(
             f"{ctx.missing_steps} cell(s) have no per-step table: their timing is the row's own summary, not pooled."
         )
-    if any(r.get("timed") is False for r in ctx.rows):
+    if any(r.timed is False for r in ctx.rows):
         lim.append("Some cells ran side by side (timed = false): their cycle times are not deadline evidence.")
-    if any((r.get("solver") or "").startswith("sqp-qpsolvers-") for r in ctx.rows):
+    if any((r.solver or "").startswith("sqp-qpsolvers-") for r in ctx.rows):
         lim.append(
             "sqp-qpsolvers-* presets call QP solvers statelessly (set-up and factorisation every QP, "
             "primal-only warm start); the native presets keep one solver object."
         )
-    skipped = [x for x in ctx.store.crosschecks if x.get("verdict") in ("skipped", "reported")]
+    skipped = [x for x in ctx.store.crosschecks if x.verdict in ("skipped", "reported")]
     if skipped:
         lim.append(
             f"{len(skipped)} cross-check record(s) carry no pass/fail verdict (skipped, or RTI's per-step "

@@ -31,11 +31,11 @@ def _timing_rows(ctx: Ctx):
             rest = cyc[1:]
             pooled.append(rest)
             firsts.append(float(cyc[0]))
-            per_rep.setdefault(r.get("repeat"), []).append(rest)
+            per_rep.setdefault(r.repeat, []).append(rest)
             total += len(rest)
             if ctx.deadline is not None:
                 miss_dl += int(np.sum(rest > ctx.deadline))
-            dt = ctx.dt_ms.get(r["problem"])
+            dt = ctx.dt_ms.get(r.problem)
             if dt is not None:
                 miss_dt += int(np.sum(rest > dt))
         d = {"cfg": cfg, "cells": len(g), "from_rows": fallback}
@@ -57,12 +57,12 @@ def _timing_rows(ctx: Ctx):
                 d["spread_median"] = float(max(meds) - min(meds))
         else:  # no per-step tables: the rows' own summaries (not pooled)
             d.update(
-                first=median_of([r.get("solve_time_ms_first") for r in g]),
-                median=median_of([r.get("cycle_ms_median") for r in g]),
-                p99=max((r["cycle_ms_p99"] for r in g if r.get("cycle_ms_p99") is not None), default=None),
-                max=max((r["cycle_ms_max"] for r in g if r.get("cycle_ms_max") is not None), default=None),
-                miss_deadline=mean_of([r.get("miss_rate_at_deadline") for r in g]),
-                miss_dt=mean_of([r.get("deadline_miss_rate") for r in g]),
+                first=median_of([r.solve_time_ms_first for r in g]),
+                median=median_of([r.cycle_ms_median for r in g]),
+                p99=max((r.cycle_ms_p99 for r in g if r.cycle_ms_p99 is not None), default=None),
+                max=max((r.cycle_ms_max for r in g if r.cycle_ms_max is not None), default=None),
+                miss_deadline=mean_of([r.miss_rate_at_deadline for r in g]),
+                miss_dt=mean_of([r.deadline_miss_rate for r in g]),
             )
         for k in (
             "setup_s",
@@ -75,10 +75,10 @@ def _timing_rows(ctx: Ctx):
             "split_prepare_ms",
             "split_feedback_ms",
         ):
-            d[k] = median_of([r.get(k) if r.get(k) is not None else _from_json(ctx, r, k) for r in g])
-        d["feedback_ms_p99"] = median_of([r.get("feedback_ms_p99") for r in g])
-        d["peer_solve_ms"] = median_of([r.get("peer_solve_ms_median") for r in g])  # acados: its own time_tot
-        d["peer_step_ms"] = median_of([r.get("peer_step_ms_median") for r in g])  # acados: worker-side step
+            d[k] = median_of([getattr(r, k) if getattr(r, k) is not None else _from_json(ctx, r, k) for r in g])
+        d["feedback_ms_p99"] = median_of([r.feedback_ms_p99 for r in g])
+        d["peer_solve_ms"] = median_of([r.peer_solve_ms_median for r in g])  # acados: its own time_tot
+        d["peer_step_ms"] = median_of([r.peer_step_ms_median for r in g])  # acados: worker-side step
         d["compiled"] = compiled_text(g)
         out.append(d)
     return out
@@ -86,7 +86,7 @@ def _timing_rows(ctx: Ctx):
 
 def compiled_text(rows) -> str:
     """The `compiled` column of a configuration's rows: yes | no | "k of n" | "-" (pid, or a store from before it)."""
-    vals = [r.get("compiled") for r in rows if r.get("compiled") is not None]
+    vals = [r.compiled for r in rows if r.compiled is not None]
     if not vals:
         return "-"
     n = sum(1 for v in vals if v)

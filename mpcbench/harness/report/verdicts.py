@@ -49,6 +49,8 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from mpcbench.control.metric_registry import COMPARED
+from mpcbench.harness.store import schema
+from mpcbench.harness.store.rows import CrosscheckRow, RunRow
 from mpcbench.harness.report.gate_stats import (
     _gmean,
     holm,
@@ -61,19 +63,8 @@ from mpcbench.harness.report.gate_stats import welch_log as welch_log
 from mpcbench.harness.report.gate_machine import machine_differences, machine_signature
 from mpcbench.harness.report.gate_machine import CALIBRATION_RATIO as CALIBRATION_RATIO
 
-CELL = (
-    "problem",
-    "condition",
-    "controller",
-    "solver",
-    "support_size",
-    "gp_seed",
-    "noise_seed",
-    "overrides",
-    "rt_policy",
-    "target_slowdown",
-)
-XC_CELL = ("problem", "condition", "controller", "support_size", "gp_seed", "overrides", "preset")
+CELL = schema.CELL_KEY  # the store key without suite and repeat (`rows.RunKey.cell`)
+XC_CELL = schema.CROSSCHECK_CELL_KEY  # the cross-check key without the suite (`rows.CrosscheckKey.cell`)
 TIMING_METRICS = {"median": "cycle_ms_median", "p99": "cycle_ms_p99"}
 ACCURACY_METRICS = dict(COMPARED)  # metric -> unit (`control.metric_registry`)
 CATEGORIES = ("slower", "less-accurate", "new-failures", "fallbacks", "crosscheck", "missing-cells", "undecided")
@@ -148,18 +139,19 @@ def sort_key(k: tuple) -> tuple:
     return tuple((v is None, v) for v in k)
 
 
-def cell_of(row: dict, key=CELL) -> tuple:
-    return tuple((row.get(k) or "{}") if k == "overrides" else row.get(k) for k in key)
+def cell_of(row: RunRow | CrosscheckRow) -> tuple:
+    """The compared cell of a row (`CELL` for a run, `XC_CELL` for a cross-check)."""
+    return row.key.cell
 
 
-def group_cells(rows: list[dict]) -> dict:
+def group_cells(rows: list[RunRow]) -> dict:
     out: dict = {}
     for r in rows:
         out.setdefault(cell_of(r), []).append(r)
     return out
 
 
-def is_busy(row: dict) -> bool:
+def is_busy(row: RunRow) -> bool:
     """The row was timed on a busy machine (`mpcbench.util.busy.is_busy`, the one rule)."""
     from mpcbench.util import busy
 
@@ -168,8 +160,8 @@ def is_busy(row: dict) -> bool:
 
 def timing_verdict(
     metric: str,
-    ra: list[dict],
-    rb: list[dict],
+    ra: list[RunRow],
+    rb: list[RunRow],
     th: Thresholds,
     machine_skip: str | None,
     machine_mark: str | None,
@@ -179,7 +171,7 @@ def timing_verdict(
     reason, else ``same`` / ``noise`` with the unadjusted one-sided p of each direction filled in;
     `judge_family` turns the members of the family into ``slower`` / ``faster``."""
     col = TIMING_METRICS[metric]
-    if any(r.get("timed") is False for r in ra + rb):
+    if any(r.timed is False for r in ra + rb):
         v = Verdict(metric, "not decidable", why="not timed in isolation (timed = false)")
         return v
     left_out = ""
@@ -187,12 +179,12 @@ def timing_verdict(
         busy_a = [r for r in ra if is_busy(r)]
         busy_b = [r for r in rb if is_busy(r)]
         if busy_a or busy_b:
-            gone = {r.get("repeat") for r in busy_a + busy_b} if paired else set()
-            ra = [r for r in ra if not is_busy(r) and r.get("repeat") not in gone]
-            rb = [r for r in rb if not is_busy(r) and r.get("repeat") not in gone]
+            gone = {r.repeat for r in busy_a + busy_b} if paired else set()
+            ra = [r for r in ra if not is_busy(r) and r.repeat not in gone]
+            rb = [r for r in rb if not is_busy(r) and r.repeat not in gone]
             left_out = f"busy rows left out: {len(busy_a)} in A, {len(busy_b)} in B (util.busy)"
-    a = [r[col] for r in ra if r.get(col) is not None and r[col] > 0]
-    b = [r[col] for r in rb if r.get(col) is not None and r[col] > 0]
+    a = [getattr(r, col) for r in ra if getattr(r, col) is not None and getattr(r, col) > 0]
+    b = [getattr(r, col) for r in rb if getattr(r, col) is not None and getattr(r, col) > 0]
     v = Verdict(metric, "not decidable", a=_gmean(a), b=_gmean(b), n=(len(a), len(b)), why=left_out)
     if v.a is not None and v.b is not None:
         v.ratio = v.b / v.a
@@ -207,8 +199,8 @@ def timing_verdict(
         )
         return v
     if paired:  # rounds of one interleaved session: the rows of a round share the machine's state
-        ia = {r.get("repeat"): r[col] for r in ra if r.get(col) is not None and r[col] > 0}
-        ib = {r.get("repeat"): r[col] for r in rb if r.get(col) is not None and r[col] > 0}
+        ia = {r.repeat: getattr(r, col) for r in ra if getattr(r, col) is not None and getattr(r, col) > 0}
+        ib = {r.repeat: getattr(r, col) for r in rb if getattr(r, col) is not None and getattr(r, col) > 0}
         pairs = [(ia[k], ib[k]) for k in sorted(set(ia) & set(ib), key=str)]
         if len(pairs) < th.min_repeats:
             v.why = f"{len(pairs)} paired round(s) (at least {th.min_repeats} needed)"
@@ -267,9 +259,9 @@ def judge_family(verdicts: list[Verdict], th: Thresholds) -> None:
             v.why = note + ("; " + v.why if v.why else "")
 
 
-def accuracy_verdict(metric: str, ra: list[dict], rb: list[dict], th: Thresholds) -> Verdict:
-    a = [r[metric] for r in ra if r.get(metric) is not None]
-    b = [r[metric] for r in rb if r.get(metric) is not None]
+def accuracy_verdict(metric: str, ra: list[RunRow], rb: list[RunRow], th: Thresholds) -> Verdict:
+    a = [getattr(r, metric) for r in ra if getattr(r, metric) is not None]
+    b = [getattr(r, metric) for r in rb if getattr(r, metric) is not None]
     v = Verdict(metric, "not decidable", n=(len(a), len(b)))
     if not a or not b:
         v.why = "no finished repeat on a side"
@@ -287,19 +279,19 @@ def accuracy_verdict(metric: str, ra: list[dict], rb: list[dict], th: Thresholds
     return v
 
 
-def _per_repeat(rows: list[dict], col: str) -> float | None:
-    v = [r[col] for r in rows if r.get("run_status") == "done" and r.get(col) is not None]
+def _per_repeat(rows: list[RunRow], col: str) -> float | None:
+    v = [getattr(r, col) for r in rows if r.run_status == "done" and getattr(r, col) is not None]
     return float(np.mean(v)) if v else None
 
 
-def status_verdicts(ra: list[dict], rb: list[dict]) -> list[Verdict]:
+def status_verdicts(ra: list[RunRow], rb: list[RunRow]) -> list[Verdict]:
     """run_status, failures and fallbacks of the cell (A -> B); regressions carry their category."""
     out = []
-    sa = sorted({r.get("run_status") or "?" for r in ra})
-    bad_b = [r for r in rb if r.get("run_status") != "done"]
-    if all(r.get("run_status") == "done" for r in ra) and bad_b:
-        what = sorted({r.get("run_status") or "?" for r in bad_b})
-        err = next((r.get("error") for r in bad_b if r.get("error")), "")
+    sa = sorted({r.run_status or "?" for r in ra})
+    bad_b = [r for r in rb if r.run_status != "done"]
+    if all(r.run_status == "done" for r in ra) and bad_b:
+        what = sorted({r.run_status or "?" for r in bad_b})
+        err = next((r.error for r in bad_b if r.error), "")
         out.append(
             Verdict(
                 "run_status",
@@ -309,7 +301,7 @@ def status_verdicts(ra: list[dict], rb: list[dict]) -> list[Verdict]:
                 regression="new-failures",
             )
         )
-    elif any(r.get("run_status") != "done" for r in ra) and not bad_b and rb:
+    elif any(r.run_status != "done" for r in ra) and not bad_b and rb:
         out.append(Verdict("run_status", "/".join(sa) + " -> done", n=(len(ra), len(rb))))
     for col, cat in (("failures", "new-failures"), ("fallbacks", "fallbacks")):
         a, b = _per_repeat(ra, col), _per_repeat(rb, col)
@@ -330,14 +322,15 @@ def status_verdicts(ra: list[dict], rb: list[dict]) -> list[Verdict]:
     return out
 
 
-def crosscheck_verdicts(xa: list[dict], xb: list[dict]) -> list[dict]:
+def crosscheck_verdicts(xa: list[CrosscheckRow], xb: list[CrosscheckRow]) -> list[dict]:
     """Cross-check verdict changes per (problem, controller, M, gp_seed, overrides, preset)."""
-    ia = {cell_of(r, XC_CELL): r for r in xa}
-    ib = {cell_of(r, XC_CELL): r for r in xb}
+    ia = {cell_of(r): r for r in xa}
+    ib = {cell_of(r): r for r in xb}
     out = []
     bad = {"fail", "error"}
     for k in sorted(set(ia) | set(ib), key=sort_key):
-        va, vb = (ia.get(k) or {}).get("verdict"), (ib.get(k) or {}).get("verdict")
+        xa_k, xb_k = ia.get(k), ib.get(k)
+        va, vb = (xa_k.verdict if xa_k else None), (xb_k.verdict if xb_k else None)
         if va == vb or vb is None or (va is None and vb not in bad):  # only in A, or a new non-failing one
             continue
         reg = vb in bad and va not in bad
@@ -346,17 +339,17 @@ def crosscheck_verdicts(xa: list[dict], xb: list[dict]) -> list[dict]:
                 "cell": k,
                 "a": va,
                 "b": vb,
-                "reason": (ib.get(k) or {}).get("reason") or "",
+                "reason": (xb_k.reason if xb_k else None) or "",
                 "regression": "crosscheck" if reg else None,
             }
         )
     return out
 
 
-def crosscheck_one_side(xa: list[dict], xb: list[dict]) -> tuple[int, int]:
+def crosscheck_one_side(xa: list[CrosscheckRow], xb: list[CrosscheckRow]) -> tuple[int, int]:
     """How many cross-check rows only A has, and only B has (new ones that pass are not changes)."""
-    ia = {cell_of(r, XC_CELL) for r in xa}
-    ib = {cell_of(r, XC_CELL) for r in xb}
+    ia = {cell_of(r) for r in xa}
+    ib = {cell_of(r) for r in xb}
     return len(ia - ib), len(ib - ia)
 
 
@@ -374,13 +367,13 @@ def compare_cells(A, B, th: Thresholds, allow_machine_change: bool = False, pair
     cells = []
     for k in sorted(set(ga) & set(gb), key=sort_key):
         ra, rb = ga[k], gb[k]
-        da = [r for r in ra if r.get("run_status") == "done"]
-        db = [r for r in rb if r.get("run_status") == "done"]
+        da = [r for r in ra if r.run_status == "done"]
+        db = [r for r in rb if r.run_status == "done"]
         c = CellResult(
             k,
             fingerprints=(
-                tuple(sorted({r.get("code_fingerprint") or "unknown" for r in ra})),
-                tuple(sorted({r.get("code_fingerprint") or "unknown" for r in rb})),
+                tuple(sorted({r.code_fingerprint or "unknown" for r in ra})),
+                tuple(sorted({r.code_fingerprint or "unknown" for r in rb})),
             ),
         )
         c.verdicts = [timing_verdict(m, da, db, th, skip, mark, paired) for m in th.timing_metrics]

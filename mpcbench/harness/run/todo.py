@@ -24,7 +24,8 @@ def _fmt_s(s: float) -> str:
 
 # ---- resume ------------------------------------------------------------------------------------------
 def recorded_runs(store: Store) -> dict:
-    return {tuple(r.get(k) for k in schema.KEY): r for r in schema.latest(store.rows())}
+    """{store key (`rows.RunKey`): the latest row of that key}."""
+    return {r.key: r for r in schema.latest(store.rows())}
 
 
 def is_recorded(row: dict | None, spec: CellSpec) -> bool:
@@ -45,10 +46,9 @@ def is_stale(row: dict, fingerprint: str) -> bool:
 def recorded_crosschecks(store: Store) -> dict:
     """{(crosscheck group key, config hash): code fingerprint of its last non-error row}."""
     out: dict = {}
-    group = schema.CROSSCHECK_KEY[:-1]
     for r in store.crosscheck_rows():
-        if r.get("verdict") != "error":
-            out[(tuple(r.get(k) for k in group), r.get("config_hash"))] = r.get("code_fingerprint")
+        if r.verdict != "error":
+            out[(r.key.group, r.config_hash)] = r.code_fingerprint
     return out
 
 

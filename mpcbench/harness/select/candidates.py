@@ -9,14 +9,15 @@ from dataclasses import dataclass, field
 from mpcbench.control.metric_registry import METRICS as REGISTRY
 from mpcbench.harness.select import score as scoring
 from mpcbench.harness.store import schema
+from mpcbench.harness.store.rows import RunRow
 
 
 # ---- candidates ------------------------------------------------------------------------------------
-def config_of(row: dict) -> tuple:
+def config_of(row: RunRow) -> tuple:
     """(controller, solver, support_size, overrides): what a deployment names; a real-time row adds
     its overrun policy (a fifth element)."""
-    cfg = (row["controller"], row.get("solver") or "", row.get("support_size"), row.get("overrides") or "{}")
-    return cfg + (row["rt_policy"],) if row.get("rt_policy") else cfg
+    cfg = (row.controller, row.solver or "", row.support_size, row.overrides or "{}")
+    return cfg + (row.rt_policy,) if row.rt_policy else cfg
 
 
 def config_label(cfg: tuple) -> str:
@@ -25,13 +26,13 @@ def config_label(cfg: tuple) -> str:
     return text + ("" if ov == "{}" else f" / {ov}") + (f" / policy {cfg[4]}" if len(cfg) > 4 else "")
 
 
-def _cell(row: dict, gp: bool) -> tuple:
+def _cell(row: RunRow, gp: bool) -> tuple:
     return (
-        row["problem"],
-        row.get("condition") or "ideal",
-        row.get("gp_seed") if gp else None,
-        row.get("noise_seed"),
-        row.get("repeat"),
+        row.problem,
+        row.condition or "ideal",
+        row.gp_seed if gp else None,
+        row.noise_seed,
+        row.repeat,
     )
 
 
@@ -111,8 +112,8 @@ def _summarise(c: Candidate) -> None:
     rows = list(c.cells.values())
     per_p: dict = {}
     for r in rows:
-        if r.get("pos_rmse") is not None:
-            per_p.setdefault(r["problem"], []).append(r["pos_rmse"])
+        if r.pos_rmse is not None:
+            per_p.setdefault(r.problem, []).append(r.pos_rmse)
     c.pos_rmse = {p: sum(v) / len(v) for p, v in per_p.items()}
     for met in REGISTRY:
         if not (met.score or met.require):
@@ -121,19 +122,19 @@ def _summarise(c: Candidate) -> None:
         for r in rows:
             v = met.value(r)
             if v is not None:
-                per_c.setdefault(r.get("condition") or "ideal", []).append(v)
+                per_c.setdefault(r.condition or "ideal", []).append(v)
         if per_c:
             c.metrics[met.name] = {k: sum(v) / len(v) for k, v in per_c.items()}
     c.effort = scoring.effort(c.cells)
     trows = schema.timing_rows(rows) or rows  # timing from the timed rows (the deadline check's definition)
-    p99 = [r["cycle_ms_p99"] for r in trows if r.get("cycle_ms_p99") is not None]
-    med = [r["cycle_ms_median"] for r in trows if r.get("cycle_ms_median") is not None]
+    p99 = [r.cycle_ms_p99 for r in trows if r.cycle_ms_p99 is not None]
+    med = [r.cycle_ms_median for r in trows if r.cycle_ms_median is not None]
     c.cycle_p99_max = max(p99) if p99 else None
     from mpcbench.util.busy import is_busy
 
     c.busy_cells = sum(1 for r in rows if is_busy(r))  # the one busy rule (util.busy)
-    ms = [r["miss_streak_max"] for r in rows if r.get("miss_streak_max") is not None]
-    fs = [r["failure_streak_max"] for r in rows if r.get("failure_streak_max") is not None]
+    ms = [r.miss_streak_max for r in rows if r.miss_streak_max is not None]
+    fs = [r.failure_streak_max for r in rows if r.failure_streak_max is not None]
     c.miss_streak_max = max(ms) if ms else None
     c.failure_streak_max = max(fs) if fs else None
     c.cycle_median_mean = sum(med) / len(med) if med else None
@@ -145,8 +146,8 @@ def _summarise(c: Candidate) -> None:
     for v in groups.values():
         v = schema.timing_rows(v) or v
         if len(v) > 1:
-            a = [r["cycle_ms_median"] for r in v if r.get("cycle_ms_median") is not None]
-            b = [r["cycle_ms_p99"] for r in v if r.get("cycle_ms_p99") is not None]
+            a = [r.cycle_ms_median for r in v if r.cycle_ms_median is not None]
+            b = [r.cycle_ms_p99 for r in v if r.cycle_ms_p99 is not None]
             if a:
                 sm.append(max(a) - min(a))
             if b:

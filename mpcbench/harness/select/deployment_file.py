@@ -48,8 +48,7 @@ def judged_alone(store: Store, sel: Selection) -> dict:
             parse_toml(f.read_text(encoding="utf-8"), str(f)) if f.is_file() else {"id": cid, "note": "no snapshot"}
         )
     prov = {
-        "code_fingerprints": sorted({r.get("code_fingerprint") for r in rows if r.get("code_fingerprint")})
-        or ["unknown"],
+        "code_fingerprints": sorted({r.code_fingerprint for r in rows if r.code_fingerprint}) or ["unknown"],
         "selected_by_code": code_fingerprint(),
         "versions": {str(k): str(v) for k, v in sorted(((store.machine or {}).get("versions") or {}).items())},
         "store": str(store.path),
@@ -75,8 +74,8 @@ def judged_alone(store: Store, sel: Selection) -> dict:
     for p, cond in sorted({(k[0], k[1]) for k in ch.cells}):
         cell_rows = [r for k, r in ch.cells.items() if k[0] == p and k[1] == cond]
         ent = {"problem": p, "condition": cond, "cells": len(cell_rows)}
-        ent["gp_seeds"] = sorted({r.get("gp_seed") for r in cell_rows if r.get("gp_seed") is not None})
-        ent["noise_seeds"] = sorted({r.get("noise_seed") for r in cell_rows if r.get("noise_seed") is not None})
+        ent["gp_seeds"] = sorted({r.gp_seed for r in cell_rows if r.gp_seed is not None})
+        ent["noise_seeds"] = sorted({r.noise_seed for r in cell_rows if r.noise_seed is not None})
         for m in metrics:
             vs = [BY_NAME[m].value(r) for r in cell_rows]
             vs = [v for v in vs if v is not None]
@@ -94,7 +93,7 @@ def deployment_doc(store: Store, sel: Selection) -> dict:
         return pid_deployment_doc(store, sel)
     preset = _chosen_preset(store, s)
     rows = [ch.cells[k] for k in sorted(ch.cells, key=lambda k: tuple((v is None, v) for v in k))]
-    gp_cfg, gp_seeds = {}, sorted({r.get("gp_seed") for r in rows if r.get("gp_seed") is not None})
+    gp_cfg, gp_seeds = {}, sorted({r.gp_seed for r in rows if r.gp_seed is not None})
     for r in rows:
         js = store.run_json(r)
         g = problem_settings(js).get("gp")
@@ -155,8 +154,8 @@ def _chosen_preset(store: Store, s: str) -> dict:
 def _problem_entries(store: Store, rows: list) -> list[dict]:
     """One entry per problem of the choice's rows: its id, its problem hashes, its snapshot's sha256."""
     problems = []
-    for p in sorted({r["problem"] for r in rows}):
-        hs = sorted({r.get("problem_hash") for r in rows if r["problem"] == p and r.get("problem_hash")})
+    for p in sorted({r.problem for r in rows}):
+        hs = sorted({r.problem_hash for r in rows if r.problem == p and r.problem_hash})
         ent = {"id": p, "problem_hash": ",".join(hs) or "unknown"}  # per-condition values: [[values]]
         snap = store.path / schema.INPUTS_DIR / "problems" / f"{p}.toml"
         if snap.is_file():
@@ -175,23 +174,23 @@ def _evidence(store: Store, sel: Selection, rows: list, gp_seeds: list) -> dict:
     evidence = {
         "deadline_ms": sel.deadline_ms,
         "deadline_source": sel.deadline_source,
-        "cores": sorted({r.get("cores") for r in rows if r.get("cores") is not None}),
+        "cores": sorted({r.cores for r in rows if r.cores is not None}),
         "score": ch.score,
         "cycle_ms_p99_max": ch.cycle_p99_max,
         "cycle_ms_median_mean": ch.cycle_median_mean,
         "repeats": ch.repeats,
         "cells": len(rows),
         "gp_seeds": gp_seeds,
-        "noise_seeds": sorted({r.get("noise_seed") for r in rows if r.get("noise_seed") is not None}),
+        "noise_seeds": sorted({r.noise_seed for r in rows if r.noise_seed is not None}),
         "runner_up": ru.label if ru else "none",
         "runner_up_score": ru.score if ru else None,
         "runner_up_cycle_ms_p99_max": ru.cycle_p99_max if ru else None,
         "margin": sel.margin(),
         "feasible": len(sel.feasible),
         "candidates": len(sel.candidates),
-        "run_ids": sorted({r.get("run_id") for r in rows if r.get("run_id")}),
-        "git_commits": sorted({r.get("git_commit") for r in rows if r.get("git_commit")}),
-        "config_hashes": sorted({r.get("config_hash") for r in rows if r.get("config_hash")}),
+        "run_ids": sorted({r.run_id for r in rows if r.run_id}),
+        "git_commits": sorted({r.git_commit for r in rows if r.git_commit}),
+        "config_hashes": sorted({r.config_hash for r in rows if r.config_hash}),
         "cpu": str((store.machine or {}).get("cpu", "unknown")),
     }
     if ch.spread_p99 is not None:
@@ -252,11 +251,11 @@ def pid_deployment_doc(store: Store, sel: Selection) -> dict:
     c, s, m, ov = ch.config[:4]
     rows = [ch.cells[k] for k in sorted(ch.cells, key=lambda k: tuple((v is None, v) for v in k))]
     problems = []
-    for p in sorted({r["problem"] for r in rows}):
+    for p in sorted({r.problem for r in rows}):
         gains = None
         for r in rows:
             ctl = ((store.run_json(r) or {}).get("settings") or {}).get("controller") or {}
-            if r["problem"] == p and all(k in ctl for k in ("kp", "kv", "ki")):
+            if r.problem == p and all(k in ctl for k in ("kp", "kv", "ki")):
                 gains = {k: [float(v) for v in ctl[k]] for k in ("kp", "kv", "ki")}
                 break
         if gains is None:
@@ -268,27 +267,27 @@ def pid_deployment_doc(store: Store, sel: Selection) -> dict:
                 f"{store.path}: the chosen pid's gains on {p}: expected settings.controller kp/kv/ki in "
                 f"its run JSON or a [pid] table in {schema.INPUTS_DIR}/problems/{p}.toml, got neither"
             )
-        hs = sorted({r.get("problem_hash") for r in rows if r["problem"] == p and r.get("problem_hash")})
+        hs = sorted({r.problem_hash for r in rows if r.problem == p and r.problem_hash})
         problems.append({"id": p, "problem_hash": ",".join(hs) or "unknown", "pid": gains})
     ru = sel.runner_up
     evidence = {
         "deadline_ms": sel.deadline_ms,
         "deadline_source": sel.deadline_source,
-        "cores": sorted({r.get("cores") for r in rows if r.get("cores") is not None}),
+        "cores": sorted({r.cores for r in rows if r.cores is not None}),
         "score": ch.score,
         "cycle_ms_p99_max": ch.cycle_p99_max,
         "cycle_ms_median_mean": ch.cycle_median_mean,
         "repeats": ch.repeats,
         "cells": len(rows),
-        "noise_seeds": sorted({r.get("noise_seed") for r in rows if r.get("noise_seed") is not None}),
+        "noise_seeds": sorted({r.noise_seed for r in rows if r.noise_seed is not None}),
         "runner_up": ru.label if ru else "none",
         "runner_up_score": ru.score if ru else None,
         "margin": sel.margin(),
         "feasible": len(sel.feasible),
         "candidates": len(sel.candidates),
-        "run_ids": sorted({r.get("run_id") for r in rows if r.get("run_id")}),
-        "git_commits": sorted({r.get("git_commit") for r in rows if r.get("git_commit")}),
-        "config_hashes": sorted({r.get("config_hash") for r in rows if r.get("config_hash")}),
+        "run_ids": sorted({r.run_id for r in rows if r.run_id}),
+        "git_commits": sorted({r.git_commit for r in rows if r.git_commit}),
+        "config_hashes": sorted({r.config_hash for r in rows if r.config_hash}),
         "cpu": str((store.machine or {}).get("cpu", "unknown")),
     }
     evidence.update(selection_evidence(sel))
@@ -338,12 +337,12 @@ def gp_model_pin(store: Store, rows: list, seed, n_seeds: int):
     """([gp_model] table, model record) for the chosen configuration's cells at GP seed ``seed``: the model
     the first of them recorded (its run JSON's ``gp_model``). A store whose runs recorded no model (written
     before models were recorded) gives ``refit = true``, saying why."""
-    at_seed = [r for r in rows if seed is None or r.get("gp_seed") == seed]
+    at_seed = [r for r in rows if seed is None or r.gp_seed == seed]
     rec, src = None, None
     for r in at_seed:
         g = (store.run_json(r) or {}).get("gp_model")
         if g and "training" in g:
-            rec, src = g, r.get("run_file")
+            rec, src = g, r.run_file
             break
     if rec is None:
         return {
@@ -352,7 +351,7 @@ def gp_model_pin(store: Store, rows: list, seed, n_seeds: int):
             "when the deployment is loaded",
         }, None
     table = {"file": GP_MODEL_FILE, "sha256": "", "seed": seed, "model_sha256": rec["sha256"], "refit": False}
-    shas = sorted({r.get("gp_model_sha256") for r in at_seed if r.get("gp_model_sha256")})
+    shas = sorted({r.gp_model_sha256 for r in at_seed if r.gp_model_sha256})
     notes = []
     if n_seeds > 1:
         notes.append(f"the store has {n_seeds} GP seeds; this is the model of seed {seed}")

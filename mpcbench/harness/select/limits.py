@@ -41,12 +41,12 @@ def _xc_index(store: Store) -> dict:
     out: dict = {}
     for x in store.crosschecks:
         k = (
-            x.get("problem"),
-            x.get("condition") or "ideal",
-            x.get("controller"),
-            x.get("support_size"),
-            x.get("overrides") or "{}",
-            x.get("preset"),
+            x.problem,
+            x.condition or "ideal",
+            x.controller,
+            x.support_size,
+            x.overrides or "{}",
+            x.preset,
         )
         out.setdefault(k, []).append(x)
     return out

@@ -78,30 +78,30 @@ def _first_failure(
             + (f", or in one of the {unreadable} damaged row(s) whose key is unreadable" if unreadable else "")
         )
     rows = [cells[c] for c in need]
-    bad = [r for r in rows if r.get("run_status") != "done"]
+    bad = [r for r in rows if r.run_status != "done"]
     if bad:
         r = bad[0]
-        err = f": {r['error']}" if r.get("error") else ""
+        err = f": {r.error}" if r.error else ""
         return "run_status", (
-            f"run_status {r.get('run_status')} on {_cell_label(_cell(r, True))}{err}"
+            f"run_status {r.run_status} on {_cell_label(_cell(r, True))}{err}"
             + (f" ({len(bad)} of {n} cells)" if len(bad) > 1 else "")
         )
-    bad = [r for r in rows if (r.get("failures") or 0) > 0 or r.get("failures") is None]
+    bad = [r for r in rows if (r.failures or 0) > 0 or r.failures is None]
     if bad:
         r = bad[0]
         return "failures", (
-            f"{r.get('failures')} failed solve(s) on {_cell_label(_cell(r, True))}"
+            f"{r.failures} failed solve(s) on {_cell_label(_cell(r, True))}"
             + (f" ({len(bad)} of {n} cells have failures)" if len(bad) > 1 else "")
         )
     c, s, m, ov = cfg[:4]
     for r in rows:
-        for x in xci.get((r["problem"], r.get("condition") or "ideal", c, m, ov, s), []):
-            if x.get("gp_seed") not in (None, r.get("gp_seed")) and c in GP_CONTROLLERS:
+        for x in xci.get((r.problem, r.condition or "ideal", c, m, ov, s), []):
+            if x.gp_seed not in (None, r.gp_seed) and c in GP_CONTROLLERS:
                 continue
-            if x.get("verdict") in ("fail", "damaged"):
+            if x.verdict in ("fail", "damaged"):
                 return "cross-check", (
-                    f"cross-check failed on {r['problem']} against {x.get('reference') or '?'}: "
-                    f"{x.get('reason') or 'no reason recorded'}"
+                    f"cross-check failed on {r.problem} against {x.reference or '?'}: "
+                    f"{x.reason or 'no reason recorded'}"
                 )
     realtime = len(cfg) > 4  # the latency acts in the closed loop: this machine's p99 is not the criterion
     pc = pooled or {}
@@ -121,19 +121,19 @@ def _first_failure(
     bad = (
         []
         if realtime or (pc.get("n") and not pc.get("missing_files"))
-        else [r for r in trows if not _evidence(r.get("cycle_ms_p99")) or r["cycle_ms_p99"] > deadline]
+        else [r for r in trows if not _evidence(r.cycle_ms_p99) or r.cycle_ms_p99 > deadline]
     )
     if bad:
-        r = max(bad, key=lambda r: math.inf if not _evidence(r.get("cycle_ms_p99")) else r["cycle_ms_p99"])
-        if r.get("cycle_ms_p99") is None:
+        r = max(bad, key=lambda r: math.inf if not _evidence(r.cycle_ms_p99) else r.cycle_ms_p99)
+        if r.cycle_ms_p99 is None:
             return "deadline", f"no cycle_ms_p99 recorded on {_cell_label(_cell(r, True))}"
-        if not _evidence(r.get("cycle_ms_p99")):
+        if not _evidence(r.cycle_ms_p99):
             return "deadline", (
-                f"cycle_ms_p99 {r['cycle_ms_p99']!r} on {_cell_label(_cell(r, True))} is not a finite "
+                f"cycle_ms_p99 {r.cycle_ms_p99!r} on {_cell_label(_cell(r, True))} is not a finite "
                 "time >= 0: no deadline evidence"
             )
         return "deadline", (
-            f"cycle_ms_p99 {r['cycle_ms_p99']:.3f} ms > deadline {deadline:g} ms on "
+            f"cycle_ms_p99 {r.cycle_ms_p99:.3f} ms > deadline {deadline:g} ms on "
             f"{_cell_label(_cell(r, True))} ({len(bad)} of {len(trows)} timed cells over)"
         )
     broken = [e for e in (requirements or []) if e["broken"]]
@@ -146,11 +146,11 @@ def _first_failure(
         lim = (limits or {}).get(key)
         if lim is None:
             continue
-        over = [r for r in rows if r.get(col) is None or r[col] > lim]
+        over = [r for r in rows if getattr(r, col) is None or getattr(r, col) > lim]
         if over:
-            r = max(over, key=lambda r: math.inf if r.get(col) is None else r[col])
+            r = max(over, key=lambda r: math.inf if getattr(r, col) is None else getattr(r, col))
             return "streak", (
-                f"{what} streak {r.get(col) if r.get(col) is not None else 'not recorded'} > "
+                f"{what} streak {getattr(r, col) if getattr(r, col) is not None else 'not recorded'} > "
                 f"[select] {key} = {lim} on {_cell_label(_cell(r, True))} ({len(over)} of {n} cells)"
             )
     return "", ""

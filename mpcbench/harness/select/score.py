@@ -365,9 +365,9 @@ def bootstrap(cands: list[Scored], norm: dict, rule: Rule) -> dict:
 def effort(cells: dict) -> dict:
     """Mean RMS thrust [N] and the share of saturated steps over the candidate's rows (None when absent)."""
     rows = list(cells.values())
-    th = [r["thrust_rms_N"] for r in rows if r.get("thrust_rms_N") is not None]
-    st = sum(r.get("steps") or 0 for r in rows)
-    sat = sum(r.get("saturated_steps") or 0 for r in rows)
+    th = [r.thrust_rms_N for r in rows if r.thrust_rms_N is not None]
+    st = sum(r.steps or 0 for r in rows)
+    sat = sum(r.saturated_steps or 0 for r in rows)
     return {"thrust_rms_N": sum(th) / len(th) if th else None, "saturated_share": sat / st if st else None}
 
 
@@ -413,7 +413,7 @@ def pooled_cycle(store, rows: list[dict]) -> dict:
     """p99 and p99.9 of the cycle time (step + GP refit, steps k >= 1) pooled over every timed row's per-step
     file (every row when none is timed), the p99's 95 % order-statistic upper bound, and the sample count; rows
     without a per-step file are counted as missing, rows not timed beside timed ones are left out."""
-    timed = [r for r in rows if r.get("timed") is not False]
+    timed = [r for r in rows if r.timed is not False]
     untimed = len(rows) - len(timed)
     vals, missing = [], 0
     for r in timed or rows:  # accuracy-only rows (timed = false) are no timing evidence beside timed ones

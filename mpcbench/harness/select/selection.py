@@ -260,9 +260,9 @@ def select(
     limits = streak_limits(store)
     excluded, kept = [], []
     for r in pool:
-        if cores is not None and r.get("cores") != cores:
+        if cores is not None and r.cores != cores:
             excluded.append(
-                f"{config_label(config_of(r))} on {_cell_label(_cell(r, True))}: measured with cores = {r.get('cores')}"
+                f"{config_label(config_of(r))} on {_cell_label(_cell(r, True))}: measured with cores = {r.cores}"
             )
         else:
             kept.append(r)
@@ -326,23 +326,23 @@ def _row_pool(store: Store, src: list, target_slowdown) -> tuple:
         from mpcbench.control.realtime import check_slowdown
 
         target_slowdown = check_slowdown(target_slowdown, "--target-slowdown")
-        have = sorted({r["target_slowdown"] for r in store.runs if r.get("rt_policy") and r.get("target_slowdown")})
+        have = sorted({r.target_slowdown for r in store.runs if r.rt_policy and r.target_slowdown})
         if target_slowdown not in have:
             raise UserError(
                 f"--target-slowdown: expected one of the store's emulated slowdowns "
                 f"({', '.join(f'{v:g}' for v in have) or 'none: the store has no real-time rows'}), "
                 f"got {target_slowdown:g}"
             )
-        pool = [r for r in src if r.get("rt_policy") and r.get("target_slowdown") == target_slowdown]
+        pool = [r for r in src if r.rt_policy and r.target_slowdown == target_slowdown]
     else:
-        pool = [r for r in src if not r.get("rt_policy")]
+        pool = [r for r in src if not r.rt_policy]
     return target_slowdown, pool
 
 
 def _pool_notes(store: Store, kept: list) -> list:
     """What the selection says about the rows it judges: damage, mixed core budgets and code, untimed rows."""
     notes = list(store.damage_warning())  # a selection from a damaged store repeats the warning
-    budgets = sorted({r.get("cores") for r in kept}, key=lambda v: (v is None, v))
+    budgets = sorted({r.cores for r in kept}, key=lambda v: (v is None, v))
     if len(budgets) > 1:
         notes.append(
             f"rows measured under different core budgets {budgets} are mixed: pass --cores N to compare like with like"
@@ -352,7 +352,7 @@ def _pool_notes(store: Store, kept: list) -> list:
     mixed = mixed_fingerprint_note(store.runs)
     if mixed:
         notes.append(mixed)
-    if any(r.get("timed") is False for r in kept):
+    if any(r.timed is False for r in kept):
         notes.append(
             "some rows were not timed in isolation (timed = false): their cycle times are not deadline evidence"
         )
@@ -363,9 +363,9 @@ def _candidates(store: Store, kept, grid, grid_ng, rule, deadline_ms, limits, ta
     """(every candidate judged against the requirements, the problems' facts, the problems)."""
     by_cfg: dict = {}
     for r in kept:
-        if r["controller"] in REFERENCE_CONTROLLERS:
+        if r.controller in REFERENCE_CONTROLLERS:
             continue
-        gp = r["controller"] in GP_CONTROLLERS
+        gp = r.controller in GP_CONTROLLERS
         by_cfg.setdefault(config_of(r), {})[_cell(r, gp)] = r
     xci = _xc_index(store)
     realtime = target_slowdown is not None
@@ -427,9 +427,9 @@ def head_to_head(
     rule applied to each condition's rows; per controller its best-ranked configuration (feasible first;
     an infeasible one only when the controller has no feasible configuration there)."""
     out = {}
-    conds = sorted({r.get("condition") or "ideal" for r in store.runs}, key=lambda c: (c != "ideal", c))
+    conds = sorted({r.condition or "ideal" for r in store.runs}, key=lambda c: (c != "ideal", c))
     for cond in conds:
-        rows = [r for r in store.runs if (r.get("condition") or "ideal") == cond]
+        rows = [r for r in store.runs if (r.condition or "ideal") == cond]
         sel = select(store, deadline_ms, cores, rule, rows=rows)
         best: dict = {}
         for c in sel.candidates:

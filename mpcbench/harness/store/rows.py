@@ -44,6 +44,37 @@ class RunKey(NamedTuple):
     target_slowdown: float | None
     repeat: int | None
 
+    @classmethod
+    def of(cls, columns: Mapping) -> RunKey:
+        """The key of a row or of a column -> value mapping (`schema.KEY`; a missing column is a `KeyError`)."""
+        return cls(*(columns[k] for k in schema.KEY))
+
+    @classmethod
+    def of_spec(cls, spec) -> RunKey:
+        """The store key of a planned cell (a `records.CellSpec` or the planner's dict), typed as the reader
+        returns it (empty -> None): a spec names the key's solver ``preset`` and its overrides ``overrides_json``."""
+        s = spec if isinstance(spec, Mapping) else spec.to_dict()
+        return cls.of(
+            dict(
+                s,
+                condition=s.get("condition") or "ideal",
+                solver=s["preset"] or None,
+                overrides=s["overrides_json"],
+                rt_policy=s.get("rt_policy") or None,
+                target_slowdown=s.get("target_slowdown"),
+            )
+        )
+
+    @property
+    def cell(self) -> tuple:
+        """The compared cell (`schema.CELL_KEY`): the key without suite and repeat."""
+        return tuple(getattr(self, k) for k in schema.CELL_KEY)
+
+    @property
+    def pairing(self) -> tuple:
+        """The cells a report pairs (`schema.PAIRING_KEY`): the key without preset and repeat."""
+        return tuple(getattr(self, k) for k in schema.PAIRING_KEY)
+
 
 class CrosscheckKey(NamedTuple):
     """The key of a crosscheck.csv row (`schema.CROSSCHECK_KEY`, same order)."""
@@ -56,6 +87,29 @@ class CrosscheckKey(NamedTuple):
     gp_seed: int | None
     overrides: str | None
     preset: str | None
+
+    @classmethod
+    def of(cls, columns: Mapping) -> CrosscheckKey:
+        """The key of a row or of a column -> value mapping (`schema.CROSSCHECK_KEY`)."""
+        return cls(*(columns[k] for k in schema.CROSSCHECK_KEY))
+
+    @staticmethod
+    def group_of_spec(spec) -> dict:
+        """The group columns (`schema.CROSSCHECK_GROUP`) of a planned cross-check (a `records.CrosscheckSpec`
+        or the planner's dict), named as the rows name them."""
+        s = spec if isinstance(spec, Mapping) else spec.to_dict()
+        cols = dict(s, condition=s.get("condition") or "ideal", overrides=s["overrides_json"])
+        return {k: cols[k] for k in schema.CROSSCHECK_GROUP}
+
+    @property
+    def group(self) -> tuple:
+        """The cross-check this row is one preset of (`schema.CROSSCHECK_GROUP`): the key without the preset."""
+        return tuple(getattr(self, k) for k in schema.CROSSCHECK_GROUP)
+
+    @property
+    def cell(self) -> tuple:
+        """The compared cross-check cell (`schema.CROSSCHECK_CELL_KEY`): the key without the suite."""
+        return tuple(getattr(self, k) for k in schema.CROSSCHECK_CELL_KEY)
 
 
 class _Row(Mapping):
@@ -199,7 +253,7 @@ class RunRow(_Row):
     @property
     def key(self) -> RunKey:
         """The row's store key (`schema.KEY`)."""
-        return RunKey(*(getattr(self, k) for k in schema.KEY))
+        return RunKey.of(self)
 
 
 @dataclass(frozen=True, eq=False)
@@ -231,7 +285,7 @@ class CrosscheckRow(_Row):
     @property
     def key(self) -> CrosscheckKey:
         """The row's key (`schema.CROSSCHECK_KEY`)."""
-        return CrosscheckKey(*(getattr(self, k) for k in schema.CROSSCHECK_KEY))
+        return CrosscheckKey.of(self)
 
 
 ROW_TYPES: dict[str, type[_Row]] = {"runs": RunRow, "crosscheck": CrosscheckRow}

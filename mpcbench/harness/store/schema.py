@@ -34,6 +34,8 @@ FIGURES_DIR = "figures"
 DEPLOYMENT_TOML = "deployment.toml"
 TIMING_JSON = "timing.json"  # pytest-benchmark --benchmark-json output, rendered when present
 
+# the store key of a runs.csv row: the last row per key wins (`latest`); `rows.RunKey` is its record.
+# Every other key of a run is this one less some fields, derived below, never written again.
 KEY = (
     "suite",
     "problem",
@@ -48,6 +50,11 @@ KEY = (
     "target_slowdown",
     "repeat",
 )
+# a compared cell (`report.verdicts`, `mpcbench compare`): the key without the suite (stores of two suites
+# compare) and the repeat (the repeats of a cell are its samples)
+CELL_KEY = tuple(k for k in KEY if k not in ("suite", "repeat"))
+# the cells a report pairs (`plan.expand.pairing_key`): the key without the preset and the repeat
+PAIRING_KEY = tuple(k for k in KEY if k not in ("solver", "repeat"))
 
 # column -> type ("str", "int", "float", "bool"); empty cell = None
 RUN_COLUMNS: dict[str, str] = {
@@ -324,6 +331,10 @@ def timing_rows(rows: list[dict]) -> list[dict]:
 
 
 CROSSCHECK_KEY = ("suite", "problem", "condition", "controller", "support_size", "gp_seed", "overrides", "preset")
+# one cross-check (`records.CrosscheckSpec.key`): every preset of it shares the key without the preset
+CROSSCHECK_GROUP = tuple(k for k in CROSSCHECK_KEY if k != "preset")
+# a compared cross-check cell: the key without the suite
+CROSSCHECK_CELL_KEY = tuple(k for k in CROSSCHECK_KEY if k != "suite")
 
 
 def canonical_json(obj) -> str:
