@@ -182,3 +182,33 @@ def test_a_planned_cells_key_is_the_key_of_the_row_it_writes(tmp_path):
         row = dict(x.to_dict(), overrides=x.overrides_json, preset=x.presets[0])
         assert x.key == CrosscheckKey.of(row).group and len(x.key) == len(schema.CROSSCHECK_KEY) - 1
 
+
+def test_one_provenance_for_done_failure_and_crosscheck_rows(tmp_path):
+    """Every row kind takes its key and provenance columns from `store.provenance.provenance`: a failure row
+    (`cells.failed`) carries the planned cell's key, hashes and fingerprint; a cross-check's rows (computed
+    or an error) carry the cross-check's group key and hash."""
+    from mpcbench.harness.run.crosscheck_cell import _adopt
+    from mpcbench.harness.store.fingerprint import code_fingerprint
+    from mpcbench.harness.store.provenance import provenance
+    from mpcbench.harness.store.rows import CrosscheckKey, RunKey
+
+    cs, _, checks = expand.expand(_suite(tmp_path), versions={})
+    for c in (cs[0], cs[-1]):
+        row = cells.failed(c, "error", "boom").row
+        assert RunKey.of(row) == c.key and row["config_hash"] == c.config_hash and row["run_status"] == "error"
+        assert row["code_fingerprint"] == code_fingerprint() and row["schema_version"] == schema.SCHEMA_VERSION
+        assert row["preset_hash"] == c.preset_hash and row["problem_hash"] == c.problem_hash
+        assert set(row) == set(schema.RUN_COLUMNS)
+    x = checks[0]
+    rows = _adopt([{"preset": p, "verdict": "pass"} for p in x.presets], x)
+    assert [CrosscheckKey.of(r).group for r in rows] == [x.key] * len(x.presets)
+    assert {r["config_hash"] for r in rows} == {x.config_hash} and {r["code_fingerprint"] for r in rows} == {
+        code_fingerprint()
+    }
+    lost = provenance("crosscheck", x)  # the runner's rows for a cross-check that returned nothing
+    assert tuple(lost[k] for k in schema.CROSSCHECK_GROUP) == x.key and lost["code_fingerprint"] is None
+    assert provenance("runs", run_id="r1", git=("abc", False)) == {
+        "run_id": "r1",
+        "git_commit": "abc",
+        "git_dirty": False,
+    }

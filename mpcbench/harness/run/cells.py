@@ -20,7 +20,6 @@ from mpcbench.spec.names import GP_CONTROLLERS
 
 import os
 import signal
-import socket
 import sys
 import time
 import traceback
@@ -30,6 +29,7 @@ from mpcbench.ocp.codegen import ENV_CACHE
 from mpcbench.harness.records import CellOutcome, CellSpec
 from mpcbench.harness.store import schema
 from mpcbench.harness.store.fingerprint import code_fingerprint, code_record
+from mpcbench.harness.store.provenance import provenance
 from mpcbench.util.machine import THREAD_COUNT_VARS
 from mpcbench.harness.run.cell_row import _gp_model_columns, run_row, steps_csv_text
 from mpcbench.harness.run.cell_row import _peer_times as _peer_times
@@ -135,34 +135,17 @@ def _now() -> str:
 
 
 def base_row(spec: CellSpec) -> dict:
-    """A row with the key, the provenance and every other column empty."""
+    """A row with the key, the provenance (`store.provenance.provenance`), the cell's facts and every other
+    column empty."""
     row = {c: None for c in schema.RUN_COLUMNS}
+    row.update(provenance("runs", spec, fingerprint=code_fingerprint()))
     row.update(
-        schema_version=schema.SCHEMA_VERSION,
-        suite=spec.suite,
-        problem=spec.problem,
-        condition=spec.condition or "ideal",
-        controller=spec.controller,
-        solver=spec.preset or None,
-        support_size=spec.support_size,
-        gp_seed=spec.gp_seed,
-        noise_seed=spec.noise_seed,
-        overrides=spec.overrides_json,
-        repeat=spec.repeat,
-        rt_policy=spec.rt_policy or None,
-        target_slowdown=spec.target_slowdown,
         rt_latency=spec.rt_latency,
         timing_dependent=bool(spec.rt_policy),
         timed=bool(spec.timed),
         role=spec.role or ("both" if spec.timed or spec.rt_policy else "accuracy"),
         cores=spec.cores,
         deadline_ms=spec.deadline_ms,
-        config_hash=spec.config_hash,
-        problem_hash=spec.problem_hash,
-        preset_hash=spec.preset_hash,
-        host=socket.gethostname(),
-        worker=os.environ.get("MPCBENCH_WORKER", "local"),
-        code_fingerprint=code_fingerprint(),
     )
     return row
 

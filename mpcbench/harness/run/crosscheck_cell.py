@@ -11,6 +11,7 @@ from mpcbench.harness.records import CrosscheckSpec
 from mpcbench.harness.store import schema
 from mpcbench.harness.run.cells import cell_problem, compile_env
 from mpcbench.harness.store.fingerprint import code_fingerprint
+from mpcbench.harness.store.provenance import provenance
 
 
 def crosscheck_slug(spec: CrosscheckSpec) -> str:
@@ -93,17 +94,6 @@ def _adopt(rows: list[dict], spec: CrosscheckSpec) -> list[dict]:
     for r in rows:
         row = {c: None for c in schema.CROSSCHECK_COLUMNS}
         row.update(r)
-        row.update(
-            schema_version=schema.SCHEMA_VERSION,
-            suite=spec.suite,
-            problem=spec.problem,
-            condition=spec.condition or "ideal",
-            controller=spec.controller,
-            support_size=spec.support_size,
-            gp_seed=spec.gp_seed,
-            overrides=spec.overrides_json,
-            config_hash=spec.config_hash,
-            code_fingerprint=code_fingerprint(),
-        )
+        row.update(provenance("crosscheck", spec, fingerprint=code_fingerprint()))
         out.append(row)
     return out

@@ -24,7 +24,7 @@ from mpcbench.harness.plan import expand
 from mpcbench.harness.records import CellOutcome
 from mpcbench.harness.store import schema
 from mpcbench.harness.store.fingerprint import code_fingerprint
-from mpcbench.harness.store.provenance import git_state, machine_record, package_versions
+from mpcbench.harness.store.provenance import git_state, machine_record, package_versions, provenance
 from mpcbench.harness.store.writer import Store
 from mpcbench.util import busy
 
@@ -350,7 +350,7 @@ class _Recorder:
             extra["busy_reason"] = f"{out.row['busy_reason']} (attempt {self.attempts[spec.key]})"
         row = self.store.record_run(
             out.replace(
-                row=dict(out.row, run_id=self.run_id, git_commit=self.git[0], git_dirty=self.git[1], **extra),
+                row=dict(out.row, **provenance("runs", run_id=self.run_id, git=self.git), **extra),
                 result=result,
             )
         )
@@ -367,24 +367,9 @@ class _Recorder:
         if out is None:
             out = {"rows": [], "record": {"error": reason}}
             base = {c: None for c in schema.CROSSCHECK_COLUMNS}
+            base.update(provenance("crosscheck", spec))  # no code computed these rows: no fingerprint
             out["rows"] = [
-                dict(
-                    base,
-                    schema_version=schema.SCHEMA_VERSION,
-                    suite=spec.suite,
-                    problem=spec.problem,
-                    condition=spec.condition or "ideal",
-                    controller=spec.controller,
-                    support_size=spec.support_size,
-                    gp_seed=spec.gp_seed,
-                    overrides=spec.overrides_json,
-                    preset=p,
-                    reference=spec.reference,
-                    verdict="error",
-                    reason=reason,
-                    config_hash=spec.config_hash,
-                )
-                for p in spec.presets
+                dict(base, preset=p, reference=spec.reference, verdict="error", reason=reason) for p in spec.presets
             ]
         rows = self.store.record_crosscheck(crosscheck_cell.crosscheck_slug(spec), out, self.run_id)
         for r in rows:

@@ -1,5 +1,6 @@
 """Provenance: what a store records about where its numbers come from (machine, versions, git, code).
 
+`provenance` (the columns every row kind records about which cell it is and where it comes from),
 `package_versions` (installed metadata, no imports), `git_state` (the checkout's commit and whether
 it is dirty), `machine_record` (the store's ``machine.json``). The code fingerprint itself is
 `fingerprint`. Nothing heavy at import time: a spawned cell imports this before numpy.
@@ -14,7 +15,9 @@ import subprocess
 import sys
 from pathlib import Path
 
+from mpcbench.harness.store import schema
 from mpcbench.harness.store.fingerprint import code_record
+from mpcbench.harness.store.rows import CrosscheckKey, RunKey
 from mpcbench.util.machine import THREAD_VARS, cpu_name
 
 VERSION_PACKAGES = (
@@ -29,6 +32,45 @@ VERSION_PACKAGES = (
     "daqp",
     "cvxpy",
 )
+
+
+def provenance(
+    table: str,
+    spec=None,
+    *,
+    fingerprint: str | None = None,
+    run_id: str | None = None,
+    git: tuple | None = None,
+) -> dict:
+    """The provenance columns of a row of ``table`` (runs | crosscheck), the same for a done row and a
+    failure row: the one place they are assembled. With ``spec`` (a `records.CellSpec` /
+    `records.CrosscheckSpec`, or its dict): ``schema_version``, the key columns (`rows.RunKey.of_spec`;
+    a cross-check's group, `rows.CrosscheckKey.group_of_spec`, its rows add their preset),
+    ``config_hash`` and ``code_fingerprint`` = ``fingerprint`` (the code that computed the row; None when
+    no code did: a cell that returned nothing); a run row adds the problem and preset hashes, this host
+    and the worker (``MPCBENCH_WORKER``). ``run_id``: the bench invocation (the client adds it);
+    ``git``: (commit, dirty) of the client's checkout (runs only)."""
+    out: dict = {}
+    if spec is not None:
+        s = spec if isinstance(spec, dict) else spec.to_dict()
+        if table == "runs":
+            key: dict = RunKey.of_spec(s)._asdict()
+        else:
+            key = CrosscheckKey.group_of_spec(s)
+        out.update(schema_version=schema.SCHEMA_VERSION, **key, config_hash=s["config_hash"])
+        out["code_fingerprint"] = fingerprint
+        if table == "runs":
+            out.update(
+                problem_hash=s.get("problem_hash"),
+                preset_hash=s.get("preset_hash"),
+                host=socket.gethostname(),
+                worker=os.environ.get("MPCBENCH_WORKER", "local"),
+            )
+    if run_id is not None:
+        out["run_id"] = run_id
+    if git is not None and table == "runs":
+        out.update(git_commit=git[0], git_dirty=git[1])
+    return out
 
 
 def package_versions() -> dict:

@@ -24,6 +24,7 @@ from mpcbench.errors import UserError
 from mpcbench.harness.records import CellOutcome
 from mpcbench.harness.store import schema
 from mpcbench.harness.store import check as store_check
+from mpcbench.harness.store.provenance import provenance
 from mpcbench.util.io import inside, open_nofollow, plain_name, write_text
 
 
@@ -229,7 +230,7 @@ class Store:
     def record_crosscheck(self, slug: str, out: dict, run_id: str) -> list[dict]:
         rel = f"{schema.CROSSCHECK_DIR}/{plain_name(slug)}.json"
         atomic_write(self.path(rel), json.dumps(_clean(out["record"]), indent=1) + "\n")
-        rows = [dict(r, run_id=run_id, record_file=rel) for r in out["rows"]]
+        rows = [dict(r, **provenance("crosscheck", run_id=run_id), record_file=rel) for r in out["rows"]]
         self._append(schema.CROSSCHECK_CSV, schema.CROSSCHECK_COLUMNS, rows)
         return rows
 
