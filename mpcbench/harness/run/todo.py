@@ -15,6 +15,7 @@ from mpcbench.harness.run.drain import (
 )
 from mpcbench.harness.store import schema
 from mpcbench.harness.store.fingerprint import code_fingerprint
+from mpcbench.harness.store.rows import RunKey, RunRow
 from mpcbench.harness.store.writer import Store
 
 
@@ -23,24 +24,20 @@ def _fmt_s(s: float) -> str:
 
 
 # ---- resume ------------------------------------------------------------------------------------------
-def recorded_runs(store: Store) -> dict:
+def recorded_runs(store: Store) -> dict[RunKey, RunRow]:
     """{store key (`rows.RunKey`): the latest row of that key}."""
     return {r.key: r for r in schema.latest(store.rows())}
 
 
-def is_recorded(row: dict | None, spec: CellSpec) -> bool:
+def is_recorded(row: RunRow | None, spec: CellSpec) -> bool:
     """Skip a cell whose latest row has the same config hash and status done or unavailable."""
-    return (
-        row is not None
-        and row.get("config_hash") == spec.config_hash
-        and row.get("run_status") in ("done", "unavailable")
-    )
+    return row is not None and row.config_hash == spec.config_hash and row.run_status in ("done", "unavailable")
 
 
-def is_stale(row: dict, fingerprint: str) -> bool:
+def is_stale(row: RunRow, fingerprint: str) -> bool:
     """A recorded row measured by other code: its code fingerprint differs from ``fingerprint`` (the
     running code's); a row without one (written before stores recorded it) counts as different."""
-    return row.get("code_fingerprint") != fingerprint
+    return row.code_fingerprint != fingerprint
 
 
 def recorded_crosschecks(store: Store) -> dict:
