@@ -452,3 +452,31 @@ def test_two_real_stores_from_the_same_code_pass(tmp_path, capsys):
     code, out, _ = _run(capsys, *stores, "--timing-metrics", "median", *(["--include-busy"] if busy else []))
     assert code == 0, f"{busy} busy rows\n" + out
     assert "code: the same fingerprint on both sides" in out
+
+
+def test_undecided_names_the_commonest_reason_and_a_tie_the_first_seen():
+    """The 'no timing verdict decided' line names the commonest reason; between equally common reasons it
+    names the first seen, never whichever a set's (hash-seeded) order puts first."""
+    th = V.Thresholds()
+    cells = [
+        V.CellResult(
+            ("c1",),
+            verdicts=[
+                V.Verdict("median", "not decidable", why="busy B"),
+                V.Verdict("p99", "not decidable", why="busy A"),
+            ],
+        ),
+        V.CellResult(
+            ("c2",),
+            verdicts=[
+                V.Verdict("median", "not decidable", why="busy A"),
+                V.Verdict("p99", "not decidable", why="busy B"),
+            ],
+        ),
+    ]
+    res = {"cells": cells, "only_a": []}
+    for _ in range(3):
+        (u,) = V.undecided(res, th)
+        assert u["verdict"] == "no timing verdict decided (busy B)"
+    cells.append(V.CellResult(("c3",), verdicts=[V.Verdict("median", "not decidable", why="busy A")]))
+    assert V.undecided(res, th)[0]["verdict"] == "no timing verdict decided (busy A)"

@@ -414,7 +414,7 @@ def undecided(res: dict, th: Thresholds) -> list[dict]:
         out.append({"cell": k, "metric": "cell", "verdict": "only in A (missing in B)", "kind": "missing"})
     if res["cells"] and th.timing_metrics and timing_judged(res, th)[1] == 0:
         why = [v.why for c in res["cells"] for v in c.verdicts if v.metric in th.timing_metrics and v.why]
-        top = max(set(why), key=why.count) if why else "no timing column"
+        top = max(dict.fromkeys(why), key=why.count) if why else "no timing column"  # a tie: the first seen
         out.append(
             {"cell": None, "metric": "timing", "verdict": f"no timing verdict decided ({top})", "kind": "timing"}
         )
