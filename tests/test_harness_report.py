@@ -260,7 +260,7 @@ def test_compare(tmp_path, capsys):
     assert main(["compare", str(a), str(b)]) == 1  # cells of A missing in B: undecided
     assert "only in A (missing in B)" in capsys.readouterr().out
     # faster and a change within the RMSE tolerance: no regression
-    assert main(["compare", str(a), str(b), "--allow-missing-cells"]) == 0
+    assert main(["compare", str(a), str(b), "--allow-missing-cells", "--timing-metrics", "median,p99"]) == 0
     out = capsys.readouterr().out
     line = next(ln for ln in out.splitlines() if ln.startswith("lemniscate | offline-gp-mpc | sqp-osqp | M=20 |"))
     assert "0.500 [0.50, 0.50] faster" in line and "0.250 [0.25, 0.25] faster" in line  # 2 identical repeats

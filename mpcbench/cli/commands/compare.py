@@ -72,8 +72,9 @@ def _verdict_args(p) -> None:
     p.add_argument("--min-repeats", type=int, default=2, help="finished repeats per side for a timing verdict (>= 2)")
     p.add_argument(
         "--timing-metrics",
-        default="median,p99",
-        help="timing columns judged: median (cycle_ms_median), p99 (cycle_ms_p99)",
+        default="median",
+        help="timing columns gated: median (cycle_ms_median; default), p99 (cycle_ms_p99: the p99 of 40-200 "
+        "steps is close to a maximum, too noisy to gate on; reports/gate/aa.md)",
     )
     p.add_argument(
         "--max-rmse-increase",

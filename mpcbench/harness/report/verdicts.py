@@ -3,7 +3,9 @@ the difference a regression?
 
 A cell is the store key without suite and repeat (`CELL`); its repeats are the samples.
 
-Timing (``cycle_ms_median`` and ``cycle_ms_p99`` of each repeat, [ms]): the per-step samples of one
+Timing (``cycle_ms_median`` of each repeat [ms], gated by default; ``cycle_ms_p99`` when asked: the p99 of
+40-200 steps is close to a maximum, its per-repeat spread is 2-3x the median's and gating it beside the
+median halves the power, measured in reports/gate/aa.md): the per-step samples of one
 run are autocorrelated (warm starts, caches, the machine's state), so they are not independent
 evidence; the unit of evidence is the repeat. On the logarithms of the per-repeat values, Welch's
 two-sample statistic gives the ratio of geometric means B / A and its standard error with
@@ -17,7 +19,10 @@ so each (cell, metric) carries two one-sided hypotheses about the ratio rho with
 The family is every decided (cell, metric) of the comparison, one family per direction, controlled
 by Holm's step-down method at level ``alpha`` (family-wise error, valid under any dependence
 between the tests: the median and p99 of one cell, and cells benched in one run, are correlated).
-Verdicts:
+With ``variance = "moderated"`` each cell's variance of the log values (pooled over both sides, or of
+the paired log ratios) is shrunk to a prior fitted to the family's cells of that metric (Smyth's
+empirical Bayes, limma's moderated t): more degrees of freedom when the cells' variances are alike, the
+cell's own when they are not. Verdicts:
 
 - ``slower``: the Holm-adjusted slower p < alpha, i.e. the one-sided lower confidence bound of the
   ratio at the hypothesis' Holm level exceeds T (``lo_family``);
@@ -25,8 +30,8 @@ Verdicts:
 - ``same``: the one-sided (1 - alpha) bounds ``lo``, ``hi`` both lie inside [1 / T, T]
   (equivalence: two one-sided tests);
 - ``noise``: neither (the ratio may be beyond the band but the repeats do not show it beyond doubt);
-- ``not decidable``: fewer than ``min_repeats`` (2) finished repeats on a side, rows not timed in
-  isolation, fewer than that left once the rows timed on a busy machine are left out
+- ``untimed (accuracy role)``: rows with timed = false (accuracy cells, no timing by design);
+- ``not decidable``: fewer than ``min_repeats`` (2) finished repeats on a side, fewer than that left once the rows timed on a busy machine are left out
   (`mpcbench.util.busy`, the one rule bench, select and report use; paired: their rounds go;
   ``include_busy`` keeps them), or the stores come from different machines
   (skipped unless allowed; then the verdict is marked).
@@ -51,11 +56,14 @@ import numpy as np
 from mpcbench.control.metric_registry import COMPARED
 from mpcbench.harness.report.gate_stats import (
     _gmean,
+    fit_prior_variance,
     holm,
     log_ratio_stats,
+    moderated_variance,
     one_sided_bound,
     one_sided_p,
     paired_log_stats,
+    pooled_log_stats,
 )
 from mpcbench.harness.report.gate_stats import welch_log as welch_log
 from mpcbench.harness.report.gate_machine import machine_differences, machine_signature
@@ -76,6 +84,7 @@ CELL = (
 XC_CELL = ("problem", "condition", "controller", "support_size", "gp_seed", "overrides", "preset")
 TIMING_METRICS = {"median": "cycle_ms_median", "p99": "cycle_ms_p99"}
 ACCURACY_METRICS = dict(COMPARED)  # metric -> unit (`control.metric_registry`)
+UNTIMED = "untimed (accuracy role)"  # the timing verdict of a cell with timed = false: no timing by design
 CATEGORIES = ("slower", "less-accurate", "new-failures", "fallbacks", "crosscheck", "missing-cells", "undecided")
 DEFAULT_FAIL_ON = ("slower", "less-accurate", "new-failures", "fallbacks", "crosscheck", "undecided")
 TEST_NAME = (
@@ -83,6 +92,7 @@ TEST_NAME = (
     "faster: ratio < 1 / max_slowdown), Holm's step-down over every (cell, metric) of each direction; "
     "bounds: one-sided Welch-Satterthwaite t bounds of the ratio of geometric means"
 )
+VARIANCES = ("per-cell", "moderated")  # moderated: each cell's log variance shrunk to the family's (Smyth 2004)
 FAMILY = "holm"  # the multiplicity control of the timing family (docs/compare.md says why)
 
 
@@ -95,7 +105,8 @@ class Thresholds:
     max_rmse_increase: float = 0.0005  # absolute tolerance of pos_rmse [m]
     max_yaw_rmse_increase: float = 0.002  # absolute tolerance of yaw_rmse [rad]
     rmse_rel: float = 0.05  # relative tolerance of both RMSEs (fraction of A)
-    timing_metrics: tuple = ("median", "p99")
+    timing_metrics: tuple = ("median",)  # gated; p99 only when asked (its power: reports/gate/aa.md)
+    variance: str = "per-cell"  # per-cell: Welch / paired t of each cell; moderated: empirical Bayes (VARIANCES)
 
     def abs_tol(self, metric: str) -> float:
         return self.max_rmse_increase if metric == "pos_rmse" else self.max_yaw_rmse_increase
@@ -117,6 +128,9 @@ class Verdict:
     hi_family: float | None = None  # timing: upper bound at the hypothesis' Holm level (faster iff < 1 / threshold)
     df: float | None = None  # timing: Welch-Satterthwaite degrees of freedom
     se: float | None = None  # timing: standard error of the log ratio
+    s2: float | None = None  # timing (variance moderated): the cell's own variance of the log values
+    s2_df: float | None = None  # its degrees of freedom (na + nb - 2, or rounds - 1 paired)
+    s2_factor: float | None = None  # se^2 = variance x this (1/na + 1/nb, or 1/rounds paired)
     paired: bool = False  # timing: from the rounds of one interleaved session (else two unpaired stores)
     change: float | None = None  # accuracy: B - A
     n: tuple = (0, 0)
@@ -179,9 +193,8 @@ def timing_verdict(
     reason, else ``same`` / ``noise`` with the unadjusted one-sided p of each direction filled in;
     `judge_family` turns the members of the family into ``slower`` / ``faster``."""
     col = TIMING_METRICS[metric]
-    if any(r.get("timed") is False for r in ra + rb):
-        v = Verdict(metric, "not decidable", why="not timed in isolation (timed = false)")
-        return v
+    if any(r.get("timed") is False for r in ra + rb):  # an accuracy cell: no timing by design
+        return Verdict(metric, UNTIMED, why="timed = false: an accuracy cell, not timed by design")
     left_out = ""
     if not th.include_busy:  # rows timed on a busy machine are not evidence (paired: their rounds go)
         busy_a = [r for r in ra if is_busy(r)]
@@ -215,21 +228,52 @@ def timing_verdict(
             return v
         d, v.se, v.df = paired_log_stats(pairs)
         v.n, v.paired = (len(pairs), len(pairs)), True
+        if th.variance == "moderated":
+            v.s2, v.s2_df, v.s2_factor = (
+                v.se**2 * len(pairs),
+                v.df if math.isfinite(v.df) else len(pairs) - 1.0,
+                1.0 / len(pairs),
+            )
+    elif th.variance == "moderated":  # equal variances on the log scale (a slowdown is a factor)
+        d, v.s2, v.s2_df, v.s2_factor = pooled_log_stats(a, b)
+        v.se, v.df = math.sqrt(v.s2 * v.s2_factor), v.s2_df
     else:
         d, v.se, v.df = log_ratio_stats(a, b)
     v.ratio = math.exp(d)
+    _one_sided(v, d, th)
+    if machine_mark:
+        v.why = (v.why + "; " if v.why else "") + machine_mark
+    return v
+
+
+def _one_sided(v: Verdict, d: float, th: Thresholds) -> None:
+    """The (1 - alpha) one-sided bounds, the unadjusted one-sided p of each direction and the family-free
+    verdict (``same`` / ``noise``) of log ratio ``d`` with ``v.se`` and ``v.df``."""
+    assert v.se is not None and v.df is not None
     lt = math.log(th.max_slowdown)
     v.lo = one_sided_bound(d, v.se, v.df, th.alpha, "lower")
     v.hi = one_sided_bound(d, v.se, v.df, th.alpha, "upper")
     v.p_slower = one_sided_p(d, v.se, v.df, lt, "slower")
     v.p_faster = one_sided_p(d, v.se, v.df, -lt, "faster")
-    if 1 / th.max_slowdown < v.lo and v.hi < th.max_slowdown:
-        v.verdict = "same"
-    else:
-        v.verdict = "noise"
-    if machine_mark:
-        v.why = (v.why + "; " if v.why else "") + machine_mark
-    return v
+    v.verdict = "same" if 1 / th.max_slowdown < v.lo and v.hi < th.max_slowdown else "noise"
+
+
+def moderate(verdicts: list[Verdict], th: Thresholds) -> None:
+    """Per timing metric, each decided cell's log variance shrunk to the family's (`fit_prior_variance`,
+    `moderated_variance`): se, df, bounds and one-sided p recomputed; says the prior in ``why``. A family
+    of fewer than 3 cells keeps its own variances. Changes the verdicts in place."""
+    for metric in {v.metric for v in verdicts}:
+        fam = [v for v in verdicts if v.metric == metric and v.s2 is not None and v.ratio]
+        d0, s02 = fit_prior_variance([float(v.s2 or 0.0) for v in fam], [float(v.s2_df or 0.0) for v in fam])
+        if d0 <= 0:
+            continue
+        total = sum(float(v.s2_df or 0.0) for v in fam)
+        for v in fam:
+            post, v.df = moderated_variance(float(v.s2 or 0.0), float(v.s2_df or 0.0), d0, s02, total)
+            v.se = math.sqrt(post * float(v.s2_factor or 0.0))
+            _one_sided(v, math.log(float(v.ratio or 1.0)), th)
+            note = f"variance moderated over {len(fam)} cells (prior df {d0:.3g}, prior sd {math.sqrt(s02):.3g})"
+            v.why = note + ("; " + v.why if v.why else "")
 
 
 def judge_family(verdicts: list[Verdict], th: Thresholds) -> None:
@@ -237,6 +281,8 @@ def judge_family(verdicts: list[Verdict], th: Thresholds) -> None:
     ``slower`` (a regression) / ``faster`` where the adjusted p is below alpha; sets ``p`` (the adjusted
     p of the ratio's direction), ``lo_family`` / ``hi_family`` (the bounds at each hypothesis' Holm
     level) and says the family in ``why``. Changes the verdicts in place."""
+    if th.variance == "moderated":
+        moderate(verdicts, th)
     fam = [v for v in verdicts if v.p_slower is not None and v.p_faster is not None]
     if not fam:
         return
