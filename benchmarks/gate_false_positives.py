@@ -236,11 +236,12 @@ def projection(store, rounds: list[int], factor: float, th, family: int) -> dict
 
     from mpcbench.harness.report import verdicts as V
 
-    sds = []
+    sds, sds99 = [], []
     for rows in V.group_cells([r for r in store.runs if r.get("run_status") == "done"]).values():
-        x = np.log([r["cycle_ms_median"] for r in rows if r.get("cycle_ms_median") and not _memo_busy(r)])
-        if len(x) >= 3:
-            sds.append(float(x.std(ddof=1)))
+        quiet = [r for r in rows if r.get("cycle_ms_median") and r.get("cycle_ms_p99") and not _memo_busy(r)]
+        if len(quiet) >= 3:
+            sds.append(float(np.log([r["cycle_ms_median"] for r in quiet]).std(ddof=1)))
+            sds99.append(float(np.log([r["cycle_ms_p99"] for r in quiet]).std(ddof=1)))
     margin = float(np.log(factor / th.max_slowdown))
     out = {}
     for n in rounds:
@@ -250,6 +251,7 @@ def projection(store, rounds: list[int], factor: float, th, family: int) -> dict
     return {
         "cells": len(sds),
         "sd_log_median": {"median": float(np.median(sds)), "q75": float(np.percentile(sds, 75)), "max": max(sds)},
+        "sd_log_p99": {"median": float(np.median(sds99)), "q75": float(np.percentile(sds99, 75)), "max": max(sds99)},
         "factor": factor,
         "family_cells": family,
         "power_by_rounds": out,
@@ -273,7 +275,7 @@ def main(argv=None) -> int:
     ap.add_argument("--note", default="", help="a sentence about the machine, written into aa.md")
     ap.add_argument(
         "--rules",
-        default="median,median+p99,median:moderated,p99",
+        default="median,median+p99,median:moderated",
         help="comma-separated rules METRIC[+METRIC][:per-cell|moderated], each judged on the same splits",
     )
     ap.add_argument("--family-size", default="0", help="cells judged per --store split (comma-separated; 0: all)")
@@ -388,7 +390,8 @@ def main(argv=None) -> int:
             f"## Projection: rounds a {proj['factor']:g}x slowdown of one cell needs",
             "",
             f"From `{proj['source']}`: the sd of log per-repeat medians of each of its {proj['cells']} cells over its "
-            f"quiet rows (median {sd['median']:.3f}, q75 {sd['q75']:.3f}, max {sd['max']:.3f}); the one-sided "
+            f"quiet rows (median {sd['median']:.3f}, q75 {sd['q75']:.3f}, max {sd['max']:.3f}; of the p99: median "
+            f"{proj['sd_log_p99']['median']:.3f}, q75 {proj['sd_log_p99']['q75']:.3f}); the one-sided "
             f"paired t against the threshold at Holm's first level alpha / {proj['family_cells']} "
             f"({proj['family_cells']} cells, the gate suite's family), noncentral t, averaged over the cells. A "
             "projection from measured spreads (normal logs, independent rounds, no drift), not a measurement.",
