@@ -352,7 +352,9 @@ def main(argv=None) -> int:
         "made_at": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "note": a.note,
         "rule": "verdicts.Thresholds() defaults: one-sided bound vs max_slowdown 1.1, Holm at alpha 0.05; each "
-        "result's `rule` names its gated metrics and variance method (default now: median, per-cell)",
+        "result's `rule` names its gated metrics and variance method (the default now: "
+        + rule_name((V.Thresholds().timing_metrics, V.Thresholds().variance))
+        + ")",
         "results": results,
         "projection": proj,
     }
@@ -366,7 +368,7 @@ def main(argv=None) -> int:
         "defaults. Power: one random cell of B slowed by the factor on every timing column; detected = that "
         "cell called slower. Rule: the gated metrics and the variance method (per-cell: Welch unpaired, paired t "
         "per round; moderated: empirical-Bayes variances over the family's cells); rows of an earlier run carry "
-        "its date.",
+        f"its date. {doc['rule']}.",
         "",
         "| evidence | source | rule | repeats per side | busy rows | splits (distinct A sides) | timing verdicts "
         "decided (median) | false alarms | rate | detected 1.1x | 1.3x | 1.5x |",

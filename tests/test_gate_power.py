@@ -112,11 +112,16 @@ def test_the_moderated_verdict_is_the_hand_computed_moderated_t(tmp_path):
     assert cells["s2"].get("median").verdict == "slower" and cells["s0"].get("median").verdict != "slower"
 
 
-def test_the_default_gates_the_median_only(tmp_path):
+def test_the_default_gates_the_median_only(tmp_path, capsys):
     a = _store(tmp_path / "a", _rows(1))
     b = _store(tmp_path / "b", _rows(2))
-    assert V.Thresholds().timing_metrics == ("median",)
+    assert V.Thresholds().timing_metrics == ("median",) and V.Thresholds().variance == "moderated"
     res = compare(a, b)
+    assert all("variance moderated over 4 cells" in c.get("median").why for c in res["cells"])
+    from mpcbench.cli.main import main
+
+    assert main(["compare", str(a), str(b), "--variance", "per-cell"]) == 0  # Welch: no moderation said
+    assert "moderated" not in capsys.readouterr().out
     assert {v.metric for c in res["cells"] for v in c.verdicts} == {"median", "pos_rmse", "yaw_rmse"}
     res = compare(a, b, V.Thresholds(timing_metrics=("median", "p99")))  # p99 when asked, in the family
     assert {v.metric for c in res["cells"] for v in c.verdicts if v.p is not None} == {"median", "p99"}

@@ -77,6 +77,13 @@ def _verdict_args(p) -> None:
         "steps is close to a maximum, too noisy to gate on; reports/gate/aa.md)",
     )
     p.add_argument(
+        "--variance",
+        choices=("moderated", "per-cell"),
+        default="moderated",
+        help="each cell's variance of log per-repeat values: moderated (shrunk to the family's, Smyth's empirical "
+        "Bayes; default) or per-cell (Welch unpaired, paired t; power of both: reports/gate/aa.md)",
+    )
+    p.add_argument(
         "--max-rmse-increase",
         type=float,
         default=0.0005,
@@ -179,6 +186,7 @@ def cmd_compare(args) -> int:
         max_yaw_rmse_increase=args.max_yaw_rmse_increase,
         rmse_rel=args.rmse_rel,
         timing_metrics=tuple(m.strip() for m in args.timing_metrics.split(",") if m.strip()),
+        variance=args.variance,
     )
     fail_on = C.parse_fail_on(args.fail_on)
     if args.json == "-" and args.markdown == "-":

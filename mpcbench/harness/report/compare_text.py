@@ -130,8 +130,13 @@ def _rules(res: dict) -> list[str]:
     pairing = (
         f"paired: the rounds of interleaved session {res['session']['session']} (log ratio per round)"
         if res.get("session")
-        else "unpaired: two stores benched apart, Welch's unequal variances (drift between them is not in the "
-        "interval; `compare --rerun` pairs them)"
+        else "unpaired: two stores benched apart (drift between them is not in the interval; `compare --rerun` "
+        "pairs them)"
+    )
+    pairing += (
+        "; each cell's log variance moderated over the family's cells (Smyth's empirical Bayes, --variance)"
+        if th.variance == "moderated"
+        else ("; per-cell variances" + ("" if res.get("session") else ", Welch's unequal variances"))
     )
     return [
         (

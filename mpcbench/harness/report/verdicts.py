@@ -19,7 +19,7 @@ so each (cell, metric) carries two one-sided hypotheses about the ratio rho with
 The family is every decided (cell, metric) of the comparison, one family per direction, controlled
 by Holm's step-down method at level ``alpha`` (family-wise error, valid under any dependence
 between the tests: the median and p99 of one cell, and cells benched in one run, are correlated).
-With ``variance = "moderated"`` each cell's variance of the log values (pooled over both sides, or of
+With ``variance = "moderated"`` (the default; ``per-cell``: Welch / paired t of each cell alone) each cell's variance of the log values (pooled over both sides, or of
 the paired log ratios) is shrunk to a prior fitted to the family's cells of that metric (Smyth's
 empirical Bayes, limma's moderated t): more degrees of freedom when the cells' variances are alike, the
 cell's own when they are not. Verdicts:
@@ -88,9 +88,10 @@ UNTIMED = "untimed (accuracy role)"  # the timing verdict of a cell with timed =
 CATEGORIES = ("slower", "less-accurate", "new-failures", "fallbacks", "crosscheck", "missing-cells", "undecided")
 DEFAULT_FAIL_ON = ("slower", "less-accurate", "new-failures", "fallbacks", "crosscheck", "undecided")
 TEST_NAME = (
-    "one-sided Welch t-tests on log per-repeat values against the threshold (slower: ratio > max_slowdown; "
+    "one-sided t-tests on log per-repeat values against the threshold (slower: ratio > max_slowdown; "
     "faster: ratio < 1 / max_slowdown), Holm's step-down over every (cell, metric) of each direction; "
-    "bounds: one-sided Welch-Satterthwaite t bounds of the ratio of geometric means"
+    "variance: moderated (each cell's log variance shrunk to the family's, Smyth 2004) or per-cell (Welch "
+    "unpaired, paired t); bounds: one-sided t bounds of the ratio of geometric means"
 )
 VARIANCES = ("per-cell", "moderated")  # moderated: each cell's log variance shrunk to the family's (Smyth 2004)
 FAMILY = "holm"  # the multiplicity control of the timing family (docs/compare.md says why)
@@ -106,7 +107,7 @@ class Thresholds:
     max_yaw_rmse_increase: float = 0.002  # absolute tolerance of yaw_rmse [rad]
     rmse_rel: float = 0.05  # relative tolerance of both RMSEs (fraction of A)
     timing_metrics: tuple = ("median",)  # gated; p99 only when asked (its power: reports/gate/aa.md)
-    variance: str = "per-cell"  # per-cell: Welch / paired t of each cell; moderated: empirical Bayes (VARIANCES)
+    variance: str = "moderated"  # moderated: empirical Bayes over the family (VARIANCES); per-cell: Welch / paired t
 
     def abs_tol(self, metric: str) -> float:
         return self.max_rmse_increase if metric == "pos_rmse" else self.max_yaw_rmse_increase
