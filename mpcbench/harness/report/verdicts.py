@@ -3,9 +3,9 @@ the difference a regression?
 
 A cell is the store key without suite and repeat (`CELL`); its repeats are the samples.
 
-Timing (``cycle_ms_median`` of each repeat [ms], gated by default; ``cycle_ms_p99`` when asked: the p99 of
-40-200 steps is close to a maximum, its per-repeat spread is 2-3x the median's and gating it beside the
-median halves the power, measured in reports/gate/aa.md): the per-step samples of one
+Timing (``cycle_ms_median`` of each repeat [ms], gated by default; ``cycle_ms_p99`` when asked: the p99
+of 80-200 steps is close to a maximum, its per-repeat spread is 2.4x the median's and gating it beside
+the median detects less, measured in reports/gate/aa.md): the per-step samples of one
 run are autocorrelated (warm starts, caches, the machine's state), so they are not independent
 evidence; the unit of evidence is the repeat. On the logarithms of the per-repeat values, Welch's
 two-sample statistic gives the ratio of geometric means B / A and its standard error with
@@ -19,10 +19,11 @@ so each (cell, metric) carries two one-sided hypotheses about the ratio rho with
 The family is every decided (cell, metric) of the comparison, one family per direction, controlled
 by Holm's step-down method at level ``alpha`` (family-wise error, valid under any dependence
 between the tests: the median and p99 of one cell, and cells benched in one run, are correlated).
-With ``variance = "moderated"`` (the default; ``per-cell``: Welch / paired t of each cell alone) each cell's variance of the log values (pooled over both sides, or of
-the paired log ratios) is shrunk to a prior fitted to the family's cells of that metric (Smyth's
-empirical Bayes, limma's moderated t): more degrees of freedom when the cells' variances are alike, the
-cell's own when they are not. Verdicts:
+With ``variance = "moderated"`` (the default; ``per-cell``: Welch / paired t of each cell alone) each
+cell's variance of the log values (pooled over both sides, or of the paired log ratios) is shrunk to
+a prior fitted to the family's cells of that metric (Smyth's empirical Bayes, limma's moderated t):
+more degrees of freedom when the cells' variances are alike, the cell's own when they are not.
+Verdicts:
 
 - ``slower``: the Holm-adjusted slower p < alpha, i.e. the one-sided lower confidence bound of the
   ratio at the hypothesis' Holm level exceeds T (``lo_family``);
@@ -31,7 +32,8 @@ cell's own when they are not. Verdicts:
   (equivalence: two one-sided tests);
 - ``noise``: neither (the ratio may be beyond the band but the repeats do not show it beyond doubt);
 - ``untimed (accuracy role)``: rows with timed = false (accuracy cells, no timing by design);
-- ``not decidable``: fewer than ``min_repeats`` (2) finished repeats on a side, fewer than that left once the rows timed on a busy machine are left out
+- ``not decidable``: fewer than ``min_repeats`` (2) finished repeats on a side, fewer than that left
+  once the rows timed on a busy machine are left out
   (`mpcbench.util.busy`, the one rule bench, select and report use; paired: their rounds go;
   ``include_busy`` keeps them), or the stores come from different machines
   (skipped unless allowed; then the verdict is marked).
