@@ -72,8 +72,16 @@ def _verdict_args(p) -> None:
     p.add_argument("--min-repeats", type=int, default=2, help="finished repeats per side for a timing verdict (>= 2)")
     p.add_argument(
         "--timing-metrics",
-        default="median,p99",
-        help="timing columns judged: median (cycle_ms_median), p99 (cycle_ms_p99)",
+        default="median",
+        help="timing columns gated: median (cycle_ms_median; default), p99 (cycle_ms_p99: the p99 of 40-200 "
+        "steps is close to a maximum, too noisy to gate on; reports/gate/aa.md)",
+    )
+    p.add_argument(
+        "--variance",
+        choices=("moderated", "per-cell"),
+        default="moderated",
+        help="each cell's variance of log per-repeat values: moderated (shrunk to the family's, Smyth's empirical "
+        "Bayes; default) or per-cell (Welch unpaired, paired t; power of both: reports/gate/aa.md)",
     )
     p.add_argument(
         "--max-rmse-increase",
@@ -178,6 +186,7 @@ def cmd_compare(args) -> int:
         max_yaw_rmse_increase=args.max_yaw_rmse_increase,
         rmse_rel=args.rmse_rel,
         timing_metrics=tuple(m.strip() for m in args.timing_metrics.split(",") if m.strip()),
+        variance=args.variance,
     )
     fail_on = C.parse_fail_on(args.fail_on)
     if args.json == "-" and args.markdown == "-":
