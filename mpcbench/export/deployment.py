@@ -74,7 +74,19 @@ def export_deployment(
     proj.add("mpcb.h", template("mpcb.h"))
     proj.add("replay.c", template("replay.c"))
     proj.add("alloc_count.c", template("alloc_count.c"))
-    values = {
+    values = _build_values(proj, cc, cflags)
+    proj.add("Makefile", fill(template("Makefile"), values))
+    proj.add("CMakeLists.txt", fill(template("CMakeLists.txt"), values))
+    proj.add("cmake/aarch64-linux-gnu.cmake", template("cmake/aarch64-linux-gnu.cmake"))
+    manifest = _manifest(dep, pb, ctl, proj, result, log, tol, cc, cflags)
+    proj.add(MANIFEST, json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+    _write_all(out, proj.files)
+    return manifest
+
+
+def _build_values(proj, cc: str, cflags: str) -> dict:
+    """The Makefile's and CMakeLists.txt's placeholders for ``proj`` (compiler, flags, sources, libraries)."""
+    return {
         "CC": cc,
         "CFLAGS": cflags,
         "CPPFLAGS": proj.cppflags,
@@ -102,13 +114,15 @@ def export_deployment(
             else ""
         ),
     }
-    proj.add("Makefile", fill(template("Makefile"), values))
-    proj.add("CMakeLists.txt", fill(template("CMakeLists.txt"), values))
-    proj.add("cmake/aarch64-linux-gnu.cmake", template("cmake/aarch64-linux-gnu.cmake"))
-    dep_bytes = Path(dep.source).read_bytes()
+
+
+def _manifest(dep, pb, ctl, proj, result, log, tol: dict, cc: str, cflags: str) -> dict:
+    """export.json: what was exported from which deployment, the benchmarked run's metrics, the replay's
+    tolerance, the build flags, the versions and every file's SHA-256."""
     from mpcbench.backends.exported import FORMAT
 
-    manifest = {
+    dep_bytes = Path(dep.source).read_bytes()
+    return {
         "format": FORMAT,
         "deployment": str(Path(dep.source).resolve()),
         "deployment_sha256": hashlib.sha256(dep_bytes).hexdigest(),
@@ -145,9 +159,6 @@ def export_deployment(
         "pieces": proj.notes,
         "files": {n: hashlib.sha256(t.encode()).hexdigest() for n, t in sorted(proj.files.items())},
     }
-    proj.add(MANIFEST, json.dumps(manifest, indent=2, sort_keys=True) + "\n")
-    _write_all(out, proj.files)
-    return manifest
 
 
 def _model_file(dep) -> dict | None:

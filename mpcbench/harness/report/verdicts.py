@@ -3,11 +3,10 @@ the difference a regression?
 
 A cell is the store key without suite and repeat (`CELL`); its repeats are the samples.
 
-Timing (``cycle_ms_median`` of each repeat [ms], gated by default; ``cycle_ms_p99`` when asked: the p99
-of 80-200 steps is close to a maximum, its per-repeat spread is 2.4x the median's and gating it beside
-the median detects less, measured in reports/gate/aa.md): the per-step samples of one
-run are autocorrelated (warm starts, caches, the machine's state), so they are not independent
-evidence; the unit of evidence is the repeat. On the logarithms of the per-repeat values, Welch's
+Timing (``cycle_ms_median`` of each repeat [ms], gated by default; ``cycle_ms_p99`` when asked: the p99 of
+80-200 steps is close to a maximum, its per-repeat spread is 2.4x the median's and gating it beside the median
+detects less, measured in reports/gate/aa.md): the per-step samples of one run are autocorrelated (warm
+starts, caches, the machine's state), so they are not evidence on their own; the unit is the repeat. On the logarithms of the per-repeat values, Welch's
 two-sample statistic gives the ratio of geometric means B / A and its standard error with
 Welch-Satterthwaite degrees of freedom. The gate's question is "slower by more than the threshold",
 so each (cell, metric) carries two one-sided hypotheses about the ratio rho with the threshold T
@@ -43,9 +42,8 @@ deterministic given the seeds (repeats vary only timing), so there is no signifi
 tolerance test as in ``numpy.isclose``: ``less-accurate`` when B - A > abs_tol + rel_tol * |A|,
 ``more-accurate`` when A - B exceeds the same, else ``same``.
 
-Status: ``run_status`` done -> anything else on some repeat, more solver failures per repeat (steps
-without a usable solution), more fallbacks per repeat, and a cross-check pass -> fail/error (or a
-new fail) are regressions of their own.
+Status: ``run_status`` done -> anything else on some repeat, more solver failures or fallbacks per repeat,
+and a cross-check pass -> fail/error or a new fail (`crosscheck_changes`) are regressions of their own.
 """
 
 from __future__ import annotations
@@ -57,7 +55,7 @@ import numpy as np
 
 from mpcbench.control.metric_registry import COMPARED
 from mpcbench.harness.store import schema
-from mpcbench.harness.store.rows import CrosscheckRow, RunRow
+from mpcbench.harness.store.rows import RunRow
 from mpcbench.harness.report.gate_stats import (
     _gmean,
     fit_prior_variance,
@@ -70,6 +68,7 @@ from mpcbench.harness.report.gate_stats import (
     pooled_log_stats,
 )
 from mpcbench.harness.report.gate_stats import welch_log as welch_log
+from mpcbench.harness.report.crosscheck_changes import cell_of, crosscheck_one_side, crosscheck_verdicts, sort_key
 from mpcbench.harness.report.gate_machine import machine_differences, machine_signature
 from mpcbench.harness.report.gate_machine import CALIBRATION_RATIO as CALIBRATION_RATIO
 
@@ -150,15 +149,6 @@ class CellResult:
     def failed(self) -> bool:
         """B has new failures in this cell (errors, crashes, more failed steps): its timing is not a speed-up."""
         return any(v.regression == "new-failures" for v in self.status)
-
-
-def sort_key(k: tuple) -> tuple:
-    return tuple((v is None, v) for v in k)
-
-
-def cell_of(row: RunRow | CrosscheckRow) -> tuple:
-    """The compared cell of a row (`CELL` for a run, `XC_CELL` for a cross-check)."""
-    return row.key.cell
 
 
 def group_cells(rows: list[RunRow]) -> dict:
@@ -369,37 +359,6 @@ def status_verdicts(ra: list[RunRow], rb: list[RunRow]) -> list[Verdict]:
             )
         )
     return out
-
-
-def crosscheck_verdicts(xa: list[CrosscheckRow], xb: list[CrosscheckRow]) -> list[dict]:
-    """Cross-check verdict changes per (problem, controller, M, gp_seed, overrides, preset)."""
-    ia = {cell_of(r): r for r in xa}
-    ib = {cell_of(r): r for r in xb}
-    out = []
-    bad = {"fail", "error"}
-    for k in sorted(set(ia) | set(ib), key=sort_key):
-        xa_k, xb_k = ia.get(k), ib.get(k)
-        va, vb = (xa_k.verdict if xa_k else None), (xb_k.verdict if xb_k else None)
-        if va == vb or vb is None or (va is None and vb not in bad):  # only in A, or a new non-failing one
-            continue
-        reg = vb in bad and va not in bad
-        out.append(
-            {
-                "cell": k,
-                "a": va,
-                "b": vb,
-                "reason": (xb_k.reason if xb_k else None) or "",
-                "regression": "crosscheck" if reg else None,
-            }
-        )
-    return out
-
-
-def crosscheck_one_side(xa: list[CrosscheckRow], xb: list[CrosscheckRow]) -> tuple[int, int]:
-    """How many cross-check rows only A has, and only B has (new ones that pass are not changes)."""
-    ia = {cell_of(r) for r in xa}
-    ib = {cell_of(r) for r in xb}
-    return len(ia - ib), len(ib - ia)
 
 
 # ---- everything ------------------------------------------------------------------------------------------
