@@ -36,6 +36,9 @@ def test_nlp_built_once_for_whole_online_run(monkeypatch):
     pb = get_problem("lemniscate").replace(duration=1.0)
     calls = []
     real = ca.nlpsol
+    from mpcbench.backends.ipopt import native_schema
+
+    native_schema()  # IPOPT's option schema (one probe NLP per process, cached) asked first: its NLP is not the run's
     monkeypatch.setattr(ca, "nlpsol", lambda *a, **k: calls.append(a[0]) or real(*a, **k))
     ctl = make_controller(pb, "online-gp-mpc", get_preset("ipopt"))
     log = simulate(pb, ctl)

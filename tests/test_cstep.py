@@ -3,7 +3,7 @@
 The independent reference is `rti-daqp` on the interpreted path (the suite's ``MPCBENCH_COMPILE=never``):
 the same RTI step written in Python/numpy with the CasADi VM (the controller's shift and reference
 window, `Sqp._solve_rti`, the DAQP adapter's condensing and recovery, DAQP through its Python wheel).
-Only the C step is compiled, into one private cache for the module (DAQP's archive is built once). The C step must give the same closed loop to 1e-9 N in the applied thrusts on every
+Only the C step is compiled, into one private cache for the run (DAQP's archive is built once). The C step must give the same closed loop to 1e-9 N in the applied thrusts on every
 shipped scenario, the same statuses and fallbacks; where the QP fails (an iteration limit of 1) both
 must apply the same shifted plan.
 """
@@ -29,9 +29,18 @@ CACHE = ""  # the module's compile cache (set by the fixture)
 
 
 @pytest.fixture(scope="module", autouse=True)
-def _cache(tmp_path_factory):
+def _cstep_cache(tmp_path_factory):
+    """One compile cache for this module's session: under xdist the tests are spread over the workers
+    (tests/conftest.py `_scope`), which share it (the run's base temporary directory; a library is renamed
+    into place whole, so a concurrent build of the same one is safe). Never the user's cache, nor another
+    session's: every library and DAQP's archive are built once per run."""
     global CACHE
-    CACHE = str(tmp_path_factory.mktemp("cstep-cache"))
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        shared = tmp_path_factory.getbasetemp().parent / "cstep-cache"
+        shared.mkdir(exist_ok=True)
+        CACHE = str(shared)
+    else:
+        CACHE = str(tmp_path_factory.mktemp("cstep-cache"))
     yield
 
 
