@@ -2,6 +2,7 @@
 
 import subprocess
 import sys
+from functools import lru_cache
 
 import pytest
 
@@ -40,10 +41,16 @@ def _bench_in_process(capsys, args):
     return _Result(code, cap.out, cap.err)
 
 
+@lru_cache(maxsize=None)
+def _shipped(name):
+    """A shipped suite and its expansion, once per process (the paper suite's takes seconds; tests only read)."""
+    s = suites.load_suite(name)
+    return s, *expand.expand(s)
+
+
 @pytest.mark.parametrize("name", ["quick", "paper", "paper-tables", "speed"])
 def test_shipped_suites_load_and_expand(name):
-    s = suites.load_suite(name)
-    cs, notes, checks = expand.expand(s)
+    s, cs, notes, checks = _shipped(name)
     assert cs and len({tuple(c.key) for c in cs}) == len(cs)  # keys unique
     assert all(c.config_hash for c in cs)
 
@@ -52,8 +59,7 @@ def test_quick_covers_every_controller_with_seeds_that_vary():
     """The main job (issue 28): RTI for every controller, cross-checked against IPOPT, >= 3 GP seeds for every
     GP configuration, >= 5 noise seeds under sensor-noise, >= 3 timed repeats (IPOPT as a candidate, SQP, CVXPY
     and M = 10, 40 are in `paper`: the main command must fit 10 minutes)."""
-    s = suites.load_suite("quick")
-    cs, _, checks = expand.expand(s)
+    s, cs, _, checks = _shipped("quick")
     from mpcbench.harness.plan.estimates import _spec_family
 
     fams = {_spec_family(c) for c in cs}
@@ -79,16 +85,12 @@ def test_quick_covers_every_controller_with_seeds_that_vary():
         if c.timed:
             timed.setdefault((c.problem, c.condition, c.controller, c.preset, c.support_size), set()).add(c.repeat)
     assert set(timed) == set(cfgs) and min(len(v) for v in timed.values()) >= 3
-    dist = {
-        c.problem: suites.load_suite("quick").problem_data[c.problem].get("disturbance", {}).get("kind", "none")
-        for c in cs
-    }
+    dist = {c.problem: s.problem_data[c.problem].get("disturbance", {}).get("kind", "none") for c in cs}
     assert "none" in dist.values() and any(v != "none" for v in dist.values())
 
 
 def test_paper_suite_axes():
-    s = suites.load_suite("paper")
-    cs, notes, _ = expand.expand(s)
+    s, cs, notes, _ = _shipped("paper")
     assert len(s.problems) == 7 and len(s.controllers) == 5 and s.repeats == 3
     from mpcbench.spec.catalog import index
 
