@@ -5,7 +5,7 @@ and solves, in the OCP's scaled variables,
 
     min 1/2 dz' H dz + grad' dz   s.t.   Jg dz = -g,   lbz - z <= dz <= ubz - z (bounded entries)
 
-through a persistent QP adapter (`mpcbench.backends.qp`: OSQP / ProxQP / Clarabel natively, or
+through a persistent QP adapter (`mpcbench.backends.qp`: one per registered native solver, or
 any solver through the stateless ``qpsolvers`` route). ``H`` is the constant cost Hessian (the
 Gauss-Newton choice: no constraint curvature).
 
@@ -13,8 +13,8 @@ Preset options (``[options]``):
 
 - ``mode``: ``"sqp"`` iterates to convergence; ``"rti"`` takes exactly one full QP step per
   control step (status = that QP's status).
-- ``qp_solver``: ``"osqp" | "proxqp" | "clarabel" | "hpipm" | "daqp"`` (native) or any ``qpsolvers``
-  name; ``"auto"`` (native): ``daqp`` up to ``N = qp.AUTO_DAQP_MAX_N``, ``hpipm`` above (the measured
+- ``qp_solver``: the ``NAME`` of a native adapter (`mpcbench.backends.qp.NATIVE`, built from its
+  ``REGISTRY``) or any ``qpsolvers`` name; ``"auto"`` (native): ``daqp`` up to ``N = qp.AUTO_DAQP_MAX_N``, ``hpipm`` above (the measured
   crossover, `mpcbench.backends.qp`), each with its own defaults (no ``[native]``).
 - ``route``: ``"native"`` (default) or ``"qpsolvers"``.
 - ``max_iter`` (30): SQP iterations. ``tol`` (1e-8): convergence when the KKT/step measure

@@ -28,9 +28,9 @@ from pathlib import Path
 
 from mpcbench.errors import ProblemError, UserError
 
-TOP_KEYS = ("id", "description", "sensor", "plant", "disturbance")
+CONDITION_TABLES = ("sensor", "plant", "disturbance")  # the tables a condition may set, in this order
+TOP_KEYS = ("id", "description", *CONDITION_TABLES)
 SENSOR_QUANTITIES = ("position", "yaw", "velocity", "yaw_rate")  # [m], [rad], [m/s], [rad/s]
-CONDITION_TABLES = ("sensor", "plant", "disturbance")
 MAX_FILE_BYTES = 100_000
 DEFAULT = "ideal"
 
