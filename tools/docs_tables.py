@@ -10,7 +10,8 @@ Each generated block sits in a Markdown file between ``<!-- generated:NAME -->``
 Sources: the shipped suite files expanded by `mpcbench.harness.plan.expand.expand` (run cells and
 cross-checks; ``solvers = "all"`` is every preset file, whatever is installed here), the shipped
 preset files and ``SUPPORT_SIZES`` of ``benchmarks/test_step_timing.py`` (timing-suite cases), and
-the argparse parser of `mpcbench.cli.main` (which command takes which directory flag).
+the argparse parser of `mpcbench.cli.main` (which command takes which directory flag), the metric
+registry `mpcbench.control.metric_registry.METRICS` (the metric table of docs/selection.md).
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ FILES: dict[str, tuple] = {
     "docs/suites.md": ("suites",),
     "docs/timing-method.md": ("timing-cases",),
     "docs/cli.md": ("dir-flags",),
+    "docs/selection.md": ("metrics",),
 }
 
 
@@ -121,7 +123,25 @@ def dir_flags() -> str:
     return "\n".join(lines)
 
 
-BLOCKS = {"suites": suites_table, "quick-count": quick_count, "timing-cases": timing_cases, "dir-flags": dir_flags}
+def metric_table() -> str:
+    """The metric registry (`mpcbench.control.metric_registry.METRICS`) as the table of docs/selection.md."""
+    from mpcbench.control.metric_registry import METRICS
+
+    yes = {True: "yes", False: "no"}
+    lines = ["| metric | column | unit | score | require | role |", "|---|---|---|---|---|---|"]
+    for m in METRICS:
+        col = m.column if m.per is None else f"{m.column} / {m.per}"
+        lines.append(f"| `{m.name}` | {col} | {m.unit} | {yes[m.score]} | {yes[m.require]} | {m.role} |")
+    return "\n".join(lines)
+
+
+BLOCKS = {
+    "metrics": metric_table,
+    "suites": suites_table,
+    "quick-count": quick_count,
+    "timing-cases": timing_cases,
+    "dir-flags": dir_flags,
+}
 
 
 def _claims():
