@@ -7,6 +7,10 @@ runs before anything is executed (nothing here runs a controller).
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable, Iterator, Mapping
+from dataclasses import dataclass, field, replace
+from typing import Any
+
 from mpcbench.harness.records import CellSpec, CrosscheckSpec
 from mpcbench.harness.store import schema
 from mpcbench.harness.store.provenance import package_versions
@@ -51,12 +55,15 @@ MEASUREMENT_DEFAULTS = {
 }
 
 
-def measurement_fields(spec: dict) -> dict:
+def measurement_fields(spec: Mapping) -> dict:
     """The measurement settings of ``spec`` that differ from `MEASUREMENT_DEFAULTS`."""
     return {k: spec[k] for k, d in MEASUREMENT_DEFAULTS.items() if k in spec and spec[k] != d}
 
 
-def config_hash(problem_rec: dict, preset_rec: dict | None, spec: dict, versions: dict) -> str:
+def config_hash(problem_rec: dict, preset_rec: dict | None, spec: CellSpec | Mapping, versions: dict) -> str:
+    """The hash of what a cell measures: its problem and preset records, controller, M, seeds, overrides, the
+    package versions, a real-time cell's emulation and the measurement settings other than the defaults."""
+    spec = spec.to_dict() if isinstance(spec, CellSpec) else spec
     rec = {
         "problem": problem_rec,
         "preset": preset_rec,
@@ -94,7 +101,7 @@ def with_isolation(cells: list[CellSpec], concurrent: bool) -> list[CellSpec]:
     ]
 
 
-def spec_key(spec: dict) -> RunKey:
+def spec_key(spec: CellSpec | Mapping) -> RunKey:
     """The store key of a cell (`schema.KEY`), typed as the reader returns it (empty -> None): a spec names
     the key's solver ``preset`` and its overrides ``overrides_json``."""
     return RunKey.of_spec(spec)
@@ -108,7 +115,7 @@ def realtime_variants(suite) -> list[tuple]:
     return ([(None, None)] if rt["ideal"] else []) + [(p, f) for p in rt["policy"] for f in rt["target_slowdown"]]
 
 
-# ---- suite -> cell specs ---------------------------------------------------------------------------
+# ---- suite -> cell specs: the declared axes -------------------------------------------------------
 def default_support_size(problem, controller: str) -> int:
     """The problem's own M for a GP controller (`SupportPlan.default_M`)."""
     from mpcbench.spec.support import SupportPlan
@@ -116,143 +123,308 @@ def default_support_size(problem, controller: str) -> int:
     return SupportPlan.default_M(problem.gp, controller)
 
 
-def _excluded(suite, cell: dict) -> bool:
-    """Whether an ``exclude`` entry matches the cell: every key, each a value or a list of values (any of
-    them); a key naming an ``[overrides]`` axis matches that axis' value of the cell."""
+@dataclass(frozen=True)
+class _Preset:
+    """A suite's preset as its cells carry it: the text it was read from (`SolverPreset.text`), or a generated
+    preset's ``fields``; its file, its record (`preset_record`) and that record's hash."""
+
+    text: str | None
+    fields: dict | None
+    file: str | None
+    record: dict | None
+    hash: str
+
+
+@dataclass(frozen=True)
+class _Plan:
+    """What every axis reads: the suite, its presets (`_Preset` by name), whether its roles are split (the
+    first seed pair timed, every other pair one untimed accuracy cell) and the notes on cells left out."""
+
+    suite: Any
+    presets: dict
+    split: bool
+    notes: list
+
+
+@dataclass(frozen=True)
+class _Point:
+    """A cell so far, outer axis to inner: each axis of `AXES` sets its fields (empty until it is walked).
+    ``block`` is the positions of problem, condition x overrides and GP seed: a cross-check's block."""
+
+    block: tuple = ()
+    problem_name: str = ""
+    condition: Any = None  # `spec.conditions.Condition`
+    overrides: dict = field(default_factory=dict)
+    overrides_json: str = "{}"  # their canonical JSON
+    gp_seeds: tuple = ()  # the seeds of this problem x condition x overrides (the suite's, or the problem's own)
+    noise_seeds: tuple = ()
+    gp_seed: int = 0
+    noise_seed: int = 0
+    problem: Any = None  # the parsed problem as run (condition, overrides and seeds applied)
+    problem_rec: dict = field(default_factory=dict)  # `_problem_record(problem)`
+    timed: bool = False
+    repeats: int = 1
+    repeats_split: bool = False  # split roles: repeat 0 is both, the others timing (`cell_role`)
+    controller: str = ""
+    support_size: int | None = None
+    preset: str | None = None  # None for pid
+
+
+def _problems(plan: _Plan, p: _Point) -> Iterator[_Point]:
+    """Axis: the suite's problems, in its order."""
+    for i, name in enumerate(plan.suite.problems):
+        yield replace(p, block=(i,), problem_name=name)
+
+
+def _conditions(plan: _Plan, p: _Point) -> Iterator[_Point]:
+    """Axis: every condition (default: ideal) x every override combination; the seeds are the suite's, or the
+    problem's own under them; one noise seed with exact measurements (it changes nothing)."""
+    from mpcbench.harness.plan.overrides import problem_table
+    from mpcbench.spec.conditions import has_noise
+    from mpcbench.spec.problem import parse_problem
+
+    s = plan.suite
+    pdata, pfile = s.problem_data[p.problem_name], str(s.problem_files[p.problem_name])
+    for i, (cond, combo) in enumerate(_condition_combos(s)):
+        base = parse_problem(problem_table(pdata, combo, condition=cond), pfile)
+        gp_seeds = s.gp_seeds if s.gp_seeds is not None else [base.gp.seed]
+        noise_seeds = s.noise_seeds if s.noise_seeds is not None else [base.noise_seed]
+        if not has_noise(base):
+            noise_seeds = noise_seeds[:1]
+        yield replace(
+            p,
+            block=(*p.block, i),
+            condition=cond,
+            overrides=combo,
+            overrides_json=schema.canonical_json(combo),
+            gp_seeds=tuple(gp_seeds),
+            noise_seeds=tuple(noise_seeds),
+        )
+
+
+def _gp_seeds(plan: _Plan, p: _Point) -> Iterator[_Point]:
+    """Axis: the GP seeds."""
+    for i, gs in enumerate(p.gp_seeds):
+        yield replace(p, block=(*p.block, i), gp_seed=gs)
+
+
+def _noise_seeds(plan: _Plan, p: _Point) -> Iterator[_Point]:
+    """Axis: the noise seeds, each with the problem parsed as run and how it is measured: split roles time the
+    first seed pair `repeats` times and run every other pair once untimed; joint roles every cell alike."""
+    from mpcbench.harness.plan.overrides import problem_table
+    from mpcbench.spec.problem import parse_problem
+
+    s = plan.suite
+    pdata, pfile = s.problem_data[p.problem_name], str(s.problem_files[p.problem_name])
+    for ns in p.noise_seeds:
+        pb = parse_problem(problem_table(pdata, p.overrides, p.gp_seed, ns, condition=p.condition), pfile)
+        timed_pair = (p.gp_seed, ns) == (p.gp_seeds[0], p.noise_seeds[0])
+        if not plan.split or timed_pair:
+            measure = {"timed": s.timing, "repeats": s.repeats, "repeats_split": plan.split}
+        else:
+            measure = {"timed": False, "repeats": 1, "repeats_split": False}
+        yield replace(p, noise_seed=ns, problem=pb, problem_rec=_problem_record(pb), **measure)
+
+
+def _controllers(plan: _Plan, p: _Point) -> Iterator[_Point]:
+    """Axis: the controllers; one without a GP only at the first GP seed (the seed changes nothing for it)."""
+    from mpcbench.spec.names import GP_CONTROLLERS
+
+    for ctl in plan.suite.controllers:
+        if ctl in GP_CONTROLLERS or p.gp_seed == p.gp_seeds[0]:
+            yield replace(p, controller=ctl)
+
+
+def _support_sizes(plan: _Plan, p: _Point) -> Iterator[_Point]:
+    """Axis: a GP controller's support sizes M (the suite's, or the problem's own); an M that `SupportPlan`
+    refuses on this problem is left out with a note. None for the other controllers."""
+    from mpcbench.spec.names import GP_CONTROLLERS
+    from mpcbench.spec.support import SupportPlan
+
+    if p.controller not in GP_CONTROLLERS:
+        yield p
+        return
+    for M in plan.suite.support_sizes or [default_support_size(p.problem, p.controller)]:
+        found = SupportPlan.problem(p.problem.gp, p.controller, M)  # what M means and may be: one definition
+        if found is not None:
+            plan.notes.append(f"{p.problem.id}: {p.controller} M = {M} left out: expected {found[0]}")
+        else:
+            yield replace(p, support_size=M)
+
+
+def _presets(plan: _Plan, p: _Point) -> Iterator[_Point]:
+    """Axis: the suite's solver presets of an MPC controller (none for pid)."""
+    for preset in [None] if p.controller == "pid" else plan.suite.solvers:
+        yield replace(p, preset=preset)
+
+
+def _exported_fits(plan: _Plan, p: _Point) -> Iterator[_Point]:
+    """Filter: an exported controller's preset runs only in the cell of the controller, problem, M, GP seed,
+    horizon and overrides it was exported with (they are compiled into the library; a ``duration`` override,
+    the length of the run, is not); a cell left out is said in the notes. Every other preset passes."""
+    pr = plan.suite.presets.get(p.preset) if p.preset else None
+    if pr is None or pr.backend != "exported":
+        yield p
+        return
+    from mpcbench.backends.exported import project_dir, read_manifest
+
+    man, _ = read_manifest(project_dir(pr))  # validated when the preset was loaded
+    man = man or {}
+    got = {"controller": p.controller, "problem": p.problem.id, "support_size": p.support_size}
+    got["horizon"] = p.problem.horizon
+    if man.get("gp_seed") is not None:
+        got["gp_seed"] = p.gp_seed
+    got["overrides"] = {k: v for k, v in p.overrides.items() if k not in ("duration", "N", "horizon")}
+    want = dict(man, overrides={k: v for k, v in (man.get("overrides") or {}).items() if k != "duration"})
+    for k, v in got.items():
+        if want.get(k) != v:
+            plan.notes.append(
+                f"{p.problem.id}: {p.controller} / {p.preset} left out at {k} = {v!r}: its project {project_dir(pr)} "
+                f"was exported with {k} = {want.get(k)!r} (the configuration is compiled in)"
+            )
+            return
+    yield p
+
+
+def _not_excluded(plan: _Plan, p: _Point) -> Iterator[_Point]:
+    """Filter: the cell unless an ``exclude`` entry matches it: every key, each a value or a list of values (any
+    of them); a key naming an ``[overrides]`` axis matches that axis' value of the cell."""
     from mpcbench.harness.plan.overrides import EXCLUDE_KEYS
 
-    def one(k, v):
+    def one(k, v) -> bool:
         if k == "problem":
-            return cell["problem"] == v or cell["problem_name"] == v
+            return p.problem.id == v or p.problem_name == v
         if k == "solver":
-            return cell["preset"] == v
+            return (p.preset or "") == v
+        if k == "condition":
+            return p.condition.id == v
         if k not in EXCLUDE_KEYS:
-            return k in cell["overrides"] and cell["overrides"][k] == v
-        return cell.get(k) == v
+            return k in p.overrides and p.overrides[k] == v
+        return getattr(p, k) == v  # controller, support_size, gp_seed, noise_seed
 
     # a list is one value of a list-valued override axis, or a list of values
-    return any(
+    if not any(
         all(any(one(k, x) for x in ([v] + v if isinstance(v, list) else [v])) for k, v in e.items())
-        for e in suite.exclude
-    )
+        for e in plan.suite.exclude
+    ):
+        yield p
+
+
+# The product the suite declares, outer to inner (the run order is `run_order`'s, repeat-major): each axis a
+# function of the cell so far yielding its values, each filter yielding the cell or nothing. The real-time
+# variants (`_realtime_cells`) and the repeats (`run_order`) are walked per cell of this product.
+AXES: tuple[Callable[[_Plan, _Point], Iterator[_Point]], ...] = (
+    _problems,
+    _conditions,
+    _gp_seeds,
+    _noise_seeds,
+    _controllers,
+    _support_sizes,
+    _presets,
+    _exported_fits,
+    _not_excluded,
+)
+
+
+def _walk(plan: _Plan) -> Iterator[_Point]:
+    """The cells of the product of `AXES`, depth first (the nested loops' order), lazily."""
+    points: Iterable[_Point] = (_Point(),)
+    for axis in AXES:
+        points = _then(axis, plan, points)
+    return iter(points)
+
+
+def _then(axis, plan: _Plan, points: Iterable[_Point]) -> Iterator[_Point]:
+    for p in points:
+        yield from axis(plan, p)
 
 
 def expand(suite, versions: dict | None = None) -> tuple[list[CellSpec], list[str], list[CrosscheckSpec]]:
     """(run cells in run order, notes on combinations left out and why, crosscheck specs).
 
-    pid once per problem x seeds x overrides x repeat; nominal and oracle once per preset;
-    GP controllers per preset x M (online only for M > its window). Run order: `run_order`
-    (repeat-major, the presets of one compared configuration adjacent and rotated each repeat).
+    The cells are the product of `AXES` (pid once per problem x seeds x overrides x repeat; nominal and
+    oracle once per preset; GP controllers per preset x M, online only for M > its window), each real-time
+    variant of it, and the repeats. Run order: `run_order` (repeat-major, the presets of one compared
+    configuration adjacent and rotated each repeat). A cross-check per (problem, condition x overrides, GP
+    seed, MPC controller, M) block, in the order its first cell appears.
     """
-    from mpcbench.spec.names import GP_CONTROLLERS, MPC_CONTROLLERS
-    from mpcbench.harness.plan.overrides import problem_table
-    from mpcbench.spec.conditions import has_noise
-    from mpcbench.spec.problem import parse_problem
+    from mpcbench.spec.names import MPC_CONTROLLERS
 
     versions = versions or package_versions()
-    presets = _preset_infos(suite)
-    configs, notes, checks = [], [], []
-    for pname in suite.problems:
-        pdata, ptext, pfile = suite.problem_data[pname], suite.problem_texts[pname], str(suite.problem_files[pname])
-        for cond, combo in _condition_combos(suite):
-            ov_json = schema.canonical_json(combo)
-            base = parse_problem(problem_table(pdata, combo, condition=cond), pfile)
-            gp_seeds = suite.gp_seeds if suite.gp_seeds is not None else [base.gp.seed]
-            noise_seeds = suite.noise_seeds if suite.noise_seeds is not None else [base.noise_seed]
-            if not has_noise(base):  # exact measurements: the noise seed changes nothing, one is run
-                noise_seeds = noise_seeds[:1]
-            split = suite.timing and getattr(suite, "roles", "joint") == "split"
-            for gs in gp_seeds:
-                crosscheck_cfg = {}
-                for ns in noise_seeds:
-                    # split: the first seed pair is timed (`repeats` times), every other pair is one untimed
-                    # accuracy cell; joint: every cell is timed (or not) `repeats` times
-                    timed_pair = (gs, ns) == (gp_seeds[0], noise_seeds[0])
-                    measure = (
-                        {"timed": suite.timing, "repeats": suite.repeats, "repeats_split": split}
-                        if not split or timed_pair
-                        else {"timed": False, "repeats": 1, "repeats_split": False}
-                    )
-                    pb = parse_problem(problem_table(pdata, combo, gs, ns, condition=cond), pfile)
-                    prec = _problem_record(pb)
-                    deadline = suite.deadline_ms if suite.deadline_ms is not None else 1e3 * pb.dt / 2
-                    for ctl in suite.controllers:
-                        if ctl not in GP_CONTROLLERS and gs != gp_seeds[0]:
-                            continue  # the GP seed changes nothing without a GP: measured at the first one
-                        entries = _entries(suite, pb, ctl, notes)
-                        for preset, M in entries:
-                            if not _exported_fits(suite, preset, pb, ctl, M, gs, combo, notes):
-                                continue
-                            pr = presets[preset] if preset else None
-                            cell = {
-                                "suite": suite.id,
-                                "problem": pb.id,
-                                "condition": cond.id,
-                                "condition_record": cond.record,
-                                "problem_name": pname,
-                                "problem_file": pfile,
-                                "problem_text": ptext,
-                                "controller": ctl,
-                                "preset": preset or "",
-                                "preset_text": pr["preset_text"] if pr else None,
-                                "preset_dict": pr["preset_dict"] if pr else None,
-                                "preset_file": pr["preset_file"] if pr else None,
-                                "support_size": M,
-                                "gp_seed": gs,
-                                "noise_seed": ns,
-                                "overrides": combo,
-                                "overrides_json": ov_json,
-                                "timed": measure["timed"],
-                                "repeats": measure["repeats"],
-                                "repeats_split": measure["repeats_split"],
-                                "cores": suite.cores,
-                                "deadline_ms": float(deadline),
-                                "problem_hash": schema.short_hash(prec),
-                                "preset_hash": pr["hash"] if pr else None,
-                                "steps": pb.steps,
-                                "compile_cache": suite.compile_cache,
-                                "setup_warm": bool(suite.setup_warm) and ctl != "pid",
-                            }
-                            if pb.gp.data:  # the logs' content travels with the cell (workers get no paths)
-                                cell["gp_logs"] = {lg.name: lg.text for lg in pb.gp.data}
-                            if _excluded(suite, cell):
-                                continue
-                            configs += _variants(suite, cell, prec, pr, versions)
-                            if suite.crosscheck and ctl in MPC_CONTROLLERS and (not split or gs == gp_seeds[0]):
-                                crosscheck_cfg.setdefault(
-                                    (ctl, M), {"problem": pb, "prec": prec, "cell": cell, "presets": []}
-                                )
-                                if preset not in crosscheck_cfg[(ctl, M)]["presets"]:
-                                    crosscheck_cfg[(ctl, M)]["presets"].append(preset)
-                for (ctl, M), cc in crosscheck_cfg.items():
-                    checks.append(_crosscheck_spec(suite, cc, ctl, M, presets, versions))
-    return run_order(configs, suite.repeats), sorted(set(notes)), checks
+    split = bool(suite.timing) and getattr(suite, "roles", "joint") == "split"
+    plan = _Plan(suite, _preset_infos(suite), split, [])
+    planned: list[tuple[CellSpec, int, bool]] = []
+    crosschecks: dict[tuple, tuple[CellSpec, dict, list]] = {}
+    for p in _walk(plan):
+        cell = _cell(plan, p)
+        planned += [(c, p.repeats, p.repeats_split) for c in _realtime_cells(plan, cell, p, versions)]
+        if suite.crosscheck and p.controller in MPC_CONTROLLERS and (not split or p.gp_seed == p.gp_seeds[0]):
+            _, _, names = crosschecks.setdefault((p.block, p.controller, p.support_size), (cell, p.problem_rec, []))
+            if p.preset not in names:
+                names.append(p.preset)
+    checks = [
+        _crosscheck_spec(suite, cell, prec, names, plan.presets, versions) for cell, prec, names in crosschecks.values()
+    ]
+    return run_order(planned, suite.repeats), sorted(set(plan.notes)), checks
 
 
-def _preset_infos(suite) -> dict:
-    """Each preset of the suite as a cell carries it: the text it was read from (`SolverPreset.text`; the
-    fields of a generated one), its record and that record's hash."""
+def _cell(plan: _Plan, p: _Point) -> CellSpec:
+    """The run cell of one point of the product (its ideal run; `_realtime_cells` adds the hash and variants)."""
+    s, pb = plan.suite, p.problem
+    pr = plan.presets[p.preset] if p.preset else None
+    return CellSpec(
+        suite=s.id,
+        problem=pb.id,
+        condition=p.condition.id,
+        condition_record=p.condition.record,
+        problem_name=p.problem_name,
+        problem_file=str(s.problem_files[p.problem_name]),
+        problem_text=s.problem_texts[p.problem_name],
+        controller=p.controller,
+        preset=p.preset or "",
+        preset_text=pr.text if pr else None,
+        preset_dict=pr.fields if pr else None,
+        preset_file=pr.file if pr else None,
+        support_size=p.support_size,
+        gp_seed=p.gp_seed,
+        noise_seed=p.noise_seed,
+        overrides=p.overrides,
+        overrides_json=p.overrides_json,
+        timed=p.timed,
+        cores=s.cores,
+        deadline_ms=float(s.deadline_ms if s.deadline_ms is not None else 1e3 * pb.dt / 2),
+        problem_hash=schema.short_hash(p.problem_rec),
+        preset_hash=pr.hash if pr else None,
+        steps=pb.steps,
+        compile_cache=s.compile_cache,
+        setup_warm=bool(s.setup_warm) and p.controller != "pid",
+        # the logs' content travels with the cell (workers get no paths)
+        gp_logs={lg.name: lg.text for lg in pb.gp.data} if pb.gp.data else None,
+        config_hash="",
+    )
+
+
+def _preset_infos(suite) -> dict[str, _Preset]:
+    """Each preset of the suite as a cell carries it (`_Preset`), by name."""
     presets = {}
     for name, p in suite.presets.items():
+        fields = None
         if p.backend == "exported":  # its project's path made absolute: the cell's preset text is read elsewhere
-            presets[name] = {"preset_text": _exported_text(p), "preset_dict": None, "preset_file": p.source}
+            text = _exported_text(p)
         elif p.text:
-            presets[name] = {"preset_text": p.text, "preset_dict": None, "preset_file": p.source}
+            text = p.text
         else:
-            presets[name] = {
-                "preset_text": None,
-                "preset_file": p.source,
-                "preset_dict": {
-                    "name": p.name,
-                    "backend": p.backend,
-                    "description": p.description,
-                    "options": p.options,
-                    "native": p.native,
-                    "source": p.source,
-                },
+            text = None
+            fields = {
+                "name": p.name,
+                "backend": p.backend,
+                "description": p.description,
+                "options": p.options,
+                "native": p.native,
+                "source": p.source,
             }
-        presets[name]["record"] = preset_record(p)
-        presets[name]["hash"] = schema.short_hash(presets[name]["record"])
+        rec = preset_record(p)
+        presets[name] = _Preset(text, fields, p.source, rec, schema.short_hash(rec))
     return presets
 
 
@@ -267,120 +439,68 @@ def _exported_text(p) -> str:
     return tomlkit.dumps(doc)
 
 
-def _exported_fits(suite, preset: str, pb, ctl: str, M, gp_seed, combo: dict, notes: list) -> bool:
-    """Whether an exported controller's preset runs in this cell: only for the controller, problem, M, GP seed,
-    horizon and overrides it was exported with (they are compiled into the library; a ``duration`` override,
-    the length of the run, is not); a cell left out is said in ``notes``. True for every other preset."""
-    p = suite.presets.get(preset) if preset else None
-    if p is None or p.backend != "exported":
-        return True
-    from mpcbench.backends.exported import project_dir, read_manifest
-
-    man, _ = read_manifest(project_dir(p))  # validated when the preset was loaded
-    man = man or {}
-    cell = {"controller": ctl, "problem": pb.id, "support_size": M, "horizon": pb.horizon}
-    if man.get("gp_seed") is not None:
-        cell["gp_seed"] = gp_seed
-    ov = {k: v for k, v in combo.items() if k not in ("duration", "N", "horizon")}
-    cell["overrides"] = ov
-    want = dict(man, overrides={k: v for k, v in (man.get("overrides") or {}).items() if k != "duration"})
-    for k, v in cell.items():
-        if want.get(k) != v:
-            notes.append(
-                f"{pb.id}: {ctl} / {preset} left out at {k} = {v!r}: its project {project_dir(p)} was exported "
-                f"with {k} = {want.get(k)!r} (the configuration is compiled in)"
-            )
-            return False
-    return True
-
-
-def _entries(suite, pb, ctl: str, notes: list) -> list[tuple]:
-    """(preset, M) of one controller on one problem: pid once, nominal / oracle per preset, a GP controller
-    per preset x support size M (a left-out M said in ``notes``)."""
-    from mpcbench.spec.names import GP_CONTROLLERS
-
-    if ctl == "pid":
-        entries = [(None, None)]
-    elif ctl not in GP_CONTROLLERS:
-        entries = [(s, None) for s in suite.solvers]
-    else:
-        from mpcbench.spec.support import SupportPlan
-
-        entries = []
-        for M in suite.support_sizes or [default_support_size(pb, ctl)]:
-            found = SupportPlan.problem(pb.gp, ctl, M)  # what M means and may be: one definition
-            if found is not None:
-                notes.append(f"{pb.id}: {ctl} M = {M} left out: expected {found[0]}")
-                continue
-            entries += [(s, M) for s in suite.solvers]
-    return entries
-
-
-def _variants(suite, cell: dict, prec: dict, pr: dict | None, versions: dict) -> list[dict]:
+def _realtime_cells(plan: _Plan, cell: CellSpec, p: _Point, versions: dict) -> list[CellSpec]:
     """The cell once per real-time variant of the suite (the ideal run, and each policy x slowdown of a timed
     cell), each with its config hash."""
+    suite = plan.suite
+    pr = plan.presets[p.preset] if p.preset else None
     out = []
     for pol, slow in realtime_variants(suite):
-        if pol and not cell["timed"]:
+        if pol and not cell.timed:
             continue  # real-time rows keep their latency measured: timed seed pair only
-        variant = dict(
-            cell,
-            rt_policy=pol,
-            target_slowdown=slow,
-            rt_latency=suite.realtime["latency"] if pol else None,
-            rt_trace=None,
+        variant = cell.replace(
+            rt_policy=pol, target_slowdown=slow, rt_latency=suite.realtime["latency"] if pol else None, rt_trace=None
         )
         if pol and suite.realtime.get("replay") is not None:
             from mpcbench.control.realtime import match_replay
 
-            variant["rt_trace"] = match_replay(suite.realtime["replay"], variant, f"{suite.source}: realtime.latency")
-        variant["config_hash"] = config_hash(prec, pr["record"] if pr else None, variant, versions)
-        out.append(variant)
+            trace = match_replay(suite.realtime["replay"], variant.to_dict(), f"{suite.source}: realtime.latency")
+            variant = variant.replace(rt_trace=trace)
+        out.append(
+            variant.replace(config_hash=config_hash(p.problem_rec, pr.record if pr else None, variant, versions))
+        )
     return out
 
 
-def cell_role(cell: dict, repeat: int) -> str:
+def cell_role(cell: CellSpec, repeats_split: bool, repeat: int) -> str:
     """`schema.ROLES` of one cell: real-time and joint timed cells are both; in a split suite the timed
     seed pair's repeat 0 is both (its closed loop is that pair's accuracy too), its other repeats timing;
     untimed cells accuracy."""
-    if cell.get("rt_policy"):
+    if cell.rt_policy:
         return "both"
-    if not cell.get("timed"):
+    if not cell.timed:
         return "accuracy"
-    if cell.get("repeats_split"):
+    if repeats_split:
         return "both" if repeat == 0 else "timing"
     return "both"
 
 
-def pairing_key(spec: dict) -> tuple:
+def pairing_key(cell: CellSpec) -> tuple:
     """The store key of a cell without its preset and repeat: cells sharing it are the ones a report
     compares (the same problem, condition, controller, M, seeds, overrides and real-time variant)."""
-    return spec_key(dict(spec, repeat=None)).pairing
+    return spec_key(cell).pairing
 
 
-def run_order(configs: list[dict], repeats: int) -> list[CellSpec]:
+def run_order(planned: list[tuple[CellSpec, int, bool]], repeats: int) -> list[CellSpec]:
     """Cells in run order, paired: repeat-major (every configuration's repeat r before any repeat r + 1);
     inside a repeat the configurations sharing a `pairing_key` run back to back, their presets
     rotated by r places (repeat r starts with the group's r-th preset, modulo its size), so the cells a
-    ratio compares run minutes-close and no preset always runs first. Each cell gets ``repeat``, its
-    ``key`` and ``run_order`` (its 0-based position in this list)."""
+    ratio compares run minutes-close and no preset always runs first. ``planned``: (cell, its repeats,
+    whether its roles are split). Each cell gets ``repeat``, its ``role``, its ``key`` and ``run_order``
+    (its 0-based position in this list)."""
     groups: dict = {}
-    for c in configs:
-        groups.setdefault(pairing_key(c), []).append(c)
-    cells = []
-    for r in range(max([repeats] + [c.get("repeats", repeats) for c in configs])):
+    for c in planned:
+        groups.setdefault(pairing_key(c[0]), []).append(c)
+    cells: list[CellSpec] = []
+    for r in range(max([repeats] + [n for _, n, _ in planned])):
         for g in groups.values():
-            g = [c for c in g if r < c.get("repeats", repeats)]
+            g = [c for c in g if r < c[1]]
             if not g:
                 continue
             k = r % len(g)
-            for c in g[k:] + g[:k]:
-                cell = dict(c, repeat=r, run_order=len(cells))
-                cell.pop("repeats", None)
-                cell.pop("repeats_split", None)
-                cell["role"] = cell_role(c, r)
-                cell["key"] = spec_key(cell)
-                cells.append(CellSpec.from_dict(cell))
+            for c, _, split in g[k:] + g[:k]:
+                cell = c.replace(repeat=r, run_order=len(cells), role=cell_role(c, split, r))
+                cells.append(cell.replace(key=spec_key(cell)))
     return cells
 
 
@@ -395,31 +515,33 @@ def _condition_combos(suite) -> list:
     return list(itertools.product(conds, override_combinations(suite.overrides)))
 
 
-def _crosscheck_spec(suite, cc, ctl, M, presets, versions) -> CrosscheckSpec:
+def _crosscheck_spec(suite, cell: CellSpec, prec: dict, names: list, presets: dict, versions: dict) -> CrosscheckSpec:
+    """The cross-check of one block: every preset of ``names`` against the reference on ``cell``'s problem,
+    controller, M and seeds (``prec``: its problem record)."""
     from mpcbench.backends.presets import get_preset
 
-    cell = cc["cell"]
-    names = list(cc["presets"])
+    ctl, M = cell.controller, cell.support_size
+    names = list(names)
     texts = {}
     for n in sorted(set(names) | {"ipopt"}):
         if n in presets:
-            texts[n] = {"preset_text": presets[n]["preset_text"], "preset_dict": presets[n]["preset_dict"]}
+            texts[n] = {"preset_text": presets[n].text, "preset_dict": presets[n].fields}
         else:  # the reference preset, when the suite does not list it
             texts[n] = {"preset_text": get_preset(n).text, "preset_dict": None}
-    recs = {n: presets[n]["record"] if n in presets else None for n in sorted(texts)}
+    recs = {n: presets[n].record if n in presets else None for n in sorted(texts)}
     spec = {
         "suite": suite.id,
-        "problem": cell["problem"],
-        "condition": cell["condition"],
-        "condition_record": cell["condition_record"],
-        "problem_file": cell["problem_file"],
-        "problem_text": cell["problem_text"],
+        "problem": cell.problem,
+        "condition": cell.condition,
+        "condition_record": cell.condition_record,
+        "problem_file": cell.problem_file,
+        "problem_text": cell.problem_text,
         "controller": ctl,
         "support_size": M,
-        "gp_seed": cell["gp_seed"],
-        "noise_seed": cell["noise_seed"],
-        "overrides": cell["overrides"],
-        "overrides_json": cell["overrides_json"],
+        "gp_seed": cell.gp_seed,
+        "noise_seed": cell.noise_seed,
+        "overrides": cell.overrides,
+        "overrides_json": cell.overrides_json,
         "presets": names,
         "preset_texts": texts,
         "reference": "ipopt",
@@ -427,22 +549,22 @@ def _crosscheck_spec(suite, cc, ctl, M, presets, versions) -> CrosscheckSpec:
         "timed": False,
         "compile_cache": suite.compile_cache,
     }
-    if cell.get("gp_logs"):
-        spec["gp_logs"] = cell["gp_logs"]
+    if cell.gp_logs:
+        spec["gp_logs"] = cell.gp_logs
     spec["config_hash"] = schema.short_hash(
         {
-            "problem": cc["prec"],
+            "problem": prec,
             "controller": ctl,
             "support_size": M,
-            "gp_seed": cell["gp_seed"],
-            "noise_seed": cell["noise_seed"],
-            "overrides": cell["overrides"],
+            "gp_seed": cell.gp_seed,
+            "noise_seed": cell.noise_seed,
+            "overrides": cell.overrides,
             "presets": recs,
             "reference": "ipopt",
             "samples": suite.crosscheck_samples,
             "versions": versions,
         }
     )
-    group = CrosscheckKey.group_of_spec(dict(cell, suite=suite.id, controller=ctl, support_size=M))
+    group = CrosscheckKey.group_of_spec(cell)
     spec["key"] = tuple(group.values())  # `schema.CROSSCHECK_GROUP`: every preset of the cross-check shares it
     return CrosscheckSpec.from_dict(spec)
