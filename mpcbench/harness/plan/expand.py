@@ -229,21 +229,20 @@ def _realtime_cells(plan: Plan, presets: dict, cell: CellSpec, p: Point, version
     cell), each with its config hash."""
     suite = plan.suite
     pr = presets[p.preset] if p.preset else None
+    fields = cell.to_dict()  # what the hash and a replay's match read, once per cell
     out = []
     for pol, slow in realtime_variants(suite):
         if pol and not cell.timed:
             continue  # real-time rows keep their latency measured: timed seed pair only
-        variant = cell.replace(
-            rt_policy=pol, target_slowdown=slow, rt_latency=suite.realtime["latency"] if pol else None, rt_trace=None
-        )
+        rt = {"rt_policy": pol, "target_slowdown": slow, "rt_latency": suite.realtime["latency"] if pol else None}
+        rt["rt_trace"] = None
         if pol and suite.realtime.get("replay") is not None:
             from mpcbench.control.realtime import match_replay
 
-            trace = match_replay(suite.realtime["replay"], variant.to_dict(), f"{suite.source}: realtime.latency")
-            variant = variant.replace(rt_trace=trace)
-        out.append(
-            variant.replace(config_hash=config_hash(p.problem_rec, pr.record if pr else None, variant, versions))
-        )
+            where = f"{suite.source}: realtime.latency"
+            rt["rt_trace"] = match_replay(suite.realtime["replay"], dict(fields, **rt), where)
+        h = config_hash(p.problem_rec, pr.record if pr else None, dict(fields, **rt), versions)
+        out.append(cell.replace(**rt, config_hash=h))
     return out
 
 
@@ -284,8 +283,8 @@ def run_order(planned: list[tuple[CellSpec, int, bool]], repeats: int) -> list[C
                 continue
             k = r % len(g)
             for c, _, split in g[k:] + g[:k]:
-                cell = c.replace(repeat=r, run_order=len(cells), role=cell_role(c, split, r))
-                cells.append(cell.replace(key=spec_key(cell)))
+                key = spec_key(c)._replace(repeat=r)  # `RunKey` reads the columns as they are
+                cells.append(c.replace(repeat=r, run_order=len(cells), role=cell_role(c, split, r), key=key))
     return cells
 
 
