@@ -1,8 +1,10 @@
-"""Suite -> cell specs: every run cell (problem x controller x preset x M x seeds x overrides x repeat)
-and every crosscheck spec, with the records and hashes that identify them in the store.
+"""Suite -> cell specs: every run cell (problem x condition x overrides x seeds x controller x M x preset x
+real-time variant x repeat) and every crosscheck spec, with the records and hashes that identify them in the store.
 
-The cell spec fields are listed in `mpcbench.harness.run.cells`; `expand` is what `mpcbench bench`
-runs before anything is executed (nothing here runs a controller).
+The axes and their filters are declared once in `plan.axes` (`AXES`) and walked once; each point of their
+product is made a `records.CellSpec` directly (`_cell`), once per real-time variant, each with its config hash;
+`run_order` adds the repeats. `expand` is what `mpcbench bench` runs before anything is executed (nothing here
+runs a controller).
 """
 
 from __future__ import annotations
