@@ -244,7 +244,7 @@ def _realtime_cells(plan: Plan, presets: dict, cell: CellSpec, p: Point, version
             where = f"{suite.source}: realtime.latency"
             rt["rt_trace"] = match_replay(suite.realtime["replay"], dict(fields, **rt), where)
         h = config_hash(p.problem_rec, pr.record if pr else None, dict(fields, **rt), versions)
-        out.append(cell.replace(**rt, config_hash=h))
+        out.append(CellSpec.from_dict(dict(fields, **rt, config_hash=h)))
     return out
 
 
@@ -275,18 +275,25 @@ def run_order(planned: list[tuple[CellSpec, int, bool]], repeats: int) -> list[C
     whether its roles are split). Each cell gets ``repeat``, its ``role``, its ``key`` and ``run_order``
     (its 0-based position in this list)."""
     groups: dict = {}
-    for c in planned:
-        groups.setdefault(pairing_key(c[0]), []).append(c)
+    for c, n, split in planned:
+        fields = c.to_dict()  # once per cell: each repeat is a new record of these fields
+        key = spec_key(fields)
+        groups.setdefault(key.pairing, []).append((c, fields, key, n, split))
     cells: list[CellSpec] = []
     for r in range(max([repeats] + [n for _, n, _ in planned])):
         for g in groups.values():
-            g = [c for c in g if r < c[1]]
+            g = [e for e in g if r < e[3]]
             if not g:
                 continue
             k = r % len(g)
-            for c, _, split in g[k:] + g[:k]:
-                key = spec_key(c)._replace(repeat=r)  # `RunKey` reads the columns as they are
-                cells.append(c.replace(repeat=r, run_order=len(cells), role=cell_role(c, split, r), key=key))
+            for c, fields, key, _, split in g[k:] + g[:k]:
+                role = cell_role(c, split, r)
+                # `RunKey` reads the columns as they are: the repeat's key is the cell's with its repeat
+                cells.append(
+                    CellSpec.from_dict(
+                        dict(fields, repeat=r, run_order=len(cells), role=role, key=key._replace(repeat=r))
+                    )
+                )
     return cells
 
 
