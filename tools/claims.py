@@ -249,7 +249,7 @@ def headline_gp() -> str:
     if not KERNELS.is_file():
         return (
             "  `deployment.toml` pins the benchmarked GP model, and `run --config` uses it without refitting "
-            "(`tests/test_deploy_gp_model.py` checks the store's RMSE is reproduced); the fit's spread across "
+            "(`tests/harness/test_deploy_gp_model.py` checks the store's RMSE is reproduced); the fit's spread across "
             "OpenBLAS kernels is measured by `benchmarks/gp_fit_blas_kernels.py` (no committed run: "
             "`--closed-loop --json reports/gp-kernels/lemniscate.json` writes one, and this sentence then states it)."
         )
@@ -263,7 +263,7 @@ def headline_gp() -> str:
         text += f"; offline GP-MPC's closed-loop position RMSE to {d['spread_pos_rmse_rel']:.1e} relative"
     return (
         text + "; `reports/gp-kernels/lemniscate.json`, from `benchmarks/gp_fit_blas_kernels.py`); `deployment.toml` "
-        "pins the benchmarked model, and `run --config` uses it without refitting (`tests/test_deploy_gp_model.py` "
+        "pins the benchmarked model, and `run --config` uses it without refitting (`tests/harness/test_deploy_gp_model.py` "
         "checks the store's RMSE is reproduced)."
     )
 

@@ -5,7 +5,7 @@ Each generated block sits in a Markdown file between ``<!-- generated:NAME -->``
 ``<!-- /generated:NAME -->``; this script rewrites the blocks' contents and nothing else::
 
     python tools/docs_tables.py            # rewrite the blocks in README.md and docs/*.md
-    python tools/docs_tables.py --check    # exit 1 and name the stale blocks (tests/test_docs.py runs this)
+    python tools/docs_tables.py --check    # exit 1 and name the stale blocks (tests/project/test_docs.py runs this)
 
 Sources: the shipped suite files expanded by `mpcbench.harness.plan.expand.expand` (run cells and
 cross-checks; ``solvers = "all"`` is every preset file, whatever is installed here), the shipped

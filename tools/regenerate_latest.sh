@@ -6,7 +6,7 @@
 #
 #     sh tools/regenerate_latest.sh [NEW_DIR]      # default out/latest-regen (must not exist)
 #
-# docs/report.md describes it; tests/test_claims.py checks that reports/latest is this command's output.
+# docs/report.md describes it; tests/project/test_claims.py checks that reports/latest is this command's output.
 set -eu
 out=${1:-out/latest-regen}
 if [ -e "$out" ]; then

@@ -15,7 +15,7 @@ and takes ``casadi_mean`` out of ``model/gp.py`` by its syntax tree (that functi
 casadi; gp.py's scipy imports are not executed). The build message carries the plain data
 (vehicle kind and parameters, GP sizes, weights, bounds, scales); the composition
 ``xdot = f_nominal + [0; gp_mean]`` mirrors ``mpcbench/ocp/nlp.py`` and is checked against it at
-random points by tests/test_acados_peer.py.
+random points by tests/backends/test_acados_peer.py.
 
 The acados OCP is posed in mpcbench's *scaled* variables (thrust / limit, body velocity /
 limit, positions in m, yaw in rad), so bounds are +-1 and acados' residuals are measured in

@@ -62,7 +62,7 @@ TITLES = {  # target id -> what is measured
     "ipopt": "ipopt-plain (warm-started) / ipopt, N = 5",
 }
 # The ipopt-plain -> ipopt ladder: (preset, what this rung changes from the one above, the preset keys
-# it changes: options.* / native.* as the backend runs them). tests/test_ipopt_ladder.py checks the keys.
+# it changes: options.* / native.* as the backend runs them). tests/backends/test_ipopt_ladder.py checks the keys.
 IPOPT_LADDER = (
     ("ipopt-plain-cold", "start: cold (x0 held, zero thrust) every step", ()),
     ("ipopt-plain", "warm start: the shifted previous solution (primal)", ("options.warm_start",)),

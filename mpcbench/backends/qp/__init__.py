@@ -5,7 +5,7 @@ stage structure), ``daqp`` (the QP condensed, then DAQP)) defines one `QpAdapter
 that carries the whole contract (`mpcbench.backends.qp.base.QpAdapter`: name, import and pip names,
 defaults, tight settings, status map, and the optional hooks). ``qpsolvers`` is the stateless route to
 any solver qpsolvers finds. Adding a native QP solver is one module, one line in `REGISTRY` and a
-preset file; ``tests/test_backend_contract.py`` checks every registered class.
+preset file; ``tests/backends/test_backend_contract.py`` checks every registered class.
 """
 
 from __future__ import annotations

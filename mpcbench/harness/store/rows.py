@@ -6,7 +6,7 @@ migrated row into one of these records once; select, report and compare read att
 (``row.pos_rmse``). The column tables of `mpcbench.harness.store.schema` (`RUN_COLUMNS`,
 `CROSSCHECK_COLUMNS`) are the contract: the fields below are written out (so a type checker and a
 reader see them) in the tables' order, with the tables' types, ``None`` for an empty cell, and
-``tests/test_store.py::test_typed_rows_match_the_column_tables`` fails when a column is added to one
+``tests/harness/test_store.py::test_typed_rows_match_the_column_tables`` fails when a column is added to one
 and not the other (a row with a column the record lacks is also refused on read, `TypeError`).
 What each column means and its unit: the comments of `schema.RUN_COLUMNS`.
 

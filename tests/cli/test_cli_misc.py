@@ -11,7 +11,7 @@ import pytest
 from mpcbench.spec.catalog import get_problem
 from mpcbench.control.tuning import pid_objective, tune_pid
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _run(args, cwd=None, timeout=300):

@@ -424,7 +424,7 @@ def test_record_under_a_condition_logs_its_sensor_noise(tmp_path):
 def test_shipped_logs_are_package_data():
     import tomllib
 
-    root = Path(__file__).resolve().parent.parent
+    root = Path(__file__).resolve().parents[2]
     cfg = tomllib.loads((root / "pyproject.toml").read_text())
     assert "logs/*.csv" in cfg["tool"]["setuptools"]["package-data"]["mpcbench.data.problems"]
     for name in ("lemniscate-logged", "circle-1-logged", "l-shape-logged"):

@@ -16,7 +16,7 @@ from mpcbench.harness.report.compare import compare
 from mpcbench.harness.report.verdicts import CELL
 from storegen import row, write_store
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
 
 
 def test_trigamma_inverse_inverts_scipys_trigamma():

@@ -23,7 +23,7 @@ from mpcbench.control.crosscheck import CrossTolerance, is_rti, record_reference
 
 PRESETS = all_preset_names(include_generated=True)
 # the acados variants run the same backend code as acados-rti / acados-sqp, each with its own build
-# (~17 s of code generation and C compilation, cold): they are run by tests/test_acados_variants.py
+# (~17 s of code generation and C compilation, cold): they are run by tests/backends/test_acados_variants.py
 # (a closed loop each, against rti-daqp / acados-sqp) and cross-checked by the speed suite
 ACADOS_BASE = ("acados-rti", "acados-sqp")
 RUN_PRESETS = [n for n in PRESETS if not n.startswith("acados-") or n in ACADOS_BASE]

@@ -156,7 +156,7 @@ def test_import_mpcbench_stays_light():
     import sys
     from pathlib import Path
 
-    root = Path(__file__).resolve().parent.parent
+    root = Path(__file__).resolve().parents[2]
     code = (
         "import sys, mpcbench; assert 'numpy' not in sys.modules; "
         "from mpcbench import load_controller; assert callable(load_controller)"

@@ -16,7 +16,7 @@ import pytest
 from mpcbench.backends.presets import all_preset_names, load_preset
 from mpcbench.errors import ProblemError
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SQP = 'name = "{name}"\nbackend = "sqp"\n[options]\nmode = "sqp"\nqp_solver = "{qp}"\n'
 IPOPT = 'name = "{name}"\nbackend = "ipopt"\n[options]\nwarm_start = "primal-dual"\n'
 CVXPY = 'name = "{name}"\nbackend = "cvxpy"\n[options]\nqp_solver = "{qp}"\n'

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import mpcbench
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_scale_harness_measures_through_the_runner_and_extrapolates_what_does_not_fit(tmp_path):

@@ -21,7 +21,7 @@ from mpcbench.harness.store import schema
 from mpcbench.harness.store.writer import Store
 from mpcbench.harness.store.reader import load_store
 
-FIXTURES = Path(__file__).resolve().parent / "fixtures"
+FIXTURES = Path(__file__).resolve().parents[1] / "fixtures"
 PROBLEMS = ("lemniscate", "lemniscate-const")
 
 

@@ -8,7 +8,7 @@ import importlib.util
 import re
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 # pages other branches of this round add (linked from the README's "Where to read on" already);
 # remove a name here once its page is in the tree
 PENDING: set = set()  # docs pages linked before they are written (none)

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 LATEST = ROOT / "reports" / "latest"
 
 
@@ -41,7 +41,7 @@ def test_every_claim_block_is_in_its_file_and_current(tables):
 
 def test_a_sentence_disagreeing_with_its_store_is_found(tables, tmp_path, monkeypatch):
     """Change one number in a copy of a committed store: the generated sentence changes, and the check
-    (`docs_tables.stale`, what tests/test_docs.py runs) names README.md."""
+    (`docs_tables.stale`, what tests/project/test_docs.py runs) names README.md."""
     claims = tables._c
     st = tmp_path / "realtime"
     shutil.copytree(ROOT / "reports" / "realtime", st)

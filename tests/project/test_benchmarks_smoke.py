@@ -17,7 +17,7 @@ import mpcbench
 from mpcbench.errors import ProblemError
 from mpcbench.harness.run.timing import timing_section
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 SMALLEST = "ipopt-M0"  # test_step[ipopt-M0]: nominal-mpc, IPOPT (a core dependency), the cheapest OCP
 
 

@@ -19,7 +19,7 @@ CASES = [
     ("circle-2", "offline-gp-mpc"),
 ]
 # the acados variants beside acados-rti / acados-sqp: the same backend, one build each (~17 s cold), so
-# they are checked by tests/test_acados_variants.py and the speed suite's cross-check, not on every case here
+# they are checked by tests/backends/test_acados_variants.py and the speed suite's cross-check, not on every case here
 PRESETS = sorted(
     n for n in all_presets() if n != "ipopt" and (not n.startswith("acados-") or n in ("acados-rti", "acados-sqp"))
 )

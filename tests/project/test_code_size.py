@@ -6,7 +6,7 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
-PKG = Path(__file__).resolve().parent.parent / "mpcbench"
+PKG = Path(__file__).resolve().parents[2] / "mpcbench"
 MAX_MODULE_LINES = 500
 MAX_FUNCTION_LINES = 100
 

@@ -156,7 +156,7 @@ def test_sigkill_mid_sweep_then_resume_equals_an_uninterrupted_run(tmp_path):
 def test_stale_hash_is_rerun_and_supersedes(tmp_path):
     pd = tmp_path / "problems"
     pd.mkdir()
-    src = Path(__file__).resolve().parent.parent / "problems" / "lemniscate.toml"
+    src = Path(__file__).resolve().parents[2] / "problems" / "lemniscate.toml"
     (pd / "lemniscate.toml").write_text(src.read_text())
     f = tmp_path / "st.toml"
     f.write_text(
@@ -316,7 +316,7 @@ def test_warmup_without_reset_would_differ():
             deadline_ms=25.0,
             steps=20,
             config_hash="-",
-            problem_text=Path(__file__).resolve().parent.parent.joinpath("problems", "lemniscate.toml").read_text(),
+            problem_text=Path(__file__).resolve().parents[2].joinpath("problems", "lemniscate.toml").read_text(),
         )
     )
     ctl = make_controller(pb, "nominal-mpc", get_preset("sqp-osqp"))

@@ -18,7 +18,7 @@ import pytest
 from mpcbench.cli.main import main
 from mpcbench.export.build import build, replay
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 LATEST = ROOT / "reports" / "latest"
 needs_cc = pytest.mark.skipif(shutil.which("cc") is None or shutil.which("make") is None, reason="no cc/make")
 

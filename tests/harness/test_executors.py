@@ -4,6 +4,7 @@ cells (tests/executor_cells.py) replace the real cell function here."""
 
 import concurrent.futures as cf
 import os
+from pathlib import Path
 import signal
 import sys
 import threading
@@ -267,8 +268,8 @@ def test_dask_by_hand_cluster_joined_with_a_scheduler_file(tmp_path):
         PYTHONPATH=os.pathsep.join(
             p
             for p in (
-                os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
-                os.path.dirname(os.path.abspath(__file__)),
+                str(Path(__file__).resolve().parents[2]),  # the checkout
+                str(Path(__file__).resolve().parents[1]),  # tests/ (executor_cells)
                 os.environ.get("PYTHONPATH"),
             )
             if p

@@ -117,7 +117,7 @@ def test_report_byte_identical_across_processes(tmp_path):
     from pathlib import Path
 
     st = rich_store(tmp_path / "store")
-    root = Path(__file__).resolve().parent.parent
+    root = Path(__file__).resolve().parents[2]
     digests = []
     for seed in ("1", "2"):
         env = dict(os.environ, PYTHONHASHSEED=seed, PYTHONPATH=str(root))

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 # not imported: the acados worker runs under the peer venv's python (acados_template); __main__ runs the CLI
 NOT_IMPORTABLE_HERE = {"mpcbench.peers.acados_worker", "mpcbench.__main__"}
 

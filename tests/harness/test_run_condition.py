@@ -10,7 +10,7 @@ from mpcbench.cli.main import main
 from mpcbench.harness.store import check as store_check
 from mpcbench.harness.store import schema
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 SUITE = """id = "cond"
 problems = ["short"]

@@ -9,7 +9,7 @@ import pytest
 from mpcbench.cli.main import main
 from mpcbench.errors import ProblemError
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _err(capsys) -> str:

@@ -14,7 +14,7 @@ from mpcbench.harness.store import schema
 
 import storegen
 
-FIXTURES = Path(__file__).resolve().parent / "fixtures"
+FIXTURES = Path(__file__).resolve().parents[1] / "fixtures"
 
 
 def _err(capsys) -> str:

@@ -19,7 +19,7 @@ from mpcbench.harness.store.schema import CROSSCHECK_COLUMNS
 from mpcbench.control.crosscheck import CrossTolerance, crosscheck_rows, judge
 from mpcbench.util.tables import markdown_table, text_table
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PAPER = ROOT / "reports" / "paper"
 CROSS = ROOT / "reports" / "crosscheck"
 
