@@ -415,7 +415,42 @@ def deployment_picks() -> str:
     )
 
 
+def _min_s(seconds: float) -> str:
+    m, sec = divmod(int(round(seconds)), 60)
+    return f"{m} min {sec:02d} s" if m else f"{sec} s"
+
+
+def quickstart_time() -> str:
+    """The Quick start's main command timed from a fresh clone (reports/latest/quickstart.json, written by
+    `tools/regenerate_latest.sh`), with what the bench of that store ran (its runs.csv and crosscheck.csv)."""
+    from datetime import datetime
+
+    from mpcbench.harness.store import schema
+
+    q = json.loads((LATEST / "quickstart.json").read_text(encoding="utf-8"))
+    store = _store(LATEST)
+    rows = [r for r in store.runs if r.get("run_status") == "done"]
+    acc = [r for r in rows if r.get("role") == "accuracy"]
+    timed = schema.timing_rows(rows)
+    t = [datetime.fromisoformat(r[k]) for r in rows for k in ("started_at", "finished_at") if r.get(k)]
+    span = (max(t) - min(t)).total_seconds() if t else 0.0
+    cache = (
+        "an empty compile cache"
+        if q["compile_cache_files_before"] == 0
+        else (f"a compile cache holding {q['compile_cache_files_before']} artefacts")
+    )
+    return (
+        f"Measured from a fresh clone (`tools/regenerate_latest.sh`; `reports/latest/quickstart.json`) on "
+        f"{q['cpu']}, {q['cores']} cores, 1-minute load average {q['load_avg_1min_before']:.2f} before it, "
+        f"install and {cache} included: **{_min_s(q['wall_s'])}** ({q['started_at'][:10]}: "
+        f"{len(acc)} untimed accuracy cells, {len({c.key.group for c in store.crosschecks or []})} cross-checks and {len(timed)} "
+        f"timed cells, first cell start to last cell end {_min_s(span)}; several times longer while other "
+        f"jobs share the cores; [docs/suites.md](docs/suites.md) has the sizing):"
+    )
+
+
 BLOCKS = {
+    "quickstart-time": quickstart_time,
     "headline-pick": headline_pick,
     "headline-pid": headline_pid,
     "headline-realtime": headline_realtime,
@@ -430,6 +465,7 @@ BLOCKS = {
 }
 FILES = {
     "README.md": (
+        "quickstart-time",
         "headline-pick",
         "headline-pid",
         "headline-realtime",

@@ -605,6 +605,23 @@ def test_typed_rows_match_the_column_tables():
         R.RunRow.of({"pos_rmse": 0.1, "no_such_column": 1})  # a column the record lacks is refused
 
 
+def test_typed_rows_are_generated_from_the_schema():
+    """rows.py's field blocks are what `tools/gen_rows.py` writes from the schema's tables (a column added to
+    `schema.RUN_COLUMNS` and not regenerated fails here), and the generator writes a changed table's field."""
+    import importlib.util
+
+    root = Path(__file__).resolve().parents[2]
+    spec = importlib.util.spec_from_file_location("gen_rows", root / "tools" / "gen_rows.py")
+    gen = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(gen)
+    text = gen.ROWS.read_text(encoding="utf-8")
+    assert gen.render(text) == text, "run: python tools/gen_rows.py"
+    stale = "\n".join(ln for ln in text.split("\n") if not ln.startswith("    role: "))  # a field dropped by hand
+    assert stale != text and gen.render(stale) == text
+    with pytest.raises(ValueError, match="generated: RunRow"):
+        gen.render(text.replace("# <generated: RunRow>", "# generated RunRow"))
+
+
 def test_reader_returns_typed_records(store):
     """load_store and read_table hand out records: attributes typed as the column table says, the key a
     RunKey equal to the tuple `schema.latest` keys by; the mapping view reads the same values."""
