@@ -126,7 +126,7 @@ def _draw(
             for r in pick:
                 x, y = (cells_b, cells_a) if swap[r] else (cells_a, cells_b)
                 ra.append(x[cell][r])
-                rb.append(dict(y[cell][r]))
+                rb.append(y[cell][r])
         return ra, rb
     for cell in sorted(set(cells_a) & set(cells_b), key=str):
         reps_a, reps_b = sorted(cells_a[cell]), sorted(cells_b[cell])
@@ -140,7 +140,7 @@ def _draw(
                 continue
             ia, ib = rng.permutation(reps_a)[:k], rng.permutation(reps_b)[:k]
         ra += [cells_a[cell][i] for i in ia]
-        rb += [dict(cells_b[cell][i]) for i in ib]
+        rb += [cells_b[cell][i] for i in ib]
     return ra, rb
 
 
@@ -162,11 +162,8 @@ def _slow(rows: list, cell, factor: float) -> list:
 
     out = []
     for r in rows:
-        if V.cell_of(r) == cell:
-            r = dict(r)
-            for col in V.TIMING_METRICS.values():
-                if r.get(col) is not None:
-                    r[col] = r[col] * factor
+        if V.cell_of(r) == cell:  # a row is a frozen record (`store.rows.RunRow`): a changed copy
+            r = r.replace(**{col: r[col] * factor for col in V.TIMING_METRICS.values() if r.get(col) is not None})
         out.append(r)
     return out
 
@@ -265,7 +262,7 @@ def main(argv=None) -> int:
     ap.add_argument("--store", action="append", default=[], help="a store with many repeats (split within it)")
     ap.add_argument("--bench", action="append", default=[], help="a bench of the gate suite (two or more)")
     ap.add_argument("--session", action="append", default=[], help="A_DIR,B_DIR of an interleaved session")
-    ap.add_argument("--bench-k", type=int, default=3, help="repeats per side for the --bench study")
+    ap.add_argument("--bench-k", default="3", help="repeats per side for the --bench study (comma-separated)")
     ap.add_argument("--session-k", default="4,6", help="rounds per split for the --session study")
     ap.add_argument("--splits", type=int, default=300, help="random splits per study (at least 200)")
     ap.add_argument("--k", default="3,5", help="repeats per side for the --store study (comma-separated)")
@@ -317,7 +314,11 @@ def main(argv=None) -> int:
         stores = [load_store(p) for p in a.bench]
         cs = [_cells(s) for s in stores]
         pairs = [(cs[i], cs[j]) for i in range(len(cs)) for j in range(len(cs)) if i != j]
-        for r in study(pairs, a.bench_k, a.splits, rng, False, stores[0].machine or {}, rules=rules):
+        for r in (
+            r
+            for k in (int(x) for x in str(a.bench_k).split(","))
+            for r in study(pairs, k, a.splits, rng, False, stores[0].machine or {}, rules=rules)
+        ):
             results.append(
                 dict(
                     r,

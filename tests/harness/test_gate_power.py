@@ -163,3 +163,24 @@ def test_the_study_scripts_rules_and_projection(tmp_path):
     q = stats.t.ppf(1 - 0.05 / 6, 5)
     want = stats.nct.sf(q, 5, np.log(1.3 / 1.1) / (sd * np.sqrt(2 / 6)))
     assert p["cells"] == 1 and p["power_by_rounds"]["6"] == pytest.approx(want, rel=1e-9)
+
+
+def test_the_study_runs_on_the_readers_typed_rows(tmp_path):
+    """The A/A and power study on stores as `load_store` returns them (frozen `RunRow` records): across two
+    benches (unpaired) and within one store (disjoint repeats), a 1.5x slowdown of one cell at 2-5 % noise
+    is found in every split, and the slowed copy leaves the store's rows unchanged."""
+    import gate_false_positives as S
+
+    from mpcbench.harness.store.reader import load_store
+
+    sa = load_store(_store(tmp_path / "a", _rows(11, repeats=6)))
+    sb = load_store(_store(tmp_path / "b", _rows(12, repeats=6)))
+    ca, cb = S._cells(sa), S._cells(sb)
+    before = [r.cycle_ms_median for r in sb.runs]
+    rule = ((("median",), "moderated"),)
+    across = S.study([(ca, cb), (cb, ca)], 3, 20, np.random.default_rng(1), False, sa.machine or {}, rules=rule)
+    within = S.study([(ca, ca)], 3, 20, np.random.default_rng(2), True, sa.machine or {}, rules=rule)
+    assert len(across) == len(within) == 2  # busy rows left out and judged
+    for r in across + within:
+        assert r["splits"] == 20 and r["power"]["1.5"] == 1.0, r
+    assert [r.cycle_ms_median for r in sb.runs] == before
