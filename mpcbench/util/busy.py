@@ -15,6 +15,10 @@ docs/timing-method.md, from ``reports/gate/busy.md``):
 - steal: the hypervisor stole more than ``BUSY_STEAL`` of the CPU time between the readings;
 - CPU share: the cell's process got less than ``BUSY_CPU_SHARE`` of one CPU between the readings
   (others were running on its core);
+- others: processes outside the cell's own process tree (the cell, its waited-for children and its
+  live descendants, such as a peer's worker) used more than ``BUSY_OTHERS`` of a CPU between the
+  readings, from the machine's non-idle /proc/stat jiffies less the tree's CPU time (another job
+  on the machine, wherever the scheduler put it);
 - load: the load average at the start exceeds what the machine's other cores carry beside the
   bench's own running process, ``ncpu - cores + 1 + BUSY_LOAD_MARGIN`` (``cores``: the cell's core
   budget; the 1 is the serial bench itself, whose previous cell is in the 1-minute average).
@@ -28,6 +32,7 @@ import time
 BUSY_CALIB_RATIO = 1.5  # probe over 1.5x the quiet reference
 BUSY_STEAL = 0.05  # over 5 % of CPU time stolen by the hypervisor
 BUSY_CPU_SHARE = 0.85  # the cell got under 0.85 of a CPU between its readings
+BUSY_OTHERS = 0.5  # processes outside the cell's tree used over half a CPU between its readings
 BUSY_LOAD_MARGIN = 0.5  # load average over (CPUs - the cell's cores) + 1 (the bench) + 0.5 at the cell's start
 BUSY_RETRIES = 2  # `bench` runs a cell flagged busy again at most this many times (--busy-retries)
 
@@ -45,6 +50,51 @@ def cpu_jiffies() -> tuple[int, int] | None:
     return vals[7], sum(vals[:8])  # user nice system idle iowait irq softirq steal (guest counted in user)
 
 
+def busy_jiffies() -> int | None:
+    """Non-idle jiffies of the whole machine so far (/proc/stat ``cpu``: user nice system irq softirq, not
+    idle, iowait or steal); None where unavailable."""
+    try:
+        with open("/proc/stat", encoding="utf-8") as fh:
+            parts = fh.readline().split()
+    except OSError:
+        return None
+    if not parts or parts[0] != "cpu" or len(parts) < 9:
+        return None
+    v = [int(x) for x in parts[1:8]]
+    return v[0] + v[1] + v[2] + v[5] + v[6]
+
+
+def tree_cpu_s() -> float | None:
+    """CPU time (user + sys) of this process, its waited-for children and its live descendants so far [s]
+    (Linux /proc; None elsewhere)."""
+    try:
+        hz = os.sysconf("SC_CLK_TCK")
+        pids = [int(d) for d in os.listdir("/proc") if d.isdigit()]
+    except (OSError, ValueError):
+        return None
+    parent, ticks = {}, {}
+    for pid in pids:
+        try:
+            with open(f"/proc/{pid}/stat", encoding="utf-8") as fh:
+                text = fh.read()
+        except OSError:
+            continue  # ended meanwhile
+        rest = text[text.rindex(")") + 2 :].split()
+        parent[pid], ticks[pid] = int(rest[1]), int(rest[11]) + int(rest[12])
+    children: dict = {}
+    for pid, pp in parent.items():
+        children.setdefault(pp, []).append(pid)
+    live, stack, seen = 0, list(children.get(os.getpid(), [])), set()
+    while stack:
+        pid = stack.pop()
+        if pid in seen:
+            continue
+        seen.add(pid)
+        live += ticks.get(pid, 0)
+        stack += children.get(pid, [])
+    return cpu_s_with_children() + live / hz
+
+
 def cpu_s_with_children() -> float:
     """CPU time (user + sys) of this process and its waited-for children so far [s]."""
     import resource
@@ -57,7 +107,12 @@ def reading(probe=None) -> dict:
     """{loadavg (1 min), jiffies (steal, total), cpu_s (self + children), wall_s (monotonic), probe_ms
     (``probe()``: the calibration workload [ms], `mpcbench.harness.run.calibrate.probe_ms`; None without
     ``probe``)}; CPU and wall are taken first."""
-    out: dict = {"cpu_s": cpu_s_with_children(), "wall_s": time.perf_counter()}
+    out: dict = {
+        "cpu_s": cpu_s_with_children(),
+        "wall_s": time.perf_counter(),
+        "tree_cpu_s": tree_cpu_s(),
+        "busy_jiffies": busy_jiffies(),
+    }
     try:
         out["loadavg"] = os.getloadavg()[0]
     except OSError:
@@ -77,6 +132,21 @@ def steal_share(before: dict, after: dict) -> float | None:
     return (b[0] - a[0]) / (b[1] - a[1])
 
 
+def others_cpu(before: dict, after: dict) -> float | None:
+    """CPUs used by processes outside the cell's tree between two readings: the machine's non-idle time
+    less the tree's CPU time, over the wall time [CPUs]; None where /proc is unavailable."""
+    j0, j1, t0, t1 = (
+        before.get("busy_jiffies"),
+        after.get("busy_jiffies"),
+        before.get("tree_cpu_s"),
+        after.get("tree_cpu_s"),
+    )
+    w0, w1 = before.get("wall_s"), after.get("wall_s")
+    if None in (j0, j1, t0, t1, w0, w1) or w1 <= w0:
+        return None
+    return max(0.0, ((j1 - j0) / os.sysconf("SC_CLK_TCK") - (t1 - t0)) / (w1 - w0))
+
+
 def cpu_share(before: dict, after: dict) -> float | None:
     """CPU time of the process (children included) over the wall time between two readings [CPUs]."""
     c0, c1, w0, w1 = before.get("cpu_s"), after.get("cpu_s"), before.get("wall_s"), after.get("wall_s")
@@ -94,8 +164,10 @@ def judge(
     load: float | None,
     cores: int | None = 1,
     ncpu: int | None = None,
+    others: float | None = None,
 ) -> tuple[bool | None, list[str]]:
-    """(busy, reasons) from the measured quantities; busy is None when nothing was measured."""
+    """(busy, reasons) from the measured quantities (``others``: CPUs used outside the cell's process tree,
+    `others_cpu`); busy is None when nothing was measured."""
     ncpu = ncpu or os.cpu_count() or 1
     cores = cores or 1
     reasons = []
@@ -107,10 +179,12 @@ def judge(
         reasons.append(f"CPU steal {100 * steal:.1f}% > {100 * BUSY_STEAL:g}%")
     if share is not None and share < BUSY_CPU_SHARE:
         reasons.append(f"CPU share {share:.2f} < {BUSY_CPU_SHARE:g} of a CPU")
+    if others is not None and others > BUSY_OTHERS:
+        reasons.append(f"other processes used {others:.2f} CPUs > {BUSY_OTHERS:g}")
     room = load_bound(cores, ncpu)
     if load is not None and load > room:
         reasons.append(f"load average {load:.2f} > {room:g} ({ncpu} CPUs, {cores} for the cell)")
-    measured = any(v is not None for v in (steal, share, load, probe_before, probe_after))
+    measured = any(v is not None for v in (steal, share, load, probe_before, probe_after, others))
     return (bool(reasons) if measured else None), reasons
 
 
@@ -119,16 +193,17 @@ def busy_verdict(
 ) -> dict:
     """The load columns of a timed cell from its two readings and whether it ran on a busy machine.
 
-    Returns {load_avg, cpu_steal, cpu_share, calib_before_ms, calib_after_ms, calib_ref_ms, busy,
-    busy_reason}; reasons joined by '; '."""
-    steal, share = steal_share(before, after), cpu_share(before, after)
+    Returns {load_avg, cpu_steal, cpu_share, others_cpu, calib_before_ms, calib_after_ms, calib_ref_ms,
+    busy, busy_reason}; reasons joined by '; '."""
+    steal, share, others = steal_share(before, after), cpu_share(before, after), others_cpu(before, after)
     la = before.get("loadavg")
     pb, pa = before.get("probe_ms"), after.get("probe_ms")
-    busy, reasons = judge(pb, pa, reference_ms, steal, share, la, cores, ncpu)
+    busy, reasons = judge(pb, pa, reference_ms, steal, share, la, cores, ncpu, others=others)
     return {
         "load_avg": la,
         "cpu_steal": steal,
         "cpu_share": share,
+        "others_cpu": others,
         "calib_before_ms": pb,
         "calib_after_ms": pa,
         "calib_ref_ms": reference_ms,

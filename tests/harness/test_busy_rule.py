@@ -35,6 +35,37 @@ def test_each_threshold_is_a_strict_bound():
     assert _judge(load=2.49)[0] is False and "load average 2.51 > 2.5" in _judge(load=2.51)[1][0]
     assert _judge(load=1.6, cores=2)[0] is True and _judge(load=1.4, cores=2)[0] is False
     assert busy.judge(None, None, None, None, None, None) == (None, [])
+    # others: processes outside the cell's tree, 0.5 of a CPU
+    assert _judge(others=0.49)[0] is False and "other processes used 0.51 CPUs > 0.5" in _judge(others=0.51)[1][0]
+    assert busy.judge(None, None, None, None, None, None, others=0.0) == (False, [])
+
+
+def test_others_cpu_counts_a_hog_but_not_the_cells_own_live_child():
+    """A busy loop in an unrelated process is "others" (about one CPU); the same loop in a live child of
+    this process (a peer's worker, say) is the cell's own tree, not others: the tree's CPU time has it."""
+    if not os.path.exists("/proc/stat"):
+        pytest.skip("needs Linux /proc")
+    loop = "import time\nt = time.perf_counter()\nwhile time.perf_counter() - t < 1.2: pass\n"
+
+    def measure(detached: bool) -> tuple:
+        cmd = [sys.executable, "-c", loop]
+        if detached:  # a grandchild reparented away from us: setsid + double fork through sh
+            cmd = ["sh", "-c", f"{sys.executable} -c '{loop}' > /dev/null 2>&1 &"]
+        p = subprocess.Popen(cmd)
+        time.sleep(0.15)
+        a = busy.reading()
+        time.sleep(0.8)
+        b = busy.reading()
+        p.wait()
+        if detached:
+            time.sleep(0.5)
+        return busy.others_cpu(a, b), b["tree_cpu_s"] - a["tree_cpu_s"]
+
+    # (bounds loose enough for a machine that other jobs share: they only add to "others")
+    others, tree = measure(detached=False)
+    assert tree > 0.25, (others, tree)  # the live child's CPU time is the cell's own tree
+    others, tree = measure(detached=True)
+    assert others > 0.5 and tree < 0.2, (others, tree)  # an unrelated process is others, not the tree
 
 
 def test_busy_verdict_measures_the_cpu_share_including_children():

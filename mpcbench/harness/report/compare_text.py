@@ -145,7 +145,7 @@ def _rules(res: dict) -> list[str]:
             f"1/{th.max_slowdown:g}), t on log per-repeat values, Holm's step-down over every (cell, metric) "
             f"at family-wise alpha = {th.alpha:g}; same when both one-sided {1 - th.alpha:.0%} bounds lie within "
             f"the band; at least {th.min_repeats} finished repeats per side; rows flagged busy (util.busy: probe, "
-            "steal, CPU share, load)"
+            "steal, CPU share, other processes, load)"
             + (" are judged too (--include-busy)" if th.include_busy else "")
             + " and rows with timed = false are left out"
         ),

@@ -153,8 +153,8 @@ def calibration_reference(store: Store, echo=print) -> dict:
         return dict(user, source=f"machine profile {calibrate.user_file()}")
     echo(
         f"note: no calibration reference ({why}{'' if user is None else f': {calibrate.user_file()}'}): the busy "
-        "rule's probe test is off for this store (steal, CPU share and load still apply); `mpcbench calibrate` on "
-        "a quiet machine writes one"
+        "rule's probe test is off for this store (steal, CPU share, other processes and load still apply); "
+        "`mpcbench calibrate` on a quiet machine writes one"
     )
     return {"value_ms": None, "source": f"none ({why})"}
 
