@@ -96,6 +96,8 @@ def test_quiet_problems_of_a_calibration_record():
     assert "probes differ by 20 %" in calibrate.quiet_problems(dict(quiet, spread=0.2), ncpu=2)[0]
     assert calibrate.quiet_problems(dict(quiet, load_avg=2.4), ncpu=2) == []
     assert "load average was 2.80" in calibrate.quiet_problems(dict(quiet, load_avg=2.8), ncpu=2)[0]
+    assert calibrate.quiet_problems(dict(quiet, others_cpu=0.49), ncpu=2) == []
+    assert "other processes used 0.51 CPUs" in calibrate.quiet_problems(dict(quiet, others_cpu=0.51), ncpu=2)[0]
 
 
 def test_a_profile_of_another_machine_or_an_older_format_is_not_used():

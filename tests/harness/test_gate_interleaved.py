@@ -74,3 +74,26 @@ def test_the_paired_recipe_passes_unchanged_code_and_fails_a_slowed_preset(tmp_p
     regs = json.loads((out / "compare.json").read_text())["regressions"]
     assert regs and all(r["category"] == "slower" and r["cell"]["solver"] == "rti-osqp" for r in regs), regs
     assert "slower: lemniscate | nominal-mpc | rti-osqp" in p.stdout
+
+
+def test_each_side_imports_its_own_tree_even_from_another_checkouts_root(tmp_path):
+    """`python -m mpcbench` run from a checkout's root would import that root's `mpcbench/` ahead of
+    PYTHONPATH (the working directory comes first): the baseline side would silently run the change.
+    A side's environment (`interleave.side_env`) puts its tree first for real (PYTHONSAFEPATH)."""
+    import sys
+
+    from mpcbench.harness.run.interleave import side_env
+
+    for name in ("base", "change"):
+        pkg = tmp_path / name / "mpcbench"
+        pkg.mkdir(parents=True)
+        (pkg / "__init__.py").write_text("")
+        (pkg / "__main__.py").write_text(f"print({name!r})\n")
+    cwd = tmp_path / "change"  # the user runs the gate from the change's checkout root
+    for tree, want in (("base", "base"), ("change", "change")):
+        env = side_env(str(tmp_path / tree))
+        p = subprocess.run([sys.executable, "-m", "mpcbench"], cwd=cwd, env=env, capture_output=True, text=True)
+        assert p.stdout.strip() == want, (tree, p.stdout, p.stderr)
+    env = dict(side_env(str(tmp_path / "base")), PYTHONSAFEPATH="")  # without it: the working directory wins
+    p = subprocess.run([sys.executable, "-m", "mpcbench"], cwd=cwd, env=env, capture_output=True, text=True)
+    assert p.stdout.strip() == "change"

@@ -12,8 +12,9 @@ The workload (``workload_ms``, fixed sizes and counts, nothing random):
 One timing is the wall time of all three [ms]; ``calibrate`` takes ``repeats`` timings in
 ``PROBES`` separate probes and reports the minimum (the least disturbed), the median, each probe's
 minimum and their spread. It refuses to store a machine profile taken on a visibly loaded machine
-(`quiet_problems`: the calibrating process got less than `busy.BUSY_CPU_SHARE` of a CPU, the probes
-disagree by more than ``MAX_SPREAD``, or the load average exceeds what the other cores carry). Run on the vehicle's
+(`quiet_problems`: the calibrating process got less than `busy.BUSY_CPU_SHARE` of a CPU, other processes
+used more than `busy.BUSY_OTHERS` of a CPU meanwhile, the probes disagree by more than ``MAX_SPREAD``, or
+the load average exceeds what the other cores carry). Run on the vehicle's
 computer and here, the ratio of the two numbers is the slowdown factor F of an emulated
 target. A factor from one workload is an approximation: caches, memory bandwidth, vector
 units and the solver's own mix of work differ between machines and between backends.
@@ -94,12 +95,13 @@ MAX_SPREAD = 0.10  # the probes' minima may differ by at most 10 % of the smalle
 
 def measure(repeats: int = 21, probes: int = PROBES) -> dict:
     """{value_ms (min), median_ms, repeats, probes_ms (each probe's minimum), spread (max / min - 1 of
-    those), cpu_share (CPU time over wall time of the timings), load_avg (1 min, at the start),
+    those), cpu_share (CPU time over wall time of the timings), others_cpu (CPUs used by other processes
+    meanwhile, `busy.others_cpu`'s measure), load_avg (1 min, at the start),
     workload, measured_at, cpu, host}."""
     import socket
     import statistics
 
-    from mpcbench.util.busy import cpu_s_with_children
+    from mpcbench.util.busy import busy_jiffies, cpu_s_with_children, tree_cpu_s
     from mpcbench.util.machine import cpu_name
 
     try:
@@ -108,9 +110,14 @@ def measure(repeats: int = 21, probes: int = PROBES) -> dict:
         load = None
     workload_ms()  # first call: imports and CasADi's first evaluation, not timed
     probes = max(1, min(probes, repeats))
+    j0, tc0, wj0 = busy_jiffies(), tree_cpu_s(), time.perf_counter()
     c0, w0 = cpu_s_with_children(), time.perf_counter()
     groups = [[workload_ms() for _ in range(len(range(i, repeats, probes)))] for i in range(probes)]
     share = (cpu_s_with_children() - c0) / max(time.perf_counter() - w0, 1e-9)
+    j1, tc1, wj1 = busy_jiffies(), tree_cpu_s(), time.perf_counter()
+    others = None  # CPUs used by other processes meanwhile (the busy rule's "other processes")
+    if None not in (j0, j1, tc0, tc1) and wj1 > wj0:
+        others = max(0.0, ((j1 - j0) / os.sysconf("SC_CLK_TCK") - (tc1 - tc0)) / (wj1 - wj0))
     ts = [t for g in groups for t in g]
     mins = [min(g) for g in groups]
     return {
@@ -120,6 +127,7 @@ def measure(repeats: int = 21, probes: int = PROBES) -> dict:
         "probes_ms": mins,
         "spread": max(mins) / min(mins) - 1.0,
         "cpu_share": share,
+        "others_cpu": others,
         "load_avg": load,
         "workload": WORKLOAD,
         "measured_at": datetime.now(timezone.utc).isoformat(timespec="seconds"),
@@ -151,12 +159,14 @@ def spread_warning(rec: dict, load: float | None = None) -> str | None:
 
 def quiet_problems(rec: dict, ncpu: int | None = None) -> list[str]:
     """Why a calibration record was not taken on a quiet machine ([]: quiet)."""
-    from mpcbench.util.busy import BUSY_CPU_SHARE, BUSY_LOAD_MARGIN
+    from mpcbench.util.busy import BUSY_CPU_SHARE, BUSY_LOAD_MARGIN, BUSY_OTHERS
 
     ncpu = ncpu or os.cpu_count() or 1
     out = []
     if rec.get("cpu_share") is not None and rec["cpu_share"] < BUSY_CPU_SHARE:
         out.append(f"the calibration got {rec['cpu_share']:.2f} of a CPU (< {BUSY_CPU_SHARE:g}: others are running)")
+    if rec.get("others_cpu") is not None and rec["others_cpu"] > BUSY_OTHERS:
+        out.append(f"other processes used {rec['others_cpu']:.2f} CPUs while it measured (> {BUSY_OTHERS:g})")
     if rec.get("spread") is not None and rec["spread"] > MAX_SPREAD:
         out.append(
             f"its {len(rec.get('probes_ms') or [])} probes differ by {100 * rec['spread']:.0f} % (> {100 * MAX_SPREAD:g} %)"

@@ -27,8 +27,12 @@ PAIRED_JSON = "paired.json"  # in each store of an interleaved session: the sess
 
 
 def side_env(tree: str | None) -> dict:
-    """The environment of a side: this one, with ``tree`` first on PYTHONPATH when given."""
+    """The environment of a side: this one, with ``tree`` first on PYTHONPATH when given, and
+    ``PYTHONSAFEPATH=1`` so that ``python -m mpcbench`` does not put the working directory ahead of it
+    (run from a checkout's root, the working directory's ``mpcbench/`` would otherwise be imported for
+    both sides, and the baseline would silently be the change)."""
     env = dict(os.environ)
+    env["PYTHONSAFEPATH"] = "1"
     if tree:
         env["PYTHONPATH"] = str(Path(tree).resolve()) + (
             os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else ""
