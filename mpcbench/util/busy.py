@@ -37,8 +37,9 @@ BUSY_LOAD_MARGIN = 0.5  # load average over (CPUs - the cell's cores) + 1 (the b
 BUSY_RETRIES = 2  # `bench` runs a cell flagged busy again at most this many times (--busy-retries)
 
 
-def cpu_jiffies() -> tuple[int, int] | None:
-    """(steal, total) jiffies of the aggregate ``cpu`` line of /proc/stat; None where unavailable."""
+def _cpu_line() -> list[int] | None:
+    """The aggregate ``cpu`` line of /proc/stat as jiffies (user nice system idle iowait irq softirq steal
+    ...; guest is counted in user); None where unavailable."""
     try:
         with open("/proc/stat", encoding="utf-8") as fh:
             parts = fh.readline().split()
@@ -46,22 +47,19 @@ def cpu_jiffies() -> tuple[int, int] | None:
         return None
     if not parts or parts[0] != "cpu" or len(parts) < 9:
         return None
-    vals = [int(v) for v in parts[1:]]
-    return vals[7], sum(vals[:8])  # user nice system idle iowait irq softirq steal (guest counted in user)
+    return [int(v) for v in parts[1:]]
 
 
-def busy_jiffies() -> int | None:
-    """Non-idle jiffies of the whole machine so far (/proc/stat ``cpu``: user nice system irq softirq, not
-    idle, iowait or steal); None where unavailable."""
-    try:
-        with open("/proc/stat", encoding="utf-8") as fh:
-            parts = fh.readline().split()
-    except OSError:
-        return None
-    if not parts or parts[0] != "cpu" or len(parts) < 9:
-        return None
-    v = [int(x) for x in parts[1:8]]
-    return v[0] + v[1] + v[2] + v[5] + v[6]
+def cpu_jiffies(vals: list[int] | None = None) -> tuple[int, int] | None:
+    """(steal, total) jiffies of /proc/stat's ``cpu`` line (``vals``: one already read, `_cpu_line`)."""
+    vals = vals if vals is not None else _cpu_line()
+    return None if vals is None else (vals[7], sum(vals[:8]))
+
+
+def busy_jiffies(vals: list[int] | None = None) -> int | None:
+    """Non-idle jiffies of the whole machine so far (user nice system irq softirq; not idle, iowait or steal)."""
+    vals = vals if vals is not None else _cpu_line()
+    return None if vals is None else vals[0] + vals[1] + vals[2] + vals[5] + vals[6]
 
 
 def tree_cpu_s() -> float | None:
@@ -104,20 +102,21 @@ def cpu_s_with_children() -> float:
 
 
 def reading(probe=None) -> dict:
-    """{loadavg (1 min), jiffies (steal, total), cpu_s (self + children), wall_s (monotonic), probe_ms
+    """{loadavg (1 min), jiffies (steal, total), busy_jiffies (the machine's non-idle), cpu_s (self + children),
+    tree_cpu_s (self, children and live descendants), wall_s (monotonic), probe_ms
     (``probe()``: the calibration workload [ms], `mpcbench.harness.run.calibrate.probe_ms`; None without
     ``probe``)}; CPU and wall are taken first."""
     out: dict = {
         "cpu_s": cpu_s_with_children(),
         "wall_s": time.perf_counter(),
         "tree_cpu_s": tree_cpu_s(),
-        "busy_jiffies": busy_jiffies(),
     }
+    vals = _cpu_line()
+    out["busy_jiffies"], out["jiffies"] = busy_jiffies(vals), cpu_jiffies(vals)
     try:
         out["loadavg"] = os.getloadavg()[0]
     except OSError:
         out["loadavg"] = None
-    out["jiffies"] = cpu_jiffies()
     out["probe_ms"] = None
     if probe is not None:
         out["probe_ms"] = probe()

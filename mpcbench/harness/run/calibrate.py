@@ -101,7 +101,7 @@ def measure(repeats: int = 21, probes: int = PROBES) -> dict:
     import socket
     import statistics
 
-    from mpcbench.util.busy import busy_jiffies, cpu_s_with_children, tree_cpu_s
+    from mpcbench.util import busy
     from mpcbench.util.machine import cpu_name
 
     try:
@@ -110,14 +110,11 @@ def measure(repeats: int = 21, probes: int = PROBES) -> dict:
         load = None
     workload_ms()  # first call: imports and CasADi's first evaluation, not timed
     probes = max(1, min(probes, repeats))
-    j0, tc0, wj0 = busy_jiffies(), tree_cpu_s(), time.perf_counter()
-    c0, w0 = cpu_s_with_children(), time.perf_counter()
+    r0 = busy.reading()
     groups = [[workload_ms() for _ in range(len(range(i, repeats, probes)))] for i in range(probes)]
-    share = (cpu_s_with_children() - c0) / max(time.perf_counter() - w0, 1e-9)
-    j1, tc1, wj1 = busy_jiffies(), tree_cpu_s(), time.perf_counter()
-    others = None  # CPUs used by other processes meanwhile (the busy rule's "other processes")
-    if None not in (j0, j1, tc0, tc1) and wj1 > wj0:
-        others = max(0.0, ((j1 - j0) / os.sysconf("SC_CLK_TCK") - (tc1 - tc0)) / (wj1 - wj0))
+    r1 = busy.reading()
+    share = busy.cpu_share(r0, r1)
+    others = busy.others_cpu(r0, r1)  # CPUs used by other processes meanwhile (the busy rule's test)
     ts = [t for g in groups for t in g]
     mins = [min(g) for g in groups]
     return {
