@@ -1,12 +1,12 @@
 """The C step (`rti-daqp-c`) beside the Python path (`rti-daqp`) and an acados RTI variant, paired.
 
     PYTHONPATH=. python benchmarks/cstep_paired.py [--N 5,20] [--repeats 5] [--duration 4] [--acados NAME]
-                                                  [--json out.json]
+                                                  [--presets rti-daqp-c,rti-daqp] [--json out.json]
 
 Offline GP-MPC on lemniscate (M = 20), the closed loop of each preset in turn on the same OCP,
 the order rotated every repeat (interleaved). Per run: the median whole controller step
 (x_k in -> u_k out, as the simulator measures it) for the mpcbench presets, acados' own
-``time_tot`` median for the peer. Ratios are formed per repeat (paired) and summarised by
+``time_tot`` median for the peer. Ratios (the first of ``--presets`` over each other) are formed per repeat (paired) and summarised by
 their median and range; the C step's own split (linearise, condense, DAQP + recovery) and the
 Python around it are printed. Absolute times drift on a shared machine: read the ratios.
 """
@@ -54,9 +54,11 @@ def main():
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--duration", type=float, default=4.0)
     ap.add_argument("--acados", default="acados-rti-discrete-cython")
+    ap.add_argument("--presets", default="rti-daqp-c,rti-daqp", help="mpcbench presets; ratios: the first over each")
     ap.add_argument("--json")
     a = ap.parse_args()
-    presets = ["rti-daqp-c", "rti-daqp"]
+    presets = a.presets.split(",")
+    first = presets[0]
     ok, why = availability(get_preset(a.acados))
     if ok:
         presets.append(a.acados)
@@ -78,15 +80,13 @@ def main():
                 splits[p].append(s)
         res = {"N": N, "medians_ms": {p: float(np.median(v)) for p, v in runs.items()}, "runs_ms": runs}
         for other in presets[1:]:
-            ratio = np.asarray(runs["rti-daqp-c"]) / np.asarray(runs[other])
-            res[f"rti-daqp-c/{other}"] = {
+            ratio = np.asarray(runs[first]) / np.asarray(runs[other])
+            res[f"{first}/{other}"] = {
                 "median": float(np.median(ratio)),
                 "min": float(ratio.min()),
                 "max": float(ratio.max()),
             }
-        res["cstep_split_ms"] = {
-            k: float(np.median([s[k] for s in splits["rti-daqp-c"]])) for k in splits["rti-daqp-c"][0]
-        }
+        res["split_ms"] = {p: {k: float(np.median([s[k] for s in splits[p]])) for k in splits[p][0]} for p in presets}
         out[N] = res
         print(json.dumps(res, indent=1))
     if a.json:

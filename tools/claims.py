@@ -309,11 +309,20 @@ def headline_speed() -> str:
         if setup is not None and setup.value is not None
         else "not measured"
     )
+    fx = t.get("fixed")
+    fixed_text = (
+        f"{1e3 * fx.stats.median:.1f} us (95 % interval "
+        + (f"{1e3 * fx.stats.ci[0]:.1f}-{1e3 * fx.stats.ci[1]:.1f} us" if fx.stats.ci else "none")
+        + f": {fx.limit} {fx.verdict})"
+        if fx is not None and fx.stats is not None
+        else f"not measured ({fx.verdict if fx else 'no such target'})"
+    )
     return (
         f"  ({'/'.join(map(str, reps))} paired repeats) the fastest mpcbench RTI step is {ratio('rti_N5')} acados RTI "
         f"at N = 5, {ratio('rti_N20')} at N = 20 and {ratio('rti_N40')} at N = 40; converged SQP with the KKT stop "
-        f"is {ratio('sqp')} acados SQP; `ipopt-plain` warm-started is {ratio('ipopt')} `ipopt`. The DAQP fast path "
-        f"sets up cold at N = 40 in {setup_text}; its whole step is {ratio('core')} the compiled core."
+        f"is {ratio('sqp')} acados SQP; `ipopt-plain` warm-started is {ratio('ipopt')} `ipopt`. The fast path "
+        f"sets up cold at N = 40 in {setup_text}; the fastest RTI step at N = 5 is {ratio('core')} its compiled core; "
+        f"the fixed cost of the fastest RTI step at N = 40 is {fixed_text}."
     )
 
 

@@ -61,8 +61,8 @@ Preset options (``[options]``):
   condensing too), the step and the solution's extraction and objective. The result's ``x_0``
   is the measurement.
 - ``step`` (``"python"``): ``"c"`` runs the whole control step (the controller's shift and
-  reference window, this RTI step with DAQP, the fallback) as one generated C library
-  (`mpcbench.backends.cstep`, docs/cstep.md; RTI with DAQP, ``compiled = true`` and hard bounds
+  reference window, this RTI step with DAQP or HPIPM (interface "c"), the fallback) as one generated
+  C library (`mpcbench.backends.cstep`, docs/cstep.md; RTI, ``compiled = true`` and hard bounds
   only); the controller calls it once per step. `solve` stays this module's Python path.
 - ``compiled`` (false): evaluate the linearisation, the merit and the cost through generated
   C (`mpcbench.ocp.stages.HorizonLinearization`, cached on disk by a hash of the code); where
@@ -85,6 +85,7 @@ from mpcbench.ocp.codegen import CompileInfo
 from mpcbench.ocp.nlp import OCP, Iterate
 from mpcbench.backends.sqp_steps import SqpSteps
 
+C_STEP_QP = ("daqp", "hpipm")  # the QP solvers the generated C step calls through their C APIs (step = "c")
 DEFAULT_OPTIONS = {
     "mode": "sqp",
     "qp_solver": "osqp",
@@ -170,11 +171,27 @@ class Sqp(SqpSteps, Backend):
                 ("options.stop", "'step' with mode = 'rti' (one QP step per control step: no stopping test)", "kkt")
             ]
         if not found and opts["step"] == "c":
-            want = {"mode": "rti", "qp_solver": "daqp", "route": "native", "compiled": True}
+            want = {"mode": "rti", "route": "native", "compiled": True}
             for key, val in want.items():
                 if opts[key] != val:
-                    found = [(f"options.{key}", f"{val!r} with step = 'c' (the C step is RTI with DAQP)", opts[key])]
+                    found = [(f"options.{key}", f"{val!r} with step = 'c' (the C step is RTI)", opts[key])]
                     break
+            if not found and opts["qp_solver"] not in C_STEP_QP:
+                found = [
+                    (
+                        "options.qp_solver",
+                        f"one of {', '.join(C_STEP_QP)} with step = 'c' (the QP solvers the C step calls)",
+                        opts["qp_solver"],
+                    )
+                ]
+            if not found and opts["qp_solver"] == "hpipm" and preset.native.get("interface", "c") != "c":
+                found = [
+                    (
+                        "native.interface",
+                        "'c' with step = 'c' (the C step calls HPIPM's C API)",
+                        preset.native["interface"],
+                    )
+                ]
         if not found and route == "native" and qp_solver not in qp.NATIVE and qp_solver != qp.AUTO:
             found = [
                 (
@@ -351,18 +368,24 @@ class Sqp(SqpSteps, Backend):
         from mpcbench.backends import cstep
         from mpcbench.errors import UserError
 
-        lib, info = cstep.build(self.ocp, dict(self.preset.native), np.zeros(self.ocp.n_model_params))
+        qp_name, hp = self.opts["qp_solver"], None
+        if qp_name == "hpipm":
+            hp = getattr(self.adapter, "c", None) if getattr(self.adapter, "interface", None) == "c" else None
+            if hp is None:
+                why = getattr(self.adapter, "fallback", None) or "the adapter is not on HPIPM's C API"
+                raise UserError(f"solver preset '{self.preset.name}' (step = 'c'): not compiled: {why}")
+        lib, info = cstep.build(self.ocp, dict(self.preset.native), np.zeros(self.ocp.n_model_params), hpipm=hp)
         self._cstep_compile = info
         if lib is None:
             raise UserError(f"solver preset '{self.preset.name}' (step = 'c'): not compiled: {info.reason}")
-        self.cstep = cstep.CStep(self.ocp, lib)
+        self.cstep = cstep.CStep(self.ocp, lib, qp=qp_name)
 
     def settings(self) -> dict:
         out = {"backend": self.name, **self.opts, "qp": self.adapter.describe(), "compile": self.compile_info()}
         if self._cstep_compile is not None:
             from mpcbench.backends.cstep import flags_record
 
-            out["cstep"] = {**self._cstep_compile.as_dict(), "flags": flags_record()}
+            out["cstep"] = {**self._cstep_compile.as_dict(), "flags": flags_record(qp=self.opts["qp_solver"])}
         return out
 
     def close(self) -> None:

@@ -277,7 +277,7 @@ class MpcController:
         (status, flag, _, fallback, _), (obj, t_prep, t_lin, t_build, t_solve, t_fb, t_tot) = cs.record()
         rec = {
             "status": cstep.STATUSES[status],
-            "native_status": cstep.native_status(status, flag),
+            "native_status": cstep.native_status(status, flag, cs.qp),
             "iterations": 1,
             "objective": obj,
             "fallback": bool(fallback),

@@ -8,7 +8,12 @@ from pathlib import Path
 
 from mpcbench.errors import UserError
 
-C_STEP_PRESETS = ("rti-daqp", "rti-daqp-c", "rti-hpipm")  # the shipped presets the C step implements (for messages)
+C_STEP_PRESETS = (
+    "rti-daqp",
+    "rti-daqp-c",
+    "rti-hpipm",
+    "rti-hpipm-c",
+)  # the shipped presets the C step implements (for messages)
 HPIPM_CONTROLLERS = ("nominal-mpc", "offline-gp-mpc")  # on HPIPM (the online GP's export: DAQP only, not tested)
 
 
@@ -20,8 +25,8 @@ def has_c_step(preset) -> bool:
     o = preset.options
     if o.get("mode") != "rti":
         return False
-    if o.get("qp_solver") == "hpipm":  # the Python step (there is no step = "c" on HPIPM) on HPIPM's C API
-        return o.get("step", "python") == "python" and preset.native.get("interface", "c") == "c"
+    if o.get("qp_solver") == "hpipm":  # the Python step or the C step (rti-hpipm-c) on HPIPM's C API
+        return preset.native.get("interface", "c") == "c"
     return o.get("qp_solver") == "daqp"
 
 

@@ -14,6 +14,7 @@ from mpcbench.studies.paired import median_interval as median_interval
 from mpcbench.studies.paired import pair_rows as pair_rows
 from mpcbench.studies.paired import summarize as summarize
 
+ACADOS_RTI, ACADOS_SQP = "acados-rti", "acados-sqp"  # prefixes of the peer's variants
 N_DEFAULT = 5  # lemniscate's horizon (no horizon key in the problem file: the default)
 HORIZON_KEYS = ("N", "horizon")  # the override names of the horizon
 ALLOWED_OVERRIDES = frozenset({"duration", *HORIZON_KEYS})  # a shorter run, another horizon: still the problem
@@ -134,3 +135,11 @@ class RunView:
             raise NotMeasured(f"no {prefix}* preset usable at N = {N} in run {self.run_id} ({'; '.join(why)})")
         best = min(ok, key=lambda s: (self.median(s, N, col), s))
         return best, self.median(best, N, col)
+
+
+def _admit(xc: dict, N: int, ok: tuple):
+    def f(s):
+        v = (xc.get((s, N)) or {}).get("verdict")
+        return None if v in ok else f"cross-check {v or 'not run'} (needs {' or '.join(ok)})"
+
+    return f

@@ -20,10 +20,11 @@ among the presets of the family whose rows finished with no failed step (rows ti
 `mpcbench.util.busy`, are left out: they are not evidence); the chosen presets are
 named in the report, and the ratios are then paired per repeat.
 
-Targets (`TITLES`, `LIMITS`), in one run: fastest RTI whole step / best acados RTI ``time_tot`` <= 1.0
-at N = 5 and <= 1.5 at N = 20 and 40; fastest converged SQP / best acados SQP ``time_tot`` <= 1.2;
-whole step / C core <= 1.5 (core = ``split_linearize_ms + split_qp_build_ms + split_qp_solve_ms``,
-the fastest RTI preset's own row); the fast path's set-up with its compile cache cold at N = 40
+Targets (`TITLES`, `LIMITS`), in one run: fastest RTI whole step / best acados RTI ``time_tot``
+<= 0.8 at N = 5 and <= 1.0 at N = 20 and 40; fastest converged SQP / best acados SQP ``time_tot`` <= 1.0;
+whole step / C core <= 1.15 (core = ``split_linearize_ms + split_qp_build_ms + split_qp_solve_ms``,
+the fastest RTI preset's own row); the fixed cost of the fastest RTI at N = 40 (the intercept of its
+whole step against N, per repeat) <= 30 us; the fast path's set-up with its compile cache cold at N = 40
 (``setup_s`` of the fastest RTI preset at N = 40, the row that missed the cache: one measurement,
 no interval) <= 30 s; ipopt-plain (warm-started) / ipopt >= 3. `IPOPT_LADDER` breaks the ipopt-plain
 / ipopt gap into one-factor rungs, each a paired ratio (`ipopt_ladder`).
@@ -41,16 +42,32 @@ from mpcbench.studies.paired import _time as _time
 from mpcbench.studies.paired import median_interval as median_interval
 from mpcbench.studies.paired import pair_rows as pair_rows
 from mpcbench.studies.paired import summarize as summarize
-from mpcbench.studies.speed_runs import N_DEFAULT, RunView, _is_peer, _overrides, horizon_of
+from mpcbench.studies.speed_beside import PYTHON_DRIVEN as PYTHON_DRIVEN
+from mpcbench.studies.speed_beside import Beside as Beside
+from mpcbench.studies.speed_beside import StageCost as StageCost
+from mpcbench.studies.speed_beside import _line, exported_beside, stage_costs
+from mpcbench.studies.speed_runs import ACADOS_RTI, ACADOS_SQP, N_DEFAULT, RunView, _admit, _is_peer, _overrides
+from mpcbench.studies.speed_runs import horizon_of
 from mpcbench.studies.speed_runs import ALLOWED_OVERRIDES as ALLOWED_OVERRIDES
 from mpcbench.studies.speed_runs import HORIZON_KEYS as HORIZON_KEYS
 
 PROBLEM = "lemniscate"
 CONTROLLER = "offline-gp-mpc"
 M_AT = 20
-ACADOS_RTI, ACADOS_SQP = "acados-rti", "acados-sqp"  # prefixes of the peer's variants
 MIN_REPEATS = 6  # the fewest repeats whose range covers the median with >= 95 %
-LIMITS = {"rti_N5": 1.0, "rti_N20": 1.5, "rti_N40": 1.5, "sqp": 1.2, "core": 1.5, "setup_N40": 30.0, "ipopt": 3.0}
+# the targets: RTI <= 0.8x acados at N = 5, <= 1.0x at N = 20 and 40; SQP (KKT stop) <= 1.0x; whole step
+# <= 1.15x its C core; the step's fixed cost (intercept of the whole step against N) <= 30 us
+LIMITS = {
+    "rti_N5": 0.8,
+    "rti_N20": 1.0,
+    "rti_N40": 1.0,
+    "sqp": 1.0,
+    "core": 1.15,
+    "fixed": 0.030,
+    "setup_N40": 30.0,
+    "ipopt": 3.0,
+}
+UNITS = {"setup_N40": " s", "fixed": " ms"}  # every other target is a ratio ("x")
 SENSE = {"ipopt": ">="}  # every other target is "<="
 TITLES = {  # target id -> what is measured
     "rti_N5": "fastest RTI whole step / best acados RTI time_tot, N = 5",
@@ -58,6 +75,7 @@ TITLES = {  # target id -> what is measured
     "rti_N40": "fastest RTI whole step / best acados RTI time_tot, N = 40",
     "sqp": "fastest converged SQP whole step (cross-check pass) / best acados SQP time_tot, N = 5",
     "core": "fastest RTI whole step / its C core (linearize + qp_build + qp_solve), N = 5",
+    "fixed": "fixed cost of the fastest RTI at N = 40: intercept of its whole step against N (least squares per repeat)",
     "setup_N40": "fast-path set-up, compile cache cold (setup_s, GP fit included), N = 40",
     "ipopt": "ipopt-plain (warm-started) / ipopt, N = 5",
 }
@@ -95,6 +113,7 @@ class Target:
     decided_after: int | None = None  # the repeats after which the verdict no longer changed
     run_id: str | None = None
     note: str = ""
+    unit: str = "x"  # of the stats' values: "x" (a ratio) or " ms" (the fixed cost)
 
 
 def _verdicts(crosschecks: list[dict]) -> dict:
@@ -119,14 +138,6 @@ def _verdicts(crosschecks: list[dict]) -> dict:
     return {k: x for k, (_, x) in out.items()}
 
 
-def _admit(xc: dict, N: int, ok: tuple):
-    def f(s):
-        v = (xc.get((s, N)) or {}).get("verdict")
-        return None if v in ok else f"cross-check {v or 'not run'} (needs {' or '.join(ok)})"
-
-    return f
-
-
 def _ms(v, fmt=".3f") -> str:
     return "-" if v is None else f"{v:{fmt}} ms"
 
@@ -146,8 +157,8 @@ def _judge(t: Target, stats: Paired) -> Target:
 
 def _new(tid: str) -> Target:
     sense = SENSE.get(tid, "<=")
-    unit = " s" if tid == "setup_N40" else "x"
-    return Target(tid, TITLES[tid], f"{sense} {LIMITS[tid]:g}{unit}")
+    unit = UNITS.get(tid, "x")
+    return Target(tid, TITLES[tid], f"{sense} {LIMITS[tid]:g}{unit}", unit=unit)
 
 
 # ---- the targets: each a function of one run (NotMeasured when its inputs are missing) -------------------
@@ -220,6 +231,33 @@ def t_core(v: RunView, xc: dict) -> Target:
     return _judge(t, paired_ratio(rows, rows, "solve_time_ms_median", fn_b=core_ms))
 
 
+def t_fixed(v: RunView, xc: dict) -> Target:
+    """The fixed cost of the fastest RTI preset at N = 40 (the long-horizon path): per repeat, the intercept of
+    the least-squares line through its whole-step medians at the run's horizons (at least three)."""
+    t = _new("fixed")
+    s, _ = v.fastest("rti-", 40, "solve_time_ms_median")
+    by_rep: dict = {}
+    Ns = [N for N in sorted({n for _, n in v.cfg if n is not None}) if s in v.solvers(N)]
+    for N in Ns:
+        for r in v.done(s, N):
+            by_rep.setdefault(r.get("repeat"), {})[N] = float(r["solve_time_ms_median"])
+    icpts, reps, slopes = [], [], []
+    for rep, byN in sorted(by_rep.items(), key=lambda kv: (kv[0] is None, kv[0])):
+        if len(byN) < 3 or len(byN) < len(Ns):
+            continue
+        icpt, slope = _line(list(byN), list(byN.values()))
+        icpts.append(icpt)
+        slopes.append(slope)
+        reps.append(rep)
+    if not icpts:
+        raise NotMeasured(f"{s} has rows at {len(Ns)} horizon(s) in run {v.run_id}: the fit needs three or more")
+    t.measured = (
+        f"{s} at N = {', '.join(map(str, Ns))}: fixed {1e3 * float(np.median(icpts)):.1f} us + "
+        f"{1e3 * float(np.median(slopes)):.1f} us per stage (medians over repeats)"
+    )
+    return _judge(t, summarize(icpts, reps))
+
+
 def t_setup_N40(v: RunView, xc: dict) -> Target:
     """The fast path's cold set-up at N = 40: the RTI presets share the generated model code, so the cold
     build is whichever ``rti-*`` cell at N = 40 missed the compile cache first (the slowest such row)."""
@@ -269,6 +307,7 @@ TARGETS = (
     ("rti_N40", t_rti_N40),
     ("sqp", t_sqp),
     ("core", t_core),
+    ("fixed", t_fixed),
     ("setup_N40", t_setup_N40),
     ("ipopt", t_ipopt),
 )
@@ -320,60 +359,6 @@ def ipopt_ladder(views: list[RunView]) -> Ladder | None:
             pass
         return lad
     return None
-
-
-# ---- the exported library beside the presets (not a target: the deployed artefact's own time) -------------
-PYTHON_DRIVEN = ("rti-daqp-c", "rti-daqp")  # the Python-driven steps an exported library is shown beside
-
-
-@dataclass
-class Beside:
-    """One exported library's whole step (through ctypes) beside one compared time, paired per repeat."""
-
-    preset: str  # the exported controller's preset (`backends.exported.PREFIX`*)
-    N: int
-    done: str  # "finished/all" rows of the exported preset
-    step_ms: float | None  # median over repeats of its solve_time_ms_median [ms]
-    other: str  # the compared preset
-    what: str  # what the compared time is ("whole step", "acados time_tot")
-    other_ms: float | None = None
-    stats: Paired | None = None  # exported / other, per repeat
-    why: str = ""  # why there is no ratio
-
-
-def exported_beside(v: RunView, xc: dict) -> list[Beside]:
-    """Every exported library's row of run ``v`` (presets named `backends.exported.PREFIX`*) beside the
-    Python-driven C step and DAQP step (`PYTHON_DRIVEN`) and the fastest admitted acados RTI variant's own
-    ``time_tot`` (as the RTI targets admit it) at the same N, each a ratio paired per repeat."""
-    from mpcbench.backends.exported import PREFIX
-
-    out: list[Beside] = []
-    for N in sorted({n for _, n in v.cfg if n is not None}):
-        for s in [x for x in v.solvers(N) if x.startswith(PREFIX)]:
-            g = v.rows(s, N)
-            fin = [r for r in g if r.get("run_status") == "done"]
-            try:
-                med = v.median(s, N, "solve_time_ms_median")
-            except NotMeasured as exc:
-                out.append(Beside(s, N, f"{len(fin)}/{len(g)}", None, "-", "-", why=str(exc)))
-                continue
-            comps = [(b, "whole step", "solve_time_ms_median") for b in PYTHON_DRIVEN]
-            try:
-                a, _ = v.fastest(
-                    ACADOS_RTI, N, "peer_solve_ms_median", peer=True, admit=_admit(xc, N, ("pass", "reported"))
-                )
-                comps.append((a, "acados time_tot", "peer_solve_ms_median"))
-            except NotMeasured as exc:
-                out.append(Beside(s, N, f"{len(fin)}/{len(g)}", med, f"{ACADOS_RTI}*", "acados time_tot", why=str(exc)))
-            for b, what, col in comps:
-                row = Beside(s, N, f"{len(fin)}/{len(g)}", med, b, what)
-                try:
-                    row.other_ms = v.median(b, N, col)
-                    row.stats = paired_ratio(v.done(s, N), v.done(b, N), "solve_time_ms_median", col)
-                except (NotMeasured, NotPaired) as exc:
-                    row.why = str(exc)
-                out.append(row)
-    return out
 
 
 def relevant(rows: list[dict]) -> list[dict]:
@@ -448,6 +433,7 @@ def speed_targets(rows: list[dict], crosschecks: list[dict]) -> dict | None:
         "run_facts": facts,
         "targets": out,
         "exported": exported_beside(views[0], xc),
+        "stage_costs": stage_costs(views[0], xc),
         "ladder": ipopt_ladder(views),
         "views": views,
         "verdicts": xc,

@@ -27,12 +27,17 @@ def _ms_text(v) -> str:
     return "-" if v is None else f"{v:.3f} ms"
 
 
-def _paired_cells(st) -> list[str]:
-    """median, range, 95 % interval, repeats of a `speed_targets.Paired` (dashes for None)."""
+def _paired_cells(st, unit: str = "x") -> list[str]:
+    """median, range, 95 % interval, repeats of a `speed_targets.Paired` (dashes for None); ``unit``: "x" (a
+    ratio, 2 decimals) or " ms" (shown in us)."""
     if st is None:
         return ["-", "-", "-", "-"]
-    ci = f"{st.ci[0]:.2f}-{st.ci[1]:.2f}x" if st.ci else f"none (range covers {100 * st.coverage:.0f} %)"
-    return [f"{st.median:.2f}x", f"{st.lo:.2f}-{st.hi:.2f}x", ci, str(len(st.ratios))]
+    if unit == " ms":
+        f, u = (lambda v: f"{1e3 * v:.1f}"), " us"
+    else:
+        f, u = (lambda v: f"{v:.2f}"), unit
+    ci = f"{f(st.ci[0])}-{f(st.ci[1])}{u}" if st.ci else f"none (range covers {100 * st.coverage:.0f} %)"
+    return [f"{f(st.median)}{u}", f"{f(st.lo)}-{f(st.hi)}{u}", ci, str(len(st.ratios))]
 
 
 def section_speed_targets(ctx) -> list[str]:
@@ -47,6 +52,7 @@ def section_speed_targets(ctx) -> list[str]:
     if res["ladder"] is not None:
         out += _ladder_table(res["ladder"])
     out += _times_table(res)
+    out += _stage_cost_table(res)
     out += _exported_table(res)
     groups = _config_groups(ctx)
     out += _compiled_table(groups)
@@ -90,7 +96,7 @@ def _targets_table(res) -> list[str]:
     trs = []
     for t in res["targets"]:
         if t.stats is not None:
-            cells = _paired_cells(t.stats)
+            cells = _paired_cells(t.stats, t.unit)
             dec = (f"after {t.decided_after}" if t.decided_after else "not decided") + f" of {len(t.stats.ratios)}"
         else:
             cells = [f"{t.value:.2f} s" if t.value is not None else "-", "-", "-", "1" if t.value is not None else "-"]
@@ -119,6 +125,29 @@ def _targets_table(res) -> list[str]:
     if notes:
         out += notes + [""]
     return out
+
+
+def _stage_cost_table(res) -> list[str]:
+    """Per-stage and fixed cost of every RTI preset and admitted acados RTI variant (`speed_targets.stage_costs`)."""
+    costs = res.get("stage_costs") or []
+    if not costs:
+        return []
+    rows = [
+        [
+            c.preset,
+            ", ".join(f"{N}: {m:.3f}" for N, m in zip(c.horizons, c.medians_ms)),
+            f"{1e3 * c.per_stage_ms:.1f}",
+            f"{1e3 * c.fixed_ms:.1f}",
+        ]
+        for c in sorted(costs, key=lambda c: c.per_stage_ms)
+    ]
+    return titled_table(
+        f"Cost per stage and fixed cost (run {res['runs'][0]}; the least-squares line time = fixed + per stage x N "
+        "through the medians over the repeats at each horizon; mpcbench: the whole step, acados: its own time_tot; "
+        "a negative fixed cost means the time grows faster than linearly in N, as the dense condensing does):",
+        ["preset", "median at N [ms]", "per stage [us]", "fixed [us]"],
+        rows,
+    )
 
 
 def _ladder_table(lad) -> list[str]:

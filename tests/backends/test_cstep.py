@@ -192,3 +192,73 @@ def test_crosscheck_passes_the_c_step():
     b = res["backends"]["rti-daqp-c"]
     assert b["passed"] and b["mode"] == "rti", b.get("reason")
     assert b["closed_loop"]["failures"] == 0 and b["closed_loop"]["pos_rmse"] > 0
+
+
+def _hpipm_reference():
+    """rti-hpipm (the Python RTI step: the controller's shift and reference window, the QP's assembly, HPIPM's
+    C API through `hpipm_c`, the recovery, the fallback) with the compiled linearisation, the same generated C
+    as the C step's. Not the interpreted one: HPIPM's interior point stops at residuals of 1e-8, and the
+    ~1e-13 by which CasADi's VM and the generated code differ changes its iterates; measured against the
+    interpreted path: max |du| 3.8e-8 N (l-shape, N = 20) to 2.4e-3 N (circle-2, offline GP) over 1 s loops,
+    against 0 (bitwise equal) with the compiled linearisation."""
+    return get_preset("rti-hpipm")
+
+
+def _pair_hpipm(problem, controller, M, duration=1.0):
+    pb = problem.replace(duration=duration)
+    with compiling():
+        a = MpcController(pb, controller, _hpipm_reference(), M)
+        assert a.backend.adapter.interface == "c"
+        b = MpcController(pb, controller, get_preset("rti-hpipm-c"), M, ocp=a.ocp)
+    try:
+        return b, simulate(pb, a), simulate(pb, b)
+    finally:
+        a.backend.close()
+        b.backend.close()
+
+
+@pytest.mark.parametrize(
+    "name,controller,M,N",
+    [
+        ("lemniscate", "offline-gp-mpc", 10, None),
+        ("circle-2", "offline-gp-mpc", 10, None),
+        ("l-shape", "nominal-mpc", None, 20),
+        ("lemniscate-tv-offset", "nominal-mpc", None, None),
+    ],
+)
+def test_hpipm_c_step_equals_rti_hpipm(name, controller, M, N):
+    """`rti-hpipm-c` (the whole step in C, HPIPM's OCP-QP through its C API inside it) against `rti-hpipm`
+    (the Python RTI step around the same generated linearisation and HPIPM interface): the same thrusts to 1e-9 N,
+    statuses, fallbacks, HPIPM's return names and objectives, at the paper's N = 5 and at N = 20."""
+    pb = get_problem(name)
+    if N is not None:
+        pb = pb.replace(horizon=N)
+    b, la, lb = _pair_hpipm(pb, controller, M)
+    st = b.backend.settings()["cstep"]
+    assert st["compiled"] and "hpo_solve" in st["functions"] and "hpipm_ocp.c" in st["flags"]
+    assert {r["native_status"] for r in lb.records} <= {"SUCCESS", "MAX_ITER", "MIN_STEP", "NAN_SOL", "INCONS_EQ"}
+    _same_loop(la, lb)
+
+
+def test_hpipm_c_step_refusals():
+    """step = 'c' takes DAQP or HPIPM on its C API only: each other choice names its key."""
+    from mpcbench.backends.sqp import Sqp
+
+    pre = get_preset("rti-hpipm-c")
+    osqp = dataclasses.replace(pre, options={**pre.options, "qp_solver": "osqp"}, native={})
+    assert Sqp.preset_problems(osqp)[0][0] == "options.qp_solver"
+    casadi = dataclasses.replace(pre, native={**pre.native, "interface": "casadi"})
+    assert Sqp.preset_problems(casadi)[0][0] == "native.interface"
+    assert Sqp.preset_problems(pre) == []
+
+
+def test_crosscheck_passes_the_hpipm_c_step():
+    """`crosscheck` on `rti-hpipm-c` (compiled) against ipopt: pass, no failed step."""
+    from mpcbench.control.crosscheck import crosscheck
+
+    pb = get_problem("circle-2").replace(duration=1.0)
+    with compiling():
+        res = crosscheck(pb, "offline-gp-mpc", 10, samples=5, presets=["rti-hpipm-c"])
+    b = res["backends"]["rti-hpipm-c"]
+    assert b["passed"] and b["mode"] == "rti", b.get("reason")
+    assert b["closed_loop"]["failures"] == 0 and b["closed_loop"]["pos_rmse"] > 0

@@ -56,7 +56,7 @@ def speed_rows(acados=True, run_id=RUN1):
         add("rti-daqp", 5, 0.30 + 0.01 * r, r, split_linearize_ms=0.1, split_qp_build_ms=0.05, split_qp_solve_ms=0.05)
         add("rti-proxqp", 5, 0.5, r)
         add("rti-clarabel", 5, 0.1, r, failures=3)  # faster, but failed steps: never "fastest"
-        add("sqp-daqp", 5, 0.9, r)
+        add("sqp-daqp", 5, 0.7, r)
         add("sqp-proxqp", 5, 0.5, r)  # faster, but its cross-check fails
         for name, med in (
             ("ipopt-plain-cold", 20.0),
@@ -81,7 +81,7 @@ def speed_rows(acados=True, run_id=RUN1):
             add("acados-rti-speed", 5, 1.3, r, peer_solve_ms_median=0.25, peer_step_ms_median=0.5)
             add("acados-rti-qpoases", 5, 1.2, r, peer_solve_ms_median=0.20, peer_step_ms_median=0.4)  # fails its check
             add("acados-rti", 20, 1.9, r, peer_solve_ms_median=0.5, peer_step_ms_median=0.9)
-            add("acados-rti", 40, 2.5, r, peer_solve_ms_median=0.8, peer_step_ms_median=1.3)
+            add("acados-rti", 40, 2.5, r, peer_solve_ms_median=1.2, peer_step_ms_median=1.6)
             add(
                 "acados-sqp",
                 5,
@@ -164,20 +164,22 @@ def test_targets_hand_computed():
     assert r5.measured.startswith("rti-daqp 0.345 ms / acados-rti-speed time_tot 0.250 ms")
     assert r5.stats.ci == pytest.approx((1.24, 1.52)) and r5.stats.median == pytest.approx(1.38)
     assert r5.verdict == "missed" and r5.decided_after == 6 and r5.run_id == RUN1
-    # N = 20: (0.5 + 0.01 r) / 0.5 = 1.00 .. 1.18, interval 1.02 .. 1.16 <= 1.5
-    assert t["rti_N20"].verdict == "shown" and t["rti_N20"].stats.ci == pytest.approx((1.02, 1.16))
-    # N = 40: (1.0 + 0.1 r) / 0.8 = 1.25 .. 2.375, interval 1.375 .. 2.25 straddles 1.5
-    assert t["rti_N40"].verdict == "not shown" and t["rti_N40"].stats.ci == pytest.approx((1.375, 2.25))
+    # N = 20: (0.5 + 0.01 r) / 0.5 = 1.00 .. 1.18, interval 1.02 .. 1.16 > 1.0
+    assert t["rti_N20"].verdict == "missed" and t["rti_N20"].stats.ci == pytest.approx((1.02, 1.16))
+    # N = 40: (1.0 + 0.1 r) / 1.2 = 0.833 .. 1.583, interval 1.1 / 1.2 .. 1.8 / 1.2 straddles 1.0
+    assert t["rti_N40"].verdict == "not shown" and t["rti_N40"].stats.ci == pytest.approx((1.1 / 1.2, 1.5))
     assert t["rti_N40"].decided_after is None
-    # SQP: sqp-daqp (sqp-proxqp fails its cross-check) 0.9 / acados-sqp 0.8 = 1.125 every repeat
-    assert t["sqp"].verdict == "shown" and t["sqp"].stats.median == pytest.approx(1.125)
-    assert t["sqp"].measured.startswith("sqp-daqp 0.900 ms / acados-sqp") and "max_iter 100" in t["sqp"].note
-    # whole step / C core (0.1 + 0.05 + 0.05): 1.5 .. 1.95, interval 1.55 .. 1.9 > 1.5
+    # SQP: sqp-daqp (sqp-proxqp fails its cross-check) 0.7 / acados-sqp 0.8 = 0.875 every repeat <= 1.0
+    assert t["sqp"].verdict == "shown" and t["sqp"].stats.median == pytest.approx(0.875)
+    assert t["sqp"].measured.startswith("sqp-daqp 0.700 ms / acados-sqp") and "max_iter 100" in t["sqp"].note
+    # whole step / C core (0.1 + 0.05 + 0.05): 1.5 .. 1.95, interval 1.55 .. 1.9 > 1.15
     assert t["core"].verdict == "missed" and t["core"].stats.ci == pytest.approx((1.55, 1.9))
+    # the fixed cost: the fastest RTI at N = 40 (rti-hpipm) has rows at two horizons only
+    assert t["fixed"].verdict.startswith("not measured") and "three or more" in t["fixed"].verdict
     assert t["setup_N40"].value == 12.0 and t["setup_N40"].verdict == "shown" and "rti-hpipm" in t["setup_N40"].measured
     # ipopt-plain (10 + r) / 2.5 = 4.0 .. 7.6: interval 4.4 .. 7.2 >= 3
     assert t["ipopt"].verdict == "shown" and t["ipopt"].stats.ci == pytest.approx((4.4, 7.2))
-    assert all(x.run_id == RUN1 for x in t.values())
+    assert all(x.run_id == RUN1 for x in t.values() if x.tid != "fixed")
     lad = res["ladder"]
     assert [g.preset for g in lad.rungs] == [n for n, _, _ in sp.IPOPT_LADDER]
     ratios = {g.preset: g.stats.median for g in lad.rungs if g.stats}
@@ -252,9 +254,10 @@ def test_report_section_renders_from_the_store(tmp_path):
     sec = md[md.index("## Speed targets") : md.index("## Reliability")]
     assert (
         "| fastest RTI whole step / best acados RTI time_tot, N = 20 | rti-hpipm 0.545 ms / acados-rti time_tot "
-        "0.500 ms (medians over repeats) | 1.09x | 1.00-1.18x | 1.02-1.16x | 10 | after 6 of 10 |"
+        "0.500 ms (medians over repeats) | 1.09x | 1.00-1.18x | 1.02-1.16x | 10 | after 9 of 10 |"
     ) in sec
-    assert f"| <= 1.5x | shown | {RUN1} |" in sec and "| <= 1.5x | not shown |" in sec and "| <= 1x | missed |" in sec
+    assert f"| <= 1x | shown | {RUN1} |" in sec and "| <= 1x | not shown |" in sec and "| <= 1x | missed |" in sec
+    assert "| <= 0.8x | missed |" in sec and "| <= 1.15x | missed |" in sec
     assert "| ipopt-plain-adaptive-mu | mu strategy: monotone -> adaptive | 6.000 ms | 2.42x |" in sec
     assert "| acados time_tot | acados worker step | acados pipe-inclusive |" in sec
     assert "| acados-rti-speed | 5 | 10/10 | - | 0.250 ms | 0.500 ms | 1.300 ms | - | reported |" in sec
@@ -509,6 +512,7 @@ def test_exported_library_beside_the_python_driven_step_and_acados(tmp_path):
     got = {(b.other, b.what): b for b in res["exported"]}
     assert set(got) == {
         ("rti-daqp-c", "whole step"),
+        ("rti-hpipm-c", "whole step"),
         ("rti-daqp", "whole step"),
         ("acados-rti-speed", "acados time_tot"),
     }
@@ -527,3 +531,49 @@ def test_exported_library_beside_the_python_driven_step_and_acados(tmp_path):
     assert "The exported library (`mpcbench export`" in sec
     assert "| exported-offline | 5 | 10/10 | 0.150 ms | acados-rti-speed | acados time_tot | 0.250 ms | 0.60x |" in sec
     assert "| exported-offline | 5 | 10/10 | 0.150 ms | rti-daqp | whole step | 0.345 ms | 0.43x |" in sec
+
+
+def test_fixed_cost_and_stage_costs_hand_computed():
+    """The fixed-cost target and the per-stage table: rti-hpipm-c exactly linear per repeat, time = (0.020 +
+    0.001 r) + 0.025 N ms at N = 5, 10, 20, 40; the intercepts 20 .. 29 us, their interval x(2), x(9) = 21 .. 28 us
+    <= 30 us: shown; acados-rti 0.1 + 0.02 N (its time_tot): 20 us per stage, fixed 100 us."""
+    rows = []
+    k = [0]
+    for r in range(REPS):
+        for N in (5, 10, 20, 40):
+            ov = "{}" if N == 5 else json.dumps({"N": N})
+            for solver, med, peer in (
+                ("rti-hpipm-c", 0.020 + 0.001 * r + 0.025 * N, None),
+                ("acados-rti", 9.0, 0.1 + 0.02 * N),
+            ):
+                k[0] += 3
+                rows.append(
+                    row(
+                        "lemniscate",
+                        "offline-gp-mpc",
+                        solver,
+                        20,
+                        repeat=r,
+                        overrides=ov,
+                        run_id=RUN1,
+                        solve_time_ms_median=med,
+                        cycle_ms_median=med,
+                        peer_solve_ms_median=peer,
+                        started_at=_t(k[0]),
+                    )
+                )
+    xc = [
+        xc_row(preset="acados-rti", verdict="reported", run_id=RUN1, overrides=json.dumps({"N": N}))
+        for N in (10, 20, 40)
+    ]
+    xc.append(xc_row(preset="acados-rti", verdict="reported", run_id=RUN1))
+    res = sp.speed_targets(rows, xc)
+    t = by_name(res)["fixed"]
+    assert t.stats.median == pytest.approx(0.0245) and t.stats.ci == pytest.approx((0.021, 0.028))
+    assert t.verdict == "shown" and t.measured.startswith("rti-hpipm-c at N = 5, 10, 20, 40: fixed 24.5 us + 25.0 us")
+    costs = {c.preset: c for c in res["stage_costs"]}
+    assert costs["rti-hpipm-c"].per_stage_ms == pytest.approx(0.025)
+    assert costs["rti-hpipm-c"].fixed_ms == pytest.approx(0.0245)  # the medians over repeats: 0.0245 + 0.025 N
+    assert costs["acados-rti"].per_stage_ms == pytest.approx(0.02) and costs["acados-rti"].fixed_ms == pytest.approx(
+        0.1
+    )

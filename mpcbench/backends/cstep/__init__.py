@@ -9,6 +9,11 @@ over the window), next to the package's static ``cstep.c``, ``cstep.h`` and DAQP
 the compiler command (`mpcbench.ocp.codegen`'s cache directory and compiler); a library already
 there is loaded without compiling.
 
+With an HPIPM preset (``rti-hpipm-c``) the step solves the sparse OCP-QP by HPIPM's C API
+(``CSTEP_HPIPM``: mpcbench's ``hpipm_ocp.c`` compiled in, CasADi's ``libhpipm.so`` / ``libblasfeo.so``
+linked) with the index maps and settings of the backend's own HPIPM adapter, in place of the condensing
+and DAQP.
+
 `CStep` holds the workspace (allocated once by ``cstep_create``) and calls ``cstep_step`` with
 preallocated buffers: the controller (`mpcbench.control.controllers.MpcController`) calls it once
 per step. Hard velocity bounds only (the soft form is refused at load: `unsupported`).
@@ -85,14 +90,23 @@ def daqp_archive(cc: str) -> tuple[Path | None, str | None]:
     return out, None
 
 
-def flags_record(optimize: str = OPTIMIZE, march: bool = False) -> dict:
-    """The compiler flags of each piece of a build (recorded in the run's settings)."""
+def flags_record(optimize: str = OPTIMIZE, march: bool = False, qp: str = "daqp") -> dict:
+    """The compiler flags of each piece of a build (recorded in the run's settings); ``qp``: ``daqp`` (its
+    sources compiled here) or ``hpipm`` (mpcbench's ``hpipm_ocp.c`` compiled here, linked to CasADi's
+    shipped ``libhpipm.so`` / ``libblasfeo.so``, built by CasADi)."""
+    from mpcbench.backends.qp.hpipm_c import OPTIMIZE as HPO_OPTIMIZE
+
     arch = ["-march=native"] if march else []
-    return {
+    out = {
         "cstep.c": " ".join([STEP_OPTIMIZE, *arch, *CFLAGS]),
         "generated": " ".join([optimize, *arch, *CFLAGS]),
-        "daqp": " ".join([*DAQP_FLAGS, *CFLAGS]),
     }
+    if qp == "hpipm":
+        out["hpipm_ocp.c"] = " ".join([HPO_OPTIMIZE, *arch, *CFLAGS])
+        out["hpipm"] = "CasADi's libhpipm.so / libblasfeo.so as shipped (not rebuilt)"
+    else:
+        out["daqp"] = " ".join([*DAQP_FLAGS, *CFLAGS])
+    return out
 
 
 class Info(ctypes.Structure):
@@ -114,8 +128,15 @@ class Info(ctypes.Structure):
     ]
 
 
-def native_status(status: int, flag: int) -> str:
-    """The record's ``native_status``: DAQP's exit name, or the crossed bounds the solver never saw."""
+def native_status(status: int, flag: int, qp: str = "daqp") -> str:
+    """The record's ``native_status``: the QP solver's exit name (DAQP's exit flag, HPIPM's return status), or
+    the crossed bounds the solver never saw."""
+    if qp == "hpipm":
+        from mpcbench.backends.qp.hpipm import STATUS_NAMES
+
+        if status == 4 and flag == 0:
+            return "hpipm: lb > ub, not passed to the solver"
+        return STATUS_NAMES.get(flag, str(flag))
     if status == 4 and flag == 0:
         return "daqp: lb > ub, not passed to the solver"
     return DAQP_NAMES.get(flag) or str(flag)
@@ -278,14 +299,17 @@ def casadi_source(ocp: OCP, directory: str, expand_rhs: bool = False):
     return ex.W
 
 
-def build(ocp: OCP, native: dict, pm, optimize: str = OPTIMIZE, march: bool = False, expand_rhs=None):
+def build(ocp: OCP, native: dict, pm, optimize: str = OPTIMIZE, march: bool = False, expand_rhs=None, hpipm=None):
     """The compiled library's path and its `CompileInfo` (``(None, info)`` with the reason where nothing
     compiles). ``optimize``: the generated code's level (cstep.c: `STEP_OPTIMIZE`); ``march``: add
     ``-march=native`` to both (off by default: a deployment target differs); ``expand_rhs`` (None:
-    ``M <= EXPAND_MAX_M``): the right-hand side as straight-line SX."""
+    ``M <= EXPAND_MAX_M``): the right-hand side as straight-line SX. ``hpipm``: the `hpipm_c.OcpQp` of the
+    backend's HPIPM adapter (interface "c"): the step solves the sparse OCP-QP with HPIPM's C API
+    (``CSTEP_HPIPM``, ``hpipm_ocp.c`` compiled in, CasADi's ``libhpipm.so`` / ``libblasfeo.so`` linked) in place
+    of the condensing and DAQP."""
     import casadi as ca
 
-    name = f"cstep-{ocp.problem.id}-{ocp.model}-N{ocp.N}-M{ocp.M}"
+    name = f"cstep-{ocp.problem.id}-{ocp.model}-N{ocp.N}-M{ocp.M}" + ("-hpipm" if hpipm is not None else "")
     cc, why = compiler()
     if cc is None:
         return None, _interpreted(name, why)
@@ -295,7 +319,7 @@ def build(ocp: OCP, native: dict, pm, optimize: str = OPTIMIZE, march: bool = Fa
     with tempfile.TemporaryDirectory(prefix="mpcbench-cstep-") as tmp:
         d = Path(tmp)
         W = casadi_source(ocp, tmp, expand_rhs)
-        hdr, src = problem_sources(ocp, native, pm, W)
+        hdr, src = problem_sources(ocp, native, pm, W, hpipm=hpipm)
         (d / "cstep_problem.h").write_text(hdr)
         (d / "cstep_problem.c").write_text(src)
         for f in ("cstep.c", "cstep.h"):
@@ -305,15 +329,31 @@ def build(ocp: OCP, native: dict, pm, optimize: str = OPTIMIZE, march: bool = Fa
         flags = {d / "cstep.c": [STEP_OPTIMIZE, *native_arch]}
         for p in ours[1:]:
             flags[p] = [optimize, *native_arch]
+        if hpipm is not None:
+            from mpcbench.backends.qp import hpipm_c
+
+            hpo = d / "hpipm_ocp.c"
+            hpo.write_bytes(resources.files("mpcbench.backends.qp").joinpath("hpipm_ocp.c").read_bytes())
+            ours.append(hpo)
+            flags[hpo] = [hpipm_c.OPTIMIZE, *native_arch]
+            cdir = hpipm_c._casadi_dir()
         hasher = hashlib.sha256()
         for p in ours + [d / "cstep.h", d / "cstep_problem.h"]:
             hasher.update(p.name.encode() + b"\0" + p.read_bytes() + b"\0" + " ".join(flags.get(p, [])).encode())
         hasher.update(" ".join(CFLAGS).encode() + _compiler_id(cc).encode())
         hasher.update(ca.__version__.encode())
-        archive, why = daqp_archive(cc)
-        if archive is None:
-            return None, _interpreted(name, why)
-        hasher.update(archive.name.encode())
+        if hpipm is None:
+            archive, why = daqp_archive(cc)
+            if archive is None:
+                return None, _interpreted(name, why)
+            hasher.update(archive.name.encode())
+            inc_qp, link = ["-I", str(package_file("daqp") / "include")], [str(archive)]
+        else:
+            if not (cdir / "libhpipm.so").is_file() or not (cdir / "include" / "hpipm_d_ocp_qp_ipm.h").is_file():
+                return None, _interpreted(name, f"CasADi's wheel at {cdir} has no libhpipm.so with its headers")
+            hasher.update(str(cdir).encode())
+            inc_qp = ["-I", str(cdir / "include")]
+            link = ["-L", str(cdir), "-lhpipm", "-lblasfeo", f"-Wl,-rpath,{cdir}"]
         key = hasher.hexdigest()[:20]
         root = cache_dir()
         lib = root / f"{name}-{key}.so"
@@ -322,7 +362,7 @@ def build(ocp: OCP, native: dict, pm, optimize: str = OPTIMIZE, march: bool = Fa
         if not lib.is_file():
             cache = "miss"
             root.mkdir(parents=True, exist_ok=True)
-            inc = ["-I", str(d), "-I", str(package_file("daqp") / "include")]
+            inc = ["-I", str(d), *inc_qp]
             objs = []
             for p in ours:
                 obj = p.with_suffix(".o")
@@ -332,7 +372,7 @@ def build(ocp: OCP, native: dict, pm, optimize: str = OPTIMIZE, march: bool = Fa
                     return None, _interpreted(name, f"C compiler failed on {p.name}: {proc.stderr.strip()[:300]}")
                 objs.append(str(obj))
             tmp_lib = d / lib.name
-            cmd = [cc, "-shared", "-o", str(tmp_lib), *objs, str(archive), "-lm"]
+            cmd = [cc, "-shared", "-o", str(tmp_lib), *objs, *link, "-lm"]
             proc = subprocess.run(cmd, capture_output=True, text=True)
             if proc.returncode != 0:
                 return None, _interpreted(name, f"linking failed: {proc.stderr.strip()[:300]}")
@@ -345,7 +385,12 @@ def build(ocp: OCP, native: dict, pm, optimize: str = OPTIMIZE, march: bool = Fa
         None,
         str(lib),
         source_bytes,
-        ["cstep_step", "cstep_lin", "cstep_ref", "daqp_update_ldp", "daqp_solve"],
+        [
+            "cstep_step",
+            "cstep_lin",
+            "cstep_ref",
+            *(("daqp_update_ldp", "daqp_solve") if hpipm is None else ("hpo_solve",)),
+        ],
     )
     return lib, info
 
@@ -353,8 +398,9 @@ def build(ocp: OCP, native: dict, pm, optimize: str = OPTIMIZE, march: bool = Fa
 class CStep:
     """The loaded C step of one `OCP`: ``step(t, x) -> (u, info)`` with every buffer preallocated."""
 
-    def __init__(self, ocp: OCP, lib_path, pm=None):
+    def __init__(self, ocp: OCP, lib_path, pm=None, qp: str = "daqp"):
         self.ocp = ocp
+        self.qp = qp  # the QP solver compiled in (daqp | hpipm): `native_status` names its exit codes
         self.lib = lib = ctypes.CDLL(str(lib_path))
         dbl_p = ctypes.POINTER(ctypes.c_double)
         lib.cstep_create.restype = ctypes.c_void_p
