@@ -29,9 +29,28 @@ from mpcbench.backends.presets import get_preset  # noqa: E402
 from mpcbench.spec.catalog import get_problem  # noqa: E402
 
 
+def preset_of(spec: str):
+    """A preset from ``NAME[:options.KEY=VALUE[:native.KEY=VALUE...]]`` (VALUE in TOML: ``-O3`` as ``"-O3"``),
+    renamed ``spec`` so that each variant builds its own code."""
+    import dataclasses
+    import tomllib
+
+    name, *sets = spec.split(":")
+    pre = get_preset(name)
+    if not sets:
+        return pre
+    opts, nat = dict(pre.options), dict(pre.native)
+    for s in sets:
+        key, val = s.split("=", 1)
+        table, k = key.split(".", 1)
+        v = tomllib.loads(f"v = {val}")["v"]
+        (opts if table == "options" else nat)[k] = v
+    return dataclasses.replace(pre, name=spec.replace(":", "+").replace('"', ""), options=opts, native=nat)
+
+
 def one_run(pb, preset, ocp, M):
     """``(median metric [ms], split medians [ms])`` of one closed loop."""
-    ctl = MpcController(pb, "offline-gp-mpc", get_preset(preset), M, ocp=ocp)
+    ctl = MpcController(pb, "offline-gp-mpc", preset_of(preset), M, ocp=ocp)
     try:
         log = simulate(pb, ctl)
     finally:
@@ -54,16 +73,25 @@ def main():
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--duration", type=float, default=4.0)
     ap.add_argument("--acados", default="acados-rti-discrete-cython")
-    ap.add_argument("--presets", default="rti-daqp-c,rti-daqp", help="mpcbench presets; ratios: the first over each")
+    ap.add_argument(
+        "--presets",
+        default="rti-daqp-c,rti-daqp",
+        help="mpcbench presets, NAME[:options.KEY=VALUE...] for a variant; ratios: the first over each",
+    )
+    ap.add_argument("--no-acados", action="store_true", help="leave out the --acados preset (or list it in --presets)")
+    ap.add_argument("--pairs", default="", help="extra ratios A/B, comma-separated (A and B by their --presets index)")
     ap.add_argument("--json")
     a = ap.parse_args()
     presets = a.presets.split(",")
     first = presets[0]
     ok, why = availability(get_preset(a.acados))
-    if ok:
+    if a.no_acados:
+        pass
+    elif ok:
         presets.append(a.acados)
     else:
         print(f"{a.acados}: unavailable ({why})")
+    pairs = [tuple(int(i) for i in p.split("/")) for p in a.pairs.split(",") if p]
     out = {}
     for N in (int(v) for v in a.N.split(",")):
         pb = get_problem("lemniscate").replace(horizon=N, duration=a.duration)
@@ -82,6 +110,13 @@ def main():
         for other in presets[1:]:
             ratio = np.asarray(runs[first]) / np.asarray(runs[other])
             res[f"{first}/{other}"] = {
+                "median": float(np.median(ratio)),
+                "min": float(ratio.min()),
+                "max": float(ratio.max()),
+            }
+        for i, j in pairs:
+            ratio = np.asarray(runs[presets[i]]) / np.asarray(runs[presets[j]])
+            res[f"{presets[i]}/{presets[j]}"] = {
                 "median": float(np.median(ratio)),
                 "min": float(ratio.min()),
                 "max": float(ratio.max()),

@@ -127,6 +127,10 @@ OPTIONS = {
     "tol_eq": Option("real", low=0.0, low_open=True),
     "tol_ineq": Option("real", low=0.0, low_open=True),
     "tol_comp": Option("real", low=0.0, low_open=True),
+    # step = "c" only, not in DEFAULT_OPTIONS (unset: cstep.OPTIMIZE, no -march): the generated code's
+    # optimisation level and -march=native for every piece compiled here (docs/cstep.md, "Compiler flags")
+    "c_optimize": Option("str", choices=("-O1", "-O2", "-O3")),
+    "march_native": Option("bool"),
 }
 
 
@@ -170,6 +174,13 @@ class Sqp(SqpSteps, Backend):
             found = [
                 ("options.stop", "'step' with mode = 'rti' (one QP step per control step: no stopping test)", "kkt")
             ]
+        if not found and opts["step"] != "c":
+            for key in ("c_optimize", "march_native"):
+                if key in preset.options:
+                    found = [
+                        (f"options.{key}", "no such key unless step = 'c' (the C step's compiler flags)", opts[key])
+                    ]
+                    break
         if not found and opts["step"] == "c":
             want = {"mode": "rti", "route": "native", "compiled": True}
             for key, val in want.items():
@@ -374,7 +385,14 @@ class Sqp(SqpSteps, Backend):
             if hp is None:
                 why = getattr(self.adapter, "fallback", None) or "the adapter is not on HPIPM's C API"
                 raise UserError(f"solver preset '{self.preset.name}' (step = 'c'): not compiled: {why}")
-        lib, info = cstep.build(self.ocp, dict(self.preset.native), np.zeros(self.ocp.n_model_params), hpipm=hp)
+        lib, info = cstep.build(
+            self.ocp,
+            dict(self.preset.native),
+            np.zeros(self.ocp.n_model_params),
+            optimize=self.opts.get("c_optimize", cstep.OPTIMIZE),
+            march=bool(self.opts.get("march_native", False)),
+            hpipm=hp,
+        )
         self._cstep_compile = info
         if lib is None:
             raise UserError(f"solver preset '{self.preset.name}' (step = 'c'): not compiled: {info.reason}")
@@ -385,7 +403,14 @@ class Sqp(SqpSteps, Backend):
         if self._cstep_compile is not None:
             from mpcbench.backends.cstep import flags_record
 
-            out["cstep"] = {**self._cstep_compile.as_dict(), "flags": flags_record(qp=self.opts["qp_solver"])}
+            from mpcbench.backends.cstep import OPTIMIZE
+
+            flags = flags_record(
+                self.opts.get("c_optimize", OPTIMIZE),
+                bool(self.opts.get("march_native", False)),
+                self.opts["qp_solver"],
+            )
+            out["cstep"] = {**self._cstep_compile.as_dict(), "flags": flags}
         return out
 
     def close(self) -> None:

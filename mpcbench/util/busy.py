@@ -13,8 +13,8 @@ docs/timing-method.md, from ``reports/gate/busy.md``):
   reference is the machine profile written by ``mpcbench calibrate`` on a quiet machine and
   recorded in the store's machine.json (without one the probe test is not applied, and said);
 - steal: the hypervisor stole more than ``BUSY_STEAL`` of the CPU time between the readings;
-- CPU share: the cell's process got less than ``BUSY_CPU_SHARE`` of one CPU between the readings
-  (others were running on its core);
+- CPU share: the cell's process tree (with its live descendants, such as a peer's worker) got less than
+  ``BUSY_CPU_SHARE`` of one CPU between the readings (others were running on its core);
 - others: processes outside the cell's own process tree (the cell, its waited-for children and its
   live descendants, such as a peer's worker) used more than ``BUSY_OTHERS`` of a CPU between the
   readings, from the machine's non-idle /proc/stat jiffies less the tree's CPU time (another job
@@ -147,8 +147,13 @@ def others_cpu(before: dict, after: dict) -> float | None:
 
 
 def cpu_share(before: dict, after: dict) -> float | None:
-    """CPU time of the process (children included) over the wall time between two readings [CPUs]."""
-    c0, c1, w0, w1 = before.get("cpu_s"), after.get("cpu_s"), before.get("wall_s"), after.get("wall_s")
+    """CPU time of the cell's process tree (itself, its waited-for children and its live descendants, such as
+    a peer's worker: ``tree_cpu_s``; without /proc the process and its waited-for children, ``cpu_s``) over the
+    wall time between two readings [CPUs]. The tree, not the process alone: an acados cell waits on its
+    worker's pipe while the worker solves, and measured on the process alone its share fell with the horizon
+    on a quiet machine (0.75 at N = 5 to 0.32 at N = 40, acados-rti), flagging every such cell busy."""
+    key = "tree_cpu_s" if before.get("tree_cpu_s") is not None and after.get("tree_cpu_s") is not None else "cpu_s"
+    c0, c1, w0, w1 = before.get(key), after.get(key), before.get("wall_s"), after.get("wall_s")
     if None in (c0, c1, w0, w1) or w1 <= w0:
         return None
     return (c1 - c0) / (w1 - w0)

@@ -250,6 +250,12 @@ def test_hpipm_c_step_refusals():
     casadi = dataclasses.replace(pre, native={**pre.native, "interface": "casadi"})
     assert Sqp.preset_problems(casadi)[0][0] == "native.interface"
     assert Sqp.preset_problems(pre) == []
+    py = get_preset("rti-hpipm")  # the compiler flags are the C step's only
+    assert Sqp.preset_problems(dataclasses.replace(py, options={**py.options, "march_native": True}))[0][0] == (
+        "options.march_native"
+    )
+    flags = dataclasses.replace(pre, options={**pre.options, "c_optimize": "-O3", "march_native": True})
+    assert Sqp.preset_problems(flags) == []
 
 
 def test_crosscheck_passes_the_hpipm_c_step():

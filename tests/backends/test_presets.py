@@ -212,7 +212,9 @@ def test_inaccurate_rule_is_written_where_users_read_it(tmp_path):
 def test_sqp_schema_covers_exactly_its_defaults():
     from mpcbench.backends import sqp
 
-    assert set(sqp.OPTIONS) == set(sqp.DEFAULT_OPTIONS)
+    # the C step's compiler flags have no default entry (unset: the build's own, not in any preset's settings)
+    assert set(sqp.OPTIONS) - set(sqp.DEFAULT_OPTIONS) == {"c_optimize", "march_native"}
+    assert set(sqp.DEFAULT_OPTIONS) <= set(sqp.OPTIONS)
     for name, value in sqp.DEFAULT_OPTIONS.items():
         assert sqp.OPTIONS[name].accepts(value), name
 

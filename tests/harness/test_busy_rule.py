@@ -79,6 +79,25 @@ def test_busy_verdict_measures_the_cpu_share_including_children():
     assert busy.cpu_s_with_children() - c0 > 0.05
 
 
+def test_cpu_share_counts_a_live_worker_of_the_cell():
+    """The share is the cell's tree: the cell blocked on a live child (as an acados cell on its worker's pipe)
+    while the child computes is not "others running on its core". Hand-made readings: the process alone got
+    0.3 of a CPU, its tree 0.95 -> not busy; without tree readings (no /proc) the process's own share."""
+    before = {"cpu_s": 10.0, "tree_cpu_s": 20.0, "wall_s": 100.0, "loadavg": 0.3, "jiffies": (0, 1000)}
+    after = {"cpu_s": 10.3, "tree_cpu_s": 20.95, "wall_s": 101.0, "loadavg": 0.3, "jiffies": (0, 2000)}
+    assert busy.cpu_share(before, after) == pytest.approx(0.95)
+    assert busy.busy_verdict(before, after, None, ncpu=2)["busy"] is False
+    no_proc = {k: v for k, v in before.items() if k != "tree_cpu_s"}
+    assert busy.cpu_share(no_proc, after) == pytest.approx(0.3)
+    # measured: the parent blocked on a live child that computes for ~0.4 s still gets ~1 CPU as a tree
+    a = busy.reading()
+    child = subprocess.Popen([sys.executable, "-c", "x = sum(i * i for i in range(6_000_000))"])
+    while child.poll() is None:
+        b = busy.reading()  # taken while the child is alive: its CPU is in the tree, not yet in RUSAGE_CHILDREN
+        time.sleep(0.02)
+    assert busy.cpu_share(a, b) > busy.cpu_share({**a, "tree_cpu_s": None}, {**b, "tree_cpu_s": None})
+
+
 def test_a_row_is_judged_again_with_the_quiet_reference():
     """reports/latest's case: the reference fell back to 32.6 ms taken at bench start on a loaded machine,
     so a 30 ms probe passed; with the quiet 16.1 ms it is busy."""

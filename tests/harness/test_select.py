@@ -189,10 +189,29 @@ def test_cores_filter_lists_excluded(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "chosen:    offline-gp-mpc / sqp-osqp / M=20" in out
     assert "excluded by --cores 2 (4 rows)" in out and "measured with cores = 1" in out
-    assert run_select(st, "--deadline-ms", "50", "--cores", "1") == 0  # only ipopt rows are left
+    assert run_select(st, "--deadline-ms", "50", "--cores", "1", "--replace") == 0  # only ipopt rows are left
     assert "chosen:    offline-gp-mpc / ipopt / M=20" in capsys.readouterr().out
     sel = select(load_store(st), deadline_ms=50.0)  # no filter: mixed budgets noted
     assert any("different core budgets" in n for n in sel.notes)
+
+
+def test_an_existing_deployment_is_overwritten_only_with_replace(tmp_path, capsys):
+    """A selection that would change deployment.toml refuses (exit 2, one line naming --replace, both files
+    byte for byte as they were); the same selection again is "unchanged"; --replace writes the new one."""
+    st = write_store(tmp_path / "s", base_rows(), problems=PROBLEMS)
+    assert run_select(st, "--deadline-ms", "50") == 0
+    dep = st / "deployment.toml"
+    before = dep.read_bytes()
+    capsys.readouterr()
+    assert run_select(st, "--deadline-ms", "50") == 0
+    assert "unchanged: " in capsys.readouterr().out and dep.read_bytes() == before
+    assert run_select(st, "--deadline-ms", "40") == 2  # the same pick, another deadline in its evidence
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--replace" in err[0] and "nothing written" in err[0]
+    assert dep.read_bytes() == before
+    assert not [p for p in st.iterdir() if p.name.startswith(".mpcbench-select-")]  # no staging left behind
+    assert run_select(st, "--deadline-ms", "40", "--replace") == 0
+    assert dep.read_bytes() != before and "deadline_ms = 40.0" in dep.read_text()
 
 
 def test_nothing_feasible_exit_1_no_file_stale_removed(tmp_path, capsys):

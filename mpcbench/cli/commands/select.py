@@ -14,8 +14,9 @@ def add_parser(sub) -> None:
     p.add_argument(
         "--replace",
         action="store_true",
-        help="when nothing is feasible, remove the existing deployment.toml (default: keep the last good "
-        "one and write the failed attempt's reasons to selection-failed.txt beside it)",
+        help="overwrite an existing deployment.toml that this selection changes (default: refuse, exit 2, "
+        "nothing written); when nothing is feasible, remove it (default: keep the last good one and write the "
+        "failed attempt's reasons to selection-failed.txt beside it)",
     )
     p.add_argument(
         "--deadline-ms",
@@ -72,7 +73,10 @@ def cmd_select(args) -> int:
             "\n".join(
                 h2h
                 + render_text(sel)
-                + [f"wrote {out['deployment']}" + (f" and {out['gp_model_file']}" if out.get("gp_model_file") else "")]
+                + [
+                    (f"unchanged: {out['deployment']}" if out.get("unchanged") else f"wrote {out['deployment']}")
+                    + (f" and {out['gp_model_file']}" if out.get("gp_model_file") else "")
+                ]
             )
         )
     return 0 if out["deployment"] is not None else 1

@@ -399,6 +399,41 @@ def write_deployment(path: Path, doc: dict) -> None:
     write_text(path, text)
 
 
+def _write_or_refuse(target: Path, doc: dict, replace: bool) -> bool:
+    """deployment.toml (and its pinned model beside it) at ``target``; an existing deployment whose files would
+    change is replaced only with ``replace``, else a `UserError` names the flag and nothing is written. True
+    when the files were already those bytes (nothing rewritten)."""
+    import shutil
+    import tempfile
+
+    side = target.parent / GP_MODEL_FILE
+    with tempfile.TemporaryDirectory(prefix=".mpcbench-select-", dir=target.parent) as tmp:
+        staged = Path(tmp) / target.name
+        write_deployment(staged, doc)
+        staged_side = Path(tmp) / GP_MODEL_FILE
+
+        def same(a: Path, b: Path) -> bool:
+            return a.is_file() == b.is_file() and (not a.is_file() or a.read_bytes() == b.read_bytes())
+
+        if target.is_file() and same(staged, target) and same(staged_side, side):
+            return True
+        if target.is_file() and not replace:
+            raise UserError(
+                f"{target}: exists and this selection differs from it (another deadline, core budget or store "
+                "content); pass --replace to overwrite it, or select into a copy of the store; nothing written"
+            )
+        from mpcbench.util.io import atomic_path
+
+        if staged_side.is_file():
+            with atomic_path(side) as dst:
+                shutil.copyfile(staged_side, dst)
+        elif side.is_file():
+            side.unlink()
+        with atomic_path(target) as dst:
+            shutil.copyfile(staged, dst)
+    return False
+
+
 FAILED_SELECTION = "selection-failed.txt"  # beside deployment.toml: why the last attempt chose nothing
 
 
@@ -424,7 +459,9 @@ def select_deployment(
     require_quiet: bool = False,
     replace: bool = False,
 ) -> tuple[Selection, dict]:
-    """Select from the store at store_dir and write its deployment.toml. When nothing is feasible the
+    """Select from the store at store_dir and write its deployment.toml (an existing one that would change only
+    with ``replace``: else a `UserError`, nothing written; "unchanged" in the record when the file already
+    held these bytes). When nothing is feasible the
     last good deployment.toml is kept (removed only with ``replace``) and the failed attempt's reasons
     go to selection-failed.txt beside it; a successful selection removes that file. Returns the
     selection and its record: `Selection.as_dict()` plus "deployment" (the file written, or None) and,
@@ -470,7 +507,7 @@ def select_deployment(
     from mpcbench.util.io import inside
 
     inside(target, store.path, f"{store.path}: {schema.DEPLOYMENT_TOML}")
-    write_deployment(target, deployment_doc(store, sel))
+    out["unchanged"] = _write_or_refuse(target, deployment_doc(store, sel), replace)
     if failed.is_file():
         failed.unlink()
     out["deployment"] = str(target)
