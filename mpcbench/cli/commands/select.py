@@ -14,7 +14,7 @@ def add_parser(sub) -> None:
     p.add_argument(
         "--replace",
         action="store_true",
-        help="overwrite an existing deployment.toml that this selection changes (default: refuse, exit 2, "
+        help="overwrite an existing deployment.toml that this selection changes (without it: refused, exit 2, "
         "nothing written); when nothing is feasible, remove it (default: keep the last good one and write the "
         "failed attempt's reasons to selection-failed.txt beside it)",
     )

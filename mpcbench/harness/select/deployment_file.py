@@ -399,41 +399,6 @@ def write_deployment(path: Path, doc: dict) -> None:
     write_text(path, text)
 
 
-def _write_or_refuse(target: Path, doc: dict, replace: bool) -> bool:
-    """deployment.toml (and its pinned model beside it) at ``target``; an existing deployment whose files would
-    change is replaced only with ``replace``, else a `UserError` names the flag and nothing is written. True
-    when the files were already those bytes (nothing rewritten)."""
-    import shutil
-    import tempfile
-
-    side = target.parent / GP_MODEL_FILE
-    with tempfile.TemporaryDirectory(prefix=".mpcbench-select-", dir=target.parent) as tmp:
-        staged = Path(tmp) / target.name
-        write_deployment(staged, doc)
-        staged_side = Path(tmp) / GP_MODEL_FILE
-
-        def same(a: Path, b: Path) -> bool:
-            return a.is_file() == b.is_file() and (not a.is_file() or a.read_bytes() == b.read_bytes())
-
-        if target.is_file() and same(staged, target) and same(staged_side, side):
-            return True
-        if target.is_file() and not replace:
-            raise UserError(
-                f"{target}: exists and this selection differs from it (another deadline, core budget or store "
-                "content); pass --replace to overwrite it, or select into a copy of the store; nothing written"
-            )
-        from mpcbench.util.io import atomic_path
-
-        if staged_side.is_file():
-            with atomic_path(side) as dst:
-                shutil.copyfile(staged_side, dst)
-        elif side.is_file():
-            side.unlink()
-        with atomic_path(target) as dst:
-            shutil.copyfile(staged, dst)
-    return False
-
-
 FAILED_SELECTION = "selection-failed.txt"  # beside deployment.toml: why the last attempt chose nothing
 
 
@@ -507,7 +472,9 @@ def select_deployment(
     from mpcbench.util.io import inside
 
     inside(target, store.path, f"{store.path}: {schema.DEPLOYMENT_TOML}")
-    out["unchanged"] = _write_or_refuse(target, deployment_doc(store, sel), replace)
+    from mpcbench.harness.select.deployment_write import write_or_refuse
+
+    out["unchanged"] = write_or_refuse(target, deployment_doc(store, sel), replace, write_deployment, GP_MODEL_FILE)
     if failed.is_file():
         failed.unlink()
     out["deployment"] = str(target)
