@@ -187,11 +187,11 @@ class Sqp(SqpSteps, Backend):
                 if opts[key] != val:
                     found = [(f"options.{key}", f"{val!r} with step = 'c' (the C step is RTI)", opts[key])]
                     break
-            if not found and opts["qp_solver"] not in C_STEP_QP:
+            if not found and opts["qp_solver"] not in (*C_STEP_QP, qp.AUTO):
                 found = [
                     (
                         "options.qp_solver",
-                        f"one of {', '.join(C_STEP_QP)} with step = 'c' (the QP solvers the C step calls)",
+                        f"one of {', '.join((*C_STEP_QP, qp.AUTO))} with step = 'c' (the QP solvers the C step calls)",
                         opts["qp_solver"],
                     )
                 ]
@@ -225,6 +225,10 @@ class Sqp(SqpSteps, Backend):
             why = cstep.unsupported(ocp)
             if why is not None:
                 raise UserError(f"solver preset '{preset.name}' (step = 'c'): {why}; use step = 'python'")
+        # the QP solver the C step compiles in; "auto": by N at the C step's own crossover (qp.AUTO_C_DAQP_MAX_N)
+        self.c_qp = self.opts["qp_solver"]
+        if self.opts["step"] == "c" and self.c_qp == qp.AUTO:
+            self.c_qp = qp.auto_solver(ocp.N, c_step=True)
         self.adapter = self._make_adapter()
         self.cstep = None  # the C step (`mpcbench.backends.cstep.CStep`) with step = "c"
         self._cstep_compile = None
@@ -317,7 +321,7 @@ class Sqp(SqpSteps, Backend):
     def _make_adapter(self):
         ocp = self.ocp
         return qp.make_adapter(
-            self.opts["qp_solver"],
+            self.c_qp,
             self.opts["route"],
             ocp.H,
             ocp.Jg_rows,
@@ -379,7 +383,7 @@ class Sqp(SqpSteps, Backend):
         from mpcbench.backends import cstep
         from mpcbench.errors import UserError
 
-        qp_name, hp = self.opts["qp_solver"], None
+        qp_name, hp = self.c_qp, None
         if qp_name == "hpipm":
             hp = getattr(self.adapter, "c", None) if getattr(self.adapter, "interface", None) == "c" else None
             if hp is None:
@@ -408,9 +412,9 @@ class Sqp(SqpSteps, Backend):
             flags = flags_record(
                 self.opts.get("c_optimize", OPTIMIZE),
                 bool(self.opts.get("march_native", False)),
-                self.opts["qp_solver"],
+                self.c_qp,
             )
-            out["cstep"] = {**self._cstep_compile.as_dict(), "flags": flags}
+            out["cstep"] = {**self._cstep_compile.as_dict(), "flags": flags, "qp_solver": self.c_qp}
         return out
 
     def close(self) -> None:

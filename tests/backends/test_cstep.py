@@ -268,3 +268,26 @@ def test_crosscheck_passes_the_hpipm_c_step():
     b = res["backends"]["rti-hpipm-c"]
     assert b["passed"] and b["mode"] == "rti", b.get("reason")
     assert b["closed_loop"]["failures"] == 0 and b["closed_loop"]["pos_rmse"] > 0
+
+
+@pytest.mark.parametrize("N,qp_name", [(5, "daqp"), (20, "hpipm")])
+def test_auto_c_step_chooses_by_the_c_steps_crossover(N, qp_name):
+    """`rti-auto-c` compiles DAQP in up to N = AUTO_C_DAQP_MAX_N (19) and HPIPM above, and runs the closed loop of
+    the preset it chose with that solver's defaults: equal to it to 1e-9 N (nominal MPC, lemniscate, 1 s)."""
+    from mpcbench.backends import qp
+
+    assert qp.AUTO_C_DAQP_MAX_N == 19 and qp.auto_solver(19, c_step=True) == "daqp"
+    assert qp.auto_solver(20, c_step=True) == "hpipm" and qp.auto_solver(8) == "hpipm"
+    pb = get_problem("lemniscate").replace(horizon=N, duration=1.0)
+    chosen = get_preset(f"rti-{qp_name}-c")
+    same = dataclasses.replace(chosen, name=f"rti-{qp_name}-c-defaults", native={})  # auto: the solver's defaults
+    with compiling():
+        a = MpcController(pb, "nominal-mpc", get_preset("rti-auto-c"))
+        b = MpcController(pb, "nominal-mpc", same, ocp=a.ocp)
+    try:
+        st = a.backend.settings()["cstep"]
+        assert st["qp_solver"] == qp_name and ("hpo_solve" in st["functions"]) == (qp_name == "hpipm")
+        _same_loop(simulate(pb, a), simulate(pb, b))
+    finally:
+        a.backend.close()
+        b.backend.close()

@@ -34,6 +34,9 @@ ROUTES = ("native", "qpsolvers")
 # rti-hpipm N = 10 0.619 / 0.694 ms, N = 20 1.336 / 1.127). `auto_solver` reads it; docs/presets.md.
 AUTO = "auto"
 AUTO_DAQP_MAX_N = 7
+# the same choice for the whole step in C (step = "c"): reports/speed (2026-12-22, 10 paired repeats) measured
+# rti-daqp-c / rti-hpipm-c at 0.199 / 0.285 ms (N = 10) and 0.562 / 0.545 ms (N = 20): the ratio crosses 1 at N ~ 19
+AUTO_C_DAQP_MAX_N = 19
 
 __all__ = [
     "NATIVE",
@@ -50,9 +53,10 @@ __all__ = [
 ]
 
 
-def auto_solver(N: int) -> str:
-    """The native solver ``qp_solver = "auto"`` takes at horizon ``N`` (`AUTO_DAQP_MAX_N`)."""
-    return daqp.NAME if N <= AUTO_DAQP_MAX_N else hpipm.NAME
+def auto_solver(N: int, c_step: bool = False) -> str:
+    """The native solver ``qp_solver = "auto"`` takes at horizon ``N`` (`AUTO_DAQP_MAX_N`; ``c_step``: the
+    whole step in C, `AUTO_C_DAQP_MAX_N`)."""
+    return daqp.NAME if N <= (AUTO_C_DAQP_MAX_N if c_step else AUTO_DAQP_MAX_N) else hpipm.NAME
 
 
 def requires(qp_solver: str, route: str) -> tuple[tuple[str, str], ...]:
