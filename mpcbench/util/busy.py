@@ -131,14 +131,16 @@ def steal_share(before: dict, after: dict) -> float | None:
     return (b[0] - a[0]) / (b[1] - a[1])
 
 
-def others_cpu(before: dict, after: dict) -> float | None:
+def others_cpu(before: dict, after: dict, tree: bool = True) -> float | None:
     """CPUs used by processes outside the cell's tree between two readings: the machine's non-idle time
-    less the tree's CPU time, over the wall time [CPUs]; None where /proc is unavailable."""
+    less the tree's CPU time, over the wall time [CPUs]; None where /proc is unavailable. ``tree=False``: outside
+    this process and its waited-for children (`mpcbench calibrate`, whose workload runs in its own process)."""
+    key = "tree_cpu_s" if tree else "cpu_s"
     j0, j1, t0, t1 = (
         before.get("busy_jiffies"),
         after.get("busy_jiffies"),
-        before.get("tree_cpu_s"),
-        after.get("tree_cpu_s"),
+        before.get(key),
+        after.get(key),
     )
     w0, w1 = before.get("wall_s"), after.get("wall_s")
     if None in (j0, j1, t0, t1, w0, w1) or w1 <= w0:
@@ -146,13 +148,14 @@ def others_cpu(before: dict, after: dict) -> float | None:
     return max(0.0, ((j1 - j0) / os.sysconf("SC_CLK_TCK") - (t1 - t0)) / (w1 - w0))
 
 
-def cpu_share(before: dict, after: dict) -> float | None:
+def cpu_share(before: dict, after: dict, tree: bool = True) -> float | None:
     """CPU time of the cell's process tree (itself, its waited-for children and its live descendants, such as
     a peer's worker: ``tree_cpu_s``; without /proc the process and its waited-for children, ``cpu_s``) over the
     wall time between two readings [CPUs]. The tree, not the process alone: an acados cell waits on its
     worker's pipe while the worker solves, and measured on the process alone its share fell with the horizon
     on a quiet machine (0.75 at N = 5 to 0.32 at N = 40, acados-rti), flagging every such cell busy."""
-    key = "tree_cpu_s" if before.get("tree_cpu_s") is not None and after.get("tree_cpu_s") is not None else "cpu_s"
+    have_tree = before.get("tree_cpu_s") is not None and after.get("tree_cpu_s") is not None
+    key = "tree_cpu_s" if tree and have_tree else "cpu_s"  # tree=False: the process alone (`mpcbench calibrate`)
     c0, c1, w0, w1 = before.get(key), after.get(key), before.get("wall_s"), after.get("wall_s")
     if None in (c0, c1, w0, w1) or w1 <= w0:
         return None

@@ -113,8 +113,10 @@ def measure(repeats: int = 21, probes: int = PROBES) -> dict:
     r0 = busy.reading()
     groups = [[workload_ms() for _ in range(len(range(i, repeats, probes)))] for i in range(probes)]
     r1 = busy.reading()
-    share = busy.cpu_share(r0, r1)
-    others = busy.others_cpu(r0, r1)  # CPUs used by other processes meanwhile (the busy rule's test)
+    # the workload runs in this process: its own share, and every other process's CPU (children included:
+    # nothing this process starts belongs to the calibration) is "others"
+    share = busy.cpu_share(r0, r1, tree=False)
+    others = busy.others_cpu(r0, r1, tree=False)  # CPUs used by other processes meanwhile (the busy rule's test)
     ts = [t for g in groups for t in g]
     mins = [min(g) for g in groups]
     return {
