@@ -25,32 +25,35 @@ def _t(k: int) -> str:
     return f"2026-01-01T00:{k // 60:02d}:{k % 60:02d}Z"
 
 
+def speed_row(solver, N, med, r, k, run_id=RUN1, **kw):
+    """One made-up row at M = 20: per-step median ``med`` [ms] at horizon ``N``, repeat ``r``, started ``k`` s in."""
+    ov = "{}" if N == 5 else json.dumps({"N": N})
+    return row(
+        "lemniscate",
+        "offline-gp-mpc",
+        solver,
+        20,
+        repeat=r,
+        overrides=ov,
+        run_id=run_id,
+        solve_time_ms_median=med,
+        cycle_ms_median=med,
+        started_at=_t(k),
+        **kw,
+    )
+
+
 def speed_rows(acados=True, run_id=RUN1):
     """Made-up per-step medians [ms] at M = 20, 10 repeats; the hand-computed ratios are in the test."""
     rows = []
     clock = [0]
 
     def add(solver, N, med, r, **kw):
-        ov = "{}" if N == 5 else json.dumps({"N": N})
         clock[0] += 3
         kw.setdefault(
             "compiled", not solver.startswith("ipopt-plain") and solver not in ("ipopt-interp", "ipopt-stages")
         )
-        rows.append(
-            row(
-                "lemniscate",
-                "offline-gp-mpc",
-                solver,
-                20,
-                repeat=r,
-                overrides=ov,
-                run_id=run_id,
-                solve_time_ms_median=med,
-                cycle_ms_median=med,
-                started_at=_t(clock[0]),
-                **kw,
-            )
-        )
+        rows.append(speed_row(solver, N, med, r, clock[0], run_id, **kw))
 
     for r in range(REPS):
         add("rti-daqp", 5, 0.30 + 0.01 * r, r, split_linearize_ms=0.1, split_qp_build_ms=0.05, split_qp_solve_ms=0.05)
@@ -537,31 +540,13 @@ def test_fixed_cost_and_stage_costs_hand_computed():
     """The fixed-cost target and the per-stage table: rti-hpipm-c exactly linear per repeat, time = (0.020 +
     0.001 r) + 0.025 N ms at N = 5, 10, 20, 40; the intercepts 20 .. 29 us, their interval x(2), x(9) = 21 .. 28 us
     <= 30 us: shown; acados-rti 0.1 + 0.02 N (its time_tot): 20 us per stage, fixed 100 us."""
-    rows = []
-    k = [0]
+    rows, k = [], 0
     for r in range(REPS):
         for N in (5, 10, 20, 40):
-            ov = "{}" if N == 5 else json.dumps({"N": N})
-            for solver, med, peer in (
-                ("rti-hpipm-c", 0.020 + 0.001 * r + 0.025 * N, None),
-                ("acados-rti", 9.0, 0.1 + 0.02 * N),
-            ):
-                k[0] += 3
-                rows.append(
-                    row(
-                        "lemniscate",
-                        "offline-gp-mpc",
-                        solver,
-                        20,
-                        repeat=r,
-                        overrides=ov,
-                        run_id=RUN1,
-                        solve_time_ms_median=med,
-                        cycle_ms_median=med,
-                        peer_solve_ms_median=peer,
-                        started_at=_t(k[0]),
-                    )
-                )
+            k += 3
+            rows.append(speed_row("rti-hpipm-c", N, 0.020 + 0.001 * r + 0.025 * N, r, k))
+            k += 3
+            rows.append(speed_row("acados-rti", N, 9.0, r, k, peer_solve_ms_median=0.1 + 0.02 * N))
     xc = [
         xc_row(preset="acados-rti", verdict="reported", run_id=RUN1, overrides=json.dumps({"N": N}))
         for N in (10, 20, 40)
